@@ -1,0 +1,367 @@
+"""Numba kernels: scalar kernels (one point, one ray) and parallel drivers.
+
+No I/O, no dataclasses: parameters travel as one packed float64 array ``P``
+(see :func:`pack_julia` in ``trace.py``) and ``T`` for the tracer:
+
+P: [0:4] c, [4:8] slice origin, [8:12] e_x, [12:16] e_y, [16:20] e_z,
+   [20] max iterations, [21] bailout^2.
+T: [0] fixed eps, [1] eps per unit t (pixel footprint), [2] step scale,
+   [3] max step (0 = none), [4] max steps, [5] bounding radius.
+
+The twins of these kernels live in ``de.py`` (DE) and ``trace.py``
+(``trace_numpy``); tests assert they agree.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+DR2_LIMIT = 1e300
+
+# ray status codes
+MISS = 0
+HIT = 1
+EXHAUSTED = 2  # max_steps reached inside the bounding sphere: counted as a hit
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def orbit_point(x, y, z, P):
+    """DE at one scene point. Returns (de >= 0, iterations done, min |q|)."""
+    q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
+    q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
+    q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
+    q3 = P[7] + x * P[11] + y * P[15] + z * P[19]
+    c0 = P[0]
+    c1 = P[1]
+    c2 = P[2]
+    c3 = P[3]
+    maxit = int(P[20])
+    bail2 = P[21]
+    r2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    dr2 = 1.0
+    trap = r2
+    n = 0
+    while n < maxit and r2 <= bail2:
+        dr2 = 4.0 * r2 * dr2
+        t = 2.0 * q0
+        n0 = q0 * q0 - q1 * q1 - q2 * q2 - q3 * q3 + c0
+        q1 = t * q1 + c1
+        q2 = t * q2 + c2
+        q3 = t * q3 + c3
+        q0 = n0
+        r2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+        if r2 < trap:
+            trap = r2
+        n += 1
+        if dr2 > DR2_LIMIT:
+            break
+    de = 0.0
+    if r2 > bail2 and dr2 <= DR2_LIMIT:
+        r = math.sqrt(r2)
+        de = 0.5 * r * math.log(r) / math.sqrt(dr2)
+        if not (de < math.inf):  # inf (dr2 == 0 at the critical point) or NaN
+            de = 0.0
+    return de, n, math.sqrt(trap)
+
+
+@njit(cache=True)
+def normal_analytic(x, y, z, P):
+    """Unit gradient of |q_n| (Jacobian of the orbit), the outward normal.
+
+    Returns (nx, ny, nz); (0, 0, 0) when the gradient vanishes or is not finite.
+    """
+    q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
+    q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
+    q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
+    q3 = P[7] + x * P[11] + y * P[15] + z * P[19]
+    J = np.empty((3, 4))
+    for k in range(3):
+        for m in range(4):
+            J[k, m] = P[8 + 4 * k + m]
+    maxit = int(P[20])
+    bail2 = P[21]
+    r2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    n = 0
+    while n < maxit and r2 <= bail2:
+        # d(q^2) = q dq + dq q = (2(a da - v.dv), 2(a dv + da v))
+        big = 0.0
+        for k in range(3):
+            da = J[k, 0]
+            d1 = J[k, 1]
+            d2 = J[k, 2]
+            d3 = J[k, 3]
+            J[k, 0] = 2.0 * (q0 * da - q1 * d1 - q2 * d2 - q3 * d3)
+            J[k, 1] = 2.0 * (q0 * d1 + da * q1)
+            J[k, 2] = 2.0 * (q0 * d2 + da * q2)
+            J[k, 3] = 2.0 * (q0 * d3 + da * q3)
+            for m in range(4):
+                a = abs(J[k, m])
+                if a > big:
+                    big = a
+        if big > 1e100:  # only the direction matters: rescale
+            for k in range(3):
+                for m in range(4):
+                    J[k, m] *= 1e-100
+        t = 2.0 * q0
+        n0 = q0 * q0 - q1 * q1 - q2 * q2 - q3 * q3 + P[0]
+        q1 = t * q1 + P[1]
+        q2 = t * q2 + P[2]
+        q3 = t * q3 + P[3]
+        q0 = n0
+        r2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+        n += 1
+    g0 = q0 * J[0, 0] + q1 * J[0, 1] + q2 * J[0, 2] + q3 * J[0, 3]
+    g1 = q0 * J[1, 0] + q1 * J[1, 1] + q2 * J[1, 2] + q3 * J[1, 3]
+    g2 = q0 * J[2, 0] + q1 * J[2, 1] + q2 * J[2, 2] + q3 * J[2, 3]
+    nn = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+    if not (nn > 0.0 and nn < math.inf):
+        return 0.0, 0.0, 0.0
+    return g0 / nn, g1 / nn, g2 / nn
+
+
+@njit(cache=True)
+def normal_central(x, y, z, P, h):
+    """Unit central-difference gradient of the DE with step h (scene units)."""
+    gx = orbit_point(x + h, y, z, P)[0] - orbit_point(x - h, y, z, P)[0]
+    gy = orbit_point(x, y + h, z, P)[0] - orbit_point(x, y - h, z, P)[0]
+    gz = orbit_point(x, y, z + h, P)[0] - orbit_point(x, y, z - h, P)[0]
+    nn = math.sqrt(gx * gx + gy * gy + gz * gz)
+    if not (nn > 0.0 and nn < math.inf):
+        return 0.0, 0.0, 0.0
+    return gx / nn, gy / nn, gz / nn
+
+
+@njit(cache=True, inline="always")
+def sphere_interval(ex, ey, ez, dx, dy, dz, R):
+    """Ray o + t d (|d| = 1) against the ball |p| <= R: (t0, t1), t0 > t1 if missed."""
+    b = ex * dx + ey * dy + ez * dz
+    cc = ex * ex + ey * ey + ez * ez - R * R
+    disc = b * b - cc
+    if disc <= 0.0:
+        return 1.0, -1.0
+    s = math.sqrt(disc)
+    t1 = -b + s
+    t0 = -b - s
+    if t0 < 0.0:
+        t0 = 0.0
+    return t0, t1
+
+
+@njit(cache=True)
+def trace_ray(ex, ey, ez, dx, dy, dz, P, T):
+    """Sphere-trace one ray. Returns (t, status, steps, iterations, de, n, trap).
+
+    status MISS/HIT/EXHAUSTED. A DE that is not > eps (NaN included) is a hit.
+    """
+    t, t1 = sphere_interval(ex, ey, ez, dx, dy, dz, T[5])
+    if t > t1:
+        return math.inf, MISS, 0, 0, 0.0, 0, 0.0
+    eps0 = T[0]
+    eps1 = T[1]
+    k = T[2]
+    cap = T[3]
+    max_steps = int(T[4])
+    steps = 0
+    iters = 0
+    de = 0.0
+    n = 0
+    trap = 0.0
+    while steps < max_steps:
+        de, n, trap = orbit_point(ex + t * dx, ey + t * dy, ez + t * dz, P)
+        steps += 1
+        iters += n
+        if not (de > eps0 + eps1 * t) or de == math.inf:
+            return t, HIT, steps, iters, de, n, trap
+        step = k * de
+        if cap > 0.0 and step > cap:
+            step = cap
+        t += step
+        if t > t1:
+            return math.inf, MISS, steps, iters, de, n, trap
+    return t, EXHAUSTED, steps, iters, de, n, trap
+
+
+@njit(cache=True, parallel=True)
+def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters, out_n, out_trap):
+    """Trace rays from one eye (3,) along dirs (M, 3) unit float64; fills the outputs (M,)."""
+    m = dirs.shape[0]
+    for i in prange(m):
+        t, st, s, it, de, n, trap = trace_ray(eye[0], eye[1], eye[2], dirs[i, 0], dirs[i, 1], dirs[i, 2], P, T)
+        out_t[i] = t
+        out_status[i] = st
+        out_steps[i] = s
+        out_iters[i] = it
+        out_n[i] = n
+        out_trap[i] = trap
+
+
+@njit(cache=True, parallel=True)
+def normals(points, P, h, central, out):
+    """Unit normals at points (M, 3) into out (M, 3); central=True uses differences with step h."""
+    for i in prange(points.shape[0]):
+        if central:
+            a, b, c = normal_central(points[i, 0], points[i, 1], points[i, 2], P, h)
+        else:
+            a, b, c = normal_analytic(points[i, 0], points[i, 1], points[i, 2], P)
+        out[i, 0] = a
+        out[i, 1] = b
+        out[i, 2] = c
+
+
+@njit(cache=True, parallel=True)
+def de_points(points, P, out_de, out_n, out_trap):
+    """DE, iterations and orbit trap at points (M, 3) float64 into (M,) outputs."""
+    for i in prange(points.shape[0]):
+        d, n, tr = orbit_point(points[i, 0], points[i, 1], points[i, 2], P)
+        out_de[i] = d
+        out_n[i] = n
+        out_trap[i] = tr
+
+
+@njit(cache=True, parallel=True)
+def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps, out):
+    """Light visibility in [0, 1] from points (M, 3) towards unit light (3,)."""
+    lx = light[0]
+    ly = light[1]
+    lz = light[2]
+    for i in prange(points.shape[0]):
+        px = points[i, 0]
+        py = points[i, 1]
+        pz = points[i, 2]
+        t0, t1 = sphere_interval(px, py, pz, lx, ly, lz, R)
+        res = 1.0
+        t = 0.0
+        for _ in range(max_steps):
+            if t > t1:
+                break
+            de = orbit_point(px + t * lx, py + t * ly, pz + t * lz, P)[0]
+            if not (de > eps):
+                res = 0.0
+                break
+            if soft and t > 0.0:
+                v = softness * de / t
+                if v < res:
+                    res = v
+            step = step_scale * de
+            if step < eps:
+                step = eps
+            t += step
+        out[i] = res
+
+
+# ----------------------------------------------------------------------------
+# grid sampling for the mesher: samples at global integer indices
+
+@njit(cache=True, inline="always")
+def field_sample(i, j, k, lo, h, n, level, nudge, P):
+    """Signed field f = DE - level (interior -level) at grid index (i, j, k), float32.
+
+    Samples on the outer grid layer (index 0 or n on any axis) are forced to be
+    outside (>= h) so the surface closes; exact zeros are nudged to +nudge.
+    """
+    if i <= 0 or j <= 0 or k <= 0 or i >= n or j >= n or k >= n:
+        return np.float32(h)
+    d = orbit_point(lo[0] + i * h, lo[1] + j * h, lo[2] + k * h, P)[0]
+    v = np.float32(d - level)
+    if v == np.float32(0.0):
+        v = np.float32(nudge)
+    return v
+
+
+@njit(cache=True, parallel=True)
+def eval_blocks(origins, bs, lo, h, n, level, nudge, P, out):
+    """Evaluate K blocks of (bs+1)^3 samples whose first index is origins (K, 3) int64.
+
+    out: (K, bs+1, bs+1, bs+1) float32. Indices beyond n are outside (+h).
+    """
+    m = bs + 1
+    for b in prange(origins.shape[0]):
+        oi = origins[b, 0]
+        oj = origins[b, 1]
+        ok = origins[b, 2]
+        for a in range(m):
+            for c in range(m):
+                for d in range(m):
+                    out[b, a, c, d] = field_sample(oi + a, oj + c, ok + d, lo, h, n, level, nudge, P)
+
+
+@njit(cache=True, parallel=True)
+def eval_dense(lo, h, n, level, nudge, P, out):
+    """Every sample of the (n+1)^3 grid into out (n+1, n+1, n+1) float32."""
+    m = n + 1
+    for i in prange(m):
+        for j in range(m):
+            for k in range(m):
+                out[i, j, k] = field_sample(i, j, k, lo, h, n, level, nudge, P)
+
+
+@njit(cache=True, inline="always")
+def _line_sample(axis, i, b0, b1, b2, lo, h, n, level, nudge, P):
+    if axis == 0:
+        return field_sample(i, b1, b2, lo, h, n, level, nudge, P)
+    if axis == 1:
+        return field_sample(b0, i, b2, lo, h, n, level, nudge, P)
+    return field_sample(b0, b1, i, lo, h, n, level, nudge, P)
+
+
+@njit(cache=True, parallel=True)
+def march_lines(starts, axis, lo, h, n, level, nudge, step_scale, near, P, out_edges, out_count, out_evals):
+    """Find sign changes of the field along grid lines with the sphere-trace kernel.
+
+    starts: (L, 3) int64 grid indices of each line (the index along `axis` is ignored).
+    Each line is marched from index 0 to n over grid samples: where the field
+    is above `near` voxels the march jumps floor(step_scale * f / h) >= 1
+    samples (f/h underestimates the distance in voxels up to the DE's error,
+    which step_scale < 1 absorbs); nearer it visits every sample. A jump that
+    lands on the other sign is re-scanned sample by sample, so no crossing is
+    skipped. Each sign change between samples i and i+1 is written to
+    out_edges[l, e] = i while there is room; out_count[l] holds how many were
+    found (more than the room: the caller re-runs with more), out_evals[l] the
+    number of DE evaluations.
+    """
+    cap = out_edges.shape[1]
+    for l in prange(starts.shape[0]):
+        b0 = starts[l, 0]
+        b1 = starts[l, 1]
+        b2 = starts[l, 2]
+        cnt = 0
+        i = 0
+        v = _line_sample(axis, 0, b0, b1, b2, lo, h, n, level, nudge, P)
+        ev = 1
+        while i < n:
+            dist = v / h
+            j = i + 1
+            if dist > near:
+                jump = int(math.floor(step_scale * dist))
+                if jump > 1:
+                    j = i + jump
+                if j > n:
+                    j = n
+            w = _line_sample(axis, j, b0, b1, b2, lo, h, n, level, nudge, P)
+            ev += 1
+            if (w < 0) != (v < 0):
+                if j == i + 1:
+                    if cnt < cap:
+                        out_edges[l, cnt] = i
+                    cnt += 1
+                else:
+                    a = i
+                    va = v
+                    for m in range(i + 1, j + 1):
+                        if m == j:
+                            vm = w
+                        else:
+                            vm = _line_sample(axis, m, b0, b1, b2, lo, h, n, level, nudge, P)
+                            ev += 1
+                        if (vm < 0) != (va < 0):
+                            if cnt < cap:
+                                out_edges[l, cnt] = a
+                            cnt += 1
+                        a = m
+                        va = vm
+            i = j
+            v = w
+        out_count[l] = cnt
+        out_evals[l] = ev

@@ -1,0 +1,407 @@
+"""Scene model: frozen dataclasses, TOML loading, defaults and validation.
+
+Every value is validated once, here, at the boundary (``__post_init__``), so
+``dataclasses.replace`` overrides (CLI flags) are validated by the same code.
+Every problem raises :class:`SceneError` with a one-line message that names the
+offending key, e.g. ``camera.fov: must be in (0, 180), got 190``.
+
+Conventions: world space is right-handed, lengths are in scene units (the
+Julia set lies in the ball of radius R(c) around the origin), angles are in
+degrees, colours are linear RGB in [0, inf).
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "SceneError", "Julia", "Camera", "Light", "RenderSettings", "MeshSettings",
+    "PrintSettings", "Scene",
+]
+
+
+class SceneError(ValueError):
+    """A scene value is missing, malformed or out of range (one-line message)."""
+
+
+# ----------------------------------------------------------------------------
+# small validators (each raises SceneError naming the key)
+
+def _finite(key: str, x: Any) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)):
+        raise SceneError(f"{key}: expected a number, got {type(x).__name__} {x!r}")
+    x = float(x)
+    if not math.isfinite(x):
+        raise SceneError(f"{key}: must be finite, got {x}")
+    return x
+
+
+def _int(key: str, x: Any, lo: int | None = None, hi: int | None = None) -> int:
+    if isinstance(x, bool) or not isinstance(x, (int, np.integer)):
+        if isinstance(x, float) and math.isfinite(x) and x == int(x):
+            x = int(x)
+        else:
+            raise SceneError(f"{key}: expected an integer, got {type(x).__name__} {x!r}")
+    x = int(x)
+    if lo is not None and x < lo:
+        raise SceneError(f"{key}: must be >= {lo}, got {x}")
+    if hi is not None and x > hi:
+        raise SceneError(f"{key}: must be <= {hi}, got {x}")
+    return x
+
+
+def _vec(key: str, x: Any, n: int, *, nonzero: bool = False) -> tuple[float, ...]:
+    if isinstance(x, (str, bytes)) or not hasattr(x, "__len__"):
+        raise SceneError(f"{key}: expected a list of {n} numbers, got {x!r}")
+    if len(x) != n:
+        raise SceneError(f"{key}: expected {n} numbers, got {len(x)}")
+    v = tuple(_finite(f"{key}[{i}]", xi) for i, xi in enumerate(x))
+    if nonzero and math.sqrt(sum(a * a for a in v)) < 1e-12:
+        raise SceneError(f"{key}: must not be the zero vector")
+    return v
+
+
+def _choice(key: str, x: Any, options: tuple[str, ...]) -> str:
+    if not isinstance(x, str) or x not in options:
+        raise SceneError(f"{key}: must be one of {', '.join(options)}; got {x!r}")
+    return x
+
+
+def _positive(key: str, x: Any, *, allow_zero: bool = False) -> float:
+    v = _finite(key, x)
+    if v < 0 or (v == 0 and not allow_zero):
+        raise SceneError(f"{key}: must be {'>= 0' if allow_zero else '> 0'}, got {v}")
+    return v
+
+
+def _setattr(obj: Any, name: str, value: Any) -> None:
+    object.__setattr__(obj, name, value)
+
+
+# ----------------------------------------------------------------------------
+# sections
+
+@dataclass(frozen=True)
+class Julia:
+    """The fractal: q <- q^2 + c on the 3D slice {origin + x*e0 + y*e1 + z*e2}.
+
+    c: quaternion (r, i, j, k). slice: offset w0 of the slice along the unit
+    4-vector orthogonal to the basis (the k-axis, i.e. the 4th coordinate, by
+    default). basis: three orthonormal 4-vectors mapping scene x, y, z into
+    quaternion space; None means (1,0,0,0), (0,1,0,0), (0,0,1,0).
+    iterations: maximum iterations (more = finer detail, slower) or "auto".
+    bailout: escape radius |q| for the DE (larger = more accurate DE).
+    """
+    c: tuple[float, float, float, float] = (-0.2, 0.8, 0.0, 0.0)
+    slice: float = 0.0
+    basis: tuple[tuple[float, ...], ...] | None = None
+    iterations: int | str = 12
+    bailout: float = 16.0
+
+    def __post_init__(self) -> None:
+        _setattr(self, "c", _vec("julia.c", self.c, 4))
+        _setattr(self, "slice", _finite("julia.slice", self.slice))
+        if self.iterations == "auto":
+            pass
+        elif isinstance(self.iterations, str):
+            raise SceneError(f"julia.iterations: expected an integer or \"auto\", got {self.iterations!r}")
+        else:
+            _setattr(self, "iterations", _int("julia.iterations", self.iterations, 1, 100000))
+        b = _finite("julia.bailout", self.bailout)
+        r = escape_radius_of(self.c)
+        if b < max(2.0, r):
+            raise SceneError(f"julia.bailout: must be >= max(2, R(c)) = {max(2.0, r):.4g}, got {b}")
+        _setattr(self, "bailout", b)
+        if self.basis is not None:
+            if isinstance(self.basis, (str, bytes)) or len(self.basis) != 3:
+                raise SceneError("julia.basis: expected three 4-vectors")
+            rows = [_vec(f"julia.basis[{i}]", v, 4, nonzero=True) for i, v in enumerate(self.basis)]
+            _setattr(self, "basis", tuple(tuple(float(x) for x in r) for r in _orthonormalize(rows)))
+        if abs(self.slice) >= r:
+            raise SceneError(f"julia.slice: |slice| must be < R(c) = {r:.4g} or the slice is empty, got {self.slice}")
+
+    @property
+    def frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """(origin (4,), basis (3, 4)) float64: scene point p maps to origin + p @ basis."""
+        if self.basis is None:
+            basis = np.eye(4)[:3].copy()
+        else:
+            basis = np.array(self.basis, dtype=np.float64)
+        normal = _complement(basis)
+        return self.slice * normal, basis
+
+    @property
+    def escape_radius(self) -> float:
+        return escape_radius_of(self.c)
+
+    @property
+    def slice_radius(self) -> float:
+        """Radius of the bounding ball of the 3D slice: sqrt(R^2 - w0^2)."""
+        r = self.escape_radius
+        return math.sqrt(max(r * r - self.slice * self.slice, 0.0))
+
+
+def escape_radius_of(c) -> float:
+    """R(c) = 1/2 + sqrt(1/4 + |c|): |q| > R(c) implies the orbit escapes."""
+    a = math.sqrt(sum(float(x) ** 2 for x in c))
+    return 0.5 + math.sqrt(0.25 + a)
+
+
+def _orthonormalize(rows) -> np.ndarray:
+    b = np.array(rows, dtype=np.float64)
+    out = []
+    for v in b:
+        for u in out:
+            v = v - np.dot(v, u) * u
+        n = np.linalg.norm(v)
+        if n < 1e-9:
+            raise SceneError("julia.basis: vectors are linearly dependent")
+        out.append(v / n)
+    return np.array(out)
+
+
+def _complement(basis: np.ndarray) -> np.ndarray:
+    """Unit 4-vector orthogonal to the three rows of basis (3, 4)."""
+    u, s, vt = np.linalg.svd(basis)
+    n = vt[-1]
+    k = int(np.argmax(np.abs(n)))
+    return n if n[k] > 0 else -n
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole camera. position/look_at/up in scene units; fov vertical, degrees."""
+    position: tuple[float, float, float] = (0.0, -3.2, 0.0)
+    look_at: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    fov: float = 40.0
+
+    def __post_init__(self) -> None:
+        p = _vec("camera.position", self.position, 3)
+        la = _vec("camera.look_at", self.look_at, 3)
+        up = _vec("camera.up", self.up, 3, nonzero=True)
+        f = np.subtract(la, p)
+        if np.linalg.norm(f) < 1e-12:
+            raise SceneError("camera.look_at: must differ from camera.position")
+        fn = f / np.linalg.norm(f)
+        un = np.asarray(up) / np.linalg.norm(up)
+        if np.linalg.norm(np.cross(fn, un)) < 1e-6:
+            raise SceneError("camera.up: must not be parallel to the view direction")
+        fov = _finite("camera.fov", self.fov)
+        if not 0.0 < fov < 180.0:
+            raise SceneError(f"camera.fov: must be in (0, 180), got {fov}")
+        _setattr(self, "position", p)
+        _setattr(self, "look_at", la)
+        _setattr(self, "up", up)
+        _setattr(self, "fov", fov)
+
+
+@dataclass(frozen=True)
+class Light:
+    """Directional light. direction points from the surface towards the light."""
+    direction: tuple[float, float, float] = (-0.5, -1.0, 0.8)
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        _setattr(self, "direction", _vec("light.direction", self.direction, 3, nonzero=True))
+        col = _vec("light.color", self.color, 3)
+        if min(col) < 0:
+            raise SceneError(f"light.color: components must be >= 0, got {col}")
+        _setattr(self, "color", col)
+
+
+RENDER_MODES = ("shaded", "steps", "depth", "normals", "iterations")
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """How to trace and shade one image.
+
+    epsilon: "pixel" = hit threshold grows with distance as the pixel footprint
+    (eps(t) = pixel_eps * t * pixel_angle), or a number = fixed DE level.
+    step_scale: k in step = k * DE (smaller = safer, slower).
+    max_step: cap on one step in scene units (0 = no cap).
+    """
+    width: int = 512
+    height: int = 512
+    epsilon: str | float = "pixel"
+    pixel_eps: float = 0.5
+    step_scale: float = 1.0
+    max_step: float = 0.0
+    max_steps: int = 512
+    ssaa: int = 1
+    mode: str = "shaded"
+    exposure: bool = False
+    normals: str = "analytic"
+    shadows: str = "soft"
+    shadow_softness: float = 16.0
+    ao: str = "steps"
+    ao_strength: float = 0.6
+    palette: str = "trap"
+    base_color: tuple[float, float, float] = (0.8, 0.75, 0.7)
+    background: tuple[float, float, float] = (0.06, 0.07, 0.1)
+    background_top: tuple[float, float, float] = (0.22, 0.26, 0.34)
+    ambient: float = 0.15
+    diffuse: float = 0.8
+    specular: float = 0.4
+    shininess: float = 40.0
+    gamma: float = 2.2
+    bit_depth: int = 8
+
+    def __post_init__(self) -> None:
+        _setattr(self, "width", _int("render.width", self.width, 1, 32768))
+        _setattr(self, "height", _int("render.height", self.height, 1, 32768))
+        if isinstance(self.epsilon, str):
+            if self.epsilon != "pixel":
+                raise SceneError(f"render.epsilon: expected \"pixel\" or a number > 0, got {self.epsilon!r}")
+        else:
+            _setattr(self, "epsilon", _positive("render.epsilon", self.epsilon))
+        _setattr(self, "pixel_eps", _positive("render.pixel_eps", self.pixel_eps))
+        s = _positive("render.step_scale", self.step_scale)
+        if s > 2.0:
+            raise SceneError(f"render.step_scale: must be in (0, 2], got {s}")
+        _setattr(self, "step_scale", s)
+        _setattr(self, "max_step", _positive("render.max_step", self.max_step, allow_zero=True))
+        _setattr(self, "max_steps", _int("render.max_steps", self.max_steps, 1, 1_000_000))
+        _setattr(self, "ssaa", _int("render.ssaa", self.ssaa, 1, 8))
+        _choice("render.mode", self.mode, RENDER_MODES)
+        if not isinstance(self.exposure, bool):
+            raise SceneError(f"render.exposure: expected true or false, got {self.exposure!r}")
+        _choice("render.normals", self.normals, ("analytic", "central"))
+        _choice("render.shadows", self.shadows, ("none", "hard", "soft"))
+        _setattr(self, "shadow_softness", _positive("render.shadow_softness", self.shadow_softness))
+        _choice("render.ao", self.ao, ("none", "steps", "trap"))
+        _setattr(self, "ao_strength", _positive("render.ao_strength", self.ao_strength, allow_zero=True))
+        _choice("render.palette", self.palette, ("none", "trap", "iterations"))
+        for k in ("base_color", "background", "background_top"):
+            v = _vec(f"render.{k}", getattr(self, k), 3)
+            if min(v) < 0:
+                raise SceneError(f"render.{k}: components must be >= 0, got {v}")
+            _setattr(self, k, v)
+        for k in ("ambient", "diffuse", "specular"):
+            _setattr(self, k, _positive(f"render.{k}", getattr(self, k), allow_zero=True))
+        _setattr(self, "shininess", _positive("render.shininess", self.shininess))
+        _setattr(self, "gamma", _positive("render.gamma", self.gamma))
+        if self.bit_depth not in (8, 16) or isinstance(self.bit_depth, bool):
+            raise SceneError(f"render.bit_depth: must be 8 or 16, got {self.bit_depth!r}")
+
+
+@dataclass(frozen=True)
+class MeshSettings:
+    """How to mesh the iso-surface DE = level.
+
+    resolution: grid cells along the longest side of the bounds.
+    level: DE iso-level in scene units, or "auto" (half a voxel, raised by
+    print.min_thickness_mm). block: cells per block side of the sparse sampler.
+    keep: "largest" component, or "all" components with at least
+    min_component_faces faces. target_faces / max_error (voxels): simplification
+    goal; 0 for both means no simplification.
+    """
+    resolution: int = 256
+    level: str | float = "auto"
+    block: int = 8
+    keep: str = "all"
+    min_component_faces: int = 64
+    target_faces: int = 0
+    max_error: float = 0.0
+
+    def __post_init__(self) -> None:
+        _setattr(self, "resolution", _int("mesh.resolution", self.resolution, 8, 8192))
+        if isinstance(self.level, str):
+            if self.level != "auto":
+                raise SceneError(f"mesh.level: expected \"auto\" or a number > 0, got {self.level!r}")
+        else:
+            _setattr(self, "level", _positive("mesh.level", self.level))
+        _setattr(self, "block", _int("mesh.block", self.block, 4, 64))
+        _choice("mesh.keep", self.keep, ("largest", "all"))
+        _setattr(self, "min_component_faces", _int("mesh.min_component_faces", self.min_component_faces, 0))
+        _setattr(self, "target_faces", _int("mesh.target_faces", self.target_faces, 0))
+        _setattr(self, "max_error", _positive("mesh.max_error", self.max_error, allow_zero=True))
+
+
+@dataclass(frozen=True)
+class PrintSettings:
+    """Physical output: longest side in mm, minimum strand thickness in mm, flat base."""
+    size_mm: float = 80.0
+    min_thickness_mm: float = 0.0
+    flat_base: bool = False
+
+    def __post_init__(self) -> None:
+        _setattr(self, "size_mm", _positive("print.size_mm", self.size_mm))
+        _setattr(self, "min_thickness_mm", _positive("print.min_thickness_mm", self.min_thickness_mm, allow_zero=True))
+        if not isinstance(self.flat_base, bool):
+            raise SceneError(f"print.flat_base: expected true or false, got {self.flat_base!r}")
+
+
+@dataclass(frozen=True)
+class Scene:
+    julia: Julia = field(default_factory=Julia)
+    camera: Camera = field(default_factory=Camera)
+    lights: tuple[Light, ...] = (Light(),)
+    render: RenderSettings = field(default_factory=RenderSettings)
+    mesh: MeshSettings = field(default_factory=MeshSettings)
+    print: PrintSettings = field(default_factory=PrintSettings)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Scene":
+        """Load and validate a scene file; raises SceneError (one line) on any problem."""
+        p = Path(path)
+        try:
+            text = p.read_bytes()
+        except FileNotFoundError:
+            raise SceneError(f"{path}: no such scene file") from None
+        except OSError as e:
+            raise SceneError(f"{path}: cannot read ({e.strerror})") from None
+        try:
+            data = tomllib.loads(text.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise SceneError(f"{path}: not a UTF-8 text file") from None
+        except tomllib.TOMLDecodeError as e:
+            raise SceneError(f"{path}: malformed TOML: {e}") from None
+        return cls.from_dict(data)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Scene":
+        _check_keys("", data, ("julia", "camera", "light", "render", "mesh", "print"))
+        kw: dict[str, Any] = {}
+        for key, typ in (("julia", Julia), ("camera", Camera), ("render", RenderSettings),
+                         ("mesh", MeshSettings), ("print", PrintSettings)):
+            if key in data:
+                kw[key] = _section(key, data[key], typ)
+        if "light" in data:
+            lights = data["light"]
+            if isinstance(lights, dict):
+                lights = [lights]
+            if not isinstance(lights, list) or not lights:
+                raise SceneError("light: expected one or more [[light]] tables")
+            kw["lights"] = tuple(_section("light", d, Light) for d in lights)
+        return cls(**kw)
+
+    def to_dict(self) -> dict:
+        """Plain-data form (JSON/TOML friendly) of every setting."""
+        d = dataclasses.asdict(self)
+        d["light"] = d.pop("lights")
+        return d
+
+
+def _check_keys(prefix: str, data: dict, valid) -> None:
+    for k in data:
+        if k not in valid:
+            near = difflib.get_close_matches(k, list(valid), n=1, cutoff=0.5)
+            hint = f"; did you mean '{near[0]}'?" if near else f"; valid keys: {', '.join(valid)}"
+            raise SceneError(f"{prefix}{k}: unknown key{hint}")
+
+
+def _section(name: str, data: Any, typ):
+    if not isinstance(data, dict):
+        raise SceneError(f"{name}: expected a table, got {type(data).__name__}")
+    names = [f.name for f in dataclasses.fields(typ)]
+    _check_keys(f"{name}.", data, names)
+    return typ(**data)
