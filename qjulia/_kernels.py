@@ -26,9 +26,8 @@ HIT = 1
 EXHAUSTED = 2  # max_steps reached inside the bounding sphere: counted as a hit
 
 
-@njit(cache=True, fastmath=False, inline="always")
-def orbit_point(x, y, z, P):
-    """DE at one scene point. Returns (de >= 0, iterations done, min |q|)."""
+@njit(cache=True, inline="always")
+def _orbit(x, y, z, P, want_trap):
     q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
     q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
     q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
@@ -39,20 +38,24 @@ def orbit_point(x, y, z, P):
     c3 = P[3]
     maxit = int(P[20])
     bail2 = P[21]
-    r2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    # a = q0^2, b = |v|^2 kept apart: q^2 = (a - b, 2 q0 v) and |q|^2 = a + b
+    a = q0 * q0
+    b = q1 * q1 + (q2 * q2 + q3 * q3)
+    r2 = a + b
     dr2 = 1.0
     trap = r2
     n = 0
     while n < maxit and r2 <= bail2:
-        dr2 = 4.0 * r2 * dr2
+        dr2 = 4.0 * r2 * dr2  # |q'|^2 <- 4 |q|^2 |q'|^2 (no sqrt in the loop)
         t = 2.0 * q0
-        n0 = q0 * q0 - q1 * q1 - q2 * q2 - q3 * q3 + c0
+        q0 = (a + c0) - b
         q1 = t * q1 + c1
         q2 = t * q2 + c2
         q3 = t * q3 + c3
-        q0 = n0
-        r2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
-        if r2 < trap:
+        a = q0 * q0
+        b = q1 * q1 + (q2 * q2 + q3 * q3)
+        r2 = a + b
+        if want_trap and r2 < trap:
             trap = r2
         n += 1
         if dr2 > DR2_LIMIT:
@@ -63,6 +66,20 @@ def orbit_point(x, y, z, P):
         de = 0.5 * r * math.log(r) / math.sqrt(dr2)
         if not (de < math.inf):  # inf (dr2 == 0 at the critical point) or NaN
             de = 0.0
+    return de, n, trap
+
+
+@njit(cache=True, inline="always")
+def orbit_point(x, y, z, P):
+    """DE at one scene point. Returns (de >= 0, iterations done)."""
+    de, n, trap = _orbit(x, y, z, P, False)
+    return de, n
+
+
+@njit(cache=True, inline="always")
+def orbit_trap(x, y, z, P):
+    """DE at one scene point with its orbit trap: (de >= 0, iterations, min |q|)."""
+    de, n, trap = _orbit(x, y, z, P, True)
     return de, n, math.sqrt(trap)
 
 
@@ -167,20 +184,26 @@ def trace_ray(ex, ey, ez, dx, dy, dz, P, T):
     iters = 0
     de = 0.0
     n = 0
-    trap = 0.0
+    status = EXHAUSTED
     while steps < max_steps:
-        de, n, trap = orbit_point(ex + t * dx, ey + t * dy, ez + t * dz, P)
+        de, n = orbit_point(ex + t * dx, ey + t * dy, ez + t * dz, P)
         steps += 1
         iters += n
         if not (de > eps0 + eps1 * t) or de == math.inf:
-            return t, HIT, steps, iters, de, n, trap
+            status = HIT
+            break
         step = k * de
         if cap > 0.0 and step > cap:
             step = cap
         t += step
         if t > t1:
-            return math.inf, MISS, steps, iters, de, n, trap
-    return t, EXHAUSTED, steps, iters, de, n, trap
+            status = MISS
+            break
+    # orbit trap of the final point (one extra orbit, not counted as a DE step)
+    de, n, trap = orbit_trap(ex + t * dx, ey + t * dy, ez + t * dz, P)
+    if status == MISS:
+        t = math.inf
+    return t, status, steps, iters, de, n, trap
 
 
 @njit(cache=True, parallel=True)
@@ -214,7 +237,7 @@ def normals(points, P, h, central, out):
 def de_points(points, P, out_de, out_n, out_trap):
     """DE, iterations and orbit trap at points (M, 3) float64 into (M,) outputs."""
     for i in prange(points.shape[0]):
-        d, n, tr = orbit_point(points[i, 0], points[i, 1], points[i, 2], P)
+        d, n, tr = orbit_trap(points[i, 0], points[i, 1], points[i, 2], P)
         out_de[i] = d
         out_n[i] = n
         out_trap[i] = tr
@@ -259,15 +282,18 @@ def field_sample(i, j, k, lo, h, n, level, nudge, P):
     """Signed field f = DE - level (interior -level) at grid index (i, j, k), float32.
 
     Samples on the outer grid layer (index 0 or n on any axis) are forced to be
-    outside (>= h) so the surface closes; exact zeros are nudged to +nudge.
+    outside (>= h) so the surface closes. Values within nudge of 0 are pushed
+    to +-nudge, so no marching-cubes vertex lies within ~nudge/h voxels of a
+    sample (near-coincident vertices merge in float32 files and break
+    watertightness).
     """
     if i <= 0 or j <= 0 or k <= 0 or i >= n or j >= n or k >= n:
         return np.float32(h)
     d = orbit_point(lo[0] + i * h, lo[1] + j * h, lo[2] + k * h, P)[0]
-    v = np.float32(d - level)
-    if v == np.float32(0.0):
-        v = np.float32(nudge)
-    return v
+    v = d - level
+    if abs(v) < nudge:
+        v = -nudge if v < 0.0 else nudge
+    return np.float32(v)
 
 
 @njit(cache=True, parallel=True)

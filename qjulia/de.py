@@ -48,7 +48,9 @@ def orbit(points: np.ndarray, c, origin, basis, iterations: int, bailout: float)
     q0, q1, q2, q3 = (np.array(v) for v in q)
     c0, c1, c2, c3 = (float(x) for x in c)
     bail2 = float(bailout) ** 2
-    r2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    a = q0 * q0
+    b = q1 * q1 + (q2 * q2 + q3 * q3)
+    r2 = a + b
     dr2 = np.ones_like(r2)
     trap = r2.copy()
     n = np.zeros(r2.shape, dtype=np.int64)
@@ -59,15 +61,17 @@ def orbit(points: np.ndarray, c, origin, basis, iterations: int, bailout: float)
             idx = np.flatnonzero(live)
             if idx.size == 0:
                 break
-            a0, a1, a2, a3, rr = q0[idx], q1[idx], q2[idx], q3[idx], r2[idx]
-            d = 4.0 * rr * dr2[idx]
+            a0, a1, a2, a3 = q0[idx], q1[idx], q2[idx], q3[idx]
+            d = 4.0 * r2[idx] * dr2[idx]
             t = 2.0 * a0
-            n0 = a0 * a0 - a1 * a1 - a2 * a2 - a3 * a3 + c0
+            n0 = (a[idx] + c0) - b[idx]
             n1 = t * a1 + c1
             n2 = t * a2 + c2
             n3 = t * a3 + c3
-            nr = n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3
-            q0[idx], q1[idx], q2[idx], q3[idx], r2[idx], dr2[idx] = n0, n1, n2, n3, nr, d
+            na = n0 * n0
+            nb = n1 * n1 + (n2 * n2 + n3 * n3)
+            nr = na + nb
+            q0[idx], q1[idx], q2[idx], q3[idx], a[idx], b[idx], r2[idx], dr2[idx] = n0, n1, n2, n3, na, nb, nr, d
             trap[idx] = np.minimum(trap[idx], nr)
             n[idx] += 1
             live[idx] = d <= DR2_LIMIT

@@ -102,29 +102,30 @@ def _trace_numpy(eye, dirs, P, T):
     iters = np.zeros(m, np.int64)
     esc = np.zeros(m, np.int32)
     trap = np.zeros(m)
-    live = np.flatnonzero(t <= t1)
+    traced = np.flatnonzero(t <= t1)
+    live = traced
     for _ in range(max_steps):
         if live.size == 0:
             break
         tl = t[live]
         p = eye[None, :] + tl[:, None] * dirs[live]
-        de, n, tr = orbit(p, c, origin, basis, it, bail)
+        de, n, _ = orbit(p, c, origin, basis, it, bail)
         steps[live] += 1
         iters[live] += n
-        esc[live] = n
-        trap[live] = tr
         hit = ~(de > eps0 + eps1 * tl) | (de == np.inf)
-        out_t[live[hit]] = tl[hit]
         status[live[hit]] = K.HIT
         step = k * de
         if cap > 0:
             step = np.minimum(step, cap)
         tn = tl + step
         gone = ~hit & (tn > t1[live])
-        t[live] = tn
+        t[live[~hit]] = tn[~hit]
         live = live[~hit & ~gone]
-    out_t[live] = t[live]
     status[live] = K.EXHAUSTED
+    # escape count and orbit trap of each traced ray's final point
+    _, esc[traced], trap[traced] = orbit(eye[None, :] + t[traced, None] * dirs[traced], c, origin, basis, it, bail)
+    keep = status != K.MISS
+    out_t[keep] = t[keep]
     return out_t, status, steps, iters, esc, trap
 
 

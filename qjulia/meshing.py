@@ -1,0 +1,101 @@
+"""Marching cubes per block (scikit-image, Lewiner) and welding across blocks.
+
+Vertices are produced in global grid-index coordinates (float64, voxel
+units). Every cube of the grid is triangulated by exactly one marching-cubes
+call from its own 8 samples, so the sparse and dense paths give the same
+triangles; welding identifies a vertex by the grid edge it lies on (or, for
+Lewiner's interior vertices, by its cube), which is exact, unlike welding by
+rounded position.
+
+Orientation: the field is negative inside, so faces wind counter-clockwise
+seen from outside (outward normals).
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["mesh_blocks", "mesh_dense", "weld"]
+
+_EDGE_TOL = 1e-6
+
+
+def _mc(volume: np.ndarray, mask: np.ndarray | None = None):
+    from skimage.measure import marching_cubes
+    if volume.min() >= 0 or volume.max() <= 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    v, f, _, _ = marching_cubes(volume, 0.0, gradient_direction="ascent", allow_degenerate=True,
+                                method="lewiner", mask=mask)
+    return v.astype(np.float64), f.astype(np.int64)
+
+
+def weld(verts: np.ndarray, faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertices that lie on the same grid edge. verts (V, 3) index coords, n cells per side.
+
+    Returns (unique verts (U, 3) float64, faces (F, 3) int64 into them).
+    """
+    if verts.shape[0] == 0:
+        return verts.reshape(0, 3), faces.reshape(0, 3)
+    r = np.rint(verts)
+    frac = np.abs(verts - r) > _EDGE_TOL
+    on_edge = frac.sum(axis=1) == 1
+    axis = np.where(on_edge, np.argmax(frac, axis=1), 3)
+    base = np.where(frac, np.floor(verts), r).astype(np.int64)
+    s = n + 2
+    key = ((base[:, 0] * s + base[:, 1]) * s + base[:, 2]) * 4 + axis
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    new = np.ones(ks.size, bool)
+    new[1:] = ks[1:] != ks[:-1]
+    inv = np.empty(ks.size, np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return verts[order[new]], inv[faces]
+
+
+def mesh_blocks(origins: np.ndarray, values: np.ndarray, n: int, *, chunk: int = 2048,
+                progress: Callable[[int, int], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulate sparse blocks. origins (K, 3) int64, values (K, m, m, m) float32, m = bs + 1.
+
+    Blocks are stacked along axis 0 into one atlas volume per chunk (one
+    marching-cubes call per chunk); the cubes that straddle two stacked blocks
+    are masked out (scikit-image's mask[x] gates the cube [x-1, x] on axis 0,
+    checked by the sparse-vs-dense test). Returns welded (verts (V, 3) index coords, faces (F, 3)).
+    """
+    k = values.shape[0]
+    if k == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    m = values.shape[1]
+    vs, fs, nv = [], [], 0
+    for a in range(0, k, chunk):
+        vals = values[a:a + chunk]
+        org = origins[a:a + chunk]
+        atlas = vals.reshape(-1, m, m)
+        mask = np.ones(atlas.shape, bool)
+        mask[m::m] = False
+        v, f = _mc(atlas, mask)
+        if f.shape[0]:
+            blk = np.floor(v[:, 0] / m).astype(np.int64)
+            g = v.copy()
+            g[:, 0] -= blk * m
+            g += org[blk]
+            vs.append(g)
+            fs.append(f + nv)
+            nv += g.shape[0]
+        if progress is not None:
+            progress(min(a + chunk, k), k)
+    if not fs:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    v = np.concatenate(vs)
+    f = np.concatenate(fs)
+    used = np.bincount(f.ravel(), minlength=v.shape[0]) > 0
+    if not used.all():
+        remap = np.cumsum(used) - 1
+        v, f = v[used], remap[f]
+    return weld(v, f, n)
+
+
+def mesh_dense(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulate the dense (n+1)^3 field in one call; same output convention as mesh_blocks."""
+    v, f = _mc(values)
+    return weld(v, f, values.shape[0] - 1)

@@ -1,0 +1,193 @@
+"""Sparse block sampling of the signed field, driven by the sphere-trace kernel.
+
+The grid: samples at ``lo + (i, j, k) * h`` for integer indices in [0, n]
+(n cells per side, (n+1)^3 samples). The field is f = DE - level outside the
+set and -level inside (``_kernels.field_sample``); the outer sample layer is
+forced outside so the surface always closes.
+
+The sparse sampler never allocates the dense grid:
+
+1. **Seeds.** Grid lines along x, y and z through every block corner are
+   marched with ``_kernels.march_lines`` (sphere-trace jumps of
+   step_scale * f / h samples far from the surface, every sample near it).
+   Every sign change found on a line is a grid edge that lies in up to four
+   blocks, all of which certainly contain surface.
+2. **Flood fill.** Active blocks are evaluated as whole (bs+1)^3 sample
+   blocks at global indices (so neighbours share samples bit for bit); a
+   face with a sign change makes the neighbour across it active.
+
+So every evaluated block holds surface, cost and memory grow with the surface
+area, and every connected piece that crosses a block-corner line is found in
+full. Pieces that cross no such line (smaller than a block in two directions)
+are not seeded; ``dense=True`` in the pipeline is the reference.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from . import _kernels as K
+
+__all__ = ["Grid", "SparseField", "sample_sparse", "sample_dense", "NUDGE"]
+
+#: field values within NUDGE * h of 0 are pushed to +-NUDGE * h (near-degenerate MC faces otherwise)
+NUDGE = 1e-3
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Sample lattice: lo (3,) float64 scene units, spacing h > 0, n cells per side."""
+    lo: np.ndarray
+    h: float
+    n: int
+
+    @classmethod
+    def cube(cls, half: float, n: int) -> "Grid":
+        h = 2.0 * half / n
+        return cls(np.full(3, -half, dtype=np.float64), h, int(n))
+
+    @property
+    def dense_samples(self) -> int:
+        return (self.n + 1) ** 3
+
+
+@dataclass
+class SparseField:
+    """Active blocks: origins (K, 3) int64 first sample index, values (K, bs+1, bs+1, bs+1) float32."""
+    bs: int
+    origins: np.ndarray
+    values: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+
+def _line_starts(n: int, bs: int, axis: int) -> np.ndarray:
+    """Start indices (L, 3) of the lines along `axis` through block corners (interior only)."""
+    cs = np.arange(bs, n, bs, dtype=np.int64)
+    u, v = np.meshgrid(cs, cs, indexing="ij")
+    out = np.zeros((u.size, 3), np.int64)
+    others = [a for a in range(3) if a != axis]
+    out[:, others[0]] = u.ravel()
+    out[:, others[1]] = v.ravel()
+    return out
+
+
+def _seed_blocks(grid: Grid, P, level: float, bs: int, nb: int, step_scale: float, near: float):
+    nudge = NUDGE * grid.h
+    keys = []
+    evals = 0
+    for axis in range(3):
+        starts = _line_starts(grid.n, bs, axis)
+        if starts.shape[0] == 0:
+            continue
+        cap = 16
+        while True:
+            edges = np.zeros((starts.shape[0], cap), np.int64)
+            count = np.zeros(starts.shape[0], np.int64)
+            ev = np.zeros(starts.shape[0], np.int64)
+            K.march_lines(starts, axis, grid.lo, grid.h, grid.n, level, nudge, step_scale, near, P,
+                          edges, count, ev)
+            if count.max(initial=0) <= cap:
+                break
+            cap = int(count.max())
+        evals += int(ev.sum())
+        li, ei = np.nonzero(np.arange(cap)[None, :] < count[:, None])
+        if li.size == 0:
+            continue
+        pos = starts[li].copy()
+        pos[:, axis] = edges[li, ei]
+        # the edge [i, i+1] along axis lies in block i // bs; on the other axes the
+        # line index is a multiple of bs: blocks u/bs - 1 and u/bs share it
+        b = pos // bs
+        b[:, axis] = pos[:, axis] // bs
+        others = [a for a in range(3) if a != axis]
+        for d0 in (-1, 0):
+            for d1 in (-1, 0):
+                bb = b.copy()
+                bb[:, others[0]] += d0
+                bb[:, others[1]] += d1
+                ok = np.all((bb >= 0) & (bb < nb), axis=1)
+                bb = bb[ok]
+                keys.append((bb[:, 0] * nb + bb[:, 1]) * nb + bb[:, 2])
+    seeds = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
+    return seeds, evals
+
+
+def _sign_change(a: np.ndarray) -> np.ndarray:
+    """(K, ...) -> (K,) bool: the samples of each entry contain both signs."""
+    flat = a.reshape(a.shape[0], -1)
+    return (flat.min(axis=1) < 0) & (flat.max(axis=1) > 0)
+
+
+def sample_sparse(grid: Grid, P: np.ndarray, level: float, *, bs: int = 8, step_scale: float = 0.5,
+                  near: float = 2.0, batch: int = 4096,
+                  progress: Callable[[int, int], None] | None = None) -> SparseField:
+    """Sample only the blocks that hold the surface f = 0 (see module docs).
+
+    step_scale: safety factor on the DE jumps of the seed march (< 1 because
+    the DE is an estimate, not a true distance). near: field value (voxels)
+    below which the seed march visits every sample.
+    """
+    nb = -(-grid.n // bs)
+    seeds, line_evals = _seed_blocks(grid, P, level, bs, nb, step_scale, near)
+    nudge = NUDGE * grid.h
+    m = bs + 1
+    done: set[int] = set()
+    origins_out, values_out = [], []
+    queue = seeds
+    n_eval = 0
+    offsets = ((0, 0, -1), (0, 1, -1), (1, 0, -1), (1, 1, -1), (2, 0, -1), (2, 1, -1))
+    while queue.size:
+        queue = np.array([k for k in np.unique(queue).tolist() if k not in done], np.int64)
+        if queue.size == 0:
+            break
+        new_keys = []
+        for a in range(0, queue.size, batch):
+            keys = queue[a:a + batch]
+            done.update(keys.tolist())
+            bidx = np.stack([keys // (nb * nb), (keys // nb) % nb, keys % nb], axis=1)
+            origins = bidx * bs
+            vals = np.empty((keys.size, m, m, m), np.float32)
+            K.eval_blocks(origins, bs, grid.lo, grid.h, grid.n, level, nudge, P, vals)
+            n_eval += keys.size
+            active = _sign_change(vals)
+            origins_out.append(origins[active])
+            values_out.append(vals[active])
+            for axis, side, _ in offsets:
+                face = np.take(vals, 0 if side == 0 else bs, axis=axis + 1)
+                go = _sign_change(face) & active
+                nbk = bidx[go].copy()
+                nbk[:, axis] += -1 if side == 0 else 1
+                ok = np.all((nbk >= 0) & (nbk < nb), axis=1)
+                nbk = nbk[ok]
+                new_keys.append((nbk[:, 0] * nb + nbk[:, 1]) * nb + nbk[:, 2])
+            if progress is not None:
+                progress(len(done), len(done) + max(queue.size - a - keys.size, 0))
+        queue = np.concatenate(new_keys) if new_keys else np.zeros(0, np.int64)
+    if origins_out:
+        origins = np.concatenate(origins_out)
+        values = np.concatenate(values_out)
+    else:
+        origins = np.zeros((0, 3), np.int64)
+        values = np.zeros((0, m, m, m), np.float32)
+    # a deterministic order (independent of the flood-fill order)
+    order = np.lexsort((origins[:, 2], origins[:, 1], origins[:, 0])) if origins.size else np.zeros(0, int)
+    stats = {
+        "de_evals": int(line_evals + n_eval * m ** 3),
+        "line_evals": int(line_evals),
+        "seed_blocks": int(seeds.size),
+        "evaluated_blocks": int(n_eval),
+        "active_blocks": int(origins.shape[0]),
+        "blocks_total": int(nb ** 3),
+        "block": bs,
+    }
+    return SparseField(bs, origins[order], values[order], stats)
+
+
+def sample_dense(grid: Grid, P: np.ndarray, level: float) -> np.ndarray:
+    """Every sample of the grid: (n+1, n+1, n+1) float32 (the reference path)."""
+    out = np.empty((grid.n + 1,) * 3, np.float32)
+    K.eval_dense(grid.lo, grid.h, grid.n, level, NUDGE * grid.h, P, out)
+    return out
