@@ -217,13 +217,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     add_render(sub)
     add_info(sub)
-    try:
-        from . import cli_mesh
-    except ImportError:  # pragma: no cover - during bootstrap
-        cli_mesh = None
-    if cli_mesh is not None:
-        cli_mesh.add_mesh(sub)
-        cli_mesh.add_validate(sub)
+    from . import cli_mesh
+    cli_mesh.add_mesh(sub)
     return p
 
 

@@ -299,13 +299,17 @@ class MeshSettings:
 
     resolution: grid cells along the longest side of the bounds.
     level: DE iso-level in scene units, or "auto" (half a voxel, raised by
-    print.min_thickness_mm). block: cells per block side of the sparse sampler.
+    print.min_thickness_mm). bounds: "auto" (the slice's escape ball, padded) or
+    the half-size of a cube around the origin in scene units (a cube that cuts
+    the set is capped, so the mesh still closes). block: cells per block side
+    of the sparse sampler.
     keep: "largest" component, or "all" components with at least
     min_component_faces faces. target_faces / max_error (voxels): simplification
     goal; 0 for both means no simplification.
     """
     resolution: int = 256
     level: str | float = "auto"
+    bounds: str | float = "auto"
     block: int = 8
     keep: str = "all"
     min_component_faces: int = 64
@@ -319,6 +323,11 @@ class MeshSettings:
                 raise SceneError(f"mesh.level: expected \"auto\" or a number > 0, got {self.level!r}")
         else:
             _setattr(self, "level", _positive("mesh.level", self.level))
+        if isinstance(self.bounds, str):
+            if self.bounds != "auto":
+                raise SceneError(f"mesh.bounds: expected \"auto\" or a half-size > 0, got {self.bounds!r}")
+        else:
+            _setattr(self, "bounds", _positive("mesh.bounds", self.bounds))
         _setattr(self, "block", _int("mesh.block", self.block, 4, 64))
         _choice("mesh.keep", self.keep, ("largest", "all"))
         _setattr(self, "min_component_faces", _int("mesh.min_component_faces", self.min_component_faces, 0))
