@@ -138,12 +138,48 @@ def normal_analytic(x, y, z, P):
     return g0 / nn, g1 / nn, g2 / nn
 
 
+@njit(cache=True, inline="always")
+def potential_point(x, y, z, P):
+    """Continuous escape potential G = ln|q_n| / 2^n at the iteration n the orbit stopped
+    (escaped or not), the smooth function whose level sets the DE measures."""
+    q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
+    q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
+    q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
+    q3 = P[7] + x * P[11] + y * P[15] + z * P[19]
+    maxit = int(P[20])
+    bail2 = P[21]
+    a = q0 * q0
+    b = q1 * q1 + (q2 * q2 + q3 * q3)
+    r2 = a + b
+    n = 0
+    while n < maxit and r2 <= bail2:
+        t = 2.0 * q0
+        q0 = (a + P[0]) - b
+        q1 = t * q1 + P[1]
+        q2 = t * q2 + P[2]
+        q3 = t * q3 + P[3]
+        a = q0 * q0
+        b = q1 * q1 + (q2 * q2 + q3 * q3)
+        r2 = a + b
+        n += 1
+    if r2 <= 0.0:
+        return -math.inf
+    return 0.5 * math.log(r2) * 0.5 ** n
+
+
 @njit(cache=True)
 def normal_central(x, y, z, P, h):
-    """Unit central-difference gradient of the DE with step h (scene units)."""
-    gx = orbit_point(x + h, y, z, P)[0] - orbit_point(x - h, y, z, P)[0]
-    gy = orbit_point(x, y + h, z, P)[0] - orbit_point(x, y - h, z, P)[0]
-    gz = orbit_point(x, y, z + h, P)[0] - orbit_point(x, y, z - h, P)[0]
+    """Unit central-difference gradient with step h (scene units) of the escape
+    potential G = ln|q_n| / 2^n, of which the DE is G / |grad G| up to a factor.
+
+    G, not the DE itself, is differenced: the DE jumps where the escape count
+    changes, and its differences there were measured 8 deg off the analytic
+    normal at the median of escaped hit points (43 deg at the 99th
+    percentile), while G's agree to 0.2 deg at the 99th percentile.
+    """
+    gx = potential_point(x + h, y, z, P) - potential_point(x - h, y, z, P)
+    gy = potential_point(x, y + h, z, P) - potential_point(x, y - h, z, P)
+    gz = potential_point(x, y, z + h, P) - potential_point(x, y, z - h, P)
     nn = math.sqrt(gx * gx + gy * gy + gz * gz)
     if not (nn > 0.0 and nn < math.inf):
         return 0.0, 0.0, 0.0
