@@ -204,13 +204,14 @@ def sphere_interval(ex, ey, ez, dx, dy, dz, R):
 
 @njit(cache=True)
 def trace_ray(ex, ey, ez, dx, dy, dz, P, T):
-    """Sphere-trace one ray. Returns (t, status, steps, iterations, de, n, trap).
+    """Sphere-trace one ray. Returns (t, status, steps, iterations, de, n) where de and
+    n are the DE and escape count of the last evaluation.
 
     status MISS/HIT/EXHAUSTED. A DE that is not > eps (NaN included) is a hit.
     """
     t, t1 = sphere_interval(ex, ey, ez, dx, dy, dz, T[5])
     if t > t1:
-        return math.inf, MISS, 0, 0, 0.0, 0, 0.0
+        return math.inf, MISS, 0, 0, 0.0, 0
     eps0 = T[0]
     eps1 = T[1]
     k = T[2]
@@ -235,25 +236,35 @@ def trace_ray(ex, ey, ez, dx, dy, dz, P, T):
         if t > t1:
             status = MISS
             break
-    # orbit trap of the final point (one extra orbit, not counted as a DE step)
-    de, n, trap = orbit_trap(ex + t * dx, ey + t * dy, ez + t * dz, P)
     if status == MISS:
         t = math.inf
-    return t, status, steps, iters, de, n, trap
+    return t, status, steps, iters, de, n
+
+
+def coprime_stride(m: int) -> int:
+    """A stride coprime with m for :func:`trace_rays`' load-balancing permutation."""
+    for s in (7919, 7907, 7901, 7883):
+        if m % s:
+            return s
+    return 1
 
 
 @njit(cache=True, parallel=True)
-def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters, out_n, out_trap):
-    """Trace rays from one eye (3,) along dirs (M, 3) unit float64; fills the outputs (M,)."""
+def trace_rays(eye, dirs, P, T, stride, out_t, out_status, out_steps, out_iters):
+    """Trace rays from one eye (3,) along dirs (M, 3) unit float64; fills the outputs (M,).
+
+    prange splits the index range into contiguous per-thread chunks; rays are
+    visited in the order i = k * stride mod M (stride coprime with M), so every
+    thread gets an even spread of the image instead of, say, its empty top half.
+    """
     m = dirs.shape[0]
-    for i in prange(m):
-        t, st, s, it, de, n, trap = trace_ray(eye[0], eye[1], eye[2], dirs[i, 0], dirs[i, 1], dirs[i, 2], P, T)
+    for k in prange(m):
+        i = (k * stride) % m
+        t, st, s, it, de, n = trace_ray(eye[0], eye[1], eye[2], dirs[i, 0], dirs[i, 1], dirs[i, 2], P, T)
         out_t[i] = t
         out_status[i] = st
         out_steps[i] = s
         out_iters[i] = it
-        out_n[i] = n
-        out_trap[i] = trap
 
 
 @njit(cache=True, parallel=True)

@@ -53,8 +53,8 @@ class Hits:
     t: float64 distance along the unit ray from the eye; inf for misses.
     status: uint8 0 miss, 1 hit, 2 exhausted. steps: int32 DE evaluations.
     iterations: int64 Julia iterations summed over the ray's DE evaluations.
-    escape: int32 iterations to escape at the final point (the paper's value map).
-    trap: float64 min |q| of the final point's orbit.
+    escape: int32 iterations to escape at the hit point (the paper's value map; 0 for misses).
+    trap: float64 min |q| of the hit point's orbit (0 for misses).
     position: (S, 3) float64 hit points (NaN for misses).
     normal: (S, 3) float64 unit outward normals (0 for misses).
     """
@@ -79,9 +79,8 @@ class Hits:
 
 def _trace_numba(eye, dirs, P, T):
     m = dirs.shape[0]
-    out = (np.empty(m), np.empty(m, np.uint8), np.empty(m, np.int32), np.empty(m, np.int64),
-           np.empty(m, np.int32), np.empty(m))
-    K.trace_rays(eye, dirs, P, T, *out)
+    out = (np.empty(m), np.empty(m, np.uint8), np.empty(m, np.int32), np.empty(m, np.int64))
+    K.trace_rays(eye, dirs, P, T, K.coprime_stride(m), *out)
     return out
 
 
@@ -100,8 +99,6 @@ def _trace_numpy(eye, dirs, P, T):
     status = np.zeros(m, np.uint8)
     steps = np.zeros(m, np.int32)
     iters = np.zeros(m, np.int64)
-    esc = np.zeros(m, np.int32)
-    trap = np.zeros(m)
     traced = np.flatnonzero(t <= t1)
     live = traced
     for _ in range(max_steps):
@@ -122,17 +119,15 @@ def _trace_numpy(eye, dirs, P, T):
         t[live[~hit]] = tn[~hit]
         live = live[~hit & ~gone]
     status[live] = K.EXHAUSTED
-    # escape count and orbit trap of each traced ray's final point
-    _, esc[traced], trap[traced] = orbit(eye[None, :] + t[traced, None] * dirs[traced], c, origin, basis, it, bail)
     keep = status != K.MISS
     out_t[keep] = t[keep]
-    return out_t, status, steps, iters, esc, trap
+    return out_t, status, steps, iters
 
 
 def trace_dirs(eye: np.ndarray, dirs: np.ndarray, P: np.ndarray, T: np.ndarray, *,
                backend: str = "numba", progress: Callable[[int, int], None] | None = None,
                chunk: int = 1 << 16):
-    """Trace unit rays dirs (M, 3) from eye (3,). Returns (t, status, steps, iters, escape, trap)."""
+    """Trace unit rays dirs (M, 3) from eye (3,). Returns (t, status, steps, iters), each (M,)."""
     eye = np.ascontiguousarray(eye, dtype=np.float64)
     dirs = np.ascontiguousarray(dirs, dtype=np.float64).reshape(-1, 3)
     fn = _trace_numba if backend == "numba" else _trace_numpy
@@ -193,13 +188,23 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
     T = trace_params(julia, e0, e1, settings.step_scale, settings.max_step, settings.max_steps)
     dirs = camera.rays(ssaa)
     shape = dirs.shape[:2]
-    t, status, steps, iters, esc, trap = trace_dirs(camera.position, dirs, P, T, backend=backend,
-                                                    progress=progress)
+    t, status, steps, iters = trace_dirs(camera.position, dirs, P, T, backend=backend, progress=progress)
     hit = status != K.MISS
     pos = np.full((t.size, 3), np.nan)
     hi = np.flatnonzero(hit)
     d2 = dirs.reshape(-1, 3)
     pos[hi] = camera.position + t[hi, None] * d2[hi]
+    # escape count and orbit trap at the hit points (value maps and palettes)
+    esc = np.zeros(t.size, np.int32)
+    trap = np.zeros(t.size)
+    if hi.size:
+        if backend == "numba":
+            de_, n_, tr_ = np.empty(hi.size), np.empty(hi.size, np.int64), np.empty(hi.size)
+            K.de_points(np.ascontiguousarray(pos[hi]), P, de_, n_, tr_)
+        else:
+            _, n_, tr_ = orbit(pos[hi], P[0:4], P[4:8], P[8:20].reshape(3, 4), int(P[20]), np.sqrt(P[21]))
+        esc[hi] = n_
+        trap[hi] = tr_
     nrm = np.zeros((t.size, 3))
     if hi.size:
         h = 0.5 * max(float(np.median(e0 + e1 * t[hi])), 1e-7)
