@@ -21,6 +21,7 @@ def add_mesh(sub) -> None:
     p.add_argument("--dense", action="store_true", help="sample the dense grid (reference path)")
     p.add_argument("--colors", action="store_true", help="vertex colours from the palette (GLB, PLY)")
     p.add_argument("--level", type=float, help="DE iso-level in scene units")
+    p.add_argument("--bounds", type=float, help="half-size of the meshed cube (scene units); default auto")
     p.add_argument("--size-mm", type=float, help="longest side of the print, mm")
     p.add_argument("--min-thickness-mm", type=float, help="raise the level so strands are this thick")
     p.add_argument("--flat-base", action="store_true", default=None, help="cut a flat bottom")
@@ -53,6 +54,8 @@ def run_mesh(args) -> int:
         mkw["resolution"] = args.resolution
     if args.level is not None:
         mkw["level"] = args.level
+    if args.bounds is not None:
+        mkw["bounds"] = args.bounds
     if mkw:
         scene = dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, **mkw))
     pkw = {}

@@ -25,7 +25,7 @@ def _mc(volume: np.ndarray, mask: np.ndarray | None = None):
     from skimage.measure import marching_cubes
     if volume.min() >= 0 or volume.max() <= 0:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
-    v, f, _, _ = marching_cubes(volume, 0.0, gradient_direction="ascent", allow_degenerate=True,
+    v, f, _, _ = marching_cubes(volume, 0.0, gradient_direction="descent", allow_degenerate=True,
                                 method="lewiner", mask=mask)
     return v.astype(np.float64), f.astype(np.int64)
 

@@ -117,6 +117,10 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     if fi.shape[0] == 0:
         raise repair.MeshError(f"no surface in bounds (half-size {grid.n * grid.h / 2:.4g}, level {level:.4g}): "
                                "the field has one sign everywhere")
+    cap = np.any((vi < 1.0) | (vi > grid.n - 1.0), axis=1)
+    if cap.all():
+        raise repair.MeshError(f"no surface in bounds: level {level:.4g} encloses the whole box "
+                               f"(half-size {grid.n * grid.h / 2:.4g}); only the cap at the bounds was found")
     v = grid.lo + vi * grid.h
     v, f, n_degen = repair.remove_degenerate(v, fi)
     v, f, kept, dropped, sizes = repair.keep_components(v, f, keep=ms.keep, min_faces=ms.min_component_faces)
