@@ -41,8 +41,15 @@ def check_output_path(path: str | Path, allowed: tuple[str, ...] | None = None) 
 def write_atomic(path: str | Path, data: bytes) -> None:
     """Write bytes to path atomically (temp file in the same directory + rename)."""
     p = Path(path)
+    try:
+        mode = p.stat().st_mode & 0o7777  # keep an existing file's permissions
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        mode = 0o666 & ~umask
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".part", dir=str(p.parent) or ".")
     try:
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
