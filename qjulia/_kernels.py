@@ -6,7 +6,8 @@ No I/O, no dataclasses: parameters travel as one packed float64 array ``P``
 P: [0:4] c, [4:8] slice origin, [8:12] e_x, [12:16] e_y, [16:20] e_z,
    [20] max iterations, [21] bailout^2.
 T: [0] fixed eps, [1] eps per unit t (pixel footprint), [2] step scale,
-   [3] max step (0 = none), [4] max steps, [5] bounding radius.
+   [3] max step (0 = none), [4] max steps, [5] bounding radius,
+   [6] bisection steps that refine a hit towards DE = eps (0 = none).
 
 The twins of these kernels live in ``de.py`` (DE) and ``trace.py``
 (``trace_numpy``); tests assert they agree.
@@ -217,18 +218,35 @@ def trace_ray(ex, ey, ez, dx, dy, dz, P, T):
     k = T[2]
     cap = T[3]
     max_steps = int(T[4])
+    refine = int(T[6])
     steps = 0
     iters = 0
     de = 0.0
     n = 0
     status = EXHAUSTED
+    t_prev = -1.0
     while steps < max_steps:
         de, n = orbit_point(ex + t * dx, ey + t * dy, ez + t * dz, P)
         steps += 1
         iters += n
         if not (de > eps0 + eps1 * t) or de == math.inf:
             status = HIT
+            if refine > 0 and t_prev >= 0.0:
+                # bisect [t_prev (DE > eps), t (DE <= eps)] towards the crossing DE = eps
+                lo = t_prev
+                for _ in range(refine):
+                    mid = 0.5 * (lo + t)
+                    dm, nm = orbit_point(ex + mid * dx, ey + mid * dy, ez + mid * dz, P)
+                    steps += 1
+                    iters += nm
+                    if dm > eps0 + eps1 * mid and dm != math.inf:
+                        lo = mid
+                    else:
+                        t = mid
+                        de = dm
+                        n = nm
             break
+        t_prev = t
         step = k * de
         if cap > 0.0 and step > cap:
             step = cap

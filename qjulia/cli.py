@@ -219,6 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_info(sub)
     from . import cli_mesh
     cli_mesh.add_mesh(sub)
+    cli_mesh.add_validate(sub)
     return p
 
 

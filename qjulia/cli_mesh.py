@@ -6,7 +6,7 @@ from pathlib import Path
 
 from .cli import UsageError, _Progress, add_scene_args, load_scene
 
-__all__ = ["add_mesh", "run_mesh"]
+__all__ = ["add_mesh", "run_mesh", "add_validate", "run_validate"]
 
 
 def add_mesh(sub) -> None:
@@ -28,6 +28,9 @@ def add_mesh(sub) -> None:
     p.add_argument("--max-memory-gb", type=float, default=8.0,
                    help="refuse jobs whose estimated peak memory exceeds this (default 8)")
     p.add_argument("--json", help="write mesh stats JSON here")
+    p.add_argument("--validate", action="store_true", help="validate against the tracer after export")
+    p.add_argument("--views", type=int, default=14, help="orbit views for --validate (default 14)")
+    p.add_argument("--validate-size", default="512x512", help="image size for --validate (default 512x512)")
     p.set_defaults(run=run_mesh)
 
 
@@ -83,6 +86,14 @@ def run_mesh(args) -> int:
         raise UsageError(str(e)) from None
     for w in res.warnings:
         print(f"qjulia: warning: {w}", file=sys.stderr)
+    if args.validate:
+        from .validate import validate_mesh
+        w, h = _size(args.validate_size, "--validate-size")
+        rep, _ = validate_mesh(scene, res.to_scene(res.vertices), res.faces, level=res.level, voxel=res.voxel,
+                               iterations=res.stats["iterations"], views=args.views, size=(w, h),
+                               raw_vertices=res.raw_vertices if res.stats["simplified"] else None)
+        res.stats["validation"] = {**rep.summary, "vertex_level_error": rep.vertex_level_error,
+                                   "views": len(rep.views), "size": [w, h]}
     write_mesh(out, res.vertices, res.faces, res.colors)
     import manifold3d, numpy, pymeshlab, skimage, trimesh
     side = {"output": str(out), "scene": scene.to_dict(), "stats": res.stats, "warnings": res.warnings,
@@ -95,4 +106,91 @@ def run_mesh(args) -> int:
     s = res.stats
     print(f"wrote {out}: {s['faces']} faces, genus {s['genus']}, volume {s['volume']:.1f} mm^3, "
           f"{s['elapsed_s']:.2f}s, {100 * s['eval_fraction']:.1f}% of dense evaluations")
+    if args.validate:
+        v = s["validation"]
+        print(f"validation: min IoU {v['min_iou']:.4f}, worst median depth {v['max_depth_median']:.2f} vox, "
+              f"worst p95 {v['max_depth_p95']:.2f} vox: {'PASS' if v['passed'] else 'FAIL ' + ', '.join(v['views_failed'])}")
     return 0
+
+
+def _size(text: str, name: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"{name}: expected WxH, e.g. 512x512, got {text!r}") from None
+    if w < 8 or h < 8 or w > 8192 or h > 8192:
+        raise UsageError(f"{name}: width and height must be in [8, 8192], got {text}")
+    return w, h
+
+
+def add_validate(sub) -> None:
+    p = sub.add_parser("validate", help="compare a mesh from qjulia mesh with the ray-marched surface")
+    add_scene_args(p)
+    p.add_argument("mesh", help="mesh file written by qjulia mesh (its .json sidecar is read too)")
+    p.add_argument("--views", type=int, default=14, help="orbit views: 14 = axes + diagonals, else Fibonacci")
+    p.add_argument("--size", default="512x512", help="validation image size WxH (default 512x512)")
+    p.add_argument("--json", help="write the report JSON here")
+    p.add_argument("--images", help="write per-view diff images (march-only red, mesh-only blue) here")
+    from .validate import DEFAULT_MAX_DEPTH_ERR, DEFAULT_MIN_IOU
+    p.add_argument("--min-iou", type=float, default=DEFAULT_MIN_IOU)
+    p.add_argument("--max-depth-err", type=float, default=DEFAULT_MAX_DEPTH_ERR,
+                   help="largest allowed 95th percentile depth error, voxels")
+    p.set_defaults(run=run_validate)
+
+
+def run_validate(args) -> int:
+    import json
+    import numpy as np
+    from .export import check_output_path, write_json
+    from .image import write_png
+    from .validate import ValidationSetupError, diff_image, validate_mesh
+    scene = load_scene(args)
+    w, h = _size(args.size, "--size")
+    if not 1 <= args.views <= 1000:
+        raise UsageError("--views: must be in [1, 1000]")
+    mpath = Path(args.mesh)
+    if not mpath.is_file():
+        raise UsageError(f"{args.mesh}: no such mesh file")
+    side = Path(str(mpath) + ".json")
+    if not side.is_file():
+        raise UsageError(f"{side}: sidecar not found; validate needs the level and mm-to-scene mapping "
+                         "that qjulia mesh writes next to the mesh")
+    try:
+        meta = json.loads(side.read_text())["stats"]
+        scale, offset = float(meta["scale_mm_per_unit"]), np.asarray(meta["offset_mm"], float)
+        level, voxel, iters = float(meta["level"]), float(meta["voxel"]), int(meta["iterations"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise UsageError(f"{side}: not a qjulia mesh sidecar ({e})") from None
+    if args.json:
+        check_output_path(args.json, (".json",))
+    if args.images:
+        d = Path(args.images)
+        if not d.is_dir():
+            raise UsageError(f"--images: directory '{d}' does not exist")
+    import trimesh
+    try:
+        m = trimesh.load(mpath, force="mesh")
+    except Exception as e:  # trimesh raises many types for unreadable files
+        raise UsageError(f"{args.mesh}: cannot read mesh ({type(e).__name__})") from None
+    if len(m.faces) == 0:
+        raise UsageError(f"{args.mesh}: mesh has no faces")
+    v_scene = (np.asarray(m.vertices, np.float64) - offset) / scale
+    try:
+        rep, images = validate_mesh(scene, v_scene, np.asarray(m.faces), level=level, voxel=voxel,
+                                    iterations=iters, views=args.views, size=(w, h), min_iou=args.min_iou,
+                                    max_depth_err=args.max_depth_err, keep_images=bool(args.images))
+    except ValidationSetupError as e:
+        raise UsageError(str(e)) from None
+    print(f"{'view':8s} {'IoU':>7s} {'march':>7s} {'mesh':>7s} {'bnd max':>8s} {'d med':>6s} {'d p95':>6s} {'d max':>7s}")
+    for v in rep.views:
+        print(f"{v.name:8s} {v.iou:7.4f} {v.march_only:7d} {v.mesh_only:7d} {v.boundary_max_px:8.1f} "
+              f"{v.depth_median:6.2f} {v.depth_p95:6.2f} {v.depth_max:7.1f}  {'ok' if v.passed else 'FAIL'}")
+    ve = rep.vertex_level_error["final"]
+    print(f"vertex |DE - level|: median {ve['median']:.3f} vox, p95 {ve['p95']:.3f} vox")
+    print("PASS" if rep.passed else f"FAIL: {', '.join(rep.summary['views_failed'])}")
+    if args.json:
+        write_json(args.json, rep.to_dict())
+    if args.images:
+        for name, (hits, smask) in images.items():
+            write_png(Path(args.images) / f"{name}.png", diff_image(hits, smask))
+    return 0 if rep.passed else 1

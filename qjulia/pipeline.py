@@ -203,6 +203,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         "volume_scene": gate["volume"],
         "size_mm": scene.print.size_mm,
         "scale_mm_per_unit": scale,
+        "offset_mm": [float(x) for x in offset],
         "dust": dust,
         "peak_rss_mb": _peak_rss_mb(),
     }

@@ -39,9 +39,17 @@ def pack_julia(julia: Julia, iterations: int | None = None) -> np.ndarray:
 
 
 def trace_params(julia: Julia, eps_fixed: float, eps_per_t: float, step_scale: float,
-                 max_step: float, max_steps: int) -> np.ndarray:
-    """Packed tracer parameters T (6,) float64; see ``_kernels``."""
-    return np.array([eps_fixed, eps_per_t, step_scale, max_step, max_steps, julia.slice_radius],
+                 max_step: float, max_steps: int, eye_distance: float = 0.0,
+                 refine: int = 0) -> np.ndarray:
+    """Packed tracer parameters T (7,) float64; see ``_kernels``.
+
+    The tracing ball is the slice's escape ball grown by 4 * eps (eps at the
+    far side of the ball): the hit region {DE <= eps} reaches beyond R(c) (for
+    c = 0 it is the ball of radius ~1 + 2 eps), and a ray must start outside it.
+    """
+    r = julia.slice_radius
+    eps_far = eps_fixed + eps_per_t * (eye_distance + r)
+    return np.array([eps_fixed, eps_per_t, step_scale, max_step, max_steps, r + 4.0 * eps_far, refine],
                     dtype=np.float64)
 
 
@@ -88,7 +96,7 @@ def _trace_numpy(eye, dirs, P, T):
     """Numpy twin of ``_kernels.trace_rays`` (same policy, vectorised over rays)."""
     m = dirs.shape[0]
     c, origin, basis, it, bail = P[0:4], P[4:8], P[8:20].reshape(3, 4), int(P[20]), np.sqrt(P[21])
-    eps0, eps1, k, cap, max_steps, R = T[0], T[1], T[2], T[3], int(T[4]), T[5]
+    eps0, eps1, k, cap, max_steps, R, refine = T[0], T[1], T[2], T[3], int(T[4]), T[5], int(T[6])
     b = dirs @ eye
     cc = eye @ eye - R * R
     disc = b * b - cc
@@ -101,6 +109,7 @@ def _trace_numpy(eye, dirs, P, T):
     iters = np.zeros(m, np.int64)
     traced = np.flatnonzero(t <= t1)
     live = traced
+    t_prev = np.full(m, -1.0)
     for _ in range(max_steps):
         if live.size == 0:
             break
@@ -111,6 +120,19 @@ def _trace_numpy(eye, dirs, P, T):
         iters[live] += n
         hit = ~(de > eps0 + eps1 * tl) | (de == np.inf)
         status[live[hit]] = K.HIT
+        ref = live[hit & (t_prev[live] >= 0)]
+        if refine > 0 and ref.size:
+            lo, hi = t_prev[ref].copy(), t[ref].copy()
+            for _ in range(refine):
+                mid = 0.5 * (lo + hi)
+                dm, nm, _ = orbit(eye[None, :] + mid[:, None] * dirs[ref], c, origin, basis, it, bail)
+                steps[ref] += 1
+                iters[ref] += nm
+                out = (dm > eps0 + eps1 * mid) & (dm != np.inf)
+                lo = np.where(out, mid, lo)
+                hi = np.where(out, hi, mid)
+            t[ref] = hi
+        t_prev[live] = tl
         step = k * de
         if cap > 0:
             step = np.minimum(step, cap)
@@ -170,10 +192,12 @@ def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, 
 
 def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa: int = 1,
           eps_fixed: float | None = None, backend: str = "numba", iterations: int | None = None,
-          progress: Callable[[int, int], None] | None = None) -> tuple[Hits, np.ndarray]:
+          refine: int = 0, progress: Callable[[int, int], None] | None = None) -> tuple[Hits, np.ndarray]:
     """Trace every (sub)pixel of camera. Returns (Hits of shape (H*ssaa, W*ssaa), P).
 
     eps_fixed overrides the settings' epsilon with a fixed DE level (validation).
+    refine > 0 bisects each hit that many times towards DE = eps (depth to a
+    fraction of a step instead of up to one step deep).
     Normals are analytic or central differences with h = max(eps, 1e-7) / 2.
     """
     if backend not in BACKENDS:
@@ -185,7 +209,8 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
         e0, e1 = 0.0, settings.pixel_eps * camera.pixel_angle / ssaa
     else:
         e0, e1 = float(settings.epsilon), 0.0
-    T = trace_params(julia, e0, e1, settings.step_scale, settings.max_step, settings.max_steps)
+    T = trace_params(julia, e0, e1, settings.step_scale, settings.max_step, settings.max_steps,
+                     eye_distance=float(np.linalg.norm(camera.position)), refine=refine)
     dirs = camera.rays(ssaa)
     shape = dirs.shape[:2]
     t, status, steps, iters = trace_dirs(camera.position, dirs, P, T, backend=backend, progress=progress)
