@@ -1,0 +1,214 @@
+"""Numerical stability on hard cases (issue #6): each case is a named test with its
+expected behaviour in the docstring."""
+import dataclasses
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from qjulia import Scene
+from qjulia import _kernels as K
+from qjulia.camera import PinholeCamera
+from qjulia.de import is_dust, orbit
+from qjulia.pipeline import mesh
+from qjulia.repair import check_mesh
+from qjulia.scene import Julia, MeshSettings, PrintSettings, RenderSettings
+from qjulia.trace import pack_julia, trace
+from conftest import EXAMPLES, ROOT
+
+
+def kde(julia, pts, iterations=None):
+    pts = np.ascontiguousarray(pts, np.float64)
+    d = np.empty(len(pts)); n = np.empty(len(pts), np.int64); t = np.empty(len(pts))
+    K.de_points(pts, pack_julia(julia, iterations), d, n, t)
+    return d, n
+
+
+def test_oracle_c_minus_2_segment():
+    """c = -2: the set is the segment [-2, 2] of the real axis; near it DE / true distance
+    lies in [0.5, 1.01] with a large bailout."""
+    j = Julia(c=(-2.0, 0, 0, 0), iterations=400, bailout=1e8)
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-1.8, 1.8, 4000)
+    dist = 10 ** rng.uniform(-3, -1.3, 4000)
+    ang = rng.uniform(0, 2 * np.pi, 4000)
+    pts = np.stack([x, dist * np.cos(ang), dist * np.sin(ang)], axis=1)
+    d, _ = kde(j, pts)
+    ratio = d / dist
+    assert ratio.min() >= 0.5 and ratio.max() <= 1.01, (ratio.min(), ratio.max())
+
+
+def test_critical_point_orbit_is_finite_and_tracer_neither_stalls_nor_jumps():
+    """Points whose orbit hits q = 0 (running derivative 0): the kernel returns a finite DE;
+    a ray through the critical point of a dust set stops within a few pixels of a
+    reference traced with quarter steps."""
+    for c in [(-0.291, -0.399, 0.339, 0.437), (0.18, 0.88, 0.24, 0.16), (-0.2, 0.8, 0, 0)]:
+        j = Julia(c=c, iterations=40, bailout=1e3)
+        d, _ = kde(j, np.array([[0.0, 0.0, 0.0], [1e-200, 0, 0], [0, 1e-9, 0]]))
+        assert np.all(np.isfinite(d)) and np.all(d >= 0)
+    j = Julia(c=(-0.291, -0.399, 0.339, 0.437), iterations=20, bailout=1e3)
+    cam = PinholeCamera.look_at((0, -3.0, 0.0), (0, 0, 0), (0, 0, 1), 30.0, 33, 33)
+    h, _ = trace(cam, j, RenderSettings(step_scale=0.5, max_steps=5000))
+    ref, _ = trace(cam, j, RenderSettings(step_scale=0.25, max_steps=20000))
+    assert (h.status == 2).sum() == 0 and not np.isnan(h.t[h.hit]).any()
+    both = h.hit & ref.hit
+    behind = (h.t[both] - ref.t[both]) / (ref.t[both] * cam.pixel_angle)
+    assert behind.max() <= 2.0
+
+
+@pytest.mark.parametrize("c", [(-0.291, -0.399, 0.339, 0.437), (0.18, 0.88, 0.24, 0.16)])
+def test_dust_render_safe_steps(c):
+    """Dust c (the DE oversteps): the default render policy lands no pixel more than 2 px
+    behind a reference made with step scale 0.25."""
+    from qjulia.renderer import render
+    s = Scene(julia=Julia(c=c, iterations=16, bailout=16.0),
+              render=RenderSettings(width=64, height=64, shadows="none", max_steps=20000))
+    assert is_dust(c)
+    res = render(s)
+    ref = render(dataclasses.replace(s, render=dataclasses.replace(s.render, step_scale=0.25)))
+    cam = PinholeCamera.from_spec(s.camera, 64, 64)
+    a, b = res.hits, ref.hits
+    both = a.hit & b.hit
+    behind = (a.t[both] - b.t[both]) / (b.t[both] * cam.pixel_angle)
+    assert behind.max() <= 2.0, behind.max()
+    assert (a.hit & ~b.hit).sum() <= 2      # no phantom surface in front of the reference
+
+
+def test_dust_mesh_warns_and_counts_pieces():
+    """Dust meshing: a warning naming the set as dust and the number of pieces; bounded memory."""
+    s = Scene(julia=Julia(c=(-0.291, -0.399, 0.339, 0.437), iterations=12), mesh=MeshSettings(resolution=64))
+    res = mesh(s, simplify=False)
+    assert res.stats["dust"] and any("dust" in w and "pieces" in w for w in res.warnings)
+    assert res.stats["watertight"] and res.stats["peak_rss_mb"] < 4000
+
+
+def test_thin_shells_stay_watertight_and_min_thickness_makes_them_printable():
+    """c = (-0.2, 0.8, 0, 0) at 128 iterations: nested shells thinner than a voxel. The mesh
+    is watertight; with min_thickness_mm every point within T/2 of the set lies inside the solid."""
+    base = Scene(julia=Julia(c=(-0.2, 0.8, 0, 0), iterations=128), mesh=MeshSettings(resolution=80))
+    res = mesh(base, simplify=False)
+    assert res.stats["watertight"] and res.stats["manifold_status"] == "NoError"
+    thick = dataclasses.replace(base, print=PrintSettings(size_mm=80.0, min_thickness_mm=1.5))
+    rt = mesh(thick, simplify=False)
+    assert rt.stats["watertight"] and rt.level > res.level
+    half_t = 0.5 * 1.5 / rt.stats["scale_mm_per_unit"]          # T/2 in scene units (the final scale)
+    assert rt.level >= half_t * 0.999
+    # points of the set (DE = 0) found on a coarse grid, and points T/2 * 0.95 away from them
+    g = np.linspace(-1.4, 1.4, 41)
+    P = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    d, _ = kde(thick.julia, P)
+    core = P[d == 0][:400]
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=core.shape)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    near = core + 0.95 * half_t * u
+    dn, _ = kde(thick.julia, near)
+    assert np.mean(dn <= rt.level) > 0.99
+
+
+def test_high_iterations_bailout_1e6_no_overflow():
+    """1000 iterations, bailout 1e6: the running derivative never overflows to inf/NaN
+    (|q'|^2 is tracked and capped at 1e300, where the DE is 0 to double precision)."""
+    j = Julia(c=(-0.2, 0.8, 0, 0), iterations=1000, bailout=1e6)
+    cam = PinholeCamera.look_at((0, -3.2, 0.4), (0, 0, 0), (0, 0, 1), 40, 32, 32)
+    h, _ = trace(cam, j, RenderSettings(epsilon=1e-3))
+    assert not np.isnan(h.t[h.hit]).any() and not np.isnan(h.normal).any()
+    assert np.all(np.isfinite(h.normal))
+
+
+def test_samples_exactly_at_the_level_are_nudged():
+    """Grid samples exactly at the level are pushed off it: the mesh has no degenerate faces
+    and stays watertight after a real float32 STL round trip."""
+    import trimesh
+    from qjulia.export import encode_mesh
+    j = Julia(c=(0, 0, 0, 0), iterations=12)
+    n = 40
+    from qjulia.sampling import Grid, sample_dense
+    from qjulia.meshing import mesh_dense
+    g = Grid.cube(1.2, n)
+    # choose the level so a whole ring of samples sits exactly on it
+    p = g.lo + np.array([n // 2 + 17, n // 2, n // 2]) * g.h
+    level = float(kde(j, p[None])[0][0])
+    assert level > 0
+    vals = sample_dense(g, pack_julia(j), level)
+    assert np.abs(vals).min() > 0
+    v, f = mesh_dense(vals)
+    chk = check_mesh(v, f)
+    assert chk.ok and chk.degenerate_faces == 0
+    import io
+    m = trimesh.load(io.BytesIO(encode_mesh(".stl", v * g.h, f)), file_type="stl")
+    assert m.is_watertight and len(m.faces) == len(f)
+
+
+def test_surface_touching_the_bounds_is_capped():
+    """Bounds that cut the set: the outer sample layer is outside, so the mesh closes there."""
+    s = Scene(julia=Julia(c=(-0.2, 0.8, 0, 0), iterations=10), mesh=MeshSettings(resolution=64, bounds=0.7))
+    res = mesh(s, simplify=False)
+    assert res.stats["watertight"] and res.stats["manifold_status"] == "NoError"
+    ext = np.ptp(res.to_scene(res.vertices), axis=0)
+    assert ext.max() > 1.3  # reaches the cap at +-0.7
+
+
+def test_no_surface_in_bounds_is_an_error():
+    from qjulia.repair import MeshError
+    s = Scene(julia=Julia(c=(-0.2, 0.8, 0, 0)), mesh=MeshSettings(resolution=32, bounds=0.05))
+    with pytest.raises(MeshError, match="no surface in bounds"):
+        mesh(s)
+
+
+def _run_cli(args, threads, cwd):
+    env = {**os.environ, "NUMBA_NUM_THREADS": str(threads)}
+    return subprocess.run([sys.executable, "-m", "qjulia.cli", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, check=True)
+
+
+def test_determinism_across_runs_and_thread_counts(tmp_path):
+    """The same scene gives byte-identical PNG and STL with 1 and 2 threads."""
+    scene = str(EXAMPLES / "crane.toml")
+    outs = []
+    for th in (1, 2, 2):
+        png = tmp_path / f"r{th}{len(outs)}.png"
+        stl = tmp_path / f"m{th}{len(outs)}.stl"
+        _run_cli(["render", scene, "-o", str(png), "--size", "48x40"], th, ROOT)
+        _run_cli(["mesh", scene, "-o", str(stl), "--resolution", "48", "--target-faces", "4000"], th, ROOT)
+        outs.append((png.read_bytes(), stl.read_bytes()))
+    assert outs[0] == outs[1] == outs[2]
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(re=st.floats(-1.0, 0.25), im=st.floats(0.0, 0.7), k=st.floats(0.0, 0.5), sl=st.floats(-0.3, 0.3),
+       az=st.floats(0, 2 * math.pi), el=st.floats(-1.2, 1.2), dist=st.floats(1.0, 5.0))
+def test_property_no_nan_in_any_buffer(re, im, k, sl, az, el, dist):
+    """Random connected c, slices and cameras (eye inside the ball included): no NaN in t of
+    hits, normals, trap or escape."""
+    c = (re, im, k, 0.0)
+    if is_dust(c):
+        c = (re * 0.3, im * 0.3, k * 0.3, 0.0)
+    j = Julia(c=c, slice=sl * 0.5, iterations=12)
+    eye = dist * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    cam = PinholeCamera.look_at(eye, (0.01, 0.02, 0.03), (0, 0, 1) if abs(math.sin(el)) < 0.95 else (0, 1, 0),
+                                50, 16, 12)
+    h, _ = trace(cam, j, RenderSettings(max_steps=2000))
+    assert not np.isnan(h.t[h.hit]).any()
+    assert not np.isnan(h.normal).any() and not np.isnan(h.trap).any()
+    assert np.all(np.linalg.norm(h.normal[h.hit], axis=1) > 0.99)
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(re=st.floats(-1.0, 0.2), im=st.floats(0.0, 0.8), n=st.integers(16, 40), it=st.integers(3, 14))
+def test_property_small_meshes_are_watertight(re, im, n, it):
+    """Random small meshing jobs are always closed, consistently wound, positive volume."""
+    from qjulia.repair import MeshError
+    s = Scene(julia=Julia(c=(re, im, 0.0, 0.0), iterations=it), mesh=MeshSettings(resolution=n, keep="all",
+                                                                                   min_component_faces=0))
+    try:
+        res = mesh(s, simplify=False)
+    except MeshError as e:
+        assert "no surface" in str(e)
+        return
+    assert res.stats["watertight"] and res.stats["winding_consistent"] and res.stats["volume"] > 0
+    assert res.stats["manifold_status"] == "NoError"
