@@ -147,7 +147,17 @@ def add_render(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="output PNG")
     p.add_argument("--json", help="write render stats JSON here")
     p.add_argument("--buffers", help="write raw buffers (mask, depth, normals, steps) as .npz here")
+    p.add_argument("--max-memory-gb", type=float, default=8.0,
+                   help="refuse renders whose estimated peak memory exceeds this (default 8)")
     p.set_defaults(run=run_render)
+
+
+#: bytes held per traced ray (directions, hits record, shading buffers), measured order of magnitude
+RENDER_BYTES_PER_RAY = 200
+
+
+def estimate_render_gb(width: int, height: int, ssaa: int) -> float:
+    return width * height * ssaa * ssaa * RENDER_BYTES_PER_RAY / 1e9 + 0.2
 
 
 def run_render(args) -> int:
@@ -160,6 +170,11 @@ def run_render(args) -> int:
         check_output_path(args.json, (".json",))
     if args.buffers:
         check_output_path(args.buffers, (".npz",))
+    rs = scene.render
+    est = estimate_render_gb(rs.width, rs.height, rs.ssaa)
+    if est > args.max_memory_gb:
+        raise UsageError(f"{rs.width}x{rs.height} with ssaa {rs.ssaa} needs about {est:.1f} GB, over the "
+                         f"{args.max_memory_gb:g} GB budget; raise --max-memory-gb to run it anyway")
     res = render(scene, backend=args.backend, progress=_Progress("render"))
     write_png(out, res.image, scene.render.bit_depth)
     if args.buffers:

@@ -176,3 +176,10 @@ def test_numpy_backend_matches_numba(tmp_path, capsys):
         assert rc == 0, e
         imgs.append(decode_png(out.read_bytes()).astype(int))
     assert np.abs(imgs[0] - imgs[1]).max() <= 1
+
+
+def test_render_memory_budget_checked_before_work(tmp_path, capsys):
+    out = tmp_path / "huge.png"
+    rc, _, e = run(capsys, "render", CLASSIC, "-o", str(out), "--size", "20000x20000", "--ssaa", "4")
+    assert rc == 2 and "GB" in e and "--max-memory-gb" in e
+    assert not out.exists()

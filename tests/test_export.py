@@ -114,3 +114,19 @@ def test_cli_mesh_bad_input(tmp_path, capsys, argv, msg):
     err = capsys.readouterr().err
     assert rc == 2 and msg in err and "Traceback" not in err
     assert not any(p.suffix in (".stl", ".xyz", ".json") for p in tmp_path.rglob("*"))
+
+
+def test_mesh_interrupt_and_failure_keep_previous_file(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "keep.stl"
+    out.write_bytes(b"precious")
+    import qjulia.pipeline as P
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(P, "mesh", boom)
+    rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--resolution", "32"])
+    assert rc == 130 and out.read_bytes() == b"precious"
+    monkeypatch.undo()
+    rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--bounds", "0.01", "--resolution", "32"])
+    assert rc == 2 and out.read_bytes() == b"precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.stl"]
