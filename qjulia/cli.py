@@ -184,6 +184,9 @@ def run_render(args) -> int:
     if args.json:
         write_json(args.json, {**res.stats, "output": str(out), "scene": scene.to_dict()})
     s = res.stats
+    if "iterations_auto" in s:
+        print(f"auto iterations: chose {s['iterations']} (probe {s['iterations_auto']['probe_s']:.2f}s, "
+              f"within half a pixel of {s['iterations_auto']['reference_iterations']})")
     print(f"wrote {out} ({s['width']}x{s['height']}, {s['elapsed_s']:.2f}s, "
           f"{s['de_evals'] / max(s['elapsed_s'], 1e-9) / 1e6:.1f} M DE/s, hit {100 * s['hit_fraction']:.1f}%)")
     return 0

@@ -95,13 +95,19 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     warm_up()
     ms = scene.mesh
     n = int(resolution or ms.resolution)
-    it = resolve_iterations(scene) if iterations is None else int(iterations)
     grid = mesh_grid(scene, n)
     level = mesh_level(scene, grid)
+    auto = None
+    if iterations is None:
+        it, auto = resolve_iterations(scene, "mesh", voxel=grid.h, level=level)
+    else:
+        it = int(iterations)
     P = pack_julia(scene.julia, it)
     warnings = []
     dust = is_dust(scene.julia.c)
     t0 = time.perf_counter()
+    if n < 48:  # the seed lines alone cost about as much as the dense grid here
+        dense = True
     if dense:
         vals = sample_dense(grid, P, level)
         vi, fi = mesh_dense(vals)
@@ -207,6 +213,8 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         "dust": dust,
         "peak_rss_mb": _peak_rss_mb(),
     }
+    if auto is not None:
+        stats["iterations_auto"] = auto
     for w in warnings:
         log.warning(w)
     return MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f)

@@ -27,10 +27,13 @@ class RenderResult:
     stats: dict = field(default_factory=dict)
 
 
-def resolve_iterations(scene: Scene) -> int:
-    """The integer iteration count ("auto" is resolved by qjulia.auto, issue #5; 12 until then)."""
+def resolve_iterations(scene: Scene, purpose: str = "render", **kw) -> tuple[int, dict | None]:
+    """The integer iteration count and, for "auto", the probe's record (qjulia.detail)."""
     it = scene.julia.iterations
-    return 12 if it == "auto" else int(it)
+    if it != "auto":
+        return int(it), None
+    from .detail import auto_iterations
+    return auto_iterations(scene, purpose, **kw)
 
 
 _WARM: set = set()
@@ -54,7 +57,11 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
     """Render the scene. Returns image, hits and stats (timing excludes JIT compilation)."""
     warm_up(backend)
     rs = scene.render
-    it = resolve_iterations(scene) if iterations is None else int(iterations)
+    auto = None
+    if iterations is None:
+        it, auto = resolve_iterations(scene, "render")
+    else:
+        it = int(iterations)
     dust = is_dust(scene.julia.c)
     if dust and rs.step_scale > 0.5:
         # the DE of a disconnected set oversteps: march with a safe step policy
@@ -89,6 +96,8 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
         "dust": dust,
         "backend": backend,
     }
+    if auto is not None:
+        stats["iterations_auto"] = auto
     return RenderResult(image=img, hits=hits, stats=stats)
 
 

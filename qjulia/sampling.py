@@ -7,8 +7,8 @@ forced outside so the surface always closes.
 
 The sparse sampler never allocates the dense grid:
 
-1. **Seeds.** Grid lines along x, y and z through every block corner are
-   marched with ``_kernels.march_lines`` (sphere-trace jumps of
+1. **Seeds.** Grid lines along x, y and z through every block corner
+   (denser at low resolution, see :func:`line_spacing`) are marched with ``_kernels.march_lines`` (sphere-trace jumps of
    step_scale * f / h samples far from the surface, every sample near it).
    Every sign change found on a line is a grid edge that lies in up to four
    blocks, all of which certainly contain surface.
@@ -63,9 +63,18 @@ class SparseField:
     stats: dict = field(default_factory=dict)
 
 
-def _line_starts(n: int, bs: int, axis: int) -> np.ndarray:
-    """Start indices (L, 3) of the lines along `axis` through block corners (interior only)."""
-    cs = np.arange(bs, n, bs, dtype=np.int64)
+def line_spacing(n: int, bs: int) -> int:
+    """Seed-line spacing in samples: every block corner (bs) from n = 128 up; half that
+    from 48, a quarter below, where thin pieces can slip between block-corner lines and
+    the extra lines are cheap (inside the set a line visits every sample)."""
+    if n >= 128:
+        return bs
+    return max(1, bs // 2 if n >= 48 else bs // 4)
+
+
+def _line_starts(n: int, spacing: int, axis: int) -> np.ndarray:
+    """Start indices (L, 3) of the lines along `axis` every `spacing` samples (interior only)."""
+    cs = np.arange(spacing, n, spacing, dtype=np.int64)
     u, v = np.meshgrid(cs, cs, indexing="ij")
     out = np.zeros((u.size, 3), np.int64)
     others = [a for a in range(3) if a != axis]
@@ -78,8 +87,9 @@ def _seed_blocks(grid: Grid, P, level: float, bs: int, nb: int, step_scale: floa
     nudge = NUDGE * grid.h
     keys = []
     evals = 0
+    spacing = line_spacing(grid.n, bs)
     for axis in range(3):
-        starts = _line_starts(grid.n, bs, axis)
+        starts = _line_starts(grid.n, spacing, axis)
         if starts.shape[0] == 0:
             continue
         cap = 16
@@ -98,14 +108,17 @@ def _seed_blocks(grid: Grid, P, level: float, bs: int, nb: int, step_scale: floa
             continue
         pos = starts[li].copy()
         pos[:, axis] = edges[li, ei]
-        # the edge [i, i+1] along axis lies in block i // bs; on the other axes the
-        # line index is a multiple of bs: blocks u/bs - 1 and u/bs share it
+        # the edge [i, i+1] along axis lies in block i // bs; on each other axis a
+        # line index u that is a multiple of bs lies on a block face: blocks
+        # u/bs - 1 and u/bs share it, otherwise only block u // bs holds it
         b = pos // bs
-        b[:, axis] = pos[:, axis] // bs
         others = [a for a in range(3) if a != axis]
+        on0 = pos[:, others[0]] % bs == 0
+        on1 = pos[:, others[1]] % bs == 0
         for d0 in (-1, 0):
             for d1 in (-1, 0):
-                bb = b.copy()
+                sel = (on0 | (d0 == 0)) & (on1 | (d1 == 0))
+                bb = b[sel].copy()
                 bb[:, others[0]] += d0
                 bb[:, others[1]] += d1
                 ok = np.all((bb >= 0) & (bb < nb), axis=1)
@@ -182,6 +195,7 @@ def sample_sparse(grid: Grid, P: np.ndarray, level: float, *, bs: int = 8, step_
         "active_blocks": int(origins.shape[0]),
         "blocks_total": int(nb ** 3),
         "block": bs,
+        "line_spacing": line_spacing(grid.n, bs),
     }
     return SparseField(bs, origins[order], values[order], stats)
 

@@ -191,11 +191,12 @@ def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, 
 
 
 def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa: int = 1,
-          eps_fixed: float | None = None, backend: str = "numba", iterations: int | None = None,
-          refine: int = 0, progress: Callable[[int, int], None] | None = None) -> tuple[Hits, np.ndarray]:
+          eps_fixed: float | None = None, eps_per_t: float | None = None, backend: str = "numba",
+          iterations: int | None = None, refine: int = 0, progress: Callable[[int, int], None] | None = None) -> tuple[Hits, np.ndarray]:
     """Trace every (sub)pixel of camera. Returns (Hits of shape (H*ssaa, W*ssaa), P).
 
-    eps_fixed overrides the settings' epsilon with a fixed DE level (validation).
+    eps_fixed overrides the settings' epsilon with a fixed DE level (validation);
+    eps_per_t with a footprint eps = eps_per_t * t (another image's pixels).
     refine > 0 bisects each hit that many times towards DE = eps (depth to a
     fraction of a step instead of up to one step deep).
     Normals are analytic or central differences with h = max(eps, 1e-7) / 2.
@@ -203,7 +204,9 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     P = pack_julia(julia, iterations)
-    if eps_fixed is not None:
+    if eps_per_t is not None:
+        e0, e1 = 0.0, float(eps_per_t)
+    elif eps_fixed is not None:
         e0, e1 = float(eps_fixed), 0.0
     elif settings.epsilon == "pixel":
         e0, e1 = 0.0, settings.pixel_eps * camera.pixel_angle / ssaa
