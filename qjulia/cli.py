@@ -184,12 +184,18 @@ def run_render(args) -> int:
     if args.json:
         write_json(args.json, {**res.stats, "output": str(out), "scene": scene.to_dict()})
     s = res.stats
-    if "iterations_auto" in s:
-        print(f"auto iterations: chose {s['iterations']} (probe {s['iterations_auto']['probe_s']:.2f}s, "
-              f"within half a pixel of {s['iterations_auto']['reference_iterations']})")
+    say_auto(s)
     print(f"wrote {out} ({s['width']}x{s['height']}, {s['elapsed_s']:.2f}s, "
           f"{s['de_evals'] / max(s['elapsed_s'], 1e-9) / 1e6:.1f} M DE/s, hit {100 * s['hit_fraction']:.1f}%)")
     return 0
+
+
+def say_auto(stats: dict) -> None:
+    """Tell the user what iterations = "auto" chose."""
+    a = stats.get("iterations_auto")
+    if a:
+        print(f"auto iterations: chose {stats['iterations']} (probe {a['probe_s']:.2f}s, within half a "
+              f"{a['unit']} of {a['reference_iterations']} iterations)")
 
 
 def add_info(sub) -> None:

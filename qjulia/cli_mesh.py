@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .cli import UsageError, _Progress, add_scene_args, load_scene
+from .cli import UsageError, _Progress, add_scene_args, load_scene, say_auto
 
 __all__ = ["add_mesh", "run_mesh", "add_validate", "run_validate"]
 
@@ -104,9 +104,7 @@ def run_mesh(args) -> int:
     if args.json:
         write_json(args.json, res.stats)
     s = res.stats
-    if "iterations_auto" in s:
-        print(f"auto iterations: chose {s['iterations']} (probe {s['iterations_auto']['probe_s']:.2f}s, "
-              f"within half a voxel of {s['iterations_auto']['reference_iterations']})")
+    say_auto(s)
     print(f"wrote {out}: {s['faces']} faces, genus {s['genus']}, volume {s['volume']:.1f} mm^3, "
           f"{s['elapsed_s']:.2f}s, {100 * s['eval_fraction']:.1f}% of dense evaluations")
     if args.validate:

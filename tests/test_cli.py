@@ -183,3 +183,18 @@ def test_render_memory_budget_checked_before_work(tmp_path, capsys):
     rc, _, e = run(capsys, "render", CLASSIC, "-o", str(out), "--size", "20000x20000", "--ssaa", "4")
     assert rc == 2 and "GB" in e and "--max-memory-gb" in e
     assert not out.exists()
+
+
+def test_auto_iterations_says_what_it_chose(tmp_path, capsys):
+    js = tmp_path / "a.json"
+    rc, o, e = run(capsys, "render", CLASSIC, "-o", str(tmp_path / "a.png"), "--size", "48x48",
+                   "--iterations", "auto", "--json", str(js))
+    assert rc == 0, e
+    st = json.loads(js.read_text())
+    auto = st["iterations_auto"]
+    assert f"auto iterations: chose {st['iterations']}" in o
+    assert st["iterations"] == auto["chosen"] and auto["probe"][-1]["iterations"] == st["iterations"]
+    last = auto["probe"][-1]
+    assert last["mask_change"] <= 0.005 and last["depth_change_p95"] <= 0.5
+    # every smaller candidate failed the half-pixel test
+    assert all(p["mask_change"] > 0.005 or p["depth_change_p95"] > 0.5 for p in auto["probe"][:-1])

@@ -111,7 +111,7 @@ def render_points(scene: Scene) -> list:
     for b in (4.0, 256.0, 1e4):
         if b >= max(2.0, scene.julia.escape_radius):
             pts.append((f"bailout={b:g}", with_julia(scene, bailout=b)))
-    for e in (0.25, 1.0, 2.0, 4.0):
+    for e in (0.125, 0.25, 1.0, 2.0, 4.0):
         pts.append((f"eps={e:g}px", with_render(scene, pixel_eps=e)))
     for e in (1e-3, 1e-2):
         pts.append((f"eps={e:g}", with_render(scene, epsilon=e)))
@@ -138,7 +138,9 @@ def sweep_render(scene: Scene, size: int, repeats: int, cache: Path) -> list:
             hits = dataclasses.replace(hits, hit=cnt * 2 >= n * n, t=t)
             res = dataclasses.replace(res, hits=hits)
         row = {"label": label, "seconds": dt, "de_evals": res.stats["de_evals"],
-               "iterations": res.stats["iterations"], **render_errors(res, ref, cam)}
+               "iterations": res.stats["iterations"],
+               "probe_s": res.stats.get("iterations_auto", {}).get("probe_s", 0.0),
+               **render_errors(res, ref, cam)}
         rows.append(row)
     return rows
 
@@ -164,6 +166,7 @@ def mesh_child(args: list) -> int:
     np.savez(out, v=res.to_scene(res.vertices), f=res.faces)
     st = {k: res.stats[k] for k in ("de_evals", "faces", "iterations", "voxel", "level", "scale_mm_per_unit")}
     st["seconds"] = dt
+    st["probe_s"] = res.stats.get("iterations_auto", {}).get("probe_s", 0.0)
     st["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(st))
     return 0
@@ -244,7 +247,8 @@ def sweep_mesh(scene: Scene, resolutions, cache: Path, tmp: Path) -> list:
         st, v, fc = run_mesh_point(s, tf, tmp)
         ch, hd = chamfer_hausdorff(v, fc, vr, fr)
         mm = st["scale_mm_per_unit"]
-        rows.append({"label": label, "seconds": st["seconds"], "de_evals": st["de_evals"], "faces": st["faces"],
+        rows.append({"label": label, "seconds": st["seconds"], "probe_s": st["probe_s"],
+                     "de_evals": st["de_evals"], "faces": st["faces"],
                      "iterations": st["iterations"], "peak_rss_mb": st["peak_rss_mb"],
                      "chamfer_vox": ch / ref_voxel, "hausdorff_vox": hd / ref_voxel,
                      "chamfer_mm": ch * mm, "hausdorff_mm": hd * mm,
@@ -274,9 +278,12 @@ def auto_check(rows, err: str) -> dict | None:
     a = auto[0]
     ok = [r for r in rows if r[err] <= a[err] * 1.0000001 + 1e-12]
     best = min(ok, key=lambda r: r["seconds"])
+    job = a["seconds"] - a.get("probe_s", 0.0)
     return {"auto": a["label"], "iterations": a["iterations"], "error": a[err], "seconds": a["seconds"],
-            "best_label": best["label"], "best_seconds": best["seconds"],
-            "time_ratio": a["seconds"] / best["seconds"], "on_front": a["seconds"] <= 1.1 * best["seconds"]}
+            "probe_s": a.get("probe_s", 0.0), "best_label": best["label"], "best_seconds": best["seconds"],
+            "time_ratio": a["seconds"] / best["seconds"], "time_ratio_without_probe": job / best["seconds"],
+            "on_front": a["seconds"] <= 1.1 * best["seconds"],
+            "on_front_without_probe": job <= 1.1 * best["seconds"]}
 
 
 def plot(rows, x, y, path: Path, title: str, xlabel: str, ylabel: str) -> None:
@@ -305,6 +312,31 @@ def plot(rows, x, y, path: Path, title: str, xlabel: str, ylabel: str) -> None:
     plt.close(fig)
 
 
+RENDER_THRESHOLDS = (0.5, 0.2, 0.05)
+MESH_THRESHOLDS_MM = (1.0, 0.5)
+
+
+def headline(results: dict) -> list:
+    """The fastest settings that reach a given error, per scene (drawn from the sweep)."""
+    head = ["## Headline", ""]
+    for name, r in results["scenes"].items():
+        parts = []
+        for thr in RENDER_THRESHOLDS:
+            ok = [x for x in r["render"] if x["pixel_error"] <= thr]
+            if ok:
+                b = min(ok, key=lambda x: x["seconds"])
+                parts.append(f"≤ {100 * thr:g} % wrong pixels: `{b['label']}` ({b['seconds']:.3f} s)")
+        head.append(f"* **{name}**, render 256²: " + "; ".join(parts) + ".")
+        parts = []
+        for thr in MESH_THRESHOLDS_MM:
+            ok = [x for x in r["mesh"] if x["chamfer_mm"] <= thr]
+            if ok:
+                b = min(ok, key=lambda x: x["seconds"])
+                parts.append(f"Chamfer ≤ {thr:g} mm at 80 mm: `{b['label']}` ({b['seconds']:.2f} s)")
+        head.append(f"* **{name}**, mesh: " + "; ".join(parts) + ".")
+    return head
+
+
 def write_report(results: dict, out: Path, args) -> str:
     lines = ["# Speed against error", "",
              f"Regenerate: `python tools/speed_vs_error.py {' '.join(args.scenes)} --out {args.out}` "
@@ -313,22 +345,7 @@ def write_report(results: dict, out: Path, args) -> str:
              "", "Render error: share of pixels wrong (hit/miss differs from the reference, or depth more than one "
              "pixel footprint off) over the union of hits. Mesh error: symmetric Chamfer distance to the "
              "reference mesh in reference voxels. Reference settings are in the tool's docstring.", ""]
-    head = ["## Headline", ""]
-    for name, r in results["scenes"].items():
-        rr, mr = r["render"], r["mesh"]
-        for thr in (0.05, 0.01):
-            ok = [x for x in rr if x["pixel_error"] <= thr]
-            if ok:
-                b = min(ok, key=lambda x: x["seconds"])
-                head.append(f"* **{name}** render: fastest with ≤ {100 * thr:g} % wrong pixels: `{b['label']}` "
-                            f"({b['seconds']:.3f} s, {100 * b['pixel_error']:.2f} %).")
-        for thr in (0.5, 0.25):
-            ok = [x for x in mr if x["chamfer_vox"] <= thr]
-            if ok:
-                b = min(ok, key=lambda x: x["seconds"])
-                head.append(f"* **{name}** mesh: fastest within {thr:g} reference voxel (Chamfer): `{b['label']}` "
-                            f"({b['seconds']:.2f} s, {b['chamfer_vox']:.3f} vox, {b['chamfer_mm']:.3f} mm).")
-    lines += head + [""]
+    lines += headline(results) + [""]
     for name, r in results["scenes"].items():
         lines += [f"## {name}", "", f"![render]({name}_render.png) ![mesh]({name}_mesh.png)", "",
                   "| render setting | s | DE evals | it. | wrong px % | IoU | depth off % | image MAE |",
@@ -354,9 +371,11 @@ def write_report(results: dict, out: Path, args) -> str:
             a = r.get(kind)
             if a:
                 lines.append(f"* `{a['auto']}` ({kind.split('_')[0]}) chose {a['iterations']} iterations: "
-                             f"{a['seconds']:.3f} s at error {a['error']:.4g}; the fastest point at least as "
-                             f"accurate is `{a['best_label']}` ({a['best_seconds']:.3f} s): ratio "
-                             f"{a['time_ratio']:.2f} ({'on' if a['on_front'] else 'off'} the front within 10 %).")
+                             f"{a['seconds']:.3f} s (probe {a['probe_s']:.3f} s) at error {a['error']:.4g}; the "
+                             f"fastest point at least as accurate is `{a['best_label']}` ({a['best_seconds']:.3f} s): "
+                             f"ratio {a['time_ratio']:.2f} with the probe, {a['time_ratio_without_probe']:.2f} "
+                             f"without ({'on' if a['on_front_without_probe'] else 'off'} the front within 10 % "
+                             f"without the probe, {'on' if a['on_front'] else 'off'} with it).")
         lines.append("")
     text = "\n".join(lines) + "\n"
     (out / "speed_vs_error.md").write_text(text)
