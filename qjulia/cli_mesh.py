@@ -16,7 +16,7 @@ def add_mesh(sub) -> None:
     p.add_argument("--resolution", type=int, help="grid cells along the longest side")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--target-faces", type=int, help="simplify to about F faces")
-    g.add_argument("--max-error", type=float, help="simplify while staying within E voxels")
+    g.add_argument("--max-error", help="simplify while staying within E voxels, or E mm with a suffix: 0.1mm")
     g.add_argument("--no-simplify", action="store_true", help="export the marching-cubes mesh as is")
     p.add_argument("--dense", action="store_true", help="sample the dense grid (reference path)")
     p.add_argument("--colors", action="store_true", help="vertex colours from the palette (GLB, PLY)")
@@ -72,15 +72,27 @@ def run_mesh(args) -> int:
         scene = dataclasses.replace(scene, print=dataclasses.replace(scene.print, **pkw))
     if args.target_faces is not None and args.target_faces < 4:
         raise UsageError("--target-faces: must be >= 4")
-    if args.max_error is not None and not args.max_error > 0:
-        raise UsageError("--max-error: must be > 0 (voxels)")
+    max_error = max_error_mm = None
+    if args.max_error is not None:
+        text = args.max_error.strip().lower()
+        try:
+            val = float(text[:-2] if text.endswith("mm") else text)
+        except ValueError:
+            raise UsageError(f"--max-error: expected a number of voxels or e.g. 0.1mm, got {args.max_error!r}") from None
+        if not (val > 0 and val < float("inf")):
+            raise UsageError("--max-error: must be > 0")
+        if text.endswith("mm"):
+            max_error_mm = val
+        else:
+            max_error = val
     est = estimate_memory_gb(scene.mesh.resolution, args.dense)
     if est > args.max_memory_gb:
         raise UsageError(f"resolution {scene.mesh.resolution}{' (dense)' if args.dense else ''} needs about "
                          f"{est:.1f} GB, over the {args.max_memory_gb:g} GB budget; raise --max-memory-gb "
                          f"to run it anyway")
     try:
-        res = mesh(scene, dense=args.dense, target_faces=args.target_faces, max_error=args.max_error,
+        res = mesh(scene, dense=args.dense, target_faces=args.target_faces, max_error=max_error,
+                   max_error_mm=max_error_mm,
                    simplify=not args.no_simplify, colors=args.colors, progress=_Progress("mesh"))
     except MeshError as e:
         raise UsageError(str(e)) from None

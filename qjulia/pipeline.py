@@ -82,12 +82,14 @@ def _peak_rss_mb() -> float:
 
 
 def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
-         target_faces: int | None = None, max_error: float | None = None, simplify: bool = True,
+         target_faces: int | None = None, max_error: float | None = None, max_error_mm: float | None = None,
+         simplify: bool = True,
          colors: bool = False, progress: Callable[[int, int], None] | None = None,
          iterations: int | None = None) -> MeshResult:
     """Mesh the iso-surface DE = level of the scene's Julia set.
 
     target_faces / max_error (voxels) override mesh.target_faces / mesh.max_error;
+    max_error_mm is the same bound in millimetres at print.size_mm;
     simplify=False skips simplification. Raises repair.MeshError when there is
     no surface in the bounds or no valid mesh can be made.
     """
@@ -140,6 +142,9 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     raw_v, raw_f = v, f
     tf = ms.target_faces if target_faces is None else int(target_faces)
     me = ms.max_error if max_error is None else float(max_error)
+    if max_error_mm is not None:  # mm -> voxels with the scale of the unsimplified mesh
+        mm_per_unit = scene.print.size_mm / float((v.max(axis=0) - v.min(axis=0)).max())
+        me = float(max_error_mm) / (mm_per_unit * grid.h)
     simplified = False
     if simplify and (tf > 0 or me > 0):
         from pymeshlab import PyMeshLabException

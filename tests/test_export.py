@@ -107,6 +107,8 @@ def test_cli_mesh_stats_and_sidecar(tmp_path, capsys):
     (["-o", "{d}/m.stl", "--bounds", "0.01", "--resolution", "32"], "no surface in bounds"),
     (["-o", "{d}/m.stl", "--bounds", "-1"], "mesh.bounds"),
     (["-o", "{d}/m.stl", "--target-faces", "2"], "--target-faces"),
+    (["-o", "{d}/m.stl", "--max-error", "-1"], "--max-error"),
+    (["-o", "{d}/m.stl", "--max-error", "far"], "--max-error"),
 ])
 def test_cli_mesh_bad_input(tmp_path, capsys, argv, msg):
     argv = [a.format(d=tmp_path) for a in argv]
@@ -130,3 +132,14 @@ def test_mesh_interrupt_and_failure_keep_previous_file(tmp_path, capsys, monkeyp
     rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--bounds", "0.01", "--resolution", "32"])
     assert rc == 2 and out.read_bytes() == b"precious"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.stl"]
+
+
+def test_max_error_in_mm(tmp_path, capsys):
+    import json
+    out = tmp_path / "e.stl"
+    js = tmp_path / "e.json"
+    rc = main(["mesh", str(EXAMPLES / "basilica.toml"), "-o", str(out), "--resolution", "64", "--max-error", "0.5mm",
+               "--json", str(js)])
+    assert rc == 0
+    st = json.loads(js.read_text())
+    assert st["simplified"] and st["faces"] < st["faces_raw"]

@@ -55,7 +55,7 @@ def test_normals_analytic_vs_central():
     assert np.all(np.linalg.norm(na, axis=1) > 0.999)
     ang = np.degrees(np.arccos(np.clip(np.sum(na * nc, axis=1), -1, 1)))
     assert np.median(ang) < 0.2
-    assert np.percentile(ang, 99) < 1.0, np.percentile(ang, [50, 90, 99, 100])
+    assert ang.max() < 1.0, np.percentile(ang, [50, 90, 99, 100])
 
 
 def test_normals_face_the_viewer_on_c0():

@@ -326,13 +326,18 @@ def headline(results: dict) -> list:
             if ok:
                 b = min(ok, key=lambda x: x["seconds"])
                 parts.append(f"≤ {100 * thr:g} % wrong pixels: `{b['label']}` ({b['seconds']:.3f} s)")
-        head.append(f"* **{name}**, render 256²: " + "; ".join(parts) + ".")
+        best = min(r["render"], key=lambda x: x["pixel_error"])
+        parts.append(f"most accurate: `{best['label']}` ({100 * best['pixel_error']:.1f} %, {best['seconds']:.3f} s)")
+        head.append(f"* **{name}**, render: " + "; ".join(parts) + ".")
         parts = []
         for thr in MESH_THRESHOLDS_MM:
             ok = [x for x in r["mesh"] if x["chamfer_mm"] <= thr]
             if ok:
                 b = min(ok, key=lambda x: x["seconds"])
                 parts.append(f"Chamfer ≤ {thr:g} mm at 80 mm: `{b['label']}` ({b['seconds']:.2f} s)")
+        best = min(r["mesh"], key=lambda x: x["chamfer_mm"])
+        parts.append(f"most accurate in the sweep: `{best['label']}` ({best['chamfer_mm']:.3f} mm, "
+                     f"{best['seconds']:.2f} s)")
         head.append(f"* **{name}**, mesh: " + "; ".join(parts) + ".")
     return head
 
@@ -345,7 +350,13 @@ def write_report(results: dict, out: Path, args) -> str:
              "", "Render error: share of pixels wrong (hit/miss differs from the reference, or depth more than one "
              "pixel footprint off) over the union of hits. Mesh error: symmetric Chamfer distance to the "
              "reference mesh in reference voxels. Reference settings are in the tool's docstring.", ""]
-    lines += headline(results) + [""]
+    lines += headline(results) + ["", "Reading the render tables: the default eps (half a pixel) puts "
+              "the surface about a pixel in front of the quarter-pixel reference on many pixels, so most of "
+              "the 'wrong' pixels at the defaults are a systematic depth offset, not a missed silhouette (IoU "
+              "stays above 0.97). Iterations stop mattering for renders at 14-16 (every point with DE > eps "
+              "escapes sooner); bailout and step scale barely move the error. For meshes, resolution buys "
+              "accuracy until the iteration count sets the floor; simplification to 5 % of the faces costs "
+              "almost no Chamfer error but most of the time.", ""]
     for name, r in results["scenes"].items():
         lines += [f"## {name}", "", f"![render]({name}_render.png) ![mesh]({name}_mesh.png)", "",
                   "| render setting | s | DE evals | it. | wrong px % | IoU | depth off % | image MAE |",
