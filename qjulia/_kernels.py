@@ -456,3 +456,44 @@ def march_lines(starts, axis, lo, h, n, level, nudge, step_scale, near, P, out_e
             v = w
         out_count[l] = cnt
         out_evals[l] = ev
+
+
+@njit(cache=True, parallel=True)
+def eval_subblocks(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, out_evals):
+    """Fill the samples of sub-blocks (sb+1)^3 inside block arrays, skipping known ones.
+
+    values: (K, m, m, m) float32 block samples, NaN where not yet evaluated;
+    origins: (K, 3) int64 first sample index of each block; task t evaluates the
+    sub-block subs[t] (3,) of block slots[t]. Neighbouring sub-blocks share face
+    samples: each is evaluated once, unless two tasks reach it at the same time
+    (both then write the same value). out_evals[t]: DE evaluations of task t.
+    """
+    for t in prange(slots.shape[0]):
+        s = slots[t]
+        a0 = subs[t, 0] * sb
+        b0 = subs[t, 1] * sb
+        c0 = subs[t, 2] * sb
+        ev = 0
+        for i in range(sb + 1):
+            for j in range(sb + 1):
+                for k in range(sb + 1):
+                    if np.isnan(values[s, a0 + i, b0 + j, c0 + k]):
+                        values[s, a0 + i, b0 + j, c0 + k] = field_sample(
+                            origins[s, 0] + a0 + i, origins[s, 1] + b0 + j, origins[s, 2] + c0 + k,
+                            lo, h, n, level, nudge, P)
+                        ev += 1
+        out_evals[t] = ev
+
+
+@njit(cache=True, parallel=True)
+def gather_subblocks(values, slots, subs, sb, out):
+    """Copy sub-block samples (T, sb+1, sb+1, sb+1) out of the block arrays."""
+    for t in prange(slots.shape[0]):
+        s = slots[t]
+        a0 = subs[t, 0] * sb
+        b0 = subs[t, 1] * sb
+        c0 = subs[t, 2] * sb
+        for i in range(sb + 1):
+            for j in range(sb + 1):
+                for k in range(sb + 1):
+                    out[t, i, j, k] = values[s, a0 + i, b0 + j, c0 + k]

@@ -53,14 +53,17 @@ def weld(verts: np.ndarray, faces: np.ndarray, n: int) -> tuple[np.ndarray, np.n
     return verts[order[new]], inv[faces]
 
 
-def mesh_blocks(origins: np.ndarray, values: np.ndarray, n: int, *, chunk: int = 2048,
+def mesh_blocks(origins: np.ndarray, values: np.ndarray, n: int, *, active: np.ndarray | None = None,
+                chunk: int = 2048,
                 progress: Callable[[int, int], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Triangulate sparse blocks. origins (K, 3) int64, values (K, m, m, m) float32, m = bs + 1.
 
     Blocks are stacked along axis 0 into one atlas volume per chunk (one
     marching-cubes call per chunk); the cubes that straddle two stacked blocks
     are masked out (scikit-image's mask[x] gates the cube [x-1, x] on axis 0,
-    checked by the sparse-vs-dense test). Returns welded (verts (V, 3) index coords, faces (F, 3)).
+    checked by the sparse-vs-dense test). active (K, 2, 2, 2) bool restricts
+    each block to the cubes of its active sub-blocks. Returns welded (verts (V, 3)
+    index coords, faces (F, 3)).
     """
     k = values.shape[0]
     if k == 0:
@@ -71,7 +74,13 @@ def mesh_blocks(origins: np.ndarray, values: np.ndarray, n: int, *, chunk: int =
         vals = values[a:a + chunk]
         org = origins[a:a + chunk]
         atlas = vals.reshape(-1, m, m)
-        mask = np.ones(atlas.shape, bool)
+        if active is None:
+            mask = np.ones(atlas.shape, bool)
+        else:
+            h = (m - 1) // 2
+            mb = np.zeros(vals.shape, bool)
+            mb[:, 1:, 1:, 1:] = active[a:a + chunk].repeat(h, 1).repeat(h, 2).repeat(h, 3)
+            mask = mb.reshape(atlas.shape)
         mask[m::m] = False
         v, f = _mc(atlas, mask)
         if f.shape[0]:

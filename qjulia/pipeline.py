@@ -119,7 +119,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         sf = sample_sparse(grid, P, level, bs=ms.block, step_scale=0.25 if dust else 0.5,
                            progress=progress)
         sstats = dict(sf.stats)
-        vi, fi = mesh_blocks(sf.origins, sf.values, n)
+        vi, fi = mesh_blocks(sf.origins, sf.values, n, active=sf.active)
         del sf
     t_sample = time.perf_counter() - t0
     if fi.shape[0] == 0:

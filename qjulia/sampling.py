@@ -56,11 +56,14 @@ class Grid:
 
 @dataclass
 class SparseField:
-    """Active blocks: origins (K, 3) int64 first sample index, values (K, bs+1, bs+1, bs+1) float32."""
+    """Active blocks: origins (K, 3) int64 first sample index, values (K, bs+1, bs+1, bs+1)
+    float32, active (K, 2, 2, 2) bool: which sub-blocks hold surface (only their cubes
+    are meshed; samples of the others may be placeholders)."""
     bs: int
     origins: np.ndarray
     values: np.ndarray
     stats: dict = field(default_factory=dict)
+    active: np.ndarray | None = None
 
 
 def line_spacing(n: int, bs: int) -> int:
@@ -83,11 +86,15 @@ def _line_starts(n: int, spacing: int, axis: int) -> np.ndarray:
     return out
 
 
-def _seed_blocks(grid: Grid, P, level: float, bs: int, nb: int, step_scale: float, near: float):
+def _seed_blocks(grid: Grid, P, level: float, bs: int, nb: int, step_scale: float, near: float,
+                 spacing: int | None = None):
+    """Keys (b0 * nb + b1) * nb + b2 of the cells of size bs (nb per axis) that hold a
+    sign-changing edge of a seed line, and the line march's DE evaluations."""
     nudge = NUDGE * grid.h
     keys = []
     evals = 0
-    spacing = line_spacing(grid.n, bs)
+    if spacing is None:
+        spacing = line_spacing(grid.n, bs)
     for axis in range(3):
         starts = _line_starts(grid.n, spacing, axis)
         if starts.shape[0] == 0:
@@ -135,69 +142,105 @@ def _sign_change(a: np.ndarray) -> np.ndarray:
 
 
 def sample_sparse(grid: Grid, P: np.ndarray, level: float, *, bs: int = 8, step_scale: float = 0.5,
-                  near: float = 2.0, batch: int = 4096,
+                  near: float = 2.0, batch: int = 8192,
                   progress: Callable[[int, int], None] | None = None) -> SparseField:
-    """Sample only the blocks that hold the surface f = 0 (see module docs).
+    """Sample only the sub-blocks that hold the surface f = 0 (see module docs).
 
-    step_scale: safety factor on the DE jumps of the seed march (< 1 because
-    the DE is an estimate, not a true distance). near: field value (voxels)
-    below which the seed march visits every sample.
+    Blocks of bs cells are the storage and marching-cubes unit; the flood fill
+    runs on their 2 x 2 x 2 sub-blocks of bs/2 cells, whose shared samples are
+    evaluated once, so a block far from the surface on one side costs half or
+    less. step_scale: safety factor on the DE jumps of the seed march (< 1
+    because the DE is an estimate, not a true distance). near: field value
+    (voxels) below which the seed march visits every sample.
     """
+    if bs % 2 or bs < 4:
+        raise ValueError("block size must be even and >= 4")
+    sb = bs // 2
     nb = -(-grid.n // bs)
-    seeds, line_evals = _seed_blocks(grid, P, level, bs, nb, step_scale, near)
+    ns = 2 * nb                                      # sub-blocks per axis
+    # seed lines at the block spacing; their sign changes name sub-blocks directly
+    queue, line_evals = _seed_blocks(grid, P, level, sb, ns, step_scale, near,
+                                     spacing=line_spacing(grid.n, bs))
+    seeds_blk = queue
     nudge = NUDGE * grid.h
     m = bs + 1
-    done: set[int] = set()
-    origins_out, values_out = [], []
-    queue = seeds
+    sd = np.unique(np.stack([seeds_blk // (ns * ns), (seeds_blk // ns) % ns, seeds_blk % ns], axis=1) // 2,
+                   axis=0) if seeds_blk.size else np.zeros((0, 3))
+    cap = max(64, int(1.3 * len(sd)) + 64)   # the flood fill rarely adds many blocks to the seeds
+    values = np.full((cap, m, m, m), np.nan, np.float32)
+    origins = np.zeros((cap, 3), np.int64)
+    active = np.zeros((cap, 2, 2, 2), bool)
+    # flat lookup tables (N^3 / 512 int32 + N^3 / 64 bool: 25 MB at N = 1024)
+    slot_of = np.full(nb ** 3, -1, np.int32)
+    visited = np.zeros(ns ** 3, bool)
+    n_slots = 0
     n_eval = 0
-    offsets = ((0, 0, -1), (0, 1, -1), (1, 0, -1), (1, 1, -1), (2, 0, -1), (2, 1, -1))
+    n_sub = 0
     while queue.size:
-        queue = np.array([k for k in np.unique(queue).tolist() if k not in done], np.int64)
+        queue = np.unique(queue)
+        queue = queue[~visited[queue]]
         if queue.size == 0:
             break
         new_keys = []
         for a in range(0, queue.size, batch):
             keys = queue[a:a + batch]
-            done.update(keys.tolist())
-            bidx = np.stack([keys // (nb * nb), (keys // nb) % nb, keys % nb], axis=1)
-            origins = bidx * bs
-            vals = np.empty((keys.size, m, m, m), np.float32)
-            K.eval_blocks(origins, bs, grid.lo, grid.h, grid.n, level, nudge, P, vals)
-            n_eval += keys.size
-            active = _sign_change(vals)
-            origins_out.append(origins[active])
-            values_out.append(vals[active])
-            for axis, side, _ in offsets:
-                face = np.take(vals, 0 if side == 0 else bs, axis=axis + 1)
-                go = _sign_change(face) & active
-                nbk = bidx[go].copy()
-                nbk[:, axis] += -1 if side == 0 else 1
-                ok = np.all((nbk >= 0) & (nbk < nb), axis=1)
-                nbk = nbk[ok]
-                new_keys.append((nbk[:, 0] * nb + nbk[:, 1]) * nb + nbk[:, 2])
+            visited[keys] = True
+            si = np.stack([keys // (ns * ns), (keys // ns) % ns, keys % ns], axis=1)
+            bi = si // 2
+            bkey = (bi[:, 0] * nb + bi[:, 1]) * nb + bi[:, 2]
+            ub, first = np.unique(bkey, return_index=True)
+            fresh = ub[slot_of[ub] < 0]
+            if fresh.size:
+                need = n_slots + fresh.size
+                if need > values.shape[0]:
+                    grow = max(need - values.shape[0], values.shape[0])
+                    values = np.concatenate([values, np.full((grow, m, m, m), np.nan, np.float32)])
+                    origins = np.concatenate([origins, np.zeros((grow, 3), np.int64)])
+                    active = np.concatenate([active, np.zeros((grow, 2, 2, 2), bool)])
+                slot_of[fresh] = np.arange(n_slots, need, dtype=np.int32)
+                origins[n_slots:need] = np.stack([fresh // (nb * nb), (fresh // nb) % nb, fresh % nb], axis=1) * bs
+                n_slots = need
+            slots = slot_of[bkey].astype(np.int64)
+            local = si - 2 * bi
+            ev = np.zeros(keys.size, np.int64)
+            K.eval_subblocks(values, origins, slots, local, sb, grid.lo, grid.h, grid.n, level, nudge, P, ev)
+            n_eval += int(ev.sum())
+            n_sub += keys.size
+            vals = np.empty((keys.size, sb + 1, sb + 1, sb + 1), np.float32)
+            K.gather_subblocks(values, slots, local, sb, vals)
+            act = _sign_change(vals)
+            active[slots[act], local[act, 0], local[act, 1], local[act, 2]] = True
+            for axis in range(3):
+                for side in (0, 1):
+                    face = np.take(vals, 0 if side == 0 else sb, axis=axis + 1)
+                    go = _sign_change(face) & act
+                    nbk = si[go].copy()
+                    nbk[:, axis] += -1 if side == 0 else 1
+                    ok = np.all((nbk >= 0) & (nbk < ns), axis=1)
+                    nbk = nbk[ok]
+                    new_keys.append((nbk[:, 0] * ns + nbk[:, 1]) * ns + nbk[:, 2])
             if progress is not None:
-                progress(len(done), len(done) + max(queue.size - a - keys.size, 0))
+                progress(n_sub, n_sub + max(queue.size - a - keys.size, 0))
         queue = np.concatenate(new_keys) if new_keys else np.zeros(0, np.int64)
-    if origins_out:
-        origins = np.concatenate(origins_out)
-        values = np.concatenate(values_out)
-    else:
-        origins = np.zeros((0, 3), np.int64)
-        values = np.zeros((0, m, m, m), np.float32)
-    # a deterministic order (independent of the flood-fill order)
-    order = np.lexsort((origins[:, 2], origins[:, 1], origins[:, 0])) if origins.size else np.zeros(0, int)
+    k = n_slots
+    keep = np.flatnonzero(active[:k].reshape(k, -1).any(axis=1))
+    o = origins[keep]
+    # one gather in a deterministic order (independent of the flood-fill order)
+    idx = keep[np.lexsort((o[:, 2], o[:, 1], o[:, 0]))] if keep.size else keep
+    values, origins, active = values[idx], origins[idx], active[idx]
+    np.copyto(values, np.float32(grid.h), where=np.isnan(values))  # never evaluated: outside, masked in MC
     stats = {
-        "de_evals": int(line_evals + n_eval * m ** 3),
+        "de_evals": int(line_evals + n_eval),
         "line_evals": int(line_evals),
-        "seed_blocks": int(seeds.size),
-        "evaluated_blocks": int(n_eval),
+        "seed_blocks": int(seeds_blk.size),
+        "evaluated_subblocks": int(n_sub),
+        "active_subblocks": int(active.sum()),
         "active_blocks": int(origins.shape[0]),
         "blocks_total": int(nb ** 3),
         "block": bs,
         "line_spacing": line_spacing(grid.n, bs),
     }
-    return SparseField(bs, origins[order], values[order], stats)
+    return SparseField(bs, origins, values, stats, active)
 
 
 def sample_dense(grid: Grid, P: np.ndarray, level: float) -> np.ndarray:

@@ -18,7 +18,7 @@ def sparse_and_dense(julia, n, half=None, level=None):
     g = Grid.cube(half or julia.slice_radius * (1 + 6 / n), n)
     lev = 0.5 * g.h if level is None else level
     sf = sample_sparse(g, P, lev)
-    vs, fs = mesh_blocks(sf.origins, sf.values, n)
+    vs, fs = mesh_blocks(sf.origins, sf.values, n, active=sf.active)
     vd, fd = mesh_dense(sample_dense(g, P, lev))
     return (vs, fs), (vd, fd), sf.stats, g
 

@@ -38,7 +38,7 @@ t0 = time.perf_counter()
 if mode == "sparse":
     sf = sample_sparse(g, P, level)
     t1 = time.perf_counter()
-    v, f = mesh_blocks(sf.origins, sf.values, n)
+    v, f = mesh_blocks(sf.origins, sf.values, n, active=sf.active)
     evals, blocks = sf.stats["de_evals"], sf.stats["active_blocks"]
 else:
     d = sample_dense(g, P, level)
