@@ -37,13 +37,15 @@ def _probe_cameras(scene: Scene, purpose: str, size: int):
 
 
 def auto_iterations(scene: Scene, purpose: str, *, voxel: float | None = None, level: float | None = None,
-                    probe_size: int = 40) -> tuple[int, dict]:
+                    probe_size: int | None = None) -> tuple[int, dict]:
     """Pick iterations for purpose "render" or "mesh" (then voxel and level are required).
 
     Returns (iterations, info) where info records the probe: per candidate the
     mask change and the 95th percentile depth change in pixels or voxels.
     """
     t0 = time.perf_counter()
+    if probe_size is None:  # 1600 rays for a render, 6 x 576 for a mesh
+        probe_size = 40 if purpose == "render" else 24
     cams = _probe_cameras(scene, purpose, probe_size)
     if purpose == "render":
         final = PinholeCamera.from_spec(scene.camera, scene.render.width, scene.render.height)
@@ -61,9 +63,13 @@ def auto_iterations(scene: Scene, purpose: str, *, voxel: float | None = None, l
     rs = RenderSettings(width=8, height=8, epsilon=max(e0, 1e-12) if e1 == 0 else "pixel",
                         step_scale=scene.render.step_scale, max_steps=4096)
 
+    evals = [0]
+
     def run(n):
-        return [trace(c, scene.julia, rs, iterations=n, eps_fixed=e0 if e1 == 0 else None,
-                      eps_per_t=e1 if e1 else None, refine=6)[0] for c in cams]
+        hs = [trace(c, scene.julia, rs, iterations=n, eps_fixed=e0 if e1 == 0 else None,
+                    eps_per_t=e1 if e1 else None, refine=4)[0] for c in cams]
+        evals[0] += sum(h.de_evals for h in hs)
+        return hs
 
     ref = run(REFERENCE_ITERATIONS)
     table = []
@@ -81,5 +87,6 @@ def auto_iterations(scene: Scene, purpose: str, *, voxel: float | None = None, l
             break
     info = {"chosen": chosen, "purpose": purpose, "probe": table, "reference_iterations": REFERENCE_ITERATIONS,
             "probe_rays": sum(c.width * c.height for c in cams), "probe_s": time.perf_counter() - t0,
+            "probe_de_evals": evals[0],
             "unit": "pixel" if purpose == "render" else "voxel"}
     return chosen, info

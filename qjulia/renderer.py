@@ -38,6 +38,11 @@ def resolve_iterations(scene: Scene, purpose: str = "render", **kw) -> tuple[int
 
 _WARM: set = set()
 
+#: step scale for dust c. Measured on four dust scenes at 128^2 against step 0.25:
+#: 0.5 left pixels up to 19 px behind (thin pieces stepped over), 0.4 at most
+#: 0.6 px, at 62 % of the reference's DE evaluations.
+DUST_STEP_SCALE = 0.4
+
 
 def warm_up(backend: str = "numba") -> None:
     """Compile (or load from cache) the kernels on a tiny scene so timings exclude JIT."""
@@ -63,10 +68,10 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
     else:
         it = int(iterations)
     dust = is_dust(scene.julia.c)
-    if dust and rs.step_scale > 0.5:
+    if dust and rs.step_scale > DUST_STEP_SCALE:
         # the DE of a disconnected set oversteps: march with a safe step policy
         import dataclasses
-        rs = dataclasses.replace(rs, step_scale=0.5)
+        rs = dataclasses.replace(rs, step_scale=DUST_STEP_SCALE)
     cam = PinholeCamera.from_spec(scene.camera, rs.width, rs.height)
     t0 = time.perf_counter()
     hits, P = trace(cam, scene.julia, rs, ssaa=rs.ssaa, backend=backend, iterations=it, progress=progress)

@@ -148,21 +148,23 @@ def _trace_numpy(eye, dirs, P, T):
 
 def trace_dirs(eye: np.ndarray, dirs: np.ndarray, P: np.ndarray, T: np.ndarray, *,
                backend: str = "numba", progress: Callable[[int, int], None] | None = None,
-               chunk: int = 1 << 16):
+               chunk: int = 1 << 17):
     """Trace unit rays dirs (M, 3) from eye (3,). Returns (t, status, steps, iters), each (M,)."""
     eye = np.ascontiguousarray(eye, dtype=np.float64)
     dirs = np.ascontiguousarray(dirs, dtype=np.float64).reshape(-1, 3)
     fn = _trace_numba if backend == "numba" else _trace_numpy
     m = dirs.shape[0]
-    if progress is None or m <= chunk:
+    if m <= chunk:
         res = fn(eye, dirs, P, T)
         if progress is not None:
             progress(m, m)
         return res
+    # chunks: a progress bar, and Ctrl-C is answered within one chunk of compiled code
     parts = []
     for a in range(0, m, chunk):
         parts.append(fn(eye, dirs[a:a + chunk], P, T))
-        progress(min(a + chunk, m), m)
+        if progress is not None:
+            progress(min(a + chunk, m), m)
     return tuple(np.concatenate(x) for x in zip(*parts))
 
 

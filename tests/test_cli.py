@@ -128,20 +128,17 @@ def test_bad_flags_exit_2(tmp_path, capsys, argv, msg):
     assert not out.exists()
 
 
-def test_bad_output_paths(tmp_path, capsys):
+def test_bad_output_paths(tmp_path, capsys, monkeypatch):
     rc, _, e = run(capsys, "render", CLASSIC, "-o", str(tmp_path / "x.jpg"))
     assert rc == 2 and "unknown output extension" in e
     rc, _, e = run(capsys, "render", CLASSIC, "-o", str(tmp_path / "missing" / "x.png"))
     assert rc == 2 and "does not exist" in e
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o500)
-    try:
-        if os.geteuid() != 0:  # root may write anywhere; the check is for users
-            rc, _, e = run(capsys, "render", CLASSIC, "-o", str(ro / "x.png"))
-            assert rc == 2 and "not writable" in e
-    finally:
-        ro.chmod(0o700)
+    # a directory the user cannot write to (simulated: CI runs as root, who may write anywhere)
+    import qjulia.export as X
+    monkeypatch.setattr(X.os, "access", lambda p, mode: False)
+    rc, _, e = run(capsys, "render", CLASSIC, "-o", str(tmp_path / "x.png"))
+    assert rc == 2 and "not writable" in e
+    assert not (tmp_path / "x.png").exists()
 
 
 def test_failed_run_keeps_existing_output(tmp_path, capsys):

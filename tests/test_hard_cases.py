@@ -60,17 +60,19 @@ def test_critical_point_orbit_is_finite_and_tracer_neither_stalls_nor_jumps():
     assert behind.max() <= 2.0
 
 
-@pytest.mark.parametrize("c", [(-0.291, -0.399, 0.339, 0.437), (0.18, 0.88, 0.24, 0.16)])
-def test_dust_render_safe_steps(c):
+@pytest.mark.parametrize("c,it", [((-0.291, -0.399, 0.339, 0.437), 12), ((0.18, 0.88, 0.24, 0.16), 10),
+                                  ((0.18, 0.88, 0.24, 0.16), 16)])
+def test_dust_render_safe_steps(c, it):
     """Dust c (the DE oversteps): the default render policy lands no pixel more than 2 px
-    behind a reference made with step scale 0.25."""
+    behind a reference made with step scale 0.25 (step 0.5 left pixels 19 px behind)."""
     from qjulia.renderer import render
-    s = Scene(julia=Julia(c=c, iterations=16, bailout=16.0),
-              render=RenderSettings(width=64, height=64, shadows="none", max_steps=20000))
+    s = Scene.from_toml(EXAMPLES / "dust.toml")
+    s = dataclasses.replace(s, julia=dataclasses.replace(s.julia, c=c, iterations=it),
+                            render=RenderSettings(width=128, height=128, shadows="none", max_steps=40000))
     assert is_dust(c)
     res = render(s)
     ref = render(dataclasses.replace(s, render=dataclasses.replace(s.render, step_scale=0.25)))
-    cam = PinholeCamera.from_spec(s.camera, 64, 64)
+    cam = PinholeCamera.from_spec(s.camera, 128, 128)
     a, b = res.hits, ref.hits
     both = a.hit & b.hit
     behind = (a.t[both] - b.t[both]) / (b.t[both] * cam.pixel_angle)
@@ -212,3 +214,21 @@ def test_property_small_meshes_are_watertight(re, im, n, it):
         return
     assert res.stats["watertight"] and res.stats["winding_consistent"] and res.stats["volume"] > 0
     assert res.stats["manifold_status"] == "NoError"
+
+
+def test_real_sigint_during_render_keeps_the_previous_file(tmp_path):
+    """A real SIGINT in the middle of a render: exit 130, the previous file intact, no temp file."""
+    import signal
+    import time as _t
+    out = tmp_path / "keep.png"
+    out.write_bytes(b"precious")
+    p = subprocess.Popen([sys.executable, "-m", "qjulia.cli", "render", str(EXAMPLES / "classic.toml"), "-o",
+                          str(out), "--size", "2048x2048", "--ssaa", "2"], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _t.sleep(6.0)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert out.read_bytes() == b"precious"
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["keep.png"]

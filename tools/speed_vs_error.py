@@ -140,6 +140,7 @@ def sweep_render(scene: Scene, size: int, repeats: int, cache: Path) -> list:
         row = {"label": label, "seconds": dt, "de_evals": res.stats["de_evals"],
                "iterations": res.stats["iterations"],
                "probe_s": res.stats.get("iterations_auto", {}).get("probe_s", 0.0),
+               "probe_de_evals": res.stats.get("iterations_auto", {}).get("probe_de_evals", 0),
                **render_errors(res, ref, cam)}
         rows.append(row)
     return rows
@@ -167,6 +168,7 @@ def mesh_child(args: list) -> int:
     st = {k: res.stats[k] for k in ("de_evals", "faces", "iterations", "voxel", "level", "scale_mm_per_unit")}
     st["seconds"] = dt
     st["probe_s"] = res.stats.get("iterations_auto", {}).get("probe_s", 0.0)
+    st["probe_de_evals"] = res.stats.get("iterations_auto", {}).get("probe_de_evals", 0)
     st["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(st))
     return 0
@@ -248,6 +250,7 @@ def sweep_mesh(scene: Scene, resolutions, cache: Path, tmp: Path) -> list:
         ch, hd = chamfer_hausdorff(v, fc, vr, fr)
         mm = st["scale_mm_per_unit"]
         rows.append({"label": label, "seconds": st["seconds"], "probe_s": st["probe_s"],
+                     "probe_de_evals": st["probe_de_evals"],
                      "de_evals": st["de_evals"], "faces": st["faces"],
                      "iterations": st["iterations"], "peak_rss_mb": st["peak_rss_mb"],
                      "chamfer_vox": ch / ref_voxel, "hausdorff_vox": hd / ref_voxel,
@@ -278,12 +281,16 @@ def auto_check(rows, err: str) -> dict | None:
     a = auto[0]
     ok = [r for r in rows if r[err] <= a[err] * 1.0000001 + 1e-12]
     best = min(ok, key=lambda r: r["seconds"])
+    cheapest = min(ok, key=lambda r: r["de_evals"])
     job = a["seconds"] - a.get("probe_s", 0.0)
+    ev = {"evals_best_label": cheapest["label"],
+          "evals_ratio": (a["de_evals"] + a.get("probe_de_evals", 0)) / cheapest["de_evals"],
+          "evals_ratio_without_probe": a["de_evals"] / cheapest["de_evals"]}
     return {"auto": a["label"], "iterations": a["iterations"], "error": a[err], "seconds": a["seconds"],
             "probe_s": a.get("probe_s", 0.0), "best_label": best["label"], "best_seconds": best["seconds"],
             "time_ratio": a["seconds"] / best["seconds"], "time_ratio_without_probe": job / best["seconds"],
             "on_front": a["seconds"] <= 1.1 * best["seconds"],
-            "on_front_without_probe": job <= 1.1 * best["seconds"]}
+            "on_front_without_probe": job <= 1.1 * best["seconds"], **ev}
 
 
 def plot(rows, x, y, path: Path, title: str, xlabel: str, ylabel: str) -> None:
@@ -386,7 +393,10 @@ def write_report(results: dict, out: Path, args) -> str:
                              f"fastest point at least as accurate is `{a['best_label']}` ({a['best_seconds']:.3f} s): "
                              f"ratio {a['time_ratio']:.2f} with the probe, {a['time_ratio_without_probe']:.2f} "
                              f"without ({'on' if a['on_front_without_probe'] else 'off'} the front within 10 % "
-                             f"without the probe, {'on' if a['on_front'] else 'off'} with it).")
+                             f"without the probe, {'on' if a['on_front'] else 'off'} with it). By DE evaluations "
+                             f"(deterministic): {a['evals_ratio_without_probe']:.3f} of the cheapest point at least "
+                             f"as accurate (`{a['evals_best_label']}`), {a['evals_ratio']:.3f} with the probe's "
+                             f"evaluations.")
         lines.append("")
     text = "\n".join(lines) + "\n"
     (out / "speed_vs_error.md").write_text(text)
@@ -402,7 +412,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="docs")
     ap.add_argument("--render-size", type=int, default=256)
     ap.add_argument("--resolutions", type=int, nargs="+", default=[64, 96, 128, 192, 256])
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--cache", default=str(ROOT / ".qjulia-cache"))
     a = ap.parse_args(argv)
     out = Path(a.out)
