@@ -13,10 +13,17 @@ import time
 import numpy as np
 
 from .camera import PinholeCamera
-from .scene import RenderSettings, Scene
-from .trace import trace
+from .scene import Scene
+from .trace import pack_julia, trace_dirs, trace_params
 
 __all__ = ["CANDIDATES", "REFERENCE_ITERATIONS", "auto_iterations"]
+
+
+class _Probe:
+    __slots__ = ("hit", "t")
+
+    def __init__(self, hit, t):
+        self.hit, self.t = hit, t
 
 CANDIDATES = (4, 5, 6, 7, 8, 10, 12, 14, 16, 20, 24, 32, 48, 64, 96, 128)
 REFERENCE_ITERATIONS = 256
@@ -60,16 +67,20 @@ def auto_iterations(scene: Scene, purpose: str, *, voxel: float | None = None, l
             raise ValueError("mesh auto iterations need voxel and level")
         e0, e1 = float(level), 0.0
         unit = lambda t: voxel  # noqa: E731
-    rs = RenderSettings(width=8, height=8, epsilon=max(e0, 1e-12) if e1 == 0 else "pixel",
-                        step_scale=scene.render.step_scale, max_steps=4096)
-
+    # all probe rays in one batch per candidate; the kernel alone (no normals, no shading)
+    eye_dirs = [(c.position, c.rays().reshape(-1, 3)) for c in cams]
     evals = [0]
 
     def run(n):
-        hs = [trace(c, scene.julia, rs, iterations=n, eps_fixed=e0 if e1 == 0 else None,
-                    eps_per_t=e1 if e1 else None, refine=4)[0] for c in cams]
-        evals[0] += sum(h.de_evals for h in hs)
-        return hs
+        P = pack_julia(scene.julia, n)
+        out = []
+        for eye, dirs in eye_dirs:
+            T = trace_params(scene.julia, e0, e1, scene.render.step_scale, 0.0, 4096,
+                             eye_distance=float(np.linalg.norm(eye)), refine=4)
+            t, status, steps, _ = trace_dirs(eye, dirs, P, T)
+            evals[0] += int(steps.sum())
+            out.append(_Probe(status != 0, t))
+        return out
 
     ref = run(REFERENCE_ITERATIONS)
     table = []
