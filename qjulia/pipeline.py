@@ -140,6 +140,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     if not raw_check.ok:
         raise repair.MeshError(f"marching cubes produced an invalid mesh: {raw_check}")
     raw_v, raw_f = v, f
+    check = raw_check   # the predicate of the mesh as it stands; re-run after each change
     tf = ms.target_faces if target_faces is None else int(target_faces)
     me = ms.max_error if max_error is None else float(max_error)
     if max_error_mm is not None:  # mm -> voxels with the scale of the unsimplified mesh
@@ -156,12 +157,11 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
             fs = repair.orient_outward(vs, fs)
             chk = repair.check_mesh(vs, fs)
             if chk.ok:
-                v, f, simplified = vs, fs, True
+                v, f, simplified, check = vs, fs, True, chk
             else:
                 warnings.append(f"simplification broke the mesh ({chk}); exporting the unsimplified mesh")
         except PyMeshLabException as e:  # never export a broken result: fall back, say so
             warnings.append(f"simplification failed ({e}); exporting the unsimplified mesh")
-    gate = repair.manifold_gate(v, f)
     # scale to millimetres, bed at z = 0
     ext = v.max(axis=0) - v.min(axis=0)
     scale = scene.print.size_mm / float(ext.max())
@@ -175,15 +175,14 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         offset = offset.copy()
         offset[2] -= cut
         vm, f, _, _, _ = repair.keep_components(vm, f, keep="all", min_faces=0)
-        chk = repair.check_mesh(vm, f)
-        if not chk.ok:
-            raise repair.MeshError(f"flat base produced an invalid mesh: {chk}")
-    gate_mm = repair.manifold_gate(vm, f)
+        check = repair.check_mesh(vm, f)
+        if not check.ok:
+            raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
+    gate_mm = repair.manifold_gate(vm, f)   # the gate: raises unless manifold3d says NoError
     col = None
     if colors:
         col = vertex_colors(scene, (vm - offset) / scale, P)
     elapsed = time.perf_counter() - t0
-    check = repair.check_mesh(vm, f)
     stats = {
         "elapsed_s": elapsed,
         "sample_mesh_s": t_sample,
@@ -211,7 +210,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         "volume": gate_mm["volume"],
         "area": gate_mm["area"],
         "bbox": gate_mm["bbox"],
-        "volume_scene": gate["volume"],
+        "volume_scene": gate_mm["volume"] / scale ** 3,
         "size_mm": scene.print.size_mm,
         "scale_mm_per_unit": scale,
         "offset_mm": [float(x) for x in offset],
