@@ -30,6 +30,18 @@ def _mc(volume: np.ndarray, mask: np.ndarray | None = None):
     return v.astype(np.float64), f.astype(np.int64)
 
 
+def _edge_keys(verts: np.ndarray, n: int) -> np.ndarray:
+    """int64 key of the grid edge each vertex (index coords) lies on; Lewiner's interior
+    vertices (more than one fractional coordinate) are keyed by their cube."""
+    r = np.rint(verts)
+    frac = np.abs(verts - r) > _EDGE_TOL
+    on_edge = frac.sum(axis=1) == 1
+    axis = np.where(on_edge, np.argmax(frac, axis=1), 3)
+    base = np.where(frac, np.floor(verts), r).astype(np.int64)
+    s = n + 2
+    return ((base[:, 0] * s + base[:, 1]) * s + base[:, 2]) * 4 + axis
+
+
 def weld(verts: np.ndarray, faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Merge vertices that lie on the same grid edge. verts (V, 3) index coords, n cells per side.
 
@@ -37,20 +49,8 @@ def weld(verts: np.ndarray, faces: np.ndarray, n: int) -> tuple[np.ndarray, np.n
     """
     if verts.shape[0] == 0:
         return verts.reshape(0, 3), faces.reshape(0, 3)
-    r = np.rint(verts)
-    frac = np.abs(verts - r) > _EDGE_TOL
-    on_edge = frac.sum(axis=1) == 1
-    axis = np.where(on_edge, np.argmax(frac, axis=1), 3)
-    base = np.where(frac, np.floor(verts), r).astype(np.int64)
-    s = n + 2
-    key = ((base[:, 0] * s + base[:, 1]) * s + base[:, 2]) * 4 + axis
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    new = np.ones(ks.size, bool)
-    new[1:] = ks[1:] != ks[:-1]
-    inv = np.empty(ks.size, np.int64)
-    inv[order] = np.cumsum(new) - 1
-    return verts[order[new]], inv[faces]
+    first, inv = _unique_edges(verts, n)
+    return verts[first], inv[faces]
 
 
 def mesh_blocks(origins: np.ndarray, values: np.ndarray, n: int, *, active: np.ndarray | None = None,
@@ -69,7 +69,7 @@ def mesh_blocks(origins: np.ndarray, values: np.ndarray, n: int, *, active: np.n
     if k == 0:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
     m = values.shape[1]
-    vs, fs, nv = [], [], 0
+    vs, fs, bd, nv = [], [], [], 0
     for a in range(0, k, chunk):
         vals = values[a:a + chunk]
         org = origins[a:a + chunk]
@@ -87,6 +87,8 @@ def mesh_blocks(origins: np.ndarray, values: np.ndarray, n: int, *, active: np.n
             blk = np.floor(v[:, 0] / m).astype(np.int64)
             g = v.copy()
             g[:, 0] -= blk * m
+            # only vertices on a block's boundary can be shared with another block
+            bd.append(np.any((g == 0.0) | (g == m - 1), axis=1))
             g += org[blk]
             vs.append(g)
             fs.append(f + nv)
@@ -97,14 +99,33 @@ def mesh_blocks(origins: np.ndarray, values: np.ndarray, n: int, *, active: np.n
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
     v = np.concatenate(vs)
     f = np.concatenate(fs)
+    boundary = np.concatenate(bd)
     used = np.bincount(f.ravel(), minlength=v.shape[0]) > 0
-    if not used.all():
-        remap = np.cumsum(used) - 1
-        v, f = v[used], remap[f]
-    return weld(v, f, n)
+    # interior vertices are unique already (one marching-cubes call made each of them);
+    # weld only the boundary ones, then drop unreferenced vertices
+    bi = np.flatnonzero(boundary & used)
+    first, inv = _unique_edges(v[bi], n)
+    remap = np.full(v.shape[0], -1, np.int64)
+    inner = np.flatnonzero(~boundary & used)
+    remap[inner] = np.arange(inner.size)
+    remap[bi] = inner.size + inv
+    return np.concatenate([v[inner], v[bi][first]]), remap[f]
+
+
+def _unique_edges(verts: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(first, inv): index of the first vertex of each distinct grid-edge key (sorted by
+    key) and, per vertex, the index of its key among them."""
+    key = _edge_keys(verts, n)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    new = np.ones(ks.size, bool)
+    new[1:] = ks[1:] != ks[:-1]
+    inv = np.empty(ks.size, np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return order[new], inv
 
 
 def mesh_dense(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Triangulate the dense (n+1)^3 field in one call; same output convention as mesh_blocks."""
-    v, f = _mc(values)
-    return weld(v, f, values.shape[0] - 1)
+    """Triangulate the dense (n+1)^3 field in one call (its vertices are unique already);
+    same output convention as mesh_blocks."""
+    return _mc(values)
