@@ -2,23 +2,25 @@
 
 The grid: samples at ``lo + (i, j, k) * h`` for integer indices in [0, n]
 (n cells per side, (n+1)^3 samples). The field is f = DE - level outside the
-set and -level inside (``_kernels.field_sample``); the outer sample layer is
+set and -level inside (``_grid_kernels.field_sample``); the outer sample layer is
 forced outside so the surface always closes.
 
 The sparse sampler never allocates the dense grid:
 
 1. **Seeds.** Grid lines along x, y and z through every block corner
-   (denser at low resolution, see :func:`line_spacing`) are marched with ``_kernels.march_lines`` (sphere-trace jumps of
+   (denser at low resolution, see :func:`line_spacing`) are marched with
+   ``_grid_kernels.march_lines`` (sphere-trace jumps of
    step_scale * f / h samples far from the surface, every sample near it).
    Every sign change found on a line is a grid edge that lies in up to four
-   blocks, all of which certainly contain surface.
-2. **Flood fill.** Active blocks are evaluated as whole (bs+1)^3 sample
-   blocks at global indices (so neighbours share samples bit for bit); a
-   face with a sign change makes the neighbour across it active.
+   sub-blocks (bs/2 cells), all of which certainly contain surface.
+2. **Flood fill.** Sub-blocks are evaluated at global indices inside their
+   block's (bs+1)^3 sample array (so neighbours share samples bit for bit
+   and a sample shared by two sub-blocks of a block is evaluated once); a
+   face with a sign change makes the sub-block across it active.
 
-So every evaluated block holds surface, cost and memory grow with the surface
-area, and every connected piece that crosses a block-corner line is found in
-full. Pieces that cross no such line (smaller than a block in two directions)
+So every evaluated sub-block holds surface, cost and memory grow with the
+surface area, and every connected piece that crosses a seed line is found in
+full. Pieces that cross no seed line (smaller than a block in two directions)
 are not seeded; ``dense=True`` in the pipeline is the reference.
 """
 from __future__ import annotations
@@ -29,7 +31,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import _kernels as K
+from . import _grid_kernels as K
 
 __all__ = ["Grid", "SparseField", "sample_sparse", "sample_dense", "NUDGE"]
 
