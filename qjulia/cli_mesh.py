@@ -19,7 +19,9 @@ def add_mesh(sub) -> None:
     g.add_argument("--max-error", help="simplify while staying within E voxels, or E mm with a suffix: 0.1mm")
     g.add_argument("--no-simplify", action="store_true", help="export the marching-cubes mesh as is")
     p.add_argument("--dense", action="store_true", help="sample the dense grid (reference path)")
-    p.add_argument("--colors", action="store_true", help="vertex colours from the palette (GLB, PLY)")
+    p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations"),
+                   help="vertex colours from the render palette, by orbit trap (default) or escape "
+                        "iterations (GLB, PLY)")
     p.add_argument("--level", type=float, help="DE iso-level in scene units")
     p.add_argument("--bounds", type=float, help="half-size of the meshed cube (scene units); default auto")
     p.add_argument("--size-mm", type=float, help="longest side of the print, mm")

@@ -84,7 +84,7 @@ def _peak_rss_mb() -> float:
 def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
          target_faces: int | None = None, max_error: float | None = None, max_error_mm: float | None = None,
          simplify: bool = True,
-         colors: bool = False, progress: Callable[[int, int], None] | None = None,
+         colors: bool | str = False, progress: Callable[[int, int], None] | None = None,
          iterations: int | None = None) -> MeshResult:
     """Mesh the iso-surface DE = level of the scene's Julia set.
 
@@ -181,7 +181,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     gate_mm = repair.manifold_gate(vm, f)   # the gate: raises unless manifold3d says NoError
     col = None
     if colors:
-        col = vertex_colors(scene, (vm - offset) / scale, P)
+        col = vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
     elapsed = time.perf_counter() - t0
     stats = {
         "elapsed_s": elapsed,
@@ -224,8 +224,11 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     return MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f)
 
 
-def vertex_colors(scene: Scene, v_scene: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """RGBA uint8 (V, 4) from the render palette (orbit trap) at the vertices."""
+def vertex_colors(scene: Scene, v_scene: np.ndarray, P: np.ndarray, by: str = "trap") -> np.ndarray:
+    """RGBA uint8 (V, 4) from the render palette at the vertices, by the orbit trap
+    (min |q| / R(c)) or by the iteration count to escape (n / max iterations)."""
+    if by not in ("trap", "iterations"):
+        raise ValueError(f"vertex colours by 'trap' or 'iterations', not {by!r}")
     from . import _kernels as K
     from .shade import palette
     pts = np.ascontiguousarray(v_scene, np.float64)
@@ -233,7 +236,8 @@ def vertex_colors(scene: Scene, v_scene: np.ndarray, P: np.ndarray) -> np.ndarra
     nn = np.empty(pts.shape[0], np.int64)
     trap = np.empty(pts.shape[0])
     K.de_points(pts, P, de, nn, trap)
-    rgb = palette(np.sqrt(trap / scene.julia.escape_radius)) ** (1 / 2.2)
+    x = np.sqrt(trap / scene.julia.escape_radius) if by == "trap" else nn / max(int(P[20]), 1)
+    rgb = palette(x) ** (1 / 2.2)
     out = np.full((pts.shape[0], 4), 255, np.uint8)
     out[:, :3] = np.clip(np.rint(rgb * 255), 0, 255).astype(np.uint8)
     return out

@@ -71,14 +71,15 @@ def test_flat_base_stands_on_the_bed():
     assert res.stats["watertight"] and res.stats["manifold_status"] == "NoError"
 
 
-def test_vertex_colors_in_glb(tmp_path, capsys):
-    out = tmp_path / "c.glb"
+@pytest.mark.parametrize("ext,by", [(".glb", None), (".ply", "iterations")])
+def test_vertex_colors(tmp_path, capsys, ext, by):
+    out = tmp_path / f"c{ext}"
     rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--resolution", "48", "--colors",
-               "--no-simplify"])
+               *([by] if by else []), "--no-simplify"])
     assert rc == 0
-    m = trimesh.load(out, force="mesh")
+    m = trimesh.load(out, force="mesh", process=False)
     cols = np.asarray(m.visual.vertex_colors)
-    assert cols.shape[0] == len(m.vertices) and len(np.unique(cols[:, :3], axis=0)) > 10
+    assert cols.shape[0] == len(m.vertices) and len(np.unique(cols[:, :3], axis=0)) > (10 if by is None else 2)
 
 
 def test_cli_mesh_stats_and_sidecar(tmp_path, capsys):
