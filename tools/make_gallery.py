@@ -32,12 +32,12 @@ def mesh_preview(scene: Scene, v_scene: np.ndarray, faces: np.ndarray, size: int
     cam = PinholeCamera.from_spec(scene.camera, size, size)
     tm = trimesh.Trimesh(v_scene, faces, process=False)
     sc = pyrender.Scene(bg_color=[0.1, 0.11, 0.14, 1.0], ambient_light=[0.15, 0.15, 0.15])
-    mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=[0.75, 0.72, 0.68, 1.0], metallicFactor=0.0,
+    mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=[0.62, 0.58, 0.52, 1.0], metallicFactor=0.0,
                                              roughnessFactor=0.6)
     sc.add(pyrender.Mesh.from_trimesh(tm, material=mat, smooth=False))
     fx, fy, cx, cy = cam.intrinsics()
     sc.add(pyrender.IntrinsicsCamera(fx, fy, cx, cy, znear=0.05, zfar=50), pose=cam.pose())
-    sc.add(pyrender.DirectionalLight(intensity=3.0), pose=cam.pose())
+    sc.add(pyrender.DirectionalLight(intensity=2.2), pose=cam.pose())
     r = pyrender.OffscreenRenderer(size, size)
     try:
         color, _ = r.render(sc)
