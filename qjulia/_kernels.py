@@ -28,11 +28,17 @@ EXHAUSTED = 2  # max_steps reached inside the bounding sphere: counted as a hit
 
 
 @njit(cache=True, inline="always")
+def slice_point(x, y, z, P):
+    """Scene point (x, y, z) to the quaternion origin + x e_x + y e_y + z e_z of the slice."""
+    return (P[4] + x * P[8] + y * P[12] + z * P[16],
+            P[5] + x * P[9] + y * P[13] + z * P[17],
+            P[6] + x * P[10] + y * P[14] + z * P[18],
+            P[7] + x * P[11] + y * P[15] + z * P[19])
+
+
+@njit(cache=True, inline="always")
 def _orbit(x, y, z, P, want_trap):
-    q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
-    q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
-    q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
-    q3 = P[7] + x * P[11] + y * P[15] + z * P[19]
+    q0, q1, q2, q3 = slice_point(x, y, z, P)
     c0 = P[0]
     c1 = P[1]
     c2 = P[2]
@@ -90,10 +96,7 @@ def normal_analytic(x, y, z, P):
 
     Returns (nx, ny, nz); (0, 0, 0) when the gradient vanishes or is not finite.
     """
-    q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
-    q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
-    q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
-    q3 = P[7] + x * P[11] + y * P[15] + z * P[19]
+    q0, q1, q2, q3 = slice_point(x, y, z, P)
     J = np.empty((3, 4))
     for k in range(3):
         for m in range(4):
@@ -143,10 +146,7 @@ def normal_analytic(x, y, z, P):
 def potential_point(x, y, z, P):
     """Continuous escape potential G = ln|q_n| / 2^n at the iteration n the orbit stopped
     (escaped or not), the smooth function whose level sets the DE measures."""
-    q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
-    q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
-    q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
-    q3 = P[7] + x * P[11] + y * P[15] + z * P[19]
+    q0, q1, q2, q3 = slice_point(x, y, z, P)
     maxit = int(P[20])
     bail2 = P[21]
     a = q0 * q0

@@ -74,10 +74,10 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
         rs = dataclasses.replace(rs, step_scale=DUST_STEP_SCALE)
     cam = PinholeCamera.from_spec(scene.camera, rs.width, rs.height)
     t0 = time.perf_counter()
-    hits, P = trace(cam, scene.julia, rs, ssaa=rs.ssaa, backend=backend, iterations=it, progress=progress)
     dirs = cam.rays(rs.ssaa)
+    hits, P = trace(cam, scene.julia, rs, ssaa=rs.ssaa, backend=backend, iterations=it, dirs=dirs,
+                    progress=progress)
     R = scene.julia.slice_radius
-    extra_evals = 0
     if rs.mode == "shaded":
         img = _shade(scene, rs, cam, hits, dirs, P, R)
     else:
@@ -92,7 +92,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
         "height": rs.height,
         "ssaa": rs.ssaa,
         "rays": int(hits.hit.size),
-        "de_evals": hits.de_evals + extra_evals,
+        "de_evals": hits.de_evals,
         "julia_iterations": hits.julia_iterations,
         "hit_fraction": float(hits.hit.mean()),
         "exhausted_rays": int((hits.status == 2).sum()),

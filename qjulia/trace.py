@@ -194,13 +194,14 @@ def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, 
 
 def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa: int = 1,
           eps_fixed: float | None = None, eps_per_t: float | None = None, backend: str = "numba",
-          iterations: int | None = None, refine: int = 0, progress: Callable[[int, int], None] | None = None) -> tuple[Hits, np.ndarray]:
+          iterations: int | None = None, refine: int = 0, dirs: np.ndarray | None = None, progress: Callable[[int, int], None] | None = None) -> tuple[Hits, np.ndarray]:
     """Trace every (sub)pixel of camera. Returns (Hits of shape (H*ssaa, W*ssaa), P).
 
     eps_fixed overrides the settings' epsilon with a fixed DE level (validation);
     eps_per_t with a footprint eps = eps_per_t * t (another image's pixels).
     refine > 0 bisects each hit that many times towards DE = eps (depth to a
-    fraction of a step instead of up to one step deep).
+    fraction of a step instead of up to one step deep). dirs: camera.rays(ssaa),
+    when the caller already has them.
     Normals are analytic or central differences with h = max(eps, 1e-7) / 2.
     """
     if backend not in BACKENDS:
@@ -216,7 +217,8 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
         e0, e1 = float(settings.epsilon), 0.0
     T = trace_params(julia, e0, e1, settings.step_scale, settings.max_step, settings.max_steps,
                      eye_distance=float(np.linalg.norm(camera.position)), refine=refine)
-    dirs = camera.rays(ssaa)
+    if dirs is None:
+        dirs = camera.rays(ssaa)
     shape = dirs.shape[:2]
     t, status, steps, iters = trace_dirs(camera.position, dirs, P, T, backend=backend, progress=progress)
     hit = status != K.MISS

@@ -323,25 +323,23 @@ RENDER_THRESHOLDS = (0.5, 0.2, 0.05)
 MESH_THRESHOLDS_MM = (1.0, 0.5)
 
 
+def _fastest_within(rows, err: str, thr: float):
+    """The fastest row whose error is at most thr, or None."""
+    ok = [x for x in rows if x[err] <= thr]
+    return min(ok, key=lambda x: x["seconds"]) if ok else None
+
+
 def headline(results: dict) -> list:
     """The fastest settings that reach a given error, per scene (drawn from the sweep)."""
     head = ["## Headline", ""]
     for name, r in results["scenes"].items():
-        parts = []
-        for thr in RENDER_THRESHOLDS:
-            ok = [x for x in r["render"] if x["pixel_error"] <= thr]
-            if ok:
-                b = min(ok, key=lambda x: x["seconds"])
-                parts.append(f"≤ {100 * thr:g} % wrong pixels: `{b['label']}` ({b['seconds']:.3f} s)")
+        parts = [f"≤ {100 * t:g} % wrong pixels: `{b['label']}` ({b['seconds']:.3f} s)"
+                 for t in RENDER_THRESHOLDS if (b := _fastest_within(r["render"], "pixel_error", t))]
         best = min(r["render"], key=lambda x: x["pixel_error"])
         parts.append(f"most accurate: `{best['label']}` ({100 * best['pixel_error']:.1f} %, {best['seconds']:.3f} s)")
         head.append(f"* **{name}**, render: " + "; ".join(parts) + ".")
-        parts = []
-        for thr in MESH_THRESHOLDS_MM:
-            ok = [x for x in r["mesh"] if x["chamfer_mm"] <= thr]
-            if ok:
-                b = min(ok, key=lambda x: x["seconds"])
-                parts.append(f"Chamfer ≤ {thr:g} mm at 80 mm: `{b['label']}` ({b['seconds']:.2f} s)")
+        parts = [f"Chamfer ≤ {t:g} mm at 80 mm: `{b['label']}` ({b['seconds']:.2f} s)"
+                 for t in MESH_THRESHOLDS_MM if (b := _fastest_within(r["mesh"], "chamfer_mm", t))]
         best = min(r["mesh"], key=lambda x: x["chamfer_mm"])
         parts.append(f"most accurate in the sweep: `{best['label']}` ({best['chamfer_mm']:.3f} mm, "
                      f"{best['seconds']:.2f} s)")
