@@ -6,18 +6,28 @@ Quick use::
     scene = qjulia.Scene.from_toml("examples/classic.toml")
     result = qjulia.render(scene)          # result.image (H, W, 3), result.hits, result.stats
     mesh = qjulia.mesh(scene)              # mesh.vertices, mesh.faces, mesh.stats
+
+The package is layered by pipeline stage (see each subpackage's docstring):
+``scene`` and ``io`` at the bottom, then ``fractal`` (the DE numerics), ``march``
+(cameras, tracer, auto detail), ``rendering`` and ``meshing`` (siblings), ``validate``,
+and ``cli`` on top. The stages are imported on first use, so ``import qjulia``
+stays cheap.
 """
 from __future__ import annotations
 
-__version__ = "0.1.0"
-
-from .scene import Scene, SceneError  # noqa: E402
-from .renderer import render  # noqa: E402
+from ._version import __version__
+from .scene import Scene, SceneError
 
 __all__ = ["Scene", "SceneError", "render", "mesh", "__version__"]
 
 
+def render(scene, **kwargs):
+    """Render the scene; see :func:`qjulia.rendering.pipeline.render`."""
+    from .rendering.pipeline import render as _render
+    return _render(scene, **kwargs)
+
+
 def mesh(scene, **kwargs):
-    """Mesh the scene's iso-surface; see :func:`qjulia.pipeline.mesh`."""
-    from .pipeline import mesh as _mesh
+    """Mesh the scene's iso-surface; see :func:`qjulia.meshing.pipeline.mesh`."""
+    from .meshing.pipeline import mesh as _mesh
     return _mesh(scene, **kwargs)

@@ -2,6 +2,7 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
@@ -17,3 +18,13 @@ def examples_dir():
 
 def example_scenes():
     return sorted(p for p in EXAMPLES.glob("*.toml"))
+
+
+def decode_png(data: bytes) -> np.ndarray:
+    """PNG bytes -> (H, W, C) uint8 or uint16 array, decoded by pypng (independent of
+    the Pillow encoder used for 8-bit output)."""
+    import png
+    w, h, rows, info = png.Reader(bytes=data).asDirect()
+    planes = info["planes"]
+    dt = np.uint16 if info["bitdepth"] > 8 else np.uint8
+    return np.vstack([np.asarray(r, dt) for r in rows]).reshape(h, w, planes)

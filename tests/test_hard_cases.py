@@ -11,13 +11,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from qjulia import Scene
-from qjulia import _kernels as K
-from qjulia.camera import PinholeCamera
-from qjulia.de import is_dust, orbit
-from qjulia.pipeline import mesh
-from qjulia.repair import check_mesh
+from qjulia.fractal import kernels as K
+from qjulia.march.camera import PinholeCamera
+from qjulia.fractal.classify import is_dust
+from qjulia.meshing.pipeline import mesh
+from qjulia.meshing.repair import check_mesh
 from qjulia.scene import Julia, MeshSettings, PrintSettings, RenderSettings
-from qjulia.trace import pack_julia, trace
+from qjulia.fractal.params import pack_julia
+from qjulia.march.tracer import trace
 from conftest import EXAMPLES, ROOT
 
 
@@ -65,7 +66,7 @@ def test_critical_point_orbit_is_finite_and_tracer_neither_stalls_nor_jumps():
 def test_dust_render_safe_steps(c, it):
     """Dust c (the DE oversteps): the default render policy lands no pixel more than 2 px
     behind a reference made with step scale 0.25 (step 0.5 left pixels 19 px behind)."""
-    from qjulia.renderer import render
+    from qjulia.rendering.pipeline import render
     s = Scene.from_toml(EXAMPLES / "dust.toml")
     s = dataclasses.replace(s, julia=dataclasses.replace(s.julia, c=c, iterations=it),
                             render=RenderSettings(width=128, height=128, shadows="none", max_steps=40000))
@@ -126,11 +127,11 @@ def test_samples_exactly_at_the_level_are_nudged():
     """Grid samples exactly at the level are pushed off it: the mesh has no degenerate faces
     and stays watertight after a real float32 STL round trip."""
     import trimesh
-    from qjulia.export import encode_mesh
+    from qjulia.meshing.export import encode_mesh
     j = Julia(c=(0, 0, 0, 0), iterations=12)
     n = 40
-    from qjulia.sampling import Grid, sample_dense
-    from qjulia.meshing import mesh_dense
+    from qjulia.meshing.sampling import Grid, sample_dense
+    from qjulia.meshing.extract import mesh_dense
     g = Grid.cube(1.2, n)
     # choose the level so a whole ring of samples sits exactly on it
     p = g.lo + np.array([n // 2 + 17, n // 2, n // 2]) * g.h
@@ -156,7 +157,7 @@ def test_surface_touching_the_bounds_is_capped():
 
 
 def test_no_surface_in_bounds_is_an_error():
-    from qjulia.repair import MeshError
+    from qjulia.meshing.repair import MeshError
     s = Scene(julia=Julia(c=(-0.2, 0.8, 0, 0)), mesh=MeshSettings(resolution=32, bounds=0.05))
     with pytest.raises(MeshError, match="no surface in bounds"):
         mesh(s)
@@ -204,7 +205,7 @@ def test_property_no_nan_in_any_buffer(re, im, k, sl, az, el, dist):
 @given(re=st.floats(-1.0, 0.2), im=st.floats(0.0, 0.8), n=st.integers(16, 40), it=st.integers(3, 14))
 def test_property_small_meshes_are_watertight(re, im, n, it):
     """Random small meshing jobs are always closed, consistently wound, positive volume."""
-    from qjulia.repair import MeshError
+    from qjulia.meshing.repair import MeshError
     s = Scene(julia=Julia(c=(re, im, 0.0, 0.0), iterations=it), mesh=MeshSettings(resolution=n, keep="all",
                                                                                    min_component_faces=0))
     try:

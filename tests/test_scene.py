@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from qjulia.scene import Camera, Julia, MeshSettings, RenderSettings, Scene, SceneError
+from qjulia.scene import Julia, RenderSettings, Scene, SceneError
 from conftest import example_scenes
 
 
@@ -27,7 +27,7 @@ def test_examples_load(path):
 
 
 def test_examples_cover_required_kinds():
-    from qjulia.de import is_dust
+    from qjulia.fractal.classify import is_dust
     scenes = [Scene.from_toml(p) for p in example_scenes()]
     connected = {s.julia.c for s in scenes if not is_dust(s.julia.c) and any(s.julia.c)}
     assert len(connected) >= 5

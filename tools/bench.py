@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline")
     ap.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
     a = ap.parse_args(argv)
-    from qjulia.renderer import warm_up
+    from qjulia.march.tracer import warm_up
     warm_up()
     sizes = (256, 512) if a.quick else (512, 1024)
     res = {"render": {}, "mesh": {}}

@@ -14,7 +14,6 @@ import argparse
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,9 +22,9 @@ CHILD = r"""
 import json, resource, sys, time
 sys.path.insert(0, {root!r})
 from qjulia.scene import Julia
-from qjulia.trace import pack_julia
-from qjulia.sampling import Grid, sample_sparse, sample_dense
-from qjulia.meshing import mesh_blocks, mesh_dense
+from qjulia.fractal.params import pack_julia
+from qjulia.meshing.sampling import Grid, sample_sparse, sample_dense
+from qjulia.meshing.extract import mesh_blocks, mesh_dense
 n, mode = int(sys.argv[1]), sys.argv[2]
 j = Julia(c=(-0.2, 0.8, 0.0, 0.0), iterations=10, bailout=16.0)
 P = pack_julia(j)

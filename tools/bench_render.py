@@ -22,10 +22,11 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from qjulia.camera import PinholeCamera  # noqa: E402
-from qjulia.renderer import warm_up  # noqa: E402
+from qjulia.march.camera import PinholeCamera  # noqa: E402
+from qjulia.march.tracer import warm_up  # noqa: E402
 from qjulia.scene import Julia  # noqa: E402
-from qjulia.trace import pack_julia, trace_dirs, trace_params  # noqa: E402
+from qjulia.fractal.params import pack_julia, trace_params  # noqa: E402
+from qjulia.march.tracer import trace_dirs  # noqa: E402
 
 JULIA = Julia(c=(-0.2, 0.8, 0.0, 0.0), iterations=128, bailout=4.0)
 

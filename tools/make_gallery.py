@@ -21,9 +21,9 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 import numpy as np  # noqa: E402
 
 from qjulia import Scene, render  # noqa: E402
-from qjulia.camera import PinholeCamera  # noqa: E402
-from qjulia.image import write_png  # noqa: E402
-from qjulia.pipeline import mesh  # noqa: E402
+from qjulia.march.camera import PinholeCamera  # noqa: E402
+from qjulia.rendering.image import write_png  # noqa: E402
+from qjulia.meshing.pipeline import mesh  # noqa: E402
 
 
 def mesh_preview(scene: Scene, v_scene: np.ndarray, faces: np.ndarray, size: int) -> np.ndarray:

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from qjulia import Scene, render  # noqa: E402
-from qjulia.image import write_png  # noqa: E402
+from qjulia.rendering.image import write_png  # noqa: E402
 
 SIZE = 64
 

@@ -32,8 +32,8 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from qjulia import Scene, render  # noqa: E402
-from qjulia.camera import PinholeCamera  # noqa: E402
-from qjulia.detail import REFERENCE_ITERATIONS  # noqa: E402
+from qjulia.march.camera import PinholeCamera  # noqa: E402
+from qjulia.march.detail import REFERENCE_ITERATIONS  # noqa: E402
 
 
 # ----------------------------------------------------------------------------
@@ -157,8 +157,8 @@ def mesh_child(args: list) -> int:
     import resource
     spec = json.loads(args[0])
     out = Path(args[1])
-    from qjulia.pipeline import mesh
-    from qjulia.renderer import warm_up
+    from qjulia.meshing.pipeline import mesh
+    from qjulia.march.tracer import warm_up
     warm_up()
     s = Scene.from_dict(spec["scene"])
     t0 = time.perf_counter()
@@ -205,7 +205,7 @@ def chamfer_hausdorff(va, fa, vb, fb, n: int = 60000) -> tuple[float, float]:
 
 
 def march_iou(scene: Scene, v, f, level, voxel, iterations, size=192, views=6) -> float:
-    from qjulia.validate import validate_mesh
+    from qjulia.validate.report import validate_mesh
     rep, _ = validate_mesh(scene, v, f, level=level, voxel=voxel, iterations=iterations, views=views,
                            size=(size, size))
     return rep.summary["min_iou"]
@@ -417,7 +417,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     cache = Path(a.cache)
     import tempfile
-    from qjulia.renderer import warm_up
+    from qjulia.march.tracer import warm_up
     warm_up()
     t0 = time.perf_counter()
     results = {"scenes": {}}

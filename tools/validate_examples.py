@@ -16,8 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from qjulia import Scene  # noqa: E402
-from qjulia.pipeline import mesh  # noqa: E402
-from qjulia.validate import validate_mesh  # noqa: E402
+from qjulia.meshing.pipeline import mesh  # noqa: E402
+from qjulia.validate.report import validate_mesh  # noqa: E402
 
 
 def main(argv=None) -> int:

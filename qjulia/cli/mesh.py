@@ -1,0 +1,129 @@
+"""``qjulia mesh``: argparse and the run function; the work is in :mod:`qjulia.meshing.pipeline`."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import Progress, UsageError, add_scene_args, load_scene, parse_size, say_auto
+
+__all__ = ["add_mesh", "run_mesh", "estimate_memory_gb"]
+
+
+def add_mesh(sub) -> None:
+    p = sub.add_parser("mesh", help="export a watertight printable mesh (STL, GLB, 3MF, PLY, OBJ)")
+    add_scene_args(p)
+    p.add_argument("-o", "--output", required=True, help="output mesh; format by extension")
+    p.add_argument("--resolution", type=int, help="grid cells along the longest side")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--target-faces", type=int, help="simplify to about F faces")
+    g.add_argument("--max-error", help="simplify while staying within E voxels, or E mm with a suffix: 0.1mm")
+    g.add_argument("--no-simplify", action="store_true", help="export the marching-cubes mesh as is")
+    p.add_argument("--dense", action="store_true", help="sample the dense grid (reference path)")
+    p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations"),
+                   help="vertex colours from the render palette, by orbit trap (default) or escape "
+                        "iterations (GLB, PLY)")
+    p.add_argument("--level", type=float, help="DE iso-level in scene units")
+    p.add_argument("--bounds", type=float, help="half-size of the meshed cube (scene units); default auto")
+    p.add_argument("--size-mm", type=float, help="longest side of the print, mm")
+    p.add_argument("--min-thickness-mm", type=float, help="raise the level so strands are this thick")
+    p.add_argument("--flat-base", action="store_true", default=None, help="cut a flat bottom")
+    p.add_argument("--max-memory-gb", type=float, default=8.0,
+                   help="refuse jobs whose estimated peak memory exceeds this (default 8)")
+    p.add_argument("--json", help="write mesh stats JSON here")
+    p.add_argument("--validate", action="store_true", help="validate against the tracer after export")
+    p.add_argument("--views", type=int, default=14, help="orbit views for --validate (default 14)")
+    p.add_argument("--validate-size", default="512x512", help="image size for --validate (default 512x512)")
+    p.set_defaults(run=run_mesh)
+
+
+def estimate_memory_gb(resolution: int, dense: bool) -> float:
+    """Rough peak memory: dense float32 grid plus MC output; sparse ~ surface-proportional."""
+    n = resolution + 1
+    if dense:
+        return 4.0 * n ** 3 * 2.2 / 1e9 + 0.3
+    return 2.2 * (resolution / 1024) ** 2 + 0.3
+
+
+def run_mesh(args) -> int:
+    import dataclasses
+    from .._version import __version__
+    from ..io.files import check_output_path, write_json
+    from ..meshing.export import MESH_FORMATS, write_mesh
+    from ..meshing.pipeline import mesh
+    from ..meshing.repair import MeshError
+    scene = load_scene(args)
+    out = check_output_path(args.output, tuple(MESH_FORMATS))
+    if args.json:
+        check_output_path(args.json, (".json",))
+    mkw = {}
+    if args.resolution is not None:
+        mkw["resolution"] = args.resolution
+    if args.level is not None:
+        mkw["level"] = args.level
+    if args.bounds is not None:
+        mkw["bounds"] = args.bounds
+    if mkw:
+        scene = dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, **mkw))
+    pkw = {}
+    if args.size_mm is not None:
+        pkw["size_mm"] = args.size_mm
+    if args.min_thickness_mm is not None:
+        pkw["min_thickness_mm"] = args.min_thickness_mm
+    if args.flat_base:
+        pkw["flat_base"] = True
+    if pkw:
+        scene = dataclasses.replace(scene, print=dataclasses.replace(scene.print, **pkw))
+    if args.target_faces is not None and args.target_faces < 4:
+        raise UsageError("--target-faces: must be >= 4")
+    max_error = max_error_mm = None
+    if args.max_error is not None:
+        text = args.max_error.strip().lower()
+        try:
+            val = float(text[:-2] if text.endswith("mm") else text)
+        except ValueError:
+            raise UsageError(f"--max-error: expected a number of voxels or e.g. 0.1mm, got {args.max_error!r}") from None
+        if not (val > 0 and val < float("inf")):
+            raise UsageError("--max-error: must be > 0")
+        if text.endswith("mm"):
+            max_error_mm = val
+        else:
+            max_error = val
+    est = estimate_memory_gb(scene.mesh.resolution, args.dense)
+    if est > args.max_memory_gb:
+        raise UsageError(f"resolution {scene.mesh.resolution}{' (dense)' if args.dense else ''} needs about "
+                         f"{est:.1f} GB, over the {args.max_memory_gb:g} GB budget; raise --max-memory-gb "
+                         f"to run it anyway")
+    try:
+        res = mesh(scene, dense=args.dense, target_faces=args.target_faces, max_error=max_error,
+                   max_error_mm=max_error_mm,
+                   simplify=not args.no_simplify, colors=args.colors, progress=Progress("mesh"))
+    except MeshError as e:
+        raise UsageError(str(e)) from None
+    for w in res.warnings:
+        print(f"qjulia: warning: {w}", file=sys.stderr)
+    if args.validate:
+        from ..validate.report import validate_mesh
+        w, h = parse_size(args.validate_size, "--validate-size", 8, 8192)
+        rep, _ = validate_mesh(scene, res.to_scene(res.vertices), res.faces, level=res.level, voxel=res.voxel,
+                               iterations=res.stats["iterations"], views=args.views, size=(w, h),
+                               raw_vertices=res.raw_vertices if res.stats["simplified"] else None)
+        res.stats["validation"] = {**rep.summary, "vertex_level_error": rep.vertex_level_error,
+                                   "views": len(rep.views), "size": [w, h]}
+    write_mesh(out, res.vertices, res.faces, res.colors)
+    import manifold3d, numpy, pymeshlab, skimage, trimesh
+    side = {"output": str(out), "scene": scene.to_dict(), "stats": res.stats, "warnings": res.warnings,
+            "versions": {"qjulia": __version__, "numpy": numpy.__version__, "scikit-image": skimage.__version__,
+                         "trimesh": trimesh.__version__, "pymeshlab": getattr(pymeshlab, "__version__", "?"),
+                         "manifold3d": getattr(manifold3d, "__version__", "?")}}
+    write_json(Path(str(out) + ".json"), side)
+    if args.json:
+        write_json(args.json, res.stats)
+    s = res.stats
+    say_auto(s)
+    print(f"wrote {out}: {s['faces']} faces, genus {s['genus']}, volume {s['volume']:.1f} mm^3, "
+          f"{s['elapsed_s']:.2f}s, {100 * s['eval_fraction']:.1f}% of dense evaluations")
+    if args.validate:
+        v = s["validation"]
+        print(f"validation: min IoU {v['min_iou']:.4f}, worst median depth {v['max_depth_median']:.2f} vox, "
+              f"worst p95 {v['max_depth_p95']:.2f} vox: {'PASS' if v['passed'] else 'FAIL ' + ', '.join(v['views_failed'])}")
+    return 0

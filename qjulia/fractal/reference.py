@@ -1,0 +1,138 @@
+"""Numpy twins of the numba kernels: the same operations in the same order, vectorised
+over points or rays, so the two agree to rounding. This module never imports numba
+(the twin-independence test runs it with numba blocked).
+
+Field convention: ``de(p) >= 0`` everywhere; 0 for points whose orbit never
+escapes (the filled Julia set) and for points whose running derivative leaves
+the float64 range (their DE is 0 to machine precision). The signed mesh field
+is ``f = de - level`` with the interior (de = 0) negative.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..scene import Julia
+from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS, unpack_julia
+
+__all__ = ["orbit", "de", "de_points", "trace_rays"]
+
+
+def orbit(points: np.ndarray, c, origin, basis, iterations: int, bailout: float):
+    """Iterate q <- q^2 + c from the slice points.
+
+    points: (..., 3) float64 scene coordinates. Returns (de, n, trap):
+    de (...) float64 >= 0, n (...) int64 iterations done, trap (...) float64
+    the minimum |q| along the orbit (orbit trap at the origin).
+    """
+    p = np.asarray(points, dtype=np.float64)
+    shape = p.shape[:-1]
+    p = p.reshape(-1, 3)
+    o = np.asarray(origin, dtype=np.float64)
+    b = np.asarray(basis, dtype=np.float64)
+    q = [o[k] + p[:, 0] * b[0, k] + p[:, 1] * b[1, k] + p[:, 2] * b[2, k] for k in range(4)]
+    q0, q1, q2, q3 = (np.array(v) for v in q)
+    c0, c1, c2, c3 = (float(x) for x in c)
+    bail2 = float(bailout) ** 2
+    a = q0 * q0
+    b = q1 * q1 + (q2 * q2 + q3 * q3)
+    r2 = a + b
+    dr2 = np.ones_like(r2)
+    trap = r2.copy()
+    n = np.zeros(r2.shape, dtype=np.int64)
+    live = np.ones(r2.shape, dtype=bool)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(int(iterations)):
+            live &= r2 <= bail2
+            idx = np.flatnonzero(live)
+            if idx.size == 0:
+                break
+            a0, a1, a2, a3 = q0[idx], q1[idx], q2[idx], q3[idx]
+            d = 4.0 * r2[idx] * dr2[idx]
+            t = 2.0 * a0
+            n0 = (a[idx] + c0) - b[idx]
+            n1 = t * a1 + c1
+            n2 = t * a2 + c2
+            n3 = t * a3 + c3
+            na = n0 * n0
+            nb = n1 * n1 + (n2 * n2 + n3 * n3)
+            nr = na + nb
+            q0[idx], q1[idx], q2[idx], q3[idx], a[idx], b[idx], r2[idx], dr2[idx] = n0, n1, n2, n3, na, nb, nr, d
+            trap[idx] = np.minimum(trap[idx], nr)
+            n[idx] += 1
+            live[idx] = d <= DR2_LIMIT
+        escaped = (r2 > bail2) & (dr2 <= DR2_LIMIT)
+        r = np.sqrt(r2)
+        out = np.zeros(r2.shape)
+        e = escaped
+        out[e] = 0.5 * r[e] * np.log(r[e]) / np.sqrt(dr2[e])
+        out[~np.isfinite(out)] = 0.0
+    return out.reshape(shape), n.reshape(shape), np.sqrt(trap).reshape(shape)
+
+
+def de(points: np.ndarray, julia: Julia, iterations: int | None = None) -> np.ndarray:
+    """DE of the scene's Julia set at (..., 3) float64 points; (...) float64 >= 0."""
+    origin, basis = julia.frame
+    it = julia.iterations if iterations is None else iterations
+    return orbit(points, julia.c, origin, basis, it, julia.bailout)[0]
+
+
+def de_points(pts: np.ndarray, P: np.ndarray):
+    """Twin of :func:`qjulia.fractal.kernels.de_points`: (de, n, trap) at (M, 3) points for packed P."""
+    c, origin, basis, it, bail = unpack_julia(P)
+    return orbit(pts, c, origin, basis, it, bail)
+
+
+def trace_rays(eye, dirs, P, T):
+    """Numpy twin of :func:`qjulia.fractal.kernels.trace_rays`: the same policy, vectorised
+    over rays. eye (3,), dirs (M, 3) unit float64. Returns (t (M,) float64, inf for misses;
+    status (M,) uint8; steps (M,) int32; iterations (M,) int64)."""
+    m = dirs.shape[0]
+    c, origin, basis, it, bail = unpack_julia(P)
+    eps0, eps1, k, cap, max_steps, R, refine = T[0], T[1], T[2], T[3], int(T[4]), T[5], int(T[6])
+    b = dirs @ eye
+    cc = eye @ eye - R * R
+    disc = b * b - cc
+    s = np.sqrt(np.maximum(disc, 0.0))
+    t1 = np.where(disc > 0, -b + s, -1.0)
+    t = np.where(disc > 0, np.maximum(-b - s, 0.0), 1.0)
+    out_t = np.full(m, np.inf)
+    status = np.zeros(m, np.uint8)
+    steps = np.zeros(m, np.int32)
+    iters = np.zeros(m, np.int64)
+    traced = np.flatnonzero(t <= t1)
+    live = traced
+    t_prev = np.full(m, -1.0)
+    for _ in range(max_steps):
+        if live.size == 0:
+            break
+        tl = t[live]
+        p = eye[None, :] + tl[:, None] * dirs[live]
+        de, n, _ = orbit(p, c, origin, basis, it, bail)
+        steps[live] += 1
+        iters[live] += n
+        hit = ~(de > eps0 + eps1 * tl) | (de == np.inf)
+        status[live[hit]] = HIT
+        ref = live[hit & (t_prev[live] >= 0)]
+        if refine > 0 and ref.size:
+            lo, hi = t_prev[ref].copy(), t[ref].copy()
+            for _ in range(refine):
+                mid = 0.5 * (lo + hi)
+                dm, nm, _ = orbit(eye[None, :] + mid[:, None] * dirs[ref], c, origin, basis, it, bail)
+                steps[ref] += 1
+                iters[ref] += nm
+                out = (dm > eps0 + eps1 * mid) & (dm != np.inf)
+                lo = np.where(out, mid, lo)
+                hi = np.where(out, hi, mid)
+            t[ref] = hi
+        t_prev[live] = tl
+        step = k * de
+        if cap > 0:
+            step = np.minimum(step, cap)
+        tn = tl + step
+        gone = ~hit & (tn > t1[live])
+        t[live[~hit]] = tn[~hit]
+        live = live[~hit & ~gone]
+    status[live] = EXHAUSTED
+    keep = status != MISS
+    out_t[keep] = t[keep]
+    return out_t, status, steps, iters

@@ -1,0 +1,251 @@
+"""Sparse block sampling of the signed field, driven by the sphere-trace kernel.
+
+The grid: samples at ``lo + (i, j, k) * h`` for integer indices in [0, n]
+(n cells per side, (n+1)^3 samples). The field is f = DE - level outside the
+set and -level inside (``_grid_kernels.field_sample``); the outer sample layer is
+forced outside so the surface always closes.
+
+The sparse sampler never allocates the dense grid:
+
+1. **Seeds.** Grid lines along x, y and z through every block corner
+   (denser at low resolution, see :func:`line_spacing`) are marched with
+   :func:`qjulia.fractal.grid_kernels.march_lines` (sphere-trace jumps of
+   step_scale * f / h samples far from the surface, every sample near it).
+   Every sign change found on a line is a grid edge that lies in up to four
+   sub-blocks (bs/2 cells), all of which certainly contain surface.
+2. **Flood fill.** Sub-blocks are evaluated at global indices inside their
+   block's (bs+1)^3 sample array (so neighbours share samples bit for bit
+   and a sample shared by two sub-blocks of a block is evaluated once); a
+   face with a sign change makes the sub-block across it active.
+
+So every evaluated sub-block holds surface, cost and memory grow with the
+surface area, and every connected piece that crosses a seed line is found in
+full. Pieces that cross no seed line (smaller than a block in two directions)
+are not seeded; ``dense=True`` in the pipeline is the reference.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..fractal import grid_kernels as K
+
+__all__ = ["Grid", "SparseField", "sample_sparse", "sample_dense", "NUDGE"]
+
+#: field values within NUDGE * h of 0 are pushed to +-NUDGE * h (near-degenerate MC faces otherwise)
+NUDGE = 1e-3
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Sample lattice: lo (3,) float64 scene units, spacing h > 0, n cells per side."""
+    lo: np.ndarray
+    h: float
+    n: int
+
+    @classmethod
+    def cube(cls, half: float, n: int) -> "Grid":
+        h = 2.0 * half / n
+        return cls(np.full(3, -half, dtype=np.float64), h, int(n))
+
+    @property
+    def dense_samples(self) -> int:
+        return (self.n + 1) ** 3
+
+
+@dataclass
+class SparseField:
+    """Active blocks: origins (K, 3) int64 first sample index, values (K, bs+1, bs+1, bs+1)
+    float32, active (K, 2, 2, 2) bool: which sub-blocks hold surface (only their cubes
+    are meshed; samples of the others may be placeholders)."""
+    bs: int
+    origins: np.ndarray
+    values: np.ndarray
+    stats: dict = field(default_factory=dict)
+    active: np.ndarray | None = None
+
+
+def line_spacing(n: int, bs: int) -> int:
+    """Seed-line spacing in samples: every block corner (bs) from n = 128 up; half that
+    from 48, a quarter below, where thin pieces can slip between block-corner lines and
+    the extra lines are cheap (inside the set a line visits every sample)."""
+    if n >= 128:
+        return bs
+    return max(1, bs // 2 if n >= 48 else bs // 4)
+
+
+def _line_starts(n: int, spacing: int, axis: int) -> np.ndarray:
+    """Start indices (L, 3) of the lines along `axis` every `spacing` samples (interior only)."""
+    cs = np.arange(spacing, n, spacing, dtype=np.int64)
+    u, v = np.meshgrid(cs, cs, indexing="ij")
+    out = np.zeros((u.size, 3), np.int64)
+    others = [a for a in range(3) if a != axis]
+    out[:, others[0]] = u.ravel()
+    out[:, others[1]] = v.ravel()
+    return out
+
+
+def _seed_blocks(grid: Grid, P, level: float, bs: int, nb: int, step_scale: float, near: float,
+                 spacing: int | None = None):
+    """Keys (b0 * nb + b1) * nb + b2 of the cells of size bs (nb per axis) that hold a
+    sign-changing edge of a seed line, and the line march's DE evaluations."""
+    nudge = NUDGE * grid.h
+    keys = []
+    evals = 0
+    if spacing is None:
+        spacing = line_spacing(grid.n, bs)
+    for axis in range(3):
+        starts = _line_starts(grid.n, spacing, axis)
+        if starts.shape[0] == 0:
+            continue
+        cap = 16
+        while True:
+            edges = np.zeros((starts.shape[0], cap), np.int64)
+            count = np.zeros(starts.shape[0], np.int64)
+            ev = np.zeros(starts.shape[0], np.int64)
+            K.march_lines(starts, axis, grid.lo, grid.h, grid.n, level, nudge, step_scale, near, P,
+                          edges, count, ev)
+            if count.max(initial=0) <= cap:
+                break
+            cap = int(count.max())
+        evals += int(ev.sum())
+        li, ei = np.nonzero(np.arange(cap)[None, :] < count[:, None])
+        if li.size == 0:
+            continue
+        pos = starts[li].copy()
+        pos[:, axis] = edges[li, ei]
+        # the edge [i, i+1] along axis lies in block i // bs; on each other axis a
+        # line index u that is a multiple of bs lies on a block face: blocks
+        # u/bs - 1 and u/bs share it, otherwise only block u // bs holds it
+        b = pos // bs
+        others = [a for a in range(3) if a != axis]
+        on0 = pos[:, others[0]] % bs == 0
+        on1 = pos[:, others[1]] % bs == 0
+        for d0 in (-1, 0):
+            for d1 in (-1, 0):
+                sel = (on0 | (d0 == 0)) & (on1 | (d1 == 0))
+                bb = b[sel].copy()
+                bb[:, others[0]] += d0
+                bb[:, others[1]] += d1
+                ok = np.all((bb >= 0) & (bb < nb), axis=1)
+                bb = bb[ok]
+                keys.append((bb[:, 0] * nb + bb[:, 1]) * nb + bb[:, 2])
+    seeds = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
+    return seeds, evals
+
+
+def _sign_change(a: np.ndarray) -> np.ndarray:
+    """(K, ...) -> (K,) bool: the samples of each entry contain both signs."""
+    flat = a.reshape(a.shape[0], -1)
+    return (flat.min(axis=1) < 0) & (flat.max(axis=1) > 0)
+
+
+def sample_sparse(grid: Grid, P: np.ndarray, level: float, *, bs: int = 8, step_scale: float = 0.5,
+                  near: float = 2.0, batch: int = 8192,
+                  progress: Callable[[int, int], None] | None = None) -> SparseField:
+    """Sample only the sub-blocks that hold the surface f = 0 (see module docs).
+
+    Blocks of bs cells are the storage and marching-cubes unit; the flood fill
+    runs on their 2 x 2 x 2 sub-blocks of bs/2 cells, whose shared samples are
+    evaluated once, so a block far from the surface on one side costs half or
+    less. step_scale: safety factor on the DE jumps of the seed march (< 1
+    because the DE is an estimate, not a true distance). near: field value
+    (voxels) below which the seed march visits every sample.
+    """
+    if bs % 2 or bs < 4:
+        raise ValueError("block size must be even and >= 4")
+    sb = bs // 2
+    nb = -(-grid.n // bs)
+    ns = 2 * nb                                      # sub-blocks per axis
+    # seed lines at the block spacing; their sign changes name sub-blocks directly
+    queue, line_evals = _seed_blocks(grid, P, level, sb, ns, step_scale, near,
+                                     spacing=line_spacing(grid.n, bs))
+    seeds_blk = queue
+    nudge = NUDGE * grid.h
+    m = bs + 1
+    sd = np.unique(np.stack([seeds_blk // (ns * ns), (seeds_blk // ns) % ns, seeds_blk % ns], axis=1) // 2,
+                   axis=0) if seeds_blk.size else np.zeros((0, 3))
+    cap = max(64, int(1.3 * len(sd)) + 64)   # the flood fill rarely adds many blocks to the seeds
+    values = np.full((cap, m, m, m), np.nan, np.float32)
+    origins = np.zeros((cap, 3), np.int64)
+    active = np.zeros((cap, 2, 2, 2), bool)
+    # flat lookup tables (N^3 / 512 int32 + N^3 / 64 bool: 25 MB at N = 1024)
+    slot_of = np.full(nb ** 3, -1, np.int32)
+    visited = np.zeros(ns ** 3, bool)
+    n_slots = 0
+    n_eval = 0
+    n_sub = 0
+    while queue.size:
+        queue = np.unique(queue)
+        queue = queue[~visited[queue]]
+        if queue.size == 0:
+            break
+        new_keys = []
+        for a in range(0, queue.size, batch):
+            keys = queue[a:a + batch]
+            visited[keys] = True
+            si = np.stack([keys // (ns * ns), (keys // ns) % ns, keys % ns], axis=1)
+            bi = si // 2
+            bkey = (bi[:, 0] * nb + bi[:, 1]) * nb + bi[:, 2]
+            ub, first = np.unique(bkey, return_index=True)
+            fresh = ub[slot_of[ub] < 0]
+            if fresh.size:
+                need = n_slots + fresh.size
+                if need > values.shape[0]:
+                    grow = max(need - values.shape[0], values.shape[0])
+                    values = np.concatenate([values, np.full((grow, m, m, m), np.nan, np.float32)])
+                    origins = np.concatenate([origins, np.zeros((grow, 3), np.int64)])
+                    active = np.concatenate([active, np.zeros((grow, 2, 2, 2), bool)])
+                slot_of[fresh] = np.arange(n_slots, need, dtype=np.int32)
+                origins[n_slots:need] = np.stack([fresh // (nb * nb), (fresh // nb) % nb, fresh % nb], axis=1) * bs
+                n_slots = need
+            slots = slot_of[bkey].astype(np.int64)
+            local = si - 2 * bi
+            ev = np.zeros(keys.size, np.int64)
+            K.eval_subblocks(values, origins, slots, local, sb, grid.lo, grid.h, grid.n, level, nudge, P, ev)
+            n_eval += int(ev.sum())
+            n_sub += keys.size
+            vals = np.empty((keys.size, sb + 1, sb + 1, sb + 1), np.float32)
+            K.gather_subblocks(values, slots, local, sb, vals)
+            act = _sign_change(vals)
+            active[slots[act], local[act, 0], local[act, 1], local[act, 2]] = True
+            for axis in range(3):
+                for side in (0, 1):
+                    face = np.take(vals, 0 if side == 0 else sb, axis=axis + 1)
+                    go = _sign_change(face) & act
+                    nbk = si[go].copy()
+                    nbk[:, axis] += -1 if side == 0 else 1
+                    ok = np.all((nbk >= 0) & (nbk < ns), axis=1)
+                    nbk = nbk[ok]
+                    new_keys.append((nbk[:, 0] * ns + nbk[:, 1]) * ns + nbk[:, 2])
+            if progress is not None:
+                progress(n_sub, n_sub + max(queue.size - a - keys.size, 0))
+        queue = np.concatenate(new_keys) if new_keys else np.zeros(0, np.int64)
+    k = n_slots
+    keep = np.flatnonzero(active[:k].reshape(k, -1).any(axis=1))
+    o = origins[keep]
+    # one gather in a deterministic order (independent of the flood-fill order)
+    idx = keep[np.lexsort((o[:, 2], o[:, 1], o[:, 0]))] if keep.size else keep
+    values, origins, active = values[idx], origins[idx], active[idx]
+    np.copyto(values, np.float32(grid.h), where=np.isnan(values))  # never evaluated: outside, masked in MC
+    stats = {
+        "de_evals": int(line_evals + n_eval),
+        "line_evals": int(line_evals),
+        "seed_blocks": int(seeds_blk.size),
+        "evaluated_subblocks": int(n_sub),
+        "active_subblocks": int(active.sum()),
+        "active_blocks": int(origins.shape[0]),
+        "blocks_total": int(nb ** 3),
+        "block": bs,
+        "line_spacing": line_spacing(grid.n, bs),
+    }
+    return SparseField(bs, origins, values, stats, active)
+
+
+def sample_dense(grid: Grid, P: np.ndarray, level: float) -> np.ndarray:
+    """Every sample of the grid: (n+1, n+1, n+1) float32 (the reference path)."""
+    out = np.empty((grid.n + 1,) * 3, np.float32)
+    K.eval_dense(grid.lo, grid.h, grid.n, level, NUDGE * grid.h, P, out)
+    return out

@@ -1,0 +1,105 @@
+import math
+
+import numpy as np
+import pytest
+
+from qjulia.march.camera import PinholeCamera
+from qjulia.scene import Julia, RenderSettings
+from qjulia.fractal.params import pack_julia, trace_params
+from qjulia.march.tracer import surface_normals, trace, trace_dirs
+
+
+def cam(pos=(0, -3.2, 0.4), w=48, h=40, fov=40.0):
+    return PinholeCamera.look_at(pos, (0, 0, 0), (0, 0, 1), fov, w, h)
+
+
+@pytest.mark.parametrize("eps", ["pixel", 0.003])
+def test_numba_tracer_matches_numpy_twin(eps):
+    j = Julia(c=(-0.2, 0.8, 0, 0), iterations=10)
+    rs = RenderSettings(epsilon=eps, max_steps=200)
+    a, _ = trace(cam(), j, rs, backend="numba")
+    b, _ = trace(cam(), j, rs, backend="numpy")
+    for k in ("hit", "status", "steps", "iterations", "escape"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    m = a.hit
+    assert np.allclose(a.t[m], b.t[m], rtol=1e-12, atol=0)
+    assert np.allclose(a.trap, b.trap, rtol=1e-9)
+
+
+def test_ball_depth_and_silhouette():
+    j = Julia(c=(0, 0, 0, 0), iterations=20, bailout=1e3)
+    eye = np.array([0.0, -3.2, 0.0])
+    c = PinholeCamera.look_at(eye, (0, 0, 0), (0, 0, 1), 40.0, 201, 201)
+    eps = 1e-4
+    hits, _ = trace(c, j, RenderSettings(epsilon=eps, max_steps=2000), backend="numba")
+    # the centre ray hits at |eye| - 1 within eps (the DE level set r ln r / 2 = eps lies at r ~ 1 + 2 eps)
+    t_c = hits.t[100, 100]
+    assert 0 <= (np.linalg.norm(eye) - 1.0) - t_c <= 3 * eps
+    # silhouette radius vs the pinhole projection of the unit sphere
+    d = np.linalg.norm(eye)
+    r_px = c.focal_px * math.tan(math.asin(1.0 / d))
+    area = hits.hit.sum()
+    assert abs(math.sqrt(area / math.pi) - r_px) < 1.0
+    row = hits.hit[100]
+    half_width = row.sum() / 2
+    assert abs(half_width - r_px) < 1.0
+
+
+def test_normals_analytic_vs_central():
+    j = Julia(c=(-0.2, 0.8, 0, 0), iterations=12)
+    rs_a = RenderSettings(epsilon=1e-3, normals="analytic")
+    hits, P = trace(cam(w=96, h=96), j, rs_a)
+    pts = hits.position[hits.hit]
+    na = surface_normals(pts, P, method="analytic")
+    nc = surface_normals(pts, P, method="central", h=2e-4)
+    assert not np.isnan(hits.normal).any()
+    assert np.all(np.linalg.norm(na, axis=1) > 0.999)
+    ang = np.degrees(np.arccos(np.clip(np.sum(na * nc, axis=1), -1, 1)))
+    assert np.median(ang) < 0.2
+    assert ang.max() < 1.0, np.percentile(ang, [50, 90, 99, 100])
+
+
+def test_normals_face_the_viewer_on_c0():
+    j = Julia(c=(0, 0, 0, 0), iterations=20)
+    hits, _ = trace(cam(w=32, h=32), j, RenderSettings(epsilon=1e-4))
+    p = hits.position[hits.hit]
+    n = hits.normal[hits.hit]
+    radial = p / np.linalg.norm(p, axis=1, keepdims=True)
+    assert np.min(np.sum(n * radial, axis=1)) > 0.9999
+
+
+def test_eye_inside_bounding_sphere_and_missing_rays():
+    j = Julia(c=(-0.2, 0.8, 0, 0), iterations=10)
+    # eye inside the bounding ball but outside the set: still hits, nothing NaN
+    inside = cam(pos=(0, -1.55, 0.1), w=24, h=24, fov=60)
+    hits, _ = trace(inside, j, RenderSettings())
+    assert hits.hit.any() and not np.isnan(hits.t[hits.hit]).any()
+    # looking away from the ball: every ray misses without a single DE evaluation
+    away = PinholeCamera.look_at((0, -5, 0), (0, -10, 0), (0, 0, 1), 40, 16, 16)
+    h2, _ = trace(away, j, RenderSettings())
+    assert not h2.hit.any() and h2.steps.sum() == 0 and np.all(np.isinf(h2.t))
+
+
+def test_eye_inside_the_set_hits_at_once():
+    j = Julia(c=(0, 0, 0, 0), iterations=10)
+    c = PinholeCamera.look_at((0, 0, 0.2), (0, 1, 0.2), (0, 0, 1), 40, 8, 8)
+    hits, _ = trace(c, j, RenderSettings())
+    assert hits.hit.all() and np.all(hits.t == 0) and np.all(hits.steps == 1)
+
+
+def test_nan_de_counts_as_hit():
+    # a NaN constant makes every DE NaN: every ray entering the ball must be a hit, never a miss
+    P = pack_julia(Julia(c=(0, 0, 0, 0)))
+    P[0] = np.nan
+    T = trace_params(Julia(c=(0, 0, 0, 0)), 1e-3, 0.0, 1.0, 0.0, 64)
+    dirs = np.array([[0.0, 1.0, 0.0]])
+    t, status, *_ = trace_dirs(np.array([0.0, -3.0, 0.0]), dirs, P, T)
+    assert status[0] == 1 and np.isfinite(t[0])
+
+
+def test_grazing_rays_are_bounded_with_pixel_epsilon():
+    j = Julia(c=(-0.2, 0.8, 0, 0), iterations=12)
+    rs = RenderSettings(epsilon="pixel", max_steps=100000)
+    hits, _ = trace(cam(w=128, h=128), j, rs)
+    assert hits.steps.max() < 2000
+    assert (hits.status == 2).sum() == 0
