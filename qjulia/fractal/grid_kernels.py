@@ -19,6 +19,8 @@ from .kernels import orbit_point
 def field_sample(i, j, k, lo, h, n, level, nudge, P):
     """Signed field f = DE - level (interior -level) at grid index (i, j, k), float32.
 
+    A non-finite DE counts as inside (f = -level), like a hit of the tracer.
+
     Samples on the outer grid layer (index 0 or n on any axis) are forced to be
     outside (>= h) so the surface closes. Values within nudge of 0 are pushed
     to +-nudge, so no marching-cubes vertex lies within ~nudge/h voxels of a
@@ -28,6 +30,8 @@ def field_sample(i, j, k, lo, h, n, level, nudge, P):
     if i <= 0 or j <= 0 or k <= 0 or i >= n or j >= n or k >= n:
         return np.float32(h)
     d = orbit_point(lo[0] + i * h, lo[1] + j * h, lo[2] + k * h, P)[0]
+    if not (d < math.inf):  # NaN or +inf: a non-finite DE is inside, never outside
+        d = 0.0
     v = d - level
     if abs(v) < nudge:
         v = -nudge if v < 0.0 else nudge

@@ -64,6 +64,8 @@ def _orbit(x, y, z, P, want_trap):
         de = 0.5 * r * math.log(r) / math.sqrt(dr2)
         if not (de < math.inf):  # inf (dr2 == 0 at the critical point) or NaN
             de = 0.0
+    if P[22] != 0.0 and P[23] <= x <= P[24]:  # fault injection (tests only)
+        de = math.nan if P[22] == 1.0 else math.inf
     return de, n, trap
 
 
@@ -316,7 +318,7 @@ def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps,
             if t > t1:
                 break
             de = orbit_point(px + t * lx, py + t * ly, pz + t * lz, P)[0]
-            if not (de > eps):
+            if not (de > eps) or de == math.inf:  # NaN and +inf occlude, never pass
                 res = 0.0
                 break
             if soft and t > 0.0:

@@ -12,17 +12,19 @@ from __future__ import annotations
 import numpy as np
 
 from ..scene import Julia
-from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS, unpack_julia
+from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS, fault_of, unpack_julia
 
 __all__ = ["orbit", "de", "de_points", "trace_rays"]
 
 
-def orbit(points: np.ndarray, c, origin, basis, iterations: int, bailout: float):
+def orbit(points: np.ndarray, c, origin, basis, iterations: int, bailout: float,
+          fault: tuple[int, float, float] = (0, 0.0, 0.0)):
     """Iterate q <- q^2 + c from the slice points.
 
     points: (..., 3) float64 scene coordinates. Returns (de, n, trap):
     de (...) float64 >= 0, n (...) int64 iterations done, trap (...) float64
-    the minimum |q| along the orbit (orbit trap at the origin).
+    the minimum |q| along the orbit (orbit trap at the origin). fault: the test
+    injection of :func:`qjulia.fractal.params.pack_julia` (mode, x_lo, x_hi).
     """
     p = np.asarray(points, dtype=np.float64)
     shape = p.shape[:-1]
@@ -66,6 +68,9 @@ def orbit(points: np.ndarray, c, origin, basis, iterations: int, bailout: float)
         e = escaped
         out[e] = 0.5 * r[e] * np.log(r[e]) / np.sqrt(dr2[e])
         out[~np.isfinite(out)] = 0.0
+    if fault[0]:
+        inj = (p[:, 0] >= fault[1]) & (p[:, 0] <= fault[2])
+        out[inj] = np.nan if fault[0] == 1 else np.inf
     return out.reshape(shape), n.reshape(shape), np.sqrt(trap).reshape(shape)
 
 
@@ -79,7 +84,7 @@ def de(points: np.ndarray, julia: Julia, iterations: int | None = None) -> np.nd
 def de_points(pts: np.ndarray, P: np.ndarray):
     """Twin of :func:`qjulia.fractal.kernels.de_points`: (de, n, trap) at (M, 3) points for packed P."""
     c, origin, basis, it, bail = unpack_julia(P)
-    return orbit(pts, c, origin, basis, it, bail)
+    return orbit(pts, c, origin, basis, it, bail, fault_of(P))
 
 
 def trace_rays(eye, dirs, P, T):
@@ -88,6 +93,7 @@ def trace_rays(eye, dirs, P, T):
     status (M,) uint8; steps (M,) int32; iterations (M,) int64)."""
     m = dirs.shape[0]
     c, origin, basis, it, bail = unpack_julia(P)
+    fault = fault_of(P)
     eps0, eps1, k, cap, max_steps, R, refine = T[0], T[1], T[2], T[3], int(T[4]), T[5], int(T[6])
     b = dirs @ eye
     cc = eye @ eye - R * R
@@ -107,7 +113,7 @@ def trace_rays(eye, dirs, P, T):
             break
         tl = t[live]
         p = eye[None, :] + tl[:, None] * dirs[live]
-        de, n, _ = orbit(p, c, origin, basis, it, bail)
+        de, n, _ = orbit(p, c, origin, basis, it, bail, fault)
         steps[live] += 1
         iters[live] += n
         hit = ~(de > eps0 + eps1 * tl) | (de == np.inf)
@@ -117,7 +123,7 @@ def trace_rays(eye, dirs, P, T):
             lo, hi = t_prev[ref].copy(), t[ref].copy()
             for _ in range(refine):
                 mid = 0.5 * (lo + hi)
-                dm, nm, _ = orbit(eye[None, :] + mid[:, None] * dirs[ref], c, origin, basis, it, bail)
+                dm, nm, _ = orbit(eye[None, :] + mid[:, None] * dirs[ref], c, origin, basis, it, bail, fault)
                 steps[ref] += 1
                 iters[ref] += nm
                 out = (dm > eps0 + eps1 * mid) & (dm != np.inf)

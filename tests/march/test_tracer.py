@@ -5,8 +5,8 @@ import pytest
 
 from qjulia.march.camera import PinholeCamera
 from qjulia.scene import Julia, RenderSettings
-from qjulia.fractal.params import pack_julia, trace_params
-from qjulia.march.tracer import surface_normals, trace, trace_dirs
+from qjulia.fractal.params import FAULT_INF, FAULT_NAN, HIT, MISS, pack_julia, trace_params
+from qjulia.march.tracer import shadow_visibility, surface_normals, trace, trace_dirs
 
 
 def cam(pos=(0, -3.2, 0.4), w=48, h=40, fov=40.0):
@@ -87,14 +87,45 @@ def test_eye_inside_the_set_hits_at_once():
     assert hits.hit.all() and np.all(hits.t == 0) and np.all(hits.steps == 1)
 
 
-def test_nan_de_counts_as_hit():
-    # a NaN constant makes every DE NaN: every ray entering the ball must be a hit, never a miss
-    P = pack_julia(Julia(c=(0, 0, 0, 0)))
-    P[0] = np.nan
-    T = trace_params(Julia(c=(0, 0, 0, 0)), 1e-3, 0.0, 1.0, 0.0, 64)
-    dirs = np.array([[0.0, 1.0, 0.0]])
-    t, status, *_ = trace_dirs(np.array([0.0, -3.0, 0.0]), dirs, P, T)
-    assert status[0] == 1 and np.isfinite(t[0])
+SEGMENT = Julia(c=(-2.0, 0, 0, 0), iterations=60, bailout=1e4)   # the set is the segment [-2, 2] of the x axis
+
+
+@pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_non_finite_de_is_a_hit_at_the_right_depth(mode, backend):
+    """A ray that passes 1.0 from the segment misses it; with the DE forced to NaN / +inf in the
+    slab -0.5 <= x <= 0.5 it must hit, and at a sample inside the slab (steps are <= 0.55 there)."""
+    eye = np.array([-3.0, 1.0, 0.0])
+    dirs = np.array([[1.0, 0.0, 0.0]])
+    T = trace_params(SEGMENT, 1e-3, 0.0, 0.5, 0.0, 500)
+    t, status, *_ = trace_dirs(eye, dirs, pack_julia(SEGMENT), T, backend=backend)
+    assert status[0] == MISS and np.isinf(t[0])                   # control: no fault, no hit
+    P = pack_julia(SEGMENT, fault=(mode, -0.5, 0.5))
+    t, status, *_ = trace_dirs(eye, dirs, P, T, backend=backend)
+    assert status[0] == HIT
+    assert -0.5 <= eye[0] + t[0] <= 0.5, eye[0] + t[0]
+
+
+@pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
+def test_non_finite_de_occludes_shadow_rays(mode):
+    """A shadow ray crossing the faulted slab is blocked (visibility 0), never lit."""
+    pts = np.array([[-1.5, 1.0, 0.0]])
+    light = np.array([1.0, 0.0, 0.0])
+    free = shadow_visibility(pts, light, pack_julia(SEGMENT), 2.0, eps=1e-3, soft=False)
+    assert free[0] == 1.0
+    vis = shadow_visibility(pts, light, pack_julia(SEGMENT, fault=(mode, -0.5, 0.5)), 2.0, eps=1e-3, soft=False)
+    assert vis[0] == 0.0
+
+
+def test_critical_point_de_is_exactly_zero():
+    """The origin's orbit starts at q = 0, so |q'| = 0 and the DE formula gives +inf for dust c
+    (the orbit escapes): the documented value is 0, a hit. Connected c: the orbit stays
+    bounded, DE = 0 too."""
+    from qjulia.march.tracer import point_values
+    for c in [(-0.291, -0.399, 0.339, 0.437), (0.18, 0.88, 0.24, 0.16), (-0.2, 0.8, 0, 0)]:
+        j = Julia(c=c, iterations=40, bailout=1e3)
+        d, n, _ = point_values(np.zeros((1, 3)), pack_julia(j))
+        assert d[0] == 0.0, (c, d[0])
 
 
 def test_grazing_rays_are_bounded_with_pixel_epsilon():
