@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
-    "SceneError", "Julia", "Camera", "Light", "RenderSettings", "MeshSettings",
+    "SceneError", "Julia", "Camera", "Light", "Material", "MATERIALS", "RenderSettings", "MeshSettings",
     "PrintSettings", "Scene",
 ]
 
@@ -177,11 +177,23 @@ def _complement(basis: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Camera:
-    """Pinhole camera. position/look_at/up in scene units; fov vertical, degrees."""
+    """Pinhole camera. position/look_at/up in scene units; fov vertical, degrees.
+
+    distance: "auto" = the eye sits on the line from look_at through position,
+    as far from look_at as it takes for the set's measured extent to fill the
+    view with a margin (resolved by :func:`qjulia.march.framing.frame_scene`);
+    a number = the eye at that distance from look_at along the same line.
+    position then gives only the direction the set is seen from. A scene file
+    that gives a position and no distance keeps its eye exactly at position.
+    zoom: magnification (> 1 narrows the field of view by that factor, the eye
+    stays where it is): the effective vertical fov is 2 atan(tan(fov / 2) / zoom).
+    """
     position: tuple[float, float, float] = (0.0, -3.2, 0.0)
     look_at: tuple[float, float, float] = (0.0, 0.0, 0.0)
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
     fov: float = 40.0
+    distance: str | float = "auto"
+    zoom: float = 1.0
 
     def __post_init__(self) -> None:
         p = _vec("camera.position", self.position, 3)
@@ -197,10 +209,35 @@ class Camera:
         fov = _finite("camera.fov", self.fov)
         if not 0.0 < fov < 180.0:
             raise SceneError(f"camera.fov: must be in (0, 180), got {fov}")
+        if isinstance(self.distance, str):
+            if self.distance != "auto":
+                raise SceneError(f"camera.distance: expected \"auto\" or a number > 0, got {self.distance!r}")
+        else:
+            _setattr(self, "distance", _positive("camera.distance", self.distance))
+        _setattr(self, "zoom", _positive("camera.zoom", self.zoom))
         _setattr(self, "position", p)
         _setattr(self, "look_at", la)
         _setattr(self, "up", up)
         _setattr(self, "fov", fov)
+
+    @property
+    def direction(self) -> np.ndarray:
+        """(3,) float64 unit vector from look_at towards the eye."""
+        v = np.subtract(self.position, self.look_at)
+        return v / np.linalg.norm(v)
+
+    @property
+    def eye(self) -> np.ndarray:
+        """(3,) float64 eye position: look_at + distance * direction; for an unresolved
+        "auto" distance, position itself."""
+        if self.distance == "auto":
+            return np.asarray(self.position, dtype=np.float64)
+        return np.asarray(self.look_at, dtype=np.float64) + float(self.distance) * self.direction
+
+    @property
+    def view_fov(self) -> float:
+        """Effective vertical field of view in degrees, zoom applied."""
+        return math.degrees(2.0 * math.atan(math.tan(math.radians(self.fov) / 2.0) / self.zoom))
 
 
 @dataclass(frozen=True)
@@ -221,6 +258,81 @@ RENDER_MODES = ("shaded", "steps", "depth", "normals", "iterations")
 
 
 @dataclass(frozen=True)
+class Material:
+    """A named look: surface colour and shading coefficients, and the backdrop.
+
+    base_color: linear RGB albedo; palette: cosine palette (a, b, c, d), each an
+    RGB triple, colour(x) = (a + b cos(2 pi (c x + d)))^2.2 for x in [0, 1];
+    palette_mix: share of the palette in the albedo (the rest is base_color).
+    ambient/diffuse/specular: Blinn-Phong weights; shininess: the specular
+    exponent. metal in [0, 1]: 1 tints highlights and reflections with the
+    albedo and drops the diffuse term. reflect: strength of the reflected
+    environment (the backdrop gradient, brightening to sky overhead). rim:
+    strength of a rim light (1 - n.v)^3 in the background_top colour.
+    background/background_top: vertical backdrop gradient (linear RGB);
+    glow_color: colour of render.glow.
+    """
+    base_color: tuple[float, float, float]
+    palette: tuple[tuple[float, float, float], ...]
+    palette_mix: float
+    ambient: float
+    diffuse: float
+    specular: float
+    shininess: float
+    metal: float
+    reflect: float
+    rim: float
+    background: tuple[float, float, float]
+    background_top: tuple[float, float, float]
+    sky: tuple[float, float, float]
+    glow_color: tuple[float, float, float]
+
+
+#: the built-in looks; "classic" is the original grey-blue plastic and the default
+MATERIALS: dict[str, Material] = {
+    "classic": Material(
+        base_color=(0.8, 0.75, 0.7),
+        palette=((0.55, 0.45, 0.40), (0.45, 0.40, 0.35), (1.0, 1.0, 1.0), (0.0, 0.12, 0.25)),
+        palette_mix=0.65, ambient=0.15, diffuse=0.8, specular=0.4, shininess=40.0, metal=0.0, reflect=0.0,
+        rim=0.0, background=(0.06, 0.07, 0.1), background_top=(0.22, 0.26, 0.34), sky=(0.22, 0.26, 0.34),
+        glow_color=(0.4, 0.6, 1.0)),
+    "porcelain": Material(
+        base_color=(0.9, 0.88, 0.84),
+        palette=((0.82, 0.8, 0.78), (0.12, 0.12, 0.14), (1.5, 1.5, 1.5), (0.0, 0.05, 0.15)),
+        palette_mix=0.5, ambient=0.2, diffuse=0.85, specular=0.8, shininess=120.0, metal=0.0, reflect=0.12,
+        rim=0.15, background=(0.1, 0.09, 0.085), background_top=(0.5, 0.48, 0.45), sky=(1.0, 1.0, 1.0),
+        glow_color=(1.0, 0.95, 0.85)),
+    "gold": Material(
+        base_color=(1.0, 0.72, 0.3),
+        palette=((0.85, 0.62, 0.35), (0.15, 0.15, 0.12), (2.0, 2.0, 2.0), (0.0, 0.05, 0.12)),
+        palette_mix=0.35, ambient=0.1, diffuse=0.4, specular=1.5, shininess=40.0, metal=0.8, reflect=0.7,
+        rim=0.1, background=(0.004, 0.004, 0.006), background_top=(0.03, 0.026, 0.024), sky=(1.0, 0.95, 0.85),
+        glow_color=(1.0, 0.7, 0.3)),
+    "jade": Material(
+        base_color=(0.3, 0.65, 0.45),
+        palette=((0.35, 0.62, 0.48), (0.18, 0.22, 0.18), (1.8, 1.8, 1.8), (0.2, 0.25, 0.3)),
+        palette_mix=0.8, ambient=0.22, diffuse=0.75, specular=0.6, shininess=70.0, metal=0.0, reflect=0.1,
+        rim=0.5, background=(0.006, 0.012, 0.01), background_top=(0.05, 0.09, 0.08), sky=(0.7, 0.9, 0.85),
+        glow_color=(0.4, 1.0, 0.7)),
+    "candy": Material(
+        base_color=(0.9, 0.5, 0.6),
+        palette=((0.6, 0.45, 0.55), (0.4, 0.35, 0.35), (2.0, 2.0, 2.0), (0.05, 0.35, 0.55)),
+        palette_mix=0.9, ambient=0.18, diffuse=0.85, specular=0.6, shininess=60.0, metal=0.0, reflect=0.08,
+        rim=0.35, background=(0.008, 0.004, 0.02), background_top=(0.07, 0.035, 0.12), sky=(0.9, 0.8, 1.0),
+        glow_color=(1.0, 0.4, 0.9)),
+    "chalk": Material(
+        base_color=(0.8, 0.79, 0.77),
+        palette=((0.8, 0.79, 0.77), (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)),
+        palette_mix=0.0, ambient=0.3, diffuse=0.8, specular=0.05, shininess=8.0, metal=0.0, reflect=0.0,
+        rim=0.0, background=(0.5, 0.5, 0.5), background_top=(0.85, 0.85, 0.85), sky=(1.0, 1.0, 1.0),
+        glow_color=(1.0, 1.0, 1.0)),
+}
+
+#: render keys that a material provides unless the scene sets them
+_LOOK_KEYS = ("base_color", "background", "background_top", "ambient", "diffuse", "specular", "shininess")
+
+
+@dataclass(frozen=True)
 class RenderSettings:
     """How to trace and shade one image.
 
@@ -228,6 +340,17 @@ class RenderSettings:
     (eps(t) = pixel_eps * t * pixel_angle), or a number = fixed DE level.
     step_scale: k in step = k * DE (smaller = safer, slower).
     max_step: cap on one step in scene units (0 = no cap).
+    exposure (value maps): "auto" = stretch the 1st..99th percentile of the
+    values to [0, 1]; true = stretch min..max; false = the fixed range
+    (0..max_steps, 0..max_iterations, the bounding ball's depth range).
+    material: a name in MATERIALS; base_color, background, background_top,
+    ambient, diffuse, specular, shininess default to the material's (None) and
+    override it when set. ao: "de" samples the DE along the normal (ao_radius
+    is the farthest sample, a fraction of the slice radius); "steps" and
+    "trap" are cheaper stand-ins. fog: density per slice radius of depth
+    behind the nearest hit (0 = none); glow: strength of a halo from the
+    tracer's step counts (0 = none). transparent: the backdrop becomes alpha
+    (RGBA PNG, straight alpha).
     """
     width: int = 512
     height: int = 512
@@ -238,22 +361,32 @@ class RenderSettings:
     max_steps: int = 512
     ssaa: int = 1
     mode: str = "shaded"
-    exposure: bool = False
+    exposure: bool | str = "auto"
     normals: str = "analytic"
     shadows: str = "soft"
     shadow_softness: float = 16.0
     ao: str = "steps"
     ao_strength: float = 0.6
+    ao_radius: float = 0.1
     palette: str = "trap"
-    base_color: tuple[float, float, float] = (0.8, 0.75, 0.7)
-    background: tuple[float, float, float] = (0.06, 0.07, 0.1)
-    background_top: tuple[float, float, float] = (0.22, 0.26, 0.34)
-    ambient: float = 0.15
-    diffuse: float = 0.8
-    specular: float = 0.4
-    shininess: float = 40.0
+    material: str = "classic"
+    base_color: tuple[float, float, float] | None = None
+    background: tuple[float, float, float] | None = None
+    background_top: tuple[float, float, float] | None = None
+    ambient: float | None = None
+    diffuse: float | None = None
+    specular: float | None = None
+    shininess: float | None = None
+    fog: float = 0.0
+    glow: float = 0.0
+    transparent: bool = False
     gamma: float = 2.2
     bit_depth: int = 8
+
+    def look(self) -> Material:
+        """The material with this scene's explicit colour and shading keys applied."""
+        over = {k: getattr(self, k) for k in _LOOK_KEYS if getattr(self, k) is not None}
+        return dataclasses.replace(MATERIALS[self.material], **over)
 
     def __post_init__(self) -> None:
         _setattr(self, "width", _int("render.width", self.width, 1, 32768))
@@ -272,22 +405,31 @@ class RenderSettings:
         _setattr(self, "max_steps", _int("render.max_steps", self.max_steps, 1, 1_000_000))
         _setattr(self, "ssaa", _int("render.ssaa", self.ssaa, 1, 8))
         _choice("render.mode", self.mode, RENDER_MODES)
-        if not isinstance(self.exposure, bool):
-            raise SceneError(f"render.exposure: expected true or false, got {self.exposure!r}")
+        if not isinstance(self.exposure, bool) and self.exposure != "auto":
+            raise SceneError(f"render.exposure: expected true, false or \"auto\", got {self.exposure!r}")
         _choice("render.normals", self.normals, ("analytic", "central"))
         _choice("render.shadows", self.shadows, ("none", "hard", "soft"))
         _setattr(self, "shadow_softness", _positive("render.shadow_softness", self.shadow_softness))
-        _choice("render.ao", self.ao, ("none", "steps", "trap"))
+        _choice("render.ao", self.ao, ("none", "steps", "trap", "de"))
         _setattr(self, "ao_strength", _positive("render.ao_strength", self.ao_strength, allow_zero=True))
+        _setattr(self, "ao_radius", _positive("render.ao_radius", self.ao_radius))
         _choice("render.palette", self.palette, ("none", "trap", "iterations"))
+        _choice("render.material", self.material, tuple(MATERIALS))
         for k in ("base_color", "background", "background_top"):
-            v = _vec(f"render.{k}", getattr(self, k), 3)
-            if min(v) < 0:
-                raise SceneError(f"render.{k}: components must be >= 0, got {v}")
-            _setattr(self, k, v)
+            if getattr(self, k) is not None:
+                v = _vec(f"render.{k}", getattr(self, k), 3)
+                if min(v) < 0:
+                    raise SceneError(f"render.{k}: components must be >= 0, got {v}")
+                _setattr(self, k, v)
         for k in ("ambient", "diffuse", "specular"):
-            _setattr(self, k, _positive(f"render.{k}", getattr(self, k), allow_zero=True))
-        _setattr(self, "shininess", _positive("render.shininess", self.shininess))
+            if getattr(self, k) is not None:
+                _setattr(self, k, _positive(f"render.{k}", getattr(self, k), allow_zero=True))
+        if self.shininess is not None:
+            _setattr(self, "shininess", _positive("render.shininess", self.shininess))
+        _setattr(self, "fog", _positive("render.fog", self.fog, allow_zero=True))
+        _setattr(self, "glow", _positive("render.glow", self.glow, allow_zero=True))
+        if not isinstance(self.transparent, bool):
+            raise SceneError(f"render.transparent: expected true or false, got {self.transparent!r}")
         _setattr(self, "gamma", _positive("render.gamma", self.gamma))
         if self.bit_depth not in (8, 16) or isinstance(self.bit_depth, bool):
             raise SceneError(f"render.bit_depth: must be 8 or 16, got {self.bit_depth!r}")
@@ -384,6 +526,12 @@ class Scene:
                          ("mesh", MeshSettings), ("print", PrintSettings)):
             if key in data:
                 kw[key] = _section(key, data[key], typ)
+        cam = data.get("camera")
+        if isinstance(cam, dict) and "position" in cam and "distance" not in cam:
+            # a file that places the eye and says nothing of distance keeps its eye there
+            c = kw["camera"]
+            kw["camera"] = dataclasses.replace(
+                c, distance=float(np.linalg.norm(np.subtract(c.position, c.look_at))))
         if "light" in data:
             lights = data["light"]
             if isinstance(lights, dict):
@@ -394,10 +542,12 @@ class Scene:
         return cls(**kw)
 
     def to_dict(self) -> dict:
-        """Plain-data form (JSON/TOML friendly) of every setting."""
+        """Plain-data form (JSON/TOML friendly) of every setting; keys left unset (None,
+        e.g. colours that come from the material) are left out. from_dict(to_dict()) == self."""
         d = dataclasses.asdict(self)
-        d["light"] = d.pop("lights")
-        return d
+        d["light"] = list(d.pop("lights"))
+        return {k: {kk: vv for kk, vv in v.items() if vv is not None} if isinstance(v, dict) else v
+                for k, v in d.items()}
 
 
 def _check_keys(prefix: str, data: dict, valid) -> None:

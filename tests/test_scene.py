@@ -57,7 +57,16 @@ def test_examples_cover_required_kinds():
     ("[[light]]\ndirection = [0, 0, 0]\n", "light.direction: must not be the zero vector"),
     ("[julia]\nslice = 5.0\n", "julia.slice: |slice| must be < R(c)"),
     ("[julia]\nbasis = [[1,0,0,0],[2,0,0,0],[0,0,1,0]]\n", "linearly dependent"),
-    ("[render]\nexposure = 1\n", "render.exposure: expected true or false"),
+    ("[render]\nexposure = 1\n", "render.exposure: expected true, false or \"auto\""),
+    ("[camera]\ndistance = 'far'\n", "camera.distance: expected \"auto\" or a number"),
+    ("[camera]\ndistance = -2.0\n", "camera.distance: must be > 0"),
+    ("[camera]\nzoom = 0\n", "camera.zoom: must be > 0"),
+    ("[render]\nmaterial = 'velvet'\n", "render.material: must be one of classic"),
+    ("[render]\nao = 'ssao'\n", "render.ao: must be one of"),
+    ("[render]\nfog = -1\n", "render.fog: must be >= 0"),
+    ("[render]\nglow = nan\n", "render.glow: must be finite"),
+    ("[render]\ntransparent = 'yes'\n", "render.transparent: expected true or false"),
+    ("[render]\nbase_color = [1, -1, 0]\n", "render.base_color: components must be >= 0"),
     ("[julia]\nbailout = 1.0\n", "julia.bailout: must be >= max(2, R(c))"),
 ])
 def test_bad_values_have_one_line_messages(tmp_path, text, msg):
@@ -96,3 +105,56 @@ def test_slice_frame_normal_is_orthogonal():
     origin, basis = j.frame
     assert np.allclose(basis @ origin, 0, atol=1e-12)
     assert math.isclose(np.linalg.norm(origin), 0.3)
+
+
+def test_camera_distance_auto_by_default_and_kept_eye_for_old_files(tmp_path):
+    """New scenes frame automatically; a file that places the eye and says nothing of
+    distance keeps its eye exactly where it was."""
+    import numpy as np
+    assert Scene().camera.distance == "auto"
+    assert Scene.from_toml(write(tmp_path, "[julia]\niterations = 8\n")).camera.distance == "auto"
+    old = Scene.from_toml(write(tmp_path, "[camera]\nposition = [0, -3.0, 4.0]\n"))
+    assert old.camera.distance == 5.0 and np.allclose(old.camera.eye, (0, -3, 4))
+    fixed = Scene.from_toml(write(tmp_path, "[camera]\nposition = [0, -3.0, 4.0]\ndistance = 10.0\n"))
+    assert np.allclose(fixed.camera.eye, (0, -6, 8))
+    auto = Scene.from_toml(write(tmp_path, "[camera]\nposition = [0, -3.0, 4.0]\ndistance = 'auto'\n"))
+    assert auto.camera.distance == "auto" and np.allclose(auto.camera.direction, (0, -0.6, 0.8))
+
+
+def test_zoom_narrows_the_field_of_view():
+    from qjulia.scene import Camera
+    c = Camera(fov=40.0, zoom=2.0)
+    assert math.isclose(math.tan(math.radians(c.view_fov) / 2), math.tan(math.radians(20.0)) / 2)
+    assert Camera(fov=40.0).view_fov == 40.0
+
+
+@pytest.mark.parametrize("path", example_scenes(), ids=lambda p: p.stem)
+def test_examples_frame_automatically(path):
+    s = Scene.from_toml(path)
+    assert s.camera.distance == "auto"
+
+
+def test_classic_material_is_the_original_look_and_the_default():
+    from qjulia.scene import MATERIALS
+    rs = RenderSettings()
+    assert rs.material == "classic"
+    look = rs.look()
+    assert look == MATERIALS["classic"]
+    assert (look.base_color, look.background, look.background_top) == ((0.8, 0.75, 0.7), (0.06, 0.07, 0.1),
+                                                                      (0.22, 0.26, 0.34))
+    assert (look.ambient, look.diffuse, look.specular, look.shininess) == (0.15, 0.8, 0.4, 40.0)
+    assert look.metal == look.reflect == look.rim == 0.0
+
+
+def test_explicit_look_keys_override_the_material():
+    rs = RenderSettings(material="gold", specular=0.25, background=(0.5, 0.5, 0.5))
+    look = rs.look()
+    assert look.specular == 0.25 and look.background == (0.5, 0.5, 0.5)
+    assert look.metal > 0 and look.base_color == RenderSettings(material="gold").look().base_color
+
+
+def test_to_dict_round_trips_and_omits_unset_keys():
+    s = Scene.from_toml(example_scenes()[0])
+    d = s.to_dict()
+    assert "base_color" not in d["render"] and isinstance(d["light"], list)
+    assert Scene.from_dict(d) == s

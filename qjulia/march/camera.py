@@ -10,6 +10,7 @@ spans the full image height. Camera frame: x right, y up, looking along -z
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from ..scene import Camera as CameraSpec, Scene
 
-__all__ = ["PinholeCamera", "orbit_directions", "orbit_cameras"]
+__all__ = ["PinholeCamera", "orbit_directions", "orbit_cameras", "orbit_spec"]
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,10 @@ class PinholeCamera:
 
     @classmethod
     def from_spec(cls, spec: CameraSpec, width: int, height: int) -> "PinholeCamera":
-        return cls.look_at(spec.position, spec.look_at, spec.up, spec.fov, width, height)
+        """The scene camera: eye at spec.eye, fov with spec.zoom applied. A distance of
+        "auto" must be resolved first (:func:`qjulia.march.framing.frame_scene`);
+        unresolved, the eye sits at spec.position."""
+        return cls.look_at(spec.eye, spec.look_at, spec.up, spec.view_fov, width, height)
 
     @classmethod
     def look_at(cls, position, target, up, fov, width, height) -> "PinholeCamera":
@@ -124,3 +128,20 @@ def orbit_cameras(scene: Scene, k: int, width: int, height: int, fov: float = 40
         up = (0.0, 0.0, 1.0) if abs(u[2]) < 0.99 else (0.0, 1.0, 0.0)
         cams.append((f"view{i:02d}", PinholeCamera.look_at(u * d, (0, 0, 0), up, fov, width, height)))
     return cams
+
+
+def orbit_spec(spec: CameraSpec, azimuth: float, elevation: float) -> CameraSpec:
+    """The camera moved to azimuth/elevation (degrees) around its look_at, keeping its
+    distance ("auto" stays "auto") and fov.
+
+    Azimuth turns about the world +z axis, 0 = looking from -y towards +y, 90 =
+    from +x; elevation 90 looks straight down. The eye direction from look_at is
+    (sin az cos el, -cos az cos el, sin el) and up is its derivative in el, so the
+    view is defined at the poles too.
+    """
+    az, el = math.radians(float(azimuth)), math.radians(float(elevation))
+    d = np.array([math.sin(az) * math.cos(el), -math.cos(az) * math.cos(el), math.sin(el)])
+    up = np.array([-math.sin(az) * math.sin(el), math.cos(az) * math.sin(el), math.cos(el)])
+    r = float(np.linalg.norm(np.subtract(spec.position, spec.look_at)))
+    pos = np.asarray(spec.look_at) + r * d
+    return dataclasses.replace(spec, position=tuple(float(x) for x in pos), up=tuple(float(x) for x in up))

@@ -8,16 +8,20 @@ import math
 
 import numpy as np
 
-__all__ = ["palette", "orbit_colors"]
+from ..scene import MATERIALS
+
+__all__ = ["DEFAULT_PALETTE", "palette", "orbit_colors"]
 
 
-def palette(x: np.ndarray) -> np.ndarray:
-    """Cosine palette (S,) in [0, 1] -> (S, 3) linear RGB: deep blue through teal to gold."""
+#: the default cosine palette (a, b, c, d): deep blue through teal to gold (the classic material's)
+DEFAULT_PALETTE = MATERIALS["classic"].palette
+
+
+def palette(x: np.ndarray, coeffs=DEFAULT_PALETTE) -> np.ndarray:
+    """Cosine palette (S,) in [0, 1] -> (S, 3) linear RGB: (a + b cos(2 pi (c x + d)))^2.2,
+    coeffs = (a, b, c, d), each an RGB triple (default: deep blue through teal to gold)."""
     x = np.clip(np.nan_to_num(np.asarray(x, dtype=np.float64)), 0.0, 1.0)[..., None]
-    a = np.array([0.55, 0.45, 0.40])
-    b = np.array([0.45, 0.40, 0.35])
-    c = np.array([1.0, 1.0, 1.0])
-    d = np.array([0.0, 0.12, 0.25])
+    a, b, c, d = (np.asarray(v, dtype=np.float64) for v in coeffs)
     return np.clip(a + b * np.cos(2 * math.pi * (c * x + d)), 0.0, None) ** 2.2
 
 

@@ -11,21 +11,24 @@ import logging
 import resource
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from ..fractal.classify import is_dust
+from ..io.files import check_output_path, write_json
 from ..fractal.params import pack_julia
 from ..march.detail import resolve_iterations
 from ..march.palette import orbit_colors
 from ..march.tracer import point_values, warm_up
 from ..scene import Scene
 from . import printprep, repair
+from .export import MESH_FORMATS, write_mesh
 from .extract import mesh_blocks, mesh_dense
 from .sampling import Grid, sample_dense, sample_sparse
 
-__all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level"]
+__all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar"]
 
 log = logging.getLogger(__name__)
 
@@ -48,9 +51,39 @@ class MeshResult:
     warnings: list = field(default_factory=list)
     raw_vertices: np.ndarray | None = None   # before simplification, scene units
     raw_faces: np.ndarray | None = None
+    scene: Scene | None = None               # the scene that was meshed (for the sidecar)
 
     def to_scene(self, v_mm: np.ndarray) -> np.ndarray:
         return (np.asarray(v_mm, np.float64) - self.offset) / self.scale
+
+    def save(self, path: str | Path, *, json: str | Path | None = None) -> Path:
+        """Write the mesh (format by extension: .stl .glb .3mf .ply .obj; vertex colours
+        in GLB and PLY) atomically, and its JSON sidecar PATH.json (see :func:`sidecar`)
+        that ``qjulia validate`` reads; json: also write the stats alone there. Raises
+        qjulia.io.files.OutputError for a bad path before writing anything."""
+        out = check_output_path(path, tuple(MESH_FORMATS))
+        if json is not None:
+            check_output_path(json, (".json",))
+        write_mesh(out, self.vertices, self.faces, self.colors)
+        write_json(Path(str(out) + ".json"), sidecar(self, out))
+        if json is not None:
+            write_json(json, self.stats)
+        return out
+
+
+def sidecar(result: MeshResult, output: str | Path) -> dict:
+    """The mesh's JSON sidecar: output path, the scene, stats (incl. the mm-to-scene mapping
+    scale_mm_per_unit / offset_mm, level, voxel, iterations), warnings and library versions."""
+    import manifold3d
+    import pymeshlab
+    import skimage
+    import trimesh
+    from .._version import __version__
+    return {"output": str(output), "scene": result.scene.to_dict() if result.scene is not None else None,
+            "stats": result.stats, "warnings": result.warnings,
+            "versions": {"qjulia": __version__, "numpy": np.__version__, "scikit-image": skimage.__version__,
+                         "trimesh": trimesh.__version__, "pymeshlab": getattr(pymeshlab, "__version__", "?"),
+                         "manifold3d": getattr(manifold3d, "__version__", "?")}}
 
 
 def mesh_grid(scene: Scene, resolution: int) -> Grid:
@@ -221,7 +254,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         stats["iterations_auto"] = auto
     for w in warnings:
         log.warning(w)
-    return MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f)
+    return MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f, scene=scene)
 
 
 def vertex_colors(scene: Scene, v_scene: np.ndarray, P: np.ndarray, by: str = "trap") -> np.ndarray:

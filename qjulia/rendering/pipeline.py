@@ -1,36 +1,76 @@
-"""The render pipeline: Scene -> camera rays -> trace -> shade -> display image."""
+"""The render pipeline: Scene -> framing -> camera rays -> trace -> shade -> display image."""
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from ..io.files import check_output_path, write_json
 from ..march.camera import PinholeCamera
 from ..march.detail import resolve_iterations
-from ..march.tracer import Hits, shadow_visibility, step_policy, trace, warm_up
+from ..march.framing import frame_scene
+from ..march.tracer import Hits, point_values, shadow_visibility, step_policy, trace, warm_up
 from ..scene import Scene
 from . import shade
+from .image import write_buffers, write_png
 
 __all__ = ["RenderResult", "render"]
 
 
 @dataclass
 class RenderResult:
-    """image: (H, W, 3) float64 display values in [0, 1] (gamma applied).
+    """image: (H, W, 3) float64 display values in [0, 1] (gamma applied), or (H, W, 4)
+    with straight alpha when render.transparent.
     hits: Hits at the supersampled resolution (H*ssaa, W*ssaa).
-    stats: JSON-ready dict (elapsed_s, rays, de_evals, julia_iterations, ...).
+    stats: JSON-ready dict (elapsed_s, rays, de_evals, julia_iterations, camera, ...).
+    scene: the scene as rendered (camera distance resolved).
     """
     image: np.ndarray
     hits: Hits
     stats: dict = field(default_factory=dict)
+    scene: Scene | None = None
+
+    def record(self, output: str | Path | None = None) -> dict:
+        """The JSON record of this render (what ``qjulia render --json`` writes): the stats,
+        the output path and the scene as rendered."""
+        rec = dict(self.stats)
+        if output is not None:
+            rec["output"] = str(output)
+        if self.scene is not None:
+            rec["scene"] = self.scene.to_dict()
+        return rec
+
+    def save(self, path: str | Path, *, json: str | Path | None = None,
+             buffers: str | Path | None = None) -> Path:
+        """Write the image as PNG (8 or 16 bits per render.bit_depth; RGBA when transparent)
+        atomically; optionally the JSON record (see :meth:`record`) and the raw buffers
+        (.npz: mask, depth (inf for misses), normals, steps, escape at the traced resolution).
+        Raises qjulia.io.files.OutputError for a bad path before writing anything."""
+        out = check_output_path(path, (".png",))
+        if json is not None:
+            check_output_path(json, (".json",))
+        if buffers is not None:
+            check_output_path(buffers, (".npz",))
+        bits = self.scene.render.bit_depth if self.scene is not None else 8
+        write_png(out, self.image, bits)
+        if buffers is not None:
+            h = self.hits
+            write_buffers(buffers, mask=h.hit, depth=np.where(h.hit, h.t, np.inf), normals=h.normal,
+                          steps=h.steps, escape=h.escape)
+        if json is not None:
+            write_json(json, self.record(out))
+        return out
 
 
 def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int], None] | None = None,
            iterations: int | None = None) -> RenderResult:
-    """Render the scene. Returns image, hits and stats (timing excludes JIT compilation)."""
+    """Render the scene. Returns image, hits, stats and the scene as rendered (timing
+    excludes JIT compilation; the framing and auto-detail probes are recorded in stats)."""
     warm_up(backend)
+    scene, framing = frame_scene(scene, iterations=iterations, backend=backend)
     rs = scene.render
     auto = None
     if iterations is None:
@@ -45,12 +85,18 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
                     progress=progress)
     R = scene.julia.slice_radius
     if rs.mode == "shaded":
-        img = _shade(scene, rs, cam, hits, dirs, P, R)
+        img, alpha = _shade(scene, rs, cam, hits, dirs, P, R, backend)
     else:
         d = float(np.linalg.norm(cam.position))
         img = shade.value_map(rs.mode, hits, max_steps=rs.max_steps, max_iterations=it,
                               t_range=(max(d - R, 0.0), d + R), exposure=rs.exposure)
-    img = shade.to_display(shade.downsample(img, rs.ssaa), rs.gamma if rs.mode == "shaded" else 1.0)
+        alpha = (hits.steps > 0) if rs.mode == "steps" else hits.hit
+    if not rs.transparent:
+        alpha = np.ones(hits.hit.shape)
+    img, alpha = shade.composite(img, alpha, rs.ssaa)
+    img = shade.to_display(img, rs.gamma if rs.mode == "shaded" else 1.0)
+    if rs.transparent:
+        img = np.concatenate([img, alpha[..., None]], axis=-1)
     elapsed = time.perf_counter() - t0
     stats = {
         "elapsed_s": elapsed,
@@ -66,32 +112,58 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
         "step_scale": rs.step_scale,
         "dust": dust,
         "backend": backend,
+        "camera": {"position": [float(x) for x in cam.position], "distance": float(np.linalg.norm(cam.position - np.asarray(scene.camera.look_at))),
+                   "fov": cam.fov},
     }
+    if framing is not None:
+        stats["framing"] = framing
     if auto is not None:
         stats["iterations_auto"] = auto
-    return RenderResult(image=img, hits=hits, stats=stats)
+    return RenderResult(image=img, hits=hits, stats=stats, scene=scene)
 
 
-def _shade(scene, rs, cam, hits, dirs, P, R) -> np.ndarray:
+def _albedo(rs, look, hits, hit, escape_radius, max_iterations) -> np.ndarray:
+    base = np.asarray(look.base_color, float)
+    if rs.palette == "trap":
+        x = hits.trap[hit] / max(escape_radius, 1e-9)
+        return (1.0 - look.palette_mix) * base + look.palette_mix * shade.palette(np.sqrt(x), look.palette)
+    if rs.palette == "iterations":
+        return shade.palette(hits.escape[hit] / max(int(max_iterations), 1), look.palette)
+    return np.broadcast_to(base, (int(hit.sum()), 3))
+
+
+def _occlusion(rs, hits, hit, pos, n, P, R, escape_radius, backend):
+    if rs.ao == "steps":
+        return shade.ambient_occlusion(hits.steps, hit, rs.ao_strength)[hit]
+    if rs.ao == "trap":
+        return 1.0 - min(rs.ao_strength, 1.0) * (1.0 - np.clip(hits.trap[hit] / escape_radius, 0, 1))
+    if rs.ao == "de":
+        h = rs.ao_radius * R * np.asarray(shade.AO_OFFSETS)
+        samples = pos[:, None, :] + h[None, :, None] * n[:, None, :]
+        de, _, _ = point_values(samples.reshape(-1, 3), P, backend=backend)
+        return shade.de_occlusion(de.reshape(-1, h.size), h, rs.ao_strength)
+    return None
+
+
+def _shade(scene, rs, cam, hits, dirs, P, R, backend="numba") -> tuple[np.ndarray, np.ndarray]:
+    """(linear colour (S, 3), straight alpha (S,)): the lit surface over the backdrop, with
+    fog towards the backdrop and a glow around the silhouette. Alpha is what
+    render.transparent keeps: coverage, less fog, plus glow."""
+    look = rs.look()
     hit = hits.hit
-    bg = shade.background(dirs, cam.up, rs.background, rs.background_top)
+    bg = shade.background(dirs, cam.up, look.background, look.background_top)
+    halo = shade.glow(hits.steps, ~hit, rs.glow)
+    out = bg + halo[..., None] * np.asarray(look.glow_color, float)
+    alpha = np.clip(halo, 0.0, 1.0)
+    if rs.transparent:   # the backdrop is transparent: only the glow shows there
+        out = np.broadcast_to(np.asarray(look.glow_color, float), bg.shape).copy()
     if not hit.any():
-        return bg
+        return out, alpha
     n = hits.normal[hit]
     pos = hits.position[hit]
     view = -dirs[hit]
-    if rs.palette == "trap":
-        x = hits.trap[hit] / max(scene.julia.escape_radius, 1e-9)
-        albedo = 0.35 * np.asarray(rs.base_color) + 0.65 * shade.palette(np.sqrt(x))
-    elif rs.palette == "iterations":
-        albedo = shade.palette(hits.escape[hit] / max(int(P[20]), 1))
-    else:
-        albedo = np.broadcast_to(np.asarray(rs.base_color, float), n.shape)
-    occ = None
-    if rs.ao == "steps":
-        occ = shade.ambient_occlusion(hits.steps, hit, rs.ao_strength)[hit]
-    elif rs.ao == "trap":
-        occ = 1.0 - min(rs.ao_strength, 1.0) * (1.0 - np.clip(hits.trap[hit] / scene.julia.escape_radius, 0, 1))
+    albedo = _albedo(rs, look, hits, hit, scene.julia.escape_radius, P[20])
+    occ = _occlusion(rs, hits, hit, pos, n, P, R, scene.julia.escape_radius, backend)
     eps = max(float(np.median(hits.t[hit])) * cam.pixel_angle, 1e-5)
     lights, vis = [], []
     for light in scene.lights:
@@ -102,8 +174,21 @@ def _shade(scene, rs, cam, hits, dirs, P, R) -> np.ndarray:
             start = pos + n * (4.0 * eps)
             vis.append(shadow_visibility(start, light.direction, P, R, eps=eps, soft=rs.shadows == "soft",
                                          softness=rs.shadow_softness, step_scale=0.9))
-    col = shade.blinn_phong(n, view, albedo, lights, vis, ambient=rs.ambient, diffuse=rs.diffuse,
-                            specular=rs.specular, shininess=rs.shininess, occlusion=occ)
-    out = bg.copy()
-    out[hit] = col
-    return out
+    m = look.metal
+    col = shade.blinn_phong(n, view, albedo, lights, vis, ambient=look.ambient, diffuse=look.diffuse * (1.0 - m),
+                            specular=look.specular, shininess=look.shininess, occlusion=occ,
+                            specular_color=(1.0 - m) + m * albedo)
+    ao = 1.0 if occ is None else occ[:, None]
+    if look.reflect > 0:
+        env = shade.reflection(n, view, cam.up, look.background, look.background_top, look.sky)
+        col = col + look.reflect * ((1.0 - m) + m * albedo) * env * ao
+    if look.rim > 0:
+        col = col + shade.rim_light(n, view, look.background_top, look.rim) * ao
+    fog = shade.fog_factor(hits.t[hit], rs.fog, R)
+    if rs.transparent:
+        out[hit] = col
+        alpha[hit] = 1.0 - fog
+    else:
+        out[hit] = (1.0 - fog)[:, None] * col + fog[:, None] * bg[hit]
+        alpha[hit] = 1.0
+    return out, alpha

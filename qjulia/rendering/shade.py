@@ -11,8 +11,8 @@ import numpy as np
 
 from ..march.palette import palette
 
-__all__ = ["blinn_phong", "palette", "ambient_occlusion", "background", "value_map",
-           "downsample", "to_display"]
+__all__ = ["blinn_phong", "palette", "ambient_occlusion", "de_occlusion", "AO_OFFSETS", "rim_light", "reflection",
+           "fog_factor", "glow", "background", "value_map", "downsample", "composite", "to_display", "AUTO_EXPOSURE"]
 
 
 def ambient_occlusion(steps: np.ndarray, hit: np.ndarray, strength: float) -> np.ndarray:
@@ -31,17 +31,84 @@ def ambient_occlusion(steps: np.ndarray, hit: np.ndarray, strength: float) -> np
     return out
 
 
+#: DE ambient occlusion samples along the normal, as fractions of the AO radius
+AO_OFFSETS = (0.0625, 0.125, 0.25, 0.5, 1.0)
+
+
+def de_occlusion(de: np.ndarray, offsets: np.ndarray, strength: float) -> np.ndarray:
+    """Occlusion factor (M,) in [1 - strength, 1] from the DE sampled along the normal.
+
+    de: (M, K) float64 DE at p + h_k n for K offsets h (K,) > 0 (scene units).
+    The ratio de/h is 1 in open space for an exact distance; the Julia DE
+    underestimates by a factor of 1 to 4, so each column's ratio is divided by
+    its 95th percentile over the M points (the openest points read 1).
+    Occlusion is the mean deficit 1 - ratio over the samples. A non-finite or
+    negative DE counts as inside (ratio 0, fully occluded), never as open.
+    """
+    de = np.asarray(de, dtype=np.float64)
+    out = np.ones(de.shape[0])
+    if de.shape[0] == 0 or strength <= 0:
+        return out
+    ratio = np.where(np.isfinite(de), de, 0.0) / np.asarray(offsets, np.float64)[None, :]
+    ratio = np.clip(ratio, 0.0, None)
+    top = np.maximum(np.percentile(ratio, 95, axis=0), 1e-12)
+    occ = np.clip(1.0 - ratio / top[None, :], 0.0, 1.0).mean(axis=1)
+    return 1.0 - min(strength, 1.0) * occ
+
+
+def rim_light(normal: np.ndarray, view: np.ndarray, color, strength: float) -> np.ndarray:
+    """Fresnel-like rim (S, 3): strength * (1 - max(n.v, 0))^3 * color; normal, view (S, 3) unit."""
+    ndv = np.clip(np.einsum("...k,...k->...", normal, view), 0.0, 1.0)
+    return strength * ((1.0 - ndv) ** 3)[..., None] * np.asarray(color, np.float64)
+
+
+def reflection(normal: np.ndarray, view: np.ndarray, up: np.ndarray, bottom, top, sky) -> np.ndarray:
+    """Environment seen in the mirror direction (S, 3): the backdrop gradient from bottom to
+    top colour, brightening to sky overhead, looked up at r = 2 (n.v) n - v; normal, view
+    (S, 3) unit, up (3,) unit."""
+    ndv = np.einsum("...k,...k->...", normal, view)[..., None]
+    r = 2.0 * ndv * normal - view
+    e = np.clip(r @ np.asarray(up, np.float64), -1.0, 1.0)[..., None]
+    grad = background(r, up, bottom, top)
+    return grad + np.clip(e, 0.0, 1.0) ** 2 * (np.asarray(sky, np.float64) - grad)
+
+
+def fog_factor(t: np.ndarray, density: float, scale: float) -> np.ndarray:
+    """Fog amount (M,) in [0, 1): 1 - exp(-density * (t - min t) / scale) for hit distances t (M,);
+    density per scale (the slice radius), so fog does not depend on the camera distance."""
+    t = np.asarray(t, dtype=np.float64)
+    if t.size == 0 or density <= 0:
+        return np.zeros(t.shape)
+    return 1.0 - np.exp(-density * np.clip(t - t.min(), 0.0, None) / scale)
+
+
+def glow(steps: np.ndarray, miss: np.ndarray, strength: float) -> np.ndarray:
+    """Halo (S,) in [0, strength] on missed rays: rays that pass close to the surface take
+    many steps. steps (S,) int; miss (S,) bool. Normalised by the 99th percentile of the
+    missed rays' step counts, squared so only near-grazing rays glow."""
+    out = np.zeros(steps.shape)
+    s = steps[miss & (steps > 0)]
+    if strength <= 0 or s.size == 0:
+        return out
+    top = max(float(np.percentile(s, 99)), 1.0)
+    x = np.clip(steps / top, 0.0, 1.0) ** 2
+    out[miss] = strength * x[miss]
+    return out
+
+
 def blinn_phong(normal: np.ndarray, view: np.ndarray, albedo: np.ndarray, lights, visibility,
                 *, ambient: float, diffuse: float, specular: float, shininess: float,
-                occlusion: np.ndarray | None = None) -> np.ndarray:
-    """Blinn-Phong: albedo*(ambient*ao + sum_l vis_l*col_l*kd*max(n.l, 0)) + sum_l vis_l*col_l*ks*max(n.h, 0)^α.
+                occlusion: np.ndarray | None = None, specular_color=1.0) -> np.ndarray:
+    """Blinn-Phong: albedo*(ambient*ao + sum_l vis_l*col_l*kd*max(n.l, 0)) + sum_l vis_l*col_l*ks*sc*max(n.h, 0)^α.
 
     normal, view (S, 3) unit (view points from the surface to the eye);
     albedo (S, 3); lights: sequence of (direction (3,), color (3,));
-    visibility: sequence of (S,) in [0, 1], one per light. Terms are clamped
-    at 0 and the specular term is zero where the light is below the surface.
+    visibility: sequence of (S,) in [0, 1], one per light; specular_color sc:
+    a scalar, (3,) or (S, 3) (the albedo, for metals). Terms are clamped at 0
+    and the specular term is zero where the light is below the surface.
     """
     ao = 1.0 if occlusion is None else occlusion[..., None]
+    sc = np.asarray(specular_color, dtype=np.float64)
     out = albedo * ambient * ao
     for (ld, col), vis in zip(lights, visibility):
         l = np.asarray(ld, dtype=np.float64)
@@ -53,7 +120,7 @@ def blinn_phong(normal: np.ndarray, view: np.ndarray, albedo: np.ndarray, lights
         ndh = np.clip(np.einsum("...k,...k->...", normal, hv), 0.0, None)
         spec = np.where(ndl > 0, ndh ** shininess, 0.0)
         w = np.asarray(vis)[..., None] * np.asarray(col, dtype=np.float64)
-        out = out + w * (albedo * diffuse * diff[..., None] + specular * spec[..., None])
+        out = out + w * (albedo * diffuse * diff[..., None] + specular * sc * spec[..., None])
     return out
 
 
@@ -63,13 +130,20 @@ def background(dirs: np.ndarray, up: np.ndarray, bottom, top) -> np.ndarray:
     return (1 - e) * np.asarray(bottom, float) + e * np.asarray(top, float)
 
 
+#: percentiles that exposure = "auto" stretches to [0, 1]
+AUTO_EXPOSURE = (1.0, 99.0)
+
+
 def value_map(mode: str, hits, *, max_steps: int, max_iterations: int, t_range: tuple[float, float],
-              exposure: bool) -> np.ndarray:
+              exposure: bool | str) -> np.ndarray:
     """The paper's value maps as (S, 3) linear RGB in [0, 1].
 
     mode: "steps" (DE evaluations), "depth" (near = bright), "normals"
-    (0.5 * (n + 1)), "iterations" (escape count at the hit). exposure=True
-    stretches the range of the values over hit pixels to [0, 1].
+    (0.5 * (n + 1)), "iterations" (escape count at the hit). exposure:
+    "auto" stretches the AUTO_EXPOSURE percentiles of the values (over hit
+    pixels; for steps over the rays that were marched) to [0, 1]; True
+    stretches their min..max; False keeps the fixed range (0..max_steps,
+    0..max_iterations, t_range).
     """
     hit = hits.hit
     if mode == "normals":
@@ -85,7 +159,11 @@ def value_map(mode: str, hits, *, max_steps: int, max_iterations: int, t_range: 
         v, lo, hi, mask = hits.escape.astype(float), 0.0, float(max_iterations), hit
     else:
         raise ValueError(f"unknown value map {mode!r}")
-    if exposure and hit.any():
+    if exposure == "auto":
+        sel = v[(hits.steps > 0) if mode == "steps" else hit]
+        if sel.size:
+            lo, hi = (float(x) for x in np.percentile(sel, AUTO_EXPOSURE))
+    elif exposure and hit.any():
         lo, hi = float(np.nanmin(v[hit])), float(np.nanmax(v[hit]))
     x = np.clip((v - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
     if mode == "depth":
@@ -100,6 +178,17 @@ def downsample(img: np.ndarray, n: int) -> np.ndarray:
         return img
     h, w, c = img.shape[0] // n, img.shape[1] // n, img.shape[2]
     return img.reshape(h, n, w, n, c).mean(axis=(1, 3))
+
+
+def composite(color: np.ndarray, alpha: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Box-filter colour (H*n, W*n, 3) with straight alpha (H*n, W*n) to (H, W, 3) straight
+    colour and (H, W) alpha, averaging in premultiplied space (so an edge pixel's colour
+    is the covered samples' colour, not darkened by the transparent ones)."""
+    a = np.asarray(alpha, dtype=np.float64)[..., None]
+    pm = downsample(color * a, n)
+    ad = downsample(a, n)
+    straight = np.where(ad > 0, pm / np.maximum(ad, 1e-300), 0.0)
+    return straight, ad[..., 0]
 
 
 def to_display(img: np.ndarray, gamma: float) -> np.ndarray:
