@@ -1,5 +1,6 @@
-"""What the subcommands share: the usage error, the parser class, scene arguments and
-overrides, size parsing, progress bars and the auto-detail message.
+"""What the subcommands share: the usage error, the parser class and its help format,
+scene, camera and render arguments and the overrides they make, size parsing, progress
+bars and the auto-detail message.
 
 Subcommand modules import from here, never from each other.
 """
@@ -9,21 +10,68 @@ import argparse
 import dataclasses
 import sys
 
-import numpy as np
+from ..scene import (MATERIALS, RENDER_MODES, Camera, Julia, MeshSettings, PrintSettings, RenderSettings, Scene,
+                     escape_radius_of)
 
-from ..scene import Scene, escape_radius_of
-
-__all__ = ["UsageError", "Parser", "add_scene_args", "add_render_args", "load_scene", "parse_size",
-           "Progress", "say_auto"]
+__all__ = ["UsageError", "Parser", "HelpFormatter", "scene_default", "add_scene_args", "add_render_args",
+           "add_camera_args", "load_scene", "parse_size", "Progress", "say_auto"]
 
 
 class UsageError(ValueError):
     pass
 
 
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Descriptions and epilogs keep their line breaks; every option's help ends with its
+    default ("(default: ...)", "(default: off)" for flags) or "(required)", unless the
+    help text already says what the default is."""
+
+    def _get_help_string(self, action):
+        h = action.help or ""
+        if (not action.option_strings or action.default is argparse.SUPPRESS or "default" in h
+                or isinstance(action, (argparse._HelpAction, argparse._VersionAction))):
+            return h
+        if action.required:
+            return f"{h} (required)"
+        if action.default is False or (action.default is None and isinstance(action, argparse._StoreConstAction)):
+            return f"{h} (default: off)"
+        if action.default is None:
+            return h
+        return f"{h} (default: %(default)s)"
+
+
 class Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message):  # one line, exit 2
         raise UsageError(message)
+
+
+_SECTIONS = {"julia": Julia, "camera": Camera, "render": RenderSettings, "mesh": MeshSettings,
+             "print": PrintSettings}
+
+
+def _show(v) -> str:
+    if isinstance(v, (tuple, list)):
+        return ",".join(f"{x:g}" for x in v)
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, bool):
+        return "on" if v else "off"
+    return str(v)
+
+
+def scene_default(*keys: str) -> str:
+    """Help text for an option that overrides scene keys: "(default: the scene's KEY, else V)",
+    V the built-in default used when the scene does not set KEY (percent signs escaped)."""
+    vals = []
+    for k in keys:
+        sec, name = k.split(".")
+        vals.append(_show(getattr(_SECTIONS[sec](), name)))
+    text = f"(default: the scene's {' x '.join(keys)}, else {'x'.join(vals)})"
+    return text.replace("%", "%%")
 
 
 # ----------------------------------------------------------------------------
@@ -40,36 +88,133 @@ def _floats(text: str, n: int, name: str) -> tuple[float, ...]:
 
 
 def add_scene_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scene", help="scene TOML file")
-    p.add_argument("--c", help="quaternion constant r,i,j,k, or 'random' (see --seed)")
-    p.add_argument("--seed", type=int, default=0, help="seed for --c random (default 0)")
-    p.add_argument("--iterations", help="max iterations N, or 'auto'")
-    p.add_argument("--bailout", type=float, help="DE escape radius |q|")
-    p.add_argument("--slice", type=float, help="w offset of the 3D slice")
+    p.add_argument("scene", help="scene TOML file (examples/ holds eight to start from)")
+    p.add_argument("--c", metavar="R,I,J,K",
+                   help="the quaternion constant c of q <- q^2 + c; 'random' draws a c whose set is "
+                        "connected (one solid body), 'random-dust' one that is dust (a cloud of pieces); "
+                        "both print the c they drew (see --seed, and qjulia cmap to choose c by looking) "
+                        + scene_default("julia.c"))
+    p.add_argument("--seed", type=int, default=0, help="seed of --c random / random-dust; each seed is a different c")
+    p.add_argument("--iterations", metavar="N",
+                   help="iterations of q <- q^2 + c (more = finer detail, slower), or 'auto' for the "
+                        "fewest that change nothing visible " + scene_default("julia.iterations"))
+    p.add_argument("--bailout", type=float, metavar="B",
+                   help="escape radius |q| of the distance estimate (larger = more accurate) "
+                        + scene_default("julia.bailout"))
+    p.add_argument("--slice", type=float, metavar="W",
+                   help="4th coordinate of the 3D slice through the 4D set " + scene_default("julia.slice"))
+
+
+def add_camera_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--orbit", metavar="AZ,EL",
+                   help="view from azimuth AZ and elevation EL in degrees around the look-at point: "
+                        "0,0 looks from -y, 90,0 from +x, 0,90 from above (default: the scene's direction "
+                        "from camera.look_at to camera.position)")
+    p.add_argument("--distance", metavar="D",
+                   help="eye distance from the look-at point in scene units, or 'auto' to fit the set "
+                        "into the view with a 10%% margin " + scene_default("camera.distance"))
+    p.add_argument("--zoom", type=float, metavar="Z",
+                   help="magnify Z times (narrows the field of view; the eye stays put) "
+                        + scene_default("camera.zoom"))
+    p.add_argument("--look-at", metavar="X,Y,Z",
+                   help="the point the camera looks at and orbits " + scene_default("camera.look_at"))
+    p.add_argument("--fov", type=float, metavar="DEG",
+                   help="vertical field of view, degrees " + scene_default("camera.fov"))
 
 
 def add_render_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--size", help="image size WxH, e.g. 800x600")
-    p.add_argument("--ssaa", type=int, help="n x n samples per pixel")
-    p.add_argument("--mode", help="shaded|steps|depth|normals|iterations")
-    p.add_argument("--exposure", action="store_true", default=None, help="stretch value maps over hit pixels")
-    p.add_argument("--epsilon", help="'pixel' or a fixed hit threshold")
-    p.add_argument("--step-scale", type=float)
-    p.add_argument("--max-steps", type=int)
-    p.add_argument("--shadows", help="none|hard|soft")
-    p.add_argument("--palette", help="none|trap|iterations")
-    p.add_argument("--fov", type=float, help="vertical field of view, degrees")
-    p.add_argument("--bit-depth", type=int, help="PNG bits per channel: 8 or 16")
-    p.add_argument("--backend", default="numba", choices=("numba", "numpy"))
+    p.add_argument("--size", metavar="WxH", help="image size in pixels, e.g. 800x600 "
+                   + scene_default("render.width", "render.height"))
+    p.add_argument("--ssaa", type=int, metavar="N",
+                   help="N x N samples per pixel (smoother edges, N^2 times the work) " + scene_default("render.ssaa"))
+    p.add_argument("--mode", choices=RENDER_MODES,
+                   help="shaded surface, or a value map: steps (distance evaluations per pixel), depth "
+                        "(near = bright), normals, iterations (escape count at the surface) "
+                        + scene_default("render.mode"))
+    p.add_argument("--exposure", nargs="?", const="on", choices=("auto", "on", "off"),
+                   help="brightness range of value maps: auto stretches the 1st to 99th percentile, "
+                        "on (the bare flag) the min to max, off uses the fixed range "
+                        + scene_default("render.exposure"))
+    p.add_argument("--epsilon", metavar="pixel|X",
+                   help="hit threshold: 'pixel' (half a pixel's footprint, growing with distance) or a "
+                        "fixed distance in scene units " + scene_default("render.epsilon"))
+    p.add_argument("--step-scale", type=float, metavar="K",
+                   help="each step is K times the distance estimate; smaller is safer for thin parts and "
+                        "slower (dust sets use at most 0.4) " + scene_default("render.step_scale"))
+    p.add_argument("--max-steps", type=int, metavar="N",
+                   help="steps per ray before giving up (such rays count as hits) "
+                        + scene_default("render.max_steps"))
+    p.add_argument("--shadows", choices=("none", "hard", "soft"), help="shadow rays towards each light "
+                   + scene_default("render.shadows"))
+    p.add_argument("--material", choices=tuple(MATERIALS),
+                   help="named look: " + ", ".join(MATERIALS) + " (classic is the original grey-blue "
+                        "plastic) " + scene_default("render.material"))
+    p.add_argument("--palette", choices=("none", "trap", "iterations"),
+                   help="surface colouring: trap (how close each point's orbit comes to 0), iterations "
+                        "(escape count), none (the material's plain colour) " + scene_default("render.palette"))
+    p.add_argument("--ao", choices=("none", "steps", "trap", "de"),
+                   help="ambient occlusion (darker crevices): de samples the distance estimate along the "
+                        "normal; steps and trap are cheaper stand-ins " + scene_default("render.ao"))
+    p.add_argument("--fog", type=float, metavar="F",
+                   help="depth fog towards the background, F per set radius of depth; 0 = none, 1 = "
+                        "noticeable " + scene_default("render.fog"))
+    p.add_argument("--glow", type=float, metavar="G",
+                   help="halo around the silhouette; 0 = none, 0.5 = clearly visible " + scene_default("render.glow"))
+    p.add_argument("--transparent", action="store_const", const=True,
+                   help="transparent background: RGBA PNG, alpha = the set's coverage "
+                        + scene_default("render.transparent"))
+    p.add_argument("--bit-depth", type=int, choices=(8, 16), help="PNG bits per channel "
+                   + scene_default("render.bit_depth"))
+    p.add_argument("--backend", default="numba", choices=("numba", "numpy"),
+                   help="numba (compiled kernels) or numpy (the slow reference twin, for checking)")
+
+
+def _random_c(args) -> tuple[float, ...]:
+    from ..fractal.classify import random_c
+    dust = args.c == "random-dust"
+    c = random_c(args.seed, dust=dust)
+    if getattr(args, "json", None) is not True:  # not while stdout carries JSON
+        print(f"random c (seed {args.seed}): ({', '.join(f'{x:g}' for x in c)}), "
+              f"{'dust' if dust else 'connected'}; keep it with --c {','.join(f'{x:g}' for x in c)}")
+    return c
+
+
+def _camera_overrides(args, cam: Camera) -> Camera:
+    from ..march.camera import orbit_spec
+    kw = {}
+    if getattr(args, "look_at", None) is not None:
+        kw["look_at"] = _floats(args.look_at, 3, "--look-at")
+    if getattr(args, "fov", None) is not None:
+        kw["fov"] = args.fov
+    if getattr(args, "zoom", None) is not None:
+        kw["zoom"] = args.zoom
+    if getattr(args, "distance", None) is not None:
+        if args.distance == "auto":
+            kw["distance"] = "auto"
+        else:
+            try:
+                kw["distance"] = float(args.distance)
+            except ValueError:
+                raise UsageError(f"--distance: expected a number or 'auto', got {args.distance!r}") from None
+    if kw:
+        cam = dataclasses.replace(cam, **kw)
+    if getattr(args, "orbit", None) is not None:
+        az, el = _floats(args.orbit, 2, "--orbit")
+        if not -90.0 <= el <= 90.0:
+            raise UsageError(f"--orbit: elevation must be in [-90, 90], got {el:g}")
+        cam = orbit_spec(cam, az, el)
+    return cam
+
+
+_EXPOSURE = {"auto": "auto", "on": True, "off": False}
 
 
 def load_scene(args) -> Scene:
     scene = Scene.from_toml(args.scene)
     jl = {}
     if args.c is not None:
-        if args.c == "random":
-            rng = np.random.default_rng(args.seed)
-            jl["c"] = tuple(float(x) for x in np.round(rng.uniform(-1, 1, 4), 6))
+        if args.c in ("random", "random-dust"):
+            jl["c"] = _random_c(args)
         else:
             jl["c"] = _floats(args.c, 4, "--c")
     if args.iterations is not None:
@@ -95,10 +240,13 @@ def load_scene(args) -> Scene:
         except ValueError:
             raise UsageError(f"--size: expected WxH, e.g. 640x480, got {args.size!r}") from None
         rs["width"], rs["height"] = w, h  # ranges are checked by RenderSettings
-    for name in ("ssaa", "mode", "exposure", "step_scale", "max_steps", "shadows", "palette", "bit_depth"):
+    for name in ("ssaa", "mode", "step_scale", "max_steps", "shadows", "palette", "bit_depth", "material", "ao",
+                 "fog", "glow", "transparent"):
         v = getattr(args, name, None)
         if v is not None:
             rs[name] = v
+    if getattr(args, "exposure", None) is not None:
+        rs["exposure"] = _EXPOSURE[args.exposure]
     if getattr(args, "epsilon", None) is not None:
         if args.epsilon == "pixel":
             rs["epsilon"] = "pixel"
@@ -109,8 +257,9 @@ def load_scene(args) -> Scene:
                 raise UsageError(f"--epsilon: expected 'pixel' or a number, got {args.epsilon!r}") from None
     if rs:
         scene = dataclasses.replace(scene, render=dataclasses.replace(scene.render, **rs))
-    if getattr(args, "fov", None) is not None:
-        scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, fov=args.fov))
+    cam = _camera_overrides(args, scene.camera)
+    if cam is not scene.camera:
+        scene = dataclasses.replace(scene, camera=cam)
     return scene
 
 

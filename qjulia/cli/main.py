@@ -1,4 +1,4 @@
-"""Command line entry point: ``qjulia render|info|mesh|validate``. Nothing numerical lives here.
+"""Command line entry point: ``qjulia render|info|mesh|validate|cmap``. Nothing numerical lives here.
 
 ``main(argv=None) -> int``: 0 success, 1 a check failed (validate), 2 bad input,
 130 interrupted. Errors are one line on stderr, never a traceback.
@@ -10,29 +10,39 @@ import sys
 
 from .._version import __version__
 from ..scene import SceneError
-from . import info, mesh, render, validate
+from . import cmap, info, mesh, render, validate
 from .common import Parser, UsageError
 
 __all__ = ["main", "build_parser"]
 
-DESCRIPTION = """Pictures and printable meshes of quaternion Julia sets (q <- q^2 + c).
+DESCRIPTION = """Pictures and 3D-printable models of quaternion Julia sets: the 4D fractals of
+q <- q^2 + c, seen as 3D slices. A scene file (TOML; examples/ has eight) says which c, how to
+look at it and how to print it; options on the command line change one thing at a time.
+"""
 
-examples:
-  qjulia render examples/classic.toml -o classic.png      # a sphere-traced image
-  qjulia info   examples/dust.toml                        # R(c), dust or connected, bounds
-  qjulia mesh   examples/classic.toml -o classic.3mf      # a watertight mesh for printing
-  qjulia validate examples/classic.toml classic.3mf       # the mesh against the ray-marched surface
+EPILOG = """start here:
+  qjulia render examples/classic.toml -o classic.png      # an image of the set
+  qjulia render examples/classic.toml -o new.png --c random --seed 3 --material gold
+  qjulia info   examples/dust.toml                        # what kind of set a scene holds, and its size
+  qjulia cmap   -o map.png                                # choose c on a map of connected and dust sets
+  qjulia mesh   examples/classic.toml -o classic.3mf      # a watertight solid for a 3D printer
+  qjulia validate examples/classic.toml classic.3mf       # check the solid against the image's surface
+
+'qjulia COMMAND --help' lists a command's options, each with its default. The first run
+compiles the numerical kernels (about 10 s); later runs start at once.
 """
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog="qjulia", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(prog="qjulia", description=DESCRIPTION, epilog=EPILOG)
     p.add_argument("--version", action="version", version=f"qjulia {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND",
+                           title="commands")
     render.add_render(sub)
     info.add_info(sub)
     mesh.add_mesh(sub)
     validate.add_validate(sub)
+    cmap.add_cmap(sub)
     return p
 
 

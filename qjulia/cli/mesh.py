@@ -2,37 +2,61 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-from .common import Progress, UsageError, add_scene_args, load_scene, parse_size, say_auto
+from .common import Progress, UsageError, add_scene_args, load_scene, parse_size, say_auto, scene_default
 
 __all__ = ["add_mesh", "run_mesh", "estimate_memory_gb"]
 
 
+MESH_EPILOG = """examples:
+  qjulia mesh examples/classic.toml -o classic.3mf
+  qjulia mesh examples/classic.toml -o classic60.3mf --size-mm 60 --min-thickness-mm 0.8 --flat-base \\
+              --max-error 0.05mm --validate
+  qjulia mesh examples/crane.toml -o crane.glb --colors --resolution 384
+"""
+
+
 def add_mesh(sub) -> None:
-    p = sub.add_parser("mesh", help="export a watertight printable mesh (STL, GLB, 3MF, PLY, OBJ)")
+    p = sub.add_parser("mesh", help="export a watertight printable mesh (STL, GLB, 3MF, PLY, OBJ)",
+                       description="Mesh the surface the renderer shows into a closed, printable solid,\n"
+                                   "scaled to millimetres with its lowest point on the bed (z = 0). A JSON\n"
+                                   "sidecar OUT.json records the scene, stats and versions.",
+                       epilog=MESH_EPILOG)
     add_scene_args(p)
-    p.add_argument("-o", "--output", required=True, help="output mesh; format by extension")
-    p.add_argument("--resolution", type=int, help="grid cells along the longest side")
+    p.add_argument("-o", "--output", required=True, help="output mesh; the format follows the extension")
+    p.add_argument("--resolution", type=int, metavar="N",
+                   help="grid cells along the longest side (finer detail, ~N^2 time and memory) "
+                        + scene_default("mesh.resolution"))
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--target-faces", type=int, help="simplify to about F faces")
-    g.add_argument("--max-error", help="simplify while staying within E voxels, or E mm with a suffix: 0.1mm")
+    g.add_argument("--target-faces", type=int, metavar="F",
+                   help="simplify to about F faces " + scene_default("mesh.target_faces"))
+    g.add_argument("--max-error", metavar="E",
+                   help="simplify while staying within E voxels, or E mm with a suffix: 0.1mm "
+                        + scene_default("mesh.max_error"))
     g.add_argument("--no-simplify", action="store_true", help="export the marching-cubes mesh as is")
-    p.add_argument("--dense", action="store_true", help="sample the dense grid (reference path)")
+    p.add_argument("--dense", action="store_true", help="sample the dense grid (the slow reference path)")
     p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations"),
-                   help="vertex colours from the render palette, by orbit trap (default) or escape "
-                        "iterations (GLB, PLY)")
-    p.add_argument("--level", type=float, help="DE iso-level in scene units")
-    p.add_argument("--bounds", type=float, help="half-size of the meshed cube (scene units); default auto")
-    p.add_argument("--size-mm", type=float, help="longest side of the print, mm")
-    p.add_argument("--min-thickness-mm", type=float, help="raise the level so strands are this thick")
-    p.add_argument("--flat-base", action="store_true", default=None, help="cut a flat bottom")
+                   help="vertex colours from the render palette, by orbit trap (the bare flag) or escape "
+                        "iterations; GLB and PLY keep them (default: none)")
+    p.add_argument("--level", type=float, metavar="L",
+                   help="distance-estimate iso-level in scene units (half the thinnest strand) "
+                        "(default: the scene's mesh.level; auto = half a voxel)")
+    p.add_argument("--bounds", type=float, metavar="B",
+                   help="half-size of the meshed cube in scene units (default: the scene's mesh.bounds; "
+                        "auto = the escape ball)")
+    p.add_argument("--size-mm", type=float, metavar="S", help="longest side of the print, mm "
+                   + scene_default("print.size_mm"))
+    p.add_argument("--min-thickness-mm", type=float, metavar="T",
+                   help="raise the level so every strand is at least T mm thick "
+                        + scene_default("print.min_thickness_mm"))
+    p.add_argument("--flat-base", action="store_true", default=None,
+                   help="cut a flat bottom so the print stands " + scene_default("print.flat_base"))
     p.add_argument("--max-memory-gb", type=float, default=8.0,
-                   help="refuse jobs whose estimated peak memory exceeds this (default 8)")
-    p.add_argument("--json", help="write mesh stats JSON here")
-    p.add_argument("--validate", action="store_true", help="validate against the tracer after export")
-    p.add_argument("--views", type=int, default=14, help="orbit views for --validate (default 14)")
-    p.add_argument("--validate-size", default="512x512", help="image size for --validate (default 512x512)")
+                   help="refuse jobs whose estimated peak memory exceeds this many GB")
+    p.add_argument("--json", help="also write the mesh stats to this JSON file (default: none)")
+    p.add_argument("--validate", action="store_true", help="check the mesh against the tracer after export")
+    p.add_argument("--views", type=int, default=14, help="orbit views for --validate")
+    p.add_argument("--validate-size", default="512x512", help="image size WxH for --validate")
     p.set_defaults(run=run_mesh)
 
 
@@ -46,9 +70,8 @@ def estimate_memory_gb(resolution: int, dense: bool) -> float:
 
 def run_mesh(args) -> int:
     import dataclasses
-    from .._version import __version__
-    from ..io.files import check_output_path, write_json
-    from ..meshing.export import MESH_FORMATS, write_mesh
+    from ..io.files import check_output_path
+    from ..meshing.export import MESH_FORMATS
     from ..meshing.pipeline import mesh
     from ..meshing.repair import MeshError
     scene = load_scene(args)
@@ -102,22 +125,16 @@ def run_mesh(args) -> int:
     for w in res.warnings:
         print(f"qjulia: warning: {w}", file=sys.stderr)
     if args.validate:
+        from ..march.framing import frame_scene
         from ..validate.report import validate_mesh
         w, h = parse_size(args.validate_size, "--validate-size", 8, 8192)
-        rep, _ = validate_mesh(scene, res.to_scene(res.vertices), res.faces, level=res.level, voxel=res.voxel,
+        framed, _ = frame_scene(scene, w, h, iterations=res.stats["iterations"])   # the render's scene view
+        rep, _ = validate_mesh(framed, res.to_scene(res.vertices), res.faces, level=res.level, voxel=res.voxel,
                                iterations=res.stats["iterations"], views=args.views, size=(w, h),
                                raw_vertices=res.raw_vertices if res.stats["simplified"] else None)
         res.stats["validation"] = {**rep.summary, "vertex_level_error": rep.vertex_level_error,
                                    "views": len(rep.views), "size": [w, h]}
-    write_mesh(out, res.vertices, res.faces, res.colors)
-    import manifold3d, numpy, pymeshlab, skimage, trimesh
-    side = {"output": str(out), "scene": scene.to_dict(), "stats": res.stats, "warnings": res.warnings,
-            "versions": {"qjulia": __version__, "numpy": numpy.__version__, "scikit-image": skimage.__version__,
-                         "trimesh": trimesh.__version__, "pymeshlab": getattr(pymeshlab, "__version__", "?"),
-                         "manifold3d": getattr(manifold3d, "__version__", "?")}}
-    write_json(Path(str(out) + ".json"), side)
-    if args.json:
-        write_json(args.json, res.stats)
+    res.save(out, json=args.json)
     s = res.stats
     say_auto(s)
     print(f"wrote {out}: {s['faces']} faces, genus {s['genus']}, volume {s['volume']:.1f} mm^3, "

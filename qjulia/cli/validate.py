@@ -3,21 +3,25 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import UsageError, add_scene_args, load_scene, parse_size
+from .common import UsageError, add_camera_args, add_scene_args, load_scene, parse_size
 
 __all__ = ["add_validate", "run_validate"]
 
 
 def add_validate(sub) -> None:
-    p = sub.add_parser("validate", help="compare a mesh from qjulia mesh with the ray-marched surface")
+    p = sub.add_parser("validate", help="compare a mesh from qjulia mesh with the ray-marched surface",
+                       epilog="example:\n  qjulia validate examples/classic.toml classic.3mf --images diffs/\n")
     add_scene_args(p)
+    add_camera_args(p)
     p.add_argument("mesh", help="mesh file written by qjulia mesh (its .json sidecar is read too)")
     p.add_argument("--views", type=int, default=14, help="orbit views: 14 = axes + diagonals, else Fibonacci")
     p.add_argument("--size", default="512x512", help="validation image size WxH (default 512x512)")
-    p.add_argument("--json", help="write the report JSON here")
-    p.add_argument("--images", help="write per-view diff images (march-only red, mesh-only blue) here")
+    p.add_argument("--json", help="write the report JSON here (default: none)")
+    p.add_argument("--images", help="write per-view diff images (march-only red, mesh-only blue) into this "
+                                    "directory (default: none)")
     from ..validate.report import DEFAULT_MAX_DEPTH_ERR, DEFAULT_MIN_IOU
-    p.add_argument("--min-iou", type=float, default=DEFAULT_MIN_IOU)
+    p.add_argument("--min-iou", type=float, default=DEFAULT_MIN_IOU,
+                   help="smallest allowed silhouette overlap (intersection over union) in any view")
     p.add_argument("--max-depth-err", type=float, default=DEFAULT_MAX_DEPTH_ERR,
                    help="largest allowed 95th percentile depth error, voxels")
     p.set_defaults(run=run_validate)
@@ -64,6 +68,8 @@ def run_validate(args) -> int:
     if len(m.faces) == 0:
         raise UsageError(f"{args.mesh}: mesh has no faces")
     v_scene = (np.asarray(m.vertices, np.float64) - offset) / scale
+    from ..march.framing import frame_scene
+    scene, _ = frame_scene(scene, w, h, iterations=iters)   # the scene view as render frames it
     try:
         rep, images = validate_mesh(scene, v_scene, np.asarray(m.faces), level=level, voxel=voxel,
                                     iterations=iters, views=args.views, size=(w, h), min_iou=args.min_iou,

@@ -117,7 +117,7 @@ def test_bad_scene_exit_2_no_output(tmp_path, capsys, name):
     (["--iterations", "many"], "--iterations"),
     (["--ssaa", "0"], "render.ssaa"),
     (["--epsilon", "-3"], "render.epsilon"),
-    (["--mode", "x"], "render.mode"),
+    (["--mode", "x"], "--mode"),
 ])
 def test_bad_flags_exit_2(tmp_path, capsys, argv, msg):
     out = tmp_path / "o.png"
