@@ -68,7 +68,8 @@ def test_dust_render_safe_steps(c, it):
     behind a reference made with step scale 0.25 (step 0.5 left pixels 19 px behind)."""
     from qjulia.rendering.pipeline import render
     s = Scene.from_toml(EXAMPLES / "dust.toml")
-    s = dataclasses.replace(s, julia=dataclasses.replace(s.julia, c=c, iterations=it),
+    eye = Scene.from_dict({"camera": {"position": [0.3, -3.4, 0.8]}}).camera   # the view it was measured in
+    s = dataclasses.replace(s, julia=dataclasses.replace(s.julia, c=c, iterations=it), camera=eye,
                             render=RenderSettings(width=128, height=128, shadows="none", max_steps=40000))
     assert is_dust(c)
     res = render(s)

@@ -33,6 +33,7 @@ import numpy as np  # noqa: E402
 
 from qjulia import Scene, render  # noqa: E402
 from qjulia.march.camera import PinholeCamera  # noqa: E402
+from qjulia.march.framing import frame_scene  # noqa: E402
 from qjulia.march.detail import REFERENCE_ITERATIONS  # noqa: E402
 
 
@@ -56,7 +57,9 @@ def with_mesh(scene: Scene, **kw) -> Scene:
 
 
 def base_render_scene(scene: Scene, size: int) -> Scene:
-    return with_render(scene, width=size, height=size, ssaa=1, shadows="none")
+    """The sweep's base: size x size, no supersampling or shadows, and the camera distance
+    fixed once (auto framing would move the eye from one sweep point to the next)."""
+    return frame_scene(with_render(scene, width=size, height=size, ssaa=1, shadows="none"))[0]
 
 
 # ----------------------------------------------------------------------------
