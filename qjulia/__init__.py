@@ -5,7 +5,9 @@ Quick use::
     import qjulia
     scene = qjulia.Scene.from_toml("examples/classic.toml")
     result = qjulia.render(scene)          # result.image (H, W, 3), result.hits, result.stats
-    mesh = qjulia.mesh(scene)              # mesh.vertices, mesh.faces, mesh.stats
+    result.save("classic.png")             # atomic PNG (+ json=..., buffers=... like the CLI)
+    solid = qjulia.mesh(scene)             # solid.vertices (mm), solid.faces, solid.stats
+    solid.save("classic.3mf")              # the mesh and its sidecar classic.3mf.json
 
 The package is layered by pipeline stage (see each subpackage's docstring):
 ``scene`` and ``io`` at the bottom, then ``fractal`` (the DE numerics), ``march``

@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 
 from qjulia import Scene, render  # noqa: E402
 from qjulia.march.camera import PinholeCamera  # noqa: E402
+from qjulia.march.framing import frame_scene  # noqa: E402
 from qjulia.rendering.image import write_png  # noqa: E402
 from qjulia.meshing.pipeline import mesh  # noqa: E402
 
@@ -58,6 +59,7 @@ def main(argv=None) -> int:
         s = Scene.from_toml(p)
         s = dataclasses.replace(s, render=dataclasses.replace(s.render, width=a.size, height=a.size, ssaa=2),
                                 mesh=dataclasses.replace(s.mesh, resolution=a.resolution))
+        s, _ = frame_scene(s)   # one camera for the render and the mesh preview
         write_png(out / f"{p.stem}.png", render(s).image)
         m = mesh(s, target_faces=30000)
         write_png(out / f"{p.stem}_mesh.png", mesh_preview(s, m.to_scene(m.vertices), m.faces, a.size))

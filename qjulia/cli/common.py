@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import sys
 
+from ..march.framing import MARGIN
 from ..scene import (MATERIALS, RENDER_MODES, Camera, Julia, MeshSettings, PrintSettings, RenderSettings, Scene,
                      escape_radius_of)
 
@@ -112,7 +113,7 @@ def add_camera_args(p: argparse.ArgumentParser) -> None:
                         "from camera.look_at to camera.position)")
     p.add_argument("--distance", metavar="D",
                    help="eye distance from the look-at point in scene units, or 'auto' to fit the set "
-                        "into the view with a 10%% margin " + scene_default("camera.distance"))
+                        f"into the view with a {100 * MARGIN:.0f}%% margin " + scene_default("camera.distance"))
     p.add_argument("--zoom", type=float, metavar="Z",
                    help="magnify Z times (narrows the field of view; the eye stays put) "
                         + scene_default("camera.zoom"))
@@ -169,6 +170,16 @@ def add_render_args(p: argparse.ArgumentParser) -> None:
                    help="numba (compiled kernels) or numpy (the slow reference twin, for checking)")
 
 
+def _word_or_number(text: str, word: str, convert, name: str, what: str):
+    """word itself, or text converted by convert (int or float); UsageError naming the flag."""
+    if text == word:
+        return word
+    try:
+        return convert(text)
+    except ValueError:
+        raise UsageError(f"{name}: expected {what} or '{word}', got {text!r}") from None
+
+
 def _random_c(args) -> tuple[float, ...]:
     from ..fractal.classify import random_c
     dust = args.c == "random-dust"
@@ -189,13 +200,7 @@ def _camera_overrides(args, cam: Camera) -> Camera:
     if getattr(args, "zoom", None) is not None:
         kw["zoom"] = args.zoom
     if getattr(args, "distance", None) is not None:
-        if args.distance == "auto":
-            kw["distance"] = "auto"
-        else:
-            try:
-                kw["distance"] = float(args.distance)
-            except ValueError:
-                raise UsageError(f"--distance: expected a number or 'auto', got {args.distance!r}") from None
+        kw["distance"] = _word_or_number(args.distance, "auto", float, "--distance", "a number")
     if kw:
         cam = dataclasses.replace(cam, **kw)
     if getattr(args, "orbit", None) is not None:
@@ -218,13 +223,7 @@ def load_scene(args) -> Scene:
         else:
             jl["c"] = _floats(args.c, 4, "--c")
     if args.iterations is not None:
-        if args.iterations == "auto":
-            jl["iterations"] = "auto"
-        else:
-            try:
-                jl["iterations"] = int(args.iterations)
-            except ValueError:
-                raise UsageError(f"--iterations: expected an integer or 'auto', got {args.iterations!r}") from None
+        jl["iterations"] = _word_or_number(args.iterations, "auto", int, "--iterations", "an integer")
     if args.bailout is not None:
         jl["bailout"] = args.bailout
     if args.slice is not None:
@@ -248,13 +247,7 @@ def load_scene(args) -> Scene:
     if getattr(args, "exposure", None) is not None:
         rs["exposure"] = _EXPOSURE[args.exposure]
     if getattr(args, "epsilon", None) is not None:
-        if args.epsilon == "pixel":
-            rs["epsilon"] = "pixel"
-        else:
-            try:
-                rs["epsilon"] = float(args.epsilon)
-            except ValueError:
-                raise UsageError(f"--epsilon: expected 'pixel' or a number, got {args.epsilon!r}") from None
+        rs["epsilon"] = _word_or_number(args.epsilon, "pixel", float, "--epsilon", "a number")
     if rs:
         scene = dataclasses.replace(scene, render=dataclasses.replace(scene.render, **rs))
     cam = _camera_overrides(args, scene.camera)
