@@ -10,8 +10,9 @@ __all__ = ["add_mesh", "run_mesh", "estimate_memory_gb"]
 
 MESH_EPILOG = """examples:
   qjulia mesh examples/classic.toml -o classic.3mf
-  qjulia mesh examples/classic.toml -o classic60.3mf --size-mm 60 --min-thickness-mm 0.8 --flat-base \\
+  qjulia mesh examples/classic.toml -o classic60.3mf --size-mm 60 --min-thickness-mm 0.8 \\
               --max-error 0.05mm --validate
+  qjulia mesh examples/classic.toml -o stands.3mf --size-mm 60 --flat-base
   qjulia mesh examples/crane.toml -o crane.glb --colors --resolution 384
 """
 
