@@ -14,7 +14,8 @@ import numpy as np
 from ..scene import Julia
 from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS, fault_of, unpack_julia
 
-__all__ = ["orbit", "de", "de_points", "trace_rays"]
+__all__ = ["orbit", "de", "de_points", "trace_rays", "normals_analytic", "potential", "normals_central",
+           "normals", "shadow_rays"]
 
 
 def orbit(points: np.ndarray, c, origin, basis, iterations: int, bailout: float,
@@ -142,3 +143,148 @@ def trace_rays(eye, dirs, P, T):
     keep = status != MISS
     out_t[keep] = t[keep]
     return out_t, status, steps, iters
+
+
+def _slice(p: np.ndarray, P: np.ndarray):
+    """Scene points (M, 3) to the quaternion components (4 x (M,)) in the kernels' order."""
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    return [P[4 + m] + x * P[8 + m] + y * P[12 + m] + z * P[16 + m] for m in range(4)]
+
+
+def normals_analytic(points: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Twin of :func:`qjulia.fractal.kernels.normal_analytic` over points (M, 3) float64.
+
+    Returns unit outward normals (M, 3): the gradient of |q_n| through the
+    orbit's Jacobian (3, 4) per point, rescaled by 1e-100 whenever an entry
+    exceeds 1e100; (0, 0, 0) where the gradient vanishes or is not finite.
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    q0, q1, q2, q3 = _slice(p, P)
+    m = p.shape[0]
+    J = np.broadcast_to(P[8:20].reshape(1, 3, 4), (m, 3, 4)).copy()
+    maxit, bail2 = int(P[20]), P[21]
+    r2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    live = np.ones(m, bool)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(maxit):
+            live &= r2 <= bail2
+            i = np.flatnonzero(live)
+            if i.size == 0:
+                break
+            a0, a1, a2, a3 = q0[i], q1[i], q2[i], q3[i]
+            Ji = J[i]
+            da, d1, d2, d3 = Ji[:, :, 0], Ji[:, :, 1], Ji[:, :, 2], Ji[:, :, 3]
+            Jn = np.empty_like(Ji)
+            Jn[:, :, 0] = 2.0 * (a0[:, None] * da - a1[:, None] * d1 - a2[:, None] * d2 - a3[:, None] * d3)
+            Jn[:, :, 1] = 2.0 * (a0[:, None] * d1 + da * a1[:, None])
+            Jn[:, :, 2] = 2.0 * (a0[:, None] * d2 + da * a2[:, None])
+            Jn[:, :, 3] = 2.0 * (a0[:, None] * d3 + da * a3[:, None])
+            big = np.abs(Jn).reshape(i.size, 12).max(axis=1) > 1e100
+            Jn[big] *= 1e-100
+            J[i] = Jn
+            t = 2.0 * a0
+            q0[i] = a0 * a0 - a1 * a1 - a2 * a2 - a3 * a3 + P[0]
+            q1[i] = t * a1 + P[1]
+            q2[i] = t * a2 + P[2]
+            q3[i] = t * a3 + P[3]
+            r2[i] = q0[i] * q0[i] + q1[i] * q1[i] + q2[i] * q2[i] + q3[i] * q3[i]
+        g = np.stack([q0 * J[:, k, 0] + q1 * J[:, k, 1] + q2 * J[:, k, 2] + q3 * J[:, k, 3] for k in range(3)], 1)
+        nn = np.sqrt(g[:, 0] * g[:, 0] + g[:, 1] * g[:, 1] + g[:, 2] * g[:, 2])
+        ok = (nn > 0.0) & (nn < np.inf)
+        out = np.zeros((m, 3))
+        out[ok] = g[ok] / nn[ok, None]
+    return out
+
+
+def potential(points: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Twin of :func:`qjulia.fractal.kernels.potential_point`: G = ln|q_n| / 2^n (M,) float64
+    at points (M, 3), -inf where |q_n| = 0."""
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    q0, q1, q2, q3 = _slice(p, P)
+    maxit, bail2 = int(P[20]), P[21]
+    a = q0 * q0
+    b = q1 * q1 + (q2 * q2 + q3 * q3)
+    r2 = a + b
+    n = np.zeros(r2.shape, np.int64)
+    live = np.ones(r2.shape, bool)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(maxit):
+            live &= r2 <= bail2
+            i = np.flatnonzero(live)
+            if i.size == 0:
+                break
+            t = 2.0 * q0[i]
+            q0[i] = (a[i] + P[0]) - b[i]
+            q1[i] = t * q1[i] + P[1]
+            q2[i] = t * q2[i] + P[2]
+            q3[i] = t * q3[i] + P[3]
+            a[i] = q0[i] * q0[i]
+            b[i] = q1[i] * q1[i] + (q2[i] * q2[i] + q3[i] * q3[i])
+            r2[i] = a[i] + b[i]
+            n[i] += 1
+        out = np.full(r2.shape, -np.inf)
+        pos = r2 > 0.0
+        out[pos] = 0.5 * np.log(r2[pos]) * 0.5 ** n[pos]
+    return out
+
+
+def normals_central(points: np.ndarray, P: np.ndarray, h: float) -> np.ndarray:
+    """Twin of :func:`qjulia.fractal.kernels.normal_central`: unit central differences (M, 3)
+    of the escape potential with step h (scene units); (0, 0, 0) where undefined."""
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    g = np.empty_like(p)
+    with np.errstate(invalid="ignore"):
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = h
+            g[:, k] = potential(p + e, P) - potential(p - e, P)
+        nn = np.sqrt(g[:, 0] * g[:, 0] + g[:, 1] * g[:, 1] + g[:, 2] * g[:, 2])
+        ok = (nn > 0.0) & (nn < np.inf)
+        out = np.zeros_like(p)
+        out[ok] = g[ok] / nn[ok, None]
+    return out
+
+
+def normals(points: np.ndarray, P: np.ndarray, h: float, central: bool) -> np.ndarray:
+    """Twin of :func:`qjulia.fractal.kernels.normals`: (M, 3) unit normals at points (M, 3)."""
+    return normals_central(points, P, h) if central else normals_analytic(points, P)
+
+
+def shadow_rays(points: np.ndarray, light: np.ndarray, P: np.ndarray, R: float, eps: float, softness: float,
+                soft: bool, step_scale: float, max_steps: int) -> np.ndarray:
+    """Twin of :func:`qjulia.fractal.kernels.shadow_rays`: light visibility (M,) in [0, 1]
+    from points (M, 3) towards the unit light direction (3,) inside the ball |p| <= R.
+
+    A ray is blocked (0) at the first DE that is not > eps (NaN and +inf included);
+    soft shadows take min(softness * DE / t) along the way; steps are
+    max(step_scale * DE, eps).
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    c, origin, basis, it, bail = unpack_julia(P)
+    fault = fault_of(P)
+    m = p.shape[0]
+    b = p @ light
+    cc = np.einsum("ij,ij->i", p, p) - R * R
+    disc = b * b - cc
+    t1 = np.where(disc > 0.0, -b + np.sqrt(np.maximum(disc, 0.0)), -1.0)
+    res = np.ones(m)
+    t = np.zeros(m)
+    live = np.arange(m)
+    for _ in range(int(max_steps)):
+        live = live[t[live] <= t1[live]]
+        if live.size == 0:
+            break
+        tl = t[live]
+        d = orbit(p[live] + tl[:, None] * light, c, origin, basis, it, bail, fault)[0]
+        blocked = ~(d > eps) | (d == np.inf)
+        res[live[blocked]] = 0.0
+        go = ~blocked
+        if soft:
+            sel = go & (tl > 0.0)
+            with np.errstate(divide="ignore"):
+                v = softness * d[sel] / tl[sel]
+            res[live[sel]] = np.minimum(res[live[sel]], v)
+        step = np.maximum(step_scale * d[go], eps)
+        live = live[go]
+        t[live] = tl[go] + step
+    return res

@@ -11,8 +11,9 @@ the same policy:
   are hits, never misses;
 * after max_steps inside the ball the ray is EXHAUSTED and counted as a hit.
 
-The numba kernels are imported only when a numba backend runs, so the numpy
-backend works where numba is unavailable.
+The numba kernels are imported only when a numba backend runs; with
+``backend="numpy"`` every function here (rays, point values, normals, shadow
+rays) runs its numpy twin, so the numpy backend never imports numba.
 """
 from __future__ import annotations
 
@@ -114,8 +115,10 @@ def trace_dirs(eye: np.ndarray, dirs: np.ndarray, P: np.ndarray, T: np.ndarray, 
 def surface_normals(points: np.ndarray, P: np.ndarray, *, method: str = "analytic",
                     h: float = 1e-4, backend: str = "numba") -> np.ndarray:
     """Unit outward normals (M, 3) at points (M, 3); zeros where undefined."""
-    from ..fractal import kernels as K
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    if backend != "numba":
+        return ref.normals(pts, P, float(h), method == "central")
+    from ..fractal import kernels as K
     out = np.zeros_like(pts)
     if pts.shape[0]:
         K.normals(pts, P, float(h), method == "central", out)
@@ -138,12 +141,15 @@ def point_values(points: np.ndarray, P: np.ndarray, *, backend: str = "numba"):
 
 def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, R: float, *,
                       eps: float, soft: bool, softness: float = 16.0, step_scale: float = 1.0,
-                      max_steps: int = 256) -> np.ndarray:
+                      max_steps: int = 256, backend: str = "numba") -> np.ndarray:
     """Visibility of a directional light in [0, 1] from points (M, 3) (already offset off the surface)."""
-    from ..fractal import kernels as K
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     ld = np.asarray(light_dir, dtype=np.float64)
     ld = ld / np.linalg.norm(ld)
+    if backend != "numba":
+        return ref.shadow_rays(pts, ld, P, float(R), float(eps), float(softness), bool(soft),
+                               float(step_scale), int(max_steps))
+    from ..fractal import kernels as K
     out = np.ones(pts.shape[0])
     if pts.shape[0]:
         K.shadow_rays(pts, ld, P, float(R), float(eps), float(softness), bool(soft),
@@ -195,7 +201,7 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
     nrm = np.zeros((t.size, 3))
     if hi.size:
         h = 0.5 * max(float(np.median(e0 + e1 * t[hi])), 1e-7)
-        n = surface_normals(pos[hi], P, method=settings.normals, h=h)
+        n = surface_normals(pos[hi], P, method=settings.normals, h=h, backend=backend)
         bad = ~np.any(n != 0, axis=1)
         n[bad] = -d2[hi][bad]  # no gradient (interior start, critical point): face the eye
         nrm[hi] = n
