@@ -45,7 +45,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
                     progress=progress)
     R = scene.julia.slice_radius
     if rs.mode == "shaded":
-        img = _shade(scene, rs, cam, hits, dirs, P, R)
+        img = _shade(scene, rs, cam, hits, dirs, P, R, backend)
     else:
         d = float(np.linalg.norm(cam.position))
         img = shade.value_map(rs.mode, hits, max_steps=rs.max_steps, max_iterations=it,
@@ -72,7 +72,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
     return RenderResult(image=img, hits=hits, stats=stats)
 
 
-def _shade(scene, rs, cam, hits, dirs, P, R) -> np.ndarray:
+def _shade(scene, rs, cam, hits, dirs, P, R, backend="numba") -> np.ndarray:
     hit = hits.hit
     bg = shade.background(dirs, cam.up, rs.background, rs.background_top)
     if not hit.any():
@@ -101,7 +101,7 @@ def _shade(scene, rs, cam, hits, dirs, P, R) -> np.ndarray:
         else:
             start = pos + n * (4.0 * eps)
             vis.append(shadow_visibility(start, light.direction, P, R, eps=eps, soft=rs.shadows == "soft",
-                                         softness=rs.shadow_softness, step_scale=0.9))
+                                         softness=rs.shadow_softness, step_scale=0.9, backend=backend))
     col = shade.blinn_phong(n, view, albedo, lights, vis, ambient=rs.ambient, diffuse=rs.diffuse,
                             specular=rs.specular, shininess=rs.shininess, occlusion=occ)
     out = bg.copy()
