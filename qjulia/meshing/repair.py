@@ -26,7 +26,7 @@ class MeshCheck:
     boundary_edges: int        # undirected edges used by one face
     nonmanifold_edges: int     # undirected edges used by more than two faces
     misoriented_edges: int     # edges used twice in the same direction
-    degenerate_faces: int      # faces with a repeated vertex index
+    degenerate_faces: int      # faces with a repeated vertex index or zero area
     volume: float
 
     @property
@@ -54,7 +54,7 @@ def signed_volume(v: np.ndarray, f: np.ndarray) -> float:
 def check_mesh(v: np.ndarray, f: np.ndarray) -> MeshCheck:
     """Every undirected edge used by exactly two faces, once in each direction."""
     f = np.asarray(f, np.int64)
-    deg = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum())
+    deg = remove_degenerate(np.asarray(v, np.float64), f)[2]   # repeated vertex index or zero area
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     nv = max(int(v.shape[0]), 1)
     directed = e[:, 0] * nv + e[:, 1]
