@@ -20,6 +20,7 @@ from qjulia.scene import Julia, MeshSettings, PrintSettings, RenderSettings
 from qjulia.fractal.params import pack_julia
 from qjulia.march.tracer import trace
 from conftest import EXAMPLES, ROOT
+from oracles.solid import assert_closed_solid
 
 
 def kde(julia, pts, iterations=None):
@@ -86,7 +87,8 @@ def test_dust_mesh_warns_and_counts_pieces():
     s = Scene(julia=Julia(c=(-0.291, -0.399, 0.339, 0.437), iterations=12), mesh=MeshSettings(resolution=64))
     res = mesh(s, simplify=False)
     assert res.stats["dust"] and any("dust" in w and "pieces" in w for w in res.warnings)
-    assert res.stats["watertight"] and res.stats["peak_rss_mb"] < 4000
+    assert res.stats["peak_rss_mb"] < 4000
+    assert_closed_solid(res.vertices, res.faces)
 
 
 def test_thin_shells_stay_watertight_and_min_thickness_makes_them_printable():
@@ -94,10 +96,11 @@ def test_thin_shells_stay_watertight_and_min_thickness_makes_them_printable():
     is watertight; with min_thickness_mm every point within T/2 of the set lies inside the solid."""
     base = Scene(julia=Julia(c=(-0.2, 0.8, 0, 0), iterations=128), mesh=MeshSettings(resolution=80))
     res = mesh(base, simplify=False)
-    assert res.stats["watertight"] and res.stats["manifold_status"] == "NoError"
+    assert_closed_solid(res.vertices, res.faces)
     thick = dataclasses.replace(base, print=PrintSettings(size_mm=80.0, min_thickness_mm=1.5))
     rt = mesh(thick, simplify=False)
-    assert rt.stats["watertight"] and rt.level > res.level
+    assert rt.level > res.level
+    assert_closed_solid(rt.vertices, rt.faces)
     half_t = 0.5 * 1.5 / rt.stats["scale_mm_per_unit"]          # T/2 in scene units (the final scale)
     assert rt.level >= half_t * 0.999
     # points of the set (DE = 0) found on a coarse grid, and points T/2 * 0.95 away from them
@@ -151,7 +154,7 @@ def test_surface_touching_the_bounds_is_capped():
     """Bounds that cut the set: the outer sample layer is outside, so the mesh closes there."""
     s = Scene(julia=Julia(c=(-0.2, 0.8, 0, 0), iterations=10), mesh=MeshSettings(resolution=64, bounds=0.7))
     res = mesh(s, simplify=False)
-    assert res.stats["watertight"] and res.stats["manifold_status"] == "NoError"
+    assert_closed_solid(res.vertices, res.faces)
     ext = np.ptp(res.to_scene(res.vertices), axis=0)
     assert ext.max() > 1.3  # reaches the cap at +-0.7
 
@@ -213,8 +216,7 @@ def test_property_small_meshes_are_watertight(re, im, n, it):
     except MeshError as e:
         assert "no surface" in str(e)
         return
-    assert res.stats["watertight"] and res.stats["winding_consistent"] and res.stats["volume"] > 0
-    assert res.stats["manifold_status"] == "NoError"
+    assert_closed_solid(res.vertices, res.faces)
 
 
 def test_real_sigint_during_render_keeps_the_previous_file(tmp_path):

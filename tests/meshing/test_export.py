@@ -10,6 +10,7 @@ from qjulia.cli import main
 from qjulia.meshing.pipeline import mesh
 from qjulia.meshing.repair import manifold_gate
 from conftest import EXAMPLES, example_scenes
+from oracles.solid import assert_closed_solid, edge_defects
 
 
 def small(path, n=64):
@@ -33,6 +34,7 @@ def test_examples_round_trip_watertight(example_meshes, tmp_path, path, ext):
     assert m.is_watertight and m.is_winding_consistent
     assert m.volume > 0
     assert len(m.faces) == len(res.faces)
+    assert edge_defects(np.asarray(m.faces)) == {"boundary": 0, "repeated": 0, "self_loops": 0}
     gate = manifold_gate(np.asarray(m.vertices), np.asarray(m.faces))
     assert gate["manifold_status"] == "NoError"
     if ext == ".3mf":  # millimetres: the longest side is print.size_mm
@@ -44,10 +46,10 @@ def test_simplified_mesh_is_valid_and_smaller():
     s = small(EXAMPLES / "classic.toml", 96)
     full = mesh(s, simplify=False)
     red = mesh(s, target_faces=full.stats["faces"] // 10)
-    assert red.stats["simplified"] and red.stats["watertight"]
+    assert red.stats["simplified"]
     assert red.stats["faces"] <= full.stats["faces"] // 10 + 10
-    assert red.stats["manifold_status"] == "NoError"
-    assert abs(red.stats["volume"] - full.stats["volume"]) / full.stats["volume"] < 0.02
+    m = assert_closed_solid(red.vertices, red.faces)          # the written file, counted here
+    assert abs(m.volume - full.stats["volume"]) / full.stats["volume"] < 0.02
 
 
 def test_max_error_simplification_respects_bound():
@@ -68,7 +70,7 @@ def test_flat_base_stands_on_the_bed():
     assert abs(z.min()) < 1e-6
     # a real flat face: many vertices on the bed plane
     assert (np.abs(z) < 1e-4).sum() >= 20
-    assert res.stats["watertight"] and res.stats["manifold_status"] == "NoError"
+    assert_closed_solid(res.vertices, res.faces)
 
 
 @pytest.mark.parametrize("ext,by", [(".glb", None), (".ply", "iterations")])
@@ -96,7 +98,9 @@ def test_cli_mesh_stats_and_sidecar(tmp_path, capsys):
     assert st["dense_evals"] == 65 ** 3 and st["de_evals"] < st["dense_evals"]
     side = json.loads((tmp_path / "m.stl.json").read_text())
     assert side["stats"]["faces"] == st["faces"] and "versions" in side and "scene" in side
-    assert trimesh.load(out).is_watertight
+    m = trimesh.load(out, force="mesh")
+    assert len(m.faces) == st["faces"]
+    assert edge_defects(np.asarray(m.faces)) == {"boundary": 0, "repeated": 0, "self_loops": 0}
 
 
 @pytest.mark.parametrize("argv,msg", [
