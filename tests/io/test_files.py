@@ -1,0 +1,171 @@
+"""The atomic writer under crashes and interrupts injected inside it.
+
+Faults are injected in the middle of :func:`qjulia.io.files.write_atomic` (during the
+write, during fsync, between fsync and rename), in-process by patching the ``os``
+functions it calls and once with a real SIGINT in a subprocess. Every time: the file
+the user had is intact and no temporary file is left. A spy at fsync time checks that
+the bytes go to a different file in the same directory, and the destination still holds
+the old bytes until the rename.
+"""
+import os
+import signal
+import stat
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+import qjulia.io.files as files
+from qjulia.io.files import write_atomic, write_json
+from conftest import ROOT
+
+OLD = b"precious old bytes"
+NEW = b"new bytes " * 1000
+
+
+@pytest.fixture
+def target(tmp_path):
+    p = tmp_path / "out.bin"
+    p.write_bytes(OLD)
+    os.chmod(p, 0o640)
+    return p
+
+
+def listing(d):
+    return sorted(x.name for x in d.iterdir())
+
+
+def test_success_replaces_and_keeps_the_mode(target):
+    write_atomic(target, NEW)
+    assert target.read_bytes() == NEW
+    assert stat.S_IMODE(target.stat().st_mode) == 0o640
+    assert listing(target.parent) == ["out.bin"]
+
+
+def test_new_file_gets_the_umask_mode(tmp_path):
+    old = os.umask(0o027)
+    try:
+        write_atomic(tmp_path / "n.bin", NEW)
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "n.bin").stat().st_mode) == 0o640
+    assert listing(tmp_path) == ["n.bin"]
+
+
+def test_bytes_go_to_a_temporary_file_and_are_synced_before_the_rename(target, monkeypatch):
+    """At fsync time the destination still holds the old bytes, the synced descriptor is
+    another file in the same directory holding the new bytes; the rename comes after."""
+    real_fsync, real_replace = os.fsync, os.replace
+    events = []
+
+    def spy_fsync(fd):
+        path = os.readlink(f"/proc/self/fd/{fd}")
+        events.append(("fsync", path))
+        assert target.read_bytes() == OLD, "the destination changed before the rename"
+        assert os.path.dirname(path) == str(target.parent) and path != str(target)
+        assert os.fstat(fd).st_ino != target.stat().st_ino
+        with open(path, "rb") as f:
+            assert f.read() == NEW, "the data was not flushed to the temporary file before fsync"
+        real_fsync(fd)
+
+    def spy_replace(src, dst):
+        events.append(("replace", str(src), str(dst)))
+        real_replace(src, dst)
+
+    monkeypatch.setattr(files.os, "fsync", spy_fsync)
+    monkeypatch.setattr(files.os, "replace", spy_replace)
+    write_atomic(target, NEW)
+    assert [e[0] for e in events] == ["fsync", "replace"]
+    assert events[1][1] == events[0][1] and events[1][2] == str(target)
+    assert target.read_bytes() == NEW
+    assert listing(target.parent) == ["out.bin"]
+
+
+def _fail(exc):
+    def f(*a, **k):
+        raise exc
+    return f
+
+
+@pytest.mark.parametrize("where,exc", [
+    ("fsync", KeyboardInterrupt()),
+    ("fsync", OSError(5, "Input/output error")),
+    ("replace", KeyboardInterrupt()),
+    ("replace", OSError(28, "No space left on device")),
+], ids=["interrupt-in-fsync", "crash-in-fsync", "interrupt-before-rename", "crash-before-rename"])
+def test_fault_inside_the_writer_keeps_the_old_file(target, monkeypatch, where, exc):
+    monkeypatch.setattr(files.os, where, _fail(exc))
+    with pytest.raises(type(exc)):
+        write_atomic(target, NEW)
+    assert target.read_bytes() == OLD
+    assert stat.S_IMODE(target.stat().st_mode) == 0o640
+    assert listing(target.parent) == ["out.bin"]
+
+
+def test_crash_in_the_middle_of_the_write(target, monkeypatch):
+    """The disk fills half-way through the data: old file intact, the partial temp file removed."""
+    real_fdopen = os.fdopen
+
+    class HalfWriter:
+        def __init__(self, f):
+            self.f = f
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+        def write(self, data):
+            self.f.write(data[: len(data) // 2])
+            self.f.flush()
+            raise OSError(28, "No space left on device")
+
+        def __getattr__(self, name):
+            return getattr(self.f, name)
+
+    monkeypatch.setattr(files.os, "fdopen", lambda fd, mode: HalfWriter(real_fdopen(fd, mode)))
+    with pytest.raises(OSError, match="No space"):
+        write_atomic(target, NEW)
+    assert target.read_bytes() == OLD
+    assert listing(target.parent) == ["out.bin"]
+
+
+def test_fault_with_no_previous_file_leaves_nothing(tmp_path, monkeypatch):
+    monkeypatch.setattr(files.os, "replace", _fail(KeyboardInterrupt()))
+    with pytest.raises(KeyboardInterrupt):
+        write_json(tmp_path / "s.json", {"a": 1})
+    assert listing(tmp_path) == []
+
+
+CHILD = textwrap.dedent('''
+    import os, sys, time
+    sys.path.insert(0, sys.argv[1])
+    import qjulia.io.files as files
+    real = os.fsync
+    def slow_fsync(fd):
+        print("in fsync", flush=True)
+        time.sleep(60)
+        real(fd)
+    files.os.fsync = slow_fsync
+    files.write_atomic(sys.argv[2], b"new" * 100000)
+''')
+
+
+def test_real_sigint_during_fsync(target):
+    """A real SIGINT while the writer is inside fsync: the process stops, the old file is
+    intact and the temporary file is gone."""
+    p = subprocess.Popen([sys.executable, "-c", CHILD, str(ROOT), str(target)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "in fsync"
+        assert len(listing(target.parent)) == 2          # the temporary file exists now
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode != 0 and "KeyboardInterrupt" in err
+    assert target.read_bytes() == OLD
+    assert listing(target.parent) == ["out.bin"]
