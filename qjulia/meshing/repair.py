@@ -145,7 +145,8 @@ def hausdorff(v_a, f_a, v_b, f_b) -> float:
     import pymeshlab
     ms = _ms(v_a, f_a)
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(v_b, np.float64), face_matrix=np.asarray(f_b, np.int32)))
-    r = ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True, sampleface=False)
+    r = ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True, sampleface=False,
+                                  samplenum=int(len(v_a)), maxdist=pymeshlab.PercentageValue(100))  # every vertex, no cut-off
     return float(r["max"])
 
 
