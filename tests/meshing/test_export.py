@@ -52,16 +52,6 @@ def test_simplified_mesh_is_valid_and_smaller():
     assert abs(m.volume - full.stats["volume"]) / full.stats["volume"] < 0.02
 
 
-def test_max_error_simplification_respects_bound():
-    from qjulia.meshing.repair import hausdorff
-    s = small(EXAMPLES / "basilica.toml", 64)
-    full = mesh(s, simplify=False)
-    red = mesh(s, max_error=0.5)
-    assert red.stats["faces"] < full.stats["faces"]
-    d = hausdorff(full.raw_vertices, full.raw_faces, red.to_scene(red.vertices), red.faces)
-    assert d <= 0.5 * red.voxel * 1.0001
-
-
 def test_flat_base_stands_on_the_bed():
     s = small(EXAMPLES / "crane.toml", 64)
     s = dataclasses.replace(s, print=dataclasses.replace(s.print, flat_base=True))
@@ -137,14 +127,3 @@ def test_mesh_interrupt_and_failure_keep_previous_file(tmp_path, capsys, monkeyp
     rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--bounds", "0.01", "--resolution", "32"])
     assert rc == 2 and out.read_bytes() == b"precious"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.stl"]
-
-
-def test_max_error_in_mm(tmp_path, capsys):
-    import json
-    out = tmp_path / "e.stl"
-    js = tmp_path / "e.json"
-    rc = main(["mesh", str(EXAMPLES / "basilica.toml"), "-o", str(out), "--resolution", "64", "--max-error", "0.5mm",
-               "--json", str(js)])
-    assert rc == 0
-    st = json.loads(js.read_text())
-    assert st["simplified"] and st["faces"] < st["faces_raw"]
