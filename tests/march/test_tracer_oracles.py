@@ -1,0 +1,40 @@
+"""Non-finite DE in the mesher's signed field, and the normal of hits that have no gradient."""
+import numpy as np
+import pytest
+
+from qjulia.fractal.params import FAULT_INF, FAULT_NAN, pack_julia
+from qjulia.march.camera import PinholeCamera
+from qjulia.march.tracer import trace
+from qjulia.meshing.sampling import Grid, sample_dense
+from qjulia.scene import Julia, RenderSettings
+
+SEGMENT = Julia(c=(-2.0, 0, 0, 0), iterations=60, bailout=1e4)   # the set is the segment [-2, 2] of the x axis
+
+
+@pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
+def test_grid_field_non_finite_is_inside(mode):
+    """Samples farther than the level from the segment are outside (f > 0); with the DE forced
+    to NaN / +inf in the slab |x| <= 0.5 every inner sample there is inside (f < 0)."""
+    g = Grid.cube(2.5, 20)
+    level = 0.05
+    ax = g.lo[0] + np.arange(21) * g.h
+    X, Y, Z = np.meshgrid(ax, ax, ax, indexing="ij")
+    inner = np.zeros(X.shape, bool)
+    inner[1:-1, 1:-1, 1:-1] = True
+    far = inner & (np.hypot(Y, Z) > 0.3)
+    slab = inner & (np.abs(X) <= 0.5)
+    free = sample_dense(g, pack_julia(SEGMENT), level)
+    assert np.all(free[far] > 0) and slab.sum() > 50
+    f = sample_dense(g, pack_julia(SEGMENT, fault=(mode, -0.5, 0.5)), level)
+    assert np.all(f[slab] < 0)
+    assert np.array_equal(f[~slab], free[~slab])
+
+
+def test_hits_without_a_gradient_face_the_eye():
+    """An eye inside the c = 0 ball: every ray hits at t = 0, where |q_n| -> 0 has no usable
+    gradient, so the normal is the reversed ray direction (facing the eye)."""
+    j = Julia(c=(0, 0, 0, 0), iterations=10)
+    cam = PinholeCamera.look_at((0, 0, 0.2), (0, 1, 0.2), (0, 0, 1), 40, 8, 8)
+    hits, _ = trace(cam, j, RenderSettings())
+    assert hits.hit.all() and np.all(hits.t == 0)
+    assert np.allclose(hits.normal, -cam.rays(), atol=1e-12)

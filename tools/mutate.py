@@ -1,0 +1,336 @@
+"""Mutation audit: plant plausible bugs one at a time and check that the tests catch them.
+
+    python tools/mutate.py                 # every mutant; prints a markdown table and the run time
+    python tools/mutate.py --only NAME ... # some mutants
+    python tools/mutate.py --list          # the list, without running anything
+
+Each mutant is (name, file, original snippet, replacement, test selection). The snippet
+must occur exactly once in the file (``tests/tools/test_mutate.py`` checks that on the
+current tree, so the list cannot go stale silently); when the code has moved, the
+mutant is reported "not applicable" and its snippet needs updating. Keep snippets short
+(one line where possible) so they survive rewrites around them.
+
+All mutants are applied to ONE copy of the repository at a fixed path (--workdir,
+default /tmp/qjulia-mutants): the copy is synchronised with this tree (contents and
+mtimes), so numba's on-disk cache of unchanged files stays valid from run to run. After
+each mutant the file's contents and mtime are restored. numba's cache does not track
+dependencies between files (grid_kernels inlines orbit_point from kernels), so for a
+mutant under qjulia/fractal/ the cached kernels of that folder are moved aside while it
+runs and put back afterwards.
+
+A mutant is "caught" when its tests fail (or time out), "survived" when they pass. The
+selections are run once on the unmutated copy first; a selection that fails there makes
+the run stop (a failing baseline catches everything).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    file: str
+    original: str
+    replacement: str
+    tests: tuple[str, ...]
+
+
+T_TRACER = "tests/march/test_tracer.py"
+T_TWINS = "tests/fractal/test_twins.py"
+T_KERNELS = "tests/fractal/test_kernels.py"
+T_PRED = "tests/meshing/test_predicate.py"
+T_MESH = "tests/meshing/test_mesh.py"
+T_BOUNDS = "tests/meshing/test_error_bounds.py"
+T_IO = "tests/io/test_files.py"
+T_GOLDEN = "tests/rendering/test_golden.py"
+T_MAPS = "tests/rendering/test_value_maps.py"
+T_HARD = "tests/test_hard_cases.py"
+T_CLI = "tests/cli/test_cli.py"
+T_VAL = "tests/validate/test_validate.py"
+T_ORACLES = "tests/march/test_tracer_oracles.py"
+T_DUST = "tests/meshing/test_dust_pieces.py"
+
+K = "qjulia/fractal/kernels.py"
+GK = "qjulia/fractal/grid_kernels.py"
+
+MUTANTS = [
+    # ---- kernels
+    Mutant("kernel: NaN/inf DE is a miss", K,
+           "        if not (de > eps0 + eps1 * t) or de == math.inf:",
+           "        if de <= eps0 + eps1 * t:", (T_TRACER, "-k", "non_finite")),
+    Mutant("kernel: critical-point DE left at inf", K,
+           "        if not (de < math.inf):  # inf (dr2 == 0 at the critical point) or NaN\n            de = 0.0",
+           "        if not (de < math.inf):  # inf (dr2 == 0 at the critical point) or NaN\n            de = de",
+           (T_TRACER, "-k", "critical")),
+    Mutant("kernel: derivative factor 2 instead of 4", K,
+           "        dr2 = 4.0 * r2 * dr2", "        dr2 = 2.0 * r2 * dr2", (T_KERNELS,)),
+    Mutant("kernel: DE without the 1/2", K,
+           "        de = 0.5 * r * math.log(r) / math.sqrt(dr2)", "        de = r * math.log(r) / math.sqrt(dr2)",
+           (T_KERNELS, "-k", "c0_oracle")),
+    Mutant("kernel: one iteration too many", K,
+           "    while n < maxit and r2 <= bail2:\n        dr2 = 4.0",
+           "    while n <= maxit and r2 <= bail2:\n        dr2 = 4.0", (T_MAPS, "-k", "escape_counts")),
+    Mutant("kernel: analytic normal Jacobian sign", K,
+           "            J[k, 0] = 2.0 * (q0 * da - q1 * d1 - q2 * d2 - q3 * d3)",
+           "            J[k, 0] = 2.0 * (q0 * da + q1 * d1 - q2 * d2 - q3 * d3)", (T_TWINS, "-k", "analytic")),
+    Mutant("kernel: shadow ray passes NaN/inf", K,
+           "            if not (de > eps) or de == math.inf:  # NaN and +inf occlude, never pass",
+           "            if de <= eps:  # NaN and +inf occlude, never pass", (T_TRACER, "-k", "shadow")),
+    Mutant("kernel: soft shadow keeps the max", K,
+           "                if v < res:", "                if v > res:", (T_TWINS, "-k", "shadow and soft")),
+    Mutant("kernel: ray start not clamped at the eye", K,
+           "    if t0 < 0.0:\n        t0 = 0.0", "    if t0 < -1e300:\n        t0 = 0.0", (T_TRACER, "-k", "eye_inside")),
+    Mutant("kernel: escape potential uses 2^-(n+1)", K,
+           "    return 0.5 * math.log(r2) * 0.5 ** n", "    return 0.5 * math.log(r2) * 0.5 ** (n + 1)",
+           (T_TWINS, "-k", "potential")),
+    # ---- grid kernels and sampler
+    Mutant("grid: non-finite DE is outside", GK,
+           "        d = 0.0\n    v = d - level", "        d = 1e300\n    v = d - level", (T_ORACLES, "-k", "grid")),
+    Mutant("grid: outer layer not forced outside", GK,
+           "    if i <= 0 or j <= 0 or k <= 0 or i >= n or j >= n or k >= n:",
+           "    if i < 0 or j < 0 or k < 0 or i > n or j > n or k > n:", (T_HARD, "-k", "capped")),
+    Mutant("grid: no nudge off the level", GK,
+           "    if abs(v) < nudge:", "    if abs(v) < 0.0:", (T_HARD, "-k", "nudged")),
+    Mutant("sampler: flood fill only along x", "qjulia/meshing/sampling.py",
+           "                    go = _sign_change(face) & act", "                    go = _sign_change(face) & act & (axis == 0)",
+           (T_MESH, "-k", "sparse_equals_dense")),
+    Mutant("sampler: seed line jumps 4x too far", GK,
+           "                jump = int(math.floor(step_scale * dist))",
+           "                jump = int(math.floor(4.0 * step_scale * dist))", (T_MESH, "-k", "sparse_equals_dense")),
+    # ---- extraction and welding
+    Mutant("extract: cubes between stacked blocks meshed", "qjulia/meshing/extract.py",
+           "        mask[m::m] = False", "        mask[m::m] = mask[m::m]", (T_MESH, "-k", "sparse_equals_dense")),
+    Mutant("weld: far block faces not welded", "qjulia/meshing/extract.py",
+           "            bd.append(np.any((g == 0.0) | (g == m - 1), axis=1))",
+           "            bd.append(np.any((g == 0.0), axis=1))", (T_MESH, "-k", "sparse_equals_dense")),
+    Mutant("weld: edge keys collide across axes", "qjulia/meshing/extract.py",
+           "    return ((base[:, 0] * s + base[:, 1]) * s + base[:, 2]) * 4 + axis",
+           "    return ((base[:, 0] * s + base[:, 1]) * s + base[:, 2]) * 3 + axis", (T_MESH,)),
+    # ---- predicate, orientation, gate
+    Mutant("predicate: directed-edge check skipped", "qjulia/meshing/repair.py",
+           "misoriented_edges=int((dcount > 1).sum())", "misoriented_edges=0", (T_PRED,)),
+    Mutant("predicate: boundary edges not counted", "qjulia/meshing/repair.py",
+           "boundary_edges=int((ucount == 1).sum())", "boundary_edges=0", (T_PRED,)),
+    Mutant("predicate: non-manifold only above 4 faces", "qjulia/meshing/repair.py",
+           "nonmanifold_edges=int((ucount > 2).sum())", "nonmanifold_edges=int((ucount > 4).sum())", (T_PRED,)),
+    Mutant("predicate: any non-zero volume", "qjulia/meshing/repair.py",
+           "                and self.volume > 0)", "                and self.volume != 0)", (T_PRED,)),
+    Mutant("predicate: zero-area faces not degenerate", "qjulia/meshing/repair.py",
+           "    bad = rep | (area2 == 0)", "    bad = rep", (T_PRED,)),
+    Mutant("repair: orientation flips outward meshes", "qjulia/meshing/repair.py",
+           "    if signed_volume(v, f) < 0:", "    if signed_volume(v, f) > 0:", (T_MESH, "-k", "ball_volume")),
+    Mutant("gate: only non-finite vertices rejected", "qjulia/meshing/repair.py",
+           "    if st != manifold3d.Error.NoError:", "    if st == manifold3d.Error.NonFiniteVertex:", (T_PRED,)),
+    Mutant("simplify: Hausdorff on pymeshlab's default sample", "qjulia/meshing/repair.py",
+           ",\n                                  samplenum=int(len(v_a)), maxdist=pymeshlab.PercentageValue(100))",
+           ")", (T_BOUNDS, "-k", "voxels")),
+    Mutant("pipeline: --max-error in mm 10x too loose", "qjulia/meshing/pipeline.py",
+           "        me = float(max_error_mm) / (mm_per_unit * grid.h)",
+           "        me = 10 * float(max_error_mm) / (mm_per_unit * grid.h)", (T_BOUNDS, "-k", "mm")),
+    Mutant("pipeline: --max-error in voxels used as half-voxels", "qjulia/meshing/pipeline.py",
+           "repair.simplify_to_error(v, f, me * grid.h)", "repair.simplify_to_error(v, f, 2 * me * grid.h)",
+           (T_BOUNDS, "-k", "voxels")),
+    Mutant("pipeline: dust piece count constant", "qjulia/meshing/pipeline.py",
+           "found {kept + dropped} pieces", "found {3} pieces", (T_DUST, "-k", "voxel_components")),
+    # ---- writer
+    Mutant("writer: writes straight to the destination", "qjulia/io/files.py",
+           '    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".part", dir=str(p.parent) or ".")',
+           "    fd, tmp = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666), str(p)", (T_IO,)),
+    Mutant("writer: no fsync", "qjulia/io/files.py",
+           "            os.fsync(f.fileno())", "            f.flush()", (T_IO,)),
+    Mutant("writer: temp file left on failure", "qjulia/io/files.py",
+           "            os.unlink(tmp)", "            pass", (T_IO,)),
+    Mutant("writer: mode of the existing file lost", "qjulia/io/files.py",
+           "        os.fchmod(fd, mode)", "        os.fchmod(fd, 0o600)", (T_IO,)),
+    # ---- numpy twins and the tracer wrapper
+    Mutant("twin: de_points calls the numba kernel", "qjulia/fractal/reference.py",
+           "    return orbit(pts, c, origin, basis, it, bail, fault_of(P))",
+           "    from .kernels import de_points as _k\n    out = (np.empty(len(pts)), np.empty(len(pts), np.int64), "
+           "np.empty(len(pts)))\n    _k(np.ascontiguousarray(pts, np.float64), P, *out)\n    return out",
+           (T_TWINS, "-k", "without_numba")),
+    Mutant("twin: shadow rays pass NaN", "qjulia/fractal/reference.py",
+           "        blocked = ~(d > eps) | (d == np.inf)", "        blocked = d <= eps", (T_TWINS, "-k", "shadow")),
+    Mutant("tracer: numpy backend takes numba normals", "qjulia/march/tracer.py",
+           "method=settings.normals, h=h, backend=backend)", "method=settings.normals, h=h)",
+           (T_TWINS, "-k", "without_numba")),
+    Mutant("tracer: dust step scale 0.5", "qjulia/march/tracer.py",
+           "DUST_STEP_SCALE = 0.4", "DUST_STEP_SCALE = 0.5", (T_GOLDEN, "-k", "dust")),
+    Mutant("tracer: normal-less hits face away from the eye", "qjulia/march/tracer.py",
+           "        n[bad] = -d2[hi][bad]", "        n[bad] = d2[hi][bad]", (T_ORACLES, "-k", "face_the_eye")),
+    # ---- shading
+    Mutant("shade: specular term halved", "qjulia/rendering/shade.py",
+           "+ specular * spec[..., None])", "+ 0.5 * specular * spec[..., None])", (T_GOLDEN, "-k", "golden_render")),
+    Mutant("shade: depth map not inverted", "qjulia/rendering/shade.py",
+           '    if mode == "depth":\n        x = 1.0 - x', '    if mode == "depth":\n        x = x', (T_MAPS, "-k", "depth")),
+    Mutant("render: iteration colours at half the count", "qjulia/rendering/pipeline.py",
+           "albedo = shade.palette(hits.escape[hit] / max(int(P[20]), 1))",
+           "albedo = shade.palette(0.5 * hits.escape[hit] / max(int(P[20]), 1))", (T_MAPS, "-k", "colours")),
+    Mutant("render: soft and hard shadows swapped", "qjulia/rendering/pipeline.py",
+           'soft=rs.shadows == "soft"', 'soft=rs.shadows == "hard"', (T_GOLDEN, "-k", "golden_render")),
+    # ---- validation
+    Mutant("validate: IoU over the march mask only", "qjulia/validate/metrics.py",
+           "    iou = float(inter.sum() / union.sum()) if union.any() else 1.0",
+           "    iou = float(inter.sum() / m_mask.sum()) if union.any() else 1.0", (T_VAL, "-k", "negative")),
+    Mutant("validate: depth error not part of the verdict", "qjulia/validate/report.py",
+           "vm.passed = (vm.iou >= min_iou and vm.depth_p95 <= max_depth_err",
+           "vm.passed = (vm.iou >= min_iou and 0.0 <= max_depth_err", (T_VAL, "-k", "negative")),
+    # ---- command line
+    Mutant("cli: --max-error 0.3mm read as voxels", "qjulia/cli/mesh.py",
+           "        if text.endswith(\"mm\"):\n            max_error_mm = val",
+           "        if text.endswith(\"mm\"):\n            max_error = val", (T_BOUNDS, "-k", "cli")),
+    Mutant("cli: bad input exits 1", "qjulia/cli/main.py",
+           "        return 2\n", "        return 1\n", (T_CLI, "-k", "bad")),
+    Mutant("cli: interrupt exits 1", "qjulia/cli/main.py",
+           "        return 130", "        return 1", (T_CLI, "-k", "interrupt")),
+    Mutant("cli: render output extension not checked", "qjulia/cli/render.py",
+           '    out = check_output_path(args.output, (".png",))', "    out = check_output_path(args.output)",
+           (T_CLI, "-k", "bad_output")),
+]
+
+
+# ----------------------------------------------------------------------------
+
+def tracked_files(root: Path) -> list[str]:
+    out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=root,
+                         capture_output=True, text=True, check=True).stdout
+    return [x for x in out.splitlines() if x and (root / x).is_file()]
+
+
+def sync(src: Path, dst: Path) -> int:
+    """Make dst hold src's files (contents and mtimes); returns how many were copied."""
+    n = 0
+    for rel in tracked_files(src):
+        a, b = src / rel, dst / rel
+        sa = a.stat()
+        if b.exists():
+            sb = b.stat()
+            if sb.st_size == sa.st_size and sb.st_mtime_ns == sa.st_mtime_ns and b.read_bytes() == a.read_bytes():
+                continue
+        b.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(a, b)
+        n += 1
+    return n
+
+
+def run_tests(work: Path, tests, timeout: float) -> tuple[str, float, str]:
+    env = {**os.environ, "PYTHONPATH": str(work), "PYOPENGL_PLATFORM": "egl"}
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
+    t0 = time.perf_counter()
+    try:
+        p = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return "caught (timeout)", time.perf_counter() - t0, ""
+    dt = time.perf_counter() - t0
+    tail = (p.stdout + p.stderr).strip().splitlines()[-1:] or [""]
+    if p.returncode == 0:
+        return "survived", dt, tail[0]
+    if p.returncode == 1:
+        return "caught", dt, tail[0]
+    if p.returncode == 5:
+        return "error (no test selected)", dt, tail[0]
+    return f"caught (pytest exit {p.returncode})", dt, tail[0]
+
+
+def numba_cache_files(d: Path) -> list[Path]:
+    c = d / "__pycache__"
+    return sorted(p for p in c.glob("*") if p.suffix in (".nbi", ".nbc")) if c.is_dir() else []
+
+
+def apply_and_run(work: Path, m: Mutant, timeout: float) -> tuple[str, float, str]:
+    path = work / m.file
+    if not path.exists():
+        return "not applicable (file gone)", 0.0, ""
+    text = path.read_text()
+    k = text.count(m.original)
+    if k != 1:
+        return f"not applicable (snippet found {k} times)", 0.0, ""
+    st = path.stat()
+    fractal = path.parent.name == "fractal" and "from numba" in text   # a numba kernel file
+    stash = Path(tempfile.mkdtemp(prefix="qjulia-nbcache-"))
+    try:
+        if fractal:  # numba does not track cross-file dependencies: compile this folder afresh
+            for f in numba_cache_files(path.parent):
+                shutil.move(str(f), stash / f.name)
+        path.write_text(text.replace(m.original, m.replacement))
+        os.utime(path, ns=(st.st_atime_ns, time.time_ns()))
+        return run_tests(work, m.tests, timeout)
+    finally:
+        path.write_text(text)
+        os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+        if fractal:
+            for f in numba_cache_files(path.parent):
+                f.unlink()
+            for f in stash.iterdir():
+                shutil.move(str(f), path.parent / "__pycache__" / f.name)
+        shutil.rmtree(stash, ignore_errors=True)
+
+
+def baseline(work: Path, mutants, timeout: float) -> tuple[bool, str]:
+    """Run the union of the selections (by file, with the union of their -k expressions)."""
+    by_file: dict[str, set] = {}
+    for m in mutants:
+        f, rest = m.tests[0], m.tests[1:]
+        by_file.setdefault(f, set()).add(rest[1] if rest[:1] == ("-k",) else None)
+    for f, ks in sorted(by_file.items()):
+        args = (f,) if None in ks else (f, "-k", " or ".join(f"({k})" for k in sorted(ks)))
+        res, dt, tail = run_tests(work, args, timeout * 3)
+        if res != "survived":
+            return False, f"baseline {' '.join(args)}: {res} ({tail})"
+    return True, ""
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workdir", default="/tmp/qjulia-mutants", help="the fixed copy of the repository")
+    ap.add_argument("--timeout", type=float, default=300.0, help="seconds per mutant's tests")
+    ap.add_argument("--only", nargs="+", help="names (or parts of names) of the mutants to run")
+    ap.add_argument("--list", action="store_true")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run of the selections")
+    a = ap.parse_args(argv)
+    mutants = [m for m in MUTANTS if not a.only or any(o in m.name for o in a.only)]
+    if a.list:
+        for m in mutants:
+            print(f"{m.name} | {m.file} | {' '.join(m.tests)}")
+        return 0
+    t0 = time.perf_counter()
+    work = Path(a.workdir)
+    work.mkdir(parents=True, exist_ok=True)
+    copied = sync(ROOT, work)
+    print(f"workdir {work}: {copied} files updated", file=sys.stderr)
+    if not a.no_baseline:
+        ok, why = baseline(work, mutants, a.timeout)
+        print(f"baseline: {'passes' if ok else why} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+        if not ok:
+            return 1
+    rows = []
+    for i, m in enumerate(mutants, 1):
+        res, dt, tail = apply_and_run(work, m, a.timeout)
+        rows.append((m, res, dt))
+        print(f"[{i}/{len(mutants)}] {res:12s} {dt:6.1f} s  {m.name}  ({tail})", file=sys.stderr, flush=True)
+    total = time.perf_counter() - t0
+    print("| # | mutant | file | tests | result | s |")
+    print("|---|---|---|---|---|---|")
+    for i, (m, res, dt) in enumerate(rows, 1):
+        print(f"| {i} | {m.name} | `{m.file}` | `{' '.join(m.tests)}` | {res} | {dt:.1f} |")
+    caught = sum(r.startswith("caught") for _, r, _ in rows)
+    surv = sum(r == "survived" for _, r, _ in rows)
+    na = sum(r.startswith("not applicable") for _, r, _ in rows)
+    err = len(rows) - caught - surv - na
+    print(f"\n{caught} caught, {surv} survived, {na} not applicable, {err} errors, of {len(rows)} mutants; "
+          f"total {total / 60:.1f} min (`python tools/mutate.py`)")
+    return 0 if surv == 0 and err == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
