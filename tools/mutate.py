@@ -223,12 +223,19 @@ def sync(src: Path, dst: Path) -> int:
     return n
 
 
+def _default_sigint():
+    """Tests send real SIGINTs; a tool started in the background inherits SIGINT ignored."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run_tests(work: Path, tests, timeout: float) -> tuple[str, float, str]:
     env = {**os.environ, "PYTHONPATH": str(work), "PYOPENGL_PLATFORM": "egl"}
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
     t0 = time.perf_counter()
     try:
-        p = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, timeout=timeout)
+        p = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, timeout=timeout,
+                           preexec_fn=_default_sigint)
     except subprocess.TimeoutExpired:
         return "caught (timeout)", time.perf_counter() - t0, ""
     dt = time.perf_counter() - t0

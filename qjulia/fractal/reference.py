@@ -189,9 +189,15 @@ def normals_analytic(points: np.ndarray, P: np.ndarray) -> np.ndarray:
             q3[i] = t * a3 + P[3]
             r2[i] = q0[i] * q0[i] + q1[i] * q1[i] + q2[i] * q2[i] + q3[i] * q3[i]
         g = np.stack([q0 * J[:, k, 0] + q1 * J[:, k, 1] + q2 * J[:, k, 2] + q3 * J[:, k, 3] for k in range(3)], 1)
+        return _unit(g)
+
+
+def _unit(g: np.ndarray) -> np.ndarray:
+    """Rows of g (M, 3) divided by their norm; (0, 0, 0) where the norm is 0 or not finite."""
+    with np.errstate(over="ignore", invalid="ignore"):
         nn = np.sqrt(g[:, 0] * g[:, 0] + g[:, 1] * g[:, 1] + g[:, 2] * g[:, 2])
         ok = (nn > 0.0) & (nn < np.inf)
-        out = np.zeros((m, 3))
+        out = np.zeros_like(g)
         out[ok] = g[ok] / nn[ok, None]
     return out
 
@@ -238,11 +244,7 @@ def normals_central(points: np.ndarray, P: np.ndarray, h: float) -> np.ndarray:
             e = np.zeros(3)
             e[k] = h
             g[:, k] = potential(p + e, P) - potential(p - e, P)
-        nn = np.sqrt(g[:, 0] * g[:, 0] + g[:, 1] * g[:, 1] + g[:, 2] * g[:, 2])
-        ok = (nn > 0.0) & (nn < np.inf)
-        out = np.zeros_like(p)
-        out[ok] = g[ok] / nn[ok, None]
-    return out
+    return _unit(g)
 
 
 def normals(points: np.ndarray, P: np.ndarray, h: float, central: bool) -> np.ndarray:

@@ -156,8 +156,10 @@ CHILD = textwrap.dedent('''
 def test_real_sigint_during_fsync(target):
     """A real SIGINT while the writer is inside fsync: the process stops, the old file is
     intact and the temporary file is gone."""
+    # SIGINT back to the default in the child: a parent started in the background ignores it
     p = subprocess.Popen([sys.executable, "-c", CHILD, str(ROOT), str(target)], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+                         stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         assert p.stdout.readline().strip() == "in fsync"
         assert len(listing(target.parent)) == 2          # the temporary file exists now
