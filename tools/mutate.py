@@ -58,6 +58,7 @@ T_MAPS = "tests/rendering/test_value_maps.py"
 T_HARD = "tests/test_hard_cases.py"
 T_CLI = "tests/cli/test_cli.py"
 T_VAL = "tests/validate/test_validate.py"
+T_VORA = "tests/validate/test_validate_oracles.py"
 T_ORACLES = "tests/march/test_tracer_oracles.py"
 T_DUST = "tests/meshing/test_dust_pieces.py"
 
@@ -105,18 +106,17 @@ MUTANTS = [
     Mutant("sampler: flood fill only along x", "qjulia/meshing/sampling.py",
            "                    go = _sign_change(face) & act", "                    go = _sign_change(face) & act & (axis == 0)",
            (T_MESH, "-k", "sparse_equals_dense")),
-    Mutant("sampler: seed line jumps 4x too far", GK,
-           "                jump = int(math.floor(step_scale * dist))",
-           "                jump = int(math.floor(4.0 * step_scale * dist))", (T_MESH, "-k", "sparse_equals_dense")),
+    Mutant("sampler: flood fill only towards +axis", "qjulia/meshing/sampling.py",
+           "                for side in (0, 1):", "                for side in (1,):",
+           (T_MESH, "-k", "sparse_equals_dense")),
     # ---- extraction and welding
     Mutant("extract: cubes between stacked blocks meshed", "qjulia/meshing/extract.py",
-           "        mask[m::m] = False", "        mask[m::m] = mask[m::m]", (T_MESH, "-k", "sparse_equals_dense")),
+           "        mask[m::m] = False", "        mask[m::m] = mask[m::m]", ("tests/meshing/test_blocks.py",)),
     Mutant("weld: far block faces not welded", "qjulia/meshing/extract.py",
            "            bd.append(np.any((g == 0.0) | (g == m - 1), axis=1))",
            "            bd.append(np.any((g == 0.0), axis=1))", (T_MESH, "-k", "sparse_equals_dense")),
-    Mutant("weld: edge keys collide across axes", "qjulia/meshing/extract.py",
-           "    return ((base[:, 0] * s + base[:, 1]) * s + base[:, 2]) * 4 + axis",
-           "    return ((base[:, 0] * s + base[:, 1]) * s + base[:, 2]) * 3 + axis", (T_MESH,)),
+    Mutant("weld: half-voxel tolerance for on-edge coordinates", "qjulia/meshing/extract.py",
+           "_EDGE_TOL = 1e-6", "_EDGE_TOL = 0.5", (T_MESH, "-k", "sparse_equals_dense or weld")),
     # ---- predicate, orientation, gate
     Mutant("predicate: directed-edge check skipped", "qjulia/meshing/repair.py",
            "misoriented_edges=int((dcount > 1).sum())", "misoriented_edges=0", (T_PRED,)),
@@ -181,10 +181,12 @@ MUTANTS = [
     # ---- validation
     Mutant("validate: IoU over the march mask only", "qjulia/validate/metrics.py",
            "    iou = float(inter.sum() / union.sum()) if union.any() else 1.0",
-           "    iou = float(inter.sum() / m_mask.sum()) if union.any() else 1.0", (T_VAL, "-k", "negative")),
-    Mutant("validate: depth error not part of the verdict", "qjulia/validate/report.py",
+           "    iou = float(inter.sum() / m_mask.sum()) if union.any() else 1.0", (T_VORA, "-k", "iou")),
+    Mutant("validate: depth p95 not part of the verdict", "qjulia/validate/report.py",
            "vm.passed = (vm.iou >= min_iou and vm.depth_p95 <= max_depth_err",
-           "vm.passed = (vm.iou >= min_iou and 0.0 <= max_depth_err", (T_VAL, "-k", "negative")),
+           "vm.passed = (vm.iou >= min_iou and 0.0 <= max_depth_err", (T_VORA, "-k", "depth")),
+    Mutant("validate: shifted mesh passes (IoU bound 0.9)", "qjulia/validate/report.py",
+           "DEFAULT_MIN_IOU = 0.99", "DEFAULT_MIN_IOU = 0.9", (T_VAL, "-k", "negative")),
     # ---- command line
     Mutant("cli: --max-error 0.3mm read as voxels", "qjulia/cli/mesh.py",
            "        if text.endswith(\"mm\"):\n            max_error_mm = val",
