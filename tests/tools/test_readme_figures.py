@@ -1,0 +1,46 @@
+"""The README's figures come from the committed report data, rendered by tools/readme_figures.py:
+no figure block may differ from what the data gives, and no measured figure (a number with a
+unit: %, ×, s, GB, MB, M, mm, px, voxel) may appear outside a figure block."""
+import copy
+import importlib.util
+import json
+import re
+
+from conftest import ROOT
+
+spec = importlib.util.spec_from_file_location("readme_figures", ROOT / "tools" / "readme_figures.py")
+rf = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(rf)
+
+README = (ROOT / "README.md").read_text()
+UNIT = re.compile(r"\d[\d.,]*\s?(%|×|x\b|s\b|GB|MB|M\b|mm\b|px\b|voxels?\b|min\b)")
+
+
+def test_readme_figures_match_the_committed_data():
+    blocks = rf.render_all()
+    names = {m.group(1) for m in rf.BLOCK.finditer(README)}
+    assert names == set(blocks), (names, set(blocks))
+    assert rf.rewrite(README, blocks) == README, "README figures are stale: run python tools/readme_figures.py"
+
+
+def test_no_measured_figure_outside_the_blocks():
+    text = rf.BLOCK.sub("", README)
+    text = re.sub(r"```.*?```", "", text, flags=re.S)      # code
+    text = re.sub(r"`[^`]*`", "", text)                    # inline code
+    text = re.sub(r"\]\([^)]*\)", "]", text)               # link targets
+    found = [m.group(0) for m in UNIT.finditer(text)]
+    assert not found, f"hand-written figures in README.md: {found}"
+
+
+def test_a_changed_report_changes_the_readme():
+    """Teeth: the same README does not match data with one figure changed."""
+    mesh = json.loads((ROOT / "docs" / "bench_mesh.json").read_text())
+    bench = json.loads((ROOT / "docs" / "bench_render.json").read_text())
+    sve = json.loads((ROOT / "docs" / "speed_vs_error.json").read_text())
+    m2 = copy.deepcopy(mesh)
+    m2["rows"][0]["eval_fraction"] *= 1.5
+    assert rf.performance(bench, m2) != rf.performance(bench, mesh)
+    s2 = copy.deepcopy(sve)
+    for r in s2["scenes"]["crane"]["mesh"]:
+        r["chamfer_mm"] *= 0.5
+    assert "crane `" in rf.speed_vs_error(s2) and "crane `" not in rf.speed_vs_error(sve)

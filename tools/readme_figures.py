@@ -1,0 +1,209 @@
+"""Render the README's figures from the committed report data, so no figure is typed by hand.
+
+    python tools/readme_figures.py            # rewrite the figure blocks of README.md, print them
+    python tools/readme_figures.py --check    # exit 1 (and show the difference) when README.md is stale
+
+A figure block in README.md is the text between ``<!-- figures:NAME -->`` and
+``<!-- /figures -->`` (inline or on lines of its own). Each NAME is rendered from:
+
+* ``speed-vs-error``: docs/speed_vs_error.json (``python tools/speed_vs_error.py ... --out docs``)
+* ``validation``: docs/validation_table.md (``python tools/validate_examples.py``, its printed table)
+* ``performance``, ``growth``: docs/bench_render.json and docs/bench_mesh.json
+  (``python tools/bench_render.py --out docs/bench_render.json``,
+  ``python tools/bench_mesh.py --out docs/bench_mesh.json``)
+
+After re-running a tool, run this one and commit README.md with the data;
+``tests/tools/test_readme_figures.py`` fails while they disagree.
+"""
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import math
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+README = ROOT / "README.md"
+BLOCK = re.compile(r"<!-- figures:([a-z0-9-]+) -->(.*?)<!-- /figures -->", re.S)
+
+
+# ----------------------------------------------------------------------------
+# number formatting: ranges over scenes, bounds rounded the safe way
+
+def _floor(x: float, d: int) -> str:
+    return f"{math.floor(x * 10 ** d + 1e-9) / 10 ** d:.{d}f}"
+
+
+def _ceil(x: float, d: int) -> str:
+    return f"{math.ceil(x * 10 ** d - 1e-9) / 10 ** d:.{d}f}"
+
+
+def span(values, fmt: str = "{:.0f}", unit: str = "") -> str:
+    lo, hi = fmt.format(min(values)), fmt.format(max(values))
+    return (lo if lo == hi else f"{lo}–{hi}") + unit
+
+
+def pct(values) -> str:
+    return span([100 * v for v in values], unit=" %")
+
+
+# ----------------------------------------------------------------------------
+# blocks
+
+def speed_vs_error(data: dict) -> str:
+    sc = data["scenes"]
+    rows = {n: ({r["label"]: r for r in s["render"]}, {m["label"]: m for m in s["mesh"]}) for n, s in sc.items()}
+    r = [x[0] for x in rows.values()]
+    q, b = [x["eps=0.25px"] for x in r], [x["base"] for x in r]
+    it_change = max(abs(x["iterations=16"]["pixel_error"] - x["iterations=24"]["pixel_error"]) for x in r)
+    knob_change = max(abs(v["pixel_error"] - x["base"]["pixel_error"]) for x in r for k, v in x.items()
+                      if k.startswith(("bailout=", "step=")))
+    auto = [s["render_auto"] for s in sc.values()]
+    mesh_parts, none = [], []
+    for name, (_, m) in rows.items():
+        ok = [x for x in m.values() if x["chamfer_mm"] <= 1.0]
+        if ok:
+            best = min(ok, key=lambda x: x["seconds"])
+            mesh_parts.append(f"{name} `{best['label']}` ({best['seconds']:.2f} s)")
+        else:
+            best = min(m.values(), key=lambda x: x["chamfer_mm"])
+            none.append(f"{name} gets no closer than {best['chamfer_mm']:.2f} mm in the sweep (`{best['label']}`, "
+                        f"{best['seconds']:.2f} s)")
+    simp = [m["res=256 simplify=0.05"]["chamfer_mm"] / m["res=256"]["chamfer_mm"] - 1 for _, m in rows.values()]
+    scenes = " ".join(f"examples/{n}.toml" for n in sc)
+    return "\n".join([
+        f"* **Renders:** ε is the setting that buys accuracy: a quarter-pixel ε costs "
+        f"{pct([a['de_evals'] / c['de_evals'] - 1 for a, c in zip(q, b)])} more DE evaluations than the default "
+        f"half pixel ({pct([a['seconds'] / c['seconds'] - 1 for a, c in zip(q, b)])} more wall time on these "
+        f"{span([c['seconds'] for c in b], '{:.2f}')} s renders) and cuts the share of pixels more than a footprint "
+        f"off the reference from {pct([c['pixel_error'] for c in b])} to {pct([a['pixel_error'] for a in q])} "
+        f"(silhouette IoU {span([c['iou'] for c in b], '{:.2f}')} → {span([a['iou'] for a in q], '{:.3f}')}). "
+        f"From 16 to 24 iterations the share of wrong pixels changes by at most {100 * it_change:.1f} points; "
+        f"bailout and step scale move it by up to {100 * knob_change:.1f} points. "
+        f"`iterations = \"auto\"` picks {span([a['iterations'] for a in auto])} at "
+        f"{span([a['evals_ratio_without_probe'] for a in auto], '{:.2f}')}× the DE evaluations of the cheapest "
+        f"sweep point with the same error, plus a {span([a['probe_s'] for a in auto], '{:.2f}')} s probe.",
+        "* **Meshes:** the fastest mesh within 1 mm (Chamfer, at 80 mm) of the converged one: "
+        + ", ".join(mesh_parts) + ("; " + "; ".join(none) if none else "") + ". Simplifying the resolution-256 "
+        f"mesh to 5 % of its faces changes its Chamfer error by at most {max(abs(100 * s) for s in simp):.1f} %.",
+        f"* Swept by `python tools/speed_vs_error.py {scenes} --out docs` in {data['elapsed_s'] / 60:.1f} min.",
+    ])
+
+
+def _table(md: str) -> list[dict]:
+    lines = [x for x in md.splitlines() if x.startswith("|")]
+    head = [h.strip() for h in lines[0].strip("|").split("|")]
+    out = []
+    for ln in lines[2:]:
+        cells = [c.strip() for c in ln.strip("|").split("|")]
+        out.append(dict(zip(range(len(head)), cells)))
+    return out
+
+
+def validation(md: str) -> str:
+    rows = _table(md)
+    iou = [float(r[2]) for r in rows]
+    med = [float(r[3]) for r in rows]
+    p95 = [float(r[4]) for r in rows]
+    iou_s = [float(r[7]) for r in rows]
+    ok = all(r[9] == "yes" for r in rows)
+    verdict = "passes" if ok else "does NOT all pass"
+    return (f"Every example meshed at 256 and validated at 512² {verdict} with IoU ≥ {_floor(min(iou), 3)} in every "
+            f"view, median depth error ≤ {_ceil(max(med), 2)} voxel and 95th percentile ≤ {_ceil(max(p95), 2)} "
+            f"voxel; simplified to 10 % of the faces, IoU ≥ {_floor(min(iou_s), 3)}")
+
+
+def _render_rates(bench: dict) -> list[float]:
+    r = bench["numba_full"]
+    return [r["julia_iterations"] / s for s in r["all_seconds"]]
+
+
+def performance(bench: dict, mesh: dict) -> str:
+    r = bench["numba_full"]
+    rates = _render_rates(bench)
+    rows = {row["n"]: row for row in mesh["rows"]}
+    ns = sorted(rows)
+    dense_n = max((n for n in ns if rows[n]["dense"]), default=None)
+    big = rows[ns[-1]]["sparse"]
+    lines = ["| benchmark | figure | command |", "|---|---|---|",
+             f"| render, {r['size']}², c = (−0.2, 0.8, 0, 0), 128 it., bailout 4, ε = 0.001 | "
+             f"{r['julia_iterations_per_s'] / 1e6:.0f} M Julia iterations/s, {r['de_evals_per_s'] / 1e6:.1f} M DE/s "
+             f"(median of {len(rates)} repeats; {span([x / 1e6 for x in rates])} M it/s) | "
+             "`python tools/bench_render.py` |",
+             f"| numba / numpy twin at {bench['numba_ratio_run']['size']}² (same rays; the twin is vectorised over "
+             f"rays) | {bench['speed_ratio_numba_over_numpy']:.1f}× (same hit mask: "
+             f"{'yes' if bench['same_hit_mask'] else 'NO'}, max relative t difference {bench['max_rel_t_diff']:.0e}) | "
+             "`python tools/bench_render.py` |",
+             f"| mesh, sparse evaluations vs dense, {' / '.join(map(str, ns))} | "
+             f"{' / '.join('%.1f %%' % (100 * rows[n]['eval_fraction']) for n in ns)} | `python tools/bench_mesh.py` |"]
+    if dense_n:
+        s, d = rows[dense_n]["sparse"], rows[dense_n]["dense"]
+        same = "same" if rows[dense_n]["same_faces"] else "DIFFERENT"
+        lines.append(f"| mesh wall time at {dense_n} ({same} {s['faces'] / 1e6:.2f} M faces): sparse / dense | "
+                     f"{s['total_s']:.2f} s / {d['total_s']:.2f} s = {d['total_s'] / s['total_s']:.1f}× | "
+                     "`python tools/bench_mesh.py` |")
+    lines += [f"| mesh at {ns[-1]} ({big['faces'] / 1e6:.1f} M faces): wall time, peak RSS | {big['total_s']:.1f} s, "
+              f"{big['peak_rss_mb'] / 1024:.1f} GB | `python tools/bench_mesh.py` |",
+              f"| growth exponent of sparse evaluations with N | {mesh['growth_exponent']:.2f} | "
+              "`python tools/bench_mesh.py` |",
+              "",
+              f"Figures of one run of each tool (docs/bench_render.json, docs/bench_mesh.json); the render "
+              f"repeats of that run spread by {100 * (max(rates) / min(rates) - 1):.0f} % (fastest over slowest) on "
+              "this shared machine, so compare speeds only as ratios measured in one run."]
+    return "\n".join(lines)
+
+
+def growth(mesh: dict) -> str:
+    return f"{mesh['growth_exponent']:.1f}"
+
+
+def render_all() -> dict[str, str]:
+    """NAME -> the block's text (without the surrounding newlines of a block on its own lines)."""
+    sve = json.loads((DOCS / "speed_vs_error.json").read_text())
+    bench = json.loads((DOCS / "bench_render.json").read_text())
+    mesh = json.loads((DOCS / "bench_mesh.json").read_text())
+    return {"speed-vs-error": speed_vs_error(sve),
+            "validation": validation((DOCS / "validation_table.md").read_text()),
+            "performance": performance(bench, mesh),
+            "growth": growth(mesh)}
+
+
+def rewrite(text: str, blocks: dict[str, str]) -> str:
+    def sub(m):
+        name, old = m.group(1), m.group(2)
+        if name not in blocks:
+            raise KeyError(f"README.md has an unknown figure block {name!r}")
+        new = blocks[name]
+        if old.startswith("\n"):
+            new = "\n" + new + "\n"
+        return f"<!-- figures:{name} -->{new}<!-- /figures -->"
+    return BLOCK.sub(sub, text)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="fail when README.md differs from the data")
+    a = ap.parse_args(argv)
+    text = README.read_text()
+    blocks = render_all()
+    new = rewrite(text, blocks)
+    if a.check:
+        if new != text:
+            sys.stdout.writelines(difflib.unified_diff(text.splitlines(True), new.splitlines(True),
+                                                       "README.md", "README.md (from the data)"))
+            return 1
+        return 0
+    for name, body in blocks.items():
+        print(f"--- {name}\n{body}")
+    if new != text:
+        README.write_text(new)
+        print("rewrote README.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
