@@ -145,6 +145,18 @@ def trace_rays(eye, dirs, P, T):
     return out_t, status, steps, iters
 
 
+def _unescaped(r2: np.ndarray, bail2: float, maxit: int):
+    """Yield, once per iteration (at most maxit), the indices whose orbit has not escaped
+    (r2 <= bail2 so far); the caller updates r2 in place between yields."""
+    live = np.ones(r2.shape, bool)
+    for _ in range(maxit):
+        live &= r2 <= bail2
+        i = np.flatnonzero(live)
+        if i.size == 0:
+            return
+        yield i
+
+
 def _slice(p: np.ndarray, P: np.ndarray):
     """Scene points (M, 3) to the quaternion components (4 x (M,)) in the kernels' order."""
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
@@ -164,13 +176,8 @@ def normals_analytic(points: np.ndarray, P: np.ndarray) -> np.ndarray:
     J = np.broadcast_to(P[8:20].reshape(1, 3, 4), (m, 3, 4)).copy()
     maxit, bail2 = int(P[20]), P[21]
     r2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
-    live = np.ones(m, bool)
     with np.errstate(over="ignore", invalid="ignore"):
-        for _ in range(maxit):
-            live &= r2 <= bail2
-            i = np.flatnonzero(live)
-            if i.size == 0:
-                break
+        for i in _unescaped(r2, bail2, maxit):
             a0, a1, a2, a3 = q0[i], q1[i], q2[i], q3[i]
             Ji = J[i]
             da, d1, d2, d3 = Ji[:, :, 0], Ji[:, :, 1], Ji[:, :, 2], Ji[:, :, 3]
@@ -212,13 +219,8 @@ def potential(points: np.ndarray, P: np.ndarray) -> np.ndarray:
     b = q1 * q1 + (q2 * q2 + q3 * q3)
     r2 = a + b
     n = np.zeros(r2.shape, np.int64)
-    live = np.ones(r2.shape, bool)
     with np.errstate(over="ignore", invalid="ignore"):
-        for _ in range(maxit):
-            live &= r2 <= bail2
-            i = np.flatnonzero(live)
-            if i.size == 0:
-                break
+        for i in _unescaped(r2, bail2, maxit):
             t = 2.0 * q0[i]
             q0[i] = (a[i] + P[0]) - b[i]
             q1[i] = t * q1[i] + P[1]
