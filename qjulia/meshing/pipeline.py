@@ -164,10 +164,12 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
                                f"(half-size {grid.n * grid.h / 2:.4g}); only the cap at the bounds was found")
     v = grid.lo + vi * grid.h
     v, f, n_degen = repair.remove_degenerate(v, fi)
+    if dust:  # pieces are the outer shells (positive volume); cavities inside them are not pieces
+        bodies, voids = repair.shell_counts(v, f)
     v, f, kept, dropped, sizes = repair.keep_components(v, f, keep=ms.keep, min_faces=ms.min_component_faces)
     if dust:
-        warnings.append(f"c is dust (a totally disconnected set): found {kept + dropped} pieces, "
-                        f"kept {kept}")
+        warnings.append(f"c is dust (a totally disconnected set): found {bodies} pieces "
+                        f"({voids} internal voids), kept {kept} mesh components")
     f = repair.orient_outward(v, f)
     raw_check = repair.check_mesh(v, f)
     if not raw_check.ok:

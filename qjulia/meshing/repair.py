@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MeshError", "MeshCheck", "check_mesh", "remove_degenerate", "face_components",
+__all__ = ["MeshError", "MeshCheck", "check_mesh", "remove_degenerate", "face_components", "shell_counts",
            "keep_components", "orient_outward", "signed_volume", "simplify", "simplify_to_error",
            "manifold_gate", "compact", "hausdorff"]
 
@@ -26,7 +26,7 @@ class MeshCheck:
     boundary_edges: int        # undirected edges used by one face
     nonmanifold_edges: int     # undirected edges used by more than two faces
     misoriented_edges: int     # edges used twice in the same direction
-    degenerate_faces: int      # faces with a repeated vertex index
+    degenerate_faces: int      # faces with a repeated vertex index or zero area
     volume: float
 
     @property
@@ -54,7 +54,7 @@ def signed_volume(v: np.ndarray, f: np.ndarray) -> float:
 def check_mesh(v: np.ndarray, f: np.ndarray) -> MeshCheck:
     """Every undirected edge used by exactly two faces, once in each direction."""
     f = np.asarray(f, np.int64)
-    deg = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum())
+    deg = remove_degenerate(np.asarray(v, np.float64), f)[2]   # repeated vertex index or zero area
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     nv = max(int(v.shape[0]), 1)
     directed = e[:, 0] * nv + e[:, 1]
@@ -84,6 +84,18 @@ def face_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     g = coo_matrix((np.ones(e.shape[0], np.int8), (e[:, 0], e[:, 1])), shape=(n, n))
     _, lab = connected_components(g, directed=False)
     return lab[f[:, 0]].astype(np.int64)
+
+
+def shell_counts(v: np.ndarray, f: np.ndarray) -> tuple[int, int]:
+    """(bodies, voids) of an outward-wound closed mesh: components with positive signed
+    volume are solid bodies, those with negative volume are cavities inside a body."""
+    if f.shape[0] == 0:
+        return 0, 0
+    lab = face_components(v, f)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    vol = np.bincount(lab, weights=np.einsum("ij,ij->i", a, np.cross(b, c)))
+    vol = vol[np.unique(lab)]
+    return int((vol > 0).sum()), int((vol < 0).sum())
 
 
 def keep_components(v, f, *, keep: str = "all", min_faces: int = 0):
@@ -145,7 +157,8 @@ def hausdorff(v_a, f_a, v_b, f_b) -> float:
     import pymeshlab
     ms = _ms(v_a, f_a)
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(v_b, np.float64), face_matrix=np.asarray(f_b, np.int32)))
-    r = ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True, sampleface=False)
+    r = ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True, sampleface=False,
+                                  samplenum=int(len(v_a)), maxdist=pymeshlab.PercentageValue(100))  # every vertex, no cut-off
     return float(r["max"])
 
 

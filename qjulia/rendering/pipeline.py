@@ -173,7 +173,7 @@ def _shade(scene, rs, cam, hits, dirs, P, R, backend="numba") -> tuple[np.ndarra
         else:
             start = pos + n * (4.0 * eps)
             vis.append(shadow_visibility(start, light.direction, P, R, eps=eps, soft=rs.shadows == "soft",
-                                         softness=rs.shadow_softness, step_scale=0.9))
+                                         softness=rs.shadow_softness, step_scale=0.9, backend=backend))
     m = look.metal
     col = shade.blinn_phong(n, view, albedo, lights, vis, ambient=look.ambient, diffuse=look.diffuse * (1.0 - m),
                             specular=look.specular, shininess=look.shininess, occlusion=occ,
