@@ -337,16 +337,32 @@ class MeshSettings:
 
 @dataclass(frozen=True)
 class PrintSettings:
-    """Physical output: longest side in mm, minimum strand thickness in mm, flat base."""
+    """Physical output: longest side in mm, minimum strand thickness in mm, flat base, and
+    the simplification tolerance.
+
+    tolerance_mm: the default mesh is simplified as far as its measured deviation from
+    the raw marching-cubes mesh stays within this many millimetres at size_mm, both ways
+    (one-sided Hausdorff); 0 keeps the raw mesh. The default, 0.025 mm, is half the XY
+    pixel of a 50 um resin (MSLA) printer, the finest common consumer process (FDM
+    resolves about 0.1 mm in z and a 0.4 mm nozzle in XY; resin layers are 0.025-0.05 mm):
+    a deviation of half a pixel cannot move an edge by a pixel, so the printed part
+    cannot tell the simplified mesh from the raw one. Measured on examples/classic.toml
+    at 80 mm (see the README): the quadric collapse's max error is set by a few outlier
+    vertices, so 0.025 mm (0.05 voxel at resolution 192, 0.28 at 1024) keeps most faces
+    at low resolutions, where the raw mesh is already coarser than the printer, and
+    removes most of them at high ones.
+    """
     size_mm: float = 80.0
     min_thickness_mm: float = 0.0
     flat_base: bool = False
+    tolerance_mm: float = 0.025
 
     def __post_init__(self) -> None:
         _setattr(self, "size_mm", _positive("print.size_mm", self.size_mm))
         _setattr(self, "min_thickness_mm", _positive("print.min_thickness_mm", self.min_thickness_mm, allow_zero=True))
         if not isinstance(self.flat_base, bool):
             raise SceneError(f"print.flat_base: expected true or false, got {self.flat_base!r}")
+        _setattr(self, "tolerance_mm", _positive("print.tolerance_mm", self.tolerance_mm, allow_zero=True))
 
 
 @dataclass(frozen=True)

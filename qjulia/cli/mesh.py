@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 from .common import Progress, UsageError, add_scene_args, load_scene, parse_size, say_auto
@@ -16,7 +17,8 @@ def add_mesh(sub) -> None:
     p.add_argument("--resolution", type=int, help="grid cells along the longest side")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--target-faces", type=int, help="simplify to about F faces")
-    g.add_argument("--max-error", help="simplify while staying within E voxels, or E mm with a suffix: 0.1mm")
+    g.add_argument("--max-error", help="simplify while staying within E voxels, or E mm with a suffix: 0.1mm "
+                                       "(measured both ways; default: print.tolerance_mm)")
     g.add_argument("--no-simplify", action="store_true", help="export the marching-cubes mesh as is")
     p.add_argument("--dense", action="store_true", help="sample the dense grid (reference path)")
     p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations"),
@@ -34,6 +36,18 @@ def add_mesh(sub) -> None:
     p.add_argument("--views", type=int, default=14, help="orbit views for --validate (default 14)")
     p.add_argument("--validate-size", default="512x512", help="image size for --validate (default 512x512)")
     p.set_defaults(run=run_mesh)
+
+
+def _versions(qjulia_version: str) -> dict:
+    """Versions of the libraries behind the mesh, from the installed metadata (no imports)."""
+    from importlib.metadata import PackageNotFoundError, version
+    out = {"qjulia": qjulia_version}
+    for name in ("numpy", "scikit-image", "trimesh", "pymeshlab", "manifold3d"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "?"
+    return out
 
 
 def estimate_memory_gb(resolution: int, dense: bool) -> float:
@@ -109,19 +123,24 @@ def run_mesh(args) -> int:
                                raw_vertices=res.raw_vertices if res.stats["simplified"] else None)
         res.stats["validation"] = {**rep.summary, "vertex_level_error": rep.vertex_level_error,
                                    "views": len(rep.views), "size": [w, h]}
-    write_mesh(out, res.vertices, res.faces, res.colors)
-    import manifold3d, numpy, pymeshlab, skimage, trimesh
+    t0 = time.perf_counter()
+    write_mesh(out, res.vertices_f32, res.faces, res.colors)
+    res.stats["phase_s"]["write"] = time.perf_counter() - t0
     side = {"output": str(out), "scene": scene.to_dict(), "stats": res.stats, "warnings": res.warnings,
-            "versions": {"qjulia": __version__, "numpy": numpy.__version__, "scikit-image": skimage.__version__,
-                         "trimesh": trimesh.__version__, "pymeshlab": getattr(pymeshlab, "__version__", "?"),
-                         "manifold3d": getattr(manifold3d, "__version__", "?")}}
+            "versions": _versions(__version__)}
     write_json(Path(str(out) + ".json"), side)
     if args.json:
         write_json(args.json, res.stats)
     s = res.stats
     say_auto(s)
-    print(f"wrote {out}: {s['faces']} faces, genus {s['genus']}, volume {s['volume']:.1f} mm^3, "
-          f"{s['elapsed_s']:.2f}s, {100 * s['eval_fraction']:.1f}% of dense evaluations")
+    simp = ""
+    if s["simplified"] and "hausdorff_mm" in s:
+        simp = (f" (of {s['faces_raw']}, within {s['hausdorff_mm'][0]:.3g} / {s['hausdorff_mm'][1]:.3g} mm "
+                f"of the raw mesh)")
+    elif s["simplified"]:
+        simp = f" (of {s['faces_raw']})"
+    print(f"wrote {out}: {s['faces']} faces{simp}, genus {s['genus']}, volume {s['volume']:.1f} mm^3, "
+          f"{s['elapsed_s'] + s['phase_s']['write']:.2f}s, {100 * s['eval_fraction']:.1f}% of dense evaluations")
     if args.validate:
         v = s["validation"]
         print(f"validation: min IoU {v['min_iou']:.4f}, worst median depth {v['max_depth_median']:.2f} vox, "

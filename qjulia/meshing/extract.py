@@ -16,7 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["mesh_blocks", "mesh_dense", "weld"]
+__all__ = ["march_blocks", "weld_blocks", "mesh_blocks", "mesh_dense", "weld"]
 
 _EDGE_TOL = 1e-6
 
@@ -24,10 +24,10 @@ _EDGE_TOL = 1e-6
 def _mc(volume: np.ndarray, mask: np.ndarray | None = None):
     from skimage.measure import marching_cubes
     if volume.min() >= 0 or volume.max() <= 0:
-        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int32)
     v, f, _, _ = marching_cubes(volume, 0.0, gradient_direction="descent", allow_degenerate=True,
                                 method="lewiner", mask=mask)
-    return v.astype(np.float64), f.astype(np.int64)
+    return v.astype(np.float64), f
 
 
 def _edge_keys(verts: np.ndarray, n: int) -> np.ndarray:
@@ -53,21 +53,27 @@ def weld(verts: np.ndarray, faces: np.ndarray, n: int) -> tuple[np.ndarray, np.n
     return verts[first], inv[faces]
 
 
-def mesh_blocks(origins: np.ndarray, values: np.ndarray, n: int, *, active: np.ndarray | None = None,
-                chunk: int = 2048,
-                progress: Callable[[int, int], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Triangulate sparse blocks. origins (K, 3) int64, values (K, m, m, m) float32, m = bs + 1.
+def march_blocks(origins: np.ndarray, values: np.ndarray, *, active: np.ndarray | None = None,
+                 chunk: int = 256,
+                 progress: Callable[[int, int], None] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Marching cubes on sparse blocks, not yet welded. origins (K, 3) int64, values (K, m, m, m)
+    float32, m = bs + 1.
 
     Blocks are stacked along axis 0 into one atlas volume per chunk (one
     marching-cubes call per chunk); the cubes that straddle two stacked blocks
     are masked out (scikit-image's mask[x] gates the cube [x-1, x] on axis 0,
     checked by the sparse-vs-dense test). active (K, 2, 2, 2) bool restricts
-    each block to the cubes of its active sub-blocks. Returns welded (verts (V, 3)
-    index coords, faces (F, 3)).
+    each block to the cubes of its active sub-blocks. scikit-image returns
+    float32 atlas coordinates, so chunk bounds the atlas length (256 blocks of
+    m = 9: 2304 samples, a float32 step of 2.4e-4 voxel).
+
+    Returns (verts (V, 3) float64 global index coords, faces (F, 3) int64,
+    boundary (V,) bool: the vertex lies on its block's boundary, the only
+    vertices another block can share).
     """
     k = values.shape[0]
     if k == 0:
-        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, bool)
     m = values.shape[1]
     vs, fs, bd, nv = [], [], [], 0
     for a in range(0, k, chunk):
@@ -85,31 +91,47 @@ def mesh_blocks(origins: np.ndarray, values: np.ndarray, n: int, *, active: np.n
         v, f = _mc(atlas, mask)
         if f.shape[0]:
             blk = np.floor(v[:, 0] / m).astype(np.int64)
-            g = v.copy()
-            g[:, 0] -= blk * m
-            # only vertices on a block's boundary can be shared with another block
-            bd.append(np.any((g == 0.0) | (g == m - 1), axis=1))
-            g += org[blk]
-            vs.append(g)
-            fs.append(f + nv)
-            nv += g.shape[0]
+            v[:, 0] -= blk * m
+            bd.append(np.any((v == 0.0) | (v == m - 1), axis=1))
+            v += org[blk]
+            vs.append(v)
+            fs.append(f + nv if nv else f)
+            nv += v.shape[0]
         if progress is not None:
             progress(min(a + chunk, k), k)
     if not fs:
-        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
-    v = np.concatenate(vs)
-    f = np.concatenate(fs)
-    boundary = np.concatenate(bd)
-    used = np.bincount(f.ravel(), minlength=v.shape[0]) > 0
-    # interior vertices are unique already (one marching-cubes call made each of them);
-    # weld only the boundary ones, then drop unreferenced vertices
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, bool)
+    return np.concatenate(vs), np.concatenate(fs), np.concatenate(bd)
+
+
+def weld_blocks(verts: np.ndarray, faces: np.ndarray, boundary: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Weld the output of :func:`march_blocks`: interior vertices are unique already (one
+    marching-cubes call made each of them); boundary vertices are merged by grid edge.
+    Unreferenced vertices are dropped. Returns (verts (U, 3) float64 index coords,
+    faces (F, 3) int32)."""
+    if faces.shape[0] == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int32)
+    used = np.zeros(verts.shape[0], bool)
+    used[faces.ravel()] = True
     bi = np.flatnonzero(boundary & used)
-    first, inv = _unique_edges(v[bi], n)
-    remap = np.full(v.shape[0], -1, np.int64)
+    first, inv = _unique_edges(verts[bi], n)
+    remap = np.full(verts.shape[0], -1, np.int32)
     inner = np.flatnonzero(~boundary & used)
-    remap[inner] = np.arange(inner.size)
+    remap[inner] = np.arange(inner.size, dtype=np.int32)
     remap[bi] = inner.size + inv
-    return np.concatenate([v[inner], v[bi][first]]), remap[f]
+    out = np.empty((inner.size + first.size, 3))
+    np.take(verts, inner, axis=0, out=out[:inner.size])
+    np.take(verts, bi[first], axis=0, out=out[inner.size:])
+    return out, remap[faces]
+
+
+def mesh_blocks(origins: np.ndarray, values: np.ndarray, n: int, *, active: np.ndarray | None = None,
+                chunk: int = 256,
+                progress: Callable[[int, int], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulate sparse blocks and weld them (:func:`march_blocks` then :func:`weld_blocks`).
+    Returns (verts (V, 3) float64 index coords, faces (F, 3) int32)."""
+    v, f, b = march_blocks(origins, values, active=active, chunk=chunk, progress=progress)
+    return weld_blocks(v, f, b, n)
 
 
 def _unique_edges(verts: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -127,5 +149,5 @@ def _unique_edges(verts: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def mesh_dense(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Triangulate the dense (n+1)^3 field in one call (its vertices are unique already);
-    same output convention as mesh_blocks."""
+    same output convention as mesh_blocks (faces int32)."""
     return _mc(values)

@@ -22,7 +22,7 @@ from ..march.palette import orbit_colors
 from ..march.tracer import point_values, warm_up
 from ..scene import Scene
 from . import printprep, repair
-from .extract import mesh_blocks, mesh_dense
+from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import Grid, sample_dense, sample_sparse
 
 __all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level"]
@@ -32,7 +32,9 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class MeshResult:
-    """vertices (V, 3) float64 mm; faces (F, 3) int64 outward; colors (V, 4) uint8 or None.
+    """vertices (V, 3) float64 mm; faces (F, 3) int32 outward; colors (V, 4) uint8 or None;
+    vertices_f32: the float32 rounding of vertices that the manifold gate checked and the
+    writers export.
 
     scale: mm per scene unit; offset (3,): vertices_mm = scene * scale + offset.
     level: the iso-level in scene units; voxel: grid spacing in scene units.
@@ -48,6 +50,7 @@ class MeshResult:
     warnings: list = field(default_factory=list)
     raw_vertices: np.ndarray | None = None   # before simplification, scene units
     raw_faces: np.ndarray | None = None
+    vertices_f32: np.ndarray | None = None
 
     def to_scene(self, v_mm: np.ndarray) -> np.ndarray:
         return (np.asarray(v_mm, np.float64) - self.offset) / self.scale
@@ -89,11 +92,26 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
          iterations: int | None = None) -> MeshResult:
     """Mesh the iso-surface DE = level of the scene's Julia set.
 
-    target_faces / max_error (voxels) override mesh.target_faces / mesh.max_error;
-    max_error_mm is the same bound in millimetres at print.size_mm;
-    simplify=False skips simplification. Raises repair.MeshError when there is
-    no surface in the bounds or no valid mesh can be made.
+    Simplification goal, first that applies: target_faces, max_error (voxels) or
+    max_error_mm (mm at print.size_mm), mesh.target_faces, mesh.max_error, and by
+    default print.tolerance_mm (the error bounds are measured, both ways, see
+    :func:`repair.simplify_to_error`); simplify=False keeps the raw mesh. Raises
+    repair.MeshError when there is no surface in the bounds or no valid mesh can be
+    made.
+
+    stats["phase_s"]: seconds per phase (detail: the iterations probe; sample,
+    extract (marching cubes), weld, clean, simplify (with its error measurement),
+    check (the validity predicate and the manifold3d gate); the CLI adds write).
     """
+    tic = time.perf_counter()
+    phase: dict[str, float] = {}
+    clock = [tic]
+
+    def lap(name: str) -> None:
+        now = time.perf_counter()
+        phase[name] = phase.get(name, 0.0) + now - clock[0]
+        clock[0] = now
+
     warm_up()
     ms = scene.mesh
     n = int(resolution or ms.resolution)
@@ -107,21 +125,29 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     P = pack_julia(scene.julia, it)
     warnings = []
     dust = is_dust(scene.julia.c)
-    t0 = time.perf_counter()
+    lap("detail")
     if n < 48:  # the seed lines alone cost about as much as the dense grid here
         dense = True
     if dense:
         vals = sample_dense(grid, P, level)
-        vi, fi = mesh_dense(vals)
         sstats = {"de_evals": int(grid.dense_samples), "active_blocks": 0}
+        lap("sample")
+        vi, fi = mesh_dense(vals)
         del vals
+        lap("extract")
+        lap("weld")   # the dense grid's vertices are unique already
     else:
         sf = sample_sparse(grid, P, level, bs=ms.block, step_scale=0.25 if dust else 0.5,
                            progress=progress)
         sstats = dict(sf.stats)
-        vi, fi = mesh_blocks(sf.origins, sf.values, n, active=sf.active)
+        lap("sample")
+        vb, fb, bd = march_blocks(sf.origins, sf.values, active=sf.active)
         del sf
-    t_sample = time.perf_counter() - t0
+        lap("extract")
+        vi, fi = weld_blocks(vb, fb, bd, n)
+        del vb, fb, bd
+        lap("weld")
+    t_sample = time.perf_counter() - tic - phase["detail"]
     if fi.shape[0] == 0:
         raise repair.MeshError(f"no surface in bounds (half-size {grid.n * grid.h / 2:.4g}, level {level:.4g}): "
                                "the field has one sign everywhere")
@@ -129,63 +155,94 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     if cap.all():
         raise repair.MeshError(f"no surface in bounds: level {level:.4g} encloses the whole box "
                                f"(half-size {grid.n * grid.h / 2:.4g}); only the cap at the bounds was found")
-    v = grid.lo + vi * grid.h
-    v, f, n_degen = repair.remove_degenerate(v, fi)
-    v, f, kept, dropped, sizes = repair.keep_components(v, f, keep=ms.keep, min_faces=ms.min_component_faces)
+    del cap
+    vi *= grid.h
+    vi += grid.lo
+    c = repair.clean(vi, fi, keep=ms.keep, min_faces=ms.min_component_faces)
+    del vi, fi
+    v, f = c.vertices, c.faces
     if dust:
-        warnings.append(f"c is dust (a totally disconnected set): found {kept + dropped} pieces, "
-                        f"kept {kept}")
-    f = repair.orient_outward(v, f)
-    raw_check = repair.check_mesh(v, f)
-    if not raw_check.ok:
-        raise repair.MeshError(f"marching cubes produced an invalid mesh: {raw_check}")
+        warnings.append(f"c is dust (a totally disconnected set): found {c.kept + c.dropped} pieces, "
+                        f"kept {c.kept}")
+    volume = c.volume
+    if volume < 0:   # marching cubes winds outward; a negative volume means it did not
+        f = np.ascontiguousarray(f[:, ::-1])
+        volume = -volume
+    raw_geometry = (c.area, volume, 0)
+    lap("clean")
     raw_v, raw_f = v, f
-    check = raw_check   # the predicate of the mesh as it stands; re-run after each change
+    check = None   # the predicate of the mesh as it stands, in scene units
     tf = ms.target_faces if target_faces is None else int(target_faces)
     me = ms.max_error if max_error is None else float(max_error)
-    if max_error_mm is not None:  # mm -> voxels with the scale of the unsimplified mesh
-        mm_per_unit = scene.print.size_mm / float((v.max(axis=0) - v.min(axis=0)).max())
-        me = float(max_error_mm) / (mm_per_unit * grid.h)
+    ext_raw = float((v.max(axis=0) - v.min(axis=0)).max())
+    mm_per_unit_raw = scene.print.size_mm / ext_raw
+    tol_mm = None
+    if max_error_mm is not None:
+        tol_mm = float(max_error_mm)
+    elif target_faces is None and max_error is None and tf == 0 and me == 0:
+        tol_mm = scene.print.tolerance_mm if scene.print.tolerance_mm > 0 else None
+    if tol_mm is not None and (target_faces is None or max_error_mm is not None):
+        tf, me = 0, tol_mm / (mm_per_unit_raw * grid.h)   # mm -> voxels at the raw mesh's scale
     simplified = False
+    sinfo: dict = {}
     if simplify and (tf > 0 or me > 0):
-        from pymeshlab import PyMeshLabException
         try:
             if tf > 0:
                 vs, fs = repair.simplify(v, f, tf)
+                if repair.signed_volume(vs, fs) < 0:
+                    fs = np.ascontiguousarray(fs[:, ::-1])
+                sinfo = {"target_faces": int(tf)}
+                chk = repair.check_mesh(vs, fs)
+                if chk.ok:
+                    v, f, simplified, check = vs, fs, True, chk
+                else:
+                    warnings.append(f"simplification broke the mesh ({chk}); exporting the unsimplified mesh")
             else:
-                vs, fs = repair.simplify_to_error(v, f, me * grid.h)
-            fs = repair.orient_outward(vs, fs)
-            chk = repair.check_mesh(vs, fs)
-            if chk.ok:
-                v, f, simplified, check = vs, fs, True, chk
-            else:
-                warnings.append(f"simplification broke the mesh ({chk}); exporting the unsimplified mesh")
-        except PyMeshLabException as e:  # never export a broken result: fall back, say so
+                vs, fs, sinfo = repair.simplify_to_error(v, f, me * grid.h, voxel=grid.h)
+                sinfo["max_error_mm"] = me * grid.h * mm_per_unit_raw
+                sinfo["hausdorff_mm"] = [[x * mm_per_unit_raw for x in pair] for pair in sinfo["hausdorff"]]
+                del sinfo["hausdorff"]
+                if sinfo["simplified"]:
+                    v, f, simplified, check = vs, fs, True, sinfo.pop("check")
+        except repair.SimplifyError as e:  # never export a broken result: fall back, say so
             warnings.append(f"simplification failed ({e}); exporting the unsimplified mesh")
+    lap("simplify")
+    if check is None:
+        check = repair.check_mesh(v, f, geometry=raw_geometry, components=c.kept)
+        if not check.ok:
+            raise repair.MeshError(f"marching cubes produced an invalid mesh: {check}")
     # scale to millimetres, bed at z = 0
-    ext = v.max(axis=0) - v.min(axis=0)
-    scale = scene.print.size_mm / float(ext.max())
-    center = 0.5 * (v.max(axis=0) + v.min(axis=0))
-    offset = np.array([-center[0], -center[1], -v[:, 2].min()]) * scale
-    vm = v * scale + offset
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    scale = scene.print.size_mm / float((hi - lo).max())
+    center = 0.5 * (hi + lo)
+    offset = np.array([-center[0], -center[1], -lo[2]]) * scale
+    vm = v * scale
+    vm += offset
+    area_mm, volume_mm = check.area * scale ** 2, check.volume * scale ** 3
     if scene.print.flat_base:
         cut = max(0.02 * float(vm[:, 2].max()), 2.0 * level * scale)
         vm, f = printprep.flat_base(vm, f, cut)
         vm[:, 2] -= vm[:, 2].min()
         offset = offset.copy()
         offset[2] -= cut
-        vm, f, _, _, _ = repair.keep_components(vm, f, keep="all", min_faces=0)
-        check = repair.check_mesh(vm, f)
+        cb = repair.clean(vm, f.astype(np.int32), keep="all", min_faces=0)
+        vm, f = cb.vertices, cb.faces
+        check = repair.check_mesh(vm, f, geometry=(cb.area, cb.volume, 0), components=cb.kept)
         if not check.ok:
             raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
-    gate_mm = repair.manifold_gate(vm, f)   # the gate: raises unless manifold3d says NoError
+        area_mm, volume_mm = check.area, check.volume
+    v32 = vm.astype(np.float32)
+    gate = repair.manifold_gate(v32, f)   # the gate: raises unless manifold3d says NoError
+    lap("check")
     col = None
     if colors:
         col = vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
-    elapsed = time.perf_counter() - t0
+        lap("colors")
+    elapsed = time.perf_counter() - tic
     stats = {
         "elapsed_s": elapsed,
         "sample_mesh_s": t_sample,
+        "phase_s": phase,
         "resolution": n,
         "iterations": it,
         "level": level,
@@ -199,29 +256,35 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         "faces_raw": int(raw_f.shape[0]),
         "faces": int(f.shape[0]),
         "vertices": int(vm.shape[0]),
-        "degenerate_removed": n_degen,
-        "components_kept": kept,
-        "components_dropped": dropped,
+        "degenerate_removed": c.degenerate_removed,
+        "components_kept": c.kept,
+        "components_dropped": c.dropped,
+        "components": check.components,
         "simplified": simplified,
+        "simplify": sinfo,
+        "tolerance_mm": tol_mm,
         "watertight": check.watertight,
         "winding_consistent": check.winding_consistent,
-        "manifold_status": gate_mm["manifold_status"],
-        "genus": gate_mm["genus"],
-        "volume": gate_mm["volume"],
-        "area": gate_mm["area"],
-        "bbox": gate_mm["bbox"],
-        "volume_scene": gate_mm["volume"] / scale ** 3,
+        "manifold_status": gate["manifold_status"],
+        "genus": check.genus,
+        "volume": volume_mm,
+        "area": area_mm,
+        "bbox": [[float(x) for x in vm.min(axis=0)], [float(x) for x in vm.max(axis=0)]],
+        "volume_scene": volume_mm / scale ** 3,
         "size_mm": scene.print.size_mm,
         "scale_mm_per_unit": scale,
         "offset_mm": [float(x) for x in offset],
         "dust": dust,
         "peak_rss_mb": _peak_rss_mb(),
     }
+    if simplified and "hausdorff_mm" in sinfo:
+        k = sinfo["faces"].index(int(f.shape[0]))
+        stats["hausdorff_mm"] = sinfo["hausdorff_mm"][k]
     if auto is not None:
         stats["iterations_auto"] = auto
     for w in warnings:
         log.warning(w)
-    return MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f)
+    return MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f, v32)
 
 
 def vertex_colors(scene: Scene, v_scene: np.ndarray, P: np.ndarray, by: str = "trap") -> np.ndarray:

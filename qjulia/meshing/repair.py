@@ -1,33 +1,165 @@
-"""Mesh cleaning, validity predicate, simplification (pymeshlab), manifold gate (manifold3d).
+"""Mesh cleaning, the validity predicate, simplification (pymeshlab), the manifold gate (manifold3d).
 
-Meshes are (vertices (V, 3) float64, faces (F, 3) int64) with faces wound
-counter-clockwise seen from outside (positive signed volume).
+Meshes are (vertices (V, 3) float64, faces (F, 3) int32 or int64) with faces
+wound counter-clockwise seen from outside (positive signed volume).
+
+Everything here is linear in the mesh size (one sort of integer edge keys is
+the only super-linear step) and runs on the arrays: per-face geometry and the
+edge keys come from numba kernels (``cache=True``) with numpy twins
+(:func:`face_geometry_np`, :func:`edge_keys_np`, :func:`edge_runs_np`) that the
+tests hold equal; the components come from scipy's connected components.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
+import numba as nb
 import numpy as np
 
-__all__ = ["MeshError", "MeshCheck", "check_mesh", "remove_degenerate", "face_components",
-           "keep_components", "orient_outward", "signed_volume", "simplify", "simplify_to_error",
-           "manifold_gate", "compact", "hausdorff"]
+__all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "clean", "remove_degenerate",
+           "face_components", "keep_components", "orient_outward", "signed_volume", "face_geometry",
+           "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "manifold_gate", "compact"]
 
 
 class MeshError(RuntimeError):
     """The mesh cannot be made valid (one-line message)."""
 
 
+class SimplifyError(MeshError):
+    """pymeshlab failed on a simplification or a distance measurement (one-line message)."""
+
+
+# ----------------------------------------------------------------------------
+# kernels (numba) and their numpy twins
+
+@nb.njit(cache=True)
+def _face_geometry_nb(v, f, area2, vol6):  # pragma: no cover - compiled
+    for i in range(f.shape[0]):
+        a = f[i, 0]
+        b = f[i, 1]
+        c = f[i, 2]
+        ax = v[a, 0]
+        ay = v[a, 1]
+        az = v[a, 2]
+        e1x = v[b, 0] - ax
+        e1y = v[b, 1] - ay
+        e1z = v[b, 2] - az
+        e2x = v[c, 0] - ax
+        e2y = v[c, 1] - ay
+        e2z = v[c, 2] - az
+        cx = e1y * e2z - e1z * e2y
+        cy = e1z * e2x - e1x * e2z
+        cz = e1x * e2y - e1y * e2x
+        area2[i] = math.sqrt(cx * cx + cy * cy + cz * cz)
+        vol6[i] = ax * cx + ay * cy + az * cz
+
+
+def face_geometry_np(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """numpy twin of :func:`face_geometry`."""
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    e1, e2 = b - a, c - a
+    cr = np.stack([e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1],
+                   e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2],
+                   e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]], axis=1)
+    return np.sqrt((cr * cr).sum(axis=1)), (a * cr).sum(axis=1)
+
+
+def face_geometry(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per face: (twice the area (F,) float64, six times the signed volume of the tetrahedron
+    with the origin (F,) float64), from one cross product c = (b - a) x (c - a):
+    |c| and a . c (= a . (b x c)). Sums give the surface area (/2) and the enclosed volume (/6,
+    positive for outward winding)."""
+    v = np.ascontiguousarray(v, np.float64)
+    f = np.ascontiguousarray(f)
+    area2 = np.empty(f.shape[0])
+    vol6 = np.empty(f.shape[0])
+    if f.shape[0]:
+        _face_geometry_nb(v, f, area2, vol6)
+    return area2, vol6
+
+
+@nb.njit(cache=True)
+def _edge_keys_nb(f, nv, out):  # pragma: no cover - compiled
+    nf = f.shape[0]
+    for i in range(nf):
+        for j in range(3):
+            s = np.int64(f[i, j])
+            d = np.int64(f[i, (j + 1) % 3])
+            if s < d:
+                out[3 * i + j] = (s * nv + d) << 1
+            else:
+                out[3 * i + j] = ((d * nv + s) << 1) | 1
+
+
+def edge_keys_np(f: np.ndarray, nv: int) -> np.ndarray:
+    """numpy twin of the edge-key kernel: (3F,) int64, for the directed edge s -> d of
+    corner j of face i at 3i + j: (min * nv + max) * 2 + (s > d)."""
+    s = f.astype(np.int64)
+    d = np.roll(s, -1, axis=1)
+    return ((np.minimum(s, d) * nv + np.maximum(s, d)) * 2 + (s > d)).ravel()
+
+
+@nb.njit(cache=True)
+def _edge_runs_nb(keys):  # pragma: no cover - compiled
+    # keys sorted: runs of equal undirected key (key >> 1)
+    n = keys.shape[0]
+    edges = 0
+    boundary = 0
+    nonmanifold = 0
+    misoriented = 0
+    i = 0
+    while i < n:
+        u = keys[i] >> 1
+        j = i + 1
+        while j < n and (keys[j] >> 1) == u:
+            j += 1
+        cnt = j - i
+        edges += 1
+        if cnt == 1:
+            boundary += 1
+        elif cnt > 2:
+            nonmanifold += 1
+        elif (keys[i] & 1) == (keys[i + 1] & 1):
+            misoriented += 1
+        i = j
+    return edges, boundary, nonmanifold, misoriented
+
+
+def edge_runs_np(keys: np.ndarray) -> tuple[int, int, int, int]:
+    """numpy twin of the run kernel: (undirected edges, boundary (used once), non-manifold
+    (used more than twice), misoriented (used twice in the same direction)) of sorted keys."""
+    if keys.size == 0:
+        return 0, 0, 0, 0
+    und = keys >> 1
+    start = np.flatnonzero(np.r_[True, und[1:] != und[:-1]])
+    cnt = np.diff(np.r_[start, keys.size])
+    two = start[cnt == 2]
+    mis = int(((keys[two] & 1) == (keys[two + 1] & 1)).sum())
+    return int(start.size), int((cnt == 1).sum()), int((cnt > 2).sum()), mis
+
+
+# ----------------------------------------------------------------------------
+# the validity predicate
+
 @dataclass(frozen=True)
 class MeshCheck:
-    """The validity predicate: a closed, consistently wound, positive-volume 2-manifold."""
+    """The validity predicate: a closed, consistently wound, positive-volume 2-manifold
+    (every directed edge used exactly once, its reverse exactly once, no degenerate face).
+
+    volume and area are in the mesh's units (cubed, squared); genus is the sum over
+    components (components - (V - E + F) / 2), meaningful when watertight."""
     faces: int
     vertices: int
     boundary_edges: int        # undirected edges used by one face
     nonmanifold_edges: int     # undirected edges used by more than two faces
     misoriented_edges: int     # edges used twice in the same direction
-    degenerate_faces: int      # faces with a repeated vertex index
+    degenerate_faces: int      # faces with a repeated vertex index or zero area
     volume: float
+    area: float = 0.0
+    edges: int = 0
+    components: int = 0
+    genus: int = 0
 
     @property
     def watertight(self) -> bool:
@@ -42,78 +174,59 @@ class MeshCheck:
         return (self.watertight and self.winding_consistent and self.degenerate_faces == 0
                 and self.volume > 0)
 
+    def flipped(self) -> "MeshCheck":
+        """The predicate of the same mesh with every face reversed."""
+        return MeshCheck(self.faces, self.vertices, self.boundary_edges, self.nonmanifold_edges,
+                         self.misoriented_edges, self.degenerate_faces, -self.volume, self.area,
+                         self.edges, self.components, self.genus)
+
+
+def _used_vertices(nv: int, f: np.ndarray) -> int:
+    used = np.zeros(nv, bool)
+    used[f.ravel()] = True
+    return int(used.sum())
+
+
+def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, int] | None = None,
+               components: int | None = None) -> MeshCheck:
+    """The validity predicate in linear time: integer keys of the 3F directed edges
+    (min * V + max) * 2 + direction, one sort, one pass over the runs.
+
+    geometry: (area, volume, zero-area faces) when already known (from :func:`clean`);
+    components: the number of connected components when already known. Neither is
+    recomputed then. Counts only the vertices that faces reference.
+    """
+    f = np.ascontiguousarray(f)
+    nf = int(f.shape[0])
+    nv = int(v.shape[0])
+    rep = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum()) if nf else 0
+    if geometry is None:
+        area2, vol6 = face_geometry(v, f)
+        area, volume, zero = float(area2.sum() / 2.0), float(vol6.sum() / 6.0), int((area2 == 0).sum())
+        del area2, vol6
+    else:
+        area, volume, zero = geometry
+    keys = np.empty(3 * nf, np.int64)
+    if nf:
+        _edge_keys_nb(f, np.int64(max(nv, 1)), keys)
+    keys.sort()
+    edges, boundary, nonmanifold, misoriented = _edge_runs_nb(keys) if nf else (0, 0, 0, 0)
+    del keys
+    nused = _used_vertices(nv, f) if nf else 0
+    if components is None:
+        components = int(face_components(v, f).max(initial=-1) + 1) if nf else 0
+    chi = nused - edges + nf
+    return MeshCheck(faces=nf, vertices=nused, boundary_edges=int(boundary), nonmanifold_edges=int(nonmanifold),
+                     misoriented_edges=int(misoriented), degenerate_faces=max(rep, int(zero)), volume=float(volume),
+                     area=float(area), edges=int(edges), components=int(components),
+                     genus=int(components - chi // 2))
+
 
 def signed_volume(v: np.ndarray, f: np.ndarray) -> float:
     """Signed volume by the divergence theorem (positive for outward winding)."""
     if f.shape[0] == 0:
         return 0.0
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
-
-
-def check_mesh(v: np.ndarray, f: np.ndarray) -> MeshCheck:
-    """Every undirected edge used by exactly two faces, once in each direction."""
-    f = np.asarray(f, np.int64)
-    deg = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum())
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    nv = max(int(v.shape[0]), 1)
-    directed = e[:, 0] * nv + e[:, 1]
-    und = np.minimum(e[:, 0], e[:, 1]) * nv + np.maximum(e[:, 0], e[:, 1])
-    _, ucount = np.unique(und, return_counts=True)
-    _, dcount = np.unique(directed, return_counts=True)
-    return MeshCheck(faces=int(f.shape[0]), vertices=int(v.shape[0]),
-                     boundary_edges=int((ucount == 1).sum()), nonmanifold_edges=int((ucount > 2).sum()),
-                     misoriented_edges=int((dcount > 1).sum()), degenerate_faces=deg,
-                     volume=signed_volume(v, f))
-
-
-def remove_degenerate(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """Drop faces with a repeated vertex or zero area; returns (v, f, removed)."""
-    rep = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
-    area2 = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
-    bad = rep | (area2 == 0)
-    return v, f[~bad], int(bad.sum())
-
-
-def face_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Connected-component label (F,) int64 per face (faces sharing a vertex are connected)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    n = v.shape[0]
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]]])
-    g = coo_matrix((np.ones(e.shape[0], np.int8), (e[:, 0], e[:, 1])), shape=(n, n))
-    _, lab = connected_components(g, directed=False)
-    return lab[f[:, 0]].astype(np.int64)
-
-
-def keep_components(v, f, *, keep: str = "all", min_faces: int = 0):
-    """Keep the largest component, or all with >= min_faces faces.
-
-    Returns (v, f, kept, dropped, sizes_kept) with unreferenced vertices removed.
-    """
-    if f.shape[0] == 0:
-        return v, f, 0, 0, []
-    lab = face_components(v, f)
-    ids, counts = np.unique(lab, return_counts=True)
-    if keep == "largest":
-        good = ids[[int(np.argmax(counts))]]
-    else:
-        good = ids[counts >= min_faces]
-        if good.size == 0:
-            good = ids[[int(np.argmax(counts))]]
-    mask = np.isin(lab, good)
-    f2 = f[mask]
-    v2, f2 = compact(v, f2)
-    sizes = sorted((int(c) for i, c in zip(ids, counts) if i in set(good.tolist())), reverse=True)
-    return v2, f2, int(good.size), int(ids.size - good.size), sizes
-
-
-def compact(v, f):
-    """Remove unreferenced vertices."""
-    used = np.zeros(v.shape[0], bool)
-    used[f.ravel()] = True
-    remap = np.cumsum(used) - 1
-    return v[used], remap[f]
+    return float(face_geometry(v, f)[1].sum() / 6.0)
 
 
 def orient_outward(v, f):
@@ -123,61 +236,235 @@ def orient_outward(v, f):
     return f
 
 
-def _ms(v, f):
+# ----------------------------------------------------------------------------
+# cleaning: degenerate faces, small components
+
+def face_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Connected-component label (F,) int32 per face (faces sharing a vertex are connected)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    n = v.shape[0]
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]]])
+    g = coo_matrix((np.ones(e.shape[0], np.int8), (e[:, 0], e[:, 1])), shape=(n, n))
+    _, lab = connected_components(g, directed=False)
+    return lab[f[:, 0]]
+
+
+def compact(v, f):
+    """Remove unreferenced vertices; faces keep their dtype."""
+    used = np.zeros(v.shape[0], bool)
+    used[f.ravel()] = True
+    remap = (np.cumsum(used) - 1).astype(f.dtype)
+    return v[used], remap[f]
+
+
+@dataclass(frozen=True)
+class Cleaned:
+    """A cleaned mesh and what cleaning measured on the way (so nothing is computed twice).
+
+    area, volume: of the kept faces, in the mesh's units; kept/dropped: components;
+    sizes: face counts of the kept components, largest first."""
+    vertices: np.ndarray
+    faces: np.ndarray
+    degenerate_removed: int
+    kept: int
+    dropped: int
+    sizes: list = field(default_factory=list)
+    area: float = 0.0
+    volume: float = 0.0
+
+
+def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0) -> Cleaned:
+    """Drop degenerate faces (repeated vertex or zero area), then keep the largest component,
+    or all with >= min_faces faces (the largest if none has); unreferenced vertices go.
+    One geometry pass (:func:`face_geometry`) gives the degenerate faces and the area and
+    volume of what is kept (summed per component with one bincount)."""
+    if f.shape[0] == 0:
+        return Cleaned(v, f, 0, 0, 0)
+    area2, vol6 = face_geometry(v, f)
+    bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)
+    n_bad = int(bad.sum())
+    if n_bad:
+        f, area2, vol6 = f[~bad], area2[~bad], vol6[~bad]
+    lab = face_components(v, f)
+    counts = np.bincount(lab)
+    if keep == "largest":
+        good = np.array([int(np.argmax(counts))])
+    else:
+        good = np.flatnonzero(counts >= min_faces)
+        if good.size == 0:
+            good = np.array([int(np.argmax(counts))])
+    area_c = np.bincount(lab, weights=area2, minlength=counts.size)
+    vol_c = np.bincount(lab, weights=vol6, minlength=counts.size)
+    if good.size < counts.size:
+        is_good = np.zeros(counts.size, bool)
+        is_good[good] = True
+        f = f[is_good[lab]]
+    v2, f2 = compact(v, f)
+    sizes = sorted((int(c) for c in counts[good]), reverse=True)
+    return Cleaned(v2, f2, n_bad, int(good.size), int(counts.size - good.size), sizes,
+                   float(area_c[good].sum() / 2.0), float(vol_c[good].sum() / 6.0))
+
+
+def remove_degenerate(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Drop faces with a repeated vertex or zero area; returns (v, f, removed)."""
+    area2, _ = face_geometry(v, f)
+    bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)
+    return v, f[~bad], int(bad.sum())
+
+
+def keep_components(v, f, *, keep: str = "all", min_faces: int = 0):
+    """Keep the largest component, or all with >= min_faces faces.
+
+    Returns (v, f, kept, dropped, sizes_kept) with unreferenced vertices removed
+    (degenerate faces are dropped too; see :func:`clean`).
+    """
+    c = clean(v, f, keep=keep, min_faces=min_faces)
+    return c.vertices, c.faces, c.kept, c.dropped, c.sizes
+
+
+# ----------------------------------------------------------------------------
+# simplification (pymeshlab quadric edge collapse) and measured error
+
+def _mesh(v, f):
     import pymeshlab
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(v, np.float64), face_matrix=np.asarray(f, np.int32)))
-    return ms
+    return pymeshlab.Mesh(vertex_matrix=np.asarray(v, np.float64), face_matrix=np.asarray(f, np.int32))
+
+
+def _meshlab(call):
+    """Run call() and turn pymeshlab's exception into SimplifyError."""
+    from pymeshlab import PyMeshLabException
+    try:
+        return call()
+    except PyMeshLabException as e:
+        raise SimplifyError(str(e).strip().splitlines()[0] if str(e).strip() else "pymeshlab failed") from None
 
 
 def simplify(v, f, target_faces: int):
-    """Quadric edge collapse to about target_faces faces, topology preserved (pymeshlab)."""
-    ms = _ms(v, f)
-    ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(target_faces), preservetopology=True,
-                                                preservenormal=True, optimalplacement=True,
-                                                planarquadric=True, qualitythr=0.3, autoclean=True)
+    """Quadric edge collapse to about target_faces faces, topology preserved (pymeshlab).
+    Returns (vertices (V, 3) float64, faces (F, 3) int32)."""
+    import pymeshlab
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(_mesh(v, f))
+    _meshlab(lambda: ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=int(target_faces), preservetopology=True, preservenormal=True, optimalplacement=True,
+        planarquadric=True, qualitythr=0.3, autoclean=True))
     m = ms.current_mesh()
-    return m.vertex_matrix().astype(np.float64), m.face_matrix().astype(np.int64)
+    return m.vertex_matrix(), m.face_matrix().astype(np.int32)
+
+
+def hausdorff_both(v_a, f_a, v_b, f_b) -> tuple[float, float]:
+    """Measured one-sided Hausdorff distances (max over samples, the units of the vertices):
+    (A -> B: every vertex of A to the surface of B, B -> A: every vertex of B and one
+    sample per face of B to the surface of A). With A the dense raw mesh (triangles about
+    half a voxel) its vertices sample it densely; B's face samples cover its large
+    triangles. pymeshlab's samplers are deterministic."""
+    import pymeshlab
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(_mesh(v_a, f_a))
+    ms.add_mesh(_mesh(v_b, f_b))
+    ab = _meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True,
+                                                    sampleface=False))
+    ba = _meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=1, targetmesh=0, samplevert=True,
+                                                    sampleface=True, samplenum=int(np.shape(f_b)[0])))
+    return float(ab["max"]), float(ba["max"])
 
 
 def hausdorff(v_a, f_a, v_b, f_b) -> float:
-    """One-sided max distance from vertices of A to surface B (scene units)."""
+    """One-sided max distance from the vertices of A to the surface of B."""
     import pymeshlab
-    ms = _ms(v_a, f_a)
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(v_b, np.float64), face_matrix=np.asarray(f_b, np.int32)))
-    r = ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True, sampleface=False)
-    return float(r["max"])
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(_mesh(v_a, f_a))
+    ms.add_mesh(_mesh(v_b, f_b))
+    return float(_meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True,
+                                                            sampleface=False))["max"])
 
 
-def simplify_to_error(v, f, max_error: float, *, min_faces: int = 200, rounds: int = 6):
-    """Fewest faces (binary search on the target) whose vertices stay within max_error
-    (scene units, one-sided Hausdorff from the original vertices) of the simplified surface."""
-    lo, hi = min_faces, int(f.shape[0])
-    best = (v, f)
-    for _ in range(rounds):
-        mid = int(np.sqrt(lo * hi))
-        vs, fs = simplify(v, f, mid)
-        if hausdorff(v, f, vs, fs) <= max_error and check_mesh(vs, fs).ok:
-            best, hi = (vs, fs), mid
-        else:
-            lo = mid
-        if hi <= lo * 1.1:
+#: measured error model of the quadric collapse on marching-cubes meshes of these sets:
+#: max error (voxels) ~= ERROR_K * (raw faces / faces) ** ERROR_P (classic, 192-512:
+#: ratio 0.5 -> 0.19 vox, 0.2 -> 0.41, 0.1 -> 1.15 at 192; the max is set by a few
+#: hundred outlier vertices, the mean is 20x lower)
+ERROR_K = 0.1
+ERROR_P = 1.1
+#: a pass is tried only when the model predicts at most this fraction of the raw faces
+MIN_GAIN = 0.8
+
+
+def predict_faces(faces: int, max_error_vox: float) -> int:
+    """Face target the error model predicts for max_error_vox (voxels)."""
+    if max_error_vox <= 0:
+        return faces
+    r = (ERROR_K / max_error_vox) ** (1.0 / ERROR_P)
+    return int(min(faces, max(200, faces * r)))
+
+
+def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200):
+    """Fewest faces within max_error (units of v) of the input, both ways, in at most two
+    quadric-collapse passes.
+
+    Pass 1 collapses to the face target the error model predicts (:func:`predict_faces`,
+    max_error / voxel in voxels) and measures the error both ways
+    (:func:`hausdorff_both`); pass 2 re-targets from that measurement with the model's
+    exponent (fewer faces when pass 1 was within the bound, more when it was not) when
+    that moves the target by more than 15 %. Every candidate must also pass
+    :func:`check_mesh`. Returns (v, f, info): the smallest candidate within the bound, or
+    the input itself (info["simplified"] False) when none is or the model predicts no
+    gain. info: passes, targets, faces and measured (raw -> simplified, simplified ->
+    raw) error of each pass, in the units of v; check: the :class:`MeshCheck` of the
+    returned mesh when simplified.
+    """
+    nf = int(f.shape[0])
+    info = {"passes": 0, "targets": [], "faces": [], "hausdorff": [], "simplified": False}
+    t1 = max(min_faces, predict_faces(nf, max_error / voxel))
+    if t1 > MIN_GAIN * nf:
+        info["skipped"] = f"the error model predicts {t1} of {nf} faces for {max_error / voxel:.3g} voxels"
+        return v, f, info
+    best = None
+    target = t1
+    for p in range(2):
+        vs, fs = simplify(v, f, target)
+        if signed_volume(vs, fs) < 0:
+            fs = np.ascontiguousarray(fs[:, ::-1])
+        ab, ba = hausdorff_both(v, f, vs, fs)
+        info["passes"] += 1
+        info["targets"].append(int(target))
+        info["faces"].append(int(fs.shape[0]))
+        info["hausdorff"].append([ab, ba])
+        err = max(ab, ba)
+        chk = check_mesh(vs, fs) if err <= max_error else None
+        within = chk is not None and chk.ok
+        if within and (best is None or fs.shape[0] < best[1].shape[0]):
+            best = (vs, fs, chk)
+        if p == 1:
             break
-    return best
+        nxt = int(target * (err / max_error) ** (1.0 / ERROR_P) * (1.0 if within else 1.15))
+        nxt = max(min_faces, nxt)
+        if abs(nxt - target) < 0.15 * target or nxt > MIN_GAIN * nf:
+            break
+        target = nxt
+    if best is None:
+        return v, f, info
+    info["simplified"] = True
+    info["check"] = best[2]
+    return best[0], best[1], info
 
+
+# ----------------------------------------------------------------------------
+# the manifold gate
 
 def manifold_gate(v, f) -> dict:
-    """Build a manifold3d.Manifold; raise MeshError unless status is NoError.
+    """Build a manifold3d.Manifold and raise MeshError unless its status is NoError.
 
-    Returns genus, volume, area and bounding box as manifold3d reports them.
+    v (V, 3) float32 is used as it is (other dtypes are converted); f (F, 3) int32 or
+    uint32 is viewed as uint32 without a copy. Returns {"manifold_status": name}; genus,
+    volume and area come from :func:`check_mesh`, not from here.
     """
     import manifold3d
-    mesh = manifold3d.Mesh(vert_properties=np.ascontiguousarray(v, np.float32),
-                           tri_verts=np.ascontiguousarray(f, np.uint32))
-    m = manifold3d.Manifold(mesh)
+    v = np.ascontiguousarray(v, np.float32)
+    f = np.ascontiguousarray(f)
+    tri = f.view(np.uint32) if f.dtype == np.int32 else np.ascontiguousarray(f, np.uint32)
+    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=v, tri_verts=tri))
     st = m.status()
     if st != manifold3d.Error.NoError:
         raise MeshError(f"manifold3d rejected the mesh: {st.name}")
-    return {"manifold_status": st.name, "genus": int(m.genus()), "volume": float(m.volume()),
-            "area": float(m.surface_area()), "bbox": [list(map(float, b)) for b in
-                                                       np.reshape(m.bounding_box(), (2, 3))]}
+    return {"manifold_status": st.name}
