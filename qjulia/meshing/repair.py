@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "clean", "remove_degenerate",
            "face_components", "keep_components", "orient_outward", "signed_volume", "face_geometry",
-           "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "manifold_gate", "compact"]
+           "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "surface_samples", "manifold_gate", "compact"]
 
 
 class MeshError(RuntimeError):
@@ -353,20 +353,35 @@ def simplify(v, f, target_faces: int):
     return m.vertex_matrix(), m.face_matrix().astype(np.int32)
 
 
+def surface_samples(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Deterministic samples of a triangle surface: every vertex, every face's centroid and
+    the midpoints of its three edges ((V + 4F, 3) float64)."""
+    v = np.asarray(v, np.float64)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    return np.concatenate([v, (a + b + c) / 3.0, 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)])
+
+
 def hausdorff_both(v_a, f_a, v_b, f_b) -> tuple[float, float]:
     """Measured one-sided Hausdorff distances (max over samples, the units of the vertices):
-    (A -> B: every vertex of A to the surface of B, B -> A: every vertex of B and one
-    sample per face of B to the surface of A). With A the dense raw mesh (triangles about
-    half a voxel) its vertices sample it densely; B's face samples cover its large
-    triangles. pymeshlab's samplers are deterministic."""
+    (A -> B: every vertex of A to the surface of B, B -> A: :func:`surface_samples` of B
+    to the surface of A). With A the dense raw mesh (triangles about half a voxel) its
+    vertices sample it densely; B's centroids and edge midpoints cover its large triangles.
+    Deterministic (pymeshlab's random face sampler is not used)."""
     import pymeshlab
     ms = pymeshlab.MeshSet()
     ms.add_mesh(_mesh(v_a, f_a))
     ms.add_mesh(_mesh(v_b, f_b))
+    pts = surface_samples(v_b, np.asarray(f_b))
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=pts))
+    # samplenum >= the vertex count: every vertex is a sample (fewer would be a random subset)
     ab = _meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True,
-                                                    sampleface=False))
-    ba = _meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=1, targetmesh=0, samplevert=True,
-                                                    sampleface=True, samplenum=int(np.shape(f_b)[0])))
+                                                    sampleface=False, samplenum=int(np.shape(v_a)[0]),
+                                                    maxdist=pymeshlab.PercentageValue(100.0)))
+    ba = _meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=2, targetmesh=0, samplevert=True,
+                                                    sampleface=False, samplenum=int(pts.shape[0]),
+                                                    maxdist=pymeshlab.PercentageValue(100.0)))
+    if ab["n_samples"] < np.shape(v_a)[0] or ba["n_samples"] < pts.shape[0]:
+        raise SimplifyError("pymeshlab measured fewer distance samples than asked")
     return float(ab["max"]), float(ba["max"])
 
 
@@ -376,8 +391,9 @@ def hausdorff(v_a, f_a, v_b, f_b) -> float:
     ms = pymeshlab.MeshSet()
     ms.add_mesh(_mesh(v_a, f_a))
     ms.add_mesh(_mesh(v_b, f_b))
-    return float(_meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True,
-                                                            sampleface=False))["max"])
+    return float(_meshlab(lambda: ms.get_hausdorff_distance(
+        sampledmesh=0, targetmesh=1, samplevert=True, sampleface=False, samplenum=int(np.shape(v_a)[0]),
+        maxdist=pymeshlab.PercentageValue(100.0)))["max"])
 
 
 #: measured error model of the quadric collapse on marching-cubes meshes of these sets:

@@ -1,0 +1,196 @@
+"""The linear-time validity predicate, its kernels and numpy twins, the array writers, the
+tolerance default and per-phase stats."""
+import dataclasses
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from qjulia import Scene
+from qjulia.cli import main
+from qjulia.meshing import repair
+from qjulia.meshing.export import encode_mesh, face_normals_f32, stl_normals
+from qjulia.meshing.extract import mesh_dense
+from qjulia.meshing.pipeline import mesh
+from qjulia.scene import SceneError
+from conftest import EXAMPLES
+
+
+def small(path, n=64, **print_kw):
+    s = Scene.from_toml(path)
+    s = dataclasses.replace(s, mesh=dataclasses.replace(s.mesh, resolution=n))
+    if print_kw:
+        s = dataclasses.replace(s, print=dataclasses.replace(s.print, **print_kw))
+    return s
+
+
+def torus(n=40):
+    R, r, half = 0.9, 0.35, 1.5
+    x = np.linspace(-half, half, n + 1)
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    vals = (np.sqrt((np.sqrt(X * X + Y * Y) - R) ** 2 + Z * Z) - r).astype(np.float32)
+    v, f = mesh_dense(vals)
+    return v * (2 * half / n) - half, f
+
+
+@pytest.fixture(scope="module")
+def classic():
+    return mesh(small(EXAMPLES / "classic.toml", 64), simplify=False)
+
+
+def test_kernels_equal_their_numpy_twins(classic):
+    v, f = classic.vertices, classic.faces
+    a2, v6 = repair.face_geometry(v, f)
+    b2, w6 = repair.face_geometry_np(v, f)
+    assert np.allclose(a2, b2, rtol=1e-12, atol=0) and np.allclose(v6, w6, rtol=1e-9, atol=1e-9 * np.abs(w6).max())
+    keys = np.empty(3 * f.shape[0], np.int64)
+    repair._edge_keys_nb(f, np.int64(v.shape[0]), keys)
+    assert np.array_equal(keys, repair.edge_keys_np(f, v.shape[0]))
+    rng = np.random.default_rng(1)
+    for ff in (f, f[rng.permutation(len(f))[: len(f) - 7]], np.concatenate([f, f[:5], f[:3, ::-1]])):
+        k = np.sort(repair.edge_keys_np(ff, v.shape[0]))
+        assert tuple(repair._edge_runs_nb(k)) == repair.edge_runs_np(k)
+    tri = classic.vertices_f32[f]
+    assert np.array_equal(face_normals_f32(classic.vertices_f32, f), stl_normals(tri))
+
+
+def tetra():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.int32)
+    return v, f
+
+
+def test_predicate_accepts_closed_meshes_with_their_genus_area_volume():
+    v, f = tetra()
+    c = repair.check_mesh(v, f)
+    assert c.ok and c.edges == 6 and c.genus == 0 and c.components == 1
+    assert math.isclose(c.volume, 1 / 6) and math.isclose(c.area, 1.5 + math.sqrt(3) / 2)
+    vt, ft = torus()
+    ct = repair.check_mesh(vt, ft)
+    m = trimesh.Trimesh(vt, ft, process=False)
+    assert ct.ok and ct.genus == 1 and ct.components == 1
+    assert math.isclose(ct.volume, m.volume, rel_tol=1e-9) and math.isclose(ct.area, m.area, rel_tol=1e-9)
+    # two disjoint pieces: genus adds up, components counted
+    v2 = np.concatenate([vt, v + 5.0])
+    f2 = np.concatenate([ft, f + len(vt)])
+    c2 = repair.check_mesh(v2, f2)
+    assert c2.ok and c2.components == 2 and c2.genus == 1
+
+
+@pytest.mark.parametrize("case", ["hole", "flipped_face", "duplicate", "nonmanifold", "repeated", "inside_out"])
+def test_predicate_rejects_each_defect(case):
+    vt, ft = torus()
+    v, f = vt, ft.copy()
+    if case == "hole":
+        f = f[1:]
+    elif case == "flipped_face":
+        f[0] = f[0, ::-1]
+    elif case == "duplicate":
+        f = np.concatenate([f, f[:1]])
+    elif case == "nonmanifold":   # a fin of two faces on an existing edge
+        a, b = f[0, 0], f[0, 1]
+        v = np.concatenate([vt, [[5.0, 5.0, 5.0]]])
+        w = len(vt)
+        f = np.concatenate([f, [[a, b, w], [b, a, w]]])
+    elif case == "repeated":
+        f = np.concatenate([f, [[f[0, 0], f[0, 0], f[0, 1]]]])
+    elif case == "inside_out":
+        f = f[:, ::-1]
+    c = repair.check_mesh(v, f)
+    assert not c.ok
+    expect = {"hole": c.boundary_edges == 3, "flipped_face": c.misoriented_edges == 3,
+              "duplicate": c.nonmanifold_edges == 3, "nonmanifold": c.nonmanifold_edges == 1,
+              "repeated": c.degenerate_faces == 1, "inside_out": c.volume < 0 and c.watertight
+              and c.winding_consistent}
+    assert expect[case], c
+
+
+def test_pipeline_stats_come_from_one_pass_and_agree_with_manifold3d(classic):
+    import manifold3d
+    s = classic.stats
+    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=classic.vertices_f32,
+                                            tri_verts=classic.faces.view(np.uint32)))
+    assert s["components"] == 1 and s["genus"] == m.genus()
+    assert math.isclose(s["volume"], m.volume(), rel_tol=1e-4)
+    assert math.isclose(s["area"], m.surface_area(), rel_tol=1e-4)
+    assert classic.faces.dtype == np.int32 and classic.vertices_f32.dtype == np.float32
+
+
+def test_stl_is_written_from_the_arrays_and_needs_no_fixing(classic):
+    v32, f = classic.vertices_f32, classic.faces
+    data = encode_mesh(".stl", v32, f)
+    assert not bytes(data[:5]).lower().startswith(b"solid")
+    assert int(np.frombuffer(bytes(data[80:84]), "<u4")[0]) == len(f) and len(data) == 84 + 50 * len(f)
+    rec = np.frombuffer(bytes(data), np.dtype([("n", "<f4", (3,)), ("v", "<f4", (3, 3)), ("a", "<u2")]),
+                        offset=84)
+    assert np.array_equal(rec["v"], v32[f]) and not rec["a"].any()
+    # what ADMesh does: recompute each normal from the float32 corners and compare
+    t = rec["v"].astype(np.float64)
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    assert np.abs(n - rec["n"]).max() < 1e-6
+    # exact-match topology: distinct vertices stay distinct in float32 and the file is closed
+    assert len(np.unique(v32, axis=0)) == len(v32)
+    m = trimesh.load(io.BytesIO(bytes(data)), file_type="stl")
+    assert m.is_watertight and m.is_winding_consistent and len(m.faces) == len(f)
+
+
+def test_ply_and_obj_round_trip(classic):
+    v32, f = classic.vertices_f32, classic.faces
+    cols = np.tile(np.array([[10, 20, 30, 255]], np.uint8), (len(v32), 1))
+    cols[::7, 0] = 200
+    m = trimesh.load(io.BytesIO(bytes(encode_mesh(".ply", v32, f, cols))), file_type="ply", process=False)
+    assert np.array_equal(np.asarray(m.vertices, np.float32), v32) and np.array_equal(m.faces, f)
+    assert np.array_equal(np.asarray(m.visual.vertex_colors), cols)
+    o = trimesh.load(io.BytesIO(encode_mesh(".obj", v32, f)), file_type="obj", process=False)
+    assert np.abs(np.asarray(o.vertices) - v32).max() < 1e-6 and np.array_equal(o.faces, f)
+
+
+def test_outputs_are_byte_deterministic():
+    s = small(EXAMPLES / "basilica.toml", 64)
+    a = mesh(s, max_error=0.6)
+    b = mesh(s, max_error=0.6)
+    assert a.stats["simplified"]
+    for ext in (".stl", ".ply", ".obj"):
+        assert bytes(encode_mesh(ext, a.vertices_f32, a.faces)) == bytes(encode_mesh(ext, b.vertices_f32, b.faces))
+
+
+def test_max_error_is_measured_both_ways_and_respected():
+    s = small(EXAMPLES / "basilica.toml", 80)
+    res = mesh(s, max_error=0.6)
+    st = res.stats
+    assert st["simplified"] and st["faces"] < st["faces_raw"] and st["simplify"]["passes"] in (1, 2)
+    bound_mm = 0.6 * res.voxel * res.scale
+    assert max(st["hausdorff_mm"]) <= bound_mm
+    # an independent measurement in scene units agrees
+    ab, ba = repair.hausdorff_both(res.raw_vertices, res.raw_faces, res.to_scene(res.vertices), res.faces)
+    assert max(ab, ba) <= 0.6 * res.voxel * 1.0001
+
+
+def test_tolerance_default_and_no_simplify():
+    assert Scene().print.tolerance_mm == 0.025
+    with pytest.raises(SceneError, match="print.tolerance_mm"):
+        Scene.from_dict({"print": {"tolerance_mm": -1}})
+    coarse = small(EXAMPLES / "basilica.toml", 80, tolerance_mm=1.2)
+    res = mesh(coarse)    # the default: simplified to the scene's tolerance
+    assert res.stats["simplified"] and res.stats["tolerance_mm"] == 1.2
+    assert max(res.stats["hausdorff_mm"]) <= 1.2
+    raw = mesh(coarse, simplify=False)
+    assert not raw.stats["simplified"] and raw.stats["faces"] == res.stats["faces_raw"]
+    off = mesh(small(EXAMPLES / "basilica.toml", 80, tolerance_mm=0.0))
+    assert not off.stats["simplified"] and off.stats["tolerance_mm"] is None
+
+
+def test_cli_reports_every_phase(tmp_path, capsys):
+    out, js = tmp_path / "m.stl", tmp_path / "m.json"
+    rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--resolution", "64", "--no-simplify",
+               "--json", str(js)])
+    assert rc == 0, capsys.readouterr().err
+    ph = json.loads(js.read_text())["phase_s"]
+    for k in ("sample", "extract", "weld", "clean", "simplify", "check", "write"):
+        assert k in ph and ph[k] >= 0, k
+    side = json.loads((tmp_path / "m.stl.json").read_text())
+    assert side["stats"]["phase_s"]["write"] == ph["write"] and side["versions"]["numpy"] == np.__version__
