@@ -19,7 +19,7 @@ from ..fractal.classify import is_dust
 from ..fractal.params import pack_julia
 from ..march.detail import resolve_iterations
 from ..march.palette import orbit_colors
-from ..march.tracer import point_values, warm_up
+from ..march.tracer import point_values
 from ..scene import Scene
 from . import printprep, repair
 from .extract import march_blocks, mesh_dense, weld_blocks
@@ -112,8 +112,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         phase[name] = phase.get(name, 0.0) + now - clock[0]
         clock[0] = now
 
-    warm_up()
-    ms = scene.mesh
+    ms = scene.mesh   # (no render warm-up: numba loads only the kernels a phase calls)
     n = int(resolution or ms.resolution)
     grid = mesh_grid(scene, n)
     level = mesh_level(scene, grid)
