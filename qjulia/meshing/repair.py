@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "clean", "remove_degenerate",
            "face_components", "keep_components", "orient_outward", "signed_volume", "face_geometry",
-           "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "surface_samples", "manifold_gate", "compact"]
+           "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "distances", "surface_samples", "manifold_gate", "compact"]
 
 
 class MeshError(RuntimeError):
@@ -340,15 +340,21 @@ def _meshlab(call):
         raise SimplifyError(str(e).strip().splitlines()[0] if str(e).strip() else "pymeshlab failed") from None
 
 
-def simplify(v, f, target_faces: int):
+def simplify(v, f, target_faces: int, *, protect: np.ndarray | None = None):
     """Quadric edge collapse to about target_faces faces, topology preserved (pymeshlab).
+    protect (F,) bool: faces left as they are (only the others are collapsed).
     Returns (vertices (V, 3) float64, faces (F, 3) int32)."""
     import pymeshlab
     ms = pymeshlab.MeshSet()
-    ms.add_mesh(_mesh(v, f))
+    if protect is None:
+        ms.add_mesh(_mesh(v, f))
+    else:
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(v, np.float64), face_matrix=np.asarray(f, np.int32),
+                                   f_scalar_array=(~np.asarray(protect, bool)).astype(np.float64)))
+        _meshlab(lambda: ms.compute_selection_by_condition_per_face(condselect="fq > 0.5"))
     _meshlab(lambda: ms.meshing_decimation_quadric_edge_collapse(
         targetfacenum=int(target_faces), preservetopology=True, preservenormal=True, optimalplacement=True,
-        planarquadric=True, qualitythr=0.3, autoclean=True))
+        planarquadric=True, qualitythr=0.3, autoclean=True, selected=protect is not None))
     m = ms.current_mesh()
     return m.vertex_matrix(), m.face_matrix().astype(np.int32)
 
@@ -361,57 +367,89 @@ def surface_samples(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return np.concatenate([v, (a + b + c) / 3.0, 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)])
 
 
-def hausdorff_both(v_a, f_a, v_b, f_b) -> tuple[float, float]:
-    """Measured one-sided Hausdorff distances (max over samples, the units of the vertices):
-    (A -> B: every vertex of A to the surface of B, B -> A: :func:`surface_samples` of B
-    to the surface of A). With A the dense raw mesh (triangles about half a voxel) its
-    vertices sample it densely; B's centroids and edge midpoints cover its large triangles.
-    Deterministic (pymeshlab's random face sampler is not used)."""
+def distances(v_a, f_a, v_b, f_b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Measured distances both ways (pymeshlab, the units of the vertices): (d_ab (V_a,): each
+    vertex of A to the surface of B, pts (S, 3): :func:`surface_samples` of B, d_ba (S,):
+    each of them to the surface of A). Deterministic: every vertex is a sample (pymeshlab's
+    random face sampler is not used)."""
     import pymeshlab
     ms = pymeshlab.MeshSet()
     ms.add_mesh(_mesh(v_a, f_a))
     ms.add_mesh(_mesh(v_b, f_b))
     pts = surface_samples(v_b, np.asarray(f_b))
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=pts))
-    # samplenum >= the vertex count: every vertex is a sample (fewer would be a random subset)
-    ab = _meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True,
-                                                    sampleface=False, samplenum=int(np.shape(v_a)[0]),
-                                                    maxdist=pymeshlab.PercentageValue(100.0)))
-    ba = _meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=2, targetmesh=0, samplevert=True,
-                                                    sampleface=False, samplenum=int(pts.shape[0]),
-                                                    maxdist=pymeshlab.PercentageValue(100.0)))
-    if ab["n_samples"] < np.shape(v_a)[0] or ba["n_samples"] < pts.shape[0]:
-        raise SimplifyError("pymeshlab measured fewer distance samples than asked")
-    return float(ab["max"]), float(ba["max"])
+    out = []
+    for src, dst, n in ((0, 1, int(np.shape(v_a)[0])), (2, 0, int(pts.shape[0]))):
+        # samplenum >= the vertex count: every vertex is a sample (fewer: a random subset)
+        r = _meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=src, targetmesh=dst, samplevert=True,
+                                                       sampleface=False, samplenum=n, savesample=True,
+                                                       maxdist=pymeshlab.PercentageValue(100.0)))
+        ms.set_current_mesh(ms.mesh_number() - 1)   # the sample points, quality = distance
+        d = np.asarray(ms.current_mesh().vertex_scalar_array(), np.float64)
+        if r["n_samples"] != n or d.shape[0] != n:
+            raise SimplifyError("pymeshlab measured a different number of distance samples than asked")
+        out.append(d)
+    return out[0], pts, out[1]
+
+
+def hausdorff_both(v_a, f_a, v_b, f_b) -> tuple[float, float]:
+    """Measured one-sided Hausdorff distances (A -> B, B -> A) from :func:`distances`: every
+    vertex of A, and every vertex, centroid and edge midpoint of B. With A the dense raw
+    mesh (triangles about half a voxel) its vertices sample it densely; B's centroids and
+    edge midpoints cover its large triangles."""
+    d_ab, _, d_ba = distances(v_a, f_a, v_b, f_b)
+    return float(d_ab.max(initial=0.0)), float(d_ba.max(initial=0.0))
 
 
 def hausdorff(v_a, f_a, v_b, f_b) -> float:
     """One-sided max distance from the vertices of A to the surface of B."""
-    import pymeshlab
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(_mesh(v_a, f_a))
-    ms.add_mesh(_mesh(v_b, f_b))
-    return float(_meshlab(lambda: ms.get_hausdorff_distance(
-        sampledmesh=0, targetmesh=1, samplevert=True, sampleface=False, samplenum=int(np.shape(v_a)[0]),
-        maxdist=pymeshlab.PercentageValue(100.0)))["max"])
+    return hausdorff_both(v_a, f_a, v_b, f_b)[0]
 
 
 #: measured error model of the quadric collapse on marching-cubes meshes of these sets:
-#: max error (voxels) ~= ERROR_K * (raw faces / faces) ** ERROR_P (classic, 192-512:
-#: ratio 0.5 -> 0.19 vox, 0.2 -> 0.41, 0.1 -> 1.15 at 192; the max is set by a few
-#: hundred outlier vertices, the mean is 20x lower)
-ERROR_K = 0.1
-ERROR_P = 1.1
-#: a pass is tried only when the model predicts at most this fraction of the raw faces
-MIN_GAIN = 0.8
+#: the 99.9th percentile of the raw vertices' distance to the simplified surface, in
+#: voxels, at a fraction r of the raw faces, ~= ERROR_K_VOX * (0.5 / r) ** ERROR_P
+#: (examples/classic.toml: resolution 192: r 0.7 -> 0.019 vox, 0.5 -> 0.043, 0.3 -> 0.099;
+#: 512: 0.5 -> 0.033, 0.25 -> 0.11). The maximum is set by a few outliers and falls
+#: slowly with the face count (192: 0.5 -> 0.19 vox, 0.3 -> 0.32; 512: 0.25 -> 1.06; 1024:
+#: 0.4 -> 0.73), which is why pass 1 aims the bulk at PASS1_AT of the bound and pass 2
+#: protects the outliers instead of re-targeting the whole mesh.
+ERROR_K_VOX = 0.04
+ERROR_P = 1.7
+PASS1_AT = 0.8
+#: pass 1 is tried only when the model predicts at most this fraction of the raw faces
+#: (a pass costs 15-25 us per raw face here; at the examples' resolutions and the default
+#: tolerance the model predicts about half, and the outliers then leave little), pass 2
+#: only when pass 1's faces plus the protected ones are at most MAX_PASS2 of them
+MIN_GAIN = 0.4
+MAX_PASS2 = 0.8
+#: pass 2 protects the raw faces within PROTECT_RINGS rings of a sample over PROTECT_AT * bound
+PROTECT_AT = 0.8
+PROTECT_RINGS = 2
 
 
 def predict_faces(faces: int, max_error_vox: float) -> int:
-    """Face target the error model predicts for max_error_vox (voxels)."""
+    """Pass 1's face target: the fraction r of the raw faces at which the error model puts
+    the bulk (99.9th percentile) of the distances at PASS1_AT * max_error_vox (voxels)."""
     if max_error_vox <= 0:
         return faces
-    r = (ERROR_K / max_error_vox) ** (1.0 / ERROR_P)
+    r = 0.5 * (ERROR_K_VOX / (PASS1_AT * max_error_vox)) ** (1.0 / ERROR_P)
     return int(min(faces, max(200, faces * r)))
+
+
+def _protected_faces(v, f, d_raw, pts, d_pts, limit) -> np.ndarray:
+    """(F,) bool: raw faces within PROTECT_RINGS rings of a raw vertex farther than limit from
+    the simplified surface, or of the raw vertices nearest a simplified-surface sample
+    farther than limit from the raw surface."""
+    bad = d_raw > limit
+    far = pts[d_pts > limit]
+    if far.shape[0]:
+        from scipy.spatial import cKDTree
+        _, nn = cKDTree(v).query(far, k=4)
+        bad[np.asarray(nn).ravel()] = True
+    for _ in range(PROTECT_RINGS):
+        bad[f[bad[f].any(axis=1)].ravel()] = True
+    return bad[f].any(axis=1)
 
 
 def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200):
@@ -419,50 +457,48 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     quadric-collapse passes.
 
     Pass 1 collapses to the face target the error model predicts (:func:`predict_faces`,
-    max_error / voxel in voxels) and measures the error both ways
-    (:func:`hausdorff_both`); pass 2 re-targets from that measurement with the model's
-    exponent (fewer faces when pass 1 was within the bound, more when it was not) when
-    that moves the target by more than 15 %. Every candidate must also pass
-    :func:`check_mesh`. Returns (v, f, info): the smallest candidate within the bound, or
-    the input itself (info["simplified"] False) when none is or the model predicts no
-    gain. info: passes, targets, faces and measured (raw -> simplified, simplified ->
-    raw) error of each pass, in the units of v; check: the :class:`MeshCheck` of the
-    returned mesh when simplified.
+    for max_error / voxel voxels) and measures the distances both ways
+    (:func:`distances`). When some exceed the bound, pass 2 collapses the raw mesh again
+    to pass 1's face count plus the protected faces, leaving the raw faces around every
+    sample over 0.8 of the bound (:func:`_protected_faces`) as they are, and measures
+    again. A candidate is accepted when both measured one-sided Hausdorff distances are
+    within the bound and it passes :func:`check_mesh`. Returns (v, f, info): the accepted
+    mesh, or the input itself (info["simplified"] False) when no pass is within the bound or
+    the model predicts no gain. info: passes, targets, faces and measured (raw ->
+    simplified, simplified -> raw) error of each pass in the units of v, protected faces;
+    check: the :class:`MeshCheck` of the returned mesh when simplified.
     """
     nf = int(f.shape[0])
     info = {"passes": 0, "targets": [], "faces": [], "hausdorff": [], "simplified": False}
-    t1 = max(min_faces, predict_faces(nf, max_error / voxel))
-    if t1 > MIN_GAIN * nf:
-        info["skipped"] = f"the error model predicts {t1} of {nf} faces for {max_error / voxel:.3g} voxels"
+    e_vox = max_error / voxel
+    target = max(min_faces, predict_faces(nf, e_vox))
+    if target > MIN_GAIN * nf:
+        info["skipped"] = f"the error model predicts {target} of {nf} faces for {e_vox:.3g} voxels"
         return v, f, info
-    best = None
-    target = t1
+    protect = None
     for p in range(2):
-        vs, fs = simplify(v, f, target)
+        vs, fs = simplify(v, f, target, protect=protect)
         if signed_volume(vs, fs) < 0:
             fs = np.ascontiguousarray(fs[:, ::-1])
-        ab, ba = hausdorff_both(v, f, vs, fs)
+        d_raw, pts, d_pts = distances(v, f, vs, fs)
+        ab, ba = float(d_raw.max(initial=0.0)), float(d_pts.max(initial=0.0))
         info["passes"] += 1
         info["targets"].append(int(target))
         info["faces"].append(int(fs.shape[0]))
         info["hausdorff"].append([ab, ba])
-        err = max(ab, ba)
-        chk = check_mesh(vs, fs) if err <= max_error else None
-        within = chk is not None and chk.ok
-        if within and (best is None or fs.shape[0] < best[1].shape[0]):
-            best = (vs, fs, chk)
-        if p == 1:
-            break
-        nxt = int(target * (err / max_error) ** (1.0 / ERROR_P) * (1.0 if within else 1.15))
-        nxt = max(min_faces, nxt)
-        if abs(nxt - target) < 0.15 * target or nxt > MIN_GAIN * nf:
-            break
-        target = nxt
-    if best is None:
-        return v, f, info
-    info["simplified"] = True
-    info["check"] = best[2]
-    return best[0], best[1], info
+        if max(ab, ba) <= max_error:
+            chk = check_mesh(vs, fs)
+            if chk.ok:
+                info["simplified"] = True
+                info["check"] = chk
+                return vs, fs, info
+        if p == 0:
+            protect = _protected_faces(v, f, d_raw, pts, d_pts, PROTECT_AT * max_error)
+            info["protected_faces"] = int(protect.sum())
+            target = int(fs.shape[0]) + int(protect.sum())
+            if target > MAX_PASS2 * nf:
+                break
+    return v, f, info
 
 
 # ----------------------------------------------------------------------------
