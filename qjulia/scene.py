@@ -342,15 +342,15 @@ class PrintSettings:
 
     tolerance_mm: the default mesh is simplified as far as its measured deviation from
     the raw marching-cubes mesh stays within this many millimetres at size_mm, both ways
-    (one-sided Hausdorff); 0 keeps the raw mesh. The default, 0.025 mm, is half the XY
-    pixel of a 50 um resin (MSLA) printer, the finest common consumer process (FDM
+    (one-sided Hausdorff distances); 0 keeps the raw mesh. The default, 0.025 mm, is half
+    the XY pixel of a 50 um resin (MSLA) printer, the finest common consumer process (FDM
     resolves about 0.1 mm in z and a 0.4 mm nozzle in XY; resin layers are 0.025-0.05 mm):
-    a deviation of half a pixel cannot move an edge by a pixel, so the printed part
-    cannot tell the simplified mesh from the raw one. Measured on examples/classic.toml
-    at 80 mm (see the README): the quadric collapse's max error is set by a few outlier
-    vertices, so 0.025 mm (0.05 voxel at resolution 192, 0.28 at 1024) keeps most faces
-    at low resolutions, where the raw mesh is already coarser than the printer, and
-    removes most of them at high ones.
+    a deviation of half a pixel cannot move an edge by a pixel, so the print cannot tell
+    the simplified mesh from the raw one. Measured on examples/classic.toml at 80 mm: the
+    quadric collapse keeps 99.9 % of the raw vertices within 0.021 mm at half the faces at
+    resolution 192 (0.0059 mm at 512) but its farthest vertex at 0.092 mm, so at the
+    examples' resolutions (0.05 voxel of tolerance) the raw mesh is kept (see
+    qjulia.meshing.repair.simplify_to_error for the error model).
     """
     size_mm: float = 80.0
     min_thickness_mm: float = 0.0
