@@ -36,6 +36,7 @@ import os
 import statistics
 import subprocess
 import sys
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -170,11 +171,19 @@ def fmt_phases(p: dict) -> str:
     return ", ".join(f"{k} {p[k]:.2f}" for k in keys)
 
 
+class _Lines(list):
+    """The report lines, printed as they are added."""
+
+    def append(self, line: str) -> None:
+        print(line, flush=True)
+        super().append(line)
+
+
 def bench_cases(a) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench_mesh_"))
     new_pp = str(ROOT)
     report: dict = {"base": a.base, "cases": {}}
-    lines = []
+    lines = _Lines()
     # warm the numba caches of both versions (and the OS file cache) untimed
     run_mesh_cli(new_pp, ["--resolution", "64", "--no-simplify"], tmp, "warm_new")
     if a.base:
@@ -282,10 +291,9 @@ def bench_cases(a) -> int:
                      f" -> {verdict(med(ratio) <= 2.0)}")
         report["cases"]["maxerr"] = case
 
-    for ln in lines:
-        print(ln)
     report["lines"] = lines
     Path(a.out).write_text(json.dumps(report, indent=2, default=str) + "\n")
+    shutil.rmtree(tmp, ignore_errors=True)
     return 0
 
 

@@ -171,38 +171,43 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     lap("clean")
     raw_v, raw_f = v, f
     check = None   # the predicate of the mesh as it stands, in scene units
-    tf = ms.target_faces if target_faces is None else int(target_faces)
-    me = ms.max_error if max_error is None else float(max_error)
+    # the simplification goal, first that applies (faces, or a bound in voxels or mm)
     ext_raw = float((v.max(axis=0) - v.min(axis=0)).max())
-    mm_per_unit_raw = scene.print.size_mm / ext_raw
+    k_mm = scene.print.size_mm / ext_raw          # mm per scene unit at the raw mesh's scale
     tol_mm = None
-    if max_error_mm is not None:
-        tol_mm = float(max_error_mm)
-    elif target_faces is None and max_error is None and tf == 0 and me == 0:
-        tol_mm = scene.print.tolerance_mm if scene.print.tolerance_mm > 0 else None
-    if tol_mm is not None and (target_faces is None or max_error_mm is not None):
-        tf, me = 0, tol_mm / (mm_per_unit_raw * grid.h)   # mm -> voxels at the raw mesh's scale
+    if target_faces is not None:
+        tf = int(target_faces)
+    elif max_error is not None:
+        tf, tol_mm = 0, float(max_error) * grid.h * k_mm
+    elif max_error_mm is not None:
+        tf, tol_mm = 0, float(max_error_mm)
+    elif ms.target_faces > 0:
+        tf = ms.target_faces
+    elif ms.max_error > 0:
+        tf, tol_mm = 0, ms.max_error * grid.h * k_mm
+    else:   # the default: sized to the printer
+        tf, tol_mm = 0, (scene.print.tolerance_mm if scene.print.tolerance_mm > 0 else None)
     simplified = False
     sinfo: dict = {}
-    if simplify and (tf > 0 or me > 0):
+    if simplify and (tf > 0 or tol_mm is not None):
+        # pymeshlab's quadric collapse is not scale-free: it runs in millimetres, where its
+        # error model was measured (in scene units its errors come out about 1.5x larger)
         try:
             if tf > 0:
-                vs, fs = repair.simplify(v, f, tf)
+                vs, fs = repair.simplify(v * k_mm, f, tf)
                 if repair.signed_volume(vs, fs) < 0:
                     fs = np.ascontiguousarray(fs[:, ::-1])
                 sinfo = {"target_faces": int(tf)}
-                chk = repair.check_mesh(vs, fs)
+            else:
+                vs, fs, sinfo = repair.simplify_to_error(v * k_mm, f, tol_mm, voxel=grid.h * k_mm)
+                sinfo["max_error_mm"] = tol_mm
+                sinfo["hausdorff_mm"] = sinfo.pop("hausdorff")
+            if tf > 0 or sinfo["simplified"]:
+                chk = sinfo.pop("check", None) or repair.check_mesh(vs, fs)
                 if chk.ok:
-                    v, f, simplified, check = vs, fs, True, chk
+                    v, f, simplified, check = vs / k_mm, fs, True, chk.scaled(1.0 / k_mm)
                 else:
                     warnings.append(f"simplification broke the mesh ({chk}); exporting the unsimplified mesh")
-            else:
-                vs, fs, sinfo = repair.simplify_to_error(v, f, me * grid.h, voxel=grid.h)
-                sinfo["max_error_mm"] = me * grid.h * mm_per_unit_raw
-                sinfo["hausdorff_mm"] = [[x * mm_per_unit_raw for x in pair] for pair in sinfo["hausdorff"]]
-                del sinfo["hausdorff"]
-                if sinfo["simplified"]:
-                    v, f, simplified, check = vs, fs, True, sinfo.pop("check")
         except repair.SimplifyError as e:  # never export a broken result: fall back, say so
             warnings.append(f"simplification failed ({e}); exporting the unsimplified mesh")
     lap("simplify")

@@ -174,10 +174,10 @@ class MeshCheck:
         return (self.watertight and self.winding_consistent and self.degenerate_faces == 0
                 and self.volume > 0)
 
-    def flipped(self) -> "MeshCheck":
-        """The predicate of the same mesh with every face reversed."""
+    def scaled(self, s: float) -> "MeshCheck":
+        """The predicate of the same mesh with its vertices multiplied by s > 0."""
         return MeshCheck(self.faces, self.vertices, self.boundary_edges, self.nonmanifold_edges,
-                         self.misoriented_edges, self.degenerate_faces, -self.volume, self.area,
+                         self.misoriented_edges, self.degenerate_faces, self.volume * s ** 3, self.area * s ** 2,
                          self.edges, self.components, self.genus)
 
 
@@ -424,7 +424,9 @@ PASS1_AT = 0.8
 MIN_GAIN = 0.4
 MAX_PASS2 = 0.8
 #: pass 2 protects the raw faces within PROTECT_RINGS rings of a sample over PROTECT_AT * bound
-PROTECT_AT = 0.8
+#: (0.8 let new outliers appear next to the protected patches; 0.5 protected so much that
+#: pymeshlab's collapse, restricted to the rest, kept 89 % of the faces at 0.1 mm on classic)
+PROTECT_AT = 0.65
 PROTECT_RINGS = 2
 
 
@@ -460,7 +462,7 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     for max_error / voxel voxels) and measures the distances both ways
     (:func:`distances`). When some exceed the bound, pass 2 collapses the raw mesh again
     to pass 1's face count plus the protected faces, leaving the raw faces around every
-    sample over 0.8 of the bound (:func:`_protected_faces`) as they are, and measures
+    sample over PROTECT_AT of the bound (:func:`_protected_faces`) as they are, and measures
     again. A candidate is accepted when both measured one-sided Hausdorff distances are
     within the bound and it passes :func:`check_mesh`. Returns (v, f, info): the accepted
     mesh, or the input itself (info["simplified"] False) when no pass is within the bound or
