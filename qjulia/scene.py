@@ -349,8 +349,9 @@ class PrintSettings:
     the simplified mesh from the raw one. Measured on examples/classic.toml at 80 mm: the
     quadric collapse keeps 99.9 % of the raw vertices within 0.021 mm at half the faces at
     resolution 192 (0.0059 mm at 512) but its farthest vertex at 0.092 mm, so at the
-    examples' resolutions (0.05 voxel of tolerance) the raw mesh is kept (see
-    qjulia.meshing.repair.simplify_to_error for the error model).
+    examples' resolutions (0.05 voxel of tolerance) the raw mesh is kept, and raw meshes
+    over a million faces are not simplified by default (see qjulia.meshing.pipeline and
+    qjulia.meshing.repair.simplify_to_error for the cost and the error model).
     """
     size_mm: float = 80.0
     min_thickness_mm: float = 0.0

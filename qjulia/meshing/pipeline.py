@@ -81,6 +81,13 @@ def mesh_level(scene: Scene, grid: Grid) -> float:
     return level
 
 
+#: the default tolerance is applied to raw meshes of at most this many faces: pymeshlab's
+#: collapse plus the distance measurement cost 20-45 us per raw face on the 2-core machine
+#: (classic at 1024, 8.2 M faces, two passes: 369 s and 10 GB peak RSS for 1/1.75 of the
+#: faces); an explicit max_error / max_error_mm always runs
+DEFAULT_SIMPLIFY_MAX_FACES = 1_000_000
+
+
 def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -94,8 +101,9 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
 
     Simplification goal, first that applies: target_faces, max_error (voxels) or
     max_error_mm (mm at print.size_mm), mesh.target_faces, mesh.max_error, and by
-    default print.tolerance_mm (the error bounds are measured, both ways, see
-    :func:`repair.simplify_to_error`); simplify=False keeps the raw mesh. Raises
+    default print.tolerance_mm for raw meshes of at most DEFAULT_SIMPLIFY_MAX_FACES faces
+    (the error bounds are measured, both ways, see :func:`repair.simplify_to_error`);
+    simplify=False keeps the raw mesh. Raises
     repair.MeshError when there is no surface in the bounds or no valid mesh can be
     made.
 
@@ -172,6 +180,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     raw_v, raw_f = v, f
     check = None   # the predicate of the mesh as it stands, in scene units
     # the simplification goal, first that applies (faces, or a bound in voxels or mm)
+    default_tol = False
     ext_raw = float((v.max(axis=0) - v.min(axis=0)).max())
     k_mm = scene.print.size_mm / ext_raw          # mm per scene unit at the raw mesh's scale
     tol_mm = None
@@ -187,9 +196,14 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         tf, tol_mm = 0, ms.max_error * grid.h * k_mm
     else:   # the default: sized to the printer
         tf, tol_mm = 0, (scene.print.tolerance_mm if scene.print.tolerance_mm > 0 else None)
+        default_tol = True
     simplified = False
     sinfo: dict = {}
-    if simplify and (tf > 0 or tol_mm is not None):
+    if simplify and tol_mm is not None and default_tol and f.shape[0] > DEFAULT_SIMPLIFY_MAX_FACES:
+        sinfo = {"passes": 0, "simplified": False, "max_error_mm": tol_mm,
+                 "skipped": f"the default tolerance is not applied to {f.shape[0]} raw faces (over "
+                            f"{DEFAULT_SIMPLIFY_MAX_FACES}: a pass costs minutes); --max-error {tol_mm:g}mm forces it"}
+    elif simplify and (tf > 0 or tol_mm is not None):
         # pymeshlab's quadric collapse is not scale-free: it runs in millimetres, where its
         # error model was measured (in scene units its errors come out about 1.5x larger)
         try:
