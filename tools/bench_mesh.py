@@ -21,6 +21,8 @@ Cases and targets:
 * ``1024tol``: --resolution 1024 with the default tolerance: <= 20 s whole, <= 1/5 of the
   raw faces, measured Hausdorff (both ways) within the tolerance, and ``qjulia validate``
   IoU >= 0.99 in every view (the validation is not timed).
+* ``1024forced`` (opt-in): the same bound as an explicit --max-error (the default skips
+  raw meshes over 1 M faces).
 * ``maxerr``:  --max-error 0.1mm at the scene's resolution: the simplify phase <= 2x one
   quadric-collapse pass (``--target-faces`` to the same face count), and the whole job
   against the baseline's binary search.
@@ -238,23 +240,30 @@ def bench_cases(a) -> int:
                      f"<= 1.5 GB peak RSS: {max(rss):.0f} MB -> {verdict(max(rss) <= 1536)}")
         report["cases"]["1024raw"] = case
 
-    if "1024tol" in a.cases:
+    for key in ("1024tol", "1024forced"):
+        if key not in a.cases:
+            continue
         args = ["--resolution", "1024"]
-        r = run_mesh_cli(new_pp, args, tmp, "n1024tol")
+        if key == "1024forced":   # the default tolerance as an explicit bound (runs past the 1 M face guard)
+            sys.path.insert(0, str(ROOT))
+            from qjulia import Scene
+            args += ["--max-error", f"{Scene.from_toml(SCENE).print.tolerance_mm:g}mm"]
+        r = run_mesh_cli(new_pp, args, tmp, f"n{key}")
         st = r["stats"]
         tol = st.get("tolerance_mm")
         hd = st.get("hausdorff_mm")
         case = {"new_wall_s": r["wall_s"], "new_rss_mb": r["peak_rss_mb"], "phase_s": st["phase_s"],
                 "faces": st["faces"], "faces_raw": st["faces_raw"], "simplify": st["simplify"],
                 "tolerance_mm": tol, "hausdorff_mm": hd}
-        lines.append(f"1024 default tolerance ({tol} mm): whole {r['wall_s']:.2f} s, peak RSS "
+        lines.append(f"1024 {'default tolerance' if key == '1024tol' else '--max-error'} ({tol} mm): "
+                     f"whole {r['wall_s']:.2f} s, peak RSS "
                      f"{r['peak_rss_mb']:.0f} MB, faces {st['faces']} of {st['faces_raw']} "
                      f"(1/{st['faces_raw'] / max(st['faces'], 1):.1f}), simplify {st['simplify']}")
         lines.append(f"  phases: {fmt_phases(st['phase_s'])}")
-        v = run_process([sys.executable, "-m", "qjulia", "validate", str(SCENE), r["output"], "--json",
-                         str(tmp / "val1024.json")], new_pp)
-        val = json.loads((tmp / "val1024.json").read_text()) if v["rc"] in (0, 1) and \
-            (tmp / "val1024.json").exists() else None
+        vj = tmp / f"val_{key}.json"
+        v = run_process([sys.executable, "-m", "qjulia", "validate", str(SCENE), r["output"], "--json", str(vj)],
+                        new_pp)
+        val = json.loads(vj.read_text()) if v["rc"] in (0, 1) and vj.exists() else None
         min_iou = min(x["iou"] for x in val["views"]) if val else float("nan")
         case["validation_min_iou"] = min_iou
         lines.append(f"  target <= 20 s whole: {r['wall_s']:.2f} s -> {verdict(r['wall_s'] <= 20)}; "
@@ -262,7 +271,7 @@ def bench_cases(a) -> int:
                      f"{verdict(st['faces'] * 5 <= st['faces_raw'])}; Hausdorff within {tol} mm: {hd} -> "
                      f"{verdict(bool(hd) and max(hd) <= tol)}; min IoU over views {min_iou:.4f} -> "
                      f"{verdict(min_iou >= 0.99)}")
-        report["cases"]["1024tol"] = case
+        report["cases"][key] = case
 
     if "maxerr" in a.cases:
         args = ["--max-error", "0.1mm"]
@@ -333,7 +342,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--repeats-1024", type=int, default=1)
     ap.add_argument("--cases", nargs="+", default=["512raw", "1024raw", "1024tol", "maxerr"],
-                    choices=["512raw", "1024raw", "1024tol", "maxerr"])
+                    choices=["512raw", "1024raw", "1024tol", "1024forced", "maxerr"],
+                    help="1024forced (not run by default: minutes and ~10 GB): the default tolerance as an "
+                         "explicit --max-error at 1024, past the default's 1 M face guard")
     ap.add_argument("--core", action="store_true", help="the sampling + marching cubes benchmark instead")
     ap.add_argument("--sizes", type=int, nargs="+", default=[256, 512, 1024])
     ap.add_argument("--dense-up-to", type=int, default=512)
