@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import sys
-import time
-from pathlib import Path
 
 from .common import Progress, UsageError, add_scene_args, load_scene, parse_size, say_auto
 
@@ -38,18 +36,6 @@ def add_mesh(sub) -> None:
     p.set_defaults(run=run_mesh)
 
 
-def _versions(qjulia_version: str) -> dict:
-    """Versions of the libraries behind the mesh, from the installed metadata (no imports)."""
-    from importlib.metadata import PackageNotFoundError, version
-    out = {"qjulia": qjulia_version}
-    for name in ("numpy", "scikit-image", "trimesh", "pymeshlab", "manifold3d"):
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            out[name] = "?"
-    return out
-
-
 def estimate_memory_gb(resolution: int, dense: bool) -> float:
     """Rough peak memory: dense float32 grid plus MC output; sparse ~ surface-proportional."""
     n = resolution + 1
@@ -60,9 +46,8 @@ def estimate_memory_gb(resolution: int, dense: bool) -> float:
 
 def run_mesh(args) -> int:
     import dataclasses
-    from .._version import __version__
-    from ..io.files import check_output_path, write_json
-    from ..meshing.export import MESH_FORMATS, write_mesh
+    from ..io.files import check_output_path
+    from ..meshing.export import MESH_FORMATS
     from ..meshing.pipeline import mesh
     from ..meshing.repair import MeshError
     scene = load_scene(args)
@@ -123,14 +108,7 @@ def run_mesh(args) -> int:
                                raw_vertices=res.raw_vertices if res.stats["simplified"] else None)
         res.stats["validation"] = {**rep.summary, "vertex_level_error": rep.vertex_level_error,
                                    "views": len(rep.views), "size": [w, h]}
-    t0 = time.perf_counter()
-    write_mesh(out, res.vertices_f32, res.faces, res.colors)
-    res.stats["phase_s"]["write"] = time.perf_counter() - t0
-    side = {"output": str(out), "scene": scene.to_dict(), "stats": res.stats, "warnings": res.warnings,
-            "versions": _versions(__version__)}
-    write_json(Path(str(out) + ".json"), side)
-    if args.json:
-        write_json(args.json, res.stats)
+    res.save(out, json=args.json)
     s = res.stats
     say_auto(s)
     simp = ""

@@ -11,21 +11,24 @@ import logging
 import resource
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from ..fractal.classify import is_dust
 from ..fractal.params import pack_julia
+from ..io.files import check_output_path, write_json
 from ..march.detail import resolve_iterations
 from ..march.palette import orbit_colors
 from ..march.tracer import point_values
 from ..scene import Scene
 from . import printprep, repair
+from .export import MESH_FORMATS, write_mesh
 from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import Grid, sample_dense, sample_sparse
 
-__all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level"]
+__all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar"]
 
 log = logging.getLogger(__name__)
 
@@ -51,9 +54,50 @@ class MeshResult:
     raw_vertices: np.ndarray | None = None   # before simplification, scene units
     raw_faces: np.ndarray | None = None
     vertices_f32: np.ndarray | None = None
+    scene: Scene | None = None               # the scene that was meshed (for the sidecar)
 
     def to_scene(self, v_mm: np.ndarray) -> np.ndarray:
         return (np.asarray(v_mm, np.float64) - self.offset) / self.scale
+
+    def save(self, path: str | Path, *, json: str | Path | None = None) -> Path:
+        """Write the mesh (format by extension: .stl .glb .3mf .ply .obj; vertex colours
+        in GLB and PLY; the float32 vertices the manifold gate checked) atomically, and its
+        JSON sidecar PATH.json (see :func:`sidecar`) that ``qjulia validate`` reads; json:
+        also write the stats alone there. stats["phase_s"]["write"] gets the mesh write's
+        seconds. Raises qjulia.io.files.OutputError for a bad path before writing anything."""
+        out = check_output_path(path, tuple(MESH_FORMATS))
+        if json is not None:
+            check_output_path(json, (".json",))
+        t0 = time.perf_counter()
+        write_mesh(out, self.vertices_f32 if self.vertices_f32 is not None else self.vertices, self.faces,
+                   self.colors)
+        self.stats.setdefault("phase_s", {})["write"] = time.perf_counter() - t0
+        write_json(Path(str(out) + ".json"), sidecar(self, out))
+        if json is not None:
+            write_json(json, self.stats)
+        return out
+
+
+def _versions() -> dict:
+    """Versions of the libraries behind the mesh, from the installed metadata (no imports)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from .._version import __version__
+    out = {"qjulia": __version__}
+    for name in ("numpy", "scikit-image", "trimesh", "pymeshlab", "manifold3d"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "?"
+    return out
+
+
+def sidecar(result: MeshResult, output: str | Path) -> dict:
+    """The mesh's JSON sidecar: output path, the scene, stats (incl. the mm-to-scene mapping
+    scale_mm_per_unit / offset_mm, level, voxel, iterations, phase_s), warnings and library
+    versions."""
+    return {"output": str(output), "scene": result.scene.to_dict() if result.scene is not None else None,
+            "stats": result.stats, "warnings": result.warnings, "versions": _versions()}
 
 
 def mesh_grid(scene: Scene, resolution: int) -> Grid:
@@ -168,9 +212,9 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     c = repair.clean(vi, fi, keep=ms.keep, min_faces=ms.min_component_faces)
     del vi, fi
     v, f = c.vertices, c.faces
-    if dust:
-        warnings.append(f"c is dust (a totally disconnected set): found {c.kept + c.dropped} pieces, "
-                        f"kept {c.kept}")
+    if dust:  # pieces are the outer shells (positive volume); cavities inside them are not pieces
+        warnings.append(f"c is dust (a totally disconnected set): found {c.bodies} pieces "
+                        f"({c.voids} internal voids), kept {c.kept} mesh components")
     volume = c.volume
     if volume < 0:   # marching cubes winds outward; a negative volume means it did not
         f = np.ascontiguousarray(f[:, ::-1])
@@ -213,7 +257,8 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
                     fs = np.ascontiguousarray(fs[:, ::-1])
                 sinfo = {"target_faces": int(tf)}
             else:
-                vs, fs, sinfo = repair.simplify_to_error(v * k_mm, f, tol_mm, voxel=grid.h * k_mm)
+                vs, fs, sinfo = repair.simplify_to_error(v * k_mm, f, tol_mm, voxel=grid.h * k_mm,
+                                                         skip_above=repair.MIN_GAIN if default_tol else 1.0)
                 sinfo["max_error_mm"] = tol_mm
                 sinfo["hausdorff_mm"] = sinfo.pop("hausdorff")
             if tf > 0 or sinfo["simplified"]:
@@ -302,7 +347,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         stats["iterations_auto"] = auto
     for w in warnings:
         log.warning(w)
-    return MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f, v32)
+    return MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f, v32, scene=scene)
 
 
 def vertex_colors(scene: Scene, v_scene: np.ndarray, P: np.ndarray, by: str = "trap") -> np.ndarray:

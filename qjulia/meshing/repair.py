@@ -18,7 +18,7 @@ import numba as nb
 import numpy as np
 
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "clean", "remove_degenerate",
-           "face_components", "keep_components", "orient_outward", "signed_volume", "face_geometry",
+           "face_components", "shell_counts", "keep_components", "orient_outward", "signed_volume", "face_geometry",
            "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "distances", "surface_samples", "manifold_gate", "compact"]
 
 
@@ -102,7 +102,7 @@ def edge_keys_np(f: np.ndarray, nv: int) -> np.ndarray:
 
 @nb.njit(cache=True)
 def _edge_runs_nb(keys):  # pragma: no cover - compiled
-    # keys sorted: runs of equal undirected key (key >> 1)
+    # keys sorted: runs of equal undirected key (key >> 1), equal directed keys adjacent
     n = keys.shape[0]
     edges = 0
     boundary = 0
@@ -113,6 +113,8 @@ def _edge_runs_nb(keys):  # pragma: no cover - compiled
         u = keys[i] >> 1
         j = i + 1
         while j < n and (keys[j] >> 1) == u:
+            if keys[j] == keys[j - 1] and (j - 1 == i or keys[j - 1] != keys[j - 2]):
+                misoriented += 1     # a directed edge used more than once
             j += 1
         cnt = j - i
         edges += 1
@@ -120,23 +122,21 @@ def _edge_runs_nb(keys):  # pragma: no cover - compiled
             boundary += 1
         elif cnt > 2:
             nonmanifold += 1
-        elif (keys[i] & 1) == (keys[i + 1] & 1):
-            misoriented += 1
         i = j
     return edges, boundary, nonmanifold, misoriented
 
 
 def edge_runs_np(keys: np.ndarray) -> tuple[int, int, int, int]:
     """numpy twin of the run kernel: (undirected edges, boundary (used once), non-manifold
-    (used more than twice), misoriented (used twice in the same direction)) of sorted keys."""
+    (used more than twice), misoriented (directed edges used more than once)) of sorted keys."""
     if keys.size == 0:
         return 0, 0, 0, 0
     und = keys >> 1
     start = np.flatnonzero(np.r_[True, und[1:] != und[:-1]])
     cnt = np.diff(np.r_[start, keys.size])
-    two = start[cnt == 2]
-    mis = int(((keys[two] & 1) == (keys[two + 1] & 1)).sum())
-    return int(start.size), int((cnt == 1).sum()), int((cnt > 2).sum()), mis
+    dstart = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    dcnt = np.diff(np.r_[dstart, keys.size])
+    return int(start.size), int((cnt == 1).sum()), int((cnt > 2).sum()), int((dcnt > 1).sum())
 
 
 # ----------------------------------------------------------------------------
@@ -153,7 +153,7 @@ class MeshCheck:
     vertices: int
     boundary_edges: int        # undirected edges used by one face
     nonmanifold_edges: int     # undirected edges used by more than two faces
-    misoriented_edges: int     # edges used twice in the same direction
+    misoriented_edges: int     # directed edges used more than once (same direction twice)
     degenerate_faces: int      # faces with a repeated vertex index or zero area
     volume: float
     area: float = 0.0
@@ -263,7 +263,9 @@ class Cleaned:
     """A cleaned mesh and what cleaning measured on the way (so nothing is computed twice).
 
     area, volume: of the kept faces, in the mesh's units; kept/dropped: components;
-    sizes: face counts of the kept components, largest first."""
+    sizes: face counts of the kept components, largest first; bodies/voids: components
+    (before the selection) with positive / negative signed volume, i.e. solid pieces and
+    cavities inside them (outward winding)."""
     vertices: np.ndarray
     faces: np.ndarray
     degenerate_removed: int
@@ -272,6 +274,8 @@ class Cleaned:
     sizes: list = field(default_factory=list)
     area: float = 0.0
     volume: float = 0.0
+    bodies: int = 0
+    voids: int = 0
 
 
 def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0) -> Cleaned:
@@ -303,7 +307,19 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
     v2, f2 = compact(v, f)
     sizes = sorted((int(c) for c in counts[good]), reverse=True)
     return Cleaned(v2, f2, n_bad, int(good.size), int(counts.size - good.size), sizes,
-                   float(area_c[good].sum() / 2.0), float(vol_c[good].sum() / 6.0))
+                   float(area_c[good].sum() / 2.0), float(vol_c[good].sum() / 6.0),
+                   int((vol_c > 0).sum()), int((vol_c < 0).sum()))
+
+
+def shell_counts(v: np.ndarray, f: np.ndarray) -> tuple[int, int]:
+    """(bodies, voids) of an outward-wound closed mesh: components with positive signed
+    volume are solid bodies, those with negative volume are cavities inside a body."""
+    if f.shape[0] == 0:
+        return 0, 0
+    lab = face_components(v, f)
+    vol = np.bincount(lab, weights=face_geometry(v, f)[1])
+    vol = vol[np.bincount(lab) > 0]
+    return int((vol > 0).sum()), int((vol < 0).sum())
 
 
 def remove_degenerate(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -417,12 +433,16 @@ def hausdorff(v_a, f_a, v_b, f_b) -> float:
 ERROR_K_VOX = 0.04
 ERROR_P = 1.7
 PASS1_AT = 0.8
-#: pass 1 is tried only when the model predicts at most this fraction of the raw faces
-#: (a pass costs 15-25 us per raw face here; at the examples' resolutions and the default
-#: tolerance the model predicts about half, and the outliers then leave little), pass 2
-#: only when pass 1's faces plus the protected ones are at most MAX_PASS2 of them
+#: the default tolerance tries pass 1 only when the model predicts at most MIN_GAIN of the
+#: raw faces (a pass costs 15-25 us per raw face here; at the examples' resolutions and the
+#: default tolerance the model predicts about half, and the outliers then leave little);
+#: pass 1 aims at most MAX_PASS1, pass 2 at most MAX_PASS2 of the raw faces
 MIN_GAIN = 0.4
-MAX_PASS2 = 0.8
+MAX_PASS1 = 0.9
+MAX_PASS2 = 0.99
+#: pass 2 protects the outliers when their neighbourhoods are at most this fraction of the
+#: faces, and re-targets the whole mesh otherwise
+PROTECT_MAX = 0.15
 #: pass 2 protects the raw faces within PROTECT_RINGS rings of a sample over PROTECT_AT * bound
 #: (0.8 let new outliers appear next to the protected patches; 0.5 protected so much that
 #: pymeshlab's collapse, restricted to the rest, kept 89 % of the faces at 0.1 mm on classic)
@@ -454,29 +474,35 @@ def _protected_faces(v, f, d_raw, pts, d_pts, limit) -> np.ndarray:
     return bad[f].any(axis=1)
 
 
-def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200):
+def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200,
+                      skip_above: float = 1.0):
     """Fewest faces within max_error (units of v) of the input, both ways, in at most two
     quadric-collapse passes.
 
     Pass 1 collapses to the face target the error model predicts (:func:`predict_faces`,
-    for max_error / voxel voxels) and measures the distances both ways
-    (:func:`distances`). When some exceed the bound, pass 2 collapses the raw mesh again
-    to pass 1's face count plus the protected faces, leaving the raw faces around every
-    sample over PROTECT_AT of the bound (:func:`_protected_faces`) as they are, and measures
-    again. A candidate is accepted when both measured one-sided Hausdorff distances are
-    within the bound and it passes :func:`check_mesh`. Returns (v, f, info): the accepted
-    mesh, or the input itself (info["simplified"] False) when no pass is within the bound or
-    the model predicts no gain. info: passes, targets, faces and measured (raw ->
-    simplified, simplified -> raw) error of each pass in the units of v, protected faces;
-    check: the :class:`MeshCheck` of the returned mesh when simplified.
+    for max_error / voxel voxels; at most MAX_PASS1 of the faces) and measures the
+    distances both ways (:func:`distances`); it is skipped when the model predicts more
+    than skip_above of the faces. When some distances exceed the bound, pass 2 collapses
+    the raw mesh again: with few outliers (their neighbourhoods at most PROTECT_MAX of the
+    faces) to pass 1's face count plus the protected faces, leaving the raw faces around
+    every sample over PROTECT_AT of the bound as they are (:func:`_protected_faces`); with
+    many, to a face target predicted from pass 1's measured maximum (max error ~ 1 / faces,
+    with a 25 % margin), up to MAX_PASS2 of the faces. A candidate is accepted when it has
+    fewer faces than the input, both measured one-sided Hausdorff distances are within the
+    bound and it passes :func:`check_mesh`. Returns (v, f, info): the accepted mesh, or
+    the input itself (info["simplified"] False). info: passes, targets, faces and measured
+    (raw -> simplified, simplified -> raw) error of each pass in the units of v, pass2
+    ("protect" or "retarget"), protected faces; check: the :class:`MeshCheck` of the
+    returned mesh when simplified.
     """
     nf = int(f.shape[0])
     info = {"passes": 0, "targets": [], "faces": [], "hausdorff": [], "simplified": False}
     e_vox = max_error / voxel
     target = max(min_faces, predict_faces(nf, e_vox))
-    if target > MIN_GAIN * nf:
+    if target > skip_above * nf or nf <= min_faces:
         info["skipped"] = f"the error model predicts {target} of {nf} faces for {e_vox:.3g} voxels"
         return v, f, info
+    target = min(target, int(MAX_PASS1 * nf))
     protect = None
     for p in range(2):
         vs, fs = simplify(v, f, target, protect=protect)
@@ -488,16 +514,21 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
         info["targets"].append(int(target))
         info["faces"].append(int(fs.shape[0]))
         info["hausdorff"].append([ab, ba])
-        if max(ab, ba) <= max_error:
+        if max(ab, ba) <= max_error and fs.shape[0] < nf:
             chk = check_mesh(vs, fs)
             if chk.ok:
                 info["simplified"] = True
                 info["check"] = chk
                 return vs, fs, info
         if p == 0:
-            protect = _protected_faces(v, f, d_raw, pts, d_pts, PROTECT_AT * max_error)
-            info["protected_faces"] = int(protect.sum())
-            target = int(fs.shape[0]) + int(protect.sum())
+            prot = _protected_faces(v, f, d_raw, pts, d_pts, PROTECT_AT * max_error)
+            if prot.sum() <= PROTECT_MAX * nf:
+                protect = prot
+                info["pass2"], info["protected_faces"] = "protect", int(prot.sum())
+                target = int(fs.shape[0]) + int(prot.sum())
+            else:
+                info["pass2"] = "retarget"
+                target = int(fs.shape[0] * max(ab, ba) / max_error * 1.25)
             if target > MAX_PASS2 * nf:
                 break
     return v, f, info
