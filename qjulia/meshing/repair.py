@@ -440,9 +440,6 @@ PASS1_AT = 0.8
 MIN_GAIN = 0.4
 MAX_PASS1 = 0.9
 MAX_PASS2 = 0.99
-#: pass 2 protects the outliers when their neighbourhoods are at most this fraction of the
-#: faces, and re-targets the whole mesh otherwise
-PROTECT_MAX = 0.15
 #: pass 2 protects the raw faces within PROTECT_RINGS rings of a sample over PROTECT_AT * bound
 #: (0.8 let new outliers appear next to the protected patches; 0.5 protected so much that
 #: pymeshlab's collapse, restricted to the rest, kept 89 % of the faces at 0.1 mm on classic)
@@ -483,11 +480,11 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     for max_error / voxel voxels; at most MAX_PASS1 of the faces) and measures the
     distances both ways (:func:`distances`); it is skipped when the model predicts more
     than skip_above of the faces. When some distances exceed the bound, pass 2 collapses
-    the raw mesh again: with few outliers (their neighbourhoods at most PROTECT_MAX of the
-    faces) to pass 1's face count plus the protected faces, leaving the raw faces around
-    every sample over PROTECT_AT of the bound as they are (:func:`_protected_faces`); with
-    many, to a face target predicted from pass 1's measured maximum (max error ~ 1 / faces,
-    with a 25 % margin), up to MAX_PASS2 of the faces. A candidate is accepted when it has
+    the raw mesh again, to the smaller of two targets (at most MAX_PASS2 of the faces):
+    "protect", pass 1's face count plus the protected faces, leaving the raw faces around
+    every sample over PROTECT_AT of the bound as they are (:func:`_protected_faces`; good
+    when the outliers are few), or "retarget", a face target predicted from pass 1's
+    measured maximum (max error ~ 1 / faces, with a 25 % margin; good when they are many). A candidate is accepted when it has
     fewer faces than the input, both measured one-sided Hausdorff distances are within the
     bound and it passes :func:`check_mesh`. Returns (v, f, info): the accepted mesh, or
     the input itself (info["simplified"] False). info: passes, targets, faces and measured
@@ -520,15 +517,16 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
                 info["simplified"] = True
                 info["check"] = chk
                 return vs, fs, info
-        if p == 0:
+        if p == 0:   # the smaller of the two targets
             prot = _protected_faces(v, f, d_raw, pts, d_pts, PROTECT_AT * max_error)
-            if prot.sum() <= PROTECT_MAX * nf:
-                protect = prot
+            t_protect = int(fs.shape[0]) + int(prot.sum())
+            t_retarget = int(fs.shape[0] * max(ab, ba) / max_error * 1.25)
+            if t_protect < t_retarget:
+                protect, target = prot, t_protect
                 info["pass2"], info["protected_faces"] = "protect", int(prot.sum())
-                target = int(fs.shape[0]) + int(prot.sum())
             else:
+                target = t_retarget
                 info["pass2"] = "retarget"
-                target = int(fs.shape[0] * max(ab, ba) / max_error * 1.25)
             if target > MAX_PASS2 * nf:
                 break
     return v, f, info
