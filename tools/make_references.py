@@ -47,10 +47,13 @@ def reference_scene(path: Path) -> Scene:
 
 
 def reference_settings(path: Path) -> dict:
-    """The settings a reference depends on: the scene as rendered (after the dust step policy)."""
+    """The settings a reference depends on: the parts of the scene a render reads (fractal,
+    camera, lights, render settings after the dust step policy); mesh and print keys are not
+    part of it, so a new mesh option does not make the references stale."""
     s = reference_scene(path)
     rs, _ = step_policy(s.julia, s.render)
     scene = dataclasses.replace(s, render=rs).to_dict()
+    scene = {k: scene[k] for k in ("julia", "camera", "light", "render")}
     return {"scene": scene, "size": SIZE, "ssaa": 1, "bit_depth": 8}
 
 

@@ -32,8 +32,8 @@ def add_mesh(sub) -> None:
     g.add_argument("--target-faces", type=int, metavar="F",
                    help="simplify to about F faces " + scene_default("mesh.target_faces"))
     g.add_argument("--max-error", metavar="E",
-                   help="simplify while staying within E voxels, or E mm with a suffix: 0.1mm "
-                        + scene_default("mesh.max_error"))
+                   help="simplify while staying within E voxels, or E mm with a suffix: 0.1mm, measured "
+                        "both ways (default: the scene's mesh.max_error, else print.tolerance_mm)")
     g.add_argument("--no-simplify", action="store_true", help="export the marching-cubes mesh as is")
     p.add_argument("--dense", action="store_true", help="sample the dense grid (the slow reference path)")
     p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations"),
@@ -138,8 +138,14 @@ def run_mesh(args) -> int:
     res.save(out, json=args.json)
     s = res.stats
     say_auto(s)
-    print(f"wrote {out}: {s['faces']} faces, genus {s['genus']}, volume {s['volume']:.1f} mm^3, "
-          f"{s['elapsed_s']:.2f}s, {100 * s['eval_fraction']:.1f}% of dense evaluations")
+    simp = ""
+    if s["simplified"] and "hausdorff_mm" in s:
+        simp = (f" (of {s['faces_raw']}, within {s['hausdorff_mm'][0]:.3g} / {s['hausdorff_mm'][1]:.3g} mm "
+                f"of the raw mesh)")
+    elif s["simplified"]:
+        simp = f" (of {s['faces_raw']})"
+    print(f"wrote {out}: {s['faces']} faces{simp}, genus {s['genus']}, volume {s['volume']:.1f} mm^3, "
+          f"{s['elapsed_s'] + s['phase_s']['write']:.2f}s, {100 * s['eval_fraction']:.1f}% of dense evaluations")
     if args.validate:
         v = s["validation"]
         print(f"validation: min IoU {v['min_iou']:.4f}, worst median depth {v['max_depth_median']:.2f} vox, "

@@ -54,7 +54,7 @@ def test_cli_and_api_write_the_same_sidecar(tmp_path, capsys):
     api = json.loads((tmp_path / "api.stl.json").read_text())
     assert set(cli) == set(api) and cli["versions"] == api["versions"]
     assert cli["warnings"] == api["warnings"]
-    timing = {"elapsed_s", "sample_mesh_s", "peak_rss_mb"}
+    timing = {"elapsed_s", "sample_mesh_s", "peak_rss_mb", "phase_s"}
     assert {k: v for k, v in cli["stats"].items() if k not in timing} == \
         {k: v for k, v in api["stats"].items() if k not in timing}
     assert (tmp_path / "cli.stl").read_bytes() == (tmp_path / "api.stl").read_bytes()
