@@ -147,7 +147,7 @@ MUTANTS = [
     Mutant("pipeline: dust piece count constant", "qjulia/meshing/pipeline.py",
            "found {c.bodies} pieces", "found {3} pieces", (T_DUST, "-k", "voxel_components")),
     Mutant("repair: voids counted as pieces", "qjulia/meshing/repair.py",
-           "return int((vol > 0).sum()), int((vol < 0).sum())", "return int(vol.size), 0",
+           "int((vol_c > 0).sum()), int((vol_c < 0).sum()))", "int(counts.size), 0)",
            (T_DUST, "-k", "voids")),
     # ---- writer
     Mutant("writer: writes straight to the destination", "qjulia/io/files.py",

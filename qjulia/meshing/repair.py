@@ -18,7 +18,7 @@ import numba as nb
 import numpy as np
 
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "clean", "remove_degenerate",
-           "face_components", "shell_counts", "keep_components", "orient_outward", "signed_volume", "face_geometry",
+           "face_components", "keep_components", "orient_outward", "signed_volume", "face_geometry",
            "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "distances", "surface_samples", "manifold_gate", "compact"]
 
 
@@ -309,17 +309,6 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
     return Cleaned(v2, f2, n_bad, int(good.size), int(counts.size - good.size), sizes,
                    float(area_c[good].sum() / 2.0), float(vol_c[good].sum() / 6.0),
                    int((vol_c > 0).sum()), int((vol_c < 0).sum()))
-
-
-def shell_counts(v: np.ndarray, f: np.ndarray) -> tuple[int, int]:
-    """(bodies, voids) of an outward-wound closed mesh: components with positive signed
-    volume are solid bodies, those with negative volume are cavities inside a body."""
-    if f.shape[0] == 0:
-        return 0, 0
-    lab = face_components(v, f)
-    vol = np.bincount(lab, weights=face_geometry(v, f)[1])
-    vol = vol[np.bincount(lab) > 0]
-    return int((vol > 0).sum()), int((vol < 0).sum())
 
 
 def remove_degenerate(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
