@@ -1,69 +1,419 @@
-"""The single file-writing funnel and output-path checks.
+"""The single file-writing funnel: output sets committed as transactions, output-path checks,
+and the size-and-hash records that tie a sidecar to its data file.
 
-:func:`write_atomic` is the only function in qjulia that creates output files:
-it writes a temporary file next to the target and renames it into place, so a
-failed or interrupted run never leaves a partial file and never clobbers the
-file the user already had.
+Every file qjulia creates goes through :class:`OutputSet`; :func:`write_atomic` and
+:func:`write_json` are one-file sets. ``OutputSet.commit()``:
+
+1. checks every part (:func:`check_output_path`: known extension, existing writable directory,
+   not a directory, not a device or pipe; no two parts the same file), following symlinks: a
+   symlinked output is written through to the link's final target (the target is replaced
+   atomically, the link is kept);
+2. writes every part to a temporary file next to its target (``.NAME.XXXXXXXX.part``) and
+   fsyncs it; a new file gets the mode the umask allows, a replaced file keeps its mode (and,
+   as root, its owner). Any error or interrupt here removes the temporary files: every target is
+   as it was;
+3. takes an exclusive ``fcntl.flock`` on a lock file next to each target (``.NAME.lock``, in
+   sorted order), so two writers of one path commit one after the other, never interleaved;
+4. with SIGINT, SIGTERM and SIGHUP held, renames the parts into place in the order they were
+   added (add a sidecar last: a new sidecar then never sits beside an old data file). If a
+   rename fails, the parts already renamed are put back from hard-link backups. Held signals
+   are delivered after the renames: SIGINT as :class:`InterruptedAfterCommit` (a
+   KeyboardInterrupt that says the set was written), the others to their previous handlers;
+5. fsyncs the directories and removes its lock files and backups.
+
+OSErrors (a full disk, an I/O error) become :class:`OutputError` with a one-line message.
+What it cannot promise: a power cut or SIGKILL between two renames of step 4 can leave some
+parts new and some old. A sidecar records its data file's size and SHA-256
+(:func:`file_record`), so a reader detects such a pair with :func:`check_file_record`. A lock
+file left by a killed writer is empty and harmless; the next writer of that path removes it.
 """
 from __future__ import annotations
 
+import errno
+import fcntl
+import hashlib
 import json
 import os
-import tempfile
+import secrets
+import shutil
+import signal
+import stat
+import threading
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
-__all__ = ["OutputError", "check_output_path", "write_atomic", "write_json"]
+__all__ = ["OutputError", "InputError", "InterruptedAfterCommit", "OutputSet", "check_output_path",
+           "check_outputs", "write_atomic", "write_json", "json_bytes", "file_record", "check_file_record",
+           "read_json"]
+
+#: signals held over the renames of a commit
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 class OutputError(ValueError):
-    """The output path cannot be written (one-line message)."""
+    """An output cannot be written (one-line message); what the user had is unchanged."""
+
+
+class InputError(ValueError):
+    """An input file cannot be used as it is (one-line message naming the file)."""
+
+
+class InterruptedAfterCommit(KeyboardInterrupt):
+    """SIGINT arrived while an output set was being renamed into place; the set was written
+    completely first. ``written``: the paths, as given."""
+
+    def __init__(self, written):
+        super().__init__(f"interrupted after writing {', '.join(str(p) for p in written)}")
+        self.written = list(written)
+
+
+# ----------------------------------------------------------------------------
+# checks
+
+def _target(p: Path) -> Path:
+    """The file a write to p replaces: p with every symlink followed (p itself if none)."""
+    return Path(os.path.realpath(p))
 
 
 def check_output_path(path: str | Path, allowed: tuple[str, ...] | None = None) -> Path:
-    """Validate an output path before any work: known extension, existing writable directory."""
+    """Validate an output path before any work; returns it as a Path. OutputError when the
+    extension is not one of allowed, the directory of the file it names (after symlinks) is
+    missing or not writable, or it names a directory, a device, pipe or socket."""
     p = Path(path)
+    if not str(path):
+        raise OutputError("empty output path")
     if allowed is not None and p.suffix.lower() not in allowed:
         raise OutputError(f"{path}: unknown output extension '{p.suffix}'; use one of {', '.join(allowed)}")
-    d = p.parent if str(p.parent) else Path(".")
-    if not d.is_dir():
-        raise OutputError(f"{path}: output directory '{d}' does not exist")
-    if not os.access(d, os.W_OK):
-        raise OutputError(f"{path}: output directory '{d}' is not writable")
-    if p.is_dir():
-        raise OutputError(f"{path}: is a directory")
+    try:
+        t = _target(p)
+        via = f" (a link to {t})" if p.is_symlink() else ""
+        if t.is_symlink():
+            raise OutputError(f"{path}: symlink loop")
+        d = t.parent
+        if not d.is_dir():
+            raise OutputError(f"{path}{via}: output directory '{d if via else p.parent}' does not exist")
+        if not os.access(d, os.W_OK):
+            raise OutputError(f"{path}{via}: output directory '{d if via else p.parent}' is not writable")
+        if t.is_dir():
+            raise OutputError(f"{path}{via}: is a directory")
+        if t.exists() and not t.is_file():
+            raise OutputError(f"{path}{via}: is not a regular file (a device, pipe or socket)")
+    except (OSError, ValueError) as e:  # ENAMETOOLONG, ELOOP, embedded NUL, ...
+        if isinstance(e, OutputError):
+            raise
+        raise OutputError(f"{path}: not a usable output path ({getattr(e, 'strerror', None) or e})") from None
     return p
 
 
-def write_atomic(path: str | Path, data: bytes) -> None:
-    """Write bytes to path atomically (temp file in the same directory + rename)."""
-    p = Path(path)
+def check_outputs(*parts: tuple[str | Path, tuple[str, ...] | None]) -> list[Path]:
+    """Check several outputs of one command ((path, allowed extensions) each; None paths are
+    skipped): each as :func:`check_output_path`, and no two the same file."""
+    out, seen = [], {}
+    for path, allowed in parts:
+        if path is None:
+            continue
+        p = check_output_path(path, allowed)
+        t = _target(p)
+        if t in seen:
+            raise OutputError(f"{path}: named twice as an output (also as {seen[t]})")
+        seen[t] = path
+        out.append(p)
+    return out
+
+
+# ----------------------------------------------------------------------------
+# records that tie a sidecar to its data file
+
+def file_record(data: bytes) -> dict:
+    """{"size": bytes, "sha256": hex digest} of a file's contents."""
+    return {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+
+
+def check_file_record(path: str | Path, record, sidecar: str | Path) -> None:
+    """InputError unless the file at path has the size and SHA-256 that record
+    (:func:`file_record`, read from sidecar) says."""
     try:
-        mode = p.stat().st_mode & 0o7777  # keep an existing file's permissions
-    except OSError:
-        umask = os.umask(0)
-        os.umask(umask)
-        mode = 0o666 & ~umask
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".part", dir=str(p.parent) or ".")
+        size, digest = int(record["size"]), str(record["sha256"])
+    except (TypeError, KeyError, ValueError):
+        raise InputError(f"{sidecar}: the record of {Path(path).name} has no size and sha256") from None
     try:
-        os.fchmod(fd, mode)
+        st = os.stat(path)
+        if st.st_size == size:
+            h = hashlib.sha256()
+            with open(path, "rb") as f:
+                for block in iter(lambda: f.read(1 << 20), b""):
+                    h.update(block)
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e.strerror})") from None
+    if st.st_size != size or h.hexdigest() != digest:
+        what = (f"{st.st_size} bytes, the sidecar says {size}" if st.st_size != size
+                else "same size, different SHA-256")
+        raise InputError(f"{path} does not match its sidecar {sidecar} ({what}): they come from different "
+                         "runs; mesh again")
+
+
+def read_json(path: str | Path, what: str = "JSON file"):
+    """Parse a JSON file; InputError (one line) when it cannot be read or parsed."""
+    try:
+        return json.loads(Path(path).read_bytes())
+    except OSError as e:
+        raise InputError(f"{path}: cannot read {what} ({e.strerror})") from None
+    except (ValueError, RecursionError) as e:   # JSONDecodeError, UnicodeDecodeError, nesting
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise InputError(f"{path}: not a valid {what} ({msg[:120]})") from None
+
+
+# ----------------------------------------------------------------------------
+# the transaction
+
+class _Part:
+    __slots__ = ("path", "allowed", "data", "target", "tmp", "backup", "existed")
+
+    def __init__(self, path: Path, allowed, data):
+        self.path, self.allowed, self.data = path, allowed, data
+        self.target = self.tmp = self.backup = None
+        self.existed = False
+
+
+class OutputSet:
+    """Files written together: all of them or none (see the module docs for the steps).
+
+    ``add(path, data)``: data is bytes, or a function returning bytes that is called when
+    the part is written, after the parts added before it (so a sidecar can record their
+    :meth:`record`). ``commit()`` writes the set and returns the paths as given.
+    """
+
+    def __init__(self):
+        self._parts: list[_Part] = []
+        self._bytes: dict[Path, bytes] = {}
+
+    def add(self, path: str | Path, data: bytes | Callable[[], bytes], *,
+            allowed: tuple[str, ...] | None = None) -> Path:
+        p = check_output_path(path, allowed)
+        t = _target(p)
+        for q in self._parts:
+            if _target(q.path) == t:
+                raise OutputError(f"{path}: named twice as an output (also as {q.path})")
+        self._parts.append(_Part(p, allowed, data))
+        return p
+
+    def add_json(self, path: str | Path, obj, *, allowed: tuple[str, ...] | None = (".json",)) -> Path:
+        """Add obj as indented JSON (numpy values converted); obj may be a function returning it."""
+        return self.add(path, (lambda: json_bytes(obj())) if callable(obj) else json_bytes(obj), allowed=allowed)
+
+    def record(self, path: str | Path) -> dict:
+        """:func:`file_record` of a part already written (during commit)."""
+        return file_record(self._bytes[Path(path)])
+
+    def commit(self) -> list[Path]:
+        parts = self._parts
+        for q in parts:   # again: the file system may have changed since add()
+            check_output_path(q.path, q.allowed)
+            q.target = _target(q.path)
+        if len({q.target for q in parts}) != len(parts):
+            raise OutputError(f"{parts[0].path}: two outputs name the same file")
+        locks: list[tuple[int, Path]] = []
+        held = _HeldSignals()
+        current = parts[0].path if parts else None
+        try:
+            for q in parts:
+                current = q.path
+                data = q.data() if callable(q.data) else q.data
+                self._bytes[q.path] = data if isinstance(data, bytes) else bytes(data)
+                q.tmp = _write_temp(q.target, self._bytes[q.path])
+            for t in sorted({q.target for q in parts}, key=str):
+                current = t
+                locks.append(_lock(t))
+            with held:
+                for q in parts:
+                    current = q.path
+                    q.existed = q.target.exists()
+                    if q.existed:
+                        q.backup = _backup(q.target)
+                done = []
+                try:
+                    for q in parts:
+                        current = q.path
+                        os.replace(q.tmp, q.target)
+                        q.tmp = None
+                        done.append(q)
+                except BaseException:
+                    _roll_back(done)
+                    raise
+                _sync_dirs({q.target.parent for q in parts})
+        except OSError as e:
+            kept = ("the previous files are kept" if any(q.target.exists() for q in parts if q.target)
+                    else "nothing was written")
+            raise OutputError(f"{current}: cannot write ({e.strerror or e}); {kept}") from None
+        finally:
+            for q in parts:
+                for name in (q.tmp, q.backup):
+                    if name is not None:
+                        _unlink(name)
+                q.tmp = q.backup = None
+            for fd, lp in reversed(locks):
+                _unlock(fd, lp)
+        held.deliver([q.path for q in parts])
+        return [q.path for q in parts]
+
+
+def _write_temp(target: Path, data: bytes) -> str:
+    """data in a new file next to target, flushed to disk; returns its name. A new file gets
+    the umask's mode (the kernel applies it), a replaced one the old file's mode and owner."""
+    try:
+        st = target.stat()
+    except FileNotFoundError:
+        st = None
+    while True:
+        tmp = str(target.parent / f".{target.name}.{secrets.token_hex(4)}.part")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
+            break
+        except FileExistsError:
+            continue
+    try:
+        if st is not None:
+            os.fchmod(fd, stat.S_IMODE(st.st_mode))
+            if os.geteuid() == 0 and (st.st_uid, st.st_gid) != (0, 0):
+                os.fchown(fd, st.st_uid, st.st_gid)
         with os.fdopen(fd, "wb") as f:
+            fd = None
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, p)
     except BaseException:
+        if fd is not None:
+            os.close(fd)
+        _unlink(tmp)
+        raise
+    return tmp
+
+
+def _backup(target: Path) -> str:
+    """A second name for the file at target (a hard link; a copy where links are not
+    supported), so a failed commit can put it back."""
+    while True:
+        name = str(target.parent / f".{target.name}.{secrets.token_hex(4)}.old")
         try:
-            os.unlink(tmp)
+            os.link(target, name)
+            return name
+        except FileExistsError:
+            continue
+        except OSError as e:
+            if e.errno not in (errno.EPERM, errno.EXDEV, errno.EMLINK, errno.ENOTSUP, errno.EOPNOTSUPP):
+                raise
+            shutil.copy2(target, name)
+            return name
+
+
+def _roll_back(done: list[_Part]) -> None:
+    for q in reversed(done):
+        try:
+            if q.backup is not None:
+                os.replace(q.backup, q.target)
+                q.backup = None
+            else:
+                os.unlink(q.target)
         except OSError:
             pass
-        raise
+
+
+def _sync_dirs(dirs) -> None:
+    """fsync directories so the renames survive a crash (best effort: some file systems
+    refuse to fsync a directory)."""
+    for d in dirs:
+        try:
+            fd = os.open(d, os.O_RDONLY | os.O_DIRECTORY)
+        except OSError:
+            continue
+        try:
+            os.fsync(fd)
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
+
+
+def _lock(target: Path) -> tuple[int, Path]:
+    """Exclusive flock on .NAME.lock next to target. The lock file is unlinked on release, so a
+    waiter re-checks after locking that the name still refers to the file it locked."""
+    lp = target.parent / f".{target.name}.lock"
+    while True:
+        fd = os.open(lp, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            st = os.fstat(fd)
+            try:
+                cur = os.stat(lp, follow_symlinks=False)
+            except FileNotFoundError:
+                cur = None
+        except BaseException:
+            os.close(fd)
+            raise
+        if cur is not None and (cur.st_ino, cur.st_dev) == (st.st_ino, st.st_dev):
+            return fd, lp
+        os.close(fd)   # released and removed by its holder meanwhile: take the new one
+
+
+def _unlock(fd: int, lp: Path) -> None:
+    _unlink(lp)
+    os.close(fd)
+
+
+def _unlink(name) -> None:
+    try:
+        os.unlink(name)
+    except OSError:
+        pass
+
+
+class _HeldSignals:
+    """Defer HELD_SIGNALS while inside (main thread only: Python runs signal handlers there)."""
+
+    def __enter__(self):
+        self.pending, self.old = [], {}
+        if threading.current_thread() is threading.main_thread():
+            for s in HELD_SIGNALS:
+                old = signal.getsignal(s)
+                if old is not None:   # None: a handler installed outside Python; leave it
+                    self.old[s] = signal.signal(s, self._defer)
+        return self
+
+    def _defer(self, signum, frame):
+        self.pending.append(signum)
+
+    def __exit__(self, *exc):
+        for s, h in self.old.items():
+            signal.signal(s, h)
+        return False
+
+    def deliver(self, written) -> None:
+        for s in dict.fromkeys(self.pending):
+            if self.old.get(s) is signal.default_int_handler:
+                raise InterruptedAfterCommit(written)
+            signal.raise_signal(s)
+
+
+# ----------------------------------------------------------------------------
+# one-file sets
+
+def write_atomic(path: str | Path, data: bytes) -> None:
+    """Write bytes to path as a one-file :class:`OutputSet`."""
+    tx = OutputSet()
+    tx.add(path, data)
+    tx.commit()
+
+
+def json_bytes(obj) -> bytes:
+    """obj as indented JSON text (numpy scalars and arrays, Paths converted), UTF-8."""
+    return (json.dumps(obj, indent=2, default=_jsonable) + "\n").encode()
 
 
 def write_json(path: str | Path, obj) -> None:
     """Atomically write obj as indented JSON (numpy scalars converted)."""
-    write_atomic(path, (json.dumps(obj, indent=2, default=_jsonable) + "\n").encode())
+    write_atomic(path, json_bytes(obj))
 
 
 def _jsonable(x):

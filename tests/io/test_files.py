@@ -3,9 +3,10 @@
 Faults are injected in the middle of :func:`qjulia.io.files.write_atomic` (during the
 write, during fsync, between fsync and rename), in-process by patching the ``os``
 functions it calls and once with a real SIGINT in a subprocess. Every time: the file
-the user had is intact and no temporary file is left. A spy at fsync time checks that
-the bytes go to a different file in the same directory, and the destination still holds
-the old bytes until the rename.
+the user had is intact and no temporary file is left; an OSError reaches the caller as
+a one-line OutputError. A spy at fsync time checks that the bytes go to a different file
+in the same directory, and the destination still holds the old bytes until the rename
+(after which the directory is fsynced).
 """
 import os
 import signal
@@ -17,7 +18,7 @@ import textwrap
 import pytest
 
 import qjulia.io.files as files
-from qjulia.io.files import write_atomic, write_json
+from qjulia.io.files import OutputError, write_atomic, write_json
 from conftest import ROOT
 
 OLD = b"precious old bytes"
@@ -61,6 +62,10 @@ def test_bytes_go_to_a_temporary_file_and_are_synced_before_the_rename(target, m
 
     def spy_fsync(fd):
         path = os.readlink(f"/proc/self/fd/{fd}")
+        if stat.S_ISDIR(os.fstat(fd).st_mode):   # the directory, after the rename
+            events.append(("fsync-dir", path))
+            real_fsync(fd)
+            return
         events.append(("fsync", path))
         assert target.read_bytes() == OLD, "the destination changed before the rename"
         assert os.path.dirname(path) == str(target.parent) and path != str(target)
@@ -76,8 +81,9 @@ def test_bytes_go_to_a_temporary_file_and_are_synced_before_the_rename(target, m
     monkeypatch.setattr(files.os, "fsync", spy_fsync)
     monkeypatch.setattr(files.os, "replace", spy_replace)
     write_atomic(target, NEW)
-    assert [e[0] for e in events] == ["fsync", "replace"]
+    assert [e[0] for e in events] == ["fsync", "replace", "fsync-dir"]
     assert events[1][1] == events[0][1] and events[1][2] == str(target)
+    assert events[2][1] == str(target.parent)
     assert target.read_bytes() == NEW
     assert listing(target.parent) == ["out.bin"]
 
@@ -96,8 +102,10 @@ def _fail(exc):
 ], ids=["interrupt-in-fsync", "crash-in-fsync", "interrupt-before-rename", "crash-before-rename"])
 def test_fault_inside_the_writer_keeps_the_old_file(target, monkeypatch, where, exc):
     monkeypatch.setattr(files.os, where, _fail(exc))
-    with pytest.raises(type(exc)):
+    with pytest.raises(KeyboardInterrupt if isinstance(exc, KeyboardInterrupt) else OutputError) as e:
         write_atomic(target, NEW)
+    if isinstance(exc, OSError):
+        assert exc.strerror in str(e.value) and "previous files are kept" in str(e.value)
     assert target.read_bytes() == OLD
     assert stat.S_IMODE(target.stat().st_mode) == 0o640
     assert listing(target.parent) == ["out.bin"]
@@ -126,7 +134,7 @@ def test_crash_in_the_middle_of_the_write(target, monkeypatch):
             return getattr(self.f, name)
 
     monkeypatch.setattr(files.os, "fdopen", lambda fd, mode: HalfWriter(real_fdopen(fd, mode)))
-    with pytest.raises(OSError, match="No space"):
+    with pytest.raises(OutputError, match="No space"):
         write_atomic(target, NEW)
     assert target.read_bytes() == OLD
     assert listing(target.parent) == ["out.bin"]
