@@ -107,6 +107,9 @@ class Julia:
 
     def __post_init__(self) -> None:
         _setattr(self, "c", _vec("julia.c", self.c, 4))
+        if math.hypot(*self.c) > MAX_C:
+            raise SceneError(f"julia.c: |c| must be <= {MAX_C:g} (every set of interest has |c| <= 2), "
+                             f"got {math.hypot(*self.c):.4g}")
         _setattr(self, "slice", _finite("julia.slice", self.slice))
         if self.iterations == "auto":
             pass
@@ -148,9 +151,14 @@ class Julia:
         return math.sqrt(max(r * r - self.slice * self.slice, 0.0))
 
 
+#: the largest |c| a scene may have: beyond |c| = 2 every set is dust, and the bound keeps
+#: q^2 + c and the bailout within float range
+MAX_C = 1000.0
+
+
 def escape_radius_of(c) -> float:
     """R(c) = 1/2 + sqrt(1/4 + |c|): |q| > R(c) implies the orbit escapes."""
-    a = math.sqrt(sum(float(x) ** 2 for x in c))
+    a = math.hypot(*(float(x) for x in c))
     return 0.5 + math.sqrt(0.25 + a)
 
 
@@ -516,7 +524,12 @@ class Scene:
             raise SceneError(f"{path}: not a UTF-8 text file") from None
         except tomllib.TOMLDecodeError as e:
             raise SceneError(f"{path}: malformed TOML: {e}") from None
-        return cls.from_dict(data)
+        except RecursionError:   # tomllib parses nested arrays and tables recursively
+            raise SceneError(f"{path}: cannot read: arrays or tables nested too deeply") from None
+        try:
+            return cls.from_dict(data)
+        except RecursionError:   # repr of a deeply nested value in a message
+            raise SceneError(f"{path}: a value is nested too deeply to be a scene setting") from None
 
     @classmethod
     def from_dict(cls, data: dict) -> "Scene":

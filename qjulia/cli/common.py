@@ -1,6 +1,7 @@
 """What the subcommands share: the usage error, the parser class and its help format,
 scene, camera and render arguments and the overrides they make, size parsing, progress
-bars and the auto-detail message.
+(tqdm bars on a terminal, phase lines through logging otherwise, nothing with --quiet)
+and the auto-detail message.
 
 Subcommand modules import from here, never from each other.
 """
@@ -9,13 +10,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+from contextlib import contextmanager
+
+from ..io.progress import LogReporter, Reporter, watch_compiles
 
 from ..march.framing import MARGIN
 from ..scene import (MATERIALS, RENDER_MODES, Camera, Julia, MeshSettings, PrintSettings, RenderSettings, Scene,
                      escape_radius_of)
 
 __all__ = ["UsageError", "Parser", "HelpFormatter", "scene_default", "add_scene_args", "add_render_args",
-           "add_camera_args", "load_scene", "parse_size", "Progress", "say_auto"]
+           "add_camera_args", "add_quiet", "load_scene", "parse_size", "TqdmReporter", "progress_for", "say_auto"]
 
 
 class UsageError(ValueError):
@@ -95,7 +99,8 @@ def add_scene_args(p: argparse.ArgumentParser) -> None:
                         "connected (one solid body), 'random-dust' one that is dust (a cloud of pieces); "
                         "both print the c they drew (see --seed, and qjulia cmap to choose c by looking) "
                         + scene_default("julia.c"))
-    p.add_argument("--seed", type=int, default=0, help="seed of --c random / random-dust; each seed is a different c")
+    p.add_argument("--seed", type=int, default=0, help="seed (>= 0) of --c random / random-dust; each seed is a "
+                                                         "different c")
     p.add_argument("--iterations", metavar="N",
                    help="iterations of q <- q^2 + c (more = finer detail, slower), or 'auto' for the "
                         "fewest that change nothing visible " + scene_default("julia.iterations"))
@@ -182,6 +187,8 @@ def _word_or_number(text: str, word: str, convert, name: str, what: str):
 
 def _random_c(args) -> tuple[float, ...]:
     from ..fractal.classify import random_c
+    if args.seed < 0:
+        raise UsageError(f"--seed: must be >= 0, got {args.seed}")
     dust = args.c == "random-dust"
     c = random_c(args.seed, dust=dust)
     if getattr(args, "json", None) is not True:  # not while stdout carries JSON
@@ -256,27 +263,62 @@ def load_scene(args) -> Scene:
     return scene
 
 
-class Progress:
-    """A progress bar on stderr (tqdm), shown only when stderr is a terminal.
+def add_quiet(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress bars or phase lines on stderr (warnings and errors still show)")
 
-    Called as progress(done, total) in units of work of one phase.
-    """
+
+class TqdmReporter(Reporter):
+    """One tqdm bar on stderr per phase, over the phase's units (a timer for phases
+    without units); a compile phase gets its own bar while its phase waits."""
 
     def __init__(self, label: str):
+        super().__init__()
         self.label = label
-        self.bar = None
+        self.bars = {}
 
-    def __call__(self, done: int, total: int) -> None:
+    def on_start(self, ph) -> None:
         from tqdm import tqdm
-        if self.bar is None:
-            self.bar = tqdm(total=total, desc=self.label, file=sys.stderr, disable=None, leave=True,
-                            dynamic_ncols=True)
-        self.bar.total = total
-        self.bar.n = done
-        self.bar.refresh()
-        if done >= total:
-            self.bar.close()
-            self.bar = None
+        kw = {"bar_format": "{desc}: {elapsed}"} if ph.unit is None else {"unit": f" {ph.unit}"}
+        self.bars[id(ph)] = tqdm(total=ph.total, desc=f"{self.label} {ph.name}", file=sys.stderr, leave=True,
+                                 dynamic_ncols=True, **kw)
+
+    def on_update(self, ph) -> None:
+        bar = self.bars.get(id(ph))
+        if bar is not None:
+            if ph.total != bar.total:
+                bar.total = ph.total
+            bar.update(ph.done - bar.n)
+
+    def on_end(self, ph) -> None:
+        bar = self.bars.pop(id(ph), None)
+        if bar is not None:
+            bar.total, bar.n = ph.total, ph.done
+            bar.refresh()
+            bar.close()
+
+    def on_abandon(self, ph) -> None:
+        bar = self.bars.pop(id(ph), None)
+        if bar is not None:
+            bar.close()
+
+
+@contextmanager
+def progress_for(args, label: str):
+    """The reporter a subcommand hands to the stages: nothing with --quiet, tqdm bars when
+    stderr is a terminal, else one logged line per phase; numba compilations show as a
+    "compile" phase. Phases still running when the block fails are dropped."""
+    if getattr(args, "quiet", False):
+        rep = Reporter()
+    elif sys.stderr.isatty():
+        rep = TqdmReporter(label)
+    else:
+        rep = LogReporter(label)
+    try:
+        with watch_compiles(rep):
+            yield rep
+    finally:
+        rep.abandon()
 
 
 def parse_size(text: str, name: str, lo: int = 1, hi: int = 32768) -> tuple[int, int]:

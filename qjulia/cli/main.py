@@ -1,12 +1,16 @@
 """Command line entry point: ``qjulia render|info|mesh|validate|cmap``. Nothing numerical lives here.
 
 ``main(argv=None) -> int``: 0 success, 1 a check failed (validate), 2 bad input,
-130 interrupted. Errors are one line on stderr, never a traceback.
+130 interrupted. Errors are one line on stderr, never a traceback. While it runs, the
+``qjulia`` loggers write to stderr: warnings as "qjulia: warning: ...", progress phase
+lines (when stderr is not a terminal and --quiet is not given) as "qjulia: ...".
 """
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+from contextlib import contextmanager
 
 from .._version import __version__
 from ..scene import SceneError
@@ -62,19 +66,48 @@ def _join_negative_values(argv: list[str]) -> list[str]:
     return out
 
 
-def main(argv=None) -> int:
-    from ..io.files import OutputError
-    argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
+class _Lines(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        msg = record.getMessage()
+        return f"qjulia: warning: {msg}" if record.levelno >= logging.WARNING else f"qjulia: {msg}"
+
+
+@contextmanager
+def _log_to_stderr():
+    """The qjulia loggers to stderr (INFO and up) for the duration, then as they were."""
+    logger = logging.getLogger("qjulia")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Lines())
+    old = logger.level, logger.propagate
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    logger.propagate = False
     try:
-        args = build_parser().parse_args(argv)
-        return int(args.run(args))
-    except (UsageError, SceneError, OutputError) as e:
-        print(f"qjulia: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("qjulia: interrupted; no output was written", file=sys.stderr)
-        return 130
-    except SystemExit as e:  # --help / --version
-        return int(e.code or 0)
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(old[0])
+        logger.propagate = old[1]
+
+
+def main(argv=None) -> int:
+    from ..io.files import InputError, InterruptedAfterCommit, OutputError
+    argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
+    with _log_to_stderr():
+        try:
+            args = build_parser().parse_args(argv)
+            return int(args.run(args))
+        except (UsageError, SceneError, OutputError, InputError) as e:
+            print(f"qjulia: error: {e}", file=sys.stderr)
+            return 2
+        except InterruptedAfterCommit as e:
+            print(f"qjulia: {e} (complete: the signal came while the files were renamed into place)",
+                  file=sys.stderr)
+            return 130
+        except KeyboardInterrupt:
+            print("qjulia: interrupted; no output was written", file=sys.stderr)
+            return 130
+        except SystemExit as e:  # --help / --version
+            return int(e.code or 0)
 
 

@@ -1,9 +1,7 @@
 """``qjulia mesh``: argparse and the run function; the work is in :mod:`qjulia.meshing.pipeline`."""
 from __future__ import annotations
 
-import sys
-
-from .common import Progress, UsageError, add_scene_args, load_scene, parse_size, say_auto, scene_default
+from .common import UsageError, add_quiet, add_scene_args, load_scene, parse_size, progress_for, say_auto, scene_default
 
 __all__ = ["add_mesh", "run_mesh", "estimate_memory_gb"]
 
@@ -58,6 +56,7 @@ def add_mesh(sub) -> None:
     p.add_argument("--validate", action="store_true", help="check the mesh against the tracer after export")
     p.add_argument("--views", type=int, default=14, help="orbit views for --validate")
     p.add_argument("--validate-size", default="512x512", help="image size WxH for --validate")
+    add_quiet(p)
     p.set_defaults(run=run_mesh)
 
 
@@ -71,14 +70,19 @@ def estimate_memory_gb(resolution: int, dense: bool) -> float:
 
 def run_mesh(args) -> int:
     import dataclasses
-    from ..io.files import check_output_path
-    from ..meshing.export import MESH_FORMATS
-    from ..meshing.pipeline import mesh
+    from ..meshing.pipeline import mesh, output_paths
     from ..meshing.repair import MeshError
     scene = load_scene(args)
-    out = check_output_path(args.output, tuple(MESH_FORMATS))
-    if args.json:
-        check_output_path(args.json, (".json",))
+    out, _, _ = output_paths(args.output, args.json)   # the mesh, its sidecar and --json: before any work
+    if args.validate:   # everything --validate needs, before the meshing it would throw away
+        from ..validate.raster import ValidationSetupError, check_setup
+        w, h = parse_size(args.validate_size, "--validate-size", 8, 8192)
+        if not 1 <= args.views <= 1000:
+            raise UsageError("--views: must be in [1, 1000]")
+        try:
+            check_setup()
+        except ValidationSetupError as e:
+            raise UsageError(f"--validate: {e}") from None
     mkw = {}
     if args.resolution is not None:
         mkw["resolution"] = args.resolution
@@ -117,25 +121,24 @@ def run_mesh(args) -> int:
         raise UsageError(f"resolution {scene.mesh.resolution}{' (dense)' if args.dense else ''} needs about "
                          f"{est:.1f} GB, over the {args.max_memory_gb:g} GB budget; raise --max-memory-gb "
                          f"to run it anyway")
-    try:
-        res = mesh(scene, dense=args.dense, target_faces=args.target_faces, max_error=max_error,
-                   max_error_mm=max_error_mm,
-                   simplify=not args.no_simplify, colors=args.colors, progress=Progress("mesh"))
-    except MeshError as e:
-        raise UsageError(str(e)) from None
-    for w in res.warnings:
-        print(f"qjulia: warning: {w}", file=sys.stderr)
-    if args.validate:
-        from ..march.framing import frame_scene
-        from ..validate.report import validate_mesh
-        w, h = parse_size(args.validate_size, "--validate-size", 8, 8192)
-        framed, _ = frame_scene(scene, w, h, iterations=res.stats["iterations"])   # the render's scene view
-        rep, _ = validate_mesh(framed, res.to_scene(res.vertices), res.faces, level=res.level, voxel=res.voxel,
-                               iterations=res.stats["iterations"], views=args.views, size=(w, h),
-                               raw_vertices=res.raw_vertices if res.stats["simplified"] else None)
-        res.stats["validation"] = {**rep.summary, "vertex_level_error": rep.vertex_level_error,
-                                   "views": len(rep.views), "size": [w, h]}
-    res.save(out, json=args.json)
+    with progress_for(args, "mesh") as progress:
+        try:
+            res = mesh(scene, dense=args.dense, target_faces=args.target_faces, max_error=max_error,
+                       max_error_mm=max_error_mm,
+                       simplify=not args.no_simplify, colors=args.colors, progress=progress)
+        except MeshError as e:
+            raise UsageError(str(e)) from None
+        if args.validate:
+            from ..march.framing import frame_scene
+            from ..validate.report import validate_mesh
+            progress.phase("validate", total=args.views, unit="view")
+            framed, _ = frame_scene(scene, w, h, iterations=res.stats["iterations"])   # the render's scene view
+            rep, _ = validate_mesh(framed, res.to_scene(res.vertices), res.faces, level=res.level, voxel=res.voxel,
+                                   iterations=res.stats["iterations"], views=args.views, size=(w, h),
+                                   raw_vertices=res.raw_vertices if res.stats["simplified"] else None)
+            res.stats["validation"] = {**rep.summary, "vertex_level_error": rep.vertex_level_error,
+                                       "views": len(rep.views), "size": [w, h]}
+        res.save(out, json=args.json, progress=progress)
     s = res.stats
     say_auto(s)
     print(f"wrote {out}: {s['faces']} faces, genus {s['genus']}, volume {s['volume']:.1f} mm^3, "

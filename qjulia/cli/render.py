@@ -1,7 +1,8 @@
 """``qjulia render``: sphere-trace a scene to a PNG (and optional stats and raw buffers)."""
 from __future__ import annotations
 
-from .common import Progress, UsageError, add_camera_args, add_render_args, add_scene_args, load_scene, say_auto
+from .common import (UsageError, add_camera_args, add_quiet, add_render_args, add_scene_args, load_scene, progress_for,
+                     say_auto)
 
 __all__ = ["add_render", "run_render", "estimate_render_gb"]
 
@@ -32,6 +33,7 @@ def add_render(sub) -> None:
                                      "(default: none)")
     p.add_argument("--max-memory-gb", type=float, default=8.0,
                    help="refuse renders whose estimated peak memory exceeds this many GB")
+    add_quiet(p)
     p.set_defaults(run=run_render)
 
 
@@ -44,21 +46,18 @@ def estimate_render_gb(width: int, height: int, ssaa: int) -> float:
 
 
 def run_render(args) -> int:
-    from ..io.files import check_output_path
+    from ..io.files import check_outputs
     from ..rendering.pipeline import render
     scene = load_scene(args)
-    out = check_output_path(args.output, (".png",))
-    if args.json:
-        check_output_path(args.json, (".json",))
-    if args.buffers:
-        check_output_path(args.buffers, (".npz",))
+    out, *_ = check_outputs((args.output, (".png",)), (args.json, (".json",)), (args.buffers, (".npz",)))
     rs = scene.render
     est = estimate_render_gb(rs.width, rs.height, rs.ssaa)
     if est > args.max_memory_gb:
         raise UsageError(f"{rs.width}x{rs.height} with ssaa {rs.ssaa} needs about {est:.1f} GB, over the "
                          f"{args.max_memory_gb:g} GB budget; raise --max-memory-gb to run it anyway")
-    res = render(scene, backend=args.backend, progress=Progress("render"))
-    res.save(out, json=args.json, buffers=args.buffers)
+    with progress_for(args, "render") as progress:
+        res = render(scene, backend=args.backend, progress=progress)
+        res.save(out, json=args.json, buffers=args.buffers, progress=progress)
     s = res.stats
     say_auto(s)
     if "framing" in s:

@@ -1,9 +1,10 @@
 """``qjulia validate``: compare a mesh written by ``qjulia mesh`` with the ray-marched surface."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
-from .common import UsageError, add_camera_args, add_scene_args, load_scene, parse_size
+from .common import UsageError, add_camera_args, add_quiet, add_scene_args, load_scene, parse_size, progress_for
 
 __all__ = ["add_validate", "run_validate"]
 
@@ -24,18 +25,21 @@ def add_validate(sub) -> None:
                    help="smallest allowed silhouette overlap (intersection over union) in any view")
     p.add_argument("--max-depth-err", type=float, default=DEFAULT_MAX_DEPTH_ERR,
                    help="largest allowed 95th percentile depth error, voxels")
+    add_quiet(p)
     p.set_defaults(run=run_validate)
 
 
 def run_validate(args) -> int:
-    import json
+    import math
 
     import numpy as np
 
-    from ..io.files import check_output_path, write_json
-    from ..rendering.image import write_png
+    from ..io.files import OutputSet, check_output_path, json_bytes
+    from ..io.sniff import check_mesh_file
+    from ..meshing.pipeline import read_sidecar
+    from ..rendering.image import encode_png
     from ..validate.metrics import diff_image
-    from ..validate.raster import ValidationSetupError
+    from ..validate.raster import ValidationSetupError, check_setup
     from ..validate.report import validate_mesh
     scene = load_scene(args)
     w, h = parse_size(args.size, "--size", 8, 8192)
@@ -44,38 +48,51 @@ def run_validate(args) -> int:
     mpath = Path(args.mesh)
     if not mpath.is_file():
         raise UsageError(f"{args.mesh}: no such mesh file")
+    check_mesh_file(mpath)            # truncated, empty, another format under this name
+    meta = read_sidecar(mpath)        # and it describes this very file (size and SHA-256)
     side = Path(str(mpath) + ".json")
-    if not side.is_file():
-        raise UsageError(f"{side}: sidecar not found; validate needs the level and mm-to-scene mapping "
-                         "that qjulia mesh writes next to the mesh")
     try:
-        meta = json.loads(side.read_text())["stats"]
-        scale, offset = float(meta["scale_mm_per_unit"]), np.asarray(meta["offset_mm"], float)
-        level, voxel, iters = float(meta["level"]), float(meta["voxel"]), int(meta["iterations"])
-    except (ValueError, KeyError, TypeError) as e:
-        raise UsageError(f"{side}: not a qjulia mesh sidecar ({e})") from None
+        st = meta["stats"]
+        scale, offset = float(st["scale_mm_per_unit"]), np.asarray(st["offset_mm"], float).reshape(3)
+        level, voxel, iters = float(st["level"]), float(st["voxel"]), int(st["iterations"])
+    except (ValueError, KeyError, TypeError, OverflowError) as e:
+        raise UsageError(f"{side}: not a qjulia mesh sidecar ({type(e).__name__}: {e})") from None
+    if not (all(math.isfinite(x) for x in (scale, level, voxel, *offset)) and scale > 0 and level > 0
+            and voxel > 0 and iters >= 1):
+        raise UsageError(f"{side}: not a qjulia mesh sidecar (scale, level, voxel or iterations out of range)")
     if args.json:
         check_output_path(args.json, (".json",))
     if args.images:
         d = Path(args.images)
         if not d.is_dir():
             raise UsageError(f"--images: directory '{d}' does not exist")
+    try:
+        check_setup()
+    except ValidationSetupError as e:
+        raise UsageError(str(e)) from None
     import trimesh
     try:
         m = trimesh.load(mpath, force="mesh")
     except Exception as e:  # trimesh raises many types for unreadable files
-        raise UsageError(f"{args.mesh}: cannot read mesh ({type(e).__name__})") from None
-    if len(m.faces) == 0:
-        raise UsageError(f"{args.mesh}: mesh has no faces")
+        msg = str(e).splitlines()[0][:120] if str(e) else ""
+        raise UsageError(f"{args.mesh}: cannot read the mesh ({type(e).__name__}{': ' + msg if msg else ''})") from None
+    if len(getattr(m, "faces", ())) == 0:
+        raise UsageError(f"{args.mesh}: the file holds no triangles")
+    if meta["file"] is None:   # after every check that can fail: an error stays the only line
+        print(f"qjulia: warning: {side} records no size and SHA-256 of {mpath.name} (written by an older "
+              "qjulia), so it cannot be checked to belong to it", file=sys.stderr)
     v_scene = (np.asarray(m.vertices, np.float64) - offset) / scale
     from ..march.framing import frame_scene
     scene, _ = frame_scene(scene, w, h, iterations=iters)   # the scene view as render frames it
-    try:
-        rep, images = validate_mesh(scene, v_scene, np.asarray(m.faces), level=level, voxel=voxel,
-                                    iterations=iters, views=args.views, size=(w, h), min_iou=args.min_iou,
-                                    max_depth_err=args.max_depth_err, keep_images=bool(args.images))
-    except ValidationSetupError as e:
-        raise UsageError(str(e)) from None
+    with progress_for(args, "validate") as progress:
+        progress.phase("validate", total=args.views, unit="view")
+        try:
+            rep, images = validate_mesh(scene, v_scene, np.asarray(m.faces), level=level, voxel=voxel,
+                                        iterations=iters, views=args.views, size=(w, h), min_iou=args.min_iou,
+                                        max_depth_err=args.max_depth_err, keep_images=bool(args.images))
+        except ValidationSetupError as e:
+            raise UsageError(str(e)) from None
+        progress.end()
     print(f"{'view':8s} {'IoU':>7s} {'march':>7s} {'mesh':>7s} {'bnd max':>8s} {'d med':>6s} {'d p95':>6s} {'d max':>7s}")
     for v in rep.views:
         print(f"{v.name:8s} {v.iou:7.4f} {v.march_only:7d} {v.mesh_only:7d} {v.boundary_max_px:8.1f} "
@@ -83,9 +100,11 @@ def run_validate(args) -> int:
     ve = rep.vertex_level_error["final"]
     print(f"vertex |DE - level|: median {ve['median']:.3f} vox, p95 {ve['p95']:.3f} vox")
     print("PASS" if rep.passed else f"FAIL: {', '.join(rep.summary['views_failed'])}")
-    if args.json:
-        write_json(args.json, rep.to_dict())
+    tx = OutputSet()   # the report and the diff images: all or none
     if args.images:
         for name, (hits, smask) in images.items():
-            write_png(Path(args.images) / f"{name}.png", diff_image(hits, smask))
+            tx.add(Path(args.images) / f"{name}.png", encode_png(diff_image(hits, smask)), allowed=(".png",))
+    if args.json:
+        tx.add(args.json, json_bytes(rep.to_dict()), allowed=(".json",))
+    tx.commit()
     return 0 if rep.passed else 1

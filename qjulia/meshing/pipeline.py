@@ -12,23 +12,23 @@ import resource
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from ..fractal.classify import is_dust
-from ..io.files import check_output_path, write_json
+from ..io.files import InputError, OutputSet, check_file_record, check_outputs, read_json
+from ..io.progress import Reporter, reporter
 from ..fractal.params import pack_julia
 from ..march.detail import resolve_iterations
 from ..march.palette import orbit_colors
 from ..march.tracer import point_values, warm_up
 from ..scene import Scene
 from . import printprep, repair
-from .export import MESH_FORMATS, write_mesh
+from .export import MESH_FORMATS, encode_mesh
 from .extract import mesh_blocks, mesh_dense
 from .sampling import Grid, sample_dense, sample_sparse
 
-__all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar"]
+__all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar", "output_paths", "read_sidecar"]
 
 log = logging.getLogger(__name__)
 
@@ -56,30 +56,65 @@ class MeshResult:
     def to_scene(self, v_mm: np.ndarray) -> np.ndarray:
         return (np.asarray(v_mm, np.float64) - self.offset) / self.scale
 
-    def save(self, path: str | Path, *, json: str | Path | None = None) -> Path:
+    def save(self, path: str | Path, *, json: str | Path | None = None, progress: Reporter | None = None) -> Path:
         """Write the mesh (format by extension: .stl .glb .3mf .ply .obj; vertex colours
-        in GLB and PLY) atomically, and its JSON sidecar PATH.json (see :func:`sidecar`)
-        that ``qjulia validate`` reads; json: also write the stats alone there. Raises
-        qjulia.io.files.OutputError for a bad path before writing anything."""
-        out = check_output_path(path, tuple(MESH_FORMATS))
-        if json is not None:
-            check_output_path(json, (".json",))
-        write_mesh(out, self.vertices, self.faces, self.colors)
-        write_json(Path(str(out) + ".json"), sidecar(self, out))
-        if json is not None:
-            write_json(json, self.stats)
+        in GLB and PLY), its JSON sidecar PATH.json (see :func:`sidecar`) that ``qjulia
+        validate`` reads, and with json the stats alone there, as one output set
+        (:class:`qjulia.io.files.OutputSet`: all written or none; the sidecar renamed last).
+        Raises qjulia.io.files.OutputError for a bad path before writing anything.
+        progress: a phase "write" over the files."""
+        out, side, js = output_paths(path, json)
+        rep = reporter(progress)
+        ph = rep.phase("write", total=3 if js else 2, unit="file")
+        tx = OutputSet()
+        tx.add(out, encode_mesh(out.suffix, self.vertices, self.faces, self.colors), allowed=tuple(MESH_FORMATS))
+        ph.advance()
+        if js is not None:
+            tx.add_json(js, self.stats)
+        tx.add_json(side, lambda: sidecar(self, out, file=tx.record(out)))
+        tx.commit()
+        rep.end()
         return out
 
 
-def sidecar(result: MeshResult, output: str | Path) -> dict:
-    """The mesh's JSON sidecar: output path, the scene, stats (incl. the mm-to-scene mapping
+def output_paths(path: str | Path, json: str | Path | None = None) -> tuple[Path, Path, Path | None]:
+    """(mesh, sidecar PATH.json, stats json or None), each checked as an output
+    (qjulia.io.files.OutputError before any work when one cannot be written)."""
+    side = Path(str(path) + ".json")
+    out, side, *js = check_outputs((path, tuple(MESH_FORMATS)), (side, (".json",)), (json, (".json",)))
+    return out, side, (js[0] if js else None)
+
+
+def read_sidecar(mesh_path: str | Path) -> dict:
+    """The sidecar PATH.json of a mesh written by :meth:`MeshResult.save`, checked against the
+    mesh file: InputError (one line) when it is missing, unreadable, or records another file
+    size or SHA-256 than the mesh's. Sidecars written before the record existed are returned
+    with ``"file": None``."""
+    side = Path(str(mesh_path) + ".json")
+    if not side.is_file():
+        raise InputError(f"{side}: sidecar not found; validate needs the level and mm-to-scene mapping "
+                         "that qjulia mesh writes next to the mesh")
+    meta = read_json(side, "qjulia mesh sidecar")
+    if not isinstance(meta, dict) or not isinstance(meta.get("stats"), dict):
+        raise InputError(f"{side}: not a qjulia mesh sidecar (no stats)")
+    if meta.get("file") is None:
+        meta["file"] = None
+    else:
+        check_file_record(mesh_path, meta["file"], side)
+    return meta
+
+
+def sidecar(result: MeshResult, output: str | Path, *, file: dict | None = None) -> dict:
+    """The mesh's JSON sidecar: output path, the mesh file's record (file: {"size", "sha256"},
+    from qjulia.io.files.file_record), the scene, stats (incl. the mm-to-scene mapping
     scale_mm_per_unit / offset_mm, level, voxel, iterations), warnings and library versions."""
     import manifold3d
     import pymeshlab
     import skimage
     import trimesh
     from .._version import __version__
-    return {"output": str(output), "scene": result.scene.to_dict() if result.scene is not None else None,
+    return {"output": str(output), "file": file,
+            "scene": result.scene.to_dict() if result.scene is not None else None,
             "stats": result.stats, "warnings": result.warnings,
             "versions": {"qjulia": __version__, "numpy": np.__version__, "scikit-image": skimage.__version__,
                          "trimesh": trimesh.__version__, "pymeshlab": getattr(pymeshlab, "__version__", "?"),
@@ -96,6 +131,31 @@ def mesh_grid(scene: Scene, resolution: int) -> Grid:
     else:
         half = float(ms.bounds)
     return Grid.cube(half, resolution)
+
+
+#: fewest voxels across the set's bounding ball that still make a mesh of it, not of the grid
+MIN_VOXELS_ACROSS = 4
+#: bounds beyond this many times the slice's escape radius waste most of the grid: warn
+WIDE_BOUNDS = 2.0
+
+
+def check_grid(scene: Scene, grid: Grid, level: float) -> list[str]:
+    """Before any sampling: repair.MeshError when the surface's bounding ball (radius
+    sqrt(R(c)^2 - slice^2) + level) spans fewer than MIN_VOXELS_ACROSS voxels (the mesh would
+    be a few faces of the grid, not the set); a warning (returned) when the bounds' half-size
+    is more than WIDE_BOUNDS times that radius (the voxel is that much coarser than needed)."""
+    r = scene.julia.slice_radius + level
+    across = 2.0 * r / grid.h
+    half = grid.n * grid.h / 2
+    if across < MIN_VOXELS_ACROSS:
+        raise repair.MeshError(
+            f"mesh.bounds {half:.4g} makes a voxel of {grid.h:.4g} scene units, so the set (radius {r:.4g}) "
+            f"spans {across:.2g} voxels and the mesh would be a few faces; use bounds \"auto\" or at most "
+            f"{r * grid.n / MIN_VOXELS_ACROSS:.4g}, or raise the resolution")
+    if half > WIDE_BOUNDS * r:
+        return [f"mesh.bounds {half:.4g} is {half / r:.3g} times the set's radius {r:.4g}: the voxel "
+                f"({grid.h:.4g}) is that much coarser than with bounds \"auto\""]
+    return []
 
 
 def mesh_level(scene: Scene, grid: Grid) -> float:
@@ -118,41 +178,49 @@ def _peak_rss_mb() -> float:
 def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
          target_faces: int | None = None, max_error: float | None = None, max_error_mm: float | None = None,
          simplify: bool = True,
-         colors: bool | str = False, progress: Callable[[int, int], None] | None = None,
+         colors: bool | str = False, progress: Reporter | None = None,
          iterations: int | None = None) -> MeshResult:
     """Mesh the iso-surface DE = level of the scene's Julia set.
 
     target_faces / max_error (voxels) override mesh.target_faces / mesh.max_error;
     max_error_mm is the same bound in millimetres at print.size_mm;
     simplify=False skips simplification. Raises repair.MeshError when there is
-    no surface in the bounds or no valid mesh can be made.
+    no surface in the bounds or no valid mesh can be made, or (before any work) when the
+    voxel is too coarse for the set (see :func:`check_grid`). progress: phases (detail),
+    sample, extract, clean, (simplify), check, (colors) (qjulia.io.progress).
     """
+    rep = reporter(progress)
     warm_up()
     ms = scene.mesh
     n = int(resolution or ms.resolution)
     grid = mesh_grid(scene, n)
     level = mesh_level(scene, grid)
+    warnings = check_grid(scene, grid, level)
     auto = None
+    if iterations is None and scene.julia.iterations == "auto":
+        rep.phase("detail", unit=None)
     if iterations is None:
         it, auto = resolve_iterations(scene, "mesh", voxel=grid.h, level=level)
     else:
         it = int(iterations)
     P = pack_julia(scene.julia, it)
-    warnings = []
     dust = is_dust(scene.julia.c)
     t0 = time.perf_counter()
     if n < 48:  # the seed lines alone cost about as much as the dense grid here
         dense = True
     if dense:
+        rep.phase("sample", total=1, unit="grid")
         vals = sample_dense(grid, P, level)
+        rep.phase("extract", total=1, unit="grid")
         vi, fi = mesh_dense(vals)
         sstats = {"de_evals": int(grid.dense_samples), "active_blocks": 0}
         del vals
     else:
         sf = sample_sparse(grid, P, level, bs=ms.block, step_scale=0.25 if dust else 0.5,
-                           progress=progress)
+                           progress=rep.phase("sample", unit="sub-block"))
         sstats = dict(sf.stats)
-        vi, fi = mesh_blocks(sf.origins, sf.values, n, active=sf.active)
+        vi, fi = mesh_blocks(sf.origins, sf.values, n, active=sf.active,
+                             progress=rep.phase("extract", total=len(sf.origins), unit="block"))
         del sf
     t_sample = time.perf_counter() - t0
     if fi.shape[0] == 0:
@@ -162,6 +230,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     if cap.all():
         raise repair.MeshError(f"no surface in bounds: level {level:.4g} encloses the whole box "
                                f"(half-size {grid.n * grid.h / 2:.4g}); only the cap at the bounds was found")
+    rep.phase("clean", total=fi.shape[0], unit="face")
     v = grid.lo + vi * grid.h
     v, f, n_degen = repair.remove_degenerate(v, fi)
     if dust:  # pieces are the outer shells (positive volume); cavities inside them are not pieces
@@ -183,6 +252,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         me = float(max_error_mm) / (mm_per_unit * grid.h)
     simplified = False
     if simplify and (tf > 0 or me > 0):
+        rep.phase("simplify", total=f.shape[0], unit="face")
         from pymeshlab import PyMeshLabException
         try:
             if tf > 0:
@@ -197,6 +267,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
                 warnings.append(f"simplification broke the mesh ({chk}); exporting the unsimplified mesh")
         except PyMeshLabException as e:  # never export a broken result: fall back, say so
             warnings.append(f"simplification failed ({e}); exporting the unsimplified mesh")
+    rep.phase("check", total=f.shape[0], unit="face")
     # scale to millimetres, bed at z = 0
     ext = v.max(axis=0) - v.min(axis=0)
     scale = scene.print.size_mm / float(ext.max())
@@ -216,7 +287,9 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     gate_mm = repair.manifold_gate(vm, f)   # the gate: raises unless manifold3d says NoError
     col = None
     if colors:
+        rep.phase("colors", total=vm.shape[0], unit="vertex")
         col = vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
+    rep.end()
     elapsed = time.perf_counter() - t0
     stats = {
         "elapsed_s": elapsed,

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..io.files import write_atomic
 
-__all__ = ["encode_png", "write_png", "write_buffers"]
+__all__ = ["encode_png", "write_png", "encode_buffers"]
 
 _MODES = {1: "L", 3: "RGB", 4: "RGBA"}
 
@@ -52,8 +52,9 @@ def write_png(path: str | Path, img: np.ndarray, bit_depth: int = 8) -> None:
     write_atomic(path, encode_png(img, bit_depth))
 
 
-def write_buffers(path: str | Path, **arrays: np.ndarray) -> None:
-    """Atomically write raw buffers (mask, depth, normals, ...) as a compressed .npz."""
+def encode_buffers(**arrays: np.ndarray) -> bytes:
+    """Raw buffers (mask, depth, normals, ...) as the bytes of a compressed .npz."""
     bio = io.BytesIO()
     np.savez_compressed(bio, **arrays)
-    write_atomic(path, bio.getvalue())
+    return bio.getvalue()
+

@@ -1,23 +1,27 @@
 """The render pipeline: Scene -> framing -> camera rays -> trace -> shade -> display image."""
 from __future__ import annotations
 
+import logging
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from ..io.files import check_output_path, write_json
+from ..io.files import OutputSet, check_outputs, json_bytes
+from ..io.progress import Reporter, reporter
 from ..march.camera import PinholeCamera
 from ..march.detail import resolve_iterations
 from ..march.framing import frame_scene
 from ..march.tracer import Hits, point_values, shadow_visibility, step_policy, trace, warm_up
 from ..scene import Scene
 from . import shade
-from .image import write_buffers, write_png
+from .image import encode_buffers, encode_png
 
 __all__ = ["RenderResult", "render"]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -27,11 +31,13 @@ class RenderResult:
     hits: Hits at the supersampled resolution (H*ssaa, W*ssaa).
     stats: JSON-ready dict (elapsed_s, rays, de_evals, julia_iterations, camera, ...).
     scene: the scene as rendered (camera distance resolved).
+    warnings: one-line messages (e.g. no pixel hits the set), also logged.
     """
     image: np.ndarray
     hits: Hits
     stats: dict = field(default_factory=dict)
     scene: Scene | None = None
+    warnings: list = field(default_factory=list)
 
     def record(self, output: str | Path | None = None) -> dict:
         """The JSON record of this render (what ``qjulia render --json`` writes): the stats,
@@ -44,35 +50,46 @@ class RenderResult:
         return rec
 
     def save(self, path: str | Path, *, json: str | Path | None = None,
-             buffers: str | Path | None = None) -> Path:
-        """Write the image as PNG (8 or 16 bits per render.bit_depth; RGBA when transparent)
-        atomically; optionally the JSON record (see :meth:`record`) and the raw buffers
-        (.npz: mask, depth (inf for misses), normals, steps, escape at the traced resolution).
-        Raises qjulia.io.files.OutputError for a bad path before writing anything."""
-        out = check_output_path(path, (".png",))
-        if json is not None:
-            check_output_path(json, (".json",))
-        if buffers is not None:
-            check_output_path(buffers, (".npz",))
+             buffers: str | Path | None = None, progress: Reporter | None = None) -> Path:
+        """Write the image as PNG (8 or 16 bits per render.bit_depth; RGBA when transparent),
+        optionally the raw buffers (.npz: mask, depth (inf for misses), normals, steps, escape
+        at the traced resolution) and the JSON record (see :meth:`record`), as one output set
+        (:class:`qjulia.io.files.OutputSet`: all written or none; the record renamed last).
+        Raises qjulia.io.files.OutputError for a bad path before writing anything.
+        progress: a phase "write" over the files."""
+        out, *_ = check_outputs((path, (".png",)), (buffers, (".npz",)), (json, (".json",)))
+        rep = reporter(progress)
+        ph = rep.phase("write", total=1 + (buffers is not None) + (json is not None), unit="file")
         bits = self.scene.render.bit_depth if self.scene is not None else 8
-        write_png(out, self.image, bits)
+        tx = OutputSet()
+        tx.add(out, encode_png(self.image, bits), allowed=(".png",))
+        ph.advance()
         if buffers is not None:
             h = self.hits
-            write_buffers(buffers, mask=h.hit, depth=np.where(h.hit, h.t, np.inf), normals=h.normal,
-                          steps=h.steps, escape=h.escape)
+            tx.add(buffers, encode_buffers(mask=h.hit, depth=np.where(h.hit, h.t, np.inf), normals=h.normal,
+                                           steps=h.steps, escape=h.escape), allowed=(".npz",))
+            ph.advance()
         if json is not None:
-            write_json(json, self.record(out))
+            tx.add(json, json_bytes(self.record(out)), allowed=(".json",))
+        tx.commit()
+        rep.end()
         return out
 
 
-def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int], None] | None = None,
+def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = None,
            iterations: int | None = None) -> RenderResult:
     """Render the scene. Returns image, hits, stats and the scene as rendered (timing
-    excludes JIT compilation; the framing and auto-detail probes are recorded in stats)."""
+    excludes JIT compilation; the framing and auto-detail probes are recorded in stats).
+    progress: phases (frame), (detail), trace (rays), shade (pixels) (qjulia.io.progress)."""
+    rep = reporter(progress)
     warm_up(backend)
+    if scene.camera.distance == "auto":
+        rep.phase("frame", unit=None)
     scene, framing = frame_scene(scene, iterations=iterations, backend=backend)
     rs = scene.render
     auto = None
+    if iterations is None and scene.julia.iterations == "auto":
+        rep.phase("detail", unit=None)
     if iterations is None:
         it, auto = resolve_iterations(scene, "render")
     else:
@@ -82,7 +99,8 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
     t0 = time.perf_counter()
     dirs = cam.rays(rs.ssaa)
     hits, P = trace(cam, scene.julia, rs, ssaa=rs.ssaa, backend=backend, iterations=it, dirs=dirs,
-                    progress=progress)
+                    progress=rep.phase("trace", total=dirs.shape[0] * dirs.shape[1], unit="ray"))
+    rep.phase("shade", total=hits.hit.size, unit="sample")
     R = scene.julia.slice_radius
     if rs.mode == "shaded":
         img, alpha = _shade(scene, rs, cam, hits, dirs, P, R, backend)
@@ -97,6 +115,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
     img = shade.to_display(img, rs.gamma if rs.mode == "shaded" else 1.0)
     if rs.transparent:
         img = np.concatenate([img, alpha[..., None]], axis=-1)
+    rep.end()
     elapsed = time.perf_counter() - t0
     stats = {
         "elapsed_s": elapsed,
@@ -119,7 +138,28 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
         stats["framing"] = framing
     if auto is not None:
         stats["iterations_auto"] = auto
-    return RenderResult(image=img, hits=hits, stats=stats, scene=scene)
+    warnings = [] if hits.hit.any() else [f"no pixel hits the set: {_miss_reason(cam, R)}"]
+    for w in warnings:
+        log.warning(w)
+    return RenderResult(image=img, hits=hits, stats=stats, scene=scene, warnings=warnings)
+
+
+def _miss_reason(cam: PinholeCamera, R: float) -> str:
+    """Why an image holds no hit: the set's bounding ball (radius R at the origin) is out of
+    the view, or in it but missed."""
+    eye = np.asarray(cam.position, float)
+    d = float(np.linalg.norm(eye))
+    if d <= R:
+        return "the eye is inside the set's bounding ball, in empty space; move the camera out"
+    off = math.degrees(math.acos(float(np.clip(np.dot(cam.forward, -eye / d), -1.0, 1.0))))
+    half_diag = math.degrees(math.atan(math.tan(math.radians(cam.fov) / 2) * math.hypot(cam.width, cam.height)
+                                       / cam.height))
+    ball = math.degrees(math.asin(R / d))
+    if off > half_diag + ball:
+        return (f"the camera looks {off:.0f} degrees away from it (the set is outside the view); "
+                "point camera.look_at at it (0, 0, 0) or use --orbit")
+    return (f"the set (radius {R:.3g}) is in the view, {d:.3g} from the eye, but every ray missed it; "
+            "move closer (--distance auto) or zoom in")
 
 
 def _albedo(rs, look, hits, hit, escape_radius, max_iterations) -> np.ndarray:

@@ -13,11 +13,29 @@ import numpy as np
 
 from ..march.camera import PinholeCamera
 
-__all__ = ["ValidationSetupError", "MeshRasterizer"]
+__all__ = ["ValidationSetupError", "MeshRasterizer", "check_setup"]
 
 
 class ValidationSetupError(RuntimeError):
     """pyrender / EGL could not be set up (one-line message naming what to install)."""
+
+
+def _setup_error(e: Exception) -> ValidationSetupError:
+    return ValidationSetupError(
+        f"pyrender offscreen rendering is unavailable ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
+        "install the EGL/Mesa stack (Debian: libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri) and "
+        "pip install pyrender, and set PYOPENGL_PLATFORM=egl")
+
+
+def check_setup() -> None:
+    """Before any work that ends in a validation: import pyrender and open (and close) an
+    8 x 8 offscreen context; ValidationSetupError if that fails."""
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    try:
+        import pyrender
+        pyrender.OffscreenRenderer(8, 8).delete()
+    except Exception as e:  # ImportError, OpenGL/EGL errors
+        raise _setup_error(e) from None
 
 
 class MeshRasterizer:
@@ -35,10 +53,7 @@ class MeshRasterizer:
             self.offset = self._calibrate()
             self.renderer = pyrender.OffscreenRenderer(width, height)
         except Exception as e:  # ImportError, OpenGL/EGL errors: say what to install
-            raise ValidationSetupError(
-                f"pyrender offscreen rendering is unavailable ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
-                "install the EGL/Mesa stack (Debian: libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri) and "
-                "pip install pyrender, and set PYOPENGL_PLATFORM=egl") from None
+            raise _setup_error(e) from None
         self.radius = float(np.linalg.norm(vertices, axis=1).max()) if len(vertices) else 1.0
         self.width, self.height = width, height
 

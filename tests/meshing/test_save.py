@@ -1,4 +1,5 @@
 """MeshResult.save: the atomic writer and the same JSON sidecar as ``qjulia mesh``."""
+import hashlib
 import json
 
 import numpy as np
@@ -28,7 +29,9 @@ def test_save_round_trip(solid, tmp_path, ext):
     assert back.volume == pytest.approx(solid.stats["volume"], rel=1e-4)
     assert np.allclose(back.bounds, [solid.vertices.min(axis=0), solid.vertices.max(axis=0)], atol=1e-4)
     side = json.loads((tmp_path / f"x{ext}.json").read_text())
-    assert set(side) == {"output", "scene", "stats", "warnings", "versions"}
+    assert set(side) == {"output", "file", "scene", "stats", "warnings", "versions"}
+    data = out.read_bytes()   # the sidecar records the mesh file it was written with
+    assert side["file"] == {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
     assert side["output"] == str(out) and Scene.from_dict(side["scene"]) == solid.scene
     # the sidecar's mm-to-scene mapping takes the file's vertices back to scene units
     v_scene = (np.asarray(back.vertices) - np.asarray(side["stats"]["offset_mm"])) / side["stats"]["scale_mm_per_unit"]

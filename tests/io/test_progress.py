@@ -1,0 +1,167 @@
+"""Phase-by-phase progress (qjulia.io.progress): the reporter's bookkeeping, the compile phase
+from numba's events, and the stage pipelines reporting their real phases over real units
+(every unit counted once, phases back to back, covering the job's time)."""
+import logging
+import time
+
+import numba
+import numpy as np
+import pytest
+
+from qjulia import Scene, mesh, render
+from qjulia.io.progress import LogReporter, Reporter, reporter, watch_compiles
+from qjulia.scene import Julia, MeshSettings, RenderSettings
+
+
+class Recording(Reporter):
+    """Every start, update and end, with the phase's state then."""
+
+    def __init__(self):
+        super().__init__()
+        self.events = []
+
+    def on_start(self, ph):
+        self.events.append(("start", ph.name, ph.depth, ph.done, ph.total, time.perf_counter()))
+
+    def on_update(self, ph):
+        self.events.append(("update", ph.name, ph.depth, ph.done, ph.total, time.perf_counter()))
+
+    def on_end(self, ph):
+        self.events.append(("end", ph.name, ph.depth, ph.done, ph.total, time.perf_counter()))
+
+    def ended(self, depth=0):
+        return [e for e in self.events if e[0] == "end" and e[2] == depth]
+
+
+def test_starting_a_phase_ends_the_one_before():
+    rep = Recording()
+    a = rep.phase("a", total=3, unit="block")
+    a(1)
+    a.advance(2)
+    rep.phase("b", unit=None)
+    rep.end()
+    assert [(e[0], e[1], e[3], e[4]) for e in rep.events] == [
+        ("start", "a", 0, 3), ("update", "a", 1, 3), ("update", "a", 3, 3), ("end", "a", 3, 3),
+        ("start", "b", 0, None), ("end", "b", 0, 0)]
+    assert set(rep.times) == {"a", "b"} and all(t >= 0 for t in rep.times.values())
+    assert rep.current is None
+
+
+def test_a_growing_total_and_an_abandoned_phase():
+    rep = Recording()
+    ph = rep.phase("sample", unit="sub-block")
+    ph(10, 40)
+    ph(30, 90)           # the flood fill found more work
+    rep.abandon()        # the job failed: no end event, nothing running
+    assert [e[0] for e in rep.events] == ["start", "update", "update"] and rep.events[-1][3:5] == (30, 90)
+    assert rep.current is None and rep.times == {}
+
+
+def test_reporter_of_none_is_silent_and_other_types_are_refused():
+    assert type(reporter(None)) is Reporter
+    rep = Recording()
+    assert reporter(rep) is rep
+    with pytest.raises(TypeError):
+        reporter(lambda done, total: None)
+
+
+def test_log_reporter_writes_one_line_per_finished_phase(caplog):
+    rep = LogReporter("mesh")
+    with caplog.at_level(logging.INFO, logger="qjulia.progress"):
+        rep.phase("sample", total=4, unit="sub-block")(4)
+        rep.phase("clean", total=1, unit="face")
+        rep.phase("detail", unit=None)
+        rep.phase("colors", total=3, unit="vertex")
+        rep.end()
+    msgs = [r.getMessage() for r in caplog.records]
+    assert len(msgs) == 4
+    assert msgs[0].startswith("mesh: sample: 4 sub-blocks in ") and msgs[0].endswith(" s")
+    assert msgs[1].startswith("mesh: clean: 1 face in ")
+    assert msgs[2].startswith("mesh: detail: ") and " in " not in msgs[2]
+    assert msgs[3].startswith("mesh: colors: 3 vertices in ")
+
+
+def test_a_numba_compilation_is_a_compile_phase_nested_in_the_running_one():
+    """A kernel that numba really compiles opens a compile phase (1 kernel) under the running
+    phase; the next update of that phase ends it; calling the compiled kernel again is no
+    compilation and opens nothing."""
+    @numba.njit(cache=False)
+    def fresh(x):
+        return x * 2.0 + 1.0
+
+    rep = Recording()
+    with watch_compiles(rep):
+        ph = rep.phase("sample", total=2, unit="sub-block")
+        assert fresh(1.5) == 4.0
+        ph(1)
+        assert fresh(2.5) == 6.0
+        ph(2)
+        rep.end()
+    nested = [e for e in rep.events if e[1] == "compile"]
+    assert [(e[0], e[2]) for e in nested] == [("start", 1), ("update", 1), ("end", 1)]
+    assert nested[-1][3] == 1                         # one kernel
+    order = [(e[0], e[1]) for e in rep.events]
+    assert order.index(("end", "compile")) < order.index(("update", "sample"))
+    assert rep.times["compile"] > 0
+
+
+def test_a_compilation_before_any_phase_is_a_phase_of_its_own():
+    @numba.njit(cache=False)
+    def fresh2(x):
+        return x - 1.0
+
+    rep = Recording()
+    with watch_compiles(rep):
+        fresh2(1.0)
+        rep.phase("trace", total=1, unit="ray")(1)
+        rep.end()
+    assert [(e[1], e[2]) for e in rep.ended()] == [("compile", 0), ("trace", 0)]
+
+
+SCENE = Scene(julia=Julia(c=(-0.2, 0.8, 0, 0), iterations=8), mesh=MeshSettings(resolution=64),
+              render=RenderSettings(width=48, height=32, ssaa=2))
+
+
+def test_mesh_reports_each_real_phase_over_its_units():
+    mesh(SCENE, target_faces=2000)                   # warm: compile times are not at issue here
+    rep = Recording()
+    t0 = time.perf_counter()
+    res = mesh(SCENE, target_faces=2000, progress=rep)
+    wall = time.perf_counter() - t0
+    ends = {e[1]: e for e in rep.ended()}
+    assert [e[1] for e in rep.ended()] == ["sample", "extract", "clean", "simplify", "check"]
+    st = res.stats
+    # the units are the real ones: the sampler's sub-blocks (its last report has them all),
+    # every block meshed, the faces cleaned, simplified and checked
+    sample_updates = [e for e in rep.events if e[1] == "sample" and e[0] == "update"]
+    assert sample_updates and sample_updates[-1][3] == sample_updates[-1][4] == ends["sample"][4]
+    assert ends["extract"][4] == st["active_blocks"]
+    assert ends["check"][4] == st["faces"]
+    assert ends["simplify"][4] == st["faces_raw"]
+    # phases are back to back and cover the job: no long stretch after the last bar is full
+    starts = [e for e in rep.events if e[0] == "start" and e[2] == 0]
+    for prev_end, nxt in zip(rep.ended(), starts[1:]):
+        assert prev_end[5] <= nxt[5]
+    assert sum(rep.times.values()) >= 0.6 * wall
+
+
+def test_render_reports_trace_over_every_ray_then_shade():
+    render(SCENE)
+    rep = Recording()
+    res = render(SCENE, progress=rep)
+    names = [e[1] for e in rep.ended()]
+    assert names == ["frame", "trace", "shade"]      # distance "auto": the framing probe first
+    trace = [e for e in rep.events if e[1] == "trace"]
+    assert trace[0][4] == res.stats["rays"] == 48 * 32 * 4
+    assert [e[3] for e in trace if e[0] == "update"][-1] == res.stats["rays"]
+    shade = next(e for e in rep.ended() if e[1] == "shade")
+    assert shade[4] == res.stats["rays"]
+
+
+def test_save_reports_a_write_phase_over_the_files(tmp_path):
+    res = mesh(Scene(julia=Julia(c=(-0.2, 0.8, 0, 0), iterations=8), mesh=MeshSettings(resolution=24)),
+               simplify=False)
+    rep = Recording()
+    res.save(tmp_path / "m.stl", json=tmp_path / "s.json", progress=rep)
+    assert [(e[1], e[3], e[4]) for e in rep.ended()] == [("write", 3, 3)]
+    assert np.isfinite(rep.times["write"])
