@@ -61,6 +61,9 @@ T_VAL = "tests/validate/test_validate.py"
 T_VORA = "tests/validate/test_validate_oracles.py"
 T_ORACLES = "tests/march/test_tracer_oracles.py"
 T_DUST = "tests/meshing/test_dust_pieces.py"
+T_TX = "tests/io/test_transaction.py"
+T_ROBUST = "tests/cli/test_robust.py"
+T_PROGRESS = "tests/io/test_progress.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -146,16 +149,46 @@ MUTANTS = [
     Mutant("repair: voids counted as pieces", "qjulia/meshing/repair.py",
            "return int((vol > 0).sum()), int((vol < 0).sum())", "return int(vol.size), 0",
            (T_DUST, "-k", "voids")),
-    # ---- writer
+    # ---- writer and output transactions
     Mutant("writer: writes straight to the destination", "qjulia/io/files.py",
-           '    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".part", dir=str(p.parent) or ".")',
-           "    fd, tmp = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666), str(p)", (T_IO,)),
+           '        tmp = str(target.parent / f".{target.name}.{secrets.token_hex(4)}.part")',
+           "        tmp = str(target)\n        _unlink(tmp)", (T_IO,)),
     Mutant("writer: no fsync", "qjulia/io/files.py",
            "            os.fsync(f.fileno())", "            f.flush()", (T_IO,)),
     Mutant("writer: temp file left on failure", "qjulia/io/files.py",
-           "            os.unlink(tmp)", "            pass", (T_IO,)),
+           "                        _unlink(name)", "                        pass", (T_IO,)),
     Mutant("writer: mode of the existing file lost", "qjulia/io/files.py",
-           "        os.fchmod(fd, mode)", "        os.fchmod(fd, 0o600)", (T_IO,)),
+           "            os.fchmod(fd, stat.S_IMODE(st.st_mode))", "            os.fchmod(fd, 0o600)", (T_IO,)),
+    Mutant("transaction: sidecar renamed first", "qjulia/io/files.py",
+           "                    for q in parts:\n                        current = q.path\n                        os.replace",
+           "                    for q in reversed(parts):\n                        current = q.path\n                        os.replace",
+           (T_TX, "-k", "order")),
+    Mutant("transaction: no roll-back of renamed parts", "qjulia/io/files.py",
+           "                    _roll_back(done)", "                    pass", (T_TX, "-k", "put_the_earlier")),
+    Mutant("transaction: signals not held over the renames", "qjulia/io/files.py",
+           "                    self.old[s] = signal.signal(s, self._defer)", "                    pass",
+           (T_TX, "-k", "signal_between")),
+    Mutant("transaction: no lock", "qjulia/io/files.py",
+           "            fcntl.flock(fd, fcntl.LOCK_EX)", "            pass", (T_TX, "-k", "lock_serialises")),
+    Mutant("transaction: symlink replaced, not written through", "qjulia/io/files.py",
+           "    return Path(os.path.realpath(p))", "    return Path(os.path.abspath(p))",
+           (T_TX, "-k", "symlinks")),
+    Mutant("sidecar: hash not compared", "qjulia/io/files.py",
+           "    if st.st_size != size or h.hexdigest() != digest:", "    if st.st_size != size:",
+           (T_TX, "-k", "record_is_checked")),
+    Mutant("sidecar: validate does not check the pair", "qjulia/meshing/pipeline.py",
+           '        check_file_record(mesh_path, meta["file"], side)', "        pass",
+           (T_ROBUST, "-k", "not_the_one")),
+    Mutant("sidecar: sidecar path not checked before the work", "qjulia/meshing/pipeline.py",
+           '    out, side, *js = check_outputs((path, tuple(MESH_FORMATS)), (side, (".json",)), (json, (".json",)))',
+           '    out, *js = check_outputs((path, tuple(MESH_FORMATS)), (json, (".json",)))',
+           (T_ROBUST, "-k", "sidecar_path")),
+    Mutant("progress: compile events not counted", "qjulia/io/progress.py",
+           "            if self.depth == 1:\n                fn", "            if self.depth == -1:\n                fn",
+           (T_PROGRESS, "-k", "compil")),
+    Mutant("progress: trace phase not over the rays", "qjulia/rendering/pipeline.py",
+           'progress=rep.phase("trace", total=dirs.shape[0] * dirs.shape[1], unit="ray"))',
+           'progress=None)', (T_PROGRESS, "-k", "trace_over")),
     # ---- numpy twins and the tracer wrapper
     Mutant("twin: de_points calls the numba kernel", "qjulia/fractal/reference.py",
            "    return orbit(pts, c, origin, basis, it, bail, fault_of(P))",
@@ -197,10 +230,19 @@ MUTANTS = [
     Mutant("cli: bad input exits 1", "qjulia/cli/main.py",
            "        return 2\n", "        return 1\n", (T_CLI, "-k", "bad")),
     Mutant("cli: interrupt exits 1", "qjulia/cli/main.py",
-           "        return 130", "        return 1", (T_CLI, "-k", "interrupt")),
+           'no output was written", file=sys.stderr)\n            return 130',
+           'no output was written", file=sys.stderr)\n            return 1', (T_CLI, "-k", "interrupt")),
     Mutant("cli: render output extension not checked", "qjulia/cli/render.py",
-           '    out = check_output_path(args.output, (".png",))', "    out = check_output_path(args.output)",
-           (T_CLI, "-k", "bad_output")),
+           '(args.output, (".png",))', "(args.output, None)", (T_CLI, "-k", "bad_output")),
+    Mutant("cli: negative --seed reaches numpy", "qjulia/cli/common.py",
+           "    if args.seed < 0:", "    if args.seed < -10:", (T_ROBUST, "-k", "negative_seed")),
+    Mutant("cli: mesh --validate setup checked after the meshing", "qjulia/cli/mesh.py",
+           "            check_setup()", "            pass", (T_ROBUST, "-k", "without_pyrender")),
+    Mutant("cli: mesh bounds far beyond the set accepted", "qjulia/meshing/pipeline.py",
+           "    if across < MIN_VOXELS_ACROSS:", "    if across < 0:", (T_ROBUST, "-k", "bounds_far")),
+    Mutant("scene: deep TOML nesting not caught", "qjulia/scene.py",
+           "        except RecursionError:   # tomllib parses", "        except ZeroDivisionError:   # tomllib parses",
+           (T_ROBUST, "-k", "nested")),
 ]
 
 
