@@ -139,6 +139,13 @@ def test_bad_output_paths(tmp_path, capsys, monkeypatch):
     assert not (tmp_path / "x.png").exists()
 
 
+def test_a_scene_that_is_not_utf8(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b"[julia]\nc = [0, 0, 0, 0] # \xff\xfe\n")
+    rc, _, e = run(capsys, "info", str(bad))
+    assert rc == 2 and "not a UTF-8 text file" in e and e.count("\n") == 1
+
+
 def test_failed_run_keeps_existing_output(tmp_path, capsys):
     out = tmp_path / "keep.png"
     out.write_bytes(b"precious")
