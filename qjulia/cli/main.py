@@ -74,10 +74,12 @@ class _Lines(logging.Formatter):
 
 @contextmanager
 def _log_to_stderr():
-    """The qjulia loggers to stderr (INFO and up) for the duration, then as they were."""
+    """The qjulia loggers to stderr for the duration (warnings, and the progress phase lines
+    at INFO; other INFO records stay quiet), then as they were."""
     logger = logging.getLogger("qjulia")
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_Lines())
+    handler.addFilter(lambda r: r.levelno >= logging.WARNING or r.name == "qjulia.progress")
     old = logger.level, logger.propagate
     logger.addHandler(handler)
     logger.setLevel(logging.INFO)

@@ -1,6 +1,8 @@
 """The defects of the "nothing lost, ever" issue, each as a test through the command line.
 
-Every test here fails on the first version (73e806b) and passes now. To make that checkable,
+Every test here fails on the first version (73e806b) and passes now, except
+``test_a_new_output_gets_the_umask_mode`` (already true there; kept beside the symlink case
+it belongs with). To make that checkable,
 the module imports only ``qjulia.cli.main`` (which both versions have) and writes its scenes
 with keys both versions know; faults are injected through functions both call (``os.fsync``,
 ``os.replace``, ``skimage.measure.marching_cubes``). Run it against 73e806b from outside the
@@ -367,3 +369,22 @@ def test_phase_lines_when_stderr_is_not_a_terminal(tmp_path, scene, capsys):
     assert "qjulia: mesh: write: 2 files in " in err
     rc, _, err = run(capsys, "mesh", scene, "-o", tmp_path / "m.stl", "--resolution", "48", "--quiet")
     assert rc == 0 and err == "", err
+
+
+def test_one_bar_per_phase_on_a_terminal(tmp_path, scene, capsys, monkeypatch):
+    """stderr a terminal: a tqdm bar per real phase, each complete (100 %) at its end, and no
+    phase lines."""
+    import io
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+    term = Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    rc = main(["mesh", str(scene), "-o", str(tmp_path / "m.stl"), "--resolution", "48", "--target-faces", "2000"])
+    err = term.getvalue()
+    assert rc == 0, err
+    done = re.findall(r"mesh (\w+): 100%\|", err)
+    assert [p for p in dict.fromkeys(done) if p != "compile"] == ["sample", "extract", "clean", "simplify", "check",
+                                                                   "write"], err
+    assert not PHASE_LINE.search(err)
