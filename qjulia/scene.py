@@ -57,12 +57,19 @@ def _int(key: str, x: Any, lo: int | None = None, hi: int | None = None) -> int:
     return x
 
 
-def _vec(key: str, x: Any, n: int, *, nonzero: bool = False) -> tuple[float, ...]:
+#: bound on the components of camera and light vectors and on camera.distance, scene units:
+#: the set lies within R(c) <= 32 of the origin, and the bound keeps norms and products finite
+MAX_COORD = 1e6
+
+
+def _vec(key: str, x: Any, n: int, *, nonzero: bool = False, bound: float | None = None) -> tuple[float, ...]:
     if isinstance(x, (str, bytes)) or not hasattr(x, "__len__"):
         raise SceneError(f"{key}: expected a list of {n} numbers, got {x!r}")
     if len(x) != n:
         raise SceneError(f"{key}: expected {n} numbers, got {len(x)}")
     v = tuple(_finite(f"{key}[{i}]", xi) for i, xi in enumerate(x))
+    if bound is not None and max(abs(a) for a in v) > bound:
+        raise SceneError(f"{key}: components must be within +-{bound:g}, got {v}")
     if nonzero and math.sqrt(sum(a * a for a in v)) < 1e-12:
         raise SceneError(f"{key}: must not be the zero vector")
     return v
@@ -204,9 +211,9 @@ class Camera:
     zoom: float = 1.0
 
     def __post_init__(self) -> None:
-        p = _vec("camera.position", self.position, 3)
-        la = _vec("camera.look_at", self.look_at, 3)
-        up = _vec("camera.up", self.up, 3, nonzero=True)
+        p = _vec("camera.position", self.position, 3, bound=MAX_COORD)
+        la = _vec("camera.look_at", self.look_at, 3, bound=MAX_COORD)
+        up = _vec("camera.up", self.up, 3, nonzero=True, bound=MAX_COORD)
         f = np.subtract(la, p)
         if np.linalg.norm(f) < 1e-12:
             raise SceneError("camera.look_at: must differ from camera.position")
@@ -222,6 +229,8 @@ class Camera:
                 raise SceneError(f"camera.distance: expected \"auto\" or a number > 0, got {self.distance!r}")
         else:
             _setattr(self, "distance", _positive("camera.distance", self.distance))
+            if self.distance > MAX_COORD:
+                raise SceneError(f"camera.distance: must be <= {MAX_COORD:g}, got {self.distance:g}")
         _setattr(self, "zoom", _positive("camera.zoom", self.zoom))
         _setattr(self, "position", p)
         _setattr(self, "look_at", la)
@@ -255,8 +264,8 @@ class Light:
     color: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
-        _setattr(self, "direction", _vec("light.direction", self.direction, 3, nonzero=True))
-        col = _vec("light.color", self.color, 3)
+        _setattr(self, "direction", _vec("light.direction", self.direction, 3, nonzero=True, bound=MAX_COORD))
+        col = _vec("light.color", self.color, 3, bound=MAX_COORD)
         if min(col) < 0:
             raise SceneError(f"light.color: components must be >= 0, got {col}")
         _setattr(self, "color", col)
@@ -568,7 +577,8 @@ def _check_keys(prefix: str, data: dict, valid) -> None:
         if k not in valid:
             near = difflib.get_close_matches(k, list(valid), n=1, cutoff=0.5)
             hint = f"; did you mean '{near[0]}'?" if near else f"; valid keys: {', '.join(valid)}"
-            raise SceneError(f"{prefix}{k}: unknown key{hint}")
+            shown = k if k.isprintable() and k.strip() == k and k else repr(k)   # a key may hold a newline
+            raise SceneError(f"{prefix}{shown}: unknown key{hint}")
 
 
 def _section(name: str, data: Any, typ):

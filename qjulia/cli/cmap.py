@@ -41,7 +41,7 @@ def run_cmap(args) -> int:
     from ..io.files import check_output_path
     from ..rendering.cmap import cmap_image
     from ..rendering.image import write_png
-    from ..scene import Scene
+    from ..scene import MAX_C, Scene
     out = check_output_path(args.output, (".png",))
     w, h = parse_size(args.size, "--size", 200, 8192)
     if not 1 <= args.max_iter <= 100000:
@@ -55,6 +55,8 @@ def run_cmap(args) -> int:
             c = ()
         if len(c) != 4 or not all(math.isfinite(x) for x in c):
             raise UsageError(f"--mark: expected 4 comma-separated numbers r,i,j,k, got {text!r}")
+        if math.hypot(*c) > MAX_C:
+            raise UsageError(f"--mark: |c| must be <= {MAX_C:g}, got {text!r}")
         marks.append((text, c))
     write_png(out, cmap_image(w, h, max_iter=args.max_iter, marks=marks))
     print(f"wrote {out} ({w}x{h}, {len(marks)} c marked)")

@@ -100,7 +100,8 @@ def main(argv=None) -> int:
             args = build_parser().parse_args(argv)
             return int(args.run(args))
         except (UsageError, SceneError, OutputError, InputError) as e:
-            print(f"qjulia: error: {e}", file=sys.stderr)
+            one_line = str(e).replace("\r", "\\r").replace("\n", "\\n")   # a path or key may hold a newline
+            print(f"qjulia: error: {one_line}", file=sys.stderr)
             return 2
         except InterruptedAfterCommit as e:
             print(f"qjulia: {e} (complete: the signal came while the files were renamed into place)",

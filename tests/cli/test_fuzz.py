@@ -274,7 +274,8 @@ PRE = {"out.png": b"old png", "out.json": b'{"old": 1}', "out.npz": b"old npz", 
 
 def path_values(work: Path):
     names = ["out.png", "new.png", "out.json", "new.json", "out.npz", "new.npz", "out.stl", "new.stl", "out.glb",
-             "new.3mf", "out.jpg", "link.png", "sub", "missing/x.png", "keep.txt", "", "out.stl.json"]
+             "new.3mf", "out.jpg", "link.png", "sub", "missing/x.png", "keep.txt", "", "out.stl.json",
+             "odd\nname.png"]
     return st.sampled_from([str(work / n) if n else "" for n in names])
 
 

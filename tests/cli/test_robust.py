@@ -388,3 +388,20 @@ def test_one_bar_per_phase_on_a_terminal(tmp_path, scene, capsys, monkeypatch):
     assert [p for p in dict.fromkeys(done) if p != "compile"] == ["sample", "extract", "clean", "simplify", "check",
                                                                    "write"], err
     assert not PHASE_LINE.search(err)
+
+
+# ----------------------------------------------------------------------------
+# found by the fuzz test (tests/cli/test_fuzz.py): tracebacks, numpy warnings or two-line errors
+
+@pytest.mark.parametrize("argv,toml,msg", [
+    (["info", "{scene}", "--c", "0,0,0,1e300"], SCENE, "julia.c: |c| must be <= 1000"),
+    (["info", "{scene}"], SCENE + '"a\\nb" = 1\n', "'a\\nb': unknown key"),
+    (["render", "{scene}", "-o", "{dir}/o.png", "--look-at", "0,0,1.3e154"], SCENE, "camera.look_at: components must be"),
+    (["cmap", "{scene}", "-o", "{dir}/o.png", "--mark", "0,0,0,1.3e154"], SCENE, "--mark: |c| must be <= 1000"),
+], ids=["huge-c", "key-with-newline", "huge-look-at", "huge-mark"])
+def test_found_by_fuzzing(tmp_path, capsys, argv, toml, msg):
+    s = tmp_path / "s.toml"
+    s.write_text(toml)
+    rc, _, err = run(capsys, *(a.format(scene=s, dir=tmp_path) for a in argv))
+    assert rc == 2 and one_error_line(err), err
+    assert msg in err and listing(tmp_path) == ["s.toml"]
