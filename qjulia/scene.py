@@ -60,6 +60,10 @@ def _int(key: str, x: Any, lo: int | None = None, hi: int | None = None) -> int:
 #: bound on the components of camera and light vectors and on camera.distance, scene units:
 #: the set lies within R(c) <= 32 of the origin, and the bound keeps norms and products finite
 MAX_COORD = 1e6
+#: the narrowest field of view (degrees) and the largest magnification (and 1 / the widest):
+#: beyond them the pixel footprint and the framing's tangents leave float range
+MIN_FOV = 1e-3
+MAX_ZOOM = 1e6
 
 
 def _vec(key: str, x: Any, n: int, *, nonzero: bool = False, bound: float | None = None) -> tuple[float, ...]:
@@ -222,8 +226,8 @@ class Camera:
         if np.linalg.norm(np.cross(fn, un)) < 1e-6:
             raise SceneError("camera.up: must not be parallel to the view direction")
         fov = _finite("camera.fov", self.fov)
-        if not 0.0 < fov < 180.0:
-            raise SceneError(f"camera.fov: must be in (0, 180), got {fov}")
+        if not MIN_FOV <= fov < 180.0:
+            raise SceneError(f"camera.fov: must be in (0, 180) and at least {MIN_FOV:g}, got {fov}")
         if isinstance(self.distance, str):
             if self.distance != "auto":
                 raise SceneError(f"camera.distance: expected \"auto\" or a number > 0, got {self.distance!r}")
@@ -232,6 +236,8 @@ class Camera:
             if self.distance > MAX_COORD:
                 raise SceneError(f"camera.distance: must be <= {MAX_COORD:g}, got {self.distance:g}")
         _setattr(self, "zoom", _positive("camera.zoom", self.zoom))
+        if not 1.0 / MAX_ZOOM <= self.zoom <= MAX_ZOOM:
+            raise SceneError(f"camera.zoom: must be in [{1.0 / MAX_ZOOM:g}, {MAX_ZOOM:g}], got {self.zoom:g}")
         _setattr(self, "position", p)
         _setattr(self, "look_at", la)
         _setattr(self, "up", up)

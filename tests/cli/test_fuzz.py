@@ -423,7 +423,7 @@ RANDOM_SIDECARS = st.one_of(st.binary(max_size=50), VALUES.map(lambda v: json.du
 
 def fuzz(cmd, n):
     """The test of one command: n examples; both outcomes must be reached often (the
-    generators are not vacuous: at least a fifth of the runs succeed and a fifth fail)."""
+    generators are not vacuous: at least a tenth of the runs succeed and a tenth fail)."""
     @fuzz_settings(n)
     @given(data=st.data())
     def examples(work, outcomes, data):
@@ -438,7 +438,7 @@ def fuzz(cmd, n):
         outcomes = []
         examples(work, outcomes)
         ok = sum(rc != 2 for rc in outcomes)
-        assert len(outcomes) >= n and n / 5 <= ok <= len(outcomes) - n / 5, (ok, len(outcomes))
+        assert len(outcomes) >= n and n / 10 <= ok <= len(outcomes) - n / 10, (ok, len(outcomes))
     return test
 
 

@@ -398,7 +398,8 @@ def test_one_bar_per_phase_on_a_terminal(tmp_path, scene, capsys, monkeypatch):
     (["info", "{scene}"], SCENE + '"a\\nb" = 1\n', "'a\\nb': unknown key"),
     (["render", "{scene}", "-o", "{dir}/o.png", "--look-at", "0,0,1.3e154"], SCENE, "camera.look_at: components must be"),
     (["cmap", "{scene}", "-o", "{dir}/o.png", "--mark", "0,0,0,1.3e154"], SCENE, "--mark: |c| must be <= 1000"),
-], ids=["huge-c", "key-with-newline", "huge-look-at", "huge-mark"])
+    (["render", "{scene}", "-o", "{dir}/o.png", "--fov", "1e-160"], SCENE, "camera.fov: must be in (0, 180)"),
+], ids=["huge-c", "key-with-newline", "huge-look-at", "huge-mark", "tiny-fov"])
 def test_found_by_fuzzing(tmp_path, capsys, argv, toml, msg):
     s = tmp_path / "s.toml"
     s.write_text(toml)
