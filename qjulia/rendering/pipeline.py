@@ -80,7 +80,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
            iterations: int | None = None) -> RenderResult:
     """Render the scene. Returns image, hits, stats and the scene as rendered (timing
     excludes JIT compilation; the framing and auto-detail probes are recorded in stats).
-    progress: phases (frame), (detail), trace (rays), shade (pixels) (qjulia.io.progress)."""
+    progress: phases (frame), (detail), trace (rays), shade (samples) (qjulia.io.progress)."""
     rep = reporter(progress)
     warm_up(backend)
     if scene.camera.distance == "auto":
