@@ -57,12 +57,23 @@ def _int(key: str, x: Any, lo: int | None = None, hi: int | None = None) -> int:
     return x
 
 
-def _vec(key: str, x: Any, n: int, *, nonzero: bool = False) -> tuple[float, ...]:
+#: bound on the components of camera and light vectors and on camera.distance, scene units:
+#: the set lies within R(c) <= 32 of the origin, and the bound keeps norms and products finite
+MAX_COORD = 1e6
+#: the narrowest field of view (degrees) and the largest magnification (and 1 / the widest):
+#: beyond them the pixel footprint and the framing's tangents leave float range
+MIN_FOV = 1e-3
+MAX_ZOOM = 1e6
+
+
+def _vec(key: str, x: Any, n: int, *, nonzero: bool = False, bound: float | None = None) -> tuple[float, ...]:
     if isinstance(x, (str, bytes)) or not hasattr(x, "__len__"):
         raise SceneError(f"{key}: expected a list of {n} numbers, got {x!r}")
     if len(x) != n:
         raise SceneError(f"{key}: expected {n} numbers, got {len(x)}")
     v = tuple(_finite(f"{key}[{i}]", xi) for i, xi in enumerate(x))
+    if bound is not None and max(abs(a) for a in v) > bound:
+        raise SceneError(f"{key}: components must be within +-{bound:g}, got {v}")
     if nonzero and math.sqrt(sum(a * a for a in v)) < 1e-12:
         raise SceneError(f"{key}: must not be the zero vector")
     return v
@@ -107,6 +118,9 @@ class Julia:
 
     def __post_init__(self) -> None:
         _setattr(self, "c", _vec("julia.c", self.c, 4))
+        if math.hypot(*self.c) > MAX_C:
+            raise SceneError(f"julia.c: |c| must be <= {MAX_C:g} (every set of interest has |c| <= 2), "
+                             f"got {math.hypot(*self.c):.4g}")
         _setattr(self, "slice", _finite("julia.slice", self.slice))
         if self.iterations == "auto":
             pass
@@ -148,9 +162,14 @@ class Julia:
         return math.sqrt(max(r * r - self.slice * self.slice, 0.0))
 
 
+#: the largest |c| a scene may have: beyond |c| = 2 every set is dust, and the bound keeps
+#: q^2 + c and the bailout within float range
+MAX_C = 1000.0
+
+
 def escape_radius_of(c) -> float:
     """R(c) = 1/2 + sqrt(1/4 + |c|): |q| > R(c) implies the orbit escapes."""
-    a = math.sqrt(sum(float(x) ** 2 for x in c))
+    a = math.hypot(*(float(x) for x in c))
     return 0.5 + math.sqrt(0.25 + a)
 
 
@@ -196,9 +215,9 @@ class Camera:
     zoom: float = 1.0
 
     def __post_init__(self) -> None:
-        p = _vec("camera.position", self.position, 3)
-        la = _vec("camera.look_at", self.look_at, 3)
-        up = _vec("camera.up", self.up, 3, nonzero=True)
+        p = _vec("camera.position", self.position, 3, bound=MAX_COORD)
+        la = _vec("camera.look_at", self.look_at, 3, bound=MAX_COORD)
+        up = _vec("camera.up", self.up, 3, nonzero=True, bound=MAX_COORD)
         f = np.subtract(la, p)
         if np.linalg.norm(f) < 1e-12:
             raise SceneError("camera.look_at: must differ from camera.position")
@@ -207,14 +226,18 @@ class Camera:
         if np.linalg.norm(np.cross(fn, un)) < 1e-6:
             raise SceneError("camera.up: must not be parallel to the view direction")
         fov = _finite("camera.fov", self.fov)
-        if not 0.0 < fov < 180.0:
-            raise SceneError(f"camera.fov: must be in (0, 180), got {fov}")
+        if not MIN_FOV <= fov < 180.0:
+            raise SceneError(f"camera.fov: must be in (0, 180) and at least {MIN_FOV:g}, got {fov}")
         if isinstance(self.distance, str):
             if self.distance != "auto":
                 raise SceneError(f"camera.distance: expected \"auto\" or a number > 0, got {self.distance!r}")
         else:
             _setattr(self, "distance", _positive("camera.distance", self.distance))
+            if self.distance > MAX_COORD:
+                raise SceneError(f"camera.distance: must be <= {MAX_COORD:g}, got {self.distance:g}")
         _setattr(self, "zoom", _positive("camera.zoom", self.zoom))
+        if not 1.0 / MAX_ZOOM <= self.zoom <= MAX_ZOOM:
+            raise SceneError(f"camera.zoom: must be in [{1.0 / MAX_ZOOM:g}, {MAX_ZOOM:g}], got {self.zoom:g}")
         _setattr(self, "position", p)
         _setattr(self, "look_at", la)
         _setattr(self, "up", up)
@@ -247,8 +270,8 @@ class Light:
     color: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
-        _setattr(self, "direction", _vec("light.direction", self.direction, 3, nonzero=True))
-        col = _vec("light.color", self.color, 3)
+        _setattr(self, "direction", _vec("light.direction", self.direction, 3, nonzero=True, bound=MAX_COORD))
+        col = _vec("light.color", self.color, 3, bound=MAX_COORD)
         if min(col) < 0:
             raise SceneError(f"light.color: components must be >= 0, got {col}")
         _setattr(self, "color", col)
@@ -533,7 +556,12 @@ class Scene:
             raise SceneError(f"{path}: not a UTF-8 text file") from None
         except tomllib.TOMLDecodeError as e:
             raise SceneError(f"{path}: malformed TOML: {e}") from None
-        return cls.from_dict(data)
+        except RecursionError:   # tomllib parses nested arrays and tables recursively
+            raise SceneError(f"{path}: cannot read: arrays or tables nested too deeply") from None
+        try:
+            return cls.from_dict(data)
+        except RecursionError:   # repr of a deeply nested value in a message
+            raise SceneError(f"{path}: a value is nested too deeply to be a scene setting") from None
 
     @classmethod
     def from_dict(cls, data: dict) -> "Scene":
@@ -572,7 +600,8 @@ def _check_keys(prefix: str, data: dict, valid) -> None:
         if k not in valid:
             near = difflib.get_close_matches(k, list(valid), n=1, cutoff=0.5)
             hint = f"; did you mean '{near[0]}'?" if near else f"; valid keys: {', '.join(valid)}"
-            raise SceneError(f"{prefix}{k}: unknown key{hint}")
+            shown = k if k.isprintable() and k.strip() == k and k else repr(k)   # a key may hold a newline
+            raise SceneError(f"{prefix}{shown}: unknown key{hint}")
 
 
 def _section(name: str, data: Any, typ):
