@@ -17,6 +17,9 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+from .distance import TriangleGrid, surface_samples
+from .simplify import SimplifySettings, simplify_qem
+
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "clean", "remove_degenerate",
            "face_components", "keep_components", "orient_outward", "signed_volume", "face_geometry",
            "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "distances", "surface_samples", "manifold_gate", "compact"]
@@ -364,14 +367,6 @@ def simplify(v, f, target_faces: int, *, protect: np.ndarray | None = None):
     return m.vertex_matrix(), m.face_matrix().astype(np.int32)
 
 
-def surface_samples(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Deterministic samples of a triangle surface: every vertex, every face's centroid and
-    the midpoints of its three edges ((V + 4F, 3) float64)."""
-    v = np.asarray(v, np.float64)
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    return np.concatenate([v, (a + b + c) / 3.0, 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)])
-
-
 def distances(v_a, f_a, v_b, f_b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Measured distances both ways (pymeshlab, the units of the vertices): (d_ab (V_a,): each
     vertex of A to the surface of B, pts (S, 3): :func:`surface_samples` of B, d_ba (S,):
@@ -460,46 +455,134 @@ def _protected_faces(v, f, d_raw, pts, d_pts, limit) -> np.ndarray:
     return bad[f].any(axis=1)
 
 
-def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200,
-                      skip_above: float = 1.0):
-    """Fewest faces within max_error (units of v) of the input, both ways, in at most two
-    quadric-collapse passes.
+#: the simplifiers: "qem", the quadric collapse of :mod:`qjulia.meshing.simplify` (the
+#: default), and "pymeshlab", its quadric edge collapse (the reference, for comparison)
+SIMPLIFIERS = ("qem", "pymeshlab")
+#: pass 1 of "qem" caps every collapse's quadric cost at (QEM_COST_AT * bound)^2; a few
+#: samples then exceed the bound (examples/classic.toml at 80 mm, resolution 512, bound
+#: 0.025 mm: 36 of 1.0 M raw vertices, none of the simplified surface's 4.1 M samples;
+#: the 99.9th percentile is 0.0094 mm), and pass 2 locks the raw vertices around them
+QEM_COST_AT = 1.0
 
-    Pass 1 collapses to the face target the error model predicts (:func:`predict_faces`,
-    for max_error / voxel voxels; at most MAX_PASS1 of the faces) and measures the
-    distances both ways (:func:`distances`); it is skipped when the model predicts more
-    than skip_above of the faces. When some distances exceed the bound, pass 2 collapses
-    the raw mesh again, to the smaller of two targets (at most MAX_PASS2 of the faces):
-    "protect", pass 1's face count plus the protected faces, leaving the raw faces around
-    every sample over PROTECT_AT of the bound as they are (:func:`_protected_faces`; good
-    when the outliers are few), or "retarget", a face target predicted from pass 1's
-    measured maximum (max error ~ 1 / faces, with a 25 % margin; good when they are many). A candidate is accepted when it has
-    fewer faces than the input, both measured one-sided Hausdorff distances are within the
-    bound and it passes :func:`check_mesh`. Returns (v, f, info): the accepted mesh, or
-    the input itself (info["simplified"] False). info: passes, targets, faces and measured
-    (raw -> simplified, simplified -> raw) error of each pass in the units of v, pass2
-    ("protect" or "retarget"), protected faces; check: the :class:`MeshCheck` of the
-    returned mesh when simplified.
+
+def _measure(v, f, vs, fs, grid_raw: TriangleGrid):
+    """(d_raw (V,): raw vertices to the simplified surface, pts (S, 3): surface_samples of the
+    simplified mesh, d_pts (S,): each to the raw surface), exact, units of v."""
+    d_raw = TriangleGrid(vs, fs).distances(v)
+    pts = surface_samples(vs, fs)
+    return d_raw, pts, grid_raw.distances(pts)
+
+
+def _locked_after(f, nv, d_raw, d_pts, nvs, fs, vmap, limit) -> np.ndarray:
+    """(V,) bool: the raw vertices pass 2 locks: every raw vertex farther than limit from the
+    simplified surface, every raw vertex collapsed into a simplified vertex or face corner
+    whose sample is farther than limit from the raw surface, every raw vertex collapsed into
+    the same survivor as one of those, and PROTECT_RINGS rings of raw faces around them."""
+    bad = d_raw > limit
+    far = np.flatnonzero(d_pts > limit)
+    hit = np.zeros(nvs, bool)
+    hit[far[far < nvs]] = True
+    ff = far[far >= nvs] - nvs
+    hit[fs[ff % fs.shape[0]].ravel()] = True
+    hit[vmap[bad]] = True
+    bad |= hit[vmap]
+    for _ in range(PROTECT_RINGS):
+        bad[f[bad[f].any(axis=1)].ravel()] = True
+    return bad
+
+
+def _record(info, target, fs, d_raw, d_pts):
+    ab, ba = float(d_raw.max(initial=0.0)), float(d_pts.max(initial=0.0))
+    info["passes"] += 1
+    info["targets"].append(int(target))
+    info["faces"].append(int(fs.shape[0]))
+    info["hausdorff"].append([ab, ba])
+    return ab, ba
+
+
+def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200,
+                      skip_above: float = 1.0, engine: str = "qem", locked: np.ndarray | None = None):
+    """Fewest faces within max_error (units of v) of the input, both ways, in at most two
+    passes; the distances are exact (:mod:`qjulia.meshing.distance`): every raw vertex to
+    the simplified surface, every simplified vertex, centroid and edge midpoint to the raw
+    surface.
+
+    engine "qem" (:func:`qjulia.meshing.simplify.simplify_qem`): pass 1 collapses every edge
+    whose quadric cost stays under (QEM_COST_AT * max_error)^2; when some distances exceed
+    the bound, pass 2 collapses the raw mesh again with the raw vertices around the outliers
+    locked (:func:`_locked_after`, PROTECT_AT of the bound). locked (V,) bool: vertices
+    never collapsed (a brick's boundary). voxel, skip_above: unused.
+
+    engine "pymeshlab" (:func:`simplify`, the reference): pass 1 collapses to the face target
+    the error model predicts (:func:`predict_faces`, for max_error / voxel voxels; at most
+    MAX_PASS1 of the faces), skipped when the model predicts more than skip_above of the
+    faces; pass 2 collapses the raw mesh again, to the smaller of two targets (at most
+    MAX_PASS2 of the faces): "protect", pass 1's face count plus the protected faces,
+    leaving the raw faces around every sample over PROTECT_AT of the bound as they are
+    (:func:`_protected_faces`), or "retarget", a face target predicted from pass 1's
+    measured maximum (max error ~ 1 / faces, with a 25 % margin).
+
+    A candidate is accepted when it has fewer faces than the input, both measured one-sided
+    Hausdorff distances are within the bound and it passes :func:`check_mesh`. Returns
+    (v, f, info): the accepted mesh, or the input itself (info["simplified"] False). info:
+    engine, passes, targets (face targets; 0 for "qem"), faces and measured (raw ->
+    simplified, simplified -> raw) error of each pass in the units of v, pass2 ("protect",
+    "retarget" or "locked"), protected faces / locked vertices, seconds per pass
+    (simplify_s, measure_s); check: the :class:`MeshCheck` of the returned mesh when
+    simplified.
     """
+    import time
+    if engine not in SIMPLIFIERS:
+        raise ValueError(f"simplifier: expected one of {', '.join(SIMPLIFIERS)}, got {engine!r}")
     nf = int(f.shape[0])
-    info = {"passes": 0, "targets": [], "faces": [], "hausdorff": [], "simplified": False}
+    info = {"engine": engine, "passes": 0, "targets": [], "faces": [], "hausdorff": [], "simplified": False,
+            "simplify_s": [], "measure_s": []}
+    if nf <= min_faces:
+        info["skipped"] = f"{nf} faces (at most {min_faces})"
+        return v, f, info
+    grid_raw = None
+    if engine == "qem":
+        lock = np.zeros(v.shape[0], bool) if locked is None else np.array(locked, bool)
+        for p in range(2):
+            t0 = time.perf_counter()
+            vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(QEM_COST_AT * max_error) ** 2), locked=lock)
+            t1 = time.perf_counter()
+            if grid_raw is None:
+                grid_raw = TriangleGrid(v, f)
+            d_raw, pts, d_pts = _measure(v, f, vs, fs, grid_raw)
+            info["simplify_s"].append(t1 - t0)
+            info["measure_s"].append(time.perf_counter() - t1)
+            ab, ba = _record(info, 0, fs, d_raw, d_pts)
+            if max(ab, ba) <= max_error and fs.shape[0] < nf:
+                chk = check_mesh(vs, fs)
+                if chk.ok:
+                    info["simplified"] = True
+                    info["check"] = chk
+                    return vs, fs, info
+            if p == 0:
+                lock = lock | _locked_after(f, v.shape[0], d_raw, d_pts, vs.shape[0], fs, qi["vertex_map"],
+                                            PROTECT_AT * max_error)
+                info["pass2"], info["locked_vertices"] = "locked", int(lock.sum())
+        return v, f, info
     e_vox = max_error / voxel
     target = max(min_faces, predict_faces(nf, e_vox))
-    if target > skip_above * nf or nf <= min_faces:
+    if target > skip_above * nf:
         info["skipped"] = f"the error model predicts {target} of {nf} faces for {e_vox:.3g} voxels"
         return v, f, info
     target = min(target, int(MAX_PASS1 * nf))
     protect = None
     for p in range(2):
+        t0 = time.perf_counter()
         vs, fs = simplify(v, f, target, protect=protect)
         if signed_volume(vs, fs) < 0:
             fs = np.ascontiguousarray(fs[:, ::-1])
-        d_raw, pts, d_pts = distances(v, f, vs, fs)
-        ab, ba = float(d_raw.max(initial=0.0)), float(d_pts.max(initial=0.0))
-        info["passes"] += 1
-        info["targets"].append(int(target))
-        info["faces"].append(int(fs.shape[0]))
-        info["hausdorff"].append([ab, ba])
+        t1 = time.perf_counter()
+        if grid_raw is None:
+            grid_raw = TriangleGrid(v, f)
+        d_raw, pts, d_pts = _measure(v, f, vs, fs, grid_raw)
+        info["simplify_s"].append(t1 - t0)
+        info["measure_s"].append(time.perf_counter() - t1)
+        ab, ba = _record(info, target, fs, d_raw, d_pts)
         if max(ab, ba) <= max_error and fs.shape[0] < nf:
             chk = check_mesh(vs, fs)
             if chk.ok:

@@ -1,0 +1,422 @@
+"""Exact point-to-surface distances through a uniform grid of triangles (numba).
+
+The meshes measured here come from a grid (marching cubes, then simplification), so their
+triangles are small against the bounding box: a uniform grid whose cells hold every
+triangle whose bounding box overlaps them answers a nearest-triangle query by looking at
+a few cells. The query is exact: the search stops only when no unvisited cell can hold a
+triangle nearer than the best one found (any triangle within distance r of p has its
+bounding box, hence one of its cells, inside the box p +- r).
+
+Distances are Euclidean, in the units of the vertices, float64. Kernels: the closest point
+on a triangle (Ericson, "Real-Time Collision Detection", 5.1.5), its numpy twin
+:func:`point_triangle_np`, and :func:`distance_to_surface_np` (brute force over all
+triangles), which the tests hold equal to :func:`distance_to_surface`. Queries run in
+parallel over the points (prange); each point's result depends on nothing else, so any
+thread count gives the same numbers.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+__all__ = ["TriangleGrid", "distance_to_surface", "distance_to_surface_np", "point_triangle_np", "surface_samples",
+           "distances"]
+
+#: cells per axis at most (cell keys packed with the triangle index into one int64)
+MAX_CELLS = 1024
+#: default cell edge, in mean triangle-edge lengths
+CELL_EDGES = 2.0
+
+
+@nb.njit(cache=True, fastmath={"contract"})
+def _pt_tri_d2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):  # pragma: no cover - compiled
+    """Squared distance from p to the triangle abc (Ericson's Voronoi-region walk)."""
+    abx = bx - ax
+    aby = by - ay
+    abz = bz - az
+    acx = cx - ax
+    acy = cy - ay
+    acz = cz - az
+    apx = px - ax
+    apy = py - ay
+    apz = pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        qx, qy, qz = ax, ay, az
+    else:
+        bpx = px - bx
+        bpy = py - by
+        bpz = pz - bz
+        d3 = abx * bpx + aby * bpy + abz * bpz
+        d4 = acx * bpx + acy * bpy + acz * bpz
+        vc = d1 * d4 - d3 * d2
+        cpx = px - cx
+        cpy = py - cy
+        cpz = pz - cz
+        d5 = abx * cpx + aby * cpy + abz * cpz
+        d6 = acx * cpx + acy * cpy + acz * cpz
+        vb = d5 * d2 - d1 * d6
+        va = d3 * d6 - d5 * d4
+        if d3 >= 0.0 and d4 <= d3:
+            qx, qy, qz = bx, by, bz
+        elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+            t = d1 / (d1 - d3)
+            qx, qy, qz = ax + t * abx, ay + t * aby, az + t * abz
+        elif d6 >= 0.0 and d5 <= d6:
+            qx, qy, qz = cx, cy, cz
+        elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+            t = d2 / (d2 - d6)
+            qx, qy, qz = ax + t * acx, ay + t * acy, az + t * acz
+        elif va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
+            t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+            qx, qy, qz = bx + t * (cx - bx), by + t * (cy - by), bz + t * (cz - bz)
+        else:
+            s = va + vb + vc
+            if s > 0.0:
+                v = vb / s
+                w = vc / s
+                qx, qy, qz = ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w
+            else:   # degenerate (zero area): the nearest of its corners
+                qx, qy, qz = ax, ay, az
+                if (px - bx) ** 2 + (py - by) ** 2 + (pz - bz) ** 2 < (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2:
+                    qx, qy, qz = bx, by, bz
+                if (px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2 < (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2:
+                    qx, qy, qz = cx, cy, cz
+    return (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+
+
+def point_triangle_np(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """numpy twin of the point-triangle kernel: distances (N,) from points p (N, 3) to the
+    triangles (a, b, c) (N, 3 each), by the same Voronoi regions, tested in the same order."""
+    p, a, b, c = (np.asarray(x, np.float64) for x in (p, a, b, c))
+    ab, ac, ap, bp, cp = b - a, c - a, p - a, p - b, p - c
+    dot = lambda x, y: (x * y).sum(axis=1)  # noqa: E731
+    d1, d2, d3, d4, d5, d6 = dot(ab, ap), dot(ac, ap), dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
+    vc, vb, va = d1 * d4 - d3 * d2, d5 * d2 - d1 * d6, d3 * d6 - d5 * d4
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_ab = d1 / (d1 - d3)
+        t_ac = d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        s = va + vb + vc
+        v, w = vb / s, vc / s
+    regions = [
+        (d1 <= 0) & (d2 <= 0),
+        (d3 >= 0) & (d4 <= d3),
+        (vc <= 0) & (d1 >= 0) & (d3 <= 0),
+        (d6 >= 0) & (d5 <= d6),
+        (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+        (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
+        s > 0,
+    ]
+    corners = np.stack([a, b, c])
+    near = corners[np.argmin(((p[None] - corners) ** 2).sum(axis=2), axis=0), np.arange(p.shape[0])]
+    choices = [a, b, a + t_ab[:, None] * ab, c, a + t_ac[:, None] * ac, b + t_bc[:, None] * (c - b),
+               a + ab * v[:, None] + ac * w[:, None]]
+    q = np.select([r[:, None] for r in regions], choices, near)
+    return np.sqrt(((p - q) ** 2).sum(axis=1))
+
+
+# ----------------------------------------------------------------------------
+# the grid
+
+@nb.njit(cache=True)
+def _tri_cells(v, f, lo, h, n, out_range):  # pragma: no cover - compiled
+    """Per triangle its cell range (i0 j0 k0 i1 j1 k1) into out_range (F, 6); returns the
+    number of (triangle, cell) pairs."""
+    total = 0
+    for t in range(f.shape[0]):
+        for ax in range(3):
+            a = v[f[t, 0], ax]
+            b = v[f[t, 1], ax]
+            c = v[f[t, 2], ax]
+            mn = min(a, min(b, c))
+            mx = max(a, max(b, c))
+            i0 = int(math.floor((mn - lo[ax]) / h))
+            i1 = int(math.floor((mx - lo[ax]) / h))
+            out_range[t, ax] = min(max(i0, 0), n[ax] - 1)
+            out_range[t, 3 + ax] = min(max(i1, 0), n[ax] - 1)
+        total += ((out_range[t, 3] - out_range[t, 0] + 1) * (out_range[t, 4] - out_range[t, 1] + 1)
+                  * (out_range[t, 5] - out_range[t, 2] + 1))
+    return total
+
+
+@nb.njit(cache=True)
+def _fill_pairs(rng, n, pairs):  # pragma: no cover - compiled
+    k = 0
+    for t in range(rng.shape[0]):
+        for i in range(rng[t, 0], rng[t, 3] + 1):
+            for j in range(rng[t, 1], rng[t, 4] + 1):
+                for l in range(rng[t, 2], rng[t, 5] + 1):
+                    key = (np.int64(i) * n[1] + j) * n[2] + l
+                    pairs[k] = (key << 32) | t
+                    k += 1
+
+
+@nb.njit(cache=True)
+def _hash_cells(pairs, mask):  # pragma: no cover - compiled
+    """From the sorted pairs: items (P,) int32 triangle ids, and an open-addressing table
+    (keys (S,) int64, -1 empty; start, stop (S,) int64) of the occupied cells."""
+    size = mask + 1
+    keys = np.full(size, -1, np.int64)
+    start = np.zeros(size, np.int64)
+    stop = np.zeros(size, np.int64)
+    items = np.empty(pairs.shape[0], np.int32)
+    i = 0
+    npairs = pairs.shape[0]
+    while i < npairs:
+        key = pairs[i] >> 32
+        j = i
+        while j < npairs and (pairs[j] >> 32) == key:
+            items[j] = np.int32(pairs[j] & 0xFFFFFFFF)
+            j += 1
+        s = (key * 0x9E3779B97F4A7C15) & mask
+        while keys[s] != -1:
+            s = (s + 1) & mask
+        keys[s] = key
+        start[s] = i
+        stop[s] = j
+        i = j
+    return items, keys, start, stop
+
+
+@nb.njit(cache=True)
+def _cell_order(pairs, nf, nv, f):  # pragma: no cover - compiled
+    """Renumber triangles in the order the sorted pairs first name them (by their lowest
+    cell) and vertices by first use in that order; rewrites the pairs' triangle ids.
+    Returns (perm (F,) old triangle per new id, vperm (V',) old vertex per new id, f_new)."""
+    newt = np.full(nf, -1, np.int64)
+    perm = np.empty(nf, np.int64)
+    k = 0
+    for r in range(pairs.shape[0]):
+        t = pairs[r] & 0xFFFFFFFF
+        if newt[t] < 0:
+            newt[t] = k
+            perm[k] = t
+            k += 1
+        pairs[r] = (pairs[r] & ~np.int64(0xFFFFFFFF)) | newt[t]
+    newv = np.full(nv, -1, np.int64)
+    vperm = np.empty(nv, np.int64)
+    fn = np.empty((nf, 3), np.int32)
+    m = 0
+    for i in range(nf):
+        for j in range(3):
+            w = f[perm[i], j]
+            if newv[w] < 0:
+                newv[w] = m
+                vperm[m] = w
+                m += 1
+            fn[i, j] = newv[w]
+    return perm, vperm[:m], fn
+
+
+@nb.njit(cache=True, inline="always")
+def _lookup(keys, mask, key):  # pragma: no cover - compiled
+    s = (key * 0x9E3779B97F4A7C15) & mask
+    while True:
+        k = keys[s]
+        if k == key:
+            return s
+        if k == -1:
+            return -1
+        s = (s + 1) & mask
+
+
+@nb.njit(cache=True)
+def _spheres(v, f, out):  # pragma: no cover - compiled
+    """Per triangle a bounding sphere (centre x y z, radius) in float32, rounded so that it
+    still holds the triangle."""
+    for t in range(f.shape[0]):
+        a = f[t, 0]
+        b = f[t, 1]
+        c = f[t, 2]
+        cx = (v[a, 0] + v[b, 0] + v[c, 0]) / 3.0
+        cy = (v[a, 1] + v[b, 1] + v[c, 1]) / 3.0
+        cz = (v[a, 2] + v[b, 2] + v[c, 2]) / 3.0
+        r2 = 0.0
+        for k in range(3):
+            w = f[t, k]
+            r2 = max(r2, (v[w, 0] - cx) ** 2 + (v[w, 1] - cy) ** 2 + (v[w, 2] - cz) ** 2)
+        out[t, 0] = cx
+        out[t, 1] = cy
+        out[t, 2] = cz
+        sx = np.float64(out[t, 0]) - cx
+        sy = np.float64(out[t, 1]) - cy
+        sz = np.float64(out[t, 2]) - cz
+        out[t, 3] = (math.sqrt(r2) + math.sqrt(sx * sx + sy * sy + sz * sz)) * (1.0 + 1e-6) + 1e-30
+        while np.float64(out[t, 3]) < math.sqrt(r2) + math.sqrt(sx * sx + sy * sy + sz * sz):
+            out[t, 3] = np.float64(out[t, 3]) * (1.0 + 1e-6)
+
+
+@nb.njit(cache=True, inline="always")
+def _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz, best):  # pragma: no cover
+    """best (squared distance so far) lowered by the triangles of cell (i, j, l): first the
+    triangle whose bounding sphere comes nearest, then the others whose sphere can still
+    beat the best."""
+    s = _lookup(keys, mask, (np.int64(i) * n[1] + j) * n[2] + l)
+    if s < 0:
+        return best
+    lo = start[s]
+    hi = stop[s]
+    near = -1
+    dn = np.inf
+    for r in range(lo, hi):
+        t = items[r]
+        dx = px - sph[t, 0]
+        dy = py - sph[t, 1]
+        dz = pz - sph[t, 2]
+        dd = math.sqrt(dx * dx + dy * dy + dz * dz) - sph[t, 3]
+        if dd < dn:
+            dn = dd
+            near = r
+    rb = math.sqrt(best)
+    if dn >= rb:
+        return best
+    for k in range(hi - lo + 1):
+        r = near if k == 0 else lo + k - 1
+        if k > 0 and r == near:
+            continue
+        t = items[r]
+        dx = px - sph[t, 0]
+        dy = py - sph[t, 1]
+        dz = pz - sph[t, 2]
+        lim = rb + sph[t, 3]
+        if dx * dx + dy * dy + dz * dz > lim * lim:   # the whole triangle is farther than the best
+            continue
+        a = f[t, 0]
+        b = f[t, 1]
+        c = f[t, 2]
+        d2 = _pt_tri_d2(px, py, pz, v[a, 0], v[a, 1], v[a, 2], v[b, 0], v[b, 1], v[b, 2], v[c, 0], v[c, 1], v[c, 2])
+        if d2 < best:
+            best = d2
+            rb = math.sqrt(best)
+    return best
+
+
+@nb.njit(cache=True, parallel=True)
+def _query(pts, v, f, sph, items, keys, start, stop, mask, lo, h, n, out):  # pragma: no cover - compiled
+    nmax = max(n[0], max(n[1], n[2]))
+    for q in nb.prange(pts.shape[0]):
+        px = pts[q, 0]
+        py = pts[q, 1]
+        pz = pts[q, 2]
+        ci = min(max(int(math.floor((px - lo[0]) / h)), 0), n[0] - 1)
+        cj = min(max(int(math.floor((py - lo[1]) / h)), 0), n[1] - 1)
+        ck = min(max(int(math.floor((pz - lo[2]) / h)), 0), n[2] - 1)
+        best = np.inf
+        k = 0
+        while k <= nmax:   # Chebyshev shells around the point's cell until a triangle is found
+            for i in range(max(ci - k, 0), min(ci + k, n[0] - 1) + 1):
+                for j in range(max(cj - k, 0), min(cj + k, n[1] - 1) + 1):
+                    for l in range(max(ck - k, 0), min(ck + k, n[2] - 1) + 1):
+                        if max(abs(i - ci), max(abs(j - cj), abs(l - ck))) != k:
+                            continue
+                        best = _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz, best)
+            if best < np.inf:
+                break
+            k += 1
+        r = math.sqrt(best)
+        # every cell the box p +- r overlaps, outside the shells already searched
+        i0 = min(max(int(math.floor((px - r - lo[0]) / h)), 0), n[0] - 1)
+        i1 = min(max(int(math.floor((px + r - lo[0]) / h)), 0), n[0] - 1)
+        j0 = min(max(int(math.floor((py - r - lo[1]) / h)), 0), n[1] - 1)
+        j1 = min(max(int(math.floor((py + r - lo[1]) / h)), 0), n[1] - 1)
+        l0 = min(max(int(math.floor((pz - r - lo[2]) / h)), 0), n[2] - 1)
+        l1 = min(max(int(math.floor((pz + r - lo[2]) / h)), 0), n[2] - 1)
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                for l in range(l0, l1 + 1):
+                    if max(abs(i - ci), max(abs(j - cj), abs(l - ck))) <= k:
+                        continue
+                    best = _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz, best)
+        out[q] = math.sqrt(best)
+
+
+class TriangleGrid:
+    """Triangles (v (V, 3), f (F, 3)) binned into a uniform grid of cells of edge h (default:
+    CELL_EDGES mean edge lengths, at most MAX_CELLS cells per axis) over their bounding box;
+    :meth:`distances` answers exact nearest-surface queries."""
+
+    def __init__(self, v: np.ndarray, f: np.ndarray, *, cell: float | None = None):
+        self.v = np.ascontiguousarray(v, np.float64)
+        self.f = np.ascontiguousarray(f, np.int32)
+        if self.f.shape[0] == 0:
+            raise ValueError("TriangleGrid: no triangles")
+        lo, hi = self.v.min(axis=0), self.v.max(axis=0)
+        ext = float((hi - lo).max())
+        if cell is None:
+            e = self.v[self.f[:, 1]] - self.v[self.f[:, 0]]
+            cell = CELL_EDGES * float(np.sqrt((e * e).sum(axis=1)).mean())
+            del e
+        h = max(float(cell), ext / MAX_CELLS * (1 + 1e-9), 1e-300)
+        self.lo, self.h = lo.astype(np.float64), h
+        self.n = np.minimum(np.floor((hi - lo) / h).astype(np.int64) + 1, MAX_CELLS)
+        rng = np.empty((self.f.shape[0], 6), np.int64)
+        total = _tri_cells(self.v, self.f, self.lo, h, self.n, rng)
+        pairs = np.empty(total, np.int64)
+        _fill_pairs(rng, self.n, pairs)
+        del rng
+        pairs.sort()
+        # triangles and vertices renumbered so that a cell's triangles sit together in memory
+        _, vperm, self.f = _cell_order(pairs, self.f.shape[0], self.v.shape[0], self.f)
+        self.v = self.v[vperm]
+        del vperm
+        ncell = int(np.count_nonzero(np.diff(pairs >> 32))) + 1
+        size = 1 << max(4, int(2 * ncell - 1).bit_length())
+        self.mask = np.int64(size - 1)
+        self.items, self.keys, self.start, self.stop = _hash_cells(pairs, self.mask)
+        self.sph = np.empty((self.f.shape[0], 4), np.float32)
+        _spheres(self.v, self.f, self.sph)
+        self.pairs = int(total)
+        self.cells = ncell
+
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        """Exact distance (P,) float64 from each point (P, 3) to the nearest triangle."""
+        pts = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+        out = np.empty(pts.shape[0])
+        if pts.shape[0]:
+            _query(pts, self.v, self.f, self.sph, self.items, self.keys, self.start, self.stop, self.mask, self.lo, self.h,
+                   self.n, out)
+        return out
+
+
+def distance_to_surface(points: np.ndarray, v: np.ndarray, f: np.ndarray, *, cell: float | None = None) -> np.ndarray:
+    """Exact distance (P,) float64 from each point (P, 3) to the triangle surface (v, f)."""
+    return TriangleGrid(v, f, cell=cell).distances(points)
+
+
+def distance_to_surface_np(points: np.ndarray, v: np.ndarray, f: np.ndarray, *, chunk: int = 256) -> np.ndarray:
+    """numpy twin of :func:`distance_to_surface`: every point against every triangle (for
+    small meshes only: P x F work)."""
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    v = np.asarray(v, np.float64)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    out = np.empty(pts.shape[0])
+    for s in range(0, pts.shape[0], chunk):
+        p = pts[s:s + chunk]
+        m = p.shape[0]
+        d = point_triangle_np(np.repeat(p, len(f), axis=0), np.tile(a, (m, 1)), np.tile(b, (m, 1)),
+                              np.tile(c, (m, 1)))
+        out[s:s + m] = d.reshape(m, len(f)).min(axis=1)
+    return out
+
+
+def surface_samples(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Deterministic samples of a triangle surface: every vertex, every face's centroid and
+    the midpoints of its three edges ((V + 4F, 3) float64)."""
+    v = np.asarray(v, np.float64)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    return np.concatenate([v, (a + b + c) / 3.0, 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)])
+
+
+def distances(v_a, f_a, v_b, f_b, *, grid_a: TriangleGrid | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact distances both ways, in the units of the vertices: (d_ab (V_a,): each vertex of
+    A to the surface of B, pts (S, 3): :func:`surface_samples` of B, d_ba (S,): each of them
+    to the surface of A). grid_a: A's grid when already built (A is the raw mesh, measured
+    against more than once)."""
+    d_ab = distance_to_surface(v_a, v_b, f_b)
+    pts = surface_samples(v_b, np.asarray(f_b))
+    ga = grid_a if grid_a is not None else TriangleGrid(v_a, f_a)
+    return d_ab, pts, ga.distances(pts)

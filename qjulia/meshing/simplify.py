@@ -1,0 +1,604 @@
+"""Quadric-error edge collapse (Garland-Heckbert) that keeps a closed 2-manifold closed.
+
+Why our own: no maintained library is both fast and manifold-safe on these meshes
+(examples/classic.toml, resolution 512, 1.99 M raw faces, to half the faces, on the
+2-core machine under load, issue #11):
+
+* pymeshlab's quadric collapse (the reference engine, :func:`qjulia.meshing.repair.simplify`):
+  23.5 s per pass (about 200 s at resolution 1024), topology preserved;
+* ``fast_simplification`` (FQMS): 1.8 s and ``pyfqmr``: 2.6 s, but both leave about 19
+  non-manifold and 38 misoriented edges (no link condition);
+* meshoptimizer: its error is not a maximum, and it left non-manifold edges.
+
+The algorithm follows Forstmann's "fast quadric mesh simplification" sweeps: every sweep
+visits the live triangles in index order and collapses each edge whose quadric cost is
+below the sweep's threshold; a triangle touched by a collapse is skipped for the rest of
+that sweep; the threshold rises geometrically from sweep to sweep up to ``max_cost``.
+Each collapse must pass
+
+* the link condition (the two end vertices share exactly the two opposite vertices of
+  the edge's triangles, and the pair is not a tetrahedron): no non-manifold edge or
+  vertex appears and the genus is kept (Dey et al., "Topology preserving edge
+  contraction", 1999);
+* a normal guard: no moved triangle turns its normal by more than ``acos(min_cos)``;
+* a quality guard: no moved triangle gets a quality 4 sqrt(3) area / (sum of squared
+  edge lengths) below ``min_quality`` unless it was worse before;
+* the locks: an edge with a locked end is never collapsed (a locked vertex keeps its
+  position and its edges; vertices on boundary edges are always locked, so an open
+  piece such as a brick keeps its boundary exactly).
+
+Quadrics are unit-weighted face planes (Q = sum over the raw faces around a vertex of
+(n . x + d)^2): the cost of a collapse, sqrt(cost) in the mesh's units, bounds the
+distance of the new vertex from every raw plane it absorbed. The new vertex minimises
+the quadric plus ``REG`` x trace / 3 times the squared distance to the edge's midpoint
+(a unique point in flat and creased regions, where the quadric alone is singular).
+
+Everything runs in one thread in a fixed order: the same input gives the same bytes, with
+any number of numba threads. Numpy twins of the small kernels (face quadrics, the
+placement and cost, the link condition, the guards) are :func:`face_quadrics_np`,
+:func:`placement_np`, :func:`link_ok_np` and :func:`guards_ok_np`; the tests hold the
+kernels equal to them.
+
+Meshes: vertices (V, 3) float64, faces (F, 3) int32, counter-clockwise seen from outside.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from .distance import _pt_tri_d2
+
+__all__ = ["SimplifySettings", "simplify_qem", "face_quadrics_np", "placement_np", "link_ok_np", "guards_ok_np",
+           "boundary_vertices", "REG"]
+
+#: weight of the pull towards the edge midpoint, relative to the quadric's trace / 3
+REG = 1e-3
+
+
+@dataclass(frozen=True)
+class SimplifySettings:
+    """Options of :func:`simplify_qem`.
+
+    max_cost: largest quadric cost of a collapse, in squared units of the vertices (inf:
+    stop at target_faces only). target_faces: stop once at most this many faces are left
+    (0: no face target). min_cos: smallest cosine between a moved triangle's normal before
+    and after the move. min_quality: the quality floor (0 equilateral-free, 1 equilateral).
+    sweeps: number of sweeps of the rising threshold; first: the first sweep's threshold
+    as a fraction of max_cost (or, without max_cost, of the mean squared edge length);
+    extra: sweeps at the final threshold after the schedule (stopped early when a sweep
+    collapses nothing)."""
+    max_cost: float = math.inf
+    target_faces: int = 0
+    min_cos: float = 0.5
+    min_quality: float = 0.05
+    min_cos0: float = 0.0
+    max_dist: float = math.inf
+    sweeps: int = 24
+    first: float = 1e-4
+    extra: int = 8
+
+
+# ----------------------------------------------------------------------------
+# small kernels (numba) with numpy twins
+
+@nb.njit(cache=True)
+def _face_quadrics_nb(v, f, Q):  # pragma: no cover - compiled
+    """Add each face's unit plane quadric to its three vertices (Q (V, 10) += ...)."""
+    for t in range(f.shape[0]):
+        a = f[t, 0]
+        b = f[t, 1]
+        c = f[t, 2]
+        e1x = v[b, 0] - v[a, 0]
+        e1y = v[b, 1] - v[a, 1]
+        e1z = v[b, 2] - v[a, 2]
+        e2x = v[c, 0] - v[a, 0]
+        e2y = v[c, 1] - v[a, 1]
+        e2z = v[c, 2] - v[a, 2]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        ln = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if ln == 0.0:
+            continue
+        nx /= ln
+        ny /= ln
+        nz /= ln
+        d = -(nx * v[a, 0] + ny * v[a, 1] + nz * v[a, 2])
+        for k in range(3):
+            i = f[t, k]
+            Q[i, 0] += nx * nx
+            Q[i, 1] += nx * ny
+            Q[i, 2] += nx * nz
+            Q[i, 3] += ny * ny
+            Q[i, 4] += ny * nz
+            Q[i, 5] += nz * nz
+            Q[i, 6] += nx * d
+            Q[i, 7] += ny * d
+            Q[i, 8] += nz * d
+            Q[i, 9] += d * d
+
+
+def face_quadrics_np(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """numpy twin of the quadric kernel: (V, 10) float64 per vertex, the sum over its faces
+    of the unit plane quadric (n n^T, d n, d^2) stored as (a00 a01 a02 a11 a12 a22 b0 b1 b2 c),
+    n the unit outward normal, d = -n . a. Zero-area faces add nothing."""
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    n = np.cross(b - a, c - a)
+    ln = np.linalg.norm(n, axis=1)
+    ok = ln > 0
+    n = n[ok] / ln[ok, None]
+    d = -(n * a[ok]).sum(axis=1)
+    q = np.stack([n[:, 0] * n[:, 0], n[:, 0] * n[:, 1], n[:, 0] * n[:, 2], n[:, 1] * n[:, 1], n[:, 1] * n[:, 2],
+                  n[:, 2] * n[:, 2], n[:, 0] * d, n[:, 1] * d, n[:, 2] * d, d * d], axis=1)
+    Q = np.zeros((v.shape[0], 10))
+    for k in range(3):
+        np.add.at(Q, f[ok, k], q)
+    return Q
+
+
+@nb.njit(cache=True)
+def _place(q0, q1, q2, q3, q4, q5, q6, q7, q8, q9, mx, my, mz):  # pragma: no cover - compiled
+    """The point minimising the quadric (q0..q9) + REG * trace/3 * |x - m|^2 and the quadric's
+    cost there (clamped at 0): (x, y, z, cost). Scalars only (no array arguments: numba
+    calls with arrays cost tens of ns each)."""
+    lam = REG * (q0 + q3 + q5) / 3.0 + 1e-300
+    a00 = q0 + lam
+    a11 = q3 + lam
+    a22 = q5 + lam
+    r0 = lam * mx - q6
+    r1 = lam * my - q7
+    r2 = lam * mz - q8
+    c00 = a11 * a22 - q4 * q4
+    c01 = q2 * q4 - q1 * a22
+    c02 = q1 * q4 - q2 * a11
+    det = a00 * c00 + q1 * c01 + q2 * c02
+    if det > 0.0 and det < np.inf:
+        c11 = a00 * a22 - q2 * q2
+        c12 = q1 * q2 - a00 * q4
+        c22 = a00 * a11 - q1 * q1
+        x = (c00 * r0 + c01 * r1 + c02 * r2) / det
+        y = (c01 * r0 + c11 * r1 + c12 * r2) / det
+        z = (c02 * r0 + c12 * r1 + c22 * r2) / det
+    else:
+        x = mx
+        y = my
+        z = mz
+    e = (q0 * x * x + 2.0 * q1 * x * y + 2.0 * q2 * x * z + q3 * y * y + 2.0 * q4 * y * z
+         + q5 * z * z + 2.0 * (q6 * x + q7 * y + q8 * z) + q9)
+    return x, y, z, (e if e > 0.0 else 0.0)
+
+
+@nb.njit(cache=True)
+def _placement_nb(q, m, out, cost):  # pragma: no cover - compiled
+    """The placement of each row of q (N, 10) with midpoints m (N, 3): out (N, 3), cost (N,)."""
+    for i in range(q.shape[0]):
+        x, y, z, e = _place(q[i, 0], q[i, 1], q[i, 2], q[i, 3], q[i, 4], q[i, 5], q[i, 6], q[i, 7], q[i, 8],
+                            q[i, 9], m[i, 0], m[i, 1], m[i, 2])
+        out[i, 0] = x
+        out[i, 1] = y
+        out[i, 2] = z
+        cost[i] = e
+
+
+def placement_np(q: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """numpy twin of the placement: for quadrics q (N, 10) and midpoints m (N, 3), the points
+    (N, 3) minimising q + REG * trace/3 * |x - m|^2 and their quadric costs (N,) (>= 0)."""
+    q = np.asarray(q, np.float64)
+    lam = REG * (q[:, 0] + q[:, 3] + q[:, 5]) / 3.0 + 1e-300
+    A = np.empty((q.shape[0], 3, 3))
+    A[:, 0, 0], A[:, 0, 1], A[:, 0, 2] = q[:, 0] + lam, q[:, 1], q[:, 2]
+    A[:, 1, 0], A[:, 1, 1], A[:, 1, 2] = q[:, 1], q[:, 3] + lam, q[:, 4]
+    A[:, 2, 0], A[:, 2, 1], A[:, 2, 2] = q[:, 2], q[:, 4], q[:, 5] + lam
+    r = lam[:, None] * m - q[:, 6:9]
+    det = np.linalg.det(A)
+    x = np.array(m, np.float64, copy=True)
+    ok = (det > 0) & np.isfinite(det)
+    if ok.any():
+        x[ok] = np.linalg.solve(A[ok], r[ok][..., None])[..., 0]
+    X, Y, Z = x[:, 0], x[:, 1], x[:, 2]
+    e = (q[:, 0] * X * X + 2 * q[:, 1] * X * Y + 2 * q[:, 2] * X * Z + q[:, 3] * Y * Y + 2 * q[:, 4] * Y * Z
+         + q[:, 5] * Z * Z + 2 * (q[:, 6] * X + q[:, 7] * Y + q[:, 8] * Z) + q[:, 9])
+    return x, np.maximum(e, 0.0)
+
+
+@nb.njit(cache=True)
+def _tri_shape(ax, ay, az, bx, by, bz, cx, cy, cz):  # pragma: no cover - compiled
+    """(unit normal x, y, z, quality 4 sqrt(3) area / sum of squared edges) of a triangle;
+    (0, 0, 0, 0) when degenerate."""
+    e1x = bx - ax
+    e1y = by - ay
+    e1z = bz - az
+    e2x = cx - ax
+    e2y = cy - ay
+    e2z = cz - az
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    ln = math.sqrt(nx * nx + ny * ny + nz * nz)
+    s = (e1x * e1x + e1y * e1y + e1z * e1z + e2x * e2x + e2y * e2y + e2z * e2z
+         + (cx - bx) ** 2 + (cy - by) ** 2 + (cz - bz) ** 2)
+    if ln == 0.0 or s == 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    return nx / ln, ny / ln, nz / ln, 2.0 * math.sqrt(3.0) * ln / s   # area = ln / 2
+
+
+def _shape_np(a, b, c):
+    n = np.cross(b - a, c - a)
+    ln = np.linalg.norm(n, axis=-1)
+    s = ((b - a) ** 2).sum(-1) + ((c - a) ** 2).sum(-1) + ((c - b) ** 2).sum(-1)
+    ok = (ln > 0) & (s > 0)
+    nu = np.where(ok[..., None], n / np.where(ok, ln, 1.0)[..., None], 0.0)
+    return nu, np.where(ok, 2.0 * math.sqrt(3.0) * ln / np.where(s > 0, s, 1.0), 0.0)
+
+
+def guards_ok_np(v: np.ndarray, f: np.ndarray, i0: int, i1: int, p: np.ndarray, *, min_cos: float,
+                 min_quality: float) -> bool:
+    """numpy twin of the normal and quality guards of collapsing the edge (i0, i1) to p:
+    every face with exactly one of i0, i1 moved to p keeps its normal within acos(min_cos)
+    and a non-zero area, and its quality >= min_quality unless it was lower before."""
+    f = np.asarray(f)
+    has0, has1 = (f == i0).any(axis=1), (f == i1).any(axis=1)
+    moved = f[has0 ^ has1]
+    a, b, c = v[moved[:, 0]], v[moved[:, 1]], v[moved[:, 2]]
+    n0, q0 = _shape_np(a, b, c)
+    w = v.copy()
+    w[i0] = p
+    w[i1] = p
+    n1, q1 = _shape_np(w[moved[:, 0]], w[moved[:, 1]], w[moved[:, 2]])
+    if (q1 == 0).any():
+        return False
+    if ((n0 * n1).sum(axis=1) < min_cos).any():
+        return False
+    return not ((q1 < min_quality) & (q1 < q0)).any()
+
+
+def link_ok_np(f: np.ndarray, i0: int, i1: int) -> bool:
+    """numpy twin of the link condition for the edge (i0, i1) of a closed manifold: the
+    vertices adjacent to both are exactly two, and the two ends are not both of degree 3
+    (a tetrahedron)."""
+    f = np.asarray(f)
+    n0 = set(f[(f == i0).any(axis=1)].ravel().tolist()) - {i0}
+    n1 = set(f[(f == i1).any(axis=1)].ravel().tolist()) - {i1}
+    if len(n0 & n1) != 2:
+        return False
+    return not (len(n0) == 3 and len(n1) == 3)
+
+
+def vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """(V, 3) float64 unit area-weighted vertex normals (zero for unused vertices)."""
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    out = np.zeros((v.shape[0], 3))
+    for k in range(3):
+        np.add.at(out, f[:, k], n)
+    ln = np.linalg.norm(out, axis=1)
+    out[ln > 0] /= ln[ln > 0, None]
+    return out
+
+
+def boundary_vertices(f: np.ndarray, nv: int) -> np.ndarray:
+    """(V,) bool: vertices on an edge that only one face uses (the boundary of an open piece)."""
+    s = f.astype(np.int64).ravel()
+    d = np.roll(f.astype(np.int64), -1, axis=1).ravel()
+    key = np.minimum(s, d) * nv + np.maximum(s, d)
+    u, cnt = np.unique(key, return_counts=True)
+    once = u[cnt == 1]
+    out = np.zeros(nv, bool)
+    out[once // nv] = True
+    out[once % nv] = True
+    return out
+
+
+# ----------------------------------------------------------------------------
+# the collapse loop
+
+@nb.njit(cache=True)
+def _update_tris(ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, dirty):  # pragma: no cover - compiled
+    """Normals and edge costs of the triangles ts[lo:hi] (terr[t, j]: edge tri[t, j] ->
+    tri[t, j+1], inf when an end is locked; terr[t, 3] their minimum); tdirty[t] = dirty."""
+    for r in range(lo, hi):
+        t = ts[r]
+        a = tri[t, 0]
+        b = tri[t, 1]
+        c = tri[t, 2]
+        nx, ny, nz, _ = _tri_shape(vp[a, 0], vp[a, 1], vp[a, 2], vp[b, 0], vp[b, 1], vp[b, 2],
+                                   vp[c, 0], vp[c, 1], vp[c, 2])
+        tn[t, 0] = nx
+        tn[t, 1] = ny
+        tn[t, 2] = nz
+        m = np.inf
+        for j in range(3):
+            i0 = tri[t, j]
+            i1 = tri[t, (j + 1) % 3]
+            e = np.inf
+            if vlock[i0] == 0 and vlock[i1] == 0:
+                e = _place(Q[i0, 0] + Q[i1, 0], Q[i0, 1] + Q[i1, 1], Q[i0, 2] + Q[i1, 2], Q[i0, 3] + Q[i1, 3],
+                           Q[i0, 4] + Q[i1, 4], Q[i0, 5] + Q[i1, 5], Q[i0, 6] + Q[i1, 6], Q[i0, 7] + Q[i1, 7],
+                           Q[i0, 8] + Q[i1, 8], Q[i0, 9] + Q[i1, 9], 0.5 * (vp[i0, 0] + vp[i1, 0]),
+                           0.5 * (vp[i0, 1] + vp[i1, 1]), 0.5 * (vp[i0, 2] + vp[i1, 2]))[3]
+            terr[t, j] = e
+            if e < m:
+                m = e
+        terr[t, 3] = m
+        tdirty[t] = dirty
+
+
+@nb.njit(cache=True)
+def _compact_refs(tri, tdead, nv, tstart, tcount, rt, rv):  # pragma: no cover - compiled
+    for i in range(nv):
+        tcount[i] = 0
+    for t in range(tri.shape[0]):
+        if tdead[t] != 0:
+            continue
+        for j in range(3):
+            tcount[tri[t, j]] += 1
+    s = 0
+    for i in range(nv):
+        tstart[i] = s
+        s += tcount[i]
+        tcount[i] = 0
+    for t in range(tri.shape[0]):
+        if tdead[t] != 0:
+            continue
+        for j in range(3):
+            i = tri[t, j]
+            k = tstart[i] + tcount[i]
+            rt[k] = t
+            rv[k] = j
+            tcount[i] += 1
+    return s
+
+
+@nb.njit(cache=True)
+def _link_ok(tri, tdead, tstart, tcount, rt, mark, stamp, i0, i1):  # pragma: no cover - compiled
+    """Link condition on the live fans of i0 and i1 (mark: (V,) int64 scratch, stamp fresh)."""
+    deg0 = 0
+    for r in range(tstart[i0], tstart[i0] + tcount[i0]):
+        t = rt[r]
+        if tdead[t] != 0:
+            continue
+        deg0 += 1
+        for j in range(3):
+            w = tri[t, j]
+            if w != i0:
+                mark[w] = stamp
+    common = 0
+    deg1 = 0
+    for r in range(tstart[i1], tstart[i1] + tcount[i1]):
+        t = rt[r]
+        if tdead[t] != 0:
+            continue
+        deg1 += 1
+        for j in range(3):
+            w = tri[t, j]
+            if w != i1 and mark[w] == stamp:
+                mark[w] = stamp + 1
+                common += 1
+    if common != 2:
+        return False
+    return not (deg0 == 3 and deg1 == 3)
+
+
+@nb.njit(cache=True)
+def _fan_ok(tri, tdead, tstart, tcount, rt, rv, vp, tn, vn, i, other, px, py, pz, min_cos, min_q, min_cos0):  # pragma: no cover
+    """Guards for moving vertex i to p: every live face of i without `other`."""
+    for r in range(tstart[i], tstart[i] + tcount[i]):
+        t = rt[r]
+        if tdead[t] != 0:
+            continue
+        j = rv[r]
+        a = tri[t, (j + 1) % 3]
+        b = tri[t, (j + 2) % 3]
+        if a == other or b == other:
+            continue
+        nx, ny, nz, q1 = _tri_shape(px, py, pz, vp[a, 0], vp[a, 1], vp[a, 2], vp[b, 0], vp[b, 1], vp[b, 2])
+        if q1 == 0.0:
+            return 1
+        if nx * tn[t, 0] + ny * tn[t, 1] + nz * tn[t, 2] < min_cos:
+            return 2
+        if (nx * vn[a, 0] + ny * vn[a, 1] + nz * vn[a, 2] < min_cos0
+                or nx * vn[b, 0] + ny * vn[b, 1] + nz * vn[b, 2] < min_cos0
+                or nx * vn[i, 0] + ny * vn[i, 1] + nz * vn[i, 2] < min_cos0
+                or nx * vn[other, 0] + ny * vn[other, 1] + nz * vn[other, 2] < min_cos0):
+            return 2
+        if q1 < min_q:
+            q0 = _tri_shape(vp[i, 0], vp[i, 1], vp[i, 2], vp[a, 0], vp[a, 1], vp[a, 2], vp[b, 0], vp[b, 1],
+                            vp[b, 2])[3]
+            if q1 < q0:
+                return 3
+    return 0
+
+
+@nb.njit(cache=True)
+def _near_ok(tri, tdead, tstart, tcount, rt, rv, vp, vraw, i0, i1, px, py, pz, max_d2):  # pragma: no cover
+    """The raw positions of i0 and i1 within sqrt(max_d2) of the fan the collapse makes (the
+    live faces of i0 and i1 without the edge's two, the end moved to p)."""
+    b0 = np.inf
+    b1 = np.inf
+    for side in range(2):
+        i = i0 if side == 0 else i1
+        other = i1 if side == 0 else i0
+        for r in range(tstart[i], tstart[i] + tcount[i]):
+            t = rt[r]
+            if tdead[t] != 0:
+                continue
+            j = rv[r]
+            a = tri[t, (j + 1) % 3]
+            b = tri[t, (j + 2) % 3]
+            if a == other or b == other:
+                continue
+            d = _pt_tri_d2(vraw[i0, 0], vraw[i0, 1], vraw[i0, 2], px, py, pz, vp[a, 0], vp[a, 1], vp[a, 2],
+                           vp[b, 0], vp[b, 1], vp[b, 2])
+            if d < b0:
+                b0 = d
+            d = _pt_tri_d2(vraw[i1, 0], vraw[i1, 1], vraw[i1, 2], px, py, pz, vp[a, 0], vp[a, 1], vp[a, 2],
+                           vp[b, 0], vp[b, 1], vp[b, 2])
+            if d < b1:
+                b1 = d
+    return b0 <= max_d2 and b1 <= max_d2
+
+
+@nb.njit(cache=True)
+def _simplify_nb(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos, min_q, min_cos0, sweeps, first, extra,
+                 mean_e2):  # pragma: no cover - compiled
+    """The collapse loop on vp (V, 3), tri (F, 3) int32 and Q (V, 10) in place; returns
+    (tdead (F,) uint8, live faces, collapses, sweeps, rejections (4,): -, link, degenerate,
+    normal, quality)."""
+    nv = vp.shape[0]
+    nt = tri.shape[0]
+    tdead = np.zeros(nt, np.uint8)
+    tdirty = np.zeros(nt, np.uint8)
+    terr = np.empty((nt, 4))
+    tn = np.empty((nt, 3))
+    cap = 6 * nt + 64
+    rt = np.empty(cap, np.int32)
+    rv = np.empty(cap, np.int8)
+    tstart = np.empty(nv, np.int64)
+    tcount = np.empty(nv, np.int64)
+    mark = np.zeros(nv, np.int64)
+    rej = np.zeros(5, np.int64)
+    parent = np.arange(nv).astype(np.int32)
+    stamp = 0
+    _update_tris(np.arange(nt).astype(np.int32), 0, nt, tri, Q, vp, vlock, terr, tn, tdirty, 0)
+    end = _compact_refs(tri, tdead, nv, tstart, tcount, rt, rv)
+    live = nt
+    collapses = 0
+    done_sweeps = 0
+    top = max_cost if max_cost < np.inf else mean_e2
+    for it in range(sweeps + extra):
+        if target > 0 and live <= target:
+            break
+        if it < sweeps:
+            thr = top * first ** (1.0 - it / max(sweeps - 1, 1))
+        elif max_cost < np.inf:
+            thr = top
+        else:   # a face target only: keep raising
+            thr = top * 2.0 ** (it - sweeps + 1)
+        if thr > max_cost:
+            thr = max_cost
+        tdirty[:] = 0
+        did = 0
+        for t in range(nt):
+            if tdead[t] != 0 or tdirty[t] != 0 or terr[t, 3] > thr:
+                continue
+            if target > 0 and live <= target:
+                break
+            for j in range(3):
+                if terr[t, j] > thr:
+                    continue
+                i0 = tri[t, j]
+                i1 = tri[t, (j + 1) % 3]
+                stamp += 2
+                if not _link_ok(tri, tdead, tstart, tcount, rt, mark, stamp, i0, i1):
+                    rej[0] += 1
+                    continue
+                px, py, pz, _ = _place(Q[i0, 0] + Q[i1, 0], Q[i0, 1] + Q[i1, 1], Q[i0, 2] + Q[i1, 2],
+                                       Q[i0, 3] + Q[i1, 3], Q[i0, 4] + Q[i1, 4], Q[i0, 5] + Q[i1, 5],
+                                       Q[i0, 6] + Q[i1, 6], Q[i0, 7] + Q[i1, 7], Q[i0, 8] + Q[i1, 8],
+                                       Q[i0, 9] + Q[i1, 9], 0.5 * (vp[i0, 0] + vp[i1, 0]),
+                                       0.5 * (vp[i0, 1] + vp[i1, 1]), 0.5 * (vp[i0, 2] + vp[i1, 2]))
+                g = _fan_ok(tri, tdead, tstart, tcount, rt, rv, vp, tn, vn, i0, i1, px, py, pz, min_cos, min_q, min_cos0)
+                if g == 0:
+                    g = _fan_ok(tri, tdead, tstart, tcount, rt, rv, vp, tn, vn, i1, i0, px, py, pz, min_cos, min_q, min_cos0)
+                if g == 0 and max_d2 < np.inf and not _near_ok(tri, tdead, tstart, tcount, rt, rv, vp, vraw, i0, i1,
+                                                               px, py, pz, max_d2):
+                    g = 4
+                if g != 0:
+                    rej[g] += 1
+                    continue
+                if end + tcount[i0] + tcount[i1] > cap:
+                    end = _compact_refs(tri, tdead, nv, tstart, tcount, rt, rv)
+                # collapse i1 into i0 at p: the two faces of the edge die, i1's others move to i0
+                vp[i0, 0] = px
+                vp[i0, 1] = py
+                vp[i0, 2] = pz
+                for k in range(10):
+                    Q[i0, k] += Q[i1, k]
+                start = end
+                for r in range(tstart[i0], tstart[i0] + tcount[i0]):
+                    tt = rt[r]
+                    if tdead[tt] != 0:
+                        continue
+                    jj = rv[r]
+                    if tri[tt, (jj + 1) % 3] == i1 or tri[tt, (jj + 2) % 3] == i1:
+                        tdead[tt] = 1
+                        live -= 1
+                        continue
+                    rt[end] = tt
+                    rv[end] = jj
+                    end += 1
+                for r in range(tstart[i1], tstart[i1] + tcount[i1]):
+                    tt = rt[r]
+                    if tdead[tt] != 0:
+                        continue
+                    jj = rv[r]
+                    tri[tt, jj] = i0
+                    rt[end] = tt
+                    rv[end] = jj
+                    end += 1
+                tstart[i0] = start
+                tcount[i0] = end - start
+                tcount[i1] = 0
+                parent[i1] = i0
+                _update_tris(rt, start, end, tri, Q, vp, vlock, terr, tn, tdirty, 1)
+                collapses += 1
+                did += 1
+                break
+        done_sweeps += 1
+        if it >= sweeps and did == 0:
+            break
+    for i in range(nv):   # every vertex to the survivor it was collapsed into
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        parent[i] = r
+    return tdead, live, collapses, done_sweeps, rej, parent
+
+
+def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = SimplifySettings(), *,
+                 locked: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Collapse edges of the mesh (v (V, 3) float64, f (F, 3) int) by quadric cost, see the
+    module docstring. locked (V,) bool: vertices that keep their position and all their
+    edges (vertices on boundary edges are added). The input must be a valid mesh (every
+    edge used by at most two faces, consistently wound; see repair.check_mesh).
+
+    Returns (vertices (V', 3) float64, faces (F', 3) int32, info): the surviving vertices
+    in their input order, the live faces in their input order; info: faces, collapses,
+    sweeps, locked (count), rejected_* (collapses refused by each test, counted per try),
+    vertex_map ((V,) int32: the output vertex each input vertex was collapsed into)."""
+    v = np.ascontiguousarray(v, np.float64)
+    f = np.ascontiguousarray(f, np.int32)
+    nv = v.shape[0]
+    lock = boundary_vertices(f, nv)
+    if locked is not None:
+        lock |= np.asarray(locked, bool)
+    if f.shape[0] == 0:
+        return v.copy(), f.copy(), {"faces": 0, "collapses": 0, "sweeps": 0, "locked": int(lock.sum()),
+                                    "vertex_map": np.arange(nv, dtype=np.int32)}
+    Q = np.zeros((nv, 10))
+    _face_quadrics_nb(v, f, Q)
+    vp = v.copy()
+    tri = f.copy()
+    s = settings
+    e = v[f[:, 1]] - v[f[:, 0]]
+    mean_e2 = float((e * e).sum(axis=1).mean())
+    del e
+    vn = vertex_normals(v, f)
+    tdead, live, collapses, sweeps, rej, parent = _simplify_nb(vp, v, tri, lock.view(np.uint8), Q, vn, float(s.max_cost),
+                                                  float(s.max_dist) ** 2,
+                                                  int(s.target_faces), float(s.min_cos), float(s.min_quality),
+                                                  float(s.min_cos0),
+                                                  int(s.sweeps), float(s.first), int(s.extra), mean_e2)
+    del Q
+    keep = tdead == 0
+    tri = tri[keep]
+    used = np.zeros(nv, bool)
+    used[tri.ravel()] = True
+    remap = (np.cumsum(used) - 1).astype(np.int32)
+    return vp[used], remap[tri], {"faces": int(live), "collapses": int(collapses), "sweeps": int(sweeps),
+                                  "vertex_map": remap[parent],
+                                  "locked": int(lock.sum()), "rejected_link": int(rej[0]),
+                                  "rejected_degenerate": int(rej[1]), "rejected_normal": int(rej[2]),
+                                  "rejected_quality": int(rej[3]), "rejected_distance": int(rej[4])}
