@@ -458,6 +458,10 @@ class RenderSettings:
             raise SceneError(f"render.bit_depth: must be 8 or 16, got {self.bit_depth!r}")
 
 
+#: the mesh simplifiers (see qjulia.meshing.repair.simplify_to_error)
+SIMPLIFIERS = ("qem", "pymeshlab")
+
+
 @dataclass(frozen=True)
 class MeshSettings:
     """How to mesh the iso-surface DE = level.
@@ -470,7 +474,10 @@ class MeshSettings:
     of the sparse sampler.
     keep: "largest" component, or "all" components with at least
     min_component_faces faces. target_faces / max_error (voxels): simplification
-    goal; 0 for both means no simplification.
+    goal; 0 for both means the print tolerance (print.tolerance_mm). simplifier: "qem"
+    (qjulia's own manifold-safe quadric collapse) or "pymeshlab" (the reference engine,
+    for comparison). manifold_gate: also check the exported mesh with manifold3d (the
+    validity predicate, which implies manifold3d's NoError, always runs).
     """
     resolution: int = 256
     level: str | float = "auto"
@@ -480,6 +487,8 @@ class MeshSettings:
     min_component_faces: int = 64
     target_faces: int = 0
     max_error: float = 0.0
+    simplifier: str = "qem"
+    manifold_gate: bool = False
 
     def __post_init__(self) -> None:
         _setattr(self, "resolution", _int("mesh.resolution", self.resolution, 8, 8192))
@@ -498,6 +507,9 @@ class MeshSettings:
         _setattr(self, "min_component_faces", _int("mesh.min_component_faces", self.min_component_faces, 0))
         _setattr(self, "target_faces", _int("mesh.target_faces", self.target_faces, 0))
         _setattr(self, "max_error", _positive("mesh.max_error", self.max_error, allow_zero=True))
+        _choice("mesh.simplifier", self.simplifier, SIMPLIFIERS)
+        if not isinstance(self.manifold_gate, bool):
+            raise SceneError(f"mesh.manifold_gate: expected true or false, got {self.manifold_gate!r}")
 
 
 @dataclass(frozen=True)

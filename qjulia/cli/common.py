@@ -15,10 +15,10 @@ from contextlib import contextmanager
 from ..io.progress import LogReporter, Reporter, watch_compiles
 
 from ..march.framing import MARGIN
-from ..scene import (MATERIALS, RENDER_MODES, Camera, Julia, MeshSettings, PrintSettings, RenderSettings, Scene,
-                     escape_radius_of)
+from ..scene import (MATERIALS, RENDER_MODES, SIMPLIFIERS, Camera, Julia, MeshSettings, PrintSettings, RenderSettings,
+                     Scene, escape_radius_of)
 
-__all__ = ["UsageError", "Parser", "HelpFormatter", "scene_default", "add_scene_args", "add_render_args",
+__all__ = ["SIMPLIFIERS", "UsageError", "Parser", "HelpFormatter", "scene_default", "add_scene_args", "add_render_args",
            "add_camera_args", "add_quiet", "load_scene", "parse_size", "TqdmReporter", "progress_for", "say_auto"]
 
 

@@ -1,7 +1,7 @@
 """``qjulia mesh``: argparse and the run function; the work is in :mod:`qjulia.meshing.pipeline`."""
 from __future__ import annotations
 
-from .common import UsageError, add_quiet, add_scene_args, load_scene, parse_size, progress_for, say_auto, scene_default
+from .common import SIMPLIFIERS, UsageError, add_quiet, add_scene_args, load_scene, parse_size, progress_for, say_auto, scene_default
 
 __all__ = ["add_mesh", "run_mesh", "estimate_memory_gb"]
 
@@ -33,6 +33,12 @@ def add_mesh(sub) -> None:
                    help="simplify while staying within E voxels, or E mm with a suffix: 0.1mm, measured "
                         "both ways (default: the scene's mesh.max_error, else print.tolerance_mm)")
     g.add_argument("--no-simplify", action="store_true", help="export the marching-cubes mesh as is")
+    p.add_argument("--simplifier", choices=SIMPLIFIERS,
+                   help="simplification engine: qem (qjulia's manifold-safe quadric collapse) or pymeshlab "
+                        "(the reference, slower) " + scene_default("mesh.simplifier"))
+    p.add_argument("--manifold-gate", action="store_true", default=None,
+                   help="also check the exported mesh with manifold3d (the validity predicate always runs) "
+                        + scene_default("mesh.manifold_gate"))
     p.add_argument("--dense", action="store_true", help="sample the dense grid (the slow reference path)")
     p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations"),
                    help="vertex colours from the render palette, by orbit trap (the bare flag) or escape "
@@ -90,6 +96,10 @@ def run_mesh(args) -> int:
         mkw["level"] = args.level
     if args.bounds is not None:
         mkw["bounds"] = args.bounds
+    if args.simplifier is not None:
+        mkw["simplifier"] = args.simplifier
+    if args.manifold_gate:
+        mkw["manifold_gate"] = True
     if mkw:
         scene = dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, **mkw))
     pkw = {}

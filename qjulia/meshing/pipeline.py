@@ -160,13 +160,6 @@ def mesh_level(scene: Scene, grid: Grid) -> float:
     return level
 
 
-#: the default tolerance is applied to raw meshes of at most this many faces: pymeshlab's
-#: collapse plus the distance measurement cost 20-45 us per raw face on the 2-core machine
-#: (classic at 1024, 8.2 M faces, two passes: 369 s and 10 GB peak RSS for 1/1.75 of the
-#: faces); an explicit max_error / max_error_mm always runs
-DEFAULT_SIMPLIFY_MAX_FACES = 1_000_000
-
-
 def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -198,23 +191,26 @@ def check_grid(scene: Scene, grid: Grid, level: float) -> list[str]:
 
 def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
          target_faces: int | None = None, max_error: float | None = None, max_error_mm: float | None = None,
-         simplify: bool = True,
+         simplify: bool = True, simplifier: str | None = None, manifold_gate: bool | None = None,
          colors: bool | str = False, progress: Reporter | None = None,
          iterations: int | None = None) -> MeshResult:
     """Mesh the iso-surface DE = level of the scene's Julia set.
 
     Simplification goal, first that applies: target_faces, max_error (voxels) or
     max_error_mm (mm at print.size_mm), mesh.target_faces, mesh.max_error, and by
-    default print.tolerance_mm for raw meshes of at most DEFAULT_SIMPLIFY_MAX_FACES faces
-    (the error bounds are measured, both ways, see :func:`repair.simplify_to_error`);
-    simplify=False keeps the raw mesh. Raises repair.MeshError when there is no surface in
+    default print.tolerance_mm (the error bounds are measured, both ways, see
+    :func:`repair.simplify_to_error`); simplify=False keeps the raw mesh. simplifier:
+    "qem" or "pymeshlab" (default mesh.simplifier; see repair.SIMPLIFIERS). The export
+    gate is :func:`repair.export_gate` on the float32 vertices that are written, with
+    manifold3d as a second gate when manifold_gate (default mesh.manifold_gate);
+    stats["gate"] says which ran. Raises repair.MeshError when there is no surface in
     the bounds or no valid mesh can be made, or (before any work) when the voxel is too
     coarse for the set (see :func:`check_grid`). progress: phases (detail), sample, extract,
     clean, (simplify), check, (colors) (qjulia.io.progress).
 
     stats["phase_s"]: seconds per phase (detail: the iterations probe; sample,
     extract (marching cubes), weld, clean, simplify (with its error measurement),
-    check (the validity predicate and the manifold3d gate); the CLI adds write).
+    check (the export gate); the CLI adds write).
     """
     rep = reporter(progress)
     tic = time.perf_counter()
@@ -287,10 +283,9 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     if volume < 0:   # marching cubes winds outward; a negative volume means it did not
         f = np.ascontiguousarray(f[:, ::-1])
         volume = -volume
-    raw_geometry = (c.area, volume, 0)
     lap("clean")
     raw_v, raw_f = v, f
-    check = None   # the predicate of the mesh as it stands, in scene units
+    comps = c.kept   # components (topology: the simplifiers keep it)
     # the simplification goal, first that applies (faces, or a bound in voxels or mm)
     default_tol = False
     ext_raw = float((v.max(axis=0) - v.min(axis=0)).max())
@@ -311,39 +306,30 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         default_tol = True
     simplified = False
     sinfo: dict = {}
-    if simplify and tol_mm is not None and default_tol and f.shape[0] > DEFAULT_SIMPLIFY_MAX_FACES:
-        sinfo = {"passes": 0, "simplified": False, "max_error_mm": tol_mm,
-                 "skipped": f"the default tolerance is not applied to {f.shape[0]} raw faces (over "
-                            f"{DEFAULT_SIMPLIFY_MAX_FACES}: a pass costs minutes); --max-error {tol_mm:g}mm forces it"}
-    elif simplify and (tf > 0 or tol_mm is not None):
+    engine = ms.simplifier if simplifier is None else str(simplifier)
+    if simplify and (tf > 0 or tol_mm is not None):
         rep.phase("simplify", total=f.shape[0], unit="face")
-        # pymeshlab's quadric collapse is not scale-free: it runs in millimetres, where its
-        # error model was measured (in scene units its errors come out about 1.5x larger)
+        # the simplifiers run in millimetres (pymeshlab's collapse is not scale-free; its
+        # error model was measured there)
         try:
             if tf > 0:
-                vs, fs = repair.simplify(v * k_mm, f, tf)
-                if repair.signed_volume(vs, fs) < 0:
-                    fs = np.ascontiguousarray(fs[:, ::-1])
-                sinfo = {"target_faces": int(tf)}
+                vs, fs = repair.simplify_faces(v * k_mm, f, tf, engine=engine)
+                sinfo = {"engine": engine, "target_faces": int(tf)}
             else:
-                vs, fs, sinfo = repair.simplify_to_error(v * k_mm, f, tol_mm, voxel=grid.h * k_mm,
+                vs, fs, sinfo = repair.simplify_to_error(v * k_mm, f, tol_mm, voxel=grid.h * k_mm, engine=engine,
                                                          skip_above=repair.MIN_GAIN if default_tol else 1.0)
                 sinfo["max_error_mm"] = tol_mm
                 sinfo["hausdorff_mm"] = sinfo.pop("hausdorff")
             if tf > 0 or sinfo["simplified"]:
-                chk = sinfo.pop("check", None) or repair.check_mesh(vs, fs)
+                chk = sinfo.pop("check", None) or repair.check_mesh(vs, fs, components=c.kept)
                 if chk.ok:
-                    v, f, simplified, check = vs / k_mm, fs, True, chk.scaled(1.0 / k_mm)
+                    v, f, simplified = vs / k_mm, fs, True
                 else:
                     warnings.append(f"simplification broke the mesh ({chk}); exporting the unsimplified mesh")
         except repair.SimplifyError as e:  # never export a broken result: fall back, say so
             warnings.append(f"simplification failed ({e}); exporting the unsimplified mesh")
     lap("simplify")
     rep.phase("check", total=f.shape[0], unit="face")
-    if check is None:
-        check = repair.check_mesh(v, f, geometry=raw_geometry, components=c.kept)
-        if not check.ok:
-            raise repair.MeshError(f"marching cubes produced an invalid mesh: {check}")
     # scale to millimetres, bed at z = 0
     lo, hi = v.min(axis=0), v.max(axis=0)
     scale = scene.print.size_mm / float((hi - lo).max())
@@ -351,7 +337,6 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     offset = np.array([-center[0], -center[1], -lo[2]]) * scale
     vm = v * scale
     vm += offset
-    area_mm, volume_mm = check.area * scale ** 2, check.volume * scale ** 3
     if scene.print.flat_base:
         cut = max(0.02 * float(vm[:, 2].max()), 2.0 * level * scale)
         vm, f = printprep.flat_base(vm, f, cut)
@@ -359,13 +344,15 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         offset = offset.copy()
         offset[2] -= cut
         cb = repair.clean(vm, f.astype(np.int32), keep="all", min_faces=0)
-        vm, f = cb.vertices, cb.faces
-        check = repair.check_mesh(vm, f, geometry=(cb.area, cb.volume, 0), components=cb.kept)
-        if not check.ok:
-            raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
-        area_mm, volume_mm = check.area, check.volume
+        vm, f, comps = cb.vertices, cb.faces, cb.kept
     v32 = vm.astype(np.float32)
-    gate = repair.manifold_gate(v32, f)   # the gate: raises unless manifold3d says NoError
+    # the gate, on the float32 vertices that are written: raises unless the predicate (and
+    # with mesh.manifold_gate manifold3d) accepts
+    check, gate = repair.export_gate(
+        v32, f, components=comps, manifold=ms.manifold_gate if manifold_gate is None else bool(manifold_gate),
+        what="the flat-based mesh" if scene.print.flat_base else "the simplified mesh" if simplified
+        else "the marching-cubes mesh")
+    area_mm, volume_mm = check.area, check.volume
     lap("check")
     col = None
     if colors:
@@ -399,6 +386,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         "tolerance_mm": tol_mm,
         "watertight": check.watertight,
         "winding_consistent": check.winding_consistent,
+        "gate": gate["gate"],
         "manifold_status": gate["manifold_status"],
         "genus": check.genus,
         "volume": volume_mm,

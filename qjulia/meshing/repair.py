@@ -17,12 +17,13 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+from ..scene import SIMPLIFIERS
 from .distance import TriangleGrid, surface_samples
 from .simplify import SimplifySettings, simplify_qem
 
-__all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "clean", "remove_degenerate",
+__all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "export_gate", "clean", "remove_degenerate",
            "face_components", "keep_components", "orient_outward", "signed_volume", "face_geometry",
-           "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "distances", "surface_samples", "manifold_gate", "compact"]
+           "simplify", "simplify_faces", "simplify_to_error", "SIMPLIFIERS", "hausdorff", "hausdorff_both", "distances", "surface_samples", "manifold_gate", "compact"]
 
 
 class MeshError(RuntimeError):
@@ -163,10 +164,13 @@ class MeshCheck:
     edges: int = 0
     components: int = 0
     genus: int = 0
+    nonfinite_vertices: int = 0   # vertices with a NaN or infinite coordinate
+    bad_indices: int = 0          # face indices outside [0, V)
 
     @property
     def watertight(self) -> bool:
-        return self.faces > 0 and self.boundary_edges == 0 and self.nonmanifold_edges == 0
+        return (self.faces > 0 and self.boundary_edges == 0 and self.nonmanifold_edges == 0
+                and self.bad_indices == 0)
 
     @property
     def winding_consistent(self) -> bool:
@@ -175,13 +179,13 @@ class MeshCheck:
     @property
     def ok(self) -> bool:
         return (self.watertight and self.winding_consistent and self.degenerate_faces == 0
-                and self.volume > 0)
+                and self.volume > 0 and self.nonfinite_vertices == 0 and self.bad_indices == 0)
 
     def scaled(self, s: float) -> "MeshCheck":
         """The predicate of the same mesh with its vertices multiplied by s > 0."""
         return MeshCheck(self.faces, self.vertices, self.boundary_edges, self.nonmanifold_edges,
                          self.misoriented_edges, self.degenerate_faces, self.volume * s ** 3, self.area * s ** 2,
-                         self.edges, self.components, self.genus)
+                         self.edges, self.components, self.genus, self.nonfinite_vertices, self.bad_indices)
 
 
 def _used_vertices(nv: int, f: np.ndarray) -> int:
@@ -192,16 +196,23 @@ def _used_vertices(nv: int, f: np.ndarray) -> int:
 
 def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, int] | None = None,
                components: int | None = None) -> MeshCheck:
-    """The validity predicate in linear time: integer keys of the 3F directed edges
-    (min * V + max) * 2 + direction, one sort, one pass over the runs.
+    """The validity predicate in linear time: every vertex coordinate finite, every face
+    index in [0, V), then integer keys of the 3F directed edges (min * V + max) * 2 +
+    direction, one sort, one pass over the runs.
 
     geometry: (area, volume, zero-area faces) when already known (from :func:`clean`);
     components: the number of connected components when already known. Neither is
-    recomputed then. Counts only the vertices that faces reference.
+    recomputed then. Counts only the vertices that faces reference. A mesh with an index
+    out of range is reported with bad_indices and nothing else computed from its faces.
     """
     f = np.ascontiguousarray(f)
     nf = int(f.shape[0])
     nv = int(v.shape[0])
+    nonfinite = int(nv - np.isfinite(v).all(axis=1).sum()) if nv else 0
+    bad = int(((f < 0) | (f >= nv)).any(axis=1).sum()) if nf else 0
+    if bad:
+        return MeshCheck(faces=nf, vertices=0, boundary_edges=0, nonmanifold_edges=0, misoriented_edges=0,
+                         degenerate_faces=0, volume=float("nan"), nonfinite_vertices=nonfinite, bad_indices=bad)
     rep = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum()) if nf else 0
     if geometry is None:
         area2, vol6 = face_geometry(v, f)
@@ -222,7 +233,25 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
     return MeshCheck(faces=nf, vertices=nused, boundary_edges=int(boundary), nonmanifold_edges=int(nonmanifold),
                      misoriented_edges=int(misoriented), degenerate_faces=max(rep, int(zero)), volume=float(volume),
                      area=float(area), edges=int(edges), components=int(components),
-                     genus=int(components - chi // 2))
+                     genus=int(components - chi // 2), nonfinite_vertices=nonfinite, bad_indices=0)
+
+
+def export_gate(v32: np.ndarray, f: np.ndarray, *, components: int | None = None,
+                manifold: bool = False, what: str = "the mesh") -> tuple[MeshCheck, dict]:
+    """The gate before export, on exactly what is written (v32 (V, 3) float32, f (F, 3)
+    int32): :func:`check_mesh` must say ok (MeshError naming the defects otherwise), and
+    with manifold also manifold3d (:func:`manifold_gate`). Returns (the check, in the units
+    of v32; {"gate": "check_mesh" or "check_mesh+manifold3d", "manifold_status": the
+    manifold3d status name or None when it did not run}). components: the known component
+    count (topology only; not recomputed)."""
+    chk = check_mesh(v32, f, components=components)
+    if not chk.ok:
+        raise MeshError(f"{what} is not a valid closed solid: {chk}")
+    out = {"gate": "check_mesh", "manifold_status": None}
+    if manifold:
+        out.update(manifold_gate(v32, f))
+        out["gate"] = "check_mesh+manifold3d"
+    return chk, out
 
 
 def signed_volume(v: np.ndarray, f: np.ndarray) -> float:
@@ -455,14 +484,31 @@ def _protected_faces(v, f, d_raw, pts, d_pts, limit) -> np.ndarray:
     return bad[f].any(axis=1)
 
 
-#: the simplifiers: "qem", the quadric collapse of :mod:`qjulia.meshing.simplify` (the
-#: default), and "pymeshlab", its quadric edge collapse (the reference, for comparison)
-SIMPLIFIERS = ("qem", "pymeshlab")
-#: pass 1 of "qem" caps every collapse's quadric cost at (QEM_COST_AT * bound)^2; a few
-#: samples then exceed the bound (examples/classic.toml at 80 mm, resolution 512, bound
-#: 0.025 mm: 36 of 1.0 M raw vertices, none of the simplified surface's 4.1 M samples;
-#: the 99.9th percentile is 0.0094 mm), and pass 2 locks the raw vertices around them
-QEM_COST_AT = 1.0
+# SIMPLIFIERS (from qjulia.scene): "qem", the quadric collapse of
+# :mod:`qjulia.meshing.simplify` (the default), and "pymeshlab", its quadric edge
+# collapse (the reference, for comparison)
+#: "qem" caps every collapse's quadric cost at (QEM_COST_AT * bound)^2 and keeps the raw
+#: positions of the two ends of every collapse within QEM_NEAR_AT * bound of the new fan
+#: (examples/classic.toml at 80 mm, resolution 512, 1.99 M raw faces: the measured
+#: Hausdorff both ways is 0.75 / 0.87 of the bound at 0.025, 0.05 and 0.1 mm, with no
+#: sample over it; without the near guard a few raw vertices on thin ridges end up at up
+#: to 3.7 x the bound)
+QEM_COST_AT = 1.25
+QEM_NEAR_AT = 0.7
+
+
+def simplify_faces(v, f, target_faces: int, *, engine: str = "qem"):
+    """Collapse to about target_faces faces (no error bound) with the chosen engine (see
+    SIMPLIFIERS); returns (vertices (V, 3) float64, faces (F, 3) int32, outward)."""
+    if engine not in SIMPLIFIERS:
+        raise ValueError(f"simplifier: expected one of {', '.join(SIMPLIFIERS)}, got {engine!r}")
+    if engine == "pymeshlab":
+        vs, fs = simplify(v, f, target_faces)
+        if signed_volume(vs, fs) < 0:
+            fs = np.ascontiguousarray(fs[:, ::-1])
+        return vs, fs
+    vs, fs, _ = simplify_qem(v, f, SimplifySettings(target_faces=int(target_faces)))
+    return vs, fs
 
 
 def _measure(v, f, vs, fs, grid_raw: TriangleGrid):
@@ -545,7 +591,8 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
         lock = np.zeros(v.shape[0], bool) if locked is None else np.array(locked, bool)
         for p in range(2):
             t0 = time.perf_counter()
-            vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(QEM_COST_AT * max_error) ** 2), locked=lock)
+            vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(QEM_COST_AT * max_error) ** 2,
+                                                             max_dist=QEM_NEAR_AT * max_error), locked=lock)
             t1 = time.perf_counter()
             if grid_raw is None:
                 grid_raw = TriangleGrid(v, f)

@@ -76,9 +76,9 @@ class SimplifySettings:
     min_quality: float = 0.05
     min_cos0: float = 0.0
     max_dist: float = math.inf
-    sweeps: int = 24
+    sweeps: int = 10
     first: float = 1e-4
-    extra: int = 8
+    extra: int = 4
 
 
 # ----------------------------------------------------------------------------
@@ -414,13 +414,16 @@ def _fan_ok(tri, tdead, tstart, tcount, rt, rv, vp, tn, vn, i, other, px, py, pz
 @nb.njit(cache=True)
 def _near_ok(tri, tdead, tstart, tcount, rt, rv, vp, vraw, i0, i1, px, py, pz, max_d2):  # pragma: no cover
     """The raw positions of i0 and i1 within sqrt(max_d2) of the fan the collapse makes (the
-    live faces of i0 and i1 without the edge's two, the end moved to p)."""
-    b0 = np.inf
-    b1 = np.inf
+    live faces of i0 and i1 without the edge's two, the end moved to p; the point p itself
+    when it is near enough)."""
+    b0 = (vraw[i0, 0] - px) ** 2 + (vraw[i0, 1] - py) ** 2 + (vraw[i0, 2] - pz) ** 2
+    b1 = (vraw[i1, 0] - px) ** 2 + (vraw[i1, 1] - py) ** 2 + (vraw[i1, 2] - pz) ** 2
     for side in range(2):
         i = i0 if side == 0 else i1
         other = i1 if side == 0 else i0
         for r in range(tstart[i], tstart[i] + tcount[i]):
+            if b0 <= max_d2 and b1 <= max_d2:
+                return True
             t = rt[r]
             if tdead[t] != 0:
                 continue
@@ -429,40 +432,88 @@ def _near_ok(tri, tdead, tstart, tcount, rt, rv, vp, vraw, i0, i1, px, py, pz, m
             b = tri[t, (j + 2) % 3]
             if a == other or b == other:
                 continue
-            d = _pt_tri_d2(vraw[i0, 0], vraw[i0, 1], vraw[i0, 2], px, py, pz, vp[a, 0], vp[a, 1], vp[a, 2],
-                           vp[b, 0], vp[b, 1], vp[b, 2])
-            if d < b0:
-                b0 = d
-            d = _pt_tri_d2(vraw[i1, 0], vraw[i1, 1], vraw[i1, 2], px, py, pz, vp[a, 0], vp[a, 1], vp[a, 2],
-                           vp[b, 0], vp[b, 1], vp[b, 2])
-            if d < b1:
-                b1 = d
+            if b0 > max_d2:
+                b0 = min(b0, _pt_tri_d2(vraw[i0, 0], vraw[i0, 1], vraw[i0, 2], px, py, pz, vp[a, 0], vp[a, 1],
+                                        vp[a, 2], vp[b, 0], vp[b, 1], vp[b, 2]))
+            if b1 > max_d2:
+                b1 = min(b1, _pt_tri_d2(vraw[i1, 0], vraw[i1, 1], vraw[i1, 2], px, py, pz, vp[a, 0], vp[a, 1],
+                                        vp[a, 2], vp[b, 0], vp[b, 1], vp[b, 2]))
     return b0 <= max_d2 and b1 <= max_d2
 
 
 @nb.njit(cache=True)
-def _simplify_nb(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos, min_q, min_cos0, sweeps, first, extra,
-                 mean_e2):  # pragma: no cover - compiled
-    """The collapse loop on vp (V, 3), tri (F, 3) int32 and Q (V, 10) in place; returns
-    (tdead (F,) uint8, live faces, collapses, sweeps, rejections (4,): -, link, degenerate,
-    normal, quality)."""
+def _update_fan(i0, ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, mark, stamp, ecache):  # pragma: no cover
+    """After a collapse into i0: normals and edge costs of its faces ts[lo:hi], the cost of
+    each edge (i0, w) computed once (ecache[w] valid where mark[w] == stamp)."""
+    for r in range(lo, hi):
+        t = ts[r]
+        a = tri[t, 0]
+        b = tri[t, 1]
+        c = tri[t, 2]
+        nx, ny, nz, _ = _tri_shape(vp[a, 0], vp[a, 1], vp[a, 2], vp[b, 0], vp[b, 1], vp[b, 2],
+                                   vp[c, 0], vp[c, 1], vp[c, 2])
+        tn[t, 0] = nx
+        tn[t, 1] = ny
+        tn[t, 2] = nz
+        m = np.inf
+        for j in range(3):
+            u = tri[t, j]
+            w = tri[t, (j + 1) % 3]
+            e = terr[t, j]
+            if u != i0 and w != i0:   # an edge away from i0 keeps its cost, unless refused before
+                if e == np.inf and vlock[u] == 0 and vlock[w] == 0:
+                    e = _place(Q[u, 0] + Q[w, 0], Q[u, 1] + Q[w, 1], Q[u, 2] + Q[w, 2], Q[u, 3] + Q[w, 3],
+                               Q[u, 4] + Q[w, 4], Q[u, 5] + Q[w, 5], Q[u, 6] + Q[w, 6], Q[u, 7] + Q[w, 7],
+                               Q[u, 8] + Q[w, 8], Q[u, 9] + Q[w, 9], 0.5 * (vp[u, 0] + vp[w, 0]),
+                               0.5 * (vp[u, 1] + vp[w, 1]), 0.5 * (vp[u, 2] + vp[w, 2]))[3]
+                    terr[t, j] = e
+            else:
+                o = w if u == i0 else u
+                if mark[o] == stamp:
+                    e = ecache[o]
+                else:
+                    e = np.inf
+                    if vlock[i0] == 0 and vlock[o] == 0:
+                        e = _place(Q[i0, 0] + Q[o, 0], Q[i0, 1] + Q[o, 1], Q[i0, 2] + Q[o, 2], Q[i0, 3] + Q[o, 3],
+                                   Q[i0, 4] + Q[o, 4], Q[i0, 5] + Q[o, 5], Q[i0, 6] + Q[o, 6], Q[i0, 7] + Q[o, 7],
+                                   Q[i0, 8] + Q[o, 8], Q[i0, 9] + Q[o, 9], 0.5 * (vp[i0, 0] + vp[o, 0]),
+                                   0.5 * (vp[i0, 1] + vp[o, 1]), 0.5 * (vp[i0, 2] + vp[o, 2]))[3]
+                    mark[o] = stamp
+                    ecache[o] = e
+                terr[t, j] = e
+            if e < m:
+                m = e
+        terr[t, 3] = m
+        tdirty[t] = 1
+
+
+@nb.njit(cache=True)
+def _collapse(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos, min_q, min_cos0, sweeps, first,
+              extra, mean_e2):  # pragma: no cover - compiled
+    """The collapse loop on one piece, in place: vp (V, 3) positions, vraw (V, 3) the raw
+    positions, tri (F, 3) int32 faces, vlock (V,) uint8 (vertices on boundary edges are
+    locked here too), Q (V, 10) quadrics, vn (V, 3) raw unit normals. Returns (tdead (F,)
+    uint8, live faces, collapses, sweeps, rejections (5,): link, degenerate, normal,
+    quality, distance; parent (V,) int32: the survivor each vertex was collapsed into)."""
     nv = vp.shape[0]
     nt = tri.shape[0]
     tdead = np.zeros(nt, np.uint8)
     tdirty = np.zeros(nt, np.uint8)
     terr = np.empty((nt, 4))
     tn = np.empty((nt, 3))
-    cap = 6 * nt + 64
+    cap = 5 * nt + 64
     rt = np.empty(cap, np.int32)
     rv = np.empty(cap, np.int8)
     tstart = np.empty(nv, np.int64)
     tcount = np.empty(nv, np.int64)
     mark = np.zeros(nv, np.int64)
+    ecache = np.empty(nv)
     rej = np.zeros(5, np.int64)
     parent = np.arange(nv).astype(np.int32)
-    stamp = 0
-    _update_tris(np.arange(nt).astype(np.int32), 0, nt, tri, Q, vp, vlock, terr, tn, tdirty, 0)
     end = _compact_refs(tri, tdead, nv, tstart, tcount, rt, rv)
+    _lock_boundary(tri, tstart, tcount, rt, rv, mark, vlock)
+    _update_tris(np.arange(nt).astype(np.int32), 0, nt, tri, Q, vp, vlock, terr, tn, tdirty, 0)
+    stamp = 2
     live = nt
     collapses = 0
     done_sweeps = 0
@@ -491,22 +542,29 @@ def _simplify_nb(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos,
                 i0 = tri[t, j]
                 i1 = tri[t, (j + 1) % 3]
                 stamp += 2
+                g = 0
+                px = py = pz = 0.0
                 if not _link_ok(tri, tdead, tstart, tcount, rt, mark, stamp, i0, i1):
-                    rej[0] += 1
-                    continue
-                px, py, pz, _ = _place(Q[i0, 0] + Q[i1, 0], Q[i0, 1] + Q[i1, 1], Q[i0, 2] + Q[i1, 2],
-                                       Q[i0, 3] + Q[i1, 3], Q[i0, 4] + Q[i1, 4], Q[i0, 5] + Q[i1, 5],
-                                       Q[i0, 6] + Q[i1, 6], Q[i0, 7] + Q[i1, 7], Q[i0, 8] + Q[i1, 8],
-                                       Q[i0, 9] + Q[i1, 9], 0.5 * (vp[i0, 0] + vp[i1, 0]),
-                                       0.5 * (vp[i0, 1] + vp[i1, 1]), 0.5 * (vp[i0, 2] + vp[i1, 2]))
-                g = _fan_ok(tri, tdead, tstart, tcount, rt, rv, vp, tn, vn, i0, i1, px, py, pz, min_cos, min_q, min_cos0)
+                    g = 5
+                else:
+                    px, py, pz, _ = _place(Q[i0, 0] + Q[i1, 0], Q[i0, 1] + Q[i1, 1], Q[i0, 2] + Q[i1, 2],
+                                           Q[i0, 3] + Q[i1, 3], Q[i0, 4] + Q[i1, 4], Q[i0, 5] + Q[i1, 5],
+                                           Q[i0, 6] + Q[i1, 6], Q[i0, 7] + Q[i1, 7], Q[i0, 8] + Q[i1, 8],
+                                           Q[i0, 9] + Q[i1, 9], 0.5 * (vp[i0, 0] + vp[i1, 0]),
+                                           0.5 * (vp[i0, 1] + vp[i1, 1]), 0.5 * (vp[i0, 2] + vp[i1, 2]))
+                    g = _fan_ok(tri, tdead, tstart, tcount, rt, rv, vp, tn, vn, i0, i1, px, py, pz, min_cos, min_q,
+                                min_cos0)
                 if g == 0:
-                    g = _fan_ok(tri, tdead, tstart, tcount, rt, rv, vp, tn, vn, i1, i0, px, py, pz, min_cos, min_q, min_cos0)
+                    g = _fan_ok(tri, tdead, tstart, tcount, rt, rv, vp, tn, vn, i1, i0, px, py, pz, min_cos, min_q,
+                                min_cos0)
                 if g == 0 and max_d2 < np.inf and not _near_ok(tri, tdead, tstart, tcount, rt, rv, vp, vraw, i0, i1,
                                                                px, py, pz, max_d2):
                     g = 4
                 if g != 0:
-                    rej[g] += 1
+                    rej[g % 5] += 1
+                    # not again until a collapse touches this face
+                    terr[t, j] = np.inf
+                    terr[t, 3] = min(terr[t, 0], min(terr[t, 1], terr[t, 2]))
                     continue
                 if end + tcount[i0] + tcount[i1] > cap:
                     end = _compact_refs(tri, tdead, nv, tstart, tcount, rt, rv)
@@ -542,7 +600,8 @@ def _simplify_nb(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos,
                 tcount[i0] = end - start
                 tcount[i1] = 0
                 parent[i1] = i0
-                _update_tris(rt, start, end, tri, Q, vp, vlock, terr, tn, tdirty, 1)
+                stamp += 2
+                _update_fan(i0, rt, start, end, tri, Q, vp, vlock, terr, tn, tdirty, mark, stamp, ecache)
                 collapses += 1
                 did += 1
                 break
@@ -557,48 +616,229 @@ def _simplify_nb(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos,
     return tdead, live, collapses, done_sweeps, rej, parent
 
 
+@nb.njit(cache=True)
+def _lock_boundary(tri, tstart, tcount, rt, rv, mark, vlock):  # pragma: no cover - compiled
+    """vlock[i] = 1 for every vertex i with a neighbour met in only one of its faces (an
+    edge used once: the boundary of an open piece). mark: (V,) scratch, left at 0."""
+    nv = vlock.shape[0]
+    for i in range(nv):
+        for r in range(tstart[i], tstart[i] + tcount[i]):
+            t = rt[r]
+            j = rv[r]
+            mark[tri[t, (j + 1) % 3]] += 1
+            mark[tri[t, (j + 2) % 3]] += 1
+        for r in range(tstart[i], tstart[i] + tcount[i]):   # the first visit sees the count
+            t = rt[r]
+            j = rv[r]
+            for w in (tri[t, (j + 1) % 3], tri[t, (j + 2) % 3]):
+                if mark[w] == 1:
+                    vlock[i] = 1
+                    vlock[w] = 1
+                mark[w] = 0
+
+
+@nb.njit(cache=True)
+def _setup_nb(v, f, Q, vn):  # pragma: no cover - compiled
+    """Q (V, 10) += every face's unit plane quadric at its corners; vn (V, 3): area-weighted
+    unit vertex normals (zero for unused vertices)."""
+    _face_quadrics_nb(v, f, Q)
+    for t in range(f.shape[0]):
+        a = f[t, 0]
+        b = f[t, 1]
+        c = f[t, 2]
+        e1x = v[b, 0] - v[a, 0]
+        e1y = v[b, 1] - v[a, 1]
+        e1z = v[b, 2] - v[a, 2]
+        e2x = v[c, 0] - v[a, 0]
+        e2y = v[c, 1] - v[a, 1]
+        e2z = v[c, 2] - v[a, 2]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        for k in range(3):
+            vn[f[t, k], 0] += nx
+            vn[f[t, k], 1] += ny
+            vn[f[t, k], 2] += nz
+    for i in range(vn.shape[0]):
+        ln = math.sqrt(vn[i, 0] ** 2 + vn[i, 1] ** 2 + vn[i, 2] ** 2)
+        if ln > 0.0:
+            vn[i, 0] /= ln
+            vn[i, 1] /= ln
+            vn[i, 2] /= ln
+
+
+@nb.njit(cache=True)
+def _brick_layout(f, bid, nbricks, nv):  # pragma: no cover - compiled
+    """Faces grouped by brick (bid (F,) brick of each face) with brick-local vertex ids.
+    Returns (foff (B+1,), fperm (F,) the input face of each grouped face, tri (F, 3) int32
+    local ids, voff (B+1,), gvid (sum V_b,) int32 the global id of each local vertex,
+    shared (V,) uint8: used by faces of more than one brick)."""
+    nf = f.shape[0]
+    foff = np.zeros(nbricks + 1, np.int64)
+    for t in range(nf):
+        foff[bid[t] + 1] += 1
+    for b in range(nbricks):
+        foff[b + 1] += foff[b]
+    fill = foff[:-1].copy()
+    fperm = np.empty(nf, np.int64)
+    for t in range(nf):
+        fperm[fill[bid[t]]] = t
+        fill[bid[t]] += 1
+    seen = np.full(nv, -1, np.int64)
+    owner = np.full(nv, -1, np.int64)
+    shared = np.zeros(nv, np.uint8)
+    voff = np.zeros(nbricks + 1, np.int64)
+    for b in range(nbricks):
+        for r in range(foff[b], foff[b + 1]):
+            for k in range(3):
+                w = f[fperm[r], k]
+                if seen[w] != b:
+                    seen[w] = b
+                    voff[b + 1] += 1
+                    if owner[w] < 0:
+                        owner[w] = b
+                    else:
+                        shared[w] = 1
+    for b in range(nbricks):
+        voff[b + 1] += voff[b]
+    gvid = np.empty(voff[nbricks], np.int32)
+    loc = np.empty(nv, np.int32)
+    tri = np.empty((nf, 3), np.int32)
+    seen[:] = -1
+    for b in range(nbricks):
+        m = 0
+        for r in range(foff[b], foff[b + 1]):
+            for k in range(3):
+                w = f[fperm[r], k]
+                if seen[w] != b:
+                    seen[w] = b
+                    loc[w] = m
+                    gvid[voff[b] + m] = w
+                    m += 1
+                tri[r, k] = loc[w]
+    return foff, fperm, tri, voff, gvid, shared
+
+
+@nb.njit(cache=True, parallel=True)
+def _bricks_nb(vp, vraw, tri, vlock, Q, vn, voff, foff, targets, max_cost, max_d2, min_cos, min_q, min_cos0, sweeps,
+               first, extra, mean_e2, tdead, parent, counts):  # pragma: no cover - compiled
+    """:func:`_collapse` on every brick in parallel (each on its own slices, so the result
+    does not depend on the number of threads); tdead (F,), parent (sum V_b,) local ids,
+    counts (B, 8): live, collapses, sweeps, rejections."""
+    for b in nb.prange(foff.shape[0] - 1):
+        v0 = voff[b]
+        v1 = voff[b + 1]
+        f0 = foff[b]
+        f1 = foff[b + 1]
+        if f1 == f0:
+            continue
+        td, live, col, sw, rej, par = _collapse(vp[v0:v1], vraw[v0:v1], tri[f0:f1], vlock[v0:v1], Q[v0:v1],
+                                                vn[v0:v1], max_cost, max_d2, targets[b], min_cos, min_q, min_cos0,
+                                                sweeps, first, extra, mean_e2)
+        tdead[f0:f1] = td
+        parent[v0:v1] = par
+        counts[b, 0] = live
+        counts[b, 1] = col
+        counts[b, 2] = sw
+        for k in range(5):
+            counts[b, 3 + k] = rej[k]
+
+
+#: meshes of more than BRICK_FACES faces are cut into slabs of about that many faces (at
+#: most MAX_BRICKS) along their longest axis, simplified in parallel with the faces that
+#: touch another slab left as they are, then the seams in one more pass
+BRICK_FACES = 250_000
+MAX_BRICKS = 16
+
+
+def bricks_for(faces: int) -> int:
+    """Number of slabs for a mesh of this many faces (a function of the size alone, never of
+    the thread count, so the result is the same on any machine)."""
+    return int(max(1, min(MAX_BRICKS, faces // BRICK_FACES)))
+
+
 def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = SimplifySettings(), *,
-                 locked: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+                 locked: np.ndarray | None = None, bricks: int | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """Collapse edges of the mesh (v (V, 3) float64, f (F, 3) int) by quadric cost, see the
     module docstring. locked (V,) bool: vertices that keep their position and all their
-    edges (vertices on boundary edges are added). The input must be a valid mesh (every
-    edge used by at most two faces, consistently wound; see repair.check_mesh).
+    edges (vertices on boundary edges are locked too). The input must be a valid mesh
+    (every edge used by one or two faces, consistently wound; see repair.check_mesh).
+    bricks: number of slabs simplified in parallel first (default :func:`bricks_for`).
 
     Returns (vertices (V', 3) float64, faces (F', 3) int32, info): the surviving vertices
-    in their input order, the live faces in their input order; info: faces, collapses,
-    sweeps, locked (count), rejected_* (collapses refused by each test, counted per try),
-    vertex_map ((V,) int32: the output vertex each input vertex was collapsed into)."""
+    in their input order, the live faces in their input order within each slab; info:
+    faces, collapses, sweeps, bricks, locked (count), rejected_* (collapses refused by each
+    test, counted per try), vertex_map ((V,) int32: the output vertex each input vertex
+    was collapsed into)."""
     v = np.ascontiguousarray(v, np.float64)
     f = np.ascontiguousarray(f, np.int32)
-    nv = v.shape[0]
-    lock = boundary_vertices(f, nv)
-    if locked is not None:
-        lock |= np.asarray(locked, bool)
-    if f.shape[0] == 0:
-        return v.copy(), f.copy(), {"faces": 0, "collapses": 0, "sweeps": 0, "locked": int(lock.sum()),
+    nv, nf = v.shape[0], f.shape[0]
+    lock = np.zeros(nv, np.uint8) if locked is None else np.asarray(locked, bool).astype(np.uint8)
+    if nf == 0:
+        return v.copy(), f.copy(), {"faces": 0, "collapses": 0, "sweeps": 0, "bricks": 0, "locked": int(lock.sum()),
                                     "vertex_map": np.arange(nv, dtype=np.int32)}
-    Q = np.zeros((nv, 10))
-    _face_quadrics_nb(v, f, Q)
-    vp = v.copy()
-    tri = f.copy()
     s = settings
-    e = v[f[:, 1]] - v[f[:, 0]]
-    mean_e2 = float((e * e).sum(axis=1).mean())
-    del e
-    vn = vertex_normals(v, f)
-    tdead, live, collapses, sweeps, rej, parent = _simplify_nb(vp, v, tri, lock.view(np.uint8), Q, vn, float(s.max_cost),
-                                                  float(s.max_dist) ** 2,
-                                                  int(s.target_faces), float(s.min_cos), float(s.min_quality),
-                                                  float(s.min_cos0),
-                                                  int(s.sweeps), float(s.first), int(s.extra), mean_e2)
-    del Q
-    keep = tdead == 0
-    tri = tri[keep]
+    Q = np.zeros((nv, 10))
+    vn = np.zeros((nv, 3))
+    _setup_nb(v, f, Q, vn)
+    mean_e2 = 0.0
+    if not s.max_cost < np.inf:   # the face-target schedule is in squared edge lengths
+        e = v[f[:, 1]] - v[f[:, 0]]
+        mean_e2 = float((e * e).sum(axis=1).mean())
+        del e
+    par = (float(s.max_cost), float(s.max_dist) ** 2)
+    guards = (float(s.min_cos), float(s.min_quality), float(s.min_cos0), int(s.sweeps), float(s.first), int(s.extra),
+              mean_e2)
+    nb_ = bricks_for(nf) if bricks is None else max(1, int(bricks))
+    counts = np.zeros((2, 8), np.int64)
+    vp = v.copy()
+    tri = f
+    parent = np.arange(nv, dtype=np.int32)
+    if nb_ > 1:
+        ax = int(np.argmax(v.max(axis=0) - v.min(axis=0)))
+        c = v[f[:, 0], ax] + v[f[:, 1], ax] + v[f[:, 2], ax]
+        cuts = np.quantile(c, np.arange(1, nb_) / nb_)
+        bid = np.searchsorted(cuts, c, side="right").astype(np.int64)
+        del c
+        foff, fperm, btri, voff, gvid, shared = _brick_layout(f, bid, nb_, nv)
+        del bid
+        bv = vp[gvid]
+        bQ = Q[gvid]
+        block = lock[gvid] | shared[gvid]
+        targets = np.zeros(nb_, np.int64)
+        if s.target_faces > 0:
+            targets[:] = np.maximum(1, (s.target_faces * np.diff(foff)) // nf)
+        tdead = np.zeros(nf, np.uint8)
+        bpar = np.empty(gvid.shape[0], np.int32)
+        bc = np.zeros((nb_, 8), np.int64)
+        _bricks_nb(bv, v[gvid], btri, block, bQ, vn[gvid], voff, foff, targets, *par, *guards, tdead, bpar, bc)
+        vp[gvid] = bv
+        Q[gvid] = bQ
+        del bv, bQ, block
+        counts[0] = bc.sum(axis=0)
+        counts[0, 2] = bc[:, 2].max()
+        # parents back to global ids (a local parent lies in the same brick)
+        bpar = gvid[bpar + np.repeat(voff[:-1], np.diff(voff)).astype(np.int32)]
+        parent[gvid] = bpar
+        del bpar
+        keep = tdead == 0
+        tri = gvid[btri[keep] + np.repeat(voff[:-1], np.diff(foff))[keep, None].astype(np.int32)]
+        del btri, gvid, fperm, tdead, keep
+    else:
+        tri = f.copy()
+    tdead, live, col, sw, rej, par2 = _collapse(vp, v, tri, lock, Q, vn, *par, int(s.target_faces), guards[0],
+                                                guards[1], guards[2], guards[3], guards[4], guards[5], mean_e2)
+    del Q, vn
+    counts[1, :3] = (live, col, sw)
+    counts[1, 3:] = rej
+    parent = par2[parent]
+    tri = tri[tdead == 0]
     used = np.zeros(nv, bool)
     used[tri.ravel()] = True
     remap = (np.cumsum(used) - 1).astype(np.int32)
-    return vp[used], remap[tri], {"faces": int(live), "collapses": int(collapses), "sweeps": int(sweeps),
-                                  "vertex_map": remap[parent],
-                                  "locked": int(lock.sum()), "rejected_link": int(rej[0]),
-                                  "rejected_degenerate": int(rej[1]), "rejected_normal": int(rej[2]),
-                                  "rejected_quality": int(rej[3]), "rejected_distance": int(rej[4])}
+    tot = counts.sum(axis=0)
+    return vp[used], remap[tri], {"faces": int(live), "collapses": int(tot[1]), "sweeps": int(counts[0, 2] + sw),
+                                  "bricks": nb_, "locked": int(lock.sum()), "vertex_map": remap[parent],
+                                  "rejected_link": int(tot[3]), "rejected_degenerate": int(tot[4]),
+                                  "rejected_normal": int(tot[5]), "rejected_quality": int(tot[6]),
+                                  "rejected_distance": int(tot[7])}

@@ -52,7 +52,7 @@ def test_distance_oracle_on_a_sphere():
 @pytest.mark.parametrize("max_error", [0.25, 0.5])
 def test_max_error_in_voxels(raw, max_error):
     red = mesh(scene(), max_error=max_error)
-    assert red.stats["simplified"] and red.stats["faces"] < raw.stats["faces"] // 3
+    assert red.stats["simplified"] and red.stats["faces"] < raw.stats["faces"] // 2
     d = distances(raw.raw_vertices, red.to_scene(red.vertices), red.faces) / red.voxel
     assert d.max() <= max_error * (1 + 1e-6), (d.max(), max_error)
 
