@@ -22,7 +22,7 @@ import numba as nb
 import numpy as np
 
 __all__ = ["TriangleGrid", "distance_to_surface", "distance_to_surface_np", "point_triangle_np", "surface_samples",
-           "distances"]
+           "sample_sources", "distances"]
 
 #: cells per axis at most (cell keys packed with the triangle index into one int64)
 MAX_CELLS = 1024
@@ -30,9 +30,24 @@ MAX_CELLS = 1024
 CELL_EDGES = 2.0
 
 
-@nb.njit(cache=True, fastmath={"contract"})
+@nb.njit(cache=True)
+def _seg_d2(px, py, pz, ax, ay, az, bx, by, bz):  # pragma: no cover - compiled
+    """Squared distance from p to the segment ab (a point when a == b)."""
+    ux = bx - ax
+    uy = by - ay
+    uz = bz - az
+    uu = ux * ux + uy * uy + uz * uz
+    t = 0.0
+    if uu > 0.0:
+        t = ((px - ax) * ux + (py - ay) * uy + (pz - az) * uz) / uu
+        t = min(max(t, 0.0), 1.0)
+    return (px - ax - t * ux) ** 2 + (py - ay - t * uy) ** 2 + (pz - az - t * uz) ** 2
+
+
+@nb.njit(cache=True)
 def _pt_tri_d2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):  # pragma: no cover - compiled
-    """Squared distance from p to the triangle abc (Ericson's Voronoi-region walk)."""
+    """Squared distance from p to the triangle abc (Ericson's Voronoi-region walk; a
+    degenerate triangle, where no region holds p, by its three edges)."""
     abx = bx - ax
     aby = by - ay
     abz = bz - az
@@ -63,15 +78,16 @@ def _pt_tri_d2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):  # pragma: no co
         if d3 >= 0.0 and d4 <= d3:
             qx, qy, qz = bx, by, bz
         elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-            t = d1 / (d1 - d3)
+            t = d1 / (d1 - d3) if d1 - d3 > 0.0 else 0.0
             qx, qy, qz = ax + t * abx, ay + t * aby, az + t * abz
         elif d6 >= 0.0 and d5 <= d6:
             qx, qy, qz = cx, cy, cz
         elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-            t = d2 / (d2 - d6)
+            t = d2 / (d2 - d6) if d2 - d6 > 0.0 else 0.0
             qx, qy, qz = ax + t * acx, ay + t * acy, az + t * acz
         elif va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
-            t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+            den = (d4 - d3) + (d5 - d6)
+            t = (d4 - d3) / den if den > 0.0 else 0.0
             qx, qy, qz = bx + t * (cx - bx), by + t * (cy - by), bz + t * (cz - bz)
         else:
             s = va + vb + vc
@@ -79,12 +95,10 @@ def _pt_tri_d2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):  # pragma: no co
                 v = vb / s
                 w = vc / s
                 qx, qy, qz = ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w
-            else:   # degenerate (zero area): the nearest of its corners
-                qx, qy, qz = ax, ay, az
-                if (px - bx) ** 2 + (py - by) ** 2 + (pz - bz) ** 2 < (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2:
-                    qx, qy, qz = bx, by, bz
-                if (px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2 < (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2:
-                    qx, qy, qz = cx, cy, cz
+            else:   # degenerate (zero area): the nearest of its three edges
+                return min(_seg_d2(px, py, pz, ax, ay, az, bx, by, bz),
+                           min(_seg_d2(px, py, pz, bx, by, bz, cx, cy, cz),
+                               _seg_d2(px, py, pz, cx, cy, cz, ax, ay, az)))
     return (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
 
 
@@ -96,12 +110,13 @@ def point_triangle_np(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
     dot = lambda x, y: (x * y).sum(axis=1)  # noqa: E731
     d1, d2, d3, d4, d5, d6 = dot(ab, ap), dot(ac, ap), dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
     vc, vb, va = d1 * d4 - d3 * d2, d5 * d2 - d1 * d6, d3 * d6 - d5 * d4
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_ab = d1 / (d1 - d3)
-        t_ac = d2 / (d2 - d6)
-        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        s = va + vb + vc
-        v, w = vb / s, vc / s
+    def ratio(num, den):   # 0 where the denominator is not positive (a zero-length edge)
+        return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+    t_ab = ratio(d1, d1 - d3)
+    t_ac = ratio(d2, d2 - d6)
+    t_bc = ratio(d4 - d3, (d4 - d3) + (d5 - d6))
+    s = va + vb + vc
+    v, w = ratio(vb, s), ratio(vc, s)
     regions = [
         (d1 <= 0) & (d2 <= 0),
         (d3 >= 0) & (d4 <= d3),
@@ -111,12 +126,20 @@ def point_triangle_np(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
         (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
         s > 0,
     ]
-    corners = np.stack([a, b, c])
-    near = corners[np.argmin(((p[None] - corners) ** 2).sum(axis=2), axis=0), np.arange(p.shape[0])]
     choices = [a, b, a + t_ab[:, None] * ab, c, a + t_ac[:, None] * ac, b + t_bc[:, None] * (c - b),
                a + ab * v[:, None] + ac * w[:, None]]
-    q = np.select([r[:, None] for r in regions], choices, near)
-    return np.sqrt(((p - q) ** 2).sum(axis=1))
+    q = np.select([r[:, None] for r in regions], choices, np.nan)
+    d2 = ((p - q) ** 2).sum(axis=1)
+
+    def seg(x, y):   # degenerate triangles: the nearest of the three edges
+        u = y - x
+        uu = (u * u).sum(axis=1)
+        t = np.clip(ratio(((p - x) * u).sum(axis=1), uu), 0.0, 1.0)
+        return (((p - x) - t[:, None] * u) ** 2).sum(axis=1)
+    deg = ~np.any(regions, axis=0)
+    if deg.any():
+        d2[deg] = np.minimum(seg(a, b), np.minimum(seg(b, c), seg(c, a)))[deg]
+    return np.sqrt(d2)
 
 
 # ----------------------------------------------------------------------------
@@ -403,12 +426,48 @@ def distance_to_surface_np(points: np.ndarray, v: np.ndarray, f: np.ndarray, *, 
     return out
 
 
-def surface_samples(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+def _half_edges(f: np.ndarray) -> np.ndarray:
+    """(E, 2) int: the directed edges s -> d of f with s < d, in face-corner order: in a
+    closed, consistently wound mesh every edge once."""
+    s = np.asarray(f).reshape(-1)
+    d = np.roll(np.asarray(f), -1, axis=1).reshape(-1)
+    k = s < d
+    return np.stack([s[k], d[k]], axis=1)
+
+
+def surface_samples(v: np.ndarray, f: np.ndarray, *, closed: bool = False) -> np.ndarray:
     """Deterministic samples of a triangle surface: every vertex, every face's centroid and
-    the midpoints of its three edges ((V + 4F, 3) float64)."""
+    the midpoints of its three edges ((V + 4F, 3) float64); closed: each edge's midpoint
+    once (V + F + E samples; for closed meshes, where every edge has two faces)."""
     v = np.asarray(v, np.float64)
     a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    if closed:
+        e = _half_edges(f)
+        return np.concatenate([v, (a + b + c) / 3.0, 0.5 * (v[e[:, 0]] + v[e[:, 1]])])
     return np.concatenate([v, (a + b + c) / 3.0, 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)])
+
+
+def sample_sources(nv: int, f: np.ndarray, idx: np.ndarray, *, closed: bool = False) -> np.ndarray:
+    """The mesh vertices each sample idx (K,) of :func:`surface_samples` comes from: (K, 3)
+    int (a vertex three times, a face's corners, an edge's ends and its first end again)."""
+    idx = np.asarray(idx, np.int64)
+    f = np.asarray(f)
+    nf = f.shape[0]
+    out = np.empty((idx.size, 3), np.int64)
+    vert = idx < nv
+    out[vert] = idx[vert, None]
+    face = (idx >= nv) & (idx < nv + nf)
+    out[face] = f[idx[face] - nv]
+    mid = idx >= nv + nf
+    if mid.any():
+        k = idx[mid] - nv - nf
+        if closed:
+            e = _half_edges(f)[k]
+        else:
+            t, j = k % nf, k // nf      # blocks a+b, b+c, c+a of every face
+            e = np.stack([f[t, j], f[t, (j + 1) % 3]], axis=1)
+        out[mid] = np.concatenate([e, e[:, :1]], axis=1)
+    return out
 
 
 def distances(v_a, f_a, v_b, f_b, *, grid_a: TriangleGrid | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

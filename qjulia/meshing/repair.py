@@ -1,13 +1,13 @@
-"""Mesh cleaning, the validity predicate, simplification (pymeshlab), the manifold gate (manifold3d).
+"""Mesh cleaning, the validity predicate and export gate, error-bounded simplification
+(qjulia's quadric collapse or pymeshlab's), the optional manifold3d gate.
 
 Meshes are (vertices (V, 3) float64, faces (F, 3) int32 or int64) with faces
 wound counter-clockwise seen from outside (positive signed volume).
 
-Everything here is linear in the mesh size (one sort of integer edge keys is
-the only super-linear step) and runs on the arrays: per-face geometry and the
-edge keys come from numba kernels (``cache=True``) with numpy twins
-(:func:`face_geometry_np`, :func:`edge_keys_np`, :func:`edge_runs_np`) that the
-tests hold equal; the components come from scipy's connected components.
+Everything here is linear in the mesh size (the only sorts are of the few edges at
+each vertex) and runs on the arrays: per-face geometry and the edge counts and the components come from numba kernels (``cache=True``) with numpy
+twins (:func:`face_geometry_np`, :func:`edge_runs_np` of sorted :func:`edge_keys_np`,
+:func:`face_components_np`, scipy's connected components) that the tests hold equal.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ import numba as nb
 import numpy as np
 
 from ..scene import SIMPLIFIERS
-from .distance import TriangleGrid, surface_samples
+from .distance import TriangleGrid, sample_sources, surface_samples
 from .simplify import SimplifySettings, simplify_qem
 
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "export_gate", "clean", "remove_degenerate",
@@ -83,56 +83,77 @@ def face_geometry(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return area2, vol6
 
 
+def edge_keys_np(f: np.ndarray, nv: int) -> np.ndarray:
+    """The integer keys of the directed edges, (3F,) int64: for the directed edge s -> d of
+    corner j of face i at 3i + j, (min * nv + max) * 2 + (s >= d) (the numpy twin of
+    :func:`_edge_buckets_nb` is edge_runs_np of these keys, sorted)."""
+    s = f.astype(np.int64)
+    d = np.roll(s, -1, axis=1)
+    return ((np.minimum(s, d) * nv + np.maximum(s, d)) * 2 + (s >= d)).ravel()
+
+
 @nb.njit(cache=True)
-def _edge_keys_nb(f, nv, out):  # pragma: no cover - compiled
+def _edge_buckets_nb(f, nv):  # pragma: no cover - compiled
+    """The edge counts of :func:`edge_runs_np` without a global sort: the 3F directed
+    edges bucketed by their smaller end (a counting sort, O(V + F)), each bucket's
+    (larger end * 2 + direction) values sorted in place (a few per vertex), then the same
+    runs. Returns (undirected edges, boundary, non-manifold, misoriented)."""
     nf = f.shape[0]
+    start = np.zeros(nv + 1, np.int64)
+    for i in range(nf):
+        for j in range(3):
+            s = f[i, j]
+            d = f[i, (j + 1) % 3]
+            start[min(s, d) + 1] += 1
+    for i in range(nv):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    val = np.empty(3 * nf, np.int64)
     for i in range(nf):
         for j in range(3):
             s = np.int64(f[i, j])
             d = np.int64(f[i, (j + 1) % 3])
             if s < d:
-                out[3 * i + j] = (s * nv + d) << 1
+                lo, x = s, d << 1
             else:
-                out[3 * i + j] = ((d * nv + s) << 1) | 1
-
-
-def edge_keys_np(f: np.ndarray, nv: int) -> np.ndarray:
-    """numpy twin of the edge-key kernel: (3F,) int64, for the directed edge s -> d of
-    corner j of face i at 3i + j: (min * nv + max) * 2 + (s > d)."""
-    s = f.astype(np.int64)
-    d = np.roll(s, -1, axis=1)
-    return ((np.minimum(s, d) * nv + np.maximum(s, d)) * 2 + (s > d)).ravel()
-
-
-@nb.njit(cache=True)
-def _edge_runs_nb(keys):  # pragma: no cover - compiled
-    # keys sorted: runs of equal undirected key (key >> 1), equal directed keys adjacent
-    n = keys.shape[0]
+                lo, x = d, (s << 1) | 1
+            val[fill[lo]] = x
+            fill[lo] += 1
     edges = 0
     boundary = 0
     nonmanifold = 0
     misoriented = 0
-    i = 0
-    while i < n:
-        u = keys[i] >> 1
-        j = i + 1
-        while j < n and (keys[j] >> 1) == u:
-            if keys[j] == keys[j - 1] and (j - 1 == i or keys[j - 1] != keys[j - 2]):
-                misoriented += 1     # a directed edge used more than once
-            j += 1
-        cnt = j - i
-        edges += 1
-        if cnt == 1:
-            boundary += 1
-        elif cnt > 2:
-            nonmanifold += 1
-        i = j
+    for v in range(nv):
+        a = start[v]
+        b = start[v + 1]
+        for k in range(a + 1, b):   # insertion sort of the bucket
+            x = val[k]
+            m = k - 1
+            while m >= a and val[m] > x:
+                val[m + 1] = val[m]
+                m -= 1
+            val[m + 1] = x
+        i = a
+        while i < b:
+            u = val[i] >> 1
+            j = i + 1
+            while j < b and (val[j] >> 1) == u:
+                if val[j] == val[j - 1] and (j - 1 == i or val[j - 1] != val[j - 2]):
+                    misoriented += 1     # a directed edge used more than once
+                j += 1
+            cnt = j - i
+            edges += 1
+            if cnt == 1:
+                boundary += 1
+            elif cnt > 2:
+                nonmanifold += 1
+            i = j
     return edges, boundary, nonmanifold, misoriented
 
 
 def edge_runs_np(keys: np.ndarray) -> tuple[int, int, int, int]:
-    """numpy twin of the run kernel: (undirected edges, boundary (used once), non-manifold
-    (used more than twice), misoriented (directed edges used more than once)) of sorted keys."""
+    """(undirected edges, boundary (used once), non-manifold (used more than twice),
+    misoriented (directed edges used more than once)) of sorted edge keys."""
     if keys.size == 0:
         return 0, 0, 0, 0
     und = keys >> 1
@@ -197,8 +218,8 @@ def _used_vertices(nv: int, f: np.ndarray) -> int:
 def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, int] | None = None,
                components: int | None = None) -> MeshCheck:
     """The validity predicate in linear time: every vertex coordinate finite, every face
-    index in [0, V), then integer keys of the 3F directed edges (min * V + max) * 2 +
-    direction, one sort, one pass over the runs.
+    index in [0, V), then the 3F directed edges bucketed by their smaller end (a counting
+    sort) and counted run by run (:func:`_edge_buckets_nb`).
 
     geometry: (area, volume, zero-area faces) when already known (from :func:`clean`);
     components: the number of connected components when already known. Neither is
@@ -208,24 +229,22 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
     f = np.ascontiguousarray(f)
     nf = int(f.shape[0])
     nv = int(v.shape[0])
-    nonfinite = int(nv - np.isfinite(v).all(axis=1).sum()) if nv else 0
-    bad = int(((f < 0) | (f >= nv)).any(axis=1).sum()) if nf else 0
+    nonfinite = 0 if np.isfinite(v).all() else int(nv - np.isfinite(v).all(axis=1).sum())
+    bad = 0
+    if nf and (f.min() < 0 or f.max() >= nv):
+        bad = int(((f < 0) | (f >= nv)).any(axis=1).sum())
     if bad:
         return MeshCheck(faces=nf, vertices=0, boundary_edges=0, nonmanifold_edges=0, misoriented_edges=0,
                          degenerate_faces=0, volume=float("nan"), nonfinite_vertices=nonfinite, bad_indices=bad)
     rep = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum()) if nf else 0
     if geometry is None:
         area2, vol6 = face_geometry(v, f)
-        area, volume, zero = float(area2.sum() / 2.0), float(vol6.sum() / 6.0), int((area2 == 0).sum())
+        with np.errstate(invalid="ignore", over="ignore"):   # non-finite vertices: counted above
+            area, volume, zero = float(area2.sum() / 2.0), float(vol6.sum() / 6.0), int((area2 == 0).sum())
         del area2, vol6
     else:
         area, volume, zero = geometry
-    keys = np.empty(3 * nf, np.int64)
-    if nf:
-        _edge_keys_nb(f, np.int64(max(nv, 1)), keys)
-    keys.sort()
-    edges, boundary, nonmanifold, misoriented = _edge_runs_nb(keys) if nf else (0, 0, 0, 0)
-    del keys
+    edges, boundary, nonmanifold, misoriented = _edge_buckets_nb(f, nv) if nf else (0, 0, 0, 0)
     nused = _used_vertices(nv, f) if nf else 0
     if components is None:
         components = int(face_components(v, f).max(initial=-1) + 1) if nf else 0
@@ -271,15 +290,56 @@ def orient_outward(v, f):
 # ----------------------------------------------------------------------------
 # cleaning: degenerate faces, small components
 
+@nb.njit(cache=True)
+def _components_nb(f, nv):  # pragma: no cover - compiled
+    """Union-find over the vertices (faces join their corners; the smaller index is the
+    root); returns (F,) int32 labels numbered by the smallest vertex of each component,
+    counting unreferenced vertices as components of their own (as scipy does)."""
+    parent = np.arange(nv)
+    for i in range(f.shape[0]):
+        for j in range(2):
+            a = f[i, j]
+            b = f[i, j + 1]
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            while parent[b] != b:
+                parent[b] = parent[parent[b]]
+                b = parent[b]
+            if a < b:
+                parent[b] = a
+            elif b < a:
+                parent[a] = b
+    lab = np.empty(nv, np.int32)
+    k = 0
+    for i in range(nv):
+        if parent[i] == i:
+            lab[i] = k
+            k += 1
+        else:
+            lab[i] = lab[parent[i]]   # parent[i] < i: already labelled
+    out = np.empty(f.shape[0], np.int32)
+    for i in range(f.shape[0]):
+        out[i] = lab[f[i, 0]]
+    return out
+
+
 def face_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Connected-component label (F,) int32 per face (faces sharing a vertex are connected)."""
+    """Connected-component label (F,) int32 per face (faces sharing a vertex are connected),
+    components numbered by their smallest vertex index (:func:`_components_nb`)."""
+    f = np.ascontiguousarray(f)
+    return _components_nb(f, int(v.shape[0])) if f.shape[0] else np.zeros(0, np.int32)
+
+
+def face_components_np(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """The numpy/scipy twin of :func:`face_components` (scipy's connected components)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     n = v.shape[0]
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]]])
     g = coo_matrix((np.ones(e.shape[0], np.int8), (e[:, 0], e[:, 1])), shape=(n, n))
     _, lab = connected_components(g, directed=False)
-    return lab[f[:, 0]]
+    return lab[f[:, 0]].astype(np.int32)
 
 
 def compact(v, f):
@@ -495,6 +555,8 @@ def _protected_faces(v, f, d_raw, pts, d_pts, limit) -> np.ndarray:
 #: to 3.7 x the bound)
 QEM_COST_AT = 1.25
 QEM_NEAR_AT = 0.7
+#: pass 2 of "qem" also scales the cost cap by PASS2_COST * bound / pass 1's maximum
+PASS2_COST = 0.9
 
 
 def simplify_faces(v, f, target_faces: int, *, engine: str = "qem"):
@@ -513,23 +575,22 @@ def simplify_faces(v, f, target_faces: int, *, engine: str = "qem"):
 
 def _measure(v, f, vs, fs, grid_raw: TriangleGrid):
     """(d_raw (V,): raw vertices to the simplified surface, pts (S, 3): surface_samples of the
-    simplified mesh, d_pts (S,): each to the raw surface), exact, units of v."""
+    simplified mesh (each edge midpoint once: it is closed), d_pts (S,): each to the raw
+    surface), exact, units of v."""
     d_raw = TriangleGrid(vs, fs).distances(v)
-    pts = surface_samples(vs, fs)
+    pts = surface_samples(vs, fs, closed=True)
     return d_raw, pts, grid_raw.distances(pts)
 
 
 def _locked_after(f, nv, d_raw, d_pts, nvs, fs, vmap, limit) -> np.ndarray:
     """(V,) bool: the raw vertices pass 2 locks: every raw vertex farther than limit from the
-    simplified surface, every raw vertex collapsed into a simplified vertex or face corner
-    whose sample is farther than limit from the raw surface, every raw vertex collapsed into
-    the same survivor as one of those, and PROTECT_RINGS rings of raw faces around them."""
+    simplified surface, every raw vertex collapsed into a simplified vertex whose sample (a
+    vertex, a face centroid, an edge midpoint of :func:`_measure`) is farther than limit
+    from the raw surface, every raw vertex collapsed into the same survivor as one of
+    those, and PROTECT_RINGS rings of raw faces around them."""
     bad = d_raw > limit
-    far = np.flatnonzero(d_pts > limit)
     hit = np.zeros(nvs, bool)
-    hit[far[far < nvs]] = True
-    ff = far[far >= nvs] - nvs
-    hit[fs[ff % fs.shape[0]].ravel()] = True
+    hit[sample_sources(nvs, fs, np.flatnonzero(d_pts > limit), closed=True).ravel()] = True
     hit[vmap[bad]] = True
     bad |= hit[vmap]
     for _ in range(PROTECT_RINGS):
@@ -554,9 +615,11 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     surface.
 
     engine "qem" (:func:`qjulia.meshing.simplify.simplify_qem`): pass 1 collapses every edge
-    whose quadric cost stays under (QEM_COST_AT * max_error)^2; when some distances exceed
+    whose quadric cost stays under (QEM_COST_AT * max_error)^2 and keeps both ends' raw
+    positions within QEM_NEAR_AT * max_error of the new fan; when some distances exceed
     the bound, pass 2 collapses the raw mesh again with the raw vertices around the outliers
-    locked (:func:`_locked_after`, PROTECT_AT of the bound). locked (V,) bool: vertices
+    locked (:func:`_locked_after`, PROTECT_AT of the bound) and the cost cap scaled by
+    PASS2_COST * bound / the measured maximum (by 0.5 at most). locked (V,) bool: vertices
     never collapsed (a brick's boundary). voxel, skip_above: unused.
 
     engine "pymeshlab" (:func:`simplify`, the reference): pass 1 collapses to the face target
@@ -589,9 +652,10 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     grid_raw = None
     if engine == "qem":
         lock = np.zeros(v.shape[0], bool) if locked is None else np.array(locked, bool)
+        k_cost = QEM_COST_AT
         for p in range(2):
             t0 = time.perf_counter()
-            vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(QEM_COST_AT * max_error) ** 2,
+            vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * max_error) ** 2,
                                                              max_dist=QEM_NEAR_AT * max_error), locked=lock)
             t1 = time.perf_counter()
             if grid_raw is None:
@@ -609,6 +673,8 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
             if p == 0:
                 lock = lock | _locked_after(f, v.shape[0], d_raw, d_pts, vs.shape[0], fs, qi["vertex_map"],
                                             PROTECT_AT * max_error)
+                # and the cost cap lowered by the overshoot (at most halved)
+                k_cost *= max(0.5, min(1.0, PASS2_COST * max_error / max(ab, ba)))
                 info["pass2"], info["locked_vertices"] = "locked", int(lock.sum())
         return v, f, info
     e_vox = max_error / voxel

@@ -46,13 +46,10 @@ def test_kernels_equal_their_numpy_twins(classic):
     a2, v6 = repair.face_geometry(v, f)
     b2, w6 = repair.face_geometry_np(v, f)
     assert np.allclose(a2, b2, rtol=1e-12, atol=0) and np.allclose(v6, w6, rtol=1e-9, atol=1e-9 * np.abs(w6).max())
-    keys = np.empty(3 * f.shape[0], np.int64)
-    repair._edge_keys_nb(f, np.int64(v.shape[0]), keys)
-    assert np.array_equal(keys, repair.edge_keys_np(f, v.shape[0]))
     rng = np.random.default_rng(1)
     for ff in (f, f[rng.permutation(len(f))[: len(f) - 7]], np.concatenate([f, f[:5], f[:3, ::-1]])):
         k = np.sort(repair.edge_keys_np(ff, v.shape[0]))
-        assert tuple(repair._edge_runs_nb(k)) == repair.edge_runs_np(k)
+        assert tuple(repair._edge_buckets_nb(ff, v.shape[0])) == repair.edge_runs_np(k)
     tri = classic.vertices_f32[f]
     assert np.array_equal(face_normals_f32(classic.vertices_f32, f), stl_normals(tri))
 
@@ -194,3 +191,25 @@ def test_cli_reports_every_phase(tmp_path, capsys):
         assert k in ph and ph[k] >= 0, k
     side = json.loads((tmp_path / "m.stl.json").read_text())
     assert side["stats"]["phase_s"]["write"] == ph["write"] and side["versions"]["numpy"] == np.__version__
+
+
+def test_default_tolerance_applies_at_every_size_and_the_gate_is_reported(tmp_path, capsys):
+    """No face-count guard: the default tolerance simplifies (qem), measured both ways; the
+    gate that ran is in the stats; --simplifier and --manifold-gate reach them."""
+    res = mesh(small(EXAMPLES / "classic.toml", 96))
+    st = res.stats
+    assert st["simplified"] and st["simplify"]["engine"] == "qem" and "skipped" not in st["simplify"]
+    assert max(st["hausdorff_mm"]) <= st["tolerance_mm"] == Scene().print.tolerance_mm
+    assert st["gate"] == "check_mesh" and st["manifold_status"] is None
+    out, js = tmp_path / "m.stl", tmp_path / "m.json"
+    rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--resolution", "64", "--json", str(js),
+               "--simplifier", "pymeshlab", "--manifold-gate", "--max-error", "0.2mm"])
+    assert rc == 0, capsys.readouterr().err
+    st = json.loads(js.read_text())
+    assert st["gate"] == "check_mesh+manifold3d" and st["manifold_status"] == "NoError"
+    assert st["simplify"]["engine"] == "pymeshlab" and st["simplified"]
+    with pytest.raises(SceneError, match="mesh.simplifier"):
+        Scene.from_dict({"mesh": {"simplifier": "meshoptimizer"}})
+    with pytest.raises(SceneError, match="mesh.manifold_gate"):
+        Scene.from_dict({"mesh": {"manifold_gate": "yes"}})
+    assert Scene.from_dict({"mesh": {"manifold_gate": True, "simplifier": "pymeshlab"}}).mesh.manifold_gate

@@ -135,3 +135,108 @@ def test_independent_edge_count_agrees(defect):
     else:
         assert e["boundary"] + e["repeated"] + e["self_loops"] > 0
     assert edge_defects(OCTA_F) == {"boundary": 0, "repeated": 0, "self_loops": 0}
+
+
+# ----------------------------------------------------------------------------
+# the predicate implies manifold3d's NoError (so manifold3d can be an opt-in second gate)
+
+def _valid_bases(rng):
+    import trimesh
+    out = [("octahedron", OCTA_V, OCTA_F), ("tetrahedron", TET_V[:4].copy(), TET_A.copy())]
+    ico = trimesh.creation.icosphere(subdivisions=2)
+    out.append(("icosphere", np.asarray(ico.vertices) + rng.normal(scale=0.01, size=ico.vertices.shape),
+                np.asarray(ico.faces)))
+    for k in range(3):   # random convex hulls (outward winding)
+        h = trimesh.convex.convex_hull(rng.normal(size=(30 + 20 * k, 3)))
+        out.append((f"hull{k}", np.asarray(h.vertices), np.asarray(h.faces)))
+    tor = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3, major_sections=16, minor_sections=8)
+    out.append(("torus", np.asarray(tor.vertices), np.asarray(tor.faces)))
+    out.append(("two-pieces", np.concatenate([OCTA_V, np.asarray(tor.vertices) + 5.0]),
+                np.concatenate([OCTA_F, np.asarray(tor.faces) + len(OCTA_V)])))
+    return out
+
+
+def _perturb(v, f, op, rng):
+    v, f = v.copy(), f.copy()
+    nf, nv = len(f), len(v)
+    i = int(rng.integers(nf))
+    if op == "flip":
+        f[i] = f[i, ::-1]
+    elif op == "drop":
+        f = np.delete(f, i, axis=0)
+    elif op == "duplicate":
+        f = np.vstack([f, f[i:i + 1]])
+    elif op == "duplicate-reversed":
+        f = np.vstack([f, f[i:i + 1, ::-1]])
+    elif op == "merge-edge":   # the two ends of an edge become one vertex (degenerate faces)
+        a, b = f[i, 0], f[i, 1]
+        f[f == b] = a
+    elif op == "merge-far":    # two unrelated vertices become one (a pinch, or worse)
+        a, b = rng.choice(nv, 2, replace=False)
+        f[f == b] = a
+    elif op == "nan":
+        v[int(rng.integers(nv)), int(rng.integers(3))] = np.nan
+    elif op == "inf":
+        v[int(rng.integers(nv)), int(rng.integers(3))] = -np.inf
+    elif op == "out-of-range":
+        f[i, int(rng.integers(3))] = nv + int(rng.integers(3))
+    elif op == "negative":
+        f[i, int(rng.integers(3))] = -1
+    elif op == "collapse-face":   # a face squashed to a line: zero area
+        v[f[i, 2]] = 0.5 * (v[f[i, 0]] + v[f[i, 1]])
+    elif op == "jitter":
+        v = v + rng.normal(scale=1e-3, size=v.shape)
+    elif op == "inverted":
+        f = f[:, ::-1].copy()
+    return v, f
+
+
+OPS = ("flip", "drop", "duplicate", "duplicate-reversed", "merge-edge", "merge-far", "nan", "inf", "out-of-range",
+       "negative", "collapse-face", "jitter", "inverted")
+
+
+def test_predicate_implies_manifold3d_no_error():
+    """Random valid meshes and 0-3 random perturbations of each (flipped, dropped,
+    duplicated faces, merged vertices, NaN/inf vertices, out-of-range and negative indices,
+    zero-area faces, inversion): whenever check_mesh accepts the float32 mesh, manifold3d
+    says NoError. Both outcomes occur many times (the implication is not vacuous), and the
+    finite-vertex and index checks reject what they must."""
+    import manifold3d
+    rng = np.random.default_rng(20240611)
+    bases = _valid_bases(rng)
+    accepted = rejected = 0
+    for trial in range(600):
+        name, v, f = bases[trial % len(bases)]
+        ops = rng.choice(OPS, size=int(rng.integers(0, 4)))
+        for op in ops:
+            v, f = _perturb(v, f, str(op), rng)
+        v32 = np.ascontiguousarray(v, np.float32)
+        f32 = np.ascontiguousarray(f, np.int32)
+        chk = check_mesh(v32, f32)
+        if "nan" in ops or "inf" in ops:
+            assert chk.nonfinite_vertices >= 1 and not chk.ok
+        if ("out-of-range" in ops or "negative" in ops) and ((f32 < 0) | (f32 >= len(v32))).any():
+            assert chk.bad_indices >= 1 and not chk.ok
+        if chk.ok:
+            accepted += 1
+            m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=v32, tri_verts=f32.view(np.uint32)))
+            assert m.status() == manifold3d.Error.NoError, (name, list(ops), m.status())
+        else:
+            rejected += 1
+    assert accepted > 100 and rejected > 200, (accepted, rejected)
+
+
+def test_gate_reports_which_gate_ran():
+    from qjulia.meshing.repair import export_gate
+    v32 = OCTA_V.astype(np.float32)
+    f = OCTA_F.astype(np.int32)
+    chk, g = export_gate(v32, f)
+    assert chk.ok and g == {"gate": "check_mesh", "manifold_status": None}
+    chk, g = export_gate(v32, f, manifold=True)
+    assert g == {"gate": "check_mesh+manifold3d", "manifold_status": "NoError"}
+    bad = v32.copy()
+    bad[2, 1] = np.nan
+    with pytest.raises(MeshError, match="nonfinite_vertices=1"):
+        export_gate(bad, f)
+    with pytest.raises(MeshError, match="bad_indices=1"):
+        export_gate(v32, np.vstack([f[:-1], [[0, 3, 6]]]).astype(np.int32))
