@@ -180,7 +180,8 @@ class _Part:
 class OutputSet:
     """Files written together: all of them or none (see the module docs for the steps).
 
-    ``add(path, data)``: data is bytes, or a function returning bytes that is called when
+    ``add(path, data)``: data is bytes (or a bytearray, not copied: it must not change
+    before commit), or a function returning bytes that is called when
     the part is written, after the parts added before it (so a sidecar can record their
     :meth:`record`). ``commit()`` writes the set and returns the paths as given.
     """
@@ -221,7 +222,9 @@ class OutputSet:
             for q in parts:
                 current = q.path
                 data = q.data() if callable(q.data) else q.data
-                self._bytes[q.path] = data if isinstance(data, bytes) else bytes(data)
+                # a bytearray (the mesh encoders' output buffer) is written as it is: bytes()
+                # would copy it (410 MB for an 8 M-face STL)
+                self._bytes[q.path] = data if isinstance(data, (bytes, bytearray)) else bytes(data)
                 q.tmp = _write_temp(q.target, self._bytes[q.path])
             for t in sorted({q.target for q in parts}, key=str):
                 current = t

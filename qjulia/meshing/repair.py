@@ -291,10 +291,10 @@ def orient_outward(v, f):
 # cleaning: degenerate faces, small components
 
 @nb.njit(cache=True)
-def _components_nb(f, nv):  # pragma: no cover - compiled
+def _vertex_labels_nb(f, nv):  # pragma: no cover - compiled
     """Union-find over the vertices (faces join their corners; the smaller index is the
-    root); returns (F,) int32 labels numbered by the smallest vertex of each component,
-    counting unreferenced vertices as components of their own (as scipy does)."""
+    root): (V,) int32 component labels numbered by the smallest vertex of each component,
+    an unreferenced vertex a component of its own (as scipy's connected components)."""
     parent = np.arange(nv)
     for i in range(f.shape[0]):
         for j in range(2):
@@ -318,17 +318,16 @@ def _components_nb(f, nv):  # pragma: no cover - compiled
             k += 1
         else:
             lab[i] = lab[parent[i]]   # parent[i] < i: already labelled
-    out = np.empty(f.shape[0], np.int32)
-    for i in range(f.shape[0]):
-        out[i] = lab[f[i, 0]]
-    return out
+    return lab
 
 
 def face_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Connected-component label (F,) int32 per face (faces sharing a vertex are connected),
-    components numbered by their smallest vertex index (:func:`_components_nb`)."""
+    components numbered by their smallest vertex index (:func:`_vertex_labels_nb`)."""
     f = np.ascontiguousarray(f)
-    return _components_nb(f, int(v.shape[0])) if f.shape[0] else np.zeros(0, np.int32)
+    if f.shape[0] == 0:
+        return np.zeros(0, np.int32)
+    return _vertex_labels_nb(f, int(v.shape[0]))[f[:, 0]]
 
 
 def face_components_np(v: np.ndarray, f: np.ndarray) -> np.ndarray:

@@ -93,8 +93,9 @@ def test_point_triangle_kernel_equals_its_twin():
 def test_grid_distances_equal_brute_force():
     v, f = icosphere(3)
     rng = np.random.default_rng(0)
-    p = rng.normal(size=(3000, 3))
-    p *= (rng.random((3000, 1)) * 3.0 + 0.01) / np.linalg.norm(p, axis=1, keepdims=True)   # inside and far out
+    n = D.QUERY_CHUNK + 1000   # two tasks, each warm-starting from its previous point
+    p = rng.normal(size=(n, 3))
+    p *= (rng.random((n, 1)) * 3.0 + 0.01) / np.linalg.norm(p, axis=1, keepdims=True)   # inside and far out
     p = np.concatenate([p, v[:200] + 1e-9, [[50.0, -40.0, 3.0]]])
     for cell in (None, 0.05, 10.0):     # tiny cells (long searches), default, one cell
         d = D.distance_to_surface(p, v, f, cell=cell)
