@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
 from .._version import __version__
@@ -52,8 +53,23 @@ def _join_negative_values(argv: list[str]) -> list[str]:
     return out
 
 
+class _CompileNote(logging.Handler):
+    """The compile phase on stderr ('qjulia: compiling the numba kernels ...'), written to
+    the sys.stderr of the moment."""
+
+    def emit(self, record):
+        print(f"qjulia: {record.getMessage()}", file=sys.stderr, flush=True)
+
+
 def main(argv=None) -> int:
     from ..io.files import OutputError
+    if argv is None:  # the qjulia command owns its process: 512-bit vectors where the CPU has them
+        from ..fractal.simd import prefer_512_bit
+        prefer_512_bit()
+    note = logging.getLogger("qjulia.compile")  # the first run's kernel compile is a visible phase
+    if not any(isinstance(h, _CompileNote) for h in note.handlers):
+        note.addHandler(_CompileNote())
+        note.setLevel(logging.INFO)
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     try:
         args = build_parser().parse_args(argv)

@@ -1,9 +1,12 @@
 """Numba kernels of the mesher: the signed field at grid indices, the seed-line march,
-sub-block and dense evaluation. No I/O, no dataclasses; P is packed as in
+sub-block and dense evaluation (scalar: one sample per step, the readable reference),
+and the bookkeeping the packet versions of :mod:`qjulia.fractal.packets` need
+(:func:`subblock_jobs`). No I/O, no dataclasses; P is packed as in
 :mod:`qjulia.fractal.params`.
 
 The numpy twin of the field is :func:`qjulia.fractal.reference.orbit` (f = DE - level);
-tests assert the sparse path built on these kernels reproduces the dense one face for face.
+tests assert the sparse path built on these kernels reproduces the dense one face for face,
+and the packet kernels reproduce these.
 """
 from __future__ import annotations
 
@@ -143,6 +146,40 @@ def eval_subblocks(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, 
                             lo, h, n, level, nudge, P)
                         ev += 1
         out_evals[t] = ev
+
+
+@njit(cache=True)
+def subblock_jobs(values, slots, subs, sb, out_evals):
+    """The samples of sub-blocks still to evaluate (the work of :func:`eval_subblocks`, for
+    :func:`qjulia.fractal.packets.grid_samples`), each listed once.
+
+    values (K, m, m, m) float32, NaN where not yet evaluated; task t is sub-block
+    subs[t] (3,) of block slots[t]. Returns jobs (R, 4) int64 rows (slot, a, b, c) of
+    the NaN samples and marks them +inf (queued), so a sample that two sub-blocks
+    share is listed once. out_evals[t]: samples listed for task t.
+    """
+    e = sb + 1
+    jobs = np.empty((slots.shape[0] * e * e * e, 4), np.int64)
+    r = 0
+    for t in range(slots.shape[0]):
+        s = slots[t]
+        a0 = subs[t, 0] * sb
+        b0 = subs[t, 1] * sb
+        c0 = subs[t, 2] * sb
+        ev = 0
+        for i in range(e):
+            for j in range(e):
+                for k in range(e):
+                    if np.isnan(values[s, a0 + i, b0 + j, c0 + k]):
+                        values[s, a0 + i, b0 + j, c0 + k] = np.inf
+                        jobs[r, 0] = s
+                        jobs[r, 1] = a0 + i
+                        jobs[r, 2] = b0 + j
+                        jobs[r, 3] = c0 + k
+                        r += 1
+                        ev += 1
+        out_evals[t] = ev
+    return jobs[:r]
 
 
 @njit(cache=True, parallel=True)

@@ -1,8 +1,11 @@
 """Sphere tracer wrapper: packs the scene into kernel arrays and returns Hits.
 
-``trace`` runs either the numba kernels (``backend="numba"``) or their numpy
-twin (``backend="numpy"``, :mod:`qjulia.fractal.reference`); both implement
-the same policy:
+``trace`` runs the numba packet kernels (``backend="numba"``,
+:mod:`qjulia.fractal.packets`), the scalar numba kernels they are checked
+against (``backend="scalar"``, :mod:`qjulia.fractal.kernels`: one ray per
+task, the readable reference and the previous kernel of the benchmarks) or
+the numpy twin (``backend="numpy"``, :mod:`qjulia.fractal.reference`; its
+normals and shadows use the scalar kernels); all implement the same policy:
 
 * rays start where they enter the bounding ball |p| <= R of the slice (or at
   the eye when it is inside) and rays that miss the ball are never marched;
@@ -13,6 +16,10 @@ the same policy:
 
 The numba kernels are imported only when a numba backend runs, so the numpy
 backend works where numba is unavailable.
+
+Kernels are loaded from numba's cache (or compiled, the first run) on first
+use; :func:`prepare` does it ahead of a render and announces a compile on the
+``qjulia.compile`` logger.
 """
 from __future__ import annotations
 
@@ -29,9 +36,9 @@ from ..scene import Julia, RenderSettings
 from .camera import PinholeCamera
 
 __all__ = ["Hits", "trace", "trace_dirs", "surface_normals", "shadow_visibility", "point_values",
-           "step_policy", "warm_up", "BACKENDS", "DUST_STEP_SCALE"]
+           "step_policy", "prepare", "warm_up", "BACKENDS", "DUST_STEP_SCALE"]
 
-BACKENDS = ("numba", "numpy")
+BACKENDS = ("numba", "scalar", "numpy")
 
 
 @dataclass
@@ -81,21 +88,44 @@ def step_policy(julia: Julia, settings: RenderSettings) -> tuple[RenderSettings,
     return settings, dust
 
 
-def _trace_numba(eye, dirs, P, T):
+def _trace_packets(eye, dirs, P, T):
+    from ..fractal import packets
+    out = _trace_outputs(dirs.shape[0])
+    packets.trace_rays(eye, dirs, P, T, *out)
+    return out
+
+
+def _trace_scalar(eye, dirs, P, T):
     from ..fractal import kernels as K
     m = dirs.shape[0]
-    out = (np.empty(m), np.empty(m, np.uint8), np.empty(m, np.int32), np.empty(m, np.int64))
+    out = _trace_outputs(m)
     K.trace_rays(eye, dirs, P, T, K.coprime_stride(m), *out)
     return out
+
+
+def _trace_outputs(m: int):
+    return np.empty(m), np.empty(m, np.uint8), np.empty(m, np.int32), np.empty(m, np.int64)
+
+
+_TRACERS = {"numba": _trace_packets, "scalar": _trace_scalar, "numpy": ref.trace_rays}
+
+
+def _check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
 
 
 def trace_dirs(eye: np.ndarray, dirs: np.ndarray, P: np.ndarray, T: np.ndarray, *,
                backend: str = "numba", progress: Callable[[int, int], None] | None = None,
                chunk: int = 1 << 17):
-    """Trace unit rays dirs (M, 3) from eye (3,). Returns (t, status, steps, iters), each (M,)."""
+    """Trace unit rays dirs (M, 3) from eye (3,). Returns (t, status, steps, iters), each (M,).
+
+    Consecutive rays should be neighbours (image rows, as camera.rays gives them):
+    the packet kernel traces them side by side."""
+    _check_backend(backend)
     eye = np.ascontiguousarray(eye, dtype=np.float64)
     dirs = np.ascontiguousarray(dirs, dtype=np.float64).reshape(-1, 3)
-    fn = _trace_numba if backend == "numba" else ref.trace_rays
+    fn = _TRACERS[backend]
     m = dirs.shape[0]
     if m <= chunk:
         res = fn(eye, dirs, P, T)
@@ -113,22 +143,44 @@ def trace_dirs(eye: np.ndarray, dirs: np.ndarray, P: np.ndarray, T: np.ndarray, 
 
 def surface_normals(points: np.ndarray, P: np.ndarray, *, method: str = "analytic",
                     h: float = 1e-4, backend: str = "numba") -> np.ndarray:
-    """Unit outward normals (M, 3) at points (M, 3); zeros where undefined."""
-    from ..fractal import kernels as K
+    """Unit outward normals (M, 3) float64 at points (M, 3) float64; zeros where undefined.
+
+    method "analytic": the gradient of |q_n| through the orbit's Jacobian;
+    "central": central differences with step h (scene units) of the escape
+    potential. backend "numba" runs the packet kernels, otherwise the scalar ones.
+    """
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     out = np.zeros_like(pts)
-    if pts.shape[0]:
+    if not pts.shape[0]:
+        return out
+    if backend != "numba":
+        from ..fractal import kernels as K
         K.normals(pts, P, float(h), method == "central", out)
+        return out
+    from ..fractal import packets
+    if method != "central":
+        packets.normals_analytic(pts, P, out)
+        return out
+    g = np.empty((pts.shape[0], 6))
+    packets.potentials(pts, float(h), P, g)
+    d = g[:, 0::2] - g[:, 1::2]                       # G(p + h e_k) - G(p - h e_k)
+    nn = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+    ok = (nn > 0.0) & (nn < np.inf)
+    out[ok] = d[ok] / nn[ok, None]
     return out
 
 
 def point_values(points: np.ndarray, P: np.ndarray, *, backend: str = "numba"):
     """(de (M,) float64, escape iterations (M,) int64, orbit trap min |q| (M,) float64)
     at points (M, 3) float64 scene units."""
+    _check_backend(backend)
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
-    if backend != "numba":
+    if backend == "numpy":
         return ref.de_points(pts, P)
-    from ..fractal import kernels as K
+    if backend == "numba":
+        from ..fractal import packets as K
+    else:
+        from ..fractal import kernels as K
     m = pts.shape[0]
     de, n, trap = np.empty(m), np.empty(m, np.int64), np.empty(m)
     if m:
@@ -138,9 +190,14 @@ def point_values(points: np.ndarray, P: np.ndarray, *, backend: str = "numba"):
 
 def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, R: float, *,
                       eps: float, soft: bool, softness: float = 16.0, step_scale: float = 1.0,
-                      max_steps: int = 256) -> np.ndarray:
-    """Visibility of a directional light in [0, 1] from points (M, 3) (already offset off the surface)."""
-    from ..fractal import kernels as K
+                      max_steps: int = 256, backend: str = "numba") -> np.ndarray:
+    """Visibility (M,) float64 in [0, 1] of a directional light from points (M, 3) (already
+    offset off the surface); R is the tracing ball's radius. A DE not > eps (NaN and +inf
+    included) occludes. backend "numba" runs the packet kernel, otherwise the scalar one."""
+    if backend == "numba":
+        from ..fractal import packets as K
+    else:
+        from ..fractal import kernels as K
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     ld = np.asarray(light_dir, dtype=np.float64)
     ld = ld / np.linalg.norm(ld)
@@ -163,8 +220,7 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
     when the caller already has them.
     Normals are analytic or central differences with h = max(eps, 1e-7) / 2.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    _check_backend(backend)
     P = pack_julia(julia, iterations)
     if eps_per_t is not None:
         e0, e1 = 0.0, float(eps_per_t)
@@ -195,7 +251,7 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
     nrm = np.zeros((t.size, 3))
     if hi.size:
         h = 0.5 * max(float(np.median(e0 + e1 * t[hi])), 1e-7)
-        n = surface_normals(pos[hi], P, method=settings.normals, h=h)
+        n = surface_normals(pos[hi], P, method=settings.normals, h=h, backend=backend)
         bad = ~np.any(n != 0, axis=1)
         n[bad] = -d2[hi][bad]  # no gradient (interior start, critical point): face the eye
         nrm[hi] = n
@@ -206,17 +262,34 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
     return hits, P
 
 
-_WARM: set = set()
+def prepare(julia: Julia, settings: RenderSettings, *, backend: str = "numba") -> float:
+    """Load (or, the first run, compile) the kernels a render of this fractal with these
+    settings calls, before it is timed; a compile is announced on the ``qjulia.compile``
+    logger. Returns the seconds spent (about 0 once loaded). No rays are traced."""
+    _check_backend(backend)
+    if backend != "numba":
+        return 0.0
+    from ..fractal import packets
+    kinds = ["trace", "points", "potentials" if settings.normals == "central" else "normals"]
+    if settings.mode == "shaded" and settings.shadows != "none":
+        kinds.append("shadow")
+    return packets.ensure_compiled(kinds, packets.has_q3(pack_julia(julia, 1)))
 
 
 def warm_up(backend: str = "numba") -> None:
-    """Compile (or load from numba's cache) the render kernels on a tiny scene."""
-    if backend != "numba" or "render" in _WARM:
+    """Load or compile every render kernel of the backend, both c3 variants (benchmark
+    tools call this so compile time stays out of their figures)."""
+    _check_backend(backend)
+    if backend == "numpy":
         return
+    from ..fractal import packets
     from ..scene import Scene
     s = Scene()
+    if backend == "numba":
+        for q3 in (False, True):
+            packets.ensure_compiled(("trace", "points", "normals", "potentials", "shadow"), q3)
+        return
     cam = PinholeCamera.from_spec(s.camera, 2, 2)
     hits, P = trace(cam, s.julia, s.render, backend=backend)
-    shadow_visibility(np.zeros((1, 3)) + 2.0, np.ones(3), P, 2.0, eps=1e-3, soft=True)
-    surface_normals(np.ones((1, 3)), P, method="central", h=1e-3)
-    _WARM.add("render")
+    shadow_visibility(np.zeros((1, 3)) + 2.0, np.ones(3), P, 2.0, eps=1e-3, soft=True, backend=backend)
+    surface_normals(np.ones((1, 3)), P, method="central", h=1e-3, backend=backend)

@@ -19,7 +19,7 @@ from ..fractal.classify import is_dust
 from ..fractal.params import pack_julia
 from ..march.detail import resolve_iterations
 from ..march.palette import orbit_colors
-from ..march.tracer import point_values, warm_up
+from ..march.tracer import point_values
 from ..scene import Scene
 from . import printprep, repair
 from .extract import mesh_blocks, mesh_dense
@@ -94,7 +94,6 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     simplify=False skips simplification. Raises repair.MeshError when there is
     no surface in the bounds or no valid mesh can be made.
     """
-    warm_up()
     ms = scene.mesh
     n = int(resolution or ms.resolution)
     grid = mesh_grid(scene, n)

@@ -22,6 +22,10 @@ So every evaluated sub-block holds surface, cost and memory grow with the
 surface area, and every connected piece that crosses a seed line is found in
 full. Pieces that cross no seed line (smaller than a block in two directions)
 are not seeded; ``dense=True`` in the pipeline is the reference.
+
+``backend="numba"`` runs the packet kernels (:mod:`qjulia.fractal.packets`);
+``backend="scalar"`` the scalar kernels of :mod:`qjulia.fractal.grid_kernels`
+they are checked against (the same mesh).
 """
 from __future__ import annotations
 
@@ -31,8 +35,12 @@ from typing import Callable
 import numpy as np
 
 from ..fractal import grid_kernels as K
+from ..fractal import packets
 
-__all__ = ["Grid", "SparseField", "sample_sparse", "sample_dense", "NUDGE"]
+__all__ = ["Grid", "SparseField", "sample_sparse", "sample_dense", "NUDGE", "BACKENDS"]
+
+#: "numba": packet kernels; "scalar": the scalar reference kernels
+BACKENDS = ("numba", "scalar")
 
 #: field values within NUDGE * h of 0 are pushed to +-NUDGE * h (near-degenerate MC faces otherwise)
 NUDGE = 1e-3
@@ -88,7 +96,7 @@ def _line_starts(n: int, spacing: int, axis: int) -> np.ndarray:
 
 
 def _seed_blocks(grid: Grid, P, level: float, bs: int, nb: int, step_scale: float, near: float,
-                 spacing: int | None = None):
+                 spacing: int | None = None, backend: str = "numba"):
     """Keys (b0 * nb + b1) * nb + b2 of the cells of size bs (nb per axis) that hold a
     sign-changing edge of a seed line, and the line march's DE evaluations."""
     nudge = NUDGE * grid.h
@@ -105,8 +113,8 @@ def _seed_blocks(grid: Grid, P, level: float, bs: int, nb: int, step_scale: floa
             edges = np.zeros((starts.shape[0], cap), np.int64)
             count = np.zeros(starts.shape[0], np.int64)
             ev = np.zeros(starts.shape[0], np.int64)
-            K.march_lines(starts, axis, grid.lo, grid.h, grid.n, level, nudge, step_scale, near, P,
-                          edges, count, ev)
+            march = packets.march_lines if backend == "numba" else K.march_lines
+            march(starts, axis, grid.lo, grid.h, grid.n, level, nudge, step_scale, near, P, edges, count, ev)
             if count.max(initial=0) <= cap:
                 break
             cap = int(count.max())
@@ -144,7 +152,7 @@ def _sign_change(a: np.ndarray) -> np.ndarray:
 
 def sample_sparse(grid: Grid, P: np.ndarray, level: float, *, bs: int = 8, step_scale: float = 0.5,
                   near: float = 2.0, batch: int = 8192,
-                  progress: Callable[[int, int], None] | None = None) -> SparseField:
+                  progress: Callable[[int, int], None] | None = None, backend: str = "numba") -> SparseField:
     """Sample only the sub-blocks that hold the surface f = 0 (see module docs).
 
     Blocks of bs cells are the storage and marching-cubes unit; the flood fill
@@ -152,8 +160,10 @@ def sample_sparse(grid: Grid, P: np.ndarray, level: float, *, bs: int = 8, step_
     evaluated once, so a block far from the surface on one side costs half or
     less. step_scale: safety factor on the DE jumps of the seed march (< 1
     because the DE is an estimate, not a true distance). near: field value
-    (voxels) below which the seed march visits every sample.
+    (voxels) below which the seed march visits every sample. backend: BACKENDS.
     """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if bs % 2 or bs < 4:
         raise ValueError("block size must be even and >= 4")
     sb = bs // 2
@@ -161,7 +171,7 @@ def sample_sparse(grid: Grid, P: np.ndarray, level: float, *, bs: int = 8, step_
     ns = 2 * nb                                      # sub-blocks per axis
     # seed lines at the block spacing; their sign changes name sub-blocks directly
     queue, line_evals = _seed_blocks(grid, P, level, sb, ns, step_scale, near,
-                                     spacing=line_spacing(grid.n, bs))
+                                     spacing=line_spacing(grid.n, bs), backend=backend)
     seeds_blk = queue
     nudge = NUDGE * grid.h
     m = bs + 1
@@ -204,7 +214,11 @@ def sample_sparse(grid: Grid, P: np.ndarray, level: float, *, bs: int = 8, step_
             slots = slot_of[bkey].astype(np.int64)
             local = si - 2 * bi
             ev = np.zeros(keys.size, np.int64)
-            K.eval_subblocks(values, origins, slots, local, sb, grid.lo, grid.h, grid.n, level, nudge, P, ev)
+            if backend == "numba":
+                jobs = K.subblock_jobs(values, slots, local, sb, ev)
+                packets.grid_samples(jobs, origins, grid.lo, grid.h, grid.n, level, nudge, P, values)
+            else:
+                K.eval_subblocks(values, origins, slots, local, sb, grid.lo, grid.h, grid.n, level, nudge, P, ev)
             n_eval += int(ev.sum())
             n_sub += keys.size
             vals = np.empty((keys.size, sb + 1, sb + 1, sb + 1), np.float32)

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..march.camera import PinholeCamera
 from ..march.detail import resolve_iterations
-from ..march.tracer import Hits, shadow_visibility, step_policy, trace, warm_up
+from ..march.tracer import Hits, prepare, shadow_visibility, step_policy, trace
 from ..scene import Scene
 from . import shade
 
@@ -29,8 +29,9 @@ class RenderResult:
 
 def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int], None] | None = None,
            iterations: int | None = None) -> RenderResult:
-    """Render the scene. Returns image, hits and stats (timing excludes JIT compilation)."""
-    warm_up(backend)
+    """Render the scene. Returns image, hits and stats (timing excludes loading or, the
+    first run, compiling the numba kernels: stats["kernel_load_s"])."""
+    t_load = prepare(scene.julia, scene.render, backend=backend)
     rs = scene.render
     auto = None
     if iterations is None:
@@ -45,7 +46,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
                     progress=progress)
     R = scene.julia.slice_radius
     if rs.mode == "shaded":
-        img = _shade(scene, rs, cam, hits, dirs, P, R)
+        img = _shade(scene, rs, cam, hits, dirs, P, R, backend)
     else:
         d = float(np.linalg.norm(cam.position))
         img = shade.value_map(rs.mode, hits, max_steps=rs.max_steps, max_iterations=it,
@@ -66,13 +67,14 @@ def render(scene: Scene, *, backend: str = "numba", progress: Callable[[int, int
         "step_scale": rs.step_scale,
         "dust": dust,
         "backend": backend,
+        "kernel_load_s": t_load,
     }
     if auto is not None:
         stats["iterations_auto"] = auto
     return RenderResult(image=img, hits=hits, stats=stats)
 
 
-def _shade(scene, rs, cam, hits, dirs, P, R) -> np.ndarray:
+def _shade(scene, rs, cam, hits, dirs, P, R, backend) -> np.ndarray:
     hit = hits.hit
     bg = shade.background(dirs, cam.up, rs.background, rs.background_top)
     if not hit.any():
@@ -101,7 +103,7 @@ def _shade(scene, rs, cam, hits, dirs, P, R) -> np.ndarray:
         else:
             start = pos + n * (4.0 * eps)
             vis.append(shadow_visibility(start, light.direction, P, R, eps=eps, soft=rs.shadows == "soft",
-                                         softness=rs.shadow_softness, step_scale=0.9))
+                                         softness=rs.shadow_softness, step_scale=0.9, backend=backend))
     col = shade.blinn_phong(n, view, albedo, lights, vis, ambient=rs.ambient, diffuse=rs.diffuse,
                             specular=rs.specular, shininess=rs.shininess, occlusion=occ)
     out = bg.copy()

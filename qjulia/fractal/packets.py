@@ -1,0 +1,1299 @@
+"""Packet kernels: the hot orbit loops run across W rays (or points) at once, for SIMD.
+
+The scalar kernels of :mod:`qjulia.fractal.kernels` (the readable reference)
+trace one ray per task: each Julia iteration waits for the previous one, a
+latency-bound chain, and the vector units idle. Here each task keeps W *lanes*
+busy:
+
+* all lane state lives in one flat float64 buffer ``f`` of NF * W values, field
+  ``F`` of lane ``l`` at ``F * W + l``; W, K and the fields are compile-time
+  constants, so every lane loop has a constant trip count and constant offsets;
+* a *pass* (:func:`_pass`) runs K Julia iterations on every lane in registers; a
+  lane whose orbit is done (escaped, out of iterations, derivative overflow) is
+  frozen by selects (``x = new if active else x``), which LLVM turns into masked
+  vector operations;
+* once at least THRESH lanes are done, one branch-free *fix-up* loop over all
+  lanes computes the DE (with :func:`plog`, an inlined polynomial log: libm's
+  does not vectorise), the per-job decision (hit, miss, step, occlusion) and the
+  orbit restart at the next point;
+* a lane whose job ended (or needs branchy bookkeeping: bisection, the mesher's
+  line logic) is handled by a scalar loop, which writes its results and refills
+  it from the task's queue; ``prange`` runs over tasks of interleaved segments of
+  the input (rows of the image), so every thread gets an even share.
+
+Results equal the scalar kernels' up to rounding (FMA contraction and the
+polynomial log differ from libm by about an ulp): tests assert the same hit
+mask, step and iteration counts, and depth within 1e-12 relative.
+
+Compilation: ``error_model='numpy'`` (no zero-division branches),
+``boundscheck=False``, and fastmath limited to ``{'contract'}`` (FMA): full
+fastmath assumes no NaN/inf and may fold away the rule that a non-finite DE is
+a hit (inside). When c3 = 0 and the slice has no 4th component, q3 stays
+exactly 0; every kernel has a variant compiled without it (:func:`has_q3`).
+Vector width: numba compiles for the host CPU; on AVX-512 CPUs LLVM prefers
+256-bit vectors unless ``NUMBA_CPU_FEATURES`` says otherwise (see
+:mod:`qjulia.fractal.simd`).
+
+Parameters are packed as in :mod:`qjulia.fractal.params`; every kernel here
+has the signature and outputs of its scalar counterpart.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+
+import numpy as np
+from llvmlite import ir
+from numba import get_num_threads, njit, prange
+from numba.core import types
+from numba.extending import intrinsic
+
+from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
+
+__all__ = ["W", "K", "THRESH", "plog", "has_q3", "task_layout", "ensure_compiled", "KERNELS", "trace_rays",
+           "shadow_rays", "de_points", "normals_analytic", "potentials", "grid_samples", "march_lines"]
+
+#: lanes per packet: 32 float64 = four AVX-512 (eight AVX2) vectors per field
+W = 32
+#: Julia iterations per pass
+K = 2
+#: a fix-up runs once at least this many lanes have finished their orbit
+THRESH = 24
+
+_OPTS = dict(cache=True, error_model="numpy", boundscheck=False, fastmath={"contract"})
+
+# ---------------------------------------------------------------------------
+# the polynomial log: fdlibm's e_log.c without its branches
+
+
+@intrinsic
+def _f2i(typingctx, x):
+    """The bits of a float64 as int64 (a bitcast; vectorises)."""
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _i2f(typingctx, x):
+    """The float64 with the bits of an int64."""
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+    return types.float64(types.int64), codegen
+
+
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_LG1 = 6.666666666666735130e-01
+_LG2 = 3.999999999940941908e-01
+_LG3 = 2.857142874366239149e-01
+_LG4 = 2.222219843214978396e-01
+_LG5 = 1.818357216161805012e-01
+_LG6 = 1.531383769920937332e-01
+_LG7 = 1.479819860511658591e-01
+_TWO54 = 18014398509481984.0
+
+
+@njit(inline="always", **_OPTS)
+def plog(x):
+    """Natural log of a positive finite float64 within about 1 ulp, without branches.
+
+    x = 2^k m with m in [sqrt(2)/2, sqrt(2)), f = m - 1, s = f / (2 + f), and
+    log(1 + f) = f - f^2/2 + s (f^2/2 + R(s^2)) with fdlibm's minimax R.
+    Subnormal x is scaled by 2^54 first. 0, inf, NaN and negative x give a
+    meaningless value that callers select away.
+    """
+    sub = x < 2.2250738585072014e-308
+    x = x * _TWO54 if sub else x
+    bits = _f2i(x)
+    hx = bits >> 32
+    k = (hx >> 20) - 1023
+    hx &= 0x000FFFFF
+    i = (hx + 0x95F64) & 0x100000
+    k += i >> 20
+    k = k - 54 if sub else k
+    m = _i2f(((hx | (i ^ 0x3FF00000)) << 32) | (bits & 0xFFFFFFFF))
+    f = m - 1.0
+    s = f / (2.0 + f)
+    dk = float(k)
+    z = s * s
+    w = z * z
+    t1 = w * (_LG2 + w * (_LG4 + w * _LG6))
+    t2 = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
+    r = t2 + t1
+    hfsq = 0.5 * f * f
+    return dk * _LN2_HI - ((hfsq - (s * (hfsq + r) + dk * _LN2_LO)) - f)
+
+
+# ---------------------------------------------------------------------------
+# lane buffer: field F of lane l at F * W + l (float64; counts are exact integers)
+
+_Q0, _Q1, _Q2, _Q3, _A, _B, _R2, _DR2, _N, _TRAP, _PX = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10  # orbit
+_ID, _END, _DE = 11, 12, 13       # job id (-1: idle), needs the scalar handler, last DE
+_X, _Y, _Z = 14, 15, 16           # ray direction or job point
+_T, _T1, _TP, _LO, _MODE, _STEPS, _ITERS, _RES = 17, 18, 19, 20, 21, 22, 23, 24
+_J = 25                           # 12 fields: the Jacobian of the analytic normal
+_NF = 37
+# the mesher's line state (aliases of the ray fields, which lines do not use)
+_LI, _LV, _LJ, _LM, _LA, _LVA, _LW, _PH, _CNT, _EV = 17, 18, 19, 20, 21, 22, 23, 24, 25, 26
+
+
+def has_q3(P: np.ndarray) -> bool:
+    """False when q3 stays exactly 0: c3 = 0 and the slice has no 4th component."""
+    return bool(P[3] != 0.0 or P[7] != 0.0 or P[11] != 0.0 or P[15] != 0.0 or P[19] != 0.0)
+
+
+def task_layout(m: int, seg: int = 64) -> tuple[int, int]:
+    """(segment length, tasks) for m jobs: segments of seg consecutive jobs (an image
+    row or part of one) dealt round-robin to 4 tasks per thread, at most one task
+    per segment."""
+    nseg = -(-m // seg)
+    return seg, max(1, min(nseg, 4 * get_num_threads()))
+
+
+@njit(inline="always", **_OPTS)
+def _job(task, pos, seg, ntasks):
+    """Index of the pos-th job of a task: segments task, task + ntasks, ... of length seg."""
+    s = pos // seg
+    return (task + s * ntasks) * seg + (pos - s * seg)
+
+
+@njit(inline="always", **_OPTS)
+def _task_size(task, m, seg, ntasks):
+    """Number of jobs of a task (the last segment of the input may be short)."""
+    nseg = (m + seg - 1) // seg
+    if task >= nseg:
+        return 0
+    full = (nseg - task + ntasks - 1) // ntasks
+    size = full * seg
+    if (nseg - 1 - task) % ntasks == 0:
+        size -= nseg * seg - m
+    return size
+
+
+@njit(inline="always", **_OPTS)
+def _lanes(P):
+    """A fresh lane buffer: every lane idle and due for the scalar handler."""
+    f = np.zeros(_NF * W)
+    for l in range(W):
+        f[_ID * W + l] = -1.0
+        f[_N * W + l] = P[20]
+        f[_END * W + l] = 1.0
+    return f
+
+
+@njit(inline="always", **_OPTS)
+def _orbit_start(f, l, x, y, z, P, q3):
+    """Start lane l's orbit at scene point (x, y, z) (scalar code)."""
+    q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
+    q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
+    q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
+    a = q0 * q0
+    if q3:
+        qq3 = P[7] + x * P[11] + y * P[15] + z * P[19]
+        b = q1 * q1 + (q2 * q2 + qq3 * qq3)
+        f[_Q3 * W + l] = qq3
+    else:
+        b = q1 * q1 + q2 * q2
+    f[_Q0 * W + l] = q0
+    f[_Q1 * W + l] = q1
+    f[_Q2 * W + l] = q2
+    f[_A * W + l] = a
+    f[_B * W + l] = b
+    f[_R2 * W + l] = a + b
+    f[_TRAP * W + l] = a + b
+    f[_DR2 * W + l] = 1.0
+    f[_N * W + l] = 0.0
+    f[_PX * W + l] = x
+
+
+@njit(inline="always", **_OPTS)
+def _frame(P):
+    """The slice frame P[4:20] as a tuple of scalars, loaded once before a lane loop
+    (loads inside a predicated loop body become gathers)."""
+    return (P[4], P[5], P[6], P[7], P[8], P[9], P[10], P[11], P[12], P[13], P[14], P[15],
+            P[16], P[17], P[18], P[19])
+
+
+@njit(inline="always", **_OPTS)
+def _orbit_restart(f, l, go, x, y, z, fr, q3):
+    """Select form of :func:`_orbit_start` for the vector fix-ups: lanes with go restart
+    at (x, y, z); fr is :func:`_frame`."""
+    q0 = fr[0] + x * fr[4] + y * fr[8] + z * fr[12]
+    q1 = fr[1] + x * fr[5] + y * fr[9] + z * fr[13]
+    q2 = fr[2] + x * fr[6] + y * fr[10] + z * fr[14]
+    a = q0 * q0
+    if q3:
+        qq3 = fr[3] + x * fr[7] + y * fr[11] + z * fr[15]
+        b = q1 * q1 + (q2 * q2 + qq3 * qq3)
+        o3 = f[_Q3 * W + l]
+        f[_Q3 * W + l] = qq3 if go else o3
+    else:
+        b = q1 * q1 + q2 * q2
+    o0 = f[_Q0 * W + l]
+    o1 = f[_Q1 * W + l]
+    o2 = f[_Q2 * W + l]
+    oa = f[_A * W + l]
+    ob = f[_B * W + l]
+    orr = f[_R2 * W + l]
+    od = f[_DR2 * W + l]
+    on = f[_N * W + l]
+    ox = f[_PX * W + l]
+    f[_Q0 * W + l] = q0 if go else o0
+    f[_Q1 * W + l] = q1 if go else o1
+    f[_Q2 * W + l] = q2 if go else o2
+    f[_A * W + l] = a if go else oa
+    f[_B * W + l] = b if go else ob
+    f[_R2 * W + l] = a + b if go else orr
+    f[_DR2 * W + l] = 1.0 if go else od
+    f[_N * W + l] = 0.0 if go else on
+    f[_PX * W + l] = x if go else ox
+
+
+@njit(inline="always", **_OPTS)
+def _pass(f, P, q3, trap, deriv):
+    """K Julia iterations on every lane; returns how many lanes' orbits are done.
+
+    The operations and their order are the scalar ``_orbit``'s (deriv=True) or
+    ``potential_point``'s (deriv=False: no derivative and no overflow stop); a
+    lane's orbit is frozen by selects once it escaped, ran out of iterations or
+    (deriv) its derivative overflowed. trap: keep the minimum |q|^2.
+    """
+    c0 = P[0]
+    c1 = P[1]
+    c2 = P[2]
+    c3 = P[3]
+    maxit = P[20]
+    bail2 = P[21]
+    nd = 0
+    for l in range(W):
+        q0 = f[_Q0 * W + l]
+        q1 = f[_Q1 * W + l]
+        q2 = f[_Q2 * W + l]
+        q3v = f[_Q3 * W + l]
+        a = f[_A * W + l]
+        b = f[_B * W + l]
+        r2 = f[_R2 * W + l]
+        dr2 = f[_DR2 * W + l]
+        n = f[_N * W + l]
+        tr = f[_TRAP * W + l]
+        for _ in range(K):
+            if deriv:
+                act = (n < maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT)
+                d2 = 4.0 * r2 * dr2
+                dr2 = d2 if act else dr2
+            else:
+                act = (n < maxit) & (r2 <= bail2)
+            t = 2.0 * q0
+            n0 = (a + c0) - b
+            n1 = t * q1 + c1
+            n2 = t * q2 + c2
+            na = n0 * n0
+            if q3:
+                n3 = t * q3v + c3
+                nb = n1 * n1 + (n2 * n2 + n3 * n3)
+                q3v = n3 if act else q3v
+            else:
+                nb = n1 * n1 + n2 * n2
+            nr = na + nb
+            q0 = n0 if act else q0
+            q1 = n1 if act else q1
+            q2 = n2 if act else q2
+            a = na if act else a
+            b = nb if act else b
+            r2 = nr if act else r2
+            n = n + 1.0 if act else n
+            if trap:
+                tr = nr if (act & (nr < tr)) else tr
+        f[_Q0 * W + l] = q0
+        f[_Q1 * W + l] = q1
+        f[_Q2 * W + l] = q2
+        if q3:
+            f[_Q3 * W + l] = q3v
+        f[_A * W + l] = a
+        f[_B * W + l] = b
+        f[_R2 * W + l] = r2
+        f[_N * W + l] = n
+        if deriv:
+            f[_DR2 * W + l] = dr2
+            done = not ((n < maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT))
+        else:
+            done = not ((n < maxit) & (r2 <= bail2))
+        if trap:
+            f[_TRAP * W + l] = tr
+        nd += 1 if done else 0
+    return nd
+
+
+@njit(inline="always", **_OPTS)
+def _passes(f, P, q3, trap, deriv, idle):
+    """Passes until a fix-up is due: THRESH lanes done, at least one of them busy."""
+    nd = _pass(f, P, q3, trap, deriv)
+    while nd < THRESH or nd <= idle:
+        nd = _pass(f, P, q3, trap, deriv)
+
+
+@njit(inline="always", **_OPTS)
+def _de_params(P):
+    """(max iterations, bailout^2, fault on, fault x_lo, fault x_hi, fault value) from P."""
+    return P[20], P[21], P[22] != 0.0, P[23], P[24], math.nan if P[22] == 1.0 else math.inf
+
+
+@njit(inline="always", **_OPTS)
+def _lane_de(f, l, dp):
+    """(orbit done, DE) of lane l, branch-free: the scalar kernel's DE, its guards
+    (DE 0 where the orbit did not escape or the derivative overflowed; a non-finite
+    value is 0) and then the fault injection of P[22:25]; dp is :func:`_de_params`."""
+    maxit, bail2, fault, xlo, xhi, bad = dp
+    r2 = f[_R2 * W + l]
+    dr2 = f[_DR2 * W + l]
+    done = not ((f[_N * W + l] < maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT))
+    de = 0.25 * plog(r2) * math.sqrt(r2 / dr2)  # 0.5 |q| ln|q| / |q'|, one sqrt fewer
+    esc = (r2 > bail2) & (dr2 <= DR2_LIMIT) & (de < math.inf)
+    de = de if esc else 0.0
+    px = f[_PX * W + l]
+    inj = fault & (xlo <= px) & (px <= xhi)
+    return done, bad if inj else de
+
+
+@njit(inline="always", **_OPTS)
+def _de_fixup(f, P):
+    """Vector fix-up of point jobs: the DE of every lane into DE, END where it is due.
+    Returns the number of lanes due for the scalar handler."""
+    dp = _de_params(P)
+    ne = 0
+    for l in range(W):
+        done, de = _lane_de(f, l, dp)
+        busy = f[_ID * W + l] >= 0.0
+        f[_DE * W + l] = de
+        e = done & busy
+        f[_END * W + l] = 1.0 if e else 0.0
+        ne += 1 if e else 0
+    return ne
+
+
+@njit(inline="always", **_OPTS)
+def _sphere(ex, ey, ez, dx, dy, dz, R):
+    """Ray o + t d (|d| = 1) against the ball |p| <= R: (t0, t1), t0 > t1 if missed."""
+    b = ex * dx + ey * dy + ez * dz
+    cc = ex * ex + ey * ey + ez * ez - R * R
+    disc = b * b - cc
+    if disc <= 0.0:
+        return 1.0, -1.0
+    s = math.sqrt(disc)
+    t1 = -b + s
+    t0 = -b - s
+    if t0 < 0.0:
+        t0 = 0.0
+    return t0, t1
+
+
+def _variants(make):
+    """{q3: kernel} for q3 in (True, False): make(q3) returns a kernel compiled for it."""
+    return {True: make(True), False: make(False)}
+
+
+# ---------------------------------------------------------------------------
+# primary rays
+
+
+@njit(inline="always", **_OPTS)
+def _ray_fixup(f, P, T, ex, ey, ez, q3):
+    """Vector step of every marching lane whose orbit is done (scalar ``trace_ray``):
+    hit, miss, exhausted or the next point t + step; the orbit restarts there.
+    Lanes that ended, hit (a bisection may follow) or are bisecting get END = 1."""
+    eps0 = T[0]
+    eps1 = T[1]
+    k = T[2]
+    cap = T[3]
+    max_steps = T[4]
+    dp = _de_params(P)
+    ne = 0
+    fr = _frame(P)
+    for l in range(W):
+        done, de = _lane_de(f, l, dp)
+        busy = f[_ID * W + l] >= 0.0
+        t = f[_T * W + l]
+        t1 = f[_T1 * W + l]
+        tp = f[_TP * W + l]
+        bis = f[_MODE * W + l] > 0.0
+        steps0 = f[_STEPS * W + l]
+        iters0 = f[_ITERS * W + l]
+        n = f[_N * W + l]
+        fx = done & busy
+        steps = steps0 + 1.0
+        hit = (not (de > eps0 + eps1 * t)) | (de == math.inf)
+        step = k * de
+        step = cap if (cap > 0.0) & (step > cap) else step
+        tn = t + step
+        adv = (not hit) & (not bis)
+        miss = adv & (tn > t1)
+        exh = adv & (not miss) & (steps >= max_steps)
+        end = fx & ((not adv) | miss | exh)
+        status = float(EXHAUSTED) if exh else float(HIT)
+        f[_RES * W + l] = float(MISS) if miss else status
+        t_new = tn if fx & adv else t
+        f[_T * W + l] = t_new
+        f[_TP * W + l] = t if fx & adv else tp
+        f[_STEPS * W + l] = steps if fx else steps0
+        f[_ITERS * W + l] = iters0 + n if fx else iters0
+        f[_DE * W + l] = de
+        f[_END * W + l] = 1.0 if end else 0.0
+        ne += 1 if end else 0
+        go = fx & (not end)
+        _orbit_restart(f, l, go, ex + t_new * f[_X * W + l], ey + t_new * f[_Y * W + l],
+                       ez + t_new * f[_Z * W + l], fr, q3)
+    return ne
+
+
+def _make_trace(q3):
+    @njit(parallel=True, **_OPTS)
+    def run(eye, dirs, P, T, seg, ntasks, out_t, out_status, out_steps, out_iters):
+        for tk in prange(ntasks):
+            size = _task_size(tk, dirs.shape[0], seg, ntasks)
+            ex = eye[0]
+            ey = eye[1]
+            ez = eye[2]
+            eps0 = T[0]
+            eps1 = T[1]
+            refine = T[6]
+            f = _lanes(P)
+            pos = 0
+            ne = 1
+            idle = 0
+            while True:
+                if ne > 0:
+                    idle = 0
+                    for l in range(W):
+                        if f[_END * W + l] != 0.0:
+                            f[_END * W + l] = 0.0
+                            if f[_ID * W + l] >= 0.0:
+                                # a bisection step, a hit that starts one, or the ray's end
+                                t = f[_T * W + l]
+                                mode = f[_MODE * W + l]
+                                lo = f[_LO * W + l]
+                                if mode > 0.0:
+                                    mid = 0.5 * (lo + t)
+                                    de = f[_DE * W + l]
+                                    if de > eps0 + eps1 * mid and de != math.inf:
+                                        lo = mid
+                                    else:
+                                        t = mid
+                                    mode -= 1.0
+                                elif f[_RES * W + l] == HIT and refine > 0.0 and f[_TP * W + l] >= 0.0:
+                                    lo = f[_TP * W + l]
+                                    mode = refine
+                                if mode > 0.0:
+                                    f[_T * W + l] = t
+                                    f[_LO * W + l] = lo
+                                    f[_MODE * W + l] = mode
+                                    mid = 0.5 * (lo + t)
+                                    _orbit_start(f, l, ex + mid * f[_X * W + l], ey + mid * f[_Y * W + l],
+                                                 ez + mid * f[_Z * W + l], P, q3)
+                                    continue
+                                i = int(f[_ID * W + l])
+                                st = int(f[_RES * W + l])
+                                out_t[i] = math.inf if st == MISS else t
+                                out_status[i] = st
+                                out_steps[i] = int(f[_STEPS * W + l])
+                                out_iters[i] = int(f[_ITERS * W + l])
+                            f[_ID * W + l] = -1.0
+                            f[_N * W + l] = P[20]
+                            while pos < size:
+                                i = _job(tk, pos, seg, ntasks)
+                                pos += 1
+                                dx = dirs[i, 0]
+                                dy = dirs[i, 1]
+                                dz = dirs[i, 2]
+                                t0, t1 = _sphere(ex, ey, ez, dx, dy, dz, T[5])
+                                if t0 > t1 or T[4] < 1.0:  # misses the ball / no steps allowed
+                                    out_t[i] = math.inf if t0 > t1 else t0
+                                    out_status[i] = MISS if t0 > t1 else EXHAUSTED
+                                    out_steps[i] = 0
+                                    out_iters[i] = 0
+                                    continue
+                                f[_ID * W + l] = float(i)
+                                f[_X * W + l] = dx
+                                f[_Y * W + l] = dy
+                                f[_Z * W + l] = dz
+                                f[_T * W + l] = t0
+                                f[_T1 * W + l] = t1
+                                f[_TP * W + l] = -1.0
+                                f[_MODE * W + l] = 0.0
+                                f[_STEPS * W + l] = 0.0
+                                f[_ITERS * W + l] = 0.0
+                                _orbit_start(f, l, ex + t0 * dx, ey + t0 * dy, ez + t0 * dz, P, q3)
+                                break
+                        if f[_ID * W + l] < 0.0:
+                            idle += 1
+                    if idle == W:
+                        break
+                _passes(f, P, q3, False, True, idle)
+                ne = _ray_fixup(f, P, T, ex, ey, ez, q3)
+    return run
+
+
+_TRACE = _variants(_make_trace)
+
+
+def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters):
+    """Packet twin of :func:`qjulia.fractal.kernels.trace_rays`: rays from eye (3,) along
+    unit dirs (M, 3) float64 (C-contiguous; consecutive rays neighbours, e.g. image rows);
+    fills out_t (M,) float64 (inf: miss), out_status (M,) uint8, out_steps (M,) int32 DE
+    evaluations and out_iters (M,) int64 Julia iterations."""
+    q3 = has_q3(P)
+    ensure_compiled(("trace",), q3)
+    if dirs.shape[0]:
+        seg, nt = task_layout(dirs.shape[0])
+        _TRACE[q3](eye, dirs, P, T, seg, nt, out_t, out_status, out_steps, out_iters)
+
+
+# ---------------------------------------------------------------------------
+# shadow rays
+
+
+@njit(inline="always", **_OPTS)
+def _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, q3):
+    """Vector step of every shadow lane whose orbit is done (scalar ``shadow_rays``):
+    occluded (a DE not > eps, NaN and +inf included, gives 0), the soft-shadow
+    minimum, the next point; END = 1 where the ray ends (occluded, left the ball,
+    out of steps)."""
+    dp = _de_params(P)
+    ne = 0
+    fr = _frame(P)
+    for l in range(W):
+        done, de = _lane_de(f, l, dp)
+        busy = f[_ID * W + l] >= 0.0
+        t = f[_T * W + l]
+        res = f[_RES * W + l]
+        steps0 = f[_STEPS * W + l]
+        fx = done & busy
+        steps = steps0 + 1.0
+        occ = (not (de > eps)) | (de == math.inf)
+        v = softness * de / t
+        res_s = v if soft & (t > 0.0) & (v < res) else res
+        res_n = 0.0 if occ else res_s
+        step = step_scale * de
+        step = eps if step < eps else step
+        tn = t + step
+        end = fx & (occ | (steps >= max_steps) | (tn > f[_T1 * W + l]))
+        t_new = tn if fx else t
+        f[_T * W + l] = t_new
+        f[_RES * W + l] = res_n if fx else res
+        f[_STEPS * W + l] = steps if fx else steps0
+        f[_END * W + l] = 1.0 if end else 0.0
+        ne += 1 if end else 0
+        go = fx & (not end)
+        _orbit_restart(f, l, go, f[_X * W + l] + t_new * lx, f[_Y * W + l] + t_new * ly,
+                       f[_Z * W + l] + t_new * lz, fr, q3)
+    return ne
+
+
+def _make_shadow(q3):
+    @njit(parallel=True, **_OPTS)
+    def run(points, light, P, R, eps, softness, soft, step_scale, max_steps, seg, ntasks, out):
+        for tk in prange(ntasks):
+            size = _task_size(tk, points.shape[0], seg, ntasks)
+            lx = light[0]
+            ly = light[1]
+            lz = light[2]
+            f = _lanes(P)
+            pos = 0
+            ne = 1
+            idle = 0
+            while True:
+                if ne > 0:
+                    idle = 0
+                    for l in range(W):
+                        if f[_END * W + l] != 0.0:
+                            f[_END * W + l] = 0.0
+                            if f[_ID * W + l] >= 0.0:
+                                out[int(f[_ID * W + l])] = f[_RES * W + l]
+                            f[_ID * W + l] = -1.0
+                            f[_N * W + l] = P[20]
+                            while pos < size:
+                                i = _job(tk, pos, seg, ntasks)
+                                pos += 1
+                                px = points[i, 0]
+                                py = points[i, 1]
+                                pz = points[i, 2]
+                                t0, t1 = _sphere(px, py, pz, lx, ly, lz, R)
+                                if max_steps < 1 or 0.0 > t1:
+                                    out[i] = 1.0
+                                    continue
+                                f[_ID * W + l] = float(i)
+                                f[_X * W + l] = px
+                                f[_Y * W + l] = py
+                                f[_Z * W + l] = pz
+                                f[_T * W + l] = 0.0
+                                f[_T1 * W + l] = t1
+                                f[_RES * W + l] = 1.0
+                                f[_STEPS * W + l] = 0.0
+                                _orbit_start(f, l, px + 0.0 * lx, py + 0.0 * ly, pz + 0.0 * lz, P, q3)
+                                break
+                        if f[_ID * W + l] < 0.0:
+                            idle += 1
+                    if idle == W:
+                        break
+                _passes(f, P, q3, False, True, idle)
+                ne = _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, q3)
+    return run
+
+
+_SHADOW = _variants(_make_shadow)
+
+
+def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps, out):
+    """Packet twin of :func:`qjulia.fractal.kernels.shadow_rays`: visibility in [0, 1] of
+    the unit light direction (3,) from points (M, 3) float64 into out (M,) float64."""
+    q3 = has_q3(P)
+    ensure_compiled(("shadow",), q3)
+    if points.shape[0]:
+        seg, nt = task_layout(points.shape[0])
+        _SHADOW[q3](points, light, P, float(R), float(eps), float(softness), bool(soft),
+                           float(step_scale), float(max_steps), seg, nt, out)
+
+
+# ---------------------------------------------------------------------------
+# point batches: DE / iterations / orbit trap, escape potentials, analytic normals
+
+
+def _make_points(q3):
+    @njit(parallel=True, **_OPTS)
+    def run(points, P, seg, ntasks, out_de, out_n, out_trap):
+        for tk in prange(ntasks):
+            size = _task_size(tk, points.shape[0], seg, ntasks)
+            f = _lanes(P)
+            pos = 0
+            ne = 1
+            idle = 0
+            while True:
+                if ne > 0:
+                    idle = 0
+                    for l in range(W):
+                        if f[_END * W + l] != 0.0:
+                            f[_END * W + l] = 0.0
+                            if f[_ID * W + l] >= 0.0:
+                                i = int(f[_ID * W + l])
+                                out_de[i] = f[_DE * W + l]
+                                out_n[i] = int(f[_N * W + l])
+                                out_trap[i] = math.sqrt(f[_TRAP * W + l])
+                            f[_ID * W + l] = -1.0
+                            f[_N * W + l] = P[20]
+                            if pos < size:
+                                i = _job(tk, pos, seg, ntasks)
+                                pos += 1
+                                f[_ID * W + l] = float(i)
+                                _orbit_start(f, l, points[i, 0], points[i, 1], points[i, 2], P, q3)
+                        if f[_ID * W + l] < 0.0:
+                            idle += 1
+                    if idle == W:
+                        break
+                _passes(f, P, q3, True, True, idle)
+                ne = _de_fixup(f, P)
+    return run
+
+
+_POINTS = _variants(_make_points)
+
+
+def de_points(points, P, out_de, out_n, out_trap):
+    """Packet twin of :func:`qjulia.fractal.kernels.de_points`: DE (M,) float64,
+    iterations (M,) int64 and orbit trap min |q| (M,) float64 at points (M, 3) float64."""
+    q3 = has_q3(P)
+    ensure_compiled(("points",), q3)
+    if points.shape[0]:
+        seg, nt = task_layout(points.shape[0])
+        _POINTS[q3](points, P, seg, nt, out_de, out_n, out_trap)
+
+
+def _make_potentials(q3):
+    @njit(parallel=True, **_OPTS)
+    def run(points, h, P, seg, ntasks, out):
+        for tk in prange(ntasks):
+            m = points.shape[0]
+            size = _task_size(tk, 6 * m, seg, ntasks)
+            f = _lanes(P)
+            pos = 0
+            ne = 1
+            idle = 0
+            while True:
+                if ne > 0:
+                    idle = 0
+                    for l in range(W):
+                        if f[_END * W + l] != 0.0:
+                            f[_END * W + l] = 0.0
+                            if f[_ID * W + l] >= 0.0:
+                                r2 = f[_R2 * W + l]
+                                g = -math.inf if r2 <= 0.0 else 0.5 * plog(r2) * 0.5 ** f[_N * W + l]
+                                out[int(f[_ID * W + l])] = g
+                            f[_ID * W + l] = -1.0
+                            f[_N * W + l] = P[20]
+                            if pos < size:
+                                j = _job(tk, pos, seg, ntasks)
+                                pos += 1
+                                i = j // 6
+                                s = j - 6 * i  # +x, -x, +y, -y, +z, -z
+                                x = points[i, 0]
+                                y = points[i, 1]
+                                z = points[i, 2]
+                                if s == 0:
+                                    x = x + h
+                                elif s == 1:
+                                    x = x - h
+                                elif s == 2:
+                                    y = y + h
+                                elif s == 3:
+                                    y = y - h
+                                elif s == 4:
+                                    z = z + h
+                                else:
+                                    z = z - h
+                                f[_ID * W + l] = float(j)
+                                _orbit_start(f, l, x, y, z, P, q3)
+                        if f[_ID * W + l] < 0.0:
+                            idle += 1
+                    if idle == W:
+                        break
+                _passes(f, P, q3, False, False, idle)
+                ne = 0
+                for l in range(W):
+                    done = not ((f[_N * W + l] < P[20]) & (f[_R2 * W + l] <= P[21]))
+                    e = done & (f[_ID * W + l] >= 0.0)
+                    f[_END * W + l] = 1.0 if e else 0.0
+                    ne += 1 if e else 0
+    return run
+
+
+_POTENTIALS = _variants(_make_potentials)
+
+
+def potentials(points, h, P, out):
+    """Escape potential G = ln|q_n| / 2^n (scalar ``potential_point``) at the six points
+    p +- h e_x, p +- h e_y, p +- h e_z of each of points (M, 3): out (M, 6) float64 in
+    the order +x, -x, +y, -y, +z, -z (-inf where the orbit reached q = 0)."""
+    q3 = has_q3(P)
+    ensure_compiled(("potentials",), q3)
+    if points.shape[0]:
+        seg, nt = task_layout(6 * points.shape[0])
+        _POTENTIALS[q3](points, float(h), P, seg, nt, out.reshape(-1))
+
+
+@njit(inline="always", **_OPTS)
+def _pass_jacobian(f, P, q3):
+    """K iterations of the orbit and its 3 x 4 Jacobian on every lane (scalar
+    ``normal_analytic``): rows rescaled by 1e-100 when an entry exceeds 1e100."""
+    c0 = P[0]
+    c1 = P[1]
+    c2 = P[2]
+    c3 = P[3]
+    maxit = P[20]
+    bail2 = P[21]
+    nd = 0
+    for l in range(W):
+        q0 = f[_Q0 * W + l]
+        q1 = f[_Q1 * W + l]
+        q2 = f[_Q2 * W + l]
+        q3v = f[_Q3 * W + l]
+        r2 = f[_R2 * W + l]
+        n = f[_N * W + l]
+        j00 = f[(_J + 0) * W + l]
+        j01 = f[(_J + 1) * W + l]
+        j02 = f[(_J + 2) * W + l]
+        j03 = f[(_J + 3) * W + l]
+        j10 = f[(_J + 4) * W + l]
+        j11 = f[(_J + 5) * W + l]
+        j12 = f[(_J + 6) * W + l]
+        j13 = f[(_J + 7) * W + l]
+        j20 = f[(_J + 8) * W + l]
+        j21 = f[(_J + 9) * W + l]
+        j22 = f[(_J + 10) * W + l]
+        j23 = f[(_J + 11) * W + l]
+        for _ in range(K):
+            act = (n < maxit) & (r2 <= bail2)
+            if q3:
+                k00 = 2.0 * (q0 * j00 - q1 * j01 - q2 * j02 - q3v * j03)
+                k03 = 2.0 * (q0 * j03 + j00 * q3v)
+                k10 = 2.0 * (q0 * j10 - q1 * j11 - q2 * j12 - q3v * j13)
+                k13 = 2.0 * (q0 * j13 + j10 * q3v)
+                k20 = 2.0 * (q0 * j20 - q1 * j21 - q2 * j22 - q3v * j23)
+                k23 = 2.0 * (q0 * j23 + j20 * q3v)
+            else:
+                k00 = 2.0 * (q0 * j00 - q1 * j01 - q2 * j02)
+                k10 = 2.0 * (q0 * j10 - q1 * j11 - q2 * j12)
+                k20 = 2.0 * (q0 * j20 - q1 * j21 - q2 * j22)
+                k03 = 0.0
+                k13 = 0.0
+                k23 = 0.0
+            k01 = 2.0 * (q0 * j01 + j00 * q1)
+            k02 = 2.0 * (q0 * j02 + j00 * q2)
+            k11 = 2.0 * (q0 * j11 + j10 * q1)
+            k12 = 2.0 * (q0 * j12 + j10 * q2)
+            k21 = 2.0 * (q0 * j21 + j20 * q1)
+            k22 = 2.0 * (q0 * j22 + j20 * q2)
+            big = max(max(max(abs(k00), abs(k01)), max(abs(k02), abs(k03))),
+                      max(max(max(abs(k10), abs(k11)), max(abs(k12), abs(k13))),
+                          max(max(abs(k20), abs(k21)), max(abs(k22), abs(k23)))))
+            sc = 1e-100 if big > 1e100 else 1.0
+            t = 2.0 * q0
+            if q3:
+                n0 = q0 * q0 - q1 * q1 - q2 * q2 - q3v * q3v + c0
+                n3 = t * q3v + c3
+            else:
+                n0 = q0 * q0 - q1 * q1 - q2 * q2 + c0
+                n3 = 0.0
+            n1 = t * q1 + c1
+            n2 = t * q2 + c2
+            if q3:
+                nr = n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3
+            else:
+                nr = n0 * n0 + n1 * n1 + n2 * n2
+            j00 = k00 * sc if act else j00
+            j01 = k01 * sc if act else j01
+            j02 = k02 * sc if act else j02
+            j03 = k03 * sc if act else j03
+            j10 = k10 * sc if act else j10
+            j11 = k11 * sc if act else j11
+            j12 = k12 * sc if act else j12
+            j13 = k13 * sc if act else j13
+            j20 = k20 * sc if act else j20
+            j21 = k21 * sc if act else j21
+            j22 = k22 * sc if act else j22
+            j23 = k23 * sc if act else j23
+            q0 = n0 if act else q0
+            q1 = n1 if act else q1
+            q2 = n2 if act else q2
+            q3v = n3 if act else q3v
+            r2 = nr if act else r2
+            n = n + 1.0 if act else n
+        f[_Q0 * W + l] = q0
+        f[_Q1 * W + l] = q1
+        f[_Q2 * W + l] = q2
+        f[_Q3 * W + l] = q3v
+        f[_R2 * W + l] = r2
+        f[_N * W + l] = n
+        f[(_J + 0) * W + l] = j00
+        f[(_J + 1) * W + l] = j01
+        f[(_J + 2) * W + l] = j02
+        f[(_J + 3) * W + l] = j03
+        f[(_J + 4) * W + l] = j10
+        f[(_J + 5) * W + l] = j11
+        f[(_J + 6) * W + l] = j12
+        f[(_J + 7) * W + l] = j13
+        f[(_J + 8) * W + l] = j20
+        f[(_J + 9) * W + l] = j21
+        f[(_J + 10) * W + l] = j22
+        f[(_J + 11) * W + l] = j23
+        done = not ((n < maxit) & (r2 <= bail2))
+        nd += 1 if done else 0
+    return nd
+
+
+def _make_normals(q3):
+    @njit(parallel=True, **_OPTS)
+    def run(points, P, seg, ntasks, out):
+        for tk in prange(ntasks):
+            size = _task_size(tk, points.shape[0], seg, ntasks)
+            f = _lanes(P)
+            pos = 0
+            ne = 1
+            idle = 0
+            while True:
+                if ne > 0:
+                    idle = 0
+                    for l in range(W):
+                        if f[_END * W + l] != 0.0:
+                            f[_END * W + l] = 0.0
+                            if f[_ID * W + l] >= 0.0:
+                                i = int(f[_ID * W + l])
+                                q0 = f[_Q0 * W + l]
+                                q1 = f[_Q1 * W + l]
+                                q2 = f[_Q2 * W + l]
+                                q3v = f[_Q3 * W + l]
+                                g0 = (q0 * f[(_J + 0) * W + l] + q1 * f[(_J + 1) * W + l]
+                                      + q2 * f[(_J + 2) * W + l] + q3v * f[(_J + 3) * W + l])
+                                g1 = (q0 * f[(_J + 4) * W + l] + q1 * f[(_J + 5) * W + l]
+                                      + q2 * f[(_J + 6) * W + l] + q3v * f[(_J + 7) * W + l])
+                                g2 = (q0 * f[(_J + 8) * W + l] + q1 * f[(_J + 9) * W + l]
+                                      + q2 * f[(_J + 10) * W + l] + q3v * f[(_J + 11) * W + l])
+                                nn = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+                                if nn > 0.0 and nn < math.inf:
+                                    out[i, 0] = g0 / nn
+                                    out[i, 1] = g1 / nn
+                                    out[i, 2] = g2 / nn
+                                else:
+                                    out[i, 0] = 0.0
+                                    out[i, 1] = 0.0
+                                    out[i, 2] = 0.0
+                            f[_ID * W + l] = -1.0
+                            f[_N * W + l] = P[20]
+                            if pos < size:
+                                i = _job(tk, pos, seg, ntasks)
+                                pos += 1
+                                f[_ID * W + l] = float(i)
+                                x = points[i, 0]
+                                y = points[i, 1]
+                                z = points[i, 2]
+                                q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
+                                q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
+                                q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
+                                q3v = P[7] + x * P[11] + y * P[15] + z * P[19]
+                                f[_Q0 * W + l] = q0
+                                f[_Q1 * W + l] = q1
+                                f[_Q2 * W + l] = q2
+                                f[_Q3 * W + l] = q3v
+                                f[_R2 * W + l] = q0 * q0 + q1 * q1 + q2 * q2 + q3v * q3v
+                                f[_N * W + l] = 0.0
+                                for r in range(12):
+                                    f[(_J + r) * W + l] = P[8 + r]
+                        if f[_ID * W + l] < 0.0:
+                            idle += 1
+                    if idle == W:
+                        break
+                nd = _pass_jacobian(f, P, q3)
+                while nd < THRESH or nd <= idle:
+                    nd = _pass_jacobian(f, P, q3)
+                ne = 0
+                for l in range(W):
+                    done = not ((f[_N * W + l] < P[20]) & (f[_R2 * W + l] <= P[21]))
+                    e = done & (f[_ID * W + l] >= 0.0)
+                    f[_END * W + l] = 1.0 if e else 0.0
+                    ne += 1 if e else 0
+    return run
+
+
+_NORMALS = _variants(_make_normals)
+
+
+def normals_analytic(points, P, out):
+    """Packet twin of :func:`qjulia.fractal.kernels.normal_analytic` over points (M, 3)
+    float64: unit outward normals into out (M, 3) float64, (0, 0, 0) where the
+    gradient vanishes or is not finite."""
+    q3 = has_q3(P)
+    ensure_compiled(("normals",), q3)
+    if points.shape[0]:
+        seg, nt = task_layout(points.shape[0])
+        _NORMALS[q3](points, P, seg, nt, out)
+
+
+# ---------------------------------------------------------------------------
+# the mesher: field samples at grid indices, and the seed-line march
+
+
+@njit(inline="always", **_OPTS)
+def _field_value(de, level, nudge):
+    """The scalar ``field_sample``'s value from a DE: float32 f = DE - level, a
+    non-finite DE inside (f = -level), values within nudge of 0 pushed to +-nudge."""
+    d = de if de < math.inf else 0.0
+    v = d - level
+    if abs(v) < nudge:
+        v = -nudge if v < 0.0 else nudge
+    return np.float32(v)
+
+
+def _make_grid(q3):
+    @njit(parallel=True, **_OPTS)
+    def run(jobs, origins, lo, h, n, level, nudge, P, seg, ntasks, values):
+        for tk in prange(ntasks):
+            size = _task_size(tk, jobs.shape[0], seg, ntasks)
+            f = _lanes(P)
+            pos = 0
+            ne = 1
+            idle = 0
+            while True:
+                if ne > 0:
+                    idle = 0
+                    for l in range(W):
+                        if f[_END * W + l] != 0.0:
+                            f[_END * W + l] = 0.0
+                            if f[_ID * W + l] >= 0.0:
+                                jb = int(f[_ID * W + l])
+                                values[jobs[jb, 0], jobs[jb, 1], jobs[jb, 2], jobs[jb, 3]] = _field_value(
+                                    f[_DE * W + l], level, nudge)
+                            f[_ID * W + l] = -1.0
+                            f[_N * W + l] = P[20]
+                            while pos < size:
+                                jb = _job(tk, pos, seg, ntasks)
+                                pos += 1
+                                s = jobs[jb, 0]
+                                gi = origins[s, 0] + jobs[jb, 1]
+                                gj = origins[s, 1] + jobs[jb, 2]
+                                gk = origins[s, 2] + jobs[jb, 3]
+                                if gi <= 0 or gj <= 0 or gk <= 0 or gi >= n or gj >= n or gk >= n:
+                                    values[s, jobs[jb, 1], jobs[jb, 2], jobs[jb, 3]] = np.float32(h)
+                                    continue
+                                f[_ID * W + l] = float(jb)
+                                _orbit_start(f, l, lo[0] + gi * h, lo[1] + gj * h, lo[2] + gk * h, P, q3)
+                                break
+                        if f[_ID * W + l] < 0.0:
+                            idle += 1
+                    if idle == W:
+                        break
+                _passes(f, P, q3, False, True, idle)
+                ne = _de_fixup(f, P)
+    return run
+
+
+_GRID = _variants(_make_grid)
+
+
+def grid_samples(jobs, origins, lo, h, n, level, nudge, P, values):
+    """Field samples (scalar ``field_sample``) into block arrays: job r (jobs (R, 4)
+    int64: slot, a, b, c) sets values[slot, a, b, c] (values (S, m, m, m) float32) to
+    the field at the global index origins[slot] + (a, b, c)."""
+    q3 = has_q3(P)
+    ensure_compiled(("grid",), q3)
+    if jobs.shape[0]:
+        seg, nt = task_layout(jobs.shape[0])
+        _GRID[q3](jobs, origins, lo, float(h), int(n), float(level), float(nudge), P, seg, nt, values)
+
+
+@njit(inline="always", **_OPTS)
+def _line_run(f, l, val, have, line, starts, axis, lo, h, n, step_scale, near, P, q3, out_edges,
+              out_count, out_evals):
+    """Advance line lane l (the scalar ``march_lines`` as a state machine) until it needs
+    an orbit (True: started) or the line is done (False: counts written).
+
+    val: the field value of the sample requested last (have=True). Phases PH:
+    4 the line's first sample, 0 the sample at the jump target j, 1 a re-scan sample
+    at m < j, 2 jump on from i, 3 the next re-scan step. Samples on the grid's
+    border need no orbit (their value is h) and are consumed at once.
+    """
+    cap = out_edges.shape[1]
+    ph = int(f[_PH * W + l])
+    i = int(f[_LI * W + l])
+    v = f[_LV * W + l]
+    j = int(f[_LJ * W + l])
+    m = int(f[_LM * W + l])
+    a = int(f[_LA * W + l])
+    va = f[_LVA * W + l]
+    w = f[_LW * W + l]
+    cnt = int(f[_CNT * W + l])
+    ev = int(f[_EV * W + l])
+    b0 = starts[line, 0]
+    b1 = starts[line, 1]
+    b2 = starts[line, 2]
+    while True:
+        if have:
+            have = False
+            if ph == 4:
+                i = 0
+                v = val
+                ph = 2
+            elif ph == 0:
+                w = val
+                if (w < 0) != (v < 0):
+                    if j == i + 1:
+                        if cnt < cap:
+                            out_edges[line, cnt] = i
+                        cnt += 1
+                        i = j
+                        v = w
+                        ph = 2
+                    else:
+                        a = i
+                        va = v
+                        m = i + 1
+                        ph = 3
+                else:
+                    i = j
+                    v = w
+                    ph = 2
+            else:
+                if (val < 0) != (va < 0):
+                    if cnt < cap:
+                        out_edges[line, cnt] = a
+                    cnt += 1
+                a = m
+                va = val
+                m += 1
+                ph = 3
+        s = 0
+        if ph == 3:
+            if m == j:
+                if (w < 0) != (va < 0):
+                    if cnt < cap:
+                        out_edges[line, cnt] = a
+                    cnt += 1
+                i = j
+                v = w
+                ph = 2
+            else:
+                s = m
+                ph = 1
+        if ph == 2:
+            if i >= n:
+                out_count[line] = cnt
+                out_evals[line] = ev
+                return False
+            dist = v / h
+            j = i + 1
+            if dist > near:
+                jump = int(math.floor(step_scale * dist))
+                if jump > 1:
+                    j = i + jump
+                if j > n:
+                    j = n
+            s = j
+            ph = 0
+        # request the sample at index s along the axis
+        ev += 1
+        gi = s if axis == 0 else b0
+        gj = s if axis == 1 else b1
+        gk = s if axis == 2 else b2
+        if gi <= 0 or gj <= 0 or gk <= 0 or gi >= n or gj >= n or gk >= n:
+            val = float(np.float32(h))
+            have = True
+            continue
+        f[_PH * W + l] = ph
+        f[_LI * W + l] = i
+        f[_LV * W + l] = v
+        f[_LJ * W + l] = j
+        f[_LM * W + l] = m
+        f[_LA * W + l] = a
+        f[_LVA * W + l] = va
+        f[_LW * W + l] = w
+        f[_CNT * W + l] = cnt
+        f[_EV * W + l] = ev
+        _orbit_start(f, l, lo[0] + gi * h, lo[1] + gj * h, lo[2] + gk * h, P, q3)
+        return True
+
+
+def _make_lines(q3):
+    @njit(parallel=True, **_OPTS)
+    def run(starts, axis, lo, h, n, level, nudge, step_scale, near, P, seg, ntasks, out_edges, out_count,
+            out_evals):
+        for tk in prange(ntasks):
+            size = _task_size(tk, starts.shape[0], seg, ntasks)
+            f = _lanes(P)
+            pos = 0
+            ne = 1
+            idle = 0
+            while True:
+                if ne > 0:
+                    idle = 0
+                    for l in range(W):
+                        if f[_END * W + l] != 0.0:
+                            f[_END * W + l] = 0.0
+                            busy = False
+                            if f[_ID * W + l] >= 0.0:
+                                val = float(_field_value(f[_DE * W + l], level, nudge))
+                                busy = _line_run(f, l, val, True, int(f[_ID * W + l]), starts, axis, lo, h, n,
+                                                 step_scale, near, P, q3, out_edges, out_count, out_evals)
+                            while not busy and pos < size:
+                                line = _job(tk, pos, seg, ntasks)
+                                pos += 1
+                                f[_PH * W + l] = 4.0
+                                f[_CNT * W + l] = 0.0
+                                f[_EV * W + l] = 0.0
+                                f[_LJ * W + l] = 0.0
+                                busy = _line_run(f, l, 0.0, False, line, starts, axis, lo, h, n, step_scale, near,
+                                                 P, q3, out_edges, out_count, out_evals)
+                                f[_ID * W + l] = float(line)
+                            if not busy:
+                                f[_ID * W + l] = -1.0
+                                f[_N * W + l] = P[20]
+                        if f[_ID * W + l] < 0.0:
+                            idle += 1
+                    if idle == W:
+                        break
+                _passes(f, P, q3, False, True, idle)
+                ne = _de_fixup(f, P)
+    return run
+
+
+_LINES = _variants(_make_lines)
+
+
+def march_lines(starts, axis, lo, h, n, level, nudge, step_scale, near, P, out_edges, out_count, out_evals):
+    """Packet twin of :func:`qjulia.fractal.grid_kernels.march_lines` (same arguments and
+    outputs): sign changes of the field along the grid lines starts (L, 3) int64."""
+    q3 = has_q3(P)
+    ensure_compiled(("lines",), q3)
+    if starts.shape[0]:
+        seg, nt = task_layout(starts.shape[0], seg=4)
+        _LINES[q3](starts, int(axis), lo, float(h), int(n), float(level), float(nudge),
+                          float(step_scale), float(near), P, seg, nt, out_edges, out_count, out_evals)
+
+
+# ---------------------------------------------------------------------------
+# the compile phase: load the kernels from numba's cache, or compile them (first run)
+
+#: the logger of the compile phase (INFO records; the CLI shows them on stderr)
+log = logging.getLogger("qjulia.compile")
+#: seconds a kernel load may take before it is announced as a compile
+ANNOUNCE_AFTER_S = 0.5
+
+
+def _prime(kind: str, q3: bool) -> None:
+    """Call one kernel variant on one job of no work (argument types as in production),
+    so numba loads it from its cache or compiles it."""
+    P = np.zeros(25)
+    P[20] = 1.0
+    P[21] = 4.0
+    if q3:
+        P[3] = 1.0
+    p1 = np.zeros((1, 3))
+    i1 = np.zeros(1, np.int64)
+    if kind == "trace":
+        _TRACE[q3](np.ones(3), p1, P, np.zeros(7), 64, 1, np.zeros(1), np.zeros(1, np.uint8),
+                   np.zeros(1, np.int32), i1)
+    elif kind == "shadow":
+        _SHADOW[q3](p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 64, 1, np.zeros(1))
+    elif kind == "points":
+        _POINTS[q3](p1, P, 64, 1, np.zeros(1), i1, np.zeros(1))
+    elif kind == "potentials":
+        _POTENTIALS[q3](p1, 1e-3, P, 64, 1, np.zeros(6))
+    elif kind == "normals":
+        _NORMALS[q3](p1, P, 64, 1, np.zeros((1, 3)))
+    elif kind == "grid":
+        _GRID[q3](np.zeros((1, 4), np.int64), i1.reshape(1, 1).repeat(3, axis=1), np.zeros(3), 1.0, 1, 0.0,
+                  0.0, P, 64, 1, np.zeros((1, 1, 1, 1), np.float32))
+    elif kind == "lines":
+        _LINES[q3](np.zeros((1, 3), np.int64), 0, np.zeros(3), 1.0, 1, 0.0, 0.0, 0.5, 2.0, P, 4, 1,
+                   np.zeros((1, 1), np.int64), i1, np.zeros(1, np.int64))
+    else:
+        raise ValueError(f"unknown packet kernel {kind!r}; one of {KERNELS}")
+
+
+#: the packet kernel families, as named by :func:`ensure_compiled`
+KERNELS = ("trace", "shadow", "points", "potentials", "normals", "grid", "lines")
+_READY: set = set()   # (kind, q3) loaded in this process (numba's dispatchers hold the code)
+_READY_LOCK = threading.Lock()
+
+
+def ensure_compiled(kinds, q3: bool) -> float:
+    """Load the packet kernels `kinds` (names from KERNELS) for the q3 variant from numba's
+    on-disk cache, or compile them on the first run (tens of seconds). Returns the
+    seconds spent (0 when already loaded in this process).
+
+    A load that takes over ANNOUNCE_AFTER_S is a compile: it is announced on the
+    ``qjulia.compile`` logger (INFO) while it runs, and its duration when it ends,
+    so a first run shows a compile phase instead of silence.
+    """
+    with _READY_LOCK:
+        todo = [k for k in kinds if (k, q3) not in _READY]
+        if not todo:
+            return 0.0
+        t0 = time.perf_counter()
+        announced = []
+
+        def announce():
+            announced.append(True)
+            log.info("compiling the numba kernels (first run; they are cached for later runs) ...")
+
+        timer = threading.Timer(ANNOUNCE_AFTER_S, announce)
+        timer.daemon = True
+        timer.start()
+        try:
+            for k in todo:
+                _prime(k, q3)
+                _READY.add((k, q3))
+        finally:
+            timer.cancel()
+        dt = time.perf_counter() - t0
+        if announced:
+            log.info("compiled the numba kernels in %.1f s", dt)
+        return dt

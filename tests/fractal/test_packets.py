@@ -1,0 +1,288 @@
+"""The packet kernels against the scalar reference kernels they replace: same hit mask,
+identical step and iteration counts, depth within 1e-12 relative (the benchmark scene
+included), the same shadows, point values and normals to rounding, the same mesh
+samples; the polynomial log against libm; the task layout covers every job once."""
+import logging
+
+import numpy as np
+import pytest
+from numba import njit
+
+from qjulia.fractal import kernels as S
+from qjulia.fractal import packets as KP
+from qjulia.fractal.params import FAULT_INF, FAULT_NAN, pack_julia, trace_params
+from qjulia.march.camera import PinholeCamera
+from qjulia.march.tracer import shadow_visibility, surface_normals, trace, trace_dirs
+from qjulia.scene import Julia, RenderSettings
+
+BENCH = Julia(c=(-0.2, 0.8, 0.0, 0.0), iterations=128, bailout=4.0)   # tools/bench_render.py's scene
+FOUR_D = Julia(c=(-0.2, 0.4, -0.4, -0.4), iterations=20, bailout=1e3)   # c3 != 0: the q3 variant
+ROTATED = Julia(c=(-1, 0.2, 0, 0), slice=0.2, basis=[[0.8, 0, 0, 0.6], [0, 1, 0, 0], [0, 0, 1, 0]])
+DUST = Julia(c=(0.18, 0.88, 0.24, 0.16), iterations=8, bailout=4.0)
+
+
+def rays(w, h, pos=(0.0, -3.2, 0.6), fov=40.0):
+    cam = PinholeCamera.look_at(pos, (0, 0, 0), (0, 0, 1), fov, w, h)
+    return np.asarray(cam.position, float), cam.rays().reshape(-1, 3)
+
+
+def assert_same_trace(a, b):
+    ta, sa, na, ia = a
+    tb, sb, nb, ib = b
+    assert np.array_equal(sa, sb), f"{int((sa != sb).sum())} rays changed status"
+    assert np.array_equal(na, nb) and np.array_equal(ia, ib)
+    hit = sa != 0
+    assert np.array_equal(np.isinf(ta), np.isinf(tb))
+    assert np.all(np.abs(ta[hit] - tb[hit]) <= 1e-12 * np.abs(tb[hit])), np.max(np.abs(ta[hit] - tb[hit]))
+
+
+def test_packet_tracer_matches_scalar_on_the_benchmark_scene():
+    """The benchmark's settings (128 iterations, bailout 4, eps 0.001) at 192^2."""
+    eye, d = rays(192, 192)
+    T = trace_params(BENCH, 0.001, 0.0, 1.0, 0.0, 512)
+    P = pack_julia(BENCH)
+    a = trace_dirs(eye, d, P, T, backend="numba")
+    b = trace_dirs(eye, d, P, T, backend="scalar")
+    assert_same_trace(a, b)
+    assert (a[1] != 0).mean() > 0.2 and a[2].max() > 50      # the scene has hits and long rays
+
+
+@pytest.mark.parametrize("julia,eps,cap,max_steps,refine", [
+    (FOUR_D, 0.0, 0.0, 300, 0),            # pixel eps, 4-D c
+    (ROTATED, 0.002, 0.05, 300, 0),         # rotated slice, step cap
+    (DUST, 0.001, 0.0, 300, 0),
+    (Julia(c=(-0.2, 0.8, 0, 0), iterations=12), 0.003, 0.0, 7, 0),   # many exhausted rays
+    (Julia(c=(-0.2, 0.8, 0, 0), iterations=12), 0.003, 0.0, 300, 4),  # bisection refinement
+    (FOUR_D, 0.003, 0.0, 300, 3),
+], ids=["4d-pixel-eps", "rotated-cap", "dust", "exhausted", "refine", "4d-refine"])
+def test_packet_tracer_matches_scalar(julia, eps, cap, max_steps, refine):
+    eye, d = rays(70, 50)
+    e1 = 0.0 if eps else 1.5 * 0.7 / 50
+    step = 0.4 if julia is DUST else 1.0
+    T = trace_params(julia, eps, e1, step, cap, max_steps, eye_distance=float(np.linalg.norm(eye)),
+                     refine=refine)
+    P = pack_julia(julia)
+    assert_same_trace(trace_dirs(eye, d, P, T, backend="numba"), trace_dirs(eye, d, P, T, backend="scalar"))
+
+
+@pytest.mark.parametrize("m", [0, 1, 5, 31, 33, 200])
+def test_packet_tracer_few_rays(m):
+    """Fewer rays than lanes, a partial last segment, a single task."""
+    eye, d = rays(20, 10)
+    d = np.ascontiguousarray(d[:m])
+    T = trace_params(BENCH, 0.001, 0.0, 1.0, 0.0, 512)
+    P = pack_julia(BENCH)
+    assert_same_trace(trace_dirs(eye, d, P, T, backend="numba"), trace_dirs(eye, d, P, T, backend="scalar"))
+
+
+def test_packet_trace_render_matches_scalar_backend():
+    """The whole trace (hits, escape counts, traps, normals) on the packet and scalar paths."""
+    cam = PinholeCamera.look_at((0, -3.2, 0.4), (0, 0, 0), (0, 0, 1), 40.0, 48, 40)
+    for j in (Julia(c=(-0.2, 0.8, 0, 0), iterations=10), FOUR_D):
+        a, _ = trace(cam, j, RenderSettings(max_steps=200), backend="numba")
+        b, _ = trace(cam, j, RenderSettings(max_steps=200), backend="scalar")
+        for k in ("hit", "status", "steps", "iterations", "escape"):
+            assert np.array_equal(getattr(a, k), getattr(b, k)), k
+        assert np.allclose(a.trap, b.trap, rtol=1e-12, atol=0)
+        assert np.allclose(a.normal, b.normal, rtol=0, atol=1e-9)
+
+
+def surface_points(julia, w=64, h=48):
+    cam = PinholeCamera.look_at((0, -3.2, 0.4), (0, 0, 0), (0, 0, 1), 40.0, w, h)
+    hits, P = trace(cam, julia, RenderSettings(epsilon=1e-3, max_steps=300), backend="scalar")
+    return hits.position[hits.hit], hits.normal[hits.hit], P
+
+
+@pytest.mark.parametrize("julia", [Julia(c=(-0.2, 0.8, 0, 0), iterations=12), FOUR_D, ROTATED],
+                         ids=["classic", "4d", "rotated"])
+@pytest.mark.parametrize("soft", [True, False], ids=["soft", "hard"])
+def test_packet_shadows_match_scalar(julia, soft):
+    pts, nrm, P = surface_points(julia)
+    start = pts + nrm * 4e-3
+    R = julia.slice_radius
+    for light in ([-0.5, -1.0, 0.8], [0.8, 0.3, 0.2]):
+        a = shadow_visibility(start, light, P, R, eps=1e-3, soft=soft, step_scale=0.9, backend="numba")
+        b = shadow_visibility(start, light, P, R, eps=1e-3, soft=soft, step_scale=0.9, backend="scalar")
+        assert np.array_equal(a == 0, b == 0) and np.array_equal(a == 1, b == 1)
+        assert np.allclose(a, b, rtol=1e-9, atol=0)
+        assert 0 < (a == 0).mean() < 1                              # some points in shadow, some lit
+    few = shadow_visibility(start[:3], [0, 0, 1], P, R, eps=1e-3, soft=soft, max_steps=2, backend="numba")
+    assert np.array_equal(few, shadow_visibility(start[:3], [0, 0, 1], P, R, eps=1e-3, soft=soft,
+                                                 max_steps=2, backend="scalar"))
+
+
+@pytest.mark.parametrize("julia", [Julia(c=(-0.2, 0.8, 0, 0), iterations=12), FOUR_D, ROTATED, DUST,
+                                   Julia(c=(-0.2, 0.8, 0, 0), iterations=1000, bailout=1e6)],
+                         ids=["classic", "4d", "rotated", "dust", "deep"])
+def test_packet_point_values_match_scalar(julia):
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-1.6, 1.6, (5000, 3))
+    pts[:3] = 0.0                                                   # the critical point
+    P = pack_julia(julia)
+    m = pts.shape[0]
+    a = (np.empty(m), np.empty(m, np.int64), np.empty(m))
+    b = (np.empty(m), np.empty(m, np.int64), np.empty(m))
+    KP.de_points(pts, P, *a)
+    S.de_points(pts, P, *b)
+    assert np.array_equal(a[1], b[1])
+    assert np.array_equal(a[0] > 0, b[0] > 0)
+    pos = b[0] > 0
+    # FMA contraction moves the orbit by ulps, which 1000 iterations amplify to ~1e-11
+    assert np.all(np.abs(a[0][pos] - b[0][pos]) <= 1e-9 * b[0][pos])
+    assert np.allclose(a[2], b[2], rtol=1e-9, atol=0)
+
+
+@pytest.mark.parametrize("julia", [Julia(c=(-0.2, 0.8, 0, 0), iterations=12), FOUR_D, ROTATED],
+                         ids=["classic", "4d", "rotated"])
+@pytest.mark.parametrize("method", ["analytic", "central"])
+def test_packet_normals_match_scalar(julia, method):
+    pts, _, P = surface_points(julia)
+    pts = np.concatenate([pts, np.zeros((1, 3))])                  # q = 0 start: no gradient
+    a = surface_normals(pts, P, method=method, h=2e-4, backend="numba")
+    b = surface_normals(pts, P, method=method, h=2e-4, backend="scalar")
+    assert np.allclose(a, b, rtol=0, atol=1e-9), np.abs(a - b).max()
+    assert np.array_equal(np.all(a == 0, axis=1), np.all(b == 0, axis=1))
+
+
+@pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
+def test_packet_point_values_keep_the_fault(mode):
+    """The fault seam reaches point batches: NaN / +inf DE inside the slab, untouched outside."""
+    j = Julia(c=(-2.0, 0, 0, 0), iterations=60, bailout=1e4)
+    pts = np.array([[0.0, 1.0, 0.0], [1.5, 1.0, 0.0]])
+    P = pack_julia(j, fault=(mode, -0.5, 0.5))
+    de, n, trap = (np.empty(2), np.empty(2, np.int64), np.empty(2))
+    KP.de_points(pts, P, de, n, trap)
+    assert (np.isnan(de[0]) if mode == FAULT_NAN else de[0] == np.inf) and 0 < de[1] < np.inf
+
+
+@njit(cache=True)
+def _plog_all(x, out):
+    for i in range(x.shape[0]):
+        out[i] = KP.plog(x[i])
+
+
+def test_polynomial_log_within_one_ulp_of_libm():
+    rng = np.random.default_rng(7)
+    x = np.concatenate([np.exp(rng.uniform(-700, 700, 200000)), 1.0 + rng.uniform(-1e-6, 1e-6, 20000),
+                        rng.uniform(0.5, 2.0, 20000), [1.0, 2.0, 0.5, np.sqrt(2.0), 1e-310, 5e-324,
+                                                       np.finfo(float).max, np.finfo(float).tiny]])
+    out = np.empty_like(x)
+    _plog_all(x, out)
+    ref = np.log(x)
+    ulp = np.spacing(np.abs(ref))
+    err = np.abs(out - ref) / ulp
+    assert out[x == 1.0][0] == 0.0
+    assert err.max() <= 1.0, (err.max(), x[np.argmax(err)])
+
+
+@pytest.mark.parametrize("m,seg,nt", [(1, 64, 1), (64, 64, 1), (65, 64, 2), (1000, 64, 8), (999, 7, 5),
+                                      (10, 64, 8), (4096, 64, 8), (12, 4, 3)])
+def test_task_layout_covers_every_job_once(m, seg, nt):
+    seen = []
+    for tk in range(nt):
+        size = KP._task_size(tk, m, seg, nt)
+        seen.extend(KP._job(tk, p, seg, nt) for p in range(size))
+    assert sorted(seen) == list(range(m))
+
+
+def test_ensure_compiled_announces_a_slow_load(monkeypatch, caplog):
+    """A load that outlasts ANNOUNCE_AFTER_S is announced while it runs and timed when done;
+    a fast one is silent."""
+    import time
+    calls = []
+    monkeypatch.setattr(KP, "_prime", lambda kind, q3: (calls.append(kind), time.sleep(0.3)))
+    monkeypatch.setattr(KP, "ANNOUNCE_AFTER_S", 0.05)
+    monkeypatch.setattr(KP, "_READY", set())
+    with caplog.at_level(logging.INFO, logger="qjulia.compile"):
+        dt = KP.ensure_compiled(("trace", "shadow"), False)
+        assert KP.ensure_compiled(("trace",), False) == 0.0        # loaded: nothing to do
+    msgs = [r.getMessage() for r in caplog.records if r.name == "qjulia.compile"]
+    assert calls == ["trace", "shadow"] and dt >= 0.6
+    assert msgs[0].startswith("compiling the numba kernels") and msgs[-1].startswith("compiled")
+    monkeypatch.setattr(KP, "_prime", lambda kind, q3: None)
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="qjulia.compile"):
+        KP.ensure_compiled(("points",), True)
+    assert not [r for r in caplog.records if r.name == "qjulia.compile"]
+
+
+def test_has_q3():
+    assert not KP.has_q3(pack_julia(BENCH))
+    assert KP.has_q3(pack_julia(FOUR_D)) and KP.has_q3(pack_julia(ROTATED))
+    assert KP.has_q3(pack_julia(Julia(c=(-0.2, 0.8, 0, 0), slice=0.3)))
+
+
+def test_bad_kernel_name():
+    with pytest.raises(ValueError, match="unknown packet kernel"):
+        KP.ensure_compiled(("nonsense",), False)
+    assert ("nonsense", False) not in KP._READY
+
+
+@pytest.mark.parametrize("julia,n", [(Julia(c=(-0.2, 0.8, 0, 0), iterations=10, bailout=16.0), 96),
+                                     (FOUR_D, 64), (DUST, 64)], ids=["classic", "4d", "dust"])
+def test_packet_sampler_gives_the_same_mesh(julia, n):
+    """Seed lines and sub-block flood on the packet kernels: the scalar kernels' samples bit
+    for bit, so the same blocks and the same marching-cubes mesh."""
+    from qjulia.meshing.extract import mesh_blocks
+    from qjulia.meshing.sampling import Grid, sample_sparse
+    g = Grid.cube(julia.slice_radius, n)
+    P = pack_julia(julia)
+    kw = dict(step_scale=0.25 if julia is DUST else 0.5)
+    a = sample_sparse(g, P, 0.5 * g.h, backend="numba", **kw)
+    b = sample_sparse(g, P, 0.5 * g.h, backend="scalar", **kw)
+    assert a.origins.shape[0] > 10
+    assert np.array_equal(a.origins, b.origins) and np.array_equal(a.active, b.active)
+    assert np.array_equal(a.values, b.values)
+    for k in ("line_evals", "seed_blocks", "evaluated_subblocks", "active_subblocks", "active_blocks"):
+        assert a.stats[k] == b.stats[k], k
+    # the scalar flood may evaluate a shared sample twice when two threads reach it at once
+    assert a.stats["de_evals"] <= b.stats["de_evals"] <= 1.01 * a.stats["de_evals"]
+    va, fa = mesh_blocks(a.origins, a.values, n, active=a.active)
+    vb, fb = mesh_blocks(b.origins, b.values, n, active=b.active)
+    assert fa.shape[0] > 100 and np.array_equal(fa, fb) and np.array_equal(va, vb)
+
+
+def test_packet_line_march_matches_scalar_on_every_line():
+    """Edges, counts and evaluations of each seed line, with a small edge buffer (overflow)."""
+    from qjulia.fractal import grid_kernels as G
+    j = Julia(c=(-0.2, 0.8, 0, 0), iterations=10, bailout=16.0)
+    P = pack_julia(j)
+    n = 80
+    h = 3.0 / n
+    lo = np.full(3, -1.5)
+    u, v = np.meshgrid(np.arange(2, n - 1, 3), np.arange(2, n - 1, 3), indexing="ij")
+    for axis in range(3):
+        starts = np.zeros((u.size, 3), np.int64)
+        others = [a for a in range(3) if a != axis]
+        starts[:, others[0]] = u.ravel()
+        starts[:, others[1]] = v.ravel()
+        outs = []
+        for march in (KP.march_lines, G.march_lines):
+            e, c, ev = np.zeros((starts.shape[0], 3), np.int64), np.zeros(starts.shape[0], np.int64), \
+                np.zeros(starts.shape[0], np.int64)
+            march(starts, axis, lo, h, n, 0.5 * h, 1e-3 * h, 0.5, 2.0, P, e, c, ev)
+            outs.append((e, c, ev))
+        for x, y in zip(*outs):
+            assert np.array_equal(x, y)
+        assert outs[0][1].max() > 3                                  # some lines overflow the buffer
+
+
+@pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
+def test_packet_grid_field_treats_a_non_finite_de_as_inside(mode):
+    """Samples in the faulted slab are inside (f = -level), the others as without the fault."""
+    j = Julia(c=(-2.0, 0, 0, 0), iterations=60, bailout=1e4)
+    n, h, level = 16, 0.25, 0.01
+    lo = np.full(3, -2.0)
+    jobs = np.array([[0, a, 8, 8] for a in range(1, 16)], np.int64)   # x = -2 + a h, y = z = 0... off-axis
+    jobs[:, 2] = 12                                                   # y = 1: outside the segment
+    origins = np.zeros((1, 3), np.int64)
+    vals = {}
+    for fault in (None, (mode, -0.5, 0.5)):
+        v = np.full((1, n + 1, n + 1, n + 1), np.nan, np.float32)
+        KP.grid_samples(jobs, origins, lo, h, n, level, 1e-3 * h, pack_julia(j, fault=fault), v)
+        vals[fault is None] = v[0, 1:16, 12, 8]
+    x = lo[0] + np.arange(1, 16) * h
+    inj = (x >= -0.5) & (x <= 0.5)
+    assert np.all(vals[True] > 0)                                     # no fault: all outside
+    assert np.all(vals[False][inj] == np.float32(-level))
+    assert np.array_equal(vals[False][~inj], vals[True][~inj])
