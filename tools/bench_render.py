@@ -1,82 +1,366 @@
-"""Render throughput: numba vs numpy on the same scene, in one run.
+"""Render benchmarks: the packet kernels against the previous (scalar) kernels and the first
+version (73e806b), as ratios measured in one run.
 
-    python tools/bench_render.py [--size 1024] [--ratio-size 256] [--repeats 3] [--out bench_render.json]
+    python tools/bench_render.py [--size 1024] [--repeats 3] [--numpy-size 192] [--base /tmp/qj_base]
+                                 [--kernel packet|scalar] [--vector-width auto|256] [--skip NAME ...]
+                                 [--out bench_render.json]
 
-Scene: c = (-0.2, 0.8, 0, 0), 128 iterations, bailout 4, fixed eps = 0.001
-(the issue's benchmark). The numba path is timed at --size (median of
---repeats, JIT compile excluded by a warm-up); both paths are timed at
---ratio-size for the speed ratio (same rays, same results). Figures: Mpixel/s,
-DE evaluations/s, Julia iterations/s.
+Every repeat runs the contenders back to back (this process: packet and scalar
+kernels; a subprocess of --base for 73e806b, timed inside after its own warm-up),
+so each ratio is taken under the same machine load; the median and the range over
+the repeats are printed. Compile time is never in a figure: the kernels are loaded
+(or compiled) before the first timing.
+
+* ``primary``: rays at --size^2, c = (-0.2, 0.8, 0, 0), 128 iterations, bailout 4,
+  eps = 0.001 (fixed), camera (0, -3.2, 0.6) looking at 0, fov 40. Julia iterations/s,
+  and the packet results against the scalar kernel's (hit mask, steps, iterations,
+  depth) and 73e806b's (hit mask).
+* ``shaded``: examples/classic.toml with that fractal at --size^2, ssaa 1, soft shadows
+  (render()'s own elapsed_s, i.e. trace + normals + shadows + shading).
+* ``numpy``: the numpy twin against the packet kernel on the same rays (--numpy-size^2).
+* ``startup``: ``qjulia render examples/classic.toml -o x.png`` as a process (warm numba
+  cache): its wall time minus the render's elapsed_s, against 73e806b's CLI.
+* ``asm``: the vector width of the primary-ray kernel, from its assembly (compiled in a
+  subprocess with an empty numba cache, since numba does not disassemble cached code).
+
+--kernel scalar makes the scalar kernels the subject of the throughput figures (the
+previous kernel). --vector-width auto asks numba for 512-bit vectors on AVX-512 hosts,
+as the qjulia command does (qjulia.fractal.simd); 256 keeps numba's default.
+Each target of the packet-kernel issue prints as met / NOT MET with its numbers.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import numpy as np  # noqa: E402
+JULIA_KW = dict(c=(-0.2, 0.8, 0.0, 0.0), iterations=128, bailout=4.0)
+EYE = (0.0, -3.2, 0.6)
+SECTIONS = ("primary", "shaded", "numpy", "startup", "asm")
 
-from qjulia.march.camera import PinholeCamera  # noqa: E402
-from qjulia.march.tracer import warm_up  # noqa: E402
-from qjulia.scene import Julia  # noqa: E402
-from qjulia.fractal.params import pack_julia, trace_params  # noqa: E402
-from qjulia.march.tracer import trace_dirs  # noqa: E402
-
-JULIA = Julia(c=(-0.2, 0.8, 0.0, 0.0), iterations=128, bailout=4.0)
-
-
-def run(backend: str, size: int, repeats: int) -> dict:
+# the same measurements in a subprocess of another checkout (73e806b's layout: qjulia.camera,
+# qjulia.trace, qjulia.renderer); prints one JSON line
+BASE_CHILD = r"""
+import dataclasses, json, sys, time
+import numpy as np
+what, size, npz = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+from qjulia.scene import Julia, Scene
+from qjulia.renderer import render, warm_up
+warm_up()
+J = Julia(c=(-0.2, 0.8, 0.0, 0.0), iterations=128, bailout=4.0)
+if what == "primary":
+    from qjulia.camera import PinholeCamera
+    from qjulia.trace import pack_julia, trace_dirs, trace_params
     cam = PinholeCamera.look_at((0.0, -3.2, 0.6), (0, 0, 0), (0, 0, 1), 40.0, size, size)
-    P = pack_julia(JULIA)
-    T = trace_params(JULIA, 0.001, 0.0, 1.0, 0.0, 512)
+    P, T = pack_julia(J), trace_params(J, 0.001, 0.0, 1.0, 0.0, 512)
     dirs = cam.rays().reshape(-1, 3)
-    times, res = [], None
-    for _ in range(repeats):
+    trace_dirs(cam.position, dirs[:256], P, T)
+    t0 = time.perf_counter()
+    t, st, steps, it = trace_dirs(cam.position, dirs, P, T)
+    dt = time.perf_counter() - t0
+    np.savez(npz, t=t, status=st)
+    print(json.dumps({"seconds": dt, "julia_iterations": int(it.sum())}))
+else:
+    sc = Scene.from_toml(sys.argv[4])
+    sc = dataclasses.replace(sc, julia=dataclasses.replace(sc.julia, c=J.c, iterations=J.iterations,
+                                                           bailout=J.bailout),
+                             render=dataclasses.replace(sc.render, width=size, height=size, ssaa=1,
+                                                        shadows="soft"))
+    render(dataclasses.replace(sc, render=dataclasses.replace(sc.render, width=16, height=16)))
+    print(json.dumps({"seconds": render(sc).stats["elapsed_s"]}))
+"""
+
+ASM_CHILD = r"""
+import json, re, sys
+sys.path.insert(0, sys.argv[1])
+from qjulia.fractal import packets
+packets.ensure_compiled(("trace",), False)
+d = packets._TRACE[False]
+asm = d.inspect_asm(d.signatures[0])
+lines = [l for l in asm.splitlines() if l.startswith("\t") and not l.startswith("\t.")]
+count = lambda pat: sum(1 for l in lines if re.search(pat, l))
+print(json.dumps({"zmm": count(r"%zmm"), "ymm": count(r"%ymm") , "packed_double": count(r"\tv\w+pd\s"),
+                  "scalar_double": count(r"\tv\w+sd\s"), "instructions": len(lines)}))
+"""
+
+
+def spread(xs) -> dict:
+    """median and range of a list of figures."""
+    return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "all": list(xs)}
+
+
+def fmt(s: dict, unit: str = "x", digits: int = 2) -> str:
+    return f"{s['median']:.{digits}f}{unit} [{s['min']:.{digits}f}..{s['max']:.{digits}f}]"
+
+
+def target(name: str, ok: bool, text: str) -> dict:
+    print(f"  {'met    ' if ok else 'NOT MET'}  {name}: {text}")
+    return {"target": name, "met": bool(ok), "figures": text}
+
+
+def child_json(cmd, env) -> dict:
+    """Run a child that prints one JSON line last; its cwd is empty, so `python -c` imports
+    qjulia from the child's PYTHONPATH only."""
+    with tempfile.TemporaryDirectory(prefix="qj_child_") as cwd:
+        out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cwd)
+    if out.returncode:
+        raise RuntimeError(f"benchmark child failed ({out.returncode}):\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def base_env(base: str, env0: dict) -> dict:
+    env = dict(env0)
+    env["PYTHONPATH"] = base
+    return env
+
+
+def primary_setup(size: int):
+    from qjulia.fractal.params import pack_julia, trace_params
+    from qjulia.march.camera import PinholeCamera
+    from qjulia.scene import Julia
+    j = Julia(**JULIA_KW)
+    cam = PinholeCamera.look_at(EYE, (0, 0, 0), (0, 0, 1), 40.0, size, size)
+    return cam.position, cam.rays().reshape(-1, 3), pack_julia(j), trace_params(j, 0.001, 0.0, 1.0, 0.0, 512)
+
+
+def timed_trace(backend, eye, dirs, P, T):
+    from qjulia.march.tracer import trace_dirs
+    t0 = time.perf_counter()
+    res = trace_dirs(eye, dirs, P, T, backend=backend)
+    return time.perf_counter() - t0, res
+
+
+def bench_primary(a, env0) -> dict:
+    import numpy as np
+    eye, dirs, P, T = primary_setup(a.size)
+    subject = "numba" if a.kernel == "packet" else "scalar"
+    for b in ("numba", "scalar"):
+        timed_trace(b, eye, dirs[:4096], P, T)
+    rows = []
+    npz = Path(tempfile.mkdtemp(prefix="qj_bench_")) / "base.npz"
+    for _ in range(a.repeats):
+        tp, rp = timed_trace("numba", eye, dirs, P, T)
+        ts, rs = timed_trace("scalar", eye, dirs, P, T)
+        row = {"packet_s": tp, "scalar_s": ts}
+        if a.base:
+            row["base_s"] = child_json([sys.executable, "-c", BASE_CHILD, "primary", str(a.size), str(npz)],
+                                       base_env(a.base, env0))["seconds"]
+        rows.append(row)
+    iters = int(rp[3].sum())
+    hit_p, hit_s = rp[1] != 0, rs[1] != 0
+    both = hit_p & hit_s
+    rel = float(np.max(np.abs(rp[0][both] - rs[0][both]) / rs[0][both])) if both.any() else 0.0
+    out = {
+        "size": a.size, "julia_iterations": iters, "de_evals": int(rp[2].sum()), "rays": int(dirs.shape[0]),
+        "hit_fraction": float(hit_p.mean()),
+        "packet_over_scalar": spread([r["scalar_s"] / r["packet_s"] for r in rows]),
+        "subject_julia_iterations_per_s": spread([iters / r[("packet_s" if subject == "numba" else "scalar_s")]
+                                                  for r in rows]),
+        "hit_mask_changed_px": int((hit_p != hit_s).sum()),
+        "steps_identical": bool(np.array_equal(rp[2], rs[2])),
+        "iterations_identical": bool(np.array_equal(rp[3], rs[3])),
+        "status_identical": bool(np.array_equal(rp[1], rs[1])),
+        "max_rel_depth_diff": rel, "rows": rows,
+    }
+    if a.base:
+        b = np.load(npz)
+        out["packet_over_base"] = spread([r["base_s"] / r["packet_s"] for r in rows])
+        out["hit_mask_changed_px_vs_base"] = int(((b["status"] != 0) != hit_p).sum())
+    return out
+
+
+def shaded_scene(size: int):
+    import dataclasses
+    from qjulia.scene import Scene
+    sc = Scene.from_toml(ROOT / "examples" / "classic.toml")
+    jl = dataclasses.replace(sc.julia, **JULIA_KW)
+    rs = dataclasses.replace(sc.render, width=size, height=size, ssaa=1, shadows="soft")
+    return dataclasses.replace(sc, julia=jl, render=rs)
+
+
+def bench_shaded(a, env0) -> dict:
+    import dataclasses
+    import numpy as np
+    from qjulia.rendering.pipeline import render
+    sc = shaded_scene(a.size)
+    small = dataclasses.replace(sc, render=dataclasses.replace(sc.render, width=16, height=16))
+    for b in ("numba", "scalar"):
+        render(small, backend=b)
+    rows = []
+    for _ in range(a.repeats):
+        rp = render(sc, backend="numba")
+        rs = render(sc, backend="scalar")
+        row = {"packet_s": rp.stats["elapsed_s"], "scalar_s": rs.stats["elapsed_s"]}
+        if a.base:
+            row["base_s"] = child_json([sys.executable, "-c", BASE_CHILD, "shaded", str(a.size), "-",
+                                        str(ROOT / "examples" / "classic.toml")], base_env(a.base, env0))["seconds"]
+        rows.append(row)
+    out = {"size": a.size, "packet_over_scalar": spread([r["scalar_s"] / r["packet_s"] for r in rows]),
+           "image_max_abs_diff": float(np.abs(rp.image - rs.image).max()), "rows": rows}
+    if a.base:
+        out["packet_over_base"] = spread([r["base_s"] / r["packet_s"] for r in rows])
+    return out
+
+
+def bench_numpy(a) -> dict:
+    import numpy as np
+    eye, dirs, P, T = primary_setup(a.numpy_size)
+    timed_trace("numba", eye, dirs[:256], P, T)
+    rows = []
+    for _ in range(a.repeats):
+        tn, rn = timed_trace("numpy", eye, dirs, P, T)
+        tp, rp = timed_trace("numba", eye, dirs, P, T)
+        rows.append(tn / tp)
+    return {"size": a.numpy_size, "packet_over_numpy": spread(rows),
+            "same_hit_mask": bool(np.array_equal(rn[1] != 0, rp[1] != 0)),
+            "same_steps": bool(np.array_equal(rn[2], rp[2]))}
+
+
+def bench_startup(a, env0) -> dict:
+    tmp = Path(tempfile.mkdtemp(prefix="qj_startup_"))
+    scene = str(ROOT / "examples" / "classic.toml")
+
+    def once(pythonpath):
+        env = dict(env0)
+        env["PYTHONPATH"] = pythonpath
+        png, js = tmp / "x.png", tmp / "x.json"
         t0 = time.perf_counter()
-        res = trace_dirs(cam.position, dirs, P, T, backend=backend)
-        times.append(time.perf_counter() - t0)
-    dt = statistics.median(times)
-    steps, iters = int(res[2].sum()), int(res[3].sum())
-    return {"backend": backend, "size": size, "seconds": dt, "all_seconds": times,
-            "mpixel_per_s": size * size / dt / 1e6, "de_evals_per_s": steps / dt,
-            "julia_iterations_per_s": iters / dt, "de_evals": steps, "julia_iterations": iters,
-            "hit_fraction": float((res[1] > 0).mean()), "_t": res[0]}
+        subprocess.run([sys.executable, "-c", "import sys; from qjulia.cli import main; sys.exit(main())",
+                        "render", scene, "-o", str(png), "--json", str(js)], check=True, env=env, cwd=tmp,
+                       capture_output=True)
+        wall = time.perf_counter() - t0
+        return wall, json.loads(js.read_text())["elapsed_s"]
+
+    once(str(ROOT))          # warm the numba cache (the command's own vector width)
+    if a.base:
+        once(a.base)
+    rows = []
+    for _ in range(a.repeats):
+        w, e = once(str(ROOT))
+        row = {"new_wall_s": w, "new_render_s": e, "new_overhead_s": w - e}
+        if a.base:
+            w, e = once(a.base)
+            row.update(base_wall_s=w, base_render_s=e, base_overhead_s=w - e)
+        rows.append(row)
+    out = {"new_overhead_s": spread([r["new_overhead_s"] for r in rows]), "rows": rows}
+    if a.base:
+        out["base_overhead_s"] = spread([r["base_overhead_s"] for r in rows])
+        out["overhead_new_over_base"] = spread([r["new_overhead_s"] / r["base_overhead_s"] for r in rows])
+    return out
+
+
+def bench_asm() -> dict:
+    env = dict(os.environ)
+    env["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="qj_asm_")
+    r = child_json([sys.executable, "-c", ASM_CHILD, str(ROOT)], env)
+    r["vector_width_bits"] = 512 if r["zmm"] > r["ymm"] else (256 if r["ymm"] else 128)
+    return r
+
+
+def report(res: dict) -> list:
+    """Print the issue's render targets as met / NOT MET; returns them."""
+    out = []
+    print("\ntargets (render):")
+    p = res.get("primary")
+    if p:
+        r = p["packet_over_scalar"]
+        out.append(target(f"primary rays {p['size']}^2 >= 5x the previous (scalar) kernel", r["median"] >= 5,
+                          fmt(r) + (f"; vs 73e806b {fmt(p['packet_over_base'])}" if "packet_over_base" in p else "")))
+        it = p["subject_julia_iterations_per_s"]
+        out.append(target("primary >= 1 G Julia iterations/s (quiet machine)", it["median"] >= 1e9,
+                          f"{it['median'] / 1e9:.2f} G/s [{it['min'] / 1e9:.2f}..{it['max'] / 1e9:.2f}]"))
+        same = p["hit_mask_changed_px"] == 0 and p["steps_identical"] and p["iterations_identical"] \
+            and p["max_rel_depth_diff"] <= 1e-12
+        out.append(target("same hit mask, identical steps/iterations, depth within 1e-12", same,
+                          f"{p['hit_mask_changed_px']} px changed, steps identical {p['steps_identical']}, "
+                          f"iterations identical {p['iterations_identical']}, max rel depth "
+                          f"{p['max_rel_depth_diff']:.1e}"
+                          + (f"; vs 73e806b {p['hit_mask_changed_px_vs_base']} px" if "packet_over_base" in p else "")))
+    s = res.get("shaded")
+    if s:
+        r = s["packet_over_scalar"]
+        out.append(target(f"shaded render, soft shadows, {s['size']}^2 >= 4x the previous kernel", r["median"] >= 4,
+                          fmt(r) + (f"; vs 73e806b {fmt(s['packet_over_base'])}" if "packet_over_base" in s else "")))
+    n = res.get("numpy")
+    if n:
+        out.append(target(f"numba packet vs numpy twin ({n['size']}^2, same rays) > 50x",
+                          n["packet_over_numpy"]["median"] > 50, fmt(n["packet_over_numpy"], digits=0)
+                          + f", same hit mask {n['same_hit_mask']}, same steps {n['same_steps']}"))
+    u = res.get("startup")
+    if u:
+        o = u["new_overhead_s"]
+        ok = o["median"] <= 0.4 and ("overhead_new_over_base" not in u or u["overhead_new_over_base"]["median"] <= 0.7)
+        out.append(target("qjulia render classic.toml: process time - render elapsed <= 0.4 s and <= 0.7x 73e806b",
+                          ok, fmt(o, " s") + (f"; 73e806b {fmt(u['base_overhead_s'], ' s')}; new/base "
+                                              f"{fmt(u['overhead_new_over_base'])}" if "base_overhead_s" in u else "")))
+    m = res.get("asm")
+    if m:
+        print(f"  primary-ray kernel assembly: {m['zmm']} instructions on zmm, {m['ymm']} on ymm, "
+              f"{m['packed_double']} packed-double and {m['scalar_double']} scalar-double ops of "
+              f"{m['instructions']}: {m['vector_width_bits']}-bit vectors")
+    return out
+
+
+def parse(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", type=int, default=1024)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--numpy-size", type=int, default=192)
+    ap.add_argument("--base", default="/tmp/qj_base", help="checkout of 73e806b ('' to skip)")
+    ap.add_argument("--kernel", choices=("packet", "scalar"), default="packet")
+    ap.add_argument("--vector-width", choices=("auto", "256"), default="auto")
+    ap.add_argument("--skip", nargs="*", default=[], choices=SECTIONS)
+    ap.add_argument("--out", default="bench_render.json")
+    a = ap.parse_args(argv)
+    if a.base and not Path(a.base, "qjulia").is_dir():
+        print(f"--base {a.base}: not a qjulia checkout; skipping the 73e806b comparisons", file=sys.stderr)
+        a.base = ""
+    return a
+
+
+def setup(a) -> dict:
+    """Choose the vector width (before numba is imported) and load the kernels; returns the
+    environment the children of other checkouts get (without our numba setting)."""
+    env0 = dict(os.environ)
+    if a.vector_width == "auto":
+        from qjulia.fractal.simd import prefer_512_bit
+        prefer_512_bit()
+    from qjulia.march.tracer import warm_up
+    warm_up("numba")
+    warm_up("scalar")
+    return env0
+
+
+def run_all(a, env0) -> dict:
+    res = {"vector_width": a.vector_width, "numba_cpu_features_set": "NUMBA_CPU_FEATURES" in os.environ,
+           "kernel": a.kernel, "repeats": a.repeats}
+    steps = [("primary", lambda: bench_primary(a, env0)), ("shaded", lambda: bench_shaded(a, env0)),
+             ("numpy", lambda: bench_numpy(a)), ("startup", lambda: bench_startup(a, env0)),
+             ("asm", bench_asm)]
+    for name, fn in steps:
+        if name in a.skip:
+            continue
+        t0 = time.perf_counter()
+        res[name] = fn()
+        print(f"[{name}: {time.perf_counter() - t0:.0f} s]", file=sys.stderr)
+    return res
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--size", type=int, default=1024)
-    ap.add_argument("--ratio-size", type=int, default=256)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", default="bench_render.json")
-    a = ap.parse_args(argv)
-    warm_up()
-    big = run("numba", a.size, a.repeats)
-    small_nb = run("numba", a.ratio_size, a.repeats)
-    small_np = run("numpy", a.ratio_size, 1)
-    ta, tb = small_nb["_t"], small_np["_t"]
-    both = np.isfinite(ta) & np.isfinite(tb)
-    same_hits = bool(np.array_equal(np.isfinite(ta), np.isfinite(tb)))
-    rel = float(np.max(np.abs(ta[both] - tb[both]) / tb[both])) if both.any() else 0.0
-    for r in (big, small_nb, small_np):
-        r.pop("_t")
-    ratio = small_nb["julia_iterations_per_s"] / small_np["julia_iterations_per_s"]
-    out = {"numba_full": big, "numba_ratio_run": small_nb, "numpy_ratio_run": small_np,
-           "speed_ratio_numba_over_numpy": ratio, "same_hit_mask": same_hits, "max_rel_t_diff": rel,
-           "target_ratio": 25.0, "target_julia_iterations_per_s": 150e6}
-    for r in (big, small_nb, small_np):
-        print(f"{r['backend']:6s} {r['size']:5d}^2  {r['seconds']:8.3f} s  {r['mpixel_per_s']:7.3f} Mpix/s  "
-              f"{r['de_evals_per_s'] / 1e6:8.2f} M DE/s  {r['julia_iterations_per_s'] / 1e6:8.1f} M it/s")
-    print(f"numba / numpy speed ratio at {a.ratio_size}^2: {ratio:.1f}x (target >= 25x); "
-          f"same hit mask: {same_hits}, max relative t difference {rel:.1e}")
-    print(f"numba at {a.size}^2: {big['julia_iterations_per_s'] / 1e6:.1f} M Julia iterations/s (target >= 150)")
-    Path(a.out).write_text(json.dumps(out, indent=2) + "\n")
+    a = parse(argv)
+    env0 = setup(a)
+    res = run_all(a, env0)
+    res["targets"] = report(res)
+    Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
     return 0
 
 

@@ -135,7 +135,9 @@ _ID, _END, _DE = 11, 12, 13       # job id (-1: idle), needs the scalar handler,
 _X, _Y, _Z = 14, 15, 16           # ray direction or job point
 _T, _T1, _TP, _LO, _MODE, _STEPS, _ITERS, _RES = 17, 18, 19, 20, 21, 22, 23, 24
 _J = 25                           # 12 fields: the Jacobian of the analytic normal
-_NF = 37
+_GO, _SX, _SY, _SZ = 37, 38, 39, 40   # start an orbit at (SX, SY, SZ) in the next vector start
+_CNTL = 41                        # jobs a lane took (point kernels: lane l takes jobs l, l + W, ...)
+_NF = 42
 # the mesher's line state (aliases of the ray fields, which lines do not use)
 _LI, _LV, _LJ, _LM, _LA, _LVA, _LW, _PH, _CNT, _EV = 17, 18, 19, 20, 21, 22, 23, 24, 25, 26
 
@@ -145,12 +147,18 @@ def has_q3(P: np.ndarray) -> bool:
     return bool(P[3] != 0.0 or P[7] != 0.0 or P[11] != 0.0 or P[15] != 0.0 or P[19] != 0.0)
 
 
-def task_layout(m: int, seg: int = 64) -> tuple[int, int]:
-    """(segment length, tasks) for m jobs: segments of seg consecutive jobs (an image
-    row or part of one) dealt round-robin to 4 tasks per thread, at most one task
+#: jobs per segment: consecutive rays (part of an image row) or points go to one task
+SEG = 64
+#: seed lines per segment (a line is a long job)
+LSEG = 4
+
+
+def task_layout(m: int, seg: int = SEG) -> int:
+    """Tasks for m jobs: segments of seg consecutive jobs dealt round-robin to 4 tasks
+    per thread (so each thread gets an even spread of the image), at most one task
     per segment."""
     nseg = -(-m // seg)
-    return seg, max(1, min(nseg, 4 * get_num_threads()))
+    return max(1, min(nseg, 4 * get_num_threads()))
 
 
 @njit(inline="always", **_OPTS)
@@ -185,28 +193,78 @@ def _lanes(P):
 
 
 @njit(inline="always", **_OPTS)
-def _orbit_start(f, l, x, y, z, P, q3):
-    """Start lane l's orbit at scene point (x, y, z) (scalar code)."""
-    q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
-    q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
-    q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
-    a = q0 * q0
-    if q3:
-        qq3 = P[7] + x * P[11] + y * P[15] + z * P[19]
-        b = q1 * q1 + (q2 * q2 + qq3 * qq3)
-        f[_Q3 * W + l] = qq3
-    else:
-        b = q1 * q1 + q2 * q2
-    f[_Q0 * W + l] = q0
-    f[_Q1 * W + l] = q1
-    f[_Q2 * W + l] = q2
-    f[_A * W + l] = a
-    f[_B * W + l] = b
-    f[_R2 * W + l] = a + b
-    f[_TRAP * W + l] = a + b
-    f[_DR2 * W + l] = 1.0
-    f[_N * W + l] = 0.0
-    f[_PX * W + l] = x
+def _defer_start(f, l, x, y, z):
+    """Have lane l's orbit start at (x, y, z) in the next :func:`_start` (vector code)."""
+    f[_SX * W + l] = x
+    f[_SY * W + l] = y
+    f[_SZ * W + l] = z
+    f[_GO * W + l] = 1.0
+
+
+@njit(inline="always", **_OPTS)
+def _start(f, P, q3):
+    """Start the orbits the scalar handlers deferred (GO = 1), all lanes at once."""
+    fr = _frame(P)
+    for l in range(W):
+        go = f[_GO * W + l] != 0.0
+        _orbit_restart(f, l, go, f[_SX * W + l], f[_SY * W + l], f[_SZ * W + l], fr, q3)
+        f[_GO * W + l] = 0.0
+
+
+@njit(inline="always", **_OPTS)
+def _orbit_done(f, l, maxit, bail2, deriv):
+    """Whether lane l's orbit is done (idle lanes included: their N is maxit)."""
+    if deriv:
+        return not ((f[_N * W + l] < maxit) & (f[_R2 * W + l] <= bail2) & (f[_DR2 * W + l] <= DR2_LIMIT))
+    return not ((f[_N * W + l] < maxit) & (f[_R2 * W + l] <= bail2))
+
+
+@njit(inline="always", **_OPTS)
+def _refill_points(f, pts, size, tk, ntasks, maxit, bail2, deriv):
+    """Refill of the point kernels, scalar but branch-free (no gathers, which LLVM does
+    not emit for CPUs where they are slow, and no mispredicted branches): each lane
+    whose orbit is done takes its next job, the task's jobs l, l + W, l + 2W, ... (no
+    prefix sum), loads its point into SX..SZ and sets GO; a lane with no job left goes
+    idle (ID -1, orbit done). Returns the number of idle lanes."""
+    idle = 0
+    for l in range(W):
+        e = _orbit_done(f, l, maxit, bail2, deriv)
+        c = f[_CNTL * W + l]
+        p = l + W * int(c)
+        more = p < size
+        take = e & more
+        j = _job(tk, p, SEG, ntasks)
+        jl = j if take else 0
+        x = pts[jl, 0]
+        y = pts[jl, 1]
+        z = pts[jl, 2]
+        sx = f[_SX * W + l]
+        sy = f[_SY * W + l]
+        sz = f[_SZ * W + l]
+        old = f[_ID * W + l]
+        n = f[_N * W + l]
+        f[_SX * W + l] = x if take else sx
+        f[_SY * W + l] = y if take else sy
+        f[_SZ * W + l] = z if take else sz
+        f[_GO * W + l] = 1.0 if take else 0.0
+        nid = float(j) if take else -1.0
+        nid = nid if e else old
+        f[_ID * W + l] = nid
+        f[_CNTL * W + l] = c + 1.0 if take else c
+        f[_N * W + l] = maxit if e & (not more) else n
+        idle += 1 if nid < 0.0 else 0
+    return idle
+
+
+@njit(inline="always", **_OPTS)
+def _pow2m(n):
+    """2^-n exactly for an integer-valued float n >= 0 (0.5 ** n), without pow."""
+    k = int(n)
+    e = 1023 - k
+    sh = min(max(1074 - k, 0), 62)
+    normal = _i2f(max(e, 1) << 52)
+    sub = _i2f(np.int64(1) << sh)
+    return normal if e >= 1 else (sub if k <= 1074 else 0.0)
 
 
 @njit(inline="always", **_OPTS)
@@ -219,7 +277,7 @@ def _frame(P):
 
 @njit(inline="always", **_OPTS)
 def _orbit_restart(f, l, go, x, y, z, fr, q3):
-    """Select form of :func:`_orbit_start` for the vector fix-ups: lanes with go restart
+    """Start (select form, for vector loops) the orbits of the lanes with go
     at (x, y, z); fr is :func:`_frame`."""
     q0 = fr[0] + x * fr[4] + y * fr[8] + z * fr[12]
     q1 = fr[1] + x * fr[5] + y * fr[9] + z * fr[13]
@@ -241,6 +299,7 @@ def _orbit_restart(f, l, go, x, y, z, fr, q3):
     od = f[_DR2 * W + l]
     on = f[_N * W + l]
     ox = f[_PX * W + l]
+    otr = f[_TRAP * W + l]
     f[_Q0 * W + l] = q0 if go else o0
     f[_Q1 * W + l] = q1 if go else o1
     f[_Q2 * W + l] = q2 if go else o2
@@ -250,6 +309,7 @@ def _orbit_restart(f, l, go, x, y, z, fr, q3):
     f[_DR2 * W + l] = 1.0 if go else od
     f[_N * W + l] = 0.0 if go else on
     f[_PX * W + l] = x if go else ox
+    f[_TRAP * W + l] = a + b if go else otr
 
 
 @njit(inline="always", **_OPTS)
@@ -450,9 +510,9 @@ def _ray_fixup(f, P, T, ex, ey, ez, q3):
 
 def _make_trace(q3):
     @njit(parallel=True, **_OPTS)
-    def run(eye, dirs, P, T, seg, ntasks, out_t, out_status, out_steps, out_iters):
+    def run(eye, dirs, P, T, ntasks, out_t, out_status, out_steps, out_iters):
         for tk in prange(ntasks):
-            size = _task_size(tk, dirs.shape[0], seg, ntasks)
+            size = _task_size(tk, dirs.shape[0], SEG, ntasks)
             ex = eye[0]
             ey = eye[1]
             ez = eye[2]
@@ -490,8 +550,8 @@ def _make_trace(q3):
                                     f[_LO * W + l] = lo
                                     f[_MODE * W + l] = mode
                                     mid = 0.5 * (lo + t)
-                                    _orbit_start(f, l, ex + mid * f[_X * W + l], ey + mid * f[_Y * W + l],
-                                                 ez + mid * f[_Z * W + l], P, q3)
+                                    _defer_start(f, l, ex + mid * f[_X * W + l], ey + mid * f[_Y * W + l],
+                                                 ez + mid * f[_Z * W + l])
                                     continue
                                 i = int(f[_ID * W + l])
                                 st = int(f[_RES * W + l])
@@ -502,7 +562,7 @@ def _make_trace(q3):
                             f[_ID * W + l] = -1.0
                             f[_N * W + l] = P[20]
                             while pos < size:
-                                i = _job(tk, pos, seg, ntasks)
+                                i = _job(tk, pos, SEG, ntasks)
                                 pos += 1
                                 dx = dirs[i, 0]
                                 dy = dirs[i, 1]
@@ -524,12 +584,13 @@ def _make_trace(q3):
                                 f[_MODE * W + l] = 0.0
                                 f[_STEPS * W + l] = 0.0
                                 f[_ITERS * W + l] = 0.0
-                                _orbit_start(f, l, ex + t0 * dx, ey + t0 * dy, ez + t0 * dz, P, q3)
+                                _defer_start(f, l, ex + t0 * dx, ey + t0 * dy, ez + t0 * dz)
                                 break
                         if f[_ID * W + l] < 0.0:
                             idle += 1
                     if idle == W:
                         break
+                    _start(f, P, q3)
                 _passes(f, P, q3, False, True, idle)
                 ne = _ray_fixup(f, P, T, ex, ey, ez, q3)
     return run
@@ -546,8 +607,8 @@ def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters):
     q3 = has_q3(P)
     ensure_compiled(("trace",), q3)
     if dirs.shape[0]:
-        seg, nt = task_layout(dirs.shape[0])
-        _TRACE[q3](eye, dirs, P, T, seg, nt, out_t, out_status, out_steps, out_iters)
+        nt = task_layout(dirs.shape[0])
+        _TRACE[q3](eye, dirs, P, T, nt, out_t, out_status, out_steps, out_iters)
 
 
 # ---------------------------------------------------------------------------
@@ -593,9 +654,9 @@ def _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, 
 
 def _make_shadow(q3):
     @njit(parallel=True, **_OPTS)
-    def run(points, light, P, R, eps, softness, soft, step_scale, max_steps, seg, ntasks, out):
+    def run(points, light, P, R, eps, softness, soft, step_scale, max_steps, ntasks, out):
         for tk in prange(ntasks):
-            size = _task_size(tk, points.shape[0], seg, ntasks)
+            size = _task_size(tk, points.shape[0], SEG, ntasks)
             lx = light[0]
             ly = light[1]
             lz = light[2]
@@ -614,7 +675,7 @@ def _make_shadow(q3):
                             f[_ID * W + l] = -1.0
                             f[_N * W + l] = P[20]
                             while pos < size:
-                                i = _job(tk, pos, seg, ntasks)
+                                i = _job(tk, pos, SEG, ntasks)
                                 pos += 1
                                 px = points[i, 0]
                                 py = points[i, 1]
@@ -631,12 +692,13 @@ def _make_shadow(q3):
                                 f[_T1 * W + l] = t1
                                 f[_RES * W + l] = 1.0
                                 f[_STEPS * W + l] = 0.0
-                                _orbit_start(f, l, px + 0.0 * lx, py + 0.0 * ly, pz + 0.0 * lz, P, q3)
+                                _defer_start(f, l, px + 0.0 * lx, py + 0.0 * ly, pz + 0.0 * lz)
                                 break
                         if f[_ID * W + l] < 0.0:
                             idle += 1
                     if idle == W:
                         break
+                    _start(f, P, q3)
                 _passes(f, P, q3, False, True, idle)
                 ne = _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, q3)
     return run
@@ -651,134 +713,98 @@ def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps,
     q3 = has_q3(P)
     ensure_compiled(("shadow",), q3)
     if points.shape[0]:
-        seg, nt = task_layout(points.shape[0])
+        nt = task_layout(points.shape[0])
         _SHADOW[q3](points, light, P, float(R), float(eps), float(softness), bool(soft),
-                           float(step_scale), float(max_steps), seg, nt, out)
+                           float(step_scale), float(max_steps), nt, out)
 
 
 # ---------------------------------------------------------------------------
 # point batches: DE / iterations / orbit trap, escape potentials, analytic normals
 
 
-def _make_points(q3):
+#: what a point kernel computes per point (the three columns of its output rows)
+_WHAT_DE, _WHAT_POTENTIAL, _WHAT_FIELD = 0, 1, 2
+
+
+def _make_points(q3, what):
+    deriv = what != _WHAT_POTENTIAL
+    trap = what == _WHAT_DE
+
     @njit(parallel=True, **_OPTS)
-    def run(points, P, seg, ntasks, out_de, out_n, out_trap):
+    def run(pts, P, level, nudge, ntasks, out):
+        m = pts.shape[0]
         for tk in prange(ntasks):
-            size = _task_size(tk, points.shape[0], seg, ntasks)
+            size = _task_size(tk, m, SEG, ntasks)
+            scratch = m + tk  # the row this task's unfinished lanes write
             f = _lanes(P)
-            pos = 0
-            ne = 1
-            idle = 0
+            dp = _de_params(P)
+            maxit = P[20]
+            bail2 = P[21]
+            for l in range(W):
+                f[_END * W + l] = 0.0
             while True:
-                if ne > 0:
-                    idle = 0
-                    for l in range(W):
-                        if f[_END * W + l] != 0.0:
-                            f[_END * W + l] = 0.0
-                            if f[_ID * W + l] >= 0.0:
-                                i = int(f[_ID * W + l])
-                                out_de[i] = f[_DE * W + l]
-                                out_n[i] = int(f[_N * W + l])
-                                out_trap[i] = math.sqrt(f[_TRAP * W + l])
-                            f[_ID * W + l] = -1.0
-                            f[_N * W + l] = P[20]
-                            if pos < size:
-                                i = _job(tk, pos, seg, ntasks)
-                                pos += 1
-                                f[_ID * W + l] = float(i)
-                                _orbit_start(f, l, points[i, 0], points[i, 1], points[i, 2], P, q3)
-                        if f[_ID * W + l] < 0.0:
-                            idle += 1
-                    if idle == W:
-                        break
-                _passes(f, P, q3, True, True, idle)
-                ne = _de_fixup(f, P)
+                for l in range(W):  # results of the finished jobs, branch-free
+                    r = int(f[_ID * W + l]) if f[_END * W + l] != 0.0 else scratch
+                    out[r, 0] = f[_DE * W + l]
+                    out[r, 1] = f[_N * W + l]
+                    out[r, 2] = f[_RES * W + l]
+                idle = _refill_points(f, pts, size, tk, ntasks, maxit, bail2, deriv)
+                if idle == W:
+                    break
+                _start(f, P, q3)
+                _passes(f, P, q3, trap, deriv, idle)
+                for l in range(W):  # the values (vector): DE, potential or field; trap
+                    if what == _WHAT_POTENTIAL:
+                        done = _orbit_done(f, l, maxit, bail2, False)
+                        r2 = f[_R2 * W + l]
+                        g = 0.5 * plog(r2) * _pow2m(f[_N * W + l])
+                        v = -math.inf if r2 <= 0.0 else g
+                    else:
+                        done, v = _lane_de(f, l, dp)
+                        if what == _WHAT_FIELD:
+                            v = float(_field_value(v, level, nudge))
+                    f[_DE * W + l] = v
+                    if trap:
+                        f[_RES * W + l] = math.sqrt(f[_TRAP * W + l])
+                    f[_END * W + l] = 1.0 if done & (f[_ID * W + l] >= 0.0) else 0.0
     return run
 
 
-_POINTS = _variants(_make_points)
+_POINTS = {w: _variants(lambda q3, w=w: _make_points(q3, w)) for w in (_WHAT_DE, _WHAT_POTENTIAL, _WHAT_FIELD)}
+
+
+def _run_points(what, pts, P, level=0.0, nudge=0.0):
+    """(M, 3) float64 rows of the point kernel `what` at pts (M, 3) float64 (M > 0)."""
+    q3 = has_q3(P)
+    ensure_compiled((("points", "potentials", "grid")[what],), q3)
+    m = pts.shape[0]
+    nt = task_layout(m)
+    out = np.empty((m + nt, 3))
+    _POINTS[what][q3](pts, P, float(level), float(nudge), nt, out)
+    return out[:m]
 
 
 def de_points(points, P, out_de, out_n, out_trap):
     """Packet twin of :func:`qjulia.fractal.kernels.de_points`: DE (M,) float64,
     iterations (M,) int64 and orbit trap min |q| (M,) float64 at points (M, 3) float64."""
-    q3 = has_q3(P)
-    ensure_compiled(("points",), q3)
     if points.shape[0]:
-        seg, nt = task_layout(points.shape[0])
-        _POINTS[q3](points, P, seg, nt, out_de, out_n, out_trap)
-
-
-def _make_potentials(q3):
-    @njit(parallel=True, **_OPTS)
-    def run(points, h, P, seg, ntasks, out):
-        for tk in prange(ntasks):
-            m = points.shape[0]
-            size = _task_size(tk, 6 * m, seg, ntasks)
-            f = _lanes(P)
-            pos = 0
-            ne = 1
-            idle = 0
-            while True:
-                if ne > 0:
-                    idle = 0
-                    for l in range(W):
-                        if f[_END * W + l] != 0.0:
-                            f[_END * W + l] = 0.0
-                            if f[_ID * W + l] >= 0.0:
-                                r2 = f[_R2 * W + l]
-                                g = -math.inf if r2 <= 0.0 else 0.5 * plog(r2) * 0.5 ** f[_N * W + l]
-                                out[int(f[_ID * W + l])] = g
-                            f[_ID * W + l] = -1.0
-                            f[_N * W + l] = P[20]
-                            if pos < size:
-                                j = _job(tk, pos, seg, ntasks)
-                                pos += 1
-                                i = j // 6
-                                s = j - 6 * i  # +x, -x, +y, -y, +z, -z
-                                x = points[i, 0]
-                                y = points[i, 1]
-                                z = points[i, 2]
-                                if s == 0:
-                                    x = x + h
-                                elif s == 1:
-                                    x = x - h
-                                elif s == 2:
-                                    y = y + h
-                                elif s == 3:
-                                    y = y - h
-                                elif s == 4:
-                                    z = z + h
-                                else:
-                                    z = z - h
-                                f[_ID * W + l] = float(j)
-                                _orbit_start(f, l, x, y, z, P, q3)
-                        if f[_ID * W + l] < 0.0:
-                            idle += 1
-                    if idle == W:
-                        break
-                _passes(f, P, q3, False, False, idle)
-                ne = 0
-                for l in range(W):
-                    done = not ((f[_N * W + l] < P[20]) & (f[_R2 * W + l] <= P[21]))
-                    e = done & (f[_ID * W + l] >= 0.0)
-                    f[_END * W + l] = 1.0 if e else 0.0
-                    ne += 1 if e else 0
-    return run
-
-
-_POTENTIALS = _variants(_make_potentials)
+        r = _run_points(_WHAT_DE, points, P)
+        out_de[:] = r[:, 0]
+        out_n[:] = r[:, 1]
+        out_trap[:] = r[:, 2]
 
 
 def potentials(points, h, P, out):
     """Escape potential G = ln|q_n| / 2^n (scalar ``potential_point``) at the six points
-    p +- h e_x, p +- h e_y, p +- h e_z of each of points (M, 3): out (M, 6) float64 in
-    the order +x, -x, +y, -y, +z, -z (-inf where the orbit reached q = 0)."""
-    q3 = has_q3(P)
-    ensure_compiled(("potentials",), q3)
-    if points.shape[0]:
-        seg, nt = task_layout(6 * points.shape[0])
-        _POTENTIALS[q3](points, float(h), P, seg, nt, out.reshape(-1))
+    p +- h e_x, p +- h e_y, p +- h e_z of each of points (M, 3) float64: out (6, M)
+    float64 in the order +x, -x, +y, -y, +z, -z (-inf where the orbit reached q = 0)."""
+    m = points.shape[0]
+    if m:
+        pts = np.repeat(points[None], 6, axis=0)
+        for k in range(3):
+            pts[2 * k, :, k] = points[:, k] + h
+            pts[2 * k + 1, :, k] = points[:, k] - h
+        out[:] = _run_points(_WHAT_POTENTIAL, pts.reshape(-1, 3), P)[:, 0].reshape(6, m)
 
 
 @njit(inline="always", **_OPTS)
@@ -893,9 +919,9 @@ def _pass_jacobian(f, P, q3):
 
 def _make_normals(q3):
     @njit(parallel=True, **_OPTS)
-    def run(points, P, seg, ntasks, out):
+    def run(points, P, ntasks, out):
         for tk in prange(ntasks):
-            size = _task_size(tk, points.shape[0], seg, ntasks)
+            size = _task_size(tk, points.shape[0], SEG, ntasks)
             f = _lanes(P)
             pos = 0
             ne = 1
@@ -930,7 +956,7 @@ def _make_normals(q3):
                             f[_ID * W + l] = -1.0
                             f[_N * W + l] = P[20]
                             if pos < size:
-                                i = _job(tk, pos, seg, ntasks)
+                                i = _job(tk, pos, SEG, ntasks)
                                 pos += 1
                                 f[_ID * W + l] = float(i)
                                 x = points[i, 0]
@@ -974,8 +1000,8 @@ def normals_analytic(points, P, out):
     q3 = has_q3(P)
     ensure_compiled(("normals",), q3)
     if points.shape[0]:
-        seg, nt = task_layout(points.shape[0])
-        _NORMALS[q3](points, P, seg, nt, out)
+        nt = task_layout(points.shape[0])
+        _NORMALS[q3](points, P, nt, out)
 
 
 # ---------------------------------------------------------------------------
@@ -993,61 +1019,13 @@ def _field_value(de, level, nudge):
     return np.float32(v)
 
 
-def _make_grid(q3):
-    @njit(parallel=True, **_OPTS)
-    def run(jobs, origins, lo, h, n, level, nudge, P, seg, ntasks, values):
-        for tk in prange(ntasks):
-            size = _task_size(tk, jobs.shape[0], seg, ntasks)
-            f = _lanes(P)
-            pos = 0
-            ne = 1
-            idle = 0
-            while True:
-                if ne > 0:
-                    idle = 0
-                    for l in range(W):
-                        if f[_END * W + l] != 0.0:
-                            f[_END * W + l] = 0.0
-                            if f[_ID * W + l] >= 0.0:
-                                jb = int(f[_ID * W + l])
-                                values[jobs[jb, 0], jobs[jb, 1], jobs[jb, 2], jobs[jb, 3]] = _field_value(
-                                    f[_DE * W + l], level, nudge)
-                            f[_ID * W + l] = -1.0
-                            f[_N * W + l] = P[20]
-                            while pos < size:
-                                jb = _job(tk, pos, seg, ntasks)
-                                pos += 1
-                                s = jobs[jb, 0]
-                                gi = origins[s, 0] + jobs[jb, 1]
-                                gj = origins[s, 1] + jobs[jb, 2]
-                                gk = origins[s, 2] + jobs[jb, 3]
-                                if gi <= 0 or gj <= 0 or gk <= 0 or gi >= n or gj >= n or gk >= n:
-                                    values[s, jobs[jb, 1], jobs[jb, 2], jobs[jb, 3]] = np.float32(h)
-                                    continue
-                                f[_ID * W + l] = float(jb)
-                                _orbit_start(f, l, lo[0] + gi * h, lo[1] + gj * h, lo[2] + gk * h, P, q3)
-                                break
-                        if f[_ID * W + l] < 0.0:
-                            idle += 1
-                    if idle == W:
-                        break
-                _passes(f, P, q3, False, True, idle)
-                ne = _de_fixup(f, P)
-    return run
-
-
-_GRID = _variants(_make_grid)
-
-
-def grid_samples(jobs, origins, lo, h, n, level, nudge, P, values):
-    """Field samples (scalar ``field_sample``) into block arrays: job r (jobs (R, 4)
-    int64: slot, a, b, c) sets values[slot, a, b, c] (values (S, m, m, m) float32) to
-    the field at the global index origins[slot] + (a, b, c)."""
-    q3 = has_q3(P)
-    ensure_compiled(("grid",), q3)
-    if jobs.shape[0]:
-        seg, nt = task_layout(jobs.shape[0])
-        _GRID[q3](jobs, origins, lo, float(h), int(n), float(level), float(nudge), P, seg, nt, values)
+def grid_samples(where, coords, level, nudge, P, values):
+    """Field samples (scalar ``field_sample``, off the grid border) into block arrays:
+    sample r at scene point coords[r] (R, 3) float64 sets values[where[r]] (where (R, 4)
+    int64 rows slot, a, b, c of values (S, m, m, m) float32)."""
+    if where.shape[0]:
+        v = _run_points(_WHAT_FIELD, coords, P, level, nudge)[:, 0].astype(np.float32)
+        values[where[:, 0], where[:, 1], where[:, 2], where[:, 3]] = v
 
 
 @njit(inline="always", **_OPTS)
@@ -1157,16 +1135,16 @@ def _line_run(f, l, val, have, line, starts, axis, lo, h, n, step_scale, near, P
         f[_LW * W + l] = w
         f[_CNT * W + l] = cnt
         f[_EV * W + l] = ev
-        _orbit_start(f, l, lo[0] + gi * h, lo[1] + gj * h, lo[2] + gk * h, P, q3)
+        _defer_start(f, l, lo[0] + gi * h, lo[1] + gj * h, lo[2] + gk * h)
         return True
 
 
 def _make_lines(q3):
     @njit(parallel=True, **_OPTS)
-    def run(starts, axis, lo, h, n, level, nudge, step_scale, near, P, seg, ntasks, out_edges, out_count,
+    def run(starts, axis, lo, h, n, level, nudge, step_scale, near, P, ntasks, out_edges, out_count,
             out_evals):
         for tk in prange(ntasks):
-            size = _task_size(tk, starts.shape[0], seg, ntasks)
+            size = _task_size(tk, starts.shape[0], LSEG, ntasks)
             f = _lanes(P)
             pos = 0
             ne = 1
@@ -1183,7 +1161,7 @@ def _make_lines(q3):
                                 busy = _line_run(f, l, val, True, int(f[_ID * W + l]), starts, axis, lo, h, n,
                                                  step_scale, near, P, q3, out_edges, out_count, out_evals)
                             while not busy and pos < size:
-                                line = _job(tk, pos, seg, ntasks)
+                                line = _job(tk, pos, LSEG, ntasks)
                                 pos += 1
                                 f[_PH * W + l] = 4.0
                                 f[_CNT * W + l] = 0.0
@@ -1199,6 +1177,7 @@ def _make_lines(q3):
                             idle += 1
                     if idle == W:
                         break
+                    _start(f, P, q3)
                 _passes(f, P, q3, False, True, idle)
                 ne = _de_fixup(f, P)
     return run
@@ -1213,9 +1192,9 @@ def march_lines(starts, axis, lo, h, n, level, nudge, step_scale, near, P, out_e
     q3 = has_q3(P)
     ensure_compiled(("lines",), q3)
     if starts.shape[0]:
-        seg, nt = task_layout(starts.shape[0], seg=4)
+        nt = task_layout(starts.shape[0], LSEG)
         _LINES[q3](starts, int(axis), lo, float(h), int(n), float(level), float(nudge),
-                          float(step_scale), float(near), P, seg, nt, out_edges, out_count, out_evals)
+                          float(step_scale), float(near), P, nt, out_edges, out_count, out_evals)
 
 
 # ---------------------------------------------------------------------------
@@ -1238,24 +1217,25 @@ def _prime(kind: str, q3: bool) -> None:
     p1 = np.zeros((1, 3))
     i1 = np.zeros(1, np.int64)
     if kind == "trace":
-        _TRACE[q3](np.ones(3), p1, P, np.zeros(7), 64, 1, np.zeros(1), np.zeros(1, np.uint8),
+        _TRACE[q3](np.ones(3), p1, P, np.zeros(7), 1, np.zeros(1), np.zeros(1, np.uint8),
                    np.zeros(1, np.int32), i1)
     elif kind == "shadow":
-        _SHADOW[q3](p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 64, 1, np.zeros(1))
-    elif kind == "points":
-        _POINTS[q3](p1, P, 64, 1, np.zeros(1), i1, np.zeros(1))
-    elif kind == "potentials":
-        _POTENTIALS[q3](p1, 1e-3, P, 64, 1, np.zeros(6))
+        _SHADOW[q3](p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1))
+    elif kind in ("points", "potentials", "grid"):
+        _POINTS[("points", "potentials", "grid").index(kind)][q3](p1, P, 0.0, 0.0, 1, np.zeros((2, 3)))
     elif kind == "normals":
-        _NORMALS[q3](p1, P, 64, 1, np.zeros((1, 3)))
-    elif kind == "grid":
-        _GRID[q3](np.zeros((1, 4), np.int64), i1.reshape(1, 1).repeat(3, axis=1), np.zeros(3), 1.0, 1, 0.0,
-                  0.0, P, 64, 1, np.zeros((1, 1, 1, 1), np.float32))
+        _NORMALS[q3](p1, P, 1, np.zeros((1, 3)))
     elif kind == "lines":
-        _LINES[q3](np.zeros((1, 3), np.int64), 0, np.zeros(3), 1.0, 1, 0.0, 0.0, 0.5, 2.0, P, 4, 1,
+        _LINES[q3](np.zeros((1, 3), np.int64), 0, np.zeros(3), 1.0, 1, 0.0, 0.0, 0.5, 2.0, P, 1,
                    np.zeros((1, 1), np.int64), i1, np.zeros(1, np.int64))
     else:
         raise ValueError(f"unknown packet kernel {kind!r}; one of {KERNELS}")
+
+
+@njit(cache=True)
+def _numba_ready():
+    """A trivial kernel: its first call makes numba set up its CPU target."""
+    return 0
 
 
 #: the packet kernel families, as named by :func:`ensure_compiled`
@@ -1278,6 +1258,7 @@ def ensure_compiled(kinds, q3: bool) -> float:
         if not todo:
             return 0.0
         t0 = time.perf_counter()
+        _numba_ready()  # numba's own first-use setup (~0.4 s, cached or not) is not a compile
         announced = []
 
         def announce():

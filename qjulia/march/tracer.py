@@ -161,12 +161,12 @@ def surface_normals(points: np.ndarray, P: np.ndarray, *, method: str = "analyti
     if method != "central":
         packets.normals_analytic(pts, P, out)
         return out
-    g = np.empty((pts.shape[0], 6))
+    g = np.empty((6, pts.shape[0]))
     packets.potentials(pts, float(h), P, g)
-    d = g[:, 0::2] - g[:, 1::2]                       # G(p + h e_k) - G(p - h e_k)
-    nn = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+    d = g[0::2] - g[1::2]                             # (3, M): G(p + h e_k) - G(p - h e_k)
+    nn = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     ok = (nn > 0.0) & (nn < np.inf)
-    out[ok] = d[ok] / nn[ok, None]
+    out[ok] = (d[:, ok] / nn[ok]).T
     return out
 
 

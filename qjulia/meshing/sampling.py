@@ -215,8 +215,8 @@ def sample_sparse(grid: Grid, P: np.ndarray, level: float, *, bs: int = 8, step_
             local = si - 2 * bi
             ev = np.zeros(keys.size, np.int64)
             if backend == "numba":
-                jobs = K.subblock_jobs(values, slots, local, sb, ev)
-                packets.grid_samples(jobs, origins, grid.lo, grid.h, grid.n, level, nudge, P, values)
+                where, coords = K.subblock_jobs(values, origins, slots, local, sb, grid.lo, grid.h, grid.n, ev)
+                packets.grid_samples(where, coords, level, nudge, P, values)
             else:
                 K.eval_subblocks(values, origins, slots, local, sb, grid.lo, grid.h, grid.n, level, nudge, P, ev)
             n_eval += int(ev.sum())

@@ -271,18 +271,17 @@ def test_packet_line_march_matches_scalar_on_every_line():
 def test_packet_grid_field_treats_a_non_finite_de_as_inside(mode):
     """Samples in the faulted slab are inside (f = -level), the others as without the fault."""
     j = Julia(c=(-2.0, 0, 0, 0), iterations=60, bailout=1e4)
-    n, h, level = 16, 0.25, 0.01
-    lo = np.full(3, -2.0)
-    jobs = np.array([[0, a, 8, 8] for a in range(1, 16)], np.int64)   # x = -2 + a h, y = z = 0... off-axis
-    jobs[:, 2] = 12                                                   # y = 1: outside the segment
-    origins = np.zeros((1, 3), np.int64)
+    level = 0.01
+    x = np.linspace(-1.9, 1.9, 39)
+    coords = np.stack([x, np.ones_like(x), np.zeros_like(x)], axis=1)   # y = 1: off the segment
+    where = np.zeros((x.size, 4), np.int64)
+    where[:, 1] = np.arange(x.size)
     vals = {}
     for fault in (None, (mode, -0.5, 0.5)):
-        v = np.full((1, n + 1, n + 1, n + 1), np.nan, np.float32)
-        KP.grid_samples(jobs, origins, lo, h, n, level, 1e-3 * h, pack_julia(j, fault=fault), v)
-        vals[fault is None] = v[0, 1:16, 12, 8]
-    x = lo[0] + np.arange(1, 16) * h
+        v = np.full((1, x.size, 1, 1), np.nan, np.float32)
+        KP.grid_samples(where, coords, level, 1e-5, pack_julia(j, fault=fault), v)
+        vals[fault is None] = v[0, :, 0, 0]
     inj = (x >= -0.5) & (x <= 0.5)
-    assert np.all(vals[True] > 0)                                     # no fault: all outside
+    assert inj.sum() >= 9 and np.all(vals[True] > 0)                # no fault: all outside
     assert np.all(vals[False][inj] == np.float32(-level))
     assert np.array_equal(vals[False][~inj], vals[True][~inj])
