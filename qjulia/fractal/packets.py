@@ -389,10 +389,12 @@ def _pass(f, P, q3, trap, deriv):
 
 @njit(inline="always", **_OPTS)
 def _passes(f, P, q3, trap, deriv, idle):
-    """Passes until a fix-up is due: THRESH lanes done, at least one of them busy."""
-    nd = _pass(f, P, q3, trap, deriv)
-    while nd < THRESH or nd <= idle:
+    """Passes until a fix-up is due: THRESH lanes done, at least one of them busy (one
+    call site of the inlined pass, which keeps the compiled code small)."""
+    while True:
         nd = _pass(f, P, q3, trap, deriv)
+        if nd >= THRESH and nd > idle:
+            return
 
 
 @njit(inline="always", **_OPTS)
@@ -978,9 +980,10 @@ def _make_normals(q3):
                             idle += 1
                     if idle == W:
                         break
-                nd = _pass_jacobian(f, P, q3)
-                while nd < THRESH or nd <= idle:
+                while True:
                     nd = _pass_jacobian(f, P, q3)
+                    if nd >= THRESH and nd > idle:
+                        break
                 ne = 0
                 for l in range(W):
                     done = not ((f[_N * W + l] < P[20]) & (f[_R2 * W + l] <= P[21]))
@@ -1028,8 +1031,8 @@ def grid_samples(where, coords, level, nudge, P, values):
         values[where[:, 0], where[:, 1], where[:, 2], where[:, 3]] = v
 
 
-@njit(inline="always", **_OPTS)
-def _line_run(f, l, val, have, line, starts, axis, lo, h, n, step_scale, near, P, q3, out_edges,
+@njit(**_OPTS)
+def _line_run(f, l, val, have, line, starts, axis, lo, h, n, step_scale, near, out_edges,
               out_count, out_evals):
     """Advance line lane l (the scalar ``march_lines`` as a state machine) until it needs
     an orbit (True: started) or the line is done (False: counts written).
@@ -1159,7 +1162,7 @@ def _make_lines(q3):
                             if f[_ID * W + l] >= 0.0:
                                 val = float(_field_value(f[_DE * W + l], level, nudge))
                                 busy = _line_run(f, l, val, True, int(f[_ID * W + l]), starts, axis, lo, h, n,
-                                                 step_scale, near, P, q3, out_edges, out_count, out_evals)
+                                                 step_scale, near, out_edges, out_count, out_evals)
                             while not busy and pos < size:
                                 line = _job(tk, pos, LSEG, ntasks)
                                 pos += 1
@@ -1168,7 +1171,7 @@ def _make_lines(q3):
                                 f[_EV * W + l] = 0.0
                                 f[_LJ * W + l] = 0.0
                                 busy = _line_run(f, l, 0.0, False, line, starts, axis, lo, h, n, step_scale, near,
-                                                 P, q3, out_edges, out_count, out_evals)
+                                                 out_edges, out_count, out_evals)
                                 f[_ID * W + l] = float(line)
                             if not busy:
                                 f[_ID * W + l] = -1.0
