@@ -1,8 +1,7 @@
 """Numba kernels of the mesher: the signed field at grid indices, the seed-line march,
-sub-block and dense evaluation (scalar: one sample per step, the readable reference),
-and the bookkeeping the packet versions of :mod:`qjulia.fractal.packets` need
-(:func:`subblock_jobs`). No I/O, no dataclasses; P is packed as in
-:mod:`qjulia.fractal.params`.
+sub-block and dense evaluation: scalar code, one sample per step, the readable
+reference of the packet versions in :mod:`qjulia.fractal.packets`. No I/O, no
+dataclasses; P is packed as in :mod:`qjulia.fractal.params`.
 
 The numpy twin of the field is :func:`qjulia.fractal.reference.orbit` (f = DE - level);
 tests assert the sparse path built on these kernels reproduces the dense one face for face,
@@ -146,54 +145,6 @@ def eval_subblocks(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, 
                             lo, h, n, level, nudge, P)
                         ev += 1
         out_evals[t] = ev
-
-
-@njit(cache=True)
-def subblock_jobs(values, origins, slots, subs, sb, lo, h, n, out_evals):
-    """The samples of sub-blocks still to evaluate (the work of :func:`eval_subblocks`, for
-    :func:`qjulia.fractal.packets.grid_samples`), each listed once.
-
-    values (K, m, m, m) float32, NaN where not yet evaluated; origins (K, 3) int64;
-    task t is sub-block subs[t] (3,) of block slots[t]. Samples on the grid's outer
-    layer are set to h at once (as ``field_sample`` does); the others are returned as
-    where (R, 4) int64 rows (slot, a, b, c) and their scene points coords (R, 3)
-    float64 (lo + index * h, as ``field_sample`` computes them), and marked +inf
-    (queued) so a sample that two sub-blocks share is listed once. out_evals[t]:
-    samples of task t (border ones included).
-    """
-    e = sb + 1
-    where = np.empty((slots.shape[0] * e * e * e, 4), np.int64)
-    coords = np.empty((slots.shape[0] * e * e * e, 3))
-    r = 0
-    for t in range(slots.shape[0]):
-        s = slots[t]
-        a0 = subs[t, 0] * sb
-        b0 = subs[t, 1] * sb
-        c0 = subs[t, 2] * sb
-        ev = 0
-        for i in range(e):
-            for j in range(e):
-                for k in range(e):
-                    if not np.isnan(values[s, a0 + i, b0 + j, c0 + k]):
-                        continue
-                    ev += 1
-                    gi = origins[s, 0] + a0 + i
-                    gj = origins[s, 1] + b0 + j
-                    gk = origins[s, 2] + c0 + k
-                    if gi <= 0 or gj <= 0 or gk <= 0 or gi >= n or gj >= n or gk >= n:
-                        values[s, a0 + i, b0 + j, c0 + k] = np.float32(h)
-                        continue
-                    values[s, a0 + i, b0 + j, c0 + k] = np.inf
-                    where[r, 0] = s
-                    where[r, 1] = a0 + i
-                    where[r, 2] = b0 + j
-                    where[r, 3] = c0 + k
-                    coords[r, 0] = lo[0] + gi * h
-                    coords[r, 1] = lo[1] + gj * h
-                    coords[r, 2] = lo[2] + gk * h
-                    r += 1
-        out_evals[t] = ev
-    return where[:r], coords[:r]
 
 
 @njit(cache=True, parallel=True)

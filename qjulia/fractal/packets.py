@@ -53,7 +53,7 @@ from numba.extending import intrinsic
 from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
 
 __all__ = ["W", "K", "THRESH", "plog", "has_q3", "task_layout", "ensure_compiled", "KERNELS", "trace_rays",
-           "shadow_rays", "de_points", "normals_analytic", "potentials", "grid_samples", "march_lines"]
+           "shadow_rays", "de_points", "normals_analytic", "potentials", "eval_subblocks", "march_lines"]
 
 #: lanes per packet: 32 float64 = four AVX-512 (eight AVX2) vectors per field
 W = 32
@@ -138,8 +138,6 @@ _J = 25                           # 12 fields: the Jacobian of the analytic norm
 _GO, _SX, _SY, _SZ = 37, 38, 39, 40   # start an orbit at (SX, SY, SZ) in the next vector start
 _CNTL = 41                        # jobs a lane took (point kernels: lane l takes jobs l, l + W, ...)
 _NF = 42
-# the mesher's line state (aliases of the ray fields, which lines do not use)
-_LI, _LV, _LJ, _LM, _LA, _LVA, _LW, _PH, _CNT, _EV = 17, 18, 19, 20, 21, 22, 23, 24, 25, 26
 
 
 def has_q3(P: np.ndarray) -> bool:
@@ -725,7 +723,7 @@ def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps,
 
 
 #: what a point kernel computes per point (the three columns of its output rows)
-_WHAT_DE, _WHAT_POTENTIAL, _WHAT_FIELD = 0, 1, 2
+_WHAT_DE, _WHAT_POTENTIAL = 0, 1
 
 
 def _make_points(q3, what):
@@ -763,8 +761,6 @@ def _make_points(q3, what):
                         v = -math.inf if r2 <= 0.0 else g
                     else:
                         done, v = _lane_de(f, l, dp)
-                        if what == _WHAT_FIELD:
-                            v = float(_field_value(v, level, nudge))
                     f[_DE * W + l] = v
                     if trap:
                         f[_RES * W + l] = math.sqrt(f[_TRAP * W + l])
@@ -772,13 +768,13 @@ def _make_points(q3, what):
     return run
 
 
-_POINTS = {w: _variants(lambda q3, w=w: _make_points(q3, w)) for w in (_WHAT_DE, _WHAT_POTENTIAL, _WHAT_FIELD)}
+_POINTS = {w: _variants(lambda q3, w=w: _make_points(q3, w)) for w in (_WHAT_DE, _WHAT_POTENTIAL)}
 
 
 def _run_points(what, pts, P, level=0.0, nudge=0.0):
     """(M, 3) float64 rows of the point kernel `what` at pts (M, 3) float64 (M > 0)."""
     q3 = has_q3(P)
-    ensure_compiled((("points", "potentials", "grid")[what],), q3)
+    ensure_compiled((("points", "potentials")[what],), q3)
     m = pts.shape[0]
     nt = task_layout(m)
     out = np.empty((m + nt, 3))
@@ -1011,6 +1007,13 @@ def normals_analytic(points, P, out):
 # the mesher: field samples at grid indices, and the seed-line march
 
 
+@njit(cache=True, error_model="numpy")
+def _grid_point(lo, i, h):
+    """lo + i h, rounded as the scalar ``field_sample`` rounds it: compiled without
+    contraction (an FMA here could move a sample by an ulp, and the mesh with it)."""
+    return lo + i * h
+
+
 @njit(inline="always", **_OPTS)
 def _field_value(de, level, nudge):
     """The scalar ``field_sample``'s value from a DE: float32 f = DE - level, a
@@ -1022,37 +1025,124 @@ def _field_value(de, level, nudge):
     return np.float32(v)
 
 
-def grid_samples(where, coords, level, nudge, P, values):
-    """Field samples (scalar ``field_sample``, off the grid border) into block arrays:
-    sample r at scene point coords[r] (R, 3) float64 sets values[where[r]] (where (R, 4)
-    int64 rows slot, a, b, c of values (S, m, m, m) float32)."""
-    if where.shape[0]:
-        v = _run_points(_WHAT_FIELD, coords, P, level, nudge)[:, 0].astype(np.float32)
-        values[where[:, 0], where[:, 1], where[:, 2], where[:, 3]] = v
+def _make_subblocks(q3):
+    @njit(parallel=True, **_OPTS)
+    def run(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, ntasks, out_evals):
+        nsub = slots.shape[0]
+        e = sb + 1
+        for tk in prange(ntasks):
+            f = _lanes(P)
+            lo0 = lo[0]
+            lo1 = lo[1]
+            lo2 = lo[2]
+            hv = np.float32(h)
+            t = np.int64(tk)  # this task's sub-blocks: tk, tk + ntasks, ...; cursor (i, j, k) in t
+            i = 0
+            j = 0
+            k = 0
+            ne = 1
+            idle = 0
+            while True:
+                if ne > 0:
+                    idle = 0
+                    for l in range(W):
+                        if f[_END * W + l] != 0.0:
+                            f[_END * W + l] = 0.0
+                            if f[_ID * W + l] >= 0.0:  # the finished sample, at its block index
+                                values[int(f[_X * W + l]), int(f[_Y * W + l]), int(f[_Z * W + l]),
+                                       int(f[_T * W + l])] = _field_value(f[_DE * W + l], level, nudge)
+                            f[_ID * W + l] = -1.0
+                            f[_N * W + l] = P[20]
+                            while t < nsub:  # the next sample still NaN (not known, not claimed)
+                                s = slots[t]
+                                a = subs[t, 0] * sb + i
+                                b = subs[t, 1] * sb + j
+                                c = subs[t, 2] * sb + k
+                                tt = t
+                                k += 1
+                                if k == e:
+                                    k = 0
+                                    j += 1
+                                    if j == e:
+                                        j = 0
+                                        i += 1
+                                        if i == e:
+                                            i = 0
+                                            t += ntasks
+                                if not np.isnan(values[s, a, b, c]):
+                                    continue
+                                out_evals[tt] += 1
+                                gi = origins[s, 0] + a
+                                gj = origins[s, 1] + b
+                                gk = origins[s, 2] + c
+                                if gi <= 0 or gj <= 0 or gk <= 0 or gi >= n or gj >= n or gk >= n:
+                                    values[s, a, b, c] = hv
+                                    continue
+                                values[s, a, b, c] = np.inf  # claimed: a shared sample is listed once
+                                f[_ID * W + l] = float(tt)
+                                f[_X * W + l] = s
+                                f[_Y * W + l] = a
+                                f[_Z * W + l] = b
+                                f[_T * W + l] = c
+                                _defer_start(f, l, _grid_point(lo0, gi, h), _grid_point(lo1, gj, h),
+                                             _grid_point(lo2, gk, h))
+                                break
+                        if f[_ID * W + l] < 0.0:
+                            idle += 1
+                    if idle == W:
+                        break
+                    _start(f, P, q3)
+                _passes(f, P, q3, False, True, idle)
+                ne = _de_fixup(f, P)
+    return run
+
+
+_SUBBLOCKS = _variants(_make_subblocks)
+
+
+def eval_subblocks(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, out_evals):
+    """Packet twin of :func:`qjulia.fractal.grid_kernels.eval_subblocks` (same arguments and
+    results): the NaN samples of sub-blocks subs[t] of blocks slots[t] in values (K, m, m,
+    m) float32, evaluated at their global grid index; out_evals[t] (int64, zeroed here):
+    samples task t evaluated. Sub-blocks are dealt round-robin to the tasks, whose lanes
+    take their samples in order; a sample two sub-blocks share is evaluated once,
+    unless two threads reach it at the same time (both then write the same value)."""
+    q3 = has_q3(P)
+    ensure_compiled(("subblocks",), q3)
+    out_evals[:] = 0
+    if slots.shape[0]:
+        nt = max(1, min(slots.shape[0], 4 * get_num_threads()))
+        _SUBBLOCKS[q3](values, origins, slots, subs, int(sb), lo, float(h), int(n), float(level), float(nudge),
+                       P, nt, out_evals)
+
+
+# the mesher's line state: floats in f (value at i, at a, at j), integers in g[row, lane]
+_LV, _LVA, _LW = 17, 18, 19
+_GPH, _GI, _GJ, _GM, _GA, _GCNT, _GEV, _GLINE = 0, 1, 2, 3, 4, 5, 6, 7
 
 
 @njit(**_OPTS)
-def _line_run(f, l, val, have, line, starts, axis, lo, h, n, step_scale, near, out_edges,
-              out_count, out_evals):
+def _line_run(f, g, l, val, have, starts, axis, lo, h, n, step_scale, near, out_edges, out_count, out_evals):
     """Advance line lane l (the scalar ``march_lines`` as a state machine) until it needs
     an orbit (True: started) or the line is done (False: counts written).
 
-    val: the field value of the sample requested last (have=True). Phases PH:
-    4 the line's first sample, 0 the sample at the jump target j, 1 a re-scan sample
-    at m < j, 2 jump on from i, 3 the next re-scan step. Samples on the grid's
-    border need no orbit (their value is h) and are consumed at once.
+    val: the field value of the sample requested last (have=True). Phases: 4 the line's
+    first sample, 0 the sample at the jump target j, 1 a re-scan sample at m < j, 2 jump
+    on from i, 3 the next re-scan step. Samples on the grid's border need no orbit
+    (their value is h) and are consumed at once.
     """
     cap = out_edges.shape[1]
-    ph = int(f[_PH * W + l])
-    i = int(f[_LI * W + l])
+    line = g[_GLINE, l]
+    ph = g[_GPH, l]
+    i = g[_GI, l]
+    j = g[_GJ, l]
+    m = g[_GM, l]
+    a = g[_GA, l]
+    cnt = g[_GCNT, l]
+    ev = g[_GEV, l]
     v = f[_LV * W + l]
-    j = int(f[_LJ * W + l])
-    m = int(f[_LM * W + l])
-    a = int(f[_LA * W + l])
     va = f[_LVA * W + l]
     w = f[_LW * W + l]
-    cnt = int(f[_CNT * W + l])
-    ev = int(f[_EV * W + l])
     b0 = starts[line, 0]
     b1 = starts[line, 1]
     b2 = starts[line, 2]
@@ -1128,17 +1218,17 @@ def _line_run(f, l, val, have, line, starts, axis, lo, h, n, step_scale, near, o
             val = float(np.float32(h))
             have = True
             continue
-        f[_PH * W + l] = ph
-        f[_LI * W + l] = i
+        g[_GPH, l] = ph
+        g[_GI, l] = i
+        g[_GJ, l] = j
+        g[_GM, l] = m
+        g[_GA, l] = a
+        g[_GCNT, l] = cnt
+        g[_GEV, l] = ev
         f[_LV * W + l] = v
-        f[_LJ * W + l] = j
-        f[_LM * W + l] = m
-        f[_LA * W + l] = a
         f[_LVA * W + l] = va
         f[_LW * W + l] = w
-        f[_CNT * W + l] = cnt
-        f[_EV * W + l] = ev
-        _defer_start(f, l, lo[0] + gi * h, lo[1] + gj * h, lo[2] + gk * h)
+        _defer_start(f, l, _grid_point(lo[0], gi, h), _grid_point(lo[1], gj, h), _grid_point(lo[2], gk, h))
         return True
 
 
@@ -1149,6 +1239,7 @@ def _make_lines(q3):
         for tk in prange(ntasks):
             size = _task_size(tk, starts.shape[0], LSEG, ntasks)
             f = _lanes(P)
+            g = np.zeros((8, W), np.int64)
             pos = 0
             ne = 1
             idle = 0
@@ -1158,23 +1249,26 @@ def _make_lines(q3):
                     for l in range(W):
                         if f[_END * W + l] != 0.0:
                             f[_END * W + l] = 0.0
+                            have = f[_ID * W + l] >= 0.0   # the sample it asked for, else a new line
+                            val = float(_field_value(f[_DE * W + l], level, nudge))
                             busy = False
-                            if f[_ID * W + l] >= 0.0:
-                                val = float(_field_value(f[_DE * W + l], level, nudge))
-                                busy = _line_run(f, l, val, True, int(f[_ID * W + l]), starts, axis, lo, h, n,
-                                                 step_scale, near, out_edges, out_count, out_evals)
-                            while not busy and pos < size:
-                                line = _job(tk, pos, LSEG, ntasks)
-                                pos += 1
-                                f[_PH * W + l] = 4.0
-                                f[_CNT * W + l] = 0.0
-                                f[_EV * W + l] = 0.0
-                                f[_LJ * W + l] = 0.0
-                                busy = _line_run(f, l, 0.0, False, line, starts, axis, lo, h, n, step_scale, near,
+                            while True:
+                                if not have:
+                                    if pos >= size:
+                                        break
+                                    g[_GLINE, l] = _job(tk, pos, LSEG, ntasks)
+                                    g[_GPH, l] = 4
+                                    g[_GCNT, l] = 0
+                                    g[_GEV, l] = 0
+                                    g[_GJ, l] = 0
+                                    pos += 1
+                                busy = _line_run(f, g, l, val, have, starts, axis, lo, h, n, step_scale, near,
                                                  out_edges, out_count, out_evals)
-                                f[_ID * W + l] = float(line)
+                                if busy:
+                                    break
+                                have = False
+                            f[_ID * W + l] = float(g[_GLINE, l]) if busy else -1.0
                             if not busy:
-                                f[_ID * W + l] = -1.0
                                 f[_N * W + l] = P[20]
                         if f[_ID * W + l] < 0.0:
                             idle += 1
@@ -1224,8 +1318,11 @@ def _prime(kind: str, q3: bool) -> None:
                    np.zeros(1, np.int32), i1)
     elif kind == "shadow":
         _SHADOW[q3](p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1))
-    elif kind in ("points", "potentials", "grid"):
-        _POINTS[("points", "potentials", "grid").index(kind)][q3](p1, P, 0.0, 0.0, 1, np.zeros((2, 3)))
+    elif kind in ("points", "potentials"):
+        _POINTS[("points", "potentials").index(kind)][q3](p1, P, 0.0, 0.0, 1, np.zeros((2, 3)))
+    elif kind == "subblocks":
+        _SUBBLOCKS[q3](np.zeros((1, 2, 2, 2), np.float32), np.zeros((1, 3), np.int64), i1, np.zeros((1, 3), np.int64),
+                       1, np.zeros(3), 1.0, 1, 0.0, 0.0, P, 1, np.zeros(1, np.int64))
     elif kind == "normals":
         _NORMALS[q3](p1, P, 1, np.zeros((1, 3)))
     elif kind == "lines":
@@ -1242,7 +1339,7 @@ def _numba_ready():
 
 
 #: the packet kernel families, as named by :func:`ensure_compiled`
-KERNELS = ("trace", "shadow", "points", "potentials", "normals", "grid", "lines")
+KERNELS = ("trace", "shadow", "points", "potentials", "normals", "subblocks", "lines")
 _READY: set = set()   # (kind, q3) loaded in this process (numba's dispatchers hold the code)
 _READY_LOCK = threading.Lock()
 

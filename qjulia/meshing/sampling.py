@@ -214,11 +214,8 @@ def sample_sparse(grid: Grid, P: np.ndarray, level: float, *, bs: int = 8, step_
             slots = slot_of[bkey].astype(np.int64)
             local = si - 2 * bi
             ev = np.zeros(keys.size, np.int64)
-            if backend == "numba":
-                where, coords = K.subblock_jobs(values, origins, slots, local, sb, grid.lo, grid.h, grid.n, ev)
-                packets.grid_samples(where, coords, level, nudge, P, values)
-            else:
-                K.eval_subblocks(values, origins, slots, local, sb, grid.lo, grid.h, grid.n, level, nudge, P, ev)
+            evaluate = packets.eval_subblocks if backend == "numba" else K.eval_subblocks
+            evaluate(values, origins, slots, local, sb, grid.lo, grid.h, grid.n, level, nudge, P, ev)
             n_eval += int(ev.sum())
             n_sub += keys.size
             vals = np.empty((keys.size, sb + 1, sb + 1, sb + 1), np.float32)

@@ -235,8 +235,8 @@ def test_packet_sampler_gives_the_same_mesh(julia, n):
     assert np.array_equal(a.values, b.values)
     for k in ("line_evals", "seed_blocks", "evaluated_subblocks", "active_subblocks", "active_blocks"):
         assert a.stats[k] == b.stats[k], k
-    # the scalar flood may evaluate a shared sample twice when two threads reach it at once
-    assert a.stats["de_evals"] <= b.stats["de_evals"] <= 1.01 * a.stats["de_evals"]
+    # both floods may evaluate a shared sample twice when two threads reach it at once
+    assert abs(a.stats["de_evals"] - b.stats["de_evals"]) <= 0.01 * b.stats["de_evals"]
     va, fa = mesh_blocks(a.origins, a.values, n, active=a.active)
     vb, fb = mesh_blocks(b.origins, b.values, n, active=b.active)
     assert fa.shape[0] > 100 and np.array_equal(fa, fb) and np.array_equal(va, vb)
@@ -269,19 +269,28 @@ def test_packet_line_march_matches_scalar_on_every_line():
 
 @pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
 def test_packet_grid_field_treats_a_non_finite_de_as_inside(mode):
-    """Samples in the faulted slab are inside (f = -level), the others as without the fault."""
+    """Sub-block samples in the faulted slab are inside (f = -level), the others as without
+    the fault, and the scalar kernel agrees."""
+    from qjulia.fractal import grid_kernels as G
     j = Julia(c=(-2.0, 0, 0, 0), iterations=60, bailout=1e4)
-    level = 0.01
-    x = np.linspace(-1.9, 1.9, 39)
-    coords = np.stack([x, np.ones_like(x), np.zeros_like(x)], axis=1)   # y = 1: off the segment
-    where = np.zeros((x.size, 4), np.int64)
-    where[:, 1] = np.arange(x.size)
+    n, h, level, sb = 24, 0.125, 0.01, 4
+    lo = np.array([-1.5, 0.5, -1.5])                       # y in [0.5, 3.5]: off the segment
+    origins = np.array([[4, 2, 8]], np.int64)              # x = -1.5 + (4..12) h in [-1, 0]
+    subs = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)], np.int64)
+    slots = np.zeros(len(subs), np.int64)
     vals = {}
     for fault in (None, (mode, -0.5, 0.5)):
-        v = np.full((1, x.size, 1, 1), np.nan, np.float32)
-        KP.grid_samples(where, coords, level, 1e-5, pack_julia(j, fault=fault), v)
-        vals[fault is None] = v[0, :, 0, 0]
+        P = pack_julia(j, fault=fault)
+        for name, ev_fn in (("packet", KP.eval_subblocks), ("scalar", G.eval_subblocks)):
+            v = np.full((1, 2 * sb + 1, 2 * sb + 1, 2 * sb + 1), np.nan, np.float32)
+            ev = np.zeros(len(subs), np.int64)
+            ev_fn(v, origins, slots, subs, sb, lo, h, n, level, 1e-3 * h, P, ev)
+            assert not np.isnan(v).any() and ev.sum() == v.size
+            vals[fault is None, name] = v[0]
+    x = lo[0] + (origins[0, 0] + np.arange(2 * sb + 1)) * h
     inj = (x >= -0.5) & (x <= 0.5)
-    assert inj.sum() >= 9 and np.all(vals[True] > 0)                # no fault: all outside
-    assert np.all(vals[False][inj] == np.float32(-level))
-    assert np.array_equal(vals[False][~inj], vals[True][~inj])
+    assert inj.sum() >= 4 and np.all(vals[True, "packet"] > 0)      # no fault: all outside
+    assert np.all(vals[False, "packet"][inj] == np.float32(-level))
+    assert np.array_equal(vals[False, "packet"][~inj], vals[True, "packet"][~inj])
+    for fault in (True, False):
+        assert np.array_equal(vals[fault, "packet"], vals[fault, "scalar"])
