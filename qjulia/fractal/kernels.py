@@ -1,8 +1,11 @@
 """Numba kernels: scalar kernels (one point, one ray) and their parallel drivers.
 
-No I/O, no dataclasses: parameters travel as the packed float64 arrays ``P``
-and ``T`` of :mod:`qjulia.fractal.params`. The numpy twins of these kernels
-are in :mod:`qjulia.fractal.reference`; tests assert they agree.
+The readable reference: the packet kernels of :mod:`qjulia.fractal.packets`, which
+the library runs, are checked against these (``backend="scalar"`` runs them, and
+the benchmarks time them as the previous kernel). No I/O, no dataclasses:
+parameters travel as the packed float64 arrays ``P`` and ``T`` of
+:mod:`qjulia.fractal.params`. The numpy twins of these kernels are in
+:mod:`qjulia.fractal.reference`; tests assert they agree.
 """
 from __future__ import annotations
 

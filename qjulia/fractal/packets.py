@@ -1,9 +1,10 @@
 """Packet kernels: the hot orbit loops run across W rays (or points) at once, for SIMD.
 
-The scalar kernels of :mod:`qjulia.fractal.kernels` (the readable reference)
+The scalar kernels of :mod:`qjulia.fractal.kernels` and
+:mod:`qjulia.fractal.grid_kernels` (the readable reference, ``backend="scalar"``)
 trace one ray per task: each Julia iteration waits for the previous one, a
 latency-bound chain, and the vector units idle. Here each task keeps W *lanes*
-busy:
+busy (persistent lanes):
 
 * all lane state lives in one flat float64 buffer ``f`` of NF * W values, field
   ``F`` of lane ``l`` at ``F * W + l``; W, K and the fields are compile-time
@@ -14,28 +15,39 @@ busy:
   vector operations;
 * once at least THRESH lanes are done, one branch-free *fix-up* loop over all
   lanes computes the DE (with :func:`plog`, an inlined polynomial log: libm's
-  does not vectorise), the per-job decision (hit, miss, step, occlusion) and the
+  does not vectorise), the per-ray decision (hit, miss, step, occlusion) and the
   orbit restart at the next point;
-* a lane whose job ended (or needs branchy bookkeeping: bisection, the mesher's
-  line logic) is handled by a scalar loop, which writes its results and refills
-  it from the task's queue; ``prange`` runs over tasks of interleaved segments of
-  the input (rows of the image), so every thread gets an even share.
+* a lane whose job ended is refilled from its task's queue by scalar code, and
+  its orbit started by a vector loop (:func:`_start`). Rays (primary, shadow) and
+  seed lines have a branchy handler (ends are rare: tens of DE per ray; the line
+  logic is a state machine); point jobs (DE/trap values, potentials) refill
+  branch-free, lane l taking the task's jobs l, l + W, ... (:func:`_refill_points`).
+  The refills are scalar because LLVM does not emit gathers for this CPU (they
+  are slow on it): a vector refill compiles to scalar code anyway;
+* ``prange`` runs over tasks of interleaved segments of the input (SEG rays of an
+  image row), so every thread gets an even share of the image.
 
 Results equal the scalar kernels' up to rounding (FMA contraction and the
-polynomial log differ from libm by about an ulp): tests assert the same hit
-mask, step and iteration counts, and depth within 1e-12 relative.
+polynomial log move a DE by about an ulp): tests assert the same hit mask,
+identical step and iteration counts and depth within 1e-12 relative on the
+benchmark scene, and the same mesh samples bit for bit (grid points are rounded
+as the scalar kernel rounds them, :func:`_grid_point`).
 
 Compilation: ``error_model='numpy'`` (no zero-division branches),
 ``boundscheck=False``, and fastmath limited to ``{'contract'}`` (FMA): full
 fastmath assumes no NaN/inf and may fold away the rule that a non-finite DE is
 a hit (inside). When c3 = 0 and the slice has no 4th component, q3 stays
-exactly 0; every kernel has a variant compiled without it (:func:`has_q3`).
-Vector width: numba compiles for the host CPU; on AVX-512 CPUs LLVM prefers
-256-bit vectors unless ``NUMBA_CPU_FEATURES`` says otherwise (see
-:mod:`qjulia.fractal.simd`).
+exactly 0: every kernel has a variant compiled without it (:func:`has_q3`;
+measured +9 % on the benchmark render), built by a factory whose flag numba
+treats as a constant. Vector width: LLVM prefers 256-bit vectors on AVX-512
+Intel CPUs unless ``NUMBA_CPU_FEATURES`` says otherwise (see
+:mod:`qjulia.fractal.simd`). The first use of a kernel in a process loads it
+from numba's cache or compiles it (about a minute for all of them, once):
+:func:`ensure_compiled`, which announces a compile on the ``qjulia.compile``
+logger.
 
-Parameters are packed as in :mod:`qjulia.fractal.params`; every kernel here
-has the signature and outputs of its scalar counterpart.
+Parameters are packed as in :mod:`qjulia.fractal.params`; every public kernel
+here has the arguments and outputs of its scalar counterpart.
 """
 from __future__ import annotations
 
