@@ -59,6 +59,22 @@ def _line_sample(axis, i, b0, b1, b2, lo, h, n, level, nudge, P):
     return field_sample(b0, b1, i, lo, h, n, level, nudge, P)
 
 
+@njit(cache=True, inline="always")
+def jump_target(i, v, h, n, step_scale, near):
+    """The next sample index of the seed-line march from sample i of field value v:
+    i + floor(step_scale * v / h) when that is more than one sample on and v is over
+    `near` voxels, else i + 1; at most n."""
+    dist = v / h
+    j = i + 1
+    if dist > near:
+        jump = int(math.floor(step_scale * dist))
+        if jump > 1:
+            j = i + jump
+        if j > n:
+            j = n
+    return j
+
+
 @njit(cache=True, parallel=True)
 def march_lines(starts, axis, lo, h, n, level, nudge, step_scale, near, P, out_edges, out_count, out_evals):
     """Find sign changes of the field along grid lines with the sphere-trace kernel.
@@ -84,14 +100,7 @@ def march_lines(starts, axis, lo, h, n, level, nudge, step_scale, near, P, out_e
         v = _line_sample(axis, 0, b0, b1, b2, lo, h, n, level, nudge, P)
         ev = 1
         while i < n:
-            dist = v / h
-            j = i + 1
-            if dist > near:
-                jump = int(math.floor(step_scale * dist))
-                if jump > 1:
-                    j = i + jump
-                if j > n:
-                    j = n
+            j = jump_target(i, v, h, n, step_scale, near)
             w = _line_sample(axis, j, b0, b1, b2, lo, h, n, level, nudge, P)
             ev += 1
             if (w < 0) != (v < 0):

@@ -62,6 +62,8 @@ from numba import get_num_threads, njit, prange
 from numba.core import types
 from numba.extending import intrinsic
 
+from .grid_kernels import jump_target
+from .kernels import sphere_interval
 from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
 
 __all__ = ["W", "K", "THRESH", "plog", "has_q3", "task_layout", "ensure_compiled", "KERNELS", "trace_rays",
@@ -446,22 +448,6 @@ def _de_fixup(f, P):
     return ne
 
 
-@njit(inline="always", **_OPTS)
-def _sphere(ex, ey, ez, dx, dy, dz, R):
-    """Ray o + t d (|d| = 1) against the ball |p| <= R: (t0, t1), t0 > t1 if missed."""
-    b = ex * dx + ey * dy + ez * dz
-    cc = ex * ex + ey * ey + ez * ez - R * R
-    disc = b * b - cc
-    if disc <= 0.0:
-        return 1.0, -1.0
-    s = math.sqrt(disc)
-    t1 = -b + s
-    t0 = -b - s
-    if t0 < 0.0:
-        t0 = 0.0
-    return t0, t1
-
-
 def _variants(make):
     """{q3: kernel} for q3 in (True, False): make(q3) returns a kernel compiled for it."""
     return {True: make(True), False: make(False)}
@@ -579,7 +565,7 @@ def _make_trace(q3):
                                 dx = dirs[i, 0]
                                 dy = dirs[i, 1]
                                 dz = dirs[i, 2]
-                                t0, t1 = _sphere(ex, ey, ez, dx, dy, dz, T[5])
+                                t0, t1 = sphere_interval(ex, ey, ez, dx, dy, dz, T[5])
                                 if t0 > t1 or T[4] < 1.0:  # misses the ball / no steps allowed
                                     out_t[i] = math.inf if t0 > t1 else t0
                                     out_status[i] = MISS if t0 > t1 else EXHAUSTED
@@ -692,7 +678,7 @@ def _make_shadow(q3):
                                 px = points[i, 0]
                                 py = points[i, 1]
                                 pz = points[i, 2]
-                                t0, t1 = _sphere(px, py, pz, lx, ly, lz, R)
+                                t0, t1 = sphere_interval(px, py, pz, lx, ly, lz, R)
                                 if max_steps < 1 or 0.0 > t1:
                                     out[i] = 1.0
                                     continue
@@ -1211,14 +1197,7 @@ def _line_run(f, g, l, val, have, starts, axis, lo, h, n, step_scale, near, out_
                 out_count[line] = cnt
                 out_evals[line] = ev
                 return False
-            dist = v / h
-            j = i + 1
-            if dist > near:
-                jump = int(math.floor(step_scale * dist))
-                if jump > 1:
-                    j = i + jump
-                if j > n:
-                    j = n
+            j = jump_target(i, v, h, n, step_scale, near)
             s = j
             ph = 0
         # request the sample at index s along the axis
