@@ -61,8 +61,8 @@ def timed_sampling(backend: str, grid, P, level):
     from qjulia.fractal import grid_kernels, packets
     from qjulia.meshing.sampling import sample_sparse
     spent = [0.0]
-    patched = [(packets, "march_lines"), (packets, "grid_samples"), (grid_kernels, "march_lines"),
-               (grid_kernels, "eval_subblocks"), (grid_kernels, "subblock_jobs")]
+    patched = [(packets, "march_lines"), (packets, "eval_subblocks"), (grid_kernels, "march_lines"),
+               (grid_kernels, "eval_subblocks")]
     saved = [(m, n, getattr(m, n)) for m, n in patched]
 
     def timer(fn):

@@ -163,6 +163,8 @@ def has_q3(P: np.ndarray) -> bool:
 SEG = 64
 #: seed lines per segment (a line is a long job)
 LSEG = 4
+#: sub-blocks per segment (neighbours share cache lines of their block's samples)
+SSEG = 16
 
 
 def task_layout(m: int, seg: int = SEG) -> int:
@@ -733,7 +735,7 @@ def _make_points(q3, what):
         m = pts.shape[0]
         for tk in prange(ntasks):
             size = _task_size(tk, m, SEG, ntasks)
-            scratch = m + tk  # the row this task's unfinished lanes write
+            scratch = m + 8 * tk  # the row this task's unfinished lanes write (a cache line apart)
             f = _lanes(P)
             dp = _de_params(P)
             maxit = P[20]
@@ -775,7 +777,7 @@ def _run_points(what, pts, P, level=0.0, nudge=0.0):
     ensure_compiled((("points", "potentials")[what],), q3)
     m = pts.shape[0]
     nt = task_layout(m)
-    out = np.empty((m + nt, 3))
+    out = np.empty((m + 8 * nt, 3))
     _POINTS[what][q3](pts, P, float(level), float(nudge), nt, out)
     return out[:m]
 
@@ -1034,10 +1036,13 @@ def _make_subblocks(q3):
             lo1 = lo[1]
             lo2 = lo[2]
             hv = np.float32(h)
-            t = np.int64(tk)  # this task's sub-blocks: tk, tk + ntasks, ...; cursor (i, j, k) in t
+            size = _task_size(tk, nsub, SSEG, ntasks)  # segments of SSEG sub-blocks, round-robin
+            p = 0
+            t = _job(tk, 0, SSEG, ntasks)  # the current sub-block; cursor (i, j, k) in it
             i = 0
             j = 0
             k = 0
+            cnt = 0
             ne = 1
             idle = 0
             while True:
@@ -1051,12 +1056,13 @@ def _make_subblocks(q3):
                                        int(f[_T * W + l])] = _field_value(f[_DE * W + l], level, nudge)
                             f[_ID * W + l] = -1.0
                             f[_N * W + l] = P[20]
-                            while t < nsub:  # the next sample still NaN (not known, not claimed)
+                            while p < size:  # the next sample still NaN (not known, not claimed)
                                 s = slots[t]
                                 a = subs[t, 0] * sb + i
                                 b = subs[t, 1] * sb + j
                                 c = subs[t, 2] * sb + k
                                 tt = t
+                                last = (i == e - 1) & (j == e - 1) & (k == e - 1)
                                 k += 1
                                 if k == e:
                                     k = 0
@@ -1066,17 +1072,24 @@ def _make_subblocks(q3):
                                         i += 1
                                         if i == e:
                                             i = 0
-                                            t += ntasks
-                                if not np.isnan(values[s, a, b, c]):
+                                            p += 1
+                                            t = _job(tk, p, SSEG, ntasks)
+                                take = False
+                                if np.isnan(values[s, a, b, c]):
+                                    cnt += 1
+                                    gi = origins[s, 0] + a
+                                    gj = origins[s, 1] + b
+                                    gk = origins[s, 2] + c
+                                    if gi <= 0 or gj <= 0 or gk <= 0 or gi >= n or gj >= n or gk >= n:
+                                        values[s, a, b, c] = hv
+                                    else:
+                                        values[s, a, b, c] = np.inf  # claimed: a shared sample is listed once
+                                        take = True
+                                if last:  # one write per sub-block (counting in place would share cache lines)
+                                    out_evals[tt] = cnt
+                                    cnt = 0
+                                if not take:
                                     continue
-                                out_evals[tt] += 1
-                                gi = origins[s, 0] + a
-                                gj = origins[s, 1] + b
-                                gk = origins[s, 2] + c
-                                if gi <= 0 or gj <= 0 or gk <= 0 or gi >= n or gj >= n or gk >= n:
-                                    values[s, a, b, c] = hv
-                                    continue
-                                values[s, a, b, c] = np.inf  # claimed: a shared sample is listed once
                                 f[_ID * W + l] = float(tt)
                                 f[_X * W + l] = s
                                 f[_Y * W + l] = a
@@ -1102,14 +1115,14 @@ def eval_subblocks(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, 
     """Packet twin of :func:`qjulia.fractal.grid_kernels.eval_subblocks` (same arguments and
     results): the NaN samples of sub-blocks subs[t] of blocks slots[t] in values (K, m, m,
     m) float32, evaluated at their global grid index; out_evals[t] (int64, zeroed here):
-    samples task t evaluated. Sub-blocks are dealt round-robin to the tasks, whose lanes
-    take their samples in order; a sample two sub-blocks share is evaluated once,
+    samples task t evaluated. Segments of SSEG sub-blocks are dealt round-robin to the
+    tasks, whose lanes take their samples in order; a sample two sub-blocks share is evaluated once,
     unless two threads reach it at the same time (both then write the same value)."""
     q3 = has_q3(P)
     ensure_compiled(("subblocks",), q3)
     out_evals[:] = 0
     if slots.shape[0]:
-        nt = max(1, min(slots.shape[0], 4 * get_num_threads()))
+        nt = task_layout(slots.shape[0], SSEG)
         _SUBBLOCKS[q3](values, origins, slots, subs, int(sb), lo, float(h), int(n), float(level), float(nudge),
                        P, nt, out_evals)
 

@@ -294,3 +294,51 @@ def test_packet_grid_field_treats_a_non_finite_de_as_inside(mode):
     assert np.array_equal(vals[False, "packet"][~inj], vals[True, "packet"][~inj])
     for fault in (True, False):
         assert np.array_equal(vals[fault, "packet"], vals[fault, "scalar"])
+
+
+def test_cli_shows_the_compile_phase(monkeypatch, tmp_path, capsys):
+    """A kernel load that takes long (a first-run compile) is a visible phase of the
+    command: 'qjulia: compiling the numba kernels ...' and its duration on stderr."""
+    import time
+    from qjulia.cli.main import main
+    real = KP._prime
+
+    def slow(kind, q3):
+        time.sleep(0.3)
+        real(kind, q3)
+
+    monkeypatch.setattr(KP, "_prime", slow)
+    monkeypatch.setattr(KP, "ANNOUNCE_AFTER_S", 0.05)
+    monkeypatch.setattr(KP, "_READY", set())
+    from conftest import EXAMPLES
+    rc = main(["render", str(EXAMPLES / "classic.toml"), "-o", str(tmp_path / "x.png"), "--size", "16x16"])
+    err = capsys.readouterr().err
+    assert rc == 0 and "qjulia: compiling the numba kernels" in err and "qjulia: compiled the numba kernels in" in err
+
+
+def test_wide_vectors_are_an_opt_in_of_the_process():
+    """prefer_512_bit sets NUMBA_CPU_FEATURES (host features, -prefer-256-bit) only on an
+    AVX-512 host, only when unset and only before numba is imported; importing the
+    library leaves numba's configuration alone."""
+    import os
+    import subprocess
+    import sys
+    from conftest import ROOT
+    from qjulia.fractal import simd
+    feats = simd.wide_features()
+    assert feats is None or ("+avx512f" in feats.split(",") and feats.endswith(",-prefer-256-bit"))
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CPU_FEATURES"}
+    env["PYTHONPATH"] = str(ROOT)
+
+    def run(code):
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                              check=True).stdout.split()
+
+    # the library imports numba and sets nothing; afterwards the opt-in is refused
+    assert run("import os, qjulia.fractal.packets, qjulia.march.tracer; from qjulia.fractal.simd import "
+               "prefer_512_bit as p; e = {}; print(os.environ.get('NUMBA_CPU_FEATURES'), p(e), len(e))") \
+        == ["None", "False", "0"]
+    # before numba: set on an AVX-512 host, and a user's own setting wins
+    assert run("from qjulia.fractal.simd import prefer_512_bit as p; e = {}; "
+               "print(p(e), e.get('NUMBA_CPU_FEATURES'), p({'NUMBA_CPU_FEATURES': 'x'}))") \
+        == [str(feats is not None), str(feats), "False"]
