@@ -1,7 +1,7 @@
 """Render benchmarks: the packet kernels against the previous (scalar) kernels and the first
 version (73e806b), as ratios measured in one run.
 
-    python tools/bench_render.py [--size 1024] [--repeats 3] [--numpy-size 192] [--base /tmp/qj_base]
+    python tools/bench_render.py [--size 1024] [--repeats 3] [--numpy-size 256] [--base /tmp/qj_base]
                                  [--kernel packet|scalar] [--vector-width auto|256] [--skip NAME ...]
                                  [--out bench_render.json]
 
@@ -187,6 +187,33 @@ def shaded_scene(size: int):
     return dataclasses.replace(sc, julia=jl, render=rs)
 
 
+def kernel_timer():
+    """Patch the tracer's kernel entry points (rays, point values, normals, shadows) to add
+    their time to a counter; returns (counter, undo)."""
+    from qjulia.march import tracer
+    from qjulia.rendering import pipeline
+    spent = [0.0]
+    saved = [(m, n, getattr(m, n)) for m, n in ((tracer, "trace_dirs"), (tracer, "point_values"),
+                                                (tracer, "surface_normals"), (pipeline, "shadow_visibility"))]
+
+    def timed(fn):
+        def run(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[0] += time.perf_counter() - t0
+        return run
+
+    for m, n, fn in saved:
+        setattr(m, n, timed(fn))
+
+    def undo():
+        for m, n, fn in saved:
+            setattr(m, n, fn)
+    return spent, undo
+
+
 def bench_shaded(a, env0) -> dict:
     import dataclasses
     import numpy as np
@@ -196,15 +223,23 @@ def bench_shaded(a, env0) -> dict:
     for b in ("numba", "scalar"):
         render(small, backend=b)
     rows = []
+    spent, undo = kernel_timer()
     for _ in range(a.repeats):
+        spent[0] = 0.0
         rp = render(sc, backend="numba")
+        kp = spent[0]
+        spent[0] = 0.0
         rs = render(sc, backend="scalar")
-        row = {"packet_s": rp.stats["elapsed_s"], "scalar_s": rs.stats["elapsed_s"]}
+        row = {"packet_s": rp.stats["elapsed_s"], "scalar_s": rs.stats["elapsed_s"], "packet_kernels_s": kp,
+               "scalar_kernels_s": spent[0]}
         if a.base:
             row["base_s"] = child_json([sys.executable, "-c", BASE_CHILD, "shaded", str(a.size), "-",
                                         str(ROOT / "examples" / "classic.toml")], base_env(a.base, env0))["seconds"]
         rows.append(row)
+    undo()
     out = {"size": a.size, "packet_over_scalar": spread([r["scalar_s"] / r["packet_s"] for r in rows]),
+           "kernels_packet_over_scalar": spread([r["scalar_kernels_s"] / r["packet_kernels_s"] for r in rows]),
+           "kernel_share_packet": spread([r["packet_kernels_s"] / r["packet_s"] for r in rows]),
            "image_max_abs_diff": float(np.abs(rp.image - rs.image).max()), "rows": rows}
     if a.base:
         out["packet_over_base"] = spread([r["base_s"] / r["packet_s"] for r in rows])
@@ -289,7 +324,9 @@ def report(res: dict) -> list:
     if s:
         r = s["packet_over_scalar"]
         out.append(target(f"shaded render, soft shadows, {s['size']}^2 >= 4x the previous kernel", r["median"] >= 4,
-                          fmt(r) + (f"; vs 73e806b {fmt(s['packet_over_base'])}" if "packet_over_base" in s else "")))
+                          fmt(r) + (f"; vs 73e806b {fmt(s['packet_over_base'])}" if "packet_over_base" in s else "")
+                          + f"; its kernels (rays, values, normals, shadows) {fmt(s['kernels_packet_over_scalar'])}, "
+                          f"{100 * s['kernel_share_packet']['median']:.0f}% of the packet render"))
     n = res.get("numpy")
     if n:
         out.append(target(f"numba packet vs numpy twin ({n['size']}^2, same rays) > 50x",
@@ -314,7 +351,7 @@ def parse(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=1024)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--numpy-size", type=int, default=192)
+    ap.add_argument("--numpy-size", type=int, default=256)
     ap.add_argument("--base", default="/tmp/qj_base", help="checkout of 73e806b ('' to skip)")
     ap.add_argument("--kernel", choices=("packet", "scalar"), default="packet")
     ap.add_argument("--vector-width", choices=("auto", "256"), default="auto")
