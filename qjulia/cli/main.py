@@ -94,6 +94,9 @@ def _log_to_stderr():
 
 def main(argv=None) -> int:
     from ..io.files import InputError, InterruptedAfterCommit, OutputError
+    if argv is None:  # the qjulia command owns its process: 512-bit vectors where the CPU has them
+        from ..fractal.simd import prefer_512_bit
+        prefer_512_bit()
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     with _log_to_stderr():
         try:

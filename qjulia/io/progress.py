@@ -155,6 +155,11 @@ class LogReporter(Reporter):
         super().__init__()
         self.label = f"{label}: " if label else ""
 
+    def on_start(self, ph: Phase) -> None:
+        if ph.name == "compile":   # tens of seconds on a first run: say so before, not only after
+            log.info("%scompile: compiling the numba kernels (first run; they are cached for later runs) ...",
+                     self.label)
+
     def on_end(self, ph: Phase) -> None:
         note = " (first run: numba caches them for later runs)" if ph.name == "compile" else ""
         u = units(ph.done, ph.unit)

@@ -14,7 +14,7 @@ from ..io.progress import Reporter, reporter
 from ..march.camera import PinholeCamera
 from ..march.detail import resolve_iterations
 from ..march.framing import frame_scene
-from ..march.tracer import Hits, point_values, shadow_visibility, step_policy, trace, warm_up
+from ..march.tracer import Hits, point_values, prepare, shadow_visibility, step_policy, trace
 from ..scene import Scene
 from . import shade
 from .image import encode_buffers, encode_png
@@ -79,10 +79,11 @@ class RenderResult:
 def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = None,
            iterations: int | None = None) -> RenderResult:
     """Render the scene. Returns image, hits, stats and the scene as rendered (timing
-    excludes JIT compilation; the framing and auto-detail probes are recorded in stats).
+    excludes loading or, the first run, compiling the numba kernels: stats["kernel_load_s"];
+    the framing and auto-detail probes are recorded in stats).
     progress: phases (frame), (detail), trace (rays), shade (samples) (qjulia.io.progress)."""
     rep = reporter(progress)
-    warm_up(backend)
+    t_load = prepare(scene.julia, scene.render, backend=backend)
     if scene.camera.distance == "auto":
         rep.phase("frame", unit=None)
     scene, framing = frame_scene(scene, iterations=iterations, backend=backend)
@@ -133,6 +134,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
         "backend": backend,
         "camera": {"position": [float(x) for x in cam.position], "distance": float(np.linalg.norm(cam.position - np.asarray(scene.camera.look_at))),
                    "fov": cam.fov},
+        "kernel_load_s": t_load,
     }
     if framing is not None:
         stats["framing"] = framing

@@ -6,7 +6,6 @@ meta-path blocker installed before qjulia is imported), so a twin that secretly
 called a kernel would fail there, and compares its results with the kernels' results
 computed here.
 """
-import json
 import subprocess
 import sys
 import textwrap

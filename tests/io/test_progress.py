@@ -165,3 +165,16 @@ def test_save_reports_a_write_phase_over_the_files(tmp_path):
     res.save(tmp_path / "m.stl", json=tmp_path / "s.json", progress=rep)
     assert [(e[1], e[3], e[4]) for e in rep.ended()] == [("write", 3, 3)]
     assert np.isfinite(rep.times["write"])
+
+
+def test_log_reporter_announces_a_compile_before_it_runs(caplog):
+    """A first-run compile takes tens of seconds: the log says so when it starts, not only
+    when it ends."""
+    rep = LogReporter("render")
+    with caplog.at_level(logging.INFO, logger="qjulia.progress"):
+        rep.compile_started("trace_rays")
+        started = [r.getMessage() for r in caplog.records]
+        rep.compile_finished()
+        rep.end()
+    assert started and "compiling the numba kernels" in started[0]
+    assert caplog.records[-1].getMessage().startswith("render: compile: 1 kernel in")

@@ -9,7 +9,7 @@ import pytest
 from qjulia import Scene, render
 from qjulia.io.files import OutputError
 from qjulia.rendering import shade
-from qjulia.scene import MATERIALS, Camera, Julia, RenderSettings
+from qjulia.scene import MATERIALS, Camera, RenderSettings
 
 from conftest import EXAMPLES, decode_png
 

@@ -8,7 +8,6 @@ c = 0: the set is the unit ball, |q_n| = r^(2^n) for a start point at radius r, 
   the distance to the sphere), so depth and normal maps follow from ray-sphere
   intersection.
 """
-import dataclasses
 import math
 
 import numpy as np
