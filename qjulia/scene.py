@@ -440,8 +440,8 @@ class MeshSettings:
     """How to mesh the iso-surface DE = level.
 
     resolution: grid cells along the longest side of the bounds.
-    level: DE iso-level in scene units, or "auto" (half a voxel, raised by
-    print.min_thickness_mm). bounds: "auto" (the slice's escape ball, padded) or
+    level: DE iso-level in scene units, or "auto" (half a voxel; print.min_thickness_mm
+    thickens the thin parts only, see PrintSettings). bounds: "auto" (the slice's escape ball, padded) or
     the half-size of a cube around the origin in scene units (a cube that cuts
     the set is capped, so the mesh still closes). block: cells per block side
     of the sparse sampler.
@@ -479,8 +479,12 @@ class MeshSettings:
 
 @dataclass(frozen=True)
 class PrintSettings:
-    """Physical output: longest side in mm, minimum strand thickness in mm, flat base, and
-    the simplification tolerance.
+    """Physical output: longest side in mm, minimum wall thickness in mm, flat base, the
+    simplification tolerance, cavities and hollowing.
+
+    min_thickness_mm: > 0 thickens only the parts whose wall thickness (the chord along
+    the inward normal, see qjulia.meshing.printprep) is below it, to it; the rest keeps
+    its shape. 0 leaves the solid as the level makes it.
 
     tolerance_mm: the default mesh is simplified as far as its measured deviation from
     the raw marching-cubes mesh stays within this many millimetres at size_mm, both ways
@@ -494,18 +498,30 @@ class PrintSettings:
     examples' resolutions (0.05 voxel of tolerance) the raw mesh is kept, and raw meshes
     over a million faces are not simplified by default (see qjulia.meshing.pipeline and
     qjulia.meshing.repair.simplify_to_error for the cost and the error model).
+
+    keep_voids: closed cavities inside the solid (trapped resin, or an unprintable hollow
+    for FDM) are removed by default, leaving solid material; true keeps them.
+    hollow_mm: > 0 hollows the thick cores for resin printing, leaving walls at least this
+    thick, with drain holes of drain_mm diameter from each cavity's lowest points down
+    through the bottom; 0 (the default) prints solid.
     """
     size_mm: float = 80.0
     min_thickness_mm: float = 0.0
     flat_base: bool = False
     tolerance_mm: float = 0.025
+    keep_voids: bool = False
+    hollow_mm: float = 0.0
+    drain_mm: float = 3.0
 
     def __post_init__(self) -> None:
         _setattr(self, "size_mm", _positive("print.size_mm", self.size_mm))
         _setattr(self, "min_thickness_mm", _positive("print.min_thickness_mm", self.min_thickness_mm, allow_zero=True))
-        if not isinstance(self.flat_base, bool):
-            raise SceneError(f"print.flat_base: expected true or false, got {self.flat_base!r}")
+        for key in ("flat_base", "keep_voids"):
+            if not isinstance(getattr(self, key), bool):
+                raise SceneError(f"print.{key}: expected true or false, got {getattr(self, key)!r}")
         _setattr(self, "tolerance_mm", _positive("print.tolerance_mm", self.tolerance_mm, allow_zero=True))
+        _setattr(self, "hollow_mm", _positive("print.hollow_mm", self.hollow_mm, allow_zero=True))
+        _setattr(self, "drain_mm", _positive("print.drain_mm", self.drain_mm))
 
 
 @dataclass(frozen=True)

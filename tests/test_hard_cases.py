@@ -93,28 +93,21 @@ def test_dust_mesh_warns_and_counts_pieces():
 
 
 def test_thin_shells_stay_watertight_and_min_thickness_makes_them_printable():
-    """c = (-0.2, 0.8, 0, 0) at 128 iterations: nested shells thinner than a voxel. The mesh
-    is watertight; with min_thickness_mm every point within T/2 of the set lies inside the solid."""
+    """c = (-0.2, 0.8, 0, 0) at 128 iterations: nested shells thinner than a voxel, which the
+    half-voxel level makes 4-6 mm walls at 80 mm and resolution 80. The mesh is watertight;
+    with min_thickness_mm = 6 the walls thinner than 6 mm are thickened to it (the share of
+    the surface under 6 mm drops below 0.1 %) and the result is still one closed solid."""
     base = Scene(julia=Julia(c=(-0.2, 0.8, 0, 0), iterations=128), mesh=MeshSettings(resolution=80))
     res = mesh(base, simplify=False)
     assert_closed_solid(res.vertices, res.faces)
-    thick = dataclasses.replace(base, print=PrintSettings(size_mm=80.0, min_thickness_mm=1.5))
+    thick = dataclasses.replace(base, print=PrintSettings(size_mm=80.0, min_thickness_mm=6.0))
     rt = mesh(thick, simplify=False)
-    assert rt.level > res.level
+    assert rt.level == res.level                       # the level no longer moves
     assert_closed_solid(rt.vertices, rt.faces)
-    half_t = 0.5 * 1.5 / rt.stats["scale_mm_per_unit"]          # T/2 in scene units (the final scale)
-    assert rt.level >= half_t * 0.999
-    # points of the set (DE = 0) found on a coarse grid, and points T/2 * 0.95 away from them
-    g = np.linspace(-1.4, 1.4, 41)
-    P = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    d, _ = kde(thick.julia, P)
-    core = P[d == 0][:400]
-    rng = np.random.default_rng(0)
-    u = rng.normal(size=core.shape)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    near = core + 0.95 * half_t * u
-    dn, _ = kde(thick.julia, near)
-    assert np.mean(dn <= rt.level) > 0.99
+    before = res.stats["thickness"]["p5_mm"]
+    assert before < 6.0 and rt.stats["thicken"]["thickened"]
+    t = rt.stats["thickness"]
+    assert t["below_limit"] < 1e-3 and t["p1_mm"] >= 0.95 * 6.0
 
 
 def test_high_iterations_bailout_1e6_no_overflow():

@@ -5,15 +5,20 @@ import sys
 
 from .common import Progress, UsageError, add_scene_args, load_scene, parse_size, say_auto, scene_default
 
-__all__ = ["add_mesh", "run_mesh", "estimate_memory_gb"]
+__all__ = ["add_mesh", "run_mesh", "estimate_memory_gb", "summary_lines"]
 
 
 MESH_EPILOG = """examples:
   qjulia mesh examples/classic.toml -o classic.3mf
   qjulia mesh examples/classic.toml -o classic60.3mf --size-mm 60 --min-thickness-mm 0.8 \\
-              --max-error 0.05mm --validate
-  qjulia mesh examples/classic.toml -o stands.3mf --size-mm 60 --flat-base
+              --max-error 0.05mm --preview classic60.png
+  qjulia mesh examples/classic.toml -o stands.3mf --size-mm 60 --flat-base --validate
+  qjulia mesh examples/classic.toml -o resin.stl --size-mm 60 --flat-base --hollow 1.5
+  qjulia mesh examples/basilica.toml -o thin.3mf --size-mm 30 --colors thickness
   qjulia mesh examples/crane.toml -o crane.glb --colors --resolution 384
+
+Every run reports the wall thickness (min, 1st and 5th percentile, the share of the
+surface thinner than a 0.4 mm nozzle and a 0.2 mm resin feature) and the bed contact.
 """
 
 
@@ -36,9 +41,11 @@ def add_mesh(sub) -> None:
                         "both ways (default: the scene's mesh.max_error, else print.tolerance_mm)")
     g.add_argument("--no-simplify", action="store_true", help="export the marching-cubes mesh as is")
     p.add_argument("--dense", action="store_true", help="sample the dense grid (the slow reference path)")
-    p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations"),
-                   help="vertex colours from the render palette, by orbit trap (the bare flag) or escape "
-                        "iterations; GLB and PLY keep them (default: none)")
+    p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations", "thickness"),
+                   help="vertex colours: the render palette by orbit trap (the bare flag) or escape "
+                        "iterations, or the wall thickness (red thinner than --min-thickness-mm, else "
+                        "0.4 mm; yellow up to 1.5 times that; grey thicker); 3MF (colour groups), GLB and "
+                        "PLY carry them, STL and OBJ cannot (default: none)")
     p.add_argument("--level", type=float, metavar="L",
                    help="distance-estimate iso-level in scene units (half the thinnest strand) "
                         "(default: the scene's mesh.level; auto = half a voxel)")
@@ -48,10 +55,22 @@ def add_mesh(sub) -> None:
     p.add_argument("--size-mm", type=float, metavar="S", help="longest side of the print, mm "
                    + scene_default("print.size_mm"))
     p.add_argument("--min-thickness-mm", type=float, metavar="T",
-                   help="raise the level so every strand is at least T mm thick "
-                        + scene_default("print.min_thickness_mm"))
+                   help="thicken only the walls and strands thinner than T mm, to T (the rest keeps its "
+                        "shape) " + scene_default("print.min_thickness_mm"))
     p.add_argument("--flat-base", action="store_true", default=None,
-                   help="cut a flat bottom so the print stands " + scene_default("print.flat_base"))
+                   help="cut a flat bottom so the print stands (the longest side stays --size-mm) "
+                        + scene_default("print.flat_base"))
+    p.add_argument("--keep-voids", action="store_true", default=None,
+                   help="keep closed cavities inside the solid (trapped resin, unprintable for FDM); by "
+                        "default they are filled and counted " + scene_default("print.keep_voids"))
+    p.add_argument("--hollow", type=float, metavar="WALL_MM",
+                   help="hollow the thick cores for resin printing, walls at least WALL_MM thick, with "
+                        "drain holes through the bottom " + scene_default("print.hollow_mm"))
+    p.add_argument("--drain-mm", type=float, metavar="D",
+                   help="diameter of the drain holes of --hollow " + scene_default("print.drain_mm"))
+    p.add_argument("--preview", metavar="OUT.png",
+                   help="render the final mesh from the scene camera into this PNG, to see the print "
+                        "before slicing (default: none)")
     p.add_argument("--max-memory-gb", type=float, default=8.0,
                    help="refuse jobs whose estimated peak memory exceeds this many GB")
     p.add_argument("--json", help="also write the mesh stats to this JSON file (default: none)")
@@ -72,13 +91,18 @@ def estimate_memory_gb(resolution: int, dense: bool) -> float:
 def run_mesh(args) -> int:
     import dataclasses
     from ..io.files import check_output_path
-    from ..meshing.export import MESH_FORMATS
+    from ..meshing.export import COLOR_FORMATS, MESH_FORMATS
     from ..meshing.pipeline import mesh
     from ..meshing.repair import MeshError
     scene = load_scene(args)
     out = check_output_path(args.output, tuple(MESH_FORMATS))
+    if args.colors and out.suffix.lower() not in COLOR_FORMATS:
+        raise UsageError(f"--colors: {out.suffix.lower()} files carry no vertex colours; write "
+                         f"{', '.join(COLOR_FORMATS)} (3MF keeps them for colour printers)")
     if args.json:
         check_output_path(args.json, (".json",))
+    if args.preview:
+        check_output_path(args.preview, (".png",))
     mkw = {}
     if args.resolution is not None:
         mkw["resolution"] = args.resolution
@@ -95,6 +119,12 @@ def run_mesh(args) -> int:
         pkw["min_thickness_mm"] = args.min_thickness_mm
     if args.flat_base:
         pkw["flat_base"] = True
+    if args.keep_voids:
+        pkw["keep_voids"] = True
+    if args.hollow is not None:
+        pkw["hollow_mm"] = args.hollow
+    if args.drain_mm is not None:
+        pkw["drain_mm"] = args.drain_mm
     if pkw:
         scene = dataclasses.replace(scene, print=dataclasses.replace(scene.print, **pkw))
     if args.target_faces is not None and args.target_faces < 4:
@@ -125,29 +155,84 @@ def run_mesh(args) -> int:
         raise UsageError(str(e)) from None
     for w in res.warnings:
         print(f"qjulia: warning: {w}", file=sys.stderr)
+    v_scene = res.to_scene(res.vertices)
     if args.validate:
         from ..march.framing import frame_scene
         from ..validate.report import validate_mesh
         w, h = parse_size(args.validate_size, "--validate-size", 8, 8192)
         framed, _ = frame_scene(scene, w, h, iterations=res.stats["iterations"])   # the render's scene view
-        rep, _ = validate_mesh(framed, res.to_scene(res.vertices), res.faces, level=res.level, voxel=res.voxel,
+        cut = res.stats["cut_plane"]
+        rep, _ = validate_mesh(framed, v_scene, res.faces, level=res.level, voxel=res.voxel,
                                iterations=res.stats["iterations"], views=args.views, size=(w, h),
-                               raw_vertices=res.raw_vertices if res.stats["simplified"] else None)
+                               raw_vertices=res.raw_vertices if res.stats["simplified"] else None,
+                               cut_z=cut["z_scene"] if cut else None)
         res.stats["validation"] = {**rep.summary, "vertex_level_error": rep.vertex_level_error,
                                    "views": len(rep.views), "size": [w, h]}
+    if args.preview:
+        from ..march.framing import frame_scene
+        from ..validate.preview import write_preview
+        from ..validate.raster import ValidationSetupError
+        rs = scene.render
+        framed, _ = frame_scene(scene, rs.width, rs.height, iterations=res.stats["iterations"])
+        try:
+            write_preview(args.preview, framed, v_scene, res.faces, res.colors)
+        except ValidationSetupError as e:
+            raise UsageError(f"--preview: {e}") from None
     res.save(out, json=args.json)
     s = res.stats
     say_auto(s)
+    for line in summary_lines(out, s):
+        print(line)
+    if args.validate:
+        v = s["validation"]
+        print(f"validation: min IoU {v['min_iou']:.4f}, worst median depth {v['max_depth_median']:.2f} vox, "
+              f"worst p95 {v['max_depth_p95']:.2f} vox: {'PASS' if v['passed'] else 'FAIL ' + ', '.join(v['views_failed'])}")
+    return 0
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.2f}%"
+
+
+def summary_lines(out, s: dict) -> list[str]:
+    """What ``qjulia mesh`` prints after writing: the mesh, its bodies and size, the wall
+    thickness, the bed contact, and the thickening and hollowing when they ran."""
     simp = ""
     if s["simplified"] and "hausdorff_mm" in s:
         simp = (f" (of {s['faces_raw']}, within {s['hausdorff_mm'][0]:.3g} / {s['hausdorff_mm'][1]:.3g} mm "
                 f"of the raw mesh)")
     elif s["simplified"]:
         simp = f" (of {s['faces_raw']})"
-    print(f"wrote {out}: {s['faces']} faces{simp}, genus {s['genus']}, volume {s['volume']:.1f} mm^3, "
-          f"{s['elapsed_s'] + s['phase_s']['write']:.2f}s, {100 * s['eval_fraction']:.1f}% of dense evaluations")
-    if args.validate:
-        v = s["validation"]
-        print(f"validation: min IoU {v['min_iou']:.4f}, worst median depth {v['max_depth_median']:.2f} vox, "
-              f"worst p95 {v['max_depth_p95']:.2f} vox: {'PASS' if v['passed'] else 'FAIL ' + ', '.join(v['views_failed'])}")
-    return 0
+    lo, hi = s["bbox"]
+    size = " x ".join(f"{b - a:.2f}" for a, b in zip(lo, hi))
+    nb = s["bodies"]
+    bodies = f"{nb} bod{'y' if nb == 1 else 'ies'}, genus {s['genus']}"
+    if nb > 1:
+        bodies += f" ({', '.join(str(g) for g in s['genus_bodies'][:8])}{', ...' if nb > 8 else ''})"
+    if s["voids"]:
+        bodies += f", {s['voids']} void{'s' if s['voids'] != 1 else ''} kept"
+    if s["voids_dropped"]:
+        bodies += f", {s['voids_dropped']} void{'s' if s['voids_dropped'] != 1 else ''} filled"
+    lines = [f"wrote {out}: {s['faces']} faces{simp}, {bodies}, {size} mm, volume {s['volume']:.1f} mm^3, "
+             f"{s['elapsed_s'] + s['phase_s']['write']:.2f}s, {100 * s['eval_fraction']:.1f}% of dense evaluations"]
+    t = s["thickness"]
+    th = (f"wall thickness: min {t['min_mm']:.3g} mm, p1 {t['p1_mm']:.3g} mm, p5 {t['p5_mm']:.3g} mm; surface "
+          f"under 0.4 mm (FDM nozzle) {_pct(t['below_mm']['fdm_0.4'])}, under 0.2 mm (resin) "
+          f"{_pct(t['below_mm']['resin_0.2'])}")
+    if "limit_mm" in t:
+        th += f", under {t['limit_mm']:g} mm {_pct(t['below_limit'])}"
+    lines.append(th)
+    c = s["bed_contact"]
+    lines.append(f"bed contact: {c['area_mm2']:.1f} mm^2 in {c['islands']} island{'s' if c['islands'] != 1 else ''}"
+                 + ("" if s["cut_plane"] is None else " (flat base)"))
+    k = s.get("thicken")
+    if k:
+        lines.append(f"thickened to {k['limit_mm']:g} mm where thinner: " + (
+            f"volume +{_pct(k['volume_added'])}, genus {k['genus_before']} -> {k['genus_after']}"
+            if k["thickened"] else "nothing was thinner"))
+    hl = s.get("hollow")
+    if hl and hl["cavities"]:
+        lines.append(f"hollowed: {hl['cavities']} cavit{'y' if hl['cavities'] == 1 else 'ies'}, walls >= "
+                     f"{hl['min_wall_mm']:.3g} mm, {hl['holes']} drain hole{'s' if hl['holes'] != 1 else ''} of "
+                     f"{hl['drain_mm']:g} mm; resin saved {hl['resin_saved_mm3']:.1f} mm^3 ({_pct(hl['resin_saved'])})")
+    return lines

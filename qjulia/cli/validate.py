@@ -52,6 +52,8 @@ def run_validate(args) -> int:
         meta = json.loads(side.read_text())["stats"]
         scale, offset = float(meta["scale_mm_per_unit"]), np.asarray(meta["offset_mm"], float)
         level, voxel, iters = float(meta["level"]), float(meta["voxel"]), int(meta["iterations"])
+        cut = meta.get("cut_plane")           # a flat base: compare with the solid cut there
+        cut_z = None if cut is None else float(cut["z_scene"])
     except (ValueError, KeyError, TypeError) as e:
         raise UsageError(f"{side}: not a qjulia mesh sidecar ({e})") from None
     if args.json:
@@ -67,13 +69,18 @@ def run_validate(args) -> int:
         raise UsageError(f"{args.mesh}: cannot read mesh ({type(e).__name__})") from None
     if len(m.faces) == 0:
         raise UsageError(f"{args.mesh}: mesh has no faces")
-    v_scene = (np.asarray(m.vertices, np.float64) - offset) / scale
+    v_mm = np.asarray(m.vertices, np.float64)
+    if mpath.suffix.lower() == ".glb":      # glTF: metres, +Y up
+        from ..meshing.export import glb_to_mm
+        v_mm = glb_to_mm(v_mm)
+    v_scene = (v_mm - offset) / scale
     from ..march.framing import frame_scene
     scene, _ = frame_scene(scene, w, h, iterations=iters)   # the scene view as render frames it
     try:
         rep, images = validate_mesh(scene, v_scene, np.asarray(m.faces), level=level, voxel=voxel,
                                     iterations=iters, views=args.views, size=(w, h), min_iou=args.min_iou,
-                                    max_depth_err=args.max_depth_err, keep_images=bool(args.images))
+                                    max_depth_err=args.max_depth_err, keep_images=bool(args.images),
+                                    cut_z=cut_z)
     except ValidationSetupError as e:
         raise UsageError(str(e)) from None
     print(f"{'view':8s} {'IoU':>7s} {'march':>7s} {'mesh':>7s} {'bnd max':>8s} {'d med':>6s} {'d p95':>6s} {'d max':>7s}")
@@ -82,6 +89,11 @@ def run_validate(args) -> int:
               f"{v.depth_median:6.2f} {v.depth_p95:6.2f} {v.depth_max:7.1f}  {'ok' if v.passed else 'FAIL'}")
     ve = rep.vertex_level_error["final"]
     print(f"vertex |DE - level|: median {ve['median']:.3f} vox, p95 {ve['p95']:.3f} vox")
+    if cut_z is not None:
+        print(f"flat base: compared with the solid cut at z = {cut_z:.4g} (scene units)")
+    if (meta.get("thicken") or {}).get("thickened"):
+        print(f"note: the mesh was thickened to {meta['thicken']['limit_mm']:g} mm where thinner; the march "
+              "shows the unthickened surface, so those parts differ")
     print("PASS" if rep.passed else f"FAIL: {', '.join(rep.summary['views_failed'])}")
     if args.json:
         write_json(args.json, rep.to_dict())

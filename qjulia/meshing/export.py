@@ -15,24 +15,38 @@ to the atomic writer in :mod:`qjulia.io.files`.
 * PLY: binary little endian, float32 x y z (+ uchar red green blue alpha), faces
   as ``list uchar int vertex_indices``; written from arrays the same way.
 * OBJ: text, ``v`` lines with 6 decimals (1 nm at mm scale), 1-based ``f`` lines.
-* GLB, 3MF: through trimesh's exporters (one ``Trimesh`` built with
-  ``process=False``, no other rebuild).
+* 3MF: written here from the arrays (3MF core specification 1.3, the OPC package
+  of ``[Content_Types].xml``, ``_rels/.rels`` and ``3D/3dmodel.model``), each
+  namespace declared once on ``<model>``, unit millimetre, one mesh object and one
+  build item, so lib3mf reads it in strict mode. Vertices are the float32 values
+  printed with 9 significant digits (a float32 round trip is exact). Colours go
+  into one ``<m:colorgroup>`` of the Materials and Properties extension (one sRGB
+  ``#RRGGBBAA`` entry per vertex, each triangle's ``p1 p2 p3`` naming its corners'
+  entries (with the group's ``pid`` on every triangle: lib3mf ignores ``p1`` without
+  it), the object's ``pid``/``pindex`` the group), optional for consumers
+  (not in ``requiredextensions``). Zip entries have fixed timestamps.
+* GLB: glTF 2.0 defines metres and +Y up: the z-up millimetre vertices are
+  converted by :data:`GLB_FROM_MM` ((x, y, z) mm -> (x, z, -y) / 1000 m, a proper
+  rotation, so the winding stays outward; the model's front, seen from -y, faces
+  glTF's +Z) and written through trimesh's exporter (one ``Trimesh`` built with
+  ``process=False``); :func:`glb_to_mm` is the inverse for readers.
 
 Every encoder is deterministic: the same arrays give the same bytes.
 """
 from __future__ import annotations
 
+import math
+import zipfile
 from pathlib import Path
 from typing import Callable
-
-import math
 
 import numba as nb
 import numpy as np
 
 from ..io.files import OutputError, write_atomic
 
-__all__ = ["MESH_FORMATS", "encode_mesh", "write_mesh", "stl_normals", "face_normals_f32"]
+__all__ = ["MESH_FORMATS", "COLOR_FORMATS", "encode_mesh", "write_mesh", "stl_normals", "face_normals_f32",
+           "GLB_FROM_MM", "glb_to_mm"]
 
 _CHUNK = 1 << 20   # faces per chunk of the array passes (bounds the temporaries)
 
@@ -141,29 +155,102 @@ def _ply(v, f, colors=None) -> bytearray:
     return out
 
 
+def _rows(fmt: str, a: np.ndarray) -> list[bytes]:
+    """fmt % row for every row of a (chunked: bounds the temporaries), as bytes."""
+    out = []
+    for i in range(0, a.shape[0], _CHUNK):
+        c = a[i:i + _CHUNK]
+        out.append(((fmt * c.shape[0]) % tuple(c.ravel().tolist())).encode())
+    return out
+
+
 def _obj(v, f, colors=None) -> bytes:
     parts = [b"# qjulia, millimetres\n"]
-    vv = np.asarray(v, np.float64)
-    for a in range(0, vv.shape[0], _CHUNK):
-        c = vv[a:a + _CHUNK]
-        parts.append((("v %.6f %.6f %.6f\n" * c.shape[0]) % tuple(c.ravel().tolist())).encode())
-    for a in range(0, f.shape[0], _CHUNK):
-        c = np.asarray(f[a:a + _CHUNK], np.int64) + 1
-        parts.append((("f %d %d %d\n" * c.shape[0]) % tuple(c.ravel().tolist())).encode())
+    parts += _rows("v %.6f %.6f %.6f\n", np.asarray(v, np.float64))
+    parts += _rows("f %d %d %d\n", np.asarray(f, np.int64) + 1)
     return b"".join(parts)
+
+
+#: (3, 3) float64: glTF vertex (metres, +Y up) = GLB_FROM_MM @ vertex (millimetres, +Z up)
+GLB_FROM_MM = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]) / 1000.0
+
+
+def glb_to_mm(v_gltf: np.ndarray) -> np.ndarray:
+    """The inverse of :data:`GLB_FROM_MM`: glTF vertices (N, 3) in metres, +Y up, to the
+    z-up millimetre frame of the other formats ((N, 3) float64)."""
+    return np.asarray(v_gltf, np.float64) @ np.linalg.inv(GLB_FROM_MM).T
 
 
 def _glb(v, f, colors=None) -> bytes:
     from trimesh.exchange.gltf import export_glb
-    return export_glb(_trimesh(v, f, colors).scene())
+    vg = np.asarray(v, np.float64) @ GLB_FROM_MM.T
+    return export_glb(_trimesh(vg, f, colors).scene())
+
+
+_NS_CORE = "http://schemas.microsoft.com/3dmanufacturing/core/2015/02"
+_NS_MAT = "http://schemas.microsoft.com/3dmanufacturing/material/2015/02"
+_3MF_CONTENT_TYPES = (
+    '<?xml version="1.0" encoding="UTF-8"?>\n'
+    '<Types xmlns="http://schemas.openxmlformats.org/package/2006/content-types">'
+    '<Default Extension="rels" ContentType="application/vnd.openxmlformats-package.relationships+xml"/>'
+    '<Default Extension="model" ContentType="application/vnd.ms-package.3dmanufacturing-3dmodel+xml"/>'
+    '</Types>\n').encode()
+_3MF_RELS = (
+    '<?xml version="1.0" encoding="UTF-8"?>\n'
+    '<Relationships xmlns="http://schemas.openxmlformats.org/package/2006/relationships">'
+    '<Relationship Target="/3D/3dmodel.model" Id="rel0" '
+    'Type="http://schemas.microsoft.com/3dmanufacturing/2013/01/3dmodel"/>'
+    '</Relationships>\n').encode()
+
+
+def _3mf_model(v, f, colors=None) -> bytes:
+    """The 3D/3dmodel.model part: one mesh object (id 1; colour group id 2 when colored)."""
+    v64 = np.ascontiguousarray(v, np.float32).astype(np.float64)   # the float32 values, printed exactly
+    fi = np.asarray(f, np.int64)
+    head = (f'<?xml version="1.0" encoding="UTF-8"?>\n<model unit="millimeter" xml:lang="en-US" '
+            f'xmlns="{_NS_CORE}"' + (f' xmlns:m="{_NS_MAT}"' if colors is not None else "") + '>\n'
+            '<metadata name="Application">qjulia</metadata>\n<resources>\n')
+    parts = [head.encode()]
+    if colors is not None:
+        c = np.asarray(colors, np.uint8).reshape(-1, 4).astype(np.int64)
+        if c.shape[0] != v64.shape[0]:
+            raise ValueError(f"colors: expected one RGBA row per vertex ({v64.shape[0]}), got {c.shape[0]}")
+        parts.append(b'<m:colorgroup id="2">\n')
+        parts += _rows('<m:color color="#%02X%02X%02X%02X"/>\n', c)
+        parts.append(b'</m:colorgroup>\n<object id="1" type="model" pid="2" pindex="0">\n<mesh>\n<vertices>\n')
+    else:
+        parts.append(b'<object id="1" type="model">\n<mesh>\n<vertices>\n')
+    parts += _rows('<vertex x="%.9g" y="%.9g" z="%.9g"/>\n', v64)
+    parts.append(b"</vertices>\n<triangles>\n")
+    if colors is not None:
+        parts += _rows('<triangle v1="%d" v2="%d" v3="%d" pid="2" p1="%d" p2="%d" p3="%d"/>\n', np.concatenate([fi, fi], 1))
+    else:
+        parts += _rows('<triangle v1="%d" v2="%d" v3="%d"/>\n', fi)
+    parts.append(b'</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="1"/>\n</build>\n'
+                 b'</model>\n')
+    return b"".join(parts)
+
+
+def _zip_entry(z: zipfile.ZipFile, name: str, data: bytes) -> None:
+    zi = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))   # fixed: the same bytes every time
+    zi.compress_type = zipfile.ZIP_DEFLATED
+    zi.external_attr = 0o644 << 16
+    z.writestr(zi, data, compresslevel=6)
 
 
 def _3mf(v, f, colors=None) -> bytes:
-    from trimesh.exchange.threemf import export_3MF
-    return export_3MF(_trimesh(v, f))
+    import io
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        _zip_entry(z, "[Content_Types].xml", _3MF_CONTENT_TYPES)
+        _zip_entry(z, "_rels/.rels", _3MF_RELS)
+        _zip_entry(z, "3D/3dmodel.model", _3mf_model(v, f, colors))
+    return buf.getvalue()
 
 
 MESH_FORMATS: dict[str, Callable] = {".stl": _stl, ".glb": _glb, ".3mf": _3mf, ".ply": _ply, ".obj": _obj}
+#: the formats that carry vertex colours (STL and OBJ have no colour the slicers read)
+COLOR_FORMATS = (".glb", ".3mf", ".ply")
 
 
 def encode_mesh(ext: str, vertices, faces, colors=None) -> bytes:

@@ -26,7 +26,7 @@ from ..scene import Scene
 from . import printprep, repair
 from .export import MESH_FORMATS, write_mesh
 from .extract import march_blocks, mesh_dense, weld_blocks
-from .sampling import Grid, sample_dense, sample_sparse
+from .sampling import NUDGE, Grid, sample_dense, sample_sparse
 
 __all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar"]
 
@@ -55,6 +55,7 @@ class MeshResult:
     raw_faces: np.ndarray | None = None
     vertices_f32: np.ndarray | None = None
     scene: Scene | None = None               # the scene that was meshed (for the sidecar)
+    thickness: np.ndarray | None = None      # (V,) wall thickness mm per vertex, when every vertex was measured
 
     def to_scene(self, v_mm: np.ndarray) -> np.ndarray:
         return (np.asarray(v_mm, np.float64) - self.offset) / self.scale
@@ -101,7 +102,9 @@ def sidecar(result: MeshResult, output: str | Path) -> dict:
 
 
 def mesh_grid(scene: Scene, resolution: int) -> Grid:
-    """The sample grid: a cube around the slice's escape ball (or mesh.bounds), n = resolution."""
+    """The sample grid: a cube around the slice's escape ball (or mesh.bounds), n = resolution.
+    (The same grid with and without thickening, so the two meshes compare sample for
+    sample; a ball that reaches the bounds is capped there, and the mesh still closes.)"""
     ms = scene.mesh
     if ms.bounds == "auto":
         r = scene.julia.slice_radius
@@ -113,16 +116,11 @@ def mesh_grid(scene: Scene, resolution: int) -> Grid:
 
 
 def mesh_level(scene: Scene, grid: Grid) -> float:
-    """The iso-level (scene units): "auto" = half a voxel, raised so strands are at least
-    print.min_thickness_mm thick (level = half-thickness; mm per unit taken from the
-    grid's extent, which over-estimates the final extent, so the margin is conservative)."""
+    """The iso-level (scene units): "auto" = half a voxel, else mesh.level. (A minimum
+    thickness no longer raises the level everywhere: :func:`mesh` thickens the thin parts
+    only.)"""
     ms = scene.mesh
-    level = 0.5 * grid.h if ms.level == "auto" else float(ms.level)
-    t = scene.print.min_thickness_mm
-    if t > 0:
-        mm_per_unit = scene.print.size_mm / (grid.n * grid.h)
-        level = max(level, 0.5 * t / mm_per_unit)
-    return level
+    return 0.5 * grid.h if ms.level == "auto" else float(ms.level)
 
 
 #: the default tolerance is applied to raw meshes of at most this many faces: pymeshlab's
@@ -136,24 +134,101 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+#: the thickening's ball radius is T / 2 plus this many voxels: marching cubes puts the
+#: surface of a tube one or two voxels across up to a third of a voxel inside (measured on
+#: torus tubes 2.7 and 5.3 voxels across: 0.37 and 0.16 voxel short in diameter)
+THICKEN_MARGIN_VOX = 0.25
+#: the thickness report casts at most this many rays (a deterministic stride over the
+#: vertices; every vertex when colouring by thickness): percentiles and shares of area
+#: are statistics, and a million rays cost about 4 s here
+REPORT_RAYS = 400_000
+#: recommend --flat-base when the bed contact is below this share of the xy footprint
+MIN_CONTACT_SHARE = 0.02
+
+
+def _sub_blocks(origins: np.ndarray, active: np.ndarray, bs: int) -> np.ndarray:
+    """(S, 3) int64 indices (edge bs / 2 cells) of the active sub-blocks of blocks at origins."""
+    k, i, j, l = np.nonzero(active)
+    return origins[k] // (bs // 2) + np.stack([i, j, l], axis=1)
+
+
+def _thicken(grid: Grid, P: np.ndarray, level: float, bs: int, subs: np.ndarray, v: np.ndarray,
+             f: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Thicken the parts of the solid (v, f scene units, on grid) thinner than limit (scene
+    units): the field min(f, g) with g the signed distance to the balls of radius limit / 2
+    (+ THICKEN_MARGIN_VOX voxels) around the thin core (:func:`printprep.thin_core`), marched
+    on the sub-blocks subs (S, 3) (the sampler's active ones, or every one for the dense
+    path) and those within reach of the balls; the field is re-evaluated on the blocks
+    that hold them (:func:`printprep.field_blocks`). Returns (verts (V, 3) scene units,
+    faces (F, 3) int32, info) or the input and info["core_points"] == 0 when nothing is thin."""
+    n_ = printprep.vertex_normals(v, f)
+    t = printprep.wall_thickness(v, f, n_)
+    core = printprep.thin_core(v, n_, t, limit)
+    radius = 0.5 * limit + THICKEN_MARGIN_VOX * grid.h
+    info = {"core_points": int(core.shape[0]), "radius": radius}
+    if core.shape[0] == 0:
+        return v, f, info
+    near = printprep.blocks_near(core, radius + grid.h, grid.lo, grid.h, bs, grid.n)
+    allsub = np.unique(np.concatenate([subs, near]), axis=0)
+    blk, inv = np.unique(allsub // 2, axis=0, return_inverse=True)
+    act = np.zeros((blk.shape[0], 2, 2, 2), bool)
+    loc = allsub - 2 * blk[inv.ravel()]
+    act[inv.ravel(), loc[:, 0], loc[:, 1], loc[:, 2]] = True
+    origins = blk * bs
+    m = bs + 1
+    vals = printprep.field_blocks(origins, m, grid.lo, grid.h, grid.n, P, level, NUDGE * grid.h)
+    # the balls' field only where it can matter: the blocks that hold a near-core sub-block
+    hit = np.flatnonzero(np.isin(_block_key(blk), _block_key(near // 2)))
+    ar = np.arange(m)
+    cell = np.stack(np.meshgrid(ar, ar, ar, indexing="ij"), -1).reshape(-1, 3)
+    pts = grid.lo + (origins[hit][:, None, :] + cell[None]) * grid.h
+    g = printprep.ball_field(pts.reshape(-1, 3), core, radius, reach=radius + 2.0 * grid.h)
+    sub = vals[hit].reshape(-1)
+    np.minimum(sub, np.where(np.isfinite(g), g, np.inf).astype(np.float32), out=sub)
+    small = np.abs(sub) < NUDGE * grid.h          # the nudge off the level, as in the sampler
+    sub[small] = np.where(sub[small] < 0, -NUDGE * grid.h, NUDGE * grid.h)
+    vals[hit] = sub.reshape(-1, m, m, m)
+    vb, fb, bd = march_blocks(origins, vals, active=act)
+    del vals
+    vi, fi = weld_blocks(vb, fb, bd, grid.n)
+    vi *= grid.h
+    vi += grid.lo
+    info.update(sub_blocks=int(allsub.shape[0]), sub_blocks_added=int(allsub.shape[0] - subs.shape[0]))
+    return vi, fi, info
+
+
+def _block_key(b: np.ndarray) -> np.ndarray:
+    return (b[:, 0] * (1 << 21) + b[:, 1]) * (1 << 21) + b[:, 2]
+
+
 def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
          target_faces: int | None = None, max_error: float | None = None, max_error_mm: float | None = None,
          simplify: bool = True,
          colors: bool | str = False, progress: Callable[[int, int], None] | None = None,
          iterations: int | None = None) -> MeshResult:
-    """Mesh the iso-surface DE = level of the scene's Julia set.
+    """Mesh the iso-surface DE = level of the scene's Julia set as a print.
+
+    Order: sample, marching cubes, weld, clean (cavities dropped unless
+    print.keep_voids), thicken the parts thinner than print.min_thickness_mm (only
+    those), simplify, flat base cut (print.flat_base, in scene units), scale to
+    print.size_mm (after the cut, so the longest side is the size asked for), hollow
+    (print.hollow_mm), the manifold gate, then the reports: wall thickness
+    (stats["thickness"], :func:`printprep.thickness_report`), bed contact
+    (stats["bed_contact"]) and shells (stats["bodies"], ["voids"], ["genus_bodies"]).
 
     Simplification goal, first that applies: target_faces, max_error (voxels) or
     max_error_mm (mm at print.size_mm), mesh.target_faces, mesh.max_error, and by
     default print.tolerance_mm for raw meshes of at most DEFAULT_SIMPLIFY_MAX_FACES faces
     (the error bounds are measured, both ways, see :func:`repair.simplify_to_error`);
-    simplify=False keeps the raw mesh. Raises
+    simplify=False keeps the raw mesh. colors: False, True / "trap", "iterations"
+    (the render palette) or "thickness" (:func:`printprep.thickness_colors`). Raises
     repair.MeshError when there is no surface in the bounds or no valid mesh can be
     made.
 
     stats["phase_s"]: seconds per phase (detail: the iterations probe; sample,
-    extract (marching cubes), weld, clean, simplify (with its error measurement),
-    check (the validity predicate and the manifold3d gate); the CLI adds write).
+    extract (marching cubes), weld, clean, thicken, simplify (with its error
+    measurement), base, hollow, check (the validity predicate and the manifold3d
+    gate), report (thickness, bed contact, shells), colors; save adds write).
     """
     tic = time.perf_counter()
     phase: dict[str, float] = {}
@@ -165,6 +240,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         clock[0] = now
 
     ms = scene.mesh   # (no render warm-up: numba loads only the kernels a phase calls)
+    pr = scene.print
     n = int(resolution or ms.resolution)
     grid = mesh_grid(scene, n)
     level = mesh_level(scene, grid)
@@ -179,6 +255,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     lap("detail")
     if n < 48:  # the seed lines alone cost about as much as the dense grid here
         dense = True
+    nb = -(-n // ms.block)
     if dense:
         vals = sample_dense(grid, P, level)
         sstats = {"de_evals": int(grid.dense_samples), "active_blocks": 0}
@@ -187,12 +264,14 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         del vals
         lap("extract")
         lap("weld")   # the dense grid's vertices are unique already
+        subs = None   # every sub-block (for the thickening)
     else:
         sf = sample_sparse(grid, P, level, bs=ms.block, step_scale=0.25 if dust else 0.5,
                            progress=progress)
         sstats = dict(sf.stats)
         lap("sample")
         vb, fb, bd = march_blocks(sf.origins, sf.values, active=sf.active)
+        subs = _sub_blocks(sf.origins, sf.active, ms.block) if pr.min_thickness_mm > 0 else None
         del sf
         lap("extract")
         vi, fi = weld_blocks(vb, fb, bd, n)
@@ -209,24 +288,52 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     del cap
     vi *= grid.h
     vi += grid.lo
-    c = repair.clean(vi, fi, keep=ms.keep, min_faces=ms.min_component_faces)
+    c = repair.clean(vi, fi, keep=ms.keep, min_faces=ms.min_component_faces, voids=pr.keep_voids)
     del vi, fi
     v, f = c.vertices, c.faces
     if dust:  # pieces are the outer shells (positive volume); cavities inside them are not pieces
         warnings.append(f"c is dust (a totally disconnected set): found {c.bodies} pieces "
                         f"({c.voids} internal voids), kept {c.kept} mesh components")
+    voids_dropped = c.voids_dropped
+    shell = {"bodies": len(c.genus_bodies), "voids": len(c.genus_voids), "genus_bodies": c.genus_bodies}
     volume = c.volume
     if volume < 0:   # marching cubes winds outward; a negative volume means it did not
         f = np.ascontiguousarray(f[:, ::-1])
         volume = -volume
     raw_geometry = (c.area, volume, 0)
+    components = c.kept
     lap("clean")
+    ext_raw = float((v.max(axis=0) - v.min(axis=0)).max())
+    k_mm = pr.size_mm / ext_raw                    # mm per scene unit at the raw mesh's scale
+    tinfo = None
+    if pr.min_thickness_mm > 0:
+        # T in scene units at the raw scale, with room for the extent the thickening adds
+        limit = pr.min_thickness_mm / k_mm * (1.0 + pr.min_thickness_mm / pr.size_mm)
+        if subs is None:
+            ar = np.arange(2 * nb)
+            subs = np.stack(np.meshgrid(ar, ar, ar, indexing="ij"), -1).reshape(-1, 3)
+        vt, ft, tinfo = _thicken(grid, P, level, ms.block, subs, v, f, limit)
+        del subs
+        if tinfo["core_points"]:
+            ct = repair.clean(vt, ft, keep=ms.keep, min_faces=ms.min_component_faces, voids=pr.keep_voids)
+            del vt, ft
+            tinfo.update(volume_before=volume, volume_after=ct.volume, genus_before=int(sum(c.genus_bodies)),
+                         genus_after=int(sum(ct.genus_bodies)))
+            tinfo["volume_added"] = (ct.volume - volume) / volume
+            v, f, volume, components = ct.vertices, ct.faces, ct.volume, ct.kept
+            raw_geometry = (ct.area, ct.volume, 0)
+            voids_dropped += ct.voids_dropped
+            shell = {"bodies": len(ct.genus_bodies), "voids": len(ct.genus_voids), "genus_bodies": ct.genus_bodies}
+            ext_raw = float((v.max(axis=0) - v.min(axis=0)).max())
+            k_mm = pr.size_mm / ext_raw
+        tinfo = {"limit_mm": pr.min_thickness_mm, "thickened": bool(tinfo["core_points"]),
+                 **{k: (x * k_mm if k == "radius" else x) for k, x in tinfo.items()}}
+        tinfo["radius_mm"] = tinfo.pop("radius")
+        lap("thicken")
     raw_v, raw_f = v, f
     check = None   # the predicate of the mesh as it stands, in scene units
     # the simplification goal, first that applies (faces, or a bound in voxels or mm)
     default_tol = False
-    ext_raw = float((v.max(axis=0) - v.min(axis=0)).max())
-    k_mm = scene.print.size_mm / ext_raw          # mm per scene unit at the raw mesh's scale
     tol_mm = None
     if target_faces is not None:
         tf = int(target_faces)
@@ -239,7 +346,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     elif ms.max_error > 0:
         tf, tol_mm = 0, ms.max_error * grid.h * k_mm
     else:   # the default: sized to the printer
-        tf, tol_mm = 0, (scene.print.tolerance_mm if scene.print.tolerance_mm > 0 else None)
+        tf, tol_mm = 0, (pr.tolerance_mm if pr.tolerance_mm > 0 else None)
         default_tol = True
     simplified = False
     sinfo: dict = {}
@@ -271,35 +378,74 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
             warnings.append(f"simplification failed ({e}); exporting the unsimplified mesh")
     lap("simplify")
     if check is None:
-        check = repair.check_mesh(v, f, geometry=raw_geometry, components=c.kept)
+        check = repair.check_mesh(v, f, geometry=raw_geometry, components=components)
         if not check.ok:
-            raise repair.MeshError(f"marching cubes produced an invalid mesh: {check}")
+            what = "thickening" if tinfo and tinfo["thickened"] else "marching cubes"
+            raise repair.MeshError(f"{what} produced an invalid mesh: {check}"
+                                   + ("; try --dense" if what == "thickening" and not dense else ""))
+    cut_scene = None
+    if pr.flat_base:   # in scene units, before the scale, so the longest side stays size_mm
+        z = v[:, 2]
+        cut = max(0.02 * float(z.max() - z.min()), 2.0 * level)
+        v, f = printprep.flat_base(v, f, cut)
+        cb = repair.clean(v, f.astype(np.int32), keep="all", min_faces=0)
+        v, f = cb.vertices, cb.faces
+        check = repair.check_mesh(v, f, geometry=(cb.area, cb.volume, 0), components=cb.kept)
+        if not check.ok:
+            raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
+        cut_scene = float(v[:, 2].min())
+        shell = {"bodies": len(cb.genus_bodies), "voids": len(cb.genus_voids), "genus_bodies": cb.genus_bodies}
+        lap("base")
     # scale to millimetres, bed at z = 0
     lo, hi = v.min(axis=0), v.max(axis=0)
-    scale = scene.print.size_mm / float((hi - lo).max())
+    scale = pr.size_mm / float((hi - lo).max())
     center = 0.5 * (hi + lo)
     offset = np.array([-center[0], -center[1], -lo[2]]) * scale
     vm = v * scale
     vm += offset
     area_mm, volume_mm = check.area * scale ** 2, check.volume * scale ** 3
-    if scene.print.flat_base:
-        cut = max(0.02 * float(vm[:, 2].max()), 2.0 * level * scale)
-        vm, f = printprep.flat_base(vm, f, cut)
-        vm[:, 2] -= vm[:, 2].min()
-        offset = offset.copy()
-        offset[2] -= cut
-        cb = repair.clean(vm, f.astype(np.int32), keep="all", min_faces=0)
-        vm, f = cb.vertices, cb.faces
-        check = repair.check_mesh(vm, f, geometry=(cb.area, cb.volume, 0), components=cb.kept)
-        if not check.ok:
-            raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
-        area_mm, volume_mm = check.area, check.volume
+    hinfo = None
+    if pr.hollow_mm > 0:
+        vh, fh, hinfo = printprep.hollow(vm, f, pr.hollow_mm, drain=pr.drain_mm)
+        if hinfo["cavities"]:
+            ch = repair.check_mesh(vh, fh)
+            if not ch.ok:
+                raise repair.MeshError(f"hollowing produced an invalid mesh: {ch}")
+            vm, f, check = vh, fh.astype(np.int32), ch
+            area_mm, volume_mm = ch.area, ch.volume
+            shell = repair.shells(vm, f)
+        else:
+            warnings.append(f"hollow: no core is thicker than twice the {pr.hollow_mm:g} mm wall; "
+                            "the print stays solid")
+        lap("hollow")
     v32 = vm.astype(np.float32)
-    gate = repair.manifold_gate(v32, f)   # the gate: raises unless manifold3d says NoError
+    f = np.ascontiguousarray(f, np.int32)
+    gate = repair.manifold_gate(v32, f, keep=True)   # the gate: raises unless manifold3d says NoError
     lap("check")
+    # the reports on the final millimetre mesh: wall thickness, bed contact, shells
+    thick = None
+    need_all = colors == "thickness"
+    sel = np.arange(vm.shape[0])
+    if not need_all and vm.shape[0] > REPORT_RAYS:
+        sel = sel[:: -(-vm.shape[0] // REPORT_RAYS)]
+    t_sel = printprep.wall_thickness(vm, f, at=sel)
+    t_all = t_sel if sel.size == vm.shape[0] else None
+    limit_mm = pr.min_thickness_mm if pr.min_thickness_mm > 0 else None
+    thickness = printprep.thickness_report(t_sel, printprep.vertex_areas(vm, f)[sel], limit=limit_mm)
+    thickness["rays"] = int(sel.size)
+    contact = printprep.bed_contact(vm, f, manifold=gate.pop("manifold"))
+    sh = shell   # (the quadric collapse preserves topology: the last clean's shells hold)
+    if contact["area_mm2"] < MIN_CONTACT_SHARE * contact["footprint_mm2"] and not pr.flat_base:
+        warnings.append(f"the print touches the bed on {contact['area_mm2']:.1f} mm^2 "
+                        f"({contact['islands']} island{'s' if contact['islands'] != 1 else ''}): "
+                        "it may tip or come loose; --flat-base cuts a flat bottom")
+    lap("report")
     col = None
     if colors:
-        col = vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
+        if colors == "thickness":
+            col = printprep.thickness_colors(t_all, limit_mm or printprep.THICKNESS_LIMITS_MM["fdm_0.4"])
+        else:
+            col = vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
         lap("colors")
     elapsed = time.perf_counter() - tic
     stats = {
@@ -323,20 +469,29 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         "components_kept": c.kept,
         "components_dropped": c.dropped,
         "components": check.components,
+        "bodies": sh["bodies"],
+        "voids": sh["voids"],
+        "voids_dropped": voids_dropped,
+        "genus_bodies": sh["genus_bodies"][:100],
         "simplified": simplified,
         "simplify": sinfo,
         "tolerance_mm": tol_mm,
         "watertight": check.watertight,
         "winding_consistent": check.winding_consistent,
         "manifold_status": gate["manifold_status"],
-        "genus": check.genus,
+        "genus": int(sum(sh["genus_bodies"])),
         "volume": volume_mm,
         "area": area_mm,
         "bbox": [[float(x) for x in vm.min(axis=0)], [float(x) for x in vm.max(axis=0)]],
         "volume_scene": volume_mm / scale ** 3,
-        "size_mm": scene.print.size_mm,
+        "size_mm": pr.size_mm,
         "scale_mm_per_unit": scale,
         "offset_mm": [float(x) for x in offset],
+        "cut_plane": None if cut_scene is None else {"z_mm": 0.0, "z_scene": cut_scene},
+        "thickness": thickness,
+        "thicken": tinfo,
+        "hollow": hinfo,
+        "bed_contact": contact,
         "dust": dust,
         "peak_rss_mb": _peak_rss_mb(),
     }
@@ -345,9 +500,11 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         stats["hausdorff_mm"] = sinfo["hausdorff_mm"][k]
     if auto is not None:
         stats["iterations_auto"] = auto
-    for w in warnings:
-        log.warning(w)
-    return MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f, v32, scene=scene)
+    for w in warnings:   # returned in MeshResult.warnings; the CLI prints them, once
+        log.info(w)
+    res = MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f, v32, scene=scene)
+    res.thickness = t_all
+    return res
 
 
 def vertex_colors(scene: Scene, v_scene: np.ndarray, P: np.ndarray, by: str = "trap") -> np.ndarray:

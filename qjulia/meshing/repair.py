@@ -18,8 +18,8 @@ import numba as nb
 import numpy as np
 
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "clean", "remove_degenerate",
-           "face_components", "keep_components", "orient_outward", "signed_volume", "face_geometry",
-           "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "distances", "surface_samples", "manifold_gate", "compact"]
+           "face_components", "vertex_components", "shells", "keep_components", "orient_outward", "signed_volume", "face_geometry",
+           "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "distances", "point_distances", "surface_samples", "manifold_gate", "compact"]
 
 
 class MeshError(RuntimeError):
@@ -239,15 +239,20 @@ def orient_outward(v, f):
 # ----------------------------------------------------------------------------
 # cleaning: degenerate faces, small components
 
-def face_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Connected-component label (F,) int32 per face (faces sharing a vertex are connected)."""
+def vertex_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Connected-component label (V,) int32 per vertex (faces sharing a vertex are connected;
+    an unreferenced vertex is a component of its own)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     n = v.shape[0]
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]]])
     g = coo_matrix((np.ones(e.shape[0], np.int8), (e[:, 0], e[:, 1])), shape=(n, n))
-    _, lab = connected_components(g, directed=False)
-    return lab[f[:, 0]]
+    return connected_components(g, directed=False)[1]
+
+
+def face_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Connected-component label (F,) int32 per face (faces sharing a vertex are connected)."""
+    return vertex_components(v, f)[f[:, 0]]
 
 
 def compact(v, f):
@@ -265,7 +270,10 @@ class Cleaned:
     area, volume: of the kept faces, in the mesh's units; kept/dropped: components;
     sizes: face counts of the kept components, largest first; bodies/voids: components
     (before the selection) with positive / negative signed volume, i.e. solid pieces and
-    cavities inside them (outward winding)."""
+    cavities inside them (outward winding); voids_dropped: cavities removed because
+    voids=False (they are also counted in dropped); genus_bodies / genus_voids: the genus
+    of each kept body / void shell, largest shell (by faces) first, from its Euler
+    characteristic V - F/2 (a closed shell has E = 3F/2; meaningful when watertight)."""
     vertices: np.ndarray
     faces: np.ndarray
     degenerate_removed: int
@@ -276,13 +284,44 @@ class Cleaned:
     volume: float = 0.0
     bodies: int = 0
     voids: int = 0
+    voids_dropped: int = 0
+    genus_bodies: list = field(default_factory=list)
+    genus_voids: list = field(default_factory=list)
 
 
-def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0) -> Cleaned:
+def _shell_genera(vlab, f, counts, vol_c, good) -> tuple[list, list]:
+    """Genus of each shell good (component ids; vlab vertex labels, counts faces and vol_c
+    signed volume per component, f the faces of the good shells), bodies (volume >= 0) and
+    voids apart, largest (by faces) first: chi = V - E + F with E = 3F / 2 (closed),
+    genus = 1 - chi / 2."""
+    nv_c = np.bincount(vlab[np.unique(f.ravel())], minlength=counts.size)
+    genus = 1 - (nv_c[good] - counts[good] // 2) // 2
+    order = np.argsort(-counts[good], kind="stable")
+    g, vv = genus[order], vol_c[good][order]
+    return [int(x) for x in g[vv >= 0]], [int(x) for x in g[vv < 0]]
+
+
+def shells(v: np.ndarray, f: np.ndarray) -> dict:
+    """Bodies and voids of a closed outward mesh: {"bodies", "voids": counts of components with
+    positive / negative signed volume, "genus_bodies", "genus_voids": the genus of each,
+    largest first}."""
+    if f.shape[0] == 0:
+        return {"bodies": 0, "voids": 0, "genus_bodies": [], "genus_voids": []}
+    vlab = vertex_components(v, f)
+    lab = vlab[f[:, 0]]
+    counts = np.bincount(lab)
+    vol_c = np.bincount(lab, weights=face_geometry(v, f)[1], minlength=counts.size)
+    gb, gv = _shell_genera(vlab, f, counts, vol_c, np.flatnonzero(counts))
+    return {"bodies": len(gb), "voids": len(gv), "genus_bodies": gb, "genus_voids": gv}
+
+
+def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0, voids: bool = True) -> Cleaned:
     """Drop degenerate faces (repeated vertex or zero area), then keep the largest component,
-    or all with >= min_faces faces (the largest if none has); unreferenced vertices go.
-    One geometry pass (:func:`face_geometry`) gives the degenerate faces and the area and
-    volume of what is kept (summed per component with one bincount)."""
+    or all with >= min_faces faces (the largest if none has); voids=False also drops every
+    cavity (negative signed volume: trapped material for resin, an unprintable hollow for
+    FDM), whatever its size. Unreferenced vertices go. One geometry pass
+    (:func:`face_geometry`) gives the degenerate faces and the area, volume and sign of
+    each component (summed with one bincount)."""
     if f.shape[0] == 0:
         return Cleaned(v, f, 0, 0, 0)
     area2, vol6 = face_geometry(v, f)
@@ -290,25 +329,34 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
     n_bad = int(bad.sum())
     if n_bad:
         f, area2, vol6 = f[~bad], area2[~bad], vol6[~bad]
-    lab = face_components(v, f)
+    vlab = vertex_components(v, f)
+    lab = vlab[f[:, 0]]
     counts = np.bincount(lab)
+    area_c = np.bincount(lab, weights=area2, minlength=counts.size)
+    vol_c = np.bincount(lab, weights=vol6, minlength=counts.size)
     if keep == "largest":
         good = np.array([int(np.argmax(counts))])
     else:
         good = np.flatnonzero(counts >= min_faces)
         if good.size == 0:
             good = np.array([int(np.argmax(counts))])
-    area_c = np.bincount(lab, weights=area2, minlength=counts.size)
-    vol_c = np.bincount(lab, weights=vol6, minlength=counts.size)
+    n_void_drop = 0
+    if not voids:
+        n_void_drop = int((vol_c[good] < 0).sum())
+        good = good[vol_c[good] >= 0]
+        if good.size == 0:   # only cavities were left: keep the largest component after all
+            good = np.array([int(np.argmax(np.where(vol_c > 0, counts, -1)))])
+            n_void_drop = int((vol_c < 0).sum()) - int(vol_c[good[0]] < 0)
     if good.size < counts.size:
         is_good = np.zeros(counts.size, bool)
         is_good[good] = True
         f = f[is_good[lab]]
+    gb, gv = _shell_genera(vlab, f, counts, vol_c, good)
     v2, f2 = compact(v, f)
     sizes = sorted((int(c) for c in counts[good]), reverse=True)
     return Cleaned(v2, f2, n_bad, int(good.size), int(counts.size - good.size), sizes,
                    float(area_c[good].sum() / 2.0), float(vol_c[good].sum() / 6.0),
-                   int((vol_c > 0).sum()), int((vol_c < 0).sum()))
+                   int((vol_c > 0).sum()), int((vol_c < 0).sum()), n_void_drop, gb, gv)
 
 
 def remove_degenerate(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -372,6 +420,21 @@ def surface_samples(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return np.concatenate([v, (a + b + c) / 3.0, 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)])
 
 
+def _measured(ms, src: int, dst: int, n: int) -> np.ndarray:
+    """pymeshlab's distance from each of the n vertices of mesh src to the surface of mesh
+    dst of the MeshSet ms (samplenum >= the vertex count: every vertex is a sample; fewer
+    would be a random subset). Adds the sample mesh to ms."""
+    import pymeshlab
+    r = _meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=src, targetmesh=dst, samplevert=True,
+                                                   sampleface=False, samplenum=n, savesample=True,
+                                                   maxdist=pymeshlab.PercentageValue(100.0)))
+    ms.set_current_mesh(ms.mesh_number() - 1)   # the sample points, quality = distance
+    d = np.asarray(ms.current_mesh().vertex_scalar_array(), np.float64)
+    if r["n_samples"] != n or d.shape[0] != n:
+        raise SimplifyError("pymeshlab measured a different number of distance samples than asked")
+    return d
+
+
 def distances(v_a, f_a, v_b, f_b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Measured distances both ways (pymeshlab, the units of the vertices): (d_ab (V_a,): each
     vertex of A to the surface of B, pts (S, 3): :func:`surface_samples` of B, d_ba (S,):
@@ -383,18 +446,18 @@ def distances(v_a, f_a, v_b, f_b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ms.add_mesh(_mesh(v_b, f_b))
     pts = surface_samples(v_b, np.asarray(f_b))
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=pts))
-    out = []
-    for src, dst, n in ((0, 1, int(np.shape(v_a)[0])), (2, 0, int(pts.shape[0]))):
-        # samplenum >= the vertex count: every vertex is a sample (fewer: a random subset)
-        r = _meshlab(lambda: ms.get_hausdorff_distance(sampledmesh=src, targetmesh=dst, samplevert=True,
-                                                       sampleface=False, samplenum=n, savesample=True,
-                                                       maxdist=pymeshlab.PercentageValue(100.0)))
-        ms.set_current_mesh(ms.mesh_number() - 1)   # the sample points, quality = distance
-        d = np.asarray(ms.current_mesh().vertex_scalar_array(), np.float64)
-        if r["n_samples"] != n or d.shape[0] != n:
-            raise SimplifyError("pymeshlab measured a different number of distance samples than asked")
-        out.append(d)
-    return out[0], pts, out[1]
+    d_ab = _measured(ms, 0, 1, int(np.shape(v_a)[0]))
+    return d_ab, pts, _measured(ms, 2, 0, int(pts.shape[0]))
+
+
+def point_distances(points: np.ndarray, v, f) -> np.ndarray:
+    """Distance (N,) float64 from each of points (N, 3) to the surface (v, f) (pymeshlab, exact
+    point-to-triangle, the units of the vertices)."""
+    import pymeshlab
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(_mesh(v, f))
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(points, np.float64)))
+    return _measured(ms, 1, 0, int(np.shape(points)[0]))
 
 
 def hausdorff_both(v_a, f_a, v_b, f_b) -> tuple[float, float]:
@@ -524,11 +587,12 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
 # ----------------------------------------------------------------------------
 # the manifold gate
 
-def manifold_gate(v, f) -> dict:
+def manifold_gate(v, f, *, keep: bool = False) -> dict:
     """Build a manifold3d.Manifold and raise MeshError unless its status is NoError.
 
     v (V, 3) float32 is used as it is (other dtypes are converted); f (F, 3) int32 or
-    uint32 is viewed as uint32 without a copy. Returns {"manifold_status": name}; genus,
+    uint32 is viewed as uint32 without a copy. Returns {"manifold_status": name}, and
+    "manifold": the Manifold itself when keep (for slices, so it is built once); genus,
     volume and area come from :func:`check_mesh`, not from here.
     """
     import manifold3d
@@ -539,4 +603,4 @@ def manifold_gate(v, f) -> dict:
     st = m.status()
     if st != manifold3d.Error.NoError:
         raise MeshError(f"manifold3d rejected the mesh: {st.name}")
-    return {"manifold_status": st.name}
+    return {"manifold_status": st.name, **({"manifold": m} if keep else {})}

@@ -13,11 +13,19 @@ import numpy as np
 
 from ..march.camera import PinholeCamera
 
-__all__ = ["ValidationSetupError", "MeshRasterizer"]
+__all__ = ["ValidationSetupError", "MeshRasterizer", "setup_error"]
 
 
 class ValidationSetupError(RuntimeError):
     """pyrender / EGL could not be set up (one-line message naming what to install)."""
+
+
+def setup_error(e: Exception) -> ValidationSetupError:
+    """The one-line error for a failed pyrender / EGL set-up, naming what to install."""
+    return ValidationSetupError(
+        f"pyrender offscreen rendering is unavailable ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
+        "install the EGL/Mesa stack (Debian: libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri) and "
+        "pip install pyrender, and set PYOPENGL_PLATFORM=egl")
 
 
 class MeshRasterizer:
@@ -35,10 +43,7 @@ class MeshRasterizer:
             self.offset = self._calibrate()
             self.renderer = pyrender.OffscreenRenderer(width, height)
         except Exception as e:  # ImportError, OpenGL/EGL errors: say what to install
-            raise ValidationSetupError(
-                f"pyrender offscreen rendering is unavailable ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
-                "install the EGL/Mesa stack (Debian: libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri) and "
-                "pip install pyrender, and set PYOPENGL_PLATFORM=egl") from None
+            raise setup_error(e) from None
         self.radius = float(np.linalg.norm(vertices, axis=1).max()) if len(vertices) else 1.0
         self.width, self.height = width, height
 

@@ -115,7 +115,7 @@ def test_level_and_bounds():
     g = mesh_grid(s, 128)
     assert g.n == 128 and -g.lo[0] > s.julia.slice_radius
     assert math.isclose(mesh_level(s, g), 0.5 * g.h)
+    # a minimum thickness thickens the thin parts only: the level and the grid stay put
     thick = dataclasses.replace(s, print=dataclasses.replace(s.print, min_thickness_mm=2.0, size_mm=80.0))
-    lev = mesh_level(thick, g)
-    mm_per_unit = 80.0 / (g.n * g.h)
-    assert lev >= 0.5 * 2.0 / mm_per_unit
+    assert mesh_level(thick, g) == mesh_level(s, g)
+    assert np.array_equal(mesh_grid(thick, 128).lo, g.lo) and mesh_grid(thick, 128).h == g.h
