@@ -61,6 +61,10 @@ T_VAL = "tests/validate/test_validate.py"
 T_VORA = "tests/validate/test_validate_oracles.py"
 T_ORACLES = "tests/march/test_tracer_oracles.py"
 T_DUST = "tests/meshing/test_dust_pieces.py"
+T_CONS = "tests/meshing/test_consumers.py"
+T_PRINT = "tests/meshing/test_print.py"
+T_PFLAGS = "tests/cli/test_print_flags.py"
+T_CUT = "tests/validate/test_cut_plane.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -147,8 +151,56 @@ MUTANTS = [
     Mutant("pipeline: dust piece count constant", "qjulia/meshing/pipeline.py",
            "found {c.bodies} pieces", "found {3} pieces", (T_DUST, "-k", "voxel_components")),
     Mutant("repair: voids counted as pieces", "qjulia/meshing/repair.py",
-           "int((vol_c > 0).sum()), int((vol_c < 0).sum()))", "int(counts.size), 0)",
+           "int((vol_c > 0).sum()), int((vol_c < 0).sum()), n_void_drop", "int(counts.size), 0, n_void_drop",
            (T_DUST, "-k", "voids")),
+    Mutant("pipeline: voids kept by default", "qjulia/meshing/pipeline.py",
+           "min_faces=ms.min_component_faces, voids=pr.keep_voids)\n    del vi, fi",
+           "min_faces=ms.min_component_faces, voids=True)\n    del vi, fi", (T_PRINT, "-k", "voids_are_dropped")),
+    Mutant("repair: genus of all shells at once", "qjulia/meshing/repair.py",
+           "    genus = 1 - (nv_c[good] - counts[good] // 2) // 2",
+           "    genus = np.full(good.size, 1 - (int(nv_c.sum()) - int(counts.sum()) // 2) // 2)",
+           (T_PRINT, "-k", "genus_is_per_body")),
+    # ---- print preparation
+    Mutant("pipeline: scale taken before the flat base", "qjulia/meshing/pipeline.py",
+           "    scale = pr.size_mm / float((hi - lo).max())", "    scale = pr.size_mm / ext_raw",
+           (T_PRINT, "-k", "flat_base_keeps")),
+    Mutant("thickening: balls of 0.4 T", "qjulia/meshing/pipeline.py",
+           "    radius = 0.5 * limit + THICKEN_MARGIN_VOX * grid.h", "    radius = 0.4 * limit + THICKEN_MARGIN_VOX * grid.h",
+           (T_PRINT, "-k", "brings_every_region")),
+    Mutant("thickening: no sub-blocks added near the core", "qjulia/meshing/pipeline.py",
+           "    allsub = np.unique(np.concatenate([subs, near]), axis=0)", "    allsub = np.unique(subs, axis=0)",
+           (T_PRINT, "-k", "sparse_equals_dense")),
+    Mutant("thickness: rays along the outward normal", "qjulia/meshing/printprep.py",
+           "np.ascontiguousarray(-n, np.float32), output=1)", "np.ascontiguousarray(n, np.float32), output=1)",
+           (T_PRINT, "-k", "analytic")),
+    Mutant("hollow: the wall assumed, not measured", "qjulia/meshing/printprep.py",
+           "        gap = float(point_distances(cvv, v, f).min())", "        gap = float(wall)",
+           (T_PRINT, "-k", "hollow")),
+    # ---- exporters read by real consumers
+    Mutant("3MF: namespace repeated on the build item", "qjulia/meshing/export.py",
+           '<item objectid="1"/>', '<item objectid="1" xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02"/>',
+           (T_CONS, "-k", "strict")),
+    Mutant("3MF: colour indices without the triangle's pid", "qjulia/meshing/export.py",
+           'pid="2" p1="%d"', 'p1="%d"', (T_CONS, "-k", "colours")),
+    Mutant("GLB: millimetres", "qjulia/meshing/export.py",
+           "[0.0, -1.0, 0.0]]) / 1000.0", "[0.0, -1.0, 0.0]]) / 1.0", (T_CONS, "-k", "glb")),
+    Mutant("GLB: z up", "qjulia/meshing/export.py",
+           "[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]", "[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
+           (T_CONS, "-k", "glb")),
+    Mutant("STL: normals from the float64 vertices", "qjulia/meshing/export.py",
+           '        rec["normal"][a:a + _CHUNK] = face_normals_f32(v32, fc)',
+           '        rec["normal"][a:a + _CHUNK] = stl_normals(np.asarray(v, np.float64)[fc])',
+           (T_CONS, "-k", "stl_normals")),
+    Mutant("3MF: zip entries stamped with the clock", "qjulia/meshing/export.py",
+           "date_time=(1980, 1, 1, 0, 0, 0))", "date_time=__import__('time').localtime()[:6])",
+           (T_CONS, "-k", "deterministic")),
+    # ---- validation of a flat base
+    Mutant("validate: cut plane not read from the sidecar", "qjulia/cli/validate.py",
+           '        cut_z = None if cut is None else float(cut["z_scene"])', "        cut_z = None",
+           (T_CUT, "-k", "validates_against")),
+    Mutant("validate: rays from below miss the cut face", "qjulia/validate/report.py",
+           "        t[below[face]] = tp[below[face]]", "        t[below[face]] = np.inf",
+           (T_CUT, "-k", "exact_cut_ball")),
     # ---- writer
     Mutant("writer: writes straight to the destination", "qjulia/io/files.py",
            '    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".part", dir=str(p.parent) or ".")',
@@ -201,6 +253,11 @@ MUTANTS = [
            "        return 2\n", "        return 1\n", (T_CLI, "-k", "bad")),
     Mutant("cli: interrupt exits 1", "qjulia/cli/main.py",
            "        return 130", "        return 1", (T_CLI, "-k", "interrupt")),
+    Mutant("cli: --colors accepted for STL", "qjulia/cli/mesh.py",
+           "    if args.colors and out.suffix.lower() not in COLOR_FORMATS:", "    if False:",
+           (T_PFLAGS, "-k", "bad_print_flags")),
+    Mutant("cli: warnings logged and printed", "qjulia/meshing/pipeline.py",
+           "        log.info(w)", "        log.warning(w)", (T_PFLAGS, "-k", "printed_once")),
     Mutant("cli: render output extension not checked", "qjulia/cli/render.py",
            '    out = check_output_path(args.output, (".png",))', "    out = check_output_path(args.output)",
            (T_CLI, "-k", "bad_output")),

@@ -222,7 +222,30 @@ def _from_manifold(m) -> tuple[np.ndarray, np.ndarray]:
         rank[order] = np.arange(order.size)
         v, f = u[order], rank[inv.ravel()][f]
         f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
-    return v.astype(np.float64), f
+    v = v.astype(np.float64)
+    return v, _flip_flat(v, f)
+
+
+def _flip_flat(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Remove zero-area triangles whose corner lies on the opposite edge (three collinear
+    points) by flipping that longest edge with the neighbour across it: (a, b, c) and
+    (b, a, d) become (c, a, d) and (c, d, b), the same surface without the sliver. f is
+    changed in place and returned; a triangle whose flip would be flat too stays (the
+    validity predicate then rejects the mesh)."""
+    area2, _ = face_geometry(v, f)
+    for i in np.flatnonzero(area2 == 0).tolist():
+        tri = f[i].tolist()
+        k = int(np.argmax([np.linalg.norm(v[tri[(k + 1) % 3]] - v[tri[k]]) for k in range(3)]))
+        a, b, c = tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3]
+        across = np.flatnonzero(((f == b) & (np.roll(f, -1, axis=1) == a)).any(axis=1))
+        if across.size != 1:
+            continue
+        j = int(across[0])
+        d = next(x for x in f[j].tolist() if x not in (a, b))
+        new = np.array([[c, a, d], [c, d, b]], f.dtype)
+        if (face_geometry(v, new)[0] > 0).all():
+            f[i], f[j] = new
+    return f
 
 
 def bed_contact(v: np.ndarray, f: np.ndarray, *, layer: float = FIRST_LAYER_MM, manifold=None) -> dict:
@@ -309,7 +332,7 @@ def hollow(v: np.ndarray, f: np.ndarray, wall: float, *, drain: float = 3.0, max
     The cavity is the region farther than a level from the surface by the Euclidean
     distance transform (scipy.ndimage) of a voxelisation (surface voxels count as outside),
     with voxels of max(wall / 4, the longest side / max_cells): the level starts at wall +
-    half a voxel, and the smallest distance from a cavity vertex to the outer surface is
+    a tenth of a voxel (the measured walls come out about a tenth of a voxel under the level), and the smallest distance from a cavity vertex to the outer surface is
     measured (pymeshlab, exact point to triangle); where it is below wall the level grows by
     the shortfall and a quarter voxel, up to HOLLOW_TRIES times (MeshError after). Cavities
     smaller than min_cavity mm^3 (default (2 wall)^3) are left solid. Each
@@ -319,7 +342,7 @@ def hollow(v: np.ndarray, f: np.ndarray, wall: float, *, drain: float = 3.0, max
     float64 mm, faces (F, 3) int64, info) with info: wall_mm, voxel_mm, cavities, holes,
     drain_mm, volume_before_mm3, volume_after_mm3, resin_saved_mm3, resin_saved (0..1),
     min_wall_mm (the smallest distance measured from a cavity vertex to the outer surface,
-    before the drain holes), bodies (of the result).
+    before the drain holes), tries (of the level), bodies (of the result).
     """
     import manifold3d
     from scipy import ndimage
@@ -342,8 +365,8 @@ def hollow(v: np.ndarray, f: np.ndarray, wall: float, *, drain: float = 3.0, max
             "volume_before_mm3": vol0, "volume_after_mm3": vol0, "resin_saved_mm3": 0.0, "resin_saved": 0.0,
             "min_wall_mm": None}
     lim = (2.0 * wall) ** 3 if min_cavity is None else float(min_cavity)
-    level = wall + 0.5 * p
-    for _ in range(HOLLOW_TRIES):
+    level = wall + 0.1 * p
+    for tries in range(1, HOLLOW_TRIES + 1):
         cav, holes, cvv = _cavities(dist, level, origin, p, lim, drain)
         if not cav:
             return v, np.asarray(f, np.int64), info
@@ -353,7 +376,7 @@ def hollow(v: np.ndarray, f: np.ndarray, wall: float, *, drain: float = 3.0, max
         level += wall - gap + 0.25 * p      # measured too thin somewhere: move the cavity inwards
     else:
         raise MeshError(f"hollow: could not keep a {wall:g} mm wall (measured {gap:.3g} mm)")
-    info["min_wall_mm"] = gap
+    info["min_wall_mm"], info["tries"] = gap, tries
     cavity = manifold3d.Manifold.batch_boolean(cav, manifold3d.OpType.Add)
     r = 0.5 * drain
     drills = [manifold3d.Manifold.cylinder(float(h[2] - lo[2] + 1.0 + r), r, -1.0, 24, False).translate(

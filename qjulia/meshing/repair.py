@@ -270,8 +270,8 @@ class Cleaned:
     area, volume: of the kept faces, in the mesh's units; kept/dropped: components;
     sizes: face counts of the kept components, largest first; bodies/voids: components
     (before the selection) with positive / negative signed volume, i.e. solid pieces and
-    cavities inside them (outward winding); voids_dropped: cavities removed because
-    voids=False (they are also counted in dropped); genus_bodies / genus_voids: the genus
+    cavities inside them (outward winding); voids_dropped: cavities removed (by voids=False
+    or the size selection; also counted in dropped); genus_bodies / genus_voids: the genus
     of each kept body / void shell, largest shell (by faces) first, from its Euler
     characteristic V - F/2 (a closed shell has E = 3F/2; meaningful when watertight)."""
     vertices: np.ndarray
@@ -340,13 +340,11 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
         good = np.flatnonzero(counts >= min_faces)
         if good.size == 0:
             good = np.array([int(np.argmax(counts))])
-    n_void_drop = 0
     if not voids:
-        n_void_drop = int((vol_c[good] < 0).sum())
         good = good[vol_c[good] >= 0]
         if good.size == 0:   # only cavities were left: keep the largest component after all
             good = np.array([int(np.argmax(np.where(vol_c > 0, counts, -1)))])
-            n_void_drop = int((vol_c < 0).sum()) - int(vol_c[good[0]] < 0)
+    n_void_drop = int((vol_c < 0).sum()) - int((vol_c[good] < 0).sum())
     if good.size < counts.size:
         is_good = np.zeros(counts.size, bool)
         is_good[good] = True

@@ -1,0 +1,165 @@
+"""The exported files as real consumers read them, to the letter: lib3mf (the 3MF
+consortium's reader) in strict mode with the colour groups read back, glTF's metres and
++Y up through trimesh and pygltflib, STL normals exactly as a checker recomputes them,
+byte determinism of every format, and PrusaSlicer's command line slicing a 3MF and an STL."""
+import dataclasses
+import io
+import json
+import shutil
+import subprocess
+import zipfile
+
+import numpy as np
+import pytest
+import trimesh
+
+from qjulia import Scene
+from qjulia.cli import main
+from qjulia.meshing.export import GLB_FROM_MM, MESH_FORMATS, encode_mesh, glb_to_mm
+from qjulia.meshing.pipeline import mesh
+from conftest import EXAMPLES
+
+
+def small(name, n=48, **print_kw):
+    s = Scene.from_toml(EXAMPLES / f"{name}.toml")
+    s = dataclasses.replace(s, mesh=dataclasses.replace(s.mesh, resolution=n))
+    if print_kw:
+        s = dataclasses.replace(s, print=dataclasses.replace(s.print, **print_kw))
+    return s
+
+
+@pytest.fixture(scope="module")
+def classic():
+    return mesh(small("classic"), simplify=False, colors="iterations")
+
+
+def lib3mf_read(data: bytes, strict: bool = True):
+    """(model, reader) of lib3mf reading the bytes, strict mode on: any deviation from the
+    specification raises."""
+    import lib3mf
+    model = lib3mf.get_wrapper().CreateModel()
+    reader = model.QueryReader("3mf")
+    reader.SetStrictModeActive(strict)
+    reader.ReadFromBuffer(data)
+    return model, reader
+
+
+def lib3mf_mesh(model):
+    it = model.GetMeshObjects()
+    assert it.MoveNext()
+    mo = it.GetCurrentMeshObject()
+    assert not it.MoveNext()                       # one object
+    v = np.array([list(x.Coordinates) for x in mo.GetVertices()], np.float32)
+    f = np.array([list(t.Indices) for t in mo.GetTriangleIndices()], np.int64)
+    return mo, v, f
+
+
+def test_3mf_reads_in_lib3mf_strict_mode_with_the_gate_checked_vertices(classic):
+    data = bytes(encode_mesh(".3mf", classic.vertices_f32, classic.faces))
+    model, reader = lib3mf_read(data)
+    assert reader.GetWarningCount() == 0
+    import lib3mf
+    assert model.GetUnit() == lib3mf.ModelUnit.MilliMeter
+    mo, v, f = lib3mf_mesh(model)
+    assert np.array_equal(v, classic.vertices_f32) and np.array_equal(f, classic.faces)
+    assert mo.IsManifoldAndOriented()
+    items = model.GetBuildItems()
+    assert items.Count() == 1
+    # each namespace is declared once, on <model>
+    xml = zipfile.ZipFile(io.BytesIO(data)).read("3D/3dmodel.model").decode()
+    assert xml.count("xmlns=") == 1 and "<item objectid=\"1\"/>" in xml
+
+
+def test_3mf_colours_are_read_back_per_triangle_corner(classic):
+    cols = classic.colors
+    assert cols is not None and len(np.unique(cols, axis=0)) > 2
+    model, reader = lib3mf_read(bytes(encode_mesh(".3mf", classic.vertices_f32, classic.faces, cols)))
+    assert reader.GetWarningCount() == 0
+    mo, _, f = lib3mf_mesh(model)
+    props = mo.GetAllTriangleProperties()
+    assert len(props) == len(f)
+    group = model.GetColorGroupByID(props[0].ResourceID)
+    table = {}
+    for pid in group.GetAllPropertyIDs():
+        c = group.GetColor(pid)
+        table[pid] = (c.Red, c.Green, c.Blue, c.Alpha)
+    got = np.array([[table[p] for p in t.PropertyIDs] for t in props], np.uint8)     # (F, 3, 4)
+    assert np.array_equal(got, cols[classic.faces])
+
+
+def test_glb_is_in_metres_with_the_height_along_y(tmp_path, capsys):
+    out = tmp_path / "m.glb"
+    assert main(["mesh", str(EXAMPLES / "spiral.toml"), "-o", str(out), "--resolution", "48", "--size-mm", "60",
+                 "--no-simplify"]) == 0
+    st = json.loads((tmp_path / "m.glb.json").read_text())["stats"]
+    lo, hi = np.asarray(st["bbox"])
+    ext_mm = hi - lo                                   # z up, spiral's height is its longest side
+    assert ext_mm[2] == pytest.approx(60.0, rel=1e-6)
+    g = trimesh.load(out, force="mesh")               # the node transforms applied
+    ext_m = g.bounds[1] - g.bounds[0]
+    assert np.allclose(ext_m, [ext_mm[0], ext_mm[2], ext_mm[1]] / np.float64(1000.0), rtol=1e-5)
+    assert ext_m.max() == pytest.approx(0.060, rel=1e-5) and np.argmax(ext_m) == 1
+    assert g.bounds[0][1] == pytest.approx(0.0, abs=1e-6)   # the bed is y = 0
+    assert g.is_watertight and g.volume > 0                  # a proper rotation keeps the winding
+    # pygltflib: a glTF 2.0 asset whose POSITION accessor bounds are the metre bounds
+    import pygltflib
+    gl = pygltflib.GLTF2().load(str(out))
+    assert gl.asset.version == "2.0"
+    acc = gl.accessors[gl.meshes[0].primitives[0].attributes.POSITION]
+    assert np.allclose(acc.min, g.bounds[0], atol=1e-6) and np.allclose(acc.max, g.bounds[1], atol=1e-6)
+    for node in gl.nodes:                              # no hidden rescaling anywhere
+        assert node.scale in (None, [1, 1, 1]) and node.matrix in (None, list(np.eye(4).ravel()))
+    assert np.allclose(glb_to_mm(np.asarray(g.vertices)).min(axis=0), lo, atol=1e-4)
+    assert np.allclose(GLB_FROM_MM @ np.array([0.0, 0.0, 1000.0]), [0.0, 1.0, 0.0])
+
+
+def test_stl_normals_are_exactly_what_a_checker_recomputes(classic):
+    """A checker (ADMesh) recomputes each facet normal from the three float32 corners stored
+    in the file. Encoded from the float64 vertices, the stored normals must still be those
+    of the stored float32 corners: recomputed here in float64 from the file's corners and
+    rounded to float32, bit for bit."""
+    v64 = classic.vertices                              # the float64 mm vertices, not the float32 copy
+    data = bytes(encode_mesh(".stl", v64, classic.faces))
+    rec = np.frombuffer(data, np.dtype([("n", "<f4", (3,)), ("v", "<f4", (3, 3)), ("a", "<u2")]), offset=84)
+    t = rec["v"].astype(np.float64)
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    assert np.array_equal(n.astype(np.float32), rec["n"])
+    # and the float64 normals differ from those of the float32 corners often enough that a
+    # writer using them would be caught
+    t64 = v64[classic.faces]
+    n64 = np.cross(t64[:, 1] - t64[:, 0], t64[:, 2] - t64[:, 0])
+    n64 /= np.linalg.norm(n64, axis=1, keepdims=True)
+    assert (n64.astype(np.float32) != rec["n"]).any(axis=1).sum() > 0.01 * len(n)
+
+
+@pytest.mark.parametrize("ext", list(MESH_FORMATS))
+def test_every_format_is_byte_deterministic(classic, ext):
+    cols = classic.colors if ext in (".3mf", ".glb", ".ply") else None
+    a = bytes(encode_mesh(ext, classic.vertices_f32, classic.faces, cols))
+    b = bytes(encode_mesh(ext, classic.vertices_f32.copy(), classic.faces.copy(), None if cols is None else cols.copy()))
+    assert a == b
+    if ext == ".3mf":   # fixed zip timestamps
+        assert all(zi.date_time == (1980, 1, 1, 0, 0, 0) for zi in zipfile.ZipFile(io.BytesIO(a)).infolist())
+
+
+def test_prusaslicer_slices_the_3mf_and_the_stl(tmp_path, capsys):
+    """PrusaSlicer (Debian's prusa-slicer, installed by .ci/run) reads both files as one
+    manifold part of the print size and slices them to G-code."""
+    exe = shutil.which("prusa-slicer")
+    assert exe, "prusa-slicer is not installed (Debian: apt-get install prusa-slicer; .ci/run does)"
+    for ext, extra in ((".3mf", ["--colors", "thickness"]), (".stl", [])):
+        out = tmp_path / f"p{ext}"
+        assert main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--resolution", "48",
+                     "--size-mm", "20", "--flat-base", *extra]) == 0
+        info = subprocess.run([exe, "--info", str(out)], capture_output=True, text=True, timeout=120)
+        assert info.returncode == 0, info.stderr[-500:]
+        kv = dict(line.split(" = ", 1) for line in info.stdout.splitlines() if " = " in line)
+        assert kv["manifold"].strip() == "yes" and kv["number_of_parts"].strip() == "1"
+        assert max(float(kv[k]) for k in ("size_x", "size_y", "size_z")) == pytest.approx(20.0, abs=1e-3)
+        gcode = tmp_path / f"p{ext}.gcode"
+        r = subprocess.run([exe, "--export-gcode", "--output", str(gcode), str(out)], capture_output=True,
+                           text=True, timeout=300)
+        assert r.returncode == 0 and gcode.is_file(), r.stdout[-500:] + r.stderr[-500:]
+        text = gcode.read_text(errors="replace")
+        assert text.count(";LAYER_CHANGE") > 20 and "G1 " in text

@@ -1,0 +1,278 @@
+"""Print preparation: the wall-thickness report against analytic solids, thickening only
+where thin, cavities dropped and counted, genus per body, the flat base keeping the size,
+bed contact, hollowing with drain holes, thickness colours."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from qjulia import Scene
+from qjulia.meshing import printprep, repair
+from qjulia.meshing.extract import mesh_dense
+from qjulia.meshing.pipeline import mesh
+from qjulia.scene import Julia, MeshSettings, SceneError
+from conftest import EXAMPLES
+from oracles.solid import assert_closed_solid
+
+
+def sdf_mesh(fn, half=1.5, n=60):
+    """Marching cubes of an SDF sampled on a cube of half-size half: (v (V, 3) float64, f)."""
+    x = np.linspace(-half, half, n + 1)
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    v, f = mesh_dense(fn(X, Y, Z).astype(np.float32))
+    return v * (2 * half / n) - half, f
+
+
+def torus(R, r):
+    return lambda X, Y, Z: np.sqrt((np.sqrt(X * X + Y * Y) - R) ** 2 + Z * Z) - r
+
+
+def small(name, n=64, **print_kw):
+    s = Scene.from_toml(EXAMPLES / f"{name}.toml")
+    s = dataclasses.replace(s, mesh=dataclasses.replace(s.mesh, resolution=n))
+    if print_kw:
+        s = dataclasses.replace(s, print=dataclasses.replace(s.print, **print_kw))
+    return s
+
+
+# ----------------------------------------------------------------------------
+# the thickness report
+
+@pytest.mark.parametrize("shape,thick,n,tol", [
+    ("tube", 0.7, 40, 0.02),     # a torus tube of radius 0.35: 2 r everywhere, 9 voxels across
+    ("tube", 0.2, 80, 0.05),     # a thin tube, 5 voxels across
+    ("ball", 2.0, 40, 0.01),     # a ball: its diameter
+    ("plate", 0.3, 40, 1e-3),    # a plate: its thickness
+])
+def test_wall_thickness_of_analytic_solids(shape, thick, n, tol):
+    fn = {"tube": torus(0.9, 0.5 * thick), "ball": lambda X, Y, Z: np.sqrt(X * X + Y * Y + Z * Z) - 1.0,
+          "plate": lambda X, Y, Z: np.maximum(np.abs(Z) - 0.15, np.maximum(np.abs(X), np.abs(Y)) - 1.0)}[shape]
+    v, f = sdf_mesh(fn, n=n)
+    t = printprep.wall_thickness(v, f)
+    rep = printprep.thickness_report(t, printprep.vertex_areas(v, f), limit=0.9 * thick)
+    # marching cubes puts the surface slightly inside: the chords are short, never long
+    assert thick * (1 - tol) <= rep["p1_mm"] <= thick * (1 + 1e-3), rep
+    assert rep["median_mm"] == pytest.approx(thick, rel=tol)
+    assert rep["below_limit"] < 0.01
+
+
+def test_thickness_report_weights_by_area():
+    t = np.array([0.1, 0.3, 1.0, 2.0])
+    a = np.array([1.0, 1.0, 96.0, 2.0])
+    rep = printprep.thickness_report(t, a, limit=0.5)
+    assert rep["min_mm"] == 0.1 and rep["p1_mm"] == 0.1 and rep["p5_mm"] == 1.0 and rep["median_mm"] == 1.0
+    assert rep["below_limit"] == pytest.approx(0.02) and rep["below_mm"]["fdm_0.4"] == pytest.approx(0.02)
+    assert rep["below_mm"]["resin_0.2"] == pytest.approx(0.01)
+
+
+def test_every_mesh_reports_its_thickness_and_bed_contact(tmp_path):
+    res = mesh(small("basilica", 64, size_mm=30.0), simplify=False)
+    t = res.stats["thickness"]
+    assert t["rays"] == res.stats["vertices"] and t["min_mm"] <= t["p1_mm"] <= t["p5_mm"] <= t["median_mm"]
+    # the report is the measured one: recomputed here from the written mesh
+    again = printprep.thickness_report(printprep.wall_thickness(res.vertices, res.faces),
+                                       printprep.vertex_areas(res.vertices, res.faces))
+    assert again["p1_mm"] == pytest.approx(t["p1_mm"]) and again["below_mm"] == pytest.approx(t["below_mm"])
+    assert res.thickness is not None and res.thickness.shape == (res.stats["vertices"],)
+    c = res.stats["bed_contact"]
+    assert 0 < c["area_mm2"] < c["footprint_mm2"]
+
+
+# ----------------------------------------------------------------------------
+# thickening only where thin
+
+@pytest.fixture(scope="module")
+def thin_and_thick():
+    """basilica at 30 mm, resolution 192: about 8 % of its surface is thinner than 0.8 mm."""
+    s = small("basilica", 192, size_mm=30.0)
+    plain = mesh(s, simplify=False)
+    thick = mesh(dataclasses.replace(s, print=dataclasses.replace(s.print, min_thickness_mm=0.8)), simplify=False)
+    return plain, thick
+
+
+def test_thickening_brings_every_region_to_the_minimum(thin_and_thick):
+    plain, thick = thin_and_thick
+    T = 0.8
+    before = printprep.thickness_report(plain.thickness, printprep.vertex_areas(plain.vertices, plain.faces),
+                                        limit=T)
+    assert before["below_limit"] > 0.02                  # the scene has thin parts to thicken
+    t = thick.stats["thickness"]
+    assert t["p1_mm"] >= 0.95 * T and t["below_limit"] < 1e-3, t
+    k = thick.stats["thicken"]
+    assert k["thickened"] and 0 < k["volume_added"] <= 0.15
+    assert abs(k["genus_after"] - k["genus_before"]) <= max(1, 0.2 * k["genus_before"])
+    assert thick.level == plain.level
+    assert_closed_solid(thick.vertices, thick.faces)
+
+
+def test_thickening_leaves_the_thick_regions_where_they_were(thin_and_thick):
+    """Raw vertices farther than 1.5 T from every vertex thinner than T (beyond the reach of
+    the balls: a core point lies within T / 2 of its vertex, its ball reaches T / 2 and a
+    quarter voxel further) lie on the thickened surface, in scene units (the print scale
+    differs by the extent the thin parts gained)."""
+    from scipy.spatial import cKDTree
+    plain, thick = thin_and_thick
+    T = 0.8
+    thin = plain.vertices[plain.thickness < T]
+    far = cKDTree(thin).query(plain.vertices, distance_upper_bound=1.5 * T)[0] > 1.5 * T
+    assert thin.shape[0] > 100 and far.sum() > 5000
+    pts = plain.to_scene(plain.vertices[far])
+    d = repair.point_distances(pts, thick.to_scene(thick.vertices), thick.faces) / plain.voxel
+    assert np.percentile(d, 99.9) < 1e-3 and d.max() < 0.05
+
+
+def test_thickening_sparse_equals_dense():
+    """The thickened field is re-evaluated on the sampler's sub-blocks and those near the
+    thin core; the dense path evaluates every sub-block: the same surface (vertices within
+    the float32 rounding of scikit-image's output, the same faces in every cube)."""
+    s = Scene(julia=Julia(c=(-0.2, 0.8, 0, 0), iterations=8), mesh=MeshSettings(resolution=56))
+    s = dataclasses.replace(s, print=dataclasses.replace(s.print, size_mm=25.0, min_thickness_mm=3.0))
+    a = mesh(s, simplify=False)
+    b = mesh(s, simplify=False, dense=True)
+    assert a.stats["thicken"]["thickened"] and a.stats["thicken"]["core_points"] > 100
+    assert not a.stats["dense"] and b.stats["dense"] and a.stats["faces"] == b.stats["faces"]
+    from scipy.spatial import cKDTree
+    va, vb = a.to_scene(a.vertices) / a.voxel, b.to_scene(b.vertices) / b.voxel
+    assert max(cKDTree(vb).query(va)[0].max(), cKDTree(va).query(vb)[0].max()) < 5e-3
+
+    def cube_hist(v, f):
+        c = np.floor(v[f].mean(axis=1) + 1e3).astype(np.int64)
+        return np.unique((c[:, 0] * 4096 + c[:, 1]) * 4096 + c[:, 2], return_counts=True)
+    (ka, ca), (kb, cb) = cube_hist(va, a.faces), cube_hist(vb, b.faces)
+    assert np.array_equal(ka, kb) and np.array_equal(ca, cb)
+
+
+# ----------------------------------------------------------------------------
+# cavities and genus per body
+
+def genus4_with_8_voids(n=72):
+    """A plate with 4 holes (genus 4) holding 8 small spherical cavities."""
+    def fn(X, Y, Z):
+        plate = np.maximum(np.abs(Z) - 0.3, np.maximum(np.abs(X), np.abs(Y)) - 1.2)
+        for hx in (-0.6, 0.6):
+            for hy in (-0.6, 0.6):
+                plate = np.maximum(plate, 0.2 - np.sqrt((X - hx) ** 2 + (Y - hy) ** 2))
+        for cx, cy in ((0, 0), (0.95, 0), (-0.95, 0), (0, 0.95), (0, -0.95), (0.95, 0.95), (-0.95, -0.95),
+                       (0.95, -0.95)):
+            plate = np.maximum(plate, 0.12 - np.sqrt((X - cx) ** 2 + (Y - cy) ** 2 + Z * Z))
+        return plate
+    return sdf_mesh(fn, n=n)
+
+
+def test_genus_is_per_body_and_voids_apart():
+    v, f = genus4_with_8_voids()
+    sh = repair.shells(v, f)
+    assert sh == {"bodies": 1, "voids": 8, "genus_bodies": [4], "genus_voids": [0] * 8}
+    whole = 1 - (len(np.unique(f)) - len(f) // 2) // 2          # one Euler number for all shells
+    assert whole == 4 - 8                                          # the -4 of the issue
+    kept = repair.clean(v, f, voids=True)
+    filled = repair.clean(v, f, voids=False)
+    assert kept.voids_dropped == 0 and kept.genus_voids == [0] * 8
+    assert filled.voids_dropped == 8 and filled.kept == 1 and filled.genus_bodies == [4]
+    assert filled.volume > kept.volume
+    assert repair.check_mesh(filled.vertices, filled.faces).ok
+
+
+@pytest.fixture(scope="module")
+def voided_scene():
+    """c = (0.18, 0.88, 0.24, 0.16) at 64 (dense): a solid with dozens of closed cavities."""
+    return Scene(julia=Julia(c=(0.18, 0.88, 0.24, 0.16), iterations=12),
+                 mesh=MeshSettings(resolution=64, keep="all", min_component_faces=0))
+
+
+def test_voids_are_dropped_by_default_and_counted(voided_scene):
+    filled = mesh(voided_scene, simplify=False, dense=True)
+    s = filled.stats
+    assert s["voids"] == 0 and s["voids_dropped"] >= 10 and s["bodies"] >= 1
+    assert s["genus"] == sum(s["genus_bodies"]) and len(s["genus_bodies"]) == s["bodies"]
+    # the dust warning counts pieces and voids apart
+    (w,) = [w for w in filled.warnings if "dust" in w]
+    assert f"({s['voids_dropped']} internal voids)" in w
+    kept = mesh(dataclasses.replace(voided_scene, print=dataclasses.replace(voided_scene.print, keep_voids=True)),
+                simplify=False, dense=True)
+    assert kept.stats["voids"] == s["voids_dropped"] and kept.stats["voids_dropped"] == 0
+    assert kept.stats["bodies"] == s["bodies"] and kept.stats["volume"] < s["volume"]
+    assert_closed_solid(filled.vertices, filled.faces)
+
+
+def test_print_keys_are_validated():
+    for key, bad in (("keep_voids", 1), ("hollow_mm", -1.0), ("drain_mm", 0.0)):
+        with pytest.raises(SceneError, match=f"print.{key}"):
+            Scene.from_dict({"print": {key: bad}})
+
+
+# ----------------------------------------------------------------------------
+# flat base, bed contact
+
+@pytest.mark.parametrize("name", ["spiral", "ball"])
+def test_flat_base_keeps_the_size(name):
+    """spiral's and the ball's height is their longest side: the cut must not shorten it."""
+    res = mesh(small(name, 48, size_mm=80.0, flat_base=True), simplify=False)
+    ext = np.ptp(res.vertices, axis=0)
+    assert ext.max() == pytest.approx(80.0, rel=1e-6)
+    z = res.vertices[:, 2]
+    assert abs(z.min()) < 1e-9 and (np.abs(z) < 1e-6).sum() >= 20
+    assert res.stats["cut_plane"]["z_mm"] == 0.0
+    assert res.to_scene(np.zeros((1, 3)))[0, 2] == pytest.approx(res.stats["cut_plane"]["z_scene"])
+    assert_closed_solid(res.vertices, res.faces)
+
+
+def test_bed_contact_and_the_flat_base_recommendation():
+    plain = mesh(small("classic", 64, size_mm=60.0), simplify=False)
+    c = plain.stats["bed_contact"]
+    assert c["area_mm2"] < 0.02 * c["footprint_mm2"]
+    assert any("--flat-base" in w for w in plain.warnings)
+    cut = mesh(small("classic", 64, size_mm=60.0, flat_base=True), simplify=False)
+    cc = cut.stats["bed_contact"]
+    assert not any("--flat-base" in w for w in cut.warnings)
+    # the contact is the cut face: the area of the faces lying on the bed
+    v, f = cut.vertices, cut.faces
+    on_bed = np.all(np.abs(v[f][:, :, 2]) < 1e-9, axis=1)
+    a2, _ = repair.face_geometry(v, f[on_bed])
+    # (the slice half a layer up is a little wider than the cut face itself)
+    assert a2.sum() / 2 <= cc["area_mm2"] <= 1.15 * a2.sum() / 2 and cc["area_mm2"] > 5 * c["area_mm2"]
+
+
+# ----------------------------------------------------------------------------
+# hollowing, thickness colours
+
+def test_hollow_ball_keeps_the_wall_and_drains():
+    """A ball of radius 20 mm hollowed to 2 mm walls: the cavity vertices are at least 2 mm
+    inside (radius <= 18 mm), one closed body, the cavity open through drain holes at the
+    bottom, most of the resin saved."""
+    v, f = sdf_mesh(lambda X, Y, Z: np.sqrt(X * X + Y * Y + Z * Z) - 1.0, half=1.1, n=60)
+    v = v * 20.0
+    v[:, 2] -= v[:, 2].min()
+    vh, fh, info = printprep.hollow(v, f, 2.0, drain=3.0)
+    c = repair.check_mesh(vh, fh)
+    assert c.ok and c.components == 1 and repair.shells(vh, fh)["voids"] == 0
+    assert info["cavities"] == 1 and info["holes"] >= 1 and info["min_wall_mm"] >= 2.0
+    centre = np.array([0.0, 0.0, 20.0])
+    r = np.linalg.norm(vh - centre, axis=1)
+    outer = np.linalg.norm(v - centre, axis=1).min()
+    inner = r < outer - 0.5
+    holes = np.linalg.norm(vh[:, :2], axis=1) < 1.6 + 1e-6       # the drain hole's wall, below the centre
+    assert inner.sum() > 100 and r[inner & ~holes].max() <= outer - 2.0 + 1e-6
+    assert vh[holes, 2].min() == pytest.approx(0.0, abs=0.6)     # the hole reaches the bed
+    assert 0.4 < info["resin_saved"] < 0.75
+    assert info["volume_after_mm3"] == pytest.approx(c.volume, rel=1e-6)
+    repair.manifold_gate(vh.astype(np.float32), fh.astype(np.int32))
+
+
+def test_hollow_in_the_pipeline_is_one_watertight_body(tmp_path):
+    res = mesh(small("crane", 64, size_mm=60.0, flat_base=True, hollow_mm=2.0), simplify=False)
+    h = res.stats["hollow"]
+    assert h["cavities"] >= 1 and h["resin_saved"] > 0.2 and h["min_wall_mm"] >= 2.0
+    assert res.stats["bodies"] == 1 and res.stats["voids"] == 0
+    assert res.stats["volume"] == pytest.approx(h["volume_after_mm3"], rel=1e-6)
+    assert_closed_solid(res.vertices, res.faces)
+
+
+def test_thickness_colours_mark_the_thin_parts():
+    res = mesh(small("basilica", 192, size_mm=30.0), simplify=False, colors="thickness")
+    t, col = res.thickness, res.colors
+    thin, thick = t < 0.4, t > 1.2
+    assert thin.sum() > 0 and thick.sum() > 0
+    assert np.all(col[thin, 0] >= 110) and np.all(col[thin, 1:3] <= 20)
+    assert np.all(np.abs(col[thick, :3].astype(int) - 215) <= 5)
+    assert np.array_equal(printprep.thickness_colors(np.array([0.2, 0.5, 2.0]), 0.4)[:, 3], [255, 255, 255])
