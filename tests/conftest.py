@@ -20,6 +20,20 @@ def example_scenes():
     return sorted(p for p in EXAMPLES.glob("*.toml"))
 
 
+def example_scene(name: str, n: int | None = None, **print_kw):
+    """examples/NAME.toml as a Scene, at mesh resolution n (default: the file's) and with
+    [print] keys overridden by print_kw."""
+    import dataclasses
+
+    from qjulia import Scene
+    s = Scene.from_toml(EXAMPLES / f"{name}.toml")
+    if n is not None:
+        s = dataclasses.replace(s, mesh=dataclasses.replace(s.mesh, resolution=n))
+    if print_kw:
+        s = dataclasses.replace(s, print=dataclasses.replace(s.print, **print_kw))
+    return s
+
+
 def decode_png(data: bytes) -> np.ndarray:
     """PNG bytes -> (H, W, C) uint8 or uint16 array, decoded by pypng (independent of
     the Pillow encoder used for 8-bit output)."""

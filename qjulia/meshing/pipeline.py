@@ -138,6 +138,11 @@ def _peak_rss_mb() -> float:
 #: surface of a tube one or two voxels across up to a third of a voxel inside (measured on
 #: torus tubes 2.7 and 5.3 voxels across: 0.37 and 0.16 voxel short in diameter)
 THICKEN_MARGIN_VOX = 0.25
+#: the width of the smooth minimum where the balls meet the solid, voxels (0: the plain
+#: union, a crease). Measured with tools/bench_print.py at 0 / 0.5 / 1 / 2 voxels: classic at
+#: 30 mm, T = 0.8 mm, genus 20 -> 24 / 20 / 25 / 20, volume +2.1 / 2.3 / 2.8 / 4.5 %; dust at
+#: 60 mm +7.2 / 8.7 / 12.5 / 23.8 %: half a voxel rounds the crease without growing the part
+THICKEN_BLEND_VOX = 0.5
 #: the thickness report casts at most this many rays (a deterministic stride over the
 #: vertices; every vertex when colouring by thickness): percentiles and shares of area
 #: are statistics, and a million rays cost about 4 s here
@@ -155,8 +160,9 @@ def _sub_blocks(origins: np.ndarray, active: np.ndarray, bs: int) -> np.ndarray:
 def _thicken(grid: Grid, P: np.ndarray, level: float, bs: int, subs: np.ndarray, v: np.ndarray,
              f: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray, dict]:
     """Thicken the parts of the solid (v, f scene units, on grid) thinner than limit (scene
-    units): the field min(f, g) with g the signed distance to the balls of radius limit / 2
-    (+ THICKEN_MARGIN_VOX voxels) around the thin core (:func:`printprep.thin_core`), marched
+    units): the field smin(f, g) (a polynomial smooth minimum THICKEN_BLEND_VOX voxels wide)
+    with g the signed distance to the balls of radius limit / 2 (+ THICKEN_MARGIN_VOX
+    voxels) around the thin core (:func:`printprep.thin_core`), marched
     on the sub-blocks subs (S, 3) (the sampler's active ones, or every one for the dense
     path) and those within reach of the balls; the field is re-evaluated on the blocks
     that hold them (:func:`printprep.field_blocks`). Returns (verts (V, 3) scene units,
@@ -168,7 +174,10 @@ def _thicken(grid: Grid, P: np.ndarray, level: float, bs: int, subs: np.ndarray,
     info = {"core_points": int(core.shape[0]), "radius": radius}
     if core.shape[0] == 0:
         return v, f, info
-    near = printprep.blocks_near(core, radius + grid.h, grid.lo, grid.h, bs, grid.n)
+    reach = radius + 2.0 * grid.h      # where the balls' field is evaluated (beyond: no change)
+    # every cube next to a sample within reach is marched, in a block whose samples all see
+    # the balls, so the copies of a sample shared by two blocks agree
+    near = printprep.blocks_near(core, reach + grid.h, grid.lo, grid.h, bs, grid.n)
     allsub = np.unique(np.concatenate([subs, near]), axis=0)
     blk, inv = np.unique(allsub // 2, axis=0, return_inverse=True)
     act = np.zeros((blk.shape[0], 2, 2, 2), bool)
@@ -181,12 +190,18 @@ def _thicken(grid: Grid, P: np.ndarray, level: float, bs: int, subs: np.ndarray,
     hit = np.flatnonzero(np.isin(_block_key(blk), _block_key(near // 2)))
     ar = np.arange(m)
     cell = np.stack(np.meshgrid(ar, ar, ar, indexing="ij"), -1).reshape(-1, 3)
-    pts = grid.lo + (origins[hit][:, None, :] + cell[None]) * grid.h
-    g = printprep.ball_field(pts.reshape(-1, 3), core, radius, reach=radius + 2.0 * grid.h)
+    idx = (origins[hit][:, None, :] + cell[None]).reshape(-1, 3)
+    g = printprep.ball_field(grid.lo + idx * grid.h, core, radius, reach=reach)
     sub = vals[hit].reshape(-1)
-    np.minimum(sub, np.where(np.isfinite(g), g, np.inf).astype(np.float32), out=sub)
+    k = THICKEN_BLEND_VOX * grid.h
+    if k > 0:   # polynomial smooth minimum: a fillet where a tube meets the surface
+        gap = np.maximum(k - np.abs(sub - g), 0.0)
+        sub[:] = (np.minimum(sub, g) - gap * gap / (4.0 * k)).astype(np.float32)
+    else:
+        np.minimum(sub, g.astype(np.float32), out=sub)
     small = np.abs(sub) < NUDGE * grid.h          # the nudge off the level, as in the sampler
     sub[small] = np.where(sub[small] < 0, -NUDGE * grid.h, NUDGE * grid.h)
+    sub[np.any((idx <= 0) | (idx >= grid.n), axis=1)] = grid.h   # the outer layer stays outside
     vals[hit] = sub.reshape(-1, m, m, m)
     vb, fb, bd = march_blocks(origins, vals, active=act)
     del vals
@@ -423,7 +438,6 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     gate = repair.manifold_gate(v32, f, keep=True)   # the gate: raises unless manifold3d says NoError
     lap("check")
     # the reports on the final millimetre mesh: wall thickness, bed contact, shells
-    thick = None
     need_all = colors == "thickness"
     sel = np.arange(vm.shape[0])
     if not need_all and vm.shape[0] > REPORT_RAYS:

@@ -16,13 +16,13 @@ that break or do not print, not about details smaller than the nozzle.
 **Thickening** (:func:`thin_core`, :func:`ball_field`): the thin core is the set of
 chord midpoints of the vertices thinner than T (points of the medial axis of the thin
 parts); the thickened solid is the union of the solid with balls of radius T / 2 around
-them, taken as the minimum of the two signed fields before marching cubes. A strand of
+them, taken as a smooth minimum of the two signed fields before marching cubes (half a
+voxel wide, see qjulia.meshing.pipeline). A strand of
 radius r < T / 2 becomes a tube of radius T / 2 along its axis, a thin plate a slab of
 thickness T; every other surface point keeps its place.
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 

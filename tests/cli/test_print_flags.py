@@ -1,7 +1,6 @@
 """``qjulia mesh``'s print options: colours only where a format carries them (checked before
 any work), the preview, hollowing and voids flags, the summary lines, and each warning
 printed once."""
-import io
 import json
 import zipfile
 

@@ -2,7 +2,6 @@
 consortium's reader) in strict mode with the colour groups read back, glTF's metres and
 +Y up through trimesh and pygltflib, STL normals exactly as a checker recomputes them,
 byte determinism of every format, and PrusaSlicer's command line slicing a 3MF and an STL."""
-import dataclasses
 import io
 import json
 import shutil
@@ -13,19 +12,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from qjulia import Scene
 from qjulia.cli import main
 from qjulia.meshing.export import GLB_FROM_MM, MESH_FORMATS, encode_mesh, glb_to_mm
 from qjulia.meshing.pipeline import mesh
-from conftest import EXAMPLES
+from conftest import EXAMPLES, example_scene
 
 
 def small(name, n=48, **print_kw):
-    s = Scene.from_toml(EXAMPLES / f"{name}.toml")
-    s = dataclasses.replace(s, mesh=dataclasses.replace(s.mesh, resolution=n))
-    if print_kw:
-        s = dataclasses.replace(s, print=dataclasses.replace(s.print, **print_kw))
-    return s
+    return example_scene(name, n, **print_kw)
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from qjulia.meshing import printprep, repair
 from qjulia.meshing.extract import mesh_dense
 from qjulia.meshing.pipeline import mesh
 from qjulia.scene import Julia, MeshSettings, SceneError
-from conftest import EXAMPLES
+from conftest import example_scene
 from oracles.solid import assert_closed_solid
 
 
@@ -28,11 +28,7 @@ def torus(R, r):
 
 
 def small(name, n=64, **print_kw):
-    s = Scene.from_toml(EXAMPLES / f"{name}.toml")
-    s = dataclasses.replace(s, mesh=dataclasses.replace(s.mesh, resolution=n))
-    if print_kw:
-        s = dataclasses.replace(s, print=dataclasses.replace(s.print, **print_kw))
-    return s
+    return example_scene(name, n, **print_kw)
 
 
 # ----------------------------------------------------------------------------
