@@ -62,7 +62,7 @@ class MeshResult:
 
     def save(self, path: str | Path, *, json: str | Path | None = None) -> Path:
         """Write the mesh (format by extension: .stl .glb .3mf .ply .obj; vertex colours
-        in GLB and PLY; the float32 vertices the manifold gate checked) atomically, and its
+        in 3MF, GLB and PLY; the float32 vertices the manifold gate checked) atomically, and its
         JSON sidecar PATH.json (see :func:`sidecar`) that ``qjulia validate`` reads; json:
         also write the stats alone there. stats["phase_s"]["write"] gets the mesh write's
         seconds. Raises qjulia.io.files.OutputError for a bad path before writing anything."""
@@ -229,7 +229,9 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     print.size_mm (after the cut, so the longest side is the size asked for), hollow
     (print.hollow_mm), the manifold gate, then the reports: wall thickness
     (stats["thickness"], :func:`printprep.thickness_report`), bed contact
-    (stats["bed_contact"]) and shells (stats["bodies"], ["voids"], ["genus_bodies"]).
+    (stats["bed_contact"]) and shells (stats["bodies"], ["voids"], ["genus_bodies"];
+    stats["genus"] is the bodies' total, cavities apart; stats["voids_dropped"] the
+    cavities filled).
 
     Simplification goal, first that applies: target_faces, max_error (voxels) or
     max_error_mm (mm at print.size_mm), mesh.target_faces, mesh.max_error, and by
