@@ -365,10 +365,12 @@ def test_phase_lines_when_stderr_is_not_a_terminal(tmp_path, scene, capsys):
                      "2000")
     assert rc == 0, err
     names = [line.split(":")[2].strip() for line in err.splitlines() if line.startswith("qjulia: mesh: ")]
-    assert [n for n in names if n != "compile"] == ["sample", "extract", "clean", "simplify", "check", "write"], err
+    assert [n for n in names if n != "compile"] == ["sample", "extract", "clean", "simplify", "check", "report",
+                                                    "write"], err
     assert "qjulia: mesh: write: 2 files in " in err
     rc, _, err = run(capsys, "mesh", scene, "-o", tmp_path / "m.stl", "--resolution", "48", "--quiet")
-    assert rc == 0 and err == "", err
+    # --quiet silences the progress; warnings about the result are not progress and stay
+    assert rc == 0 and all(line.startswith("qjulia: warning: ") for line in err.splitlines()), err
 
 
 def test_one_bar_per_phase_on_a_terminal(tmp_path, scene, capsys, monkeypatch):
@@ -386,7 +388,7 @@ def test_one_bar_per_phase_on_a_terminal(tmp_path, scene, capsys, monkeypatch):
     assert rc == 0, err
     done = re.findall(r"mesh (\w+): 100%\|", err)
     assert [p for p in dict.fromkeys(done) if p != "compile"] == ["sample", "extract", "clean", "simplify", "check",
-                                                                   "write"], err
+                                                                   "report", "write"], err
     assert not PHASE_LINE.search(err)
 
 

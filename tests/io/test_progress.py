@@ -129,7 +129,7 @@ def test_mesh_reports_each_real_phase_over_its_units():
     res = mesh(SCENE, target_faces=2000, progress=rep)
     wall = time.perf_counter() - t0
     ends = {e[1]: e for e in rep.ended()}
-    assert [e[1] for e in rep.ended()] == ["sample", "extract", "clean", "simplify", "check"]
+    assert [e[1] for e in rep.ended()] == ["sample", "extract", "clean", "simplify", "check", "report"]
     st = res.stats
     # the units are the real ones: the sampler's sub-blocks (its last report has them all),
     # every block meshed, the faces cleaned, simplified and checked
@@ -137,6 +137,7 @@ def test_mesh_reports_each_real_phase_over_its_units():
     assert sample_updates and sample_updates[-1][3] == sample_updates[-1][4] == ends["sample"][4]
     assert ends["extract"][4] == st["active_blocks"]
     assert ends["check"][4] == st["faces"]
+    assert ends["report"][4] == st["vertices"]
     assert ends["simplify"][4] == st["faces_raw"]
     # phases are back to back and cover the job: no long stretch after the last bar is full
     starts = [e for e in rep.events if e[0] == "start" and e[2] == 0]
