@@ -144,10 +144,12 @@ def test_samples_exactly_at_the_level_are_nudged():
     assert m.is_watertight and len(m.faces) == len(f)
 
 
-def test_surface_touching_the_bounds_is_capped():
-    """Bounds that cut the set: the outer sample layer is outside, so the mesh closes there."""
+@pytest.mark.parametrize("dense", [False, True], ids=["sparse", "dense"])
+def test_surface_touching_the_bounds_is_capped(dense):
+    """Bounds that cut the set: the outer sample layer is outside, so the mesh closes there
+    (the sparse path's packet kernels and the dense path's scalar ones)."""
     s = Scene(julia=Julia(c=(-0.2, 0.8, 0, 0), iterations=10), mesh=MeshSettings(resolution=64, bounds=0.7))
-    res = mesh(s, simplify=False)
+    res = mesh(s, simplify=False, dense=dense)
     assert_closed_solid(res.vertices, res.faces)
     ext = np.ptp(res.to_scene(res.vertices), axis=0)
     assert ext.max() > 1.3  # reaches the cap at +-0.7

@@ -71,6 +71,7 @@ T_CUT = "tests/validate/test_cut_plane.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
+PK = "qjulia/fractal/packets.py"
 
 MUTANTS = [
     # ---- kernels
@@ -102,6 +103,31 @@ MUTANTS = [
     Mutant("kernel: escape potential uses 2^-(n+1)", K,
            "    return 0.5 * math.log(r2) * 0.5 ** n", "    return 0.5 * math.log(r2) * 0.5 ** (n + 1)",
            (T_TWINS, "-k", "potential")),
+    # ---- packet kernels (the production path; the scalar ones above are their reference)
+    Mutant("packets: NaN/inf DE is a miss", PK,
+           "        hit = (not (de > eps0 + eps1 * t)) | (de == math.inf)", "        hit = de <= eps0 + eps1 * t",
+           (T_TRACER, "-k", "non_finite")),
+    Mutant("packets: critical-point DE left at inf", PK,
+           "    esc = (r2 > bail2) & (dr2 <= DR2_LIMIT) & (de < math.inf)", "    esc = (r2 > bail2) & (dr2 <= DR2_LIMIT)",
+           (T_TRACER, "-k", "critical")),
+    Mutant("packets: shadow ray passes NaN/inf", PK,
+           "        occ = (not (de > eps)) | (de == math.inf)", "        occ = de <= eps", (T_TRACER, "-k", "shadow")),
+    Mutant("packets: one iteration too many", PK,
+           "                act = (n < maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT)",
+           "                act = (n <= maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT)", (T_MAPS, "-k", "escape_counts")),
+    Mutant("packets: log off by a term", PK,
+           "    t1 = w * (_LG2 + w * (_LG4 + w * _LG6))", "    t1 = w * (_LG2 + w * _LG4)", (T_KERNELS, "-k", "c0_oracle")),
+    Mutant("packets grid: non-finite DE is outside", PK,
+           "    d = de if de < math.inf else 0.0", "    d = de if de < math.inf else 1e300",
+           (T_ORACLES, "-k", "sparse_field")),
+    Mutant("packets grid: outer layer not forced outside", PK,
+           "                                    if gi <= 0 or gj <= 0 or gk <= 0 or gi >= n or gj >= n or gk >= n:",
+           "                                    if gi < 0 or gj < 0 or gk < 0 or gi > n or gj > n or gk > n:",
+           (T_HARD, "-k", "capped")),
+    Mutant("packets grid: no nudge off the level", PK,
+           "    if abs(v) < nudge:\n        v = -nudge if v < 0.0 else nudge\n    return np.float32(v)",
+           "    if abs(v) < 0.0:\n        v = -nudge if v < 0.0 else nudge\n    return np.float32(v)",
+           (T_MESH, "-k", "sparse_equals_dense")),
     # ---- grid kernels and sampler
     Mutant("grid: non-finite DE is outside", GK,
            "        d = 0.0\n    v = d - level", "        d = 1e300\n    v = d - level", (T_ORACLES, "-k", "grid")),
@@ -137,8 +163,9 @@ MUTANTS = [
            "                and self.volume > 0)", "                and self.volume != 0)", (T_PRED,)),
     Mutant("predicate: zero-area faces not degenerate", "qjulia/meshing/repair.py",
            "degenerate_faces=max(rep, int(zero))", "degenerate_faces=rep", (T_PRED,)),
-    Mutant("repair: orientation flips outward meshes", "qjulia/meshing/repair.py",
-           "    if signed_volume(v, f) < 0:", "    if signed_volume(v, f) > 0:", (T_MESH, "-k", "ball_volume")),
+    Mutant("pipeline: orientation flips outward meshes", "qjulia/meshing/pipeline.py",
+           "    if volume < 0:   # marching cubes winds outward", "    if volume > 0:   # marching cubes winds outward",
+           (T_MESH, "-k", "ball_volume")),
     Mutant("gate: only non-finite vertices rejected", "qjulia/meshing/repair.py",
            "    if st != manifold3d.Error.NoError:", "    if st == manifold3d.Error.NonFiniteVertex:", (T_PRED,)),
     Mutant("simplify: Hausdorff on pymeshlab's default sample", "qjulia/meshing/repair.py",

@@ -39,17 +39,21 @@ def test_kernel_matches_numpy_twin(julia):
     assert np.allclose(t, t2, rtol=1e-9)
 
 
-def test_c0_oracle():
+@pytest.mark.parametrize("backend", ["numba", "scalar", "numpy"])
+def test_c0_oracle(backend):
+    """c = 0: DE(p) = 0.5 |p| ln|p| exactly (to rounding) outside the unit ball, 0 inside,
+    for the packet kernels (with their inlined log), the scalar kernels and the twins."""
+    from qjulia.march.tracer import point_values
     j = Julia(c=(0, 0, 0, 0), iterations=30, bailout=1e3)
     rng = np.random.default_rng(2)
     v = rng.normal(size=(5000, 3))
     r = rng.uniform(1.001, 3.0, 5000)
     pts = v / np.linalg.norm(v, axis=1, keepdims=True) * r[:, None]
-    d, _, _ = kernel_de(j, pts)
+    d, _, _ = point_values(pts, pack_julia(j), backend=backend)
     exact = 0.5 * r * np.log(r)
     assert np.max(np.abs(d - exact) / exact) < 1e-12
     inside = pts / r[:, None] * 0.9
-    assert np.all(kernel_de(j, inside)[0] == 0)
+    assert np.all(point_values(inside, pack_julia(j), backend=backend)[0] == 0)
 
 
 def test_escape_radius():

@@ -91,7 +91,7 @@ SEGMENT = Julia(c=(-2.0, 0, 0, 0), iterations=60, bailout=1e4)   # the set is th
 
 
 @pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
-@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("backend", ["numba", "scalar", "numpy"])
 def test_non_finite_de_is_a_hit_at_the_right_depth(mode, backend):
     """A ray that passes 1.0 from the segment misses it; with the DE forced to NaN / +inf in the
     slab -0.5 <= x <= 0.5 it must hit, and at a sample inside the slab (steps are <= 0.55 there)."""
@@ -107,24 +107,27 @@ def test_non_finite_de_is_a_hit_at_the_right_depth(mode, backend):
 
 
 @pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
-def test_non_finite_de_occludes_shadow_rays(mode):
+@pytest.mark.parametrize("backend", ["numba", "scalar", "numpy"])
+def test_non_finite_de_occludes_shadow_rays(mode, backend):
     """A shadow ray crossing the faulted slab is blocked (visibility 0), never lit."""
     pts = np.array([[-1.5, 1.0, 0.0]])
     light = np.array([1.0, 0.0, 0.0])
-    free = shadow_visibility(pts, light, pack_julia(SEGMENT), 2.0, eps=1e-3, soft=False)
+    free = shadow_visibility(pts, light, pack_julia(SEGMENT), 2.0, eps=1e-3, soft=False, backend=backend)
     assert free[0] == 1.0
-    vis = shadow_visibility(pts, light, pack_julia(SEGMENT, fault=(mode, -0.5, 0.5)), 2.0, eps=1e-3, soft=False)
+    vis = shadow_visibility(pts, light, pack_julia(SEGMENT, fault=(mode, -0.5, 0.5)), 2.0, eps=1e-3, soft=False,
+                            backend=backend)
     assert vis[0] == 0.0
 
 
-def test_critical_point_de_is_exactly_zero():
+@pytest.mark.parametrize("backend", ["numba", "scalar", "numpy"])
+def test_critical_point_de_is_exactly_zero(backend):
     """The origin's orbit starts at q = 0, so |q'| = 0 and the DE formula gives +inf for dust c
     (the orbit escapes): the documented value is 0, a hit. Connected c: the orbit stays
     bounded, DE = 0 too."""
     from qjulia.march.tracer import point_values
     for c in [(-0.291, -0.399, 0.339, 0.437), (0.18, 0.88, 0.24, 0.16), (-0.2, 0.8, 0, 0)]:
         j = Julia(c=c, iterations=40, bailout=1e3)
-        d, n, _ = point_values(np.zeros((1, 3)), pack_julia(j))
+        d, n, _ = point_values(np.zeros((1, 3)), pack_julia(j), backend=backend)
         assert d[0] == 0.0, (c, d[0])
 
 

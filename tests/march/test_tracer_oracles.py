@@ -5,7 +5,7 @@ import pytest
 from qjulia.fractal.params import FAULT_INF, FAULT_NAN, pack_julia
 from qjulia.march.camera import PinholeCamera
 from qjulia.march.tracer import trace
-from qjulia.meshing.sampling import Grid, sample_dense
+from qjulia.meshing.sampling import Grid, sample_dense, sample_sparse
 from qjulia.scene import Julia, RenderSettings
 
 SEGMENT = Julia(c=(-2.0, 0, 0, 0), iterations=60, bailout=1e4)   # the set is the segment [-2, 2] of the x axis
@@ -28,6 +28,25 @@ def test_grid_field_non_finite_is_inside(mode):
     f = sample_dense(g, pack_julia(SEGMENT, fault=(mode, -0.5, 0.5)), level)
     assert np.all(f[slab] < 0)
     assert np.array_equal(f[~slab], free[~slab])
+
+
+@pytest.mark.parametrize("backend", ["numba", "scalar"])
+@pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
+def test_sparse_field_non_finite_is_inside(mode, backend):
+    """The sparse sampler's kernels (packet and scalar) give the same rule: every sample it
+    evaluates in the faulted slab |x| <= 0.5 (away from the outer layer) is inside."""
+    g = Grid.cube(2.5, 32)
+    sf = sample_sparse(g, pack_julia(SEGMENT, fault=(mode, -0.5, 0.5)), 0.05, backend=backend)
+    m = sf.values.shape[1]
+    ar = np.arange(m)
+    idx = sf.origins[:, None, None, None, :] + np.stack(np.meshgrid(ar, ar, ar, indexing="ij"), -1)[None]
+    x = g.lo[0] + idx[..., 0] * g.h
+    inner = np.all((idx > 0) & (idx < g.n), axis=-1)
+    in_slab = inner & (np.abs(x) <= 0.5)
+    evaluated = sf.values != np.float32(g.h)          # samples never evaluated hold the placeholder h
+    sel = in_slab & evaluated
+    assert sel.sum() > 50
+    assert np.all(sf.values[sel] < 0)
 
 
 def test_hits_without_a_gradient_face_the_eye():

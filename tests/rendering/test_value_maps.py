@@ -64,15 +64,17 @@ def shell_radius(eps):
     return r
 
 
-@pytest.mark.parametrize("backend", ["numba", "numpy"])
-def test_escape_counts_at_known_radii(backend):
+@pytest.mark.parametrize("maxit", [MAXIT, MAXIT + 1], ids=["even", "odd"])
+@pytest.mark.parametrize("backend", ["numba", "scalar", "numpy"])
+def test_escape_counts_at_known_radii(backend, maxit):
+    """(An odd iteration limit too: the packet kernels iterate two steps per pass.)"""
     rng = np.random.default_rng(7)
     r = np.concatenate([np.linspace(0.05, 0.999, 50), np.geomspace(1.0005, 40.0, 400)])
     u = rng.normal(size=(r.size, 3))
     pts = u / np.linalg.norm(u, axis=1, keepdims=True) * r[:, None]
-    de, n, trap = point_values(pts, pack_julia(Julia(c=(0, 0, 0, 0), iterations=MAXIT, bailout=B)),
+    de, n, trap = point_values(pts, pack_julia(Julia(c=(0, 0, 0, 0), iterations=maxit, bailout=B)),
                                backend=backend)
-    want, edge = escape_count(r)
+    want, edge = escape_count(r, maxit=maxit)
     assert np.array_equal(n[~edge], want[~edge]), np.flatnonzero(n != want)
     assert len(set(want.tolist())) > 8
     out = r >= 1
