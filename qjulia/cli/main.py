@@ -72,33 +72,56 @@ class _Lines(logging.Formatter):
         return f"qjulia: warning: {msg}" if record.levelno >= logging.WARNING else f"qjulia: {msg}"
 
 
+class _Deferred(logging.Handler):
+    """Holds the warnings of a command until it ends: shown after a command that ran
+    (exit 0 or 1), dropped when it fails, so a failure is one line on stderr."""
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record):
+        self.records.append(record)
+
+
 @contextmanager
 def _log_to_stderr():
-    """The qjulia loggers to stderr for the duration (warnings, and the progress phase lines
-    at INFO; other INFO records stay quiet), then as they were."""
+    """The qjulia loggers to stderr for the duration, then as they were: the progress phase
+    lines (qjulia.progress, INFO) at once, warnings when the command has run (yields the
+    holder: :meth:`_Deferred.records`); other INFO records stay quiet."""
     logger = logging.getLogger("qjulia")
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_Lines())
-    handler.addFilter(lambda r: r.levelno >= logging.WARNING or r.name == "qjulia.progress")
+    handler.addFilter(lambda r: r.levelno < logging.WARNING and r.name == "qjulia.progress")
+    held = _Deferred()
     old = logger.level, logger.propagate
     logger.addHandler(handler)
+    logger.addHandler(held)
     logger.setLevel(logging.INFO)
     logger.propagate = False
     try:
-        yield
+        yield held
     finally:
         logger.removeHandler(handler)
+        logger.removeHandler(held)
         logger.setLevel(old[0])
         logger.propagate = old[1]
 
 
 def main(argv=None) -> int:
     from ..io.files import InputError, InterruptedAfterCommit, OutputError
+    if argv is None:  # the qjulia command owns its process: 512-bit vectors where the CPU has them
+        from ..fractal.simd import prefer_512_bit
+        prefer_512_bit()
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
-    with _log_to_stderr():
+    with _log_to_stderr() as held:
         try:
             args = build_parser().parse_args(argv)
-            return int(args.run(args))
+            rc = int(args.run(args))
+            fmt = _Lines()
+            for r in held.records:
+                print(fmt.format(r), file=sys.stderr)
+            return rc
         except (UsageError, SceneError, OutputError, InputError) as e:
             one_line = str(e).replace("\r", "\\r").replace("\n", "\\n")   # a path or key may hold a newline
             print(f"qjulia: error: {one_line}", file=sys.stderr)

@@ -13,14 +13,15 @@ import numpy as np
 
 from ..march.camera import PinholeCamera
 
-__all__ = ["ValidationSetupError", "MeshRasterizer", "check_setup"]
+__all__ = ["ValidationSetupError", "MeshRasterizer", "check_setup", "setup_error"]
 
 
 class ValidationSetupError(RuntimeError):
     """pyrender / EGL could not be set up (one-line message naming what to install)."""
 
 
-def _setup_error(e: Exception) -> ValidationSetupError:
+def setup_error(e: Exception) -> ValidationSetupError:
+    """The one-line error for a failed pyrender / EGL set-up, naming what to install."""
     return ValidationSetupError(
         f"pyrender offscreen rendering is unavailable ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
         "install the EGL/Mesa stack (Debian: libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri) and "
@@ -35,7 +36,7 @@ def check_setup() -> None:
         import pyrender
         pyrender.OffscreenRenderer(8, 8).delete()
     except Exception as e:  # ImportError, OpenGL/EGL errors
-        raise _setup_error(e) from None
+        raise setup_error(e) from None
 
 
 class MeshRasterizer:
@@ -53,7 +54,7 @@ class MeshRasterizer:
             self.offset = self._calibrate()
             self.renderer = pyrender.OffscreenRenderer(width, height)
         except Exception as e:  # ImportError, OpenGL/EGL errors: say what to install
-            raise _setup_error(e) from None
+            raise setup_error(e) from None
         self.radius = float(np.linalg.norm(vertices, axis=1).max()) if len(vertices) else 1.0
         self.width, self.height = width, height
 

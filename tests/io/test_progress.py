@@ -129,7 +129,7 @@ def test_mesh_reports_each_real_phase_over_its_units():
     res = mesh(SCENE, target_faces=2000, progress=rep)
     wall = time.perf_counter() - t0
     ends = {e[1]: e for e in rep.ended()}
-    assert [e[1] for e in rep.ended()] == ["sample", "extract", "clean", "simplify", "check"]
+    assert [e[1] for e in rep.ended()] == ["sample", "extract", "clean", "simplify", "check", "report"]
     st = res.stats
     # the units are the real ones: the sampler's sub-blocks (its last report has them all),
     # every block meshed, the faces cleaned, simplified and checked
@@ -137,6 +137,7 @@ def test_mesh_reports_each_real_phase_over_its_units():
     assert sample_updates and sample_updates[-1][3] == sample_updates[-1][4] == ends["sample"][4]
     assert ends["extract"][4] == st["active_blocks"]
     assert ends["check"][4] == st["faces"]
+    assert ends["report"][4] == st["vertices"]
     assert ends["simplify"][4] == st["faces_raw"]
     # phases are back to back and cover the job: no long stretch after the last bar is full
     starts = [e for e in rep.events if e[0] == "start" and e[2] == 0]
@@ -165,3 +166,16 @@ def test_save_reports_a_write_phase_over_the_files(tmp_path):
     res.save(tmp_path / "m.stl", json=tmp_path / "s.json", progress=rep)
     assert [(e[1], e[3], e[4]) for e in rep.ended()] == [("write", 3, 3)]
     assert np.isfinite(rep.times["write"])
+
+
+def test_log_reporter_announces_a_compile_before_it_runs(caplog):
+    """A first-run compile takes tens of seconds: the log says so when it starts, not only
+    when it ends."""
+    rep = LogReporter("render")
+    with caplog.at_level(logging.INFO, logger="qjulia.progress"):
+        rep.compile_started("trace_rays")
+        started = [r.getMessage() for r in caplog.records]
+        rep.compile_finished()
+        rep.end()
+    assert started and "compiling the numba kernels" in started[0]
+    assert caplog.records[-1].getMessage().startswith("render: compile: 1 kernel in")

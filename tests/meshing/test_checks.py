@@ -195,21 +195,19 @@ def test_cli_reports_every_phase(tmp_path, capsys):
 
 def test_default_tolerance_applies_at_every_size_and_the_gate_is_reported(tmp_path, capsys):
     """No face-count guard: the default tolerance simplifies (qem), measured both ways; the
-    gate that ran is in the stats; --simplifier and --manifold-gate reach them."""
+    gate that ran is in the stats; --simplifier reaches it."""
     res = mesh(small(EXAMPLES / "classic.toml", 96))
     st = res.stats
     assert st["simplified"] and st["simplify"]["engine"] == "qem" and "skipped" not in st["simplify"]
     assert max(st["hausdorff_mm"]) <= st["tolerance_mm"] == Scene().print.tolerance_mm
-    assert st["gate"] == "check_mesh" and st["manifold_status"] is None
+    assert st["gate"] == "check_mesh+manifold3d" and st["manifold_status"] == "NoError"
     out, js = tmp_path / "m.stl", tmp_path / "m.json"
     rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--resolution", "64", "--json", str(js),
-               "--simplifier", "pymeshlab", "--manifold-gate", "--max-error", "0.2mm"])
+               "--simplifier", "pymeshlab", "--max-error", "0.2mm"])
     assert rc == 0, capsys.readouterr().err
     st = json.loads(js.read_text())
     assert st["gate"] == "check_mesh+manifold3d" and st["manifold_status"] == "NoError"
     assert st["simplify"]["engine"] == "pymeshlab" and st["simplified"]
     with pytest.raises(SceneError, match="mesh.simplifier"):
         Scene.from_dict({"mesh": {"simplifier": "meshoptimizer"}})
-    with pytest.raises(SceneError, match="mesh.manifold_gate"):
-        Scene.from_dict({"mesh": {"manifold_gate": "yes"}})
-    assert Scene.from_dict({"mesh": {"manifold_gate": True, "simplifier": "pymeshlab"}}).mesh.manifold_gate
+    assert Scene.from_dict({"mesh": {"simplifier": "pymeshlab"}}).mesh.simplifier == "pymeshlab"

@@ -44,7 +44,10 @@ def reported_pieces(res):
     return int(re.search(r"found (\d+) pieces", w).group(1))
 
 
-CASES = [((-1.4, 0.3, 0.0, 0.0), 48, 0.5), ((-1.4, 0.3, 0.0, 0.0), 48, 0.25), ((-1.5, 0.2, 0.0, 0.0), 64, 0.5)]
+#: odd resolutions: with an even one a sample lands exactly on the origin, the critical point,
+#: whose DE is 0 by convention (|q'| = 0 there), so a one-voxel speck appears or not as the
+#: last bit of that sample's coordinate falls (the default min_component_faces drops it)
+CASES = [((-1.4, 0.3, 0.0, 0.0), 47, 0.25), ((-1.45, 0.35, 0.0, 0.0), 47, 0.25), ((-1.3, 0.45, 0.0, 0.0), 47, 0.25)]
 
 
 @pytest.fixture(scope="module")
