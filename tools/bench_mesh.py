@@ -11,7 +11,8 @@ of each version first), the new version and the baseline interleaved run by run 
 load on the shared machine hits both alike; figures are medians with the spread (min-max)
 over the repeats. Per-phase times of the new version come from its STATS (``phase_s``);
 the baseline's from the same process run in-process with timers wrapped around its stage
-functions (sample, extract+weld, clean, simplify, check, write).
+functions (sample, extract+weld, clean, simplify, check, write; the names are the
+baseline's, e.g. its keep_components, which the new version no longer has).
 
 Cases and targets:
 
@@ -19,10 +20,9 @@ Cases and targets:
   cubes (sample + extract + weld) and >= 3x faster than the baseline.
 * ``1024raw``: --resolution 1024 --no-simplify: <= 10 s whole and <= 1.5 GB peak RSS.
 * ``1024tol``: --resolution 1024 with the default tolerance: <= 20 s whole, <= 1/5 of the
-  raw faces, measured Hausdorff (both ways) within the tolerance, and ``qjulia validate``
-  IoU >= 0.99 in every view (the validation is not timed).
-* ``1024forced`` (opt-in): the same bound as an explicit --max-error (the default skips
-  raw meshes over 1 M faces).
+  raw faces, measured Hausdorff (both ways, exact point-to-triangle distances, in mm)
+  within the tolerance, and ``qjulia validate`` IoU >= 0.99 in every view (the validation
+  is not timed); the baseline's default at 1024 (which does not simplify) run after it.
 * ``maxerr``:  --max-error 0.1mm at the scene's resolution: the simplify phase <= 2x one
   quadric-collapse pass (``--target-faces`` to the same face count), and the whole job
   against the baseline's binary search.
@@ -168,7 +168,8 @@ def verdict(ok: bool) -> str:
 
 
 def fmt_phases(p: dict) -> str:
-    keys = [k for k in ("detail", "sample", "extract", "extract+weld", "weld", "clean", "simplify", "check", "write")
+    keys = [k for k in ("detail", "sample", "extract", "extract+weld", "weld", "clean", "thicken", "simplify", "base",
+                        "hollow", "check", "report", "colors", "write")
             if k in p]
     return ", ".join(f"{k} {p[k]:.2f}" for k in keys)
 
@@ -240,14 +241,10 @@ def bench_cases(a) -> int:
                      f"<= 1.5 GB peak RSS: {max(rss):.0f} MB -> {verdict(max(rss) <= 1536)}")
         report["cases"]["1024raw"] = case
 
-    for key in ("1024tol", "1024forced"):
+    for key in ("1024tol",):
         if key not in a.cases:
             continue
         args = ["--resolution", "1024"]
-        if key == "1024forced":   # the default tolerance as an explicit bound (runs past the 1 M face guard)
-            sys.path.insert(0, str(ROOT))
-            from qjulia import Scene
-            args += ["--max-error", f"{Scene.from_toml(SCENE).print.tolerance_mm:g}mm"]
         r = run_mesh_cli(new_pp, args, tmp, f"n{key}")
         st = r["stats"]
         tol = st.get("tolerance_mm")
@@ -255,7 +252,7 @@ def bench_cases(a) -> int:
         case = {"new_wall_s": r["wall_s"], "new_rss_mb": r["peak_rss_mb"], "phase_s": st["phase_s"],
                 "faces": st["faces"], "faces_raw": st["faces_raw"], "simplify": st["simplify"],
                 "tolerance_mm": tol, "hausdorff_mm": hd}
-        lines.append(f"1024 {'default tolerance' if key == '1024tol' else '--max-error'} ({tol} mm): "
+        lines.append(f"1024 default tolerance ({tol} mm): "
                      f"whole {r['wall_s']:.2f} s, peak RSS "
                      f"{r['peak_rss_mb']:.0f} MB, faces {st['faces']} of {st['faces_raw']} "
                      f"(1/{st['faces_raw'] / max(st['faces'], 1):.1f}), simplify {st['simplify']}")
@@ -271,6 +268,12 @@ def bench_cases(a) -> int:
                      f"{verdict(st['faces'] * 5 <= st['faces_raw'])}; Hausdorff within {tol} mm: {hd} -> "
                      f"{verdict(bool(hd) and max(hd) <= tol)}; min IoU over views {min_iou:.4f} -> "
                      f"{verdict(min_iou >= 0.99)}")
+        if a.base:
+            b = run_mesh_cli(a.base, args, tmp, f"b{key}")
+            case.update(base_wall_s=b["wall_s"], base_rss_mb=b["peak_rss_mb"], base_faces=b["stats"]["faces"])
+            lines.append(f"  baseline default at 1024: whole {b['wall_s']:.2f} s, peak RSS {b['peak_rss_mb']:.0f} MB, "
+                         f"{b['stats']['faces']} faces; new/baseline: wall {r['wall_s'] / b['wall_s']:.2f}, "
+                         f"peak RSS {r['peak_rss_mb'] / b['peak_rss_mb']:.2f}, faces {st['faces'] / b['stats']['faces']:.3f}")
         report["cases"][key] = case
 
     if "maxerr" in a.cases:
@@ -342,9 +345,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--repeats-1024", type=int, default=1)
     ap.add_argument("--cases", nargs="+", default=["512raw", "1024raw", "1024tol", "maxerr"],
-                    choices=["512raw", "1024raw", "1024tol", "1024forced", "maxerr"],
-                    help="1024forced (not run by default: minutes and ~10 GB): the default tolerance as an "
-                         "explicit --max-error at 1024, past the default's 1 M face guard")
+                    choices=["512raw", "1024raw", "1024tol", "maxerr"])
     ap.add_argument("--core", action="store_true", help="the sampling + marching cubes benchmark instead")
     ap.add_argument("--sizes", type=int, nargs="+", default=[256, 512, 1024])
     ap.add_argument("--dense-up-to", type=int, default=512)

@@ -169,7 +169,7 @@ MUTANTS = [
     Mutant("gate: only non-finite vertices rejected", "qjulia/meshing/repair.py",
            "    if st != manifold3d.Error.NoError:", "    if st == manifold3d.Error.NonFiniteVertex:", (T_PRED,)),
     Mutant("simplify: measured distances ten times too small", "qjulia/meshing/distance.py",
-           "            out[q] = math.sqrt(best)", "            out[q] = 0.1 * math.sqrt(best)",
+           "        out[q] = math.sqrt(best)", "        out[q] = 0.1 * math.sqrt(best)",
            (T_BOUNDS, "-k", "voxels")),
     Mutant("pipeline: --max-error in mm 10x too loose", "qjulia/meshing/pipeline.py",
            "        tf, tol_mm = 0, float(max_error_mm)",

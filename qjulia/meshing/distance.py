@@ -274,22 +274,33 @@ def _spheres(v, f, out):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def _tri_d2(v, f, t, px, py, pz):  # pragma: no cover - compiled
-    a = f[t, 0]
-    b = f[t, 1]
-    c = f[t, 2]
-    return _pt_tri_d2(px, py, pz, v[a, 0], v[a, 1], v[a, 2], v[b, 0], v[b, 1], v[b, 2], v[c, 0], v[c, 1], v[c, 2])
-
-
-@nb.njit(cache=True, inline="always")
-def _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz, best, tb):  # pragma: no cover
-    """(best, its triangle) lowered by the triangles of cell (i, j, l) (best: a squared
-    distance), testing only those whose bounding sphere can beat it."""
+def _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz, best):  # pragma: no cover
+    """best (squared distance so far) lowered by the triangles of cell (i, j, l): first the
+    triangle whose bounding sphere comes nearest, then the others whose sphere can still
+    beat the best."""
     s = _lookup(keys, mask, (np.int64(i) * n[1] + j) * n[2] + l)
     if s < 0:
-        return best, tb
+        return best
+    lo = start[s]
+    hi = stop[s]
+    near = -1
+    dn = np.inf
+    for r in range(lo, hi):
+        t = items[r]
+        dx = px - sph[t, 0]
+        dy = py - sph[t, 1]
+        dz = pz - sph[t, 2]
+        dd = math.sqrt(dx * dx + dy * dy + dz * dz) - sph[t, 3]
+        if dd < dn:
+            dn = dd
+            near = r
     rb = math.sqrt(best)
-    for r in range(start[s], stop[s]):
+    if dn >= rb:
+        return best
+    for k in range(hi - lo + 1):
+        r = near if k == 0 else lo + k - 1
+        if k > 0 and r == near:
+            continue
         t = items[r]
         dx = px - sph[t, 0]
         dy = py - sph[t, 1]
@@ -297,65 +308,53 @@ def _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz
         lim = rb + sph[t, 3]
         if dx * dx + dy * dy + dz * dz > lim * lim:   # the whole triangle is farther than the best
             continue
-        d2 = _tri_d2(v, f, t, px, py, pz)
+        a = f[t, 0]
+        b = f[t, 1]
+        c = f[t, 2]
+        d2 = _pt_tri_d2(px, py, pz, v[a, 0], v[a, 1], v[a, 2], v[b, 0], v[b, 1], v[b, 2], v[c, 0], v[c, 1], v[c, 2])
         if d2 < best:
             best = d2
-            tb = t
             rb = math.sqrt(best)
-    return best, tb
-
-
-#: points per task of the parallel query (within a task, each query starts from the
-#: previous point's nearest triangle: an upper bound, so the result is still exact)
-QUERY_CHUNK = 4096
+    return best
 
 
 @nb.njit(cache=True, parallel=True)
 def _query(pts, v, f, sph, items, keys, start, stop, mask, lo, h, n, out):  # pragma: no cover - compiled
     nmax = max(n[0], max(n[1], n[2]))
-    npts = pts.shape[0]
-    for c in nb.prange((npts + QUERY_CHUNK - 1) // QUERY_CHUNK):
-        tb = -1
-        for q in range(c * QUERY_CHUNK, min(npts, (c + 1) * QUERY_CHUNK)):
-            px = pts[q, 0]
-            py = pts[q, 1]
-            pz = pts[q, 2]
-            ci = min(max(int(math.floor((px - lo[0]) / h)), 0), n[0] - 1)
-            cj = min(max(int(math.floor((py - lo[1]) / h)), 0), n[1] - 1)
-            ck = min(max(int(math.floor((pz - lo[2]) / h)), 0), n[2] - 1)
-            best = np.inf
-            k = -1   # the shells searched so far (Chebyshev radius around the point's cell)
-            if tb >= 0:   # the last point's nearest triangle: an upper bound
-                best = _tri_d2(v, f, tb, px, py, pz)
-            else:
-                k = 0
-                while k <= nmax:   # shells until a triangle is found
-                    for i in range(max(ci - k, 0), min(ci + k, n[0] - 1) + 1):
-                        for j in range(max(cj - k, 0), min(cj + k, n[1] - 1) + 1):
-                            for l in range(max(ck - k, 0), min(ck + k, n[2] - 1) + 1):
-                                if max(abs(i - ci), max(abs(j - cj), abs(l - ck))) != k:
-                                    continue
-                                best, tb = _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l,
-                                                      px, py, pz, best, tb)
-                    if best < np.inf:
-                        break
-                    k += 1
-            r = math.sqrt(best)
-            # every cell the box p +- r overlaps, outside the shells already searched
-            i0 = min(max(int(math.floor((px - r - lo[0]) / h)), 0), n[0] - 1)
-            i1 = min(max(int(math.floor((px + r - lo[0]) / h)), 0), n[0] - 1)
-            j0 = min(max(int(math.floor((py - r - lo[1]) / h)), 0), n[1] - 1)
-            j1 = min(max(int(math.floor((py + r - lo[1]) / h)), 0), n[1] - 1)
-            l0 = min(max(int(math.floor((pz - r - lo[2]) / h)), 0), n[2] - 1)
-            l1 = min(max(int(math.floor((pz + r - lo[2]) / h)), 0), n[2] - 1)
-            for i in range(i0, i1 + 1):
-                for j in range(j0, j1 + 1):
-                    for l in range(l0, l1 + 1):
-                        if max(abs(i - ci), max(abs(j - cj), abs(l - ck))) <= k:
+    for q in nb.prange(pts.shape[0]):
+        px = pts[q, 0]
+        py = pts[q, 1]
+        pz = pts[q, 2]
+        ci = min(max(int(math.floor((px - lo[0]) / h)), 0), n[0] - 1)
+        cj = min(max(int(math.floor((py - lo[1]) / h)), 0), n[1] - 1)
+        ck = min(max(int(math.floor((pz - lo[2]) / h)), 0), n[2] - 1)
+        best = np.inf
+        k = 0
+        while k <= nmax:   # Chebyshev shells around the point's cell until a triangle is found
+            for i in range(max(ci - k, 0), min(ci + k, n[0] - 1) + 1):
+                for j in range(max(cj - k, 0), min(cj + k, n[1] - 1) + 1):
+                    for l in range(max(ck - k, 0), min(ck + k, n[2] - 1) + 1):
+                        if max(abs(i - ci), max(abs(j - cj), abs(l - ck))) != k:
                             continue
-                        best, tb = _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz,
-                                              best, tb)
-            out[q] = math.sqrt(best)
+                        best = _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz, best)
+            if best < np.inf:
+                break
+            k += 1
+        r = math.sqrt(best)
+        # every cell the box p +- r overlaps, outside the shells already searched
+        i0 = min(max(int(math.floor((px - r - lo[0]) / h)), 0), n[0] - 1)
+        i1 = min(max(int(math.floor((px + r - lo[0]) / h)), 0), n[0] - 1)
+        j0 = min(max(int(math.floor((py - r - lo[1]) / h)), 0), n[1] - 1)
+        j1 = min(max(int(math.floor((py + r - lo[1]) / h)), 0), n[1] - 1)
+        l0 = min(max(int(math.floor((pz - r - lo[2]) / h)), 0), n[2] - 1)
+        l1 = min(max(int(math.floor((pz + r - lo[2]) / h)), 0), n[2] - 1)
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                for l in range(l0, l1 + 1):
+                    if max(abs(i - ci), max(abs(j - cj), abs(l - ck))) <= k:
+                        continue
+                    best = _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz, best)
+        out[q] = math.sqrt(best)
 
 
 class TriangleGrid:

@@ -93,7 +93,7 @@ def test_point_triangle_kernel_equals_its_twin():
 def test_grid_distances_equal_brute_force():
     v, f = icosphere(3)
     rng = np.random.default_rng(0)
-    n = D.QUERY_CHUNK + 1000   # two tasks, each warm-starting from its previous point
+    n = 5000
     p = rng.normal(size=(n, 3))
     p *= (rng.random((n, 1)) * 3.0 + 0.01) / np.linalg.norm(p, axis=1, keepdims=True)   # inside and far out
     p = np.concatenate([p, v[:200] + 1e-9, [[50.0, -40.0, 3.0]]])
