@@ -16,7 +16,7 @@ from qjulia.meshing.export import encode_mesh, face_normals_f32, stl_normals
 from qjulia.meshing.extract import mesh_dense
 from qjulia.meshing.pipeline import mesh
 from qjulia.scene import SceneError
-from conftest import EXAMPLES
+from conftest import EXAMPLES, example_scenes
 
 
 def small(path, n=64, **print_kw):
@@ -211,3 +211,18 @@ def test_default_tolerance_applies_at_every_size_and_the_gate_is_reported(tmp_pa
     with pytest.raises(SceneError, match="mesh.simplifier"):
         Scene.from_dict({"mesh": {"simplifier": "meshoptimizer"}})
     assert Scene.from_dict({"mesh": {"simplifier": "pymeshlab"}}).mesh.simplifier == "pymeshlab"
+
+
+@pytest.mark.parametrize("path", example_scenes(), ids=lambda p: p.stem)
+def test_every_example_default_path_is_a_simplified_closed_solid(path):
+    """The default path (qem, print.tolerance_mm, the export gate) on every example: the
+    written float32 mesh is closed and oriented by an independent count (trimesh), manifold3d
+    says NoError, fewer faces than raw, measured error within the tolerance."""
+    res = mesh(small(path, 96))
+    st = res.stats
+    assert st["simplified"] and st["faces"] < st["faces_raw"], st["simplify"]
+    assert max(st["hausdorff_mm"]) <= st["tolerance_mm"] == Scene().print.tolerance_mm
+    assert st["gate"] == "check_mesh+manifold3d" and st["manifold_status"] == "NoError"
+    m = trimesh.Trimesh(res.vertices_f32, res.faces, process=False)
+    assert m.is_watertight and m.is_winding_consistent and m.volume > 0
+
