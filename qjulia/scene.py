@@ -476,7 +476,8 @@ class MeshSettings:
     min_component_faces faces. target_faces / max_error (voxels): simplification
     goal; 0 for both means the print tolerance (print.tolerance_mm). simplifier: "qem"
     (qjulia's own manifold-safe quadric collapse) or "pymeshlab" (the reference engine,
-    for comparison).
+    for comparison). manifold_gate: also check the exported mesh with manifold3d (the
+    validity predicate, which implies manifold3d's NoError, always runs).
     """
     resolution: int = 256
     level: str | float = "auto"
@@ -487,6 +488,7 @@ class MeshSettings:
     target_faces: int = 0
     max_error: float = 0.0
     simplifier: str = "qem"
+    manifold_gate: bool = False
 
     def __post_init__(self) -> None:
         _setattr(self, "resolution", _int("mesh.resolution", self.resolution, 8, 8192))
@@ -506,6 +508,8 @@ class MeshSettings:
         _setattr(self, "target_faces", _int("mesh.target_faces", self.target_faces, 0))
         _setattr(self, "max_error", _positive("mesh.max_error", self.max_error, allow_zero=True))
         _choice("mesh.simplifier", self.simplifier, SIMPLIFIERS)
+        if not isinstance(self.manifold_gate, bool):
+            raise SceneError(f"mesh.manifold_gate: expected true or false, got {self.manifold_gate!r}")
 
 
 @dataclass(frozen=True)

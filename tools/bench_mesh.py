@@ -114,13 +114,23 @@ print(json.dumps({{"n": n, "mode": mode, "sample_s": t1 - t0, "mc_s": t2 - t1, "
 
 
 def run_process(argv: list[str], pythonpath: str, timeout: float = 1800) -> dict:
-    """Run argv as a fresh process; wall seconds measured from outside."""
+    """Run argv as a fresh process; wall seconds measured from outside. It runs in a scratch
+    directory: ``python -c`` puts the working directory first on sys.path, so run from a
+    checkout it would import that checkout's qjulia whatever PYTHONPATH says."""
     env = dict(os.environ, PYTHONPATH=pythonpath, PYOPENGL_PLATFORM=os.environ.get("PYOPENGL_PLATFORM", "egl"))
     t0 = time.perf_counter()
-    p = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         cwd=tempfile.gettempdir())
     out, err = p.communicate(timeout=timeout)
     wall = time.perf_counter() - t0
     return {"rc": p.returncode, "wall_s": wall, "stdout": out, "stderr": err[-2000:]}
+
+
+def scene_for(pythonpath: str) -> Path:
+    """examples/classic.toml of that checkout (the baseline does not know the newer render
+    keys; the mesh keys are the same)."""
+    own = Path(pythonpath) / "examples" / SCENE.name
+    return own if own.exists() else SCENE
 
 
 def run_mesh_cli(pythonpath: str, args: list[str], tmp: Path, tag: str) -> dict:
@@ -128,12 +138,16 @@ def run_mesh_cli(pythonpath: str, args: list[str], tmp: Path, tag: str) -> dict:
     ru_maxrss, printed as it exits) and the STATS JSON."""
     out = tmp / f"{tag}.stl"
     js = tmp / f"{tag}.json"
-    argv = [sys.executable, "-c", "import resource, sys\nfrom qjulia.cli import main\nrc = main(sys.argv[1:])\n"
+    argv = [sys.executable, "-c", "import resource, sys, qjulia\nprint('QJULIA', qjulia.__file__)\n"
+            "from qjulia.cli import main\nrc = main(sys.argv[1:])\n"
             "print('MAXRSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\nsys.exit(rc)",
-            "mesh", str(SCENE), "-o", str(out), "--json", str(js), *args]
+            "mesh", str(scene_for(pythonpath)), "-o", str(out), "--json", str(js), *args]
     r = run_process(argv, pythonpath)
     if r["rc"] != 0:
         raise RuntimeError(f"qjulia mesh {' '.join(args)} ({pythonpath}) failed: {r['stderr']}")
+    got = [x.split(None, 1)[1] for x in r["stdout"].splitlines() if x.startswith("QJULIA ")]
+    if not got or not Path(got[0]).resolve().is_relative_to(Path(pythonpath).resolve()):
+        raise RuntimeError(f"the run for {pythonpath} imported qjulia from {got}")
     rss = [int(x.split()[1]) for x in r["stdout"].splitlines() if x.startswith("MAXRSS")]
     r["peak_rss_mb"] = rss[-1] / 1024 if rss else float("nan")
     r["stats"] = json.loads(js.read_text())
@@ -143,7 +157,7 @@ def run_mesh_cli(pythonpath: str, args: list[str], tmp: Path, tag: str) -> dict:
 
 def base_phases(base: str, args: list[str], tmp: Path) -> dict:
     code = BASE_PHASES.format(base=base)
-    r = run_process([sys.executable, "-c", code, "mesh", str(SCENE), "-o", str(tmp / "bp.stl"), *args], base)
+    r = run_process([sys.executable, "-c", code, "mesh", str(scene_for(base)), "-o", str(tmp / "bp.stl"), *args], base)
     line = [x for x in r["stdout"].splitlines() if x.startswith("PHASES ")]
     if r["rc"] != 0 or not line:
         raise RuntimeError(f"baseline phases failed: {r['stderr']}")

@@ -41,6 +41,9 @@ def add_mesh(sub) -> None:
     p.add_argument("--simplifier", choices=SIMPLIFIERS,
                    help="simplification engine: qem (qjulia's manifold-safe quadric collapse) or pymeshlab "
                         "(the reference, slower) " + scene_default("mesh.simplifier"))
+    p.add_argument("--manifold-gate", action="store_true", default=None,
+                   help="also check the exported mesh with manifold3d (the validity predicate always runs) "
+                        + scene_default("mesh.manifold_gate"))
     p.add_argument("--dense", action="store_true", help="sample the dense grid (the slow reference path)")
     p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations", "thickness"),
                    help="vertex colours: the render palette by orbit trap (the bare flag) or escape "
@@ -123,6 +126,8 @@ def run_mesh(args) -> int:
         mkw["bounds"] = args.bounds
     if args.simplifier is not None:
         mkw["simplifier"] = args.simplifier
+    if args.manifold_gate:
+        mkw["manifold_gate"] = True
     if mkw:
         scene = dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, **mkw))
     pkw = {}

@@ -1,6 +1,6 @@
 """The mesh pipeline: Scene -> bounds -> sparse sampling -> marching cubes -> clean ->
 (thicken) -> simplify -> (flat base) -> scale to millimetres -> (hollow) -> export gate
-(the predicate, then manifold3d) -> reports.
+(the linear predicate; manifold3d opt-in) -> reports.
 
 Output vertices are in millimetres, scaled so the longest side is
 ``print.size_mm``, centred on x/y with the lowest point at z = 0 (the print
@@ -276,7 +276,7 @@ def check_grid(scene: Scene, grid: Grid, level: float) -> list[str]:
 
 def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
          target_faces: int | None = None, max_error: float | None = None, max_error_mm: float | None = None,
-         simplify: bool = True, simplifier: str | None = None,
+         simplify: bool = True, simplifier: str | None = None, manifold_gate: bool | None = None,
          colors: bool | str = False, progress: Reporter | None = None,
          iterations: int | None = None) -> MeshResult:
     """Mesh the iso-surface DE = level of the scene's Julia set as a print.
@@ -298,8 +298,9 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     "qem" or "pymeshlab" (default mesh.simplifier; see repair.SIMPLIFIERS). colors: False,
     True / "trap", "iterations" (the render palette) or "thickness"
     (:func:`printprep.thickness_colors`). The export gate is :func:`repair.export_gate` on
-    the float32 vertices that are written: the linear predicate, then manifold3d (its
-    Manifold is built once and kept for the bed contact); stats["gate"] says what ran.
+    the float32 vertices that are written: the linear predicate (which implies manifold3d's
+    NoError), and manifold3d as a second gate when manifold_gate (default
+    mesh.manifold_gate); stats["gate"] says which ran.
     Raises repair.MeshError when there is no surface in the bounds or no valid mesh can be
     made (naming the last step), or (before any work) when the voxel is too coarse for the
     set (see :func:`check_grid`). progress: phases (detail), sample, extract, clean,
@@ -492,9 +493,10 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     rep.phase("check", total=f.shape[0], unit="face")
     v32 = vm.astype(np.float32)
     f = np.ascontiguousarray(f, np.int32)
-    # the gate, on the float32 vertices that are written: raises unless the predicate and
-    # manifold3d accept (its Manifold is kept for the bed contact)
-    check, gate = repair.export_gate(v32, f, components=components, what=last, keep=True)
+    # the gate, on the float32 vertices that are written: raises unless the predicate (and
+    # with mesh.manifold_gate manifold3d) accepts
+    check, gate = repair.export_gate(v32, f, components=components, what=last,
+                                     manifold=ms.manifold_gate if manifold_gate is None else bool(manifold_gate))
     area_mm, volume_mm = check.area, check.volume
     lap("check")
     # the reports on the final millimetre mesh: wall thickness, bed contact, shells
@@ -508,7 +510,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     limit_mm = pr.min_thickness_mm if pr.min_thickness_mm > 0 else None
     thickness = printprep.thickness_report(t_sel, printprep.vertex_areas(vm, f)[sel], limit=limit_mm)
     thickness["rays"] = int(sel.size)
-    contact = printprep.bed_contact(vm, f, manifold=gate.pop("manifold"))
+    contact = printprep.bed_contact(vm, f)
     sh = shell   # (the quadric collapse preserves topology: the last clean's shells hold)
     if contact["area_mm2"] < MIN_CONTACT_SHARE * contact["footprint_mm2"] and not pr.flat_base:
         warnings.append(f"the print touches the bed on {contact['area_mm2']:.1f} mm^2 "

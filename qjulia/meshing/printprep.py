@@ -29,7 +29,7 @@ import numpy as np
 from .repair import MeshError, face_geometry
 
 __all__ = ["flat_base", "vertex_normals", "vertex_areas", "wall_thickness", "thickness_report", "thin_core",
-           "ball_field", "blocks_near", "field_blocks", "bed_contact", "hollow", "thickness_colors",
+           "ball_field", "blocks_near", "field_blocks", "plane_section", "bed_contact", "hollow", "thickness_colors",
            "THICKNESS_LIMITS_MM", "FIRST_LAYER_MM"]
 
 #: printer limits the thickness report counts against: a 0.4 mm FDM nozzle, a resin printer
@@ -248,16 +248,58 @@ def _flip_flat(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return f
 
 
-def bed_contact(v: np.ndarray, f: np.ndarray, *, layer: float = FIRST_LAYER_MM, manifold=None) -> dict:
+def plane_section(v: np.ndarray, f: np.ndarray, z: float) -> tuple[float, int]:
+    """The cross-section of a closed, consistently wound mesh (v (V, 3), f (F, 3)) by the
+    plane Z = z, from the arrays in one pass: (area in the square of v's units, islands,
+    the regions of material: outer contours, and contours inside holes, each counted once,
+    as manifold3d's CrossSection.decompose does).
+
+    A vertex with Z >= z counts as above. Each face with corners on both sides gives one
+    segment, from its edge that goes up (in winding order) to the one that goes down;
+    consistent winding chains them into closed contours, oriented one way around material
+    and the other around holes, so the shoelace sum over all segments is the net area (up to
+    its sign, the sense of the outer contours). Contours are the connected components of
+    the crossing edges (each segment joins two); an island is a contour whose signed area
+    has the outer contours' sign."""
+    v = np.asarray(v, np.float64)
+    f = np.asarray(f)
+    above = v[:, 2] >= z
+    a = above[f]
+    k = a.sum(axis=1)
+    keep = (k == 1) | (k == 2)
+    if not keep.any():
+        return 0.0, 0
+    fc, ac = f[keep], a[keep]
+    nxt = np.roll(ac, -1, axis=1)
+    rows = np.arange(fc.shape[0])
+    ends = []
+    for j in (np.argmax(~ac & nxt, axis=1), np.argmax(ac & ~nxt, axis=1)):   # the up edge, the down edge
+        s, d = fc[rows, j], fc[rows, (j + 1) % 3]
+        lo, hi = np.minimum(s, d), np.maximum(s, d)     # each edge computed once for both its faces
+        t = (z - v[lo, 2]) / (v[hi, 2] - v[lo, 2])
+        ends.append((v[lo, :2] + t[:, None] * (v[hi, :2] - v[lo, :2]), lo.astype(np.int64) * v.shape[0] + hi))
+    (p, kp), (q, kq) = ends
+    seg = 0.5 * (p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1])
+    total = float(seg.sum())
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    keys, inv = np.unique(np.concatenate([kp, kq]), return_inverse=True)
+    n = keys.size
+    g = coo_matrix((np.ones(rows.size, np.int8), (inv[:rows.size], inv[rows.size:])), shape=(n, n))
+    lab = connected_components(g, directed=False)[1][inv[:rows.size]]
+    loops = np.bincount(lab, weights=seg)
+    return abs(total), int((loops * np.sign(total) > 0).sum())
+
+
+def bed_contact(v: np.ndarray, f: np.ndarray, *, layer: float = FIRST_LAYER_MM) -> dict:
     """The print's footprint on the bed (mesh in mm, bed at z = min z): area_mm2, the area of
-    the cross-section at half the first layer's height (manifold3d's slice; manifold: the
-    mesh's manifold3d.Manifold when already built), islands, the separate contact
-    regions, at_z_mm, and footprint_mm2, the xy bounding-box area of the whole print."""
+    the cross-section at half the first layer's height (:func:`plane_section`), islands,
+    the separate contact regions, at_z_mm, and footprint_mm2, the xy bounding-box area of
+    the whole print."""
     v = np.asarray(v)
-    m = _manifold(v, f) if manifold is None else manifold
     lo, hi = v.min(axis=0), v.max(axis=0)
-    cs = m.slice(float(lo[2]) + 0.5 * layer)
-    return {"area_mm2": float(cs.area()), "islands": int(len(cs.decompose())), "at_z_mm": 0.5 * layer,
+    area, islands = plane_section(v, f, float(lo[2]) + 0.5 * layer)
+    return {"area_mm2": area, "islands": islands, "at_z_mm": 0.5 * layer,
             "footprint_mm2": float((hi[0] - lo[0]) * (hi[1] - lo[1]))}
 
 

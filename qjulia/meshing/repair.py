@@ -1,4 +1,4 @@
-"""Mesh cleaning, the validity predicate and the export gate (the predicate, then manifold3d),
+"""Mesh cleaning, the validity predicate and the export gate (manifold3d opt-in),
 error-bounded simplification (qjulia's quadric collapse or pymeshlab's).
 
 Meshes are (vertices (V, 3) float64, faces (F, 3) int32 or int64) with faces
@@ -258,18 +258,22 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
 
 
 def export_gate(v32: np.ndarray, f: np.ndarray, *, components: int | None = None,
-                what: str = "the mesh", keep: bool = False) -> tuple[MeshCheck, dict]:
+                manifold: bool = False, what: str = "the mesh") -> tuple[MeshCheck, dict]:
     """The gate before export, on exactly what is written (v32 (V, 3) float32, f (F, 3)
     int32): :func:`check_mesh` must say ok (MeshError naming the defects and what, the
-    step that made the mesh, otherwise), then manifold3d (:func:`manifold_gate`: built once
-    from the arrays, no copies). Returns (the check, in the units of v32;
-    {"gate": "check_mesh+manifold3d", "manifold_status": "NoError"}, and "manifold": the
-    Manifold when keep). components: the known component count (topology only; not
-    recomputed)."""
+    step that made the mesh, otherwise), and with manifold also manifold3d
+    (:func:`manifold_gate`, built from the arrays without copies). Returns (the check, in
+    the units of v32; {"gate": "check_mesh" or "check_mesh+manifold3d", "manifold_status":
+    the manifold3d status name or None when it did not run}). components: the known
+    component count (topology only; not recomputed)."""
     chk = check_mesh(v32, f, components=components)
     if not chk.ok:
         raise MeshError(f"{what} is not a valid closed solid: {chk}")
-    return chk, {"gate": "check_mesh+manifold3d", **manifold_gate(v32, f, keep=keep)}
+    out = {"gate": "check_mesh", "manifold_status": None}
+    if manifold:
+        out.update(manifold_gate(v32, f))
+        out["gate"] = "check_mesh+manifold3d"
+    return chk, out
 
 
 def signed_volume(v: np.ndarray, f: np.ndarray) -> float:

@@ -195,34 +195,37 @@ def test_cli_reports_every_phase(tmp_path, capsys):
 
 def test_default_tolerance_applies_at_every_size_and_the_gate_is_reported(tmp_path, capsys):
     """No face-count guard: the default tolerance simplifies (qem), measured both ways; the
-    gate that ran is in the stats; --simplifier reaches it."""
+    gate that ran is in the stats; --simplifier and --manifold-gate reach them."""
     res = mesh(small(EXAMPLES / "classic.toml", 96))
     st = res.stats
     assert st["simplified"] and st["simplify"]["engine"] == "qem" and "skipped" not in st["simplify"]
     assert max(st["hausdorff_mm"]) <= st["tolerance_mm"] == Scene().print.tolerance_mm
-    assert st["gate"] == "check_mesh+manifold3d" and st["manifold_status"] == "NoError"
+    assert st["gate"] == "check_mesh" and st["manifold_status"] is None
     out, js = tmp_path / "m.stl", tmp_path / "m.json"
     rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--resolution", "64", "--json", str(js),
-               "--simplifier", "pymeshlab", "--max-error", "0.2mm"])
+               "--simplifier", "pymeshlab", "--manifold-gate", "--max-error", "0.2mm"])
     assert rc == 0, capsys.readouterr().err
     st = json.loads(js.read_text())
     assert st["gate"] == "check_mesh+manifold3d" and st["manifold_status"] == "NoError"
     assert st["simplify"]["engine"] == "pymeshlab" and st["simplified"]
     with pytest.raises(SceneError, match="mesh.simplifier"):
         Scene.from_dict({"mesh": {"simplifier": "meshoptimizer"}})
-    assert Scene.from_dict({"mesh": {"simplifier": "pymeshlab"}}).mesh.simplifier == "pymeshlab"
+    with pytest.raises(SceneError, match="mesh.manifold_gate"):
+        Scene.from_dict({"mesh": {"manifold_gate": "yes"}})
+    assert Scene.from_dict({"mesh": {"manifold_gate": True, "simplifier": "pymeshlab"}}).mesh.manifold_gate
 
 
 @pytest.mark.parametrize("path", example_scenes(), ids=lambda p: p.stem)
 def test_every_example_default_path_is_a_simplified_closed_solid(path):
-    """The default path (qem, print.tolerance_mm, the export gate) on every example: the
-    written float32 mesh is closed and oriented by an independent count (trimesh), manifold3d
-    says NoError, fewer faces than raw, measured error within the tolerance."""
+    """The default path (qem, print.tolerance_mm, the linear gate) on every example: the
+    written float32 mesh is closed and oriented by an independent count (trimesh),
+    manifold3d says NoError, fewer faces than raw, measured error within the tolerance."""
     res = mesh(small(path, 96))
     st = res.stats
     assert st["simplified"] and st["faces"] < st["faces_raw"], st["simplify"]
     assert max(st["hausdorff_mm"]) <= st["tolerance_mm"] == Scene().print.tolerance_mm
-    assert st["gate"] == "check_mesh+manifold3d" and st["manifold_status"] == "NoError"
+    assert st["gate"] == "check_mesh"
     m = trimesh.Trimesh(res.vertices_f32, res.faces, process=False)
     assert m.is_watertight and m.is_winding_consistent and m.volume > 0
+    assert repair.manifold_gate(res.vertices_f32, res.faces)["manifold_status"] == "NoError"
 

@@ -231,9 +231,9 @@ def test_gate_reports_which_gate_ran():
     v32 = OCTA_V.astype(np.float32)
     f = OCTA_F.astype(np.int32)
     chk, g = export_gate(v32, f)
-    assert chk.ok and g == {"gate": "check_mesh+manifold3d", "manifold_status": "NoError"}
-    chk, g = export_gate(v32, f, keep=True)
-    assert g["manifold"].num_tri() == f.shape[0]
+    assert chk.ok and g == {"gate": "check_mesh", "manifold_status": None}
+    chk, g = export_gate(v32, f, manifold=True)
+    assert g == {"gate": "check_mesh+manifold3d", "manifold_status": "NoError"}
     bad = v32.copy()
     bad[2, 1] = np.nan
     with pytest.raises(MeshError, match="nonfinite_vertices=1"):

@@ -213,6 +213,40 @@ def test_flat_base_keeps_the_size(name):
     assert_closed_solid(res.vertices, res.faces)
 
 
+def _nested_boxes():
+    """A 10 mm box with a 6 mm cavity (inward faces) holding a 2 mm box: sections through
+    the middle have an outer contour, a hole and an island in the hole."""
+    import trimesh
+    vs, fs, n = [], [], 0
+    for size, inward in ((10.0, False), (6.0, True), (2.0, False)):
+        b = trimesh.creation.box(extents=(size, size, size))
+        fb = np.asarray(b.faces)[:, ::-1] if inward else np.asarray(b.faces)
+        vs.append(np.asarray(b.vertices))
+        fs.append(fb + n)
+        n += len(b.vertices)
+    return np.concatenate(vs), np.concatenate(fs).astype(np.int32)
+
+
+@pytest.mark.parametrize("name", ["classic", "basilica", "dust", "nested boxes"])
+def test_plane_section_equals_manifold3d_slices(name):
+    """The bed contact's own cross-section (area and islands from the arrays) against
+    manifold3d's slice and decompose at planes through the whole solid."""
+    import manifold3d
+    if name == "nested boxes":
+        v, f = _nested_boxes()
+        area, islands = printprep.plane_section(v, f, 0.3)
+        assert area == pytest.approx(100 - 36 + 4) and islands == 2
+    else:
+        res = mesh(small(name, 96), simplify=False)
+        v, f = res.vertices_f32.astype(np.float64), res.faces
+    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=v.astype(np.float32), tri_verts=f.astype(np.uint32)))
+    for z in np.linspace(v[:, 2].min() + 0.05, v[:, 2].max() - 0.05, 9):
+        cs = m.slice(float(z))
+        area, islands = printprep.plane_section(v, f, float(z))
+        assert area == pytest.approx(cs.area(), rel=1e-6, abs=1e-9) and islands == len(cs.decompose())
+    assert printprep.plane_section(v, f, float(v[:, 2].max()) + 1.0) == (0.0, 0)
+
+
 def test_bed_contact_and_the_flat_base_recommendation():
     plain = mesh(small("classic", 64, size_mm=60.0), simplify=False)
     c = plain.stats["bed_contact"]
