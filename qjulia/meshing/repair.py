@@ -384,7 +384,9 @@ def _shell_genera(vlab, f, counts, vol_c, good) -> tuple[list, list]:
     signed volume per component, f the faces of the good shells), bodies (volume >= 0) and
     voids apart, largest (by faces) first: chi = V - E + F with E = 3F / 2 (closed),
     genus = 1 - chi / 2."""
-    nv_c = np.bincount(vlab[np.unique(f.ravel())], minlength=counts.size)
+    used = np.zeros(vlab.size, bool)
+    used[f.ravel()] = True                    # (a mask, not np.unique: no sort of 3F indices)
+    nv_c = np.bincount(vlab[used], minlength=counts.size)
     genus = 1 - (nv_c[good] - counts[good] // 2) // 2
     order = np.argsort(-counts[good], kind="stable")
     g, vv = genus[order], vol_c[good][order]
