@@ -647,6 +647,27 @@ def _record(info, target, fs, d_raw, d_pts):
     return ab, ba
 
 
+def _judge(info, target, v, f, vs, fs, grid_raw: list, t0: float, max_error: float):
+    """Measure a pass that started at t0 (exact, both ways; grid_raw: [] or [the raw mesh's
+    TriangleGrid], filled on first use), record it in info and accept it (info["simplified"],
+    info["check"]) when it has fewer faces, both maxima are within max_error and it passes
+    :func:`check_mesh`. Returns (d_raw, pts, d_pts, max raw -> simplified, max back)."""
+    import time
+    t1 = time.perf_counter()
+    if not grid_raw:
+        grid_raw.append(TriangleGrid(v, f))
+    d_raw, pts, d_pts = _measure(v, f, vs, fs, grid_raw[0])
+    info["simplify_s"].append(t1 - t0)
+    info["measure_s"].append(time.perf_counter() - t1)
+    ab, ba = _record(info, target, fs, d_raw, d_pts)
+    if max(ab, ba) <= max_error and fs.shape[0] < f.shape[0]:
+        chk = check_mesh(vs, fs)
+        if chk.ok:
+            info["simplified"] = True
+            info["check"] = chk
+    return d_raw, pts, d_pts, ab, ba
+
+
 def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200,
                       skip_above: float = 1.0, engine: str = "qem", locked: np.ndarray | None = None):
     """Fewest faces within max_error (units of v) of the input, both ways, in at most two
@@ -689,7 +710,7 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     if nf <= min_faces:
         info["skipped"] = f"{nf} faces (at most {min_faces})"
         return v, f, info
-    grid_raw = None
+    grid_raw: list = []   # the raw mesh's TriangleGrid, built after the first pass (not beside it)
     if engine == "qem":
         lock = np.zeros(v.shape[0], bool) if locked is None else np.array(locked, bool)
         k_cost = QEM_COST_AT
@@ -697,19 +718,9 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
             t0 = time.perf_counter()
             vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * max_error) ** 2,
                                                              max_dist=QEM_NEAR_AT * max_error), locked=lock)
-            t1 = time.perf_counter()
-            if grid_raw is None:
-                grid_raw = TriangleGrid(v, f)
-            d_raw, pts, d_pts = _measure(v, f, vs, fs, grid_raw)
-            info["simplify_s"].append(t1 - t0)
-            info["measure_s"].append(time.perf_counter() - t1)
-            ab, ba = _record(info, 0, fs, d_raw, d_pts)
-            if max(ab, ba) <= max_error and fs.shape[0] < nf:
-                chk = check_mesh(vs, fs)
-                if chk.ok:
-                    info["simplified"] = True
-                    info["check"] = chk
-                    return vs, fs, info
+            d_raw, pts, d_pts, ab, ba = _judge(info, 0, v, f, vs, fs, grid_raw, t0, max_error)
+            if info["simplified"]:
+                return vs, fs, info
             if p == 0:
                 lock = lock | _locked_after(f, v.shape[0], d_raw, d_pts, vs.shape[0], fs, qi["vertex_map"],
                                             PROTECT_AT * max_error)
@@ -729,19 +740,9 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
         vs, fs = simplify(v, f, target, protect=protect)
         if signed_volume(vs, fs) < 0:
             fs = np.ascontiguousarray(fs[:, ::-1])
-        t1 = time.perf_counter()
-        if grid_raw is None:
-            grid_raw = TriangleGrid(v, f)
-        d_raw, pts, d_pts = _measure(v, f, vs, fs, grid_raw)
-        info["simplify_s"].append(t1 - t0)
-        info["measure_s"].append(time.perf_counter() - t1)
-        ab, ba = _record(info, target, fs, d_raw, d_pts)
-        if max(ab, ba) <= max_error and fs.shape[0] < nf:
-            chk = check_mesh(vs, fs)
-            if chk.ok:
-                info["simplified"] = True
-                info["check"] = chk
-                return vs, fs, info
+        d_raw, pts, d_pts, ab, ba = _judge(info, target, v, f, vs, fs, grid_raw, t0, max_error)
+        if info["simplified"]:
+            return vs, fs, info
         if p == 0:   # the smaller of the two targets
             prot = _protected_faces(v, f, d_raw, pts, d_pts, PROTECT_AT * max_error)
             t_protect = int(fs.shape[0]) + int(prot.sum())

@@ -84,22 +84,27 @@ class SimplifySettings:
 # ----------------------------------------------------------------------------
 # small kernels (numba) with numpy twins
 
+@nb.njit(cache=True, inline="always")
+def _face_cross(v, f, t):  # pragma: no cover - compiled
+    """(b - a) x (c - a) of face t = (a, b, c): the normal times twice the area."""
+    a = f[t, 0]
+    b = f[t, 1]
+    c = f[t, 2]
+    e1x = v[b, 0] - v[a, 0]
+    e1y = v[b, 1] - v[a, 1]
+    e1z = v[b, 2] - v[a, 2]
+    e2x = v[c, 0] - v[a, 0]
+    e2y = v[c, 1] - v[a, 1]
+    e2z = v[c, 2] - v[a, 2]
+    return e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+
+
 @nb.njit(cache=True)
 def _face_quadrics_nb(v, f, Q):  # pragma: no cover - compiled
     """Add each face's unit plane quadric to its three vertices (Q (V, 10) += ...)."""
     for t in range(f.shape[0]):
         a = f[t, 0]
-        b = f[t, 1]
-        c = f[t, 2]
-        e1x = v[b, 0] - v[a, 0]
-        e1y = v[b, 1] - v[a, 1]
-        e1z = v[b, 2] - v[a, 2]
-        e2x = v[c, 0] - v[a, 0]
-        e2y = v[c, 1] - v[a, 1]
-        e2z = v[c, 2] - v[a, 2]
-        nx = e1y * e2z - e1z * e2y
-        ny = e1z * e2x - e1x * e2z
-        nz = e1x * e2y - e1y * e2x
+        nx, ny, nz = _face_cross(v, f, t)
         ln = math.sqrt(nx * nx + ny * ny + nz * nz)
         if ln == 0.0:
             continue
@@ -169,6 +174,15 @@ def _place(q0, q1, q2, q3, q4, q5, q6, q7, q8, q9, mx, my, mz):  # pragma: no co
     e = (q0 * x * x + 2.0 * q1 * x * y + 2.0 * q2 * x * z + q3 * y * y + 2.0 * q4 * y * z
          + q5 * z * z + 2.0 * (q6 * x + q7 * y + q8 * z) + q9)
     return x, y, z, (e if e > 0.0 else 0.0)
+
+
+@nb.njit(cache=True, inline="always")
+def _edge_place(Q, vp, i, j):  # pragma: no cover - compiled
+    """:func:`_place` for the edge (i, j): its summed quadrics, its midpoint as the fallback;
+    (x, y, z, cost)."""
+    return _place(Q[i, 0] + Q[j, 0], Q[i, 1] + Q[j, 1], Q[i, 2] + Q[j, 2], Q[i, 3] + Q[j, 3], Q[i, 4] + Q[j, 4],
+                  Q[i, 5] + Q[j, 5], Q[i, 6] + Q[j, 6], Q[i, 7] + Q[j, 7], Q[i, 8] + Q[j, 8], Q[i, 9] + Q[j, 9],
+                  0.5 * (vp[i, 0] + vp[j, 0]), 0.5 * (vp[i, 1] + vp[j, 1]), 0.5 * (vp[i, 2] + vp[j, 2]))
 
 
 @nb.njit(cache=True)
@@ -294,30 +308,33 @@ def boundary_vertices(f: np.ndarray, nv: int) -> np.ndarray:
 # ----------------------------------------------------------------------------
 # the collapse loop
 
+@nb.njit(cache=True, inline="always")
+def _set_normal(t, tri, vp, tn):  # pragma: no cover - compiled
+    """tn[t] = the unit normal of triangle t ((0, 0, 0) when degenerate)."""
+    a = tri[t, 0]
+    b = tri[t, 1]
+    c = tri[t, 2]
+    nx, ny, nz, _ = _tri_shape(vp[a, 0], vp[a, 1], vp[a, 2], vp[b, 0], vp[b, 1], vp[b, 2],
+                               vp[c, 0], vp[c, 1], vp[c, 2])
+    tn[t, 0] = nx
+    tn[t, 1] = ny
+    tn[t, 2] = nz
+
+
 @nb.njit(cache=True)
 def _update_tris(ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, dirty):  # pragma: no cover - compiled
     """Normals and edge costs of the triangles ts[lo:hi] (terr[t, j]: edge tri[t, j] ->
     tri[t, j+1], inf when an end is locked; terr[t, 3] their minimum); tdirty[t] = dirty."""
     for r in range(lo, hi):
         t = ts[r]
-        a = tri[t, 0]
-        b = tri[t, 1]
-        c = tri[t, 2]
-        nx, ny, nz, _ = _tri_shape(vp[a, 0], vp[a, 1], vp[a, 2], vp[b, 0], vp[b, 1], vp[b, 2],
-                                   vp[c, 0], vp[c, 1], vp[c, 2])
-        tn[t, 0] = nx
-        tn[t, 1] = ny
-        tn[t, 2] = nz
+        _set_normal(t, tri, vp, tn)
         m = np.inf
         for j in range(3):
             i0 = tri[t, j]
             i1 = tri[t, (j + 1) % 3]
             e = np.inf
             if vlock[i0] == 0 and vlock[i1] == 0:
-                e = _place(Q[i0, 0] + Q[i1, 0], Q[i0, 1] + Q[i1, 1], Q[i0, 2] + Q[i1, 2], Q[i0, 3] + Q[i1, 3],
-                           Q[i0, 4] + Q[i1, 4], Q[i0, 5] + Q[i1, 5], Q[i0, 6] + Q[i1, 6], Q[i0, 7] + Q[i1, 7],
-                           Q[i0, 8] + Q[i1, 8], Q[i0, 9] + Q[i1, 9], 0.5 * (vp[i0, 0] + vp[i1, 0]),
-                           0.5 * (vp[i0, 1] + vp[i1, 1]), 0.5 * (vp[i0, 2] + vp[i1, 2]))[3]
+                e = _edge_place(Q, vp, i0, i1)[3]
             terr[t, j] = e
             if e < m:
                 m = e
@@ -447,14 +464,7 @@ def _update_fan(i0, ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, mark, stamp
     each edge (i0, w) computed once (ecache[w] valid where mark[w] == stamp)."""
     for r in range(lo, hi):
         t = ts[r]
-        a = tri[t, 0]
-        b = tri[t, 1]
-        c = tri[t, 2]
-        nx, ny, nz, _ = _tri_shape(vp[a, 0], vp[a, 1], vp[a, 2], vp[b, 0], vp[b, 1], vp[b, 2],
-                                   vp[c, 0], vp[c, 1], vp[c, 2])
-        tn[t, 0] = nx
-        tn[t, 1] = ny
-        tn[t, 2] = nz
+        _set_normal(t, tri, vp, tn)
         m = np.inf
         for j in range(3):
             u = tri[t, j]
@@ -462,10 +472,7 @@ def _update_fan(i0, ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, mark, stamp
             e = terr[t, j]
             if u != i0 and w != i0:   # an edge away from i0 keeps its cost, unless refused before
                 if e == np.inf and vlock[u] == 0 and vlock[w] == 0:
-                    e = _place(Q[u, 0] + Q[w, 0], Q[u, 1] + Q[w, 1], Q[u, 2] + Q[w, 2], Q[u, 3] + Q[w, 3],
-                               Q[u, 4] + Q[w, 4], Q[u, 5] + Q[w, 5], Q[u, 6] + Q[w, 6], Q[u, 7] + Q[w, 7],
-                               Q[u, 8] + Q[w, 8], Q[u, 9] + Q[w, 9], 0.5 * (vp[u, 0] + vp[w, 0]),
-                               0.5 * (vp[u, 1] + vp[w, 1]), 0.5 * (vp[u, 2] + vp[w, 2]))[3]
+                    e = _edge_place(Q, vp, u, w)[3]
                     terr[t, j] = e
             else:
                 o = w if u == i0 else u
@@ -474,10 +481,7 @@ def _update_fan(i0, ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, mark, stamp
                 else:
                     e = np.inf
                     if vlock[i0] == 0 and vlock[o] == 0:
-                        e = _place(Q[i0, 0] + Q[o, 0], Q[i0, 1] + Q[o, 1], Q[i0, 2] + Q[o, 2], Q[i0, 3] + Q[o, 3],
-                                   Q[i0, 4] + Q[o, 4], Q[i0, 5] + Q[o, 5], Q[i0, 6] + Q[o, 6], Q[i0, 7] + Q[o, 7],
-                                   Q[i0, 8] + Q[o, 8], Q[i0, 9] + Q[o, 9], 0.5 * (vp[i0, 0] + vp[o, 0]),
-                                   0.5 * (vp[i0, 1] + vp[o, 1]), 0.5 * (vp[i0, 2] + vp[o, 2]))[3]
+                        e = _edge_place(Q, vp, i0, o)[3]
                     mark[o] = stamp
                     ecache[o] = e
                 terr[t, j] = e
@@ -547,11 +551,7 @@ def _collapse(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos, mi
                 if not _link_ok(tri, tdead, tstart, tcount, rt, mark, stamp, i0, i1):
                     g = 5
                 else:
-                    px, py, pz, _ = _place(Q[i0, 0] + Q[i1, 0], Q[i0, 1] + Q[i1, 1], Q[i0, 2] + Q[i1, 2],
-                                           Q[i0, 3] + Q[i1, 3], Q[i0, 4] + Q[i1, 4], Q[i0, 5] + Q[i1, 5],
-                                           Q[i0, 6] + Q[i1, 6], Q[i0, 7] + Q[i1, 7], Q[i0, 8] + Q[i1, 8],
-                                           Q[i0, 9] + Q[i1, 9], 0.5 * (vp[i0, 0] + vp[i1, 0]),
-                                           0.5 * (vp[i0, 1] + vp[i1, 1]), 0.5 * (vp[i0, 2] + vp[i1, 2]))
+                    px, py, pz, _ = _edge_place(Q, vp, i0, i1)
                     g = _fan_ok(tri, tdead, tstart, tcount, rt, rv, vp, tn, vn, i0, i1, px, py, pz, min_cos, min_q,
                                 min_cos0)
                 if g == 0:
@@ -643,18 +643,7 @@ def _setup_nb(v, f, Q, vn):  # pragma: no cover - compiled
     unit vertex normals (zero for unused vertices)."""
     _face_quadrics_nb(v, f, Q)
     for t in range(f.shape[0]):
-        a = f[t, 0]
-        b = f[t, 1]
-        c = f[t, 2]
-        e1x = v[b, 0] - v[a, 0]
-        e1y = v[b, 1] - v[a, 1]
-        e1z = v[b, 2] - v[a, 2]
-        e2x = v[c, 0] - v[a, 0]
-        e2y = v[c, 1] - v[a, 1]
-        e2z = v[c, 2] - v[a, 2]
-        nx = e1y * e2z - e1z * e2y
-        ny = e1z * e2x - e1x * e2z
-        nz = e1x * e2y - e1y * e2x
+        nx, ny, nz = _face_cross(v, f, t)
         for k in range(3):
             vn[f[t, k], 0] += nx
             vn[f[t, k], 1] += ny
