@@ -67,6 +67,7 @@ T_PROGRESS = "tests/io/test_progress.py"
 T_CONS = "tests/meshing/test_consumers.py"
 T_PRINT = "tests/meshing/test_print.py"
 T_PFLAGS = "tests/cli/test_print_flags.py"
+T_SIMPLIFY = "tests/meshing/test_simplify.py"
 T_CUT = "tests/validate/test_cut_plane.py"
 
 K = "qjulia/fractal/kernels.py"
@@ -170,7 +171,7 @@ MUTANTS = [
            "    if st != manifold3d.Error.NoError:", "    if st == manifold3d.Error.NonFiniteVertex:", (T_PRED,)),
     Mutant("simplify: measured distances ten times too small", "qjulia/meshing/distance.py",
            "        out[q] = math.sqrt(best)", "        out[q] = 0.1 * math.sqrt(best)",
-           (T_BOUNDS, "-k", "voxels")),
+           (T_SIMPLIFY, "-k", "brute_force or agree_with_pymeshlab")),
     Mutant("pipeline: --max-error in mm 10x too loose", "qjulia/meshing/pipeline.py",
            "        tf, tol_mm = 0, float(max_error_mm)",
            "        tf, tol_mm = 0, 10 * float(max_error_mm)", (T_BOUNDS, "-k", "mm")),
