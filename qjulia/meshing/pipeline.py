@@ -1,5 +1,6 @@
 """The mesh pipeline: Scene -> bounds -> sparse sampling -> marching cubes -> clean ->
-simplify -> manifold gate -> (flat base) -> scale to millimetres.
+(thicken) -> simplify -> (flat base) -> scale to millimetres -> (hollow) -> export gate
+(the linear predicate; manifold3d opt-in) -> reports.
 
 Output vertices are in millimetres, scaled so the longest side is
 ``print.size_mm``, centred on x/y with the lowest point at z = 0 (the print
@@ -162,13 +163,6 @@ def mesh_level(scene: Scene, grid: Grid) -> float:
     return 0.5 * grid.h if ms.level == "auto" else float(ms.level)
 
 
-#: the default tolerance is applied to raw meshes of at most this many faces: pymeshlab's
-#: collapse plus the distance measurement cost 20-45 us per raw face on the 2-core machine
-#: (classic at 1024, 8.2 M faces, two passes: 369 s and 10 GB peak RSS for 1/1.75 of the
-#: faces); an explicit max_error / max_error_mm always runs
-DEFAULT_SIMPLIFY_MAX_FACES = 1_000_000
-
-
 def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -282,7 +276,7 @@ def check_grid(scene: Scene, grid: Grid, level: float) -> list[str]:
 
 def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
          target_faces: int | None = None, max_error: float | None = None, max_error_mm: float | None = None,
-         simplify: bool = True,
+         simplify: bool = True, simplifier: str | None = None, manifold_gate: bool | None = None,
          colors: bool | str = False, progress: Reporter | None = None,
          iterations: int | None = None) -> MeshResult:
     """Mesh the iso-surface DE = level of the scene's Julia set as a print.
@@ -299,19 +293,23 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
 
     Simplification goal, first that applies: target_faces, max_error (voxels) or
     max_error_mm (mm at print.size_mm), mesh.target_faces, mesh.max_error, and by
-    default print.tolerance_mm for raw meshes of at most DEFAULT_SIMPLIFY_MAX_FACES faces
-    (the error bounds are measured, both ways, see :func:`repair.simplify_to_error`);
-    simplify=False keeps the raw mesh. colors: False, True / "trap", "iterations"
-    (the render palette) or "thickness" (:func:`printprep.thickness_colors`). Raises
-    repair.MeshError when there is no surface in the bounds or no valid mesh can be made,
-    or (before any work) when the voxel is too coarse for the set (see :func:`check_grid`).
-    progress: phases (detail), sample, extract, clean, (thicken), (simplify), check, report,
-    (colors) (qjulia.io.progress).
+    default print.tolerance_mm (the error bounds are measured, both ways, see
+    :func:`repair.simplify_to_error`); simplify=False keeps the raw mesh. simplifier:
+    "qem" or "pymeshlab" (default mesh.simplifier; see repair.SIMPLIFIERS). colors: False,
+    True / "trap", "iterations" (the render palette) or "thickness"
+    (:func:`printprep.thickness_colors`). The export gate is :func:`repair.export_gate` on
+    the float32 vertices that are written: the linear predicate (which implies manifold3d's
+    NoError), and manifold3d as a second gate when manifold_gate (default
+    mesh.manifold_gate); stats["gate"] says which ran.
+    Raises repair.MeshError when there is no surface in the bounds or no valid mesh can be
+    made (naming the last step), or (before any work) when the voxel is too coarse for the
+    set (see :func:`check_grid`). progress: phases (detail), sample, extract, clean,
+    (thicken), (simplify), check, report, (colors) (qjulia.io.progress).
 
     stats["phase_s"]: seconds per phase (detail: the iterations probe; sample,
     extract (marching cubes), weld, clean, thicken, simplify (with its error
-    measurement), base, hollow, check (the validity predicate and the manifold3d
-    gate), report (thickness, bed contact, shells), colors; save adds write).
+    measurement), base, hollow, check (the export gate), report (thickness, bed contact,
+    shells), colors; save adds write).
     """
     rep = reporter(progress)
     tic = time.perf_counter()
@@ -390,7 +388,6 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     if volume < 0:   # marching cubes winds outward; a negative volume means it did not
         f = np.ascontiguousarray(f[:, ::-1])
         volume = -volume
-    raw_geometry = (c.area, volume, 0)
     components = c.kept
     lap("clean")
     ext_raw = float((v.max(axis=0) - v.min(axis=0)).max())
@@ -422,7 +419,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         tinfo["radius_mm"] = tinfo.pop("radius")
         lap("thicken")
     raw_v, raw_f = v, f
-    check = None   # the predicate of the mesh as it stands, in scene units
+    last = "the thickened mesh" if tinfo and tinfo["thickened"] else "the marching-cubes mesh"
     # the simplification goal, first that applies (faces, or a bound in voxels or mm)
     default_tol = False
     tol_mm = None
@@ -441,51 +438,38 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         default_tol = True
     simplified = False
     sinfo: dict = {}
-    if simplify and tol_mm is not None and default_tol and f.shape[0] > DEFAULT_SIMPLIFY_MAX_FACES:
-        sinfo = {"passes": 0, "simplified": False, "max_error_mm": tol_mm,
-                 "skipped": f"the default tolerance is not applied to {f.shape[0]} raw faces (over "
-                            f"{DEFAULT_SIMPLIFY_MAX_FACES}: a pass costs minutes); --max-error {tol_mm:g}mm forces it"}
-    elif simplify and (tf > 0 or tol_mm is not None):
+    engine = ms.simplifier if simplifier is None else str(simplifier)
+    if simplify and (tf > 0 or tol_mm is not None):
         rep.phase("simplify", total=f.shape[0], unit="face")
-        # pymeshlab's quadric collapse is not scale-free: it runs in millimetres, where its
-        # error model was measured (in scene units its errors come out about 1.5x larger)
+        # the simplifiers run in millimetres (pymeshlab's collapse is not scale-free; its
+        # error model was measured there)
         try:
             if tf > 0:
-                vs, fs = repair.simplify(v * k_mm, f, tf)
-                if repair.signed_volume(vs, fs) < 0:
-                    fs = np.ascontiguousarray(fs[:, ::-1])
-                sinfo = {"target_faces": int(tf)}
+                vs, fs = repair.simplify_faces(v * k_mm, f, tf, engine=engine)
+                sinfo = {"engine": engine, "target_faces": int(tf)}
             else:
-                vs, fs, sinfo = repair.simplify_to_error(v * k_mm, f, tol_mm, voxel=grid.h * k_mm,
+                vs, fs, sinfo = repair.simplify_to_error(v * k_mm, f, tol_mm, voxel=grid.h * k_mm, engine=engine,
                                                          skip_above=repair.MIN_GAIN if default_tol else 1.0)
                 sinfo["max_error_mm"] = tol_mm
                 sinfo["hausdorff_mm"] = sinfo.pop("hausdorff")
             if tf > 0 or sinfo["simplified"]:
-                chk = sinfo.pop("check", None) or repair.check_mesh(vs, fs)
+                chk = sinfo.pop("check", None) or repair.check_mesh(vs, fs, components=components)
                 if chk.ok:
-                    v, f, simplified, check = vs / k_mm, fs, True, chk.scaled(1.0 / k_mm)
+                    v, f, simplified = vs / k_mm, fs, True
+                    last = "the simplified mesh"
                 else:
                     warnings.append(f"simplification broke the mesh ({chk}); exporting the unsimplified mesh")
         except repair.SimplifyError as e:  # never export a broken result: fall back, say so
             warnings.append(f"simplification failed ({e}); exporting the unsimplified mesh")
     lap("simplify")
-    rep.phase("check", total=f.shape[0], unit="face")
-    if check is None:
-        check = repair.check_mesh(v, f, geometry=raw_geometry, components=components)
-        if not check.ok:
-            what = "thickening" if tinfo and tinfo["thickened"] else "marching cubes"
-            raise repair.MeshError(f"{what} produced an invalid mesh: {check}"
-                                   + ("; try --dense" if what == "thickening" and not dense else ""))
+    n_simplified = int(f.shape[0])   # (the flat base changes the count)
     cut_scene = None
     if pr.flat_base:   # in scene units, before the scale, so the longest side stays size_mm
         z = v[:, 2]
         cut = max(0.02 * float(z.max() - z.min()), 2.0 * level)
         v, f = printprep.flat_base(v, f, cut)
         cb = repair.clean(v, f.astype(np.int32), keep="all", min_faces=0)
-        v, f = cb.vertices, cb.faces
-        check = repair.check_mesh(v, f, geometry=(cb.area, cb.volume, 0), components=cb.kept)
-        if not check.ok:
-            raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
+        v, f, components, last = cb.vertices, cb.faces, cb.kept, "the flat-based mesh"
         cut_scene = float(v[:, 2].min())
         shell = {"bodies": len(cb.genus_bodies), "voids": len(cb.genus_voids), "genus_bodies": cb.genus_bodies}
         lap("base")
@@ -496,24 +480,24 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     offset = np.array([-center[0], -center[1], -lo[2]]) * scale
     vm = v * scale
     vm += offset
-    area_mm, volume_mm = check.area * scale ** 2, check.volume * scale ** 3
     hinfo = None
     if pr.hollow_mm > 0:
         vh, fh, hinfo = printprep.hollow(vm, f, pr.hollow_mm, drain=pr.drain_mm)
         if hinfo["cavities"]:
-            ch = repair.check_mesh(vh, fh)
-            if not ch.ok:
-                raise repair.MeshError(f"hollowing produced an invalid mesh: {ch}")
-            vm, f, check = vh, fh.astype(np.int32), ch
-            area_mm, volume_mm = ch.area, ch.volume
+            vm, f, components, last = vh, fh.astype(np.int32), None, "the hollowed mesh"
             shell = repair.shells(vm, f)
         else:
             warnings.append(f"hollow: no core is thicker than twice the {pr.hollow_mm:g} mm wall; "
                             "the print stays solid")
         lap("hollow")
+    rep.phase("check", total=f.shape[0], unit="face")
     v32 = vm.astype(np.float32)
     f = np.ascontiguousarray(f, np.int32)
-    gate = repair.manifold_gate(v32, f, keep=True)   # the gate: raises unless manifold3d says NoError
+    # the gate, on the float32 vertices that are written: raises unless the predicate (and
+    # with mesh.manifold_gate manifold3d) accepts
+    check, gate = repair.export_gate(v32, f, components=components, what=last,
+                                     manifold=ms.manifold_gate if manifold_gate is None else bool(manifold_gate))
+    area_mm, volume_mm = check.area, check.volume
     lap("check")
     # the reports on the final millimetre mesh: wall thickness, bed contact, shells
     rep.phase("report", total=vm.shape[0], unit="vertex")
@@ -526,7 +510,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     limit_mm = pr.min_thickness_mm if pr.min_thickness_mm > 0 else None
     thickness = printprep.thickness_report(t_sel, printprep.vertex_areas(vm, f)[sel], limit=limit_mm)
     thickness["rays"] = int(sel.size)
-    contact = printprep.bed_contact(vm, f, manifold=gate.pop("manifold"))
+    contact = printprep.bed_contact(vm, f)
     sh = shell   # (the quadric collapse preserves topology: the last clean's shells hold)
     if contact["area_mm2"] < MIN_CONTACT_SHARE * contact["footprint_mm2"] and not pr.flat_base:
         warnings.append(f"the print touches the bed on {contact['area_mm2']:.1f} mm^2 "
@@ -572,6 +556,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         "tolerance_mm": tol_mm,
         "watertight": check.watertight,
         "winding_consistent": check.winding_consistent,
+        "gate": gate["gate"],
         "manifold_status": gate["manifold_status"],
         "genus": int(sum(sh["genus_bodies"])),
         "volume": volume_mm,
@@ -590,7 +575,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         "peak_rss_mb": _peak_rss_mb(),
     }
     if simplified and "hausdorff_mm" in sinfo:
-        k = sinfo["faces"].index(int(f.shape[0]))
+        k = sinfo["faces"].index(n_simplified)
         stats["hausdorff_mm"] = sinfo["hausdorff_mm"][k]
     if auto is not None:
         stats["iterations_auto"] = auto
