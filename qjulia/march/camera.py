@@ -59,16 +59,21 @@ class PinholeCamera:
         """Angle subtended by one pixel at the image centre, radians (the ε footprint per unit t)."""
         return 1.0 / self.focal_px
 
-    def rays(self, ssaa: int = 1) -> np.ndarray:
+    def rays(self, ssaa: int = 1, *, rows: np.ndarray | None = None, cols: np.ndarray | None = None) -> np.ndarray:
         """Unit ray directions (height*ssaa, width*ssaa, 3) float64 through sub-pixel centres.
 
         With ssaa = n, each pixel holds an n x n grid of samples at offsets
         (k + 0.5) / n; reshaping to (H, n, W, n, 3) groups them per pixel.
+        rows, cols: int sample indices (of the height*ssaa rows, width*ssaa columns) to
+        make only those rays, (len(rows), len(cols), 3): the same values, bit for bit, as
+        the full array at those indices (a tile of a big image).
         """
         n = int(ssaa)
         f = self.focal_px
-        cols = (np.arange(self.width * n) + 0.5) / n - 0.5 * self.width
-        rows = (np.arange(self.height * n) + 0.5) / n - 0.5 * self.height
+        ci = np.arange(self.width * n) if cols is None else np.asarray(cols)
+        ri = np.arange(self.height * n) if rows is None else np.asarray(rows)
+        cols = (ci + 0.5) / n - 0.5 * self.width
+        rows = (ri + 0.5) / n - 0.5 * self.height
         x = cols[None, :] / f
         y = -rows[:, None] / f
         d = (self.forward[None, None, :] + x[..., None] * self.right[None, None, :]

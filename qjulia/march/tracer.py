@@ -220,7 +220,8 @@ def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, 
 
 def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa: int = 1,
           eps_fixed: float | None = None, eps_per_t: float | None = None, backend: str = "numba",
-          iterations: int | None = None, refine: int = 0, dirs: np.ndarray | None = None, progress: Callable[[int, int], None] | None = None) -> tuple[Hits, np.ndarray]:
+          iterations: int | None = None, refine: int = 0, dirs: np.ndarray | None = None, progress: Callable[[int, int], None] | None = None,
+          normal_h: float | None = None) -> tuple[Hits, np.ndarray]:
     """Trace every (sub)pixel of camera. Returns (Hits of shape (H*ssaa, W*ssaa), P).
 
     eps_fixed overrides the settings' epsilon with a fixed DE level (validation);
@@ -228,7 +229,8 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
     refine > 0 bisects each hit that many times towards DE = eps (depth to a
     fraction of a step instead of up to one step deep). dirs: camera.rays(ssaa),
     when the caller already has them.
-    Normals are analytic or central differences with h = max(eps, 1e-7) / 2.
+    Normals are analytic or central differences with h = max(eps, 1e-7) / 2, eps the median
+    hit threshold of the hits (normal_h: h given, e.g. the whole image's for a tile).
     """
     _check_backend(backend)
     P = pack_julia(julia, iterations)
@@ -260,7 +262,7 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
         trap[hi] = tr_
     nrm = np.zeros((t.size, 3))
     if hi.size:
-        h = 0.5 * max(float(np.median(e0 + e1 * t[hi])), 1e-7)
+        h = 0.5 * max(float(np.median(e0 + e1 * t[hi])), 1e-7) if normal_h is None else float(normal_h)
         n = surface_normals(pos[hi], P, method=settings.normals, h=h, backend=backend)
         bad = ~np.any(n != 0, axis=1)
         n[bad] = -d2[hi][bad]  # no gradient (interior start, critical point): face the eye

@@ -16,7 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["march_blocks", "weld_blocks", "mesh_blocks", "mesh_dense", "weld"]
+__all__ = ["march_blocks", "weld_blocks", "mesh_blocks", "mesh_dense", "weld", "edge_keys"]
 
 _EDGE_TOL = 1e-6
 
@@ -40,6 +40,13 @@ def _edge_keys(verts: np.ndarray, n: int) -> np.ndarray:
     base = np.where(frac, np.floor(verts), r).astype(np.int64)
     s = n + 2
     return ((base[:, 0] * s + base[:, 1]) * s + base[:, 2]) * 4 + axis
+
+
+def edge_keys(verts: np.ndarray, n: int) -> np.ndarray:
+    """(V,) int64 global key of the grid edge each vertex (V, 3) index coords of a grid of n
+    cells lies on (the cube, for Lewiner's interior vertices): what welding matches, and
+    what the bricks of :mod:`qjulia.distributed` are stitched by."""
+    return _edge_keys(np.asarray(verts, np.float64), n)
 
 
 def weld(verts: np.ndarray, faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

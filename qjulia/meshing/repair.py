@@ -345,10 +345,11 @@ def _meshlab(call):
         raise SimplifyError(str(e).strip().splitlines()[0] if str(e).strip() else "pymeshlab failed") from None
 
 
-def simplify(v, f, target_faces: int, *, protect: np.ndarray | None = None):
+def simplify(v, f, target_faces: int, *, protect: np.ndarray | None = None, source: bool = False):
     """Quadric edge collapse to about target_faces faces, topology preserved (pymeshlab).
-    protect (F,) bool: faces left as they are (only the others are collapsed).
-    Returns (vertices (V, 3) float64, faces (F, 3) int32)."""
+    protect (F,) bool: faces left as they are (only the others are collapsed; the vertices
+    of protected faces keep their places). Returns (vertices (V, 3) float64, faces (F, 3)
+    int32), with source=True also (V,) int64: the input vertex each output vertex was."""
     import pymeshlab
     ms = pymeshlab.MeshSet()
     if protect is None:
@@ -357,10 +358,14 @@ def simplify(v, f, target_faces: int, *, protect: np.ndarray | None = None):
         ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(v, np.float64), face_matrix=np.asarray(f, np.int32),
                                    f_scalar_array=(~np.asarray(protect, bool)).astype(np.float64)))
         _meshlab(lambda: ms.compute_selection_by_condition_per_face(condselect="fq > 0.5"))
+    if source:   # vertex quality = input index; a collapse keeps one vertex and its quality
+        _meshlab(lambda: ms.compute_scalar_by_function_per_vertex(q="vi"))
     _meshlab(lambda: ms.meshing_decimation_quadric_edge_collapse(
         targetfacenum=int(target_faces), preservetopology=True, preservenormal=True, optimalplacement=True,
         planarquadric=True, qualitythr=0.3, autoclean=True, selected=protect is not None))
     m = ms.current_mesh()
+    if source:
+        return m.vertex_matrix(), m.face_matrix().astype(np.int32), m.vertex_scalar_array().astype(np.int64)
     return m.vertex_matrix(), m.face_matrix().astype(np.int32)
 
 

@@ -1,6 +1,7 @@
 """The render pipeline: Scene -> framing -> camera rays -> trace -> shade -> display image."""
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -19,7 +20,7 @@ from ..scene import Scene
 from . import shade
 from .image import encode_buffers, encode_png
 
-__all__ = ["RenderResult", "render"]
+__all__ = ["RenderResult", "render", "ImageStats", "image_stats", "stats_stride", "STATS_SAMPLES"]
 
 log = logging.getLogger(__name__)
 
@@ -76,14 +77,117 @@ class RenderResult:
         return out
 
 
+#: the image-wide statistics of the shading (see :class:`ImageStats`) come from at most about
+#: this many samples: every stride-th row and column of the supersampled image
+STATS_SAMPLES = 1 << 22
+
+
+@dataclass(frozen=True)
+class ImageStats:
+    """Image-wide numbers that the shading of every pixel depends on, so that a tile of an
+    image shades exactly as the whole image does. They come from the samples at every
+    stride-th row and column of the supersampled image (:func:`stats_stride`: all samples
+    up to STATS_SAMPLES). None where the scene does not use them.
+
+    shadow_eps: the shadow rays' offset scale (median hit distance times the pixel angle,
+    scene units); normal_h: the central-difference step of the normals; ao_bounds: the
+    step-count range of ao "steps"; ao_top (K,): the DE ratios' 95th percentiles of ao "de";
+    fog_t0: the nearest hit distance; glow_top: the glow's step normalisation; vrange: a
+    value map's exposure range; any_hit: a stats sample hit the set."""
+    stride: int
+    any_hit: bool
+    shadow_eps: float | None = None
+    normal_h: float | None = None
+    ao_bounds: tuple | None = None
+    ao_top: tuple | None = None
+    fog_t0: float | None = None
+    glow_top: float | None = None
+    vrange: tuple | None = None
+
+
+def stats_stride(width: int, height: int, ssaa: int, limit: int = STATS_SAMPLES) -> int:
+    """Row and column stride of the samples that :class:`ImageStats` are taken from."""
+    return max(1, math.ceil(math.sqrt(width * height * ssaa * ssaa / limit)))
+
+
+def _stats_of(scene: Scene, rs, cam: PinholeCamera, hits: Hits, P: np.ndarray, it: int, stride: int,
+              backend: str, whole: bool = False) -> ImageStats:
+    """ImageStats from the Hits of the stats samples (see there). whole: those samples are
+    all the samples the image shades (the ao "de" normalisation is then left to the shading,
+    which computes it from the same DE samples, once). Without a hit among the samples the
+    numbers fall back to fixed ones (the floor of the shadow offset, the bounding ball's
+    near distance)."""
+    hit = hits.hit
+    R = scene.julia.slice_radius
+    t_range = _t_range(cam, R)
+    kw = {}
+    if rs.normals == "central":
+        e0, e1 = (0.0, rs.pixel_eps * cam.pixel_angle / rs.ssaa) if rs.epsilon == "pixel" else (float(rs.epsilon), 0.0)
+        eps = float(np.median(e0 + e1 * hits.t[hit])) if hit.any() else 0.0
+        kw["normal_h"] = 0.5 * max(eps, 1e-7)
+    if rs.mode != "shaded":
+        kw["vrange"] = shade.value_range(rs.mode, hits, max_steps=rs.max_steps, max_iterations=it, t_range=t_range,
+                                         exposure=rs.exposure)
+        return ImageStats(stride=stride, any_hit=bool(hit.any()), **kw)
+    t = hits.t[hit]
+    kw["shadow_eps"] = max(float(np.median(t)) * cam.pixel_angle, 1e-5) if t.size else 1e-5
+    if rs.fog > 0:
+        kw["fog_t0"] = float(t.min()) if t.size else t_range[0]
+    if rs.ao == "steps":
+        kw["ao_bounds"] = shade.step_bounds(hits.steps, hit)
+    elif rs.ao == "de" and not whole:
+        if t.size:
+            de, h = _ao_samples(rs, hits.position[hit], hits.normal[hit], P, R, backend)
+            kw["ao_top"] = tuple(float(x) for x in shade.de_top(de, h))
+        else:
+            kw["ao_top"] = (1.0,) * len(shade.AO_OFFSETS)
+    if rs.glow > 0:
+        kw["glow_top"] = shade.glow_top(hits.steps, ~hit) or 1.0
+    return ImageStats(stride=stride, any_hit=bool(hit.any()), **kw)
+
+
+def _t_range(cam: PinholeCamera, R: float) -> tuple[float, float]:
+    d = float(np.linalg.norm(cam.position))
+    return max(d - R, 0.0), d + R
+
+
+def _every(hits: Hits, s: int) -> Hits:
+    return Hits(**{f.name: getattr(hits, f.name)[::s, ::s] for f in dataclasses.fields(Hits)})
+
+
+def image_stats(scene: Scene, *, iterations: int, backend: str = "numba") -> ImageStats:
+    """The :class:`ImageStats` of the whole image of a framed scene (camera.distance a number)
+    at the given iterations, from a trace of the stats samples alone: what every tile of a
+    tiled render shades with."""
+    rs, _ = step_policy(scene.julia, scene.render)
+    cam = PinholeCamera.from_spec(scene.camera, rs.width, rs.height)
+    s = stats_stride(rs.width, rs.height, rs.ssaa)
+    dirs = cam.rays(rs.ssaa, rows=np.arange(0, rs.height * rs.ssaa, s), cols=np.arange(0, rs.width * rs.ssaa, s))
+    hits, P = trace(cam, scene.julia, rs, ssaa=rs.ssaa, backend=backend, iterations=iterations, dirs=dirs)
+    if rs.normals == "central":   # the normals' step from these hits, as every tile's
+        st = _stats_of(scene, rs, cam, hits, P, iterations, s, backend)
+        hits, P = trace(cam, scene.julia, rs, ssaa=rs.ssaa, backend=backend, iterations=iterations, dirs=dirs,
+                        normal_h=st.normal_h)
+    return _stats_of(scene, rs, cam, hits, P, iterations, s, backend)
+
+
 def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = None,
-           iterations: int | None = None) -> RenderResult:
+           iterations: int | None = None, window: tuple[int, int, int, int] | None = None,
+           stats: ImageStats | None = None) -> RenderResult:
     """Render the scene. Returns image, hits, stats and the scene as rendered (timing
     excludes loading or, the first run, compiling the numba kernels: stats["kernel_load_s"];
     the framing and auto-detail probes are recorded in stats).
-    progress: phases (frame), (detail), trace (rays), shade (samples) (qjulia.io.progress)."""
+    progress: phases (frame), (detail), trace (rays), shade (samples) (qjulia.io.progress).
+
+    window (row0, row1, col0, col1): render only those pixels of the image (a tile), with
+    stats, the whole image's :class:`ImageStats` (:func:`image_stats`), so the tile equals
+    that part of the whole image exactly; the scene must be framed already (a numeric
+    camera.distance: the framing is the whole image's). Without a window the stats come
+    from this image (given stats are used as they are)."""
     rep = reporter(progress)
     t_load = prepare(scene.julia, scene.render, backend=backend)
+    if window is not None and (stats is None or scene.camera.distance == "auto"):
+        raise ValueError("a window of an image needs the framed scene and the whole image's ImageStats")
     if scene.camera.distance == "auto":
         rep.phase("frame", unit=None)
     scene, framing = frame_scene(scene, iterations=iterations, backend=backend)
@@ -97,18 +201,26 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
         it = int(iterations)
     rs, dust = step_policy(scene.julia, rs)
     cam = PinholeCamera.from_spec(scene.camera, rs.width, rs.height)
+    n = rs.ssaa
+    r0, r1, c0, c1 = window if window is not None else (0, rs.height, 0, rs.width)
+    s = stats_stride(rs.width, rs.height, n)
+    if stats is None and s > 1 and rs.normals == "central":   # the normals' step first
+        stats = image_stats(scene, iterations=it, backend=backend)
     t0 = time.perf_counter()
-    dirs = cam.rays(rs.ssaa)
-    hits, P = trace(cam, scene.julia, rs, ssaa=rs.ssaa, backend=backend, iterations=it, dirs=dirs,
-                    progress=rep.phase("trace", total=dirs.shape[0] * dirs.shape[1], unit="ray"))
+    dirs = cam.rays(n) if window is None else cam.rays(n, rows=np.arange(r0 * n, r1 * n),
+                                                       cols=np.arange(c0 * n, c1 * n))
+    hits, P = trace(cam, scene.julia, rs, ssaa=n, backend=backend, iterations=it, dirs=dirs,
+                    progress=rep.phase("trace", total=dirs.shape[0] * dirs.shape[1], unit="ray"),
+                    normal_h=None if stats is None else stats.normal_h)
+    if stats is None:
+        stats = _stats_of(scene, rs, cam, _every(hits, s) if s > 1 else hits, P, it, s, backend, whole=s == 1)
     rep.phase("shade", total=hits.hit.size, unit="sample")
     R = scene.julia.slice_radius
     if rs.mode == "shaded":
-        img, alpha = _shade(scene, rs, cam, hits, dirs, P, R, backend)
+        img, alpha = _shade(scene, rs, cam, hits, dirs, P, R, backend, stats)
     else:
-        d = float(np.linalg.norm(cam.position))
-        img = shade.value_map(rs.mode, hits, max_steps=rs.max_steps, max_iterations=it,
-                              t_range=(max(d - R, 0.0), d + R), exposure=rs.exposure)
+        img = shade.value_map(rs.mode, hits, max_steps=rs.max_steps, max_iterations=it, t_range=_t_range(cam, R),
+                              exposure=rs.exposure, vrange=stats.vrange)
         alpha = (hits.steps > 0) if rs.mode == "steps" else hits.hit
     if not rs.transparent:
         alpha = np.ones(hits.hit.shape)
@@ -118,7 +230,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
         img = np.concatenate([img, alpha[..., None]], axis=-1)
     rep.end()
     elapsed = time.perf_counter() - t0
-    stats = {
+    stats_out = {
         "elapsed_s": elapsed,
         "width": rs.width,
         "height": rs.height,
@@ -136,14 +248,16 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
                    "fov": cam.fov},
         "kernel_load_s": t_load,
     }
+    if window is not None:
+        stats_out["window"] = [int(x) for x in (r0, r1, c0, c1)]
     if framing is not None:
-        stats["framing"] = framing
+        stats_out["framing"] = framing
     if auto is not None:
-        stats["iterations_auto"] = auto
-    warnings = [] if hits.hit.any() else [f"no pixel hits the set: {_miss_reason(cam, R)}"]
+        stats_out["iterations_auto"] = auto
+    warnings = [] if hits.hit.any() or window is not None else [f"no pixel hits the set: {_miss_reason(cam, R)}"]
     for w in warnings:
         log.warning(w)
-    return RenderResult(image=img, hits=hits, stats=stats, scene=scene, warnings=warnings)
+    return RenderResult(image=img, hits=hits, stats=stats_out, scene=scene, warnings=warnings)
 
 
 def _miss_reason(cam: PinholeCamera, R: float) -> str:
@@ -174,27 +288,34 @@ def _albedo(rs, look, hits, hit, escape_radius, max_iterations) -> np.ndarray:
     return np.broadcast_to(base, (int(hit.sum()), 3))
 
 
-def _occlusion(rs, hits, hit, pos, n, P, R, escape_radius, backend):
+def _ao_samples(rs, pos, n, P, R, backend):
+    """DE (M, K) at the ao "de" offsets h (K,) along the normals n (M, 3) of points pos (M, 3)."""
+    h = rs.ao_radius * R * np.asarray(shade.AO_OFFSETS)
+    samples = pos[:, None, :] + h[None, :, None] * n[:, None, :]
+    de, _, _ = point_values(samples.reshape(-1, 3), P, backend=backend)
+    return de.reshape(-1, h.size), h
+
+
+def _occlusion(rs, hits, hit, pos, n, P, R, escape_radius, backend, stats: ImageStats):
     if rs.ao == "steps":
-        return shade.ambient_occlusion(hits.steps, hit, rs.ao_strength)[hit]
+        return shade.ambient_occlusion(hits.steps, hit, rs.ao_strength, bounds=stats.ao_bounds)[hit]
     if rs.ao == "trap":
         return 1.0 - min(rs.ao_strength, 1.0) * (1.0 - np.clip(hits.trap[hit] / escape_radius, 0, 1))
     if rs.ao == "de":
-        h = rs.ao_radius * R * np.asarray(shade.AO_OFFSETS)
-        samples = pos[:, None, :] + h[None, :, None] * n[:, None, :]
-        de, _, _ = point_values(samples.reshape(-1, 3), P, backend=backend)
-        return shade.de_occlusion(de.reshape(-1, h.size), h, rs.ao_strength)
+        de, h = _ao_samples(rs, pos, n, P, R, backend)
+        top = None if stats.ao_top is None else np.asarray(stats.ao_top)
+        return shade.de_occlusion(de, h, rs.ao_strength, top=top)
     return None
 
 
-def _shade(scene, rs, cam, hits, dirs, P, R, backend="numba") -> tuple[np.ndarray, np.ndarray]:
+def _shade(scene, rs, cam, hits, dirs, P, R, backend, stats: ImageStats) -> tuple[np.ndarray, np.ndarray]:
     """(linear colour (S, 3), straight alpha (S,)): the lit surface over the backdrop, with
     fog towards the backdrop and a glow around the silhouette. Alpha is what
-    render.transparent keeps: coverage, less fog, plus glow."""
+    render.transparent keeps: coverage, less fog, plus glow. stats: the whole image's."""
     look = rs.look()
     hit = hits.hit
     bg = shade.background(dirs, cam.up, look.background, look.background_top)
-    halo = shade.glow(hits.steps, ~hit, rs.glow)
+    halo = shade.glow(hits.steps, ~hit, rs.glow, top=stats.glow_top)
     out = bg + halo[..., None] * np.asarray(look.glow_color, float)
     alpha = np.clip(halo, 0.0, 1.0)
     if rs.transparent:   # the backdrop is transparent: only the glow shows there
@@ -205,8 +326,8 @@ def _shade(scene, rs, cam, hits, dirs, P, R, backend="numba") -> tuple[np.ndarra
     pos = hits.position[hit]
     view = -dirs[hit]
     albedo = _albedo(rs, look, hits, hit, scene.julia.escape_radius, P[20])
-    occ = _occlusion(rs, hits, hit, pos, n, P, R, scene.julia.escape_radius, backend)
-    eps = max(float(np.median(hits.t[hit])) * cam.pixel_angle, 1e-5)
+    occ = _occlusion(rs, hits, hit, pos, n, P, R, scene.julia.escape_radius, backend, stats)
+    eps = stats.shadow_eps
     lights, vis = [], []
     for light in scene.lights:
         lights.append((light.direction, light.color))
@@ -226,7 +347,7 @@ def _shade(scene, rs, cam, hits, dirs, P, R, backend="numba") -> tuple[np.ndarra
         col = col + look.reflect * ((1.0 - m) + m * albedo) * env * ao
     if look.rim > 0:
         col = col + shade.rim_light(n, view, look.background_top, look.rim) * ao
-    fog = shade.fog_factor(hits.t[hit], rs.fog, R)
+    fog = shade.fog_factor(hits.t[hit], rs.fog, R, t0=stats.fog_t0)
     if rs.transparent:
         out[hit] = col
         alpha[hit] = 1.0 - fog

@@ -11,21 +11,32 @@ import numpy as np
 
 from ..march.palette import palette
 
-__all__ = ["blinn_phong", "palette", "ambient_occlusion", "de_occlusion", "AO_OFFSETS", "rim_light", "reflection",
-           "fog_factor", "glow", "background", "value_map", "downsample", "composite", "to_display", "AUTO_EXPOSURE"]
+__all__ = ["blinn_phong", "palette", "ambient_occlusion", "step_bounds", "de_occlusion", "de_top", "AO_OFFSETS",
+           "rim_light", "reflection", "fog_factor", "glow", "glow_top", "background", "value_map", "value_range",
+           "downsample", "composite", "to_display", "AUTO_EXPOSURE"]
 
 
-def ambient_occlusion(steps: np.ndarray, hit: np.ndarray, strength: float) -> np.ndarray:
+def step_bounds(steps: np.ndarray, hit: np.ndarray) -> tuple[float, float]:
+    """(5th, 95th percentile) of the step counts of hit pixels: the range
+    :func:`ambient_occlusion` normalises by ((0, 0) when nothing is hit)."""
+    if not hit.any():
+        return 0.0, 0.0
+    lo, hi = np.percentile(steps[hit].astype(np.float64), [5, 95])
+    return float(lo), float(hi)
+
+
+def ambient_occlusion(steps: np.ndarray, hit: np.ndarray, strength: float, *,
+                      bounds: tuple[float, float] | None = None) -> np.ndarray:
     """Occlusion factor (S,) in [1 - strength, 1] from step counts: many steps = crevice.
 
     Step counts are normalised between their 5th and 95th percentiles over hit
-    pixels, so the result does not depend on max_steps.
+    pixels (:func:`step_bounds`; bounds: given, e.g. of the whole image for a tile), so
+    the result does not depend on max_steps.
     """
     out = np.ones(steps.shape)
     if not hit.any() or strength <= 0:
         return out
-    s = steps[hit].astype(np.float64)
-    lo, hi = np.percentile(s, [5, 95])
+    lo, hi = step_bounds(steps, hit) if bounds is None else bounds
     x = np.clip((steps - lo) / max(hi - lo, 1.0), 0.0, 1.0)
     out[hit] = 1.0 - min(strength, 1.0) * x[hit]
     return out
@@ -35,13 +46,25 @@ def ambient_occlusion(steps: np.ndarray, hit: np.ndarray, strength: float) -> np
 AO_OFFSETS = (0.0625, 0.125, 0.25, 0.5, 1.0)
 
 
-def de_occlusion(de: np.ndarray, offsets: np.ndarray, strength: float) -> np.ndarray:
+def _de_ratio(de: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    ratio = np.where(np.isfinite(de), de, 0.0) / np.asarray(offsets, np.float64)[None, :]
+    return np.clip(ratio, 0.0, None)
+
+
+def de_top(de: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """(K,) the 95th percentile over the M points of each column of de / h (at least 1e-12):
+    what :func:`de_occlusion` divides by. de (M, K) float64, M > 0."""
+    return np.maximum(np.percentile(_de_ratio(np.asarray(de, np.float64), offsets), 95, axis=0), 1e-12)
+
+
+def de_occlusion(de: np.ndarray, offsets: np.ndarray, strength: float, *, top: np.ndarray | None = None) -> np.ndarray:
     """Occlusion factor (M,) in [1 - strength, 1] from the DE sampled along the normal.
 
     de: (M, K) float64 DE at p + h_k n for K offsets h (K,) > 0 (scene units).
     The ratio de/h is 1 in open space for an exact distance; the Julia DE
     underestimates by a factor of 1 to 4, so each column's ratio is divided by
-    its 95th percentile over the M points (the openest points read 1).
+    its 95th percentile over the M points (the openest points read 1; :func:`de_top`;
+    top: given, e.g. of the whole image for a tile).
     Occlusion is the mean deficit 1 - ratio over the samples. A non-finite or
     negative DE counts as inside (ratio 0, fully occluded), never as open.
     """
@@ -49,9 +72,9 @@ def de_occlusion(de: np.ndarray, offsets: np.ndarray, strength: float) -> np.nda
     out = np.ones(de.shape[0])
     if de.shape[0] == 0 or strength <= 0:
         return out
-    ratio = np.where(np.isfinite(de), de, 0.0) / np.asarray(offsets, np.float64)[None, :]
-    ratio = np.clip(ratio, 0.0, None)
-    top = np.maximum(np.percentile(ratio, 95, axis=0), 1e-12)
+    ratio = _de_ratio(de, offsets)
+    if top is None:
+        top = de_top(de, offsets)
     occ = np.clip(1.0 - ratio / top[None, :], 0.0, 1.0).mean(axis=1)
     return 1.0 - min(strength, 1.0) * occ
 
@@ -73,24 +96,33 @@ def reflection(normal: np.ndarray, view: np.ndarray, up: np.ndarray, bottom, top
     return grad + np.clip(e, 0.0, 1.0) ** 2 * (np.asarray(sky, np.float64) - grad)
 
 
-def fog_factor(t: np.ndarray, density: float, scale: float) -> np.ndarray:
-    """Fog amount (M,) in [0, 1): 1 - exp(-density * (t - min t) / scale) for hit distances t (M,);
-    density per scale (the slice radius), so fog does not depend on the camera distance."""
+def fog_factor(t: np.ndarray, density: float, scale: float, *, t0: float | None = None) -> np.ndarray:
+    """Fog amount (M,) in [0, 1): 1 - exp(-density * (t - t0) / scale) for hit distances t (M,),
+    t0 = min t unless given (e.g. of the whole image for a tile); density per scale (the
+    slice radius), so fog does not depend on the camera distance."""
     t = np.asarray(t, dtype=np.float64)
     if t.size == 0 or density <= 0:
         return np.zeros(t.shape)
-    return 1.0 - np.exp(-density * np.clip(t - t.min(), 0.0, None) / scale)
+    return 1.0 - np.exp(-density * np.clip(t - (t.min() if t0 is None else t0), 0.0, None) / scale)
 
 
-def glow(steps: np.ndarray, miss: np.ndarray, strength: float) -> np.ndarray:
+def glow_top(steps: np.ndarray, miss: np.ndarray) -> float | None:
+    """The 99th percentile (at least 1) of the step counts of missed rays that were marched
+    (None when there are none): what :func:`glow` normalises by."""
+    s = steps[miss & (steps > 0)]
+    return max(float(np.percentile(s, 99)), 1.0) if s.size else None
+
+
+def glow(steps: np.ndarray, miss: np.ndarray, strength: float, *, top: float | None = None) -> np.ndarray:
     """Halo (S,) in [0, strength] on missed rays: rays that pass close to the surface take
     many steps. steps (S,) int; miss (S,) bool. Normalised by the 99th percentile of the
-    missed rays' step counts, squared so only near-grazing rays glow."""
+    missed rays' step counts (:func:`glow_top`; top: given, e.g. of the whole image for a
+    tile), squared so only near-grazing rays glow."""
     out = np.zeros(steps.shape)
-    s = steps[miss & (steps > 0)]
-    if strength <= 0 or s.size == 0:
+    if strength <= 0 or not (miss & (steps > 0)).any():
         return out
-    top = max(float(np.percentile(s, 99)), 1.0)
+    if top is None:
+        top = glow_top(steps, miss)
     x = np.clip(steps / top, 0.0, 1.0) ** 2
     out[miss] = strength * x[miss]
     return out
@@ -134,8 +166,36 @@ def background(dirs: np.ndarray, up: np.ndarray, bottom, top) -> np.ndarray:
 AUTO_EXPOSURE = (1.0, 99.0)
 
 
+def _values(mode: str, hits, max_steps: int, max_iterations: int, t_range: tuple[float, float]):
+    """(values (S,), fixed lo, fixed hi, mask (S,) of the pixels that show them) of a value map."""
+    hit = hits.hit
+    if mode == "steps":
+        return hits.steps.astype(float), 0.0, float(max_steps), np.ones_like(hit)
+    if mode == "depth":
+        return np.where(hit, hits.t, np.nan), float(t_range[0]), float(t_range[1]), hit
+    if mode == "iterations":
+        return hits.escape.astype(float), 0.0, float(max_iterations), hit
+    raise ValueError(f"unknown value map {mode!r}")
+
+
+def value_range(mode: str, hits, *, max_steps: int, max_iterations: int, t_range: tuple[float, float],
+                exposure: bool | str) -> tuple[float, float]:
+    """The (lo, hi) of the values that :func:`value_map` stretches to [0, 1] (see there)."""
+    if mode == "normals":
+        return 0.0, 1.0
+    hit = hits.hit
+    v, lo, hi, _ = _values(mode, hits, max_steps, max_iterations, t_range)
+    if exposure == "auto":
+        sel = v[(hits.steps > 0) if mode == "steps" else hit]
+        if sel.size:
+            lo, hi = (float(x) for x in np.percentile(sel, AUTO_EXPOSURE))
+    elif exposure and hit.any():
+        lo, hi = float(np.nanmin(v[hit])), float(np.nanmax(v[hit]))
+    return lo, hi
+
+
 def value_map(mode: str, hits, *, max_steps: int, max_iterations: int, t_range: tuple[float, float],
-              exposure: bool | str) -> np.ndarray:
+              exposure: bool | str, vrange: tuple[float, float] | None = None) -> np.ndarray:
     """The paper's value maps as (S, 3) linear RGB in [0, 1].
 
     mode: "steps" (DE evaluations), "depth" (near = bright), "normals"
@@ -143,28 +203,18 @@ def value_map(mode: str, hits, *, max_steps: int, max_iterations: int, t_range: 
     "auto" stretches the AUTO_EXPOSURE percentiles of the values (over hit
     pixels; for steps over the rays that were marched) to [0, 1]; True
     stretches their min..max; False keeps the fixed range (0..max_steps,
-    0..max_iterations, t_range).
+    0..max_iterations, t_range). vrange: the (lo, hi) to stretch, given (e.g. of the
+    whole image for a tile; :func:`value_range` computes it).
     """
     hit = hits.hit
     if mode == "normals":
         img = 0.5 * (hits.normal + 1.0)
         img[~hit] = 0.0
         return img
-    if mode == "steps":
-        v, lo, hi, mask = hits.steps.astype(float), 0.0, float(max_steps), np.ones_like(hit)
-    elif mode == "depth":
-        t = np.where(hit, hits.t, np.nan)
-        v, (lo, hi), mask = t, t_range, hit
-    elif mode == "iterations":
-        v, lo, hi, mask = hits.escape.astype(float), 0.0, float(max_iterations), hit
-    else:
-        raise ValueError(f"unknown value map {mode!r}")
-    if exposure == "auto":
-        sel = v[(hits.steps > 0) if mode == "steps" else hit]
-        if sel.size:
-            lo, hi = (float(x) for x in np.percentile(sel, AUTO_EXPOSURE))
-    elif exposure and hit.any():
-        lo, hi = float(np.nanmin(v[hit])), float(np.nanmax(v[hit]))
+    v, _, _, mask = _values(mode, hits, max_steps, max_iterations, t_range)
+    lo, hi = vrange if vrange is not None else value_range(mode, hits, max_steps=max_steps,
+                                                           max_iterations=max_iterations, t_range=t_range,
+                                                           exposure=exposure)
     x = np.clip((v - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
     if mode == "depth":
         x = 1.0 - x

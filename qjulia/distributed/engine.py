@@ -1,0 +1,167 @@
+"""The engine that runs a job's tasks: in this process, or on Dask.
+
+A job (a bricked mesh, a frame set, a tiled render) is a list of tasks, each a pure function
+of its arguments (deterministic and retry-safe: running one twice gives the same result, so a
+task lost with a worker is simply run again). :meth:`Engine.run` submits them and yields
+``(index, result)`` as they finish; the job's driver consumes the results one by one, so it
+holds only what it keeps of each.
+
+* :class:`InProcess` (the default): the tasks run one after the other in this process
+  (numba's threads still use every core inside each task).
+* :class:`DaskEngine`: a ``distributed.Client`` on a ``distributed.LocalCluster`` of N
+  single-threaded worker processes (:func:`open_engine` with ``workers=N``; numba is held to
+  one thread in each, so N workers use N cores), or on an existing cluster by its scheduler
+  address. Dask reschedules the tasks of a worker that dies; a task that raises raises here.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import secrets
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator, Sequence
+
+__all__ = ["Engine", "InProcess", "DaskEngine", "open_engine", "EngineError", "WORKER_ENV"]
+
+log = logging.getLogger(__name__)
+
+#: environment of LocalCluster worker processes: one thread each for numba and BLAS, so N
+#: single-threaded workers use N cores (no oversubscription)
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "MKL_NUM_THREADS": "1"}
+
+
+class EngineError(RuntimeError):
+    """The engine cannot be started or reached (one-line message)."""
+
+
+class Engine:
+    """Runs tasks; see the module docs. ``describe`` says what runs them, ``workers`` how many
+    processes, ``dashboard`` the Dask dashboard's address (None where there is none)."""
+    workers: int = 1
+    dashboard: str | None = None
+    distributed: bool = False
+
+    @property
+    def describe(self) -> str:
+        return "in-process"
+
+    def run(self, fn: Callable, tasks: Sequence[tuple], *, names: Sequence[str] | None = None) -> Iterator[tuple[int, Any]]:
+        """Run fn(*args) for each args tuple of tasks; yield (index into tasks, result) as each
+        finishes (in any order). names: one label per task (Dask keys, dashboard)."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+
+class InProcess(Engine):
+    """Every task in this process, in order."""
+
+    def run(self, fn, tasks, *, names=None):
+        for i, args in enumerate(tasks):
+            yield i, fn(*args)
+
+
+class DaskEngine(Engine):
+    """Tasks on a Dask cluster through client (a ``distributed.Client``); cluster: the
+    LocalCluster it owns (closed with the engine), or None for a cluster it joined."""
+    distributed = True
+
+    def __init__(self, client, cluster=None, address: str | None = None):
+        self.client, self.cluster, self.address = client, cluster, address
+        self.workers = max(1, len(client.scheduler_info().get("workers", {})))
+        self.dashboard = _dashboard(client)
+
+    @property
+    def describe(self) -> str:
+        if self.cluster is not None:
+            return f"a local Dask cluster of {self.workers} single-threaded worker process{'es' if self.workers > 1 else ''}"
+        return f"the Dask cluster at {self.address} ({self.workers} workers)"
+
+    def run(self, fn, tasks, *, names=None):
+        from distributed import as_completed
+        if not tasks:
+            return
+        tag = secrets.token_hex(4)   # keys unique per run: a rerun is never served a stale result
+        label = names or [f"task{i}" for i in range(len(tasks))]
+        futs = [self.client.submit(fn, *args, key=f"{label[i]}-{tag}", pure=False) for i, args in enumerate(tasks)]
+        index = {f.key: i for i, f in enumerate(futs)}
+        try:
+            for fut in as_completed(futs):
+                i = index[fut.key]
+                res = fut.result()
+                futs[i] = None          # release it on the cluster
+                fut.release()
+                yield i, res
+        finally:
+            live = [f for f in futs if f is not None]
+            if live:
+                self.client.cancel(live)
+
+    def close(self) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def _dashboard(client) -> str | None:
+    try:
+        import bokeh  # noqa: F401  (distributed serves its dashboard only with bokeh)
+    except ImportError:
+        return None
+    try:
+        return client.dashboard_link
+    except Exception:   # no dashboard on that scheduler
+        return None
+
+
+@contextmanager
+def open_engine(workers: int | None = None, scheduler: str | None = None, *,
+                memory_limit: str | float = "auto", timeout: float = 30.0) -> Iterator[Engine]:
+    """The engine for a job: a LocalCluster of `workers` single-threaded worker processes
+    (workers >= 1), the cluster at the scheduler address, or (neither) :class:`InProcess`.
+    Closed (the LocalCluster shut down) when the block ends. EngineError (one line) when
+    the cluster cannot be started or reached."""
+    if workers is not None and scheduler is not None:
+        raise EngineError("give either a number of workers or a scheduler address, not both")
+    if workers is None and scheduler is None:
+        yield InProcess()
+        return
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise EngineError("the Dask engine needs the packages dask and distributed (pip install dask distributed)") from None
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout=timeout)
+        except (OSError, TimeoutError, ValueError) as e:
+            raise EngineError(f"cannot reach the Dask scheduler at {scheduler} ({type(e).__name__}: "
+                              f"{str(e).splitlines()[0] if str(e) else 'no answer'})") from None
+        engine = DaskEngine(client, address=scheduler)
+    else:
+        if int(workers) < 1:
+            raise EngineError(f"workers must be >= 1, got {workers}")
+        env = dict(WORKER_ENV)
+        if "NUMBA_CPU_FEATURES" in os.environ:   # the vector width the qjulia command chose
+            env["NUMBA_CPU_FEATURES"] = os.environ["NUMBA_CPU_FEATURES"]
+        dash = ":0" if _has_bokeh() else None
+        try:
+            cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                                   dashboard_address=dash, memory_limit=memory_limit, env=env,
+                                   silence_logs=logging.ERROR)
+        except OSError as e:
+            raise EngineError(f"cannot start a local Dask cluster ({e.strerror or e})") from None
+        engine = DaskEngine(Client(cluster), cluster=cluster)
+    try:
+        yield engine
+    finally:
+        engine.close()
+
+
+def _has_bokeh() -> bool:
+    try:
+        import bokeh  # noqa: F401
+    except ImportError:
+        return False
+    return True
