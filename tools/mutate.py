@@ -64,9 +64,14 @@ T_DUST = "tests/meshing/test_dust_pieces.py"
 T_TX = "tests/io/test_transaction.py"
 T_ROBUST = "tests/cli/test_robust.py"
 T_PROGRESS = "tests/io/test_progress.py"
+T_CONS = "tests/meshing/test_consumers.py"
+T_PRINT = "tests/meshing/test_print.py"
+T_PFLAGS = "tests/cli/test_print_flags.py"
+T_CUT = "tests/validate/test_cut_plane.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
+PK = "qjulia/fractal/packets.py"
 
 MUTANTS = [
     # ---- kernels
@@ -98,6 +103,31 @@ MUTANTS = [
     Mutant("kernel: escape potential uses 2^-(n+1)", K,
            "    return 0.5 * math.log(r2) * 0.5 ** n", "    return 0.5 * math.log(r2) * 0.5 ** (n + 1)",
            (T_TWINS, "-k", "potential")),
+    # ---- packet kernels (the production path; the scalar ones above are their reference)
+    Mutant("packets: NaN/inf DE is a miss", PK,
+           "        hit = (not (de > eps0 + eps1 * t)) | (de == math.inf)", "        hit = de <= eps0 + eps1 * t",
+           (T_TRACER, "-k", "non_finite")),
+    Mutant("packets: critical-point DE left at inf", PK,
+           "    esc = (r2 > bail2) & (dr2 <= DR2_LIMIT) & (de < math.inf)", "    esc = (r2 > bail2) & (dr2 <= DR2_LIMIT)",
+           (T_TRACER, "-k", "critical")),
+    Mutant("packets: shadow ray passes NaN/inf", PK,
+           "        occ = (not (de > eps)) | (de == math.inf)", "        occ = de <= eps", (T_TRACER, "-k", "shadow")),
+    Mutant("packets: one iteration too many", PK,
+           "                act = (n < maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT)",
+           "                act = (n <= maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT)", (T_MAPS, "-k", "escape_counts")),
+    Mutant("packets: log off by a term", PK,
+           "    t1 = w * (_LG2 + w * (_LG4 + w * _LG6))", "    t1 = w * (_LG2 + w * _LG4)", (T_KERNELS, "-k", "c0_oracle")),
+    Mutant("packets grid: non-finite DE is outside", PK,
+           "    d = de if de < math.inf else 0.0", "    d = de if de < math.inf else 1e300",
+           (T_ORACLES, "-k", "sparse_field")),
+    Mutant("packets grid: outer layer not forced outside", PK,
+           "                                    if gi <= 0 or gj <= 0 or gk <= 0 or gi >= n or gj >= n or gk >= n:",
+           "                                    if gi < 0 or gj < 0 or gk < 0 or gi > n or gj > n or gk > n:",
+           (T_HARD, "-k", "capped")),
+    Mutant("packets grid: no nudge off the level", PK,
+           "    if abs(v) < nudge:\n        v = -nudge if v < 0.0 else nudge\n    return np.float32(v)",
+           "    if abs(v) < 0.0:\n        v = -nudge if v < 0.0 else nudge\n    return np.float32(v)",
+           (T_MESH, "-k", "sparse_equals_dense")),
     # ---- grid kernels and sampler
     Mutant("grid: non-finite DE is outside", GK,
            "        d = 0.0\n    v = d - level", "        d = 1e300\n    v = d - level", (T_ORACLES, "-k", "grid")),
@@ -133,8 +163,9 @@ MUTANTS = [
            "                and self.volume > 0)", "                and self.volume != 0)", (T_PRED,)),
     Mutant("predicate: zero-area faces not degenerate", "qjulia/meshing/repair.py",
            "degenerate_faces=max(rep, int(zero))", "degenerate_faces=rep", (T_PRED,)),
-    Mutant("repair: orientation flips outward meshes", "qjulia/meshing/repair.py",
-           "    if signed_volume(v, f) < 0:", "    if signed_volume(v, f) > 0:", (T_MESH, "-k", "ball_volume")),
+    Mutant("pipeline: orientation flips outward meshes", "qjulia/meshing/pipeline.py",
+           "    if volume < 0:   # marching cubes winds outward", "    if volume > 0:   # marching cubes winds outward",
+           (T_MESH, "-k", "ball_volume")),
     Mutant("gate: only non-finite vertices rejected", "qjulia/meshing/repair.py",
            "    if st != manifold3d.Error.NoError:", "    if st == manifold3d.Error.NonFiniteVertex:", (T_PRED,)),
     Mutant("simplify: Hausdorff on pymeshlab's default sample", "qjulia/meshing/repair.py",
@@ -150,8 +181,57 @@ MUTANTS = [
     Mutant("pipeline: dust piece count constant", "qjulia/meshing/pipeline.py",
            "found {c.bodies} pieces", "found {3} pieces", (T_DUST, "-k", "voxel_components")),
     Mutant("repair: voids counted as pieces", "qjulia/meshing/repair.py",
-           "int((vol_c > 0).sum()), int((vol_c < 0).sum()))", "int(counts.size), 0)",
+           "int((vol_c > 0).sum()), int((vol_c < 0).sum()), n_void_drop", "int(counts.size), 0, n_void_drop",
            (T_DUST, "-k", "voids")),
+    Mutant("pipeline: voids kept by default", "qjulia/meshing/pipeline.py",
+           "min_faces=ms.min_component_faces, voids=pr.keep_voids)\n    del vi, fi",
+           "min_faces=ms.min_component_faces, voids=True)\n    del vi, fi", (T_PRINT, "-k", "voids_are_dropped")),
+    Mutant("repair: genus of all shells at once", "qjulia/meshing/repair.py",
+           "    genus = 1 - (nv_c[good] - counts[good] // 2) // 2",
+           "    genus = np.full(good.size, 1 - (int(nv_c.sum()) - int(counts.sum()) // 2) // 2)",
+           (T_PRINT, "-k", "genus_is_per_body")),
+    # ---- print preparation
+    Mutant("pipeline: scale taken before the flat base", "qjulia/meshing/pipeline.py",
+           "    scale = pr.size_mm / float((hi - lo).max())", "    scale = pr.size_mm / ext_raw",
+           (T_PRINT, "-k", "flat_base_keeps")),
+    Mutant("thickening: balls of 0.4 T", "qjulia/meshing/pipeline.py",
+           "    radius = 0.5 * limit + THICKEN_MARGIN_VOX * grid.h", "    radius = 0.4 * limit + THICKEN_MARGIN_VOX * grid.h",
+           (T_PRINT, "-k", "brings_every_region")),
+    Mutant("thickening: no sub-blocks added near the core", "qjulia/meshing/pipeline.py",
+           "    allsub = np.unique(np.concatenate([subs, near]), axis=0)", "    allsub = np.unique(subs, axis=0)",
+           (T_PRINT, "-k", "sparse_equals_dense")),
+    Mutant("thickness: rays along the outward normal", "qjulia/meshing/printprep.py",
+           "np.ascontiguousarray(-n, np.float32), output=1)", "np.ascontiguousarray(n, np.float32), output=1)",
+           (T_PRINT, "-k", "analytic")),
+    Mutant("hollow: the wall assumed, not measured", "qjulia/meshing/printprep.py",
+           "        gap = float(point_distances(cvv, v, f).min())", "        gap = float(wall)",
+           (T_PRINT, "-k", "hollow")),
+    # ---- exporters read by real consumers
+    Mutant("3MF: namespace repeated on the build item", "qjulia/meshing/export.py",
+           '<item objectid="1"/>', '<item objectid="1" xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02"/>',
+           (T_CONS, "-k", "strict")),
+    Mutant("3MF: colour indices without the triangle's pid", "qjulia/meshing/export.py",
+           'pid="2" p1="%d"', 'p1="%d"', (T_CONS, "-k", "colours")),
+    Mutant("GLB: millimetres", "qjulia/meshing/export.py",
+           "[0.0, -1.0, 0.0]]) / 1000.0", "[0.0, -1.0, 0.0]]) / 1.0", (T_CONS, "-k", "glb")),
+    Mutant("GLB: z up", "qjulia/meshing/export.py",
+           "[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]", "[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
+           (T_CONS, "-k", "glb")),
+    Mutant("STL: normals from the float64 vertices", "qjulia/meshing/export.py",
+           '        rec["normal"][a:a + _CHUNK] = face_normals_f32(v32, fc)',
+           '        rec["normal"][a:a + _CHUNK] = stl_normals(np.asarray(v, np.float64)[fc])',
+           (T_CONS, "-k", "stl_normals")),
+    Mutant("3MF: zip entries stamped with the clock", "qjulia/meshing/export.py",
+           "date_time=(1980, 1, 1, 0, 0, 0))", "date_time=__import__('time').localtime()[:6])",
+           (T_CONS, "-k", "deterministic")),
+    # ---- validation of a flat base
+    Mutant("validate: cut plane not read from the sidecar", "qjulia/cli/validate.py",
+           '        cut_z = None if cut is None else float(cut["z_scene"])', "        cut_z = None",
+           (T_CUT, "-k", "validates_against")),
+    Mutant("validate: rays from below miss the cut face", "qjulia/validate/report.py",
+           "        t[below[face]] = tp[below[face]]", "        t[below[face]] = np.inf",
+           (T_CUT, "-k", "exact_cut_ball")),
+    # ---- writer
     # ---- writer and output transactions
     Mutant("writer: writes straight to the destination", "qjulia/io/files.py",
            '        tmp = str(target.parent / f".{target.name}.{secrets.token_hex(4)}.part")',
@@ -232,6 +312,9 @@ MUTANTS = [
            "        if text.endswith(\"mm\"):\n            max_error = val", (T_BOUNDS, "-k", "cli")),
     Mutant("cli: bad input exits 1", "qjulia/cli/main.py",
            "        return 2\n", "        return 1\n", (T_CLI, "-k", "bad")),
+    Mutant("cli: --colors accepted for STL", "qjulia/cli/mesh.py",
+           "    if args.colors and out.suffix.lower() not in COLOR_FORMATS:", "    if False:",
+           (T_PFLAGS, "-k", "bad_print_flags")),
     Mutant("cli: interrupt exits 1", "qjulia/cli/main.py",
            'no output was written", file=sys.stderr)\n            return 130',
            'no output was written", file=sys.stderr)\n            return 1', (T_CLI, "-k", "interrupt")),

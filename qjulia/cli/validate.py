@@ -60,6 +60,11 @@ def run_validate(args) -> int:
     if not (all(math.isfinite(x) for x in (scale, level, voxel, *offset)) and scale > 0 and level > 0
             and voxel > 0 and iters >= 1):
         raise UsageError(f"{side}: not a qjulia mesh sidecar (scale, level, voxel or iterations out of range)")
+    cut = st.get("cut_plane")           # a flat base: compare with the solid cut there
+    try:
+        cut_z = None if cut is None else float(cut["z_scene"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise UsageError(f"{side}: not a qjulia mesh sidecar (cut_plane: {e})") from None
     if args.json:
         check_output_path(args.json, (".json",))
     if args.images:
@@ -81,7 +86,11 @@ def run_validate(args) -> int:
     if meta["file"] is None:   # after every check that can fail: an error stays the only line
         print(f"qjulia: warning: {side} records no size and SHA-256 of {mpath.name} (written by an older "
               "qjulia), so it cannot be checked to belong to it", file=sys.stderr)
-    v_scene = (np.asarray(m.vertices, np.float64) - offset) / scale
+    v_mm = np.asarray(m.vertices, np.float64)
+    if mpath.suffix.lower() == ".glb":      # glTF: metres, +Y up
+        from ..meshing.export import glb_to_mm
+        v_mm = glb_to_mm(v_mm)
+    v_scene = (v_mm - offset) / scale
     from ..march.framing import frame_scene
     scene, _ = frame_scene(scene, w, h, iterations=iters)   # the scene view as render frames it
     with progress_for(args, "validate") as progress:
@@ -89,7 +98,8 @@ def run_validate(args) -> int:
         try:
             rep, images = validate_mesh(scene, v_scene, np.asarray(m.faces), level=level, voxel=voxel,
                                         iterations=iters, views=args.views, size=(w, h), min_iou=args.min_iou,
-                                        max_depth_err=args.max_depth_err, keep_images=bool(args.images))
+                                        max_depth_err=args.max_depth_err, keep_images=bool(args.images),
+                                        cut_z=cut_z)
         except ValidationSetupError as e:
             raise UsageError(str(e)) from None
         progress.end()
@@ -99,6 +109,11 @@ def run_validate(args) -> int:
               f"{v.depth_median:6.2f} {v.depth_p95:6.2f} {v.depth_max:7.1f}  {'ok' if v.passed else 'FAIL'}")
     ve = rep.vertex_level_error["final"]
     print(f"vertex |DE - level|: median {ve['median']:.3f} vox, p95 {ve['p95']:.3f} vox")
+    if cut_z is not None:
+        print(f"flat base: compared with the solid cut at z = {cut_z:.4g} (scene units)")
+    if (st.get("thicken") or {}).get("thickened"):
+        print(f"note: the mesh was thickened to {st['thicken']['limit_mm']:g} mm where thinner; the march "
+              "shows the unthickened surface, so those parts differ")
     print("PASS" if rep.passed else f"FAIL: {', '.join(rep.summary['views_failed'])}")
     tx = OutputSet()   # the report and the diff images: all or none
     if args.images:
