@@ -311,7 +311,8 @@ class Stitched:
     and what cleaning measured over all bricks: degenerate_removed, kept / dropped
     components, sizes (raw faces of the kept components, largest first), area and volume
     of the kept raw faces (scene units), bodies / voids (components of positive / negative
-    raw volume), raw_faces (of the kept components), seam_vertices (locked vertices merged)."""
+    raw volume), raw_faces (of the kept components), seam_vertices (locked vertices merged), voids_dropped
+    (cavities dropped with voids=False)."""
     vertices: np.ndarray
     faces: np.ndarray
     degenerate_removed: int
@@ -324,16 +325,18 @@ class Stitched:
     voids: int
     raw_faces: int
     seam_vertices: int
+    voids_dropped: int = 0
 
 
-def stitch(parts: list[dict], *, keep: str = "all", min_faces: int = 0) -> Stitched:
+def stitch(parts: list[dict], *, keep: str = "all", min_faces: int = 0, voids: bool = True) -> Stitched:
     """Join brick results (in a fixed order: the output's order follows it) into one mesh.
 
     Locked vertices with the same grid-edge key are one vertex (the first copy's position;
     the copies are equal up to scikit-image's float32 rounding). Components are the brick
     pieces joined through shared vertices; like :func:`qjulia.meshing.repair.clean` (faces
     sharing a vertex are connected), keep "largest" keeps the component with the most raw
-    faces, "all" those with at least min_faces raw faces (the largest if none has). Faces
+    faces, "all" those with at least min_faces raw faces (the largest if none has);
+    voids=False also drops every cavity (negative raw volume), as clean does. Faces
     are wound outward (all flipped when the kept raw volume is negative)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
@@ -377,6 +380,11 @@ def stitch(parts: list[dict], *, keep: str = "all", min_faces: int = 0) -> Stitc
         good = np.flatnonzero(counts >= min_faces)
         if good.size == 0:
             good = np.array([int(np.argmax(counts))])
+    if not voids:
+        good = good[vol_c[good] >= 0]
+        if good.size == 0:   # only cavities were left: keep the largest component after all
+            good = np.array([int(np.argmax(np.where(vol_c > 0, counts, -1)))])
+    n_void_drop = int((vol_c < 0).sum()) - int((vol_c[good] < 0).sum())
     is_good = np.zeros(counts.size, bool)
     is_good[good] = True
     faces = np.concatenate([remap[p["faces"].astype(np.int64) + nv[i]][is_good[comp[p["face_piece"] + npc[i]]]]
@@ -392,7 +400,7 @@ def stitch(parts: list[dict], *, keep: str = "all", min_faces: int = 0) -> Stitc
     return Stitched(verts, np.ascontiguousarray(faces, np.int32), degenerate,
                     int(good.size), int(counts.size - good.size), sorted((int(c) for c in counts[good]), reverse=True),
                     float(area_c[good].sum() / 2.0), abs(volume), int((vol_c > 0).sum()), int((vol_c < 0).sum()),
-                    int(counts[good].sum()), int(same.sum()))
+                    int(counts[good].sum()), int(same.sum()), n_void_drop)
 
 
 def lines_per_axis(n: int, spacing: int) -> int:

@@ -25,7 +25,7 @@ from ..fractal.params import pack_julia
 from ..io.progress import Reporter, reporter
 from ..march.detail import resolve_iterations
 from ..meshing import printprep, repair
-from ..meshing.pipeline import MeshResult, check_grid, mesh_grid, mesh_level, vertex_colors
+from ..meshing.pipeline import MeshResult, check_grid, mesh_grid, mesh_level, print_reports, vertex_colors
 from ..meshing.sampling import line_spacing
 from ..scene import Scene
 from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seed_task,
@@ -124,6 +124,9 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     level = mesh_level(scene, grid)
     warnings = check_grid(scene, grid, level)
     _tolerance(scene, grid, 1.0, max_error=max_error, max_error_mm=max_error_mm, simplify=simplify)  # BrickError first
+    if scene.print.min_thickness_mm > 0 or scene.print.hollow_mm > 0:
+        raise BrickError("print.min_thickness_mm / print.hollow_mm (--min-thickness-mm, --hollow) work on the whole "
+                         "mesh in one process; a bricked job cannot thicken or hollow")
     auto = None
     if iterations is None and scene.julia.iterations == "auto":
         rep.phase("detail", unit=None)
@@ -223,7 +226,7 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     results.sort(key=lambda x: (x[0], x[1]))
     parts = [r for _, _, r in results]
     rep.phase("stitch", total=len(parts), unit="brick")
-    st = stitch(parts, keep=ms.keep, min_faces=ms.min_component_faces)
+    st = stitch(parts, keep=ms.keep, min_faces=ms.min_component_faces, voids=scene.print.keep_voids)
     noncap = int(sum(int(p["noncap"]) for p in parts))
     de_evals = line_evals + int(sum(int(p["de_evals"]) for p in parts))
     simplified = any(bool(p["simplified"]) for p in parts)
@@ -252,33 +255,43 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
         check = repair.check_mesh(v, f, geometry=(st.area, st.volume, 0), components=st.kept)
     if not check.ok:
         raise repair.MeshError(f"the stitched bricks do not make a valid mesh: {check}")
+    cut_scene = None
+    pr = scene.print
+    if pr.flat_base:   # in scene units, before the scale, as the single-process pipeline cuts it
+        z = v[:, 2]
+        cut = max(0.02 * float(z.max() - z.min()), 2.0 * level)
+        v, f = printprep.flat_base(v, f, cut)
+        cb = repair.clean(v, f.astype(np.int32), keep="all", min_faces=0)
+        v, f = cb.vertices, cb.faces
+        check = repair.check_mesh(v, f, geometry=(cb.area, cb.volume, 0), components=cb.kept)
+        if not check.ok:
+            raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
+        cut_scene = float(v[:, 2].min())
     lo, hi = v.min(axis=0), v.max(axis=0)
-    scale = scene.print.size_mm / float((hi - lo).max())
+    scale = pr.size_mm / float((hi - lo).max())
     center = 0.5 * (hi + lo)
     offset = np.array([-center[0], -center[1], -lo[2]]) * scale
     vm = v * scale
     vm += offset
     del v
     area_mm, volume_mm = check.area * scale ** 2, check.volume * scale ** 3
-    if scene.print.flat_base:
-        cut = max(0.02 * float(vm[:, 2].max()), 2.0 * level * scale)
-        vm, f = printprep.flat_base(vm, f, cut)
-        vm[:, 2] -= vm[:, 2].min()
-        offset = offset.copy()
-        offset[2] -= cut
-        cb = repair.clean(vm, f.astype(np.int32), keep="all", min_faces=0)
-        vm, f = cb.vertices, cb.faces
-        check = repair.check_mesh(vm, f, geometry=(cb.area, cb.volume, 0), components=cb.kept)
-        if not check.ok:
-            raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
-        area_mm, volume_mm = check.area, check.volume
     v32 = vm.astype(np.float32)
-    gate = repair.manifold_gate(v32, f)
+    f = np.ascontiguousarray(f, np.int32)
+    gate = repair.manifold_gate(v32, f, keep=True)
     lap("check")
+    rep.phase("report", total=vm.shape[0], unit="vertex")
+    thickness, contact, t_all = print_reports(vm, f, pr, manifold=gate.pop("manifold"), every=colors == "thickness",
+                                              warnings=warnings)
+    sh = repair.shells(vm, f)
+    lap("report")
     col = None
     if colors:
         rep.phase("colors", total=vm.shape[0], unit="vertex")
-        col = vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
+        if colors == "thickness":
+            col = printprep.thickness_colors(t_all, (pr.min_thickness_mm if pr.min_thickness_mm > 0 else None)
+                                             or printprep.THICKNESS_LIMITS_MM["fdm_0.4"])
+        else:
+            col = vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
         lap("colors")
     rss[-1] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # the driver
     stats = {
@@ -300,13 +313,17 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
         "components_kept": st.kept,
         "components_dropped": st.dropped,
         "components": check.components,
+        "bodies": sh["bodies"],
+        "voids": sh["voids"],
+        "voids_dropped": st.voids_dropped,
+        "genus_bodies": sh["genus_bodies"][:100],
         "simplified": simplified,
         "simplify": {"max_error_mm": tol_mm, "per_brick": True, "k_mm": k_mm},
         "tolerance_mm": tol_mm,
         "watertight": check.watertight,
         "winding_consistent": check.winding_consistent,
         "manifold_status": gate["manifold_status"],
-        "genus": check.genus,
+        "genus": int(sum(sh["genus_bodies"])),
         "volume": volume_mm,
         "area": area_mm,
         "bbox": [[float(x) for x in vm.min(axis=0)], [float(x) for x in vm.max(axis=0)]],
@@ -314,6 +331,11 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
         "size_mm": scene.print.size_mm,
         "scale_mm_per_unit": scale,
         "offset_mm": [float(x) for x in offset],
+        "cut_plane": None if cut_scene is None else {"z_mm": 0.0, "z_scene": cut_scene},
+        "thickness": thickness,
+        "thicken": None,
+        "hollow": None,
+        "bed_contact": contact,
         "dust": dust,
         "peak_rss_mb": rss[-1],
         "bricks": {
@@ -332,4 +354,6 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     rep.end()
     for w in warnings:
         log.warning(w)
-    return MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, None, None, v32, scene=scene)
+    res = MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, None, None, v32, scene=scene)
+    res.thickness = t_all
+    return res

@@ -28,7 +28,8 @@ from .export import MESH_FORMATS, encode_mesh
 from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import NUDGE, Grid, sample_dense, sample_sparse
 
-__all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar", "output_paths", "read_sidecar", "check_grid"]
+__all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar", "output_paths", "read_sidecar", "check_grid",
+           "print_reports", "vertex_colors"]
 
 log = logging.getLogger(__name__)
 
@@ -517,27 +518,16 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     lap("check")
     # the reports on the final millimetre mesh: wall thickness, bed contact, shells
     rep.phase("report", total=vm.shape[0], unit="vertex")
-    need_all = colors == "thickness"
-    sel = np.arange(vm.shape[0])
-    if not need_all and vm.shape[0] > REPORT_RAYS:
-        sel = sel[:: -(-vm.shape[0] // REPORT_RAYS)]
-    t_sel = printprep.wall_thickness(vm, f, at=sel)
-    t_all = t_sel if sel.size == vm.shape[0] else None
-    limit_mm = pr.min_thickness_mm if pr.min_thickness_mm > 0 else None
-    thickness = printprep.thickness_report(t_sel, printprep.vertex_areas(vm, f)[sel], limit=limit_mm)
-    thickness["rays"] = int(sel.size)
-    contact = printprep.bed_contact(vm, f, manifold=gate.pop("manifold"))
+    thickness, contact, t_all = print_reports(vm, f, pr, manifold=gate.pop("manifold"), every=colors == "thickness",
+                                              warnings=warnings)
     sh = shell   # (the quadric collapse preserves topology: the last clean's shells hold)
-    if contact["area_mm2"] < MIN_CONTACT_SHARE * contact["footprint_mm2"] and not pr.flat_base:
-        warnings.append(f"the print touches the bed on {contact['area_mm2']:.1f} mm^2 "
-                        f"({contact['islands']} island{'s' if contact['islands'] != 1 else ''}): "
-                        "it may tip or come loose; --flat-base cuts a flat bottom")
     lap("report")
     col = None
     if colors:
         rep.phase("colors", total=vm.shape[0], unit="vertex")
         if colors == "thickness":
-            col = printprep.thickness_colors(t_all, limit_mm or printprep.THICKNESS_LIMITS_MM["fdm_0.4"])
+            col = printprep.thickness_colors(t_all, (pr.min_thickness_mm if pr.min_thickness_mm > 0 else None)
+                                             or printprep.THICKNESS_LIMITS_MM["fdm_0.4"])
         else:
             col = vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
         lap("colors")
@@ -600,6 +590,31 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     res = MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f, v32, scene=scene)
     res.thickness = t_all
     return res
+
+
+def print_reports(vm: np.ndarray, f: np.ndarray, pr, *, manifold=None, every: bool = False,
+                  warnings: list | None = None) -> tuple[dict, dict, np.ndarray | None]:
+    """The reports on a final millimetre mesh vm (V, 3) float64, f (F, 3) int32 outward:
+    (wall thickness report (:func:`printprep.thickness_report`, plus "rays"), bed contact
+    (:func:`printprep.bed_contact`), the (V,) thickness mm of every vertex when every vertex
+    was measured (every=True, or at most REPORT_RAYS vertices) else None). pr: the scene's
+    PrintSettings; manifold: the gate's manifold3d object, when kept. A bed contact under
+    MIN_CONTACT_SHARE of the footprint (without a flat base) appends a warning to warnings."""
+    sel = np.arange(vm.shape[0])
+    if not every and vm.shape[0] > REPORT_RAYS:
+        sel = sel[:: -(-vm.shape[0] // REPORT_RAYS)]
+    t_sel = printprep.wall_thickness(vm, f, at=sel)
+    t_all = t_sel if sel.size == vm.shape[0] else None
+    limit_mm = pr.min_thickness_mm if pr.min_thickness_mm > 0 else None
+    thickness = printprep.thickness_report(t_sel, printprep.vertex_areas(vm, f)[sel], limit=limit_mm)
+    thickness["rays"] = int(sel.size)
+    contact = printprep.bed_contact(vm, f, manifold=manifold)
+    if (warnings is not None and contact["area_mm2"] < MIN_CONTACT_SHARE * contact["footprint_mm2"]
+            and not pr.flat_base):
+        warnings.append(f"the print touches the bed on {contact['area_mm2']:.1f} mm^2 "
+                        f"({contact['islands']} island{'s' if contact['islands'] != 1 else ''}): "
+                        "it may tip or come loose; --flat-base cuts a flat bottom")
+    return thickness, contact, t_all
 
 
 def vertex_colors(scene: Scene, v_scene: np.ndarray, P: np.ndarray, by: str = "trap") -> np.ndarray:
