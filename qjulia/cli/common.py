@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 
 from ..io.progress import LogReporter, Reporter, watch_compiles
 
@@ -19,7 +19,8 @@ from ..scene import (MATERIALS, RENDER_MODES, Camera, Julia, MeshSettings, Print
                      escape_radius_of)
 
 __all__ = ["UsageError", "Parser", "HelpFormatter", "scene_default", "add_scene_args", "add_render_args",
-           "add_camera_args", "add_quiet", "load_scene", "parse_size", "TqdmReporter", "progress_for", "say_auto"]
+           "add_camera_args", "add_quiet", "load_scene", "parse_size", "TqdmReporter", "progress_for", "say_auto",
+           "add_engine_args", "engine_for"]
 
 
 class UsageError(ValueError):
@@ -338,3 +339,40 @@ def say_auto(stats: dict) -> None:
     if a:
         print(f"auto iterations: chose {stats['iterations']} (probe {a['probe_s']:.2f}s, within half a "
               f"{a['unit']} of {a['reference_iterations']} iterations)")
+
+
+# ----------------------------------------------------------------------------
+# the engine: in-process, a local Dask cluster, or a cluster by address (qjulia.distributed)
+
+def add_engine_args(p: argparse.ArgumentParser, *, what: str) -> None:
+    """--workers, --scheduler and --cache; what: the job's tasks (e.g. "frames")."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, metavar="N",
+                   help=f"run the {what} on a local Dask cluster of N single-threaded worker processes "
+                        "(default: in this process)")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help=f"run the {what} on the Dask cluster whose scheduler is at ADDRESS, e.g. "
+                        "tcp://10.0.0.5:8786 (default: in this process)")
+    p.add_argument("--cache", metavar="DIR",
+                   help=f"keep every finished task ({what}) in DIR, under a hash of the scene, the settings "
+                        "and the code: a job run again computes only what is missing (default: none)")
+
+
+@contextmanager
+def engine_for(args):
+    """The engine --workers / --scheduler ask for (qjulia.distributed.engine.open_engine),
+    said on stderr (with the dashboard link) unless --quiet; UsageError (one line) when it
+    cannot start."""
+    from ..distributed.engine import EngineError, open_engine
+    workers, scheduler = getattr(args, "workers", None), getattr(args, "scheduler", None)
+    if workers is not None and not 1 <= workers <= 1024:
+        raise UsageError(f"--workers: must be in [1, 1024], got {workers}")
+    with ExitStack() as stack:
+        try:
+            engine = stack.enter_context(open_engine(workers, scheduler))
+        except EngineError as e:
+            raise UsageError(f"--{'workers' if workers is not None else 'scheduler'}: {e}") from None
+        if engine.distributed and not getattr(args, "quiet", False):
+            dash = f", dashboard {engine.dashboard}" if engine.dashboard else " (no dashboard: pip install bokeh)"
+            print(f"qjulia: engine: {engine.describe}{dash}", file=sys.stderr)
+        yield engine

@@ -1,4 +1,4 @@
-"""Command line entry point: ``qjulia render|info|mesh|validate|cmap``. Nothing numerical lives here.
+"""Command line entry point: ``qjulia render|info|mesh|validate|cmap|animate``. Nothing numerical lives here.
 
 ``main(argv=None) -> int``: 0 success, 1 a check failed (validate), 2 bad input,
 130 interrupted. Errors are one line on stderr, never a traceback. While it runs, the
@@ -14,7 +14,7 @@ from contextlib import contextmanager
 
 from .._version import __version__
 from ..scene import SceneError
-from . import cmap, info, mesh, render, validate
+from . import animate, cmap, info, mesh, render, validate
 from .common import Parser, UsageError
 
 __all__ = ["main", "build_parser"]
@@ -31,6 +31,7 @@ EPILOG = """start here:
   qjulia cmap   -o map.png                                # choose c on a map of connected and dust sets
   qjulia mesh   examples/classic.toml -o classic.3mf      # a watertight solid for a 3D printer
   qjulia validate examples/classic.toml classic.3mf       # check the solid against the image's surface
+  qjulia animate examples/classic.toml -o turn.mp4 --frames 120   # a turntable (--workers N: on Dask)
 
 'qjulia COMMAND --help' lists a command's options, each with its default. The first run
 compiles the numerical kernels (about 10 s); later runs start at once.
@@ -47,6 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     mesh.add_mesh(sub)
     validate.add_validate(sub)
     cmap.add_cmap(sub)
+    animate.add_animate(sub)
     return p
 
 

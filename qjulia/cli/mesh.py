@@ -1,7 +1,8 @@
 """``qjulia mesh``: argparse and the run function; the work is in :mod:`qjulia.meshing.pipeline`."""
 from __future__ import annotations
 
-from .common import UsageError, add_quiet, add_scene_args, load_scene, parse_size, progress_for, say_auto, scene_default
+from .common import (UsageError, add_engine_args, add_quiet, add_scene_args, engine_for, load_scene, parse_size,
+                     progress_for, say_auto, scene_default)
 
 __all__ = ["add_mesh", "run_mesh", "estimate_memory_gb", "summary_lines"]
 
@@ -14,6 +15,7 @@ MESH_EPILOG = """examples:
   qjulia mesh examples/classic.toml -o resin.stl --size-mm 60 --flat-base --hollow 1.5
   qjulia mesh examples/basilica.toml -o thin.3mf --size-mm 30 --colors thickness
   qjulia mesh examples/crane.toml -o crane.glb --colors --resolution 384
+  qjulia mesh examples/classic.toml -o print.stl --resolution 2048 --workers 2 --cache .qjulia-cache
 
 Every run reports the wall thickness (min, 1st and 5th percentile, the share of the
 surface thinner than a 0.4 mm nozzle and a 0.2 mm resin feature) and the bed contact.
@@ -70,7 +72,13 @@ def add_mesh(sub) -> None:
                    help="render the final mesh from the scene camera into this PNG, to see the print "
                         "before slicing (default: none)")
     p.add_argument("--max-memory-gb", type=float, default=8.0,
-                   help="refuse jobs whose estimated peak memory exceeds this many GB")
+                   help="memory budget per process: a job estimated over it is meshed in bricks (and said so), "
+                        "or refused where bricks cannot do it")
+    p.add_argument("--brick", type=int, metavar="CELLS",
+                   help="mesh out of core in bricks of CELLS grid cells per side, one task each (default: one "
+                        "process; with --workers / --scheduler / --cache, or over the memory budget, the "
+                        "largest brick whose task fits the budget)")
+    add_engine_args(p, what="bricks")
     p.add_argument("--json", help="also write the mesh stats to this JSON file (default: none)")
     p.add_argument("--validate", action="store_true", help="check the mesh against the tracer after export")
     p.add_argument("--views", type=int, default=14, help="orbit views for --validate")
@@ -89,6 +97,7 @@ def estimate_memory_gb(resolution: int, dense: bool) -> float:
 
 def run_mesh(args) -> int:
     import dataclasses
+    import sys
     from ..meshing.export import COLOR_FORMATS
     from ..meshing.pipeline import mesh, output_paths
     from ..meshing.repair import MeshError
@@ -150,16 +159,45 @@ def run_mesh(args) -> int:
             max_error_mm = val
         else:
             max_error = val
-    est = estimate_memory_gb(scene.mesh.resolution, args.dense)
-    if est > args.max_memory_gb:
-        raise UsageError(f"resolution {scene.mesh.resolution}{' (dense)' if args.dense else ''} needs about "
-                         f"{est:.1f} GB, over the {args.max_memory_gb:g} GB budget; raise --max-memory-gb "
-                         f"to run it anyway")
-    with progress_for(args, "mesh") as progress:
+    n = scene.mesh.resolution
+    est = estimate_memory_gb(n, args.dense)
+    bricked = (args.brick is not None or args.workers is not None or args.scheduler is not None
+               or args.cache is not None)
+    why = None   # why a bricked job cannot run, before any work
+    if args.dense:
+        why = "--dense samples the whole grid in one process"
+    elif args.target_faces is not None or scene.mesh.target_faces > 0:
+        why = "a face target (--target-faces, mesh.target_faces) needs the whole mesh in one process"
+    elif scene.print.min_thickness_mm > 0 or scene.print.hollow_mm > 0:
+        why = "--min-thickness-mm and --hollow work on the whole mesh in one process"
+    if bricked and why:
+        raise UsageError(f"--brick / --workers / --scheduler / --cache mesh in bricks, but {why}")
+    if args.brick is not None and args.brick < 8:
+        raise UsageError(f"--brick: must be >= 8 cells, got {args.brick}")
+    if est > args.max_memory_gb and not bricked:
+        if why:
+            raise UsageError(f"resolution {n}{' (dense)' if args.dense else ''} needs about {est:.1f} GB, over "
+                             f"the {args.max_memory_gb:g} GB budget, and cannot be bricked ({why}); raise "
+                             "--max-memory-gb to run it anyway")
+        bricked = True
+        if not args.quiet:
+            print(f"qjulia: resolution {n} needs about {est:.1f} GB in one process, over the "
+                  f"{args.max_memory_gb:g} GB budget: meshing in bricks (--brick CELLS sets their edge, "
+                  "--workers N runs them in parallel)", file=sys.stderr)
+    with engine_for(args) as engine, progress_for(args, "mesh") as progress:
         try:
-            res = mesh(scene, dense=args.dense, target_faces=args.target_faces, max_error=max_error,
-                       max_error_mm=max_error_mm,
-                       simplify=not args.no_simplify, colors=args.colors, progress=progress)
+            if bricked:
+                from ..distributed.meshjob import BrickError, mesh_bricked
+                try:
+                    res = mesh_bricked(scene, engine=engine, brick=args.brick, max_error=max_error,
+                                       max_error_mm=max_error_mm, simplify=not args.no_simplify, colors=args.colors,
+                                       cache=args.cache, memory_gb=args.max_memory_gb, progress=progress)
+                except BrickError as e:
+                    raise UsageError(str(e)) from None
+            else:
+                res = mesh(scene, dense=args.dense, target_faces=args.target_faces, max_error=max_error,
+                           max_error_mm=max_error_mm,
+                           simplify=not args.no_simplify, colors=args.colors, progress=progress)
         except MeshError as e:
             raise UsageError(str(e)) from None
         v_scene = res.to_scene(res.vertices)
@@ -236,6 +274,12 @@ def summary_lines(out, s: dict) -> list[str]:
     c = s["bed_contact"]
     lines.append(f"bed contact: {c['area_mm2']:.1f} mm^2 in {c['islands']} island{'s' if c['islands'] != 1 else ''}"
                  + ("" if s["cut_plane"] is None else " (flat base)"))
+    b = s.get("bricks")
+    if b:
+        comp = b["computed"]
+        lines.append(f"bricks: {b['brick']} cells ({b['bricks_per_axis']}^3 grid), {b['brick_tasks']} brick tasks in "
+                     f"{b['rounds']} round{'s' if b['rounds'] != 1 else ''} on {b['engine']}; computed "
+                     f"{comp['brick']} bricks and {comp['seed']} seed tasks, {b['cached']} from the cache")
     k = s.get("thicken")
     if k:
         lines.append(f"thickened to {k['limit_mm']:g} mm where thinner: " + (
