@@ -42,3 +42,12 @@ def decode_png(data: bytes) -> np.ndarray:
     planes = info["planes"]
     dt = np.uint16 if info["bitdepth"] > 8 else np.uint8
     return np.vstack([np.asarray(r, dt) for r in rows]).reshape(h, w, planes)
+
+
+@pytest.fixture(scope="session")
+def dask2():
+    """A real Dask engine: a LocalCluster(n_workers=2, threads_per_worker=1, processes=True)
+    (qjulia.distributed.engine.open_engine(workers=2)), started once for the tests that ask."""
+    from qjulia.distributed.engine import open_engine
+    with open_engine(workers=2) as engine:
+        yield engine

@@ -32,7 +32,7 @@ def add_animate(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="OUT.mp4, OUT.gif, or a folder DIR/ for PNG frames")
     p.add_argument("--frames", type=int, required=True, metavar="N", help="number of frames")
     p.add_argument("--fps", type=float, default=24.0, metavar="F", help="frames per second of the MP4 / GIF")
-    p.add_argument("--orbit", type=float, metavar="DEGREES",
+    p.add_argument("--orbit", type=float, metavar="DEGREES", dest="turn",
                    help="turn the camera this many degrees about the vertical axis over the animation "
                         "(default: 360 without --c-path, else 0)")
     p.add_argument("--c-path", metavar="\"C1; C2; ...\"",
@@ -68,7 +68,7 @@ def run_animate(args) -> int:
         raise UsageError(f"--frames: must be in [1, 100000], got {args.frames}")
     if not (args.fps > 0 and math.isfinite(args.fps)):
         raise UsageError(f"--fps: must be a positive number, got {args.fps:g}")
-    if args.orbit is not None and not math.isfinite(args.orbit):
+    if args.turn is not None and not math.isfinite(args.turn):
         raise UsageError("--orbit: must be a finite number of degrees")
     c_path = parse_c_path(args.c_path) if args.c_path is not None else None
     scene = load_scene(args)
@@ -79,7 +79,7 @@ def run_animate(args) -> int:
     if kind == "mp4" and (rs.width % 2 or rs.height % 2):
         raise UsageError(f"{args.output}: MP4 (yuv420p) needs an even width and height, got {rs.width}x{rs.height}")
     with engine_for(args) as engine, progress_for(args, "animate") as progress:
-        s = animate(scene, args.output, frames=args.frames, fps=args.fps, orbit=args.orbit, c_path=c_path,
+        s = animate(scene, args.output, frames=args.frames, fps=args.fps, orbit=args.turn, c_path=c_path,
                     engine=engine, cache=args.cache, progress=progress, backend=args.backend, json=args.json)
     say_auto(s)
     cached = f", {s['cached_frames']} from the cache" if s["cached_frames"] else ""
