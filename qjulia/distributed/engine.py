@@ -145,10 +145,10 @@ def open_engine(workers: int | None = None, scheduler: str | None = None, *,
         env = dict(WORKER_ENV)
         if "NUMBA_CPU_FEATURES" in os.environ:   # the vector width the qjulia command chose
             env["NUMBA_CPU_FEATURES"] = os.environ["NUMBA_CPU_FEATURES"]
-        dash = ":0" if _has_bokeh() else None
         try:
             cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                                   dashboard_address=dash, memory_limit=memory_limit, env=env,
+                                   dashboard_address=":0",   # any free port (never a clash on 8787)
+                                   memory_limit=memory_limit, env=env,
                                    silence_logs=logging.ERROR)
         except OSError as e:
             raise EngineError(f"cannot start a local Dask cluster ({e.strerror or e})") from None
@@ -158,10 +158,3 @@ def open_engine(workers: int | None = None, scheduler: str | None = None, *,
     finally:
         engine.close()
 
-
-def _has_bokeh() -> bool:
-    try:
-        import bokeh  # noqa: F401
-    except ImportError:
-        return False
-    return True

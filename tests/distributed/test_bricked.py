@@ -1,0 +1,202 @@
+"""Bricked, out-of-core meshing (qjulia.distributed.meshjob) on a real 2-worker Dask cluster:
+the raw bricked mesh is the single-process mesh exactly; simplified per brick it is watertight,
+manifold3d-clean after a file round trip, within the tolerance of the raw mesh and validates
+against the tracer; a cache resumes an interrupted job computing only the missing bricks; a
+worker killed mid-job changes nothing."""
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from conftest import EXAMPLES, example_scene
+from qjulia.cli import main
+from qjulia.distributed.bricks import BrickSpec, seed_task
+from qjulia.distributed.engine import InProcess, open_engine
+from qjulia.distributed.meshjob import BrickError, choose_brick, mesh_bricked
+from qjulia.meshing import repair
+from qjulia.meshing.repair import manifold_gate
+from oracles.solid import edge_defects
+from qjulia.meshing.extract import edge_keys
+from qjulia.meshing.pipeline import mesh, mesh_grid
+
+N = 256
+
+
+def canonical(res, scene, n):
+    """(sorted global grid-edge keys of the vertices, faces in those keys' order, each face
+    rotated to start at its smallest index, sorted; vertices in that order, mm)."""
+    g = mesh_grid(scene, n)
+    vi = ((res.vertices - res.offset) / res.scale - g.lo) / g.h
+    k = edge_keys(vi, n)
+    assert np.unique(k).size == k.size          # one vertex per grid edge
+    o = np.argsort(k)
+    inv = np.empty_like(o)
+    inv[o] = np.arange(o.size)
+    f = inv[res.faces]
+    r = np.argmin(f, axis=1)
+    f = np.stack([f[np.arange(len(f)), (r + i) % 3] for i in range(3)], axis=1)
+    return k[o], f[np.lexsort(f.T[::-1])], res.vertices[o]
+
+
+@pytest.fixture(scope="module")
+def raw256():
+    s = example_scene("classic", N)
+    return s, mesh(s, simplify=False)
+
+
+def test_raw_bricked_mesh_on_two_workers_equals_the_single_process_mesh(raw256, dask2):
+    s, one = raw256
+    br = mesh_bricked(s, engine=dask2, brick=64, simplify=False)
+    b = br.stats["bricks"]
+    assert b["workers"] == 2 and b["brick"] == 64 and b["bricks_per_axis"] == 4
+    assert b["computed"]["brick"] == b["brick_tasks"] > 8
+    assert len([k for k in b["peak_rss_mb"] if k != "driver"]) == 2     # both workers ran bricks
+    ka, fa, va = canonical(one, s, N)
+    kb, fb, vb = canonical(br, s, N)
+    assert np.array_equal(ka, kb) and np.array_equal(fa, fb)
+    assert np.abs(va - vb).max() < 1e-3 * one.voxel * one.scale          # float32 atlas rounding only
+    assert br.stats["faces"] == one.stats["faces"] and br.stats["manifold_status"] == "NoError"
+    assert br.stats["genus"] == one.stats["genus"]
+    assert br.stats["volume"] == pytest.approx(one.stats["volume"], rel=1e-6)   # summation order
+
+
+def test_simplified_bricks_are_watertight_within_tolerance_and_validate(tmp_path, dask2):
+    import trimesh
+    # at 20 mm the default 0.025 mm tolerance is 0.3 voxel: the bricks do simplify
+    s = example_scene("classic", N, size_mm=20.0)
+    br = mesh_bricked(s, engine=dask2, brick=64)
+    st = br.stats
+    assert st["simplified"] and st["faces"] < 0.7 * st["faces_raw"]
+    tol = s.print.tolerance_mm
+    assert max(st["hausdorff_mm"]) <= tol
+    out = tmp_path / "b.stl"
+    br.save(out)
+    m = trimesh.load(out, force="mesh")          # vertices merged by position, as a slicer reads it
+    assert m.is_watertight and m.is_winding_consistent and m.volume > 0 and len(m.faces) == st["faces"]
+    assert edge_defects(np.asarray(m.faces)) == {"boundary": 0, "repeated": 0, "self_loops": 0}
+    assert manifold_gate(np.asarray(m.vertices), np.asarray(m.faces))["manifold_status"] == "NoError"
+    v, f = np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int32)
+    # the Hausdorff distance to the raw mesh (at the same mm scale), measured here both ways
+    raw = mesh(s, simplify=False)
+    k = br.scale / raw.scale
+    d_raw, _, d_pts = repair.distances(raw.vertices * k + (br.offset - raw.offset * k), raw.faces, v, f)
+    assert d_raw.max() <= tol + 1e-4 and d_pts.max() <= tol + 1e-4
+    # and it still looks like the set (IoU >= 0.99 in every view)
+    from qjulia.march.framing import frame_scene
+    from qjulia.validate.report import validate_mesh
+    framed, _ = frame_scene(s, 192, 192, iterations=st["iterations"])
+    rep, _ = validate_mesh(framed, br.to_scene(br.vertices), br.faces, level=br.level, voxel=br.voxel,
+                           iterations=st["iterations"], views=6, size=(192, 192))
+    assert rep.summary["min_iou"] >= 0.99, rep.summary
+
+
+class Interrupted(InProcess):
+    """In-process, interrupted (KeyboardInterrupt) after `after` task results."""
+
+    def __init__(self, after: int):
+        self.after, self.seen = after, 0
+
+    def run(self, fn, tasks, *, names=None):
+        for i, r in super().run(fn, tasks, names=names):
+            if self.seen == self.after:
+                raise KeyboardInterrupt
+            self.seen += 1
+            yield i, r
+
+
+def test_interrupted_cached_job_reruns_only_the_missing_bricks(tmp_path):
+    s = example_scene("classic", 128)
+    with pytest.raises(KeyboardInterrupt):
+        mesh_bricked(s, engine=Interrupted(after=6), brick=32, cache=tmp_path / "c")   # 1 seed task + 5 bricks
+    again = mesh_bricked(s, brick=32, cache=tmp_path / "c")
+    b = again.stats["bricks"]
+    assert b["computed"] == {"seed": 0, "brick": b["brick_tasks"] - 5} and b["cached"] == 6
+    third = mesh_bricked(s, brick=32, cache=tmp_path / "c")
+    assert third.stats["bricks"]["computed"] == {"seed": 0, "brick": 0}
+    fresh = mesh_bricked(s, brick=32)
+    for r in (again, third):
+        r.save(tmp_path / "r.stl")
+        fresh.save(tmp_path / "f.stl")
+        assert (tmp_path / "r.stl").read_bytes() == (tmp_path / "f.stl").read_bytes()
+    # a different setting is a different job: nothing of the first is reused
+    other = mesh_bricked(s, brick=32, cache=tmp_path / "c", simplify=False)
+    assert other.stats["bricks"]["cached"] == 0
+
+
+class KillOneWorker:
+    """A DaskEngine that kills one worker process (SIGKILL) when the first brick result arrives."""
+
+    def __init__(self, engine):
+        self.engine, self.killed = engine, None
+        self.workers, self.dashboard, self.distributed = engine.workers, engine.dashboard, True
+        self.describe = engine.describe
+
+    def run(self, fn, tasks, *, names=None):
+        for i, r in self.engine.run(fn, tasks, names=names):
+            if self.killed is None and fn.__name__ == "brick_task":
+                pids = self.engine.client.run(os.getpid)
+                self.killed = sorted(pids.values())[0]
+                os.kill(self.killed, signal.SIGKILL)
+            yield i, r
+
+
+def test_a_worker_killed_mid_job_gives_the_identical_mesh():
+    s = example_scene("classic", 192)
+    ref = mesh_bricked(s, brick=32, simplify=False)
+    with open_engine(workers=2) as engine:
+        k = KillOneWorker(engine)
+        got = mesh_bricked(s, engine=k, brick=32, simplify=False)
+    assert k.killed is not None
+    assert got.stats["bricks"]["brick_tasks"] > 20
+    assert np.array_equal(got.faces, ref.faces) and np.array_equal(got.vertices, ref.vertices)
+
+
+def test_seed_parts_together_are_the_whole_line_set():
+    s = example_scene("classic", 96)
+    from qjulia.fractal.params import pack_julia
+    from qjulia.meshing.pipeline import mesh_level
+    g = mesh_grid(s, 96)
+    P = tuple(float(x) for x in pack_julia(s.julia, 12))
+    lvl = mesh_level(s, g)
+    one = BrickSpec(tuple(g.lo), g.h, 96, P, lvl, 8, 32)
+    three = BrickSpec(tuple(g.lo), g.h, 96, P, lvl, 8, 32, line_parts=3)
+    whole = seed_task(one, 0)["keys"]
+    parts = [seed_task(three, k)["keys"] for k in range(3)]
+    assert all(p.size for p in parts)
+    assert np.array_equal(np.unique(np.concatenate(parts)), whole)
+
+
+def test_choose_brick_fits_the_budget_and_the_grid():
+    assert choose_brick(256, 8, 100.0) == 256                  # never more than the grid
+    sizes = [choose_brick(4096, 8, gb) for gb in (0.5, 1.0, 2.0, 4.0)]
+    assert sizes == sorted(sizes) and sizes[0] < sizes[-1]
+    assert choose_brick(4096, 8, 1e-6) == 8
+
+
+def test_bricks_refuse_what_needs_the_whole_mesh():
+    s = example_scene("classic", 64, min_thickness_mm=0.8)
+    with pytest.raises(BrickError, match="min-thickness"):
+        mesh_bricked(s, brick=32)
+
+
+@pytest.mark.parametrize("argv,msg", [
+    (["--brick", "32", "--dense"], "--dense samples the whole grid"),
+    (["--workers", "2", "--target-faces", "1000"], "a face target"),
+    (["--cache", "{d}/c", "--hollow", "2"], "--hollow"),
+    (["--brick", "4"], "--brick: must be >= 8"),
+    (["--workers", "2", "--scheduler", "tcp://x:1"], "not allowed with argument"),
+])
+def test_bad_brick_flags_exit_2_with_one_line(tmp_path, capsys, argv, msg):
+    argv = [a.format(d=tmp_path) for a in argv]
+    rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", f"{tmp_path}/m.stl", "--resolution", "64", *argv])
+    err = capsys.readouterr().err
+    assert rc == 2 and msg in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "m.stl").exists()
+
+
+def test_over_the_budget_the_cli_meshes_in_bricks_and_says_so(tmp_path, capsys):
+    rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", f"{tmp_path}/m.stl", "--resolution", "64",
+               "--max-memory-gb", "0.01"])
+    out, err = capsys.readouterr()
+    assert rc == 0 and "meshing in bricks" in err and "bricks: 8 cells" in out
