@@ -1,8 +1,10 @@
 """``qjulia render``: sphere-trace a scene to a PNG (and optional stats and raw buffers)."""
 from __future__ import annotations
 
-from .common import (UsageError, add_camera_args, add_quiet, add_render_args, add_scene_args, load_scene, progress_for,
-                     say_auto)
+import sys
+
+from .common import (UsageError, add_camera_args, add_engine_args, add_quiet, add_render_args, add_scene_args,
+                     engine_for, load_scene, progress_for, say_auto)
 
 __all__ = ["add_render", "run_render", "estimate_render_gb"]
 
@@ -10,6 +12,7 @@ __all__ = ["add_render", "run_render", "estimate_render_gb"]
 RENDER_EPILOG = """examples:
   qjulia render examples/classic.toml -o classic.png
   qjulia render examples/crane.toml -o crane.png --material gold --ao de --size 800x600
+  qjulia render examples/classic.toml -o poster.png --size 16384x16384 --workers 2 --cache .qjulia-cache
   qjulia render examples/classic.toml -o turn.png --orbit 60,25 --zoom 1.5
   qjulia render examples/classic.toml -o new.png --c random --seed 3     # prints the c it drew
   qjulia render examples/dust.toml -o dust.png --transparent --glow 0.6
@@ -32,7 +35,13 @@ def add_render(sub) -> None:
     p.add_argument("--buffers", help="also write raw buffers (mask, depth, normals, steps, escape) to this .npz "
                                      "(default: none)")
     p.add_argument("--max-memory-gb", type=float, default=8.0,
-                   help="refuse renders whose estimated peak memory exceeds this many GB")
+                   help="memory budget per process: a render estimated over it is split into tiles (and said "
+                        "so), or refused where even the tiles do not fit")
+    p.add_argument("--tile", type=int, metavar="PIXELS",
+                   help="render in tiles of PIXELS x PIXELS, one task each, streamed into the PNG without a "
+                        "full-size buffer (default: one piece; with --workers / --scheduler / --cache, or "
+                        "over the memory budget, 512)")
+    add_engine_args(p, what="tiles")
     add_quiet(p)
     p.set_defaults(run=run_render)
 
@@ -52,9 +61,34 @@ def run_render(args) -> int:
     out, *_ = check_outputs((args.output, (".png",)), (args.json, (".json",)), (args.buffers, (".npz",)))
     rs = scene.render
     est = estimate_render_gb(rs.width, rs.height, rs.ssaa)
-    if est > args.max_memory_gb:
-        raise UsageError(f"{rs.width}x{rs.height} with ssaa {rs.ssaa} needs about {est:.1f} GB, over the "
-                         f"{args.max_memory_gb:g} GB budget; raise --max-memory-gb to run it anyway")
+    tiled = (args.tile is not None or args.workers is not None or args.scheduler is not None
+             or args.cache is not None)
+    if args.tile is not None and args.tile < 16:
+        raise UsageError(f"--tile: must be >= 16 pixels, got {args.tile}")
+    if not tiled and est > args.max_memory_gb:
+        tiled = True
+        if not args.quiet:
+            print(f"qjulia: {rs.width}x{rs.height} with ssaa {rs.ssaa} needs about {est:.1f} GB in one piece, over "
+                  f"the {args.max_memory_gb:g} GB budget: rendering in tiles (--tile PIXELS sets their edge, "
+                  "--workers N renders them in parallel)", file=sys.stderr)
+    if tiled:
+        from ..distributed.tiles import DEFAULT_TILE, render_tiled, tiled_memory_gb
+        if args.buffers:
+            raise UsageError("--buffers: the raw buffers are full-size arrays; a tiled render (--tile, --workers, "
+                             "--scheduler, --cache, or over the memory budget) cannot write them")
+        tile = args.tile or DEFAULT_TILE
+        est_t = tiled_memory_gb(rs.width, rs.height, rs.ssaa, tile, 4 if rs.transparent else 3, rs.bit_depth)
+        if est_t > args.max_memory_gb:
+            raise UsageError(f"{rs.width}x{rs.height} in tiles of {tile} needs about {est_t:.1f} GB, over the "
+                             f"{args.max_memory_gb:g} GB budget; raise --max-memory-gb to run it anyway")
+        with engine_for(args) as engine, progress_for(args, "render") as progress:
+            s = render_tiled(scene, out, engine=engine, tile=tile, json=args.json, cache=args.cache,
+                             progress=progress, backend=args.backend)
+        say_auto(s)
+        print(f"wrote {out} ({s['width']}x{s['height']} in {s['tiles']} tiles of {s['tile']} on {s['engine']}, "
+              f"{s['elapsed_s']:.2f}s, hit {100 * s['hit_fraction']:.1f}%"
+              + (f", {s['cached_tiles']} tiles from the cache" if s["cached_tiles"] else "") + ")")
+        return 0
     with progress_for(args, "render") as progress:
         res = render(scene, backend=args.backend, progress=progress)
         res.save(out, json=args.json, buffers=args.buffers, progress=progress)
