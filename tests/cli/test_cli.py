@@ -182,7 +182,9 @@ def test_numpy_backend_matches_numba(tmp_path, capsys):
 
 def test_render_memory_budget_checked_before_work(tmp_path, capsys):
     out = tmp_path / "huge.png"
-    rc, _, e = run(capsys, "render", CLASSIC, "-o", str(out), "--size", "20000x20000", "--ssaa", "4")
+    # (over the budget a render is tiled; even its tiles' estimate, 1.9 GB here, is over 1 GB)
+    rc, _, e = run(capsys, "render", CLASSIC, "-o", str(out), "--size", "20000x20000", "--ssaa", "4",
+                   "--max-memory-gb", "1")
     assert rc == 2 and "GB" in e and "--max-memory-gb" in e
     assert not out.exists()
 
