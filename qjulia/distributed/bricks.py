@@ -374,16 +374,7 @@ def stitch(parts: list[dict], *, keep: str = "all", min_faces: int = 0, voids: b
     counts = np.bincount(comp, weights=pf).astype(np.int64)
     area_c = np.bincount(comp, weights=pa2)
     vol_c = np.bincount(comp, weights=pv6)
-    if keep == "largest":
-        good = np.array([int(np.argmax(counts))])
-    else:
-        good = np.flatnonzero(counts >= min_faces)
-        if good.size == 0:
-            good = np.array([int(np.argmax(counts))])
-    if not voids:
-        good = good[vol_c[good] >= 0]
-        if good.size == 0:   # only cavities were left: keep the largest component after all
-            good = np.array([int(np.argmax(np.where(vol_c > 0, counts, -1)))])
+    good = repair.select_components(counts, vol_c, keep=keep, min_faces=min_faces, voids=voids)
     n_void_drop = int((vol_c < 0).sum()) - int((vol_c[good] < 0).sum())
     is_good = np.zeros(counts.size, bool)
     is_good[good] = True

@@ -20,12 +20,10 @@ import time
 
 import numpy as np
 
-from ..fractal.classify import is_dust
-from ..fractal.params import pack_julia
 from ..io.progress import Reporter, reporter
-from ..march.detail import resolve_iterations
 from ..meshing import printprep, repair
-from ..meshing.pipeline import MeshResult, check_grid, mesh_grid, mesh_level, print_reports, vertex_colors
+from ..meshing.pipeline import (MeshResult, cut_flat_base, mesh_grid, mesh_setup, print_reports, to_print_mm,
+                                vertex_colors)
 from ..meshing.sampling import line_spacing
 from ..scene import Scene
 from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seed_task,
@@ -121,21 +119,11 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     ms = scene.mesh
     n = int(resolution or ms.resolution)
     grid = mesh_grid(scene, n)
-    level = mesh_level(scene, grid)
-    warnings = check_grid(scene, grid, level)
     _tolerance(scene, grid, 1.0, max_error=max_error, max_error_mm=max_error_mm, simplify=simplify)  # BrickError first
     if scene.print.min_thickness_mm > 0 or scene.print.hollow_mm > 0:
         raise BrickError("print.min_thickness_mm / print.hollow_mm (--min-thickness-mm, --hollow) work on the whole "
                          "mesh in one process; a bricked job cannot thicken or hollow")
-    auto = None
-    if iterations is None and scene.julia.iterations == "auto":
-        rep.phase("detail", unit=None)
-    if iterations is None:
-        it, auto = resolve_iterations(scene, "mesh", voxel=grid.h, level=level)
-    else:
-        it = int(iterations)
-    P = pack_julia(scene.julia, it)
-    dust = is_dust(scene.julia.c)
+    level, warnings, it, auto, P, dust = mesh_setup(scene, grid, iterations=iterations, rep=rep)
     lap("detail")
     bs = ms.block
     whole = -(-n // bs) * bs
@@ -258,21 +246,10 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     cut_scene = None
     pr = scene.print
     if pr.flat_base:   # in scene units, before the scale, as the single-process pipeline cuts it
-        z = v[:, 2]
-        cut = max(0.02 * float(z.max() - z.min()), 2.0 * level)
-        v, f = printprep.flat_base(v, f, cut)
-        cb = repair.clean(v, f.astype(np.int32), keep="all", min_faces=0)
+        cb, check = cut_flat_base(v, f, level)
         v, f = cb.vertices, cb.faces
-        check = repair.check_mesh(v, f, geometry=(cb.area, cb.volume, 0), components=cb.kept)
-        if not check.ok:
-            raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
         cut_scene = float(v[:, 2].min())
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    scale = pr.size_mm / float((hi - lo).max())
-    center = 0.5 * (hi + lo)
-    offset = np.array([-center[0], -center[1], -lo[2]]) * scale
-    vm = v * scale
-    vm += offset
+    vm, scale, offset = to_print_mm(v, pr.size_mm)
     del v
     area_mm, volume_mm = check.area * scale ** 2, check.volume * scale ** 3
     v32 = vm.astype(np.float32)

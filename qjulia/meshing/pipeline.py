@@ -29,7 +29,7 @@ from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import NUDGE, Grid, sample_dense, sample_sparse
 
 __all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar", "output_paths", "read_sidecar", "check_grid",
-           "print_reports", "vertex_colors"]
+           "print_reports", "vertex_colors", "mesh_setup", "cut_flat_base", "to_print_mm"]
 
 log = logging.getLogger(__name__)
 
@@ -161,6 +161,52 @@ def mesh_level(scene: Scene, grid: Grid) -> float:
     only.)"""
     ms = scene.mesh
     return 0.5 * grid.h if ms.level == "auto" else float(ms.level)
+
+
+def mesh_setup(scene: Scene, grid: Grid, *, iterations: int | None = None,
+               rep: Reporter | None = None) -> tuple[float, list, int, dict | None, np.ndarray, bool]:
+    """What every mesh job fixes before sampling: (iso-level (scene units), the grid's
+    warnings (:func:`check_grid`, which raises first when the voxel is too coarse),
+    iterations, the auto-detail record (None unless iterations = "auto" was resolved), the
+    packed parameters P, whether c is dust). rep: the "detail" phase is reported on it."""
+    level = mesh_level(scene, grid)
+    warnings = check_grid(scene, grid, level)
+    auto = None
+    if iterations is None and scene.julia.iterations == "auto" and rep is not None:
+        rep.phase("detail", unit=None)
+    if iterations is None:
+        it, auto = resolve_iterations(scene, "mesh", voxel=grid.h, level=level)
+    else:
+        it = int(iterations)
+    return level, warnings, it, auto, pack_julia(scene.julia, it), is_dust(scene.julia.c)
+
+
+def cut_flat_base(v: np.ndarray, f: np.ndarray, level: float):
+    """The flat base cut of a closed mesh in scene units (v (V, 3) float64, f (F, 3) int32):
+    the plane 2 % of the height above the bottom, at least twice the iso-level
+    (:func:`printprep.flat_base`), then cleaned. Returns (repair.Cleaned, its predicate);
+    repair.MeshError when the cut does not give a valid mesh."""
+    z = v[:, 2]
+    cut = max(0.02 * float(z.max() - z.min()), 2.0 * level)
+    v, f = printprep.flat_base(v, f, cut)
+    cb = repair.clean(v, f.astype(np.int32), keep="all", min_faces=0)
+    check = repair.check_mesh(cb.vertices, cb.faces, geometry=(cb.area, cb.volume, 0), components=cb.kept)
+    if not check.ok:
+        raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
+    return cb, check
+
+
+def to_print_mm(v: np.ndarray, size_mm: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """Scene-unit vertices (V, 3) to millimetres: the longest side size_mm, centred in x and
+    y, the lowest point on the bed (z = 0). Returns (vertices mm (V, 3) float64, scale mm per
+    scene unit, offset (3,) mm: mm = scene * scale + offset)."""
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    scale = size_mm / float((hi - lo).max())
+    center = 0.5 * (hi + lo)
+    offset = np.array([-center[0], -center[1], -lo[2]]) * scale
+    vm = v * scale
+    vm += offset
+    return vm, scale, offset
 
 
 #: the default tolerance is applied to raw meshes of at most this many faces: pymeshlab's
@@ -328,17 +374,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     pr = scene.print
     n = int(resolution or ms.resolution)
     grid = mesh_grid(scene, n)
-    level = mesh_level(scene, grid)
-    warnings = check_grid(scene, grid, level)
-    auto = None
-    if iterations is None and scene.julia.iterations == "auto":
-        rep.phase("detail", unit=None)
-    if iterations is None:
-        it, auto = resolve_iterations(scene, "mesh", voxel=grid.h, level=level)
-    else:
-        it = int(iterations)
-    P = pack_julia(scene.julia, it)
-    dust = is_dust(scene.julia.c)
+    level, warnings, it, auto, P, dust = mesh_setup(scene, grid, iterations=iterations, rep=rep)
     lap("detail")
     if n < 48:  # the seed lines alone cost about as much as the dense grid here
         dense = True
@@ -479,24 +515,13 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
                                    + ("; try --dense" if what == "thickening" and not dense else ""))
     cut_scene = None
     if pr.flat_base:   # in scene units, before the scale, so the longest side stays size_mm
-        z = v[:, 2]
-        cut = max(0.02 * float(z.max() - z.min()), 2.0 * level)
-        v, f = printprep.flat_base(v, f, cut)
-        cb = repair.clean(v, f.astype(np.int32), keep="all", min_faces=0)
+        cb, check = cut_flat_base(v, f, level)
         v, f = cb.vertices, cb.faces
-        check = repair.check_mesh(v, f, geometry=(cb.area, cb.volume, 0), components=cb.kept)
-        if not check.ok:
-            raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
         cut_scene = float(v[:, 2].min())
         shell = {"bodies": len(cb.genus_bodies), "voids": len(cb.genus_voids), "genus_bodies": cb.genus_bodies}
         lap("base")
     # scale to millimetres, bed at z = 0
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    scale = pr.size_mm / float((hi - lo).max())
-    center = 0.5 * (hi + lo)
-    offset = np.array([-center[0], -center[1], -lo[2]]) * scale
-    vm = v * scale
-    vm += offset
+    vm, scale, offset = to_print_mm(v, pr.size_mm)
     area_mm, volume_mm = check.area * scale ** 2, check.volume * scale ** 3
     hinfo = None
     if pr.hollow_mm > 0:

@@ -315,6 +315,25 @@ def shells(v: np.ndarray, f: np.ndarray) -> dict:
     return {"bodies": len(gb), "voids": len(gv), "genus_bodies": gb, "genus_voids": gv}
 
 
+def select_components(counts: np.ndarray, vol6: np.ndarray, *, keep: str = "all", min_faces: int = 0,
+                      voids: bool = True) -> np.ndarray:
+    """The components :func:`clean` keeps, from their face counts (C,) and signed volumes (C,)
+    (any positive multiple): sorted int64 indices. keep "largest": the one with the most
+    faces; "all": those with >= min_faces faces (the largest if none has); voids=False also
+    drops every cavity (negative volume), keeping the largest body if nothing else is left."""
+    if keep == "largest":
+        good = np.array([int(np.argmax(counts))])
+    else:
+        good = np.flatnonzero(counts >= min_faces)
+        if good.size == 0:
+            good = np.array([int(np.argmax(counts))])
+    if not voids:
+        good = good[vol6[good] >= 0]
+        if good.size == 0:   # only cavities were left: keep the largest component after all
+            good = np.array([int(np.argmax(np.where(vol6 > 0, counts, -1)))])
+    return good
+
+
 def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0, voids: bool = True) -> Cleaned:
     """Drop degenerate faces (repeated vertex or zero area), then keep the largest component,
     or all with >= min_faces faces (the largest if none has); voids=False also drops every
@@ -334,16 +353,7 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
     counts = np.bincount(lab)
     area_c = np.bincount(lab, weights=area2, minlength=counts.size)
     vol_c = np.bincount(lab, weights=vol6, minlength=counts.size)
-    if keep == "largest":
-        good = np.array([int(np.argmax(counts))])
-    else:
-        good = np.flatnonzero(counts >= min_faces)
-        if good.size == 0:
-            good = np.array([int(np.argmax(counts))])
-    if not voids:
-        good = good[vol_c[good] >= 0]
-        if good.size == 0:   # only cavities were left: keep the largest component after all
-            good = np.array([int(np.argmax(np.where(vol_c > 0, counts, -1)))])
+    good = select_components(counts, vol_c, keep=keep, min_faces=min_faces, voids=voids)
     n_void_drop = int((vol_c < 0).sum()) - int((vol_c[good] < 0).sum())
     if good.size < counts.size:
         is_good = np.zeros(counts.size, bool)

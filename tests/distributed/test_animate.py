@@ -2,7 +2,6 @@
 cluster are the frames rendered one by one; the paths are smooth and hit their keys; the
 outputs (PNG folder, GIF, MP4) hold those frames; the cache resumes."""
 import dataclasses
-import io
 
 import numpy as np
 import pytest

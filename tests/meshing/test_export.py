@@ -97,7 +97,7 @@ def test_cli_mesh_stats_and_sidecar(tmp_path, capsys):
     (["-o", "{d}/m.xyz"], "unknown output extension"),
     (["-o", "{d}/nodir/m.stl"], "does not exist"),
     (["-o", "{d}/m.stl", "--resolution", "2"], "mesh.resolution"),
-    (["-o", "{d}/m.stl", "--resolution", "4096"], "GB"),
+    (["-o", "{d}/m.stl", "--resolution", "4096", "--dense"], "GB"),   # (without --dense: bricks)
     (["-o", "{d}/m.stl", "--level", "50", "--bounds", "1.2", "--resolution", "32"], "no surface in bounds"),
     (["-o", "{d}/m.stl", "--bounds", "0.01", "--resolution", "32"], "no surface in bounds"),
     (["-o", "{d}/m.stl", "--bounds", "-1"], "mesh.bounds"),
