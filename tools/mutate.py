@@ -192,7 +192,8 @@ MUTANTS = [
            (T_PRINT, "-k", "genus_is_per_body")),
     # ---- print preparation
     Mutant("pipeline: scale taken before the flat base", "qjulia/meshing/pipeline.py",
-           "    scale = pr.size_mm / float((hi - lo).max())", "    scale = pr.size_mm / ext_raw",
+           "    vm, scale, offset = to_print_mm(v, pr.size_mm)",
+           "    vm, scale, offset = to_print_mm(v, pr.size_mm * float(np.ptp(v, axis=0).max()) / ext_raw)",
            (T_PRINT, "-k", "flat_base_keeps")),
     Mutant("thickening: balls of 0.4 T", "qjulia/meshing/pipeline.py",
            "    radius = 0.5 * limit + THICKEN_MARGIN_VOX * grid.h", "    radius = 0.4 * limit + THICKEN_MARGIN_VOX * grid.h",
@@ -270,8 +271,8 @@ MUTANTS = [
            "            if self.depth == 1:\n                fn", "            if self.depth == -1:\n                fn",
            (T_PROGRESS, "-k", "compil")),
     Mutant("progress: trace phase not over the rays", "qjulia/rendering/pipeline.py",
-           'progress=rep.phase("trace", total=dirs.shape[0] * dirs.shape[1], unit="ray"))',
-           'progress=None)', (T_PROGRESS, "-k", "trace_over")),
+           'progress=rep.phase("trace", total=dirs.shape[0] * dirs.shape[1], unit="ray"),',
+           'progress=None,', (T_PROGRESS, "-k", "trace_over")),
     # ---- numpy twins and the tracer wrapper
     Mutant("twin: de_points calls the numba kernel", "qjulia/fractal/reference.py",
            "    return orbit(pts, c, origin, basis, it, bail, fault_of(P))",
