@@ -2,7 +2,7 @@
 a bricked mesh, the same outputs, peak RSS of every process, and a cluster-scaling simulation.
 
     python tools/bench_distributed.py [--frames 24] [--size 256] [--resolution 384] [--brick 64]
-                                      [--big 2048] [--out bench_distributed.json]
+                                      [--big 2048 [--big-only]] [--out bench_distributed.json]
 
 * frames: a turntable of --frames frames at --size^2 (classic.toml, ssaa 1), through a
   LocalCluster of 1 and of 2 single-threaded worker processes, interleaved (1, 2, 1, 2: the
@@ -72,6 +72,30 @@ def mesh_run(engine, scene, n, brick):
     return time.perf_counter() - tic, r
 
 
+def _busy(n: int) -> int:
+    s = 0
+    for i in range(n):
+        s += i * i
+    return s
+
+
+def machine_parallelism(n: int = 15_000_000) -> float:
+    """The control: a pure-Python busy loop twice in a row against two processes at once
+    (multiprocessing, no Dask, no numba): what 2 processes can gain on this machine now.
+    Near 2 on an idle 2-core machine; near 1 when other jobs hold a core."""
+    import multiprocessing as mp
+    tic = time.perf_counter()
+    _busy(n)
+    _busy(n)
+    seq = time.perf_counter() - tic
+    with mp.get_context("spawn").Pool(2) as pool:
+        pool.map(_busy, [1000, 1000])           # the pool's start is not timed
+        tic = time.perf_counter()
+        pool.map(_busy, [n, n])
+        par = time.perf_counter() - tic
+    return seq / par
+
+
 def simulate(brick_s: list[float], seed_s: float, serial_s: float, workers=(1, 2, 4, 8, 16, 32, 64, 128, 256)):
     """Wall time per worker count: bricks longest first onto the least loaded worker (LPT),
     the seed phase split evenly, the driver's serial part added."""
@@ -95,9 +119,20 @@ def main() -> int:
     ap.add_argument("--resolution", type=int, default=384)
     ap.add_argument("--brick", type=int, default=64)
     ap.add_argument("--big", type=int, default=0)
+    ap.add_argument("--big-only", action="store_true", help="only the --big case (its figures merged into --out)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     rep: dict = {}
+    control = machine_parallelism()
+    print(f"control: 2 plain processes vs 1 on this machine now: {control:.2f}x (the ceiling of the ratios below)")
+    if a.big_only:
+        if a.out and Path(a.out).exists():
+            rep = json.loads(Path(a.out).read_text())
+        rep["control_big"] = control
+        rep["big"] = big_case(a.big)
+        if a.out:
+            Path(a.out).write_text(json.dumps(rep, indent=1, default=float))
+        return 0
     s0 = classic()
     fs = dataclasses.replace(s0, render=dataclasses.replace(s0.render, width=a.size, height=a.size, ssaa=1))
     scenes, info = animation_frames(fs, a.frames, orbit=360.0)
@@ -129,6 +164,7 @@ def main() -> int:
                  and np.array_equal(meshes[1].vertices, meshes[2].vertices))
     fr = min(times[1]) / min(times[2])
     mr = min(mtimes[1]) / min(mtimes[2])
+    rep["control"] = control
     rep["frames"] = {"frames": a.frames, "size": a.size, "seconds_1": times[1], "seconds_2": times[2],
                      "ratio": fr, "same_outputs": same_frames, "met_1_8x": fr >= 1.8}
     st = meshes[2].stats

@@ -161,6 +161,31 @@ def growth(mesh: dict) -> str:
     return f"{mesh['growth_exponent']:.1f}"
 
 
+def distributed(d: dict) -> str:
+    """The Dask figures of tools/bench_distributed.py (docs/bench_distributed.json)."""
+    f, m, r, sim = d["frames"], d["mesh"], d["peak_rss_mb"], d["simulation"]
+    rows = {row["workers"]: row for row in sim["table"]}
+    w2 = ", ".join(f"{v:.0f}" for v in r["workers_2"].values())
+    lines = [
+        f"- Frame set ({f['frames']} frames at {f['size']}²): 2 workers vs 1, **{f['ratio']:.2f}×** "
+        f"(target 1.8×: {'met' if f['met_1_8x'] else 'not met'}); identical PNG bytes: {f['same_outputs']}.",
+        f"- Bricked mesh (classic at {m['resolution']}, bricks of {m['brick']}, {m['brick_tasks']} brick tasks, "
+        f"{m['faces_raw']} → {m['faces']} faces): 2 workers vs 1, **{m['ratio']:.2f}×** "
+        f"(target 1.8×: {'met' if m['met_1_8x'] else 'not met'}); identical mesh: {m['same_outputs']}.",
+        f"- Peak RSS: driver {r['driver']:.0f} MB, each of the 2 workers {w2} MB.",
+        f"- Cluster simulation from the measured brick times ({sim['brick_seconds_total']:.1f} s of brick "
+        f"work, longest brick {sim['brick_seconds_max']:.2f} s, driver serial part {sim['serial_s']:.2f} s): "
+        + ", ".join(f"{w} workers {rows[w]['wall_s']:.1f} s" for w in (1, 4, 16, 64) if w in rows)
+        + " — the longest brick and the driver's stitch and checks bound it.",
+    ]
+    if "big" in d:
+        b = d["big"]
+        lines.append(f"- classic at {b['resolution']} on 2 workers: {b['wall_s']:.0f} s, {b['faces_raw']} → "
+                     f"{b['faces']} faces, peak RSS " + ", ".join(f"{k} {v:.0f} MB" for k, v in b["peak_rss_mb"].items())
+                     + f", validation min IoU {b['min_iou']:.4f}.")
+    return "\n".join(lines)
+
+
 def render_all() -> dict[str, str]:
     """NAME -> the block's text (without the surrounding newlines of a block on its own lines)."""
     sve = json.loads((DOCS / "speed_vs_error.json").read_text())
@@ -169,7 +194,8 @@ def render_all() -> dict[str, str]:
     return {"speed-vs-error": speed_vs_error(sve),
             "validation": validation((DOCS / "validation_table.md").read_text()),
             "performance": performance(bench, mesh),
-            "growth": growth(mesh)}
+            "growth": growth(mesh),
+            "distributed": distributed(json.loads((DOCS / "bench_distributed.json").read_text()))}
 
 
 def rewrite(text: str, blocks: dict[str, str]) -> str:

@@ -1,0 +1,61 @@
+"""The engine choice (qjulia.distributed.engine, the --workers / --scheduler flags): in-process
+by default, a LocalCluster of single-threaded workers, an existing cluster by its address;
+a task's error reaches the driver; a cluster that cannot be reached is one line, exit 2."""
+import math
+import os
+
+import pytest
+
+from conftest import EXAMPLES, decode_png
+from qjulia.cli import main
+from qjulia.distributed.engine import EngineError, InProcess, open_engine
+
+
+def _numba_threads(_):
+    import numba
+    return os.getpid(), numba.config.NUMBA_NUM_THREADS
+
+
+def _boom(x):
+    raise ZeroDivisionError(f"task {x} failed")
+
+
+def test_default_is_in_process_in_order():
+    with open_engine() as e:
+        assert isinstance(e, InProcess) and not e.distributed and e.workers == 1
+        assert list(e.run(math.sqrt, [(4.0,), (9.0,)])) == [(0, 2.0), (1, 3.0)]
+
+
+def test_local_cluster_workers_are_single_threaded_processes(dask2):
+    assert dask2.workers == 2 and "2 single-threaded worker processes" in dask2.describe
+    got = dict(r for _, r in dask2.run(_numba_threads, [(i,) for i in range(8)]))
+    assert set(got.values()) == {1} and os.getpid() not in got
+
+
+def test_a_task_error_reaches_the_driver(dask2):
+    with pytest.raises(ZeroDivisionError, match="task 3 failed"):
+        list(dask2.run(_boom, [(3,)]))
+
+
+def test_an_existing_cluster_by_its_address(dask2, tmp_path, capsys):
+    addr = dask2.cluster.scheduler_address
+    with open_engine(scheduler=addr) as e:
+        assert e.distributed and e.workers == 2 and addr in e.describe
+        assert sorted(i for i, _ in e.run(math.sqrt, [(1.0,), (2.0,), (3.0,)])) == [0, 1, 2]
+    argv = ["animate", str(EXAMPLES / "classic.toml"), "--frames", "2", "--size", "32x32", "--ssaa", "1",
+            "--orbit", "30"]
+    assert main(argv + ["-o", f"{tmp_path}/a/", "--scheduler", addr]) == 0
+    assert main(argv + ["-o", f"{tmp_path}/b/", "-q"]) == 0
+    out, err = capsys.readouterr()
+    assert f"engine: the Dask cluster at {addr}" in err
+    for n in ("frame_00000.png", "frame_00001.png"):
+        assert decode_png((tmp_path / "a" / n).read_bytes()).tolist() == decode_png((tmp_path / "b" / n).read_bytes()).tolist()
+
+
+def test_unreachable_scheduler_is_one_line():
+    with pytest.raises(EngineError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
+        with open_engine(scheduler="tcp://127.0.0.1:9", timeout=2):
+            pass
+    with pytest.raises(EngineError, match="not both"):
+        with open_engine(workers=2, scheduler="tcp://127.0.0.1:9"):
+            pass
