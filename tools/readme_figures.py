@@ -166,7 +166,10 @@ def distributed(d: dict) -> str:
     f, m, r, sim = d["frames"], d["mesh"], d["peak_rss_mb"], d["simulation"]
     rows = {row["workers"]: row for row in sim["table"]}
     w2 = ", ".join(f"{v:.0f}" for v in r["workers_2"].values())
-    lines = [
+    lines = [] if "control" not in d else [
+        f"- Control: two plain Python processes against one on the machine at the time: **{d['control']:.2f}×** "
+        "(other jobs shared the 2 cores; this is the ceiling of the ratios below)."]
+    lines += [
         f"- Frame set ({f['frames']} frames at {f['size']}²): 2 workers vs 1, **{f['ratio']:.2f}×** "
         f"(target 1.8×: {'met' if f['met_1_8x'] else 'not met'}); identical PNG bytes: {f['same_outputs']}.",
         f"- Bricked mesh (classic at {m['resolution']}, bricks of {m['brick']}, {m['brick_tasks']} brick tasks, "

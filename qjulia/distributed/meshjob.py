@@ -21,9 +21,9 @@ import time
 import numpy as np
 
 from ..io.progress import Reporter, reporter
-from ..meshing import printprep, repair
-from ..meshing.pipeline import (MeshResult, cut_flat_base, mesh_grid, mesh_setup, print_reports, to_print_mm,
-                                vertex_colors)
+from ..meshing import repair
+from ..meshing.pipeline import (MeshResult, cut_flat_base, mesh_colors, mesh_grid, mesh_setup, print_reports,
+                                to_print_mm)
 from ..meshing.sampling import line_spacing
 from ..scene import Scene
 from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seed_task,
@@ -264,11 +264,7 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     col = None
     if colors:
         rep.phase("colors", total=vm.shape[0], unit="vertex")
-        if colors == "thickness":
-            col = printprep.thickness_colors(t_all, (pr.min_thickness_mm if pr.min_thickness_mm > 0 else None)
-                                             or printprep.THICKNESS_LIMITS_MM["fdm_0.4"])
-        else:
-            col = vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
+        col = mesh_colors(scene, vm, scale, offset, P, colors, t_all)
         lap("colors")
     rss[-1] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # the driver
     stats = {

@@ -29,7 +29,8 @@ from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import NUDGE, Grid, sample_dense, sample_sparse
 
 __all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar", "output_paths", "read_sidecar", "check_grid",
-           "print_reports", "vertex_colors", "mesh_setup", "cut_flat_base", "to_print_mm"]
+           "print_reports", "vertex_colors", "mesh_setup", "cut_flat_base", "to_print_mm",
+           "mesh_colors"]
 
 log = logging.getLogger(__name__)
 
@@ -550,11 +551,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     col = None
     if colors:
         rep.phase("colors", total=vm.shape[0], unit="vertex")
-        if colors == "thickness":
-            col = printprep.thickness_colors(t_all, (pr.min_thickness_mm if pr.min_thickness_mm > 0 else None)
-                                             or printprep.THICKNESS_LIMITS_MM["fdm_0.4"])
-        else:
-            col = vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
+        col = mesh_colors(scene, vm, scale, offset, P, colors, t_all)
         lap("colors")
     elapsed = time.perf_counter() - tic
     stats = {
@@ -641,6 +638,18 @@ def print_reports(vm: np.ndarray, f: np.ndarray, pr, *, manifold=None, every: bo
                         "it may tip or come loose; --flat-base cuts a flat bottom")
     return thickness, contact, t_all
 
+
+def mesh_colors(scene: Scene, vm: np.ndarray, scale: float, offset: np.ndarray, P: np.ndarray, colors,
+                thickness: np.ndarray | None) -> np.ndarray:
+    """(V, 4) uint8 vertex colours of the final mesh vm (V, 3) mm: colors "thickness" from
+    the (V,) wall thickness mm (:func:`printprep.thickness_colors`, red under
+    print.min_thickness_mm, else 0.4 mm), True / "trap" / "iterations" the render palette at
+    the vertices mapped back to scene units (mm = scene * scale + offset)."""
+    pr = scene.print
+    if colors == "thickness":
+        return printprep.thickness_colors(thickness, (pr.min_thickness_mm if pr.min_thickness_mm > 0 else None)
+                                          or printprep.THICKNESS_LIMITS_MM["fdm_0.4"])
+    return vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
 
 def vertex_colors(scene: Scene, v_scene: np.ndarray, P: np.ndarray, by: str = "trap") -> np.ndarray:
     """RGBA uint8 (V, 4) from the render palette at the vertices (scene units), by the

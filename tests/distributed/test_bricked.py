@@ -200,3 +200,17 @@ def test_over_the_budget_the_cli_meshes_in_bricks_and_says_so(tmp_path, capsys):
                "--max-memory-gb", "0.01"])
     out, err = capsys.readouterr()
     assert rc == 0 and "meshing in bricks" in err and "bricks: 8 cells" in out
+
+
+def test_bricked_colors_and_flat_base_through_the_cli(tmp_path, capsys):
+    import trimesh
+    rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", f"{tmp_path}/m.ply", "--resolution", "64", "--brick",
+               "32", "--colors", "--flat-base", "-q"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    st = __import__("json").loads((tmp_path / "m.ply.json").read_text())["stats"]
+    assert st["cut_plane"] is not None and st["bricks"]["brick"] == 32 and "(flat base)" in out
+    m = trimesh.load(tmp_path / "m.ply", force="mesh")
+    assert m.is_watertight and abs(float(m.bounds[0][2])) < 1e-4
+    c = np.asarray(m.visual.vertex_colors)
+    assert len(c) == len(m.vertices) and len(np.unique(c[:, :3], axis=0)) > 10
