@@ -247,8 +247,10 @@ def simplify_locked(vertices: np.ndarray, faces: np.ndarray, locked: np.ndarray,
     the face target from the error model, the error measured both ways
     (:func:`qjulia.meshing.repair.distances`); over the bound, a second pass at the face
     count the first pass's measured error suggests (error ~ 1 / faces, 25 % margin), and
-    failing that the input is kept. A result is accepted only when it keeps every boundary
-    edge and adds no non-manifold, misoriented or degenerate edge (:func:`repair.check_mesh`).
+    failing that the input is kept. A result is accepted only when it keeps every open
+    (boundary) edge exactly, the same vertices in the same direction (the seam the neighbour
+    stitches to), and adds no non-manifold, misoriented or degenerate edge
+    (:func:`repair.check_mesh`).
     """
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int32)
@@ -264,6 +266,7 @@ def simplify_locked(vertices: np.ndarray, faces: np.ndarray, locked: np.ndarray,
         info["skipped"] = f"the error model predicts {target} of {nf} faces for {e_vox:.3g} voxels"
         return v, f, ident, info
     before = repair.check_mesh(v, f, components=0)
+    open_in = _open_edges(f, v.shape[0])
     for _ in range(2):
         vs, fs, src = repair.simplify(v, f, target, protect=protect, source=True)
         d_raw, _, d_pts = repair.distances(v, f, vs, fs)
@@ -274,7 +277,8 @@ def simplify_locked(vertices: np.ndarray, faces: np.ndarray, locked: np.ndarray,
             chk = repair.check_mesh(vs, fs, components=0)
             if (chk.boundary_edges == before.boundary_edges and chk.nonmanifold_edges == 0
                     and chk.misoriented_edges == 0 and chk.degenerate_faces == 0
-                    and np.isin(np.flatnonzero(locked), src).all()):
+                    and np.isin(np.flatnonzero(locked), src).all()
+                    and np.array_equal(_open_edges(src[fs], v.shape[0]), open_in)):
                 info.update(simplified=True, hausdorff=err)
                 return vs, fs, src, info
             break
@@ -282,6 +286,16 @@ def simplify_locked(vertices: np.ndarray, faces: np.ndarray, locked: np.ndarray,
         if target > repair.MAX_PASS2 * nf:
             break
     return v, f, ident, info
+
+
+def _open_edges(faces: np.ndarray, nv: int) -> np.ndarray:
+    """Sorted int64 keys a * nv + b of the directed edges (a, b) of faces (F, 3) whose reverse
+    is missing: a brick piece's open boundary, which its neighbour's must match exactly."""
+    f = np.asarray(faces, np.int64)
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    fwd = a * nv + b
+    return np.sort(fwd[~np.isin(b * nv + a, fwd)])
 
 
 def new_seeds(spec: BrickSpec, outgoing: np.ndarray, visited: dict) -> dict:

@@ -214,3 +214,13 @@ def test_bricked_colors_and_flat_base_through_the_cli(tmp_path, capsys):
     assert m.is_watertight and abs(float(m.bounds[0][2])) < 1e-4
     c = np.asarray(m.visual.vertex_colors)
     assert len(c) == len(m.vertices) and len(np.unique(c[:, :3], axis=0)) > 10
+
+
+def test_open_edges_are_the_directed_edges_without_a_reverse():
+    from qjulia.distributed.bricks import _open_edges
+    one = np.array([[0, 1, 2]])
+    assert _open_edges(one, 4).tolist() == sorted([0 * 4 + 1, 1 * 4 + 2, 2 * 4 + 0])
+    two = np.array([[0, 1, 2], [2, 1, 3]])           # sharing the edge 1-2 (both directions)
+    assert _open_edges(two, 4).tolist() == sorted([0 * 4 + 1, 2 * 4 + 0, 1 * 4 + 3, 3 * 4 + 2])
+    tet = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    assert _open_edges(tet, 4).size == 0
