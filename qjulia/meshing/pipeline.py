@@ -29,7 +29,9 @@ from .export import MESH_FORMATS, encode_mesh
 from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import NUDGE, Grid, sample_dense, sample_sparse
 
-__all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar", "output_paths", "read_sidecar", "check_grid"]
+__all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar", "output_paths", "read_sidecar", "check_grid",
+           "print_reports", "vertex_colors", "mesh_setup", "cut_flat_base", "to_print_mm",
+           "mesh_colors"]
 
 log = logging.getLogger(__name__)
 
@@ -161,6 +163,52 @@ def mesh_level(scene: Scene, grid: Grid) -> float:
     only.)"""
     ms = scene.mesh
     return 0.5 * grid.h if ms.level == "auto" else float(ms.level)
+
+
+def mesh_setup(scene: Scene, grid: Grid, *, iterations: int | None = None,
+               rep: Reporter | None = None) -> tuple[float, list, int, dict | None, np.ndarray, bool]:
+    """What every mesh job fixes before sampling: (iso-level (scene units), the grid's
+    warnings (:func:`check_grid`, which raises first when the voxel is too coarse),
+    iterations, the auto-detail record (None unless iterations = "auto" was resolved), the
+    packed parameters P, whether c is dust). rep: the "detail" phase is reported on it."""
+    level = mesh_level(scene, grid)
+    warnings = check_grid(scene, grid, level)
+    auto = None
+    if iterations is None and scene.julia.iterations == "auto" and rep is not None:
+        rep.phase("detail", unit=None)
+    if iterations is None:
+        it, auto = resolve_iterations(scene, "mesh", voxel=grid.h, level=level)
+    else:
+        it = int(iterations)
+    return level, warnings, it, auto, pack_julia(scene.julia, it), is_dust(scene.julia.c)
+
+
+def cut_flat_base(v: np.ndarray, f: np.ndarray, level: float):
+    """The flat base cut of a closed mesh in scene units (v (V, 3) float64, f (F, 3) int32):
+    the plane 2 % of the height above the bottom, at least twice the iso-level
+    (:func:`printprep.flat_base`), then cleaned. Returns (repair.Cleaned, its predicate);
+    repair.MeshError when the cut does not give a valid mesh."""
+    z = v[:, 2]
+    cut = max(0.02 * float(z.max() - z.min()), 2.0 * level)
+    v, f = printprep.flat_base(v, f, cut)
+    cb = repair.clean(v, f.astype(np.int32), keep="all", min_faces=0)
+    check = repair.check_mesh(cb.vertices, cb.faces, geometry=(cb.area, cb.volume, 0), components=cb.kept)
+    if not check.ok:
+        raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
+    return cb, check
+
+
+def to_print_mm(v: np.ndarray, size_mm: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """Scene-unit vertices (V, 3) to millimetres: the longest side size_mm, centred in x and
+    y, the lowest point on the bed (z = 0). Returns (vertices mm (V, 3) float64, scale mm per
+    scene unit, offset (3,) mm: mm = scene * scale + offset)."""
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    scale = size_mm / float((hi - lo).max())
+    center = 0.5 * (hi + lo)
+    offset = np.array([-center[0], -center[1], -lo[2]]) * scale
+    vm = v * scale
+    vm += offset
+    return vm, scale, offset
 
 
 def _peak_rss_mb() -> float:
@@ -325,17 +373,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     pr = scene.print
     n = int(resolution or ms.resolution)
     grid = mesh_grid(scene, n)
-    level = mesh_level(scene, grid)
-    warnings = check_grid(scene, grid, level)
-    auto = None
-    if iterations is None and scene.julia.iterations == "auto":
-        rep.phase("detail", unit=None)
-    if iterations is None:
-        it, auto = resolve_iterations(scene, "mesh", voxel=grid.h, level=level)
-    else:
-        it = int(iterations)
-    P = pack_julia(scene.julia, it)
-    dust = is_dust(scene.julia.c)
+    level, warnings, it, auto, P, dust = mesh_setup(scene, grid, iterations=iterations, rep=rep)
     lap("detail")
     if n < 48:  # the seed lines alone cost about as much as the dense grid here
         dense = True
@@ -465,21 +503,13 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     n_simplified = int(f.shape[0])   # (the flat base changes the count)
     cut_scene = None
     if pr.flat_base:   # in scene units, before the scale, so the longest side stays size_mm
-        z = v[:, 2]
-        cut = max(0.02 * float(z.max() - z.min()), 2.0 * level)
-        v, f = printprep.flat_base(v, f, cut)
-        cb = repair.clean(v, f.astype(np.int32), keep="all", min_faces=0)
+        cb, _ = cut_flat_base(v, f, level)
         v, f, components, last = cb.vertices, cb.faces, cb.kept, "the flat-based mesh"
         cut_scene = float(v[:, 2].min())
         shell = {"bodies": len(cb.genus_bodies), "voids": len(cb.genus_voids), "genus_bodies": cb.genus_bodies}
         lap("base")
     # scale to millimetres, bed at z = 0
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    scale = pr.size_mm / float((hi - lo).max())
-    center = 0.5 * (hi + lo)
-    offset = np.array([-center[0], -center[1], -lo[2]]) * scale
-    vm = v * scale
-    vm += offset
+    vm, scale, offset = to_print_mm(v, pr.size_mm)
     hinfo = None
     if pr.hollow_mm > 0:
         vh, fh, hinfo = printprep.hollow(vm, f, pr.hollow_mm, drain=pr.drain_mm)
@@ -501,29 +531,13 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     lap("check")
     # the reports on the final millimetre mesh: wall thickness, bed contact, shells
     rep.phase("report", total=vm.shape[0], unit="vertex")
-    need_all = colors == "thickness"
-    sel = np.arange(vm.shape[0])
-    if not need_all and vm.shape[0] > REPORT_RAYS:
-        sel = sel[:: -(-vm.shape[0] // REPORT_RAYS)]
-    t_sel = printprep.wall_thickness(vm, f, at=sel)
-    t_all = t_sel if sel.size == vm.shape[0] else None
-    limit_mm = pr.min_thickness_mm if pr.min_thickness_mm > 0 else None
-    thickness = printprep.thickness_report(t_sel, printprep.vertex_areas(vm, f)[sel], limit=limit_mm)
-    thickness["rays"] = int(sel.size)
-    contact = printprep.bed_contact(vm, f)
+    thickness, contact, t_all = print_reports(vm, f, pr, every=colors == "thickness", warnings=warnings)
     sh = shell   # (the quadric collapse preserves topology: the last clean's shells hold)
-    if contact["area_mm2"] < MIN_CONTACT_SHARE * contact["footprint_mm2"] and not pr.flat_base:
-        warnings.append(f"the print touches the bed on {contact['area_mm2']:.1f} mm^2 "
-                        f"({contact['islands']} island{'s' if contact['islands'] != 1 else ''}): "
-                        "it may tip or come loose; --flat-base cuts a flat bottom")
     lap("report")
     col = None
     if colors:
         rep.phase("colors", total=vm.shape[0], unit="vertex")
-        if colors == "thickness":
-            col = printprep.thickness_colors(t_all, limit_mm or printprep.THICKNESS_LIMITS_MM["fdm_0.4"])
-        else:
-            col = vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
+        col = mesh_colors(scene, vm, scale, offset, P, colors, t_all)
         lap("colors")
     elapsed = time.perf_counter() - tic
     stats = {
@@ -586,6 +600,43 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     res.thickness = t_all
     return res
 
+
+def print_reports(vm: np.ndarray, f: np.ndarray, pr, *, every: bool = False,
+                  warnings: list | None = None) -> tuple[dict, dict, np.ndarray | None]:
+    """The reports on a final millimetre mesh vm (V, 3) float64, f (F, 3) int32 outward:
+    (wall thickness report (:func:`printprep.thickness_report`, plus "rays"), bed contact
+    (:func:`printprep.bed_contact`), the (V,) thickness mm of every vertex when every vertex
+    was measured (every=True, or at most REPORT_RAYS vertices) else None). pr: the scene's
+    PrintSettings. A bed contact under
+    MIN_CONTACT_SHARE of the footprint (without a flat base) appends a warning to warnings."""
+    sel = np.arange(vm.shape[0])
+    if not every and vm.shape[0] > REPORT_RAYS:
+        sel = sel[:: -(-vm.shape[0] // REPORT_RAYS)]
+    t_sel = printprep.wall_thickness(vm, f, at=sel)
+    t_all = t_sel if sel.size == vm.shape[0] else None
+    limit_mm = pr.min_thickness_mm if pr.min_thickness_mm > 0 else None
+    thickness = printprep.thickness_report(t_sel, printprep.vertex_areas(vm, f)[sel], limit=limit_mm)
+    thickness["rays"] = int(sel.size)
+    contact = printprep.bed_contact(vm, f)
+    if (warnings is not None and contact["area_mm2"] < MIN_CONTACT_SHARE * contact["footprint_mm2"]
+            and not pr.flat_base):
+        warnings.append(f"the print touches the bed on {contact['area_mm2']:.1f} mm^2 "
+                        f"({contact['islands']} island{'s' if contact['islands'] != 1 else ''}): "
+                        "it may tip or come loose; --flat-base cuts a flat bottom")
+    return thickness, contact, t_all
+
+
+def mesh_colors(scene: Scene, vm: np.ndarray, scale: float, offset: np.ndarray, P: np.ndarray, colors,
+                thickness: np.ndarray | None) -> np.ndarray:
+    """(V, 4) uint8 vertex colours of the final mesh vm (V, 3) mm: colors "thickness" from
+    the (V,) wall thickness mm (:func:`printprep.thickness_colors`, red under
+    print.min_thickness_mm, else 0.4 mm), True / "trap" / "iterations" the render palette at
+    the vertices mapped back to scene units (mm = scene * scale + offset)."""
+    pr = scene.print
+    if colors == "thickness":
+        return printprep.thickness_colors(thickness, (pr.min_thickness_mm if pr.min_thickness_mm > 0 else None)
+                                          or printprep.THICKNESS_LIMITS_MM["fdm_0.4"])
+    return vertex_colors(scene, (vm - offset) / scale, P, "trap" if colors is True else str(colors))
 
 def vertex_colors(scene: Scene, v_scene: np.ndarray, P: np.ndarray, by: str = "trap") -> np.ndarray:
     """RGBA uint8 (V, 4) from the render palette at the vertices (scene units), by the

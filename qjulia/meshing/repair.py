@@ -407,6 +407,25 @@ def shells(v: np.ndarray, f: np.ndarray) -> dict:
     return {"bodies": len(gb), "voids": len(gv), "genus_bodies": gb, "genus_voids": gv}
 
 
+def select_components(counts: np.ndarray, vol6: np.ndarray, *, keep: str = "all", min_faces: int = 0,
+                      voids: bool = True) -> np.ndarray:
+    """The components :func:`clean` keeps, from their face counts (C,) and signed volumes (C,)
+    (any positive multiple): sorted int64 indices. keep "largest": the one with the most
+    faces; "all": those with >= min_faces faces (the largest if none has); voids=False also
+    drops every cavity (negative volume), keeping the largest body if nothing else is left."""
+    if keep == "largest":
+        good = np.array([int(np.argmax(counts))])
+    else:
+        good = np.flatnonzero(counts >= min_faces)
+        if good.size == 0:
+            good = np.array([int(np.argmax(counts))])
+    if not voids:
+        good = good[vol6[good] >= 0]
+        if good.size == 0:   # only cavities were left: keep the largest component after all
+            good = np.array([int(np.argmax(np.where(vol6 > 0, counts, -1)))])
+    return good
+
+
 def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0, voids: bool = True) -> Cleaned:
     """Drop degenerate faces (repeated vertex or zero area), then keep the largest component,
     or all with >= min_faces faces (the largest if none has); voids=False also drops every
@@ -426,16 +445,7 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
     counts = np.bincount(lab)
     area_c = np.bincount(lab, weights=area2, minlength=counts.size)
     vol_c = np.bincount(lab, weights=vol6, minlength=counts.size)
-    if keep == "largest":
-        good = np.array([int(np.argmax(counts))])
-    else:
-        good = np.flatnonzero(counts >= min_faces)
-        if good.size == 0:
-            good = np.array([int(np.argmax(counts))])
-    if not voids:
-        good = good[vol_c[good] >= 0]
-        if good.size == 0:   # only cavities were left: keep the largest component after all
-            good = np.array([int(np.argmax(np.where(vol_c > 0, counts, -1)))])
+    good = select_components(counts, vol_c, keep=keep, min_faces=min_faces, voids=voids)
     n_void_drop = int((vol_c < 0).sum()) - int((vol_c[good] < 0).sum())
     if good.size < counts.size:
         is_good = np.zeros(counts.size, bool)
@@ -466,10 +476,11 @@ def _meshlab(call):
         raise SimplifyError(str(e).strip().splitlines()[0] if str(e).strip() else "pymeshlab failed") from None
 
 
-def simplify(v, f, target_faces: int, *, protect: np.ndarray | None = None):
+def simplify(v, f, target_faces: int, *, protect: np.ndarray | None = None, source: bool = False):
     """Quadric edge collapse to about target_faces faces, topology preserved (pymeshlab).
-    protect (F,) bool: faces left as they are (only the others are collapsed).
-    Returns (vertices (V, 3) float64, faces (F, 3) int32)."""
+    protect (F,) bool: faces left as they are (only the others are collapsed; the vertices
+    of protected faces keep their places). Returns (vertices (V, 3) float64, faces (F, 3)
+    int32), with source=True also (V,) int64: the input vertex each output vertex was."""
     import pymeshlab
     ms = pymeshlab.MeshSet()
     if protect is None:
@@ -478,10 +489,14 @@ def simplify(v, f, target_faces: int, *, protect: np.ndarray | None = None):
         ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(v, np.float64), face_matrix=np.asarray(f, np.int32),
                                    f_scalar_array=(~np.asarray(protect, bool)).astype(np.float64)))
         _meshlab(lambda: ms.compute_selection_by_condition_per_face(condselect="fq > 0.5"))
+    if source:   # vertex quality = input index; a collapse keeps one vertex and its quality
+        _meshlab(lambda: ms.compute_scalar_by_function_per_vertex(q="vi"))
     _meshlab(lambda: ms.meshing_decimation_quadric_edge_collapse(
         targetfacenum=int(target_faces), preservetopology=True, preservenormal=True, optimalplacement=True,
         planarquadric=True, qualitythr=0.3, autoclean=True, selected=protect is not None))
     m = ms.current_mesh()
+    if source:
+        return m.vertex_matrix(), m.face_matrix().astype(np.int32), m.vertex_scalar_array().astype(np.int64)
     return m.vertex_matrix(), m.face_matrix().astype(np.int32)
 
 
