@@ -56,40 +56,37 @@ def pct(values) -> str:
 
 def speed_vs_error(data: dict) -> str:
     sc = data["scenes"]
-    rows = {n: ({r["label"]: r for r in s["render"]}, {m["label"]: m for m in s["mesh"]}) for n, s in sc.items()}
-    r = [x[0] for x in rows.values()]
-    q, b = [x["eps=0.25px"] for x in r], [x["base"] for x in r]
-    it_change = max(abs(x["iterations=16"]["pixel_error"] - x["iterations=24"]["pixel_error"]) for x in r)
-    knob_change = max(abs(v["pixel_error"] - x["base"]["pixel_error"]) for x in r for k, v in x.items()
-                      if k.startswith(("bailout=", "step=")))
-    auto = [s["render_auto"] for s in sc.values()]
-    mesh_parts, none = [], []
-    for name, (_, m) in rows.items():
-        ok = [x for x in m.values() if x["chamfer_mm"] <= 1.0]
-        if ok:
-            best = min(ok, key=lambda x: x["seconds"])
-            mesh_parts.append(f"{name} `{best['label']}` ({best['seconds']:.2f} s)")
-        else:
-            best = min(m.values(), key=lambda x: x["chamfer_mm"])
-            none.append(f"{name} gets no closer than {best['chamfer_mm']:.2f} mm in the sweep (`{best['label']}`, "
-                        f"{best['seconds']:.2f} s)")
-    simp = [m["res=256 simplify=0.05"]["chamfer_mm"] / m["res=256"]["chamfer_mm"] - 1 for _, m in rows.values()]
+    views = [v for s in sc.values() for v in s["render_views"].values()]
+    rb = [b for v in views for b in v["budgets"]]
+    mb = [b for s in sc.values() for b in s["mesh_budgets"]]
+    plain = [next(r for r in v["rows"] if r["candidate"] == [1, 0.5, 12]) for v in views]
+    best = [max(v["rows"], key=lambda r: r["psnr_db"]) for v in views]
+    conv = [v["steps"][-1]["psnr_db"] - max(r["psnr_db"] for r in v["rows"]) for v in views]
+    msteps = [s["mesh"]["steps"][-1] for s in sc.values()]
+    mrows = [s["mesh"]["rows"] for s in sc.values()]
+    mh = [min(r["mean_mm"] for r in rows) for rows in mrows]
     scenes = " ".join(f"examples/{n}.toml" for n in sc)
+
+    def ratio(bs, key):
+        xs = [b[key] for b in bs if b[key] is not None]
+        return max(xs) if xs else float("nan")
     return "\n".join([
-        f"* **Renders:** ε is the setting that buys accuracy: a quarter-pixel ε costs "
-        f"{pct([a['de_evals'] / c['de_evals'] - 1 for a, c in zip(q, b)])} more DE evaluations than the default "
-        f"half pixel ({pct([a['seconds'] / c['seconds'] - 1 for a, c in zip(q, b)])} more wall time on these "
-        f"{span([c['seconds'] for c in b], '{:.2f}')} s renders) and cuts the share of pixels more than a footprint "
-        f"off the reference from {pct([c['pixel_error'] for c in b])} to {pct([a['pixel_error'] for a in q])} "
-        f"(silhouette IoU {span([c['iou'] for c in b], '{:.2f}')} → {span([a['iou'] for a in q], '{:.3f}')}). "
-        f"From 16 to 24 iterations the share of wrong pixels changes by at most {100 * it_change:.1f} points; "
-        f"bailout and step scale move it by up to {100 * knob_change:.1f} points. "
-        f"`iterations = \"auto\"` picks {span([a['iterations'] for a in auto])} at "
-        f"{span([a['evals_ratio_without_probe'] for a in auto], '{:.2f}')}× the DE evaluations of the cheapest "
-        f"sweep point with the same error, plus a {span([a['probe_s'] for a in auto], '{:.2f}')} s probe.",
-        "* **Meshes:** the fastest mesh within 1 mm (Chamfer, at 80 mm) of the converged one: "
-        + ", ".join(mesh_parts) + ("; " + "; ".join(none) if none else "") + ". Simplifying the resolution-256 "
-        f"mesh to 5 % of its faces changes its Chamfer error by at most {max(abs(100 * s) for s in simp):.1f} %.",
+        f"* **Render budgets** (`qjulia render --target-psnr DB` / `--quality`): {sum(b['met'] for b in rb)} of "
+        f"{len(rb)} budgets met when measured against the converged reference, each chosen by a model fitted "
+        f"without its scene; cost at most {ratio(rb, 'evals_ratio'):.2f}× the DE evaluations and "
+        f"{ratio(rb, 'time_ratio'):.2f}× the wall time of the cheapest swept setting that meets the budget, probe "
+        f"included.",
+        f"* **Renders:** the plain default (1 sample per pixel, ε half a pixel, 12 iterations) is "
+        f"{span([r['psnr_db'] for r in plain], '{:.1f}')} dB PSNR (SSIM {span([r['ssim'] for r in plain], '{:.2f}')}) "
+        f"from the converged image; the best swept setting reaches {span([r['psnr_db'] for r in best], '{:.1f}')} dB "
+        f"at {span([b['seconds'] / p['seconds'] for b, p in zip(best, plain)], '{:.0f}')}× the time. The references' "
+        f"last step is {span(conv, '{:.1f}')} dB above the best quoted PSNR (under a tenth of its MSE).",
+        f"* **Mesh budgets** (`qjulia mesh --tolerance MM`): {sum(b['met'] for b in mb)} of {len(mb)} met (symmetric "
+        f"Hausdorff to the finest reference, mm at 80 mm); cost at most {ratio(mb, 'time_ratio'):.2f}× the wall time "
+        f"of the cheapest swept mesh that meets it. The mesh references are not shown converged: their last step "
+        f"(256 → 512) is {span([m['mean_mm'] for m in msteps], '{:.2f}')} mm mean / "
+        f"{span([m['hausdorff_mm'] for m in msteps], '{:.1f}')} mm Hausdorff, against a smallest quoted mean error of "
+        f"{span(mh, '{:.2f}')} mm.",
         f"* Swept by `python tools/speed_vs_error.py {scenes} --out docs` in {data['elapsed_s'] / 60:.1f} min.",
     ])
 

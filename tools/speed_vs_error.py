@@ -1,19 +1,19 @@
-"""Speed against error: sweep render and mesh settings, measure time and error against
-converged references, write docs/speed_vs_error.md with tables and log-log plots.
+"""Speed against error: how long for how good, measured against references shown to converge;
+fits the error-budget cost model (qjulia/validate/budget_model.json) and checks the budgets.
 
     python tools/speed_vs_error.py examples/classic.toml examples/crane.toml examples/basilica.toml --out docs
 
-References (cached under --cache by a hash of the scene and settings):
-* render: 256 iterations, bailout >= 1e3, eps = a quarter pixel, step scale 0.5,
-  4x4 supersampling for the image (depth and mask from its 1x1 twin);
-* mesh: the next resolution above the sweep (x1.5) with twice the iterations.
-Errors: renders, the share of pixels that are wrong (hit/miss differs, or the
-depth is more than one pixel footprint off) over the union of hits, silhouette
-IoU and mean absolute image difference; meshes, symmetric Chamfer and
-Hausdorff distance to the reference (reference voxels and mm at the print size)
-and the silhouette IoU against the march. Times are medians of --repeats warm
-runs (JIT excluded); each mesh point runs in its own process so its peak RSS
-is its own.
+Renders (two views per scene): a reference sequence (qjulia.validate.accuracy:
+eps halving, iterations doubling, supersampling rising) with each step's difference, every
+budget candidate (supersampling x pixel_eps x iterations) with its PSNR and SSIM on the 8-bit
+image, silhouette IoU and depth error in pixel footprints against the finest reference, the
+probe, and three PSNR budgets chosen by a model fitted without the scene.
+Meshes: a reference sequence (resolution doubling at the scene's iterations), raw and
+simplified meshes at several resolutions (each in its own process, so its peak RSS is its
+own) with exact point-to-surface distances in mm at the 80 mm print (symmetric Hausdorff,
+mean, p99) and the silhouette IoU against the march, and three tolerance budgets.
+Times: medians of --repeats warm runs (compilation excluded); references are cached under
+--cache by a hash of the scene and settings.
 """
 from __future__ import annotations
 
@@ -32,9 +32,9 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from qjulia import Scene, render  # noqa: E402
-from qjulia.march.camera import PinholeCamera  # noqa: E402
 from qjulia.march.framing import frame_scene  # noqa: E402
-from qjulia.march.detail import REFERENCE_ITERATIONS  # noqa: E402
+from qjulia.validate import accuracy as A  # noqa: E402
+from qjulia.validate import budget as B  # noqa: E402
 
 
 # ----------------------------------------------------------------------------
@@ -63,90 +63,109 @@ def base_render_scene(scene: Scene, size: int) -> Scene:
 
 
 # ----------------------------------------------------------------------------
-# render sweep
+# render sweep: references shown to converge, every budget candidate, the probe
 
-def render_reference(scene: Scene, size: int, cache: Path) -> dict:
-    """Converged render reference: image (4x4 ssaa), hit mask and depth (1x1), cached."""
-    ref_scene = with_julia(scene, iterations=REFERENCE_ITERATIONS, bailout=max(1e3, scene.julia.bailout))
-    ref_scene = with_render(base_render_scene(ref_scene, size), epsilon="pixel", pixel_eps=0.25, step_scale=0.5,
-                            max_steps=20000)
-    key = _key({"kind": "render-ref", "scene": ref_scene.to_dict()})
+VIEWS = (None, (60.0, 20.0))   # the scene's own camera, and an orbit (azimuth, elevation) degrees
+
+
+def view_scene(scene: Scene, size: int, view) -> Scene:
+    from qjulia.march.camera import orbit_spec
+    s = scene if view is None else dataclasses.replace(scene, camera=orbit_spec(scene.camera, *view))
+    return base_render_scene(s, size)
+
+
+def _cached_reference(s: Scene, level: int, cache: Path):
+    key = _key({"kind": "render-ref-v2", "level": level, "scene": s.to_dict()})
     f = cache / f"render-{key}.npz"
     if f.exists():
-        z = np.load(f)
-        return {k: z[k] for k in z.files}
-    one = render(ref_scene)
-    img = render(with_render(ref_scene, ssaa=4)).image
-    out = {"image": img, "hit": one.hits.hit, "t": one.hits.t}
+        z = np.load(f, allow_pickle=False)
+        return A.RenderReference(z["image8"], z["hit"], z["t"], float(z["pixel_angle"]),
+                                 json.loads(str(z["settings"])), float(z["seconds"]), int(z["de_evals"]))
+    r = A.render_reference(s, level)
     cache.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(f, **out)
-    return out
+    np.savez_compressed(f, image8=r.image8, hit=r.hit, t=r.t, pixel_angle=r.pixel_angle,
+                        settings=json.dumps(r.settings), seconds=r.seconds, de_evals=r.de_evals)
+    return r
 
 
-def render_errors(res, ref: dict, cam: PinholeCamera) -> dict:
-    a, b = res.hits.hit, ref["hit"]
-    union = a | b
-    both = a & b
-    foot = ref["t"][both] * cam.pixel_angle
-    off = np.abs(res.hits.t[both] - ref["t"][both]) > foot
-    wrong = int((a != b).sum() + off.sum())
-    return {"pixel_error": wrong / max(int(union.sum()), 1),
-            "iou": float(both.sum() / max(union.sum(), 1)),
-            "depth_off_share": float(off.mean()) if off.size else 0.0,
-            "image_mae": float(np.abs(res.image - ref["image"]).mean())}
-
-
-def timed_render(scene: Scene, repeats: int):
-    times, res = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        res = render(scene)
-        times.append(time.perf_counter() - t0)
-    return res, float(np.median(times))
-
-
-def render_points(scene: Scene) -> list:
-    """One factor at a time around the scene's own settings (label, scene)."""
-    pts = [("base", scene)]
-    for n in (6, 8, 10, 16, 24):
-        pts.append((f"iterations={n}", with_julia(scene, iterations=n)))
-    pts.append(("iterations=auto", with_julia(scene, iterations="auto")))
-    for b in (4.0, 256.0, 1e4):
-        if b >= max(2.0, scene.julia.escape_radius):
-            pts.append((f"bailout={b:g}", with_julia(scene, bailout=b)))
-    for e in (0.125, 0.25, 1.0, 2.0, 4.0):
-        pts.append((f"eps={e:g}px", with_render(scene, pixel_eps=e)))
-    for e in (1e-3, 1e-2):
-        pts.append((f"eps={e:g}", with_render(scene, epsilon=e)))
-    for k in (0.5, 0.75):
-        pts.append((f"step={k:g}", with_render(scene, step_scale=k)))
-    pts.append(("ssaa=2", with_render(scene, ssaa=2)))
-    return pts
-
-
-def sweep_render(scene: Scene, size: int, repeats: int, cache: Path) -> list:
-    base = base_render_scene(scene, size)
-    ref = render_reference(base, size, cache)
-    cam = PinholeCamera.from_spec(base.camera, size, size)
+def render_view(s: Scene, repeats: int, cache: Path) -> dict:
+    """One view: the reference sequence and its steps, the probe, every candidate's cost and
+    errors against the finest reference."""
+    refs = [_cached_reference(s, k, cache) for k in range(len(A.RENDER_REFERENCE_LEVELS))]
+    steps = [A.reference_step(refs[i], refs[i + 1]) for i in range(len(refs) - 1)]
+    ref = refs[-1]
+    B.render_probe(s)   # warm (compiles the crop sizes' kernels once)
+    probe = min((B.render_probe(s) for _ in range(repeats)), key=lambda p: p["seconds"])
     rows = []
-    for label, s in render_points(base):
-        res, dt = timed_render(s, repeats)
-        hits = res.hits
-        if s.render.ssaa > 1:  # per pixel: hit when most sub-samples hit, depth their mean
-            n = s.render.ssaa
-            hh = hits.hit.reshape(size, n, size, n)
-            tt = np.where(hh, hits.t.reshape(size, n, size, n), 0.0)
-            cnt = hh.sum(axis=(1, 3))
-            t = np.where(cnt > 0, tt.sum(axis=(1, 3)) / np.maximum(cnt, 1), np.inf)
-            hits = dataclasses.replace(hits, hit=cnt * 2 >= n * n, t=t)
-            res = dataclasses.replace(res, hits=hits)
-        row = {"label": label, "seconds": dt, "de_evals": res.stats["de_evals"],
-               "iterations": res.stats["iterations"],
-               "probe_s": res.stats.get("iterations_auto", {}).get("probe_s", 0.0),
-               "probe_de_evals": res.stats.get("iterations_auto", {}).get("probe_de_evals", 0),
-               **render_errors(res, ref, cam)}
-        rows.append(row)
-    return rows
+    for cand in B.RENDER_CANDIDATES:
+        sc = B.apply_render(s, cand)
+        times, res = [], None
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            res = render(sc)
+            times.append(time.perf_counter() - t0)
+        hit, t = A.per_pixel_hits(res.hits.hit, res.hits.t, cand[0])
+        e = A.render_errors(res.image, hit, t, ref)
+        mse = 255.0 ** 2 / 10 ** (e["psnr_db"] / 10) if np.isfinite(e["psnr_db"]) else 0.0
+        rows.append({"candidate": list(cand), "label": f"ssaa={cand[0]} eps={cand[1]:g}px it={cand[2]}",
+                     "seconds": float(np.median(times)), "de_evals": int(res.stats["de_evals"]), "mse": mse, **e})
+    return {"references": [{**r.settings, "seconds": r.seconds, "de_evals": r.de_evals} for r in refs],
+            "steps": steps, "probe": probe, "rows": rows}
+
+
+def fit_render_model(views: dict, exclude: str | None = None) -> dict:
+    """The render cost model from the views (name -> view), leaving out the views of scene
+    `exclude`: per candidate, non-negative least-squares coefficients on the probe features
+    (predicting the MSE against the finest reference), the safety factor (largest measured /
+    predicted ratio) and the median cost relative to the first candidate (DE evaluations)."""
+    from scipy.optimize import nnls
+    use = [v for k, v in views.items() if k.split("@")[0] != exclude]
+    X = np.array([B.features(v["probe"]) for v in use])
+    cands = []
+    for i, cand in enumerate(B.RENDER_CANDIDATES):
+        y = np.array([v["rows"][i]["mse"] for v in use])
+        # relative least squares: each view weighted by 1 / its MSE (errors in dB, not in units)
+        w = 1.0 / np.maximum(y, 1e-9)
+        coef, _ = nnls(X * w[:, None], y * w)
+        pred = np.maximum(X @ coef, 1e-12)
+        costs = [v["rows"][i]["de_evals"] / v["rows"][0]["de_evals"] for v in use]
+        cands.append({"candidate": list(cand), "coef": [float(c) for c in coef],
+                      "safety": float(max(1.0, (y / pred).max())), "cost": float(np.median(costs))})
+    cands.sort(key=lambda c: c["cost"])
+    return {"candidates": cands, "features": ["eps_mse", "grad_mse"],
+            "trained_on": sorted(k for k in views if k.split("@")[0] != exclude)}
+
+
+def budget_targets(rows, ceiling: float = float("inf")) -> list:
+    """Three budgets per view, spread over the PSNR the candidates reach (0.5 dB steps), at
+    most `ceiling` (the references' last step less 10 dB: what they can verify)."""
+    p = sorted(r["psnr_db"] for r in rows)
+    lo, hi = p[0], min(p[-1], ceiling)
+    return [float(np.floor(2 * (lo + f * (hi - lo))) / 2) for f in (0.25, 0.55, 0.85)]
+
+
+def check_render_budgets(name: str, view: dict, s: Scene, model: dict) -> list:
+    """For each budget: the choice (by the model, which may not have seen this scene), its
+    measured error and cost, against the cheapest swept candidate that meets the budget."""
+    out = []
+    rows = {tuple(r["candidate"]): r for r in view["rows"]}
+    for target in budget_targets(view["rows"], view["steps"][-1]["psnr_db"] - 10.0):
+        t0 = time.perf_counter()
+        _, info = B.choose_render(s, target, model={"render": model})
+        choose_s = time.perf_counter() - t0
+        ch = rows[(info["ssaa"], info["pixel_eps"], info["iterations"])]
+        meets = [r for r in view["rows"] if r["psnr_db"] >= target]
+        cheapest_ev = min(meets, key=lambda r: r["de_evals"]) if meets else None
+        cheapest_s = min(meets, key=lambda r: r["seconds"]) if meets else None
+        ev = ch["de_evals"] + info["probe_de_evals"]
+        sec = ch["seconds"] + choose_s
+        out.append({"target_psnr_db": target, "choice": ch["label"], "predicted_psnr_db": info["predicted_psnr_db"],
+                    "measured_psnr_db": ch["psnr_db"], "met": ch["psnr_db"] >= target,
+                    "seconds": sec, "probe_s": choose_s, "de_evals": ev,
+                    "cheapest_label": cheapest_ev["label"] if cheapest_ev else None,
+                    "evals_ratio": ev / cheapest_ev["de_evals"] if cheapest_ev else None,
+                    "time_ratio": sec / cheapest_s["seconds"] if cheapest_s else None})
+    return out
 
 
 # ----------------------------------------------------------------------------
@@ -156,7 +175,7 @@ CHILD_FLAG = "--_mesh-child"
 
 
 def mesh_child(args: list) -> int:
-    """Run one mesh job; write the mesh (scene units) to an npz; print stats JSON."""
+    """Run one mesh job; write the printed mesh (scene units) to an npz; print stats JSON."""
     import resource
     spec = json.loads(args[0])
     out = Path(args[1])
@@ -165,241 +184,281 @@ def mesh_child(args: list) -> int:
     warm_up()
     s = Scene.from_dict(spec["scene"])
     t0 = time.perf_counter()
-    res = mesh(s, target_faces=spec.get("target_faces") or None, simplify=bool(spec.get("target_faces")))
+    tol = spec.get("tolerance_mm")
+    res = mesh(s, max_error_mm=tol or None, simplify=bool(tol))
     dt = time.perf_counter() - t0
     np.savez(out, v=res.to_scene(res.vertices), f=res.faces)
     st = {k: res.stats[k] for k in ("de_evals", "faces", "iterations", "voxel", "level", "scale_mm_per_unit")}
     st["seconds"] = dt
-    st["probe_s"] = res.stats.get("iterations_auto", {}).get("probe_s", 0.0)
-    st["probe_de_evals"] = res.stats.get("iterations_auto", {}).get("probe_de_evals", 0)
     st["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(st))
     return 0
 
 
-def run_mesh_point(scene: Scene, target_faces: int, tmp: Path) -> tuple[dict, np.ndarray, np.ndarray]:
-    spec = {"scene": scene.to_dict(), "target_faces": target_faces}
+def run_mesh_point(scene: Scene, tolerance_mm: float, tmp: Path) -> tuple[dict, np.ndarray, np.ndarray]:
+    """One mesh job in its own process (its peak RSS is its own): (stats, vertices (V, 3)
+    scene units, faces (F, 3)); tolerance_mm 0 = the raw marching-cubes mesh."""
+    spec = {"scene": scene.to_dict(), "tolerance_mm": tolerance_mm}
     out = tmp / f"m-{_key(spec)}.npz"
     p = subprocess.run([sys.executable, __file__, CHILD_FLAG, json.dumps(spec), str(out)],
-                       capture_output=True, text=True, check=True)
+                       capture_output=True, text=True)
+    if p.returncode != 0:
+        raise RuntimeError(f"mesh child failed: {p.stderr.strip().splitlines()[-1] if p.stderr.strip() else p.returncode}")
     st = json.loads(p.stdout.strip().splitlines()[-1])
     z = np.load(out)
     return st, z["v"], z["f"]
 
 
-def surface_samples(v: np.ndarray, f: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
-    """n points uniformly on the triangle mesh (area-weighted), fixed seed."""
-    rng = np.random.default_rng(seed)
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    idx = rng.choice(len(f), size=n, p=area / area.sum())
-    r1 = np.sqrt(rng.random(n))[:, None]
-    r2 = rng.random(n)[:, None]
-    return (1 - r1) * a[idx] + r1 * (1 - r2) * b[idx] + r1 * r2 * c[idx]
+#: mesh reference sequence: resolutions at the scene's own iterations (the surface the scene
+#: asks for), the level half a voxel (auto); samples per direction for the exact distances
+MESH_REFERENCES = (256, 512)
+MESH_TOLERANCES_MM = (0.025, 0.1)   # the first is the default print tolerance
+MESH_SAMPLES = 100_000
 
 
-def chamfer_hausdorff(va, fa, vb, fb, n: int = 60000) -> tuple[float, float]:
-    """Symmetric Chamfer (mean of the two mean distances) and Hausdorff (max) by surface sampling."""
-    from scipy.spatial import cKDTree
-    pa, pb = surface_samples(va, fa, n), surface_samples(vb, fb, n, seed=1)
-    da, _ = cKDTree(pb).query(pa)
-    db, _ = cKDTree(pa).query(pb)
-    return float(0.5 * (da.mean() + db.mean())), float(max(da.max(), db.max()))
-
-
-def march_iou(scene: Scene, v, f, level, voxel, iterations, size=192, views=6) -> float:
-    from qjulia.validate.report import validate_mesh
-    rep, _ = validate_mesh(scene, v, f, level=level, voxel=voxel, iterations=iterations, views=views,
-                           size=(size, size))
-    return rep.summary["min_iou"]
-
-
-def mesh_points(scene: Scene, resolutions) -> list:
-    """(label, scene, target_faces ratio or 0)."""
-    base_n = resolutions[len(resolutions) // 2]
-    pts = [(f"res={n}", with_mesh(scene, resolution=n), 0.0) for n in resolutions]
-    for it in (6, 8, 16):
-        pts.append((f"res={base_n} it={it}", with_mesh(with_julia(scene, iterations=it), resolution=base_n), 0.0))
-    pts.append((f"res={base_n} it=auto", with_mesh(with_julia(scene, iterations="auto"), resolution=base_n), 0.0))
-    top = resolutions[-1]
-    for r in (0.5, 0.2, 0.1, 0.05):
-        pts.append((f"res={top} simplify={r:g}", with_mesh(scene, resolution=top), r))
-    return pts
-
-
-def sweep_mesh(scene: Scene, resolutions, cache: Path, tmp: Path) -> list:
-    it = scene.julia.iterations if scene.julia.iterations != "auto" else 12
-    ref_n = int(round(resolutions[-1] * 1.5))
-    ref_scene = with_mesh(with_julia(scene, iterations=2 * it), resolution=ref_n)
-    key = _key({"kind": "mesh-ref", "scene": ref_scene.to_dict()})
+def _mesh_ref(scene: Scene, n: int, cache: Path, tmp: Path):
+    rs = with_mesh(scene, resolution=n)
+    key = _key({"kind": "mesh-ref-v2", "scene": rs.to_dict()})
     f = cache / f"mesh-{key}.npz"
     if f.exists():
         z = np.load(f)
-        vr, fr, ref_voxel = z["v"], z["f"], float(z["voxel"])
-    else:
-        st, vr, fr = run_mesh_point(ref_scene, 0, tmp)
-        ref_voxel = st["voxel"]
-        cache.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(f, v=vr, f=fr, voxel=ref_voxel)
+        return json.loads(str(z["stats"])), z["v"], z["f"]
+    st, v, fc = run_mesh_point(rs, 0.0, tmp)
+    cache.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(f, v=v, f=fc, stats=json.dumps(st))
+    return st, v, fc
+
+
+def march_iou(scene: Scene, v, f, st, size=160, views=4) -> float:
+    """The smallest silhouette IoU of the mesh (scene units) against the march over views."""
+    from qjulia.validate.report import validate_mesh
+    rep, _ = validate_mesh(scene, v, f, level=st["level"], voxel=st["voxel"], iterations=st["iterations"],
+                           views=views, size=(size, size))
+    return rep.summary["min_iou"]
+
+
+def sweep_mesh(scene: Scene, resolutions, cache: Path, tmp: Path) -> dict:
+    """Reference sequence and its steps; every (resolution, tolerance) point's cost and
+    exact errors in mm at the print size against the finest reference."""
+    refs = [_mesh_ref(scene, n, cache, tmp) for n in MESH_REFERENCES]
+    str_, vr, fr = refs[-1]
+    mm = str_["scale_mm_per_unit"]   # one scale for every mesh: errors in mm at the print size
+    ix = A.SurfaceIndex(vr, fr)
+    steps = [A.mesh_distances(refs[i][1], refs[i][2], refs[i + 1][1], refs[i + 1][2], mm_per_unit=mm,
+                              max_samples=MESH_SAMPLES, index_b=ix if i + 1 == len(refs) - 1 else None)
+             for i in range(len(refs) - 1)]
     rows = []
-    faces_top = None
-    for label, s, ratio in mesh_points(scene, resolutions):
-        tf = 0
-        if ratio:
-            if faces_top is None:
-                faces_top = run_mesh_point(s, 0, tmp)[0]["faces"]
-            tf = max(int(faces_top * ratio), 100)
-        st, v, fc = run_mesh_point(s, tf, tmp)
-        ch, hd = chamfer_hausdorff(v, fc, vr, fr)
-        mm = st["scale_mm_per_unit"]
-        rows.append({"label": label, "seconds": st["seconds"], "probe_s": st["probe_s"],
-                     "probe_de_evals": st["probe_de_evals"],
-                     "de_evals": st["de_evals"], "faces": st["faces"],
-                     "iterations": st["iterations"], "peak_rss_mb": st["peak_rss_mb"],
-                     "chamfer_vox": ch / ref_voxel, "hausdorff_vox": hd / ref_voxel,
-                     "chamfer_mm": ch * mm, "hausdorff_mm": hd * mm,
-                     "march_iou": march_iou(s, v, fc, st["level"], st["voxel"], st["iterations"])})
-    return rows, ref_n
+    for n in resolutions:
+        for tol in MESH_TOLERANCES_MM:
+            s = with_mesh(scene, resolution=n)
+            st, v, fc = run_mesh_point(s, tol, tmp)
+            d = A.mesh_distances(v, fc, vr, fr, mm_per_unit=mm, max_samples=MESH_SAMPLES, index_b=ix)
+            rows.append({"label": f"res={n}" + (f" tol={tol:g}mm" if tol else " raw"), "resolution": n,
+                         "tolerance_mm": tol, "seconds": st["seconds"], "de_evals": st["de_evals"],
+                         "faces": st["faces"], "iterations": st["iterations"], "peak_rss_mb": st["peak_rss_mb"],
+                         "voxel_mm": st["voxel"] * mm, "march_iou": march_iou(s, v, fc, st), **d})
+    return {"references": [{"resolution": n, "iterations": r[0]["iterations"], "faces": r[0]["faces"],
+                            "seconds": r[0]["seconds"]} for n, r in zip(MESH_REFERENCES, refs)],
+            "steps": steps, "rows": rows, "index": ix}
+
+
+def fit_mesh_model(scenes: dict, exclude: str | None = None) -> dict:
+    """Mesh model: per swept resolution, the largest symmetric Hausdorff error (mm at an
+    80 mm print) of the meshes simplified at the default tolerance, over the scenes
+    (leaving out `exclude`)."""
+    use = [v for k, v in scenes.items() if k != exclude]
+    res = sorted({r["resolution"] for v in use for r in v["rows"]})
+    worst = [max(r["hausdorff_mm"] for v in use for r in v["rows"]
+                 if r["resolution"] == n and r["tolerance_mm"] == MESH_TOLERANCES_MM[0]) for n in res]
+    return {"resolutions": res, "hausdorff_mm_at_80": [float(w) for w in worst], "simplify_share": 0.2,
+            "trained_on": sorted(k for k in scenes if k != exclude)}
+
+
+def mesh_budget_targets(rows) -> list:
+    """Three tolerances (mm) spread geometrically over the raw meshes' Hausdorff errors."""
+    h = sorted(r["hausdorff_mm"] for r in rows if r["tolerance_mm"] == MESH_TOLERANCES_MM[0])
+    lo, hi = h[0], h[-1]
+    return [float(f"{lo * (hi / lo) ** f:.2g}") for f in (0.3, 0.6, 0.9)]
+
+
+def check_mesh_budgets(scene: Scene, sweep: dict, model: dict, cache: Path, tmp: Path) -> list:
+    """For each tolerance: the model's choice run and measured against the finest reference,
+    against the cheapest swept point that meets the tolerance."""
+    st_r, vr, fr = _mesh_ref(scene, MESH_REFERENCES[-1], cache, tmp)
+    mm = st_r["scale_mm_per_unit"]
+    out = []
+    for tol in mesh_budget_targets(sweep["rows"]):
+        t0 = time.perf_counter()
+        s, info = B.choose_mesh(scene, tol, model={"mesh": model})
+        choose_s = time.perf_counter() - t0
+        st, v, fc = run_mesh_point(s, info["simplify_tolerance_mm"], tmp)
+        d = A.mesh_distances(v, fc, vr, fr, mm_per_unit=mm, max_samples=MESH_SAMPLES, index_b=sweep["index"])
+        meets = [r for r in sweep["rows"] if r["hausdorff_mm"] <= tol]
+        ch_s = min(meets, key=lambda r: r["seconds"]) if meets else None
+        ch_e = min(meets, key=lambda r: r["de_evals"]) if meets else None
+        sec = st["seconds"] + choose_s
+        out.append({"tolerance_mm": tol, "choice": f"res={info['resolution']} tol={info['simplify_tolerance_mm']:.3g}mm",
+                    "predicted_raw_mm": info["predicted_raw_mm"], "measured_hausdorff_mm": d["hausdorff_mm"],
+                    "measured_mean_mm": d["mean_mm"], "faces": st["faces"], "met": d["hausdorff_mm"] <= tol,
+                    "seconds": sec, "de_evals": st["de_evals"],
+                    "cheapest_label": ch_s["label"] if ch_s else None,
+                    "time_ratio": sec / ch_s["seconds"] if ch_s else None,
+                    "evals_ratio": st["de_evals"] / ch_e["de_evals"] if ch_e else None})
+    return out
 
 
 # ----------------------------------------------------------------------------
 # report
 
-def pareto(rows, x: str, y: str) -> list:
-    """Indices of the rows not dominated in (x, y), both smaller-is-better."""
-    idx = sorted(range(len(rows)), key=lambda i: (rows[i][x], rows[i][y]))
+def pareto(rows, x: str, y: str, sign: float = 1.0) -> list:
+    """Indices of the rows not dominated in (x, sign * y), both smaller-is-better."""
+    idx = sorted(range(len(rows)), key=lambda i: (rows[i][x], sign * rows[i][y]))
     front, best = [], float("inf")
     for i in idx:
-        if rows[i][y] < best:
+        if sign * rows[i][y] < best:
             front.append(i)
-            best = rows[i][y]
+            best = sign * rows[i][y]
     return front
 
 
-def auto_check(rows, err: str) -> dict | None:
-    """Auto's time against the fastest sweep point whose error is no worse."""
-    auto = [r for r in rows if r["label"].endswith("auto")]
-    if not auto:
-        return None
-    a = auto[0]
-    ok = [r for r in rows if r[err] <= a[err] * 1.0000001 + 1e-12]
-    best = min(ok, key=lambda r: r["seconds"])
-    cheapest = min(ok, key=lambda r: r["de_evals"])
-    job = a["seconds"] - a.get("probe_s", 0.0)
-    ev = {"evals_best_label": cheapest["label"],
-          "evals_ratio": (a["de_evals"] + a.get("probe_de_evals", 0)) / cheapest["de_evals"],
-          "evals_ratio_without_probe": a["de_evals"] / cheapest["de_evals"]}
-    return {"auto": a["label"], "iterations": a["iterations"], "error": a[err], "seconds": a["seconds"],
-            "probe_s": a.get("probe_s", 0.0), "best_label": best["label"], "best_seconds": best["seconds"],
-            "time_ratio": a["seconds"] / best["seconds"], "time_ratio_without_probe": job / best["seconds"],
-            "on_front": a["seconds"] <= 1.1 * best["seconds"],
-            "on_front_without_probe": job <= 1.1 * best["seconds"], **ev}
-
-
-def plot(rows, x, y, path: Path, title: str, xlabel: str, ylabel: str) -> None:
+def plot(rows, x, y, path: Path, title: str, xlabel: str, ylabel: str, *, sign: float = 1.0, logy: bool = True,
+         budgets=(), budget_key: str = "", choice_key: str = "") -> None:
+    """Scatter of every point, the Pareto front in red, and each budget as a dashed line
+    with its choice as a blue star (labels only on the front and the choices, offset so
+    that they do not overlap)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(5.5, 4.0), dpi=100)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=100)
     xs = np.array([r[x] for r in rows])
-    ys = np.maximum(np.array([r[y] for r in rows]), 1e-6)
-    ax.scatter(xs, ys, c="0.5", s=18, zorder=2)
-    fr = pareto(rows, x, y)
-    ax.plot(xs[fr], ys[fr], "-o", color="tab:red", ms=5, lw=1.2, label="Pareto front", zorder=3)
-    for r, xx, yy in zip(rows, xs, ys):
-        ax.annotate(r["label"], (xx, yy), fontsize=6, xytext=(3, 2), textcoords="offset points")
-        if r["label"].endswith("auto"):
-            ax.scatter([xx], [yy], marker="*", s=120, color="tab:blue", zorder=4, label="auto")
+    ys = np.array([r[y] for r in rows], dtype=float)
+    if logy:
+        ys = np.maximum(ys, 1e-6)
+    ax.scatter(xs, ys, c="0.6", s=14, zorder=2, label="swept settings")
+    fr = pareto(rows, x, y, sign)
+    ax.plot(xs[fr], ys[fr], "-o", color="tab:red", ms=4, lw=1.2, label="Pareto front", zorder=3)
+    for k, i in enumerate(fr):
+        ax.annotate(rows[i]["label"], (xs[i], ys[i]), fontsize=6, xytext=(4, -9 if k % 2 else 4),
+                    textcoords="offset points")
+    by_label = {r["label"]: (xx, yy) for r, xx, yy in zip(rows, xs, ys)}
+    for j, b in enumerate(budgets):
+        ax.axhline(b[budget_key], color="tab:blue", lw=0.6, ls="--", zorder=1)
+        if b[choice_key] in by_label:
+            xx, yy = by_label[b[choice_key]]
+            ax.scatter([xx], [yy], marker="*", s=110, color="tab:blue", zorder=4,
+                       label="budget's choice" if j == 0 else None)
     ax.set_xscale("log")
-    ax.set_yscale("log")
+    if logy:
+        ax.set_yscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", lw=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
 
 
-RENDER_THRESHOLDS = (0.5, 0.2, 0.05)
-MESH_THRESHOLDS_MM = (1.0, 0.5)
-
-
-def _fastest_within(rows, err: str, thr: float):
-    """The fastest row whose error is at most thr, or None."""
-    ok = [x for x in rows if x[err] <= thr]
-    return min(ok, key=lambda x: x["seconds"]) if ok else None
-
-
-def headline(results: dict) -> list:
-    """The fastest settings that reach a given error, per scene (drawn from the sweep)."""
-    head = ["## Headline", ""]
-    for name, r in results["scenes"].items():
-        parts = [f"≤ {100 * t:g} % wrong pixels: `{b['label']}` ({b['seconds']:.3f} s)"
-                 for t in RENDER_THRESHOLDS if (b := _fastest_within(r["render"], "pixel_error", t))]
-        best = min(r["render"], key=lambda x: x["pixel_error"])
-        parts.append(f"most accurate: `{best['label']}` ({100 * best['pixel_error']:.1f} %, {best['seconds']:.3f} s)")
-        head.append(f"* **{name}**, render: " + "; ".join(parts) + ".")
-        parts = [f"Chamfer ≤ {t:g} mm at 80 mm: `{b['label']}` ({b['seconds']:.2f} s)"
-                 for t in MESH_THRESHOLDS_MM if (b := _fastest_within(r["mesh"], "chamfer_mm", t))]
-        best = min(r["mesh"], key=lambda x: x["chamfer_mm"])
-        parts.append(f"most accurate in the sweep: `{best['label']}` ({best['chamfer_mm']:.3f} mm, "
-                     f"{best['seconds']:.2f} s)")
-        head.append(f"* **{name}**, mesh: " + "; ".join(parts) + ".")
-    return head
+def _f(x, fmt):
+    return "—" if x is None else format(x, fmt)
 
 
 def write_report(results: dict, out: Path, args) -> str:
-    lines = ["# Speed against error", "",
-             f"Regenerate: `python tools/speed_vs_error.py {' '.join(args.scenes)} --out {args.out}` "
-             f"({results['elapsed_s'] / 60:.1f} min on the 2-core machine). Renders at {args.render_size}², "
-             f"meshes at {', '.join(map(str, args.resolutions))}; times are medians of {args.repeats} warm runs.",
-             "", "Render error: share of pixels wrong (hit/miss differs from the reference, or depth more than one "
-             "pixel footprint off) over the union of hits. Mesh error: symmetric Chamfer distance to the "
-             "reference mesh in reference voxels. Reference settings are in the tool's docstring.", ""]
-    lines += headline(results) + ["", "Reading the render tables: the default eps (half a pixel) puts "
-              "the surface about a pixel in front of the quarter-pixel reference on many pixels, so most of "
-              "the 'wrong' pixels at the defaults are a systematic depth offset, not a missed silhouette (IoU "
-              "stays above 0.97). Iterations stop mattering for renders at 14-16 (every point with DE > eps "
-              "escapes sooner); bailout and step scale barely move the error. For meshes, resolution buys "
-              "accuracy until the iteration count sets the floor; simplification to 5 % of the faces costs "
-              "almost no Chamfer error but most of the time.", ""]
+    L = ["# Speed against error", "",
+         f"Regenerate: `python tools/speed_vs_error.py {' '.join(args.scenes)} --out {args.out}` "
+         f"({results['elapsed_s'] / 60:.1f} min on the 2-core machine). Renders at {args.render_size}², two views per "
+         f"scene; meshes at {', '.join(map(str, args.resolutions))} cells, {MESH_TOLERANCES_MM} mm simplification, "
+         f"80 mm prints. Times: medians of {args.repeats} warm runs (compilation excluded).", "",
+         "**Render error** is measured on the displayed 8-bit image against the finest reference "
+         "(PSNR in dB, SSIM), with the silhouette IoU and the depth error in pixel footprints at the reference "
+         "surface. **Mesh error** is the exact point-to-surface distance in mm at the print size between the mesh "
+         "and the finest reference mesh, both ways (symmetric Hausdorff, mean). **Budgets** are chosen by a cost model "
+         "fitted with the scene left out (the scene's budgets come from a model that never saw it).", "",
+         "## Headline", ""]
+    rb = [b for r in results["scenes"].values() for v in r["render_views"].values() for b in v["budgets"]]
+    mb = [b for r in results["scenes"].values() for b in r["mesh_budgets"]]
+    def _summ(bs):
+        met = sum(b["met"] for b in bs)
+        er = [b["evals_ratio"] for b in bs if b["evals_ratio"] is not None]
+        tr = [b["time_ratio"] for b in bs if b["time_ratio"] is not None]
+        return met, len(bs), max(er) if er else float("nan"), max(tr) if tr else float("nan"), \
+            float(np.median(tr)) if tr else float("nan")
+    m, n, er, tr, tmed = _summ(rb)
+    L.append(f"* Render budgets (`--target-psnr`): {m} of {n} met when measured; cost against the cheapest swept "
+             f"setting that meets the budget, probe included: at most {er:.2f}× by DE evaluations, at most {tr:.2f}× "
+             f"(median {tmed:.2f}×) by wall time.")
+    m, n, er, tr, tmed = _summ(mb)
+    L.append(f"* Mesh budgets (`--tolerance`): {m} of {n} met when measured; cost at most {er:.2f}× by DE "
+             f"evaluations, at most {tr:.2f}× (median {tmed:.2f}×) by wall time against the cheapest swept point that "
+             f"meets it.")
+    L.append("* References converge: the last step of every reference sequence is printed below, with the ratio "
+             "to the smallest error the report quotes.")
+    L.append("")
     for name, r in results["scenes"].items():
-        lines += [f"## {name}", "", f"![render]({name}_render.png) ![mesh]({name}_mesh.png)", "",
-                  "| render setting | s | DE evals | it. | wrong px % | IoU | depth off % | image MAE |",
+        L += [f"## {name}", ""]
+        for vname, v in r["render_views"].items():
+            L += [f"### render, view {vname}", "", f"![render]({name}_{vname}_render.png)", "",
+                  "Reference sequence (each level: ε halved, iterations doubled, more supersampling); the step is "
+                  "the level against the next one:", "",
+                  "| level | pixel_eps | iterations | ssaa | s | step PSNR dB | step SSIM | step IoU | step depth mean px |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+            for i, ref in enumerate(v["references"]):
+                st = v["steps"][i] if i < len(v["steps"]) else None
+                L.append(f"| {i} | {ref['pixel_eps']:g} | {ref['iterations']} | {ref['ssaa']} | {ref['seconds']:.2f} | "
+                         + (f"{st['psnr_db']:.1f} | {st['ssim']:.4f} | {st['iou']:.4f} | {st['depth_mean_px']:.3f} |"
+                            if st else "(finest) | | | |"))
+            best = max(x["psnr_db"] for x in v["rows"])
+            last = v["steps"][-1]
+            L += ["", f"Convergence: the last step is {last['psnr_db']:.1f} dB, {last['psnr_db'] - best:.1f} dB above the "
+                  f"best quoted PSNR ({best:.1f} dB), i.e. its MSE is {10 ** (-(last['psnr_db'] - best) / 10):.3f} of the "
+                  f"smallest quoted MSE; depth step {last['depth_mean_px']:.3f} px against the smallest quoted depth "
+                  f"error {min(x['depth_mean_px'] for x in v['rows']):.3f} px.", "",
+                  "| setting | s | DE evals | PSNR dB | SSIM | IoU | depth mean px | depth p95 px |",
                   "|---|---|---|---|---|---|---|---|"]
-        fr = set(pareto(r["render"], "seconds", "pixel_error"))
-        for i, x in enumerate(r["render"]):
-            star = " ★" if i in fr else ""
-            lines.append(f"| {x['label']}{star} | {x['seconds']:.3f} | {x['de_evals']:,} | {x['iterations']} | "
-                         f"{100 * x['pixel_error']:.2f} | {x['iou']:.4f} | {100 * x['depth_off_share']:.2f} | "
-                         f"{x['image_mae']:.4f} |")
-        lines += ["", f"Mesh reference: resolution {r['mesh_reference_resolution']}, twice the iterations.", "",
-                  "| mesh setting | s | DE evals | faces | it. | Chamfer vox | Hausdorff vox | Chamfer mm | "
-                  "Hausdorff mm | IoU vs march | peak RSS MB |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-        fr = set(pareto(r["mesh"], "seconds", "chamfer_vox"))
-        for i, x in enumerate(r["mesh"]):
-            star = " ★" if i in fr else ""
-            lines.append(f"| {x['label']}{star} | {x['seconds']:.2f} | {x['de_evals']:,} | {x['faces']:,} | "
-                         f"{x['iterations']} | {x['chamfer_vox']:.3f} | {x['hausdorff_vox']:.2f} | "
-                         f"{x['chamfer_mm']:.4f} | {x['hausdorff_mm']:.3f} | {x['march_iou']:.4f} | "
-                         f"{x['peak_rss_mb']:.0f} |")
-        lines += ["", "★ = on the Pareto front (no other setting is both faster and more accurate).", ""]
-        for kind in ("render_auto", "mesh_auto"):
-            a = r.get(kind)
-            if a:
-                lines.append(f"* `{a['auto']}` ({kind.split('_')[0]}) chose {a['iterations']} iterations: "
-                             f"{a['seconds']:.3f} s (probe {a['probe_s']:.3f} s) at error {a['error']:.4g}; the "
-                             f"fastest point at least as accurate is `{a['best_label']}` ({a['best_seconds']:.3f} s): "
-                             f"ratio {a['time_ratio']:.2f} with the probe, {a['time_ratio_without_probe']:.2f} "
-                             f"without ({'on' if a['on_front_without_probe'] else 'off'} the front within 10 % "
-                             f"without the probe, {'on' if a['on_front'] else 'off'} with it). By DE evaluations "
-                             f"(deterministic): {a['evals_ratio_without_probe']:.3f} of the cheapest point at least "
-                             f"as accurate (`{a['evals_best_label']}`), {a['evals_ratio']:.3f} with the probe's "
-                             f"evaluations.")
-        lines.append("")
-    text = "\n".join(lines) + "\n"
+            fr = set(pareto(v["rows"], "seconds", "psnr_db", -1.0))
+            for i, x in enumerate(v["rows"]):
+                L.append(f"| {x['label']}{' ★' if i in fr else ''} | {x['seconds']:.3f} | {x['de_evals']:,} | "
+                         f"{x['psnr_db']:.2f} | {x['ssim']:.4f} | {x['iou']:.4f} | {x['depth_mean_px']:.3f} | "
+                         f"{x['depth_p95_px']:.2f} |")
+            L += ["", f"Probe: {v['probe']['pixels']} pixels in 5 crops, {v['probe']['seconds']:.3f} s, "
+                  f"{v['probe']['de_evals']:,} DE evaluations; features eps_mse {v['probe']['eps_mse']:.1f}, "
+                  f"grad_mse {v['probe']['grad_mse']:.1f}. Budgets stop 10 dB below the references' last step "
+                  f"(what they can verify).", "",
+                  "| target PSNR | choice | predicted | measured | met | s (probe incl.) | cheapest meeting it | "
+                  "× DE evals | × time |", "|---|---|---|---|---|---|---|---|---|"]
+            for b in v["budgets"]:
+                L.append(f"| {b['target_psnr_db']:g} dB | {b['choice']} | {b['predicted_psnr_db']:.1f} | "
+                         f"{b['measured_psnr_db']:.2f} | {'yes' if b['met'] else '**no**'} | {b['seconds']:.3f} | "
+                         f"{b['cheapest_label']} | {_f(b['evals_ratio'], '.2f')} | {_f(b['time_ratio'], '.2f')} |")
+            L.append("")
+        ms = r["mesh"]
+        L += ["### mesh", "", f"![mesh]({name}_mesh.png)", "", "Reference sequence (resolution doubled at the scene's "
+              "iterations, level half a voxel):", "", "| resolution | iterations | faces | s |", "|---|---|---|---|"]
+        for ref in ms["references"]:
+            L.append(f"| {ref['resolution']} | {ref['iterations']} | {ref['faces']:,} | {ref['seconds']:.1f} |")
+        st = ms["steps"][-1]
+        minh = min(x["hausdorff_mm"] for x in ms["rows"])
+        minm = min(x["mean_mm"] for x in ms["rows"])
+        L += ["", f"Last step: Hausdorff {st['hausdorff_mm']:.3f} mm (smallest quoted {minh:.3f} mm: ratio "
+              f"{st['hausdorff_mm'] / minh:.2f}), mean {st['mean_mm']:.4f} mm (smallest quoted {minm:.4f} mm: ratio "
+              f"{st['mean_mm'] / minm:.2f}).", "",
+              "| setting | s | DE evals | faces | Hausdorff mm | mean mm | p99 mm | IoU vs march | peak RSS MB |",
+              "|---|---|---|---|---|---|---|---|---|"]
+        fr = set(pareto(ms["rows"], "seconds", "hausdorff_mm"))
+        for i, x in enumerate(ms["rows"]):
+            L.append(f"| {x['label']}{' ★' if i in fr else ''} | {x['seconds']:.2f} | {x['de_evals']:,} | {x['faces']:,} | "
+                     f"{x['hausdorff_mm']:.3f} | {x['mean_mm']:.4f} | {x['p99_mm']:.3f} | {x['march_iou']:.4f} | "
+                     f"{x['peak_rss_mb']:.0f} |")
+        L += ["", "| tolerance | choice | predicted raw | measured Hausdorff | mean | faces | met | s | cheapest meeting it "
+              "| × DE evals | × time |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for b in r["mesh_budgets"]:
+            L.append(f"| {b['tolerance_mm']:g} mm | {b['choice']} | {b['predicted_raw_mm']:.3f} | "
+                     f"{b['measured_hausdorff_mm']:.3f} | {b['measured_mean_mm']:.4f} | {b['faces']:,} | "
+                     f"{'yes' if b['met'] else '**no**'} | {b['seconds']:.2f} | {b['cheapest_label']} | "
+                     f"{_f(b['evals_ratio'], '.2f')} | {_f(b['time_ratio'], '.2f')} |")
+        L += ["", "★ = on the Pareto front (no other setting is both faster and more accurate).", ""]
+    text = "\n".join(L) + "\n"
     (out / "speed_vs_error.md").write_text(text)
     return text
 
@@ -412,9 +471,10 @@ def main(argv=None) -> int:
     ap.add_argument("scenes", nargs="+")
     ap.add_argument("--out", default="docs")
     ap.add_argument("--render-size", type=int, default=256)
-    ap.add_argument("--resolutions", type=int, nargs="+", default=[64, 96, 128, 192, 256])
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--resolutions", type=int, nargs="+", default=[48, 64, 96, 128, 192])
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--cache", default=str(ROOT / ".qjulia-cache"))
+    ap.add_argument("--model", default=str(B.MODEL_PATH), help="where to write the fitted cost model")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -423,26 +483,46 @@ def main(argv=None) -> int:
     from qjulia.march.tracer import warm_up
     warm_up()
     t0 = time.perf_counter()
-    results = {"scenes": {}}
+    scenes, views, vscenes, meshes = {}, {}, {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for sp in a.scenes:
             scene = Scene.from_toml(sp)
             name = Path(sp).stem
-            rr = sweep_render(scene, a.render_size, a.repeats, cache)
-            mr, ref_n = sweep_mesh(scene, a.resolutions, cache, Path(tmp))
-            results["scenes"][name] = {"render": rr, "mesh": mr, "mesh_reference_resolution": ref_n,
-                                       "render_auto": auto_check(rr, "pixel_error"),
-                                       "mesh_auto": auto_check(mr, "chamfer_vox")}
-            plot(rr, "seconds", "pixel_error", out / f"{name}_render.png", f"{name}: render time vs error",
-                 "seconds (median, warm)", "share of wrong pixels")
-            plot(mr, "seconds", "chamfer_vox", out / f"{name}_mesh.png", f"{name}: mesh time vs error",
-                 "seconds (warm)", "Chamfer distance (reference voxels)")
-            print(f"{name}: {len(rr)} render points, {len(mr)} mesh points, "
-                  f"{time.perf_counter() - t0:.0f}s so far", flush=True)
+            scenes[name] = scene
+            for i, view in enumerate(VIEWS):
+                key = f"{name}@{'own' if view is None else f'orbit{view[0]:g}'}"
+                vscenes[key] = view_scene(scene, a.render_size, view)
+                views[key] = render_view(vscenes[key], a.repeats, cache)
+            meshes[name] = sweep_mesh(scene, a.resolutions, cache, Path(tmp))
+            print(f"{name}: swept in {time.perf_counter() - t0:.0f}s so far", flush=True)
+        results = {"scenes": {}}
+        for name, scene in scenes.items():
+            rmodel = fit_render_model(views, exclude=name)
+            mmodel = fit_mesh_model(meshes, exclude=name)
+            rv = {}
+            for key in [k for k in views if k.split("@")[0] == name]:
+                v = dict(views[key])
+                v["budgets"] = check_render_budgets(name, v, vscenes[key], rmodel)
+                rv[key.split("@")[1]] = v
+                plot(v["rows"], "seconds", "psnr_db", out / f"{name}_{key.split('@')[1]}_render.png",
+                     f"{name} ({key.split('@')[1]}): render time vs PSNR", "seconds (median, warm)",
+                     "PSNR against the converged reference, dB", sign=-1.0, logy=False, budgets=v["budgets"],
+                     budget_key="target_psnr_db", choice_key="choice")
+            mbud = check_mesh_budgets(scene, meshes[name], mmodel, cache, Path(tmp))
+            plot(meshes[name]["rows"], "seconds", "hausdorff_mm", out / f"{name}_mesh.png",
+                 f"{name}: mesh time vs error (80 mm print)", "seconds (warm, one process)",
+                 "symmetric Hausdorff distance to the reference, mm", budgets=mbud, budget_key="tolerance_mm",
+                 choice_key="choice")
+            meshes[name].pop("index")
+            results["scenes"][name] = {"render_views": rv, "mesh": meshes[name], "mesh_budgets": mbud}
+            print(f"{name}: budgets checked, {time.perf_counter() - t0:.0f}s so far", flush=True)
     results["elapsed_s"] = time.perf_counter() - t0
-    (out / "speed_vs_error.json").write_text(json.dumps(results, indent=2) + "\n")
+    model = {"render": fit_render_model(views), "mesh": fit_mesh_model(meshes),
+             "generated_by": "tools/speed_vs_error.py", "render_size": a.render_size}
+    Path(a.model).write_text(json.dumps(model, indent=1) + "\n")
+    (out / "speed_vs_error.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
     write_report(results, out, a)
-    print(f"wrote {out / 'speed_vs_error.md'} in {results['elapsed_s'] / 60:.1f} min")
+    print(f"wrote {out / 'speed_vs_error.md'} and {a.model} in {results['elapsed_s'] / 60:.1f} min")
     return 0
 
 

@@ -37,6 +37,10 @@ def add_mesh(sub) -> None:
     g.add_argument("--max-error", metavar="E",
                    help="simplify while staying within E voxels, or E mm with a suffix: 0.1mm, measured "
                         "both ways (default: the scene's mesh.max_error, else print.tolerance_mm)")
+    g.add_argument("--tolerance", type=float, metavar="MM",
+                   help="error budget: choose the resolution and the simplification so that the printed mesh is "
+                        "predicted within MM (symmetric Hausdorff, mm at the print size) of the converged surface, "
+                        "at the least cost (the cost model of tools/speed_vs_error.py)")
     g.add_argument("--no-simplify", action="store_true", help="export the marching-cubes mesh as is")
     p.add_argument("--dense", action="store_true", help="sample the dense grid (the slow reference path)")
     p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations", "thickness"),
@@ -150,6 +154,15 @@ def run_mesh(args) -> int:
             max_error_mm = val
         else:
             max_error = val
+    budget = None
+    if args.tolerance is not None:
+        if not (args.tolerance > 0 and args.tolerance < float("inf")):
+            raise UsageError(f"--tolerance: expected a number of mm > 0, got {args.tolerance:g}")
+        if args.resolution is not None:
+            raise UsageError("--tolerance chooses the resolution: leave out --resolution")
+        from ..validate.budget import choose_mesh
+        scene, budget = choose_mesh(scene, args.tolerance)
+        max_error_mm = budget["simplify_tolerance_mm"] or None
     est = estimate_memory_gb(scene.mesh.resolution, args.dense)
     if est > args.max_memory_gb:
         raise UsageError(f"resolution {scene.mesh.resolution}{' (dense)' if args.dense else ''} needs about "
@@ -162,6 +175,8 @@ def run_mesh(args) -> int:
                        simplify=not args.no_simplify, colors=args.colors, progress=progress)
         except MeshError as e:
             raise UsageError(str(e)) from None
+        if budget is not None:
+            res.stats["budget"] = budget
         v_scene = res.to_scene(res.vertices)
         if args.validate:
             from ..march.framing import frame_scene
@@ -192,6 +207,11 @@ def run_mesh(args) -> int:
         res.save(out, json=args.json, progress=progress, extra=extra)
     s = res.stats
     say_auto(s)
+    if budget is not None:
+        print(f"budget {budget['tolerance_mm']:g} mm: resolution {budget['resolution']} (raw mesh predicted within "
+              f"{budget['predicted_raw_mm']:.3g} mm of the converged surface), simplified within "
+              f"{budget['simplify_tolerance_mm']:.3g} mm of it" + ("" if budget["met_prediction"] else
+              "; no resolution in the model is predicted to meet it: the finest is used"))
     for line in summary_lines(out, s):
         print(line)
     if args.validate:

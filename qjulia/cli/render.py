@@ -33,6 +33,16 @@ def add_render(sub) -> None:
                                      "(default: none)")
     p.add_argument("--max-memory-gb", type=float, default=8.0,
                    help="refuse renders whose estimated peak memory exceeds this many GB")
+    b = p.add_mutually_exclusive_group()
+    b.add_argument("--target-psnr", type=float, metavar="DB",
+                   help="error budget: choose supersampling, hit threshold and iterations so that the image's PSNR "
+                        "against the converged render is at least DB, at the least predicted cost (a probe of a few "
+                        "small crops picks them; overrides the scene's ssaa, pixel_eps and iterations)")
+    b.add_argument("--quality", choices=("draft", "good", "high", "best"),
+                   help="a named budget: draft = 20 dB, good = 25, high = 30, best = 35 (see --target-psnr)")
+    p.add_argument("--measure-error", action="store_true",
+                   help="also render the converged reference (slow: 64 samples per pixel) and report the "
+                        "image's measured PSNR and SSIM against it")
     add_quiet(p)
     p.set_defaults(run=run_render)
 
@@ -45,11 +55,31 @@ def estimate_render_gb(width: int, height: int, ssaa: int) -> float:
     return width * height * ssaa * ssaa * RENDER_BYTES_PER_RAY / 1e9 + 0.2
 
 
+def _measure(res) -> dict:
+    """The render's errors against the finest converged reference (qjulia.validate.accuracy)."""
+    from ..validate.accuracy import RENDER_REFERENCE_LEVELS, per_pixel_hits, render_errors, render_reference
+    ref = render_reference(res.scene, len(RENDER_REFERENCE_LEVELS) - 1)
+    hit, t = per_pixel_hits(res.hits.hit, res.hits.t, res.scene.render.ssaa)
+    return render_errors(res.image[..., :3], hit, t, ref)
+
+
 def run_render(args) -> int:
     from ..io.files import check_outputs
     from ..rendering.pipeline import render
     scene = load_scene(args)
     out, *_ = check_outputs((args.output, (".png",)), (args.json, (".json",)), (args.buffers, (".npz",)))
+    budget = None
+    target = args.target_psnr
+    if args.quality is not None:
+        from ..validate.budget import QUALITY_DB
+        target = QUALITY_DB[args.quality]
+    if target is not None:
+        if not (target > 0 and target < 200):
+            raise UsageError(f"--target-psnr: expected a number of dB in (0, 200), got {target:g}")
+        from ..march.framing import frame_scene
+        from ..validate.budget import choose_render
+        scene = frame_scene(scene, backend=args.backend)[0]
+        scene, budget = choose_render(scene, target)
     rs = scene.render
     est = estimate_render_gb(rs.width, rs.height, rs.ssaa)
     if est > args.max_memory_gb:
@@ -57,9 +87,22 @@ def run_render(args) -> int:
                          f"{args.max_memory_gb:g} GB budget; raise --max-memory-gb to run it anyway")
     with progress_for(args, "render") as progress:
         res = render(scene, backend=args.backend, progress=progress)
+        if budget is not None:
+            res.stats["budget"] = budget
+        if args.measure_error:
+            res.stats["measured_error"] = _measure(res)
         res.save(out, json=args.json, buffers=args.buffers, progress=progress)
     s = res.stats
     say_auto(s)
+    if budget is not None:
+        print(f"budget {budget['target_psnr_db']:g} dB: ssaa {budget['ssaa']}, pixel_eps {budget['pixel_eps']:g}, "
+              f"{budget['iterations']} iterations (predicted {budget['predicted_psnr_db']:.1f} dB; probe "
+              f"{budget['probe_s']:.2f}s)" + ("" if budget["met_prediction"] else
+                                             "; no setting is predicted to meet it: the most accurate one is used"))
+    if "measured_error" in s:
+        m = s["measured_error"]
+        print(f"measured against the converged reference: PSNR {m['psnr_db']:.2f} dB, SSIM {m['ssim']:.4f}, "
+              f"silhouette IoU {m['iou']:.4f}, depth {m['depth_mean_px']:.2f} px mean")
     if "framing" in s:
         print(f"camera: distance {s['camera']['distance']:.3g} from look_at (auto: the set fills the view "
               f"with a {100 * s['framing']['margin']:.0f}% margin)")

@@ -1,10 +1,8 @@
-"""A small sweep of the speed-vs-error tool: error falls as the settings rise."""
+"""The speed-vs-error tool on a small sweep: errors fall as the settings rise, the model is
+fitted without the left-out scene, and the Pareto front is right."""
 import importlib.util
 
-import numpy as np
-
 from qjulia import Scene
-from qjulia.march.camera import PinholeCamera
 from conftest import EXAMPLES, ROOT
 
 spec = importlib.util.spec_from_file_location("sve", ROOT / "tools" / "speed_vs_error.py")
@@ -12,33 +10,37 @@ sve = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(sve)
 
 
-def test_render_error_falls_with_epsilon(tmp_path):
-    base = sve.base_render_scene(Scene.from_toml(EXAMPLES / "crane.toml"), 48)
-    ref = sve.render_reference(base, 48, tmp_path)
-    cam = PinholeCamera.from_spec(base.camera, 48, 48)
-    errs = []
-    for e in (4.0, 2.0, 1.0, 0.5, 0.25):
-        res, _ = sve.timed_render(sve.with_render(base, pixel_eps=e), 1)
-        errs.append(sve.render_errors(res, ref, cam)["pixel_error"])
-    assert all(b <= a + 1e-9 for a, b in zip(errs, errs[1:])), errs
-    assert errs[-1] < 0.05 < errs[0]
-    # the cache is keyed by scene and settings: a second call loads it
-    assert len(list(tmp_path.glob("render-*.npz"))) == 1
-    again = sve.render_reference(base, 48, tmp_path)
-    assert np.array_equal(again["hit"], ref["hit"])
+def test_render_view_errors_fall_with_the_settings(tmp_path, monkeypatch):
+    cands = ((1, 0.5, 12), (2, 0.125, 24), (4, 0.0625, 24))
+    monkeypatch.setattr(sve.B, "RENDER_CANDIDATES", cands)
+    s = sve.view_scene(Scene.from_toml(EXAMPLES / "crane.toml"), 48, None)
+    v = sve.render_view(s, 1, tmp_path)
+    psnr = [r["psnr_db"] for r in v["rows"]]
+    assert psnr[0] < psnr[1] < psnr[2], psnr
+    assert v["steps"][-1]["psnr_db"] > psnr[-1]          # the references agree better than any candidate
+    assert len(list(tmp_path.glob("render-*.npz"))) == len(sve.A.RENDER_REFERENCE_LEVELS)
+    again = sve.render_view(s, 1, tmp_path)               # cached references: the same numbers
+    assert again["steps"] == v["steps"]
+    views = {"crane@own": v, "other@own": {**v, "probe": {**v["probe"], "eps_mse": v["probe"]["eps_mse"] / 2}}}
+    m = sve.fit_render_model(views, exclude="crane")
+    assert m["trained_on"] == ["other@own"]
+    assert all(c["safety"] >= 1.0 and min(c["coef"]) >= 0 for c in m["candidates"])
+    t = sve.budget_targets(v["rows"])
+    assert t[0] < t[1] < t[2]
 
 
 def test_mesh_error_falls_with_resolution(tmp_path):
     s = Scene.from_toml(EXAMPLES / "basilica.toml")
-    ref_s = sve.with_mesh(sve.with_julia(s, iterations=24), resolution=96)
-    st, vr, fr = sve.run_mesh_point(ref_s, 0, tmp_path)
+    _, vr, fr = sve.run_mesh_point(sve.with_mesh(s, resolution=128), 0.0, tmp_path)
     errs = []
-    for n in (24, 40, 64):
-        st_n, v, f = sve.run_mesh_point(sve.with_mesh(s, resolution=n), 0, tmp_path)
-        errs.append(sve.chamfer_hausdorff(v, f, vr, fr, n=20000)[0] / st["voxel"])
-    assert errs[0] > errs[1] > errs[2], errs
+    for n in (32, 64):
+        _, v, f = sve.run_mesh_point(sve.with_mesh(s, resolution=n), 0.0, tmp_path)
+        errs.append(sve.A.mesh_distances(v, f, vr, fr)["mean_mm"])
+    assert errs[0] > errs[1], errs
 
 
 def test_pareto_front():
     rows = [{"seconds": 1, "e": 5}, {"seconds": 2, "e": 3}, {"seconds": 3, "e": 4}, {"seconds": 4, "e": 1}]
     assert sve.pareto(rows, "seconds", "e") == [0, 1, 3]
+    # larger is better (PSNR)
+    assert sve.pareto(rows, "seconds", "e", -1.0) == [0]

@@ -1,0 +1,208 @@
+"""Error budgets: the user names the error, this module picks the cheapest settings.
+
+Render budget (``qjulia render --target-psnr DB`` or ``--quality NAME``): the PSNR in dB of
+the displayed 8-bit image against the converged reference (:mod:`qjulia.validate.accuracy`).
+The candidates are combinations of supersampling, hit threshold (pixel_eps) and iterations
+(:data:`RENDER_CANDIDATES`). A probe (:func:`render_probe`) renders five small crops at the
+final pixel scale with two plain settings and measures two features: how much the shading
+moves between them (eps_mse) and the image's high-frequency content (grad_mse). The cost
+model (``budget_model.json``, written by ``tools/speed_vs_error.py`` from the report's
+measured sweeps) holds, per candidate, non-negative coefficients fitted so that coef .
+features predicts the candidate's MSE against the converged reference, a safety factor
+(the largest measured / predicted ratio in training) and the candidate's cost relative to
+the plain default (DE evaluations). The choice is the cheapest candidate whose predicted
+PSNR meets the budget.
+
+Mesh budget (``qjulia mesh --tolerance MM``): the symmetric Hausdorff distance in mm at the
+print size between the printed mesh and the finest reference. The model holds, from the
+report, the largest error measured at each swept resolution; the choice is the coarsest
+resolution whose predicted error leaves room for simplification, and the simplifier gets
+the rest of the budget (its bound is measured, both ways, against the raw mesh).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..march.camera import PinholeCamera
+from ..rendering.pipeline import render
+from ..scene import Scene
+
+__all__ = ["RENDER_CANDIDATES", "QUALITY_DB", "PROBE_SETTINGS", "MODEL_PATH", "BudgetError", "load_model",
+           "render_probe", "predict_render", "choose_render", "apply_render", "choose_mesh"]
+
+MODEL_PATH = Path(__file__).with_name("budget_model.json")
+
+#: named render qualities -> target PSNR, dB
+QUALITY_DB = {"draft": 20.0, "good": 25.0, "high": 30.0, "best": 35.0}
+
+#: the candidates (ssaa, pixel_eps, iterations): the plain default, then supersampling x
+#: hit threshold x iterations (beyond 12 iterations the shading near the surface still
+#: changes at small eps; beyond 48 it does not, measured in docs/speed_vs_error.md)
+RENDER_CANDIDATES = ((1, 0.5, 12),) + tuple((n, e, it) for n in (1, 2, 3, 4)
+                                           for e in (0.5, 0.25, 0.125, 0.0625, 0.03125) for it in (24, 48))
+
+#: the probe's two settings (ssaa, pixel_eps, iterations), rendered on CROPS crops of
+#: 1 / CROP_DIV of the image side, at the centre and around it
+PROBE_SETTINGS = ((1, 0.5, 12), (1, 0.0625, 24))
+CROP_DIV = 10
+CROP_MIN = 24
+#: the four outer crops' centres, in image sides from the centre (inside the set's silhouette
+#: for a framed view)
+CROP_RING = 0.15
+
+
+class BudgetError(ValueError):
+    """A budget that cannot be asked for (not positive, unknown quality, no cost model)."""
+
+
+def load_model(path: str | Path | None = None) -> dict:
+    """The cost model written by tools/speed_vs_error.py (see the module docs)."""
+    p = Path(path) if path is not None else MODEL_PATH
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError) as e:
+        raise BudgetError(f"cost model {p}: {e}") from None
+
+
+def apply_render(scene: Scene, cand) -> Scene:
+    """The scene with candidate (ssaa, pixel_eps, iterations) applied (epsilon per pixel)."""
+    n, e, it = cand
+    return dataclasses.replace(scene, render=dataclasses.replace(scene.render, ssaa=int(n), pixel_eps=float(e),
+                                                                 epsilon="pixel"),
+                               julia=dataclasses.replace(scene.julia, iterations=int(it)))
+
+
+def _crop_cameras(scene: Scene) -> list[PinholeCamera]:
+    """Small crops of the final image at its pixel scale: the camera turned to look at the
+    crop's centre, the field of view narrowed to the crop (same focal length in pixels)."""
+    rs = scene.render
+    full = PinholeCamera.from_spec(scene.camera, rs.width, rs.height)
+    w = max(CROP_MIN, rs.width // CROP_DIV)
+    h = max(CROP_MIN, rs.height // CROP_DIV)
+    fov = math.degrees(2.0 * math.atan(0.5 * h / full.focal_px))
+    cams = []
+    for fx, fy in ((0.0, 0.0),) + tuple((sx * CROP_RING, sy * CROP_RING) for sx in (-1, 1) for sy in (-1, 1)):
+        x, y = fx * rs.width / full.focal_px, -fy * rs.height / full.focal_px
+        d = full.forward + x * full.right + y * full.up
+        target = full.position + d / np.linalg.norm(d)
+        cams.append(PinholeCamera.look_at(full.position, target, full.up, fov, w, h))
+    return cams
+
+
+def _crop_scene(scene: Scene, cam: PinholeCamera) -> Scene:
+    spec = dataclasses.replace(scene.camera, position=tuple(float(x) for x in cam.position),
+                               look_at=tuple(float(x) for x in cam.position + cam.forward), up=tuple(float(x) for x in cam.up),
+                               fov=cam.fov, zoom=1.0, distance=1.0)
+    return dataclasses.replace(scene, camera=spec,
+                               render=dataclasses.replace(scene.render, width=cam.width, height=cam.height))
+
+
+def render_probe(scene: Scene) -> dict:
+    """The scene's probe features over small crops at the final pixel scale (scene: camera
+    distance resolved): eps_mse, the mean squared difference (8-bit units^2) between the two
+    PROBE_SETTINGS renders (how much the hit threshold and iterations move the shading), and
+    grad_mse, the mean squared difference between neighbouring pixels of the finer one (the
+    image's high-frequency content, which sets the aliasing error). Returns {"eps_mse",
+    "grad_mse", "seconds", "de_evals", "pixels"}."""
+    from .accuracy import display8
+    t0 = time.perf_counter()
+    sq, gq, gn, px, ev = 0.0, 0.0, 0, 0, 0
+    quiet = logging.getLogger("qjulia.rendering.pipeline")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)   # a crop that misses the set is no news to the user
+    try:
+        for cam in _crop_cameras(scene):
+            s = _crop_scene(scene, cam)
+            ims = []
+            for cand in PROBE_SETTINGS:
+                r = render(apply_render(s, cand))
+                ev += int(r.stats["de_evals"])
+                ims.append(display8(r.image)[..., :3].astype(np.float64))
+            sq += float(((ims[0] - ims[1]) ** 2).sum())
+            px += ims[0].size
+            fine = ims[1]
+            dx, dy = np.diff(fine, axis=1), np.diff(fine, axis=0)
+            gq += float((dx ** 2).sum() + (dy ** 2).sum())
+            gn += dx.size + dy.size
+    finally:
+        quiet.setLevel(level)
+    return {"eps_mse": sq / max(px, 1), "grad_mse": gq / max(gn, 1), "seconds": time.perf_counter() - t0,
+            "de_evals": ev, "pixels": px // 3}
+
+
+def features(probe: dict) -> np.ndarray:
+    """The model's features of a probe: (eps_mse, grad_mse), float64 (2,)."""
+    return np.array([probe["eps_mse"], probe["grad_mse"]], np.float64)
+
+
+def predict_render(probe: dict, model: dict) -> list[dict]:
+    """Per candidate of the model: predicted MSE (8-bit units^2) and PSNR (dB) for a scene
+    with these probe features (coef . features, times the candidate's safety factor: the
+    largest measured / fitted ratio in training), and the candidate's relative cost."""
+    x = features(probe)
+    out = []
+    for c in model["render"]["candidates"]:
+        mse = max(float(np.dot(c["coef"], x)), 1e-12) * c["safety"]
+        out.append({"candidate": tuple(c["candidate"]), "predicted_mse": mse,
+                    "predicted_psnr_db": 10.0 * math.log10(255.0 ** 2 / mse), "cost": c["cost"]})
+    return out
+
+
+def choose_render(scene: Scene, target_psnr: float, *, model: dict | None = None) -> tuple[Scene, dict]:
+    """The cheapest candidate predicted to meet target_psnr (dB) for this scene (camera
+    distance resolved). Returns (scene with the choice applied, info: target, choice, its
+    predicted PSNR, the probe's seconds and DE evaluations, met_prediction False when no
+    candidate is predicted to meet the budget: then the most accurate one is chosen)."""
+    if not (target_psnr > 0 and math.isfinite(target_psnr)):
+        raise BudgetError(f"target PSNR must be a positive number of dB, got {target_psnr}")
+    model = load_model() if model is None else model
+    probe = render_probe(scene)
+    preds = predict_render(probe, model)
+    ok = [p for p in preds if p["predicted_psnr_db"] >= target_psnr]
+    best = min(ok, key=lambda p: p["cost"]) if ok else max(preds, key=lambda p: p["predicted_psnr_db"])
+    n, e, it = best["candidate"]
+    info = {"target_psnr_db": float(target_psnr), "ssaa": int(n), "pixel_eps": float(e), "iterations": int(it),
+            "predicted_psnr_db": best["predicted_psnr_db"], "predicted_cost": best["cost"],
+            "met_prediction": bool(ok), "probe_s": probe["seconds"], "probe_de_evals": probe["de_evals"],
+            "probe_eps_mse": probe["eps_mse"], "probe_grad_mse": probe["grad_mse"]}
+    return apply_render(scene, best["candidate"]), info
+
+
+def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None) -> tuple[Scene, dict]:
+    """Resolution and simplification tolerance for a mesh whose symmetric Hausdorff distance
+    to the converged surface is predicted to be at most tolerance_mm at the print size
+    (scene.print.size_mm). The model's table gives the largest error measured in training at
+    each resolution for an 80 mm print (errors scale with the print size; between the swept
+    resolutions the table is interpolated log-log, beyond the finest extrapolated with its
+    last slope). The coarsest resolution (a multiple of 16) whose predicted error leaves
+    simplify_share of the budget to the simplifier is chosen; the simplifier gets the rest
+    (at least the scene's print.tolerance_mm). Returns (scene with mesh.resolution set, info)."""
+    if not (tolerance_mm > 0 and math.isfinite(tolerance_mm)):
+        raise BudgetError(f"tolerance must be a positive number of mm, got {tolerance_mm}")
+    model = load_model() if model is None else model
+    mm = model["mesh"]
+    scale = float(scene.print.size_mm) / 80.0
+    ln = np.log(np.asarray(mm["resolutions"], np.float64))
+    lh = np.log(np.asarray(mm["hausdorff_mm_at_80"], np.float64) * scale)
+    slope = (lh[-1] - lh[-2]) / (ln[-1] - ln[-2]) if len(ln) > 1 else -1.0
+    slope = min(slope, -0.25)   # never predict that a finer grid stops helping
+
+    def predict(n: int) -> float:
+        x = math.log(n)
+        return float(math.exp(np.interp(x, ln, lh) if x <= ln[-1] else lh[-1] + slope * (x - ln[-1])))
+    room = (1.0 - mm["simplify_share"]) * tolerance_mm
+    chosen = next((n for n in range(16, 4097, 16) if predict(n) <= room), None)
+    met = chosen is not None
+    n = chosen if met else 4096
+    raw = predict(n)
+    simp = max(tolerance_mm - raw, float(scene.print.tolerance_mm))
+    info = {"tolerance_mm": float(tolerance_mm), "resolution": int(n), "predicted_raw_mm": raw,
+            "simplify_tolerance_mm": simp, "met_prediction": met}
+    return dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, resolution=int(n))), info
