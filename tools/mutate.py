@@ -67,6 +67,7 @@ T_PROGRESS = "tests/io/test_progress.py"
 T_CONS = "tests/meshing/test_consumers.py"
 T_PRINT = "tests/meshing/test_print.py"
 T_PFLAGS = "tests/cli/test_print_flags.py"
+T_SIMPLIFY = "tests/meshing/test_simplify.py"
 T_CUT = "tests/validate/test_cut_plane.py"
 
 K = "qjulia/fractal/kernels.py"
@@ -157,10 +158,10 @@ MUTANTS = [
     Mutant("predicate: boundary edges not counted", "qjulia/meshing/repair.py",
            "            boundary += 1", "            boundary += 0", (T_PRED,)),
     Mutant("predicate: non-manifold only above 4 faces", "qjulia/meshing/repair.py",
-           "        elif cnt > 2:\n            nonmanifold += 1", "        elif cnt > 4:\n            nonmanifold += 1",
+           "            elif cnt > 2:\n                nonmanifold += 1", "            elif cnt > 4:\n                nonmanifold += 1",
            (T_PRED,)),
     Mutant("predicate: any non-zero volume", "qjulia/meshing/repair.py",
-           "                and self.volume > 0)", "                and self.volume != 0)", (T_PRED,)),
+           "                and self.volume > 0 and", "                and self.volume != 0 and", (T_PRED,)),
     Mutant("predicate: zero-area faces not degenerate", "qjulia/meshing/repair.py",
            "degenerate_faces=max(rep, int(zero))", "degenerate_faces=rep", (T_PRED,)),
     Mutant("pipeline: orientation flips outward meshes", "qjulia/meshing/pipeline.py",
@@ -168,9 +169,9 @@ MUTANTS = [
            (T_MESH, "-k", "ball_volume")),
     Mutant("gate: only non-finite vertices rejected", "qjulia/meshing/repair.py",
            "    if st != manifold3d.Error.NoError:", "    if st == manifold3d.Error.NonFiniteVertex:", (T_PRED,)),
-    Mutant("simplify: Hausdorff on pymeshlab's default sample", "qjulia/meshing/repair.py",
-           "maxdist=pymeshlab.PercentageValue(100.0)))", "maxdist=pymeshlab.PercentageValue(0.2)))",
-           (T_BOUNDS, "-k", "voxels")),
+    Mutant("simplify: measured distances ten times too small", "qjulia/meshing/distance.py",
+           "        out[q] = math.sqrt(best)", "        out[q] = 0.1 * math.sqrt(best)",
+           (T_SIMPLIFY, "-k", "brute_force or agree_with_pymeshlab")),
     Mutant("pipeline: --max-error in mm 10x too loose", "qjulia/meshing/pipeline.py",
            "        tf, tol_mm = 0, float(max_error_mm)",
            "        tf, tol_mm = 0, 10 * float(max_error_mm)", (T_BOUNDS, "-k", "mm")),
@@ -186,6 +187,9 @@ MUTANTS = [
     Mutant("pipeline: voids kept by default", "qjulia/meshing/pipeline.py",
            "min_faces=ms.min_component_faces, voids=pr.keep_voids)\n    del vi, fi",
            "min_faces=ms.min_component_faces, voids=True)\n    del vi, fi", (T_PRINT, "-k", "voids_are_dropped")),
+    Mutant("bed contact: holes counted as islands", "qjulia/meshing/printprep.py",
+           "    return abs(total), int((loops * np.sign(total) > 0).sum())", "    return abs(total), int(loops.size)",
+           (T_PRINT, "-k", "plane_section")),
     Mutant("repair: genus of all shells at once", "qjulia/meshing/repair.py",
            "    genus = 1 - (nv_c[good] - counts[good] // 2) // 2",
            "    genus = np.full(good.size, 1 - (int(nv_c.sum()) - int(counts.sum()) // 2) // 2)",

@@ -1,13 +1,14 @@
-"""Mesh cleaning, the validity predicate, simplification (pymeshlab), the manifold gate (manifold3d).
+"""Mesh cleaning, the validity predicate and the export gate (manifold3d opt-in),
+error-bounded simplification (qjulia's quadric collapse or pymeshlab's).
 
 Meshes are (vertices (V, 3) float64, faces (F, 3) int32 or int64) with faces
 wound counter-clockwise seen from outside (positive signed volume).
 
-Everything here is linear in the mesh size (one sort of integer edge keys is
-the only super-linear step) and runs on the arrays: per-face geometry and the
-edge keys come from numba kernels (``cache=True``) with numpy twins
-(:func:`face_geometry_np`, :func:`edge_keys_np`, :func:`edge_runs_np`) that the
-tests hold equal; the components come from scipy's connected components.
+Everything here is linear in the mesh size (the only sorts are of the few edges at
+each vertex) and runs on the arrays: per-face geometry, the edge counts and the
+components come from numba kernels (``cache=True``) with numpy twins
+(:func:`face_geometry_np`, :func:`edge_runs_np` of sorted :func:`edge_keys_np`,
+:func:`vertex_components_np`, scipy's connected components) that the tests hold equal.
 """
 from __future__ import annotations
 
@@ -17,9 +18,14 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
-__all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "clean", "remove_degenerate",
-           "face_components", "vertex_components", "shells", "keep_components", "orient_outward", "signed_volume", "face_geometry",
-           "simplify", "simplify_to_error", "hausdorff", "hausdorff_both", "distances", "point_distances", "surface_samples", "manifold_gate", "compact"]
+from ..scene import SIMPLIFIERS
+from .distance import TriangleGrid, distance_to_surface, sample_sources, surface_samples
+from .simplify import SimplifySettings, simplify_qem
+
+__all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "export_gate", "clean",
+           "face_components", "vertex_components", "shells", "signed_volume", "face_geometry",
+           "simplify", "simplify_faces", "simplify_to_error", "SIMPLIFIERS", "hausdorff", "hausdorff_both", "distances",
+           "point_distances", "surface_samples", "manifold_gate", "compact"]
 
 
 class MeshError(RuntimeError):
@@ -79,56 +85,77 @@ def face_geometry(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return area2, vol6
 
 
+def edge_keys_np(f: np.ndarray, nv: int) -> np.ndarray:
+    """The integer keys of the directed edges, (3F,) int64: for the directed edge s -> d of
+    corner j of face i at 3i + j, (min * nv + max) * 2 + (s >= d) (the numpy twin of
+    :func:`_edge_buckets_nb` is edge_runs_np of these keys, sorted)."""
+    s = f.astype(np.int64)
+    d = np.roll(s, -1, axis=1)
+    return ((np.minimum(s, d) * nv + np.maximum(s, d)) * 2 + (s >= d)).ravel()
+
+
 @nb.njit(cache=True)
-def _edge_keys_nb(f, nv, out):  # pragma: no cover - compiled
+def _edge_buckets_nb(f, nv):  # pragma: no cover - compiled
+    """The edge counts of :func:`edge_runs_np` without a global sort: the 3F directed
+    edges bucketed by their smaller end (a counting sort, O(V + F)), each bucket's
+    (larger end * 2 + direction) values sorted in place (a few per vertex), then the same
+    runs. Returns (undirected edges, boundary, non-manifold, misoriented)."""
     nf = f.shape[0]
+    start = np.zeros(nv + 1, np.int64)
+    for i in range(nf):
+        for j in range(3):
+            s = f[i, j]
+            d = f[i, (j + 1) % 3]
+            start[min(s, d) + 1] += 1
+    for i in range(nv):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    val = np.empty(3 * nf, np.int64)
     for i in range(nf):
         for j in range(3):
             s = np.int64(f[i, j])
             d = np.int64(f[i, (j + 1) % 3])
             if s < d:
-                out[3 * i + j] = (s * nv + d) << 1
+                lo, x = s, d << 1
             else:
-                out[3 * i + j] = ((d * nv + s) << 1) | 1
-
-
-def edge_keys_np(f: np.ndarray, nv: int) -> np.ndarray:
-    """numpy twin of the edge-key kernel: (3F,) int64, for the directed edge s -> d of
-    corner j of face i at 3i + j: (min * nv + max) * 2 + (s > d)."""
-    s = f.astype(np.int64)
-    d = np.roll(s, -1, axis=1)
-    return ((np.minimum(s, d) * nv + np.maximum(s, d)) * 2 + (s > d)).ravel()
-
-
-@nb.njit(cache=True)
-def _edge_runs_nb(keys):  # pragma: no cover - compiled
-    # keys sorted: runs of equal undirected key (key >> 1), equal directed keys adjacent
-    n = keys.shape[0]
+                lo, x = d, (s << 1) | 1
+            val[fill[lo]] = x
+            fill[lo] += 1
     edges = 0
     boundary = 0
     nonmanifold = 0
     misoriented = 0
-    i = 0
-    while i < n:
-        u = keys[i] >> 1
-        j = i + 1
-        while j < n and (keys[j] >> 1) == u:
-            if keys[j] == keys[j - 1] and (j - 1 == i or keys[j - 1] != keys[j - 2]):
-                misoriented += 1     # a directed edge used more than once
-            j += 1
-        cnt = j - i
-        edges += 1
-        if cnt == 1:
-            boundary += 1
-        elif cnt > 2:
-            nonmanifold += 1
-        i = j
+    for v in range(nv):
+        a = start[v]
+        b = start[v + 1]
+        for k in range(a + 1, b):   # insertion sort of the bucket
+            x = val[k]
+            m = k - 1
+            while m >= a and val[m] > x:
+                val[m + 1] = val[m]
+                m -= 1
+            val[m + 1] = x
+        i = a
+        while i < b:
+            u = val[i] >> 1
+            j = i + 1
+            while j < b and (val[j] >> 1) == u:
+                if val[j] == val[j - 1] and (j - 1 == i or val[j - 1] != val[j - 2]):
+                    misoriented += 1     # a directed edge used more than once
+                j += 1
+            cnt = j - i
+            edges += 1
+            if cnt == 1:
+                boundary += 1
+            elif cnt > 2:
+                nonmanifold += 1
+            i = j
     return edges, boundary, nonmanifold, misoriented
 
 
 def edge_runs_np(keys: np.ndarray) -> tuple[int, int, int, int]:
-    """numpy twin of the run kernel: (undirected edges, boundary (used once), non-manifold
-    (used more than twice), misoriented (directed edges used more than once)) of sorted keys."""
+    """(undirected edges, boundary (used once), non-manifold (used more than twice),
+    misoriented (directed edges used more than once)) of sorted edge keys."""
     if keys.size == 0:
         return 0, 0, 0, 0
     und = keys >> 1
@@ -160,10 +187,13 @@ class MeshCheck:
     edges: int = 0
     components: int = 0
     genus: int = 0
+    nonfinite_vertices: int = 0   # vertices with a NaN or infinite coordinate
+    bad_indices: int = 0          # face indices outside [0, V)
 
     @property
     def watertight(self) -> bool:
-        return self.faces > 0 and self.boundary_edges == 0 and self.nonmanifold_edges == 0
+        return (self.faces > 0 and self.boundary_edges == 0 and self.nonmanifold_edges == 0
+                and self.bad_indices == 0)
 
     @property
     def winding_consistent(self) -> bool:
@@ -172,13 +202,13 @@ class MeshCheck:
     @property
     def ok(self) -> bool:
         return (self.watertight and self.winding_consistent and self.degenerate_faces == 0
-                and self.volume > 0)
+                and self.volume > 0 and self.nonfinite_vertices == 0 and self.bad_indices == 0)
 
     def scaled(self, s: float) -> "MeshCheck":
         """The predicate of the same mesh with its vertices multiplied by s > 0."""
         return MeshCheck(self.faces, self.vertices, self.boundary_edges, self.nonmanifold_edges,
                          self.misoriented_edges, self.degenerate_faces, self.volume * s ** 3, self.area * s ** 2,
-                         self.edges, self.components, self.genus)
+                         self.edges, self.components, self.genus, self.nonfinite_vertices, self.bad_indices)
 
 
 def _used_vertices(nv: int, f: np.ndarray) -> int:
@@ -189,29 +219,34 @@ def _used_vertices(nv: int, f: np.ndarray) -> int:
 
 def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, int] | None = None,
                components: int | None = None) -> MeshCheck:
-    """The validity predicate in linear time: integer keys of the 3F directed edges
-    (min * V + max) * 2 + direction, one sort, one pass over the runs.
+    """The validity predicate in linear time: every vertex coordinate finite, every face
+    index in [0, V), then the 3F directed edges bucketed by their smaller end (a counting
+    sort) and counted run by run (:func:`_edge_buckets_nb`).
 
     geometry: (area, volume, zero-area faces) when already known (from :func:`clean`);
     components: the number of connected components when already known. Neither is
-    recomputed then. Counts only the vertices that faces reference.
+    recomputed then. Counts only the vertices that faces reference. A mesh with an index
+    out of range is reported with bad_indices and nothing else computed from its faces.
     """
     f = np.ascontiguousarray(f)
     nf = int(f.shape[0])
     nv = int(v.shape[0])
+    nonfinite = 0 if np.isfinite(v).all() else int(nv - np.isfinite(v).all(axis=1).sum())
+    bad = 0
+    if nf and (f.min() < 0 or f.max() >= nv):
+        bad = int(((f < 0) | (f >= nv)).any(axis=1).sum())
+    if bad:
+        return MeshCheck(faces=nf, vertices=0, boundary_edges=0, nonmanifold_edges=0, misoriented_edges=0,
+                         degenerate_faces=0, volume=float("nan"), nonfinite_vertices=nonfinite, bad_indices=bad)
     rep = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum()) if nf else 0
     if geometry is None:
         area2, vol6 = face_geometry(v, f)
-        area, volume, zero = float(area2.sum() / 2.0), float(vol6.sum() / 6.0), int((area2 == 0).sum())
+        with np.errstate(invalid="ignore", over="ignore"):   # non-finite vertices: counted above
+            area, volume, zero = float(area2.sum() / 2.0), float(vol6.sum() / 6.0), int((area2 == 0).sum())
         del area2, vol6
     else:
         area, volume, zero = geometry
-    keys = np.empty(3 * nf, np.int64)
-    if nf:
-        _edge_keys_nb(f, np.int64(max(nv, 1)), keys)
-    keys.sort()
-    edges, boundary, nonmanifold, misoriented = _edge_runs_nb(keys) if nf else (0, 0, 0, 0)
-    del keys
+    edges, boundary, nonmanifold, misoriented = _edge_buckets_nb(f, nv) if nf else (0, 0, 0, 0)
     nused = _used_vertices(nv, f) if nf else 0
     if components is None:
         components = int(face_components(v, f).max(initial=-1) + 1) if nf else 0
@@ -219,7 +254,26 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
     return MeshCheck(faces=nf, vertices=nused, boundary_edges=int(boundary), nonmanifold_edges=int(nonmanifold),
                      misoriented_edges=int(misoriented), degenerate_faces=max(rep, int(zero)), volume=float(volume),
                      area=float(area), edges=int(edges), components=int(components),
-                     genus=int(components - chi // 2))
+                     genus=int(components - chi // 2), nonfinite_vertices=nonfinite, bad_indices=0)
+
+
+def export_gate(v32: np.ndarray, f: np.ndarray, *, components: int | None = None,
+                manifold: bool = False, what: str = "the mesh") -> tuple[MeshCheck, dict]:
+    """The gate before export, on exactly what is written (v32 (V, 3) float32, f (F, 3)
+    int32): :func:`check_mesh` must say ok (MeshError naming the defects and what, the
+    step that made the mesh, otherwise), and with manifold also manifold3d
+    (:func:`manifold_gate`, built from the arrays without copies). Returns (the check, in
+    the units of v32; {"gate": "check_mesh" or "check_mesh+manifold3d", "manifold_status":
+    the manifold3d status name or None when it did not run}). components: the known
+    component count (topology only; not recomputed)."""
+    chk = check_mesh(v32, f, components=components)
+    if not chk.ok:
+        raise MeshError(f"{what} is not a valid closed solid: {chk}")
+    out = {"gate": "check_mesh", "manifold_status": None}
+    if manifold:
+        out.update(manifold_gate(v32, f))
+        out["gate"] = "check_mesh+manifold3d"
+    return chk, out
 
 
 def signed_volume(v: np.ndarray, f: np.ndarray) -> float:
@@ -229,30 +283,66 @@ def signed_volume(v: np.ndarray, f: np.ndarray) -> float:
     return float(face_geometry(v, f)[1].sum() / 6.0)
 
 
-def orient_outward(v, f):
-    """Flip every face when the signed volume is negative."""
-    if signed_volume(v, f) < 0:
-        return f[:, ::-1].copy()
-    return f
-
-
 # ----------------------------------------------------------------------------
 # cleaning: degenerate faces, small components
 
+@nb.njit(cache=True)
+def _vertex_labels_nb(f, nv):  # pragma: no cover - compiled
+    """Union-find over the vertices (faces join their corners; the smaller index is the
+    root): (V,) int32 component labels numbered by the smallest vertex of each component,
+    an unreferenced vertex a component of its own (as scipy's connected components)."""
+    parent = np.arange(nv)
+    for i in range(f.shape[0]):
+        for j in range(2):
+            a = f[i, j]
+            b = f[i, j + 1]
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            while parent[b] != b:
+                parent[b] = parent[parent[b]]
+                b = parent[b]
+            if a < b:
+                parent[b] = a
+            elif b < a:
+                parent[a] = b
+    lab = np.empty(nv, np.int32)
+    k = 0
+    for i in range(nv):
+        if parent[i] == i:
+            lab[i] = k
+            k += 1
+        else:
+            lab[i] = lab[parent[i]]   # parent[i] < i: already labelled
+    return lab
+
+
 def vertex_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Connected-component label (V,) int32 per vertex (faces sharing a vertex are connected;
-    an unreferenced vertex is a component of its own)."""
+    an unreferenced vertex is a component of its own), components numbered by their
+    smallest vertex index (:func:`_vertex_labels_nb`)."""
+    return _vertex_labels_nb(np.ascontiguousarray(f), int(v.shape[0]))
+
+
+def face_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Connected-component label (F,) int32 per face (faces sharing a vertex are connected),
+    numbered as :func:`vertex_components`."""
+    return vertex_components(v, f)[f[:, 0]] if f.shape[0] else np.zeros(0, np.int32)
+
+
+def vertex_components_np(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """The scipy twin of :func:`vertex_components` (scipy's connected components)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     n = v.shape[0]
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]]])
     g = coo_matrix((np.ones(e.shape[0], np.int8), (e[:, 0], e[:, 1])), shape=(n, n))
-    return connected_components(g, directed=False)[1]
+    return connected_components(g, directed=False)[1].astype(np.int32)
 
 
-def face_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Connected-component label (F,) int32 per face (faces sharing a vertex are connected)."""
-    return vertex_components(v, f)[f[:, 0]]
+def face_components_np(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """The scipy twin of :func:`face_components`."""
+    return vertex_components_np(v, f)[f[:, 0]]
 
 
 def compact(v, f):
@@ -294,7 +384,9 @@ def _shell_genera(vlab, f, counts, vol_c, good) -> tuple[list, list]:
     signed volume per component, f the faces of the good shells), bodies (volume >= 0) and
     voids apart, largest (by faces) first: chi = V - E + F with E = 3F / 2 (closed),
     genus = 1 - chi / 2."""
-    nv_c = np.bincount(vlab[np.unique(f.ravel())], minlength=counts.size)
+    used = np.zeros(vlab.size, bool)
+    used[f.ravel()] = True                    # (a mask, not np.unique: no sort of 3F indices)
+    nv_c = np.bincount(vlab[used], minlength=counts.size)
     genus = 1 - (nv_c[good] - counts[good] // 2) // 2
     order = np.argsort(-counts[good], kind="stable")
     g, vv = genus[order], vol_c[good][order]
@@ -357,23 +449,6 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
                    int((vol_c > 0).sum()), int((vol_c < 0).sum()), n_void_drop, gb, gv)
 
 
-def remove_degenerate(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """Drop faces with a repeated vertex or zero area; returns (v, f, removed)."""
-    area2, _ = face_geometry(v, f)
-    bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)
-    return v, f[~bad], int(bad.sum())
-
-
-def keep_components(v, f, *, keep: str = "all", min_faces: int = 0):
-    """Keep the largest component, or all with >= min_faces faces.
-
-    Returns (v, f, kept, dropped, sizes_kept) with unreferenced vertices removed
-    (degenerate faces are dropped too; see :func:`clean`).
-    """
-    c = clean(v, f, keep=keep, min_faces=min_faces)
-    return c.vertices, c.faces, c.kept, c.dropped, c.sizes
-
-
 # ----------------------------------------------------------------------------
 # simplification (pymeshlab quadric edge collapse) and measured error
 
@@ -410,14 +485,6 @@ def simplify(v, f, target_faces: int, *, protect: np.ndarray | None = None):
     return m.vertex_matrix(), m.face_matrix().astype(np.int32)
 
 
-def surface_samples(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Deterministic samples of a triangle surface: every vertex, every face's centroid and
-    the midpoints of its three edges ((V + 4F, 3) float64)."""
-    v = np.asarray(v, np.float64)
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    return np.concatenate([v, (a + b + c) / 3.0, 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)])
-
-
 def _measured(ms, src: int, dst: int, n: int) -> np.ndarray:
     """pymeshlab's distance from each of the n vertices of mesh src to the surface of mesh
     dst of the MeshSet ms (samplenum >= the vertex count: every vertex is a sample; fewer
@@ -449,13 +516,9 @@ def distances(v_a, f_a, v_b, f_b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def point_distances(points: np.ndarray, v, f) -> np.ndarray:
-    """Distance (N,) float64 from each of points (N, 3) to the surface (v, f) (pymeshlab, exact
-    point-to-triangle, the units of the vertices)."""
-    import pymeshlab
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(_mesh(v, f))
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(points, np.float64)))
-    return _measured(ms, 1, 0, int(np.shape(points)[0]))
+    """Distance (N,) float64 from each of points (N, 3) to the surface (v, f), exact
+    point-to-triangle, in the units of the vertices (:func:`distance.distance_to_surface`)."""
+    return distance_to_surface(np.asarray(points, np.float64), v, f)
 
 
 def hausdorff_both(v_a, f_a, v_b, f_b) -> tuple[float, float]:
@@ -521,52 +584,165 @@ def _protected_faces(v, f, d_raw, pts, d_pts, limit) -> np.ndarray:
     return bad[f].any(axis=1)
 
 
-def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200,
-                      skip_above: float = 1.0):
-    """Fewest faces within max_error (units of v) of the input, both ways, in at most two
-    quadric-collapse passes.
+# SIMPLIFIERS (from qjulia.scene): "qem", the quadric collapse of
+# :mod:`qjulia.meshing.simplify` (the default), and "pymeshlab", its quadric edge
+# collapse (the reference, for comparison)
+#: "qem" caps every collapse's quadric cost at (QEM_COST_AT * bound)^2 and keeps the raw
+#: positions of the two ends of every collapse within QEM_NEAR_AT * bound of the new fan
+#: (examples/classic.toml at 80 mm, resolution 512, 1.99 M raw faces: the measured
+#: Hausdorff both ways is 0.75 / 0.87 of the bound at 0.025, 0.05 and 0.1 mm, with no
+#: sample over it; without the near guard a few raw vertices on thin ridges end up at up
+#: to 3.7 x the bound)
+QEM_COST_AT = 1.25
+QEM_NEAR_AT = 0.7
+#: pass 2 of "qem" also scales the cost cap by PASS2_COST * bound / pass 1's maximum
+PASS2_COST = 0.9
 
-    Pass 1 collapses to the face target the error model predicts (:func:`predict_faces`,
-    for max_error / voxel voxels; at most MAX_PASS1 of the faces) and measures the
-    distances both ways (:func:`distances`); it is skipped when the model predicts more
-    than skip_above of the faces. When some distances exceed the bound, pass 2 collapses
-    the raw mesh again, to the smaller of two targets (at most MAX_PASS2 of the faces):
-    "protect", pass 1's face count plus the protected faces, leaving the raw faces around
-    every sample over PROTECT_AT of the bound as they are (:func:`_protected_faces`; good
-    when the outliers are few), or "retarget", a face target predicted from pass 1's
-    measured maximum (max error ~ 1 / faces, with a 25 % margin; good when they are many). A candidate is accepted when it has
-    fewer faces than the input, both measured one-sided Hausdorff distances are within the
-    bound and it passes :func:`check_mesh`. Returns (v, f, info): the accepted mesh, or
-    the input itself (info["simplified"] False). info: passes, targets, faces and measured
-    (raw -> simplified, simplified -> raw) error of each pass in the units of v, pass2
-    ("protect" or "retarget"), protected faces; check: the :class:`MeshCheck` of the
-    returned mesh when simplified.
+
+def simplify_faces(v, f, target_faces: int, *, engine: str = "qem"):
+    """Collapse to about target_faces faces (no error bound) with the chosen engine (see
+    SIMPLIFIERS); returns (vertices (V, 3) float64, faces (F, 3) int32, outward)."""
+    if engine not in SIMPLIFIERS:
+        raise ValueError(f"simplifier: expected one of {', '.join(SIMPLIFIERS)}, got {engine!r}")
+    if engine == "pymeshlab":
+        vs, fs = simplify(v, f, target_faces)
+        if signed_volume(vs, fs) < 0:
+            fs = np.ascontiguousarray(fs[:, ::-1])
+        return vs, fs
+    vs, fs, _ = simplify_qem(v, f, SimplifySettings(target_faces=int(target_faces)))
+    return vs, fs
+
+
+def _measure(v, f, vs, fs, grid_raw: TriangleGrid):
+    """(d_raw (V,): raw vertices to the simplified surface, pts (S, 3): surface_samples of the
+    simplified mesh (each edge midpoint once: it is closed), d_pts (S,): each to the raw
+    surface), exact, units of v."""
+    d_raw = TriangleGrid(vs, fs).distances(v)
+    pts = surface_samples(vs, fs, closed=True)
+    return d_raw, pts, grid_raw.distances(pts)
+
+
+def _locked_after(f, nv, d_raw, d_pts, nvs, fs, vmap, limit) -> np.ndarray:
+    """(V,) bool: the raw vertices pass 2 locks: every raw vertex farther than limit from the
+    simplified surface, every raw vertex collapsed into a simplified vertex whose sample (a
+    vertex, a face centroid, an edge midpoint of :func:`_measure`) is farther than limit
+    from the raw surface, every raw vertex collapsed into the same survivor as one of
+    those, and PROTECT_RINGS rings of raw faces around them."""
+    bad = d_raw > limit
+    hit = np.zeros(nvs, bool)
+    hit[sample_sources(nvs, fs, np.flatnonzero(d_pts > limit), closed=True).ravel()] = True
+    hit[vmap[bad]] = True
+    bad |= hit[vmap]
+    for _ in range(PROTECT_RINGS):
+        bad[f[bad[f].any(axis=1)].ravel()] = True
+    return bad
+
+
+def _record(info, target, fs, d_raw, d_pts):
+    ab, ba = float(d_raw.max(initial=0.0)), float(d_pts.max(initial=0.0))
+    info["passes"] += 1
+    info["targets"].append(int(target))
+    info["faces"].append(int(fs.shape[0]))
+    info["hausdorff"].append([ab, ba])
+    return ab, ba
+
+
+def _judge(info, target, v, f, vs, fs, grid_raw: list, t0: float, max_error: float):
+    """Measure a pass that started at t0 (exact, both ways; grid_raw: [] or [the raw mesh's
+    TriangleGrid], filled on first use), record it in info and accept it (info["simplified"],
+    info["check"]) when it has fewer faces, both maxima are within max_error and it passes
+    :func:`check_mesh`. Returns (d_raw, pts, d_pts, max raw -> simplified, max back)."""
+    import time
+    t1 = time.perf_counter()
+    if not grid_raw:
+        grid_raw.append(TriangleGrid(v, f))
+    d_raw, pts, d_pts = _measure(v, f, vs, fs, grid_raw[0])
+    info["simplify_s"].append(t1 - t0)
+    info["measure_s"].append(time.perf_counter() - t1)
+    ab, ba = _record(info, target, fs, d_raw, d_pts)
+    if max(ab, ba) <= max_error and fs.shape[0] < f.shape[0]:
+        chk = check_mesh(vs, fs)
+        if chk.ok:
+            info["simplified"] = True
+            info["check"] = chk
+    return d_raw, pts, d_pts, ab, ba
+
+
+def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200,
+                      skip_above: float = 1.0, engine: str = "qem", locked: np.ndarray | None = None):
+    """Fewest faces within max_error (units of v) of the input, both ways, in at most two
+    passes; the distances are exact (:mod:`qjulia.meshing.distance`): every raw vertex to
+    the simplified surface, every simplified vertex, centroid and edge midpoint to the raw
+    surface.
+
+    engine "qem" (:func:`qjulia.meshing.simplify.simplify_qem`): pass 1 collapses every edge
+    whose quadric cost stays under (QEM_COST_AT * max_error)^2 and keeps both ends' raw
+    positions within QEM_NEAR_AT * max_error of the new fan; when some distances exceed
+    the bound, pass 2 collapses the raw mesh again with the raw vertices around the outliers
+    locked (:func:`_locked_after`, PROTECT_AT of the bound) and the cost cap scaled by
+    PASS2_COST * bound / the measured maximum (by 0.5 at most). locked (V,) bool: vertices
+    never collapsed (a brick's boundary). voxel, skip_above: unused.
+
+    engine "pymeshlab" (:func:`simplify`, the reference): pass 1 collapses to the face target
+    the error model predicts (:func:`predict_faces`, for max_error / voxel voxels; at most
+    MAX_PASS1 of the faces), skipped when the model predicts more than skip_above of the
+    faces; pass 2 collapses the raw mesh again, to the smaller of two targets (at most
+    MAX_PASS2 of the faces): "protect", pass 1's face count plus the protected faces,
+    leaving the raw faces around every sample over PROTECT_AT of the bound as they are
+    (:func:`_protected_faces`), or "retarget", a face target predicted from pass 1's
+    measured maximum (max error ~ 1 / faces, with a 25 % margin).
+
+    A candidate is accepted when it has fewer faces than the input, both measured one-sided
+    Hausdorff distances are within the bound and it passes :func:`check_mesh`. Returns
+    (v, f, info): the accepted mesh, or the input itself (info["simplified"] False). info:
+    engine, passes, targets (face targets; 0 for "qem"), faces and measured (raw ->
+    simplified, simplified -> raw) error of each pass in the units of v, pass2 ("protect",
+    "retarget" or "locked"), protected faces / locked vertices, seconds per pass
+    (simplify_s, measure_s); check: the :class:`MeshCheck` of the returned mesh when
+    simplified.
     """
+    import time
+    if engine not in SIMPLIFIERS:
+        raise ValueError(f"simplifier: expected one of {', '.join(SIMPLIFIERS)}, got {engine!r}")
     nf = int(f.shape[0])
-    info = {"passes": 0, "targets": [], "faces": [], "hausdorff": [], "simplified": False}
+    info = {"engine": engine, "passes": 0, "targets": [], "faces": [], "hausdorff": [], "simplified": False,
+            "simplify_s": [], "measure_s": []}
+    if nf <= min_faces:
+        info["skipped"] = f"{nf} faces (at most {min_faces})"
+        return v, f, info
+    grid_raw: list = []   # the raw mesh's TriangleGrid, built after the first pass (not beside it)
+    if engine == "qem":
+        lock = np.zeros(v.shape[0], bool) if locked is None else np.array(locked, bool)
+        k_cost = QEM_COST_AT
+        for p in range(2):
+            t0 = time.perf_counter()
+            vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * max_error) ** 2,
+                                                             max_dist=QEM_NEAR_AT * max_error), locked=lock)
+            d_raw, pts, d_pts, ab, ba = _judge(info, 0, v, f, vs, fs, grid_raw, t0, max_error)
+            if info["simplified"]:
+                return vs, fs, info
+            if p == 0:
+                lock = lock | _locked_after(f, v.shape[0], d_raw, d_pts, vs.shape[0], fs, qi["vertex_map"],
+                                            PROTECT_AT * max_error)
+                # and the cost cap lowered by the overshoot (at most halved)
+                k_cost *= max(0.5, min(1.0, PASS2_COST * max_error / max(ab, ba)))
+                info["pass2"], info["locked_vertices"] = "locked", int(lock.sum())
+        return v, f, info
     e_vox = max_error / voxel
     target = max(min_faces, predict_faces(nf, e_vox))
-    if target > skip_above * nf or nf <= min_faces:
+    if target > skip_above * nf:
         info["skipped"] = f"the error model predicts {target} of {nf} faces for {e_vox:.3g} voxels"
         return v, f, info
     target = min(target, int(MAX_PASS1 * nf))
     protect = None
     for p in range(2):
+        t0 = time.perf_counter()
         vs, fs = simplify(v, f, target, protect=protect)
         if signed_volume(vs, fs) < 0:
             fs = np.ascontiguousarray(fs[:, ::-1])
-        d_raw, pts, d_pts = distances(v, f, vs, fs)
-        ab, ba = float(d_raw.max(initial=0.0)), float(d_pts.max(initial=0.0))
-        info["passes"] += 1
-        info["targets"].append(int(target))
-        info["faces"].append(int(fs.shape[0]))
-        info["hausdorff"].append([ab, ba])
-        if max(ab, ba) <= max_error and fs.shape[0] < nf:
-            chk = check_mesh(vs, fs)
-            if chk.ok:
-                info["simplified"] = True
-                info["check"] = chk
-                return vs, fs, info
+        d_raw, pts, d_pts, ab, ba = _judge(info, target, v, f, vs, fs, grid_raw, t0, max_error)
+        if info["simplified"]:
+            return vs, fs, info
         if p == 0:   # the smaller of the two targets
             prot = _protected_faces(v, f, d_raw, pts, d_pts, PROTECT_AT * max_error)
             t_protect = int(fs.shape[0]) + int(prot.sum())
