@@ -243,7 +243,8 @@ def sweep_mesh(scene: Scene, resolutions, cache: Path, tmp: Path) -> dict:
     refs = [_mesh_ref(scene, n, cache, tmp) for n in MESH_REFERENCES]
     str_, vr, fr = refs[-1]
     mm = str_["scale_mm_per_unit"]   # one scale for every mesh: errors in mm at the print size
-    ix = A.SurfaceIndex(vr, fr)
+    from qjulia.meshing.distance import TriangleGrid
+    ix = TriangleGrid(vr, fr)
     steps = [A.mesh_distances(refs[i][1], refs[i][2], refs[i + 1][1], refs[i + 1][2], mm_per_unit=mm,
                               max_samples=MESH_SAMPLES, index_b=ix if i + 1 == len(refs) - 1 else None)
              for i in range(len(refs) - 1)]
@@ -417,10 +418,16 @@ def write_report(results: dict, out: Path, args) -> str:
                   "| setting | s | DE evals | PSNR dB | SSIM | IoU | depth mean px | depth p95 px |",
                   "|---|---|---|---|---|---|---|---|"]
             fr = set(pareto(v["rows"], "seconds", "psnr_db", -1.0))
+            resolved = last["psnr_db"] - 10.0
             for i, x in enumerate(v["rows"]):
+                dag = " †" if x["psnr_db"] > resolved else ""
                 L.append(f"| {x['label']}{' ★' if i in fr else ''} | {x['seconds']:.3f} | {x['de_evals']:,} | "
-                         f"{x['psnr_db']:.2f} | {x['ssim']:.4f} | {x['iou']:.4f} | {x['depth_mean_px']:.3f} | "
+                         f"{x['psnr_db']:.2f}{dag} | {x['ssim']:.4f} | {x['iou']:.4f} | {x['depth_mean_px']:.3f} | "
                          f"{x['depth_p95_px']:.2f} |")
+            nd = sum(x["psnr_db"] > resolved for x in v["rows"])
+            L += ["", f"† ({nd} of {len(v['rows'])}): within 10 dB of the references' last step, so finer than the "
+                  "references resolve (the error is at least the last step's, not known better); no budget is "
+                  "set there."]
             L += ["", f"Probe: {v['probe']['pixels']} pixels in 5 crops, {v['probe']['seconds']:.3f} s, "
                   f"{v['probe']['de_evals']:,} DE evaluations; features eps_mse {v['probe']['eps_mse']:.1f}, "
                   f"grad_mse {v['probe']['grad_mse']:.1f}. Budgets stop 10 dB below the references' last step "
@@ -475,7 +482,12 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--cache", default=str(ROOT / ".qjulia-cache"))
     ap.add_argument("--model", default=str(B.MODEL_PATH), help="where to write the fitted cost model")
+    ap.add_argument("--rebudget", action="store_true",
+                    help="do not sweep again: refit the models from OUT/speed_vs_error.json, choose and check the "
+                         "render budgets again (the probe only) and rewrite the report")
     a = ap.parse_args(argv)
+    if a.rebudget:
+        return rebudget(a)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     cache = Path(a.cache)
@@ -523,6 +535,37 @@ def main(argv=None) -> int:
     (out / "speed_vs_error.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
     write_report(results, out, a)
     print(f"wrote {out / 'speed_vs_error.md'} and {a.model} in {results['elapsed_s'] / 60:.1f} min")
+    return 0
+
+
+def rebudget(a) -> int:
+    """The render budgets chosen and checked again from the saved sweep (after a change to the
+    chooser); the mesh budgets, the sweep and the elapsed time are kept."""
+    out = Path(a.out)
+    results = json.loads((out / "speed_vs_error.json").read_text())
+    views, vscenes = {}, {}
+    for sp in a.scenes:
+        scene = Scene.from_toml(sp)
+        name = Path(sp).stem
+        for view in VIEWS:
+            tag = "own" if view is None else f"orbit{view[0]:g}"
+            views[f"{name}@{tag}"] = results["scenes"][name]["render_views"][tag]
+            vscenes[f"{name}@{tag}"] = view_scene(scene, a.render_size, view)
+    from qjulia.march.tracer import warm_up
+    warm_up()
+    for key, v in views.items():
+        name, tag = key.split("@")
+        v["budgets"] = check_render_budgets(name, v, vscenes[key], fit_render_model(views, exclude=name))
+        plot(v["rows"], "seconds", "psnr_db", out / f"{name}_{tag}_render.png",
+             f"{name} ({tag}): render time vs PSNR", "seconds (median, warm)",
+             "PSNR against the converged reference, dB", sign=-1.0, logy=False, budgets=v["budgets"],
+             budget_key="target_psnr_db", choice_key="choice")
+    model = json.loads(Path(a.model).read_text()) if Path(a.model).exists() else {}
+    model["render"] = fit_render_model(views)
+    Path(a.model).write_text(json.dumps(model, indent=1) + "\n")
+    (out / "speed_vs_error.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
+    write_report(results, out, a)
+    print(f"rewrote {out / 'speed_vs_error.md'} and {a.model}")
     return 0
 
 

@@ -29,7 +29,7 @@ from ..scene import Scene
 
 __all__ = ["display8", "psnr", "ssim", "per_pixel_hits", "render_errors", "RenderReference",
            "RENDER_REFERENCE_LEVELS", "render_reference", "render_reference_sequence", "reference_step",
-           "mesh_distances", "SurfaceIndex", "point_mesh_distance", "point_triangle_distance", "surface_points"]
+           "mesh_distances", "surface_points"]
 
 #: (pixel_eps, iterations, ssaa, step_scale) per reference level: eps halves, iterations double
 RENDER_REFERENCE_LEVELS = ((0.25, 64, 2, 0.5), (0.125, 128, 4, 0.5), (0.0625, 256, 8, 0.5), (0.03125, 512, 8, 0.5))
@@ -134,81 +134,6 @@ def render_reference_sequence(scene: Scene, levels: int = len(RENDER_REFERENCE_L
     return refs, [reference_step(refs[i], refs[i + 1]) for i in range(levels - 1)]
 
 
-def _seg_d2(p, a, b):
-    ab = b - a
-    t = np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
-    q = a + np.clip(t, 0.0, 1.0)[:, None] * ab
-    return np.einsum("ij,ij->i", p - q, p - q)
-
-
-def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Exact Euclidean distance (N,) from points p (N, 3) to triangles (a, b, c) (N, 3 each):
-    the distance to the plane where p projects inside the triangle, else to the nearest
-    edge (degenerate triangles: their edges)."""
-    n = np.cross(b - a, c - a)
-    nn = np.einsum("ij,ij->i", n, n)
-    ok = nn > 0
-    w = p - a
-    s = np.where(ok, np.einsum("ij,ij->i", w, n) / np.where(ok, nn, 1.0), 0.0)
-    q = p - s[:, None] * n                      # projection onto the plane
-    inside = ok.copy()
-    for u, v in ((a, b), (b, c), (c, a)):     # q on the inner side of every edge
-        inside &= np.einsum("ij,ij->i", np.cross(v - u, q - u), n) >= 0
-    d2 = np.minimum(np.minimum(_seg_d2(p, a, b), _seg_d2(p, b, c)), _seg_d2(p, c, a))
-    plane = s * s * nn
-    return np.sqrt(np.where(inside, np.minimum(plane, d2), d2))
-
-
-class SurfaceIndex:
-    """A triangle surface (v (V, 3), f (F, 3)) ready for exact distance queries: its corner
-    arrays, a k-d tree over the face centroids and the largest centroid-to-corner distance."""
-
-    def __init__(self, v: np.ndarray, f: np.ndarray):
-        from scipy.spatial import cKDTree
-        v = np.asarray(v, np.float64)
-        f = np.asarray(f, np.int64)
-        self.a, self.b, self.c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-        cen = (self.a + self.b + self.c) / 3.0
-        self.rmax = float(np.sqrt(max(((X - cen) ** 2).sum(1).max() for X in (self.a, self.b, self.c))))
-        self.tree = cKDTree(cen)
-        self.n = len(f)
-
-
-def point_mesh_distance(points: np.ndarray, v, f=None, *, k: int = 8, chunk: int = 400_000) -> np.ndarray:
-    """Exact distance (P,) float64 from each point (P, 3) to the triangle surface (v (V, 3),
-    f (F, 3)) or a :class:`SurfaceIndex` of it (v, with f None), in the units of the vertices.
-
-    A k-d tree over the triangles' centroids gives each point its k nearest triangles and an
-    upper bound d (the nearest of them). Any triangle nearer than d has its centroid within
-    d + r_max of the point (r_max: the largest centroid-to-corner distance), so where the
-    k-th centroid is farther than that the answer is exact; every other point is tested
-    against all the triangles whose centroid lies in that ball."""
-    ix = v if isinstance(v, SurfaceIndex) else SurfaceIndex(v, f)
-    A, Bv, C, rmax, tree = ix.a, ix.b, ix.c, ix.rmax, ix.tree
-    p = np.asarray(points, np.float64)
-    out = np.empty(len(p))
-    kk = min(k, ix.n)
-    step = max(chunk // kk, 1)
-    for lo in range(0, len(p), step):
-        q = p[lo:lo + step]
-        dc, ti = tree.query(q, k=kk, workers=-1)
-        dc = dc.reshape(len(q), kk)
-        t = ti.reshape(-1)
-        d = point_triangle_distance(np.repeat(q, kk, axis=0), A[t], Bv[t], C[t]).reshape(len(q), kk).min(axis=1)
-        open_ = np.flatnonzero(dc[:, -1] <= d + rmax) if kk < ix.n else np.empty(0, np.int64)
-        for lo2 in range(0, open_.size, 20_000):
-            idx = open_[lo2:lo2 + 20_000]
-            balls = tree.query_ball_point(q[idx], d[idx] + rmax, workers=-1)
-            cnt = np.fromiter((len(b) for b in balls), np.int64, len(balls))
-            tt = np.fromiter((j for b in balls for j in b), np.int64, int(cnt.sum()))
-            pp = np.repeat(q[idx], cnt, axis=0)
-            dd = point_triangle_distance(pp, A[tt], Bv[tt], C[tt])
-            starts = np.concatenate([[0], np.cumsum(cnt)[:-1]])
-            d[idx] = np.minimum(d[idx], np.minimum.reduceat(dd, starts))
-        out[lo:lo + len(q)] = d
-    return out
-
-
 def surface_points(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Deterministic samples of a triangle surface ((V + F, 3) float64): every vertex and
     every face's centroid."""
@@ -218,23 +143,25 @@ def surface_points(v: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 
 def mesh_distances(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, *, mm_per_unit: float = 1.0,
-                   max_samples: int = 400_000, index_b: SurfaceIndex | None = None) -> dict:
+                   max_samples: int = 400_000, index_b=None) -> dict:
     """Exact point-to-surface distances between two triangle meshes (vertices (V, 3) float,
     faces (F, 3) int, scene units) in mm (mm_per_unit: the print scale): each surface's
     deterministic samples (every vertex and face centroid, :func:`surface_points`; every k-th
     of them when there are more than max_samples) and their exact distance to the other
-    surface (:func:`point_mesh_distance`: no sample-to-sample floor). Returns hausdorff_ab_mm
+    surface (:class:`qjulia.meshing.distance.TriangleGrid`, exact point-to-triangle: no
+    sample-to-sample floor). Returns hausdorff_ab_mm
     (max over a of the distance to b), hausdorff_ba_mm, hausdorff_mm (the larger),
     mean_ab_mm, mean_ba_mm, mean_mm (their average), p99_mm (the larger one-sided 99th
-    percentile). index_b: b's :class:`SurfaceIndex` when already built (b is a reference
-    measured against more than once)."""
+    percentile). index_b: b's TriangleGrid when already built (b is a reference measured
+    against more than once)."""
+    from ..meshing.distance import TriangleGrid
     out = {}
     for tag, (v0, f0, v1, f1) in (("ab", (va, fa, vb, fb)), ("ba", (vb, fb, va, fa))):
         p = surface_points(v0, f0)
         if len(p) > max_samples:
             p = p[:: -(-len(p) // max_samples)]
-        target = index_b if (tag == "ab" and index_b is not None) else SurfaceIndex(v1, f1)
-        d = point_mesh_distance(p, target) * mm_per_unit
+        grid = index_b if (tag == "ab" and index_b is not None) else TriangleGrid(v1, f1)
+        d = grid.distances(p) * mm_per_unit
         out[f"hausdorff_{tag}_mm"] = float(d.max())
         out[f"mean_{tag}_mm"] = float(d.mean())
         out[f"p99_{tag}_mm"] = float(np.percentile(d, 99))

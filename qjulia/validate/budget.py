@@ -11,7 +11,7 @@ measured sweeps) holds, per candidate, non-negative coefficients fitted so that 
 features predicts the candidate's MSE against the converged reference, a safety factor
 (the largest measured / predicted ratio in training) and the candidate's cost relative to
 the plain default (DE evaluations). The choice is the cheapest candidate whose predicted
-PSNR meets the budget.
+PSNR meets the budget with RENDER_MARGIN_DB to spare.
 
 Mesh budget (``qjulia mesh --tolerance MM``): the symmetric Hausdorff distance in mm at the
 print size between the printed mesh and the finest reference. The model holds, from the
@@ -34,10 +34,14 @@ from ..march.camera import PinholeCamera
 from ..rendering.pipeline import render
 from ..scene import Scene
 
-__all__ = ["RENDER_CANDIDATES", "QUALITY_DB", "PROBE_SETTINGS", "MODEL_PATH", "BudgetError", "load_model",
+__all__ = ["RENDER_CANDIDATES", "RENDER_MARGIN_DB", "QUALITY_DB", "PROBE_SETTINGS", "MODEL_PATH", "BudgetError", "load_model",
            "render_probe", "predict_render", "choose_render", "apply_render", "choose_mesh"]
 
 MODEL_PATH = Path(__file__).with_name("budget_model.json")
+
+#: predictions must clear the budget by this much (dB): the largest shortfall of a
+#: leave-one-scene-out choice in docs/speed_vs_error.md was 1.3 dB without it
+RENDER_MARGIN_DB = 1.0
 
 #: named render qualities -> target PSNR, dB
 QUALITY_DB = {"draft": 20.0, "good": 25.0, "high": 30.0, "best": 35.0}
@@ -165,7 +169,7 @@ def choose_render(scene: Scene, target_psnr: float, *, model: dict | None = None
     model = load_model() if model is None else model
     probe = render_probe(scene)
     preds = predict_render(probe, model)
-    ok = [p for p in preds if p["predicted_psnr_db"] >= target_psnr]
+    ok = [p for p in preds if p["predicted_psnr_db"] >= target_psnr + RENDER_MARGIN_DB]
     best = min(ok, key=lambda p: p["cost"]) if ok else max(preds, key=lambda p: p["predicted_psnr_db"])
     n, e, it = best["candidate"]
     info = {"target_psnr_db": float(target_psnr), "ssaa": int(n), "pixel_eps": float(e), "iterations": int(it),
