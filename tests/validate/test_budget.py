@@ -1,0 +1,175 @@
+"""Errors in the user's units and error budgets.
+
+The metrics are checked against values worked out by hand; the reference sequence must
+converge (each step smaller than the one before); the budgets are checked on a scene the
+shipped cost model never saw (examples/spiral.toml; the model is fitted on classic, crane
+and basilica): the choice meets the budget when measured against the converged reference.
+"""
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from qjulia import Scene, render
+from qjulia.march.framing import frame_scene
+from qjulia.validate import accuracy as A
+from qjulia.validate import budget as B
+from conftest import EXAMPLES
+
+HELD_ASIDE = EXAMPLES / "spiral.toml"
+
+
+def small(path, size=96):
+    s = Scene.from_toml(path)
+    s = dataclasses.replace(s, render=dataclasses.replace(s.render, width=size, height=size, ssaa=1,
+                                                          shadows="none"))
+    return frame_scene(s)[0]
+
+
+def test_psnr_and_ssim_against_hand_values():
+    a = np.full((8, 8, 3), 100, np.uint8)
+    b = a.copy()
+    assert A.psnr(a, b) == math.inf and A.ssim(a, b) == pytest.approx(1.0)
+    b[0, 0, 0] = 110                       # MSE = 100 / 192
+    assert A.psnr(a, b) == pytest.approx(10 * math.log10(255 ** 2 * 192 / 100))
+    rng = np.random.default_rng(0)
+    noisy = np.clip(a + rng.normal(0, 20, a.shape), 0, 255).astype(np.uint8)
+    assert A.ssim(a, noisy) < 0.9
+    # display8 rounds exactly as the PNG writer
+    img = np.array([[[0.4 / 255, 1.6 / 255, np.nan]]])
+    assert A.display8(img).tolist() == [[[0, 2, 0]]]
+    assert A.display8(np.array([[[2.0, -1.0, 0.999]]])).tolist() == [[[255, 0, 255]]]
+
+
+def test_per_pixel_hits_majority_and_mean_depth():
+    hit = np.array([[1, 1, 0, 0], [1, 0, 0, 1]], bool)
+    t = np.array([[1.0, 3.0, 9.0, 9.0], [5.0, 9.0, 9.0, 7.0]])
+    ph, pt = A.per_pixel_hits(hit, t, 2)
+    assert ph.tolist() == [[True, False]]        # 3 of 4, then 1 of 4
+    assert pt[0, 0] == pytest.approx(3.0) and pt[0, 1] == math.inf
+
+
+def test_depth_error_is_in_pixel_footprints():
+    ref = A.RenderReference(np.zeros((2, 2, 3), np.uint8), np.ones((2, 2), bool), np.full((2, 2), 4.0), 0.01, {}, 0, 0)
+    t = np.full((2, 2), 4.0)
+    t[0, 0] = 4.0 + 3 * 4.0 * 0.01               # three footprints behind
+    hit = np.array([[True, True], [True, False]])
+    e = A.render_errors(np.zeros((2, 2, 3), np.uint8), hit, t, ref)
+    assert e["depth_mean_px"] == pytest.approx(1.0) and e["iou"] == pytest.approx(0.75)
+    assert e["psnr_db"] == math.inf
+
+
+def test_reference_sequence_converges():
+    s = small(EXAMPLES / "classic.toml", 64)
+    refs, steps = A.render_reference_sequence(s)
+    assert len(refs) == len(A.RENDER_REFERENCE_LEVELS) and len(steps) == len(refs) - 1
+    psnr = [st["psnr_db"] for st in steps]
+    depth = [st["depth_mean_px"] for st in steps]
+    assert all(b > a for a, b in zip(psnr, psnr[1:])), psnr        # each step smaller than the last
+    assert all(b < a for a, b in zip(depth, depth[1:])), depth
+    # and the plain default render is far further from the finest than the last step is
+    r = render(s)
+    hit, t = A.per_pixel_hits(r.hits.hit, r.hits.t, 1)
+    e = A.render_errors(r.image, hit, t, refs[-1])
+    assert e["psnr_db"] < psnr[-1] - 10
+
+
+def test_shipped_model_never_saw_the_held_aside_scene():
+    m = B.load_model()
+    trained = {k.split("@")[0] for k in m["render"]["trained_on"]}
+    assert HELD_ASIDE.stem not in trained and HELD_ASIDE.stem not in m["mesh"]["trained_on"]
+    assert len(m["render"]["candidates"]) == len(B.RENDER_CANDIDATES)
+
+
+@pytest.mark.parametrize("target", [22.0, 27.0])
+def test_render_budget_met_on_held_aside_scene(target):
+    s = small(HELD_ASIDE)
+    ref = A.render_reference(s, len(A.RENDER_REFERENCE_LEVELS) - 1)
+    chosen, info = B.choose_render(s, target)
+    assert info["met_prediction"] and info["predicted_psnr_db"] >= target
+    r = render(chosen)
+    hit, t = A.per_pixel_hits(r.hits.hit, r.hits.t, chosen.render.ssaa)
+    e = A.render_errors(r.image, hit, t, ref)
+    assert e["psnr_db"] >= target, (info, e)
+    # the probe costs less than the job it steers (at 96² its crops are at their minimum
+    # size, CROP_MIN; at 256² the report measures it at a quarter of a plain render)
+    assert info["probe_de_evals"] < r.stats["de_evals"]
+
+
+def test_render_budget_cost_rises_with_the_target():
+    s = small(HELD_ASIDE, 64)
+    costs = [B.choose_render(s, t)[1]["predicted_cost"] for t in (15.0, 25.0, 35.0)]
+    assert costs[0] <= costs[1] <= costs[2] and costs[0] < costs[2]
+
+
+def test_budget_refuses_nonsense():
+    s = small(HELD_ASIDE, 32)
+    for bad in (0.0, -3.0, math.nan, math.inf):
+        with pytest.raises(B.BudgetError):
+            B.choose_render(s, bad)
+        with pytest.raises(B.BudgetError):
+            B.choose_mesh(s, bad)
+
+
+def test_mesh_budget_met_on_held_aside_scene():
+    """A loose tolerance (a coarse grid, so that the test's reference at 256 resolves it):
+    the printed mesh is within it of the fine mesh, in mm, both ways."""
+    from qjulia.meshing.pipeline import mesh
+    s = Scene.from_toml(HELD_ASIDE)
+    tol = 10.0
+    chosen, info = B.choose_mesh(s, tol)
+    assert info["met_prediction"] and info["resolution"] <= 128
+    res = mesh(chosen, max_error_mm=info["simplify_tolerance_mm"] or None)
+    ref = mesh(dataclasses.replace(s, mesh=dataclasses.replace(s.mesh, resolution=256),
+                                   julia=dataclasses.replace(s.julia, iterations=24)), simplify=False)
+    mm = ref.stats["scale_mm_per_unit"]
+    d = A.mesh_distances(res.to_scene(res.vertices), res.faces, ref.to_scene(ref.vertices), ref.faces, mm_per_unit=mm)
+    assert d["hausdorff_mm"] <= tol, (info, d)
+    finer = B.choose_mesh(s, tol / 3)[1]
+    assert finer["resolution"] > info["resolution"]
+
+
+def _qjulia(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "qjulia", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def test_cli_budgets(tmp_path):
+    out = tmp_path / "q.png"
+    p = _qjulia("render", str(HELD_ASIDE), "-o", str(out), "--size", "64x64", "--quality", "good",
+                "--json", str(tmp_path / "q.json"), "--measure-error", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    rec = json.loads((tmp_path / "q.json").read_text())
+    assert rec["budget"]["target_psnr_db"] == B.QUALITY_DB["good"]
+    assert rec["measured_error"]["psnr_db"] >= B.QUALITY_DB["good"]
+    assert "budget 25 dB" in p.stdout and "measured against the converged reference" in p.stdout
+    for args in (("--target-psnr", "-3"), ("--target-psnr", "nan")):
+        p = _qjulia("render", str(HELD_ASIDE), "-o", str(tmp_path / "bad.png"), *args, cwd=tmp_path)
+        assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--target-psnr" in p.stderr
+        assert not (tmp_path / "bad.png").exists()
+    p = _qjulia("mesh", str(HELD_ASIDE), "-o", str(tmp_path / "bad.stl"), "--tolerance", "0.5", "--resolution", "64",
+                cwd=tmp_path)
+    assert p.returncode == 2 and "--tolerance" in p.stderr and not (tmp_path / "bad.stl").exists()
+    p = _qjulia("mesh", str(HELD_ASIDE), "-o", str(tmp_path / "bad.stl"), "--tolerance", "0", cwd=tmp_path)
+    assert p.returncode == 2 and "--tolerance" in p.stderr and not (tmp_path / "bad.stl").exists()
+
+
+def test_mesh_distances_are_exact_in_mm():
+    """Both directions against trimesh's closest point (rtree), and a known offset."""
+    import trimesh
+    from trimesh.proximity import closest_point
+    a = trimesh.creation.icosphere(2)
+    b = trimesh.creation.box(extents=(1.6, 1.6, 1.6))
+    d = A.mesh_distances(a.vertices, a.faces, b.vertices, b.faces, mm_per_unit=2.0)
+    pa = A.surface_points(a.vertices, a.faces)
+    pb = A.surface_points(b.vertices, b.faces)
+    ab = closest_point(b, pa)[1] * 2.0
+    ba = closest_point(a, pb)[1] * 2.0
+    assert d["hausdorff_ab_mm"] == pytest.approx(ab.max(), abs=1e-12)
+    assert d["hausdorff_ba_mm"] == pytest.approx(ba.max(), abs=1e-12)
+    assert d["mean_mm"] == pytest.approx(0.5 * (ab.mean() + ba.mean()), abs=1e-12)
+    d2 = A.mesh_distances(a.vertices, a.faces, a.vertices * 1.1, a.faces, mm_per_unit=10.0)
+    assert d2["hausdorff_mm"] == pytest.approx(1.0, rel=1e-6)     # every vertex 0.1 units out
