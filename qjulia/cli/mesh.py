@@ -42,7 +42,8 @@ def add_mesh(sub) -> None:
     g.add_argument("--tolerance", type=float, metavar="MM",
                    help="error budget: choose the resolution and the simplification so that the printed mesh is "
                         "predicted within MM (symmetric Hausdorff, mm at the print size) of the converged surface, "
-                        "at the least cost (the cost model of tools/speed_vs_error.py)")
+                        "at the least cost (the cost model of tools/speed_vs_error.py; default: none, the scene's "
+                        "resolution)")
     g.add_argument("--no-simplify", action="store_true", help="export the marching-cubes mesh as is")
     p.add_argument("--simplifier", choices=SIMPLIFIERS,
                    help="simplification engine: qem (qjulia's manifold-safe quadric collapse) or pymeshlab "

@@ -46,9 +46,10 @@ def add_render(sub) -> None:
     b.add_argument("--target-psnr", type=float, metavar="DB",
                    help="error budget: choose supersampling, hit threshold and iterations so that the image's PSNR "
                         "against the converged render is at least DB, at the least predicted cost (a probe of a few "
-                        "small crops picks them; overrides the scene's ssaa, pixel_eps and iterations)")
+                        "small crops picks them; overrides the scene's ssaa, pixel_eps and iterations; default: none, the "
+                        "scene's settings)")
     b.add_argument("--quality", choices=("draft", "good", "high", "best"),
-                   help="a named budget: draft = 20 dB, good = 25, high = 30, best = 35 (see --target-psnr)")
+                   help="a named budget: draft = 20 dB, good = 25, high = 30, best = 35 (see --target-psnr; default: none)")
     p.add_argument("--measure-error", action="store_true",
                    help="also render the converged reference (slow: 64 samples per pixel) and report the "
                         "image's measured PSNR and SSIM against it")

@@ -41,6 +41,10 @@ def test_a_changed_report_changes_the_readme():
     m2["rows"][0]["eval_fraction"] *= 1.5
     assert rf.performance(bench, m2) != rf.performance(bench, mesh)
     s2 = copy.deepcopy(sve)
-    for r in s2["scenes"]["crane"]["mesh"]:
-        r["chamfer_mm"] *= 0.5
-    assert "crane `" in rf.speed_vs_error(s2) and "crane `" not in rf.speed_vs_error(sve)
+    s2["scenes"]["crane"]["mesh_budgets"][0]["met"] = not s2["scenes"]["crane"]["mesh_budgets"][0]["met"]
+    assert rf.speed_vs_error(s2) != rf.speed_vs_error(sve)
+    s3 = copy.deepcopy(sve)
+    for v in s3["scenes"]["classic"]["render_views"].values():
+        for r in v["rows"]:
+            r["psnr_db"] += 3.0
+    assert rf.speed_vs_error(s3) != rf.speed_vs_error(sve)
