@@ -44,7 +44,7 @@ def test_a_changed_report_changes_the_readme():
     s2["scenes"]["crane"]["mesh_budgets"][0]["met"] = not s2["scenes"]["crane"]["mesh_budgets"][0]["met"]
     assert rf.speed_vs_error(s2) != rf.speed_vs_error(sve)
     s3 = copy.deepcopy(sve)
-    for v in s3["scenes"]["classic"]["render_views"].values():
+    for v in (v for sc in s3["scenes"].values() for v in sc["render_views"].values()):
         for r in v["rows"]:
             r["psnr_db"] += 3.0
     assert rf.speed_vs_error(s3) != rf.speed_vs_error(sve)
