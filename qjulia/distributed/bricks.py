@@ -210,8 +210,11 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
         vs_mm, fs, src, info = simplify_locked(v * k, f, on_rim, spec.tolerance_mm, voxel=grid.h * k,
                                                skip_above=spec.skip_above)
         if info["simplified"]:
-            vpiece = np.zeros(v.shape[0], np.int32)
-            vpiece[f[:, 0]] = piece
+            # every vertex's piece (a vertex need not be the first corner of any face: labelling
+            # by first corners only left the others in piece 0, so a small piece's faces could
+            # stay with the big one or the big one's go with a dropped piece: open edges)
+            vpiece = np.full(v.shape[0], -1, np.int32)
+            vpiece[f] = piece[:, None]
             piece = vpiece[src[fs[:, 0]]]
             vs = vs_mm / k
             on_rim, key_all = on_rim[src], key_all[src]

@@ -225,3 +225,25 @@ def test_open_edges_are_the_directed_edges_without_a_reverse():
     assert _open_edges(two, 4).tolist() == sorted([0 * 4 + 1, 2 * 4 + 0, 1 * 4 + 3, 3 * 4 + 2])
     tet = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
     assert _open_edges(tet, 4).size == 0
+
+
+def test_brick_pieces_label_the_simplified_faces_by_their_own_components():
+    """stitch selects components by each face's brick piece (face_piece), so the labels must be
+    the connected components of the brick's returned mesh, simplified or not: labelling by the
+    first corners of the raw faces only left some faces of small pieces in piece 0 (issue 12:
+    classic at 1024 in bricks of 512 dropped a piece partly and stitched 3 open edges)."""
+    s = example_scene("classic", 128, size_mm=10.0)
+    br = mesh_bricked(s, brick=32, keep_parts=True)
+    checked = 0
+    for p in br.stats["_parts"]:
+        if p["faces"].shape[0] == 0:
+            continue
+        lab = repair.face_components(p["vertices"], p["faces"])
+        pairs = np.unique(np.stack([lab, p["face_piece"]], axis=1), axis=0)
+        ncomp = np.unique(lab).size
+        assert len(pairs) == ncomp == np.unique(p["face_piece"]).size       # one label per component
+        assert p["face_piece"].min() >= 0 and p["face_piece"].max() < p["piece_faces"].size
+        if not p["simplified"]:
+            assert np.array_equal(np.bincount(p["face_piece"], minlength=p["piece_faces"].size), p["piece_faces"])
+        checked += bool(p["simplified"]) and ncomp > 1
+    assert checked >= 4                        # simplified bricks with several pieces were tested
