@@ -223,7 +223,9 @@ def test_real_sigint_during_render_keeps_the_previous_file(tmp_path):
     out.write_bytes(b"precious")
     p = subprocess.Popen([sys.executable, "-m", "qjulia.cli", "render", str(EXAMPLES / "classic.toml"), "-o",
                           str(out), "--size", "2048x2048", "--ssaa", "2"], cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         # SIGINT back to the default in the child: a parent started in the background ignores it
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     _t.sleep(6.0)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
