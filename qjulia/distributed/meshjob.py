@@ -22,7 +22,8 @@ import numpy as np
 
 from ..io.progress import Reporter, reporter
 from ..meshing import repair
-from ..meshing.pipeline import (MeshResult, cut_flat_base, mesh_colors, mesh_grid, mesh_setup, print_reports,
+from ..meshing.pipeline import (MeshResult, cut_flat_base, mesh_colors, mesh_grid, mesh_setup, phase_clock,
+                                print_reports,
                                 to_print_mm)
 from ..meshing.sampling import line_spacing
 from ..scene import Scene
@@ -108,13 +109,7 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     engine = engine or InProcess()
     rep = reporter(progress)
     tic = time.perf_counter()
-    phase: dict[str, float] = {}
-    clock = [tic]
-
-    def lap(name: str) -> None:
-        now = time.perf_counter()
-        phase[name] = phase.get(name, 0.0) + now - clock[0]
-        clock[0] = now
+    phase, lap = phase_clock(tic)
 
     ms = scene.mesh
     n = int(resolution or ms.resolution)
@@ -236,25 +231,22 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
         warnings.append(f"c is dust (a totally disconnected set): found {st.bodies} pieces "
                         f"({st.voids} internal voids), kept {st.kept} mesh components")
     v, f = st.vertices, st.faces
-    rep.phase("check", total=f.shape[0], unit="face")
-    if simplified:
-        check = repair.check_mesh(v, f)
-    else:
-        check = repair.check_mesh(v, f, geometry=(st.area, st.volume, 0), components=st.kept)
-    if not check.ok:
-        raise repair.MeshError(f"the stitched bricks do not make a valid mesh: {check}")
+    # one gate, on what is written (as the single-process pipeline): the stitched mesh keeps
+    # the bricks' component count unless simplification ran (then it is recounted)
+    components, last = (None if simplified else st.kept), "the stitched bricks"
     cut_scene = None
     pr = scene.print
     if pr.flat_base:   # in scene units, before the scale, as the single-process pipeline cuts it
-        cb, check = cut_flat_base(v, f, level)
-        v, f = cb.vertices, cb.faces
+        cb = cut_flat_base(v, f, level)
+        v, f, components, last = cb.vertices, cb.faces, cb.kept, "the flat-based mesh"
         cut_scene = float(v[:, 2].min())
     vm, scale, offset = to_print_mm(v, pr.size_mm)
     del v
-    area_mm, volume_mm = check.area * scale ** 2, check.volume * scale ** 3
+    rep.phase("check", total=f.shape[0], unit="face")
     v32 = vm.astype(np.float32)
     f = np.ascontiguousarray(f, np.int32)
-    _, gate = repair.export_gate(v32, f, what="the stitched bricks", manifold=scene.mesh.manifold_gate)
+    check, gate = repair.export_gate(v32, f, components=components, what=last, manifold=scene.mesh.manifold_gate)
+    area_mm, volume_mm = check.area, check.volume
     lap("check")
     rep.phase("report", total=vm.shape[0], unit="vertex")
     thickness, contact, t_all = print_reports(vm, f, pr, every=colors == "thickness", warnings=warnings)

@@ -30,7 +30,7 @@ from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import NUDGE, Grid, sample_dense, sample_sparse
 
 __all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar", "output_paths", "read_sidecar", "check_grid",
-           "print_reports", "vertex_colors", "mesh_setup", "cut_flat_base", "to_print_mm",
+           "print_reports", "vertex_colors", "mesh_setup", "cut_flat_base", "to_print_mm", "phase_clock",
            "mesh_colors"]
 
 log = logging.getLogger(__name__)
@@ -186,16 +186,12 @@ def mesh_setup(scene: Scene, grid: Grid, *, iterations: int | None = None,
 def cut_flat_base(v: np.ndarray, f: np.ndarray, level: float):
     """The flat base cut of a closed mesh in scene units (v (V, 3) float64, f (F, 3) int32):
     the plane 2 % of the height above the bottom, at least twice the iso-level
-    (:func:`printprep.flat_base`), then cleaned. Returns (repair.Cleaned, its predicate);
-    repair.MeshError when the cut does not give a valid mesh."""
+    (:func:`printprep.flat_base`), then cleaned. Returns the repair.Cleaned mesh; the
+    export gate (:func:`repair.export_gate`) checks it with the rest of the job."""
     z = v[:, 2]
     cut = max(0.02 * float(z.max() - z.min()), 2.0 * level)
     v, f = printprep.flat_base(v, f, cut)
-    cb = repair.clean(v, f.astype(np.int32), keep="all", min_faces=0)
-    check = repair.check_mesh(cb.vertices, cb.faces, geometry=(cb.area, cb.volume, 0), components=cb.kept)
-    if not check.ok:
-        raise repair.MeshError(f"flat base produced an invalid mesh: {check}")
-    return cb, check
+    return repair.clean(v, f.astype(np.int32), keep="all", min_faces=0)
 
 
 def to_print_mm(v: np.ndarray, size_mm: float) -> tuple[np.ndarray, float, np.ndarray]:
@@ -209,6 +205,19 @@ def to_print_mm(v: np.ndarray, size_mm: float) -> tuple[np.ndarray, float, np.nd
     vm = v * scale
     vm += offset
     return vm, scale, offset
+
+
+def phase_clock(start: float):
+    """(phase seconds dict, lap): lap(name) adds the seconds since the previous lap (or since
+    start, a time.perf_counter() value) to phase[name]."""
+    phase: dict[str, float] = {}
+    clock = [start]
+
+    def lap(name: str) -> None:
+        now = time.perf_counter()
+        phase[name] = phase.get(name, 0.0) + now - clock[0]
+        clock[0] = now
+    return phase, lap
 
 
 def _peak_rss_mb() -> float:
@@ -361,13 +370,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     """
     rep = reporter(progress)
     tic = time.perf_counter()
-    phase: dict[str, float] = {}
-    clock = [tic]
-
-    def lap(name: str) -> None:
-        now = time.perf_counter()
-        phase[name] = phase.get(name, 0.0) + now - clock[0]
-        clock[0] = now
+    phase, lap = phase_clock(tic)
 
     ms = scene.mesh   # (no render warm-up: numba loads only the kernels a phase calls)
     pr = scene.print
@@ -503,7 +506,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     n_simplified = int(f.shape[0])   # (the flat base changes the count)
     cut_scene = None
     if pr.flat_base:   # in scene units, before the scale, so the longest side stays size_mm
-        cb, _ = cut_flat_base(v, f, level)
+        cb = cut_flat_base(v, f, level)
         v, f, components, last = cb.vertices, cb.faces, cb.kept, "the flat-based mesh"
         cut_scene = float(v[:, 2].min())
         shell = {"bodies": len(cb.genus_bodies), "voids": len(cb.genus_voids), "genus_bodies": cb.genus_bodies}
