@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .repair import MeshError, face_geometry
+from .repair import MeshError, build_manifold, face_geometry
 
 __all__ = ["flat_base", "vertex_normals", "vertex_areas", "wall_thickness", "thickness_report", "thin_core",
            "ball_field", "blocks_near", "field_blocks", "plane_section", "bed_contact", "hollow", "thickness_colors",
@@ -199,9 +199,11 @@ FIRST_LAYER_MM = 0.2
 
 
 def _manifold(v, f):
-    import manifold3d
-    return manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.ascontiguousarray(v, np.float32),
-                                                tri_verts=np.ascontiguousarray(f, np.uint32)))
+    """The manifold3d.Manifold of (v, f); MeshError naming manifold3d's status if it refuses."""
+    m, st = build_manifold(v, f)
+    if m is None:
+        raise MeshError(f"manifold3d rejected the mesh: {st.name}")
+    return m
 
 
 def _from_manifold(m) -> tuple[np.ndarray, np.ndarray]:

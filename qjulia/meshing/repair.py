@@ -25,7 +25,7 @@ from .simplify import SimplifySettings, simplify_qem
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "export_gate", "clean",
            "face_components", "vertex_components", "shells", "signed_volume", "face_geometry",
            "simplify", "simplify_faces", "simplify_to_error", "SIMPLIFIERS", "hausdorff", "hausdorff_both", "distances",
-           "point_distances", "surface_samples", "manifold_gate", "compact"]
+           "point_distances", "surface_samples", "build_manifold", "manifold_gate", "compact"]
 
 
 class MeshError(RuntimeError):
@@ -776,20 +776,36 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
 # ----------------------------------------------------------------------------
 # the manifold gate
 
+def build_manifold(v, f):
+    """(manifold3d.Manifold or None, manifold3d.Error) of a mesh, for every supported
+    manifold3d (2.3 to 4.x): 2.x/3.x return a Manifold whose status() names the defect,
+    4.x raises ManifoldError (its .code the same enum) from the constructor. v (V, 3) is
+    converted to float32; f (F, 3) int32 is viewed as uint32 without a copy, other
+    integer dtypes are converted. The Manifold is None exactly when the status is not
+    NoError."""
+    import manifold3d
+    v = np.ascontiguousarray(v, np.float32)
+    f = np.ascontiguousarray(f)
+    tri = f.view(np.uint32) if f.dtype == np.int32 else np.ascontiguousarray(f, np.uint32)
+    try:
+        m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=v, tri_verts=tri))
+    except getattr(manifold3d, "ManifoldError", ()) as e:          # manifold3d >= 4
+        code = getattr(e, "code", None)
+        return None, code if isinstance(code, manifold3d.Error) else manifold3d.Error.NotManifold
+    st = m.status()
+    return (m if st == manifold3d.Error.NoError else None), st
+
+
 def manifold_gate(v, f, *, keep: bool = False) -> dict:
-    """Build a manifold3d.Manifold and raise MeshError unless its status is NoError.
+    """Build a manifold3d.Manifold (:func:`build_manifold`) and raise MeshError unless its
+    status is NoError.
 
     v (V, 3) float32 is used as it is (other dtypes are converted); f (F, 3) int32 or
     uint32 is viewed as uint32 without a copy. Returns {"manifold_status": name}, and
     "manifold": the Manifold itself when keep (for slices, so it is built once); genus,
     volume and area come from :func:`check_mesh`, not from here.
     """
-    import manifold3d
-    v = np.ascontiguousarray(v, np.float32)
-    f = np.ascontiguousarray(f)
-    tri = f.view(np.uint32) if f.dtype == np.int32 else np.ascontiguousarray(f, np.uint32)
-    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=v, tri_verts=tri))
-    st = m.status()
-    if st != manifold3d.Error.NoError:
+    m, st = build_manifold(v, f)
+    if m is None:
         raise MeshError(f"manifold3d rejected the mesh: {st.name}")
     return {"manifold_status": st.name, **({"manifold": m} if keep else {})}
