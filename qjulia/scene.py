@@ -64,6 +64,8 @@ MAX_COORD = 1e6
 #: beyond them the pixel footprint and the framing's tangents leave float range
 MIN_FOV = 1e-3
 MAX_ZOOM = 1e6
+#: the largest image width or height (pixels)
+MAX_IMAGE_SIDE = 32768
 
 
 def _vec(key: str, x: Any, n: int, *, nonzero: bool = False, bound: float | None = None) -> tuple[float, ...]:
@@ -412,8 +414,8 @@ class RenderSettings:
         return dataclasses.replace(MATERIALS[self.material], **over)
 
     def __post_init__(self) -> None:
-        _setattr(self, "width", _int("render.width", self.width, 1, 32768))
-        _setattr(self, "height", _int("render.height", self.height, 1, 32768))
+        _setattr(self, "width", _int("render.width", self.width, 1, MAX_IMAGE_SIDE))
+        _setattr(self, "height", _int("render.height", self.height, 1, MAX_IMAGE_SIDE))
         if isinstance(self.epsilon, str):
             if self.epsilon != "pixel":
                 raise SceneError(f"render.epsilon: expected \"pixel\" or a number > 0, got {self.epsilon!r}")
@@ -461,6 +463,12 @@ class RenderSettings:
 #: the mesh simplifiers (see qjulia.meshing.repair.simplify_to_error)
 SIMPLIFIERS = ("qem", "pymeshlab")
 
+#: the largest mesh.bounds half-size (scene units): every set lies within R(c) <= 32.1 of
+#: the origin (|c| <= MAX_C), so a larger cube only coarsens the voxel
+MAX_BOUNDS = 1000.0
+#: the print sizes (mm, longest side) a printer can make: a micro-print to a 10 m sculpture
+MIN_PRINT_MM, MAX_PRINT_MM = 0.1, 10_000.0
+
 
 @dataclass(frozen=True)
 class MeshSettings:
@@ -502,6 +510,9 @@ class MeshSettings:
                 raise SceneError(f"mesh.bounds: expected \"auto\" or a half-size > 0, got {self.bounds!r}")
         else:
             _setattr(self, "bounds", _positive("mesh.bounds", self.bounds))
+            if self.bounds > MAX_BOUNDS:
+                raise SceneError(f"mesh.bounds: must be <= {MAX_BOUNDS:g} (every set lies within 32.1 of the "
+                                 f"origin; \"auto\" fits the set), got {self.bounds:g}")
         _setattr(self, "block", _int("mesh.block", self.block, 4, 64))
         _choice("mesh.keep", self.keep, ("largest", "all"))
         _setattr(self, "min_component_faces", _int("mesh.min_component_faces", self.min_component_faces, 0))
@@ -557,6 +568,18 @@ class PrintSettings:
         _setattr(self, "tolerance_mm", _positive("print.tolerance_mm", self.tolerance_mm, allow_zero=True))
         _setattr(self, "hollow_mm", _positive("print.hollow_mm", self.hollow_mm, allow_zero=True))
         _setattr(self, "drain_mm", _positive("print.drain_mm", self.drain_mm))
+        size = self.size_mm
+        if not MIN_PRINT_MM <= size <= MAX_PRINT_MM:
+            raise SceneError(f"print.size_mm: must be in [{MIN_PRINT_MM:g}, {MAX_PRINT_MM:g}] mm, got {size:g}")
+        # lengths no print of this size could mean: each fills or erases the whole model
+        for key, frac, what in (("min_thickness_mm", 0.25, "a wall that thick fills the model's shape"),
+                                ("hollow_mm", 0.5, "a wall that thick leaves nothing to hollow"),
+                                ("drain_mm", 0.5, "a hole that wide cuts the model apart"),
+                                ("tolerance_mm", 0.1, "an error that large erases the model's shape")):
+            val = getattr(self, key)
+            if val > frac * size:
+                raise SceneError(f"print.{key}: {val:g} mm is more than {frac:g} of the print size {size:g} mm "
+                                 f"({what}); use at most {frac * size:g} mm or a larger print.size_mm")
 
 
 @dataclass(frozen=True)

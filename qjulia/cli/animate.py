@@ -38,6 +38,9 @@ def add_animate(sub) -> None:
     p.add_argument("--c-path", metavar="\"C1; C2; ...\"",
                    help="keys of c, each R,I,J,K, separated by ';' (default: c stays the scene's)")
     p.add_argument("--json", help="also write the job's stats to this JSON file (default: none)")
+    p.add_argument("--max-memory-gb", type=float, default=8.0,
+                   help="memory budget of the driver, which holds every frame until the output is written: "
+                        "a job estimated over it is refused before any frame is rendered")
     add_engine_args(p, what="frames")
     add_quiet(p)
     p.set_defaults(run=run_animate)
@@ -62,7 +65,7 @@ def parse_c_path(text: str) -> list[tuple[float, ...]]:
 
 
 def run_animate(args) -> int:
-    from ..distributed.frames import animate, output_kind
+    from ..distributed.frames import animate, animate_memory_gb, output_kind
     from ..io.files import check_outputs
     if not 1 <= args.frames <= 100000:
         raise UsageError(f"--frames: must be in [1, 100000], got {args.frames}")
@@ -78,6 +81,13 @@ def run_animate(args) -> int:
     rs = scene.render
     if kind == "mp4" and (rs.width % 2 or rs.height % 2):
         raise UsageError(f"{args.output}: MP4 (yuv420p) needs an even width and height, got {rs.width}x{rs.height}")
+    if not (args.max_memory_gb > 0 and math.isfinite(args.max_memory_gb)):
+        raise UsageError(f"--max-memory-gb: must be a positive number, got {args.max_memory_gb:g}")
+    est = animate_memory_gb(args.frames, rs.width, rs.height, rs.ssaa, 4 if rs.transparent else 3, rs.bit_depth)
+    if est > args.max_memory_gb:
+        raise UsageError(f"{args.frames} frames of {rs.width}x{rs.height} need up to {est:.3g} GB held until the "
+                         f"output is written, over the {args.max_memory_gb:g} GB budget; render fewer or smaller "
+                         "frames (or in parts with --cache), or raise --max-memory-gb to run it anyway")
     with engine_for(args) as engine, progress_for(args, "animate") as progress:
         s = animate(scene, args.output, frames=args.frames, fps=args.fps, orbit=args.turn, c_path=c_path,
                     engine=engine, cache=args.cache, progress=progress, backend=args.backend, json=args.json)

@@ -3,6 +3,7 @@ whether the Julia set is connected or dust, with scenes' c marked."""
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 from .common import UsageError, parse_size
@@ -39,7 +40,7 @@ def add_cmap(sub) -> None:
 
 def run_cmap(args) -> int:
     from ..io.files import check_output_path
-    from ..rendering.cmap import cmap_image
+    from ..rendering.cmap import CMAP_IM, CMAP_RE, cmap_image, on_map
     from ..rendering.image import write_png
     from ..scene import MAX_C, Scene
     out = check_output_path(args.output, (".png",))
@@ -58,6 +59,12 @@ def run_cmap(args) -> int:
         if math.hypot(*c) > MAX_C:
             raise UsageError(f"--mark: |c| must be <= {MAX_C:g}, got {text!r}")
         marks.append((text, c))
+    off = [label for label, c in marks if not on_map(c)]
     write_png(out, cmap_image(w, h, max_iter=args.max_iter, marks=marks))
-    print(f"wrote {out} ({w}x{h}, {len(marks)} c marked)")
+    if off:
+        (r0, r1), (i0, i1) = CMAP_RE, CMAP_IM
+        print(f"qjulia: warning: {len(off)} c outside the map (Re c in [{r0:g}, {r1:g}], |Im c| in "
+              f"[{i0:g}, {i1:g}]), drawn at its edge with the label in brackets: {', '.join(off)}", file=sys.stderr)
+    where = f", {len(off)} of them off the map" if off else ""
+    print(f"wrote {out} ({w}x{h}, {len(marks)} c marked{where})")
     return 0

@@ -242,11 +242,8 @@ def load_scene(args) -> Scene:
         scene = dataclasses.replace(scene, julia=dataclasses.replace(scene.julia, **jl))
     rs = {}
     if getattr(args, "size", None):
-        try:
-            w, h = (int(x) for x in args.size.lower().split("x"))
-        except ValueError:
-            raise UsageError(f"--size: expected WxH, e.g. 640x480, got {args.size!r}") from None
-        rs["width"], rs["height"] = w, h  # ranges are checked by RenderSettings
+        from ..scene import MAX_IMAGE_SIDE
+        rs["width"], rs["height"] = parse_size(args.size, "--size", 1, MAX_IMAGE_SIDE)   # as every command words it
     for name in ("ssaa", "mode", "step_scale", "max_steps", "shadows", "palette", "bit_depth", "material", "ao",
                  "fog", "glow", "transparent"):
         v = getattr(args, name, None)

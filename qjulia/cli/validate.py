@@ -4,6 +4,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from .common import UsageError, add_camera_args, add_quiet, add_scene_args, load_scene, parse_size, progress_for
 
 __all__ = ["add_validate", "run_validate"]
@@ -45,6 +47,10 @@ def run_validate(args) -> int:
     w, h = parse_size(args.size, "--size", 8, 8192)
     if not 1 <= args.views <= 1000:
         raise UsageError("--views: must be in [1, 1000]")
+    if not 0.0 <= args.min_iou <= 1.0:   # NaN fails both comparisons
+        raise UsageError(f"--min-iou: must be in [0, 1] (the overlap of two silhouettes), got {args.min_iou:g}")
+    if not 0.0 < args.max_depth_err < math.inf:
+        raise UsageError(f"--max-depth-err: must be a number of voxels > 0, got {args.max_depth_err:g}")
     mpath = Path(args.mesh)
     if not mpath.is_file():
         raise UsageError(f"{args.mesh}: no such mesh file")
@@ -69,8 +75,12 @@ def run_validate(args) -> int:
         check_output_path(args.json, (".json",))
     if args.images:
         d = Path(args.images)
+        if d.exists() and not d.is_dir():
+            raise UsageError(f"--images: '{d}' is a file, not a directory (diff images go into a directory)")
         if not d.is_dir():
             raise UsageError(f"--images: directory '{d}' does not exist")
+        check_output_path(d / "view.png", (".png",))   # a directory that takes new files
+    made_from = _other_scene(meta.get("scene"), scene)
     try:
         check_setup()
     except ValidationSetupError as e:
@@ -83,6 +93,9 @@ def run_validate(args) -> int:
         raise UsageError(f"{args.mesh}: cannot read the mesh ({type(e).__name__}{': ' + msg if msg else ''})") from None
     if len(getattr(m, "faces", ())) == 0:
         raise UsageError(f"{args.mesh}: the file holds no triangles")
+    if made_from:
+        print(f"qjulia: warning: {side} says the mesh was made from another set ({made_from}): it is "
+              "validated against this scene's set, so expect a FAIL", file=sys.stderr)
     if meta["file"] is None:   # after every check that can fail: an error stays the only line
         print(f"qjulia: warning: {side} records no size and SHA-256 of {mpath.name} (written by an older "
               "qjulia), so it cannot be checked to belong to it", file=sys.stderr)
@@ -123,3 +136,24 @@ def run_validate(args) -> int:
         tx.add(args.json, json_bytes(rep.to_dict()), allowed=(".json",))
     tx.commit()
     return 0 if rep.passed else 1
+
+
+def _other_scene(recorded, scene) -> str:
+    """How the set a mesh's sidecar records (its scene dict, or None for an old sidecar) differs
+    from the scene being validated: "" when the same (or unknown), else e.g.
+    "julia.c -0.2,0.8,0,0 there, -1,0.2,0,0 here". Only the keys that shape the set count
+    (c, slice, its basis, bailout); camera and looks do not."""
+    if not isinstance(recorded, dict) or not isinstance(recorded.get("julia"), dict):
+        return ""
+    from ..scene import Julia, SceneError
+    try:
+        there = Julia(**recorded["julia"])
+    except (SceneError, TypeError, ValueError):
+        return ""
+    here = scene.julia
+
+    def show(x) -> str:
+        return "none" if x is None else ",".join(f"{y:g}" for y in np.ravel(np.asarray(x, float)))
+
+    return "; ".join(f"julia.{key} {show(getattr(there, key))} there, {show(getattr(here, key))} here"
+                     for key in ("c", "slice", "basis", "bailout") if getattr(there, key) != getattr(here, key))

@@ -116,6 +116,32 @@ def _dashboard(client) -> str | None:
         return None
 
 
+#: seconds to wait for a TCP connection to a scheduler address before giving up: a refused
+#: port fails at once, a host that does not answer fails after this (the Dask handshake
+#: that follows keeps its own, longer timeout)
+PROBE_TIMEOUT_S = 5.0
+
+
+def _probe_scheduler(address: str, timeout: float) -> None:
+    """EngineError at once when nothing listens at a tcp:// (or bare host:port) scheduler
+    address, instead of Dask's 30 s of retries; other protocols (tls://, inproc://, ...) are
+    left to Dask."""
+    import socket
+    from distributed.comm import parse_address, parse_host_port
+    try:
+        proto, loc = parse_address(address)
+        if proto != "tcp":
+            return
+        host, port = parse_host_port(loc)
+    except (ValueError, TypeError):
+        return   # Dask's own message names what is wrong with the address
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as e:
+        why = "no answer" if isinstance(e, TimeoutError) else (e.strerror or type(e).__name__)
+        raise EngineError(f"cannot reach the Dask scheduler at {address} ({why.lower()})") from None
+
+
 @contextmanager
 def open_engine(workers: int | None = None, scheduler: str | None = None, *,
                 memory_limit: str | float = "auto", timeout: float = 30.0) -> Iterator[Engine]:
@@ -133,6 +159,7 @@ def open_engine(workers: int | None = None, scheduler: str | None = None, *,
     except ImportError:
         raise EngineError("the Dask engine needs the packages dask and distributed (pip install dask distributed)") from None
     if scheduler is not None:
+        _probe_scheduler(scheduler, min(timeout, PROBE_TIMEOUT_S))
         try:
             client = Client(scheduler, timeout=timeout)
         except (OSError, TimeoutError, ValueError) as e:

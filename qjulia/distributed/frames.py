@@ -41,7 +41,7 @@ from ..scene import Scene, escape_radius_of
 from .cache import TaskCache, digest
 from .engine import Engine, InProcess
 
-__all__ = ["animation_frames", "catmull_rom", "frame_task", "animate", "output_kind", "PROBE_FRAMES",
+__all__ = ["animation_frames", "catmull_rom", "frame_task", "animate", "animate_memory_gb", "output_kind", "PROBE_FRAMES",
            "VIDEO_FORMATS"]
 
 #: frames whose framing is probed (evenly spaced, first and last included)
@@ -179,6 +179,16 @@ def encode_mp4(pngs: list[bytes], fps: float) -> bytes:
             gen.send(_rgb(b))
         gen.close()
         return Path(path).read_bytes()
+
+
+def animate_memory_gb(frames: int, width: int, height: int, ssaa: int, channels: int = 3,
+                      bit_depth: int = 8) -> float:
+    """Peak memory estimate (GB) of :func:`animate`'s driver: every frame's PNG is held until
+    the output set is encoded and committed (a PNG is at most its raw pixel bytes), plus
+    one frame's rays (tiles.BYTES_PER_RAY each) in the task that renders it."""
+    from .tiles import BYTES_PER_RAY
+    px = channels * bit_depth // 8
+    return (frames * width * height * px + width * height * ssaa * ssaa * BYTES_PER_RAY) / 1e9 + 0.2
 
 
 def animate(scene: Scene, output: str | Path, *, frames: int, fps: float = 24.0, orbit: float | None = None,

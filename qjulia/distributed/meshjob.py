@@ -22,8 +22,8 @@ import numpy as np
 
 from ..io.progress import Reporter, reporter
 from ..meshing import repair
-from ..meshing.pipeline import (MeshResult, cut_flat_base, mesh_colors, mesh_grid, mesh_setup, phase_clock,
-                                print_reports,
+from ..meshing.pipeline import (MeshResult, cut_flat_base, dust_warning, mesh_colors, mesh_grid, mesh_setup,
+                                phase_clock, print_reports,
                                 to_print_mm)
 from ..meshing.sampling import line_spacing
 from ..scene import Scene
@@ -227,9 +227,6 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     if noncap == 0:
         raise repair.MeshError(f"no surface in bounds: level {level:.4g} encloses the whole box "
                                f"(half-size {grid.n * grid.h / 2:.4g}); only the cap at the bounds was found")
-    if dust:
-        warnings.append(f"c is dust (a totally disconnected set): found {st.bodies} pieces "
-                        f"({st.voids} internal voids), kept {st.kept} mesh components")
     v, f = st.vertices, st.faces
     # one gate, on what is written (as the single-process pipeline): the stitched mesh keeps
     # the bricks' component count unless simplification ran (then it is recounted)
@@ -251,6 +248,8 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     rep.phase("report", total=vm.shape[0], unit="vertex")
     thickness, contact, t_all = print_reports(vm, f, pr, every=colors == "thickness", warnings=warnings)
     sh = repair.shells(vm, f)
+    if dust:
+        warnings.append(dust_warning(st.bodies, st.voids, st.kept, sh["genus_bodies"], level, grid.h))
     lap("report")
     col = None
     if colors:

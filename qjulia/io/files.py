@@ -38,6 +38,7 @@ import secrets
 import shutil
 import signal
 import stat
+import tempfile
 import threading
 from pathlib import Path
 from typing import Callable
@@ -84,27 +85,41 @@ def check_output_path(path: str | Path, allowed: tuple[str, ...] | None = None) 
     p = Path(path)
     if not str(path):
         raise OutputError("empty output path")
-    if allowed is not None and p.suffix.lower() not in allowed:
-        raise OutputError(f"{path}: unknown output extension '{p.suffix}'; use one of {', '.join(allowed)}")
     try:
         t = _target(p)
         via = f" (a link to {t})" if p.is_symlink() else ""
         if t.is_symlink():
             raise OutputError(f"{path}: symlink loop")
+        if t.is_dir():   # before the extension: "-o out/" names a directory, not a file type
+            raise OutputError(f"{path}{via}: is a directory; name a file in it"
+                              + (f", e.g. {p / ('out' + allowed[0])}" if allowed else ""))
+        if allowed is not None and p.suffix.lower() not in allowed:
+            raise OutputError(f"{path}: unknown output extension '{p.suffix}'; use one of {', '.join(allowed)}")
         d = t.parent
         if not d.is_dir():
             raise OutputError(f"{path}{via}: output directory '{d if via else p.parent}' does not exist")
-        if not os.access(d, os.W_OK):
-            raise OutputError(f"{path}{via}: output directory '{d if via else p.parent}' is not writable")
-        if t.is_dir():
-            raise OutputError(f"{path}{via}: is a directory")
         if t.exists() and not t.is_file():
             raise OutputError(f"{path}{via}: is not a regular file (a device, pipe or socket)")
+        _probe_directory(d, f"{path}{via}: output directory '{d if via else p.parent}'")
     except (OSError, ValueError) as e:  # ENAMETOOLONG, ELOOP, embedded NUL, ...
         if isinstance(e, OutputError):
             raise
         raise OutputError(f"{path}: not a usable output path ({getattr(e, 'strerror', None) or e})") from None
     return p
+
+
+def _probe_directory(d: Path, what: str) -> None:
+    """OutputError unless a file can be created in directory d: the permission bits alone do
+    not say (root passes os.access everywhere, /proc and /sys refuse new files, a read-only
+    mount refuses them all), so create and remove an empty file there, as the commit will."""
+    if not os.access(d, os.W_OK):
+        raise OutputError(f"{what} is not writable")
+    try:
+        fd, probe = tempfile.mkstemp(dir=d, prefix=".qjulia-probe-")
+    except OSError as e:
+        raise OutputError(f"{what} does not take new files ({e.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def check_outputs(*parts: tuple[str | Path, tuple[str, ...] | None]) -> list[Path]:

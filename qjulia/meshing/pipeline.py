@@ -183,6 +183,22 @@ def mesh_setup(scene: Scene, grid: Grid, *, iterations: int | None = None,
     return level, warnings, it, auto, pack_julia(scene.julia, it), is_dust(scene.julia.c)
 
 
+def dust_warning(bodies: int, voids: int, kept: int, genus_bodies, level: float, voxel: float) -> str:
+    """The one-line note of a dust mesh (both mesh jobs): the pieces found, and when a body
+    has handles (genus > 0; a piece of a dust set has none) that the iso-level bridged
+    pieces closer than twice the level into one body, with what keeps them apart.
+    genus_bodies: the genus of each body; level and voxel in scene units."""
+    msg = (f"c is dust (a totally disconnected set): found {bodies} pieces ({voids} internal voids), "
+           f"kept {kept} mesh components")
+    g = int(sum(int(x) for x in genus_bodies))
+    if g > 0:
+        joined = sum(1 for x in genus_bodies if int(x) > 0)
+        msg += (f"; {joined} of the bodies have {g} handles in all: the level {level:.3g} "
+                f"({level / voxel:.2g} voxel) bridges pieces closer than {2 * level:.3g}, so they print as one "
+                "body; a finer --resolution keeps more pieces apart (each doubling halves the level)")
+    return msg
+
+
 def cut_flat_base(v: np.ndarray, f: np.ndarray, level: float):
     """The flat base cut of a closed mesh in scene units (v (V, 3) float64, f (F, 3) int32):
     the plane 2 % of the height above the bottom, at least twice the iso-level
@@ -310,14 +326,29 @@ def _block_key(b: np.ndarray) -> np.ndarray:
 MIN_VOXELS_ACROSS = 4
 #: bounds beyond this many times the slice's escape radius waste most of the grid: warn
 WIDE_BOUNDS = 2.0
+#: iso-levels above this share of the slice's escape radius round the set into a blob: warn;
+#: above the radius itself (the surface farther from the set than the set is wide): refuse
+BLOB_LEVEL = 0.1
 
 
 def check_grid(scene: Scene, grid: Grid, level: float) -> list[str]:
     """Before any sampling: repair.MeshError when the surface's bounding ball (radius
     sqrt(R(c)^2 - slice^2) + level) spans fewer than MIN_VOXELS_ACROSS voxels (the mesh would
     be a few faces of the grid, not the set); a warning (returned) when the bounds' half-size
-    is more than WIDE_BOUNDS times that radius (the voxel is that much coarser than needed)."""
-    r = scene.julia.slice_radius + level
+    is more than WIDE_BOUNDS times that radius (the voxel is that much coarser than needed).
+    An iso-level above the slice's escape radius R is refused (the surface DE = level lies
+    farther from the set than the set is wide: a rounded blob, not the set), one above
+    BLOB_LEVEL * R is warned about."""
+    R = scene.julia.slice_radius
+    warnings = []
+    if level > R:
+        raise repair.MeshError(
+            f"mesh.level {level:.4g} is more than the set's radius {R:.4g}: the surface DE = level would be a "
+            f"rounded blob around the set, not its shape; use \"auto\" or a level below {BLOB_LEVEL * R:.3g}")
+    if level > BLOB_LEVEL * R:
+        warnings.append(f"mesh.level {level:.4g} is {level / R:.2g} of the set's radius {R:.4g}: the surface "
+                        f"rounds off every detail thinner than {2 * level:.3g}; \"auto\" is half a voxel")
+    r = R + level
     across = 2.0 * r / grid.h
     half = grid.n * grid.h / 2
     if across < MIN_VOXELS_ACROSS:
@@ -326,9 +357,9 @@ def check_grid(scene: Scene, grid: Grid, level: float) -> list[str]:
             f"spans {across:.2g} voxels and the mesh would be a few faces; use bounds \"auto\" or at most "
             f"{r * grid.n / MIN_VOXELS_ACROSS:.4g}, or raise the resolution")
     if half > WIDE_BOUNDS * r:
-        return [f"mesh.bounds {half:.4g} is {half / r:.3g} times the set's radius {r:.4g}: the voxel "
-                f"({grid.h:.4g}) is that much coarser than with bounds \"auto\""]
-    return []
+        warnings.append(f"mesh.bounds {half:.4g} is {half / r:.3g} times the set's radius {r:.4g}: the voxel "
+                        f"({grid.h:.4g}) is that much coarser than with bounds \"auto\"")
+    return warnings
 
 
 def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
@@ -421,8 +452,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     del vi, fi
     v, f = c.vertices, c.faces
     if dust:  # pieces are the outer shells (positive volume); cavities inside them are not pieces
-        warnings.append(f"c is dust (a totally disconnected set): found {c.bodies} pieces "
-                        f"({c.voids} internal voids), kept {c.kept} mesh components")
+        warnings.append(dust_warning(c.bodies, c.voids, c.kept, c.genus_bodies, level, grid.h))
     voids_dropped = c.voids_dropped
     shell = {"bodies": len(c.genus_bodies), "voids": len(c.genus_voids), "genus_bodies": c.genus_bodies}
     volume = c.volume

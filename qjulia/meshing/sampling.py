@@ -298,7 +298,7 @@ def flood_subblocks(grid: Grid, P: np.ndarray, level: float, seeds: np.ndarray, 
                 progress(n_sub, n_sub + max(queue.size - a - keys.size, 0))
         queue = np.concatenate(new_keys) if new_keys else np.zeros(0, np.int64)
     k = n_slots
-    keep = np.flatnonzero(active[:k].reshape(k, -1).any(axis=1))
+    keep = np.flatnonzero(active[:k].reshape(k, 8).any(axis=1))   # (k, 8): k may be 0
     o = origins[keep]
     # one gather in a deterministic order (independent of the flood-fill order)
     idx = keep[np.lexsort((o[:, 2], o[:, 1], o[:, 0]))] if keep.size else keep

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..fractal.classify import critical_escape
 
-__all__ = ["CMAP_RE", "CMAP_IM", "plane_colors", "cmap_image", "mark_of"]
+__all__ = ["CMAP_RE", "CMAP_IM", "plane_colors", "cmap_image", "mark_of", "on_map"]
 
 #: default extent of the map: the upper half of the Mandelbrot set, with room around it
 CMAP_RE = (-2.1, 0.6)
@@ -39,6 +39,12 @@ def plane_colors(counts: np.ndarray, max_iter: int) -> np.ndarray:
 def mark_of(c) -> tuple[float, float]:
     """The map position (Re c, |Im c|) of a quaternion c = (r, i, j, k)."""
     return float(c[0]), math.sqrt(sum(float(x) ** 2 for x in c[1:]))
+
+
+def on_map(c, re_range=CMAP_RE, im_range=CMAP_IM) -> bool:
+    """Whether the map position (Re c, |Im c|) of the quaternion c lies inside the ranges."""
+    x, y = mark_of(c)
+    return re_range[0] <= x <= re_range[1] and im_range[0] <= y <= im_range[1]
 
 
 def _font(size: int):

@@ -254,10 +254,42 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
         stats_out["framing"] = framing
     if auto is not None:
         stats_out["iterations_auto"] = auto
-    warnings = [] if hits.hit.any() or window is not None else [f"no pixel hits the set: {_miss_reason(cam, R)}"]
+    warnings = [] if window is not None else hit_warnings(cam, hits, R, dust)
     for w in warnings:
         log.warning(w)
     return RenderResult(image=img, hits=hits, stats=stats_out, scene=scene, warnings=warnings)
+
+
+#: a hit fraction below this (and above 0) is worth a word: the set is a speck in the image;
+#: a dust set framed whole covers far less than a connected one (examples/dust.toml: 22 %)
+FEW_HITS, FEW_HITS_DUST = 0.01, 0.05
+
+
+def hit_warnings(cam: PinholeCamera, hits: Hits, R: float, dust: bool) -> list[str]:
+    """One-line warnings for an image no user would have meant: no pixel hits the set (and
+    why: :func:`_miss_reason`), every pixel hits it (from inside the set the image is flat),
+    or under FEW_HITS (FEW_HITS_DUST for a dust c) of the samples hit (a cloud of specks, or
+    a set too small in the view).
+    R: the slice's escape radius (scene units); dust: c is a dust set."""
+    hit = hits.hit
+    if not hit.any():
+        return [f"no pixel hits the set: {_miss_reason(cam, R)}"]
+    if hit.all():
+        eye = np.asarray(cam.position, float)
+        if float(np.max(hits.t)) <= 1e-6 * max(float(np.linalg.norm(eye)), R):
+            return [f"every pixel hits the set at the eye: the camera at ({', '.join(f'{x:.3g}' for x in eye)}) is "
+                    "inside the set, so the image is flat; move it out (--distance auto frames the set)"]
+        if min(cam.width, cam.height) < 16:   # a thumbnail of the set's middle is no surprise
+            return []
+        return ["every pixel hits the set: it fills the whole view; move the camera back or zoom out "
+                "(--distance auto frames the set)"]
+    frac = float(hit.mean())
+    if frac < (FEW_HITS_DUST if dust else FEW_HITS):
+        why = ("c is dust (a totally disconnected set): a cloud of isolated points, most far smaller than a "
+               "pixel here; zoom in on a piece, or pick a c near the edge of the connected region (qjulia cmap)"
+               if dust else "the set is a speck in the view; --distance auto frames it, --zoom magnifies")
+        return [f"only {100 * frac:.2g} % of the pixels hit the set: {why}"]
+    return []
 
 
 def _miss_reason(cam: PinholeCamera, R: float) -> str:
