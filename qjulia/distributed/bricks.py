@@ -376,7 +376,7 @@ def stitch(parts: list[dict], *, keep: str = "all", min_faces: int = 0, voids: b
     gpiece = np.concatenate(gpiece) if gpiece else np.zeros(0, np.int64)
     order = np.argsort(keys, kind="stable")
     ks = keys[order]
-    first = np.r_[True, ks[1:] != ks[:-1]]
+    first = np.r_[True, ks[1:] != ks[:-1]] if ks.size else np.zeros(0, bool)   # one brick: no seam
     rep = gidx[order][np.maximum.accumulate(np.where(first, np.arange(ks.size), 0))]
     remap = np.arange(nv[-1], dtype=np.int64)
     remap[gidx[order]] = rep

@@ -247,3 +247,24 @@ def test_brick_pieces_label_the_simplified_faces_by_their_own_components():
             assert np.array_equal(np.bincount(p["face_piece"], minlength=p["piece_faces"].size), p["piece_faces"])
         checked += bool(p["simplified"]) and ncomp > 1
     assert checked >= 4                        # simplified bricks with several pieces were tested
+
+
+@pytest.mark.parametrize("n", [48, 63])
+def test_one_brick_is_the_single_process_raw_mesh(tmp_path, capsys, n):
+    """A job of one brick (the grid no larger than the brick: every example's default with
+    --workers, --cache or a large --brick) has no seam to stitch; it crashed there. Raw, it
+    is the single-process mesh exactly, also at an odd size; through the CLI it writes a
+    closed mesh."""
+    s = example_scene("classic", n)
+    one = mesh(s, simplify=False)
+    br = mesh_bricked(s, brick=64, simplify=False)
+    assert br.stats["bricks"]["brick_tasks"] == 1
+    ka, fa, _ = canonical(one, s, n)
+    kb, fb, _ = canonical(br, s, n)
+    assert np.array_equal(ka, kb) and np.array_equal(fa, fb)
+    out = tmp_path / "one.STL"
+    assert main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--resolution", str(n),
+                 "--brick", "512", "--quiet"]) == 0, capsys.readouterr().err
+    import trimesh
+    m = trimesh.load(out)
+    assert m.is_watertight and m.is_winding_consistent and m.volume > 0
