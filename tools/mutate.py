@@ -65,6 +65,7 @@ T_TX = "tests/io/test_transaction.py"
 T_ROBUST = "tests/cli/test_robust.py"
 T_PROGRESS = "tests/io/test_progress.py"
 T_CONS = "tests/meshing/test_consumers.py"
+T_GLB = "tests/meshing/test_glb.py"
 T_PRINT = "tests/meshing/test_print.py"
 T_PFLAGS = "tests/cli/test_print_flags.py"
 T_SIMPLIFY = "tests/meshing/test_simplify.py"
@@ -222,6 +223,14 @@ MUTANTS = [
     Mutant("GLB: z up", "qjulia/meshing/export.py",
            "[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]", "[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
            (T_CONS, "-k", "glb")),
+    Mutant("GLB: vertex normals inward", "qjulia/meshing/export.py",
+           "n = np.cross(v[fc[:, 1]] - p0, v[fc[:, 2]] - p0)", "n = np.cross(v[fc[:, 2]] - p0, v[fc[:, 1]] - p0)",
+           (T_GLB, "-k", "outward")),
+    Mutant("GLB: vertex colours written as display values", "qjulia/meshing/export.py",
+           "(c[:, :3] / 255.0) ** 2.2 * 65535.0", "(c[:, :3] / 255.0) * 65535.0", (T_GLB, "-k", "linear")),
+    Mutant("GLB: material ignores the look's metal", "qjulia/meshing/export.py",
+           '"metallicFactor": min(max(float(look.metal), 0.0), 1.0)', '"metallicFactor": 0.0',
+           (T_GLB, "-k", "material_follows")),
     Mutant("STL: normals from the float64 vertices", "qjulia/meshing/export.py",
            '        rec["normal"][a:a + _CHUNK] = face_normals_f32(v32, fc)',
            '        rec["normal"][a:a + _CHUNK] = stl_normals(np.asarray(v, np.float64)[fc])',

@@ -1,10 +1,11 @@
 """Mesh encoders by extension (mesh -> bytes, pure) and the mesh writer.
 
 Encoders take (vertices (V, 3) float32 or float64 mm, faces (F, 3) int, colors
-(V, 4) uint8 or None) and return the file's bytes (a ``bytearray`` for the
-binary formats: the output buffer is allocated once and filled in place, so
-memory peaks from the output, not from copies); :func:`write_mesh` hands them
-to the atomic writer in :mod:`qjulia.io.files`.
+(V, 4) uint8 or None, material: a :class:`qjulia.scene.Material` or None) and
+return the file's bytes (a ``bytearray`` for the binary formats: the output
+buffer is allocated once and filled in place, so memory peaks from the output,
+not from copies); :func:`write_mesh` hands them to the atomic writer in
+:mod:`qjulia.io.files`.
 
 * STL: binary, written straight from the arrays through a numpy structured
   view (50-byte records). Positions are the float32-rounded vertices and each
@@ -25,16 +26,21 @@ to the atomic writer in :mod:`qjulia.io.files`.
   entries (with the group's ``pid`` on every triangle: lib3mf ignores ``p1`` without
   it), the object's ``pid``/``pindex`` the group), optional for consumers
   (not in ``requiredextensions``). Zip entries have fixed timestamps.
-* GLB: glTF 2.0 defines metres and +Y up: the z-up millimetre vertices are
-  converted by :data:`GLB_FROM_MM` ((x, y, z) mm -> (x, z, -y) / 1000 m, a proper
-  rotation, so the winding stays outward; the model's front, seen from -y, faces
-  glTF's +Z) and written through trimesh's exporter (one ``Trimesh`` built with
-  ``process=False``); :func:`glb_to_mm` is the inverse for readers.
+* GLB: written here from the arrays (glTF 2.0, one binary chunk; see :func:`_glb`). glTF
+  defines metres and +Y up: the z-up millimetre vertices are converted by
+  :data:`GLB_FROM_MM` ((x, y, z) mm -> (x, z, -y) / 1000 m, a proper rotation, so the
+  winding stays outward; the model's front, seen from -y, faces glTF's +Z);
+  :func:`glb_to_mm` is the inverse for readers. Per-vertex NORMAL (area-weighted, unit,
+  outward: :func:`vertex_normals`) so viewers shade it smooth, COLOR_0 (linear) with colours,
+  and a pbrMetallicRoughness material from the render look (:func:`gltf_material`); every
+  bufferView has its target, so the Khronos glTF validator reports nothing at all.
 
+The material only matters where the format has materials (GLB); the others ignore it.
 Every encoder is deterministic: the same arrays give the same bytes.
 """
 from __future__ import annotations
 
+import json
 import math
 import zipfile
 from pathlib import Path
@@ -44,22 +50,15 @@ import numba as nb
 import numpy as np
 
 from ..io.files import OutputError, write_atomic
+from ..scene import MATERIALS, Material
 
 __all__ = ["MESH_FORMATS", "COLOR_FORMATS", "encode_mesh", "write_mesh", "stl_normals", "face_normals_f32",
-           "GLB_FROM_MM", "glb_to_mm"]
+           "GLB_FROM_MM", "glb_to_mm", "vertex_normals", "gltf_material", "MATERIAL_FORMATS"]
 
 _CHUNK = 1 << 20   # faces per chunk of the array passes (bounds the temporaries)
 
 _STL_RECORD = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attr", "<u2")])
 _STL_HEADER = b"qjulia binary STL, millimetres".ljust(80, b" ")
-
-
-def _trimesh(v, f, colors=None):
-    import trimesh
-    m = trimesh.Trimesh(vertices=v, faces=f, process=False)
-    if colors is not None:
-        m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=np.asarray(colors, np.uint8))
-    return m
 
 
 def stl_normals(tri: np.ndarray) -> np.ndarray:
@@ -115,7 +114,7 @@ def face_normals_f32(v32: np.ndarray, f: np.ndarray) -> np.ndarray:
     return out
 
 
-def _stl(v, f, colors=None) -> bytearray:
+def _stl(v, f, colors=None, material=None) -> bytearray:
     v32 = np.ascontiguousarray(v, np.float32)
     nf = int(f.shape[0])
     out = bytearray(84 + _STL_RECORD.itemsize * nf)
@@ -129,7 +128,7 @@ def _stl(v, f, colors=None) -> bytearray:
     return out
 
 
-def _ply(v, f, colors=None) -> bytearray:
+def _ply(v, f, colors=None, material=None) -> bytearray:
     nv, nf = int(v.shape[0]), int(f.shape[0])
     vfields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
     props = "property float x\nproperty float y\nproperty float z\n"
@@ -164,7 +163,7 @@ def _rows(fmt: str, a: np.ndarray) -> list[bytes]:
     return out
 
 
-def _obj(v, f, colors=None) -> bytes:
+def _obj(v, f, colors=None, material=None) -> bytes:
     parts = [b"# qjulia, millimetres\n"]
     parts += _rows("v %.6f %.6f %.6f\n", np.asarray(v, np.float64))
     parts += _rows("f %d %d %d\n", np.asarray(f, np.int64) + 1)
@@ -174,6 +173,10 @@ def _obj(v, f, colors=None) -> bytes:
 #: (3, 3) float64: glTF vertex (metres, +Y up) = GLB_FROM_MM @ vertex (millimetres, +Z up)
 GLB_FROM_MM = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]) / 1000.0
 
+_GL_FLOAT, _GL_UNSIGNED_SHORT, _GL_UNSIGNED_INT = 5126, 5123, 5125
+_GL_ARRAY_BUFFER, _GL_ELEMENT_ARRAY_BUFFER = 34962, 34963     # bufferView.target: vertex data, indices
+_GLB_MAGIC, _GLB_JSON, _GLB_BIN = 0x46546C67, 0x4E4F534A, 0x004E4942   # "glTF", "JSON", "BIN\0"
+
 
 def glb_to_mm(v_gltf: np.ndarray) -> np.ndarray:
     """The inverse of :data:`GLB_FROM_MM`: glTF vertices (N, 3) in metres, +Y up, to the
@@ -181,10 +184,122 @@ def glb_to_mm(v_gltf: np.ndarray) -> np.ndarray:
     return np.asarray(v_gltf, np.float64) @ np.linalg.inv(GLB_FROM_MM).T
 
 
-def _glb(v, f, colors=None) -> bytes:
-    from trimesh.exchange.gltf import export_glb
-    vg = np.asarray(v, np.float64) @ GLB_FROM_MM.T
-    return export_glb(_trimesh(vg, f, colors).scene())
+def vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals (V, 3) float64, unit length, of the mesh v (V, 3), f (F, 3)
+    in v's own frame: at each vertex the sum of its faces' cross products (b - a) x (c - a)
+    (twice the face area times its unit normal, right-hand rule: outward for an outward
+    winding), normalised. A vertex whose sum is zero (on no face, or whose faces cancel)
+    gets +Y, the glTF up axis, so every normal stays unit length. Computed in float64."""
+    v = np.asarray(v, np.float64)
+    f = np.asarray(f, np.int64)
+    nv = v.shape[0]
+    acc = np.zeros((nv, 3))
+    for a in range(0, f.shape[0], _CHUNK):
+        fc = f[a:a + _CHUNK]
+        p0 = v[fc[:, 0]]
+        n = np.cross(v[fc[:, 1]] - p0, v[fc[:, 2]] - p0)
+        idx = fc.T.ravel()                                   # corner 0 of every face, then 1, then 2
+        for j in range(3):
+            acc[:, j] += np.bincount(idx, weights=np.tile(n[:, j], 3), minlength=nv)
+    ln = np.sqrt(np.einsum("ij,ij->i", acc, acc))
+    ok = ln > 0
+    acc[ok] /= ln[ok, None]
+    acc[~ok] = (0.0, 1.0, 0.0)
+    return acc
+
+
+def gltf_material(look: Material | None = None, *, name: str | None = None, colored: bool = False) -> dict:
+    """The glTF 2.0 material (a JSON object) of a render material (:class:`qjulia.scene.Material`;
+    None: the default, ``MATERIALS["classic"]``): a pbrMetallicRoughness whose
+
+    * baseColorFactor is the look's linear RGB base_color (clipped to [0, 1], as glTF requires)
+      with alpha 1 (opaque), or white when colored (the vertex colours COLOR_0, which glTF multiplies by this factor, are the colour);
+    * metallicFactor is the look's metal (0 = dielectric, 1 = metal; gold's 0.8);
+    * roughnessFactor is (2 / (shininess + 2)) ** (1/4), the Blinn-Phong exponent mapped to
+      glTF's roughness through the usual lobe equivalence alpha^2 = 2 / (shininess + 2)
+      (Walter et al. 2007) and glTF's alpha = roughness^2: shininess 8 (chalk) gives 0.67,
+      40 (classic, gold) 0.47, 120 (porcelain) 0.36.
+
+    name: the material's name in the file (default: the look's key in MATERIALS, else
+    "qjulia": a look with the scene's own colour keys applied is no preset). The backdrop, rim, ambient and palette terms of the look have no glTF
+    counterpart and are left out; the closed, outward mesh needs no doubleSided."""
+    if look is None:
+        look = MATERIALS["classic"]
+    if name is None:
+        name = next((k for k, m in MATERIALS.items() if m == look), "qjulia")
+    base = [1.0, 1.0, 1.0, 1.0] if colored else [*(min(max(float(x), 0.0), 1.0) for x in look.base_color), 1.0]
+    rough = (2.0 / (float(look.shininess) + 2.0)) ** 0.25
+    return {"name": name, "pbrMetallicRoughness": {
+        "baseColorFactor": base, "metallicFactor": min(max(float(look.metal), 0.0), 1.0),
+        "roughnessFactor": round(min(max(rough, 0.0), 1.0), 6)}}
+
+
+def _glb(v, f, colors=None, material=None) -> bytearray:
+    """GLB 2.0 from the arrays: one buffer of tightly packed, non-interleaved views (each
+    4-byte aligned: every element is 12, 8 or 4 bytes), each with its target (ARRAY_BUFFER
+    for POSITION, NORMAL, COLOR_0; ELEMENT_ARRAY_BUFFER for the indices):
+
+    * POSITION float32 VEC3, metres +Y up (:data:`GLB_FROM_MM`), accessor min / max the exact
+      float32 bounds;
+    * NORMAL float32 VEC3 unit, :func:`vertex_normals` of those float32 positions (outward);
+    * COLOR_0 (with colors) unsigned short normalized VEC4, linear as glTF defines it: the
+      display (gamma 2.2) uint8 colours c written as (c / 255) ** 2.2 (alpha as is);
+    * indices uint32 SCALAR, triangles;
+    * one material, :func:`gltf_material` of material (a :class:`qjulia.scene.Material`).
+
+    One node, one scene, no transforms. The output buffer is allocated once and filled."""
+    from .._version import __version__
+    vg = (np.asarray(v, np.float64) @ GLB_FROM_MM.T).astype(np.float32)
+    fi = np.ascontiguousarray(f, np.uint32)
+    nv, nf = int(vg.shape[0]), int(fi.shape[0])
+    if nv == 0 or nf == 0:
+        raise ValueError("GLB: a mesh needs at least one vertex and one face")
+    normals = vertex_normals(vg, fi).astype(np.float32)
+    arrays = [vg, normals]
+    if colors is not None:
+        c = np.asarray(colors, np.uint8).reshape(-1, 4)
+        if c.shape[0] != nv:
+            raise ValueError(f"colors: expected one RGBA row per vertex ({nv}), got {c.shape[0]}")
+        lin = np.empty((nv, 4), np.uint16)
+        lin[:, :3] = np.rint((c[:, :3] / 255.0) ** 2.2 * 65535.0)
+        lin[:, 3] = c[:, 3].astype(np.uint16) * 257              # 255 -> 65535
+        arrays.append(lin)
+    arrays.append(fi.reshape(-1))
+    views, accessors, offset = [], [], 0
+    for a in arrays:
+        views.append({"buffer": 0, "byteOffset": offset, "byteLength": a.nbytes,
+                      "target": _GL_ELEMENT_ARRAY_BUFFER if a.ndim == 1 else _GL_ARRAY_BUFFER})
+        offset += a.nbytes                                       # a multiple of 4: the next view stays aligned
+    accessors.append({"bufferView": 0, "componentType": _GL_FLOAT, "count": nv, "type": "VEC3",
+                      "min": [float(x) for x in vg.min(axis=0)], "max": [float(x) for x in vg.max(axis=0)]})
+    accessors.append({"bufferView": 1, "componentType": _GL_FLOAT, "count": nv, "type": "VEC3"})
+    attributes = {"POSITION": 0, "NORMAL": 1}
+    if colors is not None:
+        accessors.append({"bufferView": 2, "componentType": _GL_UNSIGNED_SHORT, "normalized": True, "count": nv,
+                          "type": "VEC4"})
+        attributes["COLOR_0"] = 2
+    accessors.append({"bufferView": len(arrays) - 1, "componentType": _GL_UNSIGNED_INT, "count": 3 * nf,
+                      "type": "SCALAR"})
+    doc = {"asset": {"version": "2.0", "generator": f"qjulia {__version__}"},
+           "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0, "name": "qjulia"}],
+           "meshes": [{"name": "qjulia", "primitives": [{"attributes": attributes, "indices": len(arrays) - 1,
+                                                         "material": 0, "mode": 4}]}],
+           "materials": [gltf_material(material, colored=colors is not None)],
+           "accessors": accessors, "bufferViews": views, "buffers": [{"byteLength": offset}]}
+    js = json.dumps(doc, separators=(",", ":")).encode()
+    js += b" " * (-len(js) % 4)                                 # the JSON chunk pads with spaces
+    total = 12 + 8 + len(js) + 8 + offset                       # offset is a multiple of 4: no BIN padding
+    out = bytearray(total)
+    out[:12] = np.array([_GLB_MAGIC, 2, total], "<u4").tobytes()
+    out[12:20] = np.array([len(js), _GLB_JSON], "<u4").tobytes()
+    out[20:20 + len(js)] = js
+    b = 20 + len(js)
+    out[b:b + 8] = np.array([offset, _GLB_BIN], "<u4").tobytes()
+    b += 8
+    for a, view in zip(arrays, views):
+        o = b + view["byteOffset"]
+        np.frombuffer(out, a.dtype.newbyteorder("<"), count=a.size, offset=o).reshape(a.shape)[...] = a
+    return out
 
 
 _NS_CORE = "http://schemas.microsoft.com/3dmanufacturing/core/2015/02"
@@ -238,7 +353,7 @@ def _zip_entry(z: zipfile.ZipFile, name: str, data: bytes) -> None:
     z.writestr(zi, data, compresslevel=6)
 
 
-def _3mf(v, f, colors=None) -> bytes:
+def _3mf(v, f, colors=None, material=None) -> bytes:
     import io
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as z:
@@ -251,18 +366,23 @@ def _3mf(v, f, colors=None) -> bytes:
 MESH_FORMATS: dict[str, Callable] = {".stl": _stl, ".glb": _glb, ".3mf": _3mf, ".ply": _ply, ".obj": _obj}
 #: the formats that carry vertex colours (STL and OBJ have no colour the slicers read)
 COLOR_FORMATS = (".glb", ".3mf", ".ply")
+#: the formats that carry a material (the render look; the others ignore encode_mesh's material)
+MATERIAL_FORMATS = (".glb",)
 
 
-def encode_mesh(ext: str, vertices, faces, colors=None) -> bytes:
-    """Encode a triangle mesh for the extension ('.stl', '.glb', '.3mf', '.ply', '.obj')."""
+def encode_mesh(ext: str, vertices, faces, colors=None, *, material: Material | None = None) -> bytes:
+    """Encode a triangle mesh for the extension ('.stl', '.glb', '.3mf', '.ply', '.obj', any case):
+    vertices (V, 3) mm z up, faces (F, 3) int outward, colors (V, 4) uint8 display RGBA or None,
+    material the render look (:class:`qjulia.scene.Material`; None: classic) for the formats
+    with materials (GLB: :func:`gltf_material`); the others ignore it."""
     try:
         enc = MESH_FORMATS[ext.lower()]
     except KeyError:
         raise OutputError(f"unknown mesh extension '{ext}'; use one of {', '.join(MESH_FORMATS)}") from None
-    return enc(vertices, np.asarray(faces), colors)
+    return enc(vertices, np.asarray(faces), colors, material)
 
 
-def write_mesh(path: str | Path, vertices, faces, colors=None) -> None:
-    """Encode by the path's extension and write atomically."""
+def write_mesh(path: str | Path, vertices, faces, colors=None, *, material: Material | None = None) -> None:
+    """Encode by the path's extension (:func:`encode_mesh`) and write atomically."""
     p = Path(path)
-    write_atomic(p, encode_mesh(p.suffix, vertices, faces, colors))
+    write_atomic(p, encode_mesh(p.suffix, vertices, faces, colors, material=material))

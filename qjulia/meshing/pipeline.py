@@ -66,7 +66,8 @@ class MeshResult:
     def save(self, path: str | Path, *, json: str | Path | None = None, progress: Reporter | None = None,
              extra=()) -> Path:
         """Write the mesh (format by extension: .stl .glb .3mf .ply .obj; vertex colours
-        in 3MF, GLB and PLY; the float32 vertices the manifold gate checked), its JSON sidecar
+        in 3MF, GLB and PLY; the float32 vertices the manifold gate checked; in GLB a material
+        from the scene's render look, render.material with its colour keys), its JSON sidecar
         PATH.json (see :func:`sidecar`) that ``qjulia validate`` reads, and with json the
         stats alone there, as one output set (:class:`qjulia.io.files.OutputSet`: all written
         or none; the sidecar renamed last). stats["phase_s"]["write"] gets the write's seconds.
@@ -79,7 +80,8 @@ class MeshResult:
         ph = rep.phase("write", total=3 if js else 2, unit="file")
         tx = OutputSet()
         v = self.vertices_f32 if self.vertices_f32 is not None else self.vertices
-        tx.add(out, encode_mesh(out.suffix, v, self.faces, self.colors), allowed=tuple(MESH_FORMATS))
+        look = self.scene.render.look() if self.scene is not None else None   # the GLB's material
+        tx.add(out, encode_mesh(out.suffix, v, self.faces, self.colors, material=look), allowed=tuple(MESH_FORMATS))
         ph.advance()
         self.stats.setdefault("phase_s", {})["write"] = time.perf_counter() - t0
         for p, data in extra:

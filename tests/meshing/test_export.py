@@ -10,6 +10,7 @@ from qjulia.cli import main
 from qjulia.meshing.pipeline import mesh
 from qjulia.meshing.repair import manifold_gate
 from conftest import EXAMPLES, example_scenes
+from oracles.gltf import display_colors, primitive
 from oracles.solid import assert_closed_solid, edge_defects
 
 
@@ -70,7 +71,11 @@ def test_vertex_colors(tmp_path, capsys, ext, by):
                *([by] if by else []), "--no-simplify"])
     assert rc == 0
     m = trimesh.load(out, force="mesh", process=False)
-    cols = np.asarray(m.visual.vertex_colors)
+    if ext == ".glb":   # linear COLOR_0 beside a material: trimesh keeps it raw, as a vertex attribute
+        doc, prim, att = primitive(out.read_bytes())
+        cols = display_colors(doc, prim, att["COLOR_0"])
+    else:
+        cols = np.asarray(m.visual.vertex_colors)
     assert cols.shape[0] == len(m.vertices) and len(np.unique(cols[:, :3], axis=0)) > (10 if by is None else 2)
 
 
