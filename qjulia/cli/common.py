@@ -129,6 +129,13 @@ def add_camera_args(p: argparse.ArgumentParser) -> None:
                    help="vertical field of view, degrees " + scene_default("camera.fov"))
 
 
+def add_material(p: argparse.ArgumentParser, what: str = "") -> None:
+    """--material NAME (one of MATERIALS), for render and mesh alike; what: how the mesh uses it."""
+    p.add_argument("--material", choices=tuple(MATERIALS),
+                   help="named look: " + ", ".join(MATERIALS) + " (classic is the original grey-blue "
+                        "plastic)" + what + " " + scene_default("render.material"))
+
+
 def add_render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--size", metavar="WxH", help="image size in pixels, e.g. 800x600 "
                    + scene_default("render.width", "render.height"))
@@ -153,9 +160,7 @@ def add_render_args(p: argparse.ArgumentParser) -> None:
                         + scene_default("render.max_steps"))
     p.add_argument("--shadows", choices=("none", "hard", "soft"), help="shadow rays towards each light "
                    + scene_default("render.shadows"))
-    p.add_argument("--material", choices=tuple(MATERIALS),
-                   help="named look: " + ", ".join(MATERIALS) + " (classic is the original grey-blue "
-                        "plastic) " + scene_default("render.material"))
+    add_material(p)
     p.add_argument("--palette", choices=("none", "trap", "iterations"),
                    help="surface colouring: trap (how close each point's orbit comes to 0), iterations "
                         "(escape count), none (the material's plain colour) " + scene_default("render.palette"))

@@ -1,8 +1,8 @@
 """``qjulia mesh``: argparse and the run function; the work is in :mod:`qjulia.meshing.pipeline`."""
 from __future__ import annotations
 
-from .common import (SIMPLIFIERS, UsageError, add_engine_args, add_quiet, add_scene_args, engine_for, load_scene, parse_size,
-                     progress_for, say_auto, scene_default)
+from .common import (SIMPLIFIERS, UsageError, add_engine_args, add_material, add_quiet, add_scene_args, engine_for,
+                     load_scene, parse_size, progress_for, say_auto, scene_default)
 
 __all__ = ["add_mesh", "run_mesh", "estimate_memory_gb", "summary_lines"]
 
@@ -15,6 +15,7 @@ MESH_EPILOG = """examples:
   qjulia mesh examples/classic.toml -o resin.stl --size-mm 60 --flat-base --hollow 1.5
   qjulia mesh examples/basilica.toml -o thin.3mf --size-mm 30 --colors thickness
   qjulia mesh examples/crane.toml -o crane.glb --colors --resolution 384
+  qjulia mesh examples/classic.toml -o classic.glb --material gold
   qjulia mesh examples/classic.toml -o print.stl --resolution 2048 --workers 2 --cache .qjulia-cache
 
 Every run reports the wall thickness (min, 1st and 5th percentile, the share of the
@@ -57,6 +58,8 @@ def add_mesh(sub) -> None:
                         "iterations, or the wall thickness (red thinner than --min-thickness-mm, else "
                         "0.4 mm; yellow up to 1.5 times that; grey thicker); 3MF (colour groups), GLB and "
                         "PLY carry them, STL and OBJ cannot (default: none)")
+    add_material(p, "; written as a GLB's PBR material (base colour, metallic, roughness), which the other "
+                    "formats do not carry")
     p.add_argument("--level", type=float, metavar="L",
                    help="distance-estimate iso-level in scene units (half the thinnest strand) "
                         "(default: the scene's mesh.level; auto = half a voxel)")
@@ -109,7 +112,7 @@ def estimate_memory_gb(resolution: int, dense: bool) -> float:
 def run_mesh(args) -> int:
     import dataclasses
     import sys
-    from ..meshing.export import COLOR_FORMATS
+    from ..meshing.export import COLOR_FORMATS, MATERIAL_FORMATS
     from ..meshing.pipeline import mesh, output_paths
     from ..meshing.repair import MeshError
     scene = load_scene(args)
@@ -117,6 +120,9 @@ def run_mesh(args) -> int:
     if args.colors and out.suffix.lower() not in COLOR_FORMATS:
         raise UsageError(f"--colors: {out.suffix.lower()} files carry no vertex colours; write "
                          f"{', '.join(COLOR_FORMATS)} (3MF keeps them for colour printers)")
+    if args.material is not None and out.suffix.lower() not in MATERIAL_FORMATS:
+        raise UsageError(f"--material: {out.suffix.lower()} files carry no material; write "
+                         f"{', '.join(MATERIAL_FORMATS)} (or leave --material out)")
     if args.preview:
         from ..io.files import check_outputs
         check_outputs((args.preview, (".png",)), (args.output, None))

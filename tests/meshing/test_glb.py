@@ -1,12 +1,17 @@
 """The GLB encoder, read back to the byte: smooth outward unit vertex normals in the glTF frame,
-a PBR material from the render look, linear vertex colours, bufferView targets and 4-byte
-alignment, exact POSITION bounds."""
+a PBR material from the render look (``--material``), linear vertex colours, bufferView
+targets and 4-byte alignment, exact POSITION bounds; and ``qjulia mesh --material``. The
+Khronos validator's verdict on these files is in test_consumers.py."""
+import json
+
 import numpy as np
 import pytest
 import trimesh
 
+from qjulia.cli import main
 from qjulia.meshing.export import GLB_FROM_MM, encode_mesh, gltf_material, vertex_normals
 from qjulia.scene import MATERIALS
+from conftest import EXAMPLES
 from oracles.gltf import display_colors, primitive, read_glb
 
 
@@ -120,3 +125,37 @@ def test_glb_reads_back_closed_in_trimesh_with_the_normals(ball):
                      force="mesh", process=False)
     assert m.is_watertight and m.is_winding_consistent and m.volume > 0
     assert len(m.faces) == len(f)
+
+
+def test_cli_mesh_material(tmp_path, capsys):
+    """``qjulia mesh --material`` as ``qjulia render --material``: the GLB's material; without it
+    the scene's look (classic.toml names porcelain)."""
+    out = tmp_path / "gold.glb"
+    assert main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--resolution", "32", "--no-simplify",
+                 "--material", "gold", "-q"]) == 0
+    doc, _, att = primitive(out.read_bytes())
+    mat = doc["materials"][0]
+    assert mat["name"] == "gold" and mat["pbrMetallicRoughness"]["baseColorFactor"] == [*MATERIALS["gold"].base_color, 1]
+    side = json.loads((tmp_path / "gold.glb.json").read_text())
+    assert side["scene"]["render"]["material"] == "gold"
+    n = att["NORMAL"].astype(np.float64)
+    p = att["POSITION"].astype(np.float64)
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-6)
+    # outward on the real surface: the normals point away from the body more often than not by far
+    assert np.mean(np.einsum("ij,ij->i", n, p - p.mean(axis=0)) > 0) > 0.9
+    out2 = tmp_path / "scene.glb"
+    assert main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out2), "--resolution", "32", "--no-simplify",
+                 "-q"]) == 0
+    assert read_glb(out2.read_bytes())[0]["materials"][0]["name"] == "porcelain"
+
+
+@pytest.mark.parametrize("argv,msg", [
+    (["-o", "{d}/m.glb", "--material", "brass"], "argument --material: invalid choice: 'brass'"),
+    (["-o", "{d}/m.stl", "--material", "gold"], "--material: .stl files carry no material"),
+])
+def test_cli_mesh_bad_material(tmp_path, capsys, argv, msg):
+    argv = [a.format(d=tmp_path) for a in argv]
+    rc = main(["mesh", str(EXAMPLES / "classic.toml"), *argv])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and msg in err[0], err
+    assert not list(tmp_path.iterdir())
