@@ -1,9 +1,15 @@
 """The exported files as real consumers read them, to the letter: lib3mf (the 3MF
 consortium's reader) in strict mode with the colour groups read back, glTF's metres and
-+Y up through trimesh and pygltflib, STL normals exactly as a checker recomputes them,
-byte determinism of every format, and PrusaSlicer's command line slicing a 3MF and an STL."""
++Y up through trimesh and pygltflib, the Khronos glTF validator (node, npm gltf-validator)
+finding nothing at all in a GLB, STL normals exactly as a checker recomputes them, byte
+determinism of every format, and PrusaSlicer's command line slicing a 3MF and an STL.
+
+A consumer that is not installed fails its test under CI (``CI`` set, or
+``QJULIA_REQUIRE_CONSUMERS``, which .ci/run sets) and skips it elsewhere, except
+PrusaSlicer, which fails everywhere."""
 import io
 import json
+import os
 import shutil
 import subprocess
 import zipfile
@@ -15,7 +21,9 @@ import trimesh
 from qjulia.cli import main
 from qjulia.meshing.export import GLB_FROM_MM, MESH_FORMATS, encode_mesh, glb_to_mm
 from qjulia.meshing.pipeline import mesh
+from qjulia.scene import MATERIALS
 from conftest import EXAMPLES, example_scene
+from oracles.gltf import ValidatorMissing, khronos_validate
 
 
 def small(name, n=48, **print_kw):
@@ -105,6 +113,42 @@ def test_glb_is_in_metres_with_the_height_along_y(tmp_path, capsys):
         assert node.scale in (None, [1, 1, 1]) and node.matrix in (None, list(np.eye(4).ravel()))
     assert np.allclose(glb_to_mm(np.asarray(g.vertices)).min(axis=0), lo, atol=1e-4)
     assert np.allclose(GLB_FROM_MM @ np.array([0.0, 0.0, 1000.0]), [0.0, 1.0, 0.0])
+
+
+def test_khronos_gltf_validator_finds_nothing_in_the_glb(classic, tmp_path, capsys):
+    """The Khronos glTF validator (the reference checker of the glTF working group) reads each
+    GLB, plain, with colours, with another material, and one written by ``qjulia mesh`` under
+    an upper-case .GLB name, and reports no error, warning, info or hint (no hint is left:
+    bufferView targets are set, NORMAL is unit)."""
+    files = {"plain": (classic.vertices_f32, None, None), "colours": (classic.vertices_f32, classic.colors, None),
+             "gold": (classic.vertices_f32, None, MATERIALS["gold"]),
+             "chalk-colours-f64": (classic.vertices, classic.colors, MATERIALS["chalk"])}
+    paths = []
+    for name, (v, cols, look) in files.items():
+        p = tmp_path / f"{name}.glb"
+        p.write_bytes(encode_mesh(".glb", v, classic.faces, cols, material=look))
+        paths.append(p)
+    cli = tmp_path / "CLI.GLB"
+    assert main(["mesh", str(EXAMPLES / "crane.toml"), "-o", str(cli), "--resolution", "32", "--colors", "thickness",
+                 "--material", "jade", "-q"]) == 0
+    paths.append(cli)
+    try:
+        reports = khronos_validate(paths)
+    except ValidatorMissing as e:
+        if os.environ.get("CI") or os.environ.get("QJULIA_REQUIRE_CONSUMERS"):
+            pytest.fail(f"{e} (CI / QJULIA_REQUIRE_CONSUMERS is set: this consumer must run)")
+        pytest.skip(str(e))
+    assert reports["validator"].startswith("2.")
+    for p in paths:
+        rep = reports[str(p)]
+        assert "error" not in rep, rep
+        issues = rep["issues"]
+        counts = {k: issues[k] for k in ("numErrors", "numWarnings", "numInfos", "numHints")}
+        assert counts == {"numErrors": 0, "numWarnings": 0, "numInfos": 0, "numHints": 0}, (p.name, issues["messages"])
+        info = rep["info"]
+        assert info["materialCount"] == 1 and info["drawCallCount"] == 1
+        assert info["maxAttributes"] == (3 if "colours" in p.name or p.name == "CLI.GLB" else 2)
+    assert reports[str(paths[0])]["info"]["totalTriangleCount"] == len(classic.faces)
 
 
 def test_stl_normals_are_exactly_what_a_checker_recomputes(classic):

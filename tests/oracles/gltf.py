@@ -1,16 +1,24 @@
-"""A GLB reader of its own, straight from the chunks (no glTF library in between).
+"""A GLB reader of its own, straight from the chunks (no glTF library in between), and the
+Khronos glTF validator run from the tests.
 
 :func:`read_glb` checks the container (header, 4-byte chunk alignment, one buffer) and
 returns the JSON document and one array per accessor; :func:`display_colors` turns a
 linear COLOR_0 back into the display (gamma 2.2) uint8 colours that qjulia's colour
-palettes make.
+palettes make. :func:`khronos_validate` runs ``tests/meshing/gltf_validate.mjs`` (node and
+the npm package gltf-validator, which ``.ci/run`` installs into ``./node_modules``).
 """
 from __future__ import annotations
 
 import json
+import shutil
 import struct
+import subprocess
+from pathlib import Path
 
 import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+VALIDATE_SCRIPT = ROOT / "tests" / "meshing" / "gltf_validate.mjs"
 
 _DTYPES = {5126: "<f4", 5125: "<u4", 5123: "<u2", 5121: "u1"}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
@@ -58,3 +66,26 @@ def display_colors(doc: dict, prim: dict, color: np.ndarray) -> np.ndarray:
     if lin.shape[1] == 4:
         out[:, 3] = np.clip(np.rint(255 * lin[:, 3]), 0, 255)
     return out
+
+
+class ValidatorMissing(RuntimeError):
+    """node or the npm package gltf-validator is not there."""
+
+
+def khronos_validate(paths) -> dict:
+    """{path: the Khronos glTF validator's report} of the files (one node process for all);
+    the validator's version under the key "validator". ValidatorMissing (with what to install)
+    when node or gltf-validator is not installed."""
+    node = shutil.which("node")
+    if node is None:
+        raise ValidatorMissing("node is not installed (Debian: apt-get install nodejs npm), so the Khronos glTF "
+                               "validator cannot run")
+    paths = [str(p) for p in paths]
+    # the script's import resolves from its folder up: ./node_modules of the repository
+    r = subprocess.run([node, str(VALIDATE_SCRIPT), *paths], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    if r.returncode != 0 and ("ERR_MODULE_NOT_FOUND" in r.stderr or "Cannot find package" in r.stderr):
+        raise ValidatorMissing("the npm package gltf-validator is not installed: npm install --no-save --prefix . "
+                               "'gltf-validator@^2.0.0-dev.3.10' in the repository (.ci/run does)")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    return {"validator": out["validator"], **out["reports"]}
