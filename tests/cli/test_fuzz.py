@@ -250,6 +250,7 @@ MESH_FLAGS = {
     "--max-error": mix(st.one_of(_f(0.01, 3).map(repr), st.sampled_from(["0.1mm", "1mm"])),
                        st.sampled_from(["mm", "-1mm", "1e9mm", "0", "x"])),
     "--no-simplify": None, "--dense": None, "--colors": choice("trap", "iterations"),
+    "--material": choice("classic", "gold", "chalk"),
     "--level": num(0.001, 0.3), "--bounds": mix(st.one_of(_f(0.3, 5).map(repr), st.sampled_from(["1e6", "1e-6"]))),
     "--size-mm": num(1, 200), "--min-thickness-mm": num(0, 3), "--flat-base": None,
     "--max-memory-gb": num(0.001, 1e9), "--validate": None, "--views": small(1, 2, ("0", "100000")),
