@@ -71,6 +71,10 @@ T_SIMPLIFY = "tests/meshing/test_simplify.py"
 T_CUT = "tests/validate/test_cut_plane.py"
 T_NUMBERS = "tests/validate/test_report_numbers.py"
 T_PNUM = "tests/meshing/test_print_numbers.py"
+T_ACCEPT = "tests/meshing/test_acceptance.py"
+T_STITCH = "tests/distributed/test_stitch_labels.py"
+T_DUPS = "tests/io/test_duplicate_outputs.py"
+T_SEEDS = "tests/meshing/test_seed_lines.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -405,6 +409,44 @@ MUTANTS = [
     Mutant("reported numbers: square bed footprint", "qjulia/meshing/printprep.py",
            '"footprint_mm2": float((hi[0] - lo[0]) * (hi[1] - lo[1]))', '"footprint_mm2": float((hi[0] - lo[0]) ** 2)',
            (T_PNUM, "-k", "lifted or feet")),
+    # ==== issue 25: one-sided acceptance and labelling logic ("acceptance and labelling")
+    Mutant("acceptance and labelling: simplification judged on the way back alone", "qjulia/meshing/repair.py",
+           "    if max(ab, ba) <= max_error and fs.shape[0] < f.shape[0]:",
+           "    if ba <= max_error and fs.shape[0] < f.shape[0]:", (T_ACCEPT,)),
+    Mutant("acceptance and labelling: simplification judged on the way out alone", "qjulia/meshing/repair.py",
+           "    if max(ab, ba) <= max_error and fs.shape[0] < f.shape[0]:",
+           "    if ab <= max_error and fs.shape[0] < f.shape[0]:", (T_ACCEPT,)),
+    Mutant("acceptance and labelling: simplification accepted with as many faces", "qjulia/meshing/repair.py",
+           "    if max(ab, ba) <= max_error and fs.shape[0] < f.shape[0]:",
+           "    if max(ab, ba) <= max_error and fs.shape[0] <= f.shape[0]:", (T_ACCEPT,)),
+    Mutant("acceptance and labelling: simplification accepted without the predicate", "qjulia/meshing/repair.py",
+           '        if chk.ok:\n            info["simplified"] = True',
+           '        if True:\n            info["simplified"] = True', (T_ACCEPT,)),
+    Mutant("acceptance and labelling: stitch labels seams by two corners", "qjulia/distributed/bricks.py",
+           '        vp[p["faces"][:, 2]] = p["face_piece"]\n', "", (T_STITCH,)),
+    Mutant("acceptance and labelling: stitch labels seams by the first corner", "qjulia/distributed/bricks.py",
+           '        vp[p["faces"][:, 1]] = p["face_piece"]\n        vp[p["faces"][:, 2]] = p["face_piece"]\n', "",
+           (T_STITCH,)),
+    Mutant("acceptance and labelling: outputs compared as given", "qjulia/io/files.py",
+           "        t = _target(p)\n        if t in seen:", "        t = p\n        if t in seen:",
+           (T_DUPS, "-k", "spelled or symlink or sidecar")),
+    Mutant("acceptance and labelling: outputs compared case-folded", "qjulia/io/files.py",
+           "        t = _target(p)\n        if t in seen:", "        t = Path(str(_target(p)).lower())\n        if t in seen:",
+           (T_DUPS, "-k", "case")),
+    Mutant("acceptance and labelling: seed lines at block corners from 48", "qjulia/meshing/sampling.py",
+           "    return max(1, bs // 2 if n >= 48 else bs // 4)", "    return max(1, bs if n >= 48 else bs // 4)",
+           (T_SEEDS, "-k", "exactly")),
+    Mutant("acceptance and labelling: seed lines at half a block below 48", "qjulia/meshing/sampling.py",
+           "    return max(1, bs // 2 if n >= 48 else bs // 4)", "    return max(1, bs // 2)",
+           (T_SEEDS, "-k", "exactly")),
+    Mutant("acceptance and labelling: seed lines along two axes", "qjulia/meshing/sampling.py",
+           "    for axis in range(3):\n        starts = _line_starts(grid.n, spacing, axis)",
+           "    for axis in range(2):\n        starts = _line_starts(grid.n, spacing, axis)", (T_SEEDS, "-k", "exactly")),
+    Mutant("acceptance and labelling: seed edge on a block face only in the block above", "qjulia/meshing/sampling.py",
+           "        for d0 in (-1, 0):", "        for d0 in (0,):", (T_SEEDS, "-k", "exactly")),
+    Mutant("acceptance and labelling: seed march without its safety factor", "qjulia/meshing/sampling.py",
+           "level, nudge, step_scale, near, P, edges, count, ev)", "level, nudge, 1.0, near, P, edges, count, ev)",
+           (T_SEEDS, "-k", "exactly")),
 ]
 
 
