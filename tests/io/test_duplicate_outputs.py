@@ -29,13 +29,13 @@ def case_sensitive(d):
         probe.unlink()
 
 
-@pytest.mark.parametrize("spelling", ["same", "dot", "dotdot", "relative"])
+@pytest.mark.parametrize("spelling", ["same", "dotdot", "relative", "relative dotdot"])
 def test_one_path_spelled_two_ways_is_named_twice(tmp_path, monkeypatch, spelling):
     """Catches: outputs compared as given, not as the file they name."""
     (tmp_path / "sub").mkdir()
     a = tmp_path / "a.json"
-    other = {"same": a, "dot": tmp_path / "." / "a.json", "dotdot": tmp_path / "sub" / ".." / "a.json",
-             "relative": "a.json"}[spelling]
+    other = {"same": a, "dotdot": tmp_path / "sub" / ".." / "a.json", "relative": "a.json",
+             "relative dotdot": "sub/../sub/../a.json"}[spelling]
     monkeypatch.chdir(tmp_path)
     with pytest.raises(OutputError, match="named twice"):
         check_outputs((a, J), (other, J))

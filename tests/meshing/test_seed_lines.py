@@ -81,11 +81,11 @@ OFFSETS = [(32.0, 32.0, 32.0), (34.0, 34.0, 34.0), (33.9, 34.1, 33.0), (34.0, 34
            (30.0, 30.0, 34.0), (30.1, 37.9, 34.1), (33.9, 34.1, 37.95)]
 
 
-@pytest.mark.parametrize("n, bs", [(64, 8), (40, 8), (128, 8), (64, 16)])
+@pytest.mark.parametrize("n, bs", [(64, 8), (40, 8), (128, 8), (64, 16), (63, 8), (47, 8)])
 def test_seed_lines_find_exactly_what_crosses_them(n, bs):
     """At each offset the seeds are exactly the independent ones; over the offsets some balls
     are missed (no line sample inside) and some found. The ball's radius is 0.65 line
-    spacings (of 4, 2, 8, 8 samples), placed alike relative to the lines. Catches: lines at
+    spacings (of 4, 2, 8, 8, 4, 2 samples), placed alike relative to the lines; odd n too. Catches: lines at
     every block corner from 48 (spacing 8 at n = 64), a quarter-block spacing lost below 48, lines
     along two axes only, the edge on a block face not given to the block below it, the
     seeds of a march that jumps the full DE (no safety factor)."""
@@ -94,7 +94,8 @@ def test_seed_lines_find_exactly_what_crosses_them(n, bs):
     P = pack_julia(BALL)
     found = missed = 0
     for off in OFFSETS:
-        c = n / 2 + (np.asarray(off) - 32.0) * spacing / 4     # the same place relative to the lines
+        base = spacing * round(n / 2 / spacing)                # a line near the middle
+        c = base + (np.asarray(off) - 32.0) * spacing / 4       # the same place relative to the lines
         want = expected_seeds(n, bs, spacing, c, h)
         keys, evals, box = seed_subblocks(planted(n, c, h), P, LEVEL, bs=bs)
         assert np.array_equal(keys, want), (off, sorted(set(want) - set(keys)), sorted(set(keys) - set(want)))
