@@ -75,6 +75,8 @@ T_ACCEPT = "tests/meshing/test_acceptance.py"
 T_STITCH = "tests/distributed/test_stitch_labels.py"
 T_DUPS = "tests/io/test_duplicate_outputs.py"
 T_SEEDS = "tests/meshing/test_seed_lines.py"
+T_RMATRIX = "tests/march/test_settings_matrix.py"
+T_MMATRIX = "tests/meshing/test_settings_matrix.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -447,6 +449,48 @@ MUTANTS = [
     Mutant("acceptance and labelling: seed march without its safety factor", "qjulia/meshing/sampling.py",
            "level, nudge, step_scale, near, P, edges, count, ev)", "level, nudge, 1.0, near, P, edges, count, ev)",
            (T_SEEDS, "-k", "exactly")),
+    # ==== issue 25: bugs that only show with non-default settings ("non-default settings")
+    Mutant("non-default settings: sub-sample centres off with ssaa > 1", "qjulia/march/camera.py",
+           "        cols = (ci + 0.5) / n - 0.5 * self.width", "        cols = ci / n + 0.5 - 0.5 * self.width",
+           (T_RMATRIX, "-k", "hit_mask")),
+    Mutant("non-default settings: downsample with height and width swapped", "qjulia/rendering/shade.py",
+           "    h, w, c = img.shape[0] // n, img.shape[1] // n, img.shape[2]",
+           "    w, h, c = img.shape[0] // n, img.shape[1] // n, img.shape[2]", (T_RMATRIX, "-k", "hit_mask")),
+    Mutant("non-default settings: slice offset along the first basis vector", "qjulia/scene.py",
+           "        return self.slice * normal, basis", "        return self.slice * basis[0], basis",
+           (T_RMATRIX, "-k", "hit_mask")),
+    Mutant("non-default settings: slice normal the k axis on a rotated basis", "qjulia/scene.py",
+           "        normal = _complement(basis)", "        normal = np.eye(4)[3]", (T_RMATRIX, "-k", "hit_mask")),
+    Mutant("non-default settings: twin marks exhausted rays as misses", "qjulia/fractal/reference.py",
+           "    status[live] = EXHAUSTED", "    status[live] = MISS", (T_RMATRIX, "-k", "numpy_twin")),
+    Mutant("non-default settings: twin one step short", "qjulia/fractal/reference.py",
+           "    for _ in range(max_steps):\n        if live.size == 0:",
+           "    for _ in range(max_steps - 1):\n        if live.size == 0:", (T_RMATRIX, "-k", "numpy_twin")),
+    Mutant("non-default settings: exhausted rays are misses", "qjulia/march/tracer.py",
+           "    hit = status != MISS", "    hit = (status != MISS) & (status != 2)", (T_RMATRIX, "-k", "numpy_twin")),
+    Mutant("non-default settings: exhausted rays not counted", "qjulia/rendering/pipeline.py",
+           '"exhausted_rays": int((hits.status == 2).sum()),', '"exhausted_rays": int((hits.status == 1).sum()),',
+           (T_RMATRIX, "-k", "numpy_twin")),
+    Mutant("non-default settings: a tile's exhausted rays not counted", "qjulia/distributed/tiles.py",
+           '"exhausted": np.int64((h.status == 2).sum())', '"exhausted": np.int64((h.status == 1).sum())',
+           (T_RMATRIX, "-k", "tiles")),
+    Mutant("non-default settings: print size taken as 80 mm", "qjulia/meshing/pipeline.py",
+           "    vm, scale, offset = to_print_mm(v, pr.size_mm)", "    vm, scale, offset = to_print_mm(v, 80.0)",
+           (T_MMATRIX, "-k", "print_size")),
+    Mutant("non-default settings: encoder looked up by the extension as typed", "qjulia/meshing/export.py",
+           "        enc = MESH_FORMATS[ext.lower()]", "        enc = MESH_FORMATS[ext]", (T_MMATRIX, "-k", "upper_case")),
+    Mutant("non-default settings: mesh file checked by the extension as typed", "qjulia/io/sniff.py",
+           "    ext = p.suffix.lower()\n    want = _NAMES.get(ext)", "    ext = p.suffix\n    want = _NAMES.get(ext)",
+           (T_MMATRIX, "-k", "upper_case")),
+    Mutant("non-default settings: GLB metres read on '.glb' only", "qjulia/cli/validate.py",
+           '    if mpath.suffix.lower() == ".glb":', '    if mpath.suffix == ".glb":', (T_MMATRIX, "-k", "cli_writes")),
+    Mutant("non-default settings: bricked job simplifies with simplify=False", "qjulia/distributed/meshjob.py",
+           "    if not simplify:\n        return None, False", "    if False:\n        return None, False",
+           (T_MMATRIX, "-k", "raw_bricks")),
+    Mutant("non-default settings: --no-simplify not passed to the bricked job", "qjulia/cli/mesh.py",
+           "max_error_mm=max_error_mm, simplify=not args.no_simplify, colors=args.colors,\n                                       cache=",
+           "max_error_mm=max_error_mm, colors=args.colors,\n                                       cache=",
+           (T_MMATRIX, "-k", "cli_no_simplify")),
 ]
 
 
