@@ -185,7 +185,7 @@ def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None)
     (scene.print.size_mm). The model's table gives the largest error measured in training at
     each resolution for an 80 mm print (errors scale with the print size; between the swept
     resolutions the table is interpolated log-log, beyond the finest extrapolated with its
-    last slope). The coarsest resolution (a multiple of 16) whose predicted error leaves
+    last slope, below the coarsest with its first: never flat). The coarsest resolution (a multiple of 16) whose predicted error leaves
     simplify_share of the budget to the simplifier is chosen; the simplifier gets the rest
     (at least the scene's print.tolerance_mm). Returns (scene with mesh.resolution set, info)."""
     if not (tolerance_mm > 0 and math.isfinite(tolerance_mm)):
@@ -197,9 +197,13 @@ def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None)
     lh = np.log(np.asarray(mm["hausdorff_mm_at_80"], np.float64) * scale)
     slope = (lh[-1] - lh[-2]) / (ln[-1] - ln[-2]) if len(ln) > 1 else -1.0
     slope = min(slope, -0.25)   # never predict that a finer grid stops helping
+    first = (lh[1] - lh[0]) / (ln[1] - ln[0]) if len(ln) > 1 else -1.0
+    first = min(first, -0.25)   # nor that a coarser one is as good as the coarsest measured
 
     def predict(n: int) -> float:
         x = math.log(n)
+        if x < ln[0]:
+            return float(math.exp(lh[0] + first * (x - ln[0])))
         return float(math.exp(np.interp(x, ln, lh) if x <= ln[-1] else lh[-1] + slope * (x - ln[-1])))
     room = (1.0 - mm["simplify_share"]) * tolerance_mm
     chosen = next((n for n in range(16, 4097, 16) if predict(n) <= room), None)

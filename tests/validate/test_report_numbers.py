@@ -242,10 +242,10 @@ POWER_MODEL = {"mesh": {"resolutions": [64, 128, 256], "hausdorff_mm_at_80": [0.
 
 
 def power_predict(n, size_mm):
-    """The model above is error = 0.8 mm * 64 / n at 80 mm (slope -1 in log-log, so both the
-    interpolation and the extrapolation past 256 are this line); coarser than its first
-    resolution it stays at the first value; errors scale with the print size."""
-    return (0.8 if n <= 64 else 0.8 * 64 / n) * size_mm / 80.0
+    """The model above is error = 0.8 mm * 64 / n at 80 mm (slope -1 in log-log, so the
+    interpolation and the extrapolation on either side are this line); errors scale with
+    the print size."""
+    return 0.8 * 64 / n * size_mm / 80.0
 
 
 def _scene(size_mm, tolerance_mm=0.05):
@@ -271,15 +271,42 @@ def test_mesh_budget_resolution_scales_with_the_print_size(size_mm, tol):
 
 
 def test_mesh_budget_by_hand_at_three_sizes():
-    """Written out: at 1 mm, 20 mm needs 16 (0.2 mm even at the coarsest), 80 mm needs 80
+    """Written out: at 1 mm, 20 mm needs 32 (12.8 / n <= 0.75), 80 mm needs 80
     (51.2 / n <= 0.75), 200 mm needs 176 (128 / n <= 0.75); twice the size and twice the
     tolerance is the same grid."""
     got = [B.choose_mesh(_scene(s), 1.0, model=POWER_MODEL)[1]["resolution"] for s in (20.0, 80.0, 200.0)]
-    assert got == [16, 80, 176]
+    assert got == [32, 80, 176]
     for s, t in ((40.0, 0.5), (100.0, 0.3)):
         a = B.choose_mesh(_scene(s), t, model=POWER_MODEL)[1]["resolution"]
         b = B.choose_mesh(_scene(2 * s), 2 * t, model=POWER_MODEL)[1]["resolution"]
         assert a == b
+
+
+def test_mesh_budget_is_not_optimistic_below_the_coarsest_measured_resolution():
+    """Coarser than the model's first resolution the error is extrapolated with the first
+    slope, as past the finest with the last: a grid of 16 is not predicted to be as good as
+    one of 48. The shipped model (first resolutions 48 and 64) at 20 mm and 4 mm: 48 predicts
+    3.03 mm (room 3.2), 32 and 16 more (4.5, 8.8 mm), so 48; a flat extrapolation chose 16
+    with a prediction of 3.03 mm. Catches: the table held flat below its first entry."""
+    m = B.load_model()["mesh"]
+    r, h = np.asarray(m["resolutions"], float), np.asarray(m["hausdorff_mm_at_80"], float) * 20.0 / 80.0
+    s0 = min(math.log(h[1] / h[0]) / math.log(r[1] / r[0]), -0.25)
+
+    def first_slope(n):
+        return h[0] * (n / r[0]) ** s0
+
+    def predicted(n):   # (within the table: log-log interpolation)
+        return first_slope(n) if n < r[0] else math.exp(np.interp(math.log(n), np.log(r), np.log(h)))
+    room = (1 - m["simplify_share"]) * 4.0
+    want = next(n for n in range(16, int(r[-1]) + 1, 16) if predicted(n) <= room)
+    _, info = B.choose_mesh(_scene(20.0), 4.0)
+    assert info["resolution"] == want == 48, (info, want)
+    for n in (16, 32):
+        _, i = B.choose_mesh(_scene(20.0), first_slope(n) / (1 - m["simplify_share"]) * 1.0001)
+        assert i["resolution"] == n and i["predicted_raw_mm"] == pytest.approx(first_slope(n), rel=1e-9)
+    # and with the power-law model, below its first resolution (64) the line goes on
+    _, i = B.choose_mesh(_scene(80.0), 0.8 * 64 / 32 / 0.75 * 1.0001, model=POWER_MODEL)
+    assert i["resolution"] == 32 and i["predicted_raw_mm"] == pytest.approx(1.6, rel=1e-9)
 
 
 def test_mesh_budget_out_of_reach_falls_back_to_the_finest():
