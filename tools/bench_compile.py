@@ -1,0 +1,114 @@
+"""Compile cost of each numba kernel, as a fresh install pays it.
+
+    python tools/bench_compile.py                 # every packet kernel, both q3 variants
+    python tools/bench_compile.py --kinds trace   # some
+    python tools/bench_compile.py --commands      # also the first CLI commands on one fresh cache
+
+Each kernel is compiled in a fresh process with a fresh, empty NUMBA_CACHE_DIR (so nothing
+is loaded from a cache), and the figure is that process's CPU seconds (user + system) minus
+the CPU seconds of the same process that only imports qjulia and sets numba up. Then the
+same process runs again on the now warm cache: the load cost. CPU seconds, not wall
+seconds, because the host is shared; the wall time is printed beside them.
+
+With --commands, the commands a new user runs first (render classic, render crane, render
+a dust c, mesh classic) run in turn on one fresh cache, each as a whole process, and their
+CPU seconds are printed: what compiles on the user's path, and whether a second scene
+compiles again.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CHILD = r"""
+import json, os, resource, sys, time
+sys.path.insert(0, sys.argv[1])
+from qjulia.fractal.simd import prefer_512_bit
+prefer_512_bit()
+from qjulia.fractal import packets
+packets._numba_ready()
+kind, q3 = sys.argv[2], sys.argv[3] == "1"
+t0 = time.perf_counter()
+if kind != "-":
+    packets._prime(kind, q3)
+ru = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({"cpu": ru.ru_utime + ru.ru_stime, "wall": time.perf_counter() - t0}))
+"""
+
+
+def child(cache: str, kind: str, q3: bool) -> dict:
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+    p = subprocess.run([sys.executable, "-c", CHILD, str(ROOT), kind, "1" if q3 else "0"], env=env,
+                       capture_output=True, text=True, timeout=1800)
+    if p.returncode:
+        raise SystemExit(f"{kind}: child failed:\n{p.stderr[-2000:]}")
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def command_cpu(cache: str, argv: list[str], cwd: str) -> tuple[float, float]:
+    """(CPU seconds, wall seconds) of one whole qjulia process."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": str(ROOT)}
+    t0 = time.perf_counter()
+    before = os.times()
+    p = subprocess.run([sys.executable, "-m", "qjulia", *argv, "--quiet"], env=env, cwd=cwd,
+                       capture_output=True, text=True, timeout=3600)
+    after = os.times()
+    if p.returncode:
+        raise SystemExit(f"{' '.join(argv)}: failed:\n{p.stderr[-2000:]}")
+    return (after.children_user - before.children_user + after.children_system - before.children_system,
+            time.perf_counter() - t0)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from qjulia.fractal.packets import KERNELS
+    ap.add_argument("--kinds", nargs="+", default=list(KERNELS), choices=KERNELS)
+    ap.add_argument("--variants", default="both", choices=("both", "q3", "no-q3"))
+    ap.add_argument("--commands", action="store_true", help="also time the first CLI commands on one fresh cache")
+    a = ap.parse_args(argv)
+    variants = {"both": (False, True), "q3": (True,), "no-q3": (False,)}[a.variants]
+    with tempfile.TemporaryDirectory() as base:
+        b = child(os.path.join(base, "base"), "-", False)
+        print(f"import + numba setup: {b['cpu']:.2f} CPU-s (subtracted below)")
+        print("| kernel | q3 | compile CPU-s | compile wall s | cached load CPU-s |")
+        print("|---|---|---|---|---|")
+        total = 0.0
+        for k in a.kinds:
+            for q3 in variants:
+                d = os.path.join(base, f"{k}-{int(q3)}")
+                cold = child(d, k, q3)
+                warm = child(d, k, q3)
+                total += cold["cpu"] - b["cpu"]
+                print(f"| {k} | {'yes' if q3 else 'no'} | {cold['cpu'] - b['cpu']:.1f} | {cold['wall']:.1f} | "
+                      f"{warm['cpu'] - b['cpu']:.2f} |", flush=True)
+        print(f"\nall of them: {total:.1f} CPU-s")
+        if a.commands:
+            ex = ROOT / "examples"
+            cache = os.path.join(base, "commands")
+            work = os.path.join(base, "work")
+            os.mkdir(work)
+            print("\n| command (one fresh cache, in this order) | CPU-s | wall s |")
+            print("|---|---|---|")
+            for argv in (["render", str(ex / "classic.toml"), "-o", "a.png", "--size", "128x128"],
+                         ["render", str(ex / "classic.toml"), "-o", "a.png", "--size", "128x128"],
+                         ["render", str(ex / "crane.toml"), "-o", "b.png", "--size", "128x128"],
+                         ["render", str(ex / "dust.toml"), "-o", "c.png", "--size", "128x128"],
+                         ["mesh", str(ex / "classic.toml"), "-o", "a.stl", "--resolution", "64"],
+                         ["mesh", str(ex / "classic.toml"), "-o", "a.stl", "--resolution", "64"],
+                         ["mesh", str(ex / "crane.toml"), "-o", "b.stl", "--resolution", "64"]):
+                cpu, wall = command_cpu(cache, argv, work)
+                print(f"| `qjulia {' '.join(Path(x).name if '/' in x else x for x in argv)}` | {cpu:.1f} | "
+                      f"{wall:.1f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
