@@ -1,6 +1,6 @@
 """Compile cost of each numba kernel, as a fresh install pays it.
 
-    python tools/bench_compile.py                 # every packet kernel, both q3 variants
+    python tools/bench_compile.py                 # every packet kernel
     python tools/bench_compile.py --kinds trace   # some
     python tools/bench_compile.py --commands      # also the first CLI commands on one fresh cache
 
@@ -35,18 +35,18 @@ from qjulia.fractal.simd import prefer_512_bit
 prefer_512_bit()
 from qjulia.fractal import packets
 packets._numba_ready()
-kind, q3 = sys.argv[2], sys.argv[3] == "1"
+kind = sys.argv[2]
 t0 = time.perf_counter()
 if kind != "-":
-    packets._prime(kind, q3)
+    packets._prime(kind)
 ru = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"cpu": ru.ru_utime + ru.ru_stime, "wall": time.perf_counter() - t0}))
 """
 
 
-def child(cache: str, kind: str, q3: bool) -> dict:
+def child(cache: str, kind: str) -> dict:
     env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-    p = subprocess.run([sys.executable, "-c", CHILD, str(ROOT), kind, "1" if q3 else "0"], env=env,
+    p = subprocess.run([sys.executable, "-c", CHILD, str(ROOT), kind], env=env,
                        capture_output=True, text=True, timeout=1800)
     if p.returncode:
         raise SystemExit(f"{kind}: child failed:\n{p.stderr[-2000:]}")
@@ -71,24 +71,21 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     from qjulia.fractal.packets import KERNELS
     ap.add_argument("--kinds", nargs="+", default=list(KERNELS), choices=KERNELS)
-    ap.add_argument("--variants", default="both", choices=("both", "q3", "no-q3"))
     ap.add_argument("--commands", action="store_true", help="also time the first CLI commands on one fresh cache")
     a = ap.parse_args(argv)
-    variants = {"both": (False, True), "q3": (True,), "no-q3": (False,)}[a.variants]
     with tempfile.TemporaryDirectory() as base:
-        b = child(os.path.join(base, "base"), "-", False)
+        b = child(os.path.join(base, "base"), "-")
         print(f"import + numba setup: {b['cpu']:.2f} CPU-s (subtracted below)")
-        print("| kernel | q3 | compile CPU-s | compile wall s | cached load CPU-s |")
-        print("|---|---|---|---|---|")
+        print("| kernel | compile CPU-s | compile wall s | cached load CPU-s |")
+        print("|---|---|---|---|")
         total = 0.0
         for k in a.kinds:
-            for q3 in variants:
-                d = os.path.join(base, f"{k}-{int(q3)}")
-                cold = child(d, k, q3)
-                warm = child(d, k, q3)
-                total += cold["cpu"] - b["cpu"]
-                print(f"| {k} | {'yes' if q3 else 'no'} | {cold['cpu'] - b['cpu']:.1f} | {cold['wall']:.1f} | "
-                      f"{warm['cpu'] - b['cpu']:.2f} |", flush=True)
+            d = os.path.join(base, k)
+            cold = child(d, k)
+            warm = child(d, k)
+            total += cold["cpu"] - b["cpu"]
+            print(f"| {k} | {cold['cpu'] - b['cpu']:.1f} | {cold['wall']:.1f} | "
+                  f"{max(warm['cpu'] - b['cpu'], 0.0):.2f} |", flush=True)
         print(f"\nall of them: {total:.1f} CPU-s")
         if a.commands:
             ex = ROOT / "examples"

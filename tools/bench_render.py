@@ -83,8 +83,8 @@ ASM_CHILD = r"""
 import json, re, sys
 sys.path.insert(0, sys.argv[1])
 from qjulia.fractal import packets
-packets.ensure_compiled(("trace",), False)
-d = packets._TRACE[False]
+packets.ensure_compiled(("trace",))
+d = packets._TRACE
 asm = d.inspect_asm(d.signatures[0])
 lines = [l for l in asm.splitlines() if l.startswith("\t") and not l.startswith("\t.")]
 count = lambda pat: sum(1 for l in lines if re.search(pat, l))

@@ -36,10 +36,12 @@ as the scalar kernel rounds them, :func:`_grid_point`).
 Compilation: ``error_model='numpy'`` (no zero-division branches),
 ``boundscheck=False``, and fastmath limited to ``{'contract'}`` (FMA): full
 fastmath assumes no NaN/inf and may fold away the rule that a non-finite DE is
-a hit (inside). When c3 = 0 and the slice has no 4th component, q3 stays
-exactly 0: every kernel has a variant compiled without it (:func:`has_q3`;
-measured +9 % on the benchmark render), built by a factory whose flag numba
-treats as a constant. Vector width: LLVM prefers 256-bit vectors on AVX-512
+a hit (inside). The kernels are built by factories whose flag q3 numba treats as a
+constant (False: q3 stays exactly 0, as when c3 = 0 and the slice has no 4th
+component); only the general build (q3 = True) is compiled: a 3D-only variant
+traced 6-9 % faster on the benchmark render but was a second compile of every
+kernel (tens of CPU-seconds) for the first scene with a 4th component, so one
+cached set now serves every scene (``tools/bench_compile.py``). Vector width: LLVM prefers 256-bit vectors on AVX-512
 Intel CPUs unless ``NUMBA_CPU_FEATURES`` says otherwise (see
 :mod:`qjulia.fractal.simd`). The first use of a kernel in a process loads it
 from numba's cache or compiles it (about a minute for all of them, once):
@@ -66,7 +68,7 @@ from .grid_kernels import jump_target
 from .kernels import sphere_interval
 from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
 
-__all__ = ["W", "K", "THRESH", "plog", "has_q3", "task_layout", "ensure_compiled", "KERNELS", "trace_rays",
+__all__ = ["W", "K", "THRESH", "plog", "task_layout", "ensure_compiled", "KERNELS", "trace_rays",
            "shadow_rays", "de_points", "normals_analytic", "potentials", "eval_subblocks", "march_lines"]
 
 #: lanes per packet: 32 float64 = four AVX-512 (eight AVX2) vectors per field
@@ -152,11 +154,6 @@ _J = 25                           # 12 fields: the Jacobian of the analytic norm
 _GO, _SX, _SY, _SZ = 37, 38, 39, 40   # start an orbit at (SX, SY, SZ) in the next vector start
 _CNTL = 41                        # jobs a lane took (point kernels: lane l takes jobs l, l + W, ...)
 _NF = 42
-
-
-def has_q3(P: np.ndarray) -> bool:
-    """False when q3 stays exactly 0: c3 = 0 and the slice has no 4th component."""
-    return bool(P[3] != 0.0 or P[7] != 0.0 or P[11] != 0.0 or P[15] != 0.0 or P[19] != 0.0)
 
 
 #: jobs per segment: consecutive rays (part of an image row) or points go to one task
@@ -450,9 +447,10 @@ def _de_fixup(f, P):
     return ne
 
 
-def _variants(make):
-    """{q3: kernel} for q3 in (True, False): make(q3) returns a kernel compiled for it."""
-    return {True: make(True), False: make(False)}
+def _general(make):
+    """The kernel make(q3=True) builds: the 4D orbit, right for every c and slice (see the
+    module docs for why there is no 3D-only build)."""
+    return make(True)
 
 
 # ---------------------------------------------------------------------------
@@ -596,7 +594,7 @@ def _make_trace(q3):
     return run
 
 
-_TRACE = _variants(_make_trace)
+_TRACE = _general(_make_trace)
 
 
 def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters):
@@ -604,11 +602,10 @@ def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters):
     unit dirs (M, 3) float64 (C-contiguous; consecutive rays neighbours, e.g. image rows);
     fills out_t (M,) float64 (inf: miss), out_status (M,) uint8, out_steps (M,) int32 DE
     evaluations and out_iters (M,) int64 Julia iterations."""
-    q3 = has_q3(P)
-    ensure_compiled(("trace",), q3)
+    ensure_compiled(("trace",))
     if dirs.shape[0]:
         nt = task_layout(dirs.shape[0])
-        _TRACE[q3](eye, dirs, P, T, nt, out_t, out_status, out_steps, out_iters)
+        _TRACE(eye, dirs, P, T, nt, out_t, out_status, out_steps, out_iters)
 
 
 # ---------------------------------------------------------------------------
@@ -704,17 +701,16 @@ def _make_shadow(q3):
     return run
 
 
-_SHADOW = _variants(_make_shadow)
+_SHADOW = _general(_make_shadow)
 
 
 def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps, out):
     """Packet twin of :func:`qjulia.fractal.kernels.shadow_rays`: visibility in [0, 1] of
     the unit light direction (3,) from points (M, 3) float64 into out (M,) float64."""
-    q3 = has_q3(P)
-    ensure_compiled(("shadow",), q3)
+    ensure_compiled(("shadow",))
     if points.shape[0]:
         nt = task_layout(points.shape[0])
-        _SHADOW[q3](points, light, P, float(R), float(eps), float(softness), bool(soft),
+        _SHADOW(points, light, P, float(R), float(eps), float(softness), bool(soft),
                            float(step_scale), float(max_steps), nt, out)
 
 
@@ -768,17 +764,16 @@ def _make_points(q3, what):
     return run
 
 
-_POINTS = {w: _variants(lambda q3, w=w: _make_points(q3, w)) for w in (_WHAT_DE, _WHAT_POTENTIAL)}
+_POINTS = {w: _general(lambda q3, w=w: _make_points(q3, w)) for w in (_WHAT_DE, _WHAT_POTENTIAL)}
 
 
 def _run_points(what, pts, P, level=0.0, nudge=0.0):
     """(M, 3) float64 rows of the point kernel `what` at pts (M, 3) float64 (M > 0)."""
-    q3 = has_q3(P)
-    ensure_compiled((("points", "potentials")[what],), q3)
+    ensure_compiled((("points", "potentials")[what],))
     m = pts.shape[0]
     nt = task_layout(m)
     out = np.empty((m + 8 * nt, 3))
-    _POINTS[what][q3](pts, P, float(level), float(nudge), nt, out)
+    _POINTS[what](pts, P, float(level), float(nudge), nt, out)
     return out[:m]
 
 
@@ -989,18 +984,17 @@ def _make_normals(q3):
     return run
 
 
-_NORMALS = _variants(_make_normals)
+_NORMALS = _general(_make_normals)
 
 
 def normals_analytic(points, P, out):
     """Packet twin of :func:`qjulia.fractal.kernels.normal_analytic` over points (M, 3)
     float64: unit outward normals into out (M, 3) float64, (0, 0, 0) where the
     gradient vanishes or is not finite."""
-    q3 = has_q3(P)
-    ensure_compiled(("normals",), q3)
+    ensure_compiled(("normals",))
     if points.shape[0]:
         nt = task_layout(points.shape[0])
-        _NORMALS[q3](points, P, nt, out)
+        _NORMALS(points, P, nt, out)
 
 
 # ---------------------------------------------------------------------------
@@ -1108,7 +1102,7 @@ def _make_subblocks(q3):
     return run
 
 
-_SUBBLOCKS = _variants(_make_subblocks)
+_SUBBLOCKS = _general(_make_subblocks)
 
 
 def eval_subblocks(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, out_evals):
@@ -1118,12 +1112,11 @@ def eval_subblocks(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, 
     samples task t evaluated. Segments of SSEG sub-blocks are dealt round-robin to the
     tasks, whose lanes take their samples in order; a sample two sub-blocks share is evaluated once,
     unless two threads reach it at the same time (both then write the same value)."""
-    q3 = has_q3(P)
-    ensure_compiled(("subblocks",), q3)
+    ensure_compiled(("subblocks",))
     out_evals[:] = 0
     if slots.shape[0]:
         nt = task_layout(slots.shape[0], SSEG)
-        _SUBBLOCKS[q3](values, origins, slots, subs, int(sb), lo, float(h), int(n), float(level), float(nudge),
+        _SUBBLOCKS(values, origins, slots, subs, int(sb), lo, float(h), int(n), float(level), float(nudge),
                        P, nt, out_evals)
 
 
@@ -1284,17 +1277,16 @@ def _make_lines(q3):
     return run
 
 
-_LINES = _variants(_make_lines)
+_LINES = _general(_make_lines)
 
 
 def march_lines(starts, axis, lo, h, n, level, nudge, step_scale, near, P, out_edges, out_count, out_evals):
     """Packet twin of :func:`qjulia.fractal.grid_kernels.march_lines` (same arguments and
     outputs): sign changes of the field along the grid lines starts (L, 3) int64."""
-    q3 = has_q3(P)
-    ensure_compiled(("lines",), q3)
+    ensure_compiled(("lines",))
     if starts.shape[0]:
         nt = task_layout(starts.shape[0], LSEG)
-        _LINES[q3](starts, int(axis), lo, float(h), int(n), float(level), float(nudge),
+        _LINES(starts, int(axis), lo, float(h), int(n), float(level), float(nudge),
                           float(step_scale), float(near), P, nt, out_edges, out_count, out_evals)
 
 
@@ -1307,30 +1299,28 @@ log = logging.getLogger("qjulia.compile")
 ANNOUNCE_AFTER_S = 0.5
 
 
-def _prime(kind: str, q3: bool) -> None:
-    """Call one kernel variant on one job of no work (argument types as in production),
-    so numba loads it from its cache or compiles it."""
+def _prime(kind: str) -> None:
+    """Call one kernel on one job of no work (argument types as in production), so numba
+    loads it from its cache or compiles it."""
     P = np.zeros(25)
     P[20] = 1.0
     P[21] = 4.0
-    if q3:
-        P[3] = 1.0
     p1 = np.zeros((1, 3))
     i1 = np.zeros(1, np.int64)
     if kind == "trace":
-        _TRACE[q3](np.ones(3), p1, P, np.zeros(7), 1, np.zeros(1), np.zeros(1, np.uint8),
+        _TRACE(np.ones(3), p1, P, np.zeros(7), 1, np.zeros(1), np.zeros(1, np.uint8),
                    np.zeros(1, np.int32), i1)
     elif kind == "shadow":
-        _SHADOW[q3](p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1))
+        _SHADOW(p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1))
     elif kind in ("points", "potentials"):
-        _POINTS[("points", "potentials").index(kind)][q3](p1, P, 0.0, 0.0, 1, np.zeros((2, 3)))
+        _POINTS[("points", "potentials").index(kind)](p1, P, 0.0, 0.0, 1, np.zeros((2, 3)))
     elif kind == "subblocks":
-        _SUBBLOCKS[q3](np.zeros((1, 2, 2, 2), np.float32), np.zeros((1, 3), np.int64), i1, np.zeros((1, 3), np.int64),
+        _SUBBLOCKS(np.zeros((1, 2, 2, 2), np.float32), np.zeros((1, 3), np.int64), i1, np.zeros((1, 3), np.int64),
                        1, np.zeros(3), 1.0, 1, 0.0, 0.0, P, 1, np.zeros(1, np.int64))
     elif kind == "normals":
-        _NORMALS[q3](p1, P, 1, np.zeros((1, 3)))
+        _NORMALS(p1, P, 1, np.zeros((1, 3)))
     elif kind == "lines":
-        _LINES[q3](np.zeros((1, 3), np.int64), 0, np.zeros(3), 1.0, 1, 0.0, 0.0, 0.5, 2.0, P, 1,
+        _LINES(np.zeros((1, 3), np.int64), 0, np.zeros(3), 1.0, 1, 0.0, 0.0, 0.5, 2.0, P, 1,
                    np.zeros((1, 1), np.int64), i1, np.zeros(1, np.int64))
     else:
         raise ValueError(f"unknown packet kernel {kind!r}; one of {KERNELS}")
@@ -1344,21 +1334,22 @@ def _numba_ready():
 
 #: the packet kernel families, as named by :func:`ensure_compiled`
 KERNELS = ("trace", "shadow", "points", "potentials", "normals", "subblocks", "lines")
-_READY: set = set()   # (kind, q3) loaded in this process (numba's dispatchers hold the code)
+_READY: set = set()   # kinds loaded in this process (numba's dispatchers hold the code)
 _READY_LOCK = threading.Lock()
 
 
-def ensure_compiled(kinds, q3: bool) -> float:
-    """Load the packet kernels `kinds` (names from KERNELS) for the q3 variant from numba's
-    on-disk cache, or compile them on the first run (tens of seconds). Returns the
-    seconds spent (0 when already loaded in this process).
+def ensure_compiled(kinds) -> float:
+    """Load the packet kernels `kinds` (names from KERNELS) from numba's on-disk cache, or
+    compile them on the first run (seconds each, ``tools/bench_compile.py``); the same
+    kernels serve every scene. Returns the seconds spent (0 when already loaded in this
+    process).
 
     A load that takes over ANNOUNCE_AFTER_S is a compile: it is announced on the
     ``qjulia.compile`` logger (INFO) while it runs, and its duration when it ends,
     so a first run shows a compile phase instead of silence.
     """
     with _READY_LOCK:
-        todo = [k for k in kinds if (k, q3) not in _READY]
+        todo = [k for k in kinds if k not in _READY]
         if not todo:
             return 0.0
         t0 = time.perf_counter()
@@ -1374,8 +1365,8 @@ def ensure_compiled(kinds, q3: bool) -> float:
         timer.start()
         try:
             for k in todo:
-                _prime(k, q3)
-                _READY.add((k, q3))
+                _prime(k)
+                _READY.add(k)
         finally:
             timer.cancel()
         dt = time.perf_counter() - t0

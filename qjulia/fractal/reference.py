@@ -67,7 +67,8 @@ def orbit(points: np.ndarray, c, origin, basis, iterations: int, bailout: float,
         r = np.sqrt(r2)
         out = np.zeros(r2.shape)
         e = escaped
-        out[e] = 0.5 * r[e] * np.log(r[e]) / np.sqrt(dr2[e])
+        with np.errstate(divide="ignore", invalid="ignore"):   # dr2 = 0 (the critical point): handled below
+            out[e] = 0.5 * r[e] * np.log(r[e]) / np.sqrt(dr2[e])
         out[~np.isfinite(out)] = 0.0
     if fault[0]:
         inj = (p[:, 0] >= fault[1]) & (p[:, 0] <= fault[2])

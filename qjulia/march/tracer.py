@@ -285,11 +285,11 @@ def prepare(julia: Julia, settings: RenderSettings, *, backend: str = "numba") -
     kinds = ["trace", "points", "potentials" if settings.normals == "central" else "normals"]
     if settings.mode == "shaded" and settings.shadows != "none":
         kinds.append("shadow")
-    return packets.ensure_compiled(kinds, packets.has_q3(pack_julia(julia, 1)))
+    return packets.ensure_compiled(kinds)
 
 
 def warm_up(backend: str = "numba") -> None:
-    """Load or compile every render kernel of the backend, both c3 variants (benchmark
+    """Load or compile every render kernel of the backend (benchmark
     tools call this so compile time stays out of their figures)."""
     _check_backend(backend)
     if backend == "numpy":
@@ -298,8 +298,7 @@ def warm_up(backend: str = "numba") -> None:
     from ..scene import Scene
     s = Scene()
     if backend == "numba":
-        for q3 in (False, True):
-            packets.ensure_compiled(("trace", "points", "normals", "potentials", "shadow"), q3)
+        packets.ensure_compiled(("trace", "points", "normals", "potentials", "shadow"))
         return
     cam = PinholeCamera.from_spec(s.camera, 2, 2)
     hits, P = trace(cam, s.julia, s.render, backend=backend)

@@ -16,7 +16,7 @@ from qjulia.march.tracer import shadow_visibility, surface_normals, trace, trace
 from qjulia.scene import Julia, RenderSettings
 
 BENCH = Julia(c=(-0.2, 0.8, 0.0, 0.0), iterations=128, bailout=4.0)   # tools/bench_render.py's scene
-FOUR_D = Julia(c=(-0.2, 0.4, -0.4, -0.4), iterations=20, bailout=1e3)   # c3 != 0: the q3 variant
+FOUR_D = Julia(c=(-0.2, 0.4, -0.4, -0.4), iterations=20, bailout=1e3)   # c3 != 0: the orbit leaves the 3D slice
 ROTATED = Julia(c=(-1, 0.2, 0, 0), slice=0.2, basis=[[0.8, 0, 0, 0.6], [0, 1, 0, 0], [0, 0, 1, 0]])
 DUST = Julia(c=(0.18, 0.88, 0.24, 0.16), iterations=8, bailout=4.0)
 
@@ -190,32 +190,26 @@ def test_ensure_compiled_announces_a_slow_load(monkeypatch, caplog):
     a fast one is silent."""
     import time
     calls = []
-    monkeypatch.setattr(KP, "_prime", lambda kind, q3: (calls.append(kind), time.sleep(0.3)))
+    monkeypatch.setattr(KP, "_prime", lambda kind: (calls.append(kind), time.sleep(0.3)))
     monkeypatch.setattr(KP, "ANNOUNCE_AFTER_S", 0.05)
     monkeypatch.setattr(KP, "_READY", set())
     with caplog.at_level(logging.INFO, logger="qjulia.compile"):
-        dt = KP.ensure_compiled(("trace", "shadow"), False)
-        assert KP.ensure_compiled(("trace",), False) == 0.0        # loaded: nothing to do
+        dt = KP.ensure_compiled(("trace", "shadow"))
+        assert KP.ensure_compiled(("trace",)) == 0.0        # loaded: nothing to do
     msgs = [r.getMessage() for r in caplog.records if r.name == "qjulia.compile"]
     assert calls == ["trace", "shadow"] and dt >= 0.6
     assert msgs[0].startswith("compiling the numba kernels") and msgs[-1].startswith("compiled")
-    monkeypatch.setattr(KP, "_prime", lambda kind, q3: None)
+    monkeypatch.setattr(KP, "_prime", lambda kind: None)
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="qjulia.compile"):
-        KP.ensure_compiled(("points",), True)
+        KP.ensure_compiled(("points",))
     assert not [r for r in caplog.records if r.name == "qjulia.compile"]
-
-
-def test_has_q3():
-    assert not KP.has_q3(pack_julia(BENCH))
-    assert KP.has_q3(pack_julia(FOUR_D)) and KP.has_q3(pack_julia(ROTATED))
-    assert KP.has_q3(pack_julia(Julia(c=(-0.2, 0.8, 0, 0), slice=0.3)))
 
 
 def test_bad_kernel_name():
     with pytest.raises(ValueError, match="unknown packet kernel"):
-        KP.ensure_compiled(("nonsense",), False)
-    assert ("nonsense", False) not in KP._READY
+        KP.ensure_compiled(("nonsense",))
+    assert "nonsense" not in KP._READY
 
 
 @pytest.mark.parametrize("julia,n", [(Julia(c=(-0.2, 0.8, 0, 0), iterations=10, bailout=16.0), 96),
