@@ -33,6 +33,15 @@ identical step and iteration counts and depth within 1e-12 relative on the
 benchmark scene, and the same mesh samples bit for bit (grid points are rounded
 as the scalar kernel rounds them, :func:`_grid_point`).
 
+Inlining: numba's own inlining (``inline="always"``, in numba IR, before typing) is kept
+for what runs per lane in the vector loops and for the functions whose flags must be
+constants there (the passes, the orbit start and restart, the lane DE, the shadow fix-up);
+the per-task and per-refill helpers and the ray fix-up are ordinary functions, which LLVM
+inlines or calls: measured with ``tools/bench_compile.py`` beside the all-inlined build in
+one run (loaded host), the trace kernel compiled in 15.5 instead of 25 CPU-s and the shadow
+kernel in 15.4 instead of 20, with the same images and no slower renders (best of six
+1024^2 renders: 1.03 vs 1.05 s without shadows, 0.62 vs 0.78 s with soft shadows).
+
 Compilation: ``error_model='numpy'`` (no zero-division branches),
 ``boundscheck=False``, and fastmath limited to ``{'contract'}`` (FMA): full
 fastmath assumes no NaN/inf and may fold away the rule that a non-finite DE is
@@ -172,14 +181,14 @@ def task_layout(m: int, seg: int = SEG) -> int:
     return max(1, min(nseg, 4 * get_num_threads()))
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _job(task, pos, seg, ntasks):
     """Index of the pos-th job of a task: segments task, task + ntasks, ... of length seg."""
     s = pos // seg
     return (task + s * ntasks) * seg + (pos - s * seg)
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _task_size(task, m, seg, ntasks):
     """Number of jobs of a task (the last segment of the input may be short)."""
     nseg = (m + seg - 1) // seg
@@ -192,7 +201,7 @@ def _task_size(task, m, seg, ntasks):
     return size
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _lanes(P):
     """A fresh lane buffer: every lane idle and due for the scalar handler."""
     f = np.zeros(_NF * W)
@@ -203,7 +212,7 @@ def _lanes(P):
     return f
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _defer_start(f, l, x, y, z):
     """Have lane l's orbit start at (x, y, z) in the next :func:`_start` (vector code)."""
     f[_SX * W + l] = x
@@ -278,7 +287,7 @@ def _pow2m(n):
     return normal if e >= 1 else (sub if k <= 1074 else 0.0)
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _frame(P):
     """The slice frame P[4:20] as a tuple of scalars, loaded once before a lane loop
     (loads inside a predicated loop body become gathers)."""
@@ -408,7 +417,7 @@ def _passes(f, P, q3, trap, deriv, idle):
             return
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _de_params(P):
     """(max iterations, bailout^2, fault on, fault x_lo, fault x_hi, fault value) from P."""
     return P[20], P[21], P[22] != 0.0, P[23], P[24], math.nan if P[22] == 1.0 else math.inf
@@ -457,7 +466,7 @@ def _general(make):
 # primary rays
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _ray_fixup(f, P, T, ex, ey, ez, q3):
     """Vector step of every marching lane whose orbit is done (scalar ``trace_ray``):
     hit, miss, exhausted or the next point t + step; the orbit restarts there.
