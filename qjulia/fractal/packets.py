@@ -24,8 +24,11 @@ busy (persistent lanes):
   branch-free, lane l taking the task's jobs l, l + W, ... (:func:`_refill_points`).
   The refills are scalar because LLVM does not emit gathers for this CPU (they
   are slow on it): a vector refill compiles to scalar code anyway;
-* ``prange`` runs over tasks of interleaved segments of the input (SEG rays of an
-  image row), so every thread gets an even share of the image.
+* a kernel runs one *task* of interleaved segments of the input (SEG rays of an
+  image row; :func:`task_layout`), without the GIL (``nogil``); :func:`_run` hands the
+  tasks to numba's thread count of Python threads, each taking the next task when it is
+  done, so every thread gets an even share of the image. (numba's ``prange`` did the
+  same, but its parallel-loop lowering cost a third to a half of each kernel's compile.)
 
 Results equal the scalar kernels' up to rounding (FMA contraction and the
 polynomial log move a DE by about an ulp): tests assert the same hit mask,
@@ -53,7 +56,7 @@ kernel (tens of CPU-seconds) for the first scene with a 4th component, so one
 cached set now serves every scene (``tools/bench_compile.py``). Vector width: LLVM prefers 256-bit vectors on AVX-512
 Intel CPUs unless ``NUMBA_CPU_FEATURES`` says otherwise (see
 :mod:`qjulia.fractal.simd`). The first use of a kernel in a process loads it
-from numba's cache or compiles it (about a minute for all of them, once):
+from numba's cache or compiles it (seconds each, once; ``tools/bench_compile.py``):
 :func:`ensure_compiled`, which announces a compile on the ``qjulia.compile``
 logger.
 
@@ -62,6 +65,7 @@ here has the arguments and outputs of its scalar counterpart.
 """
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import threading
@@ -69,7 +73,7 @@ import time
 
 import numpy as np
 from llvmlite import ir
-from numba import get_num_threads, njit, prange
+from numba import get_num_threads, njit
 from numba.core import types
 from numba.extending import intrinsic
 
@@ -171,6 +175,47 @@ SEG = 64
 LSEG = 4
 #: sub-blocks per segment (neighbours share cache lines of their block's samples)
 SSEG = 16
+
+
+def _run(kernel, ntasks: int, *args) -> None:
+    """kernel(tk, *args) for every task tk in range(ntasks), on min(numba's thread count,
+    ntasks) threads (this one included), each taking the next task as it finishes one.
+    An exception in a task, or KeyboardInterrupt in this thread, stops the handing out of
+    tasks; the tasks already running finish, then it is raised here."""
+    nth = min(get_num_threads(), int(ntasks))
+    if nth <= 1:
+        for tk in range(ntasks):
+            kernel(tk, *args)
+        return
+    nxt = itertools.count()
+    stop = threading.Event()
+    errors: list = []
+
+    def work():
+        try:
+            while not stop.is_set():
+                tk = next(nxt)          # atomic under the GIL
+                if tk >= ntasks:
+                    return
+                kernel(tk, *args)
+        except BaseException as e:      # re-raised in the calling thread below
+            errors.append(e)
+            stop.set()
+
+    threads = [threading.Thread(target=work, daemon=True) for _ in range(nth - 1)]
+    for t in threads:
+        t.start()
+    try:
+        work()
+        for t in threads:
+            t.join()
+    except BaseException:               # KeyboardInterrupt during a join
+        stop.set()
+        for t in threads:
+            t.join()
+        raise
+    if errors:
+        raise errors[0]
 
 
 def task_layout(m: int, seg: int = SEG) -> int:
@@ -516,90 +561,89 @@ def _ray_fixup(f, P, T, ex, ey, ez, q3):
 
 
 def _make_trace(q3):
-    @njit(parallel=True, **_OPTS)
-    def run(eye, dirs, P, T, ntasks, out_t, out_status, out_steps, out_iters):
-        for tk in prange(ntasks):
-            size = _task_size(tk, dirs.shape[0], SEG, ntasks)
-            ex = eye[0]
-            ey = eye[1]
-            ez = eye[2]
-            eps0 = T[0]
-            eps1 = T[1]
-            refine = T[6]
-            f = _lanes(P)
-            pos = 0
-            ne = 1
-            idle = 0
-            while True:
-                if ne > 0:
-                    idle = 0
-                    for l in range(W):
-                        if f[_END * W + l] != 0.0:
-                            f[_END * W + l] = 0.0
-                            if f[_ID * W + l] >= 0.0:
-                                # a bisection step, a hit that starts one, or the ray's end
-                                t = f[_T * W + l]
-                                mode = f[_MODE * W + l]
-                                lo = f[_LO * W + l]
-                                if mode > 0.0:
-                                    mid = 0.5 * (lo + t)
-                                    de = f[_DE * W + l]
-                                    if de > eps0 + eps1 * mid and de != math.inf:
-                                        lo = mid
-                                    else:
-                                        t = mid
-                                    mode -= 1.0
-                                elif f[_RES * W + l] == HIT and refine > 0.0 and f[_TP * W + l] >= 0.0:
-                                    lo = f[_TP * W + l]
-                                    mode = refine
-                                if mode > 0.0:
-                                    f[_T * W + l] = t
-                                    f[_LO * W + l] = lo
-                                    f[_MODE * W + l] = mode
-                                    mid = 0.5 * (lo + t)
-                                    _defer_start(f, l, ex + mid * f[_X * W + l], ey + mid * f[_Y * W + l],
-                                                 ez + mid * f[_Z * W + l])
-                                    continue
-                                i = int(f[_ID * W + l])
-                                st = int(f[_RES * W + l])
-                                out_t[i] = math.inf if st == MISS else t
-                                out_status[i] = st
-                                out_steps[i] = int(f[_STEPS * W + l])
-                                out_iters[i] = int(f[_ITERS * W + l])
-                            f[_ID * W + l] = -1.0
-                            f[_N * W + l] = P[20]
-                            while pos < size:
-                                i = _job(tk, pos, SEG, ntasks)
-                                pos += 1
-                                dx = dirs[i, 0]
-                                dy = dirs[i, 1]
-                                dz = dirs[i, 2]
-                                t0, t1 = sphere_interval(ex, ey, ez, dx, dy, dz, T[5])
-                                if t0 > t1 or T[4] < 1.0:  # misses the ball / no steps allowed
-                                    out_t[i] = math.inf if t0 > t1 else t0
-                                    out_status[i] = MISS if t0 > t1 else EXHAUSTED
-                                    out_steps[i] = 0
-                                    out_iters[i] = 0
-                                    continue
-                                f[_ID * W + l] = float(i)
-                                f[_X * W + l] = dx
-                                f[_Y * W + l] = dy
-                                f[_Z * W + l] = dz
-                                f[_T * W + l] = t0
-                                f[_T1 * W + l] = t1
-                                f[_TP * W + l] = -1.0
-                                f[_MODE * W + l] = 0.0
-                                f[_STEPS * W + l] = 0.0
-                                f[_ITERS * W + l] = 0.0
-                                _defer_start(f, l, ex + t0 * dx, ey + t0 * dy, ez + t0 * dz)
-                                break
-                        if f[_ID * W + l] < 0.0:
-                            idle += 1
-                    if idle == W:
-                        break
-                    _start(f, P, q3)
-                _passes(f, P, q3, False, True, idle)
-                ne = _ray_fixup(f, P, T, ex, ey, ez, q3)
+    @njit(nogil=True, **_OPTS)
+    def run(tk, eye, dirs, P, T, ntasks, out_t, out_status, out_steps, out_iters):
+        size = _task_size(tk, dirs.shape[0], SEG, ntasks)
+        ex = eye[0]
+        ey = eye[1]
+        ez = eye[2]
+        eps0 = T[0]
+        eps1 = T[1]
+        refine = T[6]
+        f = _lanes(P)
+        pos = 0
+        ne = 1
+        idle = 0
+        while True:
+            if ne > 0:
+                idle = 0
+                for l in range(W):
+                    if f[_END * W + l] != 0.0:
+                        f[_END * W + l] = 0.0
+                        if f[_ID * W + l] >= 0.0:
+                            # a bisection step, a hit that starts one, or the ray's end
+                            t = f[_T * W + l]
+                            mode = f[_MODE * W + l]
+                            lo = f[_LO * W + l]
+                            if mode > 0.0:
+                                mid = 0.5 * (lo + t)
+                                de = f[_DE * W + l]
+                                if de > eps0 + eps1 * mid and de != math.inf:
+                                    lo = mid
+                                else:
+                                    t = mid
+                                mode -= 1.0
+                            elif f[_RES * W + l] == HIT and refine > 0.0 and f[_TP * W + l] >= 0.0:
+                                lo = f[_TP * W + l]
+                                mode = refine
+                            if mode > 0.0:
+                                f[_T * W + l] = t
+                                f[_LO * W + l] = lo
+                                f[_MODE * W + l] = mode
+                                mid = 0.5 * (lo + t)
+                                _defer_start(f, l, ex + mid * f[_X * W + l], ey + mid * f[_Y * W + l],
+                                             ez + mid * f[_Z * W + l])
+                                continue
+                            i = int(f[_ID * W + l])
+                            st = int(f[_RES * W + l])
+                            out_t[i] = math.inf if st == MISS else t
+                            out_status[i] = st
+                            out_steps[i] = int(f[_STEPS * W + l])
+                            out_iters[i] = int(f[_ITERS * W + l])
+                        f[_ID * W + l] = -1.0
+                        f[_N * W + l] = P[20]
+                        while pos < size:
+                            i = _job(tk, pos, SEG, ntasks)
+                            pos += 1
+                            dx = dirs[i, 0]
+                            dy = dirs[i, 1]
+                            dz = dirs[i, 2]
+                            t0, t1 = sphere_interval(ex, ey, ez, dx, dy, dz, T[5])
+                            if t0 > t1 or T[4] < 1.0:  # misses the ball / no steps allowed
+                                out_t[i] = math.inf if t0 > t1 else t0
+                                out_status[i] = MISS if t0 > t1 else EXHAUSTED
+                                out_steps[i] = 0
+                                out_iters[i] = 0
+                                continue
+                            f[_ID * W + l] = float(i)
+                            f[_X * W + l] = dx
+                            f[_Y * W + l] = dy
+                            f[_Z * W + l] = dz
+                            f[_T * W + l] = t0
+                            f[_T1 * W + l] = t1
+                            f[_TP * W + l] = -1.0
+                            f[_MODE * W + l] = 0.0
+                            f[_STEPS * W + l] = 0.0
+                            f[_ITERS * W + l] = 0.0
+                            _defer_start(f, l, ex + t0 * dx, ey + t0 * dy, ez + t0 * dz)
+                            break
+                    if f[_ID * W + l] < 0.0:
+                        idle += 1
+                if idle == W:
+                    break
+                _start(f, P, q3)
+            _passes(f, P, q3, False, True, idle)
+            ne = _ray_fixup(f, P, T, ex, ey, ez, q3)
     return run
 
 
@@ -614,7 +658,7 @@ def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters):
     ensure_compiled(("trace",))
     if dirs.shape[0]:
         nt = task_layout(dirs.shape[0])
-        _TRACE(eye, dirs, P, T, nt, out_t, out_status, out_steps, out_iters)
+        _run(_TRACE, nt, eye, dirs, P, T, nt, out_t, out_status, out_steps, out_iters)
 
 
 # ---------------------------------------------------------------------------
@@ -659,54 +703,53 @@ def _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, 
 
 
 def _make_shadow(q3):
-    @njit(parallel=True, **_OPTS)
-    def run(points, light, P, R, eps, softness, soft, step_scale, max_steps, ntasks, out):
-        for tk in prange(ntasks):
-            size = _task_size(tk, points.shape[0], SEG, ntasks)
-            lx = light[0]
-            ly = light[1]
-            lz = light[2]
-            f = _lanes(P)
-            pos = 0
-            ne = 1
-            idle = 0
-            while True:
-                if ne > 0:
-                    idle = 0
-                    for l in range(W):
-                        if f[_END * W + l] != 0.0:
-                            f[_END * W + l] = 0.0
-                            if f[_ID * W + l] >= 0.0:
-                                out[int(f[_ID * W + l])] = f[_RES * W + l]
-                            f[_ID * W + l] = -1.0
-                            f[_N * W + l] = P[20]
-                            while pos < size:
-                                i = _job(tk, pos, SEG, ntasks)
-                                pos += 1
-                                px = points[i, 0]
-                                py = points[i, 1]
-                                pz = points[i, 2]
-                                t0, t1 = sphere_interval(px, py, pz, lx, ly, lz, R)
-                                if max_steps < 1 or 0.0 > t1:
-                                    out[i] = 1.0
-                                    continue
-                                f[_ID * W + l] = float(i)
-                                f[_X * W + l] = px
-                                f[_Y * W + l] = py
-                                f[_Z * W + l] = pz
-                                f[_T * W + l] = 0.0
-                                f[_T1 * W + l] = t1
-                                f[_RES * W + l] = 1.0
-                                f[_STEPS * W + l] = 0.0
-                                _defer_start(f, l, px + 0.0 * lx, py + 0.0 * ly, pz + 0.0 * lz)
-                                break
-                        if f[_ID * W + l] < 0.0:
-                            idle += 1
-                    if idle == W:
-                        break
-                    _start(f, P, q3)
-                _passes(f, P, q3, False, True, idle)
-                ne = _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, q3)
+    @njit(nogil=True, **_OPTS)
+    def run(tk, points, light, P, R, eps, softness, soft, step_scale, max_steps, ntasks, out):
+        size = _task_size(tk, points.shape[0], SEG, ntasks)
+        lx = light[0]
+        ly = light[1]
+        lz = light[2]
+        f = _lanes(P)
+        pos = 0
+        ne = 1
+        idle = 0
+        while True:
+            if ne > 0:
+                idle = 0
+                for l in range(W):
+                    if f[_END * W + l] != 0.0:
+                        f[_END * W + l] = 0.0
+                        if f[_ID * W + l] >= 0.0:
+                            out[int(f[_ID * W + l])] = f[_RES * W + l]
+                        f[_ID * W + l] = -1.0
+                        f[_N * W + l] = P[20]
+                        while pos < size:
+                            i = _job(tk, pos, SEG, ntasks)
+                            pos += 1
+                            px = points[i, 0]
+                            py = points[i, 1]
+                            pz = points[i, 2]
+                            t0, t1 = sphere_interval(px, py, pz, lx, ly, lz, R)
+                            if max_steps < 1 or 0.0 > t1:
+                                out[i] = 1.0
+                                continue
+                            f[_ID * W + l] = float(i)
+                            f[_X * W + l] = px
+                            f[_Y * W + l] = py
+                            f[_Z * W + l] = pz
+                            f[_T * W + l] = 0.0
+                            f[_T1 * W + l] = t1
+                            f[_RES * W + l] = 1.0
+                            f[_STEPS * W + l] = 0.0
+                            _defer_start(f, l, px + 0.0 * lx, py + 0.0 * ly, pz + 0.0 * lz)
+                            break
+                    if f[_ID * W + l] < 0.0:
+                        idle += 1
+                if idle == W:
+                    break
+                _start(f, P, q3)
+            _passes(f, P, q3, False, True, idle)
+            ne = _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, q3)
     return run
 
 
@@ -719,7 +762,7 @@ def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps,
     ensure_compiled(("shadow",))
     if points.shape[0]:
         nt = task_layout(points.shape[0])
-        _SHADOW(points, light, P, float(R), float(eps), float(softness), bool(soft),
+        _run(_SHADOW, nt, points, light, P, float(R), float(eps), float(softness), bool(soft),
                            float(step_scale), float(max_steps), nt, out)
 
 
@@ -735,41 +778,40 @@ def _make_points(q3, what):
     deriv = what != _WHAT_POTENTIAL
     trap = what == _WHAT_DE
 
-    @njit(parallel=True, **_OPTS)
-    def run(pts, P, level, nudge, ntasks, out):
+    @njit(nogil=True, **_OPTS)
+    def run(tk, pts, P, level, nudge, ntasks, out):
         m = pts.shape[0]
-        for tk in prange(ntasks):
-            size = _task_size(tk, m, SEG, ntasks)
-            scratch = m + 8 * tk  # the row this task's unfinished lanes write (a cache line apart)
-            f = _lanes(P)
-            dp = _de_params(P)
-            maxit = P[20]
-            bail2 = P[21]
-            for l in range(W):
-                f[_END * W + l] = 0.0
-            while True:
-                for l in range(W):  # results of the finished jobs, branch-free
-                    r = int(f[_ID * W + l]) if f[_END * W + l] != 0.0 else scratch
-                    out[r, 0] = f[_DE * W + l]
-                    out[r, 1] = f[_N * W + l]
-                    out[r, 2] = f[_RES * W + l]
-                idle = _refill_points(f, pts, size, tk, ntasks, maxit, bail2, deriv)
-                if idle == W:
-                    break
-                _start(f, P, q3)
-                _passes(f, P, q3, trap, deriv, idle)
-                for l in range(W):  # the values (vector): DE, potential or field; trap
-                    if what == _WHAT_POTENTIAL:
-                        done = _orbit_done(f, l, maxit, bail2, False)
-                        r2 = f[_R2 * W + l]
-                        g = 0.5 * plog(r2) * _pow2m(f[_N * W + l])
-                        v = -math.inf if r2 <= 0.0 else g
-                    else:
-                        done, v = _lane_de(f, l, dp)
-                    f[_DE * W + l] = v
-                    if trap:
-                        f[_RES * W + l] = math.sqrt(f[_TRAP * W + l])
-                    f[_END * W + l] = 1.0 if done & (f[_ID * W + l] >= 0.0) else 0.0
+        size = _task_size(tk, m, SEG, ntasks)
+        scratch = m + 8 * tk  # the row this task's unfinished lanes write (a cache line apart)
+        f = _lanes(P)
+        dp = _de_params(P)
+        maxit = P[20]
+        bail2 = P[21]
+        for l in range(W):
+            f[_END * W + l] = 0.0
+        while True:
+            for l in range(W):  # results of the finished jobs, branch-free
+                r = int(f[_ID * W + l]) if f[_END * W + l] != 0.0 else scratch
+                out[r, 0] = f[_DE * W + l]
+                out[r, 1] = f[_N * W + l]
+                out[r, 2] = f[_RES * W + l]
+            idle = _refill_points(f, pts, size, tk, ntasks, maxit, bail2, deriv)
+            if idle == W:
+                break
+            _start(f, P, q3)
+            _passes(f, P, q3, trap, deriv, idle)
+            for l in range(W):  # the values (vector): DE, potential or field; trap
+                if what == _WHAT_POTENTIAL:
+                    done = _orbit_done(f, l, maxit, bail2, False)
+                    r2 = f[_R2 * W + l]
+                    g = 0.5 * plog(r2) * _pow2m(f[_N * W + l])
+                    v = -math.inf if r2 <= 0.0 else g
+                else:
+                    done, v = _lane_de(f, l, dp)
+                f[_DE * W + l] = v
+                if trap:
+                    f[_RES * W + l] = math.sqrt(f[_TRAP * W + l])
+                f[_END * W + l] = 1.0 if done & (f[_ID * W + l] >= 0.0) else 0.0
     return run
 
 
@@ -782,7 +824,7 @@ def _run_points(what, pts, P, level=0.0, nudge=0.0):
     m = pts.shape[0]
     nt = task_layout(m)
     out = np.empty((m + 8 * nt, 3))
-    _POINTS[what](pts, P, float(level), float(nudge), nt, out)
+    _run(_POINTS[what], nt, pts, P, float(level), float(nudge), nt, out)
     return out[:m]
 
 
@@ -920,76 +962,75 @@ def _pass_jacobian(f, P, q3):
 
 
 def _make_normals(q3):
-    @njit(parallel=True, **_OPTS)
-    def run(points, P, ntasks, out):
-        for tk in prange(ntasks):
-            size = _task_size(tk, points.shape[0], SEG, ntasks)
-            f = _lanes(P)
-            pos = 0
-            ne = 1
-            idle = 0
-            while True:
-                if ne > 0:
-                    idle = 0
-                    for l in range(W):
-                        if f[_END * W + l] != 0.0:
-                            f[_END * W + l] = 0.0
-                            if f[_ID * W + l] >= 0.0:
-                                i = int(f[_ID * W + l])
-                                q0 = f[_Q0 * W + l]
-                                q1 = f[_Q1 * W + l]
-                                q2 = f[_Q2 * W + l]
-                                q3v = f[_Q3 * W + l]
-                                g0 = (q0 * f[(_J + 0) * W + l] + q1 * f[(_J + 1) * W + l]
-                                      + q2 * f[(_J + 2) * W + l] + q3v * f[(_J + 3) * W + l])
-                                g1 = (q0 * f[(_J + 4) * W + l] + q1 * f[(_J + 5) * W + l]
-                                      + q2 * f[(_J + 6) * W + l] + q3v * f[(_J + 7) * W + l])
-                                g2 = (q0 * f[(_J + 8) * W + l] + q1 * f[(_J + 9) * W + l]
-                                      + q2 * f[(_J + 10) * W + l] + q3v * f[(_J + 11) * W + l])
-                                nn = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
-                                if nn > 0.0 and nn < math.inf:
-                                    out[i, 0] = g0 / nn
-                                    out[i, 1] = g1 / nn
-                                    out[i, 2] = g2 / nn
-                                else:
-                                    out[i, 0] = 0.0
-                                    out[i, 1] = 0.0
-                                    out[i, 2] = 0.0
-                            f[_ID * W + l] = -1.0
-                            f[_N * W + l] = P[20]
-                            if pos < size:
-                                i = _job(tk, pos, SEG, ntasks)
-                                pos += 1
-                                f[_ID * W + l] = float(i)
-                                x = points[i, 0]
-                                y = points[i, 1]
-                                z = points[i, 2]
-                                q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
-                                q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
-                                q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
-                                q3v = P[7] + x * P[11] + y * P[15] + z * P[19]
-                                f[_Q0 * W + l] = q0
-                                f[_Q1 * W + l] = q1
-                                f[_Q2 * W + l] = q2
-                                f[_Q3 * W + l] = q3v
-                                f[_R2 * W + l] = q0 * q0 + q1 * q1 + q2 * q2 + q3v * q3v
-                                f[_N * W + l] = 0.0
-                                for r in range(12):
-                                    f[(_J + r) * W + l] = P[8 + r]
-                        if f[_ID * W + l] < 0.0:
-                            idle += 1
-                    if idle == W:
-                        break
-                while True:
-                    nd = _pass_jacobian(f, P, q3)
-                    if nd >= THRESH and nd > idle:
-                        break
-                ne = 0
+    @njit(nogil=True, **_OPTS)
+    def run(tk, points, P, ntasks, out):
+        size = _task_size(tk, points.shape[0], SEG, ntasks)
+        f = _lanes(P)
+        pos = 0
+        ne = 1
+        idle = 0
+        while True:
+            if ne > 0:
+                idle = 0
                 for l in range(W):
-                    done = not ((f[_N * W + l] < P[20]) & (f[_R2 * W + l] <= P[21]))
-                    e = done & (f[_ID * W + l] >= 0.0)
-                    f[_END * W + l] = 1.0 if e else 0.0
-                    ne += 1 if e else 0
+                    if f[_END * W + l] != 0.0:
+                        f[_END * W + l] = 0.0
+                        if f[_ID * W + l] >= 0.0:
+                            i = int(f[_ID * W + l])
+                            q0 = f[_Q0 * W + l]
+                            q1 = f[_Q1 * W + l]
+                            q2 = f[_Q2 * W + l]
+                            q3v = f[_Q3 * W + l]
+                            g0 = (q0 * f[(_J + 0) * W + l] + q1 * f[(_J + 1) * W + l]
+                                  + q2 * f[(_J + 2) * W + l] + q3v * f[(_J + 3) * W + l])
+                            g1 = (q0 * f[(_J + 4) * W + l] + q1 * f[(_J + 5) * W + l]
+                                  + q2 * f[(_J + 6) * W + l] + q3v * f[(_J + 7) * W + l])
+                            g2 = (q0 * f[(_J + 8) * W + l] + q1 * f[(_J + 9) * W + l]
+                                  + q2 * f[(_J + 10) * W + l] + q3v * f[(_J + 11) * W + l])
+                            nn = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+                            if nn > 0.0 and nn < math.inf:
+                                out[i, 0] = g0 / nn
+                                out[i, 1] = g1 / nn
+                                out[i, 2] = g2 / nn
+                            else:
+                                out[i, 0] = 0.0
+                                out[i, 1] = 0.0
+                                out[i, 2] = 0.0
+                        f[_ID * W + l] = -1.0
+                        f[_N * W + l] = P[20]
+                        if pos < size:
+                            i = _job(tk, pos, SEG, ntasks)
+                            pos += 1
+                            f[_ID * W + l] = float(i)
+                            x = points[i, 0]
+                            y = points[i, 1]
+                            z = points[i, 2]
+                            q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
+                            q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
+                            q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
+                            q3v = P[7] + x * P[11] + y * P[15] + z * P[19]
+                            f[_Q0 * W + l] = q0
+                            f[_Q1 * W + l] = q1
+                            f[_Q2 * W + l] = q2
+                            f[_Q3 * W + l] = q3v
+                            f[_R2 * W + l] = q0 * q0 + q1 * q1 + q2 * q2 + q3v * q3v
+                            f[_N * W + l] = 0.0
+                            for r in range(12):
+                                f[(_J + r) * W + l] = P[8 + r]
+                    if f[_ID * W + l] < 0.0:
+                        idle += 1
+                if idle == W:
+                    break
+            while True:
+                nd = _pass_jacobian(f, P, q3)
+                if nd >= THRESH and nd > idle:
+                    break
+            ne = 0
+            for l in range(W):
+                done = not ((f[_N * W + l] < P[20]) & (f[_R2 * W + l] <= P[21]))
+                e = done & (f[_ID * W + l] >= 0.0)
+                f[_END * W + l] = 1.0 if e else 0.0
+                ne += 1 if e else 0
     return run
 
 
@@ -1003,7 +1044,7 @@ def normals_analytic(points, P, out):
     ensure_compiled(("normals",))
     if points.shape[0]:
         nt = task_layout(points.shape[0])
-        _NORMALS(points, P, nt, out)
+        _run(_NORMALS, nt, points, P, nt, out)
 
 
 # ---------------------------------------------------------------------------
@@ -1029,85 +1070,84 @@ def _field_value(de, level, nudge):
 
 
 def _make_subblocks(q3):
-    @njit(parallel=True, **_OPTS)
-    def run(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, ntasks, out_evals):
+    @njit(nogil=True, **_OPTS)
+    def run(tk, values, origins, slots, subs, sb, lo, h, n, level, nudge, P, ntasks, out_evals):
         nsub = slots.shape[0]
         e = sb + 1
-        for tk in prange(ntasks):
-            f = _lanes(P)
-            lo0 = lo[0]
-            lo1 = lo[1]
-            lo2 = lo[2]
-            hv = np.float32(h)
-            size = _task_size(tk, nsub, SSEG, ntasks)  # segments of SSEG sub-blocks, round-robin
-            p = 0
-            t = _job(tk, 0, SSEG, ntasks)  # the current sub-block; cursor (i, j, k) in it
-            i = 0
-            j = 0
-            k = 0
-            cnt = 0
-            ne = 1
-            idle = 0
-            while True:
-                if ne > 0:
-                    idle = 0
-                    for l in range(W):
-                        if f[_END * W + l] != 0.0:
-                            f[_END * W + l] = 0.0
-                            if f[_ID * W + l] >= 0.0:  # the finished sample, at its block index
-                                values[int(f[_X * W + l]), int(f[_Y * W + l]), int(f[_Z * W + l]),
-                                       int(f[_T * W + l])] = _field_value(f[_DE * W + l], level, nudge)
-                            f[_ID * W + l] = -1.0
-                            f[_N * W + l] = P[20]
-                            while p < size:  # the next sample still NaN (not known, not claimed)
-                                s = slots[t]
-                                a = subs[t, 0] * sb + i
-                                b = subs[t, 1] * sb + j
-                                c = subs[t, 2] * sb + k
-                                tt = t
-                                last = (i == e - 1) & (j == e - 1) & (k == e - 1)
-                                k += 1
-                                if k == e:
-                                    k = 0
-                                    j += 1
-                                    if j == e:
-                                        j = 0
-                                        i += 1
-                                        if i == e:
-                                            i = 0
-                                            p += 1
-                                            t = _job(tk, p, SSEG, ntasks)
-                                take = False
-                                if np.isnan(values[s, a, b, c]):
-                                    cnt += 1
-                                    gi = origins[s, 0] + a
-                                    gj = origins[s, 1] + b
-                                    gk = origins[s, 2] + c
-                                    if gi <= 0 or gj <= 0 or gk <= 0 or gi >= n or gj >= n or gk >= n:
-                                        values[s, a, b, c] = hv
-                                    else:
-                                        values[s, a, b, c] = np.inf  # claimed: a shared sample is listed once
-                                        take = True
-                                if last:  # one write per sub-block (counting in place would share cache lines)
-                                    out_evals[tt] = cnt
-                                    cnt = 0
-                                if not take:
-                                    continue
-                                f[_ID * W + l] = float(tt)
-                                f[_X * W + l] = s
-                                f[_Y * W + l] = a
-                                f[_Z * W + l] = b
-                                f[_T * W + l] = c
-                                _defer_start(f, l, _grid_point(lo0, gi, h), _grid_point(lo1, gj, h),
-                                             _grid_point(lo2, gk, h))
-                                break
-                        if f[_ID * W + l] < 0.0:
-                            idle += 1
-                    if idle == W:
-                        break
-                    _start(f, P, q3)
-                _passes(f, P, q3, False, True, idle)
-                ne = _de_fixup(f, P)
+        f = _lanes(P)
+        lo0 = lo[0]
+        lo1 = lo[1]
+        lo2 = lo[2]
+        hv = np.float32(h)
+        size = _task_size(tk, nsub, SSEG, ntasks)  # segments of SSEG sub-blocks, round-robin
+        p = 0
+        t = _job(tk, 0, SSEG, ntasks)  # the current sub-block; cursor (i, j, k) in it
+        i = 0
+        j = 0
+        k = 0
+        cnt = 0
+        ne = 1
+        idle = 0
+        while True:
+            if ne > 0:
+                idle = 0
+                for l in range(W):
+                    if f[_END * W + l] != 0.0:
+                        f[_END * W + l] = 0.0
+                        if f[_ID * W + l] >= 0.0:  # the finished sample, at its block index
+                            values[int(f[_X * W + l]), int(f[_Y * W + l]), int(f[_Z * W + l]),
+                                   int(f[_T * W + l])] = _field_value(f[_DE * W + l], level, nudge)
+                        f[_ID * W + l] = -1.0
+                        f[_N * W + l] = P[20]
+                        while p < size:  # the next sample still NaN (not known, not claimed)
+                            s = slots[t]
+                            a = subs[t, 0] * sb + i
+                            b = subs[t, 1] * sb + j
+                            c = subs[t, 2] * sb + k
+                            tt = t
+                            last = (i == e - 1) & (j == e - 1) & (k == e - 1)
+                            k += 1
+                            if k == e:
+                                k = 0
+                                j += 1
+                                if j == e:
+                                    j = 0
+                                    i += 1
+                                    if i == e:
+                                        i = 0
+                                        p += 1
+                                        t = _job(tk, p, SSEG, ntasks)
+                            take = False
+                            if np.isnan(values[s, a, b, c]):
+                                cnt += 1
+                                gi = origins[s, 0] + a
+                                gj = origins[s, 1] + b
+                                gk = origins[s, 2] + c
+                                if gi <= 0 or gj <= 0 or gk <= 0 or gi >= n or gj >= n or gk >= n:
+                                    values[s, a, b, c] = hv
+                                else:
+                                    values[s, a, b, c] = np.inf  # claimed: a shared sample is listed once
+                                    take = True
+                            if last:  # one write per sub-block (counting in place would share cache lines)
+                                out_evals[tt] = cnt
+                                cnt = 0
+                            if not take:
+                                continue
+                            f[_ID * W + l] = float(tt)
+                            f[_X * W + l] = s
+                            f[_Y * W + l] = a
+                            f[_Z * W + l] = b
+                            f[_T * W + l] = c
+                            _defer_start(f, l, _grid_point(lo0, gi, h), _grid_point(lo1, gj, h),
+                                         _grid_point(lo2, gk, h))
+                            break
+                    if f[_ID * W + l] < 0.0:
+                        idle += 1
+                if idle == W:
+                    break
+                _start(f, P, q3)
+            _passes(f, P, q3, False, True, idle)
+            ne = _de_fixup(f, P)
     return run
 
 
@@ -1125,7 +1165,7 @@ def eval_subblocks(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, 
     out_evals[:] = 0
     if slots.shape[0]:
         nt = task_layout(slots.shape[0], SSEG)
-        _SUBBLOCKS(values, origins, slots, subs, int(sb), lo, float(h), int(n), float(level), float(nudge),
+        _run(_SUBBLOCKS, nt, values, origins, slots, subs, int(sb), lo, float(h), int(n), float(level), float(nudge),
                        P, nt, out_evals)
 
 
@@ -1239,50 +1279,49 @@ def _line_run(f, g, l, val, have, starts, axis, lo, h, n, step_scale, near, out_
 
 
 def _make_lines(q3):
-    @njit(parallel=True, **_OPTS)
-    def run(starts, axis, lo, h, n, level, nudge, step_scale, near, P, ntasks, out_edges, out_count,
+    @njit(nogil=True, **_OPTS)
+    def run(tk, starts, axis, lo, h, n, level, nudge, step_scale, near, P, ntasks, out_edges, out_count,
             out_evals):
-        for tk in prange(ntasks):
-            size = _task_size(tk, starts.shape[0], LSEG, ntasks)
-            f = _lanes(P)
-            g = np.zeros((8, W), np.int64)
-            pos = 0
-            ne = 1
-            idle = 0
-            while True:
-                if ne > 0:
-                    idle = 0
-                    for l in range(W):
-                        if f[_END * W + l] != 0.0:
-                            f[_END * W + l] = 0.0
-                            have = f[_ID * W + l] >= 0.0   # the sample it asked for, else a new line
-                            val = float(_field_value(f[_DE * W + l], level, nudge))
-                            busy = False
-                            while True:
-                                if not have:
-                                    if pos >= size:
-                                        break
-                                    g[_GLINE, l] = _job(tk, pos, LSEG, ntasks)
-                                    g[_GPH, l] = 4
-                                    g[_GCNT, l] = 0
-                                    g[_GEV, l] = 0
-                                    g[_GJ, l] = 0
-                                    pos += 1
-                                busy = _line_run(f, g, l, val, have, starts, axis, lo, h, n, step_scale, near,
-                                                 out_edges, out_count, out_evals)
-                                if busy:
+        size = _task_size(tk, starts.shape[0], LSEG, ntasks)
+        f = _lanes(P)
+        g = np.zeros((8, W), np.int64)
+        pos = 0
+        ne = 1
+        idle = 0
+        while True:
+            if ne > 0:
+                idle = 0
+                for l in range(W):
+                    if f[_END * W + l] != 0.0:
+                        f[_END * W + l] = 0.0
+                        have = f[_ID * W + l] >= 0.0   # the sample it asked for, else a new line
+                        val = float(_field_value(f[_DE * W + l], level, nudge))
+                        busy = False
+                        while True:
+                            if not have:
+                                if pos >= size:
                                     break
-                                have = False
-                            f[_ID * W + l] = float(g[_GLINE, l]) if busy else -1.0
-                            if not busy:
-                                f[_N * W + l] = P[20]
-                        if f[_ID * W + l] < 0.0:
-                            idle += 1
-                    if idle == W:
-                        break
-                    _start(f, P, q3)
-                _passes(f, P, q3, False, True, idle)
-                ne = _de_fixup(f, P)
+                                g[_GLINE, l] = _job(tk, pos, LSEG, ntasks)
+                                g[_GPH, l] = 4
+                                g[_GCNT, l] = 0
+                                g[_GEV, l] = 0
+                                g[_GJ, l] = 0
+                                pos += 1
+                            busy = _line_run(f, g, l, val, have, starts, axis, lo, h, n, step_scale, near,
+                                             out_edges, out_count, out_evals)
+                            if busy:
+                                break
+                            have = False
+                        f[_ID * W + l] = float(g[_GLINE, l]) if busy else -1.0
+                        if not busy:
+                            f[_N * W + l] = P[20]
+                    if f[_ID * W + l] < 0.0:
+                        idle += 1
+                if idle == W:
+                    break
+                _start(f, P, q3)
+            _passes(f, P, q3, False, True, idle)
+            ne = _de_fixup(f, P)
     return run
 
 
@@ -1295,7 +1334,7 @@ def march_lines(starts, axis, lo, h, n, level, nudge, step_scale, near, P, out_e
     ensure_compiled(("lines",))
     if starts.shape[0]:
         nt = task_layout(starts.shape[0], LSEG)
-        _LINES(starts, int(axis), lo, float(h), int(n), float(level), float(nudge),
+        _run(_LINES, nt, starts, int(axis), lo, float(h), int(n), float(level), float(nudge),
                           float(step_scale), float(near), P, nt, out_edges, out_count, out_evals)
 
 
@@ -1317,19 +1356,19 @@ def _prime(kind: str) -> None:
     p1 = np.zeros((1, 3))
     i1 = np.zeros(1, np.int64)
     if kind == "trace":
-        _TRACE(np.ones(3), p1, P, np.zeros(7), 1, np.zeros(1), np.zeros(1, np.uint8),
+        _TRACE(0, np.ones(3), p1, P, np.zeros(7), 1, np.zeros(1), np.zeros(1, np.uint8),
                    np.zeros(1, np.int32), i1)
     elif kind == "shadow":
-        _SHADOW(p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1))
+        _SHADOW(0, p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1))
     elif kind in ("points", "potentials"):
-        _POINTS[("points", "potentials").index(kind)](p1, P, 0.0, 0.0, 1, np.zeros((2, 3)))
+        _POINTS[("points", "potentials").index(kind)](0, p1, P, 0.0, 0.0, 1, np.zeros((2, 3)))
     elif kind == "subblocks":
-        _SUBBLOCKS(np.zeros((1, 2, 2, 2), np.float32), np.zeros((1, 3), np.int64), i1, np.zeros((1, 3), np.int64),
+        _SUBBLOCKS(0, np.zeros((1, 2, 2, 2), np.float32), np.zeros((1, 3), np.int64), i1, np.zeros((1, 3), np.int64),
                        1, np.zeros(3), 1.0, 1, 0.0, 0.0, P, 1, np.zeros(1, np.int64))
     elif kind == "normals":
-        _NORMALS(p1, P, 1, np.zeros((1, 3)))
+        _NORMALS(0, p1, P, 1, np.zeros((1, 3)))
     elif kind == "lines":
-        _LINES(np.zeros((1, 3), np.int64), 0, np.zeros(3), 1.0, 1, 0.0, 0.0, 0.5, 2.0, P, 1,
+        _LINES(0, np.zeros((1, 3), np.int64), 0, np.zeros(3), 1.0, 1, 0.0, 0.0, 0.5, 2.0, P, 1,
                    np.zeros((1, 1), np.int64), i1, np.zeros(1, np.int64))
     else:
         raise ValueError(f"unknown packet kernel {kind!r}; one of {KERNELS}")
