@@ -472,8 +472,9 @@ class MeshSettings:
     the half-size of a cube around the origin in scene units (a cube that cuts
     the set is capped, so the mesh still closes). block: cells per block side
     of the sparse sampler.
-    keep: "largest" component, or "all" components with at least
-    min_component_faces faces. target_faces / max_error (voxels): simplification
+    keep: "largest" body, or "all" bodies with at least min_component_faces faces (a
+    closed cavity goes with the body around it, whatever its size: see
+    print.keep_voids). target_faces / max_error (voxels): simplification
     goal; 0 for both means the print tolerance (print.tolerance_mm). simplifier: "qem"
     (qjulia's own manifold-safe quadric collapse) or "pymeshlab" (the reference engine,
     for comparison). manifold_gate: also check the exported mesh with manifold3d (the
@@ -535,7 +536,8 @@ class PrintSettings:
     qjulia.meshing.repair.simplify_to_error for the cost and the error model).
 
     keep_voids: closed cavities inside the solid (trapped resin, or an unprintable hollow
-    for FDM) are removed by default, leaving solid material; true keeps them.
+    for FDM) are removed by default, leaving solid material; true keeps them, however
+    small (mesh.min_component_faces selects bodies, not cavities).
     hollow_mm: > 0 hollows the thick cores for resin printing, leaving walls at least this
     thick, with drain holes of drain_mm diameter from each cavity's lowest points down
     through the bottom; 0 (the default) prints solid.

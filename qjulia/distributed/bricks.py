@@ -329,7 +329,7 @@ class Stitched:
     components, sizes (raw faces of the kept components, largest first), area and volume
     of the kept raw faces (scene units), bodies / voids (components of positive / negative
     raw volume), raw_faces (of the kept components), seam_vertices (locked vertices merged), voids_dropped
-    (cavities dropped with voids=False)."""
+    (cavities of the kept pieces filled by voids=False)."""
     vertices: np.ndarray
     faces: np.ndarray
     degenerate_removed: int
@@ -353,7 +353,8 @@ def stitch(parts: list[dict], *, keep: str = "all", min_faces: int = 0, voids: b
     pieces joined through shared vertices; like :func:`qjulia.meshing.repair.clean` (faces
     sharing a vertex are connected), keep "largest" keeps the component with the most raw
     faces, "all" those with at least min_faces raw faces (the largest if none has);
-    voids=False also drops every cavity (negative raw volume), as clean does. Faces
+    a cavity (negative raw volume) goes with the piece around it, and voids=False fills
+    every cavity of a kept piece, as clean does (repair.select_components). Faces
     are wound outward (all flipped when the kept raw volume is negative)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
@@ -391,13 +392,18 @@ def stitch(parts: list[dict], *, keep: str = "all", min_faces: int = 0, voids: b
     counts = np.bincount(comp, weights=pf).astype(np.int64)
     area_c = np.bincount(comp, weights=pa2)
     vol_c = np.bincount(comp, weights=pv6)
-    good = repair.select_components(counts, vol_c, keep=keep, min_faces=min_faces, voids=voids)
-    n_void_drop = int((vol_c < 0).sum()) - int((vol_c[good] < 0).sum())
+    verts = np.concatenate([p["vertices"] for p in parts])
+
+    def enclosed(cav, dropped):   # the cavities inside a dropped piece go with it (see repair.clean)
+        fa = np.concatenate([remap[p["faces"].astype(np.int64) + nv[i]] for i, p in enumerate(parts)])
+        la = np.concatenate([comp[p["face_piece"] + npc[i]] for i, p in enumerate(parts)])
+        return repair.cavities_in(verts, fa, la)(cav, dropped)
+    good, n_void_drop = repair.select_components(counts, vol_c, keep=keep, min_faces=min_faces, voids=voids,
+                                                 enclosed=enclosed)
     is_good = np.zeros(counts.size, bool)
     is_good[good] = True
     faces = np.concatenate([remap[p["faces"].astype(np.int64) + nv[i]][is_good[comp[p["face_piece"] + npc[i]]]]
                             for i, p in enumerate(parts)])
-    verts = np.concatenate([p["vertices"] for p in parts])
     used = np.zeros(verts.shape[0], bool)
     used[faces.ravel()] = True
     cm = (np.cumsum(used) - 1).astype(np.int32)

@@ -25,7 +25,8 @@ from .simplify import SimplifySettings, simplify_qem
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "export_gate", "clean",
            "face_components", "vertex_components", "shells", "signed_volume", "face_geometry",
            "simplify", "simplify_faces", "simplify_to_error", "SIMPLIFIERS", "hausdorff", "hausdorff_both", "distances",
-           "point_distances", "surface_samples", "manifold_gate", "compact"]
+           "point_distances", "surface_samples", "manifold_gate", "compact", "select_components",
+           "winding_numbers", "cavities_in"]
 
 
 class MeshError(RuntimeError):
@@ -360,8 +361,9 @@ class Cleaned:
     area, volume: of the kept faces, in the mesh's units; kept/dropped: components;
     sizes: face counts of the kept components, largest first; bodies/voids: components
     (before the selection) with positive / negative signed volume, i.e. solid pieces and
-    cavities inside them (outward winding); voids_dropped: cavities removed (by voids=False
-    or the size selection; also counted in dropped); genus_bodies / genus_voids: the genus
+    cavities inside them (outward winding); voids_dropped: cavities of the kept bodies filled
+    by voids=False (also counted in dropped; a cavity inside a dropped body goes with it
+    and is counted in dropped only); genus_bodies / genus_voids: the genus
     of each kept body / void shell, largest shell (by faces) first, from its Euler
     characteristic V - F/2 (a closed shell has E = 3F/2; meaningful when watertight)."""
     vertices: np.ndarray
@@ -407,30 +409,89 @@ def shells(v: np.ndarray, f: np.ndarray) -> dict:
     return {"bodies": len(gb), "voids": len(gv), "genus_bodies": gb, "genus_voids": gv}
 
 
+def winding_numbers(points: np.ndarray, v: np.ndarray, f: np.ndarray, *, chunk: int = 1 << 22) -> np.ndarray:
+    """Generalised winding numbers (K,) float64 of the closed mesh (v (V, 3), f (F, 3)) at
+    points (K, 3): the faces' signed solid angles seen from each point (Van Oosterom and
+    Strackee's formula) over 4 pi; about 1 inside an outward shell, 0 outside, -1 inside a
+    cavity shell. Work K * F, in chunks of about chunk point-face pairs."""
+    p = np.asarray(points, np.float64)
+    v = np.asarray(v, np.float64)
+    out = np.zeros(p.shape[0])
+    if p.shape[0] == 0 or f.shape[0] == 0:
+        return out
+    step = max(1, chunk // p.shape[0])
+    for s in range(0, f.shape[0], step):
+        tri = v[f[s:s + step]]                                   # (m, 3, 3)
+        r = tri[None, :, :, :] - p[:, None, None, :]             # (K, m, 3, 3)
+        a, b, c = r[:, :, 0], r[:, :, 1], r[:, :, 2]
+        la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
+        num = np.einsum("kmi,kmi->km", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("kmi,kmi->km", a, b) * lc + np.einsum("kmi,kmi->km", b, c) * la
+               + np.einsum("kmi,kmi->km", c, a) * lb)
+        out += np.arctan2(num, den).sum(axis=1)
+    return out / (2.0 * np.pi)
+
+
 def select_components(counts: np.ndarray, vol6: np.ndarray, *, keep: str = "all", min_faces: int = 0,
-                      voids: bool = True) -> np.ndarray:
+                      voids: bool = True, enclosed=None) -> tuple[np.ndarray, int]:
     """The components :func:`clean` keeps, from their face counts (C,) and signed volumes (C,)
-    (any positive multiple): sorted int64 indices. keep "largest": the one with the most
-    faces; "all": those with >= min_faces faces (the largest if none has); voids=False also
-    drops every cavity (negative volume), keeping the largest body if nothing else is left."""
-    if keep == "largest":
-        good = np.array([int(np.argmax(counts))])
-    else:
+    (any positive multiple): (sorted int64 indices, cavities filled).
+
+    Bodies (volume >= 0) are selected by size: keep "largest": the one with the most faces;
+    "all": those with >= min_faces faces (the largest if none has). A cavity (negative
+    volume) is a boundary of the body around it, not a piece of its own, so the size rule
+    does not apply to it: it goes with that body. enclosed(cavity ids, dropped body ids)
+    -> (K,) bool says which cavities lie inside a dropped body (those are dropped with it;
+    None: when bodies are dropped, every cavity counts as inside a kept one). voids=False
+    drops every other cavity too, and counts it as filled. Without any body (an inward
+    wound mesh) the size rule applies to every component and nothing counts as filled."""
+    comp = np.arange(counts.size)
+    body = vol6 >= 0
+    if not body.any():
+        if keep == "largest":
+            return np.array([int(np.argmax(counts))]), 0
         good = np.flatnonzero(counts >= min_faces)
-        if good.size == 0:
-            good = np.array([int(np.argmax(counts))])
-    if not voids:
-        good = good[vol6[good] >= 0]
-        if good.size == 0:   # only cavities were left: keep the largest component after all
-            good = np.array([int(np.argmax(np.where(vol6 > 0, counts, -1)))])
-    return good
+        return (good if good.size else np.array([int(np.argmax(counts))])), 0
+    if keep == "largest":
+        kb = np.array([int(np.argmax(np.where(body, counts, -1)))])
+    else:
+        kb = comp[body & (counts >= min_faces)]
+        if kb.size == 0:
+            kb = np.array([int(np.argmax(np.where(body, counts, -1)))])
+    cav = comp[~body]
+    dropped = np.setdiff1d(comp[body], kb)
+    if cav.size and dropped.size and enclosed is not None:
+        cav = cav[~np.asarray(enclosed(cav, dropped), bool)]
+    if voids:
+        return np.union1d(kb, cav).astype(np.int64), 0
+    return kb.astype(np.int64), int(cav.size)
+
+
+def cavities_in(v: np.ndarray, f: np.ndarray, lab: np.ndarray):
+    """The enclosed callback of :func:`select_components` for a closed outward mesh (v, f)
+    with face component labels lab (F,): a cavity is inside a dropped body when the winding
+    number of its first vertex (:func:`winding_numbers`) is over 1/2 for the dropped
+    bodies' faces, or (the same answer, tested on whichever set of faces is smaller) under
+    1/2 for the kept bodies'."""
+    def enclosed(cav: np.ndarray, dropped: np.ndarray) -> np.ndarray:
+        first = np.full(int(lab.max()) + 1, f.shape[0])
+        np.minimum.at(first, lab, np.arange(f.shape[0]))  # each component's first face
+        pts = v[f[first[cav], 0]]
+        in_dropped = np.isin(lab, dropped)
+        in_body = np.isin(lab, cav, invert=True)
+        kept = in_body & ~in_dropped
+        if in_dropped.sum() <= kept.sum():
+            return winding_numbers(pts, v, f[in_dropped]) > 0.5
+        return winding_numbers(pts, v, f[kept]) <= 0.5
+    return enclosed
 
 
 def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0, voids: bool = True) -> Cleaned:
     """Drop degenerate faces (repeated vertex or zero area), then keep the largest component,
-    or all with >= min_faces faces (the largest if none has); voids=False also drops every
-    cavity (negative signed volume: trapped material for resin, an unprintable hollow for
-    FDM), whatever its size. Unreferenced vertices go. One geometry pass
+    or all with >= min_faces faces (the largest if none has); a cavity (negative signed
+    volume) stays with the body around it whatever its size (:func:`select_components`),
+    and voids=False fills every cavity of a kept body (trapped material for resin, an
+    unprintable hollow for FDM). Unreferenced vertices go. One geometry pass
     (:func:`face_geometry`) gives the degenerate faces and the area, volume and sign of
     each component (summed with one bincount)."""
     if f.shape[0] == 0:
@@ -445,8 +506,8 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
     counts = np.bincount(lab)
     area_c = np.bincount(lab, weights=area2, minlength=counts.size)
     vol_c = np.bincount(lab, weights=vol6, minlength=counts.size)
-    good = select_components(counts, vol_c, keep=keep, min_faces=min_faces, voids=voids)
-    n_void_drop = int((vol_c < 0).sum()) - int((vol_c[good] < 0).sum())
+    good, n_void_drop = select_components(counts, vol_c, keep=keep, min_faces=min_faces, voids=voids,
+                                          enclosed=cavities_in(v, f, lab))
     if good.size < counts.size:
         is_good = np.zeros(counts.size, bool)
         is_good[good] = True

@@ -98,6 +98,29 @@ def test_keep_voids_reaches_the_mesh(tmp_path, capsys):
     assert kept["voids"] == filled["voids_dropped"] and f"{kept['voids']} voids kept" in o2
 
 
+def test_keep_voids_keeps_the_small_voids_too(tmp_path, capsys):
+    """Issue 24 item 9: examples/dust.toml at 96 has 8 cavities of 8-24 faces, under the
+    default mesh.min_component_faces (64): --keep-voids said "8 voids filled" and wrote the
+    mesh without them. The cavities counted here are the negative-volume shells of the
+    written file (trimesh)."""
+    import trimesh
+    argv = ["mesh", str(EXAMPLES / "dust.toml"), "--resolution", "96", "--no-simplify"]
+    rc, o, _ = run(capsys, *argv, "-o", str(tmp_path / "a.stl"))
+    rc2, o2, _ = run(capsys, *argv, "-o", str(tmp_path / "b.stl"), "--keep-voids")
+    assert rc == rc2 == 0
+    filled = json.loads((tmp_path / "a.stl.json").read_text())["stats"]
+    kept = json.loads((tmp_path / "b.stl.json").read_text())["stats"]
+
+    def cavities(path):
+        parts = trimesh.load(path, force="mesh").split(only_watertight=False)
+        return sorted(len(m.faces) for m in parts if m.volume < 0), sum(m.volume for m in parts)
+    (cf, vol_f), (ck, vol_k) = cavities(tmp_path / "a.stl"), cavities(tmp_path / "b.stl")
+    assert cf == [] and len(ck) == filled["voids_dropped"] == 8 and max(ck) < 64
+    assert kept["voids"] == 8 and kept["voids_dropped"] == 0 and kept["faces"] == filled["faces"] + sum(ck)
+    assert "8 voids filled" in o and "8 voids kept" in o2 and "filled" not in o2.splitlines()[0]
+    assert vol_k < vol_f and kept["volume"] == pytest.approx(vol_k, rel=1e-5)
+
+
 def test_preview_shows_the_print_from_the_scene_camera(tmp_path, capsys):
     """The preview's silhouette is the mesh's, seen through the framed scene camera (the
     validator's rasteriser gives the reference mask)."""

@@ -247,3 +247,16 @@ def test_brick_pieces_label_the_simplified_faces_by_their_own_components():
             assert np.array_equal(np.bincount(p["face_piece"], minlength=p["piece_faces"].size), p["piece_faces"])
         checked += bool(p["simplified"]) and ncomp > 1
     assert checked >= 4                        # simplified bricks with several pieces were tested
+
+
+@pytest.mark.parametrize("keep_voids", [False, True])
+def test_bricked_small_voids_follow_keep_voids_like_the_single_process_job(keep_voids):
+    """Issue 24 item 9 in the bricked job: the 8 small cavities of dust at 96 (under the
+    default mesh.min_component_faces) are kept with keep_voids and filled (and counted)
+    without, as in the single-process job."""
+    s = example_scene("dust", 96, keep_voids=keep_voids)
+    one = mesh(s, simplify=False)
+    br = mesh_bricked(s, brick=48, simplify=False)
+    for st in (one.stats, br.stats):
+        assert (st["voids"], st["voids_dropped"]) == ((8, 0) if keep_voids else (0, 8))
+    assert br.stats["faces"] == one.stats["faces"] and br.stats["volume"] == pytest.approx(one.stats["volume"], rel=1e-5)

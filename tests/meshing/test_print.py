@@ -169,6 +169,49 @@ def test_genus_is_per_body_and_voids_apart():
     assert repair.check_mesh(filled.vertices, filled.faces).ok
 
 
+def plate_with_small_voids_and_a_hollow_bead(n=40):
+    """A plate holding 3 small spherical cavities (48-56 faces each) and, apart, a small
+    hollow bead (a body of 184 faces around a 24-face cavity)."""
+    def fn(X, Y, Z):
+        plate = np.maximum(np.abs(Z) - 0.4, np.maximum(np.abs(X), np.abs(Y)) - 1.0)
+        for cx in (-0.5, 0.0, 0.5):
+            plate = np.maximum(plate, 0.09 - np.sqrt((X - cx) ** 2 + Y ** 2 + Z ** 2))
+        r = np.sqrt((X - 1.3) ** 2 + (Y - 1.3) ** 2 + Z ** 2)
+        return np.minimum(plate, np.maximum(r - 0.17, 0.07 - r))
+    return sdf_mesh(fn, n=n)
+
+
+def test_small_voids_stay_with_their_body_whatever_the_size_rule():
+    """Issue 24 item 9: cavities smaller than min_faces were dropped by the size rule even
+    with voids=True (and counted as filled). A cavity is a boundary of its body: kept with
+    it, filled only by voids=False, and gone (not filled) with a dropped body."""
+    import trimesh
+    v, f = plate_with_small_voids_and_a_hollow_bead()
+    parts = trimesh.Trimesh(v, f, process=False).split(only_watertight=False)
+    sizes = sorted((len(m.faces), int(np.sign(m.volume))) for m in parts)   # independent: trimesh
+    assert sizes == [(24, -1), (48, -1), (48, -1), (56, -1), (184, 1), (5288, 1)]
+    kept = repair.clean(v, f, min_faces=200, voids=True)
+    assert kept.sizes == [5288, 56, 48, 48] and kept.voids_dropped == 0 and kept.genus_voids == [0, 0, 0]
+    vol_plate = [m.volume for m in parts if len(m.faces) == 5288][0]
+    vol_voids = sum(m.volume for m in parts if len(m.faces) in (48, 56))
+    assert kept.volume == pytest.approx(vol_plate + vol_voids, rel=1e-9)
+    filled = repair.clean(v, f, min_faces=200, voids=False)
+    assert filled.sizes == [5288] and filled.voids_dropped == 3 and filled.dropped == 5
+    assert filled.volume == pytest.approx(vol_plate, rel=1e-9)
+    # keep "largest": the largest body and its own cavities
+    assert repair.clean(v, f, keep="largest", voids=True).sizes == [5288, 56, 48, 48]
+    # no size rule: the bead and its cavity stay too
+    assert repair.clean(v, f, min_faces=0, voids=True).sizes == [5288, 184, 56, 48, 48, 24]
+    assert repair.clean(v, f, min_faces=0, voids=False).voids_dropped == 4
+
+
+def test_winding_numbers_of_a_closed_shell():
+    v, f = sdf_mesh(lambda X, Y, Z: np.sqrt(X * X + Y * Y + Z * Z) - 1.0, n=30)
+    w = repair.winding_numbers(np.array([[0.0, 0, 0], [0.5, 0.2, -0.3], [1.4, 0, 0], [0, 3, 0]]), v, f)
+    assert np.allclose(w, [1, 1, 0, 0], atol=1e-6)
+    assert np.allclose(repair.winding_numbers(np.zeros((1, 3)), v, f[:, ::-1]), -1, atol=1e-6)
+
+
 @pytest.fixture(scope="module")
 def voided_scene():
     """c = (0.18, 0.88, 0.24, 0.16) at 64 (dense): a solid with dozens of closed cavities."""
