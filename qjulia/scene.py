@@ -539,8 +539,9 @@ class PrintSettings:
     for FDM) are removed by default, leaving solid material; true keeps them, however
     small (mesh.min_component_faces selects bodies, not cavities).
     hollow_mm: > 0 hollows the thick cores for resin printing, leaving walls at least this
-    thick, with drain holes of drain_mm diameter from each cavity's lowest points down
-    through the bottom; 0 (the default) prints solid.
+    thick, with square drain holes drain_mm wide from each cavity's lowest points where
+    the drill keeps that wall down through the bottom (qjulia.meshing.printprep.hollow);
+    0 (the default) prints solid.
     """
     size_mm: float = 80.0
     min_thickness_mm: float = 0.0

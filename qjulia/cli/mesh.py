@@ -76,9 +76,10 @@ def add_mesh(sub) -> None:
                         "default they are filled and counted " + scene_default("print.keep_voids"))
     p.add_argument("--hollow", type=float, metavar="WALL_MM",
                    help="hollow the thick cores for resin printing, walls at least WALL_MM thick, with "
-                        "drain holes through the bottom " + scene_default("print.hollow_mm"))
+                        "square drain holes through the bottom where the drill keeps that wall "
+                        + scene_default("print.hollow_mm"))
     p.add_argument("--drain-mm", type=float, metavar="D",
-                   help="diameter of the drain holes of --hollow " + scene_default("print.drain_mm"))
+                   help="width of the square drain holes of --hollow " + scene_default("print.drain_mm"))
     p.add_argument("--preview", metavar="OUT.png",
                    help="render the final mesh from the scene camera into this PNG, to see the print "
                         "before slicing (default: none)")

@@ -516,9 +516,19 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     hinfo = None
     if pr.hollow_mm > 0:
         vh, fh, hinfo = printprep.hollow(vm, f, pr.hollow_mm, drain=pr.drain_mm)
+        narrow = hinfo["too_narrow"]
+        fits = (f"no {pr.drain_mm:g} mm drain hole fits {'it' if narrow == 1 else 'them'} (the cavity is narrower "
+                "than the drill, or the drill would run along the outer surface on its way out)")
         if hinfo["cavities"]:
             vm, f, components, last = vh, fh.astype(np.int32), None, "the hollowed mesh"
             shell = repair.shells(vm, f)
+            if narrow:
+                warnings.append(f"hollow: {narrow} cavit{'y' if narrow == 1 else 'ies'} left solid: {fits}")
+            if hinfo["drain_above_floor_mm"] > pr.hollow_mm:
+                warnings.append(f"hollow: a drain hole opens {hinfo['drain_above_floor_mm']:.1f} mm above the lowest "
+                                "point of its cavity (no clean way down under that): drain the print turned over")
+        elif narrow:
+            warnings.append(f"hollow: {narrow} cavit{'y' if narrow == 1 else 'ies'} but {fits}; the print stays solid")
         else:
             warnings.append(f"hollow: no core is thicker than twice the {pr.hollow_mm:g} mm wall; "
                             "the print stays solid")

@@ -199,9 +199,15 @@ FIRST_LAYER_MM = 0.2
 
 
 def _manifold(v, f):
+    """manifold3d's Manifold of (v, f) (float32 vertices); MeshError (one line) where it
+    refuses the mesh (manifold3d 4 raises ManifoldError, 2 and 3 return a status)."""
     import manifold3d
-    return manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.ascontiguousarray(v, np.float32),
-                                                tri_verts=np.ascontiguousarray(f, np.uint32)))
+    try:
+        m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.ascontiguousarray(v, np.float32),
+                                                 tri_verts=np.ascontiguousarray(f, np.uint32)))
+    except getattr(manifold3d, "ManifoldError", ()) as e:
+        raise MeshError(f"manifold3d refused the mesh: {e}") from None
+    return m
 
 
 def _from_manifold(m) -> tuple[np.ndarray, np.ndarray]:
@@ -335,64 +341,36 @@ def _surface_points(v: np.ndarray, f: np.ndarray, spacing: float) -> np.ndarray:
 
 #: tries of the hollow's cavity level (each measured; a too thin wall moves the cavity in)
 HOLLOW_TRIES = 4
+#: a drain hole comes out of the solid through a bottom tilted at most this much (degrees
+#: from the horizontal): its rim is a wedge of at least 90 - this between the hole and the
+#: outer surface, not a sliver along a side
+DRAIN_EXIT_TILT_DEG = 60.0
+#: the voxelisation's distance (the EDT between voxel centres) is within sqrt(3) voxels of
+#: the exact distance to the surface; the exact distance is taken where the EDT is within
+#: this many voxels of a level, so that every grid edge marching cubes crosses has the exact
+#: field at both ends (1-Lipschitz: the ends of a crossing edge are within a voxel of it)
+EXACT_BAND_VOX = 3.0
 
 
-def _cavities(dist: np.ndarray, level: float, origin: np.ndarray, p: float, lim: float, drain: float):
-    """Cavity solids {dist > level} of the distance grid (voxel centres origin + (i + 1/2) p):
-    (manifold3d solids of at least lim mm^3, their drain-hole points (lowest vertex, and a
-    second one 3 drain diameters away in the lowest quarter when there is one), all cavity
-    vertices (N, 3))."""
-    from .extract import mesh_dense
-    from .repair import clean, face_components, face_geometry
-    if not (dist > level).any():
-        return [], [], np.zeros((0, 3))
-    cvi, cfi = mesh_dense((level - dist).astype(np.float32))        # negative in the cavity: outward faces
-    c = clean(origin + (cvi + 0.5) * p, cfi, keep="all", min_faces=0)
-    lab = face_components(c.vertices, c.faces)
-    vol_c = np.bincount(lab, weights=face_geometry(c.vertices, c.faces)[1]) / 6.0
-    cav, holes, verts = [], [], []
-    for k in np.flatnonzero(vol_c >= lim):
-        fk = c.faces[lab == k]
-        vk = c.vertices[np.unique(fk.ravel())]
-        cav.append(_manifold(c.vertices, fk))
-        verts.append(vk)
-        low = vk[np.argmin(vk[:, 2])]
-        holes.append(low)
-        far = vk[(np.linalg.norm(vk[:, :2] - low[:2], axis=1) >= 3.0 * drain)
-                 & (vk[:, 2] <= low[2] + 0.25 * (vk[:, 2].max() - low[2]))]
-        if far.shape[0]:
-            holes.append(far[np.argmin(far[:, 2])])
-    return cav, holes, (np.concatenate(verts) if verts else np.zeros((0, 3)))
+def _distance_field(v, f, p: float):
+    """A lazily exact distance to the surface of the closed mesh (v, f) (mm) inside it, on
+    voxels of edge p: (origin (3,) mm of voxel (0, 0, 0)'s corner, field(*levels) -> (nx,
+    ny, nz) float32 mm at the voxel centres, 0 outside, air (nx, ny, nz) bool: the voxels
+    outside that hold no surface point).
 
-
-def hollow(v: np.ndarray, f: np.ndarray, wall: float, *, drain: float = 3.0, max_cells: int = 320,
-           min_cavity: float | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Hollow a closed solid (mm, bed at z = 0) for resin printing: every core thicker than
-    2 wall becomes a cavity at least wall (mm) from the outer surface, drained by vertical
-    holes of diameter drain (mm) from the cavity's lowest points down through the bottom.
-
-    The cavity is the region farther than a level from the surface by the Euclidean
-    distance transform (scipy.ndimage) of a voxelisation (surface voxels count as outside),
-    with voxels of max(wall / 4, the longest side / max_cells): the level starts at wall +
-    a tenth of a voxel (the measured walls come out about a tenth of a voxel under the level), and the smallest distance from a cavity vertex to the outer surface is
-    measured (pymeshlab, exact point to triangle); where it is below wall the level grows by
-    the shortfall and a quarter voxel, up to HOLLOW_TRIES times (MeshError after). Cavities
-    smaller than min_cavity mm^3 (default (2 wall)^3) are left solid. Each
-    cavity gets a hole at its lowest point and, 3 drain diameters or more away, a second
-    (the air inlet) where it is wide enough. Booleans by manifold3d, so the result is one
-    closed manifold body with the cavities open to the outside. Returns (vertices (V, 3)
-    float64 mm, faces (F, 3) int64, info) with info: wall_mm, voxel_mm, cavities, holes,
-    drain_mm, volume_before_mm3, volume_after_mm3, resin_saved_mm3, resin_saved (0..1),
-    min_wall_mm (the smallest distance measured from a cavity vertex to the outer surface,
-    before the drain holes), tries (of the level), bodies (of the result).
-    """
-    import manifold3d
+    Voxels of edge p hold the surface points of :func:`_surface_points` (they count as
+    outside); inside are the voxels enclosed by them (scipy.ndimage's hole filling); edt
+    is their Euclidean distance transform (to the nearest surface voxel's centre).
+    field(*levels) is the exact distance from each voxel centre to the surface
+    (:func:`qjulia.meshing.repair.point_distances`) wherever the edt is within
+    EXACT_BAND_VOX voxels of one of the levels, the edt elsewhere (computed once per voxel
+    and kept): smooth where marching cubes cuts it, so the cavity's faces follow the outer
+    surface instead of the voxels' staircase (whose coplanar facets strict checkers
+    misjudge) and the wall comes out at the level, not up to a voxel under it."""
     from scipy import ndimage
 
     from .repair import point_distances
-    v = np.asarray(v, np.float64)
     lo, hi = v.min(axis=0), v.max(axis=0)
-    p = max(wall / 4.0, float((hi - lo).max()) / max_cells)
     origin = lo - 1.5 * p
     shape = tuple(int(x) for x in np.ceil((hi - lo) / p).astype(np.int64) + 4)
     pts = _surface_points(v, f, 0.5 * p)
@@ -400,34 +378,246 @@ def hollow(v: np.ndarray, f: np.ndarray, wall: float, *, drain: float = 3.0, max
     shell = np.zeros(shape, bool)
     shell[idx[:, 0], idx[:, 1], idx[:, 2]] = True
     inside = ndimage.binary_fill_holes(shell) & ~shell
-    dist = ndimage.distance_transform_edt(inside) * p
+    edt = (ndimage.distance_transform_edt(inside) * p).astype(np.float32)
+    exact = np.full(shape, np.nan, np.float32)
+
+    def field(*levels: float) -> np.ndarray:
+        near = np.zeros(shape, bool)
+        for level in levels:
+            near |= np.abs(edt - level) < EXACT_BAND_VOX * p
+        need = inside & np.isnan(exact) & near
+        k = np.argwhere(need)
+        if k.shape[0]:
+            exact[need] = point_distances(origin + (k + 0.5) * p, v, f)
+        return np.where(np.isnan(exact), edt, exact)
+    air = ~inside & ~shell
+    return origin, field, air
+
+
+def _cavities(dist: np.ndarray, level: float, origin: np.ndarray, p: float, lim: float):
+    """Cavity solids {dist > level} of the distance grid (voxel centres origin + (i + 1/2) p;
+    values within NUDGE p of the level pushed off it):
+    (manifold3d solids of at least lim mm^3, their vertices (N_k, 3) each, all cavity
+    vertices (N, 3))."""
+    from .extract import mesh_dense
+    from .repair import clean, face_components, face_geometry
+    if not (dist > level).any():
+        return [], [], np.zeros((0, 3))
+    from .sampling import NUDGE
+    val = (level - dist).astype(np.float32)                          # negative in the cavity: outward faces
+    small = np.abs(val) < NUDGE * p           # off the level, as the sampler does (degenerate faces otherwise)
+    val[small] = np.where(val[small] < 0, -NUDGE * p, NUDGE * p)
+    cvi, cfi = mesh_dense(val)
+    c = clean(origin + (cvi + 0.5) * p, cfi, keep="all", min_faces=0)
+    lab = face_components(c.vertices, c.faces)
+    vol_c = np.bincount(lab, weights=face_geometry(c.vertices, c.faces)[1]) / 6.0
+    cav, verts = [], []
+    for k in np.flatnonzero(vol_c >= lim):
+        fk = c.faces[lab == k]
+        cav.append(_manifold(c.vertices, fk))
+        verts.append(c.vertices[np.unique(fk.ravel())])
+    return cav, verts, (np.concatenate(verts) if verts else np.zeros((0, 3)))
+
+
+def _drill_reach(r: float, p: float) -> float:
+    """The farthest corner of a drain drill's top (:func:`_drill_box`: half-side at most
+    r + 0.15 p, the top p / 2 under its voxel centre) from that voxel centre, mm."""
+    return float(np.sqrt(2.0 * (r + 0.15 * p) ** 2 + (0.5 * p) ** 2))
+
+
+def _drain_points(dist: np.ndarray, air: np.ndarray, level: float, origin: np.ndarray, p: float, r: float,
+                  wall: float, cav_verts: list) -> list:
+    """Where each cavity's drain holes go: per cavity (a list of (K_k, 3) vertex arrays), a
+    list of at most two (top (3,) mm, bottom z mm); dist: the distance field (0 outside
+    the solid), air: the voxels outside that hold no surface point.
+
+    A top is a voxel centre (1) farther than level + reach + p / 10 from the outer surface
+    by dist (exact there: :func:`_distance_field` with that level), reach
+    (:func:`_drill_reach`) the farthest corner of the drill's top from it, so the ball of
+    radius reach around it lies in the cavity (the distance is 1-Lipschitz): the drill
+    ending there opens into the cavity with its whole top and eats into no wall; (2) under
+    which the drill (half-side rr = r + 0.15 p at most) leaves the solid cleanly through a
+    bottom tilted at most DRAIN_EXIT_TILT_DEG: going down its column, the square of
+    half-side rr + wall around its axis first meets a voxel that is not inside at most
+    wall tan(tilt) over the layer where the drill's own square first does (the exit), and
+    the drill's square lies in air whole at most 2 rr tan(tilt) under the exit. So the
+    drill keeps wall from the outer surface down to wall tan(tilt) over its exit, and its
+    rim is a wedge of at least 90 - tilt degrees, not a sliver along a side. The drill
+    ends a quarter voxel into that layer of air (the bottom z), so it cuts no part of the
+    solid lower down. Each connected region of tops belongs to the cavity of the cavity
+    vertex nearest to one of its points. The first hole is at a cavity's lowest top; the
+    second (the air inlet) at the lowest top 3 drain widths (6 r) or more away in xy and
+    in the lowest quarter of the cavity's height, when there is one. A cavity with no top
+    (narrower than the drill everywhere, or over no clean way out) gets no hole."""
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
+    out = [[] for _ in cav_verts]
+    rr = r + 0.15 * p                                      # the drill's half-side at most (_drill_box)
+    deep = dist >= level + _drill_reach(r, p) + 0.1 * p
+    if not deep.any() or not cav_verts:
+        return out
+    solid = dist > 0
+    layer = np.arange(dist.shape[2], dtype=np.int32)
+
+    def last(mask, half, full):
+        """per voxel: the highest layer at or under it where the square of half-side half
+        around the voxel's column holds a voxel of mask (full: only such voxels)"""
+        a = 2 * int(np.ceil(half / p - 0.5)) + 1
+        filt = ndimage.minimum_filter if full else ndimage.maximum_filter
+        met = filt(mask, size=(a, a, 1), mode="constant", cval=True)
+        return np.maximum.accumulate(np.where(met, layer, -1), axis=2)
+    exit_ = last(~solid, rr, False)
+    below = last(air, rr, True)
+    steep = np.tan(np.radians(DRAIN_EXIT_TILT_DEG))
+    deep &= ((last(~solid, rr + wall, False) <= exit_ + int(np.ceil(wall * steep / p)))
+             & (below >= exit_ - int(np.ceil(2.0 * rr * steep / p))))
+    lab, n = ndimage.label(deep)
+    if n == 0:
+        return out
+    k = np.argwhere(lab)
+    kl = lab[lab > 0]
+    cand = origin + (k + 0.5) * p
+    bottom = origin[2] + (below[lab > 0] + 0.25) * p
+    first = np.unique(kl, return_index=True)[1]                      # one point of each region
+    owner = np.repeat(np.arange(len(cav_verts)), [x.shape[0] for x in cav_verts])
+    cav_of = owner[cKDTree(np.concatenate(cav_verts)).query(cand[first])[1]]
+    mine = cav_of[kl - 1]
+    for j, vk in enumerate(cav_verts):
+        sel = np.flatnonzero(mine == j)
+        if sel.size == 0:
+            continue
+        cj = cand[sel]
+        i0 = int(np.argmin(cj[:, 2]))
+        out[j].append((cj[i0], float(bottom[sel[i0]])))
+        zlo, zhi = float(vk[:, 2].min()), float(vk[:, 2].max())
+        far = np.flatnonzero((np.linalg.norm(cj[:, :2] - cj[i0, :2], axis=1) >= 6.0 * r)
+                             & (cj[:, 2] <= zlo + 0.25 * (zhi - zlo)))
+        if far.size:
+            i1 = int(far[np.argmin(cj[far, 2])])
+            out[j].append((cj[i1], float(bottom[sel[i1]])))
+    return out
+
+
+#: the drill's sides keep this many voxels off the planes through the voxel centres
+DRILL_OFF_VOX = 0.1
+
+
+def _drill_box(top: np.ndarray, r: float, p: float, origin: np.ndarray, bottom: float) -> tuple:
+    """The box (x0, x1, y0, y1, z0, z1) mm of the drain drill of half-side r around the
+    voxel centre top (3,) of the grid (voxels of edge p, corner origin), from z = bottom
+    (:func:`_drain_points`) to the voxels' boundary plane p / 2 under top; a side closer
+    than DRILL_OFF_VOX / 2 voxels to a plane through voxel centres moves out to
+    DRILL_OFF_VOX from it (the half-side stays under r + 0.15 p); rounded to float32. The
+    cavity's vertices lie on grid lines through the voxel centres: a drill face on such a
+    plane would hold the cavity's edges, and a boolean of coincident planes leaves
+    triangles that touch without sharing vertices."""
+    def side(x, k, out):
+        c = (x - origin[k]) / p - 0.5                 # in voxel-centre indices
+        if abs(c - np.rint(c)) < 0.5 * DRILL_OFF_VOX:
+            x = origin[k] + (np.rint(c) + 0.5 + out * DRILL_OFF_VOX) * p
+        return float(np.float32(x))
+    z1 = float(np.float32(top[2] - 0.5 * p))
+    return (side(top[0] - r, 0, -1), side(top[0] + r, 0, 1), side(top[1] - r, 1, -1), side(top[1] + r, 1, 1),
+            float(np.float32(bottom)), z1)
+
+
+def _drill(box: tuple):
+    """The vertical drill (manifold3d box) box = (x0, x1, y0, y1, z0, z1) mm (see
+    :func:`_drill_box`). Its sides lie on the planes x = const and y = const at float32
+    values, so every triangle a boolean cuts from one side has the same float32
+    coordinate there: exactly coplanar, as strict checkers decide exactly (Open3D's
+    is_self_intersecting, whose Moller test misjudges triangles coplanar up to float32
+    rounding on a slanted plane, isl-org/Open3D#6462: a faceted cylinder's slanted sides
+    made such false positives in every hole)."""
+    import manifold3d
+    x0, x1, y0, y1, z0, z1 = box
+    return manifold3d.Manifold.cube((x1 - x0, y1 - y0, z1 - z0)).translate((x0, y0, z0))
+
+
+def _hole_floor(cv: np.ndarray, top: np.ndarray, r: float) -> float:
+    """Where a drain hole of half-side r under top (3,) opens into its cavity (vertices cv
+    (K, 3) mm): the lowest cavity vertex over the hole's square under top's height, mm
+    (top's height when none is: the hole opens there)."""
+    over = cv[(np.abs(cv[:, 0] - top[0]) <= r) & (np.abs(cv[:, 1] - top[1]) <= r) & (cv[:, 2] <= top[2])]
+    return float(over[:, 2].min()) if over.shape[0] else float(top[2])
+
+
+def hollow(v: np.ndarray, f: np.ndarray, wall: float, *, drain: float = 3.0, max_cells: int = 320,
+           min_cavity: float | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Hollow a closed solid (mm, bed at z = 0) for resin printing: every core thicker than
+    2 wall becomes a cavity at least wall (mm) from the outer surface, drained by vertical
+    square holes drain (mm) wide from the cavity down through the bottom.
+
+    The cavity is the region farther than a level from the surface (:func:`_distance_field`:
+    exact distances to the surface where marching cubes cuts the field, on voxels of
+    max(wall / 4, the longest side / max_cells)): the level starts at wall + a tenth of a
+    voxel, and the smallest distance from a cavity vertex to the outer surface is measured
+    (exact point to triangle); where it is below wall the level grows by the shortfall and a
+    quarter voxel, up to HOLLOW_TRIES times (MeshError after). Cavities smaller than
+    min_cavity mm^3 (default (2 wall)^3) are left solid. The drain holes
+    (:func:`_drain_points`, :func:`_drill_box`) start where the drill's top fits inside
+    the cavity and go down to where the drill comes out of the solid through a bottom,
+    keeping wall to the outer surface on the way, so they thin no wall: at the lowest such
+    point, and a second (the air inlet) 3 drain diameters away where the cavity is wide
+    enough. A cavity without such a point (narrower than the drill everywhere, or over no
+    clean way out) is left solid. Booleans by manifold3d, so the result is one closed
+    manifold body with the cavities open to the outside. Returns (vertices (V, 3) float64
+    mm, faces (F, 3) int64, info) with info: wall_mm, voxel_mm, cavities, holes, drain_mm,
+    volume_before_mm3, volume_after_mm3, resin_saved_mm3, resin_saved (0..1), min_wall_mm
+    (the smallest distance measured from a cavity vertex to the outer surface: the wall
+    between the cavity and the outside, away from the drain holes), too_narrow (cavities
+    left solid: no drain hole fits), drain_above_floor_mm (the most a cavity's lowest
+    hole opens above the cavity's lowest point, :func:`_hole_floor`: resin under it drains
+    only with the print turned), drills_mm (each hole's box [x0, x1, y0, y1, z0, z1] mm),
+    tries (of the level), bodies (of the result).
+    """
+    import manifold3d
+
+    from .repair import point_distances
+    v = np.asarray(v, np.float64)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    p = max(wall / 4.0, float((hi - lo).max()) / max_cells)
+    r = 0.5 * drain
+    origin, field, air = _distance_field(v, f, p)
     solid = _manifold(v, f)
     vol0 = float(solid.volume())
     info = {"wall_mm": float(wall), "voxel_mm": p, "cavities": 0, "holes": 0, "drain_mm": float(drain),
             "volume_before_mm3": vol0, "volume_after_mm3": vol0, "resin_saved_mm3": 0.0, "resin_saved": 0.0,
-            "min_wall_mm": None}
+            "min_wall_mm": None, "too_narrow": 0, "drain_above_floor_mm": None, "drills_mm": []}
     lim = (2.0 * wall) ** 3 if min_cavity is None else float(min_cavity)
     level = wall + 0.1 * p
     for tries in range(1, HOLLOW_TRIES + 1):
-        cav, holes, cvv = _cavities(dist, level, origin, p, lim, drain)
+        dist = field(level, level + _drill_reach(r, p))
+        cav, cav_verts, cvv = _cavities(dist, level, origin, p, lim)
         if not cav:
             return v, np.asarray(f, np.int64), info
-        gap = float(point_distances(cvv, v, f).min())
+        gaps = point_distances(cvv, v, f)
+        gap = float(gaps.min())
         if gap >= wall:
             break
         level += wall - gap + 0.25 * p      # measured too thin somewhere: move the cavity inwards
     else:
         raise MeshError(f"hollow: could not keep a {wall:g} mm wall (measured {gap:.3g} mm)")
+    starts = _drain_points(dist, air, level, origin, p, r, wall, cav_verts)
+    ok = [j for j in range(len(cav)) if starts[j]]
+    info["too_narrow"] = len(cav) - len(ok)
+    if not ok:
+        return v, np.asarray(f, np.int64), info
+    at = np.cumsum([0] + [x.shape[0] for x in cav_verts])
+    gap = float(min(gaps[at[j]:at[j + 1]].min() for j in ok))
     info["min_wall_mm"], info["tries"] = gap, tries
-    cavity = manifold3d.Manifold.batch_boolean(cav, manifold3d.OpType.Add)
-    r = 0.5 * drain
-    drills = [manifold3d.Manifold.cylinder(float(h[2] - lo[2] + 1.0 + r), r, -1.0, 24, False).translate(
-        [float(h[0]), float(h[1]), float(lo[2] - 1.0)]) for h in holes]
+    cavity = manifold3d.Manifold.batch_boolean([cav[j] for j in ok], manifold3d.OpType.Add)
+    holes = [h for j in ok for h in starts[j]]
+    info["drain_above_floor_mm"] = max(_hole_floor(cav_verts[j], starts[j][0][0], r) - float(cav_verts[j][:, 2].min())
+                                       for j in ok)
+    boxes = [_drill_box(top, r, p, origin, bottom) for top, bottom in holes]
+    info["drills_mm"] = [list(b) for b in boxes]
+    drills = [_drill(b) for b in boxes]
     out = solid - cavity - manifold3d.Manifold.batch_boolean(drills, manifold3d.OpType.Add)
     if out.status() != manifold3d.Error.NoError or out.is_empty():
         raise MeshError("hollow: the boolean left no valid solid")
     vol1 = float(out.volume())
-    info.update(cavities=len(cav), holes=len(holes), volume_after_mm3=vol1, resin_saved_mm3=vol0 - vol1,
+    info.update(cavities=len(ok), holes=len(holes), volume_after_mm3=vol1, resin_saved_mm3=vol0 - vol1,
                 resin_saved=(vol0 - vol1) / vol0 if vol0 > 0 else 0.0, bodies=len(out.decompose()))
     vo, fo = _from_manifold(out)
     return vo, fo, info

@@ -157,3 +157,83 @@ def test_prusaslicer_slices_the_3mf_and_the_stl(tmp_path, capsys):
         assert r.returncode == 0 and gcode.is_file(), r.stdout[-500:] + r.stderr[-500:]
         text = gcode.read_text(errors="replace")
         assert text.count(";LAYER_CHANGE") > 20 and "G1 " in text
+
+
+# ----------------------------------------------------------------------------
+# Open3D's mesh checks (in a child process: Open3D loads its own TBB, which numba's
+# threading layer in this process must not meet)
+
+OPEN3D_CHECKS = r"""
+import json, sys
+import numpy as np
+import open3d as o3d
+v, f = np.load(sys.argv[1]), np.load(sys.argv[2])
+m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f))
+out = {"edge_manifold": m.is_edge_manifold(), "vertex_manifold": m.is_vertex_manifold(),
+       "watertight": m.is_watertight(), "self_intersecting": m.is_self_intersecting()}
+if out["self_intersecting"]:
+    out["pairs"] = np.asarray(m.get_self_intersecting_triangles()).tolist()
+print(json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def open3d_checks(tmp_path_factory):
+    """checks(vertices (V, 3), faces (F, 3)) -> Open3D's verdicts (and the pairs it calls
+    self-intersecting), run in a child process; the tests skip where Open3D does not import."""
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-c", "import open3d"], capture_output=True, text=True, timeout=300)
+    if r.returncode != 0:
+        pytest.skip(f"open3d does not import: {(r.stderr.strip().splitlines() or ['?'])[-1]}")
+    d = tmp_path_factory.mktemp("open3d")
+
+    def checks(v, f):
+        np.save(d / "v.npy", np.asarray(v, np.float64))
+        np.save(d / "f.npy", np.asarray(f, np.int32))
+        r = subprocess.run([sys.executable, "-c", OPEN3D_CHECKS, str(d / "v.npy"), str(d / "f.npy")],
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout.strip().splitlines()[-1])
+    return checks
+
+
+@pytest.mark.parametrize("name,size,print_kw", [
+    ("dendrite", 30.0, {"flat_base": True}),
+    ("classic", 30.0, {"flat_base": True}),
+    ("dendrite", 30.0, {"flat_base": True, "hollow_mm": 2.5}),
+    ("classic", 40.0, {"flat_base": True, "hollow_mm": 2.5}),
+], ids=["dendrite-flat", "classic-flat", "dendrite-hollow", "classic-hollow"])
+def test_open3d_finds_the_flat_based_and_hollowed_meshes_manifold_and_not_self_intersecting(
+        open3d_checks, name, size, print_kw):
+    """Issue 24 item 8: Open3D called hollowed meshes self-intersecting (not watertight).
+    The cavity of the old voxel staircase had near-coincident vertices where a distance
+    sat on the level (triangles 0.001 mm apart, touching at float32 precision: dendrite
+    here, 9 pairs) and coplanar facets on slanted planes, and the round drills' slanted
+    facets, which Open3D's Moller test misjudges when float32 rounding bends them
+    (isl-org/Open3D#6462; every such pair was disjoint in exact arithmetic). The float32
+    vertices that are written are checked; a pair Open3D reports is shown with what the
+    exact test (tests/oracles/tritri.py) says of it."""
+    from oracles.tritri import triangles_intersect
+    res = mesh(small(name, size_mm=size, **print_kw))
+    if "hollow_mm" in print_kw:
+        assert res.stats["hollow"]["holes"] >= 1
+    v, f = res.vertices_f32.astype(np.float64), res.faces
+    got = open3d_checks(v, f)
+    exact = [(a, b, triangles_intersect(v[f[a]], v[f[b]])) for a, b in got.pop("pairs", [])[:20]]
+    assert got == {"edge_manifold": True, "vertex_manifold": True, "watertight": True,
+                   "self_intersecting": False}, exact
+
+
+def test_the_exact_triangle_test_on_touching_separated_and_crossing_triangles():
+    from oracles.tritri import triangles_intersect
+    t = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    assert triangles_intersect(t, t + [1.0, 0, 0])                    # coplanar, touching at a corner
+    assert triangles_intersect(t, np.array([[0.5, 0.5, 0], [2, 2, 0], [2, 0.5, 0]]))   # a corner on an edge
+    assert not triangles_intersect(t, t + [0.51, 0.51, 0])             # coplanar, apart
+    assert triangles_intersect(t, np.array([[0.2, 0.2, -1], [0.2, 0.2, 1], [0.3, 0.1, 1]]))   # crossing
+    assert not triangles_intersect(t, t + [0, 0, 1e-9])                # parallel, apart
+    # a pair Open3D 0.20 reports as intersecting (from a hollowed dendrite at 96): 0.044 mm apart
+    a = np.array([[-5.5, 22.76438713, 61.46912384], [-4.0, 23.85851097, 61.875], [-4.0, 23.51438713, 62.21912384]])
+    b = np.array([[-5.875, 22.73351097, 61.125], [-4.0, 24.23351097, 61.5], [-4.0, 23.88938713, 61.84412384]])
+    assert not triangles_intersect(a, b)

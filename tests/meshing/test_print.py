@@ -309,6 +309,14 @@ def test_bed_contact_and_the_flat_base_recommendation():
 # ----------------------------------------------------------------------------
 # hollowing, thickness colours
 
+def in_drills(v, info, tol=1e-4):
+    """(V,) bool: the vertices within the xy squares of the drain drills info["drills_mm"]."""
+    out = np.zeros(len(v), bool)
+    for x0, x1, y0, y1, _, _ in info["drills_mm"]:
+        out |= (v[:, 0] >= x0 - tol) & (v[:, 0] <= x1 + tol) & (v[:, 1] >= y0 - tol) & (v[:, 1] <= y1 + tol)
+    return out
+
+
 def test_hollow_ball_keeps_the_wall_and_drains():
     """A ball of radius 20 mm hollowed to 2 mm walls: the cavity vertices are at least 2 mm
     inside (radius <= 18 mm), one closed body, the cavity open through drain holes at the
@@ -324,12 +332,105 @@ def test_hollow_ball_keeps_the_wall_and_drains():
     r = np.linalg.norm(vh - centre, axis=1)
     outer = np.linalg.norm(v - centre, axis=1).min()
     inner = r < outer - 0.5
-    holes = np.linalg.norm(vh[:, :2], axis=1) < 1.6 + 1e-6       # the drain hole's wall, below the centre
+    holes = in_drills(vh, info)
     assert inner.sum() > 100 and r[inner & ~holes].max() <= outer - 2.0 + 1e-6
+    assert info["min_wall_mm"] == pytest.approx(outer - r[inner & ~holes].max(), abs=0.05)
     assert vh[holes, 2].min() == pytest.approx(0.0, abs=0.6)     # the hole reaches the bed
-    assert 0.4 < info["resin_saved"] < 0.75
+    assert 0.4 < info["resin_saved"] < 0.8
     assert info["volume_after_mm3"] == pytest.approx(c.volume, rel=1e-6)
     repair.manifold_gate(vh.astype(np.float32), fh.astype(np.int32))
+
+
+def test_hollow_box_keeps_the_wall_around_the_drain_holes():
+    """Issue 24 item 7: a 40 x 30 x 20 mm box hollowed to 2 mm walls, a case with a known
+    answer: the cavity is the box 2 mm in (at the level, wall + p / 10), so every chord
+    of the thickness report is at least 2 mm, and the drain holes go straight down through
+    the 2 mm floor. The drill used to start at the cavity's lowest vertex (any of the
+    floor's, a corner here) and reach a drain radius past it: it ate 1 mm into the side
+    wall (the report's thinnest chord 1.005 mm next to "walls >= 2.05 mm")."""
+    import trimesh
+    b = trimesh.creation.box(extents=(40.0, 30.0, 20.0))
+    v = np.asarray(b.vertices, np.float64) + [0.0, 0.0, 10.0]
+    vh, fh, info = printprep.hollow(v, np.asarray(b.faces, np.int64), 2.0, drain=3.0)
+    assert repair.check_mesh(vh, fh).ok and info["cavities"] == 1 and info["holes"] == 2
+    p = info["voxel_mm"]
+    # the figures against the box's own distances
+    d = np.minimum(vh - [-20.0, -15.0, 0.0], [20.0, 15.0, 20.0] - vh)
+    inner = d.min(axis=1) > 0.1
+    holes = in_drills(vh, info)
+    assert info["min_wall_mm"] == pytest.approx(d[inner & ~holes].min(), abs=1e-5)
+    assert 2.0 <= info["min_wall_mm"] <= 2.0 + 0.15 * p
+    assert d[inner & holes][:, :2].min() >= 2.0                  # the holes keep the side walls
+    assert info["drain_above_floor_mm"] == pytest.approx(0.0, abs=1e-6)
+    for x0, x1, y0, y1, z0, z1 in info["drills_mm"]:            # square, drain wide, through the floor
+        assert 3.0 <= x1 - x0 <= 3.0 + 0.3 * p and 3.0 <= y1 - y0 <= 3.0 + 0.3 * p and z0 < 0.0 < 2.0 < z1
+    contact = printprep.bed_contact(vh, fh)
+    assert contact["area_mm2"] == pytest.approx(1200.0 - sum((x1 - x0) * (y1 - y0) for x0, x1, y0, y1, _, _
+                                                             in info["drills_mm"]), rel=1e-6)
+    rep = printprep.thickness_report(printprep.wall_thickness(vh, fh), printprep.vertex_areas(vh, fh))
+    assert rep["min_mm"] >= 2.0 and rep["p1_mm"] == pytest.approx(info["min_wall_mm"], abs=1e-3)
+
+
+def _boxes(*corners):
+    """The union of boxes ((x0, y0, z0), (x1, y1, z1)) mm (manifold3d): (v (V, 3), f (F, 3))."""
+    import manifold3d
+    m = None
+    for (x0, y0, z0), (x1, y1, z1) in corners:
+        b = manifold3d.Manifold.cube((x1 - x0, y1 - y0, z1 - z0)).translate((x0, y0, z0))
+        m = b if m is None else m + b
+    mm = m.to_mesh()
+    return np.asarray(mm.vert_properties[:, :3], np.float64), np.asarray(mm.tri_verts, np.int64)
+
+
+def test_hollow_says_where_no_drain_hole_fits():
+    """A box on a 6 mm leg, 2 mm walls: the leg's cavity (2 mm wide) takes no 3 mm drill,
+    so the hole opens in the box's floor, 8 mm over the leg cavity's bottom (10.05 - 2.05
+    mm, the walls at the level); an 8 mm slab's cavity (4 mm high) takes none at all and
+    the print stays solid, said so."""
+    v, f = _boxes(((-20, -15, 8), (20, 15, 28)), ((-3, -3, 0), (3, 3, 8.5)))
+    vh, fh, info = printprep.hollow(v, f, 2.0, drain=3.0)
+    assert info["cavities"] == 1 and info["holes"] >= 1 and info["too_narrow"] == 0
+    assert info["drain_above_floor_mm"] == pytest.approx(8.0, abs=1e-3)
+    assert all(z0 > 7.0 for *_, z0, _ in info["drills_mm"])      # ends under the box, not through the leg
+    v, f = _boxes(((-20, -15, 0), (20, 15, 8)))
+    vh, fh, info = printprep.hollow(v, f, 2.0, drain=3.0)
+    assert (info["cavities"], info["holes"], info["too_narrow"]) == (0, 0, 1) and vh is v
+
+
+def test_the_pipeline_warns_of_undrained_cavities(monkeypatch):
+    res0 = mesh(small("classic", 48, hollow_mm=2.0), simplify=False)
+    real = printprep.hollow
+
+    def narrow(v, f, wall, **kw):
+        vh, fh, info = real(v, f, wall, **kw)
+        return v, f, {**info, "cavities": 0, "holes": 0, "too_narrow": 1}
+
+    def high(v, f, wall, **kw):
+        vh, fh, info = real(v, f, wall, **kw)
+        return vh, fh, {**info, "drain_above_floor_mm": 8.0}
+    assert res0.stats["hollow"]["cavities"] >= 1
+    monkeypatch.setattr(printprep, "hollow", narrow)
+    res = mesh(small("classic", 48, hollow_mm=2.0), simplify=False)
+    assert any("1 cavity but no 3 mm drain hole fits it" in w and "stays solid" in w for w in res.warnings)
+    monkeypatch.setattr(printprep, "hollow", high)
+    res = mesh(small("classic", 48, hollow_mm=2.0), simplify=False)
+    assert any("a drain hole opens 8.0 mm above the lowest point of its cavity" in w for w in res.warnings)
+
+
+def test_drill_faces_keep_off_the_voxel_centre_planes():
+    """Issue 24 item 8: the cavity's vertices lie on lines through the voxel centres; a
+    drill face on such a plane holds the cavity's edges and the boolean leaves triangles
+    that touch without sharing vertices. The drill's box keeps off those planes, is float32
+    exact and at least the drain wide."""
+    origin, p, r = np.array([-1.5, -2.25, -0.75]), 0.5, 1.5
+    for top in (np.array([0.25, 0.5, 7.25]), np.array([3.25, -0.25, 4.75]), np.array([0.75, 0.0, 2.25])):
+        box = printprep._drill_box(top, r, p, origin, -0.5)
+        for k, (a, b) in enumerate([box[0:2], box[2:4]]):
+            assert b - a >= 2 * r and b - a <= 2 * r + 0.3 * p
+            for x in (a, b):
+                c = (x - origin[k]) / p - 0.5
+                assert abs(c - round(c)) >= 0.05 - 1e-6 and float(np.float32(x)) == x
+        assert box[4] == -0.5 and box[5] == pytest.approx(top[2] - 0.5 * p)
 
 
 def test_hollow_in_the_pipeline_is_one_watertight_body(tmp_path):
