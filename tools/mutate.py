@@ -211,6 +211,8 @@ MUTANTS = [
     Mutant("hollow: the wall assumed, not measured", "qjulia/meshing/printprep.py",
            "        gaps = point_distances(cvv, v, f)\n", "        gaps = np.full(cvv.shape[0], float(wall))\n",
            (T_PRINT, "-k", "hollow")),
+    Mutant("thickness: a grazing hit taken for the exit", "qjulia/meshing/printprep.py",
+           "GRAZE_TRIES = 4\n", "GRAZE_TRIES = 0\n", (T_PRINT, "-k", "leave_through")),
     Mutant("hollow: drill faces on the voxel-centre planes", "qjulia/meshing/printprep.py",
            "        if abs(c - np.rint(c)) < 0.5 * DRILL_OFF_VOX:", "        if False:",
            (T_PRINT, "-k", "drill_faces")),

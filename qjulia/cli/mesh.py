@@ -17,7 +17,9 @@ MESH_EPILOG = """examples:
   qjulia mesh examples/crane.toml -o crane.glb --colors --resolution 384
   qjulia mesh examples/classic.toml -o print.stl --resolution 2048 --workers 2 --cache .qjulia-cache
 
-Every run reports the wall thickness (min, 1st and 5th percentile, the share of the
+Every run reports the wall thickness, the chord along the inward normal at each vertex
+(under what 1 % and 5 % of the surface lie, the thinnest chord and where: edges, creases
+and hole rims meeting a face at an acute angle measure short there; the share of the
 surface thinner than a 0.4 mm nozzle and a 0.2 mm resin feature) and the bed contact.
 """
 
@@ -297,8 +299,11 @@ def summary_lines(out, s: dict) -> list[str]:
     lines = [f"wrote {out}: {s['faces']} faces{simp}, {bodies}, {size} mm, volume {s['volume']:.1f} mm^3, "
              f"{s['elapsed_s'] + s['phase_s']['write']:.2f}s, {100 * s['eval_fraction']:.1f}% of dense evaluations"]
     t = s["thickness"]
-    th = (f"wall thickness: min {t['min_mm']:.3g} mm, p1 {t['p1_mm']:.3g} mm, p5 {t['p5_mm']:.3g} mm; surface "
-          f"under 0.4 mm (FDM nozzle) {_pct(t['below_mm']['fdm_0.4'])}, under 0.2 mm (resin) "
+    at = t.get("min_at_mm")
+    where = "" if at is None else " at (" + ", ".join(f"{x:.1f}" for x in at) + ") mm"
+    th = (f"wall thickness (chord along the inward normal at each vertex): 1% of the surface is thinner than "
+          f"{t['p1_mm']:.3g} mm, 5% than {t['p5_mm']:.3g} mm, the thinnest chord {t['min_mm']:.3g} mm{where}; "
+          f"surface under 0.4 mm (FDM nozzle) {_pct(t['below_mm']['fdm_0.4'])}, under 0.2 mm (resin) "
           f"{_pct(t['below_mm']['resin_0.2'])}")
     if "limit_mm" in t:
         th += f", under {t['limit_mm']:g} mm {_pct(t['below_limit'])}"
@@ -314,12 +319,13 @@ def summary_lines(out, s: dict) -> list[str]:
                      f"{comp['brick']} bricks and {comp['seed']} seed tasks, {b['cached']} from the cache")
     k = s.get("thicken")
     if k:
-        lines.append(f"thickened to {k['limit_mm']:g} mm where thinner: " + (
-            f"volume +{_pct(k['volume_added'])}, genus {k['genus_before']} -> {k['genus_after']}"
-            if k["thickened"] else "nothing was thinner"))
+        lines.append(f"thickened to {k['limit_mm']:g} mm where thinner (walls and strands, by the chord at each "
+                     "vertex): " + (f"volume +{_pct(k['volume_added'])}, genus {k['genus_before']} -> {k['genus_after']}"
+                                    if k["thickened"] else "nothing was thinner"))
     hl = s.get("hollow")
     if hl and hl["cavities"]:
-        lines.append(f"hollowed: {hl['cavities']} cavit{'y' if hl['cavities'] == 1 else 'ies'}, walls >= "
-                     f"{hl['min_wall_mm']:.3g} mm, {hl['holes']} drain hole{'s' if hl['holes'] != 1 else ''} of "
-                     f"{hl['drain_mm']:g} mm; resin saved {hl['resin_saved_mm3']:.1f} mm^3 ({_pct(hl['resin_saved'])})")
+        lines.append(f"hollowed: {hl['cavities']} cavit{'y' if hl['cavities'] == 1 else 'ies'} at least "
+                     f"{hl['min_wall_mm']:.3g} mm inside the outer surface (at {'its' if hl['cavities'] == 1 else 'their'} "
+                     f"vertices), {hl['holes']} square drain hole{'s' if hl['holes'] != 1 else ''} {hl['drain_mm']:g} mm "
+                     f"wide; resin saved {hl['resin_saved_mm3']:.1f} mm^3 ({_pct(hl['resin_saved'])})")
     return lines

@@ -617,7 +617,8 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
 def print_reports(vm: np.ndarray, f: np.ndarray, pr, *, every: bool = False,
                   warnings: list | None = None) -> tuple[dict, dict, np.ndarray | None]:
     """The reports on a final millimetre mesh vm (V, 3) float64, f (F, 3) int32 outward:
-    (wall thickness report (:func:`printprep.thickness_report`, plus "rays"), bed contact
+    (wall thickness report (:func:`printprep.thickness_report`, with min_at_mm, the
+    thinnest chord's vertex (3,) mm, for its index, and "rays"), bed contact
     (:func:`printprep.bed_contact`), the (V,) thickness mm of every vertex when every vertex
     was measured (every=True, or at most REPORT_RAYS vertices) else None). pr: the scene's
     PrintSettings. A bed contact under
@@ -629,6 +630,8 @@ def print_reports(vm: np.ndarray, f: np.ndarray, pr, *, every: bool = False,
     t_all = t_sel if sel.size == vm.shape[0] else None
     limit_mm = pr.min_thickness_mm if pr.min_thickness_mm > 0 else None
     thickness = printprep.thickness_report(t_sel, printprep.vertex_areas(vm, f)[sel], limit=limit_mm)
+    at = thickness.pop("min_at")
+    thickness["min_at_mm"] = None if at is None else [float(x) for x in vm[sel[at]]]
     thickness["rays"] = int(sel.size)
     contact = printprep.bed_contact(vm, f)
     if (warnings is not None and contact["area_mm2"] < MIN_CONTACT_SHARE * contact["footprint_mm2"]

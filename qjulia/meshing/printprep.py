@@ -57,8 +57,12 @@ def vertex_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 def thickness_report(thickness: np.ndarray, areas: np.ndarray, *, limit: float | None = None) -> dict:
     """Summary of per-vertex thickness (mm) weighted by the surface area each vertex stands
-    for: min, area-weighted 1st and 5th percentiles, median, and the share of the surface
-    area (0..1) thinner than each of THICKNESS_LIMITS_MM and than limit (when given)."""
+    for: min_mm (the thinnest chord, one vertex's: where a convex edge, a crease or a hole's
+    rim meets a face at an acute angle, a chord close to it is short whatever the wall)
+    and min_at (its index in thickness), area-weighted 1st and 5th percentiles (1 % and
+    5 % of the surface is thinner: the walls' figures), median, and the share of the
+    surface area (0..1) thinner than each of THICKNESS_LIMITS_MM and than limit (when
+    given)."""
     t = np.asarray(thickness, np.float64)
     w = np.asarray(areas, np.float64)
     order = np.argsort(t, kind="stable")
@@ -73,7 +77,8 @@ def thickness_report(thickness: np.ndarray, areas: np.ndarray, *, limit: float |
     def below(x):
         return float(w[t < x].sum() / total) if total > 0 else 0.0
 
-    out = {"min_mm": float(ts[0]) if ts.size else float("nan"), "p1_mm": pct(1), "p5_mm": pct(5),
+    out = {"min_mm": float(ts[0]) if ts.size else float("nan"), "min_at": int(order[0]) if ts.size else None,
+           "p1_mm": pct(1), "p5_mm": pct(5),
            "median_mm": pct(50), "below_mm": {k: below(x) for k, x in THICKNESS_LIMITS_MM.items()}}
     if limit is not None and limit > 0:
         out["limit_mm"] = float(limit)
@@ -92,15 +97,25 @@ def flat_base(v, f, cut: float):
     return _from_manifold(out)
 
 
+#: a hit on a face the ray meets at under this cosine (the face's outward normal against
+#: the ray's direction) grazes the face, it is no exit: the ray goes on from there (a
+#: vertex on an edge between perpendicular faces, a drain hole's rim, can have its normal
+#: in one face's plane, and its ray then runs along that face)
+GRAZE_COS = 1e-3
+#: the most grazing hits one chord goes past
+GRAZE_TRIES = 4
+
+
 def wall_thickness(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *,
                    at: np.ndarray | None = None) -> np.ndarray:
     """Local wall thickness (V,) float64 at each vertex (or (K,) at the vertices at), in the
     units of v: the length of the chord along the inward vertex normal, from the vertex to
-    where the ray leaves the solid (the first surface hit, Embree's ray caster through
-    embreex on float32 coordinates centred on the mesh; an internal void counts as
-    outside; see the module docs). The ray starts 1e-5 of the extent inside, so it never
-    hits the vertex's own faces. inf where the ray finds no exit (never on a closed mesh,
-    but floating point can let a ray slip through an edge) or the normal is undefined.
+    where the ray leaves the solid (the first surface hit that is not a graze, GRAZE_COS:
+    the ray goes past at most GRAZE_TRIES of those; Embree's ray caster through embreex
+    on float32 coordinates centred on the mesh; an internal void counts as outside; see
+    the module docs). The ray starts 1e-5 of the extent inside, so it never hits the
+    vertex's own faces. inf where the ray finds no exit (never on a closed mesh, but
+    floating point can let a ray slip through an edge) or the normal is undefined.
     n: the vertex normals when known (:func:`vertex_normals`)."""
     try:
         from embreex import rtcore_scene
@@ -113,11 +128,25 @@ def wall_thickness(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *,
     c = 0.5 * (v.min(axis=0) + v.max(axis=0))
     scene = rtcore_scene.EmbreeScene()
     TriangleMesh(scene=scene, vertices=(v - c).astype(np.float32), indices=np.ascontiguousarray(f, np.int32))
+    fa = v[f[:, 0]]
+    fn = np.cross(v[f[:, 1]] - fa, v[f[:, 2]] - fa)
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
     if at is not None:
         v, n = v[at], n[at]
     eps = 1e-5 * float(np.ptp(v, axis=0).max() or 1.0)
-    hit = scene.run((v - c - eps * n).astype(np.float32), np.ascontiguousarray(-n, np.float32), output=1)
-    t = np.where(hit["primID"] >= 0, hit["tfar"].astype(np.float64) + eps, np.inf)
+    org = v - c - eps * n
+    hit = scene.run(org.astype(np.float32), np.ascontiguousarray(-n, np.float32), output=1)
+    prim, t = hit["primID"].astype(np.int64), hit["tfar"].astype(np.float64)
+    for _ in range(GRAZE_TRIES):   # t: from org to the hit
+        hp = np.flatnonzero(prim >= 0)
+        g = hp[-np.einsum("ij,ij->i", fn[prim[hp]], n[hp]) < GRAZE_COS]
+        if g.size == 0:
+            break
+        h2 = scene.run((org[g] - (t[g] + eps)[:, None] * n[g]).astype(np.float32),
+                       np.ascontiguousarray(-n[g], np.float32), output=1)
+        prim[g] = h2["primID"]
+        t[g] += eps + h2["tfar"].astype(np.float64)
+    t = np.where(prim >= 0, t + eps, np.inf)
     t[np.linalg.norm(n, axis=1) == 0] = np.inf
     return t
 

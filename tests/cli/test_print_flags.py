@@ -63,11 +63,48 @@ def test_summary_lines_name_size_bodies_thickness_and_contact(tmp_path, capsys):
     lines = o.strip().splitlines()
     assert lines[0].startswith(f"wrote {out}: {st['faces']} faces, 1 body, genus {st['genus']}, {size} mm")
     t = st["thickness"]
-    assert f"wall thickness: min {t['min_mm']:.3g} mm, p1 {t['p1_mm']:.3g} mm" in o and "under 0.8 mm" in o
+    assert (f"wall thickness (chord along the inward normal at each vertex): 1% of the surface is thinner than "
+            f"{t['p1_mm']:.3g} mm, 5% than {t['p5_mm']:.3g} mm, the thinnest chord {t['min_mm']:.3g} mm at (") in o
+    assert "under 0.8 mm" in o
     assert f"bed contact: {st['bed_contact']['area_mm2']:.1f} mm^2" in o
-    assert "thickened to 0.8 mm where thinner" in o
+    assert "thickened to 0.8 mm where thinner (walls and strands, by the chord at each vertex)" in o
+    # the thinnest chord's place: a vertex of the written mesh, whose chord an independent ray
+    # caster (trimesh's numpy ray-triangle test) measures as reported
+    at = ", ".join(f"{x:.1f}" for x in t["min_at_mm"])
+    assert f"the thinnest chord {t['min_mm']:.3g} mm at ({at}) mm" in o
+    import trimesh
+    from trimesh.ray.ray_triangle import RayMeshIntersector
+    m = trimesh.load(out, force="mesh")
+    v, f = np.asarray(m.vertices, np.float64), np.asarray(m.faces)
+    i = int(np.argmin(np.linalg.norm(v - t["min_at_mm"], axis=1)))
+    assert np.linalg.norm(v[i] - t["min_at_mm"]) < 1e-4
+    cr = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n = cr[(f == i).any(axis=1)].sum(axis=0)
+    n /= np.linalg.norm(n)
+    eps = 1e-5 * float(np.ptp(v, axis=0).max())
+    loc, _, _ = RayMeshIntersector(m).intersects_location([v[i] - eps * n], [-n], multiple_hits=False)
+    assert np.linalg.norm(loc[0] - v[i]) == pytest.approx(t["min_mm"], rel=1e-3, abs=1e-4)
     # the bed-contact advice is a warning, printed once
     assert err.count("--flat-base cuts a flat bottom") == 1
+
+
+def test_hollow_summary_says_what_each_figure_is(tmp_path, capsys):
+    """Issue 24 item 7: the hollow line said "walls >= 1.59 mm" next to a wall thickness
+    minimum of 0.0184 mm: the first is the cavity's distance to the outer surface at its
+    vertices, the second one vertex's chord (then beside a drill that thinned the wall).
+    Each figure is named (the depth itself is tested against a box's own distances in
+    tests/meshing/test_print.py), and the walls' 1st percentile is the wall asked for."""
+    out = tmp_path / "h.stl"
+    rc, o, err = run(capsys, "mesh", str(EXAMPLES / "dendrite.toml"), "-o", str(out), "--resolution", "48",
+                     "--size-mm", "30", "--flat-base", "--hollow", "2.5")
+    assert rc == 0, err
+    st = json.loads((tmp_path / "h.stl.json").read_text())["stats"]
+    h = st["hollow"]
+    assert (f"hollowed: 1 cavity at least {h['min_wall_mm']:.3g} mm inside the outer surface (at its vertices), "
+            f"{h['holes']} square drain hole{'s' if h['holes'] != 1 else ''} 3 mm wide; resin saved") in o
+    assert h["min_wall_mm"] >= 2.5 and "walls >=" not in o
+    t = st["thickness"]
+    assert f"1% of the surface is thinner than {t['p1_mm']:.3g} mm" in o and t["p1_mm"] >= 0.98 * 2.5
 
 
 def test_the_dust_warning_is_printed_once(tmp_path):

@@ -52,6 +52,29 @@ def test_wall_thickness_of_analytic_solids(shape, thick, n, tol):
     assert rep["below_limit"] < 0.01
 
 
+def test_chords_leave_through_a_face_not_along_one():
+    """Issue 24 item 7: a vertex on the rim where a drain hole's wall meets the cavity can
+    have its normal in the wall's plane; its ray then runs along the wall, and Embree's
+    first hit on it measured 0.07 mm (crane, 40 mm, hollow 2 mm: the report's thinnest
+    chord) where the wall is 2 mm. The thinnest chords must end on a face they leave
+    through: a face within 1e-5 mm of the chord's end (trimesh's closest points, all faces)
+    that the ray meets at a cosine of at least GRAZE_COS."""
+    from trimesh.triangles import closest_point
+    res = mesh(small("crane", 48, size_mm=40.0, flat_base=True, hollow_mm=2.0))
+    v, f = res.vertices, res.faces
+    n = printprep.vertex_normals(v, f)
+    t = printprep.wall_thickness(v, f, n)
+    tri = v[f]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    for i in np.argsort(t)[:25]:
+        end = v[i] - t[i] * n[i]
+        d = np.linalg.norm(closest_point(tri, np.repeat(end[None], len(f), 0)) - end, axis=1)
+        near = d < 1e-5 + 1e-6 * t[i]
+        assert near.any() and (fn[near] @ -n[i]).max() >= printprep.GRAZE_COS, (i, t[i], v[i])
+    assert t.min() > 0.2
+
+
 def test_thickness_report_weights_by_area():
     t = np.array([0.1, 0.3, 1.0, 2.0])
     a = np.array([1.0, 1.0, 96.0, 2.0])
