@@ -421,22 +421,26 @@ def test_hollow_says_where_no_drain_hole_fits():
 
 
 def test_the_pipeline_warns_of_undrained_cavities(monkeypatch):
-    res0 = mesh(small("classic", 48, hollow_mm=2.0), simplify=False)
+    """The pipeline says when hollow left a cavity solid or drains one from above its
+    lowest point (hollow's own figures stand in for those cases here)."""
     real = printprep.hollow
+    seen = []
 
     def narrow(v, f, wall, **kw):
         vh, fh, info = real(v, f, wall, **kw)
+        seen.append(info["cavities"])
         return v, f, {**info, "cavities": 0, "holes": 0, "too_narrow": 1}
 
     def high(v, f, wall, **kw):
         vh, fh, info = real(v, f, wall, **kw)
         return vh, fh, {**info, "drain_above_floor_mm": 8.0}
-    assert res0.stats["hollow"]["cavities"] >= 1
+    scene = small("classic", 48, size_mm=40.0, flat_base=True, hollow_mm=2.5)
     monkeypatch.setattr(printprep, "hollow", narrow)
-    res = mesh(small("classic", 48, hollow_mm=2.0), simplify=False)
+    res = mesh(scene)
+    assert seen == [1] and res.stats["hollow"]["too_narrow"] == 1
     assert any("1 cavity but no 3 mm drain hole fits it" in w and "stays solid" in w for w in res.warnings)
     monkeypatch.setattr(printprep, "hollow", high)
-    res = mesh(small("classic", 48, hollow_mm=2.0), simplify=False)
+    res = mesh(scene)
     assert any("a drain hole opens 8.0 mm above the lowest point of its cavity" in w for w in res.warnings)
 
 
