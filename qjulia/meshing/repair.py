@@ -409,16 +409,23 @@ def shells(v: np.ndarray, f: np.ndarray) -> dict:
     return {"bodies": len(gb), "voids": len(gv), "genus_bodies": gb, "genus_voids": gv}
 
 
-def winding_numbers(points: np.ndarray, v: np.ndarray, f: np.ndarray, *, chunk: int = 1 << 22) -> np.ndarray:
+def winding_numbers(points: np.ndarray, v: np.ndarray, f: np.ndarray, *, chunk: int = 1 << 19) -> np.ndarray:
     """Generalised winding numbers (K,) float64 of the closed mesh (v (V, 3), f (F, 3)) at
     points (K, 3): the faces' signed solid angles seen from each point (Van Oosterom and
     Strackee's formula) over 4 pi; about 1 inside an outward shell, 0 outside, -1 inside a
-    cavity shell. Work K * F, in chunks of about chunk point-face pairs."""
-    p = np.asarray(points, np.float64)
-    v = np.asarray(v, np.float64)
-    out = np.zeros(p.shape[0])
-    if p.shape[0] == 0 or f.shape[0] == 0:
+    cavity shell (0 without work for a point outside the faces' bounding box). Work K * F,
+    in chunks of about chunk point-face pairs."""
+    pts = np.asarray(points, np.float64)
+    out = np.zeros(pts.shape[0])
+    if out.size == 0 or f.shape[0] == 0:
         return out
+    v = np.asarray(v, np.float64)
+    used = v[np.unique(f)]
+    inbox = np.all((pts >= used.min(axis=0)) & (pts <= used.max(axis=0)), axis=1)
+    p = pts[inbox]
+    if p.shape[0] == 0:
+        return out
+    acc = np.zeros(p.shape[0])
     step = max(1, chunk // p.shape[0])
     for s in range(0, f.shape[0], step):
         tri = v[f[s:s + step]]                                   # (m, 3, 3)
@@ -428,8 +435,9 @@ def winding_numbers(points: np.ndarray, v: np.ndarray, f: np.ndarray, *, chunk: 
         num = np.einsum("kmi,kmi->km", a, np.cross(b, c))
         den = (la * lb * lc + np.einsum("kmi,kmi->km", a, b) * lc + np.einsum("kmi,kmi->km", b, c) * la
                + np.einsum("kmi,kmi->km", c, a) * lb)
-        out += np.arctan2(num, den).sum(axis=1)
-    return out / (2.0 * np.pi)
+        acc += np.arctan2(num, den).sum(axis=1)
+    out[inbox] = acc / (2.0 * np.pi)
+    return out
 
 
 def select_components(counts: np.ndarray, vol6: np.ndarray, *, keep: str = "all", min_faces: int = 0,
