@@ -548,9 +548,19 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     hinfo = None
     if pr.hollow_mm > 0:
         vh, fh, hinfo = printprep.hollow(vm, f, pr.hollow_mm, drain=pr.drain_mm)
+        narrow = hinfo["too_narrow"]
+        fits = (f"no {pr.drain_mm:g} mm drain hole fits {'it' if narrow == 1 else 'them'} (the cavity is narrower "
+                "than the drill, or the drill would run along the outer surface on its way out)")
         if hinfo["cavities"]:
             vm, f, components, last = vh, fh.astype(np.int32), None, "the hollowed mesh"
             shell = repair.shells(vm, f)
+            if narrow:
+                warnings.append(f"hollow: {narrow} cavit{'y' if narrow == 1 else 'ies'} left solid: {fits}")
+            if hinfo["drain_above_floor_mm"] > pr.hollow_mm:
+                warnings.append(f"hollow: a drain hole opens {hinfo['drain_above_floor_mm']:.1f} mm above the lowest "
+                                "point of its cavity (no clean way down under that): drain the print turned over")
+        elif narrow:
+            warnings.append(f"hollow: {narrow} cavit{'y' if narrow == 1 else 'ies'} but {fits}; the print stays solid")
         else:
             warnings.append(f"hollow: no core is thicker than twice the {pr.hollow_mm:g} mm wall; "
                             "the print stays solid")
@@ -639,7 +649,8 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
 def print_reports(vm: np.ndarray, f: np.ndarray, pr, *, every: bool = False,
                   warnings: list | None = None) -> tuple[dict, dict, np.ndarray | None]:
     """The reports on a final millimetre mesh vm (V, 3) float64, f (F, 3) int32 outward:
-    (wall thickness report (:func:`printprep.thickness_report`, plus "rays"), bed contact
+    (wall thickness report (:func:`printprep.thickness_report`, with min_at_mm, the
+    thinnest chord's vertex (3,) mm, for its index, and "rays"), bed contact
     (:func:`printprep.bed_contact`), the (V,) thickness mm of every vertex when every vertex
     was measured (every=True, or at most REPORT_RAYS vertices) else None). pr: the scene's
     PrintSettings. A bed contact under
@@ -651,6 +662,8 @@ def print_reports(vm: np.ndarray, f: np.ndarray, pr, *, every: bool = False,
     t_all = t_sel if sel.size == vm.shape[0] else None
     limit_mm = pr.min_thickness_mm if pr.min_thickness_mm > 0 else None
     thickness = printprep.thickness_report(t_sel, printprep.vertex_areas(vm, f)[sel], limit=limit_mm)
+    at = thickness.pop("min_at")
+    thickness["min_at_mm"] = None if at is None else [float(x) for x in vm[sel[at]]]
     thickness["rays"] = int(sel.size)
     contact = printprep.bed_contact(vm, f)
     if (warnings is not None and contact["area_mm2"] < MIN_CONTACT_SHARE * contact["footprint_mm2"]
