@@ -343,13 +343,6 @@ def check_grid(scene: Scene, grid: Grid, level: float) -> list[str]:
     BLOB_LEVEL * R is warned about."""
     R = scene.julia.slice_radius
     warnings = []
-    if level > R:
-        raise repair.MeshError(
-            f"mesh.level {level:.4g} is more than the set's radius {R:.4g}: the surface DE = level would be a "
-            f"rounded blob around the set, not its shape; use \"auto\" or a level below {BLOB_LEVEL * R:.3g}")
-    if level > BLOB_LEVEL * R:
-        warnings.append(f"mesh.level {level:.4g} is {level / R:.2g} of the set's radius {R:.4g}: the surface "
-                        f"rounds off every detail thinner than {2 * level:.3g}; \"auto\" is half a voxel")
     r = R + level
     across = 2.0 * r / grid.h
     half = grid.n * grid.h / 2
@@ -358,6 +351,13 @@ def check_grid(scene: Scene, grid: Grid, level: float) -> list[str]:
             f"mesh.bounds {half:.4g} makes a voxel of {grid.h:.4g} scene units, so the set (radius {r:.4g}) "
             f"spans {across:.2g} voxels and the mesh would be a few faces; use bounds \"auto\" or at most "
             f"{r * grid.n / MIN_VOXELS_ACROSS:.4g}, or raise the resolution")
+    if level > R:
+        raise repair.MeshError(
+            f"mesh.level {level:.4g} is more than the set's radius {R:.4g}: the surface DE = level would be a "
+            f"rounded blob around the set, not its shape; use \"auto\" or a level below {BLOB_LEVEL * R:.3g}")
+    if level > BLOB_LEVEL * R:
+        warnings.append(f"mesh.level {level:.4g} is {level / R:.2g} of the set's radius {R:.4g}: the surface "
+                        f"rounds off every detail thinner than {2 * level:.3g}; \"auto\" is half a voxel")
     if half > WIDE_BOUNDS * r:
         warnings.append(f"mesh.bounds {half:.4g} is {half / r:.3g} times the set's radius {r:.4g}: the voxel "
                         f"({grid.h:.4g}) is that much coarser than with bounds \"auto\"")

@@ -350,9 +350,12 @@ def test_mesh_bounds_far_beyond_the_set_are_refused(tmp_path, scene, capsys, mon
     import skimage.measure
     calls = []
     monkeypatch.setattr(skimage.measure, "marching_cubes", lambda *a, **k: calls.append(1) / 0)
-    rc, _, err = run(capsys, "mesh", scene, "-o", tmp_path / "m.stl", "--bounds", "1e6", "--resolution", "24")
+    rc, _, err = run(capsys, "mesh", scene, "-o", tmp_path / "m.stl", "--bounds", "900", "--resolution", "24")
     assert rc == 2 and one_error_line(err), err
     assert "voxel" in err and "bounds" in err and "auto" in err
+    rc, _, err = run(capsys, "mesh", scene, "-o", tmp_path / "m.stl", "--bounds", "1e6", "--resolution", "24")
+    assert rc == 2 and one_error_line(err), err
+    assert "mesh.bounds: must be <= 1000" in err and "auto" in err
     assert calls == [] and listing(tmp_path) == ["s.toml"]
 
 

@@ -103,7 +103,8 @@ def test_cli_mesh_stats_and_sidecar(tmp_path, capsys):
     (["-o", "{d}/nodir/m.stl"], "does not exist"),
     (["-o", "{d}/m.stl", "--resolution", "2"], "mesh.resolution"),
     (["-o", "{d}/m.stl", "--resolution", "4096", "--dense"], "GB"),   # (without --dense: bricks)
-    (["-o", "{d}/m.stl", "--level", "50", "--bounds", "1.2", "--resolution", "32"], "no surface in bounds"),
+    (["-o", "{d}/m.stl", "--level", "50", "--bounds", "1.2", "--resolution", "32"], "more than the set's radius"),
+    (["-o", "{d}/m.stl", "--level", "1.0", "--bounds", "1.2", "--resolution", "32"], "no surface in bounds"),
     (["-o", "{d}/m.stl", "--bounds", "0.01", "--resolution", "32"], "no surface in bounds"),
     (["-o", "{d}/m.stl", "--bounds", "-1"], "mesh.bounds"),
     (["-o", "{d}/m.stl", "--target-faces", "2"], "--target-faces"),
