@@ -69,6 +69,7 @@ T_PRINT = "tests/meshing/test_print.py"
 T_PFLAGS = "tests/cli/test_print_flags.py"
 T_SIMPLIFY = "tests/meshing/test_simplify.py"
 T_CUT = "tests/validate/test_cut_plane.py"
+T_INT = "tests/cli/test_interrupt.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -254,8 +255,15 @@ MUTANTS = [
     Mutant("transaction: no roll-back of renamed parts", "qjulia/io/files.py",
            "                    _roll_back(done)", "                    pass", (T_TX, "-k", "earlier_parts")),
     Mutant("transaction: signals not held over the renames", "qjulia/io/files.py",
-           "                    self.old[s] = signal.signal(s, self._defer)", "                    pass",
+           "                self.old[s] = signal.signal(s, self._defer)", "                pass",
            (T_TX, "-k", "signal_between")),
+    Mutant("transaction: a recorded SIGINT does not stop the commit", "qjulia/io/files.py",
+           "        interrupt.check()\n\n    def deliver(self, written)", "        pass\n\n    def deliver(self, written)",
+           (T_INT, "-k", "every_stage")),
+    Mutant("interrupt: KeyboardInterrupt raised inside numba's boxing callback", "qjulia/io/interrupt.py",
+           '        if code.co_name == "_numba_unpickle" and mod == "numba.core.serialize":\n            return True',
+           '        if code.co_name == "_numba_unpickle" and mod == "numba.core.serialize":\n            return False',
+           (T_INT, "-k", "every_stage")),
     Mutant("transaction: no lock", "qjulia/io/files.py",
            "            fcntl.flock(fd, fcntl.LOCK_EX)", "            pass", (T_TX, "-k", "lock_serialises")),
     Mutant("transaction: symlink replaced, not written through", "qjulia/io/files.py",
@@ -321,8 +329,9 @@ MUTANTS = [
            "    if args.colors and out.suffix.lower() not in COLOR_FORMATS:", "    if False:",
            (T_PFLAGS, "-k", "bad_print_flags")),
     Mutant("cli: interrupt exits 1", "qjulia/cli/main.py",
-           'no output was written", file=sys.stderr)\n            return 130',
-           'no output was written", file=sys.stderr)\n            return 1', (T_CLI, "-k", "interrupt")),
+           "        except KeyboardInterrupt:\n            print(_interrupted(sigint.written), file=sys.stderr)\n            return 130",
+           "        except KeyboardInterrupt:\n            print(_interrupted(sigint.written), file=sys.stderr)\n            return 1",
+           (T_CLI, "-k", "interrupt")),
     Mutant("cli: output extension not checked", "qjulia/io/files.py",
            "    if allowed is not None and p.suffix.lower() not in allowed:", "    if False:",
            (T_CLI, "-k", "bad_output")),

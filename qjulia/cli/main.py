@@ -1,7 +1,9 @@
 """Command line entry point: ``qjulia render|info|mesh|validate|cmap|animate``. Nothing numerical lives here.
 
 ``main(argv=None) -> int``: 0 success, 1 a check failed (validate), 2 bad input,
-130 interrupted. Errors are one line on stderr, never a traceback. While it runs, the
+130 interrupted (a SIGINT at any moment before the outputs are committed leaves the user's
+files as they were: :mod:`qjulia.io.interrupt`). Errors are one line on stderr, never a
+traceback. While it runs, the
 ``qjulia`` loggers write to stderr: warnings as "qjulia: warning: ...", progress phase
 lines (when stderr is not a terminal and --quiet is not given) as "qjulia: ...".
 """
@@ -110,32 +112,52 @@ def _log_to_stderr():
         logger.propagate = old[1]
 
 
+def _interrupted(written) -> str:
+    """The line for an interrupted command: what it had written completely before the signal
+    (output sets are all-or-nothing), or that it wrote nothing."""
+    if not written:
+        return "qjulia: interrupted; no output was written"
+    names = ", ".join(str(p) for p in written[:4]) + (f" and {len(written) - 4} more" if len(written) > 4 else "")
+    return f"qjulia: interrupted after writing {names} (complete); nothing else was written"
+
+
 def main(argv=None) -> int:
     from ..io.files import InputError, InterruptedAfterCommit, OutputError
+    from ..io.interrupt import catch_sigint, check
     if argv is None:  # the qjulia command owns its process: 512-bit vectors where the CPU has them
         from ..fractal.simd import prefer_512_bit
         prefer_512_bit()
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
-    with _log_to_stderr() as held:
+    # SIGINT recorded, and raised only where Python can carry it (qjulia.io.interrupt)
+    with _log_to_stderr() as held, catch_sigint() as sigint:
         try:
             args = build_parser().parse_args(argv)
             rc = int(args.run(args))
+            check()   # a SIGINT whose KeyboardInterrupt was lost on the way is still an interrupt
             fmt = _Lines()
             for r in held.records:
                 print(fmt.format(r), file=sys.stderr)
             return rc
-        except (UsageError, SceneError, OutputError, InputError) as e:
-            one_line = str(e).replace("\r", "\\r").replace("\n", "\\n")   # a path or key may hold a newline
-            print(f"qjulia: error: {one_line}", file=sys.stderr)
-            return 2
         except InterruptedAfterCommit as e:
             print(f"qjulia: {e} (complete: the signal came while the files were renamed into place)",
                   file=sys.stderr)
             return 130
         except KeyboardInterrupt:
-            print("qjulia: interrupted; no output was written", file=sys.stderr)
+            print(_interrupted(sigint.written), file=sys.stderr)
             return 130
+        except (UsageError, SceneError, OutputError, InputError) as e:
+            if sigint.interrupted:
+                print(_interrupted(sigint.written), file=sys.stderr)
+                return 130
+            one_line = str(e).replace("\r", "\\r").replace("\n", "\\n")   # a path or key may hold a newline
+            print(f"qjulia: error: {one_line}", file=sys.stderr)
+            return 2
         except SystemExit as e:  # --help / --version
             return int(e.code or 0)
-
-
+        except Exception:
+            # after a SIGINT, a failure is its echo (compiled code that met the interrupt and
+            # returned a broken result: SystemError); the user asked to stop
+            if sigint.interrupted:
+                print(_interrupted(sigint.written), file=sys.stderr)
+                return 130
+            raise

@@ -14,15 +14,19 @@ Every file qjulia creates goes through :class:`OutputSet`; :func:`write_atomic` 
    as it was;
 3. takes an exclusive ``fcntl.flock`` on a lock file next to each target (``.NAME.lock``, in
    sorted order), so two writers of one path commit one after the other, never interleaved;
-4. with SIGINT, SIGTERM and SIGHUP held, renames the parts into place in the order they were
-   added (add a sidecar last: a new sidecar then never sits beside an old data file). If a
-   rename fails, the parts already renamed are put back from hard-link backups. Held signals
-   are delivered after the renames: SIGINT as :class:`InterruptedAfterCommit` (a
-   KeyboardInterrupt that says the set was written), the others to their previous handlers;
-5. fsyncs the directories and removes its lock files and backups.
+4. holds SIGINT, SIGTERM and SIGHUP, and stops (KeyboardInterrupt, nothing renamed) if a
+   SIGINT came meanwhile or was recorded by :mod:`qjulia.io.interrupt` at any time before
+   (its KeyboardInterrupt may have been lost on the way: see that module);
+5. renames the parts into place in the order they were added (add a sidecar last: a new
+   sidecar then never sits beside an old data file). If a rename fails, the parts already
+   renamed are put back from hard-link backups;
+6. fsyncs the directories and removes its temporary files, lock files and backups, signals
+   still held (a second Ctrl-C cannot leave a temporary file). Held signals are delivered
+   after that: SIGINT as :class:`InterruptedAfterCommit` (a KeyboardInterrupt that says the
+   set was written), the others to their previous handlers.
 
 OSErrors (a full disk, an I/O error) become :class:`OutputError` with a one-line message.
-What it cannot promise: a power cut or SIGKILL between two renames of step 4 can leave some
+What it cannot promise: a power cut or SIGKILL between two renames of step 5 can leave some
 parts new and some old. A sidecar records its data file's size and SHA-256
 (:func:`file_record`), so a reader detects such a pair with :func:`check_file_record`. A lock
 file left by a killed writer is empty and harmless; the next writer of that path removes it.
@@ -43,6 +47,8 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+
+from . import interrupt
 
 __all__ = ["OutputError", "InputError", "InterruptedAfterCommit", "OutputSet", "check_output_path",
            "check_outputs", "write_atomic", "write_json", "json_bytes", "file_record", "check_file_record",
@@ -209,6 +215,7 @@ class OutputSet:
         return file_record(self._bytes[Path(path)])
 
     def commit(self) -> list[Path]:
+        interrupt.check()   # a SIGINT already came (qjulia.io.interrupt): nothing to write
         parts = self._parts
         for q in parts:   # again: the file system may have changed since add()
             check_output_path(q.path, q.allowed)
@@ -219,17 +226,21 @@ class OutputSet:
         held = _HeldSignals()
         current = parts[0].path if parts else None
         try:
-            for q in parts:
-                current = q.path
-                data = q.data() if callable(q.data) else q.data
-                # a bytearray (the mesh encoders' output buffer) is written as it is: bytes()
-                # would copy it (410 MB for an 8 M-face STL)
-                self._bytes[q.path] = data if isinstance(data, (bytes, bytearray)) else bytes(data)
-                q.tmp = _write_temp(q.target, self._bytes[q.path])
-            for t in sorted({q.target for q in parts}, key=str):
-                current = t
-                locks.append(_lock(t))
-            with held:
+            try:
+                for q in parts:
+                    current = q.path
+                    data = q.data() if callable(q.data) else q.data
+                    # a bytearray (the mesh encoders' output buffer) is written as it is: bytes()
+                    # would copy it (410 MB for an 8 M-face STL)
+                    self._bytes[q.path] = data if isinstance(data, (bytes, bytearray)) else bytes(data)
+                    q.tmp = _write_temp(q.target, self._bytes[q.path])
+                for t in sorted({q.target for q in parts}, key=str):
+                    current = t
+                    locks.append(_lock(t))
+                held.hold()
+                # the last moment to stop: a SIGINT recorded before now (its KeyboardInterrupt
+                # may have been lost on the way) or held since hold() stops the set unwritten
+                held.stop_if_interrupted()
                 for q in parts:
                     current = q.path
                     q.existed = q.target.exists()
@@ -246,20 +257,30 @@ class OutputSet:
                     _roll_back(done)
                     raise
                 _sync_dirs({q.target.parent for q in parts})
-        except OSError as e:
-            kept = ("the previous files are kept" if any(q.target.exists() for q in parts if q.target)
-                    else "nothing was written")
-            raise OutputError(f"{current}: cannot write ({e.strerror or e}); {kept}") from None
-        finally:
-            for q in parts:
-                for name in (q.tmp, q.backup):
-                    if name is not None:
-                        _unlink(name)
-                q.tmp = q.backup = None
-            for fd, lp in reversed(locks):
-                _unlock(fd, lp)
-        held.deliver([q.path for q in parts])
-        return [q.path for q in parts]
+            except OSError as e:
+                kept = ("the previous files are kept" if any(q.target.exists() for q in parts if q.target)
+                        else "nothing was written")
+                raise OutputError(f"{current}: cannot write ({e.strerror or e}); {kept}") from None
+            finally:
+                try:
+                    held.hold()   # a second Ctrl-C must not stop the clean-up half-way
+                finally:
+                    for q in parts:
+                        for name in (q.tmp, q.backup):
+                            if name is not None:
+                                _unlink(name)
+                        q.tmp = q.backup = None
+                    for fd, lp in reversed(locks):
+                        _unlock(fd, lp)
+        except BaseException:
+            held.release()
+            held.deliver_others()
+            raise
+        held.release()
+        written = [q.path for q in parts]
+        interrupt.note_written(written)
+        held.deliver(written)
+        return written
 
 
 def _write_temp(target: Path, data: bytes) -> str:
@@ -373,30 +394,60 @@ def _unlink(name) -> None:
 
 
 class _HeldSignals:
-    """Defer HELD_SIGNALS while inside (main thread only: Python runs signal handlers there)."""
+    """HELD_SIGNALS deferred from :meth:`hold` to :meth:`release` (main thread only: Python runs
+    signal handlers there; an ignored signal stays ignored)."""
 
-    def __enter__(self):
-        self.pending, self.old = [], {}
-        if threading.current_thread() is threading.main_thread():
-            for s in HELD_SIGNALS:
-                old = signal.getsignal(s)
-                if old is not None:   # None: a handler installed outside Python; leave it
-                    self.old[s] = signal.signal(s, self._defer)
-        return self
+    def __init__(self):
+        self.pending: list[int] = []
+        self.old: dict = {}
+        self.prev: dict = {}
+
+    def hold(self) -> None:
+        if self.old or threading.current_thread() is not threading.main_thread():
+            return
+        for s in HELD_SIGNALS:
+            old = signal.getsignal(s)
+            if old is not None and old is not signal.SIG_IGN:   # None: a handler installed outside Python
+                self.old[s] = signal.signal(s, self._defer)
+        self.prev = dict(self.old)
 
     def _defer(self, signum, frame):
         self.pending.append(signum)
+        if signum == signal.SIGINT:
+            interrupt.record()
 
-    def __exit__(self, *exc):
+    def release(self) -> None:
         for s, h in self.old.items():
             signal.signal(s, h)
-        return False
+        self.old = {}
+
+    def _raises(self, s) -> bool:
+        """Whether signal s, held, would have raised KeyboardInterrupt."""
+        h = self.prev.get(s)
+        return s == signal.SIGINT and (h is signal.default_int_handler or interrupt.is_sigint_handler(h))
+
+    def stop_if_interrupted(self) -> None:
+        """KeyboardInterrupt when a SIGINT was recorded (:func:`qjulia.io.interrupt.check`) or
+        came since :meth:`hold` and would have raised one."""
+        if any(self._raises(s) for s in self.pending):
+            self.pending = [s for s in self.pending if s != signal.SIGINT]
+            raise KeyboardInterrupt
+        interrupt.check()
 
     def deliver(self, written) -> None:
+        """After a complete commit: a held SIGINT as :class:`InterruptedAfterCommit`, the
+        other signals to their handlers."""
         for s in dict.fromkeys(self.pending):
-            if self.old.get(s) is signal.default_int_handler:
+            if self._raises(s):
                 raise InterruptedAfterCommit(written)
             signal.raise_signal(s)
+
+    def deliver_others(self) -> None:
+        """After a failed commit (its exception on the way out): the held signals other than a
+        SIGINT that would only raise KeyboardInterrupt again, to their handlers."""
+        for s in dict.fromkeys(self.pending):
+            if not self._raises(s):
+                signal.raise_signal(s)
 
 
 # ----------------------------------------------------------------------------
