@@ -70,6 +70,7 @@ T_PFLAGS = "tests/cli/test_print_flags.py"
 T_SIMPLIFY = "tests/meshing/test_simplify.py"
 T_CUT = "tests/validate/test_cut_plane.py"
 T_INT = "tests/cli/test_interrupt.py"
+T_CPROG = "tests/cli/test_progress_cli.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -280,8 +281,16 @@ MUTANTS = [
            '    out, *js = check_outputs((path, tuple(MESH_FORMATS)), (json, (".json",)))',
            (T_ROBUST, "-k", "sidecar_path")),
     Mutant("progress: compile events not counted", "qjulia/io/progress.py",
-           "            if self.depth == 1:\n                fn", "            if self.depth == -1:\n                fn",
+           "            def on_end(self, ev):\n                tally.ended()", "            def on_end(self, ev):\n                pass",
            (T_PROGRESS, "-k", "compil")),
+    Mutant("progress: compile time counted in the running phase", "qjulia/io/progress.py",
+           "            self.current.compile_s += seconds", "            pass", (T_PROGRESS, "-k", "slow_compile")),
+    Mutant("progress: the compile line at every compilation", "qjulia/io/progress.py",
+           "        if not self._said_compiling:\n            self._said_compiling = True\n            self.on_compiling(kernel)",
+           "        if True:\n            self._said_compiling = True\n            self.on_compiling(kernel)",
+           (T_PROGRESS, "-k", "slow_compile")),
+    Mutant("progress: a compile line with no compilation", "qjulia/io/progress.py",
+           "        if not self._closed and self.compiled:", "        if not self._closed:", (T_CPROG, "-k", "warm")),
     Mutant("progress: trace phase not over the rays", "qjulia/rendering/pipeline.py",
            'progress=rep.phase("trace", total=dirs.shape[0] * dirs.shape[1], unit="ray"),',
            'progress=None,', (T_PROGRESS, "-k", "trace_over")),

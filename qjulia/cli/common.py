@@ -271,27 +271,44 @@ def add_quiet(p: argparse.ArgumentParser) -> None:
 
 class TqdmReporter(Reporter):
     """One tqdm bar on stderr per phase, over the phase's units (a timer for phases
-    without units); a compile phase gets its own bar while its phase waits."""
+    without units), its notes as the bar's postfix; a numba compilation gets a bar of its own
+    while it runs (over the kernels) and one line for all of them at the end."""
+
+    heartbeat_s = 1.0   # the bars' clocks tick while a phase waits for its first unit
 
     def __init__(self, label: str):
         super().__init__()
         self.label = label
         self.bars = {}
+        self.compile_bar = None
 
     def on_start(self, ph) -> None:
         from tqdm import tqdm
+        self._compile_done()
         kw = {"bar_format": "{desc}: {elapsed}"} if ph.unit is None else {"unit": f" {ph.unit}"}
         self.bars[id(ph)] = tqdm(total=ph.total, desc=f"{self.label} {ph.name}", file=sys.stderr, leave=True,
                                  dynamic_ncols=True, **kw)
 
     def on_update(self, ph) -> None:
+        self._compile_done()
         bar = self.bars.get(id(ph))
         if bar is not None:
             if ph.total != bar.total:
                 bar.total = ph.total
             bar.update(ph.done - bar.n)
 
+    def on_note(self, ph, text: str) -> None:
+        bar = self.bars.get(id(ph))
+        if bar is not None:
+            bar.set_postfix_str(text)
+
+    def on_heartbeat(self, ph) -> None:
+        bar = self.bars.get(id(ph))
+        if bar is not None:
+            bar.refresh()
+
     def on_end(self, ph) -> None:
+        self._compile_done()
         bar = self.bars.pop(id(ph), None)
         if bar is not None:
             bar.total, bar.n = ph.total, ph.done
@@ -299,16 +316,38 @@ class TqdmReporter(Reporter):
             bar.close()
 
     def on_abandon(self, ph) -> None:
+        self._compile_done()
         bar = self.bars.pop(id(ph), None)
         if bar is not None:
             bar.close()
+
+    def compile_started(self, kernel: str) -> None:
+        super().compile_started(kernel)
+        if self.compile_bar is None:
+            from tqdm import tqdm
+            self.compile_bar = tqdm(total=None, desc=f"{self.label} compile", unit=" kernel", file=sys.stderr,
+                                    leave=False, dynamic_ncols=True)
+
+    def on_compile(self, kernels: int) -> None:
+        if self.compile_bar is not None:
+            self.compile_bar.update(1)
+
+    def on_compiled(self, kernels: int, seconds: float) -> None:
+        from tqdm import tqdm
+        tqdm.write(f"{self.label} compile: {kernels} kernel{'s' if kernels != 1 else ''} in {seconds:.2f} s "
+                   "(the first run: numba caches them for later runs)", file=sys.stderr)
+
+    def _compile_done(self) -> None:
+        if self.compile_bar is not None:
+            self.compile_bar.close()
+            self.compile_bar = None
 
 
 @contextmanager
 def progress_for(args, label: str):
     """The reporter a subcommand hands to the stages: nothing with --quiet, tqdm bars when
-    stderr is a terminal, else one logged line per phase; numba compilations show as a
-    "compile" phase. Phases still running when the block fails are dropped."""
+    stderr is a terminal, else one logged line per phase; numba compilations are said once
+    (qjulia.io.progress). A phase still running when the block fails is dropped."""
     if getattr(args, "quiet", False):
         rep = Reporter()
     elif sys.stderr.isatty():
@@ -318,8 +357,10 @@ def progress_for(args, label: str):
     try:
         with watch_compiles(rep):
             yield rep
-    finally:
+    except BaseException:
         rep.abandon()
+        raise
+    rep.close()
 
 
 def parse_size(text: str, name: str, lo: int = 1, hi: int = 32768) -> tuple[int, int]:

@@ -20,9 +20,9 @@ import time
 
 import numpy as np
 
-from ..io.progress import Reporter, reporter
+from ..io.progress import Reporter, phase_clock, reporter
 from ..meshing import repair
-from ..meshing.pipeline import (MeshResult, cut_flat_base, mesh_colors, mesh_grid, mesh_setup, phase_clock,
+from ..meshing.pipeline import (MeshResult, cut_flat_base, mesh_colors, mesh_grid, mesh_setup,
                                 print_reports,
                                 to_print_mm)
 from ..meshing.sampling import line_spacing

@@ -62,6 +62,7 @@ from numba import get_num_threads, njit, prange
 from numba.core import types
 from numba.extending import intrinsic
 
+from ..io.progress import Reporter, compile_tally, watch_compiles
 from .grid_kernels import jump_target
 from .kernels import sphere_interval
 from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
@@ -1303,8 +1304,6 @@ def march_lines(starts, axis, lo, h, n, level, nudge, step_scale, near, P, out_e
 
 #: the logger of the compile phase (INFO records; the CLI shows them on stderr)
 log = logging.getLogger("qjulia.compile")
-#: seconds a kernel load may take before it is announced as a compile
-ANNOUNCE_AFTER_S = 0.5
 
 
 def _prime(kind: str, q3: bool) -> None:
@@ -1353,9 +1352,10 @@ def ensure_compiled(kinds, q3: bool) -> float:
     on-disk cache, or compile them on the first run (tens of seconds). Returns the
     seconds spent (0 when already loaded in this process).
 
-    A load that takes over ANNOUNCE_AFTER_S is a compile: it is announced on the
-    ``qjulia.compile`` logger (INFO) while it runs, and its duration when it ends,
-    so a first run shows a compile phase instead of silence.
+    A compilation is told by numba's own compile events (sent only for a kernel that is not
+    in its cache), never guessed from the time a load takes: the first one is announced on
+    the ``qjulia.compile`` logger (INFO) when it starts, and the count and seconds when the
+    load ends; a load from the cache is silent however long it takes.
     """
     with _READY_LOCK:
         todo = [k for k in kinds if (k, q3) not in _READY]
@@ -1363,22 +1363,21 @@ def ensure_compiled(kinds, q3: bool) -> float:
             return 0.0
         t0 = time.perf_counter()
         _numba_ready()  # numba's own first-use setup (~0.4 s, cached or not) is not a compile
-        announced = []
-
-        def announce():
-            announced.append(True)
-            log.info("compiling the numba kernels (first run; they are cached for later runs) ...")
-
-        timer = threading.Timer(ANNOUNCE_AFTER_S, announce)
-        timer.daemon = True
-        timer.start()
-        try:
+        tally = compile_tally()
+        k0 = tally.kernels
+        with watch_compiles(_Announce()):
             for k in todo:
                 _prime(k, q3)
                 _READY.add((k, q3))
-        finally:
-            timer.cancel()
         dt = time.perf_counter() - t0
-        if announced:
-            log.info("compiled the numba kernels in %.1f s", dt)
+        n = tally.kernels - k0
+        if n:
+            log.info("compiled %d numba kernel%s in %.1f s", n, "s" if n > 1 else "", dt)
         return dt
+
+
+class _Announce(Reporter):
+    """Says on the ``qjulia.compile`` logger, once, that numba has started compiling."""
+
+    def on_compiling(self, kernel: str) -> None:
+        log.info("compiling the numba kernels (first run; they are cached for later runs) ...")

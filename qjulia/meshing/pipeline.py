@@ -19,7 +19,7 @@ import numpy as np
 from ..fractal.classify import is_dust
 from ..fractal.params import pack_julia
 from ..io.files import InputError, OutputSet, check_file_record, check_outputs, read_json
-from ..io.progress import Reporter, reporter
+from ..io.progress import Reporter, compile_tally, phase_clock, reporter
 from ..march.detail import resolve_iterations
 from ..march.palette import orbit_colors
 from ..march.tracer import point_values
@@ -30,7 +30,7 @@ from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import NUDGE, Grid, sample_dense, sample_sparse
 
 __all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar", "output_paths", "read_sidecar", "check_grid",
-           "print_reports", "vertex_colors", "mesh_setup", "cut_flat_base", "to_print_mm", "phase_clock",
+           "print_reports", "vertex_colors", "mesh_setup", "cut_flat_base", "to_print_mm",
            "mesh_colors"]
 
 log = logging.getLogger(__name__)
@@ -69,19 +69,24 @@ class MeshResult:
         in 3MF, GLB and PLY; the float32 vertices the manifold gate checked), its JSON sidecar
         PATH.json (see :func:`sidecar`) that ``qjulia validate`` reads, and with json the
         stats alone there, as one output set (:class:`qjulia.io.files.OutputSet`: all written
-        or none; the sidecar renamed last). stats["phase_s"]["write"] gets the write's seconds.
+        or none; the sidecar renamed last). stats["phase_s"]["write"] gets the write's seconds
+        (and ["compile"] the seconds numba spent compiling the writers, on a first run).
         Raises qjulia.io.files.OutputError for a bad path before writing anything.
         progress: a phase "write" over the files. extra: more (path, bytes) files of the same
         command (a preview image) committed in the same set."""
         out, side, js = output_paths(path, json)
         rep = reporter(progress)
-        t0 = time.perf_counter()
+        tally = compile_tally()
+        t0, c0 = time.perf_counter(), tally.seconds
         ph = rep.phase("write", total=3 if js else 2, unit="file")
         tx = OutputSet()
         v = self.vertices_f32 if self.vertices_f32 is not None else self.vertices
         tx.add(out, encode_mesh(out.suffix, v, self.faces, self.colors), allowed=tuple(MESH_FORMATS))
         ph.advance()
-        self.stats.setdefault("phase_s", {})["write"] = time.perf_counter() - t0
+        ps = self.stats.setdefault("phase_s", {})
+        dc = tally.seconds - c0   # the writers' kernels compiled on a first run: not write time
+        ps["write"] = max(0.0, time.perf_counter() - t0 - dc)
+        ps["compile"] = ps.get("compile", 0.0) + dc
         for p, data in extra:
             tx.add(p, data)
         if js is not None:
@@ -205,19 +210,6 @@ def to_print_mm(v: np.ndarray, size_mm: float) -> tuple[np.ndarray, float, np.nd
     vm = v * scale
     vm += offset
     return vm, scale, offset
-
-
-def phase_clock(start: float):
-    """(phase seconds dict, lap): lap(name) adds the seconds since the previous lap (or since
-    start, a time.perf_counter() value) to phase[name]."""
-    phase: dict[str, float] = {}
-    clock = [start]
-
-    def lap(name: str) -> None:
-        now = time.perf_counter()
-        phase[name] = phase.get(name, 0.0) + now - clock[0]
-        clock[0] = now
-    return phase, lap
 
 
 def _peak_rss_mb() -> float:
@@ -366,7 +358,8 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     stats["phase_s"]: seconds per phase (detail: the iterations probe; sample,
     extract (marching cubes), weld, clean, thicken, simplify (with its error
     measurement), base, hollow, check (the export gate), report (thickness, bed contact,
-    shells), colors; save adds write).
+    shells), colors; save adds write), none of them counting numba compilation: that is
+    phase_s["compile"] (a first run's; 0 once numba has the kernels cached).
     """
     rep = reporter(progress)
     tic = time.perf_counter()
@@ -405,7 +398,7 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
         vi, fi = weld_blocks(vb, fb, bd, n)
         del vb, fb, bd
         lap("weld")
-    t_sample = time.perf_counter() - tic - phase["detail"]
+    t_sample = phase["sample"] + phase["extract"] + phase["weld"]   # (no compilation)
     if fi.shape[0] == 0:
         raise repair.MeshError(f"no surface in bounds (half-size {grid.n * grid.h / 2:.4g}, level {level:.4g}): "
                                "the field has one sign everywhere")

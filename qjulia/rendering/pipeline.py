@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io.files import OutputSet, check_outputs, json_bytes
-from ..io.progress import Reporter, reporter
+from ..io.progress import Reporter, compile_tally, reporter
 from ..march.camera import PinholeCamera
 from ..march.detail import resolve_iterations
 from ..march.framing import frame_scene
@@ -175,8 +175,9 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
            iterations: int | None = None, window: tuple[int, int, int, int] | None = None,
            stats: ImageStats | None = None) -> RenderResult:
     """Render the scene. Returns image, hits, stats and the scene as rendered (timing
-    excludes loading or, the first run, compiling the numba kernels: stats["kernel_load_s"];
-    the framing and auto-detail probes are recorded in stats).
+    excludes loading or, the first run, compiling the numba kernels: stats["kernel_load_s"]
+    for the load before the trace, stats["compile_s"] for every compilation numba did in the
+    call; the framing and auto-detail probes are recorded in stats).
     progress: phases (frame), (detail), trace (rays), shade (samples) (qjulia.io.progress).
 
     window (row0, row1, col0, col1): render only those pixels of the image (a tile), with
@@ -185,6 +186,8 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     camera.distance: the framing is the whole image's). Without a window the stats come
     from this image (given stats are used as they are)."""
     rep = reporter(progress)
+    tally = compile_tally()
+    c_start = tally.seconds
     t_load = prepare(scene.julia, scene.render, backend=backend)
     if window is not None and (stats is None or scene.camera.distance == "auto"):
         raise ValueError("a window of an image needs the framed scene and the whole image's ImageStats")
@@ -206,7 +209,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     s = stats_stride(rs.width, rs.height, n)
     if stats is None and s > 1 and rs.normals == "central":   # the normals' step first
         stats = image_stats(scene, iterations=it, backend=backend)
-    t0 = time.perf_counter()
+    t0, compile0 = time.perf_counter(), tally.seconds
     dirs = cam.rays(n) if window is None else cam.rays(n, rows=np.arange(r0 * n, r1 * n),
                                                        cols=np.arange(c0 * n, c1 * n))
     hits, P = trace(cam, scene.julia, rs, ssaa=n, backend=backend, iterations=it, dirs=dirs,
@@ -229,7 +232,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     if rs.transparent:
         img = np.concatenate([img, alpha[..., None]], axis=-1)
     rep.end()
-    elapsed = time.perf_counter() - t0
+    elapsed = max(0.0, time.perf_counter() - t0 - (tally.seconds - compile0))   # work, not compilation
     stats_out = {
         "elapsed_s": elapsed,
         "width": rs.width,
@@ -247,6 +250,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
         "camera": {"position": [float(x) for x in cam.position], "distance": float(np.linalg.norm(cam.position - np.asarray(scene.camera.look_at))),
                    "fov": cam.fov},
         "kernel_load_s": t_load,
+        "compile_s": tally.seconds - c_start,
     }
     if window is not None:
         stats_out["window"] = [int(x) for x in (r0, r1, c0, c1)]

@@ -185,24 +185,35 @@ def test_task_layout_covers_every_job_once(m, seg, nt):
     assert sorted(seen) == list(range(m))
 
 
-def test_ensure_compiled_announces_a_slow_load(monkeypatch, caplog):
-    """A load that outlasts ANNOUNCE_AFTER_S is announced while it runs and timed when done;
-    a fast one is silent."""
+def test_ensure_compiled_announces_a_compile_not_a_slow_load(monkeypatch, caplog):
+    """A load in which numba really compiles (its compile events) is announced when the first
+    compilation starts and counted and timed when done; a load that is only slow (a busy
+    machine, a cold disk) is silent: the announcement is never a guess from the time."""
     import time
+
+    import numba
     calls = []
-    monkeypatch.setattr(KP, "_prime", lambda kind, q3: (calls.append(kind), time.sleep(0.3)))
-    monkeypatch.setattr(KP, "ANNOUNCE_AFTER_S", 0.05)
+
+    @numba.njit(cache=False)
+    def fresh(x):
+        return x + 1.0
+
+    def compiling(kind, q3):
+        calls.append(kind)
+        fresh(1.0) if kind == "trace" else None     # the first call compiles it
+    monkeypatch.setattr(KP, "_prime", compiling)
     monkeypatch.setattr(KP, "_READY", set())
     with caplog.at_level(logging.INFO, logger="qjulia.compile"):
-        dt = KP.ensure_compiled(("trace", "shadow"), False)
+        KP.ensure_compiled(("trace", "shadow"), False)
         assert KP.ensure_compiled(("trace",), False) == 0.0        # loaded: nothing to do
     msgs = [r.getMessage() for r in caplog.records if r.name == "qjulia.compile"]
-    assert calls == ["trace", "shadow"] and dt >= 0.6
-    assert msgs[0].startswith("compiling the numba kernels") and msgs[-1].startswith("compiled")
-    monkeypatch.setattr(KP, "_prime", lambda kind, q3: None)
+    assert calls == ["trace", "shadow"]
+    assert len(msgs) == 2 and msgs[0].startswith("compiling the numba kernels") and \
+        msgs[1].startswith("compiled 1 numba kernel in "), msgs
+    monkeypatch.setattr(KP, "_prime", lambda kind, q3: time.sleep(0.8))     # slow, nothing compiled
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="qjulia.compile"):
-        KP.ensure_compiled(("points",), True)
+        assert KP.ensure_compiled(("points",), True) >= 0.8
     assert not [r for r in caplog.records if r.name == "qjulia.compile"]
 
 

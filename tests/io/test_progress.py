@@ -1,6 +1,7 @@
-"""Phase-by-phase progress (qjulia.io.progress): the reporter's bookkeeping, the compile phase
-from numba's events, and the stage pipelines reporting their real phases over real units
-(every unit counted once, phases back to back, covering the job's time)."""
+"""Phase-by-phase progress (qjulia.io.progress): the reporter's bookkeeping, numba's compilations
+(counted from its events, said once, kept out of the phase times), the heartbeat of a long
+phase, and the stage pipelines reporting their real phases over real units (every unit counted
+once, phases back to back, covering the job's time)."""
 import logging
 import time
 
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from qjulia import Scene, mesh, render
-from qjulia.io.progress import LogReporter, Reporter, reporter, watch_compiles
+from qjulia.io.progress import LogReporter, Prefixed, Reporter, reporter, watch_compiles
 from qjulia.scene import Julia, MeshSettings, RenderSettings
 
 
@@ -81,41 +82,113 @@ def test_log_reporter_writes_one_line_per_finished_phase(caplog):
     assert msgs[3].startswith("mesh: colors: 3 vertices in ")
 
 
-def test_a_numba_compilation_is_a_compile_phase_nested_in_the_running_one():
-    """A kernel that numba really compiles opens a compile phase (1 kernel) under the running
-    phase; the next update of that phase ends it; calling the compiled kernel again is no
-    compilation and opens nothing."""
+def fake_compile(seconds: float, name: str = "slow_kernel") -> None:
+    """A compilation as numba announces it (its "numba:compile" events, through numba's own
+    event API), taking `seconds`: a slow compile step without compiling anything."""
+    from numba.core import event
+    with event.trigger_event("numba:compile", data={"dispatcher": None, "args": (), "return_type": None}):
+        time.sleep(seconds)
+
+
+def test_a_numba_compilation_is_counted_and_kept_out_of_the_phase_time():
+    """A kernel that numba really compiles is counted (once, with a kernel it calls compiled
+    inside it), opens no phase of its own, and its seconds go to times["compile"], not to the
+    phase that called it; calling it again compiles nothing."""
+    @numba.njit(cache=False)
+    def inner(x):
+        return x * 2.0
+
     @numba.njit(cache=False)
     def fresh(x):
-        return x * 2.0 + 1.0
+        return inner(x) + 1.0
 
     rep = Recording()
     with watch_compiles(rep):
+        t0 = time.perf_counter()
         ph = rep.phase("sample", total=2, unit="sub-block")
         assert fresh(1.5) == 4.0
         ph(1)
         assert fresh(2.5) == 6.0
         ph(2)
         rep.end()
-    nested = [e for e in rep.events if e[1] == "compile"]
-    assert [(e[0], e[2]) for e in nested] == [("start", 1), ("update", 1), ("end", 1)]
-    assert nested[-1][3] == 1                         # one kernel
-    order = [(e[0], e[1]) for e in rep.events]
-    assert order.index(("end", "compile")) < order.index(("update", "sample"))
-    assert rep.times["compile"] > 0
+        wall = time.perf_counter() - t0
+    assert [e[1] for e in rep.events if e[0] == "start"] == ["sample"]      # no compile phase
+    assert rep.compiled == 1 and rep.times["compile"] > 0
+    assert rep.times["sample"] <= wall - rep.times["compile"] + 1e-6
 
 
-def test_a_compilation_before_any_phase_is_a_phase_of_its_own():
-    @numba.njit(cache=False)
-    def fresh2(x):
-        return x - 1.0
-
-    rep = Recording()
-    with watch_compiles(rep):
-        fresh2(1.0)
-        rep.phase("trace", total=1, unit="ray")(1)
+def test_a_slow_compile_is_not_phase_time_and_is_said_once(caplog):
+    """Three compilations, 0.3 s each, in two phases: the phases' times leave them out, the
+    log says once that numba compiles (when the first starts) and once, at close, all three
+    with their seconds; nothing says "compile" before."""
+    rep = LogReporter("mesh")
+    with caplog.at_level(logging.INFO, logger="qjulia.progress"), watch_compiles(rep):
+        rep.phase("sample", total=1, unit="sub-block")
+        fake_compile(0.3)
+        fake_compile(0.3)
+        rep.phase("clean", total=1, unit="face")
+        fake_compile(0.3)
         rep.end()
-    assert [(e[1], e[2]) for e in rep.ended()] == [("compile", 0), ("trace", 0)]
+        before_close = [r.getMessage() for r in caplog.records]
+        rep.close()
+        rep.close()                                   # once, however often it is closed
+    msgs = [r.getMessage() for r in caplog.records]
+    assert [m for m in before_close if "compile" in m] == [
+        "mesh: compile: compiling the numba kernels (first run; they are cached for later runs) ..."]
+    done = [m for m in msgs if m.startswith("mesh: compile: 3 kernels in ")]
+    assert len(done) == 1 and len([m for m in msgs if "compile" in m]) == 2, msgs
+    assert float(done[0].split(" in ")[1].split(" s")[0]) >= 0.9
+    assert rep.times["sample"] < 0.3 and rep.times["clean"] < 0.3 and rep.times["compile"] >= 0.9
+    line = next(m for m in msgs if m.startswith("mesh: sample: "))
+    assert float(line.split(" in ")[1].split(" s")[0]) < 0.3
+
+
+def test_the_phase_clock_leaves_compilation_out():
+    """phase_clock (a job's phase_s): a lap with a 0.3 s compilation in it counts the rest;
+    the compilation is phase["compile"]."""
+    from qjulia.io.progress import phase_clock
+    phase, lap = phase_clock(time.perf_counter())
+    fake_compile(0.3)
+    lap("sample")
+    time.sleep(0.05)
+    lap("clean")
+    assert phase["sample"] < 0.1 and 0.05 <= phase["clean"] < 0.3 and phase["compile"] >= 0.3
+
+
+def test_no_compile_no_compile_line(caplog):
+    """A job in which numba compiles nothing (its cache was warm) says nothing of compiling."""
+    rep = LogReporter("render")
+    with caplog.at_level(logging.INFO, logger="qjulia.progress"), watch_compiles(rep):
+        rep.phase("trace", total=1, unit="ray")(1)
+        rep.close()
+    msgs = [r.getMessage() for r in caplog.records]
+    assert len(msgs) == 1 and not any("compile" in m or "first run" in m for m in msgs)
+
+
+def test_a_long_phase_gets_a_heartbeat_line(caplog, monkeypatch):
+    """A phase that runs longer than heartbeat_s without a line gets one saying how far it is
+    (from a helper thread: the phase need not report anything); a short job gets none."""
+    monkeypatch.setattr(LogReporter, "heartbeat_s", 0.1)
+    rep = LogReporter("mesh")
+    with caplog.at_level(logging.INFO, logger="qjulia.progress"):
+        ph = rep.phase("brick", total=8, unit="brick")
+        ph(3)
+        time.sleep(0.5)
+        rep.phase("stitch", total=1, unit="brick")
+        rep.close()
+    msgs = [r.getMessage() for r in caplog.records]
+    beats = [m for m in msgs if m.startswith("mesh: brick: 3/8 bricks (38%) so far, ")]
+    assert beats and msgs.index(beats[0]) < msgs.index(next(m for m in msgs if m.startswith("mesh: brick: 8 bricks")))
+
+
+def test_a_prefixed_reporter_names_the_sub_jobs_phases():
+    rep = Recording()
+    sub = Prefixed(rep, "reference")
+    assert reporter(sub) is sub
+    sub.phase("trace", total=2, unit="ray")(2)
+    sub.phase("shade", total=2, unit="sample")
+    sub.end()
+    assert [e[1] for e in rep.ended()] == ["reference trace", "reference shade"]
 
 
 SCENE = Scene(julia=Julia(c=(-0.2, 0.8, 0, 0), iterations=8), mesh=MeshSettings(resolution=64),
@@ -175,7 +248,7 @@ def test_log_reporter_announces_a_compile_before_it_runs(caplog):
     with caplog.at_level(logging.INFO, logger="qjulia.progress"):
         rep.compile_started("trace_rays")
         started = [r.getMessage() for r in caplog.records]
-        rep.compile_finished()
-        rep.end()
+        rep.compile_finished(0.5)
+        rep.close()
     assert started and "compiling the numba kernels" in started[0]
-    assert caplog.records[-1].getMessage().startswith("render: compile: 1 kernel in")
+    assert caplog.records[-1].getMessage().startswith("render: compile: 1 kernel in 0.50 s (first run")

@@ -1,0 +1,96 @@
+"""Progress through the command line that tells the truth (issue 24, item 6), in process with
+stderr captured (not a terminal: one logged line per phase):
+
+* numba's compilation is said once per command, with the right count and time, and its
+  seconds are kept out of the phase lines and of ``phase_s`` (a slow compile step is
+  simulated with numba's own compile events around a sleep);
+* a run that compiles nothing says nothing of compiling or of a first run.
+"""
+import json
+import re
+import time
+
+import pytest
+
+from qjulia.cli import main
+
+SCENE = "[julia]\nc = [-0.2, 0.8, 0.0, 0.0]\niterations = 8\n"
+
+
+@pytest.fixture
+def scene(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(SCENE)
+    return p
+
+
+def run(capsys, *argv):
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def fake_compile(seconds: float) -> None:
+    """A compilation as numba announces it (its "numba:compile" events, through numba's event
+    API) that takes `seconds`: a slow compile step without compiling anything."""
+    from numba.core import event
+    with event.trigger_event("numba:compile", data={"dispatcher": None, "args": (), "return_type": None}):
+        time.sleep(seconds)
+
+
+def slowed(monkeypatch, module, name, seconds):
+    """module.name, first thing, compiles for `seconds` (fake_compile)."""
+    real = getattr(module, name)
+
+    def f(*a, **k):
+        fake_compile(seconds)
+        return real(*a, **k)
+    monkeypatch.setattr(module, name, f)
+
+
+def seconds_of(err: str, phase: str) -> float:
+    m = re.search(rf"^qjulia: mesh: {phase}: .* in ([0-9.]+) s$", err, re.M)
+    assert m, err
+    return float(m.group(1))
+
+
+def test_compile_is_said_once_and_kept_out_of_the_phase_times(tmp_path, scene, capsys, monkeypatch):
+    """Two compilations of 0.8 s, in the sample and the clean phase: one line says numba
+    compiles (when the first starts), one line at the end gives the count and the seconds;
+    the phase lines and phase_s leave the compilation out, phase_s["compile"] holds it."""
+    import qjulia.meshing.pipeline as pipeline
+    import qjulia.meshing.repair as repair
+    run(capsys, "mesh", scene, "-o", tmp_path / "warm.stl", "--resolution", "48")   # numba's cache loaded
+    slowed(monkeypatch, pipeline, "sample_sparse", 0.8)
+    slowed(monkeypatch, repair, "clean", 0.8)
+    rc, _, err = run(capsys, "mesh", scene, "-o", tmp_path / "m.stl", "--resolution", "48", "--json",
+                     tmp_path / "m.json")
+    assert rc == 0, err
+    said = [line for line in err.splitlines() if "compil" in line]
+    assert said == ["qjulia: mesh: compile: compiling the numba kernels (first run; they are cached for later "
+                    "runs) ...", said[-1]], err
+    m = re.fullmatch(r"qjulia: mesh: compile: 2 kernels in ([0-9.]+) s \(first run: numba caches them for later "
+                     r"runs\)", said[-1])
+    assert m and 1.6 <= float(m.group(1)) < 3.0, said
+    assert err.splitlines().index(said[-1]) > err.splitlines().index(next(x for x in err.splitlines()
+                                                                          if x.startswith("qjulia: mesh: write:")))
+    assert seconds_of(err, "sample") < 0.8 and seconds_of(err, "clean") < 0.8
+    ph = json.loads((tmp_path / "m.json").read_text())["phase_s"]
+    assert ph["sample"] < 0.8 and ph["clean"] < 0.8 and 1.6 <= ph["compile"] < 3.0, ph
+    side = json.loads((tmp_path / "m.stl.json").read_text())["stats"]
+    assert side["phase_s"]["compile"] == ph["compile"]
+    assert side["sample_mesh_s"] < 0.8
+
+
+def test_a_warm_run_says_nothing_of_compiling(tmp_path, scene, capsys):
+    """Once numba has the kernels (loaded from its cache, or compiled by the run before), a run
+    says nothing of compiling and no "first run"."""
+    for out in ("a.stl", "b.stl"):
+        rc, _, err = run(capsys, "mesh", scene, "-o", tmp_path / out, "--resolution", "48")
+        assert rc == 0, err
+    assert "compil" not in err and "first run" not in err, err
+    assert "qjulia: mesh: sample: " in err
+    for png in ("a.png", "b.png"):
+        rc, _, err = run(capsys, "render", scene, "-o", tmp_path / png, "--size", "16x12")
+        assert rc == 0, err
+    assert "compil" not in err and "first run" not in err, err
