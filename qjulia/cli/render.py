@@ -65,10 +65,12 @@ def estimate_render_gb(width: int, height: int, ssaa: int) -> float:
     return width * height * ssaa * ssaa * RENDER_BYTES_PER_RAY / 1e9 + 0.2
 
 
-def _measure(res) -> dict:
-    """The render's errors against the finest converged reference (qjulia.validate.accuracy)."""
+def _measure(res, progress) -> dict:
+    """The render's errors against the finest converged reference (qjulia.validate.accuracy);
+    its render reports its phases to progress as "reference trace" and "reference shade"."""
+    from ..io.progress import Prefixed
     from ..validate.accuracy import RENDER_REFERENCE_LEVELS, per_pixel_hits, render_errors, render_reference
-    ref = render_reference(res.scene, len(RENDER_REFERENCE_LEVELS) - 1)
+    ref = render_reference(res.scene, len(RENDER_REFERENCE_LEVELS) - 1, progress=Prefixed(progress, "reference"))
     hit, t = per_pixel_hits(res.hits.hit, res.hits.t, res.scene.render.ssaa)
     return render_errors(res.image[..., :3], hit, t, ref)
 
@@ -128,7 +130,7 @@ def run_render(args) -> int:
         if budget is not None:
             res.stats["budget"] = budget
         if args.measure_error:
-            res.stats["measured_error"] = _measure(res)
+            res.stats["measured_error"] = _measure(res, progress)
         res.save(out, json=args.json, buffers=args.buffers, progress=progress)
     s = res.stats
     say_auto(s)

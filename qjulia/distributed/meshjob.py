@@ -135,8 +135,10 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     tc = cache if isinstance(cache, TaskCache) else TaskCache(cache, "mesh", key)
     computed = {"seed": 0, "brick": 0}
 
-    def run_tasks(fn, names, tasks, ph):
-        """Results by name: from the cache, else computed (and cached as they arrive)."""
+    def run_tasks(fn, names, tasks, ph, what):
+        """Results by name: from the cache, else computed (and cached as they arrive). In this
+        process each task says when it starts (a phase note: a long brick shows before it
+        ends); elsewhere the reporter's heartbeat shows the phase is running."""
         out = {}
         todo = []
         for name, args in zip(names, tasks):
@@ -146,7 +148,12 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
             else:
                 out[name] = r
                 ph.advance()
-        for i, r in engine.run(fn, [a for _, a in todo], names=[nm.split(".")[0] for nm, _ in todo]):
+        call = fn
+        if not engine.distributed:
+            def call(*args):
+                ph.note(f"{what} {ph.done + 1} of {ph.total} running")
+                return fn(*args)
+        for i, r in engine.run(call, [a for _, a in todo], names=[nm.split(".")[0] for nm, _ in todo]):
             name = todo[i][0]
             if tc.enabled:
                 tc.store(name, pack_arrays(r))
@@ -158,7 +165,7 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     # 1. seeds: the global line set in parts
     ph = rep.phase("seed", total=parts_n, unit="task")
     seeds_res = run_tasks(seed_task, [f"seed-{k:04d}.npz" for k in range(parts_n)],
-                          [(spec, k) for k in range(parts_n)], ph)
+                          [(spec, k) for k in range(parts_n)], ph, "seed task")
     seeds = np.unique(np.concatenate([r["keys"] for r in seeds_res.values()]))
     line_evals = int(sum(int(r["evals"]) for r in seeds_res.values()))
     boxes = np.stack([r["box"] for r in seeds_res.values()])
@@ -194,7 +201,7 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
             names.append(f"brick-{flat:07d}-{digest(ks)[:16]}.npz")
             tasks.append((spec, idx, ks))
             flats.append(flat)
-        got = run_tasks(brick_task, names, tasks, ph)
+        got = run_tasks(brick_task, names, tasks, ph, "brick")
         outgoing = []
         for name, flat in zip(names, flats):
             r = got[name]

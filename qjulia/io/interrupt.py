@@ -20,9 +20,9 @@ runs next. Two kinds of code cannot carry it to the command:
 2. raises KeyboardInterrupt at once in ordinary code; inside such a callback it returns
    instead and re-sends SIGINT to the main thread RETRY_S later, until one lands in
    ordinary code (the kernel has returned by then);
-3. :func:`check` raises KeyboardInterrupt when a SIGINT was recorded:
-   :meth:`qjulia.io.files.OutputSet.commit` calls it with its signals held, just before its
-   first rename. So a SIGINT at any moment before a commit stops it, whatever
+3. :func:`check` raises KeyboardInterrupt when a SIGINT was recorded: the progress phases call
+   it, and :meth:`qjulia.io.files.OutputSet.commit` calls it with its signals held, just
+   before its first rename. So a SIGINT at any moment before a commit stops it, whatever
    swallowed the exception on the way.
 
 A library user who never enters :func:`catch_sigint` keeps Python's handler, and

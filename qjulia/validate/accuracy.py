@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..io.progress import Reporter
 from ..march.camera import PinholeCamera
 from ..rendering.pipeline import render
 from ..scene import Scene
@@ -108,13 +109,14 @@ def _with_render(scene: Scene, **kw) -> Scene:
     return dataclasses.replace(scene, render=dataclasses.replace(scene.render, **kw))
 
 
-def render_reference(scene: Scene, level: int) -> RenderReference:
+def render_reference(scene: Scene, level: int, *, progress: Reporter | None = None) -> RenderReference:
     """The level-k reference of the scene (its camera distance must be resolved, not "auto",
-    so that every level sees the same view). Shadows, materials and size are the scene's."""
+    so that every level sees the same view). Shadows, materials and size are the scene's.
+    progress: the render's phases (trace over the rays, shade; qjulia.io.progress)."""
     eps, it, n, k = RENDER_REFERENCE_LEVELS[level]
     s = _with_render(scene, epsilon="pixel", pixel_eps=eps, ssaa=n, step_scale=k, max_steps=max(scene.render.max_steps, 20000))
     t0 = time.perf_counter()
-    res = render(s, iterations=it)
+    res = render(s, iterations=it, progress=progress)
     hit, t = per_pixel_hits(res.hits.hit, res.hits.t, n)
     cam = PinholeCamera.from_spec(s.camera, s.render.width, s.render.height)
     return RenderReference(display8(res.image)[..., :3], hit, t, cam.pixel_angle,

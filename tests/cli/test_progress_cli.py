@@ -4,10 +4,13 @@ stderr captured (not a terminal: one logged line per phase):
 * numba's compilation is said once per command, with the right count and time, and its
   seconds are kept out of the phase lines and of ``phase_s`` (a slow compile step is
   simulated with numba's own compile events around a sleep);
-* a run that compiles nothing says nothing of compiling or of a first run.
+* a run that compiles nothing says nothing of compiling or of a first run;
+* ``render --measure-error`` reports its reference render, and a bricked mesh job says which
+  brick runs (and beats while one runs long) before the first brick ends.
 """
 import json
 import re
+import sys
 import time
 
 import pytest
@@ -94,3 +97,39 @@ def test_a_warm_run_says_nothing_of_compiling(tmp_path, scene, capsys):
         rc, _, err = run(capsys, "render", scene, "-o", tmp_path / png, "--size", "16x12")
         assert rc == 0, err
     assert "compil" not in err and "first run" not in err, err
+
+
+def test_measure_error_reports_its_reference_render(tmp_path, scene, capsys):
+    """The converged reference of --measure-error (the slow part: 64 samples a pixel) reports
+    its own phases, named as the reference's."""
+    rc, out, err = run(capsys, "render", scene, "-o", tmp_path / "a.png", "--size", "16x12", "--measure-error")
+    assert rc == 0, err
+    names = [line.split(": ")[2] for line in err.splitlines() if line.startswith("qjulia: render: ")
+             and "compil" not in line]
+    assert names == ["frame", "trace", "shade", "reference trace", "reference shade", "write"], err
+    assert f"qjulia: render: reference trace: {16 * 12 * 64} rays in " in err
+    assert "measured against the converged reference" in out
+
+
+def test_a_bricked_job_shows_progress_before_its_first_brick_ends(tmp_path, scene, capsys, monkeypatch):
+    """In this process each brick says when it starts, and a brick that runs long gets
+    heartbeat lines: all before the first brick ends (here a marker on stderr)."""
+    import qjulia.distributed.meshjob as meshjob
+    from qjulia.io.progress import LogReporter
+    monkeypatch.setattr(LogReporter, "heartbeat_s", 0.2)
+    real = meshjob.brick_task
+
+    def slow_brick(*a, **k):
+        time.sleep(0.7)
+        r = real(*a, **k)
+        print("BRICK DONE", file=sys.stderr)
+        return r
+    monkeypatch.setattr(meshjob, "brick_task", slow_brick)
+    rc, _, err = run(capsys, "mesh", scene, "-o", tmp_path / "m.stl", "--resolution", "32", "--brick", "16",
+                     "--no-simplify")
+    assert rc == 0, err
+    lines = err.splitlines()
+    first_done = lines.index("BRICK DONE")
+    before = lines[:first_done]
+    assert any(re.fullmatch(r"qjulia: mesh: brick: brick 1 of \d+ running", x) for x in before), err
+    assert any(re.fullmatch(r"qjulia: mesh: brick: 0/\d+ bricks \(0%\) so far, \d+ s", x) for x in before), err
