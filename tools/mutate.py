@@ -78,6 +78,8 @@ T_DUPS = "tests/io/test_duplicate_outputs.py"
 T_SEEDS = "tests/meshing/test_seed_lines.py"
 T_RMATRIX = "tests/march/test_render_matrix.py"
 T_MMATRIX = "tests/meshing/test_mesh_matrix.py"
+T_INT = "tests/cli/test_interrupt.py"
+T_CPROG = "tests/cli/test_progress_cli.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -284,8 +286,15 @@ MUTANTS = [
     Mutant("transaction: no roll-back of renamed parts", "qjulia/io/files.py",
            "                    _roll_back(done)", "                    pass", (T_TX, "-k", "earlier_parts")),
     Mutant("transaction: signals not held over the renames", "qjulia/io/files.py",
-           "                    self.old[s] = signal.signal(s, self._defer)", "                    pass",
+           "                self.old[s] = signal.signal(s, self._defer)", "                pass",
            (T_TX, "-k", "signal_between")),
+    Mutant("transaction: a recorded SIGINT does not stop the commit", "qjulia/io/files.py",
+           "        interrupt.check()\n\n    def deliver(self, written)", "        pass\n\n    def deliver(self, written)",
+           (T_INT, "-k", "every_stage")),
+    Mutant("interrupt: KeyboardInterrupt raised inside numba's boxing callback", "qjulia/io/interrupt.py",
+           '        if code.co_name == "_numba_unpickle" and mod == "numba.core.serialize":\n            return True',
+           '        if code.co_name == "_numba_unpickle" and mod == "numba.core.serialize":\n            return False',
+           (T_INT, "-k", "every_stage")),
     Mutant("transaction: no lock", "qjulia/io/files.py",
            "            fcntl.flock(fd, fcntl.LOCK_EX)", "            pass", (T_TX, "-k", "lock_serialises")),
     Mutant("transaction: symlink replaced, not written through", "qjulia/io/files.py",
@@ -302,8 +311,21 @@ MUTANTS = [
            '    out, *js = check_outputs((path, tuple(MESH_FORMATS)), (json, (".json",)))',
            (T_ROBUST, "-k", "sidecar_path")),
     Mutant("progress: compile events not counted", "qjulia/io/progress.py",
-           "            if self.depth == 1:\n                fn", "            if self.depth == -1:\n                fn",
+           "            def on_end(self, ev):\n                tally.ended()", "            def on_end(self, ev):\n                pass",
            (T_PROGRESS, "-k", "compil")),
+    Mutant("progress: compile time counted in the running phase", "qjulia/io/progress.py",
+           "            self.current.compile_s += seconds", "            pass", (T_PROGRESS, "-k", "slow_compile")),
+    Mutant("progress: the compile line at every compilation", "qjulia/io/progress.py",
+           "        if not self._said_compiling:\n            self._said_compiling = True\n            self.on_compiling(kernel)",
+           "        if True:\n            self._said_compiling = True\n            self.on_compiling(kernel)",
+           (T_PROGRESS, "-k", "slow_compile")),
+    Mutant("progress: a compile line with no compilation", "qjulia/io/progress.py",
+           "        if not self._closed and self.compiled:", "        if not self._closed:", (T_CPROG, "-k", "warm")),
+    Mutant("progress: the reference render of --measure-error silent", "qjulia/cli/render.py",
+           'progress=Prefixed(progress, "reference"))', "progress=None)", (T_CPROG, "-k", "measure_error")),
+    Mutant("progress: bricks say nothing until one ends", "qjulia/distributed/meshjob.py",
+           '                ph.note(f"{what} {ph.done + 1} of {ph.total} running")', "                pass",
+           (T_CPROG, "-k", "bricked")),
     Mutant("progress: trace phase not over the rays", "qjulia/rendering/pipeline.py",
            'progress=rep.phase("trace", total=dirs.shape[0] * dirs.shape[1], unit="ray"),',
            'progress=None,', (T_PROGRESS, "-k", "trace_over")),
@@ -351,8 +373,9 @@ MUTANTS = [
            "    if args.colors and out.suffix.lower() not in COLOR_FORMATS:", "    if False:",
            (T_PFLAGS, "-k", "bad_print_flags")),
     Mutant("cli: interrupt exits 1", "qjulia/cli/main.py",
-           'no output was written", file=sys.stderr)\n            return 130',
-           'no output was written", file=sys.stderr)\n            return 1', (T_CLI, "-k", "interrupt")),
+           "        except KeyboardInterrupt:\n            print(_interrupted(sigint.written), file=sys.stderr)\n            return 130",
+           "        except KeyboardInterrupt:\n            print(_interrupted(sigint.written), file=sys.stderr)\n            return 1",
+           (T_CLI, "-k", "interrupt")),
     Mutant("cli: output extension not checked", "qjulia/io/files.py",
            "    if allowed is not None and p.suffix.lower() not in allowed:", "    if False:",
            (T_CLI, "-k", "bad_output")),
