@@ -36,7 +36,8 @@ EPILOG = """start here:
   qjulia animate examples/classic.toml -o turn.mp4 --frames 120   # a turntable (--workers N: on Dask)
 
 'qjulia COMMAND --help' lists a command's options, each with its default. The first run
-compiles the numerical kernels (about 10 s); later runs start at once.
+compiles the numerical kernels once (tens of CPU-seconds, said on stderr);
+later runs, whatever the scene, load them from numba's cache.
 """
 
 
