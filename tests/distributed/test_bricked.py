@@ -16,27 +16,13 @@ from qjulia.distributed.engine import InProcess, open_engine
 from qjulia.distributed.meshjob import BrickError, choose_brick, mesh_bricked
 from qjulia.meshing import repair
 from qjulia.meshing.repair import manifold_gate
-from oracles.solid import edge_defects
-from qjulia.meshing.extract import edge_keys
+from oracles.solid import canonical_mesh, edge_defects
 from qjulia.meshing.pipeline import mesh, mesh_grid
 
 N = 256
 
 
-def canonical(res, scene, n):
-    """(sorted global grid-edge keys of the vertices, faces in those keys' order, each face
-    rotated to start at its smallest index, sorted; vertices in that order, mm)."""
-    g = mesh_grid(scene, n)
-    vi = ((res.vertices - res.offset) / res.scale - g.lo) / g.h
-    k = edge_keys(vi, n)
-    assert np.unique(k).size == k.size          # one vertex per grid edge
-    o = np.argsort(k)
-    inv = np.empty_like(o)
-    inv[o] = np.arange(o.size)
-    f = inv[res.faces]
-    r = np.argmin(f, axis=1)
-    f = np.stack([f[np.arange(len(f)), (r + i) % 3] for i in range(3)], axis=1)
-    return k[o], f[np.lexsort(f.T[::-1])], res.vertices[o]
+canonical = canonical_mesh
 
 
 @pytest.fixture(scope="module")

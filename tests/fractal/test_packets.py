@@ -284,14 +284,20 @@ def test_packet_grid_field_treats_a_non_finite_de_as_inside(mode):
     subs = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)], np.int64)
     slots = np.zeros(len(subs), np.int64)
     vals = {}
-    for fault in (None, (mode, -0.5, 0.5)):
-        P = pack_julia(j, fault=fault)
-        for name, ev_fn in (("packet", KP.eval_subblocks), ("scalar", G.eval_subblocks)):
-            v = np.full((1, 2 * sb + 1, 2 * sb + 1, 2 * sb + 1), np.nan, np.float32)
-            ev = np.zeros(len(subs), np.int64)
-            ev_fn(v, origins, slots, subs, sb, lo, h, n, level, 1e-3 * h, P, ev)
-            assert not np.isnan(v).any() and ev.sum() == v.size
-            vals[fault is None, name] = v[0]
+    import numba
+    n_threads = numba.get_num_threads()
+    numba.set_num_threads(1)     # a shared sample is evaluated once unless two threads race to it
+    try:
+        for fault in (None, (mode, -0.5, 0.5)):
+            P = pack_julia(j, fault=fault)
+            for name, ev_fn in (("packet", KP.eval_subblocks), ("scalar", G.eval_subblocks)):
+                v = np.full((1, 2 * sb + 1, 2 * sb + 1, 2 * sb + 1), np.nan, np.float32)
+                ev = np.zeros(len(subs), np.int64)
+                ev_fn(v, origins, slots, subs, sb, lo, h, n, level, 1e-3 * h, P, ev)
+                assert not np.isnan(v).any() and ev.sum() == v.size
+                vals[fault is None, name] = v[0]
+    finally:
+        numba.set_num_threads(n_threads)
     x = lo[0] + (origins[0, 0] + np.arange(2 * sb + 1)) * h
     inj = (x >= -0.5) & (x <= 0.5)
     assert inj.sum() >= 4 and np.all(vals[True, "packet"] > 0)      # no fault: all outside

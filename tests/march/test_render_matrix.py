@@ -23,6 +23,7 @@ from qjulia import Scene, render
 from qjulia.march.camera import PinholeCamera
 from qjulia.march.tracer import trace
 from qjulia.rendering.image import encode_png
+from oracles.quaternion import ball_level_radius as level_radius
 
 EPS = 2e-3
 BASIS = ((0.8, 0.0, 0.0, 0.6), (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0))
@@ -30,12 +31,6 @@ SLICES = {"w0": (0.0, None), "w0.35": (0.35, None), "rotated w0.35": (0.35, BASI
 SIZES = [(21, 13), (17, 23)]
 
 
-def level_radius(level):
-    a, b = 1.0, 3.0
-    for _ in range(200):
-        m = 0.5 * (a + b)
-        a, b = (m, b) if 0.5 * m * math.log(m) < level else (a, m)
-    return 0.5 * (a + b)
 
 
 def sample_rays(cam, n):

@@ -23,19 +23,14 @@ import pytest
 from conftest import EXAMPLES
 from qjulia import Scene
 from qjulia.meshing import repair
-from qjulia.meshing.extract import edge_keys
-from qjulia.meshing.pipeline import mesh, mesh_grid, read_sidecar
+from qjulia.meshing.pipeline import mesh, read_sidecar
+from oracles.quaternion import ball_level_radius as level_radius
+from oracles.solid import canonical_mesh
 
 BASIS = ((0.8, 0.0, 0.0, 0.6), (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0))
 SLICES = {"w0": (0.0, None), "w0.35": (0.35, None), "rotated w0.35": (0.35, BASIS)}
 
 
-def level_radius(level):
-    a, b = 1.0, 3.0
-    for _ in range(200):
-        m = 0.5 * (a + b)
-        a, b = (m, b) if 0.5 * m * math.log(m) < level else (a, m)
-    return 0.5 * (a + b)
 
 
 def ball(n, slice_key="w0", size_mm=80.0, c=(0.0, 0.0, 0.0, 0.0), **mesh_kw):
@@ -140,19 +135,7 @@ def test_cli_writes_and_validates_an_upper_case_glb(tmp_path, capsys):
 # bricks
 
 def canonical(res, scene, n):
-    """(sorted grid-edge keys of the vertices, faces in that order, each rotated to start at
-    its smallest index, sorted)."""
-    g = mesh_grid(scene, n)
-    vi = ((res.vertices - res.offset) / res.scale - g.lo) / g.h
-    k = edge_keys(vi, n)
-    assert np.unique(k).size == k.size
-    o = np.argsort(k)
-    inv = np.empty_like(o)
-    inv[o] = np.arange(o.size)
-    f = inv[res.faces]
-    r = np.argmin(f, axis=1)
-    f = np.stack([f[np.arange(len(f)), (r + i) % 3] for i in range(3)], axis=1)
-    return k[o], f[np.lexsort(f.T[::-1])]
+    return canonical_mesh(res, scene, n)[:2]
 
 
 @pytest.fixture(scope="module")

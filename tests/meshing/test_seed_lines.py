@@ -21,18 +21,12 @@ import pytest
 from qjulia.fractal.params import pack_julia
 from qjulia.meshing.sampling import Grid, sample_sparse, seed_subblocks, subblocks_per_axis
 from qjulia.scene import Julia
+from oracles.quaternion import ball_level_radius as level_radius
 
 BALL = Julia(c=(0, 0, 0, 0), iterations=30, bailout=1e3)
 LEVEL = 0.05
 
 
-def level_radius(level):
-    """r with 0.5 r ln r = level (bisection)."""
-    a, b = 1.0, 3.0
-    for _ in range(200):
-        m = 0.5 * (a + b)
-        a, b = (m, b) if 0.5 * m * math.log(m) < level else (a, m)
-    return 0.5 * (a + b)
 
 
 R_L = level_radius(LEVEL)

@@ -35,3 +35,14 @@ def qnorm2(q: np.ndarray) -> np.ndarray:
     """|q|^2 of (..., 4) arrays, shape (...)."""
     q = np.asarray(q, dtype=np.float64)
     return np.sum(q * q, axis=-1)
+
+
+def ball_level_radius(level: float) -> float:
+    """For c = 0 (the unit ball, DE(p) = 0.5 |p| ln |p| exactly): the radius r > 1 of the
+    surface DE = level, by bisection (200 halvings of [1, 3])."""
+    import math
+    a, b = 1.0, 3.0
+    for _ in range(200):
+        m = 0.5 * (a + b)
+        a, b = (m, b) if 0.5 * m * math.log(m) < level else (a, m)
+    return 0.5 * (a + b)

@@ -47,3 +47,23 @@ def assert_closed_solid(vertices, faces, ext: str = ".stl"):
     assert np.all(area2 > 0), f"{int((area2 == 0).sum())} zero-area faces"
     assert m.volume > 0, m.volume
     return m
+
+
+def canonical_mesh(res, scene, n):
+    """A mesh job's result (qjulia.meshing.pipeline.MeshResult) in a canonical form that two
+    jobs on the same grid share exactly when their meshes are the same: (sorted global
+    grid-edge keys of the vertices, faces in those keys' order, each face rotated to start at
+    its smallest index, sorted; vertices in that order, mm). Asserts one vertex per edge."""
+    from qjulia.meshing.extract import edge_keys
+    from qjulia.meshing.pipeline import mesh_grid
+    g = mesh_grid(scene, n)
+    vi = ((res.vertices - res.offset) / res.scale - g.lo) / g.h
+    k = edge_keys(vi, n)
+    assert np.unique(k).size == k.size          # one vertex per grid edge
+    o = np.argsort(k)
+    inv = np.empty_like(o)
+    inv[o] = np.arange(o.size)
+    f = inv[res.faces]
+    r = np.argmin(f, axis=1)
+    f = np.stack([f[np.arange(len(f)), (r + i) % 3] for i in range(3)], axis=1)
+    return k[o], f[np.lexsort(f.T[::-1])], res.vertices[o]
