@@ -218,9 +218,11 @@ MUTANTS = [
     Mutant("thickening: no sub-blocks added near the core", "qjulia/meshing/pipeline.py",
            "    allsub = np.unique(np.concatenate([subs, near]), axis=0)", "    allsub = np.unique(subs, axis=0)",
            (T_PRINT, "-k", "sparse_equals_dense")),
-    Mutant("thickness: rays along the outward normal", "qjulia/meshing/printprep.py",
-           "np.ascontiguousarray(-n, np.float32), output=1)", "np.ascontiguousarray(n, np.float32), output=1)",
-           (T_PRINT, "-k", "analytic")),
+    # (rays cast along the outward normal are no longer a mutant: the grazing re-cast turns
+    # them back inward at once, so the chords barely change)
+    Mutant("thickness: grazing test with the wrong sign", "qjulia/meshing/printprep.py",
+           "        g = hp[-np.einsum(", "        g = hp[np.einsum(",
+           (T_PRINT, "-k", "analytic or leave_through")),
     Mutant("hollow: the wall assumed, not measured", "qjulia/meshing/printprep.py",
            "        gaps = point_distances(cvv, v, f)\n", "        gaps = np.full(cvv.shape[0], float(wall))\n",
            (T_PRINT, "-k", "hollow")),
