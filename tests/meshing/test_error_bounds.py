@@ -83,3 +83,6 @@ def test_cli_max_error_reaches_the_file(tmp_path, capsys, raw, flag, bound_mm):
     if bound_mm is None:   # voxels
         bound_mm = float(flag) * st["voxel"] * st["scale_mm_per_unit"]
     assert d.max() <= bound_mm * 1.01 + 1e-4, (d.max(), bound_mm)     # + float32 STL rounding
+    if flag.endswith("mm"):   # the simplifier got the flag's bound in mm (0.3 mm read as 0.3 voxels
+        # would still pass the check above where a voxel is under 1 mm)
+        assert st["simplify"]["max_error_mm"] == pytest.approx(bound_mm, rel=1e-9), (st["simplify"], bound_mm)
