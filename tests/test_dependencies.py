@@ -17,7 +17,7 @@ def _name(req: str) -> str:
     return re.split(r"[<>=!~\[; ]", req, maxsplit=1)[0].strip().lower().replace("_", "-")
 
 
-def _requirements(extras=("validate",)) -> list[str]:
+def _requirements(extras=("validate", "explore")) -> list[str]:
     proj = PYPROJECT["project"]
     reqs = list(proj["dependencies"])
     for e in extras:

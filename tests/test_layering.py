@@ -22,6 +22,7 @@ LAYERS = [
     ["march"],
     ["rendering", "meshing"],
     ["validate", "distributed"],
+    ["explore"],                  # the browser explorer: calls the render, mesh and validate stages
     ["cli"],
     ["__init__", "__main__"],     # the public API (qjulia.render, qjulia.mesh) and python -m qjulia
 ]

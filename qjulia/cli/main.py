@@ -1,4 +1,4 @@
-"""Command line entry point: ``qjulia render|info|mesh|validate|cmap|animate``. Nothing numerical lives here.
+"""Command line entry point: ``qjulia render|info|mesh|validate|cmap|animate|explore``. Nothing numerical lives here.
 
 ``main(argv=None) -> int``: 0 success, 1 a check failed (validate), 2 bad input,
 130 interrupted (a SIGINT at any moment before the outputs are committed leaves the user's
@@ -16,7 +16,7 @@ from contextlib import contextmanager
 
 from .._version import __version__
 from ..scene import SceneError
-from . import animate, cmap, info, mesh, render, validate
+from . import animate, cmap, explore, info, mesh, render, validate
 from .common import Parser, UsageError
 
 __all__ = ["main", "build_parser"]
@@ -34,6 +34,7 @@ EPILOG = """start here:
   qjulia mesh   examples/classic.toml -o classic.3mf      # a watertight solid for a 3D printer
   qjulia validate examples/classic.toml classic.3mf       # check the solid against the image's surface
   qjulia animate examples/classic.toml -o turn.mp4 --frames 120   # a turntable (--workers N: on Dask)
+  qjulia explore examples/classic.toml --open             # find a shape by looking, in the browser
 
 'qjulia COMMAND --help' lists a command's options, each with its default. The first run
 compiles the numerical kernels once (tens of CPU-seconds, said on stderr);
@@ -52,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_validate(sub)
     cmap.add_cmap(sub)
     animate.add_animate(sub)
+    explore.add_explore(sub)
     return p
 
 
