@@ -1,6 +1,7 @@
 """Shared fixtures and helpers of the explorer's tests (imported by the test modules; not a conftest,
 whose module name would shadow tests/conftest.py): a tiny scene, an app on a TestClient (the Host the
 server answers to is 127.0.0.1:PORT), and the page's own Origin."""
+import contextlib
 import dataclasses
 
 import pytest
@@ -52,3 +53,33 @@ def client(config):
 
 def replace_render(scene: Scene, **kw) -> Scene:
     return dataclasses.replace(scene, render=dataclasses.replace(scene.render, **kw))
+
+
+@contextlib.contextmanager
+def running_server(cfg: Config):
+    """The explorer on uvicorn in a thread, on a free loopback port (cfg.port set to it);
+    yields its URL and stops it afterwards."""
+    import socket
+    import threading
+    import time
+
+    import uvicorn
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.bind(("127.0.0.1", 0))
+    cfg.port = sock.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(create_app(cfg), log_level="warning", lifespan="on",
+                                           ws_max_size=cfg.limits.max_message))
+    server.install_signal_handlers = lambda: None   # (older uvicorn) not in a thread
+    th = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    th.start()
+    t0 = time.time()
+    while not server.started:
+        if time.time() - t0 > 20 or not th.is_alive():
+            raise RuntimeError("the explorer did not start")
+        time.sleep(0.02)
+    try:
+        yield f"http://127.0.0.1:{cfg.port}/"
+    finally:
+        server.should_exit = True
+        th.join(10)
+        sock.close()
