@@ -103,13 +103,28 @@ class Frame:
     quality: dict | None = None
 
 
+def fast_png(img: np.ndarray) -> bytes:
+    """Display values (H, W, 3 or 4) in [0, 1] as 8-bit PNG bytes at zlib level 1 (the coarse
+    frames: a few times faster to encode than :func:`qjulia.rendering.image.encode_png`'s
+    level 6, the same pixels)."""
+    import io
+
+    from PIL import Image
+
+    from ..rendering.image import quantize
+    px = quantize(img, 8)
+    bio = io.BytesIO()
+    Image.fromarray(px, mode="RGBA" if px.shape[2] == 4 else "RGB").save(bio, format="PNG", compress_level=1)
+    return bio.getvalue()
+
+
 def render_frame(scene: Scene, cache: FrameCache, *, stale: Callable[[], bool] = lambda: False,
-                 quality: str | None = None) -> Frame:
+                 quality: str | None = None, fast: bool = False) -> Frame:
     """Render scene to a PNG frame (8 bits), the camera framed and the iterations resolved
     through cache. quality: a named render budget (qjulia.validate.budget.QUALITY_DB:
     draft, good, high, best) chosen by the budget's probe, as ``qjulia render --quality``;
-    None renders the scene's settings. Raises Stale when stale() turns true while it
-    renders."""
+    None renders the scene's settings. fast: encode for speed (:func:`fast_png`). Raises
+    Stale when stale() turns true while it renders."""
     from ..rendering.image import encode_png
     from ..rendering.pipeline import render
     t0 = time.perf_counter()
@@ -128,7 +143,7 @@ def render_frame(scene: Scene, cache: FrameCache, *, stale: Callable[[], bool] =
     if stale():
         raise Stale()
     img = np.ascontiguousarray(res.image)
-    png = encode_png(img, 8)
+    png = fast_png(img) if fast else encode_png(img, 8)
     return Frame(png=png, width=img.shape[1], height=img.shape[0], scene=res.scene, iterations=it,
                  ms=1000.0 * (time.perf_counter() - t0), hit_fraction=float(res.stats["hit_fraction"]),
                  quality=info)

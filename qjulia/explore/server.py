@@ -389,10 +389,13 @@ def create_app(cfg: Config):
             await ws.send_text(json.dumps(meta))
             await ws.send_bytes(fr.png)
 
-        async def draw(gen, scene, quality):
+        async def draw(gen, scene, quality, cancel):
+            """The frame, in a worker thread; with cancel, abandoned (None) once a newer request
+            came (coarse frames are not: while the view moves each one is the newest drawn)."""
+            stale = client.stale_for(gen) if cancel else (lambda: client.closed)
             try:
-                return await loop.run_in_executor(pool, lambda: render_frame(
-                    scene, cache, stale=client.stale_for(gen), quality=quality))
+                return await loop.run_in_executor(pool, lambda: render_frame(scene, cache, stale=stale,
+                                                                             quality=quality, fast=not cancel))
             except Stale:
                 counters.dropped += 1
                 return None
@@ -401,6 +404,9 @@ def create_app(cfg: Config):
             last = 0.0
             while True:
                 await client.wake.wait()
+                wait = last + 1.0 / limits.max_fps - time.perf_counter()   # the frame rate bound:
+                if wait > 0:                                              # newer requests coalesce
+                    await asyncio.sleep(wait)
                 client.wake.clear()
                 msg, client.pending = client.pending, None
                 if msg is None:
@@ -415,15 +421,9 @@ def create_app(cfg: Config):
                     counters.errors += 1
                     await ws.send_text(json.dumps({"type": "error", "gen": gen, "message": str(e)}))
                     continue
-                wait = last + 1.0 / limits.max_fps - time.perf_counter()   # the frame rate bound
-                if wait > 0:
-                    await asyncio.sleep(wait)
-                    if client.gen != gen:
-                        counters.dropped += 1
-                        continue
                 last = time.perf_counter()
                 if not msg.get("full_only"):
-                    fr = await draw(gen, coarse_scene(scene, limits.coarse_side), None)
+                    fr = await draw(gen, coarse_scene(scene, limits.coarse_side), None, False)
                     if fr is None:
                         continue
                     counters.coarse += 1
@@ -435,7 +435,7 @@ def create_app(cfg: Config):
                         pass
                 if client.gen != gen:
                     continue
-                fr = await draw(gen, scene, quality)
+                fr = await draw(gen, scene, quality, True)
                 if fr is not None:
                     counters.full += 1
                     await send_frame(gen, "full", fr)
@@ -530,6 +530,7 @@ def serve(cfg: Config, *, open_browser: bool = False, ready=None) -> None:
     sock = socket.socket(family, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind((cfg.host, cfg.port))
+    sock.listen(128)   # connections wait in the backlog until uvicorn takes the socket over
     cfg.port = sock.getsockname()[1]
     host = f"[{cfg.host}]" if ":" in cfg.host else cfg.host
     url = f"http://{'127.0.0.1' if cfg.host in ('0.0.0.0', '::') else host}:{cfg.port}/"

@@ -115,3 +115,14 @@ def test_print_scene_applies_and_validates():
                 {"print": {"min_thickness_mm": 50.0}}):
         with pytest.raises(RequestError):
             print_scene(Scene(), bad, Limits())
+
+
+def test_fast_png_is_the_same_pixels():
+    import numpy as np
+
+    from conftest import decode_png
+    from qjulia.explore.frames import fast_png
+    from qjulia.rendering.image import encode_png, quantize
+    img = np.random.default_rng(1).random((17, 23, 3))
+    assert np.array_equal(decode_png(fast_png(img)), quantize(img))
+    assert np.array_equal(decode_png(fast_png(img)), decode_png(encode_png(img)))
