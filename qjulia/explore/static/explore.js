@@ -279,6 +279,7 @@ async function poll(id) {
   $("export").disabled = false; $("cancel").disabled = true;
   p.max = 1; p.value = st.state === "done" ? 1 : 0;
   if (st.state !== "done") { $("phase").textContent = `${st.state}: ${st.error}`; return; }
+  $("phase").textContent = `done in ${fmt(st.elapsed_s, 1)} s: files in the output folder, exports/${id}/`;
   showReport(st.result);
 }
 function showReport(r) {
