@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import sys
 
-from .common import UsageError
+from .common import UsageError, add_engine_args, engine_for
 
 __all__ = ["add_explore", "run_explore"]
 
@@ -48,6 +48,7 @@ def add_explore(sub) -> None:
     p.add_argument("--threads", type=int, default=2, metavar="N", help="render threads shared by the pages")
     p.add_argument("--no-validate", action="store_true",
                    help="skip the quick validation of exported meshes against the tracer")
+    add_engine_args(p, what="bricks of the exports")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but the URL")
     p.set_defaults(run=run_explore)
 
@@ -90,8 +91,14 @@ def run_explore(args) -> int:
                 print(f"qjulia: warning: listening on {args.host}: other machines can reach this explorer",
                       file=sys.stderr)
 
-    try:
-        serve(cfg, open_browser=args.open, ready=ready)
-    except OSError as e:   # the address is taken or cannot be bound
-        raise UsageError(f"--host / --port: cannot listen on {args.host}:{args.port} ({e.strerror or e})") from None
+    if args.cache is not None:   # the explorer writes only into its output folder
+        raise UsageError("--cache: the explorer keeps no task cache; use qjulia mesh --cache")
+    bricked = args.workers is not None or args.scheduler is not None
+    with engine_for(args) as engine:
+        cfg.engine = engine if bricked else None
+        try:
+            serve(cfg, open_browser=args.open, ready=ready)
+        except OSError as e:   # the address is taken or cannot be bound
+            raise UsageError(f"--host / --port: cannot listen on {args.host}:{args.port} "
+                             f"({e.strerror or e})") from None
     return 0

@@ -92,7 +92,8 @@ class Frame:
     """png: the frame's PNG bytes; width, height: pixels; scene: the scene as rendered
     (camera distance resolved); iterations: the count used; ms: render time, milliseconds
     (numba compilation included on a first run); hit_fraction: share of samples on the set;
-    quality: what --quality chose (None: the scene's settings)."""
+    quality: what --quality chose (None: the scene's settings); warnings: the render's
+    one-line warnings (e.g. no pixel hits the set)."""
     png: bytes
     width: int
     height: int
@@ -101,6 +102,7 @@ class Frame:
     ms: float
     hit_fraction: float
     quality: dict | None = None
+    warnings: list = dataclasses.field(default_factory=list)
 
 
 def fast_png(img: np.ndarray) -> bytes:
@@ -146,4 +148,4 @@ def render_frame(scene: Scene, cache: FrameCache, *, stale: Callable[[], bool] =
     png = fast_png(img) if fast else encode_png(img, 8)
     return Frame(png=png, width=img.shape[1], height=img.shape[0], scene=res.scene, iterations=it,
                  ms=1000.0 * (time.perf_counter() - t0), hit_fraction=float(res.stats["hit_fraction"]),
-                 quality=info)
+                 quality=info, warnings=list(res.warnings))

@@ -73,21 +73,26 @@ def _report(stats: dict, warnings: list) -> dict:
     out["hollow"] = stats.get("hollow")
     out["thicken"] = stats.get("thicken")
     out["elapsed_s"] = stats.get("elapsed_s")
+    b = stats.get("bricks")   # a job meshed in bricks on an engine
+    out["bricks"] = None if b is None else {k: b.get(k) for k in ("brick", "bricks_per_axis", "brick_tasks",
+                                                                    "rounds", "engine")}
     out["warnings"] = list(warnings)
     return out
 
 
 class ExportJob:
-    """One export: scene (print and mesh settings applied) meshed into folder/name.EXT.
+    """One export: scene (print and mesh settings applied) meshed into folder/name.EXT, in
+    bricks on engine when one is given (a qjulia.distributed engine), else in this process.
 
     state: "running", "done", "failed" or "cancelled"; phase, done, total: the running phase
     of the mesh job and its units; error: the one-line reason of a failure; result (when
     done): {"files": {ext: name in folder}, "preview", "overlay": image names or None,
     "report": the print report, "validation": the verdict (or {"error": ...})}."""
 
-    def __init__(self, scene: Scene, folder: Path, name: str, *, validate: bool = True):
+    def __init__(self, scene: Scene, folder: Path, name: str, *, validate: bool = True, engine=None):
         self.id = secrets.token_hex(8)
         self.scene, self.folder, self.name, self.validate = scene, Path(folder), name, validate
+        self.engine = engine
         self.state, self.phase, self.done, self.total = "running", "start", 0, None
         self.error: str | None = None
         self.result: dict | None = None
@@ -129,7 +134,12 @@ class ExportJob:
         from ..io.files import write_atomic
         from ..rendering.image import encode_png
         rep = _JobReporter(self)
-        res = mesh(self.scene, progress=rep)
+        pr = self.scene.print
+        if self.engine is not None and pr.min_thickness_mm == 0 and pr.hollow_mm == 0:
+            from ..distributed.meshjob import mesh_bricked   # as qjulia mesh --workers / --scheduler
+            res = mesh_bricked(self.scene, engine=self.engine, progress=rep)
+        else:   # (thickening and hollowing work on the whole mesh in one process, as in the CLI)
+            res = mesh(self.scene, progress=rep)
         self.folder.mkdir(parents=True, exist_ok=True)
         files = {}
         for ext in EXPORT_FORMATS:

@@ -68,7 +68,9 @@ class Config:
     """scene: the scene to start from; out: the output folder (created); host, port: the
     address the server answers as (port 0: the one uvicorn binds, set once it listens);
     limits; workers: render threads shared by the clients; validate: run the quick
-    validation after an export."""
+    validation after an export; engine: when given (``--workers`` / ``--scheduler``), exports
+    are meshed in bricks on it (:func:`qjulia.distributed.meshjob.mesh_bricked`), as
+    ``qjulia mesh`` does."""
     scene: Scene
     out: Path
     host: str = "127.0.0.1"
@@ -76,6 +78,7 @@ class Config:
     limits: Limits = field(default_factory=Limits)
     workers: int = 2
     validate: bool = True
+    engine: object | None = None   # a qjulia.distributed engine: exports are meshed in bricks on it
     source: str | None = None   # the scene file it was loaded from (shown on the page)
 
 
@@ -318,7 +321,7 @@ def create_app(cfg: Config):
             if running >= limits.max_jobs:
                 raise _HTTPError(429, f"{running} export job{'s' if running != 1 else ''} running already; "
                                       "wait for it or cancel it")
-            job = ExportJob(scene, root / "exports", name, validate=cfg.validate)
+            job = ExportJob(scene, root / "exports", name, validate=cfg.validate, engine=cfg.engine)
             jobs[job.id] = job
             while len(jobs) > 32:   # the oldest finished ones go
                 old = next((k for k, j in jobs.items() if j.state != "running"), None)
@@ -384,6 +387,8 @@ def create_app(cfg: Config):
                                "distance": cam.distance, "fov": cam.fov, "view_fov": cam.view_fov,
                                "zoom": cam.zoom, "right": [float(x) for x in pin.right],
                                "up_vector": [float(x) for x in pin.up]}}
+            if fr.warnings:
+                meta["warnings"] = fr.warnings
             if fr.quality is not None:
                 meta["quality"] = {k: fr.quality[k] for k in ("ssaa", "pixel_eps", "iterations", "predicted_psnr_db")}
             await ws.send_text(json.dumps(meta))
@@ -395,7 +400,7 @@ def create_app(cfg: Config):
             stale = client.stale_for(gen) if cancel else (lambda: client.closed)
             try:
                 return await loop.run_in_executor(pool, lambda: render_frame(scene, cache, stale=stale,
-                                                                             quality=quality, fast=not cancel))
+                                                                             quality=quality, fast=True))
             except Stale:
                 counters.dropped += 1
                 return None
@@ -543,4 +548,35 @@ def serve(cfg: Config, *, open_browser: bool = False, ready=None) -> None:
     if open_browser:
         import webbrowser
         threading.Timer(0.5, webbrowser.open, args=(url,)).start()
-    server.run(sockets=[sock])
+    with _stage_warnings_to_the_page():
+        server.run(sockets=[sock])
+
+
+#: the loggers of the stages whose warnings the page shows with the frame or the export
+#: (RenderResult.warnings, MeshResult.warnings): kept from the command's deferred warnings,
+#: which would otherwise grow with every frame for as long as the server runs
+STAGE_LOGGERS = ("qjulia.rendering", "qjulia.meshing", "qjulia.march", "qjulia.validate", "qjulia.distributed")
+
+
+@contextlib.contextmanager
+def _stage_warnings_to_the_page():
+    """While serving: the stages' warnings go to the page only, and the explorer's own
+    (qjulia.explore: a client's failure, an export's crash) to stderr at once."""
+    import sys
+    old = {n: logging.getLogger(n).propagate for n in STAGE_LOGGERS}
+    for n in STAGE_LOGGERS:
+        logging.getLogger(n).propagate = False
+    own = logging.getLogger("qjulia.explore")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("qjulia: warning: %(message)s"))
+    handler.setLevel(logging.WARNING)
+    own_old = own.propagate
+    own.addHandler(handler)
+    own.propagate = False
+    try:
+        yield
+    finally:
+        for n, v in old.items():
+            logging.getLogger(n).propagate = v
+        own.removeHandler(handler)
+        own.propagate = own_old

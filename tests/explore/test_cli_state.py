@@ -26,6 +26,8 @@ from qjulia.scene import Camera, RenderSettings, Scene
     (["--coarse-size", "4"], "--coarse-size"),
     (["--threads", "0"], "--threads"),
     ([str(EXAMPLES / "nope.toml")], "no such scene file"),
+    (["--cache", "somewhere"], "--cache"),
+    (["--workers", "0"], "--workers"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, word, tmp_path):
     rc = main(["explore", *argv, "--out", str(tmp_path / "o")])

@@ -64,3 +64,24 @@ def test_one_job_at_a_time_and_cancel(client, config):
     st, _ = _wait(client, a)
     assert st["state"] in ("cancelled", "done")
     assert client.get("/api/jobs/nope").status_code == 404
+
+
+def test_export_in_bricks_on_an_engine(tmp_path):
+    """With an engine (qjulia explore --workers / --scheduler) the export is meshed in bricks,
+    as qjulia mesh does on one; here the in-process engine runs the brick tasks."""
+    from starlette.testclient import TestClient
+
+    from explore.helpers import PORT
+    from qjulia.distributed.engine import InProcess
+    from qjulia.explore.server import Config, create_app
+    from qjulia.explore.state import Limits
+    cfg = Config(scene=tiny_scene(), out=tmp_path, port=PORT, limits=Limits(max_resolution=64), validate=False,
+                 engine=InProcess())
+    with TestClient(create_app(cfg), base_url=f"http://127.0.0.1:{PORT}") as c:
+        r = c.post("/api/export", json={"name": "b", "scene": tiny_scene().to_dict(), "resolution": 64,
+                                        "print": {"size_mm": 20.0}})
+        st, phases = _wait(c, r.json()["id"])
+    assert st["state"] == "done", st["error"]
+    assert st["result"]["report"]["bricks"]["brick_tasks"] >= 1
+    m = trimesh.load(tmp_path / "exports" / r.json()["id"] / "b.stl")
+    assert m.is_watertight and max(m.extents) == pytest.approx(20.0, rel=1e-3)

@@ -225,3 +225,27 @@ def test_a_client_that_vanishes_leaves_the_server_running(client):
         (m, b), (m2, _) = _frames(ws, 2)
         assert m2["level"] == "full"
     assert client.get("/api/state").status_code == 200
+
+
+def test_quality_budget_for_the_full_frame(client):
+    """A named render budget (qjulia render --quality) chooses the full frame's settings;
+    an unknown name is refused."""
+    with client.websocket_connect("/ws", headers=WS_HEADERS) as ws:
+        ws.send_text(json.dumps(view_msg(tiny_scene(32), 1, quality="nope")))
+        m = json.loads(ws.receive_text())
+        assert m["type"] == "error" and "quality" in m["message"]
+        ws.send_text(json.dumps(view_msg(tiny_scene(32), 2, quality="draft")))
+        (m1, _), (m2, b2) = _frames(ws, 2)
+    assert m1["level"] == "coarse" and "quality" not in m1
+    assert m2["level"] == "full" and m2["quality"]["ssaa"] >= 1 and m2["quality"]["predicted_psnr_db"] > 0
+    assert decode_png(b2).shape[:2] == (32, 32)
+
+
+def test_render_warnings_reach_the_page(client):
+    """A view that misses the set says so with the frame (the render's warning)."""
+    scene = tiny_scene(16).to_dict()
+    scene["camera"].update(look_at=[50.0, 0.0, 0.0], distance=5.0)
+    with client.websocket_connect("/ws", headers=WS_HEADERS) as ws:
+        ws.send_text(json.dumps({"type": "view", "gen": 1, "scene": scene}))
+        (m, _), = _frames(ws, 1)
+    assert m["hit_fraction"] == 0 and m["warnings"]

@@ -40,7 +40,7 @@ function connect() {
       S.scene.camera.position = m.camera.position;
     }
     if (m.level === "full") lastFull = ev.data;
-    if (m.gen === gen) $("error").textContent = "";
+    if (m.gen === gen) $("error").textContent = (m.warnings || []).join("; ");
     let q = m.quality ? `, quality: ssaa ${m.quality.ssaa}, ${m.quality.iterations} it` : "";
     $("frame-info").textContent = `${m.level} ${m.width}x${m.height} in ${Math.round(m.ms)} ms, ` +
       `${m.iterations} iterations, ${Math.round(100 * m.hit_fraction)}% on the set${q}`;
