@@ -134,6 +134,16 @@ def origin_ok(cfg: Config, origin: str) -> bool:
     return name in allowed_hosts(cfg) and port == cfg.port
 
 
+def security_headers(host: str) -> dict[str, str]:
+    """The headers of every HTTP response, for a page served as host (an allowed Host): a
+    Content-Security-Policy that lets the page load only its own scripts, styles and images
+    (frames arrive as blob: URLs) and connect only back to this server, and refuses framing."""
+    return {"content-security-policy": f"default-src 'self'; img-src 'self' blob: data:; "
+                                       f"connect-src 'self' ws://{host}; frame-ancestors 'none'; base-uri 'none'; "
+                                       "form-action 'none'",
+            "x-frame-options": "DENY", "x-content-type-options": "nosniff", "referrer-policy": "no-referrer"}
+
+
 class GuardMiddleware:
     """Refuses (403, or a WebSocket closed before it opens) every request whose Host is not
     the server's or whose Origin, when present, is not the server's own origin."""
@@ -151,8 +161,16 @@ class GuardMiddleware:
             ok = origin_ok(self.cfg, origin)
         if ok and scope["type"] == "websocket" and origin is None:
             ok = False   # browsers always send it on a WebSocket; a page of another site cannot forge it
-        if ok:
+        if ok and scope["type"] == "websocket":
             return await self.app(scope, receive, send)
+        if ok:   # every response: no framing by other pages, no type sniffing, the page's own sources
+            extra = [(k.encode(), v.encode()) for k, v in security_headers(headers["host"]).items()]
+
+            async def send_with_headers(message):
+                if message["type"] == "http.response.start":
+                    message = {**message, "headers": [*message.get("headers", []), *extra]}
+                await send(message)
+            return await self.app(scope, receive, send_with_headers)
         if scope["type"] == "websocket":
             await send({"type": "websocket.close", "code": 1008})
             return

@@ -157,3 +157,32 @@ def test_export_a_tiny_mesh_and_download_it(browser):
         drv.current_url + "api/jobs/" + drv.execute_script("return job")).read())
     assert status["state"] == "done" and status["result"]["report"]["faces"] == len(m.faces)
     assert preview == (384 if status["result"]["preview"] else None)
+
+
+def test_touch_pinch_zooms_and_one_finger_turns(browser):
+    """Touch through the DevTools protocol (what a phone sends): two fingers spreading apart
+    bring the eye closer, one finger turns the view."""
+    drv, _ = browser
+    _full_frame_of_current_view(drv)
+    drv.execute_script("document.getElementById('report').innerHTML = ''")   # the export's card off the view
+    r = drv.execute_script("const r = document.getElementById('stage').getBoundingClientRect();"
+                           "return [r.left + r.width / 2, r.top + r.height / 2]")
+    x, y = r
+    d0, az0 = drv.execute_script("return [S.scene.camera.distance, S.orbit[0]]")
+
+    def touch(kind, pts):
+        drv.execute_cdp_cmd("Input.dispatchTouchEvent", {"type": kind, "touchPoints": [
+            {"x": px, "y": py, "id": i} for i, (px, py) in enumerate(pts)]})
+
+    touch("touchStart", [(x - 20, y), (x + 20, y)])
+    for k in range(1, 6):
+        touch("touchMove", [(x - 20 - 10 * k, y), (x + 20 + 10 * k, y)])
+    touch("touchEnd", [])
+    d1 = drv.execute_script("return S.scene.camera.distance")
+    assert d1 == pytest.approx(d0 * 40 / 140, rel=0.05)
+    touch("touchStart", [(x, y)])
+    for k in range(1, 6):
+        touch("touchMove", [(x + 10 * k, y)])
+    touch("touchEnd", [])
+    assert drv.execute_script("return S.orbit[0]") == pytest.approx(az0 - 0.4 * 50, abs=1.0)
+    _full_frame_of_current_view(drv)

@@ -1,5 +1,6 @@
 """Export for print from the explorer: the mesh job in the background, its progress, the files
 (read back by trimesh), the report, the preview and the validation; a job outlives its page."""
+import json
 import time
 
 import numpy as np
@@ -85,3 +86,42 @@ def test_export_in_bricks_on_an_engine(tmp_path):
     assert st["result"]["report"]["bricks"]["brick_tasks"] >= 1
     m = trimesh.load(tmp_path / "exports" / r.json()["id"] / "b.stl")
     assert m.is_watertight and max(m.extents) == pytest.approx(20.0, rel=1e-3)
+
+
+def test_the_server_outlives_clients_that_vanish(tmp_path):
+    """On a real server (uvicorn): an export is started and its page goes away; WebSocket
+    clients drop their TCP connection in the middle of a frame without a closing handshake.
+    The export still finishes, and the server still answers and draws frames."""
+    import socket
+    import urllib.request
+
+    from websockets.sync.client import connect
+
+    from explore.helpers import running_server
+    from qjulia.explore.server import Config
+    from qjulia.explore.state import Limits
+    cfg = Config(scene=tiny_scene(), out=tmp_path, limits=Limits(max_resolution=48), validate=False)
+    with running_server(cfg) as url:
+        req = urllib.request.Request(url + "api/export", method="POST", headers={"content-type": "application/json"},
+                                     data=json.dumps({"name": "gone", "scene": tiny_scene().to_dict(),
+                                                      "resolution": 24}).encode())
+        job = json.loads(urllib.request.urlopen(req).read())["id"]
+        for _ in range(3):
+            ws = connect(url.replace("http", "ws") + "ws", additional_headers={"Origin": url.rstrip("/")})
+            ws.send(json.dumps({"type": "view", "gen": 1, "scene": tiny_scene(256).to_dict()}))
+            ws.socket.shutdown(socket.SHUT_RDWR)   # gone, mid-frame, no close frame
+            ws.socket.close()
+        t0 = time.time()
+        while True:
+            st = json.loads(urllib.request.urlopen(url + f"api/jobs/{job}").read())
+            if st["state"] != "running" or time.time() - t0 > 60:
+                break
+            time.sleep(0.1)
+        assert st["state"] == "done", st
+        with connect(url.replace("http", "ws") + "ws", additional_headers={"Origin": url.rstrip("/")}) as ws:
+            ws.send(json.dumps({"type": "view", "gen": 1, "scene": tiny_scene(24).to_dict()}))
+            assert json.loads(ws.recv(timeout=30))["type"] == "frame"
+        t0 = time.time()
+        while json.loads(urllib.request.urlopen(url + "api/stats").read())["clients"] and time.time() - t0 < 10:
+            time.sleep(0.05)
+        assert json.loads(urllib.request.urlopen(url + "api/stats").read())["clients"] == 0

@@ -57,6 +57,14 @@ def test_cross_site_websocket_is_refused(client, host, origin):
         assert json.loads(ws.receive_text())["type"] == "frame"
 
 
+def test_the_page_may_not_be_framed_and_talks_only_to_its_server(client):
+    r = client.get("/")
+    assert r.status_code == 200 and b"explore.js" in r.content
+    csp = r.headers["content-security-policy"]
+    assert "frame-ancestors 'none'" in csp and f"connect-src 'self' ws://{HOST}" in csp
+    assert r.headers["x-frame-options"] == "DENY" and r.headers["x-content-type-options"] == "nosniff"
+
+
 def test_a_form_post_is_refused(client, out_dir):
     """A cross-site form can send text/plain or form data without a preflight: never accepted."""
     body = json.dumps({"name": "x", "scene": tiny_scene().to_dict()})

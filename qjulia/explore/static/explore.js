@@ -11,6 +11,9 @@ let viewUrl = null;
 function clamp(x, lo, hi) { return Math.min(hi, Math.max(lo, x)); }
 function fmt(x, n = 3) { return Number(x).toFixed(n).replace(/\.?0+$/, "") || "0"; }
 function deepCopy(x) { return JSON.parse(JSON.stringify(x)); }
+function esc(text) {   // text as HTML, nothing interpreted
+  const d = document.createElement("div"); d.textContent = String(text); return d.innerHTML;
+}
 
 // ---------------------------------------------------------------- the connection
 function connect() {
@@ -290,15 +293,16 @@ function showReport(r) {
     ["walls", `1% thinner than ${fmt(th.p1_mm, 2)} mm, 5% than ${fmt(th.p5_mm, 2)} mm, thinnest ${fmt(th.min_mm, 2)} mm`],
     ["bed", `${fmt(t.bed_contact.area_mm2, 1)} mm² in ${t.bed_contact.islands} island(s)` + (t.flat_base ? " (flat base)" : "")],
   ];
-  if (v && v.error) rows.push(["check", v.error]);
+  if (v && v.error) rows.push(["check", esc(v.error)]);
   else if (v) rows.push(["check", `<span class="${v.passed ? "pass" : "fail"}">${v.passed ? "PASS" : "FAIL"}</span> ` +
     `min IoU ${fmt(v.min_iou, 4)}, depth p95 ${fmt(v.max_depth_p95, 2)} vox (${v.views} views)`]);
-  for (const w of t.warnings) rows.push(["note", w]);
-  let html = "<table>" + rows.map(([k, x]) => `<tr><td>${k}</td><td>${x}</td></tr>`).join("") + "</table>";
+  for (const w of t.warnings) rows.push(["note", esc(w)]);
+  let html = '<button id="report-close" title="close">×</button><table>' + rows.map(([k, x]) => `<tr><td>${k}</td><td>${x}</td></tr>`).join("") + "</table>";
   if (r.preview_url) html += `<img id="preview" src="${r.preview_url}" title="the mesh, coloured by wall thickness (red: under ${r.preview_wall_mm} mm)">`;
   if (r.overlay_url) html += `<img id="overlay" src="${r.overlay_url}" title="mesh vs march: red march only, blue mesh only">`;
   html += "<div>" + Object.entries(r.urls).map(([k, u]) => `<a class="dl" id="dl-${k}" href="${u}" download>${k.toUpperCase()}</a>`).join("") + "</div>";
   $("report").innerHTML = html;
+  $("report-close").addEventListener("click", () => { $("report").innerHTML = ""; });
   document.body.dataset.exported = "1";
 }
 
