@@ -78,13 +78,23 @@ class FrameCache:
         cam = self._get(self._frames, key, lambda: frame_scene(scene, iterations=iterations)[0].camera)
         return dataclasses.replace(scene, camera=cam)
 
-    def iterations(self, scene: Scene) -> int:
+    def iterations(self, scene: Scene, *, exact: bool = True) -> int:
+        """julia.iterations, or for "auto" the probe's choice for this view (exact), or, not
+        exact (the coarse frames of a moving view), the choice of the last view of this
+        fractal that was probed (a probe per frame would cost more than the frame)."""
         it = scene.julia.iterations
         if it != "auto":
             return int(it)
         from ..march.detail import resolve_iterations
-        key = (scene.julia, scene.camera)
-        return self._get(self._iters, key, lambda: resolve_iterations(scene, "render")[0])
+        if not exact:
+            with self._lock:
+                near = self._iters.get(scene.julia)
+            if near is not None:
+                return near
+        val = self._get(self._iters, (scene.julia, scene.camera), lambda: resolve_iterations(scene, "render")[0])
+        with self._lock:
+            self._iters[scene.julia] = val
+        return val
 
 
 @dataclasses.dataclass
@@ -125,14 +135,14 @@ def render_frame(scene: Scene, cache: FrameCache, *, stale: Callable[[], bool] =
     """Render scene to a PNG frame (8 bits), the camera framed and the iterations resolved
     through cache. quality: a named render budget (qjulia.validate.budget.QUALITY_DB:
     draft, good, high, best) chosen by the budget's probe, as ``qjulia render --quality``;
-    None renders the scene's settings. fast: encode for speed (:func:`fast_png`). Raises
+    None renders the scene's settings. fast: a frame of a moving view, whose "auto"
+    iterations are those of the fractal's last probed view. The PNG is :func:`fast_png`'s. Raises
     Stale when stale() turns true while it renders."""
-    from ..rendering.image import encode_png
     from ..rendering.pipeline import render
     t0 = time.perf_counter()
     if stale():
         raise Stale()
-    it = cache.iterations(scene)
+    it = cache.iterations(scene, exact=not fast)
     scene = cache.framed(scene, it)
     info = None
     if quality is not None:
@@ -145,7 +155,7 @@ def render_frame(scene: Scene, cache: FrameCache, *, stale: Callable[[], bool] =
     if stale():
         raise Stale()
     img = np.ascontiguousarray(res.image)
-    png = fast_png(img) if fast else encode_png(img, 8)
+    png = fast_png(img)   # (all frames: the same pixels as encode_png, a few times faster)
     return Frame(png=png, width=img.shape[1], height=img.shape[0], scene=res.scene, iterations=it,
                  ms=1000.0 * (time.perf_counter() - t0), hit_fraction=float(res.stats["hit_fraction"]),
                  quality=info, warnings=list(res.warnings))

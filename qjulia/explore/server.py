@@ -418,7 +418,7 @@ def create_app(cfg: Config):
             stale = client.stale_for(gen) if cancel else (lambda: client.closed)
             try:
                 return await loop.run_in_executor(pool, lambda: render_frame(scene, cache, stale=stale,
-                                                                             quality=quality, fast=True))
+                                                                             quality=quality, fast=not cancel))
             except Stale:
                 counters.dropped += 1
                 return None

@@ -128,3 +128,17 @@ def test_fast_png_is_the_same_pixels():
     img = np.random.default_rng(1).random((17, 23, 3))
     assert np.array_equal(decode_png(fast_png(img)), quantize(img))
     assert np.array_equal(decode_png(fast_png(img)), decode_png(encode_png(img)))
+
+
+def test_auto_iterations_are_probed_once_per_view_and_reused_while_moving(monkeypatch):
+    import qjulia.march.detail as detail
+    from qjulia.explore.frames import FrameCache
+    calls = []
+    monkeypatch.setattr(detail, "resolve_iterations", lambda scene, purpose: (calls.append(scene.camera) or 9, {}))
+    s = Scene(julia=dataclasses.replace(Scene().julia, iterations="auto"))
+    cache = FrameCache()
+    moved = dataclasses.replace(s, camera=orbit_spec(s.camera, 30.0, 10.0))
+    assert cache.iterations(s) == 9 and cache.iterations(s) == 9 and len(calls) == 1
+    assert cache.iterations(moved, exact=False) == 9 and len(calls) == 1   # a coarse frame: no probe
+    assert cache.iterations(moved) == 9 and len(calls) == 2                # the view at rest: its own
+    assert cache.iterations(Scene()) == 12 and len(calls) == 2
