@@ -93,8 +93,22 @@ def allowed_hosts(cfg: Config) -> set[str]:
     names = {f"[{h}]" if ":" in h and not h.startswith("[") else h}
     if _loopback(h) or h in ("0.0.0.0", "::"):
         names |= {"127.0.0.1", "localhost", "[::1]"}
+    if h in ("0.0.0.0", "::"):   # every interface: also this machine's own name and addresses
+        names |= _own_names()
     names -= {"0.0.0.0", "[::]"}
     return names
+
+
+def _own_names() -> set[str]:
+    import socket
+    names = {socket.gethostname().lower(), socket.getfqdn().lower()}
+    try:
+        for *_, addr in socket.getaddrinfo(socket.gethostname(), None):
+            ip = addr[0].lower()
+            names.add(f"[{ip}]" if ":" in ip else ip)
+    except OSError:
+        pass
+    return {n for n in names if n}
 
 
 def _split_host(value: str) -> tuple[str, int | None]:

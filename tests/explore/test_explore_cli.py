@@ -142,3 +142,18 @@ def test_auto_iterations_are_probed_once_per_view_and_reused_while_moving(monkey
     assert cache.iterations(moved, exact=False) == 9 and len(calls) == 1   # a coarse frame: no probe
     assert cache.iterations(moved) == 9 and len(calls) == 2                # the view at rest: its own
     assert cache.iterations(Scene()) == 12 and len(calls) == 2
+
+
+def test_the_hosts_a_server_answers_to(tmp_path):
+    import socket
+
+    from qjulia.explore.server import Config, allowed_hosts, host_ok, origin_ok
+    local = Config(scene=Scene(), out=tmp_path, host="127.0.0.1", port=9000)
+    assert allowed_hosts(local) == {"127.0.0.1", "localhost", "[::1]"}
+    lan = Config(scene=Scene(), out=tmp_path, host="192.168.7.7", port=9000)
+    assert allowed_hosts(lan) == {"192.168.7.7"}
+    assert host_ok(lan, "192.168.7.7:9000") and not host_ok(lan, "localhost:9000")
+    assert origin_ok(lan, "http://192.168.7.7:9000") and not origin_ok(lan, "http://192.168.7.7:9001")
+    every = Config(scene=Scene(), out=tmp_path, host="0.0.0.0", port=9000)
+    assert {"localhost", socket.gethostname().lower()} <= allowed_hosts(every)
+    assert "0.0.0.0" not in allowed_hosts(every) and not host_ok(every, "evil.example:9000")
