@@ -101,4 +101,6 @@ def run_explore(args) -> int:
         except OSError as e:   # the address is taken or cannot be bound
             raise UsageError(f"--host / --port: cannot listen on {args.host}:{args.port} "
                              f"({e.strerror or e})") from None
+    if not args.quiet:
+        print("qjulia explore: stopped", file=sys.stderr)
     return 0

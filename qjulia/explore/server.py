@@ -557,9 +557,27 @@ def _plain(x):
     return str(x)
 
 
+def _server_class():
+    import signal
+
+    import uvicorn
+
+    class Server(uvicorn.Server):
+        """uvicorn's server, for which Ctrl-C is the way to stop: the SIGINT it handled (a
+        graceful shutdown) is not raised again once it has stopped."""
+
+        def handle_exit(self, sig, frame):
+            super().handle_exit(sig, frame)
+            caught = getattr(self, "_captured_signals", None)   # (uvicorn >= 0.29 re-raises them)
+            if sig == signal.SIGINT and caught and caught[-1] == sig:
+                caught.pop()
+    return Server
+
+
 def serve(cfg: Config, *, open_browser: bool = False, ready=None) -> None:
-    """Run the explorer until interrupted (uvicorn on cfg.host:cfg.port; port 0 picks a free
-    one). ready(url), when given, is called once it listens (the CLI prints the URL there)."""
+    """Run the explorer until Ctrl-C (or SIGTERM) stops it, then return (uvicorn on
+    cfg.host:cfg.port; port 0 picks a free one). ready(url), when given, is called once it
+    listens (the CLI prints the URL there)."""
     import socket
 
     import uvicorn
@@ -574,7 +592,7 @@ def serve(cfg: Config, *, open_browser: bool = False, ready=None) -> None:
     app = create_app(cfg)
     config = uvicorn.Config(app, log_level="warning", ws_max_size=cfg.limits.max_message, lifespan="on",
                             ws_ping_interval=20.0, ws_ping_timeout=20.0, timeout_graceful_shutdown=2)
-    server = uvicorn.Server(config)
+    server = _server_class()(config)
     if ready is not None:
         ready(url)
     if open_browser:

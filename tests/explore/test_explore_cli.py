@@ -157,3 +157,23 @@ def test_the_hosts_a_server_answers_to(tmp_path):
     every = Config(scene=Scene(), out=tmp_path, host="0.0.0.0", port=9000)
     assert {"localhost", socket.gethostname().lower()} <= allowed_hosts(every)
     assert "0.0.0.0" not in allowed_hosts(every) and not host_ok(every, "evil.example:9000")
+
+
+def test_ctrl_c_stops_the_server_cleanly(tmp_path):
+    """Ctrl-C is how a server stops: exit 0, a line saying so, no traceback, no 'interrupted'."""
+    import os
+    import signal
+    import urllib.request
+    p = subprocess.Popen([sys.executable, "-m", "qjulia", "explore", "--port", "0", "--out", str(tmp_path / "o")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        url = p.stdout.readline().split()[-1]
+        assert urllib.request.urlopen(url + "api/state", timeout=30).status == 200
+        p.send_signal(signal.SIGINT)
+        rc = p.wait(30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    err = p.stderr.read()
+    assert rc == 0 and "stopped" in err and "Traceback" not in err and "interrupted" not in err, err

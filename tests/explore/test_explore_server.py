@@ -106,6 +106,16 @@ def test_save_names_stay_inside(client, out_dir, name):
     assert set(out_dir.parent.rglob("*")) == before
 
 
+def test_save_does_not_write_through_a_link(client, out_dir):
+    """A link in the output folder that points outside is not written through."""
+    outside = out_dir.parent / "outside.toml"
+    outside.write_text("kept\n")
+    os.symlink(outside, out_dir / "evil.toml")
+    r = client.post("/api/save", json={"name": "evil", "scene": tiny_scene().to_dict()})
+    assert r.status_code == 400
+    assert outside.read_text() == "kept\n"
+
+
 def test_static_files_are_a_fixed_list(client):
     assert client.get("/static/explore.js").status_code == 200
     for p in ("/static/../server.py", "/static/..%2fserver.py", "/static/server.py", "/static/%2e%2e%2fstate.py"):
