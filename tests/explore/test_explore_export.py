@@ -1,5 +1,6 @@
 """Export for print from the explorer: the mesh job in the background, its progress, the files
 (read back by trimesh), the report, the preview and the validation; a job outlives its page."""
+import contextlib
 import json
 import time
 
@@ -107,10 +108,11 @@ def test_the_server_outlives_clients_that_vanish(tmp_path):
                                                       "resolution": 24}).encode())
         job = json.loads(urllib.request.urlopen(req).read())["id"]
         for _ in range(3):
-            ws = connect(url.replace("http", "ws") + "ws", additional_headers={"Origin": url.rstrip("/")})
-            ws.send(json.dumps({"type": "view", "gen": 1, "scene": tiny_scene(256).to_dict()}))
-            ws.socket.shutdown(socket.SHUT_RDWR)   # gone, mid-frame, no close frame
-            ws.socket.close()
+            with contextlib.suppress(OSError, ConnectionError), \
+                    connect(url.replace("http", "ws") + "ws", additional_headers={"Origin": url.rstrip("/")}) as ws:
+                ws.send(json.dumps({"type": "view", "gen": 1, "scene": tiny_scene(256).to_dict()}))
+                ws.socket.shutdown(socket.SHUT_RDWR)   # gone, mid-frame, no close frame
+                ws.socket.close()
         t0 = time.time()
         while True:
             st = json.loads(urllib.request.urlopen(url + f"api/jobs/{job}").read())
