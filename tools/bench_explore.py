@@ -205,7 +205,7 @@ def main():
     ap.add_argument("--drag-seconds", type=float, default=5.0)
     ap.add_argument("--clients", type=int, default=10)
     ap.add_argument("--load-seconds", type=float, default=30.0)
-    ap.add_argument("--coarse-size", type=int, default=160)
+    ap.add_argument("--coarse-size", type=int, default=128)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     from qjulia.scene import RenderSettings, Scene

@@ -40,7 +40,7 @@ def add_explore(sub) -> None:
                         "is read or written")
     p.add_argument("--max-size", type=int, default=2048, metavar="PIXELS",
                    help=f"the largest frame side a page may ask for (at most {MAX_IMAGE_SIDE})")
-    p.add_argument("--coarse-size", type=int, default=160, metavar="PIXELS",
+    p.add_argument("--coarse-size", type=int, default=128, metavar="PIXELS",
                    help="the longest side of the frames drawn while the view moves")
     p.add_argument("--max-fps", type=float, default=30.0, help="frames per second per page, at most")
     p.add_argument("--max-resolution", type=int, default=384, metavar="CELLS",

@@ -37,7 +37,7 @@ class Limits:
     max_jobs: export jobs running at once."""
     max_side: int = 2048
     max_rays: int = 2048 * 2048
-    coarse_side: int = 160
+    coarse_side: int = 128
     max_fps: float = 30.0
     max_resolution: int = 384
     max_message: int = 64 * 1024
