@@ -13,6 +13,7 @@ import resource
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -29,7 +30,8 @@ from .export import MESH_FORMATS, encode_mesh
 from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import NUDGE, Grid, sample_dense, sample_sparse
 
-__all__ = ["MeshResult", "mesh", "mesh_grid", "mesh_level", "sidecar", "output_paths", "read_sidecar", "check_grid",
+__all__ = ["MeshResult", "mesh", "Goal", "MeshJob", "Solid", "Printed", "start", "sample", "extract", "weld", "clean",
+           "thicken", "simplify_solid", "flat_base", "scale", "hollow", "gate", "report", "result", "mesh_grid", "mesh_level", "sidecar", "output_paths", "read_sidecar", "check_grid",
            "print_reports", "vertex_colors", "mesh_setup", "cut_flat_base", "to_print_mm",
            "mesh_colors"]
 
@@ -356,22 +358,512 @@ def check_grid(scene: Scene, grid: Grid, level: float) -> list[str]:
     return warnings
 
 
+# ----------------------------------------------------------------------------
+# the stages: sample -> extract -> weld -> clean -> (thicken) -> simplify -> (flat base,
+# scale, hollow) -> gate -> report, then MeshResult.save writes. Each stage takes the job and
+# the previous stage's output and returns its own; :func:`mesh` drives them. A bricked job
+# (qjulia.distributed.meshjob.bricked_solid) runs sample .. simplify brick by brick and
+# hands the same Solid to the same later stages.
+
+@dataclass(frozen=True)
+class Goal:
+    """The simplification asked for: simplify (False: keep the raw mesh), target_faces
+    (faces; None: not asked), max_error (voxels), max_error_mm (mm at print.size_mm),
+    engine ("qem" or "pymeshlab"; None: mesh.simplifier). The first that applies wins, then
+    mesh.target_faces, mesh.max_error, print.tolerance_mm (:meth:`resolve`)."""
+    simplify: bool = True
+    target_faces: int | None = None
+    max_error: float | None = None
+    max_error_mm: float | None = None
+    engine: str | None = None
+
+    def resolve(self, scene: Scene, voxel: float, k_mm: float) -> tuple[int, float | None, bool]:
+        """(face target (0: none), tolerance in mm (None: none), default: print.tolerance_mm
+        applies) for a voxel (scene units) at k_mm mm per scene unit; (0, None, False) when
+        simplify is False."""
+        ms, pr = scene.mesh, scene.print
+        if not self.simplify:
+            return 0, None, False
+        if self.target_faces is not None:
+            return int(self.target_faces), None, False
+        if self.max_error is not None:
+            return 0, float(self.max_error) * voxel * k_mm, False
+        if self.max_error_mm is not None:
+            return 0, float(self.max_error_mm), False
+        if ms.target_faces > 0:
+            return int(ms.target_faces), None, False
+        if ms.max_error > 0:
+            return 0, ms.max_error * voxel * k_mm, False
+        return 0, (pr.tolerance_mm if pr.tolerance_mm > 0 else None), True
+
+
+@dataclass
+class MeshJob:
+    """What every stage of one mesh job reads: the scene, the grid, the iso-level (scene
+    units), iterations, the auto-detail record (or None), the packed parameters P (float64),
+    whether c is dust, the goal, the warnings so far (appended to), the reporter and the phase
+    clock (phase: seconds by stage; lap(name) closes a stage, see qjulia.io.progress.phase_clock)."""
+    scene: Scene
+    grid: Grid
+    level: float
+    iterations: int
+    auto: dict | None
+    P: np.ndarray
+    dust: bool
+    goal: Goal
+    warnings: list
+    rep: Reporter
+    phase: dict
+    lap: Callable
+    tic: float
+
+    @property
+    def n(self) -> int:
+        return self.grid.n
+
+
+def start(scene: Scene, *, resolution: int | None = None, goal: Goal = Goal(), iterations: int | None = None,
+          progress: Reporter | None = None) -> MeshJob:
+    """The job: grid (:func:`mesh_grid`), level, warnings and parameters (:func:`mesh_setup`,
+    which raises repair.MeshError first when the voxel is too coarse)."""
+    rep = reporter(progress)
+    tic = time.perf_counter()
+    phase, lap = phase_clock(tic)
+    grid = mesh_grid(scene, int(resolution or scene.mesh.resolution))
+    level, warnings, it, auto, P, dust = mesh_setup(scene, grid, iterations=iterations, rep=rep)
+    lap("detail")
+    return MeshJob(scene, grid, level, it, auto, P, dust, goal, warnings, rep, phase, lap, tic)
+
+
+@dataclass
+class Sampled:
+    """The sample stage's output: the sparse field (qjulia.meshing.sampling.SparseField) or
+    the dense grid values ((n+1)^3 float32), and stats (de_evals, active_blocks, ...)."""
+    sparse: object | None
+    dense: np.ndarray | None
+    stats: dict
+
+
+@dataclass
+class Blocks:
+    """The extract stage's output: marching cubes per block, not welded (verts (V, 3)
+    float64 grid index units, faces (F, 3) int64, boundary (V,) bool), or the dense mesh
+    (boundary None: its vertices are unique already); subs (S, 3) int64 the active
+    sub-blocks (for the thickening; None: every one)."""
+    verts: np.ndarray
+    faces: np.ndarray
+    boundary: np.ndarray | None
+    subs: np.ndarray | None
+    stats: dict
+
+
+@dataclass
+class RawMesh:
+    """The weld stage's output: vertices (V, 3) float64 grid index units, faces (F, 3) int,
+    subs and stats as :class:`Blocks`."""
+    vertices: np.ndarray
+    faces: np.ndarray
+    subs: np.ndarray | None
+    stats: dict
+
+
+@dataclass
+class Solid:
+    """A closed mesh in scene units between clean and scale: vertices (V, 3) float64, faces
+    (F, 3) int32 outward; components (the count the gate expects; None: not known); shell
+    ({bodies, voids, genus_bodies} of the last clean; None: measured on the final mesh);
+    volume (scene units^3, of the last clean); last (what the gate names on failure);
+    k_mm (mm per scene unit at the raw mesh's scale); what cleaning measured
+    (degenerate_removed, components_kept, components_dropped, voids_dropped, faces_raw);
+    raw (vertices, faces) before simplification, scene units (None when not kept);
+    the records: thicken, simplify (info), simplified, tolerance_mm, hausdorff_mm
+    ([raw -> simplified, back] mm, or None), cut_scene (the flat base plane, scene units);
+    sample (de_evals, active_blocks, dense), dust_note ((bodies, voids, kept): the dust
+    warning still to say, with the final shells' genus) and extra (more stats keys)."""
+    vertices: np.ndarray
+    faces: np.ndarray
+    components: int | None
+    shell: dict | None
+    volume: float
+    last: str
+    k_mm: float
+    degenerate_removed: int
+    components_kept: int
+    components_dropped: int
+    voids_dropped: int
+    faces_raw: int
+    sample: dict
+    raw: tuple | None = None
+    thicken: dict | None = None
+    simplify: dict = field(default_factory=dict)
+    simplified: bool = False
+    tolerance_mm: float | None = None
+    hausdorff_mm: list | None = None
+    n_simplified: int = 0
+    cut_scene: float | None = None
+    dust_note: tuple | None = None
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
+class Printed:
+    """The mesh in millimetres (bed at z = 0): vertices (V, 3) float64, faces (F, 3) int32;
+    scale (mm per scene unit) and offset (3,) mm: mm = scene * scale + offset; components,
+    shell and last as :class:`Solid` (after hollowing), hollow: its record or None."""
+    vertices: np.ndarray
+    faces: np.ndarray
+    scale: float
+    offset: np.ndarray
+    components: int | None
+    shell: dict | None
+    last: str
+    hollow: dict | None = None
+
+
+def sample(job: MeshJob, *, dense: bool = False) -> Sampled:
+    """Sample the field: the dense grid (dense, or a grid under 48 cells, where the seed lines
+    alone cost about as much), else the sparse flood from the seed lines."""
+    grid, rep = job.grid, job.rep
+    ms = job.scene.mesh
+    if dense or job.n < 48:
+        rep.phase("sample", total=1, unit="grid")
+        vals = sample_dense(grid, job.P, job.level)
+        out = Sampled(None, vals, {"de_evals": int(grid.dense_samples), "active_blocks": 0, "dense": True})
+    else:
+        sf = sample_sparse(grid, job.P, job.level, bs=ms.block, step_scale=0.25 if job.dust else 0.5,
+                           progress=rep.phase("sample", unit="sub-block"))
+        out = Sampled(sf, None, {**sf.stats, "dense": False})
+    job.lap("sample")
+    return out
+
+
+def extract(job: MeshJob, s: Sampled, *, subs: bool = False) -> Blocks:
+    """Marching cubes on the sampled field; subs: also list the active sub-blocks (the
+    thickening needs them)."""
+    rep = job.rep
+    if s.dense is not None:
+        rep.phase("extract", total=1, unit="grid")
+        vi, fi = mesh_dense(s.dense)
+        s.dense = None
+        out = Blocks(vi, fi, None, None, s.stats)
+    else:
+        sf = s.sparse
+        vb, fb, bd = march_blocks(sf.origins, sf.values, active=sf.active,
+                                  progress=rep.phase("extract", total=len(sf.origins), unit="block"))
+        out = Blocks(vb, fb, bd, _sub_blocks(sf.origins, sf.active, job.scene.mesh.block) if subs else None, s.stats)
+        s.sparse = None
+    job.lap("extract")
+    return out
+
+
+def weld(job: MeshJob, b: Blocks) -> RawMesh:
+    """One vertex per grid edge (:func:`qjulia.meshing.extract.weld_blocks`); the dense
+    mesh's vertices are unique already."""
+    if b.boundary is None:
+        out = RawMesh(b.verts, b.faces, b.subs, b.stats)
+    else:
+        vi, fi = weld_blocks(b.verts, b.faces, b.boundary, job.n)
+        out = RawMesh(vi, fi, b.subs, b.stats)
+    b.verts = b.faces = b.boundary = None
+    job.lap("weld")
+    return out
+
+
+def no_surface(job: MeshJob, *, cap_only: bool) -> repair.MeshError:
+    """The one-line error of a job that found no surface (cap_only: only the cap at the
+    bounds, the level encloses the whole box)."""
+    g = job.grid
+    if cap_only:
+        return repair.MeshError(f"no surface in bounds: level {job.level:.4g} encloses the whole box "
+                                f"(half-size {g.n * g.h / 2:.4g}); only the cap at the bounds was found")
+    return repair.MeshError(f"no surface in bounds (half-size {g.n * g.h / 2:.4g}, level {job.level:.4g}): "
+                            "the field has one sign everywhere")
+
+
+def clean(job: MeshJob, raw: RawMesh) -> Solid:
+    """To scene units, the components kept (mesh.keep, mesh.min_component_faces), cavities
+    filled unless print.keep_voids (:func:`repair.clean`), wound outward. Raises
+    repair.MeshError when there is no surface."""
+    grid, ms, pr = job.grid, job.scene.mesh, job.scene.print
+    vi, fi = raw.vertices, raw.faces
+    if fi.shape[0] == 0:
+        raise no_surface(job, cap_only=False)
+    if np.any((vi < 1.0) | (vi > grid.n - 1.0), axis=1).all():
+        raise no_surface(job, cap_only=True)
+    job.rep.phase("clean", total=fi.shape[0], unit="face")
+    vi *= grid.h
+    vi += grid.lo
+    c = repair.clean(vi, fi, keep=ms.keep, min_faces=ms.min_component_faces, voids=pr.keep_voids)
+    raw.vertices = raw.faces = None
+    f = c.faces
+    if job.dust:  # pieces are the outer shells (positive volume); cavities inside them are not pieces
+        job.warnings.append(dust_warning(c.bodies, c.voids, c.kept, c.genus_bodies, job.level, grid.h))
+    volume = c.volume
+    if volume < 0:   # marching cubes winds outward; a negative volume means it did not
+        f = np.ascontiguousarray(f[:, ::-1])
+        volume = -volume
+    v = c.vertices
+    k_mm = pr.size_mm / float((v.max(axis=0) - v.min(axis=0)).max())   # mm per scene unit, raw scale
+    st = raw.stats
+    out = Solid(v, f, c.kept, {"bodies": len(c.genus_bodies), "voids": len(c.genus_voids),
+                               "genus_bodies": c.genus_bodies}, volume, "the marching-cubes mesh", k_mm,
+                c.degenerate_removed, c.kept, c.dropped, c.voids_dropped, int(f.shape[0]),
+                {"de_evals": int(st["de_evals"]), "active_blocks": int(st.get("active_blocks", 0)),
+                 "dense": bool(st.get("dense", False))})
+    out.extra["_subs"] = raw.subs
+    job.lap("clean")
+    return out
+
+
+def thicken(job: MeshJob, s: Solid) -> Solid:
+    """Thicken the parts thinner than print.min_thickness_mm, only those (:func:`_thicken`),
+    then clean again; a no-op when print.min_thickness_mm is 0."""
+    subs = s.extra.pop("_subs", None)
+    pr, ms, grid = job.scene.print, job.scene.mesh, job.grid
+    if pr.min_thickness_mm <= 0:
+        return s
+    job.rep.phase("thicken", total=s.faces.shape[0], unit="face")
+    # T in scene units at the raw scale, with room for the extent the thickening adds
+    limit = pr.min_thickness_mm / s.k_mm * (1.0 + pr.min_thickness_mm / pr.size_mm)
+    if subs is None:
+        ar = np.arange(2 * -(-job.n // ms.block))
+        subs = np.stack(np.meshgrid(ar, ar, ar, indexing="ij"), -1).reshape(-1, 3)
+    vt, ft, tinfo = _thicken(grid, job.P, job.level, ms.block, subs, s.vertices, s.faces, limit)
+    del subs
+    k_mm = s.k_mm
+    if tinfo["core_points"]:
+        ct = repair.clean(vt, ft, keep=ms.keep, min_faces=ms.min_component_faces, voids=pr.keep_voids)
+        del vt, ft
+        tinfo.update(volume_before=s.volume, volume_after=ct.volume, genus_before=int(sum(s.shell["genus_bodies"])),
+                     genus_after=int(sum(ct.genus_bodies)))
+        tinfo["volume_added"] = (ct.volume - s.volume) / s.volume
+        s.vertices, s.faces, s.volume, s.components = ct.vertices, ct.faces, ct.volume, ct.kept
+        s.voids_dropped += ct.voids_dropped
+        s.shell = {"bodies": len(ct.genus_bodies), "voids": len(ct.genus_voids), "genus_bodies": ct.genus_bodies}
+        s.k_mm = k_mm = pr.size_mm / float((s.vertices.max(axis=0) - s.vertices.min(axis=0)).max())
+        s.last = "the thickened mesh"
+    tinfo = {"limit_mm": pr.min_thickness_mm, "thickened": bool(tinfo["core_points"]),
+             **{k: (x * k_mm if k == "radius" else x) for k, x in tinfo.items()}}
+    tinfo["radius_mm"] = tinfo.pop("radius")
+    s.thicken = tinfo
+    job.lap("thicken")
+    return s
+
+
+def simplify_solid(job: MeshJob, s: Solid) -> Solid:
+    """Simplify to the goal (:class:`Goal`): a face target (repair.simplify_faces) or an
+    error bound measured both ways (repair.simplify_to_error), in millimetres at the raw
+    scale; the result is kept only when it passes repair.check_mesh (else a warning and the
+    unsimplified mesh). s.raw keeps the mesh before it."""
+    s.extra.pop("_subs", None)
+    scene, grid = job.scene, job.grid
+    tf, tol_mm, default_tol = job.goal.resolve(scene, grid.h, s.k_mm)
+    engine = scene.mesh.simplifier if job.goal.engine is None else str(job.goal.engine)
+    s.raw = (s.vertices, s.faces)
+    s.tolerance_mm = tol_mm
+    k_mm = s.k_mm
+    if tf > 0 or tol_mm is not None:
+        job.rep.phase("simplify", total=s.faces.shape[0], unit="face")
+        v, f = s.vertices, s.faces
+        # the simplifiers run in millimetres (pymeshlab's collapse is not scale-free; its
+        # error model was measured there)
+        try:
+            if tf > 0:
+                vs, fs = repair.simplify_faces(v * k_mm, f, tf, engine=engine)
+                sinfo = {"engine": engine, "target_faces": int(tf)}
+            else:
+                vs, fs, sinfo = repair.simplify_to_error(v * k_mm, f, tol_mm, voxel=grid.h * k_mm, engine=engine,
+                                                         skip_above=repair.MIN_GAIN if default_tol else 1.0)
+                sinfo["max_error_mm"] = tol_mm
+                sinfo["hausdorff_mm"] = sinfo.pop("hausdorff")
+            s.simplify = sinfo
+            if tf > 0 or sinfo["simplified"]:
+                chk = sinfo.pop("check", None) or repair.check_mesh(vs, fs, components=s.components)
+                if chk.ok:
+                    s.vertices, s.faces, s.simplified = vs / k_mm, fs, True
+                    s.last = "the simplified mesh"
+                    if "hausdorff_mm" in sinfo:
+                        s.hausdorff_mm = sinfo["hausdorff_mm"][sinfo["faces"].index(int(fs.shape[0]))]
+                else:
+                    job.warnings.append(f"simplification broke the mesh ({chk}); exporting the unsimplified mesh")
+        except repair.SimplifyError as e:  # never export a broken result: fall back, say so
+            job.warnings.append(f"simplification failed ({e}); exporting the unsimplified mesh")
+    s.n_simplified = int(s.faces.shape[0])   # (the flat base changes the count)
+    job.lap("simplify")
+    return s
+
+
+def flat_base(job: MeshJob, s: Solid) -> Solid:
+    """print.flat_base: the flat base cut (:func:`cut_flat_base`), in scene units before the
+    scale, so the longest side stays print.size_mm; a no-op without it."""
+    if not job.scene.print.flat_base:
+        return s
+    cb = cut_flat_base(s.vertices, s.faces, job.level)
+    s.vertices, s.faces, s.components, s.last = cb.vertices, cb.faces, cb.kept, "the flat-based mesh"
+    s.cut_scene = float(s.vertices[:, 2].min())
+    s.shell = {"bodies": len(cb.genus_bodies), "voids": len(cb.genus_voids), "genus_bodies": cb.genus_bodies}
+    job.lap("base")
+    return s
+
+
+def scale(job: MeshJob, s: Solid) -> Printed:
+    """To millimetres (:func:`to_print_mm`): the longest side print.size_mm, bed at z = 0."""
+    vm, k, offset = to_print_mm(s.vertices, job.scene.print.size_mm)
+    return Printed(vm, s.faces, k, offset, s.components, s.shell, s.last)
+
+
+def hollow(job: MeshJob, p: Printed) -> Printed:
+    """print.hollow_mm: hollow the thick cores with drain holes (:func:`printprep.hollow`),
+    warnings for the cavities left solid; a no-op without it."""
+    pr = job.scene.print
+    if pr.hollow_mm <= 0:
+        return p
+    warnings = job.warnings
+    vh, fh, hinfo = printprep.hollow(p.vertices, p.faces, pr.hollow_mm, drain=pr.drain_mm)
+    narrow = hinfo["too_narrow"]
+    fits = (f"no {pr.drain_mm:g} mm drain hole fits {'it' if narrow == 1 else 'them'} (the cavity is narrower "
+            "than the drill, or the drill would run along the outer surface on its way out)")
+    if hinfo["cavities"]:
+        p.vertices, p.faces, p.components, p.last = vh, fh.astype(np.int32), None, "the hollowed mesh"
+        p.shell = repair.shells(p.vertices, p.faces)
+        if narrow:
+            warnings.append(f"hollow: {narrow} cavit{'y' if narrow == 1 else 'ies'} left solid: {fits}")
+        if hinfo["drain_above_floor_mm"] > pr.hollow_mm:
+            warnings.append(f"hollow: a drain hole opens {hinfo['drain_above_floor_mm']:.1f} mm above the lowest "
+                            "point of its cavity (no clean way down under that): drain the print turned over")
+    elif narrow:
+        warnings.append(f"hollow: {narrow} cavit{'y' if narrow == 1 else 'ies'} but {fits}; the print stays solid")
+    else:
+        warnings.append(f"hollow: no core is thicker than twice the {pr.hollow_mm:g} mm wall; "
+                        "the print stays solid")
+    p.hollow = hinfo
+    job.lap("hollow")
+    return p
+
+
+def gate(job: MeshJob, p: Printed, manifold: bool | None = None) -> tuple[np.ndarray, repair.MeshCheck, dict]:
+    """The export gate (:func:`repair.export_gate`) on the float32 vertices that are written:
+    raises repair.MeshError unless the predicate (and with mesh.manifold_gate, or manifold,
+    manifold3d) accepts. Returns (the float32 vertices (V, 3), the check, the gate record)."""
+    job.rep.phase("check", total=p.faces.shape[0], unit="face")
+    v32 = p.vertices.astype(np.float32)
+    p.faces = np.ascontiguousarray(p.faces, np.int32)
+    check, g = repair.export_gate(v32, p.faces, components=p.components, what=p.last,
+                                  manifold=job.scene.mesh.manifold_gate if manifold is None else bool(manifold))
+    job.lap("check")
+    return v32, check, g
+
+
+def report(job: MeshJob, s: Solid, p: Printed, colors) -> tuple[dict, dict, np.ndarray | None, np.ndarray | None]:
+    """The reports on the final millimetre mesh (:func:`print_reports`: wall thickness, bed
+    contact), its shells (p.shell, else measured), the dust note still to say, and
+    the vertex colours. Returns (thickness report, bed contact, (V,) thickness mm of every
+    vertex or None, colours (V, 4) uint8 or None)."""
+    rep, pr = job.rep, job.scene.print
+    rep.phase("report", total=p.vertices.shape[0], unit="vertex")
+    thickness, contact, t_all = print_reports(p.vertices, p.faces, pr, every=colors == "thickness",
+                                              warnings=job.warnings)
+    if p.shell is None:
+        p.shell = repair.shells(p.vertices, p.faces)
+    if s.dust_note is not None:
+        job.warnings.append(dust_warning(*s.dust_note, p.shell["genus_bodies"], job.level, job.grid.h))
+    job.lap("report")
+    col = None
+    if colors:
+        rep.phase("colors", total=p.vertices.shape[0], unit="vertex")
+        col = mesh_colors(job.scene, p.vertices, p.scale, p.offset, job.P, colors, t_all)
+        job.lap("colors")
+    return thickness, contact, t_all, col
+
+
+def result(job: MeshJob, s: Solid, p: Printed, v32: np.ndarray, check: repair.MeshCheck, g: dict,
+           reports: tuple) -> MeshResult:
+    """The MeshResult and its stats (see :func:`mesh`); the warnings logged once."""
+    thickness, contact, t_all, col = reports
+    grid, pr, ph = job.grid, job.scene.print, job.phase
+    sh, vm = p.shell, p.vertices
+    stats = {
+        "elapsed_s": time.perf_counter() - job.tic,
+        "sample_mesh_s": sum(ph.get(k, 0.0) for k in ("sample", "extract", "weld", "seed", "brick")),
+        "phase_s": ph,
+        "resolution": job.n,
+        "iterations": job.iterations,
+        "level": job.level,
+        "voxel": grid.h,
+        "bounds_half": grid.n * grid.h / 2,
+        "de_evals": int(s.sample["de_evals"]),
+        "dense_evals": int(grid.dense_samples),
+        "eval_fraction": s.sample["de_evals"] / grid.dense_samples,
+        "active_blocks": int(s.sample.get("active_blocks", 0)),
+        "dense": bool(s.sample.get("dense", False)),
+        "faces_raw": int(s.faces_raw),
+        "faces": int(p.faces.shape[0]),
+        "vertices": int(vm.shape[0]),
+        "degenerate_removed": s.degenerate_removed,
+        "components_kept": s.components_kept,
+        "components_dropped": s.components_dropped,
+        "components": check.components,
+        "bodies": sh["bodies"],
+        "voids": sh["voids"],
+        "voids_dropped": s.voids_dropped,
+        "genus_bodies": sh["genus_bodies"][:100],
+        "simplified": s.simplified,
+        "simplify": s.simplify,
+        "tolerance_mm": s.tolerance_mm,
+        "watertight": check.watertight,
+        "winding_consistent": check.winding_consistent,
+        "gate": g["gate"],
+        "manifold_status": g["manifold_status"],
+        "genus": int(sum(sh["genus_bodies"])),
+        "volume": check.volume,
+        "area": check.area,
+        "bbox": [[float(x) for x in vm.min(axis=0)], [float(x) for x in vm.max(axis=0)]],
+        "volume_scene": check.volume / p.scale ** 3,
+        "size_mm": pr.size_mm,
+        "scale_mm_per_unit": p.scale,
+        "offset_mm": [float(x) for x in p.offset],
+        "cut_plane": None if s.cut_scene is None else {"z_mm": 0.0, "z_scene": s.cut_scene},
+        "thickness": thickness,
+        "thicken": s.thicken,
+        "hollow": p.hollow,
+        "bed_contact": contact,
+        "dust": job.dust,
+        "peak_rss_mb": _peak_rss_mb(),
+        **s.extra,
+    }
+    if s.simplified and s.hausdorff_mm is not None:
+        stats["hausdorff_mm"] = [float(x) for x in s.hausdorff_mm]
+    if job.auto is not None:
+        stats["iterations_auto"] = job.auto
+    job.rep.end()
+    for w in job.warnings:   # returned in MeshResult.warnings and logged once (the CLI shows the log)
+        log.warning(w)
+    raw_v, raw_f = s.raw if s.raw is not None else (None, None)
+    res = MeshResult(vm, p.faces, col, p.scale, p.offset, job.level, grid.h, stats, job.warnings, raw_v, raw_f, v32,
+                     scene=job.scene)
+    res.thickness = t_all
+    return res
+
+
 def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
          target_faces: int | None = None, max_error: float | None = None, max_error_mm: float | None = None,
          simplify: bool = True, simplifier: str | None = None, manifold_gate: bool | None = None,
          colors: bool | str = False, progress: Reporter | None = None,
-         iterations: int | None = None) -> MeshResult:
+         iterations: int | None = None, bricks=None) -> MeshResult:
     """Mesh the iso-surface DE = level of the scene's Julia set as a print.
 
-    Order: sample, marching cubes, weld, clean (cavities dropped unless
-    print.keep_voids), thicken the parts thinner than print.min_thickness_mm (only
-    those), simplify, flat base cut (print.flat_base, in scene units), scale to
-    print.size_mm (after the cut, so the longest side is the size asked for), hollow
-    (print.hollow_mm), the manifold gate, then the reports: wall thickness
+    Order (the stage functions of this module): sample, extract (marching cubes), weld,
+    clean (cavities dropped unless print.keep_voids), thicken the parts thinner than
+    print.min_thickness_mm (only those), simplify, flat base cut (print.flat_base, in
+    scene units), scale to print.size_mm (after the cut, so the longest side is the size
+    asked for), hollow (print.hollow_mm), the gate, then the reports: wall thickness
     (stats["thickness"], :func:`printprep.thickness_report`), bed contact
     (stats["bed_contact"]) and shells (stats["bodies"], ["voids"], ["genus_bodies"];
     stats["genus"] is the bodies' total, cavities apart; stats["voids_dropped"] the
-    cavities filled).
+    cavities filled). bricks: a :class:`qjulia.distributed.meshjob.Bricks` (engine, brick
+    edge, cache): sample .. simplify run brick by brick
+    (:func:`qjulia.distributed.meshjob.bricked_solid`), the later stages as here; what
+    needs the whole mesh is refused first (meshjob.BrickError).
 
     Simplification goal, first that applies: target_faces, max_error (voxels) or
     max_error_mm (mm at print.size_mm), mesh.target_faces, mesh.max_error, and by
@@ -394,249 +886,19 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     shells), colors; save adds write), none of them counting numba compilation: that is
     phase_s["compile"] (a first run's; 0 once numba has the kernels cached).
     """
-    rep = reporter(progress)
-    tic = time.perf_counter()
-    phase, lap = phase_clock(tic)
-
-    ms = scene.mesh   # (no render warm-up: numba loads only the kernels a phase calls)
-    pr = scene.print
-    n = int(resolution or ms.resolution)
-    grid = mesh_grid(scene, n)
-    level, warnings, it, auto, P, dust = mesh_setup(scene, grid, iterations=iterations, rep=rep)
-    lap("detail")
-    if n < 48:  # the seed lines alone cost about as much as the dense grid here
-        dense = True
-    nb = -(-n // ms.block)
-    if dense:
-        rep.phase("sample", total=1, unit="grid")
-        vals = sample_dense(grid, P, level)
-        sstats = {"de_evals": int(grid.dense_samples), "active_blocks": 0}
-        lap("sample")
-        rep.phase("extract", total=1, unit="grid")
-        vi, fi = mesh_dense(vals)
-        del vals
-        lap("extract")
-        lap("weld")   # the dense grid's vertices are unique already
-        subs = None   # every sub-block (for the thickening)
+    goal = Goal(simplify, target_faces, max_error, max_error_mm, simplifier)
+    if bricks is not None:
+        from ..distributed.meshjob import bricked_solid, refuse_unbrickable
+        refuse_unbrickable(scene, goal, dense=dense)
+    job = start(scene, resolution=resolution, goal=goal, iterations=iterations, progress=progress)
+    if bricks is not None:
+        s = bricked_solid(job, bricks)
     else:
-        sf = sample_sparse(grid, P, level, bs=ms.block, step_scale=0.25 if dust else 0.5,
-                           progress=rep.phase("sample", unit="sub-block"))
-        sstats = dict(sf.stats)
-        lap("sample")
-        vb, fb, bd = march_blocks(sf.origins, sf.values, active=sf.active,
-                                  progress=rep.phase("extract", total=len(sf.origins), unit="block"))
-        subs = _sub_blocks(sf.origins, sf.active, ms.block) if pr.min_thickness_mm > 0 else None
-        del sf
-        lap("extract")
-        vi, fi = weld_blocks(vb, fb, bd, n)
-        del vb, fb, bd
-        lap("weld")
-    t_sample = phase["sample"] + phase["extract"] + phase["weld"]   # (no compilation)
-    if fi.shape[0] == 0:
-        raise repair.MeshError(f"no surface in bounds (half-size {grid.n * grid.h / 2:.4g}, level {level:.4g}): "
-                               "the field has one sign everywhere")
-    cap = np.any((vi < 1.0) | (vi > grid.n - 1.0), axis=1)
-    if cap.all():
-        raise repair.MeshError(f"no surface in bounds: level {level:.4g} encloses the whole box "
-                               f"(half-size {grid.n * grid.h / 2:.4g}); only the cap at the bounds was found")
-    del cap
-    rep.phase("clean", total=fi.shape[0], unit="face")
-    vi *= grid.h
-    vi += grid.lo
-    c = repair.clean(vi, fi, keep=ms.keep, min_faces=ms.min_component_faces, voids=pr.keep_voids)
-    del vi, fi
-    v, f = c.vertices, c.faces
-    if dust:  # pieces are the outer shells (positive volume); cavities inside them are not pieces
-        warnings.append(dust_warning(c.bodies, c.voids, c.kept, c.genus_bodies, level, grid.h))
-    voids_dropped = c.voids_dropped
-    shell = {"bodies": len(c.genus_bodies), "voids": len(c.genus_voids), "genus_bodies": c.genus_bodies}
-    volume = c.volume
-    if volume < 0:   # marching cubes winds outward; a negative volume means it did not
-        f = np.ascontiguousarray(f[:, ::-1])
-        volume = -volume
-    components = c.kept
-    lap("clean")
-    ext_raw = float((v.max(axis=0) - v.min(axis=0)).max())
-    k_mm = pr.size_mm / ext_raw                    # mm per scene unit at the raw mesh's scale
-    tinfo = None
-    if pr.min_thickness_mm > 0:
-        rep.phase("thicken", total=f.shape[0], unit="face")
-        # T in scene units at the raw scale, with room for the extent the thickening adds
-        limit = pr.min_thickness_mm / k_mm * (1.0 + pr.min_thickness_mm / pr.size_mm)
-        if subs is None:
-            ar = np.arange(2 * nb)
-            subs = np.stack(np.meshgrid(ar, ar, ar, indexing="ij"), -1).reshape(-1, 3)
-        vt, ft, tinfo = _thicken(grid, P, level, ms.block, subs, v, f, limit)
-        del subs
-        if tinfo["core_points"]:
-            ct = repair.clean(vt, ft, keep=ms.keep, min_faces=ms.min_component_faces, voids=pr.keep_voids)
-            del vt, ft
-            tinfo.update(volume_before=volume, volume_after=ct.volume, genus_before=int(sum(c.genus_bodies)),
-                         genus_after=int(sum(ct.genus_bodies)))
-            tinfo["volume_added"] = (ct.volume - volume) / volume
-            v, f, volume, components = ct.vertices, ct.faces, ct.volume, ct.kept
-            raw_geometry = (ct.area, ct.volume, 0)
-            voids_dropped += ct.voids_dropped
-            shell = {"bodies": len(ct.genus_bodies), "voids": len(ct.genus_voids), "genus_bodies": ct.genus_bodies}
-            ext_raw = float((v.max(axis=0) - v.min(axis=0)).max())
-            k_mm = pr.size_mm / ext_raw
-        tinfo = {"limit_mm": pr.min_thickness_mm, "thickened": bool(tinfo["core_points"]),
-                 **{k: (x * k_mm if k == "radius" else x) for k, x in tinfo.items()}}
-        tinfo["radius_mm"] = tinfo.pop("radius")
-        lap("thicken")
-    raw_v, raw_f = v, f
-    last = "the thickened mesh" if tinfo and tinfo["thickened"] else "the marching-cubes mesh"
-    # the simplification goal, first that applies (faces, or a bound in voxels or mm)
-    default_tol = False
-    tol_mm = None
-    if target_faces is not None:
-        tf = int(target_faces)
-    elif max_error is not None:
-        tf, tol_mm = 0, float(max_error) * grid.h * k_mm
-    elif max_error_mm is not None:
-        tf, tol_mm = 0, float(max_error_mm)
-    elif ms.target_faces > 0:
-        tf = ms.target_faces
-    elif ms.max_error > 0:
-        tf, tol_mm = 0, ms.max_error * grid.h * k_mm
-    else:   # the default: sized to the printer
-        tf, tol_mm = 0, (pr.tolerance_mm if pr.tolerance_mm > 0 else None)
-        default_tol = True
-    simplified = False
-    sinfo: dict = {}
-    engine = ms.simplifier if simplifier is None else str(simplifier)
-    if simplify and (tf > 0 or tol_mm is not None):
-        rep.phase("simplify", total=f.shape[0], unit="face")
-        # the simplifiers run in millimetres (pymeshlab's collapse is not scale-free; its
-        # error model was measured there)
-        try:
-            if tf > 0:
-                vs, fs = repair.simplify_faces(v * k_mm, f, tf, engine=engine)
-                sinfo = {"engine": engine, "target_faces": int(tf)}
-            else:
-                vs, fs, sinfo = repair.simplify_to_error(v * k_mm, f, tol_mm, voxel=grid.h * k_mm, engine=engine,
-                                                         skip_above=repair.MIN_GAIN if default_tol else 1.0)
-                sinfo["max_error_mm"] = tol_mm
-                sinfo["hausdorff_mm"] = sinfo.pop("hausdorff")
-            if tf > 0 or sinfo["simplified"]:
-                chk = sinfo.pop("check", None) or repair.check_mesh(vs, fs, components=components)
-                if chk.ok:
-                    v, f, simplified = vs / k_mm, fs, True
-                    last = "the simplified mesh"
-                else:
-                    warnings.append(f"simplification broke the mesh ({chk}); exporting the unsimplified mesh")
-        except repair.SimplifyError as e:  # never export a broken result: fall back, say so
-            warnings.append(f"simplification failed ({e}); exporting the unsimplified mesh")
-    lap("simplify")
-    n_simplified = int(f.shape[0])   # (the flat base changes the count)
-    cut_scene = None
-    if pr.flat_base:   # in scene units, before the scale, so the longest side stays size_mm
-        cb = cut_flat_base(v, f, level)
-        v, f, components, last = cb.vertices, cb.faces, cb.kept, "the flat-based mesh"
-        cut_scene = float(v[:, 2].min())
-        shell = {"bodies": len(cb.genus_bodies), "voids": len(cb.genus_voids), "genus_bodies": cb.genus_bodies}
-        lap("base")
-    # scale to millimetres, bed at z = 0
-    vm, scale, offset = to_print_mm(v, pr.size_mm)
-    hinfo = None
-    if pr.hollow_mm > 0:
-        vh, fh, hinfo = printprep.hollow(vm, f, pr.hollow_mm, drain=pr.drain_mm)
-        narrow = hinfo["too_narrow"]
-        fits = (f"no {pr.drain_mm:g} mm drain hole fits {'it' if narrow == 1 else 'them'} (the cavity is narrower "
-                "than the drill, or the drill would run along the outer surface on its way out)")
-        if hinfo["cavities"]:
-            vm, f, components, last = vh, fh.astype(np.int32), None, "the hollowed mesh"
-            shell = repair.shells(vm, f)
-            if narrow:
-                warnings.append(f"hollow: {narrow} cavit{'y' if narrow == 1 else 'ies'} left solid: {fits}")
-            if hinfo["drain_above_floor_mm"] > pr.hollow_mm:
-                warnings.append(f"hollow: a drain hole opens {hinfo['drain_above_floor_mm']:.1f} mm above the lowest "
-                                "point of its cavity (no clean way down under that): drain the print turned over")
-        elif narrow:
-            warnings.append(f"hollow: {narrow} cavit{'y' if narrow == 1 else 'ies'} but {fits}; the print stays solid")
-        else:
-            warnings.append(f"hollow: no core is thicker than twice the {pr.hollow_mm:g} mm wall; "
-                            "the print stays solid")
-        lap("hollow")
-    rep.phase("check", total=f.shape[0], unit="face")
-    v32 = vm.astype(np.float32)
-    f = np.ascontiguousarray(f, np.int32)
-    # the gate, on the float32 vertices that are written: raises unless the predicate (and
-    # with mesh.manifold_gate manifold3d) accepts
-    check, gate = repair.export_gate(v32, f, components=components, what=last,
-                                     manifold=ms.manifold_gate if manifold_gate is None else bool(manifold_gate))
-    area_mm, volume_mm = check.area, check.volume
-    lap("check")
-    # the reports on the final millimetre mesh: wall thickness, bed contact, shells
-    rep.phase("report", total=vm.shape[0], unit="vertex")
-    thickness, contact, t_all = print_reports(vm, f, pr, every=colors == "thickness", warnings=warnings)
-    sh = shell   # (the quadric collapse preserves topology: the last clean's shells hold)
-    lap("report")
-    col = None
-    if colors:
-        rep.phase("colors", total=vm.shape[0], unit="vertex")
-        col = mesh_colors(scene, vm, scale, offset, P, colors, t_all)
-        lap("colors")
-    elapsed = time.perf_counter() - tic
-    stats = {
-        "elapsed_s": elapsed,
-        "sample_mesh_s": t_sample,
-        "phase_s": phase,
-        "resolution": n,
-        "iterations": it,
-        "level": level,
-        "voxel": grid.h,
-        "bounds_half": grid.n * grid.h / 2,
-        "de_evals": int(sstats["de_evals"]),
-        "dense_evals": int(grid.dense_samples),
-        "eval_fraction": sstats["de_evals"] / grid.dense_samples,
-        "active_blocks": int(sstats.get("active_blocks", 0)),
-        "dense": bool(dense),
-        "faces_raw": int(raw_f.shape[0]),
-        "faces": int(f.shape[0]),
-        "vertices": int(vm.shape[0]),
-        "degenerate_removed": c.degenerate_removed,
-        "components_kept": c.kept,
-        "components_dropped": c.dropped,
-        "components": check.components,
-        "bodies": sh["bodies"],
-        "voids": sh["voids"],
-        "voids_dropped": voids_dropped,
-        "genus_bodies": sh["genus_bodies"][:100],
-        "simplified": simplified,
-        "simplify": sinfo,
-        "tolerance_mm": tol_mm,
-        "watertight": check.watertight,
-        "winding_consistent": check.winding_consistent,
-        "gate": gate["gate"],
-        "manifold_status": gate["manifold_status"],
-        "genus": int(sum(sh["genus_bodies"])),
-        "volume": volume_mm,
-        "area": area_mm,
-        "bbox": [[float(x) for x in vm.min(axis=0)], [float(x) for x in vm.max(axis=0)]],
-        "volume_scene": volume_mm / scale ** 3,
-        "size_mm": pr.size_mm,
-        "scale_mm_per_unit": scale,
-        "offset_mm": [float(x) for x in offset],
-        "cut_plane": None if cut_scene is None else {"z_mm": 0.0, "z_scene": cut_scene},
-        "thickness": thickness,
-        "thicken": tinfo,
-        "hollow": hinfo,
-        "bed_contact": contact,
-        "dust": dust,
-        "peak_rss_mb": _peak_rss_mb(),
-    }
-    if simplified and "hausdorff_mm" in sinfo:
-        k = sinfo["faces"].index(n_simplified)
-        stats["hausdorff_mm"] = sinfo["hausdorff_mm"][k]
-    if auto is not None:
-        stats["iterations_auto"] = auto
-    rep.end()
-    for w in warnings:   # returned in MeshResult.warnings and logged once (the CLI shows the log)
-        log.warning(w)
-    res = MeshResult(vm, f, col, scale, offset, level, grid.h, stats, warnings, raw_v, raw_f, v32, scene=scene)
-    res.thickness = t_all
-    return res
+        raw = weld(job, extract(job, sample(job, dense=dense), subs=scene.print.min_thickness_mm > 0))
+        s = simplify_solid(job, thicken(job, clean(job, raw)))
+    p = hollow(job, scale(job, flat_base(job, s)))
+    v32, check, g = gate(job, p, manifold_gate)
+    return result(job, s, p, v32, check, g, report(job, s, p, colors))
 
 
 def print_reports(vm: np.ndarray, f: np.ndarray, pr, *, every: bool = False,
