@@ -12,7 +12,8 @@ of bs). A job runs
    the brick (its samples reach one sample layer into the next brick, the far faces of its
    blocks), marching cubes on global grid indices, welding, the degenerate faces removed,
    and simplification to the tolerance with the brick's boundary vertices locked
-   (:func:`simplify_locked`). The flood cannot see past the brick: a surface piece seeded in
+   (:func:`simplify_piece`, the project's QEM, with the band along its interior faces
+   locked; the seam pass :func:`seam_pass` simplifies the bands once both sides are in). The flood cannot see past the brick: a surface piece seeded in
    one brick that continues into a neighbour whose own seeds miss it is handed on. A brick
    reports the sub-blocks across its faces that its flood reached (``outgoing``) and the
    sub-blocks of its own boundary layer it visited, and the driver runs follow-up rounds of
@@ -45,13 +46,20 @@ from ..meshing import repair
 from ..meshing.extract import edge_keys, march_blocks, weld_blocks
 from ..meshing.sampling import Grid, flood_subblocks, seed_subblocks, subblocks_per_axis
 
-__all__ = ["BrickSpec", "seed_task", "brick_task", "simplify_locked", "new_seeds", "stitch", "Stitched",
-           "bricks_of", "lines_per_axis", "LINES_PER_TASK"]
+__all__ = ["BrickSpec", "seed_task", "brick_task", "new_seeds", "stitch", "Stitched",
+           "bricks_of", "lines_per_axis", "LINES_PER_TASK", "simplify_piece", "seam_pass"]
 
 #: seed lines per seed task (about 10 us each at 512, a few tens at 4096)
 LINES_PER_TASK = 40000
 #: a brick piece under this many faces is not simplified (too little to gain)
 MIN_SIMPLIFY_FACES = 200
+#: a brick leaves the vertices within this many voxels of its interior faces raw (locked):
+#: the seam pass simplifies that band once both sides are in (:func:`seam_pass`)
+SEAM_BAND_VOX = 2.0
+#: a brick returns the raw faces the seam pass may replace (those collapsed into its faces
+#: that touch the band or the band's ring) and this many rings of raw faces around them:
+#: the surface the seam pass measures its error against
+SEAM_REF_RINGS = 2
 
 
 @dataclass(frozen=True)
@@ -205,10 +213,22 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
                piece_area2=np.bincount(piece, weights=area2, minlength=npc),
                piece_vol6=np.bincount(piece, weights=vol6, minlength=npc))
     simplified, haus = False, np.zeros(2)
+    band = np.zeros(v.shape[0], bool)
     if spec.tolerance_mm is not None and f.shape[0] >= MIN_SIMPLIFY_FACES:
+        # the band along the brick's interior faces stays raw (locked) for the seam pass,
+        # and the raw faces near those faces come back for it to measure against
+        gi = (v - grid.lo) / grid.h
+        dist = np.full(v.shape[0], np.inf)
+        for a in range(3):
+            if cells_lo[a] > 0:
+                np.minimum(dist, np.abs(gi[:, a] - cells_lo[a]), out=dist)
+            if cells_hi[a] < grid.n:
+                np.minimum(dist, np.abs(cells_hi[a] - gi[:, a]), out=dist)
+        band = dist < SEAM_BAND_VOX
+        del gi, dist
         k = spec.k_mm
-        vs_mm, fs, src, info = simplify_locked(v * k, f, on_rim, spec.tolerance_mm, voxel=grid.h * k,
-                                               skip_above=spec.skip_above)
+        piece_raw = piece
+        vs_mm, fs, src, info = simplify_piece(v * k, f, spec.tolerance_mm, locked=band | on_rim)
         if info["simplified"]:
             # every vertex's piece (a vertex need not be the first corner of any face: labelling
             # by first corners only left the others in piece 0, so a small piece's faces could
@@ -217,78 +237,196 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
             vpiece[f] = piece[:, None]
             piece = vpiece[src[fs[:, 0]]]
             vs = vs_mm / k
-            on_rim, key_all = on_rim[src], key_all[src]
-            vs[on_rim] = v[src[on_rim]]          # locked: the raw positions, bit for bit
+            on_rim, key_all, band = on_rim[src], key_all[src], band[src]
+            keep = on_rim | band
+            vs[keep] = v[src[keep]]          # locked: the raw positions, bit for bit
+            vmap = info["vertex_map"]
+        else:
+            vs, fs, vmap = v, f, np.arange(v.shape[0])
+        # the raw surface the seam pass may replace: the raw faces collapsed into a face of
+        # the seam piece (the faces touching the band or its ring), and SEAM_REF_RINGS more
+        free = band.copy()
+        free[fs[free[fs].any(axis=1)].ravel()] = True
+        sverts = np.zeros(vs.shape[0], bool)
+        sverts[fs[free[fs].any(axis=1)].ravel()] = True
+        refv = sverts[vmap]
+        for _ in range(SEAM_REF_RINGS):
+            refv[f[refv[f].any(axis=1)].ravel()] = True
+        refm = refv[f].any(axis=1)
+        ru, rinv = np.unique(f[refm], return_inverse=True)
+        res.update(ref_vertices=v[ru], ref_faces=rinv.reshape(-1, 3).astype(np.int32),
+                   ref_piece=piece_raw[refm].astype(np.int32))
+        del refv, refm, ru, rinv, sverts, free
+        if info["simplified"]:
             v, f, simplified, haus = vs, fs, True, np.asarray(info["hausdorff"], np.float64)
     locked = np.flatnonzero(on_rim).astype(np.int32)
     res.update(vertices=v, faces=np.ascontiguousarray(f, np.int32), locked=locked, keys=key_all[locked],
+               band=np.flatnonzero(band).astype(np.int32),
                face_piece=piece.astype(np.int32), simplified=np.bool_(simplified), hausdorff=haus,
                seconds=np.float64(time.perf_counter() - t0), pid=np.int64(os.getpid()),
                peak_rss_mb=np.float64(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0))
     return res
 
 
-def simplify_locked(vertices: np.ndarray, faces: np.ndarray, locked: np.ndarray, tolerance: float, *,
-                    voxel: float = 1.0, skip_above: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
-    """Simplify an open mesh piece within tolerance of itself, both ways, its locked vertices
-    kept: THE simplification of a brick (one place to change the engine).
+def simplify_piece(v: np.ndarray, f: np.ndarray, tolerance: float, *, locked: np.ndarray | None = None,
+                   ref: tuple | None = None, points: np.ndarray | None = None, back=None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Simplify a mesh piece, open or closed, within tolerance both ways with the project's
+    QEM (:func:`qjulia.meshing.simplify.simplify_qem`, the settings of
+    :func:`qjulia.meshing.repair.simplify_to_error`'s "qem" engine): THE simplification of a
+    brick and of a seam (never pymeshlab: that stays opt-in, in one process).
 
-    vertices (V, 3) float64 and tolerance in the same units (mm here); faces (F, 3) int32
-    outward; locked (V,) bool: vertices that must stay where they are (a brick's boundary:
-    its neighbour holds the same vertices). voxel: the grid spacing in those units (for the
-    error model :func:`qjulia.meshing.repair.predict_faces`).
+    v (V, 3) float64 and tolerance in the same units (mm here); f (F, 3) int32 outward;
+    locked (V,) bool: vertices kept where they are with all their edges (the vertices on
+    open edges are locked anyway). The error is measured exactly
+    (:class:`qjulia.meshing.distance.TriangleGrid`): every output vertex, centroid and edge
+    midpoint to the reference surface ref = (vertices, faces) (default: the input), and
+    every point of points (P, 3) (default: the input vertices) to the output, by back(vs, fs,
+    src) -> (P,) distances when given (the seam pass measures against the whole mesh
+    around the piece). Over the bound, a second pass locks the input vertices around
+    the outliers (repair.PROTECT_AT of the bound, repair.PROTECT_RINGS rings) and lowers
+    the cost cap (as repair.simplify_to_error); failing that the input is kept.
 
-    Returns (vertices (V', 3) float64, faces (F', 3) int32, source (V',) int64: the input
-    vertex each output vertex was, info). Every locked vertex is in the output with its input
-    position. info: simplified (bool: False returns the input itself), passes, faces (per
-    pass), hausdorff [input -> output, output -> input] of the accepted pass (0 when not
-    simplified), skipped (why not, when the model predicts too little gain).
+    A pass is accepted when it has fewer faces, both maxima are within the bound, and it
+    keeps every open edge exactly (the same vertices in the same direction: the seam the
+    neighbour stitches to) and adds no non-manifold, misoriented or degenerate edge
+    (:func:`repair.check_mesh`). Returns (vertices (V', 3) float64, faces (F', 3) int32,
+    source (V',) int64: the input vertex each output vertex is, info: simplified (False:
+    the input itself), passes, faces (per pass), hausdorff [output <- points, output ->
+    ref] of the accepted pass (0 when not simplified), locked (count))."""
+    from scipy.spatial import cKDTree
 
-    Engine (the stand-in until a simplifier with locked vertices lands): pymeshlab's quadric
-    collapse on the faces that touch no locked vertex (its selection mode keeps the vertices
-    of unselected faces in place, so a ring of raw faces stays along the locked boundary),
-    the face target from the error model, the error measured both ways
-    (:func:`qjulia.meshing.repair.distances`); over the bound, a second pass at the face
-    count the first pass's measured error suggests (error ~ 1 / faces, 25 % margin), and
-    failing that the input is kept. A result is accepted only when it keeps every open
-    (boundary) edge exactly, the same vertices in the same direction (the seam the neighbour
-    stitches to), and adds no non-manifold, misoriented or degenerate edge
-    (:func:`repair.check_mesh`).
-    """
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces, np.int32)
-    locked = np.asarray(locked, bool)
-    nf = int(f.shape[0])
-    ident = np.arange(v.shape[0], dtype=np.int64)
-    info = {"simplified": False, "passes": 0, "faces": [], "hausdorff": [0.0, 0.0]}
-    protect = locked[f].any(axis=1)
-    free = nf - int(protect.sum())
-    e_vox = tolerance / voxel
-    target = int(protect.sum()) + min(repair.predict_faces(free, e_vox), int(repair.MAX_PASS1 * free))
-    if free < MIN_SIMPLIFY_FACES or target > skip_above * nf:
-        info["skipped"] = f"the error model predicts {target} of {nf} faces for {e_vox:.3g} voxels"
+    from ..meshing.distance import TriangleGrid, sample_sources, surface_samples
+    from ..meshing.simplify import SimplifySettings, simplify_qem
+    v = np.asarray(v, np.float64)
+    f = np.asarray(f, np.int32)
+    nv, nf = v.shape[0], int(f.shape[0])
+    ident = np.arange(nv, dtype=np.int64)
+    lock = np.zeros(nv, bool) if locked is None else np.array(locked, bool)
+    info = {"simplified": False, "passes": 0, "faces": [], "hausdorff": [0.0, 0.0], "locked": int(lock.sum())}
+    if nf < MIN_SIMPLIFY_FACES or lock[f].all():
         return v, f, ident, info
+    pts_in = v if points is None else np.asarray(points, np.float64)
+    grid_ref = TriangleGrid(*(ref if ref is not None else (v, f)))
     before = repair.check_mesh(v, f, components=0)
-    open_in = _open_edges(f, v.shape[0])
-    for _ in range(2):
-        vs, fs, src = repair.simplify(v, f, target, protect=protect, source=True)
-        d_raw, _, d_pts = repair.distances(v, f, vs, fs)
-        err = [float(d_raw.max(initial=0.0)), float(d_pts.max(initial=0.0))]
+    open_in = _open_edges(f, nv)
+    k_cost = repair.QEM_COST_AT
+    tree = None
+    for p in range(2):
+        vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * tolerance) ** 2,
+                                                         max_dist=repair.QEM_NEAR_AT * tolerance), locked=lock)
+        src = qi["source"]
+        if fs.shape[0] == 0:
+            break
+        d_in = back(vs, fs, src) if back is not None else TriangleGrid(vs, fs).distances(pts_in)
+        samples = surface_samples(vs, fs)
+        d_out = grid_ref.distances(samples)
+        err = [float(d_in.max(initial=0.0)), float(d_out.max(initial=0.0))]
         info["passes"] += 1
         info["faces"].append(int(fs.shape[0]))
+        info.setdefault("errors", []).append(err)
         if max(err) <= tolerance and fs.shape[0] < nf:
             chk = repair.check_mesh(vs, fs, components=0)
             if (chk.boundary_edges == before.boundary_edges and chk.nonmanifold_edges == 0
                     and chk.misoriented_edges == 0 and chk.degenerate_faces == 0
-                    and np.isin(np.flatnonzero(locked), src).all()
-                    and np.array_equal(_open_edges(src[fs], v.shape[0]), open_in)):
-                info.update(simplified=True, hausdorff=err)
+                    and np.array_equal(_open_edges(src[fs], nv), open_in)):
+                info.update(simplified=True, hausdorff=err, vertex_map=qi["vertex_map"])
                 return vs, fs, src, info
+            info["rejected"] = str(chk)
             break
-        target = int(fs.shape[0] * max(err) / tolerance * 1.25)
-        if target > repair.MAX_PASS2 * nf:
+        if p == 1:
             break
+        # pass 2: the input vertices around the outliers locked, the cost cap lowered
+        limit = repair.PROTECT_AT * tolerance
+        bad = np.zeros(nv, bool)
+        far = d_in > limit
+        if far.any():
+            if points is None:
+                bad[far] = True
+            else:
+                if tree is None:
+                    tree = cKDTree(v)
+                bad[np.asarray(tree.query(pts_in[far], k=min(4, nv))[1]).ravel()] = True
+        hit = np.zeros(vs.shape[0], bool)
+        hit[sample_sources(vs.shape[0], fs, np.flatnonzero(d_out > limit)).ravel()] = True
+        vmap = qi["vertex_map"]
+        hit[vmap[bad]] = True           # and whatever was collapsed into the same survivor
+        bad |= hit[vmap]
+        for _ in range(repair.PROTECT_RINGS):
+            bad[f[bad[f].any(axis=1)].ravel()] = True
+        lock = lock | bad
+        k_cost *= max(0.5, min(1.0, repair.PASS2_COST * tolerance / max(max(err), 1e-300)))
+        info["locked"] = int(lock.sum())
     return v, f, ident, info
+
+
+def seam_pass(st: "Stitched", parts: list[dict], tolerance: float, k_mm: float) -> dict:
+    """Simplify the raw bands the bricks left along their interior faces, now that both
+    sides are in: the faces of the stitched mesh st (scene units) that touch a band vertex or
+    its one ring, simplified as one open piece (its rim stays) by :func:`simplify_piece` in
+    millimetres (k_mm mm per scene unit) within tolerance (mm) of the raw surface (the
+    parts' raw faces near their faces, ref_*, of the kept pieces) and the raw points to the
+    whole new mesh. Replaces st.vertices / st.faces when accepted. Returns info:
+    simplified, faces_before / faces_after (of the piece), hausdorff (mm), seconds."""
+    from ..meshing.distance import TriangleGrid
+    t0 = time.perf_counter()
+    info = {"simplified": False, "faces_before": 0, "faces_after": 0, "hausdorff": [0.0, 0.0]}
+    if st.band is None or not st.band.any():
+        return info
+    V, F = st.vertices, st.faces
+    free = st.band.copy()
+    free[F[free[F].any(axis=1)].ravel()] = True
+    S = free[F].any(axis=1)
+    sv, loc = np.unique(F[S], return_inverse=True)
+    f_loc = loc.reshape(-1, 3).astype(np.int32)
+    rv, rf = [], []
+    off = 0
+    for p in parts:
+        if "_kept_piece" not in p:
+            continue
+        if "ref_faces" in p:
+            pv, pf, pp = p["ref_vertices"], p["ref_faces"], p["ref_piece"]
+        else:                         # a brick too small to simplify: all of it is raw
+            pv, pf, pp = p["vertices"], p["faces"], p["face_piece"]
+        keepf = p["_kept_piece"][pp]
+        if not keepf.any():
+            continue
+        rv.append(pv)
+        rf.append(pf[keepf] + off)
+        off += pv.shape[0]
+    info["faces_before"] = int(f_loc.shape[0])
+    if not rf:
+        return info
+    Rv = np.concatenate(rv) * k_mm
+    Rf = np.concatenate(rf)
+    used = np.zeros(Rv.shape[0], bool)
+    used[Rf.ravel()] = True
+    pts = Rv[used]
+    rest = F[~S]
+    Vmm = V * k_mm
+
+    def back(vs, fs, src):
+        allv = np.concatenate([Vmm, vs])
+        allf = np.concatenate([rest, fs + V.shape[0]]).astype(np.int32)
+        return TriangleGrid(allv, allf).distances(pts)
+
+    vs, fs, src, si = simplify_piece(Vmm[sv], f_loc, tolerance, ref=(Rv, Rf), points=pts, back=back)
+    info.update(passes=si["passes"], faces_passes=si["faces"], errors=si.get("errors"), rejected=si.get("rejected"))
+    if si["simplified"]:
+        from ..meshing.simplify import boundary_vertices
+        g = sv[src]                                   # the stitched vertex of each output vertex
+        move = ~boundary_vertices(f_loc, sv.size)[src]
+        V = V.copy()
+        V[g[move]] = vs[move] / k_mm
+        nf = np.concatenate([rest, g[fs]])
+        usedv = np.zeros(V.shape[0], bool)
+        usedv[nf.ravel()] = True
+        cm = (np.cumsum(usedv) - 1).astype(np.int64)
+        st.vertices, st.faces = V[usedv], np.ascontiguousarray(cm[nf], np.int32)
+        st.band = None
+        info.update(simplified=True, faces_after=int(fs.shape[0]), hausdorff=si["hausdorff"])
+    info["seconds"] = time.perf_counter() - t0
+    return info
 
 
 def _open_edges(faces: np.ndarray, nv: int) -> np.ndarray:
@@ -343,6 +481,7 @@ class Stitched:
     raw_faces: int
     seam_vertices: int
     voids_dropped: int = 0
+    band: np.ndarray | None = None   # (V,) bool: vertices of the bricks' raw seam bands (None: none)
 
 
 def stitch(parts: list[dict], *, keep: str = "all", min_faces: int = 0, voids: bool = True) -> Stitched:
@@ -402,11 +541,18 @@ def stitch(parts: list[dict], *, keep: str = "all", min_faces: int = 0, voids: b
                                                  enclosed=enclosed)
     is_good = np.zeros(counts.size, bool)
     is_good[good] = True
+    for i, p in enumerate(parts):      # which of each part's pieces were kept (the seam pass's reference)
+        p["_kept_piece"] = is_good[comp[npc[i]:npc[i + 1]]]
     faces = np.concatenate([remap[p["faces"].astype(np.int64) + nv[i]][is_good[comp[p["face_piece"] + npc[i]]]]
                             for i, p in enumerate(parts)])
     used = np.zeros(verts.shape[0], bool)
     used[faces.ravel()] = True
     cm = (np.cumsum(used) - 1).astype(np.int32)
+    band = None
+    if any("band" in p and p["band"].size for p in parts):
+        b = np.zeros(verts.shape[0], bool)
+        b[remap[np.concatenate([p["band"].astype(np.int64) + nv[i] for i, p in enumerate(parts) if "band" in p])]] = True
+        band = b[used]
     verts, faces = verts[used], cm[faces]
     volume = float(vol_c[good].sum() / 6.0)
     if volume < 0:   # marching cubes winds outward; a negative volume means it did not
@@ -414,7 +560,7 @@ def stitch(parts: list[dict], *, keep: str = "all", min_faces: int = 0, voids: b
     return Stitched(verts, np.ascontiguousarray(faces, np.int32), degenerate,
                     int(good.size), int(counts.size - good.size), sorted((int(c) for c in counts[good]), reverse=True),
                     float(area_c[good].sum() / 2.0), abs(volume), int((vol_c > 0).sum()), int((vol_c < 0).sum()),
-                    int(counts[good].sum()), int(same.sum()), n_void_drop)
+                    int(counts[good].sum()), int(same.sum()), n_void_drop, band)
 
 
 def lines_per_axis(n: int, spacing: int) -> int:

@@ -24,8 +24,8 @@ from ..meshing import repair
 from ..meshing.pipeline import MeshJob, MeshResult, Solid, mesh, no_surface
 from ..meshing.sampling import line_spacing
 from ..scene import Scene
-from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seed_task,
-                     stitch)
+from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seam_pass,
+                     seed_task, stitch)
 from .cache import TaskCache, digest, pack_arrays
 from .engine import Engine, InProcess
 
@@ -225,9 +225,17 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     for p in parts:
         rss[int(p["pid"])] = max(rss.get(int(p["pid"]), 0.0), float(p["peak_rss_mb"]))
     brick_s = [float(p["seconds"]) for p in parts]
+    lap("stitch")
+    seam = None
+    if tol_mm is not None and st.band is not None:
+        rep.phase("seam", total=1, unit="pass")
+        seam = seam_pass(st, parts, tol_mm, k_mm)
+        simplified = simplified or seam["simplified"]
+        if seam["simplified"]:
+            haus = np.maximum(haus, np.asarray(seam["hausdorff"], np.float64))
+        lap("seam")
     kept_parts = [r for _, _, r in results] if bricks.keep_parts else None
     del parts, results
-    lap("stitch")
     if st.faces.shape[0] == 0:
         raise no_surface(job, cap_only=False)
     if noncap == 0:
@@ -246,7 +254,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
         "brick": b, "bricks_per_axis": nbr, "engine": engine.describe, "workers": engine.workers,
         "seed_tasks": parts_n, "brick_tasks": len(brick_s), "rounds": rounds,
         "computed": dict(computed), "cached": tc.hits, "seam_vertices": st.seam_vertices,
-        "brick_seconds": brick_s, "peak_rss_mb": {("driver" if k == -1 else str(k)): v for k, v in rss.items()},
+        "seam": seam, "brick_seconds": brick_s, "peak_rss_mb": {("driver" if k == -1 else str(k)): v for k, v in rss.items()},
     }
     if kept_parts is not None:
         s.extra["_parts"] = kept_parts

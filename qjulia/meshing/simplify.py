@@ -758,14 +758,16 @@ def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = Simp
     in their input order, the live faces in their input order within each slab; info:
     faces, collapses, sweeps, bricks, locked (count), rejected_* (collapses refused by each
     test, counted per try), vertex_map ((V,) int32: the output vertex each input vertex
-    was collapsed into)."""
+    was collapsed into), source ((V',) int64: the input vertex each output vertex is; a
+    locked vertex keeps its input position exactly, so a piece's seam can be matched
+    vertex for vertex with its neighbour's)."""
     v = np.ascontiguousarray(v, np.float64)
     f = np.ascontiguousarray(f, np.int32)
     nv, nf = v.shape[0], f.shape[0]
     lock = np.zeros(nv, np.uint8) if locked is None else np.asarray(locked, bool).astype(np.uint8)
     if nf == 0:
         return v.copy(), f.copy(), {"faces": 0, "collapses": 0, "sweeps": 0, "bricks": 0, "locked": int(lock.sum()),
-                                    "vertex_map": np.arange(nv, dtype=np.int32)}
+                                    "vertex_map": np.arange(nv, dtype=np.int32), "source": np.arange(nv)}
     s = settings
     Q = np.zeros((nv, 10))
     vn = np.zeros((nv, 3))
@@ -828,6 +830,7 @@ def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = Simp
     tot = counts.sum(axis=0)
     return vp[used], remap[tri], {"faces": int(live), "collapses": int(tot[1]), "sweeps": int(counts[0, 2] + sw),
                                   "bricks": nb_, "locked": int(lock.sum()), "vertex_map": remap[parent],
+                                  "source": np.flatnonzero(used),
                                   "rejected_link": int(tot[3]), "rejected_degenerate": int(tot[4]),
                                   "rejected_normal": int(tot[5]), "rejected_quality": int(tot[6]),
                                   "rejected_distance": int(tot[7])}
