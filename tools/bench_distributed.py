@@ -16,6 +16,17 @@ a bricked mesh, the same outputs, peak RSS of every process, and a cluster-scali
   Dask scheduler's behaviour for independent tasks of known size is close to that), plus
   the seed phase split W ways and the driver's serial stitch / check / report: the job's
   wall time for W = 1 .. 256, and what limits it.
+* --vs-one N: classic.toml at resolution N with the default tolerance, in one process
+  against bricks of --brick cells in this process (issue 22: <= 1.3x the time, <= 1.15x the
+  faces, watertight, the measured error both ways within the tolerance, IoU >= 0.99 in 14
+  views), fresh ``qjulia mesh`` processes interleaved --repeats times; and the estimate the
+  bricked job said before its bricks against what they took.
+* --predict N: the time and memory of classic.toml at resolution N in bricks of --brick on
+  --workers W, predicted from measured bricks: the seed tasks run (their time measured),
+  then --sample bricks (the largest by seeds, and evenly spread ones) each in a fresh
+  process (its time, raw and kept faces, peak RSS); a line through (seeds, seconds) and
+  (seeds, RSS) gives every brick's cost, the bricks are scheduled longest first on W
+  workers, and the driver's share is the measured one of --vs-one.
 * --big N: classic.toml at resolution N with --workers 2 (wall, RSS of every process, faces
   before and after, validation IoU over 14 views at 512^2); minutes of work.
 
@@ -121,8 +132,23 @@ def main() -> int:
     ap.add_argument("--big", type=int, default=0)
     ap.add_argument("--big-only", action="store_true", help="only the --big case (its figures merged into --out)")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--vs-one", type=int, default=0, metavar="N")
+    ap.add_argument("--predict", type=int, default=0, metavar="N")
+    ap.add_argument("--sample", type=int, default=4)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=2)
     a = ap.parse_args()
     rep: dict = {}
+    if a.predict:
+        rep["predict"] = predict(a.predict, a.brick, a.sample, a.workers)
+        if a.out:
+            Path(a.out).write_text(json.dumps(rep, indent=1, default=float))
+        return 0
+    if a.vs_one:
+        rep["vs_one"] = vs_one(a.vs_one, a.brick, a.repeats)
+        if a.out:
+            Path(a.out).write_text(json.dumps(rep, indent=1, default=float))
+        return 0
     control = machine_parallelism()
     print(f"control: 2 plain processes vs 1 on this machine now: {control:.2f}x (the ceiling of the ratios below)")
     if a.big_only:
@@ -202,6 +228,142 @@ def main() -> int:
     if a.out:
         Path(a.out).write_text(json.dumps(rep, indent=1, default=float))
     return 0
+
+
+def _cli_mesh(args: list[str], tag: str, tmp: Path) -> dict:
+    import subprocess
+    out = tmp / f"{tag}.stl"
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "qjulia", "mesh", str(ROOT / "examples" / "classic.toml"), "-o",
+                        str(out), "--json", str(tmp / f"{tag}.json"), "-q", *args],
+                       env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if r.returncode:
+        raise SystemExit(f"{tag}: qjulia mesh failed: {r.stderr.strip().splitlines()[-1:]}")
+    st = json.loads((tmp / f"{tag}.json").read_text())
+    return {"wall_s": wall, "stats": st, "mesh": out}
+
+
+def vs_one(n: int, brick: int, repeats: int) -> dict:
+    """One process against bricks of `brick` at resolution n (see the module docs)."""
+    import tempfile
+    import trimesh
+    tmp = Path(tempfile.mkdtemp(prefix="qj_vs_one_"))
+    one_t, br_t = [], []
+    for _ in range(repeats):        # interleaved: the load hits both alike
+        one = _cli_mesh(["--resolution", str(n)], "one", tmp)
+        br = _cli_mesh(["--resolution", str(n), "--brick", str(brick), "--validate"], "bricks", tmp)
+        one_t.append(one["wall_s"])
+        br_t.append(br["wall_s"] - sum(v for k, v in br["stats"]["phase_s"].items() if k == "validate"))
+    so, sb = one["stats"], br["stats"]
+    m = trimesh.load(br["mesh"], force="mesh")
+    ratio_t = statistics_median([b / o for b, o in zip(br_t, one_t)])
+    ratio_f = sb["faces"] / so["faces"]
+    tol = sb["tolerance_mm"]
+    est = sb["bricks"]["estimate"]
+    out = {"resolution": n, "brick": brick, "seconds_one": one_t, "seconds_bricks": br_t, "time_ratio": ratio_t,
+           "faces_one": so["faces"], "faces_bricks": sb["faces"], "face_ratio": ratio_f,
+           "hausdorff_mm": sb.get("hausdorff_mm"), "tolerance_mm": tol, "watertight": bool(m.is_watertight),
+           "validation": sb.get("validation"), "estimate": est,
+           "brick_work_s": sum(sb["bricks"]["brick_seconds"]), "phase_s": sb["phase_s"]}
+    v = sb.get("validation") or {}
+    print(f"classic {n}, default tolerance {tol} mm: one process {statistics_median(one_t):.1f} s, "
+          f"{so['faces']} faces; bricks of {brick}: {statistics_median(br_t):.1f} s ({ratio_t:.2f}x, target <= 1.3x), "
+          f"{sb['faces']} faces ({ratio_f:.3f}x, target <= 1.15x), watertight {m.is_watertight}, measured error "
+          f"{sb.get('hausdorff_mm')} mm, validation min IoU {v.get('min_iou')}")
+    print(f"estimate before the bricks: {est['bricks']} bricks, {est['seconds']:.0f} s; the bricks took "
+          f"{sum(sb['bricks']['brick_seconds']):.0f} s of work, the job {statistics_median(br_t):.0f} s")
+    return out
+
+
+def _one_brick(args):
+    """A brick task in a fresh process: (seconds, raw faces, faces, peak RSS MB)."""
+    from qjulia.distributed.bricks import brick_task
+    spec, idx, ks = args
+    t0 = time.perf_counter()
+    r = brick_task(spec, idx, ks)
+    return (time.perf_counter() - t0, int(r["raw_faces"]), int(r["faces"].shape[0]),
+            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+
+
+def predict(n: int, brick: int, sample: int, workers: int) -> dict:
+    """Predicted wall time and peak memory of a bricked job from measured bricks (module docs)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from qjulia.distributed import meshjob
+    from qjulia.distributed.bricks import BrickSpec, bricks_of, seed_task
+    from qjulia.meshing.pipeline import Goal, start
+    from qjulia.meshing.sampling import line_spacing
+    s = classic()
+    s = dataclasses.replace(s, mesh=dataclasses.replace(s.mesh, resolution=n))
+    job = start(s, goal=Goal())
+    g, bs = job.grid, s.mesh.block
+    spacing = line_spacing(n, bs)
+    lines = 3 * meshjob.lines_per_axis(n, spacing)
+    parts = max(1, min(-(-lines // meshjob.LINES_PER_TASK), 64))
+    spec = BrickSpec(tuple(float(x) for x in g.lo), float(g.h), n, tuple(float(x) for x in job.P), float(job.level),
+                     bs, brick, step_scale=0.5, spacing=spacing, line_parts=parts)
+    t0 = time.perf_counter()
+    res = [seed_task(spec, k) for k in range(parts)]
+    seed_s = time.perf_counter() - t0
+    seeds = np.unique(np.concatenate([r["keys"] for r in res]))
+    boxes = np.stack([r["box"] for r in res])
+    found = boxes[:, 1, 0] >= boxes[:, 0, 0]
+    ext = float((boxes[found, 1].max(axis=0) - boxes[found, 0].min(axis=0)).max() - 3) * g.h
+    k_mm = s.print.size_mm / ext
+    _, tol, _ = job.goal.resolve(s, g.h, k_mm)
+    spec = BrickSpec(**{**spec.__dict__, "tolerance_mm": tol, "k_mm": k_mm})
+    fb = bricks_of(spec, seeds)
+    flats, counts = np.unique(fb, return_counts=True)
+    order = np.argsort(-counts)
+    pick = sorted(set(order[:max(1, sample // 2)].tolist()) | set(order[np.linspace(0, order.size - 1, sample
+                                                                                     ).astype(int)].tolist()))
+    nbr = spec.bricks_per_axis
+    tasks = []
+    for i in pick:
+        flat = int(flats[i])
+        idx = (flat // (nbr * nbr), (flat // nbr) % nbr, flat % nbr)
+        tasks.append((spec, idx, seeds[fb == flat]))
+    meas = []
+    env_threads = os.environ.get("NUMBA_NUM_THREADS")
+    os.environ["NUMBA_NUM_THREADS"] = "1"            # as in a Dask worker
+    ctx = mp.get_context("spawn")
+    for t in tasks:                                    # one fresh process each: its own peak RSS
+        with ProcessPoolExecutor(1, mp_context=ctx) as ex:
+            ex.submit(_one_brick, (spec, (0, 0, 0), seeds[:1])).result()     # warm the numba caches
+        with ProcessPoolExecutor(1, mp_context=ctx) as ex:
+            meas.append(ex.submit(_one_brick, t).result())
+    if env_threads is None:
+        os.environ.pop("NUMBA_NUM_THREADS", None)
+    else:
+        os.environ["NUMBA_NUM_THREADS"] = env_threads
+    sx = np.array([counts[i] for i in pick], np.float64)
+    ts = np.array([m[0] for m in meas])
+    rss = np.array([m[3] for m in meas])
+    ct, c0 = np.polyfit(sx, ts, 1) if len(sx) > 1 else (ts[0] / sx[0], 0.0)
+    mt, m0 = np.polyfit(sx, rss, 1) if len(sx) > 1 else (0.0, rss[0])
+    per = np.maximum(ct * counts + c0, 0.0)
+    load = [0.0] * workers
+    for x in sorted(per, reverse=True):
+        i = int(np.argmin(load))
+        load[i] += x
+    raw_faces = float(np.polyval(np.polyfit(sx, [m[1] for m in meas], 1), counts).sum()) if len(sx) > 1 else 0.0
+    out = {"resolution": n, "brick": brick, "workers": workers, "bricks": int(flats.size), "seeds": int(seeds.size),
+           "seed_s": seed_s, "measured": [{"seeds": int(sx[i]), "seconds": float(ts[i]), "raw_faces": meas[i][1],
+                                            "faces": meas[i][2], "rss_mb": float(rss[i])} for i in range(len(meas))],
+           "bricks_wall_s": max(load) + seed_s / workers, "brick_work_s": float(per.sum()),
+           "worker_peak_mb": float(mt * counts.max() + m0), "raw_faces": raw_faces}
+    print(f"classic {n} in {flats.size} bricks of {brick} ({seeds.size} seeds, seed tasks {seed_s:.1f} s in one "
+          f"process): measured {len(meas)} bricks: " + ", ".join(f"{int(x)} seeds {t:.1f} s {r:.0f} MB"
+                                                                    for x, t, r in zip(sx, ts, rss)))
+    print(f"predicted on {workers} workers: bricks {out['bricks_wall_s']:.0f} s wall ({out['brick_work_s']:.0f} s of "
+          f"work), the largest brick's worker {out['worker_peak_mb']:.0f} MB, about {raw_faces / 1e6:.1f} M raw faces")
+    return out
+
+
+def statistics_median(xs):
+    import statistics
+    return statistics.median(xs)
 
 
 def big_case(n: int) -> dict:

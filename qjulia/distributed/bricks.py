@@ -179,6 +179,7 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
     vs = np.stack([vkeys // (ns * ns), (vkeys // ns) % ns, vkeys % ns], axis=1)
     rim = np.any((vs == lo) | (vs == hi - 1), axis=1)
     res = {"outgoing": out, "visited": np.sort(vkeys[rim]), "de_evals": np.int64(sf.stats["de_evals"]),
+           "seeds": np.int64(np.asarray(seeds).size),
            "evaluated": np.int64(sf.stats["evaluated_subblocks"]), "active": np.int64(sf.stats["active_subblocks"])}
     vb, fb, bd = march_blocks(sf.origins, sf.values, active=sf.active)
     del sf
@@ -366,7 +367,7 @@ def seam_pass(st: "Stitched", parts: list[dict], tolerance: float, k_mm: float) 
     its one ring, simplified as one open piece (its rim stays) by :func:`simplify_piece` in
     millimetres (k_mm mm per scene unit) within tolerance (mm) of the raw surface (the
     parts' raw faces near their faces, ref_*, of the kept pieces) and the raw points to the
-    whole new mesh. Replaces st.vertices / st.faces when accepted. Returns info:
+    new piece with the faces around it. Replaces st.vertices / st.faces when accepted. Returns info:
     simplified, faces_before / faces_after (of the piece), hausdorff (mm), seconds."""
     from ..meshing.distance import TriangleGrid
     t0 = time.perf_counter()
@@ -403,11 +404,18 @@ def seam_pass(st: "Stitched", parts: list[dict], tolerance: float, k_mm: float) 
     used[Rf.ravel()] = True
     pts = Rv[used]
     rest = F[~S]
+    # the raw points measured against the new piece and the faces around it
+    # (SEAM_REF_RINGS + 1 rings: the raw surface there is within that of the piece)
+    near = np.zeros(V.shape[0], bool)
+    near[sv] = True
+    for _ in range(SEAM_REF_RINGS + 1):
+        near[rest[near[rest].any(axis=1)].ravel()] = True
+    rest_near = rest[near[rest].any(axis=1)]
     Vmm = V * k_mm
 
     def back(vs, fs, src):
         allv = np.concatenate([Vmm, vs])
-        allf = np.concatenate([rest, fs + V.shape[0]]).astype(np.int32)
+        allf = np.concatenate([rest_near, fs + V.shape[0]]).astype(np.int32)
         return TriangleGrid(allv, allf).distances(pts)
 
     vs, fs, src, si = simplify_piece(Vmm[sv], f_loc, tolerance, ref=(Rv, Rf), points=pts, back=back)

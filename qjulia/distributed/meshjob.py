@@ -43,6 +43,28 @@ WORKER_BASE_GB = 0.35
 BRICK_SIZES = (512, 384, 256, 192, 128, 96, 64, 32, 16, 8)
 
 
+#: measured cost of a brick task (sample, extract, weld, QEM, its error measurement) per seed
+#: sub-block of its first round (the seeds grow with the surface in the brick), and the
+#: worker memory per seed sub-block: the estimate said before a bricked job's bricks start
+#: (:func:`estimate`); classic at 1024 in bricks of 256, in one process on this machine
+SECONDS_PER_SEED = 2.0e-3
+BYTES_PER_SEED = 60e3
+#: the driver's stitch, seam pass, gate and report, per second of brick work
+DRIVER_SHARE = 0.25
+
+
+def estimate(seeds_per_brick: list[int], workers: int) -> dict:
+    """Predicted cost of a bricked job from its first round's seed sub-blocks per brick:
+    {bricks, seconds (wall, the bricks spread over workers plus the driver's share),
+    worker_gb (the largest brick's task), brick_seconds (the largest brick's)}."""
+    s = np.asarray(seeds_per_brick, np.float64)
+    per = SECONDS_PER_SEED * s
+    work = float(per.sum())
+    wall = max(work / max(1, workers), float(per.max(initial=0.0))) + DRIVER_SHARE * work
+    return {"bricks": int(s.size), "seconds": wall, "brick_seconds": float(per.max(initial=0.0)),
+            "worker_gb": WORKER_BASE_GB + BYTES_PER_SEED * float(s.max(initial=0.0)) / 1e9}
+
+
 class BrickError(ValueError):
     """A bricked job was asked for something that needs the whole mesh in one process."""
 
@@ -191,6 +213,9 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
             pending[int(fb[order][a])] = seeds[order][a:c]
     nbr = spec.bricks_per_axis
     ph = rep.phase("brick", total=len(pending), unit="brick")
+    est = estimate([int(ks.size) for ks in pending.values()], engine.workers)
+    ph.note(f"estimate: {est['bricks']} bricks of {b} cells, about {est['seconds']:.0f} s and "
+            f"{est['worker_gb']:.2f} GB per worker process")
     results = []          # (flat, round, result)
     visited: dict[int, set] = {}
     rounds = 0
@@ -225,6 +250,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     for p in parts:
         rss[int(p["pid"])] = max(rss.get(int(p["pid"]), 0.0), float(p["peak_rss_mb"]))
     brick_s = [float(p["seconds"]) for p in parts]
+    brick_seeds = [int(p["seeds"]) for p in parts]
     lap("stitch")
     seam = None
     if tol_mm is not None and st.band is not None:
@@ -254,7 +280,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
         "brick": b, "bricks_per_axis": nbr, "engine": engine.describe, "workers": engine.workers,
         "seed_tasks": parts_n, "brick_tasks": len(brick_s), "rounds": rounds,
         "computed": dict(computed), "cached": tc.hits, "seam_vertices": st.seam_vertices,
-        "seam": seam, "brick_seconds": brick_s, "peak_rss_mb": {("driver" if k == -1 else str(k)): v for k, v in rss.items()},
+        "seam": seam, "estimate": est, "brick_seconds": brick_s, "brick_seeds": brick_seeds, "peak_rss_mb": {("driver" if k == -1 else str(k)): v for k, v in rss.items()},
     }
     if kept_parts is not None:
         s.extra["_parts"] = kept_parts

@@ -1,0 +1,56 @@
+"""The brick simplifier (qjulia.distributed.bricks.simplify_piece, the project's QEM on an open
+piece) and the seam pass, on a marching-cubes sphere cut open: the open rim and every locked
+vertex stay exactly, the error measured here both ways is within the tolerance, and a
+bricked job's seam pass brings the faces down to about the single-process count."""
+import numpy as np
+
+from conftest import example_scene
+from qjulia.distributed.bricks import _open_edges, simplify_piece
+from qjulia.distributed.meshjob import mesh_bricked
+from qjulia.meshing.distance import TriangleGrid, surface_samples
+from qjulia.meshing.pipeline import mesh
+
+
+def _open_sphere(n=48):
+    from skimage.measure import marching_cubes
+    ax = np.linspace(-1.2, 1.2, n)
+    x, y, z = np.meshgrid(ax, ax, ax, indexing="ij")
+    v, f, _, _ = marching_cubes(np.sqrt(x * x + y * y + z * z) - 1.0 + 0.05 * np.sin(7 * x) * np.cos(5 * y), 0.0)
+    f = f[:, ::-1].astype(np.int32)          # outward
+    c = v[f].mean(axis=1)
+    f = f[c[:, 2] < 0.55 * n]                 # cut open above a plane
+    used = np.unique(f)
+    remap = np.full(v.shape[0], -1, np.int64)
+    remap[used] = np.arange(used.size)
+    return v[used].astype(np.float64), remap[f].astype(np.int32)
+
+
+def test_open_piece_keeps_its_rim_and_locks_within_the_tolerance():
+    v, f = _open_sphere()
+    lock = v[:, 0] > 0.8 * v[:, 0].max()      # a locked band, as along a brick face
+    tol = 0.15
+    vs, fs, src, info = simplify_piece(v, f, tol, locked=lock)
+    assert info["simplified"] and fs.shape[0] < 0.6 * f.shape[0]
+    assert np.array_equal(_open_edges(src[fs], v.shape[0]), _open_edges(f, v.shape[0]))   # the rim, exactly
+    kept = lock[src]
+    assert np.array_equal(vs[kept], v[src[kept]]) and np.isin(np.flatnonzero(lock), src).all()
+    d_raw = TriangleGrid(vs, fs).distances(v)
+    d_back = TriangleGrid(v, f).distances(surface_samples(vs, fs))
+    assert max(d_raw.max(), d_back.max()) <= tol
+    assert max(info["hausdorff"]) <= tol
+
+
+def test_a_tolerance_below_the_first_collapse_keeps_the_input():
+    v, f = _open_sphere(32)
+    vs, fs, src, info = simplify_piece(v, f, 1e-9)
+    assert not info["simplified"] and vs is v and fs is f and np.array_equal(src, np.arange(v.shape[0]))
+
+
+def test_the_seam_pass_simplifies_the_bands_to_about_the_single_process_faces():
+    s = example_scene("classic", 128, size_mm=10.0)
+    one = mesh(s)
+    br = mesh_bricked(s, brick=32)
+    seam = br.stats["bricks"]["seam"]
+    assert seam["simplified"] and seam["faces_after"] < 0.6 * seam["faces_before"]
+    assert max(seam["hausdorff"]) <= s.print.tolerance_mm and max(br.stats["hausdorff_mm"]) <= s.print.tolerance_mm
+    assert br.stats["watertight"] and br.stats["faces"] <= 1.15 * one.stats["faces"]
