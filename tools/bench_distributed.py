@@ -252,10 +252,16 @@ def vs_one(n: int, brick: int, repeats: int) -> dict:
     one_t, br_t = [], []
     for _ in range(repeats):        # interleaved: the load hits both alike
         one = _cli_mesh(["--resolution", str(n)], "one", tmp)
-        br = _cli_mesh(["--resolution", str(n), "--brick", str(brick), "--validate"], "bricks", tmp)
+        br = _cli_mesh(["--resolution", str(n), "--brick", str(brick)], "bricks", tmp)
         one_t.append(one["wall_s"])
-        br_t.append(br["wall_s"] - sum(v for k, v in br["stats"]["phase_s"].items() if k == "validate"))
+        br_t.append(br["wall_s"])
+    import subprocess
+    vj = tmp / "validate.json"
+    r = subprocess.run([sys.executable, "-m", "qjulia", "validate", str(ROOT / "examples" / "classic.toml"),
+                        str(br["mesh"]), "--views", "14", "--size", "512x512", "--json", str(vj), "-q"],
+                       env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True)
     so, sb = one["stats"], br["stats"]
+    sb["validation"] = json.loads(vj.read_text()) if vj.exists() else {"error": r.stderr.strip()[-300:]}
     m = trimesh.load(br["mesh"], force="mesh")
     ratio_t = statistics_median([b / o for b, o in zip(br_t, one_t)])
     ratio_f = sb["faces"] / so["faces"]
@@ -267,6 +273,7 @@ def vs_one(n: int, brick: int, repeats: int) -> dict:
            "validation": sb.get("validation"), "estimate": est,
            "brick_work_s": sum(sb["bricks"]["brick_seconds"]), "phase_s": sb["phase_s"]}
     v = sb.get("validation") or {}
+    v = v.get("summary", v)
     print(f"classic {n}, default tolerance {tol} mm: one process {statistics_median(one_t):.1f} s, "
           f"{so['faces']} faces; bricks of {brick}: {statistics_median(br_t):.1f} s ({ratio_t:.2f}x, target <= 1.3x), "
           f"{sb['faces']} faces ({ratio_f:.3f}x, target <= 1.15x), watertight {m.is_watertight}, measured error "

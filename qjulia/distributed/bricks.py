@@ -53,6 +53,11 @@ __all__ = ["BrickSpec", "seed_task", "brick_task", "new_seeds", "stitch", "Stitc
 LINES_PER_TASK = 40000
 #: a brick piece under this many faces is not simplified (too little to gain)
 MIN_SIMPLIFY_FACES = 200
+#: simplify_piece cuts a piece into slabs of about this many faces (at most MAX_SLABS),
+#: collapsed in parallel on numba's threads (a function of the size alone: the same output
+#: with any number of threads)
+PIECE_SLAB_FACES = 60_000
+MAX_SLABS = 16
 #: a brick leaves the vertices within this many voxels of its interior faces raw (locked):
 #: the seam pass simplifies that band once both sides are in (:func:`seam_pass`)
 SEAM_BAND_VOX = 2.0
@@ -313,9 +318,13 @@ def simplify_piece(v: np.ndarray, f: np.ndarray, tolerance: float, *, locked: np
     open_in = _open_edges(f, nv)
     k_cost = repair.QEM_COST_AT
     tree = None
+    # slabs collapsed in parallel (numba threads) from a piece of PIECE_SLAB_FACES faces up: a
+    # brick is smaller than a whole mesh, whose slabs simplify_qem sizes for one process
+    slabs = int(max(1, min(MAX_SLABS, nf // PIECE_SLAB_FACES)))
     for p in range(2):
         vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * tolerance) ** 2,
-                                                         max_dist=repair.QEM_NEAR_AT * tolerance), locked=lock)
+                                                         max_dist=repair.QEM_NEAR_AT * tolerance), locked=lock,
+                                  bricks=slabs)
         src = qi["source"]
         if fs.shape[0] == 0:
             break
@@ -438,13 +447,22 @@ def seam_pass(st: "Stitched", parts: list[dict], tolerance: float, k_mm: float) 
 
 
 def _open_edges(faces: np.ndarray, nv: int) -> np.ndarray:
-    """Sorted int64 keys a * nv + b of the directed edges (a, b) of faces (F, 3) whose reverse
-    is missing: a brick piece's open boundary, which its neighbour's must match exactly."""
+    """Sorted int64 keys a * nv + b of the directed edges (a, b) of faces (F, 3) used once
+    (in either direction): a brick piece's open boundary, which its neighbour's must match
+    exactly. (One sort of the undirected keys: numpy's isin over 3F keys cost seconds.)"""
     f = np.asarray(faces, np.int64)
-    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
-    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
-    fwd = a * nv + b
-    return np.sort(fwd[~np.isin(b * nv + a, fwd)])
+    a = f.ravel()
+    b = f[:, [1, 2, 0]].ravel()
+    und = np.minimum(a, b) * nv + np.maximum(a, b)
+    order = np.argsort(und, kind="stable")
+    u = und[order]
+    once = np.ones(u.size, bool)
+    if u.size > 1:
+        dup = u[1:] == u[:-1]
+        once[1:] &= ~dup
+        once[:-1] &= ~dup
+    k = order[once]
+    return np.sort(a[k] * nv + b[k])
 
 
 def new_seeds(spec: BrickSpec, outgoing: np.ndarray, visited: dict) -> dict:
