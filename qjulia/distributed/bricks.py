@@ -11,10 +11,10 @@ of bs). A job runs
 2. **brick tasks** (:func:`brick_task`): the flood fill from a brick's seeds restricted to
    the brick (its samples reach one sample layer into the next brick, the far faces of its
    blocks), marching cubes on global grid indices, welding, the degenerate faces removed,
-   and simplification to the tolerance with the brick's boundary vertices locked
-   (:func:`simplify_piece`, the project's QEM, with the band along its interior faces
-   locked; the seam pass :func:`seam_pass` simplifies the bands once both sides are in). The flood cannot see past the brick: a surface piece seeded in
-   one brick that continues into a neighbour whose own seeds miss it is handed on. A brick
+   and simplification to the tolerance (:func:`simplify_piece`, the project's QEM) with the
+   brick's boundary and a band along its interior faces locked (the seam pass simplifies
+   the bands once both sides are in). The flood cannot see past the brick: a surface piece
+   seeded in one brick that continues into a neighbour whose own seeds miss it is handed on. A brick
    reports the sub-blocks across its faces that its flood reached (``outgoing``) and the
    sub-blocks of its own boundary layer it visited, and the driver runs follow-up rounds of
    brick tasks with the new seeds until none is new (:func:`new_seeds`). The union of the
@@ -22,15 +22,19 @@ of bs). A job runs
    each sample comes from its global index, so the values agree bit for bit;
 3. **stitching** (:func:`stitch`) by the global grid-edge keys of the locked vertices
    (the exact welding of :func:`qjulia.meshing.extract.edge_keys`), the components
-   selected by their raw face counts over all bricks as one process selects them.
+   selected by their raw face counts over all bricks as one process selects them;
+4. **the seam pass** (:func:`seam_pass`, in the driver once every brick is in): the raw
+   bands along the seams and their ring, one open piece, simplified by the same QEM and
+   measured against the bricks' raw faces there, so the stitched mesh has about the faces
+   of one process at the same tolerance (classic at 1024 in bricks of 256: 1.002 x).
 
 Every task is a pure function of (spec, brick, seeds): deterministic, retry-safe and
 runnable without Dask. Results are dicts of numpy arrays (cacheable with
 :func:`qjulia.distributed.cache.pack_arrays`).
 
 Units: grid index coordinates inside a task, scene units in its result; the simplifier runs
-in millimetres at ``spec.k_mm`` mm per scene unit (pymeshlab's quadric collapse is not
-scale-free; its error model was measured in mm).
+in millimetres at ``spec.k_mm`` mm per scene unit (the tolerance is in mm). No task loads
+pymeshlab (it stays an opt-in engine of the single-process job).
 """
 from __future__ import annotations
 
@@ -170,9 +174,13 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
     (C,) raw face counts, twice the areas and six times the signed volumes of those
     components (scene units), outgoing (K,) int64 sub-block keys outside the brick the
     flood reached, visited (M,) int64 the visited sub-blocks of the brick's boundary layer,
-    and scalars: raw_faces, degenerate, noncap (raw vertices off the grid's outer cap
-    layer), de_evals, evaluated / active sub-blocks, simplified (bool), hausdorff (2,)
-    measured mm both ways (raw -> simplified, simplified -> raw), seconds.
+    band (B,) int32 the vertices left raw within SEAM_BAND_VOX of an interior face (for the
+    seam pass), with a tolerance ref_vertices (R, 3) float64 scene units / ref_faces (G, 3)
+    int32 / ref_piece (G,) int32 the raw faces the seam pass may replace and measures
+    against (SEAM_REF_RINGS rings more), and scalars: seeds, raw_faces, degenerate, noncap
+    (raw vertices off the grid's outer cap layer), de_evals, evaluated / active sub-blocks,
+    simplified (bool), hausdorff (2,) measured mm both ways (raw -> simplified,
+    simplified -> raw), seconds, pid, peak_rss_mb.
     """
     t0 = time.perf_counter()
     grid = spec.grid

@@ -47,10 +47,12 @@ BRICK_SIZES = (512, 384, 256, 192, 128, 96, 64, 32, 16, 8)
 #: sub-block of its first round (the seeds grow with the surface in the brick), and the
 #: worker memory per seed sub-block: the estimate said before a bricked job's bricks start
 #: (:func:`estimate`); classic at 1024 in bricks of 256, in one process on this machine
-SECONDS_PER_SEED = 2.0e-3
+#: under load: 128 s for 185 k seeds
+SECONDS_PER_SEED = 7.0e-4
 BYTES_PER_SEED = 60e3
-#: the driver's stitch, seam pass, gate and report, per second of brick work
-DRIVER_SHARE = 0.25
+#: the driver's seeds, stitch, seam pass, gate and report, per second of brick work (the
+#: same job: 39 s)
+DRIVER_SHARE = 0.3
 
 
 def estimate(seeds_per_brick: list[int], workers: int) -> dict:
