@@ -47,9 +47,10 @@ BRICK_SIZES = (512, 384, 256, 192, 128, 96, 64, 32, 16, 8)
 #: sub-block of its first round (the seeds grow with the surface in the brick), and the
 #: worker memory per seed sub-block: the estimate said before a bricked job's bricks start
 #: (:func:`estimate`); classic at 1024 in bricks of 256, in one process on this machine
-#: under load: 128 s for 185 k seeds
+#: under load: 128 s for 185 k seeds; a brick's own process at 2048 (tools/bench_distributed.py
+#: --predict): 227 MB at 493 seeds, 430 MB at 17.8 k
 SECONDS_PER_SEED = 7.0e-4
-BYTES_PER_SEED = 60e3
+BYTES_PER_SEED = 12e3
 #: the driver's seeds, stitch, seam pass, gate and report, per second of brick work (the
 #: same job: 39 s)
 DRIVER_SHARE = 0.3
