@@ -102,6 +102,14 @@ class Bricks:
     backend: str = "numba"
     keep_parts: bool = False
 
+    def refuse(self, scene: Scene, goal, *, dense: bool = False) -> None:
+        """:func:`refuse_unbrickable` (the pipeline calls it before any work)."""
+        refuse_unbrickable(scene, goal, dense=dense)
+
+    def solid(self, job: MeshJob) -> Solid:
+        """:func:`bricked_solid` of the job (the pipeline's surface stages, in bricks)."""
+        return bricked_solid(job, self)
+
 
 def refuse_unbrickable(scene: Scene, goal, *, dense: bool = False) -> None:
     """BrickError (one line, why) for what a bricked job cannot do, before any work."""

@@ -861,9 +861,9 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     (stats["bed_contact"]) and shells (stats["bodies"], ["voids"], ["genus_bodies"];
     stats["genus"] is the bodies' total, cavities apart; stats["voids_dropped"] the
     cavities filled). bricks: a :class:`qjulia.distributed.meshjob.Bricks` (engine, brick
-    edge, cache): sample .. simplify run brick by brick
-    (:func:`qjulia.distributed.meshjob.bricked_solid`), the later stages as here; what
-    needs the whole mesh is refused first (meshjob.BrickError).
+    edge, cache): sample .. simplify run brick by brick (its ``solid(job)``, which returns
+    the :class:`Solid` the later stages here take); what needs the whole mesh is refused
+    first (its ``refuse(scene, goal, dense=...)`` raises meshjob.BrickError).
 
     Simplification goal, first that applies: target_faces, max_error (voxels) or
     max_error_mm (mm at print.size_mm), mesh.target_faces, mesh.max_error, and by
@@ -887,12 +887,11 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     phase_s["compile"] (a first run's; 0 once numba has the kernels cached).
     """
     goal = Goal(simplify, target_faces, max_error, max_error_mm, simplifier)
-    if bricks is not None:
-        from ..distributed.meshjob import bricked_solid, refuse_unbrickable
-        refuse_unbrickable(scene, goal, dense=dense)
+    if bricks is not None:   # (no import of the distributed layer: bricks brings its stages)
+        bricks.refuse(scene, goal, dense=dense)
     job = start(scene, resolution=resolution, goal=goal, iterations=iterations, progress=progress)
     if bricks is not None:
-        s = bricked_solid(job, bricks)
+        s = bricks.solid(job)
     else:
         raw = weld(job, extract(job, sample(job, dense=dense), subs=scene.print.min_thickness_mm > 0))
         s = simplify_solid(job, thicken(job, clean(job, raw)))
