@@ -337,7 +337,7 @@ def predict(n: int, brick: int, sample: int, workers: int) -> dict:
     ctx = mp.get_context("spawn")
     for t in tasks:                                    # one fresh process each: its own peak RSS
         with ProcessPoolExecutor(1, mp_context=ctx) as ex:
-            ex.submit(_one_brick, (spec, (0, 0, 0), seeds[:1])).result()     # warm the numba caches
+            ex.submit(_one_brick, (spec, t[1], t[2][:1])).result()     # warm the numba caches (one seed)
         with ProcessPoolExecutor(1, mp_context=ctx) as ex:
             meas.append(ex.submit(_one_brick, t).result())
     if env_threads is None:
