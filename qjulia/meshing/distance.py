@@ -7,6 +7,13 @@ a few cells. The query is exact: the search stops only when no unvisited cell ca
 triangle nearer than the best one found (any triangle within distance r of p has its
 bounding box, hence one of its cells, inside the box p +- r).
 
+The same meshes' chords (the wall-thickness report, qjulia.meshing.printprep) are rays cast
+through a dense uniform grid of their triangles (:class:`ChordGrid`): a 3D-DDA walk
+(Amanatides and Woo) over the cells the ray crosses, a plane test and Moller-Trumbore in
+float64 on the triangles of each, stopped at the first cell whose far side lies beyond the
+nearest hit, or beyond the longest chord asked for (a chord capped at T costs what its first
+T does). Its numpy twin is :func:`ray_exits_np` (every ray against every triangle).
+
 Distances are Euclidean, in the units of the vertices, float64. Kernels: the closest point
 on a triangle (Ericson, "Real-Time Collision Detection", 5.1.5), its numpy twin
 :func:`point_triangle_np`, and :func:`distance_to_surface_np` (brute force over all
@@ -22,6 +29,7 @@ import numba as nb
 import numpy as np
 
 __all__ = ["TriangleGrid", "distance_to_surface", "distance_to_surface_np", "point_triangle_np", "surface_samples",
+           "ChordGrid", "ray_exits_np", "vertex_frames",
            "sample_sources", "distances"]
 
 #: cells per axis at most (cell keys packed with the triangle index into one int64)
@@ -479,3 +487,358 @@ def distances(v_a, f_a, v_b, f_b, *, grid_a: TriangleGrid | None = None) -> tupl
     pts = surface_samples(v_b, np.asarray(f_b))
     ga = grid_a if grid_a is not None else TriangleGrid(v_a, f_a)
     return d_ab, pts, ga.distances(pts)
+
+
+# ----------------------------------------------------------------------------
+# chords: rays cast through a dense uniform grid of triangles (the wall-thickness report)
+
+#: default cell edge of a :class:`ChordGrid`, in mean triangle-edge lengths
+CHORD_CELL_EDGES = 1.5
+#: a ChordGrid has at most this many cells (the cell edge grows to keep under it)
+MAX_CHORD_CELLS = 1 << 23
+#: barycentric slack of the ray-triangle test: a ray through a shared edge hits both
+#: triangles, never neither
+BARY_SLACK = 1e-9
+
+
+@nb.njit(cache=True)
+def _cell_range(v, f, t, lo, h, n, rng):  # pragma: no cover - compiled
+    """Triangle t's bounding-box cell range (i0 j0 k0 i1 j1 k1) into rng (6,)."""
+    for ax in range(3):
+        a = v[f[t, 0], ax]
+        b = v[f[t, 1], ax]
+        c = v[f[t, 2], ax]
+        i0 = int(math.floor((min(a, min(b, c)) - lo[ax]) / h))
+        i1 = int(math.floor((max(a, max(b, c)) - lo[ax]) / h))
+        rng[ax] = min(max(i0, 0), n[ax] - 1)
+        rng[3 + ax] = min(max(i1, 0), n[ax] - 1)
+
+
+@nb.njit(cache=True)
+def _bin_triangles(v, f, lo, h, n):  # pragma: no cover - compiled
+    """Compressed cell lists of a dense grid: (start (C + 1,) int64, items (P,) int32), the
+    triangles of cell (i, j, k) (index (i n1 + j) n2 + k) at items[start[c]:start[c + 1]],
+    each triangle in every cell its bounding box overlaps, in triangle order."""
+    ncell = n[0] * n[1] * n[2]
+    start = np.zeros(ncell + 1, np.int64)
+    rng = np.empty(6, np.int64)
+    for t in range(f.shape[0]):
+        _cell_range(v, f, t, lo, h, n, rng)
+        for i in range(rng[0], rng[3] + 1):
+            for j in range(rng[1], rng[4] + 1):
+                for k in range(rng[2], rng[5] + 1):
+                    start[(i * n[1] + j) * n[2] + k + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    cur = start[:-1].copy()
+    items = np.empty(start[ncell], np.int32)
+    for t in range(f.shape[0]):
+        _cell_range(v, f, t, lo, h, n, rng)
+        for i in range(rng[0], rng[3] + 1):
+            for j in range(rng[1], rng[4] + 1):
+                for k in range(rng[2], rng[5] + 1):
+                    c = (i * n[1] + j) * n[2] + k
+                    items[cur[c]] = t
+                    cur[c] += 1
+    return start, items
+
+
+@nb.njit(cache=True, inline="always")
+def _ray_tri(v, f, t, ox, oy, oz, dx, dy, dz):  # pragma: no cover - compiled
+    """Moller-Trumbore without the division until a hit: the ray parameter s of the hit of
+    o + s d on triangle t, inf when it misses (or lies in the triangle's plane); the
+    barycentric tests on the products scaled by det, BARY_SLACK wide."""
+    a = f[t, 0]
+    b = f[t, 1]
+    c = f[t, 2]
+    ax = v[a, 0]
+    ay = v[a, 1]
+    az = v[a, 2]
+    e1x = v[b, 0] - ax
+    e1y = v[b, 1] - ay
+    e1z = v[b, 2] - az
+    e2x = v[c, 0] - ax
+    e2y = v[c, 1] - ay
+    e2z = v[c, 2] - az
+    px = dy * e2z - dz * e2y
+    py = dz * e2x - dx * e2z
+    pz = dx * e2y - dy * e2x
+    det = e1x * px + e1y * py + e1z * pz
+    if det == 0.0:
+        return np.inf
+    sg = 1.0 if det > 0.0 else -1.0
+    ad = det * sg
+    tx = ox - ax
+    ty = oy - ay
+    tz = oz - az
+    u = (tx * px + ty * py + tz * pz) * sg
+    if u < -BARY_SLACK * ad or u > (1.0 + BARY_SLACK) * ad:
+        return np.inf
+    qx = ty * e1z - tz * e1y
+    qy = tz * e1x - tx * e1z
+    qz = tx * e1y - ty * e1x
+    w = (dx * qx + dy * qy + dz * qz) * sg
+    if w < -BARY_SLACK * ad or u + w > (1.0 + BARY_SLACK) * ad:
+        return np.inf
+    return (e2x * qx + e2y * qy + e2z * qz) / det
+
+
+@nb.njit(cache=True, inline="always")
+def _tri_cos(v, f, t, dx, dy, dz):  # pragma: no cover - compiled
+    """Cosine of triangle t's outward normal (by its winding: (b - a) x (c - a)) against d."""
+    a = f[t, 0]
+    b = f[t, 1]
+    c = f[t, 2]
+    e1x = v[b, 0] - v[a, 0]
+    e1y = v[b, 1] - v[a, 1]
+    e1z = v[b, 2] - v[a, 2]
+    e2x = v[c, 0] - v[a, 0]
+    e2y = v[c, 1] - v[a, 1]
+    e2z = v[c, 2] - v[a, 2]
+    cx = e1y * e2z - e1z * e2y
+    cy = e1z * e2x - e1x * e2z
+    cz = e1x * e2y - e1y * e2x
+    ln = math.sqrt(cx * cx + cy * cy + cz * cz)
+    return (cx * dx + cy * dy + cz * dz) / ln if ln > 0.0 else 0.0
+
+
+@nb.njit(cache=True)
+def _planes(v, f, out):  # pragma: no cover - compiled
+    """Per triangle its plane into out (F, 4): the unit normal (b - a) x (c - a) / |..| and its
+    offset, the normal's dot product with a (zeros for a degenerate triangle)."""
+    for t in range(f.shape[0]):
+        a = f[t, 0]
+        b = f[t, 1]
+        c = f[t, 2]
+        e1x = v[b, 0] - v[a, 0]
+        e1y = v[b, 1] - v[a, 1]
+        e1z = v[b, 2] - v[a, 2]
+        e2x = v[c, 0] - v[a, 0]
+        e2y = v[c, 1] - v[a, 1]
+        e2z = v[c, 2] - v[a, 2]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        ln = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if ln == 0.0:
+            out[t, 0] = out[t, 1] = out[t, 2] = out[t, 3] = 0.0
+            continue
+        out[t, 0] = nx / ln
+        out[t, 1] = ny / ln
+        out[t, 2] = nz / ln
+        out[t, 3] = (nx * v[a, 0] + ny * v[a, 1] + nz * v[a, 2]) / ln
+
+
+@nb.njit(cache=True)
+def _first_hit(v, f, pl, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, smax):  # pragma: no cover
+    """The nearest hit of the ray o + s d with smin < s <= smax: (s, cosine of the hit
+    triangle, :func:`_tri_cos`), (inf, 0) when there is none; a 3D-DDA walk over the cells
+    (Amanatides and Woo) that stops at the first cell whose far side lies beyond the best
+    hit, or beyond smax. A triangle whose plane (pl, :func:`_planes`) the segment up to
+    min(best hit, smax) stays more than 1e-9 h clear of, on one side, is passed over
+    without the ray-triangle test."""
+    i = min(max(int(math.floor((ox + smin * dx - lo[0]) / h)), 0), n[0] - 1)
+    j = min(max(int(math.floor((oy + smin * dy - lo[1]) / h)), 0), n[1] - 1)
+    k = min(max(int(math.floor((oz + smin * dz - lo[2]) / h)), 0), n[2] - 1)
+    if dx > 0.0:
+        si, ni, di = 1, (lo[0] + (i + 1) * h - ox) / dx, h / dx
+    elif dx < 0.0:
+        si, ni, di = -1, (lo[0] + i * h - ox) / dx, -h / dx
+    else:
+        si, ni, di = 0, np.inf, np.inf
+    if dy > 0.0:
+        sj, nj, dj = 1, (lo[1] + (j + 1) * h - oy) / dy, h / dy
+    elif dy < 0.0:
+        sj, nj, dj = -1, (lo[1] + j * h - oy) / dy, -h / dy
+    else:
+        sj, nj, dj = 0, np.inf, np.inf
+    if dz > 0.0:
+        sk, nk, dk = 1, (lo[2] + (k + 1) * h - oz) / dz, h / dz
+    elif dz < 0.0:
+        sk, nk, dk = -1, (lo[2] + k * h - oz) / dz, -h / dz
+    else:
+        sk, nk, dk = 0, np.inf, np.inf
+    best = np.inf
+    tri = -1
+    tol = 1e-9 * h
+    while True:
+        c = (i * n[1] + j) * n[2] + k
+        seg = min(best, smax)
+        for r in range(start[c], start[c + 1]):
+            t = items[r]
+            if seg < np.inf:   # the segment o .. o + seg d on one side of the plane, clear of it: no hit
+                da = pl[t, 0] * ox + pl[t, 1] * oy + pl[t, 2] * oz - pl[t, 3]
+                de = da + seg * (pl[t, 0] * dx + pl[t, 1] * dy + pl[t, 2] * dz)
+                if (da > tol and de > tol) or (da < -tol and de < -tol):
+                    continue
+            s = _ray_tri(v, f, t, ox, oy, oz, dx, dy, dz)
+            if smin < s < best and s <= smax:
+                best = s
+                tri = t
+                seg = s
+        far = min(ni, min(nj, nk))
+        if best <= far or far > smax:
+            break
+        if ni == far:
+            i += si
+            ni += di
+            if i < 0 or i >= n[0]:
+                break
+        elif nj == far:
+            j += sj
+            nj += dj
+            if j < 0 or j >= n[1]:
+                break
+        else:
+            k += sk
+            nk += dk
+            if k < 0 or k >= n[2]:
+                break
+    return best, (_tri_cos(v, f, tri, dx, dy, dz) if tri >= 0 else 0.0)
+
+
+@nb.njit(cache=True, parallel=True)
+def _chords(v, f, pl, start, items, lo, h, n, org, dirs, smax, graze_cos, tries, eps, out):  # pragma: no cover
+    """Per ray (org (R, 3), dirs (R, 3) unit) the parameter of its exit into out (R,): the
+    first hit past 0 that the ray meets at a cosine of at least graze_cos, going past at
+    most tries hits that it grazes (each next one searched from eps beyond the last);
+    inf when there is no such hit within smax."""
+    for q in nb.prange(org.shape[0]):
+        s0 = 0.0
+        res = np.inf
+        for k in range(tries + 1):
+            s, cs = _first_hit(v, f, pl, start, items, lo, h, n, org[q, 0], org[q, 1], org[q, 2],
+                               dirs[q, 0], dirs[q, 1], dirs[q, 2], s0, smax)
+            if s == np.inf:
+                break
+            if k < tries and cs < graze_cos:
+                s0 = s + eps
+                continue
+            res = s
+            break
+        out[q] = res
+
+
+@nb.njit(cache=True)
+def _vertex_sums(v, f, n, area):  # pragma: no cover - compiled
+    """Per vertex the sum of its faces' cross products (b - a) x (c - a) into n (V, 3) and of
+    a sixth of their lengths (a third of each face's area) into area (V,), face by face."""
+    for t in range(f.shape[0]):
+        a = f[t, 0]
+        b = f[t, 1]
+        c = f[t, 2]
+        e1x = v[b, 0] - v[a, 0]
+        e1y = v[b, 1] - v[a, 1]
+        e1z = v[b, 2] - v[a, 2]
+        e2x = v[c, 0] - v[a, 0]
+        e2y = v[c, 1] - v[a, 1]
+        e2z = v[c, 2] - v[a, 2]
+        cx = e1y * e2z - e1z * e2y
+        cy = e1z * e2x - e1x * e2z
+        cz = e1x * e2y - e1y * e2x
+        w = math.sqrt(cx * cx + cy * cy + cz * cz) / 6.0
+        for k in range(3):
+            x = f[t, k]
+            n[x, 0] += cx
+            n[x, 1] += cy
+            n[x, 2] += cz
+            area[x] += w
+
+
+def vertex_frames(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(unit outward vertex normals (V, 3) float64, the area-weighted sum of the incident
+    faces' normals, zero for an unreferenced vertex; vertex areas (V,) float64, a third of
+    each incident face's area) in one pass; numba twin of
+    :func:`qjulia.meshing.printprep.vertex_normals` and :func:`~qjulia.meshing.printprep.vertex_areas`."""
+    v = np.ascontiguousarray(v, np.float64)
+    n = np.zeros((v.shape[0], 3))
+    area = np.zeros(v.shape[0])
+    if f.shape[0]:
+        _vertex_sums(v, np.ascontiguousarray(f), n, area)
+    ln = np.sqrt((n * n).sum(axis=1))[:, None]
+    np.divide(n, ln, out=n, where=ln > 0)
+    return n, area
+
+
+class ChordGrid:
+    """Triangles (v (V, 3), f (F, 3)) binned into a dense uniform grid of cells of edge h
+    (default CHORD_CELL_EDGES mean edge lengths, at most MAX_CHORD_CELLS cells) over their
+    bounding box; :meth:`exits` casts rays through it (float64, exact up to rounding: the
+    walk visits every cell the ray crosses up to the nearest hit)."""
+
+    def __init__(self, v: np.ndarray, f: np.ndarray, *, cell: float | None = None):
+        self.v = np.ascontiguousarray(v, np.float64)
+        self.f = np.ascontiguousarray(f, np.int32)
+        if self.f.shape[0] == 0:
+            raise ValueError("ChordGrid: no triangles")
+        lo, hi = self.v.min(axis=0), self.v.max(axis=0)
+        if cell is None:
+            e = self.v[self.f[:, 1]] - self.v[self.f[:, 0]]
+            cell = CHORD_CELL_EDGES * float(np.sqrt((e * e).sum(axis=1)).mean())
+            del e
+        h = max(float(cell), float((hi - lo).max()) * 1e-9, 1e-300)
+        while True:
+            n = np.floor((hi - lo) / h).astype(np.int64) + 1
+            if int(np.prod(n)) <= MAX_CHORD_CELLS:
+                break
+            h *= 1.05 * (float(np.prod(n)) / MAX_CHORD_CELLS) ** (1.0 / 3.0)
+        self.lo, self.h, self.n = lo.astype(np.float64), h, n
+        self.start, self.items = _bin_triangles(self.v, self.f, self.lo, h, n)
+        self.planes = np.empty((self.f.shape[0], 4))
+        _planes(self.v, self.f, self.planes)
+
+    def exits(self, org: np.ndarray, dirs: np.ndarray, *, smax: float = np.inf, graze_cos: float = 0.0,
+              tries: int = 0, eps: float = 0.0) -> np.ndarray:
+        """Ray parameter (R,) float64 of each ray's exit (org (R, 3), dirs (R, 3) unit
+        vectors, the units of v): the first hit past 0 met at a cosine of at least
+        graze_cos (the triangle's outward normal, by its winding, against the ray), past
+        at most tries grazing hits (each next one searched from eps beyond the last); the
+        last hit when every one grazes; inf where no hit lies within smax."""
+        org = np.ascontiguousarray(org, np.float64).reshape(-1, 3)
+        dirs = np.ascontiguousarray(dirs, np.float64).reshape(-1, 3)
+        out = np.empty(org.shape[0])
+        if org.shape[0]:
+            _chords(self.v, self.f, self.planes, self.start, self.items, self.lo, self.h, self.n, org, dirs, float(smax),
+                    float(graze_cos), int(tries), float(eps), out)
+        return out
+
+
+def ray_exits_np(org: np.ndarray, dirs: np.ndarray, v: np.ndarray, f: np.ndarray, *, smax: float = np.inf,
+                 graze_cos: float = 0.0, tries: int = 0, eps: float = 0.0, chunk: int = 64) -> np.ndarray:
+    """numpy twin of :meth:`ChordGrid.exits`: every ray against every triangle (small
+    meshes only: R x F work), the same Moller-Trumbore test and the same grazing rule."""
+    org = np.asarray(org, np.float64).reshape(-1, 3)
+    dirs = np.asarray(dirs, np.float64).reshape(-1, 3)
+    v = np.asarray(v, np.float64)
+    a = v[f[:, 0]]
+    e1, e2 = v[f[:, 1]] - a, v[f[:, 2]] - a
+    area = np.linalg.norm(np.cross(e1, e2), axis=1)
+    out = np.full(org.shape[0], np.inf)
+    for s in range(0, org.shape[0], chunk):
+        o, d = org[s:s + chunk, None, :], dirs[s:s + chunk, None, :]       # (m, 1, 3) against (F, 3)
+        p = np.cross(d, e2[None])
+        det = (e1[None] * p).sum(-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            tv = o - a[None]
+            u = (tv * p).sum(-1) * inv
+            q = np.cross(tv, e1[None])
+            w = (d * q).sum(-1) * inv
+            par = (e2[None] * q).sum(-1) * inv
+            cos = -det / area[None]
+        ok = ((det != 0) & (u >= -BARY_SLACK) & (u <= 1 + BARY_SLACK) & (w >= -BARY_SLACK)
+              & (u + w <= 1 + BARY_SLACK) & (par <= smax))
+        par = np.where(ok, par, np.inf)
+        for r in range(par.shape[0]):
+            s0 = 0.0
+            for k in range(tries + 1):
+                cand = np.flatnonzero(par[r] > s0)
+                if cand.size == 0:
+                    break
+                i = cand[np.argmin(par[r, cand])]
+                if k < tries and cos[r, i] < graze_cos:
+                    s0 = par[r, i] + eps
+                    continue
+                out[s + r] = par[r, i]
+                break
+    return out

@@ -243,10 +243,6 @@ THICKEN_MARGIN_VOX = 0.25
 #: 30 mm, T = 0.8 mm, genus 20 -> 24 / 20 / 25 / 20, volume +2.1 / 2.3 / 2.8 / 4.5 %; dust at
 #: 60 mm +7.2 / 8.7 / 12.5 / 23.8 %: half a voxel rounds the crease without growing the part
 THICKEN_BLEND_VOX = 0.5
-#: the thickness report casts at most this many rays (a deterministic stride over the
-#: vertices; every vertex when colouring by thickness): percentiles and shares of area
-#: are statistics, and a million rays cost about 4 s here
-REPORT_RAYS = 400_000
 #: recommend --flat-base when the bed contact is below this share of the xy footprint
 MIN_CONTACT_SHARE = 0.02
 
@@ -642,22 +638,18 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
 def print_reports(vm: np.ndarray, f: np.ndarray, pr, *, every: bool = False,
                   warnings: list | None = None) -> tuple[dict, dict, np.ndarray | None]:
     """The reports on a final millimetre mesh vm (V, 3) float64, f (F, 3) int32 outward:
-    (wall thickness report (:func:`printprep.thickness_report`, with min_at_mm, the
-    thinnest chord's vertex (3,) mm, for its index, and "rays"), bed contact
-    (:func:`printprep.bed_contact`), the (V,) thickness mm of every vertex when every vertex
-    was measured (every=True, or at most REPORT_RAYS vertices) else None). pr: the scene's
+    (wall thickness report (:func:`printprep.thickness_survey`: exact under its
+    exact_below_mm, the median sampled; with min_at_mm, the thinnest chord's vertex (3,) mm,
+    for its index), bed contact (:func:`printprep.bed_contact`), the (V,) thickness mm of
+    every vertex when every chord was measured in full (every=True, or a small mesh) else
+    None). pr: the scene's
     PrintSettings. A bed contact under
     MIN_CONTACT_SHARE of the footprint (without a flat base) appends a warning to warnings."""
-    sel = np.arange(vm.shape[0])
-    if not every and vm.shape[0] > REPORT_RAYS:
-        sel = sel[:: -(-vm.shape[0] // REPORT_RAYS)]
-    t_sel = printprep.wall_thickness(vm, f, at=sel)
-    t_all = t_sel if sel.size == vm.shape[0] else None
     limit_mm = pr.min_thickness_mm if pr.min_thickness_mm > 0 else None
-    thickness = printprep.thickness_report(t_sel, printprep.vertex_areas(vm, f)[sel], limit=limit_mm)
+    thickness, t = printprep.thickness_survey(vm, f, limit=limit_mm, exact=every)
+    t_all = t if thickness["method"] == "exact" else None
     at = thickness.pop("min_at")
-    thickness["min_at_mm"] = None if at is None else [float(x) for x in vm[sel[at]]]
-    thickness["rays"] = int(sel.size)
+    thickness["min_at_mm"] = None if at is None else [float(x) for x in vm[at]]
     contact = printprep.bed_contact(vm, f)
     if (warnings is not None and contact["area_mm2"] < MIN_CONTACT_SHARE * contact["footprint_mm2"]
             and not pr.flat_base):

@@ -13,6 +13,14 @@ meshes of a torus tube 5 voxels across: 3 % low at the 1st percentile). A bump o
 thick body is as thick as the body under it: wall thickness is about walls and strands
 that break or do not print, not about details smaller than the nozzle.
 
+**The report** (:func:`thickness_survey`) measures exactly what can be thin and samples
+the rest: the chord of every vertex, each cast stopped at a threshold T at or over the
+printer limits and the 5th percentile (:func:`chord_lengths` through
+:class:`qjulia.meshing.distance.ChordGrid`), so the minimum, the 1st and 5th percentiles and
+the shares of area under 0.4 mm, 0.2 mm and the minimum thickness are the exact report's,
+and the median from an area-weighted sample of full chords, within a DKW bound
+(:func:`dkw_epsilon`) at a stated confidence.
+
 **Thickening** (:func:`thin_core`, :func:`ball_field`): the thin core is the set of
 chord midpoints of the vertices thinner than T (points of the medial axis of the thin
 parts); the thickened solid is the union of the solid with balls of radius T / 2 around
@@ -29,6 +37,7 @@ import numpy as np
 from .repair import MeshError, build_manifold, face_geometry
 
 __all__ = ["flat_base", "vertex_normals", "vertex_areas", "wall_thickness", "thickness_report", "thin_core",
+           "chord_lengths", "thickness_survey", "dkw_epsilon",
            "ball_field", "blocks_near", "field_blocks", "plane_section", "bed_contact", "hollow", "thickness_colors",
            "THICKNESS_LIMITS_MM", "FIRST_LAYER_MM"]
 
@@ -149,6 +158,118 @@ def wall_thickness(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *,
     t = np.where(prim >= 0, t + eps, np.inf)
     t[np.linalg.norm(n, axis=1) == 0] = np.inf
     return t
+
+
+def chord_lengths(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *, at: np.ndarray | None = None,
+                  upto: float = np.inf, grid=None) -> np.ndarray:
+    """The chords of :func:`wall_thickness` (K,) float64 (every vertex, or the vertices at),
+    cast through :class:`qjulia.meshing.distance.ChordGrid` in float64 on v as it is: the
+    same start 1e-5 of the extent (of the whole mesh) inside, the same grazing rule
+    (GRAZE_COS, GRAZE_TRIES). Exact where shorter than upto; inf where the chord is upto
+    or longer (the walk stops there: a cast costs what its first upto does), where the
+    ray finds no exit or the normal is undefined. grid: the mesh's ChordGrid when built."""
+    from .distance import ChordGrid
+    v = np.asarray(v, np.float64)
+    if n is None:
+        n = vertex_normals(v, f)
+    if grid is None:
+        grid = ChordGrid(v, f)
+    eps = 1e-5 * float(np.ptp(v, axis=0).max() or 1.0)
+    if at is not None:
+        v, n = v[at], n[at]
+    s = grid.exits(v - eps * n, -n, smax=float(upto) - eps, graze_cos=GRAZE_COS, tries=GRAZE_TRIES, eps=eps)
+    t = s + eps
+    t[~(t < upto) | (np.linalg.norm(n, axis=1) == 0)] = np.inf
+    return t
+
+
+#: meshes with more vertices than this get the survey (:func:`thickness_survey`); smaller
+#: ones every chord in full
+SURVEY_ABOVE = 100_000
+#: the area-weighted sample of full chords that the survey takes
+SURVEY_SAMPLE = 20_000
+#: the sampled figures hold together with probability at least 1 - SURVEY_ALPHA (DKW)
+SURVEY_ALPHA = 1e-3
+#: the percentiles (%) the survey always measures exactly, at every vertex
+SURVEY_EXACT_PERCENT = 5.0
+
+
+def dkw_epsilon(m: int, alpha: float) -> float:
+    """The Dvoretzky-Kiefer-Wolfowitz bound (Massart's constant): m independent draws from a
+    distribution give an empirical CDF within this of the true one everywhere, with
+    probability at least 1 - alpha: sqrt(ln(2 / alpha) / (2 m))."""
+    return float(np.sqrt(np.log(2.0 / alpha) / (2.0 * m)))
+
+
+def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None, exact: bool = False,
+                     sample: int = SURVEY_SAMPLE, alpha: float = SURVEY_ALPHA, seed: int = 0,
+                     above: int = SURVEY_ABOVE) -> tuple[dict, np.ndarray]:
+    """The wall-thickness report (:func:`thickness_report`) of the mesh v (V, 3) float64 mm,
+    f (F, 3) int outward, at the cost of its thin parts: (report, thickness (V,) float64
+    mm: the chord of every vertex measured in full, inf for the ones found at least
+    report["exact_below_mm"]).
+
+    Method ("survey", for more than above vertices unless exact): (1) full chords
+    (:func:`chord_lengths`) at sample vertices drawn with replacement with probability in
+    proportion to their area (:func:`vertex_areas`), so their empirical CDF estimates the
+    report's area-weighted one: by the DKW inequality within eps = :func:`dkw_epsilon`
+    (sample, alpha) everywhere with probability 1 - alpha (eps 0.014 for 20 000 and 1e-3).
+    (2) A threshold T: the largest of THICKNESS_LIMITS_MM, limit and the sample's upper
+    bound of the SURVEY_EXACT_PERCENT percentile (its quantile at 5 % + eps). (3) The chord
+    of EVERY vertex, the walk stopped at T (a cast costs what its first T does): exact
+    below T, so no thin part can be missed, however small; where the chords under T hold
+    less than 5 % of the area (the sample's bound failed, probability <= alpha), T doubles
+    and the rest are cast again, until they do. So min_mm, min_at, p1_mm, p5_mm,
+    below_mm and below_limit are the exact report's, the same numbers from the same
+    chords (thickness_report on all V chords, those of T or more counted as inf, which
+    sorts and sums them alike); a percentile past the area under T (the median, as a
+    rule) is the sample's quantile, inside median_range_mm (the sample's quantiles at
+    50 % -+ eps) with probability 1 - alpha.
+
+    The report adds method ("survey" or "exact"), exact_below_mm (T; inf when exact),
+    exact_share (the area share measured exactly, chords under T), sample (draws), cdf_error
+    (eps), confidence (1 - alpha), median_range_mm and rays (chords cast, the re-casts
+    included). "exact" (every chord in full) has sample 0, cdf_error 0, confidence 1."""
+    from .distance import ChordGrid, vertex_frames
+    v = np.asarray(v, np.float64)
+    nv = v.shape[0]
+    n, a = vertex_frames(v, f)
+    grid = ChordGrid(v, f)
+    if exact or nv <= max(int(above), 0) or sample <= 0:
+        t = chord_lengths(v, f, n, grid=grid)
+        rep = thickness_report(t, a, limit=limit)
+        med = rep["median_mm"]
+        rep.update(method="exact", exact_below_mm=float("inf"), exact_share=1.0, sample=0, cdf_error=0.0,
+                   confidence=1.0, median_range_mm=[med, med], rays=int(nv))
+        return rep, t
+    total = float(a.sum())
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(nv, size=int(sample), p=a / total)
+    ts = np.sort(chord_lengths(v, f, n, at=idx, grid=grid))
+    eps = dkw_epsilon(int(sample), alpha)
+
+    def quantile(p):   # the sample's: the smallest chord with empirical CDF >= p
+        return float(ts[min(max(int(np.ceil(p * ts.size)) - 1, 0), ts.size - 1)])
+    floor_mm = max([*THICKNESS_LIMITS_MM.values(), float(limit) if limit else 0.0])
+    upto = max(floor_mm, quantile(SURVEY_EXACT_PERCENT / 100.0 + eps)) * (1.0 + 1e-9)
+    t = chord_lengths(v, f, n, upto=upto, grid=grid)
+    rays = int(sample) + nv
+    longest = 2.0 * float(np.linalg.norm(np.ptp(v, axis=0))) + 1.0
+    while float(a[t < upto].sum()) < SURVEY_EXACT_PERCENT / 100.0 * total and upto < longest:
+        upto *= 2.0
+        rest = np.flatnonzero(~np.isfinite(t))
+        t[rest] = chord_lengths(v, f, n, at=rest, upto=upto, grid=grid)
+        rays += int(rest.size)
+    rep = thickness_report(t, a, limit=limit)
+    share = float(a[t < upto].sum() / total)
+    if share >= 0.5:                      # the median is measured: exact
+        lo_ = hi_ = rep["median_mm"]
+    else:                                 # it lies among the chords of T or more: the sample's
+        rep["median_mm"] = max(quantile(0.5), upto)
+        lo_, hi_ = max(quantile(0.5 - eps), upto), max(quantile(0.5 + eps), upto)
+    rep.update(method="survey", exact_below_mm=float(upto), exact_share=share, sample=int(sample), cdf_error=eps,
+               confidence=1.0 - float(alpha), median_range_mm=[lo_, hi_], rays=rays)
+    return rep, t
 
 
 # ----------------------------------------------------------------------------
