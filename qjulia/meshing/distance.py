@@ -826,8 +826,8 @@ def ray_exits_np(org: np.ndarray, dirs: np.ndarray, v: np.ndarray, f: np.ndarray
             w = (d * q).sum(-1) * inv
             par = (e2[None] * q).sum(-1) * inv
             cos = -det / area[None]
-        ok = ((det != 0) & (u >= -BARY_SLACK) & (u <= 1 + BARY_SLACK) & (w >= -BARY_SLACK)
-              & (u + w <= 1 + BARY_SLACK) & (par <= smax))
+            ok = ((det != 0) & (u >= -BARY_SLACK) & (u <= 1 + BARY_SLACK) & (w >= -BARY_SLACK)
+                  & (u + w <= 1 + BARY_SLACK) & (par <= smax))
         par = np.where(ok, par, np.inf)
         for r in range(par.shape[0]):
             s0 = 0.0

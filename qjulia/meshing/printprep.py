@@ -203,7 +203,7 @@ def dkw_epsilon(m: int, alpha: float) -> float:
 
 def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None, exact: bool = False,
                      sample: int = SURVEY_SAMPLE, alpha: float = SURVEY_ALPHA, seed: int = 0,
-                     above: int = SURVEY_ABOVE) -> tuple[dict, np.ndarray]:
+                     above: int = SURVEY_ABOVE, threshold_mm: float | None = None) -> tuple[dict, np.ndarray]:
     """The wall-thickness report (:func:`thickness_report`) of the mesh v (V, 3) float64 mm,
     f (F, 3) int outward, at the cost of its thin parts: (report, thickness (V,) float64
     mm: the chord of every vertex measured in full, inf for the ones found at least
@@ -228,8 +228,10 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
 
     The report adds method ("survey" or "exact"), exact_below_mm (T; inf when exact),
     exact_share (the area share measured exactly, chords under T), sample (draws), cdf_error
-    (eps), confidence (1 - alpha), median_range_mm and rays (chords cast, the re-casts
-    included). "exact" (every chord in full) has sample 0, cdf_error 0, confidence 1."""
+    (eps), confidence (1 - alpha), median_range_mm, sample_min_mm (the sample's thinnest
+    chord: what a sample alone would have called the minimum) and rays (chords cast, the
+    re-casts included). "exact" (every chord in full) has sample 0, cdf_error 0,
+    confidence 1. threshold_mm: start T there instead (at least the limits; tests)."""
     from .distance import ChordGrid, vertex_frames
     v = np.asarray(v, np.float64)
     nv = v.shape[0]
@@ -240,7 +242,7 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
         rep = thickness_report(t, a, limit=limit)
         med = rep["median_mm"]
         rep.update(method="exact", exact_below_mm=float("inf"), exact_share=1.0, sample=0, cdf_error=0.0,
-                   confidence=1.0, median_range_mm=[med, med], rays=int(nv))
+                   confidence=1.0, median_range_mm=[med, med], sample_min_mm=rep["min_mm"], rays=int(nv))
         return rep, t
     total = float(a.sum())
     rng = np.random.default_rng(seed)
@@ -251,7 +253,10 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
     def quantile(p):   # the sample's: the smallest chord with empirical CDF >= p
         return float(ts[min(max(int(np.ceil(p * ts.size)) - 1, 0), ts.size - 1)])
     floor_mm = max([*THICKNESS_LIMITS_MM.values(), float(limit) if limit else 0.0])
-    upto = max(floor_mm, quantile(SURVEY_EXACT_PERCENT / 100.0 + eps)) * (1.0 + 1e-9)
+    if threshold_mm is None:
+        upto = max(floor_mm, quantile(SURVEY_EXACT_PERCENT / 100.0 + eps)) * (1.0 + 1e-9)
+    else:
+        upto = max(floor_mm, float(threshold_mm))
     t = chord_lengths(v, f, n, upto=upto, grid=grid)
     rays = int(sample) + nv
     longest = 2.0 * float(np.linalg.norm(np.ptp(v, axis=0))) + 1.0
@@ -268,7 +273,7 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
         rep["median_mm"] = max(quantile(0.5), upto)
         lo_, hi_ = max(quantile(0.5 - eps), upto), max(quantile(0.5 + eps), upto)
     rep.update(method="survey", exact_below_mm=float(upto), exact_share=share, sample=int(sample), cdf_error=eps,
-               confidence=1.0 - float(alpha), median_range_mm=[lo_, hi_], rays=rays)
+               confidence=1.0 - float(alpha), median_range_mm=[lo_, hi_], sample_min_mm=float(ts[0]), rays=rays)
     return rep, t
 
 

@@ -1,0 +1,230 @@
+"""The wall-thickness survey (printprep.thickness_survey): the grid ray caster against its
+numpy twin and against Embree, oracle solids of known wall thickness, a thin fin that a
+sample misses but the survey finds, and the survey against the exact report on a real mesh,
+within its stated bound."""
+import numpy as np
+import pytest
+
+from qjulia.meshing import distance as D
+from qjulia.meshing import printprep
+from qjulia.meshing.extract import mesh_dense
+from qjulia.meshing.pipeline import mesh
+from conftest import example_scene
+
+
+def sdf_mesh(fn, half=1.5, n=60, scale=1.0):
+    """Marching cubes of an SDF sampled on a cube of half-size half, scaled by scale:
+    (v (V, 3) float64, f (F, 3) int32)."""
+    x = np.linspace(-half, half, n + 1)
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    v, f = mesh_dense(fn(X, Y, Z).astype(np.float32))
+    return (v * (2 * half / n) - half) * scale, np.ascontiguousarray(f, np.int32)
+
+
+def box(X, Y, Z, cx, cy, cz, hx, hy, hz):
+    """Signed distance (outside exact, inside the largest face distance) of an axis box."""
+    q = [np.abs(X - cx) - hx, np.abs(Y - cy) - hy, np.abs(Z - cz) - hz]
+    out = np.sqrt(sum(np.maximum(x, 0) ** 2 for x in q))
+    return out + np.minimum(np.maximum(q[0], np.maximum(q[1], q[2])), 0)
+
+
+def pipe(R, w, H):
+    """A pipe: wall w between radii R - w and R, height H (mm)."""
+    return lambda X, Y, Z: np.maximum(np.abs(np.sqrt(X * X + Y * Y) - (R - 0.5 * w)) - 0.5 * w, np.abs(Z) - 0.5 * H)
+
+
+FIELDS = ("min_mm", "p1_mm", "p5_mm")
+
+
+def exact_report(v, f, limit=None):
+    """Today's exact report: Embree's chord at every vertex."""
+    return printprep.thickness_report(printprep.wall_thickness(v, f), printprep.vertex_areas(v, f), limit=limit)
+
+
+# ----------------------------------------------------------------------------
+# the kernels
+
+@pytest.fixture(scope="module")
+def ring():
+    """A torus tube (R 0.9, r 0.3) in marching cubes: (v, f, normals)."""
+    v, f = sdf_mesh(lambda X, Y, Z: np.sqrt((np.sqrt(X * X + Y * Y) - 0.9) ** 2 + Z * Z) - 0.3, n=40)
+    return v, f, printprep.vertex_normals(v, f)
+
+
+@pytest.mark.parametrize("smax,tries", [(np.inf, 0), (np.inf, 4), (0.35, 4)])
+def test_grid_casts_equal_the_numpy_twin(ring, smax, tries):
+    """Rays from random points inside the tube in random directions, and the chords of
+    the first vertices (grazing rule on): the grid walk equals every-ray-against-every-
+    triangle, hit for hit, and caps at smax."""
+    v, f, n = ring
+    rng = np.random.default_rng(1)
+    ang = rng.uniform(0, 2 * np.pi, 150)
+    org = np.stack([0.9 * np.cos(ang), 0.9 * np.sin(ang), np.zeros_like(ang)], 1) + rng.normal(0, 0.08, (150, 3))
+    d = rng.normal(size=(150, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    eps = 1e-5 * float(np.ptp(v, axis=0).max())
+    org = np.concatenate([org, v[:100] - eps * n[:100]])
+    d = np.concatenate([d, -n[:100]])
+    kw = dict(smax=smax, graze_cos=printprep.GRAZE_COS, tries=tries, eps=eps)
+    got = D.ChordGrid(v, f).exits(org, d, **kw)
+    want = D.ray_exits_np(org, d, v, f, **kw)
+    assert np.isfinite(want).sum() > (150 if np.isinf(smax) else 30)
+    assert np.array_equal(np.isfinite(got), np.isfinite(want))
+    fin = np.isfinite(want)
+    assert np.allclose(got[fin], want[fin], rtol=1e-12, atol=1e-12)
+    assert (got[fin] <= smax).all()
+    if np.isfinite(smax):   # some rays were cut short by the cap
+        assert (D.ray_exits_np(org, d, v, f, **{**kw, "smax": np.inf}) > smax).any()
+
+
+def test_grid_casts_agree_at_any_cell_size(ring):
+    """The walk visits every cell the ray crosses: the cell size changes nothing."""
+    v, f, n = ring
+    eps = 1e-5 * float(np.ptp(v, axis=0).max())
+    kw = dict(graze_cos=printprep.GRAZE_COS, tries=4, eps=eps)
+    a = D.ChordGrid(v, f, cell=0.01).exits(v - eps * n, -n, **kw)
+    b = D.ChordGrid(v, f, cell=1.0).exits(v - eps * n, -n, **kw)
+    assert np.allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_vertex_frames_equal_the_numpy_twins(ring):
+    v, f, _ = ring
+    n, a = D.vertex_frames(v, f)
+    assert np.allclose(n, printprep.vertex_normals(v, f), rtol=0, atol=1e-14)
+    assert np.allclose(a, printprep.vertex_areas(v, f), rtol=1e-14, atol=0)
+
+
+def test_chords_equal_embree_and_cap_at_upto(ring):
+    """chord_lengths is wall_thickness (Embree, float32) up to float32 rounding; capped at
+    upto it is the same chord below upto and inf at or above."""
+    v, f, n = ring
+    full = printprep.chord_lengths(v, f, n)
+    emb = printprep.wall_thickness(v, f, n)
+    assert np.allclose(full, emb, rtol=1e-4, atol=1e-5)
+    upto = float(np.quantile(full, 0.3))
+    cut = printprep.chord_lengths(v, f, n, upto=upto)
+    short = full < upto
+    assert 0.05 < short.mean() < 0.95
+    assert np.array_equal(cut[short], full[short]) and np.isinf(cut[~short]).all()
+
+
+# ----------------------------------------------------------------------------
+# oracles: known walls
+
+def survey(v, f, **kw):
+    """The survey forced on a small mesh (above=0)."""
+    return printprep.thickness_survey(v, f, above=0, **kw)
+
+
+def test_survey_of_a_slab():
+    """A plate 3 mm thick, 60 x 60 mm (the rims a few per cent of the area): the
+    percentiles are its thickness, the thin shares empty, the sampled median too."""
+    v, f = sdf_mesh(lambda X, Y, Z: box(X, Y, Z, 0, 0, 0, 1.0, 1.0, 0.05), half=1.1, n=88, scale=30.0)
+    rep, t = survey(v, f, limit=2.0)
+    assert rep["method"] == "survey" and rep["sample"] == printprep.SURVEY_SAMPLE
+    assert rep["p5_mm"] == pytest.approx(3.0, rel=1e-3) and rep["median_mm"] == pytest.approx(3.0, rel=1e-3)
+    assert rep["below_limit"] < 0.01 and rep["below_mm"]["fdm_0.4"] < 0.005
+    assert rep["median_range_mm"][0] <= rep["median_mm"] <= rep["median_range_mm"][1]
+    ex = exact_report(v, f, limit=2.0)
+    for k in FIELDS:
+        assert rep[k] == pytest.approx(ex[k], rel=1e-4), k
+    assert rep["below_limit"] == pytest.approx(ex["below_limit"], abs=1e-6)
+
+
+def test_survey_of_a_pipe():
+    """A pipe of wall 0.3 mm (radius 12 mm, height 24 mm): the 5th percentile and the
+    median are the wall, half the area or more is under the 0.4 mm nozzle and counted
+    exactly, so the median is exact too."""
+    v, f = sdf_mesh(pipe(1.0, 0.025, 2.0), half=1.2, n=192, scale=12.0)
+    rep, t = survey(v, f, sample=2000)
+    assert rep["p5_mm"] == pytest.approx(0.3, rel=0.02) and rep["median_mm"] == pytest.approx(0.3, rel=0.02)
+    assert rep["below_mm"]["fdm_0.4"] > 0.9 and rep["exact_share"] > 0.9
+    assert rep["median_range_mm"] == [rep["median_mm"], rep["median_mm"]]
+    ex = exact_report(v, f)
+    for k in (*FIELDS, "median_mm"):
+        assert rep[k] == pytest.approx(ex[k], rel=1e-4), k
+
+
+def test_a_thin_fin_the_sample_misses_is_found():
+    """A ball (radius 12 mm) with one fin 0.9 mm thick, under 1 % of the surface: a
+    sample of 60 full chords misses it (the sample's thinnest chord is the ball's), yet the
+    survey's minimum and its share under 2 mm are the fin's, as in the exact report."""
+    ball = lambda X, Y, Z: np.sqrt(X * X + Y * Y + Z * Z) - 1.0  # noqa: E731
+    fin = lambda X, Y, Z: box(X, Y, Z, 0, 0, 1.1, 0.0375, 0.1, 0.15)  # noqa: E731
+    v, f = sdf_mesh(lambda X, Y, Z: np.minimum(ball(X, Y, Z), fin(X, Y, Z)), half=1.35, n=108, scale=12.0)
+    rep, t = survey(v, f, sample=60, limit=2.0)
+    ex = exact_report(v, f, limit=2.0)
+    assert 0.0 < ex["below_limit"] < 0.01                      # the fin: a small share of the area
+    assert rep["sample_min_mm"] > 10.0                          # the sample saw only the ball
+    assert rep["min_mm"] < 1.0 and rep["min_mm"] == pytest.approx(ex["min_mm"], rel=1e-4)
+    assert rep["below_limit"] == pytest.approx(ex["below_limit"], rel=1e-6)
+    sides = (v[:, 2] > 12.5) & (v[:, 2] < 14.5)                 # the fin's sides, over the ball
+    assert sides.sum() > 50 and np.isfinite(t[sides]).all() and (t[sides] < 2.5).all()
+
+
+def test_the_threshold_doubles_until_the_5th_percentile_is_measured():
+    """Started at 0.4 mm on a ball 40 mm across (no chord is that short), the survey doubles
+    its threshold and casts again until 5 % of the area is under it: the percentiles are
+    still the exact report's."""
+    v, f = sdf_mesh(lambda X, Y, Z: np.sqrt(X * X + Y * Y + Z * Z) - 1.0, n=40, scale=20.0)
+    rep, t = survey(v, f, threshold_mm=0.4, sample=500)
+    assert rep["exact_below_mm"] >= 0.4 * 2 ** 6 and rep["exact_share"] >= 0.05
+    assert rep["rays"] > v.shape[0] + 500
+    ex = exact_report(v, f)
+    for k in FIELDS:
+        assert rep[k] == pytest.approx(ex[k], rel=1e-4), k
+
+
+# ----------------------------------------------------------------------------
+# a real mesh
+
+@pytest.fixture(scope="module")
+def basilica():
+    """basilica at 30 mm, resolution 96, the default (simplified) job."""
+    return mesh(example_scene("basilica", 96, size_mm=30.0, min_thickness_mm=0.0))
+
+
+def test_the_survey_equals_the_exact_report_on_a_real_mesh(basilica):
+    """The survey of the written (simplified) mesh against today's exact report (Embree at
+    every vertex): min, p1, p5 and the thin shares the same up to float32 rounding, the
+    exact median inside the stated median range."""
+    res = basilica
+    assert res.stats["simplified"] and res.stats["faces"] == res.faces.shape[0] < res.stats["faces_raw"]
+    v, f = res.vertices, res.faces
+    rep, _ = survey(v, f, limit=0.8)
+    ex = exact_report(v, f, limit=0.8)
+    for k in FIELDS:
+        assert rep[k] == pytest.approx(ex[k], rel=1e-4), k
+    for k, x in ex["below_mm"].items():
+        assert rep["below_mm"][k] == pytest.approx(x, rel=1e-3, abs=1e-6), k
+    assert rep["below_limit"] == pytest.approx(ex["below_limit"], rel=1e-3, abs=1e-6)
+    lo, hi = rep["median_range_mm"]
+    assert lo <= ex["median_mm"] <= hi and hi - lo < 0.5 * ex["median_mm"]
+    assert rep["cdf_error"] == pytest.approx(printprep.dkw_epsilon(printprep.SURVEY_SAMPLE, printprep.SURVEY_ALPHA))
+    assert rep["confidence"] == 1 - printprep.SURVEY_ALPHA
+
+
+def test_the_job_reports_on_the_written_mesh(basilica):
+    """The job's report is the survey of the mesh it wrote (the simplified one, small
+    enough here to be measured in full)."""
+    res = basilica
+    t = res.stats["thickness"]
+    rep, _ = printprep.thickness_survey(res.vertices, res.faces)
+    assert t["method"] == rep["method"]
+    for k in (*FIELDS, "median_mm"):
+        assert t[k] == rep[k], k
+    assert t["min_at_mm"] == pytest.approx(list(res.vertices[rep["min_at"]]))
+
+
+def test_dkw_epsilon():
+    """n draws give |F_n - F| <= sqrt(ln(2 / alpha) / 2 n) with probability 1 - alpha:
+    checked on 400 seeded uniform samples of 500 against the bound at alpha = 0.05 (the
+    share over it within 3 binomial sigma of alpha)."""
+    eps = printprep.dkw_epsilon(500, 0.05)
+    assert eps == pytest.approx(np.sqrt(np.log(40.0) / 1000.0))
+    rng = np.random.default_rng(3)
+    x = np.sort(rng.uniform(size=(400, 500)), axis=1)
+    k = np.arange(1, 501) / 500.0
+    sup = np.maximum(np.abs(k - x), np.abs(k - 1 / 500.0 - x)).max(axis=1)
+    assert (sup > eps).mean() <= 0.05 + 3 * np.sqrt(0.05 * 0.95 / 400)    # binomial: 3 sigma over alpha
+    assert (sup > 0.5 * eps).mean() > 0.2                                 # and not a vacuous bound
