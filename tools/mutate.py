@@ -66,6 +66,7 @@ T_ROBUST = "tests/cli/test_robust.py"
 T_PROGRESS = "tests/io/test_progress.py"
 T_CONS = "tests/meshing/test_consumers.py"
 T_GLB = "tests/meshing/test_glb.py"
+T_SURVEY = "tests/meshing/test_thickness_survey.py"
 T_PRINT = "tests/meshing/test_print.py"
 T_PFLAGS = "tests/cli/test_print_flags.py"
 T_SIMPLIFY = "tests/meshing/test_simplify.py"
@@ -228,6 +229,18 @@ MUTANTS = [
            (T_PRINT, "-k", "hollow")),
     Mutant("thickness: a grazing hit taken for the exit", "qjulia/meshing/printprep.py",
            "GRAZE_TRIES = 4\n", "GRAZE_TRIES = 0\n", (T_PRINT, "-k", "leave_through")),
+    Mutant("survey: the sample's threshold trusted, never checked", "qjulia/meshing/printprep.py",
+           "    while float(a[t < upto].sum()) < SURVEY_EXACT_PERCENT", "    while False and float(a[t < upto].sum()) < SURVEY_EXACT_PERCENT",
+           (T_SURVEY, "-k", "doubles")),
+    Mutant("survey: the minimum from the sample", "qjulia/meshing/printprep.py",
+           "    rep = thickness_report(t, a, limit=limit)\n    share =",
+           "    rep = thickness_report(t, a, limit=limit)\n    rep['min_mm'] = float(ts[0])\n    share =",
+           (T_SURVEY, "-k", "fin")),
+    Mutant("chords: the walk stops after the first cell", "qjulia/meshing/distance.py",
+           "        if best <= far or far > smax:", "        if True:", (T_SURVEY, "-k", "twin")),
+    Mutant("chords: the plane pre-test passes over straddled planes", "qjulia/meshing/distance.py",
+           "if (da > tol and de > tol) or (da < -tol and de < -tol):", "if (da > tol or de > tol) or (da < -tol and de < -tol):",
+           (T_SURVEY, "-k", "twin")),
     Mutant("hollow: drill faces on the voxel-centre planes", "qjulia/meshing/printprep.py",
            "        if abs(c - np.rint(c)) < 0.5 * DRILL_OFF_VOX:", "        if False:",
            (T_PRINT, "-k", "drill_faces")),
