@@ -27,9 +27,10 @@ JSON; (2) on each scene (NAME, or NAME:random:SEED / NAME:dust:SEED for a connec
 dust c drawn by qjulia.fractal.classify.random_c) meshed in-process at --scene-resolution
 with the default tolerance: the report the job wrote (thickness_survey on the written
 mesh) against the exact one (Embree's chord at every vertex of the same mesh,
-printprep.wall_thickness): the relative difference of min, p1, p5, the absolute one of
-the shares under 0.4 / 0.2 mm and under 0.8 mm, and whether the exact median lies inside
-the survey's median_range_mm; with the seconds of each.
+printprep.wall_thickness): the largest difference of the figures the survey measured
+(min, and p1, p5, median where under its threshold T), the absolute one of the shares under
+0.4 / 0.2 / 0.8 mm, and whether the exact value of each sampled figure lies inside the
+survey's range_mm for it; with the seconds of each.
 """
 from __future__ import annotations
 
@@ -104,7 +105,7 @@ def job_share(tree: Path, resolution: int, out: Path) -> dict:
     st = json.loads(Path(str(out) + ".json").read_text())["stats"]
     ph = st["phase_s"]
     return {"tree": str(tree), "report_s": ph["report"], "elapsed_s": st["elapsed_s"], "compile_s": ph.get("compile", 0.0),
-            "share": ph["report"] / (st["elapsed_s"] - ph.get("compile", 0.0)), "method": st["thickness"].get("method", "stride"),
+            "share": ph["report"] / (st["elapsed_s"] - ph.get("compile", 0.0)), "method": st["thickness"].get("method", "embree"),
             "rays": st["thickness"].get("rays")}
 
 
@@ -119,13 +120,17 @@ def report_case(spec: str, resolution: int) -> dict:
     tic = time.perf_counter()
     ex = printprep.thickness_report(printprep.wall_thickness(v, f), printprep.vertex_areas(v, f), limit=0.8)
     t_ex = time.perf_counter() - tic
-    rel = {k: abs(sv[k] - ex[k]) / ex[k] for k in ("min_mm", "p1_mm", "p5_mm", "median_mm")}
-    dmm = {k: abs(sv[k] - ex[k]) for k in ("min_mm", "p1_mm", "p5_mm")}
+    rng = {k: sv["range_mm"][k] for k in ("p1_mm", "p5_mm", "median_mm")}
+    measured = ["min_mm"] + [k for k, (lo, hi) in rng.items() if lo == hi]
+    sampled = [k for k in rng if k not in measured]
+    rel = {k: abs(sv[k] - ex[k]) / ex[k] for k in measured}
+    dmm = {k: abs(sv[k] - ex[k]) for k in measured}
+    # (Embree's chords are float32: a range holds the exact figure to 1e-4)
+    inside = {k: bool(rng[k][0] * (1 - 1e-4) <= ex[k] <= rng[k][1] * (1 + 1e-4)) for k in sampled}
     ab = {k: abs(sv["below_mm"][k] - ex["below_mm"][k]) for k in ex["below_mm"]}
     ab["0.8mm"] = abs(sv["below_limit"] - ex["below_limit"])
-    lo, hi = sv["median_range_mm"]
     return {"scene": spec, "vertices": int(v.shape[0]), "faces": int(f.shape[0]), "simplified": res.stats["simplified"],
-            "job_method": res.stats["thickness"]["method"], "survey": sv, "exact": ex, "rel": rel, "abs_mm": dmm, "abs_share": ab, "median_in_range": bool(lo * (1 - 1e-4) <= ex["median_mm"] <= hi * (1 + 1e-4)),   # (Embree: float32)
+            "job_method": res.stats["thickness"]["method"], "survey": sv, "exact": ex, "rel": rel, "abs_mm": dmm, "abs_share": ab, "sampled_in_range": inside,
             "survey_s": t_sv, "exact_s": t_ex, "job_report_s": res.stats["phase_s"]["report"],
             "job_s": res.stats["elapsed_s"]}
 
@@ -148,23 +153,25 @@ def report_main(a) -> int:
               f"{100 * r['share']:.1f} % | {r['method']} | {r['rays']} |")
     rows = [report_case(sp, a.scene_resolution) for sp in a.scenes] if a.scenes else []
     if rows:
-        print(f"\n| scene ({a.scene_resolution}) | vertices (job's method) | min / p1 / p5 mm (survey) | max diff of "
-              f"min, p1, p5 mm (rel.) | shares under 0.4 / 0.2 / 0.8 mm | max abs. diff of shares | median survey "
-              "[range] / exact | survey s / exact s |")
-        print("|---|---|---|---|---|---|---|---|")
+        print(f"\n| scene ({a.scene_resolution}) | vertices (job's method) | survey min / p1 / p5 / median mm | "
+              "T mm (area share under it) | measured: max diff mm (rel.) | sampled: in their range | shares under "
+              "0.4 / 0.2 / 0.8 mm | max abs. diff of shares | survey s / exact s |")
+        print("|---|---|---|---|---|---|---|---|---|")
         for r in rows:
-            sv, ex = r["survey"], r["exact"]
+            sv = r["survey"]
+            samp = ", ".join(f"{k.split('_')[0]} {'in' if ok else 'OUT'}" for k, ok in r["sampled_in_range"].items())
             print(f"| {r['scene']} | {r['vertices']} ({r['job_method']}) | {sv['min_mm']:.4g} / {sv['p1_mm']:.4g} / "
-                  f"{sv['p5_mm']:.4g} | {max(r['abs_mm'].values()):.1e} "
-                  f"({max(r['rel'][k] for k in ('min_mm', 'p1_mm', 'p5_mm')):.1e}) | "
+                  f"{sv['p5_mm']:.4g} / {sv['median_mm']:.4g} | {sv['exact_below_mm']:.3g} "
+                  f"({100 * sv['exact_share']:.1f} %) | {', '.join(k.split('_')[0] for k in r['abs_mm'])}: "
+                  f"{max(r['abs_mm'].values()):.1e} ({max(r['rel'].values()):.1e}) | {samp or '-'} | "
                   f"{100 * sv['below_mm']['fdm_0.4']:.3f} / {100 * sv['below_mm']['resin_0.2']:.3f} / "
-                  f"{100 * sv['below_limit']:.3f} % | {max(r['abs_share'].values()):.1e} | {sv['median_mm']:.3f} "
-                  f"[{sv['median_range_mm'][0]:.3f}, {sv['median_range_mm'][1]:.3f}] / {ex['median_mm']:.3f} "
-                  f"({'in' if r['median_in_range'] else 'OUT'}) | {r['survey_s']:.2f} / {r['exact_s']:.2f} |")
+                  f"{100 * sv['below_limit']:.3f} % | {max(r['abs_share'].values()):.1e} | "
+                  f"{r['survey_s']:.2f} / {r['exact_s']:.2f} |")
     if a.out:
         Path(a.out).write_text(json.dumps({"jobs": runs, "scenes": rows}, indent=1, default=float))
     # survey and Embree differ by Embree's float32 rounding only: 1e-4 mm or 1e-4 relative
-    ok = all(r["median_in_range"] and all(r["abs_mm"][k] <= max(1e-4, 1e-4 * r["exact"][k]) for k in r["abs_mm"])
+    ok = all(all(r["sampled_in_range"].values()) and all(r["abs_mm"][k] <= max(1e-4, 1e-4 * r["exact"][k])
+                                                         for k in r["abs_mm"])
              and max(r["abs_share"].values()) <= 1e-4 for r in rows)
     mine = [r["share"] for r in runs if r["tree"] == str(ROOT)]
     return 0 if ok and (not mine or max(mine) <= 0.10) else 1

@@ -190,8 +190,11 @@ SURVEY_ABOVE = 100_000
 SURVEY_SAMPLE = 20_000
 #: the sampled figures hold together with probability at least 1 - SURVEY_ALPHA (DKW)
 SURVEY_ALPHA = 1e-3
-#: the percentiles (%) the survey always measures exactly, at every vertex
+#: the percentile (%) the survey measures exactly, at every vertex, when it is under the cap
 SURVEY_EXACT_PERCENT = 5.0
+#: the cap: the survey's threshold goes no higher than this many times the largest printer
+#: limit (THICKNESS_LIMITS_MM, limit): percentiles over it (a chunky print) are sampled
+SURVEY_CAP = 8.0
 
 
 def dkw_epsilon(m: int, alpha: float) -> float:
@@ -214,35 +217,39 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
     proportion to their area (:func:`vertex_areas`), so their empirical CDF estimates the
     report's area-weighted one: by the DKW inequality within eps = :func:`dkw_epsilon`
     (sample, alpha) everywhere with probability 1 - alpha (eps 0.014 for 20 000 and 1e-3).
-    (2) A threshold T: the largest of THICKNESS_LIMITS_MM, limit and the sample's upper
-    bound of the SURVEY_EXACT_PERCENT percentile (its quantile at 5 % + eps). (3) The chord
-    of EVERY vertex, the walk stopped at T (a cast costs what its first T does): exact
-    below T, so no thin part can be missed, however small; where the chords under T hold
-    less than 5 % of the area (the sample's bound failed, probability <= alpha), T doubles
-    and the rest are cast again, until they do. So min_mm, min_at, p1_mm, p5_mm,
-    below_mm and below_limit are the exact report's, the same numbers from the same
-    chords (thickness_report on all V chords, those of T or more counted as inf, which
-    sorts and sums them alike); a percentile past the area under T (the median, as a
-    rule) is the sample's quantile, inside median_range_mm (the sample's quantiles at
-    50 % -+ eps) with probability 1 - alpha.
+    (2) A threshold T: the largest of the printer limits L (THICKNESS_LIMITS_MM and limit)
+    and the sample's upper bound of the SURVEY_EXACT_PERCENT percentile (its quantile at
+    5 % + eps), at most SURVEY_CAP L. (3) The chord of EVERY vertex, the walk stopped at T
+    (a cast costs what its first T does): exact below T, so no thin part can be missed,
+    however small; where the report's 5th percentile is not among them (the sample's bound
+    failed, probability <= alpha) T doubles, up to the cap, and the rest are cast again,
+    and so it does past the cap until the thinnest chord is among them (a chunky print).
+    So min_mm, min_at, below_mm and below_limit are always the exact report's, and p1_mm,
+    p5_mm, median_mm are wherever they lie under T (as a rule p1 and p5 are): the same
+    numbers from the same chords (thickness_report on all V chords, those of T or more
+    counted as inf, which sorts and sums them alike). A percentile p past the chords under
+    T (the median, as a rule; p1 and p5 of a print whose thin 5 % is thicker than the cap)
+    is the sample's quantile (at least T), inside range_mm[its key] (the sample's quantiles
+    at p -+ eps) with probability 1 - alpha, all three at once.
 
-    The report adds method ("survey" or "exact"), exact_below_mm (T; inf when exact),
+    The report adds method ("survey" or "exact"), exact_below_mm (T; None when exact),
     exact_share (the area share measured exactly, chords under T), sample (draws), cdf_error
-    (eps), confidence (1 - alpha), median_range_mm, sample_min_mm (the sample's thinnest
-    chord: what a sample alone would have called the minimum) and rays (chords cast, the
-    re-casts included). "exact" (every chord in full) has sample 0, cdf_error 0,
-    confidence 1. threshold_mm: start T there instead (at least the limits; tests)."""
+    (eps), confidence (1 - alpha), range_mm ({"p1_mm", "p5_mm", "median_mm": [lo, hi]},
+    lo == hi where measured), sample_min_mm (the sample's thinnest chord: what a sample
+    alone would have called the minimum) and rays (chords cast, the re-casts included).
+    "exact" (every chord in full) has sample 0, cdf_error 0, confidence 1. threshold_mm:
+    start T there instead (at least the limits; tests)."""
     from .distance import ChordGrid, vertex_frames
     v = np.asarray(v, np.float64)
     nv = v.shape[0]
     n, a = vertex_frames(v, f)
     grid = ChordGrid(v, f)
+    keys = {"p1_mm": 0.01, "p5_mm": 0.05, "median_mm": 0.5}
     if exact or nv <= max(int(above), 0) or sample <= 0:
         t = chord_lengths(v, f, n, grid=grid)
         rep = thickness_report(t, a, limit=limit)
-        med = rep["median_mm"]
-        rep.update(method="exact", exact_below_mm=float("inf"), exact_share=1.0, sample=0, cdf_error=0.0,
-                   confidence=1.0, median_range_mm=[med, med], sample_min_mm=rep["min_mm"], rays=int(nv))
+        rep.update(method="exact", exact_below_mm=None, exact_share=1.0, sample=0, cdf_error=0.0, confidence=1.0,
+                   range_mm={k: [rep[k], rep[k]] for k in keys}, sample_min_mm=rep["min_mm"], rays=int(nv))
         return rep, t
     total = float(a.sum())
     rng = np.random.default_rng(seed)
@@ -253,27 +260,34 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
     def quantile(p):   # the sample's: the smallest chord with empirical CDF >= p
         return float(ts[min(max(int(np.ceil(p * ts.size)) - 1, 0), ts.size - 1)])
     floor_mm = max([*THICKNESS_LIMITS_MM.values(), float(limit) if limit else 0.0])
+    cap = SURVEY_CAP * floor_mm
     if threshold_mm is None:
-        upto = max(floor_mm, quantile(SURVEY_EXACT_PERCENT / 100.0 + eps)) * (1.0 + 1e-9)
+        upto = min(max(floor_mm, quantile(SURVEY_EXACT_PERCENT / 100.0 + eps) * (1.0 + 1e-9)), cap)
     else:
         upto = max(floor_mm, float(threshold_mm))
     t = chord_lengths(v, f, n, upto=upto, grid=grid)
     rays = int(sample) + nv
+    rep = thickness_report(t, a, limit=limit)
     longest = 2.0 * float(np.linalg.norm(np.ptp(v, axis=0))) + 1.0
-    while float(a[t < upto].sum()) < SURVEY_EXACT_PERCENT / 100.0 * total and upto < longest:
-        upto *= 2.0
+    while True:   # the thinnest chord measured, and the 5th percentile up to the cap (the report's sums decide)
+        need_min = not rep["min_mm"] < upto and upto < longest
+        if not (need_min or (not rep["p5_mm"] < upto and upto < cap)):
+            break
+        upto = 2.0 * upto if need_min else min(2.0 * upto, cap)
         rest = np.flatnonzero(~np.isfinite(t))
         t[rest] = chord_lengths(v, f, n, at=rest, upto=upto, grid=grid)
         rays += int(rest.size)
-    rep = thickness_report(t, a, limit=limit)
-    share = float(a[t < upto].sum() / total)
-    if share >= 0.5:                      # the median is measured: exact
-        lo_ = hi_ = rep["median_mm"]
-    else:                                 # it lies among the chords of T or more: the sample's
-        rep["median_mm"] = max(quantile(0.5), upto)
-        lo_, hi_ = max(quantile(0.5 - eps), upto), max(quantile(0.5 + eps), upto)
-    rep.update(method="survey", exact_below_mm=float(upto), exact_share=share, sample=int(sample), cdf_error=eps,
-               confidence=1.0 - float(alpha), median_range_mm=[lo_, hi_], sample_min_mm=float(ts[0]), rays=rays)
+        rep = thickness_report(t, a, limit=limit)
+    ranges = {}
+    for k, p in keys.items():
+        if rep[k] < upto:                 # measured: exact
+            ranges[k] = [rep[k], rep[k]]
+        else:                             # among the chords of T or more: the sample's
+            rep[k] = max(quantile(p), upto)
+            ranges[k] = [max(quantile(p - eps), upto), max(quantile(p + eps), upto)]
+    rep.update(method="survey", exact_below_mm=float(upto), exact_share=float(a[t < upto].sum() / total),
+               sample=int(sample), cdf_error=eps, confidence=1.0 - float(alpha), range_mm=ranges,
+               sample_min_mm=float(ts[0]), rays=rays)
     return rep, t
 
 

@@ -124,7 +124,7 @@ def test_survey_of_a_slab():
     assert rep["method"] == "survey" and rep["sample"] == printprep.SURVEY_SAMPLE
     assert rep["p5_mm"] == pytest.approx(3.0, rel=1e-3) and rep["median_mm"] == pytest.approx(3.0, rel=1e-3)
     assert rep["below_limit"] < 0.01 and rep["below_mm"]["fdm_0.4"] < 0.005
-    assert rep["median_range_mm"][0] <= rep["median_mm"] <= rep["median_range_mm"][1]
+    assert rep["range_mm"]["median_mm"][0] <= rep["median_mm"] <= rep["range_mm"]["median_mm"][1]
     ex = exact_report(v, f, limit=2.0)
     for k in FIELDS:
         assert rep[k] == pytest.approx(ex[k], rel=1e-4), k
@@ -139,7 +139,7 @@ def test_survey_of_a_pipe():
     rep, t = survey(v, f, sample=2000)
     assert rep["p5_mm"] == pytest.approx(0.3, rel=0.02) and rep["median_mm"] == pytest.approx(0.3, rel=0.02)
     assert rep["below_mm"]["fdm_0.4"] > 0.9 and rep["exact_share"] > 0.9
-    assert rep["median_range_mm"] == [rep["median_mm"], rep["median_mm"]]
+    assert rep["range_mm"]["median_mm"] == [rep["median_mm"], rep["median_mm"]]
     ex = exact_report(v, f)
     for k in (*FIELDS, "median_mm"):
         assert rep[k] == pytest.approx(ex[k], rel=1e-4), k
@@ -163,16 +163,50 @@ def test_a_thin_fin_the_sample_misses_is_found():
 
 
 def test_the_threshold_doubles_until_the_5th_percentile_is_measured():
-    """Started at 0.4 mm on a ball 40 mm across (no chord is that short), the survey doubles
-    its threshold and casts again until 5 % of the area is under it: the percentiles are
-    still the exact report's."""
-    v, f = sdf_mesh(lambda X, Y, Z: np.sqrt(X * X + Y * Y + Z * Z) - 1.0, n=40, scale=20.0)
+    """Started at 0.4 mm on a ball 2.4 mm across (no chord is that short), the survey doubles
+    its threshold and casts again until the 5th percentile is under it: the percentiles
+    are still the exact report's."""
+    v, f = sdf_mesh(lambda X, Y, Z: np.sqrt(X * X + Y * Y + Z * Z) - 1.0, n=40, scale=1.2)
     rep, t = survey(v, f, threshold_mm=0.4, sample=500)
-    assert rep["exact_below_mm"] >= 0.4 * 2 ** 6 and rep["exact_share"] >= 0.05
-    assert rep["rays"] > v.shape[0] + 500
+    assert rep["exact_below_mm"] >= 0.4 * 2 ** 3 and rep["exact_share"] >= 0.05
+    assert rep["rays"] > v.shape[0] + 500 and rep["range_mm"]["p5_mm"] == [rep["p5_mm"]] * 2
     ex = exact_report(v, f)
     for k in FIELDS:
         assert rep[k] == pytest.approx(ex[k], rel=1e-4), k
+    # a thin fin under the start: the minimum at once, the 5th percentile only after doubling
+    v, f = sdf_mesh(lambda X, Y, Z: np.minimum(np.sqrt(X * X + Y * Y + Z * Z) - 1.0,
+                                               box(X, Y, Z, 0, 0, 1.1, 0.0375, 0.1, 0.15)), half=1.35, n=108, scale=1.2)
+    rep, t = survey(v, f, threshold_mm=0.4, sample=500)
+    ex = exact_report(v, f)
+    assert ex["min_mm"] < 0.4 < ex["p5_mm"] and rep["exact_below_mm"] > 0.4
+    assert rep["range_mm"]["p5_mm"] == [rep["p5_mm"]] * 2
+    for k in FIELDS:
+        assert rep[k] == pytest.approx(ex[k], rel=1e-4), k
+
+
+def test_a_chunky_print_samples_its_percentiles_but_not_its_minimum():
+    """Balls 40 mm across, no chord anywhere near the printer limits. Plain: past the cap
+    (SURVEY_CAP times 0.4 mm) the threshold doubles on until the thinnest chord is
+    measured, exact. With a knob 4 mm across (under 1 % of the surface): its chords are
+    measured, the minimum exact, and p1, p5 and the median, past the threshold (at the cap
+    or, for the knob's minimum, one doubling over it), come from the sample, each inside
+    its stated range."""
+    cap = printprep.SURVEY_CAP * 0.4
+    ball = lambda X, Y, Z: np.sqrt(X * X + Y * Y + Z * Z) - 1.0  # noqa: E731
+    v, f = sdf_mesh(ball, n=40, scale=20.0)
+    rep, _ = survey(v, f, sample=2000)
+    assert rep["exact_below_mm"] > cap and rep["min_mm"] == pytest.approx(exact_report(v, f)["min_mm"], rel=1e-4)
+    knob = lambda X, Y, Z: np.maximum(np.sqrt(X * X + Y * Y) - 0.1, np.abs(Z - 1.025) - 0.075)  # noqa: E731
+    v, f = sdf_mesh(lambda X, Y, Z: np.minimum(ball(X, Y, Z), knob(X, Y, Z)), n=64, scale=20.0)
+    rep, t = survey(v, f, sample=2000)
+    ex = exact_report(v, f)
+    T = rep["exact_below_mm"]
+    assert cap <= T < 10.0 and 0 < rep["exact_share"] < 0.01
+    assert rep["min_mm"] == pytest.approx(ex["min_mm"], rel=1e-4) and rep["min_mm"] < T
+    assert rep["below_mm"] == pytest.approx(ex["below_mm"], abs=1e-9)
+    for k in ("p1_mm", "p5_mm", "median_mm"):
+        lo, hi = rep["range_mm"][k]
+        assert T <= lo < hi and lo * (1 - 1e-4) <= ex[k] <= hi * (1 + 1e-4), k
 
 
 # ----------------------------------------------------------------------------
@@ -198,7 +232,7 @@ def test_the_survey_equals_the_exact_report_on_a_real_mesh(basilica):
     for k, x in ex["below_mm"].items():
         assert rep["below_mm"][k] == pytest.approx(x, rel=1e-3, abs=1e-6), k
     assert rep["below_limit"] == pytest.approx(ex["below_limit"], rel=1e-3, abs=1e-6)
-    lo, hi = rep["median_range_mm"]
+    lo, hi = rep["range_mm"]["median_mm"]
     assert lo <= ex["median_mm"] <= hi and hi - lo < 0.5 * ex["median_mm"]
     assert rep["cdf_error"] == pytest.approx(printprep.dkw_epsilon(printprep.SURVEY_SAMPLE, printprep.SURVEY_ALPHA))
     assert rep["confidence"] == 1 - printprep.SURVEY_ALPHA
