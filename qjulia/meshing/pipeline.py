@@ -639,8 +639,8 @@ def print_reports(vm: np.ndarray, f: np.ndarray, pr, *, every: bool = False,
                   warnings: list | None = None) -> tuple[dict, dict, np.ndarray | None]:
     """The reports on a final millimetre mesh vm (V, 3) float64, f (F, 3) int32 outward:
     (wall thickness report (:func:`printprep.thickness_survey`: exact under its
-    exact_below_mm, the median sampled; with min_at_mm, the thinnest chord's vertex (3,) mm,
-    for its index), bed contact (:func:`printprep.bed_contact`), the (V,) thickness mm of
+    exact_below_mm, the minimum and the thin shares always, a figure over it sampled within
+    its range_mm; with min_at_mm, the thinnest chord's vertex (3,) mm, for its index), bed contact (:func:`printprep.bed_contact`), the (V,) thickness mm of
     every vertex when every chord was measured in full (every=True, or a small mesh) else
     None). pr: the scene's
     PrintSettings. A bed contact under
