@@ -324,7 +324,7 @@ MUTANTS = [
     Mutant("progress: a compile line with no compilation", "qjulia/io/progress.py",
            "        if not self._closed and self.compiled:", "        if not self._closed:", (T_CPROG, "-k", "warm")),
     Mutant("progress: the reference render of --measure-error silent", "qjulia/cli/render.py",
-           'progress=Prefixed(progress, "reference"))', "progress=None)", (T_CPROG, "-k", "measure_error")),
+           'progress=lambda k: Prefixed(progress, f"reference {k}"))', "progress=None)", (T_CPROG, "-k", "measure_error")),
     Mutant("progress: bricks say nothing until one ends", "qjulia/distributed/meshjob.py",
            '                ph.note(f"{what} {ph.done + 1} of {ph.total} running")', "                pass",
            (T_CPROG, "-k", "bricked")),

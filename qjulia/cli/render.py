@@ -51,8 +51,13 @@ def add_render(sub) -> None:
     b.add_argument("--quality", choices=("draft", "good", "high", "best"),
                    help="a named budget: draft = 20 dB, good = 25, high = 30, best = 35 (see --target-psnr; default: none)")
     p.add_argument("--measure-error", action="store_true",
-                   help="also render the converged reference (slow: 64 samples per pixel) and report the "
-                        "image's measured PSNR and SSIM against it")
+                   help="also render a sequence of ever finer references until the last two agree to 10 dB "
+                        "better than the error measured (slow: up to hundreds of samples per pixel; a large image's "
+                        "references are rendered on a random subset of tiles, and the error bar says so) and report "
+                        "the image's PSNR, SSIM, silhouette and depth errors against the finest")
+    p.add_argument("--reference-cache", metavar="DIR",
+                   help="where --measure-error and --target-psnr keep their references, per scene, view and size "
+                        "(default: $QJULIA_REFERENCE_CACHE, else ~/.cache/qjulia/references; 'none': no cache)")
     add_quiet(p)
     p.set_defaults(run=run_render)
 
@@ -65,14 +70,53 @@ def estimate_render_gb(width: int, height: int, ssaa: int) -> float:
     return width * height * ssaa * ssaa * RENDER_BYTES_PER_RAY / 1e9 + 0.2
 
 
-def _measure(res, progress) -> dict:
-    """The render's errors against the finest converged reference (qjulia.validate.accuracy);
-    its render reports its phases to progress as "reference trace" and "reference shade"."""
+def _setting(res) -> tuple:
+    """(ssaa, pixel_eps, step_scale, iterations) a render ran at; a fixed hit threshold
+    (render.epsilon a number) as the pixel_eps it equals at the camera's distance."""
+    from ..march.camera import PinholeCamera
+    rs = res.scene.render
+    if rs.epsilon == "pixel":
+        pe = rs.pixel_eps
+    else:
+        cam = PinholeCamera.from_spec(res.scene.camera, rs.width, rs.height)
+        pe = float(rs.epsilon) * rs.ssaa / (res.stats["camera"]["distance"] * cam.pixel_angle)
+    return (int(rs.ssaa), float(pe), float(res.stats["step_scale"]), int(res.stats["iterations"]))
+
+
+def _measure(res, progress, cache_dir) -> dict:
+    """The render's errors against a reference shown to converge (qjulia.validate.reference);
+    each reference level's render reports its phases to progress as "reference K trace" and
+    "reference K shade"."""
     from ..io.progress import Prefixed
-    from ..validate.accuracy import RENDER_REFERENCE_LEVELS, per_pixel_hits, render_errors, render_reference
-    ref = render_reference(res.scene, len(RENDER_REFERENCE_LEVELS) - 1, progress=Prefixed(progress, "reference"))
+    from ..validate.accuracy import per_pixel_hits
+    from ..validate.reference import measure
     hit, t = per_pixel_hits(res.hits.hit, res.hits.t, res.scene.render.ssaa)
-    return render_errors(res.image[..., :3], hit, t, ref)
+    m = measure(res.image[..., :3], hit, t, res.scene, _setting(res), cache_dir=cache_dir,
+                progress=lambda k: Prefixed(progress, f"reference {k}"))
+    return m.as_dict()
+
+
+def _say_measured(m: dict) -> str:
+    """The line that reports a measurement: its figure, its error bar and its reference's
+    certificate, from the figures it prints (never a claim they do not show)."""
+    last = m["levels"][-1]
+    ref = (f"reference level {m['reference_level']} (ssaa {last['ssaa']}, pixel_eps {last['pixel_eps']:g}, step "
+           f"{last['step_scale']:.3g}, {last['iterations']} iterations"
+           + (f", on {m['proxy']['tiles']} tiles = {100 * m['proxy']['fraction']:.0f}% of the image" if m["proxy"] else "")
+           + f"; {last['step_psnr_db']:.1f} dB from level {m['reference_level'] - 1})")
+    cert = ("converged: its last step is at least 10 dB under the error measured" if m["certified"] else
+            "NOT shown converged: its last step is under 10 dB below the error measured; the figure is uncertain")
+    ss = "" if m["ssim"] is None else f", SSIM {m['ssim']:.4f}"
+    return (f"measured against {ref}, {cert}: PSNR {m['psnr_db']:.2f} dB (bounds {m['psnr_low_db']:.1f} to "
+            f"{m['psnr_high_db']:.1f} dB){ss}, silhouette IoU {m['iou']:.4f}, depth {m['depth_mean_px']:.2f} px mean")
+
+
+def _cache_dir(args):
+    from ..validate.reference import default_cache_dir
+    c = getattr(args, "reference_cache", None)
+    if c is None:
+        return default_cache_dir()
+    return None if c.lower() == "none" else c
 
 
 def run_render(args) -> int:
@@ -130,7 +174,7 @@ def run_render(args) -> int:
         if budget is not None:
             res.stats["budget"] = budget
         if args.measure_error:
-            res.stats["measured_error"] = _measure(res, progress)
+            res.stats["measured_error"] = _measure(res, progress, _cache_dir(args))
         res.save(out, json=args.json, buffers=args.buffers, progress=progress)
     s = res.stats
     say_auto(s)
@@ -140,9 +184,7 @@ def run_render(args) -> int:
               f"{budget['probe_s']:.2f}s)" + ("" if budget["met_prediction"] else
                                              "; no setting is predicted to meet it: the most accurate one is used"))
     if "measured_error" in s:
-        m = s["measured_error"]
-        print(f"measured against the converged reference: PSNR {m['psnr_db']:.2f} dB, SSIM {m['ssim']:.4f}, "
-              f"silhouette IoU {m['iou']:.4f}, depth {m['depth_mean_px']:.2f} px mean")
+        print(_say_measured(s["measured_error"]))
     if "framing" in s:
         print(f"camera: distance {s['camera']['distance']:.3g} from look_at (auto: the set fills the view "
               f"with a {100 * s['framing']['margin']:.0f}% margin)")

@@ -100,15 +100,22 @@ def test_a_warm_run_says_nothing_of_compiling(tmp_path, scene, capsys):
 
 
 def test_measure_error_reports_its_reference_render(tmp_path, scene, capsys):
-    """The converged reference of --measure-error (the slow part: 64 samples a pixel) reports
-    its own phases, named as the reference's."""
-    rc, out, err = run(capsys, "render", scene, "-o", tmp_path / "a.png", "--size", "16x12", "--measure-error")
+    """Each reference level of --measure-error (the slow part) reports its own phases, named
+    as that level's; the levels follow the ladder from one beyond the render's own."""
+    from qjulia.validate.reference import ladder_level
+    rc, out, err = run(capsys, "render", scene, "-o", tmp_path / "a.png", "--size", "16x12", "--measure-error",
+                       "--reference-cache", "none")
     assert rc == 0, err
     names = [line.split(": ")[2] for line in err.splitlines() if line.startswith("qjulia: render: ")
              and "compil" not in line]
-    assert names == ["frame", "trace", "shade", "reference trace", "reference shade", "write"], err
-    assert f"qjulia: render: reference trace: {16 * 12 * 64} rays in " in err
-    assert "measured against the converged reference" in out
+    assert names[:3] == ["frame", "trace", "shade"] and names[-1] == "write", err
+    levels = sorted({int(n.split()[1]) for n in names if n.startswith("reference ")})
+    assert len(levels) >= 3 and levels == list(range(levels[0], levels[0] + len(levels))), names
+    for k in levels:
+        assert f"reference {k} trace" in names and f"reference {k} shade" in names
+    n = ladder_level(levels[0])["ssaa"]
+    assert f"qjulia: render: reference {levels[0]} trace: {16 * 12 * n * n} rays in " in err
+    assert "measured against reference level" in out
 
 
 def test_a_bricked_job_shows_progress_before_its_first_brick_ends(tmp_path, scene, capsys, monkeypatch):

@@ -1,0 +1,390 @@
+"""Render references with a convergence certificate.
+
+A render's error is measured against a reference that is itself shown to have converged.
+The references come from one refinement ladder (:func:`ladder_level`): level k halves the
+hit threshold (pixel_eps = 0.5 / 2**k), shortens the step (step_scale = 0.7**k, at least
+MIN_STEP), raises the supersampling (:data:`LADDER_SSAA`) and doubles the iterations (12 * 2**k,
+at most MAX_ITERATIONS). Level 0 is the plain default. A setting (ssaa, pixel_eps, step_scale,
+iterations) sits at :func:`level_of`: the first level at least as fine in all four.
+
+:func:`measure` renders references at levels m + 1, m + 2, ... (m: the measured setting's
+level) and measures the render against each (over the finest one's pixels). It stops, with
+a certificate, at the first level K >= m + 3 where the last two references agree to at
+least ``measured PSNR + 10 dB`` (the reference's own step is under a tenth of the measured
+error in MSE) and the measured figure moved by at most FIGURE_TOL_DB at the last refinement;
+or at max_level, when the result says the certificate is missing. Every level's settings,
+the PSNR between successive levels and the figure measured against each go into the stats.
+
+The error bar: the figure's last change (delta_db) times max(TAIL_MIN, q / (1 - q)), q the
+ratio of its last two changes (capped at Q_MAX): a geometric tail, never under TAIL_MIN
+changes (the refinements do not converge geometrically, and the figure drifts one way:
+finer references see more of the render's error). When the image is large, the references
+are rendered on a proxy of tiles (every pixel of a random subset of TILE x TILE tiles, the
+same subset's first tiles at a finer level, at the final pixel scale, shaded with the whole
+image's statistics, so that each tile equals that part of the full reference exactly): the
+MSE is then a sample mean, and its 95 % sampling interval widens the bar.
+
+A level past the renderer's ssaa 8 is rendered at m times the size with ssaa n / m (the
+same sample grid), shaded with the statistics of the image at its own size at the same
+per-sample hit threshold, and its linear colour averaged over each m x m block (exact but
+where a sample's colour was clamped at 1).
+
+References are cached (npz per scene, view, size, level and tiles: a SHA-256 of those)
+in ``cache_dir`` (default: $QJULIA_REFERENCE_CACHE, else ~/.cache/qjulia/references; None:
+no cache).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .._version import __version__
+from ..march.camera import PinholeCamera
+from ..scene import Scene
+from .accuracy import display8, per_pixel_hits, psnr
+
+__all__ = ["LADDER_SSAA", "MIN_STEP", "MAX_ITERATIONS", "MARGIN_DB", "TILE", "ladder_level", "level_of",
+           "Reference", "reference_level", "default_cache_dir", "measure", "choose_tiles", "Measurement"]
+
+#: supersampling per ladder level (grid n x n per pixel)
+LADDER_SSAA = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32)
+#: the step scale's floor along the ladder
+MIN_STEP = 0.125
+#: the iterations' ceiling along the ladder (512 and 1024 give the same images: issue 23)
+MAX_ITERATIONS = 768
+#: the certificate: the last two references agree to the measured PSNR plus this (dB)
+MARGIN_DB = 10.0
+#: the largest ratio of successive reference steps the limit estimate assumes
+Q_MAX = 0.9
+#: the certificate also wants the figure itself settled: it moved by at most this (dB) at
+#: the last refinement
+FIGURE_TOL_DB = 0.25
+#: the error bar is at least this many times the figure's last change: on the oracle checks
+#: (tests/validate/test_reference.py) two more levels moved the figure by 3 to 4.5 times it
+TAIL_MIN = 4.0
+#: the proxy's tile edge, pixels
+TILE = 32
+#: a reference level over this many samples (pixels x ssaa^2) is rendered on a proxy of tiles
+PROXY_SAMPLES = 1 << 21
+
+
+def ladder_level(k: int) -> dict:
+    """Settings of refinement level k >= 0: {"ssaa", "pixel_eps", "step_scale", "iterations"}."""
+    k = int(k)
+    if k < 0:
+        raise ValueError(f"ladder level must be >= 0, got {k}")
+    n = LADDER_SSAA[k] if k < len(LADDER_SSAA) else LADDER_SSAA[-1] * 2 ** (k - len(LADDER_SSAA) + 1)
+    return {"ssaa": n, "pixel_eps": 0.5 / 2 ** k, "step_scale": max(0.7 ** k, MIN_STEP),
+            "iterations": min(12 * 2 ** k, MAX_ITERATIONS)}
+
+
+def level_of(ssaa: int, pixel_eps: float, step_scale: float, iterations: int) -> int:
+    """The first ladder level at least as fine as the setting in all four (the hit threshold
+    compared in scene units: pixel_eps / ssaa of a pixel's footprint, as the tracer takes it;
+    a tiny tolerance on the floats)."""
+    k = 0
+    while True:
+        L = ladder_level(k)
+        if (L["ssaa"] >= ssaa and L["pixel_eps"] / L["ssaa"] <= pixel_eps / ssaa * (1 + 1e-9) and L["step_scale"] <= step_scale * (1 + 1e-9)
+                and (L["iterations"] >= iterations or L["iterations"] == MAX_ITERATIONS)):
+            return k
+        k += 1
+        if k > 64:
+            raise ValueError("setting finer than the ladder reaches")
+
+
+def default_cache_dir() -> Path:
+    env = os.environ.get("QJULIA_REFERENCE_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "qjulia" / "references"
+
+
+@dataclass
+class Reference:
+    """One reference level, over the pixels of ``tiles`` (a list of (row0, row1, col0, col1);
+    None: the whole image). image (H, W, 3) float64 display values in [0, 1] (NaN outside the
+    tiles); hit (H, W) bool; t (H, W) float64 depth per pixel (inf: miss or outside);
+    mask (H, W) bool: the pixels rendered; settings: the level's; seconds, de_evals."""
+    level: int
+    image: np.ndarray
+    hit: np.ndarray
+    t: np.ndarray
+    mask: np.ndarray
+    settings: dict
+    seconds: float
+    de_evals: int
+    tiles: list | None = None
+
+    @property
+    def image8(self) -> np.ndarray:
+        return display8(self.image)
+
+
+#: the renderer's largest supersampling; a level beyond it renders at an m-times larger size
+#: (m the smallest factor of its ssaa that brings ssaa / m under it) and box-filters the
+#: linear colour back, which is the same sample grid
+RENDER_MAX_SSAA = 8
+
+
+def _split_ssaa(n: int) -> tuple[int, int]:
+    """(m, s): render at m times the size with ssaa s, m * s == n, s <= RENDER_MAX_SSAA."""
+    m = 1
+    while n % m or n // m > RENDER_MAX_SSAA:
+        m += 1
+    return m, n // m
+
+
+def _level_scene(scene: Scene, k: int) -> tuple[Scene, int, int]:
+    """(the scene at level k's settings at m times the size, iterations, m)."""
+    L = ladder_level(k)
+    m, n = _split_ssaa(L["ssaa"])
+    rs = dataclasses.replace(scene.render, epsilon="pixel", pixel_eps=L["pixel_eps"], ssaa=n,
+                             step_scale=L["step_scale"], max_steps=max(scene.render.max_steps, 40000),
+                             width=scene.render.width * m, height=scene.render.height * m)
+    return dataclasses.replace(scene, render=rs), L["iterations"], m
+
+
+def _down(img: np.ndarray, m: int, gamma: float) -> np.ndarray:
+    """Display values (H*m, W*m, 3) -> (H, W, 3): the mean of the linear colour of each m x m
+    block, back to display (exact where no sample's colour was clamped at 1)."""
+    if m == 1:
+        return img
+    lin = np.asarray(img, np.float64) ** gamma
+    H, W = lin.shape[0] // m, lin.shape[1] // m
+    return lin.reshape(H, m, W, m, -1).mean(axis=(1, 3)) ** (1.0 / gamma)
+
+
+def _key(scene: Scene, k: int, tiles) -> str:
+    s, it, _ = _level_scene(scene, k)
+    blob = json.dumps({"scene": s.to_dict(), "iterations": it, "tiles": tiles, "version": __version__,
+                       "format": 1}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:32]
+
+
+def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path | None = None,
+                    backend: str = "numba", progress=None) -> Reference:
+    """The level-k reference of a framed scene (camera.distance a number), over the given
+    tiles (None: the whole image), from the cache when it holds it. progress: the renders'
+    phases (a qjulia.io.progress Reporter, or None)."""
+    if scene.camera.distance == "auto":
+        raise ValueError("a reference needs the framed scene (camera.distance a number)")
+    from ..rendering.pipeline import image_stats, render
+    rs0 = scene.render
+    H, W = rs0.height, rs0.width
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / f"ref-{_key(scene, k, tiles)}.npz"
+        if path.exists():
+            try:
+                z = np.load(path)
+                return Reference(k, z["image"].astype(np.float64), z["hit"], z["t"], z["mask"],
+                                 json.loads(str(z["settings"])), float(z["seconds"]), int(z["de_evals"]), tiles)
+            except (OSError, ValueError, KeyError):
+                pass
+    s, it, m = _level_scene(scene, k)
+    gamma = s.render.gamma if s.render.mode == "shaded" else 1.0
+    n = ladder_level(k)["ssaa"]
+    t0 = time.perf_counter()
+    image = np.full((H, W, 3), np.nan)
+    hit = np.zeros((H, W), bool)
+    t = np.full((H, W), np.inf)
+    mask = np.zeros((H, W), bool)
+    ev = 0
+    if m > 1:   # shade as the image at its own size would: its stats at the same per-sample threshold
+        s1 = dataclasses.replace(scene, render=dataclasses.replace(
+            s.render, width=W, height=H, ssaa=RENDER_MAX_SSAA, pixel_eps=s.render.pixel_eps * RENDER_MAX_SSAA / n))
+        st = image_stats(s1, iterations=it, backend=backend)
+    windows = tiles if tiles is not None or m == 1 else [(0, H, 0, W)]
+    if windows is None:
+        r = render(s, iterations=it, backend=backend, progress=progress)
+        image[:] = _down(r.image[..., :3], m, gamma)
+        hit[:], t[:] = per_pixel_hits(r.hits.hit, r.hits.t, n)
+        mask[:] = True
+        ev = int(r.stats["de_evals"])
+    else:
+        if m == 1:
+            st = image_stats(s, iterations=it, backend=backend)
+        for (r0, r1, c0, c1) in windows:
+            r = render(s, iterations=it, backend=backend, window=(r0 * m, r1 * m, c0 * m, c1 * m), stats=st,
+                       progress=progress)
+            image[r0:r1, c0:c1] = _down(r.image[..., :3], m, gamma)
+            hit[r0:r1, c0:c1], t[r0:r1, c0:c1] = per_pixel_hits(r.hits.hit, r.hits.t, n)
+            mask[r0:r1, c0:c1] = True
+            ev += int(r.stats["de_evals"])
+    L = ladder_level(k)
+    ref = Reference(k, image, hit, t, mask, L, time.perf_counter() - t0, ev, tiles)
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez_compressed(tmp, image=image.astype(np.float32), hit=hit, t=t, mask=mask,
+                                settings=json.dumps(L), seconds=ref.seconds, de_evals=ev)
+            os.replace(tmp, path)
+        except OSError:
+            pass
+    return ref
+
+
+def choose_tiles(width: int, height: int, samples_per_pixel: int, *, budget: int = PROXY_SAMPLES,
+                 tile: int = TILE, seed: int = 0) -> list | None:
+    """The proxy's tiles for an image of width x height at samples_per_pixel (ssaa^2): None
+    (the whole image) when it fits the sample budget, else the first k tiles (at least 4,
+    about budget samples in all) of a random permutation of the TILE x TILE tile grid, so
+    that a finer level's tiles are a subset of a coarser level's. Deterministic for a seed."""
+    if width * height * samples_per_pixel <= budget:
+        return None
+    grid = [(r, min(r + tile, height), c, min(c + tile, width))
+            for r in range(0, height, tile) for c in range(0, width, tile)]
+    k = max(4, budget // (tile * tile * samples_per_pixel))
+    if k >= len(grid):
+        return None
+    order = np.random.default_rng(seed).permutation(len(grid))
+    return [grid[int(i)] for i in order[:k]]
+
+
+def _rms_step(a: Reference, b: Reference, mask: np.ndarray) -> float:
+    """RMS difference (8-bit units) of the unrounded display values of two references over mask."""
+    d = (a.image[mask] - b.image[mask]) * 255.0
+    return float(np.sqrt(np.mean(d ** 2))) if d.size else 0.0
+
+
+def _db(rms: float) -> float:
+    return float("inf") if rms <= 0 else float(20.0 * math.log10(255.0 / rms))
+
+
+@dataclass
+class Measurement:
+    """The measured errors of one render and the certificate of the reference they are against
+    (see the module docs); as_dict() is what the stats record."""
+    psnr_db: float
+    psnr_low_db: float
+    psnr_high_db: float
+    delta_db: float
+    ratio: float
+    ssim: float | None
+    iou: float
+    depth_mean_px: float
+    certified: bool
+    levels: list = field(default_factory=list)
+    reference_level: int = 0
+    setting_level: int = 0
+    proxy: dict | None = None
+    seconds: float = 0.0
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _tile_mse(err2: np.ndarray, tiles, mask, n_grid: int) -> tuple[float, float]:
+    """(mean squared error over the proxy's pixels, the half-width of its 95 % interval as an
+    estimate of the whole image's: a simple random sample of k of the n_grid tiles, the
+    between-tile spread with the finite-population correction)."""
+    if tiles is None:
+        return float(err2[mask].mean()), 0.0
+    per = np.array([float(err2[r0:r1, c0:c1].mean()) for (r0, r1, c0, c1) in tiles])
+    k = len(per)
+    fpc = max(0.0, 1.0 - k / n_grid)
+    se = float(per.std(ddof=1) / math.sqrt(k) * math.sqrt(fpc)) if k > 1 else float(per.mean())
+    return float(err2[mask].mean()), 1.96 * se
+
+
+def _figures(a8: np.ndarray, refs: list, n_grid: int) -> dict:
+    """The candidate's MSE against each reference, all over the finest one's pixels (mse, a
+    list), the sampling half-width of the last (mse_half_width_95), and the change of the
+    figure (dB) at the last two refinements (delta_db, delta_prev_db; NaN when missing)."""
+    mask = refs[-1].mask
+    e = [((a8 - r.image8.astype(np.float64)) ** 2).mean(axis=-1) for r in refs]
+    mse = [max(float(x[mask].mean()), 1e-12) for x in e]
+    _, half = _tile_mse(e[-1], refs[-1].tiles, mask, n_grid)
+    p = [_db(math.sqrt(x)) for x in mse]
+    return {"mse": mse, "psnr_db": p, "mse_half_width_95": half,
+            "delta_db": p[-1] - p[-2] if len(p) > 1 else math.nan,
+            "delta_prev_db": p[-2] - p[-3] if len(p) > 2 else math.nan}
+
+
+def measure(image: np.ndarray, hit: np.ndarray, t: np.ndarray, scene: Scene, setting: tuple, *,
+            max_level: int | None = None, cache_dir: str | Path | None = None, backend: str = "numba",
+            proxy_samples: int = PROXY_SAMPLES, progress=None, say=None) -> Measurement:
+    """The errors of a render against a certified reference.
+
+    image (H, W, 3) display values in [0, 1] (or uint8) as the user sees them; hit, t (H, W)
+    per pixel (:func:`qjulia.validate.accuracy.per_pixel_hits`); scene: the framed scene it was
+    rendered from; setting (ssaa, pixel_eps, step_scale, iterations) it was rendered at.
+    max_level: the finest reference level tried (default: the setting's level + 7).
+    progress: a function of the level k giving the Reporter its renders report to (or None);
+    say: called with a line (str) per reference level, or None."""
+    from .accuracy import ssim as _ssim
+    t0 = time.perf_counter()
+    a8 = image if image.dtype == np.uint8 else display8(image)
+    a8 = a8[..., :3].astype(np.float64)
+    m = level_of(*setting)
+    top = m + 7 if max_level is None else int(max_level)
+    rs = scene.render
+    refs, levels = [], []
+    certified = False
+    k = m + 1
+    n_grid = (-(-rs.width // TILE)) * (-(-rs.height // TILE))
+    while k <= top:
+        n = ladder_level(k)["ssaa"]
+        tiles = choose_tiles(rs.width, rs.height, n * n, budget=proxy_samples)
+        # a finer level's tiles are a subset of the coarser one's: successive levels compare
+        # over the finer one's pixels
+        ref = reference_level(scene, k, tiles=tiles, cache_dir=cache_dir, backend=backend,
+                              progress=None if progress is None else progress(k))
+        refs.append(ref)
+        mask = ref.mask & refs[-2].mask if len(refs) > 1 else ref.mask
+        row = {"level": k, **ref.settings, "seconds": ref.seconds, "de_evals": ref.de_evals,
+               "proxy_tiles": None if tiles is None else len(tiles)}
+        if len(refs) > 1:
+            d = _rms_step(refs[-2], ref, mask)
+            row["step_rms"] = d
+            row["step_psnr_db"] = _db(d)
+        levels.append(row)
+        if say is not None:
+            say(f"reference level {k}: ssaa {ref.settings['ssaa']}, pixel_eps {ref.settings['pixel_eps']:g}, "
+                     f"step {ref.settings['step_scale']:.3g}, {ref.settings['iterations']} iterations"
+                     + (f", {row['step_psnr_db']:.1f} dB from the last" if "step_psnr_db" in row else ""))
+        if len(refs) >= 3:
+            f = _figures(a8, refs, n_grid)
+            if (k >= m + 2 and row["step_psnr_db"] >= f["psnr_db"][-1] + MARGIN_DB
+                    and abs(f["delta_db"]) <= FIGURE_TOL_DB):
+                certified = True
+                break
+        k += 1
+    ref = refs[-1]
+    if len(refs) < 3:
+        raise ValueError(f"max_level {top}: a measurement needs three reference levels beyond the setting's ({m})")
+    f = _figures(a8, refs, n_grid)
+    mse, half = f["mse"][-1], f["mse_half_width_95"]
+    d, dp = abs(f["delta_db"]), abs(f["delta_prev_db"])
+    q = min(d / dp, Q_MAX) if dp > 0 else Q_MAX
+    tail = d * max(TAIL_MIN, q / (1.0 - q))
+    p = f["psnr_db"][-1]
+    lo = min(p - tail, _db(math.sqrt(mse + half)) - tail)
+    hi = max(p + tail, _db(math.sqrt(max(mse - half, 1e-12))) + tail)
+    for row, x in zip(levels, f["psnr_db"]):
+        row["measured_psnr_db"] = x
+    mask = ref.mask
+    both = hit & ref.hit & mask
+    union = (hit | ref.hit) & mask
+    pa = PinholeCamera.from_spec(scene.camera, rs.width, rs.height).pixel_angle
+    depth = float((np.abs(t[both] - ref.t[both]) / (ref.t[both] * pa)).mean()) if both.any() else 0.0
+    ss = None
+    if ref.tiles is None:
+        ss = _ssim(a8.astype(np.uint8), ref.image8)
+    proxy = None
+    if ref.tiles is not None:
+        px = int(mask.sum())
+        proxy = {"tiles": len(ref.tiles), "tile": TILE, "pixels": px, "fraction": px / (rs.width * rs.height),
+                 "mse_half_width_95": half}
+    return Measurement(psnr_db=p, psnr_low_db=lo, psnr_high_db=hi, delta_db=f["delta_db"], ratio=q, ssim=ss,
+                       iou=float(both.sum() / max(int(union.sum()), 1)), depth_mean_px=depth, certified=certified,
+                       levels=levels, reference_level=ref.level, setting_level=m,
+                       proxy=proxy, seconds=time.perf_counter() - t0)

@@ -1,0 +1,117 @@
+"""References with a convergence certificate (qjulia.validate.reference).
+
+The oracle: an independent reference two ladder levels finer than the one the measurement
+stopped at, rendered with the numpy twins (backend "numpy", not the numba kernels) at
+that level's settings directly (no proxy, no cache, no size trick), and the PSNR worked out
+here by hand; on scenes none of the examples is (a random connected c, a slice w != 0, a
+non-square image). The measured figure must agree with it within 1 dB.
+"""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from qjulia import Scene, render
+from qjulia.fractal.classify import random_c
+from qjulia.march.framing import frame_scene
+from qjulia.validate import reference as R
+from qjulia.validate.accuracy import display8, per_pixel_hits
+
+
+def scene_of(c, slice_w, w, h):
+    s = Scene()
+    s = dataclasses.replace(s, julia=dataclasses.replace(s.julia, c=tuple(c), slice=slice_w),
+                            render=dataclasses.replace(s.render, width=w, height=h, ssaa=1))
+    return frame_scene(s)[0]
+
+
+CASES = {"random-c": (random_c(7), 0.0, 20, 14), "slice": ((-0.2, 0.8, 0.0, 0.0), 0.3, 18, 18),
+         "non-square": (random_c(11), -0.15, 24, 10)}
+
+
+def oracle_psnr(image8, scene, k, backend="scalar"):
+    """PSNR of image8 against an independent render of ladder level k (the scalar kernels,
+    not the packet kernels the references use; in one piece, no cache). A level past the
+    renderer's ssaa 8 is the image at m times the size with ssaa n / m (the same sample grid),
+    shaded with the stats of the image at its own size at the same per-sample threshold
+    (ssaa 8, pixel_eps * 8 / n), its linear colour averaged over each m x m block."""
+    from qjulia.rendering.pipeline import image_stats
+    L = R.ladder_level(k)
+    n = L["ssaa"]
+    m = 1
+    while n % m or n // m > 8:
+        m += 1
+    rs = dataclasses.replace(scene.render, pixel_eps=L["pixel_eps"], step_scale=L["step_scale"], epsilon="pixel",
+                             max_steps=40000)
+    big = dataclasses.replace(scene, render=dataclasses.replace(rs, ssaa=n // m, width=rs.width * m,
+                                                                height=rs.height * m))
+    own = dataclasses.replace(scene, render=dataclasses.replace(rs, ssaa=min(n, 8), pixel_eps=L["pixel_eps"] * min(n, 8) / n))
+    st = image_stats(own, iterations=L["iterations"], backend=backend)
+    img = render(big, iterations=L["iterations"], backend=backend, window=(0, big.render.height, 0, big.render.width),
+                 stats=st).image[..., :3]
+    lin = (img ** rs.gamma).reshape(rs.height, m, rs.width, m, 3).mean(axis=(1, 3))
+    ref8 = display8(lin ** (1 / rs.gamma)).astype(np.float64)
+    mse = float(np.mean((image8.astype(np.float64) - ref8) ** 2))
+    return 10 * math.log10(255.0 ** 2 / mse)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_measured_psnr_agrees_with_an_independent_reference_two_levels_finer(name):
+    c, w0, w, h = CASES[name]
+    s = scene_of(c, w0, w, h)
+    r = render(s)                                     # the plain default: ssaa 1, pixel_eps 0.5, 12 iterations
+    hit, t = per_pixel_hits(r.hits.hit, r.hits.t, 1)
+    m = R.measure(r.image[..., :3], hit, t, s, (1, 0.5, 1.0, 12), max_level=7)
+    assert m.certified or m.reference_level == 7, m.levels     # said so when the ladder ran out
+    assert m.setting_level == 0 and m.reference_level >= 3        # three levels, the last two beyond
+    lv = [x["level"] for x in m.levels]
+    assert lv == list(range(1, m.reference_level + 1))
+    assert all("step_psnr_db" in x for x in m.levels[1:])
+    got = oracle_psnr(display8(r.image[..., :3]), s, m.reference_level + 2)
+    assert abs(m.psnr_db - got) <= 1.0, (name, m.psnr_db, got, m.levels)
+    assert m.psnr_low_db <= m.psnr_db <= m.psnr_high_db
+    assert m.psnr_low_db - 0.5 <= got <= m.psnr_high_db + 0.5, (m.psnr_low_db, got, m.psnr_high_db)
+
+
+def test_ladder_refines_every_setting_and_level_of_places_settings():
+    Ls = [R.ladder_level(k) for k in range(12)]
+    for a, b in zip(Ls, Ls[1:]):
+        assert b["ssaa"] > a["ssaa"] and b["pixel_eps"] / b["ssaa"] < a["pixel_eps"] / a["ssaa"]
+        assert b["step_scale"] <= a["step_scale"] and b["iterations"] >= a["iterations"]
+    assert R.level_of(1, 0.5, 1.0, 12) == 0
+    for k in range(8):
+        L = R.ladder_level(k)
+        assert R.level_of(L["ssaa"], L["pixel_eps"], L["step_scale"], L["iterations"]) == k
+    # the hit threshold is compared per sample: ssaa 4 at pixel_eps 0.5 is 1/8 of a pixel (level 2)
+    assert R.level_of(4, 0.5, 1.0, 12) == 3 and R.level_of(1, 0.125 / 3, 1.0, 12) == 2
+
+
+def test_a_level_past_ssaa_8_renders_the_same_samples_at_a_larger_size(monkeypatch):
+    """Level 5 (ssaa 8) rendered as 2x the size at ssaa 4 equals the direct render (but for
+    the image statistics, taken from the ssaa 4 grid's samples: far under an 8-bit step)."""
+    s = scene_of(random_c(3), 0.1, 14, 10)
+    direct = R.reference_level(s, 5)
+    monkeypatch.setattr(R, "RENDER_MAX_SSAA", 4)
+    assert R._split_ssaa(8) == (2, 4)
+    big = R.reference_level(s, 5)
+    assert np.abs(big.image - direct.image).max() < 0.2 / 255, np.abs(big.image - direct.image).max() * 255
+    assert (big.hit == direct.hit).all() and np.allclose(big.t[direct.hit], direct.t[direct.hit], rtol=1e-12)
+
+
+def test_proxy_tiles_equal_the_whole_reference_there_and_nest(tmp_path):
+    s = scene_of(random_c(5), 0.0, 70, 40)
+    tiles = R.choose_tiles(70, 40, 16, budget=70 * 40 * 16 // 2, tile=16)
+    finer = R.choose_tiles(70, 40, 36, budget=70 * 40 * 16 // 2, tile=16)
+    assert tiles is not None and 4 <= len(finer) < len(tiles) and tiles[:len(finer)] == finer
+    assert R.choose_tiles(70, 40, 16, budget=70 * 40 * 16) is None
+    whole = R.reference_level(s, 3)
+    part = R.reference_level(s, 3, tiles=tiles, cache_dir=tmp_path)
+    assert part.mask.sum() == sum((r1 - r0) * (c1 - c0) for r0, r1, c0, c1 in tiles) < 70 * 40
+    assert np.abs(part.image[part.mask] - whole.image[part.mask]).max() < 1e-12
+    again = R.reference_level(s, 3, tiles=tiles, cache_dir=tmp_path)       # from the cache
+    assert len(list(tmp_path.glob("ref-*.npz"))) == 1 and again.seconds == part.seconds
+    assert np.abs(again.image[part.mask] - part.image[part.mask]).max() < 1e-6
+    other = dataclasses.replace(s, julia=dataclasses.replace(s.julia, slice=0.05))
+    R.reference_level(other, 3, tiles=tiles, cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("ref-*.npz"))) == 2
