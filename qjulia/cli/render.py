@@ -44,10 +44,12 @@ def add_render(sub) -> None:
     add_engine_args(p, what="tiles")
     b = p.add_mutually_exclusive_group()
     b.add_argument("--target-psnr", type=float, metavar="DB",
-                   help="error budget: choose supersampling, hit threshold and iterations so that the image's PSNR "
-                        "against the converged render is at least DB, at the least predicted cost (a probe of a few "
-                        "small crops picks them; overrides the scene's ssaa, pixel_eps and iterations; default: none, the "
-                        "scene's settings)")
+                   help="error budget: choose supersampling, hit threshold, step and iterations so that the image's "
+                        "PSNR, measured against a reference shown to converge (see --measure-error), is at least DB: a "
+                        "probe of a few small crops predicts the cheapest setting, which is rendered and measured, then "
+                        "finer ones until one meets DB or the renderer's limit is reached (and said so); overrides the "
+                        "scene's ssaa, pixel_eps, step_scale and iterations; slow like --measure-error; default: none, "
+                        "the scene's settings)")
     b.add_argument("--quality", choices=("draft", "good", "high", "best"),
                    help="a named budget: draft = 20 dB, good = 25, high = 30, best = 35 (see --target-psnr; default: none)")
     p.add_argument("--measure-error", action="store_true",
@@ -104,8 +106,12 @@ def _say_measured(m: dict) -> str:
            f"{last['step_scale']:.3g}, {last['iterations']} iterations"
            + (f", on {m['proxy']['tiles']} tiles = {100 * m['proxy']['fraction']:.0f}% of the image" if m["proxy"] else "")
            + f"; {last['step_psnr_db']:.1f} dB from level {m['reference_level'] - 1})")
-    cert = ("converged: its last step is at least 10 dB under the error measured" if m["certified"] else
-            "NOT shown converged: its last step is under 10 dB below the error measured; the figure is uncertain")
+    from ..validate.reference import FIGURE_TOL_DB, MARGIN_DB
+    cert = {None: f"shown converged: its last step is at least {MARGIN_DB:g} dB under the error measured and the "
+                  f"figure moved {abs(m['delta_db']):.2f} dB at the last level",
+            "step": f"NOT shown converged: its last step is under {MARGIN_DB:g} dB below the error measured",
+            "figure": f"NOT shown converged: the figure still moved {abs(m['delta_db']):.2f} dB at the last level "
+                      f"(over {FIGURE_TOL_DB:g})"}[m["why_not"]]
     ss = "" if m["ssim"] is None else f", SSIM {m['ssim']:.4f}"
     return (f"measured against {ref}, {cert}: PSNR {m['psnr_db']:.2f} dB (bounds {m['psnr_low_db']:.1f} to "
             f"{m['psnr_high_db']:.1f} dB){ss}, silhouette IoU {m['iou']:.4f}, depth {m['depth_mean_px']:.2f} px mean")
@@ -132,17 +138,18 @@ def run_render(args) -> int:
     if target is not None:
         if not (target > 0 and target < 200):
             raise UsageError(f"--target-psnr: expected a number of dB in (0, 200), got {target:g}")
+        if args.tile is not None or args.workers is not None or args.scheduler is not None or args.cache is not None:
+            raise UsageError("--target-psnr / --quality: the budget is met as measured against a full-size reference; "
+                             "a tiled render (--tile, --workers, --scheduler, --cache) cannot measure it")
         from ..march.framing import frame_scene
-        from ..validate.budget import choose_render
         scene = frame_scene(scene, backend=args.backend)[0]
-        scene, budget = choose_render(scene, target)
     rs = scene.render
     est = estimate_render_gb(rs.width, rs.height, rs.ssaa)
     tiled = (args.tile is not None or args.workers is not None or args.scheduler is not None
-             or args.cache is not None)
+             or args.cache is not None) and target is None
     if args.tile is not None and args.tile < 16:
         raise UsageError(f"--tile: must be >= 16 pixels, got {args.tile}")
-    if not tiled and est > args.max_memory_gb:
+    if not tiled and est > args.max_memory_gb and target is None:
         tiled = True
         if not args.quiet:
             print(f"qjulia: {rs.width}x{rs.height} with ssaa {rs.ssaa} needs about {est:.1f} GB in one piece, over "
@@ -170,19 +177,25 @@ def run_render(args) -> int:
               + (f", {s['cached_tiles']} tiles from the cache" if s["cached_tiles"] else "") + ")")
         return 0
     with progress_for(args, "render") as progress:
-        res = render(scene, backend=args.backend, progress=progress)
-        if budget is not None:
+        if target is not None:
+            from ..io.progress import Prefixed
+            from ..validate.budget import BudgetError, meet_render
+            try:
+                res, budget = meet_render(scene, target, cache_dir=_cache_dir(args), backend=args.backend,
+                                          progress=lambda k: Prefixed(progress, f"reference {k}"))
+            except BudgetError as e:
+                raise UsageError(f"--target-psnr: {e}") from None
             res.stats["budget"] = budget
-        if args.measure_error:
+        else:
+            res = render(scene, backend=args.backend, progress=progress)
+        if args.measure_error and budget is None:
             res.stats["measured_error"] = _measure(res, progress, _cache_dir(args))
         res.save(out, json=args.json, buffers=args.buffers, progress=progress)
     s = res.stats
     say_auto(s)
     if budget is not None:
-        print(f"budget {budget['target_psnr_db']:g} dB: ssaa {budget['ssaa']}, pixel_eps {budget['pixel_eps']:g}, "
-              f"{budget['iterations']} iterations (predicted {budget['predicted_psnr_db']:.1f} dB; probe "
-              f"{budget['probe_s']:.2f}s)" + ("" if budget["met_prediction"] else
-                                             "; no setting is predicted to meet it: the most accurate one is used"))
+        from ..validate.budget import budget_message
+        print(budget_message(budget))
     if "measured_error" in s:
         print(_say_measured(s["measured_error"]))
     if "framing" in s:

@@ -214,3 +214,132 @@ def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None)
     info = {"tolerance_mm": float(tolerance_mm), "resolution": int(n), "predicted_raw_mm": raw,
             "simplify_tolerance_mm": simp, "met_prediction": met}
     return dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, resolution=int(n))), info
+
+
+#: the escalation's candidates never exceed these: the renderer's largest supersampling and
+#: the finest hit threshold tried (a sample footprint / 256; the DE in float64 resolves far
+#: finer, but the figure has long stopped moving there); iterations past 48 change nothing
+#: (docs/speed_vs_error.md)
+MAX_SSAA = 8
+MIN_PIXEL_EPS = 1.0 / 256
+MAX_CANDIDATE_ITERATIONS = 48
+#: the escalation stops when two successive settings improve the measured figure by less
+#: than this (dB): the limit this renderer reaches on the scene
+STALL_DB = 0.2
+
+
+def _escalation(first: tuple, step: float):
+    """The settings (ssaa, pixel_eps, step_scale, iterations) tried after first (ssaa,
+    pixel_eps, iterations at the scene's step): each the next refinement level at least as
+    fine as the last in every setting, supersampling capped at MAX_SSAA and iterations at
+    MAX_CANDIDATE_ITERATIONS, until the hit threshold passes MIN_PIXEL_EPS."""
+    from .reference import ladder_level, level_of
+    n, e, it = first
+    cur = (int(n), float(e), float(step), int(it))
+    k = level_of(*cur)
+    while True:
+        L = ladder_level(k)
+        nxt = (max(cur[0], min(L["ssaa"], MAX_SSAA)), min(cur[1], L["pixel_eps"]), min(cur[2], L["step_scale"]),
+               max(cur[3], min(L["iterations"], MAX_CANDIDATE_ITERATIONS)))
+        if nxt[1] < MIN_PIXEL_EPS:
+            return
+        if nxt != cur:
+            yield nxt
+            cur = nxt
+        k += 1
+
+
+def _with(scene: Scene, s: tuple) -> Scene:
+    n, e, k, it = s
+    return dataclasses.replace(scene, render=dataclasses.replace(scene.render, ssaa=int(n), pixel_eps=float(e),
+                                                                 epsilon="pixel", step_scale=float(k)),
+                               julia=dataclasses.replace(scene.julia, iterations=int(it)))
+
+
+def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, cache_dir=None,
+                backend: str = "numba", progress=None, say=None, max_tries: int = 12):
+    """Render the scene (camera distance resolved) so that its PSNR, MEASURED against a
+    certified reference (:func:`qjulia.validate.reference.measure`), is at least target_psnr
+    (dB). The probe's prediction (:func:`choose_render`) gives the first setting; while the
+    measured figure falls short, the next finer setting of :func:`_escalation` is rendered and
+    measured, until one meets the target, the ladder reaches the renderer's limit (MAX_SSAA
+    and MIN_PIXEL_EPS), the figure stalls (two tries under STALL_DB apart) or max_tries.
+
+    Returns (result, info): the render that met the target (else the best measured one) and
+    info: target_psnr_db, met (measured psnr_db >= target), measured (its
+    Measurement.as_dict()), the chosen ssaa, pixel_eps, step_scale, iterations, the
+    prediction (predicted_psnr_db, met_prediction), tries (each setting with its measured
+    figure, bounds and DE evaluations), why_stopped ("met", "limit", "stalled", "tries") and
+    the probe's figures. progress(k) / say: as for measure."""
+    from ..rendering.pipeline import render as _render
+    from .accuracy import per_pixel_hits
+    from .reference import measure
+    chosen, info = choose_render(scene, target_psnr, model=model)
+    first = (info["ssaa"], info["pixel_eps"], info["iterations"])
+    step = float(scene.render.step_scale)
+    settings = [(first[0], first[1], step, first[2])]
+    esc = _escalation(first, step)
+    tries, best = [], None
+    why = "tries"
+    memo = {}   # the tries share their references
+    while True:
+        s = settings[-1]
+        sc = _with(scene, s)
+        res = _render(sc, backend=backend)
+        hit, t = per_pixel_hits(res.hits.hit, res.hits.t, sc.render.ssaa)
+        m = measure(res.image[..., :3], hit, t, res.scene, (s[0], s[1], float(res.stats["step_scale"]), s[3]),
+                    cache_dir=cache_dir, backend=backend, progress=progress, say=say, memo=memo)
+        row = {"ssaa": s[0], "pixel_eps": s[1], "step_scale": s[2], "iterations": s[3], "psnr_db": m.psnr_db,
+               "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db, "certified": m.certified,
+               "de_evals": int(res.stats["de_evals"])}
+        tries.append(row)
+        if best is None or m.psnr_db > best[1].psnr_db:
+            best = (res, m, s)
+        if say is not None:
+            say(f"budget try {len(tries)}: ssaa {s[0]}, pixel_eps {s[1]:g}, step {s[2]:.3g}, {s[3]} iterations: "
+                f"measured {m.psnr_db:.2f} dB")
+        if m.psnr_db >= target_psnr:
+            why = "met"
+            best = (res, m, s)
+            break
+        if len(tries) >= 3 and max(r["psnr_db"] for r in tries[-2:]) - tries[-3]["psnr_db"] < STALL_DB:
+            why = "stalled"
+            break
+        if len(tries) >= max_tries:
+            break
+        nxt = next(esc, None)
+        if nxt is None:
+            why = "limit"
+            break
+        settings.append(nxt)
+    res, m, s = best
+    res.stats["measured_error"] = m.as_dict()
+    out = {"target_psnr_db": float(target_psnr), "met": bool(m.psnr_db >= target_psnr), "why_stopped": why,
+           "psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
+           "certified": m.certified, "ssaa": int(s[0]), "pixel_eps": float(s[1]), "step_scale": float(s[2]),
+           "iterations": int(s[3]), "predicted_psnr_db": info["predicted_psnr_db"],
+           "met_prediction": info["met_prediction"], "predicted_first": list(first), "tries": tries,
+           "de_evals_total": int(sum(r["de_evals"] for r in tries)),
+           **{k: info[k] for k in ("probe_s", "probe_de_evals", "probe_eps_mse", "probe_grad_mse")}}
+    return res, out
+
+
+def budget_message(b: dict) -> str:
+    """The line that reports a met or missed render budget, built from its figures only: "met"
+    exactly when the measured figure is at least the target, the prediction quoted as a
+    prediction."""
+    setting = (f"ssaa {b['ssaa']}, pixel_eps {b['pixel_eps']:g}, step {b['step_scale']:.3g}, "
+               f"{b['iterations']} iterations")
+    fig = f"{b['psnr_db']:.2f} dB (bounds {b['psnr_low_db']:.1f} to {b['psnr_high_db']:.1f})"
+    cert = "" if b["certified"] else "; its reference is not shown converged"
+    n = len(b["tries"])
+    tried = f"{n} setting{'s' if n != 1 else ''} rendered and measured"
+    if b["psnr_db"] >= b["target_psnr_db"]:
+        low = ("" if b["psnr_low_db"] >= b["target_psnr_db"] else
+               f"; the lower bound {b['psnr_low_db']:.1f} dB is under the target")
+        return (f"budget {b['target_psnr_db']:g} dB met as measured: {fig} with {setting} ({tried}; the probe "
+                f"predicted {b['predicted_psnr_db']:.1f} dB for its first choice{low}{cert})")
+    why = {"limit": "the settings end at the renderer's limit (ssaa 8, pixel_eps 1/256)",
+           "stalled": "finer settings stopped improving it", "tries": "the tries ran out"}[b["why_stopped"]]
+    return (f"budget {b['target_psnr_db']:g} dB NOT met: the best achievable as measured is {fig} with {setting} "
+            f"({tried}; {why}{cert})")

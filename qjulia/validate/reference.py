@@ -56,10 +56,12 @@ __all__ = ["LADDER_SSAA", "MIN_STEP", "MAX_ITERATIONS", "MARGIN_DB", "TILE", "la
 
 #: supersampling per ladder level (grid n x n per pixel)
 LADDER_SSAA = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32)
-#: the step scale's floor along the ladder
-MIN_STEP = 0.125
-#: the iterations' ceiling along the ladder (512 and 1024 give the same images: issue 23)
-MAX_ITERATIONS = 768
+#: the step scale's floor along the ladder (classic at 96x96: 0.25 and 0.125 gave images 52.6 dB
+#: apart; spiral at 64x64 past ssaa 8: 0.17, 0.085 and 0.04 moved a measured figure by 0.01 dB)
+MIN_STEP = 0.25
+#: the iterations' ceiling along the ladder (classic at 96x96, ssaa 4: 48 and 96 iterations gave
+#: images 146 dB apart, 96 and 192 174 dB; 512 and 1024 the same: issue 23)
+MAX_ITERATIONS = 96
 #: the certificate: the last two references agree to the measured PSNR plus this (dB)
 MARGIN_DB = 10.0
 #: the largest ratio of successive reference steps the limit estimate assumes
@@ -169,23 +171,30 @@ def _key(scene: Scene, k: int, tiles) -> str:
 
 
 def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path | None = None,
-                    backend: str = "numba", progress=None) -> Reference:
+                    backend: str = "numba", progress=None, memo: dict | None = None) -> Reference:
     """The level-k reference of a framed scene (camera.distance a number), over the given
     tiles (None: the whole image), from the cache when it holds it. progress: the renders'
-    phases (a qjulia.io.progress Reporter, or None)."""
+    phases (a qjulia.io.progress Reporter, or None). memo: a dict that keeps references in
+    memory between calls (keyed as the cache)."""
     if scene.camera.distance == "auto":
         raise ValueError("a reference needs the framed scene (camera.distance a number)")
     from ..rendering.pipeline import image_stats, render
     rs0 = scene.render
     H, W = rs0.height, rs0.width
     path = None
+    key = _key(scene, k, tiles) if memo is not None else None
+    if key is not None and key in memo:
+        return memo[key]
     if cache_dir is not None:
         path = Path(cache_dir) / f"ref-{_key(scene, k, tiles)}.npz"
         if path.exists():
             try:
                 z = np.load(path)
-                return Reference(k, z["image"].astype(np.float64), z["hit"], z["t"], z["mask"],
+                ref = Reference(k, z["image"].astype(np.float64), z["hit"], z["t"], z["mask"],
                                  json.loads(str(z["settings"])), float(z["seconds"]), int(z["de_evals"]), tiles)
+                if key is not None:
+                    memo[key] = ref
+                return ref
             except (OSError, ValueError, KeyError):
                 pass
     s, it, m = _level_scene(scene, k)
@@ -220,6 +229,8 @@ def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path |
             ev += int(r.stats["de_evals"])
     L = ladder_level(k)
     ref = Reference(k, image, hit, t, mask, L, time.perf_counter() - t0, ev, tiles)
+    if key is not None:
+        memo[key] = ref
     if path is not None:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -262,7 +273,10 @@ def _db(rms: float) -> float:
 @dataclass
 class Measurement:
     """The measured errors of one render and the certificate of the reference they are against
-    (see the module docs); as_dict() is what the stats record."""
+    (see the module docs); as_dict() is what the stats record. psnr_db: against the finest
+    reference; delta_db: its change at the last refinement; why_not: None when certified,
+    "step" when the last two references are under MARGIN_DB closer than the figure, "figure"
+    when the figure moved by more than FIGURE_TOL_DB."""
     psnr_db: float
     psnr_low_db: float
     psnr_high_db: float
@@ -272,6 +286,7 @@ class Measurement:
     iou: float
     depth_mean_px: float
     certified: bool
+    why_not: str | None
     levels: list = field(default_factory=list)
     reference_level: int = 0
     setting_level: int = 0
@@ -311,24 +326,25 @@ def _figures(a8: np.ndarray, refs: list, n_grid: int) -> dict:
 
 def measure(image: np.ndarray, hit: np.ndarray, t: np.ndarray, scene: Scene, setting: tuple, *,
             max_level: int | None = None, cache_dir: str | Path | None = None, backend: str = "numba",
-            proxy_samples: int = PROXY_SAMPLES, progress=None, say=None) -> Measurement:
+            proxy_samples: int = PROXY_SAMPLES, progress=None, say=None, memo: dict | None = None) -> Measurement:
     """The errors of a render against a certified reference.
 
     image (H, W, 3) display values in [0, 1] (or uint8) as the user sees them; hit, t (H, W)
     per pixel (:func:`qjulia.validate.accuracy.per_pixel_hits`); scene: the framed scene it was
     rendered from; setting (ssaa, pixel_eps, step_scale, iterations) it was rendered at.
-    max_level: the finest reference level tried (default: the setting's level + 7).
+    max_level: the finest reference level tried (default: the setting's level + 6).
     progress: a function of the level k giving the Reporter its renders report to (or None);
-    say: called with a line (str) per reference level, or None."""
+    say: called with a line (str) per reference level, or None; memo: as for reference_level."""
     from .accuracy import ssim as _ssim
     t0 = time.perf_counter()
     a8 = image if image.dtype == np.uint8 else display8(image)
     a8 = a8[..., :3].astype(np.float64)
     m = level_of(*setting)
-    top = m + 7 if max_level is None else int(max_level)
+    top = m + 6 if max_level is None else int(max_level)
     rs = scene.render
     refs, levels = [], []
     certified = False
+    why_not = None
     k = m + 1
     n_grid = (-(-rs.width // TILE)) * (-(-rs.height // TILE))
     while k <= top:
@@ -337,7 +353,7 @@ def measure(image: np.ndarray, hit: np.ndarray, t: np.ndarray, scene: Scene, set
         # a finer level's tiles are a subset of the coarser one's: successive levels compare
         # over the finer one's pixels
         ref = reference_level(scene, k, tiles=tiles, cache_dir=cache_dir, backend=backend,
-                              progress=None if progress is None else progress(k))
+                              progress=None if progress is None else progress(k), memo=memo)
         refs.append(ref)
         mask = ref.mask & refs[-2].mask if len(refs) > 1 else ref.mask
         row = {"level": k, **ref.settings, "seconds": ref.seconds, "de_evals": ref.de_evals,
@@ -353,9 +369,12 @@ def measure(image: np.ndarray, hit: np.ndarray, t: np.ndarray, scene: Scene, set
                      + (f", {row['step_psnr_db']:.1f} dB from the last" if "step_psnr_db" in row else ""))
         if len(refs) >= 3:
             f = _figures(a8, refs, n_grid)
-            if (k >= m + 2 and row["step_psnr_db"] >= f["psnr_db"][-1] + MARGIN_DB
-                    and abs(f["delta_db"]) <= FIGURE_TOL_DB):
-                certified = True
+            if row["step_psnr_db"] < f["psnr_db"][-1] + MARGIN_DB:
+                why_not = "step"
+            elif abs(f["delta_db"]) > FIGURE_TOL_DB:
+                why_not = "figure"
+            else:
+                certified, why_not = True, None
                 break
         k += 1
     ref = refs[-1]
@@ -386,5 +405,6 @@ def measure(image: np.ndarray, hit: np.ndarray, t: np.ndarray, scene: Scene, set
                  "mse_half_width_95": half}
     return Measurement(psnr_db=p, psnr_low_db=lo, psnr_high_db=hi, delta_db=f["delta_db"], ratio=q, ssim=ss,
                        iou=float(both.sum() / max(int(union.sum()), 1)), depth_mean_px=depth, certified=certified,
+                       why_not=why_not,
                        levels=levels, reference_level=ref.level, setting_level=m,
                        proxy=proxy, seconds=time.perf_counter() - t0)

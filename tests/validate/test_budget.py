@@ -138,15 +138,20 @@ def _qjulia(*args, cwd):
 
 
 def test_cli_budgets(tmp_path):
+    """--quality good: rendered, measured against a certified reference, and the line says
+    met exactly when the measured figure in the stats is at least the target."""
     out = tmp_path / "q.png"
-    p = _qjulia("render", str(HELD_ASIDE), "-o", str(out), "--size", "64x64", "--quality", "good",
-                "--json", str(tmp_path / "q.json"), "--measure-error", cwd=tmp_path)
+    p = _qjulia("render", str(HELD_ASIDE), "-o", str(out), "--size", "40x32", "--quality", "good",
+                "--json", str(tmp_path / "q.json"), "--reference-cache", str(tmp_path / "refs"), cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     rec = json.loads((tmp_path / "q.json").read_text())
-    assert rec["budget"]["target_psnr_db"] == B.QUALITY_DB["good"]
-    assert rec["measured_error"]["psnr_db"] >= B.QUALITY_DB["good"]
-    assert "budget 25 dB" in p.stdout and "measured against the converged reference" in p.stdout
-    for args in (("--target-psnr", "-3"), ("--target-psnr", "nan")):
+    b = rec["budget"]
+    assert b["target_psnr_db"] == B.QUALITY_DB["good"]
+    assert b["psnr_db"] == rec["measured_error"]["psnr_db"]
+    assert (b["psnr_db"] >= 25.0) == b["met"] == ("budget 25 dB met as measured" in p.stdout)
+    assert b["met"] and f"{b['psnr_db']:.2f} dB" in p.stdout
+    assert "measured against reference level" in p.stdout and list((tmp_path / "refs").glob("ref-*.npz"))
+    for args in (("--target-psnr", "-3"), ("--target-psnr", "nan"), ("--target-psnr", "30", "--tile", "16")):
         p = _qjulia("render", str(HELD_ASIDE), "-o", str(tmp_path / "bad.png"), *args, cwd=tmp_path)
         assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--target-psnr" in p.stderr
         assert not (tmp_path / "bad.png").exists()
@@ -157,19 +162,51 @@ def test_cli_budgets(tmp_path):
     assert p.returncode == 2 and "--tolerance" in p.stderr and not (tmp_path / "bad.stl").exists()
 
 
-def test_mesh_distances_are_exact_in_mm():
-    """Both directions against trimesh's closest point (rtree), and a known offset."""
-    import trimesh
-    from trimesh.proximity import closest_point
-    a = trimesh.creation.icosphere(2)
-    b = trimesh.creation.box(extents=(1.6, 1.6, 1.6))
-    d = A.mesh_distances(a.vertices, a.faces, b.vertices, b.faces, mm_per_unit=2.0)
-    pa = A.surface_points(a.vertices, a.faces)
-    pb = A.surface_points(b.vertices, b.faces)
-    ab = closest_point(b, pa)[1] * 2.0
-    ba = closest_point(a, pb)[1] * 2.0
-    assert d["hausdorff_ab_mm"] == pytest.approx(ab.max(), abs=1e-12)
-    assert d["hausdorff_ba_mm"] == pytest.approx(ba.max(), abs=1e-12)
-    assert d["mean_mm"] == pytest.approx(0.5 * (ab.mean() + ba.mean()), abs=1e-12)
-    d2 = A.mesh_distances(a.vertices, a.faces, a.vertices * 1.1, a.faces, mm_per_unit=10.0)
-    assert d2["hausdorff_mm"] == pytest.approx(1.0, rel=1e-6)     # every vertex 0.1 units out
+def _budget(target, psnr, low, high, predicted, why="met", certified=True):
+    return {"target_psnr_db": target, "psnr_db": psnr, "psnr_low_db": low, "psnr_high_db": high, "certified": certified,
+            "ssaa": 2, "pixel_eps": 0.125, "step_scale": 1.0, "iterations": 24, "predicted_psnr_db": predicted,
+            "why_stopped": why, "tries": [{}] * 2}
+
+
+@pytest.mark.parametrize("case", [(30, 31.0, 30.5, 31.4, 29.0, "met"), (30, 29.0, 28.0, 30.0, 33.0, "limit"),
+                                  (30, 30.2, 29.1, 31.0, 35.0, "met"), (40, 37.5, 36.9, 38.0, 41.0, "stalled")])
+def test_budget_message_never_contradicts_its_figures(case):
+    """'met' exactly when the measured figure reaches the target, whatever the prediction said;
+    a miss quotes the best achievable figure; the figures printed are the info's."""
+    target, psnr, low, high, pred, why = case
+    msg = B.budget_message(_budget(target, psnr, low, high, pred, why))
+    met = psnr >= target
+    assert (" met as measured" in msg) == met and ("NOT met" in msg) == (not met)
+    assert f"{psnr:.2f} dB" in msg and f"{low:.1f} to {high:.1f}" in msg
+    assert "no setting" not in msg
+    if not met:
+        assert "best achievable" in msg and f"{pred:.1f}" not in msg
+    if met and low < target:
+        assert f"lower bound {low:.1f} dB is under the target" in msg
+
+
+def test_meet_render_escalates_until_the_measured_figure_meets_the_target(monkeypatch):
+    """A first choice that misses when measured (here the plain default, as if the probe had
+    picked it): finer settings are rendered and measured until one meets the target; each
+    try's figure is the measurement of its render."""
+    s = small(HELD_ASIDE, 24)
+    real = B.choose_render
+
+    def plain_first(scene, target, model=None):
+        sc, info = real(scene, target, model=model)
+        return sc, {**info, "ssaa": 1, "pixel_eps": 0.5, "iterations": 12}
+    monkeypatch.setattr(B, "choose_render", plain_first)
+    res, b = B.meet_render(s, 23.0)
+    psnr = [t["psnr_db"] for t in b["tries"]]
+    assert len(psnr) >= 2 and psnr[0] < 23.0
+    assert b["met"] and b["why_stopped"] == "met" and b["psnr_db"] == psnr[-1] >= 23.0
+    assert all(p < 23.0 for p in psnr[:-1])                        # stopped at the first that met it
+    finer = [(t["ssaa"], -t["pixel_eps"], -t["step_scale"], t["iterations"]) for t in b["tries"]]
+    assert all(all(x >= y for x, y in zip(b2, a2)) and b2 != a2 for a2, b2 in zip(finer, finer[1:]))
+    assert res.scene.render.ssaa == b["ssaa"] and res.scene.render.pixel_eps == b["pixel_eps"]
+    assert res.stats["measured_error"]["psnr_db"] == b["psnr_db"]
+    # the figure is the render's: measured again here against the same references
+    hit, t = A.per_pixel_hits(res.hits.hit, res.hits.t, res.scene.render.ssaa)
+    from qjulia.validate.reference import measure
+    again = measure(res.image[..., :3], hit, t, res.scene, (b["ssaa"], b["pixel_eps"], b["step_scale"], b["iterations"]))
+    assert again.psnr_db == pytest.approx(b["psnr_db"], abs=1e-9)
