@@ -112,6 +112,26 @@ def estimate_memory_gb(resolution: int, dense: bool) -> float:
     return 2.2 * (resolution / 1024) ** 2 + 0.3
 
 
+def _simplify(args, budget) -> bool:
+    """Simplify unless --no-simplify, or a --tolerance budget leaves the simplifier nothing."""
+    return not args.no_simplify and (budget is None or budget["simplify_tolerance_mm"] > 0)
+
+
+def mesh_budget_message(b: dict) -> str:
+    """The line reporting a --tolerance budget, from its figures: the split, then the measured
+    max distance to the converged surface both ways, "met" exactly when it is <= the tolerance."""
+    m = b["measured"]
+    split = (f"resolution {b['resolution']} (raw mesh predicted within {b['predicted_raw_mm']:.3g} mm of the converged "
+             f"surface), " + (f"simplified within {b['simplify_tolerance_mm']:.3g} mm of it"
+                              if b["simplify_tolerance_mm"] > 0 else "not simplified (no budget left for it)"))
+    meas = (f"measured against the converged surface (the set's boundary at {m['iterations']} iterations): max "
+            f"{m['max_mm']:.3g} mm (surface to mesh {m['surface_to_mesh_max_mm']:.3g} mm over {m['surface_points']} "
+            f"ray-marched boundary points, mesh to surface at most {m['mesh_to_surface_max_mm']:.3g} mm over "
+            f"{m['vertices']} vertices)")
+    verdict = "met" if m["max_mm"] <= b["tolerance_mm"] else "NOT met"
+    return f"budget {b['tolerance_mm']:g} mm {verdict}: {split}; {meas}"
+
+
 def run_mesh(args) -> int:
     import dataclasses
     import sys
@@ -223,17 +243,21 @@ def run_mesh(args) -> int:
                 from ..distributed.meshjob import BrickError, mesh_bricked
                 try:
                     res = mesh_bricked(scene, engine=engine, brick=args.brick, max_error=max_error,
-                                       max_error_mm=max_error_mm, simplify=not args.no_simplify, colors=args.colors,
+                                       max_error_mm=max_error_mm, simplify=_simplify(args, budget), colors=args.colors,
                                        cache=args.cache, memory_gb=args.max_memory_gb, progress=progress)
                 except BrickError as e:
                     raise UsageError(str(e)) from None
             else:
                 res = mesh(scene, dense=args.dense, target_faces=args.target_faces, max_error=max_error,
                            max_error_mm=max_error_mm,
-                           simplify=not args.no_simplify, colors=args.colors, progress=progress)
+                           simplify=_simplify(args, budget), colors=args.colors, progress=progress)
         except MeshError as e:
             raise UsageError(str(e)) from None
         if budget is not None:
+            from ..validate.surface import surface_errors
+            progress.phase("measure", unit=None)
+            meas = surface_errors(res, scene.julia, reach_mm=2.5 * budget["tolerance_mm"])
+            budget = {**budget, "measured": meas, "met": bool(meas["max_mm"] <= budget["tolerance_mm"])}
             res.stats["budget"] = budget
         v_scene = res.to_scene(res.vertices)
         if args.validate:
@@ -266,10 +290,7 @@ def run_mesh(args) -> int:
     s = res.stats
     say_auto(s)
     if budget is not None:
-        print(f"budget {budget['tolerance_mm']:g} mm: resolution {budget['resolution']} (raw mesh predicted within "
-              f"{budget['predicted_raw_mm']:.3g} mm of the converged surface), simplified within "
-              f"{budget['simplify_tolerance_mm']:.3g} mm of it" + ("" if budget["met_prediction"] else
-              "; no resolution in the model is predicted to meet it: the finest is used"))
+        print(mesh_budget_message(budget))
     for line in summary_lines(out, s):
         print(line)
     if args.validate:

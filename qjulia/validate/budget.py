@@ -186,8 +186,10 @@ def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None)
     each resolution for an 80 mm print (errors scale with the print size; between the swept
     resolutions the table is interpolated log-log, beyond the finest extrapolated with its
     last slope, below the coarsest with its first: never flat). The coarsest resolution (a multiple of 16) whose predicted error leaves
-    simplify_share of the budget to the simplifier is chosen; the simplifier gets the rest
-    (at least the scene's print.tolerance_mm). Returns (scene with mesh.resolution set, info)."""
+    simplify_share of the budget to the simplifier is chosen; the simplifier gets the rest,
+    so that the predicted raw error plus the simplification bound is at most tolerance_mm (0,
+    meaning no simplification, when even the finest grid is predicted over it). Returns
+    (scene with mesh.resolution set, info)."""
     if not (tolerance_mm > 0 and math.isfinite(tolerance_mm)):
         raise BudgetError(f"tolerance must be a positive number of mm, got {tolerance_mm}")
     model = load_model() if model is None else model
@@ -210,7 +212,9 @@ def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None)
     met = chosen is not None
     n = chosen if met else 4096
     raw = predict(n)
-    simp = max(tolerance_mm - raw, float(scene.print.tolerance_mm))
+    # by construction raw + simplification <= tolerance: the simplifier gets what is left, and
+    # none of it (no simplification) when the raw mesh alone is predicted over the budget
+    simp = max(tolerance_mm - raw, 0.0)
     info = {"tolerance_mm": float(tolerance_mm), "resolution": int(n), "predicted_raw_mm": raw,
             "simplify_tolerance_mm": simp, "met_prediction": met}
     return dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, resolution=int(n))), info

@@ -54,8 +54,10 @@ from .accuracy import display8, per_pixel_hits, psnr
 __all__ = ["LADDER_SSAA", "MIN_STEP", "MAX_ITERATIONS", "MARGIN_DB", "TILE", "ladder_level", "level_of",
            "Reference", "reference_level", "default_cache_dir", "measure", "choose_tiles", "Measurement"]
 
-#: supersampling per ladder level (grid n x n per pixel)
-LADDER_SSAA = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32)
+#: supersampling per ladder level (grid n x n per pixel); past 16 only the hit threshold
+#: refines (classic at 256x256: a measured figure moved 0.03 dB from ssaa 16 to 32, at 2.2x
+#: the cost)
+LADDER_SSAA = (1, 2, 3, 4, 6, 8, 12, 16)
 #: the step scale's floor along the ladder (classic at 96x96: 0.25 and 0.125 gave images 52.6 dB
 #: apart; spiral at 64x64 past ssaa 8: 0.17, 0.085 and 0.04 moved a measured figure by 0.01 dB)
 MIN_STEP = 0.25
@@ -75,7 +77,9 @@ TAIL_MIN = 4.0
 #: the proxy's tile edge, pixels
 TILE = 32
 #: a reference level over this many samples (pixels x ssaa^2) is rendered on a proxy of tiles
-PROXY_SAMPLES = 1 << 21
+PROXY_SAMPLES = 1 << 22
+#: the fewest tiles of a proxy
+PROXY_MIN_TILES = 12
 
 
 def ladder_level(k: int) -> dict:
@@ -83,7 +87,7 @@ def ladder_level(k: int) -> dict:
     k = int(k)
     if k < 0:
         raise ValueError(f"ladder level must be >= 0, got {k}")
-    n = LADDER_SSAA[k] if k < len(LADDER_SSAA) else LADDER_SSAA[-1] * 2 ** (k - len(LADDER_SSAA) + 1)
+    n = LADDER_SSAA[min(k, len(LADDER_SSAA) - 1)]
     return {"ssaa": n, "pixel_eps": 0.5 / 2 ** k, "step_scale": max(0.7 ** k, MIN_STEP),
             "iterations": min(12 * 2 ** k, MAX_ITERATIONS)}
 
@@ -246,14 +250,14 @@ def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path |
 def choose_tiles(width: int, height: int, samples_per_pixel: int, *, budget: int = PROXY_SAMPLES,
                  tile: int = TILE, seed: int = 0) -> list | None:
     """The proxy's tiles for an image of width x height at samples_per_pixel (ssaa^2): None
-    (the whole image) when it fits the sample budget, else the first k tiles (at least 4,
+    (the whole image) when it fits the sample budget, else the first k tiles (at least PROXY_MIN_TILES,
     about budget samples in all) of a random permutation of the TILE x TILE tile grid, so
     that a finer level's tiles are a subset of a coarser level's. Deterministic for a seed."""
     if width * height * samples_per_pixel <= budget:
         return None
     grid = [(r, min(r + tile, height), c, min(c + tile, width))
             for r in range(0, height, tile) for c in range(0, width, tile)]
-    k = max(4, budget // (tile * tile * samples_per_pixel))
+    k = max(PROXY_MIN_TILES, budget // (tile * tile * samples_per_pixel))
     if k >= len(grid):
         return None
     order = np.random.default_rng(seed).permutation(len(grid))
@@ -387,7 +391,7 @@ def measure(image: np.ndarray, hit: np.ndarray, t: np.ndarray, scene: Scene, set
     tail = d * max(TAIL_MIN, q / (1.0 - q))
     p = f["psnr_db"][-1]
     lo = min(p - tail, _db(math.sqrt(mse + half)) - tail)
-    hi = max(p + tail, _db(math.sqrt(max(mse - half, 1e-12))) + tail)
+    hi = max(p + tail, (_db(math.sqrt(mse - half)) if mse > half else math.inf) + tail)
     for row, x in zip(levels, f["psnr_db"]):
         row["measured_psnr_db"] = x
     mask = ref.mask

@@ -77,7 +77,7 @@ def test_measured_psnr_agrees_with_an_independent_reference_two_levels_finer(nam
 def test_ladder_refines_every_setting_and_level_of_places_settings():
     Ls = [R.ladder_level(k) for k in range(12)]
     for a, b in zip(Ls, Ls[1:]):
-        assert b["ssaa"] > a["ssaa"] and b["pixel_eps"] / b["ssaa"] < a["pixel_eps"] / a["ssaa"]
+        assert b["ssaa"] >= a["ssaa"] and b["pixel_eps"] / b["ssaa"] < a["pixel_eps"] / a["ssaa"]
         assert b["step_scale"] <= a["step_scale"] and b["iterations"] >= a["iterations"]
     assert R.level_of(1, 0.5, 1.0, 12) == 0
     for k in range(8):
@@ -100,14 +100,15 @@ def test_a_level_past_ssaa_8_renders_the_same_samples_at_a_larger_size(monkeypat
 
 
 def test_proxy_tiles_equal_the_whole_reference_there_and_nest(tmp_path):
-    s = scene_of(random_c(5), 0.0, 70, 40)
-    tiles = R.choose_tiles(70, 40, 16, budget=70 * 40 * 16 // 2, tile=16)
-    finer = R.choose_tiles(70, 40, 36, budget=70 * 40 * 16 // 2, tile=16)
-    assert tiles is not None and 4 <= len(finer) < len(tiles) and tiles[:len(finer)] == finer
-    assert R.choose_tiles(70, 40, 16, budget=70 * 40 * 16) is None
+    s = scene_of(random_c(5), 0.0, 100, 60)
+    budget = 14 * 16 * 16 * 16
+    tiles = R.choose_tiles(100, 60, 16, budget=budget, tile=16)
+    finer = R.choose_tiles(100, 60, 36, budget=budget, tile=16)
+    assert len(tiles) == 14 and len(finer) == R.PROXY_MIN_TILES and tiles[:len(finer)] == finer
+    assert R.choose_tiles(100, 60, 16, budget=100 * 60 * 16) is None
     whole = R.reference_level(s, 3)
     part = R.reference_level(s, 3, tiles=tiles, cache_dir=tmp_path)
-    assert part.mask.sum() == sum((r1 - r0) * (c1 - c0) for r0, r1, c0, c1 in tiles) < 70 * 40
+    assert part.mask.sum() == sum((r1 - r0) * (c1 - c0) for r0, r1, c0, c1 in tiles) < 100 * 60
     assert np.abs(part.image[part.mask] - whole.image[part.mask]).max() < 1e-12
     again = R.reference_level(s, 3, tiles=tiles, cache_dir=tmp_path)       # from the cache
     assert len(list(tmp_path.glob("ref-*.npz"))) == 1 and again.seconds == part.seconds
@@ -115,3 +116,28 @@ def test_proxy_tiles_equal_the_whole_reference_there_and_nest(tmp_path):
     other = dataclasses.replace(s, julia=dataclasses.replace(s.julia, slice=0.05))
     R.reference_level(other, 3, tiles=tiles, cache_dir=tmp_path)
     assert len(list(tmp_path.glob("ref-*.npz"))) == 2
+
+
+def test_cli_measure_error_agrees_with_the_oracle(tmp_path):
+    """What `qjulia render --measure-error` prints and records, on a scene file none of the
+    examples is (a random c on a slice, non-square), against the oracle two levels finer
+    than the reference it stopped at."""
+    import json
+    import subprocess
+    import sys
+    from PIL import Image
+    c, w0 = random_c(13), 0.2
+    (tmp_path / "s.toml").write_text(f"[julia]\nc = [{', '.join(repr(x) for x in c)}]\nslice = {w0}\n"
+                                     "[render]\nwidth = 22\nheight = 16\n")
+    p = subprocess.run([sys.executable, "-m", "qjulia", "render", str(tmp_path / "s.toml"), "-o", str(tmp_path / "a.png"),
+                        "--measure-error", "--json", str(tmp_path / "a.json"), "--reference-cache", "none", "-q"],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    m = json.loads((tmp_path / "a.json").read_text())["measured_error"]
+    assert f"PSNR {m['psnr_db']:.2f} dB" in p.stdout
+    assert ("NOT shown converged" in p.stdout) == (not m["certified"])
+    s = scene_of(c, w0, 22, 16)
+    png = np.asarray(Image.open(tmp_path / "a.png"))[..., :3]
+    assert np.array_equal(png, display8(render(s).image[..., :3]))      # the scene the oracle renders is the CLI's
+    got = oracle_psnr(png, s, m["reference_level"] + 2)
+    assert abs(m["psnr_db"] - got) <= 1.0, (m["psnr_db"], got, m["levels"])

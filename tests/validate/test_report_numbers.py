@@ -267,7 +267,9 @@ def test_mesh_budget_resolution_scales_with_the_print_size(size_mm, tol):
     sc, info = B.choose_mesh(_scene(size_mm), tol, model=POWER_MODEL)
     assert info["met_prediction"] and info["resolution"] == want == sc.mesh.resolution, (info, want)
     assert info["predicted_raw_mm"] == pytest.approx(power_predict(want, size_mm), rel=1e-9)
-    assert info["simplify_tolerance_mm"] == pytest.approx(max(tol - power_predict(want, size_mm), 0.05), rel=1e-9)
+    assert info["simplify_tolerance_mm"] == pytest.approx(tol - power_predict(want, size_mm), rel=1e-9)
+    # by construction: the raw error and the simplifier's bound add up to the tolerance, not past it
+    assert info["predicted_raw_mm"] + info["simplify_tolerance_mm"] == pytest.approx(tol, rel=1e-12)
 
 
 def test_mesh_budget_by_hand_at_three_sizes():
@@ -310,12 +312,12 @@ def test_mesh_budget_is_not_optimistic_below_the_coarsest_measured_resolution():
 
 
 def test_mesh_budget_out_of_reach_falls_back_to_the_finest():
-    """200 mm at 0.01 mm: even 4096 predicts 0.03125 mm > 0.0075: not met, 4096, and the
-    simplifier gets the scene's tolerance (the budget left is negative)."""
+    """200 mm at 0.01 mm: even 4096 predicts 0.03125 mm > 0.0075: not met, 4096, and no
+    simplification (the budget left is negative; the scene's own tolerance would add to it)."""
     _, info = B.choose_mesh(_scene(200.0, tolerance_mm=0.05), 0.01, model=POWER_MODEL)
     assert not info["met_prediction"] and info["resolution"] == 4096
     assert info["predicted_raw_mm"] == pytest.approx(power_predict(4096, 200.0), rel=1e-9)
-    assert info["simplify_tolerance_mm"] == pytest.approx(0.05)
+    assert info["simplify_tolerance_mm"] == 0.0
 
 
 def test_shipped_mesh_budget_grows_with_the_print_size():

@@ -1,0 +1,61 @@
+"""Distances to the converged surface (qjulia.validate.surface) against the c = 0 oracle: the
+set at N iterations of q <- q^2 is the ball |x| <= r_N = bailout ** (2 ** -N) exactly, so
+boundary points lie at r_N, a sphere's vertices are ||v| - r_N| from it, and a sphere mesh
+of radius R is |R - r_N| from it less its facets' sag."""
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+
+from qjulia.scene import Julia
+from qjulia.validate import surface as S
+
+
+def ball(n):
+    return Julia(c=(0.0, 0.0, 0.0, 0.0), iterations=n, bailout=16.0), 16.0 ** (2.0 ** -n)
+
+
+@pytest.mark.parametrize("n", [4, 12])
+def test_inside_and_boundary_points_on_the_ball(n):
+    j, r = ball(n)
+    rng = np.random.default_rng(1)
+    p = rng.uniform(-1.5, 1.5, (4000, 3))
+    assert (S.inside(p, j, n) == (np.linalg.norm(p, axis=1) <= r)).all()
+    b = S.boundary_points(j, n, 1.6, 0.02, rays=500, seed=2)
+    assert len(b) == 500                                   # every ray aims inside the ball: all meet it
+    assert np.abs(np.linalg.norm(b, axis=1) - r).max() < 1e-10
+    # from many directions: the points cover the sphere (no hemisphere left out)
+    u = b / np.linalg.norm(b, axis=1, keepdims=True)
+    assert (u.max(axis=0) > 0.9).all() and (u.min(axis=0) < -0.9).all()
+
+
+@pytest.mark.parametrize("scale", [1.05, 0.9])
+def test_vertex_distances_outside_and_inside(scale):
+    j, r = ball(12)
+    m = trimesh.creation.icosphere(3)
+    v = m.vertices * scale * r
+    d = S.vertex_distances(v, v, j, 12, reach=0.2, step=0.004)
+    assert d == pytest.approx(np.full(len(v), abs(scale - 1) * r), abs=1e-9)
+    # out of reach along the normal, the nearest boundary point given is the bound
+    far = S.vertex_distances(v[:5], v[:5], j, 12, reach=0.01, step=0.004, surface=np.array([[r, 0.0, 0.0]]))
+    assert far == pytest.approx(np.linalg.norm(v[:5] - [r, 0.0, 0.0], axis=1), abs=1e-12)
+
+
+def test_surface_errors_of_a_sphere_mesh_in_mm():
+    j, r = ball(12)
+    m = trimesh.creation.icosphere(4)
+    R = 1.03 * r
+    v_mm = m.vertices * R * 7.0                          # 7 mm per scene unit
+    res = SimpleNamespace(vertices=v_mm, faces=m.faces, to_scene=lambda v: v / 7.0,
+                          stats={"iterations": 12, "scale_mm_per_unit": 7.0, "resolution": 64})
+    e = S.surface_errors(res, j, rays=3000)
+    # an upper bound: along the area-weighted vertex normals (a hair off the radius), never under
+    exact = (R - r) * 7.0
+    assert exact - 1e-9 <= e["mesh_to_surface_max_mm"] <= exact * (1 + 1e-4)
+    tri = m.vertices[m.faces] * R
+    sag = R - np.linalg.norm(tri.mean(axis=1), axis=1).min()     # below the facet centres at most
+    assert (R - r - sag) * 7.0 - 1e-9 <= e["surface_to_mesh_max_mm"] <= (R - r) * 7.0 + 1e-9
+    assert e["max_mm"] == max(e["mesh_to_surface_max_mm"], e["surface_to_mesh_max_mm"])
+    assert e["surface_points"] == 3000 and e["iterations"] == 12
