@@ -11,13 +11,20 @@ measured sweeps) holds, per candidate, non-negative coefficients fitted so that 
 features predicts the candidate's MSE against the converged reference, a safety factor
 (the largest measured / predicted ratio in training) and the candidate's cost relative to
 the plain default (DE evaluations). The choice is the cheapest candidate whose predicted
-PSNR meets the budget with RENDER_MARGIN_DB to spare.
+PSNR meets the budget with RENDER_MARGIN_DB to spare. That is a prediction: :func:`meet_render`
+(what ``--target-psnr`` runs) renders it, MEASURES it against a certified reference
+(:mod:`qjulia.validate.reference`) and goes on to finer settings while the measured figure
+falls short; :func:`budget_message` reports the measured figure, never the prediction, as
+met or not.
 
 Mesh budget (``qjulia mesh --tolerance MM``): the symmetric Hausdorff distance in mm at the
 print size between the printed mesh and the finest reference. The model holds, from the
 report, the largest error measured at each swept resolution; the choice is the coarsest
 resolution whose predicted error leaves room for simplification, and the simplifier gets
-the rest of the budget (its bound is measured, both ways, against the raw mesh).
+the rest of the budget (its bound is measured, both ways, against the raw mesh), so that the
+two add up to the tolerance, not past it. ``qjulia mesh --tolerance`` then measures the
+result against the converged surface (:mod:`qjulia.validate.surface`) and says whether the
+measured max is within the tolerance.
 """
 from __future__ import annotations
 

@@ -141,7 +141,7 @@ def test_cli_budgets(tmp_path):
     """--quality good: rendered, measured against a certified reference, and the line says
     met exactly when the measured figure in the stats is at least the target."""
     out = tmp_path / "q.png"
-    p = _qjulia("render", str(HELD_ASIDE), "-o", str(out), "--size", "40x32", "--quality", "good",
+    p = _qjulia("render", str(HELD_ASIDE), "-o", str(out), "--size", "24x18", "--quality", "good",
                 "--json", str(tmp_path / "q.json"), "--reference-cache", str(tmp_path / "refs"), cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     rec = json.loads((tmp_path / "q.json").read_text())
@@ -210,3 +210,26 @@ def test_meet_render_escalates_until_the_measured_figure_meets_the_target(monkey
     from qjulia.validate.reference import measure
     again = measure(res.image[..., :3], hit, t, res.scene, (b["ssaa"], b["pixel_eps"], b["step_scale"], b["iterations"]))
     assert again.psnr_db == pytest.approx(b["psnr_db"], abs=1e-9)
+
+
+def test_cli_mesh_tolerance_is_measured_against_the_converged_surface(tmp_path):
+    """The c = 0 ball (the set at 12 iterations is the ball of radius 16 ** (2 ** -12)):
+    `mesh --tolerance` records raw + simplification = T, a measured max both ways, and says
+    "met" exactly when that max is within T; the vertices' bound is at least their exact
+    distance to the sphere (an upper bound) and close to it."""
+    import trimesh
+    stl, js = tmp_path / "b.stl", tmp_path / "b.json"
+    p = _qjulia("mesh", str(EXAMPLES / "ball.toml"), "-o", str(stl), "--size-mm", "60", "--tolerance", "6",
+                "--json", str(js), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    b = json.loads(js.read_text())["budget"]
+    m = b["measured"]
+    assert b["predicted_raw_mm"] + b["simplify_tolerance_mm"] == pytest.approx(6.0, rel=1e-12)
+    assert b["met"] == (m["max_mm"] <= 6.0) and ("budget 6 mm met" in p.stdout) == b["met"]
+    assert f"max {m['max_mm']:.3g} mm" in p.stdout and "NOT met" not in p.stdout if b["met"] else "NOT met" in p.stdout
+    rec = json.loads(js.read_text())
+    mesh = trimesh.load(stl)
+    r = 16.0 ** (2.0 ** -12) * rec["scale_mm_per_unit"]
+    c = np.asarray(rec["offset_mm"], float)
+    exact = np.abs(np.linalg.norm(mesh.vertices - c, axis=1) - r)
+    assert exact.max() - 1e-6 <= m["mesh_to_surface_max_mm"] <= exact.max() * 1.05 + 1e-3, (exact.max(), m)
