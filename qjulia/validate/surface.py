@@ -12,8 +12,8 @@ Both ways, in mm at the print size:
   (:class:`qjulia.meshing.distance.TriangleGrid`). Its max is over the samples: a lower
   bound of the one-sided Hausdorff distance, which denser rays approach.
 * mesh to surface: for every mesh vertex an upper bound of its distance to the boundary,
-  the smaller of the distance to the nearest boundary point above and the distance along
-  the vertex normal (either way, in steps of a quarter voxel up to a search range, then
+  the smallest of the distance to the nearest boundary point above and the distances along
+  the vertex normal (and, where that finds none near, the six axis directions; either way, in steps of a quarter voxel up to a search range, then
   bisected) to a boundary crossing: each is the distance to a point of the boundary, so
   the max over the vertices bounds the one-sided Hausdorff distance from above (for the
   vertices; faces are within the vertices' bound plus their own sag).
@@ -108,8 +108,9 @@ def boundary_points(julia: Julia, iterations: int, radius: float, voxel: float, 
 def vertex_distances(v: np.ndarray, normals: np.ndarray, julia: Julia, iterations: int, *, reach: float,
                      step: float, surface: np.ndarray | None = None) -> np.ndarray:
     """(V,) upper bounds (scene units) of each vertex's distance to the boundary (module docs):
-    along +-normals (V, 3) in steps up to reach, bisected; and to the nearest of the
-    boundary points surface (K, 3) when given; inf where neither finds one."""
+    along +-normals (V, 3) in steps up to reach, bisected (and along the six axis directions
+    where that found none within reach / 2); and to the nearest of the boundary points
+    surface (K, 3) when given; inf where none finds one."""
     v = np.asarray(v, np.float64)
     n = np.asarray(normals, np.float64)
     n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
@@ -133,6 +134,28 @@ def vertex_distances(v: np.ndarray, normals: np.ndarray, julia: Julia, iteration
                 pt = _bisect(lo, hi, julia, iterations)
                 best[j] = np.minimum(best[j], np.linalg.norm(pt - v[j], axis=1))
             prev[pend] = cur
+            pend = pend[~cross]
+    # where the normal found nothing near, the six axis directions (each crossing is the
+    # distance to a point of the boundary: still an upper bound)
+    far = np.flatnonzero(best > 0.5 * reach)
+    for axis in np.vstack([np.eye(3), -np.eye(3)]):
+        if far.size == 0:
+            break
+        pend = far.copy()
+        prev = v[pend].copy()
+        k = 0
+        while pend.size and k * step < reach:
+            k += 1
+            cur = v[pend] + k * step * axis
+            ins = inside(cur, julia, iterations)
+            cross = ins != ins0[pend]
+            if cross.any():
+                j = pend[cross]
+                a, b = prev[cross], cur[cross]
+                a_out = ~ins0[j]
+                pt = _bisect(np.where(a_out[:, None], a, b), np.where(a_out[:, None], b, a), julia, iterations)
+                best[j] = np.minimum(best[j], np.linalg.norm(pt - v[j], axis=1))
+            prev = cur[~cross]
             pend = pend[~cross]
     if surface is not None and len(surface):
         from scipy.spatial import cKDTree

@@ -38,6 +38,10 @@ def test_vertex_distances_outside_and_inside(scale):
     v = m.vertices * scale * r
     d = S.vertex_distances(v, v, j, 12, reach=0.2, step=0.004)
     assert d == pytest.approx(np.full(len(v), abs(scale - 1) * r), abs=1e-9)
+    # a normal along the tangent finds no crossing: the axis directions do (-x here)
+    tv = np.array([[1.05 * r, 0.0, 0.0]])
+    got = S.vertex_distances(tv, np.array([[0.0, 1.0, 0.0]]), j, 12, reach=0.2, step=0.004)
+    assert got[0] == pytest.approx(0.05 * r, abs=1e-9)
     # out of reach along the normal, the nearest boundary point given is the bound
     far = S.vertex_distances(v[:5], v[:5], j, 12, reach=0.01, step=0.004, surface=np.array([[r, 0.0, 0.0]]))
     assert far == pytest.approx(np.linalg.norm(v[:5] - [r, 0.0, 0.0], axis=1), abs=1e-12)
