@@ -82,8 +82,9 @@ from .grid_kernels import jump_target
 from .kernels import sphere_interval
 from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
 
-__all__ = ["W", "K", "THRESH", "plog", "task_layout", "ensure_compiled", "KERNELS", "trace_rays",
-           "shadow_rays", "de_points", "normals_analytic", "potentials", "eval_subblocks", "march_lines"]
+__all__ = ["W", "K", "THRESH", "plog", "task_layout", "ensure_compiled", "register_kernel", "KERNELS", "trace_rays",
+           "shadow_rays", "de_points", "normals_analytic", "hit_surface", "potentials", "eval_subblocks",
+           "march_lines"]
 
 #: lanes per packet: 32 float64 = four AVX-512 (eight AVX2) vectors per field
 W = 32
@@ -93,6 +94,9 @@ K = 2
 THRESH = 24
 
 _OPTS = dict(cache=True, error_model="numpy", boundscheck=False, fastmath={"contract"})
+#: the same without contraction: for kernels whose numpy twin must agree to the last bits it can
+#: (an FMA rounds once where numpy rounds twice)
+_OPTS_STRICT = dict(cache=True, error_model="numpy", boundscheck=False)
 
 # ---------------------------------------------------------------------------
 # the polynomial log: fdlibm's e_log.c without its branches
@@ -167,7 +171,9 @@ _T, _T1, _TP, _LO, _MODE, _STEPS, _ITERS, _RES = 17, 18, 19, 20, 21, 22, 23, 24
 _J = 25                           # 12 fields: the Jacobian of the analytic normal
 _GO, _SX, _SY, _SZ = 37, 38, 39, 40   # start an orbit at (SX, SY, SZ) in the next vector start
 _CNTL = 41                        # jobs a lane took (point kernels: lane l takes jobs l, l + W, ...)
-_NF = 42
+# the surface kernel's second orbit (the DE orbit of de_points, beside the Jacobian's in Q0..Q3, R2, N)
+_EQ0, _EQ1, _EQ2, _EQ3, _EA, _EB, _ER2, _EDR2, _EN, _ETRAP = 42, 43, 44, 45, 46, 47, 48, 49, 50, 51
+_NF = 52
 
 
 #: jobs per segment: consecutive rays (part of an image row) or points go to one task
@@ -853,15 +859,67 @@ def potentials(points, h, P, out):
 
 
 @njit(inline="always", **_OPTS)
-def _pass_jacobian(f, P, q3):
-    """K iterations of the orbit and its 3 x 4 Jacobian on every lane (scalar
-    ``normal_analytic``): rows rescaled by 1e-100 when an entry exceeds 1e100."""
+def _pass_surface(f, P, q3):
+    """K iterations of two orbits from the same point on every lane: the DE orbit of
+    :func:`_pass` (deriv, trap: scalar ``de_points``, which also stops when the derivative
+    overflows) in EQ0..ETRAP, then the orbit and its 3 x 4 Jacobian (scalar
+    ``normal_analytic``: rows rescaled by 1e-100 when an entry exceeds 1e100; it stops at escape
+    or max iterations) in Q0..Q3, R2, N, J; each with its own operations, order and stop (the
+    normal equals :func:`normals_analytic`'s bit for bit, the escape count :func:`de_points`'),
+    in its own lane loop (one loop of both does not vectorise). Returns how many lanes have
+    both orbits done."""
     c0 = P[0]
     c1 = P[1]
     c2 = P[2]
     c3 = P[3]
     maxit = P[20]
     bail2 = P[21]
+    for l in range(W):
+        e0 = f[_EQ0 * W + l]
+        e1 = f[_EQ1 * W + l]
+        e2 = f[_EQ2 * W + l]
+        e3 = f[_EQ3 * W + l]
+        ea = f[_EA * W + l]
+        eb = f[_EB * W + l]
+        er2 = f[_ER2 * W + l]
+        edr2 = f[_EDR2 * W + l]
+        en = f[_EN * W + l]
+        etr = f[_ETRAP * W + l]
+        for _ in range(K):
+            eact = (en < maxit) & (er2 <= bail2) & (edr2 <= DR2_LIMIT)
+            d2 = 4.0 * er2 * edr2
+            edr2 = d2 if eact else edr2
+            et = 2.0 * e0
+            m0 = (ea + c0) - eb
+            m1 = et * e1 + c1
+            m2 = et * e2 + c2
+            ma = m0 * m0
+            if q3:
+                m3 = et * e3 + c3
+                mb = m1 * m1 + (m2 * m2 + m3 * m3)
+                e3 = m3 if eact else e3
+            else:
+                mb = m1 * m1 + m2 * m2
+            mr = ma + mb
+            e0 = m0 if eact else e0
+            e1 = m1 if eact else e1
+            e2 = m2 if eact else e2
+            ea = ma if eact else ea
+            eb = mb if eact else eb
+            er2 = mr if eact else er2
+            en = en + 1.0 if eact else en
+            etr = mr if (eact & (mr < etr)) else etr
+        f[_EQ0 * W + l] = e0
+        f[_EQ1 * W + l] = e1
+        f[_EQ2 * W + l] = e2
+        if q3:
+            f[_EQ3 * W + l] = e3
+        f[_EA * W + l] = ea
+        f[_EB * W + l] = eb
+        f[_ER2 * W + l] = er2
+        f[_EDR2 * W + l] = edr2
+        f[_EN * W + l] = en
+        f[_ETRAP * W + l] = etr
     nd = 0
     for l in range(W):
         q0 = f[_Q0 * W + l]
@@ -957,16 +1015,20 @@ def _pass_jacobian(f, P, q3):
         f[(_J + 9) * W + l] = j21
         f[(_J + 10) * W + l] = j22
         f[(_J + 11) * W + l] = j23
-        done = not ((n < maxit) & (r2 <= bail2))
+        done = not (((n < maxit) & (r2 <= bail2))
+                    | ((f[_EN * W + l] < maxit) & (f[_ER2 * W + l] <= bail2) & (f[_EDR2 * W + l] <= DR2_LIMIT)))
         nd += 1 if done else 0
     return nd
 
 
-def _make_normals(q3):
+def _make_surface(q3):
     @njit(nogil=True, **_OPTS)
-    def run(tk, points, P, ntasks, out):
-        size = _task_size(tk, points.shape[0], SEG, ntasks)
+    def run(tk, pts, dirs, status, face_eye, P, ntasks, out_n, out_esc, out_trap):
+        size = _task_size(tk, pts.shape[0], SEG, ntasks)
+        maxit = P[20]
         f = _lanes(P)
+        for l in range(W):
+            f[_EN * W + l] = maxit
         pos = 0
         ne = 1
         idle = 0
@@ -990,22 +1052,42 @@ def _make_normals(q3):
                                   + q2 * f[(_J + 10) * W + l] + q3v * f[(_J + 11) * W + l])
                             nn = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
                             if nn > 0.0 and nn < math.inf:
-                                out[i, 0] = g0 / nn
-                                out[i, 1] = g1 / nn
-                                out[i, 2] = g2 / nn
+                                out_n[i, 0] = g0 / nn
+                                out_n[i, 1] = g1 / nn
+                                out_n[i, 2] = g2 / nn
+                            elif face_eye:   # no gradient (interior start, critical point): face the eye
+                                out_n[i, 0] = -f[_X * W + l]
+                                out_n[i, 1] = -f[_Y * W + l]
+                                out_n[i, 2] = -f[_Z * W + l]
                             else:
-                                out[i, 0] = 0.0
-                                out[i, 1] = 0.0
-                                out[i, 2] = 0.0
+                                out_n[i, 0] = 0.0
+                                out_n[i, 1] = 0.0
+                                out_n[i, 2] = 0.0
+                            out_esc[i] = int(f[_EN * W + l])
+                            out_trap[i] = math.sqrt(f[_ETRAP * W + l])
                         f[_ID * W + l] = -1.0
-                        f[_N * W + l] = P[20]
-                        if pos < size:
+                        f[_N * W + l] = maxit
+                        f[_EN * W + l] = maxit
+                        while pos < size:
                             i = _job(tk, pos, SEG, ntasks)
                             pos += 1
+                            if status[i] == MISS:
+                                pts[i, 0] = math.nan
+                                pts[i, 1] = math.nan
+                                pts[i, 2] = math.nan
+                                out_n[i, 0] = 0.0
+                                out_n[i, 1] = 0.0
+                                out_n[i, 2] = 0.0
+                                out_esc[i] = 0
+                                out_trap[i] = 0.0
+                                continue
                             f[_ID * W + l] = float(i)
-                            x = points[i, 0]
-                            y = points[i, 1]
-                            z = points[i, 2]
+                            x = pts[i, 0]
+                            y = pts[i, 1]
+                            z = pts[i, 2]
+                            f[_X * W + l] = dirs[i, 0]
+                            f[_Y * W + l] = dirs[i, 1]
+                            f[_Z * W + l] = dirs[i, 2]
                             q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
                             q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
                             q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
@@ -1018,34 +1100,72 @@ def _make_normals(q3):
                             f[_N * W + l] = 0.0
                             for r in range(12):
                                 f[(_J + r) * W + l] = P[8 + r]
+                            # the DE orbit's start (_orbit_restart)
+                            a = q0 * q0
+                            if q3:
+                                b = q1 * q1 + (q2 * q2 + q3v * q3v)
+                            else:
+                                b = q1 * q1 + q2 * q2
+                            f[_EQ0 * W + l] = q0
+                            f[_EQ1 * W + l] = q1
+                            f[_EQ2 * W + l] = q2
+                            f[_EQ3 * W + l] = q3v if q3 else 0.0
+                            f[_EA * W + l] = a
+                            f[_EB * W + l] = b
+                            f[_ER2 * W + l] = a + b
+                            f[_EDR2 * W + l] = 1.0
+                            f[_EN * W + l] = 0.0
+                            f[_ETRAP * W + l] = a + b
+                            break
                     if f[_ID * W + l] < 0.0:
                         idle += 1
                 if idle == W:
                     break
             while True:
-                nd = _pass_jacobian(f, P, q3)
+                nd = _pass_surface(f, P, q3)
                 if nd >= THRESH and nd > idle:
                     break
             ne = 0
             for l in range(W):
-                done = not ((f[_N * W + l] < P[20]) & (f[_R2 * W + l] <= P[21]))
+                done = not (((f[_N * W + l] < maxit) & (f[_R2 * W + l] <= P[21]))
+                            | ((f[_EN * W + l] < maxit) & (f[_ER2 * W + l] <= P[21])
+                               & (f[_EDR2 * W + l] <= DR2_LIMIT)))
                 e = done & (f[_ID * W + l] >= 0.0)
                 f[_END * W + l] = 1.0 if e else 0.0
                 ne += 1 if e else 0
     return run
 
 
-_NORMALS = _general(_make_normals)
+_SURFACE = _general(_make_surface)
+
+
+def hit_surface(pts, dirs, status, P, out_n, out_esc, out_trap):
+    """What the renderer needs at the hits of traced rays, in one pass over the rays: pts (M, 3)
+    float64 the rays' hit points (eye + t d, as numpy computes it: numba's code would contract
+    it to an FMA, another rounding), dirs (M, 3) their unit directions, status (M,) uint8 the
+    tracer's; for each hit, the unit outward analytic normal into out_n (M, 3) float64 (minus
+    the ray direction where the gradient vanishes or is not finite: the surface faces the eye),
+    the escape count of its DE orbit into out_esc (M,) int32 and the orbit trap min |q| into
+    out_trap (M,) float64; each miss gets NaN in pts (in place) and 0, 0, 0. The normals are
+    :func:`normals_analytic`'s bit for bit (with the fallback of :func:`qjulia.march.tracer.trace`),
+    the escape counts :func:`de_points`' and its traps to rounding (the FMA contractions LLVM
+    picks differ between the kernels' code, as they do between de_points and the scalar kernel)."""
+    ensure_compiled(("normals",))
+    if pts.shape[0]:
+        nt = task_layout(pts.shape[0])
+        _run(_SURFACE, nt, pts, dirs, status, True, P, nt, out_n, out_esc, out_trap)
 
 
 def normals_analytic(points, P, out):
     """Packet twin of :func:`qjulia.fractal.kernels.normal_analytic` over points (M, 3)
     float64: unit outward normals into out (M, 3) float64, (0, 0, 0) where the
-    gradient vanishes or is not finite."""
+    gradient vanishes or is not finite (the kernel of :func:`hit_surface`)."""
     ensure_compiled(("normals",))
-    if points.shape[0]:
-        nt = task_layout(points.shape[0])
-        _run(_NORMALS, nt, points, P, nt, out)
+    m = points.shape[0]
+    if m:
+        nt = task_layout(m)
+        _run(_SURFACE, nt, points, points, np.ones(m, np.uint8), False, P, nt, out, np.empty(m, np.int32),
+             np.empty(m))
 
 
 # ---------------------------------------------------------------------------
@@ -1365,12 +1485,15 @@ def _prime(kind: str) -> None:
         _SUBBLOCKS(0, np.zeros((1, 2, 2, 2), np.float32), np.zeros((1, 3), np.int64), i1, np.zeros((1, 3), np.int64),
                        1, np.zeros(3), 1.0, 1, 0.0, 0.0, P, 1, np.zeros(1, np.int64))
     elif kind == "normals":
-        _NORMALS(0, p1, P, 1, np.zeros((1, 3)))
+        _SURFACE(0, p1, p1, np.ones(1, np.uint8), False, P, 1, np.zeros((1, 3)), np.zeros(1, np.int32),
+                 np.zeros(1))
     elif kind == "lines":
         _LINES(0, np.zeros((1, 3), np.int64), 0, np.zeros(3), 1.0, 1, 0.0, 0.0, 0.5, 2.0, P, 1,
                    np.zeros((1, 1), np.int64), i1, np.zeros(1, np.int64))
+    elif kind in _REGISTERED:
+        _REGISTERED[kind]()
     else:
-        raise ValueError(f"unknown packet kernel {kind!r}; one of {KERNELS}")
+        raise ValueError(f"unknown packet kernel {kind!r}; one of {KERNELS + tuple(_REGISTERED)}")
 
 
 @njit(cache=True)
@@ -1381,6 +1504,16 @@ def _numba_ready():
 
 #: the packet kernel families, as named by :func:`ensure_compiled`
 KERNELS = ("trace", "shadow", "points", "potentials", "normals", "subblocks", "lines")
+_REGISTERED: dict = {}   # kernels of higher layers (register_kernel): name -> prime()
+
+
+def register_kernel(kind: str, prime) -> None:
+    """Let :func:`ensure_compiled` load a kernel of a higher layer (the shading kernel of
+    qjulia.rendering.kernels) under the name kind: prime() calls it once on no work with the
+    argument types of production, as :func:`_prime` does for the packet kernels."""
+    if kind in KERNELS:
+        raise ValueError(f"{kind!r} is a packet kernel")
+    _REGISTERED[kind] = prime
 _READY: set = set()   # kinds loaded in this process (numba's dispatchers hold the code)
 _READY_LOCK = threading.Lock()
 

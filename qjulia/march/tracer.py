@@ -249,10 +249,32 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
     shape = dirs.shape[:2]
     t, status, steps, iters = trace_dirs(camera.position, dirs, P, T, backend=backend, progress=progress)
     hit = status != MISS
+    d2 = np.ascontiguousarray(dirs, dtype=np.float64).reshape(-1, 3)
+    if backend == "numba" and settings.normals != "central":
+        # hit points, normals, escape counts and traps in one packet pass (the code below, fused)
+        from ..fractal import packets
+        m = t.size
+        with np.errstate(invalid="ignore"):
+            pos = camera.position + t[:, None] * d2  # NaN or inf at misses: the kernel writes NaN there
+        nrm, esc, trap = np.empty((m, 3)), np.empty(m, np.int32), np.empty(m)
+        packets.hit_surface(pos, d2, status, P, nrm, esc, trap)
+    else:
+        pos, nrm, esc, trap = _surface(camera.position, d2, t, hit, P, settings.normals, e0, e1, normal_h, backend)
+    hits = Hits(hit=hit.reshape(shape), t=t.reshape(shape), status=status.reshape(shape),
+                steps=steps.reshape(shape), iterations=iters.reshape(shape),
+                escape=esc.reshape(shape), trap=trap.reshape(shape),
+                position=pos.reshape(shape + (3,)), normal=nrm.reshape(shape + (3,)))
+    return hits, P
+
+
+def _surface(eye, d2, t, hit, P, method, e0, e1, normal_h, backend):
+    """(hit points (M, 3) NaN at misses, unit normals (M, 3) 0 at misses, escape counts (M,)
+    int32, orbit traps (M,)) of the M rays d2 from eye with trace results t, hit: the twin of
+    the packet kernel :func:`qjulia.fractal.packets.hit_surface` (and the central-difference
+    normals, which it does not compute)."""
     pos = np.full((t.size, 3), np.nan)
     hi = np.flatnonzero(hit)
-    d2 = dirs.reshape(-1, 3)
-    pos[hi] = camera.position + t[hi, None] * d2[hi]
+    pos[hi] = eye + t[hi, None] * d2[hi]
     # escape count and orbit trap at the hit points (value maps and palettes)
     esc = np.zeros(t.size, np.int32)
     trap = np.zeros(t.size)
@@ -263,15 +285,11 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
     nrm = np.zeros((t.size, 3))
     if hi.size:
         h = 0.5 * max(float(np.median(e0 + e1 * t[hi])), 1e-7) if normal_h is None else float(normal_h)
-        n = surface_normals(pos[hi], P, method=settings.normals, h=h, backend=backend)
+        n = surface_normals(pos[hi], P, method=method, h=h, backend=backend)
         bad = ~np.any(n != 0, axis=1)
         n[bad] = -d2[hi][bad]  # no gradient (interior start, critical point): face the eye
         nrm[hi] = n
-    hits = Hits(hit=hit.reshape(shape), t=t.reshape(shape), status=status.reshape(shape),
-                steps=steps.reshape(shape), iterations=iters.reshape(shape),
-                escape=esc.reshape(shape), trap=trap.reshape(shape),
-                position=pos.reshape(shape + (3,)), normal=nrm.reshape(shape + (3,)))
-    return hits, P
+    return pos, nrm, esc, trap
 
 
 def prepare(julia: Julia, settings: RenderSettings, *, backend: str = "numba") -> float:
@@ -282,7 +300,9 @@ def prepare(julia: Julia, settings: RenderSettings, *, backend: str = "numba") -
     if backend != "numba":
         return 0.0
     from ..fractal import packets
-    kinds = ["trace", "points", "potentials" if settings.normals == "central" else "normals"]
+    kinds = ["trace", "normals"] if settings.normals != "central" else ["trace", "points", "potentials"]
+    if settings.mode == "shaded" and settings.ao == "de":
+        kinds.append("points")
     if settings.mode == "shaded" and settings.shadows != "none":
         kinds.append("shadow")
     return packets.ensure_compiled(kinds)

@@ -189,6 +189,9 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     tally = compile_tally()
     c_start = tally.seconds
     t_load = prepare(scene.julia, scene.render, backend=backend)
+    if backend == "numba" and scene.render.mode == "shaded":
+        from . import kernels
+        t_load += kernels.ensure_compiled()
     if window is not None and (stats is None or scene.camera.distance == "auto"):
         raise ValueError("a window of an image needs the framed scene and the whole image's ImageStats")
     if scene.camera.distance == "auto":
@@ -220,17 +223,12 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     rep.phase("shade", total=hits.hit.size, unit="sample")
     R = scene.julia.slice_radius
     if rs.mode == "shaded":
-        img, alpha = _shade(scene, rs, cam, hits, dirs, P, R, backend, stats)
+        img = shaded_image(scene, rs, cam, hits, dirs, P, R, backend, stats)
     else:
         img = shade.value_map(rs.mode, hits, max_steps=rs.max_steps, max_iterations=it, t_range=_t_range(cam, R),
                               exposure=rs.exposure, vrange=stats.vrange)
         alpha = (hits.steps > 0) if rs.mode == "steps" else hits.hit
-    if not rs.transparent:
-        alpha = np.ones(hits.hit.shape)
-    img, alpha = shade.composite(img, alpha, rs.ssaa)
-    img = shade.to_display(img, rs.gamma if rs.mode == "shaded" else 1.0)
-    if rs.transparent:
-        img = np.concatenate([img, alpha[..., None]], axis=-1)
+        img = _display(img, alpha, rs, 1.0)
     rep.end()
     elapsed = max(0.0, time.perf_counter() - t0 - (tally.seconds - compile0))   # work, not compilation
     stats_out = {
@@ -324,6 +322,72 @@ def _albedo(rs, look, hits, hit, escape_radius, max_iterations) -> np.ndarray:
     return np.broadcast_to(base, (int(hit.sum()), 3))
 
 
+def _display(img, alpha, rs, gamma) -> np.ndarray:
+    """Linear samples (H*n, W*n, 3) with straight alpha to the display image (H, W, 3|4):
+    composited (alpha only when transparent), gamma-encoded, alpha appended when transparent."""
+    if not rs.transparent:
+        alpha = np.ones(alpha.shape)
+    img, alpha = shade.composite(img, alpha, rs.ssaa)
+    img = shade.to_display(img, gamma)
+    if rs.transparent:
+        img = np.concatenate([img, alpha[..., None]], axis=-1)
+    return img
+
+
+def shaded_image(scene, rs, cam, hits, dirs, P, R, backend, stats: ImageStats, *, shading: str | None = None
+                 ) -> np.ndarray:
+    """The display image (H, W, 3|4) of a shaded render from its samples' Hits (H*n, W*n) and
+    rays dirs (H*n, W*n, 3): the DE-costly inputs (shadow rays, ao "de") from the backend's
+    kernels, then the shading: numba's shading kernel (:mod:`qjulia.rendering.kernels`) for
+    the numba backend, its numpy twin (:func:`_shade`, composite, display) otherwise.
+    shading: "numba" or "numpy" to choose the shading alone (the equivalence tests)."""
+    hit = hits.hit
+    occ, vis = _surface_inputs(scene, rs, hits, P, R, backend, stats)
+    shading = shading or ("numba" if backend == "numba" else "numpy")
+    if shading == "numba":
+        from . import kernels
+        look = rs.look()
+        Q = kernels.look_vector(rs, look, cam.up, escape_radius=scene.julia.escape_radius, max_iterations=P[20],
+                                R=R, stats=stats, occlusion_given=occ is not None, visibility_given=vis is not None)
+        lights = np.array([[*_unit(li.direction), *li.color] for li in scene.lights], np.float64).reshape(-1, 6)
+        return kernels.shade_display(Q, lights, hits, dirs, None if vis is None else np.stack(vis), occ, rs.ssaa,
+                                     4 if rs.transparent else 3)
+    if vis is None:
+        vis = [np.ones(int(hit.sum())) for _ in scene.lights]
+    img, alpha = _shade(scene, rs, cam, hits, dirs, P, R, backend, stats, occ, vis)
+    return _display(img, alpha, rs, rs.gamma)
+
+
+def _unit(v) -> np.ndarray:
+    """v / |v| as shade.blinn_phong normalises a light direction."""
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v)
+
+
+def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
+    """(ao "de" occlusion (M,) or None, per-light shadow visibility [(M,)] or None (no shadows))
+    at the M hits in row-major order, from the backend's kernels."""
+    hit = hits.hit
+    if (rs.ao != "de" and rs.shadows == "none") or not hit.any():
+        return None, None
+    pos = hits.position[hit]
+    n = hits.normal[hit]
+    occ = None
+    if rs.ao == "de":
+        de, h = _ao_samples(rs, pos, n, P, R, backend)
+        top = None if stats.ao_top is None else np.asarray(stats.ao_top)
+        occ = shade.de_occlusion(de, h, rs.ao_strength, top=top)
+    if rs.shadows == "none":
+        return occ, None
+    eps = stats.shadow_eps
+    start = pos + n * (4.0 * eps)
+    vis = []
+    for light in scene.lights:
+        vis.append(shadow_visibility(start, light.direction, P, R, eps=eps, soft=rs.shadows == "soft",
+                                     softness=rs.shadow_softness, step_scale=0.9, backend=backend))
+    return occ, vis
+
+
 def _ao_samples(rs, pos, n, P, R, backend):
     """DE (M, K) at the ao "de" offsets h (K,) along the normals n (M, 3) of points pos (M, 3)."""
     h = rs.ao_radius * R * np.asarray(shade.AO_OFFSETS)
@@ -332,22 +396,21 @@ def _ao_samples(rs, pos, n, P, R, backend):
     return de.reshape(-1, h.size), h
 
 
-def _occlusion(rs, hits, hit, pos, n, P, R, escape_radius, backend, stats: ImageStats):
+def _occlusion(rs, hits, hit, escape_radius, stats: ImageStats, occ_de):
     if rs.ao == "steps":
         return shade.ambient_occlusion(hits.steps, hit, rs.ao_strength, bounds=stats.ao_bounds)[hit]
     if rs.ao == "trap":
         return 1.0 - min(rs.ao_strength, 1.0) * (1.0 - np.clip(hits.trap[hit] / escape_radius, 0, 1))
     if rs.ao == "de":
-        de, h = _ao_samples(rs, pos, n, P, R, backend)
-        top = None if stats.ao_top is None else np.asarray(stats.ao_top)
-        return shade.de_occlusion(de, h, rs.ao_strength, top=top)
+        return occ_de
     return None
 
 
-def _shade(scene, rs, cam, hits, dirs, P, R, backend, stats: ImageStats) -> tuple[np.ndarray, np.ndarray]:
+def _shade(scene, rs, cam, hits, dirs, P, R, backend, stats: ImageStats, occ_de, vis) -> tuple[np.ndarray, np.ndarray]:
     """(linear colour (S, 3), straight alpha (S,)): the lit surface over the backdrop, with
     fog towards the backdrop and a glow around the silhouette. Alpha is what
-    render.transparent keeps: coverage, less fog, plus glow. stats: the whole image's."""
+    render.transparent keeps: coverage, less fog, plus glow. stats: the whole image's;
+    occ_de, vis: :func:`_surface_inputs` (the numpy twin of the shading kernel)."""
     look = rs.look()
     hit = hits.hit
     bg = shade.background(dirs, cam.up, look.background, look.background_top)
@@ -359,20 +422,10 @@ def _shade(scene, rs, cam, hits, dirs, P, R, backend, stats: ImageStats) -> tupl
     if not hit.any():
         return out, alpha
     n = hits.normal[hit]
-    pos = hits.position[hit]
     view = -dirs[hit]
     albedo = _albedo(rs, look, hits, hit, scene.julia.escape_radius, P[20])
-    occ = _occlusion(rs, hits, hit, pos, n, P, R, scene.julia.escape_radius, backend, stats)
-    eps = stats.shadow_eps
-    lights, vis = [], []
-    for light in scene.lights:
-        lights.append((light.direction, light.color))
-        if rs.shadows == "none":
-            vis.append(np.ones(n.shape[0]))
-        else:
-            start = pos + n * (4.0 * eps)
-            vis.append(shadow_visibility(start, light.direction, P, R, eps=eps, soft=rs.shadows == "soft",
-                                         softness=rs.shadow_softness, step_scale=0.9, backend=backend))
+    occ = _occlusion(rs, hits, hit, scene.julia.escape_radius, stats, occ_de)
+    lights = [(light.direction, light.color) for light in scene.lights]
     m = look.metal
     col = shade.blinn_phong(n, view, albedo, lights, vis, ambient=look.ambient, diffuse=look.diffuse * (1.0 - m),
                             specular=look.specular, shininess=look.shininess, occlusion=occ,

@@ -144,6 +144,46 @@ def test_packet_normals_match_scalar(julia, method):
     assert np.array_equal(np.all(a == 0, axis=1), np.all(b == 0, axis=1))
 
 
+@pytest.mark.parametrize("julia", [BENCH, FOUR_D, ROTATED, DUST], ids=["bench", "4d", "rotated", "dust"])
+def test_hit_surface_is_normals_and_point_values_in_one_pass(julia):
+    """The render's one pass at the hits (hit_surface) gives the normals of normals_analytic bit
+    for bit (the eye-facing fallback where there is no gradient), the escape counts of
+    de_points exactly and their traps to rounding; misses get NaN, 0, 0, 0. And the tracer's
+    numpy twin of the whole step (hit points, point values, normals) agrees."""
+    from qjulia.march.tracer import _surface
+    eye, d = rays(60, 44)
+    T = trace_params(julia, 0.001, 0.0, 1.0, 0.0, 300)
+    P = pack_julia(julia)
+    t, st, _, _ = trace_dirs(eye, d, P, T, backend="numba")
+    hit = st != 0
+    pts = eye + t[:, None] * d
+    pts[np.flatnonzero(hit)[:2]] = 0.0          # q = 0 (slice through 0): no gradient, the normal faces the eye
+    m = t.size
+    nrm, esc, trap = np.empty((m, 3)), np.empty(m, np.int32), np.empty(m)
+    pos = pts.copy()
+    KP.hit_surface(pos, d, st, P, nrm, esc, trap)
+    assert 0.05 < hit.mean() < 0.8
+    assert np.all(np.isnan(pos[~hit])) and np.array_equal(pos[hit], pts[hit])
+    assert not nrm[~hit].any() and not esc[~hit].any() and not trap[~hit].any()
+    want = np.empty((int(hit.sum()), 3))
+    KP.normals_analytic(pts[hit], P, want)
+    bad = ~np.any(want != 0, axis=1)
+    assert bad.sum() >= (0 if julia is ROTATED else 2)       # the rotated slice does not pass through q = 0
+    want[bad] = -d[hit][bad]
+    assert np.array_equal(nrm[hit], want)
+    de, n, tr = np.empty(len(want)), np.empty(len(want), np.int64), np.empty(len(want))
+    KP.de_points(pts[hit], P, de, n, tr)
+    assert np.array_equal(esc[hit], n)
+    assert np.allclose(trap[hit], tr, rtol=1e-12, atol=0)
+    tw = _surface(eye, d, t, hit, P, "analytic", 0.001, 0.0, None, "numpy")
+    assert np.array_equal(np.isnan(tw[0]), ~hit[:, None].repeat(3, 1))
+    good = hit & np.all(tw[0] == pts, axis=1)   # the twin's own points (not the two zeroed above)
+    assert good.sum() == hit.sum() - 2
+    assert np.array_equal(tw[2][good], esc[good])
+    assert np.allclose(tw[1][good], nrm[good], rtol=0, atol=1e-9)
+    assert np.allclose(tw[3][good], trap[good], rtol=1e-12, atol=0)
+
+
 @pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
 def test_packet_point_values_keep_the_fault(mode):
     """The fault seam reaches point batches: NaN / +inf DE inside the slab, untouched outside."""

@@ -1,0 +1,330 @@
+"""The shading kernel: a shaded image's samples lit, composited and put on the display in
+one pass (numba, ``nogil``, rows handed to threads by :func:`qjulia.fractal.packets._run`).
+
+Its numpy twin is the chain the numpy backend runs: :func:`qjulia.rendering.pipeline._shade`
+(the backdrop, glow, albedo and palette, occlusion, Blinn-Phong, reflection, rim light and
+fog of :mod:`qjulia.rendering.shade`), then :func:`~qjulia.rendering.shade.composite` and
+:func:`~qjulia.rendering.shade.to_display`. The kernel does the same operations in the same
+order, per sample; results agree to rounding (numpy's vector cos, exp and pow differ from
+libm's by an ulp or so; the box filter sums the n x n samples in another order):
+``tests/rendering/test_shade_kernel.py``.
+
+Everything that varies by scene, material or option is a value in the arguments (the
+look vector Q, the lights, the mode numbers), never a compile-time constant, so one cached
+build serves every scene. The inputs that cost DE evaluations (shadow visibility, DE
+ambient occlusion) come from the packet kernels, computed before.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import get_num_threads, njit
+
+from ..fractal import packets
+
+__all__ = ["look_vector", "shade_display", "ensure_compiled", "NQ"]
+
+# the look vector Q (float64): colours (RGB triples) and numbers
+_UP, _BG0, _BG1, _GLOWC, _BASE, _SKY = 0, 3, 6, 9, 12, 15   # camera up, backdrop bottom/top, glow colour, ...
+_PAL = 18            # 12 values: the cosine palette's a, b, c, d (RGB each)
+_GLOW = 30           # glow strength (0: none)
+_GLOWTOP = 31        # glow normalisation (the 99th percentile of the missed rays' steps)
+_TRANSP = 32         # 1: the backdrop is alpha
+_PALMODE = 33        # albedo: 0 base colour, 1 orbit trap palette, 2 iteration palette
+_PALMIX = 34
+_ESCR = 35           # the escape radius (trap palette and ao "trap")
+_MAXIT = 36          # max iterations (the iteration palette)
+_AMB, _DIFF, _SPEC, _SHINE, _METAL, _REFL, _RIM = 37, 38, 39, 40, 41, 42, 43   # _DIFF: diffuse * (1 - metal)
+_FOG, _FOGS, _FOGT0 = 44, 45, 46    # fog density (0: none), scale (slice radius), nearest distance
+_GAMMA = 47
+_AOMODE = 48         # 0 none, 1 "steps", 2 "trap", 3 the occlusion array (ao "de")
+_AOS, _AOLO, _AOHI = 49, 50, 51     # min(strength, 1); the step bounds of ao "steps"
+_VIS = 52            # 1: per-light visibility arrays given (shadows), 0: every light visible
+NQ = 53
+
+#: ao modes and albedo modes, as Q holds them
+AO_MODES = {"none": 0, "steps": 1, "trap": 2, "de": 3}
+PALETTE_MODES = {"none": 0, "trap": 1, "iterations": 2}
+
+
+def look_vector(rs, look, cam_up, *, escape_radius: float, max_iterations: float, R: float, stats,
+                occlusion_given: bool, visibility_given: bool) -> np.ndarray:
+    """Q (NQ,) float64 for :func:`shade_display`: render settings rs, material look, camera
+    up (3,), the scene's escape radius and max iterations, the slice radius R (fog scale), the
+    whole image's ImageStats, and which per-hit arrays are given."""
+    Q = np.zeros(NQ)
+    Q[_UP:_UP + 3] = np.asarray(cam_up, np.float64)
+    Q[_BG0:_BG0 + 3] = look.background
+    Q[_BG1:_BG1 + 3] = look.background_top
+    Q[_GLOWC:_GLOWC + 3] = look.glow_color
+    Q[_BASE:_BASE + 3] = look.base_color
+    Q[_SKY:_SKY + 3] = look.sky
+    Q[_PAL:_PAL + 12] = np.asarray(look.palette, np.float64).reshape(12)
+    Q[_GLOW] = rs.glow
+    Q[_GLOWTOP] = stats.glow_top if stats.glow_top is not None else 1.0
+    Q[_TRANSP] = 1.0 if rs.transparent else 0.0
+    Q[_PALMODE] = PALETTE_MODES[rs.palette]
+    Q[_PALMIX] = look.palette_mix
+    Q[_ESCR] = escape_radius
+    Q[_MAXIT] = max_iterations
+    m = look.metal
+    Q[_AMB], Q[_DIFF], Q[_SPEC], Q[_SHINE] = look.ambient, look.diffuse * (1.0 - m), look.specular, look.shininess
+    Q[_METAL], Q[_REFL], Q[_RIM] = m, look.reflect, look.rim
+    Q[_FOG], Q[_FOGS] = rs.fog, R
+    Q[_FOGT0] = stats.fog_t0 if stats.fog_t0 is not None else 0.0
+    Q[_GAMMA] = rs.gamma
+    ao = AO_MODES[rs.ao]
+    if ao == 1 and rs.ao_strength <= 0:   # shade.ambient_occlusion: all ones
+        ao = 0
+    if ao == 3 and not occlusion_given:   # no hit in this image (a tile): nothing reads it
+        ao = 0
+    Q[_AOMODE] = ao
+    Q[_AOS] = min(rs.ao_strength, 1.0)
+    if ao == 1:
+        Q[_AOLO], Q[_AOHI] = stats.ao_bounds
+    Q[_VIS] = 1.0 if visibility_given else 0.0
+    return Q
+
+
+@njit(**packets._OPTS_STRICT)
+def _palette(Q, x, k):
+    """Channel k of the cosine palette at x (shade.palette): (a + b cos(2 pi (c x + d)))^2.2."""
+    if x != x:
+        x = 0.0
+    x = min(max(x, 0.0), 1.0)
+    v = Q[_PAL + k] + Q[_PAL + 3 + k] * math.cos(2.0 * math.pi * (Q[_PAL + 6 + k] * x + Q[_PAL + 9 + k]))
+    return max(v, 0.0) ** 2.2
+
+
+@njit(**packets._OPTS_STRICT)
+def _background(Q, dx, dy, dz, k):
+    """Channel k of the backdrop gradient (shade.background) along (dx, dy, dz)."""
+    e = 0.5 * (1.0 + (dx * Q[_UP] + dy * Q[_UP + 1] + dz * Q[_UP + 2]))
+    e = min(max(e, 0.0), 1.0)
+    return (1.0 - e) * Q[_BG0 + k] + e * Q[_BG1 + k]
+
+
+@njit(**packets._OPTS_STRICT)
+def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, dy, dz, col):
+    """The lit colour (linear RGB) of hit number h into col (3,) (pipeline._shade's surface)."""
+    vx = -dx
+    vy = -dy
+    vz = -dz
+    # albedo
+    pm = Q[_PALMODE]
+    alb0 = Q[_BASE]
+    alb1 = Q[_BASE + 1]
+    alb2 = Q[_BASE + 2]
+    if pm == 1.0:
+        x = math.sqrt(trap / max(Q[_ESCR], 1e-9))
+        mix = Q[_PALMIX]
+        alb0 = (1.0 - mix) * alb0 + mix * _palette(Q, x, 0)
+        alb1 = (1.0 - mix) * alb1 + mix * _palette(Q, x, 1)
+        alb2 = (1.0 - mix) * alb2 + mix * _palette(Q, x, 2)
+    elif pm == 2.0:
+        x = escape / max(float(int(Q[_MAXIT])), 1.0)
+        alb0 = _palette(Q, x, 0)
+        alb1 = _palette(Q, x, 1)
+        alb2 = _palette(Q, x, 2)
+    # occlusion
+    am = Q[_AOMODE]
+    ao = 1.0
+    if am == 1.0:
+        lo = Q[_AOLO]
+        x = (steps - lo) / max(Q[_AOHI] - lo, 1.0)
+        ao = 1.0 - Q[_AOS] * min(max(x, 0.0), 1.0)
+    elif am == 2.0:
+        ao = 1.0 - Q[_AOS] * (1.0 - min(max(trap / Q[_ESCR], 0.0), 1.0))
+    elif am == 3.0:
+        ao = occ[h]
+    m = Q[_METAL]
+    sc0 = (1.0 - m) + m * alb0
+    sc1 = (1.0 - m) + m * alb1
+    sc2 = (1.0 - m) + m * alb2
+    amb = Q[_AMB]
+    c0 = alb0 * amb * ao
+    c1 = alb1 * amb * ao
+    c2 = alb2 * amb * ao
+    diffuse = Q[_DIFF]
+    specular = Q[_SPEC]
+    shine = Q[_SHINE]
+    for li in range(lights.shape[0]):
+        lx = lights[li, 0]
+        ly = lights[li, 1]
+        lz = lights[li, 2]
+        ndl = nx * lx + ny * ly + nz * lz
+        diff = max(ndl, 0.0)
+        hx = vx + lx
+        hy = vy + ly
+        hz = vz + lz
+        hn = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
+        hx /= hn
+        hy /= hn
+        hz /= hn
+        ndh = max(nx * hx + ny * hy + nz * hz, 0.0)
+        spec = ndh ** shine if ndl > 0 else 0.0
+        v = vis[li, h] if Q[_VIS] != 0.0 else 1.0
+        c0 += v * lights[li, 3] * (alb0 * diffuse * diff + specular * sc0 * spec)
+        c1 += v * lights[li, 4] * (alb1 * diffuse * diff + specular * sc1 * spec)
+        c2 += v * lights[li, 5] * (alb2 * diffuse * diff + specular * sc2 * spec)
+    ndv = nx * vx + ny * vy + nz * vz
+    refl = Q[_REFL]
+    if refl > 0:   # shade.reflection: the backdrop seen in the mirror direction
+        t2 = 2.0 * ndv
+        rx = t2 * nx - vx
+        ry = t2 * ny - vy
+        rz = t2 * nz - vz
+        ru = rx * Q[_UP] + ry * Q[_UP + 1] + rz * Q[_UP + 2]
+        e = min(max(ru, -1.0), 1.0)
+        e2 = min(max(e, 0.0), 1.0) ** 2
+        g0 = _background(Q, rx, ry, rz, 0)
+        g1 = _background(Q, rx, ry, rz, 1)
+        g2 = _background(Q, rx, ry, rz, 2)
+        c0 += refl * sc0 * (g0 + e2 * (Q[_SKY] - g0)) * ao
+        c1 += refl * sc1 * (g1 + e2 * (Q[_SKY + 1] - g1)) * ao
+        c2 += refl * sc2 * (g2 + e2 * (Q[_SKY + 2] - g2)) * ao
+    rim = Q[_RIM]
+    if rim > 0:    # shade.rim_light
+        w = rim * (1.0 - min(max(ndv, 0.0), 1.0)) ** 3
+        c0 += w * Q[_BG1] * ao
+        c1 += w * Q[_BG1 + 1] * ao
+        c2 += w * Q[_BG1 + 2] * ao
+    col[0] = c0
+    col[1] = c1
+    col[2] = c2
+    fog = 0.0
+    if Q[_FOG] > 0:
+        fog = 1.0 - math.exp(-Q[_FOG] * max(t - Q[_FOGT0], 0.0) / Q[_FOGS])
+    return fog
+
+
+@njit(**packets._OPTS_STRICT)
+def _display(x, gamma):
+    """shade.to_display of one value: NaN to 0, +inf to 1, clamp to [0, 1], x^(1/gamma)."""
+    if x != x:
+        x = 0.0
+    x = min(max(x, 0.0), 1.0)
+    return x ** (1.0 / gamma)
+
+
+@njit(nogil=True, **packets._OPTS_STRICT)
+def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs, hidx, vis, occ, n, out):
+    """Rows tk, tk + ntasks, ... of the display image out (H, W, C)."""
+    H = out.shape[0]
+    Wd = out.shape[1]
+    transp = Q[_TRANSP] != 0.0
+    glow = Q[_GLOW]
+    gtop = Q[_GLOWTOP]
+    gamma = Q[_GAMMA]
+    nn = float(n * n)
+    col = np.empty(3)
+    for y in range(tk, H, ntasks):
+        for x in range(Wd):
+            p0 = 0.0
+            p1 = 0.0
+            p2 = 0.0
+            pa = 0.0
+            for i in range(n):
+                r = y * n + i
+                for j in range(n):
+                    c = x * n + j
+                    dx = dirs[r, c, 0]
+                    dy = dirs[r, c, 1]
+                    dz = dirs[r, c, 2]
+                    b0 = _background(Q, dx, dy, dz, 0)
+                    b1 = _background(Q, dx, dy, dz, 1)
+                    b2 = _background(Q, dx, dy, dz, 2)
+                    if hit[r, c]:
+                        fog = _hit_colour(Q, lights, vis, occ, hidx[r, c], steps[r, c], trap[r, c], escape[r, c],
+                                          t[r, c], normal[r, c, 0], normal[r, c, 1], normal[r, c, 2], dx, dy, dz, col)
+                        if transp:
+                            s0 = col[0]
+                            s1 = col[1]
+                            s2 = col[2]
+                            a = 1.0 - fog
+                        else:
+                            s0 = (1.0 - fog) * col[0] + fog * b0
+                            s1 = (1.0 - fog) * col[1] + fog * b1
+                            s2 = (1.0 - fog) * col[2] + fog * b2
+                            a = 1.0
+                    else:
+                        halo = 0.0
+                        if glow > 0:   # shade.glow (a ray never marched has steps 0: no halo)
+                            g = min(max(steps[r, c] / gtop, 0.0), 1.0)
+                            halo = glow * (g * g)
+                        if transp:
+                            s0 = Q[_GLOWC]
+                            s1 = Q[_GLOWC + 1]
+                            s2 = Q[_GLOWC + 2]
+                            a = min(max(halo, 0.0), 1.0)
+                        else:
+                            s0 = b0 + halo * Q[_GLOWC]
+                            s1 = b1 + halo * Q[_GLOWC + 1]
+                            s2 = b2 + halo * Q[_GLOWC + 2]
+                            a = 1.0
+                    p0 += s0 * a
+                    p1 += s1 * a
+                    p2 += s2 * a
+                    pa += a
+            ad = pa / nn
+            if ad > 0:
+                d = max(ad, 1e-300)
+                v0 = (p0 / nn) / d
+                v1 = (p1 / nn) / d
+                v2 = (p2 / nn) / d
+            else:
+                v0 = 0.0
+                v1 = 0.0
+                v2 = 0.0
+            out[y, x, 0] = _display(v0, gamma)
+            out[y, x, 1] = _display(v1, gamma)
+            out[y, x, 2] = _display(v2, gamma)
+            if transp:
+                out[y, x, 3] = ad
+
+
+def _prime() -> None:
+    """One 1 x 1 image of no hits, argument types as in production (numba loads or compiles)."""
+    Q = np.zeros(NQ)
+    Q[_GAMMA] = 1.0
+    _shade_rows(0, 1, Q, np.zeros((1, 6)), np.zeros((1, 1), np.bool_), np.zeros((1, 1)), np.zeros((1, 1), np.int32),
+                np.zeros((1, 1)), np.zeros((1, 1), np.int32), np.zeros((1, 1, 3)), np.ones((1, 1, 3)),
+                np.zeros((1, 1), np.int64), np.ones((1, 1)), np.ones(1), 1, np.zeros((1, 1, 3)))
+
+
+packets.register_kernel("shade", _prime)
+
+
+def ensure_compiled() -> float:
+    """Load (or compile, the first run) the shading kernel; see packets.ensure_compiled."""
+    return packets.ensure_compiled(("shade",))
+
+
+def shade_display(Q: np.ndarray, lights: np.ndarray, hits, dirs: np.ndarray, vis: np.ndarray | None,
+                  occ: np.ndarray | None, ssaa: int, channels: int) -> np.ndarray:
+    """The display image (H, W, channels) float64 in [0, 1] of a shaded render: its samples
+    (hits: Hits of shape (H*ssaa, W*ssaa); dirs (H*ssaa, W*ssaa, 3) their unit rays) lit,
+    fogged, composited over the backdrop (or over alpha, channels 4: straight alpha in the 4th
+    channel), box-filtered to pixels and gamma-encoded.
+
+    Q: :func:`look_vector`; lights (L, 6) float64: unit direction towards the light and colour;
+    vis (L, M) float64: each light's visibility at the M hits in row-major order (None: all
+    visible); occ (M,) float64: the occlusion factor of ao "de" (None otherwise)."""
+    ensure_compiled()
+    hit = np.ascontiguousarray(hits.hit, np.bool_)
+    hn, wn = hit.shape
+    n = int(ssaa)
+    out = np.empty((hn // n, wn // n, channels))
+    hidx = np.cumsum(hit.reshape(-1), dtype=np.int64).reshape(hit.shape) - 1
+    vis_a = np.ones((1, 1)) if vis is None else np.ascontiguousarray(vis, np.float64).reshape(len(lights), -1)
+    occ_a = np.ones(1) if occ is None else np.ascontiguousarray(occ, np.float64)
+    args = (Q, np.ascontiguousarray(lights, np.float64).reshape(-1, 6), hit,
+            np.ascontiguousarray(hits.t, np.float64), np.ascontiguousarray(hits.steps, np.int32),
+            np.ascontiguousarray(hits.trap, np.float64), np.ascontiguousarray(hits.escape, np.int32),
+            np.ascontiguousarray(hits.normal, np.float64), np.ascontiguousarray(dirs, np.float64), hidx, vis_a, occ_a,
+            n, out)
+    if out.shape[0]:
+        nt = max(1, min(out.shape[0], 4 * get_num_threads()))
+        packets._run(_shade_rows, nt, nt, *args)
+    return out

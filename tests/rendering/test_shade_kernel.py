@@ -1,0 +1,70 @@
+"""The shading kernel (qjulia.rendering.kernels) against its numpy twin (pipeline._shade,
+composite, to_display) on the same traced samples, over the options that change the shading:
+materials (metal, reflection, rim), palettes, every ao mode, hard and soft shadows, fog, glow,
+a transparent backdrop and supersampling. The two agree to rounding (numpy's vector cos,
+exp and pow against libm's, the box filter's summation order)."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from qjulia import Scene
+from qjulia.march.camera import PinholeCamera
+from qjulia.march.tracer import step_policy, trace
+from qjulia.rendering import pipeline
+from qjulia.scene import RenderSettings
+
+from conftest import EXAMPLES
+
+SIZE = 36
+
+CASES = {
+    "classic": dict(),
+    "gold-iterations-trap-hard": dict(material="gold", palette="iterations", ao="trap", shadows="hard"),
+    "porcelain-de-soft-ssaa2": dict(material="porcelain", ao="de", shadows="soft", ssaa=2),
+    "jade-none-fog-glow": dict(material="jade", palette="none", ao="none", fog=0.8, glow=0.6),
+    "transparent-glow-steps-ssaa3": dict(transparent=True, glow=0.5, fog=0.3, ao="steps", ssaa=3),
+    "candy-gamma-no-ao-strength": dict(material="candy", gamma=1.8, ao="steps", ao_strength=0.0, base_color=(1, 0, 0)),
+}
+
+
+def samples(**kw):
+    """(scene, settings, camera, hits, dirs, P, R, stats) of the classic scene at SIZE^2."""
+    s = Scene.from_toml(EXAMPLES / "classic.toml")
+    rs = RenderSettings(width=SIZE, height=SIZE, **{"shadows": "none", **kw})
+    s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, distance=4.2), render=rs)
+    rs, _ = step_policy(s.julia, rs)
+    cam = PinholeCamera.from_spec(s.camera, rs.width, rs.height)
+    dirs = cam.rays(rs.ssaa)
+    hits, P = trace(cam, s.julia, rs, ssaa=rs.ssaa, iterations=s.julia.iterations, dirs=dirs)
+    stats = pipeline._stats_of(s, rs, cam, hits, P, s.julia.iterations, 1, "numba")
+    return s, rs, cam, hits, dirs, P, s.julia.slice_radius, stats
+
+
+@pytest.mark.parametrize("kw", CASES.values(), ids=CASES.keys())
+def test_shading_kernel_matches_its_numpy_twin(kw):
+    s, rs, cam, hits, dirs, P, R, stats = samples(**kw)
+    assert 0.2 < hits.hit.mean() < 0.9
+    a = pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats, shading="numba")
+    b = pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats, shading="numpy")
+    assert a.shape == b.shape == (SIZE, SIZE, 4 if rs.transparent else 3)
+    assert np.all(np.isfinite(a)) and a.min() >= 0 and a.max() <= 1
+    assert np.max(np.abs(a - b)) < 1e-12
+    assert np.ptp(a[..., :3]) > 0.2          # an image, not a flat field
+
+
+def test_every_input_moves_the_kernels_image():
+    """Each look value the kernel reads changes its image (none is ignored): the colours,
+    coefficients and options of the twin's inputs, one at a time."""
+    s, rs, cam, hits, dirs, P, R, stats = samples(material="gold", glow=0.4, fog=0.4, ao="trap")
+    base = pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats)
+    changes = dict(material="jade", palette="iterations", ao="steps", fog=1.5, glow=0.9, gamma=1.6,
+                   ambient=0.6, diffuse=0.2, specular=0.1, shininess=5.0, background=(0.5, 0.0, 0.0),
+                   background_top=(0.0, 0.5, 0.0), base_color=(0.0, 0.0, 1.0), ao_strength=0.1)
+    for key, val in changes.items():
+        rs2 = dataclasses.replace(rs, **{key: val})
+        st2 = pipeline._stats_of(s, rs2, cam, hits, P, s.julia.iterations, 1, "numba")
+        img = pipeline.shaded_image(s, rs2, cam, hits, dirs, P, R, "numba", st2)
+        twin = pipeline.shaded_image(s, rs2, cam, hits, dirs, P, R, "numba", st2, shading="numpy")
+        assert np.abs(img - base).max() > 1e-3, key
+        assert np.max(np.abs(img - twin)) < 1e-12, key
