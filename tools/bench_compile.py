@@ -34,6 +34,7 @@ sys.path.insert(0, sys.argv[1])
 from qjulia.fractal.simd import prefer_512_bit
 prefer_512_bit()
 from qjulia.fractal import packets
+from qjulia.rendering import kernels   # registers the shading kernel ("shade")
 packets._numba_ready()
 kind = sys.argv[2]
 t0 = time.perf_counter()
@@ -70,7 +71,8 @@ def command_cpu(cache: str, argv: list[str], cwd: str) -> tuple[float, float]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     from qjulia.fractal.packets import KERNELS
-    ap.add_argument("--kinds", nargs="+", default=list(KERNELS), choices=KERNELS)
+    kinds = list(KERNELS) + ["shade"]      # the packet kernels and the shading kernel (qjulia.rendering.kernels)
+    ap.add_argument("--kinds", nargs="+", default=kinds, choices=kinds)
     ap.add_argument("--commands", action="store_true", help="also time the first CLI commands on one fresh cache")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as base:

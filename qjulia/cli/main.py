@@ -125,9 +125,11 @@ def _interrupted(written) -> str:
 def main(argv=None) -> int:
     from ..io.files import InputError, InterruptedAfterCommit, OutputError
     from ..io.interrupt import catch_sigint, check
-    if argv is None:  # the qjulia command owns its process: 512-bit vectors where the CPU has them
+    if argv is None:  # the qjulia command owns its process: 512-bit vectors where the CPU has them,
+        from ..fractal.numba_start import skip_optional_dependencies   # numba without scipy.linalg, cffi
         from ..fractal.simd import prefer_512_bit
         prefer_512_bit()
+        skip_optional_dependencies()
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     # SIGINT recorded, and raised only where Python can carry it (qjulia.io.interrupt)
     with _log_to_stderr() as held, catch_sigint() as sigint:

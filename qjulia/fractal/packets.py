@@ -80,6 +80,7 @@ from numba.extending import intrinsic
 from ..io.progress import Reporter, compile_tally, watch_compiles
 from .grid_kernels import jump_target
 from .kernels import sphere_interval
+from .numba_start import target_start
 from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
 
 __all__ = ["W", "K", "THRESH", "plog", "task_layout", "ensure_compiled", "register_kernel", "KERNELS", "trace_rays",
@@ -1534,7 +1535,8 @@ def ensure_compiled(kinds) -> float:
         if not todo:
             return 0.0
         t0 = time.perf_counter()
-        _numba_ready()  # numba's own first-use setup (~0.4 s, cached or not) is not a compile
+        with target_start():   # without the optional dependencies no kernel uses, where the command asks
+            _numba_ready()     # numba's own first-use setup (~0.4 s, cached or not) is not a compile
         tally = compile_tally()
         k0 = tally.kernels
         with watch_compiles(_Announce()):

@@ -14,9 +14,9 @@ point values, normals and shadow rays); all implement the same policy:
   are hits, never misses;
 * after max_steps inside the ball the ray is EXHAUSTED and counted as a hit.
 
-The numba kernels are imported only when a numba backend runs; with
-``backend="numpy"`` every function here runs its numpy twin, so the numpy
-backend never imports numba.
+The numba kernels are imported only when a numba backend runs, the numpy twins
+only when the numpy backend does; with ``backend="numpy"`` every function here runs
+its numpy twin, so the numpy backend never imports numba.
 
 Kernels are loaded from numba's cache (or compiled, the first run) on first
 use; :func:`prepare` does it ahead of a render and announces a compile on the
@@ -30,7 +30,6 @@ from typing import Callable
 
 import numpy as np
 
-from ..fractal import reference as ref
 from ..fractal.classify import is_dust
 from ..fractal.params import MISS, pack_julia, trace_params
 from ..scene import Julia, RenderSettings
@@ -108,7 +107,12 @@ def _trace_outputs(m: int):
     return np.empty(m), np.empty(m, np.uint8), np.empty(m, np.int32), np.empty(m, np.int64)
 
 
-_TRACERS = {"numba": _trace_packets, "scalar": _trace_scalar, "numpy": ref.trace_rays}
+def _trace_numpy(eye, dirs, P, T):
+    from ..fractal import reference as ref
+    return ref.trace_rays(eye, dirs, P, T)
+
+
+_TRACERS = {"numba": _trace_packets, "scalar": _trace_scalar, "numpy": _trace_numpy}
 
 
 def _check_backend(backend: str) -> None:
@@ -154,6 +158,7 @@ def surface_normals(points: np.ndarray, P: np.ndarray, *, method: str = "analyti
     _check_backend(backend)
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     if backend == "numpy":
+        from ..fractal import reference as ref
         return ref.normals(pts, P, float(h), method == "central")
     out = np.zeros_like(pts)
     if not pts.shape[0]:
@@ -181,6 +186,7 @@ def point_values(points: np.ndarray, P: np.ndarray, *, backend: str = "numba"):
     _check_backend(backend)
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     if backend == "numpy":
+        from ..fractal import reference as ref
         return ref.de_points(pts, P)
     if backend == "numba":
         from ..fractal import packets as K
@@ -205,6 +211,7 @@ def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, 
     ld = np.asarray(light_dir, dtype=np.float64)
     ld = ld / np.linalg.norm(ld)
     if backend == "numpy":
+        from ..fractal import reference as ref
         return ref.shadow_rays(pts, ld, P, float(R), float(eps), float(softness), bool(soft),
                                float(step_scale), int(max_steps))
     if backend == "numba":
@@ -259,7 +266,7 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
         nrm, esc, trap = np.empty((m, 3)), np.empty(m, np.int32), np.empty(m)
         packets.hit_surface(pos, d2, status, P, nrm, esc, trap)
     else:
-        pos, nrm, esc, trap = _surface(camera.position, d2, t, hit, P, settings.normals, e0, e1, normal_h, backend)
+        pos, nrm, esc, trap = _surface(camera.position, d2, t, hit, P, settings, e0, e1, normal_h, backend)
     hits = Hits(hit=hit.reshape(shape), t=t.reshape(shape), status=status.reshape(shape),
                 steps=steps.reshape(shape), iterations=iters.reshape(shape),
                 escape=esc.reshape(shape), trap=trap.reshape(shape),
@@ -267,7 +274,7 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
     return hits, P
 
 
-def _surface(eye, d2, t, hit, P, method, e0, e1, normal_h, backend):
+def _surface(eye, d2, t, hit, P, settings, e0, e1, normal_h, backend):
     """(hit points (M, 3) NaN at misses, unit normals (M, 3) 0 at misses, escape counts (M,)
     int32, orbit traps (M,)) of the M rays d2 from eye with trace results t, hit: the twin of
     the packet kernel :func:`qjulia.fractal.packets.hit_surface` (and the central-difference
@@ -285,7 +292,7 @@ def _surface(eye, d2, t, hit, P, method, e0, e1, normal_h, backend):
     nrm = np.zeros((t.size, 3))
     if hi.size:
         h = 0.5 * max(float(np.median(e0 + e1 * t[hi])), 1e-7) if normal_h is None else float(normal_h)
-        n = surface_normals(pos[hi], P, method=method, h=h, backend=backend)
+        n = surface_normals(pos[hi], P, method=settings.normals, h=h, backend=backend)
         bad = ~np.any(n != 0, axis=1)
         n[bad] = -d2[hi][bad]  # no gradient (interior start, critical point): face the eye
         nrm[hi] = n

@@ -1,12 +1,25 @@
-"""Image output: PNG encoding (8-bit through Pillow, 16-bit and streamed rows through pypng)
-and the raw-buffer .npz.
+"""Image output: PNG encoding (8-bit by :func:`encode_png`'s own writer, 16-bit and streamed
+rows through pypng) and the raw-buffer .npz.
 
 Encoders are pure (array -> bytes, deterministic: the same array gives the same
-bytes, run after run); writing goes through :func:`qjulia.io.files.write_atomic`.
+bytes, run after run, whatever the thread count); writing goes through
+:func:`qjulia.io.files.write_atomic`.
+
+The 8-bit writer: every row filtered with PNG's "Up" filter (the difference to the row
+above; on rendered images as small as Pillow's adaptive choice per row, for a fraction of
+its time), compressed at zlib level 6 in blocks of rows, each a raw deflate stream primed
+with the previous block's last 32 KiB (pigz's scheme: the same size as one stream) and
+flushed to a byte boundary, so the blocks compress on threads (zlib releases the GIL) and
+concatenate into one zlib stream. Measured on a 1024^2 render (loaded 2-core host, CPU-s):
+Pillow 0.20 s, 820 kB; this writer 0.16 s, 819 kB, on two threads about half that in wall
+time; and no Pillow import (about 0.05 s) on the command's path.
 """
 from __future__ import annotations
 
 import io
+import struct
+import threading
+import zlib
 from pathlib import Path
 from typing import Iterable
 
@@ -43,15 +56,55 @@ def encode_png(img: np.ndarray, bit_depth: int = 8) -> bytes:
     """
     px = quantize(img, bit_depth)
     h, w, c = px.shape
-    bio = io.BytesIO()
     if bit_depth == 8:
-        from PIL import Image
-        Image.fromarray(px[..., 0] if c == 1 else px, mode=_MODES[c]).save(bio, format="PNG", compress_level=6)
-    else:  # Pillow cannot write 16-bit RGB(A)
-        import png
-        writer = png.Writer(w, h, greyscale=c == 1, alpha=c == 4, bitdepth=16, compression=6)
-        writer.write_array(bio, px.reshape(-1))
+        return _png8(px)
+    bio = io.BytesIO()   # 16 bits: pypng
+    import png
+    writer = png.Writer(w, h, greyscale=c == 1, alpha=c == 4, bitdepth=16, compression=6)
+    writer.write_array(bio, px.reshape(-1))
     return bio.getvalue()
+
+
+#: rows of the 8-bit writer's compression blocks: about this many bytes each
+_BLOCK_BYTES = 1 << 20
+_COLOR_TYPE = {1: 0, 3: 2, 4: 6}   # grey, RGB, RGBA
+
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+
+def _png8(px: np.ndarray) -> bytes:
+    """PNG bytes of (H, W, C) uint8 pixels (C 1, 3 or 4), see the module docs."""
+    h, w, c = px.shape
+    rows = px.reshape(h, w * c)
+    raw = np.empty((h, w * c + 1), np.uint8)
+    raw[:, 0] = 2                               # filter type 2, "Up"
+    raw[0, 1:] = rows[0]
+    np.subtract(rows[1:], rows[:-1], out=raw[1:, 1:])   # modulo 256, as the filter is defined
+    data = raw.reshape(-1)
+    step = max(1, _BLOCK_BYTES // raw.shape[1]) * raw.shape[1]
+    starts = list(range(0, data.size, step))
+    parts: list = [None] * len(starts)
+
+    def deflate(k: int) -> None:
+        a = starts[k]
+        z = zlib.compressobj(6, zlib.DEFLATED, -15, 9, zlib.Z_DEFAULT_STRATEGY,
+                             *((bytes(data[max(0, a - 32768):a]),) if a else ()))
+        block = z.compress(data[a:a + step])
+        parts[k] = block + z.flush(zlib.Z_FINISH if k == len(starts) - 1 else zlib.Z_SYNC_FLUSH)
+
+    threads = [threading.Thread(target=deflate, args=(k,)) for k in range(1, len(starts))]
+    for t in threads:
+        t.start()
+    deflate(0)
+    for t in threads:
+        t.join()
+    if any(p is None for p in parts):
+        raise RuntimeError("PNG compression failed")
+    stream = b"\x78\x9c" + b"".join(parts) + struct.pack(">I", zlib.adler32(data))
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, _COLOR_TYPE[c], 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", stream) + _chunk(b"IEND", b"")
 
 
 def encode_png_rows(bands: Iterable[np.ndarray], width: int, height: int, channels: int,

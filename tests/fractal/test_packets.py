@@ -175,7 +175,7 @@ def test_hit_surface_is_normals_and_point_values_in_one_pass(julia):
     KP.de_points(pts[hit], P, de, n, tr)
     assert np.array_equal(esc[hit], n)
     assert np.allclose(trap[hit], tr, rtol=1e-12, atol=0)
-    tw = _surface(eye, d, t, hit, P, "analytic", 0.001, 0.0, None, "numpy")
+    tw = _surface(eye, d, t, hit, P, RenderSettings(), 0.001, 0.0, None, "numpy")
     assert np.array_equal(np.isnan(tw[0]), ~hit[:, None].repeat(3, 1))
     good = hit & np.all(tw[0] == pts, axis=1)   # the twin's own points (not the two zeroed above)
     assert good.sum() == hit.sum() - 2

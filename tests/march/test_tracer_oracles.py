@@ -49,11 +49,13 @@ def test_sparse_field_non_finite_is_inside(mode, backend):
     assert np.all(sf.values[sel] < 0)
 
 
-def test_hits_without_a_gradient_face_the_eye():
+@pytest.mark.parametrize("backend", ["numba", "scalar", "numpy"])
+def test_hits_without_a_gradient_face_the_eye(backend):
     """An eye inside the c = 0 ball: every ray hits at t = 0, where |q_n| -> 0 has no usable
-    gradient, so the normal is the reversed ray direction (facing the eye)."""
+    gradient, so the normal is the reversed ray direction (facing the eye): in the packet
+    kernel of the hits (numba) and in the tracer's own fallback (the others)."""
     j = Julia(c=(0, 0, 0, 0), iterations=10)
     cam = PinholeCamera.look_at((0, 0, 0.2), (0, 1, 0.2), (0, 0, 1), 40, 8, 8)
-    hits, _ = trace(cam, j, RenderSettings())
+    hits, _ = trace(cam, j, RenderSettings(), backend=backend)
     assert hits.hit.all() and np.all(hits.t == 0)
     assert np.allclose(hits.normal, -cam.rays(), atol=1e-12)
