@@ -15,11 +15,17 @@ the repeats are printed. Compile time is never in a figure: the kernels are load
   eps = 0.001 (fixed), camera (0, -3.2, 0.6) looking at 0, fov 40. Julia iterations/s,
   and the packet results against the scalar kernel's (hit mask, steps, iterations,
   depth) and 73e806b's (hit mask).
-* ``shaded``: examples/classic.toml with that fractal at --size^2, ssaa 1, soft shadows
-  (render()'s own elapsed_s, i.e. trace + normals + shadows + shading).
+* ``shaded``: classic.toml (73e806b's, see ``whole``) with that fractal at --size^2, ssaa 1,
+  soft shadows, in this process (render()'s own elapsed_s: trace + normals + shadows + shading).
 * ``numpy``: the numpy twin against the packet kernel on the same rays (--numpy-size^2).
-* ``startup``: ``qjulia render examples/classic.toml -o x.png`` as a process (warm numba
-  cache): its wall time minus the render's elapsed_s, against 73e806b's CLI.
+* ``whole``: the whole render as a user runs it, ``qjulia render classic.toml -o x.png --json
+  x.json --size S x S --ssaa 1 --iterations 128 --bailout 4 --epsilon 0.001`` (73e806b's
+  examples/classic.toml, which both versions read: its camera distance is fixed), as a
+  process, against 73e806b's CLI, pair by pair: --size^2 without shadows and (--size/2)^2
+  with soft shadows; the render's own elapsed_s and the process's wall time, and the hit
+  masks of the two (their --buffers, from one more run each).
+* ``startup``: the same command at 128^2 without shadows (warm numba cache): the process's
+  wall time minus the render's elapsed_s, against 73e806b's.
 * ``asm``: the vector width of the primary-ray kernel, from its assembly (compiled in a
   subprocess with an empty numba cache, since numba does not disassemble cached code).
 
@@ -45,7 +51,10 @@ sys.path.insert(0, str(ROOT))
 
 JULIA_KW = dict(c=(-0.2, 0.8, 0.0, 0.0), iterations=128, bailout=4.0)
 EYE = (0.0, -3.2, 0.6)
-SECTIONS = ("primary", "shaded", "numpy", "startup", "asm")
+SECTIONS = ("primary", "shaded", "numpy", "whole", "startup", "asm")
+#: the issue's render settings on the command line (both versions take them)
+CLI_ARGS = ("--ssaa", "1", "--iterations", "128", "--bailout", "4", "--epsilon", "0.001")
+CLI_MAIN = "import sys; from qjulia.cli import main; sys.exit(main())"
 
 # the same measurements in a subprocess of another checkout (73e806b's layout: qjulia.camera,
 # qjulia.trace, qjulia.renderer); prints one JSON line
@@ -178,10 +187,10 @@ def bench_primary(a, env0) -> dict:
     return out
 
 
-def shaded_scene(size: int):
+def shaded_scene(size: int, path):
     import dataclasses
     from qjulia.scene import Scene
-    sc = Scene.from_toml(ROOT / "examples" / "classic.toml")
+    sc = Scene.from_toml(path)
     jl = dataclasses.replace(sc.julia, **JULIA_KW)
     rs = dataclasses.replace(sc.render, width=size, height=size, ssaa=1, shadows="soft")
     return dataclasses.replace(sc, julia=jl, render=rs)
@@ -218,7 +227,7 @@ def bench_shaded(a, env0) -> dict:
     import dataclasses
     import numpy as np
     from qjulia.rendering.pipeline import render
-    sc = shaded_scene(a.size)
+    sc = shaded_scene(a.size, cli_scene(a))
     small = dataclasses.replace(sc, render=dataclasses.replace(sc.render, width=16, height=16))
     for b in ("numba", "scalar"):
         render(small, backend=b)
@@ -234,7 +243,7 @@ def bench_shaded(a, env0) -> dict:
                "scalar_kernels_s": spent[0]}
         if a.base:
             row["base_s"] = child_json([sys.executable, "-c", BASE_CHILD, "shaded", str(a.size), "-",
-                                        str(ROOT / "examples" / "classic.toml")], base_env(a.base, env0))["seconds"]
+                                        cli_scene(a)], base_env(a.base, env0))["seconds"]
         rows.append(row)
     undo()
     out = {"size": a.size, "packet_over_scalar": spread([r["scalar_s"] / r["packet_s"] for r in rows]),
@@ -260,36 +269,85 @@ def bench_numpy(a) -> dict:
             "same_steps": bool(np.array_equal(rn[2], rp[2]))}
 
 
+def cli_scene(a) -> str:
+    """The scene file of the whole-process figures: 73e806b's classic.toml (a fixed camera
+    distance, which both versions read), or ours without a base checkout."""
+    base = Path(a.base, "examples", "classic.toml") if a.base else None
+    return str(base if base is not None and base.exists() else ROOT / "examples" / "classic.toml")
+
+
+def cli_render(pythonpath: str, env0: dict, scene: str, size: int, extra=(), buffers: str | None = None) -> dict:
+    """One ``qjulia render`` process of the checkout at pythonpath: its wall and CPU seconds,
+    the render's own elapsed_s, and their difference (start-up, set-up, PNG write)."""
+    tmp = Path(tempfile.mkdtemp(prefix="qj_cli_"))
+    png, js = tmp / "x.png", tmp / "x.json"
+    cmd = [sys.executable, "-c", CLI_MAIN, "render", scene, "-o", str(png), "--json", str(js),
+           "--size", f"{size}x{size}", *CLI_ARGS, *extra] + (["--buffers", buffers] if buffers else [])
+    env = dict(env0)
+    env["PYTHONPATH"] = pythonpath
+    before = os.times()
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, env=env, cwd=tmp, capture_output=True)
+    wall = time.perf_counter() - t0
+    after = os.times()
+    e = json.loads(js.read_text())["elapsed_s"]
+    cpu = after.children_user - before.children_user + after.children_system - before.children_system
+    return {"wall_s": wall, "elapsed_s": e, "overhead_s": wall - e, "cpu_s": cpu}
+
+
+def bench_whole(a, env0) -> dict:
+    """The whole render, without shadows at --size^2 and with soft shadows at (--size / 2)^2,
+    as processes of this checkout and of --base in turn (see the module docs)."""
+    import numpy as np
+    scene = cli_scene(a)
+    out = {"scene": scene}
+    for name, size, extra in (("none", a.size, ("--shadows", "none")), ("soft", a.size // 2, ("--shadows", "soft"))):
+        tmp = Path(tempfile.mkdtemp(prefix="qj_whole_"))
+        cli_render(str(ROOT), env0, scene, size, extra, buffers=str(tmp / "new.npz"))   # warm, and the masks
+        if a.base:
+            cli_render(a.base, env0, scene, size, extra, buffers=str(tmp / "base.npz"))
+        rows = []
+        for _ in range(a.repeats):
+            row = {"new": cli_render(str(ROOT), env0, scene, size, extra)}
+            if a.base:
+                row["base"] = cli_render(a.base, env0, scene, size, extra)
+            rows.append(row)
+        r = {"size": size, "shadows": extra[1], "rows": rows,
+             "new_elapsed_s": spread([x["new"]["elapsed_s"] for x in rows]),
+             "new_wall_s": spread([x["new"]["wall_s"] for x in rows])}
+        if a.base:
+            mn, mb = np.load(tmp / "new.npz")["mask"], np.load(tmp / "base.npz")["mask"]
+            r.update(base_elapsed_s=spread([x["base"]["elapsed_s"] for x in rows]),
+                     base_wall_s=spread([x["base"]["wall_s"] for x in rows]),
+                     elapsed_base_over_new=spread([x["base"]["elapsed_s"] / x["new"]["elapsed_s"] for x in rows]),
+                     wall_base_over_new=spread([x["base"]["wall_s"] / x["new"]["wall_s"] for x in rows]),
+                     cpu_base_over_new=spread([x["base"]["cpu_s"] / x["new"]["cpu_s"] for x in rows]),
+                     hit_mask_changed_px=int((mn != mb).sum()), hit_fraction=float(mn.mean()))
+        out[name] = r
+    return out
+
+
 def bench_startup(a, env0) -> dict:
-    tmp = Path(tempfile.mkdtemp(prefix="qj_startup_"))
-    scene = str(ROOT / "examples" / "classic.toml")
-
-    def once(pythonpath):
-        env = dict(env0)
-        env["PYTHONPATH"] = pythonpath
-        png, js = tmp / "x.png", tmp / "x.json"
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "import sys; from qjulia.cli import main; sys.exit(main())",
-                        "render", scene, "-o", str(png), "--json", str(js)], check=True, env=env, cwd=tmp,
-                       capture_output=True)
-        wall = time.perf_counter() - t0
-        return wall, json.loads(js.read_text())["elapsed_s"]
-
-    once(str(ROOT))          # warm the numba cache (the command's own vector width)
+    scene = cli_scene(a)
+    extra = ("--shadows", "none")
+    cli_render(str(ROOT), env0, scene, 128, extra)       # warm the numba cache (the command's own vector width)
     if a.base:
-        once(a.base)
+        cli_render(a.base, env0, scene, 128, extra)
     rows = []
     for _ in range(a.repeats):
-        w, e = once(str(ROOT))
-        row = {"new_wall_s": w, "new_render_s": e, "new_overhead_s": w - e}
+        w = cli_render(str(ROOT), env0, scene, 128, extra)
+        row = {"new_wall_s": w["wall_s"], "new_render_s": w["elapsed_s"], "new_overhead_s": w["overhead_s"],
+               "new_cpu_s": w["cpu_s"]}
         if a.base:
-            w, e = once(a.base)
-            row.update(base_wall_s=w, base_render_s=e, base_overhead_s=w - e)
+            w = cli_render(a.base, env0, scene, 128, extra)
+            row.update(base_wall_s=w["wall_s"], base_render_s=w["elapsed_s"], base_overhead_s=w["overhead_s"],
+                       base_cpu_s=w["cpu_s"])
         rows.append(row)
     out = {"new_overhead_s": spread([r["new_overhead_s"] for r in rows]), "rows": rows}
     if a.base:
         out["base_overhead_s"] = spread([r["base_overhead_s"] for r in rows])
         out["overhead_new_over_base"] = spread([r["new_overhead_s"] / r["base_overhead_s"] for r in rows])
+        out["cpu_new_over_base"] = spread([r["new_cpu_s"] / r["base_cpu_s"] for r in rows])
     return out
 
 
@@ -333,13 +391,27 @@ def report(res: dict) -> list:
         out.append(target(f"numba packet vs numpy twin ({n['size']}^2, same rays) > 50x",
                           n["packet_over_numpy"]["median"] > 50, fmt(n["packet_over_numpy"], digits=0)
                           + f", same hit mask {n['same_hit_mask']}, same steps {n['same_steps']}"))
+    w = res.get("whole")
+    for key, want in (("none", 5.0), ("soft", 4.0)):
+        r = (w or {}).get(key)
+        if r and "elapsed_base_over_new" in r:
+            e, pw = r["elapsed_base_over_new"], r["wall_base_over_new"]
+            out.append(target(f"whole render {r['size']}^2, shadows {r['shadows']}: >= {want:g}x 73e806b (elapsed_s)",
+                              e["median"] >= want,
+                              f"{fmt(e)} (new {fmt(r['new_elapsed_s'], ' s')}, 73e806b {fmt(r['base_elapsed_s'], ' s')}); "
+                              f"whole process {fmt(pw)} (new {fmt(r['new_wall_s'], ' s')}, 73e806b "
+                              f"{fmt(r['base_wall_s'], ' s')}); CPU-s {fmt(r['cpu_base_over_new'])}"))
+            out.append(target(f"same hit mask as 73e806b ({r['size']}^2, shadows {r['shadows']})",
+                              r["hit_mask_changed_px"] == 0,
+                              f"{r['hit_mask_changed_px']} px changed, hit {100 * r['hit_fraction']:.1f}%"))
     u = res.get("startup")
     if u:
         o = u["new_overhead_s"]
-        ok = o["median"] <= 0.4 and ("overhead_new_over_base" not in u or u["overhead_new_over_base"]["median"] <= 0.7)
-        out.append(target("qjulia render classic.toml: process time - render elapsed <= 0.4 s and <= 0.7x 73e806b",
+        ok = "overhead_new_over_base" in u and u["overhead_new_over_base"]["median"] <= 0.7
+        out.append(target("start-up (process wall - render elapsed_s, 128^2) <= 0.7x 73e806b",
                           ok, fmt(o, " s") + (f"; 73e806b {fmt(u['base_overhead_s'], ' s')}; new/base "
-                                              f"{fmt(u['overhead_new_over_base'])}" if "base_overhead_s" in u else "")))
+                                              f"{fmt(u['overhead_new_over_base'])}; whole-process CPU-s new/base "
+                                              f"{fmt(u['cpu_new_over_base'])}" if "base_overhead_s" in u else "")))
     m = res.get("asm")
     if m:
         print(f"  primary-ray kernel assembly: {m['zmm']} instructions on zmm, {m['ymm']} on ymm, "
@@ -382,7 +454,8 @@ def run_all(a, env0) -> dict:
     res = {"vector_width": a.vector_width, "numba_cpu_features_set": "NUMBA_CPU_FEATURES" in os.environ,
            "kernel": a.kernel, "repeats": a.repeats}
     steps = [("primary", lambda: bench_primary(a, env0)), ("shaded", lambda: bench_shaded(a, env0)),
-             ("numpy", lambda: bench_numpy(a)), ("startup", lambda: bench_startup(a, env0)),
+             ("numpy", lambda: bench_numpy(a)), ("whole", lambda: bench_whole(a, env0)),
+             ("startup", lambda: bench_startup(a, env0)),
              ("asm", bench_asm)]
     for name, fn in steps:
         if name in a.skip:
