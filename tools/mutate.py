@@ -80,6 +80,7 @@ T_RMATRIX = "tests/march/test_render_matrix.py"
 T_MMATRIX = "tests/meshing/test_mesh_matrix.py"
 T_INT = "tests/cli/test_interrupt.py"
 T_CPROG = "tests/cli/test_progress_cli.py"
+T_SHADEK = "tests/rendering/test_shade_kernel.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -347,13 +348,22 @@ MUTANTS = [
     Mutant("tracer: normal-less hits face away from the eye", "qjulia/march/tracer.py",
            "        n[bad] = -d2[hi][bad]", "        n[bad] = d2[hi][bad]", (T_ORACLES, "-k", "face_the_eye")),
     # ---- shading
+    # the numpy twin of the shading kernel (the numba backend renders with the kernel)
     Mutant("shade: specular term halved", "qjulia/rendering/shade.py",
-           "+ specular * sc * spec[..., None])", "+ 0.5 * specular * sc * spec[..., None])", (T_GOLDEN, "-k", "golden_render")),
+           "+ specular * sc * spec[..., None])", "+ 0.5 * specular * sc * spec[..., None])", (T_SHADEK,)),
+    Mutant("shade kernel: specular term halved", "qjulia/rendering/kernels.py",
+           "    specular = Q[_SPEC]\n", "    specular = 0.5 * Q[_SPEC]\n", (T_GOLDEN, "-k", "golden_render")),
+    Mutant("shade kernel: iteration colours at half the count", "qjulia/rendering/kernels.py",
+           "x = escape / max(float(int(Q[_MAXIT])), 1.0)", "x = 0.5 * escape / max(float(int(Q[_MAXIT])), 1.0)",
+           (T_MAPS, "-k", "colours")),
+    Mutant("hit surface: normal-less hits face away from the eye", PK,
+           "out_n[i, 0] = -f[_X * W + l]", "out_n[i, 0] = f[_X * W + l]", (T_ORACLES, "-k", "face_the_eye")),
     Mutant("shade: depth map not inverted", "qjulia/rendering/shade.py",
            '    if mode == "depth":\n        x = 1.0 - x', '    if mode == "depth":\n        x = x', (T_MAPS, "-k", "depth")),
     Mutant("render: iteration colours at half the count", "qjulia/rendering/pipeline.py",
            "return shade.palette(hits.escape[hit] / max(int(max_iterations), 1), look.palette)",
-           "return shade.palette(0.5 * hits.escape[hit] / max(int(max_iterations), 1), look.palette)", (T_MAPS, "-k", "colours")),
+           "return shade.palette(0.5 * hits.escape[hit] / max(int(max_iterations), 1), look.palette)",
+           (T_SHADEK, "-k", "iterations")),
     Mutant("render: soft and hard shadows swapped", "qjulia/rendering/pipeline.py",
            'soft=rs.shadows == "soft"', 'soft=rs.shadows == "hard"', (T_GOLDEN, "-k", "golden_render")),
     # ---- validation
