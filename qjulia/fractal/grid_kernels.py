@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 from .kernels import orbit_point
+from .ray_rules import jump_target
 
 
 @njit(cache=True, inline="always")
@@ -57,22 +58,6 @@ def _line_sample(axis, i, b0, b1, b2, lo, h, n, level, nudge, P):
     if axis == 1:
         return field_sample(b0, i, b2, lo, h, n, level, nudge, P)
     return field_sample(b0, b1, i, lo, h, n, level, nudge, P)
-
-
-@njit(cache=True, inline="always")
-def jump_target(i, v, h, n, step_scale, near):
-    """The next sample index of the seed-line march from sample i of field value v:
-    i + floor(step_scale * v / h) when that is more than one sample on and v is over
-    `near` voxels, else i + 1; at most n."""
-    dist = v / h
-    j = i + 1
-    if dist > near:
-        jump = int(math.floor(step_scale * dist))
-        if jump > 1:
-            j = i + jump
-        if j > n:
-            j = n
-    return j
 
 
 @njit(cache=True, parallel=True)

@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
+from .ray_rules import sphere_interval
 
 __all__ = ["orbit_point", "orbit_trap", "normal_analytic", "normal_central", "potential_point",
            "sphere_interval", "trace_ray", "trace_rays", "coprime_stride", "normals", "de_points",
@@ -181,22 +182,6 @@ def normal_central(x, y, z, P, h):
     if not (nn > 0.0 and nn < math.inf):
         return 0.0, 0.0, 0.0
     return gx / nn, gy / nn, gz / nn
-
-
-@njit(cache=True, inline="always")
-def sphere_interval(ex, ey, ez, dx, dy, dz, R):
-    """Ray o + t d (|d| = 1) against the ball |p| <= R: (t0, t1), t0 > t1 if missed."""
-    b = ex * dx + ey * dy + ez * dz
-    cc = ex * ex + ey * ey + ez * ez - R * R
-    disc = b * b - cc
-    if disc <= 0.0:
-        return 1.0, -1.0
-    s = math.sqrt(disc)
-    t1 = -b + s
-    t0 = -b - s
-    if t0 < 0.0:
-        t0 = 0.0
-    return t0, t1
 
 
 @njit(cache=True)

@@ -78,10 +78,9 @@ from numba.core import types
 from numba.extending import intrinsic
 
 from ..io.progress import Reporter, compile_tally, watch_compiles
-from .grid_kernels import jump_target
-from .kernels import sphere_interval
 from .numba_start import target_start
 from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
+from .ray_rules import jump_target, sphere_interval
 
 __all__ = ["W", "K", "THRESH", "plog", "task_layout", "ensure_compiled", "register_kernel", "KERNELS", "trace_rays",
            "shadow_rays", "de_points", "normals_analytic", "hit_surface", "potentials", "eval_subblocks",
