@@ -61,7 +61,15 @@ from numba's cache or compiles it (seconds each, once; ``tools/bench_compile.py`
 logger.
 
 Parameters are packed as in :mod:`qjulia.fractal.params`; every public kernel
-here has the arguments and outputs of its scalar counterpart.
+here has the arguments and outputs of its scalar counterpart, but one: the renderer's
+pass at the hits (:func:`hit_surface`, the "normals" kernel, which also serves
+:func:`normals_analytic`) runs the Jacobian orbit of the analytic normal and the DE orbit of
+:func:`de_points` side by side from each hit point (each in its own vector loop: one loop of
+both did not vectorise), so a render gets normals, escape counts and orbit traps from one
+kernel call and no points kernel (measured on the benchmark render, 1024^2: 0.13 s, as the
+normals kernel alone took; the points kernel's call, 0.07-0.2 s on a loaded host, is gone).
+Kernels of higher layers (the shading kernel of :mod:`qjulia.rendering.kernels`) load
+through :func:`ensure_compiled` too (:func:`register_kernel`).
 """
 from __future__ import annotations
 
