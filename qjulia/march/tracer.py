@@ -14,9 +14,9 @@ point values, normals and shadow rays); all implement the same policy:
   are hits, never misses;
 * after max_steps inside the ball the ray is EXHAUSTED and counted as a hit.
 
-The numba kernels are imported only when a numba backend runs; with
-``backend="numpy"`` every function here runs its numpy twin, so the numpy
-backend never imports numba.
+The numba kernels are imported only when a numba backend runs, the numpy twins
+only when the numpy backend does; with ``backend="numpy"`` every function here runs
+its numpy twin, so the numpy backend never imports numba.
 
 Kernels are loaded from numba's cache (or compiled, the first run) on first
 use; :func:`prepare` does it ahead of a render and announces a compile on the
@@ -30,7 +30,6 @@ from typing import Callable
 
 import numpy as np
 
-from ..fractal import reference as ref
 from ..fractal.classify import is_dust
 from ..fractal.params import MISS, pack_julia, trace_params
 from ..scene import Julia, RenderSettings
@@ -108,7 +107,12 @@ def _trace_outputs(m: int):
     return np.empty(m), np.empty(m, np.uint8), np.empty(m, np.int32), np.empty(m, np.int64)
 
 
-_TRACERS = {"numba": _trace_packets, "scalar": _trace_scalar, "numpy": ref.trace_rays}
+def _trace_numpy(eye, dirs, P, T):
+    from ..fractal import reference as ref
+    return ref.trace_rays(eye, dirs, P, T)
+
+
+_TRACERS = {"numba": _trace_packets, "scalar": _trace_scalar, "numpy": _trace_numpy}
 
 
 def _check_backend(backend: str) -> None:
@@ -154,6 +158,7 @@ def surface_normals(points: np.ndarray, P: np.ndarray, *, method: str = "analyti
     _check_backend(backend)
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     if backend == "numpy":
+        from ..fractal import reference as ref
         return ref.normals(pts, P, float(h), method == "central")
     out = np.zeros_like(pts)
     if not pts.shape[0]:
@@ -181,6 +186,7 @@ def point_values(points: np.ndarray, P: np.ndarray, *, backend: str = "numba"):
     _check_backend(backend)
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     if backend == "numpy":
+        from ..fractal import reference as ref
         return ref.de_points(pts, P)
     if backend == "numba":
         from ..fractal import packets as K
@@ -205,6 +211,7 @@ def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, 
     ld = np.asarray(light_dir, dtype=np.float64)
     ld = ld / np.linalg.norm(ld)
     if backend == "numpy":
+        from ..fractal import reference as ref
         return ref.shadow_rays(pts, ld, P, float(R), float(eps), float(softness), bool(soft),
                                float(step_scale), int(max_steps))
     if backend == "numba":
@@ -249,10 +256,32 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
     shape = dirs.shape[:2]
     t, status, steps, iters = trace_dirs(camera.position, dirs, P, T, backend=backend, progress=progress)
     hit = status != MISS
+    d2 = np.ascontiguousarray(dirs, dtype=np.float64).reshape(-1, 3)
+    if backend == "numba" and settings.normals != "central":
+        # hit points, normals, escape counts and traps in one packet pass (the code below, fused)
+        from ..fractal import packets
+        m = t.size
+        with np.errstate(invalid="ignore"):
+            pos = camera.position + t[:, None] * d2  # NaN or inf at misses: the kernel writes NaN there
+        nrm, esc, trap = np.empty((m, 3)), np.empty(m, np.int32), np.empty(m)
+        packets.hit_surface(pos, d2, status, P, nrm, esc, trap)
+    else:
+        pos, nrm, esc, trap = _surface(camera.position, d2, t, hit, P, settings, e0, e1, normal_h, backend)
+    hits = Hits(hit=hit.reshape(shape), t=t.reshape(shape), status=status.reshape(shape),
+                steps=steps.reshape(shape), iterations=iters.reshape(shape),
+                escape=esc.reshape(shape), trap=trap.reshape(shape),
+                position=pos.reshape(shape + (3,)), normal=nrm.reshape(shape + (3,)))
+    return hits, P
+
+
+def _surface(eye, d2, t, hit, P, settings, e0, e1, normal_h, backend):
+    """(hit points (M, 3) NaN at misses, unit normals (M, 3) 0 at misses, escape counts (M,)
+    int32, orbit traps (M,)) of the M rays d2 from eye with trace results t, hit: the twin of
+    the packet kernel :func:`qjulia.fractal.packets.hit_surface` (and the central-difference
+    normals, which it does not compute)."""
     pos = np.full((t.size, 3), np.nan)
     hi = np.flatnonzero(hit)
-    d2 = dirs.reshape(-1, 3)
-    pos[hi] = camera.position + t[hi, None] * d2[hi]
+    pos[hi] = eye + t[hi, None] * d2[hi]
     # escape count and orbit trap at the hit points (value maps and palettes)
     esc = np.zeros(t.size, np.int32)
     trap = np.zeros(t.size)
@@ -267,11 +296,7 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
         bad = ~np.any(n != 0, axis=1)
         n[bad] = -d2[hi][bad]  # no gradient (interior start, critical point): face the eye
         nrm[hi] = n
-    hits = Hits(hit=hit.reshape(shape), t=t.reshape(shape), status=status.reshape(shape),
-                steps=steps.reshape(shape), iterations=iters.reshape(shape),
-                escape=esc.reshape(shape), trap=trap.reshape(shape),
-                position=pos.reshape(shape + (3,)), normal=nrm.reshape(shape + (3,)))
-    return hits, P
+    return pos, nrm, esc, trap
 
 
 def prepare(julia: Julia, settings: RenderSettings, *, backend: str = "numba") -> float:
@@ -282,7 +307,9 @@ def prepare(julia: Julia, settings: RenderSettings, *, backend: str = "numba") -
     if backend != "numba":
         return 0.0
     from ..fractal import packets
-    kinds = ["trace", "points", "potentials" if settings.normals == "central" else "normals"]
+    kinds = ["trace", "normals"] if settings.normals != "central" else ["trace", "points", "potentials"]
+    if settings.mode == "shaded" and settings.ao == "de":
+        kinds.append("points")
     if settings.mode == "shaded" and settings.shadows != "none":
         kinds.append("shadow")
     return packets.ensure_compiled(kinds)
