@@ -584,8 +584,9 @@ def _ray_tri(v, f, t, ox, oy, oz, dx, dy, dz):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def _tri_cos(v, f, t, dx, dy, dz):  # pragma: no cover - compiled
-    """Cosine of triangle t's outward normal (by its winding: (b - a) x (c - a)) against d."""
+def _face_cross(v, f, t):  # pragma: no cover - compiled
+    """(b - a) x (c - a) of face t = (a, b, c) (v (V, 3) float64, f (F, 3) int): the outward
+    normal (by the winding) times twice the area."""
     a = f[t, 0]
     b = f[t, 1]
     c = f[t, 2]
@@ -595,9 +596,13 @@ def _tri_cos(v, f, t, dx, dy, dz):  # pragma: no cover - compiled
     e2x = v[c, 0] - v[a, 0]
     e2y = v[c, 1] - v[a, 1]
     e2z = v[c, 2] - v[a, 2]
-    cx = e1y * e2z - e1z * e2y
-    cy = e1z * e2x - e1x * e2z
-    cz = e1x * e2y - e1y * e2x
+    return e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+
+
+@nb.njit(cache=True, inline="always")
+def _tri_cos(v, f, t, dx, dy, dz):  # pragma: no cover - compiled
+    """Cosine of triangle t's outward normal (by its winding: (b - a) x (c - a)) against d."""
+    cx, cy, cz = _face_cross(v, f, t)
     ln = math.sqrt(cx * cx + cy * cy + cz * cz)
     return (cx * dx + cy * dy + cz * dz) / ln if ln > 0.0 else 0.0
 
@@ -608,17 +613,7 @@ def _planes(v, f, out):  # pragma: no cover - compiled
     offset, the normal's dot product with a (zeros for a degenerate triangle)."""
     for t in range(f.shape[0]):
         a = f[t, 0]
-        b = f[t, 1]
-        c = f[t, 2]
-        e1x = v[b, 0] - v[a, 0]
-        e1y = v[b, 1] - v[a, 1]
-        e1z = v[b, 2] - v[a, 2]
-        e2x = v[c, 0] - v[a, 0]
-        e2y = v[c, 1] - v[a, 1]
-        e2z = v[c, 2] - v[a, 2]
-        nx = e1y * e2z - e1z * e2y
-        ny = e1z * e2x - e1x * e2z
-        nz = e1x * e2y - e1y * e2x
+        nx, ny, nz = _face_cross(v, f, t)
         ln = math.sqrt(nx * nx + ny * ny + nz * nz)
         if ln == 0.0:
             out[t, 0] = out[t, 1] = out[t, 2] = out[t, 3] = 0.0

@@ -19,7 +19,7 @@ import numba as nb
 import numpy as np
 
 from ..scene import SIMPLIFIERS
-from .distance import TriangleGrid, distance_to_surface, sample_sources, surface_samples
+from .distance import TriangleGrid, _face_cross, distance_to_surface, sample_sources, surface_samples
 from .simplify import SimplifySettings, simplify_qem
 
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "export_gate", "clean",
@@ -44,20 +44,10 @@ class SimplifyError(MeshError):
 def _face_geometry_nb(v, f, area2, vol6):  # pragma: no cover - compiled
     for i in range(f.shape[0]):
         a = f[i, 0]
-        b = f[i, 1]
-        c = f[i, 2]
         ax = v[a, 0]
         ay = v[a, 1]
         az = v[a, 2]
-        e1x = v[b, 0] - ax
-        e1y = v[b, 1] - ay
-        e1z = v[b, 2] - az
-        e2x = v[c, 0] - ax
-        e2y = v[c, 1] - ay
-        e2z = v[c, 2] - az
-        cx = e1y * e2z - e1z * e2y
-        cy = e1z * e2x - e1x * e2z
-        cz = e1x * e2y - e1y * e2x
+        cx, cy, cz = _face_cross(v, f, i)
         area2[i] = math.sqrt(cx * cx + cy * cy + cz * cz)
         vol6[i] = ax * cx + ay * cy + az * cz
 

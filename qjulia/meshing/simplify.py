@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .distance import _pt_tri_d2
+from .distance import _face_cross, _pt_tri_d2
 
 __all__ = ["SimplifySettings", "simplify_qem", "face_quadrics_np", "placement_np", "link_ok_np", "guards_ok_np",
            "boundary_vertices", "REG"]
@@ -83,21 +83,6 @@ class SimplifySettings:
 
 # ----------------------------------------------------------------------------
 # small kernels (numba) with numpy twins
-
-@nb.njit(cache=True, inline="always")
-def _face_cross(v, f, t):  # pragma: no cover - compiled
-    """(b - a) x (c - a) of face t = (a, b, c): the normal times twice the area."""
-    a = f[t, 0]
-    b = f[t, 1]
-    c = f[t, 2]
-    e1x = v[b, 0] - v[a, 0]
-    e1y = v[b, 1] - v[a, 1]
-    e1z = v[b, 2] - v[a, 2]
-    e2x = v[c, 0] - v[a, 0]
-    e2y = v[c, 1] - v[a, 1]
-    e2z = v[c, 2] - v[a, 2]
-    return e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
-
 
 @nb.njit(cache=True)
 def _face_quadrics_nb(v, f, Q):  # pragma: no cover - compiled
