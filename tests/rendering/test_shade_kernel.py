@@ -24,6 +24,7 @@ CASES = {
     "porcelain-de-soft-ssaa2": dict(material="porcelain", ao="de", shadows="soft", ssaa=2),
     "jade-none-fog-glow": dict(material="jade", palette="none", ao="none", fog=0.8, glow=0.6),
     "transparent-glow-steps-ssaa3": dict(transparent=True, glow=0.5, fog=0.3, ao="steps", ssaa=3),
+    "odd-non-square-ssaa3": dict(width=SIZE + 7, height=SIZE - 5, ssaa=3),
     "candy-gamma-no-ao-strength": dict(material="candy", gamma=1.8, ao="steps", ao_strength=0.0, base_color=(1, 0, 0)),
 }
 
@@ -31,7 +32,7 @@ CASES = {
 def samples(**kw):
     """(scene, settings, camera, hits, dirs, P, R, stats) of the classic scene at SIZE^2."""
     s = Scene.from_toml(EXAMPLES / "classic.toml")
-    rs = RenderSettings(width=SIZE, height=SIZE, **{"shadows": "none", **kw})
+    rs = RenderSettings(**{"width": SIZE, "height": SIZE, "shadows": "none", **kw})
     s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, distance=4.2), render=rs)
     rs, _ = step_policy(s.julia, rs)
     cam = PinholeCamera.from_spec(s.camera, rs.width, rs.height)
@@ -47,7 +48,7 @@ def test_shading_kernel_matches_its_numpy_twin(kw):
     assert 0.2 < hits.hit.mean() < 0.9
     a = pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats, shading="numba")
     b = pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats, shading="numpy")
-    assert a.shape == b.shape == (SIZE, SIZE, 4 if rs.transparent else 3)
+    assert a.shape == b.shape == (rs.height, rs.width, 4 if rs.transparent else 3)
     assert np.all(np.isfinite(a)) and a.min() >= 0 and a.max() <= 1
     assert np.max(np.abs(a - b)) < 1e-12
     assert np.ptp(a[..., :3]) > 0.2          # an image, not a flat field
@@ -68,3 +69,16 @@ def test_every_input_moves_the_kernels_image():
         twin = pipeline.shaded_image(s, rs2, cam, hits, dirs, P, R, "numba", st2, shading="numpy")
         assert np.abs(img - base).max() > 1e-3, key
         assert np.max(np.abs(img - twin)) < 1e-12, key
+
+
+def test_numpy_box_filter_on_a_non_square_image_against_loops():
+    """The twin's box filter (shade.downsample) on an (H n, W n, C) image with H != W: each
+    output pixel is the mean of its own n x n block, computed here by loops."""
+    from qjulia.rendering.shade import downsample
+    n, h, w = 3, 4, 7
+    img = np.random.default_rng(5).random((h * n, w * n, 2))
+    out = downsample(img, n)
+    ref = np.array([[[img[i * n:(i + 1) * n, j * n:(j + 1) * n, k].mean() for k in range(2)] for j in range(w)]
+                    for i in range(h)])
+    assert out.shape == (h, w, 2)
+    assert np.allclose(out, ref, rtol=0, atol=1e-15)
