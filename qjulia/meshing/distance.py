@@ -624,6 +624,17 @@ def _planes(v, f, out):  # pragma: no cover - compiled
         out[t, 3] = (nx * v[a, 0] + ny * v[a, 1] + nz * v[a, 2]) / ln
 
 
+@nb.njit(cache=True, inline="always")
+def _dda_axis(lo, i, h, o, d):  # pragma: no cover - compiled
+    """One axis of the 3D-DDA walk of o + s d through cells of size h from lo, starting in cell
+    i: (step -1/0/+1, s at the next cell face, s per cell); (0, inf, inf) when d is 0."""
+    if d > 0.0:
+        return 1, (lo + (i + 1) * h - o) / d, h / d
+    if d < 0.0:
+        return -1, (lo + i * h - o) / d, -h / d
+    return 0, np.inf, np.inf
+
+
 @nb.njit(cache=True)
 def _first_hit(v, f, pl, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, smax):  # pragma: no cover
     """The nearest hit of the ray o + s d with smin < s <= smax: (s, cosine of the hit
@@ -635,24 +646,9 @@ def _first_hit(v, f, pl, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, s
     i = min(max(int(math.floor((ox + smin * dx - lo[0]) / h)), 0), n[0] - 1)
     j = min(max(int(math.floor((oy + smin * dy - lo[1]) / h)), 0), n[1] - 1)
     k = min(max(int(math.floor((oz + smin * dz - lo[2]) / h)), 0), n[2] - 1)
-    if dx > 0.0:
-        si, ni, di = 1, (lo[0] + (i + 1) * h - ox) / dx, h / dx
-    elif dx < 0.0:
-        si, ni, di = -1, (lo[0] + i * h - ox) / dx, -h / dx
-    else:
-        si, ni, di = 0, np.inf, np.inf
-    if dy > 0.0:
-        sj, nj, dj = 1, (lo[1] + (j + 1) * h - oy) / dy, h / dy
-    elif dy < 0.0:
-        sj, nj, dj = -1, (lo[1] + j * h - oy) / dy, -h / dy
-    else:
-        sj, nj, dj = 0, np.inf, np.inf
-    if dz > 0.0:
-        sk, nk, dk = 1, (lo[2] + (k + 1) * h - oz) / dz, h / dz
-    elif dz < 0.0:
-        sk, nk, dk = -1, (lo[2] + k * h - oz) / dz, -h / dz
-    else:
-        sk, nk, dk = 0, np.inf, np.inf
+    si, ni, di = _dda_axis(lo[0], i, h, ox, dx)
+    sj, nj, dj = _dda_axis(lo[1], j, h, oy, dy)
+    sk, nk, dk = _dda_axis(lo[2], k, h, oz, dz)
     best = np.inf
     tri = -1
     tol = 1e-9 * h
