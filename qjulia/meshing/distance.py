@@ -715,18 +715,7 @@ def _vertex_sums(v, f, n, area):  # pragma: no cover - compiled
     """Per vertex the sum of its faces' cross products (b - a) x (c - a) into n (V, 3) and of
     a sixth of their lengths (a third of each face's area) into area (V,), face by face."""
     for t in range(f.shape[0]):
-        a = f[t, 0]
-        b = f[t, 1]
-        c = f[t, 2]
-        e1x = v[b, 0] - v[a, 0]
-        e1y = v[b, 1] - v[a, 1]
-        e1z = v[b, 2] - v[a, 2]
-        e2x = v[c, 0] - v[a, 0]
-        e2y = v[c, 1] - v[a, 1]
-        e2z = v[c, 2] - v[a, 2]
-        cx = e1y * e2z - e1z * e2y
-        cy = e1z * e2x - e1x * e2z
-        cz = e1x * e2y - e1y * e2x
+        cx, cy, cz = _face_cross(v, f, t)
         w = math.sqrt(cx * cx + cy * cy + cz * cz) / 6.0
         for k in range(3):
             x = f[t, k]
