@@ -51,7 +51,7 @@ import numpy as np
 
 from . import interrupt
 
-__all__ = ["OutputError", "InputError", "InterruptedAfterCommit", "OutputSet", "check_output_path",
+__all__ = ["OutputError", "InputError", "InterruptedAfterCommit", "OutputSet", "Stream", "check_output_path",
            "check_outputs", "write_atomic", "write_json", "json_bytes", "file_record", "check_file_record",
            "read_json"]
 
@@ -152,6 +152,16 @@ def file_record(data: bytes) -> dict:
     return {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
 
+def _file_record_of(path: str | Path) -> dict:
+    """:func:`file_record` of the file at path, read in pieces."""
+    h, size = hashlib.sha256(), 0
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+            size += len(block)
+    return {"size": size, "sha256": h.hexdigest()}
+
+
 def check_file_record(path: str | Path, record, sidecar: str | Path) -> None:
     """InputError unless the file at path has the size and SHA-256 that record
     (:func:`file_record`, read from sidecar) says."""
@@ -161,14 +171,10 @@ def check_file_record(path: str | Path, record, sidecar: str | Path) -> None:
         raise InputError(f"{sidecar}: the record of {Path(path).name} has no size and sha256") from None
     try:
         st = os.stat(path)
-        if st.st_size == size:
-            h = hashlib.sha256()
-            with open(path, "rb") as f:
-                for block in iter(lambda: f.read(1 << 20), b""):
-                    h.update(block)
+        rec = _file_record_of(path) if st.st_size == size else None
     except OSError as e:
         raise InputError(f"{path}: cannot read ({e.strerror})") from None
-    if st.st_size != size or h.hexdigest() != digest:
+    if rec is None or rec["sha256"] != digest:
         what = (f"{st.st_size} bytes, the sidecar says {size}" if st.st_size != size
                 else "same size, different SHA-256")
         raise InputError(f"{path} does not match its sidecar {sidecar} ({what}): they come from different "
@@ -202,16 +208,18 @@ class OutputSet:
     """Files written together: all of them or none (see the module docs for the steps).
 
     ``add(path, data)``: data is bytes (or a bytearray, not copied: it must not change
-    before commit), or a function returning bytes that is called when
-    the part is written, after the parts added before it (so a sidecar can record their
-    :meth:`record`). ``commit()`` writes the set and returns the paths as given.
+    before commit), a :class:`Stream` (written piece by piece into the temporary file), or a
+    function returning bytes that is called when the part is written, after the parts added
+    before it (so a sidecar can record their :meth:`record`). ``commit()`` writes the set and
+    returns the paths as given.
     """
 
     def __init__(self):
         self._parts: list[_Part] = []
         self._bytes: dict[Path, bytes] = {}
+        self._records: dict[Path, dict] = {}
 
-    def add(self, path: str | Path, data: bytes | Callable[[], bytes], *,
+    def add(self, path: str | Path, data: bytes | Stream | Callable[[], bytes], *,
             allowed: tuple[str, ...] | None = None) -> Path:
         p = check_output_path(path, allowed)
         t = _target(p)
@@ -226,8 +234,12 @@ class OutputSet:
         return self.add(path, (lambda: json_bytes(obj())) if callable(obj) else json_bytes(obj), allowed=allowed)
 
     def record(self, path: str | Path) -> dict:
-        """:func:`file_record` of a part already written (during commit)."""
-        return file_record(self._bytes[Path(path)])
+        """:func:`file_record` of a part already written (during commit); a :class:`Stream`'s
+        is read back from its temporary file."""
+        p = Path(path)
+        if p in self._records:
+            return self._records[p]
+        return file_record(self._bytes[p])
 
     def commit(self) -> list[Path]:
         interrupt.check()   # a SIGINT already came (qjulia.io.interrupt): nothing to write
@@ -244,6 +256,10 @@ class OutputSet:
             try:
                 for q in parts:
                     current = q.path
+                    if isinstance(q.data, Stream):
+                        q.tmp = _write_temp(q.target, q.data)
+                        self._records[q.path] = _file_record_of(q.tmp)
+                        continue
                     data = q.data() if callable(q.data) else q.data
                     # a bytearray (the mesh encoders' output buffer) is written as it is: bytes()
                     # would copy it (410 MB for an 8 M-face STL)
@@ -298,9 +314,20 @@ class OutputSet:
         return written
 
 
-def _write_temp(target: Path, data: bytes) -> str:
-    """data in a new file next to target, flushed to disk; returns its name. A new file gets
-    the umask's mode (the kernel applies it), a replaced one the old file's mode and owner."""
+class Stream:
+    """A part written piece by piece: ``write(f)`` writes the file's bytes to the binary file
+    f (in pieces, with any number of ``f.write`` calls; f may be seeked and told, as a
+    zipfile needs), so the whole file never sits in memory. The part's record
+    (:meth:`OutputSet.record`) is read back from the file written."""
+
+    def __init__(self, write: Callable):
+        self.write = write
+
+
+def _write_temp(target: Path, data: bytes | Stream) -> str:
+    """data (bytes, or a :class:`Stream` writing them) in a new file next to target, flushed to
+    disk; returns its name. A new file gets the umask's mode (the kernel applies it), a
+    replaced one the old file's mode and owner."""
     try:
         st = target.stat()
     except FileNotFoundError:
@@ -319,7 +346,10 @@ def _write_temp(target: Path, data: bytes) -> str:
                 os.fchown(fd, st.st_uid, st.st_gid)
         with os.fdopen(fd, "wb") as f:
             fd = None
-            f.write(data)
+            if isinstance(data, Stream):
+                data.write(f)
+            else:
+                f.write(data)
             f.flush()
             os.fsync(f.fileno())
     except BaseException:

@@ -1,14 +1,17 @@
-"""Mesh encoders by extension (mesh -> bytes, pure) and the mesh writer.
+"""Mesh encoders by extension (mesh -> file, pure) and the mesh writer.
 
-Encoders take (vertices (V, 3) float32 or float64 mm, faces (F, 3) int, colors
-(V, 4) uint8 or None, material: a :class:`qjulia.scene.Material` or None) and
-return the file's bytes (a ``bytearray`` for the binary formats: the output
-buffer is allocated once and filled in place, so memory peaks from the output,
-not from copies); :func:`write_mesh` hands them to the atomic writer in
-:mod:`qjulia.io.files`.
+Encoders take (out: a binary file object, vertices (V, 3) float32 or float64 mm, faces
+(F, 3) int, colors (V, 4) uint8 or None, material: a :class:`qjulia.scene.Material` or None)
+and write the file's bytes to out. STL, 3MF, PLY and OBJ are written piece by piece, one
+chunk of _CHUNK faces (or vertices) at a time, so memory peaks from the mesh arrays and one
+chunk, never the whole file; GLB builds its one buffer (the vertex normals need every face
+first) and writes it. :func:`mesh_stream` hands an encoder to the atomic writer in
+:mod:`qjulia.io.files` (the file is streamed into the output set's temporary file: an error or
+Ctrl-C on the way leaves what the user had); :func:`encode_mesh` returns the same bytes in
+memory.
 
-* STL: binary, written straight from the arrays through a numpy structured
-  view (50-byte records). Positions are the float32-rounded vertices and each
+* STL: binary, written from the arrays through numpy structured records (50 bytes each),
+  a chunk at a time. Positions are the float32-rounded vertices and each
   normal is computed from those float32 positions (in float64, then rounded),
   unit length, so a checker that recomputes normals (ADMesh) finds none to fix;
   a face of zero area in float32 gets the zero normal. The 80-byte header never
@@ -49,10 +52,10 @@ from typing import Callable
 import numba as nb
 import numpy as np
 
-from ..io.files import OutputError, write_atomic
+from ..io.files import OutputError, OutputSet, Stream
 from ..scene import MATERIALS, Material
 
-__all__ = ["MESH_FORMATS", "COLOR_FORMATS", "encode_mesh", "write_mesh", "stl_normals", "face_normals_f32",
+__all__ = ["MESH_FORMATS", "COLOR_FORMATS", "STREAMED_FORMATS", "encode_mesh", "mesh_stream", "write_mesh", "stl_normals", "face_normals_f32",
            "GLB_FROM_MM", "glb_to_mm", "vertex_normals", "gltf_material", "MATERIAL_FORMATS"]
 
 _CHUNK = 1 << 20   # faces per chunk of the array passes (bounds the temporaries)
@@ -114,60 +117,63 @@ def face_normals_f32(v32: np.ndarray, f: np.ndarray) -> np.ndarray:
     return out
 
 
-def _stl(v, f, colors=None, material=None) -> bytearray:
+def _stl(out, v, f, colors=None, material=None) -> None:
     v32 = np.ascontiguousarray(v, np.float32)
     nf = int(f.shape[0])
-    out = bytearray(84 + _STL_RECORD.itemsize * nf)
-    out[:80] = _STL_HEADER
-    out[80:84] = np.uint32(nf).tobytes()
-    rec = np.frombuffer(out, _STL_RECORD, count=nf, offset=84)
+    out.write(_STL_HEADER + np.uint32(nf).tobytes())
     for a in range(0, nf, _CHUNK):
         fc = f[a:a + _CHUNK]
-        rec["vertices"][a:a + _CHUNK] = v32[fc]
-        rec["normal"][a:a + _CHUNK] = face_normals_f32(v32, fc)
-    return out
+        rec = np.empty(fc.shape[0], _STL_RECORD)
+        rec["vertices"] = v32[fc]
+        rec["normal"] = face_normals_f32(v32, fc)
+        rec["attr"] = 0
+        out.write(rec.data)
 
 
-def _ply(v, f, colors=None, material=None) -> bytearray:
+def _ply(out, v, f, colors=None, material=None) -> None:
     nv, nf = int(v.shape[0]), int(f.shape[0])
     vfields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
     props = "property float x\nproperty float y\nproperty float z\n"
     if colors is not None:
         vfields += [("red", "u1"), ("green", "u1"), ("blue", "u1"), ("alpha", "u1")]
         props += "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar alpha\n"
+        colors = np.asarray(colors, np.uint8)
     vdt = np.dtype(vfields)
     fdt = np.dtype([("n", "u1"), ("i", "<i4", (3,))])
-    header = (f"ply\nformat binary_little_endian 1.0\ncomment qjulia, millimetres\nelement vertex {nv}\n{props}"
-              f"element face {nf}\nproperty list uchar int vertex_indices\nend_header\n").encode()
-    out = bytearray(len(header) + vdt.itemsize * nv + fdt.itemsize * nf)
-    out[:len(header)] = header
-    vert = np.frombuffer(out, vdt, count=nv, offset=len(header))
-    for j, k in enumerate("xyz"):
-        vert[k] = v[:, j]
-    if colors is not None:
-        c = np.asarray(colors, np.uint8)
-        for j, k in enumerate(("red", "green", "blue", "alpha")):
-            vert[k] = c[:, j]
-    face = np.frombuffer(out, fdt, count=nf, offset=len(header) + vdt.itemsize * nv)
-    face["n"] = 3
-    face["i"] = f
-    return out
+    out.write((f"ply\nformat binary_little_endian 1.0\ncomment qjulia, millimetres\nelement vertex {nv}\n{props}"
+               f"element face {nf}\nproperty list uchar int vertex_indices\nend_header\n").encode())
+    for a in range(0, nv, _CHUNK):
+        vc = v[a:a + _CHUNK]
+        vert = np.empty(vc.shape[0], vdt)
+        for j, k in enumerate("xyz"):
+            vert[k] = vc[:, j]
+        if colors is not None:
+            for j, k in enumerate(("red", "green", "blue", "alpha")):
+                vert[k] = colors[a:a + _CHUNK, j]
+        out.write(vert.data)
+    for a in range(0, nf, _CHUNK):
+        fc = f[a:a + _CHUNK]
+        face = np.empty(fc.shape[0], fdt)
+        face["n"] = 3
+        face["i"] = fc
+        out.write(face.data)
 
 
-def _rows(fmt: str, a: np.ndarray) -> list[bytes]:
-    """fmt % row for every row of a (chunked: bounds the temporaries), as bytes."""
-    out = []
+def _rows(fmt: str, a: np.ndarray):
+    """fmt % row for every row of a, as bytes, one piece per chunk of rows (bounds the
+    temporaries)."""
     for i in range(0, a.shape[0], _CHUNK):
         c = a[i:i + _CHUNK]
-        out.append(((fmt * c.shape[0]) % tuple(c.ravel().tolist())).encode())
-    return out
+        yield ((fmt * c.shape[0]) % tuple(c.ravel().tolist())).encode()
 
 
-def _obj(v, f, colors=None, material=None) -> bytes:
-    parts = [b"# qjulia, millimetres\n"]
-    parts += _rows("v %.6f %.6f %.6f\n", np.asarray(v, np.float64))
-    parts += _rows("f %d %d %d\n", np.asarray(f, np.int64) + 1)
-    return b"".join(parts)
+def _obj(out, v, f, colors=None, material=None) -> None:
+    out.write(b"# qjulia, millimetres\n")
+    for piece in _rows("v %.6f %.6f %.6f\n", np.asarray(v, np.float64)):
+        out.write(piece)
+    for a in range(0, f.shape[0], _CHUNK):
+        for piece in _rows("f %d %d %d\n", np.asarray(f[a:a + _CHUNK], np.int64) + 1):
+            out.write(piece)
 
 
 #: (3, 3) float64: glTF vertex (metres, +Y up) = GLB_FROM_MM @ vertex (millimetres, +Z up)
@@ -234,7 +240,7 @@ def gltf_material(look: Material | None = None, *, name: str | None = None, colo
         "roughnessFactor": round(min(max(rough, 0.0), 1.0), 6)}}
 
 
-def _glb(v, f, colors=None, material=None) -> bytearray:
+def _glb(out, v, f, colors=None, material=None) -> None:
     """GLB 2.0 from the arrays: one buffer of tightly packed, non-interleaved views (each
     4-byte aligned: every element is 12, 8 or 4 bytes), each with its target (ARRAY_BUFFER
     for POSITION, NORMAL, COLOR_0; ELEMENT_ARRAY_BUFFER for the indices):
@@ -247,7 +253,8 @@ def _glb(v, f, colors=None, material=None) -> bytearray:
     * indices uint32 SCALAR, triangles;
     * one material, :func:`gltf_material` of material (a :class:`qjulia.scene.Material`).
 
-    One node, one scene, no transforms. The output buffer is allocated once and filled."""
+    One node, one scene, no transforms. The output buffer is allocated once, filled and written
+    in one piece (the vertex normals need every face first: GLB does not stream)."""
     from .._version import __version__
     vg = (np.asarray(v, np.float64) @ GLB_FROM_MM.T).astype(np.float32)
     fi = np.ascontiguousarray(f, np.uint32)
@@ -289,17 +296,17 @@ def _glb(v, f, colors=None, material=None) -> bytearray:
     js = json.dumps(doc, separators=(",", ":")).encode()
     js += b" " * (-len(js) % 4)                                 # the JSON chunk pads with spaces
     total = 12 + 8 + len(js) + 8 + offset                       # offset is a multiple of 4: no BIN padding
-    out = bytearray(total)
-    out[:12] = np.array([_GLB_MAGIC, 2, total], "<u4").tobytes()
-    out[12:20] = np.array([len(js), _GLB_JSON], "<u4").tobytes()
-    out[20:20 + len(js)] = js
+    buf = bytearray(total)
+    buf[:12] = np.array([_GLB_MAGIC, 2, total], "<u4").tobytes()
+    buf[12:20] = np.array([len(js), _GLB_JSON], "<u4").tobytes()
+    buf[20:20 + len(js)] = js
     b = 20 + len(js)
-    out[b:b + 8] = np.array([offset, _GLB_BIN], "<u4").tobytes()
+    buf[b:b + 8] = np.array([offset, _GLB_BIN], "<u4").tobytes()
     b += 8
     for a, view in zip(arrays, views):
         o = b + view["byteOffset"]
-        np.frombuffer(out, a.dtype.newbyteorder("<"), count=a.size, offset=o).reshape(a.shape)[...] = a
-    return out
+        np.frombuffer(buf, a.dtype.newbyteorder("<"), count=a.size, offset=o).reshape(a.shape)[...] = a
+    out.write(buf)
 
 
 _NS_CORE = "http://schemas.microsoft.com/3dmanufacturing/core/2015/02"
@@ -318,49 +325,64 @@ _3MF_RELS = (
     '</Relationships>\n').encode()
 
 
-def _3mf_model(v, f, colors=None) -> bytes:
-    """The 3D/3dmodel.model part: one mesh object (id 1; colour group id 2 when colored)."""
-    v64 = np.ascontiguousarray(v, np.float32).astype(np.float64)   # the float32 values, printed exactly
-    fi = np.asarray(f, np.int64)
-    head = (f'<?xml version="1.0" encoding="UTF-8"?>\n<model unit="millimeter" xml:lang="en-US" '
-            f'xmlns="{_NS_CORE}"' + (f' xmlns:m="{_NS_MAT}"' if colors is not None else "") + '>\n'
-            '<metadata name="Application">qjulia</metadata>\n<resources>\n')
-    parts = [head.encode()]
+def _3mf_model(v, f, colors=None):
+    """The 3D/3dmodel.model part, in pieces (bytes): one mesh object (id 1; colour group id 2
+    when colored)."""
+    v64 = np.ascontiguousarray(v, np.float32)   # printed as the float32 values, exactly
+    fi = np.asarray(f)
     if colors is not None:
-        c = np.asarray(colors, np.uint8).reshape(-1, 4).astype(np.int64)
+        c = np.asarray(colors, np.uint8).reshape(-1, 4)
         if c.shape[0] != v64.shape[0]:
             raise ValueError(f"colors: expected one RGBA row per vertex ({v64.shape[0]}), got {c.shape[0]}")
-        parts.append(b'<m:colorgroup id="2">\n')
-        parts += _rows('<m:color color="#%02X%02X%02X%02X"/>\n', c)
-        parts.append(b'</m:colorgroup>\n<object id="1" type="model" pid="2" pindex="0">\n<mesh>\n<vertices>\n')
-    else:
-        parts.append(b'<object id="1" type="model">\n<mesh>\n<vertices>\n')
-    parts += _rows('<vertex x="%.9g" y="%.9g" z="%.9g"/>\n', v64)
-    parts.append(b"</vertices>\n<triangles>\n")
+    yield (f'<?xml version="1.0" encoding="UTF-8"?>\n<model unit="millimeter" xml:lang="en-US" '
+           f'xmlns="{_NS_CORE}"' + (f' xmlns:m="{_NS_MAT}"' if colors is not None else "") + '>\n'
+           '<metadata name="Application">qjulia</metadata>\n<resources>\n').encode()
     if colors is not None:
-        parts += _rows('<triangle v1="%d" v2="%d" v3="%d" pid="2" p1="%d" p2="%d" p3="%d"/>\n', np.concatenate([fi, fi], 1))
+        yield b'<m:colorgroup id="2">\n'
+        for a in range(0, c.shape[0], _CHUNK):
+            yield from _rows('<m:color color="#%02X%02X%02X%02X"/>\n', c[a:a + _CHUNK].astype(np.int64))
+        yield b'</m:colorgroup>\n<object id="1" type="model" pid="2" pindex="0">\n<mesh>\n<vertices>\n'
     else:
-        parts += _rows('<triangle v1="%d" v2="%d" v3="%d"/>\n', fi)
-    parts.append(b'</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="1"/>\n</build>\n'
-                 b'</model>\n')
-    return b"".join(parts)
+        yield b'<object id="1" type="model">\n<mesh>\n<vertices>\n'
+    for a in range(0, v64.shape[0], _CHUNK):
+        yield from _rows('<vertex x="%.9g" y="%.9g" z="%.9g"/>\n', v64[a:a + _CHUNK].astype(np.float64))
+    yield b"</vertices>\n<triangles>\n"
+    for a in range(0, fi.shape[0], _CHUNK):
+        fc = np.asarray(fi[a:a + _CHUNK], np.int64)
+        if colors is not None:
+            yield from _rows('<triangle v1="%d" v2="%d" v3="%d" pid="2" p1="%d" p2="%d" p3="%d"/>\n',
+                             np.concatenate([fc, fc], 1))
+        else:
+            yield from _rows('<triangle v1="%d" v2="%d" v3="%d"/>\n', fc)
+    yield (b'</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="1"/>\n</build>\n'
+           b'</model>\n')
 
 
-def _zip_entry(z: zipfile.ZipFile, name: str, data: bytes) -> None:
+def _zip_info(name: str) -> zipfile.ZipInfo:
     zi = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))   # fixed: the same bytes every time
     zi.compress_type = zipfile.ZIP_DEFLATED
     zi.external_attr = 0o644 << 16
-    z.writestr(zi, data, compresslevel=6)
+    return zi
 
 
-def _3mf(v, f, colors=None, material=None) -> bytes:
-    import io
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as z:
-        _zip_entry(z, "[Content_Types].xml", _3MF_CONTENT_TYPES)
-        _zip_entry(z, "_rels/.rels", _3MF_RELS)
-        _zip_entry(z, "3D/3dmodel.model", _3mf_model(v, f, colors))
-    return buf.getvalue()
+def _3mf(out, v, f, colors=None, material=None) -> None:
+    """The OPC package, the model entry deflated piece by piece (zip64 when its text may pass
+    4 GiB: at most _3MF_VERTEX_BYTES per vertex and _3MF_FACE_BYTES per triangle)."""
+    with zipfile.ZipFile(out, "w") as z:
+        for name, data in (("[Content_Types].xml", _3MF_CONTENT_TYPES), ("_rels/.rels", _3MF_RELS)):
+            z.writestr(_zip_info(name), data, compresslevel=6)
+        zi = _zip_info("3D/3dmodel.model")
+        zi._compresslevel = 6     # what writestr(..., compresslevel=6) sets
+        bound = 512 + _3MF_VERTEX_BYTES * int(v.shape[0]) + _3MF_FACE_BYTES * int(f.shape[0])
+        with z.open(zi, "w", force_zip64=bound > zipfile.ZIP64_LIMIT / 1.05) as dest:
+            for piece in _3mf_model(v, f, colors):
+                dest.write(piece)
+
+
+#: the longest 3MF line of a vertex (three %.9g, with a colour entry) and of a triangle (six
+#: indices), bytes
+_3MF_VERTEX_BYTES = 30 + 3 * 16 + 30
+_3MF_FACE_BYTES = 60 + 6 * 11
 
 
 MESH_FORMATS: dict[str, Callable] = {".stl": _stl, ".glb": _glb, ".3mf": _3mf, ".ply": _ply, ".obj": _obj}
@@ -370,19 +392,42 @@ COLOR_FORMATS = (".glb", ".3mf", ".ply")
 MATERIAL_FORMATS = (".glb",)
 
 
+#: the formats written piece by piece (:func:`mesh_stream`: memory bounded by a chunk of
+#: _CHUNK faces, not the file); GLB is built in one buffer (its vertex normals need every face)
+STREAMED_FORMATS = (".stl", ".3mf", ".ply", ".obj")
+
+
+def _encoder(ext: str) -> Callable:
+    try:
+        return MESH_FORMATS[ext.lower()]
+    except KeyError:
+        raise OutputError(f"unknown mesh extension '{ext}'; use one of {', '.join(MESH_FORMATS)}") from None
+
+
+def mesh_stream(ext: str, vertices, faces, colors=None, *, material: Material | None = None) -> Stream:
+    """The file of :func:`encode_mesh` as a :class:`qjulia.io.files.Stream`: written into the
+    output set's temporary file piece by piece (STREAMED_FORMATS: a chunk of faces at a time;
+    GLB in one buffer) when the set commits."""
+    enc = _encoder(ext)
+    f = np.asarray(faces)
+    return Stream(lambda out: enc(out, vertices, f, colors, material))
+
+
 def encode_mesh(ext: str, vertices, faces, colors=None, *, material: Material | None = None) -> bytes:
     """Encode a triangle mesh for the extension ('.stl', '.glb', '.3mf', '.ply', '.obj', any case):
     vertices (V, 3) mm z up, faces (F, 3) int outward, colors (V, 4) uint8 display RGBA or None,
     material the render look (:class:`qjulia.scene.Material`; None: classic) for the formats
-    with materials (GLB: :func:`gltf_material`); the others ignore it."""
-    try:
-        enc = MESH_FORMATS[ext.lower()]
-    except KeyError:
-        raise OutputError(f"unknown mesh extension '{ext}'; use one of {', '.join(MESH_FORMATS)}") from None
-    return enc(vertices, np.asarray(faces), colors, material)
+    with materials (GLB: :func:`gltf_material`); the others ignore it. The whole file in
+    memory: :func:`mesh_stream` writes the same bytes piece by piece."""
+    import io
+    buf = io.BytesIO()
+    mesh_stream(ext, vertices, faces, colors, material=material).write(buf)
+    return buf.getvalue()
 
 
 def write_mesh(path: str | Path, vertices, faces, colors=None, *, material: Material | None = None) -> None:
-    """Encode by the path's extension (:func:`encode_mesh`) and write atomically."""
+    """Encode by the path's extension (:func:`mesh_stream`) and write atomically, piece by piece."""
     p = Path(path)
-    write_atomic(p, encode_mesh(p.suffix, vertices, faces, colors, material=material))
+    tx = OutputSet()
+    tx.add(p, mesh_stream(p.suffix, vertices, faces, colors, material=material))
+    tx.commit()

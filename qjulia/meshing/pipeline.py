@@ -19,14 +19,14 @@ import numpy as np
 
 from ..fractal.classify import is_dust
 from ..fractal.params import pack_julia
-from ..io.files import InputError, OutputSet, check_file_record, check_outputs, read_json
+from ..io.files import InputError, OutputSet, Stream, check_file_record, check_outputs, read_json
 from ..io.progress import Reporter, compile_tally, phase_clock, reporter
 from ..march.detail import resolve_iterations
 from ..march.palette import orbit_colors
 from ..march.tracer import point_values
 from ..scene import Scene
 from . import printprep, repair
-from .export import MESH_FORMATS, encode_mesh
+from .export import MESH_FORMATS, mesh_stream
 from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import NUDGE, Grid, sample_dense, sample_sparse
 
@@ -85,16 +85,20 @@ class MeshResult:
         tx = OutputSet()
         v = self.vertices_f32 if self.vertices_f32 is not None else self.vertices
         look = self.scene.render.look() if self.scene is not None else None   # the GLB's material
-        tx.add(out, encode_mesh(out.suffix, v, self.faces, self.colors, material=look), allowed=tuple(MESH_FORMATS))
-        ph.advance()
+        stream = mesh_stream(out.suffix, v, self.faces, self.colors, material=look)
         ps = self.stats.setdefault("phase_s", {})
-        dc = tally.seconds - c0   # the writers' kernels compiled on a first run: not write time
-        ps["write"] = max(0.0, time.perf_counter() - t0 - dc)
-        ps["compile"] = ps.get("compile", 0.0) + dc
+
+        def write(f):   # streamed into the commit's temporary file, timed there
+            stream.write(f)
+            ph.advance()
+            dc = tally.seconds - c0   # the writers' kernels compiled on a first run: not write time
+            ps["write"] = max(0.0, time.perf_counter() - t0 - dc)
+            ps["compile"] = ps.get("compile", 0.0) + dc
+        tx.add(out, Stream(write), allowed=tuple(MESH_FORMATS))
         for p, data in extra:
             tx.add(p, data)
         if js is not None:
-            tx.add_json(js, self.stats)
+            tx.add_json(js, lambda: self.stats)
         tx.add_json(side, lambda: sidecar(self, out, file=tx.record(out)))
         tx.commit()
         rep.end()

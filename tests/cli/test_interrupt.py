@@ -83,7 +83,7 @@ CHILD = textwrap.dedent('''
 #: "swallow:F" sends it in F and swallows the KeyboardInterrupt (the commit must still stop)
 STAGES = ["kernel:qjulia.meshing.pipeline.sample_sparse", "kernel:qjulia.meshing.repair.clean",
           "kernel:qjulia.meshing.repair.simplify_to_error", "kernel:qjulia.meshing.pipeline.print_reports",
-          "kernel:qjulia.meshing.pipeline.encode_mesh", "kernel:qjulia.io.files._lock",
+          "kernel:qjulia.meshing.export.face_normals_f32", "kernel:qjulia.io.files._lock",
           "swallow:qjulia.meshing.pipeline.march_blocks", "swallow:qjulia.io.files._lock"]
 
 

@@ -1,0 +1,125 @@
+"""Mesh files written piece by piece (qjulia.meshing.export.mesh_stream into an OutputSet's
+temporary file): the bytes equal the whole-buffer encoding and an independent construction,
+no single write holds more than one chunk of faces, and an error or Ctrl-C half-way through
+the stream leaves the user's files as they were."""
+import io
+import struct
+import xml.etree.ElementTree as ET
+import zipfile
+
+import numpy as np
+import pytest
+
+import qjulia.meshing.export as E
+from qjulia.io.files import OutputSet, Stream
+from qjulia.meshing.export import MESH_FORMATS, STREAMED_FORMATS, encode_mesh, mesh_stream, stl_normals
+
+CHUNK = 257   # faces per piece in these tests: many pieces, a ragged last one
+
+
+@pytest.fixture
+def small_chunks(monkeypatch):
+    monkeypatch.setattr(E, "_CHUNK", CHUNK)
+
+
+def a_mesh(nv=900, nf=2000, seed=3):
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(nv, 3)) * 20.0
+    f = rng.integers(0, nv, size=(nf, 3)).astype(np.int32)
+    c = rng.integers(0, 256, size=(nv, 4)).astype(np.uint8)
+    return v, f, c
+
+
+class Recorder(io.BytesIO):
+    """A binary file that remembers the size of every write."""
+
+    def __init__(self):
+        super().__init__()
+        self.sizes = []
+
+    def write(self, b):
+        self.sizes.append(memoryview(b).nbytes)
+        return super().write(b)
+
+
+def test_stl_stream_is_the_independent_encoding_in_chunks(small_chunks):
+    v, f, _ = a_mesh()
+    rec = Recorder()
+    mesh_stream(".stl", v, f).write(rec)
+    data = rec.getvalue()
+    v32 = v.astype(np.float32)
+    tri = v32[f]
+    n = stl_normals(tri)                              # the numpy twin, not the kernel the writer uses
+    want = b"qjulia binary STL, millimetres".ljust(80, b" ") + struct.pack("<I", len(f)) + b"".join(
+        n[i].tobytes() + tri[i].tobytes() + b"\0\0" for i in range(len(f)))
+    assert data == want
+    assert len(rec.sizes) == 1 + -(-len(f) // CHUNK)
+    assert max(rec.sizes) == 50 * CHUNK               # never more than one chunk of records
+
+
+def test_3mf_stream_equals_one_buffer_and_reads_back(small_chunks):
+    v, f, c = a_mesh()
+    for col in (None, c):
+        data = encode_mesh(".3mf", v, f, col)
+        z = zipfile.ZipFile(io.BytesIO(data))
+        assert z.testzip() is None
+        model = z.read("3D/3dmodel.model")
+        # the package of one buffer (the writer before streaming): the same bytes
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w") as w:
+            for name in ("[Content_Types].xml", "_rels/.rels", "3D/3dmodel.model"):
+                w.writestr(E._zip_info(name), z.read(name), compresslevel=6)
+        assert buf.getvalue() == data
+        root = ET.fromstring(model)
+        ns = {"c": E._NS_CORE}
+        xyz = np.array([[float(e.get(k)) for k in "xyz"] for e in root.iterfind(".//c:vertex", ns)])
+        tri = np.array([[int(e.get(k)) for k in ("v1", "v2", "v3")] for e in root.iterfind(".//c:triangle", ns)])
+        assert np.array_equal(xyz.astype(np.float32), v.astype(np.float32))   # 9 digits: float32 exactly
+        assert np.array_equal(tri, f)
+        if col is not None:
+            cols = [e.get("color") for e in root.iter(f"{{{E._NS_MAT}}}color")]
+            assert cols == ["#%02X%02X%02X%02X" % tuple(x) for x in col]
+
+
+@pytest.mark.parametrize("ext", list(MESH_FORMATS))
+def test_every_format_streams_the_bytes_of_one_buffer(small_chunks, monkeypatch, ext, tmp_path):
+    v, f, c = a_mesh(nv=300, nf=600)
+    col = c if ext in E.COLOR_FORMATS else None
+    want = encode_mesh(ext, v, f, col)
+    monkeypatch.setattr(E, "_CHUNK", 10 ** 9)          # one piece: the whole-buffer file
+    assert encode_mesh(ext, v, f, col) == want
+    monkeypatch.setattr(E, "_CHUNK", CHUNK)
+    out = tmp_path / f"m{ext}"
+    E.write_mesh(out, v, f, col)
+    assert out.read_bytes() == want
+    rec = Recorder()
+    mesh_stream(ext, v, f, col).write(rec)
+    assert (len(rec.sizes) > 2) == (ext in STREAMED_FORMATS)
+
+
+@pytest.mark.parametrize("stop", [RuntimeError, KeyboardInterrupt])
+def test_a_stream_that_stops_half_way_keeps_the_old_files(tmp_path, stop):
+    a, b = tmp_path / "m.stl", tmp_path / "m.stl.json"
+    a.write_bytes(b"old mesh")
+    b.write_bytes(b"old sidecar")
+
+    def write(out):
+        out.write(b"x" * 1000)
+        raise stop("half-way")
+    tx = OutputSet()
+    tx.add(a, Stream(write))
+    tx.add(b, b"new sidecar")
+    with pytest.raises(stop):
+        tx.commit()
+    assert a.read_bytes() == b"old mesh" and b.read_bytes() == b"old sidecar"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.stl", "m.stl.json"]
+
+
+def test_a_streamed_part_is_recorded_from_its_file(tmp_path):
+    from qjulia.io.files import file_record
+    a, b = tmp_path / "m.stl", tmp_path / "m.stl.json"
+    tx = OutputSet()
+    tx.add(a, Stream(lambda out: [out.write(bytes([i]) * 7) for i in range(5)]))
+    tx.add(b, lambda: repr(tx.record(a)).encode())
+    tx.commit()
+    assert b.read_bytes() == repr(file_record(a.read_bytes())).encode()
