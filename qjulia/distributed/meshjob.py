@@ -34,47 +34,58 @@ __all__ = ["mesh_bricked", "bricked_solid", "Bricks", "refuse_unbrickable", "cho
 
 log = logging.getLogger(__name__)
 
-#: measured peak memory of a brick task on examples/classic.toml: about BRICK_BYTES_PER_CELL2
-#: bytes per cell of brick cross-section (the surface in a brick grows with its area), plus the
-#: worker's own footprint WORKER_BASE_GB
-BRICK_BYTES_PER_CELL2 = 6000.0
-WORKER_BASE_GB = 0.35
 #: brick edges tried by choose_brick, largest first
 BRICK_SIZES = (512, 384, 256, 192, 128, 96, 64, 32, 16, 8)
 
 
 #: measured cost of a brick task (sample, extract, weld, QEM, its error measurement) per seed
 #: sub-block of its first round (the seeds grow with the surface in the brick), and the
-#: worker memory per seed sub-block: the estimate said before a bricked job's bricks start
-#: (:func:`estimate`); classic at 1024 in bricks of 256, in one process on this machine
-#: under load: 128 s for 185 k seeds; a brick's own process at 2048 (tools/bench_distributed.py
-#: --predict): 227 MB at 493 seeds, 430 MB at 17.8 k
+#: worker memory per seed sub-block over a worker's own footprint WORKER_BASE_GB: the
+#: estimate said before a bricked job's bricks start (:func:`estimate`). classic at 1024 in
+#: bricks of 256, in one process on this machine under load: 128 s for 185 k seeds; bricks of
+#: 256 at 2048 each in its own process (tools/bench_distributed.py --predict): 227 MB at 493
+#: seeds, 430 MB at 17.8 k (a line: 11.7 kB per seed over 221 MB)
 SECONDS_PER_SEED = 7.0e-4
 BYTES_PER_SEED = 12e3
+WORKER_BASE_GB = 0.22
+#: seed sub-blocks per cell of brick cross-section in the fullest brick (the surface in a
+#: brick grows with its area): 17.8 k seeds in a brick of 256 at 2048 on classic; with
+#: BYTES_PER_SEED the memory per cell^2 that :func:`choose_brick` sizes bricks by (3.3 kB)
+SEEDS_PER_CELL2 = 0.27
 #: the driver's seeds, stitch, seam pass, gate and report, per second of brick work (the
 #: same job: 39 s)
 DRIVER_SHARE = 0.3
 
 
+def brick_memory_gb(brick: int) -> float:
+    """Estimated peak memory (GB) of a worker running a brick task of `brick` cells per side:
+    the worker's footprint and BYTES_PER_SEED for each of the SEEDS_PER_CELL2 * brick^2 seeds
+    of the fullest brick (the same per-seed cost as :func:`estimate`)."""
+    return worker_gb(SEEDS_PER_CELL2 * brick * brick)
+
+
+def worker_gb(seeds: float) -> float:
+    """Estimated peak memory (GB) of a worker whose largest brick task has `seeds` first-round
+    seed sub-blocks: WORKER_BASE_GB + BYTES_PER_SEED per seed."""
+    return WORKER_BASE_GB + BYTES_PER_SEED * float(seeds) / 1e9
+
+
 def estimate(seeds_per_brick: list[int], workers: int) -> dict:
     """Predicted cost of a bricked job from its first round's seed sub-blocks per brick:
-    {bricks, seconds (wall, the bricks spread over workers plus the driver's share),
-    worker_gb (the largest brick's task), brick_seconds (the largest brick's)}."""
+    {bricks, seconds (wall: the brick work SECONDS_PER_SEED per seed spread over workers, at
+    least the largest brick, plus the driver's DRIVER_SHARE of the work), worker_gb (the
+    largest brick's task: WORKER_BASE_GB + BYTES_PER_SEED per seed), brick_seconds (the
+    largest brick's)}."""
     s = np.asarray(seeds_per_brick, np.float64)
     per = SECONDS_PER_SEED * s
     work = float(per.sum())
     wall = max(work / max(1, workers), float(per.max(initial=0.0))) + DRIVER_SHARE * work
     return {"bricks": int(s.size), "seconds": wall, "brick_seconds": float(per.max(initial=0.0)),
-            "worker_gb": WORKER_BASE_GB + BYTES_PER_SEED * float(s.max(initial=0.0)) / 1e9}
+            "worker_gb": worker_gb(s.max(initial=0.0))}
 
 
 class BrickError(ValueError):
     """A bricked job was asked for something that needs the whole mesh in one process."""
-
-
-def brick_memory_gb(brick: int) -> float:
-    """Estimated peak memory (GB) of a worker running a brick task of `brick` cells per side."""
-    return WORKER_BASE_GB + BRICK_BYTES_PER_CELL2 * brick * brick / 1e9
 
 
 def choose_brick(resolution: int, block: int, memory_gb: float) -> int:

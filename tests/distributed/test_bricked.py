@@ -161,6 +161,31 @@ def test_choose_brick_fits_the_budget_and_the_grid():
     assert choose_brick(4096, 8, 1e-6) == 8
 
 
+def test_the_estimate_adds_up():
+    from qjulia.distributed import meshjob as M
+    seeds = [3000, 4000, 2500, 3500]
+    work = M.SECONDS_PER_SEED * sum(seeds)
+    assert M.estimate(seeds, 1)["seconds"] == pytest.approx(work * (1 + M.DRIVER_SHARE))
+    assert M.estimate(seeds, 2)["seconds"] == pytest.approx(work / 2 + M.DRIVER_SHARE * work)
+    # more workers than bricks can use: the largest brick bounds the wall
+    assert M.estimate(seeds, 8)["seconds"] == pytest.approx(M.SECONDS_PER_SEED * 4000 + M.DRIVER_SHARE * work)
+    e = M.estimate(seeds, 2)
+    assert e["bricks"] == 4 and e["brick_seconds"] == pytest.approx(M.SECONDS_PER_SEED * 4000)
+    assert e["worker_gb"] == pytest.approx(M.WORKER_BASE_GB + M.BYTES_PER_SEED * 4000 / 1e9)
+    # choose_brick sizes bricks by the estimate of the fullest brick of that edge
+    for b in (64, 256, 512):
+        assert M.brick_memory_gb(b) == pytest.approx(M.estimate([M.SEEDS_PER_CELL2 * b * b], 1)["worker_gb"])
+    for gb in (0.3, 0.7, 1.0, 2.0):
+        b = choose_brick(4096, 8, gb)
+        assert M.brick_memory_gb(b) <= gb
+        bigger = [x for x in M.BRICK_SIZES if x > b]
+        assert not bigger or M.brick_memory_gb(min(bigger)) > gb
+    # the measured bricks behind the constants (classic 2048, bricks of 256, each in its own
+    # process: 430 MB at 17.8 k seeds, 227 MB at 493) within 5 %
+    assert M.worker_gb(17.8e3) == pytest.approx(0.430, rel=0.05)
+    assert M.worker_gb(493) == pytest.approx(0.227, rel=0.05)
+
+
 def test_bricks_refuse_what_needs_the_whole_mesh():
     s = example_scene("classic", 64, min_thickness_mm=0.8)
     with pytest.raises(BrickError, match="min-thickness"):
