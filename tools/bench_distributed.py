@@ -27,6 +27,8 @@ a bricked mesh, the same outputs, peak RSS of every process, and a cluster-scali
   process (its time, raw and kept faces, peak RSS); a line through (seeds, seconds) and
   (seeds, RSS) gives every brick's cost, the bricks are scheduled longest first on W
   workers, and the driver's share is the measured one of --vs-one.
+* --mesh-only: the bricked mesh alone on 1 and 2 workers (issue 22: >= 1.7x when the
+  control shows two free cores), the control measured before and after.
 * --big N: classic.toml at resolution N with --workers 2 (wall, RSS of every process, faces
   before and after, validation IoU over 14 views at 512^2); minutes of work.
 
@@ -137,6 +139,8 @@ def main() -> int:
     ap.add_argument("--sample", type=int, default=4)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--mesh-only", action="store_true",
+                    help="only the bricked mesh on 1 and 2 workers, with the control before and after")
     a = ap.parse_args()
     rep: dict = {}
     if a.predict:
@@ -151,6 +155,11 @@ def main() -> int:
         return 0
     control = machine_parallelism()
     print(f"control: 2 plain processes vs 1 on this machine now: {control:.2f}x (the ceiling of the ratios below)")
+    if a.mesh_only:
+        rep["mesh_scaling"] = mesh_scaling(a.resolution, a.brick, control)
+        if a.out:
+            Path(a.out).write_text(json.dumps(rep, indent=1, default=float))
+        return 0
     if a.big_only:
         if a.out and Path(a.out).exists():
             rep = json.loads(Path(a.out).read_text())
@@ -284,13 +293,13 @@ def vs_one(n: int, brick: int, repeats: int) -> dict:
 
 
 def _one_brick(args):
-    """A brick task in a fresh process: (seconds, raw faces, faces, peak RSS MB)."""
+    """A brick task in a fresh process: (seconds, raw faces, faces, peak RSS MB, CPU seconds)."""
     from qjulia.distributed.bricks import brick_task
     spec, idx, ks = args
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     r = brick_task(spec, idx, ks)
     return (time.perf_counter() - t0, int(r["raw_faces"]), int(r["faces"].shape[0]),
-            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, time.process_time() - c0)
 
 
 def predict(n: int, brick: int, sample: int, workers: int) -> dict:
@@ -356,15 +365,56 @@ def predict(n: int, brick: int, sample: int, workers: int) -> dict:
         load[i] += x
     raw_faces = float(np.polyval(np.polyfit(sx, [m[1] for m in meas], 1), counts).sum()) if len(sx) > 1 else 0.0
     out = {"resolution": n, "brick": brick, "workers": workers, "bricks": int(flats.size), "seeds": int(seeds.size),
-           "seed_s": seed_s, "measured": [{"seeds": int(sx[i]), "seconds": float(ts[i]), "raw_faces": meas[i][1],
-                                            "faces": meas[i][2], "rss_mb": float(rss[i])} for i in range(len(meas))],
+           "seed_s": seed_s, "measured": [{"seeds": int(sx[i]), "seconds": float(ts[i]), "cpu_s": meas[i][4],
+                                            "raw_faces": meas[i][1], "faces": meas[i][2], "rss_mb": float(rss[i]),
+                                            "model_cpu_s": meshjob.estimate([sx[i]], 1)["brick_seconds"],
+                                            "model_rss_mb": 1000.0 * meshjob.worker_gb(sx[i])}
+                                           for i in range(len(meas))],
+           "model": meshjob.estimate(counts.tolist(), workers),
            "bricks_wall_s": max(load) + seed_s / workers, "brick_work_s": float(per.sum()),
            "worker_peak_mb": float(mt * counts.max() + m0), "raw_faces": raw_faces}
     print(f"classic {n} in {flats.size} bricks of {brick} ({seeds.size} seeds, seed tasks {seed_s:.1f} s in one "
           f"process): measured {len(meas)} bricks: " + ", ".join(f"{int(x)} seeds {t:.1f} s {r:.0f} MB"
                                                                     for x, t, r in zip(sx, ts, rss)))
+    for m in out["measured"]:
+        print(f"  brick of {m['seeds']} seeds: {m['cpu_s']:.1f} CPU s (the estimate's model "
+              f"{m['model_cpu_s']:.1f} s: {m['cpu_s'] / m['model_cpu_s']:.2f}x), {m['seconds']:.1f} s wall, "
+              f"{m['rss_mb']:.0f} MB (model {m['model_rss_mb']:.0f} MB: {m['rss_mb'] / m['model_rss_mb']:.2f}x)")
+    e = out["model"]
+    print(f"the job's estimate (meshjob.estimate): {e['bricks']} bricks, {e['seconds']:.0f} s on {workers} free cores, "
+          f"{e['worker_gb']:.2f} GB per worker")
     print(f"predicted on {workers} workers: bricks {out['bricks_wall_s']:.0f} s wall ({out['brick_work_s']:.0f} s of "
           f"work), the largest brick's worker {out['worker_peak_mb']:.0f} MB, about {raw_faces / 1e6:.1f} M raw faces")
+    return out
+
+
+def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
+    """Issue 22's "2 workers >= 1.7x one worker": classic at n in bricks of `brick` on a
+    1-worker and a 2-worker cluster, interleaved `repeats` times (best of each), the same mesh
+    both ways, and the busy-loop control again after (the load may change meanwhile)."""
+    s0 = classic()
+    t = {1: [], 2: []}
+    res = {}
+    with open_engine(workers=1) as e1, open_engine(workers=2) as e2:
+        engines = {1: e1, 2: e2}
+        for e in engines.values():   # warm-up: each worker loads the numba caches
+            mesh_run(e, s0, 64, 32)
+        for _ in range(repeats):
+            for w, e in engines.items():
+                sec, r = mesh_run(e, s0, n, brick)
+                t[w].append(sec)
+                res[w] = r
+    after = machine_parallelism()
+    ratio = min(t[1]) / min(t[2])
+    same = np.array_equal(res[1].faces, res[2].faces) and np.array_equal(res[1].vertices, res[2].vertices)
+    b = res[2].stats["bricks"]
+    out = {"resolution": n, "brick": brick, "brick_tasks": b["brick_tasks"], "seconds_1": t[1], "seconds_2": t[2],
+           "ratio": ratio, "control_before": control, "control_after": after, "same_mesh": same,
+           "met_1_7x": ratio >= 1.7}
+    print(f"mesh: classic at {n} in bricks of {brick} ({b['brick_tasks']} tasks): 1 worker {min(t[1]):.1f} s, "
+          f"2 workers {min(t[2]):.1f} s: {ratio:.2f}x (target >= 1.7x when the control shows two free cores: "
+          f"{'met' if ratio >= 1.7 else 'NOT met'}); control {control:.2f}x before, {after:.2f}x after; "
+          f"same mesh: {same}")
     return out
 
 

@@ -219,10 +219,9 @@ def run_mesh(args) -> int:
     why = None   # why a bricked job cannot run, before any work
     if args.dense:
         why = "--dense samples the whole grid in one process"
-    elif args.target_faces is not None or scene.mesh.target_faces > 0:
-        why = "a face target (--target-faces, mesh.target_faces) needs the whole mesh in one process"
-    elif scene.print.min_thickness_mm > 0 or scene.print.hollow_mm > 0:
-        why = "--min-thickness-mm and --hollow work on the whole mesh in one process"
+    elif scene.print.min_thickness_mm > 0:
+        from ..distributed.meshjob import THICKEN_WHY
+        why = f"--min-thickness-mm cannot be bricked: {THICKEN_WHY}"
     if bricked and why:
         raise UsageError(f"--brick / --workers / --scheduler / --cache mesh in bricks, but {why}")
     if args.brick is not None and args.brick < 8:
@@ -242,7 +241,8 @@ def run_mesh(args) -> int:
             if bricked:
                 from ..distributed.meshjob import BrickError, mesh_bricked
                 try:
-                    res = mesh_bricked(scene, engine=engine, brick=args.brick, max_error=max_error,
+                    res = mesh_bricked(scene, engine=engine, brick=args.brick, target_faces=args.target_faces,
+                                       max_error=max_error,
                                        max_error_mm=max_error_mm, simplify=_simplify(args, budget), colors=args.colors,
                                        cache=args.cache, memory_gb=args.max_memory_gb, progress=progress)
                 except BrickError as e:

@@ -82,7 +82,9 @@ class BrickSpec:
     backend: "numba" or "scalar"; tolerance_mm: the simplification bound in mm, both ways
     (None: no simplification); skip_above: skip simplification when the error model predicts
     more than this fraction of the faces; k_mm: mm per scene unit for the simplifier;
-    line_parts: how many seed tasks share the lines.
+    line_parts: how many seed tasks share the lines; seam_band: keep the SEAM_BAND_VOX band
+    along interior faces raw for the seam pass (False: only the boundary planes are locked, as
+    for the face-target probes of :func:`qjulia.distributed.meshjob.target_tolerance`).
     """
     lo: tuple
     h: float
@@ -99,6 +101,7 @@ class BrickSpec:
     skip_above: float = 1.0
     k_mm: float = 1.0
     line_parts: int = 1
+    seam_band: bool = True
 
     def __post_init__(self):
         if self.brick % self.bs or self.brick < self.bs:
@@ -180,9 +183,10 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
     against (SEAM_REF_RINGS rings more), and scalars: seeds, raw_faces, degenerate, noncap
     (raw vertices off the grid's outer cap layer), de_evals, evaluated / active sub-blocks,
     simplified (bool), hausdorff (2,) measured mm both ways (raw -> simplified,
-    simplified -> raw), seconds, pid, peak_rss_mb.
+    simplified -> raw), seconds (wall), cpu_seconds (this process's CPU time: the cost
+    whatever else loads the machine), pid, peak_rss_mb.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     grid = spec.grid
     lo, hi = spec.box(index)
     sf, out = flood_subblocks(grid, spec.params, spec.level, np.asarray(seeds, np.int64), bs=spec.bs,
@@ -238,7 +242,7 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
                 np.minimum(dist, np.abs(gi[:, a] - cells_lo[a]), out=dist)
             if cells_hi[a] < grid.n:
                 np.minimum(dist, np.abs(cells_hi[a] - gi[:, a]), out=dist)
-        band = dist < SEAM_BAND_VOX
+        band = dist < SEAM_BAND_VOX if spec.seam_band else np.zeros(v.shape[0], bool)
         del gi, dist
         k = spec.k_mm
         piece_raw = piece
@@ -277,7 +281,8 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
     res.update(vertices=v, faces=np.ascontiguousarray(f, np.int32), locked=locked, keys=key_all[locked],
                band=np.flatnonzero(band).astype(np.int32),
                face_piece=piece.astype(np.int32), simplified=np.bool_(simplified), hausdorff=haus,
-               seconds=np.float64(time.perf_counter() - t0), pid=np.int64(os.getpid()),
+               seconds=np.float64(time.perf_counter() - t0), cpu_seconds=np.float64(time.process_time() - c0),
+               pid=np.int64(os.getpid()),
                peak_rss_mb=np.float64(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0))
     return res
 

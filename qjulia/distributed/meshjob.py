@@ -3,7 +3,8 @@ of :func:`qjulia.meshing.pipeline.mesh` brick by brick and hands the stitched So
 pipeline's later stages (flat base, scale, gate, report, write: the same functions as in
 one process; :func:`mesh_bricked` is ``mesh(..., bricks=Bricks(...))``).
 
-Phases (Reporter): (detail), seed (tasks: parts of the seed lines), brick (tasks: bricks and
+Phases (Reporter): (detail), seed (tasks: parts of the seed lines), (target: the probe
+bricks of a face target, :func:`target_tolerance`), brick (tasks: bricks and
 their follow-up rounds, see :mod:`qjulia.distributed.bricks`), stitch, then the pipeline's.
 The driver holds the seeds, the brick results as they arrive (simplified, when a tolerance
 applies) and the stitched mesh, never the raw full-resolution mesh (unless no
@@ -14,6 +15,7 @@ its atlas coordinates, < 3e-4 voxel).
 from __future__ import annotations
 
 import logging
+import math
 import resource
 from dataclasses import dataclass
 
@@ -39,49 +41,116 @@ BRICK_SIZES = (512, 384, 256, 192, 128, 96, 64, 32, 16, 8)
 
 
 #: measured cost of a brick task (sample, extract, weld, QEM, its error measurement) per seed
-#: sub-block of its first round (the seeds grow with the surface in the brick), and the
-#: worker memory per seed sub-block over a worker's own footprint WORKER_BASE_GB: the
-#: estimate said before a bricked job's bricks start (:func:`estimate`). classic at 1024 in
-#: bricks of 256, in one process on this machine under load: 128 s for 185 k seeds; bricks of
-#: 256 at 2048 each in its own process (tools/bench_distributed.py --predict): 227 MB at 493
-#: seeds, 430 MB at 17.8 k (a line: 11.7 kB per seed over 221 MB)
-SECONDS_PER_SEED = 7.0e-4
-BYTES_PER_SEED = 12e3
-WORKER_BASE_GB = 0.22
-#: seed sub-blocks per cell of brick cross-section in the fullest brick (the surface in a
-#: brick grows with its area): 17.8 k seeds in a brick of 256 at 2048 on classic; with
-#: BYTES_PER_SEED the memory per cell^2 that :func:`choose_brick` sizes bricks by (3.3 kB)
-SEEDS_PER_CELL2 = 0.27
-#: the driver's seeds, stitch, seam pass, gate and report, per second of brick work (the
-#: same job: 39 s)
-DRIVER_SHARE = 0.3
+#: sub-block of its first round (the seeds grow with the surface in the brick): CPU seconds
+#: SECONDS_PER_BRICK + SECONDS_PER_SEED per seed (classic, bricks of 256 at 2048, each in its
+#: own process under load: 0.8 CPU s at 493 seeds, 1.8 at 5.3 k, 4.8 at 17.8 k; the wall
+#: seconds were 2.9, 6.0, 16.9: a loaded machine gives a task a fraction of a core), and the
+#: worker's peak memory at a brick of that many seeds,
+#: interpolated in WORKER_MB_AT_SEEDS (beyond its last point, along its last segment): the
+#: estimate said before a bricked job's bricks start (:func:`estimate`). Measured on classic:
+#: bricks of 256 at 2048 each in its own process (tools/bench_distributed.py --predict): 227 MB
+#: at 493 seeds, 430 MB at 17.8 k; the 2048 job in bricks of 512 on 2 workers: both workers
+#: 1.65 GB, the fullest bricks 89.3 k seeds
+SECONDS_PER_SEED = 2.3e-4
+SECONDS_PER_BRICK = 0.7
+WORKER_MB_AT_SEEDS = ((0, 220.0), (493, 227.0), (17_800, 430.0), (89_309, 1650.0))
+#: first-round seeds in the fullest brick of edge b cells: SEEDS_AT_256 * (b / 256) ** SEEDS_EXPONENT
+#: (classic at 2048: 17.8 k in bricks of 256, 89.3 k in bricks of 512; the surface is
+#: fractal, so it grows faster than the brick's cross-section): what :func:`choose_brick`
+#: sizes bricks by
+SEEDS_AT_256 = 17_800.0
+SEEDS_EXPONENT = 2.33
+#: the driver's seeds, stitch, seam pass, gate, report and write per second of brick work
+#: (the 2048 job in bricks of 512 on 2 workers: 75 s against 1404 s of brick work, under the
+#: same load)
+DRIVER_SHARE = 0.06
 
 
 def brick_memory_gb(brick: int) -> float:
     """Estimated peak memory (GB) of a worker running a brick task of `brick` cells per side:
-    the worker's footprint and BYTES_PER_SEED for each of the SEEDS_PER_CELL2 * brick^2 seeds
-    of the fullest brick (the same per-seed cost as :func:`estimate`)."""
-    return worker_gb(SEEDS_PER_CELL2 * brick * brick)
+    :func:`worker_gb` of the fullest brick's seeds (SEEDS_AT_256, SEEDS_EXPONENT)."""
+    return worker_gb(SEEDS_AT_256 * (brick / 256.0) ** SEEDS_EXPONENT)
 
 
 def worker_gb(seeds: float) -> float:
     """Estimated peak memory (GB) of a worker whose largest brick task has `seeds` first-round
-    seed sub-blocks: WORKER_BASE_GB + BYTES_PER_SEED per seed."""
-    return WORKER_BASE_GB + BYTES_PER_SEED * float(seeds) / 1e9
+    seed sub-blocks (WORKER_MB_AT_SEEDS)."""
+    xs, ys = np.array(WORKER_MB_AT_SEEDS, np.float64).T
+    x = float(seeds)
+    if x <= xs[-1]:
+        return float(np.interp(x, xs, ys)) / 1e3
+    return float(ys[-1] + (x - xs[-1]) * (ys[-1] - ys[-2]) / (xs[-1] - xs[-2])) / 1e3
 
 
 def estimate(seeds_per_brick: list[int], workers: int) -> dict:
     """Predicted cost of a bricked job from its first round's seed sub-blocks per brick:
-    {bricks, seconds (wall: the brick work SECONDS_PER_SEED per seed spread over workers, at
-    least the largest brick, plus the driver's DRIVER_SHARE of the work), worker_gb (the
-    largest brick's task: WORKER_BASE_GB + BYTES_PER_SEED per seed), brick_seconds (the
-    largest brick's)}."""
+    {bricks, seconds (wall on `workers` free cores: the brick work, SECONDS_PER_BRICK and
+    SECONDS_PER_SEED per seed of CPU time, spread over the workers, at least the largest
+    brick, plus the driver's DRIVER_SHARE of the work; a loaded machine takes longer), worker_gb (the
+    largest brick's task: :func:`worker_gb`), brick_seconds (the largest brick's)}."""
     s = np.asarray(seeds_per_brick, np.float64)
-    per = SECONDS_PER_SEED * s
+    per = SECONDS_PER_BRICK + SECONDS_PER_SEED * s
     work = float(per.sum())
     wall = max(work / max(1, workers), float(per.max(initial=0.0))) + DRIVER_SHARE * work
     return {"bricks": int(s.size), "seconds": wall, "brick_seconds": float(per.max(initial=0.0)),
             "worker_gb": worker_gb(s.max(initial=0.0))}
+
+
+#: a face target in bricks: the tolerance that gives it, found on this many sample bricks
+#: (the bricks at the middles of equal shares of the seeds, bricks ordered by seeds), each simplified at
+#: the two tolerances FACE_TARGET_PROBE voxels with only its boundary planes locked (no seam
+#: band: the seam pass simplifies the band later) and its faces counted at the density off the
+#: locked vertices (:func:`_probe_faces`): a power law faces = a * tolerance^b
+#: through the two totals, scaled from the sample's seeds to the job's
+FACE_TARGET_SAMPLE = 3
+FACE_TARGET_PROBE = (0.25, 1.0)
+
+
+def _probe_faces(r: dict) -> float:
+    """A probe brick's faces as if its locked boundary strip were simplified like the rest:
+    the faces off the locked vertices per unit of their area, times the brick's raw area."""
+    v, f = r["vertices"], r["faces"]
+    off = ~np.isin(f, r["locked"]).any(axis=1)
+    if not off.any():
+        return float(f.shape[0])
+    a = v[f[off, 1]] - v[f[off, 0]]
+    b = v[f[off, 2]] - v[f[off, 0]]
+    area_off = float(np.linalg.norm(np.cross(a, b), axis=1).sum())      # twice the area
+    area = float(np.sum(r["piece_area2"]))
+    return float(off.sum()) * area / max(area_off, 1e-300)
+
+
+def target_tolerance(engine: Engine, spec: BrickSpec, pending: dict, target: int, voxel_mm: float, *,
+                     progress=None) -> tuple[float, dict]:
+    """The tolerance (mm) at which a bricked job is predicted to have `target` faces (see
+    FACE_TARGET_SAMPLE): brick tasks on the sample bricks (their first-round seeds, pending:
+    {flat brick index: seeds}) at both probe tolerances (progress: a phase advanced per probe
+    brick, or None). Returns (tolerance mm, record: target,
+    tolerance_mm, sample bricks, probe tolerances and their faces, the seed scale)."""
+    flats = sorted(pending, key=lambda k: pending[k].size)
+    cum = np.cumsum([pending[k].size for k in flats], dtype=np.float64)
+    at = (np.arange(FACE_TARGET_SAMPLE) + 0.5) / FACE_TARGET_SAMPLE * cum[-1]   # equal shares of the seeds
+    pick = sorted({flats[int(i)] for i in np.searchsorted(cum, at)})
+    nbr = spec.bricks_per_axis
+    probes = [p * voxel_mm for p in FACE_TARGET_PROBE]
+    tasks, which = [], []
+    for t in probes:
+        sp = BrickSpec(**{**spec.__dict__, "tolerance_mm": t, "skip_above": 1.0, "seam_band": False})
+        for flat in pick:
+            tasks.append((sp, (flat // (nbr * nbr), (flat // nbr) % nbr, flat % nbr), pending[flat]))
+            which.append(t)
+    faces = dict.fromkeys(probes, 0.0)
+    for i, r in engine.run(brick_task, tasks, names=["target"] * len(tasks)):
+        faces[which[i]] += _probe_faces(r)
+        if progress is not None:
+            progress.advance()
+    scale = sum(int(k.size) for k in pending.values()) / max(1, sum(int(pending[f].size) for f in pick))
+    (t0, f0), (t1, f1) = [(t, max(faces[t], 1) * scale) for t in probes]
+    b = math.log(f1 / f0) / math.log(t1 / t0) if f1 < f0 else -1.0     # faces ~ tolerance^b, b < 0
+    tol = t0 * (target / f0) ** (1.0 / b)
+    tol = float(min(max(tol, probes[0] / 16), probes[1] * 16))
+    return tol, {"target": int(target), "tolerance_mm": tol, "sample_bricks": len(pick),
+                 "probe_mm": probes, "probe_faces": [f0, f1], "seed_scale": scale, "exponent": b}
 
 
 class BrickError(ValueError):
@@ -126,20 +195,20 @@ def refuse_unbrickable(scene: Scene, goal, *, dense: bool = False) -> None:
     """BrickError (one line, why) for what a bricked job cannot do, before any work."""
     if dense:
         raise BrickError("--dense samples the whole grid in one process")
-    if goal.simplify and goal.target_faces is None and goal.max_error is None and goal.max_error_mm is None \
-            and scene.mesh.target_faces > 0:
-        raise BrickError("mesh.target_faces: a face target needs the whole mesh in one process; a bricked job "
-                         "simplifies to an error bound (mesh.max_error, --max-error, print.tolerance_mm)")
-    if goal.simplify and goal.target_faces is not None:
-        raise BrickError("a face target (--target-faces) needs the whole mesh in one process; a bricked job "
-                         "simplifies to an error bound (--max-error, print.tolerance_mm)")
-    if scene.print.min_thickness_mm > 0 or scene.print.hollow_mm > 0:
-        raise BrickError("print.min_thickness_mm / print.hollow_mm (--min-thickness-mm, --hollow) work on the whole "
-                         "mesh in one process; a bricked job cannot thicken or hollow")
+    if scene.print.min_thickness_mm > 0:
+        raise BrickError(f"print.min_thickness_mm (--min-thickness-mm): {THICKEN_WHY}; mesh in one process")
+
+
+#: why a bricked job refuses thickening (one line; hollowing runs as in one process: the
+#: pipeline's hollow stage on the stitched, simplified mesh in the driver; a face target becomes
+#: a tolerance found on sample bricks, :func:`target_tolerance`)
+THICKEN_WHY = ("the thin parts are found by rays across the whole raw mesh (wall thickness), which a brick "
+               "holds only its own part of (a halo of the thickness limit per brick is not built)")
 
 
 def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | None = None,
-                 resolution: int | None = None, simplify: bool = True, max_error: float | None = None,
+                 resolution: int | None = None, simplify: bool = True, target_faces: int | None = None,
+                 max_error: float | None = None,
                  max_error_mm: float | None = None, colors: bool | str = False, cache=None,
                  memory_gb: float = 2.0, progress: Reporter | None = None, iterations: int | None = None,
                  backend: str = "numba", keep_parts: bool = False) -> MeshResult:
@@ -148,7 +217,8 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
     hausdorff_mm is the largest measured error of a brick or seam pass, both ways) and
     "bricks": brick edge, counts of tasks computed and taken from the cache, rounds, seam
     vertices, peak RSS per process."""
-    return mesh(scene, resolution=resolution, simplify=simplify, max_error=max_error, max_error_mm=max_error_mm,
+    return mesh(scene, resolution=resolution, simplify=simplify, target_faces=target_faces, max_error=max_error,
+                max_error_mm=max_error_mm,
                 colors=colors, progress=progress, iterations=iterations,
                 bricks=Bricks(engine, brick, cache, memory_gb, backend, keep_parts))
 
@@ -222,7 +292,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     else:
         ext = 0.0
     k_mm = scene.print.size_mm / max(ext, grid.h)
-    _, tol_mm, default_tol = goal.resolve(scene, grid.h, k_mm)
+    target, tol_mm, default_tol = goal.resolve(scene, grid.h, k_mm)
     spec = BrickSpec(**{**spec.__dict__, "tolerance_mm": tol_mm, "k_mm": k_mm,
                         "skip_above": repair.MIN_GAIN if default_tol else 1.0})
     # 2. bricks, in rounds until no flood crosses into a brick that has not seen it
@@ -234,10 +304,18 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
         for a, c in zip(cut[:-1], cut[1:]):
             pending[int(fb[order][a])] = seeds[order][a:c]
     nbr = spec.bricks_per_axis
+    face_target = None
+    if target > 0 and pending:
+        tph = rep.phase("target", total=2 * min(FACE_TARGET_SAMPLE, len(pending)), unit="brick")
+        tol_mm, face_target = target_tolerance(engine, spec, pending, target, grid.h * k_mm, progress=tph)
+        spec = BrickSpec(**{**spec.__dict__, "tolerance_mm": tol_mm})
+        key["target_tolerance_mm"] = tol_mm
+        tc = cache if isinstance(cache, TaskCache) else TaskCache(cache, "mesh", key)
+        lap("target")
     ph = rep.phase("brick", total=len(pending), unit="brick")
     est = estimate([int(ks.size) for ks in pending.values()], engine.workers)
-    ph.note(f"estimate: {est['bricks']} bricks of {b} cells, about {est['seconds']:.0f} s and "
-            f"{est['worker_gb']:.2f} GB per worker process")
+    ph.note(f"estimate: {est['bricks']} bricks of {b} cells, about {est['seconds']:.0f} s on {engine.workers} free "
+            f"core{'s' if engine.workers > 1 else ''} and {est['worker_gb']:.2f} GB per worker process")
     results = []          # (flat, round, result)
     visited: dict[int, set] = {}
     rounds = 0
@@ -272,6 +350,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     for p in parts:
         rss[int(p["pid"])] = max(rss.get(int(p["pid"]), 0.0), float(p["peak_rss_mb"]))
     brick_s = [float(p["seconds"]) for p in parts]
+    brick_cpu = [float(p["cpu_seconds"]) if "cpu_seconds" in p else float("nan") for p in parts]
     brick_seeds = [int(p["seeds"]) for p in parts]
     lap("stitch")
     seam = None
@@ -294,7 +373,8 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     s = Solid(st.vertices, st.faces, None if simplified else st.kept, None, st.volume, "the stitched bricks", k_mm,
               st.degenerate_removed, st.kept, st.dropped, st.voids_dropped, st.raw_faces,
               {"de_evals": de_evals, "active_blocks": 0, "dense": False},
-              simplify={"max_error_mm": tol_mm, "per_brick": True, "k_mm": k_mm}, simplified=simplified,
+              simplify={"max_error_mm": tol_mm, "per_brick": True, "k_mm": k_mm,
+                        **({"target_faces": int(target)} if target > 0 else {})}, simplified=simplified,
               tolerance_mm=tol_mm, hausdorff_mm=[float(x) for x in haus] if simplified else None,
               dust_note=(st.bodies, st.voids, st.kept) if job.dust else None)
     s.n_simplified = int(st.faces.shape[0])
@@ -302,7 +382,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
         "brick": b, "bricks_per_axis": nbr, "engine": engine.describe, "workers": engine.workers,
         "seed_tasks": parts_n, "brick_tasks": len(brick_s), "rounds": rounds,
         "computed": dict(computed), "cached": tc.hits, "seam_vertices": st.seam_vertices,
-        "seam": seam, "estimate": est, "brick_seconds": brick_s, "brick_seeds": brick_seeds, "peak_rss_mb": {("driver" if k == -1 else str(k)): v for k, v in rss.items()},
+        "seam": seam, "estimate": est, "face_target": face_target, "brick_seconds": brick_s, "brick_cpu_seconds": brick_cpu, "brick_seeds": brick_seeds, "peak_rss_mb": {("driver" if k == -1 else str(k)): v for k, v in rss.items()},
     }
     if kept_parts is not None:
         s.extra["_parts"] = kept_parts

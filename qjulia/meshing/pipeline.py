@@ -744,27 +744,28 @@ def hollow(job: MeshJob, p: Printed) -> Printed:
 def gate(job: MeshJob, p: Printed, manifold: bool | None = None) -> tuple[np.ndarray, repair.MeshCheck, dict]:
     """The export gate (:func:`repair.export_gate`) on the float32 vertices that are written:
     raises repair.MeshError unless the predicate (and with mesh.manifold_gate, or manifold,
-    manifold3d) accepts. Returns (the float32 vertices (V, 3), the check, the gate record)."""
+    manifold3d) accepts; p.shell measured (:func:`repair.shells`) where no stage kept it.
+    Returns (the float32 vertices (V, 3), the check, the gate record)."""
     job.rep.phase("check", total=p.faces.shape[0], unit="face")
     v32 = p.vertices.astype(np.float32)
     p.faces = np.ascontiguousarray(p.faces, np.int32)
     check, g = repair.export_gate(v32, p.faces, components=p.components, what=p.last,
                                   manifold=job.scene.mesh.manifold_gate if manifold is None else bool(manifold))
+    if p.shell is None:   # the shells, where no stage kept them (the bricks, simplification): measured here
+        p.shell = repair.shells(p.vertices, p.faces)
     job.lap("check")
     return v32, check, g
 
 
 def report(job: MeshJob, s: Solid, p: Printed, colors) -> tuple[dict, dict, np.ndarray | None, np.ndarray | None]:
     """The reports on the final millimetre mesh (:func:`print_reports`: wall thickness, bed
-    contact), its shells (p.shell, else measured), the dust note still to say, and
+    contact), the dust note still to say (with the shells :func:`gate` has), and
     the vertex colours. Returns (thickness report, bed contact, (V,) thickness mm of every
     vertex or None, colours (V, 4) uint8 or None)."""
     rep, pr = job.rep, job.scene.print
     rep.phase("report", total=p.vertices.shape[0], unit="vertex")
     thickness, contact, t_all = print_reports(p.vertices, p.faces, pr, every=colors == "thickness",
                                               warnings=job.warnings)
-    if p.shell is None:
-        p.shell = repair.shells(p.vertices, p.faces)
     if s.dust_note is not None:
         job.warnings.append(dust_warning(*s.dust_note, p.shell["genus_bodies"], job.level, job.grid.h))
     job.lap("report")

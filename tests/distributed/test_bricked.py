@@ -164,26 +164,31 @@ def test_choose_brick_fits_the_budget_and_the_grid():
 def test_the_estimate_adds_up():
     from qjulia.distributed import meshjob as M
     seeds = [3000, 4000, 2500, 3500]
-    work = M.SECONDS_PER_SEED * sum(seeds)
+    work = 4 * M.SECONDS_PER_BRICK + M.SECONDS_PER_SEED * sum(seeds)
+    big = M.SECONDS_PER_BRICK + M.SECONDS_PER_SEED * 4000
     assert M.estimate(seeds, 1)["seconds"] == pytest.approx(work * (1 + M.DRIVER_SHARE))
     assert M.estimate(seeds, 2)["seconds"] == pytest.approx(work / 2 + M.DRIVER_SHARE * work)
     # more workers than bricks can use: the largest brick bounds the wall
-    assert M.estimate(seeds, 8)["seconds"] == pytest.approx(M.SECONDS_PER_SEED * 4000 + M.DRIVER_SHARE * work)
+    assert M.estimate(seeds, 8)["seconds"] == pytest.approx(big + M.DRIVER_SHARE * work)
     e = M.estimate(seeds, 2)
-    assert e["bricks"] == 4 and e["brick_seconds"] == pytest.approx(M.SECONDS_PER_SEED * 4000)
-    assert e["worker_gb"] == pytest.approx(M.WORKER_BASE_GB + M.BYTES_PER_SEED * 4000 / 1e9)
+    assert e["bricks"] == 4 and e["brick_seconds"] == pytest.approx(big)
+    assert e["worker_gb"] == pytest.approx(M.worker_gb(4000))
     # choose_brick sizes bricks by the estimate of the fullest brick of that edge
     for b in (64, 256, 512):
-        assert M.brick_memory_gb(b) == pytest.approx(M.estimate([M.SEEDS_PER_CELL2 * b * b], 1)["worker_gb"])
+        seeds = M.SEEDS_AT_256 * (b / 256) ** M.SEEDS_EXPONENT
+        assert M.brick_memory_gb(b) == pytest.approx(M.estimate([seeds], 1)["worker_gb"])
     for gb in (0.3, 0.7, 1.0, 2.0):
         b = choose_brick(4096, 8, gb)
         assert M.brick_memory_gb(b) <= gb
         bigger = [x for x in M.BRICK_SIZES if x > b]
         assert not bigger or M.brick_memory_gb(min(bigger)) > gb
-    # the measured bricks behind the constants (classic 2048, bricks of 256, each in its own
-    # process: 430 MB at 17.8 k seeds, 227 MB at 493) within 5 %
-    assert M.worker_gb(17.8e3) == pytest.approx(0.430, rel=0.05)
-    assert M.worker_gb(493) == pytest.approx(0.227, rel=0.05)
+    # the measured bricks behind the table (classic 2048) come back, and it goes on past them
+    for seeds, mb in M.WORKER_MB_AT_SEEDS:
+        assert M.worker_gb(seeds) == pytest.approx(mb / 1e3)
+    (s0, m0), (s1, m1) = M.WORKER_MB_AT_SEEDS[-2:]
+    assert M.worker_gb(2 * s1 - s0) == pytest.approx((2 * m1 - m0) / 1e3)
+    assert M.worker_gb((s0 + s1) / 2) == pytest.approx((m0 + m1) / 2e3)
+    assert M.SEEDS_AT_256 * 2 ** M.SEEDS_EXPONENT == pytest.approx(89_309, rel=0.02)   # the 512 bricks at 2048
 
 
 def test_bricks_refuse_what_needs_the_whole_mesh():
@@ -192,10 +197,55 @@ def test_bricks_refuse_what_needs_the_whole_mesh():
         mesh_bricked(s, brick=32)
 
 
+def test_a_face_target_in_bricks_is_met_through_a_tolerance_found_on_sample_bricks(tmp_path, capsys):
+    """The tolerance comes from sample bricks simplified at two probe tolerances; the job's
+    faces are near the target (measured on classic 128: 0.82-0.85x) and follow it."""
+    import json
+    import trimesh
+    faces = {}
+    for target in (15000, 45000):
+        out = tmp_path / f"t{target}.stl"
+        rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--resolution", "128", "--brick", "64",
+                   "--target-faces", str(target), "-q"])
+        assert rc == 0, capsys.readouterr().err
+        st = json.loads((tmp_path / f"t{target}.stl.json").read_text())["stats"]
+        ft = st["bricks"]["face_target"]
+        assert ft["target"] == target and ft["sample_bricks"] >= 2 and ft["exponent"] < 0
+        assert st["simplify"]["target_faces"] == target and st["tolerance_mm"] == ft["tolerance_mm"]
+        p0, p1 = ft["probe_mm"]
+        assert ft["probe_faces"][0] > ft["probe_faces"][1]       # more faces at the finer probe
+        assert 0.7 * target <= st["faces"] <= 1.3 * target, (st["faces"], ft)
+        assert max(st["hausdorff_mm"]) <= ft["tolerance_mm"]
+        assert trimesh.load(out, force="mesh").is_watertight
+        faces[target] = st["faces"]
+    assert faces[45000] > 2 * faces[15000]
+
+
+def test_a_bricked_job_hollows_as_one_process_does(tmp_path, capsys):
+    """Hollowing is a later stage: the bricked job runs the same hollow on its stitched mesh."""
+    import json
+    import trimesh
+    argv = ["mesh", str(EXAMPLES / "dendrite.toml"), "--resolution", "48", "--size-mm", "30", "--flat-base",
+            "--hollow", "2.5", "-q"]
+    got = {}
+    for tag, extra in (("one", []), ("bricks", ["--brick", "24"])):
+        out = tmp_path / f"{tag}.stl"
+        rc = main([*argv, "-o", str(out), *extra])
+        assert rc == 0, capsys.readouterr().err
+        got[tag] = json.loads((tmp_path / f"{tag}.stl.json").read_text())["stats"]
+        m = trimesh.load(out, force="mesh")
+        assert m.is_watertight and m.is_winding_consistent
+    one, br = got["one"], got["bricks"]
+    assert br["bricks"]["brick"] == 24 and br["bricks"]["brick_tasks"] > 1
+    for k in ("cavities", "holes"):
+        assert br["hollow"][k] == one["hollow"][k] >= 1
+    assert br["hollow"]["min_wall_mm"] >= 2.5
+    assert br["hollow"]["resin_saved"] == pytest.approx(one["hollow"]["resin_saved"], rel=0.05)
+
+
 @pytest.mark.parametrize("argv,msg", [
     (["--brick", "32", "--dense"], "--dense samples the whole grid"),
-    (["--workers", "2", "--target-faces", "1000"], "a face target"),
-    (["--cache", "{d}/c", "--hollow", "2"], "--hollow"),
+    (["--cache", "{d}/c", "--min-thickness-mm", "0.5"], "a halo of the thickness limit per brick is not built"),
     (["--brick", "4"], "--brick: must be >= 8"),
     (["--workers", "2", "--scheduler", "tcp://x:1"], "not allowed with argument"),
 ])

@@ -1,0 +1,114 @@
+"""The walk of one mesh job through the meshing code (issue 22), traced with sys.setprofile:
+mesh() calls each stage function of qjulia.meshing.pipeline once, in order, in one process and
+in bricks (the bricked job replaces sample .. simplify by its brick stages and then runs the
+same stage functions, not copies), and the modules the stages hand the mesh to are each
+visited once, in order: the data does not go back and forth between them."""
+import dataclasses
+import sys
+
+import pytest
+
+import qjulia
+from qjulia import Scene
+from qjulia.distributed.meshjob import Bricks
+from qjulia.meshing import pipeline
+from conftest import EXAMPLES
+
+STAGES = ["start", "sample", "extract", "weld", "clean", "thicken", "simplify_solid", "flat_base", "scale",
+          "hollow", "gate", "report", "result"]
+LATER = STAGES[STAGES.index("flat_base"):]
+ROOT = qjulia.__path__[0]
+P = "qjulia.meshing.pipeline"
+
+
+def trace(fn, brick_module=None):
+    """Run fn() under a profiler. Returns (stages: the stage functions of pipeline that mesh()
+    called, in order, as code objects; walks: {stage name: the modules (outside qjulia.io and
+    pipeline) of the module-level qjulia functions that code of pipeline called during the
+    stage, in order, repeats in a row collapsed}); with brick_module, walks["brick_task"]: for
+    each call of brick_module's brick_task the same list of the calls it made directly."""
+    stages, walks, bricks = [], {}, []
+    stage_codes = {getattr(pipeline, n).__code__: n for n in STAGES}
+
+    def note(key, mod):
+        w = walks.setdefault(key, [])
+        if not w or w[-1] != mod:
+            w.append(mod)
+
+    def prof(frame, event, arg):
+        if event != "call" or not frame.f_code.co_filename.startswith(ROOT) or frame.f_back is None:
+            return
+        co, back = frame.f_code, frame.f_back
+        if co in stage_codes and back.f_code is pipeline.mesh.__code__:
+            stages.append(co)
+            return
+        mod, by = frame.f_globals["__name__"], back.f_globals["__name__"]
+        if mod == brick_module and co.co_name == "brick_task":
+            bricks.append([])
+            return
+        if "." in co.co_qualname or mod.startswith("qjulia.io") or mod == by:
+            return
+        if by == P and stages:
+            note(stages[-1].co_name, mod)
+        elif by == brick_module and back.f_code.co_name == "brick_task" and (not bricks[-1] or bricks[-1][-1] != mod):
+            bricks[-1].append(mod)
+    sys.setprofile(prof)
+    try:
+        fn()
+    finally:
+        sys.setprofile(None)
+    if brick_module is not None:
+        walks["brick_task"] = bricks
+    return stages, walks
+
+
+def scene(n=64):
+    s = Scene.from_toml(EXAMPLES / "classic.toml")
+    return dataclasses.replace(s, mesh=dataclasses.replace(s.mesh, resolution=n))
+
+
+def walk_of(walks, names):
+    out = []
+    for n in names:
+        for m in walks.get(n, []):
+            if not out or out[-1] != m:
+                out.append(m)
+    return out
+
+
+def test_one_process_visits_each_stage_and_stage_module_once_in_order():
+    stages, walks = trace(lambda: pipeline.mesh(scene()))
+    assert [c.co_name for c in stages] == STAGES
+    walk = walk_of(walks, STAGES)
+    assert len(walk) == len(set(walk)), walk
+    core = [m for m in walk if m.startswith("qjulia.meshing.")]
+    assert core == ["qjulia.meshing.sampling", "qjulia.meshing.extract", "qjulia.meshing.repair",
+                    "qjulia.meshing.printprep"], walk
+
+
+def test_with_a_flat_base_each_stage_still_visits_its_modules_once():
+    """The flat base is a print edit (printprep) that cleans its cut (repair), before the gate
+    (repair) and the reports (printprep): across stages the walk returns to repair once there;
+    within every stage each module is visited once."""
+    s = scene()
+    s = dataclasses.replace(s, print=dataclasses.replace(s.print, flat_base=True))
+    stages, walks = trace(lambda: pipeline.mesh(s))
+    assert [c.co_name for c in stages] == STAGES
+    assert walks["flat_base"] == ["qjulia.meshing.printprep", "qjulia.meshing.repair"]
+    assert all(len(w) == len(set(w)) for w in walks.values()), walks
+
+
+def test_the_bricked_job_runs_the_same_later_stages_and_its_bricks_walk_once():
+    s = scene()
+    stages, walks = trace(lambda: pipeline.mesh(s, bricks=Bricks(brick=32)), "qjulia.distributed.bricks")
+    names = [c.co_name for c in stages]
+    assert names == ["start", *LATER]
+    # the very code objects of the one-process stages: one copy of each
+    assert all(c is getattr(pipeline, c.co_name).__code__ for c in stages)
+    walk = walk_of(walks, LATER)
+    assert len(walk) == len(set(walk)) and walk[:2] == ["qjulia.meshing.repair", "qjulia.meshing.printprep"], walk
+    # each brick: sample (the flood), extract and weld, clean (degenerate faces, components),
+    # once each in that order (its simplification is bricks.simplify_piece, the QEM of repair)
+    assert len(walks["brick_task"]) > 1
+    for w in walks["brick_task"]:
+        assert w == ["qjulia.meshing.sampling", "qjulia.meshing.extract", "qjulia.meshing.repair"], w
