@@ -101,9 +101,14 @@ def estimate(seeds_per_brick: list[int], workers: int) -> dict:
 #: the two tolerances FACE_TARGET_PROBE voxels with only its boundary planes locked (no seam
 #: band: the seam pass simplifies the band later) and its faces counted at the density off the
 #: locked vertices (:func:`_probe_faces`): a power law faces = a * tolerance^b
-#: through the two totals, scaled from the sample's seeds to the job's
+#: through the two totals, scaled from the sample's seeds to the job's and by FACE_TARGET_JOB_GAIN
 FACE_TARGET_SAMPLE = 3
 FACE_TARGET_PROBE = (0.25, 1.0)
+#: the faces of the stitched job (bricks with their seam bands, then the seam pass) per face of
+#: its bricks simplified alone at the same tolerance (the probes' count): measured 0.82-0.85 on
+#: classic at 128 and 192 in bricks of 32 and 64 (all bricks probed: 20.1 k faces predicted, 17.1 k
+#: in the job)
+FACE_TARGET_JOB_GAIN = 0.83
 
 
 def _probe_faces(r: dict) -> float:
@@ -145,7 +150,7 @@ def target_tolerance(engine: Engine, spec: BrickSpec, pending: dict, target: int
         if progress is not None:
             progress.advance()
     scale = sum(int(k.size) for k in pending.values()) / max(1, sum(int(pending[f].size) for f in pick))
-    (t0, f0), (t1, f1) = [(t, max(faces[t], 1) * scale) for t in probes]
+    (t0, f0), (t1, f1) = [(t, max(faces[t], 1) * scale * FACE_TARGET_JOB_GAIN) for t in probes]
     b = math.log(f1 / f0) / math.log(t1 / t0) if f1 < f0 else -1.0     # faces ~ tolerance^b, b < 0
     tol = t0 * (target / f0) ** (1.0 / b)
     tol = float(min(max(tol, probes[0] / 16), probes[1] * 16))

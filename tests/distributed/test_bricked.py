@@ -199,7 +199,8 @@ def test_bricks_refuse_what_needs_the_whole_mesh():
 
 def test_a_face_target_in_bricks_is_met_through_a_tolerance_found_on_sample_bricks(tmp_path, capsys):
     """The tolerance comes from sample bricks simplified at two probe tolerances; the job's
-    faces are near the target (measured on classic 128: 0.82-0.85x) and follow it."""
+    faces are near the target (measured on classic 128-256 in bricks of 32-64: 0.95-1.12x) and
+    follow it."""
     import json
     import trimesh
     faces = {}
