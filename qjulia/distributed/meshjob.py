@@ -44,7 +44,9 @@ BRICK_SIZES = (512, 384, 256, 192, 128, 96, 64, 32, 16, 8)
 #: sub-block of its first round (the seeds grow with the surface in the brick): CPU seconds
 #: SECONDS_PER_BRICK + SECONDS_PER_SEED per seed (classic, bricks of 256 at 2048, each in its
 #: own process under load: 0.8 CPU s at 493 seeds, 1.8 at 5.3 k, 4.8 at 17.8 k; the wall
-#: seconds were 2.9, 6.0, 16.9: a loaded machine gives a task a fraction of a core), and the
+#: seconds were 2.9, 6.0, 16.9: a loaded machine gives a task a fraction of a core; checked on
+#: 4096 bricks of 256: 0.81-0.90x, and the 1024 job's bricks of 512 at 37.8 k seeds: 9.3-9.9 s
+#: against 9.4; a worker's first large brick also compiles numba kernels, not counted), and the
 #: worker's peak memory at a brick of that many seeds,
 #: interpolated in WORKER_MB_AT_SEEDS (beyond its last point, along its last segment): the
 #: estimate said before a bricked job's bricks start (:func:`estimate`). Measured on classic:
