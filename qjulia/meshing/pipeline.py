@@ -19,14 +19,14 @@ import numpy as np
 
 from ..fractal.classify import is_dust
 from ..fractal.params import pack_julia
-from ..io.files import InputError, OutputSet, check_file_record, check_outputs, read_json
+from ..io.files import InputError, OutputSet, Stream, check_file_record, check_outputs, read_json
 from ..io.progress import Reporter, compile_tally, phase_clock, reporter
 from ..march.detail import resolve_iterations
 from ..march.palette import orbit_colors
 from ..march.tracer import point_values
 from ..scene import Scene
 from . import printprep, repair
-from .export import MESH_FORMATS, encode_mesh
+from .export import MESH_FORMATS, mesh_stream
 from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import NUDGE, Grid, sample_dense, sample_sparse
 
@@ -85,16 +85,20 @@ class MeshResult:
         tx = OutputSet()
         v = self.vertices_f32 if self.vertices_f32 is not None else self.vertices
         look = self.scene.render.look() if self.scene is not None else None   # the GLB's material
-        tx.add(out, encode_mesh(out.suffix, v, self.faces, self.colors, material=look), allowed=tuple(MESH_FORMATS))
-        ph.advance()
+        stream = mesh_stream(out.suffix, v, self.faces, self.colors, material=look)
         ps = self.stats.setdefault("phase_s", {})
-        dc = tally.seconds - c0   # the writers' kernels compiled on a first run: not write time
-        ps["write"] = max(0.0, time.perf_counter() - t0 - dc)
-        ps["compile"] = ps.get("compile", 0.0) + dc
+
+        def write(f):   # streamed into the commit's temporary file, timed there
+            stream.write(f)
+            ph.advance()
+            dc = tally.seconds - c0   # the writers' kernels compiled on a first run: not write time
+            ps["write"] = max(0.0, time.perf_counter() - t0 - dc)
+            ps["compile"] = ps.get("compile", 0.0) + dc
+        tx.add(out, Stream(write), allowed=tuple(MESH_FORMATS))
         for p, data in extra:
             tx.add(p, data)
         if js is not None:
-            tx.add_json(js, self.stats)
+            tx.add_json(js, lambda: self.stats)
         tx.add_json(side, lambda: sidecar(self, out, file=tx.record(out)))
         tx.commit()
         rep.end()
@@ -740,27 +744,28 @@ def hollow(job: MeshJob, p: Printed) -> Printed:
 def gate(job: MeshJob, p: Printed, manifold: bool | None = None) -> tuple[np.ndarray, repair.MeshCheck, dict]:
     """The export gate (:func:`repair.export_gate`) on the float32 vertices that are written:
     raises repair.MeshError unless the predicate (and with mesh.manifold_gate, or manifold,
-    manifold3d) accepts. Returns (the float32 vertices (V, 3), the check, the gate record)."""
+    manifold3d) accepts; p.shell measured (:func:`repair.shells`) where no stage kept it.
+    Returns (the float32 vertices (V, 3), the check, the gate record)."""
     job.rep.phase("check", total=p.faces.shape[0], unit="face")
     v32 = p.vertices.astype(np.float32)
     p.faces = np.ascontiguousarray(p.faces, np.int32)
     check, g = repair.export_gate(v32, p.faces, components=p.components, what=p.last,
                                   manifold=job.scene.mesh.manifold_gate if manifold is None else bool(manifold))
+    if p.shell is None:   # the shells, where no stage kept them (the bricks, simplification): measured here
+        p.shell = repair.shells(p.vertices, p.faces)
     job.lap("check")
     return v32, check, g
 
 
 def report(job: MeshJob, s: Solid, p: Printed, colors) -> tuple[dict, dict, np.ndarray | None, np.ndarray | None]:
     """The reports on the final millimetre mesh (:func:`print_reports`: wall thickness, bed
-    contact), its shells (p.shell, else measured), the dust note still to say, and
+    contact), the dust note still to say (with the shells :func:`gate` has), and
     the vertex colours. Returns (thickness report, bed contact, (V,) thickness mm of every
     vertex or None, colours (V, 4) uint8 or None)."""
     rep, pr = job.rep, job.scene.print
     rep.phase("report", total=p.vertices.shape[0], unit="vertex")
     thickness, contact, t_all = print_reports(p.vertices, p.faces, pr, every=colors == "thickness",
                                               warnings=job.warnings)
-    if p.shell is None:
-        p.shell = repair.shells(p.vertices, p.faces)
     if s.dust_note is not None:
         job.warnings.append(dust_warning(*s.dust_note, p.shell["genus_bodies"], job.level, job.grid.h))
     job.lap("report")
