@@ -564,8 +564,9 @@ MUTANTS = [
            "        if False:\n            return 0, None, False",
            (T_MMATRIX, "-k", "raw_bricks")),
     Mutant("non-default settings: --no-simplify not passed to the bricked job", "qjulia/cli/mesh.py",
-           "max_error_mm=max_error_mm, simplify=_simplify(args, budget), colors=args.colors,\n                                       cache=",
-           "max_error_mm=max_error_mm, colors=args.colors,\n                                       cache=",
+           "max_error_mm=max_error_mm, simplify=_simplify(args, budget, max_error_mm), colors=args.colors,\n"
+           "                                            cache=",
+           "max_error_mm=max_error_mm, colors=args.colors,\n                                            cache=",
            (T_MMATRIX, "-k", "cli_no_simplify")),
 ]
 

@@ -112,21 +112,25 @@ def estimate_memory_gb(resolution: int, dense: bool) -> float:
     return 2.2 * (resolution / 1024) ** 2 + 0.3
 
 
-def _simplify(args, budget) -> bool:
-    """Simplify unless --no-simplify, or a --tolerance budget leaves the simplifier nothing."""
-    return not args.no_simplify and (budget is None or budget["simplify_tolerance_mm"] > 0)
+def _simplify(args, budget, max_error_mm) -> bool:
+    """Simplify unless --no-simplify, or a --tolerance budget leaves the simplifier nothing
+    (max_error_mm None)."""
+    return not args.no_simplify and (budget is None or max_error_mm is not None)
 
 
 def mesh_budget_message(b: dict) -> str:
     """The line reporting a --tolerance budget, from its figures: the split, then the measured
     max distance to the converged surface both ways, "met" exactly when it is <= the tolerance."""
     m = b["measured"]
-    split = (f"resolution {b['resolution']} (raw mesh predicted within {b['predicted_raw_mm']:.3g} mm of the converged "
-             f"surface), " + (f"simplified within {b['simplify_tolerance_mm']:.3g} mm of it"
+    probe = (f" at level {b['level_voxels']:g} voxel, from a probe mesh at {b['probe']['resolution']} measured "
+             f"{b['probe']['raw_max_mm']:.3g} mm" if "probe" in b else "")
+    tries = f" ({len(b['tries'])} tries)" if len(b.get("tries", ())) > 1 else ""
+    split = (f"resolution {b['resolution']}{tries} (raw mesh predicted within {b['predicted_raw_mm']:.3g} mm of the "
+             f"converged surface{probe}), " + (f"simplified within {b['simplify_tolerance_mm']:.3g} mm of it"
                               if b["simplify_tolerance_mm"] > 0 else "not simplified (no budget left for it)"))
     meas = (f"measured against the converged surface (the set's boundary at {m['iterations']} iterations): max "
             f"{m['max_mm']:.3g} mm (surface to mesh {m['surface_to_mesh_max_mm']:.3g} mm over {m['surface_points']} "
-            f"ray-marched boundary points, mesh to surface at most {m['mesh_to_surface_max_mm']:.3g} mm over "
+            f"boundary points from rays and vertex walks, mesh to surface at most {m['mesh_to_surface_max_mm']:.3g} mm over "
             f"{m['vertices']} vertices)")
     verdict = "met" if m["max_mm"] <= b["tolerance_mm"] else "NOT met"
     return f"budget {b['tolerance_mm']:g} mm {verdict}: {split}; {meas}"
@@ -209,8 +213,9 @@ def run_mesh(args) -> int:
             raise UsageError(f"--tolerance: expected a number of mm > 0, got {args.tolerance:g}")
         if args.resolution is not None:
             raise UsageError("--tolerance chooses the resolution: leave out --resolution")
-        from ..validate.budget import choose_mesh
-        scene, budget = choose_mesh(scene, args.tolerance)
+        from ..validate.budget import choose_mesh, probe_mesh
+        base_scene = scene
+        scene, budget = choose_mesh(scene, args.tolerance, probe=probe_mesh(scene))
         max_error_mm = budget["simplify_tolerance_mm"] or None
     n = scene.mesh.resolution
     est = estimate_memory_gb(n, args.dense)
@@ -238,26 +243,26 @@ def run_mesh(args) -> int:
                   f"{args.max_memory_gb:g} GB budget: meshing in bricks (--brick CELLS sets their edge, "
                   "--workers N runs them in parallel)", file=sys.stderr)
     with engine_for(args) as engine, progress_for(args, "mesh") as progress:
-        try:
-            if bricked:
-                from ..distributed.meshjob import BrickError, mesh_bricked
-                try:
-                    res = mesh_bricked(scene, engine=engine, brick=args.brick, max_error=max_error,
-                                       max_error_mm=max_error_mm, simplify=_simplify(args, budget), colors=args.colors,
-                                       cache=args.cache, memory_gb=args.max_memory_gb, progress=progress)
-                except BrickError as e:
-                    raise UsageError(str(e)) from None
-            else:
-                res = mesh(scene, dense=args.dense, target_faces=args.target_faces, max_error=max_error,
-                           max_error_mm=max_error_mm,
-                           simplify=_simplify(args, budget), colors=args.colors, progress=progress)
-        except MeshError as e:
-            raise UsageError(str(e)) from None
-        if budget is not None:
-            from ..validate.surface import surface_errors
-            progress.phase("measure", unit=None)
-            meas = surface_errors(res, scene.julia, reach_mm=2.5 * budget["tolerance_mm"])
-            budget = {**budget, "measured": meas, "met": bool(meas["max_mm"] <= budget["tolerance_mm"])}
+        def make(scene, max_error_mm):
+            try:
+                if bricked:
+                    from ..distributed.meshjob import BrickError, mesh_bricked
+                    try:
+                        return mesh_bricked(scene, engine=engine, brick=args.brick, max_error=max_error,
+                                            max_error_mm=max_error_mm, simplify=_simplify(args, budget, max_error_mm), colors=args.colors,
+                                            cache=args.cache, memory_gb=args.max_memory_gb, progress=progress)
+                    except BrickError as e:
+                        raise UsageError(str(e)) from None
+                return mesh(scene, dense=args.dense, target_faces=args.target_faces, max_error=max_error,
+                            max_error_mm=max_error_mm, simplify=_simplify(args, budget, max_error_mm), colors=args.colors,
+                            progress=progress)
+            except MeshError as e:
+                raise UsageError(str(e)) from None
+        if budget is None:
+            res = make(scene, max_error_mm)
+        else:   # measured against the converged surface; a miss meshes again on a finer grid
+            from ..validate.budget import meet_mesh
+            res, budget = meet_mesh(base_scene, args.tolerance, make, chosen=(scene, budget))
             res.stats["budget"] = budget
         v_scene = res.to_scene(res.vertices)
         if args.validate:

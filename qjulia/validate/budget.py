@@ -186,7 +186,56 @@ def choose_render(scene: Scene, target_psnr: float, *, model: dict | None = None
     return apply_render(scene, best["candidate"]), info
 
 
-def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None) -> tuple[Scene, dict]:
+#: the iso-level (in voxels) of a --tolerance mesh. The default level (half a voxel) is a level
+#: set of the distance estimate, and the DE underestimates the distance to the set's boundary
+#: by a factor of 1 to 9 (median 1.8 at the vertices of basilica at 128; a brute-force dense
+#: sampling of the boundary): such a mesh sits up to 4.6 voxels outside the boundary, and the
+#: error falls slowly with the grid. At a tenth of a voxel the mesh follows the boundary within
+#: about a voxel (basilica 128 at 60 mm: 0.43 / 0.55 mm both ways, against 1.34 / 1.24 at half
+#: a voxel); below it thin parts fall between the samples (1.5 mm at 0.05, 2.9 mm at 0.02).
+BUDGET_LEVEL_VOXELS = 0.1
+#: the probe's resolution: a raw mesh at BUDGET_LEVEL_VOXELS measured against the converged
+#: surface (:mod:`qjulia.validate.surface`), its error scaled with the voxel (error ~ 1 / n)
+PROBE_RESOLUTION = 96
+PROBE_RAYS = 6000
+#: the probe's prediction is multiplied by this (the largest measured / predicted ratio on
+#: the three bundled scenes at T = 1.1 and 0.5 mm was under it)
+PROBE_SAFETY = 1.3
+#: the share of the tolerance a probed budget leaves to the simplifier
+PROBE_SIMPLIFY_SHARE = 0.2
+
+
+def with_budget_level(scene: Scene, resolution: int) -> Scene:
+    """The scene at resolution with its mesh level BUDGET_LEVEL_VOXELS of that grid's voxel."""
+    from ..meshing.pipeline import mesh_grid
+    ms = dataclasses.replace(scene.mesh, resolution=int(resolution), level="auto")
+    h = mesh_grid(dataclasses.replace(scene, mesh=ms), int(resolution)).h
+    return dataclasses.replace(scene, mesh=dataclasses.replace(ms, level=BUDGET_LEVEL_VOXELS * h))
+
+
+def probe_mesh(scene: Scene, *, resolution: int = PROBE_RESOLUTION, rays: int = PROBE_RAYS) -> dict:
+    """The mesh budget's probe: a raw mesh of the scene at resolution (level
+    BUDGET_LEVEL_VOXELS voxels) measured against the converged surface both ways
+    (:func:`qjulia.validate.surface.surface_errors`), in mm at scene.print.size_mm. Returns
+    {"resolution", "raw_max_mm" (the larger of the two measured maxima), "measured" (the
+    figures), "seconds"}."""
+    from ..meshing.pipeline import mesh
+    from .surface import surface_errors
+    t0 = time.perf_counter()
+    quiet = logging.getLogger("qjulia.meshing.pipeline")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)   # the probe's warnings are the final mesh's to give
+    try:
+        res = mesh(with_budget_level(scene, resolution), simplify=False)
+    finally:
+        quiet.setLevel(level)
+    m = surface_errors(res, scene.julia, rays=rays)
+    return {"resolution": int(resolution), "raw_max_mm": float(m["max_mm"]), "measured": m,
+            "seconds": time.perf_counter() - t0}
+
+
+def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None,
+                probe: dict | None = None) -> tuple[Scene, dict]:
     """Resolution and simplification tolerance for a mesh whose symmetric Hausdorff distance
     to the converged surface is predicted to be at most tolerance_mm at the print size
     (scene.print.size_mm). The model's table gives the largest error measured in training at
@@ -196,9 +245,17 @@ def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None)
     simplify_share of the budget to the simplifier is chosen; the simplifier gets the rest,
     so that the predicted raw error plus the simplification bound is at most tolerance_mm (0,
     meaning no simplification, when even the finest grid is predicted over it). Returns
-    (scene with mesh.resolution set, info)."""
+    (scene with mesh.resolution set, info).
+
+    With probe (:func:`probe_mesh` of this scene) the prediction is the scene's own: its
+    measured raw error scaled with the voxel (raw(n) = PROBE_SAFETY * raw_max_mm *
+    probe resolution / n); the coarsest resolution with raw(n) at most (1 -
+    PROBE_SIMPLIFY_SHARE) of the tolerance is chosen, meshed at BUDGET_LEVEL_VOXELS voxels
+    (:func:`with_budget_level`), and the simplifier gets the tolerance less raw(n)."""
     if not (tolerance_mm > 0 and math.isfinite(tolerance_mm)):
         raise BudgetError(f"tolerance must be a positive number of mm, got {tolerance_mm}")
+    if probe is not None:
+        return _choose_probed(scene, float(tolerance_mm), probe)
     model = load_model() if model is None else model
     mm = model["mesh"]
     scale = float(scene.print.size_mm) / 80.0
@@ -225,6 +282,61 @@ def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None)
     info = {"tolerance_mm": float(tolerance_mm), "resolution": int(n), "predicted_raw_mm": raw,
             "simplify_tolerance_mm": simp, "met_prediction": met}
     return dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, resolution=int(n))), info
+
+
+def _choose_probed(scene: Scene, tol: float, probe: dict) -> tuple[Scene, dict]:
+    """choose_mesh from the scene's probe (see there)."""
+    e0, n0 = float(probe["raw_max_mm"]), int(probe["resolution"])
+
+    def predict(n: int) -> float:
+        return PROBE_SAFETY * e0 * n0 / n
+    room = (1.0 - PROBE_SIMPLIFY_SHARE) * tol
+    chosen = next((n for n in range(16, 4097, 16) if predict(n) <= room), None)
+    met = chosen is not None
+    n = chosen if met else 4096
+    raw = predict(n)
+    info = {"tolerance_mm": tol, "resolution": int(n), "predicted_raw_mm": raw,
+            "simplify_tolerance_mm": max(tol - raw, 0.0), "met_prediction": met,
+            "level_voxels": BUDGET_LEVEL_VOXELS, "probe": {k: probe[k] for k in ("resolution", "raw_max_mm", "seconds")}}
+    return with_budget_level(scene, n), info
+
+
+#: a measured miss re-meshes at a finer grid at most this many times
+MESH_RETRIES = 2
+
+
+def meet_mesh(scene: Scene, tolerance_mm: float, make, *, chosen: tuple | None = None, say=None,
+              retries: int = MESH_RETRIES):
+    """Mesh the scene so that its distance to the converged surface, MEASURED both ways
+    (:func:`qjulia.validate.surface.surface_errors`), is at most tolerance_mm at
+    scene.print.size_mm. The probe (:func:`probe_mesh`) gives the split (:func:`choose_mesh`);
+    make(scene, simplify_tolerance_mm or None) meshes it (a MeshResult). When the measured max
+    is over the tolerance, the grid is refined as if the whole measured error were the raw
+    mesh's (raw(n') = measured * n / n', at most 1 - PROBE_SIMPLIFY_SHARE of the tolerance)
+    and meshed again, up to retries times. Returns (result, budget): the choice's info plus
+    measured (the last figures), met (measured max <= tolerance) and tries (resolution,
+    simplify tolerance, measured max of each). chosen: (scene, info) of choose_mesh with the
+    probe when the caller has it already. say(str): progress lines."""
+    from .surface import surface_errors
+    sc, info = chosen if chosen is not None else choose_mesh(scene, tolerance_mm, probe=probe_mesh(scene))
+    tries = []
+    while True:
+        res = make(sc, info["simplify_tolerance_mm"] or None)
+        meas = surface_errors(res, scene.julia, reach_mm=2.5 * tolerance_mm, tolerance_mm=tolerance_mm)
+        tries.append({"resolution": info["resolution"], "simplify_tolerance_mm": info["simplify_tolerance_mm"],
+                      "max_mm": meas["max_mm"]})
+        if say is not None:
+            say(f"mesh budget try {len(tries)}: resolution {info['resolution']}, simplified within "
+                f"{info['simplify_tolerance_mm']:.3g} mm: measured max {meas['max_mm']:.3g} mm")
+        if meas["max_mm"] <= tolerance_mm or len(tries) > retries or info["resolution"] >= 4096:
+            break
+        room = (1.0 - PROBE_SIMPLIFY_SHARE) * tolerance_mm
+        n0 = info["resolution"]
+        n = min(4096, max(n0 + 16, 16 * math.ceil(meas["max_mm"] * n0 / room / 16)))
+        raw = meas["max_mm"] * n0 / n
+        info = {**info, "resolution": n, "predicted_raw_mm": raw, "simplify_tolerance_mm": max(tolerance_mm - raw, 0.0)}
+        sc = with_budget_level(scene, n)
+    return res, {**info, "measured": meas, "met": bool(meas["max_mm"] <= tolerance_mm), "tries": tries}
 
 
 #: the escalation's candidates never exceed these: the renderer's largest supersampling and

@@ -72,10 +72,7 @@ def boundary_points(julia: Julia, iterations: int, radius: float, voxel: float, 
     meets it (see the module docs). radius: a ball (at the origin) holding the set; voxel: the
     walk's scale (scene units)."""
     rng = np.random.default_rng(seed)
-    i = np.arange(rays) + 0.5
-    phi = np.arccos(1.0 - 2.0 * i / rays)
-    th = math.pi * (1.0 + 5 ** 0.5) * i
-    u = np.stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)], axis=1)
+    u = sphere_directions(rays)
     eye = 1.05 * radius * u
     g = rng.normal(size=(rays, 3))
     tgt = 0.5 * radius * g / np.linalg.norm(g, axis=1, keepdims=True) * rng.random((rays, 1)) ** (1 / 3)
@@ -105,12 +102,28 @@ def boundary_points(julia: Julia, iterations: int, radius: float, voxel: float, 
     return np.concatenate(out) if out else np.zeros((0, 3))
 
 
+def _crossed(best, j, a, b, v, ins0, julia, iterations, found) -> None:
+    """A walk from vertices j (M,) crossed the boundary between a and b (M, 3), a on the
+    vertex's side: bisect to the boundary point, lower best[j] to its distance from the
+    vertex (in place; a vertex may appear more than once) and append the points to found
+    (a list, or None)."""
+    a_out = ~ins0[j]   # a on the outside when the vertex is outside
+    pt = _bisect(np.where(a_out[:, None], a, b), np.where(a_out[:, None], b, a), julia, iterations)
+    np.minimum.at(best, j, np.linalg.norm(pt - v[j], axis=1))
+    if found is not None:
+        found.append(pt)
+
+
 def vertex_distances(v: np.ndarray, normals: np.ndarray, julia: Julia, iterations: int, *, reach: float,
-                     step: float, surface: np.ndarray | None = None) -> np.ndarray:
+                     step: float, surface: np.ndarray | None = None, refine_above: float | None = None,
+                     directions: int = 48, found: list | None = None) -> np.ndarray:
     """(V,) upper bounds (scene units) of each vertex's distance to the boundary (module docs):
     along +-normals (V, 3) in steps up to reach, bisected (and along the six axis directions
     where that found none within reach / 2); and to the nearest of the boundary points
-    surface (K, 3) when given; inf where none finds one."""
+    surface (K, 3) when given; inf where none finds one. refine_above (scene units): the
+    vertices whose bound is over it are searched again along directions directions of a
+    sphere (:func:`_refine`), which tightens the bound in crevices where the normal misses
+    the nearest boundary. found: a list that gets the (M, 3) boundary points the walks met."""
     v = np.asarray(v, np.float64)
     n = np.asarray(normals, np.float64)
     n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
@@ -127,12 +140,7 @@ def vertex_distances(v: np.ndarray, normals: np.ndarray, julia: Julia, iteration
             cross = ins != ins0[pend]
             if cross.any():
                 j = pend[cross]
-                a, b = prev[j], cur[cross]
-                a_out = ~ins0[j]   # a on the outside when the vertex is outside
-                lo = np.where(a_out[:, None], a, b)
-                hi = np.where(a_out[:, None], b, a)
-                pt = _bisect(lo, hi, julia, iterations)
-                best[j] = np.minimum(best[j], np.linalg.norm(pt - v[j], axis=1))
+                _crossed(best, j, prev[j], cur[cross], v, ins0, julia, iterations, found)
             prev[pend] = cur
             pend = pend[~cross]
     # where the normal found nothing near, the six axis directions (each crossing is the
@@ -150,26 +158,72 @@ def vertex_distances(v: np.ndarray, normals: np.ndarray, julia: Julia, iteration
             ins = inside(cur, julia, iterations)
             cross = ins != ins0[pend]
             if cross.any():
-                j = pend[cross]
-                a, b = prev[cross], cur[cross]
-                a_out = ~ins0[j]
-                pt = _bisect(np.where(a_out[:, None], a, b), np.where(a_out[:, None], b, a), julia, iterations)
-                best[j] = np.minimum(best[j], np.linalg.norm(pt - v[j], axis=1))
+                _crossed(best, pend[cross], prev[cross], cur[cross], v, ins0, julia, iterations, found)
             prev = cur[~cross]
             pend = pend[~cross]
     if surface is not None and len(surface):
         from scipy.spatial import cKDTree
         dd, _ = cKDTree(surface).query(v)
         best = np.minimum(best, dd)
+    if refine_above is not None:
+        best = _refine(v, ins0, best, julia, iterations, step, refine_above, directions, found)
     return best
 
 
-def surface_errors(res, julia: Julia, *, rays: int = 20000, seed: int = 0, reach_mm: float | None = None) -> dict:
+def sphere_directions(k: int) -> np.ndarray:
+    """(k, 3) float64 unit vectors on a Fibonacci sphere (even coverage of all directions)."""
+    i = np.arange(k) + 0.5
+    phi = np.arccos(1.0 - 2.0 * i / k)
+    th = math.pi * (1.0 + 5 ** 0.5) * i
+    return np.stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)], axis=1)
+
+
+def _refine(v, ins0, best, julia, iterations, step, above, k, found=None, chunk=4096):
+    """Tighter upper bounds for the vertices whose bound is over above (scene units): from
+    each, k directions of a Fibonacci sphere walked in steps of step up to its current bound,
+    the first crossing of each bisected (each is a point of the boundary, so the nearest is
+    still an upper bound; for a locally flat boundary at distance d the best of 48 directions
+    lies within 0.3 rad of its normal, a bound within 5 % of d)."""
+    best = best.copy()
+    u = sphere_directions(int(k))
+    todo = np.flatnonzero(best > above)
+    for c0 in range(0, todo.size, chunk):
+        j = todo[c0:c0 + chunk]
+        vi = np.repeat(j, len(u))                     # (pairs,) vertex of each (vertex, direction)
+        di = np.tile(np.arange(len(u)), j.size)
+        prev = v[vi].copy()
+        kk = 0
+        while vi.size:
+            kk += 1
+            lim = best[vi]
+            keep = kk * step < lim                    # a crossing past the bound cannot improve it
+            vi, di, prev = vi[keep], di[keep], prev[keep]
+            if not vi.size:
+                break
+            cur = v[vi] + kk * step * u[di]
+            ins = inside(cur, julia, iterations)
+            cross = ins != ins0[vi]
+            if cross.any():
+                _crossed(best, vi[cross], prev[cross], cur[cross], v, ins0, julia, iterations, found)
+            vi, di, prev = vi[~cross], di[~cross], cur[~cross]
+    return best
+
+
+#: surface_errors searches again, along many directions, the vertices whose bound is over this
+#: share of the tolerance (else of the largest bound)
+REFINE_SHARE = 0.5
+
+
+def surface_errors(res, julia: Julia, *, rays: int = 20000, seed: int = 0, reach_mm: float | None = None,
+                   tolerance_mm: float | None = None, directions: int = 48) -> dict:
     """The mesh's (a qjulia MeshResult) distances to the converged surface at its iterations,
-    in mm (module docs): surface_to_mesh_max_mm / _p99_mm over the boundary points
-    (surface_points: how many), mesh_to_surface_max_mm / _p99_mm (upper bounds) over the
+    in mm (module docs): surface_to_mesh_max_mm / _p99_mm over the boundary points (the
+    rays' and those the vertex walks met; surface_points: how many, ray_points: the rays'), mesh_to_surface_max_mm / _p99_mm (upper bounds) over the
     vertices, max_mm the larger max. reach_mm: how far along each vertex normal a crossing is
-    looked for (default 4 voxels; a budget passes 2.5 times its tolerance)."""
+    looked for (default 4 voxels; a budget passes 2.5 times its tolerance). The vertices whose
+    bound is over REFINE_SHARE of tolerance_mm (else of the largest bound; refined: how many)
+    are searched again along directions directions (:func:`vertex_distances`' refine_above);
+    surface: what the figures are against (the set's boundary at the mesh's iterations)."""
     from ..meshing.distance import TriangleGrid
     it = int(res.stats["iterations"])
     mm = float(res.stats["scale_mm_per_unit"])
@@ -179,17 +233,24 @@ def surface_errors(res, julia: Julia, *, rays: int = 20000, seed: int = 0, reach
     radius = float(np.max(np.linalg.norm(v, axis=1))) * 1.1
     voxel = float(np.max(hi - lo)) / max(int(res.stats.get("resolution", 128)), 16)
     pts = boundary_points(julia, it, radius, voxel, rays=rays, seed=seed)
-    d_sm = TriangleGrid(v, f).distances(pts) * mm if len(pts) else np.zeros(0)
     fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     vn = np.zeros_like(v)
     for k in range(3):
         np.add.at(vn, f[:, k], fn)
     reach = 4 * voxel if reach_mm is None else max(4 * voxel, reach_mm / mm)
-    d_ms = vertex_distances(v, vn, julia, it, reach=reach, step=voxel / 4, surface=pts) * mm
-    out = {"surface_points": int(len(pts)), "vertices": int(len(v)),
+    found = [pts]
+    d_ms = vertex_distances(v, vn, julia, it, reach=reach, step=voxel / 4, surface=pts, found=found)
+    above = REFINE_SHARE * (float(d_ms.max()) if tolerance_mm is None else tolerance_mm / mm)
+    n_ref = int((d_ms > above).sum())
+    d_ms = _refine(v, inside(v, julia, it), d_ms, julia, it, voxel / 4, above, directions, found) * mm
+    # every boundary point met is a sample of the surface: the rays' and the vertex walks'
+    pts = np.concatenate(found)
+    d_sm = TriangleGrid(v, f).distances(pts) * mm if len(pts) else np.zeros(0)
+    out = {"surface_points": int(len(pts)), "ray_points": int(len(found[0])), "vertices": int(len(v)),
            "surface_to_mesh_max_mm": float(d_sm.max()) if d_sm.size else math.nan,
            "surface_to_mesh_p99_mm": float(np.percentile(d_sm, 99)) if d_sm.size else math.nan,
            "mesh_to_surface_max_mm": float(d_ms.max()), "mesh_to_surface_p99_mm": float(np.percentile(d_ms, 99)),
-           "iterations": it, "reach_mm": reach * mm}
+           "iterations": it, "reach_mm": reach * mm, "refined": n_ref,
+           "surface": f"the set's boundary at {it} iterations (escape test)"}
     out["max_mm"] = max(out["surface_to_mesh_max_mm"], out["mesh_to_surface_max_mm"])
     return out
