@@ -112,16 +112,21 @@ def run_validate(args) -> int:
             rep, images = validate_mesh(scene, v_scene, np.asarray(m.faces), level=level, voxel=voxel,
                                         iterations=iters, views=args.views, size=(w, h), min_iou=args.min_iou,
                                         max_depth_err=args.max_depth_err, keep_images=bool(args.images),
-                                        cut_z=cut_z)
+                                        cut_z=cut_z, boundary=(st.get("budget") or {}).get("measured"))
         except ValidationSetupError as e:
             raise UsageError(str(e)) from None
         progress.end()
+    ag = rep.summary["against"]
+    print(f"views (IoU, depth in voxels): against {ag['views']}")
     print(f"{'view':8s} {'IoU':>7s} {'march':>7s} {'mesh':>7s} {'bnd max':>8s} {'d med':>6s} {'d p95':>6s} {'d max':>7s}")
     for v in rep.views:
         print(f"{v.name:8s} {v.iou:7.4f} {v.march_only:7d} {v.mesh_only:7d} {v.boundary_max_px:8.1f} "
               f"{v.depth_median:6.2f} {v.depth_p95:6.2f} {v.depth_max:7.1f}  {'ok' if v.passed else 'FAIL'}")
     ve = rep.vertex_level_error["final"]
-    print(f"vertex |DE - level|: median {ve['median']:.3f} vox, p95 {ve['p95']:.3f} vox")
+    print(f"vertex |DE - level|: median {ve['median']:.3f} vox, p95 {ve['p95']:.3f} vox (against {ag['vertex_level_error']})")
+    print(f"not compared: {ag['image']['text']}")
+    print(f"against {ag['set_boundary']['text']}" if ag["set_boundary"] else
+          "the set's boundary (escape test): not measured for this mesh (qjulia mesh --tolerance measures it)")
     if cut_z is not None:
         print(f"flat base: compared with the solid cut at z = {cut_z:.4g} (scene units)")
     if (st.get("thicken") or {}).get("thickened"):

@@ -19,7 +19,7 @@ from ..scene import RenderSettings, Scene
 from .metrics import compare_view, vertex_level_error
 from .raster import MeshRasterizer
 
-__all__ = ["ValidationReport", "validate_mesh", "clip_hits", "DEFAULT_MIN_IOU", "DEFAULT_MAX_DEPTH_ERR",
+__all__ = ["ValidationReport", "validate_mesh", "clip_hits", "surfaces", "DEFAULT_MIN_IOU", "DEFAULT_MAX_DEPTH_ERR",
            "DEFAULT_MAX_MEDIAN_DEPTH_ERR", "REFINE", "CLIP_MAX_STEPS"]
 
 #: defaults from measurements on the example scenes (see the issue #4 note)
@@ -127,13 +127,48 @@ class ValidationReport:
         return asdict(self)
 
 
+def surfaces(scene: Scene, level: float, voxel: float, iterations: int, boundary: dict | None = None) -> dict:
+    """Which surface each validation figure is against, as figures and words: "views" (IoU,
+    depths: the march at the mesh's own level DE = level), "vertex_level_error" (the mesh's
+    own level set), "image" (the surface qjulia render shows: DE <= eps(t) = pixel_eps * t
+    * pixel_angle / ssaa, at the distance t of the set's centre from the eye, in scene
+    units and as a multiple of the level: the views do not measure it) and "set_boundary"
+    (the set's boundary at iterations, escape test: boundary is a mesh --tolerance
+    measurement, stats["budget"]["measured"], else None: not measured). scene: camera
+    distance resolved; level and voxel in scene units."""
+    rs = scene.render
+    cam = PinholeCamera.from_spec(scene.camera, rs.width, rs.height)
+    t0 = float(np.linalg.norm(np.asarray(cam.position, np.float64)))
+    if rs.epsilon == "pixel":
+        eps, how = rs.pixel_eps * t0 * cam.pixel_angle / rs.ssaa, f"pixel_eps {rs.pixel_eps:g} at {rs.width}x{rs.height}"
+    else:
+        eps, how = float(rs.epsilon), "a fixed epsilon"
+    lv = f"DE = {level:.4g} ({level / voxel:.3g} voxel) at {iterations} iterations"
+    out = {"views": f"the ray-marched surface at the mesh's own level, {lv}",
+           "vertex_level_error": f"the mesh's own level set, {lv}",
+           "image": {"epsilon": eps, "per_level": eps / level,
+                     "text": f"the image qjulia render shows is DE <= {eps:.3g} ({how}, ssaa {rs.ssaa}, at the set's "
+                             f"centre; {eps / level:.2g} x the mesh's level): a different surface, not compared here"},
+           "set_boundary": None}
+    if boundary is not None:
+        out["set_boundary"] = {
+            "max_mm": boundary["max_mm"], "surface_to_mesh_max_mm": boundary["surface_to_mesh_max_mm"],
+            "mesh_to_surface_max_mm": boundary["mesh_to_surface_max_mm"],
+            "text": f"the set's boundary at {boundary['iterations']} iterations (escape test), measured by mesh "
+                    f"--tolerance: max {boundary['max_mm']:.3g} mm (surface to mesh {boundary['surface_to_mesh_max_mm']:.3g}"
+                    f" mm, mesh to surface at most {boundary['mesh_to_surface_max_mm']:.3g} mm)"}
+    return out
+
+
 def validate_mesh(scene: Scene, vertices: np.ndarray, faces: np.ndarray, *, level: float, voxel: float,
                   iterations: int, views: int = 14, size: tuple[int, int] = (512, 512),
                   min_iou: float = DEFAULT_MIN_IOU, max_depth_err: float = DEFAULT_MAX_DEPTH_ERR,
                   max_median_depth_err: float = DEFAULT_MAX_MEDIAN_DEPTH_ERR,
                   raw_vertices: np.ndarray | None = None, keep_images: bool = False,
-                  cut_z: float | None = None):
+                  cut_z: float | None = None, boundary: dict | None = None):
     """Validate a mesh in scene units against the sphere tracer at eps = level.
+    summary["against"] says which surface each figure is against (:func:`surfaces`;
+    boundary: a mesh --tolerance measurement against the set's boundary, if any).
 
     cut_z: the flat base's cut plane (scene z; the sidecar's stats["cut_plane"]
     ["z_scene"]): the march side is then the solid clipped to z >= cut_z
@@ -171,5 +206,6 @@ def validate_mesh(scene: Scene, vertices: np.ndarray, faces: np.ndarray, *, leve
     rep.passed = all(v.passed for v in out)
     rep.summary = {"min_iou": min(v.iou for v in out), "max_depth_p95": max(v.depth_p95 for v in out),
                    "max_depth_median": max(v.depth_median for v in out),
-                   "views_failed": [v.name for v in out if not v.passed], "passed": rep.passed}
+                   "views_failed": [v.name for v in out if not v.passed], "passed": rep.passed,
+                   "against": surfaces(scene, level, voxel, iterations, boundary)}
     return rep, images

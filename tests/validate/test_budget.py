@@ -233,3 +233,8 @@ def test_cli_mesh_tolerance_is_measured_against_the_converged_surface(tmp_path):
     c = np.asarray(rec["offset_mm"], float)
     exact = np.abs(np.linalg.norm(mesh.vertices - c, axis=1) - r)
     assert exact.max() - 1e-6 <= m["mesh_to_surface_max_mm"] <= exact.max() * 1.05 + 1e-3, (exact.max(), m)
+    # validate quotes that measurement as the figure against the set's boundary
+    p = _qjulia("validate", str(EXAMPLES / "ball.toml"), str(stl), "--views", "2", "--size", "64x64", cwd=tmp_path)
+    assert p.returncode in (0, 1), p.stderr
+    assert (f"against the set's boundary at 12 iterations (escape test), measured by mesh --tolerance: max "
+            f"{m['max_mm']:.3g} mm") in p.stdout

@@ -1,4 +1,5 @@
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -121,6 +122,16 @@ def test_cli_validate(tmp_path, capsys):
     assert rc == 0, o
     assert "IoU" in o and "PASS" in o
     assert len(list(imgs.glob("*.png"))) == 5
+    # each figure says which surface it is against: the march at the mesh's own level (the
+    # sidecar's), not the image's epsilon, and the set's boundary only when measured
+    side = json.loads((tmp_path / "b.stl.json").read_text())["stats"]
+    lv = f"DE = {side['level']:.4g} ({side['level'] / side['voxel']:.3g} voxel) at {side['iterations']} iterations"
+    assert f"views (IoU, depth in voxels): against the ray-marched surface at the mesh's own level, {lv}" in o
+    assert f"(against the mesh's own level set, {lv})" in o
+    ag = json.loads(rep.read_text())["summary"]["against"]
+    assert ag["image"]["per_level"] == pytest.approx(ag["image"]["epsilon"] / side["level"], rel=1e-12)
+    assert "not compared: the image qjulia render shows is DE <= " in o
+    assert ag["set_boundary"] is None and "the set's boundary (escape test): not measured" in o
     # a wrong scene for this mesh fails with exit 1
     rc = main(["validate", str(EXAMPLES / "basilica.toml"), str(out), "--views", "4", "--size", "160x160",
                "--c", "-0.9,0.3,0.1,0"])
@@ -137,7 +148,6 @@ def test_cli_validate_bad_input(tmp_path, capsys):
 
 
 def test_mesh_validate_flag(tmp_path, capsys):
-    import json
     out = tmp_path / "b.stl"
     js = tmp_path / "s.json"
     rc = main(["mesh", str(EXAMPLES / "basilica.toml"), "-o", str(out), "--resolution", "128", "--validate",
