@@ -60,40 +60,35 @@ def speed_vs_error(data: dict) -> str:
     sc = data["scenes"]
     views = [v for s in sc.values() for v in s["render_views"].values()]
     rb = [b for v in views for b in v["budgets"]]
-    mb = [b for s in sc.values() for b in s["mesh_budgets"]]
     plain = [next(r for r in v["rows"] if r["candidate"] == [1, 0.5, 12]) for v in views]
     best = [max(v["rows"], key=lambda r: r["psnr_db"]) for v in views]
-    conv = [v["steps"][-1]["psnr_db"] - max(r["psnr_db"] for r in v["rows"]) for v in views]
-    msteps = [s["mesh"]["steps"][-1] for s in sc.values()]
-    mrows = [s["mesh"]["rows"] for s in sc.values()]
-    mh = [min(r["mean_mm"] for r in rows) for rows in mrows]
+    mt = [b for s in sc.values() for b in s.get("mesh_tolerance", [])]
     scenes = " ".join(f"examples/{n}.toml" for n in sc)
-
-    def ratio(bs, key, how=max):
-        xs = [b[key] for b in bs if b[key] is not None]
-        return float(how(xs)) if xs else float("nan")
-    return "\n".join([
-        f"* **Render budgets** (`qjulia render --target-psnr DB` / `--quality`): {sum(b['met'] for b in rb)} of "
-        f"{len(rb)} budgets met when measured against the converged reference, each chosen by a model fitted "
-        f"without its scene; cost (probe included) against the cheapest swept setting that meets the budget: median "
-        f"{ratio(rb, 'evals_ratio', np.median):.2f}×, at most {ratio(rb, 'evals_ratio'):.2f}× by DE evaluations "
-        f"(median {ratio(rb, 'time_ratio', np.median):.2f}× by wall time): the 1.2× target is not met, the margin "
-        "that meets every budget costs it.",
-        f"* **Renders:** the plain default (1 sample per pixel, ε half a pixel, 12 iterations) is "
-        f"{span([r['psnr_db'] for r in plain], '{:.1f}')} dB PSNR (SSIM {span([r['ssim'] for r in plain], '{:.2f}')}) "
-        f"from the converged image; the best swept setting reaches {span([r['psnr_db'] for r in best], '{:.1f}')} dB "
-        f"at {span([b['seconds'] / p['seconds'] for b, p in zip(best, plain)], '{:.0f}')}× the time. The references' "
-        f"last step is {span(conv, '{:.1f}')} dB above the best quoted PSNR, not the 10 dB (a tenth of the MSE) "
-        "the issue asks: the best settings are marked † in the report as finer than the references resolve, and "
-        "every budget is set at least 10 dB below the last step.",
-        f"* **Mesh budgets** (`qjulia mesh --tolerance MM`): {sum(b['met'] for b in mb)} of {len(mb)} met (symmetric "
-        f"Hausdorff to the finest reference, mm at 80 mm); cost median {ratio(mb, 'time_ratio', np.median):.2f}×, at "
-        f"most {ratio(mb, 'time_ratio'):.2f}× the wall time of the cheapest swept mesh that meets it. The mesh references are not shown converged: their last step "
-        f"(256 → 512) is {span([m['mean_mm'] for m in msteps], '{:.2f}')} mm mean / "
-        f"{span([m['hausdorff_mm'] for m in msteps], '{:.1f}')} mm Hausdorff, against a smallest quoted mean error of "
-        f"{span(mh, '{:.2f}')} mm.",
-        f"* Swept by `python tools/speed_vs_error.py {scenes} --out docs` in {data['elapsed_s'] / 60:.1f} min.",
-    ])
+    er = [b["evals_ratio"] for b in rb if b["evals_ratio"] is not None]
+    med = float(np.median(er)) if er else float("nan")
+    size = data.get("render_size", 256)
+    lines = [
+        f"* **Render budgets** (`qjulia render --target-psnr DB`, at {size}²): {sum(b['met'] for b in rb)} of "
+        f"{len(rb)} met as measured against certified references, each run as the CLI runs it (the probe's choice "
+        f"from a model fitted without its scene, then finer settings while the measured figure falls short); cost "
+        f"(probe and every setting tried) against the cheapest swept setting that meets the budget, found by "
+        f"exhaustive search: median {med:.2f}×, at most {max(er):.2f}× by DE evaluations (the 1.5× target is "
+        f"{'met' if med <= 1.5 else 'not met'}).",
+        f"* **Renders** (certified figures): the plain default (1 sample per pixel, ε half a pixel, 12 iterations) "
+        f"is {span([r['psnr_db'] for r in plain], '{:.1f}')} dB PSNR from the converged image; the best swept setting "
+        f"reaches {span([r['psnr_db'] for r in best], '{:.1f}')} dB at "
+        f"{span([b['de_evals'] / p['de_evals'] for b, p in zip(best, plain)], '{:.0f}')}× the DE evaluations.",
+    ]
+    if mt:
+        lines.append(
+            f"* **Mesh budgets** (`qjulia mesh --tolerance MM --size-mm 60`, T = "
+            f"{' and '.join(f'{t:g}' for t in sorted({b['tolerance_mm'] for b in mt}, reverse=True))} mm): "
+            f"{sum(b['met'] for b in mt)} of {len(mt)} met as measured against the set's boundary, both ways; the "
+            f"measured max is {span([b['max_mm'] / b['tolerance_mm'] for b in mt], '{:.2f}')} of the tolerance, at "
+            f"resolution {span([b['resolution'] for b in mt])}.")
+    lines.append(f"* Swept by `python tools/speed_vs_error.py {scenes} --out docs --renders-only --render-size {size} "
+                 f"--repeats 1` and `--mesh-tolerance`.")
+    return "\n".join(lines)
 
 
 def _table(md: str) -> list[dict]:

@@ -74,29 +74,15 @@ def view_scene(scene: Scene, size: int, view) -> Scene:
     return base_render_scene(s, size)
 
 
-def _cached_reference(s: Scene, level: int, cache: Path):
-    key = _key({"kind": "render-ref-v2", "level": level, "scene": s.to_dict()})
-    f = cache / f"render-{key}.npz"
-    if f.exists():
-        z = np.load(f, allow_pickle=False)
-        return A.RenderReference(z["image8"], z["hit"], z["t"], float(z["pixel_angle"]),
-                                 json.loads(str(z["settings"])), float(z["seconds"]), int(z["de_evals"]))
-    r = A.render_reference(s, level)
-    cache.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(f, image8=r.image8, hit=r.hit, t=r.t, pixel_angle=r.pixel_angle,
-                        settings=json.dumps(r.settings), seconds=r.seconds, de_evals=r.de_evals)
-    return r
-
-
 def render_view(s: Scene, repeats: int, cache: Path) -> dict:
-    """One view: the reference sequence and its steps, the probe, every candidate's cost and
-    errors against the finest reference."""
-    refs = [_cached_reference(s, k, cache) for k in range(len(A.RENDER_REFERENCE_LEVELS))]
-    steps = [A.reference_step(refs[i], refs[i + 1]) for i in range(len(refs) - 1)]
-    ref = refs[-1]
+    """One view: every candidate's cost and its errors MEASURED against a certified reference
+    (:func:`qjulia.validate.reference.measure`: the ladder run until two successive references
+    agree to the figure + 10 dB; references cached under cache / "references" and shared by the
+    candidates), the probe, and the ladder's levels with the step between successive ones."""
+    from qjulia.validate.reference import measure
+    memo, rows, levels = {}, [], {}
     B.render_probe(s)   # warm (compiles the crop sizes' kernels once)
     probe = min((B.render_probe(s) for _ in range(repeats)), key=lambda p: p["seconds"])
-    rows = []
     for cand in B.RENDER_CANDIDATES:
         sc = B.apply_render(s, cand)
         times, res = [], None
@@ -105,12 +91,20 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
             res = render(sc)
             times.append(time.perf_counter() - t0)
         hit, t = A.per_pixel_hits(res.hits.hit, res.hits.t, cand[0])
-        e = A.render_errors(res.image, hit, t, ref)
-        mse = 255.0 ** 2 / 10 ** (e["psnr_db"] / 10) if np.isfinite(e["psnr_db"]) else 0.0
+        setting = (cand[0], cand[1], float(res.stats["step_scale"]), cand[2])
+        m = measure(res.image[..., :3], hit, t, res.scene, setting, cache_dir=cache / "references", memo=memo)
+        for lv in m.levels:
+            levels[lv["level"]] = {k: v for k, v in lv.items() if k != "measured_psnr_db"}
+        mse = 255.0 ** 2 / 10 ** (m.psnr_db / 10)
         rows.append({"candidate": list(cand), "label": f"ssaa={cand[0]} eps={cand[1]:g}px it={cand[2]}",
-                     "seconds": float(np.median(times)), "de_evals": int(res.stats["de_evals"]), "mse": mse, **e})
-    return {"references": [{**r.settings, "seconds": r.seconds, "de_evals": r.de_evals} for r in refs],
-            "steps": steps, "probe": probe, "rows": rows}
+                     "seconds": float(np.median(times)), "de_evals": int(res.stats["de_evals"]), "mse": mse,
+                     "psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
+                     "ssim": m.ssim, "iou": m.iou, "depth_mean_px": m.depth_mean_px, "certified": m.certified,
+                     "reference_level": m.reference_level})
+    refs = [levels[k] for k in sorted(levels)]
+    steps = [{"from_level": a["level"], "psnr_db": b["step_psnr_db"]} for a, b in zip(refs, refs[1:])
+             if b.get("step_psnr_db") is not None and b["level"] == a["level"] + 1]
+    return {"references": refs, "steps": steps, "probe": probe, "rows": rows}
 
 
 def fit_render_model(views: dict, exclude: str | None = None) -> dict:
@@ -144,27 +138,30 @@ def budget_targets(rows, ceiling: float = float("inf")) -> list:
     return [float(np.floor(2 * (lo + f * (hi - lo))) / 2) for f in (0.25, 0.55, 0.85)]
 
 
-def check_render_budgets(name: str, view: dict, s: Scene, model: dict) -> list:
-    """For each budget: the choice (by the model, which may not have seen this scene), its
-    measured error and cost, against the cheapest swept candidate that meets the budget."""
+def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Path) -> list:
+    """For each budget: what `--target-psnr` does (:func:`qjulia.validate.budget.meet_render`,
+    with a model that may not have seen this scene: the probe's choice, then finer settings
+    while the measured figure falls short), its measured figure and its whole cost (the probe
+    and every setting rendered, in DE evaluations), against the cheapest swept candidate whose
+    measured figure meets the budget (an exhaustive search over the sweep)."""
     out = []
-    rows = {tuple(r["candidate"]): r for r in view["rows"]}
     for target in budget_targets(view["rows"], view["steps"][-1]["psnr_db"] - 10.0):
         t0 = time.perf_counter()
-        _, info = B.choose_render(s, target, model={"render": model})
-        choose_s = time.perf_counter() - t0
-        ch = rows[(info["ssaa"], info["pixel_eps"], info["iterations"])]
+        _, info = B.meet_render(s, target, model={"render": model}, cache_dir=cache / "references")
+        sec = time.perf_counter() - t0
         meets = [r for r in view["rows"] if r["psnr_db"] >= target]
-        cheapest_ev = min(meets, key=lambda r: r["de_evals"]) if meets else None
-        cheapest_s = min(meets, key=lambda r: r["seconds"]) if meets else None
-        ev = ch["de_evals"] + info["probe_de_evals"]
-        sec = ch["seconds"] + choose_s
-        out.append({"target_psnr_db": target, "choice": ch["label"], "predicted_psnr_db": info["predicted_psnr_db"],
-                    "measured_psnr_db": ch["psnr_db"], "met": ch["psnr_db"] >= target,
-                    "seconds": sec, "probe_s": choose_s, "de_evals": ev,
-                    "cheapest_label": cheapest_ev["label"] if cheapest_ev else None,
-                    "evals_ratio": ev / cheapest_ev["de_evals"] if cheapest_ev else None,
-                    "time_ratio": sec / cheapest_s["seconds"] if cheapest_s else None})
+        cheapest = min(meets, key=lambda r: r["de_evals"]) if meets else None
+        ev = info["de_evals_total"] + info["probe_de_evals"]
+        first = info["predicted_first"]
+        out.append({"target_psnr_db": target,
+                    "choice": f"ssaa={info['ssaa']} eps={info['pixel_eps']:g}px it={info['iterations']}"
+                              + (f" step={info['step_scale']:.3g}" if len(info["tries"]) > 1 else ""),
+                    "first_choice": f"ssaa={first[0]} eps={first[1]:g}px it={first[2]}",
+                    "tries": len(info["tries"]), "predicted_psnr_db": info["predicted_psnr_db"],
+                    "measured_psnr_db": info["psnr_db"], "met": bool(info["met"]),
+                    "seconds": sec, "probe_s": info["probe_s"], "de_evals": ev,
+                    "cheapest_label": cheapest["label"] if cheapest else None,
+                    "evals_ratio": ev / cheapest["de_evals"] if cheapest else None, "time_ratio": None})
     return out
 
 
@@ -214,6 +211,32 @@ def run_mesh_point(scene: Scene, tolerance_mm: float, tmp: Path) -> tuple[dict, 
 MESH_REFERENCES = (256, 512)
 MESH_TOLERANCES_MM = (0.025, 0.1)   # the first is the default print tolerance
 MESH_SAMPLES = 100_000
+
+
+#: the mesh tolerance checks: tolerances (mm) at this print size, against the set's boundary
+MESH_TOLERANCE_CHECKS_MM = (1.1, 0.5)
+MESH_TOLERANCE_SIZE_MM = 60.0
+
+
+def check_mesh_tolerance(scene: Scene) -> list:
+    """What `mesh --tolerance T --size-mm MESH_TOLERANCE_SIZE_MM` does for each T of
+    MESH_TOLERANCE_CHECKS_MM (:func:`qjulia.validate.budget.meet_mesh`: the probe, the split,
+    the mesh, its distance to the set's boundary measured both ways, a finer grid on a miss)."""
+    from qjulia.meshing.pipeline import mesh
+    s = dataclasses.replace(scene, print=dataclasses.replace(scene.print, size_mm=MESH_TOLERANCE_SIZE_MM))
+    out = []
+    for tol in MESH_TOLERANCE_CHECKS_MM:
+        t0 = time.perf_counter()
+        res, b = B.meet_mesh(s, tol, lambda sc, simp: mesh(sc, max_error_mm=simp, simplify=simp is not None))
+        m = b["measured"]
+        out.append({"tolerance_mm": tol, "probe_resolution": b["probe"]["resolution"],
+                    "probe_max_mm": b["probe"]["raw_max_mm"], "resolution": b["resolution"], "tries": len(b["tries"]),
+                    "simplify_tolerance_mm": b["simplify_tolerance_mm"], "faces": int(len(res.faces)),
+                    "surface_to_mesh_max_mm": m["surface_to_mesh_max_mm"],
+                    "mesh_to_surface_max_mm": m["mesh_to_surface_max_mm"], "max_mm": m["max_mm"], "met": b["met"],
+                    "seconds": time.perf_counter() - t0})
+        print(f"mesh tolerance {tol:g} mm: resolution {b['resolution']}, measured {m['max_mm']:.3f} mm", flush=True)
+    return out
 
 
 def _mesh_ref(scene: Scene, n: int, cache: Path, tmp: Path):
@@ -367,77 +390,83 @@ def _f(x, fmt):
 
 def write_report(results: dict, out: Path, args) -> str:
     L = ["# Speed against error", "",
-         f"Regenerate: `python tools/speed_vs_error.py {' '.join(args.scenes)} --out {args.out}` "
-         f"({results['elapsed_s'] / 60:.1f} min on the 2-core machine). Renders at {args.render_size}², two views per "
-         f"scene; meshes at {', '.join(map(str, args.resolutions))} cells, {MESH_TOLERANCES_MM} mm simplification, "
-         f"80 mm prints. Times: medians of {args.repeats} warm runs (compilation excluded).", "",
-         "**Render error** is measured on the displayed 8-bit image against the finest reference "
-         "(PSNR in dB, SSIM), with the silhouette IoU and the depth error in pixel footprints at the reference "
-         "surface. **Mesh error** is the exact point-to-surface distance in mm at the print size between the mesh "
-         "and the finest reference mesh, both ways (symmetric Hausdorff, mean). **Budgets** are chosen by a cost model "
-         "fitted with the scene left out (the scene's budgets come from a model that never saw it).", "",
+         f"Regenerate: `python tools/speed_vs_error.py {' '.join(args.scenes)} --out {args.out}` (everything; "
+         f"the mesh sweep took {results['elapsed_s'] / 60:.1f} min with the old renders on the 2-core machine), "
+         f"`... --renders-only --render-size {results.get('render_size', args.render_size)} --repeats 1` (the render "
+         f"sweep and its budgets: {_f(results.get('render_elapsed_s', float('nan')) / 60, '.1f')} min, loaded "
+         f"machine, references cached under --cache), `... --mesh-tolerance` (the mesh tolerance checks). Renders "
+         f"at {results.get('render_size', args.render_size)}², two views per scene; the mesh sweep at "
+         f"{', '.join(map(str, args.resolutions))} cells, {MESH_TOLERANCES_MM} mm simplification, 80 mm prints.", "",
+         "**Render error** is the PSNR (dB) of the displayed 8-bit image MEASURED against a certified reference "
+         "(`qjulia.validate.reference.measure`, what `--measure-error` runs: the refinement ladder rendered until "
+         "two successive references agree to the figure + 10 dB and the figure moved ≤ 0.25 dB, at least three "
+         "levels beyond the setting), with its error bar, the silhouette IoU and the depth error in pixel footprints. "
+         "**Render budgets** run what `--target-psnr` runs (`budget.meet_render`: the probe's choice from a cost "
+         "model fitted with the scene left out, rendered and measured, then finer settings while the measured "
+         "figure falls short); the cost is the probe plus every setting rendered, in DE evaluations, against the "
+         "cheapest swept setting whose measured figure meets the budget (an exhaustive search over the sweep). "
+         "**Mesh error** (the sweep) is the exact point-to-surface distance in mm at the print size between the mesh "
+         "and the finest reference mesh, both ways; **mesh tolerance budgets** (`mesh --tolerance`) are measured "
+         "against the set's boundary (`qjulia.validate.surface`).", "",
          "## Headline", ""]
     rb = [b for r in results["scenes"].values() for v in r["render_views"].values() for b in v["budgets"]]
     mb = [b for r in results["scenes"].values() for b in r["mesh_budgets"]]
-    def _summ(bs):
-        met = sum(b["met"] for b in bs)
-        er = [b["evals_ratio"] for b in bs if b["evals_ratio"] is not None]
-        tr = [b["time_ratio"] for b in bs if b["time_ratio"] is not None]
-        return met, len(bs), max(er) if er else float("nan"), max(tr) if tr else float("nan"), \
-            float(np.median(tr)) if tr else float("nan")
-    m, n, er, tr, tmed = _summ(rb)
-    L.append(f"* Render budgets (`--target-psnr`): {m} of {n} met when measured; cost against the cheapest swept "
-             f"setting that meets the budget, probe included: at most {er:.2f}× by DE evaluations, at most {tr:.2f}× "
-             f"(median {tmed:.2f}×) by wall time.")
-    m, n, er, tr, tmed = _summ(mb)
-    L.append(f"* Mesh budgets (`--tolerance`): {m} of {n} met when measured; cost at most {er:.2f}× by DE "
-             f"evaluations, at most {tr:.2f}× (median {tmed:.2f}×) by wall time against the cheapest swept point that "
-             f"meets it.")
-    L.append("* References converge: the last step of every reference sequence is printed below, with the ratio "
-             "to the smallest error the report quotes.")
+    er = [b["evals_ratio"] for b in rb if b["evals_ratio"] is not None]
+    L.append(f"* Render budgets (`--target-psnr`, at {results.get('render_size', args.render_size)}²): "
+             f"{sum(b['met'] for b in rb)} of {len(rb)} met as measured; cost (probe and every setting tried) "
+             f"against the cheapest swept setting that meets the budget: median {np.median(er):.2f}×, at most "
+             f"{max(er):.2f}× by DE evaluations (target ≤ 1.5×: {'met' if np.median(er) <= 1.5 else 'NOT met'}).")
+    mt = [b for r in results["scenes"].values() for b in r.get("mesh_tolerance", [])]
+    if mt:
+        L.append(f"* Mesh tolerance (`mesh --tolerance T --size-mm {MESH_TOLERANCE_SIZE_MM:g}`, T in "
+                 f"{sorted({b['tolerance_mm'] for b in mt}, reverse=True)} mm): {sum(b['met'] for b in mt)} of {len(mt)} "
+                 f"met as measured against the set's boundary, both ways (largest measured max / T: "
+                 f"{max(b['max_mm'] / b['tolerance_mm'] for b in mt):.2f}).")
+    L.append(f"* Mesh sweep budgets (the cost-model table, against the finest reference mesh; `--tolerance` now "
+             f"uses the probe): {sum(b['met'] for b in mb)} of {len(mb)} met.")
     L.append("")
     for name, r in results["scenes"].items():
         L += [f"## {name}", ""]
         for vname, v in r["render_views"].items():
             L += [f"### render, view {vname}", "", f"![render]({name}_{vname}_render.png)", "",
-                  "Reference sequence (each level: ε halved, iterations doubled, more supersampling); the step is "
-                  "the level against the next one:", "",
-                  "| level | pixel_eps | iterations | ssaa | s | step PSNR dB | step SSIM | step IoU | step depth mean px |",
-                  "|---|---|---|---|---|---|---|---|---|"]
-            for i, ref in enumerate(v["references"]):
-                st = v["steps"][i] if i < len(v["steps"]) else None
-                L.append(f"| {i} | {ref['pixel_eps']:g} | {ref['iterations']} | {ref['ssaa']} | {ref['seconds']:.2f} | "
-                         + (f"{st['psnr_db']:.1f} | {st['ssim']:.4f} | {st['iou']:.4f} | {st['depth_mean_px']:.3f} |"
-                            if st else "(finest) | | | |"))
+                  "Reference ladder levels rendered for this view (`qjulia.validate.reference.ladder_level`); the "
+                  "step is the level against the one before:", "",
+                  "| level | pixel_eps | step | iterations | ssaa | s | step PSNR dB |", "|---|---|---|---|---|---|---|"]
+            for ref in v["references"]:
+                sp = ref.get("step_psnr_db")
+                L.append(f"| {ref['level']} | {ref['pixel_eps']:g} | {ref['step_scale']:.3g} | {ref['iterations']} | "
+                         f"{ref['ssaa']} | {ref['seconds']:.2f} | {_f(sp, '.1f')} |")
             best = max(x["psnr_db"] for x in v["rows"])
-            last = v["steps"][-1]
-            L += ["", f"Convergence: the last step is {last['psnr_db']:.1f} dB, {last['psnr_db'] - best:.1f} dB above the "
-                  f"best quoted PSNR ({best:.1f} dB), i.e. its MSE is {10 ** (-(last['psnr_db'] - best) / 10):.3f} of the "
-                  f"smallest quoted MSE; depth step {last['depth_mean_px']:.3f} px against the smallest quoted depth "
-                  f"error {min(x['depth_mean_px'] for x in v['rows']):.3f} px.", "",
-                  "| setting | s | DE evals | PSNR dB | SSIM | IoU | depth mean px | depth p95 px |",
-                  "|---|---|---|---|---|---|---|---|"]
+            L += ["", f"Every figure below is certified: {sum(x['certified'] for x in v['rows'])} of {len(v['rows'])} "
+                  f"(the rest say why not in the JSON); best {best:.1f} dB.", "",
+                  "| setting | s | DE evals | PSNR dB | bounds dB | ref level | SSIM | IoU | depth mean px |",
+                  "|---|---|---|---|---|---|---|---|---|"]
             fr = set(pareto(v["rows"], "seconds", "psnr_db", -1.0))
-            resolved = last["psnr_db"] - 10.0
             for i, x in enumerate(v["rows"]):
-                dag = " †" if x["psnr_db"] > resolved else ""
-                L.append(f"| {x['label']}{' ★' if i in fr else ''} | {x['seconds']:.3f} | {x['de_evals']:,} | "
-                         f"{x['psnr_db']:.2f}{dag} | {x['ssim']:.4f} | {x['iou']:.4f} | {x['depth_mean_px']:.3f} | "
-                         f"{x['depth_p95_px']:.2f} |")
-            nd = sum(x["psnr_db"] > resolved for x in v["rows"])
-            L += ["", f"† ({nd} of {len(v['rows'])}): within 10 dB of the references' last step, so finer than the "
-                  "references resolve (the error is at least the last step's, not known better); no budget is "
-                  "set there."]
+                L.append(f"| {x['label']}{' ★' if i in fr else ''}{'' if x['certified'] else ' (uncertified)'} | "
+                         f"{x['seconds']:.3f} | {x['de_evals']:,} | {x['psnr_db']:.2f} | {x['psnr_low_db']:.1f}–"
+                         f"{x['psnr_high_db']:.1f} | {x['reference_level']} | {_f(x['ssim'], '.4f')} | {x['iou']:.4f} | "
+                         f"{x['depth_mean_px']:.3f} |")
             L += ["", f"Probe: {v['probe']['pixels']} pixels in 5 crops, {v['probe']['seconds']:.3f} s, "
                   f"{v['probe']['de_evals']:,} DE evaluations; features eps_mse {v['probe']['eps_mse']:.1f}, "
-                  f"grad_mse {v['probe']['grad_mse']:.1f}. Budgets stop 10 dB below the references' last step "
-                  f"(what they can verify).", "",
-                  "| target PSNR | choice | predicted | measured | met | s (probe incl.) | cheapest meeting it | "
-                  "× DE evals | × time |", "|---|---|---|---|---|---|---|---|---|"]
+                  f"grad_mse {v['probe']['grad_mse']:.1f}.", "",
+                  "| target PSNR | first choice | final setting | tries | predicted | measured | met | s | "
+                  "cheapest meeting it | × DE evals |", "|---|---|---|---|---|---|---|---|---|---|"]
             for b in v["budgets"]:
-                L.append(f"| {b['target_psnr_db']:g} dB | {b['choice']} | {b['predicted_psnr_db']:.1f} | "
-                         f"{b['measured_psnr_db']:.2f} | {'yes' if b['met'] else '**no**'} | {b['seconds']:.3f} | "
-                         f"{b['cheapest_label']} | {_f(b['evals_ratio'], '.2f')} | {_f(b['time_ratio'], '.2f')} |")
+                L.append(f"| {b['target_psnr_db']:g} dB | {b['first_choice']} | {b['choice']} | {b['tries']} | "
+                         f"{b['predicted_psnr_db']:.1f} | {b['measured_psnr_db']:.2f} | {'yes' if b['met'] else '**no**'} "
+                         f"| {b['seconds']:.1f} | {b['cheapest_label']} | {_f(b['evals_ratio'], '.2f')} |")
+            L.append("")
+        if r.get("mesh_tolerance"):
+            L += [f"### mesh tolerance against the set's boundary ({MESH_TOLERANCE_SIZE_MM:g} mm print)", "",
+                  "| T mm | probe (res: measured max mm) | resolution (tries) | simplified within mm | faces | "
+                  "surface → mesh max mm | mesh → surface max mm (upper bound) | met | s |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+            for b in r["mesh_tolerance"]:
+                L.append(f"| {b['tolerance_mm']:g} | {b['probe_resolution']}: {b['probe_max_mm']:.3f} | "
+                         f"{b['resolution']} ({b['tries']}) | {b['simplify_tolerance_mm']:.3f} | {b['faces']:,} | "
+                         f"{b['surface_to_mesh_max_mm']:.3f} | {b['mesh_to_surface_max_mm']:.3f} | "
+                         f"{'yes' if b['met'] else '**no**'} | {b['seconds']:.0f} |")
             L.append("")
         ms = r["mesh"]
         L += ["### mesh", "", f"![mesh]({name}_mesh.png)", "", "Reference sequence (resolution doubled at the scene's "
@@ -484,10 +513,26 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default=str(B.MODEL_PATH), help="where to write the fitted cost model")
     ap.add_argument("--rebudget", action="store_true",
                     help="do not sweep again: refit the models from OUT/speed_vs_error.json, choose and check the "
-                         "render budgets again (the probe only) and rewrite the report")
+                         "render budgets again and rewrite the report")
+    ap.add_argument("--mesh-tolerance", action="store_true",
+                    help="only run the mesh tolerance checks (MESH_TOLERANCE_CHECKS_MM) into OUT/speed_vs_error.json "
+                         "and rewrite the report")
+    ap.add_argument("--report-only", action="store_true", help="rewrite the report from OUT/speed_vs_error.json")
+    ap.add_argument("--renders-only", action="store_true",
+                    help="sweep the renders again (and check their budgets), keep the meshes of "
+                         "OUT/speed_vs_error.json, rewrite the report")
     a = ap.parse_args(argv)
-    if a.rebudget:
-        return rebudget(a)
+    if a.report_only or a.mesh_tolerance:
+        out = Path(a.out)
+        results = json.loads((out / "speed_vs_error.json").read_text())
+        if a.mesh_tolerance:
+            for sp in a.scenes:
+                results["scenes"][Path(sp).stem]["mesh_tolerance"] = check_mesh_tolerance(Scene.from_toml(sp))
+            (out / "speed_vs_error.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
+        write_report(results, out, a)
+        return 0
+    if a.rebudget or a.renders_only:
+        return rebudget(a, sweep=a.renders_only)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     cache = Path(a.cache)
@@ -514,7 +559,7 @@ def main(argv=None) -> int:
             rv = {}
             for key in [k for k in views if k.split("@")[0] == name]:
                 v = dict(views[key])
-                v["budgets"] = check_render_budgets(name, v, vscenes[key], rmodel)
+                v["budgets"] = check_render_budgets(name, v, vscenes[key], rmodel, cache)
                 rv[key.split("@")[1]] = v
                 plot(v["rows"], "seconds", "psnr_db", out / f"{name}_{key.split('@')[1]}_render.png",
                      f"{name} ({key.split('@')[1]}): render time vs PSNR", "seconds (median, warm)",
@@ -538,30 +583,41 @@ def main(argv=None) -> int:
     return 0
 
 
-def rebudget(a) -> int:
+def rebudget(a, sweep: bool = False) -> int:
     """The render budgets chosen and checked again from the saved sweep (after a change to the
-    chooser); the mesh budgets, the sweep and the elapsed time are kept."""
+    chooser), or with sweep the render sweep run again first; the mesh budgets and sweep are
+    kept (and the elapsed time, unless the renders were swept again)."""
     out = Path(a.out)
     results = json.loads((out / "speed_vs_error.json").read_text())
     views, vscenes = {}, {}
+    from qjulia.march.tracer import warm_up
+    warm_up()
+    t0 = time.perf_counter()
     for sp in a.scenes:
         scene = Scene.from_toml(sp)
         name = Path(sp).stem
         for view in VIEWS:
             tag = "own" if view is None else f"orbit{view[0]:g}"
-            views[f"{name}@{tag}"] = results["scenes"][name]["render_views"][tag]
             vscenes[f"{name}@{tag}"] = view_scene(scene, a.render_size, view)
-    from qjulia.march.tracer import warm_up
-    warm_up()
+            views[f"{name}@{tag}"] = (render_view(vscenes[f"{name}@{tag}"], a.repeats, Path(a.cache)) if sweep
+                                      else results["scenes"][name]["render_views"][tag])
+            if sweep:
+                print(f"{name}@{tag}: swept in {time.perf_counter() - t0:.0f}s so far", flush=True)
+    results["render_size"] = a.render_size
     for key, v in views.items():
         name, tag = key.split("@")
-        v["budgets"] = check_render_budgets(name, v, vscenes[key], fit_render_model(views, exclude=name))
+        v["budgets"] = check_render_budgets(name, v, vscenes[key], fit_render_model(views, exclude=name),
+                                           Path(a.cache))
         plot(v["rows"], "seconds", "psnr_db", out / f"{name}_{tag}_render.png",
              f"{name} ({tag}): render time vs PSNR", "seconds (median, warm)",
              "PSNR against the converged reference, dB", sign=-1.0, logy=False, budgets=v["budgets"],
              budget_key="target_psnr_db", choice_key="choice")
+        results["scenes"][name]["render_views"][tag] = v
+    if sweep:
+        results["render_elapsed_s"] = time.perf_counter() - t0
     model = json.loads(Path(a.model).read_text()) if Path(a.model).exists() else {}
     model["render"] = fit_render_model(views)
+    model["render_size"] = a.render_size
     Path(a.model).write_text(json.dumps(model, indent=1) + "\n")
     (out / "speed_vs_error.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
     write_report(results, out, a)

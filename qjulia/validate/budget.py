@@ -17,14 +17,19 @@ PSNR meets the budget with RENDER_MARGIN_DB to spare. That is a prediction: :fun
 falls short; :func:`budget_message` reports the measured figure, never the prediction, as
 met or not.
 
-Mesh budget (``qjulia mesh --tolerance MM``): the symmetric Hausdorff distance in mm at the
-print size between the printed mesh and the finest reference. The model holds, from the
-report, the largest error measured at each swept resolution; the choice is the coarsest
-resolution whose predicted error leaves room for simplification, and the simplifier gets
-the rest of the budget (its bound is measured, both ways, against the raw mesh), so that the
-two add up to the tolerance, not past it. ``qjulia mesh --tolerance`` then measures the
-result against the converged surface (:mod:`qjulia.validate.surface`) and says whether the
-measured max is within the tolerance.
+Mesh budget (``qjulia mesh --tolerance MM``): the distance in mm at the print size between
+the printed mesh and the converged surface, the set's boundary at the scene's iterations
+(:mod:`qjulia.validate.surface`), both ways. :func:`probe_mesh` meshes the scene at a coarse
+grid (PROBE_RESOLUTION) at a tenth of a voxel (BUDGET_LEVEL_VOXELS: the default half-voxel
+level of the distance estimate sits up to several voxels outside the boundary) and measures
+it; :func:`choose_mesh` with that probe takes the coarsest resolution whose predicted raw
+error (the probe's, scaled with the voxel, times PROBE_SAFETY) leaves PROBE_SIMPLIFY_SHARE of
+the tolerance, and gives the simplifier the rest (its bound is measured, both ways, against
+the raw mesh), so that the two add up to the tolerance, not past it; :func:`meet_mesh` meshes,
+measures the result against the boundary and meshes again on a finer grid while the measured
+max is over the tolerance. Without a probe, choose_mesh uses the model's table (the largest
+error measured at each swept resolution against the finest reference mesh, at the default
+level).
 """
 from __future__ import annotations
 

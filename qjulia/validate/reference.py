@@ -168,7 +168,11 @@ def _down(img: np.ndarray, m: int, gamma: float) -> np.ndarray:
 
 
 def _key(scene: Scene, k: int, tiles) -> str:
+    """The cache key of level k of a scene over tiles: the level's scene with the iterations
+    it renders at (not the measured setting's, which the level overrides: every setting of a
+    view shares the view's references)."""
     s, it, _ = _level_scene(scene, k)
+    s = dataclasses.replace(s, julia=dataclasses.replace(s.julia, iterations=it))
     blob = json.dumps({"scene": s.to_dict(), "iterations": it, "tiles": tiles, "version": __version__,
                        "format": 1}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:32]

@@ -2,6 +2,8 @@
 fitted without the left-out scene, and the Pareto front is right."""
 import importlib.util
 
+import pytest
+
 from qjulia import Scene
 from conftest import EXAMPLES, ROOT
 
@@ -17,10 +19,14 @@ def test_render_view_errors_fall_with_the_settings(tmp_path, monkeypatch):
     v = sve.render_view(s, 1, tmp_path)
     psnr = [r["psnr_db"] for r in v["rows"]]
     assert psnr[0] < psnr[1] < psnr[2], psnr
-    assert v["steps"][-1]["psnr_db"] > psnr[-1]          # the references agree better than any candidate
-    assert len(list(tmp_path.glob("render-*.npz"))) == len(sve.A.RENDER_REFERENCE_LEVELS)
+    # measured against certified references: the ladder's last step is 10 dB finer than the figure
+    assert all(r["certified"] for r in v["rows"]), v["rows"]
+    assert v["steps"][-1]["psnr_db"] >= psnr[-1] + 10.0
+    levels = [r["level"] for r in v["references"]]
+    assert levels == sorted(set(levels)) and len(list((tmp_path / "references").glob("ref-*.npz"))) == len(levels)
     again = sve.render_view(s, 1, tmp_path)               # cached references: the same numbers
-    assert again["steps"] == v["steps"]
+    assert [r["psnr_db"] for r in again["rows"]] == psnr
+    assert [x["psnr_db"] for x in again["steps"]] == pytest.approx([x["psnr_db"] for x in v["steps"]], abs=1e-6)
     views = {"crane@own": v, "other@own": {**v, "probe": {**v["probe"], "eps_mse": v["probe"]["eps_mse"] / 2}}}
     m = sve.fit_render_model(views, exclude="crane")
     assert m["trained_on"] == ["other@own"]

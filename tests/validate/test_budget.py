@@ -238,3 +238,57 @@ def test_cli_mesh_tolerance_is_measured_against_the_converged_surface(tmp_path):
     assert p.returncode in (0, 1), p.stderr
     assert (f"against the set's boundary at 12 iterations (escape test), measured by mesh --tolerance: max "
             f"{m['max_mm']:.3g} mm") in p.stdout
+
+
+def test_probed_mesh_split_adds_up_and_follows_the_probe():
+    """With a probe, the coarsest resolution (a multiple of 16) whose predicted raw error (the
+    probe's, scaled by the voxel, times the safety) leaves the simplifier its share; raw +
+    simplification = T exactly; the level is BUDGET_LEVEL_VOXELS of that grid's voxel."""
+    from qjulia.meshing.pipeline import mesh_grid
+    s = Scene.from_toml(HELD_ASIDE)
+    probe = {"resolution": 96, "raw_max_mm": 1.2, "seconds": 0.0}
+    for tol in (1.1, 0.5, 0.2):
+        sc, info = B.choose_mesh(s, tol, probe=probe)
+        n = info["resolution"]
+        pred = lambda k: B.PROBE_SAFETY * 1.2 * 96 / k
+        room = (1 - B.PROBE_SIMPLIFY_SHARE) * tol
+        assert n % 16 == 0 and pred(n) <= room < pred(n - 16)
+        assert info["predicted_raw_mm"] == pytest.approx(pred(n), rel=1e-12)
+        assert info["predicted_raw_mm"] + info["simplify_tolerance_mm"] == pytest.approx(tol, rel=1e-12)
+        assert sc.mesh.resolution == n
+        h = mesh_grid(dataclasses.replace(sc, mesh=dataclasses.replace(sc.mesh, level="auto")), n).h
+        assert sc.mesh.level == pytest.approx(B.BUDGET_LEVEL_VOXELS * h, rel=1e-12)
+    # a worse probe asks for a finer grid
+    worse = B.choose_mesh(s, 0.5, probe={**probe, "raw_max_mm": 2.4})[1]["resolution"]
+    assert worse > B.choose_mesh(s, 0.5, probe=probe)[1]["resolution"]
+
+
+def test_meet_mesh_meshes_finer_until_the_measured_figure_meets_it(monkeypatch):
+    """A miss as measured re-meshes at a finer grid (as if the whole measured error were the
+    raw mesh's); "met" is exactly measured max <= T; the retries are bounded."""
+    from types import SimpleNamespace
+    from qjulia.validate import surface
+    s = Scene.from_toml(HELD_ASIDE)
+    made = []
+
+    def make(sc, simp):
+        made.append((sc.mesh.resolution, simp))
+        return SimpleNamespace(resolution=sc.mesh.resolution)
+
+    def fake_errors(res, julia, **kw):   # error ~ 300 / n mm
+        e = 300.0 / res.resolution
+        return {"max_mm": e, "surface_to_mesh_max_mm": e, "mesh_to_surface_max_mm": e / 2}
+
+    monkeypatch.setattr(surface, "surface_errors", fake_errors)
+    probe = {"resolution": 96, "raw_max_mm": 0.5, "seconds": 0.0}   # far too optimistic a probe
+    chosen = B.choose_mesh(s, 1.1, probe=probe)
+    res, b = B.meet_mesh(s, 1.1, make, chosen=chosen)
+    assert [m[0] for m in made] == [t["resolution"] for t in b["tries"]]
+    assert all(b2 > a2 for a2, b2 in zip([m[0] for m in made], [m[0] for m in made][1:]))
+    assert b["met"] == (b["measured"]["max_mm"] <= 1.1) and b["met"]
+    assert b["tries"][0]["max_mm"] > 1.1 and len(b["tries"]) >= 2
+    # after a miss the split still adds up: predicted raw + simplification = T
+    assert b["predicted_raw_mm"] + b["simplify_tolerance_mm"] == pytest.approx(1.1, rel=1e-12)
+    made.clear()
+    _, b = B.meet_mesh(s, 0.05, make, chosen=B.choose_mesh(s, 0.05, probe=probe), retries=1)
+    assert not b["met"] and len(b["tries"]) == 2 and b["tries"][-1]["resolution"] == 4096
