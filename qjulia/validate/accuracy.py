@@ -6,34 +6,23 @@ depth, in pixel footprints at the reference surface (``|t - t_ref| / (t_ref * pi
 over pixels both hit). A supersampled render's hit mask and depth are per pixel: a pixel hits
 when at least half of its samples do, and its depth is the mean over the samples that hit.
 
-References come in a sequence whose level k halves the hit threshold, doubles the iterations
-and raises the supersampling (:data:`RENDER_REFERENCE_LEVELS`); :func:`render_reference_sequence`
-returns each level with its difference to the level before, so a report can print the
-sequence and show that the last step is below a tenth of the smallest error it quotes
-(a tenth in MSE is +10 dB of PSNR).
+References with a convergence certificate are :mod:`qjulia.validate.reference`'s (the
+refinement ladder and :func:`~qjulia.validate.reference.measure`); :func:`render_errors`
+compares an image with any reference given as a :class:`RenderReference`.
 
 Meshes are compared as printed: exact point-to-surface distances in mm at the print size
 (:func:`mesh_distances`: one-sided both ways and symmetric Hausdorff, mean distances).
 """
 from __future__ import annotations
 
-import dataclasses
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..io.progress import Reporter
-from ..march.camera import PinholeCamera
-from ..rendering.pipeline import render
-from ..scene import Scene
 
 __all__ = ["display8", "psnr", "ssim", "per_pixel_hits", "render_errors", "RenderReference",
-           "RENDER_REFERENCE_LEVELS", "render_reference", "render_reference_sequence", "reference_step",
            "mesh_distances", "surface_points"]
 
-#: (pixel_eps, iterations, ssaa, step_scale) per reference level: eps halves, iterations double
-RENDER_REFERENCE_LEVELS = ((0.25, 64, 2, 0.5), (0.125, 128, 4, 0.5), (0.0625, 256, 8, 0.5), (0.03125, 512, 8, 0.5))
 
 
 def display8(img: np.ndarray) -> np.ndarray:
@@ -103,37 +92,6 @@ def render_errors(image: np.ndarray, hit: np.ndarray, t: np.ndarray, ref: Render
         mean = p95 = 0.0
     return {"psnr_db": psnr(a8, ref.image8), "ssim": ssim(a8, ref.image8),
             "iou": float(both.sum() / max(int(union.sum()), 1)), "depth_mean_px": mean, "depth_p95_px": p95}
-
-
-def _with_render(scene: Scene, **kw) -> Scene:
-    return dataclasses.replace(scene, render=dataclasses.replace(scene.render, **kw))
-
-
-def render_reference(scene: Scene, level: int, *, progress: Reporter | None = None) -> RenderReference:
-    """The level-k reference of the scene (its camera distance must be resolved, not "auto",
-    so that every level sees the same view). Shadows, materials and size are the scene's.
-    progress: the render's phases (trace over the rays, shade; qjulia.io.progress)."""
-    eps, it, n, k = RENDER_REFERENCE_LEVELS[level]
-    s = _with_render(scene, epsilon="pixel", pixel_eps=eps, ssaa=n, step_scale=k, max_steps=max(scene.render.max_steps, 20000))
-    t0 = time.perf_counter()
-    res = render(s, iterations=it, progress=progress)
-    hit, t = per_pixel_hits(res.hits.hit, res.hits.t, n)
-    cam = PinholeCamera.from_spec(s.camera, s.render.width, s.render.height)
-    return RenderReference(display8(res.image)[..., :3], hit, t, cam.pixel_angle,
-                           {"pixel_eps": eps, "iterations": it, "ssaa": n, "step_scale": k},
-                           time.perf_counter() - t0, int(res.stats["de_evals"]))
-
-
-def reference_step(a: RenderReference, b: RenderReference) -> dict:
-    """How far reference a is from the finer reference b (the errors of :func:`render_errors`)."""
-    return render_errors(a.image8, a.hit, a.t, b)
-
-
-def render_reference_sequence(scene: Scene, levels: int = len(RENDER_REFERENCE_LEVELS)) -> tuple[list, list]:
-    """References at levels 0..levels-1 and the step between successive ones:
-    (refs, steps) with steps[i] = :func:`reference_step` (refs[i], refs[i + 1])."""
-    refs = [render_reference(scene, k) for k in range(levels)]
-    return refs, [reference_step(refs[i], refs[i + 1]) for i in range(levels - 1)]
 
 
 def surface_points(v: np.ndarray, f: np.ndarray) -> np.ndarray:

@@ -178,7 +178,7 @@ def sphere_directions(k: int) -> np.ndarray:
     return np.stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)], axis=1)
 
 
-def _refine(v, ins0, best, julia, iterations, step, above, k, found=None, chunk=4096):
+def _refine(v, ins0, best, julia, iterations, step, above, k, found=None, chunk=4096, todo=None):
     """Tighter upper bounds for the vertices whose bound is over above (scene units): from
     each, k directions of a Fibonacci sphere walked in steps of step up to its current bound,
     the first crossing of each bisected (each is a point of the boundary, so the nearest is
@@ -186,7 +186,8 @@ def _refine(v, ins0, best, julia, iterations, step, above, k, found=None, chunk=
     lies within 0.3 rad of its normal, a bound within 5 % of d)."""
     best = best.copy()
     u = sphere_directions(int(k))
-    todo = np.flatnonzero(best > above)
+    todo = np.flatnonzero(best > above) if todo is None else np.asarray(todo)
+    chunk = max(1, chunk * 48 // len(u))
     for c0 in range(0, todo.size, chunk):
         j = todo[c0:c0 + chunk]
         vi = np.repeat(j, len(u))                     # (pairs,) vertex of each (vertex, direction)
@@ -212,6 +213,28 @@ def _refine(v, ins0, best, julia, iterations, step, above, k, found=None, chunk=
 #: surface_errors searches again, along many directions, the vertices whose bound is over this
 #: share of the tolerance (else of the largest bound)
 REFINE_SHARE = 0.5
+#: then the worst vertices, FINE_BATCH at a time (at most FINE_ROUNDS batches), along
+#: FINE_DIRECTIONS directions in steps of a sixteenth of a voxel, until the largest bound is a
+#: vertex searched so: the 48 directions step past thin filaments (crane at 352: a bound of
+#: 1.03 mm where a lattice of 0.006 mm finds the set 0.35 mm away)
+FINE_DIRECTIONS = 768
+FINE_BATCH = 64
+FINE_ROUNDS = 8
+
+
+def _refine_worst(v, ins0, best, julia, iterations, voxel, above, found):
+    """The fine search of surface_errors (see FINE_DIRECTIONS): (bounds, vertices searched)."""
+    done = np.zeros(len(v), bool)
+    for _ in range(FINE_ROUNDS):
+        order = np.argsort(-best)
+        pick = order[~done[order]][:FINE_BATCH]
+        pick = pick[best[pick] > above]
+        top = best[done].max() if done.any() else -np.inf
+        if pick.size == 0 or best[pick[0]] <= top:
+            break
+        best = _refine(v, ins0, best, julia, iterations, voxel / 16, above, FINE_DIRECTIONS, found, todo=pick)
+        done[pick] = True
+    return best, int(done.sum())
 
 
 def surface_errors(res, julia: Julia, *, rays: int = 20000, seed: int = 0, reach_mm: float | None = None,
@@ -242,7 +265,10 @@ def surface_errors(res, julia: Julia, *, rays: int = 20000, seed: int = 0, reach
     d_ms = vertex_distances(v, vn, julia, it, reach=reach, step=voxel / 4, surface=pts, found=found)
     above = REFINE_SHARE * (float(d_ms.max()) if tolerance_mm is None else tolerance_mm / mm)
     n_ref = int((d_ms > above).sum())
-    d_ms = _refine(v, inside(v, julia, it), d_ms, julia, it, voxel / 4, above, directions, found) * mm
+    ins0 = inside(v, julia, it)
+    d_ms = _refine(v, ins0, d_ms, julia, it, voxel / 4, above, directions, found)
+    d_ms, n_fine = _refine_worst(v, ins0, d_ms, julia, it, voxel, above, found)
+    d_ms = d_ms * mm
     # every boundary point met is a sample of the surface: the rays' and the vertex walks'
     pts = np.concatenate(found)
     d_sm = TriangleGrid(v, f).distances(pts) * mm if len(pts) else np.zeros(0)
@@ -250,7 +276,7 @@ def surface_errors(res, julia: Julia, *, rays: int = 20000, seed: int = 0, reach
            "surface_to_mesh_max_mm": float(d_sm.max()) if d_sm.size else math.nan,
            "surface_to_mesh_p99_mm": float(np.percentile(d_sm, 99)) if d_sm.size else math.nan,
            "mesh_to_surface_max_mm": float(d_ms.max()), "mesh_to_surface_p99_mm": float(np.percentile(d_ms, 99)),
-           "iterations": it, "reach_mm": reach * mm, "refined": n_ref,
+           "iterations": it, "reach_mm": reach * mm, "refined": n_ref, "refined_fine": n_fine,
            "surface": f"the set's boundary at {it} iterations (escape test)"}
     out["max_mm"] = max(out["surface_to_mesh_max_mm"], out["mesh_to_surface_max_mm"])
     return out
