@@ -82,6 +82,8 @@ T_MMATRIX = "tests/meshing/test_mesh_matrix.py"
 T_INT = "tests/cli/test_interrupt.py"
 T_CPROG = "tests/cli/test_progress_cli.py"
 T_SHADEK = "tests/rendering/test_shade_kernel.py"
+T_SURF = "tests/validate/test_surface.py"
+T_BUDGET = "tests/validate/test_budget.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -464,6 +466,14 @@ MUTANTS = [
     Mutant("reported numbers: budget held flat below the coarsest resolution", "qjulia/validate/budget.py",
            "            return float(math.exp(lh[0] + first * (x - ln[0])))", "            return float(math.exp(lh[0]))",
            (T_NUMBERS, "-k", "mesh_budget")),
+    Mutant("mesh budget: a measured miss is not meshed again", "qjulia/validate/budget.py",
+           '        if meas["max_mm"] <= tolerance_mm or len(tries) > retries or info["resolution"] >= 4096:',
+           '        if True:', (T_BUDGET, "-k", "meet_mesh")),
+    Mutant("mesh budget: meshed at the default half-voxel level", "qjulia/validate/budget.py",
+           "    return dataclasses.replace(scene, mesh=dataclasses.replace(ms, level=BUDGET_LEVEL_VOXELS * h))",
+           "    return dataclasses.replace(scene, mesh=ms)", (T_BUDGET, "-k", "probed")),
+    Mutant("surface errors: the refinement walks one direction", "qjulia/validate/surface.py",
+           "    u = sphere_directions(int(k))\n", "    u = sphere_directions(int(k))[:1]\n", (T_SURF, "-k", "refine")),
     Mutant("reported numbers: print scale from the x side", "qjulia/meshing/pipeline.py",
            "    scale = size_mm / float((hi - lo).max())", "    scale = size_mm / float(hi[0] - lo[0])",
            (T_PNUM, "-k", "to_print_mm")),

@@ -56,6 +56,17 @@ def pct(values) -> str:
 # ----------------------------------------------------------------------------
 # blocks
 
+def _probe_floor(data: dict) -> list:
+    """(cheapest setting + probe) / cheapest per render budget (as tools/speed_vs_error.py)."""
+    out = []
+    for s in data["scenes"].values():
+        for v in s["render_views"].values():
+            rows = {x["label"]: x for x in v["rows"]}
+            out += [1 + v["probe"]["de_evals"] / rows[b["cheapest_label"]]["de_evals"] for b in v["budgets"]
+                    if b["cheapest_label"]]
+    return out
+
+
 def speed_vs_error(data: dict) -> str:
     sc = data["scenes"]
     views = [v for s in sc.values() for v in s["render_views"].values()]
@@ -73,7 +84,9 @@ def speed_vs_error(data: dict) -> str:
         f"from a model fitted without its scene, then finer settings while the measured figure falls short); cost "
         f"(probe and every setting tried) against the cheapest swept setting that meets the budget, found by "
         f"exhaustive search: median {med:.2f}×, at most {max(er):.2f}× by DE evaluations (the 1.5× target is "
-        f"{'met' if med <= 1.5 else 'not met'}).",
+        f"{'met' if med <= 1.5 else 'not met'}; without the probe median "
+        f"{float(np.median([b['choice_evals_ratio'] for b in rb])):.2f}×: at {size}² the probe alone costs "
+        f"{span([f - 1 for f in _probe_floor(data)], '{:.2f}')} of the cheapest setting).",
         f"* **Renders** (certified figures): the plain default (1 sample per pixel, ε half a pixel, 12 iterations) "
         f"is {span([r['psnr_db'] for r in plain], '{:.1f}')} dB PSNR from the converged image; the best swept setting "
         f"reaches {span([r['psnr_db'] for r in best], '{:.1f}')} dB at "

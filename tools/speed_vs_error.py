@@ -107,6 +107,14 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
     return {"references": refs, "steps": steps, "probe": probe, "rows": rows}
 
 
+#: the render model's safety factor: this quantile of the measured / fitted MSE ratios in
+#: training (1.0 would be the largest: every training view predicted on the safe side). Since
+#: --target-psnr measures its choice and goes finer on a miss, a calibrated (median)
+#: prediction costs less than a safe one (docs/speed_vs_error.md, at 96²: median cost ratio
+#: 1.55x against 1.93x with the largest, both without a margin)
+SAFETY_QUANTILE = 0.5
+
+
 def fit_render_model(views: dict, exclude: str | None = None) -> dict:
     """The render cost model from the views (name -> view), leaving out the views of scene
     `exclude`: per candidate, non-negative least-squares coefficients on the probe features
@@ -116,15 +124,16 @@ def fit_render_model(views: dict, exclude: str | None = None) -> dict:
     use = [v for k, v in views.items() if k.split("@")[0] != exclude]
     X = np.array([B.features(v["probe"]) for v in use])
     cands = []
-    for i, cand in enumerate(B.RENDER_CANDIDATES):
-        y = np.array([v["rows"][i]["mse"] for v in use])
+    for cand in B.RENDER_CANDIDATES:
+        pick = [next(r for r in v["rows"] if tuple(r["candidate"]) == tuple(cand)) for v in use]
+        y = np.array([r["mse"] for r in pick])
         # relative least squares: each view weighted by 1 / its MSE (errors in dB, not in units)
         w = 1.0 / np.maximum(y, 1e-9)
         coef, _ = nnls(X * w[:, None], y * w)
         pred = np.maximum(X @ coef, 1e-12)
-        costs = [v["rows"][i]["de_evals"] / v["rows"][0]["de_evals"] for v in use]
+        costs = [r["de_evals"] / v["rows"][0]["de_evals"] for r, v in zip(pick, use)]
         cands.append({"candidate": list(cand), "coef": [float(c) for c in coef],
-                      "safety": float(max(1.0, (y / pred).max())), "cost": float(np.median(costs))})
+                      "safety": float(np.quantile(y / pred, SAFETY_QUANTILE)), "cost": float(np.median(costs))})
     cands.sort(key=lambda c: c["cost"])
     return {"candidates": cands, "features": ["eps_mse", "grad_mse"],
             "trained_on": sorted(k for k in views if k.split("@")[0] != exclude)}
@@ -153,7 +162,8 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
         cheapest = min(meets, key=lambda r: r["de_evals"]) if meets else None
         ev = info["de_evals_total"] + info["probe_de_evals"]
         first = info["predicted_first"]
-        out.append({"target_psnr_db": target,
+        out.append({"target_psnr_db": target, "choice_evals_ratio": (info["de_evals_total"] / cheapest["de_evals"]
+                                                                      if cheapest else None),
                     "choice": f"ssaa={info['ssaa']} eps={info['pixel_eps']:g}px it={info['iterations']}"
                               + (f" step={info['step_scale']:.3g}" if len(info["tries"]) > 1 else ""),
                     "first_choice": f"ssaa={first[0]} eps={first[1]:g}px it={first[2]}",
@@ -388,6 +398,20 @@ def _f(x, fmt):
     return "—" if x is None else format(x, fmt)
 
 
+def probe_floor(results: dict) -> list:
+    """Per render budget: (the cheapest setting that meets it + the probe) / the cheapest, in
+    DE evaluations: the ratio a chooser that always picked the cheapest would reach."""
+    out = []
+    for r in results["scenes"].values():
+        for v in r["render_views"].values():
+            rows = {x["label"]: x for x in v["rows"]}
+            for b in v["budgets"]:
+                if b["cheapest_label"]:
+                    c = rows[b["cheapest_label"]]["de_evals"]
+                    out.append((c + v["probe"]["de_evals"]) / c)
+    return out
+
+
 def write_report(results: dict, out: Path, args) -> str:
     L = ["# Speed against error", "",
          f"Regenerate: `python tools/speed_vs_error.py {' '.join(args.scenes)} --out {args.out}` (everything; "
@@ -415,7 +439,9 @@ def write_report(results: dict, out: Path, args) -> str:
     L.append(f"* Render budgets (`--target-psnr`, at {results.get('render_size', args.render_size)}²): "
              f"{sum(b['met'] for b in rb)} of {len(rb)} met as measured; cost (probe and every setting tried) "
              f"against the cheapest swept setting that meets the budget: median {np.median(er):.2f}×, at most "
-             f"{max(er):.2f}× by DE evaluations (target ≤ 1.5×: {'met' if np.median(er) <= 1.5 else 'NOT met'}).")
+             f"{max(er):.2f}× by DE evaluations (target ≤ 1.5×: {'met' if np.median(er) <= 1.5 else 'NOT met'}); "
+             f"without the probe median {np.median([b['choice_evals_ratio'] for b in rb]):.2f}×; the probe alone "
+             f"on the cheapest setting: median {np.median(probe_floor(results)):.2f}× (the floor at this size).")
     mt = [b for r in results["scenes"].values() for b in r.get("mesh_tolerance", [])]
     if mt:
         L.append(f"* Mesh tolerance (`mesh --tolerance T --size-mm {MESH_TOLERANCE_SIZE_MM:g}`, T in "
@@ -601,6 +627,8 @@ def rebudget(a, sweep: bool = False) -> int:
             vscenes[f"{name}@{tag}"] = view_scene(scene, a.render_size, view)
             views[f"{name}@{tag}"] = (render_view(vscenes[f"{name}@{tag}"], a.repeats, Path(a.cache)) if sweep
                                       else results["scenes"][name]["render_views"][tag])
+            if not sweep:   # the probe again (cheap): its features follow a change to the probe
+                views[f"{name}@{tag}"]["probe"] = B.render_probe(vscenes[f"{name}@{tag}"])
             if sweep:
                 print(f"{name}@{tag}: swept in {time.perf_counter() - t0:.0f}s so far", flush=True)
     results["render_size"] = a.render_size

@@ -8,8 +8,8 @@ final pixel scale with two plain settings and measures two features: how much th
 moves between them (eps_mse) and the image's high-frequency content (grad_mse). The cost
 model (``budget_model.json``, written by ``tools/speed_vs_error.py`` from the report's
 measured sweeps) holds, per candidate, non-negative coefficients fitted so that coef .
-features predicts the candidate's MSE against the converged reference, a safety factor
-(the largest measured / predicted ratio in training) and the candidate's cost relative to
+features predicts the candidate's MSE against a certified reference, a calibration factor
+(the median measured / fitted ratio in training) and the candidate's cost relative to
 the plain default (DE evaluations). The choice is the cheapest candidate whose predicted
 PSNR meets the budget with RENDER_MARGIN_DB to spare. That is a prediction: :func:`meet_render`
 (what ``--target-psnr`` runs) renders it, MEASURES it against a certified reference
@@ -51,18 +51,24 @@ __all__ = ["RENDER_CANDIDATES", "RENDER_MARGIN_DB", "QUALITY_DB", "PROBE_SETTING
 
 MODEL_PATH = Path(__file__).with_name("budget_model.json")
 
-#: predictions must clear the budget by this much (dB): the largest shortfall of a
-#: leave-one-scene-out choice in docs/speed_vs_error.md was 1.3 dB without it
-RENDER_MARGIN_DB = 1.0
+#: predictions must clear the budget by this much (dB). None: the model is calibrated (its
+#: safety factor the median measured / fitted ratio) and meet_render measures every choice and
+#: goes finer on a miss, which costs less than a margin (docs/speed_vs_error.md: the median
+#: cost against the cheapest setting that meets the budget was 1.95x with the largest ratio as
+#: the safety factor and 1 dB of margin, 1.55x calibrated with none)
+RENDER_MARGIN_DB = 0.0
 
 #: named render qualities -> target PSNR, dB
 QUALITY_DB = {"draft": 20.0, "good": 25.0, "high": 30.0, "best": 35.0}
 
+#: the candidates' iterations past the plain default's 12
+RENDER_CANDIDATE_ITERATIONS = (24, 48)
 #: the candidates (ssaa, pixel_eps, iterations): the plain default, then supersampling x
 #: hit threshold x iterations (beyond 12 iterations the shading near the surface still
 #: changes at small eps; beyond 48 it does not, measured in docs/speed_vs_error.md)
 RENDER_CANDIDATES = ((1, 0.5, 12),) + tuple((n, e, it) for n in (1, 2, 3, 4)
-                                           for e in (0.5, 0.25, 0.125, 0.0625, 0.03125) for it in (24, 48))
+                                           for e in (0.5, 0.25, 0.125, 0.0625, 0.03125)
+                                           for it in RENDER_CANDIDATE_ITERATIONS)
 
 #: the probe's two settings (ssaa, pixel_eps, iterations), rendered on CROPS crops of
 #: 1 / CROP_DIV of the image side, at the centre and around it
@@ -160,8 +166,8 @@ def features(probe: dict) -> np.ndarray:
 
 def predict_render(probe: dict, model: dict) -> list[dict]:
     """Per candidate of the model: predicted MSE (8-bit units^2) and PSNR (dB) for a scene
-    with these probe features (coef . features, times the candidate's safety factor: the
-    largest measured / fitted ratio in training), and the candidate's relative cost."""
+    with these probe features (coef . features, times the candidate's "safety" factor: the
+    median measured / fitted ratio in training), and the candidate's relative cost."""
     x = features(probe)
     out = []
     for c in model["render"]["candidates"]:
@@ -187,7 +193,7 @@ def choose_render(scene: Scene, target_psnr: float, *, model: dict | None = None
     info = {"target_psnr_db": float(target_psnr), "ssaa": int(n), "pixel_eps": float(e), "iterations": int(it),
             "predicted_psnr_db": best["predicted_psnr_db"], "predicted_cost": best["cost"],
             "met_prediction": bool(ok), "probe_s": probe["seconds"], "probe_de_evals": probe["de_evals"],
-            "probe_eps_mse": probe["eps_mse"], "probe_grad_mse": probe["grad_mse"]}
+            "probe_eps_mse": probe["eps_mse"], "probe_grad_mse": probe["grad_mse"], "predictions": preds}
     return apply_render(scene, best["candidate"]), info
 
 
@@ -384,12 +390,33 @@ def _with(scene: Scene, s: tuple) -> Scene:
                                julia=dataclasses.replace(scene.julia, iterations=int(it)))
 
 
+def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, tried: list):
+    """After the first choice s (ssaa, pixel_eps, step, iterations) measured short of the
+    target: the model's predictions shifted by what the measurement showed (every candidate's
+    predicted PSNR moved by measured - predicted of s) and the cheapest candidate dearer than
+    s that then meets the target with RENDER_MARGIN_DB to spare, as a setting at s's step;
+    None when there is none (the ladder's escalation follows)."""
+    own = preds.get((s[0], s[1], s[3]))
+    if own is None:
+        return None
+    shift = measured_db - own["predicted_psnr_db"]
+    ok = [p for p in preds.values() if p["cost"] > own["cost"]
+          and p["predicted_psnr_db"] + shift >= target + RENDER_MARGIN_DB
+          and (p["candidate"][0], p["candidate"][1], s[2], p["candidate"][2]) not in tried]
+    if not ok:
+        return None
+    n, e, it = min(ok, key=lambda p: p["cost"])["candidate"]
+    return (n, e, s[2], it)
+
+
 def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, cache_dir=None,
                 backend: str = "numba", progress=None, say=None, max_tries: int = 12):
     """Render the scene (camera distance resolved) so that its PSNR, MEASURED against a
     certified reference (:func:`qjulia.validate.reference.measure`), is at least target_psnr
     (dB). The probe's prediction (:func:`choose_render`) gives the first setting; while the
-    measured figure falls short, the next finer setting of :func:`_escalation` is rendered and
+    measured figure falls short, the model's cheapest candidate that meets the target once its
+    predictions are shifted by the first measurement (:func:`_recalibrated`), then the next
+    finer settings of :func:`_escalation` are rendered and
     measured, until one meets the target, the ladder reaches the renderer's limit (MAX_SSAA
     and MIN_PIXEL_EPS), the figure stalls (two tries under STALL_DB apart) or max_tries.
 
@@ -407,6 +434,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     step = float(scene.render.step_scale)
     settings = [(first[0], first[1], step, first[2])]
     esc = _escalation(first, step)
+    preds = {p["candidate"]: p for p in info.pop("predictions")}
     tries, best = [], None
     why = "tries"
     memo = {}   # the tries share their references
@@ -435,7 +463,13 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
             break
         if len(tries) >= max_tries:
             break
-        nxt = next(esc, None)
+        nxt = _recalibrated(preds, s, m.psnr_db, target_psnr, settings) if len(tries) == 1 else None
+        if nxt is None:
+            nxt = next(esc, None)
+            last = settings[-1]
+            while nxt is not None and (nxt in settings or nxt[0] < last[0] or nxt[1] > last[1]
+                                       or nxt[2] > last[2] or nxt[3] < last[3]):
+                nxt = next(esc, None)   # at least as fine as the last try in every setting
         if nxt is None:
             why = "limit"
             break
