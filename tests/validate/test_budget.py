@@ -95,9 +95,9 @@ def test_render_budget_met_on_held_aside_scene():
     again = measure(res.image[..., :3], hit, t, res.scene,
                     (info["ssaa"], info["pixel_eps"], info["step_scale"], info["iterations"]))
     assert again.psnr_db == pytest.approx(info["psnr_db"], abs=1e-9) and again.certified == info["certified"]
-    # the probe costs less than the job it steers (at 96² its crops are at their minimum
-    # size, CROP_MIN)
-    assert info["probe_de_evals"] < res.stats["de_evals"]
+    # the cost it reports is every setting it rendered; the render returned is the last (met)
+    assert info["de_evals_total"] == sum(r["de_evals"] for r in info["tries"]) > 0 and info["probe_de_evals"] > 0
+    assert res.stats["de_evals"] == info["tries"][-1]["de_evals"]
 
 
 def test_render_budget_cost_rises_with_the_target():
