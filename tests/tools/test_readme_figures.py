@@ -41,7 +41,7 @@ def test_a_changed_report_changes_the_readme():
     m2["rows"][0]["eval_fraction"] *= 1.5
     assert rf.performance(bench, m2) != rf.performance(bench, mesh)
     s2 = copy.deepcopy(sve)
-    s2["scenes"]["crane"]["mesh_budgets"][0]["met"] = not s2["scenes"]["crane"]["mesh_budgets"][0]["met"]
+    s2["scenes"]["crane"]["mesh_tolerance"][0]["met"] = not s2["scenes"]["crane"]["mesh_tolerance"][0]["met"]
     assert rf.speed_vs_error(s2) != rf.speed_vs_error(sve)
     s3 = copy.deepcopy(sve)
     for v in (v for sc in s3["scenes"].values() for v in sc["render_views"].values()):
