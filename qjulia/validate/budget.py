@@ -8,8 +8,8 @@ final pixel scale with two plain settings and measures two features: how much th
 moves between them (eps_mse) and the image's high-frequency content (grad_mse). The cost
 model (``budget_model.json``, written by ``tools/speed_vs_error.py`` from the report's
 measured sweeps) holds, per candidate, non-negative coefficients fitted so that coef .
-features predicts the candidate's MSE against the converged reference, a safety factor
-(the largest measured / predicted ratio in training) and the candidate's cost relative to
+features predicts the candidate's MSE against a certified reference, a calibration factor
+(the median measured / fitted ratio in training) and the candidate's cost relative to
 the plain default (DE evaluations). The choice is the cheapest candidate whose predicted
 PSNR meets the budget with RENDER_MARGIN_DB to spare. That is a prediction: :func:`meet_render`
 (what ``--target-psnr`` runs) renders it, MEASURES it against a certified reference
@@ -17,14 +17,19 @@ PSNR meets the budget with RENDER_MARGIN_DB to spare. That is a prediction: :fun
 falls short; :func:`budget_message` reports the measured figure, never the prediction, as
 met or not.
 
-Mesh budget (``qjulia mesh --tolerance MM``): the symmetric Hausdorff distance in mm at the
-print size between the printed mesh and the finest reference. The model holds, from the
-report, the largest error measured at each swept resolution; the choice is the coarsest
-resolution whose predicted error leaves room for simplification, and the simplifier gets
-the rest of the budget (its bound is measured, both ways, against the raw mesh), so that the
-two add up to the tolerance, not past it. ``qjulia mesh --tolerance`` then measures the
-result against the converged surface (:mod:`qjulia.validate.surface`) and says whether the
-measured max is within the tolerance.
+Mesh budget (``qjulia mesh --tolerance MM``): the distance in mm at the print size between
+the printed mesh and the converged surface, the set's boundary at the scene's iterations
+(:mod:`qjulia.validate.surface`), both ways. :func:`probe_mesh` meshes the scene at a coarse
+grid (PROBE_RESOLUTION) at a tenth of a voxel (BUDGET_LEVEL_VOXELS: the default half-voxel
+level of the distance estimate sits up to several voxels outside the boundary) and measures
+it; :func:`choose_mesh` with that probe takes the coarsest resolution whose predicted raw
+error (the probe's, scaled with the voxel, times PROBE_SAFETY) leaves PROBE_SIMPLIFY_SHARE of
+the tolerance, and gives the simplifier the rest (its bound is measured, both ways, against
+the raw mesh), so that the two add up to the tolerance, not past it; :func:`meet_mesh` meshes,
+measures the result against the boundary and meshes again on a finer grid while the measured
+max is over the tolerance. Without a probe, choose_mesh uses the model's table (the largest
+error measured at each swept resolution against the finest reference mesh, at the default
+level).
 """
 from __future__ import annotations
 
@@ -46,18 +51,24 @@ __all__ = ["RENDER_CANDIDATES", "RENDER_MARGIN_DB", "QUALITY_DB", "PROBE_SETTING
 
 MODEL_PATH = Path(__file__).with_name("budget_model.json")
 
-#: predictions must clear the budget by this much (dB): the largest shortfall of a
-#: leave-one-scene-out choice in docs/speed_vs_error.md was 1.3 dB without it
-RENDER_MARGIN_DB = 1.0
+#: predictions must clear the budget by this much (dB). None: the model is calibrated (its
+#: safety factor the median measured / fitted ratio) and meet_render measures every choice and
+#: goes finer on a miss, which costs less than a margin (docs/speed_vs_error.md: the median
+#: cost against the cheapest setting that meets the budget was 1.95x with the largest ratio as
+#: the safety factor and 1 dB of margin, 1.55x calibrated with none)
+RENDER_MARGIN_DB = 0.0
 
 #: named render qualities -> target PSNR, dB
 QUALITY_DB = {"draft": 20.0, "good": 25.0, "high": 30.0, "best": 35.0}
 
+#: the candidates' iterations past the plain default's 12
+RENDER_CANDIDATE_ITERATIONS = (24, 48)
 #: the candidates (ssaa, pixel_eps, iterations): the plain default, then supersampling x
 #: hit threshold x iterations (beyond 12 iterations the shading near the surface still
 #: changes at small eps; beyond 48 it does not, measured in docs/speed_vs_error.md)
 RENDER_CANDIDATES = ((1, 0.5, 12),) + tuple((n, e, it) for n in (1, 2, 3, 4)
-                                           for e in (0.5, 0.25, 0.125, 0.0625, 0.03125) for it in (24, 48))
+                                           for e in (0.5, 0.25, 0.125, 0.0625, 0.03125)
+                                           for it in RENDER_CANDIDATE_ITERATIONS)
 
 #: the probe's two settings (ssaa, pixel_eps, iterations), rendered on CROPS crops of
 #: 1 / CROP_DIV of the image side, at the centre and around it
@@ -155,8 +166,8 @@ def features(probe: dict) -> np.ndarray:
 
 def predict_render(probe: dict, model: dict) -> list[dict]:
     """Per candidate of the model: predicted MSE (8-bit units^2) and PSNR (dB) for a scene
-    with these probe features (coef . features, times the candidate's safety factor: the
-    largest measured / fitted ratio in training), and the candidate's relative cost."""
+    with these probe features (coef . features, times the candidate's "safety" factor: the
+    median measured / fitted ratio in training), and the candidate's relative cost."""
     x = features(probe)
     out = []
     for c in model["render"]["candidates"]:
@@ -182,11 +193,60 @@ def choose_render(scene: Scene, target_psnr: float, *, model: dict | None = None
     info = {"target_psnr_db": float(target_psnr), "ssaa": int(n), "pixel_eps": float(e), "iterations": int(it),
             "predicted_psnr_db": best["predicted_psnr_db"], "predicted_cost": best["cost"],
             "met_prediction": bool(ok), "probe_s": probe["seconds"], "probe_de_evals": probe["de_evals"],
-            "probe_eps_mse": probe["eps_mse"], "probe_grad_mse": probe["grad_mse"]}
+            "probe_eps_mse": probe["eps_mse"], "probe_grad_mse": probe["grad_mse"], "predictions": preds}
     return apply_render(scene, best["candidate"]), info
 
 
-def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None) -> tuple[Scene, dict]:
+#: the iso-level (in voxels) of a --tolerance mesh. The default level (half a voxel) is a level
+#: set of the distance estimate, and the DE underestimates the distance to the set's boundary
+#: by a factor of 1 to 9 (median 1.8 at the vertices of basilica at 128; a brute-force dense
+#: sampling of the boundary): such a mesh sits up to 4.6 voxels outside the boundary, and the
+#: error falls slowly with the grid. At a tenth of a voxel the mesh follows the boundary within
+#: about a voxel (basilica 128 at 60 mm: 0.43 / 0.55 mm both ways, against 1.34 / 1.24 at half
+#: a voxel); below it thin parts fall between the samples (1.5 mm at 0.05, 2.9 mm at 0.02).
+BUDGET_LEVEL_VOXELS = 0.1
+#: the probe's resolution: a raw mesh at BUDGET_LEVEL_VOXELS measured against the converged
+#: surface (:mod:`qjulia.validate.surface`), its error scaled with the voxel (error ~ 1 / n)
+PROBE_RESOLUTION = 96
+PROBE_RAYS = 6000
+#: the probe's prediction is multiplied by this (the largest measured / predicted ratio on
+#: the three bundled scenes at T = 1.1 and 0.5 mm was under it)
+PROBE_SAFETY = 1.3
+#: the share of the tolerance a probed budget leaves to the simplifier
+PROBE_SIMPLIFY_SHARE = 0.2
+
+
+def with_budget_level(scene: Scene, resolution: int) -> Scene:
+    """The scene at resolution with its mesh level BUDGET_LEVEL_VOXELS of that grid's voxel."""
+    from ..meshing.pipeline import mesh_grid
+    ms = dataclasses.replace(scene.mesh, resolution=int(resolution), level="auto")
+    h = mesh_grid(dataclasses.replace(scene, mesh=ms), int(resolution)).h
+    return dataclasses.replace(scene, mesh=dataclasses.replace(ms, level=BUDGET_LEVEL_VOXELS * h))
+
+
+def probe_mesh(scene: Scene, *, resolution: int = PROBE_RESOLUTION, rays: int = PROBE_RAYS) -> dict:
+    """The mesh budget's probe: a raw mesh of the scene at resolution (level
+    BUDGET_LEVEL_VOXELS voxels) measured against the converged surface both ways
+    (:func:`qjulia.validate.surface.surface_errors`), in mm at scene.print.size_mm. Returns
+    {"resolution", "raw_max_mm" (the larger of the two measured maxima), "measured" (the
+    figures), "seconds"}."""
+    from ..meshing.pipeline import mesh
+    from .surface import surface_errors
+    t0 = time.perf_counter()
+    quiet = logging.getLogger("qjulia.meshing.pipeline")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)   # the probe's warnings are the final mesh's to give
+    try:
+        res = mesh(with_budget_level(scene, resolution), simplify=False)
+    finally:
+        quiet.setLevel(level)
+    m = surface_errors(res, scene.julia, rays=rays)
+    return {"resolution": int(resolution), "raw_max_mm": float(m["max_mm"]), "measured": m,
+            "seconds": time.perf_counter() - t0}
+
+
+def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None,
+                probe: dict | None = None) -> tuple[Scene, dict]:
     """Resolution and simplification tolerance for a mesh whose symmetric Hausdorff distance
     to the converged surface is predicted to be at most tolerance_mm at the print size
     (scene.print.size_mm). The model's table gives the largest error measured in training at
@@ -196,9 +256,17 @@ def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None)
     simplify_share of the budget to the simplifier is chosen; the simplifier gets the rest,
     so that the predicted raw error plus the simplification bound is at most tolerance_mm (0,
     meaning no simplification, when even the finest grid is predicted over it). Returns
-    (scene with mesh.resolution set, info)."""
+    (scene with mesh.resolution set, info).
+
+    With probe (:func:`probe_mesh` of this scene) the prediction is the scene's own: its
+    measured raw error scaled with the voxel (raw(n) = PROBE_SAFETY * raw_max_mm *
+    probe resolution / n); the coarsest resolution with raw(n) at most (1 -
+    PROBE_SIMPLIFY_SHARE) of the tolerance is chosen, meshed at BUDGET_LEVEL_VOXELS voxels
+    (:func:`with_budget_level`), and the simplifier gets the tolerance less raw(n)."""
     if not (tolerance_mm > 0 and math.isfinite(tolerance_mm)):
         raise BudgetError(f"tolerance must be a positive number of mm, got {tolerance_mm}")
+    if probe is not None:
+        return _choose_probed(scene, float(tolerance_mm), probe)
     model = load_model() if model is None else model
     mm = model["mesh"]
     scale = float(scene.print.size_mm) / 80.0
@@ -225,6 +293,61 @@ def choose_mesh(scene: Scene, tolerance_mm: float, *, model: dict | None = None)
     info = {"tolerance_mm": float(tolerance_mm), "resolution": int(n), "predicted_raw_mm": raw,
             "simplify_tolerance_mm": simp, "met_prediction": met}
     return dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, resolution=int(n))), info
+
+
+def _choose_probed(scene: Scene, tol: float, probe: dict) -> tuple[Scene, dict]:
+    """choose_mesh from the scene's probe (see there)."""
+    e0, n0 = float(probe["raw_max_mm"]), int(probe["resolution"])
+
+    def predict(n: int) -> float:
+        return PROBE_SAFETY * e0 * n0 / n
+    room = (1.0 - PROBE_SIMPLIFY_SHARE) * tol
+    chosen = next((n for n in range(16, 4097, 16) if predict(n) <= room), None)
+    met = chosen is not None
+    n = chosen if met else 4096
+    raw = predict(n)
+    info = {"tolerance_mm": tol, "resolution": int(n), "predicted_raw_mm": raw,
+            "simplify_tolerance_mm": max(tol - raw, 0.0), "met_prediction": met,
+            "level_voxels": BUDGET_LEVEL_VOXELS, "probe": {k: probe[k] for k in ("resolution", "raw_max_mm", "seconds")}}
+    return with_budget_level(scene, n), info
+
+
+#: a measured miss re-meshes at a finer grid at most this many times
+MESH_RETRIES = 2
+
+
+def meet_mesh(scene: Scene, tolerance_mm: float, make, *, chosen: tuple | None = None, say=None,
+              retries: int = MESH_RETRIES):
+    """Mesh the scene so that its distance to the converged surface, MEASURED both ways
+    (:func:`qjulia.validate.surface.surface_errors`), is at most tolerance_mm at
+    scene.print.size_mm. The probe (:func:`probe_mesh`) gives the split (:func:`choose_mesh`);
+    make(scene, simplify_tolerance_mm or None) meshes it (a MeshResult). When the measured max
+    is over the tolerance, the grid is refined as if the whole measured error were the raw
+    mesh's (raw(n') = measured * n / n', at most 1 - PROBE_SIMPLIFY_SHARE of the tolerance)
+    and meshed again, up to retries times. Returns (result, budget): the choice's info plus
+    measured (the last figures), met (measured max <= tolerance) and tries (resolution,
+    simplify tolerance, measured max of each). chosen: (scene, info) of choose_mesh with the
+    probe when the caller has it already. say(str): progress lines."""
+    from .surface import surface_errors
+    sc, info = chosen if chosen is not None else choose_mesh(scene, tolerance_mm, probe=probe_mesh(scene))
+    tries = []
+    while True:
+        res = make(sc, info["simplify_tolerance_mm"] or None)
+        meas = surface_errors(res, scene.julia, reach_mm=2.5 * tolerance_mm, tolerance_mm=tolerance_mm)
+        tries.append({"resolution": info["resolution"], "simplify_tolerance_mm": info["simplify_tolerance_mm"],
+                      "max_mm": meas["max_mm"]})
+        if say is not None:
+            say(f"mesh budget try {len(tries)}: resolution {info['resolution']}, simplified within "
+                f"{info['simplify_tolerance_mm']:.3g} mm: measured max {meas['max_mm']:.3g} mm")
+        if meas["max_mm"] <= tolerance_mm or len(tries) > retries or info["resolution"] >= 4096:
+            break
+        room = (1.0 - PROBE_SIMPLIFY_SHARE) * tolerance_mm
+        n0 = info["resolution"]
+        n = min(4096, max(n0 + 16, 16 * math.ceil(meas["max_mm"] * n0 / room / 16)))
+        raw = meas["max_mm"] * n0 / n
+        info = {**info, "resolution": n, "predicted_raw_mm": raw, "simplify_tolerance_mm": max(tolerance_mm - raw, 0.0)}
+        sc = with_budget_level(scene, n)
+    return res, {**info, "measured": meas, "met": bool(meas["max_mm"] <= tolerance_mm), "tries": tries}
 
 
 #: the escalation's candidates never exceed these: the renderer's largest supersampling and
@@ -267,12 +390,33 @@ def _with(scene: Scene, s: tuple) -> Scene:
                                julia=dataclasses.replace(scene.julia, iterations=int(it)))
 
 
+def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, tried: list):
+    """After the first choice s (ssaa, pixel_eps, step, iterations) measured short of the
+    target: the model's predictions shifted by what the measurement showed (every candidate's
+    predicted PSNR moved by measured - predicted of s) and the cheapest candidate dearer than
+    s that then meets the target with RENDER_MARGIN_DB to spare, as a setting at s's step;
+    None when there is none (the ladder's escalation follows)."""
+    own = preds.get((s[0], s[1], s[3]))
+    if own is None:
+        return None
+    shift = measured_db - own["predicted_psnr_db"]
+    ok = [p for p in preds.values() if p["cost"] > own["cost"]
+          and p["predicted_psnr_db"] + shift >= target + RENDER_MARGIN_DB
+          and (p["candidate"][0], p["candidate"][1], s[2], p["candidate"][2]) not in tried]
+    if not ok:
+        return None
+    n, e, it = min(ok, key=lambda p: p["cost"])["candidate"]
+    return (n, e, s[2], it)
+
+
 def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, cache_dir=None,
                 backend: str = "numba", progress=None, say=None, max_tries: int = 12):
     """Render the scene (camera distance resolved) so that its PSNR, MEASURED against a
     certified reference (:func:`qjulia.validate.reference.measure`), is at least target_psnr
     (dB). The probe's prediction (:func:`choose_render`) gives the first setting; while the
-    measured figure falls short, the next finer setting of :func:`_escalation` is rendered and
+    measured figure falls short, the model's cheapest candidate that meets the target once its
+    predictions are shifted by the first measurement (:func:`_recalibrated`), then the next
+    finer settings of :func:`_escalation` are rendered and
     measured, until one meets the target, the ladder reaches the renderer's limit (MAX_SSAA
     and MIN_PIXEL_EPS), the figure stalls (two tries under STALL_DB apart) or max_tries.
 
@@ -290,6 +434,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     step = float(scene.render.step_scale)
     settings = [(first[0], first[1], step, first[2])]
     esc = _escalation(first, step)
+    preds = {p["candidate"]: p for p in info.pop("predictions")}
     tries, best = [], None
     why = "tries"
     memo = {}   # the tries share their references
@@ -318,7 +463,13 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
             break
         if len(tries) >= max_tries:
             break
-        nxt = next(esc, None)
+        nxt = _recalibrated(preds, s, m.psnr_db, target_psnr, settings) if len(tries) == 1 else None
+        if nxt is None:
+            nxt = next(esc, None)
+            last = settings[-1]
+            while nxt is not None and (nxt in settings or nxt[0] < last[0] or nxt[1] > last[1]
+                                       or nxt[2] > last[2] or nxt[3] < last[3]):
+                nxt = next(esc, None)   # at least as fine as the last try in every setting
         if nxt is None:
             why = "limit"
             break

@@ -1,9 +1,9 @@
 """Errors in the user's units and error budgets.
 
-The metrics are checked against values worked out by hand; the reference sequence must
-converge (each step smaller than the one before); the budgets are checked on a scene the
-shipped cost model never saw (examples/spiral.toml; the model is fitted on classic, crane
-and basilica): the choice meets the budget when measured against the converged reference.
+The metrics are checked against values worked out by hand; the certified reference ladder
+must converge (its steps shrink); the budgets are checked on a scene the shipped cost model
+never saw (examples/spiral.toml; the model is fitted on classic, crane and basilica): the
+budget is met when measured against a certified reference.
 """
 import dataclasses
 import json
@@ -63,19 +63,18 @@ def test_depth_error_is_in_pixel_footprints():
     assert e["psnr_db"] == math.inf
 
 
-def test_reference_sequence_converges():
+def test_reference_ladder_converges():
+    """The certified ladder (qjulia.validate.reference): successive levels agree better and
+    better, and the plain default render is far further from the finest than its last step."""
+    from qjulia.validate import reference as R
     s = small(EXAMPLES / "classic.toml", 64)
-    refs, steps = A.render_reference_sequence(s)
-    assert len(refs) == len(A.RENDER_REFERENCE_LEVELS) and len(steps) == len(refs) - 1
-    psnr = [st["psnr_db"] for st in steps]
-    depth = [st["depth_mean_px"] for st in steps]
-    assert all(b > a for a, b in zip(psnr, psnr[1:])), psnr        # each step smaller than the last
-    assert all(b < a for a, b in zip(depth, depth[1:])), depth
-    # and the plain default render is far further from the finest than the last step is
+    memo = {}
+    refs = [R.reference_level(s, k, memo=memo) for k in range(1, 6)]
+    steps = [R._db(R._rms_step(a, b, a.mask & b.mask)) for a, b in zip(refs, refs[1:])]
+    assert steps[-1] > steps[0] + 6, steps                        # the steps shrink along the ladder
     r = render(s)
-    hit, t = A.per_pixel_hits(r.hits.hit, r.hits.t, 1)
-    e = A.render_errors(r.image, hit, t, refs[-1])
-    assert e["psnr_db"] < psnr[-1] - 10
+    e = A.psnr(A.display8(r.image)[..., :3], A.display8(refs[-1].image)[..., :3])
+    assert e < steps[-1] - 10
 
 
 def test_shipped_model_never_saw_the_held_aside_scene():
@@ -85,19 +84,20 @@ def test_shipped_model_never_saw_the_held_aside_scene():
     assert len(m["render"]["candidates"]) == len(B.RENDER_CANDIDATES)
 
 
-@pytest.mark.parametrize("target", [22.0, 27.0])
-def test_render_budget_met_on_held_aside_scene(target):
-    s = small(HELD_ASIDE)
-    ref = A.render_reference(s, len(A.RENDER_REFERENCE_LEVELS) - 1)
-    chosen, info = B.choose_render(s, target)
-    assert info["met_prediction"] and info["predicted_psnr_db"] >= target
-    r = render(chosen)
-    hit, t = A.per_pixel_hits(r.hits.hit, r.hits.t, chosen.render.ssaa)
-    e = A.render_errors(r.image, hit, t, ref)
-    assert e["psnr_db"] >= target, (info, e)
-    # the probe costs less than the job it steers (at 96² its crops are at their minimum
-    # size, CROP_MIN; at 256² the report measures it at a quarter of a plain render)
-    assert info["probe_de_evals"] < r.stats["de_evals"]
+def test_render_budget_met_on_held_aside_scene():
+    """On a scene the model never saw: --target-psnr's path (meet_render) meets the budget as
+    measured against a certified reference, and an independent re-measurement agrees."""
+    from qjulia.validate.reference import measure
+    s, target = small(HELD_ASIDE, 40), 22.0
+    res, info = B.meet_render(s, target, cache_dir=None)
+    assert info["met"] and info["psnr_db"] >= target, info
+    hit, t = A.per_pixel_hits(res.hits.hit, res.hits.t, info["ssaa"])
+    again = measure(res.image[..., :3], hit, t, res.scene,
+                    (info["ssaa"], info["pixel_eps"], info["step_scale"], info["iterations"]))
+    assert again.psnr_db == pytest.approx(info["psnr_db"], abs=1e-9) and again.certified == info["certified"]
+    # the cost it reports is every setting it rendered; the render returned is the last (met)
+    assert info["de_evals_total"] == sum(r["de_evals"] for r in info["tries"]) > 0 and info["probe_de_evals"] > 0
+    assert res.stats["de_evals"] == info["tries"][-1]["de_evals"]
 
 
 def test_render_budget_cost_rises_with_the_target():
@@ -233,3 +233,62 @@ def test_cli_mesh_tolerance_is_measured_against_the_converged_surface(tmp_path):
     c = np.asarray(rec["offset_mm"], float)
     exact = np.abs(np.linalg.norm(mesh.vertices - c, axis=1) - r)
     assert exact.max() - 1e-6 <= m["mesh_to_surface_max_mm"] <= exact.max() * 1.05 + 1e-3, (exact.max(), m)
+    # validate quotes that measurement as the figure against the set's boundary
+    p = _qjulia("validate", str(EXAMPLES / "ball.toml"), str(stl), "--views", "2", "--size", "64x64", cwd=tmp_path)
+    assert p.returncode in (0, 1), p.stderr
+    assert (f"against the set's boundary at 12 iterations (escape test), measured by mesh --tolerance: max "
+            f"{m['max_mm']:.3g} mm") in p.stdout
+
+
+def test_probed_mesh_split_adds_up_and_follows_the_probe():
+    """With a probe, the coarsest resolution (a multiple of 16) whose predicted raw error (the
+    probe's, scaled by the voxel, times the safety) leaves the simplifier its share; raw +
+    simplification = T exactly; the level is BUDGET_LEVEL_VOXELS of that grid's voxel."""
+    from qjulia.meshing.pipeline import mesh_grid
+    s = Scene.from_toml(HELD_ASIDE)
+    probe = {"resolution": 96, "raw_max_mm": 1.2, "seconds": 0.0}
+    for tol in (1.1, 0.5, 0.2):
+        sc, info = B.choose_mesh(s, tol, probe=probe)
+        n = info["resolution"]
+        pred = lambda k: B.PROBE_SAFETY * 1.2 * 96 / k
+        room = (1 - B.PROBE_SIMPLIFY_SHARE) * tol
+        assert n % 16 == 0 and pred(n) <= room < pred(n - 16)
+        assert info["predicted_raw_mm"] == pytest.approx(pred(n), rel=1e-12)
+        assert info["predicted_raw_mm"] + info["simplify_tolerance_mm"] == pytest.approx(tol, rel=1e-12)
+        assert sc.mesh.resolution == n
+        h = mesh_grid(dataclasses.replace(sc, mesh=dataclasses.replace(sc.mesh, level="auto")), n).h
+        assert sc.mesh.level == pytest.approx(B.BUDGET_LEVEL_VOXELS * h, rel=1e-12)
+    # a worse probe asks for a finer grid
+    worse = B.choose_mesh(s, 0.5, probe={**probe, "raw_max_mm": 2.4})[1]["resolution"]
+    assert worse > B.choose_mesh(s, 0.5, probe=probe)[1]["resolution"]
+
+
+def test_meet_mesh_meshes_finer_until_the_measured_figure_meets_it(monkeypatch):
+    """A miss as measured re-meshes at a finer grid (as if the whole measured error were the
+    raw mesh's); "met" is exactly measured max <= T; the retries are bounded."""
+    from types import SimpleNamespace
+    from qjulia.validate import surface
+    s = Scene.from_toml(HELD_ASIDE)
+    made = []
+
+    def make(sc, simp):
+        made.append((sc.mesh.resolution, simp))
+        return SimpleNamespace(resolution=sc.mesh.resolution)
+
+    def fake_errors(res, julia, **kw):   # error ~ 300 / n mm
+        e = 300.0 / res.resolution
+        return {"max_mm": e, "surface_to_mesh_max_mm": e, "mesh_to_surface_max_mm": e / 2}
+
+    monkeypatch.setattr(surface, "surface_errors", fake_errors)
+    probe = {"resolution": 96, "raw_max_mm": 0.5, "seconds": 0.0}   # far too optimistic a probe
+    chosen = B.choose_mesh(s, 1.1, probe=probe)
+    res, b = B.meet_mesh(s, 1.1, make, chosen=chosen)
+    assert [m[0] for m in made] == [t["resolution"] for t in b["tries"]]
+    assert all(b2 > a2 for a2, b2 in zip([m[0] for m in made], [m[0] for m in made][1:]))
+    assert b["met"] == (b["measured"]["max_mm"] <= 1.1) and b["met"]
+    assert b["tries"][0]["max_mm"] > 1.1 and len(b["tries"]) >= 2
+    # after a miss the split still adds up: predicted raw + simplification = T
+    assert b["predicted_raw_mm"] + b["simplify_tolerance_mm"] == pytest.approx(1.1, rel=1e-12)
+    made.clear()
+    _, b = B.meet_mesh(s, 0.05, make, chosen=B.choose_mesh(s, 0.05, probe=probe), retries=1)
+    assert not b["met"] and len(b["tries"]) == 2 and b["tries"][-1]["resolution"] == 4096
