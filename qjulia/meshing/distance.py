@@ -30,7 +30,8 @@ import numpy as np
 
 __all__ = ["TriangleGrid", "distance_to_surface", "distance_to_surface_np", "point_triangle_np", "surface_samples",
            "ChordGrid", "ray_exits_np", "vertex_frames",
-           "sample_sources", "distances"]
+           "sample_sources", "distances", "csr", "candidate_distances", "candidate_distances_np",
+           "exact_within", "collapse_distances"]
 
 #: cells per axis at most (cell keys packed with the triangle index into one int64)
 MAX_CELLS = 1024
@@ -487,6 +488,239 @@ def distances(v_a, f_a, v_b, f_b, *, grid_a: TriangleGrid | None = None) -> tupl
     pts = surface_samples(v_b, np.asarray(f_b))
     ga = grid_a if grid_a is not None else TriangleGrid(v_a, f_a)
     return d_ab, pts, ga.distances(pts)
+
+
+# ----------------------------------------------------------------------------
+# bounds from candidate triangles, made exact where they matter (the simplifier's error)
+
+#: tasks of the candidate and scan kernels (a fixed count, so any thread count gives the same numbers)
+BOUND_TASKS = 16
+
+
+@nb.njit(cache=True, nogil=True)
+def _candidates(tk, ntasks, pts, groups, start, items, v, f, out_d, out_t):  # pragma: no cover - compiled
+    """Task tk of ntasks (a contiguous share of the points): the distance from pts[q] to the
+    nearest of the triangles items[start[g]:start[g + 1]] of the groups g = groups[q, :]
+    (-1: none; a group met again in the same row is skipped) into out_d[q] (inf: no
+    candidate) and that triangle into out_t[q] (-1: none)."""
+    m = pts.shape[0]
+    for q in range(m * tk // ntasks, m * (tk + 1) // ntasks):
+        px = pts[q, 0]
+        py = pts[q, 1]
+        pz = pts[q, 2]
+        best = np.inf
+        bt = -1
+        for k in range(groups.shape[1]):
+            g = groups[q, k]
+            seen = g < 0
+            for kk in range(k):
+                seen = seen or groups[q, kk] == g
+            if seen:
+                continue
+            for r in range(start[g], start[g + 1]):
+                t = items[r]
+                a = f[t, 0]
+                b = f[t, 1]
+                c = f[t, 2]
+                d2 = _pt_tri_d2(px, py, pz, v[a, 0], v[a, 1], v[a, 2], v[b, 0], v[b, 1], v[b, 2], v[c, 0], v[c, 1],
+                                v[c, 2])
+                if d2 < best:
+                    best = d2
+                    bt = t
+        out_d[q] = math.sqrt(best)
+        out_t[q] = bt
+
+
+def csr(keys: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(start (n + 1,) int64, items (len(keys),) int32): items[start[g]:start[g + 1]] are the
+    positions i with keys[i] == g, ascending (keys int, 0 <= keys < n)."""
+    keys = np.asarray(keys).ravel()
+    start = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(keys, minlength=n), out=start[1:])
+    return start, np.argsort(keys, kind="stable").astype(np.int32)
+
+
+def candidate_distances(points: np.ndarray, groups: np.ndarray, start: np.ndarray, items: np.ndarray,
+                        v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Upper bounds of the distance from each point (P, 3) to the surface (v, f): the
+    distance (P,) float64 to the nearest of its candidate triangles, the triangles
+    items[start[g]:start[g + 1]] of its groups g = groups[p, :] ((P, k) int, -1: none), and
+    that triangle (P,) int64 (-1 and inf where a point has no candidate). Exact wherever
+    the nearest triangle is a candidate; never below the exact distance. Numpy twin:
+    :func:`candidate_distances_np`."""
+    from ..fractal.packets import _run
+    pts = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+    g = np.ascontiguousarray(groups, np.int64).reshape(pts.shape[0], -1)
+    out_d = np.empty(pts.shape[0])
+    out_t = np.empty(pts.shape[0], np.int64)
+    if pts.shape[0]:
+        _run(_candidates, BOUND_TASKS, BOUND_TASKS, pts, g, np.ascontiguousarray(start, np.int64),
+             np.ascontiguousarray(items, np.int32), np.ascontiguousarray(v, np.float64),
+             np.ascontiguousarray(f, np.int32), out_d, out_t)
+    return out_d, out_t
+
+
+def candidate_distances_np(points, groups, start, items, v, f) -> tuple[np.ndarray, np.ndarray]:
+    """numpy twin of :func:`candidate_distances` (the same candidates, a repeated group once;
+    the triangle: the first of the nearest in the kernel's visiting order)."""
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    g = np.asarray(groups, np.int64).reshape(pts.shape[0], -1)
+    start, items = np.asarray(start, np.int64), np.asarray(items, np.int64)
+    dup = np.zeros(g.shape, bool)
+    for k in range(1, g.shape[1]):
+        dup[:, k] = (g[:, :k] == g[:, k:k + 1]).any(axis=1)
+    q, k = np.nonzero((g >= 0) & ~dup)                       # row-major: the kernel's order
+    gg = g[q, k]
+    cnt = start[gg + 1] - start[gg]
+    qq = np.repeat(q, cnt)
+    off = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    t = items[np.repeat(start[gg], cnt) + off]
+    v = np.asarray(v, np.float64)
+    f = np.asarray(f)
+    d = point_triangle_np(pts[qq], v[f[t, 0]], v[f[t, 1]], v[f[t, 2]])
+    out_d = np.full(pts.shape[0], np.inf)
+    np.minimum.at(out_d, qq, d)
+    out_t = np.full(pts.shape[0], -1, np.int64)
+    first = np.flatnonzero(d == out_d[qq])
+    qf, keep = np.unique(qq[first], return_index=True)       # the first nearest of each point
+    out_t[qf] = t[first[keep]]
+    return out_d, out_t
+
+
+@nb.njit(cache=True, inline="always")
+def _grown_range(v, a, b, c, ax, reach, plo, h, pn):  # pragma: no cover - compiled
+    """The cells (i0, i1) along axis ax that the triangle (a, b, c)'s box grown by reach
+    overlaps, clipped to [0, pn[ax]); i1 < i0 when none."""
+    mn = min(v[a, ax], min(v[b, ax], v[c, ax])) - reach
+    mx = max(v[a, ax], max(v[b, ax], v[c, ax])) + reach
+    i0 = max(int(math.floor((mn - plo[ax]) / h)), 0)
+    i1 = min(int(math.floor((mx - plo[ax]) / h)), pn[ax] - 1)
+    return i0, i1
+
+
+@nb.njit(cache=True, nogil=True)
+def _scan(tk, ntasks, v, f, reach, plo, c, pn, pkeys, pmask, pstart, pstop, pitems, pts, best):  # pragma: no cover
+    """Task tk of ntasks (a contiguous share of the triangles): best[tk, p] (squared, set
+    to the bound before) lowered to the squared distance from pts[p] to each triangle whose
+    box grown by reach holds the point (the points hashed by cells of edge c from plo, pn
+    cells per axis: pkeys, pmask, pstart, pstop, pitems as :func:`_hash_cells`)."""
+    nf = f.shape[0]
+    for t in range(nf * tk // ntasks, nf * (tk + 1) // ntasks):
+        a = f[t, 0]
+        b = f[t, 1]
+        cc = f[t, 2]
+        i0, i1 = _grown_range(v, a, b, cc, 0, reach, plo, c, pn)
+        j0, j1 = _grown_range(v, a, b, cc, 1, reach, plo, c, pn)
+        l0, l1 = _grown_range(v, a, b, cc, 2, reach, plo, c, pn)
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                for l in range(l0, l1 + 1):
+                    s = _lookup(pkeys, pmask, (np.int64(i) * pn[1] + j) * pn[2] + l)
+                    if s < 0:
+                        continue
+                    for r in range(pstart[s], pstop[s]):
+                        p = pitems[r]
+                        d2 = _pt_tri_d2(pts[p, 0], pts[p, 1], pts[p, 2], v[a, 0], v[a, 1], v[a, 2], v[b, 0], v[b, 1],
+                                        v[b, 2], v[cc, 0], v[cc, 1], v[cc, 2])
+                        if d2 < best[tk, p]:
+                            best[tk, p] = d2
+
+
+def exact_within(points: np.ndarray, bound: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Exact distance (P,) float64 from each point (P, 3) to the surface (v, f), given a
+    finite upper bound (P,) of each (:func:`candidate_distances`): one pass over the
+    triangles, each tested against the points in the cells its bounding box grown by the
+    largest bound overlaps (the nearest triangle of a point lies within its bound, so its
+    grown box holds the point). Cost ~ triangles + the points near them; for the few points
+    whose bound is not good enough. Numpy twin: :func:`distance_to_surface_np`."""
+    from ..fractal.packets import _run
+    pts = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+    ub = np.asarray(bound, np.float64).reshape(-1)
+    if pts.shape[0] == 0:
+        return np.zeros(0)
+    if not np.all(np.isfinite(ub)):
+        raise ValueError("exact_within: every bound must be finite")
+    v = np.ascontiguousarray(v, np.float64)
+    f = np.ascontiguousarray(f, np.int32)
+    # points in buckets of bounds within a factor 2 (at most 4 buckets): a loose bound does
+    # not make every point's cells as wide as its own
+    b = np.floor(np.log2(np.maximum(ub, 1e-300) / max(float(ub.min()), 1e-300))).clip(0, 3).astype(np.int64)
+    if b.max() > 0:
+        out = np.empty(pts.shape[0])
+        for k in np.unique(b):
+            sel = np.flatnonzero(b == k)
+            out[sel] = _exact_within(pts[sel], ub[sel], v, f)
+        return out
+    return _exact_within(pts, ub, v, f)
+
+
+def _exact_within(pts, ub, v, f):
+    """:func:`exact_within` of one bucket (pts (P, 3), ub (P,) finite, v float64, f int32)."""
+    from ..fractal.packets import _run
+    reach = float(ub.max()) * (1.0 + 1e-9) + 1e-300
+    plo = pts.min(axis=0)
+    ext = float((pts.max(axis=0) - plo).max())
+    e = v[f[::max(1, f.shape[0] // 4096), 1]] - v[f[::max(1, f.shape[0] // 4096), 0]]
+    c = max(reach, 2.0 * float(np.sqrt((e * e).sum(axis=1)).mean()), ext / (MAX_CELLS - 1), 1e-300)
+    pn = np.minimum(np.floor((pts.max(axis=0) - plo) / c).astype(np.int64) + 1, MAX_CELLS)
+    ci = np.minimum(np.floor((pts - plo) / c).astype(np.int64), pn - 1)
+    pairs = (((ci[:, 0] * pn[1] + ci[:, 1]) * pn[2] + ci[:, 2]) << 32) | np.arange(pts.shape[0], dtype=np.int64)
+    pairs.sort()
+    ncell = int(np.count_nonzero(np.diff(pairs >> 32))) + 1
+    mask = np.int64((1 << max(4, int(2 * ncell - 1).bit_length())) - 1)
+    items, keys, start, stop = _hash_cells(pairs, mask)
+    ntasks = min(BOUND_TASKS, max(1, f.shape[0] // 4096))
+    best = np.repeat((ub * ub)[None], ntasks, axis=0)
+    _run(_scan, ntasks, ntasks, v, f, reach, plo, c, pn, keys, mask, start, stop, items, pts, best)
+    return np.sqrt(np.minimum(best.min(axis=0), ub * ub))
+
+
+def collapse_distances(v: np.ndarray, f: np.ndarray, vs: np.ndarray, fs: np.ndarray, vertex_map: np.ndarray,
+                       exact_above: float) -> np.ndarray:
+    """Distance (V,) float64 from each vertex of the raw mesh (v (V, 3), f (F, 3)) of a
+    collapse to the simplified surface (vs (V', 3), fs (F', 3)): exact wherever it exceeds
+    exact_above, a true upper bound no larger than exact_above elsewhere. vertex_map (V,):
+    the simplified vertex each raw vertex was collapsed into (simplify_qem's vertex_map).
+
+    The bound (:func:`candidate_distances`): the faces around the vertex it was collapsed
+    into, then, where that is over exact_above, also the faces around the vertices its raw
+    neighbours went to; every bound still over exact_above is replaced by the exact
+    distance (:func:`exact_within`). So the maximum is exact whenever it exceeds
+    exact_above, and each d > exact_above is decided exactly, at the cost of a few
+    triangles per vertex instead of a grid search."""
+    v = np.ascontiguousarray(v, np.float64)
+    vs = np.ascontiguousarray(vs, np.float64)
+    fs = np.ascontiguousarray(fs, np.int32)
+    f = np.asarray(f)
+    vmap = np.asarray(vertex_map, np.int64)
+    st, it = csr(fs, vs.shape[0])
+    it //= 3
+    d, _ = candidate_distances(v, vmap[:, None], st, it, vs, fs)
+    again = np.flatnonzero(d > exact_above)
+    if again.size:
+        mark = np.zeros(v.shape[0], bool)
+        mark[again] = True
+        ft = f[np.flatnonzero(mark[f].any(axis=1))]      # the raw faces around them
+        owner = np.concatenate([ft[mark[ft[:, k]], k] for k in range(3)])
+        rows = vmap[np.concatenate([ft[mark[ft[:, k]]] for k in range(3)])]
+        d2, _ = candidate_distances(v[owner], rows, st, it, vs, fs)
+        np.minimum.at(d, owner, d2)
+    _make_exact(d, v, exact_above, vs, fs)
+    return d
+
+
+def _make_exact(d: np.ndarray, pts: np.ndarray, above: float, v: np.ndarray, f: np.ndarray) -> int:
+    """Replace the upper bounds d (P,) of the points pts (P, 3) over `above` by their exact
+    distance to the surface (v, f), in place (an infinite bound: through a TriangleGrid);
+    returns how many."""
+    ref = np.flatnonzero(d > above)
+    inf = ref[~np.isfinite(d[ref])]
+    fin = ref[np.isfinite(d[ref])]
+    if fin.size:
+        d[fin] = exact_within(pts[fin], d[fin], v, f)
+    if inf.size:
+        d[inf] = TriangleGrid(v, f).distances(pts[inf])
+    return int(ref.size)
 
 
 # ----------------------------------------------------------------------------

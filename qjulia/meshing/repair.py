@@ -19,7 +19,8 @@ import numba as nb
 import numpy as np
 
 from ..scene import SIMPLIFIERS
-from .distance import TriangleGrid, _face_cross, distance_to_surface, sample_sources, surface_samples
+from .distance import (TriangleGrid, _face_cross, collapse_distances, distance_to_surface, sample_sources,
+                       surface_samples)
 from .simplify import SimplifySettings, simplify_qem
 
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "export_gate", "clean",
@@ -687,11 +688,18 @@ def simplify_faces(v, f, target_faces: int, *, engine: str = "qem"):
     return vs, fs
 
 
-def _measure(v, f, vs, fs, grid_raw: TriangleGrid):
+def _measure(v, f, vs, fs, grid_raw: TriangleGrid, vertex_map=None, exact_above: float = 0.0):
     """(d_raw (V,): raw vertices to the simplified surface, pts (S, 3): surface_samples of the
     simplified mesh (each edge midpoint once: it is closed), d_pts (S,): each to the raw
-    surface), exact, units of v."""
-    d_raw = TriangleGrid(vs, fs).distances(v)
+    surface), units of v; d_pts exact. d_raw exact too without vertex_map; with it (the
+    collapse's, (V,)) exact wherever over exact_above and an upper bound no larger than
+    exact_above elsewhere (:func:`qjulia.meshing.distance.collapse_distances`), so its
+    maximum is exact once over exact_above, never under the exact one, and every
+    d_raw > exact_above is decided exactly."""
+    if vertex_map is None:
+        d_raw = TriangleGrid(vs, fs).distances(v)
+    else:
+        d_raw = collapse_distances(v, f, vs, fs, vertex_map, exact_above)
     pts = surface_samples(vs, fs, closed=True)
     return d_raw, pts, grid_raw.distances(pts)
 
@@ -721,16 +729,18 @@ def _record(info, target, fs, d_raw, d_pts):
     return ab, ba
 
 
-def _judge(info, target, v, f, vs, fs, grid_raw: list, t0: float, max_error: float):
-    """Measure a pass that started at t0 (exact, both ways; grid_raw: [] or [the raw mesh's
-    TriangleGrid], filled on first use), record it in info and accept it (info["simplified"],
-    info["check"]) when it has fewer faces, both maxima are within max_error and it passes
-    :func:`check_mesh`. Returns (d_raw, pts, d_pts, max raw -> simplified, max back)."""
+def _judge(info, target, v, f, vs, fs, grid_raw: list, t0: float, max_error: float, vertex_map=None):
+    """Measure a pass that started at t0 (both ways, :func:`_measure`: exact, or with the
+    collapse's vertex_map exact over PROTECT_AT * max_error and a bound under it; grid_raw:
+    [] or [the raw mesh's TriangleGrid], filled on first use), record it in info and accept
+    it (info["simplified"], info["check"]) when it has fewer faces, both maxima are within
+    max_error and it passes :func:`check_mesh`. Returns (d_raw, pts, d_pts, max raw ->
+    simplified, max back)."""
     import time
     t1 = time.perf_counter()
     if not grid_raw:
         grid_raw.append(TriangleGrid(v, f))
-    d_raw, pts, d_pts = _measure(v, f, vs, fs, grid_raw[0])
+    d_raw, pts, d_pts = _measure(v, f, vs, fs, grid_raw[0], vertex_map, PROTECT_AT * max_error)
     info["simplify_s"].append(t1 - t0)
     info["measure_s"].append(time.perf_counter() - t1)
     ab, ba = _record(info, target, fs, d_raw, d_pts)
@@ -745,9 +755,12 @@ def _judge(info, target, v, f, vs, fs, grid_raw: list, t0: float, max_error: flo
 def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200,
                       skip_above: float = 1.0, engine: str = "qem", locked: np.ndarray | None = None):
     """Fewest faces within max_error (units of v) of the input, both ways, in at most two
-    passes; the distances are exact (:mod:`qjulia.meshing.distance`): every raw vertex to
-    the simplified surface, every simplified vertex, centroid and edge midpoint to the raw
-    surface.
+    passes; the distances (:mod:`qjulia.meshing.distance`): every raw vertex to the
+    simplified surface, every simplified vertex, centroid and edge midpoint to the raw
+    surface, exact (with "qem", a raw vertex's distance is exact wherever it exceeds
+    PROTECT_AT * max_error and a true upper bound under that elsewhere, from the faces
+    around the vertex it was collapsed into: the measured maximum is never under the exact
+    one, and equal to it once over PROTECT_AT * max_error).
 
     engine "qem" (:func:`qjulia.meshing.simplify.simplify_qem`): pass 1 collapses every edge
     whose quadric cost stays under (QEM_COST_AT * max_error)^2 and keeps both ends' raw
@@ -792,7 +805,7 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
             t0 = time.perf_counter()
             vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * max_error) ** 2,
                                                              max_dist=QEM_NEAR_AT * max_error), locked=lock)
-            d_raw, pts, d_pts, ab, ba = _judge(info, 0, v, f, vs, fs, grid_raw, t0, max_error)
+            d_raw, pts, d_pts, ab, ba = _judge(info, 0, v, f, vs, fs, grid_raw, t0, max_error, qi["vertex_map"])
             if info["simplified"]:
                 return vs, fs, info
             if p == 0:

@@ -102,6 +102,65 @@ def test_grid_distances_equal_brute_force():
         assert np.allclose(d, D.distance_to_surface_np(p, v, f), rtol=1e-12, atol=1e-12)
 
 
+def test_candidate_kernel_equals_its_twin():
+    """Bounds from candidate lists (groups with repeats and -1) = the numpy twin, and never
+    under the exact distance."""
+    v, f = icosphere(3)
+    rng = np.random.default_rng(1)
+    p = rng.normal(size=(3000, 3)) * 0.7
+    start, items = D.csr(rng.integers(0, 40, len(f)), 40)          # 40 random groups of faces
+    items = items.astype(np.int32)
+    groups = rng.integers(-1, 40, (len(p), 3))
+    groups[::7, 1] = groups[::7, 0]                                    # a group twice in a row
+    groups[::11] = -1                                                  # no candidate at all
+    d, t = D.candidate_distances(p, groups, start, items, v, f)
+    dn, tn = D.candidate_distances_np(p, groups, start, items, v, f)
+    assert np.array_equal(np.isinf(d), np.isinf(dn)) and np.isinf(d[::11]).all() and (t[::11] == -1).all()
+    ok = np.isfinite(d)
+    assert np.allclose(d[ok], dn[ok], rtol=1e-12, atol=1e-14) and np.array_equal(t, tn)
+    assert np.all(d[ok] >= D.distance_to_surface_np(p[ok], v, f) - 1e-12)
+    a, b, c = (v[f[t[ok], k]] for k in range(3))                       # the triangle named is at that distance
+    assert np.allclose(D.point_triangle_np(p[ok], a, b, c), d[ok], rtol=1e-12, atol=1e-14)
+
+
+def test_exact_within_a_bound_equals_brute_force():
+    """The one-pass scan gives the exact distance from any finite upper bound, tight or
+    loose by orders of magnitude (the bounds fall into several buckets)."""
+    v, f = icosphere(3)
+    rng = np.random.default_rng(2)
+    p = rng.normal(size=(800, 3))
+    p *= (rng.random((800, 1)) * 2.0 + 0.01) / np.linalg.norm(p, axis=1, keepdims=True)
+    exact = D.distance_to_surface_np(p, v, f)
+    for slack in (0.0, 1e-3, 0.5):
+        ub = exact * (1.0 + slack * rng.random(len(p)) * 30.0) + slack
+        assert np.allclose(D.exact_within(p, ub, v, f), exact, rtol=1e-12, atol=1e-14)
+    with pytest.raises(ValueError):
+        D.exact_within(p[:2], np.array([1.0, np.inf]), v, f)
+
+
+def test_collapse_distances_are_exact_above_the_threshold(classic):
+    """The raw -> simplified distances of the error check (collapse_distances) against the
+    exact grid on a real collapse: never under the exact distance, equal to it wherever
+    either is over the threshold, and at most the threshold elsewhere; threshold 0 is exact
+    everywhere."""
+    v, f, vox = classic
+    tol = 0.3 * vox
+    vs, fs, qi = S.simplify_qem(v, f, S.SimplifySettings(max_cost=(1.25 * tol) ** 2, max_dist=0.7 * tol))
+    exact = D.TriangleGrid(vs, fs).distances(v)
+    for thr in (0.0, 0.3 * tol, 0.65 * tol, 2.0 * tol):
+        d = D.collapse_distances(v, f, vs, fs, qi["vertex_map"], thr)
+        assert np.all(d >= exact - 1e-12 * vox)
+        over = (exact > thr) | (d > thr)
+        assert np.array_equal(d[over], exact[over]) and np.all(d[~over] <= thr)
+        assert (over.sum() > 0) == (exact.max() > thr)
+    assert 0 < (exact > 0.3 * tol).sum() < len(v)             # the thresholds above did split the vertices
+    # a wrong vertex map makes the bounds loose, never the result wrong (the map only steers the cost)
+    bad = np.roll(qi["vertex_map"], 1000)
+    d = D.collapse_distances(v, f, vs, fs, bad, 0.65 * tol)
+    over = (exact > 0.65 * tol) | (d > 0.65 * tol)
+    assert np.array_equal(d[over], exact[over]) and np.all(d[~over] <= 0.65 * tol) and np.all(d >= exact - 1e-12)
+
+
 def test_distances_agree_with_pymeshlab(classic):
     """The exact grid distances against pymeshlab's Hausdorff filter (repair.distances), both
     ways, on a simplified mesh."""
@@ -326,7 +385,11 @@ def test_simplify_to_error_meets_the_bound_both_ways(classic):
         assert info["simplified"] and info["engine"] == "qem" and len(fs) < len(f)
         d_ab, _, d_ba = repair.distances(v, f, vs, fs)       # pymeshlab's measurement
         assert max(d_ab.max(), d_ba.max()) <= tol * (1 + 1e-6)
-        assert np.allclose(info["hausdorff"][-1], [d_ab.max(), d_ba.max()], rtol=1e-6)
+        ab, ba = info["hausdorff"][-1]
+        assert np.isclose(ba, d_ba.max(), rtol=1e-6)
+        # raw -> simplified: exact once over PROTECT_AT of the bound, a bound under it below
+        assert ab >= d_ab.max() * (1 - 1e-6)
+        assert np.isclose(ab, d_ab.max(), rtol=1e-6) or ab <= repair.PROTECT_AT * tol
 
 
 def test_protection_pass_when_pass_one_overshoots(classic, monkeypatch):
