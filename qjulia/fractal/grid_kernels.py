@@ -141,10 +141,11 @@ def eval_subblocks(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, 
         out_evals[t] = ev
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def gather_subblocks(values, slots, subs, sb, out):
-    """Copy sub-block samples (T, sb+1, sb+1, sb+1) out of the block arrays."""
-    for t in prange(slots.shape[0]):
+    """Copy sub-block samples (T, sb+1, sb+1, sb+1) out of the block arrays (one thread: a
+    copy, not worth a parallel loop's compile)."""
+    for t in range(slots.shape[0]):
         s = slots[t]
         a0 = subs[t, 0] * sb
         b0 = subs[t, 1] * sb

@@ -18,8 +18,8 @@ Distances are Euclidean, in the units of the vertices, float64. Kernels: the clo
 on a triangle (Ericson, "Real-Time Collision Detection", 5.1.5), its numpy twin
 :func:`point_triangle_np`, and :func:`distance_to_surface_np` (brute force over all
 triangles), which the tests hold equal to :func:`distance_to_surface`. Queries run in
-parallel over the points (prange); each point's result depends on nothing else, so any
-thread count gives the same numbers.
+on threads over shares of the points (nogil kernels, :func:`qjulia.fractal.packets._run`);
+each point's result depends on nothing else, so any thread count gives the same numbers.
 """
 from __future__ import annotations
 
@@ -327,10 +327,13 @@ def _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz
     return best
 
 
-@nb.njit(cache=True, parallel=True)
-def _query(pts, v, f, sph, items, keys, start, stop, mask, lo, h, n, out):  # pragma: no cover - compiled
+@nb.njit(cache=True, nogil=True)
+def _query(tk, ntasks, pts, v, f, sph, items, keys, start, stop, mask, lo, h, n, out):  # pragma: no cover - compiled
+    """Task tk of ntasks (a contiguous share of the points): the exact distance of each
+    point to the grid's triangles into out."""
     nmax = max(n[0], max(n[1], n[2]))
-    for q in nb.prange(pts.shape[0]):
+    m = pts.shape[0]
+    for q in range(m * tk // ntasks, m * (tk + 1) // ntasks):
         px = pts[q, 0]
         py = pts[q, 1]
         pz = pts[q, 2]
@@ -364,6 +367,11 @@ def _query(pts, v, f, sph, items, keys, start, stop, mask, lo, h, n, out):  # pr
                         continue
                     best = _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz, best)
         out[q] = math.sqrt(best)
+
+
+def _tasks(m: int) -> int:
+    """Tasks for m queries: about 4096 each, at most 64 (a function of m alone)."""
+    return int(max(1, min(64, m // 4096)))
 
 
 class TriangleGrid:
@@ -409,8 +417,10 @@ class TriangleGrid:
         pts = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
         out = np.empty(pts.shape[0])
         if pts.shape[0]:
-            _query(pts, self.v, self.f, self.sph, self.items, self.keys, self.start, self.stop, self.mask, self.lo, self.h,
-                   self.n, out)
+            from ..fractal.packets import _run
+            nt = _tasks(pts.shape[0])
+            _run(_query, nt, nt, pts, self.v, self.f, self.sph, self.items, self.keys, self.start, self.stop, self.mask,
+                 self.lo, self.h, self.n, out)
         return out
 
 
@@ -922,13 +932,14 @@ def _first_hit(v, f, pl, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, s
     return best, (_tri_cos(v, f, tri, dx, dy, dz) if tri >= 0 else 0.0)
 
 
-@nb.njit(cache=True, parallel=True)
-def _chords(v, f, pl, start, items, lo, h, n, org, dirs, smax, graze_cos, tries, eps, out):  # pragma: no cover
+@nb.njit(cache=True, nogil=True)
+def _chords(tk, ntasks, v, f, pl, start, items, lo, h, n, org, dirs, smax, graze_cos, tries, eps, out):  # pragma: no cover
     """Per ray (org (R, 3), dirs (R, 3) unit) the parameter of its exit into out (R,): the
     first hit past 0 that the ray meets at a cosine of at least graze_cos, going past at
     most tries hits that it grazes (each next one searched from eps beyond the last);
-    inf when there is no such hit within smax."""
-    for q in nb.prange(org.shape[0]):
+    inf when there is no such hit within smax. Task tk of ntasks: a contiguous share of the rays."""
+    m = org.shape[0]
+    for q in range(m * tk // ntasks, m * (tk + 1) // ntasks):
         s0 = 0.0
         res = np.inf
         for k in range(tries + 1):
@@ -1012,8 +1023,10 @@ class ChordGrid:
         dirs = np.ascontiguousarray(dirs, np.float64).reshape(-1, 3)
         out = np.empty(org.shape[0])
         if org.shape[0]:
-            _chords(self.v, self.f, self.planes, self.start, self.items, self.lo, self.h, self.n, org, dirs, float(smax),
-                    float(graze_cos), int(tries), float(eps), out)
+            from ..fractal.packets import _run
+            nt = _tasks(org.shape[0])
+            _run(_chords, nt, nt, self.v, self.f, self.planes, self.start, self.items, self.lo, self.h, self.n, org, dirs,
+                 float(smax), float(graze_cos), int(tries), float(eps), out)
         return out
 
 

@@ -693,29 +693,30 @@ def _brick_layout(f, bid, nbricks, nv):  # pragma: no cover - compiled
     return foff, fperm, tri, voff, gvid, shared
 
 
-@nb.njit(cache=True, parallel=True)
-def _bricks_nb(vp, vraw, tri, vlock, Q, vn, voff, foff, targets, max_cost, max_d2, min_cos, min_q, min_cos0, sweeps,
-               first, extra, mean_e2, tdead, parent, counts):  # pragma: no cover - compiled
-    """:func:`_collapse` on every brick in parallel (each on its own slices, so the result
-    does not depend on the number of threads); tdead (F,), parent (sum V_b,) local ids,
-    counts (B, 8): live, collapses, sweeps, rejections."""
-    for b in nb.prange(foff.shape[0] - 1):
-        v0 = voff[b]
-        v1 = voff[b + 1]
-        f0 = foff[b]
-        f1 = foff[b + 1]
-        if f1 == f0:
-            continue
-        td, live, col, sw, rej, par = _collapse(vp[v0:v1], vraw[v0:v1], tri[f0:f1], vlock[v0:v1], Q[v0:v1],
-                                                vn[v0:v1], max_cost, max_d2, targets[b], min_cos, min_q, min_cos0,
-                                                sweeps, first, extra, mean_e2)
-        tdead[f0:f1] = td
-        parent[v0:v1] = par
-        counts[b, 0] = live
-        counts[b, 1] = col
-        counts[b, 2] = sw
-        for k in range(5):
-            counts[b, 3 + k] = rej[k]
+@nb.njit(cache=True, nogil=True)
+def _brick_nb(b, vp, vraw, tri, vlock, Q, vn, voff, foff, targets, max_cost, max_d2, min_cos, min_q, min_cos0, sweeps,
+              first, extra, mean_e2, tdead, parent, counts):  # pragma: no cover - compiled
+    """:func:`_collapse` on brick b, on its own slices (so the bricks can run on threads in
+    any order: the result does not depend on the number of threads); tdead (F,), parent
+    (sum V_b,) local ids, counts (B, 8): live, collapses, sweeps, rejections."""
+    v0 = voff[b]
+    v1 = voff[b + 1]
+    f0 = foff[b]
+    f1 = foff[b + 1]
+    if f1 == f0:
+        return
+    td, live, col, sw, rej, par = _collapse(vp[v0:v1], vraw[v0:v1], tri[f0:f1], vlock[v0:v1], Q[v0:v1],
+                                            vn[v0:v1], max_cost, max_d2, targets[b], min_cos, min_q, min_cos0,
+                                            sweeps, first, extra, mean_e2)
+    for t in range(f1 - f0):     # loops, not slice assignments (whose shape check compiles string formatting)
+        tdead[f0 + t] = td[t]
+    for i in range(v1 - v0):
+        parent[v0 + i] = par[i]
+    counts[b, 0] = live
+    counts[b, 1] = col
+    counts[b, 2] = sw
+    for k in range(5):
+        counts[b, 3 + k] = rej[k]
 
 
 #: meshes of more than BRICK_FACES faces are cut into slabs of about that many faces (at
@@ -787,7 +788,8 @@ def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = Simp
         tdead = np.zeros(nf, np.uint8)
         bpar = np.empty(gvid.shape[0], np.int32)
         bc = np.zeros((nb_, 8), np.int64)
-        _bricks_nb(bv, v[gvid], btri, block, bQ, vn[gvid], voff, foff, targets, *par, *guards, tdead, bpar, bc)
+        from ..fractal.packets import _run
+        _run(_brick_nb, nb_, bv, v[gvid], btri, block, bQ, vn[gvid], voff, foff, targets, *par, *guards, tdead, bpar, bc)
         vp[gvid] = bv
         Q[gvid] = bQ
         del bv, bQ, block
