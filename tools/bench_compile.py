@@ -3,6 +3,7 @@
     python tools/bench_compile.py                 # every packet kernel
     python tools/bench_compile.py --kinds trace   # some
     python tools/bench_compile.py --commands      # also the first CLI commands on one fresh cache
+    python tools/bench_compile.py --mesh          # only the first mesh, kernel by kernel, and warm
 
 Each kernel is compiled in a fresh process with a fresh, empty NUMBA_CACHE_DIR (so nothing
 is loaded from a cache), and the figure is that process's CPU seconds (user + system) minus
@@ -45,6 +46,46 @@ print(json.dumps({"cpu": ru.ru_utime + ru.ru_stime, "wall": time.perf_counter() 
 """
 
 
+KERNELS_OF = r"""
+import collections, json, resource, runpy, sys, time
+from numba.core import event
+stack, rec = [], collections.defaultdict(float)
+
+
+class Listener(event.Listener):   # top-level compiles only: a kernel's callees count in it
+    def on_start(self, ev):
+        fn = getattr((ev.data or {}).get("dispatcher"), "py_func", None)
+        stack.append((getattr(fn, "__module__", "?") + "." + getattr(fn, "__qualname__", "?"), time.thread_time()))
+
+    def on_end(self, ev):
+        name, t0 = stack.pop()
+        if not stack:
+            rec[name] += time.thread_time() - t0
+
+
+event.register("numba:compile", Listener())
+sys.argv = ["qjulia", *sys.argv[1:]]
+try:
+    runpy.run_module("qjulia", run_name="__main__")
+except SystemExit as e:
+    if e.code:
+        raise
+ru = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({"cpu": ru.ru_utime + ru.ru_stime, "kernels": rec}))
+"""
+
+
+def kernels_of(cache: str, argv: list[str], cwd: str) -> dict:
+    """{"cpu": the whole process's CPU seconds, "kernels": {name: CPU seconds of its compile
+    in the calling thread, callees included}} of one qjulia command on the cache."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": str(ROOT)}
+    p = subprocess.run([sys.executable, "-c", KERNELS_OF, *argv, "--quiet"], env=env, cwd=cwd,
+                       capture_output=True, text=True, timeout=3600)
+    if p.returncode:
+        raise SystemExit(f"{' '.join(argv)}: failed:\n{p.stderr[-2000:]}")
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
 def child(cache: str, kind: str) -> dict:
     env = {**os.environ, "NUMBA_CACHE_DIR": cache}
     p = subprocess.run([sys.executable, "-c", CHILD, str(ROOT), kind], env=env,
@@ -74,7 +115,13 @@ def main(argv=None) -> int:
     kinds = list(KERNELS) + ["shade"]      # the packet kernels and the shading kernel (qjulia.rendering.kernels)
     ap.add_argument("--kinds", nargs="+", default=kinds, choices=kinds)
     ap.add_argument("--commands", action="store_true", help="also time the first CLI commands on one fresh cache")
+    ap.add_argument("--mesh", action="store_true",
+                    help="only: the first `qjulia mesh` (classic, resolution 64, and --resolution N) on a fresh cache, "
+                         "per kernel, then the same commands warm")
+    ap.add_argument("--resolution", type=int, default=64, help="with --mesh: the resolution (default 64)")
     a = ap.parse_args(argv)
+    if a.mesh:
+        return mesh_kernels(a.resolution)
     with tempfile.TemporaryDirectory() as base:
         b = child(os.path.join(base, "base"), "-")
         print(f"import + numba setup: {b['cpu']:.2f} CPU-s (subtracted below)")
@@ -106,6 +153,27 @@ def main(argv=None) -> int:
                 cpu, wall = command_cpu(cache, argv, work)
                 print(f"| `qjulia {' '.join(Path(x).name if '/' in x else x for x in argv)}` | {cpu:.1f} | "
                       f"{wall:.1f} |", flush=True)
+    return 0
+
+
+def mesh_kernels(resolution: int) -> int:
+    """The first mesh on a fresh cache: its CPU seconds, each kernel's compile CPU seconds,
+    and the same command again on the warm cache (what the compile added)."""
+    argv = ["mesh", str(ROOT / "examples" / "classic.toml"), "-o", "a.stl", "--resolution", str(resolution)]
+    with tempfile.TemporaryDirectory() as base:
+        cache = os.path.join(base, "cache")
+        cold = kernels_of(cache, argv, base)
+        warm = kernels_of(cache, argv, base)
+    ks = sorted(cold["kernels"].items(), key=lambda kv: -kv[1])
+    print(f"`qjulia mesh classic.toml --resolution {resolution}` on a fresh NUMBA_CACHE_DIR: "
+          f"{cold['cpu']:.1f} CPU-s; warm {warm['cpu']:.1f} CPU-s; first over warm "
+          f"**{cold['cpu'] - warm['cpu']:.1f} CPU-s**; kernels compiled {sum(v for _, v in ks):.1f} CPU-s")
+    print("\n| kernel (top-level compile, callees included) | CPU-s |\n|---|---|")
+    for k, v in ks:
+        if v >= 0.05:
+            print(f"| {k} | {v:.2f} |")
+    if warm["kernels"]:
+        print(f"\nwarm run still compiled: {', '.join(sorted(warm['kernels']))}")
     return 0
 
 
