@@ -14,6 +14,12 @@ float64 on the triangles of each, stopped at the first cell whose far side lies 
 nearest hit, or beyond the longest chord asked for (a chord capped at T costs what its first
 T does). Its numpy twin is :func:`ray_exits_np` (every ray against every triangle).
 
+The simplifier's error check needs the exact distance only where it is large: for each raw
+vertex of a collapse, the faces around the vertex it was collapsed into give an upper bound
+in a few triangle tests (:func:`candidate_distances`), and only the bounds over a threshold
+are made exact (:func:`exact_within`: one pass over the triangles against those few
+points, each triangle's box grown by the largest bound) in :func:`collapse_distances`.
+
 Distances are Euclidean, in the units of the vertices, float64. Kernels: the closest point
 on a triangle (Ericson, "Real-Time Collision Detection", 5.1.5), its numpy twin
 :func:`point_triangle_np`, and :func:`distance_to_surface_np` (brute force over all
@@ -679,7 +685,7 @@ def _exact_within(pts, ub, v, f):
     ncell = int(np.count_nonzero(np.diff(pairs >> 32))) + 1
     mask = np.int64((1 << max(4, int(2 * ncell - 1).bit_length())) - 1)
     items, keys, start, stop = _hash_cells(pairs, mask)
-    ntasks = min(BOUND_TASKS, max(1, f.shape[0] // 4096))
+    ntasks = max(1, min(BOUND_TASKS, f.shape[0] // 4096, (1 << 23) // pts.shape[0]))   # best: at most 64 MB
     best = np.repeat((ub * ub)[None], ntasks, axis=0)
     _run(_scan, ntasks, ntasks, v, f, reach, plo, c, pn, keys, mask, start, stop, items, pts, best)
     return np.sqrt(np.minimum(best.min(axis=0), ub * ub))
