@@ -160,7 +160,7 @@ def point_triangle_np(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
 # ----------------------------------------------------------------------------
 # the grid
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)
 def _tri_cells(v, f, lo, h, n, out_range):  # pragma: no cover - compiled
     """Per triangle its cell range (i0 j0 k0 i1 j1 k1) into out_range (F, 6); returns the
     number of (triangle, cell) pairs."""
@@ -181,7 +181,7 @@ def _tri_cells(v, f, lo, h, n, out_range):  # pragma: no cover - compiled
     return total
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)
 def _fill_pairs(rng, n, pairs):  # pragma: no cover - compiled
     k = 0
     for t in range(rng.shape[0]):
@@ -193,7 +193,7 @@ def _fill_pairs(rng, n, pairs):  # pragma: no cover - compiled
                     k += 1
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)
 def _hash_cells(pairs, mask):  # pragma: no cover - compiled
     """From the sorted pairs: items (P,) int32 triangle ids, and an open-addressing table
     (keys (S,) int64, -1 empty; start, stop (S,) int64) of the occupied cells."""
@@ -220,7 +220,7 @@ def _hash_cells(pairs, mask):  # pragma: no cover - compiled
     return items, keys, start, stop
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)
 def _cell_order(pairs, nf, nv, f):  # pragma: no cover - compiled
     """Renumber triangles in the order the sorted pairs first name them (by their lowest
     cell) and vertices by first use in that order; rewrites the pairs' triangle ids.
@@ -262,7 +262,7 @@ def _lookup(keys, mask, key):  # pragma: no cover - compiled
         s = (s + 1) & mask
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)
 def _spheres(v, f, out):  # pragma: no cover - compiled
     """Per triangle a bounding sphere (centre x y z, radius) in float32, rounded so that it
     still holds the triangle."""

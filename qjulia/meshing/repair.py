@@ -732,7 +732,7 @@ def _record(info, target, fs, d_raw, d_pts):
 def _judge(info, target, v, f, vs, fs, grid_raw: list, t0: float, max_error: float, vertex_map=None):
     """Measure a pass that started at t0 (both ways, :func:`_measure`: exact, or with the
     collapse's vertex_map exact over PROTECT_AT * max_error and a bound under it; grid_raw:
-    [] or [the raw mesh's TriangleGrid, or a future of it], filled on first use), record it in info and accept
+    [] or [the raw mesh's TriangleGrid], filled on first use), record it in info and accept
     it (info["simplified"], info["check"]) when it has fewer faces, both maxima are within
     max_error and it passes :func:`check_mesh`. Returns (d_raw, pts, d_pts, max raw ->
     simplified, max back)."""
@@ -740,8 +740,6 @@ def _judge(info, target, v, f, vs, fs, grid_raw: list, t0: float, max_error: flo
     t1 = time.perf_counter()
     if not grid_raw:
         grid_raw.append(TriangleGrid(v, f))
-    if not isinstance(grid_raw[0], TriangleGrid):   # a future: the grid built on a thread
-        grid_raw[0] = grid_raw[0].result()
     d_raw, pts, d_pts = _measure(v, f, vs, fs, grid_raw[0], vertex_map, PROTECT_AT * max_error)
     info["simplify_s"].append(t1 - t0)
     info["measure_s"].append(time.perf_counter() - t1)
@@ -799,30 +797,23 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     if nf <= min_faces:
         info["skipped"] = f"{nf} faces (at most {min_faces})"
         return v, f, info
-    grid_raw: list = []   # the raw mesh's TriangleGrid, filled on first use
+    grid_raw: list = []   # the raw mesh's TriangleGrid, built after the first pass (not beside it)
     if engine == "qem":
         lock = np.zeros(v.shape[0], bool) if locked is None else np.array(locked, bool)
         k_cost = QEM_COST_AT
-        # the raw grid is built on a thread beside the first collapse (both release the
-        # GIL), in the time a core waits on the collapse's last slab and its seam pass
-        from concurrent.futures import ThreadPoolExecutor
-        with ThreadPoolExecutor(1) as pool:
-            grid = pool.submit(TriangleGrid, v, f)
-            for p in range(2):
-                t0 = time.perf_counter()
-                vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * max_error) ** 2,
-                                                                 max_dist=QEM_NEAR_AT * max_error), locked=lock)
-                if not grid_raw:
-                    grid_raw.append(grid)
-                d_raw, pts, d_pts, ab, ba = _judge(info, 0, v, f, vs, fs, grid_raw, t0, max_error, qi["vertex_map"])
-                if info["simplified"]:
-                    return vs, fs, info
-                if p == 0:
-                    lock = lock | _locked_after(f, v.shape[0], d_raw, d_pts, vs.shape[0], fs, qi["vertex_map"],
-                                                PROTECT_AT * max_error)
-                    # and the cost cap lowered by the overshoot (at most halved)
-                    k_cost *= max(0.5, min(1.0, PASS2_COST * max_error / max(ab, ba)))
-                    info["pass2"], info["locked_vertices"] = "locked", int(lock.sum())
+        for p in range(2):
+            t0 = time.perf_counter()
+            vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * max_error) ** 2,
+                                                             max_dist=QEM_NEAR_AT * max_error), locked=lock)
+            d_raw, pts, d_pts, ab, ba = _judge(info, 0, v, f, vs, fs, grid_raw, t0, max_error, qi["vertex_map"])
+            if info["simplified"]:
+                return vs, fs, info
+            if p == 0:
+                lock = lock | _locked_after(f, v.shape[0], d_raw, d_pts, vs.shape[0], fs, qi["vertex_map"],
+                                            PROTECT_AT * max_error)
+                # and the cost cap lowered by the overshoot (at most halved)
+                k_cost *= max(0.5, min(1.0, PASS2_COST * max_error / max(ab, ba)))
+                info["pass2"], info["locked_vertices"] = "locked", int(lock.sum())
         return v, f, info
     e_vox = max_error / voxel
     target = max(min_faces, predict_faces(nf, e_vox))

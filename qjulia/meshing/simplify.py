@@ -476,7 +476,7 @@ def _update_fan(i0, ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, mark, stamp
         tdirty[t] = 1
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)
 def _collapse(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos, min_q, min_cos0, sweeps, first,
               extra, mean_e2):  # pragma: no cover - compiled
     """The collapse loop on one piece, in place: vp (V, 3) positions, vraw (V, 3) the raw
@@ -622,7 +622,7 @@ def _lock_boundary(tri, tstart, tcount, rt, rv, mark, vlock):  # pragma: no cove
                 mark[w] = 0
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)
 def _setup_nb(v, f, Q, vn):  # pragma: no cover - compiled
     """Q (V, 10) += every face's unit plane quadric at its corners; vn (V, 3): area-weighted
     unit vertex normals (zero for unused vertices)."""
@@ -641,7 +641,7 @@ def _setup_nb(v, f, Q, vn):  # pragma: no cover - compiled
             vn[i, 2] /= ln
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)
 def _brick_layout(f, bid, nbricks, nv):  # pragma: no cover - compiled
     """Faces grouped by brick (bid (F,) brick of each face) with brick-local vertex ids.
     Returns (foff (B+1,), fperm (F,) the input face of each grouped face, tri (F, 3) int32
