@@ -175,7 +175,9 @@ def test_real_sigints_at_the_race_moment_and_at_random_times(old_pair, tmp_path)
     rng = random.Random(24)
     to_write = run_job(old_pair[0], old_pair[1])   # timed again: the first run may have compiled
     failures, counted = [], 0
-    for k in range(8):
+    for k in range(16):              # up to 16 trials: a loaded host can push a random moment past
+        if counted >= 8:             # the write phase (then it is not a trial); 8 counted suffice
+            break
         scene, out, before = copy_of(old_pair, tmp_path / f"trial{k}")
         p = start("none", out, scene)
         assert p.stdout.readline().strip() == b"ready"
@@ -208,4 +210,4 @@ def test_real_sigints_at_the_race_moment_and_at_random_times(old_pair, tmp_path)
         if not ok:
             failures.append(f"trial {k}: {what}")
     assert not failures, "\n".join(failures)
-    assert counted >= 6, f"only {counted} of 8 signals came before the write phase"
+    assert counted >= 6, f"only {counted} of {k + 1} signals came before the write phase"
