@@ -28,7 +28,8 @@ busy (persistent lanes):
   image row; :func:`task_layout`), without the GIL (``nogil``); :func:`_run` hands the
   tasks to numba's thread count of Python threads, each taking the next task when it is
   done, so every thread gets an even share of the image. (numba's ``prange`` did the
-  same, but its parallel-loop lowering cost a third to a half of each kernel's compile.)
+  same, but its parallel-loop lowering cost a third to a half of each kernel's compile.) The
+  threads are a pool that lives as long as the process (:class:`_Pool`): a call wakes them.
 
 Results equal the scalar kernels' up to rounding (FMA contraction and the
 polynomial log move a DE by about an ulp): tests assert the same hit mask,
@@ -76,6 +77,8 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+import os
+import queue
 import threading
 import time
 
@@ -91,7 +94,7 @@ from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
 from .ray_rules import jump_target, sphere_interval
 
 __all__ = ["W", "K", "THRESH", "plog", "task_layout", "ensure_compiled", "register_kernel", "KERNELS", "trace_rays",
-           "shadow_rays", "de_points", "normals_analytic", "hit_surface", "potentials", "eval_subblocks",
+           "shadow_rays", "de_points", "normals_analytic", "hit_surface", "surface_values", "potentials", "eval_subblocks",
            "march_lines"]
 
 #: lanes per packet: 32 float64 = four AVX-512 (eight AVX2) vectors per field
@@ -192,11 +195,50 @@ LSEG = 4
 SSEG = 16
 
 
+class _Pool:
+    """Worker threads that stay for the life of the process (daemons, started on first need),
+    so a kernel call wakes its helpers instead of starting threads (a thread start cost ~7 ms
+    a call on a loaded host, and a render makes a dozen calls). A job is handed to a helper
+    through one queue; the caller runs tasks too and waits for its helpers (one semaphore
+    release each). Several callers may share the pool: each also runs its own tasks, so each
+    job ends even if its helpers come late. A forked child starts with no workers."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self._reset()
+
+    def _reset(self):
+        self.jobs = queue.SimpleQueue()
+        self.workers = 0
+        self.pid = os.getpid()
+
+    def helpers(self, n: int) -> None:
+        """Make sure at least n worker threads are running."""
+        with self.lock:
+            if self.pid != os.getpid():     # a forked child: the parent's threads are not here
+                self._reset()
+            while self.workers < n:
+                threading.Thread(target=self._serve, daemon=True, name=f"qjulia-kernel-{self.workers}").start()
+                self.workers += 1
+
+    def _serve(self):
+        while True:
+            work, done = self.jobs.get()
+            try:
+                work()
+            finally:
+                done.release()
+
+
+_POOL = _Pool()
+
+
 def _run(kernel, ntasks: int, *args) -> None:
     """kernel(tk, *args) for every task tk in range(ntasks), on min(numba's thread count,
-    ntasks) threads (this one included), each taking the next task as it finishes one.
-    An exception in a task, or KeyboardInterrupt in this thread, stops the handing out of
-    tasks; the tasks already running finish, then it is raised here."""
+    ntasks) threads (this one and helpers of a pool that lives as long as the process), each
+    taking the next task as it finishes one. An exception in a task, or KeyboardInterrupt in
+    this thread, stops the handing out of tasks; the tasks already running finish, then it is
+    raised here."""
     nth = min(get_num_threads(), int(ntasks))
     if nth <= 1:
         for tk in range(ntasks):
@@ -217,17 +259,21 @@ def _run(kernel, ntasks: int, *args) -> None:
             errors.append(e)
             stop.set()
 
-    threads = [threading.Thread(target=work, daemon=True) for _ in range(nth - 1)]
-    for t in threads:
-        t.start()
+    _POOL.helpers(nth - 1)
+    done = threading.Semaphore(0)
+    for _ in range(nth - 1):
+        _POOL.jobs.put((work, done))
+    waited = 0
     try:
         work()
-        for t in threads:
-            t.join()
-    except BaseException:               # KeyboardInterrupt during a join
+        while waited < nth - 1:
+            done.acquire()
+            waited += 1
+    except BaseException:               # KeyboardInterrupt during the wait
         stop.set()
-        for t in threads:
-            t.join()
+        while waited < nth - 1:
+            done.acquire()
+            waited += 1
         raise
     if errors:
         raise errors[0]
@@ -867,15 +913,16 @@ def potentials(points, h, P, out):
 
 
 @njit(inline="always", **_OPTS)
-def _pass_surface(f, P, q3):
+def _pass_surface(f, P, q3, jac):
     """K iterations of two orbits from the same point on every lane: the DE orbit of
     :func:`_pass` (deriv, trap: scalar ``de_points``, which also stops when the derivative
     overflows) in EQ0..ETRAP, then the orbit and its 3 x 4 Jacobian (scalar
     ``normal_analytic``: rows rescaled by 1e-100 when an entry exceeds 1e100; it stops at escape
     or max iterations) in Q0..Q3, R2, N, J; each with its own operations, order and stop (the
     normal equals :func:`normals_analytic`'s bit for bit, the escape count :func:`de_points`'),
-    in its own lane loop (one loop of both does not vectorise). Returns how many lanes have
-    both orbits done."""
+    in its own lane loop (one loop of both does not vectorise). jac: run the Jacobian's loop
+    (False: a call of DE values alone, whose lanes have no Jacobian orbit). Returns how many
+    lanes have both orbits done."""
     c0 = P[0]
     c1 = P[1]
     c2 = P[2]
@@ -929,6 +976,10 @@ def _pass_surface(f, P, q3):
         f[_EN * W + l] = en
         f[_ETRAP * W + l] = etr
     nd = 0
+    if not jac:
+        for l in range(W):
+            nd += 0 if _e_active(f, l, maxit, bail2) else 1
+        return nd
     for l in range(W):
         q0 = f[_Q0 * W + l]
         q1 = f[_Q1 * W + l]
@@ -1023,17 +1074,38 @@ def _pass_surface(f, P, q3):
         f[(_J + 9) * W + l] = j21
         f[(_J + 10) * W + l] = j22
         f[(_J + 11) * W + l] = j23
-        done = not (((n < maxit) & (r2 <= bail2))
-                    | ((f[_EN * W + l] < maxit) & (f[_ER2 * W + l] <= bail2) & (f[_EDR2 * W + l] <= DR2_LIMIT)))
+        done = not (((n < maxit) & (r2 <= bail2)) | _e_active(f, l, maxit, bail2))
         nd += 1 if done else 0
     return nd
 
 
+@njit(inline="always", **_OPTS)
+def _e_active(f, l, maxit, bail2):
+    """Whether lane l's DE orbit (EQ0..ETRAP) goes on."""
+    return (f[_EN * W + l] < maxit) & (f[_ER2 * W + l] <= bail2) & (f[_EDR2 * W + l] <= DR2_LIMIT)
+
+
+@njit(**_OPTS)
+def _e_de(f, l, dp):
+    """The DE of lane l's finished DE orbit (EQ0..ETRAP, started at PX, SY, SZ), as
+    :func:`_lane_de` gives it for the orbit of a point kernel."""
+    maxit, bail2, fault, xlo, xhi, bad = dp
+    r2 = f[_ER2 * W + l]
+    dr2 = f[_EDR2 * W + l]
+    de = 0.25 * plog(r2) * math.sqrt(r2 / dr2)
+    esc = (r2 > bail2) & (dr2 <= DR2_LIMIT) & (de < math.inf)
+    de = de if esc else 0.0
+    px = f[_PX * W + l]
+    inj = fault & (xlo <= px) & (px <= xhi)
+    return bad if inj else de
+
+
 def _make_surface(q3):
     @njit(nogil=True, **_OPTS)
-    def run(tk, pts, dirs, status, face_eye, P, ntasks, out_n, out_esc, out_trap):
+    def run(tk, pts, dirs, status, face_eye, jac, P, ntasks, out_n, out_esc, out_trap, out_de):
         size = _task_size(tk, pts.shape[0], SEG, ntasks)
         maxit = P[20]
+        dp = _de_params(P)
         f = _lanes(P)
         for l in range(W):
             f[_EN * W + l] = maxit
@@ -1046,7 +1118,12 @@ def _make_surface(q3):
                 for l in range(W):
                     if f[_END * W + l] != 0.0:
                         f[_END * W + l] = 0.0
-                        if f[_ID * W + l] >= 0.0:
+                        if f[_ID * W + l] >= 0.0 and not jac:   # a DE value
+                            i = int(f[_ID * W + l])
+                            out_de[i] = _e_de(f, l, dp)
+                            out_esc[i] = int(f[_EN * W + l])
+                            out_trap[i] = math.sqrt(f[_ETRAP * W + l])
+                        elif f[_ID * W + l] >= 0.0:
                             i = int(f[_ID * W + l])
                             q0 = f[_Q0 * W + l]
                             q1 = f[_Q1 * W + l]
@@ -1079,7 +1156,7 @@ def _make_surface(q3):
                         while pos < size:
                             i = _job(tk, pos, SEG, ntasks)
                             pos += 1
-                            if status[i] == MISS:
+                            if jac and status[i] == MISS:
                                 pts[i, 0] = math.nan
                                 pts[i, 1] = math.nan
                                 pts[i, 2] = math.nan
@@ -1093,9 +1170,11 @@ def _make_surface(q3):
                             x = pts[i, 0]
                             y = pts[i, 1]
                             z = pts[i, 2]
-                            f[_X * W + l] = dirs[i, 0]
-                            f[_Y * W + l] = dirs[i, 1]
-                            f[_Z * W + l] = dirs[i, 2]
+                            f[_PX * W + l] = x
+                            if jac:
+                                f[_X * W + l] = dirs[i, 0]
+                                f[_Y * W + l] = dirs[i, 1]
+                                f[_Z * W + l] = dirs[i, 2]
                             q0 = P[4] + x * P[8] + y * P[12] + z * P[16]
                             q1 = P[5] + x * P[9] + y * P[13] + z * P[17]
                             q2 = P[6] + x * P[10] + y * P[14] + z * P[18]
@@ -1105,7 +1184,7 @@ def _make_surface(q3):
                             f[_Q2 * W + l] = q2
                             f[_Q3 * W + l] = q3v
                             f[_R2 * W + l] = q0 * q0 + q1 * q1 + q2 * q2 + q3v * q3v
-                            f[_N * W + l] = 0.0
+                            f[_N * W + l] = 0.0 if jac else maxit   # values alone: no Jacobian orbit
                             for r in range(12):
                                 f[(_J + r) * W + l] = P[8 + r]
                             # the DE orbit's start (_orbit_restart)
@@ -1130,7 +1209,7 @@ def _make_surface(q3):
                 if idle == W:
                     break
             while True:
-                nd = _pass_surface(f, P, q3)
+                nd = _pass_surface(f, P, q3, jac)
                 if nd >= THRESH and nd > idle:
                     break
             ne = 0
@@ -1161,7 +1240,7 @@ def hit_surface(pts, dirs, status, P, out_n, out_esc, out_trap):
     ensure_compiled(("normals",))
     if pts.shape[0]:
         nt = task_layout(pts.shape[0])
-        _run(_SURFACE, nt, pts, dirs, status, True, P, nt, out_n, out_esc, out_trap)
+        _run(_SURFACE, nt, pts, dirs, status, True, True, P, nt, out_n, out_esc, out_trap, np.empty(1))
 
 
 def normals_analytic(points, P, out):
@@ -1172,8 +1251,21 @@ def normals_analytic(points, P, out):
     m = points.shape[0]
     if m:
         nt = task_layout(m)
-        _run(_SURFACE, nt, points, points, np.ones(m, np.uint8), False, P, nt, out, np.empty(m, np.int32),
-             np.empty(m))
+        _run(_SURFACE, nt, points, points, np.ones(m, np.uint8), False, True, P, nt, out, np.empty(m, np.int32),
+             np.empty(m), np.empty(1))
+
+
+def surface_values(points, P, out_de, out_n, out_trap):
+    """:func:`de_points` on the kernel of :func:`hit_surface` (without its normals), so that a
+    render needs no points kernel (the renderer's ao "de" samples): DE (M,) float64, escape
+    iterations (M,) int32 and orbit trap min |q| (M,) float64 at points (M, 3) float64. The
+    same operations as de_points', equal to rounding (FMA contractions; tests/fractal)."""
+    ensure_compiled(("normals",))
+    m = points.shape[0]
+    if m:
+        nt = task_layout(m)
+        _run(_SURFACE, nt, points, points, np.zeros(1, np.uint8), False, False, P, nt, np.empty((1, 3)), out_n,
+             out_trap, out_de)
 
 
 # ---------------------------------------------------------------------------
@@ -1493,8 +1585,8 @@ def _prime(kind: str) -> None:
         _SUBBLOCKS(0, np.zeros((1, 2, 2, 2), np.float32), np.zeros((1, 3), np.int64), i1, np.zeros((1, 3), np.int64),
                        1, np.zeros(3), 1.0, 1, 0.0, 0.0, P, 1, np.zeros(1, np.int64))
     elif kind == "normals":
-        _SURFACE(0, p1, p1, np.ones(1, np.uint8), False, P, 1, np.zeros((1, 3)), np.zeros(1, np.int32),
-                 np.zeros(1))
+        _SURFACE(0, p1, p1, np.ones(1, np.uint8), False, True, P, 1, np.zeros((1, 3)), np.zeros(1, np.int32),
+                 np.zeros(1), np.zeros(1))
     elif kind == "lines":
         _LINES(0, np.zeros((1, 3), np.int64), 0, np.zeros(3), 1.0, 1, 0.0, 0.0, 0.5, 2.0, P, 1,
                    np.zeros((1, 1), np.int64), i1, np.zeros(1, np.int64))

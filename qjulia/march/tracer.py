@@ -308,8 +308,7 @@ def prepare(julia: Julia, settings: RenderSettings, *, backend: str = "numba") -
         return 0.0
     from ..fractal import packets
     kinds = ["trace", "normals"] if settings.normals != "central" else ["trace", "points", "potentials"]
-    if settings.mode == "shaded" and settings.ao == "de":
-        kinds.append("points")
+    # ao "de" samples: on the normals kernel (packets.surface_values), or the points kernel
     if settings.mode == "shaded" and settings.shadows != "none":
         kinds.append("shadow")
     return packets.ensure_compiled(kinds)

@@ -392,7 +392,13 @@ def _ao_samples(rs, pos, n, P, R, backend):
     """DE (M, K) at the ao "de" offsets h (K,) along the normals n (M, 3) of points pos (M, 3)."""
     h = rs.ao_radius * R * np.asarray(shade.AO_OFFSETS)
     samples = pos[:, None, :] + h[None, :, None] * n[:, None, :]
-    de, _, _ = point_values(samples.reshape(-1, 3), P, backend=backend)
+    if backend == "numba" and rs.normals != "central":   # on the kernel of the hits' normals (no points kernel)
+        from ..fractal import packets
+        m = samples.shape[0] * h.size
+        de, esc, trap = np.empty(m), np.empty(m, np.int32), np.empty(m)
+        packets.surface_values(samples.reshape(-1, 3), P, de, esc, trap)
+    else:
+        de, _, _ = point_values(samples.reshape(-1, 3), P, backend=backend)
     return de.reshape(-1, h.size), h
 
 
