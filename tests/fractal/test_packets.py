@@ -184,6 +184,29 @@ def test_hit_surface_is_normals_and_point_values_in_one_pass(julia):
     assert np.allclose(tw[3][good], trap[good], rtol=1e-12, atol=0)
 
 
+@pytest.mark.parametrize("julia", [BENCH, FOUR_D, ROTATED, DUST], ids=["bench", "4d", "rotated", "dust"])
+def test_surface_values_are_point_values(julia):
+    """The hit-surface kernel's DE values alone (surface_values: the render's ao "de" samples)
+    equal de_points: the escape counts exactly, the DE (0 where de_points gives 0) and traps to
+    rounding; and the fault seam reaches them."""
+    rng = np.random.default_rng(9)
+    pts = rng.uniform(-1.6, 1.6, (3000, 3))
+    pts[:2] = 0.0
+    P = pack_julia(julia)
+    m = pts.shape[0]
+    de, n, tr = np.empty(m), np.empty(m, np.int64), np.empty(m)
+    KP.de_points(pts, P, de, n, tr)
+    de2, n2, tr2 = np.empty(m), np.empty(m, np.int32), np.empty(m)
+    KP.surface_values(pts, P, de2, n2, tr2)
+    assert np.array_equal(n2, n) and 0 < (de > 0).mean() < 1
+    assert np.array_equal(de2 > 0, de > 0)
+    assert np.allclose(de2, de, rtol=1e-9, atol=0) and np.allclose(tr2, tr, rtol=1e-9, atol=0)
+    Pf = pack_julia(julia, fault=(FAULT_NAN, -0.5, 0.5))
+    KP.surface_values(pts, Pf, de2, n2, tr2)
+    inside = (pts[:, 0] >= -0.5) & (pts[:, 0] <= 0.5)
+    assert np.all(np.isnan(de2[inside])) and np.allclose(de2[~inside], de[~inside], rtol=1e-9, atol=0)
+
+
 @pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
 def test_packet_point_values_keep_the_fault(mode):
     """The fault seam reaches point batches: NaN / +inf DE inside the slab, untouched outside."""
