@@ -16,7 +16,8 @@ from contextlib import contextmanager
 
 from .._version import __version__
 from ..scene import SceneError
-from . import animate, cmap, explore, info, mesh, render, validate
+import importlib
+
 from .common import Parser, UsageError
 
 __all__ = ["main", "build_parser"]
@@ -42,18 +43,23 @@ later runs, whatever the scene, load them from numba's cache.
 """
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: the commands in the order --help lists them: name -> the module of qjulia.cli that adds it
+COMMANDS = {"render": "render", "info": "info", "mesh": "mesh", "validate": "validate", "cmap": "cmap",
+            "animate": "animate", "explore": "explore"}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The qjulia parser. command: a name of COMMANDS to build that command's sub-parser alone
+    (what a run of it parses: the other commands' modules are then not imported); None, or an
+    unknown name, builds them all (--help, a usage error)."""
     p = Parser(prog="qjulia", description=DESCRIPTION, epilog=EPILOG)
     p.add_argument("--version", action="version", version=f"qjulia {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND",
                            title="commands")
-    render.add_render(sub)
-    info.add_info(sub)
-    mesh.add_mesh(sub)
-    validate.add_validate(sub)
-    cmap.add_cmap(sub)
-    animate.add_animate(sub)
-    explore.add_explore(sub)
+    names = [command] if command in COMMANDS else list(COMMANDS)
+    for name in names:
+        mod = importlib.import_module(f".{COMMANDS[name]}", __package__)
+        getattr(mod, f"add_{name}")(sub)
     return p
 
 
@@ -136,7 +142,7 @@ def main(argv=None) -> int:
     # SIGINT recorded, and raised only where Python can carry it (qjulia.io.interrupt)
     with _log_to_stderr() as held, catch_sigint() as sigint:
         try:
-            args = build_parser().parse_args(argv)
+            args = build_parser(argv[0] if argv else None).parse_args(argv)
             rc = int(args.run(args))
             check()   # a SIGINT whose KeyboardInterrupt was lost on the way is still an interrupt
             fmt = _Lines()

@@ -10,7 +10,10 @@ application that owns its process, as for :mod:`qjulia.fractal.simd`) asks, with
 :func:`skip_optional_dependencies`, that numba start as if they were not installed: numba
 supports that (its linear algebra then says "scipy 0.16+ is required" when a jitted function
 calls it, and cffi objects are not typed). Only the target's start sees them missing: they
-are importable again right after (the mesher's scipy works as before). The library never does
+are importable again right after (the mesher's scipy works as before). Likewise numba's scan
+of the installed packages' metadata for ``numba_extensions`` entry points (extension types
+for jitted code, which no qjulia kernel uses; 70-90 ms of a loaded host with 180 packages
+installed) is skipped: the command's kernels are compiled and typed as without extensions. The library never does
 this by itself; ``import qjulia`` changes nothing about numba. This module does not import numba.
 """
 from __future__ import annotations
@@ -37,10 +40,14 @@ def target_start():
     """Around the call that starts numba's CPU target (:func:`qjulia.fractal.packets.ensure_compiled`):
     where :func:`skip_optional_dependencies` was called, the OPTIONAL modules not yet imported
     read as absent inside the block (``sys.modules[name] = None``: an import raises ImportError,
-    which numba takes as not installed), and importable after it."""
+    which numba takes as not installed), and importable after it; and numba's entry-point scan
+    for extensions is marked done."""
     hidden = [m for m in OPTIONAL if _SKIP and m not in sys.modules]
     for m in hidden:
         sys.modules[m] = None
+    ep = sys.modules.get("numba.core.entrypoints")
+    if _SKIP and ep is not None:   # the first compile or cache load would scan for numba extensions
+        ep._already_initialized = True
     try:
         yield
     finally:
