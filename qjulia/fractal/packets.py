@@ -233,20 +233,25 @@ class _Pool:
 _POOL = _Pool()
 
 
-def _run(kernel, ntasks: int, *args) -> None:
+def _run(kernel, ntasks: int, *args, progress=None) -> None:
     """kernel(tk, *args) for every task tk in range(ntasks), on min(numba's thread count,
     ntasks) threads (this one and helpers of a pool that lives as long as the process), each
     taking the next task as it finishes one. An exception in a task, or KeyboardInterrupt in
-    this thread, stops the handing out of tasks; the tasks already running finish, then it is
-    raised here."""
+    this thread (raised between two of its tasks), stops the handing out of tasks; the tasks
+    already running finish, then it is raised here. progress(done, ntasks): called in this
+    thread after each task it ran, done the tasks finished by all threads."""
     nth = min(get_num_threads(), int(ntasks))
+    finished = itertools.count(1)
     if nth <= 1:
         for tk in range(ntasks):
             kernel(tk, *args)
+            if progress is not None:
+                progress(tk + 1, ntasks)
         return
     nxt = itertools.count()
     stop = threading.Event()
     errors: list = []
+    me = threading.get_ident()
 
     def work():
         try:
@@ -255,6 +260,9 @@ def _run(kernel, ntasks: int, *args) -> None:
                 if tk >= ntasks:
                     return
                 kernel(tk, *args)
+                done = next(finished)
+                if progress is not None and threading.get_ident() == me:
+                    progress(done, ntasks)
         except BaseException as e:      # re-raised in the calling thread below
             errors.append(e)
             stop.set()
@@ -279,12 +287,12 @@ def _run(kernel, ntasks: int, *args) -> None:
         raise errors[0]
 
 
-def task_layout(m: int, seg: int = SEG) -> int:
-    """Tasks for m jobs: segments of seg consecutive jobs dealt round-robin to 4 tasks
-    per thread (so each thread gets an even spread of the image), at most one task
+def task_layout(m: int, seg: int = SEG, per_thread: int = 4) -> int:
+    """Tasks for m jobs: segments of seg consecutive jobs dealt round-robin to per_thread
+    tasks per thread (so each thread gets an even spread of the image), at most one task
     per segment."""
     nseg = -(-m // seg)
-    return max(1, min(nseg, 4 * get_num_threads()))
+    return max(1, min(nseg, per_thread * get_num_threads()))
 
 
 @njit(**_OPTS)
@@ -711,15 +719,21 @@ def _make_trace(q3):
 _TRACE = _general(_make_trace)
 
 
-def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters):
+#: tasks per thread of a primary-ray call: the last task's tail, where one thread idles, is
+#: 1/16 of a thread's share (a whole image is one call; a task is a progress step)
+TRACE_TASKS = 16
+
+
+def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters, progress=None):
     """Packet twin of :func:`qjulia.fractal.kernels.trace_rays`: rays from eye (3,) along
     unit dirs (M, 3) float64 (C-contiguous; consecutive rays neighbours, e.g. image rows);
     fills out_t (M,) float64 (inf: miss), out_status (M,) uint8, out_steps (M,) int32 DE
-    evaluations and out_iters (M,) int64 Julia iterations."""
+    evaluations and out_iters (M,) int64 Julia iterations. progress(done, total): after
+    tasks of the call (:func:`_run`), in the calling thread."""
     ensure_compiled(("trace",))
     if dirs.shape[0]:
-        nt = task_layout(dirs.shape[0])
-        _run(_TRACE, nt, eye, dirs, P, T, nt, out_t, out_status, out_steps, out_iters)
+        nt = task_layout(dirs.shape[0], per_thread=TRACE_TASKS)
+        _run(_TRACE, nt, eye, dirs, P, T, nt, out_t, out_status, out_steps, out_iters, progress=progress)
 
 
 # ---------------------------------------------------------------------------

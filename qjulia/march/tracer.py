@@ -88,10 +88,13 @@ def step_policy(julia: Julia, settings: RenderSettings) -> tuple[RenderSettings,
     return settings, dust
 
 
-def _trace_packets(eye, dirs, P, T):
+def _trace_packets(eye, dirs, P, T, progress=None):
+    """One call of the packet kernel for all rays; progress(rays done, M) after its tasks."""
     from ..fractal import packets
-    out = _trace_outputs(dirs.shape[0])
-    packets.trace_rays(eye, dirs, P, T, *out)
+    m = dirs.shape[0]
+    out = _trace_outputs(m)
+    tell = None if progress is None else (lambda k, nt: progress(m * k // nt, m))
+    packets.trace_rays(eye, dirs, P, T, *out, progress=tell)
     return out
 
 
@@ -126,12 +129,18 @@ def trace_dirs(eye: np.ndarray, dirs: np.ndarray, P: np.ndarray, T: np.ndarray, 
     """Trace unit rays dirs (M, 3) from eye (3,). Returns (t, status, steps, iters), each (M,).
 
     Consecutive rays should be neighbours (image rows, as camera.rays gives them):
-    the packet kernel traces them side by side."""
+    the packet kernel traces them side by side, in one call whose tasks report progress;
+    the other backends in chunks of `chunk` rays."""
     _check_backend(backend)
     eye = np.ascontiguousarray(eye, dtype=np.float64)
     dirs = np.ascontiguousarray(dirs, dtype=np.float64).reshape(-1, 3)
     fn = _TRACERS[backend]
     m = dirs.shape[0]
+    if backend == "numba":   # one call: its tasks are the progress steps (and where Ctrl-C is answered)
+        res = fn(eye, dirs, P, T, progress)
+        if progress is not None:
+            progress(m, m)
+        return res
     if m <= chunk:
         res = fn(eye, dirs, P, T)
         if progress is not None:

@@ -88,21 +88,25 @@ def look_vector(rs, look, cam_up, *, escape_radius: float, max_iterations: float
 
 
 @njit(**packets._OPTS_STRICT)
-def _palette(Q, x, k):
-    """Channel k of the cosine palette at x (shade.palette): (a + b cos(2 pi (c x + d)))^2.2."""
+def _palette(Q, x):
+    """The cosine palette at x (shade.palette), RGB: (a + b cos(2 pi (c x + d)))^2.2 per channel
+    (one call for the three: a constant channel index would be a compile of its own)."""
     if x != x:
         x = 0.0
     x = min(max(x, 0.0), 1.0)
-    v = Q[_PAL + k] + Q[_PAL + 3 + k] * math.cos(2.0 * math.pi * (Q[_PAL + 6 + k] * x + Q[_PAL + 9 + k]))
-    return max(v, 0.0) ** 2.2
+    v0 = Q[_PAL] + Q[_PAL + 3] * math.cos(2.0 * math.pi * (Q[_PAL + 6] * x + Q[_PAL + 9]))
+    v1 = Q[_PAL + 1] + Q[_PAL + 4] * math.cos(2.0 * math.pi * (Q[_PAL + 7] * x + Q[_PAL + 10]))
+    v2 = Q[_PAL + 2] + Q[_PAL + 5] * math.cos(2.0 * math.pi * (Q[_PAL + 8] * x + Q[_PAL + 11]))
+    return max(v0, 0.0) ** 2.2, max(v1, 0.0) ** 2.2, max(v2, 0.0) ** 2.2
 
 
 @njit(**packets._OPTS_STRICT)
-def _background(Q, dx, dy, dz, k):
-    """Channel k of the backdrop gradient (shade.background) along (dx, dy, dz)."""
+def _background(Q, dx, dy, dz):
+    """The backdrop gradient (shade.background) along (dx, dy, dz), RGB."""
     e = 0.5 * (1.0 + (dx * Q[_UP] + dy * Q[_UP + 1] + dz * Q[_UP + 2]))
     e = min(max(e, 0.0), 1.0)
-    return (1.0 - e) * Q[_BG0 + k] + e * Q[_BG1 + k]
+    return (1.0 - e) * Q[_BG0] + e * Q[_BG1], (1.0 - e) * Q[_BG0 + 1] + e * Q[_BG1 + 1], \
+        (1.0 - e) * Q[_BG0 + 2] + e * Q[_BG1 + 2]
 
 
 @njit(**packets._OPTS_STRICT)
@@ -119,14 +123,13 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, 
     if pm == 1.0:
         x = math.sqrt(trap / max(Q[_ESCR], 1e-9))
         mix = Q[_PALMIX]
-        alb0 = (1.0 - mix) * alb0 + mix * _palette(Q, x, 0)
-        alb1 = (1.0 - mix) * alb1 + mix * _palette(Q, x, 1)
-        alb2 = (1.0 - mix) * alb2 + mix * _palette(Q, x, 2)
+        pl0, pl1, pl2 = _palette(Q, x)
+        alb0 = (1.0 - mix) * alb0 + mix * pl0
+        alb1 = (1.0 - mix) * alb1 + mix * pl1
+        alb2 = (1.0 - mix) * alb2 + mix * pl2
     elif pm == 2.0:
         x = escape / max(float(int(Q[_MAXIT])), 1.0)
-        alb0 = _palette(Q, x, 0)
-        alb1 = _palette(Q, x, 1)
-        alb2 = _palette(Q, x, 2)
+        alb0, alb1, alb2 = _palette(Q, x)
     # occlusion
     am = Q[_AOMODE]
     ao = 1.0
@@ -178,9 +181,7 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, 
         ru = rx * Q[_UP] + ry * Q[_UP + 1] + rz * Q[_UP + 2]
         e = min(max(ru, -1.0), 1.0)
         e2 = min(max(e, 0.0), 1.0) ** 2
-        g0 = _background(Q, rx, ry, rz, 0)
-        g1 = _background(Q, rx, ry, rz, 1)
-        g2 = _background(Q, rx, ry, rz, 2)
+        g0, g1, g2 = _background(Q, rx, ry, rz)
         c0 += refl * sc0 * (g0 + e2 * (Q[_SKY] - g0)) * ao
         c1 += refl * sc1 * (g1 + e2 * (Q[_SKY + 1] - g1)) * ao
         c2 += refl * sc2 * (g2 + e2 * (Q[_SKY + 2] - g2)) * ao
@@ -232,9 +233,7 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
                     dx = dirs[r, c, 0]
                     dy = dirs[r, c, 1]
                     dz = dirs[r, c, 2]
-                    b0 = _background(Q, dx, dy, dz, 0)
-                    b1 = _background(Q, dx, dy, dz, 1)
-                    b2 = _background(Q, dx, dy, dz, 2)
+                    b0, b1, b2 = _background(Q, dx, dy, dz)
                     if hit[r, c]:
                         fog = _hit_colour(Q, lights, vis, occ, hidx[r, c], steps[r, c], trap[r, c], escape[r, c],
                                           t[r, c], normal[r, c, 0], normal[r, c, 1], normal[r, c, 2], dx, dy, dz, col)
