@@ -74,11 +74,19 @@ class PinholeCamera:
         ri = np.arange(self.height * n) if rows is None else np.asarray(rows)
         cols = (ci + 0.5) / n - 0.5 * self.width
         rows = (ri + 0.5) / n - 0.5 * self.height
-        x = cols[None, :] / f
-        y = -rows[:, None] / f
-        d = (self.forward[None, None, :] + x[..., None] * self.right[None, None, :]
-             + y[..., None] * self.up[None, None, :])
-        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+        x = cols / f
+        y = -rows / f
+        # (forward + x right) + y up, then over its norm sqrt((d0^2 + d1^2) + d2^2): the values of
+        # the broadcast expression and np.linalg.norm bit for bit, in one (H, W, 3) array
+        a = self.forward[None, :] + x[:, None] * self.right[None, :]
+        d = np.empty((y.size, x.size, 3))
+        np.add(a[None, :, :], (y[:, None] * self.up[None, :])[:, None, :], out=d)
+        sq = d * d
+        nrm = sq[..., 0] + sq[..., 1]
+        nrm += sq[..., 2]
+        np.sqrt(nrm, out=nrm)
+        d /= nrm[..., None]
+        return d
 
     def intrinsics(self) -> tuple[float, float, float, float]:
         """(fx, fy, cx, cy) in pixels for pyrender.IntrinsicsCamera (same convention)."""
