@@ -200,13 +200,32 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, 
     return fog
 
 
-@njit(**packets._OPTS_STRICT)
-def _display(x, gamma):
-    """shade.to_display of one value: NaN to 0, +inf to 1, clamp to [0, 1], x^(1/gamma)."""
-    if x != x:
-        x = 0.0
+# fdlibm's e_exp.c, without its branches (the arguments here are <= 0)
+_INVLN2 = 1.44269504088896338700e+00
+_P1, _P2, _P3 = 1.66666666666666019037e-01, -2.77777777770155933842e-03, 6.61375632143793436117e-05
+_P4, _P5 = -1.65339022054652515390e-06, 4.13813679705723846039e-08
+
+
+@njit(inline="always", **packets._OPTS_STRICT)
+def _display(x, ig):
+    """shade.to_display of one value, branch-free (a row of them vectorises): NaN to 0, +inf
+    to 1, clamp to [0, 1], then x^ig (ig = 1 / gamma > 0) as exp(ig log x) with the polynomial
+    log of the packet kernels (:func:`qjulia.fractal.packets.plog`) and fdlibm's exp, each
+    within about an ulp (libm's pow is a call per value, most of the shading's time); 0 and 1
+    exactly, a result under 2^-1022 as 0."""
+    x = 0.0 if x != x else x
     x = min(max(x, 0.0), 1.0)
-    return x ** (1.0 / gamma)
+    y = ig * packets.plog(x if x > 0.0 else 1.0)
+    yc = max(y, -708.0)
+    kf = math.floor(yc * _INVLN2 + 0.5)
+    hi = yc - kf * packets._LN2_HI
+    lo = kf * packets._LN2_LO
+    r = hi - lo
+    t = r * r
+    c = r - t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5))))
+    e = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
+    v = e * packets._i2f((np.int64(kf) + 1023) << 52)
+    return v if (x > 0.0) & (y >= -708.0) else 0.0
 
 
 @njit(nogil=True, **packets._OPTS_STRICT)
@@ -217,7 +236,7 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
     transp = Q[_TRANSP] != 0.0
     glow = Q[_GLOW]
     gtop = Q[_GLOWTOP]
-    gamma = Q[_GAMMA]
+    ig = 1.0 / Q[_GAMMA]
     nn = float(n * n)
     col = np.empty(3)
     for y in range(tk, H, ntasks):
@@ -276,11 +295,20 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
                 v0 = 0.0
                 v1 = 0.0
                 v2 = 0.0
-            out[y, x, 0] = _display(v0, gamma)
-            out[y, x, 1] = _display(v1, gamma)
-            out[y, x, 2] = _display(v2, gamma)
+            out[y, x, 0] = v0
+            out[y, x, 1] = v1
+            out[y, x, 2] = v2
             if transp:
                 out[y, x, 3] = ad
+        # the row to the display (gamma), in a loop of its own that vectorises
+        if transp:
+            for x in range(Wd):
+                for k in range(3):
+                    out[y, x, k] = _display(out[y, x, k], ig)
+        else:
+            row = out[y].reshape(Wd * 3)
+            for i in range(Wd * 3):
+                row[i] = _display(row[i], ig)
 
 
 def _prime() -> None:
