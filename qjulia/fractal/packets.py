@@ -542,16 +542,23 @@ def _lane_de(f, l, dp):
     """(orbit done, DE) of lane l, branch-free: the scalar kernel's DE, its guards
     (DE 0 where the orbit did not escape or the derivative overflowed; a non-finite
     value is 0) and then the fault injection of P[22:25]; dp is :func:`_de_params`."""
-    maxit, bail2, fault, xlo, xhi, bad = dp
+    maxit, bail2 = dp[0], dp[1]
     r2 = f[_R2 * W + l]
     dr2 = f[_DR2 * W + l]
     done = not ((f[_N * W + l] < maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT))
+    return done, _de_of(r2, dr2, f[_PX * W + l], dp)
+
+
+@njit(inline="always", **_OPTS)
+def _de_of(r2, dr2, px, dp):
+    """The DE of a finished orbit (|q|^2 = r2, |q'|^2 = dr2, started at scene x = px) with the
+    scalar kernel's guards and fault injection (see :func:`_lane_de`)."""
+    maxit, bail2, fault, xlo, xhi, bad = dp
     de = 0.25 * plog(r2) * math.sqrt(r2 / dr2)  # 0.5 |q| ln|q| / |q'|, one sqrt fewer
     esc = (r2 > bail2) & (dr2 <= DR2_LIMIT) & (de < math.inf)
     de = de if esc else 0.0
-    px = f[_PX * W + l]
     inj = fault & (xlo <= px) & (px <= xhi)
-    return done, bad if inj else de
+    return bad if inj else de
 
 
 @njit(inline="always", **_OPTS)
@@ -1103,15 +1110,7 @@ def _e_active(f, l, maxit, bail2):
 def _e_de(f, l, dp):
     """The DE of lane l's finished DE orbit (EQ0..ETRAP, started at PX, SY, SZ), as
     :func:`_lane_de` gives it for the orbit of a point kernel."""
-    maxit, bail2, fault, xlo, xhi, bad = dp
-    r2 = f[_ER2 * W + l]
-    dr2 = f[_EDR2 * W + l]
-    de = 0.25 * plog(r2) * math.sqrt(r2 / dr2)
-    esc = (r2 > bail2) & (dr2 <= DR2_LIMIT) & (de < math.inf)
-    de = de if esc else 0.0
-    px = f[_PX * W + l]
-    inj = fault & (xlo <= px) & (px <= xhi)
-    return bad if inj else de
+    return _de_of(f[_ER2 * W + l], f[_EDR2 * W + l], f[_PX * W + l], dp)
 
 
 def _make_surface(q3):
