@@ -396,3 +396,41 @@ def test_wide_vectors_are_an_opt_in_of_the_process():
     assert run("from qjulia.fractal.simd import prefer_512_bit as p; e = {}; "
                "print(p(e), e.get('NUMBA_CPU_FEATURES'), p({'NUMBA_CPU_FEATURES': 'x'}))") \
         == [str(feats is not None), str(feats), "False"]
+
+
+def test_run_hands_every_task_once_to_the_pool_and_reports_progress(monkeypatch):
+    """_run on the persistent pool: every task runs once (on more than one thread), progress
+    counts the finished tasks up to all of them in the calling thread, a task's exception is
+    raised in the caller after the others finished, and the pool serves the next call."""
+    import threading
+    import time
+    monkeypatch.setattr(KP, "get_num_threads", lambda: 3)
+    seen, threads, lock = [], set(), threading.Lock()
+
+    def task(tk, out):
+        time.sleep(0.002)
+        with lock:
+            seen.append(tk)
+            threads.add(threading.get_ident())
+        out[tk] += 1
+
+    for _ in range(2):
+        seen.clear()
+        out = np.zeros(40, np.int64)
+        steps = []
+        KP._run(task, 40, out, progress=lambda k, n: steps.append((k, n, threading.get_ident())))
+        assert sorted(seen) == list(range(40)) and np.all(out == 1)
+        assert len(threads) > 1
+        ks = [k for k, _, _ in steps]
+        assert ks == sorted(ks) and ks[-1] <= 40 and len(ks) > 0
+        assert {n for _, n, _ in steps} == {40} and {t for _, _, t in steps} == {threading.get_ident()}
+
+    def bad(tk, out):
+        if tk == 7:
+            raise ValueError("task 7")
+        out[tk] += 1
+
+    out = np.zeros(20, np.int64)
+    with pytest.raises(ValueError, match="task 7"):
+        KP._run(bad, 20, out)
+    assert KP._POOL.workers >= 2
