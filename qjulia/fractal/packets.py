@@ -69,6 +69,8 @@ pass at the hits (:func:`hit_surface`, the "normals" kernel, which also serves
 both did not vectorise), so a render gets normals, escape counts and orbit traps from one
 kernel call and no points kernel (measured on the benchmark render, 1024^2: 0.13 s, as the
 normals kernel alone took; the points kernel's call, 0.07-0.2 s on a loaded host, is gone).
+The same kernel gives DE values alone (:func:`surface_values`: its Jacobian loop skipped, a
+uniform branch): the renderer's ao "de" samples, so a render compiles no points kernel.
 Kernels of higher layers (the shading kernel of :mod:`qjulia.rendering.kernels`) load
 through :func:`ensure_compiled` too (:func:`register_kernel`).
 """
