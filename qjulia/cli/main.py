@@ -16,8 +16,6 @@ from contextlib import contextmanager
 
 from .._version import __version__
 from ..scene import SceneError
-import importlib
-
 from .common import Parser, UsageError
 
 __all__ = ["main", "build_parser"]
@@ -43,9 +41,27 @@ later runs, whatever the scene, load them from numba's cache.
 """
 
 
-#: the commands in the order --help lists them: name -> the module of qjulia.cli that adds it
-COMMANDS = {"render": "render", "info": "info", "mesh": "mesh", "validate": "validate", "cmap": "cmap",
-            "animate": "animate", "explore": "explore"}
+#: the commands in the order --help lists them
+COMMANDS = ("render", "info", "mesh", "validate", "cmap", "animate", "explore")
+
+
+def _command_module(name: str):
+    """The module of qjulia.cli that adds command `name` (imported on demand)."""
+    if name == "render":
+        from . import render as m
+    elif name == "info":
+        from . import info as m
+    elif name == "mesh":
+        from . import mesh as m
+    elif name == "validate":
+        from . import validate as m
+    elif name == "cmap":
+        from . import cmap as m
+    elif name == "animate":
+        from . import animate as m
+    else:
+        from . import explore as m
+    return m
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -56,10 +72,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"qjulia {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND",
                            title="commands")
-    names = [command] if command in COMMANDS else list(COMMANDS)
-    for name in names:
-        mod = importlib.import_module(f".{COMMANDS[name]}", __package__)
-        getattr(mod, f"add_{name}")(sub)
+    for name in [command] if command in COMMANDS else COMMANDS:
+        getattr(_command_module(name), f"add_{name}")(sub)
     return p
 
 
