@@ -16,7 +16,6 @@ from contextlib import contextmanager
 
 from .._version import __version__
 from ..scene import SceneError
-from . import animate, cmap, explore, info, mesh, render, validate
 from .common import Parser, UsageError
 
 __all__ = ["main", "build_parser"]
@@ -42,18 +41,39 @@ later runs, whatever the scene, load them from numba's cache.
 """
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: the commands in the order --help lists them
+COMMANDS = ("render", "info", "mesh", "validate", "cmap", "animate", "explore")
+
+
+def _command_module(name: str):
+    """The module of qjulia.cli that adds command `name` (imported on demand)."""
+    if name == "render":
+        from . import render as m
+    elif name == "info":
+        from . import info as m
+    elif name == "mesh":
+        from . import mesh as m
+    elif name == "validate":
+        from . import validate as m
+    elif name == "cmap":
+        from . import cmap as m
+    elif name == "animate":
+        from . import animate as m
+    else:
+        from . import explore as m
+    return m
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The qjulia parser. command: a name of COMMANDS to build that command's sub-parser alone
+    (what a run of it parses: the other commands' modules are then not imported); None, or an
+    unknown name, builds them all (--help, a usage error)."""
     p = Parser(prog="qjulia", description=DESCRIPTION, epilog=EPILOG)
     p.add_argument("--version", action="version", version=f"qjulia {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND",
                            title="commands")
-    render.add_render(sub)
-    info.add_info(sub)
-    mesh.add_mesh(sub)
-    validate.add_validate(sub)
-    cmap.add_cmap(sub)
-    animate.add_animate(sub)
-    explore.add_explore(sub)
+    for name in [command] if command in COMMANDS else COMMANDS:
+        getattr(_command_module(name), f"add_{name}")(sub)
     return p
 
 
@@ -136,7 +156,7 @@ def main(argv=None) -> int:
     # SIGINT recorded, and raised only where Python can carry it (qjulia.io.interrupt)
     with _log_to_stderr() as held, catch_sigint() as sigint:
         try:
-            args = build_parser().parse_args(argv)
+            args = build_parser(argv[0] if argv else None).parse_args(argv)
             rc = int(args.run(args))
             check()   # a SIGINT whose KeyboardInterrupt was lost on the way is still an interrupt
             fmt = _Lines()

@@ -88,21 +88,25 @@ def look_vector(rs, look, cam_up, *, escape_radius: float, max_iterations: float
 
 
 @njit(**packets._OPTS_STRICT)
-def _palette(Q, x, k):
-    """Channel k of the cosine palette at x (shade.palette): (a + b cos(2 pi (c x + d)))^2.2."""
+def _palette(Q, x):
+    """The cosine palette at x (shade.palette), RGB: (a + b cos(2 pi (c x + d)))^2.2 per channel
+    (one call for the three: a constant channel index would be a compile of its own)."""
     if x != x:
         x = 0.0
     x = min(max(x, 0.0), 1.0)
-    v = Q[_PAL + k] + Q[_PAL + 3 + k] * math.cos(2.0 * math.pi * (Q[_PAL + 6 + k] * x + Q[_PAL + 9 + k]))
-    return max(v, 0.0) ** 2.2
+    v0 = Q[_PAL] + Q[_PAL + 3] * math.cos(2.0 * math.pi * (Q[_PAL + 6] * x + Q[_PAL + 9]))
+    v1 = Q[_PAL + 1] + Q[_PAL + 4] * math.cos(2.0 * math.pi * (Q[_PAL + 7] * x + Q[_PAL + 10]))
+    v2 = Q[_PAL + 2] + Q[_PAL + 5] * math.cos(2.0 * math.pi * (Q[_PAL + 8] * x + Q[_PAL + 11]))
+    return max(v0, 0.0) ** 2.2, max(v1, 0.0) ** 2.2, max(v2, 0.0) ** 2.2
 
 
 @njit(**packets._OPTS_STRICT)
-def _background(Q, dx, dy, dz, k):
-    """Channel k of the backdrop gradient (shade.background) along (dx, dy, dz)."""
+def _background(Q, dx, dy, dz):
+    """The backdrop gradient (shade.background) along (dx, dy, dz), RGB."""
     e = 0.5 * (1.0 + (dx * Q[_UP] + dy * Q[_UP + 1] + dz * Q[_UP + 2]))
     e = min(max(e, 0.0), 1.0)
-    return (1.0 - e) * Q[_BG0 + k] + e * Q[_BG1 + k]
+    return (1.0 - e) * Q[_BG0] + e * Q[_BG1], (1.0 - e) * Q[_BG0 + 1] + e * Q[_BG1 + 1], \
+        (1.0 - e) * Q[_BG0 + 2] + e * Q[_BG1 + 2]
 
 
 @njit(**packets._OPTS_STRICT)
@@ -119,14 +123,13 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, 
     if pm == 1.0:
         x = math.sqrt(trap / max(Q[_ESCR], 1e-9))
         mix = Q[_PALMIX]
-        alb0 = (1.0 - mix) * alb0 + mix * _palette(Q, x, 0)
-        alb1 = (1.0 - mix) * alb1 + mix * _palette(Q, x, 1)
-        alb2 = (1.0 - mix) * alb2 + mix * _palette(Q, x, 2)
+        pl0, pl1, pl2 = _palette(Q, x)
+        alb0 = (1.0 - mix) * alb0 + mix * pl0
+        alb1 = (1.0 - mix) * alb1 + mix * pl1
+        alb2 = (1.0 - mix) * alb2 + mix * pl2
     elif pm == 2.0:
         x = escape / max(float(int(Q[_MAXIT])), 1.0)
-        alb0 = _palette(Q, x, 0)
-        alb1 = _palette(Q, x, 1)
-        alb2 = _palette(Q, x, 2)
+        alb0, alb1, alb2 = _palette(Q, x)
     # occlusion
     am = Q[_AOMODE]
     ao = 1.0
@@ -178,9 +181,7 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, 
         ru = rx * Q[_UP] + ry * Q[_UP + 1] + rz * Q[_UP + 2]
         e = min(max(ru, -1.0), 1.0)
         e2 = min(max(e, 0.0), 1.0) ** 2
-        g0 = _background(Q, rx, ry, rz, 0)
-        g1 = _background(Q, rx, ry, rz, 1)
-        g2 = _background(Q, rx, ry, rz, 2)
+        g0, g1, g2 = _background(Q, rx, ry, rz)
         c0 += refl * sc0 * (g0 + e2 * (Q[_SKY] - g0)) * ao
         c1 += refl * sc1 * (g1 + e2 * (Q[_SKY + 1] - g1)) * ao
         c2 += refl * sc2 * (g2 + e2 * (Q[_SKY + 2] - g2)) * ao
@@ -199,13 +200,32 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, 
     return fog
 
 
-@njit(**packets._OPTS_STRICT)
-def _display(x, gamma):
-    """shade.to_display of one value: NaN to 0, +inf to 1, clamp to [0, 1], x^(1/gamma)."""
-    if x != x:
-        x = 0.0
+# fdlibm's e_exp.c, without its branches (the arguments here are <= 0)
+_INVLN2 = 1.44269504088896338700e+00
+_P1, _P2, _P3 = 1.66666666666666019037e-01, -2.77777777770155933842e-03, 6.61375632143793436117e-05
+_P4, _P5 = -1.65339022054652515390e-06, 4.13813679705723846039e-08
+
+
+@njit(inline="always", **packets._OPTS_STRICT)
+def _display(x, ig):
+    """shade.to_display of one value, branch-free (a row of them vectorises): NaN to 0, +inf
+    to 1, clamp to [0, 1], then x^ig (ig = 1 / gamma > 0) as exp(ig log x) with the polynomial
+    log of the packet kernels (:func:`qjulia.fractal.packets.plog`) and fdlibm's exp, each
+    within about an ulp (libm's pow is a call per value, most of the shading's time); 0 and 1
+    exactly, a result under 2^-1022 as 0."""
+    x = 0.0 if x != x else x
     x = min(max(x, 0.0), 1.0)
-    return x ** (1.0 / gamma)
+    y = ig * packets.plog(x if x > 0.0 else 1.0)
+    yc = max(y, -708.0)
+    kf = math.floor(yc * _INVLN2 + 0.5)
+    hi = yc - kf * packets._LN2_HI
+    lo = kf * packets._LN2_LO
+    r = hi - lo
+    t = r * r
+    c = r - t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5))))
+    e = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
+    v = e * packets._i2f((np.int64(kf) + 1023) << 52)
+    return v if (x > 0.0) & (y >= -708.0) else 0.0
 
 
 @njit(nogil=True, **packets._OPTS_STRICT)
@@ -216,7 +236,7 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
     transp = Q[_TRANSP] != 0.0
     glow = Q[_GLOW]
     gtop = Q[_GLOWTOP]
-    gamma = Q[_GAMMA]
+    ig = 1.0 / Q[_GAMMA]
     nn = float(n * n)
     col = np.empty(3)
     for y in range(tk, H, ntasks):
@@ -232,9 +252,7 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
                     dx = dirs[r, c, 0]
                     dy = dirs[r, c, 1]
                     dz = dirs[r, c, 2]
-                    b0 = _background(Q, dx, dy, dz, 0)
-                    b1 = _background(Q, dx, dy, dz, 1)
-                    b2 = _background(Q, dx, dy, dz, 2)
+                    b0, b1, b2 = _background(Q, dx, dy, dz)
                     if hit[r, c]:
                         fog = _hit_colour(Q, lights, vis, occ, hidx[r, c], steps[r, c], trap[r, c], escape[r, c],
                                           t[r, c], normal[r, c, 0], normal[r, c, 1], normal[r, c, 2], dx, dy, dz, col)
@@ -277,11 +295,20 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
                 v0 = 0.0
                 v1 = 0.0
                 v2 = 0.0
-            out[y, x, 0] = _display(v0, gamma)
-            out[y, x, 1] = _display(v1, gamma)
-            out[y, x, 2] = _display(v2, gamma)
+            out[y, x, 0] = v0
+            out[y, x, 1] = v1
+            out[y, x, 2] = v2
             if transp:
                 out[y, x, 3] = ad
+        # the row to the display (gamma), in a loop of its own that vectorises
+        if transp:
+            for x in range(Wd):
+                for k in range(3):
+                    out[y, x, k] = _display(out[y, x, k], ig)
+        else:
+            row = out[y].reshape(Wd * 3)
+            for i in range(Wd * 3):
+                row[i] = _display(row[i], ig)
 
 
 def _prime() -> None:

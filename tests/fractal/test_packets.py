@@ -184,6 +184,29 @@ def test_hit_surface_is_normals_and_point_values_in_one_pass(julia):
     assert np.allclose(tw[3][good], trap[good], rtol=1e-12, atol=0)
 
 
+@pytest.mark.parametrize("julia", [BENCH, FOUR_D, ROTATED, DUST], ids=["bench", "4d", "rotated", "dust"])
+def test_surface_values_are_point_values(julia):
+    """The hit-surface kernel's DE values alone (surface_values: the render's ao "de" samples)
+    equal de_points: the escape counts exactly, the DE (0 where de_points gives 0) and traps to
+    rounding; and the fault seam reaches them."""
+    rng = np.random.default_rng(9)
+    pts = rng.uniform(-1.6, 1.6, (3000, 3))
+    pts[:2] = 0.0
+    P = pack_julia(julia)
+    m = pts.shape[0]
+    de, n, tr = np.empty(m), np.empty(m, np.int64), np.empty(m)
+    KP.de_points(pts, P, de, n, tr)
+    de2, n2, tr2 = np.empty(m), np.empty(m, np.int32), np.empty(m)
+    KP.surface_values(pts, P, de2, n2, tr2)
+    assert np.array_equal(n2, n) and 0 < (de > 0).mean() < 1
+    assert np.array_equal(de2 > 0, de > 0)
+    assert np.allclose(de2, de, rtol=1e-9, atol=0) and np.allclose(tr2, tr, rtol=1e-9, atol=0)
+    Pf = pack_julia(julia, fault=(FAULT_NAN, -0.5, 0.5))
+    KP.surface_values(pts, Pf, de2, n2, tr2)
+    inside = (pts[:, 0] >= -0.5) & (pts[:, 0] <= 0.5)
+    assert np.all(np.isnan(de2[inside])) and np.allclose(de2[~inside], de[~inside], rtol=1e-9, atol=0)
+
+
 @pytest.mark.parametrize("mode", [FAULT_NAN, FAULT_INF], ids=["nan", "inf"])
 def test_packet_point_values_keep_the_fault(mode):
     """The fault seam reaches point batches: NaN / +inf DE inside the slab, untouched outside."""
@@ -373,3 +396,41 @@ def test_wide_vectors_are_an_opt_in_of_the_process():
     assert run("from qjulia.fractal.simd import prefer_512_bit as p; e = {}; "
                "print(p(e), e.get('NUMBA_CPU_FEATURES'), p({'NUMBA_CPU_FEATURES': 'x'}))") \
         == [str(feats is not None), str(feats), "False"]
+
+
+def test_run_hands_every_task_once_to_the_pool_and_reports_progress(monkeypatch):
+    """_run on the persistent pool: every task runs once (on more than one thread), progress
+    counts the finished tasks up to all of them in the calling thread, a task's exception is
+    raised in the caller after the others finished, and the pool serves the next call."""
+    import threading
+    import time
+    monkeypatch.setattr(KP, "get_num_threads", lambda: 3)
+    seen, threads, lock = [], set(), threading.Lock()
+
+    def task(tk, out):
+        time.sleep(0.002)
+        with lock:
+            seen.append(tk)
+            threads.add(threading.get_ident())
+        out[tk] += 1
+
+    for _ in range(2):
+        seen.clear()
+        out = np.zeros(40, np.int64)
+        steps = []
+        KP._run(task, 40, out, progress=lambda k, n: steps.append((k, n, threading.get_ident())))
+        assert sorted(seen) == list(range(40)) and np.all(out == 1)
+        assert len(threads) > 1
+        ks = [k for k, _, _ in steps]
+        assert ks == sorted(ks) and ks[-1] <= 40 and len(ks) > 0
+        assert {n for _, n, _ in steps} == {40} and {t for _, _, t in steps} == {threading.get_ident()}
+
+    def bad(tk, out):
+        if tk == 7:
+            raise ValueError("task 7")
+        out[tk] += 1
+
+    out = np.zeros(20, np.int64)
+    with pytest.raises(ValueError, match="task 7"):
+        KP._run(bad, 20, out)
+    assert KP._POOL.workers >= 2
