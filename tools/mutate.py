@@ -215,7 +215,7 @@ MUTANTS = [
            "    vm, k, offset = to_print_mm(s.vertices, float(np.ptp(s.vertices, axis=0).max()) * s.k_mm)",
            (T_PRINT, "-k", "flat_base_keeps")),
     Mutant("thickening: balls of 0.4 T", "qjulia/meshing/pipeline.py",
-           "    radius = 0.5 * limit + THICKEN_MARGIN_VOX * grid.h", "    radius = 0.4 * limit + THICKEN_MARGIN_VOX * grid.h",
+           "    return 0.5 * limit + THICKEN_MARGIN_VOX * h", "    return 0.4 * limit + THICKEN_MARGIN_VOX * h",
            (T_PRINT, "-k", "brings_every_region")),
     Mutant("thickening: no sub-blocks added near the core", "qjulia/meshing/pipeline.py",
            "    allsub = np.unique(np.concatenate([subs, near]), axis=0)", "    allsub = np.unique(subs, axis=0)",

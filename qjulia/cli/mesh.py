@@ -219,9 +219,9 @@ def run_mesh(args) -> int:
     why = None   # why a bricked job cannot run, before any work
     if args.dense:
         why = "--dense samples the whole grid in one process"
-    elif scene.print.min_thickness_mm > 0:
+    elif scene.print.min_thickness_mm > 0 and scene.mesh.keep == "largest":
         from ..distributed.meshjob import THICKEN_WHY
-        why = f"--min-thickness-mm cannot be bricked: {THICKEN_WHY}"
+        why = f"--min-thickness-mm with mesh.keep \"largest\" cannot be bricked: {THICKEN_WHY}"
     if bricked and why:
         raise UsageError(f"--brick / --workers / --scheduler / --cache mesh in bricks, but {why}")
     if args.brick is not None and args.brick < 8:

@@ -50,7 +50,7 @@ from ..meshing import repair
 from ..meshing.extract import edge_keys, march_blocks, weld_blocks
 from ..meshing.sampling import Grid, flood_subblocks, seed_subblocks, subblocks_per_axis
 
-__all__ = ["BrickSpec", "seed_task", "brick_task", "new_seeds", "stitch", "Stitched",
+__all__ = ["BrickSpec", "seed_task", "brick_task", "thin_task", "thick_task", "new_seeds", "stitch", "Stitched",
            "bricks_of", "lines_per_axis", "LINES_PER_TASK", "simplify_piece", "seam_pass"]
 
 #: seed lines per seed task (about 10 us each at 512, a few tens at 4096)
@@ -84,7 +84,9 @@ class BrickSpec:
     more than this fraction of the faces; k_mm: mm per scene unit for the simplifier;
     line_parts: how many seed tasks share the lines; seam_band: keep the SEAM_BAND_VOX band
     along interior faces raw for the seam pass (False: only the boundary planes are locked, as
-    for the face-target probes of :func:`qjulia.distributed.meshjob.target_tolerance`).
+    for the face-target probes of :func:`qjulia.distributed.meshjob.target_tolerance`);
+    survey: brick tasks stop after the flood and return its active sub-block keys (the
+    first pass of a thickened job, :func:`thin_task`).
     """
     lo: tuple
     h: float
@@ -102,6 +104,7 @@ class BrickSpec:
     k_mm: float = 1.0
     line_parts: int = 1
     seam_band: bool = True
+    survey: bool = False
 
     def __post_init__(self):
         if self.brick % self.bs or self.brick < self.bs:
@@ -184,7 +187,9 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
     (raw vertices off the grid's outer cap layer), de_evals, evaluated / active sub-blocks,
     simplified (bool), hausdorff (2,) measured mm both ways (raw -> simplified,
     simplified -> raw), seconds (wall), cpu_seconds (this process's CPU time: the cost
-    whatever else loads the machine), pid, peak_rss_mb.
+    whatever else loads the machine), pid, peak_rss_mb. With spec.survey only the flood's:
+    outgoing, visited, de_evals, seeds, evaluated, active, active_keys (A,) int64 sorted (the
+    active sub-blocks), seconds, cpu_seconds, pid, peak_rss_mb.
     """
     t0, c0 = time.perf_counter(), time.process_time()
     grid = spec.grid
@@ -198,8 +203,25 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
     res = {"outgoing": out, "visited": np.sort(vkeys[rim]), "de_evals": np.int64(sf.stats["de_evals"]),
            "seeds": np.int64(np.asarray(seeds).size),
            "evaluated": np.int64(sf.stats["evaluated_subblocks"]), "active": np.int64(sf.stats["active_subblocks"])}
-    vb, fb, bd = march_blocks(sf.origins, sf.values, active=sf.active)
+    if spec.survey:
+        res.update(active_keys=np.sort(vkeys), seconds=np.float64(time.perf_counter() - t0),
+                   cpu_seconds=np.float64(time.process_time() - c0), pid=np.int64(os.getpid()),
+                   peak_rss_mb=np.float64(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0))
+        return res
+    origins, values, active = sf.origins, sf.values, sf.active
     del sf
+    return _mesh_brick(spec, lo, hi, origins, values, active, res, t0, c0)
+
+
+def _mesh_brick(spec: BrickSpec, lo: np.ndarray, hi: np.ndarray, origins: np.ndarray, values: np.ndarray,
+                active: np.ndarray, res: dict, t0: float, c0: float) -> dict:
+    """The brick task after its field is sampled (blocks at origins (K, 3) with values
+    (K, bs+1, bs+1, bs+1) float32 and active sub-blocks (K, 2, 2, 2), of the brick with
+    sub-block box lo, hi): marching cubes, welding, cleaning, simplification; res gets the
+    result keys (:func:`brick_task`). t0, c0: the task's start (wall and CPU clocks)."""
+    grid = spec.grid
+    vb, fb, bd = march_blocks(origins, values, active=active)
+    del origins, values, active
     vi, fi = weld_blocks(vb, fb, bd, grid.n)
     del vb, fb, bd
     noncap = int((~np.any((vi < 1.0) | (vi > grid.n - 1.0), axis=1)).sum()) if fi.shape[0] else 0
@@ -285,6 +307,113 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
                pid=np.int64(os.getpid()),
                peak_rss_mb=np.float64(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0))
     return res
+
+
+def _keys_to_subs(spec: BrickSpec, keys: np.ndarray) -> np.ndarray:
+    """Sub-block indices (K, 3) int64 of sub-block keys (K,) int64."""
+    ns = spec.ns
+    k = np.asarray(keys, np.int64)
+    return np.stack([k // (ns * ns), (k // ns) % ns, k % ns], axis=1)
+
+
+def thin_task(spec: BrickSpec, index: tuple, keys: np.ndarray, upto: float, *, keep: str = "all",
+              min_faces: int = 0, voids: bool = False) -> dict:
+    """The thin vertices of one brick, measured on the raw mesh of the brick and a halo around
+    it (the first step of thickening in bricks, :func:`qjulia.meshing.pipeline._thicken`'s
+    wall thickness there): keys (K,) int64 the active sub-blocks of the brick's box and its
+    halo (every brick's survey, :attr:`BrickSpec.survey`), which must reach past the brick
+    by the longest chord that counts (upto, scene units) plus the reach of the balls
+    around the core points that can touch the brick's samples. The field is evaluated there
+    (:func:`qjulia.meshing.pipeline.field_on_subs`, a function of the global sample index),
+    marched and welded; the closed pieces that the one-process clean drops before thickening
+    are dropped (bodies under min_faces faces with keep "all", cavities unless voids: a
+    piece crossing the halo's edge is kept, as a body that reaches that far is); the wall
+    thickness (:func:`qjulia.meshing.printprep.wall_thickness`) is measured at the vertices
+    the brick owns (the lower end of their grid edge in its box: each vertex of the grid is
+    owned by one brick). Returns vertices / normals (T, 3) float64 scene units and thickness
+    (T,) float64 of the owned vertices thinner than upto, box (2, 3) float64 the bounds of
+    every owned vertex kept (scene units; lo > hi: none), vol6 (six times the signed volume of
+    the owned faces kept), owned (count), halo_faces, seconds, pid, peak_rss_mb."""
+    from ..meshing import printprep
+    from ..meshing.pipeline import field_on_subs
+    t0 = time.perf_counter()
+    grid = spec.grid
+    lo, hi = spec.box(index)
+    sb = spec.bs // 2
+    empty = {"vertices": np.zeros((0, 3)), "normals": np.zeros((0, 3)), "thickness": np.zeros(0),
+             "box": np.array([[np.inf] * 3, [-np.inf] * 3]), "vol6": np.float64(0.0), "owned": np.int64(0),
+             "halo_faces": np.int64(0)}
+    subs = np.unique(_keys_to_subs(spec, keys), axis=0)
+    res = dict(empty)
+    if subs.shape[0]:
+        _, origins, values, active = field_on_subs(grid, spec.params, spec.level, spec.bs, subs)
+        vb, fb, bd = march_blocks(origins, values, active=active)
+        del origins, values, active
+        vi, f = weld_blocks(vb, fb, bd, grid.n)
+        del vb, fb, bd
+        f = np.asarray(f, np.int32)
+        if f.shape[0]:
+            v = vi * grid.h + grid.lo
+            piece = repair.face_components(v, f)
+            _, piece = np.unique(piece, return_inverse=True)
+            npc = int(piece.max()) + 1
+            _, vol6 = repair.face_geometry(v, f)
+            pvol = np.bincount(piece, weights=vol6, minlength=npc)
+            # marching cubes winds outward (bodies positive, cavities negative; only the closed
+            # pieces' volumes mean anything)
+            nv = v.shape[0]
+            ends = _open_edges(f, nv)
+            openv = np.zeros(nv, bool)
+            openv[ends // nv] = True
+            openv[ends % nv] = True
+            open_piece = np.zeros(npc, bool)
+            open_piece[piece[openv[f].any(axis=1)]] = True
+            counts = np.bincount(piece, minlength=npc)
+            drop = ~open_piece & (((pvol >= 0) & (keep == "all") & (counts < min_faces)) | ((pvol < 0) & (not voids)))
+            kf = ~drop[piece]
+            f = f[kf]
+            vol6 = vol6[kf]
+            cell = np.floor(vi).astype(np.int64)
+            own = np.all((cell >= lo * sb) & (cell < hi * sb), axis=1)
+            used = np.zeros(nv, bool)
+            used[f.ravel()] = True
+            own &= used
+            fown = own[f[:, 0]]
+            res.update(vol6=np.float64(vol6[fown].sum()), owned=np.int64(own.sum()), halo_faces=np.int64(f.shape[0]))
+            if own.any():
+                at = np.flatnonzero(own)
+                n_ = printprep.vertex_normals(v, f)
+                t = printprep.wall_thickness(v, f, n_, at=at)
+                thin = np.isfinite(t) & (t < upto)
+                res.update(vertices=v[at[thin]], normals=n_[at[thin]], thickness=t[thin],
+                           box=np.stack([v[at].min(axis=0), v[at].max(axis=0)]))
+    res.update(seconds=np.float64(time.perf_counter() - t0), pid=np.int64(os.getpid()),
+               peak_rss_mb=np.float64(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0))
+    return res
+
+
+def thick_task(spec: BrickSpec, index: tuple, keys: np.ndarray, core: np.ndarray, radius: float) -> dict:
+    """A thickened brick: the field on its active sub-blocks keys (K,) int64 (the survey's)
+    and those within reach of the core points core (C, 3) scene units (every thin-core point
+    of the job within reach of the brick: passing more changes nothing), the smooth union with
+    the balls of radius radius (scene units) around them
+    (:func:`qjulia.meshing.pipeline.thickened_blocks`, inside the brick's box), then the
+    brick task's meshing, cleaning and simplification (:func:`brick_task`; its result keys,
+    outgoing and visited empty)."""
+    from ..meshing.pipeline import thickened_blocks
+    t0, c0 = time.perf_counter(), time.process_time()
+    grid = spec.grid
+    lo, hi = spec.box(index)
+    subs = np.unique(_keys_to_subs(spec, keys), axis=0)
+    origins, values, active, added = thickened_blocks(grid, spec.params, spec.level, spec.bs, subs,
+                                                      np.asarray(core, np.float64).reshape(-1, 3), float(radius),
+                                                      box=(lo, hi))
+    m3 = (spec.bs + 1) ** 3
+    res = {"outgoing": np.zeros(0, np.int64), "visited": np.zeros(0, np.int64),
+           "de_evals": np.int64(origins.shape[0] * m3), "seeds": np.int64(subs.shape[0]),
+           "evaluated": np.int64(int(active.sum())), "active": np.int64(int(active.sum())),
+           "added": np.int64(added)}
+    return _mesh_brick(spec, lo, hi, origins, values, active, res, t0, c0)
 
 
 def simplify_piece(v: np.ndarray, f: np.ndarray, tolerance: float, *, locked: np.ndarray | None = None,

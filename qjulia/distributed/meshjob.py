@@ -27,7 +27,7 @@ from ..meshing.pipeline import MeshJob, MeshResult, Solid, mesh, no_surface
 from ..meshing.sampling import line_spacing
 from ..scene import Scene
 from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seam_pass,
-                     seed_task, stitch)
+                     seed_task, stitch, thick_task, thin_task)
 from .cache import TaskCache, digest, pack_arrays
 from .engine import Engine, InProcess
 
@@ -202,15 +202,18 @@ def refuse_unbrickable(scene: Scene, goal, *, dense: bool = False) -> None:
     """BrickError (one line, why) for what a bricked job cannot do, before any work."""
     if dense:
         raise BrickError("--dense samples the whole grid in one process")
-    if scene.print.min_thickness_mm > 0:
-        raise BrickError(f"print.min_thickness_mm (--min-thickness-mm): {THICKEN_WHY}; mesh in one process")
+    if scene.print.min_thickness_mm > 0 and scene.mesh.keep == "largest":
+        raise BrickError(f"print.min_thickness_mm (--min-thickness-mm) with mesh.keep \"largest\": {THICKEN_WHY}; "
+                         "mesh in one process or keep \"all\"")
 
 
-#: why a bricked job refuses thickening (one line; hollowing runs as in one process: the
-#: pipeline's hollow stage on the stitched, simplified mesh in the driver; a face target becomes
-#: a tolerance found on sample bricks, :func:`target_tolerance`)
-THICKEN_WHY = ("the thin parts are found by rays across the whole raw mesh (wall thickness), which a brick "
-               "holds only its own part of (a halo of the thickness limit per brick is not built)")
+#: why a bricked job refuses thickening with mesh.keep = "largest" (one line; thickening is a
+#: field union per brick with a halo, :func:`thicken_bricks`, and a halo sees every piece the
+#: one-process clean drops before thickening except which body is the largest; hollowing runs
+#: as in one process: the pipeline's hollow stage on the stitched, simplified mesh in the
+#: driver; a face target becomes a tolerance found on sample bricks, :func:`target_tolerance`)
+THICKEN_WHY = ("the thin parts are measured on the raw mesh after every body but the largest is dropped, "
+               "and which body is the largest is known only once every brick is in")
 
 
 def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | None = None,
@@ -228,6 +231,106 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
                 max_error_mm=max_error_mm,
                 colors=colors, progress=progress, iterations=iterations,
                 bricks=Bricks(engine, brick, cache, memory_gb, backend, keep_parts))
+
+
+#: the halo of a thin task past the longest chord that counts and the balls' reach: voxels
+#: (a vertex's normal needs its one ring; a core point within reach of a block's far sample
+#: layer changes it)
+THIN_HALO_EXTRA_VOX = 3.0
+
+
+def thin_halo(limit: float, h: float) -> float:
+    """How far (scene units) past a brick its thin task's raw mesh must reach for a limit
+    (scene units): a core point that can change the brick's samples lies within the balls'
+    reach (:func:`qjulia.meshing.pipeline.thicken_reach`) and a voxel of them, its vertex
+    within limit / 2 of it, and the chord of that vertex (shorter than limit) within limit
+    of the vertex; THIN_HALO_EXTRA_VOX voxels more."""
+    from ..meshing.pipeline import thicken_radius, thicken_reach
+    return thicken_reach(thicken_radius(limit, h), h) + 1.5 * limit + THIN_HALO_EXTRA_VOX * h
+
+
+def thicken_bricks(job: MeshJob, spec: BrickSpec, survey: list, run_tasks) -> tuple[list, dict]:
+    """Thickening in bricks (the one-process thicken stage, :func:`qjulia.meshing.pipeline._thicken`,
+    made local): from the survey rounds' results survey [(flat, round, result)] (every
+    brick's active sub-blocks), (1) a thin task per brick (:func:`qjulia.distributed.bricks.thin_task`)
+    measures the wall thickness of the vertices it owns on the raw mesh of the brick and a
+    halo (:func:`thin_halo` of an upper bound of the limit, from the active sub-blocks'
+    extent); (2) the driver fixes the limit from the owned vertices' extent (the raw
+    mesh's, as the one-process thicken stage does) and gathers the thin-core points; (3) a thick task
+    per brick that holds surface or lies within the balls' reach of a core point
+    (:func:`qjulia.distributed.bricks.thick_task`) meshes the smooth union of the field and the
+    balls in its box and simplifies. Every sample's value depends only on its global index and
+    the core points within reach, so neighbouring bricks agree on the samples they share.
+    run_tasks: the job's task runner (name, cache, phase). Returns the thick tasks' results
+    [(flat, 0, result)] and the thicken record (limit_mm, thickened, core_points, radius_mm,
+    per_brick, halo_cells, owned_vertices; _radius and _volume_before in scene units)."""
+    from ..meshing import printprep
+    from ..meshing.pipeline import thicken_limit, thicken_radius, thicken_reach
+    scene, grid, rep = job.scene, job.grid, job.rep
+    pr, ms = scene.print, scene.mesh
+    h, ns, nbr, sb = grid.h, spec.ns, spec.bricks_per_axis, spec.bs // 2
+    by_brick: dict[int, list] = {}
+    for flat, _, r in survey:
+        by_brick.setdefault(flat, []).append(r["active_keys"])
+    act = {flat: np.unique(np.concatenate(ks)) for flat, ks in by_brick.items()}
+    act = {flat: ks for flat, ks in act.items() if ks.size}
+    allk = np.unique(np.concatenate(list(act.values()))) if act else np.zeros(0, np.int64)
+    subs = np.stack([allk // (ns * ns), (allk // ns) % ns, allk % ns], axis=1)
+    info = {"limit_mm": pr.min_thickness_mm, "thickened": False, "core_points": 0, "per_brick": True}
+    if not allk.size:
+        info.update(_radius=None, _volume_before=0.0)
+        return [], info
+    # an upper bound of the limit: the raw mesh lies in the active sub-blocks
+    ext_hi = float(((subs.max(axis=0) - subs.min(axis=0) + 1) * sb).max()) * h
+    upto = thicken_limit(pr.min_thickness_mm, pr.size_mm, pr.size_mm / ext_hi)
+    hs = int(math.ceil(thin_halo(upto, h) / (sb * h)))
+    idx_of = {flat: (flat // (nbr * nbr), (flat // nbr) % nbr, flat % nbr) for flat in act}
+    names, tasks = [], []
+    for flat in sorted(act):
+        lo, hi = spec.box(idx_of[flat])
+        inside = np.all((subs >= np.maximum(lo - hs, 0)) & (subs < np.minimum(hi + hs, ns)), axis=1)
+        ks = allk[inside]
+        names.append(f"thin-{flat:07d}-{digest({'keys': ks, 'upto': upto})[:16]}.npz")
+        tasks.append((spec, idx_of[flat], ks, upto, {"keep": ms.keep, "min_faces": ms.min_component_faces,
+                                                     "voids": pr.keep_voids}))
+    ph = rep.phase("thin", total=len(tasks), unit="brick")
+    thin = run_tasks(_thin_call, names, tasks, ph, "thin task")
+    thin = [thin[nm] for nm in names]
+    boxes = np.stack([r["box"] for r in thin])
+    lo_v, hi_v = boxes[:, 0].min(axis=0), boxes[:, 1].max(axis=0)
+    ext = float((hi_v - lo_v).max())
+    limit = min(thicken_limit(pr.min_thickness_mm, pr.size_mm, pr.size_mm / ext), upto)
+    core = printprep.thin_core(np.concatenate([r["vertices"] for r in thin]),
+                               np.concatenate([r["normals"] for r in thin]),
+                               np.concatenate([r["thickness"] for r in thin]), limit)
+    radius = thicken_radius(limit, h)
+    reach = thicken_reach(radius, h)
+    info.update(thickened=bool(core.shape[0]), core_points=int(core.shape[0]), _radius=radius,
+                halo_cells=hs * sb, owned_vertices=int(sum(int(r["owned"]) for r in thin)),
+                _volume_before=abs(float(sum(float(r["vol6"]) for r in thin))) / 6.0)
+    # the bricks to mesh: those with surface and those the balls reach into
+    todo = set(act)
+    if core.shape[0]:
+        near = printprep.blocks_near(core, reach + h, grid.lo, h, spec.bs, grid.n)
+        todo |= {int(x) for x in np.unique(bricks_of(spec, (near[:, 0] * ns + near[:, 1]) * ns + near[:, 2]))}
+    names, tasks = [], []
+    for flat in sorted(todo):
+        idx = (flat // (nbr * nbr), (flat // nbr) % nbr, flat % nbr)
+        lo, hi = spec.box(idx)
+        blo = grid.lo + lo * sb * h - (reach + 3 * h)
+        bhi = grid.lo + hi * sb * h + (reach + 3 * h)
+        c = core[np.all((core >= blo) & (core <= bhi), axis=1)]     # more would change nothing
+        ks = act.get(flat, np.zeros(0, np.int64))
+        names.append(f"thick-{flat:07d}-{digest(ks)[:16]}-{digest(c)[:16]}.npz")
+        tasks.append((spec, idx, ks, c, radius))
+    ph = rep.phase("thicken", total=len(tasks), unit="brick")
+    got = run_tasks(thick_task, names, tasks, ph, "brick")
+    return [(flat, 0, got[nm]) for flat, nm in zip(sorted(todo), names)], info
+
+
+def _thin_call(spec, index, keys, upto, kw):
+    """:func:`qjulia.distributed.bricks.thin_task` with its keyword options as one argument."""
+    return thin_task(spec, index, keys, upto, **kw)
 
 
 def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
@@ -279,7 +382,8 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
             name = todo[i][0]
             if tc.enabled:
                 tc.store(name, pack_arrays(r))
-            computed[name.split("-")[0]] += 1
+            kind = name.split("-")[0]
+            computed[kind] = computed.get(kind, 0) + 1
             out[name] = r
             ph.advance()
         return out
@@ -326,12 +430,15 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     results = []          # (flat, round, result)
     visited: dict[int, set] = {}
     rounds = 0
+    thick = scene.print.min_thickness_mm > 0
+    # a thickened job floods first (the survey: each brick's active sub-blocks), then thickens
+    round_spec = BrickSpec(**{**spec.__dict__, "survey": True}) if thick else spec
     while pending:
         names, tasks, flats = [], [], []
         for flat, ks in sorted(pending.items()):
             idx = (flat // (nbr * nbr), (flat // nbr) % nbr, flat % nbr)
-            names.append(f"brick-{flat:07d}-{digest(ks)[:16]}.npz")
-            tasks.append((spec, idx, ks))
+            names.append(f"{'survey' if thick else 'brick'}-{flat:07d}-{digest(ks)[:16]}.npz")
+            tasks.append((round_spec, idx, ks))
             flats.append(flat)
         got = run_tasks(brick_task, names, tasks, ph, "brick")
         outgoing = []
@@ -344,6 +451,9 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
         rounds += 1
         if pending:
             ph(ph.done, ph.total + len(pending))
+    thick_info = None
+    if thick:
+        results, thick_info = thicken_bricks(job, spec, results, run_tasks)
     lap("brick")
     results.sort(key=lambda x: (x[0], x[1]))
     parts = [r for _, _, r in results]
@@ -385,6 +495,14 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
               tolerance_mm=tol_mm, hausdorff_mm=[float(x) for x in haus] if simplified else None,
               dust_note=(st.bodies, st.voids, st.kept) if job.dust else None)
     s.n_simplified = int(st.faces.shape[0])
+    if thick_info is not None:
+        thick_info["volume_after"] = st.volume
+        r = thick_info.pop("_radius")     # in mm at the thickened mesh's scale, as one process says it
+        thick_info["radius_mm"] = None if r is None else r * scene.print.size_mm / float(np.ptp(st.vertices, axis=0).max())
+        vb = thick_info.pop("_volume_before")
+        thick_info["volume_before"] = vb
+        thick_info["volume_added"] = (st.volume - vb) / vb if vb > 0 else None
+        s.thicken = thick_info
     s.extra["bricks"] = {
         "brick": b, "bricks_per_axis": nbr, "engine": engine.describe, "workers": engine.workers,
         "seed_tasks": parts_n, "brick_tasks": len(brick_s), "rounds": rounds,

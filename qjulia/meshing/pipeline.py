@@ -266,28 +266,55 @@ def _thicken(grid: Grid, P: np.ndarray, level: float, bs: int, subs: np.ndarray,
     with g the signed distance to the balls of radius limit / 2 (+ THICKEN_MARGIN_VOX
     voxels) around the thin core (:func:`printprep.thin_core`), marched
     on the sub-blocks subs (S, 3) (the sampler's active ones, or every one for the dense
-    path) and those within reach of the balls; the field is re-evaluated on the blocks
-    that hold them (:func:`printprep.field_blocks`). Returns (verts (V, 3) scene units,
+    path) and those within reach of the balls (:func:`thickened_blocks`). Returns (verts (V, 3) scene units,
     faces (F, 3) int32, info) or the input and info["core_points"] == 0 when nothing is thin."""
     n_ = printprep.vertex_normals(v, f)
     t = printprep.wall_thickness(v, f, n_)
     core = printprep.thin_core(v, n_, t, limit)
-    radius = 0.5 * limit + THICKEN_MARGIN_VOX * grid.h
+    radius = thicken_radius(limit, grid.h)
     info = {"core_points": int(core.shape[0]), "radius": radius}
     if core.shape[0] == 0:
         return v, f, info
-    reach = radius + 2.0 * grid.h      # where the balls' field is evaluated (beyond: no change)
+    origins, vals, act, added = thickened_blocks(grid, P, level, bs, subs, core, radius)
+    vb, fb, bd = march_blocks(origins, vals, active=act)
+    del vals
+    vi, fi = weld_blocks(vb, fb, bd, grid.n)
+    vi *= grid.h
+    vi += grid.lo
+    info.update(sub_blocks=int(act.sum()), sub_blocks_added=added)
+    return vi, fi, info
+
+
+def thicken_radius(limit: float, h: float) -> float:
+    """The thickening balls' radius (scene units) for a limit T (scene units) on a grid of
+    spacing h: T / 2 + THICKEN_MARGIN_VOX voxels."""
+    return 0.5 * limit + THICKEN_MARGIN_VOX * h
+
+
+def thicken_reach(radius: float, h: float) -> float:
+    """How far from a core point (scene units) the balls' field is evaluated (beyond: no change)."""
+    return radius + 2.0 * h
+
+
+def thickened_blocks(grid: Grid, P: np.ndarray, level: float, bs: int, subs: np.ndarray, core: np.ndarray,
+                     radius: float, *, box: tuple | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The thickened field on the blocks to march: the sub-blocks subs (S, 3) int64 and those
+    within reach (:func:`thicken_reach`) of the core points core (K, 3) scene units, the field
+    re-evaluated on the blocks that hold them (:func:`printprep.field_blocks`), smin with the
+    balls' field (radius, scene units) on the blocks that hold a near sub-block. box: (lo, hi
+    exclusive) (3,) sub-block indices: only the sub-blocks inside it (a brick's; each sample's
+    value depends only on its global index and the core points within reach of it, so two
+    bricks agree on the samples they share). Returns (origins (B, 3) int64 first sample
+    indices, values (B, bs+1, bs+1, bs+1) float32, active (B, 2, 2, 2) bool, sub-blocks added)."""
+    reach = thicken_reach(radius, grid.h)
     # every cube next to a sample within reach is marched, in a block whose samples all see
     # the balls, so the copies of a sample shared by two blocks agree
     near = printprep.blocks_near(core, reach + grid.h, grid.lo, grid.h, bs, grid.n)
+    if box is not None:
+        near = near[np.all((near >= box[0]) & (near < box[1]), axis=1)]
     allsub = np.unique(np.concatenate([subs, near]), axis=0)
-    blk, inv = np.unique(allsub // 2, axis=0, return_inverse=True)
-    act = np.zeros((blk.shape[0], 2, 2, 2), bool)
-    loc = allsub - 2 * blk[inv.ravel()]
-    act[inv.ravel(), loc[:, 0], loc[:, 1], loc[:, 2]] = True
-    origins = blk * bs
+    blk, origins, vals, act = field_on_subs(grid, P, level, bs, allsub)
     m = bs + 1
-    vals = printprep.field_blocks(origins, m, grid.lo, grid.h, grid.n, P, level, NUDGE * grid.h)
     # the balls' field only where it can matter: the blocks that hold a near-core sub-block
     hit = np.flatnonzero(np.isin(_block_key(blk), _block_key(near // 2)))
     ar = np.arange(m)
@@ -305,13 +332,28 @@ def _thicken(grid: Grid, P: np.ndarray, level: float, bs: int, subs: np.ndarray,
     sub[small] = np.where(sub[small] < 0, -NUDGE * grid.h, NUDGE * grid.h)
     sub[np.any((idx <= 0) | (idx >= grid.n), axis=1)] = grid.h   # the outer layer stays outside
     vals[hit] = sub.reshape(-1, m, m, m)
-    vb, fb, bd = march_blocks(origins, vals, active=act)
-    del vals
-    vi, fi = weld_blocks(vb, fb, bd, grid.n)
-    vi *= grid.h
-    vi += grid.lo
-    info.update(sub_blocks=int(allsub.shape[0]), sub_blocks_added=int(allsub.shape[0] - subs.shape[0]))
-    return vi, fi, info
+    return origins, vals, act, int(allsub.shape[0] - subs.shape[0])
+
+
+def field_on_subs(grid: Grid, P: np.ndarray, level: float, bs: int,
+                  subs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The sampler's field (:func:`printprep.field_blocks`) on the blocks holding the unique
+    sub-blocks subs (S, 3) int64: (block indices (B, 3) int64, origins (B, 3) int64 first
+    sample indices, values (B, bs+1, bs+1, bs+1) float32, active (B, 2, 2, 2) bool: the
+    sub-blocks of subs)."""
+    blk, inv = np.unique(subs // 2, axis=0, return_inverse=True)
+    act = np.zeros((blk.shape[0], 2, 2, 2), bool)
+    loc = subs - 2 * blk[inv.ravel()]
+    act[inv.ravel(), loc[:, 0], loc[:, 1], loc[:, 2]] = True
+    origins = blk * bs
+    vals = printprep.field_blocks(origins, bs + 1, grid.lo, grid.h, grid.n, P, level, NUDGE * grid.h)
+    return blk, origins, vals, act
+
+
+def thicken_limit(min_thickness_mm: float, size_mm: float, k_mm: float) -> float:
+    """The thickness limit T in scene units at k_mm mm per scene unit (the raw mesh's scale),
+    with room for the extent the thickening adds."""
+    return min_thickness_mm / k_mm * (1.0 + min_thickness_mm / size_mm)
 
 
 def _block_key(b: np.ndarray) -> np.ndarray:
@@ -623,8 +665,7 @@ def thicken(job: MeshJob, s: Solid) -> Solid:
     if pr.min_thickness_mm <= 0:
         return s
     job.rep.phase("thicken", total=s.faces.shape[0], unit="face")
-    # T in scene units at the raw scale, with room for the extent the thickening adds
-    limit = pr.min_thickness_mm / s.k_mm * (1.0 + pr.min_thickness_mm / pr.size_mm)
+    limit = thicken_limit(pr.min_thickness_mm, pr.size_mm, s.k_mm)
     if subs is None:
         ar = np.arange(2 * -(-job.n // ms.block))
         subs = np.stack(np.meshgrid(ar, ar, ar, indexing="ij"), -1).reshape(-1, 3)
