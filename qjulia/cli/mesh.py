@@ -343,11 +343,13 @@ def summary_lines(out, s: dict) -> list[str]:
         comp = b["computed"]
         lines.append(f"bricks: {b['brick']} cells ({b['bricks_per_axis']}^3 grid), {b['brick_tasks']} brick tasks in "
                      f"{b['rounds']} round{'s' if b['rounds'] != 1 else ''} on {b['engine']}; computed "
-                     f"{comp['brick']} bricks and {comp['seed']} seed tasks, {b['cached']} from the cache")
+                     f"{comp['brick'] + comp.get('thick', 0)} bricks and {comp['seed']} seed tasks, {b['cached']} from the cache")
     k = s.get("thicken")
     if k:
         lines.append(f"thickened to {k['limit_mm']:g} mm where thinner (walls and strands, by the chord at each "
-                     "vertex): " + (f"volume +{_pct(k['volume_added'])}, genus {k['genus_before']} -> {k['genus_after']}"
+                     "vertex): " + ((f"volume +{_pct(k['volume_added'])}"
+                                     + (f", genus {k['genus_before']} -> {k['genus_after']}"
+                                        if k.get("genus_before") is not None else ""))
                                     if k["thickened"] else "nothing was thinner"))
     hl = s.get("hollow")
     if hl and hl["cavities"]:

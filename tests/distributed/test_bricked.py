@@ -13,7 +13,7 @@ from conftest import EXAMPLES, example_scene
 from qjulia.cli import main
 from qjulia.distributed.bricks import BrickSpec, seed_task
 from qjulia.distributed.engine import InProcess, open_engine
-from qjulia.distributed.meshjob import BrickError, choose_brick, mesh_bricked
+from qjulia.distributed.meshjob import choose_brick, mesh_bricked
 from qjulia.meshing import repair
 from qjulia.meshing.repair import manifold_gate
 from oracles.solid import canonical_mesh, edge_defects
@@ -191,12 +191,6 @@ def test_the_estimate_adds_up():
     assert M.SEEDS_AT_256 * 2 ** M.SEEDS_EXPONENT == pytest.approx(89_309, rel=0.02)   # the 512 bricks at 2048
 
 
-def test_bricks_refuse_what_needs_the_whole_mesh():
-    s = example_scene("classic", 64, min_thickness_mm=0.8)
-    with pytest.raises(BrickError, match="min-thickness"):
-        mesh_bricked(s, brick=32)
-
-
 def test_a_face_target_in_bricks_is_met_through_a_tolerance_found_on_sample_bricks(tmp_path, capsys):
     """The tolerance comes from sample bricks simplified at two probe tolerances; the job's
     faces are near the target (measured on classic 128-256 in bricks of 32-64: 0.95-1.12x) and
@@ -246,7 +240,6 @@ def test_a_bricked_job_hollows_as_one_process_does(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv,msg", [
     (["--brick", "32", "--dense"], "--dense samples the whole grid"),
-    (["--cache", "{d}/c", "--min-thickness-mm", "0.5"], "a halo of the thickness limit per brick is not built"),
     (["--brick", "4"], "--brick: must be >= 8"),
     (["--workers", "2", "--scheduler", "tcp://x:1"], "not allowed with argument"),
 ])
