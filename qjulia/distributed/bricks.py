@@ -28,6 +28,12 @@ of bs). A job runs
    measured against the bricks' raw faces there, so the stitched mesh has about the faces
    of one process at the same tolerance (classic at 1024 in bricks of 256: 1.002 x).
 
+With a minimum thickness the rounds only flood (``spec.survey``), then a :func:`thin_task`
+per brick measures the chords of the vertices it owns on the raw mesh of the brick and a
+halo, and a :func:`thick_task` per brick meshes the field's smooth union with the balls
+around the job's thin-core points on its own cubes, then cleans and simplifies as above
+(:func:`qjulia.distributed.meshjob.thicken_bricks`).
+
 Every task is a pure function of (spec, brick, seeds): deterministic, retry-safe and
 runnable without Dask. Results are dicts of numpy arrays (cacheable with
 :func:`qjulia.distributed.cache.pack_arrays`).

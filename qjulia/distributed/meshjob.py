@@ -5,7 +5,8 @@ one process; :func:`mesh_bricked` is ``mesh(..., bricks=Bricks(...))``).
 
 Phases (Reporter): (detail), seed (tasks: parts of the seed lines), (target: the probe
 bricks of a face target, :func:`target_tolerance`), brick (tasks: bricks and
-their follow-up rounds, see :mod:`qjulia.distributed.bricks`), stitch, then the pipeline's.
+their follow-up rounds, see :mod:`qjulia.distributed.bricks`), with print.min_thickness_mm
+thin and thicken (the rounds only flood; :func:`thicken_bricks`), stitch, then the pipeline's.
 The driver holds the seeds, the brick results as they arrive (simplified, when a tolerance
 applies) and the stitched mesh, never the raw full-resolution mesh (unless no
 simplification was asked for). Without simplification the mesh is the single-process mesh: the
