@@ -76,6 +76,8 @@ T_PNUM = "tests/meshing/test_print_numbers.py"
 T_ACCEPT = "tests/meshing/test_acceptance.py"
 T_STITCH = "tests/distributed/test_stitch_labels.py"
 T_THICKB = "tests/distributed/test_thicken_bricks.py"
+#: the bricked thickening compared with one process in bricks of 16 (its ball-only bricks included)
+K_THICKB = (T_THICKB, "-k", "is_the_one_process and 16")
 T_DUPS = "tests/io/test_duplicate_outputs.py"
 T_SEEDS = "tests/meshing/test_seed_lines.py"
 T_RMATRIX = "tests/march/test_render_matrix.py"
@@ -500,14 +502,14 @@ MUTANTS = [
            '        if True:\n            info["simplified"] = True', (T_ACCEPT,)),
     Mutant("bricked thickening: the halo misses the chords", "qjulia/distributed/meshjob.py",
            "    return thicken_reach(thicken_radius(limit, h), h) + 1.5 * limit + THIN_HALO_EXTRA_VOX * h",
-           "    return thicken_reach(thicken_radius(limit, h), h)", (T_THICKB, "-k", "is_the_one_process and 16")),
+           "    return thicken_reach(thicken_radius(limit, h), h)", K_THICKB),
     Mutant("bricked thickening: a vertex on a brick face owned by both bricks", "qjulia/distributed/bricks.py",
            "            own = np.all((cell >= lo * sb) & (cell < hi * sb), axis=1)",
            "            own = np.all((cell >= lo * sb) & (cell <= hi * sb), axis=1)",
-           (T_THICKB, "-k", "is_the_one_process and 16")),
+           K_THICKB),
     Mutant("bricked thickening: bricks reached only by the balls left out", "qjulia/distributed/meshjob.py",
            "    todo = set(act)\n    if core.shape[0]:", "    todo = set(act)\n    if False:",
-           (T_THICKB, "-k", "is_the_one_process and 16")),
+           K_THICKB),
     Mutant("acceptance and labelling: stitch labels seams by two corners", "qjulia/distributed/bricks.py",
            '        vp[p["faces"][:, 2]] = p["face_piece"]\n', "", (T_STITCH,)),
     Mutant("acceptance and labelling: stitch labels seams by the first corner", "qjulia/distributed/bricks.py",
