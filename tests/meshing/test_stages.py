@@ -26,7 +26,8 @@ def trace(fn, brick_module=None):
     called, in order, as code objects; walks: {stage name: the modules (outside qjulia.io and
     pipeline) of the module-level qjulia functions that code of pipeline called during the
     stage, in order, repeats in a row collapsed}); with brick_module, walks["brick_task"]: for
-    each call of brick_module's brick_task the same list of the calls it made directly."""
+    each call of brick_module's brick_task the same list of the calls it and its meshing
+    (_mesh_brick) made directly."""
     stages, walks, bricks = [], {}, []
     stage_codes = {getattr(pipeline, n).__code__: n for n in STAGES}
 
@@ -50,7 +51,8 @@ def trace(fn, brick_module=None):
             return
         if by == P and stages:
             note(stages[-1].co_name, mod)
-        elif by == brick_module and back.f_code.co_name == "brick_task" and (not bricks[-1] or bricks[-1][-1] != mod):
+        elif (by == brick_module and back.f_code.co_name in ("brick_task", "_mesh_brick")
+              and (not bricks[-1] or bricks[-1][-1] != mod)):
             bricks[-1].append(mod)
     sys.setprofile(prof)
     try:
