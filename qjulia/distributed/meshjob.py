@@ -286,11 +286,17 @@ def thicken_bricks(job: MeshJob, spec: BrickSpec, survey: list, run_tasks) -> tu
     upto = thicken_limit(pr.min_thickness_mm, pr.size_mm, pr.size_mm / ext_hi)
     hs = int(math.ceil(thin_halo(upto, h) / (sb * h)))
     idx_of = {flat: (flat // (nbr * nbr), (flat // nbr) % nbr, flat % nbr) for flat in act}
+    nb = -(-hs // spec.per)       # the bricks a halo reaches into, each way
     names, tasks = [], []
     for flat in sorted(act):
         lo, hi = spec.box(idx_of[flat])
-        inside = np.all((subs >= np.maximum(lo - hs, 0)) & (subs < np.minimum(hi + hs, ns)), axis=1)
-        ks = allk[inside]
+        i0 = np.maximum(np.asarray(idx_of[flat]) - nb, 0)
+        i1 = np.minimum(np.asarray(idx_of[flat]) + nb, nbr - 1)
+        cand = [act[f] for f in ((i * nbr + j) * nbr + k for i in range(i0[0], i1[0] + 1)
+                                 for j in range(i0[1], i1[1] + 1) for k in range(i0[2], i1[2] + 1)) if f in act]
+        ck = np.unique(np.concatenate(cand))
+        cs = np.stack([ck // (ns * ns), (ck // ns) % ns, ck % ns], axis=1)
+        ks = ck[np.all((cs >= np.maximum(lo - hs, 0)) & (cs < np.minimum(hi + hs, ns)), axis=1)]
         names.append(f"thin-{flat:07d}-{digest({'keys': ks, 'upto': upto})[:16]}.npz")
         tasks.append((spec, idx_of[flat], ks, upto, {"keep": ms.keep, "min_faces": ms.min_component_faces,
                                                      "voids": pr.keep_voids}))
