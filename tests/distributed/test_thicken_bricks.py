@@ -51,7 +51,7 @@ def _closed_and_as_one(br, one):
     assert kb["thickened"] and kb["per_brick"] and kb["core_points"] == ko["core_points"] > 100
     assert kb["volume_added"] == pytest.approx(ko["volume_added"], rel=1e-4) and ko["volume_added"] > 0.1
     assert kb["radius_mm"] == pytest.approx(ko["radius_mm"], rel=1e-4)
-    assert st["bricks"]["seam_vertices"] > 0                     # the bricks were stitched
+    assert (st["bricks"]["seam_vertices"] > 0) == (st["bricks"]["brick_tasks"] > 1)   # the bricks were stitched
 
 
 def _same_surface(br, one):
@@ -66,13 +66,13 @@ def _same_surface(br, one):
     assert st["thickness"]["below_limit"] == so["thickness"]["below_limit"]
 
 
-@pytest.mark.parametrize("brick", [16, 32])
+@pytest.mark.parametrize("brick", [16, 32, 64])    # 64: one brick, the whole grid
 def test_bricked_thickening_is_the_one_process_thickening(scene, one, bricked16, brick):
     br = bricked16 if brick == 16 else mesh_bricked(scene, brick=brick, simplify=False)
     _closed_and_as_one(br, one[False])
     _same_surface(br, one[False])
     c = br.stats["bricks"]["computed"]
-    assert c["survey"] >= c["thin"] > 1
+    assert c["survey"] >= c["thin"] >= 1 and (c["thin"] == 1) == (brick >= N)
     if brick == 16:    # the balls reach into bricks with no surface of their own: those are meshed too
         assert c["thick"] > c["thin"]
 
