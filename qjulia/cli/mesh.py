@@ -224,9 +224,9 @@ def run_mesh(args) -> int:
     why = None   # why a bricked job cannot run, before any work
     if args.dense:
         why = "--dense samples the whole grid in one process"
-    elif scene.print.min_thickness_mm > 0:
+    elif scene.print.min_thickness_mm > 0 and scene.mesh.keep == "largest":
         from ..distributed.meshjob import THICKEN_WHY
-        why = f"--min-thickness-mm cannot be bricked: {THICKEN_WHY}"
+        why = f"--min-thickness-mm with mesh.keep \"largest\" cannot be bricked: {THICKEN_WHY}"
     if bricked and why:
         raise UsageError(f"--brick / --workers / --scheduler / --cache mesh in bricks, but {why}")
     if args.brick is not None and args.brick < 8:
@@ -348,11 +348,13 @@ def summary_lines(out, s: dict) -> list[str]:
         comp = b["computed"]
         lines.append(f"bricks: {b['brick']} cells ({b['bricks_per_axis']}^3 grid), {b['brick_tasks']} brick tasks in "
                      f"{b['rounds']} round{'s' if b['rounds'] != 1 else ''} on {b['engine']}; computed "
-                     f"{comp['brick']} bricks and {comp['seed']} seed tasks, {b['cached']} from the cache")
+                     f"{comp['brick'] + comp.get('thick', 0)} bricks and {comp['seed']} seed tasks, {b['cached']} from the cache")
     k = s.get("thicken")
     if k:
         lines.append(f"thickened to {k['limit_mm']:g} mm where thinner (walls and strands, by the chord at each "
-                     "vertex): " + (f"volume +{_pct(k['volume_added'])}, genus {k['genus_before']} -> {k['genus_after']}"
+                     "vertex): " + ((f"volume +{_pct(k['volume_added'])}"
+                                     + (f", genus {k['genus_before']} -> {k['genus_after']}"
+                                        if k.get("genus_before") is not None else ""))
                                     if k["thickened"] else "nothing was thinner"))
     hl = s.get("hollow")
     if hl and hl["cavities"]:
