@@ -118,6 +118,17 @@ def _simplify(args, budget, max_error_mm) -> bool:
     return not args.no_simplify and (budget is None or max_error_mm is not None)
 
 
+def _unbrickable(scene, dense: bool) -> str | None:
+    """Why the bricked job cannot mesh this scene (its own rule, meshjob.refuse_unbrickable),
+    or None."""
+    from ..distributed.meshjob import BrickError, refuse_unbrickable
+    try:
+        refuse_unbrickable(scene, None, dense=dense)
+    except BrickError as e:
+        return str(e)
+    return None
+
+
 def mesh_budget_message(b: dict) -> str:
     """The line reporting a --tolerance budget, from its figures: the split, then the measured
     max distance to the converged surface both ways, "met" exactly when it is <= the tolerance."""
@@ -221,12 +232,8 @@ def run_mesh(args) -> int:
     est = estimate_memory_gb(n, args.dense)
     bricked = (args.brick is not None or args.workers is not None or args.scheduler is not None
                or args.cache is not None)
-    why = None   # why a bricked job cannot run, before any work
-    if args.dense:
-        why = "--dense samples the whole grid in one process"
-    elif scene.print.min_thickness_mm > 0 and scene.mesh.keep == "largest":
-        from ..distributed.meshjob import THICKEN_WHY
-        why = f"--min-thickness-mm with mesh.keep \"largest\" cannot be bricked: {THICKEN_WHY}"
+    # why a bricked job cannot run, before any work (asked only where bricks may run)
+    why = _unbrickable(scene, args.dense) if bricked or est > args.max_memory_gb else None
     if bricked and why:
         raise UsageError(f"--brick / --workers / --scheduler / --cache mesh in bricks, but {why}")
     if args.brick is not None and args.brick < 8:
