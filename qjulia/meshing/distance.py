@@ -649,7 +649,6 @@ def exact_within(points: np.ndarray, bound: np.ndarray, v: np.ndarray, f: np.nda
     largest bound overlaps (the nearest triangle of a point lies within its bound, so its
     grown box holds the point). Cost ~ triangles + the points near them; for the few points
     whose bound is not good enough. Numpy twin: :func:`distance_to_surface_np`."""
-    from ..fractal.packets import _run
     pts = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
     ub = np.asarray(bound, np.float64).reshape(-1)
     if pts.shape[0] == 0:

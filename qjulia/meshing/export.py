@@ -169,7 +169,7 @@ def _rows(fmt: str, a: np.ndarray):
 
 def _obj(out, v, f, colors=None, material=None) -> None:
     out.write(b"# qjulia, millimetres\n")
-    for piece in _rows("v %.6f %.6f %.6f\n", np.asarray(v, np.float64)):
+    for piece in _rows("v %.6f %.6f %.6f\n", v):   # a chunk at a time (float32 rows print as float64)
         out.write(piece)
     for a in range(0, f.shape[0], _CHUNK):
         for piece in _rows("f %d %d %d\n", np.asarray(f[a:a + _CHUNK], np.int64) + 1):
