@@ -717,9 +717,15 @@ def collapse_distances(v: np.ndarray, f: np.ndarray, vs: np.ndarray, fs: np.ndar
         mark[again] = True
         ft = f[np.flatnonzero(mark[f].any(axis=1))]      # the raw faces around them
         owner = np.concatenate([ft[mark[ft[:, k]], k] for k in range(3)])
-        rows = vmap[np.concatenate([ft[mark[ft[:, k]]] for k in range(3)])]
-        d2, _ = candidate_distances(v[owner], rows, st, it, vs, fs)
-        np.minimum.at(d, owner, d2)
+        grp = vmap[np.concatenate([ft[mark[ft[:, k]]] for k in range(3)])].ravel()
+        owner = np.repeat(owner, 3)
+        # each (vertex, group) once, and not the group the first pass scanned
+        new = grp != vmap[owner]
+        key = np.unique(owner[new] * vs.shape[0] + grp[new])
+        if key.size:
+            owner, grp = np.divmod(key, vs.shape[0])
+            d2, _ = candidate_distances(v[owner], grp[:, None], st, it, vs, fs)
+            np.minimum.at(d, owner, d2)
     _make_exact(d, v, exact_above, vs, fs)
     return d
 
