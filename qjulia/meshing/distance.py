@@ -409,10 +409,7 @@ class TriangleGrid:
         _, vperm, self.f = _cell_order(pairs, self.f.shape[0], self.v.shape[0], self.f)
         self.v = self.v[vperm]
         del vperm
-        ncell = int(np.count_nonzero(np.diff(pairs >> 32))) + 1
-        size = 1 << max(4, int(2 * ncell - 1).bit_length())
-        self.mask = np.int64(size - 1)
-        self.items, self.keys, self.start, self.stop = _hash_cells(pairs, self.mask)
+        self.mask, self.items, self.keys, self.start, self.stop, ncell = _cell_table(pairs)
         self.sph = np.empty((self.f.shape[0], 4), np.float32)
         _spheres(self.v, self.f, self.sph)
         self.pairs = int(total)
@@ -642,6 +639,15 @@ def _scan(tk, ntasks, v, f, reach, plo, c, pn, pkeys, pmask, pstart, pstop, pite
                             best[tk, p] = d2
 
 
+def _cell_table(pairs: np.ndarray):
+    """The open-addressing table of sorted pairs (cell << 32 | item, int64): (mask, items,
+    keys, start, stop) as :func:`_hash_cells` gives them, in a table of the next power of two
+    over twice the occupied cells (at least 16 slots), and the number of occupied cells."""
+    ncell = int(np.count_nonzero(np.diff(pairs >> 32))) + 1
+    mask = np.int64((1 << max(4, int(2 * ncell - 1).bit_length())) - 1)
+    return (mask, *_hash_cells(pairs, mask), ncell)
+
+
 def exact_within(points: np.ndarray, bound: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Exact distance (P,) float64 from each point (P, 3) to the surface (v, f), given a
     finite upper bound (P,) of each (:func:`candidate_distances`): one pass over the
@@ -675,15 +681,14 @@ def _exact_within(pts, ub, v, f):
     reach = float(ub.max()) * (1.0 + 1e-9) + 1e-300
     plo = pts.min(axis=0)
     ext = float((pts.max(axis=0) - plo).max())
-    e = v[f[::max(1, f.shape[0] // 4096), 1]] - v[f[::max(1, f.shape[0] // 4096), 0]]
+    fe = f[::max(1, f.shape[0] // 4096)]
+    e = v[fe[:, 1]] - v[fe[:, 0]]
     c = max(reach, 2.0 * float(np.sqrt((e * e).sum(axis=1)).mean()), ext / (MAX_CELLS - 1), 1e-300)
     pn = np.minimum(np.floor((pts.max(axis=0) - plo) / c).astype(np.int64) + 1, MAX_CELLS)
     ci = np.minimum(np.floor((pts - plo) / c).astype(np.int64), pn - 1)
     pairs = (((ci[:, 0] * pn[1] + ci[:, 1]) * pn[2] + ci[:, 2]) << 32) | np.arange(pts.shape[0], dtype=np.int64)
     pairs.sort()
-    ncell = int(np.count_nonzero(np.diff(pairs >> 32))) + 1
-    mask = np.int64((1 << max(4, int(2 * ncell - 1).bit_length())) - 1)
-    items, keys, start, stop = _hash_cells(pairs, mask)
+    mask, items, keys, start, stop, _ = _cell_table(pairs)
     ntasks = max(1, min(BOUND_TASKS, f.shape[0] // 4096, (1 << 23) // pts.shape[0]))   # best: at most 64 MB
     best = np.repeat((ub * ub)[None], ntasks, axis=0)
     _run(_scan, ntasks, ntasks, v, f, reach, plo, c, pn, keys, mask, start, stop, items, pts, best)
