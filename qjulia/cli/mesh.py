@@ -1,6 +1,8 @@
 """``qjulia mesh``: argparse and the run function; the work is in :mod:`qjulia.meshing.pipeline`."""
 from __future__ import annotations
 
+import sys
+
 from .common import (SIMPLIFIERS, UsageError, add_engine_args, add_material, add_quiet, add_scene_args, engine_for,
                      load_scene, parse_size, progress_for, say_auto, scene_default)
 
@@ -118,6 +120,26 @@ def _simplify(args, budget, max_error_mm) -> bool:
     return not args.no_simplify and (budget is None or max_error_mm is not None)
 
 
+def _in_bricks(args, scene, bricked: bool) -> bool:
+    """Whether the job at scene's resolution meshes in bricks: asked for (bricked), or its
+    one-process estimate is over --max-memory-gb (said once on stderr; a UsageError in one line
+    when the job cannot be bricked)."""
+    n = scene.mesh.resolution
+    est = estimate_memory_gb(n, args.dense)
+    if bricked or est <= args.max_memory_gb:
+        return bricked
+    why = _unbrickable(scene, args.dense)
+    if why:
+        raise UsageError(f"resolution {n}{' (dense)' if args.dense else ''} needs about {est:.1f} GB, over "
+                         f"the {args.max_memory_gb:g} GB budget, and cannot be bricked ({why}); raise "
+                         "--max-memory-gb to run it anyway")
+    if not args.quiet:
+        print(f"qjulia: resolution {n} needs about {est:.1f} GB in one process, over the "
+              f"{args.max_memory_gb:g} GB budget: meshing in bricks (--brick CELLS sets their edge, "
+              "--workers N runs them in parallel)", file=sys.stderr)
+    return True
+
+
 def _unbrickable(scene, dense: bool) -> str | None:
     """Why the bricked job cannot mesh this scene (its own rule, meshjob.refuse_unbrickable),
     or None."""
@@ -149,7 +171,6 @@ def mesh_budget_message(b: dict) -> str:
 
 def run_mesh(args) -> int:
     import dataclasses
-    import sys
     from ..meshing.export import COLOR_FORMATS, MATERIAL_FORMATS
     from ..meshing.pipeline import mesh, output_paths
     from ..meshing.repair import MeshError
@@ -228,30 +249,19 @@ def run_mesh(args) -> int:
         base_scene = scene
         scene, budget = choose_mesh(scene, args.tolerance, probe=probe_mesh(scene))
         max_error_mm = budget["simplify_tolerance_mm"] or None
-    n = scene.mesh.resolution
-    est = estimate_memory_gb(n, args.dense)
     bricked = (args.brick is not None or args.workers is not None or args.scheduler is not None
                or args.cache is not None)
-    # why a bricked job cannot run, before any work (asked only where bricks may run)
-    why = _unbrickable(scene, args.dense) if bricked or est > args.max_memory_gb else None
-    if bricked and why:
-        raise UsageError(f"--brick / --workers / --scheduler / --cache mesh in bricks, but {why}")
+    if bricked:   # why a bricked job cannot run, before any work
+        why = _unbrickable(scene, args.dense)
+        if why:
+            raise UsageError(f"--brick / --workers / --scheduler / --cache mesh in bricks, but {why}")
     if args.brick is not None and args.brick < 8:
         raise UsageError(f"--brick: must be >= 8 cells, got {args.brick}")
-    if est > args.max_memory_gb and not bricked:
-        if why:
-            raise UsageError(f"resolution {n}{' (dense)' if args.dense else ''} needs about {est:.1f} GB, over "
-                             f"the {args.max_memory_gb:g} GB budget, and cannot be bricked ({why}); raise "
-                             "--max-memory-gb to run it anyway")
-        bricked = True
-        if not args.quiet:
-            print(f"qjulia: resolution {n} needs about {est:.1f} GB in one process, over the "
-                  f"{args.max_memory_gb:g} GB budget: meshing in bricks (--brick CELLS sets their edge, "
-                  "--workers N runs them in parallel)", file=sys.stderr)
+    bricked = _in_bricks(args, scene, bricked)
     with engine_for(args) as engine, progress_for(args, "mesh") as progress:
         def make(scene, max_error_mm):
             try:
-                if bricked:
+                if _in_bricks(args, scene, bricked):   # a finer --tolerance retry may need bricks
                     from ..distributed.meshjob import BrickError, mesh_bricked
                     try:
                         return mesh_bricked(scene, engine=engine, brick=args.brick, target_faces=args.target_faces,

@@ -285,3 +285,27 @@ def test_dust_mesh_reports_its_handles(tmp_path, capsys):
     w = [x for x in side["warnings"] if x.startswith("c is dust")]
     assert len(w) == 1
     assert ("handles" in w[0]) == (genus > 0), (genus, w)
+
+
+def test_in_bricks_follows_the_resolution_a_tolerance_retry_reaches(capsys):
+    """A --tolerance retry meshes a finer grid than the first choice: whether it runs in bricks
+    is decided again at that resolution (one process over --max-memory-gb would not be), and a
+    job that cannot be bricked is refused in one line."""
+    import argparse
+    import dataclasses
+
+    from qjulia.cli.common import UsageError
+    from qjulia.cli.mesh import _in_bricks, estimate_memory_gb
+    from qjulia.scene import Scene
+
+    s = Scene.from_toml(EXAMPLES / "classic.toml")
+    args = argparse.Namespace(dense=False, quiet=False, max_memory_gb=estimate_memory_gb(512, False))
+    coarse = dataclasses.replace(s, mesh=dataclasses.replace(s.mesh, resolution=256))
+    fine = dataclasses.replace(s, mesh=dataclasses.replace(s.mesh, resolution=1024))
+    assert _in_bricks(args, coarse, False) is False
+    assert _in_bricks(args, coarse, True) is True                  # asked for
+    assert capsys.readouterr().err == ""
+    assert _in_bricks(args, fine, False) is True
+    assert "resolution 1024 needs about" in capsys.readouterr().err
+    with pytest.raises(UsageError, match="cannot be bricked"):
+        _in_bricks(argparse.Namespace(**{**vars(args), "dense": True}), fine, False)
