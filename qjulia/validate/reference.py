@@ -147,14 +147,17 @@ def _split_ssaa(n: int) -> tuple[int, int]:
     return m, n // m
 
 
-def _level_scene(scene: Scene, k: int) -> tuple[Scene, int, int]:
-    """(the scene at level k's settings at m times the size, iterations, m)."""
+def _level_scene(scene: Scene, k: int) -> tuple[Scene, int]:
+    """(the scene at level k's settings at m times the size, its julia at the level's
+    iterations (not the measured setting's: every setting of a view shares the view's
+    references), m)."""
     L = ladder_level(k)
     m, n = _split_ssaa(L["ssaa"])
     rs = dataclasses.replace(scene.render, epsilon="pixel", pixel_eps=L["pixel_eps"], ssaa=n,
                              step_scale=L["step_scale"], max_steps=max(scene.render.max_steps, 40000),
                              width=scene.render.width * m, height=scene.render.height * m)
-    return dataclasses.replace(scene, render=rs), L["iterations"], m
+    js = dataclasses.replace(scene.julia, iterations=L["iterations"])
+    return dataclasses.replace(scene, render=rs, julia=js), m
 
 
 def _down(img: np.ndarray, m: int, gamma: float) -> np.ndarray:
@@ -168,12 +171,10 @@ def _down(img: np.ndarray, m: int, gamma: float) -> np.ndarray:
 
 
 def _key(scene: Scene, k: int, tiles) -> str:
-    """The cache key of level k of a scene over tiles: the level's scene with the iterations
-    it renders at (not the measured setting's, which the level overrides: every setting of a
-    view shares the view's references)."""
-    s, it, _ = _level_scene(scene, k)
-    s = dataclasses.replace(s, julia=dataclasses.replace(s.julia, iterations=it))
-    blob = json.dumps({"scene": s.to_dict(), "iterations": it, "tiles": tiles, "version": __version__,
+    """The cache key of level k of a scene over tiles: the level's scene (its julia at the
+    iterations the level renders at)."""
+    s, _ = _level_scene(scene, k)
+    blob = json.dumps({"scene": s.to_dict(), "iterations": s.julia.iterations, "tiles": tiles, "version": __version__,
                        "format": 1}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:32]
 
@@ -205,7 +206,8 @@ def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path |
                 return ref
             except (OSError, ValueError, KeyError):
                 pass
-    s, it, m = _level_scene(scene, k)
+    s, m = _level_scene(scene, k)
+    it = s.julia.iterations
     gamma = s.render.gamma if s.render.mode == "shaded" else 1.0
     n = ladder_level(k)["ssaa"]
     t0 = time.perf_counter()
@@ -215,7 +217,7 @@ def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path |
     mask = np.zeros((H, W), bool)
     ev = 0
     if m > 1:   # shade as the image at its own size would: its stats at the same per-sample threshold
-        s1 = dataclasses.replace(scene, render=dataclasses.replace(
+        s1 = dataclasses.replace(s, render=dataclasses.replace(
             s.render, width=W, height=H, ssaa=RENDER_MAX_SSAA, pixel_eps=s.render.pixel_eps * RENDER_MAX_SSAA / n))
         st = image_stats(s1, iterations=it, backend=backend)
     windows = tiles if tiles is not None or m == 1 else [(0, H, 0, W)]
