@@ -115,15 +115,19 @@ def _crossed(best, j, a, b, v, ins0, julia, iterations, found) -> None:
 
 
 def vertex_distances(v: np.ndarray, normals: np.ndarray, julia: Julia, iterations: int, *, reach: float,
-                     step: float, surface: np.ndarray | None = None, refine_above: float | None = None,
-                     directions: int = 48, found: list | None = None) -> np.ndarray:
+                     step: float, surface: np.ndarray | None = None, refine_above=None,
+                     directions: int = 48, fine_voxel: float | None = None, found: list | None = None,
+                     counts: dict | None = None) -> np.ndarray:
     """(V,) upper bounds (scene units) of each vertex's distance to the boundary (module docs):
     along +-normals (V, 3) in steps up to reach, bisected (and along the six axis directions
     where that found none within reach / 2); and to the nearest of the boundary points
-    surface (K, 3) when given; inf where none finds one. refine_above (scene units): the
-    vertices whose bound is over it are searched again along directions directions of a
-    sphere (:func:`_refine`), which tightens the bound in crevices where the normal misses
-    the nearest boundary. found: a list that gets the (M, 3) boundary points the walks met."""
+    surface (K, 3) when given; inf where none finds one. refine_above (scene units; or a
+    function of the (V,) float64 bounds so far giving it): the vertices whose bound is over
+    it are searched again along directions directions of a sphere (:func:`_refine`), which
+    tightens the bound in crevices where the normal misses the nearest boundary; then, with
+    fine_voxel (scene units) given, the worst of them finer (:func:`_refine_worst`). found: a
+    list that gets the (M, 3) boundary points the walks met. counts: a dict that gets
+    "refined" and "refined_fine", how many vertices each search took."""
     v = np.asarray(v, np.float64)
     n = np.asarray(normals, np.float64)
     n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
@@ -166,7 +170,13 @@ def vertex_distances(v: np.ndarray, normals: np.ndarray, julia: Julia, iteration
         dd, _ = cKDTree(surface).query(v)
         best = np.minimum(best, dd)
     if refine_above is not None:
-        best = _refine(v, ins0, best, julia, iterations, step, refine_above, directions, found)
+        above = float(refine_above(best) if callable(refine_above) else refine_above)
+        best, n_ref = _refine(v, ins0, best, julia, iterations, step, above, directions, found)
+        n_fine = 0
+        if fine_voxel is not None:
+            best, n_fine = _refine_worst(v, ins0, best, julia, iterations, fine_voxel, above, found)
+        if counts is not None:
+            counts.update(refined=n_ref, refined_fine=n_fine)
     return best
 
 
@@ -183,7 +193,8 @@ def _refine(v, ins0, best, julia, iterations, step, above, k, found=None, chunk=
     each, k directions of a Fibonacci sphere walked in steps of step up to its current bound,
     the first crossing of each bisected (each is a point of the boundary, so the nearest is
     still an upper bound; for a locally flat boundary at distance d the best of 48 directions
-    lies within 0.3 rad of its normal, a bound within 5 % of d)."""
+    lies within 0.3 rad of its normal, a bound within 5 % of d). Returns (the (V,) bounds,
+    how many vertices were searched); todo: those vertices instead of the ones over above."""
     best = best.copy()
     u = sphere_directions(int(k))
     todo = np.flatnonzero(best > above) if todo is None else np.asarray(todo)
@@ -207,7 +218,7 @@ def _refine(v, ins0, best, julia, iterations, step, above, k, found=None, chunk=
             if cross.any():
                 _crossed(best, vi[cross], prev[cross], cur[cross], v, ins0, julia, iterations, found)
             vi, di, prev = vi[~cross], di[~cross], cur[~cross]
-    return best
+    return best, int(todo.size)
 
 
 #: surface_errors searches again, along many directions, the vertices whose bound is over this
@@ -232,7 +243,7 @@ def _refine_worst(v, ins0, best, julia, iterations, voxel, above, found):
         top = best[done].max() if done.any() else -np.inf
         if pick.size == 0 or best[pick[0]] <= top:
             break
-        best = _refine(v, ins0, best, julia, iterations, voxel / 16, above, FINE_DIRECTIONS, found, todo=pick)
+        best, _ = _refine(v, ins0, best, julia, iterations, voxel / 16, above, FINE_DIRECTIONS, found, todo=pick)
         done[pick] = True
     return best, int(done.sum())
 
@@ -262,13 +273,10 @@ def surface_errors(res, julia: Julia, *, rays: int = 20000, seed: int = 0, reach
         np.add.at(vn, f[:, k], fn)
     reach = 4 * voxel if reach_mm is None else max(4 * voxel, reach_mm / mm)
     found = [pts]
-    d_ms = vertex_distances(v, vn, julia, it, reach=reach, step=voxel / 4, surface=pts, found=found)
-    above = REFINE_SHARE * (float(d_ms.max()) if tolerance_mm is None else tolerance_mm / mm)
-    n_ref = int((d_ms > above).sum())
-    ins0 = inside(v, julia, it)
-    d_ms = _refine(v, ins0, d_ms, julia, it, voxel / 4, above, directions, found)
-    d_ms, n_fine = _refine_worst(v, ins0, d_ms, julia, it, voxel, above, found)
-    d_ms = d_ms * mm
+    above = (lambda b: REFINE_SHARE * float(b.max())) if tolerance_mm is None else REFINE_SHARE * tolerance_mm / mm
+    counts: dict = {}
+    d_ms = vertex_distances(v, vn, julia, it, reach=reach, step=voxel / 4, surface=pts, refine_above=above,
+                            directions=directions, fine_voxel=voxel, found=found, counts=counts) * mm
     # every boundary point met is a sample of the surface: the rays' and the vertex walks'
     pts = np.concatenate(found)
     d_sm = TriangleGrid(v, f).distances(pts) * mm if len(pts) else np.zeros(0)
@@ -276,7 +284,7 @@ def surface_errors(res, julia: Julia, *, rays: int = 20000, seed: int = 0, reach
            "surface_to_mesh_max_mm": float(d_sm.max()) if d_sm.size else math.nan,
            "surface_to_mesh_p99_mm": float(np.percentile(d_sm, 99)) if d_sm.size else math.nan,
            "mesh_to_surface_max_mm": float(d_ms.max()), "mesh_to_surface_p99_mm": float(np.percentile(d_ms, 99)),
-           "iterations": it, "reach_mm": reach * mm, "refined": n_ref, "refined_fine": n_fine,
+           "iterations": it, "reach_mm": reach * mm, "refined": counts["refined"], "refined_fine": counts["refined_fine"],
            "surface": f"the set's boundary at {it} iterations (escape test)"}
     out["max_mm"] = max(out["surface_to_mesh_max_mm"], out["mesh_to_surface_max_mm"])
     return out
