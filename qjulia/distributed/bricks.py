@@ -144,15 +144,21 @@ class BrickSpec:
         return lo, np.minimum(lo + self.per, self.ns)
 
     def flat(self, index) -> int:
+        """Flat brick index of the brick at index (3,) ints (the inverse of :meth:`index`)."""
         b = self.bricks_per_axis
         i, j, k = (int(x) for x in index)
         return (i * b + j) * b + k
+
+    def index(self, flat: int) -> tuple[int, int, int]:
+        """Brick index (i, j, k) ints of the flat brick index flat (the inverse of :meth:`flat`)."""
+        b, flat = self.bricks_per_axis, int(flat)
+        return flat // (b * b), (flat // b) % b, flat % b
 
 
 def bricks_of(spec: BrickSpec, keys: np.ndarray) -> np.ndarray:
     """Flat brick index (K,) int64 of each sub-block key (K,) int64."""
     ns, per, b = spec.ns, spec.per, spec.bricks_per_axis
-    c = np.stack([keys // (ns * ns), (keys // ns) % ns, keys % ns], axis=1) // per
+    c = _keys_to_subs(spec, keys) // per
     return (c[:, 0] * b + c[:, 1]) * b + c[:, 2]
 
 

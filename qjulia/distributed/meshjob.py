@@ -28,7 +28,7 @@ from ..meshing.pipeline import MeshJob, MeshResult, Solid, mesh, no_surface
 from ..meshing.sampling import line_spacing
 from ..scene import Scene
 from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seam_pass,
-                     seed_task, stitch, thick_task, thin_task)
+                     seed_task, stitch, thick_task, thin_task, _keys_to_subs)
 from .cache import TaskCache, digest, pack_arrays
 from .engine import Engine, InProcess
 
@@ -139,13 +139,12 @@ def target_tolerance(engine: Engine, spec: BrickSpec, pending: dict, target: int
     cum = np.cumsum([pending[k].size for k in flats], dtype=np.float64)
     at = (np.arange(FACE_TARGET_SAMPLE) + 0.5) / FACE_TARGET_SAMPLE * cum[-1]   # equal shares of the seeds
     pick = sorted({flats[int(i)] for i in np.searchsorted(cum, at)})
-    nbr = spec.bricks_per_axis
     probes = [p * voxel_mm for p in FACE_TARGET_PROBE]
     tasks, which = [], []
     for t in probes:
         sp = BrickSpec(**{**spec.__dict__, "tolerance_mm": t, "skip_above": 1.0, "seam_band": False})
         for flat in pick:
-            tasks.append((sp, (flat // (nbr * nbr), (flat // nbr) % nbr, flat % nbr), pending[flat]))
+            tasks.append((sp, spec.index(flat), pending[flat]))
             which.append(t)
     faces = dict.fromkeys(probes, 0.0)
     for i, r in engine.run(brick_task, tasks, names=["target"] * len(tasks)):
@@ -276,7 +275,7 @@ def thicken_bricks(job: MeshJob, spec: BrickSpec, survey: list, run_tasks) -> tu
     act = {flat: np.unique(np.concatenate(ks)) for flat, ks in by_brick.items()}
     act = {flat: ks for flat, ks in act.items() if ks.size}
     allk = np.unique(np.concatenate(list(act.values()))) if act else np.zeros(0, np.int64)
-    subs = np.stack([allk // (ns * ns), (allk // ns) % ns, allk % ns], axis=1)
+    subs = _keys_to_subs(spec, allk)
     info = {"limit_mm": pr.min_thickness_mm, "thickened": False, "core_points": 0, "per_brick": True}
     if not allk.size:
         info.update(_radius=None, _volume_before=0.0)
@@ -285,7 +284,7 @@ def thicken_bricks(job: MeshJob, spec: BrickSpec, survey: list, run_tasks) -> tu
     ext_hi = float(((subs.max(axis=0) - subs.min(axis=0) + 1) * sb).max()) * h
     upto = thicken_limit(pr.min_thickness_mm, pr.size_mm, pr.size_mm / ext_hi)
     hs = int(math.ceil(thin_halo(upto, h) / (sb * h)))
-    idx_of = {flat: (flat // (nbr * nbr), (flat // nbr) % nbr, flat % nbr) for flat in act}
+    idx_of = {flat: spec.index(flat) for flat in act}
     nb = -(-hs // spec.per)       # the bricks a halo reaches into, each way
     names, tasks = [], []
     for flat in sorted(act):
@@ -295,7 +294,7 @@ def thicken_bricks(job: MeshJob, spec: BrickSpec, survey: list, run_tasks) -> tu
         cand = [act[f] for f in ((i * nbr + j) * nbr + k for i in range(i0[0], i1[0] + 1)
                                  for j in range(i0[1], i1[1] + 1) for k in range(i0[2], i1[2] + 1)) if f in act]
         ck = np.unique(np.concatenate(cand))
-        cs = np.stack([ck // (ns * ns), (ck // ns) % ns, ck % ns], axis=1)
+        cs = _keys_to_subs(spec, ck)
         ks = ck[np.all((cs >= np.maximum(lo - hs, 0)) & (cs < np.minimum(hi + hs, ns)), axis=1)]
         names.append(f"thin-{flat:07d}-{digest({'keys': ks, 'upto': upto})[:16]}.npz")
         tasks.append((spec, idx_of[flat], ks, upto, {"keep": ms.keep, "min_faces": ms.min_component_faces,
@@ -322,7 +321,7 @@ def thicken_bricks(job: MeshJob, spec: BrickSpec, survey: list, run_tasks) -> tu
         todo |= {int(x) for x in np.unique(bricks_of(spec, (near[:, 0] * ns + near[:, 1]) * ns + near[:, 2]))}
     names, tasks = [], []
     for flat in sorted(todo):
-        idx = (flat // (nbr * nbr), (flat // nbr) % nbr, flat % nbr)
+        idx = spec.index(flat)
         lo, hi = spec.box(idx)
         blo = grid.lo + lo * sb * h - (reach + 3 * h)
         bhi = grid.lo + hi * sb * h + (reach + 3 * h)
@@ -443,7 +442,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     while pending:
         names, tasks, flats = [], [], []
         for flat, ks in sorted(pending.items()):
-            idx = (flat // (nbr * nbr), (flat // nbr) % nbr, flat % nbr)
+            idx = spec.index(flat)
             names.append(f"{'survey' if thick else 'brick'}-{flat:07d}-{digest(ks)[:16]}.npz")
             tasks.append((round_spec, idx, ks))
             flats.append(flat)
