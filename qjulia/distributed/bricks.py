@@ -321,6 +321,32 @@ def _mesh_brick(spec: BrickSpec, lo: np.ndarray, hi: np.ndarray, origins: np.nda
     return res
 
 
+def probe_task(spec: BrickSpec, index: tuple, seeds: np.ndarray, tolerances: tuple) -> list[dict]:
+    """The face-target probe of one brick (:func:`qjulia.distributed.meshjob.target_tolerance`):
+    the brick task's flood and meshing once (spec with no tolerance and no seam band), then
+    its simplification (:func:`simplify_piece`, only the boundary planes locked) at each of
+    tolerances (mm). Returns one dict per tolerance with the brick task's vertices (V, 3)
+    float64 scene units, faces (F, 3) int32, locked (L,) int32 and piece_area2 (C,) float64
+    at that tolerance (what :func:`brick_task` with spec.tolerance_mm set to it returns)."""
+    raw = brick_task(BrickSpec(**{**spec.__dict__, "tolerance_mm": None, "seam_band": False}), index, seeds)
+    v, f, k = raw["vertices"], raw["faces"], spec.k_mm
+    on_rim = np.zeros(v.shape[0], bool)
+    on_rim[raw["locked"]] = True
+    out = []
+    for t in tolerances:
+        r = {"vertices": v, "faces": f, "locked": raw["locked"], "piece_area2": raw["piece_area2"]}
+        if f.shape[0] >= MIN_SIMPLIFY_FACES:
+            vs_mm, fs, src, info = simplify_piece(v * k, f, t, locked=on_rim)
+            if info["simplified"]:
+                vs = vs_mm / k
+                keep = on_rim[src]
+                vs[keep] = v[src[keep]]          # locked: the raw positions, bit for bit
+                r.update(vertices=vs, faces=np.ascontiguousarray(fs, np.int32),
+                         locked=np.flatnonzero(keep).astype(np.int32))
+        out.append(r)
+    return out
+
+
 def _keys_to_subs(spec: BrickSpec, keys: np.ndarray) -> np.ndarray:
     """Sub-block indices (K, 3) int64 of sub-block keys (K,) int64."""
     ns = spec.ns

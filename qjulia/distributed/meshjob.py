@@ -28,7 +28,7 @@ from ..meshing.pipeline import MeshJob, MeshResult, Solid, mesh, no_surface
 from ..meshing.sampling import line_spacing
 from ..scene import Scene
 from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seam_pass,
-                     seed_task, stitch, thick_task, thin_task, _keys_to_subs)
+                     probe_task, seed_task, stitch, thick_task, thin_task, _keys_to_subs)
 from .cache import TaskCache, digest, pack_arrays
 from .engine import Engine, InProcess
 
@@ -131,7 +131,7 @@ def _probe_faces(r: dict) -> float:
 def target_tolerance(engine: Engine, spec: BrickSpec, pending: dict, target: int, voxel_mm: float, *,
                      progress=None) -> tuple[float, dict]:
     """The tolerance (mm) at which a bricked job is predicted to have `target` faces (see
-    FACE_TARGET_SAMPLE): brick tasks on the sample bricks (their first-round seeds, pending:
+    FACE_TARGET_SAMPLE): a probe task (bricks.probe_task) on each sample brick (its first-round seeds, pending:
     {flat brick index: seeds}) at both probe tolerances (progress: a phase advanced per probe
     brick, or None). Returns (tolerance mm, record: target,
     tolerance_mm, sample bricks, probe tolerances and their faces, the seed scale)."""
@@ -140,15 +140,12 @@ def target_tolerance(engine: Engine, spec: BrickSpec, pending: dict, target: int
     at = (np.arange(FACE_TARGET_SAMPLE) + 0.5) / FACE_TARGET_SAMPLE * cum[-1]   # equal shares of the seeds
     pick = sorted({flats[int(i)] for i in np.searchsorted(cum, at)})
     probes = [p * voxel_mm for p in FACE_TARGET_PROBE]
-    tasks, which = [], []
-    for t in probes:
-        sp = BrickSpec(**{**spec.__dict__, "tolerance_mm": t, "skip_above": 1.0, "seam_band": False})
-        for flat in pick:
-            tasks.append((sp, spec.index(flat), pending[flat]))
-            which.append(t)
+    # one flood and meshing per sample brick, simplified at both probe tolerances
+    tasks = [(spec, spec.index(flat), pending[flat], tuple(probes)) for flat in pick]
     faces = dict.fromkeys(probes, 0.0)
-    for i, r in engine.run(brick_task, tasks, names=["target"] * len(tasks)):
-        faces[which[i]] += _probe_faces(r)
+    for _, rs in engine.run(probe_task, tasks, names=["target"] * len(tasks)):
+        for t, r in zip(probes, rs):
+            faces[t] += _probe_faces(r)
         if progress is not None:
             progress.advance()
     scale = sum(int(k.size) for k in pending.values()) / max(1, sum(int(pending[f].size) for f in pick))
@@ -423,7 +420,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     nbr = spec.bricks_per_axis
     face_target = None
     if target > 0 and pending:
-        tph = rep.phase("target", total=2 * min(FACE_TARGET_SAMPLE, len(pending)), unit="brick")
+        tph = rep.phase("target", total=min(FACE_TARGET_SAMPLE, len(pending)), unit="brick")
         tol_mm, face_target = target_tolerance(engine, spec, pending, target, grid.h * k_mm, progress=tph)
         spec = BrickSpec(**{**spec.__dict__, "tolerance_mm": tol_mm})
         key["target_tolerance_mm"] = tol_mm
