@@ -364,8 +364,9 @@ def thin_task(spec: BrickSpec, index: tuple, keys: np.ndarray, upto: float, *, k
     around the core points that can touch the brick's samples. The field is evaluated there
     (:func:`qjulia.meshing.pipeline.field_on_subs`, a function of the global sample index),
     marched and welded; the closed pieces that the one-process clean drops before thickening
-    are dropped (bodies under min_faces faces with keep "all", cavities unless voids: a
-    piece crossing the halo's edge is kept, as a body that reaches that far is); the wall
+    are dropped (repair.select_components: bodies under min_faces faces with keep "all", the
+    cavities inside them, every cavity unless voids; no keep-largest fallback: a piece
+    crossing the halo's edge is kept, as a body that reaches that far is); the wall
     thickness (:func:`qjulia.meshing.printprep.wall_thickness`) is measured at the vertices
     the brick owns (the lower end of their grid edge in its box: each vertex of the grid is
     owned by one brick). Returns vertices / normals (T, 3) float64 scene units and thickness
@@ -407,8 +408,25 @@ def thin_task(spec: BrickSpec, index: tuple, keys: np.ndarray, upto: float, *, k
             open_piece = np.zeros(npc, bool)
             open_piece[piece[openv[f].any(axis=1)]] = True
             counts = np.bincount(piece, minlength=npc)
-            drop = ~open_piece & (((pvol >= 0) & (keep == "all") & (counts < min_faces)) | ((pvol < 0) & (not voids)))
-            kf = ~drop[piece]
+            # the closed pieces go through clean's rule (repair.select_components: a cavity
+            # inside a dropped body goes with it); the open ones, crossing the halo's edge, stay.
+            # Its "largest" and its fallback (the largest body when none has min_faces) are
+            # choices over the whole job that a halo cannot make: every closed body stays with
+            # "largest", and one more body of min_faces faces (the rest of the job) keeps the
+            # fallback from firing
+            cid = np.flatnonzero(~open_piece)
+            first = np.full(npc, f.shape[0])
+            np.minimum.at(first, piece, np.arange(f.shape[0]))     # each piece's first face
+
+            def enclosed(cav, dropped):
+                return repair.winding_numbers(v[f[first[cid[cav]], 0]], v, f[np.isin(piece, cid[dropped])]) > 0.5
+
+            good, _ = repair.select_components(np.r_[counts[cid], min_faces], np.r_[pvol[cid], 0.0],
+                                               keep="all", min_faces=min_faces if keep == "all" else 0,
+                                               voids=voids, enclosed=enclosed)
+            kept = open_piece.copy()
+            kept[cid[good[good < cid.size]]] = True
+            kf = kept[piece]
             f = f[kf]
             vol6 = vol6[kf]
             cell = np.floor(vi).astype(np.int64)
