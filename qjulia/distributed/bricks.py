@@ -209,8 +209,7 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
     sf, out = flood_subblocks(grid, spec.params, spec.level, np.asarray(seeds, np.int64), bs=spec.bs,
                               box=(lo, hi), backend=spec.backend)
     vkeys = _subblock_keys(spec, sf.origins, sf.active)
-    ns = spec.ns
-    vs = np.stack([vkeys // (ns * ns), (vkeys // ns) % ns, vkeys % ns], axis=1)
+    vs = _keys_to_subs(spec, vkeys)
     rim = np.any((vs == lo) | (vs == hi - 1), axis=1)
     res = {"outgoing": out, "visited": np.sort(vkeys[rim]), "de_evals": np.int64(sf.stats["de_evals"]),
            "seeds": np.int64(np.asarray(seeds).size),
