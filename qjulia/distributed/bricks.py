@@ -144,15 +144,21 @@ class BrickSpec:
         return lo, np.minimum(lo + self.per, self.ns)
 
     def flat(self, index) -> int:
+        """Flat brick index of the brick at index (3,) ints (the inverse of :meth:`index`)."""
         b = self.bricks_per_axis
         i, j, k = (int(x) for x in index)
         return (i * b + j) * b + k
+
+    def index(self, flat: int) -> tuple[int, int, int]:
+        """Brick index (i, j, k) ints of the flat brick index flat (the inverse of :meth:`flat`)."""
+        b, flat = self.bricks_per_axis, int(flat)
+        return flat // (b * b), (flat // b) % b, flat % b
 
 
 def bricks_of(spec: BrickSpec, keys: np.ndarray) -> np.ndarray:
     """Flat brick index (K,) int64 of each sub-block key (K,) int64."""
     ns, per, b = spec.ns, spec.per, spec.bricks_per_axis
-    c = np.stack([keys // (ns * ns), (keys // ns) % ns, keys % ns], axis=1) // per
+    c = _keys_to_subs(spec, keys) // per
     return (c[:, 0] * b + c[:, 1]) * b + c[:, 2]
 
 
@@ -203,8 +209,7 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
     sf, out = flood_subblocks(grid, spec.params, spec.level, np.asarray(seeds, np.int64), bs=spec.bs,
                               box=(lo, hi), backend=spec.backend)
     vkeys = _subblock_keys(spec, sf.origins, sf.active)
-    ns = spec.ns
-    vs = np.stack([vkeys // (ns * ns), (vkeys // ns) % ns, vkeys % ns], axis=1)
+    vs = _keys_to_subs(spec, vkeys)
     rim = np.any((vs == lo) | (vs == hi - 1), axis=1)
     res = {"outgoing": out, "visited": np.sort(vkeys[rim]), "de_evals": np.int64(sf.stats["de_evals"]),
            "seeds": np.int64(np.asarray(seeds).size),
@@ -315,6 +320,32 @@ def _mesh_brick(spec: BrickSpec, lo: np.ndarray, hi: np.ndarray, origins: np.nda
     return res
 
 
+def probe_task(spec: BrickSpec, index: tuple, seeds: np.ndarray, tolerances: tuple) -> list[dict]:
+    """The face-target probe of one brick (:func:`qjulia.distributed.meshjob.target_tolerance`):
+    the brick task's flood and meshing once (spec with no tolerance and no seam band), then
+    its simplification (:func:`simplify_piece`, only the boundary planes locked) at each of
+    tolerances (mm). Returns one dict per tolerance with the brick task's vertices (V, 3)
+    float64 scene units, faces (F, 3) int32, locked (L,) int32 and piece_area2 (C,) float64
+    at that tolerance (what :func:`brick_task` with spec.tolerance_mm set to it returns)."""
+    raw = brick_task(BrickSpec(**{**spec.__dict__, "tolerance_mm": None, "seam_band": False}), index, seeds)
+    v, f, k = raw["vertices"], raw["faces"], spec.k_mm
+    on_rim = np.zeros(v.shape[0], bool)
+    on_rim[raw["locked"]] = True
+    out = []
+    for t in tolerances:
+        r = {"vertices": v, "faces": f, "locked": raw["locked"], "piece_area2": raw["piece_area2"]}
+        if f.shape[0] >= MIN_SIMPLIFY_FACES:
+            vs_mm, fs, src, info = simplify_piece(v * k, f, t, locked=on_rim)
+            if info["simplified"]:
+                vs = vs_mm / k
+                keep = on_rim[src]
+                vs[keep] = v[src[keep]]          # locked: the raw positions, bit for bit
+                r.update(vertices=vs, faces=np.ascontiguousarray(fs, np.int32),
+                         locked=np.flatnonzero(keep).astype(np.int32))
+        out.append(r)
+    return out
+
+
 def _keys_to_subs(spec: BrickSpec, keys: np.ndarray) -> np.ndarray:
     """Sub-block indices (K, 3) int64 of sub-block keys (K,) int64."""
     ns = spec.ns
@@ -332,8 +363,9 @@ def thin_task(spec: BrickSpec, index: tuple, keys: np.ndarray, upto: float, *, k
     around the core points that can touch the brick's samples. The field is evaluated there
     (:func:`qjulia.meshing.pipeline.field_on_subs`, a function of the global sample index),
     marched and welded; the closed pieces that the one-process clean drops before thickening
-    are dropped (bodies under min_faces faces with keep "all", cavities unless voids: a
-    piece crossing the halo's edge is kept, as a body that reaches that far is); the wall
+    are dropped (repair.select_components: bodies under min_faces faces with keep "all", the
+    cavities inside them, every cavity unless voids; no keep-largest fallback: a piece
+    crossing the halo's edge is kept, as a body that reaches that far is); the wall
     thickness (:func:`qjulia.meshing.printprep.wall_thickness`) is measured at the vertices
     the brick owns (the lower end of their grid edge in its box: each vertex of the grid is
     owned by one brick). Returns vertices / normals (T, 3) float64 scene units and thickness
@@ -375,8 +407,25 @@ def thin_task(spec: BrickSpec, index: tuple, keys: np.ndarray, upto: float, *, k
             open_piece = np.zeros(npc, bool)
             open_piece[piece[openv[f].any(axis=1)]] = True
             counts = np.bincount(piece, minlength=npc)
-            drop = ~open_piece & (((pvol >= 0) & (keep == "all") & (counts < min_faces)) | ((pvol < 0) & (not voids)))
-            kf = ~drop[piece]
+            # the closed pieces go through clean's rule (repair.select_components: a cavity
+            # inside a dropped body goes with it); the open ones, crossing the halo's edge, stay.
+            # Its "largest" and its fallback (the largest body when none has min_faces) are
+            # choices over the whole job that a halo cannot make: every closed body stays with
+            # "largest", and one more body of min_faces faces (the rest of the job) keeps the
+            # fallback from firing
+            cid = np.flatnonzero(~open_piece)
+            first = np.full(npc, f.shape[0])
+            np.minimum.at(first, piece, np.arange(f.shape[0]))     # each piece's first face
+
+            def enclosed(cav, dropped):
+                return repair.winding_numbers(v[f[first[cid[cav]], 0]], v, f[np.isin(piece, cid[dropped])]) > 0.5
+
+            good, _ = repair.select_components(np.r_[counts[cid], min_faces], np.r_[pvol[cid], 0.0],
+                                               keep="all", min_faces=min_faces if keep == "all" else 0,
+                                               voids=voids, enclosed=enclosed)
+            kept = open_piece.copy()
+            kept[cid[good[good < cid.size]]] = True
+            kf = kept[piece]
             f = f[kf]
             vol6 = vol6[kf]
             cell = np.floor(vi).astype(np.int64)
