@@ -147,6 +147,7 @@ def _interrupted(written) -> str:
 def main(argv=None) -> int:
     from ..io.files import InputError, InterruptedAfterCommit, OutputError
     from ..io.interrupt import catch_sigint, check
+    owns = argv is None
     if argv is None:  # the qjulia command owns its process: 512-bit vectors where the CPU has them,
         from ..fractal.numba_start import skip_optional_dependencies   # numba without scipy.linalg, cffi
         from ..fractal.simd import prefer_512_bit
@@ -154,7 +155,7 @@ def main(argv=None) -> int:
         skip_optional_dependencies()
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     # SIGINT recorded, and raised only where Python can carry it (qjulia.io.interrupt)
-    with _log_to_stderr() as held, catch_sigint() as sigint:
+    with _log_to_stderr() as held, catch_sigint(process=owns) as sigint:
         try:
             args = build_parser(argv[0] if argv else None).parse_args(argv)
             rc = int(args.run(args))

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 import time
 from contextlib import contextmanager
@@ -75,6 +76,7 @@ class SigintState:
         self._pipe: tuple[int, int] | None = None
         self._thread: threading.Thread | None = None
         self._main = threading.main_thread().ident
+        self._hook = sys.unraisablehook
 
     def handler(self, signum, frame) -> None:
         """The SIGINT handler (see the module docs). It takes no lock (it may run inside any
@@ -89,6 +91,14 @@ class SigintState:
             return
         self._deferred = False
         raise KeyboardInterrupt
+
+    def unraisable(self, u) -> None:
+        """``sys.unraisablehook`` while inside: after a SIGINT, an exception in a finaliser is
+        dropped (an object the interrupt left half-built — llvmlite's ``OutputString`` when the
+        signal lands inside numba's compiler — fails in its ``__del__``, and the command is
+        stopping anyway); before it, the previous hook reports it as usual."""
+        if not self.interrupted:
+            self._hook(u)
 
     def _poke(self) -> None:
         try:
@@ -134,9 +144,10 @@ def _drain() -> None:
 
 
 @contextmanager
-def catch_sigint() -> Iterator[SigintState]:
+def catch_sigint(*, process: bool = False) -> Iterator[SigintState]:
     """Handle SIGINT as the module docs say while inside (main thread only); yields the
-    command's :class:`SigintState`. Where SIGINT has another handler than Python's default
+    command's :class:`SigintState`. process: the caller owns the process and ends it on leaving
+    (the qjulia command), so after a SIGINT finaliser errors stay silent until the exit too. Where SIGINT has another handler than Python's default
     (ignored, as in a job started in the background, or an application's own), it is left
     alone and the state never records anything."""
     global _current
@@ -148,6 +159,8 @@ def catch_sigint() -> Iterator[SigintState]:
     prev = _current
     st._start()
     _current = st
+    st._hook = sys.unraisablehook
+    sys.unraisablehook = st.unraisable
     old = signal.signal(signal.SIGINT, st.handler)
     try:
         yield st
@@ -155,6 +168,8 @@ def catch_sigint() -> Iterator[SigintState]:
         st._stop()
         _drain()
         signal.signal(signal.SIGINT, old)
+        if sys.unraisablehook == st.unraisable and not (process and st.interrupted):
+            sys.unraisablehook = st._hook
         _current = prev
 
 
