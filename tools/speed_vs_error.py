@@ -81,7 +81,7 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
     candidates), the probe, and the ladder's levels with the step between successive ones."""
     from qjulia.validate.reference import measure
     memo, rows, levels = {}, [], {}
-    B.render_probe(s)   # warm (compiles the crop sizes' kernels once)
+    B.render_probe(s)   # warm (compiles the lattice size's kernels once)
     probe = min((B.render_probe(s) for _ in range(repeats)), key=lambda p: p["seconds"])
     for cand in B.RENDER_CANDIDATES:
         sc = B.apply_render(s, cand)
@@ -473,8 +473,11 @@ def write_report(results: dict, out: Path, args) -> str:
                          f"{x['seconds']:.3f} | {x['de_evals']:,} | {x['psnr_db']:.2f} | {x['psnr_low_db']:.1f}–"
                          f"{x['psnr_high_db']:.1f} | {x['reference_level']} | {_f(x['ssim'], '.4f')} | {x['iou']:.4f} | "
                          f"{x['depth_mean_px']:.3f} |")
-            L += ["", f"Probe: {v['probe']['pixels']} pixels in 5 crops, {v['probe']['seconds']:.3f} s, "
-                  f"{v['probe']['de_evals']:,} DE evaluations; features eps_mse {v['probe']['eps_mse']:.1f}, "
+            pr = v["probe"]
+            where = (f"a lattice of the image's rays, {pr['stride']} pixels apart" if "stride" in pr else "5 crops")
+            bar = f" ± {pr['eps_mse_half_width_95']:.1f} (95 %)" if "eps_mse_half_width_95" in pr else ""
+            L += ["", f"Probe: {pr['pixels']} pixels ({where}), {pr['seconds']:.3f} s, "
+                  f"{pr['de_evals']:,} DE evaluations; features eps_mse {pr['eps_mse']:.1f}{bar}, "
                   f"grad_mse {v['probe']['grad_mse']:.1f}.", "",
                   "| target PSNR | first choice | final setting | tries | predicted | measured | met | s | "
                   "cheapest meeting it | × DE evals |", "|---|---|---|---|---|---|---|---|---|---|"]

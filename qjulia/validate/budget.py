@@ -3,9 +3,11 @@
 Render budget (``qjulia render --target-psnr DB`` or ``--quality NAME``): the PSNR in dB of
 the displayed 8-bit image against the converged reference (:mod:`qjulia.validate.accuracy`).
 The candidates are combinations of supersampling, hit threshold (pixel_eps) and iterations
-(:data:`RENDER_CANDIDATES`). A probe (:func:`render_probe`) renders five small crops at the
-final pixel scale with two plain settings and measures two features: how much the shading
-moves between them (eps_mse) and the image's high-frequency content (grad_mse). The cost
+(:data:`RENDER_CANDIDATES`). A probe (:func:`render_probe`) renders a lattice of the
+image's rays (every s-th in each direction, about PROBE_PIXELS of them, at the image's pixel
+scale) with two plain settings and measures two features: how much the shading moves
+between them (eps_mse, with its sampling error bar) and the lattice's high-frequency content
+(grad_mse). The cost
 model (``budget_model.json``, written by ``tools/speed_vs_error.py`` from the report's
 measured sweeps) holds, per candidate, non-negative coefficients fitted so that coef .
 features predicts the candidate's MSE against a certified reference, a calibration factor
@@ -70,14 +72,16 @@ RENDER_CANDIDATES = ((1, 0.5, 12),) + tuple((n, e, it) for n in (1, 2, 3, 4)
                                            for e in (0.5, 0.25, 0.125, 0.0625, 0.03125)
                                            for it in RENDER_CANDIDATE_ITERATIONS)
 
-#: the probe's two settings (ssaa, pixel_eps, iterations), rendered on CROPS crops of
-#: 1 / CROP_DIV of the image side, at the centre and around it
+#: the probe's two settings (ssaa, pixel_eps, iterations), rendered on a lattice of the
+#: image's rays (:func:`probe_stride`)
 PROBE_SETTINGS = ((1, 0.5, 12), (1, 0.0625, 24))
-CROP_DIV = 10
-CROP_MIN = 24
-#: the four outer crops' centres, in image sides from the centre (inside the set's silhouette
-#: for a framed view)
-CROP_RING = 0.15
+#: the probe renders every s-th ray of the image in each direction (s odd, the largest that
+#: keeps at least PROBE_PIXELS rays): a uniform sample of the whole image at its pixel scale,
+#: so that its cost is a small, size-independent share of a render (about PROBE_PIXELS rays
+#: at two settings) and its figure an unbiased sample of the image-wide one
+PROBE_PIXELS = 1024
+#: the probe's error bar comes from the spread of its BLOCK x BLOCK blocks of lattice rays
+PROBE_BLOCK = 4
 
 
 class BudgetError(ValueError):
@@ -101,62 +105,80 @@ def apply_render(scene: Scene, cand) -> Scene:
                                julia=dataclasses.replace(scene.julia, iterations=int(it)))
 
 
-def _crop_cameras(scene: Scene) -> list[PinholeCamera]:
-    """Small crops of the final image at its pixel scale: the camera turned to look at the
-    crop's centre, the field of view narrowed to the crop (same focal length in pixels)."""
+def probe_stride(width: int, height: int, pixels: int = PROBE_PIXELS) -> int:
+    """The probe's lattice stride: the largest odd s >= 1 with (width // s) * (height // s)
+    at least pixels (1 when the image itself holds fewer)."""
+    s = 1
+    while (width // (s + 2)) * (height // (s + 2)) >= pixels:
+        s += 2
+    return s
+
+
+def _lattice_scene(scene: Scene, s: int) -> Scene:
+    """The scene's every s-th ray in each direction, as an image of (width // s) x (height //
+    s) pixels at s times the pixel angle (the same eye, direction and focal length over s, so
+    that its rays are the image's at a pitch of s pixels about the centre), the hit threshold
+    pixel_eps / s so that it is the image's per ray; the candidates' pixel_eps are scaled by
+    :func:`_lattice_candidate`."""
+    if s == 1:
+        return scene
     rs = scene.render
     full = PinholeCamera.from_spec(scene.camera, rs.width, rs.height)
-    w = max(CROP_MIN, rs.width // CROP_DIV)
-    h = max(CROP_MIN, rs.height // CROP_DIV)
-    fov = math.degrees(2.0 * math.atan(0.5 * h / full.focal_px))
-    cams = []
-    for fx, fy in ((0.0, 0.0),) + tuple((sx * CROP_RING, sy * CROP_RING) for sx in (-1, 1) for sy in (-1, 1)):
-        x, y = fx * rs.width / full.focal_px, -fy * rs.height / full.focal_px
-        d = full.forward + x * full.right + y * full.up
-        target = full.position + d / np.linalg.norm(d)
-        cams.append(PinholeCamera.look_at(full.position, target, full.up, fov, w, h))
-    return cams
+    w, h = rs.width // s, rs.height // s
+    fov = math.degrees(2.0 * math.atan(0.5 * h * s / full.focal_px))
+    spec = dataclasses.replace(scene.camera, position=tuple(float(x) for x in full.position),
+                               look_at=tuple(float(x) for x in full.position + full.forward),
+                               up=tuple(float(x) for x in full.up), fov=fov, zoom=1.0, distance=1.0)
+    return dataclasses.replace(scene, camera=spec, render=dataclasses.replace(rs, width=w, height=h))
 
 
-def _crop_scene(scene: Scene, cam: PinholeCamera) -> Scene:
-    spec = dataclasses.replace(scene.camera, position=tuple(float(x) for x in cam.position),
-                               look_at=tuple(float(x) for x in cam.position + cam.forward), up=tuple(float(x) for x in cam.up),
-                               fov=cam.fov, zoom=1.0, distance=1.0)
-    return dataclasses.replace(scene, camera=spec,
-                               render=dataclasses.replace(scene.render, width=cam.width, height=cam.height))
+def _lattice_candidate(cand, s: int) -> tuple:
+    n, e, it = cand
+    return (n, e / s, it)
+
+
+def _half_width(d2: np.ndarray, block: int = PROBE_BLOCK) -> float:
+    """The 95 % half-width of the mean of d2 (h, w) as an estimate of its population mean:
+    1.96 x the standard error of the means of its block x block blocks."""
+    h, w = (d2.shape[0] // block) * block, (d2.shape[1] // block) * block
+    if h == 0 or w == 0:
+        return float(d2.mean())
+    per = d2[:h, :w].reshape(h // block, block, w // block, block).mean(axis=(1, 3)).ravel()
+    return float(1.96 * per.std(ddof=1) / math.sqrt(per.size)) if per.size > 1 else float(per.mean())
 
 
 def render_probe(scene: Scene) -> dict:
-    """The scene's probe features over small crops at the final pixel scale (scene: camera
-    distance resolved): eps_mse, the mean squared difference (8-bit units^2) between the two
-    PROBE_SETTINGS renders (how much the hit threshold and iterations move the shading), and
-    grad_mse, the mean squared difference between neighbouring pixels of the finer one (the
-    image's high-frequency content, which sets the aliasing error). Returns {"eps_mse",
-    "grad_mse", "seconds", "de_evals", "pixels"}."""
+    """The scene's probe features from a lattice of the image's rays (every
+    :func:`probe_stride`-th in each direction, at the image's per-ray hit threshold):
+    eps_mse, the mean squared difference (8-bit units^2) between the two PROBE_SETTINGS
+    renders (how much the hit threshold and iterations move the shading; an unbiased sample of
+    the whole image's), its 95 % half-width eps_mse_half_width_95 (the spread of blocks of
+    PROBE_BLOCK x PROBE_BLOCK rays), and grad_mse, the mean squared difference between
+    neighbouring lattice rays of the finer one. scene: camera distance resolved. Returns
+    {"eps_mse", "eps_mse_half_width_95", "grad_mse", "stride", "seconds", "de_evals", "pixels"}."""
     from .accuracy import display8
     t0 = time.perf_counter()
-    sq, gq, gn, px, ev = 0.0, 0.0, 0, 0, 0
+    rs = scene.render
+    st = probe_stride(rs.width, rs.height)
+    lat = _lattice_scene(scene, st)
     quiet = logging.getLogger("qjulia.rendering.pipeline")
     level = quiet.level
-    quiet.setLevel(logging.ERROR)   # a crop that misses the set is no news to the user
+    quiet.setLevel(logging.ERROR)   # a lattice that misses the set is no news to the user
+    ims, ev = [], 0
     try:
-        for cam in _crop_cameras(scene):
-            s = _crop_scene(scene, cam)
-            ims = []
-            for cand in PROBE_SETTINGS:
-                r = render(apply_render(s, cand))
-                ev += int(r.stats["de_evals"])
-                ims.append(display8(r.image)[..., :3].astype(np.float64))
-            sq += float(((ims[0] - ims[1]) ** 2).sum())
-            px += ims[0].size
-            fine = ims[1]
-            dx, dy = np.diff(fine, axis=1), np.diff(fine, axis=0)
-            gq += float((dx ** 2).sum() + (dy ** 2).sum())
-            gn += dx.size + dy.size
+        for cand in PROBE_SETTINGS:
+            r = render(apply_render(lat, _lattice_candidate(cand, st)))
+            ev += int(r.stats["de_evals"])
+            ims.append(display8(r.image)[..., :3].astype(np.float64))
     finally:
         quiet.setLevel(level)
-    return {"eps_mse": sq / max(px, 1), "grad_mse": gq / max(gn, 1), "seconds": time.perf_counter() - t0,
-            "de_evals": ev, "pixels": px // 3}
+    d2 = ((ims[0] - ims[1]) ** 2).mean(axis=-1)
+    fine = ims[1]
+    dx, dy = np.diff(fine, axis=1), np.diff(fine, axis=0)
+    gn = dx.size + dy.size
+    return {"eps_mse": float(d2.mean()), "eps_mse_half_width_95": _half_width(d2),
+            "grad_mse": float((dx ** 2).sum() + (dy ** 2).sum()) / max(gn, 1), "stride": st,
+            "seconds": time.perf_counter() - t0, "de_evals": ev, "pixels": int(d2.size)}
 
 
 def features(probe: dict) -> np.ndarray:

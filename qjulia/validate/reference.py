@@ -147,17 +147,28 @@ def _split_ssaa(n: int) -> tuple[int, int]:
     return m, n // m
 
 
+def _setting_scene(scene: Scene, setting: tuple) -> tuple[Scene, int]:
+    """(the scene at setting (ssaa, pixel_eps, step_scale, iterations) at m times the size
+    with ssaa / m samples per pixel (the same sample grid), m) — m = 1 up to RENDER_MAX_SSAA."""
+    n, e, k, it = setting
+    m, s = _split_ssaa(int(n))
+    rs = dataclasses.replace(scene.render, epsilon="pixel", pixel_eps=float(e), ssaa=s, step_scale=float(k),
+                             max_steps=max(scene.render.max_steps, 40000),
+                             width=scene.render.width * m, height=scene.render.height * m)
+    js = dataclasses.replace(scene.julia, iterations=int(it))
+    return dataclasses.replace(scene, render=rs, julia=js), m
+
+
+def _level_setting(k: int) -> tuple:
+    L = ladder_level(k)
+    return (L["ssaa"], L["pixel_eps"], L["step_scale"], L["iterations"])
+
+
 def _level_scene(scene: Scene, k: int) -> tuple[Scene, int]:
     """(the scene at level k's settings at m times the size, its julia at the level's
     iterations (not the measured setting's: every setting of a view shares the view's
     references), m)."""
-    L = ladder_level(k)
-    m, n = _split_ssaa(L["ssaa"])
-    rs = dataclasses.replace(scene.render, epsilon="pixel", pixel_eps=L["pixel_eps"], ssaa=n,
-                             step_scale=L["step_scale"], max_steps=max(scene.render.max_steps, 40000),
-                             width=scene.render.width * m, height=scene.render.height * m)
-    js = dataclasses.replace(scene.julia, iterations=L["iterations"])
-    return dataclasses.replace(scene, render=rs, julia=js), m
+    return _setting_scene(scene, _level_setting(k))
 
 
 def _down(img: np.ndarray, m: int, gamma: float) -> np.ndarray:
@@ -168,6 +179,56 @@ def _down(img: np.ndarray, m: int, gamma: float) -> np.ndarray:
     lin = np.asarray(img, np.float64) ** gamma
     H, W = lin.shape[0] // m, lin.shape[1] // m
     return lin.reshape(H, m, W, m, -1).mean(axis=(1, 3)) ** (1.0 / gamma)
+
+
+def render_setting(scene: Scene, setting: tuple, *, tiles=None, backend: str = "numba", progress=None):
+    """Render a framed scene at setting (ssaa, pixel_eps, step_scale, iterations), any ssaa:
+    past RENDER_MAX_SSAA at m times the size with ssaa / m (the same sample grid), shaded with
+    the statistics of the image at its own size at the same per-sample hit threshold, the
+    linear colour averaged over each m x m block (:func:`_down`), always in windows of the
+    image (the tiles; the whole image when tiles is None) so that memory stays that of ssaa
+    RENDER_MAX_SSAA. Returns (image (H, W, 3) float64 display values, NaN outside the tiles;
+    hit (H, W) bool; t (H, W) float64 per pixel, inf where missed or outside; mask (H, W) bool,
+    the pixels rendered; DE evaluations)."""
+    from ..rendering.pipeline import image_stats, render
+    H, W = scene.render.height, scene.render.width
+    s, m = _setting_scene(scene, setting)
+    it = s.julia.iterations
+    gamma = s.render.gamma if s.render.mode == "shaded" else 1.0
+    n = int(setting[0])
+    image = np.full((H, W, 3), np.nan)
+    hit = np.zeros((H, W), bool)
+    t = np.full((H, W), np.inf)
+    mask = np.zeros((H, W), bool)
+    ev = 0
+    if m > 1:   # shade as the image at its own size would: its stats at the same per-sample threshold
+        s1 = dataclasses.replace(s, render=dataclasses.replace(
+            s.render, width=W, height=H, ssaa=RENDER_MAX_SSAA, pixel_eps=s.render.pixel_eps * RENDER_MAX_SSAA / n))
+        st = image_stats(s1, iterations=it, backend=backend)
+    windows = tiles if tiles is not None or m == 1 else _bands(H, W, m)
+    if windows is None:
+        r = render(s, iterations=it, backend=backend, progress=progress)
+        image[:] = r.image[..., :3]
+        hit[:], t[:] = per_pixel_hits(r.hits.hit, r.hits.t, n)
+        mask[:] = True
+        return image, hit, t, mask, int(r.stats["de_evals"])
+    if m == 1:
+        st = image_stats(s, iterations=it, backend=backend)
+    for (r0, r1, c0, c1) in windows:
+        r = render(s, iterations=it, backend=backend, window=(r0 * m, r1 * m, c0 * m, c1 * m), stats=st,
+                   progress=progress)
+        image[r0:r1, c0:c1] = _down(r.image[..., :3], m, gamma)
+        hit[r0:r1, c0:c1], t[r0:r1, c0:c1] = per_pixel_hits(r.hits.hit, r.hits.t, n)
+        mask[r0:r1, c0:c1] = True
+        ev += int(r.stats["de_evals"])
+    return image, hit, t, mask, ev
+
+
+def _bands(H: int, W: int, m: int) -> list:
+    """Row bands of the image whose renders at m times the size hold about as many samples as
+    the whole image at RENDER_MAX_SSAA (memory bounded past the renderer's ssaa)."""
+    rows = max(1, H // (m * m))
+    return [(r, min(r + rows, H), 0, W) for r in range(0, H, rows)]
 
 
 def _key(scene: Scene, k: int, tiles) -> str:
@@ -187,9 +248,6 @@ def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path |
     memory between calls (keyed as the cache)."""
     if scene.camera.distance == "auto":
         raise ValueError("a reference needs the framed scene (camera.distance a number)")
-    from ..rendering.pipeline import image_stats, render
-    rs0 = scene.render
-    H, W = rs0.height, rs0.width
     path = None
     key = _key(scene, k, tiles) if memo is not None else None
     if key is not None and key in memo:
@@ -206,38 +264,10 @@ def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path |
                 return ref
             except (OSError, ValueError, KeyError):
                 pass
-    s, m = _level_scene(scene, k)
-    it = s.julia.iterations
-    gamma = s.render.gamma if s.render.mode == "shaded" else 1.0
-    n = ladder_level(k)["ssaa"]
-    t0 = time.perf_counter()
-    image = np.full((H, W, 3), np.nan)
-    hit = np.zeros((H, W), bool)
-    t = np.full((H, W), np.inf)
-    mask = np.zeros((H, W), bool)
-    ev = 0
-    if m > 1:   # shade as the image at its own size would: its stats at the same per-sample threshold
-        s1 = dataclasses.replace(s, render=dataclasses.replace(
-            s.render, width=W, height=H, ssaa=RENDER_MAX_SSAA, pixel_eps=s.render.pixel_eps * RENDER_MAX_SSAA / n))
-        st = image_stats(s1, iterations=it, backend=backend)
-    windows = tiles if tiles is not None or m == 1 else [(0, H, 0, W)]
-    if windows is None:
-        r = render(s, iterations=it, backend=backend, progress=progress)
-        image[:] = _down(r.image[..., :3], m, gamma)
-        hit[:], t[:] = per_pixel_hits(r.hits.hit, r.hits.t, n)
-        mask[:] = True
-        ev = int(r.stats["de_evals"])
-    else:
-        if m == 1:
-            st = image_stats(s, iterations=it, backend=backend)
-        for (r0, r1, c0, c1) in windows:
-            r = render(s, iterations=it, backend=backend, window=(r0 * m, r1 * m, c0 * m, c1 * m), stats=st,
-                       progress=progress)
-            image[r0:r1, c0:c1] = _down(r.image[..., :3], m, gamma)
-            hit[r0:r1, c0:c1], t[r0:r1, c0:c1] = per_pixel_hits(r.hits.hit, r.hits.t, n)
-            mask[r0:r1, c0:c1] = True
-            ev += int(r.stats["de_evals"])
     L = ladder_level(k)
+    t0 = time.perf_counter()
+    image, hit, t, mask, ev = render_setting(scene, _level_setting(k), tiles=tiles, backend=backend,
+                                             progress=progress)
     ref = Reference(k, image, hit, t, mask, L, time.perf_counter() - t0, ev, tiles)
     if key is not None:
         memo[key] = ref

@@ -106,6 +106,44 @@ def test_render_budget_cost_rises_with_the_target():
     assert costs[0] <= costs[1] <= costs[2] and costs[0] < costs[2]
 
 
+def test_probe_stride_is_odd_and_keeps_enough_rays():
+    for w, h in ((40, 40), (96, 96), (256, 256), (1920, 1080), (97, 31)):
+        st = B.probe_stride(w, h)
+        assert st % 2 == 1 and (st == 1 or (w // st) * (h // st) >= B.PROBE_PIXELS)
+        assert (w // (st + 2)) * (h // (st + 2)) < B.PROBE_PIXELS     # the largest such stride
+    assert B.probe_stride(40, 40) == 1 and B.probe_stride(96, 96) == 3
+
+
+def test_probe_lattice_rays_are_the_image_rays_at_its_threshold():
+    """The probe's lattice image traces every s-th ray of the image (the same directions as the
+    image's pixels s apart about the centre) at the image's per-ray hit threshold."""
+    from qjulia.march.camera import PinholeCamera
+    s = small(HELD_ASIDE, 99)
+    st = B.probe_stride(99, 99)
+    assert st == 3
+    lat = B._lattice_scene(s, st)
+    full = PinholeCamera.from_spec(s.camera, 99, 99)
+    cam = PinholeCamera.from_spec(lat.camera, lat.render.width, lat.render.height)
+    assert (cam.width, cam.height) == (33, 33)
+    idx = np.arange(33) * st + st // 2
+    np.testing.assert_allclose(cam.rays(1), full.rays(1, rows=idx, cols=idx), atol=1e-12)
+    e = B._lattice_candidate((1, 0.5, 12), st)[1]
+    assert e * cam.pixel_angle == pytest.approx(0.5 * full.pixel_angle, rel=1e-12)
+
+
+def test_probe_is_a_cheap_unbiased_sample_of_the_image():
+    """eps_mse of the lattice is within its stated 95 % bar of the whole image's figure (the MSE
+    between the two probe settings over every pixel), at a fraction of a render's cost."""
+    s = small(HELD_ASIDE, 99)
+    p = B.render_probe(s)
+    ims = [A.display8(render(B.apply_render(s, c)).image)[..., :3].astype(np.float64) for c in B.PROBE_SETTINGS]
+    whole = float(((ims[0] - ims[1]) ** 2).mean())
+    assert p["stride"] == 3 and p["pixels"] == 33 * 33 and whole > 0
+    assert abs(p["eps_mse"] - whole) <= p["eps_mse_half_width_95"] < whole, (p, whole)
+    full_cost = render(B.apply_render(s, B.PROBE_SETTINGS[0])).stats["de_evals"]
+    assert p["de_evals"] < 0.5 * full_cost
+
+
 def test_budget_refuses_nonsense():
     s = small(HELD_ASIDE, 32)
     for bad in (0.0, -3.0, math.nan, math.inf):
