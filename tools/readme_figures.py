@@ -100,7 +100,9 @@ def speed_vs_error(data: dict) -> str:
             f"measured max is {span([b['max_mm'] / b['tolerance_mm'] for b in mt], '{:.2f}')} of the tolerance, at "
             f"resolution {span([b['resolution'] for b in mt])}.")
     lines.append(f"* Swept by `python tools/speed_vs_error.py {scenes} --out docs --renders-only --render-size {size} "
-                 f"--repeats 1` and `--mesh-tolerance`.")
+                 f"--repeats 1` and `--mesh-tolerance`"
+                 + ("; the budgets checked again with `--rebudget` (a try at a swept setting takes the sweep's "
+                    "measurement of that render)." if data.get("budgets_rechecked") else "."))
     return "\n".join(lines)
 
 

@@ -147,16 +147,39 @@ def budget_targets(rows, ceiling: float = float("inf")) -> list:
     return [float(np.floor(2 * (lo + f * (hi - lo))) / 2) for f in (0.25, 0.55, 0.85)]
 
 
-def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Path) -> list:
+def _swept_measurements(view: dict, s: Scene):
+    """A function of a setting (ssaa, pixel_eps, step_scale, iterations) giving the sweep's
+    Measurement of that very render (a swept candidate at the view's own step: the same render
+    against the same certified references), None for any other setting."""
+    from qjulia.validate.reference import Measurement, level_of
+    rows = {tuple(r["candidate"]): r for r in view["rows"]}
+    step = float(s.render.step_scale)
+
+    def get(setting):
+        n, e, k, it = setting
+        r = rows.get((int(n), float(e), int(it)))
+        if r is None or float(k) != step:
+            return None
+        return Measurement(psnr_db=r["psnr_db"], psnr_low_db=r["psnr_low_db"], psnr_high_db=r["psnr_high_db"],
+                           delta_db=float("nan"), ratio=float("nan"), ssim=r["ssim"], iou=r["iou"],
+                           depth_mean_px=r["depth_mean_px"], certified=r["certified"], why_not=None,
+                           reference_level=r["reference_level"], setting_level=level_of(n, e, k, it))
+    return get
+
+
+def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Path, reuse: bool = False) -> list:
     """For each budget: what `--target-psnr` does (:func:`qjulia.validate.budget.meet_render`,
     with a model that may not have seen this scene: the probe's choice, then finer settings
     while the measured figure falls short), its measured figure and its whole cost (the probe
     and every setting rendered, in DE evaluations), against the cheapest swept candidate whose
-    measured figure meets the budget (an exhaustive search over the sweep)."""
+    measured figure meets the budget (an exhaustive search over the sweep). reuse: a try at a
+    swept setting takes the sweep's measurement of that same render (:func:`_swept_measurements`;
+    --rebudget), every other try is measured."""
     out = []
+    swept = _swept_measurements(view, s) if reuse else None
     for target in budget_targets(view["rows"], view["steps"][-1]["psnr_db"] - 10.0):
         t0 = time.perf_counter()
-        _, info = B.meet_render(s, target, model={"render": model}, cache_dir=cache / "references")
+        _, info = B.meet_render(s, target, model={"render": model}, cache_dir=cache / "references", measured=swept)
         sec = time.perf_counter() - t0
         meets = [r for r in view["rows"] if r["psnr_db"] >= target]
         cheapest = min(meets, key=lambda r: r["de_evals"]) if meets else None
@@ -428,7 +451,10 @@ def write_report(results: dict, out: Path, args) -> str:
          "**Render budgets** run what `--target-psnr` runs (`budget.meet_render`: the probe's choice from a cost "
          "model fitted with the scene left out, rendered and measured, then finer settings while the measured "
          "figure falls short); the cost is the probe plus every setting rendered, in DE evaluations, against the "
-         "cheapest swept setting whose measured figure meets the budget (an exhaustive search over the sweep). "
+         "cheapest swept setting whose measured figure meets the budget (an exhaustive search over the sweep)"
+         + ("; the budgets were checked again with `--rebudget` after a change to the probe: a try at a swept "
+            "setting takes the sweep's measurement of that same render (the same DE evaluations, the same "
+            "references), any other try is measured. " if results.get("budgets_rechecked") else ". ") +
          "**Mesh error** (the sweep) is the exact point-to-surface distance in mm at the print size between the mesh "
          "and the finest reference mesh, both ways; **mesh tolerance budgets** (`mesh --tolerance`) are measured "
          "against the set's boundary (`qjulia.validate.surface`).", "",
@@ -542,7 +568,8 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default=str(B.MODEL_PATH), help="where to write the fitted cost model")
     ap.add_argument("--rebudget", action="store_true",
                     help="do not sweep again: refit the models from OUT/speed_vs_error.json, choose and check the "
-                         "render budgets again and rewrite the report")
+                         "render budgets again (a try at a swept setting takes the sweep's measurement of that same "
+                         "render; other tries are measured) and rewrite the report")
     ap.add_argument("--mesh-tolerance", action="store_true",
                     help="only run the mesh tolerance checks (MESH_TOLERANCE_CHECKS_MM) into OUT/speed_vs_error.json "
                          "and rewrite the report")
@@ -618,6 +645,9 @@ def rebudget(a, sweep: bool = False) -> int:
     kept (and the elapsed time, unless the renders were swept again)."""
     out = Path(a.out)
     results = json.loads((out / "speed_vs_error.json").read_text())
+    if not sweep and results.get("render_size", a.render_size) != a.render_size:
+        raise SystemExit(f"--rebudget: the saved sweep is at {results['render_size']}², not --render-size "
+                         f"{a.render_size}")
     views, vscenes = {}, {}
     from qjulia.march.tracer import warm_up
     warm_up()
@@ -635,10 +665,11 @@ def rebudget(a, sweep: bool = False) -> int:
             if sweep:
                 print(f"{name}@{tag}: swept in {time.perf_counter() - t0:.0f}s so far", flush=True)
     results["render_size"] = a.render_size
+    results["budgets_rechecked"] = not sweep   # tries at swept settings took the sweep's measurements
     for key, v in views.items():
         name, tag = key.split("@")
         v["budgets"] = check_render_budgets(name, v, vscenes[key], fit_render_model(views, exclude=name),
-                                           Path(a.cache))
+                                           Path(a.cache), reuse=not sweep)
         plot(v["rows"], "seconds", "psnr_db", out / f"{name}_{tag}_render.png",
              f"{name} ({tag}): render time vs PSNR", "seconds (median, warm)",
              "PSNR against the converged reference, dB", sign=-1.0, logy=False, budgets=v["budgets"],

@@ -373,9 +373,16 @@ def meet_mesh(scene: Scene, tolerance_mm: float, make, *, chosen: tuple | None =
 
 
 #: the escalation's candidates never exceed these: the renderer's largest supersampling and
-#: the finest hit threshold tried (a sample footprint / 256; the DE in float64 resolves far
-#: finer, but the figure has long stopped moving there); iterations past 48 change nothing
-#: (docs/speed_vs_error.md)
+#: the finest hit threshold tried (a pixel footprint / 256); iterations past 48 change nothing
+#: (docs/speed_vs_error.md). What limits a budget there (classic at 256x256, six 32x32 tiles on
+#: the surface): the error of ssaa 8 at 1/256 is interior shading, not the silhouette (edge
+#: pixels, 29 % of them, hold 25-34 % of the squared error); about half of it goes with ssaa 8
+#: -> 16 at the same per-sample threshold, half with a 16x finer threshold at ssaa 8. A finer
+#: threshold alone does not converge: at ssaa 4 each halving (per sample 1/1024 ... 1/32768 of
+#: a pixel) changed the image by 31.7, 32.0, 32.1, 32.1, 32.5 dB (sub-pixel detail of the
+#: fractal surface appears at every scale; the step falls with the samples, 43.8 dB at ssaa
+#: 16); more samples converge slowly (ssaa 8 / 16 against 32 at one per-sample threshold:
+#: 34.5 / 37.1 dB, a sampling MSE falling as about n^-1.14)
 MAX_SSAA = 8
 MIN_PIXEL_EPS = 1.0 / 256
 MAX_CANDIDATE_ITERATIONS = 48
@@ -413,16 +420,18 @@ def _with(scene: Scene, s: tuple) -> Scene:
 
 
 def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, tried: list):
-    """After the first choice s (ssaa, pixel_eps, step, iterations) measured short of the
-    target: the model's predictions shifted by what the measurement showed (every candidate's
-    predicted PSNR moved by measured - predicted of s) and the cheapest candidate dearer than
-    s that then meets the target with RENDER_MARGIN_DB to spare, as a setting at s's step;
-    None when there is none (the ladder's escalation follows)."""
+    """After a try s (ssaa, pixel_eps, step, iterations: a model candidate at the scene's step)
+    measured short of the target: the model's predictions shifted by what that measurement
+    showed (every candidate's predicted PSNR moved by measured - predicted of s) and the
+    cheapest candidate dearer than s and at least as fine in every setting that then meets the
+    target with RENDER_MARGIN_DB to spare, as a setting at s's step; None when there is none
+    (the ladder's escalation follows)."""
     own = preds.get((s[0], s[1], s[3]))
     if own is None:
         return None
     shift = measured_db - own["predicted_psnr_db"]
     ok = [p for p in preds.values() if p["cost"] > own["cost"]
+          and p["candidate"][0] >= s[0] and p["candidate"][1] <= s[1] and p["candidate"][2] >= s[3]
           and p["predicted_psnr_db"] + shift >= target + RENDER_MARGIN_DB
           and (p["candidate"][0], p["candidate"][1], s[2], p["candidate"][2]) not in tried]
     if not ok:
@@ -432,13 +441,13 @@ def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, trie
 
 
 def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, cache_dir=None,
-                backend: str = "numba", progress=None, say=None, max_tries: int = 12):
+                backend: str = "numba", progress=None, say=None, max_tries: int = 12, measured=None):
     """Render the scene (camera distance resolved) so that its PSNR, MEASURED against a
     certified reference (:func:`qjulia.validate.reference.measure`), is at least target_psnr
     (dB). The probe's prediction (:func:`choose_render`) gives the first setting; while the
     measured figure falls short, the model's cheapest candidate that meets the target once its
-    predictions are shifted by the first measurement (:func:`_recalibrated`), then the next
-    finer settings of :func:`_escalation` are rendered and
+    predictions are shifted by the latest measurement (:func:`_recalibrated`, while there is
+    one), then the next finer settings of :func:`_escalation` are rendered and
     measured, until one meets the target, the ladder reaches the renderer's limit (MAX_SSAA
     and MIN_PIXEL_EPS), the figure stalls (two tries under STALL_DB apart) or max_tries.
 
@@ -447,7 +456,9 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     Measurement.as_dict()), the chosen ssaa, pixel_eps, step_scale, iterations, the
     prediction (predicted_psnr_db, met_prediction), tries (each setting with its measured
     figure, bounds and DE evaluations), why_stopped ("met", "limit", "stalled", "tries") and
-    the probe's figures. progress(k) / say: as for measure."""
+    the probe's figures. progress(k) / say: as for measure. measured: None, or a function of
+    a setting (ssaa, pixel_eps, step_scale, iterations) giving the Measurement of that very
+    render made before (the report's sweep, against the same references), or None to measure."""
     from ..rendering.pipeline import render as _render
     from .accuracy import per_pixel_hits
     from .reference import measure
@@ -465,8 +476,10 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
         sc = _with(scene, s)
         res = _render(sc, backend=backend)
         hit, t = per_pixel_hits(res.hits.hit, res.hits.t, sc.render.ssaa)
-        m = measure(res.image[..., :3], hit, t, res.scene, (s[0], s[1], float(res.stats["step_scale"]), s[3]),
-                    cache_dir=cache_dir, backend=backend, progress=progress, say=say, memo=memo)
+        m = None if measured is None else measured(s)
+        if m is None:
+            m = measure(res.image[..., :3], hit, t, res.scene, (s[0], s[1], float(res.stats["step_scale"]), s[3]),
+                        cache_dir=cache_dir, backend=backend, progress=progress, say=say, memo=memo)
         row = {"ssaa": s[0], "pixel_eps": s[1], "step_scale": s[2], "iterations": s[3], "psnr_db": m.psnr_db,
                "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db, "certified": m.certified,
                "de_evals": int(res.stats["de_evals"])}
@@ -485,7 +498,8 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
             break
         if len(tries) >= max_tries:
             break
-        nxt = _recalibrated(preds, s, m.psnr_db, target_psnr, settings) if len(tries) == 1 else None
+        # while the tries are the model's candidates, each miss shifts its predictions again
+        nxt = _recalibrated(preds, s, m.psnr_db, target_psnr, settings) if s[2] == step else None
         if nxt is None:
             nxt = next(esc, None)
             last = settings[-1]

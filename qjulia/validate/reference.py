@@ -56,7 +56,10 @@ __all__ = ["LADDER_SSAA", "MIN_STEP", "MAX_ITERATIONS", "MARGIN_DB", "TILE", "la
 
 #: supersampling per ladder level (grid n x n per pixel); past 16 only the hit threshold
 #: refines (classic at 256x256: a measured figure moved 0.03 dB from ssaa 16 to 32, at 2.2x
-#: the cost)
+#: the cost). Past level 7 successive references share their sample grid, so the certificate
+#: does not see their own sampling error: on classic's surface at 256x256 a ssaa 8 render was
+#: 33.3 dB from ssaa 16 and 34.5 dB from ssaa 32 at one per-sample threshold (sampling MSE
+#: about n^-1.14, errors adding: against a finite ssaa the figure errs low)
 LADDER_SSAA = (1, 2, 3, 4, 6, 8, 12, 16)
 #: the step scale's floor along the ladder (classic at 96x96: 0.25 and 0.125 gave images 52.6 dB
 #: apart; spiral at 64x64 past ssaa 8: 0.17, 0.085 and 0.04 moved a measured figure by 0.01 dB)
