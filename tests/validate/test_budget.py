@@ -250,6 +250,25 @@ def test_meet_render_escalates_until_the_measured_figure_meets_the_target(monkey
     assert again.psnr_db == pytest.approx(b["psnr_db"], abs=1e-9)
 
 
+def test_a_miss_shifts_the_predictions_by_its_own_measurement():
+    """After a try measured short, the model's predictions move by that try's measured -
+    predicted, and the cheapest dearer candidate at least as fine in every setting that then
+    meets the target is next (not one already tried, not a coarser one); None off the model."""
+    def p(c, db, cost):
+        return {"candidate": c, "predicted_psnr_db": db, "cost": cost}
+    preds = {c: p(c, db, cost) for c, db, cost in (((1, 0.5, 24), 30.0, 1.0), ((1, 0.25, 24), 31.0, 1.2),
+                                                     ((1, 0.125, 24), 32.0, 1.4), ((2, 0.5, 24), 33.0, 1.3),
+                                                     ((2, 0.125, 24), 35.0, 5.0), ((3, 0.125, 24), 37.0, 9.0))}
+    s = (1, 0.25, 1.0, 24)
+    # predicted 31, measured 29: every prediction 2 dB lower; 32 needs a prediction of 34
+    assert B._recalibrated(preds, s, 29.0, 32.0, [s]) == (2, 0.125, 1.0, 24)
+    # (2, 0.5) is cheaper and meets it after the shift, but it is coarser in pixel_eps: (1, 0.125) is next
+    assert B._recalibrated(preds, s, 29.0, 29.5, [s]) == (1, 0.125, 1.0, 24)
+    assert B._recalibrated(preds, s, 29.0, 29.5, [s, (1, 0.125, 1.0, 24)]) == (2, 0.125, 1.0, 24)
+    assert B._recalibrated(preds, s, 29.0, 40.0, [s]) is None                 # none predicted to meet it
+    assert B._recalibrated(preds, (4, 0.25, 1.0, 24), 29.0, 32.0, []) is None  # not a model candidate
+
+
 def test_cli_mesh_tolerance_is_measured_against_the_converged_surface(tmp_path):
     """The c = 0 ball (the set at 12 iterations is the ball of radius 16 ** (2 ** -12)):
     `mesh --tolerance` records raw + simplification = T, a measured max both ways, and says
