@@ -46,8 +46,9 @@ def add_render(sub) -> None:
     b.add_argument("--target-psnr", type=float, metavar="DB",
                    help="error budget: choose supersampling, hit threshold, step and iterations so that the image's "
                         "PSNR, measured against a reference shown to converge (see --measure-error), is at least DB: a "
-                        "probe (a sparse lattice of the image's rays) predicts the cheapest setting, which is rendered and measured, then "
-                        "finer ones until one meets DB or the renderer's limit is reached (and said so); overrides the "
+                        "probe (a sparse lattice of the image's rays) predicts the cheapest setting, which is rendered "
+                        "and measured, then finer ones until one meets DB or the renderer's limit is reached (and said "
+                        "so); overrides the "
                         "scene's ssaa, pixel_eps, step_scale and iterations; slow like --measure-error; default: none, "
                         "the scene's settings)")
     b.add_argument("--quality", choices=("draft", "good", "high", "best"),
