@@ -18,6 +18,7 @@ this by itself; ``import qjulia`` changes nothing about numba. This module does 
 """
 from __future__ import annotations
 
+import os
 import sys
 from contextlib import contextmanager
 
@@ -30,9 +31,15 @@ _SKIP = False
 
 
 def skip_optional_dependencies() -> None:
-    """Have numba's CPU target start without OPTIONAL in this process (the qjulia command)."""
+    """Have numba's CPU target start without OPTIONAL in this process (the qjulia command);
+    and, where numba is not imported yet, its internal error messages without colour
+    (``NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING``, unless set: numba builds a message, with a
+    colorama call, for each overload it tries and drops while it types a kernel, thousands
+    per first mesh; none of them is shown). The Dask workers a command starts inherit it."""
     global _SKIP
     _SKIP = True
+    if "numba" not in sys.modules:
+        os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
 
 
 @contextmanager

@@ -75,7 +75,9 @@ def _pt_tri_d2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):  # pragma: no co
     d1 = abx * apx + aby * apy + abz * apz
     d2 = acx * apx + acy * apy + acz * apz
     if d1 <= 0.0 and d2 <= 0.0:
-        qx, qy, qz = ax, ay, az
+        qx = ax
+        qy = ay
+        qz = az
     else:
         bpx = px - bx
         bpy = py - by
@@ -91,25 +93,37 @@ def _pt_tri_d2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):  # pragma: no co
         vb = d5 * d2 - d1 * d6
         va = d3 * d6 - d5 * d4
         if d3 >= 0.0 and d4 <= d3:
-            qx, qy, qz = bx, by, bz
+            qx = bx
+            qy = by
+            qz = bz
         elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
             t = d1 / (d1 - d3) if d1 - d3 > 0.0 else 0.0
-            qx, qy, qz = ax + t * abx, ay + t * aby, az + t * abz
+            qx = ax + t * abx
+            qy = ay + t * aby
+            qz = az + t * abz
         elif d6 >= 0.0 and d5 <= d6:
-            qx, qy, qz = cx, cy, cz
+            qx = cx
+            qy = cy
+            qz = cz
         elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
             t = d2 / (d2 - d6) if d2 - d6 > 0.0 else 0.0
-            qx, qy, qz = ax + t * acx, ay + t * acy, az + t * acz
+            qx = ax + t * acx
+            qy = ay + t * acy
+            qz = az + t * acz
         elif va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
             den = (d4 - d3) + (d5 - d6)
             t = (d4 - d3) / den if den > 0.0 else 0.0
-            qx, qy, qz = bx + t * (cx - bx), by + t * (cy - by), bz + t * (cz - bz)
+            qx = bx + t * (cx - bx)
+            qy = by + t * (cy - by)
+            qz = bz + t * (cz - bz)
         else:
             s = va + vb + vc
             if s > 0.0:
                 v = vb / s
                 w = vc / s
-                qx, qy, qz = ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w
+                qx = ax + abx * v + acx * w
+                qy = ay + aby * v + acy * w
+                qz = az + abz * v + acz * w
             else:   # degenerate (zero area): the nearest of its three edges
                 return min(_seg_d2(px, py, pz, ax, ay, az, bx, by, bz),
                            min(_seg_d2(px, py, pz, bx, by, bz, cx, cy, cz),
@@ -288,7 +302,7 @@ def _spheres(v, f, out):  # pragma: no cover - compiled
             out[t, 3] = np.float64(out[t, 3]) * (1.0 + 1e-6)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz, best):  # pragma: no cover
     """best (squared distance so far) lowered by the triangles of cell (i, j, l): first the
     triangle whose bounding sphere comes nearest, then the others whose sphere can still
@@ -600,14 +614,16 @@ def candidate_distances_np(points, groups, start, items, v, f) -> tuple[np.ndarr
     return out_d, out_t
 
 
-@nb.njit(cache=True, inline="always")
-def _grown_range(v, a, b, c, ax, reach, plo, h, pn):  # pragma: no cover - compiled
-    """The cells (i0, i1) along axis ax that the triangle (a, b, c)'s box grown by reach
-    overlaps, clipped to [0, pn[ax]); i1 < i0 when none."""
-    mn = min(v[a, ax], min(v[b, ax], v[c, ax])) - reach
-    mx = max(v[a, ax], max(v[b, ax], v[c, ax])) + reach
-    i0 = max(int(math.floor((mn - plo[ax]) / h)), 0)
-    i1 = min(int(math.floor((mx - plo[ax]) / h)), pn[ax] - 1)
+@nb.njit(cache=True)
+def _grown_range(ca, cb, cc, reach, plo, h, pn):  # pragma: no cover - compiled
+    """The cells (i0, i1) along one axis that a triangle whose corners have the coordinates
+    ca, cb, cc on it overlaps with its box grown by reach, clipped to [0, pn) (plo: the
+    grid's low end on the axis); i1 < i0 when none. Scalars only, none of them a constant
+    at the call (numba compiles a callee once per literal argument)."""
+    mn = min(ca, min(cb, cc)) - reach
+    mx = max(ca, max(cb, cc)) + reach
+    i0 = max(int(math.floor((mn - plo) / h)), 0)
+    i1 = min(int(math.floor((mx - plo) / h)), pn - 1)
     return i0, i1
 
 
@@ -622,9 +638,9 @@ def _scan(tk, ntasks, v, f, reach, plo, c, pn, pkeys, pmask, pstart, pstop, pite
         a = f[t, 0]
         b = f[t, 1]
         cc = f[t, 2]
-        i0, i1 = _grown_range(v, a, b, cc, 0, reach, plo, c, pn)
-        j0, j1 = _grown_range(v, a, b, cc, 1, reach, plo, c, pn)
-        l0, l1 = _grown_range(v, a, b, cc, 2, reach, plo, c, pn)
+        i0, i1 = _grown_range(v[a, 0], v[b, 0], v[cc, 0], reach, plo[0], c, pn[0])
+        j0, j1 = _grown_range(v[a, 1], v[b, 1], v[cc, 1], reach, plo[1], c, pn[1])
+        l0, l1 = _grown_range(v[a, 2], v[b, 2], v[cc, 2], reach, plo[2], c, pn[2])
         for i in range(i0, i1 + 1):
             for j in range(j0, j1 + 1):
                 for l in range(l0, l1 + 1):
@@ -884,7 +900,7 @@ def _planes(v, f, out):  # pragma: no cover - compiled
         out[t, 3] = (nx * v[a, 0] + ny * v[a, 1] + nz * v[a, 2]) / ln
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _dda_axis(lo, i, h, o, d):  # pragma: no cover - compiled
     """One axis of the 3D-DDA walk of o + s d through cells of size h from lo, starting in cell
     i: (step -1/0/+1, s at the next cell face, s per cell); (0, inf, inf) when d is 0."""

@@ -161,7 +161,7 @@ def _place(q0, q1, q2, q3, q4, q5, q6, q7, q8, q9, mx, my, mz):  # pragma: no co
     return x, y, z, (e if e > 0.0 else 0.0)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _edge_place(Q, vp, i, j):  # pragma: no cover - compiled
     """:func:`_place` for the edge (i, j): its summed quadrics, its midpoint as the fallback;
     (x, y, z, cost)."""
@@ -293,7 +293,7 @@ def boundary_vertices(f: np.ndarray, nv: int) -> np.ndarray:
 # ----------------------------------------------------------------------------
 # the collapse loop
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _set_normal(t, tri, vp, tn):  # pragma: no cover - compiled
     """tn[t] = the unit normal of triangle t ((0, 0, 0) when degenerate)."""
     a = tri[t, 0]
@@ -498,10 +498,15 @@ def _collapse(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos, mi
     mark = np.zeros(nv, np.int64)
     ecache = np.empty(nv)
     rej = np.zeros(5, np.int64)
-    parent = np.arange(nv).astype(np.int32)
+    parent = np.empty(nv, np.int32)   # loops, not np.arange(..).astype (two more compiled functions)
+    for i in range(nv):
+        parent[i] = i
+    order = np.empty(nt, np.int32)
+    for t in range(nt):
+        order[t] = t
     end = _compact_refs(tri, tdead, nv, tstart, tcount, rt, rv)
     _lock_boundary(tri, tstart, tcount, rt, rv, mark, vlock)
-    _update_tris(np.arange(nt).astype(np.int32), 0, nt, tri, Q, vp, vlock, terr, tn, tdirty, 0)
+    _update_tris(order, 0, nt, tri, Q, vp, vlock, terr, tn, tdirty, 0)
     stamp = 2
     live = nt
     collapses = 0
