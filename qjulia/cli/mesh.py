@@ -322,6 +322,15 @@ def run_mesh(args) -> int:
     return 0
 
 
+def _worker_compile(w: dict | None) -> str:
+    """What the job's worker processes compiled (numba, on a cold cache), for the bricks line."""
+    if not w or not w.get("kernels"):
+        return ""
+    n = int(w["kernels"])
+    return (f"; the workers compiled {n} kernel{'s' if n != 1 else ''} in {w['cpu_seconds']:.1f} CPU-s "
+            "(the first run: numba caches them for later runs)")
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:.2f}%"
 
@@ -365,7 +374,8 @@ def summary_lines(out, s: dict) -> list[str]:
         comp = b["computed"]
         lines.append(f"bricks: {b['brick']} cells ({b['bricks_per_axis']}^3 grid), {b['brick_tasks']} brick tasks in "
                      f"{b['rounds']} round{'s' if b['rounds'] != 1 else ''} on {b['engine']}; computed "
-                     f"{comp['brick'] + comp.get('thick', 0)} bricks and {comp['seed']} seed tasks, {b['cached']} from the cache")
+                     f"{comp['brick'] + comp.get('thick', 0)} bricks and {comp['seed']} seed tasks, {b['cached']} from the cache"
+                     + _worker_compile(b.get("worker_compile")))
     k = s.get("thicken")
     if k:
         lines.append(f"thickened to {k['limit_mm']:g} mm where thinner (walls and strands, by the chord at each "

@@ -21,7 +21,7 @@ import secrets
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator, Sequence
 
-__all__ = ["Engine", "InProcess", "DaskEngine", "open_engine", "EngineError", "WORKER_ENV"]
+__all__ = ["Engine", "InProcess", "DaskEngine", "open_engine", "EngineError", "WORKER_ENV", "counting_compiles"]
 
 log = logging.getLogger(__name__)
 
@@ -29,6 +29,18 @@ log = logging.getLogger(__name__)
 #: single-threaded workers use N cores (no oversubscription)
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
               "MKL_NUM_THREADS": "1"}
+
+
+def counting_compiles(fn: Callable, *args) -> tuple[Any, int, float]:
+    """fn(*args) in this process (a worker's), and what numba compiled while it ran: (result,
+    kernels, CPU seconds of their compilation). A worker compiles a kernel only where the
+    on-disk cache (NUMBA_CACHE_DIR, inherited from the command) does not hold it yet; the job
+    adds these up, as its own process's compilations are counted by the reporter."""
+    from ..io.progress import compile_tally
+    tally = compile_tally()
+    k0, c0 = tally.kernels, tally.cpu_seconds
+    res = fn(*args)
+    return res, tally.kernels - k0, tally.cpu_seconds - c0
 
 
 class EngineError(RuntimeError):

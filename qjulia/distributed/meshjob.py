@@ -19,6 +19,7 @@ import logging
 import math
 import resource
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -30,7 +31,7 @@ from ..scene import Scene
 from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seam_pass,
                      probe_task, seed_task, stitch, thick_task, thin_task, _keys_to_subs)
 from .cache import TaskCache, digest, pack_arrays
-from .engine import Engine, InProcess
+from .engine import Engine, InProcess, counting_compiles
 
 __all__ = ["mesh_bricked", "bricked_solid", "Bricks", "refuse_unbrickable", "choose_brick", "brick_memory_gb",
            "BrickError"]
@@ -362,11 +363,20 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     cache = bricks.cache
     tc = cache if isinstance(cache, TaskCache) else TaskCache(cache, "mesh", key)
     computed = {"seed": 0, "brick": 0}
+    # what the workers compiled (kernels, CPU-s; their own processes, not this one's tally),
+    # and whether the first task on the cluster found the on-disk cache cold
+    worker_compile = {"kernels": 0, "cpu_seconds": 0.0}
+    cold: list[bool] = []
+    primed: set = set()
 
     def run_tasks(fn, names, tasks, ph, what):
         """Results by name: from the cache, else computed (and cached as they arrive). In this
         process each task says when it starts (a phase note: a long brick shows before it
-        ends); elsewhere the reporter's heartbeat shows the phase is running."""
+        ends); elsewhere the reporter's heartbeat shows the phase is running. On a cluster
+        each task counts what its worker compiled; the job's first task of each kind runs
+        alone while the numba cache is cold (the first ever task says so), so that one worker
+        compiles the kernels and writes them to the shared on-disk cache and the others load
+        them, instead of every worker compiling them at once."""
         out = {}
         todo = []
         for name, args in zip(names, tasks):
@@ -381,7 +391,25 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
             def call(*args):
                 ph.note(f"{what} {ph.done + 1} of {ph.total} running")
                 return fn(*args)
+            batches = [todo]
+        else:
+            call = partial(counting_compiles, fn)
+            kind = names[0].split("-")[0] if names else ""
+            alone = engine.workers > 1 and len(todo) > 1 and kind not in primed and (not cold or cold[0])
+            batches = [todo[:1], todo[1:]] if alone else [todo]
+            primed.add(kind)
+        for batch in batches:
+            _run_batch(call, batch, out, ph)
+        return out
+
+    def _run_batch(call, todo, out, ph):
         for i, r in engine.run(call, [a for _, a in todo], names=[nm.split(".")[0] for nm, _ in todo]):
+            if engine.distributed:
+                r, kernels, cpu = r
+                worker_compile["kernels"] += int(kernels)
+                worker_compile["cpu_seconds"] += float(cpu)
+                if not cold:
+                    cold.append(kernels > 0)
             name = todo[i][0]
             if tc.enabled:
                 tc.store(name, pack_arrays(r))
@@ -389,7 +417,6 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
             computed[kind] = computed.get(kind, 0) + 1
             out[name] = r
             ph.advance()
-        return out
 
     # 1. seeds: the global line set in parts
     ph = rep.phase("seed", total=parts_n, unit="task")
@@ -509,7 +536,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     s.extra["bricks"] = {
         "brick": b, "bricks_per_axis": nbr, "engine": engine.describe, "workers": engine.workers,
         "seed_tasks": parts_n, "brick_tasks": len(brick_s), "rounds": rounds,
-        "computed": dict(computed), "cached": tc.hits, "seam_vertices": st.seam_vertices,
+        "computed": dict(computed), "cached": tc.hits, "worker_compile": dict(worker_compile), "seam_vertices": st.seam_vertices,
         "seam": seam, "estimate": est, "face_target": face_target, "brick_seconds": brick_s, "brick_cpu_seconds": brick_cpu, "brick_seeds": brick_seeds, "peak_rss_mb": {("driver" if k == -1 else str(k)): v for k, v in rss.items()},
     }
     if kept_parts is not None:

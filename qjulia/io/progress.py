@@ -310,11 +310,14 @@ def reporter(progress: Reporter | None) -> Reporter:
 class _Tally:
     """Every numba compilation of the process since the first :func:`compile_tally` call:
     kernels (outermost compilations: a kernel compiles the kernels it calls inside its own),
-    seconds, and the reporters told of each (:func:`watch_compiles`)."""
+    seconds (wall), cpu_seconds (CPU time of the compiling thread: what a loaded host does not
+    inflate) and the reporters told of each (:func:`watch_compiles`)."""
 
     def __init__(self):
         self.kernels = 0
         self.seconds = 0.0
+        self.cpu_seconds = 0.0
+        self._c0 = 0.0
         self.watchers: list[Reporter] = []
         self._depth = 0
         self._t0 = 0.0
@@ -326,6 +329,7 @@ class _Tally:
             if self._depth != 1:
                 return
             self._t0 = time.perf_counter()
+            self._c0 = time.thread_time()
         for rep in list(self.watchers):
             rep.compile_started(kernel)
 
@@ -337,6 +341,7 @@ class _Tally:
             dt = time.perf_counter() - self._t0
             self.kernels += 1
             self.seconds += dt
+            self.cpu_seconds += time.thread_time() - self._c0
         for rep in list(self.watchers):
             rep.compile_finished(dt)
 

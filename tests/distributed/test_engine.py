@@ -8,7 +8,7 @@ import pytest
 
 from conftest import EXAMPLES, decode_png
 from qjulia.cli import main
-from qjulia.distributed.engine import EngineError, InProcess, open_engine
+from qjulia.distributed.engine import EngineError, InProcess, counting_compiles, open_engine
 
 
 def _numba_threads(_):
@@ -18,6 +18,23 @@ def _numba_threads(_):
 
 def _boom(x):
     raise ZeroDivisionError(f"task {x} failed")
+
+
+def _compiles_one(x):
+    import numba
+
+    @numba.njit(cache=False)
+    def twice(y):
+        return 2.0 * y
+    return twice(x)
+
+
+def test_a_worker_counts_what_it_compiles(dask2):
+    """counting_compiles on a worker: a task that compiles a kernel says 1 kernel and its CPU
+    seconds (above zero); one that compiles nothing says 0 (the job adds these up)."""
+    got = dict(dask2.run(counting_compiles, [(_compiles_one, 1.5), (math.sqrt, 9.0)]))
+    assert got[0][0] == 3.0 and got[0][1] == 1 and got[0][2] > 0
+    assert got[1] == (3.0, 0, 0.0)
 
 
 def test_default_is_in_process_in_order():
