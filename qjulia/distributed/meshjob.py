@@ -19,7 +19,7 @@ import logging
 import math
 import resource
 from dataclasses import dataclass
-from functools import partial
+from functools import partial, update_wrapper
 
 import numpy as np
 
@@ -393,7 +393,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
                 return fn(*args)
             batches = [todo]
         else:
-            call = partial(counting_compiles, fn)
+            call = update_wrapper(partial(counting_compiles, fn), fn)   # the task's name, as an engine sees it
             kind = names[0].split("-")[0] if names else ""
             alone = engine.workers > 1 and len(todo) > 1 and kind not in primed and (not cold or cold[0])
             batches = [todo[:1], todo[1:]] if alone else [todo]
