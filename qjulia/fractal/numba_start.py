@@ -13,26 +13,128 @@ calls it, and cffi objects are not typed). Only the target's start sees them mis
 are importable again right after (the mesher's scipy works as before). Likewise numba's scan
 of the installed packages' metadata for ``numba_extensions`` entry points (extension types
 for jitted code, which no qjulia kernel uses; 70-90 ms of a loaded host with 180 packages
-installed) is skipped: the command's kernels are compiled and typed as without extensions. The library never does
-this by itself; ``import qjulia`` changes nothing about numba. This module does not import numba.
+installed) is skipped: the command's kernels are compiled and typed as without extensions.
+
+``import numba`` itself (:func:`skip_optional_dependencies` hooks the command's first import of
+it, :class:`_NumbaImport`) runs without three things it does not need there: ``yaml`` (numba
+reads a ``.numba_config.yaml`` with it, so it is hidden only where the working directory has
+none), ``scipy`` (imported only for a version check) and the body of ``importlib.metadata``
+(imported for the extension scan above, which the command marks done: numba gets a stand-in
+that imports the real module on its first attribute read, :class:`_Metadata`). They are
+importable again right after. The library never does any
+of this by itself; ``import qjulia`` changes nothing about numba. This module does not import
+numba.
 """
 from __future__ import annotations
 
+import importlib.abc
+import importlib.util
+import os
 import sys
+import types
 from contextlib import contextmanager
 
-__all__ = ["skip_optional_dependencies", "target_start", "OPTIONAL"]
+__all__ = ["skip_optional_dependencies", "target_start", "OPTIONAL", "IMPORT_OPTIONAL"]
 
 #: what numba's CPU target imports only for features qjulia's kernels do not use
 OPTIONAL = ("scipy.linalg", "cffi")
+#: what ``import numba`` imports and the command does not use (yaml only without a numba config file)
+IMPORT_OPTIONAL = ("yaml", "scipy")
+#: numba's config file, read with yaml from the working directory
+NUMBA_CONFIG = ".numba_config.yaml"
 
 _SKIP = False
 
 
 def skip_optional_dependencies() -> None:
-    """Have numba's CPU target start without OPTIONAL in this process (the qjulia command)."""
+    """Have numba's CPU target start without OPTIONAL in this process (the qjulia command),
+    and the first ``import numba`` (if numba is not imported yet) without IMPORT_OPTIONAL and
+    with ``importlib.metadata`` loaded lazily (:class:`_NumbaImport`)."""
     global _SKIP
     _SKIP = True
+    if "numba" not in sys.modules and not any(isinstance(f, _NumbaImport) for f in sys.meta_path):
+        sys.meta_path.insert(0, _NumbaImport())
+
+
+@contextmanager
+def _hidden(names):
+    """Inside the block the modules `names` not yet imported read as absent (an import raises
+    ImportError); afterwards they are importable again."""
+    hidden = [m for m in names if m not in sys.modules]
+    for m in hidden:
+        sys.modules[m] = None
+    try:
+        yield
+    finally:
+        for m in hidden:
+            if sys.modules.get(m, 0) is None:
+                del sys.modules[m]
+
+
+class _Metadata(types.ModuleType):
+    """Stands for importlib.metadata while numba is imported: an attribute read imports the
+    real module and reads it there (numba.core.entrypoints keeps this object and reads it only
+    in its extension scan)."""
+
+    def __getattr__(self, attr):
+        import importlib.metadata as real
+        return getattr(real, attr)
+
+
+@contextmanager
+def _metadata_on_demand():
+    """Inside the block ``import importlib.metadata`` (not yet imported) gives a :class:`_Metadata`;
+    afterwards it imports the real module again."""
+    name = "importlib.metadata"
+    if name in sys.modules:
+        yield
+        return
+    stand_in = _Metadata(name)
+    stand_in.__spec__ = None
+    sys.modules[name] = stand_in
+    try:
+        yield
+    finally:
+        if sys.modules.get(name) is stand_in:
+            del sys.modules[name]
+
+
+class _NumbaImport(importlib.abc.MetaPathFinder):
+    """A one-shot finder for the top-level ``numba`` package: the real spec, whose loader runs
+    numba's ``__init__`` with IMPORT_OPTIONAL hidden (yaml only where the working directory has
+    no NUMBA_CONFIG) and importlib.metadata on demand; then the real loader is put back on the module
+    and the finder leaves sys.meta_path."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "numba":
+            return None
+        try:
+            sys.meta_path.remove(self)
+        except ValueError:
+            pass
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None:
+            return spec
+        spec.loader = _Wrapped(spec.loader)
+        return spec
+
+
+class _Wrapped(importlib.abc.Loader):
+    def __init__(self, real):
+        self.real = real
+
+    def create_module(self, spec):
+        return self.real.create_module(spec)
+
+    def exec_module(self, module):
+        names = IMPORT_OPTIONAL if not os.path.isfile(NUMBA_CONFIG) else tuple(m for m in IMPORT_OPTIONAL if m != "yaml")
+        try:
+            with _hidden(names), _metadata_on_demand():
+                self.real.exec_module(module)
+        finally:
+            module.__loader__ = self.real
+            if module.__spec__ is not None:
+                module.__spec__.loader = self.real
 
 
 @contextmanager
@@ -42,15 +144,8 @@ def target_start():
     read as absent inside the block (``sys.modules[name] = None``: an import raises ImportError,
     which numba takes as not installed), and importable after it; and numba's entry-point scan
     for extensions is marked done."""
-    hidden = [m for m in OPTIONAL if _SKIP and m not in sys.modules]
-    for m in hidden:
-        sys.modules[m] = None
     ep = sys.modules.get("numba.core.entrypoints")
     if _SKIP and ep is not None:   # the first compile or cache load would scan for numba extensions
         ep._already_initialized = True
-    try:
+    with _hidden(OPTIONAL if _SKIP else ()):
         yield
-    finally:
-        for m in hidden:
-            if sys.modules.get(m, 0) is None:
-                del sys.modules[m]

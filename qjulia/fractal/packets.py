@@ -86,7 +86,10 @@ import time
 
 import numpy as np
 from llvmlite import ir
-from numba import get_num_threads, njit
+from numba import config as _numba_config
+from numba import get_num_threads as _numba_num_threads
+from numba import njit
+from numba.np.ufunc import parallel as _numba_parallel
 from numba.core import types
 from numba.extending import intrinsic
 
@@ -95,7 +98,7 @@ from .numba_start import target_start
 from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
 from .ray_rules import jump_target, sphere_interval
 
-__all__ = ["W", "K", "THRESH", "plog", "task_layout", "ensure_compiled", "register_kernel", "KERNELS", "trace_rays",
+__all__ = ["W", "K", "THRESH", "plog", "task_layout", "get_num_threads", "ensure_compiled", "register_kernel", "KERNELS", "trace_rays",
            "shadow_rays", "de_points", "normals_analytic", "hit_surface", "surface_values", "potentials", "eval_subblocks",
            "march_lines"]
 
@@ -233,6 +236,18 @@ class _Pool:
 
 
 _POOL = _Pool()
+
+
+def get_num_threads() -> int:
+    """numba's thread count (:func:`numba.get_num_threads`), without launching numba's own
+    thread pool, which no kernel here uses (the tasks run on :class:`_Pool`): numba's first
+    get_num_threads starts its threading layer (a native library, its threads and an import of
+    multiprocessing: 30-100 ms of a render's start). Until that layer is up,
+    numba.set_num_threads cannot have been called (it starts the layer), so the count is
+    numba's default, ``numba.config.NUMBA_NUM_THREADS``, as numba documents it."""
+    if getattr(_numba_parallel, "_is_initialized", True):
+        return _numba_num_threads()
+    return int(_numba_config.NUMBA_NUM_THREADS)
 
 
 def _run(kernel, ntasks: int, *args, progress=None) -> None:

@@ -12,29 +12,68 @@ sys.argv = ["qjulia", "render", sys.argv[1], "-o", sys.argv[2], "--size", "24x16
 from qjulia.cli.main import main
 rc = main()
 import numba.core.entrypoints as ep
-print(json.dumps({"rc": rc, "loaded": sorted(m for m in sys.modules if m in (
-    "scipy.linalg", "cffi", "qjulia.cli.mesh", "qjulia.cli.validate", "qjulia.cli.animate", "qjulia.cli.explore",
-    "qjulia.validate.report", "qjulia.meshing")), "entry_points_scanned": ep._already_initialized}))
+from numba.np.ufunc import parallel
+loaded = sorted(m for m in sys.modules if m in (
+    "scipy", "scipy.linalg", "cffi", "yaml", "importlib.metadata", "multiprocessing", "qjulia.cli.mesh",
+    "qjulia.cli.validate", "qjulia.cli.animate", "qjulia.cli.explore", "qjulia.validate.report", "qjulia.meshing"))
+layer = parallel._is_initialized
+scan = ep._already_initialized
+import importlib.metadata, scipy.ndimage, yaml   # importable after the start
+print(json.dumps({"rc": rc, "loaded": loaded, "entry_points_scanned": scan, "threading_layer": layer,
+                  "metadata": callable(ep.importlib_metadata.entry_points),
+                  "version": importlib.metadata.version("numpy") == __import__("numpy").__version__}))
 """
 
 
 def test_render_command_imports_only_what_it_needs(tmp_path):
     """A render through the command builds only its own sub-parser (the other commands' modules
-    stay unimported), and numba's target starts without scipy.linalg and cffi (importable later)
-    and without scanning for extension entry points (marked done, not run)."""
-    out = subprocess.run([sys.executable, "-c", CODE, str(ROOT / "examples" / "classic.toml"), str(tmp_path / "a.png")],
-                         capture_output=True, text=True, cwd=tmp_path, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
-                         check=True)
-    r = json.loads(out.stdout.strip().splitlines()[-1])
+    stay unimported); numba is imported without yaml (no numba config file here), scipy and
+    importlib.metadata's body (numba's stand-in reads the real module on demand), its target
+    starts without scipy.linalg and cffi and without scanning for extension entry points (marked
+    done, not run), and its threading layer is never launched (no multiprocessing); all of them
+    importable later."""
+    r = _command_render(tmp_path)
     assert r["rc"] == 0 and (tmp_path / "a.png").stat().st_size > 0
     assert r["loaded"] == []
     assert r["entry_points_scanned"] is True
+    assert r["threading_layer"] is False
+    assert r["metadata"] is True and r["version"] is True
+
+
+def _command_render(cwd):
+    out = subprocess.run([sys.executable, "-c", CODE, str(ROOT / "examples" / "classic.toml"), str(cwd / "a.png")],
+                         capture_output=True, text=True, cwd=cwd, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
+                         check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_a_numba_config_file_is_still_read(tmp_path):
+    """With a .numba_config.yaml in the working directory numba imports yaml and applies it."""
+    (tmp_path / ".numba_config.yaml").write_text("color_scheme: light_bg\n")
+    code = CODE.split("import numba.core.entrypoints")[0] + (
+        "import numba.core.config as cf; print(json.dumps({'scheme': cf.COLOR_SCHEME, 'yaml': 'yaml' in sys.modules}))")
+    out = subprocess.run([sys.executable, "-c", code, str(ROOT / "examples" / "classic.toml"), str(tmp_path / "a.png")],
+                         capture_output=True, text=True, cwd=tmp_path, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
+                         check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"scheme": "light_bg", "yaml": True}
 
 
 def test_library_render_leaves_numba_as_it_is():
     """import qjulia and a render through the library do not hide numba's optional dependencies."""
     code = ("import sys; from qjulia.fractal import packets; packets.ensure_compiled(('trace',));"
-            "import numba.core.entrypoints as ep; print(ep._already_initialized, 'scipy.linalg' in sys.modules)")
+            "import numba.core.entrypoints as ep; print(ep._already_initialized, 'scipy.linalg' in sys.modules,"
+            "type(ep.importlib_metadata).__name__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}, check=True)
-    assert out.stdout.split() == ["True", "True"]
+    assert out.stdout.split() == ["True", "True", "module"]
+
+
+def test_thread_count_follows_numba_without_its_threading_layer():
+    """packets.get_num_threads is numba's default count before numba's threading layer starts
+    (and does not start it), and follows numba.set_num_threads after."""
+    code = ("import numba; from numba.np.ufunc import parallel as p; from qjulia.fractal import packets as K;"
+            "a = K.get_num_threads(); s = p._is_initialized; numba.set_num_threads(1);"
+            "print(a == numba.config.NUMBA_NUM_THREADS, s, K.get_num_threads())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}, check=True)
+    assert out.stdout.split() == ["True", "False", "1"]
