@@ -166,7 +166,7 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, 
         hy /= hn
         hz /= hn
         ndh = max(nx * hx + ny * hy + nz * hz, 0.0)
-        spec = _pow01(min(ndh, 1.0), shine) if ndl > 0 else 0.0   # ndh ** shine
+        spec = ndh ** shine if ndl > 0 else 0.0
         v = vis[li, h] if Q[_VIS] != 0.0 else 1.0
         c0 += v * lights[li, 3] * (alb0 * diffuse * diff + specular * sc0 * spec)
         c1 += v * lights[li, 4] * (alb1 * diffuse * diff + specular * sc1 * spec)
@@ -207,13 +207,16 @@ _P4, _P5 = -1.65339022054652515390e-06, 4.13813679705723846039e-08
 
 
 @njit(inline="always", **packets._OPTS_STRICT)
-def _pow01(x, y):
-    """x ** y for x in [0, 1] and y >= 0, branch-free: exp(y log x) with the polynomial log of
-    the packet kernels (:func:`qjulia.fractal.packets.plog`) and fdlibm's exp, within a few ulps
-    (libm's pow is a call per value); 1 for x = 1 or y = 0 and 0 for x = 0 < y exactly, a
-    result under 2^-1022 as 0."""
-    v = y * packets.plog(x if x > 0.0 else 1.0)
-    yc = max(v, -708.0)
+def _display(x, ig):
+    """shade.to_display of one value, branch-free (a row of them vectorises): NaN to 0, +inf
+    to 1, clamp to [0, 1], then x^ig (ig = 1 / gamma > 0) as exp(ig log x) with the polynomial
+    log of the packet kernels (:func:`qjulia.fractal.packets.plog`) and fdlibm's exp, each
+    within about an ulp (libm's pow is a call per value, most of the shading's time); 0 and 1
+    exactly, a result under 2^-1022 as 0."""
+    x = 0.0 if x != x else x
+    x = min(max(x, 0.0), 1.0)
+    y = ig * packets.plog(x if x > 0.0 else 1.0)
+    yc = max(y, -708.0)
     kf = math.floor(yc * _INVLN2 + 0.5)
     hi = yc - kf * packets._LN2_HI
     lo = kf * packets._LN2_LO
@@ -221,18 +224,8 @@ def _pow01(x, y):
     t = r * r
     c = r - t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5))))
     e = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
-    p = e * packets._i2f((np.int64(kf) + 1023) << 52)
-    p = p if (x > 0.0) & (v >= -708.0) else 0.0
-    return 1.0 if y == 0.0 else p
-
-
-@njit(inline="always", **packets._OPTS_STRICT)
-def _display(x, ig):
-    """shade.to_display of one value, branch-free (a row of them vectorises): NaN to 0, +inf
-    to 1, clamp to [0, 1], then x^ig (ig = 1 / gamma > 0) by :func:`_pow01` (libm's pow was
-    most of the shading's time); 0 and 1 exactly."""
-    x = 0.0 if x != x else x
-    return _pow01(min(max(x, 0.0), 1.0), ig)
+    v = e * packets._i2f((np.int64(kf) + 1023) << 52)
+    return v if (x > 0.0) & (y >= -708.0) else 0.0
 
 
 @njit(nogil=True, **packets._OPTS_STRICT)

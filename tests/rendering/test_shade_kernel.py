@@ -82,23 +82,3 @@ def test_numpy_box_filter_on_a_non_square_image_against_loops():
                     for i in range(h)])
     assert out.shape == (h, w, 2)
     assert np.allclose(out, ref, rtol=0, atol=1e-15)
-
-
-def test_pow01_against_numpy_power():
-    """The shading's branch-free x ** y (x in [0, 1], y >= 0: the specular highlight and the
-    gamma) against numpy's power: within a few ulps relative, 0, 1, y = 0 exactly, and results
-    under 2^-1022 as 0."""
-    from numba import njit
-    from qjulia.rendering.kernels import _pow01
-    f = njit(lambda x, y: _pow01(x, y))
-    rng = np.random.default_rng(7)
-    xs = np.concatenate([[0.0, 1.0, 5e-324, 1e-300, 0.5, np.nextafter(1.0, 0)], rng.random(400), rng.random(100) ** 40])
-    for y in (0.0, 1 / 2.2, 1.0, 2.2, 40.0, 120.0, 1000.0):
-        got = np.array([f(x, y) for x in xs])
-        ref = xs ** y
-        ref[ref < 2.0 ** -1022] = 0.0
-        ok = ref > 0
-        assert np.all(got[~ok] == 0.0) or y == 0.0
-        rel = np.abs(got[ok] - ref[ok]) / ref[ok]
-        assert rel.max() < 1e-13, (y, rel.max())
-    assert f(0.0, 40.0) == 0.0 and f(1.0, 40.0) == 1.0 and f(0.0, 0.0) == 1.0 and f(0.3, 0.0) == 1.0
