@@ -1,6 +1,5 @@
 """The shading kernel: a shaded image's samples lit, composited and put on the display in
-one pass over each row of samples, in sub-passes that vectorise (numba, ``nogil``, rows handed to
-threads by :func:`qjulia.fractal.packets._run`).
+one pass (numba, ``nogil``, rows handed to threads by :func:`qjulia.fractal.packets._run`).
 
 Its numpy twin is the chain the numpy backend runs: :func:`qjulia.rendering.pipeline._shade`
 (the backdrop, glow, albedo and palette, occlusion, Blinn-Phong, reflection, rim light and
@@ -183,10 +182,20 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
     gtop = Q[_GLOWTOP]
     ig = 1.0 / Q[_GAMMA]
     nn = float(n * n)
-    pm, am, escr, m, amb, diffuse = Q[_PALMODE], Q[_AOMODE], Q[_ESCR], Q[_METAL], Q[_AMB], Q[_DIFF]
+    pm = Q[_PALMODE]
+    am = Q[_AOMODE]
+    escr = Q[_ESCR]
+    m = Q[_METAL]
+    amb = Q[_AMB]
+    diffuse = Q[_DIFF]
     specular = Q[_SPEC]
-    shine, refl, rim, fogd = Q[_SHINE], Q[_REFL], Q[_RIM], Q[_FOG]
-    ux, uy, uz = Q[_UP], Q[_UP + 1], Q[_UP + 2]
+    shine = Q[_SHINE]
+    refl = Q[_REFL]
+    rim = Q[_RIM]
+    fogd = Q[_FOG]
+    ux = Q[_UP]
+    uy = Q[_UP + 1]
+    uz = Q[_UP + 2]
     nl = lights.shape[0]
     visg = Q[_VIS] != 0.0
     g00, g01, g02, g10, g11, g12 = Q[_BG0], Q[_BG0 + 1], Q[_BG0 + 2], Q[_BG1], Q[_BG1 + 1], Q[_BG1 + 2]
