@@ -227,26 +227,28 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
                 b[0, c] = (1.0 - e) * g00 + e * g10
                 b[1, c] = (1.0 - e) * g01 + e * g11
                 b[2, c] = (1.0 - e) * g02 + e * g12
-            # albedo: the palette's argument x by mode, then one palette pass for both modes
+            # albedo
             if pm == 1.0:
+                mix = Q[_PALMIX]
                 tr = trap[r]
-                for c in range(Ws):
-                    ndv[c] = math.sqrt(tr[c] / max(escr, 1e-9))
+                for k in range(3):
+                    pa, pb, pc, pd, base = Q[_PAL + k], Q[_PAL + 3 + k], Q[_PAL + 6 + k], Q[_PAL + 9 + k], Q[_BASE + k]
+                    ak = alb[k]
+                    for c in range(Ws):
+                        x = math.sqrt(tr[c] / max(escr, 1e-9))
+                        ak[c] = (1.0 - mix) * base + mix * _ramp(pa, pb, pc, pd, x)
             elif pm == 2.0:
                 es = escape[r]
                 mi = max(float(int(Q[_MAXIT])), 1.0)
-                for c in range(Ws):
-                    ndv[c] = es[c] / mi
-            mix = Q[_PALMIX] if pm == 1.0 else 1.0
-            for k in range(3):
-                pa, pb, pc, pd, base = Q[_PAL + k], Q[_PAL + 3 + k], Q[_PAL + 6 + k], Q[_PAL + 9 + k], Q[_BASE + k]
-                ak = alb[k]
-                if pm == 0.0:
+                for k in range(3):
+                    pa, pb, pc, pd = Q[_PAL + k], Q[_PAL + 3 + k], Q[_PAL + 6 + k], Q[_PAL + 9 + k]
+                    ak = alb[k]
                     for c in range(Ws):
-                        ak[c] = base
-                else:   # the iteration palette: mix 1, (1 - 1) * base + 1 * p = p exactly
+                        ak[c] = _ramp(pa, pb, pc, pd, es[c] / mi)
+            else:
+                for k in range(3):
                     for c in range(Ws):
-                        ak[c] = (1.0 - mix) * base + mix * _ramp(pa, pb, pc, pd, ndv[c])
+                        alb[k, c] = Q[_BASE + k]
             # occlusion
             if am == 1.0:
                 lo = Q[_AOLO]
@@ -374,12 +376,15 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
             out[y, x, 2] = v2
             if transp:
                 out[y, x, 3] = ad
-        # the row to the display (gamma; not the alpha channel), in a loop of its own that vectorises
-        nch = out.shape[2]
-        row = out[y].reshape(Wd * nch)
-        for i in range(Wd * nch):
-            v = row[i]
-            row[i] = v if (i % nch) == 3 else _display(v, ig)
+        # the row to the display (gamma), in a loop of its own that vectorises
+        if transp:
+            for x in range(Wd):
+                for k in range(3):
+                    out[y, x, k] = _display(out[y, x, k], ig)
+        else:
+            row = out[y].reshape(Wd * 3)
+            for i in range(Wd * 3):
+                row[i] = _display(row[i], ig)
 
 
 def _prime() -> None:
