@@ -87,6 +87,119 @@ def look_vector(rs, look, cam_up, *, escape_radius: float, max_iterations: float
     return Q
 
 
+@njit(**packets._OPTS_STRICT)
+def _palette(Q, x):
+    """The cosine palette at x (shade.palette), RGB: (a + b cos(2 pi (c x + d)))^2.2 per channel
+    (one call for the three: a constant channel index would be a compile of its own)."""
+    if x != x:
+        x = 0.0
+    x = min(max(x, 0.0), 1.0)
+    v0 = Q[_PAL] + Q[_PAL + 3] * math.cos(2.0 * math.pi * (Q[_PAL + 6] * x + Q[_PAL + 9]))
+    v1 = Q[_PAL + 1] + Q[_PAL + 4] * math.cos(2.0 * math.pi * (Q[_PAL + 7] * x + Q[_PAL + 10]))
+    v2 = Q[_PAL + 2] + Q[_PAL + 5] * math.cos(2.0 * math.pi * (Q[_PAL + 8] * x + Q[_PAL + 11]))
+    return max(v0, 0.0) ** 2.2, max(v1, 0.0) ** 2.2, max(v2, 0.0) ** 2.2
+
+
+@njit(**packets._OPTS_STRICT)
+def _background(Q, dx, dy, dz):
+    """The backdrop gradient (shade.background) along (dx, dy, dz), RGB."""
+    e = 0.5 * (1.0 + (dx * Q[_UP] + dy * Q[_UP + 1] + dz * Q[_UP + 2]))
+    e = min(max(e, 0.0), 1.0)
+    return (1.0 - e) * Q[_BG0] + e * Q[_BG1], (1.0 - e) * Q[_BG0 + 1] + e * Q[_BG1 + 1], \
+        (1.0 - e) * Q[_BG0 + 2] + e * Q[_BG1 + 2]
+
+
+@njit(**packets._OPTS_STRICT)
+def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, dy, dz, col):
+    """The lit colour (linear RGB) of hit number h into col (3,) (pipeline._shade's surface)."""
+    vx = -dx
+    vy = -dy
+    vz = -dz
+    # albedo
+    pm = Q[_PALMODE]
+    alb0 = Q[_BASE]
+    alb1 = Q[_BASE + 1]
+    alb2 = Q[_BASE + 2]
+    if pm == 1.0:
+        x = math.sqrt(trap / max(Q[_ESCR], 1e-9))
+        mix = Q[_PALMIX]
+        pl0, pl1, pl2 = _palette(Q, x)
+        alb0 = (1.0 - mix) * alb0 + mix * pl0
+        alb1 = (1.0 - mix) * alb1 + mix * pl1
+        alb2 = (1.0 - mix) * alb2 + mix * pl2
+    elif pm == 2.0:
+        x = escape / max(float(int(Q[_MAXIT])), 1.0)
+        alb0, alb1, alb2 = _palette(Q, x)
+    # occlusion
+    am = Q[_AOMODE]
+    ao = 1.0
+    if am == 1.0:
+        lo = Q[_AOLO]
+        x = (steps - lo) / max(Q[_AOHI] - lo, 1.0)
+        ao = 1.0 - Q[_AOS] * min(max(x, 0.0), 1.0)
+    elif am == 2.0:
+        ao = 1.0 - Q[_AOS] * (1.0 - min(max(trap / Q[_ESCR], 0.0), 1.0))
+    elif am == 3.0:
+        ao = occ[h]
+    m = Q[_METAL]
+    sc0 = (1.0 - m) + m * alb0
+    sc1 = (1.0 - m) + m * alb1
+    sc2 = (1.0 - m) + m * alb2
+    amb = Q[_AMB]
+    c0 = alb0 * amb * ao
+    c1 = alb1 * amb * ao
+    c2 = alb2 * amb * ao
+    diffuse = Q[_DIFF]
+    specular = Q[_SPEC]
+    shine = Q[_SHINE]
+    for li in range(lights.shape[0]):
+        lx = lights[li, 0]
+        ly = lights[li, 1]
+        lz = lights[li, 2]
+        ndl = nx * lx + ny * ly + nz * lz
+        diff = max(ndl, 0.0)
+        hx = vx + lx
+        hy = vy + ly
+        hz = vz + lz
+        hn = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
+        hx /= hn
+        hy /= hn
+        hz /= hn
+        ndh = max(nx * hx + ny * hy + nz * hz, 0.0)
+        spec = ndh ** shine if ndl > 0 else 0.0
+        v = vis[li, h] if Q[_VIS] != 0.0 else 1.0
+        c0 += v * lights[li, 3] * (alb0 * diffuse * diff + specular * sc0 * spec)
+        c1 += v * lights[li, 4] * (alb1 * diffuse * diff + specular * sc1 * spec)
+        c2 += v * lights[li, 5] * (alb2 * diffuse * diff + specular * sc2 * spec)
+    ndv = nx * vx + ny * vy + nz * vz
+    refl = Q[_REFL]
+    if refl > 0:   # shade.reflection: the backdrop seen in the mirror direction
+        t2 = 2.0 * ndv
+        rx = t2 * nx - vx
+        ry = t2 * ny - vy
+        rz = t2 * nz - vz
+        ru = rx * Q[_UP] + ry * Q[_UP + 1] + rz * Q[_UP + 2]
+        e = min(max(ru, -1.0), 1.0)
+        e2 = min(max(e, 0.0), 1.0) ** 2
+        g0, g1, g2 = _background(Q, rx, ry, rz)
+        c0 += refl * sc0 * (g0 + e2 * (Q[_SKY] - g0)) * ao
+        c1 += refl * sc1 * (g1 + e2 * (Q[_SKY + 1] - g1)) * ao
+        c2 += refl * sc2 * (g2 + e2 * (Q[_SKY + 2] - g2)) * ao
+    rim = Q[_RIM]
+    if rim > 0:    # shade.rim_light
+        w = rim * (1.0 - min(max(ndv, 0.0), 1.0)) ** 3
+        c0 += w * Q[_BG1] * ao
+        c1 += w * Q[_BG1 + 1] * ao
+        c2 += w * Q[_BG1 + 2] * ao
+    col[0] = c0
+    col[1] = c1
+    col[2] = c2
+    fog = 0.0
+    if Q[_FOG] > 0:
+        fog = 1.0 - math.exp(-Q[_FOG] * max(t - Q[_FOGT0], 0.0) / Q[_FOGS])
+    return fog
+
+
 # fdlibm's e_exp.c, without its branches (the arguments here are <= 0)
 _INVLN2 = 1.44269504088896338700e+00
 _P1, _P2, _P3 = 1.66666666666666019037e-01, -2.77777777770155933842e-03, 6.61375632143793436117e-05
@@ -94,13 +207,16 @@ _P4, _P5 = -1.65339022054652515390e-06, 4.13813679705723846039e-08
 
 
 @njit(inline="always", **packets._OPTS_STRICT)
-def _powf(x, y):
-    """x ** y for finite x >= 0 and y >= 0, branch-free (a loop of them vectorises; libm's pow
-    is a call per value): exp(y log x) with the polynomial log of the packet kernels
-    (:func:`qjulia.fractal.packets.plog`) and fdlibm's exp, within a few ulps of y log x; 1 for
-    x = 1 or y = 0 and 0 for x = 0 < y exactly, a result under 2^-1022 as 0, over 2^1023 as inf."""
-    v = y * packets.plog(x if x > 0.0 else 1.0)
-    yc = min(max(v, -708.0), 709.0)
+def _display(x, ig):
+    """shade.to_display of one value, branch-free (a row of them vectorises): NaN to 0, +inf
+    to 1, clamp to [0, 1], then x^ig (ig = 1 / gamma > 0) as exp(ig log x) with the polynomial
+    log of the packet kernels (:func:`qjulia.fractal.packets.plog`) and fdlibm's exp, each
+    within about an ulp (libm's pow is a call per value, most of the shading's time); 0 and 1
+    exactly, a result under 2^-1022 as 0."""
+    x = 0.0 if x != x else x
+    x = min(max(x, 0.0), 1.0)
+    y = ig * packets.plog(x if x > 0.0 else 1.0)
+    yc = max(y, -708.0)
     kf = math.floor(yc * _INVLN2 + 0.5)
     hi = yc - kf * packets._LN2_HI
     lo = kf * packets._LN2_LO
@@ -108,265 +224,73 @@ def _powf(x, y):
     t = r * r
     c = r - t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5))))
     e = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
-    p = e * packets._i2f((np.int64(kf) + 1023) << 52)
-    p = p if (x > 0.0) & (v >= -708.0) else 0.0
-    p = p if v <= 709.0 else math.inf
-    return 1.0 if y == 0.0 else p
-
-
-@njit(inline="always", **packets._OPTS_STRICT)
-def _display(x, ig):
-    """shade.to_display of one value, branch-free: NaN to 0, +inf to 1, clamp to [0, 1], then
-    x^ig (ig = 1 / gamma > 0) by :func:`_powf`; 0 and 1 exactly."""
-    x = 0.0 if x != x else x
-    return _powf(min(max(x, 0.0), 1.0), ig)
-
-
-# fdlibm's k_sin.c, k_cos.c and the medium case of e_rem_pio2.c, without their branches (for
-# the palette's arguments, |x| < 2^19)
-_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
-_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
-_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
-_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
-_INVPIO2, _PIO2_1, _PIO2_1T = 6.36619772367581382433e-01, 1.57079632673412561417e+00, 6.07710050650619224932e-11
-
-
-@njit(inline="always", **packets._OPTS_STRICT)
-def _cos(x):
-    """cos(x) for |x| < 2^19, branch-free (a loop of them vectorises; libm's cos is a call):
-    x reduced by pi/2 (n, and y0 + y1 = x - n pi/2), then fdlibm's sine or cosine kernel
-    by n mod 4; within about an ulp of libm's."""
-    fn = math.floor(x * _INVPIO2 + 0.5)
-    r = x - fn * _PIO2_1
-    w = fn * _PIO2_1T
-    y0 = r - w
-    y1 = (r - y0) - w
-    z = y0 * y0
-    # cosine kernel
-    rc = z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
-    hz = 0.5 * z
-    wc = 1.0 - hz
-    kc = wc + (((1.0 - wc) - hz) + (z * rc - y0 * y1))
-    # sine kernel
-    v = z * y0
-    rs = _S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))
-    ks = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * _S1)
-    q = int(fn) & 3
-    c = kc if (q & 1) == 0 else ks
-    return c if (q == 0) | (q == 3) else -c
-
-
-@njit(inline="always", **packets._OPTS_STRICT)
-def _ramp(pa, pb, pc, pd, x):
-    """A channel (a, b, c, d) of the cosine palette at x (clamped): (a + b cos(2 pi (c x + d)))^2.2."""
-    x = 0.0 if x != x else x
-    x = min(max(x, 0.0), 1.0)
-    v = pa + pb * _cos(2.0 * math.pi * (pc * x + pd))
-    return _powf(max(v, 0.0), 2.2)
+    v = e * packets._i2f((np.int64(kf) + 1023) << 52)
+    return v if (x > 0.0) & (y >= -708.0) else 0.0
 
 
 @njit(nogil=True, **packets._OPTS_STRICT)
 def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs, hidx, vis, occ, n, out):
-    """Rows tk, tk + ntasks, ... of the display image out (H, W, C).
-
-    Each row of samples is shaded in passes over the row (backdrop, albedo, occlusion, one
-    per light, reflection, rim, fog, composite), each a loop without calls or per-sample
-    branches, so that it vectorises (every sample is shaded; the misses' results are
-    dropped by the composite): the per-sample scalar code spent most of its time waiting on
-    libm's cos and pow and on each other's divisions."""
+    """Rows tk, tk + ntasks, ... of the display image out (H, W, C)."""
     H = out.shape[0]
     Wd = out.shape[1]
-    Ws = Wd * n
     transp = Q[_TRANSP] != 0.0
     glow = Q[_GLOW]
     gtop = Q[_GLOWTOP]
     ig = 1.0 / Q[_GAMMA]
     nn = float(n * n)
-    pm = Q[_PALMODE]
-    am = Q[_AOMODE]
-    escr = Q[_ESCR]
-    m = Q[_METAL]
-    amb = Q[_AMB]
-    diffuse = Q[_DIFF]
-    specular = Q[_SPEC]
-    shine = Q[_SHINE]
-    refl = Q[_REFL]
-    rim = Q[_RIM]
-    fogd = Q[_FOG]
-    ux = Q[_UP]
-    uy = Q[_UP + 1]
-    uz = Q[_UP + 2]
-    nl = lights.shape[0]
-    visg = Q[_VIS] != 0.0
-    g00, g01, g02, g10, g11, g12 = Q[_BG0], Q[_BG0 + 1], Q[_BG0 + 2], Q[_BG1], Q[_BG1 + 1], Q[_BG1 + 2]
-    aos = Q[_AOS]
-    w0, w1, w2 = Q[_GLOWC], Q[_GLOWC + 1], Q[_GLOWC + 2]
-    bg0 = (g00, g01, g02)
-    bg1 = (g10, g11, g12)
-    sky = (Q[_SKY], Q[_SKY + 1], Q[_SKY + 2])
-    b = np.empty((3, Ws))      # backdrop
-    alb = np.empty((3, Ws))    # albedo
-    col = np.empty((3, Ws))    # lit colour
-    ao = np.empty(Ws)
-    fog = np.empty(Ws)
-    vr = np.empty(Ws)          # a light's visibility
-    ndv = np.empty(Ws)
-    acc = np.empty((4, Wd))
+    col = np.empty(3)
     for y in range(tk, H, ntasks):
-        for k in range(4):
-            for x in range(Wd):
-                acc[k, x] = 0.0
-        for i in range(n):
-            r = y * n + i
-            d = dirs[r]
-            nr = normal[r]
-            hr = hit[r]
-            for c in range(Ws):   # the backdrop (shade.background)
-                e = 0.5 * (1.0 + (d[c, 0] * ux + d[c, 1] * uy + d[c, 2] * uz))
-                e = min(max(e, 0.0), 1.0)
-                b[0, c] = (1.0 - e) * g00 + e * g10
-                b[1, c] = (1.0 - e) * g01 + e * g11
-                b[2, c] = (1.0 - e) * g02 + e * g12
-            # albedo
-            if pm == 1.0:
-                mix = Q[_PALMIX]
-                tr = trap[r]
-                for k in range(3):
-                    pa, pb, pc, pd, base = Q[_PAL + k], Q[_PAL + 3 + k], Q[_PAL + 6 + k], Q[_PAL + 9 + k], Q[_BASE + k]
-                    ak = alb[k]
-                    for c in range(Ws):
-                        x = math.sqrt(tr[c] / max(escr, 1e-9))
-                        ak[c] = (1.0 - mix) * base + mix * _ramp(pa, pb, pc, pd, x)
-            elif pm == 2.0:
-                es = escape[r]
-                mi = max(float(int(Q[_MAXIT])), 1.0)
-                for k in range(3):
-                    pa, pb, pc, pd = Q[_PAL + k], Q[_PAL + 3 + k], Q[_PAL + 6 + k], Q[_PAL + 9 + k]
-                    ak = alb[k]
-                    for c in range(Ws):
-                        ak[c] = _ramp(pa, pb, pc, pd, es[c] / mi)
-            else:
-                for k in range(3):
-                    for c in range(Ws):
-                        alb[k, c] = Q[_BASE + k]
-            # occlusion
-            if am == 1.0:
-                lo = Q[_AOLO]
-                span = max(Q[_AOHI] - lo, 1.0)
-                st = steps[r]
-                for c in range(Ws):
-                    x = (st[c] - lo) / span
-                    ao[c] = 1.0 - aos * min(max(x, 0.0), 1.0)
-            elif am == 2.0:
-                tr = trap[r]
-                for c in range(Ws):
-                    ao[c] = 1.0 - Q[_AOS] * (1.0 - min(max(tr[c] / escr, 0.0), 1.0))
-            elif am == 3.0:
-                for c in range(Ws):
-                    ao[c] = occ[hidx[r, c]] if hr[c] else 1.0
-            else:
-                for c in range(Ws):
-                    ao[c] = 1.0
-            for k in range(3):
-                for c in range(Ws):
-                    col[k, c] = alb[k, c] * amb * ao[c]
-            for li in range(nl):
-                lx = lights[li, 0]
-                ly = lights[li, 1]
-                lz = lights[li, 2]
-                if visg:
-                    for c in range(Ws):
-                        vr[c] = vis[li, hidx[r, c]] if hr[c] else 1.0
-                else:
-                    for c in range(Ws):
-                        vr[c] = 1.0
-                l0 = lights[li, 3]
-                l1 = lights[li, 4]
-                l2 = lights[li, 5]
-                a0, a1, a2, c0, c1, c2 = alb[0], alb[1], alb[2], col[0], col[1], col[2]
-                for c in range(Ws):   # shade.blinn_phong, one light
-                    nx = nr[c, 0]
-                    ny = nr[c, 1]
-                    nz = nr[c, 2]
-                    vx = -d[c, 0]
-                    vy = -d[c, 1]
-                    vz = -d[c, 2]
-                    ndl = nx * lx + ny * ly + nz * lz
-                    diff = max(ndl, 0.0)
-                    hx = vx + lx
-                    hy = vy + ly
-                    hz = vz + lz
-                    hn = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
-                    hx /= hn
-                    hy /= hn
-                    hz /= hn
-                    ndh = max(nx * hx + ny * hy + nz * hz, 0.0)
-                    spec = _powf(ndh, shine) if ndl > 0 else 0.0
-                    v = vr[c]
-                    c0[c] += v * l0 * (a0[c] * diffuse * diff + specular * ((1.0 - m) + m * a0[c]) * spec)
-                    c1[c] += v * l1 * (a1[c] * diffuse * diff + specular * ((1.0 - m) + m * a1[c]) * spec)
-                    c2[c] += v * l2 * (a2[c] * diffuse * diff + specular * ((1.0 - m) + m * a2[c]) * spec)
-            if refl > 0 or rim > 0:
-                for c in range(Ws):
-                    ndv[c] = -(nr[c, 0] * d[c, 0] + nr[c, 1] * d[c, 1] + nr[c, 2] * d[c, 2])
-            if refl > 0:   # shade.reflection: the backdrop seen in the mirror direction
-                for c in range(Ws):
-                    t2 = 2.0 * ndv[c]
-                    rx = t2 * nr[c, 0] + d[c, 0]
-                    ry = t2 * nr[c, 1] + d[c, 1]
-                    rz = t2 * nr[c, 2] + d[c, 2]
-                    ru = rx * ux + ry * uy + rz * uz
-                    e = min(max(ru, -1.0), 1.0)
-                    e2 = min(max(e, 0.0), 1.0) ** 2
-                    g = 0.5 * (1.0 + ru)
-                    g = min(max(g, 0.0), 1.0)
-                    for k in range(3):
-                        gk = (1.0 - g) * bg0[k] + g * bg1[k]
-                        col[k, c] += refl * ((1.0 - m) + m * alb[k, c]) * (gk + e2 * (sky[k] - gk)) * ao[c]
-            if rim > 0:    # shade.rim_light
-                for c in range(Ws):
-                    w = rim * (1.0 - min(max(ndv[c], 0.0), 1.0)) ** 3
-                    for k in range(3):
-                        col[k, c] += w * bg1[k] * ao[c]
-            if fogd > 0:
-                tt = t[r]
-                for c in range(Ws):
-                    fog[c] = 1.0 - math.exp(-fogd * max(tt[c] - Q[_FOGT0], 0.0) / Q[_FOGS]) if hr[c] else 0.0
-            else:
-                for c in range(Ws):
-                    fog[c] = 0.0
-            st = steps[r]
-            for x in range(Wd):   # composite: the lit surface or the backdrop and glow
+        for x in range(Wd):
+            p0 = 0.0
+            p1 = 0.0
+            p2 = 0.0
+            pa = 0.0
+            for i in range(n):
+                r = y * n + i
                 for j in range(n):
                     c = x * n + j
-                    halo = 0.0
-                    if glow > 0:   # shade.glow (a ray never marched has steps 0: no halo)
-                        g = min(max(st[c] / gtop, 0.0), 1.0)
-                        halo = glow * (g * g)
-                    f = fog[c]
-                    if transp:
-                        h = hr[c]
-                        s0 = col[0, c] if h else w0
-                        s1 = col[1, c] if h else w1
-                        s2 = col[2, c] if h else w2
-                        a = (1.0 - f) if h else min(max(halo, 0.0), 1.0)
+                    dx = dirs[r, c, 0]
+                    dy = dirs[r, c, 1]
+                    dz = dirs[r, c, 2]
+                    b0, b1, b2 = _background(Q, dx, dy, dz)
+                    if hit[r, c]:
+                        fog = _hit_colour(Q, lights, vis, occ, hidx[r, c], steps[r, c], trap[r, c], escape[r, c],
+                                          t[r, c], normal[r, c, 0], normal[r, c, 1], normal[r, c, 2], dx, dy, dz, col)
+                        if transp:
+                            s0 = col[0]
+                            s1 = col[1]
+                            s2 = col[2]
+                            a = 1.0 - fog
+                        else:
+                            s0 = (1.0 - fog) * col[0] + fog * b0
+                            s1 = (1.0 - fog) * col[1] + fog * b1
+                            s2 = (1.0 - fog) * col[2] + fog * b2
+                            a = 1.0
                     else:
-                        h = hr[c]
-                        s0 = ((1.0 - f) * col[0, c] + f * b[0, c]) if h else b[0, c] + halo * w0
-                        s1 = ((1.0 - f) * col[1, c] + f * b[1, c]) if h else b[1, c] + halo * w1
-                        s2 = ((1.0 - f) * col[2, c] + f * b[2, c]) if h else b[2, c] + halo * w2
-                        a = 1.0
-                    acc[0, x] += s0 * a
-                    acc[1, x] += s1 * a
-                    acc[2, x] += s2 * a
-                    acc[3, x] += a
-        for x in range(Wd):
-            ad = acc[3, x] / nn
+                        halo = 0.0
+                        if glow > 0:   # shade.glow (a ray never marched has steps 0: no halo)
+                            g = min(max(steps[r, c] / gtop, 0.0), 1.0)
+                            halo = glow * (g * g)
+                        if transp:
+                            s0 = Q[_GLOWC]
+                            s1 = Q[_GLOWC + 1]
+                            s2 = Q[_GLOWC + 2]
+                            a = min(max(halo, 0.0), 1.0)
+                        else:
+                            s0 = b0 + halo * Q[_GLOWC]
+                            s1 = b1 + halo * Q[_GLOWC + 1]
+                            s2 = b2 + halo * Q[_GLOWC + 2]
+                            a = 1.0
+                    p0 += s0 * a
+                    p1 += s1 * a
+                    p2 += s2 * a
+                    pa += a
+            ad = pa / nn
             if ad > 0:
-                dd = max(ad, 1e-300)
-                v0 = (acc[0, x] / nn) / dd
-                v1 = (acc[1, x] / nn) / dd
-                v2 = (acc[2, x] / nn) / dd
+                d = max(ad, 1e-300)
+                v0 = (p0 / nn) / d
+                v1 = (p1 / nn) / d
+                v2 = (p2 / nn) / d
             else:
                 v0 = 0.0
                 v1 = 0.0

@@ -82,35 +82,3 @@ def test_numpy_box_filter_on_a_non_square_image_against_loops():
                     for i in range(h)])
     assert out.shape == (h, w, 2)
     assert np.allclose(out, ref, rtol=0, atol=1e-15)
-
-
-def test_powf_and_cos_against_numpy():
-    """The shading's branch-free x ** y (x >= 0, y >= 0: the specular highlight, the palette's
-    2.2, the gamma) within a few ulps of y log x of numpy's power (0, 1, y = 0 exact, results
-    under 2^-1022 as 0, over the float range as inf), and its cos within 2 ulps of numpy's (of 1/2 near
-    a zero) on the palette's range and beyond."""
-    from numba import njit
-    from qjulia.rendering.kernels import _cos, _powf
-    f = njit(lambda x, y: _powf(x, y))
-    g = njit(lambda x: _cos(x))
-    rng = np.random.default_rng(7)
-    xs = np.concatenate([[0.0, 1.0, 5e-324, 1e-300, 0.5, np.nextafter(1.0, 0), 1.7, 3.0], rng.random(400),
-                         rng.random(100) ** 40, 1.0 + rng.random(50)])
-    for y in (0.0, 1 / 2.2, 1.0, 2.2, 40.0, 120.0, 1000.0):
-        got = np.array([f(x, y) for x in xs])
-        with np.errstate(over="ignore"):
-            ref = xs ** y
-        ref[ref < 2.0 ** -1022] = 0.0
-        assert np.all(got[ref == np.inf] == np.inf)
-        assert np.all(got[ref == 0.0] == 0.0)
-        ok = (ref > 0) & (ref < np.inf)
-        rel = np.abs(got[ok] - ref[ok]) / ref[ok]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cond = 1.0 + np.nan_to_num(np.abs(y * np.log(xs[ok])))   # pow's condition number: an ulp of y log x
-        assert np.all(rel < 1e-15 * cond), (y, (rel / cond).max())
-    assert f(0.0, 40.0) == 0.0 and f(1.0, 40.0) == 1.0 and f(0.0, 0.0) == 1.0 and f(0.3, 0.0) == 1.0
-    assert f(3.0, 1000.0) == np.inf
-    ts = np.concatenate([np.linspace(-40.0, 40.0, 20001), [0.0, np.pi / 2, np.pi, -np.pi / 4, 1e4 + 0.3]])
-    got = np.array([g(x) for x in ts])
-    assert np.all(np.abs(got - np.cos(ts)) <= 2 * np.spacing(np.maximum(np.abs(np.cos(ts)), 0.5)))   # 2 ulps, of 1/2 near a zero
-    assert g(0.0) == 1.0
