@@ -192,7 +192,11 @@ def open_engine(workers: int | None = None, scheduler: str | None = None, *,
         except OSError as e:
             raise EngineError(f"cannot start a local Dask cluster ({e.strerror or e})") from None
         engine = DaskEngine(Client(cluster), cluster=cluster)
+    from .numba_env import NumbaEnvPlugin
     try:
+        # numba in each worker reads the worker's env (NUMBA_NUM_THREADS=1), also where the
+        # driver's main module imported numba into the worker before the nanny set that env
+        engine.client.register_plugin(NumbaEnvPlugin())
         yield engine
     finally:
         engine.close()

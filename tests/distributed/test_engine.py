@@ -1,12 +1,15 @@
 """The engine choice (qjulia.distributed.engine, the --workers / --scheduler flags): in-process
 by default, a LocalCluster of single-threaded workers, an existing cluster by its address;
 a task's error reaches the driver; a cluster that cannot be reached is one line, exit 2."""
+import json
 import math
 import os
+import subprocess
+import sys
 
 import pytest
 
-from conftest import EXAMPLES, decode_png
+from conftest import EXAMPLES, ROOT, decode_png
 from qjulia.cli import main
 from qjulia.distributed.engine import EngineError, InProcess, counting_compiles, open_engine
 
@@ -35,6 +38,42 @@ def test_a_worker_counts_what_it_compiles(dask2):
     got = dict(dask2.run(counting_compiles, [(_compiles_one, 1.5), (math.sqrt, 9.0)]))
     assert got[0][0] == 3.0 and got[0][1] == 1 and got[0][2] > 0
     assert got[1] == (3.0, 0, 0.0)
+
+
+#: a driver script whose main module imports numba at its top: multiprocessing's spawn imports
+#: it again in each worker, before the nanny sets the worker's env (NUMBA_NUM_THREADS=1)
+NUMBA_AT_THE_TOP = """
+import json
+import numba
+from qjulia.distributed.engine import open_engine
+
+def task():
+    from numba.np.ufunc import parallel
+    threads = numba.config.NUMBA_NUM_THREADS
+    parallel._launch_threads()   # the pool starts, as when a parallel kernel loads from the cache
+
+    @numba.njit(cache=False)     # a compilation after that: numba re-reads its env
+    def inc(x):
+        return x + 1
+    return threads, numba.get_num_threads(), inc(1)
+
+if __name__ == "__main__":
+    with open_engine(workers=1) as e:
+        print(json.dumps([r for _, r in e.run(task, [()])]))
+"""
+
+
+def test_a_worker_holds_numba_to_one_thread_when_the_driver_imported_numba(tmp_path):
+    """A driver whose main module imports numba (a script importing qjulia's job modules):
+    its workers' numba still runs one thread, and a compilation after the thread pool started
+    works (it raised "Cannot set NUMBA_NUM_THREADS ... once the threads have been launched")."""
+    script = tmp_path / "driver.py"
+    script.write_text(NUMBA_AT_THE_TOP)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    env.pop("NUMBA_NUM_THREADS", None)
+    p = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert json.loads(p.stdout.strip().splitlines()[-1]) == [[1, 1, 2]]
 
 
 def test_default_is_in_process_in_order():
