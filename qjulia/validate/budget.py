@@ -106,17 +106,25 @@ def apply_render(scene: Scene, cand) -> Scene:
 
 
 def probe_stride(width: int, height: int, pixels: int = PROBE_PIXELS) -> int:
-    """The probe's lattice stride: the largest odd s >= 1 with (width // s) * (height // s)
-    at least pixels (1 when the image itself holds fewer)."""
+    """The probe's lattice stride: the largest odd s >= 1 whose lattice (:func:`_lattice_side`
+    on each side) holds at least pixels rays (1 when the image itself holds fewer)."""
     s = 1
-    while (width // (s + 2)) * (height // (s + 2)) >= pixels:
+    while _lattice_side(width, s + 2) * _lattice_side(height, s + 2) >= max(int(pixels), 1):
         s += 2
     return s
 
 
+def _lattice_side(n: int, s: int) -> int:
+    """Lattice rays along an image side of n pixels at the odd stride s: n // s, one fewer
+    where that leaves an odd number of pixels over (the lattice is centred on the image, so
+    an odd remainder would put every lattice ray half a pixel between two of the image's)."""
+    k = n // s
+    return k - 1 if (n - s * k) % 2 and k > 1 else k
+
+
 def _lattice_scene(scene: Scene, s: int) -> Scene:
-    """The scene's every s-th ray in each direction, as an image of (width // s) x (height //
-    s) pixels at s times the pixel angle (the same eye, direction and focal length over s, so
+    """The scene's every s-th ray in each direction, as an image of :func:`_lattice_side`
+    (width, s) x (height, s) pixels at s times the pixel angle (the same eye, direction and focal length over s, so
     that its rays are the image's at a pitch of s pixels about the centre), the hit threshold
     pixel_eps / s so that it is the image's per ray; the candidates' pixel_eps are scaled by
     :func:`_lattice_candidate`."""
@@ -124,7 +132,7 @@ def _lattice_scene(scene: Scene, s: int) -> Scene:
         return scene
     rs = scene.render
     full = PinholeCamera.from_spec(scene.camera, rs.width, rs.height)
-    w, h = rs.width // s, rs.height // s
+    w, h = _lattice_side(rs.width, s), _lattice_side(rs.height, s)
     fov = math.degrees(2.0 * math.atan(0.5 * h * s / full.focal_px))
     spec = dataclasses.replace(scene.camera, position=tuple(float(x) for x in full.position),
                                look_at=tuple(float(x) for x in full.position + full.forward),

@@ -131,6 +131,27 @@ def test_probe_lattice_rays_are_the_image_rays_at_its_threshold():
     assert e * cam.pixel_angle == pytest.approx(0.5 * full.pixel_angle, rel=1e-12)
 
 
+@pytest.mark.parametrize("w,h,zoom", [(300, 201, 1.0), (1920, 1080, 2.5), (257, 256, 1.0)])
+def test_probe_lattice_rays_land_on_image_rays_at_any_size(w, h, zoom):
+    """Non-square sizes, odd leftovers of pixels and a zoom: every lattice ray is one of the
+    image's rays (the lattice keeps an even number of pixels over on each side)."""
+    import dataclasses
+    from qjulia.march.camera import PinholeCamera
+    s = small(HELD_ASIDE, 99)
+    s = dataclasses.replace(s, render=dataclasses.replace(s.render, width=w, height=h),
+                            camera=dataclasses.replace(s.camera, zoom=zoom))
+    st = B.probe_stride(w, h)
+    assert st > 1
+    lat = B._lattice_scene(s, st)
+    lw, lh = lat.render.width, lat.render.height
+    assert lw * lh >= B.PROBE_PIXELS and (w - st * lw) % 2 == 0 and (h - st * lh) % 2 == 0
+    full = PinholeCamera.from_spec(s.camera, w, h)
+    cam = PinholeCamera.from_spec(lat.camera, lw, lh)
+    rows = np.arange(lh) * st + (st - 1) // 2 + (h - st * lh) // 2
+    cols = np.arange(lw) * st + (st - 1) // 2 + (w - st * lw) // 2
+    np.testing.assert_allclose(cam.rays(1), full.rays(1, rows=rows, cols=cols), atol=1e-12)
+
+
 def test_probe_is_a_cheap_unbiased_sample_of_the_image():
     """eps_mse of the lattice is within its stated 95 % bar of the whole image's figure (the MSE
     between the two probe settings over every pixel), at a fraction of a render's cost."""
