@@ -194,9 +194,12 @@ def open_engine(workers: int | None = None, scheduler: str | None = None, *,
         engine = DaskEngine(Client(cluster), cluster=cluster)
     from .numba_env import NumbaEnvPlugin
     try:
-        # numba in each worker reads the worker's env (NUMBA_NUM_THREADS=1), also where the
-        # driver's main module imported numba into the worker before the nanny set that env
-        engine.client.register_plugin(NumbaEnvPlugin())
+        # numba in each worker of our own cluster reads the worker's env (WORKER_ENV:
+        # NUMBA_NUM_THREADS=1), also where the driver's main module imported numba into the
+        # worker before the nanny set that env; a scheduler the user runs keeps its own
+        # workers' setup (a plugin would stay registered there after the job)
+        if scheduler is None:
+            engine.client.register_plugin(NumbaEnvPlugin())
         yield engine
     finally:
         engine.close()

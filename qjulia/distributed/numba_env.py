@@ -50,7 +50,8 @@ def sync_numba_config() -> bool:
 
 class NumbaEnvPlugin(WorkerPlugin):
     """Dask worker plugin: :func:`sync_numba_config` when a worker starts (registered by
-    :func:`qjulia.distributed.engine.open_engine`; a Dask setup of one's own can register it
+    :func:`qjulia.distributed.engine.open_engine` on the local cluster it starts; a Dask
+    setup of one's own, or a ``--scheduler`` cluster, can register it
     with ``client.register_plugin(NumbaEnvPlugin())``)."""
     name = "qjulia-numba-env"
     idempotent = True
