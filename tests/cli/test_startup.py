@@ -40,11 +40,14 @@ def test_render_command_imports_only_what_it_needs(tmp_path):
     assert r["metadata"] is True and r["version"] is True
 
 
+def _python(code: str, *args, cwd=ROOT) -> str:
+    """stdout of a fresh interpreter running code with args (qjulia from this checkout, a bare PATH)."""
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True, cwd=cwd,
+                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}, check=True).stdout
+
+
 def _command_render(cwd):
-    out = subprocess.run([sys.executable, "-c", CODE, str(ROOT / "examples" / "classic.toml"), str(cwd / "a.png")],
-                         capture_output=True, text=True, cwd=cwd, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
-                         check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return json.loads(_python(CODE, ROOT / "examples" / "classic.toml", cwd / "a.png", cwd=cwd).strip().splitlines()[-1])
 
 
 def test_a_numba_config_file_is_still_read(tmp_path):
@@ -52,10 +55,8 @@ def test_a_numba_config_file_is_still_read(tmp_path):
     (tmp_path / ".numba_config.yaml").write_text("color_scheme: light_bg\n")
     code = CODE.split("import numba.core.entrypoints")[0] + (
         "import numba.core.config as cf; print(json.dumps({'scheme': cf.COLOR_SCHEME, 'yaml': 'yaml' in sys.modules}))")
-    out = subprocess.run([sys.executable, "-c", code, str(ROOT / "examples" / "classic.toml"), str(tmp_path / "a.png")],
-                         capture_output=True, text=True, cwd=tmp_path, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
-                         check=True)
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"scheme": "light_bg", "yaml": True}
+    out = _python(code, ROOT / "examples" / "classic.toml", tmp_path / "a.png", cwd=tmp_path)
+    assert json.loads(out.strip().splitlines()[-1]) == {"scheme": "light_bg", "yaml": True}
 
 
 def test_library_render_leaves_numba_as_it_is():
@@ -63,9 +64,7 @@ def test_library_render_leaves_numba_as_it_is():
     code = ("import sys; from qjulia.fractal import packets; packets.ensure_compiled(('trace',));"
             "import numba.core.entrypoints as ep; print(ep._already_initialized, 'scipy.linalg' in sys.modules,"
             "type(ep.importlib_metadata).__name__)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
-                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}, check=True)
-    assert out.stdout.split() == ["True", "True", "module"]
+    assert _python(code).split() == ["True", "True", "module"]
 
 
 def test_thread_count_follows_numba_without_its_threading_layer():
@@ -74,6 +73,4 @@ def test_thread_count_follows_numba_without_its_threading_layer():
     code = ("import numba; from numba.np.ufunc import parallel as p; from qjulia.fractal import packets as K;"
             "a = K.get_num_threads(); s = p._is_initialized; numba.set_num_threads(1);"
             "print(a == numba.config.NUMBA_NUM_THREADS, s, K.get_num_threads())")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
-                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}, check=True)
-    assert out.stdout.split() == ["True", "False", "1"]
+    assert _python(code).split() == ["True", "False", "1"]
