@@ -80,6 +80,8 @@ class RenderResult:
 #: the image-wide statistics of the shading (see :class:`ImageStats`) come from at most about
 #: this many samples: every stride-th row and column of the supersampled image
 STATS_SAMPLES = 1 << 22
+#: the floor of ImageStats.shadow_eps (scene units)
+SHADOW_EPS_MIN = 1e-5
 
 
 @dataclass(frozen=True)
@@ -130,7 +132,7 @@ def _stats_of(scene: Scene, rs, cam: PinholeCamera, hits: Hits, P: np.ndarray, i
                                          exposure=rs.exposure)
         return ImageStats(stride=stride, any_hit=bool(hit.any()), **kw)
     t = hits.t[hit]
-    kw["shadow_eps"] = max(float(np.median(t)) * cam.pixel_angle, 1e-5) if t.size else 1e-5
+    kw["shadow_eps"] = max(float(np.median(t)) * cam.pixel_angle, SHADOW_EPS_MIN) if t.size else SHADOW_EPS_MIN
     if rs.fog > 0:
         kw["fog_t0"] = float(t.min()) if t.size else t_range[0]
     if rs.ao == "steps":
@@ -173,7 +175,7 @@ def image_stats(scene: Scene, *, iterations: int, backend: str = "numba") -> Ima
 
 def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = None,
            iterations: int | None = None, window: tuple[int, int, int, int] | None = None,
-           stats: ImageStats | None = None) -> RenderResult:
+           stats: ImageStats | None = None, restats=None) -> RenderResult:
     """Render the scene. Returns image, hits, stats and the scene as rendered (timing
     excludes loading or, the first run, compiling the numba kernels: stats["kernel_load_s"]
     for the load before the trace, stats["compile_s"] for every compilation numba did in the
@@ -184,7 +186,10 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     stats, the whole image's :class:`ImageStats` (:func:`image_stats`), so the tile equals
     that part of the whole image exactly; the scene must be framed already (a numeric
     camera.distance: the framing is the whole image's). Without a window the stats come
-    from this image (given stats are used as they are)."""
+    from this image (given stats are used as they are). restats: None, or a function
+    ImageStats -> ImageStats that turns those stats into the ones it shades with (the render budget's
+    probe, a lattice of an image's rays at s times its pixel angle, shades with that image's
+    shadow offset: :func:`qjulia.validate.budget.render_probe`)."""
     rep = reporter(progress)
     tally = compile_tally()
     c_start = tally.seconds
@@ -220,6 +225,8 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
                     normal_h=None if stats is None else stats.normal_h)
     if stats is None:
         stats = _stats_of(scene, rs, cam, _every(hits, s) if s > 1 else hits, P, it, s, backend, whole=s == 1)
+    if restats is not None:
+        stats = restats(stats)
     rep.phase("shade", total=hits.hit.size, unit="sample")
     R = scene.julia.slice_radius
     if rs.mode == "shaded":

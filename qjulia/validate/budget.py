@@ -5,9 +5,9 @@ the displayed 8-bit image against the converged reference (:mod:`qjulia.validate
 The candidates are combinations of supersampling, hit threshold (pixel_eps) and iterations
 (:data:`RENDER_CANDIDATES`). A probe (:func:`render_probe`) renders a lattice of the
 image's rays (every s-th in each direction, about PROBE_PIXELS of them, at the image's pixel
-scale) with two plain settings and measures two features: how much the shading moves
-between them (eps_mse, with its sampling error bar) and the lattice's high-frequency content
-(grad_mse). The cost
+scale, shaded as the image) with two plain settings and measures two features: how much the
+shading moves between them (eps_mse, with its sampling error bar) and the high-frequency
+content at the image's pixel scale (grad_mse). The cost
 model (``budget_model.json``, written by ``tools/speed_vs_error.py`` from the report's
 measured sweeps) holds, per candidate, non-negative coefficients fitted so that coef .
 features predicts the candidate's MSE against a certified reference, a calibration factor
@@ -82,6 +82,16 @@ PROBE_SETTINGS = ((1, 0.5, 12), (1, 0.0625, 24))
 PROBE_PIXELS = 1024
 #: the probe's error bar comes from the spread of its BLOCK x BLOCK blocks of lattice rays
 PROBE_BLOCK = 4
+#: grad_mse is the lattice's neighbour difference (rays s pixels apart) over s ** this, so
+#: that it follows the image's own per-pixel figure at any size: on these fractal surfaces
+#: the mean squared difference of rays d pixels apart grows about as d ** (1/3). Fitted on the
+#: report's views (classic, crane, basilica, two views each, at 96, 160 and 256 pixels: s = 3,
+#: 5, 7): the raw lattice figure was 1.7, 2.1 and 2.3 x the whole image's per-pixel one (mean of
+#: the six; dividing by s gave 0.58, 0.42, 0.33 x), the slope of its log against log s 0.34.
+#: Over s ** (1/3) on views it was not fitted on (rotated, dendrite, spiral, two views each,
+#: 96 to 384 pixels, s = 3 to 11, spiral to 256): 1.0 to 1.8 x, a view's figure moving by
+#: 0.85 to 1.27 x from the smallest size to the largest (the raw figure: 1.3 to 2.0 x)
+GRAD_PITCH_EXPONENT = 1.0 / 3.0
 
 
 class BudgetError(ValueError):
@@ -124,20 +134,36 @@ def _lattice_side(n: int, s: int) -> int:
 
 def _lattice_scene(scene: Scene, s: int) -> Scene:
     """The scene's every s-th ray in each direction, as an image of :func:`_lattice_side`
-    (width, s) x (height, s) pixels at s times the pixel angle (the same eye, direction and focal length over s, so
-    that its rays are the image's at a pitch of s pixels about the centre), the hit threshold
-    pixel_eps / s so that it is the image's per ray; the candidates' pixel_eps are scaled by
-    :func:`_lattice_candidate`."""
+    (width, s) x (height, s) pixels at s times the pixel angle (the same eye, direction and
+    focal length over s, so that its rays are the image's at a pitch of s pixels about the
+    centre), the hit threshold pixel_eps / s so that it is the image's per ray; the
+    candidates' pixel_eps are scaled by :func:`_lattice_candidate`. The lattice camera keeps
+    the scene's zoom and narrows its fov (a vertical span of h s pixels of the image's H);
+    where that fov would fall under the validator's MIN_FOV (a scene fov within H / (h s) of
+    it), the lattice gets one more row of rays on each side, past the image's edge, so that
+    it spans more than the image and its fov is wider than the scene's (those rows are not
+    the image's: :func:`render_probe` drops them, :func:`_lattice_pad`)."""
     if s == 1:
         return scene
+    from ..scene import MIN_FOV
     rs = scene.render
     full = PinholeCamera.from_spec(scene.camera, rs.width, rs.height)
     w, h = _lattice_side(rs.width, s), _lattice_side(rs.height, s)
-    fov = math.degrees(2.0 * math.atan(0.5 * h * s / full.focal_px))
+    zoom = float(scene.camera.zoom)
+    fov = math.degrees(2.0 * math.atan(0.5 * h * s / full.focal_px * zoom))
+    if fov < MIN_FOV:
+        h += 2
+        fov = math.degrees(2.0 * math.atan(0.5 * h * s / full.focal_px * zoom))
     spec = dataclasses.replace(scene.camera, position=tuple(float(x) for x in full.position),
                                look_at=tuple(float(x) for x in full.position + full.forward),
-                               up=tuple(float(x) for x in full.up), fov=fov, zoom=1.0, distance=1.0)
+                               up=tuple(float(x) for x in full.up), fov=fov, zoom=zoom, distance=1.0)
     return dataclasses.replace(scene, camera=spec, render=dataclasses.replace(rs, width=w, height=h))
+
+
+def _lattice_pad(scene: Scene, lattice: Scene, s: int) -> int:
+    """The rows of rays the lattice holds past the image's edge on each side (0 or 1:
+    :func:`_lattice_scene`)."""
+    return (lattice.render.height - _lattice_side(scene.render.height, s)) // 2 if s > 1 else 0
 
 
 def _lattice_candidate(cand, s: int) -> tuple:
@@ -157,36 +183,47 @@ def _half_width(d2: np.ndarray, block: int = PROBE_BLOCK) -> float:
 
 def render_probe(scene: Scene) -> dict:
     """The scene's probe features from a lattice of the image's rays (every
-    :func:`probe_stride`-th in each direction, at the image's per-ray hit threshold):
-    eps_mse, the mean squared difference (8-bit units^2) between the two PROBE_SETTINGS
-    renders (how much the hit threshold and iterations move the shading; an unbiased sample of
-    the whole image's), its 95 % half-width eps_mse_half_width_95 (the spread of blocks of
-    PROBE_BLOCK x PROBE_BLOCK rays), and grad_mse, the mean squared difference between
-    neighbouring lattice rays of the finer one. scene: camera distance resolved. Returns
-    {"eps_mse", "eps_mse_half_width_95", "grad_mse", "stride", "seconds", "de_evals", "pixels"}."""
+    :func:`probe_stride`-th in each direction, at the image's per-ray hit threshold, shaded
+    with the image's shadow offset: its own median hit distance times the image's pixel
+    angle, not the lattice's s times wider one): eps_mse, the mean squared difference (8-bit
+    units^2) between the two PROBE_SETTINGS renders (how much the hit threshold and
+    iterations move the shading; an unbiased sample of the whole image's), its 95 %
+    half-width eps_mse_half_width_95 (the spread of blocks of PROBE_BLOCK x PROBE_BLOCK
+    rays), and grad_mse, the finer render's high-frequency content at the image's pixel
+    scale: the mean squared difference between neighbouring lattice rays (s pixels apart)
+    over s ** GRAD_PITCH_EXPONENT. scene: camera distance resolved. Returns {"eps_mse",
+    "eps_mse_half_width_95", "grad_mse", "stride", "seconds", "de_evals", "pixels"}."""
+    from ..rendering.pipeline import SHADOW_EPS_MIN
     from .accuracy import display8
     t0 = time.perf_counter()
     rs = scene.render
     st = probe_stride(rs.width, rs.height)
     lat = _lattice_scene(scene, st)
+    pad = _lattice_pad(scene, lat, st)
+    rows = slice(pad, lat.render.height - pad)
+
+    def as_image(stats):   # the shadow offset of the image, whose pixel angle is the lattice's / st
+        if stats.shadow_eps is None or st == 1:
+            return stats
+        return dataclasses.replace(stats, shadow_eps=max(stats.shadow_eps / st, SHADOW_EPS_MIN))
     quiet = logging.getLogger("qjulia.rendering.pipeline")
     level = quiet.level
     quiet.setLevel(logging.ERROR)   # a lattice that misses the set is no news to the user
     ims, ev = [], 0
     try:
         for cand in PROBE_SETTINGS:
-            r = render(apply_render(lat, _lattice_candidate(cand, st)))
+            r = render(apply_render(lat, _lattice_candidate(cand, st)), restats=as_image)
             ev += int(r.stats["de_evals"])
-            ims.append(display8(r.image)[..., :3].astype(np.float64))
+            ims.append(display8(r.image)[rows, :, :3].astype(np.float64))
     finally:
         quiet.setLevel(level)
     d2 = ((ims[0] - ims[1]) ** 2).mean(axis=-1)
     fine = ims[1]
     dx, dy = np.diff(fine, axis=1), np.diff(fine, axis=0)
     gn = dx.size + dy.size
-    return {"eps_mse": float(d2.mean()), "eps_mse_half_width_95": _half_width(d2),
-            "grad_mse": float((dx ** 2).sum() + (dy ** 2).sum()) / max(gn, 1), "stride": st,
-            "seconds": time.perf_counter() - t0, "de_evals": ev, "pixels": int(d2.size)}
+    grad = float((dx ** 2).sum() + (dy ** 2).sum()) / max(gn, 1) / st ** GRAD_PITCH_EXPONENT
+    return {"eps_mse": float(d2.mean()), "eps_mse_half_width_95": _half_width(d2), "grad_mse": grad,
+            "stride": st, "seconds": time.perf_counter() - t0, "de_evals": ev, "pixels": int(d2.size)}
 
 
 def features(probe: dict) -> np.ndarray:

@@ -165,6 +165,68 @@ def test_probe_is_a_cheap_unbiased_sample_of_the_image():
     assert p["de_evals"] < 0.5 * full_cost
 
 
+def test_probe_lattice_shades_as_the_image_with_shadows(monkeypatch):
+    """With shadows, every lattice pixel of the probe is shaded as the image's pixel on the same
+    ray: its shadow rays start and stop at the image's offset (the lattice's median hit distance
+    times the image's pixel angle), not at s times it (the lattice camera's own: an MSE of 19
+    and 112 against the image here)."""
+    s = small(HELD_ASIDE, 99)
+    s = dataclasses.replace(s, render=dataclasses.replace(s.render, shadows="hard"))
+    seen, plain = [], B.render
+    monkeypatch.setattr(B, "render", lambda sc, **kw: seen.append(plain(sc, **kw)) or seen[-1])
+    p = B.render_probe(s)
+    assert p["stride"] == 3 and len(seen) == len(B.PROBE_SETTINGS)
+    idx = np.arange(33) * 3 + 1
+    for r, cand in zip(seen, B.PROBE_SETTINGS):
+        full = A.display8(render(B.apply_render(s, cand)).image)[..., :3].astype(np.float64)
+        lat = A.display8(r.image)[..., :3].astype(np.float64)
+        assert float(((lat - full[np.ix_(idx, idx)]) ** 2).mean()) < 1.0, cand
+
+
+def test_probe_grad_feature_follows_the_image_at_any_size():
+    """grad_mse is the image's per-pixel high-frequency content up to a factor that does not
+    depend on the image size: its ratio to the whole image's mean squared neighbour difference
+    moves by under 25 % from 96 to 256 pixels (s = 3 to 7; the lattice's raw neighbour
+    difference, rays s pixels apart, moved by 37 %)."""
+    ratios = []
+    for size in (96, 256):
+        s = small(HELD_ASIDE, size)
+        p = B.render_probe(s)
+        im = A.display8(render(B.apply_render(s, B.PROBE_SETTINGS[1])).image)[..., :3].astype(np.float64)
+        dx, dy = np.diff(im, axis=1), np.diff(im, axis=0)
+        ratios.append(p["grad_mse"] / (((dx ** 2).sum() + (dy ** 2).sum()) / (dx.size + dy.size)))
+    assert [B.probe_stride(n, n) for n in (96, 256)] == [3, 7]
+    assert 0.8 < ratios[1] / ratios[0] < 1.25, ratios
+
+
+@pytest.mark.parametrize("fov,zoom", [(40.0, 1e5), (40.0, None), (None, 1.0), (None, None)])
+def test_probe_lattice_camera_is_valid_for_any_valid_camera(fov, zoom):
+    """At the validator's limits (the narrowest fov, the largest zoom, both at once) the lattice
+    camera is a valid camera and its rays (the image's rows of it) land on the image's, within
+    1/200 of a pixel (at the narrowest view, 1e-9 degrees, one float64 ulp of a direction is
+    about 1/800 of a pixel)."""
+    from qjulia.march.camera import PinholeCamera
+    from qjulia.scene import MAX_ZOOM, MIN_FOV
+    fov = MIN_FOV if fov is None else fov
+    zoom = MAX_ZOOM if zoom is None else zoom
+    s = small(HELD_ASIDE, 100)
+    s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, fov=fov, zoom=zoom))
+    st = B.probe_stride(100, 100)
+    lat = B._lattice_scene(s, st)
+    pad = B._lattice_pad(s, lat, st)
+    assert st == 3 and (lat.render.width, lat.render.height - 2 * pad) == (32, 32)
+    assert pad == (1 if fov == MIN_FOV else 0)
+    full = PinholeCamera.from_spec(s.camera, 100, 100)
+    d = PinholeCamera.from_spec(lat.camera, lat.render.width, lat.render.height).rays(1)[pad:lat.render.height - pad]
+    z = d @ full.forward
+    at = np.arange(32) * st + (st - 1) // 2 + 2 + 0.5 - 50.0   # pixel centres about the image's centre
+    np.testing.assert_allclose((d @ full.right) / z * full.focal_px, np.broadcast_to(at, (32, 32)), atol=5e-3)
+    np.testing.assert_allclose(-(d @ full.up) / z * full.focal_px, np.broadcast_to(at[:, None], (32, 32)), atol=5e-3)
+    if zoom == 1e5:
+        p = B.render_probe(s)   # a SceneError before: the lattice's fov under the validator's minimum
+        assert p["pixels"] == 32 * 32 and p["eps_mse"] >= 0
+
+
 def test_budget_refuses_nonsense():
     s = small(HELD_ASIDE, 32)
     for bad in (0.0, -3.0, math.nan, math.inf):
