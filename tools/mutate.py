@@ -87,6 +87,7 @@ T_CPROG = "tests/cli/test_progress_cli.py"
 T_SHADEK = "tests/rendering/test_shade_kernel.py"
 T_SURF = "tests/validate/test_surface.py"
 T_BUDGET = "tests/validate/test_budget.py"
+T_REF = "tests/validate/test_reference.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -498,6 +499,8 @@ MUTANTS = [
            " / max(gn, 1) / st ** GRAD_PITCH_EXPONENT", " / max(gn, 1)", (T_BUDGET, "-k", "grad_feature")),
     Mutant("render budget probe: no rows past the edge under the narrowest fov", "qjulia/validate/budget.py",
            "        h += 2\n", "", (T_BUDGET, "-k", "valid_for_any")),
+    Mutant("reference ladder: ssaa 16 at every level past 7 (one sample grid)", "qjulia/validate/reference.py",
+           "LADDER_SSAA[-1] + k - len(LADDER_SSAA) + 1", "LADDER_SSAA[-1]", (T_REF, "-k", "ladder_refines")),
     Mutant("surface errors: the refinement walks one direction", "qjulia/validate/surface.py",
            "    u = sphere_directions(int(k))\n", "    u = sphere_directions(int(k))[:1]\n", (T_SURF, "-k", "refine")),
     Mutant("reported numbers: print scale from the x side", "qjulia/meshing/pipeline.py",

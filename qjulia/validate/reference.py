@@ -3,8 +3,9 @@
 A render's error is measured against a reference that is itself shown to have converged.
 The references come from one refinement ladder (:func:`ladder_level`): level k halves the
 hit threshold (pixel_eps = 0.5 / 2**k), shortens the step (step_scale = 0.7**k, at least
-MIN_STEP), raises the supersampling (:data:`LADDER_SSAA`) and doubles the iterations (12 * 2**k,
-at most MAX_ITERATIONS). Level 0 is the plain default. A setting (ssaa, pixel_eps, step_scale,
+MIN_STEP), raises the supersampling (:data:`LADDER_SSAA`, then one more per level: no two
+successive levels share a sample) and doubles the iterations (12 * 2**k, at most
+MAX_ITERATIONS). Level 0 is the plain default. A setting (ssaa, pixel_eps, step_scale,
 iterations) sits at :func:`level_of`: the first level at least as fine in all four.
 
 :func:`measure` renders references at levels m + 1, m + 2, ... (m: the measured setting's
@@ -54,12 +55,14 @@ from .accuracy import display8, per_pixel_hits, psnr
 __all__ = ["LADDER_SSAA", "MIN_STEP", "MAX_ITERATIONS", "MARGIN_DB", "TILE", "ladder_level", "level_of",
            "Reference", "reference_level", "default_cache_dir", "measure", "choose_tiles", "Measurement"]
 
-#: supersampling per ladder level (grid n x n per pixel); past 16 only the hit threshold
-#: refines (classic at 256x256: a measured figure moved 0.03 dB from ssaa 16 to 32, at 2.2x
-#: the cost). Past level 7 successive references share their sample grid, so the certificate
-#: does not see their own sampling error: on classic's surface at 256x256 a ssaa 8 render was
-#: 33.3 dB from ssaa 16 and 34.5 dB from ssaa 32 at one per-sample threshold (sampling MSE
-#: about n^-1.14, errors adding: against a finite ssaa the figure errs low)
+#: supersampling per ladder level (grid n x n per pixel); past the last, one more per level
+#: (17, 18, ...: :func:`ladder_level`), so that no two successive references share a sample
+#: (a grid of n and one of n + 1 have no sample position in common) and their step sees their
+#: own sampling error. With 16 at every level past 7 they shared their sample grid and the
+#: certificate could not see it: on classic's surface at 256x256 an ssaa 8 render was 33.3 dB
+#: from ssaa 16 and 34.5 dB from ssaa 32 at one per-sample threshold (sampling MSE about
+#: n^-1.14, errors adding: against a finite ssaa the figure errs low); the cost of a level
+#: past 7 grows as (9 + k)^2 (level 8: 1.13 x, level 10: 1.41 x the ssaa 16 one)
 LADDER_SSAA = (1, 2, 3, 4, 6, 8, 12, 16)
 #: the step scale's floor along the ladder (classic at 96x96: 0.25 and 0.125 gave images 52.6 dB
 #: apart; spiral at 64x64 past ssaa 8: 0.17, 0.085 and 0.04 moved a measured figure by 0.01 dB)
@@ -90,7 +93,7 @@ def ladder_level(k: int) -> dict:
     k = int(k)
     if k < 0:
         raise ValueError(f"ladder level must be >= 0, got {k}")
-    n = LADDER_SSAA[min(k, len(LADDER_SSAA) - 1)]
+    n = LADDER_SSAA[k] if k < len(LADDER_SSAA) else LADDER_SSAA[-1] + k - len(LADDER_SSAA) + 1
     return {"ssaa": n, "pixel_eps": 0.5 / 2 ** k, "step_scale": max(0.7 ** k, MIN_STEP),
             "iterations": min(12 * 2 ** k, MAX_ITERATIONS)}
 

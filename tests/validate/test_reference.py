@@ -79,6 +79,10 @@ def test_ladder_refines_every_setting_and_level_of_places_settings():
     for a, b in zip(Ls, Ls[1:]):
         assert b["ssaa"] >= a["ssaa"] and b["pixel_eps"] / b["ssaa"] < a["pixel_eps"] / a["ssaa"]
         assert b["step_scale"] <= a["step_scale"] and b["iterations"] >= a["iterations"]
+    from fractions import Fraction
+    for a, b in zip(Ls, Ls[1:]):   # successive references share no sample: their step sees their sampling
+        grid = [{Fraction(2 * i + 1, 2 * L["ssaa"]) for i in range(L["ssaa"])} for L in (a, b)]
+        assert not grid[0] & grid[1], (a, b)
     assert R.level_of(1, 0.5, 1.0, 12) == 0
     for k in range(8):
         L = R.ladder_level(k)
