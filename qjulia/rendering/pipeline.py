@@ -187,9 +187,9 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     that part of the whole image exactly; the scene must be framed already (a numeric
     camera.distance: the framing is the whole image's). Without a window the stats come
     from this image (given stats are used as they are). restats: None, or a function
-    ImageStats -> ImageStats that turns those stats into the ones it shades with (the render budget's
-    probe, a lattice of an image's rays at s times its pixel angle, shades with that image's
-    shadow offset: :func:`qjulia.validate.budget.render_probe`)."""
+    ImageStats -> ImageStats that turns those stats into the ones it shades with (the render
+    budget's probe, a lattice of an image's rays at s times its pixel angle, shades with that
+    image's shadow offset: :func:`qjulia.validate.budget.render_probe`)."""
     rep = reporter(progress)
     tally = compile_tally()
     c_start = tally.seconds

@@ -427,7 +427,12 @@ def meet_mesh(scene: Scene, tolerance_mm: float, make, *, chosen: tuple | None =
 #: a pixel) changed the image by 31.7, 32.0, 32.1, 32.1, 32.5 dB (sub-pixel detail of the
 #: fractal surface appears at every scale; the step falls with the samples, 43.8 dB at ssaa
 #: 16); more samples converge slowly (ssaa 8 / 16 against 32 at one per-sample threshold:
-#: 34.5 / 37.1 dB, a sampling MSE falling as about n^-1.14)
+#: 34.5 / 37.1 dB, a sampling MSE falling as about n^-1.14). Measured on the ladder whose
+#: levels past 7 are ssaa 17, 18, 19, 20 (classic at 256x256 as the CLI renders it, the
+#: references' 12-tile proxy): ssaa 8 at 1/256, step 0.25, 48 iterations 38.0 dB, ssaa 16 (by
+#: reference.render_setting) 41.9 dB, neither certified: the references' steps were 43.0,
+#: 44.1, 44.9 dB where the certificate asks for the figure + 10 dB, and the proxy's MSE
+#: half-width was as large as the MSE (bounds 31 / 33 dB to inf)
 MAX_SSAA = 8
 MIN_PIXEL_EPS = 1.0 / 256
 MAX_CANDIDATE_ITERATIONS = 48
