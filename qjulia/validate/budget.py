@@ -140,9 +140,9 @@ def _lattice_scene(scene: Scene, s: int) -> Scene:
     candidates' pixel_eps are scaled by :func:`_lattice_candidate`. The lattice camera keeps
     the scene's zoom and narrows its fov (a vertical span of h s pixels of the image's H);
     where that fov would fall under the validator's MIN_FOV (a scene fov within H / (h s) of
-    it), the lattice gets one more row of rays on each side, past the image's edge, so that
-    it spans more than the image and its fov is wider than the scene's (those rows are not
-    the image's: :func:`render_probe` drops them, :func:`_lattice_pad`)."""
+    it), the lattice gets one more row of rays on each side (on the image's outermost rows or
+    past its edge), so that its fov is wider than the scene's (:func:`render_probe` drops
+    those rows, :func:`_lattice_pad`)."""
     if s == 1:
         return scene
     from ..scene import MIN_FOV
@@ -161,7 +161,7 @@ def _lattice_scene(scene: Scene, s: int) -> Scene:
 
 
 def _lattice_pad(scene: Scene, lattice: Scene, s: int) -> int:
-    """The rows of rays the lattice holds past the image's edge on each side (0 or 1:
+    """The rows of rays the lattice holds beyond its own lattice on each side (0 or 1:
     :func:`_lattice_scene`)."""
     return (lattice.render.height - _lattice_side(scene.render.height, s)) // 2 if s > 1 else 0
 

@@ -61,8 +61,9 @@ __all__ = ["LADDER_SSAA", "MIN_STEP", "MAX_ITERATIONS", "MARGIN_DB", "TILE", "la
 #: own sampling error. With 16 at every level past 7 they shared their sample grid and the
 #: certificate could not see it: on classic's surface at 256x256 an ssaa 8 render was 33.3 dB
 #: from ssaa 16 and 34.5 dB from ssaa 32 at one per-sample threshold (sampling MSE about
-#: n^-1.14, errors adding: against a finite ssaa the figure errs low); the cost of a level
-#: past 7 grows as (9 + k)^2 (level 8: 1.13 x, level 10: 1.41 x the ssaa 16 one)
+#: n^-1.14, errors adding: against a finite ssaa the figure errs low); a level past 7 has
+#: (9 + k)^2 samples per pixel (level 8: 1.13 x, level 10: 1.41 x the ssaa 16 one; its DE
+#: evaluations rise about 1.2 x per level, as pixel_eps halves too)
 LADDER_SSAA = (1, 2, 3, 4, 6, 8, 12, 16)
 #: the step scale's floor along the ladder (classic at 96x96: 0.25 and 0.125 gave images 52.6 dB
 #: apart; spiral at 64x64 past ssaa 8: 0.17, 0.085 and 0.04 moved a measured figure by 0.01 dB)

@@ -222,8 +222,10 @@ def test_probe_lattice_camera_is_valid_for_any_valid_camera(fov, zoom):
     at = np.arange(32) * st + (st - 1) // 2 + 2 + 0.5 - 50.0   # pixel centres about the image's centre
     np.testing.assert_allclose((d @ full.right) / z * full.focal_px, np.broadcast_to(at, (32, 32)), atol=5e-3)
     np.testing.assert_allclose(-(d @ full.up) / z * full.focal_px, np.broadcast_to(at[:, None], (32, 32)), atol=5e-3)
-    if zoom == 1e5:
-        p = B.render_probe(s)   # a SceneError before: the lattice's fov under the validator's minimum
+    if zoom == 1e5 or (fov == MIN_FOV and zoom == 1.0):
+        # zoom 1e5: a SceneError before (the lattice's fov under the validator's minimum);
+        # the narrowest fov: the padded rows are dropped (1088 pixels if they were kept)
+        p = B.render_probe(s)
         assert p["pixels"] == 32 * 32 and p["eps_mse"] >= 0
 
 
