@@ -37,10 +37,34 @@ import numpy as np
 __all__ = ["TriangleGrid", "distance_to_surface", "distance_to_surface_np", "point_triangle_np", "surface_samples",
            "ChordGrid", "ray_exits_np", "vertex_frames",
            "sample_sources", "distances", "csr", "candidate_distances", "candidate_distances_np",
-           "exact_within", "collapse_distances"]
+           "exact_within", "collapse_distances", "bounds", "extent", "row_norms"]
 
 #: cells per axis at most (cell keys packed with the triangle index into one int64)
 MAX_CELLS = 1024
+
+
+def bounds(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi): the per-column minima and maxima (D,) of a (N, D) array, N > 0, column by
+    column (numpy's axis-0 reduction of an (N, 3) array walks it with a stride of 3 and
+    costs about ten times as much); the same numbers as a.min(axis=0), a.max(axis=0)."""
+    a = np.asarray(a)
+    return (np.array([a[:, k].min() for k in range(a.shape[1])]),
+            np.array([a[:, k].max() for k in range(a.shape[1])]))
+
+
+def extent(a: np.ndarray) -> np.ndarray:
+    """(D,) hi - lo of :func:`bounds` (np.ptp(a, axis=0))."""
+    lo, hi = bounds(a)
+    return hi - lo
+
+
+def row_norms(a: np.ndarray) -> np.ndarray:
+    """(N,) Euclidean lengths of the rows of a (N, 3) float array: sqrt(x^2 + y^2 + z^2),
+    column by column (the numbers of np.sqrt((a * a).sum(axis=1)), not always of
+    np.linalg.norm's last bit)."""
+    a = np.asarray(a)
+    x, y, z = a[:, 0], a[:, 1], a[:, 2]
+    return np.sqrt(x * x + y * y + z * z)
 #: default cell edge, in mean triangle-edge lengths
 CELL_EDGES = 2.0
 
@@ -772,6 +796,8 @@ def _make_exact(d: np.ndarray, pts: np.ndarray, above: float, v: np.ndarray, f: 
 CHORD_CELL_EDGES = 1.5
 #: a ChordGrid has at most this many cells (the cell edge grows to keep under it)
 MAX_CHORD_CELLS = 1 << 23
+#: the default cell edge of a ChordGrid is measured on at most this many faces (every k-th)
+EDGE_SAMPLE = 1 << 16
 #: barycentric slack of the ray-triangle test: a ray through a shared edge hits both
 #: triangles, never neither
 BARY_SLACK = 1e-9
@@ -1012,14 +1038,15 @@ def vertex_frames(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     area = np.zeros(v.shape[0])
     if f.shape[0]:
         _vertex_sums(v, np.ascontiguousarray(f), n, area)
-    ln = np.sqrt((n * n).sum(axis=1))[:, None]
+    ln = row_norms(n)[:, None]
     np.divide(n, ln, out=n, where=ln > 0)
     return n, area
 
 
 class ChordGrid:
     """Triangles (v (V, 3), f (F, 3)) binned into a dense uniform grid of cells of edge h
-    (default CHORD_CELL_EDGES mean edge lengths, at most MAX_CHORD_CELLS cells) over their
+    (default CHORD_CELL_EDGES mean edge lengths, the mean over every k-th face, at most
+    EDGE_SAMPLE of them; at most MAX_CHORD_CELLS cells) over their
     bounding box; :meth:`exits` casts rays through it (float64, exact up to rounding: the
     walk visits every cell the ray crosses up to the nearest hit)."""
 
@@ -1028,11 +1055,12 @@ class ChordGrid:
         self.f = np.ascontiguousarray(f, np.int32)
         if self.f.shape[0] == 0:
             raise ValueError("ChordGrid: no triangles")
-        lo, hi = self.v.min(axis=0), self.v.max(axis=0)
-        if cell is None:
-            e = self.v[self.f[:, 1]] - self.v[self.f[:, 0]]
+        lo, hi = bounds(self.v)
+        if cell is None:   # the mean edge of at most EDGE_SAMPLE faces, evenly strided (a cell size only)
+            fs = self.f[::max(1, -(-self.f.shape[0] // EDGE_SAMPLE))]
+            e = self.v[fs[:, 1]] - self.v[fs[:, 0]]
             cell = CHORD_CELL_EDGES * float(np.sqrt((e * e).sum(axis=1)).mean())
-            del e
+            del e, fs
         h = max(float(cell), float((hi - lo).max()) * 1e-9, 1e-300)
         while True:
             n = np.floor((hi - lo) / h).astype(np.int64) + 1

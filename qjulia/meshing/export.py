@@ -120,13 +120,16 @@ def face_normals_f32(v32: np.ndarray, f: np.ndarray) -> np.ndarray:
 def _stl(out, v, f, colors=None, material=None) -> None:
     v32 = np.ascontiguousarray(v, np.float32)
     nf = int(f.shape[0])
+    if nf and (f.min() < 0 or f.max() >= v32.shape[0]):
+        raise IndexError(f"STL: a face names a vertex outside 0..{v32.shape[0] - 1}")
     out.write(_STL_HEADER + np.uint32(nf).tobytes())
+    buf = np.empty(min(nf, _CHUNK), _STL_RECORD)   # one chunk's records, filled in place chunk by chunk
+    buf["attr"] = 0
     for a in range(0, nf, _CHUNK):
         fc = f[a:a + _CHUNK]
-        rec = np.empty(fc.shape[0], _STL_RECORD)
-        rec["vertices"] = v32[fc]
+        rec = buf[:fc.shape[0]]
+        np.take(v32, fc, axis=0, out=rec["vertices"], mode="clip")   # (checked above) straight into the records
         rec["normal"] = face_normals_f32(v32, fc)
-        rec["attr"] = 0
         out.write(rec.data)
 
 

@@ -27,6 +27,7 @@ from ..march.tracer import point_values
 from ..scene import Scene
 from . import printprep, repair
 from .export import MESH_FORMATS, mesh_stream
+from .distance import bounds, extent
 from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import NUDGE, Grid, sample_dense, sample_sparse
 
@@ -227,7 +228,7 @@ def to_print_mm(v: np.ndarray, size_mm: float) -> tuple[np.ndarray, float, np.nd
     """Scene-unit vertices (V, 3) to millimetres: the longest side size_mm, centred in x and
     y, the lowest point on the bed (z = 0). Returns (vertices mm (V, 3) float64, scale mm per
     scene unit, offset (3,) mm: mm = scene * scale + offset)."""
-    lo, hi = v.min(axis=0), v.max(axis=0)
+    lo, hi = bounds(v)
     scale = size_mm / float((hi - lo).max())
     center = 0.5 * (hi + lo)
     offset = np.array([-center[0], -center[1], -lo[2]]) * scale
@@ -645,7 +646,7 @@ def clean(job: MeshJob, raw: RawMesh) -> Solid:
         f = np.ascontiguousarray(f[:, ::-1])
         volume = -volume
     v = c.vertices
-    k_mm = pr.size_mm / float((v.max(axis=0) - v.min(axis=0)).max())   # mm per scene unit, raw scale
+    k_mm = pr.size_mm / float(extent(v).max())   # mm per scene unit, raw scale
     st = raw.stats
     out = Solid(v, f, c.kept, {"bodies": len(c.genus_bodies), "voids": len(c.genus_voids),
                                "genus_bodies": c.genus_bodies}, volume, "the marching-cubes mesh", k_mm,
@@ -859,7 +860,7 @@ def result(job: MeshJob, s: Solid, p: Printed, v32: np.ndarray, check: repair.Me
         "genus": int(sum(sh["genus_bodies"])),
         "volume": check.volume,
         "area": check.area,
-        "bbox": [[float(x) for x in vm.min(axis=0)], [float(x) for x in vm.max(axis=0)]],
+        "bbox": [[float(x) for x in b] for b in bounds(vm)],
         "volume_scene": check.volume / p.scale ** 3,
         "size_mm": pr.size_mm,
         "scale_mm_per_unit": p.scale,

@@ -34,7 +34,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .repair import MeshError, build_manifold, face_geometry
+from .distance import bounds, extent, row_norms
+from .repair import MeshError, build_manifold, face_geometry, vertex_components
 
 __all__ = ["flat_base", "vertex_normals", "vertex_areas", "wall_thickness", "thickness_report", "thin_core",
            "chord_lengths", "thickness_survey", "dkw_epsilon",
@@ -134,7 +135,8 @@ def wall_thickness(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *,
     v = np.asarray(v, np.float64)
     if n is None:
         n = vertex_normals(v, f)
-    c = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    lo, hi = bounds(v)
+    c = 0.5 * (lo + hi)
     scene = rtcore_scene.EmbreeScene()
     TriangleMesh(scene=scene, vertices=(v - c).astype(np.float32), indices=np.ascontiguousarray(f, np.int32))
     fa = v[f[:, 0]]
@@ -142,7 +144,7 @@ def wall_thickness(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *,
     fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
     if at is not None:
         v, n = v[at], n[at]
-    eps = 1e-5 * float(np.ptp(v, axis=0).max() or 1.0)
+    eps = 1e-5 * float((hi - lo).max() or 1.0)
     org = v - c - eps * n
     hit = scene.run(org.astype(np.float32), np.ascontiguousarray(-n, np.float32), output=1)
     prim, t = hit["primID"].astype(np.int64), hit["tfar"].astype(np.float64)
@@ -174,12 +176,12 @@ def chord_lengths(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *, 
         n = vertex_normals(v, f)
     if grid is None:
         grid = ChordGrid(v, f)
-    eps = 1e-5 * float(np.ptp(v, axis=0).max() or 1.0)
+    eps = 1e-5 * float(extent(v).max() or 1.0)
     if at is not None:
         v, n = v[at], n[at]
     s = grid.exits(v - eps * n, -n, smax=float(upto) - eps, graze_cos=GRAZE_COS, tries=GRAZE_TRIES, eps=eps)
     t = s + eps
-    t[~(t < upto) | (np.linalg.norm(n, axis=1) == 0)] = np.inf
+    t[~(t < upto) | (row_norms(n) == 0)] = np.inf
     return t
 
 
@@ -202,6 +204,24 @@ def dkw_epsilon(m: int, alpha: float) -> float:
     distribution give an empirical CDF within this of the true one everywhere, with
     probability at least 1 - alpha: sqrt(ln(2 / alpha) / (2 m))."""
     return float(np.sqrt(np.log(2.0 / alpha) / (2.0 * m)))
+
+
+def _sample_chords(v, f, n, idx, grid, need: int, longest: float) -> np.ndarray:
+    """The sorted chords (K,) float64 of the draws idx (K,) (vertex indices, repeats
+    allowed): exact for the need shortest, inf past them where longer than the walk went.
+    Each distinct vertex is cast once, in index order (neighbours in memory), the walk
+    stopped at SURVEY_CAP times the largest printer limit, the ones that went that far cast
+    again at twice the length until need of the draws are measured (or the walk is longer
+    than longest, a length no chord of the mesh reaches): the quantiles up to need / K are
+    those of the full chords (the rest are at least as long, and sort after them)."""
+    uniq, inv = np.unique(idx, return_inverse=True)
+    upto = 2.0 * SURVEY_CAP * max(THICKNESS_LIMITS_MM.values())
+    t = chord_lengths(v, f, n, at=uniq, upto=upto, grid=grid)
+    while np.isfinite(t[inv]).sum() < need and upto < longest:
+        upto *= 2.0
+        rest = np.flatnonzero(~np.isfinite(t))
+        t[rest] = chord_lengths(v, f, n, at=uniq[rest], upto=upto, grid=grid)
+    return np.sort(t[inv])
 
 
 def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None, exact: bool = False,
@@ -254,8 +274,9 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
     total = float(a.sum())
     rng = np.random.default_rng(seed)
     idx = rng.choice(nv, size=int(sample), p=a / total)
-    ts = np.sort(chord_lengths(v, f, n, at=idx, grid=grid))
     eps = dkw_epsilon(int(sample), alpha)
+    longest = 2.0 * float(np.linalg.norm(extent(v))) + 1.0
+    ts = _sample_chords(v, f, n, idx, grid, int(np.ceil((0.5 + eps) * idx.size)), longest)
 
     def quantile(p):   # the sample's: the smallest chord with empirical CDF >= p
         return float(ts[min(max(int(np.ceil(p * ts.size)) - 1, 0), ts.size - 1)])
@@ -268,7 +289,6 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
     t = chord_lengths(v, f, n, upto=upto, grid=grid)
     rays = int(sample) + nv
     rep = thickness_report(t, a, limit=limit)
-    longest = 2.0 * float(np.linalg.norm(np.ptp(v, axis=0))) + 1.0
     while True:   # the thinnest chord measured, and the 5th percentile up to the cap (the report's sums decide)
         need_min = not rep["min_mm"] < upto and upto < longest
         if not (need_min or (not rep["p5_mm"] < upto and upto < cap)):
@@ -452,12 +472,12 @@ def plane_section(v: np.ndarray, f: np.ndarray, z: float) -> tuple[float, int]:
     (p, kp), (q, kq) = ends
     seg = 0.5 * (p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1])
     total = float(seg.sum())
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
     keys, inv = np.unique(np.concatenate([kp, kq]), return_inverse=True)
-    n = keys.size
-    g = coo_matrix((np.ones(rows.size, np.int8), (inv[:rows.size], inv[rows.size:])), shape=(n, n))
-    lab = connected_components(g, directed=False)[1][inv[:rows.size]]
+    inv = inv.astype(np.int32)
+    # each segment joins its two edges: the components of that graph (the mesh's union-find, a
+    # segment as the face (a, b, b); no scipy.sparse, whose import costs more than the section)
+    seg_faces = np.stack([inv[:rows.size], inv[rows.size:], inv[rows.size:]], 1)
+    lab = vertex_components(np.empty((keys.size, 0)), seg_faces)[inv[:rows.size]]
     loops = np.bincount(lab, weights=seg)
     return abs(total), int((loops * np.sign(total) > 0).sum())
 
@@ -468,7 +488,7 @@ def bed_contact(v: np.ndarray, f: np.ndarray, *, layer: float = FIRST_LAYER_MM) 
     the separate contact regions, at_z_mm, and footprint_mm2, the xy bounding-box area of
     the whole print."""
     v = np.asarray(v)
-    lo, hi = v.min(axis=0), v.max(axis=0)
+    lo, hi = bounds(v)
     area, islands = plane_section(v, f, float(lo[2]) + 0.5 * layer)
     return {"area_mm2": area, "islands": islands, "at_z_mm": 0.5 * layer,
             "footprint_mm2": float((hi[0] - lo[0]) * (hi[1] - lo[1]))}
