@@ -206,9 +206,10 @@ def dkw_epsilon(m: int, alpha: float) -> float:
     return float(np.sqrt(np.log(2.0 / alpha) / (2.0 * m)))
 
 
-def _sample_chords(v, f, n, idx, grid, need: int, longest: float) -> np.ndarray:
-    """The sorted chords (K,) float64 of the draws idx (K,) (vertex indices, repeats
-    allowed): exact for the need shortest, inf past them where longer than the walk went.
+def _sample_chords(v, f, n, idx, grid, need: int, longest: float) -> tuple[np.ndarray, int]:
+    """(The sorted chords (K,) float64 of the draws idx (K,) (vertex indices, repeats
+    allowed): exact for the need shortest, inf past them where longer than the walk went;
+    the rays cast). 
     Each distinct vertex is cast once, in index order (neighbours in memory), the walk
     stopped at SURVEY_CAP times the largest printer limit, the ones that went that far cast
     again at twice the length until need of the draws are measured (or the walk is longer
@@ -217,11 +218,13 @@ def _sample_chords(v, f, n, idx, grid, need: int, longest: float) -> np.ndarray:
     uniq, inv = np.unique(idx, return_inverse=True)
     upto = 2.0 * SURVEY_CAP * max(THICKNESS_LIMITS_MM.values())
     t = chord_lengths(v, f, n, at=uniq, upto=upto, grid=grid)
+    rays = int(uniq.size)
     while np.isfinite(t[inv]).sum() < need and upto < longest:
         upto *= 2.0
         rest = np.flatnonzero(~np.isfinite(t))
         t[rest] = chord_lengths(v, f, n, at=uniq[rest], upto=upto, grid=grid)
-    return np.sort(t[inv])
+        rays += int(rest.size)
+    return np.sort(t[inv]), rays
 
 
 def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None, exact: bool = False,
@@ -232,11 +235,13 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
     mm: the chord of every vertex measured in full, inf for the ones found at least
     report["exact_below_mm"]).
 
-    Method ("survey", for more than above vertices unless exact): (1) full chords
+    Method ("survey", for more than above vertices unless exact): (1) the chords
     (:func:`chord_lengths`) at sample vertices drawn with replacement with probability in
     proportion to their area (:func:`vertex_areas`), so their empirical CDF estimates the
     report's area-weighted one: by the DKW inequality within eps = :func:`dkw_epsilon`
-    (sample, alpha) everywhere with probability 1 - alpha (eps 0.014 for 20 000 and 1e-3).
+    (sample, alpha) everywhere with probability 1 - alpha (eps 0.014 for 20 000 and 1e-3);
+    each measured up to where the sample is read (its quantile at 50 % + eps, the top of
+    the median's range; :func:`_sample_chords`), the longer ones only known to be longer.
     (2) A threshold T: the largest of the printer limits L (THICKNESS_LIMITS_MM and limit)
     and the sample's upper bound of the SURVEY_EXACT_PERCENT percentile (its quantile at
     5 % + eps), at most SURVEY_CAP L. (3) The chord of EVERY vertex, the walk stopped at T
@@ -276,7 +281,7 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
     idx = rng.choice(nv, size=int(sample), p=a / total)
     eps = dkw_epsilon(int(sample), alpha)
     longest = 2.0 * float(np.linalg.norm(extent(v))) + 1.0
-    ts = _sample_chords(v, f, n, idx, grid, int(np.ceil((0.5 + eps) * idx.size)), longest)
+    ts, rays = _sample_chords(v, f, n, idx, grid, int(np.ceil((0.5 + eps) * idx.size)), longest)
 
     def quantile(p):   # the sample's: the smallest chord with empirical CDF >= p
         return float(ts[min(max(int(np.ceil(p * ts.size)) - 1, 0), ts.size - 1)])
@@ -287,7 +292,7 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
     else:
         upto = max(floor_mm, float(threshold_mm))
     t = chord_lengths(v, f, n, upto=upto, grid=grid)
-    rays = int(sample) + nv
+    rays += nv
     rep = thickness_report(t, a, limit=limit)
     while True:   # the thinnest chord measured, and the 5th percentile up to the cap (the report's sums decide)
         need_min = not rep["min_mm"] < upto and upto < longest

@@ -171,6 +171,23 @@ def test_stl_normals_are_exactly_what_a_checker_recomputes(classic):
     assert (n64.astype(np.float32) != rec["n"]).any(axis=1).sum() > 0.01 * len(n)
 
 
+def test_stl_records_hold_the_corners_chunk_by_chunk(classic, monkeypatch):
+    """Each record holds its face's float32 corners and a zero attribute, also when the
+    faces are written in many chunks through one reused buffer (the last one short); a face
+    naming a vertex that is not there is an error, not a clipped corner."""
+    import qjulia.meshing.export as E
+    v32, f = classic.vertices_f32, classic.faces
+    whole = bytes(encode_mesh(".stl", v32, f))
+    rec = np.frombuffer(whole, E._STL_RECORD, offset=84)
+    assert rec.size == len(f) and np.array_equal(rec["vertices"], v32[f]) and not rec["attr"].any()
+    monkeypatch.setattr(E, "_CHUNK", 997)
+    assert len(f) % 997 and bytes(encode_mesh(".stl", v32, f)) == whole
+    bad = f.copy()
+    bad[len(f) // 2, 1] = len(v32)
+    with pytest.raises(IndexError):
+        encode_mesh(".stl", v32, bad)
+
+
 @pytest.mark.parametrize("ext", list(MESH_FORMATS))
 def test_every_format_is_byte_deterministic(classic, ext):
     cols = classic.colors if ext in (".3mf", ".glb", ".ply") else None

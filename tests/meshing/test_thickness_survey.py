@@ -108,6 +108,34 @@ def test_chords_equal_embree_and_cap_at_upto(ring):
     assert np.array_equal(cut[short], full[short]) and np.isinf(cut[~short]).all()
 
 
+def test_the_sample_is_measured_up_to_the_top_of_the_median_range():
+    """The sample's chords, each walk stopped at a cap that doubles until half the draws
+    and eps more are measured: the shortest need of them equal the full chords (sorted,
+    repeats and all), the rest are no shorter. The ring at 20x its size has chords of
+    about 12 mm, over the first cap (2 SURVEY_CAP 0.4 mm), so it is cast again."""
+    v, f = sdf_mesh(lambda X, Y, Z: np.sqrt((np.sqrt(X * X + Y * Y) - 0.9) ** 2 + Z * Z) - 0.3, n=40, scale=20.0)
+    n, a = D.vertex_frames(v, f)
+    grid = D.ChordGrid(v, f)
+    idx = np.random.default_rng(2).choice(v.shape[0], size=400, p=a / a.sum())
+    full = np.sort(printprep.chord_lengths(v, f, n, at=idx, grid=grid))
+    need = 230
+    assert full[need - 1] > 2 * printprep.SURVEY_CAP * 0.4       # past the first cap
+    ts, rays = printprep._sample_chords(v, f, n, idx, grid, need, 2.0 * float(np.linalg.norm(np.ptp(v, axis=0))) + 1)
+    assert np.array_equal(ts[:need], full[:need])
+    assert (ts[need:] >= full[need - 1]).all() and ts.shape == full.shape
+    assert np.unique(idx).size < rays < 2 * idx.size                 # distinct draws, some cast twice
+
+
+def test_column_bounds_and_norms_equal_numpy():
+    """bounds / extent / row_norms: numpy's axis reductions, column by column."""
+    a = np.random.default_rng(5).normal(size=(1000, 3)) * [1.0, 30.0, 1e-3]
+    lo, hi = D.bounds(a)
+    assert np.array_equal(lo, a.min(axis=0)) and np.array_equal(hi, a.max(axis=0))
+    assert np.array_equal(D.extent(a), np.ptp(a, axis=0))
+    assert np.array_equal(D.row_norms(a), np.sqrt((a * a).sum(axis=1)))
+    assert np.isnan(D.bounds(np.array([[0.0, np.nan, 1.0]]))[0][1])
+
+
 # ----------------------------------------------------------------------------
 # oracles: known walls
 
