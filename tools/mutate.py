@@ -249,6 +249,8 @@ MUTANTS = [
     Mutant("survey: the sample's long chords never cast again", "qjulia/meshing/printprep.py",
            "    while np.isfinite(t[inv]).sum() < need and upto < longest:", "    while False:",
            (T_SURVEY, "-k", "top_of_the_median")),
+    Mutant("thickness report: the total area summed in chord order", "qjulia/meshing/printprep.py",
+           "    total = float(w.sum())", "    total = float(cw[-1]) if cw.size else 0.0", (T_SURVEY, "-k", "fin")),
     Mutant("bed contact: a crossing segment joins nothing", "qjulia/meshing/printprep.py",
            "np.stack([inv[:rows.size], inv[rows.size:], inv[rows.size:]], 1)",
            "np.stack([inv[:rows.size], inv[:rows.size], inv[:rows.size]], 1)", (T_PRINT, "-k", "plane_section")),

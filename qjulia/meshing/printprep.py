@@ -77,7 +77,7 @@ def thickness_report(thickness: np.ndarray, areas: np.ndarray, *, limit: float |
     w = np.asarray(areas, np.float64)
     order = np.argsort(t, kind="stable")
     ts, cw = t[order], np.cumsum(w[order])
-    total = float(cw[-1]) if cw.size else 0.0
+    total = float(w.sum())   # in index order: the same sum whatever the chords (a survey's and the full ones)
 
     def pct(p):
         if total <= 0:

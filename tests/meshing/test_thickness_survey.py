@@ -188,6 +188,10 @@ def test_a_thin_fin_the_sample_misses_is_found():
     assert rep["below_limit"] == pytest.approx(ex["below_limit"], rel=1e-6)
     sides = (v[:, 2] > 12.5) & (v[:, 2] < 14.5)                 # the fin's sides, over the ball
     assert sides.sum() > 50 and np.isfinite(t[sides]).all() and (t[sides] < 2.5).all()
+    # against the report of every chord in full (the same caster, the same areas): bit for bit
+    full = printprep.thickness_report(printprep.chord_lengths(v, f), D.vertex_frames(v, f)[1], limit=2.0)
+    for k in ("min_mm", "min_at", "below_mm", "below_limit"):   # (p1, p5 here past T: sampled)
+        assert rep[k] == full[k], k
 
 
 def test_the_threshold_doubles_until_the_5th_percentile_is_measured():
