@@ -65,6 +65,8 @@ def row_norms(a: np.ndarray) -> np.ndarray:
     a = np.asarray(a)
     x, y, z = a[:, 0], a[:, 1], a[:, 2]
     return np.sqrt(x * x + y * y + z * z)
+
+
 #: default cell edge, in mean triangle-edge lengths
 CELL_EDGES = 2.0
 

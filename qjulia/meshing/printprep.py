@@ -144,7 +144,7 @@ def wall_thickness(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *,
     fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
     if at is not None:
         v, n = v[at], n[at]
-    eps = 1e-5 * float((hi - lo).max() or 1.0)
+    eps = 1e-5 * float(extent(v).max() or 1.0)
     org = v - c - eps * n
     hit = scene.run(org.astype(np.float32), np.ascontiguousarray(-n, np.float32), output=1)
     prim, t = hit["primID"].astype(np.int64), hit["tfar"].astype(np.float64)
@@ -207,14 +207,15 @@ def dkw_epsilon(m: int, alpha: float) -> float:
 
 
 def _sample_chords(v, f, n, idx, grid, need: int, longest: float) -> tuple[np.ndarray, int]:
-    """(The sorted chords (K,) float64 of the draws idx (K,) (vertex indices, repeats
+    """(The sorted chords (K,) float64 mm of the draws idx (K,) int (vertex indices of the
+    mesh v (V, 3) float64 mm, f (F, 3), normals n (V, 3), its ChordGrid grid; repeats
     allowed): exact for the need shortest, inf past them where longer than the walk went;
-    the rays cast). 
-    Each distinct vertex is cast once, in index order (neighbours in memory), the walk
-    stopped at SURVEY_CAP times the largest printer limit, the ones that went that far cast
-    again at twice the length until need of the draws are measured (or the walk is longer
-    than longest, a length no chord of the mesh reaches): the quantiles up to need / K are
-    those of the full chords (the rest are at least as long, and sort after them)."""
+    the rays cast). Each distinct vertex is cast once, in index order (neighbours in
+    memory), the walk stopped at 2 SURVEY_CAP times the largest of THICKNESS_LIMITS_MM;
+    the ones that went that far are cast again at twice the length until need of the
+    draws are measured (or the walk is longer than longest mm, which no chord of the mesh
+    reaches): the quantiles up to need / K are those of the full chords (the others are
+    at least as long, and sort after them)."""
     uniq, inv = np.unique(idx, return_inverse=True)
     upto = 2.0 * SURVEY_CAP * max(THICKNESS_LIMITS_MM.values())
     t = chord_lengths(v, f, n, at=uniq, upto=upto, grid=grid)
