@@ -182,10 +182,11 @@ def test_stl_records_hold_the_corners_chunk_by_chunk(classic, monkeypatch):
     assert rec.size == len(f) and np.array_equal(rec["vertices"], v32[f]) and not rec["attr"].any()
     monkeypatch.setattr(E, "_CHUNK", 997)
     assert len(f) % 997 and bytes(encode_mesh(".stl", v32, f)) == whole
-    bad = f.copy()
-    bad[len(f) // 2, 1] = len(v32)
-    with pytest.raises(IndexError):
-        encode_mesh(".stl", v32, bad)
+    for index in (len(v32), -1):   # past the end; negative (a clipping take would make it vertex 0)
+        bad = f.copy()
+        bad[len(f) // 2, 1] = index
+        with pytest.raises(IndexError):
+            encode_mesh(".stl", v32, bad)
 
 
 @pytest.mark.parametrize("ext", list(MESH_FORMATS))

@@ -238,7 +238,7 @@ def test_a_chunky_print_samples_its_percentiles_but_not_its_minimum():
     assert rep["below_mm"] == pytest.approx(ex["below_mm"], abs=1e-9)
     for k in ("p1_mm", "p5_mm", "median_mm"):
         lo, hi = rep["range_mm"][k]
-        assert T <= lo < hi and lo * (1 - 1e-4) <= ex[k] <= hi * (1 + 1e-4), k
+        assert T <= lo < hi < np.inf and lo * (1 - 1e-4) <= ex[k] <= hi * (1 + 1e-4), k
 
 
 # ----------------------------------------------------------------------------
