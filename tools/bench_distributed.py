@@ -394,7 +394,7 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
     both ways, and the busy-loop control again after (the load may change meanwhile)."""
     s0 = classic()
     t = {1: [], 2: []}
-    res = {}
+    res, phases = {}, {}
     with open_engine(workers=1) as e1, open_engine(workers=2) as e2:
         engines = {1: e1, 2: e2}
         for e in engines.values():   # warm-up: each worker loads the numba caches
@@ -403,6 +403,7 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
             for w, e in engines.items():
                 sec, r = mesh_run(e, s0, n, brick)
                 t[w].append(sec)
+                phases.setdefault(w, []).append(dict(r.stats["phase_s"]))
                 res[w] = r
     after = machine_parallelism()
     ratio = min(t[1]) / min(t[2])
@@ -410,11 +411,15 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
     b = res[2].stats["bricks"]
     out = {"resolution": n, "brick": brick, "brick_tasks": b["brick_tasks"], "seconds_1": t[1], "seconds_2": t[2],
            "ratio": ratio, "control_before": control, "control_after": after, "same_mesh": same,
-           "met_1_7x": ratio >= 1.7}
+           "met_1_7x": ratio >= 1.7, "phase_s": {w: phases[w] for w in phases}}
     print(f"mesh: classic at {n} in bricks of {brick} ({b['brick_tasks']} tasks): 1 worker {min(t[1]):.1f} s, "
           f"2 workers {min(t[2]):.1f} s: {ratio:.2f}x (target >= 1.7x when the control shows two free cores: "
           f"{'met' if ratio >= 1.7 else 'NOT met'}); control {control:.2f}x before, {after:.2f}x after; "
           f"same mesh: {same}")
+    for w in phases:   # the serial share: what the driver does between and after the tasks
+        for i, ph in enumerate(phases[w]):
+            print(f"  {w} worker{'s' if w > 1 else ''}, run {i + 1} ({t[w][i]:.2f} s): "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in ph.items() if v >= 0.005))
     return out
 
 

@@ -23,10 +23,11 @@ of bs). A job runs
 3. **stitching** (:func:`stitch`) by the global grid-edge keys of the locked vertices
    (the exact welding of :func:`qjulia.meshing.extract.edge_keys`), the components
    selected by their raw face counts over all bricks as one process selects them;
-4. **the seam pass** (:func:`seam_pass`, in the driver once every brick is in): the raw
-   bands along the seams and their ring, one open piece, simplified by the same QEM and
-   measured against the bricks' raw faces there, so the stitched mesh has about the faces
-   of one process at the same tolerance (classic at 1024 in bricks of 256: 1.002 x).
+4. **the seam pass** (:func:`seam_pass`, once every brick is in): the raw bands along the
+   seams and their ring, cut into cubes of one brick edge around the brick corners, each a
+   :func:`seam_task` (the same QEM, measured against the bricks' raw faces there), then a
+   second round of cubes on the cuts between the first ones; the driver only cuts and
+   merges, so the stitched mesh has about the faces of one process at the same tolerance.
 
 With a minimum thickness the rounds only flood (``spec.survey``), then a :func:`thin_task`
 per brick measures the chords of the vertices it owns on the raw mesh of the brick and a
@@ -57,7 +58,7 @@ from ..meshing.extract import edge_keys, march_blocks, weld_blocks
 from ..meshing.sampling import Grid, flood_subblocks, seed_subblocks, subblocks_per_axis
 
 __all__ = ["BrickSpec", "seed_task", "brick_task", "thin_task", "thick_task", "new_seeds", "stitch", "Stitched",
-           "bricks_of", "lines_per_axis", "LINES_PER_TASK", "simplify_piece", "seam_pass"]
+           "bricks_of", "lines_per_axis", "LINES_PER_TASK", "simplify_piece", "seam_pass", "seam_task"]
 
 #: seed lines per seed task (about 10 us each at 512, a few tens at 4096)
 LINES_PER_TASK = 40000
@@ -75,6 +76,18 @@ SEAM_BAND_VOX = 2.0
 #: that touch the band or the band's ring) and this many rings of raw faces around them:
 #: the surface the seam pass measures its error against
 SEAM_REF_RINGS = 2
+#: the seam pass's rounds (:func:`seam_pass`): the seam zone cut into cubes of one brick edge
+#: with boundaries at (a + offset) * brick; 0.5: centred on the brick corners (a cube holds the
+#: three seam planes through a corner; the cuts between cubes cross the bands), then 0.25: cubes
+#: a quarter brick off that hold the first round's cuts (SEAM_CUT_RINGS rings of faces around
+#: them) and cross them in turn
+SEAM_ROUNDS = (0.5, 0.25)
+SEAM_CUT_RINGS = 3
+#: a seam cube under this many faces is left as it is
+SEAM_MIN_FACES = 16
+#: faces of the seam zone longer than this many voxels stay as they are (the bricks' few long
+#: simplified faces next to the bands: a cube's reach past its boundaries is its longest face)
+SEAM_MAX_EDGE_VOX = 6.0
 
 
 @dataclass(frozen=True)
@@ -472,8 +485,8 @@ def thick_task(spec: BrickSpec, index: tuple, keys: np.ndarray, core: np.ndarray
 
 
 def simplify_piece(v: np.ndarray, f: np.ndarray, tolerance: float, *, locked: np.ndarray | None = None,
-                   ref: tuple | None = None, points: np.ndarray | None = None, back=None
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+                   ref: tuple | None = None, points: np.ndarray | None = None, back=None,
+                   min_faces: int = MIN_SIMPLIFY_FACES) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """Simplify a mesh piece, open or closed, within tolerance both ways with the project's
     QEM (:func:`qjulia.meshing.simplify.simplify_qem`, the settings of
     :func:`qjulia.meshing.repair.simplify_to_error`'s "qem" engine): THE simplification of a
@@ -507,7 +520,7 @@ def simplify_piece(v: np.ndarray, f: np.ndarray, tolerance: float, *, locked: np
     ident = np.arange(nv, dtype=np.int64)
     lock = np.zeros(nv, bool) if locked is None else np.array(locked, bool)
     info = {"simplified": False, "passes": 0, "faces": [], "hausdorff": [0.0, 0.0], "locked": int(lock.sum())}
-    if nf < MIN_SIMPLIFY_FACES or lock[f].all():
+    if nf < min_faces or lock[f].all():
         return v, f, ident, info
     pts_in = v if points is None else np.asarray(points, np.float64)
     grid_ref = TriangleGrid(*(ref if ref is not None else (v, f)))
@@ -567,25 +580,40 @@ def simplify_piece(v: np.ndarray, f: np.ndarray, tolerance: float, *, locked: np
     return v, f, ident, info
 
 
-def seam_pass(st: "Stitched", parts: list[dict], tolerance: float, k_mm: float) -> dict:
+def seam_pass(st: "Stitched", parts: list[dict], spec: BrickSpec, run=None) -> dict:
     """Simplify the raw bands the bricks left along their interior faces, now that both
-    sides are in: the faces of the stitched mesh st (scene units) that touch a band vertex or
-    its one ring, simplified as one open piece (its rim stays) by :func:`simplify_piece` in
-    millimetres (k_mm mm per scene unit) within tolerance (mm) of the raw surface (the
-    parts' raw faces near their faces, ref_*, of the kept pieces) and the raw points to the
-    new piece with the faces around it. Replaces st.vertices / st.faces when accepted. Returns info:
-    simplified, faces_before / faces_after (of the piece), hausdorff (mm), seconds."""
-    from ..meshing.distance import TriangleGrid
+    sides are in, as independent tasks: the faces of the stitched mesh st (scene units) that
+    touch a band vertex or its one ring (the seam zone) are cut into cubes of one brick edge
+    (SEAM_ROUNDS: first centred on the brick corners, so each cube holds the three seam
+    planes through one corner and the cuts between cubes cross the bands; then a round on the
+    cuts of the first, SEAM_CUT_RINGS rings around them, in cubes a quarter brick off), and
+    each cube's faces are simplified as one open piece by :func:`seam_task` (no two cubes of
+    a round share a face, and a vertex that faces of two cubes use stays where it is, so the
+    pieces merge by replacing each cube's faces). spec: the job's (tolerance_mm, k_mm,
+    brick, grid). run(fn, tasks) -> iterable of (index, result) runs the tasks (the job's
+    engine; None: one after the other here); the merge is in cube order, so the mesh is the
+    same whatever runs them.
+
+    The error both ways stays within the tolerance over the whole mesh: each cube measures
+    its new faces against the bricks' raw faces near it (the parts' ref_* of the kept
+    pieces), and the raw points whose nearest face of the mesh before the round is one of its
+    own faces against its new faces and the faces no cube of the round changes (a subset of
+    the merged mesh, so a point's distance there only drops); a raw point nearest to a face
+    no cube changes keeps its distance. Replaces st.vertices / st.faces. Returns info:
+    simplified (any cube), faces_before / faces_after (of the seam zone), hausdorff (mm, the
+    largest of the accepted cubes), rounds (per round: cubes, simplified, faces_before,
+    faces_after, task_seconds (summed CPU), driver_seconds), seconds."""
     t0 = time.perf_counter()
-    info = {"simplified": False, "faces_before": 0, "faces_after": 0, "hausdorff": [0.0, 0.0]}
-    if st.band is None or not st.band.any():
+    info = {"simplified": False, "faces_before": 0, "faces_after": 0, "hausdorff": [0.0, 0.0], "rounds": []}
+    if st.band is None or not st.band.any() or spec.tolerance_mm is None:
         return info
+    if run is None:
+        def run(fn, tasks):
+            return ((i, fn(*a)) for i, a in enumerate(tasks))
     V, F = st.vertices, st.faces
     free = st.band.copy()
-    free[F[free[F].any(axis=1)].ravel()] = True
-    S = free[F].any(axis=1)
-    sv, loc = np.unique(F[S], return_inverse=True)
-    f_loc = loc.reshape(-1, 3).astype(np.int32)
+    free[F[_touch(free, F)].ravel()] = True
+    zone = _touch(free, F)
     rv, rf = [], []
     off = 0
     for p in parts:
@@ -601,46 +629,275 @@ def seam_pass(st: "Stitched", parts: list[dict], tolerance: float, k_mm: float) 
         rv.append(pv)
         rf.append(pf[keepf] + off)
         off += pv.shape[0]
-    info["faces_before"] = int(f_loc.shape[0])
+    info["faces_before"] = int(zone.sum())
     if not rf:
         return info
-    Rv = np.concatenate(rv) * k_mm
-    Rf = np.concatenate(rf)
-    used = np.zeros(Rv.shape[0], bool)
-    used[Rf.ravel()] = True
-    pts = Rv[used]
-    rest = F[~S]
-    # the raw points measured against the new piece and the faces around it
-    # (SEAM_REF_RINGS + 1 rings: the raw surface there is within that of the piece)
-    near = np.zeros(V.shape[0], bool)
-    near[sv] = True
-    for _ in range(SEAM_REF_RINGS + 1):
-        near[rest[near[rest].any(axis=1)].ravel()] = True
-    rest_near = rest[near[rest].any(axis=1)]
-    Vmm = V * k_mm
-
-    def back(vs, fs, src):
-        allv = np.concatenate([Vmm, vs])
-        allf = np.concatenate([rest_near, fs + V.shape[0]]).astype(np.int32)
-        return TriangleGrid(allv, allf).distances(pts)
-
-    vs, fs, src, si = simplify_piece(Vmm[sv], f_loc, tolerance, ref=(Rv, Rf), points=pts, back=back)
-    info.update(passes=si["passes"], faces_passes=si["faces"], errors=si.get("errors"), rejected=si.get("rejected"))
-    if si["simplified"]:
-        from ..meshing.simplify import boundary_vertices
-        g = sv[src]                                   # the stitched vertex of each output vertex
-        move = ~boundary_vertices(f_loc, sv.size)[src]
-        V = V.copy()
-        V[g[move]] = vs[move] / k_mm
-        nf = np.concatenate([rest, g[fs]])
-        usedv = np.zeros(V.shape[0], bool)
-        usedv[nf.ravel()] = True
-        cm = (np.cumsum(usedv) - 1).astype(np.int64)
-        st.vertices, st.faces = V[usedv], np.ascontiguousarray(cm[nf], np.int32)
-        st.band = None
-        info.update(simplified=True, faces_after=int(fs.shape[0]), hausdorff=si["hausdorff"])
+    Rv = np.concatenate(rv)
+    Rf = np.concatenate(rf).astype(np.int32)
+    label = np.full(F.shape[0], -1, np.int64)
+    net = 0
+    for r, offset in enumerate(SEAM_ROUNDS):
+        if r:
+            zone = _cut_zone(F, label, V.shape[0])
+        if not zone.any():
+            break
+        V, F, label, ri = _seam_round(V, F, zone, offset, spec, Rv, Rf, run)
+        info["rounds"].append(ri)
+        net += ri["faces_after"] - ri["faces_before"]
+        if ri["simplified"]:
+            info["simplified"] = True
+            info["hausdorff"] = [max(a, b) for a, b in zip(info["hausdorff"], ri["hausdorff"])]
+    st.vertices, st.faces = V, np.ascontiguousarray(F, np.int32)
+    st.band = None
+    info["faces_after"] = info["faces_before"] + net
     info["seconds"] = time.perf_counter() - t0
     return info
+
+
+def _cut_zone(F: np.ndarray, label: np.ndarray, nv: int) -> np.ndarray:
+    """(F,) bool: the faces of the last round's cubes (label >= 0, the cube of each face; -1:
+    none) within SEAM_CUT_RINGS rings of a vertex that faces of two cubes use (the cuts)."""
+    lab = np.repeat(label, 3)
+    inz = lab >= 0
+    lo = np.full(nv, np.iinfo(np.int64).max)
+    hi = np.full(nv, -1, np.int64)
+    np.minimum.at(lo, F.ravel()[inz], lab[inz])
+    np.maximum.at(hi, F.ravel()[inz], lab[inz])
+    mark = (hi >= 0) & (lo < hi)
+    zf = label >= 0
+    for _ in range(SEAM_CUT_RINGS):
+        mark[F[zf & _touch(mark, F)].ravel()] = True
+    return zf & _touch(mark, F)
+
+
+def _cells_near(x: np.ndarray, brick: float, offset: float, margin: float, keys: np.ndarray, nb: int
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The cubes (edge brick, boundaries at (a + offset) * brick) within margin (per axis) of
+    each point x (N, 3) grid index units, among the sorted cube keys keys (:func:`_cube_key`
+    of nb): (item (K,) int64, position in keys (K,) int64), sorted by position."""
+    a = np.floor((x - margin) / brick - offset).astype(np.int64)
+    span = np.floor((x + margin) / brick - offset).astype(np.int64) - a + 1
+    item, pos = [], []
+    wide = np.flatnonzero((span[:, 0] > 1) | (span[:, 1] > 1) | (span[:, 2] > 1))
+    smax = int(span.max(initial=1))
+    for dx in range(smax):
+        for dy in range(smax):
+            for dz in range(smax):
+                if dx or dy or dz:    # only the items near a boundary reach a second cube
+                    sw = span[wide]
+                    ok = wide[(sw[:, 0] > dx) & (sw[:, 1] > dy) & (sw[:, 2] > dz)]
+                else:
+                    ok = np.arange(x.shape[0])
+                if not ok.size:
+                    continue
+                k = _cube_key(a[ok] + np.array([dx, dy, dz]), nb)
+                j = np.minimum(np.searchsorted(keys, k), keys.size - 1)
+                hit = keys[j] == k
+                item.append(ok[hit])
+                pos.append(j[hit])
+    item = np.concatenate(item) if item else np.zeros(0, np.int64)
+    pos = np.concatenate(pos) if pos else np.zeros(0, np.int64)
+    # a stable sort of small integers is a radix sort
+    order = np.argsort(pos.astype(np.uint16) if keys.size < 65536 else pos, kind="stable")
+    return item[order], pos[order]
+
+
+def _touch(mark: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """(F,) bool: the faces f (F, 3) with a vertex marked in mark (V,) bool."""
+    return mark[f[:, 0]] | mark[f[:, 1]] | mark[f[:, 2]]
+
+
+def _centroids(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """(F, 3) centroids of the faces f (F, 3) of vertices v (V, 3)."""
+    return (v[f[:, 0]] + v[f[:, 1]] + v[f[:, 2]]) / 3.0
+
+
+def _factorize(f: np.ndarray, scratch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the distinct indices of f (F, 3), f renumbered into
+    them (F, 3) int32) without a sort; scratch: an int64 array over every index, -1 everywhere
+    (left so)."""
+    x = f.ravel()
+    scratch[x] = np.arange(x.size)          # one position of each index (whichever write lands)
+    first = scratch[x] == np.arange(x.size)
+    u = x[first]
+    scratch[u] = np.arange(u.size)
+    out = scratch[x].reshape(-1, 3).astype(np.int32)
+    scratch[u] = -1
+    return u, out
+
+
+def _corner_box(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (N, 3) of the corners x (N, 3, 3) of N triangles (elementwise over the corners:
+    numpy's strided min over axis 1 is several times slower)."""
+    return (np.minimum(np.minimum(x[:, 0], x[:, 1]), x[:, 2]), np.maximum(np.maximum(x[:, 0], x[:, 1]), x[:, 2]))
+
+
+def _cube_key(c: np.ndarray, nb: int) -> np.ndarray:
+    """One int64 per cube index c (N, 3) (from -1 to nb + 1 on each axis)."""
+    m = nb + 3
+    c = np.asarray(c, np.int64) + 1
+    return (c[:, 0] * m + c[:, 1]) * m + c[:, 2]
+
+
+def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
+    """One round of :func:`seam_pass`: the zone's faces (F,) bool in cubes of one brick edge
+    with boundaries at (a + offset) * brick (grid index units), a :func:`seam_task` per cube.
+    Returns (vertices, faces, label (F',) int64: the cube of each face of the zone, -1
+    elsewhere, the round's record)."""
+    t0 = time.perf_counter()
+    tol, k = float(spec.tolerance_mm), float(spec.k_mm)
+    lo, h, B = np.asarray(spec.lo, np.float64), float(spec.h), float(spec.brick)
+    nb = spec.bricks_per_axis
+    # a face longer than SEAM_MAX_EDGE_VOX (a few of the bricks' simplified ring faces) stays
+    # as it is: the cubes' reach past their boundaries is the longest face's
+    ez = V[F[zone]]
+    e2 = (SEAM_MAX_EDGE_VOX * h) ** 2
+    ok = np.ones(ez.shape[0], bool)
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        d = ez[:, i] - ez[:, j]
+        ok &= np.einsum("ij,ij->i", d, d) <= e2
+    zone = zone.copy()
+    zone[np.flatnonzero(zone)[~ok]] = False
+    zf = np.flatnonzero(zone)
+    ez = (ez[ok] - lo) / h                                # grid index units
+    zlo, zhi = _corner_box(ez)
+    cz = (ez[:, 0] + ez[:, 1] + ez[:, 2]) / 3.0
+    cell = np.floor(cz / B - offset).astype(np.int64)
+    del ez
+    keys, rinv = np.unique(_cube_key(cell, nb), return_inverse=True)
+    lab = np.full(F.shape[0], -1, np.int64)
+    lab[zf] = rinv
+    # how far the cubes' faces reach past their cubes, and how far a raw point measured by a
+    # cube can lie from its faces (a raw point is within the tolerance of the mesh)
+    c_lo = (cell + offset) * B
+    over = float(max(0.0, (c_lo - zlo).max(initial=0.0), (zhi - (c_lo + B)).max(initial=0.0)))
+    del c_lo, cell
+    reach = tol + 0.5 * h * k                              # mm
+    g = reach / (k * h)                                    # voxels
+    # the faces no cube changes that the cubes' raw points can be nearest to: the rest of the
+    # mesh within SEAM_REF_RINGS + 1 rings of the zone
+    near = np.zeros(V.shape[0], bool)
+    near[F[zf].ravel()] = True
+    rest = ~zone
+    for _ in range(SEAM_REF_RINGS + 1):
+        near[F[rest & _touch(near, F)].ravel()] = True
+    frozen = np.flatnonzero(rest & _touch(near, F))
+    scratch = np.full(V.shape[0], -1, np.int64)
+    rscratch = np.full(Rv.shape[0], -1, np.int64)
+    # the vertices only one cube's faces use (the others stay: a cube's open rim, and a
+    # vertex a face outside the cube also uses)
+    vlo = np.full(V.shape[0], np.iinfo(np.int64).max)
+    vhi = np.full(V.shape[0], -2, np.int64)
+    lab3 = np.repeat(lab, 3)
+    np.minimum.at(vlo, F.ravel(), lab3)
+    np.maximum.at(vhi, F.ravel(), lab3)
+    own_v = np.where(vlo == vhi, vhi, -1)
+    del vlo, vhi, lab3
+    # each cube's faces and raw points: by one position of each (a face's first corner for
+    # the raw faces, whose edges are under two voxels; the centroid for the others), within
+    # reach of the cube's own faces (the points: all of them; the faces: those that can be
+    # nearer to such a point, or to a new face's sample, than the tolerance)
+    zi, zp = _cells_near(cz, B, offset, over + 2 * g + 0.5 * SEAM_MAX_EDGE_VOX, keys, nb)
+    fi, fp = _cells_near((_centroids(V, F[frozen]) - lo) / h, B, offset, over + 2 * g + 0.5 * SEAM_MAX_EDGE_VOX,
+                         keys, nb)
+    ri_, rp = _cells_near((Rv[Rf[:, 0]] - lo) / h, B, offset, over + 2 * g + 2.0, keys, nb)
+    cuts = [np.searchsorted(x, np.arange(keys.size + 1)) for x in (zp, fp, rp)]
+    tasks, meta = [], []
+    for j in range(keys.size):
+        zj = zf[zi[cuts[0][j]:cuts[0][j + 1]]]
+        mine = lab[zj] == j
+        own, oth = zj[mine], zj[~mine]
+        fro = frozen[fi[cuts[1][j]:cuts[1][j + 1]]]
+        a, b = own.size, own.size + oth.size
+        lv, linv = _factorize(np.concatenate([F[own], F[oth], F[fro]]), scratch)
+        ru, rinv = _factorize(Rf[ri_[cuts[2][j]:cuts[2][j + 1]]], rscratch)
+        rvj = Rv[ru] * k
+        tasks.append((V[lv] * k, linv[:a], linv[a:b], linv[b:], own_v[lv] != j, rvj, rinv, rvj, tol, reach))
+        meta.append((lv, own))
+    prep = time.perf_counter() - t0
+    got = dict(run(seam_task, tasks))
+    t1 = time.perf_counter()
+    ri = {"cubes": int(keys.size), "simplified": 0, "faces_before": int(zf.size), "faces_after": int(zf.size),
+          "hausdorff": [0.0, 0.0], "task_seconds": 0.0}
+    drop = np.zeros(F.shape[0], bool)
+    newf, newl = [], []
+    V = V.copy()
+    for j in range(keys.size):
+        r = got[j]
+        ri["task_seconds"] += float(r["cpu_seconds"])
+        if not r["simplified"]:
+            continue
+        lv, own = meta[j]
+        gv = lv[r["source"]]                          # the mesh's vertex of each output vertex
+        mv = r["move"]
+        V[gv[mv]] = r["vertices"][mv] / k
+        drop[own] = True
+        newf.append(gv[r["faces"]])
+        newl.append(np.full(r["faces"].shape[0], j, np.int64))
+        ri["simplified"] += 1
+        ri["faces_after"] += int(r["faces"].shape[0]) - int(own.size)
+        ri["hausdorff"] = [max(x, float(y)) for x, y in zip(ri["hausdorff"], r["hausdorff"])]
+    ri["simplified"] = int(ri["simplified"])
+    if newf:
+        F = np.concatenate([F[~drop]] + newf)
+        lab = np.concatenate([lab[~drop]] + newl)
+        usedv = np.zeros(V.shape[0], bool)
+        usedv[F.ravel()] = True
+        cm = (np.cumsum(usedv) - 1).astype(np.int64)
+        V, F = V[usedv], np.ascontiguousarray(cm[F], np.int32)
+    ri["driver_seconds"] = prep + time.perf_counter() - t1
+    return V, F, lab, ri
+
+
+def seam_task(v: np.ndarray, own: np.ndarray, other: np.ndarray, frozen: np.ndarray, lock: np.ndarray,
+              ref_v: np.ndarray, ref_f: np.ndarray, pts: np.ndarray, tol: float, reach: float) -> dict:
+    """Simplify one cube of the seam pass (:func:`seam_pass`), in millimetres: v (V, 3)
+    float64 the vertices of the faces own (the cube's, (F1, 3) int32 into v), other (those
+    of the round's other cubes near it) and frozen (those no cube of the round changes, near
+    it); lock (V,) bool the vertices that stay (used by faces outside the cube); ref_v (R, 3)
+    / ref_f (G, 3) int32 the raw surface near the cube; pts (P, 3) the raw points near it,
+    of which those nearer to the own faces than to any other or frozen face are measured
+    against the new faces and the frozen ones (the other cubes' are changing meanwhile); only
+    the points within reach (mm) of the own faces count (a raw point lies within the
+    tolerance of the mesh before the round). :func:`simplify_piece` within tol (mm) both ways, the open rim kept. Returns simplified
+    (bool), vertices (V', 3) float64 mm, faces (F', 3) int32 into them, source (V',) int64
+    the index into v of each output vertex, move (V',) bool the output vertices that moved (off
+    the rim, not locked), hausdorff (2,) mm, points (the raw points measured), cpu_seconds."""
+    from ..meshing.distance import TriangleGrid, exact_within
+    c0 = time.process_time()
+    v = np.asarray(v, np.float64).reshape(-1, 3)
+    nv = v.shape[0]
+
+    def within(f, p, ub):    # min(distance, ub): the bound keeps a far point's search short
+        return exact_within(p, ub, v, f) if f.shape[0] and p.shape[0] else np.asarray(ub, np.float64)
+    mine = np.zeros((0, 3))
+    if own.shape[0] and pts.shape[0]:
+        d = within(own, pts, np.full(pts.shape[0], reach))
+        near = d < reach
+        p, d = pts[near], d[near]
+        ub = d + 1e-9 * max(reach, 1e-300)
+        mine = p[(within(frozen, p, ub) > d) & (within(other, p, ub) >= d)]
+    sv, loc = np.unique(own, return_inverse=True)
+    f_loc = loc.reshape(-1, 3).astype(np.int32)
+
+    def back(vs, fs, src):
+        if not mine.shape[0]:
+            return np.zeros(0)
+        return TriangleGrid(np.concatenate([v, vs]), np.concatenate([frozen, fs + nv]).astype(np.int32)).distances(mine)
+    out = {"simplified": np.bool_(False), "vertices": np.zeros((0, 3)), "faces": np.zeros((0, 3), np.int32),
+           "source": np.zeros(0, np.int64), "move": np.zeros(0, bool), "hausdorff": np.zeros(2),
+           "points": np.int64(mine.shape[0])}
+    if ref_f.shape[0] and f_loc.shape[0]:
+        vs, fs, src, si = simplify_piece(v[sv], f_loc, tol, locked=lock[sv], ref=(ref_v, ref_f), points=mine,
+                                         back=back, min_faces=SEAM_MIN_FACES)
+        if si["simplified"]:
+            from ..meshing.simplify import boundary_vertices
+            move = ~(boundary_vertices(f_loc, sv.size) | lock[sv])[src]
+            out.update(simplified=np.bool_(True), vertices=vs, faces=np.ascontiguousarray(fs, np.int32),
+                       source=sv[src].astype(np.int64), move=move,
+                       hausdorff=np.asarray(si["hausdorff"], np.float64))
+    out["cpu_seconds"] = np.float64(time.process_time() - c0)
+    return out
 
 
 def _open_edges(faces: np.ndarray, nv: int) -> np.ndarray:

@@ -6,7 +6,8 @@ one process; :func:`mesh_bricked` is ``mesh(..., bricks=Bricks(...))``).
 Phases (Reporter): (detail), seed (tasks: parts of the seed lines), (target: the probe
 bricks of a face target, :func:`target_tolerance`), brick (tasks: bricks and
 their follow-up rounds, see :mod:`qjulia.distributed.bricks`), with print.min_thickness_mm
-thin and thicken (the rounds only flood; :func:`thicken_bricks`), stitch, then the pipeline's.
+thin and thicken (the rounds only flood; :func:`thicken_bricks`), stitch, seam (tasks: the cubes of
+the seam pass, :func:`qjulia.distributed.bricks.seam_pass`), then the pipeline's.
 The driver holds the seeds, the brick results as they arrive (simplified, when a tolerance
 applies) and the stitched mesh, never the raw full-resolution mesh (unless no
 simplification was asked for). Without simplification the mesh is the single-process mesh: the
@@ -475,8 +476,9 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     lap("stitch")
     seam = None
     if tol_mm is not None and st.band is not None:
-        rep.phase("seam", total=1, unit="pass")
-        seam = seam_pass(st, parts, tol_mm, k_mm)
+        rep.phase("seam", unit="cube")
+        seam = seam_pass(st, parts, spec, run=lambda fn, tasks: engine.run(
+            fn, tasks, names=[f"seam-{i:05d}" for i in range(len(tasks))]))
         simplified = simplified or seam["simplified"]
         if seam["simplified"]:
             haus = np.maximum(haus, np.asarray(seam["hausdorff"], np.float64))

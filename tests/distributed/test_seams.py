@@ -54,3 +54,28 @@ def test_the_seam_pass_simplifies_the_bands_to_about_the_single_process_faces():
     assert seam["simplified"] and seam["faces_after"] < 0.6 * seam["faces_before"]
     assert max(seam["hausdorff"]) <= s.print.tolerance_mm and max(br.stats["hausdorff_mm"]) <= s.print.tolerance_mm
     assert br.stats["watertight"] and br.stats["faces"] <= 1.15 * one.stats["faces"]
+
+
+def test_seam_tasks_on_a_cluster_equal_in_process_and_keep_the_error_both_ways(dask2):
+    """The seam pass runs as tasks (cubes of the seam zone, two rounds) on a 2-worker
+    LocalCluster: the same mesh as in one process (merged in cube order); measured here over
+    the whole mesh against the raw mesh of one process, both ways: every raw vertex within
+    the tolerance of the final mesh and every sample of the final mesh within it of the raw
+    surface (the bricks' and the seam cubes' measurements add up to the job's bound)."""
+    s = example_scene("classic", 128, size_mm=10.0)
+    here = mesh_bricked(s, brick=32)
+    there = mesh_bricked(s, engine=dask2, brick=32)
+    assert np.array_equal(here.faces, there.faces) and np.array_equal(here.vertices, there.vertices)
+    seam = there.stats["bricks"]["seam"]
+    assert seam["simplified"] and len(seam["rounds"]) == 2 and all(r["cubes"] > 8 for r in seam["rounds"])
+    assert max(seam["hausdorff"]) <= s.print.tolerance_mm and here.stats["watertight"]
+    raw = mesh(s, simplify=False)
+    k_mm = here.stats["simplify"]["k_mm"]
+
+    def sim_mm(r):   # the simplifier's millimetres: scene units at the raw mesh's scale
+        return (r.vertices - r.offset) / r.scale * k_mm
+    vr, vf = sim_mm(raw), sim_mm(here)
+    d_raw = TriangleGrid(vf, here.faces).distances(vr)
+    d_back = TriangleGrid(vr, raw.faces).distances(surface_samples(vf, here.faces))
+    tol = s.print.tolerance_mm * (1 + 1e-6)
+    assert d_raw.max() <= tol and d_back.max() <= tol
