@@ -83,6 +83,11 @@ SEAM_REF_RINGS = 2
 #: them) and cross them in turn
 SEAM_ROUNDS = (0.5, 0.25)
 SEAM_CUT_RINGS = 3
+#: the second round runs only where its faces are at least this share of the mesh (small
+#: bricks: classic 128 in bricks of 32, 47 %, 12 % fewer faces; at 384 in bricks of 64 the
+#: cuts hold 8.7 % of the faces and a second round would take 1.7 % of them for a third of
+#: the pass's work)
+SEAM_CUT_SHARE = 0.15
 #: a seam cube under this many faces is left as it is
 SEAM_MIN_FACES = 16
 #: faces of the seam zone longer than this many voxels stay as they are (the bricks' few long
@@ -586,7 +591,8 @@ def seam_pass(st: "Stitched", parts: list[dict], spec: BrickSpec, run=None) -> d
     touch a band vertex or its one ring (the seam zone) are cut into cubes of one brick edge
     (SEAM_ROUNDS: first centred on the brick corners, so each cube holds the three seam
     planes through one corner and the cuts between cubes cross the bands; then a round on the
-    cuts of the first, SEAM_CUT_RINGS rings around them, in cubes a quarter brick off), and
+    cuts of the first, SEAM_CUT_RINGS rings around them, in cubes a quarter brick off, where
+    they hold SEAM_CUT_SHARE of the faces), and
     each cube's faces are simplified as one open piece by :func:`seam_task` (no two cubes of
     a round share a face, and a vertex that faces of two cubes use stays where it is, so the
     pieces merge by replacing each cube's faces). spec: the job's (tolerance_mm, k_mm,
@@ -601,7 +607,8 @@ def seam_pass(st: "Stitched", parts: list[dict], spec: BrickSpec, run=None) -> d
     the merged mesh, so a point's distance there only drops); a raw point nearest to a face
     no cube changes keeps its distance. Replaces st.vertices / st.faces. Returns info:
     simplified (any cube), faces_before / faces_after (of the seam zone), hausdorff (mm, the
-    largest of the accepted cubes), rounds (per round: cubes, simplified, faces_before,
+    largest of the accepted cubes), cut_faces (the second round's faces, when it was skipped:
+    SEAM_CUT_SHARE), rounds (per round: cubes, simplified, faces_before,
     faces_after, task_seconds (summed CPU), driver_seconds), seconds."""
     t0 = time.perf_counter()
     info = {"simplified": False, "faces_before": 0, "faces_after": 0, "hausdorff": [0.0, 0.0], "rounds": []}
@@ -639,6 +646,9 @@ def seam_pass(st: "Stitched", parts: list[dict], spec: BrickSpec, run=None) -> d
     for r, offset in enumerate(SEAM_ROUNDS):
         if r:
             zone = _cut_zone(F, label, V.shape[0])
+            if zone.sum() < SEAM_CUT_SHARE * F.shape[0]:    # too few faces there to pay for a round
+                info["cut_faces"] = int(zone.sum())
+                break
         if not zone.any():
             break
         V, F, label, ri = _seam_round(V, F, zone, offset, spec, Rv, Rf, run)
@@ -811,11 +821,13 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
         a, b = own.size, own.size + oth.size
         lv, linv = _factorize(np.concatenate([F[own], F[oth], F[fro]]), scratch)
         ru, rinv = _factorize(Rf[ri_[cuts[2][j]:cuts[2][j + 1]]], rscratch)
-        rvj = Rv[ru] * k
-        tasks.append((V[lv] * k, linv[:a], linv[a:b], linv[b:], own_v[lv] != j, rvj, rinv, rvj, tol, reach))
+        rvj = Rv[ru] * k                                   # the raw faces near the cube, and its raw points
+        tasks.append((V[lv] * k, linv[:a], linv[a:b], linv[b:], own_v[lv] != j, rvj, rinv, tol, reach))
         meta.append((lv, own))
     prep = time.perf_counter() - t0
-    got = dict(run(seam_task, tasks))
+    # the largest cubes first (the engine starts tasks in the order given: a short tail)
+    order = np.argsort([-m[1].size for m in meta], kind="stable")
+    got = {int(order[i]): r for i, r in run(seam_task, [tasks[i] for i in order])}
     t1 = time.perf_counter()
     ri = {"cubes": int(keys.size), "simplified": 0, "faces_before": int(zf.size), "faces_after": int(zf.size),
           "hausdorff": [0.0, 0.0], "task_seconds": 0.0}
@@ -850,23 +862,24 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
 
 
 def seam_task(v: np.ndarray, own: np.ndarray, other: np.ndarray, frozen: np.ndarray, lock: np.ndarray,
-              ref_v: np.ndarray, ref_f: np.ndarray, pts: np.ndarray, tol: float, reach: float) -> dict:
+              ref_v: np.ndarray, ref_f: np.ndarray, tol: float, reach: float) -> dict:
     """Simplify one cube of the seam pass (:func:`seam_pass`), in millimetres: v (V, 3)
     float64 the vertices of the faces own (the cube's, (F1, 3) int32 into v), other (those
     of the round's other cubes near it) and frozen (those no cube of the round changes, near
     it); lock (V,) bool the vertices that stay (used by faces outside the cube); ref_v (R, 3)
-    / ref_f (G, 3) int32 the raw surface near the cube; pts (P, 3) the raw points near it,
-    of which those nearer to the own faces than to any other or frozen face are measured
+    / ref_f (G, 3) int32 the raw surface near the cube, whose vertices are the raw points near
+    it, of which those nearer to the own faces than to any other or frozen face are measured
     against the new faces and the frozen ones (the other cubes' are changing meanwhile); only
     the points within reach (mm) of the own faces count (a raw point lies within the
-    tolerance of the mesh before the round). :func:`simplify_piece` within tol (mm) both ways, the open rim kept. Returns simplified
-    (bool), vertices (V', 3) float64 mm, faces (F', 3) int32 into them, source (V',) int64
+    tolerance of the mesh before the round). :func:`simplify_piece` within tol (mm) both
+    ways, the open rim kept. Returns simplified (bool), vertices (V', 3) float64 mm, faces (F', 3) int32 into them, source (V',) int64
     the index into v of each output vertex, move (V',) bool the output vertices that moved (off
     the rim, not locked), hausdorff (2,) mm, points (the raw points measured), cpu_seconds."""
     from ..meshing.distance import TriangleGrid, exact_within
     c0 = time.process_time()
     v = np.asarray(v, np.float64).reshape(-1, 3)
     nv = v.shape[0]
+    pts = ref_v
 
     def within(f, p, ub):    # min(distance, ub): the bound keeps a far point's search short
         return exact_within(p, ub, v, f) if f.shape[0] and p.shape[0] else np.asarray(ub, np.float64)

@@ -439,7 +439,9 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     round_spec = BrickSpec(**{**spec.__dict__, "survey": True}) if thick else spec
     while pending:
         names, tasks, flats = [], [], []
-        for flat, ks in sorted(pending.items()):
+        # the fullest bricks first (by seeds: the engine starts tasks in the order given, so
+        # the longest do not come last)
+        for flat, ks in sorted(pending.items(), key=lambda x: (-x[1].size, x[0])):
             idx = spec.index(flat)
             names.append(f"{'survey' if thick else 'brick'}-{flat:07d}-{digest(ks)[:16]}.npz")
             tasks.append((round_spec, idx, ks))
