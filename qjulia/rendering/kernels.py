@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import get_num_threads, njit
+from numba import njit
 
 from ..fractal import packets
 
@@ -352,6 +352,6 @@ def shade_display(Q: np.ndarray, lights: np.ndarray, hits, dirs: np.ndarray, vis
             np.ascontiguousarray(hits.normal, np.float64), np.ascontiguousarray(dirs, np.float64), hidx, vis_a, occ_a,
             n, out)
     if out.shape[0]:
-        nt = max(1, min(out.shape[0], 4 * get_num_threads()))
+        nt = max(1, min(out.shape[0], 4 * packets.get_num_threads()))
         packets._run(_shade_rows, nt, nt, *args)
     return out

@@ -3,9 +3,11 @@
 Render budget (``qjulia render --target-psnr DB`` or ``--quality NAME``): the PSNR in dB of
 the displayed 8-bit image against the converged reference (:mod:`qjulia.validate.accuracy`).
 The candidates are combinations of supersampling, hit threshold (pixel_eps) and iterations
-(:data:`RENDER_CANDIDATES`). A probe (:func:`render_probe`) renders five small crops at the
-final pixel scale with two plain settings and measures two features: how much the shading
-moves between them (eps_mse) and the image's high-frequency content (grad_mse). The cost
+(:data:`RENDER_CANDIDATES`). A probe (:func:`render_probe`) renders a lattice of the
+image's rays (every s-th in each direction, about PROBE_PIXELS of them, at the image's pixel
+scale) with two plain settings and measures two features: how much the shading moves
+between them (eps_mse, with its sampling error bar) and the lattice's high-frequency content
+(grad_mse). The cost
 model (``budget_model.json``, written by ``tools/speed_vs_error.py`` from the report's
 measured sweeps) holds, per candidate, non-negative coefficients fitted so that coef .
 features predicts the candidate's MSE against a certified reference, a calibration factor
@@ -70,14 +72,16 @@ RENDER_CANDIDATES = ((1, 0.5, 12),) + tuple((n, e, it) for n in (1, 2, 3, 4)
                                            for e in (0.5, 0.25, 0.125, 0.0625, 0.03125)
                                            for it in RENDER_CANDIDATE_ITERATIONS)
 
-#: the probe's two settings (ssaa, pixel_eps, iterations), rendered on CROPS crops of
-#: 1 / CROP_DIV of the image side, at the centre and around it
+#: the probe's two settings (ssaa, pixel_eps, iterations), rendered on a lattice of the
+#: image's rays (:func:`probe_stride`)
 PROBE_SETTINGS = ((1, 0.5, 12), (1, 0.0625, 24))
-CROP_DIV = 10
-CROP_MIN = 24
-#: the four outer crops' centres, in image sides from the centre (inside the set's silhouette
-#: for a framed view)
-CROP_RING = 0.15
+#: the probe renders every s-th ray of the image in each direction (s odd, the largest that
+#: keeps at least PROBE_PIXELS rays): a uniform sample of the whole image at its pixel scale,
+#: so that its cost is a small, size-independent share of a render (about PROBE_PIXELS rays
+#: at two settings) and its figure an unbiased sample of the image-wide one
+PROBE_PIXELS = 1024
+#: the probe's error bar comes from the spread of its BLOCK x BLOCK blocks of lattice rays
+PROBE_BLOCK = 4
 
 
 class BudgetError(ValueError):
@@ -101,62 +105,80 @@ def apply_render(scene: Scene, cand) -> Scene:
                                julia=dataclasses.replace(scene.julia, iterations=int(it)))
 
 
-def _crop_cameras(scene: Scene) -> list[PinholeCamera]:
-    """Small crops of the final image at its pixel scale: the camera turned to look at the
-    crop's centre, the field of view narrowed to the crop (same focal length in pixels)."""
+def probe_stride(width: int, height: int, pixels: int = PROBE_PIXELS) -> int:
+    """The probe's lattice stride: the largest odd s >= 1 with (width // s) * (height // s)
+    at least pixels (1 when the image itself holds fewer)."""
+    s = 1
+    while (width // (s + 2)) * (height // (s + 2)) >= pixels:
+        s += 2
+    return s
+
+
+def _lattice_scene(scene: Scene, s: int) -> Scene:
+    """The scene's every s-th ray in each direction, as an image of (width // s) x (height //
+    s) pixels at s times the pixel angle (the same eye, direction and focal length over s, so
+    that its rays are the image's at a pitch of s pixels about the centre), the hit threshold
+    pixel_eps / s so that it is the image's per ray; the candidates' pixel_eps are scaled by
+    :func:`_lattice_candidate`."""
+    if s == 1:
+        return scene
     rs = scene.render
     full = PinholeCamera.from_spec(scene.camera, rs.width, rs.height)
-    w = max(CROP_MIN, rs.width // CROP_DIV)
-    h = max(CROP_MIN, rs.height // CROP_DIV)
-    fov = math.degrees(2.0 * math.atan(0.5 * h / full.focal_px))
-    cams = []
-    for fx, fy in ((0.0, 0.0),) + tuple((sx * CROP_RING, sy * CROP_RING) for sx in (-1, 1) for sy in (-1, 1)):
-        x, y = fx * rs.width / full.focal_px, -fy * rs.height / full.focal_px
-        d = full.forward + x * full.right + y * full.up
-        target = full.position + d / np.linalg.norm(d)
-        cams.append(PinholeCamera.look_at(full.position, target, full.up, fov, w, h))
-    return cams
+    w, h = rs.width // s, rs.height // s
+    fov = math.degrees(2.0 * math.atan(0.5 * h * s / full.focal_px))
+    spec = dataclasses.replace(scene.camera, position=tuple(float(x) for x in full.position),
+                               look_at=tuple(float(x) for x in full.position + full.forward),
+                               up=tuple(float(x) for x in full.up), fov=fov, zoom=1.0, distance=1.0)
+    return dataclasses.replace(scene, camera=spec, render=dataclasses.replace(rs, width=w, height=h))
 
 
-def _crop_scene(scene: Scene, cam: PinholeCamera) -> Scene:
-    spec = dataclasses.replace(scene.camera, position=tuple(float(x) for x in cam.position),
-                               look_at=tuple(float(x) for x in cam.position + cam.forward), up=tuple(float(x) for x in cam.up),
-                               fov=cam.fov, zoom=1.0, distance=1.0)
-    return dataclasses.replace(scene, camera=spec,
-                               render=dataclasses.replace(scene.render, width=cam.width, height=cam.height))
+def _lattice_candidate(cand, s: int) -> tuple:
+    n, e, it = cand
+    return (n, e / s, it)
+
+
+def _half_width(d2: np.ndarray, block: int = PROBE_BLOCK) -> float:
+    """The 95 % half-width of the mean of d2 (h, w) as an estimate of its population mean:
+    1.96 x the standard error of the means of its block x block blocks."""
+    h, w = (d2.shape[0] // block) * block, (d2.shape[1] // block) * block
+    if h == 0 or w == 0:
+        return float(d2.mean())
+    per = d2[:h, :w].reshape(h // block, block, w // block, block).mean(axis=(1, 3)).ravel()
+    return float(1.96 * per.std(ddof=1) / math.sqrt(per.size)) if per.size > 1 else float(per.mean())
 
 
 def render_probe(scene: Scene) -> dict:
-    """The scene's probe features over small crops at the final pixel scale (scene: camera
-    distance resolved): eps_mse, the mean squared difference (8-bit units^2) between the two
-    PROBE_SETTINGS renders (how much the hit threshold and iterations move the shading), and
-    grad_mse, the mean squared difference between neighbouring pixels of the finer one (the
-    image's high-frequency content, which sets the aliasing error). Returns {"eps_mse",
-    "grad_mse", "seconds", "de_evals", "pixels"}."""
+    """The scene's probe features from a lattice of the image's rays (every
+    :func:`probe_stride`-th in each direction, at the image's per-ray hit threshold):
+    eps_mse, the mean squared difference (8-bit units^2) between the two PROBE_SETTINGS
+    renders (how much the hit threshold and iterations move the shading; an unbiased sample of
+    the whole image's), its 95 % half-width eps_mse_half_width_95 (the spread of blocks of
+    PROBE_BLOCK x PROBE_BLOCK rays), and grad_mse, the mean squared difference between
+    neighbouring lattice rays of the finer one. scene: camera distance resolved. Returns
+    {"eps_mse", "eps_mse_half_width_95", "grad_mse", "stride", "seconds", "de_evals", "pixels"}."""
     from .accuracy import display8
     t0 = time.perf_counter()
-    sq, gq, gn, px, ev = 0.0, 0.0, 0, 0, 0
+    rs = scene.render
+    st = probe_stride(rs.width, rs.height)
+    lat = _lattice_scene(scene, st)
     quiet = logging.getLogger("qjulia.rendering.pipeline")
     level = quiet.level
-    quiet.setLevel(logging.ERROR)   # a crop that misses the set is no news to the user
+    quiet.setLevel(logging.ERROR)   # a lattice that misses the set is no news to the user
+    ims, ev = [], 0
     try:
-        for cam in _crop_cameras(scene):
-            s = _crop_scene(scene, cam)
-            ims = []
-            for cand in PROBE_SETTINGS:
-                r = render(apply_render(s, cand))
-                ev += int(r.stats["de_evals"])
-                ims.append(display8(r.image)[..., :3].astype(np.float64))
-            sq += float(((ims[0] - ims[1]) ** 2).sum())
-            px += ims[0].size
-            fine = ims[1]
-            dx, dy = np.diff(fine, axis=1), np.diff(fine, axis=0)
-            gq += float((dx ** 2).sum() + (dy ** 2).sum())
-            gn += dx.size + dy.size
+        for cand in PROBE_SETTINGS:
+            r = render(apply_render(lat, _lattice_candidate(cand, st)))
+            ev += int(r.stats["de_evals"])
+            ims.append(display8(r.image)[..., :3].astype(np.float64))
     finally:
         quiet.setLevel(level)
-    return {"eps_mse": sq / max(px, 1), "grad_mse": gq / max(gn, 1), "seconds": time.perf_counter() - t0,
-            "de_evals": ev, "pixels": px // 3}
+    d2 = ((ims[0] - ims[1]) ** 2).mean(axis=-1)
+    fine = ims[1]
+    dx, dy = np.diff(fine, axis=1), np.diff(fine, axis=0)
+    gn = dx.size + dy.size
+    return {"eps_mse": float(d2.mean()), "eps_mse_half_width_95": _half_width(d2),
+            "grad_mse": float((dx ** 2).sum() + (dy ** 2).sum()) / max(gn, 1), "stride": st,
+            "seconds": time.perf_counter() - t0, "de_evals": ev, "pixels": int(d2.size)}
 
 
 def features(probe: dict) -> np.ndarray:
@@ -351,9 +373,16 @@ def meet_mesh(scene: Scene, tolerance_mm: float, make, *, chosen: tuple | None =
 
 
 #: the escalation's candidates never exceed these: the renderer's largest supersampling and
-#: the finest hit threshold tried (a sample footprint / 256; the DE in float64 resolves far
-#: finer, but the figure has long stopped moving there); iterations past 48 change nothing
-#: (docs/speed_vs_error.md)
+#: the finest hit threshold tried (a pixel footprint / 256); iterations past 48 change nothing
+#: (docs/speed_vs_error.md). What limits a budget there (classic at 256x256, six 32x32 tiles on
+#: the surface): the error of ssaa 8 at 1/256 is interior shading, not the silhouette (edge
+#: pixels, 29 % of them, hold 25-34 % of the squared error); about half of it goes with ssaa 8
+#: -> 16 at the same per-sample threshold, half with a 16x finer threshold at ssaa 8. A finer
+#: threshold alone does not converge: at ssaa 4 each halving (per sample 1/1024 ... 1/32768 of
+#: a pixel) changed the image by 31.7, 32.0, 32.1, 32.1, 32.5 dB (sub-pixel detail of the
+#: fractal surface appears at every scale; the step falls with the samples, 43.8 dB at ssaa
+#: 16); more samples converge slowly (ssaa 8 / 16 against 32 at one per-sample threshold:
+#: 34.5 / 37.1 dB, a sampling MSE falling as about n^-1.14)
 MAX_SSAA = 8
 MIN_PIXEL_EPS = 1.0 / 256
 MAX_CANDIDATE_ITERATIONS = 48
@@ -391,16 +420,18 @@ def _with(scene: Scene, s: tuple) -> Scene:
 
 
 def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, tried: list):
-    """After the first choice s (ssaa, pixel_eps, step, iterations) measured short of the
-    target: the model's predictions shifted by what the measurement showed (every candidate's
-    predicted PSNR moved by measured - predicted of s) and the cheapest candidate dearer than
-    s that then meets the target with RENDER_MARGIN_DB to spare, as a setting at s's step;
-    None when there is none (the ladder's escalation follows)."""
+    """After a try s (ssaa, pixel_eps, step, iterations: a model candidate at the scene's step)
+    measured short of the target: the model's predictions shifted by what that measurement
+    showed (every candidate's predicted PSNR moved by measured - predicted of s) and the
+    cheapest candidate dearer than s and at least as fine in every setting that then meets the
+    target with RENDER_MARGIN_DB to spare, as a setting at s's step; None when there is none
+    (the ladder's escalation follows)."""
     own = preds.get((s[0], s[1], s[3]))
     if own is None:
         return None
     shift = measured_db - own["predicted_psnr_db"]
     ok = [p for p in preds.values() if p["cost"] > own["cost"]
+          and p["candidate"][0] >= s[0] and p["candidate"][1] <= s[1] and p["candidate"][2] >= s[3]
           and p["predicted_psnr_db"] + shift >= target + RENDER_MARGIN_DB
           and (p["candidate"][0], p["candidate"][1], s[2], p["candidate"][2]) not in tried]
     if not ok:
@@ -410,13 +441,13 @@ def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, trie
 
 
 def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, cache_dir=None,
-                backend: str = "numba", progress=None, say=None, max_tries: int = 12):
+                backend: str = "numba", progress=None, say=None, max_tries: int = 12, measured=None):
     """Render the scene (camera distance resolved) so that its PSNR, MEASURED against a
     certified reference (:func:`qjulia.validate.reference.measure`), is at least target_psnr
     (dB). The probe's prediction (:func:`choose_render`) gives the first setting; while the
     measured figure falls short, the model's cheapest candidate that meets the target once its
-    predictions are shifted by the first measurement (:func:`_recalibrated`), then the next
-    finer settings of :func:`_escalation` are rendered and
+    predictions are shifted by the latest measurement (:func:`_recalibrated`, while there is
+    one), then the next finer settings of :func:`_escalation` are rendered and
     measured, until one meets the target, the ladder reaches the renderer's limit (MAX_SSAA
     and MIN_PIXEL_EPS), the figure stalls (two tries under STALL_DB apart) or max_tries.
 
@@ -425,7 +456,9 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     Measurement.as_dict()), the chosen ssaa, pixel_eps, step_scale, iterations, the
     prediction (predicted_psnr_db, met_prediction), tries (each setting with its measured
     figure, bounds and DE evaluations), why_stopped ("met", "limit", "stalled", "tries") and
-    the probe's figures. progress(k) / say: as for measure."""
+    the probe's figures. progress(k) / say: as for measure. measured: None, or a function of
+    a setting (ssaa, pixel_eps, step_scale, iterations) giving the Measurement of that very
+    render made before (the report's sweep, against the same references), or None to measure."""
     from ..rendering.pipeline import render as _render
     from .accuracy import per_pixel_hits
     from .reference import measure
@@ -443,8 +476,10 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
         sc = _with(scene, s)
         res = _render(sc, backend=backend)
         hit, t = per_pixel_hits(res.hits.hit, res.hits.t, sc.render.ssaa)
-        m = measure(res.image[..., :3], hit, t, res.scene, (s[0], s[1], float(res.stats["step_scale"]), s[3]),
-                    cache_dir=cache_dir, backend=backend, progress=progress, say=say, memo=memo)
+        m = None if measured is None else measured(s)
+        if m is None:
+            m = measure(res.image[..., :3], hit, t, res.scene, (s[0], s[1], float(res.stats["step_scale"]), s[3]),
+                        cache_dir=cache_dir, backend=backend, progress=progress, say=say, memo=memo)
         row = {"ssaa": s[0], "pixel_eps": s[1], "step_scale": s[2], "iterations": s[3], "psnr_db": m.psnr_db,
                "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db, "certified": m.certified,
                "de_evals": int(res.stats["de_evals"])}
@@ -463,7 +498,8 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
             break
         if len(tries) >= max_tries:
             break
-        nxt = _recalibrated(preds, s, m.psnr_db, target_psnr, settings) if len(tries) == 1 else None
+        # while the tries are the model's candidates, each miss shifts its predictions again
+        nxt = _recalibrated(preds, s, m.psnr_db, target_psnr, settings) if s[2] == step else None
         if nxt is None:
             nxt = next(esc, None)
             last = settings[-1]

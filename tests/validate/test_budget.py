@@ -106,6 +106,44 @@ def test_render_budget_cost_rises_with_the_target():
     assert costs[0] <= costs[1] <= costs[2] and costs[0] < costs[2]
 
 
+def test_probe_stride_is_odd_and_keeps_enough_rays():
+    for w, h in ((40, 40), (96, 96), (256, 256), (1920, 1080), (97, 31)):
+        st = B.probe_stride(w, h)
+        assert st % 2 == 1 and (st == 1 or (w // st) * (h // st) >= B.PROBE_PIXELS)
+        assert (w // (st + 2)) * (h // (st + 2)) < B.PROBE_PIXELS     # the largest such stride
+    assert B.probe_stride(40, 40) == 1 and B.probe_stride(96, 96) == 3
+
+
+def test_probe_lattice_rays_are_the_image_rays_at_its_threshold():
+    """The probe's lattice image traces every s-th ray of the image (the same directions as the
+    image's pixels s apart about the centre) at the image's per-ray hit threshold."""
+    from qjulia.march.camera import PinholeCamera
+    s = small(HELD_ASIDE, 99)
+    st = B.probe_stride(99, 99)
+    assert st == 3
+    lat = B._lattice_scene(s, st)
+    full = PinholeCamera.from_spec(s.camera, 99, 99)
+    cam = PinholeCamera.from_spec(lat.camera, lat.render.width, lat.render.height)
+    assert (cam.width, cam.height) == (33, 33)
+    idx = np.arange(33) * st + st // 2
+    np.testing.assert_allclose(cam.rays(1), full.rays(1, rows=idx, cols=idx), atol=1e-12)
+    e = B._lattice_candidate((1, 0.5, 12), st)[1]
+    assert e * cam.pixel_angle == pytest.approx(0.5 * full.pixel_angle, rel=1e-12)
+
+
+def test_probe_is_a_cheap_unbiased_sample_of_the_image():
+    """eps_mse of the lattice is within its stated 95 % bar of the whole image's figure (the MSE
+    between the two probe settings over every pixel), at a fraction of a render's cost."""
+    s = small(HELD_ASIDE, 99)
+    p = B.render_probe(s)
+    ims = [A.display8(render(B.apply_render(s, c)).image)[..., :3].astype(np.float64) for c in B.PROBE_SETTINGS]
+    whole = float(((ims[0] - ims[1]) ** 2).mean())
+    assert p["stride"] == 3 and p["pixels"] == 33 * 33 and whole > 0
+    assert abs(p["eps_mse"] - whole) <= p["eps_mse_half_width_95"] < whole, (p, whole)
+    full_cost = render(B.apply_render(s, B.PROBE_SETTINGS[0])).stats["de_evals"]
+    assert p["de_evals"] < 0.5 * full_cost
+
+
 def test_budget_refuses_nonsense():
     s = small(HELD_ASIDE, 32)
     for bad in (0.0, -3.0, math.nan, math.inf):
@@ -210,6 +248,25 @@ def test_meet_render_escalates_until_the_measured_figure_meets_the_target(monkey
     from qjulia.validate.reference import measure
     again = measure(res.image[..., :3], hit, t, res.scene, (b["ssaa"], b["pixel_eps"], b["step_scale"], b["iterations"]))
     assert again.psnr_db == pytest.approx(b["psnr_db"], abs=1e-9)
+
+
+def test_a_miss_shifts_the_predictions_by_its_own_measurement():
+    """After a try measured short, the model's predictions move by that try's measured -
+    predicted, and the cheapest dearer candidate at least as fine in every setting that then
+    meets the target is next (not one already tried, not a coarser one); None off the model."""
+    def p(c, db, cost):
+        return {"candidate": c, "predicted_psnr_db": db, "cost": cost}
+    preds = {c: p(c, db, cost) for c, db, cost in (((1, 0.5, 24), 30.0, 1.0), ((1, 0.25, 24), 31.0, 1.2),
+                                                     ((1, 0.125, 24), 32.0, 1.4), ((2, 0.5, 24), 33.0, 1.3),
+                                                     ((2, 0.125, 24), 35.0, 5.0), ((3, 0.125, 24), 37.0, 9.0))}
+    s = (1, 0.25, 1.0, 24)
+    # predicted 31, measured 29: every prediction 2 dB lower; 32 needs a prediction of 34
+    assert B._recalibrated(preds, s, 29.0, 32.0, [s]) == (2, 0.125, 1.0, 24)
+    # (2, 0.5) is cheaper and meets it after the shift, but it is coarser in pixel_eps: (1, 0.125) is next
+    assert B._recalibrated(preds, s, 29.0, 29.5, [s]) == (1, 0.125, 1.0, 24)
+    assert B._recalibrated(preds, s, 29.0, 29.5, [s, (1, 0.125, 1.0, 24)]) == (2, 0.125, 1.0, 24)
+    assert B._recalibrated(preds, s, 29.0, 40.0, [s]) is None                 # none predicted to meet it
+    assert B._recalibrated(preds, (4, 0.25, 1.0, 24), 29.0, 32.0, []) is None  # not a model candidate
 
 
 def test_cli_mesh_tolerance_is_measured_against_the_converged_surface(tmp_path):
