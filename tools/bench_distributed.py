@@ -27,7 +27,7 @@ a bricked mesh, the same outputs, peak RSS of every process, and a cluster-scali
   process (its time, raw and kept faces, peak RSS); a line through (seeds, seconds) and
   (seeds, RSS) gives every brick's cost, the bricks are scheduled longest first on W
   workers, and the driver's share is the measured one of --vs-one.
-* --mesh-only: the bricked mesh alone on 1 and 2 workers (issue 22: >= 1.7x when the
+* --mesh-only: the bricked mesh alone on 1 and 2 workers, --repeats pairs (issue 22: >= 1.7x when the
   control shows two free cores), the control measured before and after.
 * --big N: classic.toml at resolution N with --workers 2 (wall, RSS of every process, faces
   before and after, validation IoU over 14 views at 512^2); minutes of work.
@@ -57,6 +57,7 @@ from qjulia import Scene  # noqa: E402
 from qjulia.distributed.engine import open_engine  # noqa: E402
 from qjulia.distributed.frames import animation_frames, frame_task  # noqa: E402
 from qjulia.distributed.meshjob import mesh_bricked  # noqa: E402
+from qjulia.io.progress import Reporter  # noqa: E402
 
 
 def classic(**kw) -> Scene:
@@ -156,7 +157,7 @@ def main() -> int:
     control = machine_parallelism()
     print(f"control: 2 plain processes vs 1 on this machine now: {control:.2f}x (the ceiling of the ratios below)")
     if a.mesh_only:
-        rep["mesh_scaling"] = mesh_scaling(a.resolution, a.brick, control)
+        rep["mesh_scaling"] = mesh_scaling(a.resolution, a.brick, control, a.repeats)
         if a.out:
             Path(a.out).write_text(json.dumps(rep, indent=1, default=float))
         return 0
@@ -388,38 +389,119 @@ def predict(n: int, brick: int, sample: int, workers: int) -> dict:
     return out
 
 
+class PhaseCpu(Reporter):
+    """A silent reporter that measures each phase of a job on an engine: wall seconds, CPU
+    seconds of this process (the driver: on a LocalCluster also its scheduler and nannies) and
+    of the engine's worker processes (psutil), and, from the Dask task stream, each worker's
+    seconds in tasks during the phase and its idle tail (the phase's end less its last task's)."""
+
+    def __init__(self, pids: list[int]):
+        super().__init__()
+        import psutil
+        self.procs = [psutil.Process()] + [psutil.Process(p) for p in pids]
+        self.rows: dict[str, dict] = {}
+        self._at = None
+
+    def _snap(self):
+        return time.time(), [sum(p.cpu_times()[:2]) for p in self.procs]
+
+    def on_start(self, ph) -> None:
+        self._at = self._snap()
+
+    def on_end(self, ph) -> None:
+        (t0, c0), (t1, c1) = self._at, self._snap()
+        row = self.rows.setdefault(ph.name, {"wall": 0.0, "driver_cpu": 0.0, "workers_cpu": 0.0, "spans": []})
+        row["wall"] += t1 - t0
+        row["driver_cpu"] += c1[0] - c0[0]
+        row["workers_cpu"] += sum(c1[1:]) - sum(c0[1:])
+        row["spans"].append((t0, t1))
+
+    def tasks(self, stream: list[dict]) -> None:
+        """Each phase's busy seconds and idle tail per worker, from the task stream's records."""
+        per: dict[str, list] = {}
+        for rec in stream:
+            for ss in rec["startstops"]:
+                if ss["action"] == "compute":
+                    per.setdefault(rec["worker"], []).append((ss["start"], ss["stop"]))
+        for row in self.rows.values():
+            busy, tail = [], []
+            for iv in per.values():
+                b, last = 0.0, None
+                for a, c in iv:
+                    for t0, t1 in row["spans"]:
+                        lo, hi = max(a, t0), min(c, t1)
+                        if hi > lo:
+                            b += hi - lo
+                            last = max(last or lo, hi)
+                busy.append(b)
+                tail.append(row["spans"][-1][1] - last if last is not None else None)
+            row["worker_busy"] = busy
+            row["worker_tail"] = tail
+
+
+def _pids(engine) -> list[int]:
+    return sorted(engine.client.run(os.getpid).values())
+
+
 def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
     """Issue 22's "2 workers >= 1.7x one worker": classic at n in bricks of `brick` on a
-    1-worker and a 2-worker cluster, interleaved `repeats` times (best of each), the same mesh
-    both ways, and the busy-loop control again after (the load may change meanwhile)."""
+    1-worker and a 2-worker cluster, `repeats` pairs (1 then 2 workers), the busy-loop control
+    before each pair (the load changes meanwhile; the first is the one main() measured) and
+    after the last; the ratio of the best of each, and of each pair; the same mesh both ways.
+    Each run prints its phases: wall seconds, the driver's CPU seconds, the workers' CPU
+    seconds, and during the brick and seam phases the workers' seconds in tasks and idle
+    tails (what keeps 2 workers from 2x: the driver's CPU competes with them for the cores,
+    serial driver phases, a worker left idle at a phase's end)."""
+    from distributed import get_task_stream
     s0 = classic()
     t = {1: [], 2: []}
-    res, phases = {}, {}
+    res, runs, controls = {}, {1: [], 2: []}, []
     with open_engine(workers=1) as e1, open_engine(workers=2) as e2:
         engines = {1: e1, 2: e2}
+        pids = {w: _pids(e) for w, e in engines.items()}
         for e in engines.values():   # warm-up: each worker loads the numba caches
             mesh_run(e, s0, 64, 32)
-        for _ in range(repeats):
+        for i in range(repeats):
+            controls.append(control if i == 0 else machine_parallelism())
             for w, e in engines.items():
-                sec, r = mesh_run(e, s0, n, brick)
+                rep = PhaseCpu(pids[w])
+                with get_task_stream(e.client) as ts:
+                    tic = time.perf_counter()
+                    r = mesh_bricked(s0, engine=e, brick=brick, resolution=n, progress=rep)
+                    sec = time.perf_counter() - tic
+                rep.tasks(ts.data)
                 t[w].append(sec)
-                phases.setdefault(w, []).append(dict(r.stats["phase_s"]))
+                runs[w].append({k: {x: y for x, y in v.items() if x != "spans"} for k, v in rep.rows.items()})
                 res[w] = r
     after = machine_parallelism()
     ratio = min(t[1]) / min(t[2])
     same = np.array_equal(res[1].faces, res[2].faces) and np.array_equal(res[1].vertices, res[2].vertices)
     b = res[2].stats["bricks"]
     out = {"resolution": n, "brick": brick, "brick_tasks": b["brick_tasks"], "seconds_1": t[1], "seconds_2": t[2],
-           "ratio": ratio, "control_before": control, "control_after": after, "same_mesh": same,
-           "met_1_7x": ratio >= 1.7, "phase_s": {w: phases[w] for w in phases}}
-    print(f"mesh: classic at {n} in bricks of {brick} ({b['brick_tasks']} tasks): 1 worker {min(t[1]):.1f} s, "
-          f"2 workers {min(t[2]):.1f} s: {ratio:.2f}x (target >= 1.7x when the control shows two free cores: "
-          f"{'met' if ratio >= 1.7 else 'NOT met'}); control {control:.2f}x before, {after:.2f}x after; "
-          f"same mesh: {same}")
-    for w in phases:   # the serial share: what the driver does between and after the tasks
-        for i, ph in enumerate(phases[w]):
-            print(f"  {w} worker{'s' if w > 1 else ''}, run {i + 1} ({t[w][i]:.2f} s): "
-                  + ", ".join(f"{k} {v:.2f}" for k, v in ph.items() if v >= 0.005))
+           "ratio": ratio, "pair_ratios": [a / c for a, c in zip(t[1], t[2])], "controls_before": controls,
+           "control_after": after, "same_mesh": same, "faces": int(res[2].faces.shape[0]),
+           "seam": {k: v for k, v in (b.get("seam") or {}).items() if k != "rounds"},
+           "met_1_7x": ratio >= 1.7, "runs": runs}
+    print(f"mesh: classic at {n} in bricks of {brick} ({b['brick_tasks']} brick tasks, {out['faces']} faces): "
+          f"1 worker {min(t[1]):.2f} s, 2 workers {min(t[2]):.2f} s (best of {repeats}): {ratio:.2f}x (target >= 1.7x "
+          f"when the control shows two free cores: {'met' if ratio >= 1.7 else 'NOT met'}); same mesh: {same}")
+    for i in range(repeats):
+        print(f"  pair {i + 1}: control {controls[i]:.2f}x, 1 worker {t[1][i]:.2f} s, 2 workers {t[2][i]:.2f} s: "
+              f"{t[1][i] / t[2][i]:.2f}x")
+    print(f"  control after: {after:.2f}x")
+    print("  per run and phase: wall s / driver CPU s / workers CPU s [workers' s in tasks; idle tail s]")
+    for w in runs:
+        for i, rows in enumerate(runs[w]):
+            cells = []
+            for k, v in rows.items():
+                if v["wall"] < 0.005:
+                    continue
+                c = f"{k} {v['wall']:.2f}/{v['driver_cpu']:.2f}/{v['workers_cpu']:.2f}"
+                if k in ("brick", "seam") and any(v["worker_busy"]):
+                    c += (" [" + " ".join(f"{x:.2f}" for x in v["worker_busy"]) + "; "
+                          + " ".join("-" if x is None else f"{x:.2f}" for x in v["worker_tail"]) + "]")
+                cells.append(c)
+            print(f"  {w} worker{'s' if w > 1 else ''}, run {i + 1} ({t[w][i]:.2f} s): " + ", ".join(cells))
     return out
 
 

@@ -21,7 +21,8 @@ import secrets
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator, Sequence
 
-__all__ = ["Engine", "InProcess", "DaskEngine", "open_engine", "EngineError", "WORKER_ENV", "counting_compiles"]
+__all__ = ["Engine", "InProcess", "DaskEngine", "open_engine", "EngineError", "WORKER_ENV", "CLUSTER_CONFIG",
+           "counting_compiles"]
 
 log = logging.getLogger(__name__)
 
@@ -29,6 +30,16 @@ log = logging.getLogger(__name__)
 #: single-threaded workers use N cores (no oversubscription)
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
               "MKL_NUM_THREADS": "1"}
+#: Dask settings of the LocalCluster :func:`open_engine` starts (its scheduler and nannies run
+#: in this process, on its event-loop thread): distributed's own diagnostics, left at their
+#: defaults, cost this process and each worker a share of a core that the tasks lose on a
+#: machine with one core per worker (measured idle, 2 workers: 56, 42 and 41 ms of CPU per
+#: second; with these 14, 5 and 6): the statistical profiler of every server's threads (every
+#: 10 ms), the event loop's tick (20 ms), the system monitor (500 ms) and the nannies' memory
+#: monitor (100 ms; at 500 ms a worker over its memory limit is still stopped)
+CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "200ms",
+                  "distributed.admin.system-monitor.interval": "2s",
+                  "distributed.worker.memory.monitor-interval": "500ms"}
 
 
 def counting_compiles(fn: Callable, *args) -> tuple[Any, int, float]:
@@ -184,14 +195,19 @@ def open_engine(workers: int | None = None, scheduler: str | None = None, *,
         env = dict(WORKER_ENV)
         if "NUMBA_CPU_FEATURES" in os.environ:   # the vector width the qjulia command chose
             env["NUMBA_CPU_FEATURES"] = os.environ["NUMBA_CPU_FEATURES"]
+        import dask
         try:
-            cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                                   dashboard_address=":0",   # any free port (never a clash on 8787)
-                                   memory_limit=memory_limit, env=env,
-                                   silence_logs=logging.ERROR)
+            # the servers and the nannies read the settings when they start, and each nanny
+            # hands its copy of the configuration to its worker process
+            with dask.config.set(CLUSTER_CONFIG):
+                cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                                       dashboard_address=":0",   # any free port (never a clash on 8787)
+                                       memory_limit=memory_limit, env=env,
+                                       silence_logs=logging.ERROR)
+                client = Client(cluster)
         except OSError as e:
             raise EngineError(f"cannot start a local Dask cluster ({e.strerror or e})") from None
-        engine = DaskEngine(Client(cluster), cluster=cluster)
+        engine = DaskEngine(client, cluster=cluster)
     from .numba_env import NumbaEnvPlugin
     try:
         # numba in each worker of our own cluster reads the worker's env (WORKER_ENV:

@@ -88,6 +88,31 @@ def test_local_cluster_workers_are_single_threaded_processes(dask2):
     assert set(got.values()) == {1} and os.getpid() not in got
 
 
+def _diagnostics(dask_worker):
+    """This worker's Dask settings (CLUSTER_CONFIG's keys) and whether its profiler sampled."""
+    import dask
+    from qjulia.distributed.engine import CLUSTER_CONFIG
+    return {k: dask.config.get(k) for k in CLUSTER_CONFIG}, bool(dask_worker.profile_recent["count"])
+
+
+def test_the_local_cluster_runs_without_distributed_s_diagnostics_load(dask2):
+    """The LocalCluster open_engine starts keeps Dask's own diagnostics quiet (CLUSTER_CONFIG)
+    in every worker process (a nanny hands its configuration to its worker) and on the
+    scheduler (in this process), and leaves this process's own configuration as it was."""
+    import time
+
+    import dask
+    from qjulia.distributed.engine import CLUSTER_CONFIG
+    time.sleep(0.3)     # a profiler sampling every 10 ms would have counted by now
+    got = dask2.client.run(_diagnostics)
+    assert len(got) == 2
+    for cfg, profiled in got.values():
+        assert cfg == CLUSTER_CONFIG and not profiled
+    sched = dask2.cluster.scheduler
+    assert sched._tick_interval == 0.2
+    assert dask.config.get("distributed.worker.profile.enabled") is True
+
+
 def test_a_task_error_reaches_the_driver(dask2):
     with pytest.raises(ZeroDivisionError, match="task 3 failed"):
         list(dask2.run(_boom, [(3,)]))
