@@ -393,7 +393,8 @@ class PhaseCpu(Reporter):
     """A silent reporter that measures each phase of a job on an engine: wall seconds, CPU
     seconds of this process (the driver: on a LocalCluster also its scheduler and nannies) and
     of the engine's worker processes (psutil), and, from the Dask task stream, each worker's
-    seconds in tasks during the phase and its idle tail (the phase's end less its last task's)."""
+    seconds in tasks during the phase, its idle lead (to its first task's start) and idle tail
+    (from its last task's end)."""
 
     def __init__(self, pids: list[int]):
         super().__init__()
@@ -417,26 +418,27 @@ class PhaseCpu(Reporter):
         row["spans"].append((t0, t1))
 
     def tasks(self, stream: list[dict]) -> None:
-        """Each phase's busy seconds and idle tail per worker, from the task stream's records."""
+        """Each phase's busy seconds, idle lead and idle tail per worker, from the task stream's records."""
         per: dict[str, list] = {}
         for rec in stream:
             for ss in rec["startstops"]:
                 if ss["action"] == "compute":
                     per.setdefault(rec["worker"], []).append((ss["start"], ss["stop"]))
         for row in self.rows.values():
-            busy, tail = [], []
+            busy, lead, tail = [], [], []
             for iv in per.values():
-                b, last = 0.0, None
+                b, first, last = 0.0, None, None
                 for a, c in iv:
                     for t0, t1 in row["spans"]:
                         lo, hi = max(a, t0), min(c, t1)
                         if hi > lo:
                             b += hi - lo
-                            last = max(last or lo, hi)
+                            first = min(first or lo, lo)
+                            last = max(last or hi, hi)
                 busy.append(b)
+                lead.append(first - row["spans"][0][0] if first is not None else None)
                 tail.append(row["spans"][-1][1] - last if last is not None else None)
-            row["worker_busy"] = busy
-            row["worker_tail"] = tail
+            row["worker_busy"], row["worker_lead"], row["worker_tail"] = busy, lead, tail
 
 
 def _pids(engine) -> list[int]:
@@ -449,8 +451,8 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
     before each pair (the load changes meanwhile; the first is the one main() measured) and
     after the last; the ratio of the best of each, and of each pair; the same mesh both ways.
     Each run prints its phases: wall seconds, the driver's CPU seconds, the workers' CPU
-    seconds, and during the brick and seam phases the workers' seconds in tasks and idle
-    tails (what keeps 2 workers from 2x: the driver's CPU competes with them for the cores,
+    seconds, and during the brick and seam phases the workers' seconds in tasks, idle
+    leads (the phase's start to a worker's first task) and idle tails (what keeps 2 workers from 2x: the driver's CPU competes with them for the cores,
     serial driver phases, a worker left idle at a phase's end)."""
     from distributed import get_task_stream
     s0 = classic()
@@ -489,7 +491,7 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
         print(f"  pair {i + 1}: control {controls[i]:.2f}x, 1 worker {t[1][i]:.2f} s, 2 workers {t[2][i]:.2f} s: "
               f"{t[1][i] / t[2][i]:.2f}x")
     print(f"  control after: {after:.2f}x")
-    print("  per run and phase: wall s / driver CPU s / workers CPU s [workers' s in tasks; idle tail s]")
+    print("  per run and phase: wall s / driver CPU s / workers CPU s [workers' s in tasks; idle lead s; idle tail s]")
     for w in runs:
         for i, rows in enumerate(runs[w]):
             cells = []
@@ -498,8 +500,8 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
                     continue
                 c = f"{k} {v['wall']:.2f}/{v['driver_cpu']:.2f}/{v['workers_cpu']:.2f}"
                 if k in ("brick", "seam") and any(v["worker_busy"]):
-                    c += (" [" + " ".join(f"{x:.2f}" for x in v["worker_busy"]) + "; "
-                          + " ".join("-" if x is None else f"{x:.2f}" for x in v["worker_tail"]) + "]")
+                    c += " [" + "; ".join(" ".join("-" if x is None else f"{x:.2f}" for x in v[f"worker_{q}"])
+                                          for q in ("busy", "lead", "tail")) + "]"
                 cells.append(c)
             print(f"  {w} worker{'s' if w > 1 else ''}, run {i + 1} ({t[w][i]:.2f} s): " + ", ".join(cells))
     return out

@@ -46,12 +46,14 @@ def counting_compiles(fn: Callable, *args) -> tuple[Any, int, float]:
     """fn(*args) in this process (a worker's), and what numba compiled while it ran: (result,
     kernels, CPU seconds of their compilation). A worker compiles a kernel only where the
     on-disk cache (NUMBA_CACHE_DIR, inherited from the command) does not hold it yet; the job
-    adds these up, as its own process's compilations are counted by the reporter."""
+    adds these up, as its own process's compilations are counted by the reporter. Counted on
+    the calling thread (a worker of several threads runs other tasks meanwhile)."""
     from ..io.progress import compile_tally
     tally = compile_tally()
-    k0, c0 = tally.kernels, tally.cpu_seconds
+    k0, c0 = tally.of_thread()
     res = fn(*args)
-    return res, tally.kernels - k0, tally.cpu_seconds - c0
+    k1, c1 = tally.of_thread()
+    return res, k1 - k0, c1 - c0
 
 
 class EngineError(RuntimeError):

@@ -311,37 +311,50 @@ class _Tally:
     """Every numba compilation of the process since the first :func:`compile_tally` call:
     kernels (outermost compilations: a kernel compiles the kernels it calls inside its own),
     seconds (wall), cpu_seconds (CPU time of the compiling thread: what a loaded host does not
-    inflate) and the reporters told of each (:func:`watch_compiles`)."""
+    inflate) and the reporters told of each (:func:`watch_compiles`); :meth:`of_thread`: the
+    same counts of the calling thread alone (a compilation is counted by the thread that ran
+    it, so tasks on the threads of one process do not count each other's)."""
 
     def __init__(self):
         self.kernels = 0
         self.seconds = 0.0
         self.cpu_seconds = 0.0
-        self._c0 = 0.0
         self.watchers: list[Reporter] = []
-        self._depth = 0
-        self._t0 = 0.0
         self._lock = threading.Lock()
+        self._local = threading.local()
+
+    def _mine(self):
+        loc = self._local
+        if not hasattr(loc, "depth"):
+            loc.depth, loc.kernels, loc.cpu_seconds, loc.t0, loc.c0 = 0, 0, 0.0, 0.0, 0.0
+        return loc
+
+    def of_thread(self) -> tuple[int, float]:
+        """(kernels, CPU seconds) this thread compiled since the first compile_tally call."""
+        loc = self._mine()
+        return loc.kernels, loc.cpu_seconds
 
     def started(self, kernel: str) -> None:
-        with self._lock:
-            self._depth += 1
-            if self._depth != 1:
-                return
-            self._t0 = time.perf_counter()
-            self._c0 = time.thread_time()
+        loc = self._mine()
+        loc.depth += 1
+        if loc.depth != 1:
+            return
+        loc.t0, loc.c0 = time.perf_counter(), time.thread_time()
         for rep in list(self.watchers):
             rep.compile_started(kernel)
 
     def ended(self) -> None:
+        loc = self._mine()
+        loc.depth -= 1
+        if loc.depth != 0:
+            return
+        dt, dc = time.perf_counter() - loc.t0, time.thread_time() - loc.c0
+        loc.kernels += 1
+        loc.cpu_seconds += dc
         with self._lock:
-            self._depth -= 1
-            if self._depth != 0:
-                return
-            dt = time.perf_counter() - self._t0
             self.kernels += 1
             self.seconds += dt
-            self.cpu_seconds += time.thread_time() - self._c0
+            self.cpu_seconds += dc
         for rep in list(self.watchers):
             rep.compile_finished(dt)
 

@@ -40,6 +40,30 @@ def test_a_worker_counts_what_it_compiles(dask2):
     assert got[1] == (3.0, 0, 0.0)
 
 
+def test_a_task_does_not_count_what_other_threads_compile():
+    """counting_compiles counts the calling thread's compilations: a task on one thread of a
+    multi-threaded worker (an external --scheduler cluster's) while another thread compiles a
+    kernel says 0 kernels; the compiling thread's own task says 1."""
+    import threading
+    started, compiled, counted = threading.Event(), threading.Event(), {}
+
+    def waits():     # inside counting_compiles: its counts taken before the other thread compiles
+        started.set()
+        assert compiled.wait(60)
+        return "waited"
+
+    def idle_task():
+        counted["idle"] = counting_compiles(waits)
+
+    t = threading.Thread(target=idle_task)
+    t.start()
+    assert started.wait(60)
+    counted["compiling"] = counting_compiles(_compiles_one, 2.5)
+    compiled.set()
+    t.join(60)
+    assert counted["compiling"][:2] == (5.0, 1) and counted["idle"] == ("waited", 0, 0.0)
+
+
 #: a driver script whose main module imports numba at its top: multiprocessing's spawn imports
 #: it again in each worker, before the nanny sets the worker's env (NUMBA_NUM_THREADS=1)
 NUMBA_AT_THE_TOP = """
