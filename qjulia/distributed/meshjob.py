@@ -35,7 +35,7 @@ from .cache import TaskCache, digest, pack_arrays
 from .engine import Engine, InProcess, counting_compiles
 
 __all__ = ["mesh_bricked", "bricked_solid", "Bricks", "refuse_unbrickable", "choose_brick", "brick_memory_gb",
-           "BrickError"]
+           "BrickError", "run_counted"]
 
 log = logging.getLogger(__name__)
 
@@ -338,6 +338,33 @@ def _thin_call(spec, index, keys, upto, kw):
     return thin_task(spec, index, keys, upto, **kw)
 
 
+def run_counted(engine: Engine, fn, kind: str, tasks: list, names: list, compiled: dict):
+    """engine.run(fn, tasks, names=names): (index, result) as each finishes. On a cluster each
+    task counts what its worker compiled (added to compiled: kernels, cpu_seconds), and while
+    the engine has not run a task of this kind yet (engine.warm_kinds: the numba cache may be
+    cold for its kernels, whatever other kinds found) one task of the kind (the middle one of
+    the order given: a typical one, not the first and largest) runs alone, so that one worker
+    compiles the kernels and writes them to the shared on-disk cache and the others load them
+    instead of every worker compiling them at once; the kernels are cached from then on."""
+    if not engine.distributed:
+        yield from engine.run(fn, tasks, names=names)
+        return
+    warm = getattr(engine, "warm_kinds", set())
+    call = update_wrapper(partial(counting_compiles, fn), fn)   # the task's name, as an engine sees it
+    order = list(range(len(tasks)))
+    batches = [order]
+    if engine.workers > 1 and len(tasks) > 1 and kind not in warm:
+        lone = order.pop(len(order) // 2)
+        batches = [[lone], order]
+    for batch in batches:
+        for j, r in engine.run(call, [tasks[i] for i in batch], names=[names[i] for i in batch]):
+            r, kernels, cpu = r
+            compiled["kernels"] += int(kernels)
+            compiled["cpu_seconds"] += float(cpu)
+            yield batch[j], r
+        warm.add(kind)
+
+
 def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     """The stages sample .. simplify of :func:`qjulia.meshing.pipeline.mesh`, brick by brick
     (module docs): seed tasks, brick tasks in rounds, the stitch; a Solid for the later
@@ -364,20 +391,16 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     cache = bricks.cache
     tc = cache if isinstance(cache, TaskCache) else TaskCache(cache, "mesh", key)
     computed = {"seed": 0, "brick": 0}
-    # what the workers compiled (kernels, CPU-s; their own processes, not this one's tally),
-    # and whether the first task on the cluster found the on-disk cache cold
+    # what the workers compiled (kernels, CPU-s; their own processes, not this one's tally)
     worker_compile = {"kernels": 0, "cpu_seconds": 0.0}
-    cold: list[bool] = []
-    primed: set = set()
+
+    def dispatch(fn, kind, tasks, names):
+        return run_counted(engine, fn, kind, tasks, names, worker_compile)
 
     def run_tasks(fn, names, tasks, ph, what):
-        """Results by name: from the cache, else computed (and cached as they arrive). In this
-        process each task says when it starts (a phase note: a long brick shows before it
-        ends); elsewhere the reporter's heartbeat shows the phase is running. On a cluster
-        each task counts what its worker compiled; the job's first task of each kind runs
-        alone while the numba cache is cold (the first ever task says so), so that one worker
-        compiles the kernels and writes them to the shared on-disk cache and the others load
-        them, instead of every worker compiling them at once."""
+        """Results by name: from the cache, else computed (:func:`dispatch`; cached as they
+        arrive). In this process each task says when it starts (a phase note: a long brick
+        shows before it ends); elsewhere the reporter's heartbeat shows the phase is running."""
         out = {}
         todo = []
         for name, args in zip(names, tasks):
@@ -392,32 +415,15 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
             def call(*args):
                 ph.note(f"{what} {ph.done + 1} of {ph.total} running")
                 return fn(*args)
-            batches = [todo]
-        else:
-            call = update_wrapper(partial(counting_compiles, fn), fn)   # the task's name, as an engine sees it
-            kind = names[0].split("-")[0] if names else ""
-            alone = engine.workers > 1 and len(todo) > 1 and kind not in primed and (not cold or cold[0])
-            batches = [todo[:1], todo[1:]] if alone else [todo]
-            primed.add(kind)
-        for batch in batches:
-            _run_batch(call, batch, out, ph)
-        return out
-
-    def _run_batch(call, todo, out, ph):
-        for i, r in engine.run(call, [a for _, a in todo], names=[nm.split(".")[0] for nm, _ in todo]):
-            if engine.distributed:
-                r, kernels, cpu = r
-                worker_compile["kernels"] += int(kernels)
-                worker_compile["cpu_seconds"] += float(cpu)
-                if not cold:
-                    cold.append(kernels > 0)
+        kind = names[0].split("-")[0] if names else ""
+        for i, r in dispatch(call, kind, [a for _, a in todo], [nm.split(".")[0] for nm, _ in todo]):
             name = todo[i][0]
             if tc.enabled:
                 tc.store(name, pack_arrays(r))
-            kind = name.split("-")[0]
             computed[kind] = computed.get(kind, 0) + 1
             out[name] = r
             ph.advance()
+        return out
 
     # 1. seeds: the global line set in parts
     ph = rep.phase("seed", total=parts_n, unit="task")
@@ -506,8 +512,8 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     seam = None
     if tol_mm is not None and st.band is not None:
         rep.phase("seam", unit="cube")
-        seam = seam_pass(st, parts, spec, run=lambda fn, tasks: engine.run(
-            fn, tasks, names=[f"seam-{i:05d}" for i in range(len(tasks))]))
+        seam = seam_pass(st, parts, spec, run=lambda fn, tasks: dispatch(
+            fn, "seam", tasks, [f"seam-{i:05d}" for i in range(len(tasks))]))
         simplified = simplified or seam["simplified"]
         if seam["simplified"]:
             haus = np.maximum(haus, np.asarray(seam["hausdorff"], np.float64))

@@ -64,6 +64,29 @@ def test_a_task_does_not_count_what_other_threads_compile():
     assert counted["compiling"][:2] == (5.0, 1) and counted["idle"] == ("waited", 0, 0.0)
 
 
+def _span(seconds):
+    import time
+    t0 = time.time()
+    time.sleep(seconds)
+    return t0, time.time()
+
+
+def test_the_first_task_of_a_new_kind_runs_alone_once_per_cluster(dask2):
+    """run_counted (a bricked job's tasks on a cluster): while the cluster has not run a task of
+    a kind, the middle task of the kind runs alone and every other starts after it ends (one
+    worker compiles, the others load the cache), whatever other kinds ran before; after that
+    the kind's tasks run side by side on the two workers, in a later job too."""
+    from qjulia.distributed.meshjob import run_counted
+    dask2.warm_kinds.discard("sleeper")
+    compiled = {"kernels": 0, "cpu_seconds": 0.0}
+    names = [f"sleeper-{i}" for i in range(3)]
+    first = dict(run_counted(dask2, _span, "sleeper", [(0.4,)] * 3, names, compiled))
+    assert sorted(first) == [0, 1, 2] and compiled["kernels"] == 0 and "sleeper" in dask2.warm_kinds
+    assert all(first[i][0] >= first[1][1] for i in (0, 2))
+    again = dict(run_counted(dask2, _span, "sleeper", [(0.8,)] * 2, names[:2], compiled))
+    assert max(a for a, _ in again.values()) < min(b for _, b in again.values())    # they overlap
+
+
 #: a driver script whose main module imports numba at its top: multiprocessing's spawn imports
 #: it again in each worker, before the nanny sets the worker's env (NUMBA_NUM_THREADS=1)
 NUMBA_AT_THE_TOP = """
