@@ -28,7 +28,9 @@ a bricked mesh, the same outputs, peak RSS of every process, and a cluster-scali
   (seeds, RSS) gives every brick's cost, the bricks are scheduled longest first on W
   workers, and the driver's share is the measured one of --vs-one.
 * --mesh-only: the bricked mesh alone on 1 and 2 workers, --repeats pairs (issue 22: >= 1.7x when the
-  control shows two free cores), the control measured before and after.
+  control shows two free cores), the control measured before each pair and after the last;
+  per run and phase the wall, the driver's and the workers' CPU seconds, and from Dask's task
+  stream the workers' seconds in tasks and their idle leads and tails.
 * --big N: classic.toml at resolution N with --workers 2 (wall, RSS of every process, faces
   before and after, validation IoU over 14 views at 512^2); minutes of work.
 
@@ -451,9 +453,10 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
     before each pair (the load changes meanwhile; the first is the one main() measured) and
     after the last; the ratio of the best of each, and of each pair; the same mesh both ways.
     Each run prints its phases: wall seconds, the driver's CPU seconds, the workers' CPU
-    seconds, and during the brick and seam phases the workers' seconds in tasks, idle
-    leads (the phase's start to a worker's first task) and idle tails (what keeps 2 workers from 2x: the driver's CPU competes with them for the cores,
-    serial driver phases, a worker left idle at a phase's end)."""
+    seconds, and during the brick and seam phases the workers' seconds in tasks, idle leads
+    (the phase's start to a worker's first task) and idle tails (what keeps 2 workers from 2x:
+    the driver's CPU competes with them for the cores; serial driver phases and the driver's
+    work before a phase's first task; a worker left idle at a phase's end)."""
     from distributed import get_task_stream
     s0 = classic()
     t = {1: [], 2: []}
