@@ -131,11 +131,12 @@ def _probe_faces(r: dict) -> float:
 
 
 def target_tolerance(engine: Engine, spec: BrickSpec, pending: dict, target: int, voxel_mm: float, *,
-                     progress=None) -> tuple[float, dict]:
+                     progress=None, run=None) -> tuple[float, dict]:
     """The tolerance (mm) at which a bricked job is predicted to have `target` faces (see
     FACE_TARGET_SAMPLE): a probe task (bricks.probe_task) on each sample brick (its first-round seeds, pending:
     {flat brick index: seeds}) at both probe tolerances (progress: a phase advanced per probe
-    brick, or None). Returns (tolerance mm, record: target,
+    brick, or None; run(fn, tasks, names): what runs the tasks, by default engine.run; a
+    bricked job's :func:`run_counted`). Returns (tolerance mm, record: target,
     tolerance_mm, sample bricks, probe tolerances and their faces, the seed scale)."""
     flats = sorted(pending, key=lambda k: pending[k].size)
     cum = np.cumsum([pending[k].size for k in flats], dtype=np.float64)
@@ -145,11 +146,17 @@ def target_tolerance(engine: Engine, spec: BrickSpec, pending: dict, target: int
     # one flood and meshing per sample brick, simplified at both probe tolerances
     tasks = [(spec, spec.index(flat), pending[flat], tuple(probes)) for flat in pick]
     faces = dict.fromkeys(probes, 0.0)
-    for _, rs in engine.run(probe_task, tasks, names=["target"] * len(tasks)):
-        for t, r in zip(probes, rs):
-            faces[t] += _probe_faces(r)
+    if run is None:
+        def run(fn, tasks, names):
+            return engine.run(fn, tasks, names=names)
+    got = {}
+    for i, rs in run(probe_task, tasks, [f"target-{i}" for i in range(len(tasks))]):   # one Dask key each
+        got[i] = [_probe_faces(r) for r in rs]
         if progress is not None:
             progress.advance()
+    for i in range(len(tasks)):          # summed in brick order: the same tolerance on any engine
+        for t, x in zip(probes, got[i]):
+            faces[t] += x
     scale = sum(int(k.size) for k in pending.values()) / max(1, sum(int(pending[f].size) for f in pick))
     (t0, f0), (t1, f1) = [(t, max(faces[t], 1) * scale * FACE_TARGET_JOB_GAIN) for t in probes]
     b = math.log(f1 / f0) / math.log(t1 / t0) if f1 < f0 else -1.0     # faces ~ tolerance^b, b < 0
@@ -455,7 +462,8 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     face_target = None
     if target > 0 and pending:
         tph = rep.phase("target", total=min(FACE_TARGET_SAMPLE, len(pending)), unit="brick")
-        tol_mm, face_target = target_tolerance(engine, spec, pending, target, grid.h * k_mm, progress=tph)
+        tol_mm, face_target = target_tolerance(engine, spec, pending, target, grid.h * k_mm, progress=tph,
+                                               run=lambda fn, tasks, names: dispatch(fn, "target", tasks, names))
         spec = BrickSpec(**{**spec.__dict__, "tolerance_mm": tol_mm})
         key["target_tolerance_mm"] = tol_mm
         tc = cache if isinstance(cache, TaskCache) else TaskCache(cache, "mesh", key)

@@ -216,6 +216,18 @@ def test_a_face_target_in_bricks_is_met_through_a_tolerance_found_on_sample_bric
     assert faces[45000] > 2 * faces[15000]
 
 
+def test_a_face_target_on_a_cluster_probes_each_sample_brick(dask2):
+    """The face target's probe bricks on a 2-worker cluster: the same probes, faces and
+    tolerance as in one process (each probe task its own Dask key: with one key for all, Dask
+    ran the first sample brick alone and handed its result to every probe)."""
+    s = example_scene("classic", 128)
+    here = mesh_bricked(s, brick=32, target_faces=20000)
+    there = mesh_bricked(s, engine=dask2, brick=32, target_faces=20000)
+    a, b = here.stats["bricks"]["face_target"], there.stats["bricks"]["face_target"]
+    assert a["sample_bricks"] == 3 and a == b
+    assert np.array_equal(here.faces, there.faces)
+
+
 def test_a_bricked_job_hollows_as_one_process_does(tmp_path, capsys):
     """Hollowing is a later stage: the bricked job runs the same hollow on its stitched mesh."""
     import json
