@@ -210,7 +210,10 @@ def open_engine(workers: int | None = None, scheduler: str | None = None, *,
                                        dashboard_address=":0",   # any free port (never a clash on 8787)
                                        memory_limit=memory_limit, env=env,
                                        silence_logs=logging.ERROR)
-                client = Client(cluster)
+                # results fetched from the workers themselves, not relayed by the scheduler
+                # (which runs in this process too: measured 0.41 against 0.50 CPU-s of this
+                # process per 68 tasks of 0.5 MB)
+                client = Client(cluster, direct_to_workers=True)
         except OSError as e:
             raise EngineError(f"cannot start a local Dask cluster ({e.strerror or e})") from None
         engine = DaskEngine(client, cluster=cluster)
