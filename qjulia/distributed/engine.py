@@ -21,7 +21,8 @@ import secrets
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator, Sequence
 
-__all__ = ["Engine", "InProcess", "DaskEngine", "open_engine", "EngineError", "WORKER_ENV", "counting_compiles"]
+__all__ = ["Engine", "InProcess", "DaskEngine", "open_engine", "EngineError", "WORKER_ENV", "CLUSTER_CONFIG",
+           "counting_compiles"]
 
 log = logging.getLogger(__name__)
 
@@ -29,18 +30,30 @@ log = logging.getLogger(__name__)
 #: single-threaded workers use N cores (no oversubscription)
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
               "MKL_NUM_THREADS": "1"}
+#: Dask settings of the LocalCluster :func:`open_engine` starts (its scheduler and nannies run
+#: in this process, on its event-loop thread): distributed's own diagnostics, left at their
+#: defaults, cost this process and each worker a share of a core that the tasks lose on a
+#: machine with one core per worker (measured idle, 2 workers: 56, 42 and 41 ms of CPU per
+#: second; with these 14, 5 and 6): the statistical profiler of every server's threads (every
+#: 10 ms), the event loop's tick (20 ms), the system monitor (500 ms) and the nannies' memory
+#: monitor (100 ms; at 500 ms a worker over its memory limit is still stopped)
+CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "200ms",
+                  "distributed.admin.system-monitor.interval": "2s",
+                  "distributed.worker.memory.monitor-interval": "500ms"}
 
 
 def counting_compiles(fn: Callable, *args) -> tuple[Any, int, float]:
     """fn(*args) in this process (a worker's), and what numba compiled while it ran: (result,
     kernels, CPU seconds of their compilation). A worker compiles a kernel only where the
     on-disk cache (NUMBA_CACHE_DIR, inherited from the command) does not hold it yet; the job
-    adds these up, as its own process's compilations are counted by the reporter."""
+    adds these up, as its own process's compilations are counted by the reporter. Counted on
+    the calling thread (a worker of several threads runs other tasks meanwhile)."""
     from ..io.progress import compile_tally
     tally = compile_tally()
-    k0, c0 = tally.kernels, tally.cpu_seconds
+    k0, c0 = tally.of_thread()
     res = fn(*args)
-    return res, tally.kernels - k0, tally.cpu_seconds - c0
+    k1, c1 = tally.of_thread()
+    return res, k1 - k0, c1 - c0
 
 
 class EngineError(RuntimeError):
@@ -77,11 +90,15 @@ class InProcess(Engine):
 
 class DaskEngine(Engine):
     """Tasks on a Dask cluster through client (a ``distributed.Client``); cluster: the
-    LocalCluster it owns (closed with the engine), or None for a cluster it joined."""
+    LocalCluster it owns (closed with the engine), or None for a cluster it joined.
+    warm_kinds: the kinds of task (a job's names for them: "seed", "brick", ...) that have
+    run on this cluster, so their numba kernels are in the on-disk cache (a bricked job runs
+    the first task of any other kind alone, :func:`qjulia.distributed.meshjob.bricked_solid`)."""
     distributed = True
 
     def __init__(self, client, cluster=None, address: str | None = None):
         self.client, self.cluster, self.address = client, cluster, address
+        self.warm_kinds: set[str] = set()
         self.workers = max(1, len(client.scheduler_info().get("workers", {})))
         self.dashboard = _dashboard(client)
 
@@ -184,14 +201,22 @@ def open_engine(workers: int | None = None, scheduler: str | None = None, *,
         env = dict(WORKER_ENV)
         if "NUMBA_CPU_FEATURES" in os.environ:   # the vector width the qjulia command chose
             env["NUMBA_CPU_FEATURES"] = os.environ["NUMBA_CPU_FEATURES"]
+        import dask
         try:
-            cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                                   dashboard_address=":0",   # any free port (never a clash on 8787)
-                                   memory_limit=memory_limit, env=env,
-                                   silence_logs=logging.ERROR)
+            # the servers and the nannies read the settings when they start, and each nanny
+            # hands its copy of the configuration to its worker process
+            with dask.config.set(CLUSTER_CONFIG):
+                cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                                       dashboard_address=":0",   # any free port (never a clash on 8787)
+                                       memory_limit=memory_limit, env=env,
+                                       silence_logs=logging.ERROR)
+                # results fetched from the workers themselves, not relayed by the scheduler
+                # (which runs in this process too: measured 0.41 against 0.50 CPU-s of this
+                # process per 68 tasks of 0.5 MB)
+                client = Client(cluster, direct_to_workers=True)
         except OSError as e:
             raise EngineError(f"cannot start a local Dask cluster ({e.strerror or e})") from None
-        engine = DaskEngine(Client(cluster), cluster=cluster)
+        engine = DaskEngine(client, cluster=cluster)
     from .numba_env import NumbaEnvPlugin
     try:
         # numba in each worker of our own cluster reads the worker's env (WORKER_ENV:

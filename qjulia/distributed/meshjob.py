@@ -6,7 +6,8 @@ one process; :func:`mesh_bricked` is ``mesh(..., bricks=Bricks(...))``).
 Phases (Reporter): (detail), seed (tasks: parts of the seed lines), (target: the probe
 bricks of a face target, :func:`target_tolerance`), brick (tasks: bricks and
 their follow-up rounds, see :mod:`qjulia.distributed.bricks`), with print.min_thickness_mm
-thin and thicken (the rounds only flood; :func:`thicken_bricks`), stitch, then the pipeline's.
+thin and thicken (the rounds only flood; :func:`thicken_bricks`), stitch, seam (tasks: the cubes of
+the seam pass, :func:`qjulia.distributed.bricks.seam_pass`), then the pipeline's.
 The driver holds the seeds, the brick results as they arrive (simplified, when a tolerance
 applies) and the stitched mesh, never the raw full-resolution mesh (unless no
 simplification was asked for). Without simplification the mesh is the single-process mesh: the
@@ -34,7 +35,7 @@ from .cache import TaskCache, digest, pack_arrays
 from .engine import Engine, InProcess, counting_compiles
 
 __all__ = ["mesh_bricked", "bricked_solid", "Bricks", "refuse_unbrickable", "choose_brick", "brick_memory_gb",
-           "BrickError"]
+           "BrickError", "run_counted"]
 
 log = logging.getLogger(__name__)
 
@@ -130,11 +131,12 @@ def _probe_faces(r: dict) -> float:
 
 
 def target_tolerance(engine: Engine, spec: BrickSpec, pending: dict, target: int, voxel_mm: float, *,
-                     progress=None) -> tuple[float, dict]:
+                     progress=None, run=None) -> tuple[float, dict]:
     """The tolerance (mm) at which a bricked job is predicted to have `target` faces (see
     FACE_TARGET_SAMPLE): a probe task (bricks.probe_task) on each sample brick (its first-round seeds, pending:
     {flat brick index: seeds}) at both probe tolerances (progress: a phase advanced per probe
-    brick, or None). Returns (tolerance mm, record: target,
+    brick, or None; run(fn, tasks, names): what runs the tasks, by default engine.run; a
+    bricked job's :func:`run_counted`). Returns (tolerance mm, record: target,
     tolerance_mm, sample bricks, probe tolerances and their faces, the seed scale)."""
     flats = sorted(pending, key=lambda k: pending[k].size)
     cum = np.cumsum([pending[k].size for k in flats], dtype=np.float64)
@@ -144,11 +146,17 @@ def target_tolerance(engine: Engine, spec: BrickSpec, pending: dict, target: int
     # one flood and meshing per sample brick, simplified at both probe tolerances
     tasks = [(spec, spec.index(flat), pending[flat], tuple(probes)) for flat in pick]
     faces = dict.fromkeys(probes, 0.0)
-    for _, rs in engine.run(probe_task, tasks, names=["target"] * len(tasks)):
-        for t, r in zip(probes, rs):
-            faces[t] += _probe_faces(r)
+    if run is None:
+        def run(fn, tasks, names):
+            return engine.run(fn, tasks, names=names)
+    got = {}
+    for i, rs in run(probe_task, tasks, [f"target-{i}" for i in range(len(tasks))]):   # one Dask key each
+        got[i] = [_probe_faces(r) for r in rs]
         if progress is not None:
             progress.advance()
+    for i in range(len(tasks)):          # summed in brick order: the same tolerance on any engine
+        for t, x in zip(probes, got[i]):
+            faces[t] += x
     scale = sum(int(k.size) for k in pending.values()) / max(1, sum(int(pending[f].size) for f in pick))
     (t0, f0), (t1, f1) = [(t, max(faces[t], 1) * scale * FACE_TARGET_JOB_GAIN) for t in probes]
     b = math.log(f1 / f0) / math.log(t1 / t0) if f1 < f0 else -1.0     # faces ~ tolerance^b, b < 0
@@ -337,6 +345,33 @@ def _thin_call(spec, index, keys, upto, kw):
     return thin_task(spec, index, keys, upto, **kw)
 
 
+def run_counted(engine: Engine, fn, kind: str, tasks: list, names: list, compiled: dict):
+    """engine.run(fn, tasks, names=names): (index, result) as each finishes. On a cluster each
+    task counts what its worker compiled (added to compiled: kernels, cpu_seconds), and while
+    the engine has not run a task of this kind yet (engine.warm_kinds: the numba cache may be
+    cold for its kernels, whatever other kinds found) one task of the kind (the middle one of
+    the order given: a typical one, not the first and largest) runs alone, so that one worker
+    compiles the kernels and writes them to the shared on-disk cache and the others load them
+    instead of every worker compiling them at once; the kernels are cached from then on."""
+    if not engine.distributed:
+        yield from engine.run(fn, tasks, names=names)
+        return
+    warm = getattr(engine, "warm_kinds", set())
+    call = update_wrapper(partial(counting_compiles, fn), fn)   # the task's name, as an engine sees it
+    order = list(range(len(tasks)))
+    batches = [order]
+    if engine.workers > 1 and len(tasks) > 1 and kind not in warm:
+        lone = order.pop(len(order) // 2)
+        batches = [[lone], order]
+    for batch in batches:
+        for j, r in engine.run(call, [tasks[i] for i in batch], names=[names[i] for i in batch]):
+            r, kernels, cpu = r
+            compiled["kernels"] += int(kernels)
+            compiled["cpu_seconds"] += float(cpu)
+            yield batch[j], r
+        warm.add(kind)
+
+
 def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     """The stages sample .. simplify of :func:`qjulia.meshing.pipeline.mesh`, brick by brick
     (module docs): seed tasks, brick tasks in rounds, the stitch; a Solid for the later
@@ -363,20 +398,16 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     cache = bricks.cache
     tc = cache if isinstance(cache, TaskCache) else TaskCache(cache, "mesh", key)
     computed = {"seed": 0, "brick": 0}
-    # what the workers compiled (kernels, CPU-s; their own processes, not this one's tally),
-    # and whether the first task on the cluster found the on-disk cache cold
+    # what the workers compiled (kernels, CPU-s; their own processes, not this one's tally)
     worker_compile = {"kernels": 0, "cpu_seconds": 0.0}
-    cold: list[bool] = []
-    primed: set = set()
+
+    def dispatch(fn, kind, tasks, names):
+        return run_counted(engine, fn, kind, tasks, names, worker_compile)
 
     def run_tasks(fn, names, tasks, ph, what):
-        """Results by name: from the cache, else computed (and cached as they arrive). In this
-        process each task says when it starts (a phase note: a long brick shows before it
-        ends); elsewhere the reporter's heartbeat shows the phase is running. On a cluster
-        each task counts what its worker compiled; the job's first task of each kind runs
-        alone while the numba cache is cold (the first ever task says so), so that one worker
-        compiles the kernels and writes them to the shared on-disk cache and the others load
-        them, instead of every worker compiling them at once."""
+        """Results by name: from the cache, else computed (:func:`dispatch`; cached as they
+        arrive). In this process each task says when it starts (a phase note: a long brick
+        shows before it ends); elsewhere the reporter's heartbeat shows the phase is running."""
         out = {}
         todo = []
         for name, args in zip(names, tasks):
@@ -391,32 +422,15 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
             def call(*args):
                 ph.note(f"{what} {ph.done + 1} of {ph.total} running")
                 return fn(*args)
-            batches = [todo]
-        else:
-            call = update_wrapper(partial(counting_compiles, fn), fn)   # the task's name, as an engine sees it
-            kind = names[0].split("-")[0] if names else ""
-            alone = engine.workers > 1 and len(todo) > 1 and kind not in primed and (not cold or cold[0])
-            batches = [todo[:1], todo[1:]] if alone else [todo]
-            primed.add(kind)
-        for batch in batches:
-            _run_batch(call, batch, out, ph)
-        return out
-
-    def _run_batch(call, todo, out, ph):
-        for i, r in engine.run(call, [a for _, a in todo], names=[nm.split(".")[0] for nm, _ in todo]):
-            if engine.distributed:
-                r, kernels, cpu = r
-                worker_compile["kernels"] += int(kernels)
-                worker_compile["cpu_seconds"] += float(cpu)
-                if not cold:
-                    cold.append(kernels > 0)
+        kind = names[0].split("-")[0] if names else ""
+        for i, r in dispatch(call, kind, [a for _, a in todo], [nm.split(".")[0] for nm, _ in todo]):
             name = todo[i][0]
             if tc.enabled:
                 tc.store(name, pack_arrays(r))
-            kind = name.split("-")[0]
             computed[kind] = computed.get(kind, 0) + 1
             out[name] = r
             ph.advance()
+        return out
 
     # 1. seeds: the global line set in parts
     ph = rep.phase("seed", total=parts_n, unit="task")
@@ -448,7 +462,8 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     face_target = None
     if target > 0 and pending:
         tph = rep.phase("target", total=min(FACE_TARGET_SAMPLE, len(pending)), unit="brick")
-        tol_mm, face_target = target_tolerance(engine, spec, pending, target, grid.h * k_mm, progress=tph)
+        tol_mm, face_target = target_tolerance(engine, spec, pending, target, grid.h * k_mm, progress=tph,
+                                               run=lambda fn, tasks, names: dispatch(fn, "target", tasks, names))
         spec = BrickSpec(**{**spec.__dict__, "tolerance_mm": tol_mm})
         key["target_tolerance_mm"] = tol_mm
         tc = cache if isinstance(cache, TaskCache) else TaskCache(cache, "mesh", key)
@@ -465,7 +480,9 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     round_spec = BrickSpec(**{**spec.__dict__, "survey": True}) if thick else spec
     while pending:
         names, tasks, flats = [], [], []
-        for flat, ks in sorted(pending.items()):
+        # the fullest bricks first (by seeds: the engine starts tasks in the order given, so
+        # the longest do not come last)
+        for flat, ks in sorted(pending.items(), key=lambda x: (-x[1].size, x[0])):
             idx = spec.index(flat)
             names.append(f"{'survey' if thick else 'brick'}-{flat:07d}-{digest(ks)[:16]}.npz")
             tasks.append((round_spec, idx, ks))
@@ -502,8 +519,9 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     lap("stitch")
     seam = None
     if tol_mm is not None and st.band is not None:
-        rep.phase("seam", total=1, unit="pass")
-        seam = seam_pass(st, parts, tol_mm, k_mm)
+        rep.phase("seam", unit="cube")
+        seam = seam_pass(st, parts, spec, run=lambda fn, tasks: dispatch(
+            fn, "seam", tasks, [f"seam-{i:05d}" for i in range(len(tasks))]))
         simplified = simplified or seam["simplified"]
         if seam["simplified"]:
             haus = np.maximum(haus, np.asarray(seam["hausdorff"], np.float64))

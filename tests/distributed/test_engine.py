@@ -40,6 +40,53 @@ def test_a_worker_counts_what_it_compiles(dask2):
     assert got[1] == (3.0, 0, 0.0)
 
 
+def test_a_task_does_not_count_what_other_threads_compile():
+    """counting_compiles counts the calling thread's compilations: a task on one thread of a
+    multi-threaded worker (an external --scheduler cluster's) while another thread compiles a
+    kernel says 0 kernels; the compiling thread's own task says 1."""
+    import threading
+    started, compiled, counted = threading.Event(), threading.Event(), {}
+
+    def waits():     # inside counting_compiles: its counts taken before the other thread compiles
+        started.set()
+        assert compiled.wait(60)
+        return "waited"
+
+    def idle_task():
+        counted["idle"] = counting_compiles(waits)
+
+    t = threading.Thread(target=idle_task)
+    t.start()
+    assert started.wait(60)
+    counted["compiling"] = counting_compiles(_compiles_one, 2.5)
+    compiled.set()
+    t.join(60)
+    assert counted["compiling"][:2] == (5.0, 1) and counted["idle"] == ("waited", 0, 0.0)
+
+
+def _span(seconds):
+    import time
+    t0 = time.time()
+    time.sleep(seconds)
+    return t0, time.time()
+
+
+def test_the_first_task_of_a_new_kind_runs_alone_once_per_cluster(dask2):
+    """run_counted (a bricked job's tasks on a cluster): while the cluster has not run a task of
+    a kind, the middle task of the kind runs alone and every other starts after it ends (one
+    worker compiles, the others load the cache), whatever other kinds ran before; after that
+    the kind's tasks run side by side on the two workers, in a later job too."""
+    from qjulia.distributed.meshjob import run_counted
+    dask2.warm_kinds.discard("sleeper")
+    compiled = {"kernels": 0, "cpu_seconds": 0.0}
+    names = [f"sleeper-{i}" for i in range(3)]
+    first = dict(run_counted(dask2, _span, "sleeper", [(0.4,)] * 3, names, compiled))
+    assert sorted(first) == [0, 1, 2] and compiled["kernels"] == 0 and "sleeper" in dask2.warm_kinds
+    assert all(first[i][0] >= first[1][1] for i in (0, 2))
+    again = dict(run_counted(dask2, _span, "sleeper", [(0.8,)] * 2, names[:2], compiled))
+    assert max(a for a, _ in again.values()) < min(b for _, b in again.values())    # they overlap
+
+
 #: a driver script whose main module imports numba at its top: multiprocessing's spawn imports
 #: it again in each worker, before the nanny sets the worker's env (NUMBA_NUM_THREADS=1)
 NUMBA_AT_THE_TOP = """
@@ -86,6 +133,31 @@ def test_local_cluster_workers_are_single_threaded_processes(dask2):
     assert dask2.workers == 2 and "2 single-threaded worker processes" in dask2.describe
     got = dict(r for _, r in dask2.run(_numba_threads, [(i,) for i in range(8)]))
     assert set(got.values()) == {1} and os.getpid() not in got
+
+
+def _diagnostics(dask_worker):
+    """This worker's Dask settings (CLUSTER_CONFIG's keys) and whether its profiler sampled."""
+    import dask
+    from qjulia.distributed.engine import CLUSTER_CONFIG
+    return {k: dask.config.get(k) for k in CLUSTER_CONFIG}, bool(dask_worker.profile_recent["count"])
+
+
+def test_the_local_cluster_runs_without_distributed_s_diagnostics_load(dask2):
+    """The LocalCluster open_engine starts keeps Dask's own diagnostics quiet (CLUSTER_CONFIG)
+    in every worker process (a nanny hands its configuration to its worker) and on the
+    scheduler (in this process), and leaves this process's own configuration as it was."""
+    import time
+
+    import dask
+    from qjulia.distributed.engine import CLUSTER_CONFIG
+    time.sleep(0.3)     # a profiler sampling every 10 ms would have counted by now
+    got = dask2.client.run(_diagnostics)
+    assert len(got) == 2
+    for cfg, profiled in got.values():
+        assert cfg == CLUSTER_CONFIG and not profiled
+    sched = dask2.cluster.scheduler
+    assert sched._tick_interval == 0.2
+    assert dask.config.get("distributed.worker.profile.enabled") is True
 
 
 def test_a_task_error_reaches_the_driver(dask2):
