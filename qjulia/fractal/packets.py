@@ -134,6 +134,19 @@ def _i2f(typingctx, x):
     return types.float64(types.int64), codegen
 
 
+@intrinsic
+def _opaque(typingctx, x):
+    """x unchanged, through an empty inline asm that LLVM cannot look into: an operation on the
+    result is never fused with the one that made x (the FMA contraction that fastmath
+    {'contract'} allows everywhere in a kernel, helpers inlined into it included). Its bits
+    pass through an integer register (the constraint "r" exists on every target)."""
+    def codegen(context, builder, sig, args):
+        i64 = ir.IntType(64)
+        bits = builder.asm(ir.FunctionType(i64, [i64]), "", "=r,0", [builder.bitcast(args[0], i64)], False, "")
+        return builder.bitcast(bits, ir.DoubleType())
+    return types.float64(types.float64), codegen
+
+
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 _LG1 = 6.666666666666735130e-01
@@ -1130,9 +1143,15 @@ def _e_de(f, l, dp):
     return _de_of(f[_ER2 * W + l], f[_EDR2 * W + l], f[_PX * W + l], dp)
 
 
+@njit(**_OPTS)
+def _ray_point(e, t, d):
+    """e + t d as numpy computes it (two roundings, no FMA: see :func:`_opaque`)."""
+    return e + _opaque(t * d)
+
+
 def _make_surface(q3):
     @njit(nogil=True, **_OPTS)
-    def run(tk, pts, dirs, status, face_eye, jac, P, ntasks, out_n, out_esc, out_trap, out_de):
+    def run(tk, pts, dirs, status, face_eye, jac, P, ntasks, out_n, out_esc, out_trap, out_de, eye, tray, rays):
         size = _task_size(tk, pts.shape[0], SEG, ntasks)
         maxit = P[20]
         dp = _de_params(P)
@@ -1197,9 +1216,17 @@ def _make_surface(q3):
                                 out_trap[i] = 0.0
                                 continue
                             f[_ID * W + l] = float(i)
-                            x = pts[i, 0]
-                            y = pts[i, 1]
-                            z = pts[i, 2]
+                            if rays:   # the hit point eye + t d, rounded as numpy rounds it
+                                x = _ray_point(eye[0], tray[i], dirs[i, 0])
+                                y = _ray_point(eye[1], tray[i], dirs[i, 1])
+                                z = _ray_point(eye[2], tray[i], dirs[i, 2])
+                                pts[i, 0] = x
+                                pts[i, 1] = y
+                                pts[i, 2] = z
+                            else:
+                                x = pts[i, 0]
+                                y = pts[i, 1]
+                                z = pts[i, 2]
                             f[_PX * W + l] = x
                             if jac:
                                 f[_X * W + l] = dirs[i, 0]
@@ -1256,21 +1283,25 @@ def _make_surface(q3):
 _SURFACE = _general(_make_surface)
 
 
-def hit_surface(pts, dirs, status, P, out_n, out_esc, out_trap):
+def hit_surface(pts, dirs, status, P, out_n, out_esc, out_trap, eye=None, t=None):
     """What the renderer needs at the hits of traced rays, in one pass over the rays: pts (M, 3)
-    float64 the rays' hit points (eye + t d, as numpy computes it: numba's code would contract
-    it to an FMA, another rounding), dirs (M, 3) their unit directions, status (M,) uint8 the
+    float64 the rays' hit points, dirs (M, 3) their unit directions, status (M,) uint8 the
     tracer's; for each hit, the unit outward analytic normal into out_n (M, 3) float64 (minus
     the ray direction where the gradient vanishes or is not finite: the surface faces the eye),
     the escape count of its DE orbit into out_esc (M,) int32 and the orbit trap min |q| into
-    out_trap (M,) float64; each miss gets NaN in pts (in place) and 0, 0, 0. The normals are
-    :func:`normals_analytic`'s bit for bit (with the fallback of :func:`qjulia.march.tracer.trace`),
-    the escape counts :func:`de_points`' and its traps to rounding (the FMA contractions LLVM
-    picks differ between the kernels' code, as they do between de_points and the scalar kernel)."""
+    out_trap (M,) float64; each miss gets NaN in pts (in place) and 0, 0, 0. With eye (3,) and
+    t (M,) float64 (the tracer's distances), pts is an output: the kernel writes each hit's
+    point eye + t d there, rounded as numpy rounds ``eye + t[:, None] * dirs`` (no FMA), in
+    the same pass. The normals are :func:`normals_analytic`'s bit for bit (with the fallback of
+    :func:`qjulia.march.tracer.trace`), the escape counts :func:`de_points`' and its traps to
+    rounding (the FMA contractions LLVM picks differ between the kernels' code, as they do
+    between de_points and the scalar kernel)."""
     ensure_compiled(("normals",))
     if pts.shape[0]:
         nt = task_layout(pts.shape[0])
-        _run(_SURFACE, nt, pts, dirs, status, True, True, P, nt, out_n, out_esc, out_trap, np.empty(1))
+        rays = eye is not None
+        _run(_SURFACE, nt, pts, dirs, status, True, True, P, nt, out_n, out_esc, out_trap, np.empty(1),
+             np.ascontiguousarray(eye, np.float64) if rays else np.zeros(3), t if rays else np.zeros(1), rays)
 
 
 def normals_analytic(points, P, out):
@@ -1282,7 +1313,7 @@ def normals_analytic(points, P, out):
     if m:
         nt = task_layout(m)
         _run(_SURFACE, nt, points, points, np.ones(m, np.uint8), False, True, P, nt, out, np.empty(m, np.int32),
-             np.empty(m), np.empty(1))
+             np.empty(m), np.empty(1), np.zeros(3), np.zeros(1), False)
 
 
 def surface_values(points, P, out_de, out_n, out_trap):
@@ -1295,7 +1326,7 @@ def surface_values(points, P, out_de, out_n, out_trap):
     if m:
         nt = task_layout(m)
         _run(_SURFACE, nt, points, points, np.zeros(1, np.uint8), False, False, P, nt, np.empty((1, 3)), out_n,
-             out_trap, out_de)
+             out_trap, out_de, np.zeros(3), np.zeros(1), False)
 
 
 # ---------------------------------------------------------------------------
@@ -1616,7 +1647,7 @@ def _prime(kind: str) -> None:
                        1, np.zeros(3), 1.0, 1, 0.0, 0.0, P, 1, np.zeros(1, np.int64))
     elif kind == "normals":
         _SURFACE(0, p1, p1, np.ones(1, np.uint8), False, True, P, 1, np.zeros((1, 3)), np.zeros(1, np.int32),
-                 np.zeros(1), np.zeros(1))
+                 np.zeros(1), np.zeros(1), np.zeros(3), np.zeros(1), False)
     elif kind == "lines":
         _LINES(0, np.zeros((1, 3), np.int64), 0, np.zeros(3), 1.0, 1, 0.0, 0.0, 0.5, 2.0, P, 1,
                    np.zeros((1, 1), np.int64), i1, np.zeros(1, np.int64))

@@ -270,10 +270,8 @@ def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa
         # hit points, normals, escape counts and traps in one packet pass (the code below, fused)
         from ..fractal import packets
         m = t.size
-        with np.errstate(invalid="ignore"):
-            pos = camera.position + t[:, None] * d2  # NaN or inf at misses: the kernel writes NaN there
-        nrm, esc, trap = np.empty((m, 3)), np.empty(m, np.int32), np.empty(m)
-        packets.hit_surface(pos, d2, status, P, nrm, esc, trap)
+        pos, nrm, esc, trap = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, np.int32), np.empty(m)
+        packets.hit_surface(pos, d2, status, P, nrm, esc, trap, eye=camera.position, t=t)
     else:
         pos, nrm, esc, trap = _surface(camera.position, d2, t, hit, P, settings, e0, e1, normal_h, backend)
     hits = Hits(hit=hit.reshape(shape), t=t.reshape(shape), status=status.reshape(shape),

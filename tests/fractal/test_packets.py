@@ -182,6 +182,14 @@ def test_hit_surface_is_normals_and_point_values_in_one_pass(julia):
     assert np.array_equal(tw[2][good], esc[good])
     assert np.allclose(tw[1][good], nrm[good], rtol=0, atol=1e-9)
     assert np.allclose(tw[3][good], trap[good], rtol=1e-12, atol=0)
+    # the render's call: the kernel makes the hit points eye + t d itself, numpy's to the last bit
+    with np.errstate(invalid="ignore"):
+        want_pos = eye + t[:, None] * d
+    pos2, nrm2, esc2, trap2 = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, np.int32), np.empty(m)
+    KP.hit_surface(pos2, d, st, P, nrm2, esc2, trap2, eye=eye, t=t)
+    assert np.all(np.isnan(pos2[~hit])) and np.array_equal(pos2[hit], want_pos[hit])
+    for got, ref_ in ((nrm2, nrm), (esc2, esc), (trap2, trap)):   # as from those points (the two zeroed aside)
+        assert np.array_equal(got[good], ref_[good])
 
 
 @pytest.mark.parametrize("julia", [BENCH, FOUR_D, ROTATED, DUST], ids=["bench", "4d", "rotated", "dust"])
