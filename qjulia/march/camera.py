@@ -67,15 +67,10 @@ class PinholeCamera:
         rows, cols: int sample indices (of the height*ssaa rows, width*ssaa columns) to
         make only those rays, (len(rows), len(cols), 3): the same values, bit for bit, as
         the full array at those indices (a tile of a big image).
+        (:func:`qjulia.rendering.kernels.camera_rays` makes the same array, bit for bit, in a
+        numba kernel; this is its numpy twin.)
         """
-        n = int(ssaa)
-        f = self.focal_px
-        ci = np.arange(self.width * n) if cols is None else np.asarray(cols)
-        ri = np.arange(self.height * n) if rows is None else np.asarray(rows)
-        cols = (ci + 0.5) / n - 0.5 * self.width
-        rows = (ri + 0.5) / n - 0.5 * self.height
-        x = cols / f
-        y = -rows / f
+        x, y = self.image_plane(ssaa, rows=rows, cols=cols)
         # (forward + x right) + y up, then over its norm sqrt((d0^2 + d1^2) + d2^2): the values of
         # the broadcast expression and np.linalg.norm bit for bit, in one (H, W, 3) array
         a = self.forward[None, :] + x[:, None] * self.right[None, :]
@@ -87,6 +82,19 @@ class PinholeCamera:
         np.sqrt(nrm, out=nrm)
         d /= nrm[..., None]
         return d
+
+    def image_plane(self, ssaa: int = 1, *, rows: np.ndarray | None = None,
+                    cols: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(x (C,), y (R,)) float64: the sample columns' and rows' coordinates on the image
+        plane at distance 1 (x along right, y along up) of :meth:`rays` (same arguments); the
+        ray of sample (r, c) is forward + x[c] right + y[r] up, normalised."""
+        n = int(ssaa)
+        f = self.focal_px
+        ci = np.arange(self.width * n) if cols is None else np.asarray(cols)
+        ri = np.arange(self.height * n) if rows is None else np.asarray(rows)
+        cols = (ci + 0.5) / n - 0.5 * self.width
+        rows = (ri + 0.5) / n - 0.5 * self.height
+        return cols / f, -rows / f
 
     def intrinsics(self) -> tuple[float, float, float, float]:
         """(fx, fy, cx, cy) in pixels for pyrender.IntrinsicsCamera (same convention)."""

@@ -23,7 +23,7 @@ from numba import njit
 
 from ..fractal import packets
 
-__all__ = ["look_vector", "shade_display", "ensure_compiled", "NQ"]
+__all__ = ["look_vector", "shade_display", "camera_rays", "ensure_compiled", "NQ"]
 
 # the look vector Q (float64): colours (RGB triples) and numbers
 _UP, _BG0, _BG1, _GLOWC, _BASE, _SKY = 0, 3, 6, 9, 12, 15   # camera up, backdrop bottom/top, glow colour, ...
@@ -229,17 +229,22 @@ def _display(x, ig):
 
 
 @njit(nogil=True, **packets._OPTS_STRICT)
-def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs, hidx, vis, occ, n, out):
-    """Rows tk, tk + ntasks, ... of the display image out (H, W, C)."""
+def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs, row0, vis, occ, n, out):
+    """Rows tk, tk + ntasks, ... of the display image out (H, W, C); row0 (H n,) int64: the
+    hits before each sample row (row-major), so the hits are numbered as vis and occ are."""
     H = out.shape[0]
     Wd = out.shape[1]
     transp = Q[_TRANSP] != 0.0
+    fogged = (Q[_FOG] > 0) & (not transp)   # a hit's colour blends with the backdrop
     glow = Q[_GLOW]
     gtop = Q[_GLOWTOP]
     ig = 1.0 / Q[_GAMMA]
     nn = float(n * n)
     col = np.empty(3)
+    hn = np.empty(n, np.int64)   # the next hit's number on each of the pixel row's n sample rows
     for y in range(tk, H, ntasks):
+        for i in range(n):
+            hn[i] = row0[y * n + i]
         for x in range(Wd):
             p0 = 0.0
             p1 = 0.0
@@ -252,21 +257,28 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
                     dx = dirs[r, c, 0]
                     dy = dirs[r, c, 1]
                     dz = dirs[r, c, 2]
-                    b0, b1, b2 = _background(Q, dx, dy, dz)
                     if hit[r, c]:
-                        fog = _hit_colour(Q, lights, vis, occ, hidx[r, c], steps[r, c], trap[r, c], escape[r, c],
+                        fog = _hit_colour(Q, lights, vis, occ, hn[i], steps[r, c], trap[r, c], escape[r, c],
                                           t[r, c], normal[r, c, 0], normal[r, c, 1], normal[r, c, 2], dx, dy, dz, col)
+                        hn[i] += 1
                         if transp:
                             s0 = col[0]
                             s1 = col[1]
                             s2 = col[2]
                             a = 1.0 - fog
+                        elif not fogged:
+                            s0 = col[0]
+                            s1 = col[1]
+                            s2 = col[2]
+                            a = 1.0
                         else:
+                            b0, b1, b2 = _background(Q, dx, dy, dz)
                             s0 = (1.0 - fog) * col[0] + fog * b0
                             s1 = (1.0 - fog) * col[1] + fog * b1
                             s2 = (1.0 - fog) * col[2] + fog * b2
                             a = 1.0
                     else:
+                        b0, b1, b2 = _background(Q, dx, dy, dz)
                         halo = 0.0
                         if glow > 0:   # shade.glow (a ray never marched has steps 0: no halo)
                             g = min(max(steps[r, c] / gtop, 0.0), 1.0)
@@ -311,13 +323,49 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
                 row[i] = _display(row[i], ig)
 
 
+@njit(nogil=True, **packets._OPTS_STRICT)
+def _ray_rows(tk, ntasks, fwd, right, up, x, y, out):
+    """Rows tk, tk + ntasks, ... of the unit rays out (R, C, 3): the operations of
+    PinholeCamera.rays in its order, without contraction (the same bits)."""
+    for r in range(tk, y.size, ntasks):
+        u0 = y[r] * up[0]
+        u1 = y[r] * up[1]
+        u2 = y[r] * up[2]
+        for c in range(x.size):
+            d0 = (fwd[0] + x[c] * right[0]) + u0
+            d1 = (fwd[1] + x[c] * right[1]) + u1
+            d2 = (fwd[2] + x[c] * right[2]) + u2
+            nrm = math.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
+            out[r, c, 0] = d0 / nrm
+            out[r, c, 1] = d1 / nrm
+            out[r, c, 2] = d2 / nrm
+
+
+def camera_rays(cam, ssaa: int = 1, *, rows: np.ndarray | None = None,
+                cols: np.ndarray | None = None) -> np.ndarray:
+    """:meth:`qjulia.march.camera.PinholeCamera.rays` (its numpy twin; same arguments) on the
+    kernel threads: unit rays (R, C, 3) float64, bit for bit the same, without the numpy
+    version's (R, C, 3) temporaries."""
+    ensure_compiled()
+    x, y = cam.image_plane(ssaa, rows=rows, cols=cols)
+    out = np.empty((y.size, x.size, 3))
+    if out.size:
+        nt = max(1, min(y.size, 4 * packets.get_num_threads()))
+        v = [np.ascontiguousarray(a, np.float64) for a in (cam.forward, cam.right, cam.up, x, y)]
+        packets._run(_ray_rows, nt, nt, *v, out)
+    return out
+
+
 def _prime() -> None:
-    """One 1 x 1 image of no hits, argument types as in production (numba loads or compiles)."""
+    """One 1 x 1 image of no hits, and one ray, argument types as in production (numba loads or
+    compiles)."""
+    e = np.ones(3)
+    _ray_rows(0, 1, e, e, e, np.ones(1), np.ones(1), np.zeros((1, 1, 3)))
     Q = np.zeros(NQ)
     Q[_GAMMA] = 1.0
     _shade_rows(0, 1, Q, np.zeros((1, 6)), np.zeros((1, 1), np.bool_), np.zeros((1, 1)), np.zeros((1, 1), np.int32),
                 np.zeros((1, 1)), np.zeros((1, 1), np.int32), np.zeros((1, 1, 3)), np.ones((1, 1, 3)),
-                np.zeros((1, 1), np.int64), np.ones((1, 1)), np.ones(1), 1, np.zeros((1, 1, 3)))
+                np.zeros(1, np.int64), np.ones((1, 1)), np.ones(1), 1, np.zeros((1, 1, 3)))
 
 
 packets.register_kernel("shade", _prime)
@@ -343,13 +391,17 @@ def shade_display(Q: np.ndarray, lights: np.ndarray, hits, dirs: np.ndarray, vis
     hn, wn = hit.shape
     n = int(ssaa)
     out = np.empty((hn // n, wn // n, channels))
-    hidx = np.cumsum(hit.reshape(-1), dtype=np.int64).reshape(hit.shape) - 1
+    if vis is None and occ is None:   # no per-hit input: the hits need no numbers
+        row0 = np.zeros(hn, np.int64)
+    else:
+        per_row = np.count_nonzero(hit, axis=1)
+        row0 = np.cumsum(per_row) - per_row
     vis_a = np.ones((1, 1)) if vis is None else np.ascontiguousarray(vis, np.float64).reshape(len(lights), -1)
     occ_a = np.ones(1) if occ is None else np.ascontiguousarray(occ, np.float64)
     args = (Q, np.ascontiguousarray(lights, np.float64).reshape(-1, 6), hit,
             np.ascontiguousarray(hits.t, np.float64), np.ascontiguousarray(hits.steps, np.int32),
             np.ascontiguousarray(hits.trap, np.float64), np.ascontiguousarray(hits.escape, np.int32),
-            np.ascontiguousarray(hits.normal, np.float64), np.ascontiguousarray(dirs, np.float64), hidx, vis_a, occ_a,
+            np.ascontiguousarray(hits.normal, np.float64), np.ascontiguousarray(dirs, np.float64), row0, vis_a, occ_a,
             n, out)
     if out.shape[0]:
         nt = max(1, min(out.shape[0], 4 * packets.get_num_threads()))

@@ -213,8 +213,12 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     if stats is None and s > 1 and rs.normals == "central":   # the normals' step first
         stats = image_stats(scene, iterations=it, backend=backend)
     t0, compile0 = time.perf_counter(), tally.seconds
-    dirs = cam.rays(n) if window is None else cam.rays(n, rows=np.arange(r0 * n, r1 * n),
-                                                       cols=np.arange(c0 * n, c1 * n))
+    sub = {} if window is None else dict(rows=np.arange(r0 * n, r1 * n), cols=np.arange(c0 * n, c1 * n))
+    if backend == "numba" and rs.mode == "shaded":   # on the kernel threads (loaded with the shading kernel)
+        from . import kernels
+        dirs = kernels.camera_rays(cam, n, **sub)
+    else:
+        dirs = cam.rays(n, **sub)
     hits, P = trace(cam, scene.julia, rs, ssaa=n, backend=backend, iterations=it, dirs=dirs,
                     progress=rep.phase("trace", total=dirs.shape[0] * dirs.shape[1], unit="ray"),
                     normal_h=None if stats is None else stats.normal_h)

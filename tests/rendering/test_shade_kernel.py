@@ -24,7 +24,7 @@ CASES = {
     "porcelain-de-soft-ssaa2": dict(material="porcelain", ao="de", shadows="soft", ssaa=2),
     "jade-none-fog-glow": dict(material="jade", palette="none", ao="none", fog=0.8, glow=0.6),
     "transparent-glow-steps-ssaa3": dict(transparent=True, glow=0.5, fog=0.3, ao="steps", ssaa=3),
-    "odd-non-square-ssaa3": dict(width=SIZE + 7, height=SIZE - 5, ssaa=3),
+    "odd-non-square-ssaa3": dict(width=SIZE + 7, height=SIZE - 5, ssaa=3, shadows="hard"),
     "candy-gamma-no-ao-strength": dict(material="candy", gamma=1.8, ao="steps", ao_strength=0.0, base_color=(1, 0, 0)),
 }
 
