@@ -43,7 +43,10 @@ def quantize(img: np.ndarray, bit_depth: int = 8) -> np.ndarray:
     if bit_depth not in (8, 16):
         raise ValueError("bit_depth must be 8 or 16")
     top = 255 if bit_depth == 8 else 65535
-    q = np.rint(np.clip(np.nan_to_num(a), 0.0, 1.0) * top)
+    q = np.nan_to_num(a)                  # a copy, worked on in place (no more full-size temporaries)
+    np.clip(q, 0.0, 1.0, out=q)
+    q *= top
+    np.rint(q, out=q)
     return q.astype(np.uint8 if bit_depth == 8 else np.uint16)
 
 
