@@ -7,12 +7,15 @@ bytes, run after run, whatever the thread count); writing goes through
 
 The 8-bit writer: every row filtered with PNG's "Up" filter (the difference to the row
 above; on rendered images as small as Pillow's adaptive choice per row, for a fraction of
-its time), compressed at zlib level 6 in blocks of rows, each a raw deflate stream primed
-with the previous block's last 32 KiB (pigz's scheme: the same size as one stream) and
+its time), compressed at zlib level PNG_LEVEL (4) in blocks of rows, each a raw deflate stream
+primed with the previous block's last 32 KiB (pigz's scheme: the same size as one stream) and
 flushed to a byte boundary, so the blocks compress on threads (zlib releases the GIL) and
 concatenate into one zlib stream. Measured on a 1024^2 render (loaded 2-core host, CPU-s):
-Pillow 0.20 s, 820 kB; this writer 0.16 s, 819 kB, on two threads about half that in wall
-time; and no Pillow import (about 0.05 s) on the command's path.
+Pillow 0.20 s, 820 kB; this writer at level 6 0.16 s, 819 kB, on two threads about half that
+in wall time; and no Pillow import (about 0.05 s) on the command's path. The deflate alone of
+the benchmark render's filtered rows (1024^2, tools/bench_render.py's scene): level 6 0.147
+CPU-s, 819 254 bytes; level 4 0.055 CPU-s, 850 744 bytes (+3.8 %); level 1 0.033 CPU-s,
+888 967 bytes (+8.5 %): level 4 keeps most of level 6's size at a third of its time.
 """
 from __future__ import annotations
 
@@ -70,6 +73,8 @@ def encode_png(img: np.ndarray, bit_depth: int = 8) -> bytes:
 
 #: rows of the 8-bit writer's compression blocks: about this many bytes each
 _BLOCK_BYTES = 1 << 20
+#: zlib level of the 8-bit writer (see the module docs)
+PNG_LEVEL = 4
 _COLOR_TYPE = {1: 0, 3: 2, 4: 6}   # grey, RGB, RGBA
 
 
@@ -92,7 +97,7 @@ def _png8(px: np.ndarray) -> bytes:
 
     def deflate(k: int) -> None:
         a = starts[k]
-        z = zlib.compressobj(6, zlib.DEFLATED, -15, 9, zlib.Z_DEFAULT_STRATEGY,
+        z = zlib.compressobj(PNG_LEVEL, zlib.DEFLATED, -15, 9, zlib.Z_DEFAULT_STRATEGY,
                              *((bytes(data[max(0, a - 32768):a]),) if a else ()))
         block = z.compress(data[a:a + step])
         parts[k] = block + z.flush(zlib.Z_FINISH if k == len(starts) - 1 else zlib.Z_SYNC_FLUSH)
