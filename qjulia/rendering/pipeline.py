@@ -384,7 +384,8 @@ def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
     if rs.shadows == "none":
         return occ, None
     eps = stats.shadow_eps
-    start = pos + n * (4.0 * eps)
+    start = n * (4.0 * eps)
+    start += pos     # pos + n (4 eps), one temporary
     vis = []
     for light in scene.lights:
         vis.append(shadow_visibility(start, light.direction, P, R, eps=eps, soft=rs.shadows == "soft",
