@@ -11,9 +11,27 @@ import numpy as np
 
 from ..march.palette import palette
 
-__all__ = ["blinn_phong", "palette", "ambient_occlusion", "step_bounds", "de_occlusion", "de_top", "AO_OFFSETS",
+__all__ = ["blinn_phong", "palette", "ambient_occlusion", "count_percentiles", "step_bounds", "de_occlusion", "de_top", "AO_OFFSETS",
            "rim_light", "reflection", "fog_factor", "glow", "glow_top", "background", "value_map", "value_range",
            "downsample", "composite", "to_display", "AUTO_EXPOSURE"]
+
+
+def count_percentiles(counts: np.ndarray, q) -> list[float]:
+    """np.percentile(counts.astype(float64), q) (its default, linear interpolation), the same
+    floats, of counts (N,) > 0 non-negative integers (step counts): from their histogram, in
+    a fraction of the time of a partition of the N values, where both order statistics that
+    each percentile interpolates between are the same count (for counts, nearly always); else
+    by np.percentile itself."""
+    q = np.true_divide(np.asarray(q, np.float64), 100)
+    n = counts.size
+    if counts.min() >= 0:
+        cum = np.cumsum(np.bincount(counts))
+        below = np.floor((n - 1) * q).astype(np.int64)       # numpy's virtual index, its floor
+        a = np.searchsorted(cum, below, side="right")        # the order statistics below[i] and below[i] + 1
+        b = np.searchsorted(cum, np.minimum(below + 1, n - 1), side="right")
+        if np.array_equal(a, b):                             # lerp(a, a, g) is a
+            return [float(x) for x in a]
+    return [float(x) for x in np.percentile(counts.astype(np.float64), 100 * q)]
 
 
 def step_bounds(steps: np.ndarray, hit: np.ndarray) -> tuple[float, float]:
@@ -21,8 +39,8 @@ def step_bounds(steps: np.ndarray, hit: np.ndarray) -> tuple[float, float]:
     :func:`ambient_occlusion` normalises by ((0, 0) when nothing is hit)."""
     if not hit.any():
         return 0.0, 0.0
-    lo, hi = np.percentile(steps[hit].astype(np.float64), [5, 95])
-    return float(lo), float(hi)
+    lo, hi = count_percentiles(steps[hit], [5, 95])
+    return lo, hi
 
 
 def ambient_occlusion(steps: np.ndarray, hit: np.ndarray, strength: float, *,
@@ -110,7 +128,7 @@ def glow_top(steps: np.ndarray, miss: np.ndarray) -> float | None:
     """The 99th percentile (at least 1) of the step counts of missed rays that were marched
     (None when there are none): what :func:`glow` normalises by."""
     s = steps[miss & (steps > 0)]
-    return max(float(np.percentile(s, 99)), 1.0) if s.size else None
+    return max(count_percentiles(s, [99])[0], 1.0) if s.size else None
 
 
 def glow(steps: np.ndarray, miss: np.ndarray, strength: float, *, top: float | None = None) -> np.ndarray:

@@ -165,3 +165,22 @@ def test_result_save_bad_path_writes_nothing(classic, tmp_path):
     with pytest.raises(OutputError):
         res.save(tmp_path / "ok.png", json=tmp_path / "missing" / "s.json")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_count_percentiles_are_numpys_floats():
+    """The step-count percentiles from a histogram (ao "steps" bounds, the glow's top) equal
+    np.percentile's floats exactly: where both order statistics are one count, and (its
+    fallback) where a percentile falls between two counts; also one value and the extremes."""
+    rng = np.random.default_rng(3)
+    cases = [rng.integers(0, m, n).astype(np.int32) for n, m in ((1, 5), (2, 3), (7, 400), (1000, 600), (20001, 40))]
+    cases.append(np.array([3, 9], np.int32))                     # the 5th percentile of two: between them
+    between = 0
+    for x in cases:
+        for q in ([5, 95], [99], [0, 50, 100]):
+            want = [float(v) for v in np.percentile(x.astype(np.float64), q)]
+            assert shade.count_percentiles(x, q) == want, (x.size, q)
+            between += any(v != int(v) for v in want)
+    assert between >= 2                                          # the fallback ran
+    steps = rng.integers(4, 300, (30, 30)).astype(np.int32)
+    hit = rng.random((30, 30)) < 0.5
+    assert shade.step_bounds(steps, hit) == tuple(float(v) for v in np.percentile(steps[hit], [5, 95]))
