@@ -13,6 +13,10 @@ Everything that varies by scene, material or option is a value in the arguments 
 look vector Q, the lights, the mode numbers), never a compile-time constant, so one cached
 build serves every scene. The inputs that cost DE evaluations (shadow visibility, DE
 ambient occlusion) come from the packet kernels, computed before.
+
+The render's camera rays come from here too (:func:`camera_rays`, loaded with the shading
+kernel): :meth:`qjulia.march.camera.PinholeCamera.rays`' values bit for bit (its numpy twin;
+``tests/march/test_camera.py``), on the kernel threads and without its full-size temporaries.
 """
 from __future__ import annotations
 

@@ -374,8 +374,9 @@ def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
     hit = hits.hit
     if (rs.ao != "de" and rs.shadows == "none") or not hit.any():
         return None, None
-    pos = hits.position[hit]
-    n = hits.normal[hit]
+    at = np.flatnonzero(hit)    # the hits' rows of the (S, 3) arrays (a take: faster than the mask)
+    pos = hits.position.reshape(-1, 3)[at]
+    n = hits.normal.reshape(-1, 3)[at]
     occ = None
     if rs.ao == "de":
         de, h = _ao_samples(rs, pos, n, P, R, backend)
@@ -384,8 +385,9 @@ def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
     if rs.shadows == "none":
         return occ, None
     eps = stats.shadow_eps
-    start = n * (4.0 * eps)
-    start += pos     # pos + n (4 eps), one temporary
+    start = n                   # pos + n (4 eps), in n's copy (nothing reads n after this)
+    start *= 4.0 * eps
+    start += pos
     vis = []
     for light in scene.lights:
         vis.append(shadow_visibility(start, light.direction, P, R, eps=eps, soft=rs.shadows == "soft",
