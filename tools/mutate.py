@@ -392,6 +392,8 @@ MUTANTS = [
            ("tests/fractal/test_packets.py", "-k", "hit_surface and bench")),
     Mutant("shade kernel: every hit of a sample row takes the row's first visibility", "qjulia/rendering/kernels.py",
            "                        hn[i] += 1\n", "", (T_SHADEK, "-k", "soft")),
+    Mutant("render: no shadow rays from faces the light reaches at a slant", "qjulia/rendering/pipeline.py",
+           "    return np.flatnonzero(ndl > 0)", "    return np.flatnonzero(ndl > 0.3)", (T_SHADEK, "-k", "reaches")),
     Mutant("shade: step-count percentiles from the histogram without the between-counts fallback",
            "qjulia/rendering/shade.py", "        if np.array_equal(a, b):", "        if True:",
            ("tests/rendering/test_looks.py", "-k", "count_percentiles")),

@@ -370,7 +370,10 @@ def _unit(v) -> np.ndarray:
 
 def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
     """(ao "de" occlusion (M,) or None, per-light shadow visibility [(M,)] or None (no shadows))
-    at the M hits in row-major order, from the backend's kernels."""
+    at the M hits in row-major order, from the backend's kernels. A light's shadow rays are
+    marched only from the hits whose face it reaches (n . l > 0, :func:`_lit`); elsewhere its
+    visibility is 1, which the shading multiplies by zero (no diffuse and no specular term
+    where n . l <= 0), so the image is the one with every ray marched, bit for bit."""
     hit = hits.hit
     if (rs.ao != "de" and rs.shadows == "none") or not hit.any():
         return None, None
@@ -385,14 +388,30 @@ def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
     if rs.shadows == "none":
         return occ, None
     eps = stats.shadow_eps
+    lit = [_lit(n, light.direction) for light in scene.lights]
     start = n                   # pos + n (4 eps), in n's copy (nothing reads n after this)
     start *= 4.0 * eps
     start += pos
     vis = []
-    for light in scene.lights:
-        vis.append(shadow_visibility(start, light.direction, P, R, eps=eps, soft=rs.shadows == "soft",
-                                     softness=rs.shadow_softness, step_scale=0.9, backend=backend))
+    for light, at in zip(scene.lights, lit):
+        v = np.ones(start.shape[0])
+        if at.size:
+            v[at] = shadow_visibility(start if at.size == v.size else start[at], light.direction, P, R, eps=eps,
+                                      soft=rs.shadows == "soft", softness=rs.shadow_softness, step_scale=0.9,
+                                      backend=backend)
+        vis.append(v)
     return occ, vis
+
+
+def _lit(n: np.ndarray, direction) -> np.ndarray:
+    """The rows of the unit normals n (M, 3) whose face the light from direction reaches,
+    n . l > 0 (int64 indices), with n . l computed as the shading kernel computes it:
+    (n0 l0 + n1 l1) + n2 l2, each product and sum rounded (no FMA), l = :func:`_unit`."""
+    l = _unit(direction)
+    ndl = n[:, 0] * l[0]
+    ndl += n[:, 1] * l[1]
+    ndl += n[:, 2] * l[2]
+    return np.flatnonzero(ndl > 0)
 
 
 def _ao_samples(rs, pos, n, P, R, backend):

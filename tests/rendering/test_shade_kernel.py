@@ -82,3 +82,18 @@ def test_numpy_box_filter_on_a_non_square_image_against_loops():
                     for i in range(h)])
     assert out.shape == (h, w, 2)
     assert np.allclose(out, ref, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("kw", [dict(shadows="soft", material="gold", palette="iterations"),
+                                dict(shadows="hard", ao="de", ssaa=2)], ids=["soft-gold", "hard-de-ssaa2"])
+def test_shadow_rays_only_where_the_light_reaches_the_face(kw, monkeypatch):
+    """A light's shadow rays are marched only from the hits with n . l > 0 (the shading
+    multiplies the visibility by zero elsewhere): the image is the one with every shadow ray
+    marched, bit for bit, and a good share of the rays is skipped."""
+    s, rs, cam, hits, dirs, P, R, stats = samples(**kw)
+    a = pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats)
+    n = hits.normal[hits.hit]
+    skipped = [n.shape[0] - pipeline._lit(n, li.direction).size for li in s.lights]
+    assert max(skipped) > 0.2 * n.shape[0]
+    monkeypatch.setattr(pipeline, "_lit", lambda n, direction: np.arange(n.shape[0]))   # every ray
+    assert np.array_equal(a, pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats))
