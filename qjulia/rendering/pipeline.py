@@ -377,9 +377,9 @@ def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
     hit = hits.hit
     if (rs.ao != "de" and rs.shadows == "none") or not hit.any():
         return None, None
-    at = np.flatnonzero(hit)    # the hits' rows of the (S, 3) arrays (a take: faster than the mask)
-    pos = hits.position.reshape(-1, 3)[at]
-    n = hits.normal.reshape(-1, 3)[at]
+    at = np.flatnonzero(hit)    # the hits' rows of the (S, 3) arrays (np.take: faster than the mask)
+    pos = np.take(hits.position.reshape(-1, 3), at, axis=0)
+    n = np.take(hits.normal.reshape(-1, 3), at, axis=0)
     occ = None
     if rs.ao == "de":
         de, h = _ao_samples(rs, pos, n, P, R, backend)
@@ -396,9 +396,9 @@ def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
     for light, at in zip(scene.lights, lit):
         v = np.ones(start.shape[0])
         if at.size:
-            v[at] = shadow_visibility(start if at.size == v.size else start[at], light.direction, P, R, eps=eps,
-                                      soft=rs.shadows == "soft", softness=rs.shadow_softness, step_scale=0.9,
-                                      backend=backend)
+            v[at] = shadow_visibility(start if at.size == v.size else np.take(start, at, axis=0), light.direction,
+                                      P, R, eps=eps, soft=rs.shadows == "soft", softness=rs.shadow_softness,
+                                      step_scale=0.9, backend=backend)
         vis.append(v)
     return occ, vis
 
