@@ -218,8 +218,12 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     if stats is None and s > 1 and rs.normals == "central":   # the normals' step first
         stats = image_stats(scene, iterations=it, backend=backend)
     t0, compile0 = time.perf_counter(), tally.seconds
-    dirs = cam.rays(n) if window is None else cam.rays(n, rows=np.arange(r0 * n, r1 * n),
-                                                       cols=np.arange(c0 * n, c1 * n))
+    sub = {} if window is None else dict(rows=np.arange(r0 * n, r1 * n), cols=np.arange(c0 * n, c1 * n))
+    if backend == "numba" and rs.mode == "shaded":   # on the kernel threads (loaded with the shading kernel)
+        from . import kernels
+        dirs = kernels.camera_rays(cam, n, **sub)
+    else:
+        dirs = cam.rays(n, **sub)
     hits, P = trace(cam, scene.julia, rs, ssaa=n, backend=backend, iterations=it, dirs=dirs,
                     progress=rep.phase("trace", total=dirs.shape[0] * dirs.shape[1], unit="ray"),
                     normal_h=None if stats is None else stats.normal_h)
@@ -373,12 +377,16 @@ def _unit(v) -> np.ndarray:
 
 def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
     """(ao "de" occlusion (M,) or None, per-light shadow visibility [(M,)] or None (no shadows))
-    at the M hits in row-major order, from the backend's kernels."""
+    at the M hits in row-major order, from the backend's kernels. A light's shadow rays are
+    marched only from the hits whose face it reaches (n . l > 0, :func:`_lit`); elsewhere its
+    visibility is 1, which the shading multiplies by zero (no diffuse and no specular term
+    where n . l <= 0), so the image is the one with every ray marched, bit for bit."""
     hit = hits.hit
     if (rs.ao != "de" and rs.shadows == "none") or not hit.any():
         return None, None
-    pos = hits.position[hit]
-    n = hits.normal[hit]
+    at = np.flatnonzero(hit)    # the hits' rows of the (S, 3) arrays (np.take: faster than the mask)
+    pos = np.take(hits.position.reshape(-1, 3), at, axis=0)
+    n = np.take(hits.normal.reshape(-1, 3), at, axis=0)
     occ = None
     if rs.ao == "de":
         de, h = _ao_samples(rs, pos, n, P, R, backend)
@@ -387,12 +395,30 @@ def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
     if rs.shadows == "none":
         return occ, None
     eps = stats.shadow_eps
-    start = pos + n * (4.0 * eps)
+    lit = [_lit(n, light.direction) for light in scene.lights]
+    start = n                   # pos + n (4 eps), in n's copy (nothing reads n after this)
+    start *= 4.0 * eps
+    start += pos
     vis = []
-    for light in scene.lights:
-        vis.append(shadow_visibility(start, light.direction, P, R, eps=eps, soft=rs.shadows == "soft",
-                                     softness=rs.shadow_softness, step_scale=0.9, backend=backend))
+    for light, at in zip(scene.lights, lit):
+        v = np.ones(start.shape[0])
+        if at.size:
+            v[at] = shadow_visibility(start if at.size == v.size else np.take(start, at, axis=0), light.direction,
+                                      P, R, eps=eps, soft=rs.shadows == "soft", softness=rs.shadow_softness,
+                                      step_scale=0.9, backend=backend)
+        vis.append(v)
     return occ, vis
+
+
+def _lit(n: np.ndarray, direction) -> np.ndarray:
+    """The rows of the unit normals n (M, 3) whose face the light from direction reaches,
+    n . l > 0 (int64 indices), with n . l computed as the shading kernel computes it:
+    (n0 l0 + n1 l1) + n2 l2, each product and sum rounded (no FMA), l = :func:`_unit`."""
+    l = _unit(direction)
+    ndl = n[:, 0] * l[0]
+    ndl += n[:, 1] * l[1]
+    ndl += n[:, 2] * l[2]
+    return np.flatnonzero(ndl > 0)
 
 
 def _ao_samples(rs, pos, n, P, R, backend):
