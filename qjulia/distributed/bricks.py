@@ -769,6 +769,10 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     zone = zone.copy()
     zone[np.flatnonzero(zone)[~ok]] = False
     zf = np.flatnonzero(zone)
+    if not zf.size:   # only long faces: nothing to cut into cubes
+        return V, F, np.full(F.shape[0], -1, np.int64), {
+            "cubes": 0, "simplified": 0, "faces_before": 0, "faces_after": 0, "hausdorff": [0.0, 0.0],
+            "task_seconds": 0.0, "driver_seconds": time.perf_counter() - t0}
     ez = (ez[ok] - lo) / h                                # grid index units
     zlo, zhi = _corner_box(ez)
     cz = (ez[:, 0] + ez[:, 1] + ez[:, 2]) / 3.0

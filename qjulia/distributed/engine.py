@@ -93,12 +93,15 @@ class DaskEngine(Engine):
     LocalCluster it owns (closed with the engine), or None for a cluster it joined.
     warm_kinds: the kinds of task (a job's names for them: "seed", "brick", ...) that have
     run on this cluster, so their numba kernels are in the on-disk cache (a bricked job runs
-    the first task of any other kind alone, :func:`qjulia.distributed.meshjob.bricked_solid`)."""
+    the first task of any other kind alone, :func:`qjulia.distributed.meshjob.run_counted`);
+    cache_warm: True once such a lone task compiled nothing (the workers' numba cache was warm:
+    later kinds run at once)."""
     distributed = True
 
     def __init__(self, client, cluster=None, address: str | None = None):
         self.client, self.cluster, self.address = client, cluster, address
         self.warm_kinds: set[str] = set()
+        self.cache_warm = False
         self.workers = max(1, len(client.scheduler_info().get("workers", {})))
         self.dashboard = _dashboard(client)
 

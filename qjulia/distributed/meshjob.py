@@ -352,7 +352,11 @@ def run_counted(engine: Engine, fn, kind: str, tasks: list, names: list, compile
     cold for its kernels, whatever other kinds found) one task of the kind (the middle one of
     the order given: a typical one, not the first and largest) runs alone, so that one worker
     compiles the kernels and writes them to the shared on-disk cache and the others load them
-    instead of every worker compiling them at once; the kernels are cached from then on."""
+    instead of every worker compiling them at once; the kernels are cached from then on.
+    Once a lone task compiled nothing (engine.cache_warm: the on-disk cache was warm, as on
+    every run after the first) no later kind runs alone: a warm job keeps its workers busy
+    (a kind whose kernels are still missing then compiles on several workers at once, the
+    old cost in CPU, not in wall time)."""
     if not engine.distributed:
         yield from engine.run(fn, tasks, names=names)
         return
@@ -360,14 +364,17 @@ def run_counted(engine: Engine, fn, kind: str, tasks: list, names: list, compile
     call = update_wrapper(partial(counting_compiles, fn), fn)   # the task's name, as an engine sees it
     order = list(range(len(tasks)))
     batches = [order]
-    if engine.workers > 1 and len(tasks) > 1 and kind not in warm:
+    alone = engine.workers > 1 and len(tasks) > 1 and kind not in warm and not getattr(engine, "cache_warm", False)
+    if alone:
         lone = order.pop(len(order) // 2)
         batches = [[lone], order]
-    for batch in batches:
+    for b, batch in enumerate(batches):
         for j, r in engine.run(call, [tasks[i] for i in batch], names=[names[i] for i in batch]):
             r, kernels, cpu = r
             compiled["kernels"] += int(kernels)
             compiled["cpu_seconds"] += float(cpu)
+            if alone and b == 0 and int(kernels) == 0:
+                engine.cache_warm = True
             yield batch[j], r
         warm.add(kind)
 
@@ -519,9 +526,15 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     lap("stitch")
     seam = None
     if tol_mm is not None and st.band is not None:
-        rep.phase("seam", unit="cube")
-        seam = seam_pass(st, parts, spec, run=lambda fn, tasks: dispatch(
-            fn, "seam", tasks, [f"seam-{i:05d}" for i in range(len(tasks))]))
+        ph = rep.phase("seam", unit="cube")
+
+        def run_seam(fn, tasks):   # the cubes of every round, counted as they finish
+            base = ph.done
+            ph(base, base + len(tasks))
+            for i, r in dispatch(fn, "seam", tasks, [f"seam-{base + j:05d}" for j in range(len(tasks))]):
+                ph.advance()
+                yield i, r
+        seam = seam_pass(st, parts, spec, run=run_seam)
         simplified = simplified or seam["simplified"]
         if seam["simplified"]:
             haus = np.maximum(haus, np.asarray(seam["hausdorff"], np.float64))

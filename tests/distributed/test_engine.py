@@ -75,9 +75,11 @@ def test_the_first_task_of_a_new_kind_runs_alone_once_per_cluster(dask2):
     """run_counted (a bricked job's tasks on a cluster): while the cluster has not run a task of
     a kind, the middle task of the kind runs alone and every other starts after it ends (one
     worker compiles, the others load the cache), whatever other kinds ran before; after that
-    the kind's tasks run side by side on the two workers, in a later job too."""
+    the kind's tasks run side by side on the two workers, in a later job too. A lone task that
+    compiled nothing marks the cluster's cache warm: a new kind then runs side by side at once."""
     from qjulia.distributed.meshjob import run_counted
-    dask2.warm_kinds.discard("sleeper")
+    dask2.warm_kinds -= {"sleeper", "napper"}
+    dask2.cache_warm = False
     compiled = {"kernels": 0, "cpu_seconds": 0.0}
     names = [f"sleeper-{i}" for i in range(3)]
     first = dict(run_counted(dask2, _span, "sleeper", [(0.4,)] * 3, names, compiled))
@@ -85,6 +87,9 @@ def test_the_first_task_of_a_new_kind_runs_alone_once_per_cluster(dask2):
     assert all(first[i][0] >= first[1][1] for i in (0, 2))
     again = dict(run_counted(dask2, _span, "sleeper", [(0.8,)] * 2, names[:2], compiled))
     assert max(a for a, _ in again.values()) < min(b for _, b in again.values())    # they overlap
+    assert dask2.cache_warm
+    other = dict(run_counted(dask2, _span, "napper", [(0.8,)] * 2, ["napper-0", "napper-1"], compiled))
+    assert max(a for a, _ in other.values()) < min(b for _, b in other.values())    # a new kind, warm cache
 
 
 #: a driver script whose main module imports numba at its top: multiprocessing's spawn imports

@@ -79,3 +79,19 @@ def test_seam_tasks_on_a_cluster_equal_in_process_and_keep_the_error_both_ways(d
     d_back = TriangleGrid(vr, raw.faces).distances(surface_samples(vf, here.faces))
     tol = s.print.tolerance_mm * (1 + 1e-6)
     assert d_raw.max() <= tol and d_back.max() <= tol
+
+
+def test_a_seam_round_of_only_long_faces_changes_nothing():
+    """A seam zone whose faces are all longer than SEAM_MAX_EDGE_VOX keeps them as they are:
+    no cube, no task, the mesh unchanged (an IndexError on an empty cube list before)."""
+    import types
+
+    import qjulia.distributed.bricks as B
+    V = np.array([[0, 0, 0], [20, 0, 0], [0, 20, 0], [0, 0, 20]], float) * B.SEAM_MAX_EDGE_VOX
+    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.int32)
+    spec = types.SimpleNamespace(tolerance_mm=0.1, k_mm=1.0, lo=(0, 0, 0), h=1.0, brick=32, bricks_per_axis=2)
+    calls = []
+    V2, F2, lab, ri = B._seam_round(V, F, np.ones(4, bool), 0.5, spec, V.copy(), F.copy(),
+                                    lambda fn, tasks: calls.append(tasks) or iter(()))
+    assert np.array_equal(V2, V) and np.array_equal(F2, F) and (lab == -1).all() and not calls
+    assert ri["cubes"] == 0 and ri["simplified"] == 0 and ri["faces_after"] == ri["faces_before"]
