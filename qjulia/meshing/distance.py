@@ -71,7 +71,7 @@ def row_norms(a: np.ndarray) -> np.ndarray:
 CELL_EDGES = 2.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _seg_d2(px, py, pz, ax, ay, az, bx, by, bz):  # pragma: no cover - compiled
     """Squared distance from p to the segment ab (a point when a == b)."""
     ux = bx - ax
@@ -85,7 +85,7 @@ def _seg_d2(px, py, pz, ax, ay, az, bx, by, bz):  # pragma: no cover - compiled
     return (px - ax - t * ux) ** 2 + (py - ay - t * uy) ** 2 + (pz - az - t * uz) ** 2
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _pt_tri_d2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):  # pragma: no cover - compiled
     """Squared distance from p to the triangle abc (Ericson's Voronoi-region walk; a
     degenerate triangle, where no region holds p, by its three edges)."""
@@ -200,7 +200,7 @@ def point_triangle_np(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
 # ----------------------------------------------------------------------------
 # the grid
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _tri_cells(v, f, lo, h, n, out_range):  # pragma: no cover - compiled
     """Per triangle its cell range (i0 j0 k0 i1 j1 k1) into out_range (F, 6); returns the
     number of (triangle, cell) pairs."""
@@ -221,7 +221,7 @@ def _tri_cells(v, f, lo, h, n, out_range):  # pragma: no cover - compiled
     return total
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _fill_pairs(rng, n, pairs):  # pragma: no cover - compiled
     k = 0
     for t in range(rng.shape[0]):
@@ -233,12 +233,14 @@ def _fill_pairs(rng, n, pairs):  # pragma: no cover - compiled
                     k += 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _hash_cells(pairs, mask):  # pragma: no cover - compiled
     """From the sorted pairs: items (P,) int32 triangle ids, and an open-addressing table
     (keys (S,) int64, -1 empty; start, stop (S,) int64) of the occupied cells."""
     size = mask + 1
-    keys = np.full(size, -1, np.int64)
+    keys = np.empty(size, np.int64)   # loops, not np.full (one more compiled function)
+    for s in range(size):
+        keys[s] = -1
     start = np.zeros(size, np.int64)
     stop = np.zeros(size, np.int64)
     items = np.empty(pairs.shape[0], np.int32)
@@ -260,12 +262,14 @@ def _hash_cells(pairs, mask):  # pragma: no cover - compiled
     return items, keys, start, stop
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _cell_order(pairs, nf, nv, f):  # pragma: no cover - compiled
     """Renumber triangles in the order the sorted pairs first name them (by their lowest
     cell) and vertices by first use in that order; rewrites the pairs' triangle ids.
     Returns (perm (F,) old triangle per new id, vperm (V',) old vertex per new id, f_new)."""
-    newt = np.full(nf, -1, np.int64)
+    newt = np.empty(nf, np.int64)   # loops, not np.full (one more compiled function)
+    for t in range(nf):
+        newt[t] = -1
     perm = np.empty(nf, np.int64)
     k = 0
     for r in range(pairs.shape[0]):
@@ -275,7 +279,9 @@ def _cell_order(pairs, nf, nv, f):  # pragma: no cover - compiled
             perm[k] = t
             k += 1
         pairs[r] = (pairs[r] & ~np.int64(0xFFFFFFFF)) | newt[t]
-    newv = np.full(nv, -1, np.int64)
+    newv = np.empty(nv, np.int64)
+    for w in range(nv):
+        newv[w] = -1
     vperm = np.empty(nv, np.int64)
     fn = np.empty((nf, 3), np.int32)
     m = 0
@@ -290,7 +296,7 @@ def _cell_order(pairs, nf, nv, f):  # pragma: no cover - compiled
     return perm, vperm[:m], fn
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _lookup(keys, mask, key):  # pragma: no cover - compiled
     s = (key * 0x9E3779B97F4A7C15) & mask
     while True:
@@ -302,7 +308,7 @@ def _lookup(keys, mask, key):  # pragma: no cover - compiled
         s = (s + 1) & mask
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _spheres(v, f, out):  # pragma: no cover - compiled
     """Per triangle a bounding sphere (centre x y z, radius) in float32, rounded so that it
     still holds the triangle."""
@@ -328,7 +334,7 @@ def _spheres(v, f, out):  # pragma: no cover - compiled
             out[t, 3] = np.float64(out[t, 3]) * (1.0 + 1e-6)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz, best):  # pragma: no cover
     """best (squared distance so far) lowered by the triangles of cell (i, j, l): first the
     triangle whose bounding sphere comes nearest, then the others whose sphere can still
@@ -373,7 +379,7 @@ def _cell_best(v, f, sph, items, keys, start, stop, mask, n, i, j, l, px, py, pz
     return best
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _query(tk, ntasks, pts, v, f, sph, items, keys, start, stop, mask, lo, h, n, out):  # pragma: no cover - compiled
     """Task tk of ntasks (a contiguous share of the points): the exact distance of each
     point to the grid's triangles into out."""
@@ -550,7 +556,7 @@ def distances(v_a, f_a, v_b, f_b, *, grid_a: TriangleGrid | None = None) -> tupl
 BOUND_TASKS = 16
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _candidates(tk, ntasks, pts, groups, start, items, v, f, out_d, out_t):  # pragma: no cover - compiled
     """Task tk of ntasks (a contiguous share of the points): the distance from pts[q] to the
     nearest of the triangles items[start[g]:start[g + 1]] of the groups g = groups[q, :]
@@ -640,7 +646,7 @@ def candidate_distances_np(points, groups, start, items, v, f) -> tuple[np.ndarr
     return out_d, out_t
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _grown_range(ca, cb, cc, reach, plo, h, pn):  # pragma: no cover - compiled
     """The cells (i0, i1) along one axis that a triangle whose corners have the coordinates
     ca, cb, cc on it overlaps with its box grown by reach, clipped to [0, pn) (plo: the
@@ -653,7 +659,7 @@ def _grown_range(ca, cb, cc, reach, plo, h, pn):  # pragma: no cover - compiled
     return i0, i1
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _scan(tk, ntasks, v, f, reach, plo, c, pn, pkeys, pmask, pstart, pstop, pitems, pts, best):  # pragma: no cover
     """Task tk of ntasks (a contiguous share of the triangles): best[tk, p] (squared, set
     to the bound before) lowered to the squared distance from pts[p] to each triangle whose
@@ -805,7 +811,7 @@ EDGE_SAMPLE = 1 << 16
 BARY_SLACK = 1e-9
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _cell_range(v, f, t, lo, h, n, rng):  # pragma: no cover - compiled
     """Triangle t's bounding-box cell range (i0 j0 k0 i1 j1 k1) into rng (6,)."""
     for ax in range(3):
@@ -818,7 +824,7 @@ def _cell_range(v, f, t, lo, h, n, rng):  # pragma: no cover - compiled
         rng[3 + ax] = min(max(i1, 0), n[ax] - 1)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _bin_triangles(v, f, lo, h, n):  # pragma: no cover - compiled
     """Compressed cell lists of a dense grid: (start (C + 1,) int64, items (P,) int32), the
     triangles of cell (i, j, k) (index (i n1 + j) n2 + k) at items[start[c]:start[c + 1]],
@@ -834,7 +840,9 @@ def _bin_triangles(v, f, lo, h, n):  # pragma: no cover - compiled
                     start[(i * n[1] + j) * n[2] + k + 1] += 1
     for c in range(ncell):
         start[c + 1] += start[c]
-    cur = start[:-1].copy()
+    cur = np.empty(ncell, np.int64)   # loops, not a slice copy (one more compiled function)
+    for c in range(ncell):
+        cur[c] = start[c]
     items = np.empty(start[ncell], np.int32)
     for t in range(f.shape[0]):
         _cell_range(v, f, t, lo, h, n, rng)
@@ -847,7 +855,7 @@ def _bin_triangles(v, f, lo, h, n):  # pragma: no cover - compiled
     return start, items
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _ray_tri(v, f, t, ox, oy, oz, dx, dy, dz):  # pragma: no cover - compiled
     """Moller-Trumbore without the division until a hit: the ray parameter s of the hit of
     o + s d on triangle t, inf when it misses (or lies in the triangle's plane); the
@@ -887,7 +895,7 @@ def _ray_tri(v, f, t, ox, oy, oz, dx, dy, dz):  # pragma: no cover - compiled
     return (e2x * qx + e2y * qy + e2z * qz) / det
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _face_cross(v, f, t):  # pragma: no cover - compiled
     """(b - a) x (c - a) of face t = (a, b, c) (v (V, 3) float64, f (F, 3) int): the outward
     normal (by the winding) times twice the area."""
@@ -903,7 +911,7 @@ def _face_cross(v, f, t):  # pragma: no cover - compiled
     return e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _tri_cos(v, f, t, dx, dy, dz):  # pragma: no cover - compiled
     """Cosine of triangle t's outward normal (by its winding: (b - a) x (c - a)) against d."""
     cx, cy, cz = _face_cross(v, f, t)
@@ -911,7 +919,7 @@ def _tri_cos(v, f, t, dx, dy, dz):  # pragma: no cover - compiled
     return (cx * dx + cy * dy + cz * dz) / ln if ln > 0.0 else 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _planes(v, f, out):  # pragma: no cover - compiled
     """Per triangle its plane into out (F, 4): the unit normal (b - a) x (c - a) / |..| and its
     offset, the normal's dot product with a (zeros for a degenerate triangle)."""
@@ -928,7 +936,7 @@ def _planes(v, f, out):  # pragma: no cover - compiled
         out[t, 3] = (nx * v[a, 0] + ny * v[a, 1] + nz * v[a, 2]) / ln
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _dda_axis(lo, i, h, o, d):  # pragma: no cover - compiled
     """One axis of the 3D-DDA walk of o + s d through cells of size h from lo, starting in cell
     i: (step -1/0/+1, s at the next cell face, s per cell); (0, inf, inf) when d is 0."""
@@ -939,7 +947,7 @@ def _dda_axis(lo, i, h, o, d):  # pragma: no cover - compiled
     return 0, np.inf, np.inf
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _first_hit(v, f, pl, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, smax):  # pragma: no cover
     """The nearest hit of the ray o + s d with smin < s <= smax: (s, cosine of the hit
     triangle, :func:`_tri_cos`), (inf, 0) when there is none; a 3D-DDA walk over the cells
@@ -992,7 +1000,7 @@ def _first_hit(v, f, pl, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, s
     return best, (_tri_cos(v, f, tri, dx, dy, dz) if tri >= 0 else 0.0)
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _chords(tk, ntasks, v, f, pl, start, items, lo, h, n, org, dirs, smax, graze_cos, tries, eps, out):  # pragma: no cover
     """Per ray (org (R, 3), dirs (R, 3) unit) the parameter of its exit into out (R,): the
     first hit past 0 that the ray meets at a cosine of at least graze_cos, going past at
@@ -1015,7 +1023,7 @@ def _chords(tk, ntasks, v, f, pl, start, items, lo, h, n, org, dirs, smax, graze
         out[q] = res
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _vertex_sums(v, f, n, area):  # pragma: no cover - compiled
     """Per vertex the sum of its faces' cross products (b - a) x (c - a) into n (V, 3) and of
     a sixth of their lengths (a third of each face's area) into area (V,), face by face."""

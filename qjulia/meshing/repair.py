@@ -41,7 +41,7 @@ class SimplifyError(MeshError):
 # ----------------------------------------------------------------------------
 # kernels (numba) and their numpy twins
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _face_geometry_nb(v, f, area2, vol6):  # pragma: no cover - compiled
     for i in range(f.shape[0]):
         a = f[i, 0]
@@ -86,7 +86,7 @@ def edge_keys_np(f: np.ndarray, nv: int) -> np.ndarray:
     return ((np.minimum(s, d) * nv + np.maximum(s, d)) * 2 + (s >= d)).ravel()
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _edge_buckets_nb(f, nv):  # pragma: no cover - compiled
     """The edge counts of :func:`edge_runs_np` without a global sort: the 3F directed
     edges bucketed by their smaller end (a counting sort, O(V + F)), each bucket's
@@ -101,7 +101,9 @@ def _edge_buckets_nb(f, nv):  # pragma: no cover - compiled
             start[min(s, d) + 1] += 1
     for i in range(nv):
         start[i + 1] += start[i]
-    fill = start[:-1].copy()
+    fill = np.empty(nv, np.int64)   # a loop, not a slice copy (one more compiled function)
+    for i in range(nv):
+        fill[i] = start[i]
     val = np.empty(3 * nf, np.int64)
     for i in range(nf):
         for j in range(3):
@@ -278,12 +280,14 @@ def signed_volume(v: np.ndarray, f: np.ndarray) -> float:
 # ----------------------------------------------------------------------------
 # cleaning: degenerate faces, small components
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _vertex_labels_nb(f, nv):  # pragma: no cover - compiled
     """Union-find over the vertices (faces join their corners; the smaller index is the
     root): (V,) int32 component labels numbered by the smallest vertex of each component,
     an unreferenced vertex a component of its own (as scipy's connected components)."""
-    parent = np.arange(nv)
+    parent = np.empty(nv, np.int64)   # a loop, not np.arange (one more compiled function)
+    for i in range(nv):
+        parent[i] = i
     for i in range(f.shape[0]):
         for j in range(2):
             a = f[i, j]

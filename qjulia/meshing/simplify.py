@@ -84,7 +84,7 @@ class SimplifySettings:
 # ----------------------------------------------------------------------------
 # small kernels (numba) with numpy twins
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _face_quadrics_nb(v, f, Q):  # pragma: no cover - compiled
     """Add each face's unit plane quadric to its three vertices (Q (V, 10) += ...)."""
     for t in range(f.shape[0]):
@@ -129,7 +129,7 @@ def face_quadrics_np(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return Q
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _place(q0, q1, q2, q3, q4, q5, q6, q7, q8, q9, mx, my, mz):  # pragma: no cover - compiled
     """The point minimising the quadric (q0..q9) + REG * trace/3 * |x - m|^2 and the quadric's
     cost there (clamped at 0): (x, y, z, cost). Scalars only (no array arguments: numba
@@ -161,7 +161,7 @@ def _place(q0, q1, q2, q3, q4, q5, q6, q7, q8, q9, mx, my, mz):  # pragma: no co
     return x, y, z, (e if e > 0.0 else 0.0)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _edge_place(Q, vp, i, j):  # pragma: no cover - compiled
     """:func:`_place` for the edge (i, j): its summed quadrics, its midpoint as the fallback;
     (x, y, z, cost)."""
@@ -170,7 +170,7 @@ def _edge_place(Q, vp, i, j):  # pragma: no cover - compiled
                   0.5 * (vp[i, 0] + vp[j, 0]), 0.5 * (vp[i, 1] + vp[j, 1]), 0.5 * (vp[i, 2] + vp[j, 2]))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _placement_nb(q, m, out, cost):  # pragma: no cover - compiled
     """The placement of each row of q (N, 10) with midpoints m (N, 3): out (N, 3), cost (N,)."""
     for i in range(q.shape[0]):
@@ -203,7 +203,7 @@ def placement_np(q: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return x, np.maximum(e, 0.0)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _tri_shape(ax, ay, az, bx, by, bz, cx, cy, cz):  # pragma: no cover - compiled
     """(unit normal x, y, z, quality 4 sqrt(3) area / sum of squared edges) of a triangle;
     (0, 0, 0, 0) when degenerate."""
@@ -293,7 +293,7 @@ def boundary_vertices(f: np.ndarray, nv: int) -> np.ndarray:
 # ----------------------------------------------------------------------------
 # the collapse loop
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _set_normal(t, tri, vp, tn):  # pragma: no cover - compiled
     """tn[t] = the unit normal of triangle t ((0, 0, 0) when degenerate)."""
     a = tri[t, 0]
@@ -306,7 +306,7 @@ def _set_normal(t, tri, vp, tn):  # pragma: no cover - compiled
     tn[t, 2] = nz
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _update_tris(ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, dirty):  # pragma: no cover - compiled
     """Normals and edge costs of the triangles ts[lo:hi] (terr[t, j]: edge tri[t, j] ->
     tri[t, j+1], inf when an end is locked; terr[t, 3] their minimum); tdirty[t] = dirty."""
@@ -327,7 +327,7 @@ def _update_tris(ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, dirty):  # pra
         tdirty[t] = dirty
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _compact_refs(tri, tdead, nv, tstart, tcount, rt, rv):  # pragma: no cover - compiled
     for i in range(nv):
         tcount[i] = 0
@@ -353,7 +353,7 @@ def _compact_refs(tri, tdead, nv, tstart, tcount, rt, rv):  # pragma: no cover -
     return s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _link_ok(tri, tdead, tstart, tcount, rt, mark, stamp, i0, i1):  # pragma: no cover - compiled
     """Link condition on the live fans of i0 and i1 (mark: (V,) int64 scratch, stamp fresh)."""
     deg0 = 0
@@ -383,7 +383,7 @@ def _link_ok(tri, tdead, tstart, tcount, rt, mark, stamp, i0, i1):  # pragma: no
     return not (deg0 == 3 and deg1 == 3)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _fan_ok(tri, tdead, tstart, tcount, rt, rv, vp, tn, vn, i, other, px, py, pz, min_cos, min_q, min_cos0):  # pragma: no cover
     """Guards for moving vertex i to p: every live face of i without `other`."""
     for r in range(tstart[i], tstart[i] + tcount[i]):
@@ -413,7 +413,7 @@ def _fan_ok(tri, tdead, tstart, tcount, rt, rv, vp, tn, vn, i, other, px, py, pz
     return 0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _near_ok(tri, tdead, tstart, tcount, rt, rv, vp, vraw, i0, i1, px, py, pz, max_d2):  # pragma: no cover
     """The raw positions of i0 and i1 within sqrt(max_d2) of the fan the collapse makes (the
     live faces of i0 and i1 without the edge's two, the end moved to p; the point p itself
@@ -443,7 +443,7 @@ def _near_ok(tri, tdead, tstart, tcount, rt, rv, vp, vraw, i0, i1, px, py, pz, m
     return b0 <= max_d2 and b1 <= max_d2
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _update_fan(i0, ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, mark, stamp, ecache):  # pragma: no cover
     """After a collapse into i0: normals and edge costs of its faces ts[lo:hi], the cost of
     each edge (i0, w) computed once (ecache[w] valid where mark[w] == stamp)."""
@@ -476,7 +476,7 @@ def _update_fan(i0, ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, mark, stamp
         tdirty[t] = 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _collapse(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos, min_q, min_cos0, sweeps, first,
               extra, mean_e2):  # pragma: no cover - compiled
     """The collapse loop on one piece, in place: vp (V, 3) positions, vraw (V, 3) the raw
@@ -523,7 +523,8 @@ def _collapse(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos, mi
             thr = top * 2.0 ** (it - sweeps + 1)
         if thr > max_cost:
             thr = max_cost
-        tdirty[:] = 0
+        for t in range(nt):   # loops, not slice fills or copies (each one more compiled function)
+            tdirty[t] = 0
         did = 0
         for t in range(nt):
             if tdead[t] != 0 or tdirty[t] != 0 or terr[t, 3] > thr:
@@ -606,7 +607,7 @@ def _collapse(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos, mi
     return tdead, live, collapses, done_sweeps, rej, parent
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _lock_boundary(tri, tstart, tcount, rt, rv, mark, vlock):  # pragma: no cover - compiled
     """vlock[i] = 1 for every vertex i with a neighbour met in only one of its faces (an
     edge used once: the boundary of an open piece). mark: (V,) scratch, left at 0."""
@@ -627,7 +628,7 @@ def _lock_boundary(tri, tstart, tcount, rt, rv, mark, vlock):  # pragma: no cove
                 mark[w] = 0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _setup_nb(v, f, Q, vn):  # pragma: no cover - compiled
     """Q (V, 10) += every face's unit plane quadric at its corners; vn (V, 3): area-weighted
     unit vertex normals (zero for unused vertices)."""
@@ -646,7 +647,7 @@ def _setup_nb(v, f, Q, vn):  # pragma: no cover - compiled
             vn[i, 2] /= ln
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _brick_layout(f, bid, nbricks, nv):  # pragma: no cover - compiled
     """Faces grouped by brick (bid (F,) brick of each face) with brick-local vertex ids.
     Returns (foff (B+1,), fperm (F,) the input face of each grouped face, tri (F, 3) int32
@@ -658,13 +659,18 @@ def _brick_layout(f, bid, nbricks, nv):  # pragma: no cover - compiled
         foff[bid[t] + 1] += 1
     for b in range(nbricks):
         foff[b + 1] += foff[b]
-    fill = foff[:-1].copy()
+    fill = np.empty(nbricks, np.int64)
+    for b in range(nbricks):
+        fill[b] = foff[b]
     fperm = np.empty(nf, np.int64)
     for t in range(nf):
         fperm[fill[bid[t]]] = t
         fill[bid[t]] += 1
-    seen = np.full(nv, -1, np.int64)
-    owner = np.full(nv, -1, np.int64)
+    seen = np.empty(nv, np.int64)
+    owner = np.empty(nv, np.int64)
+    for i in range(nv):
+        seen[i] = -1
+        owner[i] = -1
     shared = np.zeros(nv, np.uint8)
     voff = np.zeros(nbricks + 1, np.int64)
     for b in range(nbricks):
@@ -683,7 +689,8 @@ def _brick_layout(f, bid, nbricks, nv):  # pragma: no cover - compiled
     gvid = np.empty(voff[nbricks], np.int32)
     loc = np.empty(nv, np.int32)
     tri = np.empty((nf, 3), np.int32)
-    seen[:] = -1
+    for i in range(nv):
+        seen[i] = -1
     for b in range(nbricks):
         m = 0
         for r in range(foff[b], foff[b + 1]):
@@ -698,7 +705,7 @@ def _brick_layout(f, bid, nbricks, nv):  # pragma: no cover - compiled
     return foff, fperm, tri, voff, gvid, shared
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _brick_nb(b, vp, vraw, tri, vlock, Q, vn, voff, foff, targets, max_cost, max_d2, min_cos, min_q, min_cos0, sweeps,
               first, extra, mean_e2, tdead, parent, counts):  # pragma: no cover - compiled
     """:func:`_collapse` on brick b, on its own slices (so the bricks can run on threads in
