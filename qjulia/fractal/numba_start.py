@@ -21,8 +21,10 @@ reads a ``.numba_config.yaml`` with it, so it is hidden only where the working d
 none), ``scipy`` (imported only for a version check) and the body of ``importlib.metadata``
 (imported for the extension scan above, which the command marks done: numba gets a stand-in
 that imports the real module on its first attribute read, :class:`_Metadata`). They are
-importable again right after. The library never does any
-of this by itself; ``import qjulia`` changes nothing about numba. This module does not import
+importable again right after. A kernel loaded from numba's cache starts numba's runtime only,
+not the whole target context numba refreshes before each load (:func:`_light_cache_loads`: the
+lowering modules, which only a compile needs, and numba's compiler refreshes it then
+itself). The library never does any of this by itself; ``import qjulia`` changes nothing about numba. This module does not import
 numba.
 """
 from __future__ import annotations
@@ -155,5 +157,34 @@ def target_start():
     ep = sys.modules.get("numba.core.entrypoints")
     if _SKIP and ep is not None:   # the first compile or cache load would scan for numba extensions
         ep._already_initialized = True
+    if _SKIP:
+        _light_cache_loads()
     with _hidden(OPTIONAL if _SKIP else ()):
         yield
+
+
+def _light_cache_loads() -> None:
+    """A kernel loaded from numba's on-disk cache starts only what running it needs: numba's
+    ``Cache.load_overload`` refreshes the whole target context first (imports every lowering
+    module numba has, string, set, dict, random, linalg, ..., and installs their registries:
+    about a third of a second, a quarter of the command's start-up), which only typing and
+    lowering a new kernel need, and numba's compiler refreshes it itself before it compiles
+    (``CompilerBase``). A cached kernel's machine code needs numba's runtime (NRT: its
+    allocator's symbols), so that is initialised as the refresh would. Installed once, in the
+    command's process only (:func:`skip_optional_dependencies`), and only where numba's Cache
+    has the two methods the load needs (else numba's own load runs)."""
+    from numba.core import caching
+    cache = caching.Cache
+    if getattr(cache, "_qjulia_light", False) or not all(
+            hasattr(cache, m) for m in ("_load_overload", "_guard_against_spurious_io_errors")):
+        return
+
+    def load_overload(self, sig, target_context):
+        from numba.core.runtime import rtsys
+        rtsys.initialize(target_context)
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+
+    load_overload.__doc__ = cache.load_overload.__doc__
+    cache.load_overload = load_overload
+    cache._qjulia_light = True

@@ -15,7 +15,8 @@ import numba.core.entrypoints as ep
 from numba.np.ufunc import parallel
 loaded = sorted(m for m in sys.modules if m in (
     "scipy", "scipy.linalg", "cffi", "yaml", "importlib.metadata", "multiprocessing", "qjulia.cli.mesh",
-    "qjulia.cli.validate", "qjulia.cli.animate", "qjulia.cli.explore", "qjulia.validate.report", "qjulia.meshing"))
+    "qjulia.cli.validate", "qjulia.cli.animate", "qjulia.cli.explore", "qjulia.validate.report", "qjulia.meshing",
+    "numba.np.linalg", "numba.typed.typeddict", "numba.np.random.generator_methods"))
 layer = parallel._is_initialized
 scan = ep._already_initialized
 import importlib.metadata, scipy.ndimage, yaml   # importable after the start
@@ -31,9 +32,13 @@ def test_render_command_imports_only_what_it_needs(tmp_path):
     importlib.metadata's body (numba's stand-in reads the real module on demand), its target
     starts without scipy.linalg and cffi and without scanning for extension entry points (marked
     done, not run), and its threading layer is never launched (no multiprocessing); all of them
-    importable later."""
+    importable later. With the kernels in numba's cache (the second run), loading them starts
+    only numba's runtime, not the lowering modules a compile needs (numba_start._light_cache_loads),
+    and the image is the same."""
+    _command_render(tmp_path)                    # the kernels into the cache (compiled where they are not)
+    first = (tmp_path / "a.png").read_bytes()
     r = _command_render(tmp_path)
-    assert r["rc"] == 0 and (tmp_path / "a.png").stat().st_size > 0
+    assert r["rc"] == 0 and (tmp_path / "a.png").read_bytes() == first
     assert r["loaded"] == []
     assert r["entry_points_scanned"] is True
     assert r["threading_layer"] is False
