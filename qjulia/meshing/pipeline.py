@@ -26,6 +26,7 @@ from ..march.palette import orbit_colors
 from ..march.tracer import point_values
 from ..scene import Scene
 from . import printprep, repair
+from .arrays import bounds
 from .export import MESH_FORMATS, mesh_stream
 from .extract import march_blocks, mesh_dense, weld_blocks
 from .sampling import NUDGE, Grid, sample_dense, sample_sparse
@@ -223,18 +224,11 @@ def cut_flat_base(v: np.ndarray, f: np.ndarray, level: float):
     return repair.clean(v, f.astype(np.int32), keep="all", min_faces=0)
 
 
-def _bounds(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The minima and maxima (3,) of the vertices v (V, 3), column by column: the numbers
-    of :func:`qjulia.meshing.distance.bounds` (a tenth of the cost of v.min(axis=0)), written
-    here so that a stage's calls do not go through distance (tests/meshing/test_stages.py)."""
-    return np.array([v[:, k].min() for k in range(3)]), np.array([v[:, k].max() for k in range(3)])
-
-
 def to_print_mm(v: np.ndarray, size_mm: float) -> tuple[np.ndarray, float, np.ndarray]:
     """Scene-unit vertices (V, 3) to millimetres: the longest side size_mm, centred in x and
     y, the lowest point on the bed (z = 0). Returns (vertices mm (V, 3) float64, scale mm per
     scene unit, offset (3,) mm: mm = scene * scale + offset)."""
-    lo, hi = _bounds(v)
+    lo, hi = bounds(v)
     scale = size_mm / float((hi - lo).max())
     center = 0.5 * (hi + lo)
     offset = np.array([-center[0], -center[1], -lo[2]]) * scale
@@ -652,7 +646,7 @@ def clean(job: MeshJob, raw: RawMesh) -> Solid:
         f = np.ascontiguousarray(f[:, ::-1])
         volume = -volume
     v = c.vertices
-    lo, hi = _bounds(v)
+    lo, hi = bounds(v)
     k_mm = pr.size_mm / float((hi - lo).max())   # mm per scene unit, raw scale
     st = raw.stats
     out = Solid(v, f, c.kept, {"bodies": len(c.genus_bodies), "voids": len(c.genus_voids),
@@ -867,7 +861,7 @@ def result(job: MeshJob, s: Solid, p: Printed, v32: np.ndarray, check: repair.Me
         "genus": int(sum(sh["genus_bodies"])),
         "volume": check.volume,
         "area": check.area,
-        "bbox": [[float(x) for x in b] for b in _bounds(vm)],
+        "bbox": [[float(x) for x in b] for b in bounds(vm)],
         "volume_scene": check.volume / p.scale ** 3,
         "size_mm": pr.size_mm,
         "scale_mm_per_unit": p.scale,

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .distance import bounds, extent, row_norms
+from .arrays import bounds, extent, row_norms
 from .repair import MeshError, build_manifold, face_geometry, vertex_components
 
 __all__ = ["flat_base", "vertex_normals", "vertex_areas", "wall_thickness", "thickness_report", "thin_core",

@@ -49,6 +49,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from .arrays import extent
 from .distance import _face_cross, _pt_tri_d2
 
 __all__ = ["SimplifySettings", "simplify_qem", "face_quadrics_np", "placement_np", "link_ok_np", "guards_ok_np",
@@ -784,7 +785,7 @@ def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = Simp
     tri = f
     parent = np.arange(nv, dtype=np.int32)
     if nb_ > 1:
-        ax = int(np.argmax(v.max(axis=0) - v.min(axis=0)))
+        ax = int(np.argmax(extent(v)))
         c = v[f[:, 0], ax] + v[f[:, 1], ax] + v[f[:, 2], ax]
         cuts = np.quantile(c, np.arange(1, nb_) / nb_)
         bid = np.searchsorted(cuts, c, side="right").astype(np.int64)

@@ -23,7 +23,7 @@ P = "qjulia.meshing.pipeline"
 
 def trace(fn, brick_module=None):
     """Run fn() under a profiler. Returns (stages: the stage functions of pipeline that mesh()
-    called, in order, as code objects; walks: {stage name: the modules (outside qjulia.io and
+    called, in order, as code objects; walks: {stage name: the modules (outside qjulia.io, qjulia.meshing.arrays and
     pipeline) of the module-level qjulia functions that code of pipeline called during the
     stage, in order, repeats in a row collapsed}); with brick_module, walks["brick_task"]: for
     each call of brick_module's brick_task the same list of the calls it and its meshing
@@ -47,7 +47,7 @@ def trace(fn, brick_module=None):
         if mod == brick_module and co.co_name == "brick_task":
             bricks.append([])
             return
-        if "." in co.co_qualname or mod.startswith("qjulia.io") or mod == by:
+        if "." in co.co_qualname or mod.startswith("qjulia.io") or mod == "qjulia.meshing.arrays" or mod == by:
             return
         if by == P and stages:
             note(stages[-1].co_name, mod)

@@ -128,12 +128,13 @@ def test_the_sample_is_measured_up_to_the_top_of_the_median_range():
 
 def test_column_bounds_and_norms_equal_numpy():
     """bounds / extent / row_norms: numpy's axis reductions, column by column."""
+    from qjulia.meshing import arrays as A
     a = np.random.default_rng(5).normal(size=(1000, 3)) * [1.0, 30.0, 1e-3]
-    lo, hi = D.bounds(a)
+    lo, hi = A.bounds(a)
     assert np.array_equal(lo, a.min(axis=0)) and np.array_equal(hi, a.max(axis=0))
-    assert np.array_equal(D.extent(a), np.ptp(a, axis=0))
-    assert np.array_equal(D.row_norms(a), np.sqrt((a * a).sum(axis=1)))
-    assert np.isnan(D.bounds(np.array([[0.0, np.nan, 1.0]]))[0][1])
+    assert np.array_equal(A.extent(a), np.ptp(a, axis=0))
+    assert np.array_equal(A.row_norms(a), np.sqrt((a * a).sum(axis=1)))
+    assert np.isnan(A.bounds(np.array([[0.0, np.nan, 1.0]]))[0][1])
 
 
 # ----------------------------------------------------------------------------
