@@ -690,11 +690,11 @@ def _cells_near(x: np.ndarray, brick: float, offset: float, margin: float, keys:
     item, pos = [], []
     wide = np.flatnonzero((span[:, 0] > 1) | (span[:, 1] > 1) | (span[:, 2] > 1))
     smax = int(span.max(initial=1))
+    sw = span[wide]
     for dx in range(smax):
         for dy in range(smax):
             for dz in range(smax):
                 if dx or dy or dz:    # only the items near a boundary reach a second cube
-                    sw = span[wide]
                     ok = wide[(sw[:, 0] > dx) & (sw[:, 1] > dy) & (sw[:, 2] > dz)]
                 else:
                     ok = np.arange(x.shape[0])
@@ -857,10 +857,8 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     if newf:
         F = np.concatenate([F[~drop]] + newf)
         lab = np.concatenate([lab[~drop]] + newl)
-        usedv = np.zeros(V.shape[0], bool)
-        usedv[F.ravel()] = True
-        cm = (np.cumsum(usedv) - 1).astype(np.int64)
-        V, F = V[usedv], np.ascontiguousarray(cm[F], np.int32)
+        V, F = repair.compact(V, F)
+        F = np.ascontiguousarray(F, np.int32)
     ri["driver_seconds"] = prep + time.perf_counter() - t1
     return V, F, lab, ri
 
