@@ -13,6 +13,13 @@ runs next. Two kinds of code cannot carry it to the command:
   the error, the result: the interrupt is gone, the job runs on and writes its outputs.
 * **finalizers** (``__del__``, ``weakref.finalize``): the interpreter prints and drops an
   exception raised in them ("Exception ignored in ...").
+* **LLVM's callbacks** (ctypes callbacks of llvmlite: the object cache's notify and getbuffer
+  hooks, which numba's cache load goes through). ctypes drops an exception raised in one; a
+  getbuffer hook that drops it hands LLVM no object code, LLVM compiles the cached kernel's
+  empty module, and numba then writes the kernel's environment through a null global
+  (a segfault, about one run in twenty when the re-sent SIGINT of item 2 landed in a load).
+  Every frame of ``llvmlite.binding`` counts: its Python code only wraps C calls and these
+  callbacks, so the deferral there is microseconds.
 
 :func:`catch_sigint` installs, for the length of a command, a handler that
 
@@ -49,7 +56,7 @@ _current: "SigintState | None" = None
 
 def _in_callback(frame) -> bool:
     """Whether the main thread, at frame, runs code that cannot carry an exception out: numba's
-    boxing callback or a finalizer (the frame itself or one of its callers)."""
+    boxing callback, a finalizer or llvmlite (the frame itself or one of its callers)."""
     f = frame
     while f is not None:
         code = f.f_code
@@ -59,6 +66,8 @@ def _in_callback(frame) -> bool:
         if code.co_name == "_numba_unpickle" and mod == "numba.core.serialize":
             return True
         if mod == "weakref" and code.co_name in ("__call__", "_exitfunc"):
+            return True
+        if mod.startswith("llvmlite.binding"):   # LLVM's callbacks into Python (ctypes)
             return True
         f = f.f_back
     return False

@@ -56,11 +56,30 @@ CHILD = textwrap.dedent('''
         mod = importlib.import_module(mod_name)
         real = getattr(mod, name)
 
+        def tick():
+            """A Python call: the SIGINT raised just before is handled at its start."""
+
         def hooked(*a, **k):
             if not hooked.fired:
                 hooked.fired = True
-                os.write(1, b"firing\\n")
-                if mode == "kernel":             # its first call: numba's lookups miss
+                if mode != "llvm":
+                    os.write(1, b"firing\\n")
+                if mode == "llvm":               # in LLVM's object-cache callback, as a kernel loads
+                    from numba.core.registry import cpu_target
+                    ee = cpu_target.target_context.codegen()._engine._ee
+                    get = ee._object_cache_getbuffer
+
+                    def getbuffer(module):       # the cached kernel's machine code, to LLVM
+                        buf = get(module)
+                        if buf is not None and not getbuffer.fired:
+                            getbuffer.fired = True
+                            os.write(1, b"firing\\n")
+                            c_raise(2)
+                            tick()
+                        return buf
+                    getbuffer.fired = False
+                    ee._object_cache_getbuffer = getbuffer
+                elif mode == "kernel":           # its first call: numba's lookups miss
                     x, i, b = sigint_in_kernel(4)
                     assert i.tolist() == [0, 1, 2, 3] and b.tolist() == [False, True, True, True]
                 else:                            # a library that swallows KeyboardInterrupt
@@ -80,11 +99,15 @@ CHILD = textwrap.dedent('''
 
 #: where the SIGINT meets the job: "kernel:F" calls, first thing in F, a kernel that receives it
 #: in compiled code (stages of the job in its order, from sampling to the commit's lock);
-#: "swallow:F" sends it in F and swallows the KeyboardInterrupt (the commit must still stop)
+#: "swallow:F" sends it in F and swallows the KeyboardInterrupt (the commit must still stop);
+#: "llvm:F" raises it inside LLVM's object-cache callback (a ctypes callback, which drops an
+#: exception) the first time F's cached kernels hand LLVM their machine code (a KeyboardInterrupt
+#: raised there lost the code: LLVM compiled an empty module and numba segfaulted)
 STAGES = ["kernel:qjulia.meshing.pipeline.sample_sparse", "kernel:qjulia.meshing.repair.clean",
           "kernel:qjulia.meshing.repair.simplify_to_error", "kernel:qjulia.meshing.pipeline.print_reports",
           "kernel:qjulia.meshing.export.face_normals_f32", "kernel:qjulia.io.files._lock",
-          "swallow:qjulia.meshing.pipeline.march_blocks", "swallow:qjulia.io.files._lock"]
+          "swallow:qjulia.meshing.pipeline.march_blocks", "swallow:qjulia.io.files._lock",
+          "llvm:qjulia.meshing.repair.simplify_to_error"]
 
 
 def start(where, out, scene):
