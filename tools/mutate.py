@@ -88,6 +88,7 @@ T_SHADEK = "tests/rendering/test_shade_kernel.py"
 T_SURF = "tests/validate/test_surface.py"
 T_BUDGET = "tests/validate/test_budget.py"
 T_REF = "tests/validate/test_reference.py"
+T_DEEV = "tests/rendering/test_de_evals.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -653,6 +654,19 @@ MUTANTS = [
            "                                            cache=",
            "max_error_mm=max_error_mm, colors=args.colors,\n                                            cache=",
            (T_MMATRIX, "-k", "cli_no_simplify")),
+    # ---- DE evaluation counts (issue #23: the cost figures are the evaluations that ran)
+    Mutant("counts: a shadow ray counted once, not per DE evaluation", "qjulia/rendering/pipeline.py",
+           '            evals["shadow"] += int(k.sum())', '            evals["shadow"] += int(k.size)',
+           (T_DEEV, "-k", "render_counts")),
+    Mutant("counts: the stats' ao samples not counted", "qjulia/rendering/pipeline.py",
+           '            kw["de_evals"] = int(de.size)\n', "", (T_DEEV, "-k", "stats_pass")),
+    Mutant("counts: render_setting's stats pass not counted", "qjulia/validate/reference.py",
+           "        st = image_stats(s, iterations=it, backend=backend)\n        ev += st.de_evals\n",
+           "        st = image_stats(s, iterations=it, backend=backend)\n", (T_DEEV, "-k", "reference_setting")),
+    Mutant("counts: packet shadow rays count one evaluation short", PK,
+           "out_steps[int(f[_ID * W + l])] = int(f[_STEPS * W + l])",
+           "out_steps[int(f[_ID * W + l])] = int(f[_STEPS * W + l]) - 1",
+           ("tests/fractal/test_packets.py", "-k", "packet_shadows_match_scalar")),
 ]
 
 

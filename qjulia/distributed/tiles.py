@@ -32,6 +32,9 @@ __all__ = ["render_tiled", "tile_windows", "tile_task", "stats_task", "DEFAULT_T
 
 #: default tile edge, pixels
 DEFAULT_TILE = 512
+#: the parts of a tile's DE evaluations (its render's stats; a tile shades with given stats,
+#: so it has no stats pass of its own: the whole image's is counted once)
+PARTS = ("de_evals_primary", "de_evals_shadow", "de_evals_ao")
 #: bytes held per traced ray (as the single-process estimate of the CLI)
 BYTES_PER_RAY = 200
 
@@ -65,21 +68,24 @@ def _stats(d: dict) -> ImageStats:
 
 def tile_task(scene: Scene, window: tuple, stats: dict, iterations: int, backend: str) -> dict:
     """Render one window of a framed scene with the whole image's stats: {pixels (h, w, C)
-    uint8 or uint16 at render.bit_depth, rays, hits, exhausted, de_evals, seconds}."""
+    uint8 or uint16 at render.bit_depth, rays, hits, exhausted, de_evals (all of the tile's:
+    camera rays, shadow rays, ao "de" samples) and its parts (PARTS), seconds}."""
     t0 = time.perf_counter()
     res = render(scene, window=tuple(int(x) for x in window), stats=_stats(stats), iterations=iterations,
                  backend=backend)
     h = res.hits
     return {"pixels": quantize(res.image, scene.render.bit_depth), "rays": np.int64(h.hit.size),
             "hits": np.int64(h.hit.sum()), "exhausted": np.int64((h.status == 2).sum()),
-            "de_evals": np.int64(h.de_evals), "seconds": np.float64(time.perf_counter() - t0)}
+            **{k: np.int64(res.stats[k]) for k in ("de_evals",) + PARTS},
+            "seconds": np.float64(time.perf_counter() - t0)}
 
 
 def render_tiled(scene: Scene, output: str | Path, *, engine: Engine | None = None, tile: int = DEFAULT_TILE,
                  json: str | Path | None = None, cache=None, progress: Reporter | None = None,
                  backend: str = "numba", iterations: int | None = None) -> dict:
     """Render the scene in tiles of tile x tile pixels and write the PNG (and the JSON record
-    with json) as one output set. Returns the stats (width, height, tiles, rays, de_evals,
+    with json) as one output set. Returns the stats (width, height, tiles, rays, de_evals (the
+    tiles' and the stats pass's), its parts (PARTS and de_evals_stats),
     hit_fraction, iterations, camera, framing, engine, computed / cached tiles, elapsed_s).
     cache: a folder that keeps finished tiles (an interrupted render resumes).
     progress: phases (frame), (detail), stats, tile (tiles), write."""
@@ -114,7 +120,7 @@ def render_tiled(scene: Scene, output: str | Path, *, engine: Engine | None = No
     have = {i for i, nm in enumerate(names) if tc.enabled and (tc.dir / nm).exists()}
     todo = [i for i in range(len(windows)) if i not in have]
     ph = rep.phase("tile", total=len(windows), unit="tile")
-    counts = {"rays": 0, "hits": 0, "exhausted": 0, "de_evals": 0}
+    counts = {"rays": 0, "hits": 0, "exhausted": 0, "de_evals": 0, **{k: 0 for k in PARTS}}
     computed = [0]
     done: dict[int, dict] = {}
     results = engine.run(tile_task, [(framed, windows[i], st, it, backend) for i in todo],
@@ -153,6 +159,8 @@ def render_tiled(scene: Scene, output: str | Path, *, engine: Engine | None = No
 
     channels = 4 if rs.transparent else 3
     png = encode_png_rows(bands(), rs.width, rs.height, channels, rs.bit_depth)
+    counts["de_evals_stats"] = int(st["de_evals"])   # the whole image's stats pass, once
+    counts["de_evals"] += counts["de_evals_stats"]
     rep.phase("write", total=1 + (json is not None), unit="file")
     from ..march.camera import PinholeCamera
     cam = PinholeCamera.from_spec(framed.camera, rs.width, rs.height)

@@ -290,8 +290,9 @@ def de_points(points, P, out_de, out_n, out_trap):
 
 
 @njit(cache=True, parallel=True)
-def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps, out):
-    """Light visibility in [0, 1] from points (M, 3) towards unit light (3,)."""
+def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps, out, out_steps):
+    """Light visibility in [0, 1] from points (M, 3) towards unit light (3,) into out (M,)
+    float64; each ray's DE evaluations into out_steps (M,) int32."""
     lx = light[0]
     ly = light[1]
     lz = light[2]
@@ -302,10 +303,12 @@ def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps,
         t0, t1 = sphere_interval(px, py, pz, lx, ly, lz, R)
         res = 1.0
         t = 0.0
+        k = 0
         for _ in range(max_steps):
             if t > t1:
                 break
             de = orbit_point(px + t * lx, py + t * ly, pz + t * lz, P)[0]
+            k += 1
             if not (de > eps) or de == math.inf:  # NaN and +inf occlude, never pass
                 res = 0.0
                 break
@@ -318,3 +321,4 @@ def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps,
                 step = eps
             t += step
         out[i] = res
+        out_steps[i] = k

@@ -816,7 +816,7 @@ def _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, 
 
 def _make_shadow(q3):
     @njit(nogil=True, **_OPTS)
-    def run(tk, points, light, P, R, eps, softness, soft, step_scale, max_steps, ntasks, out):
+    def run(tk, points, light, P, R, eps, softness, soft, step_scale, max_steps, ntasks, out, out_steps):
         size = _task_size(tk, points.shape[0], SEG, ntasks)
         lx = light[0]
         ly = light[1]
@@ -833,6 +833,7 @@ def _make_shadow(q3):
                         f[_END * W + l] = 0.0
                         if f[_ID * W + l] >= 0.0:
                             out[int(f[_ID * W + l])] = f[_RES * W + l]
+                            out_steps[int(f[_ID * W + l])] = int(f[_STEPS * W + l])
                         f[_ID * W + l] = -1.0
                         f[_N * W + l] = P[20]
                         while pos < size:
@@ -844,6 +845,7 @@ def _make_shadow(q3):
                             t0, t1 = sphere_interval(px, py, pz, lx, ly, lz, R)
                             if max_steps < 1 or 0.0 > t1:
                                 out[i] = 1.0
+                                out_steps[i] = 0
                                 continue
                             f[_ID * W + l] = float(i)
                             f[_X * W + l] = px
@@ -868,14 +870,15 @@ def _make_shadow(q3):
 _SHADOW = _general(_make_shadow)
 
 
-def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps, out):
+def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps, out, out_steps):
     """Packet twin of :func:`qjulia.fractal.kernels.shadow_rays`: visibility in [0, 1] of
-    the unit light direction (3,) from points (M, 3) float64 into out (M,) float64."""
+    the unit light direction (3,) from points (M, 3) float64 into out (M,) float64, and each
+    ray's DE evaluations into out_steps (M,) int32."""
     ensure_compiled(("shadow",))
     if points.shape[0]:
         nt = task_layout(points.shape[0])
         _run(_SHADOW, nt, points, light, P, float(R), float(eps), float(softness), bool(soft),
-                           float(step_scale), float(max_steps), nt, out)
+                           float(step_scale), float(max_steps), nt, out, out_steps)
 
 
 # ---------------------------------------------------------------------------
@@ -1639,7 +1642,7 @@ def _prime(kind: str) -> None:
         _TRACE(0, np.ones(3), p1, P, np.zeros(7), 1, np.zeros(1), np.zeros(1, np.uint8),
                    np.zeros(1, np.int32), i1)
     elif kind == "shadow":
-        _SHADOW(0, p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1))
+        _SHADOW(0, p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1), np.zeros(1, np.int32))
     elif kind in ("points", "potentials"):
         _POINTS[("points", "potentials").index(kind)](0, p1, P, 0.0, 0.0, 1, np.zeros((2, 3)))
     elif kind == "subblocks":

@@ -256,9 +256,10 @@ def normals(points: np.ndarray, P: np.ndarray, h: float, central: bool) -> np.nd
 
 
 def shadow_rays(points: np.ndarray, light: np.ndarray, P: np.ndarray, R: float, eps: float, softness: float,
-                soft: bool, step_scale: float, max_steps: int) -> np.ndarray:
+                soft: bool, step_scale: float, max_steps: int, *, with_steps: bool = False):
     """Twin of :func:`qjulia.fractal.kernels.shadow_rays`: light visibility (M,) in [0, 1]
-    from points (M, 3) towards the unit light direction (3,) inside the ball |p| <= R.
+    from points (M, 3) towards the unit light direction (3,) inside the ball |p| <= R;
+    with_steps: (visibility, each ray's DE evaluations (M,) int32).
 
     A ray is blocked (0) at the first DE that is not > eps (NaN and +inf included);
     soft shadows take min(softness * DE / t) along the way; steps are
@@ -274,6 +275,7 @@ def shadow_rays(points: np.ndarray, light: np.ndarray, P: np.ndarray, R: float, 
     t1 = np.where(disc > 0.0, -b + np.sqrt(np.maximum(disc, 0.0)), -1.0)
     res = np.ones(m)
     t = np.zeros(m)
+    steps = np.zeros(m, np.int32)
     live = np.arange(m)
     for _ in range(int(max_steps)):
         live = live[t[live] <= t1[live]]
@@ -281,6 +283,7 @@ def shadow_rays(points: np.ndarray, light: np.ndarray, P: np.ndarray, R: float, 
             break
         tl = t[live]
         d = orbit(p[live] + tl[:, None] * light, c, origin, basis, it, bail, fault)[0]
+        steps[live] += 1
         blocked = ~(d > eps) | (d == np.inf)
         res[live[blocked]] = 0.0
         go = ~blocked
@@ -292,4 +295,4 @@ def shadow_rays(points: np.ndarray, light: np.ndarray, P: np.ndarray, R: float, 
         step = np.maximum(step_scale * d[go], eps)
         live = live[go]
         t[live] = tl[go] + step
-    return res
+    return (res, steps) if with_steps else res

@@ -210,11 +210,11 @@ def point_values(points: np.ndarray, P: np.ndarray, *, backend: str = "numba"):
 
 def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, R: float, *,
                       eps: float, soft: bool, softness: float = 16.0, step_scale: float = 1.0,
-                      max_steps: int = 256, backend: str = "numba") -> np.ndarray:
+                      max_steps: int = 256, backend: str = "numba", with_steps: bool = False):
     """Visibility (M,) float64 in [0, 1] of a directional light from points (M, 3) (already
     offset off the surface); R is the tracing ball's radius. A DE not > eps (NaN and +inf
     included) occludes. backend "numba" runs the packet kernel, "scalar" the scalar one,
-    "numpy" the twin."""
+    "numpy" the twin. with_steps: (visibility, each ray's DE evaluations (M,) int32)."""
     _check_backend(backend)
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     ld = np.asarray(light_dir, dtype=np.float64)
@@ -222,16 +222,17 @@ def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, 
     if backend == "numpy":
         from ..fractal import reference as ref
         return ref.shadow_rays(pts, ld, P, float(R), float(eps), float(softness), bool(soft),
-                               float(step_scale), int(max_steps))
+                               float(step_scale), int(max_steps), with_steps=with_steps)
     if backend == "numba":
         from ..fractal import packets as K
     else:
         from ..fractal import kernels as K
     out = np.ones(pts.shape[0])
+    steps = np.zeros(pts.shape[0], np.int32)
     if pts.shape[0]:
         K.shadow_rays(pts, ld, P, float(R), float(eps), float(softness), bool(soft),
-                      float(step_scale), int(max_steps), out)
-    return out
+                      float(step_scale), int(max_steps), out, steps)
+    return (out, steps) if with_steps else out
 
 
 def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa: int = 1,

@@ -95,7 +95,10 @@ class ImageStats:
     scene units); normal_h: the central-difference step of the normals; ao_bounds: the
     step-count range of ao "steps"; ao_top (K,): the DE ratios' 95th percentiles of ao "de";
     fog_t0: the nearest hit distance; glow_top: the glow's step normalisation; vrange: a
-    value map's exposure range; any_hit: a stats sample hit the set."""
+    value map's exposure range; any_hit: a stats sample hit the set. de_evals: the DE
+    evaluations these stats took beyond the image's own trace (:func:`image_stats`: its
+    traces and ao "de" samples; stats from the image's hits: their ao "de" samples); not
+    compared (stats of equal content are equal whatever they cost)."""
     stride: int
     any_hit: bool
     shadow_eps: float | None = None
@@ -105,6 +108,7 @@ class ImageStats:
     fog_t0: float | None = None
     glow_top: float | None = None
     vrange: tuple | None = None
+    de_evals: int = field(default=0, compare=False)
 
 
 def stats_stride(width: int, height: int, ssaa: int, limit: int = STATS_SAMPLES) -> int:
@@ -122,7 +126,7 @@ def _stats_of(scene: Scene, rs, cam: PinholeCamera, hits: Hits, P: np.ndarray, i
     hit = hits.hit
     R = scene.julia.slice_radius
     t_range = _t_range(cam, R)
-    kw = {}
+    kw = {"de_evals": 0}
     if rs.normals == "central":
         e0, e1 = (0.0, rs.pixel_eps * cam.pixel_angle / rs.ssaa) if rs.epsilon == "pixel" else (float(rs.epsilon), 0.0)
         eps = float(np.median(e0 + e1 * hits.t[hit])) if hit.any() else 0.0
@@ -141,6 +145,7 @@ def _stats_of(scene: Scene, rs, cam: PinholeCamera, hits: Hits, P: np.ndarray, i
         if t.size:
             de, h = _ao_samples(rs, hits.position[hit], hits.normal[hit], P, R, backend)
             kw["ao_top"] = tuple(float(x) for x in shade.de_top(de, h))
+            kw["de_evals"] = int(de.size)
         else:
             kw["ao_top"] = (1.0,) * len(shade.AO_OFFSETS)
     if rs.glow > 0:
@@ -166,11 +171,14 @@ def image_stats(scene: Scene, *, iterations: int, backend: str = "numba") -> Ima
     s = stats_stride(rs.width, rs.height, rs.ssaa)
     dirs = cam.rays(rs.ssaa, rows=np.arange(0, rs.height * rs.ssaa, s), cols=np.arange(0, rs.width * rs.ssaa, s))
     hits, P = trace(cam, scene.julia, rs, ssaa=rs.ssaa, backend=backend, iterations=iterations, dirs=dirs)
+    ev = hits.de_evals
     if rs.normals == "central":   # the normals' step from these hits, as every tile's
         st = _stats_of(scene, rs, cam, hits, P, iterations, s, backend)
         hits, P = trace(cam, scene.julia, rs, ssaa=rs.ssaa, backend=backend, iterations=iterations, dirs=dirs,
                         normal_h=st.normal_h)
-    return _stats_of(scene, rs, cam, hits, P, iterations, s, backend)
+        ev += st.de_evals + hits.de_evals
+    st = _stats_of(scene, rs, cam, hits, P, iterations, s, backend)
+    return dataclasses.replace(st, de_evals=ev + st.de_evals)
 
 
 def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = None,
@@ -179,7 +187,12 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     """Render the scene. Returns image, hits, stats and the scene as rendered (timing
     excludes loading or, the first run, compiling the numba kernels: stats["kernel_load_s"]
     for the load before the trace, stats["compile_s"] for every compilation numba did in the
-    call; the framing and auto-detail probes are recorded in stats).
+    call; the framing and auto-detail probes are recorded in stats). stats["de_evals"] is every
+    DE evaluation of the render, the sum of its parts: de_evals_primary (the camera rays),
+    de_evals_shadow (the shadow rays), de_evals_ao (the ao "de" samples) and de_evals_stats
+    (the :class:`ImageStats` pass when this call computes the stats; given stats are the
+    caller's cost); the framing and detail probes count their own (in "framing",
+    "iterations_auto").
     progress: phases (frame), (detail), trace (rays), shade (samples) (qjulia.io.progress).
 
     window (row0, row1, col0, col1): render only those pixels of the image (a tile), with
@@ -215,8 +228,10 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     n = rs.ssaa
     r0, r1, c0, c1 = window if window is not None else (0, rs.height, 0, rs.width)
     s = stats_stride(rs.width, rs.height, n)
+    ev_stats = 0
     if stats is None and s > 1 and rs.normals == "central":   # the normals' step first
         stats = image_stats(scene, iterations=it, backend=backend)
+        ev_stats = stats.de_evals
     t0, compile0 = time.perf_counter(), tally.seconds
     sub = {} if window is None else dict(rows=np.arange(r0 * n, r1 * n), cols=np.arange(c0 * n, c1 * n))
     if backend == "numba" and rs.mode == "shaded":   # on the kernel threads (loaded with the shading kernel)
@@ -229,12 +244,14 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
                     normal_h=None if stats is None else stats.normal_h)
     if stats is None:
         stats = _stats_of(scene, rs, cam, _every(hits, s) if s > 1 else hits, P, it, s, backend, whole=s == 1)
+        ev_stats = stats.de_evals
     if restats is not None:
         stats = restats(stats)
     rep.phase("shade", total=hits.hit.size, unit="sample")
     R = scene.julia.slice_radius
+    evals = {"shadow": 0, "ao": 0}
     if rs.mode == "shaded":
-        img = shaded_image(scene, rs, cam, hits, dirs, P, R, backend, stats)
+        img = shaded_image(scene, rs, cam, hits, dirs, P, R, backend, stats, evals=evals)
     else:
         img = shade.value_map(rs.mode, hits, max_steps=rs.max_steps, max_iterations=it, t_range=_t_range(cam, R),
                               exposure=rs.exposure, vrange=stats.vrange)
@@ -248,7 +265,11 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
         "height": rs.height,
         "ssaa": rs.ssaa,
         "rays": int(hits.hit.size),
-        "de_evals": hits.de_evals,
+        "de_evals": hits.de_evals + evals["shadow"] + evals["ao"] + ev_stats,
+        "de_evals_primary": hits.de_evals,
+        "de_evals_shadow": evals["shadow"],
+        "de_evals_ao": evals["ao"],
+        "de_evals_stats": ev_stats,
         "julia_iterations": hits.julia_iterations,
         "hit_fraction": float(hits.hit.mean()),
         "exhausted_rays": int((hits.status == 2).sum()),
@@ -345,15 +366,17 @@ def _display(img, alpha, rs, gamma) -> np.ndarray:
     return img
 
 
-def shaded_image(scene, rs, cam, hits, dirs, P, R, backend, stats: ImageStats, *, shading: str | None = None
-                 ) -> np.ndarray:
+def shaded_image(scene, rs, cam, hits, dirs, P, R, backend, stats: ImageStats, *, shading: str | None = None,
+                 evals: dict | None = None) -> np.ndarray:
     """The display image (H, W, 3|4) of a shaded render from its samples' Hits (H*n, W*n) and
     rays dirs (H*n, W*n, 3): the DE-costly inputs (shadow rays, ao "de") from the backend's
     kernels, then the shading: numba's shading kernel (:mod:`qjulia.rendering.kernels`) for
     the numba backend, its numpy twin (:func:`_shade`, composite, display) otherwise.
-    shading: "numba" or "numpy" to choose the shading alone (the equivalence tests)."""
+    shading: "numba" or "numpy" to choose the shading alone (the equivalence tests).
+    evals: None, or a dict whose "shadow" and "ao" counts grow by the DE evaluations of the
+    shadow rays and of the ao "de" samples."""
     hit = hits.hit
-    occ, vis = _surface_inputs(scene, rs, hits, P, R, backend, stats)
+    occ, vis = _surface_inputs(scene, rs, hits, P, R, backend, stats, evals)
     shading = shading or ("numba" if backend == "numba" else "numpy")
     if shading == "numba":
         from . import kernels
@@ -375,9 +398,10 @@ def _unit(v) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
+def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats, evals: dict | None = None):
     """(ao "de" occlusion (M,) or None, per-light shadow visibility [(M,)] or None (no shadows))
-    at the M hits in row-major order, from the backend's kernels. A light's shadow rays are
+    at the M hits in row-major order, from the backend's kernels; their DE evaluations added
+    to evals["ao"] and evals["shadow"] (evals a dict, or None). A light's shadow rays are
     marched only from the hits whose face it reaches (n . l > 0, :func:`_lit`); elsewhere its
     visibility is 1, which the shading multiplies by zero (no diffuse and no specular term
     where n . l <= 0), so the image is the one with every ray marched, bit for bit."""
@@ -388,8 +412,10 @@ def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
     pos = np.take(hits.position.reshape(-1, 3), at, axis=0)
     n = np.take(hits.normal.reshape(-1, 3), at, axis=0)
     occ = None
+    evals = {"shadow": 0, "ao": 0} if evals is None else evals
     if rs.ao == "de":
         de, h = _ao_samples(rs, pos, n, P, R, backend)
+        evals["ao"] += int(de.size)
         top = None if stats.ao_top is None else np.asarray(stats.ao_top)
         occ = shade.de_occlusion(de, h, rs.ao_strength, top=top)
     if rs.shadows == "none":
@@ -403,9 +429,10 @@ def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
     for light, at in zip(scene.lights, lit):
         v = np.ones(start.shape[0])
         if at.size:
-            v[at] = shadow_visibility(start if at.size == v.size else np.take(start, at, axis=0), light.direction,
-                                      P, R, eps=eps, soft=rs.shadows == "soft", softness=rs.shadow_softness,
-                                      step_scale=0.9, backend=backend)
+            v[at], k = shadow_visibility(start if at.size == v.size else np.take(start, at, axis=0), light.direction,
+                                         P, R, eps=eps, soft=rs.shadows == "soft", softness=rs.shadow_softness,
+                                         step_scale=0.9, backend=backend, with_steps=True)
+            evals["shadow"] += int(k.sum())
         vis.append(v)
     return occ, vis
 

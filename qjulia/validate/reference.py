@@ -196,7 +196,7 @@ def render_setting(scene: Scene, setting: tuple, *, tiles=None, backend: str = "
     image (the tiles; the whole image when tiles is None) so that memory stays that of ssaa
     RENDER_MAX_SSAA. Returns (image (H, W, 3) float64 display values, NaN outside the tiles;
     hit (H, W) bool; t (H, W) float64 per pixel, inf where missed or outside; mask (H, W) bool,
-    the pixels rendered; DE evaluations)."""
+    the pixels rendered; DE evaluations, all of them: the renders' and the stats pass's)."""
     from ..rendering.pipeline import image_stats, render
     H, W = scene.render.height, scene.render.width
     s, m = _setting_scene(scene, setting)
@@ -212,6 +212,7 @@ def render_setting(scene: Scene, setting: tuple, *, tiles=None, backend: str = "
         s1 = dataclasses.replace(s, render=dataclasses.replace(
             s.render, width=W, height=H, ssaa=RENDER_MAX_SSAA, pixel_eps=s.render.pixel_eps * RENDER_MAX_SSAA / n))
         st = image_stats(s1, iterations=it, backend=backend)
+        ev += st.de_evals
     windows = tiles if tiles is not None or m == 1 else _bands(H, W, m)
     if windows is None:
         r = render(s, iterations=it, backend=backend, progress=progress)
@@ -221,6 +222,7 @@ def render_setting(scene: Scene, setting: tuple, *, tiles=None, backend: str = "
         return image, hit, t, mask, int(r.stats["de_evals"])
     if m == 1:
         st = image_stats(s, iterations=it, backend=backend)
+        ev += st.de_evals
     for (r0, r1, c0, c1) in windows:
         r = render(s, iterations=it, backend=backend, window=(r0 * m, r1 * m, c0 * m, c1 * m), stats=st,
                    progress=progress)

@@ -101,8 +101,11 @@ def test_packet_shadows_match_scalar(julia, soft):
     start = pts + nrm * 4e-3
     R = julia.slice_radius
     for light in ([-0.5, -1.0, 0.8], [0.8, 0.3, 0.2]):
-        a = shadow_visibility(start, light, P, R, eps=1e-3, soft=soft, step_scale=0.9, backend="numba")
-        b = shadow_visibility(start, light, P, R, eps=1e-3, soft=soft, step_scale=0.9, backend="scalar")
+        a, ka = shadow_visibility(start, light, P, R, eps=1e-3, soft=soft, step_scale=0.9, backend="numba",
+                                  with_steps=True)
+        b, kb = shadow_visibility(start, light, P, R, eps=1e-3, soft=soft, step_scale=0.9, backend="scalar",
+                                  with_steps=True)
+        assert np.array_equal(ka, kb) and ka.min() >= 1          # the same DE evaluations, ray by ray
         assert np.array_equal(a == 0, b == 0) and np.array_equal(a == 1, b == 1)
         assert np.allclose(a, b, rtol=1e-9, atol=0)
         assert 0 < (a == 0).mean() < 1                              # some points in shadow, some lit

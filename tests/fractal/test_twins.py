@@ -92,14 +92,15 @@ def test_shadow_rays_match_twin(name, soft):
     start = hits.position[hits.hit] + hits.normal[hits.hit] * 4e-3
     light = np.array([-0.5, -1.0, 0.8]) / np.linalg.norm([-0.5, -1.0, 0.8])
     R = j.slice_radius
-    out = np.ones(start.shape[0])
-    K.shadow_rays(start, light, P, R, 1e-3, 16.0, soft, 0.9, 256, out)
-    tw = ref.shadow_rays(start, light, P, R, 1e-3, 16.0, soft, 0.9, 256)
+    out, steps = np.ones(start.shape[0]), np.zeros(start.shape[0], np.int32)
+    K.shadow_rays(start, light, P, R, 1e-3, 16.0, soft, 0.9, 256, out, steps)
+    tw, tw_steps = ref.shadow_rays(start, light, P, R, 1e-3, 16.0, soft, 0.9, 256, with_steps=True)
     assert np.max(np.abs(out - tw)) < 1e-9
+    assert np.array_equal(steps, tw_steps) and steps.min() >= 1   # the same DE evaluations, ray by ray
     assert 0.02 < (out == 0).mean() < 0.98      # both lit and shadowed points are compared
     # a faulted slab occludes in the twin as in the kernel
     Pf = pack_julia(j, fault=(FAULT_NAN, -0.1, 0.1))
-    K.shadow_rays(start, light, Pf, R, 1e-3, 16.0, soft, 0.9, 256, out)
+    K.shadow_rays(start, light, Pf, R, 1e-3, 16.0, soft, 0.9, 256, out, steps)
     assert np.array_equal(out, ref.shadow_rays(start, light, Pf, R, 1e-3, 16.0, soft, 0.9, 256))
 
 
