@@ -667,6 +667,9 @@ MUTANTS = [
            "out_steps[int(f[_ID * W + l])] = int(f[_STEPS * W + l])",
            "out_steps[int(f[_ID * W + l])] = int(f[_STEPS * W + l]) - 1",
            ("tests/fractal/test_packets.py", "-k", "packet_shadows_match_scalar")),
+    Mutant("mesher: grid points with an FMA (another rounding than numpy's)", PK,
+           "    return lo + _opaque(i * h)", "    return lo + i * h",
+           ("tests/fractal/test_packets.py", "-k", "grid_points_round")),
 ]
 
 

@@ -1338,9 +1338,12 @@ def surface_values(points, P, out_de, out_n, out_trap):
 
 @njit(cache=True, error_model="numpy")
 def _grid_point(lo, i, h):
-    """lo + i h, rounded as the scalar ``field_sample`` rounds it: compiled without
-    contraction (an FMA here could move a sample by an ulp, and the mesh with it)."""
-    return lo + i * h
+    """lo + i h, rounded as the scalar ``field_sample`` and numpy round it (two roundings, no
+    FMA). Compiling this helper without contraction is not enough: LLVM inlines it into the
+    kernels, whose fastmath {'contract'} flags its product and sum (the kernels' IR) and fuses
+    them into one FMA, a sample an ulp off in about 30 % of the coordinates; the product goes
+    through :func:`_opaque`, which nothing fuses across."""
+    return lo + _opaque(i * h)
 
 
 @njit(inline="always", **_OPTS)

@@ -445,3 +445,32 @@ def test_run_hands_every_task_once_to_the_pool_and_reports_progress(monkeypatch)
     with pytest.raises(ValueError, match="task 7"):
         KP._run(bad, 20, out)
     assert KP._POOL.workers >= 2
+
+
+def test_grid_points_round_as_numpy_inside_a_contracting_kernel():
+    """The mesher's grid coordinates lo + i h, computed by _grid_point inside a kernel compiled
+    as the packet kernels are (fastmath {'contract'}: LLVM inlines the helper and may fuse its
+    product and sum into an FMA), equal numpy's two roundings bit for bit; the same expression
+    written in such a kernel is contracted (about a third of these coordinates differ), so the
+    comparison can fail."""
+    opts = {**KP._OPTS, "cache": False}
+
+    @njit(**opts)
+    def helper(lo, idx, h, out):
+        for k in range(idx.shape[0]):
+            out[k] = KP._grid_point(lo[k % 3], idx[k], h)
+
+    @njit(**opts)
+    def inline(lo, idx, h, out):
+        for k in range(idx.shape[0]):
+            out[k] = lo[k % 3] + idx[k] * h
+
+    lo = -np.random.default_rng(1).uniform(1.0, 2.0, 3)
+    idx = np.arange(4097, dtype=np.int64)
+    h = 3.0 / 257
+    want = lo[idx % 3] + idx * h
+    got, fused = np.empty(idx.size), np.empty(idx.size)
+    helper(lo, idx, h, got)
+    inline(lo, idx, h, fused)
+    assert (fused != want).mean() > 0.05                 # the kernels' flags do contract this expression
+    assert np.array_equal(got, want)
