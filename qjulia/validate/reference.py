@@ -6,7 +6,9 @@ hit threshold (pixel_eps = 0.5 / 2**k), shortens the step (step_scale = 0.7**k, 
 MIN_STEP), raises the supersampling (:data:`LADDER_SSAA`, then one more per level: no two
 successive levels share a sample) and doubles the iterations (12 * 2**k, at most
 MAX_ITERATIONS). Level 0 is the plain default. A setting (ssaa, pixel_eps, step_scale,
-iterations) sits at :func:`level_of`: the first level at least as fine in all four.
+iterations) sits at :func:`level_of`: the first level at least as fine in all four. The
+references a render is measured against take the ladder's supersampling raised where it
+would share sample positions with the render's (:func:`reference_ssaa`).
 
 :func:`measure` renders references at levels m + 1, m + 2, ... (m: the measured setting's
 level) and measures the render against each (over the finest one's pixels). It stops, with
@@ -52,7 +54,7 @@ from ..march.camera import PinholeCamera
 from ..scene import Scene
 from .accuracy import display8, per_pixel_hits, psnr
 
-__all__ = ["LADDER_SSAA", "MIN_STEP", "MAX_ITERATIONS", "MARGIN_DB", "TILE", "ladder_level", "level_of",
+__all__ = ["LADDER_SSAA", "MIN_STEP", "MAX_ITERATIONS", "MARGIN_DB", "TILE", "ladder_level", "level_of", "reference_ssaa",
            "Reference", "reference_level", "default_cache_dir", "measure", "choose_tiles", "Measurement"]
 
 #: supersampling per ladder level (grid n x n per pixel); past the last, one more per level
@@ -97,6 +99,38 @@ def ladder_level(k: int) -> dict:
     n = LADDER_SSAA[k] if k < len(LADDER_SSAA) else LADDER_SSAA[-1] + k - len(LADDER_SSAA) + 1
     return {"ssaa": n, "pixel_eps": 0.5 / 2 ** k, "step_scale": max(0.7 ** k, MIN_STEP),
             "iterations": min(12 * 2 ** k, MAX_ITERATIONS)}
+
+
+def _twos(n: int) -> int:
+    """The exponent of 2 in n > 0. Grids of n and m samples per side at (k + 0.5) / n share a
+    sample position exactly when the two exponents are equal (then (g / m)^2 of the m grid's
+    samples, g = gcd(n, m), are the n grid's)."""
+    return (n & -n).bit_length() - 1
+
+
+def reference_ssaa(k: int, apart_from: int | None = None) -> int:
+    """The supersampling of reference level k for a render at ssaa apart_from (None: the
+    ladder's, :func:`ladder_level`). A grid that shares sample positions with the render's
+    sees less of its sampling error (ssaa 2 against 6 and 4 against 12 share a ninth of the
+    reference's samples: classic at 64x64 measured 1.2 dB too high where the sampling error
+    dominates), so the ladder's supersampling is raised, from the first level a render at
+    that ssaa is measured against (the one past the first ladder level with at least its
+    ssaa) up: each level takes the smallest n at least the ladder's, above the level below,
+    that shares no sample position with the render nor with the level below."""
+    n = ladder_level(k)["ssaa"]
+    if apart_from is None:
+        return n
+    c = _twos(int(apart_from))
+    first = 0                   # the first ladder level with at least the render's ssaa
+    while ladder_level(first)["ssaa"] < apart_from:
+        first += 1
+    prev = None
+    for j in range(min(k, first + 1), k + 1):
+        n = ladder_level(j)["ssaa"] if prev is None else max(ladder_level(j)["ssaa"], prev + 1)
+        while _twos(n) == c or (prev is not None and _twos(n) == _twos(prev)):
+            n += 1
+        prev = n
+    return n
 
 
 def level_of(ssaa: int, pixel_eps: float, step_scale: float, iterations: int) -> int:
@@ -166,16 +200,22 @@ def _setting_scene(scene: Scene, setting: tuple) -> tuple[Scene, int]:
     return dataclasses.replace(scene, render=rs, julia=js), m
 
 
-def _level_setting(k: int) -> tuple:
-    L = ladder_level(k)
+def _level_settings(k: int, apart_from: int | None = None) -> dict:
+    """Level k's settings (:func:`ladder_level`) with the ssaa of a reference for a render at
+    ssaa apart_from (:func:`reference_ssaa`)."""
+    return {**ladder_level(k), "ssaa": reference_ssaa(k, apart_from)}
+
+
+def _level_setting(k: int, apart_from: int | None = None) -> tuple:
+    L = _level_settings(k, apart_from)
     return (L["ssaa"], L["pixel_eps"], L["step_scale"], L["iterations"])
 
 
-def _level_scene(scene: Scene, k: int) -> tuple[Scene, int]:
+def _level_scene(scene: Scene, k: int, apart_from: int | None = None) -> tuple[Scene, int]:
     """(the scene at level k's settings at m times the size, its julia at the level's
     iterations (not the measured setting's: every setting of a view shares the view's
     references), m)."""
-    return _setting_scene(scene, _level_setting(k))
+    return _setting_scene(scene, _level_setting(k, apart_from))
 
 
 def _down(img: np.ndarray, m: int, gamma: float) -> np.ndarray:
@@ -240,29 +280,34 @@ def _bands(H: int, W: int, m: int) -> list:
     return [(r, min(r + rows, H), 0, W) for r in range(0, H, rows)]
 
 
-def _key(scene: Scene, k: int, tiles) -> str:
-    """The cache key of level k of a scene over tiles: the level's scene (its julia at the
-    iterations the level renders at)."""
-    s, _ = _level_scene(scene, k)
+def _key(scene: Scene, k: int, tiles, apart_from: int | None = None) -> str:
+    """The cache key of level k of a scene over tiles, for a render at ssaa apart_from: the
+    level's scene (its julia at the iterations the level renders at), its supersampling and
+    the image's size (a level scene at m times the size is another image's at its own)."""
+    s, _ = _level_scene(scene, k, apart_from)
     blob = json.dumps({"scene": s.to_dict(), "iterations": s.julia.iterations, "tiles": tiles, "version": __version__,
-                       "format": 1}, sort_keys=True, default=str)
+                       "ssaa": reference_ssaa(k, apart_from), "size": [scene.render.width, scene.render.height],
+                       "format": 2}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:32]
 
 
 def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path | None = None,
-                    backend: str = "numba", progress=None, memo: dict | None = None) -> Reference:
+                    backend: str = "numba", progress=None, memo: dict | None = None,
+                    apart_from: int | None = None) -> Reference:
     """The level-k reference of a framed scene (camera.distance a number), over the given
     tiles (None: the whole image), from the cache when it holds it. progress: the renders'
     phases (a qjulia.io.progress Reporter, or None). memo: a dict that keeps references in
-    memory between calls (keyed as the cache)."""
+    memory between calls (keyed as the cache). apart_from: the ssaa of the render it is for
+    (its sample grid then shares no position with the render's: :func:`reference_ssaa`;
+    None: the ladder's)."""
     if scene.camera.distance == "auto":
         raise ValueError("a reference needs the framed scene (camera.distance a number)")
     path = None
-    key = _key(scene, k, tiles) if memo is not None else None
+    key = _key(scene, k, tiles, apart_from) if memo is not None else None
     if key is not None and key in memo:
         return memo[key]
     if cache_dir is not None:
-        path = Path(cache_dir) / f"ref-{_key(scene, k, tiles)}.npz"
+        path = Path(cache_dir) / f"ref-{_key(scene, k, tiles, apart_from)}.npz"
         if path.exists():
             try:
                 z = np.load(path)
@@ -273,9 +318,9 @@ def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path |
                 return ref
             except (OSError, ValueError, KeyError):
                 pass
-    L = ladder_level(k)
+    L = _level_settings(k, apart_from)
     t0 = time.perf_counter()
-    image, hit, t, mask, ev = render_setting(scene, _level_setting(k), tiles=tiles, backend=backend,
+    image, hit, t, mask, ev = render_setting(scene, _level_setting(k, apart_from), tiles=tiles, backend=backend,
                                              progress=progress)
     ref = Reference(k, image, hit, t, mask, L, time.perf_counter() - t0, ev, tiles)
     if key is not None:
@@ -397,12 +442,13 @@ def measure(image: np.ndarray, hit: np.ndarray, t: np.ndarray, scene: Scene, set
     k = m + 1
     n_grid = (-(-rs.width // TILE)) * (-(-rs.height // TILE))
     while k <= top:
-        n = ladder_level(k)["ssaa"]
+        n = reference_ssaa(k, setting[0])
         tiles = choose_tiles(rs.width, rs.height, n * n, budget=proxy_samples)
         # a finer level's tiles are a subset of the coarser one's: successive levels compare
         # over the finer one's pixels
         ref = reference_level(scene, k, tiles=tiles, cache_dir=cache_dir, backend=backend,
-                              progress=None if progress is None else progress(k), memo=memo)
+                              progress=None if progress is None else progress(k), memo=memo,
+                              apart_from=int(setting[0]))
         refs.append(ref)
         mask = ref.mask & refs[-2].mask if len(refs) > 1 else ref.mask
         row = {"level": k, **ref.settings, "seconds": ref.seconds, "de_evals": ref.de_evals,

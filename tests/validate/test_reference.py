@@ -145,3 +145,49 @@ def test_cli_measure_error_agrees_with_the_oracle(tmp_path):
     assert np.array_equal(png, display8(render(s).image[..., :3]))      # the scene the oracle renders is the CLI's
     got = oracle_psnr(png, s, m["reference_level"] + 2)
     assert abs(m["psnr_db"] - got) <= 1.0, (m["psnr_db"], got, m["levels"])
+
+
+def _grid(n):
+    from fractions import Fraction
+    return {Fraction(2 * i + 1, 2 * n) for i in range(n)}    # a pixel's sample offsets (k + 0.5) / n
+
+
+def test_references_share_no_sample_with_the_render_they_measure():
+    """Every render ssaa (1..8: the renderer's, the budget's tries) against every reference
+    level it can be measured against (past the first ladder level with at least its ssaa) up
+    to level 40: no common sample position with the render, none with the level below, and
+    at least the ladder's supersampling, rising level by level. A grid of n shares a ninth
+    of a grid of 3n's samples: the plain ladder's 6 and 12 against renders at 2 and 4."""
+    assert _grid(2) & _grid(6) and _grid(4) & _grid(12)               # what the ladder alone gives
+    for c in range(1, 9):
+        first = next(k for k in range(40) if R.ladder_level(k)["ssaa"] >= c)
+        prev = None
+        for k in range(first + 1, 41):
+            n = R.reference_ssaa(k, c)
+            assert n >= R.ladder_level(k)["ssaa"] and not _grid(n) & _grid(c), (c, k, n)
+            if prev is not None:
+                assert n > prev and not _grid(n) & _grid(prev), (c, k, prev, n)
+            prev = n
+    assert [R.reference_ssaa(k) for k in range(10)] == [R.ladder_level(k)["ssaa"] for k in range(10)]
+
+
+def test_measure_renders_references_apart_from_the_render(monkeypatch):
+    """The grids measure() renders its references at, for renders at every ssaa (the
+    renders faked: noise, so that no level certifies and it climbs six levels)."""
+    rng = np.random.default_rng(3)
+    asked = []
+
+    def fake(scene, setting, *, tiles=None, backend="numba", progress=None):
+        asked.append(int(setting[0]))
+        H, W = scene.render.height, scene.render.width
+        return rng.uniform(0, 1, (H, W, 3)), np.zeros((H, W), bool), np.full((H, W), np.inf), np.ones((H, W), bool), 0
+
+    monkeypatch.setattr(R, "render_setting", fake)
+    s = scene_of((-0.2, 0.8, 0.0, 0.0), 0.0, 8, 6)
+    for c in range(1, 9):
+        asked.clear()
+        img = rng.uniform(0, 1, (6, 8, 3))
+        m = R.measure(img, np.zeros((6, 8), bool), np.full((6, 8), np.inf), s, (c, 0.5, 1.0, 12))
+        assert len(asked) == 6 and [row["ssaa"] for row in m.levels] == asked
+        for a, b in zip([c] + asked, asked):
+            assert not _grid(a) & _grid(b) and not _grid(c) & _grid(b), (c, asked)
