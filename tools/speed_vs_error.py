@@ -78,7 +78,9 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
     """One view: every candidate's cost and its errors MEASURED against a certified reference
     (:func:`qjulia.validate.reference.measure`: the ladder run until two successive references
     agree to the figure + 10 dB; references cached under cache / "references" and shared by the
-    candidates), the probe, and the ladder's levels with the step between successive ones."""
+    candidates at each level on the same sample grid: a reference's grid shares no sample with
+    its render's, :func:`qjulia.validate.reference.reference_ssaa`), the probe, and the levels
+    rendered (one row per level and grid) with the step from the level below on the same chain."""
     from qjulia.validate.reference import measure
     memo, rows, levels = {}, [], {}
     B.render_probe(s)   # warm (compiles the lattice size's kernels once)
@@ -94,7 +96,7 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
         setting = (cand[0], cand[1], float(res.stats["step_scale"]), cand[2])
         m = measure(res.image[..., :3], hit, t, res.scene, setting, cache_dir=cache / "references", memo=memo)
         for lv in m.levels:
-            levels[lv["level"]] = {k: v for k, v in lv.items() if k != "measured_psnr_db"}
+            levels[(lv["level"], lv["ssaa"])] = {k: v for k, v in lv.items() if k != "measured_psnr_db"}
         mse = 255.0 ** 2 / 10 ** (m.psnr_db / 10)
         rows.append({"candidate": list(cand), "label": f"ssaa={cand[0]} eps={cand[1]:g}px it={cand[2]}",
                      "seconds": float(np.median(times)), "de_evals": int(res.stats["de_evals"]), "mse": mse,
@@ -102,8 +104,8 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
                      "ssim": m.ssim, "iou": m.iou, "depth_mean_px": m.depth_mean_px, "certified": m.certified,
                      "reference_level": m.reference_level})
     refs = [levels[k] for k in sorted(levels)]
-    steps = [{"from_level": a["level"], "psnr_db": b["step_psnr_db"]} for a, b in zip(refs, refs[1:])
-             if b.get("step_psnr_db") is not None and b["level"] == a["level"] + 1]
+    steps = [{"from_level": b["level"] - 1, "ssaa": b["ssaa"], "psnr_db": b["step_psnr_db"]} for b in refs
+             if b.get("step_psnr_db") is not None]
     return {"references": refs, "steps": steps, "probe": probe, "rows": rows}
 
 

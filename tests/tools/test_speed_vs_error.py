@@ -22,7 +22,7 @@ def test_render_view_errors_fall_with_the_settings(tmp_path, monkeypatch):
     # measured against certified references: the ladder's last step is 10 dB finer than the figure
     assert all(r["certified"] for r in v["rows"]), v["rows"]
     assert v["steps"][-1]["psnr_db"] >= psnr[-1] + 10.0
-    levels = [r["level"] for r in v["references"]]
+    levels = [(r["level"], r["ssaa"]) for r in v["references"]]   # a level on each grid the candidates need
     assert levels == sorted(set(levels)) and len(list((tmp_path / "references").glob("ref-*.npz"))) == len(levels)
     again = sve.render_view(s, 1, tmp_path)               # cached references: the same numbers
     assert [r["psnr_db"] for r in again["rows"]] == psnr
