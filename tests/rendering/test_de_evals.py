@@ -105,3 +105,18 @@ def test_reference_setting_counts_its_stats_pass(monkeypatch):
     spy = Spy(monkeypatch)
     *_, ev = R.render_setting(s, (2, 0.25, 0.5, 12), tiles=[(0, 8, 0, 8), (8, 16, 8, 16)])
     assert ev == spy.trace + spy.shadow + spy.ao
+
+
+def test_tiled_render_counts_its_tiles_and_the_stats_pass_once(tmp_path):
+    """Tiles shade with the whole image's stats: their camera rays, shadow rays and ao samples
+    are the whole render's; the stats pass (a trace of the stats samples, their ao samples)
+    is counted once."""
+    from qjulia.distributed.tiles import render_tiled
+    s = scene(shadows="hard", ao="de")
+    whole = pipeline.render(s, iterations=12).stats
+    st = render_tiled(s, tmp_path / "t.png", tile=10, iterations=12)
+    for k in ("de_evals_primary", "de_evals_shadow", "de_evals_ao"):
+        assert st[k] == whole[k] > 0, k
+    assert st["de_evals_stats"] == whole["de_evals_primary"] + whole["de_evals_ao"]   # stride 1: every sample
+    assert st["de_evals"] == sum(st[k] for k in ("de_evals_primary", "de_evals_shadow", "de_evals_ao",
+                                                  "de_evals_stats"))
