@@ -667,6 +667,8 @@ MUTANTS = [
            "out_steps[int(f[_ID * W + l])] = int(f[_STEPS * W + l])",
            "out_steps[int(f[_ID * W + l])] = int(f[_STEPS * W + l]) - 1",
            ("tests/fractal/test_packets.py", "-k", "packet_shadows_match_scalar")),
+    Mutant("counts: the framing probe's evaluations not counted", "qjulia/march/framing.py",
+           "        evals += int(steps.sum())\n", "", (T_DEEV, "-k", "framing_and_detail")),
     Mutant("reference grids: raised only apart from the level below, not from the render", "qjulia/validate/reference.py",
            "        while _twos(n) == c or (prev is not None and _twos(n) == _twos(prev)):",
            "        while prev is not None and _twos(n) == _twos(prev):", (T_REF, "-k", "share_no_sample or apart_from")),

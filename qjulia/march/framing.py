@@ -42,10 +42,11 @@ PROBE_EPS_PER_T = 0.5 * math.tan(math.radians(20.0)) / 256.0
 
 
 def probe_points(scene: Scene, direction: np.ndarray, *, iterations: int, eps_fixed: float,
-                 eps_per_t: float, backend: str = "numba") -> tuple[np.ndarray, int]:
+                 eps_per_t: float, backend: str = "numba") -> tuple[np.ndarray, int, int]:
     """Surface points (N, 3) float64 scene units seen from outside the bounding ball:
     from the side of the unit vector direction (origin towards the probe eye, a
-    VIEW_PROBE^2 view) and from each of the six axis directions (AXIS_PROBE^2 views). Returns (points, rays traced). Exhausted rays count as hits
+    VIEW_PROBE^2 view) and from each of the six axis directions (AXIS_PROBE^2 views). Returns
+    (points, rays traced, their DE evaluations). Exhausted rays count as hits
     (their stopping points are inside the ball), as in the tracer."""
     julia = scene.julia
     rs, _ = step_policy(julia, scene.render)
@@ -54,18 +55,19 @@ def probe_points(scene: Scene, direction: np.ndarray, *, iterations: int, eps_fi
     dist = 1.02 * r / math.sin(math.radians(_PROBE_FOV) / 2.0)
     views = [(np.asarray(direction, np.float64), VIEW_PROBE)]
     views += [(u, AXIS_PROBE) for u in orbit_directions(14)[:6]]
-    pts, rays = [], 0
+    pts, rays, evals = [], 0, 0
     for u, n in views:
         up = (0.0, 0.0, 1.0) if abs(u[2]) < 0.99 else (0.0, 1.0, 0.0)
         cam = PinholeCamera.look_at(u * dist, (0.0, 0.0, 0.0), up, _PROBE_FOV, n, n)
         dirs = cam.rays().reshape(-1, 3)
         T = trace_params(julia, eps_fixed, eps_per_t, rs.step_scale, rs.max_step, rs.max_steps,
                          eye_distance=dist)
-        t, status, _, _ = trace_dirs(cam.position, dirs, P, T, backend=backend)
+        t, status, steps, _ = trace_dirs(cam.position, dirs, P, T, backend=backend)
+        evals += int(steps.sum())
         hit = status != MISS
         pts.append(cam.position + t[hit, None] * dirs[hit])
         rays += dirs.shape[0]
-    return np.concatenate(pts), rays
+    return np.concatenate(pts), rays, evals
 
 
 def fit_distance(points: np.ndarray, look_at, direction, up, *, fov: float, aspect: float,
@@ -97,7 +99,7 @@ def frame_scene(scene: Scene, width: int | None = None, height: int | None = Non
     """Resolve camera.distance = "auto" for an image of width x height (default: the
     scene's render size). Returns (scene with a numeric camera.distance and
     camera.position at the eye, info) where info records the probe (distance,
-    probe_rays, probe_points, probe_s); a scene whose distance is already a number
+    probe_rays, probe_points, probe_de_evals, probe_s); a scene whose distance is already a number
     comes back unchanged with info None.
 
     iterations: the count the render will use (default julia.iterations, or
@@ -128,7 +130,7 @@ def frame_scene(scene: Scene, width: int | None = None, height: int | None = Non
     else:
         e0 = float(rs.epsilon)
     direction = cam.direction
-    pts, rays = probe_points(scene, direction, iterations=int(iterations), eps_fixed=e0, eps_per_t=0.0,
+    pts, rays, evals = probe_points(scene, direction, iterations=int(iterations), eps_fixed=e0, eps_per_t=0.0,
                              backend=backend)
     if pts.shape[0] == 0:  # nothing hit (an empty slice): frame the bounding ball
         pts = orbit_directions(256) * r
@@ -136,6 +138,6 @@ def frame_scene(scene: Scene, width: int | None = None, height: int | None = Non
     eye = np.asarray(cam.look_at) + d * direction
     framed = dataclasses.replace(scene, camera=dataclasses.replace(
         cam, distance=d, position=tuple(float(x) for x in eye)))
-    info = {"distance": d, "probe_rays": rays, "probe_points": int(pts.shape[0]),
+    info = {"distance": d, "probe_rays": rays, "probe_points": int(pts.shape[0]), "probe_de_evals": evals,
             "probe_s": time.perf_counter() - t0, "margin": MARGIN}
     return framed, info

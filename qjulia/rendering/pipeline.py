@@ -191,8 +191,8 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     DE evaluation of the render, the sum of its parts: de_evals_primary (the camera rays),
     de_evals_shadow (the shadow rays), de_evals_ao (the ao "de" samples) and de_evals_stats
     (the :class:`ImageStats` pass when this call computes the stats; given stats are the
-    caller's cost); the framing and detail probes count their own (in "framing",
-    "iterations_auto").
+    caller's cost); the framing and auto-detail probes count their own
+    (stats["framing"]["probe_de_evals"], stats["iterations_auto"]["probe_de_evals"]).
     progress: phases (frame), (detail), trace (rays), shade (samples) (qjulia.io.progress).
 
     window (row0, row1, col0, col1): render only those pixels of the image (a tile), with

@@ -10,7 +10,7 @@ import pytest
 from qjulia import Scene
 from qjulia.fractal import packets
 from qjulia.fractal import reference as ref
-from qjulia.march import tracer
+from qjulia.march import detail, framing, tracer
 from qjulia.rendering import pipeline
 from qjulia.validate import reference as R
 
@@ -62,7 +62,8 @@ class Spy:
             self.ao += np.asarray(points).reshape(-1, 3).shape[0]
             return real_pv(points, *a, **k)
 
-        monkeypatch.setattr(tracer, "trace_dirs", trace_dirs)
+        for mod in (tracer, framing, detail):
+            monkeypatch.setattr(mod, "trace_dirs", trace_dirs)
         monkeypatch.setattr(pipeline, "shadow_visibility", shadow_visibility)
         monkeypatch.setattr(packets, "surface_values", surface_values)
         monkeypatch.setattr(pipeline, "point_values", point_values)
@@ -120,3 +121,16 @@ def test_tiled_render_counts_its_tiles_and_the_stats_pass_once(tmp_path):
     assert st["de_evals_stats"] == whole["de_evals_primary"] + whole["de_evals_ao"]   # stride 1: every sample
     assert st["de_evals"] == sum(st[k] for k in ("de_evals_primary", "de_evals_shadow", "de_evals_ao",
                                                   "de_evals_stats"))
+
+
+def test_framing_and_detail_probes_count_their_own(monkeypatch):
+    """A scene with camera.distance and iterations "auto": the probes' evaluations are in
+    their records, the render's are in de_evals, and together they are every one that ran."""
+    s = scene(shadows="hard", ao="de")
+    s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, distance="auto"),
+                            julia=dataclasses.replace(s.julia, iterations="auto"))
+    spy = Spy(monkeypatch)
+    st = pipeline.render(s).stats
+    fr, it = st["framing"]["probe_de_evals"], st["iterations_auto"]["probe_de_evals"]
+    assert fr > 0 and it > 0
+    assert fr + it + st["de_evals"] == spy.trace + spy.shadow + spy.ao
