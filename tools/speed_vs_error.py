@@ -95,17 +95,20 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
         hit, t = A.per_pixel_hits(res.hits.hit, res.hits.t, cand[0])
         setting = (cand[0], cand[1], float(res.stats["step_scale"]), cand[2])
         m = measure(res.image[..., :3], hit, t, res.scene, setting, cache_dir=cache / "references", memo=memo)
-        for lv in m.levels:
-            levels[(lv["level"], lv["ssaa"])] = {k: v for k, v in lv.items() if k != "measured_psnr_db"}
+        below = None   # a (level, ssaa) is reached from several chains: its step is from the level below
+        for lv in sorted(m.levels, key=lambda r: r["level"]):
+            levels[(lv["level"], lv["ssaa"], below)] = {**{k: v for k, v in lv.items() if k != "measured_psnr_db"},
+                                                        "from_ssaa": below}
+            below = lv["ssaa"]
         mse = 255.0 ** 2 / 10 ** (m.psnr_db / 10)
         rows.append({"candidate": list(cand), "label": f"ssaa={cand[0]} eps={cand[1]:g}px it={cand[2]}",
                      "seconds": float(np.median(times)), "de_evals": int(res.stats["de_evals"]), "mse": mse,
                      "psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
                      "ssim": m.ssim, "iou": m.iou, "depth_mean_px": m.depth_mean_px, "certified": m.certified,
                      "reference_level": m.reference_level})
-    refs = [levels[k] for k in sorted(levels)]
-    steps = [{"from_level": b["level"] - 1, "ssaa": b["ssaa"], "psnr_db": b["step_psnr_db"]} for b in refs
-             if b.get("step_psnr_db") is not None]
+    refs = [levels[k] for k in sorted(levels, key=lambda k: (k[0], k[1], -1 if k[2] is None else k[2]))]
+    steps = [{"from_level": b["level"] - 1, "from_ssaa": b["from_ssaa"], "ssaa": b["ssaa"], "psnr_db": b["step_psnr_db"]}
+             for b in refs if b.get("step_psnr_db") is not None]
     return {"references": refs, "steps": steps, "probe": probe, "rows": rows}
 
 
@@ -179,7 +182,8 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
     --rebudget), every other try is measured."""
     out = []
     swept = _swept_measurements(view, s) if reuse else None
-    for target in budget_targets(view["rows"], view["steps"][-1]["psnr_db"] - 10.0):
+    top = max(st["from_level"] for st in view["steps"])   # the finest steps (one per chain): the smallest
+    for target in budget_targets(view["rows"], min(st["psnr_db"] for st in view["steps"] if st["from_level"] == top) - 10.0):
         t0 = time.perf_counter()
         _, info = B.meet_render(s, target, model={"render": model}, cache_dir=cache / "references", measured=swept)
         sec = time.perf_counter() - t0
@@ -484,12 +488,15 @@ def write_report(results: dict, out: Path, args) -> str:
         for vname, v in r["render_views"].items():
             L += [f"### render, view {vname}", "", f"![render]({name}_{vname}_render.png)", "",
                   "Reference ladder levels rendered for this view (`qjulia.validate.reference.ladder_level`); the "
-                  "step is the level against the one before:", "",
-                  "| level | pixel_eps | step | iterations | ssaa | s | step PSNR dB |", "|---|---|---|---|---|---|---|"]
+                  "step is the level against the one before on the same chain (its ssaa in the next column; "
+                  "a render is measured against grids that share no sample with its own):", "",
+                  "| level | pixel_eps | step | iterations | ssaa | from ssaa | s | step PSNR dB |",
+                  "|---|---|---|---|---|---|---|---|"]
             for ref in v["references"]:
                 sp = ref.get("step_psnr_db")
+                fr = ref.get("from_ssaa")
                 L.append(f"| {ref['level']} | {ref['pixel_eps']:g} | {ref['step_scale']:.3g} | {ref['iterations']} | "
-                         f"{ref['ssaa']} | {ref['seconds']:.2f} | {_f(sp, '.1f')} |")
+                         f"{ref['ssaa']} | {'' if fr is None else fr} | {ref['seconds']:.2f} | {_f(sp, '.1f')} |")
             best = max(x["psnr_db"] for x in v["rows"])
             L += ["", f"Every figure below is certified: {sum(x['certified'] for x in v['rows'])} of {len(v['rows'])} "
                   f"(the rest say why not in the JSON); best {best:.1f} dB.", "",

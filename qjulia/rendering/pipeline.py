@@ -192,7 +192,10 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     de_evals_shadow (the shadow rays), de_evals_ao (the ao "de" samples) and de_evals_stats
     (the :class:`ImageStats` pass when this call computes the stats; given stats are the
     caller's cost); the framing and auto-detail probes count their own
-    (stats["framing"]["probe_de_evals"], stats["iterations_auto"]["probe_de_evals"]).
+    (stats["framing"]["probe_de_evals"], stats["iterations_auto"]["probe_de_evals"]). Not a
+    march step and not in de_evals: the surface pass at the hits (normal, escape count, orbit
+    trap), stats["surface_orbits"], the orbits it runs: 2 per hit with analytic normals (the
+    Jacobian orbit and the DE orbit), 7 with central ones (6 potentials and the DE orbit).
     progress: phases (frame), (detail), trace (rays), shade (samples) (qjulia.io.progress).
 
     window (row0, row1, col0, col1): render only those pixels of the image (a tile), with
@@ -270,6 +273,7 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
         "de_evals_shadow": evals["shadow"],
         "de_evals_ao": evals["ao"],
         "de_evals_stats": ev_stats,
+        "surface_orbits": int(hits.hit.sum()) * (2 if rs.normals != "central" else 7),
         "julia_iterations": hits.julia_iterations,
         "hit_fraction": float(hits.hit.mean()),
         "exhausted_rays": int((hits.status == 2).sum()),

@@ -116,7 +116,12 @@ def reference_ssaa(k: int, apart_from: int | None = None) -> int:
     dominates), so the ladder's supersampling is raised, from the first level a render at
     that ssaa is measured against (the one past the first ladder level with at least its
     ssaa) up: each level takes the smallest n at least the ladder's, above the level below,
-    that shares no sample position with the render nor with the level below."""
+    that shares no sample position with the render nor with the level below, and that
+    renders at no more than ceil(n / RENDER_MAX_SSAA) + 1 times the image's size
+    (:func:`_renderable`: a prime such as 13 would render at 13 times the width with ssaa 1,
+    past MAX_IMAGE_SIDE for an image 2,600 pixels wide). Below that first level the ladder's
+    own supersampling is returned, except that the loop starts one level under it when k is
+    under it (never asked for by :func:`measure`)."""
     n = ladder_level(k)["ssaa"]
     if apart_from is None:
         return n
@@ -127,7 +132,7 @@ def reference_ssaa(k: int, apart_from: int | None = None) -> int:
     prev = None
     for j in range(min(k, first + 1), k + 1):
         n = ladder_level(j)["ssaa"] if prev is None else max(ladder_level(j)["ssaa"], prev + 1)
-        while _twos(n) == c or (prev is not None and _twos(n) == _twos(prev)):
+        while _twos(n) == c or (prev is not None and _twos(n) == _twos(prev)) or not _renderable(n):
             n += 1
         prev = n
     return n
@@ -186,6 +191,13 @@ def _split_ssaa(n: int) -> tuple[int, int]:
     while n % m or n // m > RENDER_MAX_SSAA:
         m += 1
     return m, n // m
+
+
+def _renderable(n: int) -> bool:
+    """Whether ssaa n renders at no more than ceil(n / RENDER_MAX_SSAA) + 1 times the image's
+    size (:func:`_split_ssaa`): 12 (2 x 6), 14 (2 x 7), 18 (3 x 6) and 20 (4 x 5) do; 13, 17,
+    19 and 22 (11 x 2) do not."""
+    return _split_ssaa(n)[0] <= -(-n // RENDER_MAX_SSAA) + 1
 
 
 def _setting_scene(scene: Scene, setting: tuple) -> tuple[Scene, int]:

@@ -452,7 +452,8 @@ def test_grid_points_round_as_numpy_inside_a_contracting_kernel():
     as the packet kernels are (fastmath {'contract'}: LLVM inlines the helper and may fuse its
     product and sum into an FMA), equal numpy's two roundings bit for bit; the same expression
     written in such a kernel is contracted (about a third of these coordinates differ), so the
-    comparison can fail."""
+    comparison can fail (where the CPU has FMA, as CI's has; without it the control is skipped
+    after the comparison)."""
     opts = {**KP._OPTS, "cache": False}
 
     @njit(**opts)
@@ -472,5 +473,7 @@ def test_grid_points_round_as_numpy_inside_a_contracting_kernel():
     got, fused = np.empty(idx.size), np.empty(idx.size)
     helper(lo, idx, h, got)
     inline(lo, idx, h, fused)
-    assert (fused != want).mean() > 0.05                 # the kernels' flags do contract this expression
     assert np.array_equal(got, want)
+    if not (fused != want).any():                       # a CPU without FMA has nothing to contract
+        pytest.skip("no FMA on this CPU: the control cannot show contraction")
+    assert (fused != want).mean() > 0.05                 # the kernels' flags do contract this expression

@@ -134,3 +134,28 @@ def test_framing_and_detail_probes_count_their_own(monkeypatch):
     fr, it = st["framing"]["probe_de_evals"], st["iterations_auto"]["probe_de_evals"]
     assert fr > 0 and it > 0
     assert fr + it + st["de_evals"] == spy.trace + spy.shadow + spy.ao
+
+
+@pytest.mark.parametrize("normals", ["analytic", "central"])
+def test_surface_orbits_are_the_surface_pass_orbits(normals, monkeypatch):
+    """stats["surface_orbits"] (not march steps, not in de_evals) against the surface pass the
+    numpy backend runs, counted at its entry points: one DE orbit per hit (point_values), and
+    one Jacobian orbit (analytic) or 6 potentials (central) per normal."""
+    s = scene(size=16, shadows="none", ao="none", normals=normals)
+    st = pipeline.image_stats(s, iterations=12, backend="numpy")   # its own traces are not counted here
+    seen = {"pv": 0, "n": 0}
+    real_pv, real_sn = tracer.point_values, tracer.surface_normals
+
+    def point_values(points, *a, **k):
+        seen["pv"] += np.asarray(points).reshape(-1, 3).shape[0]
+        return real_pv(points, *a, **k)
+
+    def surface_normals(points, *a, method="analytic", **k):
+        seen["n"] += np.asarray(points).reshape(-1, 3).shape[0] * (6 if method == "central" else 1)
+        return real_sn(points, *a, method=method, **k)
+
+    monkeypatch.setattr(tracer, "point_values", point_values)
+    monkeypatch.setattr(tracer, "surface_normals", surface_normals)
+    r = pipeline.render(s, iterations=12, backend="numpy", stats=st)
+    hits = int(r.hits.hit.sum())
+    assert hits > 0 and seen["pv"] == hits and r.stats["surface_orbits"] == seen["pv"] + seen["n"]

@@ -22,8 +22,14 @@ def test_render_view_errors_fall_with_the_settings(tmp_path, monkeypatch):
     # measured against certified references: the ladder's last step is 10 dB finer than the figure
     assert all(r["certified"] for r in v["rows"]), v["rows"]
     assert v["steps"][-1]["psnr_db"] >= psnr[-1] + 10.0
-    levels = [(r["level"], r["ssaa"]) for r in v["references"]]   # a level on each grid the candidates need
-    assert levels == sorted(set(levels)) and len(list((tmp_path / "references").glob("ref-*.npz"))) == len(levels)
+    # a level on each grid the candidates need (one file each), a row per chain that reaches it
+    # from the level below (its step is from that level's grid)
+    rows = [(r["level"], r["ssaa"], r["from_ssaa"]) for r in v["references"]]
+    assert len(rows) == len(set(rows)) and all(r[2] is None or r[2] < r[1] for r in rows), rows
+    grids = {(lv, n) for lv, n, _ in rows}
+    assert len(list((tmp_path / "references").glob("ref-*.npz"))) == len(grids)
+    for lv, n, fr in rows:
+        assert fr is None or (lv - 1, fr) in grids, (lv, n, fr)
     again = sve.render_view(s, 1, tmp_path)               # cached references: the same numbers
     assert [r["psnr_db"] for r in again["rows"]] == psnr
     assert [x["psnr_db"] for x in again["steps"]] == pytest.approx([x["psnr_db"] for x in v["steps"]], abs=1e-6)

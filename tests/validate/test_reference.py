@@ -165,10 +165,25 @@ def test_references_share_no_sample_with_the_render_they_measure():
         for k in range(first + 1, 41):
             n = R.reference_ssaa(k, c)
             assert n >= R.ladder_level(k)["ssaa"] and not _grid(n) & _grid(c), (c, k, n)
+            m, per = R._split_ssaa(n)    # rendered at m times the size: at most ceil(n / 8) + 1
+            assert m * per == n and m <= -(-n // R.RENDER_MAX_SSAA) + 1, (c, k, n, m)
             if prev is not None:
                 assert n > prev and not _grid(n) & _grid(prev), (c, k, prev, n)
             prev = n
     assert [R.reference_ssaa(k) for k in range(10)] == [R.ladder_level(k)["ssaa"] for k in range(10)]
+
+
+def test_a_wide_image_renders_every_reference_level_it_is_measured_against():
+    """An image 2,600 pixels wide at ssaa 4 (and 1..8): every level measure() may ask for, up
+    to level 12, has a level scene (its size times the split factor under MAX_IMAGE_SIDE).
+    A chain that took the prime 13 at level 6 rendered it at 13 times the width with ssaa 1
+    (33,800 pixels: SceneError) and failed every such measurement at its third level."""
+    s = scene_of((-0.2, 0.8, 0.0, 0.0), 0.0, 2600, 1600)
+    for c in range(1, 9):
+        first = next(k for k in range(40) if R.ladder_level(k)["ssaa"] >= c)
+        for k in range(first + 1, 13):
+            ls, m = R._level_scene(s, k, c)
+            assert ls.render.width == 2600 * m and ls.render.ssaa * m == R.reference_ssaa(k, c), (c, k)
 
 
 def test_measure_renders_references_apart_from_the_render(monkeypatch):
