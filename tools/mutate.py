@@ -166,8 +166,8 @@ MUTANTS = [
     Mutant("extract: cubes between stacked blocks meshed", "qjulia/meshing/extract.py",
            "        mask[m::m] = False", "        mask[m::m] = mask[m::m]", ("tests/meshing/test_blocks.py",)),
     Mutant("weld: far block faces not welded", "qjulia/meshing/extract.py",
-           "            bd.append(np.any((v == 0.0) | (v == m - 1), axis=1))",
-           "            bd.append(np.any((v == 0.0), axis=1))", (T_MESH, "-k", "sparse_equals_dense")),
+           "                b |= (x == 0.0) | (x == m - 1)",
+           "                b |= (x == 0.0)", (T_MESH, "-k", "sparse_equals_dense")),
     Mutant("weld: half-voxel tolerance for on-edge coordinates", "qjulia/meshing/extract.py",
            "_EDGE_TOL = 1e-6", "_EDGE_TOL = 0.5", (T_MESH, "-k", "sparse_equals_dense or weld")),
     # ---- predicate, orientation, gate

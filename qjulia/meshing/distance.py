@@ -806,7 +806,9 @@ def _cell_range(v, f, t, lo, h, n, rng):  # pragma: no cover - compiled
 def _bin_triangles(v, f, lo, h, n):  # pragma: no cover - compiled
     """Compressed cell lists of a dense grid: (start (C + 1,) int64, items (P,) int32), the
     triangles of cell (i, j, k) (index (i n1 + j) n2 + k) at items[start[c]:start[c + 1]],
-    each triangle in every cell its bounding box overlaps, in triangle order."""
+    each triangle in every cell its bounding box overlaps, in triangle order. (start holds
+    the counts, then each cell's end; the second pass walks the triangles backwards and
+    moves each end down to the cell's start: no second cursor array.)"""
     ncell = n[0] * n[1] * n[2]
     start = np.zeros(ncell + 1, np.int64)
     rng = np.empty(6, np.int64)
@@ -815,21 +817,19 @@ def _bin_triangles(v, f, lo, h, n):  # pragma: no cover - compiled
         for i in range(rng[0], rng[3] + 1):
             for j in range(rng[1], rng[4] + 1):
                 for k in range(rng[2], rng[5] + 1):
-                    start[(i * n[1] + j) * n[2] + k + 1] += 1
-    for c in range(ncell):
-        start[c + 1] += start[c]
-    cur = np.empty(ncell, np.int64)   # loops, not a slice copy (one more compiled function)
-    for c in range(ncell):
-        cur[c] = start[c]
+                    start[(i * n[1] + j) * n[2] + k] += 1
+    for c in range(1, ncell):
+        start[c] += start[c - 1]
+    start[ncell] = start[ncell - 1]
     items = np.empty(start[ncell], np.int32)
-    for t in range(f.shape[0]):
+    for t in range(f.shape[0] - 1, -1, -1):
         _cell_range(v, f, t, lo, h, n, rng)
         for i in range(rng[0], rng[3] + 1):
             for j in range(rng[1], rng[4] + 1):
                 for k in range(rng[2], rng[5] + 1):
                     c = (i * n[1] + j) * n[2] + k
-                    items[cur[c]] = t
-                    cur[c] += 1
+                    start[c] -= 1
+                    items[start[c]] = t
     return start, items
 
 

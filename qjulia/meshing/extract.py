@@ -32,14 +32,26 @@ def _mc(volume: np.ndarray, mask: np.ndarray | None = None):
 
 def _edge_keys(verts: np.ndarray, n: int) -> np.ndarray:
     """int64 key of the grid edge each vertex (index coords) lies on; Lewiner's interior
-    vertices (more than one fractional coordinate) are keyed by their cube."""
-    r = np.rint(verts)
-    frac = np.abs(verts - r) > _EDGE_TOL
-    on_edge = frac.sum(axis=1) == 1
-    axis = np.where(on_edge, np.argmax(frac, axis=1), 3)
-    base = np.where(frac, np.floor(verts), r).astype(np.int64)
+    vertices (more than one fractional coordinate) are keyed by their cube. Column by
+    column (axis-1 reductions of a (V, 3) array cost several times as much)."""
     s = n + 2
-    return ((base[:, 0] * s + base[:, 1]) * s + base[:, 2]) * 4 + axis
+    key = np.zeros(verts.shape[0], np.int64)
+    count = np.zeros(verts.shape[0], np.int8)
+    axis = np.zeros(verts.shape[0], np.int64)   # the first fractional coordinate (0 when none)
+    seen = np.zeros(verts.shape[0], bool)
+    for c in range(3):
+        x = verts[:, c]
+        r = np.rint(x)
+        frac = np.abs(x - r) > _EDGE_TOL
+        count += frac
+        axis[frac & ~seen] = c
+        seen |= frac
+        np.copyto(r, np.floor(x), where=frac)
+        key *= s
+        key += r.astype(np.int64)
+    key *= 4
+    key += np.where(count == 1, axis, 3)
+    return key
 
 
 def edge_keys(verts: np.ndarray, n: int) -> np.ndarray:
@@ -99,8 +111,12 @@ def march_blocks(origins: np.ndarray, values: np.ndarray, *, active: np.ndarray 
         if f.shape[0]:
             blk = np.floor(v[:, 0] / m).astype(np.int64)
             v[:, 0] -= blk * m
-            bd.append(np.any((v == 0.0) | (v == m - 1), axis=1))
-            v += org[blk]
+            b = np.zeros(v.shape[0], bool)
+            for c in range(3):   # column by column (an axis-1 any of (V, 3) costs several times as much)
+                x = v[:, c]
+                b |= (x == 0.0) | (x == m - 1)
+                x += org[:, c][blk]
+            bd.append(b)
             vs.append(v)
             fs.append(f + nv if nv else f)
             nv += v.shape[0]
