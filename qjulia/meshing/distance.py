@@ -926,13 +926,15 @@ def _dda_axis(lo, i, h, o, d):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _first_hit(v, f, pl, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, smax):  # pragma: no cover
+def _first_hit(v, f, pl, sph, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, smax):  # pragma: no cover
     """The nearest hit of the ray o + s d with smin < s <= smax: (s, cosine of the hit
     triangle, :func:`_tri_cos`), (inf, 0) when there is none; a 3D-DDA walk over the cells
     (Amanatides and Woo) that stops at the first cell whose far side lies beyond the best
     hit, or beyond smax. A triangle whose plane (pl, :func:`_planes`) the segment up to
-    min(best hit, smax) stays more than 1e-9 h clear of, on one side, is passed over
-    without the ray-triangle test."""
+    min(best hit, smax) stays more than 1e-9 h clear of, on one side, or whose bounding
+    sphere (sph (F, 4) float32, :func:`_spheres`) it passes more than 1e-9 h outside of, is
+    passed over without the ray-triangle test (the same hits: a hit lies on the segment, in
+    the triangle up to BARY_SLACK, and the sphere's radius is a millionth larger)."""
     i = min(max(int(math.floor((ox + smin * dx - lo[0]) / h)), 0), n[0] - 1)
     j = min(max(int(math.floor((oy + smin * dy - lo[1]) / h)), 0), n[1] - 1)
     k = min(max(int(math.floor((oz + smin * dz - lo[2]) / h)), 0), n[2] - 1)
@@ -951,6 +953,16 @@ def _first_hit(v, f, pl, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, s
                 da = pl[t, 0] * ox + pl[t, 1] * oy + pl[t, 2] * oz - pl[t, 3]
                 de = da + seg * (pl[t, 0] * dx + pl[t, 1] * dy + pl[t, 2] * dz)
                 if (da > tol and de > tol) or (da < -tol and de < -tol):
+                    continue
+                ex = np.float64(sph[t, 0]) - ox   # the segment's nearest point to the sphere's centre
+                ey = np.float64(sph[t, 1]) - oy
+                ez = np.float64(sph[t, 2]) - oz
+                w = min(max(ex * dx + ey * dy + ez * dz, 0.0), seg)
+                ex -= w * dx
+                ey -= w * dy
+                ez -= w * dz
+                rr = np.float64(sph[t, 3]) + tol
+                if ex * ex + ey * ey + ez * ez > rr * rr:
                     continue
             s = _ray_tri(v, f, t, ox, oy, oz, dx, dy, dz)
             if smin < s < best and s <= smax:
@@ -979,7 +991,7 @@ def _first_hit(v, f, pl, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, s
 
 
 @nb.njit(cache=True, error_model="numpy", nogil=True)
-def _chords(tk, ntasks, v, f, pl, start, items, lo, h, n, org, dirs, smax, graze_cos, tries, eps, out):  # pragma: no cover
+def _chords(tk, ntasks, v, f, pl, sph, start, items, lo, h, n, org, dirs, smax, graze_cos, tries, eps, out):  # pragma: no cover
     """Per ray (org (R, 3), dirs (R, 3) unit) the parameter of its exit into out (R,): the
     first hit past 0 that the ray meets at a cosine of at least graze_cos, going past at
     most tries hits that it grazes (each next one searched from eps beyond the last);
@@ -989,7 +1001,7 @@ def _chords(tk, ntasks, v, f, pl, start, items, lo, h, n, org, dirs, smax, graze
         s0 = 0.0
         res = np.inf
         for k in range(tries + 1):
-            s, cs = _first_hit(v, f, pl, start, items, lo, h, n, org[q, 0], org[q, 1], org[q, 2],
+            s, cs = _first_hit(v, f, pl, sph, start, items, lo, h, n, org[q, 0], org[q, 1], org[q, 2],
                                dirs[q, 0], dirs[q, 1], dirs[q, 2], s0, smax)
             if s == np.inf:
                 break
@@ -1059,6 +1071,8 @@ class ChordGrid:
         self.start, self.items = _bin_triangles(self.v, self.f, self.lo, h, n)
         self.planes = np.empty((self.f.shape[0], 4))
         _planes(self.v, self.f, self.planes)
+        self.spheres = np.empty((self.f.shape[0], 4), np.float32)   # float32, rounded to still hold each triangle
+        _spheres(self.v, self.f, self.spheres)
 
     def exits(self, org: np.ndarray, dirs: np.ndarray, *, smax: float = np.inf, graze_cos: float = 0.0,
               tries: int = 0, eps: float = 0.0) -> np.ndarray:
@@ -1073,7 +1087,7 @@ class ChordGrid:
         if org.shape[0]:
             from ..fractal.packets import _run
             nt = _tasks(org.shape[0])
-            _run(_chords, nt, nt, self.v, self.f, self.planes, self.start, self.items, self.lo, self.h, self.n, org, dirs,
+            _run(_chords, nt, nt, self.v, self.f, self.planes, self.spheres, self.start, self.items, self.lo, self.h, self.n, org, dirs,
                  float(smax), float(graze_cos), int(tries), float(eps), out)
         return out
 
