@@ -934,7 +934,11 @@ def _first_hit(v, f, pl, sph, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, sm
     min(best hit, smax) stays more than 1e-9 h clear of, on one side, or whose bounding
     sphere (sph (F, 4) float32, :func:`_spheres`) it passes more than 1e-9 h outside of, is
     passed over without the ray-triangle test (the same hits: a hit lies on the segment, in
-    the triangle up to BARY_SLACK, and the sphere's radius is a millionth larger)."""
+    the triangle up to BARY_SLACK, and the sphere's radius is a millionth larger; but for a
+    ray in a triangle's plane, where the ray-triangle test's determinant is rounding noise
+    and its "hit" lies far outside the triangle: the sphere drops that one, once the
+    segment is finite). d need not be unit: the segment's nearest point to a centre is
+    taken at (e . d) / (d . d)."""
     i = min(max(int(math.floor((ox + smin * dx - lo[0]) / h)), 0), n[0] - 1)
     j = min(max(int(math.floor((oy + smin * dy - lo[1]) / h)), 0), n[1] - 1)
     k = min(max(int(math.floor((oz + smin * dz - lo[2]) / h)), 0), n[2] - 1)
@@ -944,6 +948,7 @@ def _first_hit(v, f, pl, sph, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, sm
     best = np.inf
     tri = -1
     tol = 1e-9 * h
+    dd = dx * dx + dy * dy + dz * dz
     while True:
         c = (i * n[1] + j) * n[2] + k
         seg = min(best, smax)
@@ -957,7 +962,7 @@ def _first_hit(v, f, pl, sph, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, sm
                 ex = np.float64(sph[t, 0]) - ox   # the segment's nearest point to the sphere's centre
                 ey = np.float64(sph[t, 1]) - oy
                 ez = np.float64(sph[t, 2]) - oz
-                w = min(max(ex * dx + ey * dy + ez * dz, 0.0), seg)
+                w = min(max((ex * dx + ey * dy + ez * dz) / dd, 0.0), seg)
                 ex -= w * dx
                 ey -= w * dy
                 ez -= w * dz

@@ -295,3 +295,20 @@ def test_dkw_epsilon():
     sup = np.maximum(np.abs(k - x), np.abs(k - 1 / 500.0 - x)).max(axis=1)
     assert (sup > eps).mean() <= 0.05 + 3 * np.sqrt(0.05 * 0.95 / 400)    # binomial: 3 sigma over alpha
     assert (sup > 0.5 * eps).mean() > 0.2                                 # and not a vacuous bound
+
+
+def test_grid_casts_with_directions_of_any_length(ring):
+    """The bounding-sphere test takes the segment's nearest point at (e . d) / (d . d): rays of
+    length 2 and 0.5 along unit directions hit where the twin says, in units of d (with the
+    nearest point taken at e . d, a ray of length 2 passed its triangles' spheres by and
+    found nothing within smax)."""
+    v, f, n = ring
+    org = v[:60] - 1e-5 * n[:60]
+    for scale in (2.0, 0.5):
+        d = -n[:60] * scale
+        kw = dict(smax=4.0 / scale)
+        got = D.ChordGrid(v, f).exits(org, d, **kw)
+        want = D.ray_exits_np(org, d, v, f, **kw)
+        fin = np.isfinite(want)
+        assert fin.sum() > 50 and np.array_equal(np.isfinite(got), fin), scale
+        assert np.allclose(got[fin], want[fin], rtol=1e-12, atol=1e-12), scale
