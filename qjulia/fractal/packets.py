@@ -617,11 +617,37 @@ def _general(make):
 # primary rays
 
 
+@njit(inline="always", **_OPTS)
+def _lane_des(f, dp):
+    """The DE of every lane (:func:`_lane_de`) into DE, in a vector loop of its own: a
+    fix-up's first loop, before its decisions. Apart, the divisions, square roots and logs of
+    all lanes overlap; in one loop with the decisions and the orbit restart they waited on
+    each other (measured: the primary trace 8-10 % faster; the same results)."""
+    for l in range(W):
+        f[_DE * W + l] = _lane_de(f, l, dp)[1]
+
+
+@njit(inline="always", **_OPTS)
+def _defer_where(f, l, go, x, y, z):
+    """:func:`_defer_start` of lane l where go, in select form (vector loops): the orbits of
+    the lanes with go restart at (x, y, z) in the next :func:`_start`, together with those
+    the scalar handler started (one restart loop per fix-up instead of two)."""
+    sx = f[_SX * W + l]
+    sy = f[_SY * W + l]
+    sz = f[_SZ * W + l]
+    g = f[_GO * W + l]
+    f[_SX * W + l] = x if go else sx
+    f[_SY * W + l] = y if go else sy
+    f[_SZ * W + l] = z if go else sz
+    f[_GO * W + l] = 1.0 if go else g
+
+
 @njit(**_OPTS)
-def _ray_fixup(f, P, T, ex, ey, ez, q3):
+def _ray_fixup(f, P, T, ex, ey, ez):
     """Vector step of every marching lane whose orbit is done (scalar ``trace_ray``):
-    hit, miss, exhausted or the next point t + step; the orbit restarts there.
-    Lanes that ended, hit (a bisection may follow) or are bisecting get END = 1."""
+    hit, miss, exhausted or the next point t + step, where the orbit restarts (GO: in the
+    next :func:`_start`). Lanes that ended, hit (a bisection may follow) or are bisecting
+    get END = 1."""
     eps0 = T[0]
     eps1 = T[1]
     k = T[2]
@@ -629,9 +655,10 @@ def _ray_fixup(f, P, T, ex, ey, ez, q3):
     max_steps = T[4]
     dp = _de_params(P)
     ne = 0
-    fr = _frame(P)
+    _lane_des(f, dp)
     for l in range(W):
-        done, de = _lane_de(f, l, dp)
+        done = _orbit_done(f, l, dp[0], dp[1], True)
+        de = f[_DE * W + l]
         busy = f[_ID * W + l] >= 0.0
         t = f[_T * W + l]
         t1 = f[_T1 * W + l]
@@ -657,12 +684,10 @@ def _ray_fixup(f, P, T, ex, ey, ez, q3):
         f[_TP * W + l] = t if fx & adv else tp
         f[_STEPS * W + l] = steps if fx else steps0
         f[_ITERS * W + l] = iters0 + n if fx else iters0
-        f[_DE * W + l] = de
         f[_END * W + l] = 1.0 if end else 0.0
         ne += 1 if end else 0
         go = fx & (not end)
-        _orbit_restart(f, l, go, ex + t_new * f[_X * W + l], ey + t_new * f[_Y * W + l],
-                       ez + t_new * f[_Z * W + l], fr, q3)
+        _defer_where(f, l, go, ex + t_new * f[_X * W + l], ey + t_new * f[_Y * W + l], ez + t_new * f[_Z * W + l])
     return ne
 
 
@@ -747,9 +772,9 @@ def _make_trace(q3):
                         idle += 1
                 if idle == W:
                     break
-                _start(f, P, q3)
+            _start(f, P, q3)
             _passes(f, P, q3, False, True, idle)
-            ne = _ray_fixup(f, P, T, ex, ey, ez, q3)
+            ne = _ray_fixup(f, P, T, ex, ey, ez)
     return run
 
 
@@ -778,16 +803,17 @@ def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters, progres
 
 
 @njit(inline="always", **_OPTS)
-def _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, q3):
+def _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps):
     """Vector step of every shadow lane whose orbit is done (scalar ``shadow_rays``):
     occluded (a DE not > eps, NaN and +inf included, gives 0), the soft-shadow
-    minimum, the next point; END = 1 where the ray ends (occluded, left the ball,
-    out of steps)."""
+    minimum, the next point (GO: its orbit starts in the next :func:`_start`); END = 1
+    where the ray ends (occluded, left the ball, out of steps)."""
     dp = _de_params(P)
     ne = 0
-    fr = _frame(P)
+    _lane_des(f, dp)
     for l in range(W):
-        done, de = _lane_de(f, l, dp)
+        done = _orbit_done(f, l, dp[0], dp[1], True)
+        de = f[_DE * W + l]
         busy = f[_ID * W + l] >= 0.0
         t = f[_T * W + l]
         res = f[_RES * W + l]
@@ -809,8 +835,7 @@ def _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, 
         f[_END * W + l] = 1.0 if end else 0.0
         ne += 1 if end else 0
         go = fx & (not end)
-        _orbit_restart(f, l, go, f[_X * W + l] + t_new * lx, f[_Y * W + l] + t_new * ly,
-                       f[_Z * W + l] + t_new * lz, fr, q3)
+        _defer_where(f, l, go, f[_X * W + l] + t_new * lx, f[_Y * W + l] + t_new * ly, f[_Z * W + l] + t_new * lz)
     return ne
 
 
@@ -859,9 +884,9 @@ def _make_shadow(q3):
                         idle += 1
                 if idle == W:
                     break
-                _start(f, P, q3)
+            _start(f, P, q3)
             _passes(f, P, q3, False, True, idle)
-            ne = _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, q3)
+            ne = _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps)
     return run
 
 
