@@ -203,7 +203,7 @@ def kernel_timer():
     from qjulia.rendering import pipeline
     spent = [0.0]
     saved = [(m, n, getattr(m, n)) for m, n in ((tracer, "trace_dirs"), (tracer, "point_values"),
-                                                (tracer, "surface_normals"), (pipeline, "shadow_visibility"))]
+                                                (tracer, "surface_normals"), (pipeline, "hit_shadow_visibility"))]
 
     def timed(fn):
         def run(*a, **k):

@@ -99,7 +99,7 @@ from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
 from .ray_rules import jump_target, sphere_interval
 
 __all__ = ["W", "K", "THRESH", "plog", "task_layout", "get_num_threads", "ensure_compiled", "register_kernel", "KERNELS", "trace_rays",
-           "shadow_rays", "de_points", "normals_analytic", "hit_surface", "surface_values", "potentials", "eval_subblocks",
+           "shadow_rays", "hit_shadows", "de_points", "normals_analytic", "hit_surface", "surface_values", "potentials", "eval_subblocks",
            "march_lines"]
 
 #: lanes per packet: 32 float64 = four AVX-512 (eight AVX2) vectors per field
@@ -802,12 +802,16 @@ def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters, progres
 # shadow rays
 
 
+#: a shadow lane's light direction (fields of the surface kernel's Jacobian, unused by shadow rays)
+_LX, _LY, _LZ = _J, _J + 1, _J + 2
+
+
 @njit(inline="always", **_OPTS)
-def _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps):
+def _shadow_fixup(f, P, eps, softness, soft, step_scale, max_steps):
     """Vector step of every shadow lane whose orbit is done (scalar ``shadow_rays``):
     occluded (a DE not > eps, NaN and +inf included, gives 0), the soft-shadow
-    minimum, the next point (GO: its orbit starts in the next :func:`_start`); END = 1
-    where the ray ends (occluded, left the ball, out of steps)."""
+    minimum, the next point along the lane's light (GO: its orbit starts in the next
+    :func:`_start`); END = 1 where the ray ends (occluded, left the ball, out of steps)."""
     dp = _de_params(P)
     ne = 0
     _lane_des(f, dp)
@@ -835,17 +839,17 @@ def _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps):
         f[_END * W + l] = 1.0 if end else 0.0
         ne += 1 if end else 0
         go = fx & (not end)
-        _defer_where(f, l, go, f[_X * W + l] + t_new * lx, f[_Y * W + l] + t_new * ly, f[_Z * W + l] + t_new * lz)
+        _defer_where(f, l, go, f[_X * W + l] + t_new * f[_LX * W + l], f[_Y * W + l] + t_new * f[_LY * W + l],
+                     f[_Z * W + l] + t_new * f[_LZ * W + l])
     return ne
 
 
 def _make_shadow(q3):
     @njit(nogil=True, **_OPTS)
-    def run(tk, points, light, P, R, eps, softness, soft, step_scale, max_steps, ntasks, out):
-        size = _task_size(tk, points.shape[0], SEG, ntasks)
-        lx = light[0]
-        ly = light[1]
-        lz = light[2]
+    def run(tk, points, normals, at, lights, off, cull, P, R, eps, softness, soft, step_scale, max_steps, ntasks,
+            out):
+        m = at.shape[0]
+        size = _task_size(tk, m * lights.shape[0], SEG, ntasks)
         f = _lanes(P)
         pos = 0
         ne = 1
@@ -861,19 +865,41 @@ def _make_shadow(q3):
                         f[_ID * W + l] = -1.0
                         f[_N * W + l] = P[20]
                         while pos < size:
-                            i = _job(tk, pos, SEG, ntasks)
+                            j = _job(tk, pos, SEG, ntasks)   # light j // m, from the point at[j % m]
                             pos += 1
+                            li = 0
+                            h = j
+                            while h >= m:   # (no integer division: a few lights)
+                                h -= m
+                                li += 1
+                            i = at[h]
+                            lx = lights[li, 0]
+                            ly = lights[li, 1]
+                            lz = lights[li, 2]
                             px = points[i, 0]
                             py = points[i, 1]
                             pz = points[i, 2]
+                            if cull:
+                                nx = normals[i, 0]
+                                ny = normals[i, 1]
+                                nz = normals[i, 2]
+                                if not ((_opaque(nx * lx) + _opaque(ny * ly)) + _opaque(nz * lz) > 0.0):
+                                    out[j] = 1.0   # the light does not reach this face
+                                    continue
+                                px = px + _opaque(nx * off)
+                                py = py + _opaque(ny * off)
+                                pz = pz + _opaque(nz * off)
                             t0, t1 = sphere_interval(px, py, pz, lx, ly, lz, R)
                             if max_steps < 1 or 0.0 > t1:
-                                out[i] = 1.0
+                                out[j] = 1.0
                                 continue
-                            f[_ID * W + l] = float(i)
+                            f[_ID * W + l] = float(j)
                             f[_X * W + l] = px
                             f[_Y * W + l] = py
                             f[_Z * W + l] = pz
+                            f[_LX * W + l] = lx
+                            f[_LY * W + l] = ly
+                            f[_LZ * W + l] = lz
                             f[_T * W + l] = 0.0
                             f[_T1 * W + l] = t1
                             f[_RES * W + l] = 1.0
@@ -886,21 +912,44 @@ def _make_shadow(q3):
                     break
             _start(f, P, q3)
             _passes(f, P, q3, False, True, idle)
-            ne = _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps)
+            ne = _shadow_fixup(f, P, eps, softness, soft, step_scale, max_steps)
     return run
 
 
 _SHADOW = _general(_make_shadow)
 
 
+def _shadow_call(points, normals, at, lights, off, cull, P, R, eps, softness, soft, step_scale, max_steps, out):
+    ensure_compiled(("shadow",))
+    jobs = at.shape[0] * lights.shape[0]
+    if jobs:
+        nt = task_layout(jobs)
+        _run(_SHADOW, nt, points, normals, at, lights, float(off), bool(cull), P, float(R), float(eps),
+             float(softness), bool(soft), float(step_scale), float(max_steps), nt, out)
+
+
 def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps, out):
     """Packet twin of :func:`qjulia.fractal.kernels.shadow_rays`: visibility in [0, 1] of
     the unit light direction (3,) from points (M, 3) float64 into out (M,) float64."""
-    ensure_compiled(("shadow",))
-    if points.shape[0]:
-        nt = task_layout(points.shape[0])
-        _run(_SHADOW, nt, points, light, P, float(R), float(eps), float(softness), bool(soft),
-                           float(step_scale), float(max_steps), nt, out)
+    m = points.shape[0]
+    _shadow_call(points, points, np.arange(m), np.ascontiguousarray(light, np.float64).reshape(1, 3), 0.0, False, P,
+                 R, eps, softness, soft, step_scale, max_steps, out)
+
+
+def hit_shadows(points, normals, at, lights, offset, P, R, eps, softness, soft, step_scale, max_steps, out):
+    """The renderer's shadow rays, every light in one call: out (L, M) float64 (C-contiguous)
+    gets the visibility in [0, 1] of each unit light direction lights (L, 3) float64 from
+    the points at rows at (M,) int64 of points (S, 3) float64 (the hit points), each moved
+    off the surface along its unit normal, rows of normals (S, 3) float64, to
+    p + (n * offset) (scene units; each product and sum rounded, as numpy computes
+    ``p + n * offset``). Where the light does not reach the face, n . l <= 0 (computed as
+    (n0 l0 + n1 l1) + n2 l2, each product and sum rounded), no ray is marched and the
+    visibility is 1 (the shading multiplies it by zero there). Otherwise what
+    :func:`shadow_rays` gives from the moved point, bit for bit (the same kernel)."""
+    if out.shape != (lights.shape[0], at.shape[0]) or not out.flags.c_contiguous:
+        raise ValueError("out must be a C-contiguous (L, M) array")
+    _shadow_call(points, normals, at, lights, offset, True, P, R, eps, softness, soft, step_scale, max_steps,
+                 out.reshape(-1))
 
 
 # ---------------------------------------------------------------------------
@@ -1664,7 +1713,7 @@ def _prime(kind: str) -> None:
         _TRACE(0, np.ones(3), p1, P, np.zeros(7), 1, np.zeros(1), np.zeros(1, np.uint8),
                    np.zeros(1, np.int32), i1)
     elif kind == "shadow":
-        _SHADOW(0, p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1))
+        _SHADOW(0, p1 + 9.0, p1, i1, np.ones((1, 3)), 0.0, False, P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1))
     elif kind in ("points", "potentials"):
         _POINTS[("points", "potentials").index(kind)](0, p1, P, 0.0, 0.0, 1, np.zeros((2, 3)))
     elif kind == "subblocks":

@@ -35,7 +35,7 @@ from ..fractal.params import MISS, pack_julia, trace_params
 from ..scene import Julia, RenderSettings
 from .camera import PinholeCamera
 
-__all__ = ["Hits", "trace", "trace_dirs", "surface_normals", "shadow_visibility", "point_values",
+__all__ = ["Hits", "trace", "trace_dirs", "surface_normals", "shadow_visibility", "hit_shadow_visibility", "point_values",
            "step_policy", "prepare", "warm_up", "BACKENDS", "DUST_STEP_SCALE"]
 
 BACKENDS = ("numba", "scalar", "numpy")
@@ -232,6 +232,49 @@ def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, 
         K.shadow_rays(pts, ld, P, float(R), float(eps), float(softness), bool(soft),
                       float(step_scale), int(max_steps), out)
     return out
+
+
+def hit_shadow_visibility(points: np.ndarray, normals: np.ndarray, at: np.ndarray, light_dirs, P: np.ndarray,
+                          R: float, *, offset: float, eps: float, soft: bool, softness: float = 16.0,
+                          step_scale: float = 1.0, max_steps: int = 256, backend: str = "numba") -> np.ndarray:
+    """Visibility (L, M) float64 in [0, 1] of each of L directional lights light_dirs (L, 3)
+    (normalised as :func:`shadow_visibility` normalises them) from the M surface points at
+    rows at (M,) int64 of points (S, 3) float64, each first moved off the surface along its
+    unit normal (rows of normals (S, 3) float64) to p + n * offset (scene units). Where the
+    light does not reach the face, n . l <= 0 ((n0 l0 + n1 l1) + n2 l2, each product and sum
+    rounded), no ray is marched and the visibility is 1 (the shading multiplies it by zero
+    there). backend "numba": all lights in one packet kernel call
+    (:func:`qjulia.fractal.packets.hit_shadows`); otherwise its twin: numpy's p + n * offset,
+    then :func:`shadow_visibility` of that backend per light at the rows whose face it
+    reaches. The two agree bit for bit where their shadow kernels do."""
+    _check_backend(backend)
+    at = np.ascontiguousarray(at, dtype=np.int64)
+    lights = np.array([_unit(d) for d in light_dirs], np.float64).reshape(-1, 3)
+    if backend == "numba":
+        from ..fractal import packets
+        out = np.empty((lights.shape[0], at.size))
+        packets.hit_shadows(np.ascontiguousarray(points, np.float64).reshape(-1, 3),
+                            np.ascontiguousarray(normals, np.float64).reshape(-1, 3), at, lights, float(offset), P,
+                            float(R), float(eps), float(softness), bool(soft), float(step_scale), float(max_steps), out)
+        return out
+    n = np.take(np.asarray(normals, np.float64).reshape(-1, 3), at, axis=0)
+    start = np.take(np.asarray(points, np.float64).reshape(-1, 3), at, axis=0) + n * float(offset)
+    out = np.ones((lights.shape[0], at.size))
+    for k, (d, l) in enumerate(zip(light_dirs, lights)):
+        ndl = n[:, 0] * l[0]
+        ndl += n[:, 1] * l[1]
+        ndl += n[:, 2] * l[2]
+        lit = np.flatnonzero(ndl > 0)
+        if lit.size:
+            out[k, lit] = shadow_visibility(start[lit], d, P, R, eps=eps, soft=soft, softness=softness,
+                                            step_scale=step_scale, max_steps=max_steps, backend=backend)
+    return out
+
+
+def _unit(v) -> np.ndarray:
+    """v / |v| (float64), as :func:`shadow_visibility` normalises a light direction."""
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v)
 
 
 def trace(camera: PinholeCamera, julia: Julia, settings: RenderSettings, *, ssaa: int = 1,

@@ -15,7 +15,7 @@ from ..io.progress import Reporter, compile_tally, reporter
 from ..march.camera import PinholeCamera
 from ..march.detail import resolve_iterations
 from ..march.framing import frame_scene
-from ..march.tracer import Hits, point_values, prepare, shadow_visibility, step_policy, trace
+from ..march.tracer import Hits, hit_shadow_visibility, point_values, prepare, step_policy, trace
 from ..scene import Scene
 from . import shade
 from .image import encode_buffers, encode_png
@@ -361,8 +361,7 @@ def shaded_image(scene, rs, cam, hits, dirs, P, R, backend, stats: ImageStats, *
         Q = kernels.look_vector(rs, look, cam.up, escape_radius=scene.julia.escape_radius, max_iterations=P[20],
                                 R=R, stats=stats, occlusion_given=occ is not None, visibility_given=vis is not None)
         lights = np.array([[*_unit(li.direction), *li.color] for li in scene.lights], np.float64).reshape(-1, 6)
-        return kernels.shade_display(Q, lights, hits, dirs, None if vis is None else np.stack(vis), occ, rs.ssaa,
-                                     4 if rs.transparent else 3)
+        return kernels.shade_display(Q, lights, hits, dirs, vis, occ, rs.ssaa, 4 if rs.transparent else 3)
     if vis is None:
         vis = [np.ones(int(hit.sum())) for _ in scene.lights]
     img, alpha = _shade(scene, rs, cam, hits, dirs, P, R, backend, stats, occ, vis)
@@ -376,49 +375,33 @@ def _unit(v) -> np.ndarray:
 
 
 def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats):
-    """(ao "de" occlusion (M,) or None, per-light shadow visibility [(M,)] or None (no shadows))
-    at the M hits in row-major order, from the backend's kernels. A light's shadow rays are
-    marched only from the hits whose face it reaches (n . l > 0, :func:`_lit`); elsewhere its
-    visibility is 1, which the shading multiplies by zero (no diffuse and no specular term
-    where n . l <= 0), so the image is the one with every ray marched, bit for bit."""
+    """(ao "de" occlusion (M,) or None, shadow visibility (L, M), one row per light, or None
+    (no shadows)) at the M hits in row-major order, from the backend's kernels. A light's
+    shadow rays start 4 shadow_eps off the surface along the normal and are marched only
+    from the hits whose face it reaches (n . l > 0: :func:`qjulia.march.tracer.hit_shadow_visibility`,
+    with the numba backend all lights in one kernel call that reads the hits in place);
+    elsewhere its visibility is 1, which the shading multiplies by zero (no diffuse and no
+    specular term where n . l <= 0), so the image is the one with every ray marched, bit for
+    bit."""
     hit = hits.hit
     if (rs.ao != "de" and rs.shadows == "none") or not hit.any():
         return None, None
     at = np.flatnonzero(hit)    # the hits' rows of the (S, 3) arrays (np.take: faster than the mask)
-    pos = np.take(hits.position.reshape(-1, 3), at, axis=0)
-    n = np.take(hits.normal.reshape(-1, 3), at, axis=0)
     occ = None
     if rs.ao == "de":
+        pos = np.take(hits.position.reshape(-1, 3), at, axis=0)
+        n = np.take(hits.normal.reshape(-1, 3), at, axis=0)
         de, h = _ao_samples(rs, pos, n, P, R, backend)
         top = None if stats.ao_top is None else np.asarray(stats.ao_top)
         occ = shade.de_occlusion(de, h, rs.ao_strength, top=top)
     if rs.shadows == "none":
         return occ, None
     eps = stats.shadow_eps
-    lit = [_lit(n, light.direction) for light in scene.lights]
-    start = n                   # pos + n (4 eps), in n's copy (nothing reads n after this)
-    start *= 4.0 * eps
-    start += pos
-    vis = []
-    for light, at in zip(scene.lights, lit):
-        v = np.ones(start.shape[0])
-        if at.size:
-            v[at] = shadow_visibility(start if at.size == v.size else np.take(start, at, axis=0), light.direction,
-                                      P, R, eps=eps, soft=rs.shadows == "soft", softness=rs.shadow_softness,
-                                      step_scale=0.9, backend=backend)
-        vis.append(v)
+    vis = hit_shadow_visibility(hits.position.reshape(-1, 3), hits.normal.reshape(-1, 3), at,
+                                [light.direction for light in scene.lights], P, R, offset=4.0 * eps, eps=eps,
+                                soft=rs.shadows == "soft", softness=rs.shadow_softness, step_scale=0.9,
+                                backend=backend)
     return occ, vis
-
-
-def _lit(n: np.ndarray, direction) -> np.ndarray:
-    """The rows of the unit normals n (M, 3) whose face the light from direction reaches,
-    n . l > 0 (int64 indices), with n . l computed as the shading kernel computes it:
-    (n0 l0 + n1 l1) + n2 l2, each product and sum rounded (no FMA), l = :func:`_unit`."""
-    l = _unit(direction)
-    ndl = n[:, 0] * l[0]
-    ndl += n[:, 1] * l[1]
-    ndl += n[:, 2] * l[2]
-    return np.flatnonzero(ndl > 0)
 
 
 def _ao_samples(rs, pos, n, P, R, backend):

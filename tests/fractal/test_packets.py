@@ -111,6 +111,37 @@ def test_packet_shadows_match_scalar(julia, soft):
                                                  max_steps=2, backend="scalar"))
 
 
+@pytest.mark.parametrize("soft", [True, False], ids=["soft", "hard"])
+def test_hit_shadows_in_one_call_match_the_twin(soft):
+    """The renderer's shadow rays (every light in one kernel call, the start points and the
+    n . l test computed in the kernel from the hits in place) against the twin (numpy's
+    p + n offset, the n . l test, then one shadow_visibility call per light): the same
+    visibilities with the packet kernel (bit for bit) and the scalar one's (to rounding);
+    the unlit faces get 1 and no ray, and shadow and light both occur."""
+    from qjulia.march.tracer import hit_shadow_visibility
+    julia = Julia(c=(-0.2, 0.8, 0, 0), iterations=12)
+    cam = PinholeCamera.look_at((0, -3.2, 0.4), (0, 0, 0), (0, 0, 1), 40.0, 64, 48)
+    hits, P = trace(cam, julia, RenderSettings(epsilon=1e-3, max_steps=300), backend="scalar")
+    at = np.flatnonzero(hits.hit)[::2]                     # a subset of the rows, as the renderer's hits are
+    pts, nrm = hits.position.reshape(-1, 3), hits.normal.reshape(-1, 3)
+    lights = ([-0.5, -1.0, 0.8], [0.8, 0.3, 0.2], [0.0, 0.0, -2.0])
+    kw = dict(offset=4e-3, eps=1e-3, soft=soft, step_scale=0.9)
+    a = hit_shadow_visibility(pts, nrm, at, lights, P, julia.slice_radius, **kw)
+    start = np.take(pts, at, axis=0) + np.take(nrm, at, axis=0) * 4e-3
+    for k, d in enumerate(lights):
+        n, l = np.take(nrm, at, axis=0), np.asarray(d) / np.linalg.norm(d)
+        lit = (n[:, 0] * l[0] + n[:, 1] * l[1]) + n[:, 2] * l[2] > 0
+        assert 0 < lit.mean() < 1
+        assert np.all(a[k, ~lit] == 1.0)
+        assert np.array_equal(a[k, lit], shadow_visibility(start[lit], d, P, julia.slice_radius, eps=1e-3, soft=soft,
+                                                           step_scale=0.9, backend="numba"))
+        assert 0 < (a[k, lit] == 0).mean() < 1
+    b = hit_shadow_visibility(pts, nrm, at, lights, P, julia.slice_radius, backend="scalar", **kw)
+    assert a.shape == b.shape == (len(lights), at.size)
+    assert np.array_equal(a == 0, b == 0) and np.array_equal(a == 1, b == 1)
+    assert np.allclose(a, b, rtol=1e-9, atol=0)
+
+
 @pytest.mark.parametrize("julia", [Julia(c=(-0.2, 0.8, 0, 0), iterations=12), FOUR_D, ROTATED, DUST,
                                    Julia(c=(-0.2, 0.8, 0, 0), iterations=1000, bailout=1e6)],
                          ids=["classic", "4d", "rotated", "dust", "deep"])

@@ -89,11 +89,21 @@ def test_numpy_box_filter_on_a_non_square_image_against_loops():
 def test_shadow_rays_only_where_the_light_reaches_the_face(kw, monkeypatch):
     """A light's shadow rays are marched only from the hits with n . l > 0 (the shading
     multiplies the visibility by zero elsewhere): the image is the one with every shadow ray
-    marched, bit for bit, and a good share of the rays is skipped."""
+    marched (from the same start points, numpy's p + 4 eps n), bit for bit, and a good share
+    of the rays is skipped."""
+    from qjulia.march.tracer import shadow_visibility
     s, rs, cam, hits, dirs, P, R, stats = samples(**kw)
     a = pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats)
     n = hits.normal[hits.hit]
-    skipped = [n.shape[0] - pipeline._lit(n, li.direction).size for li in s.lights]
+    skipped = [int((n @ (np.asarray(li.direction) / np.linalg.norm(li.direction)) <= 0).sum()) for li in s.lights]
     assert max(skipped) > 0.2 * n.shape[0]
-    monkeypatch.setattr(pipeline, "_lit", lambda n, direction: np.arange(n.shape[0]))   # every ray
+    marched = []
+
+    def every_ray(points, normals, at, light_dirs, P, R, *, offset, backend, **kw):
+        start = np.take(points, at, axis=0) + np.take(normals, at, axis=0) * offset
+        marched.append(start.shape[0] * len(light_dirs))
+        return np.stack([shadow_visibility(start, d, P, R, backend=backend, **kw) for d in light_dirs])
+
+    monkeypatch.setattr(pipeline, "hit_shadow_visibility", every_ray)
     assert np.array_equal(a, pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats))
+    assert marched == [n.shape[0] * len(s.lights)]
