@@ -629,17 +629,18 @@ def _lane_des(f, dp):
 
 @njit(inline="always", **_OPTS)
 def _defer_where(f, l, go, x, y, z):
-    """:func:`_defer_start` of lane l where go, in select form (vector loops): the orbits of
-    the lanes with go restart at (x, y, z) in the next :func:`_start`, together with those
-    the scalar handler started (one restart loop per fix-up instead of two)."""
+    """:func:`_defer_start` of lane l where go, in select form (vector loops), in a fix-up
+    (after the :func:`_start` that cleared every GO): the orbits of the lanes with go restart
+    at (x, y, z) in the next :func:`_start`, together with those the scalar handler starts
+    (one restart loop per fix-up instead of two). GO is stored, not selected: a select of
+    its old value compiled to a gather and a scatter."""
     sx = f[_SX * W + l]
     sy = f[_SY * W + l]
     sz = f[_SZ * W + l]
-    g = f[_GO * W + l]
     f[_SX * W + l] = x if go else sx
     f[_SY * W + l] = y if go else sy
     f[_SZ * W + l] = z if go else sz
-    f[_GO * W + l] = 1.0 if go else g
+    f[_GO * W + l] = 1.0 if go else 0.0
 
 
 @njit(**_OPTS)
