@@ -384,6 +384,22 @@ def _orbit_done(f, l, maxit, bail2, deriv):
 
 
 @njit(inline="always", **_OPTS)
+def _defer_where(f, l, go, x, y, z):
+    """:func:`_defer_start` of lane l where go, in select form (vector loops), where every GO
+    is 0 (after the :func:`_start` that cleared them: a fix-up, a point kernel's refill): the
+    orbits of the lanes with go restart at (x, y, z) in the next :func:`_start`, together
+    with those the scalar handler starts (one restart loop per fix-up instead of two). GO is
+    stored, not selected: a select of its old value compiled to a gather and a scatter."""
+    sx = f[_SX * W + l]
+    sy = f[_SY * W + l]
+    sz = f[_SZ * W + l]
+    f[_SX * W + l] = x if go else sx
+    f[_SY * W + l] = y if go else sy
+    f[_SZ * W + l] = z if go else sz
+    f[_GO * W + l] = 1.0 if go else 0.0
+
+
+@njit(inline="always", **_OPTS)
 def _refill_points(f, pts, size, tk, ntasks, maxit, bail2, deriv):
     """Refill of the point kernels, scalar but branch-free (no gathers, which LLVM does
     not emit for CPUs where they are slow, and no mispredicted branches): each lane
@@ -402,15 +418,9 @@ def _refill_points(f, pts, size, tk, ntasks, maxit, bail2, deriv):
         x = pts[jl, 0]
         y = pts[jl, 1]
         z = pts[jl, 2]
-        sx = f[_SX * W + l]
-        sy = f[_SY * W + l]
-        sz = f[_SZ * W + l]
         old = f[_ID * W + l]
         n = f[_N * W + l]
-        f[_SX * W + l] = x if take else sx
-        f[_SY * W + l] = y if take else sy
-        f[_SZ * W + l] = z if take else sz
-        f[_GO * W + l] = 1.0 if take else 0.0
+        _defer_where(f, l, take, x, y, z)
         nid = float(j) if take else -1.0
         nid = nid if e else old
         f[_ID * W + l] = nid
@@ -625,22 +635,6 @@ def _lane_des(f, dp):
     each other (measured: the primary trace 8-10 % faster; the same results)."""
     for l in range(W):
         f[_DE * W + l] = _lane_de(f, l, dp)[1]
-
-
-@njit(inline="always", **_OPTS)
-def _defer_where(f, l, go, x, y, z):
-    """:func:`_defer_start` of lane l where go, in select form (vector loops), in a fix-up
-    (after the :func:`_start` that cleared every GO): the orbits of the lanes with go restart
-    at (x, y, z) in the next :func:`_start`, together with those the scalar handler starts
-    (one restart loop per fix-up instead of two). GO is stored, not selected: a select of
-    its old value compiled to a gather and a scatter."""
-    sx = f[_SX * W + l]
-    sy = f[_SY * W + l]
-    sz = f[_SZ * W + l]
-    f[_SX * W + l] = x if go else sx
-    f[_SY * W + l] = y if go else sy
-    f[_SZ * W + l] = z if go else sz
-    f[_GO * W + l] = 1.0 if go else 0.0
 
 
 @njit(**_OPTS)
