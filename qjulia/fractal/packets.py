@@ -13,10 +13,10 @@ busy (persistent lanes):
   lane whose orbit is done (escaped, out of iterations, derivative overflow) is
   frozen by selects (``x = new if active else x``), which LLVM turns into masked
   vector operations;
-* once at least THRESH lanes are done, one branch-free *fix-up* loop over all
-  lanes computes the DE (with :func:`plog`, an inlined polynomial log: libm's
-  does not vectorise), the per-ray decision (hit, miss, step, occlusion) and the
-  orbit restart at the next point;
+* once at least THRESH lanes are done, a branch-free *fix-up* computes the DE of
+  every lane (with :func:`plog`, an inlined polynomial log: libm's does not
+  vectorise) in one loop, then in a second the per-ray decision (hit, miss, step,
+  occlusion) and the next point, whose orbit the next :func:`_start` restarts;
 * a lane whose job ended is refilled from its task's queue by scalar code, and
   its orbit started by a vector loop (:func:`_start`). Rays (primary, shadow) and
   seed lines have a branchy handler (ends are rare: tens of DE per ray; the line
