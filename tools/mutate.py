@@ -88,6 +88,7 @@ T_SHADEK = "tests/rendering/test_shade_kernel.py"
 T_SURF = "tests/validate/test_surface.py"
 T_BUDGET = "tests/validate/test_budget.py"
 T_REF = "tests/validate/test_reference.py"
+T_DEEV = "tests/rendering/test_de_evals.py"
 
 K = "qjulia/fractal/kernels.py"
 GK = "qjulia/fractal/grid_kernels.py"
@@ -166,8 +167,8 @@ MUTANTS = [
     Mutant("extract: cubes between stacked blocks meshed", "qjulia/meshing/extract.py",
            "        mask[m::m] = False", "        mask[m::m] = mask[m::m]", ("tests/meshing/test_blocks.py",)),
     Mutant("weld: far block faces not welded", "qjulia/meshing/extract.py",
-           "            bd.append(np.any((v == 0.0) | (v == m - 1), axis=1))",
-           "            bd.append(np.any((v == 0.0), axis=1))", (T_MESH, "-k", "sparse_equals_dense")),
+           "                b |= (x == 0.0) | (x == m - 1)",
+           "                b |= (x == 0.0)", (T_MESH, "-k", "sparse_equals_dense")),
     Mutant("weld: half-voxel tolerance for on-edge coordinates", "qjulia/meshing/extract.py",
            "_EDGE_TOL = 1e-6", "_EDGE_TOL = 0.5", (T_MESH, "-k", "sparse_equals_dense or weld")),
     # ---- predicate, orientation, gate
@@ -262,6 +263,16 @@ MUTANTS = [
     Mutant("chords: the plane pre-test passes over straddled planes", "qjulia/meshing/distance.py",
            "if (da > tol and de > tol) or (da < -tol and de < -tol):", "if (da > tol or de > tol) or (da < -tol and de < -tol):",
            (T_SURVEY, "-k", "twin")),
+    Mutant("chords: the sphere pre-test with half the radius", "qjulia/meshing/distance.py",
+           "                rr = np.float64(sph[t, 3]) + tol", "                rr = 0.5 * np.float64(sph[t, 3]) + tol",
+           (T_SURVEY, "-k", "twin")),
+    Mutant("chords: the sphere pre-test measured from the ray's start only", "qjulia/meshing/distance.py",
+           "                w = min(max((ex * dx + ey * dy + ez * dz) / dd, 0.0), seg)", "                w = 0.0",
+           (T_SURVEY, "-k", "twin")),
+    Mutant("chords: the sphere pre-test's nearest point for unit directions only", "qjulia/meshing/distance.py",
+           "                w = min(max((ex * dx + ey * dy + ez * dz) / dd, 0.0), seg)",
+           "                w = min(max(ex * dx + ey * dy + ez * dz, 0.0), seg)",
+           (T_SURVEY, "-k", "any_length")),
     Mutant("hollow: drill faces on the voxel-centre planes", "qjulia/meshing/printprep.py",
            "        if abs(c - np.rint(c)) < 0.5 * DRILL_OFF_VOX:", "        if False:",
            (T_PRINT, "-k", "drill_faces")),
@@ -656,6 +667,35 @@ MUTANTS = [
            "                                            cache=",
            "max_error_mm=max_error_mm, colors=args.colors,\n                                            cache=",
            (T_MMATRIX, "-k", "cli_no_simplify")),
+    # ---- DE evaluation counts (issue #23: the cost figures are the evaluations that ran)
+    Mutant("counts: a shadow ray counted once, not per DE evaluation", "qjulia/march/tracer.py",
+           "        return (out, int(steps.sum(dtype=np.int64))) if with_steps else out",
+           "        return (out, int(steps.size)) if with_steps else out",
+           (T_DEEV, "-k", "render_counts")),
+    Mutant("counts: the stats' ao samples not counted", "qjulia/rendering/pipeline.py",
+           '            kw["de_evals"] = int(de.size)\n', "", (T_DEEV, "-k", "stats_pass")),
+    Mutant("counts: render_setting's stats pass not counted", "qjulia/validate/reference.py",
+           "        st = image_stats(s, iterations=it, backend=backend)\n        ev += st.de_evals\n",
+           "        st = image_stats(s, iterations=it, backend=backend)\n", (T_DEEV, "-k", "reference_setting")),
+    Mutant("counts: packet shadow rays count one evaluation short", PK,
+           "out_steps[int(f[_ID * W + l])] = int(f[_STEPS * W + l])",
+           "out_steps[int(f[_ID * W + l])] = int(f[_STEPS * W + l]) - 1",
+           ("tests/fractal/test_packets.py", "-k", "packet_shadows_match_scalar")),
+    Mutant("counts: the framing probe's evaluations not counted", "qjulia/march/framing.py",
+           "        evals += int(steps.sum())\n", "", (T_DEEV, "-k", "framing_and_detail")),
+    Mutant("reference grids: raised only apart from the level below, not from the render", "qjulia/validate/reference.py",
+           "        while _twos(n) == c or (prev is not None and _twos(n) == _twos(prev)) or not _renderable(n):",
+           "        while (prev is not None and _twos(n) == _twos(prev)) or not _renderable(n):",
+           (T_REF, "-k", "share_no_sample or apart_from")),
+    Mutant("reference grids: any ssaa renderable (a prime renders at n times the width)", "qjulia/validate/reference.py",
+           "    return _split_ssaa(n)[0] <= -(-n // RENDER_MAX_SSAA) + 1", "    return True",
+           (T_REF, "-k", "wide_image")),
+    Mutant("reference grids: measure asks for the ladder's", "qjulia/validate/reference.py",
+           "                              apart_from=int(setting[0]))", "                              apart_from=None)",
+           (T_REF, "-k", "apart_from")),
+    Mutant("mesher: grid points with an FMA (another rounding than numpy's)", PK,
+           "    return lo + _opaque(i * h)", "    return lo + i * h",
+           ("tests/fractal/test_packets.py", "-k", "grid_points_round")),
 ]
 
 

@@ -842,7 +842,7 @@ def _shadow_fixup(f, P, eps, softness, soft, step_scale, max_steps):
 def _make_shadow(q3):
     @njit(nogil=True, **_OPTS)
     def run(tk, points, normals, at, lights, off, cull, P, R, eps, softness, soft, step_scale, max_steps, ntasks,
-            out):
+            out, out_steps):
         m = at.shape[0]
         size = _task_size(tk, m * lights.shape[0], SEG, ntasks)
         f = _lanes(P)
@@ -857,6 +857,7 @@ def _make_shadow(q3):
                         f[_END * W + l] = 0.0
                         if f[_ID * W + l] >= 0.0:
                             out[int(f[_ID * W + l])] = f[_RES * W + l]
+                            out_steps[int(f[_ID * W + l])] = int(f[_STEPS * W + l])
                         f[_ID * W + l] = -1.0
                         f[_N * W + l] = P[20]
                         while pos < size:
@@ -880,6 +881,7 @@ def _make_shadow(q3):
                                 nz = normals[i, 2]
                                 if not ((_opaque(nx * lx) + _opaque(ny * ly)) + _opaque(nz * lz) > 0.0):
                                     out[j] = 1.0   # the light does not reach this face
+                                    out_steps[j] = 0
                                     continue
                                 px = px + _opaque(nx * off)
                                 py = py + _opaque(ny * off)
@@ -887,6 +889,7 @@ def _make_shadow(q3):
                             t0, t1 = sphere_interval(px, py, pz, lx, ly, lz, R)
                             if max_steps < 1 or 0.0 > t1:
                                 out[j] = 1.0
+                                out_steps[j] = 0
                                 continue
                             f[_ID * W + l] = float(j)
                             f[_X * W + l] = px
@@ -914,24 +917,27 @@ def _make_shadow(q3):
 _SHADOW = _general(_make_shadow)
 
 
-def _shadow_call(points, normals, at, lights, off, cull, P, R, eps, softness, soft, step_scale, max_steps, out):
+def _shadow_call(points, normals, at, lights, off, cull, P, R, eps, softness, soft, step_scale, max_steps, out,
+                 out_steps):
     ensure_compiled(("shadow",))
     jobs = at.shape[0] * lights.shape[0]
     if jobs:
         nt = task_layout(jobs)
         _run(_SHADOW, nt, points, normals, at, lights, float(off), bool(cull), P, float(R), float(eps),
-             float(softness), bool(soft), float(step_scale), float(max_steps), nt, out)
+             float(softness), bool(soft), float(step_scale), float(max_steps), nt, out, out_steps)
 
 
-def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps, out):
+def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps, out, out_steps):
     """Packet twin of :func:`qjulia.fractal.kernels.shadow_rays`: visibility in [0, 1] of
-    the unit light direction (3,) from points (M, 3) float64 into out (M,) float64."""
+    the unit light direction (3,) from points (M, 3) float64 into out (M,) float64, and each
+    ray's DE evaluations into out_steps (M,) int32."""
     m = points.shape[0]
     _shadow_call(points, points, np.arange(m), np.ascontiguousarray(light, np.float64).reshape(1, 3), 0.0, False, P,
-                 R, eps, softness, soft, step_scale, max_steps, out)
+                 R, eps, softness, soft, step_scale, max_steps, out, out_steps)
 
 
-def hit_shadows(points, normals, at, lights, offset, P, R, eps, softness, soft, step_scale, max_steps, out):
+def hit_shadows(points, normals, at, lights, offset, P, R, eps, softness, soft, step_scale, max_steps, out,
+                out_steps):
     """The renderer's shadow rays, every light in one call: out (L, M) float64 (C-contiguous)
     gets the visibility in [0, 1] of each unit light direction lights (L, 3) float64 from
     the points at rows at (M,) int64 of points (S, 3) float64 (the hit points), each moved
@@ -940,11 +946,14 @@ def hit_shadows(points, normals, at, lights, offset, P, R, eps, softness, soft, 
     ``p + n * offset``). Where the light does not reach the face, n . l <= 0 (computed as
     (n0 l0 + n1 l1) + n2 l2, each product and sum rounded), no ray is marched and the
     visibility is 1 (the shading multiplies it by zero there). Otherwise what
-    :func:`shadow_rays` gives from the moved point, bit for bit (the same kernel)."""
+    :func:`shadow_rays` gives from the moved point, bit for bit (the same kernel). out_steps
+    (L, M) int32 (C-contiguous): each ray's DE evaluations (0 where none was marched)."""
     if out.shape != (lights.shape[0], at.shape[0]) or not out.flags.c_contiguous:
         raise ValueError("out must be a C-contiguous (L, M) array")
+    if out_steps.shape != out.shape or not out_steps.flags.c_contiguous:
+        raise ValueError("out_steps must be a C-contiguous (L, M) array")
     _shadow_call(points, normals, at, lights, offset, True, P, R, eps, softness, soft, step_scale, max_steps,
-                 out.reshape(-1))
+                 out.reshape(-1), out_steps.reshape(-1))
 
 
 # ---------------------------------------------------------------------------
@@ -1404,9 +1413,12 @@ def surface_values(points, P, out_de, out_n, out_trap):
 
 @njit(cache=True, error_model="numpy")
 def _grid_point(lo, i, h):
-    """lo + i h, rounded as the scalar ``field_sample`` rounds it: compiled without
-    contraction (an FMA here could move a sample by an ulp, and the mesh with it)."""
-    return lo + i * h
+    """lo + i h, rounded as the scalar ``field_sample`` and numpy round it (two roundings, no
+    FMA). Compiling this helper without contraction is not enough: LLVM inlines it into the
+    kernels, whose fastmath {'contract'} flags its product and sum (the kernels' IR) and fuses
+    them into one FMA, a sample an ulp off in about 30 % of the coordinates; the product goes
+    through :func:`_opaque`, which nothing fuses across."""
+    return lo + _opaque(i * h)
 
 
 @njit(inline="always", **_OPTS)
@@ -1708,7 +1720,8 @@ def _prime(kind: str) -> None:
         _TRACE(0, np.ones(3), p1, P, np.zeros(7), 1, np.zeros(1), np.zeros(1, np.uint8),
                    np.zeros(1, np.int32), i1)
     elif kind == "shadow":
-        _SHADOW(0, p1 + 9.0, p1, i1, np.ones((1, 3)), 0.0, False, P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1))
+        _SHADOW(0, p1 + 9.0, p1, i1, np.ones((1, 3)), 0.0, False, P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1),
+                np.zeros(1, np.int32))
     elif kind in ("points", "potentials"):
         _POINTS[("points", "potentials").index(kind)](0, p1, P, 0.0, 0.0, 1, np.zeros((2, 3)))
     elif kind == "subblocks":

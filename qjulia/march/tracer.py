@@ -210,11 +210,11 @@ def point_values(points: np.ndarray, P: np.ndarray, *, backend: str = "numba"):
 
 def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, R: float, *,
                       eps: float, soft: bool, softness: float = 16.0, step_scale: float = 1.0,
-                      max_steps: int = 256, backend: str = "numba") -> np.ndarray:
+                      max_steps: int = 256, backend: str = "numba", with_steps: bool = False):
     """Visibility (M,) float64 in [0, 1] of a directional light from points (M, 3) (already
     offset off the surface); R is the tracing ball's radius. A DE not > eps (NaN and +inf
     included) occludes. backend "numba" runs the packet kernel, "scalar" the scalar one,
-    "numpy" the twin."""
+    "numpy" the twin. with_steps: (visibility, each ray's DE evaluations (M,) int32)."""
     _check_backend(backend)
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     ld = np.asarray(light_dir, dtype=np.float64)
@@ -222,21 +222,23 @@ def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, 
     if backend == "numpy":
         from ..fractal import reference as ref
         return ref.shadow_rays(pts, ld, P, float(R), float(eps), float(softness), bool(soft),
-                               float(step_scale), int(max_steps))
+                               float(step_scale), int(max_steps), with_steps=with_steps)
     if backend == "numba":
         from ..fractal import packets as K
     else:
         from ..fractal import kernels as K
     out = np.ones(pts.shape[0])
+    steps = np.zeros(pts.shape[0], np.int32)
     if pts.shape[0]:
         K.shadow_rays(pts, ld, P, float(R), float(eps), float(softness), bool(soft),
-                      float(step_scale), int(max_steps), out)
-    return out
+                      float(step_scale), int(max_steps), out, steps)
+    return (out, steps) if with_steps else out
 
 
 def hit_shadow_visibility(points: np.ndarray, normals: np.ndarray, at: np.ndarray, light_dirs, P: np.ndarray,
                           R: float, *, offset: float, eps: float, soft: bool, softness: float = 16.0,
-                          step_scale: float = 1.0, max_steps: int = 256, backend: str = "numba") -> np.ndarray:
+                          step_scale: float = 1.0, max_steps: int = 256, backend: str = "numba",
+                          with_steps: bool = False):
     """Visibility (L, M) float64 in [0, 1] of each of L directional lights light_dirs (L, 3)
     (normalised as :func:`shadow_visibility` normalises them) from the M surface points at
     rows at (M,) int64 of points (S, 3) float64, each first moved off the surface along its
@@ -246,29 +248,35 @@ def hit_shadow_visibility(points: np.ndarray, normals: np.ndarray, at: np.ndarra
     there). backend "numba": all lights in one packet kernel call
     (:func:`qjulia.fractal.packets.hit_shadows`); otherwise its twin: numpy's p + n * offset,
     then :func:`shadow_visibility` of that backend per light at the rows whose face it
-    reaches. The two agree bit for bit where their shadow kernels do."""
+    reaches. The two agree bit for bit where their shadow kernels do. with_steps:
+    (visibility, the DE evaluations of all its shadow rays, an int)."""
     _check_backend(backend)
     at = np.ascontiguousarray(at, dtype=np.int64)
     lights = np.array([_unit(d) for d in light_dirs], np.float64).reshape(-1, 3)
     if backend == "numba":
         from ..fractal import packets
         out = np.empty((lights.shape[0], at.size))
+        steps = np.empty((lights.shape[0], at.size), np.int32)
         packets.hit_shadows(np.ascontiguousarray(points, np.float64).reshape(-1, 3),
                             np.ascontiguousarray(normals, np.float64).reshape(-1, 3), at, lights, float(offset), P,
-                            float(R), float(eps), float(softness), bool(soft), float(step_scale), float(max_steps), out)
-        return out
+                            float(R), float(eps), float(softness), bool(soft), float(step_scale), float(max_steps), out,
+                            steps)
+        return (out, int(steps.sum(dtype=np.int64))) if with_steps else out
     n = np.take(np.asarray(normals, np.float64).reshape(-1, 3), at, axis=0)
     start = np.take(np.asarray(points, np.float64).reshape(-1, 3), at, axis=0) + n * float(offset)
     out = np.ones((lights.shape[0], at.size))
+    total = 0
     for k, (d, l) in enumerate(zip(light_dirs, lights)):
         ndl = n[:, 0] * l[0]
         ndl += n[:, 1] * l[1]
         ndl += n[:, 2] * l[2]
         lit = np.flatnonzero(ndl > 0)
         if lit.size:
-            out[k, lit] = shadow_visibility(start[lit], d, P, R, eps=eps, soft=soft, softness=softness,
-                                            step_scale=step_scale, max_steps=max_steps, backend=backend)
-    return out
+            out[k, lit], st = shadow_visibility(start[lit], d, P, R, eps=eps, soft=soft, softness=softness,
+                                                step_scale=step_scale, max_steps=max_steps, backend=backend,
+                                                with_steps=True)
+            total += int(st.sum(dtype=np.int64))
+    return (out, total) if with_steps else out
 
 
 def _unit(v) -> np.ndarray:
