@@ -13,10 +13,10 @@ busy (persistent lanes):
   lane whose orbit is done (escaped, out of iterations, derivative overflow) is
   frozen by selects (``x = new if active else x``), which LLVM turns into masked
   vector operations;
-* once at least THRESH lanes are done, one branch-free *fix-up* loop over all
-  lanes computes the DE (with :func:`plog`, an inlined polynomial log: libm's
-  does not vectorise), the per-ray decision (hit, miss, step, occlusion) and the
-  orbit restart at the next point;
+* once at least THRESH lanes are done, a branch-free *fix-up* computes the DE of
+  every lane (with :func:`plog`, an inlined polynomial log: libm's does not
+  vectorise) in one loop, then in a second the per-ray decision (hit, miss, step,
+  occlusion) and the next point, whose orbit the next :func:`_start` restarts;
 * a lane whose job ended is refilled from its task's queue by scalar code, and
   its orbit started by a vector loop (:func:`_start`). Rays (primary, shadow) and
   seed lines have a branchy handler (ends are rare: tens of DE per ray; the line
@@ -99,7 +99,7 @@ from .params import DR2_LIMIT, EXHAUSTED, HIT, MISS
 from .ray_rules import jump_target, sphere_interval
 
 __all__ = ["W", "K", "THRESH", "plog", "task_layout", "get_num_threads", "ensure_compiled", "register_kernel", "KERNELS", "trace_rays",
-           "shadow_rays", "de_points", "normals_analytic", "hit_surface", "surface_values", "potentials", "eval_subblocks",
+           "shadow_rays", "hit_shadows", "de_points", "normals_analytic", "hit_surface", "surface_values", "potentials", "eval_subblocks",
            "march_lines"]
 
 #: lanes per packet: 32 float64 = four AVX-512 (eight AVX2) vectors per field
@@ -384,6 +384,22 @@ def _orbit_done(f, l, maxit, bail2, deriv):
 
 
 @njit(inline="always", **_OPTS)
+def _defer_where(f, l, go, x, y, z):
+    """:func:`_defer_start` of lane l where go, in select form (vector loops), where every GO
+    is 0 (after the :func:`_start` that cleared them: a fix-up, a point kernel's refill): the
+    orbits of the lanes with go restart at (x, y, z) in the next :func:`_start`, together
+    with those the scalar handler starts (one restart loop per fix-up instead of two). GO is
+    stored, not selected: a select of its old value compiled to a gather and a scatter."""
+    sx = f[_SX * W + l]
+    sy = f[_SY * W + l]
+    sz = f[_SZ * W + l]
+    f[_SX * W + l] = x if go else sx
+    f[_SY * W + l] = y if go else sy
+    f[_SZ * W + l] = z if go else sz
+    f[_GO * W + l] = 1.0 if go else 0.0
+
+
+@njit(inline="always", **_OPTS)
 def _refill_points(f, pts, size, tk, ntasks, maxit, bail2, deriv):
     """Refill of the point kernels, scalar but branch-free (no gathers, which LLVM does
     not emit for CPUs where they are slow, and no mispredicted branches): each lane
@@ -402,15 +418,9 @@ def _refill_points(f, pts, size, tk, ntasks, maxit, bail2, deriv):
         x = pts[jl, 0]
         y = pts[jl, 1]
         z = pts[jl, 2]
-        sx = f[_SX * W + l]
-        sy = f[_SY * W + l]
-        sz = f[_SZ * W + l]
         old = f[_ID * W + l]
         n = f[_N * W + l]
-        f[_SX * W + l] = x if take else sx
-        f[_SY * W + l] = y if take else sy
-        f[_SZ * W + l] = z if take else sz
-        f[_GO * W + l] = 1.0 if take else 0.0
+        _defer_where(f, l, take, x, y, z)
         nid = float(j) if take else -1.0
         nid = nid if e else old
         f[_ID * W + l] = nid
@@ -617,11 +627,22 @@ def _general(make):
 # primary rays
 
 
+@njit(inline="always", **_OPTS)
+def _lane_des(f, dp):
+    """The DE of every lane (:func:`_lane_de`) into DE, in a vector loop of its own: a
+    fix-up's first loop, before its decisions. Apart, the divisions, square roots and logs of
+    all lanes overlap; in one loop with the decisions and the orbit restart they waited on
+    each other (measured: the primary trace 8-10 % faster; the same results)."""
+    for l in range(W):
+        f[_DE * W + l] = _lane_de(f, l, dp)[1]
+
+
 @njit(**_OPTS)
-def _ray_fixup(f, P, T, ex, ey, ez, q3):
+def _ray_fixup(f, P, T, ex, ey, ez):
     """Vector step of every marching lane whose orbit is done (scalar ``trace_ray``):
-    hit, miss, exhausted or the next point t + step; the orbit restarts there.
-    Lanes that ended, hit (a bisection may follow) or are bisecting get END = 1."""
+    hit, miss, exhausted or the next point t + step, where the orbit restarts (GO: in the
+    next :func:`_start`). Lanes that ended, hit (a bisection may follow) or are bisecting
+    get END = 1."""
     eps0 = T[0]
     eps1 = T[1]
     k = T[2]
@@ -629,9 +650,10 @@ def _ray_fixup(f, P, T, ex, ey, ez, q3):
     max_steps = T[4]
     dp = _de_params(P)
     ne = 0
-    fr = _frame(P)
+    _lane_des(f, dp)
     for l in range(W):
-        done, de = _lane_de(f, l, dp)
+        done = _orbit_done(f, l, dp[0], dp[1], True)
+        de = f[_DE * W + l]
         busy = f[_ID * W + l] >= 0.0
         t = f[_T * W + l]
         t1 = f[_T1 * W + l]
@@ -657,12 +679,10 @@ def _ray_fixup(f, P, T, ex, ey, ez, q3):
         f[_TP * W + l] = t if fx & adv else tp
         f[_STEPS * W + l] = steps if fx else steps0
         f[_ITERS * W + l] = iters0 + n if fx else iters0
-        f[_DE * W + l] = de
         f[_END * W + l] = 1.0 if end else 0.0
         ne += 1 if end else 0
         go = fx & (not end)
-        _orbit_restart(f, l, go, ex + t_new * f[_X * W + l], ey + t_new * f[_Y * W + l],
-                       ez + t_new * f[_Z * W + l], fr, q3)
+        _defer_where(f, l, go, ex + t_new * f[_X * W + l], ey + t_new * f[_Y * W + l], ez + t_new * f[_Z * W + l])
     return ne
 
 
@@ -747,9 +767,9 @@ def _make_trace(q3):
                         idle += 1
                 if idle == W:
                     break
-                _start(f, P, q3)
+            _start(f, P, q3)
             _passes(f, P, q3, False, True, idle)
-            ne = _ray_fixup(f, P, T, ex, ey, ez, q3)
+            ne = _ray_fixup(f, P, T, ex, ey, ez)
     return run
 
 
@@ -777,17 +797,22 @@ def trace_rays(eye, dirs, P, T, out_t, out_status, out_steps, out_iters, progres
 # shadow rays
 
 
+#: a shadow lane's light direction (fields of the surface kernel's Jacobian, unused by shadow rays)
+_LX, _LY, _LZ = _J, _J + 1, _J + 2
+
+
 @njit(inline="always", **_OPTS)
-def _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, q3):
+def _shadow_fixup(f, P, eps, softness, soft, step_scale, max_steps):
     """Vector step of every shadow lane whose orbit is done (scalar ``shadow_rays``):
     occluded (a DE not > eps, NaN and +inf included, gives 0), the soft-shadow
-    minimum, the next point; END = 1 where the ray ends (occluded, left the ball,
-    out of steps)."""
+    minimum, the next point along the lane's light (GO: its orbit starts in the next
+    :func:`_start`); END = 1 where the ray ends (occluded, left the ball, out of steps)."""
     dp = _de_params(P)
     ne = 0
-    fr = _frame(P)
+    _lane_des(f, dp)
     for l in range(W):
-        done, de = _lane_de(f, l, dp)
+        done = _orbit_done(f, l, dp[0], dp[1], True)
+        de = f[_DE * W + l]
         busy = f[_ID * W + l] >= 0.0
         t = f[_T * W + l]
         res = f[_RES * W + l]
@@ -809,18 +834,17 @@ def _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, 
         f[_END * W + l] = 1.0 if end else 0.0
         ne += 1 if end else 0
         go = fx & (not end)
-        _orbit_restart(f, l, go, f[_X * W + l] + t_new * lx, f[_Y * W + l] + t_new * ly,
-                       f[_Z * W + l] + t_new * lz, fr, q3)
+        _defer_where(f, l, go, f[_X * W + l] + t_new * f[_LX * W + l], f[_Y * W + l] + t_new * f[_LY * W + l],
+                     f[_Z * W + l] + t_new * f[_LZ * W + l])
     return ne
 
 
 def _make_shadow(q3):
     @njit(nogil=True, **_OPTS)
-    def run(tk, points, light, P, R, eps, softness, soft, step_scale, max_steps, ntasks, out, out_steps):
-        size = _task_size(tk, points.shape[0], SEG, ntasks)
-        lx = light[0]
-        ly = light[1]
-        lz = light[2]
+    def run(tk, points, normals, at, lights, off, cull, P, R, eps, softness, soft, step_scale, max_steps, ntasks,
+            out, out_steps):
+        m = at.shape[0]
+        size = _task_size(tk, m * lights.shape[0], SEG, ntasks)
         f = _lanes(P)
         pos = 0
         ne = 1
@@ -837,20 +861,43 @@ def _make_shadow(q3):
                         f[_ID * W + l] = -1.0
                         f[_N * W + l] = P[20]
                         while pos < size:
-                            i = _job(tk, pos, SEG, ntasks)
+                            j = _job(tk, pos, SEG, ntasks)   # light j // m, from the point at[j % m]
                             pos += 1
+                            li = 0
+                            h = j
+                            while h >= m:   # (no integer division: a few lights)
+                                h -= m
+                                li += 1
+                            i = at[h]
+                            lx = lights[li, 0]
+                            ly = lights[li, 1]
+                            lz = lights[li, 2]
                             px = points[i, 0]
                             py = points[i, 1]
                             pz = points[i, 2]
+                            if cull:
+                                nx = normals[i, 0]
+                                ny = normals[i, 1]
+                                nz = normals[i, 2]
+                                if not ((_opaque(nx * lx) + _opaque(ny * ly)) + _opaque(nz * lz) > 0.0):
+                                    out[j] = 1.0   # the light does not reach this face
+                                    out_steps[j] = 0
+                                    continue
+                                px = px + _opaque(nx * off)
+                                py = py + _opaque(ny * off)
+                                pz = pz + _opaque(nz * off)
                             t0, t1 = sphere_interval(px, py, pz, lx, ly, lz, R)
                             if max_steps < 1 or 0.0 > t1:
-                                out[i] = 1.0
-                                out_steps[i] = 0
+                                out[j] = 1.0
+                                out_steps[j] = 0
                                 continue
-                            f[_ID * W + l] = float(i)
+                            f[_ID * W + l] = float(j)
                             f[_X * W + l] = px
                             f[_Y * W + l] = py
                             f[_Z * W + l] = pz
+                            f[_LX * W + l] = lx
+                            f[_LY * W + l] = ly
+                            f[_LZ * W + l] = lz
                             f[_T * W + l] = 0.0
                             f[_T1 * W + l] = t1
                             f[_RES * W + l] = 1.0
@@ -861,24 +908,52 @@ def _make_shadow(q3):
                         idle += 1
                 if idle == W:
                     break
-                _start(f, P, q3)
+            _start(f, P, q3)
             _passes(f, P, q3, False, True, idle)
-            ne = _shadow_fixup(f, P, lx, ly, lz, eps, softness, soft, step_scale, max_steps, q3)
+            ne = _shadow_fixup(f, P, eps, softness, soft, step_scale, max_steps)
     return run
 
 
 _SHADOW = _general(_make_shadow)
 
 
+def _shadow_call(points, normals, at, lights, off, cull, P, R, eps, softness, soft, step_scale, max_steps, out,
+                 out_steps):
+    ensure_compiled(("shadow",))
+    jobs = at.shape[0] * lights.shape[0]
+    if jobs:
+        nt = task_layout(jobs)
+        _run(_SHADOW, nt, points, normals, at, lights, float(off), bool(cull), P, float(R), float(eps),
+             float(softness), bool(soft), float(step_scale), float(max_steps), nt, out, out_steps)
+
+
 def shadow_rays(points, light, P, R, eps, softness, soft, step_scale, max_steps, out, out_steps):
     """Packet twin of :func:`qjulia.fractal.kernels.shadow_rays`: visibility in [0, 1] of
     the unit light direction (3,) from points (M, 3) float64 into out (M,) float64, and each
     ray's DE evaluations into out_steps (M,) int32."""
-    ensure_compiled(("shadow",))
-    if points.shape[0]:
-        nt = task_layout(points.shape[0])
-        _run(_SHADOW, nt, points, light, P, float(R), float(eps), float(softness), bool(soft),
-                           float(step_scale), float(max_steps), nt, out, out_steps)
+    m = points.shape[0]
+    _shadow_call(points, points, np.arange(m), np.ascontiguousarray(light, np.float64).reshape(1, 3), 0.0, False, P,
+                 R, eps, softness, soft, step_scale, max_steps, out, out_steps)
+
+
+def hit_shadows(points, normals, at, lights, offset, P, R, eps, softness, soft, step_scale, max_steps, out,
+                out_steps):
+    """The renderer's shadow rays, every light in one call: out (L, M) float64 (C-contiguous)
+    gets the visibility in [0, 1] of each unit light direction lights (L, 3) float64 from
+    the points at rows at (M,) int64 of points (S, 3) float64 (the hit points), each moved
+    off the surface along its unit normal, rows of normals (S, 3) float64, to
+    p + (n * offset) (scene units; each product and sum rounded, as numpy computes
+    ``p + n * offset``). Where the light does not reach the face, n . l <= 0 (computed as
+    (n0 l0 + n1 l1) + n2 l2, each product and sum rounded), no ray is marched and the
+    visibility is 1 (the shading multiplies it by zero there). Otherwise what
+    :func:`shadow_rays` gives from the moved point, bit for bit (the same kernel). out_steps
+    (L, M) int32 (C-contiguous): each ray's DE evaluations (0 where none was marched)."""
+    if out.shape != (lights.shape[0], at.shape[0]) or not out.flags.c_contiguous:
+        raise ValueError("out must be a C-contiguous (L, M) array")
+    if out_steps.shape != out.shape or not out_steps.flags.c_contiguous:
+        raise ValueError("out_steps must be a C-contiguous (L, M) array")
+    _shadow_call(points, normals, at, lights, offset, True, P, R, eps, softness, soft, step_scale, max_steps,
+                 out.reshape(-1), out_steps.reshape(-1))
 
 
 # ---------------------------------------------------------------------------
@@ -1645,7 +1720,8 @@ def _prime(kind: str) -> None:
         _TRACE(0, np.ones(3), p1, P, np.zeros(7), 1, np.zeros(1), np.zeros(1, np.uint8),
                    np.zeros(1, np.int32), i1)
     elif kind == "shadow":
-        _SHADOW(0, p1 + 9.0, np.ones(3), P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1), np.zeros(1, np.int32))
+        _SHADOW(0, p1 + 9.0, p1, i1, np.ones((1, 3)), 0.0, False, P, 1.0, 1e-3, 16.0, True, 1.0, 1.0, 1, np.zeros(1),
+                np.zeros(1, np.int32))
     elif kind in ("points", "potentials"):
         _POINTS[("points", "potentials").index(kind)](0, p1, P, 0.0, 0.0, 1, np.zeros((2, 3)))
     elif kind == "subblocks":

@@ -31,7 +31,7 @@ class Spy:
 
     def __init__(self, monkeypatch):
         self.trace = self.ao = self.shadow = 0
-        real_dirs, real_vis, real_sv = tracer.trace_dirs, pipeline.shadow_visibility, packets.surface_values
+        real_dirs, real_vis, real_sv = tracer.trace_dirs, pipeline.hit_shadow_visibility, packets.surface_values
         real_pv, real_orbit = pipeline.point_values, ref.orbit
 
         def trace_dirs(*a, **k):
@@ -43,12 +43,12 @@ class Spy:
             self.shadow += int(np.asarray(pts).reshape(-1, 3).shape[0])
             return real_orbit(pts, *a, **k)
 
-        def shadow_visibility(points, light, P, R, **k):
-            got = real_vis(points, light, P, R, **k)
+        def hit_shadow_visibility(points, normals, at, lights, P, R, **k):
+            got = real_vis(points, normals, at, lights, P, R, **k)
             monkeypatch.setattr(ref, "orbit", orbit)
             try:
-                twin = real_vis(points, light, P, R, **{**{x: v for x, v in k.items() if x != "with_steps"},
-                                                        "backend": "numpy"})
+                twin = real_vis(points, normals, at, lights, P, R,
+                                **{**{x: v for x, v in k.items() if x != "with_steps"}, "backend": "numpy"})
             finally:
                 monkeypatch.setattr(ref, "orbit", real_orbit)
             assert np.allclose(got[0] if isinstance(got, tuple) else got, twin, rtol=1e-9, atol=0)
@@ -64,7 +64,7 @@ class Spy:
 
         for mod in (tracer, framing, detail):
             monkeypatch.setattr(mod, "trace_dirs", trace_dirs)
-        monkeypatch.setattr(pipeline, "shadow_visibility", shadow_visibility)
+        monkeypatch.setattr(pipeline, "hit_shadow_visibility", hit_shadow_visibility)
         monkeypatch.setattr(packets, "surface_values", surface_values)
         monkeypatch.setattr(pipeline, "point_values", point_values)
 
