@@ -6,6 +6,7 @@ connectedness map), :func:`random_c` draws c of a chosen kind.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -28,7 +29,14 @@ def is_dust(c, max_iter: int = 4096) -> bool:
     critical orbit 0 -> z -> z^2 + z ... stays bounded. Points within ~1e-3 of
     the Mandelbrot boundary may be misclassified at the default max_iter.
     """
-    z0 = complex(float(c[0]), math.sqrt(sum(float(x) ** 2 for x in c[1:])))
+    return _is_dust(float(c[0]), math.sqrt(sum(float(x) ** 2 for x in c[1:])), int(max_iter))
+
+
+@functools.lru_cache(maxsize=256)
+def _is_dust(re: float, im: float, max_iter: int) -> bool:
+    """:func:`is_dust` of z0 = re + i im, remembered (a render asks for it about ten times:
+    the connected sets' 4096 iterations each)."""
+    z0 = complex(re, im)
     z = 0j
     for _ in range(max_iter):
         z = z * z + z0
