@@ -253,17 +253,21 @@ def hit_shadow_visibility(points: np.ndarray, normals: np.ndarray, at: np.ndarra
     _check_backend(backend)
     at = np.ascontiguousarray(at, dtype=np.int64)
     lights = np.array([_unit(d) for d in light_dirs], np.float64).reshape(-1, 3)
+    pts = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+    nrm = np.ascontiguousarray(normals, np.float64).reshape(-1, 3)
+    if nrm.shape != pts.shape:
+        raise ValueError(f"normals: expected {pts.shape[0]} rows as points, got {nrm.shape[0]}")
+    if at.size and (int(at.min()) < 0 or int(at.max()) >= pts.shape[0]):   # the kernel reads at[] unchecked
+        raise IndexError(f"at: rows must lie in [0, {pts.shape[0]}), got {int(at.min())}..{int(at.max())}")
     if backend == "numba":
         from ..fractal import packets
         out = np.empty((lights.shape[0], at.size))
         steps = np.empty((lights.shape[0], at.size), np.int32)
-        packets.hit_shadows(np.ascontiguousarray(points, np.float64).reshape(-1, 3),
-                            np.ascontiguousarray(normals, np.float64).reshape(-1, 3), at, lights, float(offset), P,
-                            float(R), float(eps), float(softness), bool(soft), float(step_scale), float(max_steps), out,
-                            steps)
+        packets.hit_shadows(pts, nrm, at, lights, float(offset), P, float(R), float(eps), float(softness), bool(soft),
+                            float(step_scale), float(int(max_steps)), out, steps)
         return (out, int(steps.sum(dtype=np.int64))) if with_steps else out
-    n = np.take(np.asarray(normals, np.float64).reshape(-1, 3), at, axis=0)
-    start = np.take(np.asarray(points, np.float64).reshape(-1, 3), at, axis=0) + n * float(offset)
+    n = np.take(nrm, at, axis=0)
+    start = np.take(pts, at, axis=0) + n * float(offset)
     out = np.ones((lights.shape[0], at.size))
     total = 0
     for k, (d, l) in enumerate(zip(light_dirs, lights)):

@@ -512,3 +512,19 @@ def test_grid_points_round_as_numpy_inside_a_contracting_kernel():
     if not (fused != want).any():                       # a CPU without FMA has nothing to contract
         pytest.skip("no FMA on this CPU: the control cannot show contraction")
     assert (fused != want).mean() > 0.05                 # the kernels' flags do contract this expression
+
+
+def test_hit_shadows_refuse_rows_outside_the_points():
+    """The one-call kernel reads at[] without bounds checks: rows outside the points (or fewer
+    normals than points) are refused before it runs, as np.take refuses them in the twin."""
+    from qjulia.march.tracer import hit_shadow_visibility
+    P = pack_julia(Julia(c=(-0.2, 0.8, 0, 0), iterations=12))
+    pts, nrm = np.full((4, 3), 2.0), np.tile([0.0, 0.0, 1.0], (4, 1))
+    kw = dict(offset=1e-3, eps=1e-3, soft=True)
+    assert hit_shadow_visibility(pts, nrm, np.arange(4), [[0, 0, 1]], P, 2.0, **kw).shape == (1, 4)
+    for bad in ([4], [-1]):
+        for backend in ("numba", "numpy"):
+            with pytest.raises(IndexError):
+                hit_shadow_visibility(pts, nrm, np.array(bad), [[0, 0, 1]], P, 2.0, backend=backend, **kw)
+    with pytest.raises(ValueError, match="normals"):
+        hit_shadow_visibility(pts, nrm[:3], np.arange(3), [[0, 0, 1]], P, 2.0, **kw)

@@ -99,10 +99,11 @@ def test_shadow_rays_only_where_the_light_reaches_the_face(kw, monkeypatch):
     assert max(skipped) > 0.2 * n.shape[0]
     marched = []
 
-    def every_ray(points, normals, at, light_dirs, P, R, *, offset, backend, **kw):
+    def every_ray(points, normals, at, light_dirs, P, R, *, offset, backend, with_steps=False, **kw):
         start = np.take(points, at, axis=0) + np.take(normals, at, axis=0) * offset
         marched.append(start.shape[0] * len(light_dirs))
-        return np.stack([shadow_visibility(start, d, P, R, backend=backend, **kw) for d in light_dirs])
+        v = np.stack([shadow_visibility(start, d, P, R, backend=backend, **kw) for d in light_dirs])
+        return (v, 0) if with_steps else v
 
     monkeypatch.setattr(pipeline, "hit_shadow_visibility", every_ray)
     assert np.array_equal(a, pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats))
