@@ -96,7 +96,7 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
         setting = (cand[0], cand[1], float(res.stats["step_scale"]), cand[2])
         m = measure(res.image[..., :3], hit, t, res.scene, setting, cache_dir=cache / "references", memo=memo)
         below = None   # a (level, ssaa) is reached from several chains: its step is from the level below
-        for lv in sorted(m.levels, key=lambda r: r["level"]):
+        for lv in m.levels:   # in rising level (measure's order)
             levels[(lv["level"], lv["ssaa"], below)] = {**{k: v for k, v in lv.items() if k != "measured_psnr_db"},
                                                         "from_ssaa": below}
             below = lv["ssaa"]
@@ -106,7 +106,9 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
                      "psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
                      "ssim": m.ssim, "iou": m.iou, "depth_mean_px": m.depth_mean_px, "certified": m.certified,
                      "reference_level": m.reference_level})
-    refs = [levels[k] for k in sorted(levels, key=lambda k: (k[0], k[1], -1 if k[2] is None else k[2]))]
+    stepped = {k[:2] for k in levels if k[2] is not None}   # a chain's first row, where another chain has a step
+    refs = [levels[k] for k in sorted(levels, key=lambda k: (k[0], k[1], -1 if k[2] is None else k[2]))
+            if k[2] is not None or k[:2] not in stepped]
     steps = [{"from_level": b["level"] - 1, "from_ssaa": b["from_ssaa"], "ssaa": b["ssaa"], "psnr_db": b["step_psnr_db"]}
              for b in refs if b.get("step_psnr_db") is not None]
     return {"references": refs, "steps": steps, "probe": probe, "rows": rows}

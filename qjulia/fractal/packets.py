@@ -883,9 +883,9 @@ def _make_shadow(q3):
                                     out[j] = 1.0   # the light does not reach this face
                                     out_steps[j] = 0
                                     continue
-                                px = px + _opaque(nx * off)
-                                py = py + _opaque(ny * off)
-                                pz = pz + _opaque(nz * off)
+                                px = _ray_point(px, off, nx)   # p + n off, numpy's roundings
+                                py = _ray_point(py, off, ny)
+                                pz = _ray_point(pz, off, nz)
                             t0, t1 = sphere_interval(px, py, pz, lx, ly, lz, R)
                             if max_steps < 1 or 0.0 > t1:
                                 out[j] = 1.0
@@ -1417,8 +1417,8 @@ def _grid_point(lo, i, h):
     FMA). Compiling this helper without contraction is not enough: LLVM inlines it into the
     kernels, whose fastmath {'contract'} flags its product and sum (the kernels' IR) and fuses
     them into one FMA, a sample an ulp off in about 30 % of the coordinates; the product goes
-    through :func:`_opaque`, which nothing fuses across."""
-    return lo + _opaque(i * h)
+    through :func:`_opaque`, which nothing fuses across (:func:`_ray_point`)."""
+    return _ray_point(lo, i, h)
 
 
 @njit(inline="always", **_OPTS)

@@ -948,7 +948,7 @@ def _first_hit(v, f, pl, sph, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, sm
     best = np.inf
     tri = -1
     tol = 1e-9 * h
-    dd = dx * dx + dy * dy + dz * dz
+    idd = 1.0 / (dx * dx + dy * dy + dz * dz)   # d need not be unit (1 / |d|^2, once per ray)
     while True:
         c = (i * n[1] + j) * n[2] + k
         seg = min(best, smax)
@@ -959,10 +959,10 @@ def _first_hit(v, f, pl, sph, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, sm
                 de = da + seg * (pl[t, 0] * dx + pl[t, 1] * dy + pl[t, 2] * dz)
                 if (da > tol and de > tol) or (da < -tol and de < -tol):
                     continue
-                ex = np.float64(sph[t, 0]) - ox   # the segment's nearest point to the sphere's centre
+                ex = np.float64(sph[t, 0]) - ox   # the segment's nearest point to the sphere's centre (_seg_d2)
                 ey = np.float64(sph[t, 1]) - oy
                 ez = np.float64(sph[t, 2]) - oz
-                w = min(max((ex * dx + ey * dy + ez * dz) / dd, 0.0), seg)
+                w = min(max((ex * dx + ey * dy + ez * dz) * idd, 0.0), seg)
                 ex -= w * dx
                 ey -= w * dy
                 ez -= w * dz

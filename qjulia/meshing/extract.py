@@ -37,15 +37,14 @@ def _edge_keys(verts: np.ndarray, n: int) -> np.ndarray:
     s = n + 2
     key = np.zeros(verts.shape[0], np.int64)
     count = np.zeros(verts.shape[0], np.int8)
-    axis = np.zeros(verts.shape[0], np.int64)   # the first fractional coordinate (0 when none)
-    seen = np.zeros(verts.shape[0], bool)
+    axis = np.zeros(verts.shape[0], np.int64)   # the fractional coordinate, read where it is the only one
     for c in range(3):
         x = verts[:, c]
         r = np.rint(x)
         frac = np.abs(x - r) > _EDGE_TOL
         count += frac
-        axis[frac & ~seen] = c
-        seen |= frac
+        if c:
+            axis += c * frac
         np.copyto(r, np.floor(x), where=frac)
         key *= s
         key += r.astype(np.int64)
