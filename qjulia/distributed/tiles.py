@@ -73,9 +73,10 @@ def tile_task(scene: Scene, window: tuple, stats: dict, iterations: int, backend
     t0 = time.perf_counter()
     res = render(scene, window=tuple(int(x) for x in window), stats=_stats(stats), iterations=iterations,
                  backend=backend)
-    h = res.hits
-    return {"pixels": quantize(res.image, scene.render.bit_depth), "rays": np.int64(h.hit.size),
-            "hits": np.int64(h.hit.sum()), "exhausted": np.int64((h.status == 2).sum()),
+    st = res.stats
+    return {"pixels": quantize(res.image, scene.render.bit_depth), "rays": np.int64(st["rays"]),
+            "hits": np.int64(res.hits.hit.sum()),
+            "exhausted": np.int64(st["exhausted_rays"]),
             **{k: np.int64(res.stats[k]) for k in ("de_evals",) + PARTS},
             "seconds": np.float64(time.perf_counter() - t0)}
 

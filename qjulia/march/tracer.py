@@ -217,8 +217,7 @@ def shadow_visibility(points: np.ndarray, light_dir: np.ndarray, P: np.ndarray, 
     "numpy" the twin. with_steps: (visibility, each ray's DE evaluations (M,) int32)."""
     _check_backend(backend)
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
-    ld = np.asarray(light_dir, dtype=np.float64)
-    ld = ld / np.linalg.norm(ld)
+    ld = _unit(light_dir)
     if backend == "numpy":
         from ..fractal import reference as ref
         return ref.shadow_rays(pts, ld, P, float(R), float(eps), float(softness), bool(soft),

@@ -15,7 +15,7 @@ from ..io.progress import Reporter, compile_tally, reporter
 from ..march.camera import PinholeCamera
 from ..march.detail import resolve_iterations
 from ..march.framing import frame_scene
-from ..march.tracer import Hits, hit_shadow_visibility, point_values, prepare, step_policy, trace
+from ..march.tracer import Hits, _unit, hit_shadow_visibility, point_values, prepare, step_policy, trace
 from ..scene import Scene
 from . import shade
 from .image import encode_buffers, encode_png
@@ -128,9 +128,7 @@ def _stats_of(scene: Scene, rs, cam: PinholeCamera, hits: Hits, P: np.ndarray, i
     t_range = _t_range(cam, R)
     kw = {"de_evals": 0}
     if rs.normals == "central":
-        e0, e1 = (0.0, rs.pixel_eps * cam.pixel_angle / rs.ssaa) if rs.epsilon == "pixel" else (float(rs.epsilon), 0.0)
-        eps = float(np.median(e0 + e1 * hits.t[hit])) if hit.any() else 0.0
-        kw["normal_h"] = 0.5 * max(eps, 1e-7)
+        kw["normal_h"] = _normal_h(rs, cam, hits)
     if rs.mode != "shaded":
         kw["vrange"] = shade.value_range(rs.mode, hits, max_steps=rs.max_steps, max_iterations=it, t_range=t_range,
                                          exposure=rs.exposure)
@@ -153,6 +151,15 @@ def _stats_of(scene: Scene, rs, cam: PinholeCamera, hits: Hits, P: np.ndarray, i
     return ImageStats(stride=stride, any_hit=bool(hit.any()), **kw)
 
 
+def _normal_h(rs, cam: PinholeCamera, hits: Hits) -> float:
+    """The central-difference normals' step (scene units): half the median hit threshold of
+    the hits (1e-7 at least)."""
+    hit = hits.hit
+    e0, e1 = (0.0, rs.pixel_eps * cam.pixel_angle / rs.ssaa) if rs.epsilon == "pixel" else (float(rs.epsilon), 0.0)
+    eps = float(np.median(e0 + e1 * hits.t[hit])) if hit.any() else 0.0
+    return 0.5 * max(eps, 1e-7)
+
+
 def _t_range(cam: PinholeCamera, R: float) -> tuple[float, float]:
     d = float(np.linalg.norm(cam.position))
     return max(d - R, 0.0), d + R
@@ -173,10 +180,9 @@ def image_stats(scene: Scene, *, iterations: int, backend: str = "numba") -> Ima
     hits, P = trace(cam, scene.julia, rs, ssaa=rs.ssaa, backend=backend, iterations=iterations, dirs=dirs)
     ev = hits.de_evals
     if rs.normals == "central":   # the normals' step from these hits, as every tile's
-        st = _stats_of(scene, rs, cam, hits, P, iterations, s, backend)
         hits, P = trace(cam, scene.julia, rs, ssaa=rs.ssaa, backend=backend, iterations=iterations, dirs=dirs,
-                        normal_h=st.normal_h)
-        ev += st.de_evals + hits.de_evals
+                        normal_h=_normal_h(rs, cam, hits))
+        ev += hits.de_evals
     st = _stats_of(scene, rs, cam, hits, P, iterations, s, backend)
     return dataclasses.replace(st, de_evals=ev + st.de_evals)
 
@@ -262,20 +268,21 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
         img = _display(img, alpha, rs, 1.0)
     rep.end()
     elapsed = max(0.0, time.perf_counter() - t0 - (tally.seconds - compile0))   # work, not compilation
+    ev_primary, n_hits = hits.de_evals, int(hits.hit.sum())   # each one pass over the samples
     stats_out = {
         "elapsed_s": elapsed,
         "width": rs.width,
         "height": rs.height,
         "ssaa": rs.ssaa,
         "rays": int(hits.hit.size),
-        "de_evals": hits.de_evals + evals["shadow"] + evals["ao"] + ev_stats,
-        "de_evals_primary": hits.de_evals,
+        "de_evals": ev_primary + evals["shadow"] + evals["ao"] + ev_stats,
+        "de_evals_primary": ev_primary,
         "de_evals_shadow": evals["shadow"],
         "de_evals_ao": evals["ao"],
         "de_evals_stats": ev_stats,
-        "surface_orbits": int(hits.hit.sum()) * (2 if rs.normals != "central" else 7),
+        "surface_orbits": n_hits * (2 if rs.normals != "central" else 7),
         "julia_iterations": hits.julia_iterations,
-        "hit_fraction": float(hits.hit.mean()),
+        "hit_fraction": n_hits / max(hits.hit.size, 1),
         "exhausted_rays": int((hits.status == 2).sum()),
         "iterations": it,
         "step_scale": rs.step_scale,
@@ -393,12 +400,6 @@ def shaded_image(scene, rs, cam, hits, dirs, P, R, backend, stats: ImageStats, *
         vis = [np.ones(int(hit.sum())) for _ in scene.lights]
     img, alpha = _shade(scene, rs, cam, hits, dirs, P, R, backend, stats, occ, vis)
     return _display(img, alpha, rs, rs.gamma)
-
-
-def _unit(v) -> np.ndarray:
-    """v / |v| as shade.blinn_phong normalises a light direction."""
-    v = np.asarray(v, dtype=np.float64)
-    return v / np.linalg.norm(v)
 
 
 def _surface_inputs(scene, rs, hits, P, R, backend, stats: ImageStats, evals: dict | None = None):

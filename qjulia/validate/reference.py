@@ -119,9 +119,8 @@ def reference_ssaa(k: int, apart_from: int | None = None) -> int:
     that shares no sample position with the render nor with the level below, and that
     renders at no more than ceil(n / RENDER_MAX_SSAA) + 1 times the image's size
     (:func:`_renderable`: a prime such as 13 would render at 13 times the width with ssaa 1,
-    past MAX_IMAGE_SIDE for an image 2,600 pixels wide). Below that first level the ladder's
-    own supersampling is returned, except that the loop starts one level under it when k is
-    under it (never asked for by :func:`measure`)."""
+    past MAX_IMAGE_SIDE for an image 2,600 pixels wide). At and below the first ladder level
+    with at least the render's ssaa (never asked for by :func:`measure`): the ladder's own."""
     n = ladder_level(k)["ssaa"]
     if apart_from is None:
         return n
@@ -129,8 +128,10 @@ def reference_ssaa(k: int, apart_from: int | None = None) -> int:
     first = 0                   # the first ladder level with at least the render's ssaa
     while ladder_level(first)["ssaa"] < apart_from:
         first += 1
+    if k <= first:
+        return n
     prev = None
-    for j in range(min(k, first + 1), k + 1):
+    for j in range(first + 1, k + 1):
         n = ladder_level(j)["ssaa"] if prev is None else max(ladder_level(j)["ssaa"], prev + 1)
         while _twos(n) == c or (prev is not None and _twos(n) == _twos(prev)) or not _renderable(n):
             n += 1
@@ -315,17 +316,17 @@ def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path |
     if scene.camera.distance == "auto":
         raise ValueError("a reference needs the framed scene (camera.distance a number)")
     path = None
-    key = _key(scene, k, tiles, apart_from) if memo is not None else None
-    if key is not None and key in memo:
+    key = _key(scene, k, tiles, apart_from) if memo is not None or cache_dir is not None else None
+    if memo is not None and key in memo:
         return memo[key]
     if cache_dir is not None:
-        path = Path(cache_dir) / f"ref-{_key(scene, k, tiles, apart_from)}.npz"
+        path = Path(cache_dir) / f"ref-{key}.npz"
         if path.exists():
             try:
                 z = np.load(path)
                 ref = Reference(k, z["image"].astype(np.float64), z["hit"], z["t"], z["mask"],
                                  json.loads(str(z["settings"])), float(z["seconds"]), int(z["de_evals"]), tiles)
-                if key is not None:
+                if memo is not None:
                     memo[key] = ref
                 return ref
             except (OSError, ValueError, KeyError):
@@ -335,7 +336,7 @@ def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path |
     image, hit, t, mask, ev = render_setting(scene, _level_setting(k, apart_from), tiles=tiles, backend=backend,
                                              progress=progress)
     ref = Reference(k, image, hit, t, mask, L, time.perf_counter() - t0, ev, tiles)
-    if key is not None:
+    if memo is not None:
         memo[key] = ref
     if path is not None:
         try:
