@@ -238,10 +238,10 @@ def render(scene: Scene, *, backend: str = "numba", progress: Reporter | None = 
     r0, r1, c0, c1 = window if window is not None else (0, rs.height, 0, rs.width)
     s = stats_stride(rs.width, rs.height, n)
     ev_stats = 0
+    t0, compile0 = time.perf_counter(), tally.seconds   # the stats pass is the render's work too
     if stats is None and s > 1 and rs.normals == "central":   # the normals' step first
         stats = image_stats(scene, iterations=it, backend=backend)
         ev_stats = stats.de_evals
-    t0, compile0 = time.perf_counter(), tally.seconds
     sub = {} if window is None else dict(rows=np.arange(r0 * n, r1 * n), cols=np.arange(c0 * n, c1 * n))
     if backend == "numba" and rs.mode == "shaded":   # on the kernel threads (loaded with the shading kernel)
         from . import kernels

@@ -159,3 +159,20 @@ def test_surface_orbits_are_the_surface_pass_orbits(normals, monkeypatch):
     r = pipeline.render(s, iterations=12, backend="numpy", stats=st)
     hits = int(r.hits.hit.sum())
     assert hits > 0 and seen["pv"] == hits and r.stats["surface_orbits"] == seen["pv"] + seen["n"]
+
+
+def test_elapsed_covers_the_stats_pass_it_counts(monkeypatch):
+    """The evaluations in de_evals ran inside elapsed_s (the command's "M DE/s" divides one by
+    the other): with central normals the stats pass runs before the image's trace, and its
+    time (here made 0.3 s longer) is in elapsed_s as its evaluations are in de_evals."""
+    import time
+    real = pipeline.image_stats
+
+    def slow(*a, **k):
+        time.sleep(0.3)
+        return real(*a, **k)
+
+    monkeypatch.setattr(pipeline, "image_stats", slow)
+    monkeypatch.setattr(pipeline, "stats_stride", lambda w, h, n, limit=None: 2)
+    st = pipeline.render(scene(shadows="none", ao="none", normals="central"), iterations=12).stats
+    assert st["de_evals_stats"] > 0 and st["elapsed_s"] >= 0.3
