@@ -66,6 +66,9 @@ MIN_FOV = 1e-3
 MAX_ZOOM = 1e6
 #: the largest image width or height (pixels)
 MAX_IMAGE_SIDE = 32768
+#: the largest supersampling (samples per pixel side); the CLI renders in tiles where a
+#: render would not fit its memory budget
+MAX_SSAA = 16
 
 
 def _vec(key: str, x: Any, n: int, *, nonzero: bool = False, bound: float | None = None) -> tuple[float, ...]:
@@ -428,7 +431,7 @@ class RenderSettings:
         _setattr(self, "step_scale", s)
         _setattr(self, "max_step", _positive("render.max_step", self.max_step, allow_zero=True))
         _setattr(self, "max_steps", _int("render.max_steps", self.max_steps, 1, 1_000_000))
-        _setattr(self, "ssaa", _int("render.ssaa", self.ssaa, 1, 8))
+        _setattr(self, "ssaa", _int("render.ssaa", self.ssaa, 1, MAX_SSAA))
         _choice("render.mode", self.mode, RENDER_MODES)
         if not isinstance(self.exposure, bool) and self.exposure != "auto":
             raise SceneError(f"render.exposure: expected true, false or \"auto\", got {self.exposure!r}")

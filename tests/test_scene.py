@@ -91,6 +91,12 @@ def test_replace_is_validated():
         dataclasses.replace(RenderSettings(), ssaa=0)
 
 
+def test_ssaa_up_to_sixteen():
+    assert dataclasses.replace(RenderSettings(), ssaa=16).ssaa == 16
+    with pytest.raises(SceneError, match="render.ssaa: must be <= 16"):
+        dataclasses.replace(RenderSettings(), ssaa=17)
+
+
 def test_rotated_basis_is_orthonormalised():
     j = Julia(basis=[[1, 0, 0, 1], [0, 1, 0, 0], [0, 0, 1, 0]])
     origin, basis = j.frame

@@ -36,7 +36,8 @@ def add_render(sub) -> None:
                                      "(default: none)")
     p.add_argument("--max-memory-gb", type=float, default=8.0,
                    help="memory budget per process: a render estimated over it is split into tiles (and said "
-                        "so), or refused where even the tiles do not fit")
+                        "so), or refused where even the tiles do not fit; with --target-psnr, the finest supersampling "
+                        "a try renders at (one piece, up to ssaa 16)")
     p.add_argument("--tile", type=int, metavar="PIXELS",
                    help="render in tiles of PIXELS x PIXELS, one task each, streamed into the PNG without a "
                         "full-size buffer (default: one piece; with --workers / --scheduler / --cache, or "
@@ -47,8 +48,8 @@ def add_render(sub) -> None:
                    help="error budget: choose supersampling, hit threshold, step and iterations so that the image's "
                         "PSNR, measured against a reference shown to converge (see --measure-error), is at least DB: a "
                         "probe (a sparse lattice of the image's rays) predicts the cheapest setting, which is rendered "
-                        "and measured, then finer ones until one meets DB or the renderer's limit is reached (and said "
-                        "so); overrides the "
+                        "and measured, then finer ones until one meets DB or the renderer's limit is reached (ssaa 16 "
+                        "within --max-memory-gb, a pixel footprint / 256; and said so); overrides the "
                         "scene's ssaa, pixel_eps, step_scale and iterations; slow like --measure-error; default: none, "
                         "the scene's settings)")
     b.add_argument("--quality", choices=("draft", "good", "high", "best"),
@@ -71,6 +72,16 @@ RENDER_BYTES_PER_RAY = 200
 
 def estimate_render_gb(width: int, height: int, ssaa: int) -> float:
     return width * height * ssaa * ssaa * RENDER_BYTES_PER_RAY / 1e9 + 0.2
+
+
+def budget_max_ssaa(width: int, height: int, max_memory_gb: float) -> int:
+    """The largest supersampling (1 .. scene.MAX_SSAA) a --target-psnr try renders at: one
+    piece within the memory budget (a budget's renders are never tiled)."""
+    from ..scene import MAX_SSAA
+    n = MAX_SSAA
+    while n > 1 and estimate_render_gb(width, height, n) > max_memory_gb:
+        n -= 1
+    return n
 
 
 def _setting(res) -> tuple:
@@ -183,7 +194,8 @@ def run_render(args) -> int:
             from ..validate.budget import BudgetError, meet_render
             try:
                 res, budget = meet_render(scene, target, cache_dir=_cache_dir(args), backend=args.backend,
-                                          progress=lambda k: Prefixed(progress, f"reference {k}"))
+                                          progress=lambda k: Prefixed(progress, f"reference {k}"),
+                                          max_ssaa=budget_max_ssaa(rs.width, rs.height, args.max_memory_gb))
             except BudgetError as e:
                 raise UsageError(f"--target-psnr: {e}") from None
             res.stats["budget"] = budget

@@ -46,6 +46,7 @@ import numpy as np
 
 from ..march.camera import PinholeCamera
 from ..rendering.pipeline import render
+from ..scene import MAX_SSAA as SCENE_MAX_SSAA
 from ..scene import Scene
 
 __all__ = ["RENDER_CANDIDATES", "RENDER_MARGIN_DB", "QUALITY_DB", "PROBE_SETTINGS", "MODEL_PATH", "BudgetError", "load_model",
@@ -417,7 +418,8 @@ def meet_mesh(scene: Scene, tolerance_mm: float, make, *, chosen: tuple | None =
     return res, {**info, "measured": meas, "met": bool(meas["max_mm"] <= tolerance_mm), "tries": tries}
 
 
-#: the escalation's candidates never exceed these: the renderer's largest supersampling and
+#: the escalation's candidates never exceed these: the renderer's largest supersampling (or
+#: meet_render's max_ssaa, the memory budget's) and
 #: the finest hit threshold tried (a pixel footprint / 256); iterations past 48 change nothing
 #: (docs/speed_vs_error.md). What limits a budget there (classic at 256x256, six 32x32 tiles on
 #: the surface): the error of ssaa 8 at 1/256 is interior shading, not the silhouette (edge
@@ -432,8 +434,9 @@ def meet_mesh(scene: Scene, tolerance_mm: float, make, *, chosen: tuple | None =
 #: references' 12-tile proxy): ssaa 8 at 1/256, step 0.25, 48 iterations 38.0 dB, ssaa 16 (by
 #: reference.render_setting) 41.9 dB, neither certified: the references' steps were 43.0,
 #: 44.1, 44.9 dB where the certificate asks for the figure + 10 dB, and the proxy's MSE
-#: half-width was as large as the MSE (bounds 31 / 33 dB to inf)
-MAX_SSAA = 8
+#: half-width was as large as the MSE (bounds 31 / 33 dB to inf). So the escalation goes on to
+#: ssaa 16 (the renderer's largest, scene.MAX_SSAA) where memory allows it (meet_render's max_ssaa)
+MAX_SSAA = SCENE_MAX_SSAA
 MIN_PIXEL_EPS = 1.0 / 256
 MAX_CANDIDATE_ITERATIONS = 48
 #: the escalation stops when two successive settings improve the measured figure by less
@@ -441,18 +444,18 @@ MAX_CANDIDATE_ITERATIONS = 48
 STALL_DB = 0.2
 
 
-def _escalation(first: tuple, step: float):
+def _escalation(first: tuple, step: float, max_ssaa: int = MAX_SSAA):
     """The settings (ssaa, pixel_eps, step_scale, iterations) tried after first (ssaa,
     pixel_eps, iterations at the scene's step): each the next refinement level at least as
-    fine as the last in every setting, supersampling capped at MAX_SSAA and iterations at
-    MAX_CANDIDATE_ITERATIONS, until the hit threshold passes MIN_PIXEL_EPS."""
+    fine as the last in every setting, supersampling capped at max_ssaa (at most MAX_SSAA) and
+    iterations at MAX_CANDIDATE_ITERATIONS, until the hit threshold passes MIN_PIXEL_EPS."""
     from .reference import ladder_level, level_of
     n, e, it = first
     cur = (int(n), float(e), float(step), int(it))
     k = level_of(*cur)
     while True:
         L = ladder_level(k)
-        nxt = (max(cur[0], min(L["ssaa"], MAX_SSAA)), min(cur[1], L["pixel_eps"]), min(cur[2], L["step_scale"]),
+        nxt = (max(cur[0], min(L["ssaa"], max_ssaa, MAX_SSAA)), min(cur[1], L["pixel_eps"]), min(cur[2], L["step_scale"]),
                max(cur[3], min(L["iterations"], MAX_CANDIDATE_ITERATIONS)))
         if nxt[1] < MIN_PIXEL_EPS:
             return
@@ -491,19 +494,21 @@ def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, trie
 
 
 def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, cache_dir=None,
-                backend: str = "numba", progress=None, say=None, max_tries: int = 12, measured=None):
+                backend: str = "numba", progress=None, say=None, max_tries: int = 12, measured=None,
+                max_ssaa: int = MAX_SSAA):
     """Render the scene (camera distance resolved) so that its PSNR, MEASURED against a
     certified reference (:func:`qjulia.validate.reference.measure`), is at least target_psnr
     (dB). The probe's prediction (:func:`choose_render`) gives the first setting; while the
     measured figure falls short, the model's cheapest candidate that meets the target once its
     predictions are shifted by the latest measurement (:func:`_recalibrated`, while there is
     one), then the next finer settings of :func:`_escalation` are rendered and
-    measured, until one meets the target, the ladder reaches the renderer's limit (MAX_SSAA
-    and MIN_PIXEL_EPS), the figure stalls (two tries under STALL_DB apart) or max_tries.
+    measured, until one meets the target, the ladder reaches the renderer's limit (max_ssaa,
+    at most MAX_SSAA: the caller's memory budget; and MIN_PIXEL_EPS), the figure stalls (two
+    tries under STALL_DB apart) or max_tries.
 
     Returns (result, info): the render that met the target (else the best measured one) and
     info: target_psnr_db, met (measured psnr_db >= target), measured (its
-    Measurement.as_dict()), the chosen ssaa, pixel_eps, step_scale, iterations, the
+    Measurement.as_dict()), the chosen ssaa, pixel_eps, step_scale, iterations, max_ssaa, the
     prediction (predicted_psnr_db, met_prediction), tries (each setting with its measured
     figure, bounds and DE evaluations), why_stopped ("met", "limit", "stalled", "tries") and
     the probe's figures. progress(k) / say: as for measure. measured: None, or a function of
@@ -513,10 +518,11 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     from .accuracy import per_pixel_hits
     from .reference import measure
     chosen, info = choose_render(scene, target_psnr, model=model)
-    first = (info["ssaa"], info["pixel_eps"], info["iterations"])
+    max_ssaa = max(1, min(int(max_ssaa), MAX_SSAA))
+    first = (min(info["ssaa"], max_ssaa), info["pixel_eps"], info["iterations"])
     step = float(scene.render.step_scale)
     settings = [(first[0], first[1], step, first[2])]
-    esc = _escalation(first, step)
+    esc = _escalation(first, step, max_ssaa)
     preds = {p["candidate"]: p for p in info.pop("predictions")}
     tries, best = [], None
     why = "tries"
@@ -565,7 +571,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     out = {"target_psnr_db": float(target_psnr), "met": bool(m.psnr_db >= target_psnr), "why_stopped": why,
            "psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
            "certified": m.certified, "ssaa": int(s[0]), "pixel_eps": float(s[1]), "step_scale": float(s[2]),
-           "iterations": int(s[3]), "predicted_psnr_db": info["predicted_psnr_db"],
+           "iterations": int(s[3]), "max_ssaa": max_ssaa, "predicted_psnr_db": info["predicted_psnr_db"],
            "met_prediction": info["met_prediction"], "predicted_first": list(first), "tries": tries,
            "de_evals_total": int(sum(r["de_evals"] for r in tries)),
            **{k: info[k] for k in ("probe_s", "probe_de_evals", "probe_eps_mse", "probe_grad_mse")}}
@@ -587,7 +593,9 @@ def budget_message(b: dict) -> str:
                f"; the lower bound {b['psnr_low_db']:.1f} dB is under the target")
         return (f"budget {b['target_psnr_db']:g} dB met as measured: {fig} with {setting} ({tried}; the probe "
                 f"predicted {b['predicted_psnr_db']:.1f} dB for its first choice{low}{cert})")
-    why = {"limit": "the settings end at the renderer's limit (ssaa 8, pixel_eps 1/256)",
+    lim = b.get("max_ssaa", MAX_SSAA)
+    cap = "" if lim >= MAX_SSAA else f" within the memory budget (ssaa {MAX_SSAA} would need more)"
+    why = {"limit": f"the settings end at the renderer's limit (ssaa {lim}, pixel_eps 1/{round(1 / MIN_PIXEL_EPS)}{cap})",
            "stalled": "finer settings stopped improving it", "tries": "the tries ran out"}[b["why_stopped"]]
     return (f"budget {b['target_psnr_db']:g} dB NOT met: the best achievable as measured is {fig} with {setting} "
             f"({tried}; {why}{cert})")

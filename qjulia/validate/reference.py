@@ -27,7 +27,7 @@ same subset's first tiles at a finer level, at the final pixel scale, shaded wit
 image's statistics, so that each tile equals that part of the full reference exactly): the
 MSE is then a sample mean, and its 95 % sampling interval widens the bar.
 
-A level past the renderer's ssaa 8 is rendered at m times the size with ssaa n / m (the
+A level past ssaa 8 (:data:`RENDER_MAX_SSAA`) is rendered at m times the size with ssaa n / m (the
 same sample grid), shaded with the statistics of the image at its own size at the same
 per-sample hit threshold, and its linear colour averaged over each m x m block (exact but
 where a sample's colour was clamped at 1).
@@ -180,9 +180,11 @@ class Reference:
         return display8(self.image)
 
 
-#: the renderer's largest supersampling; a level beyond it renders at an m-times larger size
-#: (m the smallest factor of its ssaa that brings ssaa / m under it) and box-filters the
-#: linear colour back, which is the same sample grid
+#: the largest supersampling a reference renders at directly (the renderer goes to
+#: scene.MAX_SSAA, but a reference past this renders in bands, so that its memory stays that
+#: of this ssaa); a level beyond it renders at an m-times larger size (m the smallest factor
+#: of its ssaa that brings ssaa / m under it) and box-filters the linear colour back, which is
+#: the same sample grid
 RENDER_MAX_SSAA = 8
 
 

@@ -234,7 +234,7 @@ CAMERA_FLAGS = {"--orbit": csv(2, -90, 90), "--distance": mix(st.one_of(st.just(
                 "--zoom": num(0.1, 10), "--look-at": csv(3, -0.5, 0.5), "--fov": num(1, 170)}
 RENDER_FLAGS = {
     **SCENE_FLAGS, **CAMERA_FLAGS,
-    "--size": SIZE, "--ssaa": small(1, 2, ("0", "9")),
+    "--size": SIZE, "--ssaa": small(1, 2, ("0", "17")),
     "--mode": choice("shaded", "steps", "depth", "normals", "iterations"),
     "--exposure": choice("auto", "on", "off"), "--epsilon": mix(st.one_of(st.just("pixel"), _f(1e-5, 1e-2).map(repr))),
     "--step-scale": num(0.05, 2), "--max-steps": small(1, 100, ("0", "10000000")),

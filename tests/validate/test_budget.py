@@ -434,3 +434,45 @@ def test_meet_mesh_meshes_finer_until_the_measured_figure_meets_it(monkeypatch):
     made.clear()
     _, b = B.meet_mesh(s, 0.05, make, chosen=B.choose_mesh(s, 0.05, probe=probe), retries=1)
     assert not b["met"] and len(b["tries"]) == 2 and b["tries"][-1]["resolution"] == 4096
+
+
+def test_escalation_goes_past_ssaa_8_within_its_cap():
+    """The ladder's settings after the first go on to ssaa 16 (levels 6 and 7: 12 and 16 at
+    a pixel footprint / 128 and / 256) when the cap allows it, and stop at the cap otherwise;
+    never past MIN_PIXEL_EPS."""
+    first = (2, 0.125, 24)
+    full = list(B._escalation(first, 1.0, 16))
+    assert max(s[0] for s in full) == 16 and (16, 1 / 256) in {(s[0], s[1]) for s in full}
+    assert all(s[1] >= B.MIN_PIXEL_EPS for s in full)
+    for cap in (8, 5):
+        capped = list(B._escalation(first, 1.0, cap))
+        assert max(s[0] for s in capped) == cap and capped[-1][1] == 1 / 256
+
+
+def test_budget_ssaa_cap_follows_the_memory_budget():
+    """--target-psnr's tries render in one piece: the finest supersampling is the largest whose
+    estimate fits --max-memory-gb (16 at 256x256 in the default 8 GB, less for a larger image or
+    a smaller budget); the budget's message names the cap it met."""
+    from qjulia.cli.render import budget_max_ssaa, estimate_render_gb
+    assert budget_max_ssaa(256, 256, 8.0) == 16
+    n = budget_max_ssaa(1024, 1024, 8.0)
+    assert 1 <= n < 16 and estimate_render_gb(1024, 1024, n) <= 8.0 < estimate_render_gb(1024, 1024, n + 1)
+    assert budget_max_ssaa(4096, 4096, 0.5) == 1
+    b = {**_budget(40, 38.0, 37.0, 39.0, 41.0, "limit"), "max_ssaa": 12}
+    assert "ssaa 12, pixel_eps 1/256 within the memory budget" in B.budget_message(b)
+    assert "ssaa 16, pixel_eps 1/256)" in B.budget_message({**b, "max_ssaa": 16})
+
+
+def test_meet_render_keeps_to_its_ssaa_cap(monkeypatch):
+    """Every try of a capped budget renders at no more than the cap, the first included (a
+    first choice above it is rendered at the cap)."""
+    s = small(HELD_ASIDE, 16)
+    real = B.choose_render
+
+    def fine_first(scene, target, model=None):
+        sc, info = real(scene, target, model=model)
+        return sc, {**info, "ssaa": 8, "pixel_eps": 0.0625, "iterations": 24}
+    monkeypatch.setattr(B, "choose_render", fine_first)
+    res, b = B.meet_render(s, 90.0, max_ssaa=3, max_tries=3)
+    assert b["max_ssaa"] == 3 and all(t["ssaa"] <= 3 for t in b["tries"]) and b["tries"][0]["ssaa"] == 3
+    assert res.scene.render.ssaa <= 3 and not b["met"]
