@@ -195,7 +195,8 @@ def run_render(args) -> int:
             try:
                 res, budget = meet_render(scene, target, cache_dir=_cache_dir(args), backend=args.backend,
                                           progress=lambda k: Prefixed(progress, f"reference {k}"),
-                                          max_ssaa=budget_max_ssaa(rs.width, rs.height, args.max_memory_gb))
+                                          max_ssaa=budget_max_ssaa(rs.width, rs.height, args.max_memory_gb),
+                                          render_progress=lambda i: Prefixed(progress, f"try {i}"))
             except BudgetError as e:
                 raise UsageError(f"--target-psnr: {e}") from None
             res.stats["budget"] = budget

@@ -495,7 +495,7 @@ def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, trie
 
 def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, cache_dir=None,
                 backend: str = "numba", progress=None, say=None, max_tries: int = 12, measured=None,
-                max_ssaa: int = MAX_SSAA):
+                max_ssaa: int = MAX_SSAA, render_progress=None):
     """Render the scene (camera distance resolved) so that its PSNR, MEASURED against a
     certified reference (:func:`qjulia.validate.reference.measure`), is at least target_psnr
     (dB). The probe's prediction (:func:`choose_render`) gives the first setting; while the
@@ -511,7 +511,8 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     Measurement.as_dict()), the chosen ssaa, pixel_eps, step_scale, iterations, max_ssaa, the
     prediction (predicted_psnr_db, met_prediction), tries (each setting with its measured
     figure, bounds and DE evaluations), why_stopped ("met", "limit", "stalled", "tries") and
-    the probe's figures. progress(k) / say: as for measure. measured: None, or a function of
+    the probe's figures. progress(k) / say: as for measure; render_progress(i): the Reporter
+    try i's render reports to (1, 2, ...), or None. measured: None, or a function of
     a setting (ssaa, pixel_eps, step_scale, iterations) giving the Measurement of that very
     render made before (the report's sweep, against the same references), or None to measure."""
     from ..rendering.pipeline import render as _render
@@ -530,7 +531,8 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     while True:
         s = settings[-1]
         sc = _with(scene, s)
-        res = _render(sc, backend=backend)
+        res = _render(sc, backend=backend,
+                      progress=None if render_progress is None else render_progress(len(tries) + 1))
         hit, t = per_pixel_hits(res.hits.hit, res.hits.t, sc.render.ssaa)
         m = None if measured is None else measured(s)
         if m is None:

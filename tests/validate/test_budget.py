@@ -274,6 +274,7 @@ def test_cli_budgets(tmp_path):
     assert (b["psnr_db"] >= 25.0) == b["met"] == ("budget 25 dB met as measured" in p.stdout)
     assert b["met"] and f"{b['psnr_db']:.2f} dB" in p.stdout
     assert "measured against reference level" in p.stdout and list((tmp_path / "refs").glob("ref-*.npz"))
+    assert "render: try 1 trace:" in p.stderr and "render: reference " in p.stderr   # each try's render reports
     for args in (("--target-psnr", "-3"), ("--target-psnr", "nan"), ("--target-psnr", "30", "--tile", "16")):
         p = _qjulia("render", str(HELD_ASIDE), "-o", str(tmp_path / "bad.png"), *args, cwd=tmp_path)
         assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--target-psnr" in p.stderr
