@@ -435,7 +435,14 @@ def meet_mesh(scene: Scene, tolerance_mm: float, make, *, chosen: tuple | None =
 #: reference.render_setting) 41.9 dB, neither certified: the references' steps were 43.0,
 #: 44.1, 44.9 dB where the certificate asks for the figure + 10 dB, and the proxy's MSE
 #: half-width was as large as the MSE (bounds 31 / 33 dB to inf). So the escalation goes on to
-#: ssaa 16 (the renderer's largest, scene.MAX_SSAA) where memory allows it (meet_render's max_ssaa)
+#: ssaa 16 (the renderer's largest, scene.MAX_SSAA) where memory allows it (meet_render's max_ssaa).
+#: On today's chains (references apart from the render's grid), `--target-psnr 40` at 256x256
+#: tried ssaa 4, 6, 8, 12 and 16 (31.9, 33.5, 35.4, 38.6 dB, the first four certified) and
+#: measured the ssaa-16 try (1/256, step 0.25, 48 iterations) at 40.68, 40.75, 40.92, 40.98,
+#: 40.71, 40.53 dB against levels 8-13 (ssaa 18-28; uncertified: the last step 49.4 dB) and,
+#: two levels past measure's default, 40.30 and 40.04 dB against levels 14 and 15 (ssaa 30, 32;
+#: steps 49.9, 50.9 dB): the figure falls about 0.25 dB a level as finer thresholds show
+#: finer detail, so that budget is met as measured but not certified
 MAX_SSAA = SCENE_MAX_SSAA
 MIN_PIXEL_EPS = 1.0 / 256
 MAX_CANDIDATE_ITERATIONS = 48
