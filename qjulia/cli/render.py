@@ -76,10 +76,12 @@ def estimate_render_gb(width: int, height: int, ssaa: int) -> float:
 
 def budget_max_ssaa(width: int, height: int, max_memory_gb: float) -> int:
     """The largest supersampling (1 .. scene.MAX_SSAA) a --target-psnr try renders at: one
-    piece within the memory budget (a budget's renders are never tiled)."""
+    piece within the memory budget (a budget's renders are never tiled), with room for the
+    best try before it, which the budget keeps (twice the render's estimate; classic at
+    256x256: ssaa 16 after 12 peaked at 4.6 GB)."""
     from ..scene import MAX_SSAA
     n = MAX_SSAA
-    while n > 1 and estimate_render_gb(width, height, n) > max_memory_gb:
+    while n > 1 and 2.0 * estimate_render_gb(width, height, n) > max_memory_gb:
         n -= 1
     return n
 

@@ -452,12 +452,13 @@ def test_escalation_goes_past_ssaa_8_within_its_cap():
 
 def test_budget_ssaa_cap_follows_the_memory_budget():
     """--target-psnr's tries render in one piece: the finest supersampling is the largest whose
-    estimate fits --max-memory-gb (16 at 256x256 in the default 8 GB, less for a larger image or
-    a smaller budget); the budget's message names the cap it met."""
+    estimate, twice over (the try and the best before it), fits --max-memory-gb (16 at 256x256
+    in the default 8 GB, less for a larger image or a smaller budget); the budget's message
+    names the cap it met."""
     from qjulia.cli.render import budget_max_ssaa, estimate_render_gb
     assert budget_max_ssaa(256, 256, 8.0) == 16
     n = budget_max_ssaa(1024, 1024, 8.0)
-    assert 1 <= n < 16 and estimate_render_gb(1024, 1024, n) <= 8.0 < estimate_render_gb(1024, 1024, n + 1)
+    assert 1 <= n < 16 and 2 * estimate_render_gb(1024, 1024, n) <= 8.0 < 2 * estimate_render_gb(1024, 1024, n + 1)
     assert budget_max_ssaa(4096, 4096, 0.5) == 1
     b = {**_budget(40, 38.0, 37.0, 39.0, 41.0, "limit"), "max_ssaa": 12}
     assert "ssaa 12, pixel_eps 1/256 within the memory budget" in B.budget_message(b)
