@@ -16,9 +16,9 @@ busy (persistent lanes):
 * once at least THRESH lanes are done, a branch-free *fix-up* computes the DE of
   every lane (with :func:`plog`, an inlined polynomial log: libm's does not
   vectorise) in one loop, then in a second the per-ray decision (hit, miss, step,
-  occlusion) and the next point, whose orbit the next :func:`_start` restarts;
+  occlusion) and the next point, whose orbit the next :func:`_make_start` restarts;
 * a lane whose job ended is refilled from its task's queue by scalar code, and
-  its orbit started by a vector loop (:func:`_start`). Rays (primary, shadow) and
+  its orbit started by a vector loop (:func:`_make_start`). Rays (primary, shadow) and
   seed lines have a branchy handler (ends are rare: tens of DE per ray; the line
   logic is a state machine); point jobs (DE/trap values, potentials) refill
   branch-free, lane l taking the task's jobs l, l + W, ... (:func:`_refill_points`).
@@ -38,20 +38,29 @@ benchmark scene, and the same mesh samples bit for bit (grid points are rounded
 as the scalar kernel rounds them, :func:`_grid_point`).
 
 Inlining: numba's own inlining (``inline="always"``, in numba IR, before typing) is kept
-for what runs per lane in the vector loops and for the functions whose flags must be
-constants there (the passes, the orbit start and restart, the lane DE, the shadow fix-up);
-the per-task and per-refill helpers and the ray fix-up are ordinary functions, which LLVM
-inlines or calls: measured with ``tools/bench_compile.py`` beside the all-inlined build in
-one run (loaded host), the trace kernel compiled in 15.5 instead of 25 CPU-s and the shadow
-kernel in 15.4 instead of 20, with the same images and no slower renders (best of six
-1024^2 renders: 1.03 vs 1.05 s without shadows, 0.62 vs 0.78 s with soft shadows).
+for small per-lane helpers of the vector loops (the lane DE, the deferred start, the
+shadow fix-up); the per-task and per-refill helpers and the ray fix-up are ordinary
+functions, which LLVM inlines or calls (measured beside the all-inlined build: the trace
+kernel compiled in 15.5 instead of 25 CPU-s, the shadow kernel in 15.4 instead of 20, with
+the same images and no slower renders). The shared vector loops, the passes
+(:func:`_make_passes`, :func:`_make_surface_passes`) and the orbit start
+(:func:`_make_start`), are ordinary functions too, built once per flag set by factories
+(so their flags stay compile-time constants) and called by every kernel: numba types and
+compiles each once per process (the first render's trace, shadow and mesh kernels share
+them) and links its code into each caller. Inlined in numba IR, each kernel typed them
+again, and numba's inlining pass itself cost seconds for the big surface pass (measured with
+the pipeline times numba records: 5.5 s of the normals kernel's wall time, loaded); a
+literal ``idle = 0`` argument would compile a second signature, hence ``np.int64(idle)``.
+Measured with ``tools/bench_compile.py --commands`` on a fresh cache, back to back with the
+build that inlined them (loaded host, load 5): the first render compiled in 15.6 instead of
+27.4 CPU-s (warm: 1.0 and 1.1), the same images and arrays bit for bit.
 
 Compilation: ``error_model='numpy'`` (no zero-division branches),
 ``boundscheck=False``, and fastmath limited to ``{'contract'}`` (FMA): full
 fastmath assumes no NaN/inf and may fold away the rule that a non-finite DE is
-a hit (inside). The kernels are built by factories whose flag q3 numba treats as a
-constant (False: q3 stays exactly 0, as when c3 = 0 and the slice has no 4th
-component); only the general build (q3 = True) is compiled: a 3D-only variant
+a hit (inside). The shared vector loops and the surface kernel are built by factories
+whose flag q3 numba treats as a constant (False: q3 stays exactly 0, as when c3 = 0 and the
+slice has no 4th component); only the general build (q3 = True) is compiled: a 3D-only variant
 traced 6-9 % faster on the benchmark render but was a second compile of every
 kernel (tens of CPU-seconds) for the first scene with a 4th component, so one
 cached set now serves every scene (``tools/bench_compile.py``). Vector width: LLVM prefers 256-bit vectors on AVX-512
@@ -358,21 +367,11 @@ def _lanes(P):
 
 @njit(**_OPTS)
 def _defer_start(f, l, x, y, z):
-    """Have lane l's orbit start at (x, y, z) in the next :func:`_start` (vector code)."""
+    """Have lane l's orbit start at (x, y, z) in the next :func:`_make_start` (vector code)."""
     f[_SX * W + l] = x
     f[_SY * W + l] = y
     f[_SZ * W + l] = z
     f[_GO * W + l] = 1.0
-
-
-@njit(inline="always", **_OPTS)
-def _start(f, P, q3):
-    """Start the orbits the scalar handlers deferred (GO = 1), all lanes at once."""
-    fr = _frame(P)
-    for l in range(W):
-        go = f[_GO * W + l] != 0.0
-        _orbit_restart(f, l, go, f[_SX * W + l], f[_SY * W + l], f[_SZ * W + l], fr, q3)
-        f[_GO * W + l] = 0.0
 
 
 @njit(inline="always", **_OPTS)
@@ -386,8 +385,8 @@ def _orbit_done(f, l, maxit, bail2, deriv):
 @njit(inline="always", **_OPTS)
 def _defer_where(f, l, go, x, y, z):
     """:func:`_defer_start` of lane l where go, in select form (vector loops), where every GO
-    is 0 (after the :func:`_start` that cleared them: a fix-up, a point kernel's refill): the
-    orbits of the lanes with go restart at (x, y, z) in the next :func:`_start`, together
+    is 0 (after the :func:`_make_start` that cleared them: a fix-up, a point kernel's refill): the
+    orbits of the lanes with go restart at (x, y, z) in the next :func:`_make_start`, together
     with those the scalar handler starts (one restart loop per fix-up instead of two). GO is
     stored, not selected: a select of its old value compiled to a gather and a scatter."""
     sx = f[_SX * W + l]
@@ -449,126 +448,151 @@ def _frame(P):
             P[16], P[17], P[18], P[19])
 
 
-@njit(inline="always", **_OPTS)
-def _orbit_restart(f, l, go, x, y, z, fr, q3):
-    """Start (select form, for vector loops) the orbits of the lanes with go
-    at (x, y, z); fr is :func:`_frame`."""
-    q0 = fr[0] + x * fr[4] + y * fr[8] + z * fr[12]
-    q1 = fr[1] + x * fr[5] + y * fr[9] + z * fr[13]
-    q2 = fr[2] + x * fr[6] + y * fr[10] + z * fr[14]
-    a = q0 * q0
-    if q3:
-        qq3 = fr[3] + x * fr[7] + y * fr[11] + z * fr[15]
-        b = q1 * q1 + (q2 * q2 + qq3 * qq3)
-        o3 = f[_Q3 * W + l]
-        f[_Q3 * W + l] = qq3 if go else o3
-    else:
-        b = q1 * q1 + q2 * q2
-    o0 = f[_Q0 * W + l]
-    o1 = f[_Q1 * W + l]
-    o2 = f[_Q2 * W + l]
-    oa = f[_A * W + l]
-    ob = f[_B * W + l]
-    orr = f[_R2 * W + l]
-    od = f[_DR2 * W + l]
-    on = f[_N * W + l]
-    ox = f[_PX * W + l]
-    otr = f[_TRAP * W + l]
-    f[_Q0 * W + l] = q0 if go else o0
-    f[_Q1 * W + l] = q1 if go else o1
-    f[_Q2 * W + l] = q2 if go else o2
-    f[_A * W + l] = a if go else oa
-    f[_B * W + l] = b if go else ob
-    f[_R2 * W + l] = a + b if go else orr
-    f[_DR2 * W + l] = 1.0 if go else od
-    f[_N * W + l] = 0.0 if go else on
-    f[_PX * W + l] = x if go else ox
-    f[_TRAP * W + l] = a + b if go else otr
+def _general(make):
+    """What make(q3=True) builds (the shared loops, the surface kernel): the 4D orbit, right for every c and slice (see the
+    module docs for why there is no 3D-only build)."""
+    return make(True)
 
 
-@njit(inline="always", **_OPTS)
-def _pass(f, P, q3, trap, deriv):
-    """K Julia iterations on every lane; returns how many lanes' orbits are done.
+def _make_passes(q3, trap, deriv):
+    """passes(f, P, idle): passes of K Julia iterations on every lane until a fix-up is
+    due: THRESH lanes' orbits done, at least one of them busy (idle: the idle lanes).
 
     The operations and their order are the scalar ``_orbit``'s (deriv=True) or
     ``potential_point``'s (deriv=False: no derivative and no overflow stop); a
     lane's orbit is frozen by selects once it escaped, ran out of iterations or
     (deriv) its derivative overflowed. trap: keep the minimum |q|^2.
+
+    An ordinary function (not inlined in numba IR), built once per flag set: numba types and
+    compiles it once per process for every kernel that calls it (see "Inlining:" in the
+    module docs). Call it with a non-literal idle (``np.int64(idle)``): a literal 0 is typed
+    as its own signature, a second compile.
     """
-    c0 = P[0]
-    c1 = P[1]
-    c2 = P[2]
-    c3 = P[3]
-    maxit = P[20]
-    bail2 = P[21]
-    nd = 0
-    for l in range(W):
-        q0 = f[_Q0 * W + l]
-        q1 = f[_Q1 * W + l]
-        q2 = f[_Q2 * W + l]
-        q3v = f[_Q3 * W + l]
-        a = f[_A * W + l]
-        b = f[_B * W + l]
-        r2 = f[_R2 * W + l]
-        dr2 = f[_DR2 * W + l]
-        n = f[_N * W + l]
-        tr = f[_TRAP * W + l]
-        for _ in range(K):
-            if deriv:
-                act = (n < maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT)
-                d2 = 4.0 * r2 * dr2
-                dr2 = d2 if act else dr2
-            else:
-                act = (n < maxit) & (r2 <= bail2)
-            t = 2.0 * q0
-            n0 = (a + c0) - b
-            n1 = t * q1 + c1
-            n2 = t * q2 + c2
-            na = n0 * n0
+    @njit(**_OPTS)
+    def passes(f, P, idle):
+        c0 = P[0]
+        c1 = P[1]
+        c2 = P[2]
+        c3 = P[3]
+        maxit = P[20]
+        bail2 = P[21]
+        while True:
+            nd = 0
+            for l in range(W):
+                q0 = f[_Q0 * W + l]
+                q1 = f[_Q1 * W + l]
+                q2 = f[_Q2 * W + l]
+                q3v = f[_Q3 * W + l]
+                a = f[_A * W + l]
+                b = f[_B * W + l]
+                r2 = f[_R2 * W + l]
+                dr2 = f[_DR2 * W + l]
+                n = f[_N * W + l]
+                tr = f[_TRAP * W + l]
+                for _ in range(K):
+                    if deriv:
+                        act = (n < maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT)
+                        d2 = 4.0 * r2 * dr2
+                        dr2 = d2 if act else dr2
+                    else:
+                        act = (n < maxit) & (r2 <= bail2)
+                    t = 2.0 * q0
+                    n0 = (a + c0) - b
+                    n1 = t * q1 + c1
+                    n2 = t * q2 + c2
+                    na = n0 * n0
+                    if q3:
+                        n3 = t * q3v + c3
+                        nb = n1 * n1 + (n2 * n2 + n3 * n3)
+                        q3v = n3 if act else q3v
+                    else:
+                        nb = n1 * n1 + n2 * n2
+                    nr = na + nb
+                    q0 = n0 if act else q0
+                    q1 = n1 if act else q1
+                    q2 = n2 if act else q2
+                    a = na if act else a
+                    b = nb if act else b
+                    r2 = nr if act else r2
+                    n = n + 1.0 if act else n
+                    if trap:
+                        tr = nr if (act & (nr < tr)) else tr
+                f[_Q0 * W + l] = q0
+                f[_Q1 * W + l] = q1
+                f[_Q2 * W + l] = q2
+                if q3:
+                    f[_Q3 * W + l] = q3v
+                f[_A * W + l] = a
+                f[_B * W + l] = b
+                f[_R2 * W + l] = r2
+                f[_N * W + l] = n
+                if deriv:
+                    f[_DR2 * W + l] = dr2
+                    done = not ((n < maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT))
+                else:
+                    done = not ((n < maxit) & (r2 <= bail2))
+                if trap:
+                    f[_TRAP * W + l] = tr
+                nd += 1 if done else 0
+            if nd >= THRESH and nd > idle:
+                return
+    return passes
+
+
+def _make_start(q3):
+    """start(f, P): start the orbits the scalar handlers deferred (GO = 1), all lanes at once,
+    in select form (a vector loop): lane l's orbit starts at (SX, SY, SZ). An ordinary
+    function (built once, as the passes of :func:`_make_passes`)."""
+    @njit(**_OPTS)
+    def start(f, P):
+        fr = _frame(P)
+        for l in range(W):
+            go = f[_GO * W + l] != 0.0
+            x = f[_SX * W + l]
+            y = f[_SY * W + l]
+            z = f[_SZ * W + l]
+            q0 = fr[0] + x * fr[4] + y * fr[8] + z * fr[12]
+            q1 = fr[1] + x * fr[5] + y * fr[9] + z * fr[13]
+            q2 = fr[2] + x * fr[6] + y * fr[10] + z * fr[14]
+            a = q0 * q0
             if q3:
-                n3 = t * q3v + c3
-                nb = n1 * n1 + (n2 * n2 + n3 * n3)
-                q3v = n3 if act else q3v
+                qq3 = fr[3] + x * fr[7] + y * fr[11] + z * fr[15]
+                b = q1 * q1 + (q2 * q2 + qq3 * qq3)
+                o3 = f[_Q3 * W + l]
+                f[_Q3 * W + l] = qq3 if go else o3
             else:
-                nb = n1 * n1 + n2 * n2
-            nr = na + nb
-            q0 = n0 if act else q0
-            q1 = n1 if act else q1
-            q2 = n2 if act else q2
-            a = na if act else a
-            b = nb if act else b
-            r2 = nr if act else r2
-            n = n + 1.0 if act else n
-            if trap:
-                tr = nr if (act & (nr < tr)) else tr
-        f[_Q0 * W + l] = q0
-        f[_Q1 * W + l] = q1
-        f[_Q2 * W + l] = q2
-        if q3:
-            f[_Q3 * W + l] = q3v
-        f[_A * W + l] = a
-        f[_B * W + l] = b
-        f[_R2 * W + l] = r2
-        f[_N * W + l] = n
-        if deriv:
-            f[_DR2 * W + l] = dr2
-            done = not ((n < maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT))
-        else:
-            done = not ((n < maxit) & (r2 <= bail2))
-        if trap:
-            f[_TRAP * W + l] = tr
-        nd += 1 if done else 0
-    return nd
+                b = q1 * q1 + q2 * q2
+            o0 = f[_Q0 * W + l]
+            o1 = f[_Q1 * W + l]
+            o2 = f[_Q2 * W + l]
+            oa = f[_A * W + l]
+            ob = f[_B * W + l]
+            orr = f[_R2 * W + l]
+            od = f[_DR2 * W + l]
+            on = f[_N * W + l]
+            ox = f[_PX * W + l]
+            otr = f[_TRAP * W + l]
+            f[_Q0 * W + l] = q0 if go else o0
+            f[_Q1 * W + l] = q1 if go else o1
+            f[_Q2 * W + l] = q2 if go else o2
+            f[_A * W + l] = a if go else oa
+            f[_B * W + l] = b if go else ob
+            f[_R2 * W + l] = a + b if go else orr
+            f[_DR2 * W + l] = 1.0 if go else od
+            f[_N * W + l] = 0.0 if go else on
+            f[_PX * W + l] = x if go else ox
+            f[_TRAP * W + l] = a + b if go else otr
+            f[_GO * W + l] = 0.0
+    return start
 
 
-@njit(inline="always", **_OPTS)
-def _passes(f, P, q3, trap, deriv, idle):
-    """Passes until a fix-up is due: THRESH lanes done, at least one of them busy (one
-    call site of the inlined pass, which keeps the compiled code small)."""
-    while True:
-        nd = _pass(f, P, q3, trap, deriv)
-        if nd >= THRESH and nd > idle:
-            return
+#: the general (q3) builds of the shared vector loops, called by every kernel: the start and
+#: the passes of the marching kernels (rays, shadow rays, the mesher's grid and lines) and of
+#: the point kernels (DE with its trap; potentials)
+_START = _general(_make_start)
+_PASSES_MARCH = _general(lambda q3: _make_passes(q3, False, True))
+_PASSES_DE = _general(lambda q3: _make_passes(q3, True, True))
+_PASSES_POT = _general(lambda q3: _make_passes(q3, False, False))
 
 
 @njit(**_OPTS)
@@ -617,17 +641,11 @@ def _de_fixup(f, P):
     return ne
 
 
-def _general(make):
-    """The kernel make(q3=True) builds: the 4D orbit, right for every c and slice (see the
-    module docs for why there is no 3D-only build)."""
-    return make(True)
-
-
 # ---------------------------------------------------------------------------
 # primary rays
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _lane_des(f, dp):
     """The DE of every lane (:func:`_lane_de`) into DE, in a vector loop of its own: a
     fix-up's first loop, before its decisions. Apart, the divisions, square roots and logs of
@@ -641,7 +659,7 @@ def _lane_des(f, dp):
 def _ray_fixup(f, P, T, ex, ey, ez):
     """Vector step of every marching lane whose orbit is done (scalar ``trace_ray``):
     hit, miss, exhausted or the next point t + step, where the orbit restarts (GO: in the
-    next :func:`_start`). Lanes that ended, hit (a bisection may follow) or are bisecting
+    next :func:`_make_start`). Lanes that ended, hit (a bisection may follow) or are bisecting
     get END = 1."""
     eps0 = T[0]
     eps1 = T[1]
@@ -686,7 +704,7 @@ def _ray_fixup(f, P, T, ex, ey, ez):
     return ne
 
 
-def _make_trace(q3):
+def _make_trace():
     @njit(nogil=True, **_OPTS)
     def run(tk, eye, dirs, P, T, ntasks, out_t, out_status, out_steps, out_iters):
         size = _task_size(tk, dirs.shape[0], SEG, ntasks)
@@ -767,13 +785,13 @@ def _make_trace(q3):
                         idle += 1
                 if idle == W:
                     break
-            _start(f, P, q3)
-            _passes(f, P, q3, False, True, idle)
+            _START(f, P)
+            _PASSES_MARCH(f, P, np.int64(idle))
             ne = _ray_fixup(f, P, T, ex, ey, ez)
     return run
 
 
-_TRACE = _general(_make_trace)
+_TRACE = _make_trace()
 
 
 #: tasks per thread of a primary-ray call: the last task's tail, where one thread idles, is
@@ -806,7 +824,7 @@ def _shadow_fixup(f, P, eps, softness, soft, step_scale, max_steps):
     """Vector step of every shadow lane whose orbit is done (scalar ``shadow_rays``):
     occluded (a DE not > eps, NaN and +inf included, gives 0), the soft-shadow
     minimum, the next point along the lane's light (GO: its orbit starts in the next
-    :func:`_start`); END = 1 where the ray ends (occluded, left the ball, out of steps)."""
+    :func:`_make_start`); END = 1 where the ray ends (occluded, left the ball, out of steps)."""
     dp = _de_params(P)
     ne = 0
     _lane_des(f, dp)
@@ -839,7 +857,7 @@ def _shadow_fixup(f, P, eps, softness, soft, step_scale, max_steps):
     return ne
 
 
-def _make_shadow(q3):
+def _make_shadow():
     @njit(nogil=True, **_OPTS)
     def run(tk, points, normals, at, lights, off, cull, P, R, eps, softness, soft, step_scale, max_steps, ntasks,
             out, out_steps):
@@ -908,13 +926,13 @@ def _make_shadow(q3):
                         idle += 1
                 if idle == W:
                     break
-            _start(f, P, q3)
-            _passes(f, P, q3, False, True, idle)
+            _START(f, P)
+            _PASSES_MARCH(f, P, np.int64(idle))
             ne = _shadow_fixup(f, P, eps, softness, soft, step_scale, max_steps)
     return run
 
 
-_SHADOW = _general(_make_shadow)
+_SHADOW = _make_shadow()
 
 
 def _shadow_call(points, normals, at, lights, off, cull, P, R, eps, softness, soft, step_scale, max_steps, out,
@@ -964,7 +982,7 @@ def hit_shadows(points, normals, at, lights, offset, P, R, eps, softness, soft, 
 _WHAT_DE, _WHAT_POTENTIAL = 0, 1
 
 
-def _make_points(q3, what):
+def _make_points(what):
     deriv = what != _WHAT_POTENTIAL
     trap = what == _WHAT_DE
 
@@ -988,8 +1006,11 @@ def _make_points(q3, what):
             idle = _refill_points(f, pts, size, tk, ntasks, maxit, bail2, deriv)
             if idle == W:
                 break
-            _start(f, P, q3)
-            _passes(f, P, q3, trap, deriv, idle)
+            _START(f, P)
+            if deriv:
+                _PASSES_DE(f, P, np.int64(idle))
+            else:
+                _PASSES_POT(f, P, np.int64(idle))
             for l in range(W):  # the values (vector): DE, potential or field; trap
                 if what == _WHAT_POTENTIAL:
                     done = _orbit_done(f, l, maxit, bail2, False)
@@ -1005,7 +1026,7 @@ def _make_points(q3, what):
     return run
 
 
-_POINTS = {w: _general(lambda q3, w=w: _make_points(q3, w)) for w in (_WHAT_DE, _WHAT_POTENTIAL)}
+_POINTS = {w: _make_points(w) for w in (_WHAT_DE, _WHAT_POTENTIAL)}
 
 
 def _run_points(what, pts, P, level=0.0, nudge=0.0):
@@ -1041,171 +1062,177 @@ def potentials(points, h, P, out):
         out[:] = _run_points(_WHAT_POTENTIAL, pts.reshape(-1, 3), P)[:, 0].reshape(6, m)
 
 
-@njit(inline="always", **_OPTS)
-def _pass_surface(f, P, q3, jac):
-    """K iterations of two orbits from the same point on every lane: the DE orbit of
-    :func:`_pass` (deriv, trap: scalar ``de_points``, which also stops when the derivative
-    overflows) in EQ0..ETRAP, then the orbit and its 3 x 4 Jacobian (scalar
-    ``normal_analytic``: rows rescaled by 1e-100 when an entry exceeds 1e100; it stops at escape
-    or max iterations) in Q0..Q3, R2, N, J; each with its own operations, order and stop (the
-    normal equals :func:`normals_analytic`'s bit for bit, the escape count :func:`de_points`'),
-    in its own lane loop (one loop of both does not vectorise). jac: run the Jacobian's loop
-    (False: a call of DE values alone, whose lanes have no Jacobian orbit). Returns how many
-    lanes have both orbits done."""
-    c0 = P[0]
-    c1 = P[1]
-    c2 = P[2]
-    c3 = P[3]
-    maxit = P[20]
-    bail2 = P[21]
-    for l in range(W):
-        e0 = f[_EQ0 * W + l]
-        e1 = f[_EQ1 * W + l]
-        e2 = f[_EQ2 * W + l]
-        e3 = f[_EQ3 * W + l]
-        ea = f[_EA * W + l]
-        eb = f[_EB * W + l]
-        er2 = f[_ER2 * W + l]
-        edr2 = f[_EDR2 * W + l]
-        en = f[_EN * W + l]
-        etr = f[_ETRAP * W + l]
-        for _ in range(K):
-            eact = (en < maxit) & (er2 <= bail2) & (edr2 <= DR2_LIMIT)
-            d2 = 4.0 * er2 * edr2
-            edr2 = d2 if eact else edr2
-            et = 2.0 * e0
-            m0 = (ea + c0) - eb
-            m1 = et * e1 + c1
-            m2 = et * e2 + c2
-            ma = m0 * m0
-            if q3:
-                m3 = et * e3 + c3
-                mb = m1 * m1 + (m2 * m2 + m3 * m3)
-                e3 = m3 if eact else e3
+def _make_surface_passes(q3):
+    """passes(f, P, jac, idle): passes of K iterations of two orbits from the same point on
+    every lane until a fix-up is due (both orbits done on THRESH lanes, at least one of them
+    busy; idle: the idle lanes): the DE orbit of :func:`_make_passes` (deriv, trap: scalar
+    ``de_points``, which also stops when the derivative overflows) in EQ0..ETRAP, then the
+    orbit and its 3 x 4 Jacobian (scalar ``normal_analytic``: rows rescaled by 1e-100 when an
+    entry exceeds 1e100; it stops at escape or max iterations) in Q0..Q3, R2, N, J; each with
+    its own operations, order and stop (the normal equals :func:`normals_analytic`'s bit for
+    bit, the escape count :func:`de_points`'), in its own lane loop (one loop of both does not
+    vectorise). jac: run the Jacobian's loop (False: a call of DE values alone, whose lanes
+    have no Jacobian orbit). An ordinary function, as the passes of :func:`_make_passes`
+    (numba's inlining of this pass in numba IR cost seconds of compile)."""
+    @njit(**_OPTS)
+    def passes(f, P, jac, idle):
+        c0 = P[0]
+        c1 = P[1]
+        c2 = P[2]
+        c3 = P[3]
+        maxit = P[20]
+        bail2 = P[21]
+        while True:
+            for l in range(W):
+                e0 = f[_EQ0 * W + l]
+                e1 = f[_EQ1 * W + l]
+                e2 = f[_EQ2 * W + l]
+                e3 = f[_EQ3 * W + l]
+                ea = f[_EA * W + l]
+                eb = f[_EB * W + l]
+                er2 = f[_ER2 * W + l]
+                edr2 = f[_EDR2 * W + l]
+                en = f[_EN * W + l]
+                etr = f[_ETRAP * W + l]
+                for _ in range(K):
+                    eact = (en < maxit) & (er2 <= bail2) & (edr2 <= DR2_LIMIT)
+                    d2 = 4.0 * er2 * edr2
+                    edr2 = d2 if eact else edr2
+                    et = 2.0 * e0
+                    m0 = (ea + c0) - eb
+                    m1 = et * e1 + c1
+                    m2 = et * e2 + c2
+                    ma = m0 * m0
+                    if q3:
+                        m3 = et * e3 + c3
+                        mb = m1 * m1 + (m2 * m2 + m3 * m3)
+                        e3 = m3 if eact else e3
+                    else:
+                        mb = m1 * m1 + m2 * m2
+                    mr = ma + mb
+                    e0 = m0 if eact else e0
+                    e1 = m1 if eact else e1
+                    e2 = m2 if eact else e2
+                    ea = ma if eact else ea
+                    eb = mb if eact else eb
+                    er2 = mr if eact else er2
+                    en = en + 1.0 if eact else en
+                    etr = mr if (eact & (mr < etr)) else etr
+                f[_EQ0 * W + l] = e0
+                f[_EQ1 * W + l] = e1
+                f[_EQ2 * W + l] = e2
+                if q3:
+                    f[_EQ3 * W + l] = e3
+                f[_EA * W + l] = ea
+                f[_EB * W + l] = eb
+                f[_ER2 * W + l] = er2
+                f[_EDR2 * W + l] = edr2
+                f[_EN * W + l] = en
+                f[_ETRAP * W + l] = etr
+            nd = 0
+            if not jac:
+                for l in range(W):
+                    nd += 0 if _e_active(f, l, maxit, bail2) else 1
             else:
-                mb = m1 * m1 + m2 * m2
-            mr = ma + mb
-            e0 = m0 if eact else e0
-            e1 = m1 if eact else e1
-            e2 = m2 if eact else e2
-            ea = ma if eact else ea
-            eb = mb if eact else eb
-            er2 = mr if eact else er2
-            en = en + 1.0 if eact else en
-            etr = mr if (eact & (mr < etr)) else etr
-        f[_EQ0 * W + l] = e0
-        f[_EQ1 * W + l] = e1
-        f[_EQ2 * W + l] = e2
-        if q3:
-            f[_EQ3 * W + l] = e3
-        f[_EA * W + l] = ea
-        f[_EB * W + l] = eb
-        f[_ER2 * W + l] = er2
-        f[_EDR2 * W + l] = edr2
-        f[_EN * W + l] = en
-        f[_ETRAP * W + l] = etr
-    nd = 0
-    if not jac:
-        for l in range(W):
-            nd += 0 if _e_active(f, l, maxit, bail2) else 1
-        return nd
-    for l in range(W):
-        q0 = f[_Q0 * W + l]
-        q1 = f[_Q1 * W + l]
-        q2 = f[_Q2 * W + l]
-        q3v = f[_Q3 * W + l]
-        r2 = f[_R2 * W + l]
-        n = f[_N * W + l]
-        j00 = f[(_J + 0) * W + l]
-        j01 = f[(_J + 1) * W + l]
-        j02 = f[(_J + 2) * W + l]
-        j03 = f[(_J + 3) * W + l]
-        j10 = f[(_J + 4) * W + l]
-        j11 = f[(_J + 5) * W + l]
-        j12 = f[(_J + 6) * W + l]
-        j13 = f[(_J + 7) * W + l]
-        j20 = f[(_J + 8) * W + l]
-        j21 = f[(_J + 9) * W + l]
-        j22 = f[(_J + 10) * W + l]
-        j23 = f[(_J + 11) * W + l]
-        for _ in range(K):
-            act = (n < maxit) & (r2 <= bail2)
-            if q3:
-                k00 = 2.0 * (q0 * j00 - q1 * j01 - q2 * j02 - q3v * j03)
-                k03 = 2.0 * (q0 * j03 + j00 * q3v)
-                k10 = 2.0 * (q0 * j10 - q1 * j11 - q2 * j12 - q3v * j13)
-                k13 = 2.0 * (q0 * j13 + j10 * q3v)
-                k20 = 2.0 * (q0 * j20 - q1 * j21 - q2 * j22 - q3v * j23)
-                k23 = 2.0 * (q0 * j23 + j20 * q3v)
-            else:
-                k00 = 2.0 * (q0 * j00 - q1 * j01 - q2 * j02)
-                k10 = 2.0 * (q0 * j10 - q1 * j11 - q2 * j12)
-                k20 = 2.0 * (q0 * j20 - q1 * j21 - q2 * j22)
-                k03 = 0.0
-                k13 = 0.0
-                k23 = 0.0
-            k01 = 2.0 * (q0 * j01 + j00 * q1)
-            k02 = 2.0 * (q0 * j02 + j00 * q2)
-            k11 = 2.0 * (q0 * j11 + j10 * q1)
-            k12 = 2.0 * (q0 * j12 + j10 * q2)
-            k21 = 2.0 * (q0 * j21 + j20 * q1)
-            k22 = 2.0 * (q0 * j22 + j20 * q2)
-            big = max(max(max(abs(k00), abs(k01)), max(abs(k02), abs(k03))),
-                      max(max(max(abs(k10), abs(k11)), max(abs(k12), abs(k13))),
-                          max(max(abs(k20), abs(k21)), max(abs(k22), abs(k23)))))
-            sc = 1e-100 if big > 1e100 else 1.0
-            t = 2.0 * q0
-            if q3:
-                n0 = q0 * q0 - q1 * q1 - q2 * q2 - q3v * q3v + c0
-                n3 = t * q3v + c3
-            else:
-                n0 = q0 * q0 - q1 * q1 - q2 * q2 + c0
-                n3 = 0.0
-            n1 = t * q1 + c1
-            n2 = t * q2 + c2
-            if q3:
-                nr = n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3
-            else:
-                nr = n0 * n0 + n1 * n1 + n2 * n2
-            j00 = k00 * sc if act else j00
-            j01 = k01 * sc if act else j01
-            j02 = k02 * sc if act else j02
-            j03 = k03 * sc if act else j03
-            j10 = k10 * sc if act else j10
-            j11 = k11 * sc if act else j11
-            j12 = k12 * sc if act else j12
-            j13 = k13 * sc if act else j13
-            j20 = k20 * sc if act else j20
-            j21 = k21 * sc if act else j21
-            j22 = k22 * sc if act else j22
-            j23 = k23 * sc if act else j23
-            q0 = n0 if act else q0
-            q1 = n1 if act else q1
-            q2 = n2 if act else q2
-            q3v = n3 if act else q3v
-            r2 = nr if act else r2
-            n = n + 1.0 if act else n
-        f[_Q0 * W + l] = q0
-        f[_Q1 * W + l] = q1
-        f[_Q2 * W + l] = q2
-        f[_Q3 * W + l] = q3v
-        f[_R2 * W + l] = r2
-        f[_N * W + l] = n
-        f[(_J + 0) * W + l] = j00
-        f[(_J + 1) * W + l] = j01
-        f[(_J + 2) * W + l] = j02
-        f[(_J + 3) * W + l] = j03
-        f[(_J + 4) * W + l] = j10
-        f[(_J + 5) * W + l] = j11
-        f[(_J + 6) * W + l] = j12
-        f[(_J + 7) * W + l] = j13
-        f[(_J + 8) * W + l] = j20
-        f[(_J + 9) * W + l] = j21
-        f[(_J + 10) * W + l] = j22
-        f[(_J + 11) * W + l] = j23
-        done = not (((n < maxit) & (r2 <= bail2)) | _e_active(f, l, maxit, bail2))
-        nd += 1 if done else 0
-    return nd
+                for l in range(W):
+                    q0 = f[_Q0 * W + l]
+                    q1 = f[_Q1 * W + l]
+                    q2 = f[_Q2 * W + l]
+                    q3v = f[_Q3 * W + l]
+                    r2 = f[_R2 * W + l]
+                    n = f[_N * W + l]
+                    j00 = f[(_J + 0) * W + l]
+                    j01 = f[(_J + 1) * W + l]
+                    j02 = f[(_J + 2) * W + l]
+                    j03 = f[(_J + 3) * W + l]
+                    j10 = f[(_J + 4) * W + l]
+                    j11 = f[(_J + 5) * W + l]
+                    j12 = f[(_J + 6) * W + l]
+                    j13 = f[(_J + 7) * W + l]
+                    j20 = f[(_J + 8) * W + l]
+                    j21 = f[(_J + 9) * W + l]
+                    j22 = f[(_J + 10) * W + l]
+                    j23 = f[(_J + 11) * W + l]
+                    for _ in range(K):
+                        act = (n < maxit) & (r2 <= bail2)
+                        if q3:
+                            k00 = 2.0 * (q0 * j00 - q1 * j01 - q2 * j02 - q3v * j03)
+                            k03 = 2.0 * (q0 * j03 + j00 * q3v)
+                            k10 = 2.0 * (q0 * j10 - q1 * j11 - q2 * j12 - q3v * j13)
+                            k13 = 2.0 * (q0 * j13 + j10 * q3v)
+                            k20 = 2.0 * (q0 * j20 - q1 * j21 - q2 * j22 - q3v * j23)
+                            k23 = 2.0 * (q0 * j23 + j20 * q3v)
+                        else:
+                            k00 = 2.0 * (q0 * j00 - q1 * j01 - q2 * j02)
+                            k10 = 2.0 * (q0 * j10 - q1 * j11 - q2 * j12)
+                            k20 = 2.0 * (q0 * j20 - q1 * j21 - q2 * j22)
+                            k03 = 0.0
+                            k13 = 0.0
+                            k23 = 0.0
+                        k01 = 2.0 * (q0 * j01 + j00 * q1)
+                        k02 = 2.0 * (q0 * j02 + j00 * q2)
+                        k11 = 2.0 * (q0 * j11 + j10 * q1)
+                        k12 = 2.0 * (q0 * j12 + j10 * q2)
+                        k21 = 2.0 * (q0 * j21 + j20 * q1)
+                        k22 = 2.0 * (q0 * j22 + j20 * q2)
+                        big = max(max(max(abs(k00), abs(k01)), max(abs(k02), abs(k03))),
+                                  max(max(max(abs(k10), abs(k11)), max(abs(k12), abs(k13))),
+                                      max(max(abs(k20), abs(k21)), max(abs(k22), abs(k23)))))
+                        sc = 1e-100 if big > 1e100 else 1.0
+                        t = 2.0 * q0
+                        if q3:
+                            n0 = q0 * q0 - q1 * q1 - q2 * q2 - q3v * q3v + c0
+                            n3 = t * q3v + c3
+                        else:
+                            n0 = q0 * q0 - q1 * q1 - q2 * q2 + c0
+                            n3 = 0.0
+                        n1 = t * q1 + c1
+                        n2 = t * q2 + c2
+                        if q3:
+                            nr = n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3
+                        else:
+                            nr = n0 * n0 + n1 * n1 + n2 * n2
+                        j00 = k00 * sc if act else j00
+                        j01 = k01 * sc if act else j01
+                        j02 = k02 * sc if act else j02
+                        j03 = k03 * sc if act else j03
+                        j10 = k10 * sc if act else j10
+                        j11 = k11 * sc if act else j11
+                        j12 = k12 * sc if act else j12
+                        j13 = k13 * sc if act else j13
+                        j20 = k20 * sc if act else j20
+                        j21 = k21 * sc if act else j21
+                        j22 = k22 * sc if act else j22
+                        j23 = k23 * sc if act else j23
+                        q0 = n0 if act else q0
+                        q1 = n1 if act else q1
+                        q2 = n2 if act else q2
+                        q3v = n3 if act else q3v
+                        r2 = nr if act else r2
+                        n = n + 1.0 if act else n
+                    f[_Q0 * W + l] = q0
+                    f[_Q1 * W + l] = q1
+                    f[_Q2 * W + l] = q2
+                    f[_Q3 * W + l] = q3v
+                    f[_R2 * W + l] = r2
+                    f[_N * W + l] = n
+                    f[(_J + 0) * W + l] = j00
+                    f[(_J + 1) * W + l] = j01
+                    f[(_J + 2) * W + l] = j02
+                    f[(_J + 3) * W + l] = j03
+                    f[(_J + 4) * W + l] = j10
+                    f[(_J + 5) * W + l] = j11
+                    f[(_J + 6) * W + l] = j12
+                    f[(_J + 7) * W + l] = j13
+                    f[(_J + 8) * W + l] = j20
+                    f[(_J + 9) * W + l] = j21
+                    f[(_J + 10) * W + l] = j22
+                    f[(_J + 11) * W + l] = j23
+                    done = not (((n < maxit) & (r2 <= bail2)) | _e_active(f, l, maxit, bail2))
+                    nd += 1 if done else 0
+            if nd >= THRESH and nd > idle:
+                return
+    return passes
 
 
 @njit(inline="always", **_OPTS)
@@ -1322,7 +1349,7 @@ def _make_surface(q3):
                             f[_N * W + l] = 0.0 if jac else maxit   # values alone: no Jacobian orbit
                             for r in range(12):
                                 f[(_J + r) * W + l] = P[8 + r]
-                            # the DE orbit's start (_orbit_restart)
+                            # the DE orbit's start (_make_start)
                             a = q0 * q0
                             if q3:
                                 b = q1 * q1 + (q2 * q2 + q3v * q3v)
@@ -1343,10 +1370,7 @@ def _make_surface(q3):
                         idle += 1
                 if idle == W:
                     break
-            while True:
-                nd = _pass_surface(f, P, q3, jac)
-                if nd >= THRESH and nd > idle:
-                    break
+            _PASSES_SURFACE(f, P, jac, np.int64(idle))
             ne = 0
             for l in range(W):
                 done = not (((f[_N * W + l] < maxit) & (f[_R2 * W + l] <= P[21]))
@@ -1358,6 +1382,7 @@ def _make_surface(q3):
     return run
 
 
+_PASSES_SURFACE = _general(_make_surface_passes)
 _SURFACE = _general(_make_surface)
 
 
@@ -1432,7 +1457,7 @@ def _field_value(de, level, nudge):
     return np.float32(v)
 
 
-def _make_subblocks(q3):
+def _make_subblocks():
     @njit(nogil=True, **_OPTS)
     def run(tk, values, origins, slots, subs, sb, lo, h, n, level, nudge, P, ntasks, out_evals):
         nsub = slots.shape[0]
@@ -1508,13 +1533,13 @@ def _make_subblocks(q3):
                         idle += 1
                 if idle == W:
                     break
-                _start(f, P, q3)
-            _passes(f, P, q3, False, True, idle)
+                _START(f, P)
+            _PASSES_MARCH(f, P, np.int64(idle))
             ne = _de_fixup(f, P)
     return run
 
 
-_SUBBLOCKS = _general(_make_subblocks)
+_SUBBLOCKS = _make_subblocks()
 
 
 def eval_subblocks(values, origins, slots, subs, sb, lo, h, n, level, nudge, P, out_evals):
@@ -1641,7 +1666,7 @@ def _line_run(f, g, l, val, have, starts, axis, lo, h, n, step_scale, near, out_
         return True
 
 
-def _make_lines(q3):
+def _make_lines():
     @njit(nogil=True, **_OPTS)
     def run(tk, starts, axis, lo, h, n, level, nudge, step_scale, near, P, ntasks, out_edges, out_count,
             out_evals):
@@ -1682,13 +1707,13 @@ def _make_lines(q3):
                         idle += 1
                 if idle == W:
                     break
-                _start(f, P, q3)
-            _passes(f, P, q3, False, True, idle)
+                _START(f, P)
+            _PASSES_MARCH(f, P, np.int64(idle))
             ne = _de_fixup(f, P)
     return run
 
 
-_LINES = _general(_make_lines)
+_LINES = _make_lines()
 
 
 def march_lines(starts, axis, lo, h, n, level, nudge, step_scale, near, P, out_edges, out_count, out_evals):
