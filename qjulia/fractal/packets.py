@@ -52,8 +52,11 @@ again, and numba's inlining pass itself cost seconds for the big surface pass (m
 the pipeline times numba records: 5.5 s of the normals kernel's wall time, loaded); a
 literal ``idle = 0`` argument would compile a second signature, hence ``np.int64(idle)``.
 Measured with ``tools/bench_compile.py --commands`` on a fresh cache, back to back with the
-build that inlined them (loaded host, load 5): the first render compiled in 15.6 instead of
-27.4 CPU-s (warm: 1.0 and 1.1), the same images and arrays bit for bit.
+build that inlined them (loaded host, load 5-6, two runs): the first render took 15.6 instead
+of 27.4 and 15.6 instead of 23.2 CPU-s (warm 0.7-1.1); ``--mesh`` (the first mesh, no render
+before it) 19.2 instead of 24.0 CPU-s over warm; the same images, kernel outputs and meshes
+bit for bit, and renders no slower (paired whole renders, new/old CPU-s: 0.95x at 1024^2,
+1.01x with soft shadows at 512^2).
 
 Compilation: ``error_model='numpy'`` (no zero-division branches),
 ``boundscheck=False``, and fastmath limited to ``{'contract'}`` (FMA): full
