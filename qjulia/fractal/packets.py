@@ -41,9 +41,8 @@ Inlining: numba's own inlining (``inline="always"``, in numba IR, before typing)
 for small per-lane helpers of the vector loops (the lane DE, the orbit-done test, the
 select-form deferral, the shadow fix-up); the per-task and per-refill helpers and the ray
 fix-up are ordinary functions, which LLVM inlines or calls (measured beside the all-inlined
-build: the trace
-kernel compiled in 15.5 instead of 25 CPU-s, the shadow kernel in 15.4 instead of 20, with
-the same images and no slower renders). The shared vector loops, the passes
+build: the trace kernel compiled in 15.5 instead of 25 CPU-s, the shadow kernel in 15.4
+instead of 20, with the same images and no slower renders). The shared vector loops, the passes
 (:func:`_make_passes`, :func:`_make_surface_passes`) and the orbit start
 (:func:`_make_start`), are ordinary functions too, built once per flag set by factories
 (so their flags stay compile-time constants) and called by every kernel: numba types and
