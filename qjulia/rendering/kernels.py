@@ -92,19 +92,6 @@ def look_vector(rs, look, cam_up, *, escape_radius: float, max_iterations: float
 
 
 @njit(**packets._OPTS_STRICT)
-def _palette(Q, x):
-    """The cosine palette at x (shade.palette), RGB: (a + b cos(2 pi (c x + d)))^2.2 per channel
-    (one call for the three: a constant channel index would be a compile of its own)."""
-    if x != x:
-        x = 0.0
-    x = min(max(x, 0.0), 1.0)
-    v0 = Q[_PAL] + Q[_PAL + 3] * math.cos(2.0 * math.pi * (Q[_PAL + 6] * x + Q[_PAL + 9]))
-    v1 = Q[_PAL + 1] + Q[_PAL + 4] * math.cos(2.0 * math.pi * (Q[_PAL + 7] * x + Q[_PAL + 10]))
-    v2 = Q[_PAL + 2] + Q[_PAL + 5] * math.cos(2.0 * math.pi * (Q[_PAL + 8] * x + Q[_PAL + 11]))
-    return max(v0, 0.0) ** 2.2, max(v1, 0.0) ** 2.2, max(v2, 0.0) ** 2.2
-
-
-@njit(**packets._OPTS_STRICT)
 def _background(Q, dx, dy, dz):
     """The backdrop gradient (shade.background) along (dx, dy, dz), RGB."""
     e = 0.5 * (1.0 + (dx * Q[_UP] + dy * Q[_UP + 1] + dz * Q[_UP + 2]))
@@ -114,8 +101,10 @@ def _background(Q, dx, dy, dz):
 
 
 @njit(**packets._OPTS_STRICT)
-def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, dy, dz, col):
-    """The lit colour (linear RGB) of hit number h into col (3,) (pipeline._shade's surface)."""
+def _hit_colour(Q, lights, vis, occ, h, steps, trap, pal, spec, i, k, nx, ny, nz, dx, dy, dz, col):
+    """The lit colour (linear RGB) of hit number h into col (3,) (pipeline._shade's surface),
+    the k-th hit of the pixel row's sample row i: its palette colour pal[:, i, k] and each
+    light's specular power spec[:, i, k] from :func:`_surface_powers`."""
     vx = -dx
     vy = -dy
     vz = -dz
@@ -125,15 +114,14 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, 
     alb1 = Q[_BASE + 1]
     alb2 = Q[_BASE + 2]
     if pm == 1.0:
-        x = math.sqrt(trap / max(Q[_ESCR], 1e-9))
         mix = Q[_PALMIX]
-        pl0, pl1, pl2 = _palette(Q, x)
-        alb0 = (1.0 - mix) * alb0 + mix * pl0
-        alb1 = (1.0 - mix) * alb1 + mix * pl1
-        alb2 = (1.0 - mix) * alb2 + mix * pl2
+        alb0 = (1.0 - mix) * alb0 + mix * pal[0, i, k]
+        alb1 = (1.0 - mix) * alb1 + mix * pal[1, i, k]
+        alb2 = (1.0 - mix) * alb2 + mix * pal[2, i, k]
     elif pm == 2.0:
-        x = escape / max(float(int(Q[_MAXIT])), 1.0)
-        alb0, alb1, alb2 = _palette(Q, x)
+        alb0 = pal[0, i, k]
+        alb1 = pal[1, i, k]
+        alb2 = pal[2, i, k]
     # occlusion
     am = Q[_AOMODE]
     ao = 1.0
@@ -155,26 +143,13 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, 
     c2 = alb2 * amb * ao
     diffuse = Q[_DIFF]
     specular = Q[_SPEC]
-    shine = Q[_SHINE]
     for li in range(lights.shape[0]):
-        lx = lights[li, 0]
-        ly = lights[li, 1]
-        lz = lights[li, 2]
-        ndl = nx * lx + ny * ly + nz * lz
-        diff = max(ndl, 0.0)
-        hx = vx + lx
-        hy = vy + ly
-        hz = vz + lz
-        hn = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
-        hx /= hn
-        hy /= hn
-        hz /= hn
-        ndh = max(nx * hx + ny * hy + nz * hz, 0.0)
-        spec = ndh ** shine if ndl > 0 else 0.0
+        diff = max(nx * lights[li, 0] + ny * lights[li, 1] + nz * lights[li, 2], 0.0)
+        sp = spec[li, i, k]
         v = vis[li, h] if Q[_VIS] != 0.0 else 1.0
-        c0 += v * lights[li, 3] * (alb0 * diffuse * diff + specular * sc0 * spec)
-        c1 += v * lights[li, 4] * (alb1 * diffuse * diff + specular * sc1 * spec)
-        c2 += v * lights[li, 5] * (alb2 * diffuse * diff + specular * sc2 * spec)
+        c0 += v * lights[li, 3] * (alb0 * diffuse * diff + specular * sc0 * sp)
+        c1 += v * lights[li, 4] * (alb1 * diffuse * diff + specular * sc1 * sp)
+        c2 += v * lights[li, 5] * (alb2 * diffuse * diff + specular * sc2 * sp)
     ndv = nx * vx + ny * vy + nz * vz
     refl = Q[_REFL]
     if refl > 0:   # shade.reflection: the backdrop seen in the mirror direction
@@ -198,29 +173,111 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, escape, t, nx, ny, nz, dx, 
     col[0] = c0
     col[1] = c1
     col[2] = c2
-    fog = 0.0
+
+
+@njit(**packets._OPTS_STRICT)
+def _surface_powers(Q, lights, hit, t, trap, escape, normal, dirs, i, sc, pal, spec, fog):
+    """The transcendental parts of the shading of one sample row's hits, in loops that
+    vectorise: the palette colour pal[:, i, k] (3, n, W) of its k-th hit (shade.palette of the
+    trap or the iteration count: (a + b cos(2 pi (c x + d)))^2.2 by :func:`_pcos` and
+    :func:`_ppow`), each light's Blinn-Phong specular power spec[:, i, k] (L, n, W) (n . h to
+    the shininess where n . l > 0, else 0) and the fog share fog[i, k] (n, W) (1 - exp(-density
+    max(t - t0, 0) / scale)). hit, t, trap, escape (W,), normal and dirs (W, 3): the row's
+    samples; sc (9, W): scratch (the hits' values packed, one contiguous row per value).
+    Only what the look uses is written."""
+    W = t.shape[0]
+    nxa = sc[0]
+    nya = sc[1]
+    nza = sc[2]
+    dxa = sc[3]
+    dya = sc[4]
+    dza = sc[5]
+    xs = sc[6]
+    es = sc[7]
+    ta = sc[8]
+    m = 0
+    for c in range(W):   # pack the hits
+        if hit[c]:
+            nxa[m] = normal[c, 0]
+            nya[m] = normal[c, 1]
+            nza[m] = normal[c, 2]
+            dxa[m] = dirs[c, 0]
+            dya[m] = dirs[c, 1]
+            dza[m] = dirs[c, 2]
+            xs[m] = trap[c]
+            es[m] = escape[c]
+            ta[m] = t[c]
+            m += 1
+    pm = Q[_PALMODE]
+    if pm != 0.0:
+        if pm == 1.0:
+            er = max(Q[_ESCR], 1e-9)
+            for k in range(m):
+                x = math.sqrt(xs[k] / er)
+                x = 0.0 if x != x else x
+                xs[k] = min(max(x, 0.0), 1.0)
+        else:
+            mi = max(float(int(Q[_MAXIT])), 1.0)
+            for k in range(m):
+                x = es[k] / mi
+                x = 0.0 if x != x else x
+                xs[k] = min(max(x, 0.0), 1.0)
+        for ch in range(3):
+            a = Q[_PAL + ch]
+            b = Q[_PAL + 3 + ch]
+            cc = Q[_PAL + 6 + ch]
+            d = Q[_PAL + 9 + ch]
+            out = pal[ch, i]
+            for k in range(m):
+                v = a + b * _pcos(2.0 * math.pi * (cc * xs[k] + d))
+                out[k] = _ppow(max(v, 0.0), 2.2)
+    shine = Q[_SHINE]
+    for li in range(lights.shape[0]):
+        lx = lights[li, 0]
+        ly = lights[li, 1]
+        lz = lights[li, 2]
+        out = spec[li, i]
+        for k in range(m):
+            nx = nxa[k]
+            ny = nya[k]
+            nz = nza[k]
+            ndl = nx * lx + ny * ly + nz * lz
+            hx = lx - dxa[k]
+            hy = ly - dya[k]
+            hz = lz - dza[k]
+            hn = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
+            hx /= hn
+            hy /= hn
+            hz /= hn
+            ndh = max(nx * hx + ny * hy + nz * hz, 0.0)
+            sp = _ppow(ndh, shine)
+            out[k] = sp if ndl > 0 else 0.0
     if Q[_FOG] > 0:
-        fog = 1.0 - math.exp(-Q[_FOG] * max(t - Q[_FOGT0], 0.0) / Q[_FOGS])
-    return fog
+        f = Q[_FOG]
+        t0 = Q[_FOGT0]
+        fs = Q[_FOGS]
+        out = fog[i]
+        for k in range(m):
+            out[k] = 1.0 - _pexp(-f * max(ta[k] - t0, 0.0) / fs)
 
 
-# fdlibm's e_exp.c, without its branches (the arguments here are <= 0)
+# ---------------------------------------------------------------------------
+# branch-free transcendental functions (a loop of them vectorises; libm's are a call per value)
+
+# fdlibm's e_exp.c, without its branches
 _INVLN2 = 1.44269504088896338700e+00
 _P1, _P2, _P3 = 1.66666666666666019037e-01, -2.77777777770155933842e-03, 6.61375632143793436117e-05
 _P4, _P5 = -1.65339022054652515390e-06, 4.13813679705723846039e-08
 
 
 @njit(inline="always", **packets._OPTS_STRICT)
-def _display(x, ig):
-    """shade.to_display of one value, branch-free (a row of them vectorises): NaN to 0, +inf
-    to 1, clamp to [0, 1], then x^ig (ig = 1 / gamma > 0) as exp(ig log x) with the polynomial
-    log of the packet kernels (:func:`qjulia.fractal.packets.plog`) and fdlibm's exp, each
-    within about an ulp (libm's pow is a call per value, most of the shading's time); 0 and 1
-    exactly, a result under 2^-1022 as 0."""
-    x = 0.0 if x != x else x
-    x = min(max(x, 0.0), 1.0)
-    y = ig * packets.plog(x if x > 0.0 else 1.0)
-    yc = max(y, -708.0)
+def _pexp(y):
+    """exp(y) for a float64 y <= 709 (fdlibm's e_exp.c without its branches): within 1 ulp of
+    math.exp where the result is a normal number (y >= -708); 0.0 for y < -708 (results under
+    2^-1021) and for y = -inf. NaN gives a meaningless value: callers select it away.
+    Measured against math.exp on 10^6 points of [-708, 709]: at most 1.0 ulp
+    (tests/rendering/test_shade_math.py)."""
+    yc = min(max(y, -708.0), 709.0)
     kf = math.floor(yc * _INVLN2 + 0.5)
     hi = yc - kf * packets._LN2_HI
     lo = kf * packets._LN2_LO
@@ -229,7 +286,76 @@ def _display(x, ig):
     c = r - t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5))))
     e = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
     v = e * packets._i2f((np.int64(kf) + 1023) << 52)
-    return v if (x > 0.0) & (y >= -708.0) else 0.0
+    return v if y >= -708.0 else 0.0
+
+
+@njit(inline="always", **packets._OPTS_STRICT)
+def _ppow(x, y):
+    """x^y (math.pow) for float64 x >= 0 (or NaN) and a finite y >= 0 with x^y <= 2^1020,
+    branch-free: exp(y log x) with the packet kernels' polynomial log
+    (:func:`qjulia.fractal.packets.plog`) and :func:`_pexp`. x^0 = 1 (0^0 and NaN^0 too),
+    0^y = 0 for y > 0, NaN^y = NaN for y > 0, a result under 2^-1021 is 0. Its relative error
+    against math.pow grows with |y log x| (the rounding of the product y log x): measured on
+    10^6 points with x in (0, 2] (down to 1e-300) and y in [0, 200], at most
+    1.08 (1 + |y log x|) 2^-52, and at most 2 ulp where |y log x| <= 1 (for the palette's
+    x^2.2 on x in [0, 1.5]: 29 ulp near x = 1e-6, an absolute error under 1e-27)
+    (tests/rendering/test_shade_math.py, which checks 1.25 (1 + |y log x|) 2^-52 and 2 ulp)."""
+    lx = packets.plog(x if x > 0.0 else 1.0)
+    v = _pexp(y * lx)
+    v = v if x > 0.0 else 0.0
+    v = v if x == x else x
+    return v if y != 0.0 else 1.0
+
+
+# fdlibm's k_sin.c / k_cos.c (musl's __sin, __cos) and the pi/2 splits of e_rem_pio2.c
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+_INVPIO2 = 6.36619772367581382433e-01
+_PIO2_1, _PIO2_2, _PIO2_2T = 1.57079632673412561417e+00, 6.07710050630396597660e-11, 2.02226624879595063154e-21
+
+
+@njit(inline="always", **packets._OPTS_STRICT)
+def _pcos(a):
+    """cos(a) for a float64 |a| <= 2^20, branch-free: a - k pi/2 with pi/2 in three parts
+    (fdlibm's e_rem_pio2.c, medium case, both rounds always), then fdlibm's sine or cosine
+    polynomial on [-pi/4, pi/4] by k mod 4. Measured against math.cos on 10^6 points of
+    [-2^20, 2^20], 10^6 of [-8 pi, 8 pi] and 10^5 within 1e-6 of multiples of pi/2: at most
+    1.0 ulp of the result (tests/rendering/test_shade_math.py). Outside |a| <= 2^20 (or for inf, NaN) a meaningless value; the
+    palette's arguments are 2 pi (c x + d) with x in [0, 1], a few radians."""
+    kf = math.floor(a * _INVPIO2 + 0.5)
+    t = a - kf * _PIO2_1          # exact (k pi/2's first 33 bits)
+    w = kf * _PIO2_2
+    r = t - w
+    w = kf * _PIO2_2T - ((t - r) - w)
+    r = r - w
+    z = r * r
+    # cos(r) (musl's __cos without the tail)
+    hz = 0.5 * z
+    wc = 1.0 - hz
+    rc = z * (_C1 + z * (_C2 + z * _C3)) + (z * z) * (z * z) * (_C4 + z * (_C5 + z * _C6))
+    cr = wc + (((1.0 - wc) - hz) + z * rc)
+    # sin(r) (musl's __sin without the tail)
+    v = z * r
+    rs = _S2 + z * (_S3 + z * _S4) + z * (z * z) * (_S5 + z * _S6)
+    sr = r + v * (_S1 + z * rs)
+    q = np.int64(kf) & 3
+    c = cr if (q & 1) == 0 else sr
+    return c if ((q + 1) & 2) == 0 else -c
+
+
+@njit(inline="always", **packets._OPTS_STRICT)
+def _display(x, ig):
+    """shade.to_display of one value, branch-free (a row of them vectorises): NaN to 0, +inf
+    to 1, clamp to [0, 1], then x^ig (ig = 1 / gamma > 0) as exp(ig log x) with the polynomial
+    log of the packet kernels (:func:`qjulia.fractal.packets.plog`) and :func:`_pexp`, each
+    within about an ulp (libm's pow is a call per value, most of the shading's time); 0 and 1
+    exactly, a result under 2^-1021 as 0."""
+    x = 0.0 if x != x else x
+    x = min(max(x, 0.0), 1.0)
+    v = _pexp(ig * packets.plog(x if x > 0.0 else 1.0))
+    return v if x > 0.0 else 0.0
 
 
 @njit(nogil=True, **packets._OPTS_STRICT)
@@ -239,16 +365,24 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
     H = out.shape[0]
     Wd = out.shape[1]
     transp = Q[_TRANSP] != 0.0
-    fogged = (Q[_FOG] > 0) & (not transp)   # a hit's colour blends with the backdrop
+    fogged_any = Q[_FOG] > 0
+    fogged = fogged_any & (not transp)   # a hit's colour blends with the backdrop
     glow = Q[_GLOW]
     gtop = Q[_GLOWTOP]
     ig = 1.0 / Q[_GAMMA]
     nn = float(n * n)
     col = np.empty(3)
     hn = np.empty(n, np.int64)   # the next hit's number on each of the pixel row's n sample rows
+    Wn = hit.shape[1]
+    pal = np.zeros((3, n, Wn))   # the sample rows' transcendental parts (_surface_powers)
+    spec = np.zeros((lights.shape[0], n, Wn))
+    fogs = np.zeros((n, Wn))
+    sc = np.zeros((9, Wn))
     for y in range(tk, H, ntasks):
         for i in range(n):
             hn[i] = row0[y * n + i]
+            r = y * n + i
+            _surface_powers(Q, lights, hit[r], t[r], trap[r], escape[r], normal[r], dirs[r], i, sc, pal, spec, fogs)
         for x in range(Wd):
             p0 = 0.0
             p1 = 0.0
@@ -262,8 +396,10 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
                     dy = dirs[r, c, 1]
                     dz = dirs[r, c, 2]
                     if hit[r, c]:
-                        fog = _hit_colour(Q, lights, vis, occ, hn[i], steps[r, c], trap[r, c], escape[r, c],
-                                          t[r, c], normal[r, c, 0], normal[r, c, 1], normal[r, c, 2], dx, dy, dz, col)
+                        k = hn[i] - row0[r]   # the hit's number in its sample row
+                        _hit_colour(Q, lights, vis, occ, hn[i], steps[r, c], trap[r, c], pal, spec, i, k,
+                                    normal[r, c, 0], normal[r, c, 1], normal[r, c, 2], dx, dy, dz, col)
+                        fog = fogs[i, k] if fogged_any else 0.0
                         hn[i] += 1
                         if transp:
                             s0 = col[0]
