@@ -421,7 +421,7 @@ MUTANTS = [
     Mutant("shade kernel: specular term halved", "qjulia/rendering/kernels.py",
            "    specular = Q[_SPEC]\n", "    specular = 0.5 * Q[_SPEC]\n", (T_GOLDEN, "-k", "golden_render")),
     Mutant("shade kernel: iteration colours at half the count", "qjulia/rendering/kernels.py",
-           "x = escape / max(float(int(Q[_MAXIT])), 1.0)", "x = 0.5 * escape / max(float(int(Q[_MAXIT])), 1.0)",
+           "mi = max(float(int(Q[_MAXIT])), 1.0)", "mi = 2.0 * max(float(int(Q[_MAXIT])), 1.0)",
            (T_MAPS, "-k", "colours")),
     Mutant("hit surface: normal-less hits face away from the eye", PK,
            "out_n[i, 0] = -f[_X * W + l]", "out_n[i, 0] = f[_X * W + l]", (T_ORACLES, "-k", "face_the_eye")),

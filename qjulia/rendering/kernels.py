@@ -101,10 +101,10 @@ def _background(Q, dx, dy, dz):
 
 
 @njit(**packets._OPTS_STRICT)
-def _hit_colour(Q, lights, vis, occ, h, steps, trap, pal, spec, i, k, nx, ny, nz, dx, dy, dz, col):
+def _hit_colour(Q, lights, vis, occ, h, steps, trap, pw, i, k, nx, ny, nz, dx, dy, dz, col):
     """The lit colour (linear RGB) of hit number h into col (3,) (pipeline._shade's surface),
-    the k-th hit of the pixel row's sample row i: its palette colour pal[:, i, k] and each
-    light's specular power spec[:, i, k] from :func:`_surface_powers`."""
+    the k-th hit of the pixel row's sample row i: its palette colour pw[0:3, i, k] and each
+    light's specular power pw[3 + l, i, k] from :func:`_surface_powers`."""
     vx = -dx
     vy = -dy
     vz = -dz
@@ -115,13 +115,13 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, pal, spec, i, k, nx, ny, nz
     alb2 = Q[_BASE + 2]
     if pm == 1.0:
         mix = Q[_PALMIX]
-        alb0 = (1.0 - mix) * alb0 + mix * pal[0, i, k]
-        alb1 = (1.0 - mix) * alb1 + mix * pal[1, i, k]
-        alb2 = (1.0 - mix) * alb2 + mix * pal[2, i, k]
+        alb0 = (1.0 - mix) * alb0 + mix * pw[0, i, k]
+        alb1 = (1.0 - mix) * alb1 + mix * pw[1, i, k]
+        alb2 = (1.0 - mix) * alb2 + mix * pw[2, i, k]
     elif pm == 2.0:
-        alb0 = pal[0, i, k]
-        alb1 = pal[1, i, k]
-        alb2 = pal[2, i, k]
+        alb0 = pw[0, i, k]
+        alb1 = pw[1, i, k]
+        alb2 = pw[2, i, k]
     # occlusion
     am = Q[_AOMODE]
     ao = 1.0
@@ -145,7 +145,7 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, pal, spec, i, k, nx, ny, nz
     specular = Q[_SPEC]
     for li in range(lights.shape[0]):
         diff = max(nx * lights[li, 0] + ny * lights[li, 1] + nz * lights[li, 2], 0.0)
-        sp = spec[li, i, k]
+        sp = pw[3 + li, i, k]
         v = vis[li, h] if Q[_VIS] != 0.0 else 1.0
         c0 += v * lights[li, 3] * (alb0 * diffuse * diff + specular * sc0 * sp)
         c1 += v * lights[li, 4] * (alb1 * diffuse * diff + specular * sc1 * sp)
@@ -176,16 +176,18 @@ def _hit_colour(Q, lights, vis, occ, h, steps, trap, pal, spec, i, k, nx, ny, nz
 
 
 @njit(**packets._OPTS_STRICT)
-def _surface_powers(Q, lights, hit, t, trap, escape, normal, dirs, i, sc, pal, spec, fog):
+def _surface_powers(Q, lights, hit, t, trap, escape, normal, dirs, i, sc, bs, pw, fog):
     """The transcendental parts of the shading of one sample row's hits, in loops that
-    vectorise: the palette colour pal[:, i, k] (3, n, W) of its k-th hit (shade.palette of the
-    trap or the iteration count: (a + b cos(2 pi (c x + d)))^2.2 by :func:`_pcos` and
-    :func:`_ppow`), each light's Blinn-Phong specular power spec[:, i, k] (L, n, W) (n . h to
-    the shininess where n . l > 0, else 0) and the fog share fog[i, k] (n, W) (1 - exp(-density
-    max(t - t0, 0) / scale)). hit, t, trap, escape (W,), normal and dirs (W, 3): the row's
-    samples; sc (9, W): scratch (the hits' values packed, one contiguous row per value).
-    Only what the look uses is written."""
+    vectorise, for the pixel row's sample row i: pw[0:3, i, k] (pw (3 + L, n, W)) the palette
+    colour of its k-th hit (shade.palette of the trap or the iteration count:
+    (a + b cos(2 pi (c x + d)))^2.2, by :func:`_pcos` and :func:`_ppow`), pw[3 + l, i, k]
+    light l's Blinn-Phong specular power (n . h to the shininess where n . l > 0, else 0) and
+    fog[i, k] (n, W) the fog share (1 - exp(-density max(t - t0, 0) / scale)). hit, t, trap,
+    escape (W,), normal and dirs (W, 3): the row's samples; sc (9, W) and bs (3 + 2 L, W)
+    float64: scratch (the hits' values packed, one contiguous row per value; the powers'
+    bases and n . l). Only what the look uses is written."""
     W = t.shape[0]
+    L = lights.shape[0]
     nxa = sc[0]
     nya = sc[1]
     nza = sc[2]
@@ -209,39 +211,36 @@ def _surface_powers(Q, lights, hit, t, trap, escape, normal, dirs, i, sc, pal, s
             ta[m] = t[c]
             m += 1
     pm = Q[_PALMODE]
-    if pm != 0.0:
+    if pm != 0.0:   # the palette's x: sqrt(trap / escape radius) or escape count / max iterations
+        mi = max(float(int(Q[_MAXIT])), 1.0)
         if pm == 1.0:
-            er = max(Q[_ESCR], 1e-9)
-            for k in range(m):
-                x = math.sqrt(xs[k] / er)
-                x = 0.0 if x != x else x
-                xs[k] = min(max(x, 0.0), 1.0)
-        else:
-            mi = max(float(int(Q[_MAXIT])), 1.0)
-            for k in range(m):
-                x = es[k] / mi
-                x = 0.0 if x != x else x
-                xs[k] = min(max(x, 0.0), 1.0)
+            es = xs
+            mi = max(Q[_ESCR], 1e-9)
+        for k in range(m):
+            x = es[k] / mi
+            x = math.sqrt(x) if pm == 1.0 else x
+            x = 0.0 if x != x else x
+            xs[k] = min(max(x, 0.0), 1.0)
         for ch in range(3):
             a = Q[_PAL + ch]
             b = Q[_PAL + 3 + ch]
             cc = Q[_PAL + 6 + ch]
             d = Q[_PAL + 9 + ch]
-            out = pal[ch, i]
+            base = bs[ch]
             for k in range(m):
                 v = a + b * _pcos(2.0 * math.pi * (cc * xs[k] + d))
-                out[k] = _ppow(max(v, 0.0), 2.2)
-    shine = Q[_SHINE]
-    for li in range(lights.shape[0]):
+                base[k] = max(v, 0.0)
+    for li in range(L):   # the half vectors' n . h
         lx = lights[li, 0]
         ly = lights[li, 1]
         lz = lights[li, 2]
-        out = spec[li, i]
+        base = bs[3 + li]
+        nl = bs[3 + L + li]
         for k in range(m):
             nx = nxa[k]
             ny = nya[k]
             nz = nza[k]
-            ndl = nx * lx + ny * ly + nz * lz
+            nl[k] = nx * lx + ny * ly + nz * lz
             hx = lx - dxa[k]
             hy = ly - dya[k]
             hz = lz - dza[k]
@@ -249,9 +248,19 @@ def _surface_powers(Q, lights, hit, t, trap, escape, normal, dirs, i, sc, pal, s
             hx /= hn
             hy /= hn
             hz /= hn
-            ndh = max(nx * hx + ny * hy + nz * hz, 0.0)
-            sp = _ppow(ndh, shine)
-            out[k] = sp if ndl > 0 else 0.0
+            base[k] = max(nx * hx + ny * hy + nz * hz, 0.0)
+    shine = Q[_SHINE]
+    for sg in range(0 if pm != 0.0 else 3, 3 + L):   # every power in one loop
+        ex = 2.2 if sg < 3 else shine
+        base = bs[sg]
+        out = pw[sg, i]
+        for k in range(m):
+            out[k] = _ppow(base[k], ex)
+    for li in range(L):   # no specular light where n . l <= 0
+        nl = bs[3 + L + li]
+        out = pw[3 + li, i]
+        for k in range(m):
+            out[k] = out[k] if nl[k] > 0 else 0.0
     if Q[_FOG] > 0:
         f = Q[_FOG]
         t0 = Q[_FOGT0]
@@ -374,15 +383,16 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
     col = np.empty(3)
     hn = np.empty(n, np.int64)   # the next hit's number on each of the pixel row's n sample rows
     Wn = hit.shape[1]
-    pal = np.zeros((3, n, Wn))   # the sample rows' transcendental parts (_surface_powers)
-    spec = np.zeros((lights.shape[0], n, Wn))
+    pw = np.zeros((3 + lights.shape[0], n, Wn))   # the sample rows' transcendental parts (_surface_powers)
     fogs = np.zeros((n, Wn))
     sc = np.zeros((9, Wn))
+    bs = np.zeros((3 + 2 * lights.shape[0], Wn))
+    alpha = np.empty(Wd)
     for y in range(tk, H, ntasks):
         for i in range(n):
             hn[i] = row0[y * n + i]
             r = y * n + i
-            _surface_powers(Q, lights, hit[r], t[r], trap[r], escape[r], normal[r], dirs[r], i, sc, pal, spec, fogs)
+            _surface_powers(Q, lights, hit[r], t[r], trap[r], escape[r], normal[r], dirs[r], i, sc, bs, pw, fogs)
         for x in range(Wd):
             p0 = 0.0
             p1 = 0.0
@@ -397,7 +407,7 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
                     dz = dirs[r, c, 2]
                     if hit[r, c]:
                         k = hn[i] - row0[r]   # the hit's number in its sample row
-                        _hit_colour(Q, lights, vis, occ, hn[i], steps[r, c], trap[r, c], pal, spec, i, k,
+                        _hit_colour(Q, lights, vis, occ, hn[i], steps[r, c], trap[r, c], pw, i, k,
                                     normal[r, c, 0], normal[r, c, 1], normal[r, c, 2], dx, dy, dz, col)
                         fog = fogs[i, k] if fogged_any else 0.0
                         hn[i] += 1
@@ -453,14 +463,15 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
             if transp:
                 out[y, x, 3] = ad
         # the row to the display (gamma), in a loop of its own that vectorises
+        if transp:   # (alpha kept aside)
+            for x in range(Wd):
+                alpha[x] = out[y, x, 3]
+        row = out[y].reshape(Wd * out.shape[2])
+        for i in range(row.size):
+            row[i] = _display(row[i], ig)
         if transp:
             for x in range(Wd):
-                for k in range(3):
-                    out[y, x, k] = _display(out[y, x, k], ig)
-        else:
-            row = out[y].reshape(Wd * 3)
-            for i in range(Wd * 3):
-                row[i] = _display(row[i], ig)
+                out[y, x, 3] = alpha[x]
 
 
 @njit(nogil=True, **packets._OPTS_STRICT)
