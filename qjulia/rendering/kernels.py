@@ -188,15 +188,8 @@ def _surface_powers(Q, lights, hit, t, trap, escape, normal, dirs, i, sc, bs, pw
     bases and n . l). Only what the look uses is written."""
     W = t.shape[0]
     L = lights.shape[0]
-    nxa = sc[0]
-    nya = sc[1]
-    nza = sc[2]
-    dxa = sc[3]
-    dya = sc[4]
-    dza = sc[5]
-    xs = sc[6]
-    es = sc[7]
-    ta = sc[8]
+    nxa, nya, nza, dxa, dya, dza = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5]   # the packed normals and rays
+    xs, es, ta = sc[6], sc[7], sc[8]   # trap (then the palette's x), escape count, distance
     m = 0
     for c in range(W):   # pack the hits
         if hit[c]:
