@@ -1,12 +1,18 @@
 """The shading kernel: a shaded image's samples lit, composited and put on the display in
 one pass (numba, ``nogil``, rows handed to threads by :func:`qjulia.fractal.packets._run`).
+Per sample row, the transcendental parts of its hits' shading (the palette's cos and
+pow(x, 2.2), the specular pow(n . h, shininess), the fog's exp) are computed first, in
+loops that vectorise (:func:`_surface_powers`: branch-free polynomial _pcos, _ppow, _pexp,
+each within a few ulp of libm's: ``tests/rendering/test_shade_math.py``); then the scalar
+composite reads them, sample by sample.
 
 Its numpy twin is the chain the numpy backend runs: :func:`qjulia.rendering.pipeline._shade`
 (the backdrop, glow, albedo and palette, occlusion, Blinn-Phong, reflection, rim light and
 fog of :mod:`qjulia.rendering.shade`), then :func:`~qjulia.rendering.shade.composite` and
 :func:`~qjulia.rendering.shade.to_display`. The kernel does the same operations in the same
-order, per sample; results agree to rounding (numpy's vector cos, exp and pow differ from
-libm's by an ulp or so; the box filter sums the n x n samples in another order):
+order, per sample; results agree to rounding (numpy's vector cos, exp and pow and the
+kernel's polynomial ones differ by an ulp or so; the box filter sums the n x n samples in
+another order):
 ``tests/rendering/test_shade_kernel.py``.
 
 Everything that varies by scene, material or option is a value in the arguments (the
