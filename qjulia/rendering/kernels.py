@@ -189,9 +189,9 @@ def _surface_powers(Q, lights, hit, t, trap, escape, normal, dirs, i, sc, bs, pw
     (a + b cos(2 pi (c x + d)))^2.2, by :func:`_pcos` and :func:`_ppow`), pw[3 + l, i, k]
     light l's Blinn-Phong specular power (n . h to the shininess where n . l > 0, else 0) and
     fog[i, k] (n, W) the fog share (1 - exp(-density max(t - t0, 0) / scale)). hit, t, trap,
-    escape (W,), normal and dirs (W, 3): the row's samples; sc (9, W) and bs (3 + 2 L, W)
+    escape (W,), normal and dirs (W, 3): the row's samples; sc (9, W) and bs (3 + L, W)
     float64: scratch (the hits' values packed, one contiguous row per value; the powers'
-    bases and n . l). Only what the look uses is written."""
+    bases). Only what the look uses is written."""
     W = t.shape[0]
     L = lights.shape[0]
     nxa, nya, nza, dxa, dya, dza = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5]   # the packed normals and rays
@@ -234,12 +234,11 @@ def _surface_powers(Q, lights, hit, t, trap, escape, normal, dirs, i, sc, bs, pw
         ly = lights[li, 1]
         lz = lights[li, 2]
         base = bs[3 + li]
-        nl = bs[3 + L + li]
         for k in range(m):
             nx = nxa[k]
             ny = nya[k]
             nz = nza[k]
-            nl[k] = nx * lx + ny * ly + nz * lz
+            ndl = nx * lx + ny * ly + nz * lz
             hx = lx - dxa[k]
             hy = ly - dya[k]
             hz = lz - dza[k]
@@ -247,19 +246,17 @@ def _surface_powers(Q, lights, hit, t, trap, escape, normal, dirs, i, sc, bs, pw
             hx /= hn
             hy /= hn
             hz /= hn
-            base[k] = max(nx * hx + ny * hy + nz * hz, 0.0)
+            ndh = max(nx * hx + ny * hy + nz * hz, 0.0)
+            base[k] = ndh if ndl > 0 else -1.0   # -1: no specular light (the face turns away)
     shine = Q[_SHINE]
-    for sg in range(0 if pm != 0.0 else 3, 3 + L):   # every power in one loop
+    for sg in range(0 if pm != 0.0 else 3, 3 + L):   # every power in one loop (a base < 0, or NaN: 0)
         ex = 2.2 if sg < 3 else shine
         base = bs[sg]
         out = pw[sg, i]
         for k in range(m):
-            out[k] = _ppow(base[k], ex)
-    for li in range(L):   # no specular light where n . l <= 0
-        nl = bs[3 + L + li]
-        out = pw[3 + li, i]
-        for k in range(m):
-            out[k] = out[k] if nl[k] > 0 else 0.0
+            b = base[k]
+            v = _ppow(b, ex)
+            out[k] = v if b >= 0.0 else 0.0
     if Q[_FOG] > 0:
         f = Q[_FOG]
         t0 = Q[_FOGT0]
@@ -385,7 +382,7 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
     pw = np.zeros((3 + lights.shape[0], n, Wn))   # the sample rows' transcendental parts (_surface_powers)
     fogs = np.zeros((n, Wn))
     sc = np.zeros((9, Wn))
-    bs = np.zeros((3 + 2 * lights.shape[0], Wn))
+    bs = np.zeros((3 + lights.shape[0], Wn))
     alpha = np.empty(Wd)
     for y in range(tk, H, ntasks):
         for i in range(n):
