@@ -51,6 +51,7 @@ import resource
 import time
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..meshing import repair
@@ -683,8 +684,65 @@ def _cut_zone(F: np.ndarray, label: np.ndarray, nv: int) -> np.ndarray:
 def _cells_near(x: np.ndarray, brick: float, offset: float, margin: float, keys: np.ndarray, nb: int
                 ) -> tuple[np.ndarray, np.ndarray]:
     """The cubes (edge brick, boundaries at (a + offset) * brick) within margin (per axis) of
-    each point x (N, 3) grid index units, among the sorted cube keys keys (:func:`_cube_key`
-    of nb): (item (K,) int64, position in keys (K,) int64), sorted by position."""
+    each point x (N, 3) float64 grid index units, among the sorted cube keys keys (K,) int64
+    (:func:`_cube_key` of nb): (item (T,) int64, position in keys (T,) int64), sorted by
+    position, and within a position by the offset (dx, dy, dz) of the cube from the point's
+    lowest one (dx slowest), then by item. One pass of :func:`_cells_near_nb` (the driver's
+    share of the seam pass: the numpy twin, :func:`_cells_near_np`, took 0.05-0.15 s per
+    600 k points in passes over N x 3 temporaries)."""
+    if not keys.size:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return _cells_near_nb(np.ascontiguousarray(x, np.float64), float(brick), float(offset), float(margin),
+                          np.ascontiguousarray(keys, np.int64), int(nb))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _cells_near_nb(x, brick, offset, margin, keys, nb):  # pragma: no cover - compiled
+    """:func:`_cells_near` (its numpy twin: :func:`_cells_near_np`), in two passes: the hits
+    per cube, then each hit at its cube's cursor (offsets outer, items inner: the twin's order)."""
+    n = x.shape[0]
+    nk = keys.size
+    m = nb + 3
+    a = np.empty((n, 3), np.int64)
+    span = np.empty((n, 3), np.int64)
+    smax = 1
+    for i in range(n):
+        for d in range(3):
+            lo = np.int64(np.floor((x[i, d] - margin) / brick - offset))
+            hi = np.int64(np.floor((x[i, d] + margin) / brick - offset))
+            a[i, d] = lo
+            span[i, d] = hi - lo + 1
+            smax = max(smax, span[i, d])
+    counts = np.zeros(nk + 1, np.int64)
+    for p in range(2):
+        if p == 1:
+            for j in range(nk):
+                counts[j + 1] += counts[j]
+            cur = counts[:nk].copy()
+            item = np.empty(counts[nk], np.int64)
+            pos = np.empty(counts[nk], np.int64)
+        for dx in range(smax):
+            for dy in range(smax):
+                for dz in range(smax):
+                    for i in range(n):
+                        if span[i, 0] <= dx or span[i, 1] <= dy or span[i, 2] <= dz:
+                            continue
+                        k = ((a[i, 0] + dx + 1) * m + (a[i, 1] + dy + 1)) * m + (a[i, 2] + dz + 1)
+                        j = np.searchsorted(keys, k)
+                        if j >= nk or keys[j] != k:
+                            continue
+                        if p == 0:
+                            counts[j + 1] += 1
+                        else:
+                            item[cur[j]] = i
+                            pos[cur[j]] = j
+                            cur[j] += 1
+    return item, pos
+
+
+def _cells_near_np(x: np.ndarray, brick: float, offset: float, margin: float, keys: np.ndarray, nb: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_cells_near` in numpy (the twin of :func:`_cells_near_nb`)."""
     a = np.floor((x - margin) / brick - offset).astype(np.int64)
     span = np.floor((x + margin) / brick - offset).astype(np.int64) - a + 1
     item, pos = [], []
@@ -710,6 +768,21 @@ def _cells_near(x: np.ndarray, brick: float, offset: float, margin: float, keys:
     # a stable sort of small integers is a radix sort
     order = np.argsort(pos.astype(np.uint16) if keys.size < 65536 else pos, kind="stable")
     return item[order], pos[order]
+
+
+class Tasks:
+    """A job's tasks made one by one as an engine takes them (:meth:`qjulia.distributed.engine.Engine.run`
+    submits each as it comes, so the first runs while the driver makes the rest): n (how many)
+    and an iterable of n argument tuples; iterated once."""
+
+    def __init__(self, n: int, items):
+        self.n, self._items = int(n), items
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self):
+        return iter(self._items)
 
 
 def _touch(mark: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -778,7 +851,15 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     cz = (ez[:, 0] + ez[:, 1] + ez[:, 2]) / 3.0
     cell = np.floor(cz / B - offset).astype(np.int64)
     del ez
-    keys, rinv = np.unique(_cube_key(cell, nb), return_inverse=True)
+    ck = _cube_key(cell, nb)
+    if ck.min() >= 0:      # np.unique of small non-negative keys, by a count (the same keys and inverse)
+        present = np.bincount(ck) > 0
+        keys = np.flatnonzero(present)
+        rinv = (np.cumsum(present) - 1)[ck]
+        del present
+    else:
+        keys, rinv = np.unique(ck, return_inverse=True)
+    del ck
     lab = np.full(F.shape[0], -1, np.int64)
     lab[zf] = rinv
     # how far the cubes' faces reach past their cubes, and how far a raw point measured by a
@@ -816,50 +897,60 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
                          keys, nb)
     ri_, rp = _cells_near((Rv[Rf[:, 0]] - lo) / h, B, offset, over + 2 * g + 2.0, keys, nb)
     cuts = [np.searchsorted(x, np.arange(keys.size + 1)) for x in (zp, fp, rp)]
-    tasks, meta = [], []
-    for j in range(keys.size):
+    # the largest cubes first (the engine starts tasks in the order given: a short tail);
+    # each cube's task is made as the engine takes it, so the workers start on the first
+    # while this process makes the rest
+    order = np.argsort(-np.bincount(rinv, minlength=keys.size), kind="stable")
+    meta = [None] * keys.size
+    prep = [time.perf_counter() - t0]
+
+    def task(j):
+        c = time.perf_counter()
         zj = zf[zi[cuts[0][j]:cuts[0][j + 1]]]
         mine = lab[zj] == j
         own, oth = zj[mine], zj[~mine]
         fro = frozen[fi[cuts[1][j]:cuts[1][j + 1]]]
         a, b = own.size, own.size + oth.size
         lv, linv = _factorize(np.concatenate([F[own], F[oth], F[fro]]), scratch)
-        ru, rinv = _factorize(Rf[ri_[cuts[2][j]:cuts[2][j + 1]]], rscratch)
+        ru, rinv_ = _factorize(Rf[ri_[cuts[2][j]:cuts[2][j + 1]]], rscratch)
         rvj = Rv[ru] * k                                   # the raw faces near the cube, and its raw points
-        tasks.append((V[lv] * k, linv[:a], linv[a:b], linv[b:], own_v[lv] != j, rvj, rinv, tol, reach))
-        meta.append((lv, own))
-    prep = time.perf_counter() - t0
-    # the largest cubes first (the engine starts tasks in the order given: a short tail)
-    order = np.argsort([-m[1].size for m in meta], kind="stable")
-    got = {int(order[i]): r for i, r in run(seam_task, [tasks[i] for i in order])}
-    t1 = time.perf_counter()
+        meta[j] = (lv, own)
+        prep[0] += time.perf_counter() - c
+        return V[lv] * k, linv[:a], linv[a:b], linv[b:], own_v[lv] != j, rvj, rinv_, tol, reach
+
     ri = {"cubes": int(keys.size), "simplified": 0, "faces_before": int(zf.size), "faces_after": int(zf.size),
           "hausdorff": [0.0, 0.0], "task_seconds": 0.0}
     drop = np.zeros(F.shape[0], bool)
-    newf, newl = [], []
-    V = V.copy()
-    for j in range(keys.size):
-        r = got[j]
-        ri["task_seconds"] += float(r["cpu_seconds"])
-        if not r["simplified"]:
-            continue
-        lv, own = meta[j]
-        gv = lv[r["source"]]                          # the mesh's vertex of each output vertex
-        mv = r["move"]
-        V[gv[mv]] = r["vertices"][mv] / k
-        drop[own] = True
-        newf.append(gv[r["faces"]])
-        newl.append(np.full(r["faces"].shape[0], j, np.int64))
-        ri["simplified"] += 1
-        ri["faces_after"] += int(r["faces"].shape[0]) - int(own.size)
-        ri["hausdorff"] = [max(x, float(y)) for x, y in zip(ri["hausdorff"], r["hausdorff"])]
-    ri["simplified"] = int(ri["simplified"])
-    if newf:
-        F = np.concatenate([F[~drop]] + newf)
-        lab = np.concatenate([lab[~drop]] + newl)
-        V, F = repair.compact(V, F)
+    newf = [None] * keys.size
+    cpu = np.zeros(keys.size)
+    Vn = V.copy()
+    merge = 0.0
+    # each result merged as it arrives (the cubes' moved vertices and own faces are disjoint;
+    # the new faces are joined in cube order, so the mesh is the same in any order of arrival)
+    for i, r in run(seam_task, Tasks(keys.size, (task(int(j)) for j in order))):
+        c = time.perf_counter()
+        j = int(order[i])
+        cpu[j] = float(r["cpu_seconds"])
+        if r["simplified"]:
+            lv, own = meta[j]
+            gv = lv[r["source"]]                          # the mesh's vertex of each output vertex
+            mv = r["move"]
+            Vn[gv[mv]] = r["vertices"][mv] / k
+            drop[own] = True
+            newf[j] = gv[r["faces"]]
+            ri["simplified"] += 1
+            ri["faces_after"] += int(r["faces"].shape[0]) - int(own.size)
+            ri["hausdorff"] = [max(x, float(y)) for x, y in zip(ri["hausdorff"], r["hausdorff"])]
+        merge += time.perf_counter() - c
+    t1 = time.perf_counter()
+    ri["task_seconds"] = float(sum(cpu.tolist()))
+    done = [j for j in range(keys.size) if newf[j] is not None]
+    if done:
+        F = np.concatenate([F[~drop]] + [newf[j] for j in done])
+        lab = np.concatenate([lab[~drop]] + [np.full(newf[j].shape[0], j, np.int64) for j in done])
+        V, F = repair.compact(Vn, F)
         F = np.ascontiguousarray(F, np.int32)
-    ri["driver_seconds"] = prep + time.perf_counter() - t1
+    ri["driver_seconds"] = prep[0] + merge + time.perf_counter() - t1
     return V, F, lab, ri
 
 

@@ -73,7 +73,10 @@ class Engine:
 
     def run(self, fn: Callable, tasks: Sequence[tuple], *, names: Sequence[str] | None = None) -> Iterator[tuple[int, Any]]:
         """Run fn(*args) for each args tuple of tasks; yield (index into tasks, result) as each
-        finishes (in any order). names: one label per task (Dask keys, dashboard)."""
+        finishes (in any order). names: one label per task (Dask keys, dashboard). tasks may
+        be a sized iterable whose tuples are made as they are taken
+        (:class:`qjulia.distributed.bricks.Tasks`): each is submitted as it comes, so the
+        first runs while the driver makes the rest."""
         raise NotImplementedError
 
     def close(self) -> None:

@@ -366,10 +366,13 @@ def run_counted(engine: Engine, fn, kind: str, tasks: list, names: list, compile
     batches = [order]
     alone = engine.workers > 1 and len(tasks) > 1 and kind not in warm and not getattr(engine, "cache_warm", False)
     if alone:
+        tasks = list(tasks)            # tasks made as they are taken (bricks.Tasks): all of them now
         lone = order.pop(len(order) // 2)
         batches = [[lone], order]
     for b, batch in enumerate(batches):
-        for j, r in engine.run(call, [tasks[i] for i in batch], names=[names[i] for i in batch]):
+        # tasks as given where they run in their order (made one by one as the engine submits them)
+        todo = tasks if len(batches) == 1 else [tasks[i] for i in batch]
+        for j, r in engine.run(call, todo, names=[names[i] for i in batch]):
             r, kernels, cpu = r
             compiled["kernels"] += int(kernels)
             compiled["cpu_seconds"] += float(cpu)

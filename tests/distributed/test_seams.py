@@ -95,3 +95,42 @@ def test_a_seam_round_of_only_long_faces_changes_nothing():
                                     lambda fn, tasks: calls.append(tasks) or iter(()))
     assert np.array_equal(V2, V) and np.array_equal(F2, F) and (lab == -1).all() and not calls
     assert ri["cubes"] == 0 and ri["simplified"] == 0 and ri["faces_after"] == ri["faces_before"]
+
+
+def test_cells_near_kernel_equals_its_numpy_twin():
+    """The seam pass's cube lookup (numba) and its numpy twin: the same hits in the same order
+    (by cube, then by the cube's offset from the point's lowest, then by point), for points
+    on and off cube boundaries, margins reaching one to three cubes, keys that miss cubes and
+    points past the grid (whose keys alias)."""
+    import qjulia.distributed.bricks as B
+    rng = np.random.default_rng(7)
+    nb, brick = 5, 16.0
+    x = np.concatenate([rng.uniform(-20, nb * brick + 20, (3000, 3)),
+                        np.round(rng.uniform(0, nb * brick, (500, 3)) / 8) * 8])     # on the boundaries
+    cells = np.stack(np.meshgrid(*[np.arange(-1, nb + 1)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    keys = np.unique(B._cube_key(cells[rng.random(cells.shape[0]) < 0.6], nb))
+    for offset, margin in ((0.5, 0.0), (0.5, 3.5), (0.25, 17.0), (0.5, 30.0)):
+        got = B._cells_near(x, brick, offset, margin, keys, nb)
+        want = B._cells_near_np(x, brick, offset, margin, keys, nb)
+        assert got[0].size > x.shape[0] // 4 and all(np.array_equal(a, b) for a, b in zip(got, want))
+    assert all(a.size == 0 for a in B._cells_near(x, brick, 0.5, 1.0, keys[:0], nb))
+
+
+class _Reversed:
+    """An engine that runs every task of a call, then hands the results back last first (a
+    cluster's results arrive in any order)."""
+    workers, distributed, describe = 1, False, "reversed"
+
+    def run(self, fn, tasks, *, names=None):
+        out = [(i, fn(*a)) for i, a in enumerate(tasks)]
+        return iter(out[::-1])
+
+
+def test_seam_results_merged_as_they_arrive_give_the_mesh_of_cube_order():
+    """The seam pass merges each cube as its result comes: results arriving last first give
+    the mesh (vertices and faces, bit for bit) of results in cube order."""
+    s = example_scene("classic", 96, size_mm=10.0)
+    here = mesh_bricked(s, brick=32)
+    rev = mesh_bricked(s, engine=_Reversed(), brick=32)
+    assert here.stats["bricks"]["seam"]["simplified"]
+    assert np.array_equal(here.faces, rev.faces) and np.array_equal(here.vertices, rev.vertices)
