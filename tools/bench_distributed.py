@@ -30,7 +30,9 @@ a bricked mesh, the same outputs, peak RSS of every process, and a cluster-scali
 * --mesh-only: the bricked mesh alone on 1 and 2 workers, --repeats pairs (issue 22: >= 1.7x when the
   control shows two free cores), the control measured before each pair and after the last;
   per run and phase the wall, the driver's and the workers' CPU seconds, and from Dask's task
-  stream the workers' seconds in tasks and their idle leads and tails.
+  stream the workers' seconds in tasks and their idle leads and tails; per pair the ratio
+  predicted from CPU seconds (:func:`cpu_model`: the driver's serial CPU, the seam pass's
+  lead, the workers' CPU), which a loaded machine changes little.
 * --big N: classic.toml at resolution N with --workers 2 (wall, RSS of every process, faces
   before and after, validation IoU over 14 views at 512^2); minutes of work.
 
@@ -460,7 +462,7 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
     from distributed import get_task_stream
     s0 = classic()
     t = {1: [], 2: []}
-    res, runs, controls = {}, {1: [], 2: []}, []
+    res, runs, controls, leads = {}, {1: [], 2: []}, [], {1: [], 2: []}
     with open_engine(workers=1) as e1, open_engine(workers=2) as e2:
         engines = {1: e1, 2: e2}
         pids = {w: _pids(e) for w, e in engines.items()}
@@ -477,12 +479,15 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
                 rep.tasks(ts.data)
                 t[w].append(sec)
                 runs[w].append({k: {x: y for x, y in v.items() if x != "spans"} for k, v in rep.rows.items()})
+                leads[w].append(float((r.stats["bricks"].get("seam") or {}).get("lead_cpu_seconds", 0.0)))
                 res[w] = r
     after = machine_parallelism()
     ratio = min(t[1]) / min(t[2])
     same = np.array_equal(res[1].faces, res[2].faces) and np.array_equal(res[1].vertices, res[2].vertices)
     b = res[2].stats["bricks"]
+    model = [cpu_model(runs[1][i], leads[1][i], runs[2][i], leads[2][i]) for i in range(repeats)]
     out = {"resolution": n, "brick": brick, "brick_tasks": b["brick_tasks"], "seconds_1": t[1], "seconds_2": t[2],
+           "cpu_model": model,
            "ratio": ratio, "pair_ratios": [a / c for a, c in zip(t[1], t[2])], "controls_before": controls,
            "control_after": after, "same_mesh": same, "faces": int(res[2].faces.shape[0]),
            "seam": {k: v for k, v in (b.get("seam") or {}).items() if k != "rounds"},
@@ -494,6 +499,13 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
         print(f"  pair {i + 1}: control {controls[i]:.2f}x, 1 worker {t[1][i]:.2f} s, 2 workers {t[2][i]:.2f} s: "
               f"{t[1][i] / t[2][i]:.2f}x")
     print(f"  control after: {after:.2f}x")
+    print("  from CPU seconds (load-robust; see cpu_model): the driver's serial CPU s (stitch, check, report ...; "
+          "the seam pass's lead) and the predicted ratio on two free cores")
+    for i, m in enumerate(model):
+        print(f"  pair {i + 1}: serial {m['serial_1']:.2f} / {m['serial_2']:.2f} s (seam lead {m['lead_1']:.2f} / "
+              f"{m['lead_2']:.2f}), workers {m['work_1']:.2f} / {m['work_2']:.2f} CPU s, driver beside them "
+              f"{m['beside_1']:.2f} / {m['beside_2']:.2f}: predicted {m['t1']:.2f} s / {m['t2']:.2f} s = "
+              f"{m['ratio']:.2f}x")
     print("  per run and phase: wall s / driver CPU s / workers CPU s [workers' s in tasks; idle lead s; idle tail s]")
     for w in runs:
         for i, rows in enumerate(runs[w]):
@@ -508,6 +520,31 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
                 cells.append(c)
             print(f"  {w} worker{'s' if w > 1 else ''}, run {i + 1} ({t[w][i]:.2f} s): " + ", ".join(cells))
     return out
+
+
+#: the phases whose tasks run on the workers (the driver's CPU meanwhile runs beside them)
+TASK_PHASES = ("seed", "target", "brick", "thin", "thicken", "seam")
+
+
+def cpu_model(run1: dict, lead1: float, run2: dict, lead2: float) -> dict:
+    """The 1-vs-2-worker ratio on two free cores predicted from a pair's CPU seconds (which a
+    loaded machine changes little, unlike its wall seconds): per run (phase rows of
+    :class:`PhaseCpu`) the driver's serial CPU (the phases without tasks, and the seam pass's
+    lead: its CPU before the first cube's task could start, lead1/lead2), the workers' CPU in
+    the task phases (work) and the driver's CPU beside them (beside: its scheduler, client,
+    and the rest of its seam work). One worker: serial + work (the driver's CPU beside it
+    runs on the other core); two: serial + (work + beside) / 2 (the driver takes its share of
+    the two cores from the workers)."""
+    def part(rows, lead):
+        serial = sum(v["driver_cpu"] for k, v in rows.items() if k not in TASK_PHASES) + lead
+        work = sum(v["workers_cpu"] for k, v in rows.items() if k in TASK_PHASES)
+        beside = sum(v["driver_cpu"] for k, v in rows.items() if k in TASK_PHASES) - lead
+        return serial, work, max(beside, 0.0)
+    s1, w1, b1 = part(run1, lead1)
+    s2, w2, b2 = part(run2, lead2)
+    t1, t2 = s1 + w1, s2 + (w2 + b2) / 2
+    return {"serial_1": s1, "serial_2": s2, "lead_1": lead1, "lead_2": lead2, "work_1": w1, "work_2": w2,
+            "beside_1": b1, "beside_2": b2, "t1": t1, "t2": t2, "ratio": t1 / t2}
 
 
 def statistics_median(xs):

@@ -610,8 +610,10 @@ def seam_pass(st: "Stitched", parts: list[dict], spec: BrickSpec, run=None) -> d
     simplified (any cube), faces_before / faces_after (of the seam zone), hausdorff (mm, the
     largest of the accepted cubes), cut_faces (the second round's faces, when it was skipped:
     SEAM_CUT_SHARE), rounds (per round: cubes, simplified, faces_before,
-    faces_after, task_seconds (summed CPU), driver_seconds), seconds."""
-    t0 = time.perf_counter()
+    faces_after, task_seconds (summed CPU), driver_seconds), seconds, lead_cpu_seconds (this
+    thread's CPU seconds from the pass's start to its first task made: what the workers wait
+    for, the pass's serial share)."""
+    t0, c0 = time.perf_counter(), time.thread_time()
     info = {"simplified": False, "faces_before": 0, "faces_after": 0, "hausdorff": [0.0, 0.0], "rounds": []}
     if st.band is None or not st.band.any() or spec.tolerance_mm is None:
         return info
@@ -653,6 +655,9 @@ def seam_pass(st: "Stitched", parts: list[dict], spec: BrickSpec, run=None) -> d
         if not zone.any():
             break
         V, F, label, ri = _seam_round(V, F, zone, offset, spec, Rv, Rf, run)
+        if not r:   # this thread's CPU before the pass's first task could start (the workers idle)
+            info["lead_cpu_seconds"] = ri.pop("_lead_cpu", time.thread_time()) - c0
+        ri.pop("_lead_cpu", None)
         info["rounds"].append(ri)
         net += ri["faces_after"] - ri["faces_before"]
         if ri["simplified"]:
@@ -845,7 +850,7 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     if not zf.size:   # only long faces: nothing to cut into cubes
         return V, F, np.full(F.shape[0], -1, np.int64), {
             "cubes": 0, "simplified": 0, "faces_before": 0, "faces_after": 0, "hausdorff": [0.0, 0.0],
-            "task_seconds": 0.0, "driver_seconds": time.perf_counter() - t0}
+            "task_seconds": 0.0, "driver_seconds": time.perf_counter() - t0, "_lead_cpu": time.thread_time()}
     ez = (ez[ok] - lo) / h                                # grid index units
     zlo, zhi = _corner_box(ez)
     cz = (ez[:, 0] + ez[:, 1] + ez[:, 2]) / 3.0
@@ -906,6 +911,7 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
 
     def task(j):
         c = time.perf_counter()
+        ri.setdefault("_lead_cpu", time.thread_time())
         zj = zf[zi[cuts[0][j]:cuts[0][j + 1]]]
         mine = lab[zj] == j
         own, oth = zj[mine], zj[~mine]
