@@ -9,7 +9,7 @@ busy (persistent lanes):
 * all lane state lives in one flat float64 buffer ``f`` of NF * W values, field
   ``F`` of lane ``l`` at ``F * W + l``; W, K and the fields are compile-time
   constants, so every lane loop has a constant trip count and constant offsets;
-* a *pass* (:func:`_pass`) runs K Julia iterations on every lane in registers; a
+* a *pass* (:func:`_make_passes`) runs K Julia iterations on every lane in registers; a
   lane whose orbit is done (escaped, out of iterations, derivative overflow) is
   frozen by selects (``x = new if active else x``), which LLVM turns into masked
   vector operations;
@@ -39,8 +39,9 @@ as the scalar kernel rounds them, :func:`_grid_point`).
 
 Inlining: numba's own inlining (``inline="always"``, in numba IR, before typing) is kept
 for small per-lane helpers of the vector loops (the lane DE, the orbit-done test, the
-select-form deferral, the shadow fix-up); the per-task and per-refill helpers and the ray
-fix-up are ordinary functions, which LLVM inlines or calls (measured beside the all-inlined
+select-form deferral, the shadow fix-up, the point kernels' refill and DE fix-up); the
+per-task helpers, the fix-up's DE loop (:func:`_lane_des`) and the ray fix-up are ordinary
+functions, which LLVM inlines or calls (measured beside the all-inlined
 build: the trace kernel compiled in 15.5 instead of 25 CPU-s, the shadow kernel in 15.4
 instead of 20, with the same images and no slower renders). The shared vector loops, the passes
 (:func:`_make_passes`, :func:`_make_surface_passes`) and the orbit start
@@ -53,8 +54,10 @@ the pipeline times numba records: 5.5 s of the normals kernel's wall time, loade
 literal ``idle = 0`` argument would compile a second signature, hence ``np.int64(idle)``.
 Measured with ``tools/bench_compile.py --commands`` on a fresh cache, back to back with the
 build that inlined them (loaded host, load 5-6, two runs): the first render took 15.6 instead
-of 27.4 and 15.6 instead of 23.2 CPU-s (warm 0.7-1.1); ``--mesh`` (the first mesh, no render
-before it) 19.2 instead of 24.0 CPU-s over warm; the same images, kernel outputs and meshes
+of 27.4 and 15.6 instead of 23.2 CPU-s (warm 0.7-1.1); a review's runs of the first render
+alone, back to back at load 2-3, found +14.7 to +16.0 against +17.4 to +20.9 CPU-s over warm
+(so the saving is 3-12 CPU-s, by load); ``--mesh`` (the first mesh, no render
+before it) 19.2 instead of 24.0 and 21.6 instead of 24.8 CPU-s over warm; the same images, kernel outputs and meshes
 bit for bit, and renders no slower (paired whole renders, new/old CPU-s: 0.95x at 1024^2,
 1.01x with soft shadows at 512^2).
 
@@ -988,6 +991,7 @@ _WHAT_DE, _WHAT_POTENTIAL = 0, 1
 def _make_points(what):
     deriv = what != _WHAT_POTENTIAL
     trap = what == _WHAT_DE
+    assert trap == deriv, "a point kernel's pass is _PASSES_DE (trap, deriv) or _PASSES_POT (neither)"
 
     @njit(nogil=True, **_OPTS)
     def run(tk, pts, P, level, nudge, ntasks, out):
@@ -1258,6 +1262,9 @@ def _ray_point(e, t, d):
 
 
 def _make_surface(q3):
+    # its orbit starts use q3; its pass is the general build (_PASSES_SURFACE), the only one compiled
+    assert q3, "only the general (q3) build of the surface kernel exists: its pass is _PASSES_SURFACE"
+
     @njit(nogil=True, **_OPTS)
     def run(tk, pts, dirs, status, face_eye, jac, P, ntasks, out_n, out_esc, out_trap, out_de, eye, tray, rays):
         size = _task_size(tk, pts.shape[0], SEG, ntasks)
