@@ -432,6 +432,8 @@ MUTANTS = [
            "    return c if ((q + 1) & 2) == 0 else -c", "    return c", ("tests/rendering/test_shade_math.py",)),
     Mutant("shade kernel: the polynomial pow without x^0 = 1", "qjulia/rendering/kernels.py",
            "    return v if y != 0.0 else 1.0", "    return v", ("tests/rendering/test_shade_math.py",)),
+    Mutant("shade kernel: a block of columns numbers its hits from the row's first", "qjulia/rendering/kernels.py",
+           "k = hn[i] - hb[i]", "k = hn[i] - row0[r]", (T_SHADEK, "-k", "blocks")),
     Mutant("shade kernel: every hit of a sample row takes the row's first visibility", "qjulia/rendering/kernels.py",
            "                        hn[i] += 1\n", "", (T_SHADEK, "-k", "soft")),
     Mutant("render: no shadow rays from faces the light reaches at a slant", PK,

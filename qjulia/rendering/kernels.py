@@ -53,6 +53,11 @@ _AOS, _AOLO, _AOHI = 49, 50, 51     # min(strength, 1); the step bounds of ao "s
 _VIS = 52            # 1: per-light visibility arrays given (shadows), 0: every light visible
 NQ = 53
 
+#: pixel columns whose samples' transcendental parts the shading computes in one pass (its
+#: scratch: ((4 + L) n + 12 + L) n SHADE_BLOCK float64 per task for L lights at ssaa n,
+#: 3.6 MB at ssaa 16 with 2 lights)
+SHADE_BLOCK = 256
+
 #: ao modes and albedo modes, as Q holds them
 AO_MODES = {"none": 0, "steps": 1, "trap": 2, "de": 3}
 PALETTE_MODES = {"none": 0, "trap": 1, "iterations": 2}
@@ -246,7 +251,7 @@ def _surface_powers(Q, lights, hit, t, trap, escape, normal, dirs, i, sc, bs, pw
             hx /= hn
             hy /= hn
             hz /= hn
-            ndh = max(nx * hx + ny * hy + nz * hz, 0.0)
+            ndh = min(max(nx * hx + ny * hy + nz * hz, 0.0), 1.0)
             base[k] = ndh if ndl > 0 else -1.0   # -1: no specular light (the face turns away)
     shine = Q[_SHINE]
     for sg in range(0 if pm != 0.0 else 3, 3 + L):   # every power in one loop (a base < 0, or NaN: 0)
@@ -256,14 +261,16 @@ def _surface_powers(Q, lights, hit, t, trap, escape, normal, dirs, i, sc, bs, pw
         for k in range(m):
             b = base[k]
             v = _ppow(b, ex)
-            out[k] = v if b >= 0.0 else 0.0
+            out[k] = 0.0 if b < 0.0 else v   # NaN stays NaN (the twin's)
     if Q[_FOG] > 0:
         f = Q[_FOG]
         t0 = Q[_FOGT0]
         fs = Q[_FOGS]
         out = fog[i]
         for k in range(m):
-            out[k] = 1.0 - _pexp(-f * max(ta[k] - t0, 0.0) / fs)
+            y = -f * max(ta[k] - t0, 0.0) / fs
+            e = _pexp(y)
+            out[k] = 1.0 - (e if y == y else y)
 
 
 # ---------------------------------------------------------------------------
@@ -378,18 +385,27 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
     nn = float(n * n)
     col = np.empty(3)
     hn = np.empty(n, np.int64)   # the next hit's number on each of the pixel row's n sample rows
-    Wn = hit.shape[1]
-    pw = np.zeros((3 + lights.shape[0], n, Wn))   # the sample rows' transcendental parts (_surface_powers)
-    fogs = np.zeros((n, Wn))
-    sc = np.zeros((9, Wn))
-    bs = np.zeros((3 + lights.shape[0], Wn))
+    # the sample rows' transcendental parts (_surface_powers), a block of pixel columns at a
+    # time: scratch of a few MB per task whatever the width and supersampling
+    Wb = min(Wd, SHADE_BLOCK) * n
+    pw = np.empty((3 + lights.shape[0], n, Wb))
+    fogs = np.empty((n, Wb))
+    sc = np.empty((9, Wb))
+    bs = np.empty((3 + lights.shape[0], Wb))
+    hb = np.empty(n, np.int64)   # hn at the block's first column
     alpha = np.empty(Wd)
     for y in range(tk, H, ntasks):
         for i in range(n):
             hn[i] = row0[y * n + i]
-            r = y * n + i
-            _surface_powers(Q, lights, hit[r], t[r], trap[r], escape[r], normal[r], dirs[r], i, sc, bs, pw, fogs)
         for x in range(Wd):
+            if x % SHADE_BLOCK == 0:
+                c0 = x * n
+                c1 = min(x + SHADE_BLOCK, Wd) * n
+                for i in range(n):
+                    r = y * n + i
+                    hb[i] = hn[i]
+                    _surface_powers(Q, lights, hit[r, c0:c1], t[r, c0:c1], trap[r, c0:c1], escape[r, c0:c1],
+                                    normal[r, c0:c1], dirs[r, c0:c1], i, sc, bs, pw, fogs)
             p0 = 0.0
             p1 = 0.0
             p2 = 0.0
@@ -402,7 +418,7 @@ def _shade_rows(tk, ntasks, Q, lights, hit, t, steps, trap, escape, normal, dirs
                     dy = dirs[r, c, 1]
                     dz = dirs[r, c, 2]
                     if hit[r, c]:
-                        k = hn[i] - row0[r]   # the hit's number in its sample row
+                        k = hn[i] - hb[i]   # the hit's number in its sample row's block
                         _hit_colour(Q, lights, vis, occ, hn[i], steps[r, c], trap[r, c], pw, i, k,
                                     normal[r, c, 0], normal[r, c, 1], normal[r, c, 2], dx, dy, dz, col)
                         fog = fogs[i, k] if fogged_any else 0.0

@@ -167,7 +167,7 @@ def blinn_phong(normal: np.ndarray, view: np.ndarray, albedo: np.ndarray, lights
         diff = np.clip(ndl, 0.0, None)
         hv = view + l
         hv /= np.maximum(np.linalg.norm(hv, axis=-1, keepdims=True), 1e-12)
-        ndh = np.clip(np.einsum("...k,...k->...", normal, hv), 0.0, None)
+        ndh = np.clip(np.einsum("...k,...k->...", normal, hv), 0.0, 1.0)
         spec = np.where(ndl > 0, ndh ** shininess, 0.0)
         w = np.asarray(vis)[..., None] * np.asarray(col, dtype=np.float64)
         out = out + w * (albedo * diffuse * diff[..., None] + specular * sc * spec[..., None])

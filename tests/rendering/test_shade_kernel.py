@@ -108,3 +108,34 @@ def test_shadow_rays_only_where_the_light_reaches_the_face(kw, monkeypatch):
     monkeypatch.setattr(pipeline, "hit_shadow_visibility", every_ray)
     assert np.array_equal(a, pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats))
     assert marched == [n.shape[0] * len(s.lights)]
+
+
+def test_shading_in_blocks_of_columns_matches_the_twin():
+    """A sample row wider than the kernel's block of columns (kernels.SHADE_BLOCK) is shaded a
+    block at a time, the hits numbered across the blocks as the twin numbers them."""
+    from qjulia.rendering.kernels import SHADE_BLOCK
+    s, rs, cam, hits, dirs, P, R, stats = samples(width=2 * SHADE_BLOCK + 37, height=2 * SHADE_BLOCK, ssaa=1,
+                                                  palette="trap", fog=0.4)
+    first, second = hits.hit[:, :SHADE_BLOCK].any(axis=1), hits.hit[:, SHADE_BLOCK:2 * SHADE_BLOCK].any(axis=1)
+    assert (first & second).sum() > 50     # rows with hits in two blocks
+    a = pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats, shading="numba")
+    b = pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats, shading="numpy")
+    assert hits.hit.sum() > 100 and np.max(np.abs(a - b)) < 1e-12
+
+
+def test_shading_of_non_finite_inputs_follows_the_twin():
+    """A NaN ray direction at a hit (its n . h NaN where n . l > 0), a NaN distance under fog and
+    a shininess whose power overflows give the twin's colour (NaN, shown as 0; the cosine
+    n . h clamped to 1), not a finite stand-in."""
+    s, rs, cam, hits, dirs, P, R, stats = samples(fog=0.5, shininess=1e300, material="gold")
+    hy, hx = np.argwhere(hits.hit)[len(np.argwhere(hits.hit)) // 2]
+    dirs = dirs.copy()
+    dirs[hy, hx] = (np.nan, 1.0, 0.0)
+    t = hits.t.copy()
+    hy2, hx2 = np.argwhere(hits.hit)[len(np.argwhere(hits.hit)) // 3]
+    t[hy2, hx2] = np.nan
+    hits = dataclasses.replace(hits, t=t)
+    a = pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats, shading="numba")
+    b = pipeline.shaded_image(s, rs, cam, hits, dirs, P, R, "numba", stats, shading="numpy")
+    assert np.max(np.abs(a - b)) < 1e-12
+    assert np.all(a[hy, hx] == 0) and np.all(a[hy2, hx2] == 0)
