@@ -694,7 +694,9 @@ def _cells_near(x: np.ndarray, brick: float, offset: float, margin: float, keys:
     position, and within a position by the offset (dx, dy, dz) of the cube from the point's
     lowest one (dx slowest), then by item. One pass of :func:`_cells_near_nb` (the driver's
     share of the seam pass: the numpy twin, :func:`_cells_near_np`, took 0.05-0.15 s per
-    600 k points in passes over N x 3 temporaries)."""
+    600 k points in passes over N x 3 temporaries). margin >= 0 (the twin's reach assumes it)."""
+    if margin < 0:
+        raise ValueError(f"margin must be >= 0, got {margin}")
     if not keys.size:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     return _cells_near_nb(np.ascontiguousarray(x, np.float64), float(brick), float(offset), float(margin),
@@ -787,7 +789,10 @@ class Tasks:
         return self.n
 
     def __iter__(self):
-        return iter(self._items)
+        if self._items is None:   # a second walk would silently run nothing
+            raise RuntimeError("Tasks are made once: iterate them once")
+        items, self._items = self._items, None
+        return iter(items)
 
 
 def _touch(mark: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -857,11 +862,13 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     cell = np.floor(cz / B - offset).astype(np.int64)
     del ez
     ck = _cube_key(cell, nb)
-    if ck.min() >= 0:      # np.unique of small non-negative keys, by a count (the same keys and inverse)
-        present = np.bincount(ck) > 0
-        keys = np.flatnonzero(present)
-        rinv = (np.cumsum(present) - 1)[ck]
-        del present
+    if ck.min() >= 0 and ck.max() < 4 * ck.size + 4096:   # np.unique of small keys, by a count
+        present = np.bincount(ck) > 0          # (the same keys and inverse; memory of the key range,
+        keys = np.flatnonzero(present)         # so only where it is within a few times the faces')
+        c = np.cumsum(present)
+        c -= 1
+        rinv = c[ck]
+        del present, c
     else:
         keys, rinv = np.unique(ck, return_inverse=True)
     del ck
@@ -933,8 +940,10 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     merge = 0.0
     # each result merged as it arrives (the cubes' moved vertices and own faces are disjoint;
     # the new faces are joined in cube order, so the mesh is the same in any order of arrival)
+    got = 0
     for i, r in run(seam_task, Tasks(keys.size, (task(int(j)) for j in order))):
         c = time.perf_counter()
+        got += 1
         j = int(order[i])
         cpu[j] = float(r["cpu_seconds"])
         if r["simplified"]:
@@ -948,6 +957,8 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
             ri["faces_after"] += int(r["faces"].shape[0]) - int(own.size)
             ri["hausdorff"] = [max(x, float(y)) for x, y in zip(ri["hausdorff"], r["hausdorff"])]
         merge += time.perf_counter() - c
+    if got != keys.size:   # every cube's result is merged, or the seam would keep holes of raw faces
+        raise RuntimeError(f"seam pass: {got} results for {keys.size} cube tasks")
     t1 = time.perf_counter()
     ri["task_seconds"] = float(sum(cpu.tolist()))
     done = [j for j in range(keys.size) if newf[j] is not None]

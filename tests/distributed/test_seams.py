@@ -2,6 +2,7 @@
 piece) and the seam pass, on a marching-cubes sphere cut open: the open rim and every locked
 vertex stay exactly, the error measured here both ways is within the tolerance, and a
 bricked job's seam pass brings the faces down to about the single-process count."""
+import pytest
 import numpy as np
 
 from conftest import example_scene
@@ -134,3 +135,24 @@ def test_seam_results_merged_as_they_arrive_give_the_mesh_of_cube_order():
     rev = mesh_bricked(s, engine=_Reversed(), brick=32)
     assert here.stats["bricks"]["seam"]["simplified"]
     assert np.array_equal(here.faces, rev.faces) and np.array_equal(here.vertices, rev.vertices)
+
+
+class _Dropping(_Reversed):
+    """An engine that loses the last result of the seam pass's tasks."""
+
+    def run(self, fn, tasks, *, names=None):
+        out = [(i, fn(*a)) for i, a in enumerate(tasks)]
+        return iter(out[:-1] if fn.__name__ == "seam_task" and len(out) > 1 else out)
+
+
+def test_a_lost_seam_result_is_an_error_not_a_hole():
+    """A seam result that never comes back stops the job (its cube's raw band would stay in the
+    mesh beside simplified neighbours); the lazily made tasks can be walked once only."""
+    from qjulia.distributed.bricks import Tasks
+    s = example_scene("classic", 96, size_mm=10.0)
+    with pytest.raises(RuntimeError, match="seam pass: .* results for .* cube tasks"):
+        mesh_bricked(s, engine=_Dropping(), brick=32)
+    t = Tasks(2, iter([(1,), (2,)]))
+    assert len(t) == 2 and list(t) == [(1,), (2,)]
+    with pytest.raises(RuntimeError, match="iterate them once"):
+        list(t)
