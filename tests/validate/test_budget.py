@@ -309,17 +309,23 @@ def test_budget_message_never_contradicts_its_figures(case):
         assert f"lower bound {low:.1f} dB is under the target" in msg
 
 
+def _first_choice(monkeypatch, **setting):
+    """choose_render as shipped, but its first choice replaced by setting (ssaa, pixel_eps,
+    iterations), as if the probe had picked it."""
+    real = B.choose_render
+
+    def first(scene, target, model=None):
+        sc, info = real(scene, target, model=model)
+        return sc, {**info, **setting}
+    monkeypatch.setattr(B, "choose_render", first)
+
+
 def test_meet_render_escalates_until_the_measured_figure_meets_the_target(monkeypatch):
     """A first choice that misses when measured (here the plain default, as if the probe had
     picked it): finer settings are rendered and measured until one meets the target; each
     try's figure is the measurement of its render."""
     s = small(HELD_ASIDE, 24)
-    real = B.choose_render
-
-    def plain_first(scene, target, model=None):
-        sc, info = real(scene, target, model=model)
-        return sc, {**info, "ssaa": 1, "pixel_eps": 0.5, "iterations": 12}
-    monkeypatch.setattr(B, "choose_render", plain_first)
+    _first_choice(monkeypatch, ssaa=1, pixel_eps=0.5, iterations=12)
     res, b = B.meet_render(s, 23.0)
     psnr = [t["psnr_db"] for t in b["tries"]]
     assert len(psnr) >= 2 and psnr[0] < 23.0
@@ -469,12 +475,7 @@ def test_meet_render_keeps_to_its_ssaa_cap(monkeypatch):
     """Every try of a capped budget renders at no more than the cap, the first included (a
     first choice above it is rendered at the cap)."""
     s = small(HELD_ASIDE, 16)
-    real = B.choose_render
-
-    def fine_first(scene, target, model=None):
-        sc, info = real(scene, target, model=model)
-        return sc, {**info, "ssaa": 8, "pixel_eps": 0.0625, "iterations": 24}
-    monkeypatch.setattr(B, "choose_render", fine_first)
+    _first_choice(monkeypatch, ssaa=8, pixel_eps=0.0625, iterations=24)
     res, b = B.meet_render(s, 90.0, max_ssaa=3, max_tries=3)
     assert b["max_ssaa"] == 3 and all(t["ssaa"] <= 3 for t in b["tries"]) and b["tries"][0]["ssaa"] == 3
     assert res.scene.render.ssaa <= 3 and not b["met"]
