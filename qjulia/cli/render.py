@@ -1,6 +1,7 @@
 """``qjulia render``: sphere-trace a scene to a PNG (and optional stats and raw buffers)."""
 from __future__ import annotations
 
+import math
 import sys
 
 from .common import (UsageError, add_camera_args, add_engine_args, add_quiet, add_render_args, add_scene_args,
@@ -142,6 +143,8 @@ def _cache_dir(args):
 def run_render(args) -> int:
     from ..io.files import check_outputs
     from ..rendering.pipeline import render
+    if not (args.max_memory_gb > 0 and math.isfinite(args.max_memory_gb)):
+        raise UsageError(f"--max-memory-gb: must be a positive number, got {args.max_memory_gb:g}")
     scene = load_scene(args)
     out, *_ = check_outputs((args.output, (".png",)), (args.json, (".json",)), (args.buffers, (".npz",)))
     budget = None

@@ -2,8 +2,8 @@
 one pass (numba, ``nogil``, rows handed to threads by :func:`qjulia.fractal.packets._run`).
 Per sample row, the transcendental parts of its hits' shading (the palette's cos and
 pow(x, 2.2), the specular pow(n . h, shininess), the fog's exp) are computed first, in
-loops that vectorise (:func:`_surface_powers`: branch-free polynomial _pcos, _ppow, _pexp,
-each within a few ulp of libm's: ``tests/rendering/test_shade_math.py``); then the scalar
+loops that vectorise (:func:`_surface_powers`: branch-free polynomial _pcos and _pexp within
+1 ulp of libm's, _ppow within about (1 + |y ln x|) ulp: ``tests/rendering/test_shade_math.py``); then the scalar
 composite reads them, sample by sample.
 
 Its numpy twin is the chain the numpy backend runs: :func:`qjulia.rendering.pipeline._shade`
@@ -11,7 +11,7 @@ Its numpy twin is the chain the numpy backend runs: :func:`qjulia.rendering.pipe
 fog of :mod:`qjulia.rendering.shade`), then :func:`~qjulia.rendering.shade.composite` and
 :func:`~qjulia.rendering.shade.to_display`. The kernel does the same operations in the same
 order, per sample; results agree to rounding (numpy's vector cos, exp and pow and the
-kernel's polynomial ones differ by an ulp or so; the box filter sums the n x n samples in
+kernel's polynomial ones differ by an ulp or so, pow by up to (1 + |y ln x|) ulp; the box filter sums the n x n samples in
 another order):
 ``tests/rendering/test_shade_kernel.py``.
 

@@ -479,19 +479,20 @@ def _with(scene: Scene, s: tuple) -> Scene:
                                julia=dataclasses.replace(scene.julia, iterations=int(it)))
 
 
-def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, tried: list):
+def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, tried: list,
+                  max_ssaa: int = MAX_SSAA):
     """After a try s (ssaa, pixel_eps, step, iterations: a model candidate at the scene's step)
     measured short of the target: the model's predictions shifted by what that measurement
     showed (every candidate's predicted PSNR moved by measured - predicted of s) and the
-    cheapest candidate dearer than s and at least as fine in every setting that then meets the
-    target with RENDER_MARGIN_DB to spare, as a setting at s's step; None when there is none
-    (the ladder's escalation follows)."""
+    cheapest candidate dearer than s, at least as fine in every setting and at most max_ssaa,
+    that then meets the target with RENDER_MARGIN_DB to spare, as a setting at s's step; None
+    when there is none (the ladder's escalation follows)."""
     own = preds.get((s[0], s[1], s[3]))
     if own is None:
         return None
     shift = measured_db - own["predicted_psnr_db"]
     ok = [p for p in preds.values() if p["cost"] > own["cost"]
-          and p["candidate"][0] >= s[0] and p["candidate"][1] <= s[1] and p["candidate"][2] >= s[3]
+          and s[0] <= p["candidate"][0] <= max_ssaa and p["candidate"][1] <= s[1] and p["candidate"][2] >= s[3]
           and p["predicted_psnr_db"] + shift >= target + RENDER_MARGIN_DB
           and (p["candidate"][0], p["candidate"][1], s[2], p["candidate"][2]) not in tried]
     if not ok:
@@ -564,7 +565,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
         if len(tries) >= max_tries:
             break
         # while the tries are the model's candidates, each miss shifts its predictions again
-        nxt = _recalibrated(preds, s, m.psnr_db, target_psnr, settings) if s[2] == step else None
+        nxt = _recalibrated(preds, s, m.psnr_db, target_psnr, settings, max_ssaa) if s[2] == step else None
         if nxt is None:
             nxt = next(esc, None)
             last = settings[-1]

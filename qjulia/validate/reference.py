@@ -290,7 +290,7 @@ def render_setting(scene: Scene, setting: tuple, *, tiles=None, backend: str = "
 
 def _bands(H: int, W: int, m: int) -> list:
     """Row bands of the image whose renders at m times the size hold about as many samples as
-    the whole image at RENDER_MAX_SSAA (memory bounded past the renderer's ssaa)."""
+    the whole image at RENDER_MAX_SSAA (memory bounded past RENDER_MAX_SSAA)."""
     rows = max(1, H // (m * m))
     return [(r, min(r + rows, H), 0, W) for r in range(0, H, rows)]
 

@@ -189,6 +189,16 @@ def test_render_memory_budget_checked_before_work(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("gb", ["nan", "0", "-1", "inf"])
+def test_render_memory_budget_must_be_a_positive_number(tmp_path, capsys, gb):
+    """--max-memory-gb sets the tiling and the budget's supersampling cap: nonsense is refused
+    in one line before any work (nan had rendered in one piece, 0 tried tiles)."""
+    out = tmp_path / "x.png"
+    rc, _, e = run(capsys, "render", CLASSIC, "-o", str(out), "--size", "8x8", "--max-memory-gb", gb)
+    assert rc == 2 and "--max-memory-gb: must be a positive number" in e and len(e.strip().splitlines()) == 1
+    assert not out.exists()
+
+
 def test_auto_iterations_says_what_it_chose(tmp_path, capsys):
     js = tmp_path / "a.json"
     rc, o, e = run(capsys, "render", CLASSIC, "-o", str(tmp_path / "a.png"), "--size", "48x48",

@@ -359,6 +359,9 @@ def test_a_miss_shifts_the_predictions_by_its_own_measurement():
     assert B._recalibrated(preds, s, 29.0, 29.5, [s, (1, 0.125, 1.0, 24)]) == (2, 0.125, 1.0, 24)
     assert B._recalibrated(preds, s, 29.0, 40.0, [s]) is None                 # none predicted to meet it
     assert B._recalibrated(preds, (4, 0.25, 1.0, 24), 29.0, 32.0, []) is None  # not a model candidate
+    # within a supersampling cap (the memory budget's): the cheapest that keeps to it, or none
+    assert B._recalibrated(preds, s, 29.0, 32.0, [s], max_ssaa=2) == (2, 0.125, 1.0, 24)
+    assert B._recalibrated(preds, s, 29.0, 32.0, [s], max_ssaa=1) is None
 
 
 def test_cli_mesh_tolerance_is_measured_against_the_converged_surface(tmp_path):

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from qjulia import Scene, render
+from qjulia.scene import MAX_SSAA
 from qjulia.fractal.classify import random_c
 from qjulia.march.framing import frame_scene
 from qjulia.validate import reference as R
@@ -32,8 +33,8 @@ CASES = {"random-c": (random_c(7), 0.0, 20, 14), "slice": ((-0.2, 0.8, 0.0, 0.0)
 
 def oracle_psnr(image8, scene, k, backend="scalar"):
     """PSNR of image8 against an independent render of ladder level k (the scalar kernels,
-    not the packet kernels the references use; in one piece, no cache). A level past the
-    renderer's ssaa 8 is the image at m times the size with ssaa n / m (the same sample grid),
+    not the packet kernels the references use; in one piece, no cache). A level past
+    RENDER_MAX_SSAA (8) is the image at m times the size with ssaa n / m (the same sample grid),
     shaded with the stats of the image at its own size at the same per-sample threshold
     (ssaa 8, pixel_eps * 8 / n), its linear colour averaged over each m x m block."""
     from qjulia.rendering.pipeline import image_stats
@@ -153,13 +154,13 @@ def _grid(n):
 
 
 def test_references_share_no_sample_with_the_render_they_measure():
-    """Every render ssaa (1..8: the renderer's, the budget's tries) against every reference
+    """Every render ssaa (1..16: the renderer's, the budget's tries) against every reference
     level it can be measured against (past the first ladder level with at least its ssaa) up
     to level 40: no common sample position with the render, none with the level below, and
     at least the ladder's supersampling, rising level by level. A grid of n shares a ninth
     of a grid of 3n's samples: the plain ladder's 6 and 12 against renders at 2 and 4."""
     assert _grid(2) & _grid(6) and _grid(4) & _grid(12)               # what the ladder alone gives
-    for c in range(1, 9):
+    for c in range(1, MAX_SSAA + 1):
         first = next(k for k in range(40) if R.ladder_level(k)["ssaa"] >= c)
         prev = None
         for k in range(first + 1, 41):
@@ -174,12 +175,12 @@ def test_references_share_no_sample_with_the_render_they_measure():
 
 
 def test_a_wide_image_renders_every_reference_level_it_is_measured_against():
-    """An image 2,600 pixels wide at ssaa 4 (and 1..8): every level measure() may ask for, up
+    """An image 2,600 pixels wide at ssaa 4 (and 1..16): every level measure() may ask for, up
     to level 12, has a level scene (its size times the split factor under MAX_IMAGE_SIDE).
     A chain that took the prime 13 at level 6 rendered it at 13 times the width with ssaa 1
     (33,800 pixels: SceneError) and failed every such measurement at its third level."""
     s = scene_of((-0.2, 0.8, 0.0, 0.0), 0.0, 2600, 1600)
-    for c in range(1, 9):
+    for c in range(1, MAX_SSAA + 1):
         first = next(k for k in range(40) if R.ladder_level(k)["ssaa"] >= c)
         for k in range(first + 1, 13):
             ls, m = R._level_scene(s, k, c)
@@ -199,7 +200,7 @@ def test_measure_renders_references_apart_from_the_render(monkeypatch):
 
     monkeypatch.setattr(R, "render_setting", fake)
     s = scene_of((-0.2, 0.8, 0.0, 0.0), 0.0, 8, 6)
-    for c in range(1, 9):
+    for c in range(1, MAX_SSAA + 1):
         asked.clear()
         img = rng.uniform(0, 1, (6, 8, 3))
         m = R.measure(img, np.zeros((6, 8), bool), np.full((6, 8), np.inf), s, (c, 0.5, 1.0, 12))
