@@ -75,6 +75,17 @@ def estimate_render_gb(width: int, height: int, ssaa: int) -> float:
     return width * height * ssaa * ssaa * RENDER_BYTES_PER_RAY / 1e9 + 0.2
 
 
+def auto_tile(rs, max_memory_gb: float) -> int:
+    """The tile edge of a tiled render without --tile: DEFAULT_TILE, halved (to 16 at least)
+    while the tiled estimate is over the budget (at ssaa 13-16 a tile of 512 needs over 8 GB)."""
+    from ..distributed.tiles import DEFAULT_TILE, tiled_memory_gb
+    tile = DEFAULT_TILE
+    while tile > 16 and tiled_memory_gb(rs.width, rs.height, rs.ssaa, tile, 4 if rs.transparent else 3,
+                                        rs.bit_depth) > max_memory_gb:
+        tile = max(16, tile // 2)
+    return tile
+
+
 def budget_max_ssaa(width: int, height: int, max_memory_gb: float) -> int:
     """The largest supersampling (1 .. scene.MAX_SSAA) a --target-psnr try renders at: one
     piece within the memory budget (a budget's renders are never tiled), with room for the
@@ -173,18 +184,19 @@ def run_render(args) -> int:
                   f"the {args.max_memory_gb:g} GB budget: rendering in tiles (--tile PIXELS sets their edge, "
                   "--workers N renders them in parallel)", file=sys.stderr)
     if tiled:
-        from ..distributed.tiles import DEFAULT_TILE, render_tiled, tiled_memory_gb
+        from ..distributed.tiles import render_tiled, tiled_memory_gb
         if args.measure_error:
             raise UsageError("--measure-error: the converged reference is a full-size render; a tiled render "
                              "(--tile, --workers, --scheduler, --cache, or over the memory budget) cannot measure it")
         if args.buffers:
             raise UsageError("--buffers: the raw buffers are full-size arrays; a tiled render (--tile, --workers, "
                              "--scheduler, --cache, or over the memory budget) cannot write them")
-        tile = args.tile or DEFAULT_TILE
+        tile = args.tile or auto_tile(rs, args.max_memory_gb)
         est_t = tiled_memory_gb(rs.width, rs.height, rs.ssaa, tile, 4 if rs.transparent else 3, rs.bit_depth)
         if est_t > args.max_memory_gb:
             raise UsageError(f"{rs.width}x{rs.height} in tiles of {tile} needs about {est_t:.1f} GB, over the "
-                             f"{args.max_memory_gb:g} GB budget; raise --max-memory-gb to run it anyway")
+                             f"{args.max_memory_gb:g} GB budget; raise --max-memory-gb to run it anyway"
+                             + ("" if args.tile is None else " (or a smaller --tile)"))
         with engine_for(args) as engine, progress_for(args, "render") as progress:
             s = render_tiled(scene, out, engine=engine, tile=tile, json=args.json, cache=args.cache,
                              progress=progress, backend=args.backend)
@@ -197,6 +209,10 @@ def run_render(args) -> int:
         if target is not None:
             from ..io.progress import Prefixed
             from ..validate.budget import BudgetError, meet_render
+            if 2.0 * estimate_render_gb(rs.width, rs.height, 1) > args.max_memory_gb:
+                raise UsageError(f"--target-psnr: {rs.width}x{rs.height} needs about "
+                                 f"{2.0 * estimate_render_gb(rs.width, rs.height, 1):.1f} GB for its tries (one piece, "
+                                 f"two held) even at ssaa 1, over the {args.max_memory_gb:g} GB budget")
             try:
                 res, budget = meet_render(scene, target, cache_dir=_cache_dir(args), backend=args.backend,
                                           progress=lambda k: Prefixed(progress, f"reference {k}"),

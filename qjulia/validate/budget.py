@@ -245,18 +245,21 @@ def predict_render(probe: dict, model: dict) -> list[dict]:
     return out
 
 
-def choose_render(scene: Scene, target_psnr: float, *, model: dict | None = None) -> tuple[Scene, dict]:
+def choose_render(scene: Scene, target_psnr: float, *, model: dict | None = None,
+                  max_ssaa: int | None = None) -> tuple[Scene, dict]:
     """The cheapest candidate predicted to meet target_psnr (dB) for this scene (camera
-    distance resolved). Returns (scene with the choice applied, info: target, choice, its
-    predicted PSNR, the probe's seconds and DE evaluations, met_prediction False when no
-    candidate is predicted to meet the budget: then the most accurate one is chosen)."""
+    distance resolved), among those at most max_ssaa (None: all). Returns (scene with the
+    choice applied, info: target, choice, its predicted PSNR, the probe's seconds and DE
+    evaluations, met_prediction False when no candidate is predicted to meet the budget: then
+    the most accurate one is chosen; predictions: every candidate's, the cap's or not)."""
     if not (target_psnr > 0 and math.isfinite(target_psnr)):
         raise BudgetError(f"target PSNR must be a positive number of dB, got {target_psnr}")
     model = load_model() if model is None else model
     probe = render_probe(scene)
     preds = predict_render(probe, model)
-    ok = [p for p in preds if p["predicted_psnr_db"] >= target_psnr + RENDER_MARGIN_DB]
-    best = min(ok, key=lambda p: p["cost"]) if ok else max(preds, key=lambda p: p["predicted_psnr_db"])
+    pool = [p for p in preds if max_ssaa is None or p["candidate"][0] <= max_ssaa] or preds
+    ok = [p for p in pool if p["predicted_psnr_db"] >= target_psnr + RENDER_MARGIN_DB]
+    best = min(ok, key=lambda p: p["cost"]) if ok else max(pool, key=lambda p: p["predicted_psnr_db"])
     n, e, it = best["candidate"]
     info = {"target_psnr_db": float(target_psnr), "ssaa": int(n), "pixel_eps": float(e), "iterations": int(it),
             "predicted_psnr_db": best["predicted_psnr_db"], "predicted_cost": best["cost"],
@@ -526,8 +529,8 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     from ..rendering.pipeline import render as _render
     from .accuracy import per_pixel_hits
     from .reference import measure
-    chosen, info = choose_render(scene, target_psnr, model=model)
     max_ssaa = max(1, min(int(max_ssaa), MAX_SSAA))
+    chosen, info = choose_render(scene, target_psnr, model=model, max_ssaa=max_ssaa)
     first = (min(info["ssaa"], max_ssaa), info["pixel_eps"], info["iterations"])
     step = float(scene.render.step_scale)
     settings = [(first[0], first[1], step, first[2])]
@@ -539,6 +542,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     while True:
         s = settings[-1]
         sc = _with(scene, s)
+        res = None   # (the last try's buffers go, unless it is the best: two renders at most)
         res = _render(sc, backend=backend,
                       progress=None if render_progress is None else render_progress(len(tries) + 1))
         hit, t = per_pixel_hits(res.hits.hit, res.hits.t, sc.render.ssaa)
@@ -604,8 +608,9 @@ def budget_message(b: dict) -> str:
         return (f"budget {b['target_psnr_db']:g} dB met as measured: {fig} with {setting} ({tried}; the probe "
                 f"predicted {b['predicted_psnr_db']:.1f} dB for its first choice{low}{cert})")
     lim = b.get("max_ssaa", MAX_SSAA)
-    cap = "" if lim >= MAX_SSAA else f" within the memory budget (ssaa {MAX_SSAA} would need more)"
-    why = {"limit": f"the settings end at the renderer's limit (ssaa {lim}, pixel_eps 1/{round(1 / MIN_PIXEL_EPS)}{cap})",
+    why = {"limit": f"the settings end at the renderer's limit (ssaa {lim}, pixel_eps 1/{round(1 / MIN_PIXEL_EPS)})",
            "stalled": "finer settings stopped improving it", "tries": "the tries ran out"}[b["why_stopped"]]
+    cap = "" if lim >= MAX_SSAA else (f"; the memory budget held the tries to ssaa {lim} (--max-memory-gb; "
+                                      f"ssaa {MAX_SSAA} would need more)")
     return (f"budget {b['target_psnr_db']:g} dB NOT met: the best achievable as measured is {fig} with {setting} "
-            f"({tried}; {why}{cert})")
+            f"({tried}; {why}{cap}{cert})")

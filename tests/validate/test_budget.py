@@ -314,8 +314,8 @@ def _first_choice(monkeypatch, **setting):
     iterations), as if the probe had picked it."""
     real = B.choose_render
 
-    def first(scene, target, model=None):
-        sc, info = real(scene, target, model=model)
+    def first(scene, target, model=None, max_ssaa=None):
+        sc, info = real(scene, target, model=model, max_ssaa=max_ssaa)
         return sc, {**info, **setting}
     monkeypatch.setattr(B, "choose_render", first)
 
@@ -468,10 +468,12 @@ def test_budget_ssaa_cap_follows_the_memory_budget():
     assert budget_max_ssaa(256, 256, 8.0) == 16
     n = budget_max_ssaa(1024, 1024, 8.0)
     assert 1 <= n < 16 and 2 * estimate_render_gb(1024, 1024, n) <= 8.0 < 2 * estimate_render_gb(1024, 1024, n + 1)
-    assert budget_max_ssaa(4096, 4096, 0.5) == 1
+    assert budget_max_ssaa(4096, 4096, 0.5) == 1   # (the command refuses it: even ssaa 1 does not fit)
     b = {**_budget(40, 38.0, 37.0, 39.0, 41.0, "limit"), "max_ssaa": 12}
-    assert "ssaa 12, pixel_eps 1/256 within the memory budget" in B.budget_message(b)
+    assert "(ssaa 12, pixel_eps 1/256); the memory budget held the tries to ssaa 12" in B.budget_message(b)
+    assert "held the tries to ssaa 12" in B.budget_message({**b, "why_stopped": "stalled"})
     assert "ssaa 16, pixel_eps 1/256)" in B.budget_message({**b, "max_ssaa": 16})
+    assert "memory budget" not in B.budget_message({**b, "max_ssaa": 16})
 
 
 def test_meet_render_keeps_to_its_ssaa_cap(monkeypatch):
@@ -482,3 +484,32 @@ def test_meet_render_keeps_to_its_ssaa_cap(monkeypatch):
     res, b = B.meet_render(s, 90.0, max_ssaa=3, max_tries=3)
     assert b["max_ssaa"] == 3 and all(t["ssaa"] <= 3 for t in b["tries"]) and b["tries"][0]["ssaa"] == 3
     assert res.scene.render.ssaa <= 3 and not b["met"]
+
+
+def test_auto_tiles_fit_the_memory_budget():
+    """Without --tile a render over the budget is tiled in tiles of 512, halved while their
+    estimate is over it: ssaa 16 at 1024^2 in 8 GB takes tiles of 256 (512 would need 13.6 GB)."""
+    from qjulia.cli.render import auto_tile
+    from qjulia.distributed.tiles import tiled_memory_gb
+    from qjulia.scene import RenderSettings
+    rs = RenderSettings(width=1024, height=1024, ssaa=16)
+    t = auto_tile(rs, 8.0)
+    assert t == 256 and tiled_memory_gb(1024, 1024, 16, t) <= 8.0 < tiled_memory_gb(1024, 1024, 16, 2 * t)
+    assert auto_tile(RenderSettings(width=1024, height=1024, ssaa=4), 8.0) == 512
+
+
+def test_every_try_keeps_to_the_cap_the_model_and_the_ladder_alike(monkeypatch):
+    """With measurements short of the target the tries follow the model's recalibrated
+    candidates, then the ladder: with a cap of 1 none renders above it (without the cap the
+    same tries go past it), and the first choice is the model's best at the cap."""
+    from qjulia.validate.reference import Measurement
+    s = small(HELD_ASIDE, 16)
+
+    def short(setting):
+        db = 15.0 + 0.5 * setting[0] - math.log2(setting[1])
+        return Measurement(db, db - 1, db + 1, 0.0, 0.0, None, 1.0, 0.0, True, None)
+    capped = B.meet_render(s, 60.0, max_ssaa=1, max_tries=4, measured=short)[1]
+    free = B.meet_render(s, 60.0, max_tries=4, measured=short)[1]
+    assert all(t["ssaa"] == 1 for t in capped["tries"]) and max(t["ssaa"] for t in free["tries"]) > 1
+    _, info = B.choose_render(s, 60.0, max_ssaa=1)
+    assert info["ssaa"] == 1 and capped["predicted_psnr_db"] == info["predicted_psnr_db"]
