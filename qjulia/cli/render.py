@@ -76,14 +76,17 @@ def estimate_render_gb(width: int, height: int, ssaa: int) -> float:
 
 
 def auto_tile(rs, max_memory_gb: float) -> int:
-    """The tile edge of a tiled render without --tile: DEFAULT_TILE, halved (to 16 at least)
-    while the tiled estimate is over the budget (at ssaa 13-16 a tile of 512 needs over 8 GB)."""
+    """The tile edge of a tiled render without --tile: the largest of DEFAULT_TILE, its half,
+    ... 16 whose tiled estimate fits the budget (at ssaa 13-16 a tile of 512 needs over 8 GB);
+    DEFAULT_TILE when none does (the driver's image, not the tiles, is then over it)."""
     from ..distributed.tiles import DEFAULT_TILE, tiled_memory_gb
     tile = DEFAULT_TILE
-    while tile > 16 and tiled_memory_gb(rs.width, rs.height, rs.ssaa, tile, 4 if rs.transparent else 3,
-                                        rs.bit_depth) > max_memory_gb:
-        tile = max(16, tile // 2)
-    return tile
+    while tile >= 16:
+        if tiled_memory_gb(rs.width, rs.height, rs.ssaa, tile, 4 if rs.transparent else 3,
+                           rs.bit_depth) <= max_memory_gb:
+            return tile
+        tile //= 2
+    return DEFAULT_TILE
 
 
 def budget_max_ssaa(width: int, height: int, max_memory_gb: float) -> int:

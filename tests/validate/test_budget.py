@@ -496,6 +496,7 @@ def test_auto_tiles_fit_the_memory_budget():
     t = auto_tile(rs, 8.0)
     assert t == 256 and tiled_memory_gb(1024, 1024, 16, t) <= 8.0 < tiled_memory_gb(1024, 1024, 16, 2 * t)
     assert auto_tile(RenderSettings(width=1024, height=1024, ssaa=4), 8.0) == 512
+    assert auto_tile(RenderSettings(width=16384, height=16384, ssaa=4), 1.0) == 512   # the image itself is over
 
 
 def test_every_try_keeps_to_the_cap_the_model_and_the_ladder_alike(monkeypatch):
