@@ -172,6 +172,10 @@ def run_render(args) -> int:
         if args.tile is not None or args.workers is not None or args.scheduler is not None or args.cache is not None:
             raise UsageError("--target-psnr / --quality: the budget is met as measured against a full-size reference; "
                              "a tiled render (--tile, --workers, --scheduler, --cache) cannot measure it")
+        w, h = scene.render.width, scene.render.height
+        if 2.0 * estimate_render_gb(w, h, 1) > args.max_memory_gb:   # (before the framing probe)
+            raise UsageError(f"--target-psnr: {w}x{h} needs about {2.0 * estimate_render_gb(w, h, 1):.1f} GB for "
+                             f"its tries (one piece, two held) even at ssaa 1, over the {args.max_memory_gb:g} GB budget")
         from ..march.framing import frame_scene
         scene = frame_scene(scene, backend=args.backend)[0]
     rs = scene.render
@@ -212,10 +216,6 @@ def run_render(args) -> int:
         if target is not None:
             from ..io.progress import Prefixed
             from ..validate.budget import BudgetError, meet_render
-            if 2.0 * estimate_render_gb(rs.width, rs.height, 1) > args.max_memory_gb:
-                raise UsageError(f"--target-psnr: {rs.width}x{rs.height} needs about "
-                                 f"{2.0 * estimate_render_gb(rs.width, rs.height, 1):.1f} GB for its tries (one piece, "
-                                 f"two held) even at ssaa 1, over the {args.max_memory_gb:g} GB budget")
             try:
                 res, budget = meet_render(scene, target, cache_dir=_cache_dir(args), backend=args.backend,
                                           progress=lambda k: Prefixed(progress, f"reference {k}"),

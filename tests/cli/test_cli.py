@@ -199,14 +199,18 @@ def test_render_memory_budget_must_be_a_positive_number(tmp_path, capsys, gb):
     assert not out.exists()
 
 
-def test_budget_that_cannot_fit_even_at_ssaa_1_is_refused(tmp_path, capsys):
+def test_budget_that_cannot_fit_even_at_ssaa_1_is_refused(tmp_path, capsys, monkeypatch):
     """--target-psnr renders its tries in one piece (never tiled): where even ssaa 1 does not
     fit the memory budget twice over, one line and exit 2 before any work."""
+    from qjulia.march import framing
     out = tmp_path / "x.png"
+    probes = []
+    real = framing.frame_scene
+    monkeypatch.setattr(framing, "frame_scene", lambda *a, **k: probes.append(1) or real(*a, **k))
     rc, _, e = run(capsys, "render", CLASSIC, "-o", str(out), "--size", "32x32", "--target-psnr", "30",
                    "--max-memory-gb", "0.01")
     assert rc == 2 and "--target-psnr" in e and "GB" in e and len(e.strip().splitlines()) == 1
-    assert not out.exists()
+    assert not out.exists() and not probes   # refused before the framing probe
 
 
 def test_auto_iterations_says_what_it_chose(tmp_path, capsys):
