@@ -360,14 +360,10 @@ def _pcos(a):
 @njit(inline="always", **packets._OPTS_STRICT)
 def _display(x, ig):
     """shade.to_display of one value, branch-free (a row of them vectorises): NaN to 0, +inf
-    to 1, clamp to [0, 1], then x^ig (ig = 1 / gamma > 0) as exp(ig log x) with the polynomial
-    log of the packet kernels (:func:`qjulia.fractal.packets.plog`) and :func:`_pexp`, each
-    within about an ulp (libm's pow is a call per value, most of the shading's time); 0 and 1
-    exactly, a result under 2^-1021 as 0."""
+    to 1, clamp to [0, 1], then x^ig (ig = 1 / gamma > 0) by :func:`_ppow` (libm's pow is a
+    call per value, most of the shading's time); 0 and 1 exactly, a result under 2^-1021 as 0."""
     x = 0.0 if x != x else x
-    x = min(max(x, 0.0), 1.0)
-    v = _pexp(ig * packets.plog(x if x > 0.0 else 1.0))
-    return v if x > 0.0 else 0.0
+    return _ppow(min(max(x, 0.0), 1.0), ig)
 
 
 @njit(nogil=True, **packets._OPTS_STRICT)
