@@ -89,14 +89,19 @@ def auto_tile(rs, max_memory_gb: float) -> int:
     return DEFAULT_TILE
 
 
+def budget_try_gb(width: int, height: int, ssaa: int) -> float:
+    """The memory (GB) a --target-psnr try at ssaa holds: its render in one piece (a budget's
+    renders are never tiled) and the best try before it, which the budget keeps (twice the
+    render's estimate; classic at 256x256: ssaa 16 after 12 peaked at 4.6 GB)."""
+    return 2.0 * estimate_render_gb(width, height, ssaa)
+
+
 def budget_max_ssaa(width: int, height: int, max_memory_gb: float) -> int:
-    """The largest supersampling (1 .. scene.MAX_SSAA) a --target-psnr try renders at: one
-    piece within the memory budget (a budget's renders are never tiled), with room for the
-    best try before it, which the budget keeps (twice the render's estimate; classic at
-    256x256: ssaa 16 after 12 peaked at 4.6 GB)."""
+    """The largest supersampling (1 .. scene.MAX_SSAA) a --target-psnr try renders at within
+    the memory budget (:func:`budget_try_gb`); 0 when even ssaa 1 does not fit."""
     from ..scene import MAX_SSAA
     n = MAX_SSAA
-    while n > 1 and 2.0 * estimate_render_gb(width, height, n) > max_memory_gb:
+    while n > 0 and budget_try_gb(width, height, n) > max_memory_gb:
         n -= 1
     return n
 
@@ -173,9 +178,10 @@ def run_render(args) -> int:
             raise UsageError("--target-psnr / --quality: the budget is met as measured against a full-size reference; "
                              "a tiled render (--tile, --workers, --scheduler, --cache) cannot measure it")
         w, h = scene.render.width, scene.render.height
-        if 2.0 * estimate_render_gb(w, h, 1) > args.max_memory_gb:   # (before the framing probe)
-            raise UsageError(f"--target-psnr: {w}x{h} needs about {2.0 * estimate_render_gb(w, h, 1):.1f} GB for "
-                             f"its tries (one piece, two held) even at ssaa 1, over the {args.max_memory_gb:g} GB budget")
+        cap = budget_max_ssaa(w, h, args.max_memory_gb)
+        if cap == 0:   # (before the framing probe)
+            raise UsageError(f"--target-psnr: {w}x{h} needs about {budget_try_gb(w, h, 1):.1f} GB for its tries "
+                             f"(one piece, two held) even at ssaa 1, over the {args.max_memory_gb:g} GB budget")
         from ..march.framing import frame_scene
         scene = frame_scene(scene, backend=args.backend)[0]
     rs = scene.render
@@ -219,7 +225,7 @@ def run_render(args) -> int:
             try:
                 res, budget = meet_render(scene, target, cache_dir=_cache_dir(args), backend=args.backend,
                                           progress=lambda k: Prefixed(progress, f"reference {k}"),
-                                          max_ssaa=budget_max_ssaa(rs.width, rs.height, args.max_memory_gb),
+                                          max_ssaa=cap,
                                           render_progress=lambda i: Prefixed(progress, f"try {i}"))
             except BudgetError as e:
                 raise UsageError(f"--target-psnr: {e}") from None

@@ -468,7 +468,7 @@ def test_budget_ssaa_cap_follows_the_memory_budget():
     assert budget_max_ssaa(256, 256, 8.0) == 16
     n = budget_max_ssaa(1024, 1024, 8.0)
     assert 1 <= n < 16 and 2 * estimate_render_gb(1024, 1024, n) <= 8.0 < 2 * estimate_render_gb(1024, 1024, n + 1)
-    assert budget_max_ssaa(4096, 4096, 0.5) == 1   # (the command refuses it: even ssaa 1 does not fit)
+    assert budget_max_ssaa(4096, 4096, 0.5) == 0   # even ssaa 1 does not fit: the command refuses it
     b = {**_budget(40, 38.0, 37.0, 39.0, 41.0, "limit"), "max_ssaa": 12}
     assert "(ssaa 12, pixel_eps 1/256); the memory budget held the tries to ssaa 12" in B.budget_message(b)
     assert "held the tries to ssaa 12" in B.budget_message({**b, "why_stopped": "stalled"})
