@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import zipfile
 from pathlib import Path
 from typing import Callable
@@ -55,7 +56,7 @@ import numpy as np
 from ..io.files import OutputError, OutputSet, Stream
 from ..scene import MATERIALS, Material
 
-__all__ = ["MESH_FORMATS", "COLOR_FORMATS", "STREAMED_FORMATS", "encode_mesh", "mesh_stream", "write_mesh", "stl_normals", "face_normals_f32",
+__all__ = ["MESH_FORMATS", "COLOR_FORMATS", "STREAMED_FORMATS", "encode_mesh", "mesh_stream", "write_mesh", "stl_normals", "face_normals_f32", "stl_records",
            "GLB_FROM_MM", "glb_to_mm", "vertex_normals", "gltf_material", "MATERIAL_FORMATS"]
 
 _CHUNK = 1 << 20   # faces per chunk of the array passes (bounds the temporaries)
@@ -80,32 +81,77 @@ def stl_normals(tri: np.ndarray) -> np.ndarray:
     return n.astype(np.float32)
 
 
+@nb.njit(cache=True, inline="always")
+def _normal64(v, a, b, c):  # pragma: no cover - compiled
+    """Unit normal (nx, ny, nz) float64 of the triangle (a, b, c) of v (V, 3) float32, computed
+    in float64 from the float32 corners (right-hand rule); (0, 0, 0) for zero area."""
+    ax = np.float64(v[a, 0])
+    ay = np.float64(v[a, 1])
+    az = np.float64(v[a, 2])
+    e1x = np.float64(v[b, 0]) - ax
+    e1y = np.float64(v[b, 1]) - ay
+    e1z = np.float64(v[b, 2]) - az
+    e2x = np.float64(v[c, 0]) - ax
+    e2y = np.float64(v[c, 1]) - ay
+    e2z = np.float64(v[c, 2]) - az
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    ln = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if ln > 0:
+        nx /= ln
+        ny /= ln
+        nz /= ln
+    return nx, ny, nz
+
+
 @nb.njit(cache=True)
 def _stl_normals_nb(v, f, out):  # pragma: no cover - compiled
     for i in range(f.shape[0]):
-        a = f[i, 0]
-        b = f[i, 1]
-        c = f[i, 2]
-        ax = np.float64(v[a, 0])
-        ay = np.float64(v[a, 1])
-        az = np.float64(v[a, 2])
-        e1x = np.float64(v[b, 0]) - ax
-        e1y = np.float64(v[b, 1]) - ay
-        e1z = np.float64(v[b, 2]) - az
-        e2x = np.float64(v[c, 0]) - ax
-        e2y = np.float64(v[c, 1]) - ay
-        e2z = np.float64(v[c, 2]) - az
-        nx = e1y * e2z - e1z * e2y
-        ny = e1z * e2x - e1x * e2z
-        nz = e1x * e2y - e1y * e2x
-        ln = math.sqrt(nx * nx + ny * ny + nz * nz)
-        if ln > 0:
-            nx /= ln
-            ny /= ln
-            nz /= ln
+        nx, ny, nz = _normal64(v, f[i, 0], f[i, 1], f[i, 2])
         out[i, 0] = nx
         out[i, 1] = ny
         out[i, 2] = nz
+
+
+@nb.njit(cache=True)
+def _stl_records_nb(v, f, out):  # pragma: no cover - compiled
+    """The binary STL records of faces f (K, 3) of v (V, 3) float32 into out (K, 50) uint8:
+    the normal of :func:`_stl_normals_nb`, the three corners, a zero attribute (little-endian
+    float32, as numpy's "<f4" on this machine's byte order: see :func:`stl_records`)."""
+    rec = np.empty(12, np.float32)
+    raw = rec.view(np.uint8)
+    for i in range(f.shape[0]):
+        nx, ny, nz = _normal64(v, f[i, 0], f[i, 1], f[i, 2])
+        rec[0] = nx
+        rec[1] = ny
+        rec[2] = nz
+        for k in range(3):
+            w = f[i, k]
+            rec[3 + 3 * k] = v[w, 0]
+            rec[4 + 3 * k] = v[w, 1]
+            rec[5 + 3 * k] = v[w, 2]
+        for j in range(48):
+            out[i, j] = raw[j]
+        out[i, 48] = 0
+        out[i, 49] = 0
+
+
+def stl_records(v32: np.ndarray, f: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Binary STL records (K,) of dtype _STL_RECORD (normal, three corners, attribute 0) of
+    the faces f (K, 3) int of v32 (V, 3) float32, into out when given: one numba pass, the
+    same bytes as filling the fields with :func:`stl_normals` of ``v32[f]`` (its numpy
+    twin, which the tests hold it to). Face indices must lie in 0..V-1 (not checked here)."""
+    rec = np.empty(f.shape[0], _STL_RECORD) if out is None else out[:f.shape[0]]
+    if f.shape[0]:
+        if sys.byteorder != "little":   # the kernel writes the machine's float32 bytes
+            rec["normal"] = face_normals_f32(v32, f)
+            rec["vertices"] = v32[f]
+            rec["attr"] = 0
+        else:
+            _stl_records_nb(np.ascontiguousarray(v32, np.float32), np.ascontiguousarray(f),
+                            rec.view(np.uint8).reshape(-1, _STL_RECORD.itemsize))
+    return rec
 
 
 def face_normals_f32(v32: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -124,13 +170,8 @@ def _stl(out, v, f, colors=None, material=None) -> None:
         raise IndexError(f"STL: a face names a vertex outside 0..{v32.shape[0] - 1}")
     out.write(_STL_HEADER + np.uint32(nf).tobytes())
     buf = np.empty(min(nf, _CHUNK), _STL_RECORD)   # one chunk's records, filled in place chunk by chunk
-    buf["attr"] = 0
     for a in range(0, nf, _CHUNK):
-        fc = f[a:a + _CHUNK]
-        rec = buf[:fc.shape[0]]
-        np.take(v32, fc, axis=0, out=rec["vertices"], mode="clip")   # (checked above) straight into the records
-        rec["normal"] = face_normals_f32(v32, fc)
-        out.write(rec.data)
+        out.write(stl_records(v32, f[a:a + _CHUNK], buf).data)   # (indices checked above)
 
 
 def _ply(out, v, f, colors=None, material=None) -> None:

@@ -105,7 +105,7 @@ CHILD = textwrap.dedent('''
 #: raised there lost the code: LLVM compiled an empty module and numba segfaulted)
 STAGES = ["kernel:qjulia.meshing.pipeline.sample_sparse", "kernel:qjulia.meshing.repair.clean",
           "kernel:qjulia.meshing.repair.simplify_to_error", "kernel:qjulia.meshing.pipeline.print_reports",
-          "kernel:qjulia.meshing.export.face_normals_f32", "kernel:qjulia.io.files._lock",
+          "kernel:qjulia.meshing.export.stl_records", "kernel:qjulia.io.files._lock",
           "swallow:qjulia.meshing.pipeline.march_blocks", "swallow:qjulia.io.files._lock",
           "llvm:qjulia.meshing.repair.simplify_to_error"]
 

@@ -11,7 +11,7 @@ import trimesh
 
 from qjulia import Scene
 from qjulia.cli import main
-from qjulia.meshing import repair
+from qjulia.meshing import export, repair
 from qjulia.meshing.export import encode_mesh, face_normals_f32, stl_normals
 from qjulia.meshing.extract import mesh_dense
 from qjulia.meshing.pipeline import mesh
@@ -52,6 +52,26 @@ def test_kernels_equal_their_numpy_twins(classic):
         assert tuple(repair._edge_buckets_nb(ff, v.shape[0])) == repair.edge_runs_np(k)
     tri = classic.vertices_f32[f]
     assert np.array_equal(face_normals_f32(classic.vertices_f32, f), stl_normals(tri))
+
+
+def test_stl_records_are_the_numpy_fields_byte_for_byte(classic):
+    """The STL writer's one-pass record kernel against the records filled field by field with
+    the numpy twin, on faces with a zero-area one, a repeated corner and a reversed winding,
+    into a reused buffer larger than the chunk that holds another chunk's bytes."""
+    v32 = classic.vertices_f32
+    f = np.concatenate([classic.faces[:500], [[0, 0, 1], [3, 3, 3]], classic.faces[:4, ::-1]]).astype(np.int32)
+
+    def by_fields(ff):
+        rec = np.zeros(ff.shape[0], export._STL_RECORD)
+        rec["normal"] = stl_normals(v32[ff])
+        rec["vertices"] = v32[ff]
+        return rec.tobytes()
+    buf = np.empty(2 * f.shape[0], export._STL_RECORD)
+    export.stl_records(v32, classic.faces[-2 * f.shape[0]:].astype(np.int32), buf)   # stale bytes in buf
+    got = export.stl_records(v32, f, buf)
+    assert got.shape == (f.shape[0],) and got.tobytes() == by_fields(f)
+    assert export.stl_records(v32, f).tobytes() == by_fields(f)
+    assert np.all(got["normal"][f.shape[0] - 6:f.shape[0] - 4] == 0)   # the degenerate two: zero normals
 
 
 def tetra():
