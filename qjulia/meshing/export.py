@@ -204,11 +204,70 @@ def _ply(out, v, f, colors=None, material=None) -> None:
 
 
 def _rows(fmt: str, a: np.ndarray):
-    """fmt % row for every row of a, as bytes, one piece per chunk of rows (bounds the
-    temporaries)."""
+    """fmt % row for every row of a (N, k), as bytes, one piece per chunk of rows (bounds the
+    temporaries); a format of k ``%d`` and no other conversion, with integer rows, through
+    :func:`int_rows` (the same bytes)."""
+    ints = a.dtype.kind in "iu" and fmt.count("%") == fmt.count("%d") == a.shape[1]
     for i in range(0, a.shape[0], _CHUNK):
         c = a[i:i + _CHUNK]
-        yield ((fmt * c.shape[0]) % tuple(c.ravel().tolist())).encode()
+        yield int_rows(fmt, c) if ints else ((fmt * c.shape[0]) % tuple(c.ravel().tolist())).encode()
+
+
+@nb.njit(cache=True)
+def _int_rows_nb(a, lit, cut):  # pragma: no cover - compiled
+    """The bytes (uint8) of every row of a (N, k) int64 written in decimal between the
+    literal pieces lit[cut[j]:cut[j + 1]] (k + 1 pieces, uint8): piece 0, a[r, 0], piece 1,
+    ..., a[r, k - 1], piece k. Two passes: the length, then the digits, right to left."""
+    n, k = a.shape
+    size = n * (cut[k + 1] - cut[0])
+    for r in range(n):
+        for j in range(k):
+            x = a[r, j]
+            u = np.uint64(x) if x >= 0 else np.uint64(-(x + 1)) + np.uint64(1)
+            size += 1 if x < 0 else 0
+            d = 1
+            while u >= np.uint64(10):
+                u //= np.uint64(10)
+                d += 1
+            size += d
+    out = np.empty(size, np.uint8)
+    p = 0
+    for r in range(n):
+        for j in range(k + 1):
+            for q in range(cut[j], cut[j + 1]):
+                out[p] = lit[q]
+                p += 1
+            if j == k:
+                break
+            x = a[r, j]
+            u = np.uint64(x) if x >= 0 else np.uint64(-(x + 1)) + np.uint64(1)
+            if x < 0:
+                out[p] = 45   # "-"
+                p += 1
+            d = 1
+            w = u
+            while w >= np.uint64(10):
+                w //= np.uint64(10)
+                d += 1
+            for q in range(d - 1, -1, -1):
+                out[p + q] = np.uint8(48 + u % np.uint64(10))
+                u //= np.uint64(10)
+            p += d
+    return out
+
+
+def int_rows(fmt: str, a: np.ndarray) -> bytes:
+    """``((fmt * N) % tuple(a.ravel())).encode()`` for a format of k ``%d`` (ASCII, no other
+    conversion; ``%%`` not supported) and integer rows a (N, k): the same bytes, from one
+    numba pass (:func:`_int_rows_nb`) instead of Python's formatting; the Python expression is
+    its twin, which the tests hold it to."""
+    parts = fmt.split("%d")
+    a = np.ascontiguousarray(a, np.int64)
+    if a.ndim != 2 or "%" in fmt.replace("%d", "") or len(parts) != a.shape[1] + 1:
+        raise ValueError(f"int_rows: {fmt!r} is not {a.shape[1]} %d and literals")
+    lit = np.frombuffer("".join(parts).encode("ascii"), np.uint8)
+    cut = np.cumsum([0] + [len(x) for x in parts]).astype(np.int64)
+    return _int_rows_nb(a, lit, cut).tobytes() if a.shape[0] else b""
 
 
 def _obj(out, v, f, colors=None, material=None) -> None:

@@ -74,6 +74,21 @@ def test_stl_records_are_the_numpy_fields_byte_for_byte(classic):
     assert np.all(got["normal"][f.shape[0] - 6:f.shape[0] - 4] == 0)   # the degenerate two: zero normals
 
 
+def test_int_rows_are_pythons_formatting_byte_for_byte():
+    """The 3MF and OBJ writers' integer rows against Python's % formatting (their twin): signs,
+    zero, every digit count, the int64 extremes, literals before, between and after, none."""
+    rng = np.random.default_rng(7)
+    a = np.concatenate([rng.integers(-10 ** 18, 10 ** 18, (300, 3)), 10 ** rng.integers(0, 19, (50, 3)) - 1,
+                        [[0, 9, 10], [-1, -9, -10], [2 ** 63 - 1, -2 ** 63, 99]]]).astype(np.int64)
+    for fmt in ('<triangle v1="%d" v2="%d" v3="%d"/>\n', "f %d %d %d\n", "%d%d%d"):
+        assert export.int_rows(fmt, a) == ((fmt * a.shape[0]) % tuple(a.ravel().tolist())).encode()
+    assert export.int_rows("f %d %d %d\n", a[:0]) == b""
+    with pytest.raises(ValueError):
+        export.int_rows("%d %x %d", a)
+    pieces = list(export._rows('<triangle v1="%d" v2="%d" v3="%d"/>\n', a))   # the writers' path
+    assert b"".join(pieces) == export.int_rows('<triangle v1="%d" v2="%d" v3="%d"/>\n', a)
+
+
 def tetra():
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
     f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.int32)
