@@ -90,6 +90,11 @@ def _choice(key: str, x: Any, options: tuple[str, ...]) -> str:
     return x
 
 
+#: render.gamma's range: a display encoding x^(1/gamma) (2.2 is sRGB's, 1 linear); far outside it
+#: no display means the image, and below about 5.6e-309 1 / gamma is inf
+GAMMA_RANGE = (0.1, 10.0)
+
+
 def _positive(key: str, x: Any, *, allow_zero: bool = False) -> float:
     v = _finite(key, x)
     if v < 0 or (v == 0 and not allow_zero):
@@ -458,7 +463,11 @@ class RenderSettings:
         _setattr(self, "glow", _positive("render.glow", self.glow, allow_zero=True))
         if not isinstance(self.transparent, bool):
             raise SceneError(f"render.transparent: expected true or false, got {self.transparent!r}")
-        _setattr(self, "gamma", _positive("render.gamma", self.gamma))
+        g = _positive("render.gamma", self.gamma)
+        if not GAMMA_RANGE[0] <= g <= GAMMA_RANGE[1]:   # 1 / gamma overflows past about 5.6e-309
+            raise SceneError(f"render.gamma: must be within [{GAMMA_RANGE[0]:g}, {GAMMA_RANGE[1]:g}] (a display "
+                             f"gamma: 2.2 is sRGB's, 1 linear), got {g:g}")
+        _setattr(self, "gamma", g)
         if self.bit_depth not in (8, 16) or isinstance(self.bit_depth, bool):
             raise SceneError(f"render.bit_depth: must be 8 or 16, got {self.bit_depth!r}")
 

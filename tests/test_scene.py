@@ -68,6 +68,10 @@ def test_examples_cover_required_kinds():
     ("[render]\ntransparent = 'yes'\n", "render.transparent: expected true or false"),
     ("[render]\nbase_color = [1, -1, 0]\n", "render.base_color: components must be >= 0"),
     ("[julia]\nbailout = 1.0\n", "julia.bailout: must be >= max(2, R(c))"),
+    ("[render]\ngamma = 1e-309\n", "render.gamma: must be within [0.1, 10]"),   # 1 / gamma = inf
+    ("[render]\ngamma = 0.05\n", "render.gamma: must be within [0.1, 10]"),
+    ("[render]\ngamma = 11\n", "render.gamma: must be within [0.1, 10]"),
+    ("[render]\ngamma = 0\n", "render.gamma: must be > 0"),
 ])
 def test_bad_values_have_one_line_messages(tmp_path, text, msg):
     with pytest.raises(SceneError) as e:
