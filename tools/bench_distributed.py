@@ -408,16 +408,19 @@ class PhaseCpu(Reporter):
         self._at = None
 
     def _snap(self):
-        return time.time(), [sum(p.cpu_times()[:2]) for p in self.procs]
+        main = sum(sum(t[1:]) for t in self.procs[0].threads() if t.id == self.procs[0].pid)
+        return time.time(), [sum(p.cpu_times()[:2]) for p in self.procs], main
 
     def on_start(self, ph) -> None:
         self._at = self._snap()
 
     def on_end(self, ph) -> None:
-        (t0, c0), (t1, c1) = self._at, self._snap()
-        row = self.rows.setdefault(ph.name, {"wall": 0.0, "driver_cpu": 0.0, "workers_cpu": 0.0, "spans": []})
+        (t0, c0, m0), (t1, c1, m1) = self._at, self._snap()
+        row = self.rows.setdefault(ph.name, {"wall": 0.0, "driver_cpu": 0.0, "driver_main_cpu": 0.0,
+                                             "workers_cpu": 0.0, "spans": []})
         row["wall"] += t1 - t0
         row["driver_cpu"] += c1[0] - c0[0]
+        row["driver_main_cpu"] += m1 - m0
         row["workers_cpu"] += sum(c1[1:]) - sum(c0[1:])
         row["spans"].append((t0, t1))
 
@@ -506,14 +509,15 @@ def mesh_scaling(n: int, brick: int, control: float, repeats: int = 2) -> dict:
               f"{m['lead_2']:.2f}), workers {m['work_1']:.2f} / {m['work_2']:.2f} CPU s, driver beside them "
               f"{m['beside_1']:.2f} / {m['beside_2']:.2f}: predicted {m['t1']:.2f} s / {m['t2']:.2f} s = "
               f"{m['ratio']:.2f}x")
-    print("  per run and phase: wall s / driver CPU s / workers CPU s [workers' s in tasks; idle lead s; idle tail s]")
+    print("  per run and phase: wall s / driver CPU s (its main thread's: the job's own code; the rest: Dask's "
+          "event loop, client, scheduler and nannies) / workers CPU s [workers' s in tasks; idle lead s; idle tail s]")
     for w in runs:
         for i, rows in enumerate(runs[w]):
             cells = []
             for k, v in rows.items():
                 if v["wall"] < 0.005:
                     continue
-                c = f"{k} {v['wall']:.2f}/{v['driver_cpu']:.2f}/{v['workers_cpu']:.2f}"
+                c = f"{k} {v['wall']:.2f}/{v['driver_cpu']:.2f} ({v['driver_main_cpu']:.2f})/{v['workers_cpu']:.2f}"
                 if k in ("brick", "seam") and any(v["worker_busy"]):
                     c += " [" + "; ".join(" ".join("-" if x is None else f"{x:.2f}" for x in v[f"worker_{q}"])
                                           for q in ("busy", "lead", "tail")) + "]"

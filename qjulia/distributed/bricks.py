@@ -91,6 +91,12 @@ SEAM_CUT_RINGS = 3
 SEAM_CUT_SHARE = 0.15
 #: a seam cube under this many faces is left as it is
 SEAM_MIN_FACES = 16
+#: the CPU seconds of a seam task: SEAM_S_PER_TASK, SEAM_S_PER_FACE per face of its cube and
+#: SEAM_S_PER_REF per raw reference face (fitted on classic at 384 in bricks of 64: 63 cubes of
+#: 27 to 11.9 k faces, 0.004 to 0.17 s, warm): what a cluster bundles short tasks by
+SEAM_S_PER_TASK = 1.5e-3
+SEAM_S_PER_FACE = 1.13e-5
+SEAM_S_PER_REF = 5e-7
 #: faces of the seam zone longer than this many voxels stay as they are (the bricks' few long
 #: simplified faces next to the bands: a cube's reach past its boundaries is its longest face)
 SEAM_MAX_EDGE_VOX = 6.0
@@ -780,10 +786,11 @@ def _cells_near_np(x: np.ndarray, brick: float, offset: float, margin: float, ke
 class Tasks:
     """A job's tasks made one by one as an engine takes them (:meth:`qjulia.distributed.engine.Engine.run`
     submits each as it comes, so the first runs while the driver makes the rest): n (how many)
-    and an iterable of n argument tuples; iterated once."""
+    and an iterable of n argument tuples; iterated once. costs: None or (n,) the estimated
+    cost of each (a cluster bundles short ones, :func:`qjulia.distributed.meshjob.run_counted`)."""
 
-    def __init__(self, n: int, items):
-        self.n, self._items = int(n), items
+    def __init__(self, n: int, items, costs=None):
+        self.n, self._items, self.costs = int(n), items, costs
 
     def __len__(self) -> int:
         return self.n
@@ -912,7 +919,8 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     # the largest cubes first (the engine starts tasks in the order given: a short tail);
     # each cube's task is made as the engine takes it, so the workers start on the first
     # while this process makes the rest
-    order = np.argsort(-np.bincount(rinv, minlength=keys.size), kind="stable")
+    nown = np.bincount(rinv, minlength=keys.size)
+    order = np.argsort(-nown, kind="stable")
     meta = [None] * keys.size
     prep = [time.perf_counter() - t0]
 
@@ -941,7 +949,8 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     # each result merged as it arrives (the cubes' moved vertices and own faces are disjoint;
     # the new faces are joined in cube order, so the mesh is the same in any order of arrival)
     got = 0
-    for i, r in run(seam_task, Tasks(keys.size, (task(int(j)) for j in order))):
+    costs = (SEAM_S_PER_TASK + SEAM_S_PER_FACE * nown[order] + SEAM_S_PER_REF * np.diff(cuts[2])[order]).tolist()
+    for i, r in run(seam_task, Tasks(keys.size, (task(int(j)) for j in order), costs)):
         c = time.perf_counter()
         got += 1
         j = int(order[i])

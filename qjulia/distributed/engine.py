@@ -16,13 +16,14 @@ holds only what it keeps of each.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import secrets
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator, Sequence
 
 __all__ = ["Engine", "InProcess", "DaskEngine", "open_engine", "EngineError", "WORKER_ENV", "CLUSTER_CONFIG",
-           "counting_compiles"]
+           "counting_compiles", "guided_groups", "each"]
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +55,44 @@ def counting_compiles(fn: Callable, *args) -> tuple[Any, int, float]:
     res = fn(*args)
     k1, c1 = tally.of_thread()
     return res, k1 - k0, c1 - c0
+
+
+#: a cluster's task costs the driver (its client and the scheduler, in this process for a
+#: LocalCluster) about 3.5-4 ms of CPU whatever the task does, taken from the workers' cores
+#: on a machine of one core per worker: :func:`guided_groups` bundles the short tasks of a job,
+#: each bundle at least 1 / (GROUP_SHARE * workers) of the estimated work still to run (the
+#: bundles shrink towards the end, so the last leave a worker idle for little)
+GROUP_SHARE = 2
+
+
+def guided_groups(costs, workers: int, share: int = GROUP_SHARE, cap: float = math.inf) -> list[int]:
+    """Cut tasks, in the order they run (the largest first), into consecutive bundles (guided
+    self-scheduling): each bundle takes tasks while its estimated cost stays within the cost
+    still to run (itself included) over share * workers and within cap, and at least one
+    task. costs: (N,) estimated cost of each task, >= 0 (any unit, cap in the same: a bundle
+    past it gains nothing from bundling and holds more results at once). Returns the bundle
+    sizes (summing to N); one task per bundle for one worker (bundling gains nothing there
+    but a coarser tail)."""
+    c = [max(0.0, float(x)) for x in costs]
+    if workers <= 1:
+        return [1] * len(c)
+    rem = sum(c)
+    sizes, i = [], 0
+    while i < len(c):
+        quota = min(rem / (share * workers), cap)
+        j, got = i, 0.0
+        while j < len(c) and (j == i or got + c[j] <= quota):
+            got += c[j]
+            j += 1
+        sizes.append(j - i)
+        rem -= got
+        i = j
+    return sizes
+
+
+def each(fn: Callable, items: Sequence[tuple]) -> list:
+    """[fn(*args) for args in items]: a bundle of tasks run as one (:func:`guided_groups`)."""
+    return [fn(*args) for args in items]
 
 
 class EngineError(RuntimeError):

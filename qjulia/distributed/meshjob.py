@@ -21,6 +21,7 @@ import math
 import resource
 from dataclasses import dataclass
 from functools import partial, update_wrapper
+from itertools import islice
 
 import numpy as np
 
@@ -30,9 +31,9 @@ from ..meshing.pipeline import MeshJob, MeshResult, Solid, mesh, no_surface
 from ..meshing.sampling import line_spacing
 from ..scene import Scene
 from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seam_pass,
-                     probe_task, seed_task, stitch, thick_task, thin_task, _keys_to_subs)
+                     probe_task, seed_task, stitch, thick_task, thin_task, Tasks, _keys_to_subs)
 from .cache import TaskCache, digest, pack_arrays
-from .engine import Engine, InProcess, counting_compiles
+from .engine import Engine, InProcess, counting_compiles, each, guided_groups
 
 __all__ = ["mesh_bricked", "bricked_solid", "Bricks", "refuse_unbrickable", "choose_brick", "brick_memory_gb",
            "BrickError", "run_counted"]
@@ -69,6 +70,15 @@ SEEDS_EXPONENT = 2.33
 #: (the 2048 job in bricks of 512 on 2 workers: 75 s against 1404 s of brick work, under the
 #: same load)
 DRIVER_SHARE = 0.06
+
+
+#: bundling a cluster's short tasks (:func:`run_counted`): the CPU seconds of a brick task,
+#: BUNDLE_S_PER_BRICK + BUNDLE_S_PER_SEED per first-round seed (fitted on classic at 384 in
+#: bricks of 64, 68 bricks of 7 to 951 seeds, 0.009 to 0.35 s, warm), and the most CPU
+#: seconds of tasks one bundle holds (past it the driver's 3.5-4 ms a task is under 0.4 %)
+BUNDLE_S_PER_BRICK = 9e-4
+BUNDLE_S_PER_SEED = 3.6e-4
+BUNDLE_MAX_S = 1.0
 
 
 def brick_memory_gb(brick: int) -> float:
@@ -345,7 +355,8 @@ def _thin_call(spec, index, keys, upto, kw):
     return thin_task(spec, index, keys, upto, **kw)
 
 
-def run_counted(engine: Engine, fn, kind: str, tasks: list, names: list, compiled: dict):
+def run_counted(engine: Engine, fn, kind: str, tasks: list, names: list, compiled: dict, costs=None,
+                cap: float = math.inf):
     """engine.run(fn, tasks, names=names): (index, result) as each finishes. On a cluster each
     task counts what its worker compiled (added to compiled: kernels, cpu_seconds), and while
     the engine has not run a task of this kind yet (engine.warm_kinds: the numba cache may be
@@ -356,12 +367,16 @@ def run_counted(engine: Engine, fn, kind: str, tasks: list, names: list, compile
     Once a lone task compiled nothing (engine.cache_warm: the on-disk cache was warm, as on
     every run after the first) no later kind runs alone: a warm job keeps its workers busy
     (a kind whose kernels are still missing then compiles on several workers at once, the
-    old cost in CPU, not in wall time)."""
+    old cost in CPU, not in wall time). costs: (N,) estimated cost of each task (None: each
+    its own Dask task): on a cluster of several workers the tasks are bundled in the order
+    given, consecutive ones into one Dask task (:func:`qjulia.distributed.engine.guided_groups`,
+    at most cap of cost a bundle), which saves the driver its per-task CPU; results come one
+    by one all the same."""
     if not engine.distributed:
         yield from engine.run(fn, tasks, names=names)
         return
     warm = getattr(engine, "warm_kinds", set())
-    call = update_wrapper(partial(counting_compiles, fn), fn)   # the task's name, as an engine sees it
+    call = update_wrapper(partial(counting_compiles, partial(each, fn)), fn)   # the task's name, as an engine sees it
     order = list(range(len(tasks)))
     batches = [order]
     alone = engine.workers > 1 and len(tasks) > 1 and kind not in warm and not getattr(engine, "cache_warm", False)
@@ -371,14 +386,19 @@ def run_counted(engine: Engine, fn, kind: str, tasks: list, names: list, compile
         batches = [[lone], order]
     for b, batch in enumerate(batches):
         # tasks as given where they run in their order (made one by one as the engine submits them)
-        todo = tasks if len(batches) == 1 else [tasks[i] for i in batch]
-        for j, r in engine.run(call, todo, names=[names[i] for i in batch]):
-            r, kernels, cpu = r
+        todo = iter(tasks if len(batches) == 1 else [tasks[i] for i in batch])
+        sizes = [1] * len(batch) if costs is None else guided_groups([costs[i] for i in batch], engine.workers, cap=cap)
+        starts = np.cumsum([0] + sizes)
+        bundles = Tasks(len(sizes), ((list(islice(todo, m)),) for m in sizes))
+        labels = [names[batch[s]] + (f"+{m - 1}" if m > 1 else "") for s, m in zip(starts, sizes)]
+        for g, r in engine.run(call, bundles, names=labels):
+            rs, kernels, cpu = r
             compiled["kernels"] += int(kernels)
             compiled["cpu_seconds"] += float(cpu)
             if alone and b == 0 and int(kernels) == 0:
                 engine.cache_warm = True
-            yield batch[j], r
+            for j, x in enumerate(rs):
+                yield batch[starts[g] + j], x
         warm.add(kind)
 
 
@@ -411,19 +431,20 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     # what the workers compiled (kernels, CPU-s; their own processes, not this one's tally)
     worker_compile = {"kernels": 0, "cpu_seconds": 0.0}
 
-    def dispatch(fn, kind, tasks, names):
-        return run_counted(engine, fn, kind, tasks, names, worker_compile)
+    def dispatch(fn, kind, tasks, names, costs=None):
+        return run_counted(engine, fn, kind, tasks, names, worker_compile, costs, BUNDLE_MAX_S)
 
-    def run_tasks(fn, names, tasks, ph, what):
-        """Results by name: from the cache, else computed (:func:`dispatch`; cached as they
-        arrive). In this process each task says when it starts (a phase note: a long brick
-        shows before it ends); elsewhere the reporter's heartbeat shows the phase is running."""
+    def run_tasks(fn, names, tasks, ph, what, costs=None):
+        """Results by name: from the cache, else computed (:func:`dispatch`, costs: the
+        estimated CPU seconds of each task or None; cached as they arrive). In this process
+        each task says when it starts (a phase note: a long brick shows before it ends);
+        elsewhere the reporter's heartbeat shows the phase is running."""
         out = {}
         todo = []
-        for name, args in zip(names, tasks):
+        for i, (name, args) in enumerate(zip(names, tasks)):
             r = tc.load_arrays(name)
             if r is None:
-                todo.append((name, args))
+                todo.append((name, args, None if costs is None else costs[i]))
             else:
                 out[name] = r
                 ph.advance()
@@ -433,7 +454,8 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
                 ph.note(f"{what} {ph.done + 1} of {ph.total} running")
                 return fn(*args)
         kind = names[0].split("-")[0] if names else ""
-        for i, r in dispatch(call, kind, [a for _, a in todo], [nm.split(".")[0] for nm, _ in todo]):
+        for i, r in dispatch(call, kind, [a for _, a, _ in todo], [nm.split(".")[0] for nm, _, _ in todo],
+                             None if costs is None else [c for _, _, c in todo]):
             name = todo[i][0]
             if tc.enabled:
                 tc.store(name, pack_arrays(r))
@@ -497,7 +519,8 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
             names.append(f"{'survey' if thick else 'brick'}-{flat:07d}-{digest(ks)[:16]}.npz")
             tasks.append((round_spec, idx, ks))
             flats.append(flat)
-        got = run_tasks(brick_task, names, tasks, ph, "brick")
+        got = run_tasks(brick_task, names, tasks, ph, "brick",
+                        [BUNDLE_S_PER_BRICK + BUNDLE_S_PER_SEED * t[2].size for t in tasks])
         outgoing = []
         for name, flat in zip(names, flats):
             r = got[name]
@@ -534,7 +557,8 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
         def run_seam(fn, tasks):   # the cubes of every round, counted as they finish
             base = ph.done
             ph(base, base + len(tasks))
-            for i, r in dispatch(fn, "seam", tasks, [f"seam-{base + j:05d}" for j in range(len(tasks))]):
+            for i, r in dispatch(fn, "seam", tasks, [f"seam-{base + j:05d}" for j in range(len(tasks))],
+                                 getattr(tasks, "costs", None)):
                 ph.advance()
                 yield i, r
         seam = seam_pass(st, parts, spec, run=run_seam)

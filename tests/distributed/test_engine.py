@@ -192,3 +192,54 @@ def test_unreachable_scheduler_is_one_line():
     with pytest.raises(EngineError, match="not both"):
         with open_engine(workers=2, scheduler="tcp://127.0.0.1:9"):
             pass
+
+
+def test_guided_bundles_cover_the_tasks_in_order_and_shrink_to_single_tasks():
+    """guided_groups: consecutive bundles covering every task once; each bundle (but a lone
+    task over its share) within 1 / (share * workers) of the cost still to run and within the
+    cap; the last bundles single tasks; one worker: no bundling."""
+    from qjulia.distributed.engine import guided_groups
+    costs = sorted([2.0, 1.5] + [0.05] * 40 + [0.01] * 60, reverse=True)
+    for cap in (math.inf, 0.2):
+        sizes = guided_groups(costs, 2, share=2, cap=cap)
+        assert sum(sizes) == len(costs) and min(sizes) >= 1
+        assert 10 < len(sizes) < len(costs) // 2
+        rem, at = sum(costs), 0
+        for m in sizes:
+            got = sum(costs[at:at + m])
+            assert m == 1 or got <= min(rem / 4, cap) + 1e-12
+            rem -= got
+            at += m
+        assert sizes[:2] == [1, 1] and sizes[-3:] == [1, 1, 1]
+    assert max(guided_groups(costs, 2, cap=0.1)) <= 10 < max(guided_groups(costs, 2))
+    assert guided_groups(costs, 1) == [1] * len(costs) and guided_groups([], 2) == []
+
+
+def _pid_of(x):
+    return os.getpid(), x * x
+
+
+def test_bundled_tasks_on_a_cluster_give_every_result_by_its_index(dask2):
+    """run_counted with costs: fewer Dask tasks than tasks (bundles), every task's own result
+    at its own index, tasks made lazily (bricks.Tasks) taken in their order, run on both
+    workers."""
+    from distributed import get_task_stream
+
+    from qjulia.distributed.bricks import Tasks
+    from qjulia.distributed.meshjob import run_counted
+    dask2.warm_kinds.add("square")
+    n = 40
+    made = []
+
+    def make():
+        for i in range(n):
+            made.append(i)
+            yield (i,)
+    compiled = {"kernels": 0, "cpu_seconds": 0.0}
+    with get_task_stream(dask2.client) as ts:
+        got = dict(run_counted(dask2, _pid_of, "square", Tasks(n, make()), [f"square-{i}" for i in range(n)],
+                               compiled, costs=[1.0] * n))
+    assert made == list(range(n)) and sorted(got) == list(range(n))
+    assert all(got[i][1] == i * i for i in range(n))
+    assert len({p for p, _ in got.values()}) == 2
+    assert 4 < len(ts.data) < n // 2
