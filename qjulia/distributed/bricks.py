@@ -711,8 +711,10 @@ def _cells_near(x: np.ndarray, brick: float, offset: float, margin: float, keys:
 
 @numba.njit(cache=True, error_model="numpy")
 def _cells_near_nb(x, brick, offset, margin, keys, nb):  # pragma: no cover - compiled
-    """:func:`_cells_near` (its numpy twin: :func:`_cells_near_np`), in two passes: the hits
-    per cube, then each hit at its cube's cursor (offsets outer, items inner: the twin's order)."""
+    """:func:`_cells_near` (its numpy twin: :func:`_cells_near_np`), in two passes over the
+    points, each visiting only the cubes of its own span: the hits per (cube, offset) bucket,
+    then each hit at its bucket's cursor (buckets by cube, then offset; items in order within
+    each: the twin's order)."""
     n = x.shape[0]
     nk = keys.size
     m = nb + 3
@@ -726,30 +728,30 @@ def _cells_near_nb(x, brick, offset, margin, keys, nb):  # pragma: no cover - co
             a[i, d] = lo
             span[i, d] = hi - lo + 1
             smax = max(smax, span[i, d])
-    counts = np.zeros(nk + 1, np.int64)
+    nbk = nk * smax ** 3
+    counts = np.zeros(nbk + 1, np.int64)
     for p in range(2):
         if p == 1:
-            for j in range(nk):
+            for j in range(nbk):
                 counts[j + 1] += counts[j]
-            cur = counts[:nk].copy()
-            item = np.empty(counts[nk], np.int64)
-            pos = np.empty(counts[nk], np.int64)
-        for dx in range(smax):
-            for dy in range(smax):
-                for dz in range(smax):
-                    for i in range(n):
-                        if span[i, 0] <= dx or span[i, 1] <= dy or span[i, 2] <= dz:
-                            continue
+            cur = counts[:nbk].copy()
+            item = np.empty(counts[nbk], np.int64)
+            pos = np.empty(counts[nbk], np.int64)
+        for i in range(n):
+            for dx in range(span[i, 0]):
+                for dy in range(span[i, 1]):
+                    for dz in range(span[i, 2]):
                         k = ((a[i, 0] + dx + 1) * m + (a[i, 1] + dy + 1)) * m + (a[i, 2] + dz + 1)
                         j = np.searchsorted(keys, k)
                         if j >= nk or keys[j] != k:
                             continue
+                        bk = j * smax ** 3 + (dx * smax + dy) * smax + dz
                         if p == 0:
-                            counts[j + 1] += 1
+                            counts[bk + 1] += 1
                         else:
-                            item[cur[j]] = i
-                            pos[cur[j]] = j
-                            cur[j] += 1
+                            item[cur[bk]] = i
+                            pos[cur[bk]] = j
+                            cur[bk] += 1
     return item, pos
 
 
