@@ -49,6 +49,7 @@ import math
 import os
 import resource
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numba
@@ -709,7 +710,7 @@ def _cells_near(x: np.ndarray, brick: float, offset: float, margin: float, keys:
                           np.ascontiguousarray(keys, np.int64), int(nb))
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def _cells_near_nb(x, brick, offset, margin, keys, nb):  # pragma: no cover - compiled
     """:func:`_cells_near` (its numpy twin: :func:`_cells_near_np`), in two passes over the
     points, each visiting only the cubes of its own span: the hits per (cube, offset) bucket,
@@ -913,10 +914,14 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     # the raw faces, whose edges are under two voxels; the centroid for the others), within
     # reach of the cube's own faces (the points: all of them; the faces: those that can be
     # nearer to such a point, or to a new face's sample, than the tolerance)
-    zi, zp = _cells_near(cz, B, offset, over + 2 * g + 0.5 * SEAM_MAX_EDGE_VOX, keys, nb)
-    fi, fp = _cells_near((_centroids(V, F[frozen]) - lo) / h, B, offset, over + 2 * g + 0.5 * SEAM_MAX_EDGE_VOX,
-                         keys, nb)
-    ri_, rp = _cells_near((Rv[Rf[:, 0]] - lo) / h, B, offset, over + 2 * g + 2.0, keys, nb)
+    # (the three lookups side by side on this process's threads: the kernel runs without the
+    # GIL, and nothing else runs before the pass's first task)
+    with ThreadPoolExecutor(3) as pool:
+        near3 = [pool.submit(_cells_near, x, B, offset, over + 2 * g + m, keys, nb)
+                 for x, m in ((cz, 0.5 * SEAM_MAX_EDGE_VOX),
+                              ((_centroids(V, F[frozen]) - lo) / h, 0.5 * SEAM_MAX_EDGE_VOX),
+                              ((Rv[Rf[:, 0]] - lo) / h, 2.0))]
+        (zi, zp), (fi, fp), (ri_, rp) = [x.result() for x in near3]
     cuts = [np.searchsorted(x, np.arange(keys.size + 1)) for x in (zp, fp, rp)]
     # the largest cubes first (the engine starts tasks in the order given: a short tail);
     # each cube's task is made as the engine takes it, so the workers start on the first
