@@ -183,7 +183,10 @@ class DaskEngine(Engine):
                 chunk = []
         index = {f.key: i for i, f in enumerate(futs)}
         try:
-            for batch in as_completed(futs, with_results=True).batches():
+            # this client's loop: as_completed defaults to the newest client's, whose thread
+            # would fetch this client's results on this client's connections (a tornado
+            # stream written from two threads: an AssertionError, the result never comes)
+            for batch in as_completed(futs, loop=self.client.loop, with_results=True).batches():
                 for fut, res in batch:
                     i = index[fut.key]
                     futs[i] = None          # release it on the cluster

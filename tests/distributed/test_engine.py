@@ -243,3 +243,28 @@ def test_bundled_tasks_on_a_cluster_give_every_result_by_its_index(dask2):
     assert all(got[i][1] == i * i for i in range(n))
     assert len({p for p, _ in got.values()}) == 2
     assert 4 < len(ts.data) < n // 2
+
+
+def _arrays(i):
+    import numpy as np
+    return {f"a{k}": np.full(1000 + k, float(i)) for k in range(20)}
+
+
+def test_an_older_engine_fetches_its_results_with_a_newer_one_open(dask2):
+    """Two clusters in one process (the scaling bench holds a 1-worker and a 2-worker one):
+    the older engine's results come back right while a newer client is open (its results
+    fetched on its own client's loop: on the newest client's, the two threads wrote one
+    connection at once and a result never came)."""
+    import threading
+    with open_engine(workers=1) as newer:
+        assert sorted(i for i, _ in newer.run(_arrays, [(0,)])) == [0]
+        got = {}
+
+        def fetch():
+            for rep in range(3):
+                for i, r in dask2.run(_arrays, [(i,) for i in range(40)]):
+                    got[(rep, i)] = float(r["a7"][0])
+        t = threading.Thread(target=fetch, daemon=True)
+        t.start()
+        t.join(120)
+        assert not t.is_alive() and got == {(rep, i): float(i) for rep in range(3) for i in range(40)}
