@@ -166,6 +166,7 @@ class DaskEngine(Engine):
         background as they finish (as_completed with_results), not one blocking call each:
         measured on this 2-core machine (loaded), 200 trivial tasks: 11.4-13.1 ms of this
         process's CPU a task submitted one by one and fetched by Future.result, 5.3-6.3 ms so."""
+        import dask
         from distributed import as_completed
         if not tasks:
             return
@@ -178,7 +179,10 @@ class DaskEngine(Engine):
             # one task a graph until every worker has one, then as many as are out already
             if len(chunk) >= (1 if len(futs) < self.workers else len(futs)) or at + len(chunk) == len(tasks):
                 keys = [f"{label[at + j]}-{tag}" for j in range(len(chunk))]
-                futs += self.client.map(star, chunk, key=keys, pure=False)
+                # (a graph of many tasks' arrays passes distributed's large-graph warning, which
+                # advises loading data with Dask: these arrays are the tasks' own inputs)
+                with dask.config.set({"distributed.admin.large-graph-warning-threshold": "64GiB"}):
+                    futs += self.client.map(star, chunk, key=keys, pure=False)
                 at += len(chunk)
                 chunk = []
         index = {f.key: i for i, f in enumerate(futs)}

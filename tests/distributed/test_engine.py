@@ -268,3 +268,21 @@ def test_an_older_engine_fetches_its_results_with_a_newer_one_open(dask2):
         t.start()
         t.join(120)
         assert not t.is_alive() and got == {(rep, i): float(i) for rep in range(3) for i in range(40)}
+
+
+def _total(a):
+    return float(a.sum())
+
+
+def test_tasks_sent_in_one_graph_say_no_large_graph_warning(dask2):
+    """Tasks of large arrays go to the scheduler several in a graph (over distributed's 10 MB
+    large-graph threshold together): every result, and no warning (the CLI shows warnings)."""
+    import warnings
+
+    import numpy as np
+    tasks = [(np.full(500_000, float(i)),) for i in range(12)]       # 4 MB each
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        got = dict(dask2.run(_total, tasks))
+    assert got == {i: 500_000.0 * i for i in range(12)}
+    assert not [x for x in w if "large graph" in str(x.message)]
