@@ -216,6 +216,8 @@ def test_guided_bundles_cover_the_tasks_in_order_and_shrink_to_single_tasks():
 
 
 def _pid_of(x):
+    import time
+    time.sleep(0.02)        # long enough that one worker does not finish them all alone
     return os.getpid(), x * x
 
 
