@@ -49,6 +49,7 @@ import math
 import os
 import resource
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numba
@@ -91,6 +92,12 @@ SEAM_CUT_RINGS = 3
 SEAM_CUT_SHARE = 0.15
 #: a seam cube under this many faces is left as it is
 SEAM_MIN_FACES = 16
+#: the CPU seconds of a seam task: SEAM_S_PER_TASK, SEAM_S_PER_FACE per face of its cube and
+#: SEAM_S_PER_REF per raw reference face (fitted on classic at 384 in bricks of 64: 63 cubes of
+#: 27 to 11.9 k faces, 0.004 to 0.17 s, warm): what a cluster bundles short tasks by
+SEAM_S_PER_TASK = 1.5e-3
+SEAM_S_PER_FACE = 1.13e-5
+SEAM_S_PER_REF = 5e-7
 #: faces of the seam zone longer than this many voxels stay as they are (the bricks' few long
 #: simplified faces next to the bands: a cube's reach past its boundaries is its longest face)
 SEAM_MAX_EDGE_VOX = 6.0
@@ -703,10 +710,12 @@ def _cells_near(x: np.ndarray, brick: float, offset: float, margin: float, keys:
                           np.ascontiguousarray(keys, np.int64), int(nb))
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def _cells_near_nb(x, brick, offset, margin, keys, nb):  # pragma: no cover - compiled
-    """:func:`_cells_near` (its numpy twin: :func:`_cells_near_np`), in two passes: the hits
-    per cube, then each hit at its cube's cursor (offsets outer, items inner: the twin's order)."""
+    """:func:`_cells_near` (its numpy twin: :func:`_cells_near_np`), in two passes over the
+    points, each visiting only the cubes of its own span: the hits per (cube, offset) bucket,
+    then each hit at its bucket's cursor (buckets by cube, then offset; items in order within
+    each: the twin's order)."""
     n = x.shape[0]
     nk = keys.size
     m = nb + 3
@@ -720,30 +729,30 @@ def _cells_near_nb(x, brick, offset, margin, keys, nb):  # pragma: no cover - co
             a[i, d] = lo
             span[i, d] = hi - lo + 1
             smax = max(smax, span[i, d])
-    counts = np.zeros(nk + 1, np.int64)
+    nbk = nk * smax ** 3
+    counts = np.zeros(nbk + 1, np.int64)
     for p in range(2):
         if p == 1:
-            for j in range(nk):
+            for j in range(nbk):
                 counts[j + 1] += counts[j]
-            cur = counts[:nk].copy()
-            item = np.empty(counts[nk], np.int64)
-            pos = np.empty(counts[nk], np.int64)
-        for dx in range(smax):
-            for dy in range(smax):
-                for dz in range(smax):
-                    for i in range(n):
-                        if span[i, 0] <= dx or span[i, 1] <= dy or span[i, 2] <= dz:
-                            continue
+            cur = counts[:nbk].copy()
+            item = np.empty(counts[nbk], np.int64)
+            pos = np.empty(counts[nbk], np.int64)
+        for i in range(n):
+            for dx in range(span[i, 0]):
+                for dy in range(span[i, 1]):
+                    for dz in range(span[i, 2]):
                         k = ((a[i, 0] + dx + 1) * m + (a[i, 1] + dy + 1)) * m + (a[i, 2] + dz + 1)
                         j = np.searchsorted(keys, k)
                         if j >= nk or keys[j] != k:
                             continue
+                        bk = j * smax ** 3 + (dx * smax + dy) * smax + dz
                         if p == 0:
-                            counts[j + 1] += 1
+                            counts[bk + 1] += 1
                         else:
-                            item[cur[j]] = i
-                            pos[cur[j]] = j
-                            cur[j] += 1
+                            item[cur[bk]] = i
+                            pos[cur[bk]] = j
+                            cur[bk] += 1
     return item, pos
 
 
@@ -780,10 +789,11 @@ def _cells_near_np(x: np.ndarray, brick: float, offset: float, margin: float, ke
 class Tasks:
     """A job's tasks made one by one as an engine takes them (:meth:`qjulia.distributed.engine.Engine.run`
     submits each as it comes, so the first runs while the driver makes the rest): n (how many)
-    and an iterable of n argument tuples; iterated once."""
+    and an iterable of n argument tuples; iterated once. costs: None or (n,) the estimated
+    cost of each (a cluster bundles short ones, :func:`qjulia.distributed.meshjob.run_counted`)."""
 
-    def __init__(self, n: int, items):
-        self.n, self._items = int(n), items
+    def __init__(self, n: int, items, costs=None):
+        self.n, self._items, self.costs = int(n), items, costs
 
     def __len__(self) -> int:
         return self.n
@@ -904,15 +914,20 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     # the raw faces, whose edges are under two voxels; the centroid for the others), within
     # reach of the cube's own faces (the points: all of them; the faces: those that can be
     # nearer to such a point, or to a new face's sample, than the tolerance)
-    zi, zp = _cells_near(cz, B, offset, over + 2 * g + 0.5 * SEAM_MAX_EDGE_VOX, keys, nb)
-    fi, fp = _cells_near((_centroids(V, F[frozen]) - lo) / h, B, offset, over + 2 * g + 0.5 * SEAM_MAX_EDGE_VOX,
-                         keys, nb)
-    ri_, rp = _cells_near((Rv[Rf[:, 0]] - lo) / h, B, offset, over + 2 * g + 2.0, keys, nb)
+    # (the three lookups side by side on this process's threads: the kernel runs without the
+    # GIL, and nothing else runs before the pass's first task)
+    with ThreadPoolExecutor(3) as pool:
+        near3 = [pool.submit(_cells_near, x, B, offset, over + 2 * g + m, keys, nb)
+                 for x, m in ((cz, 0.5 * SEAM_MAX_EDGE_VOX),
+                              ((_centroids(V, F[frozen]) - lo) / h, 0.5 * SEAM_MAX_EDGE_VOX),
+                              ((Rv[Rf[:, 0]] - lo) / h, 2.0))]
+        (zi, zp), (fi, fp), (ri_, rp) = [x.result() for x in near3]
     cuts = [np.searchsorted(x, np.arange(keys.size + 1)) for x in (zp, fp, rp)]
     # the largest cubes first (the engine starts tasks in the order given: a short tail);
     # each cube's task is made as the engine takes it, so the workers start on the first
     # while this process makes the rest
-    order = np.argsort(-np.bincount(rinv, minlength=keys.size), kind="stable")
+    nown = np.bincount(rinv, minlength=keys.size)
+    order = np.argsort(-nown, kind="stable")
     meta = [None] * keys.size
     prep = [time.perf_counter() - t0]
 
@@ -941,7 +956,8 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     # each result merged as it arrives (the cubes' moved vertices and own faces are disjoint;
     # the new faces are joined in cube order, so the mesh is the same in any order of arrival)
     got = 0
-    for i, r in run(seam_task, Tasks(keys.size, (task(int(j)) for j in order))):
+    costs = (SEAM_S_PER_TASK + SEAM_S_PER_FACE * nown[order] + SEAM_S_PER_REF * np.diff(cuts[2])[order]).tolist()
+    for i, r in run(seam_task, Tasks(keys.size, (task(int(j)) for j in order), costs)):
         c = time.perf_counter()
         got += 1
         j = int(order[i])

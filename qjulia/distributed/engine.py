@@ -16,13 +16,15 @@ holds only what it keeps of each.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import secrets
 from contextlib import contextmanager
+from functools import partial
 from typing import Any, Callable, Iterator, Sequence
 
 __all__ = ["Engine", "InProcess", "DaskEngine", "open_engine", "EngineError", "WORKER_ENV", "CLUSTER_CONFIG",
-           "counting_compiles"]
+           "counting_compiles", "guided_groups", "each"]
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +56,49 @@ def counting_compiles(fn: Callable, *args) -> tuple[Any, int, float]:
     res = fn(*args)
     k1, c1 = tally.of_thread()
     return res, k1 - k0, c1 - c0
+
+
+#: a cluster's task costs the driver (its client and the scheduler, in this process for a
+#: LocalCluster) about 3.5-4 ms of CPU whatever the task does, taken from the workers' cores
+#: on a machine of one core per worker: :func:`guided_groups` bundles the short tasks of a job,
+#: each bundle at least 1 / (GROUP_SHARE * workers) of the estimated work still to run (the
+#: bundles shrink towards the end, so the last leave a worker idle for little)
+GROUP_SHARE = 2
+
+
+def guided_groups(costs, workers: int, share: int = GROUP_SHARE, cap: float = math.inf) -> list[int]:
+    """Cut tasks, in the order they run (the largest first), into consecutive bundles (guided
+    self-scheduling): each bundle takes tasks while its estimated cost stays within the cost
+    still to run (itself included) over share * workers and within cap, and at least one
+    task. costs: (N,) estimated cost of each task, >= 0 (any unit, cap in the same: a bundle
+    past it gains nothing from bundling and holds more results at once). Returns the bundle
+    sizes (summing to N); one task per bundle for one worker (bundling gains nothing there
+    but a coarser tail)."""
+    c = [max(0.0, float(x)) for x in costs]
+    if workers <= 1:
+        return [1] * len(c)
+    rem = sum(c)
+    sizes, i = [], 0
+    while i < len(c):
+        quota = min(rem / (share * workers), cap)
+        j, got = i, 0.0
+        while j < len(c) and (j == i or got + c[j] <= quota):
+            got += c[j]
+            j += 1
+        sizes.append(j - i)
+        rem -= got
+        i = j
+    return sizes
+
+
+def each(fn: Callable, items: Sequence[tuple]) -> list:
+    """[fn(*args) for args in items]: a bundle of tasks run as one (:func:`guided_groups`)."""
+    return [fn(*args) for args in items]
+
+
+def _star(fn: Callable, args: tuple):
+    """fn(*args): one task of :meth:`DaskEngine.run`."""
+    return fn(*args)
 
 
 class EngineError(RuntimeError):
@@ -115,20 +160,42 @@ class DaskEngine(Engine):
         return f"the Dask cluster at {self.address} ({self.workers} workers)"
 
     def run(self, fn, tasks, *, names=None):
+        """Engine.run on the cluster. The tasks go to the scheduler in few messages (a graph of
+        one task for each worker, so each starts while the driver makes the rest, then graphs
+        of as many as were sent before), and the results are fetched in the event loop's
+        background as they finish (as_completed with_results), not one blocking call each:
+        measured on this 2-core machine (loaded), 200 trivial tasks: 11.4-13.1 ms of this
+        process's CPU a task submitted one by one and fetched by Future.result, 5.3-6.3 ms so."""
+        import dask
         from distributed import as_completed
         if not tasks:
             return
         tag = secrets.token_hex(4)   # keys unique per run: a rerun is never served a stale result
         label = names or [f"task{i}" for i in range(len(tasks))]
-        futs = [self.client.submit(fn, *args, key=f"{label[i]}-{tag}", pure=False) for i, args in enumerate(tasks)]
+        futs, chunk, at = [], [], 0
+        star = partial(_star, fn)
+        for args in tasks:
+            chunk.append(args)
+            # one task a graph until every worker has one, then as many as are out already
+            if len(chunk) >= (1 if len(futs) < self.workers else len(futs)) or at + len(chunk) == len(tasks):
+                keys = [f"{label[at + j]}-{tag}" for j in range(len(chunk))]
+                # (a graph of many tasks' arrays passes distributed's large-graph warning, which
+                # advises loading data with Dask: these arrays are the tasks' own inputs)
+                with dask.config.set({"distributed.admin.large-graph-warning-threshold": "64GiB"}):
+                    futs += self.client.map(star, chunk, key=keys, pure=False)
+                at += len(chunk)
+                chunk = []
         index = {f.key: i for i, f in enumerate(futs)}
         try:
-            for fut in as_completed(futs):
-                i = index[fut.key]
-                res = fut.result()
-                futs[i] = None          # release it on the cluster
-                fut.release()
-                yield i, res
+            # this client's loop: as_completed defaults to the newest client's, whose thread
+            # would fetch this client's results on this client's connections (a tornado
+            # stream written from two threads: an AssertionError, the result never comes)
+            for batch in as_completed(futs, loop=self.client.loop, with_results=True).batches():
+                for fut, res in batch:
+                    i = index[fut.key]
+                    futs[i] = None          # release it on the cluster
+                    fut.release()
+                    yield i, res
         finally:
             live = [f for f in futs if f is not None]
             if live:

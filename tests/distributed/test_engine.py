@@ -192,3 +192,99 @@ def test_unreachable_scheduler_is_one_line():
     with pytest.raises(EngineError, match="not both"):
         with open_engine(workers=2, scheduler="tcp://127.0.0.1:9"):
             pass
+
+
+def test_guided_bundles_cover_the_tasks_in_order_and_shrink_to_single_tasks():
+    """guided_groups: consecutive bundles covering every task once; each bundle (but a lone
+    task over its share) within 1 / (share * workers) of the cost still to run and within the
+    cap; the last bundles single tasks; one worker: no bundling."""
+    from qjulia.distributed.engine import guided_groups
+    costs = sorted([2.0, 1.5] + [0.05] * 40 + [0.01] * 60, reverse=True)
+    for cap in (math.inf, 0.2):
+        sizes = guided_groups(costs, 2, share=2, cap=cap)
+        assert sum(sizes) == len(costs) and min(sizes) >= 1
+        assert 10 < len(sizes) < len(costs) // 2
+        rem, at = sum(costs), 0
+        for m in sizes:
+            got = sum(costs[at:at + m])
+            assert m == 1 or got <= min(rem / 4, cap) + 1e-12
+            rem -= got
+            at += m
+        assert sizes[:2] == [1, 1] and sizes[-3:] == [1, 1, 1]
+    assert max(guided_groups(costs, 2, cap=0.1)) <= 10 < max(guided_groups(costs, 2))
+    assert guided_groups(costs, 1) == [1] * len(costs) and guided_groups([], 2) == []
+
+
+def _pid_of(x):
+    import time
+    time.sleep(0.02)        # long enough that one worker does not finish them all alone
+    return os.getpid(), x * x
+
+
+def test_bundled_tasks_on_a_cluster_give_every_result_by_its_index(dask2):
+    """run_counted with costs: fewer Dask tasks than tasks (bundles), every task's own result
+    at its own index, tasks made lazily (bricks.Tasks) taken in their order, run on both
+    workers."""
+    from distributed import get_task_stream
+
+    from qjulia.distributed.bricks import Tasks
+    from qjulia.distributed.meshjob import run_counted
+    dask2.warm_kinds.add("square")
+    n = 40
+    made = []
+
+    def make():
+        for i in range(n):
+            made.append(i)
+            yield (i,)
+    compiled = {"kernels": 0, "cpu_seconds": 0.0}
+    with get_task_stream(dask2.client) as ts:
+        got = dict(run_counted(dask2, _pid_of, "square", Tasks(n, make()), [f"square-{i}" for i in range(n)],
+                               compiled, costs=[1.0] * n))
+    assert made == list(range(n)) and sorted(got) == list(range(n))
+    assert all(got[i][1] == i * i for i in range(n))
+    assert len({p for p, _ in got.values()}) == 2
+    assert 4 < len(ts.data) < n // 2
+
+
+def _arrays(i):
+    import numpy as np
+    return {f"a{k}": np.full(1000 + k, float(i)) for k in range(20)}
+
+
+def test_an_older_engine_fetches_its_results_with_a_newer_one_open(dask2):
+    """Two clusters in one process (the scaling bench holds a 1-worker and a 2-worker one):
+    the older engine's results come back right while a newer client is open (its results
+    fetched on its own client's loop: on the newest client's, the two threads wrote one
+    connection at once and a result never came)."""
+    import threading
+    with open_engine(workers=1) as newer:
+        assert sorted(i for i, _ in newer.run(_arrays, [(0,)])) == [0]
+        got = {}
+
+        def fetch():
+            for rep in range(3):
+                for i, r in dask2.run(_arrays, [(i,) for i in range(40)]):
+                    got[(rep, i)] = float(r["a7"][0])
+        t = threading.Thread(target=fetch, daemon=True)
+        t.start()
+        t.join(120)
+        assert not t.is_alive() and got == {(rep, i): float(i) for rep in range(3) for i in range(40)}
+
+
+def _total(a):
+    return float(a.sum())
+
+
+def test_tasks_sent_in_one_graph_say_no_large_graph_warning(dask2):
+    """Tasks of large arrays go to the scheduler several in a graph (over distributed's 10 MB
+    large-graph threshold together): every result, and no warning (the CLI shows warnings)."""
+    import warnings
+
+    import numpy as np
+    tasks = [(np.full(500_000, float(i)),) for i in range(12)]       # 4 MB each
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        got = dict(dask2.run(_total, tasks))
+    assert got == {i: 500_000.0 * i for i in range(12)}
+    assert not [x for x in w if "large graph" in str(x.message)]
