@@ -162,6 +162,27 @@ def _opaque(typingctx, x):
     return types.float64(types.float64), codegen
 
 
+#: 1.5 * 2^52 and its bits: for an integer k with |k| < 2^51 the float64 with the bits
+#: _MAGIC_BITS + k is _MAGIC + k (its unit in the last place is 1), so both conversions below are exact
+_MAGIC = 6755399441055744.0
+_MAGIC_BITS = 0x4338000000000000
+
+
+@njit(inline="always", **_OPTS)
+def _small_i2f(k):
+    """float(k) of an int64 |k| < 2^51, exactly, in integer and float operations that vectorise:
+    without AVX-512DQ (AVX2 hosts) LLVM has no vector int64 -> float64 conversion and
+    scalarises ``float(k)``, four extracts and conversions per vector (the DE fix-up's log)."""
+    return _i2f(k + _MAGIC_BITS) - _MAGIC
+
+
+@njit(inline="always", **_OPTS)
+def _small_f2i(v):
+    """np.int64(v) of an integer-valued float64 |v| < 2^51, exactly (:func:`_small_i2f`'s inverse,
+    vectorising where ``np.int64(v)`` is scalarised)."""
+    return _f2i(v + _MAGIC) - _MAGIC_BITS
+
+
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 _LG1 = 6.666666666666735130e-01
@@ -195,7 +216,7 @@ def plog(x):
     m = _i2f(((hx | (i ^ 0x3FF00000)) << 32) | (bits & 0xFFFFFFFF))
     f = m - 1.0
     s = f / (2.0 + f)
-    dk = float(k)
+    dk = _small_i2f(k)   # float(k), vectorising on AVX2
     z = s * s
     w = z * z
     t1 = w * (_LG2 + w * (_LG4 + w * _LG6))

@@ -290,14 +290,14 @@ def _pexp(y):
     Measured against math.exp on 10^6 points of [-708, 709]: at most 1.0 ulp
     (tests/rendering/test_shade_math.py)."""
     yc = min(max(y, -708.0), 709.0)
-    kf = math.floor(yc * _INVLN2 + 0.5)
+    kf = np.floor(yc * _INVLN2 + 0.5)   # a float (math.floor is an int64: two scalarised conversions)
     hi = yc - kf * packets._LN2_HI
     lo = kf * packets._LN2_LO
     r = hi - lo
     t = r * r
     c = r - t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5))))
     e = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
-    v = e * packets._i2f((np.int64(kf) + 1023) << 52)
+    v = e * packets._i2f((packets._small_f2i(kf) + 1023) << 52)   # np.int64(kf), vectorising on AVX2
     return v if y >= -708.0 else 0.0
 
 
@@ -336,7 +336,7 @@ def _pcos(a):
     [-2^20, 2^20], 10^6 of [-8 pi, 8 pi] and 10^5 within 1e-6 of multiples of pi/2: at most
     1.0 ulp of the result (tests/rendering/test_shade_math.py). Outside |a| <= 2^20 (or for inf, NaN) a meaningless value; the
     palette's arguments are 2 pi (c x + d) with x in [0, 1], a few radians."""
-    kf = math.floor(a * _INVPIO2 + 0.5)
+    kf = np.floor(a * _INVPIO2 + 0.5)   # a float (see _pexp)
     t = a - kf * _PIO2_1          # exact (k pi/2's first 33 bits)
     w = kf * _PIO2_2
     r = t - w
@@ -352,7 +352,7 @@ def _pcos(a):
     v = z * r
     rs = _S2 + z * (_S3 + z * _S4) + z * (z * z) * (_S5 + z * _S6)
     sr = r + v * (_S1 + z * rs)
-    q = np.int64(kf) & 3
+    q = packets._small_f2i(kf) & 3   # np.int64(kf) & 3 (|kf| <= 2^19), vectorising on AVX2
     c = cr if (q & 1) == 0 else sr
     return c if ((q + 1) & 2) == 0 else -c
 
