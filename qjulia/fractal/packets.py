@@ -123,6 +123,14 @@ W = 32
 K = 2
 #: a fix-up runs once at least this many lanes have finished their orbit
 THRESH = 24
+#: K and THRESH of the marching kernels' pass (primary and shadow rays, the mesher's samples and
+#: lines), whose lanes' q goes on unselected (:func:`_make_passes`): three iterations a pass and
+#: 28 lanes done before a fix-up. Measured on this AVX2 host (loaded, one thread, the benchmark
+#: scene at 512^2, min over 3 interleaved runs, CPU-s): primary rays 0.350 s with K, THRESH and
+#: the selects, 0.219 s so (K 2 / THRESH 28: 0.234; 3 / 30: 0.287; 4 / 28: 0.293; 3 / 26: 0.253),
+#: soft shadow rays 0.117 -> 0.082 s; the same results bit for bit
+K_MARCH = 3
+THRESH_MARCH = 28
 
 _OPTS = dict(cache=True, error_model="numpy", boundscheck=False, fastmath={"contract"})
 #: the same without contraction: for kernels whose numpy twin must agree to the last bits it can
@@ -481,14 +489,19 @@ def _general(make):
     return make(True)
 
 
-def _make_passes(q3, trap, deriv):
-    """passes(f, P, idle): passes of K Julia iterations on every lane until a fix-up is
-    due: THRESH lanes' orbits done, at least one of them busy (idle: the idle lanes).
+def _make_passes(q3, trap, deriv, k=K, thresh=THRESH):
+    """passes(f, P, idle): passes of k Julia iterations on every lane until a fix-up is
+    due: thresh lanes' orbits done, at least one of them busy (idle: the idle lanes).
 
     The operations and their order are the scalar ``_orbit``'s (deriv=True) or
     ``potential_point``'s (deriv=False: no derivative and no overflow stop); a
     lane's orbit is frozen by selects once it escaped, ran out of iterations or
-    (deriv) its derivative overflowed. trap: keep the minimum |q|^2.
+    (deriv) its derivative overflowed: its count N, |q|^2 (R2), |q'|^2 (DR2) and trap, the
+    values its DE, its done test and the kernels read. Its q (Q0..Q3, A, B) goes on
+    unselected once the orbit is done (to inf or NaN for an escaped orbit: nothing reads it
+    before the next orbit start overwrites it), six selects fewer per iteration and fewer
+    values live in registers (measured with K_MARCH and THRESH_MARCH: see there). trap: keep
+    the minimum |q|^2.
 
     An ordinary function (not inlined in numba IR), built once per flag set: numba types and
     compiles it once per process for every kernel that calls it (see "Inlining:" in the
@@ -516,7 +529,7 @@ def _make_passes(q3, trap, deriv):
                 dr2 = f[_DR2 * W + l]
                 n = f[_N * W + l]
                 tr = f[_TRAP * W + l]
-                for _ in range(K):
+                for _ in range(k):
                     if deriv:
                         act = (n < maxit) & (r2 <= bail2) & (dr2 <= DR2_LIMIT)
                         d2 = 4.0 * r2 * dr2
@@ -531,15 +544,15 @@ def _make_passes(q3, trap, deriv):
                     if q3:
                         n3 = t * q3v + c3
                         nb = n1 * n1 + (n2 * n2 + n3 * n3)
-                        q3v = n3 if act else q3v
+                        q3v = n3
                     else:
                         nb = n1 * n1 + n2 * n2
                     nr = na + nb
-                    q0 = n0 if act else q0
-                    q1 = n1 if act else q1
-                    q2 = n2 if act else q2
-                    a = na if act else a
-                    b = nb if act else b
+                    q0 = n0
+                    q1 = n1
+                    q2 = n2
+                    a = na
+                    b = nb
                     r2 = nr if act else r2
                     n = n + 1.0 if act else n
                     if trap:
@@ -561,7 +574,7 @@ def _make_passes(q3, trap, deriv):
                 if trap:
                     f[_TRAP * W + l] = tr
                 nd += 1 if done else 0
-            if nd >= THRESH and nd > idle:
+            if nd >= thresh and nd > idle:
                 return
     return passes
 
@@ -617,7 +630,7 @@ def _make_start(q3):
 #: the passes of the marching kernels (rays, shadow rays, the mesher's grid and lines) and of
 #: the point kernels (DE with its trap; potentials)
 _START = _general(_make_start)
-_PASSES_MARCH = _general(lambda q3: _make_passes(q3, False, True))
+_PASSES_MARCH = _general(lambda q3: _make_passes(q3, False, True, K_MARCH, THRESH_MARCH))
 _PASSES_DE = _general(lambda q3: _make_passes(q3, True, True))
 _PASSES_POT = _general(lambda q3: _make_passes(q3, False, False))
 
