@@ -1147,15 +1147,15 @@ def _make_surface_passes(q3):
                     if q3:
                         m3 = et * e3 + c3
                         mb = m1 * m1 + (m2 * m2 + m3 * m3)
-                        e3 = m3 if eact else e3
+                        e3 = m3
                     else:
                         mb = m1 * m1 + m2 * m2
                     mr = ma + mb
-                    e0 = m0 if eact else e0
-                    e1 = m1 if eact else e1
-                    e2 = m2 if eact else e2
-                    ea = ma if eact else ea
-                    eb = mb if eact else eb
+                    e0 = m0   # unselected, as in _make_passes: nothing reads the DE orbit's q
+                    e1 = m1
+                    e2 = m2
+                    ea = ma
+                    eb = mb
                     er2 = mr if eact else er2
                     en = en + 1.0 if eact else en
                     etr = mr if (eact & (mr < etr)) else etr
