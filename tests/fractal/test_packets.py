@@ -284,6 +284,28 @@ def test_polynomial_log_within_one_ulp_of_libm():
     assert err.max() <= 1.0, (err.max(), x[np.argmax(err)])
 
 
+@njit
+def _convert_all(k, v, out_f, out_i):
+    for i in range(k.size):
+        out_f[i] = KP._small_i2f(k[i])
+        out_i[i] = KP._small_f2i(v[i])
+
+
+def test_vectorising_int_float_conversions_are_exact():
+    """_small_i2f / _small_f2i (the bit trick that replaces float(k) and np.int64(v) in plog
+    and the shading's exp and cos) equal the plain conversions over |k| < 2^51, signs, powers
+    of two and the ends of the range included."""
+    rng = np.random.default_rng(3)
+    lim = 2 ** 51 - 1
+    k = np.concatenate([np.arange(-1200, 1201), rng.integers(-lim, lim, 100000, endpoint=True),
+                        [lim, -lim, 2 ** 50, -(2 ** 50), 2 ** 32, -(2 ** 32) - 1]]).astype(np.int64)
+    v = k.astype(np.float64)
+    out_f, out_i = np.empty_like(v), np.empty_like(k)
+    _convert_all(k, v, out_f, out_i)
+    assert np.array_equal(out_f, v)
+    assert np.array_equal(out_i, k)
+
+
 @pytest.mark.parametrize("m,seg,nt", [(1, 64, 1), (64, 64, 1), (65, 64, 2), (1000, 64, 8), (999, 7, 5),
                                       (10, 64, 8), (4096, 64, 8), (12, 4, 3)])
 def test_task_layout_covers_every_job_once(m, seg, nt):
