@@ -9,11 +9,12 @@ busy (persistent lanes):
 * all lane state lives in one flat float64 buffer ``f`` of NF * W values, field
   ``F`` of lane ``l`` at ``F * W + l``; W, K and the fields are compile-time
   constants, so every lane loop has a constant trip count and constant offsets;
-* a *pass* (:func:`_make_passes`) runs K Julia iterations on every lane in registers; a
-  lane whose orbit is done (escaped, out of iterations, derivative overflow) is
-  frozen by selects (``x = new if active else x``), which LLVM turns into masked
-  vector operations;
-* once at least THRESH lanes are done, a branch-free *fix-up* computes the DE of
+* a *pass* (:func:`_make_passes`) runs K Julia iterations (K_MARCH in the marching
+  kernels) on every lane in registers; a lane whose orbit is done (escaped, out of
+  iterations, derivative overflow) is frozen by selects (``x = new if active else x``),
+  which LLVM turns into masked vector operations, on what is read after the orbit (its
+  count, |q|^2, |q'|^2, trap): its q goes on unselected until the next orbit start;
+* once at least THRESH (THRESH_MARCH) lanes are done, a branch-free *fix-up* computes the DE of
   every lane (with :func:`plog`, an inlined polynomial log: libm's does not
   vectorise) in one loop, then in a second the per-ray decision (hit, miss, step,
   occlusion) and the next point, whose orbit the next :func:`_make_start` restarts;
