@@ -157,7 +157,10 @@ def main(argv=None) -> int:
     # SIGINT recorded, and raised only where Python can carry it (qjulia.io.interrupt)
     with _log_to_stderr() as held, catch_sigint(process=owns) as sigint:
         try:
-            args = build_parser(argv[0] if argv else None).parse_args(argv)
+            try:
+                args = build_parser(argv[0] if argv else None).parse_args(argv)
+            except SystemExit as e:   # --help / --version, or argparse's usage error (it printed its line)
+                return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
             rc = int(args.run(args))
             check()   # a SIGINT whose KeyboardInterrupt was lost on the way is still an interrupt
             fmt = _Lines()
@@ -178,8 +181,10 @@ def main(argv=None) -> int:
             one_line = str(e).replace("\r", "\\r").replace("\n", "\\n")   # a path or key may hold a newline
             print(f"qjulia: error: {one_line}", file=sys.stderr)
             return 2
-        except SystemExit as e:  # --help / --version
-            return int(e.code or 0)
+        except SystemExit as e:   # a library that exits inside the job: never silently, never status 0
+            print(f"qjulia: error: the job was ended by a library's SystemExit({e.code!r}) before it finished",
+                  file=sys.stderr)
+            return e.code if isinstance(e.code, int) and e.code != 0 else 1
         except Exception:
             # after a SIGINT, a failure is its echo (compiled code that met the interrupt and
             # returned a broken result: SystemError); the user asked to stop

@@ -309,3 +309,18 @@ def test_in_bricks_follows_the_resolution_a_tolerance_retry_reaches(capsys):
     assert "resolution 1024 needs about" in capsys.readouterr().err
     with pytest.raises(UsageError, match="cannot be bricked"):
         _in_bricks(argparse.Namespace(**{**vars(args), "dense": True}), fine, False)
+
+
+@pytest.mark.parametrize("code,rc", [(2, 2), ("a message", 1), (0, 1), (None, 1)])
+def test_a_library_sys_exit_inside_a_job_is_one_line_never_silent(monkeypatch, capsys, code, rc):
+    """A SystemExit from inside a command (not argparse's --help or usage error) was returned as
+    its code with nothing printed (exit 2 and not a word), or a str code became a traceback."""
+    import qjulia.cli.info as info
+
+    def exits(args):
+        raise SystemExit(code)
+    monkeypatch.setattr(info, "run_info", exits)
+    got, out, err = run(capsys, "info", CLASSIC)
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert got == rc and len(lines) == 1 and lines[0].startswith("qjulia: error: ") and "SystemExit" in lines[0], err
+    assert run(capsys, "--help")[0] == 0 and run(capsys, "render", "--no-such-flag")[0] == 2
