@@ -618,8 +618,8 @@ def seam_pass(st: "Stitched", parts: list[dict], spec: BrickSpec, run=None) -> d
     largest of the accepted cubes), cut_faces (the second round's faces, when it was skipped:
     SEAM_CUT_SHARE), rounds (per round: cubes, simplified, faces_before,
     faces_after, task_seconds (summed CPU), driver_seconds), seconds, lead_cpu_seconds (this
-    thread's CPU seconds from the pass's start to its first task made: what the workers wait
-    for, the pass's serial share)."""
+    process's CPU seconds, its thread's and the cube lookups' threads', from the pass's start
+    to its first task made: what the workers wait for, the pass's serial share)."""
     t0, c0 = time.perf_counter(), time.thread_time()
     info = {"simplified": False, "faces_before": 0, "faces_after": 0, "hausdorff": [0.0, 0.0], "rounds": []}
     if st.band is None or not st.band.any() or spec.tolerance_mm is None:
@@ -788,7 +788,7 @@ def _cells_near_np(x: np.ndarray, brick: float, offset: float, margin: float, ke
 
 class Tasks:
     """A job's tasks made one by one as an engine takes them (:meth:`qjulia.distributed.engine.Engine.run`
-    submits each as it comes, so the first runs while the driver makes the rest): n (how many)
+    submits the first as they come, so they run while the driver makes the rest): n (how many)
     and an iterable of n argument tuples; iterated once. costs: None or (n,) the estimated
     cost of each (a cluster bundles short ones, :func:`qjulia.distributed.meshjob.run_counted`)."""
 
@@ -916,12 +916,17 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
     # nearer to such a point, or to a new face's sample, than the tolerance)
     # (the three lookups side by side on this process's threads: the kernel runs without the
     # GIL, and nothing else runs before the pass's first task)
+    def timed_near(*a):   # (its result, its thread's CPU seconds): the lead counts the pool's CPU too
+        t = time.thread_time()
+        return _cells_near(*a), time.thread_time() - t
     with ThreadPoolExecutor(3) as pool:
-        near3 = [pool.submit(_cells_near, x, B, offset, over + 2 * g + m, keys, nb)
+        near3 = [pool.submit(timed_near, x, B, offset, over + 2 * g + m, keys, nb)
                  for x, m in ((cz, 0.5 * SEAM_MAX_EDGE_VOX),
                               ((_centroids(V, F[frozen]) - lo) / h, 0.5 * SEAM_MAX_EDGE_VOX),
                               ((Rv[Rf[:, 0]] - lo) / h, 2.0))]
-        (zi, zp), (fi, fp), (ri_, rp) = [x.result() for x in near3]
+        done3 = [x.result() for x in near3]
+    (zi, zp), (fi, fp), (ri_, rp) = [x[0] for x in done3]
+    pool_cpu = sum(x[1] for x in done3)
     cuts = [np.searchsorted(x, np.arange(keys.size + 1)) for x in (zp, fp, rp)]
     # the largest cubes first (the engine starts tasks in the order given: a short tail);
     # each cube's task is made as the engine takes it, so the workers start on the first
@@ -933,7 +938,7 @@ def _seam_round(V, F, zone, offset, spec, Rv, Rf, run):
 
     def task(j):
         c = time.perf_counter()
-        ri.setdefault("_lead_cpu", time.thread_time())
+        ri.setdefault("_lead_cpu", time.thread_time() + pool_cpu)
         zj = zf[zi[cuts[0][j]:cuts[0][j + 1]]]
         mine = lab[zj] == j
         own, oth = zj[mine], zj[~mine]

@@ -61,7 +61,7 @@ def counting_compiles(fn: Callable, *args) -> tuple[Any, int, float]:
 #: a cluster's task costs the driver (its client and the scheduler, in this process for a
 #: LocalCluster) about 3.5-4 ms of CPU whatever the task does, taken from the workers' cores
 #: on a machine of one core per worker: :func:`guided_groups` bundles the short tasks of a job,
-#: each bundle at least 1 / (GROUP_SHARE * workers) of the estimated work still to run (the
+#: each bundle at most 1 / (GROUP_SHARE * workers) of the estimated work still to run (the
 #: bundles shrink towards the end, so the last leave a worker idle for little)
 GROUP_SHARE = 2
 
@@ -120,8 +120,9 @@ class Engine:
         """Run fn(*args) for each args tuple of tasks; yield (index into tasks, result) as each
         finishes (in any order). names: one label per task (Dask keys, dashboard). tasks may
         be a sized iterable whose tuples are made as they are taken
-        (:class:`qjulia.distributed.bricks.Tasks`): each is submitted as it comes, so the
-        first runs while the driver makes the rest."""
+        (:class:`qjulia.distributed.bricks.Tasks`): the first are submitted as they come, so
+        they run while the driver makes the rest (DaskEngine sends the rest in graphs that
+        double in size: up to half the tasks are made before they are sent)."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -174,17 +175,26 @@ class DaskEngine(Engine):
         label = names or [f"task{i}" for i in range(len(tasks))]
         futs, chunk, at = [], [], 0
         star = partial(_star, fn)
+        def send():
+            nonlocal at, chunk
+            keys = [f"{label[at + j]}-{tag}" for j in range(len(chunk))]
+            # (a graph of many tasks' arrays passes distributed's large-graph warning, which
+            # advises loading data with Dask: these arrays are the tasks' own inputs)
+            with dask.config.set({"distributed.admin.large-graph-warning-threshold": "64GiB"}):
+                futs.extend(self.client.map(star, chunk, key=keys, pure=False))
+            at += len(chunk)
+            chunk = []
         for args in tasks:
+            if at + len(chunk) >= len(tasks):   # more than announced: their results would have no index
+                self.client.cancel(futs)
+                raise RuntimeError(f"DaskEngine.run: the tasks made more than the {len(tasks)} they announced")
             chunk.append(args)
             # one task a graph until every worker has one, then as many as are out already
             if len(chunk) >= (1 if len(futs) < self.workers else len(futs)) or at + len(chunk) == len(tasks):
-                keys = [f"{label[at + j]}-{tag}" for j in range(len(chunk))]
-                # (a graph of many tasks' arrays passes distributed's large-graph warning, which
-                # advises loading data with Dask: these arrays are the tasks' own inputs)
-                with dask.config.set({"distributed.admin.large-graph-warning-threshold": "64GiB"}):
-                    futs += self.client.map(star, chunk, key=keys, pure=False)
-                at += len(chunk)
-                chunk = []
+                send()
+        if chunk or at != len(tasks):   # an iterable shorter than its len(): never a silent short job
+            self.client.cancel(futs)
+            raise RuntimeError(f"DaskEngine.run: the tasks made {at + len(chunk)} of the {len(tasks)} they announced")
         index = {f.key: i for i, f in enumerate(futs)}
         try:
             # this client's loop: as_completed defaults to the newest client's, whose thread
@@ -202,9 +212,23 @@ class DaskEngine(Engine):
                 self.client.cancel(live)
 
     def close(self) -> None:
+        if self.cluster is not None:
+            # our own workers go quiet first: a worker whose heartbeat meets the closing
+            # scheduler logs a CommClosedError traceback at ERROR (silence_logs lets those
+            # through) on a job that succeeded
+            try:
+                self.client.run(_quiet_logs)
+            except Exception:   # a worker already gone: nothing to quieten
+                pass
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+
+
+def _quiet_logs() -> None:
+    """In a worker process of our own cluster, as it closes: distributed's loggers at CRITICAL."""
+    for name in ("distributed", "distributed.worker", "distributed.nanny", "distributed.core", "distributed.comm"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
 def _dashboard(client) -> str | None:

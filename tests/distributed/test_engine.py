@@ -288,3 +288,14 @@ def test_tasks_sent_in_one_graph_say_no_large_graph_warning(dask2):
         got = dict(dask2.run(_total, tasks))
     assert got == {i: 500_000.0 * i for i in range(12)}
     assert not [x for x in w if "large graph" in str(x.message)]
+
+
+def test_a_task_list_that_makes_fewer_or_more_than_it_announced_is_an_error(dask2):
+    """DaskEngine.run with a lazy task list whose len() is wrong: an error, never a job cut short
+    in silence (the tail of a short list had gone unsent, results missing) nor results without
+    an index."""
+    from qjulia.distributed.bricks import Tasks
+    for n, made in ((6, 4), (3, 5)):
+        with pytest.raises(RuntimeError, match="announced"):
+            list(dask2.run(_pid_of, Tasks(n, iter([(i,) for i in range(made)]))))
+    assert sorted(i for i, _ in dask2.run(_pid_of, Tasks(3, iter([(i,) for i in range(3)])))) == [0, 1, 2]
