@@ -90,6 +90,10 @@ def _choice(key: str, x: Any, options: tuple[str, ...]) -> str:
     return x
 
 
+#: julia.bailout's ceiling: the kernels test |q|^2 against bailout^2, which must be a finite float64
+#: (a bailout over about 1.34e154 made packing raise OverflowError, a traceback)
+MAX_BAILOUT = 1e150
+
 #: render.gamma's range: a display encoding x^(1/gamma) (2.2 is sRGB's, 1 linear); far outside it
 #: no display means the image, and below about 5.6e-309 1 / gamma is inf
 GAMMA_RANGE = (0.1, 10.0)
@@ -142,6 +146,9 @@ class Julia:
         r = escape_radius_of(self.c)
         if b < max(2.0, r):
             raise SceneError(f"julia.bailout: must be >= max(2, R(c)) = {max(2.0, r):.4g}, got {b}")
+        if b > MAX_BAILOUT:   # its square (the kernels' escape test) must be a finite float64
+            raise SceneError(f"julia.bailout: must be <= {MAX_BAILOUT:g} (its square must be a finite "
+                             f"float64), got {b:g}")
         _setattr(self, "bailout", b)
         if self.basis is not None:
             if isinstance(self.basis, (str, bytes)) or len(self.basis) != 3:

@@ -72,6 +72,7 @@ def test_examples_cover_required_kinds():
     ("[render]\ngamma = 0.05\n", "render.gamma: must be within [0.1, 10]"),
     ("[render]\ngamma = 11\n", "render.gamma: must be within [0.1, 10]"),
     ("[render]\ngamma = 0\n", "render.gamma: must be > 0"),
+    ("[julia]\nbailout = 1e200\n", "julia.bailout: must be <= 1e+150"),   # bailout^2 overflowed: a traceback
 ])
 def test_bad_values_have_one_line_messages(tmp_path, text, msg):
     with pytest.raises(SceneError) as e:

@@ -125,7 +125,8 @@ K = 2
 #: a fix-up runs once at least this many lanes have finished their orbit
 THRESH = 24
 #: K and THRESH of the marching kernels' pass (primary and shadow rays, the mesher's samples and
-#: lines), whose lanes' q goes on unselected (:func:`_make_passes`): three iterations a pass and
+#: lines); in every pass of :func:`_make_passes` (these and the point kernels': de_points,
+#: potentials, central normals) a done lane's q goes on unselected: three iterations a pass and
 #: 28 lanes done before a fix-up. Measured on this AVX2 host (loaded, one thread, the benchmark
 #: scene at 512^2, min over 3 interleaved runs, CPU-s): primary rays 0.350 s with K, THRESH and
 #: the selects, 0.219 s so (K 2 / THRESH 28: 0.234; 3 / 30: 0.287; 4 / 28: 0.293; 3 / 26: 0.253),

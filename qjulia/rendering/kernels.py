@@ -352,7 +352,7 @@ def _pcos(a):
     v = z * r
     rs = _S2 + z * (_S3 + z * _S4) + z * (z * z) * (_S5 + z * _S6)
     sr = r + v * (_S1 + z * rs)
-    q = packets._small_f2i(kf) & 3   # np.int64(kf) & 3 (|kf| <= 2^19), vectorising on AVX2
+    q = packets._small_f2i(kf) & 3   # np.int64(kf) & 3 (|kf| < 2^20 for |a| <= 2^20), vectorising on AVX2
     c = cr if (q & 1) == 0 else sr
     return c if ((q + 1) & 2) == 0 else -c
 
