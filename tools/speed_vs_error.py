@@ -103,15 +103,67 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
         mse = 255.0 ** 2 / 10 ** (m.psnr_db / 10)
         rows.append({"candidate": list(cand), "label": f"ssaa={cand[0]} eps={cand[1]:g}px it={cand[2]}",
                      "seconds": float(np.median(times)), "de_evals": int(res.stats["de_evals"]), "mse": mse,
-                     "psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
-                     "ssim": m.ssim, "iou": m.iou, "depth_mean_px": m.depth_mean_px, "certified": m.certified,
-                     "reference_level": m.reference_level})
+                     "ssim": m.ssim, "iou": m.iou, "depth_mean_px": m.depth_mean_px, **_figures(m)})
     stepped = {k[:2] for k in levels if k[2] is not None}   # a chain's first row, where another chain has a step
     refs = [levels[k] for k in sorted(levels, key=lambda k: (k[0], k[1], -1 if k[2] is None else k[2]))
             if k[2] is not None or k[:2] not in stepped]
     steps = [{"from_level": b["level"] - 1, "from_ssaa": b["from_ssaa"], "ssaa": b["ssaa"], "psnr_db": b["step_psnr_db"]}
              for b in refs if b.get("step_psnr_db") is not None]
     return {"references": refs, "steps": steps, "probe": probe, "rows": rows}
+
+
+def _figures(m) -> dict:
+    """A Measurement's figures as a sweep row keeps them: the figure, its bounds, the
+    certificate (why_not, the figure's last change, the last reference step) and the finest
+    reference level."""
+    return {"psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
+            "certified": bool(m.certified), "why_not": m.why_not, "delta_db": m.delta_db,
+            "step_psnr_db": m.levels[-1].get("step_psnr_db") if m.levels else None,
+            "reference_level": int(m.reference_level)}
+
+
+def _as_measurement(f: dict, setting: tuple):
+    """A row's figures (:func:`_figures`) as the Measurement meet_render and budget.judged take."""
+    from qjulia.validate.reference import Measurement, level_of
+    return Measurement(psnr_db=f["psnr_db"], psnr_low_db=f["psnr_low_db"], psnr_high_db=f["psnr_high_db"],
+                       delta_db=f.get("delta_db", float("nan")), ratio=float("nan"), ssim=f.get("ssim"),
+                       iou=f.get("iou", float("nan")), depth_mean_px=f.get("depth_mean_px", float("nan")),
+                       certified=f["certified"], why_not=f.get("why_not"),
+                       levels=[{"step_psnr_db": f.get("step_psnr_db")}], reference_level=f["reference_level"],
+                       setting_level=level_of(*setting))
+
+
+def judged_row(row: dict, s: Scene, target: float, cache: Path):
+    """A swept row's measurement as a budget judges it (:func:`qjulia.validate.budget.judged`,
+    the rule meet_render applies to its tries): the row's own figures, or, when they are at or
+    above target uncertified, the same render (rendered again: deterministic) measured against
+    budget.EXTRA_LEVELS more reference levels (the references cached under cache / "references",
+    shared with meet_render's tries). The extension does not depend on the target: it is
+    computed once and kept in row["extended"] (the JSON)."""
+    from qjulia.validate.reference import measure
+    n, e, it = row["candidate"]
+    step = float(s.render.step_scale)
+    setting = (n, e, step, it)
+
+    def remeasure(max_level):
+        if row.get("extended") is None or row["extended"]["max_level"] != max_level:
+            res = render(B.apply_render(s, (n, e, it)))
+            hit, t = A.per_pixel_hits(res.hits.hit, res.hits.t, n)
+            m = measure(res.image[..., :3], hit, t, res.scene, (n, e, float(res.stats["step_scale"]), it),
+                        max_level=max_level, cache_dir=cache / "references")
+            row["extended"] = {**_figures(m), "max_level": max_level}
+        return _as_measurement(row["extended"], setting)
+    return B.judged(_as_measurement(row, setting), target, remeasure)[0]
+
+
+def cheapest_meeting(rows: list, s: Scene, target: float, cache: Path):
+    """The exhaustive search: the swept row with the fewest DE evaluations that meets target
+    by the budget's rule (:func:`judged_row`, then qjulia.validate.budget.meets: figure >= target
+    AND certified), or None."""
+    for r in sorted(rows, key=lambda r: r["de_evals"]):
+        if B.meets(judged_row(r, s, target, cache), target):
+            return r
+    return None
 
 
 #: the render model's safety factor: this quantile of the measured / fitted MSE ratios in
@@ -158,7 +210,6 @@ def _swept_measurements(view: dict, s: Scene):
     """A function of a setting (ssaa, pixel_eps, step_scale, iterations) giving the sweep's
     Measurement of that very render (a swept candidate at the view's own step: the same render
     against the same certified references), None for any other setting."""
-    from qjulia.validate.reference import Measurement, level_of
     rows = {tuple(r["candidate"]): r for r in view["rows"]}
     step = float(s.render.step_scale)
 
@@ -167,19 +218,18 @@ def _swept_measurements(view: dict, s: Scene):
         r = rows.get((int(n), float(e), int(it)))
         if r is None or float(k) != step:
             return None
-        return Measurement(psnr_db=r["psnr_db"], psnr_low_db=r["psnr_low_db"], psnr_high_db=r["psnr_high_db"],
-                           delta_db=float("nan"), ratio=float("nan"), ssim=r["ssim"], iou=r["iou"],
-                           depth_mean_px=r["depth_mean_px"], certified=r["certified"], why_not=None,
-                           reference_level=r["reference_level"], setting_level=level_of(n, e, k, it))
+        return _as_measurement(r, setting)
     return get
 
 
 def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Path, reuse: bool = False) -> list:
     """For each budget: what `--target-psnr` does (:func:`qjulia.validate.budget.meet_render`,
     with a model that may not have seen this scene: the probe's choice, then finer settings
-    while the measured figure falls short), its measured figure and its whole cost (the probe
-    and every setting rendered, in DE evaluations), against the cheapest swept candidate whose
-    measured figure meets the budget (an exhaustive search over the sweep). reuse: a try at a
+    until a try meets it: figure >= target AND certified), its measured figure and its whole
+    cost (the probe and every setting rendered, in DE evaluations), against the cheapest swept
+    candidate that meets the budget by the same rule (:func:`cheapest_meeting`: an exhaustive
+    search over the sweep, an uncertified figure at or above the target measured against
+    budget.EXTRA_LEVELS more reference levels as meet_render does). reuse: a try at a
     swept setting takes the sweep's measurement of that same render (:func:`_swept_measurements`;
     --rebudget), every other try is measured."""
     out = []
@@ -189,8 +239,7 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
         t0 = time.perf_counter()
         _, info = B.meet_render(s, target, model={"render": model}, cache_dir=cache / "references", measured=swept)
         sec = time.perf_counter() - t0
-        meets = [r for r in view["rows"] if r["psnr_db"] >= target]
-        cheapest = min(meets, key=lambda r: r["de_evals"]) if meets else None
+        cheapest = cheapest_meeting(view["rows"], s, target, cache)
         ev = info["de_evals_total"] + info["probe_de_evals"]
         first = info["predicted_first"]
         out.append({"target_psnr_db": target, "choice_evals_ratio": (info["de_evals_total"] / cheapest["de_evals"]
@@ -199,7 +248,10 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
                               + (f" step={info['step_scale']:.3g}" if len(info["tries"]) > 1 else ""),
                     "first_choice": f"ssaa={first[0]} eps={first[1]:g}px it={first[2]}",
                     "tries": len(info["tries"]), "predicted_psnr_db": info["predicted_psnr_db"],
-                    "measured_psnr_db": info["psnr_db"], "met": bool(info["met"]),
+                    "measured_psnr_db": info["psnr_db"], "certified": bool(info["certified"]),
+                    "met": bool(info["met"]),
+                    "best_certified_psnr_db": (info["best_certified"]["psnr_db"] if info["best_certified"]
+                                               else None),
                     "seconds": sec, "probe_s": info["probe_s"], "de_evals": ev,
                     "cheapest_label": cheapest["label"] if cheapest else None,
                     "evals_ratio": ev / cheapest["de_evals"] if cheapest else None, "time_ratio": None})
@@ -457,9 +509,13 @@ def write_report(results: dict, out: Path, args) -> str:
          "two successive references agree to the figure + 10 dB and the figure moved ≤ 0.25 dB, at least three "
          "levels beyond the setting), with its error bar, the silhouette IoU and the depth error in pixel footprints. "
          "**Render budgets** run what `--target-psnr` runs (`budget.meet_render`: the probe's choice from a cost "
-         "model fitted with the scene left out, rendered and measured, then finer settings while the measured "
-         "figure falls short); the cost is the probe plus every setting rendered, in DE evaluations, against the "
-         "cheapest swept setting whose measured figure meets the budget (an exhaustive search over the sweep)"
+         "model fitted with the scene left out, rendered and measured, then finer settings until one MEETS the "
+         "budget: its measured figure is at least the target AND its reference is certified; a figure at or above "
+         "the target without a certificate is first measured against "
+         f"{B.EXTRA_LEVELS} more reference levels, and is not met when that still certifies nothing); the cost is "
+         "the probe plus every setting rendered, in DE evaluations, against the cheapest swept setting that meets "
+         "the budget by the same rule (an exhaustive search over the sweep, its uncertified figures at or above "
+         "the target measured against the same extra levels)"
          + ("; the budgets were checked again with `--rebudget` after a change to the probe: a try at a swept "
             "setting takes the sweep's measurement of that same render (the same DE evaluations, the same "
             "references), any other try is measured. " if results.get("budgets_rechecked") else ". ") +
@@ -471,7 +527,9 @@ def write_report(results: dict, out: Path, args) -> str:
     mb = [b for r in results["scenes"].values() for b in r["mesh_budgets"]]
     er = [b["evals_ratio"] for b in rb if b["evals_ratio"] is not None]
     L.append(f"* Render budgets (`--target-psnr`, at {results.get('render_size', args.render_size)}²): "
-             f"{sum(b['met'] for b in rb)} of {len(rb)} met as measured; cost (probe and every setting tried) "
+             f"{sum(b['met'] for b in rb)} of {len(rb)} met (measured figure ≥ target, certified); "
+             f"{sum(b['cheapest_label'] is None for b in rb)} with no swept setting that meets it; cost (probe and "
+             f"every setting tried) "
              f"against the cheapest swept setting that meets the budget: median {np.median(er):.2f}×, at most "
              f"{max(er):.2f}× by DE evaluations (target ≤ 1.5×: {'met' if np.median(er) <= 1.5 else 'NOT met'}); "
              f"without the probe median {np.median([b['choice_evals_ratio'] for b in rb]):.2f}×; the probe alone "
@@ -499,14 +557,20 @@ def write_report(results: dict, out: Path, args) -> str:
                 fr = ref.get("from_ssaa")
                 L.append(f"| {ref['level']} | {ref['pixel_eps']:g} | {ref['step_scale']:.3g} | {ref['iterations']} | "
                          f"{ref['ssaa']} | {'' if fr is None else fr} | {ref['seconds']:.2f} | {_f(sp, '.1f')} |")
-            best = max(x["psnr_db"] for x in v["rows"])
-            L += ["", f"Every figure below is certified: {sum(x['certified'] for x in v['rows'])} of {len(v['rows'])} "
-                  f"(the rest say why not in the JSON); best {best:.1f} dB.", "",
+            best = max((x["psnr_db"] for x in v["rows"] if x["certified"]), default=float("nan"))
+            ext = [x for x in v["rows"] if x.get("extended")]
+            L += ["", f"Certified: {sum(x['certified'] for x in v['rows'])} of {len(v['rows'])} figures (the rest say "
+                  f"why not in the JSON; {len(ext)} of them, at or above a budget's target, measured against "
+                  f"{B.EXTRA_LEVELS} more reference levels as a budget does: "
+                  f"{sum(x['extended']['certified'] for x in ext)} certified then); best certified {best:.1f} dB.", "",
                   "| setting | s | DE evals | PSNR dB | bounds dB | ref level | SSIM | IoU | depth mean px |",
                   "|---|---|---|---|---|---|---|---|---|"]
             fr = set(pareto(v["rows"], "seconds", "psnr_db", -1.0))
             for i, x in enumerate(v["rows"]):
-                L.append(f"| {x['label']}{' ★' if i in fr else ''}{'' if x['certified'] else ' (uncertified)'} | "
+                xe = x.get("extended")
+                more = ("" if not xe else f"; at level {xe['reference_level']}: {xe['psnr_db']:.2f} dB, "
+                        + ("certified" if xe["certified"] else "uncertified"))
+                L.append(f"| {x['label']}{' ★' if i in fr else ''}{'' if x['certified'] else f' (uncertified{more})'} | "
                          f"{x['seconds']:.3f} | {x['de_evals']:,} | {x['psnr_db']:.2f} | {x['psnr_low_db']:.1f}–"
                          f"{x['psnr_high_db']:.1f} | {x['reference_level']} | {_f(x['ssim'], '.4f')} | {x['iou']:.4f} | "
                          f"{x['depth_mean_px']:.3f} |")
@@ -516,11 +580,12 @@ def write_report(results: dict, out: Path, args) -> str:
             L += ["", f"Probe: {pr['pixels']} pixels ({where}), {pr['seconds']:.3f} s, "
                   f"{pr['de_evals']:,} DE evaluations; features eps_mse {pr['eps_mse']:.1f}{bar}, "
                   f"grad_mse {v['probe']['grad_mse']:.1f}.", "",
-                  "| target PSNR | first choice | final setting | tries | predicted | measured | met | s | "
-                  "cheapest meeting it | × DE evals |", "|---|---|---|---|---|---|---|---|---|---|"]
+                  "| target PSNR | first choice | final setting | tries | predicted | measured | certified | met | s | "
+                  "cheapest meeting it | × DE evals |", "|---|---|---|---|---|---|---|---|---|---|---|"]
             for b in v["budgets"]:
                 L.append(f"| {b['target_psnr_db']:g} dB | {b['first_choice']} | {b['choice']} | {b['tries']} | "
-                         f"{b['predicted_psnr_db']:.1f} | {b['measured_psnr_db']:.2f} | {'yes' if b['met'] else '**no**'} "
+                         f"{b['predicted_psnr_db']:.1f} | {b['measured_psnr_db']:.2f} | "
+                         f"{'yes' if b.get('certified') else 'no'} | {'yes' if b['met'] else '**no**'} "
                          f"| {b['seconds']:.1f} | {b['cheapest_label']} | {_f(b['evals_ratio'], '.2f')} |")
             L.append("")
         if r.get("mesh_tolerance"):

@@ -14,10 +14,14 @@ features predicts the candidate's MSE against a certified reference, a calibrati
 (the median measured / fitted ratio in training) and the candidate's cost relative to
 the plain default (DE evaluations). The choice is the cheapest candidate whose predicted
 PSNR meets the budget with RENDER_MARGIN_DB to spare. That is a prediction: :func:`meet_render`
-(what ``--target-psnr`` runs) renders it, MEASURES it against a certified reference
-(:mod:`qjulia.validate.reference`) and goes on to finer settings while the measured figure
-falls short; :func:`budget_message` reports the measured figure, never the prediction, as
-met or not.
+(what ``--target-psnr`` runs) renders it, MEASURES it against the reference ladder
+(:mod:`qjulia.validate.reference`) and goes on to finer settings until a try MEETS the
+target: its measured figure is at least the target AND its reference is certified
+(:func:`meets`). A figure at or above the target whose reference is not shown converged is
+measured against up to EXTRA_LEVELS more reference levels (:func:`judged`), and when that
+still certifies nothing it is not met: the ladder goes on. :func:`budget_message` reports
+the measured figures, never the prediction: met, or NOT met with the best certified figure,
+the best measured one and why the latter is not certified.
 
 Mesh budget (``qjulia mesh --tolerance MM``): the distance in mm at the print size between
 the printed mesh and the converged surface, the set's boundary at the scene's iterations
@@ -50,7 +54,8 @@ from ..scene import MAX_SSAA as SCENE_MAX_SSAA
 from ..scene import Scene
 
 __all__ = ["RENDER_CANDIDATES", "RENDER_MARGIN_DB", "QUALITY_DB", "PROBE_SETTINGS", "MODEL_PATH", "BudgetError", "load_model",
-           "render_probe", "predict_render", "choose_render", "apply_render", "choose_mesh"]
+           "render_probe", "predict_render", "choose_render", "apply_render", "choose_mesh", "EXTRA_LEVELS", "meets",
+           "judged", "meet_render", "budget_message"]
 
 MODEL_PATH = Path(__file__).with_name("budget_model.json")
 
@@ -445,7 +450,7 @@ def meet_mesh(scene: Scene, tolerance_mm: float, make, *, chosen: tuple | None =
 #: 40.71, 40.53 dB against levels 8-13 (ssaa 18-28; uncertified: the last step 49.4 dB) and,
 #: two levels past measure's default, 40.30 and 40.04 dB against levels 14 and 15 (ssaa 30, 32;
 #: steps 49.9, 50.9 dB): the figure falls about 0.25 dB a level as finer thresholds show
-#: finer detail, so that budget is met as measured but not certified
+#: finer detail: a figure over the target, not certified, so that budget is NOT met (:func:`meets`)
 MAX_SSAA = SCENE_MAX_SSAA
 MIN_PIXEL_EPS = 1.0 / 256
 MAX_CANDIDATE_ITERATIONS = 48
@@ -504,28 +509,78 @@ def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, trie
     return (n, e, s[2], it)
 
 
+#: a try measured at or above the target whose reference is not shown converged is measured
+#: again against up to this many reference levels past the finest its measurement rendered
+#: (measure's default: the setting's level + 6), which is where the certificate stands or
+#: falls: classic at 256x256, ssaa 16 at 1/256: 40.53 dB uncertified at level 13 (the last
+#: step 49.4 dB), 40.30 and 40.04 dB at levels 14 and 15 (steps 49.9, 50.9 dB; the figure still
+#: moving 0.26 dB a level). Each level renders about 1.2 x the DE evaluations of the one below
+#: (on the references' proxy of tiles past PROXY_SAMPLES)
+EXTRA_LEVELS = 2
+
+
+def meets(m, target: float) -> bool:
+    """Whether a measurement (a reference.Measurement, or a dict with its psnr_db and certified)
+    meets target (dB): its figure is at least the target AND its reference is certified."""
+    psnr, cert = (m["psnr_db"], m["certified"]) if isinstance(m, dict) else (m.psnr_db, m.certified)
+    return bool(cert and psnr >= target)
+
+
+def judged(m, target: float, remeasure):
+    """The measurement a budget judges a try by: m itself when it is certified or under the
+    target (finer references only lower a figure: no more levels can make it meet the target),
+    else remeasure(max_level) with max_level = m.reference_level + EXTRA_LEVELS (measure stops
+    at the first certified level, so that the result does not depend on the target). Returns
+    (the measurement, the reference levels added: 0 when m is kept)."""
+    if m.certified or not m.psnr_db >= target:
+        return m, 0
+    m2 = remeasure(int(m.reference_level) + EXTRA_LEVELS)
+    return m2, int(m2.reference_level) - int(m.reference_level)
+
+
+def _try_row(s: tuple, m, extra: int, de_evals: int, target: float) -> dict:
+    """One try's record: its setting, its figure with its bounds, its certificate (why_not,
+    the last reference step and the figure's last change, which say why it is missing), the
+    reference level it reached (extra_levels of them added by :func:`judged`) and met."""
+    last = m.levels[-1] if m.levels else {}
+    return {"ssaa": int(s[0]), "pixel_eps": float(s[1]), "step_scale": float(s[2]), "iterations": int(s[3]),
+            "psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
+            "certified": bool(m.certified), "why_not": m.why_not, "delta_db": m.delta_db,
+            "step_psnr_db": last.get("step_psnr_db"), "reference_level": int(m.reference_level),
+            "extra_levels": int(extra), "de_evals": int(de_evals), "met": meets(m, target)}
+
+
 def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, cache_dir=None,
                 backend: str = "numba", progress=None, say=None, max_tries: int = 12, measured=None,
                 max_ssaa: int = MAX_SSAA, render_progress=None):
     """Render the scene (camera distance resolved) so that its PSNR, MEASURED against a
     certified reference (:func:`qjulia.validate.reference.measure`), is at least target_psnr
-    (dB). The probe's prediction (:func:`choose_render`) gives the first setting; while the
-    measured figure falls short, the model's cheapest candidate that meets the target once its
-    predictions are shifted by the latest measurement (:func:`_recalibrated`, while there is
-    one), then the next finer settings of :func:`_escalation` are rendered and
-    measured, until one meets the target, the ladder reaches the renderer's limit (max_ssaa,
-    at most MAX_SSAA: the caller's memory budget; and MIN_PIXEL_EPS), the figure stalls (two
-    tries under STALL_DB apart) or max_tries.
+    (dB). The probe's prediction (:func:`choose_render`) gives the first setting; each try is
+    rendered, measured and judged (:func:`judged`: a figure at or above the target without a
+    certificate is measured against up to EXTRA_LEVELS more reference levels); it meets the
+    target only when its figure is at least the target AND certified (:func:`meets`). While
+    none does, the model's cheapest candidate that meets the target once its predictions are
+    shifted by the latest measurement (:func:`_recalibrated`, while there is one), then the
+    next finer settings of :func:`_escalation` are rendered and measured, until one meets the
+    target, the ladder reaches the renderer's limit (max_ssaa, at most MAX_SSAA: the caller's
+    memory budget; and MIN_PIXEL_EPS), the figure stalls (two tries under STALL_DB apart) or
+    max_tries.
 
-    Returns (result, info): the render that met the target (else the best measured one) and
-    info: target_psnr_db, met (measured psnr_db >= target), measured (its
-    Measurement.as_dict()), the chosen ssaa, pixel_eps, step_scale, iterations, max_ssaa, the
-    prediction (predicted_psnr_db, met_prediction), tries (each setting with its measured
-    figure, bounds and DE evaluations), why_stopped ("met", "limit", "stalled", "tries") and
-    the probe's figures. progress(k) / say: as for measure; render_progress(i): the Reporter
-    try i's render reports to (1, 2, ...), or None. measured: None, or a function of
-    a setting (ssaa, pixel_eps, step_scale, iterations) giving the Measurement of that very
-    render made before (the report's sweep, against the same references), or None to measure."""
+    Returns (result, info): the render that met the target, else the best measured one (the
+    highest figure, certified or not: the finest image the ladder found), and info:
+    target_psnr_db; met (a try met the target: certified, figure >= target); why_stopped
+    ("met", "limit", "stalled", "tries"); the returned render's figures (psnr_db, its bounds,
+    certified, why_not) and setting (ssaa, pixel_eps, step_scale, iterations); tries (each
+    try's record: setting, figure, bounds, certified, why_not, step_psnr_db, delta_db,
+    reference_level, extra_levels, de_evals, met); best_measured (the record of the try with
+    the highest figure) and best_certified (of the certified try with the highest figure, None
+    when no try was certified); max_ssaa; the prediction (predicted_psnr_db, met_prediction,
+    predicted_first); de_evals_total and the probe's figures. progress(k) / say: as for
+    measure; render_progress(i): the Reporter try i's render reports to (1, 2, ...), or None.
+    measured: None, or a function of a setting (ssaa, pixel_eps, step_scale, iterations)
+    giving the Measurement of that very render made before (the report's sweep, against the
+    same references), or None to measure; a figure it gives at or above the target
+    uncertified is measured again here (:func:`judged`)."""
     from ..rendering.pipeline import render as _render
     from .accuracy import per_pixel_hits
     from .reference import measure
@@ -536,7 +591,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     settings = [(first[0], first[1], step, first[2])]
     esc = _escalation(first, step, max_ssaa)
     preds = {p["candidate"]: p for p in info.pop("predictions")}
-    tries, best = [], None
+    tries, best, best_cert = [], None, None
     why = "tries"
     memo = {}   # the tries share their references
     while True:
@@ -546,20 +601,24 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
         res = _render(sc, backend=backend,
                       progress=None if render_progress is None else render_progress(len(tries) + 1))
         hit, t = per_pixel_hits(res.hits.hit, res.hits.t, sc.render.ssaa)
+        ms = (s[0], s[1], float(res.stats["step_scale"]), s[3])
+
+        def remeasure(max_level=None, res=res, hit=hit, t=t, ms=ms):
+            return measure(res.image[..., :3], hit, t, res.scene, ms, max_level=max_level, cache_dir=cache_dir,
+                           backend=backend, progress=progress, say=say, memo=memo)
         m = None if measured is None else measured(s)
-        if m is None:
-            m = measure(res.image[..., :3], hit, t, res.scene, (s[0], s[1], float(res.stats["step_scale"]), s[3]),
-                        cache_dir=cache_dir, backend=backend, progress=progress, say=say, memo=memo)
-        row = {"ssaa": s[0], "pixel_eps": s[1], "step_scale": s[2], "iterations": s[3], "psnr_db": m.psnr_db,
-               "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db, "certified": m.certified,
-               "de_evals": int(res.stats["de_evals"])}
+        m, extra = judged(remeasure() if m is None else m, target_psnr, remeasure)
+        row = _try_row(s, m, extra, int(res.stats["de_evals"]), target_psnr)
         tries.append(row)
         if best is None or m.psnr_db > best[1].psnr_db:
             best = (res, m, s)
+        if m.certified and (best_cert is None or m.psnr_db > best_cert["psnr_db"]):
+            best_cert = row
         if say is not None:
             say(f"budget try {len(tries)}: ssaa {s[0]}, pixel_eps {s[1]:g}, step {s[2]:.3g}, {s[3]} iterations: "
-                f"measured {m.psnr_db:.2f} dB")
-        if m.psnr_db >= target_psnr:
+                f"measured {m.psnr_db:.2f} dB, " + ("certified" if m.certified else "not certified")
+                + (f" ({extra} more reference level{'s' if extra != 1 else ''})" if extra else ""))
+        if row["met"]:
             why = "met"
             best = (res, m, s)
             break
@@ -582,35 +641,69 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
         settings.append(nxt)
     res, m, s = best
     res.stats["measured_error"] = m.as_dict()
-    out = {"target_psnr_db": float(target_psnr), "met": bool(m.psnr_db >= target_psnr), "why_stopped": why,
+    best_measured = max(tries, key=lambda r: r["psnr_db"])
+    out = {"target_psnr_db": float(target_psnr), "met": meets(m, target_psnr), "why_stopped": why,
            "psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
-           "certified": m.certified, "ssaa": int(s[0]), "pixel_eps": float(s[1]), "step_scale": float(s[2]),
-           "iterations": int(s[3]), "max_ssaa": max_ssaa, "predicted_psnr_db": info["predicted_psnr_db"],
-           "met_prediction": info["met_prediction"], "predicted_first": list(first), "tries": tries,
+           "certified": bool(m.certified), "why_not": m.why_not, "ssaa": int(s[0]), "pixel_eps": float(s[1]),
+           "step_scale": float(s[2]), "iterations": int(s[3]), "max_ssaa": max_ssaa,
+           "best_measured": best_measured, "best_certified": best_cert,
+           "predicted_psnr_db": info["predicted_psnr_db"], "met_prediction": info["met_prediction"],
+           "predicted_first": list(first), "tries": tries,
            "de_evals_total": int(sum(r["de_evals"] for r in tries)),
            **{k: info[k] for k in ("probe_s", "probe_de_evals", "probe_eps_mse", "probe_grad_mse")}}
     return res, out
 
 
+def _setting_text(r: dict) -> str:
+    return (f"ssaa {r['ssaa']}, pixel_eps {r['pixel_eps']:g}, step {r['step_scale']:.3g}, "
+            f"{r['iterations']} iterations")
+
+
+def _figure_text(r: dict) -> str:
+    return f"{r['psnr_db']:.2f} dB (bounds {r['psnr_low_db']:.1f} to {r['psnr_high_db']:.1f})"
+
+
+def why_uncertified(r: dict) -> str:
+    """Why a try's figure (a try record of :func:`meet_render`) is not certified, with the
+    numbers of the test that failed (qjulia.validate.reference.measure's certificate)."""
+    from .reference import FIGURE_TOL_DB, MARGIN_DB
+    at = f"at reference level {r['reference_level']}"
+    if r.get("why_not") == "figure":
+        d = r.get("delta_db")
+        moved = "" if d is None or not math.isfinite(d) else f" {abs(d):.2f} dB"
+        return f"the figure still moved{moved} at the last reference level (over {FIGURE_TOL_DB:g}), {at}"
+    sp = r.get("step_psnr_db")
+    last = "" if sp is None else f" ({sp:.1f} dB)"
+    return (f"the last two references agree less{last} than the figure + {MARGIN_DB:g} dB "
+            f"({r['psnr_db'] + MARGIN_DB:.1f}), {at}")
+
+
 def budget_message(b: dict) -> str:
-    """The line that reports a met or missed render budget, built from its figures only: "met"
-    exactly when the measured figure is at least the target, the prediction quoted as a
-    prediction."""
-    setting = (f"ssaa {b['ssaa']}, pixel_eps {b['pixel_eps']:g}, step {b['step_scale']:.3g}, "
-               f"{b['iterations']} iterations")
-    fig = f"{b['psnr_db']:.2f} dB (bounds {b['psnr_low_db']:.1f} to {b['psnr_high_db']:.1f})"
-    cert = "" if b["certified"] else "; its reference is not shown converged"
+    """The line that reports a met or missed render budget (the info of :func:`meet_render`),
+    built from its figures only: "met" exactly when a try's figure is at least the target
+    and certified (b["met"]); otherwise NOT met, with the best measured figure (and, when it
+    is not certified, why not, and the best certified one). The prediction is quoted only as
+    a prediction of a met budget's first choice."""
+    T = b["target_psnr_db"]
     n = len(b["tries"])
     tried = f"{n} setting{'s' if n != 1 else ''} rendered and measured"
-    if b["psnr_db"] >= b["target_psnr_db"]:
-        low = ("" if b["psnr_low_db"] >= b["target_psnr_db"] else
-               f"; the lower bound {b['psnr_low_db']:.1f} dB is under the target")
-        return (f"budget {b['target_psnr_db']:g} dB met as measured: {fig} with {setting} ({tried}; the probe "
-                f"predicted {b['predicted_psnr_db']:.1f} dB for its first choice{low}{cert})")
+    if b["met"]:
+        low = ("" if b["psnr_low_db"] >= T else f"; the lower bound {b['psnr_low_db']:.1f} dB is under the target")
+        return (f"budget {T:g} dB met as measured against a certified reference: {_figure_text(b)} with "
+                f"{_setting_text(b)} ({tried}; the probe predicted {b['predicted_psnr_db']:.1f} dB for its first "
+                f"choice{low})")
+    bm, bc = b["best_measured"], b["best_certified"]
+    if bm["certified"]:   # then it is also the best certified, and under the target
+        part = f"the best measured (the image written) is {_figure_text(bm)} with {_setting_text(bm)}, certified"
+    else:
+        reach = "reaches the target but is not certified" if bm["psnr_db"] >= T else "not certified"
+        part = (f"the best measured (the image written) is {_figure_text(bm)} with {_setting_text(bm)}, {reach}: "
+                f"{why_uncertified(bm)}; "
+                + (f"the best certified is {_figure_text(bc)} with {_setting_text(bc)}" if bc is not None
+                   else "no try's figure is certified"))
     lim = b.get("max_ssaa", MAX_SSAA)
     why = {"limit": f"the settings end at the renderer's limit (ssaa {lim}, pixel_eps 1/{round(1 / MIN_PIXEL_EPS)})",
            "stalled": "finer settings stopped improving it", "tries": "the tries ran out"}[b["why_stopped"]]
     cap = "" if lim >= MAX_SSAA else (f"; the memory budget held the tries to ssaa {lim} (--max-memory-gb; "
                                       f"ssaa {MAX_SSAA} would need more)")
-    return (f"budget {b['target_psnr_db']:g} dB NOT met: the best achievable as measured is {fig} with {setting} "
-            f"({tried}; {why}{cap}{cert})")
+    return f"budget {T:g} dB NOT met (met means at least {T:g} dB, certified): {part} ({tried}; {why}{cap})"
