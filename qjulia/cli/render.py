@@ -49,8 +49,11 @@ def add_render(sub) -> None:
                    help="error budget: choose supersampling, hit threshold, step and iterations so that the image's "
                         "PSNR, measured against a reference shown to converge (see --measure-error), is at least DB: a "
                         "probe (a sparse lattice of the image's rays) predicts the cheapest setting, which is rendered "
-                        "and measured, then finer ones until one meets DB or the renderer's limit is reached (ssaa 16 "
-                        "within --max-memory-gb, a pixel footprint / 256; and said so); overrides the "
+                        "and measured, then finer ones until one meets DB, met meaning a figure of at least DB whose "
+                        "reference is certified (one over DB without a certificate is measured against two more "
+                        "reference levels, and is NOT met when that still certifies nothing), or the renderer's limit is "
+                        "reached (ssaa 16 within --max-memory-gb, a pixel footprint / 256); a miss says so, with the "
+                        "best certified and the best measured figures (the image is the best measured); overrides the "
                         "scene's ssaa, pixel_eps, step_scale and iterations; slow like --measure-error; default: none, "
                         "the scene's settings)")
     b.add_argument("--quality", choices=("draft", "good", "high", "best"),

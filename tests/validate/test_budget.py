@@ -90,11 +90,13 @@ def test_render_budget_met_on_held_aside_scene():
     from qjulia.validate.reference import measure
     s, target = small(HELD_ASIDE, 40), 22.0
     res, info = B.meet_render(s, target, cache_dir=None)
-    assert info["met"] and info["psnr_db"] >= target, info
+    assert info["met"] and info["certified"] and info["psnr_db"] >= target, info
     hit, t = A.per_pixel_hits(res.hits.hit, res.hits.t, info["ssaa"])
+    last = info["tries"][-1]
     again = measure(res.image[..., :3], hit, t, res.scene,
-                    (info["ssaa"], info["pixel_eps"], info["step_scale"], info["iterations"]))
-    assert again.psnr_db == pytest.approx(info["psnr_db"], abs=1e-9) and again.certified == info["certified"]
+                    (info["ssaa"], info["pixel_eps"], info["step_scale"], info["iterations"]),
+                    max_level=last["reference_level"] if last["extra_levels"] else None)
+    assert again.psnr_db == pytest.approx(info["psnr_db"], abs=1e-9) and again.certified == info["certified"] is True
     # the cost it reports is every setting it rendered; the render returned is the last (met)
     assert info["de_evals_total"] == sum(r["de_evals"] for r in info["tries"]) > 0 and info["probe_de_evals"] > 0
     assert res.stats["de_evals"] == info["tries"][-1]["de_evals"]
@@ -271,7 +273,8 @@ def test_cli_budgets(tmp_path):
     b = rec["budget"]
     assert b["target_psnr_db"] == B.QUALITY_DB["good"]
     assert b["psnr_db"] == rec["measured_error"]["psnr_db"]
-    assert (b["psnr_db"] >= 25.0) == b["met"] == ("budget 25 dB met as measured" in p.stdout)
+    assert (b["psnr_db"] >= 25.0 and b["certified"]) == b["met"] == ("budget 25 dB met as measured" in p.stdout)
+    assert b["certified"] == rec["measured_error"]["certified"] and ("NOT met" in p.stdout) == (not b["met"])
     assert b["met"] and f"{b['psnr_db']:.2f} dB" in p.stdout
     assert "measured against reference level" in p.stdout and list((tmp_path / "refs").glob("ref-*.npz"))
     assert "render: try 1 trace:" in p.stderr and "render: reference " in p.stderr   # each try's render reports
@@ -286,27 +289,81 @@ def test_cli_budgets(tmp_path):
     assert p.returncode == 2 and "--tolerance" in p.stderr and not (tmp_path / "bad.stl").exists()
 
 
-def _budget(target, psnr, low, high, predicted, why="met", certified=True):
-    return {"target_psnr_db": target, "psnr_db": psnr, "psnr_low_db": low, "psnr_high_db": high, "certified": certified,
-            "ssaa": 2, "pixel_eps": 0.125, "step_scale": 1.0, "iterations": 24, "predicted_psnr_db": predicted,
-            "why_stopped": why, "tries": [{}] * 2}
+def _try(psnr, low, high, certified=True, why_not=None, ssaa=2, step_psnr=45.0, delta=-0.1, level=9):
+    return {"ssaa": ssaa, "pixel_eps": 0.125, "step_scale": 1.0, "iterations": 24, "psnr_db": psnr, "psnr_low_db": low,
+            "psnr_high_db": high, "certified": certified, "why_not": why_not, "step_psnr_db": step_psnr,
+            "delta_db": delta, "reference_level": level, "extra_levels": 0, "de_evals": 1}
 
 
-@pytest.mark.parametrize("case", [(30, 31.0, 30.5, 31.4, 29.0, "met"), (30, 29.0, 28.0, 30.0, 33.0, "limit"),
-                                  (30, 30.2, 29.1, 31.0, 35.0, "met"), (40, 37.5, 36.9, 38.0, 41.0, "stalled")])
+def _budget(target, psnr, low, high, predicted, why="met", certified=True, why_not=None, best_certified="same",
+            **kw):
+    """meet_render's info for tries whose best measured try has these figures (the returned
+    render's: met when certified at or above the target); best_certified: a try record, None,
+    or "same" (the best measured one, when it is certified)."""
+    bm = _try(psnr, low, high, certified, why_not, **kw)
+    bc = (bm if certified else None) if best_certified == "same" else best_certified
+    met = bool(certified and psnr >= target)
+    return {"target_psnr_db": target, "met": met, "psnr_db": psnr, "psnr_low_db": low, "psnr_high_db": high,
+            "certified": certified, "why_not": why_not, "ssaa": bm["ssaa"], "pixel_eps": 0.125, "step_scale": 1.0,
+            "iterations": 24, "predicted_psnr_db": predicted, "why_stopped": why, "tries": [{}, bm],
+            "best_measured": bm, "best_certified": bc}
+
+
+@pytest.mark.parametrize("case", [
+    # met: certified, at or above the target (the lower bound under it said so)
+    dict(target=30, psnr=31.0, low=30.5, high=31.4, pred=29.0, why="met"),
+    dict(target=30, psnr=30.2, low=29.1, high=31.0, pred=35.0, why="met"),
+    # below the target, certified (then the best measured is the best certified)
+    dict(target=30, psnr=29.0, low=28.0, high=30.0, pred=33.0, why="limit"),
+    dict(target=40, psnr=37.5, low=36.9, high=38.0, pred=41.0, why="stalled"),
+    # measured above the target, uncertified: the 40 dB case at 256x256 (levels 14, 15: the figure
+    # still moving 0.26 dB), with the best certified try ssaa 12 at 38.6 dB
+    dict(target=40, psnr=40.04, low=38.9, high=41.1, pred=39.1, why="limit", certified=False, why_not="figure",
+         ssaa=16, delta=-0.26, level=15, best_certified=_try(38.6, 38.1, 39.0, ssaa=12)),
+    dict(target=30, psnr=33.0, low=32.0, high=34.0, pred=31.0, why="stalled", certified=False, why_not="step",
+         step_psnr=41.2, best_certified=None),
+    # below the target and uncertified, a certified try lower still
+    dict(target=30, psnr=28.5, low=27.5, high=29.5, pred=31.0, why="tries", certified=False, why_not="step",
+         step_psnr=37.0, best_certified=_try(27.0, 26.5, 27.5, ssaa=1)),
+])
 def test_budget_message_never_contradicts_its_figures(case):
-    """'met' exactly when the measured figure reaches the target, whatever the prediction said;
-    a miss quotes the best achievable figure; the figures printed are the info's."""
-    target, psnr, low, high, pred, why = case
-    msg = B.budget_message(_budget(target, psnr, low, high, pred, why))
-    met = psnr >= target
-    assert (" met as measured" in msg) == met and ("NOT met" in msg) == (not met)
+    """'met' exactly when a try's figure reaches the target AND is certified, whatever the
+    prediction said; a miss quotes the best measured figure, why it is not certified (the
+    test that failed, with its numbers) and the best certified one; the figures printed are
+    the info's; no branch says 'met' of a figure it calls uncertified."""
+    c = dict(case)
+    target, psnr, low, high, pred, why = (c.pop(k) for k in ("target", "psnr", "low", "high", "pred", "why"))
+    b = _budget(target, psnr, low, high, pred, why, **c)
+    msg = B.budget_message(b)
+    met = b["certified"] and psnr >= target
+    assert b["met"] == met
+    assert (" met as measured against a certified reference" in msg) == met and ("NOT met" in msg) == (not met)
     assert f"{psnr:.2f} dB" in msg and f"{low:.1f} to {high:.1f}" in msg
-    assert "no setting" not in msg
-    if not met:
-        assert "best achievable" in msg and f"{pred:.1f}" not in msg
-    if met and low < target:
-        assert f"lower bound {low:.1f} dB is under the target" in msg
+    assert "no setting" not in msg and "best achievable" not in msg
+    if met:
+        assert ("lower bound" in msg) == (low < target) and "not certified" not in msg
+        if low < target:
+            assert f"lower bound {low:.1f} dB is under the target" in msg
+        return
+    assert "predict" not in msg                                    # a miss quotes no prediction
+    assert f"the best measured (the image written) is {psnr:.2f} dB" in msg
+    assert ("reaches the target but is not certified" in msg) == (psnr >= target and not b["certified"])
+    bc = b["best_certified"]
+    if b["certified"]:
+        assert msg.count(" dB (bounds") == 1 and ", certified" in msg and "not certified" not in msg
+        return
+    from qjulia.validate.reference import FIGURE_TOL_DB, MARGIN_DB
+    if b["why_not"] == "figure":
+        assert f"still moved {abs(b['best_measured']['delta_db']):.2f} dB" in msg and f"over {FIGURE_TOL_DB:g}" in msg
+    else:
+        bm = b["best_measured"]
+        assert f"({bm['step_psnr_db']:.1f} dB) than the figure + {MARGIN_DB:g} dB ({psnr + MARGIN_DB:.1f})" in msg
+    assert f"at reference level {b['best_measured']['reference_level']}" in msg
+    if bc is None:
+        assert "no try's figure is certified" in msg
+    else:
+        assert f"the best certified is {bc['psnr_db']:.2f} dB (bounds {bc['psnr_low_db']:.1f} to " in msg
+        assert f"ssaa {bc['ssaa']}," in msg.split("the best certified is")[1]
 
 
 def _first_choice(monkeypatch, **setting):
@@ -329,8 +386,10 @@ def test_meet_render_escalates_until_the_measured_figure_meets_the_target(monkey
     res, b = B.meet_render(s, 23.0)
     psnr = [t["psnr_db"] for t in b["tries"]]
     assert len(psnr) >= 2 and psnr[0] < 23.0
-    assert b["met"] and b["why_stopped"] == "met" and b["psnr_db"] == psnr[-1] >= 23.0
-    assert all(p < 23.0 for p in psnr[:-1])                        # stopped at the first that met it
+    assert b["met"] and b["certified"] and b["why_stopped"] == "met" and b["psnr_db"] == psnr[-1] >= 23.0
+    assert b["tries"][-1]["met"] and b["tries"][-1]["certified"]
+    # stopped at the first that met it: each before was under the target or not certified
+    assert all(not t["met"] and (t["psnr_db"] < 23.0 or not t["certified"]) for t in b["tries"][:-1])
     finer = [(t["ssaa"], -t["pixel_eps"], -t["step_scale"], t["iterations"]) for t in b["tries"]]
     assert all(all(x >= y for x, y in zip(b2, a2)) and b2 != a2 for a2, b2 in zip(finer, finer[1:]))
     assert res.scene.render.ssaa == b["ssaa"] and res.scene.render.pixel_eps == b["pixel_eps"]
@@ -338,8 +397,73 @@ def test_meet_render_escalates_until_the_measured_figure_meets_the_target(monkey
     # the figure is the render's: measured again here against the same references
     hit, t = A.per_pixel_hits(res.hits.hit, res.hits.t, res.scene.render.ssaa)
     from qjulia.validate.reference import measure
-    again = measure(res.image[..., :3], hit, t, res.scene, (b["ssaa"], b["pixel_eps"], b["step_scale"], b["iterations"]))
-    assert again.psnr_db == pytest.approx(b["psnr_db"], abs=1e-9)
+    last = b["tries"][-1]   # (measured against more levels when its first figure was uncertified)
+    again = measure(res.image[..., :3], hit, t, res.scene, (b["ssaa"], b["pixel_eps"], b["step_scale"], b["iterations"]),
+                    max_level=last["reference_level"] if last["extra_levels"] else None)
+    assert again.psnr_db == pytest.approx(b["psnr_db"], abs=1e-9) and again.certified
+
+
+def _fake_measurement(db, certified, level, why_not="step", step=35.0, delta=-0.3):
+    from qjulia.validate.reference import Measurement
+    return Measurement(db, db - 1.0, db + 1.0, delta, 0.5, None, 1.0, 0.0, certified, None if certified else why_not,
+                       levels=[{"step_psnr_db": step}], reference_level=level, setting_level=0)
+
+
+@pytest.mark.parametrize("certify_from", [3, None])
+def test_an_uncertified_figure_over_the_target_is_not_met(monkeypatch, certify_from):
+    """"met" means certified: a try whose figure reaches the target without a certificate is
+    measured again against EXTRA_LEVELS more reference levels (measure's max_level: its finest
+    level + EXTRA_LEVELS); when that certifies nothing it is not met and the ladder goes on, to
+    the first try whose figure is at least the target AND certified (here the third), not an
+    earlier, higher uncertified one. Where none is certified: NOT met, the best measured try's
+    render returned and its figures reported as uncertified."""
+    from qjulia.validate import reference as R
+    s = small(HELD_ASIDE, 16)
+    _first_choice(monkeypatch, ssaa=1, pixel_eps=0.5, iterations=12)
+    asked = []
+
+    def fig(setting):   # rises with every finer setting, over the target of 31 from the first
+        return 32.0 + setting[0] - math.log2(setting[1])
+
+    def swept(setting):   # the default levels (up to 5): over the target, uncertified
+        return _fake_measurement(fig(setting), False, 5)
+
+    def remeasure(image, hit, t, scene, setting, *, max_level=None, **kw):
+        asked.append((tuple(setting), max_level))
+        ok = certify_from is not None and len(asked) >= certify_from
+        return _fake_measurement(fig(setting) - 0.5, ok, max_level if not ok else max_level - 1, "figure")
+    monkeypatch.setattr(R, "measure", remeasure)
+    res, b = B.meet_render(s, 31.0, measured=swept, max_tries=5)
+    tries = b["tries"]
+    assert [a[1] for a in asked] == [5 + B.EXTRA_LEVELS] * len(tries)    # every try: two more levels
+    assert all(t["psnr_db"] >= 31.0 for t in tries)                      # every figure reached the target
+    assert [t["certified"] for t in tries] == [certify_from is not None and i + 1 >= certify_from
+                                               for i in range(len(tries))]
+    assert [t["met"] for t in tries] == [t["certified"] for t in tries]
+    if certify_from is not None:
+        assert len(tries) == certify_from and b["met"] and b["certified"] and b["why_stopped"] == "met"
+        assert b["psnr_db"] == tries[-1]["psnr_db"] and b["best_certified"] == tries[-1]
+        assert "met as measured against a certified reference" in B.budget_message(b)
+    else:
+        assert not b["met"] and not b["certified"] and b["best_certified"] is None and b["why_stopped"] != "met"
+        bm = max(tries, key=lambda t: t["psnr_db"])
+        assert b["best_measured"] == bm and b["psnr_db"] == bm["psnr_db"] and res.scene.render.ssaa == bm["ssaa"]
+        assert res.stats["measured_error"]["psnr_db"] == bm["psnr_db"]
+        msg = B.budget_message(b)
+        assert "NOT met" in msg and "reaches the target but is not certified" in msg and "no try's figure" in msg
+        assert f"{bm['psnr_db']:.2f} dB" in msg and "still moved 0.30 dB" in msg
+
+
+def test_judged_keeps_a_certified_figure_or_one_under_the_target():
+    """Only an uncertified figure at or above the target is measured again (finer references
+    do not raise a figure, so a miss stays a miss); the levels added are reported."""
+    def never(max_level):
+        raise AssertionError("measured again")
+    for m in (_fake_measurement(35.0, True, 6), _fake_measurement(29.0, False, 6)):
+        assert B.judged(m, 30.0, never) == (m, 0)
+    m2, extra = B.judged(_fake_measurement(30.0, False, 6), 30.0, lambda k: _fake_measurement(29.6, True, k - 1))
+    assert extra == B.EXTRA_LEVELS - 1 and m2.certified and not B.meets(m2, 30.0) and B.meets(m2, 29.5)
+    assert not B.meets(_fake_measurement(40.0, False, 6), 30.0) and B.meets({"psnr_db": 30.0, "certified": True}, 30.0)
 
 
 def test_a_miss_shifts_the_predictions_by_its_own_measurement():
