@@ -56,3 +56,34 @@ def test_pareto_front():
     assert sve.pareto(rows, "seconds", "e") == [0, 1, 3]
     # larger is better (PSNR)
     assert sve.pareto(rows, "seconds", "e", -1.0) == [0]
+
+
+def test_the_exhaustive_search_meets_a_budget_by_the_budgets_rule(monkeypatch, tmp_path):
+    """The cheapest swept setting that meets a budget is the cheapest whose figure, as
+    budget.judged takes it (an uncertified figure at or above the target measured against
+    EXTRA_LEVELS more reference levels, once), is at least the target AND certified: not a
+    cheaper uncertified one with a higher figure."""
+    from qjulia.validate import reference as R
+    s = sve.view_scene(Scene.from_toml(EXAMPLES / "crane.toml"), 16, None)
+    asked = []
+
+    def fake_measure(image, hit, t, scene, setting, *, max_level=None, **kw):
+        asked.append((tuple(setting), max_level))
+        db, cert = {1: (30.5, False), 2: (30.2, True)}[setting[0]]
+        return R.Measurement(db, db - 1, db + 1, -0.1, 0.5, None, 1.0, 0.0, cert, None if cert else "step",
+                             levels=[{"step_psnr_db": 41.0}], reference_level=max_level, setting_level=0)
+    monkeypatch.setattr(R, "measure", fake_measure)
+
+    def row(label, cand, ev, db, cert):
+        return {"label": label, "candidate": cand, "de_evals": ev, "psnr_db": db, "psnr_low_db": db - 1,
+                "psnr_high_db": db + 1, "certified": cert, "why_not": None if cert else "step", "delta_db": -0.1,
+                "step_psnr_db": 40.0, "reference_level": 6}
+    rows = [row("D", [3, 0.125, 24], 40, 35.0, True), row("A", [1, 0.5, 12], 10, 29.0, True),
+            row("B", [1, 0.25, 24], 20, 31.0, False), row("C", [2, 0.25, 24], 30, 32.0, False)]
+    assert sve.cheapest_meeting(rows, s, 30.0, tmp_path)["label"] == "C"      # B: 30.5 dB, still uncertified
+    assert sve.cheapest_meeting(rows, s, 30.4, tmp_path)["label"] == "D"      # C: certified at 30.2 dB
+    assert sve.cheapest_meeting(rows, s, 28.0, tmp_path)["label"] == "A"
+    assert sve.cheapest_meeting(rows, s, 36.0, tmp_path) is None
+    # each extension measured once, two levels past the row's, and kept with the row
+    assert sorted(asked) == sorted({a for a in asked}) and {a[1] for a in asked} == {6 + sve.B.EXTRA_LEVELS}
+    assert [r["label"] for r in rows if r.get("extended")] == ["B", "C"] and rows[3]["extended"]["certified"]
