@@ -21,7 +21,11 @@ target: its measured figure is at least the target AND its reference is certifie
 measured against up to EXTRA_LEVELS more reference levels (:func:`judged`), and when that
 still certifies nothing it is not met: the ladder goes on. :func:`budget_message` reports
 the measured figures, never the prediction: met, or NOT met with the best certified figure,
-the best measured one and why the latter is not certified.
+the best measured one and why the latter is not certified. The stats (``render --json``,
+"budget") record met (a try met the target, certified), the written render's figures and
+certificate (psnr_db, its bounds, certified, why_not: the best measured try's when none met
+it), best_measured and best_certified (try records, the latter None when no try was
+certified) and every try's record (:func:`meet_render`).
 
 Mesh budget (``qjulia mesh --tolerance MM``): the distance in mm at the print size between
 the printed mesh and the converged surface, the set's boundary at the scene's iterations
