@@ -85,7 +85,8 @@ def speed_vs_error(data: dict) -> str:
         f"(probe and every setting tried) against the cheapest swept setting that meets the budget, found by "
         f"exhaustive search: median {med:.2f}×, at most {max(er):.2f}× by DE evaluations (the 1.5× target is "
         f"{'met' if med <= 1.5 else 'not met'}; without the probe median "
-        f"{float(np.median([b['choice_evals_ratio'] for b in rb])):.2f}×: at {size}² the probe alone costs "
+        f"{float(np.median([b['choice_evals_ratio'] for b in rb if b['choice_evals_ratio'] is not None])):.2f}×: "
+        f"at {size}² the probe alone costs "
         f"{span([f - 1 for f in _probe_floor(data)], '{:.2f}')} of the cheapest setting).",
         f"* **Renders** (certified figures): the plain default (1 sample per pixel, ε half a pixel, 12 iterations) "
         f"is {span([r['psnr_db'] for r in plain], '{:.1f}')} dB PSNR from the converged image; the best swept setting "

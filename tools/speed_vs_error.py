@@ -532,7 +532,9 @@ def write_report(results: dict, out: Path, args) -> str:
              f"every setting tried) "
              f"against the cheapest swept setting that meets the budget: median {np.median(er):.2f}×, at most "
              f"{max(er):.2f}× by DE evaluations (target ≤ 1.5×: {'met' if np.median(er) <= 1.5 else 'NOT met'}); "
-             f"without the probe median {np.median([b['choice_evals_ratio'] for b in rb]):.2f}×; the probe alone "
+             f"without the probe median "
+             f"{np.median([b['choice_evals_ratio'] for b in rb if b['choice_evals_ratio'] is not None]):.2f}×"
+             f" (both medians over the {len(er)} budgets that a swept setting meets); the probe alone "
              f"on the cheapest setting: median {np.median(probe_floor(results)):.2f}× (the floor at this size).")
     mt = [b for r in results["scenes"].values() for b in r.get("mesh_tolerance", [])]
     if mt:

@@ -532,8 +532,9 @@ def meets(m, target: float) -> bool:
 
 def judged(m, target: float, remeasure):
     """The measurement a budget judges a try by: m itself when it is certified or under the
-    target (finer references only lower a figure: no more levels can make it meet the target),
-    else remeasure(max_level) with max_level = m.reference_level + EXTRA_LEVELS (measure stops
+    target (a choice: a figure under the target is not extended, the ladder goes on; finer
+    references as a rule lower a figure, though they can raise it a little: 40.68 to 40.98 dB
+    over levels 8-11 in MAX_SSAA's comment), else remeasure(max_level) with max_level = m.reference_level + EXTRA_LEVELS (measure stops
     at the first certified level, so that the result does not depend on the target). Returns
     (the measurement, the reference levels added: 0 when m is kept)."""
     if m.certified or not m.psnr_db >= target:
@@ -612,6 +613,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
                            backend=backend, progress=progress, say=say, memo=memo)
         m = None if measured is None else measured(s)
         m, extra = judged(remeasure() if m is None else m, target_psnr, remeasure)
+        del remeasure   # (its defaults hold this try's render: gone with res, unless it is the best)
         row = _try_row(s, m, extra, int(res.stats["de_evals"]), target_psnr)
         tries.append(row)
         if best is None or m.psnr_db > best[1].psnr_db:
@@ -663,8 +665,20 @@ def _setting_text(r: dict) -> str:
             f"{r['iterations']} iterations")
 
 
-def _figure_text(r: dict) -> str:
-    return f"{r['psnr_db']:.2f} dB (bounds {r['psnr_low_db']:.1f} to {r['psnr_high_db']:.1f})"
+def _digits(x: float, ref: float, least: int = 2) -> int:
+    """Decimals (least..8) with which x and ref, printed, keep their order (a figure 39.996
+    against a target of 40 prints 39.996, never 40.00): a message's numbers never contradict
+    the decision they explain."""
+    for d in range(least, 9):
+        a, b = round(x, d), round(ref, d)
+        if (a < b) == (x < ref) and (a > b) == (x > ref):
+            return d
+    return 8
+
+
+def _figure_text(r: dict, target: float | None = None) -> str:
+    d = 2 if target is None or not math.isfinite(r["psnr_db"]) else _digits(r["psnr_db"], target)
+    return f"{r['psnr_db']:.{d}f} dB (bounds {r['psnr_low_db']:.1f} to {r['psnr_high_db']:.1f})"
 
 
 def why_uncertified(r: dict) -> str:
@@ -674,12 +688,14 @@ def why_uncertified(r: dict) -> str:
     at = f"at reference level {r['reference_level']}"
     if r.get("why_not") == "figure":
         d = r.get("delta_db")
-        moved = "" if d is None or not math.isfinite(d) else f" {abs(d):.2f} dB"
+        moved = "" if d is None or not math.isfinite(d) else f" {abs(d):.{_digits(abs(d), FIGURE_TOL_DB)}f} dB"
         return f"the figure still moved{moved} at the last reference level (over {FIGURE_TOL_DB:g}), {at}"
     sp = r.get("step_psnr_db")
-    last = "" if sp is None else f" ({sp:.1f} dB)"
+    need = r["psnr_db"] + MARGIN_DB
+    k = 1 if sp is None or not (math.isfinite(sp) and math.isfinite(need)) else _digits(sp, need, 1)
+    last = "" if sp is None else f" ({sp:.{k}f} dB)"
     return (f"the last two references agree less{last} than the figure + {MARGIN_DB:g} dB "
-            f"({r['psnr_db'] + MARGIN_DB:.1f}), {at}")
+            f"({need:.{k}f}), {at}")
 
 
 def budget_message(b: dict) -> str:
@@ -698,12 +714,12 @@ def budget_message(b: dict) -> str:
                 f"choice{low})")
     bm, bc = b["best_measured"], b["best_certified"]
     if bm["certified"]:   # then it is also the best certified, and under the target
-        part = f"the best measured (the image written) is {_figure_text(bm)} with {_setting_text(bm)}, certified"
+        part = f"the best measured (the image written) is {_figure_text(bm, T)} with {_setting_text(bm)}, certified"
     else:
         reach = "reaches the target but is not certified" if bm["psnr_db"] >= T else "not certified"
-        part = (f"the best measured (the image written) is {_figure_text(bm)} with {_setting_text(bm)}, {reach}: "
+        part = (f"the best measured (the image written) is {_figure_text(bm, T)} with {_setting_text(bm)}, {reach}: "
                 f"{why_uncertified(bm)}; "
-                + (f"the best certified is {_figure_text(bc)} with {_setting_text(bc)}" if bc is not None
+                + (f"the best certified is {_figure_text(bc, T)} with {_setting_text(bc)}" if bc is not None
                    else "no try's figure is certified"))
     lim = b.get("max_ssaa", MAX_SSAA)
     why = {"limit": f"the settings end at the renderer's limit (ssaa {lim}, pixel_eps 1/{round(1 / MIN_PIXEL_EPS)})",

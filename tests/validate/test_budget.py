@@ -638,3 +638,45 @@ def test_every_try_keeps_to_the_cap_the_model_and_the_ladder_alike(monkeypatch):
     assert all(t["ssaa"] == 1 for t in capped["tries"]) and max(t["ssaa"] for t in free["tries"]) > 1
     _, info = B.choose_render(s, 60.0, max_ssaa=1)
     assert info["ssaa"] == 1 and capped["predicted_psnr_db"] == info["predicted_psnr_db"]
+
+
+def test_budget_message_numbers_never_round_into_the_other_side():
+    """A NOT-met message prints its deciding numbers with the digits that keep their order: a
+    certified 39.996 dB against 40 dB is not '40.00 dB'; a reference step of 50.03 dB against a
+    figure + 10 dB of 50.04 is not '50.0 ... (50.0)'; a change of 0.2549 dB is not '0.25 dB (over
+    0.25)'."""
+    msg = B.budget_message(_budget(40, 39.996, 39.0, 41.0, 41.0, "limit"))
+    assert "NOT met" in msg and "39.996 dB" in msg and "40.00 dB" not in msg
+    msg = B.budget_message(_budget(40, 40.04, 39.0, 41.0, 41.0, "limit", certified=False, why_not="step",
+                                   step_psnr=50.03, best_certified=None))
+    assert "(50.03 dB) than the figure + 10 dB (50.04)" in msg
+    msg = B.budget_message(_budget(40, 40.04, 39.0, 41.0, 41.0, "limit", certified=False, why_not="figure",
+                                   delta=-0.2549, best_certified=None))
+    assert "still moved 0.255 dB" in msg and "moved 0.25 dB" not in msg
+    assert B._digits(31.0, 30.0) == 2 and B._digits(30.0, 30.0) == 2 and B._digits(29.9999, 30.0) == 4
+
+
+def test_a_budget_holds_two_renders_at_most(monkeypatch):
+    """While a try renders, at most one earlier render is alive (the best one): budget_try_gb's
+    rule. An uncertified figure over the target is measured again through a closure that had
+    kept every try's render alive (three at a time: 1.5x the memory cap at the cap's ssaa)."""
+    import gc
+    import weakref
+
+    from qjulia.rendering import pipeline as P
+    from qjulia.validate import reference as R
+    s = small(HELD_ASIDE, 16)
+    _first_choice(monkeypatch, ssaa=1, pixel_eps=0.5, iterations=12)
+    real, made, alive = P.render, [], []
+
+    def counted(*a, **k):
+        gc.collect()
+        alive.append(sum(r() is not None for r in made))
+        res = real(*a, **k)
+        made.append(weakref.ref(res))
+        return res
+    monkeypatch.setattr(P, "render", counted)
+    figs = iter([30.0, 25.0, 26.0, 24.0])   # the best is the first try: the others must go
+    monkeypatch.setattr(R, "measure", lambda *a, max_level=None, **k: _fake_measurement(29.0, True, 6))
+    B.meet_render(s, 31.0, measured=lambda setting: _fake_measurement(next(figs), False, 5), max_tries=4)
+    assert len(alive) >= 3 and max(alive) <= 1, alive
