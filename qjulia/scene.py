@@ -90,9 +90,11 @@ def _choice(key: str, x: Any, options: tuple[str, ...]) -> str:
     return x
 
 
-#: julia.bailout's ceiling: the kernels test |q|^2 against bailout^2, which must be a finite float64
-#: (a bailout over about 1.34e154 made packing raise OverflowError, a traceback)
-MAX_BAILOUT = 1e150
+#: julia.bailout's ceiling: an orbit's last step reaches |q|^2 up to about bailout^4, and the DE
+#: 0.5 |q| ln|q| / |q'| must stay finite there (past about 1e70 more and more points read DE 0,
+#: "on the surface": 3 % at 1e75, 99 % at 1e150, 20 000 points, 50 iterations); a bailout over
+#: about 1.34e154 had made packing's bailout^2 raise OverflowError, a traceback
+MAX_BAILOUT = 1e60
 
 #: render.gamma's range: a display encoding x^(1/gamma) (2.2 is sRGB's, 1 linear); far outside it
 #: no display means the image, and below about 5.6e-309 1 / gamma is inf
@@ -147,8 +149,8 @@ class Julia:
         if b < max(2.0, r):
             raise SceneError(f"julia.bailout: must be >= max(2, R(c)) = {max(2.0, r):.4g}, got {b}")
         if b > MAX_BAILOUT:   # its square (the kernels' escape test) must be a finite float64
-            raise SceneError(f"julia.bailout: must be <= {MAX_BAILOUT:g} (its square must be a finite "
-                             f"float64), got {b:g}")
+            raise SceneError(f"julia.bailout: must be <= {MAX_BAILOUT:g} (past that the distance "
+                             f"estimate overflows: |q|^2 reaches bailout^4), got {b:g}")
         _setattr(self, "bailout", b)
         if self.basis is not None:
             if isinstance(self.basis, (str, bytes)) or len(self.basis) != 3:

@@ -72,7 +72,8 @@ def test_examples_cover_required_kinds():
     ("[render]\ngamma = 0.05\n", "render.gamma: must be within [0.1, 10]"),
     ("[render]\ngamma = 11\n", "render.gamma: must be within [0.1, 10]"),
     ("[render]\ngamma = 0\n", "render.gamma: must be > 0"),
-    ("[julia]\nbailout = 1e200\n", "julia.bailout: must be <= 1e+150"),   # bailout^2 overflowed: a traceback
+    ("[julia]\nbailout = 1e200\n", "julia.bailout: must be <= 1e+60"),   # bailout^2 overflowed: a traceback
+    ("[julia]\nbailout = 1e75\n", "julia.bailout: must be <= 1e+60"),    # the DE overflows: reads 0
 ])
 def test_bad_values_have_one_line_messages(tmp_path, text, msg):
     with pytest.raises(SceneError) as e:
@@ -169,3 +170,16 @@ def test_to_dict_round_trips_and_omits_unset_keys():
     d = s.to_dict()
     assert "base_color" not in d["render"] and isinstance(d["light"], list)
     assert Scene.from_dict(d) == s
+
+
+def test_the_bailout_ceiling_keeps_the_distance_estimate():
+    """At julia.bailout's ceiling the DE reads 0 ("on the surface") no more often than at a
+    bailout of 1e10 (past about 1e70 the orbit's |q|^2 ~ bailout^4 overflows it: 3 % of the
+    points at 1e75)."""
+    import numpy as np
+    from qjulia.fractal import reference
+    from qjulia.scene import MAX_BAILOUT, Julia
+    p = np.random.default_rng(0).uniform(-2, 2, (20000, 3))
+    zeros = [int((reference.de(p, Julia(c=(-0.2, 0.8, 0, 0), iterations=50, bailout=b)) == 0).sum())
+             for b in (1e10, MAX_BAILOUT)]
+    assert zeros[1] <= 1.05 * zeros[0] + 5, zeros

@@ -184,7 +184,7 @@ def main(argv=None) -> int:
         except SystemExit as e:   # a library that exits inside the job: never silently, never status 0
             print(f"qjulia: error: the job was ended by a library's SystemExit({e.code!r}) before it finished",
                   file=sys.stderr)
-            return e.code if isinstance(e.code, int) and e.code != 0 else 1
+            return e.code if isinstance(e.code, int) and e.code % 256 != 0 else 1   # (the status is code & 255)
         except Exception:
             # after a SIGINT, a failure is its echo (compiled code that met the interrupt and
             # returned a broken result: SystemError); the user asked to stop

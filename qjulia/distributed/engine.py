@@ -212,23 +212,9 @@ class DaskEngine(Engine):
                 self.client.cancel(live)
 
     def close(self) -> None:
-        if self.cluster is not None:
-            # our own workers go quiet first: a worker whose heartbeat meets the closing
-            # scheduler logs a CommClosedError traceback at ERROR (silence_logs lets those
-            # through) on a job that succeeded
-            try:
-                self.client.run(_quiet_logs)
-            except Exception:   # a worker already gone: nothing to quieten
-                pass
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
-
-
-def _quiet_logs() -> None:
-    """In a worker process of our own cluster, as it closes: distributed's loggers at CRITICAL."""
-    for name in ("distributed", "distributed.worker", "distributed.nanny", "distributed.core", "distributed.comm"):
-        logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
 def _dashboard(client) -> str | None:
@@ -306,7 +292,10 @@ def open_engine(workers: int | None = None, scheduler: str | None = None, *,
                 cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                                        dashboard_address=":0",   # any free port (never a clash on 8787)
                                        memory_limit=memory_limit, env=env,
-                                       silence_logs=logging.ERROR)
+                                       # (CRITICAL: a worker whose heartbeat meets the closing scheduler
+                                       # logs a CommClosedError traceback at ERROR on a job that
+                                       # succeeded; a task's failure reaches the driver as its exception)
+                                       silence_logs=logging.CRITICAL)
                 # results fetched from the workers themselves, not relayed by the scheduler
                 # (which runs in this process too: measured 0.41 against 0.50 CPU-s of this
                 # process per 68 tasks of 0.5 MB)

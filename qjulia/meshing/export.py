@@ -142,6 +142,8 @@ def stl_records(v32: np.ndarray, f: np.ndarray, out: np.ndarray | None = None) -
     the faces f (K, 3) int of v32 (V, 3) float32, into out when given: one numba pass, the
     same bytes as filling the fields with :func:`stl_normals` of ``v32[f]`` (its numpy
     twin, which the tests hold it to). Face indices must lie in 0..V-1 (not checked here)."""
+    if out is not None and (out.dtype != _STL_RECORD or out.ndim != 1 or out.shape[0] < f.shape[0]):
+        raise ValueError(f"stl_records: out must be at least {f.shape[0]} records of _STL_RECORD")
     rec = np.empty(f.shape[0], _STL_RECORD) if out is None else out[:f.shape[0]]
     if f.shape[0]:
         if sys.byteorder != "little":   # the kernel writes the machine's float32 bytes
@@ -207,7 +209,8 @@ def _rows(fmt: str, a: np.ndarray):
     """fmt % row for every row of a (N, k), as bytes, one piece per chunk of rows (bounds the
     temporaries); a format of k ``%d`` and no other conversion, with integer rows, through
     :func:`int_rows` (the same bytes)."""
-    ints = a.dtype.kind in "iu" and fmt.count("%") == fmt.count("%d") == a.shape[1]
+    ints = ((a.dtype.kind == "i" or (a.dtype.kind == "u" and a.dtype.itemsize < 8))   # (int64 holds them)
+            and fmt.count("%") == fmt.count("%d") == a.shape[1])
     for i in range(0, a.shape[0], _CHUNK):
         c = a[i:i + _CHUNK]
         yield int_rows(fmt, c) if ints else ((fmt * c.shape[0]) % tuple(c.ravel().tolist())).encode()
@@ -262,9 +265,11 @@ def int_rows(fmt: str, a: np.ndarray) -> bytes:
     numba pass (:func:`_int_rows_nb`) instead of Python's formatting; the Python expression is
     its twin, which the tests hold it to."""
     parts = fmt.split("%d")
+    if a.dtype.kind not in "iu" or (a.dtype.kind == "u" and a.dtype.itemsize == 8 and a.size and a.max() >= 2 ** 63):
+        raise ValueError(f"int_rows: integers that int64 holds, got {a.dtype}")
     a = np.ascontiguousarray(a, np.int64)
     if a.ndim != 2 or "%" in fmt.replace("%d", "") or len(parts) != a.shape[1] + 1:
-        raise ValueError(f"int_rows: {fmt!r} is not {a.shape[1]} %d and literals")
+        raise ValueError(f"int_rows: {fmt!r} is not one %d per column of rows shaped {a.shape}, with literals")
     lit = np.frombuffer("".join(parts).encode("ascii"), np.uint8)
     cut = np.cumsum([0] + [len(x) for x in parts]).astype(np.int64)
     return _int_rows_nb(a, lit, cut).tobytes() if a.shape[0] else b""

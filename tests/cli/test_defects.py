@@ -311,7 +311,7 @@ def test_in_bricks_follows_the_resolution_a_tolerance_retry_reaches(capsys):
         _in_bricks(argparse.Namespace(**{**vars(args), "dense": True}), fine, False)
 
 
-@pytest.mark.parametrize("code,rc", [(2, 2), ("a message", 1), (0, 1), (None, 1)])
+@pytest.mark.parametrize("code,rc", [(2, 2), ("a message", 1), (0, 1), (None, 1), (256, 1)])
 def test_a_library_sys_exit_inside_a_job_is_one_line_never_silent(monkeypatch, capsys, code, rc):
     """A SystemExit from inside a command (not argparse's --help or usage error) was returned as
     its code with nothing printed (exit 2 and not a word), or a str code became a traceback."""

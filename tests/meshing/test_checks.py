@@ -72,6 +72,8 @@ def test_stl_records_are_the_numpy_fields_byte_for_byte(classic):
     assert got.shape == (f.shape[0],) and got.tobytes() == by_fields(f)
     assert export.stl_records(v32, f).tobytes() == by_fields(f)
     assert np.all(got["normal"][f.shape[0] - 6:f.shape[0] - 4] == 0)   # the degenerate two: zero normals
+    with pytest.raises(ValueError):   # a buffer too short: refused, never written past its end
+        export.stl_records(v32, f, buf[:f.shape[0] - 1])
 
 
 def test_int_rows_are_pythons_formatting_byte_for_byte():
@@ -83,8 +85,11 @@ def test_int_rows_are_pythons_formatting_byte_for_byte():
     for fmt in ('<triangle v1="%d" v2="%d" v3="%d"/>\n', "f %d %d %d\n", "%d%d%d"):
         assert export.int_rows(fmt, a) == ((fmt * a.shape[0]) % tuple(a.ravel().tolist())).encode()
     assert export.int_rows("f %d %d %d\n", a[:0]) == b""
-    with pytest.raises(ValueError):
-        export.int_rows("%d %x %d", a)
+    for fmt, x in (("%d %x %d", a), ("f %d\n", a[:, 0]), ("%d\n", np.array([[2 ** 63 + 5]], np.uint64))):
+        with pytest.raises(ValueError):
+            export.int_rows(fmt, x)
+    big = np.array([[2 ** 63 + 5]], np.uint64)   # the writers' path keeps Python's formatting for it
+    assert b"".join(export._rows("%d\n", big)) == b"9223372036854775813\n"
     pieces = list(export._rows('<triangle v1="%d" v2="%d" v3="%d"/>\n', a))   # the writers' path
     assert b"".join(pieces) == export.int_rows('<triangle v1="%d" v2="%d" v3="%d"/>\n', a)
 
