@@ -72,7 +72,7 @@ def speed_vs_error(data: dict) -> str:
     views = [v for s in sc.values() for v in s["render_views"].values()]
     rb = [b for v in views for b in v["budgets"]]
     plain = [next(r for r in v["rows"] if r["candidate"] == [1, 0.5, 12]) for v in views]
-    best = [max(v["rows"], key=lambda r: r["psnr_db"]) for v in views]
+    best = [max((r for r in v["rows"] if r["certified"]), key=lambda r: r["psnr_db"]) for v in views]
     mt = [b for s in sc.values() for b in s.get("mesh_tolerance", [])]
     scenes = " ".join(f"examples/{n}.toml" for n in sc)
     er = [b["evals_ratio"] for b in rb if b["evals_ratio"] is not None]
@@ -80,16 +80,19 @@ def speed_vs_error(data: dict) -> str:
     size = data.get("render_size", 256)
     lines = [
         f"* **Render budgets** (`qjulia render --target-psnr DB`, at {size}²): {sum(b['met'] for b in rb)} of "
-        f"{len(rb)} met as measured against certified references, each run as the CLI runs it (the probe's choice "
-        f"from a model fitted without its scene, then finer settings while the measured figure falls short); cost "
-        f"(probe and every setting tried) against the cheapest swept setting that meets the budget, found by "
-        f"exhaustive search: median {med:.2f}×, at most {max(er):.2f}× by DE evaluations (the 1.5× target is "
+        f"{len(rb)} met (a measured figure of at least the target whose reference is certified), each run as the "
+        f"CLI runs it (the probe's choice from a model fitted without its scene, then finer settings until one meets "
+        f"it); cost (probe and every setting tried) against the cheapest swept setting that meets the budget by the "
+        f"same rule, found by exhaustive search: median {med:.2f}×, at most {max(er):.2f}× by DE evaluations (the "
+        f"1.5× target is "
         f"{'met' if med <= 1.5 else 'not met'}; without the probe median "
         f"{float(np.median([b['choice_evals_ratio'] for b in rb if b['choice_evals_ratio'] is not None])):.2f}×: "
         f"at {size}² the probe alone costs "
         f"{span([f - 1 for f in _probe_floor(data)], '{:.2f}')} of the cheapest setting).",
-        f"* **Renders** (certified figures): the plain default (1 sample per pixel, ε half a pixel, 12 iterations) "
-        f"is {span([r['psnr_db'] for r in plain], '{:.1f}')} dB PSNR from the converged image; the best swept setting "
+        f"* **Renders**: the plain default (1 sample per pixel, ε half a pixel, 12 iterations) "
+        f"is {span([r['psnr_db'] for r in plain], '{:.1f}')} dB PSNR from the converged image "
+        f"({sum(r['certified'] for r in plain)} of {len(plain)} views certified); the best swept setting "
+        f"whose figure is certified "
         f"reaches {span([r['psnr_db'] for r in best], '{:.1f}')} dB at "
         f"{span([b['de_evals'] / p['de_evals'] for b, p in zip(best, plain)], '{:.0f}')}× the DE evaluations.",
     ]
