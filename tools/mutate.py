@@ -53,6 +53,8 @@ T_PRED = "tests/meshing/test_predicate.py"
 T_MESH = "tests/meshing/test_mesh.py"
 T_BOUNDS = "tests/meshing/test_error_bounds.py"
 T_IO = "tests/io/test_files.py"
+T_CHECKS = "tests/meshing/test_checks.py"
+T_STREAM = "tests/meshing/test_streaming.py"
 T_GOLDEN = "tests/rendering/test_golden.py"
 T_MAPS = "tests/rendering/test_value_maps.py"
 T_HARD = "tests/test_hard_cases.py"
@@ -310,6 +312,15 @@ MUTANTS = [
     Mutant("3MF: zip entries stamped with the clock", "qjulia/meshing/export.py",
            "date_time=(1980, 1, 1, 0, 0, 0))", "date_time=__import__('time').localtime()[:6])",
            (T_CONS, "-k", "deterministic")),
+    Mutant("3MF: a vertex's tenth digit 5 always rounds up", "qjulia/meshing/export.py",
+           "    if r + r > den or (r + r == den and q & np.uint64(1) == np.uint64(1)):", "    if r + r >= den:",
+           (T_CHECKS, "-k", "g9_rows")),
+    Mutant("3MF: a vertex's exponent guess never raised", "qjulia/meshing/export.py",
+           "        if q >= np.uint64(1000000000):\n            e += 1", "        if q >= np.uint64(1000000000):\n            e += 0",
+           (T_CHECKS, "-k", "g9_rows")),
+    Mutant("3MF: the deflater fed the writer's pieces", "qjulia/meshing/export.py",
+           "        n = len(self._buf) // _DEFLATE_BLOCK * _DEFLATE_BLOCK", "        n = len(self._buf)",
+           (T_STREAM, "-k", "3mf_stream")),
     # ---- validation of a flat base
     Mutant("validate: cut plane not read from the sidecar", "qjulia/cli/validate.py",
            '        cut_z = None if cut is None else float(cut["z_scene"])', "        cut_z = None",

@@ -208,12 +208,173 @@ def _ply(out, v, f, colors=None, material=None) -> None:
 def _rows(fmt: str, a: np.ndarray):
     """fmt % row for every row of a (N, k), as bytes, one piece per chunk of rows (bounds the
     temporaries); a format of k ``%d`` and no other conversion, with integer rows, through
-    :func:`int_rows` (the same bytes)."""
+    :func:`int_rows`, and one of k ``%.9g`` with float rows through :func:`g9_rows` (the same
+    bytes)."""
     ints = ((a.dtype.kind == "i" or (a.dtype.kind == "u" and a.dtype.itemsize < 8))   # (int64 holds them)
             and fmt.count("%") == fmt.count("%d") == a.shape[1])
+    g9 = a.dtype.kind == "f" and fmt.count("%") == fmt.count("%.9g") == a.shape[1]
     for i in range(0, a.shape[0], _CHUNK):
         c = a[i:i + _CHUNK]
-        yield int_rows(fmt, c) if ints else ((fmt * c.shape[0]) % tuple(c.ravel().tolist())).encode()
+        yield int_rows(fmt, c) if ints else g9_rows(fmt, c) if g9 else _py_rows(fmt, c)
+
+
+def _py_rows(fmt: str, a: np.ndarray) -> bytes:
+    """Python's formatting of fmt % row for every row of a (N, k): the twin of the numba row
+    writers."""
+    return ((fmt * a.shape[0]) % tuple(a.ravel().tolist())).encode()
+
+
+#: powers of five and ten (uint64) of the %.9g writer's exact arithmetic
+_POW5 = np.array([5 ** i for i in range(28)], np.uint64)
+_POW10 = np.array([10 ** i for i in range(20)], np.uint64)
+#: |x| of a float the %.9g writer takes (its numerator and denominator fit 63 bits); zero too
+G9_RANGE = (1e-9, 1e15)
+
+
+@nb.njit(cache=True)
+def _g9_digits(bits):  # pragma: no cover - compiled
+    """(q, e): |x| for x the float64 of bits (uint64; a float32 value, in G9_RANGE) rounded to
+    9 significant digits, half to even, as the integer q in [1e8, 1e9) and the decimal
+    exponent e (|x| ~ q * 10^(e - 8)), from the exact value m * 2^E of x:
+    q = round(m * 2^E * 10^(8 - e)) in uint64 arithmetic (a shift where 10^(8 - e) leaves
+    only a power of two to divide by)."""
+    E = np.int64((bits >> np.uint64(52)) & np.uint64(0x7FF)) - 1075
+    m = (bits & np.uint64(0xFFFFFFFFFFFFF)) | np.uint64(1 << 52)   # a normal float64: 53 bits
+    e = ((E + 52) * 78913) >> 18         # floor(log10 |x|), or one less (78913 / 2^18 ~ log10 2)
+    for sh in (32, 16, 8, 4, 2, 1):      # the trailing zero bits go: a float32's m has <= 24 bits
+        if m & np.uint64((1 << sh) - 1) == np.uint64(0):
+            m >>= np.uint64(sh)
+            E += sh
+    for _ in range(4):
+        e = min(max(e, -9), 14)          # G9_RANGE's exponents: the products stay in 64 bits
+        k = 8 - e
+        twos = E + k
+        num = m * _POW5[k] if k >= 0 else m
+        den = np.uint64(1) if k >= 0 else _POW5[-k]
+        if twos >= 0:
+            num <<= np.uint64(twos)
+        else:
+            den <<= np.uint64(-twos)
+        if k >= 0:                       # den a power of two: a shift
+            q = num >> np.uint64(max(-twos, 0))
+        else:
+            q = num // den
+        if q >= np.uint64(1000000000):
+            e += 1
+        elif q < np.uint64(100000000):
+            e -= 1
+        else:
+            break
+    r = num - q * den                    # den <= 2^40 here: r + r does not overflow
+    if r + r > den or (r + r == den and q & np.uint64(1) == np.uint64(1)):
+        q += np.uint64(1)
+        if q == np.uint64(1000000000):
+            q = np.uint64(100000000)
+            e += 1
+    return q, e
+
+
+@nb.njit(cache=True)
+def _g9_put(bits, out, p):  # pragma: no cover - compiled
+    """Write '%.9g' % x (C's %g: 9 significant digits, style f when -4 <= exponent < 9, else
+    style e with a sign and at least two exponent digits; trailing zeros and a bare point
+    dropped) at out[p:] (uint8) for x the float64 of bits (uint64); returns the position after
+    it. x a float32 value, 0 or in G9_RANGE."""
+    if bits >> np.uint64(63):
+        out[p] = 45   # "-"
+        p += 1
+    if bits << np.uint64(1) == np.uint64(0):   # +-0
+        out[p] = 48
+        return p + 1
+    q, e = _g9_digits(bits)
+    nd = 9
+    while nd > 1 and q % np.uint64(10) == np.uint64(0):   # trailing zeros go (a bare point too)
+        q //= np.uint64(10)
+        nd -= 1
+    if -4 <= e < 9:
+        if e < 0:                       # 0.000ddd
+            out[p] = 48
+            out[p + 1] = 46
+            for i in range(-e - 1):
+                out[p + 2 + i] = 48
+            p += 1 - e
+            point = -1
+            n = nd
+        elif nd <= e + 1:               # ddd000
+            for i in range(nd, e + 1):
+                out[p + i] = 48
+            point = -1
+            n = nd
+            nd = e + 1
+        else:                           # ddd.ddd
+            point = e + 1
+            n = nd + 1
+    else:                               # d.ddde+XX
+        point = 1 if nd > 1 else -1
+        n = nd + 1 if nd > 1 else 1
+    for i in range(n - 1, -1, -1):      # the digits of q, right to left, around the point
+        if i == point:
+            out[p + i] = 46
+        else:
+            out[p + i] = np.uint8(np.uint64(48) + q % np.uint64(10))
+            q //= np.uint64(10)
+    p += nd if point < 0 else nd + 1
+    if -4 <= e < 9:
+        return p
+    out[p] = 101   # "e"
+    out[p + 1] = 45 if e < 0 else 43
+    a = -e if e < 0 else e
+    out[p + 2] = np.uint8(48 + a // 10)
+    out[p + 3] = np.uint8(48 + a % 10)
+    return p + 4
+
+
+@nb.njit(cache=True)
+def _g9_rows_nb(a, lit, cut):  # pragma: no cover - compiled
+    """The bytes (uint8) of every row of a (N, k) uint64, the bits of float64 values, written '%.9g' between the literal
+    pieces lit[cut[j]:cut[j + 1]] (k + 1 pieces, uint8), as :func:`_int_rows_nb` does for
+    integers; one pass into a buffer of the longest text (15 bytes a number), then cut."""
+    n, k = a.shape
+    out = np.empty(n * ((cut[k + 1] - cut[0]) + 15 * k), np.uint8)
+    p = 0
+    for r in range(n):
+        for j in range(k + 1):
+            for q in range(cut[j], cut[j + 1]):
+                out[p] = lit[q]
+                p += 1
+            if j < k:
+                p = _g9_put(a[r, j], out, p)
+    return out[:p]
+
+
+def _literals(fmt: str, conv: str, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The literal pieces of a format of k conversions conv (and no other): their bytes (uint8)
+    and their cuts (int64, k + 2); ValueError for any other format."""
+    parts = fmt.split(conv)
+    if "%" in fmt.replace(conv, "") or len(parts) != k + 1:
+        raise ValueError(f"{fmt!r} is not one {conv} per column of {k}, with literals")
+    return (np.frombuffer("".join(parts).encode("ascii"), np.uint8),
+            np.cumsum([0] + [len(x) for x in parts]).astype(np.int64))
+
+
+def g9_rows(fmt: str, a: np.ndarray) -> bytes:
+    """``((fmt * N) % tuple(a.ravel())).encode()`` for a format of k ``%.9g`` (ASCII, no other
+    conversion) and float rows a (N, k): the same bytes, from one numba pass
+    (:func:`_g9_rows_nb`: exact integer arithmetic on each float's binary value, rounding half
+    to even as C does). Rows with a value outside :data:`G9_RANGE` (and not 0), or not finite,
+    go through Python's formatting (:func:`_py_rows`, the twin the tests hold it to), as do
+    rows of values float32 does not hold exactly (the exact products need at most 24 bits)."""
+    if a.dtype.kind != "f" or a.ndim != 2:
+        raise ValueError(f"g9_rows: float rows (N, k), got {a.dtype} shaped {a.shape}")
+    lit, cut = _literals(fmt, "%.9g", a.shape[1])
+    if not a.shape[0]:
+        return b""
+    a = np.ascontiguousarray(a, np.float64)
+    m = np.abs(a)
+    if not ((((m >= G9_RANGE[0]) & (m < G9_RANGE[1])) | (a == 0)).all()
+            and np.array_equal(a.astype(np.float32), a)):
+        return _py_rows(fmt, a)
+    return _g9_rows_nb(a.view(np.uint64), lit, cut).tobytes()
 
 
 @nb.njit(cache=True)
@@ -253,7 +414,7 @@ def _int_rows_nb(a, lit, cut):  # pragma: no cover - compiled
                 w //= np.uint64(10)
                 d += 1
             for q in range(d - 1, -1, -1):
-                out[p + q] = np.uint8(48 + u % np.uint64(10))
+                out[p + q] = np.uint8(np.uint64(48) + u % np.uint64(10))
                 u //= np.uint64(10)
             p += d
     return out
@@ -473,9 +634,46 @@ def _zip_info(name: str) -> zipfile.ZipInfo:
     return zi
 
 
+#: the deflate level of the 3MF model entry, ISA-L's (python-isal: levels 0-3); 2 writes a
+#: 2 M-face model 14x faster than zlib's level 6 for 1.2x its bytes
+_3MF_ISAL_LEVEL = 2
+
+
+#: bytes the 3MF deflater takes at a time: its output depends on the text only, never on the
+#: pieces the writer hands it (ISA-L's stream depends on the sizes of its inputs)
+_DEFLATE_BLOCK = 1 << 20
+
+
+class _Deflater:
+    """A raw-deflate compressor (compress / flush, as zlib's compressobj) for the 3MF model
+    entry: ISA-L's (:data:`_3MF_ISAL_LEVEL`; the zip format's own deflate, read by every zip
+    reader), fed blocks of exactly :data:`_DEFLATE_BLOCK` bytes (the last one shorter) whatever
+    the pieces written, so the same text gives the same bytes."""
+
+    def __init__(self):
+        from isal import isal_zlib
+        self._c = isal_zlib.compressobj(_3MF_ISAL_LEVEL, isal_zlib.DEFLATED, -15)
+        self._buf = bytearray()
+
+    def compress(self, data) -> bytes:
+        self._buf += data
+        n = len(self._buf) // _DEFLATE_BLOCK * _DEFLATE_BLOCK
+        if not n:
+            return b""
+        out = [self._c.compress(bytes(self._buf[i:i + _DEFLATE_BLOCK])) for i in range(0, n, _DEFLATE_BLOCK)]
+        del self._buf[:n]
+        return b"".join(out)
+
+    def flush(self) -> bytes:
+        out = self._c.compress(bytes(self._buf)) + self._c.flush()
+        self._buf = bytearray()
+        return out
+
+
 def _3mf(out, v, f, colors=None, material=None) -> None:
-    """The OPC package, the model entry deflated piece by piece (zip64 when its text may pass
-    4 GiB: at most _3MF_VERTEX_BYTES per vertex and _3MF_FACE_BYTES per triangle)."""
+    """The OPC package, the model entry deflated piece by piece by ISA-L (:class:`_Deflater`;
+    zlib's level 6 on a Python whose zipfile has no ``_compressor`` to replace; zip64 when its text may pass 4 GiB: at most _3MF_VERTEX_BYTES per vertex and
+    _3MF_FACE_BYTES per triangle)."""
     with zipfile.ZipFile(out, "w") as z:
         for name, data in (("[Content_Types].xml", _3MF_CONTENT_TYPES), ("_rels/.rels", _3MF_RELS)):
             z.writestr(_zip_info(name), data, compresslevel=6)
@@ -483,6 +681,8 @@ def _3mf(out, v, f, colors=None, material=None) -> None:
         zi._compresslevel = 6     # what writestr(..., compresslevel=6) sets
         bound = 512 + _3MF_VERTEX_BYTES * int(v.shape[0]) + _3MF_FACE_BYTES * int(f.shape[0])
         with z.open(zi, "w", force_zip64=bound > zipfile.ZIP64_LIMIT / 1.05) as dest:
+            if hasattr(dest, "_compressor"):   # zipfile's entry writer (3.9-3.14) deflates through it;
+                dest._compressor = _Deflater()   # it still writes the CRC, the sizes and the headers
             for piece in _3mf_model(v, f, colors):
                 dest.write(piece)
 

@@ -94,6 +94,47 @@ def test_int_rows_are_pythons_formatting_byte_for_byte():
     assert b"".join(pieces) == export.int_rows('<triangle v1="%d" v2="%d" v3="%d"/>\n', a)
 
 
+def test_g9_rows_are_pythons_formatting_byte_for_byte():
+    """The 3MF writer's %.9g vertex rows against Python's % formatting (their twin) on float32
+    values: every exponent of G9_RANGE (styles f and e, the -4 and 9 switches), random bit
+    patterns, powers of ten and their float32 neighbours (the exponent guess off by one),
+    dyadic values whose tenth digit is an exact tie (half to even), carries to the next power
+    of ten, signed zeros; out-of-range, non-float32 and non-finite rows take Python's path."""
+    rng = np.random.default_rng(11)
+    fmt = '<vertex x="%.9g" y="%.9g" z="%.9g"/>\n'
+
+    def py(a):
+        return ((fmt * a.shape[0]) % tuple(a.ravel().tolist())).encode()
+
+    def f32(x):
+        return np.asarray(x, np.float32).astype(np.float64).reshape(-1, 3)
+
+    wide = rng.uniform(-1, 1, 60000) * 10.0 ** rng.uniform(-9, 15, 60000)
+    bits = rng.integers(0, 2 ** 32, 90000, dtype=np.uint64).astype(np.uint32)
+    bits = bits[(bits & 0x7F800000) != 0x7F800000].view(np.float32).astype(np.float64)   # the finite ones
+    p10 = (10.0 ** np.arange(-8, 15)).astype(np.float32)
+    near = np.concatenate([np.nextafter(p10, np.float32(0)), p10, np.nextafter(p10, np.float32(np.inf))])
+    ties = rng.integers(1, 2 ** 24, 30000) / 2.0 ** rng.integers(0, 30, 30000)   # e.g. 10 + 1/256
+    special = [0.0, -0.0, 10.00390625, 999999999.5, 99999999.5, 999999.94, 0.099999994, 1e-4, 9.9999999e-5,
+               1e-5, 123456789, 16777217, -2.5e-5, 3.0, -123.456, 0.5, 8388607.5, 1e-8]
+    for x in (wide, bits, near, ties, special):
+        a = f32(np.resize(np.asarray(x, np.float64), -(-len(x) // 3) * 3))
+        m = np.abs(a)
+        a[~(((m >= export.G9_RANGE[0]) & (m < export.G9_RANGE[1])) | (a == 0))] = 1.0   # the kernel's range
+        lit, cut = export._literals(fmt, "%.9g", 3)
+        assert export._g9_rows_nb(a.view(np.uint64), lit, cut).tobytes() == py(a)   # the kernel itself
+        assert export.g9_rows(fmt, a) == py(a)
+    for odd in ([[1e-10, 1.0, 2.0]], [[1e16, 0.0, 1.0]], [[0.1, 0.2, 0.3]], [[np.nan, np.inf, -np.inf]]):
+        a = np.array(odd, np.float64)   # outside the range, not float32 values, not finite
+        assert export.g9_rows(fmt, a) == py(a)
+    assert export.g9_rows("%.9g%.9g%.9g", f32([[1.5, -2, 7]])[:0]) == b""
+    for fmt_, x in (("%.9g %d", f32([1, 2, 3])[:, :2]), ("%.9g", f32([1, 2, 3])), ("%.9g", np.ones((2, 1), int))):
+        with pytest.raises(ValueError):
+            export.g9_rows(fmt_, x)
+    v = f32(rng.uniform(-80, 80, 3000))
+    assert b"".join(export._rows(fmt, v)) == py(v)   # the writers' path
+
+
 def tetra():
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
     f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.int32)

@@ -6,9 +6,11 @@ import io
 import struct
 import xml.etree.ElementTree as ET
 import zipfile
+import zlib
 
 import numpy as np
 import pytest
+from isal import isal_zlib
 
 import qjulia.meshing.export as E
 from qjulia.io.files import OutputSet, Stream
@@ -57,19 +59,28 @@ def test_stl_stream_is_the_independent_encoding_in_chunks(small_chunks):
     assert max(rec.sizes) == 50 * CHUNK               # never more than one chunk of records
 
 
-def test_3mf_stream_equals_one_buffer_and_reads_back(small_chunks):
+def test_3mf_stream_equals_one_buffer_and_reads_back(small_chunks, monkeypatch):
+    monkeypatch.setattr(E, "_DEFLATE_BLOCK", 4099)   # many deflate blocks, not aligned with the pieces
     v, f, c = a_mesh()
     for col in (None, c):
         data = encode_mesh(".3mf", v, f, col)
         z = zipfile.ZipFile(io.BytesIO(data))
         assert z.testzip() is None
         model = z.read("3D/3dmodel.model")
-        # the package of one buffer (the writer before streaming): the same bytes
+        assert model == b"".join(E._3mf_model(v, f, col))
+        # the model entry is ISA-L's raw deflate of the text fed in _DEFLATE_BLOCK blocks,
+        # whatever pieces the writer made (small_chunks: many)
+        info = z.getinfo("3D/3dmodel.model")
+        raw = data[info.header_offset + 30 + len(info.filename) + len(info.extra):][:info.compress_size]
+        c = isal_zlib.compressobj(E._3MF_ISAL_LEVEL, isal_zlib.DEFLATED, -15)
+        want = b"".join(c.compress(model[i:i + E._DEFLATE_BLOCK]) for i in range(0, len(model), E._DEFLATE_BLOCK))
+        assert raw == want + c.flush() and zlib.decompress(raw, -15) == model
+        # the small entries as zipfile writes them at level 6: the package of one buffer
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w") as w:
-            for name in ("[Content_Types].xml", "_rels/.rels", "3D/3dmodel.model"):
+            for name in ("[Content_Types].xml", "_rels/.rels"):
                 w.writestr(E._zip_info(name), z.read(name), compresslevel=6)
-        assert buf.getvalue() == data
+        assert data.startswith(buf.getvalue()[:info.header_offset])
         root = ET.fromstring(model)
         ns = {"c": E._NS_CORE}
         xyz = np.array([[float(e.get(k)) for k in "xyz"] for e in root.iterfind(".//c:vertex", ns)])
