@@ -231,7 +231,7 @@ _POW10 = np.array([10 ** i for i in range(20)], np.uint64)
 G9_RANGE = (1e-9, 1e15)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _g9_digits(bits):  # pragma: no cover - compiled
     """(q, e): |x| for x the float64 of bits (uint64; a float32 value, in G9_RANGE) rounded to
     9 significant digits, half to even, as the integer q in [1e8, 1e9) and the decimal
@@ -241,10 +241,8 @@ def _g9_digits(bits):  # pragma: no cover - compiled
     E = np.int64((bits >> np.uint64(52)) & np.uint64(0x7FF)) - 1075
     m = (bits & np.uint64(0xFFFFFFFFFFFFF)) | np.uint64(1 << 52)   # a normal float64: 53 bits
     e = ((E + 52) * 78913) >> 18         # floor(log10 |x|), or one less (78913 / 2^18 ~ log10 2)
-    for sh in (32, 16, 8, 4, 2, 1):      # the trailing zero bits go: a float32's m has <= 24 bits
-        if m & np.uint64((1 << sh) - 1) == np.uint64(0):
-            m >>= np.uint64(sh)
-            E += sh
+    m >>= np.uint64(29)                  # a float32 value: its low 29 bits are zero, 24 are left
+    E += 29
     for _ in range(4):
         e = min(max(e, -9), 14)          # G9_RANGE's exponents: the products stay in 64 bits
         k = 8 - e
@@ -274,7 +272,7 @@ def _g9_digits(bits):  # pragma: no cover - compiled
     return q, e
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _g9_put(bits, out, p):  # pragma: no cover - compiled
     """Write '%.9g' % x (C's %g: 9 significant digits, style f when -4 <= exponent < 9, else
     style e with a sign and at least two exponent digits; trailing zeros and a bare point
