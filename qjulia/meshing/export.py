@@ -372,7 +372,12 @@ def g9_rows(fmt: str, a: np.ndarray) -> bytes:
     if not ((((m >= G9_RANGE[0]) & (m < G9_RANGE[1])) | (a == 0)).all()
             and np.array_equal(a.astype(np.float32), a)):
         return _py_rows(fmt, a)
-    return _g9_rows_nb(a.view(np.uint64), lit, cut).tobytes()
+    b = a.view(np.uint64)   # pieces of _G9_ROWS rows: the kernel's buffer (15 bytes a number) stays small
+    return b"".join(_g9_rows_nb(b[i:i + _G9_ROWS], lit, cut).tobytes() for i in range(0, b.shape[0], _G9_ROWS))
+
+
+#: rows of one :func:`_g9_rows_nb` call (its buffer: about 10 MB for vertex rows)
+_G9_ROWS = 1 << 17
 
 
 @nb.njit(cache=True)
