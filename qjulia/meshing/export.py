@@ -208,14 +208,20 @@ def _ply(out, v, f, colors=None, material=None) -> None:
 def _rows(fmt: str, a: np.ndarray):
     """fmt % row for every row of a (N, k), as bytes, one piece per chunk of rows (bounds the
     temporaries); a format of k ``%d`` and no other conversion, with integer rows, through
-    :func:`int_rows`, and one of k ``%.9g`` with float rows through :func:`g9_rows` (the same
-    bytes)."""
+    :func:`int_rows`, and one of k ``%.9g`` with float rows through :func:`g9_pieces` (the
+    same bytes)."""
     ints = ((a.dtype.kind == "i" or (a.dtype.kind == "u" and a.dtype.itemsize < 8))   # (int64 holds them)
             and fmt.count("%") == fmt.count("%d") == a.shape[1])
     g9 = a.dtype.kind == "f" and fmt.count("%") == fmt.count("%.9g") == a.shape[1]
     for i in range(0, a.shape[0], _CHUNK):
         c = a[i:i + _CHUNK]
-        yield int_rows(fmt, c) if ints else g9_rows(fmt, c) if g9 else _py_rows(fmt, c)
+        if g9:
+            yield from g9_pieces(fmt, c)   # (pieces of _G9_ROWS rows: no chunk of text held twice)
+        elif ints:
+            for j in range(0, c.shape[0], _G9_ROWS):
+                yield int_rows(fmt, c[j:j + _G9_ROWS])
+        else:
+            yield _py_rows(fmt, c)
 
 
 def _py_rows(fmt: str, a: np.ndarray) -> bytes:
@@ -224,10 +230,10 @@ def _py_rows(fmt: str, a: np.ndarray) -> bytes:
     return ((fmt * a.shape[0]) % tuple(a.ravel().tolist())).encode()
 
 
-#: powers of five and ten (uint64) of the %.9g writer's exact arithmetic
-_POW5 = np.array([5 ** i for i in range(28)], np.uint64)
-_POW10 = np.array([10 ** i for i in range(20)], np.uint64)
-#: |x| of a float the %.9g writer takes (its numerator and denominator fit 63 bits); zero too
+#: powers of five (uint64) of the %.9g writer's exact arithmetic
+_POW5 = np.array([5 ** i for i in range(18)], np.uint64)
+#: |x| of a float the %.9g writer takes, and zero: the exact products stay under 2^64 unsigned
+#: (the numerator reaches 2^63.47 at 1e-9, k = 17: past it, or in int64, they overflow)
 G9_RANGE = (1e-9, 1e15)
 
 
@@ -266,7 +272,7 @@ def _g9_digits(bits):  # pragma: no cover - compiled
     r = num - q * den                    # den <= 2^40 here: r + r does not overflow
     if r + r > den or (r + r == den and q & np.uint64(1) == np.uint64(1)):
         q += np.uint64(1)
-        if q == np.uint64(1000000000):
+        if q == np.uint64(1000000000):   # a guard: no float32 is within 5e-10 of a power of ten
             q = np.uint64(100000000)
             e += 1
     return q, e
@@ -327,6 +333,15 @@ def _g9_put(bits, out, p):  # pragma: no cover - compiled
     return p + 4
 
 
+@nb.njit(cache=True, inline="always")
+def _put_literal(out, p, lit, cut, j):  # pragma: no cover - compiled
+    """Copy the literal piece j (lit[cut[j]:cut[j + 1]]) to out[p:]; the position after it."""
+    for q in range(cut[j], cut[j + 1]):
+        out[p] = lit[q]
+        p += 1
+    return p
+
+
 @nb.njit(cache=True)
 def _g9_rows_nb(a, lit, cut):  # pragma: no cover - compiled
     """The bytes (uint8) of every row of a (N, k) uint64, the bits of float64 values, written '%.9g' between the literal
@@ -337,9 +352,7 @@ def _g9_rows_nb(a, lit, cut):  # pragma: no cover - compiled
     p = 0
     for r in range(n):
         for j in range(k + 1):
-            for q in range(cut[j], cut[j + 1]):
-                out[p] = lit[q]
-                p += 1
+            p = _put_literal(out, p, lit, cut, j)
             if j < k:
                 p = _g9_put(a[r, j], out, p)
     return out[:p]
@@ -355,28 +368,37 @@ def _literals(fmt: str, conv: str, k: int) -> tuple[np.ndarray, np.ndarray]:
             np.cumsum([0] + [len(x) for x in parts]).astype(np.int64))
 
 
-def g9_rows(fmt: str, a: np.ndarray) -> bytes:
+def g9_pieces(fmt: str, a: np.ndarray):
     """``((fmt * N) % tuple(a.ravel())).encode()`` for a format of k ``%.9g`` (ASCII, no other
-    conversion) and float rows a (N, k): the same bytes, from one numba pass
-    (:func:`_g9_rows_nb`: exact integer arithmetic on each float's binary value, rounding half
-    to even as C does). Rows with a value outside :data:`G9_RANGE` (and not 0), or not finite,
-    go through Python's formatting (:func:`_py_rows`, the twin the tests hold it to), as do
-    rows of values float32 does not hold exactly (the exact products need at most 24 bits)."""
+    conversion) and float rows a (N, k), in pieces (bytes, in order) of at most
+    :data:`_G9_ROWS` rows: the same bytes, from a numba pass (:func:`_g9_rows_nb`: exact
+    integer arithmetic on each float's binary value, rounding half to even as C does). A row
+    with a value outside :data:`G9_RANGE` (and not 0), not finite, or one float32 does not hold
+    exactly (the exact products need at most 24 bits) goes through Python's formatting
+    (:func:`_py_rows`, the twin the tests hold it to); the rows around it do not."""
     if a.dtype.kind != "f" or a.ndim != 2:
         raise ValueError(f"g9_rows: float rows (N, k), got {a.dtype} shaped {a.shape}")
     lit, cut = _literals(fmt, "%.9g", a.shape[1])
-    if not a.shape[0]:
-        return b""
-    a = np.ascontiguousarray(a, np.float64)
-    m = np.abs(a)
-    if not ((((m >= G9_RANGE[0]) & (m < G9_RANGE[1])) | (a == 0)).all()
-            and np.array_equal(a.astype(np.float32), a)):
-        return _py_rows(fmt, a)
-    b = a.view(np.uint64)   # pieces of _G9_ROWS rows: the kernel's buffer (15 bytes a number) stays small
-    return b"".join(_g9_rows_nb(b[i:i + _G9_ROWS], lit, cut).tobytes() for i in range(0, b.shape[0], _G9_ROWS))
+    for i in range(0, a.shape[0], _G9_ROWS):
+        c = np.ascontiguousarray(a[i:i + _G9_ROWS], np.float64)
+        m = np.abs(c)
+        with np.errstate(invalid="ignore"):   # (NaN and inf rows are Python's)
+            ok = ((((m >= G9_RANGE[0]) & (m < G9_RANGE[1])) | (c == 0)) & (c.astype(np.float32) == c)).all(axis=1)
+        if ok.all():
+            yield _g9_rows_nb(c.view(np.uint64), lit, cut).tobytes()
+            continue
+        edge = np.flatnonzero(np.diff(ok.astype(np.int8))) + 1   # runs of rows of one kind
+        for r0, r1 in zip(np.concatenate([[0], edge]), np.concatenate([edge, [c.shape[0]]])):
+            run = c[r0:r1]
+            yield _g9_rows_nb(run.view(np.uint64), lit, cut).tobytes() if ok[r0] else _py_rows(fmt, run)
 
 
-#: rows of one :func:`_g9_rows_nb` call (its buffer: about 10 MB for vertex rows)
+def g9_rows(fmt: str, a: np.ndarray) -> bytes:
+    """:func:`g9_pieces` joined: the bytes of fmt % row for every row of a (N, k)."""
+    return b"".join(g9_pieces(fmt, a))
+
+
+#: rows of one :func:`_g9_rows_nb` or :func:`_int_rows_nb` call (about 10 MB of text)
 _G9_ROWS = 1 << 17
 
 
@@ -401,9 +423,7 @@ def _int_rows_nb(a, lit, cut):  # pragma: no cover - compiled
     p = 0
     for r in range(n):
         for j in range(k + 1):
-            for q in range(cut[j], cut[j + 1]):
-                out[p] = lit[q]
-                p += 1
+            p = _put_literal(out, p, lit, cut, j)
             if j == k:
                 break
             x = a[r, j]
@@ -428,14 +448,12 @@ def int_rows(fmt: str, a: np.ndarray) -> bytes:
     conversion; ``%%`` not supported) and integer rows a (N, k): the same bytes, from one
     numba pass (:func:`_int_rows_nb`) instead of Python's formatting; the Python expression is
     its twin, which the tests hold it to."""
-    parts = fmt.split("%d")
     if a.dtype.kind not in "iu" or (a.dtype.kind == "u" and a.dtype.itemsize == 8 and a.size and a.max() >= 2 ** 63):
         raise ValueError(f"int_rows: integers that int64 holds, got {a.dtype}")
     a = np.ascontiguousarray(a, np.int64)
-    if a.ndim != 2 or "%" in fmt.replace("%d", "") or len(parts) != a.shape[1] + 1:
+    if a.ndim != 2:
         raise ValueError(f"int_rows: {fmt!r} is not one %d per column of rows shaped {a.shape}, with literals")
-    lit = np.frombuffer("".join(parts).encode("ascii"), np.uint8)
-    cut = np.cumsum([0] + [len(x) for x in parts]).astype(np.int64)
+    lit, cut = _literals(fmt, "%d", a.shape[1])
     return _int_rows_nb(a, lit, cut).tobytes() if a.shape[0] else b""
 
 
@@ -651,20 +669,26 @@ class _Deflater:
     """A raw-deflate compressor (compress / flush, as zlib's compressobj) for the 3MF model
     entry: ISA-L's (:data:`_3MF_ISAL_LEVEL`; the zip format's own deflate, read by every zip
     reader), fed blocks of exactly :data:`_DEFLATE_BLOCK` bytes (the last one shorter) whatever
-    the pieces written, so the same text gives the same bytes."""
+    the pieces written, so the same text gives the same bytes; only a block's tail is held."""
 
-    def __init__(self):
-        from isal import isal_zlib
+    def __init__(self, isal_zlib):
         self._c = isal_zlib.compressobj(_3MF_ISAL_LEVEL, isal_zlib.DEFLATED, -15)
         self._buf = bytearray()
 
     def compress(self, data) -> bytes:
-        self._buf += data
-        n = len(self._buf) // _DEFLATE_BLOCK * _DEFLATE_BLOCK
-        if not n:
-            return b""
-        out = [self._c.compress(bytes(self._buf[i:i + _DEFLATE_BLOCK])) for i in range(0, n, _DEFLATE_BLOCK)]
-        del self._buf[:n]
+        mv = memoryview(data).cast("B")
+        out = []
+        if self._buf:                      # first fill the tail held from before
+            take = min(_DEFLATE_BLOCK - len(self._buf), len(mv))
+            self._buf += mv[:take]
+            mv = mv[take:]
+            if len(self._buf) < _DEFLATE_BLOCK:
+                return b""
+            out.append(self._c.compress(bytes(self._buf)))
+            self._buf = bytearray()
+        n = len(mv) // _DEFLATE_BLOCK * _DEFLATE_BLOCK
+        out.extend(self._c.compress(mv[i:i + _DEFLATE_BLOCK]) for i in range(0, n, _DEFLATE_BLOCK))
+        self._buf += mv[n:]
         return b"".join(out)
 
     def flush(self) -> bytes:
@@ -673,9 +697,20 @@ class _Deflater:
         return out
 
 
+def _deflater() -> _Deflater | None:
+    """The 3MF model entry's compressor, or None where python-isal cannot be imported (an
+    install that predates the dependency): zipfile's own zlib at level 6 then."""
+    try:
+        from isal import isal_zlib
+    except ImportError:
+        return None
+    return _Deflater(isal_zlib)
+
+
 def _3mf(out, v, f, colors=None, material=None) -> None:
     """The OPC package, the model entry deflated piece by piece by ISA-L (:class:`_Deflater`;
-    zlib's level 6 on a Python whose zipfile has no ``_compressor`` to replace; zip64 when its text may pass 4 GiB: at most _3MF_VERTEX_BYTES per vertex and
+    zlib's level 6 without python-isal or on a Python whose zipfile has no ``_compressor`` to
+    replace; zip64 when its text may pass 4 GiB: at most _3MF_VERTEX_BYTES per vertex and
     _3MF_FACE_BYTES per triangle)."""
     with zipfile.ZipFile(out, "w") as z:
         for name, data in (("[Content_Types].xml", _3MF_CONTENT_TYPES), ("_rels/.rels", _3MF_RELS)):
@@ -684,8 +719,9 @@ def _3mf(out, v, f, colors=None, material=None) -> None:
         zi._compresslevel = 6     # what writestr(..., compresslevel=6) sets
         bound = 512 + _3MF_VERTEX_BYTES * int(v.shape[0]) + _3MF_FACE_BYTES * int(f.shape[0])
         with z.open(zi, "w", force_zip64=bound > zipfile.ZIP64_LIMIT / 1.05) as dest:
-            if hasattr(dest, "_compressor"):   # zipfile's entry writer (3.9-3.14) deflates through it;
-                dest._compressor = _Deflater()   # it still writes the CRC, the sizes and the headers
+            d = _deflater()
+            if d is not None and hasattr(dest, "_compressor"):   # zipfile's entry writer (3.9-3.14)
+                dest._compressor = d   # deflates through it; it still writes the CRC, sizes, headers
             for piece in _3mf_model(v, f, colors):
                 dest.write(piece)
 

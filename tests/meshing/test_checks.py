@@ -98,8 +98,8 @@ def test_g9_rows_are_pythons_formatting_byte_for_byte():
     """The 3MF writer's %.9g vertex rows against Python's % formatting (their twin) on float32
     values: every exponent of G9_RANGE (styles f and e, the -4 and 9 switches), random bit
     patterns, powers of ten and their float32 neighbours (the exponent guess off by one),
-    dyadic values whose tenth digit is an exact tie (half to even), carries to the next power
-    of ten, signed zeros; out-of-range, non-float32 and non-finite rows take Python's path."""
+    dyadic values whose tenth digit is an exact tie (half to even), signed zeros; out-of-range,
+    non-float32 and non-finite rows take Python's path, alone among the kernel's rows."""
     rng = np.random.default_rng(11)
     fmt = '<vertex x="%.9g" y="%.9g" z="%.9g"/>\n'
 
@@ -127,6 +127,10 @@ def test_g9_rows_are_pythons_formatting_byte_for_byte():
     for odd in ([[1e-10, 1.0, 2.0]], [[1e16, 0.0, 1.0]], [[0.1, 0.2, 0.3]], [[np.nan, np.inf, -np.inf]]):
         a = np.array(odd, np.float64)   # outside the range, not float32 values, not finite
         assert export.g9_rows(fmt, a) == py(a)
+        mixed = f32(rng.uniform(-80, 80, 3 * 500))   # such a row among others, first, last, twice
+        for at in ([0], [499], [7, 8, 300]):
+            mixed[at] = a[0]
+            assert export.g9_rows(fmt, mixed) == py(mixed)
     assert export.g9_rows("%.9g%.9g%.9g", f32([[1.5, -2, 7]])[:0]) == b""
     for fmt_, x in (("%.9g %d", f32([1, 2, 3])[:, :2]), ("%.9g", f32([1, 2, 3])), ("%.9g", np.ones((2, 1), int))):
         with pytest.raises(ValueError):

@@ -92,6 +92,31 @@ def test_3mf_stream_equals_one_buffer_and_reads_back(small_chunks, monkeypatch):
             assert cols == ["#%02X%02X%02X%02X" % tuple(x) for x in col]
 
 
+def test_3mf_deflater_bytes_depend_on_the_text_only(monkeypatch):
+    """_Deflater fed pieces of any sizes (empty, under, across and over a block) writes the
+    bytes of the text fed in whole blocks; without python-isal the 3MF is zipfile's level 6."""
+    monkeypatch.setattr(E, "_DEFLATE_BLOCK", 1000)
+    rng = np.random.default_rng(5)
+    text = rng.integers(48, 58, 25_000, dtype=np.uint8).tobytes()
+    want = isal_zlib.compressobj(E._3MF_ISAL_LEVEL, isal_zlib.DEFLATED, -15)
+    want = b"".join(want.compress(text[i:i + 1000]) for i in range(0, len(text), 1000)) + want.flush()
+    for sizes in ([1] * 2500 + [22_500], [0, 999, 1, 1000, 3001, 0, 20_000 - 1], [25_000]):
+        d, pos, got = E._deflater(), 0, []
+        for n in sizes:
+            got.append(d.compress(text[pos:pos + n]))
+            pos += n
+        assert pos == len(text) and b"".join(got) + d.flush() == want
+    v, f, _ = a_mesh()
+    monkeypatch.setattr(E, "_deflater", lambda: None)
+    data = encode_mesh(".3mf", v, f)
+    z = zipfile.ZipFile(io.BytesIO(data))
+    model = z.read("3D/3dmodel.model")
+    info = z.getinfo("3D/3dmodel.model")
+    raw = data[info.header_offset + 30 + len(info.filename) + len(info.extra):][:info.compress_size]
+    c = zlib.compressobj(6, zlib.DEFLATED, -15)
+    assert model == b"".join(E._3mf_model(v, f)) and raw == c.compress(model) + c.flush()
+
+
 @pytest.mark.parametrize("ext", list(MESH_FORMATS))
 def test_every_format_streams_the_bytes_of_one_buffer(small_chunks, monkeypatch, ext, tmp_path):
     v, f, c = a_mesh(nv=300, nf=600)
