@@ -7,8 +7,10 @@ MIN_STEP), raises the supersampling (:data:`LADDER_SSAA`, then one more per leve
 successive levels share a sample) and doubles the iterations (12 * 2**k, at most
 MAX_ITERATIONS). Level 0 is the plain default. A setting (ssaa, pixel_eps, step_scale,
 iterations) sits at :func:`level_of`: the first level at least as fine in all four. The
-references a render is measured against take the ladder's supersampling raised where it
-would share sample positions with the render's (:func:`reference_ssaa`).
+references take the ladder's supersampling raised once for every render of a scene, view
+and size (:func:`reference_ssaa`: one chain, so that every render of a view is measured
+against the same references and a certificate does not depend on the render's ssaa), where
+it would share sample positions with the level below or much of them with a candidate's grid.
 
 :func:`measure` renders references at levels m + 1, m + 2, ... (m: the measured setting's
 level) and measures the render against each (over the finest one's pixels). It stops, with
@@ -55,6 +57,7 @@ from ..scene import Scene
 from .accuracy import display8, per_pixel_hits, psnr
 
 __all__ = ["LADDER_SSAA", "MIN_STEP", "MAX_ITERATIONS", "MARGIN_DB", "TILE", "ladder_level", "level_of", "reference_ssaa",
+           "shared_fraction", "CANDIDATE_GRIDS", "SHARE_MAX",
            "Reference", "reference_level", "default_cache_dir", "measure", "choose_tiles", "Measurement"]
 
 #: supersampling per ladder level (grid n x n per pixel); past the last, one more per level
@@ -108,35 +111,63 @@ def _twos(n: int) -> int:
     return (n & -n).bit_length() - 1
 
 
-def reference_ssaa(k: int, apart_from: int | None = None) -> int:
-    """The supersampling of reference level k for a render at ssaa apart_from (None: the
-    ladder's, :func:`ladder_level`). A grid that shares sample positions with the render's
-    sees less of its sampling error (ssaa 2 against 6 and 4 against 12 share a ninth of the
-    reference's samples: classic at 64x64 measured 1.2 dB too high where the sampling error
-    dominates), so the ladder's supersampling is raised, from the first level a render at
-    that ssaa is measured against (the one past the first ladder level with at least its
-    ssaa) up: each level takes the smallest n at least the ladder's, above the level below,
-    that shares no sample position with the render nor with the level below, and that
-    renders at no more than ceil(n / RENDER_MAX_SSAA) + 1 times the image's size
-    (:func:`_renderable`: a prime such as 13 would render at 13 times the width with ssaa 1,
-    past MAX_IMAGE_SIDE for an image 2,600 pixels wide). At and below the first ladder level
-    with at least the render's ssaa (never asked for by :func:`measure`): the ladder's own."""
-    n = ladder_level(k)["ssaa"]
-    if apart_from is None:
-        return n
-    c = _twos(int(apart_from))
-    first = 0                   # the first ladder level with at least the render's ssaa
-    while ladder_level(first)["ssaa"] < apart_from:
-        first += 1
-    if k <= first:
-        return n
-    prev = None
-    for j in range(first + 1, k + 1):
-        n = ladder_level(j)["ssaa"] if prev is None else max(ladder_level(j)["ssaa"], prev + 1)
-        while _twos(n) == c or (prev is not None and _twos(n) == _twos(prev)) or not _renderable(n):
+def shared_fraction(n: int, r: int) -> float:
+    """The fraction of an n x n grid's sample positions (k + 0.5) / n per pixel that are also
+    positions of an r x r grid: (gcd(n, r) / n)^2 when n and r hold the same power of 2
+    (:func:`_twos`), else 0."""
+    n, r = int(n), int(r)
+    return (math.gcd(n, r) / n) ** 2 if _twos(n) == _twos(r) else 0.0
+
+
+#: the supersampling grids of the budget's candidates (budget.RENDER_CANDIDATES: ssaa 1 to 4,
+#: the report's sweep and a budget's first tries), which no reference level may share
+#: SHARE_MAX of its samples with
+CANDIDATE_GRIDS = (1, 2, 3, 4)
+#: a reference level shares less than this fraction of its sample positions with a candidate
+#: grid measured against it. A ninth is the share that made figures read high: ssaa 2
+#: against 6 and 4 against 12 (classic at 64x64: 1.2 dB where the sampling error dominates;
+#: classic at 96x96: ssaa 1 at 1/4 px against ssaa 3 at level 2: +0.28 dB over ssaa 4; ssaa 2
+#: at 1/16 against 6 at level 4: +0.13 dB over 7)
+SHARE_MAX = 1.0 / 9.0
+#: the view chain's supersampling per level, computed once (:func:`reference_ssaa`)
+_CHAIN: list = []
+
+
+def reference_ssaa(k: int) -> int:
+    """The supersampling of reference level k: one chain for every render of a scene, view
+    and size (every try of a budget, every row of the report's exhaustive search and
+    --measure-error are measured against the same references, so that a figure's
+    certificate is a property of the references and the figure, not of the render's ssaa:
+    with one chain per render ssaa, classic at 96x96 certified ssaa 3 at 1/32 px and not the
+    finer ssaa 4). Level 0 is 1; level k takes the smallest n at least the ladder's
+    (:func:`ladder_level`) and above level k - 1's that shares no sample position with level
+    k - 1 (their step sees their own sampling error), shares under SHARE_MAX of its samples
+    with every candidate grid (CANDIDATE_GRIDS) at most level k - 1's ladder supersampling
+    (the renders measured against level k), and renders at no more than ceil(n /
+    RENDER_MAX_SSAA) + 1 times the image's size (:func:`_renderable`: a prime such as 13
+    would render at 13 times the width with ssaa 1, past MAX_IMAGE_SIDE for an image 2,600
+    pixels wide). Levels 0-13: 1, 2, 4, 5, 8, 10, 15, 16, 18, 20, 21, 24, 25, 28. The
+    finer grids a budget escalates to (6, 8, 12, 16) can share up to a ninth (6 against 18 at
+    level 8, 8 against 24 at level 11; classic at 96x96: ssaa 6 at 1/32 px read 36.65 dB
+    against 18 and 36.57 against 20, ssaa 8 at 1/64 px 37.80 against 24 and 37.75 against 21:
+    about +0.1 dB, under FIGURE_TOL_DB)."""
+    k = int(k)
+    if k < 0:
+        raise ValueError(f"ladder level must be >= 0, got {k}")
+    while len(_CHAIN) <= k:
+        j = len(_CHAIN)
+        if j == 0:
+            _CHAIN.append(ladder_level(0)["ssaa"])
+            continue
+        prev = _CHAIN[-1]
+        below = ladder_level(j - 1)["ssaa"]
+        grids = [r for r in CANDIDATE_GRIDS if r <= below]
+        n = max(ladder_level(j)["ssaa"], prev + 1)
+        while (shared_fraction(n, prev) > 0 or any(shared_fraction(n, r) >= SHARE_MAX for r in grids)
+               or not _renderable(n)):
             n += 1
-        prev = n
-    return n
+        _CHAIN.append(n)
+    return _CHAIN[k]
 
 
 def level_of(ssaa: int, pixel_eps: float, step_scale: float, iterations: int) -> int:
@@ -215,22 +246,21 @@ def _setting_scene(scene: Scene, setting: tuple) -> tuple[Scene, int]:
     return dataclasses.replace(scene, render=rs, julia=js), m
 
 
-def _level_settings(k: int, apart_from: int | None = None) -> dict:
-    """Level k's settings (:func:`ladder_level`) with the ssaa of a reference for a render at
-    ssaa apart_from (:func:`reference_ssaa`)."""
-    return {**ladder_level(k), "ssaa": reference_ssaa(k, apart_from)}
+def _level_settings(k: int) -> dict:
+    """Level k's settings (:func:`ladder_level`) with the view chain's ssaa (:func:`reference_ssaa`)."""
+    return {**ladder_level(k), "ssaa": reference_ssaa(k)}
 
 
-def _level_setting(k: int, apart_from: int | None = None) -> tuple:
-    L = _level_settings(k, apart_from)
+def _level_setting(k: int) -> tuple:
+    L = _level_settings(k)
     return (L["ssaa"], L["pixel_eps"], L["step_scale"], L["iterations"])
 
 
-def _level_scene(scene: Scene, k: int, apart_from: int | None = None) -> tuple[Scene, int]:
+def _level_scene(scene: Scene, k: int) -> tuple[Scene, int]:
     """(the scene at level k's settings at m times the size, its julia at the level's
     iterations (not the measured setting's: every setting of a view shares the view's
     references), m)."""
-    return _setting_scene(scene, _level_setting(k, apart_from))
+    return _setting_scene(scene, _level_setting(k))
 
 
 def _down(img: np.ndarray, m: int, gamma: float) -> np.ndarray:
@@ -295,30 +325,27 @@ def _bands(H: int, W: int, m: int) -> list:
     return [(r, min(r + rows, H), 0, W) for r in range(0, H, rows)]
 
 
-def _key(scene: Scene, k: int, tiles, apart_from: int | None = None) -> str:
-    """The cache key of level k of a scene over tiles, for a render at ssaa apart_from: the
-    level's scene (its julia at the iterations the level renders at), its supersampling and
-    the image's size (a level scene at m times the size is another image's at its own)."""
-    s, _ = _level_scene(scene, k, apart_from)
+def _key(scene: Scene, k: int, tiles) -> str:
+    """The cache key of level k of a scene over tiles: the level's scene (its julia at the
+    iterations the level renders at), its supersampling and the image's size (a level scene
+    at m times the size is another image's at its own)."""
+    s, _ = _level_scene(scene, k)
     blob = json.dumps({"scene": s.to_dict(), "iterations": s.julia.iterations, "tiles": tiles, "version": __version__,
-                       "ssaa": reference_ssaa(k, apart_from), "size": [scene.render.width, scene.render.height],
+                       "ssaa": reference_ssaa(k), "size": [scene.render.width, scene.render.height],
                        "format": 2}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:32]
 
 
 def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path | None = None,
-                    backend: str = "numba", progress=None, memo: dict | None = None,
-                    apart_from: int | None = None) -> Reference:
+                    backend: str = "numba", progress=None, memo: dict | None = None) -> Reference:
     """The level-k reference of a framed scene (camera.distance a number), over the given
     tiles (None: the whole image), from the cache when it holds it. progress: the renders'
     phases (a qjulia.io.progress Reporter, or None). memo: a dict that keeps references in
-    memory between calls (keyed as the cache). apart_from: the ssaa of the render it is for
-    (its sample grid then shares no position with the render's: :func:`reference_ssaa`;
-    None: the ladder's)."""
+    memory between calls (keyed as the cache)."""
     if scene.camera.distance == "auto":
         raise ValueError("a reference needs the framed scene (camera.distance a number)")
     path = None
-    key = _key(scene, k, tiles, apart_from) if memo is not None or cache_dir is not None else None
+    key = _key(scene, k, tiles) if memo is not None or cache_dir is not None else None
     if memo is not None and key in memo:
         return memo[key]
     if cache_dir is not None:
@@ -333,9 +360,9 @@ def reference_level(scene: Scene, k: int, *, tiles=None, cache_dir: str | Path |
                 return ref
             except (OSError, ValueError, KeyError):
                 pass
-    L = _level_settings(k, apart_from)
+    L = _level_settings(k)
     t0 = time.perf_counter()
-    image, hit, t, mask, ev = render_setting(scene, _level_setting(k, apart_from), tiles=tiles, backend=backend,
+    image, hit, t, mask, ev = render_setting(scene, _level_setting(k), tiles=tiles, backend=backend,
                                              progress=progress)
     ref = Reference(k, image, hit, t, mask, L, time.perf_counter() - t0, ev, tiles)
     if memo is not None:
@@ -457,13 +484,12 @@ def measure(image: np.ndarray, hit: np.ndarray, t: np.ndarray, scene: Scene, set
     k = m + 1
     n_grid = (-(-rs.width // TILE)) * (-(-rs.height // TILE))
     while k <= top:
-        n = reference_ssaa(k, setting[0])
+        n = reference_ssaa(k)
         tiles = choose_tiles(rs.width, rs.height, n * n, budget=proxy_samples)
         # a finer level's tiles are a subset of the coarser one's: successive levels compare
         # over the finer one's pixels
         ref = reference_level(scene, k, tiles=tiles, cache_dir=cache_dir, backend=backend,
-                              progress=None if progress is None else progress(k), memo=memo,
-                              apart_from=int(setting[0]))
+                              progress=None if progress is None else progress(k), memo=memo)
         refs.append(ref)
         mask = ref.mask & refs[-2].mask if len(refs) > 1 else ref.mask
         row = {"level": k, **ref.settings, "seconds": ref.seconds, "de_evals": ref.de_evals,

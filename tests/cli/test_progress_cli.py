@@ -102,7 +102,6 @@ def test_a_warm_run_says_nothing_of_compiling(tmp_path, scene, capsys):
 def test_measure_error_reports_its_reference_render(tmp_path, scene, capsys):
     """Each reference level of --measure-error (the slow part) reports its own phases, named
     as that level's; the levels follow the ladder from one beyond the render's own."""
-    from qjulia.scene import Scene
     from qjulia.validate.reference import reference_ssaa
     rc, out, err = run(capsys, "render", scene, "-o", tmp_path / "a.png", "--size", "16x12", "--measure-error",
                        "--reference-cache", "none")
@@ -114,7 +113,7 @@ def test_measure_error_reports_its_reference_render(tmp_path, scene, capsys):
     assert len(levels) >= 3 and levels == list(range(levels[0], levels[0] + len(levels))), names
     for k in levels:
         assert f"reference {k} trace" in names and f"reference {k} shade" in names
-    n = reference_ssaa(levels[0], Scene().render.ssaa)   # the scene sets no ssaa: the default's
+    n = reference_ssaa(levels[0])   # one chain for every render
     assert f"qjulia: render: reference {levels[0]} trace: {16 * 12 * n * n} rays in " in err
     assert "measured against reference level" in out
 

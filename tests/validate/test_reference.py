@@ -153,25 +153,34 @@ def _grid(n):
     return {Fraction(2 * i + 1, 2 * n) for i in range(n)}    # a pixel's sample offsets (k + 0.5) / n
 
 
-def test_references_share_no_sample_with_the_render_they_measure():
-    """Every render ssaa (1..16: the renderer's, the budget's tries) against every reference
-    level it can be measured against (past the first ladder level with at least its ssaa) up
-    to level 40: no common sample position with the render, none with the level below, and
-    at least the ladder's supersampling, rising level by level. A grid of n shares a ninth
-    of a grid of 3n's samples: the plain ladder's 6 and 12 against renders at 2 and 4."""
-    assert _grid(2) & _grid(6) and _grid(4) & _grid(12)               # what the ladder alone gives
-    for c in range(1, MAX_SSAA + 1):
-        first = next(k for k in range(40) if R.ladder_level(k)["ssaa"] >= c)
-        prev = None
-        for k in range(first + 1, 41):
-            n = R.reference_ssaa(k, c)
-            assert n >= R.ladder_level(k)["ssaa"] and not _grid(n) & _grid(c), (c, k, n)
-            m, per = R._split_ssaa(n)    # rendered at m times the size: at most ceil(n / 8) + 1
-            assert m * per == n and m <= -(-n // R.RENDER_MAX_SSAA) + 1, (c, k, n, m)
-            if prev is not None:
-                assert n > prev and not _grid(n) & _grid(prev), (c, k, prev, n)
-            prev = n
-    assert [R.reference_ssaa(k) for k in range(10)] == [R.ladder_level(k)["ssaa"] for k in range(10)]
+def _shared(n, r):
+    """The fraction of an n x n grid's sample positions that are an r x r grid's (by enumeration)."""
+    return (len(_grid(n) & _grid(r)) / n) ** 2
+
+
+def test_one_reference_chain_shares_little_with_the_candidates_and_nothing_with_the_level_below():
+    """The view's one chain (every render is measured against it), up to level 40: at least
+    the ladder's supersampling, rising level by level, no common sample position with the
+    level below, under SHARE_MAX (a ninth) of its samples shared with every candidate grid
+    (ssaa 1-4) that can be measured against it, renderable at ceil(n / 8) + 1 times the size.
+    The plain ladder shares a ninth: 3 against 1 (level 2), 6 against 2 (4), 12 against 4 (6)."""
+    assert _shared(3, 1) == _shared(6, 2) == _shared(12, 4) == pytest.approx(1 / 9)  # what the ladder alone gives
+    for n in range(1, 41):
+        for r in range(1, 17):
+            assert R.shared_fraction(n, r) == pytest.approx(_shared(n, r), abs=1e-15), (n, r)
+    prev = None
+    for k in range(41):
+        n = R.reference_ssaa(k)
+        assert n >= R.ladder_level(k)["ssaa"], (k, n)
+        m, per = R._split_ssaa(n)    # rendered at m times the size: at most ceil(n / 8) + 1
+        assert m * per == n and m <= -(-n // R.RENDER_MAX_SSAA) + 1, (k, n, m)
+        if prev is not None:
+            assert n > prev and not _grid(n) & _grid(prev), (k, prev, n)
+            for r in R.CANDIDATE_GRIDS:
+                if r <= R.ladder_level(k - 1)["ssaa"]:
+                    assert _shared(n, r) < 1 / 9, (k, n, r)
+        prev = n
+    assert [R.reference_ssaa(k) for k in range(14)] == [1, 2, 4, 5, 8, 10, 15, 16, 18, 20, 21, 24, 25, 28]
 
 
 def test_a_wide_image_renders_every_reference_level_it_is_measured_against():
@@ -180,30 +189,41 @@ def test_a_wide_image_renders_every_reference_level_it_is_measured_against():
     A chain that took the prime 13 at level 6 rendered it at 13 times the width with ssaa 1
     (33,800 pixels: SceneError) and failed every such measurement at its third level."""
     s = scene_of((-0.2, 0.8, 0.0, 0.0), 0.0, 2600, 1600)
-    for c in range(1, MAX_SSAA + 1):
-        first = next(k for k in range(40) if R.ladder_level(k)["ssaa"] >= c)
-        for k in range(first + 1, 13):
-            ls, m = R._level_scene(s, k, c)
-            assert ls.render.width == 2600 * m and ls.render.ssaa * m == R.reference_ssaa(k, c), (c, k)
+    for k in range(1, 13):
+        ls, m = R._level_scene(s, k)
+        assert ls.render.width == 2600 * m and ls.render.ssaa * m == R.reference_ssaa(k), k
 
 
-def test_measure_renders_references_apart_from_the_render(monkeypatch):
-    """The grids measure() renders its references at, for renders at every ssaa (the
-    renders faked: noise, so that no level certifies and it climbs six levels)."""
-    rng = np.random.default_rng(3)
+def test_every_render_is_measured_against_the_same_references(monkeypatch):
+    """The references measure() renders are a property of the scene, view, size and level, not
+    of the render's ssaa: the same image, given as rendered at ssaa 3 or at 4 (the same level,
+    the same per-sample threshold), gets the same references, figures and certificate. With a
+    chain per render ssaa (ssaa 3's level 6 at 12, ssaa 4's at 14), one certified where the
+    other did not: classic at 96x96, ssaa 3 at 1/32 px certified, the finer ssaa 4 not. The
+    references are faked: each level's image is the render's plus noise seeded by its ssaa,
+    falling by level, so that the figure and its certificate follow the grids asked for."""
     asked = []
 
     def fake(scene, setting, *, tiles=None, backend="numba", progress=None):
-        asked.append(int(setting[0]))
+        n = int(setting[0])
+        asked.append(n)
         H, W = scene.render.height, scene.render.width
-        return rng.uniform(0, 1, (H, W, 3)), np.zeros((H, W), bool), np.full((H, W), np.inf), np.ones((H, W), bool), 0
+        k = next(k for k in range(40) if R.ladder_level(k)["pixel_eps"] == setting[1])
+        noise = np.random.default_rng(n).normal(0.0, 1.0, (H, W, 3)) * 0.06 * 0.55 ** k
+        return np.clip(base + noise, 0, 1), np.zeros((H, W), bool), np.full((H, W), np.inf), np.ones((H, W), bool), 0
 
     monkeypatch.setattr(R, "render_setting", fake)
     s = scene_of((-0.2, 0.8, 0.0, 0.0), 0.0, 8, 6)
-    for c in range(1, MAX_SSAA + 1):
+    base = np.random.default_rng(9).uniform(0.2, 0.8, (6, 8, 3))
+    img = np.clip(base + np.random.default_rng(1).normal(0.0, 0.02, (6, 8, 3)), 0, 1)
+    got = {}
+    for n in (3, 4, 1, 2, 16):
         asked.clear()
-        img = rng.uniform(0, 1, (6, 8, 3))
-        m = R.measure(img, np.zeros((6, 8), bool), np.full((6, 8), np.inf), s, (c, 0.5, 1.0, 12))
-        assert len(asked) == 6 and [row["ssaa"] for row in m.levels] == asked
-        for a, b in zip([c] + asked, asked):
-            assert not _grid(a) & _grid(b) and not _grid(c) & _grid(b), (c, asked)
+        setting = (n, 0.5 / 2 ** 5 * n / 4, 0.25, 48)   # one per-sample threshold
+        m = R.measure(img, np.zeros((6, 8), bool), np.full((6, 8), np.inf), s, setting)
+        assert [row["ssaa"] for row in m.levels] == asked == [R.reference_ssaa(row["level"]) for row in m.levels]
+        got[n] = m
+    a, b = got[3], got[4]
+    assert a.setting_level == b.setting_level
+    assert (a.psnr_db, a.certified, a.reference_level) == (b.psnr_db, b.certified, b.reference_level)
+    assert [row["ssaa"] for row in a.levels] == [row["ssaa"] for row in b.levels]
