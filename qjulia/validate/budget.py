@@ -59,7 +59,7 @@ from ..scene import Scene
 
 __all__ = ["RENDER_CANDIDATES", "RENDER_MARGIN_DB", "QUALITY_DB", "PROBE_SETTINGS", "MODEL_PATH", "BudgetError", "load_model",
            "render_probe", "predict_render", "choose_render", "apply_render", "choose_mesh", "EXTRA_LEVELS", "meets",
-           "judged", "meet_render", "budget_message"]
+           "judged", "EXTENDED_TRIES_MAX", "meet_render", "budget_message"]
 
 MODEL_PATH = Path(__file__).with_name("budget_model.json")
 
@@ -521,6 +521,15 @@ def _recalibrated(preds: dict, s: tuple, measured_db: float, target: float, trie
 #: moving 0.26 dB a level). Each level renders about 1.2 x the DE evaluations of the one below
 #: (on the references' proxy of tiles past PROXY_SAMPLES)
 EXTRA_LEVELS = 2
+#: the rule's cost cap: at most this many tries of one budget are measured against
+#: EXTRA_LEVELS more reference levels (the first ones at or above the target uncertified);
+#: the others are judged by their own measurement. So the rule adds at most EXTRA_LEVELS
+#: reference levels to a budget (classic at 96x96, --target-psnr 32.5, without the cap: six
+#: tries each measured two levels further, up to level 15, ssaa 32 at 96x96: 1.2 G DE
+#: evaluations of references for 0.43 G of renders; the references are shared by the tries of
+#: a view, so that a level counts once). The levels it adds are counted in the budget's cost
+#: (extra_de_evals: what the user pays past the tries' own measurements)
+EXTENDED_TRIES_MAX = 1
 
 
 def meets(m, target: float) -> bool:
@@ -562,7 +571,10 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     certified reference (:func:`qjulia.validate.reference.measure`), is at least target_psnr
     (dB). The probe's prediction (:func:`choose_render`) gives the first setting; each try is
     rendered, measured and judged (:func:`judged`: a figure at or above the target without a
-    certificate is measured against up to EXTRA_LEVELS more reference levels); it meets the
+    certificate is measured against up to EXTRA_LEVELS more reference levels, for at most
+    EXTENDED_TRIES_MAX tries of the budget: the cost cap; the others are judged by their own
+    measurement, and counted in tries_capped); every try is measured against the same
+    references (one chain per scene, view and size: reference.reference_ssaa); it meets the
     target only when its figure is at least the target AND certified (:func:`meets`). While
     none does, the model's cheapest candidate that meets the target once its predictions are
     shifted by the latest measurement (:func:`_recalibrated`, while there is one), then the
@@ -577,10 +589,13 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     ("met", "limit", "stalled", "tries"); the returned render's figures (psnr_db, its bounds,
     certified, why_not) and setting (ssaa, pixel_eps, step_scale, iterations); tries (each
     try's record: setting, figure, bounds, certified, why_not, step_psnr_db, delta_db,
-    reference_level, extra_levels, de_evals, met); best_measured (the record of the try with
+    reference_level, extra_levels, extension_capped, de_evals, met); best_measured (the record of the try with
     the highest figure) and best_certified (of the certified try with the highest figure, None
     when no try was certified); max_ssaa; the prediction (predicted_psnr_db, met_prediction,
-    predicted_first); de_evals_total and the probe's figures. progress(k) / say: as for
+    predicted_first); de_evals_total (the tries' renders) and the probe's figures;
+    extended_tries_max, extra_levels_max (the cap), tries_capped, extra_reference_levels (the
+    levels only the rule's extension rendered: no try's own measurement reached them) and
+    extra_de_evals (their DE evaluations, part of the budget's cost). progress(k) / say: as for
     measure; render_progress(i): the Reporter try i's render reports to (1, 2, ...), or None.
     measured: None, or a function of a setting (ssaa, pixel_eps, step_scale, iterations)
     giving the Measurement of that very render made before (the report's sweep, against the
@@ -590,6 +605,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     from .accuracy import per_pixel_hits
     from .reference import measure
     max_ssaa = max(1, min(int(max_ssaa), MAX_SSAA))
+    plain_levels, extra_de, extended, capped = set(), {}, 0, 0
     chosen, info = choose_render(scene, target_psnr, model=model, max_ssaa=max_ssaa)
     first = (min(info["ssaa"], max_ssaa), info["pixel_eps"], info["iterations"])
     step = float(scene.render.step_scale)
@@ -612,9 +628,20 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
             return measure(res.image[..., :3], hit, t, res.scene, ms, max_level=max_level, cache_dir=cache_dir,
                            backend=backend, progress=progress, say=say, memo=memo)
         m = None if measured is None else measured(s)
-        m, extra = judged(remeasure() if m is None else m, target_psnr, remeasure)
+        m = remeasure() if m is None else m
+        plain_levels.update(range(int(m.setting_level) + 1, int(m.reference_level) + 1))
+        wants = not m.certified and m.psnr_db >= target_psnr   # the rule would measure it further
+        held = wants and extended >= EXTENDED_TRIES_MAX        # the cap: judged by its own measurement
+        if held:
+            extra, capped = 0, capped + 1
+        else:
+            m, extra = judged(m, target_psnr, remeasure)
+            extended += bool(wants)
+            extra_de.update({int(lv["level"]): int(lv["de_evals"]) for lv in m.levels
+                             if "level" in lv and lv["level"] > m.reference_level - extra})
         del remeasure   # (its defaults hold this try's render: gone with res, unless it is the best)
         row = _try_row(s, m, extra, int(res.stats["de_evals"]), target_psnr)
+        row["extension_capped"] = bool(held)
         tries.append(row)
         if best is None or m.psnr_db > best[1].psnr_db:
             best = (res, m, s)
@@ -623,7 +650,8 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
         if say is not None:
             say(f"budget try {len(tries)}: ssaa {s[0]}, pixel_eps {s[1]:g}, step {s[2]:.3g}, {s[3]} iterations: "
                 f"measured {m.psnr_db:.2f} dB, " + ("certified" if m.certified else "not certified")
-                + (f" ({extra} more reference level{'s' if extra != 1 else ''})" if extra else ""))
+                + (f" ({extra} more reference level{'s' if extra != 1 else ''})" if extra else "")
+                + (" (the cost cap: not measured further)" if held else ""))
         if row["met"]:
             why = "met"
             best = (res, m, s)
@@ -656,6 +684,9 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
            "predicted_psnr_db": info["predicted_psnr_db"], "met_prediction": info["met_prediction"],
            "predicted_first": list(first), "tries": tries,
            "de_evals_total": int(sum(r["de_evals"] for r in tries)),
+           "extended_tries_max": EXTENDED_TRIES_MAX, "extra_levels_max": EXTRA_LEVELS, "tries_capped": capped,
+           "extra_reference_levels": sorted(k for k in extra_de if k not in plain_levels),
+           "extra_de_evals": int(sum(v for k, v in extra_de.items() if k not in plain_levels)),
            **{k: info[k] for k in ("probe_s", "probe_de_evals", "probe_eps_mse", "probe_grad_mse")}}
     return res, out
 
@@ -707,6 +738,10 @@ def budget_message(b: dict) -> str:
     T = b["target_psnr_db"]
     n = len(b["tries"])
     tried = f"{n} setting{'s' if n != 1 else ''} rendered and measured"
+    xl = b.get("extra_reference_levels") or []
+    if xl:
+        tried += (f", {len(xl)} more reference level{'s' if len(xl) != 1 else ''} for an uncertified figure "
+                  f"({b.get('extra_de_evals', 0):,} DE evaluations)")
     if b["met"]:
         low = ("" if b["psnr_low_db"] >= T else f"; the lower bound {b['psnr_low_db']:.1f} dB is under the target")
         return (f"budget {T:g} dB met as measured against a certified reference: {_figure_text(b)} with "
@@ -726,4 +761,9 @@ def budget_message(b: dict) -> str:
            "stalled": "finer settings stopped improving it", "tries": "the tries ran out"}[b["why_stopped"]]
     cap = "" if lim >= MAX_SSAA else (f"; the memory budget held the tries to ssaa {lim} (--max-memory-gb; "
                                       f"ssaa {MAX_SSAA} would need more)")
+    held = b.get("tries_capped", 0)
+    if held:
+        cap += (f"; the cost cap: {b.get('extended_tries_max', EXTENDED_TRIES_MAX)} try per budget measured against "
+                f"up to {b.get('extra_levels_max', EXTRA_LEVELS)} more reference levels, {held} more at or above the "
+                f"target uncertified judged by their own measurement")
     return f"budget {T:g} dB NOT met (met means at least {T:g} dB, certified): {part} ({tried}; {why}{cap})"

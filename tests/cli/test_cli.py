@@ -226,3 +226,37 @@ def test_auto_iterations_says_what_it_chose(tmp_path, capsys):
     assert last["mask_change"] <= 0.005 and last["depth_change_p95"] <= 0.5
     # every smaller candidate failed the half-pixel test
     assert all(p["mask_change"] > 0.005 or p["depth_change_p95"] > 0.5 for p in auto["probe"][:-1])
+
+
+def test_target_psnr_caps_the_rules_extra_reference_levels(tmp_path, capsys, monkeypatch):
+    """`render --target-psnr` measures at most EXTENDED_TRIES_MAX tries against more reference
+    levels: every try here is over the target without a certificate (the measurement faked),
+    only the first is measured further, the others are judged by their own measurement; the
+    JSON's budget says so (the cap, tries_capped, each try's extension_capped, the levels only
+    the extension rendered and their DE evaluations) and so does the NOT-met line."""
+    from qjulia.validate import reference as R
+    from qjulia.validate.budget import EXTENDED_TRIES_MAX, EXTRA_LEVELS
+
+    def fake(image, hit, t, scene, setting, *, max_level=None, **kw):
+        top = 9 if max_level is None else max_level
+        db = 40.0 + setting[0]
+        return R.Measurement(db, db - 1, db + 1, -0.4, 0.5, None, 1.0, 0.0, False, "figure",
+                             levels=[{**R._level_settings(k), "level": k, "de_evals": 1000 * k, "step_psnr_db": 60.0}
+                                     for k in range(4, top + 1)],
+                             reference_level=top, setting_level=3)
+    monkeypatch.setattr(R, "measure", fake)
+    out = tmp_path / "x.png"
+    rc, o, e = run(capsys, "render", CLASSIC, "-o", str(out), "--size", "16x12", "--target-psnr", "30", "--json",
+                   str(tmp_path / "x.json"), "--reference-cache", "none")
+    assert rc == 0, e
+    b = json.loads((tmp_path / "x.json").read_text())["budget"]
+    tries = b["tries"]
+    assert len(tries) > EXTENDED_TRIES_MAX and not b["met"]
+    assert [t["extra_levels"] for t in tries] == [EXTRA_LEVELS] * EXTENDED_TRIES_MAX + [0] * (len(tries) - EXTENDED_TRIES_MAX)
+    assert [t["extension_capped"] for t in tries] == [False] * EXTENDED_TRIES_MAX + [True] * (len(tries) - EXTENDED_TRIES_MAX)
+    assert b["tries_capped"] == len(tries) - EXTENDED_TRIES_MAX and b["extended_tries_max"] == EXTENDED_TRIES_MAX
+    assert b["extra_reference_levels"] == [10, 11] and b["extra_de_evals"] == 21000
+    line = next(x for x in o.splitlines() if x.startswith("budget 30 dB NOT met"))
+    assert "2 more reference levels for an uncertified figure (21,000 DE evaluations)" in line
+    assert f"the cost cap: {EXTENDED_TRIES_MAX} try per budget" in line
+    assert f"{len(tries) - EXTENDED_TRIES_MAX} more at or above the target uncertified" in line

@@ -409,15 +409,19 @@ def _fake_measurement(db, certified, level, why_not="step", step=35.0, delta=-0.
                        levels=[{"step_psnr_db": step}], reference_level=level, setting_level=0)
 
 
-@pytest.mark.parametrize("certify_from", [3, None])
-def test_an_uncertified_figure_over_the_target_is_not_met(monkeypatch, certify_from):
+@pytest.mark.parametrize("cap, certify_from", [(1, 1), (1, None), (5, 3), (5, None)])
+def test_an_uncertified_figure_over_the_target_is_not_met(monkeypatch, cap, certify_from):
     """"met" means certified: a try whose figure reaches the target without a certificate is
     measured again against EXTRA_LEVELS more reference levels (measure's max_level: its finest
-    level + EXTRA_LEVELS); when that certifies nothing it is not met and the ladder goes on, to
-    the first try whose figure is at least the target AND certified (here the third), not an
-    earlier, higher uncertified one. Where none is certified: NOT met, the best measured try's
-    render returned and its figures reported as uncertified."""
+    level + EXTRA_LEVELS), for at most EXTENDED_TRIES_MAX (cap) tries of the budget; when that
+    certifies nothing it is not met and the ladder goes on, to the first try whose figure is at
+    least the target AND certified, not an earlier, higher uncertified one; a try past the cap
+    is judged by its own measurement (not measured further, counted in tries_capped, said in
+    the message). The levels only the extension rendered are counted once in extra_de_evals.
+    Where none is certified: NOT met, the best measured try's render returned and its figures
+    reported as uncertified."""
     from qjulia.validate import reference as R
+    monkeypatch.setattr(B, "EXTENDED_TRIES_MAX", cap)
     s = small(HELD_ASIDE, 16)
     _first_choice(monkeypatch, ssaa=1, pixel_eps=0.5, iterations=12)
     asked = []
@@ -431,27 +435,41 @@ def test_an_uncertified_figure_over_the_target_is_not_met(monkeypatch, certify_f
     def remeasure(image, hit, t, scene, setting, *, max_level=None, **kw):
         asked.append((tuple(setting), max_level))
         ok = certify_from is not None and len(asked) >= certify_from
-        return _fake_measurement(fig(setting) - 0.5, ok, max_level if not ok else max_level - 1, "figure")
+        m = _fake_measurement(fig(setting) - 0.5, ok, max_level if not ok else max_level - 1, "figure")
+        m.levels = [{"level": k, "de_evals": 10 ** (k - 5), "step_psnr_db": 35.0} for k in range(1, m.reference_level + 1)]
+        return m
     monkeypatch.setattr(R, "measure", remeasure)
     res, b = B.meet_render(s, 31.0, measured=swept, max_tries=5)
     tries = b["tries"]
-    assert [a[1] for a in asked] == [5 + B.EXTRA_LEVELS] * len(tries)    # every try: two more levels
+    n_ext = min(cap, len(tries))
+    assert [a[1] for a in asked] == [5 + B.EXTRA_LEVELS] * n_ext            # two more levels, for cap tries
+    assert [t["extra_levels"] > 0 for t in tries] == [i < n_ext for i in range(len(tries))]
+    assert [t["extension_capped"] for t in tries] == [i >= n_ext for i in range(len(tries))]
+    assert b["tries_capped"] == len(tries) - n_ext and b["extended_tries_max"] == cap
     assert all(t["psnr_db"] >= 31.0 for t in tries)                      # every figure reached the target
     assert [t["certified"] for t in tries] == [certify_from is not None and i + 1 >= certify_from
                                                for i in range(len(tries))]
     assert [t["met"] for t in tries] == [t["certified"] for t in tries]
+    top = 5 + B.EXTRA_LEVELS - (certify_from == 1)     # an extension that certifies stops a level short
+    assert b["extra_reference_levels"] == list(range(6, top + 1))          # once, however many tries asked
+    assert b["extra_de_evals"] == sum(10 ** (k - 5) for k in range(6, top + 1))
+    msg = B.budget_message(b)
+    assert f"more reference level{'s' if top > 6 else ''} for an uncertified figure ({b['extra_de_evals']:,} DE" in msg
+    assert ("the cost cap" in msg) == (b["tries_capped"] > 0)
     if certify_from is not None:
         assert len(tries) == certify_from and b["met"] and b["certified"] and b["why_stopped"] == "met"
         assert b["psnr_db"] == tries[-1]["psnr_db"] and b["best_certified"] == tries[-1]
-        assert "met as measured against a certified reference" in B.budget_message(b)
+        assert "met as measured against a certified reference" in msg
     else:
         assert not b["met"] and not b["certified"] and b["best_certified"] is None and b["why_stopped"] != "met"
         bm = max(tries, key=lambda t: t["psnr_db"])
         assert b["best_measured"] == bm and b["psnr_db"] == bm["psnr_db"] and res.scene.render.ssaa == bm["ssaa"]
         assert res.stats["measured_error"]["psnr_db"] == bm["psnr_db"]
-        msg = B.budget_message(b)
         assert "NOT met" in msg and "reaches the target but is not certified" in msg and "no try's figure" in msg
-        assert f"{bm['psnr_db']:.2f} dB" in msg and "still moved 0.30 dB" in msg
+        assert f"{bm['psnr_db']:.2f} dB" in msg
+        assert ("still moved 0.30 dB" if bm["extra_levels"] else "the last two references agree less") in msg
+        if cap == 1:
+            assert f"{len(tries) - 1} more at or above the target uncertified judged by their own measurement" in msg
 
 
 def test_judged_keeps_a_certified_figure_or_one_under_the_target():
