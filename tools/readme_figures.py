@@ -62,8 +62,8 @@ def _probe_floor(data: dict) -> list:
     for s in data["scenes"].values():
         for v in s["render_views"].values():
             rows = {x["label"]: x for x in v["rows"]}
-            out += [1 + v["probe"]["de_evals"] / rows[b["cheapest_label"]]["de_evals"] for b in v["budgets"]
-                    if b["cheapest_label"]]
+            out += [1 + v["probe"]["de_evals"] / (b.get("cheapest_de_evals") or rows[b["cheapest_label"]]["de_evals"])
+                    for b in v["budgets"] if b["cheapest_label"]]
     return out
 
 
@@ -82,7 +82,8 @@ def speed_vs_error(data: dict) -> str:
         f"* **Render budgets** (`qjulia render --target-psnr DB`, at {size}²): {sum(b['met'] for b in rb)} of "
         f"{len(rb)} met (a measured figure of at least the target whose reference is certified), each run as the "
         f"CLI runs it (the probe's choice from a model fitted without its scene, then finer settings until one meets "
-        f"it); cost (probe and every setting tried) against the cheapest swept setting that meets the budget by the "
+        f"it); cost (probe, every setting tried and the reference levels the rule added) against the cheapest swept "
+        f"setting that meets the budget by the "
         f"same rule, found by exhaustive search: median {med:.2f}×, at most {max(er):.2f}× by DE evaluations (the "
         f"1.5× target is "
         f"{'met' if med <= 1.5 else 'not met'}; without the probe median "

@@ -139,7 +139,9 @@ def judged_row(row: dict, s: Scene, target: float, cache: Path):
     above target uncertified, the same render (rendered again: deterministic) measured against
     budget.EXTRA_LEVELS more reference levels (the references cached under cache / "references",
     shared with meet_render's tries). The extension does not depend on the target: it is
-    computed once and kept in row["extended"] (the JSON)."""
+    computed once and kept in row["extended"] (the JSON), with extra_de_evals, the DE
+    evaluations of the levels it rendered past the row's own. Returns (the measurement, the
+    DE evaluations the judging added: 0 when the row's own figures were kept)."""
     from qjulia.validate.reference import measure
     n, e, it = row["candidate"]
     step = float(s.render.step_scale)
@@ -151,19 +153,30 @@ def judged_row(row: dict, s: Scene, target: float, cache: Path):
             hit, t = A.per_pixel_hits(res.hits.hit, res.hits.t, n)
             m = measure(res.image[..., :3], hit, t, res.scene, (n, e, float(res.stats["step_scale"]), it),
                         max_level=max_level, cache_dir=cache / "references")
-            row["extended"] = {**_figures(m), "max_level": max_level}
+            row["extended"] = {**_figures(m), "max_level": max_level,
+                               "extra_de_evals": int(sum(lv["de_evals"] for lv in m.levels
+                                                         if lv.get("level", -1) > row["reference_level"]))}
         return _as_measurement(row["extended"], setting)
-    return B.judged(_as_measurement(row, setting), target, remeasure)[0]
+    m, extra = B.judged(_as_measurement(row, setting), target, remeasure)
+    return m, (int(row["extended"].get("extra_de_evals", 0)) if extra else 0)
 
 
 def cheapest_meeting(rows: list, s: Scene, target: float, cache: Path):
-    """The exhaustive search: the swept row with the fewest DE evaluations that meets target
-    by the budget's rule (:func:`judged_row`, then qjulia.validate.budget.meets: figure >= target
-    AND certified), or None."""
+    """The exhaustive search: the swept row that meets target by the budget's rule
+    (:func:`judged_row`, then qjulia.validate.budget.meets: figure >= target AND certified) at
+    the least cost, its render's DE evaluations plus those of the reference levels its judging
+    added (a row met only by the extension pays for it, as a budget's try does), or None.
+    Returns the row with that cost in row["meeting_de_evals"][str(target)]."""
+    best, cost = None, None
     for r in sorted(rows, key=lambda r: r["de_evals"]):
-        if B.meets(judged_row(r, s, target, cache), target):
-            return r
-    return None
+        if cost is not None and r["de_evals"] >= cost:
+            break
+        m, extra = judged_row(r, s, target, cache)
+        if B.meets(m, target) and (cost is None or r["de_evals"] + extra < cost):
+            best, cost = r, r["de_evals"] + extra
+    if best is not None:
+        best.setdefault("meeting_de_evals", {})[f"{target:g}"] = int(cost)
+    return best
 
 
 #: the render model's safety factor: this quantile of the measured / fitted MSE ratios in
@@ -240,9 +253,10 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
         _, info = B.meet_render(s, target, model={"render": model}, cache_dir=cache / "references", measured=swept)
         sec = time.perf_counter() - t0
         cheapest = cheapest_meeting(view["rows"], s, target, cache)
-        ev = info["de_evals_total"] + info["probe_de_evals"]
+        c = cheapest["meeting_de_evals"][f"{target:g}"] if cheapest else None
+        ev = info["de_evals_total"] + info["probe_de_evals"] + info["extra_de_evals"]
         first = info["predicted_first"]
-        out.append({"target_psnr_db": target, "choice_evals_ratio": (info["de_evals_total"] / cheapest["de_evals"]
+        out.append({"target_psnr_db": target, "choice_evals_ratio": ((info["de_evals_total"] + info["extra_de_evals"]) / c
                                                                       if cheapest else None),
                     "choice": f"ssaa={info['ssaa']} eps={info['pixel_eps']:g}px it={info['iterations']}"
                               + (f" step={info['step_scale']:.3g}" if len(info["tries"]) > 1 else ""),
@@ -253,8 +267,10 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
                     "best_certified_psnr_db": (info["best_certified"]["psnr_db"] if info["best_certified"]
                                                else None),
                     "seconds": sec, "probe_s": info["probe_s"], "de_evals": ev,
-                    "cheapest_label": cheapest["label"] if cheapest else None,
-                    "evals_ratio": ev / cheapest["de_evals"] if cheapest else None, "time_ratio": None})
+                    "extra_de_evals": info["extra_de_evals"], "extra_reference_levels": info["extra_reference_levels"],
+                    "tries_capped": info["tries_capped"],
+                    "cheapest_label": cheapest["label"] if cheapest else None, "cheapest_de_evals": c,
+                    "evals_ratio": ev / c if cheapest else None, "time_ratio": None})
     return out
 
 
@@ -490,7 +506,7 @@ def probe_floor(results: dict) -> list:
             rows = {x["label"]: x for x in v["rows"]}
             for b in v["budgets"]:
                 if b["cheapest_label"]:
-                    c = rows[b["cheapest_label"]]["de_evals"]
+                    c = b.get("cheapest_de_evals") or rows[b["cheapest_label"]]["de_evals"]
                     out.append((c + v["probe"]["de_evals"]) / c)
     return out
 
@@ -512,10 +528,13 @@ def write_report(results: dict, out: Path, args) -> str:
          "model fitted with the scene left out, rendered and measured, then finer settings until one MEETS the "
          "budget: its measured figure is at least the target AND its reference is certified; a figure at or above "
          "the target without a certificate is first measured against "
-         f"{B.EXTRA_LEVELS} more reference levels, and is not met when that still certifies nothing); the cost is "
-         "the probe plus every setting rendered, in DE evaluations, against the cheapest swept setting that meets "
-         "the budget by the same rule (an exhaustive search over the sweep, its uncertified figures at or above "
-         "the target measured against the same extra levels)"
+         f"{B.EXTRA_LEVELS} more reference levels, for at most {B.EXTENDED_TRIES_MAX} try per budget (the cost cap; "
+         "the others are judged by their own measurement), and is not met when that still certifies nothing); every "
+         "try and every swept row of a view is measured against the same references (one chain per scene, view and "
+         "size: `reference.reference_ssaa`); the cost is the probe plus every setting rendered plus the reference "
+         "levels only the rule's extension rendered, in DE evaluations, against the cheapest swept setting that "
+         "meets the budget by the same rule (an exhaustive search over the sweep, its uncertified figures at or "
+         "above the target measured against the same extra levels, whose DE evaluations it then pays)"
          + ("; the budgets were checked again with `--rebudget` after a change to the probe: a try at a swept "
             "setting takes the sweep's measurement of that same render (the same DE evaluations, the same "
             "references), any other try is measured. " if results.get("budgets_rechecked") else ". ") +
@@ -528,8 +547,10 @@ def write_report(results: dict, out: Path, args) -> str:
     er = [b["evals_ratio"] for b in rb if b["evals_ratio"] is not None]
     L.append(f"* Render budgets (`--target-psnr`, at {results.get('render_size', args.render_size)}²): "
              f"{sum(b['met'] for b in rb)} of {len(rb)} met (measured figure ≥ target, certified); "
-             f"{sum(b['cheapest_label'] is None for b in rb)} with no swept setting that meets it; cost (probe and "
-             f"every setting tried) "
+             f"{sum(b['cheapest_label'] is None for b in rb)} with no swept setting that meets it; cost (probe, "
+             f"every setting tried and the reference levels the rule added: "
+             f"{sum(bool(b.get('extra_de_evals')) for b in rb)} budgets added some, "
+             f"{sum(b.get('tries_capped', 0) for b in rb)} tries held by the cap) "
              f"against the cheapest swept setting that meets the budget: median {np.median(er):.2f}×, at most "
              f"{max(er):.2f}× by DE evaluations (target ≤ 1.5×: {'met' if np.median(er) <= 1.5 else 'NOT met'}); "
              f"without the probe median "
@@ -583,12 +604,14 @@ def write_report(results: dict, out: Path, args) -> str:
                   f"{pr['de_evals']:,} DE evaluations; features eps_mse {pr['eps_mse']:.1f}{bar}, "
                   f"grad_mse {v['probe']['grad_mse']:.1f}.", "",
                   "| target PSNR | first choice | final setting | tries | predicted | measured | certified | met | s | "
-                  "cheapest meeting it | × DE evals |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "rule's extra reference DE evals (tries capped) | cheapest meeting it | × DE evals |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
             for b in v["budgets"]:
                 L.append(f"| {b['target_psnr_db']:g} dB | {b['first_choice']} | {b['choice']} | {b['tries']} | "
                          f"{b['predicted_psnr_db']:.1f} | {b['measured_psnr_db']:.2f} | "
                          f"{'yes' if b.get('certified') else 'no'} | {'yes' if b['met'] else '**no**'} "
-                         f"| {b['seconds']:.1f} | {b['cheapest_label']} | {_f(b['evals_ratio'], '.2f')} |")
+                         f"| {b['seconds']:.1f} | {b.get('extra_de_evals', 0):,} ({b.get('tries_capped', 0)}) "
+                         f"| {b['cheapest_label']} | {_f(b['evals_ratio'], '.2f')} |")
             L.append("")
         if r.get("mesh_tolerance"):
             L += [f"### mesh tolerance against the set's boundary ({MESH_TOLERANCE_SIZE_MM:g} mm print)", "",

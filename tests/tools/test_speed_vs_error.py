@@ -87,3 +87,44 @@ def test_the_exhaustive_search_meets_a_budget_by_the_budgets_rule(monkeypatch, t
     # each extension measured once, two levels past the row's, and kept with the row
     assert sorted(asked) == sorted({a for a in asked}) and {a[1] for a in asked} == {6 + sve.B.EXTRA_LEVELS}
     assert [r["label"] for r in rows if r.get("extended")] == ["B", "C"] and rows[3]["extended"]["certified"]
+
+
+def test_a_budgets_cost_counts_the_reference_levels_the_rule_added(monkeypatch, tmp_path):
+    """The report's cost is what the user pays: a budget's DE evaluations are the probe, its
+    tries' renders AND the reference levels only the rule's extension rendered
+    (meet_render's extra_de_evals); the cheapest swept setting pays the same way (a row met
+    only after its extension pays that extension's levels), so a dearer render certified on
+    its own can be the cheaper way to meet the budget."""
+    from qjulia.validate import reference as R
+    s = sve.view_scene(Scene.from_toml(EXAMPLES / "crane.toml"), 16, None)
+
+    def fake_measure(image, hit, t, scene, setting, *, max_level=None, **kw):
+        return R.Measurement(30.6, 29.6, 31.6, -0.1, 0.5, None, 1.0, 0.0, True, None,
+                             levels=[{"level": k, "de_evals": 500, "step_psnr_db": 45.0} for k in range(1, max_level)],
+                             reference_level=max_level - 1, setting_level=0)
+    monkeypatch.setattr(R, "measure", fake_measure)
+
+    def row(label, cand, ev, db, cert):
+        return {"label": label, "candidate": cand, "de_evals": ev, "psnr_db": db, "psnr_low_db": db - 1,
+                "psnr_high_db": db + 1, "certified": cert, "why_not": None if cert else "step", "delta_db": -0.1,
+                "step_psnr_db": 40.0, "reference_level": 6}
+    rows = [row("A", [1, 0.25, 24], 100, 31.0, False), row("B", [2, 0.25, 24], 900, 30.8, True),
+            row("C", [3, 0.25, 24], 2000, 32.0, True)]
+    # A is met after measuring it to level 7 (one level past its 6: 500 evaluations): 600 < B's 900
+    assert sve.cheapest_meeting(rows, s, 30.0, tmp_path)["label"] == "A"
+    assert rows[0]["meeting_de_evals"]["30"] == 600 and rows[0]["extended"]["extra_de_evals"] == 500
+    rows[0]["de_evals"] = 450            # 950 with its extension: B's 900 on its own is cheaper
+    assert sve.cheapest_meeting(rows, s, 30.0, tmp_path)["label"] == "B"
+    assert rows[1]["meeting_de_evals"]["30"] == 900
+
+    view = {"rows": rows, "steps": [{"from_level": 6, "psnr_db": 60.0}]}
+    info = {"de_evals_total": 1000, "probe_de_evals": 50, "extra_de_evals": 4000, "extra_reference_levels": [7, 8],
+            "tries_capped": 1, "predicted_first": [1, 0.25, 24], "ssaa": 2, "pixel_eps": 0.25, "iterations": 24,
+            "step_scale": 1.0, "tries": [{}, {}], "predicted_psnr_db": 31.0, "psnr_db": 30.9, "certified": True,
+            "met": True, "best_certified": {"psnr_db": 30.9}, "probe_s": 0.0}
+    monkeypatch.setattr(sve.B, "meet_render", lambda *a, **k: (None, info))
+    monkeypatch.setattr(sve, "budget_targets", lambda rows, ceiling: [30.0])
+    b, = sve.check_render_budgets("crane", view, s, {}, tmp_path)
+    assert b["de_evals"] == 1000 + 50 + 4000 and b["cheapest_label"] == "B" and b["cheapest_de_evals"] == 900
+    assert b["evals_ratio"] == pytest.approx(5050 / 900) and b["choice_evals_ratio"] == pytest.approx(5000 / 900)
+    assert b["extra_de_evals"] == 4000 and b["tries_capped"] == 1
