@@ -58,6 +58,13 @@ def test_pareto_front():
     assert sve.pareto(rows, "seconds", "e", -1.0) == [0]
 
 
+def _row(label, cand, ev, db, cert):
+    """A swept row's figures as render_view keeps them (reference level 6)."""
+    return {"label": label, "candidate": cand, "de_evals": ev, "psnr_db": db, "psnr_low_db": db - 1,
+            "psnr_high_db": db + 1, "certified": cert, "why_not": None if cert else "step", "delta_db": -0.1,
+            "step_psnr_db": 40.0, "reference_level": 6}
+
+
 def test_the_exhaustive_search_meets_a_budget_by_the_budgets_rule(monkeypatch, tmp_path):
     """The cheapest swept setting that meets a budget is the cheapest whose figure, as
     budget.judged takes it (an uncertified figure at or above the target measured against
@@ -74,12 +81,8 @@ def test_the_exhaustive_search_meets_a_budget_by_the_budgets_rule(monkeypatch, t
                              levels=[{"step_psnr_db": 41.0}], reference_level=max_level, setting_level=0)
     monkeypatch.setattr(R, "measure", fake_measure)
 
-    def row(label, cand, ev, db, cert):
-        return {"label": label, "candidate": cand, "de_evals": ev, "psnr_db": db, "psnr_low_db": db - 1,
-                "psnr_high_db": db + 1, "certified": cert, "why_not": None if cert else "step", "delta_db": -0.1,
-                "step_psnr_db": 40.0, "reference_level": 6}
-    rows = [row("D", [3, 0.125, 24], 40, 35.0, True), row("A", [1, 0.5, 12], 10, 29.0, True),
-            row("B", [1, 0.25, 24], 20, 31.0, False), row("C", [2, 0.25, 24], 30, 32.0, False)]
+    rows = [_row("D", [3, 0.125, 24], 40, 35.0, True), _row("A", [1, 0.5, 12], 10, 29.0, True),
+            _row("B", [1, 0.25, 24], 20, 31.0, False), _row("C", [2, 0.25, 24], 30, 32.0, False)]
     assert sve.cheapest_meeting(rows, s, 30.0, tmp_path)["label"] == "C"      # B: 30.5 dB, still uncertified
     assert sve.cheapest_meeting(rows, s, 30.4, tmp_path)["label"] == "D"      # C: certified at 30.2 dB
     assert sve.cheapest_meeting(rows, s, 28.0, tmp_path)["label"] == "A"
@@ -104,12 +107,8 @@ def test_a_budgets_cost_counts_the_reference_levels_the_rule_added(monkeypatch, 
                              reference_level=max_level - 1, setting_level=0)
     monkeypatch.setattr(R, "measure", fake_measure)
 
-    def row(label, cand, ev, db, cert):
-        return {"label": label, "candidate": cand, "de_evals": ev, "psnr_db": db, "psnr_low_db": db - 1,
-                "psnr_high_db": db + 1, "certified": cert, "why_not": None if cert else "step", "delta_db": -0.1,
-                "step_psnr_db": 40.0, "reference_level": 6}
-    rows = [row("A", [1, 0.25, 24], 100, 31.0, False), row("B", [2, 0.25, 24], 900, 30.8, True),
-            row("C", [3, 0.25, 24], 2000, 32.0, True)]
+    rows = [_row("A", [1, 0.25, 24], 100, 31.0, False), _row("B", [2, 0.25, 24], 900, 30.8, True),
+            _row("C", [3, 0.25, 24], 2000, 32.0, True)]
     # A is met after measuring it to level 7 (one level past its 6: 500 evaluations): 600 < B's 900
     assert sve.cheapest_meeting(rows, s, 30.0, tmp_path)["label"] == "A"
     assert rows[0]["meeting_de_evals"]["30"] == 600 and rows[0]["extended"]["extra_de_evals"] == 500
