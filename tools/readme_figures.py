@@ -67,6 +67,17 @@ def _probe_floor(data: dict) -> list:
     return out
 
 
+def _cost_ratios(data: dict) -> dict:
+    """The budgets' two cost ratios, their medians and largest (tools/speed_vs_error.py's
+    cost_ratios: one definition for the report and the README)."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    try:
+        import speed_vs_error as sve
+    finally:
+        sys.path.pop(0)
+    return sve.cost_ratios(data)
+
+
 def speed_vs_error(data: dict) -> str:
     sc = data["scenes"]
     views = [v for s in sc.values() for v in s["render_views"].values()]
@@ -75,19 +86,22 @@ def speed_vs_error(data: dict) -> str:
     best = [max((r for r in v["rows"] if r["certified"]), key=lambda r: r["psnr_db"]) for v in views]
     mt = [b for s in sc.values() for b in s.get("mesh_tolerance", [])]
     scenes = " ".join(f"examples/{n}.toml" for n in sc)
-    er = [b["evals_ratio"] for b in rb if b["evals_ratio"] is not None]
-    med = float(np.median(er)) if er else float("nan")
+    cr = _cost_ratios(data)
+    med = cr["cost_median"]
     size = data.get("render_size", 256)
     lines = [
         f"* **Render budgets** (`qjulia render --target-psnr DB`, at {size}²): {sum(b['met'] for b in rb)} of "
         f"{len(rb)} met (a measured figure of at least the target whose reference is certified), each run as the "
         f"CLI runs it (the probe's choice from a model fitted without its scene, then finer settings until one meets "
-        f"it); cost (probe, every setting tried and the reference levels the rule added) against the cheapest swept "
-        f"setting that meets the budget by the "
-        f"same rule, found by exhaustive search: median {med:.2f}×, at most {max(er):.2f}× by DE evaluations (the "
-        f"1.5× target is "
-        f"{'met' if med <= 1.5 else 'not met'}; without the probe median "
-        f"{float(np.median([b['choice_evals_ratio'] for b in rb if b['choice_evals_ratio'] is not None])):.2f}×: "
+        f"it); cost, what the user pays (the probe, every setting tried and every reference level the budget "
+        f"rendered, each once per view) against the cheapest swept setting that meets the budget by the same rule "
+        f"(its render and the reference levels its certificate needed), found by exhaustive search: median "
+        f"{med:.2f}×, at most {cr['cost_max']:.2f}× by DE evaluations (the 1.5× target is "
+        f"{'met' if med <= 1.5 else 'not met'}"
+        + (f"; {len(cr['missing'])} budget counted by its render-only ratio: the report lacks its tries' "
+           f"reference levels" if cr["missing"] else "")
+        + f"); renders only (the probe and the tries' renders against the least render that meets it) median "
+        f"{cr['render_median']:.2f}×, at most {cr['render_max']:.2f}×: "
         f"at {size}² the probe alone costs "
         f"{span([f - 1 for f in _probe_floor(data)], '{:.2f}')} of the cheapest setting).",
         f"* **Renders**: the plain default (1 sample per pixel, ε half a pixel, 12 iterations) "

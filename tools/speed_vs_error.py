@@ -179,6 +179,87 @@ def cheapest_meeting(rows: list, s: Scene, target: float, cache: Path):
     return best
 
 
+def _own_levels(row: dict) -> range:
+    """The reference levels a swept row's own measurement rendered (its setting's level + 1
+    to its reference level: qjulia.validate.reference.measure)."""
+    from qjulia.validate.reference import level_of
+    n, e, it = row["candidate"]
+    return range(level_of(n, e, 1.0, it) + 1, int(row["reference_level"]) + 1)
+
+
+def _row_meeting(row: dict, target: float):
+    """Whether a swept row meets target by the budget's rule from its JSON figures alone:
+    (True, the extension's DE evaluations it pays: 0 when its own figures meet it), (False, 0),
+    or (None, 0) when it needs an extension the JSON does not hold."""
+    if row["psnr_db"] < target:
+        return False, 0
+    if row["certified"]:
+        return True, 0
+    x = row.get("extended")
+    if x is None or "extra_de_evals" not in x:
+        return None, 0
+    return bool(x["certified"] and x["psnr_db"] >= target), int(x["extra_de_evals"])
+
+
+def budget_cost_ratios(view: dict, b: dict) -> dict:
+    """A budget's cost against the cheapest swept setting that meets it, two ways, from the
+    JSON alone (no render):
+
+    * cost_ratio (the headline: what the user pays): the probe, every try's render and every
+      reference level the budget rendered, each level once per view (the union of the tries'
+      own measurements and the rule's extension: b["reference_de_evals"], or for a report
+      without it, rebuilt from the tries when each is a swept row at the scene's step), against
+      the least of a swept row's render + the reference levels its certificate needed (its own
+      measurement's, plus its extension's when it needed one);
+    * render_ratio: the probe and the tries' renders against the least render of a swept row
+      that meets the budget.
+
+    Returns {"cost_ratio", "render_ratio", "cost_missing", "cost_cheapest_label" (the row of
+    cost_ratio's denominator)} (a ratio None when no swept row meets the budget; cost_ratio None
+    with cost_missing saying which figure the JSON lacks)."""
+    refs = {int(r["level"]): int(r["de_evals"]) for r in view["references"]}
+    rows = {r["label"]: r for r in view["rows"]}
+    target = float(b["target_psnr_db"])
+    missing = None
+
+    def levels_evals(levels):
+        nonlocal missing
+        lv = [k for k in levels if k not in refs]
+        if lv:
+            missing = missing or f"the DE evaluations of reference level(s) {lv}"
+        return sum(refs.get(k, 0) for k in levels)
+
+    renders = b["de_evals"] - b.get("extra_de_evals", 0)   # the probe and the tries' renders
+    cheap_render, cheap_all, label, unknown = None, None, None, []
+    for r in view["rows"]:
+        ok, ext = _row_meeting(r, target)
+        own = levels_evals(_own_levels(r)) if ok is not False else 0
+        if ok is None:
+            unknown.append(r["de_evals"] + own)
+        elif ok:
+            cheap_render = r["de_evals"] if cheap_render is None else min(cheap_render, r["de_evals"])
+            c = r["de_evals"] + own + ext
+            if cheap_all is None or c < cheap_all:
+                cheap_all, label = c, r["label"]
+    if cheap_render is None:
+        return {"cost_ratio": None, "render_ratio": None, "cost_missing": None, "cost_cheapest_label": None}
+    if any(u < cheap_all for u in unknown):
+        missing = missing or "the extension of an uncertified swept row that could be cheaper"
+    if "reference_de_evals" in b:
+        spent = b["reference_de_evals"]
+    else:   # rebuilt: each try a swept row (the first choice, the final setting when there are two tries)
+        labels = [b["first_choice"]] + ([b["choice"].split(" step=")[0]] if b["tries"] == 2 else [])
+        step_ok = b["tries"] == 1 or b["choice"].endswith(" step=1")   # the examples' step_scale: 1
+        if b["tries"] > 2 or not step_ok or any(x not in rows for x in labels):
+            missing = missing or f"the settings of the budget's {b['tries']} tries"
+            spent = None
+        else:
+            own = sorted({k for x in labels for k in _own_levels(rows[x])})
+            spent = levels_evals(own) + b.get("extra_de_evals", 0)
+    return {"cost_ratio": None if missing else (renders + spent) / cheap_all,
+            "render_ratio": renders / cheap_render, "cost_missing": missing, "cost_cheapest_label": label}
+
+
 #: the render model's safety factor: this quantile of the measured / fitted MSE ratios in
 #: training (1.0 would be the largest: every training view predicted on the safe side). Since
 #: --target-psnr measures its choice and goes finer on a miss, a calibrated (median)
@@ -269,6 +350,7 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
                     "seconds": sec, "probe_s": info["probe_s"], "de_evals": ev,
                     "extra_de_evals": info["extra_de_evals"], "extra_reference_levels": info["extra_reference_levels"],
                     "tries_capped": info["tries_capped"],
+                    "reference_levels": info["reference_levels"], "reference_de_evals": info["reference_de_evals"],
                     "cheapest_label": cheapest["label"] if cheapest else None, "cheapest_de_evals": c,
                     "evals_ratio": ev / c if cheapest else None, "time_ratio": None})
     return out
@@ -511,6 +593,29 @@ def probe_floor(results: dict) -> list:
     return out
 
 
+def cost_ratios(results: dict) -> dict:
+    """Every render budget's two cost ratios (:func:`budget_cost_ratios`, kept in the budget's
+    record: cost_ratio, render_ratio, cost_missing) and their medians and largest over the
+    budgets a swept setting meets (a budget whose cost_ratio the JSON cannot give counts its
+    render_ratio: listed in "missing"; cost_max_known: the largest cost_ratio the JSON gives)."""
+    ca, ro, missing = [], [], []
+    for name, r in results["scenes"].items():
+        for vname, v in r["render_views"].items():
+            for b in v["budgets"]:
+                b.update(budget_cost_ratios(v, b))
+                if b["render_ratio"] is None:
+                    continue
+                ro.append(b["render_ratio"])
+                ca.append(b["render_ratio"] if b["cost_ratio"] is None else b["cost_ratio"])
+                if b["cost_missing"]:
+                    missing.append(f"{name}@{vname} {b['target_psnr_db']:g} dB: {b['cost_missing']}")
+    known = [b["cost_ratio"] for r in results["scenes"].values() for v in r["render_views"].values()
+             for b in v["budgets"] if b["cost_ratio"] is not None]
+    return {"cost_median": float(np.median(ca)), "cost_max": max(ca), "cost_max_known": max(known, default=None),
+            "render_median": float(np.median(ro)),
+            "render_max": max(ro), "n": len(ca), "missing": missing}
+
+
 def write_report(results: dict, out: Path, args) -> str:
     L = ["# Speed against error", "",
          f"Regenerate: `python tools/speed_vs_error.py {' '.join(args.scenes)} --out {args.out}` (everything; "
@@ -531,10 +636,13 @@ def write_report(results: dict, out: Path, args) -> str:
          f"{B.EXTRA_LEVELS} more reference levels, for at most {B.EXTENDED_TRIES_MAX} try per budget (the cost cap; "
          "the others are judged by their own measurement), and is not met when that still certifies nothing); every "
          "try and every swept row of a view is measured against the same references (one chain per scene, view and "
-         "size: `reference.reference_ssaa`); the cost is the probe plus every setting rendered plus the reference "
-         "levels only the rule's extension rendered, in DE evaluations, against the cheapest swept setting that "
-         "meets the budget by the same rule (an exhaustive search over the sweep, its uncertified figures at or "
-         "above the target measured against the same extra levels, whose DE evaluations it then pays)"
+         "size: `reference.reference_ssaa`); the cost is what the user pays: the probe, every setting rendered and "
+         "every reference level the budget rendered (each level once per view: the tries' own measurements and the "
+         "rule's extension), in DE evaluations, against the cheapest swept setting that meets the budget by the "
+         "same rule (an exhaustive search over the sweep: a row's render and the reference levels its certificate "
+         "needed, its own measurement's and, for an uncertified figure at or above the target, its extension's); "
+         "beside it the renders-only ratio (the probe and the tries' renders against the least render of a swept "
+         "setting that meets the budget)"
          + ("; the budgets were checked again with `--rebudget` after a change to the probe: a try at a swept "
             "setting takes the sweep's measurement of that same render (the same DE evaluations, the same "
             "references), any other try is measured. " if results.get("budgets_rechecked") else ". ") +
@@ -544,18 +652,21 @@ def write_report(results: dict, out: Path, args) -> str:
          "## Headline", ""]
     rb = [b for r in results["scenes"].values() for v in r["render_views"].values() for b in v["budgets"]]
     mb = [b for r in results["scenes"].values() for b in r["mesh_budgets"]]
-    er = [b["evals_ratio"] for b in rb if b["evals_ratio"] is not None]
+    cr = cost_ratios(results)
     L.append(f"* Render budgets (`--target-psnr`, at {results.get('render_size', args.render_size)}²): "
              f"{sum(b['met'] for b in rb)} of {len(rb)} met (measured figure ≥ target, certified); "
-             f"{sum(b['cheapest_label'] is None for b in rb)} with no swept setting that meets it; cost (probe, "
-             f"every setting tried and the reference levels the rule added: "
-             f"{sum(bool(b.get('extra_de_evals')) for b in rb)} budgets added some, "
-             f"{sum(b.get('tries_capped', 0) for b in rb)} tries held by the cap) "
-             f"against the cheapest swept setting that meets the budget: median {np.median(er):.2f}×, at most "
-             f"{max(er):.2f}× by DE evaluations (target ≤ 1.5×: {'met' if np.median(er) <= 1.5 else 'NOT met'}); "
-             f"without the probe median "
-             f"{np.median([b['choice_evals_ratio'] for b in rb if b['choice_evals_ratio'] is not None]):.2f}×"
-             f" (both medians over the {len(er)} budgets that a swept setting meets); the probe alone "
+             f"{sum(b['cheapest_label'] is None for b in rb)} with no swept setting that meets it. Cost, what the "
+             f"user pays (the probe, every setting tried and every reference level the budget rendered, each once "
+             f"per view; {sum(b.get('tries_capped', 0) for b in rb)} tries held by the cap), against the cheapest "
+             f"swept setting that meets the budget by the same rule (its render and the reference levels its "
+             f"certificate needed): median {cr['cost_median']:.2f}×, at most {cr['cost_max']:.2f}× by DE "
+             f"evaluations (target ≤ 1.5×: {'met' if cr['cost_median'] <= 1.5 else 'NOT met'}"
+             + (f"; {len(cr['missing'])} budget(s) counted by the render-only ratio, the JSON lacking "
+                + "; ".join(cr["missing"]) + f"; at most {_f(cr['cost_max_known'], '.2f')}× over the others"
+                if cr["missing"] else "")
+             + f"); renders only (the probe and the tries' renders against the least render of a swept setting "
+             f"that meets it): median {cr['render_median']:.2f}×, at most {cr['render_max']:.2f}× (all medians "
+             f"over the {cr['n']} budgets that a swept setting meets); the probe alone "
              f"on the cheapest setting: median {np.median(probe_floor(results)):.2f}× (the floor at this size).")
     mt = [b for r in results["scenes"].values() for b in r.get("mesh_tolerance", [])]
     if mt:
@@ -604,14 +715,16 @@ def write_report(results: dict, out: Path, args) -> str:
                   f"{pr['de_evals']:,} DE evaluations; features eps_mse {pr['eps_mse']:.1f}{bar}, "
                   f"grad_mse {v['probe']['grad_mse']:.1f}.", "",
                   "| target PSNR | first choice | final setting | tries | predicted | measured | certified | met | s | "
-                  "rule's extra reference DE evals (tries capped) | cheapest meeting it | × DE evals |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "rule's extra reference DE evals (tries capped) | cheapest meeting it, with its references | "
+                  "× DE evals, with references | × DE evals, renders only |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
             for b in v["budgets"]:
                 L.append(f"| {b['target_psnr_db']:g} dB | {b['first_choice']} | {b['choice']} | {b['tries']} | "
                          f"{b['predicted_psnr_db']:.1f} | {b['measured_psnr_db']:.2f} | "
                          f"{'yes' if b.get('certified') else 'no'} | {'yes' if b['met'] else '**no**'} "
                          f"| {b['seconds']:.1f} | {b.get('extra_de_evals', 0):,} ({b.get('tries_capped', 0)}) "
-                         f"| {b['cheapest_label']} | {_f(b['evals_ratio'], '.2f')} |")
+                         f"| {b['cost_cheapest_label']} | {_f(b['cost_ratio'], '.2f')}{' (not in the JSON)' if b['cost_missing'] else ''} "
+                         f"| {_f(b['render_ratio'], '.2f')} |")
             L.append("")
         if r.get("mesh_tolerance"):
             L += [f"### mesh tolerance against the set's boundary ({MESH_TOLERANCE_SIZE_MM:g} mm print)", "",

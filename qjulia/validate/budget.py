@@ -595,7 +595,10 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     predicted_first); de_evals_total (the tries' renders) and the probe's figures;
     extended_tries_max, extra_levels_max (the cap), tries_capped, extra_reference_levels (the
     levels only the rule's extension rendered: no try's own measurement reached them) and
-    extra_de_evals (their DE evaluations, part of the budget's cost). progress(k) / say: as for
+    extra_de_evals (their DE evaluations); reference_levels (every level any try's measurement or
+    extension rendered, each once: one chain per view) and reference_de_evals (their DE
+    evaluations: with de_evals_total and the probe, what the budget costs; a try whose figure
+    `measured` gave counts no level). progress(k) / say: as for
     measure; render_progress(i): the Reporter try i's render reports to (1, 2, ...), or None.
     measured: None, or a function of a setting (ssaa, pixel_eps, step_scale, iterations)
     giving the Measurement of that very render made before (the report's sweep, against the
@@ -606,6 +609,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     from .reference import measure
     max_ssaa = max(1, min(int(max_ssaa), MAX_SSAA))
     plain_levels, extra_de, extended, capped = set(), {}, 0, 0
+    rendered = {}   # every reference level any try's measurement rendered -> its DE evaluations
     chosen, info = choose_render(scene, target_psnr, model=model, max_ssaa=max_ssaa)
     first = (min(info["ssaa"], max_ssaa), info["pixel_eps"], info["iterations"])
     step = float(scene.render.step_scale)
@@ -630,6 +634,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
         m = None if measured is None else measured(s)
         m = remeasure() if m is None else m
         plain_levels.update(range(int(m.setting_level) + 1, int(m.reference_level) + 1))
+        rendered.update(_level_evals(m))
         wants = not m.certified and m.psnr_db >= target_psnr   # the rule would measure it further
         held = wants and extended >= EXTENDED_TRIES_MAX        # the cap: judged by its own measurement
         if held:
@@ -639,6 +644,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
             extended += bool(wants)
             extra_de.update({int(lv["level"]): int(lv["de_evals"]) for lv in m.levels
                              if "level" in lv and lv["level"] > m.reference_level - extra})
+            rendered.update(_level_evals(m))
         del remeasure   # (its defaults hold this try's render: gone with res, unless it is the best)
         row = _try_row(s, m, extra, int(res.stats["de_evals"]), target_psnr)
         row["extension_capped"] = bool(held)
@@ -687,8 +693,16 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
            "extended_tries_max": EXTENDED_TRIES_MAX, "extra_levels_max": EXTRA_LEVELS, "tries_capped": capped,
            "extra_reference_levels": sorted(k for k in extra_de if k not in plain_levels),
            "extra_de_evals": int(sum(v for k, v in extra_de.items() if k not in plain_levels)),
+           "reference_levels": sorted(rendered), "reference_de_evals": int(sum(rendered.values())),
            **{k: info[k] for k in ("probe_s", "probe_de_evals", "probe_eps_mse", "probe_grad_mse")}}
     return res, out
+
+
+def _level_evals(m) -> dict:
+    """A Measurement's reference levels as {level: DE evaluations} (each level once: the
+    references are one chain per scene, view and size, so a level is the same render whichever
+    try asked for it)."""
+    return {int(lv["level"]): int(lv["de_evals"]) for lv in m.levels if "level" in lv and "de_evals" in lv}
 
 
 def _setting_text(r: dict) -> str:

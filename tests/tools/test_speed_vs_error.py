@@ -118,7 +118,7 @@ def test_a_budgets_cost_counts_the_reference_levels_the_rule_added(monkeypatch, 
 
     view = {"rows": rows, "steps": [{"from_level": 6, "psnr_db": 60.0}]}
     info = {"de_evals_total": 1000, "probe_de_evals": 50, "extra_de_evals": 4000, "extra_reference_levels": [7, 8],
-            "tries_capped": 1, "predicted_first": [1, 0.25, 24], "ssaa": 2, "pixel_eps": 0.25, "iterations": 24,
+            "reference_levels": [1, 7, 8], "reference_de_evals": 4100, "tries_capped": 1, "predicted_first": [1, 0.25, 24], "ssaa": 2, "pixel_eps": 0.25, "iterations": 24,
             "step_scale": 1.0, "tries": [{}, {}], "predicted_psnr_db": 31.0, "psnr_db": 30.9, "certified": True,
             "met": True, "best_certified": {"psnr_db": 30.9}, "probe_s": 0.0}
     monkeypatch.setattr(sve.B, "meet_render", lambda *a, **k: (None, info))
@@ -127,3 +127,43 @@ def test_a_budgets_cost_counts_the_reference_levels_the_rule_added(monkeypatch, 
     assert b["de_evals"] == 1000 + 50 + 4000 and b["cheapest_label"] == "B" and b["cheapest_de_evals"] == 900
     assert b["evals_ratio"] == pytest.approx(5050 / 900) and b["choice_evals_ratio"] == pytest.approx(5000 / 900)
     assert b["extra_de_evals"] == 4000 and b["tries_capped"] == 1
+    assert b["reference_levels"] == [1, 7, 8] and b["reference_de_evals"] == 4100   # kept for the cost ratio
+
+
+def test_a_budgets_cost_ratio_counts_every_reference_level_once_on_both_sides():
+    """budget_cost_ratios, from the JSON alone: the budget pays the probe, its tries' renders
+    and every reference level it rendered, each once (the tries' own measurements, rebuilt
+    from the swept rows, and the extension's); the cheapest row pays its render and its
+    certificate's levels, so a row that renders cheaper but needs finer references loses;
+    the renders-only ratio beside it; an old record whose tries are not all known, or an
+    uncertified row with no extension that could be cheaper, gives no cost ratio and says so."""
+    from qjulia.validate.reference import level_of
+    refs = [{"level": k, "de_evals": 10 ** k} for k in range(1, 8)]
+    a = {**_row("A", (1, 0.5, 12), 100, 31.0, True), "reference_level": 3}     # levels 1-3
+    b = {**_row("B", (1, 0.25, 12), 50, 31.0, True), "reference_level": 6}     # levels 2-6
+    assert level_of(1, 0.5, 1.0, 12) == 0 and level_of(1, 0.25, 1.0, 12) == 1
+    view = {"references": refs, "rows": [a, b]}
+    bud = {"target_psnr_db": 30.0, "tries": 2, "first_choice": "B", "choice": "A step=1",
+           "de_evals": 5 + 50 + 100 + 10 ** 7, "extra_de_evals": 10 ** 7}     # the extension rendered level 7
+    got = sve.budget_cost_ratios(view, bud)
+    spent = 5 + 150 + sum(10 ** k for k in range(1, 8))                        # levels 1-7, each once
+    assert got["cost_ratio"] == pytest.approx(spent / (100 + 10 + 100 + 1000)) and got["cost_cheapest_label"] == "A"
+    assert got["render_ratio"] == pytest.approx(155 / 50) and got["cost_missing"] is None
+    # a new record names its levels' cost: taken as it is
+    got = sve.budget_cost_ratios(view, {**bud, "reference_de_evals": 1234})
+    assert got["cost_ratio"] == pytest.approx((155 + 1234) / 1210)
+    # six tries, settings not in the record: no cost ratio, said; the renders-only ratio stays
+    got = sve.budget_cost_ratios(view, {**bud, "tries": 6})
+    assert got["cost_ratio"] is None and "6 tries" in got["cost_missing"] and got["render_ratio"] == pytest.approx(155 / 50)
+    # an uncertified row over the target whose extension the JSON lacks, cheaper than A: undetermined
+    c = {**_row("C", (1, 0.5, 12), 60, 31.0, False), "reference_level": 2}
+    got = sve.budget_cost_ratios({**view, "rows": [a, b, c]}, bud)
+    assert got["cost_ratio"] is None and "extension" in got["cost_missing"]
+    # the same row with its extension certified over the target: it pays its levels and the extension's
+    c["extended"] = {"psnr_db": 30.5, "certified": True, "extra_de_evals": 7}
+    got = sve.budget_cost_ratios({**view, "rows": [a, b, c]}, bud)
+    assert got["cost_ratio"] == pytest.approx(spent / (60 + 10 + 100 + 7)) and got["cost_cheapest_label"] == "C"
+    assert got["render_ratio"] == pytest.approx(155 / 50)
+    # no row meets it: no ratio
+    got = sve.budget_cost_ratios(view, {**bud, "target_psnr_db": 40.0})
+    assert got["cost_ratio"] is None and got["render_ratio"] is None
