@@ -472,6 +472,33 @@ def test_an_uncertified_figure_over_the_target_is_not_met(monkeypatch, cap, cert
             assert f"{len(tries) - 1} more at or above the target uncertified judged by their own measurement" in msg
 
 
+def test_a_level_a_later_try_reached_is_not_extra_and_every_level_is_counted_once(monkeypatch):
+    """The first try (uncertified over the target at level 5) is measured to level 5 +
+    EXTRA_LEVELS; the second try's own measurement reaches those levels (certified at 7): they
+    are not the rule's extra levels (extra_reference_levels empty, extra_de_evals 0), and the
+    budget's reference levels are 1-7, each counted once in reference_de_evals."""
+    from qjulia.validate import reference as R
+    s = small(HELD_ASIDE, 16)
+    _first_choice(monkeypatch, ssaa=1, pixel_eps=0.5, iterations=12)
+    calls = []
+
+    def fake(image, hit, t, scene, setting, *, max_level=None, **kw):
+        calls.append(max_level)
+        first = len(calls) <= 2          # the first try: its own measurement, then its extension
+        level = 5 if max_level is None and first else 5 + B.EXTRA_LEVELS
+        m = _fake_measurement(32.0, not first, level, "figure")
+        m.levels = [{"level": k, "de_evals": 10 ** k, "step_psnr_db": 35.0} for k in range(1, level + 1)]
+        return m
+    monkeypatch.setattr(R, "measure", fake)
+    _, b = B.meet_render(s, 31.0, max_tries=3)
+    assert calls == [None, 5 + B.EXTRA_LEVELS, None] and b["met"] and len(b["tries"]) == 2
+    assert b["tries"][0]["extra_levels"] == B.EXTRA_LEVELS and b["tries"][1]["extra_levels"] == 0
+    assert b["extra_reference_levels"] == [] and b["extra_de_evals"] == 0
+    top = 5 + B.EXTRA_LEVELS
+    assert b["reference_levels"] == list(range(1, top + 1))
+    assert b["reference_de_evals"] == sum(10 ** k for k in range(1, top + 1))
+
+
 def test_judged_keeps_a_certified_figure_or_one_under_the_target():
     """Only an uncertified figure at or above the target is measured again (finer references
     do not raise a figure, so a miss stays a miss); the levels added are reported."""
