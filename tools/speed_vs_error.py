@@ -78,9 +78,10 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
     """One view: every candidate's cost and its errors MEASURED against a certified reference
     (:func:`qjulia.validate.reference.measure`: the ladder run until two successive references
     agree to the figure + 10 dB; references cached under cache / "references" and shared by the
-    candidates at each level on the same sample grid: a reference's grid shares no sample with
-    its render's, :func:`qjulia.validate.reference.reference_ssaa`), the probe, and the levels
-    rendered (one row per level and grid) with the step from the level below on the same chain."""
+    candidates: one chain per view, :func:`qjulia.validate.reference.reference_ssaa`, each level
+    sharing no sample with the level below and under a ninth of its samples with the ssaa 1-4
+    candidates' grids, up to a ninth with ssaa 5-16: +0.05 to +0.08 dB measured at ssaa 6 and 8),
+    the probe, and the levels rendered (one row per level and grid) with the step from the level below on the same chain."""
     from qjulia.validate.reference import measure
     memo, rows, levels = {}, [], {}
     B.render_probe(s)   # warm (compiles the lattice size's kernels once)
@@ -683,7 +684,9 @@ def write_report(results: dict, out: Path, args) -> str:
             L += [f"### render, view {vname}", "", f"![render]({name}_{vname}_render.png)", "",
                   "Reference ladder levels rendered for this view (`qjulia.validate.reference.ladder_level`); the "
                   "step is the level against the one before on the same chain (its ssaa in the next column; "
-                  "a render is measured against grids that share no sample with its own):", "",
+                  "one chain per view: each level shares no sample with the level below and under a ninth of its "
+                  "samples with the ssaa 1-4 candidates' grids; the finer grids a budget escalates to, ssaa 5-16, "
+                  "may share up to a ninth, which read +0.05 to +0.08 dB high at ssaa 6 and 8, classic at 96²):", "",
                   "| level | pixel_eps | step | iterations | ssaa | from ssaa | s | step PSNR dB |",
                   "|---|---|---|---|---|---|---|---|"]
             for ref in v["references"]:

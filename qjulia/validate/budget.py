@@ -448,7 +448,9 @@ def meet_mesh(scene: Scene, tolerance_mm: float, make, *, chosen: tuple | None =
 #: 44.1, 44.9 dB where the certificate asks for the figure + 10 dB, and the proxy's MSE
 #: half-width was as large as the MSE (bounds 31 / 33 dB to inf). So the escalation goes on to
 #: ssaa 16 (the renderer's largest, scene.MAX_SSAA) where memory allows it (meet_render's max_ssaa).
-#: On today's chains (references apart from the render's grid), `--target-psnr 40` at 256x256
+#: On the per-render chains of a174c6f (references apart from the render's grid; today one chain
+#: per view whose levels share no sample with the level below, under a ninth of their samples
+#: with ssaa 1-4 and up to a ninth with ssaa 5-16: reference.reference_ssaa), `--target-psnr 40` at 256x256
 #: tried ssaa 4, 6, 8, 12 and 16 (31.9, 33.5, 35.4, 38.6 dB, the first four certified) and
 #: measured the ssaa-16 try (1/256, step 0.25, 48 iterations) at 40.68, 40.75, 40.92, 40.98,
 #: 40.71, 40.53 dB against levels 8-13 (ssaa 18-28; uncertified: the last step 49.4 dB) and,

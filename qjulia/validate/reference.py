@@ -150,7 +150,7 @@ def reference_ssaa(k: int) -> int:
     finer grids a budget escalates to (6, 8, 12, 16) can share up to a ninth (6 against 18 at
     level 8, 8 against 24 at level 11; classic at 96x96: ssaa 6 at 1/32 px read 36.65 dB
     against 18 and 36.57 against 20, ssaa 8 at 1/64 px 37.80 against 24 and 37.75 against 21:
-    about +0.1 dB, under FIGURE_TOL_DB)."""
+    +0.08 and +0.05 dB, under FIGURE_TOL_DB)."""
     k = int(k)
     if k < 0:
         raise ValueError(f"ladder level must be >= 0, got {k}")
