@@ -93,15 +93,20 @@ def test_ladder_refines_every_setting_and_level_of_places_settings():
 
 
 def test_a_level_past_ssaa_8_renders_the_same_samples_at_a_larger_size(monkeypatch):
-    """Level 5 (ssaa 8) rendered as 2x the size at ssaa 4 equals the direct render (but for
-    the image statistics, taken from the ssaa 4 grid's samples: far under an 8-bit step)."""
+    """An explicit ssaa-8 setting (the old chain's level 5: 1/64 px, step 0.25, 96 iterations;
+    rendered directly at RENDER_MAX_SSAA 8) rendered as 2x the size at ssaa 4 equals the
+    direct render (but for the image statistics, taken from the ssaa 4 grid's samples: far
+    under an 8-bit step). The chain's levels are no test of this: past its level 4 they are
+    ssaa 10, 15, ..., and it follows RENDER_MAX_SSAA."""
     s = scene_of(random_c(3), 0.1, 14, 10)
-    direct = R.reference_level(s, 5)
+    setting = (8, 1 / 64, 0.25, 96)
+    assert R._split_ssaa(8) == (1, 8)
+    direct = R.render_setting(s, setting)
     monkeypatch.setattr(R, "RENDER_MAX_SSAA", 4)
     assert R._split_ssaa(8) == (2, 4)
-    big = R.reference_level(s, 5)
-    assert np.abs(big.image - direct.image).max() < 0.2 / 255, np.abs(big.image - direct.image).max() * 255
-    assert (big.hit == direct.hit).all() and np.allclose(big.t[direct.hit], direct.t[direct.hit], rtol=1e-12)
+    big = R.render_setting(s, setting)
+    assert np.abs(big[0] - direct[0]).max() < 0.2 / 255, np.abs(big[0] - direct[0]).max() * 255
+    assert (big[1] == direct[1]).all() and np.allclose(big[2][direct[1]], direct[2][direct[1]], rtol=1e-12)
 
 
 def test_proxy_tiles_equal_the_whole_reference_there_and_nest(tmp_path):
