@@ -129,8 +129,10 @@ CANDIDATE_GRIDS = (1, 2, 3, 4)
 #: classic at 96x96: ssaa 1 at 1/4 px against ssaa 3 at level 2: +0.28 dB over ssaa 4; ssaa 2
 #: at 1/16 against 6 at level 4: +0.13 dB over 7)
 SHARE_MAX = 1.0 / 9.0
-#: the view chain's supersampling per level, computed once (:func:`reference_ssaa`)
-_CHAIN: list = []
+#: the view chain's supersampling per level (:func:`reference_ssaa`), memoised per value of the
+#: rules it follows (CANDIDATE_GRIDS, SHARE_MAX, LADDER_SSAA, RENDER_MAX_SSAA): a change to any of
+#: them (a test's monkeypatch, a tool's experiment) gives its own chain, never a stale one
+_CHAINS: dict = {}
 
 
 def reference_ssaa(k: int) -> int:
@@ -154,20 +156,21 @@ def reference_ssaa(k: int) -> int:
     k = int(k)
     if k < 0:
         raise ValueError(f"ladder level must be >= 0, got {k}")
-    while len(_CHAIN) <= k:
-        j = len(_CHAIN)
+    chain = _CHAINS.setdefault((tuple(CANDIDATE_GRIDS), float(SHARE_MAX), tuple(LADDER_SSAA), int(RENDER_MAX_SSAA)), [])
+    while len(chain) <= k:
+        j = len(chain)
         if j == 0:
-            _CHAIN.append(ladder_level(0)["ssaa"])
+            chain.append(ladder_level(0)["ssaa"])
             continue
-        prev = _CHAIN[-1]
+        prev = chain[-1]
         below = ladder_level(j - 1)["ssaa"]
         grids = [r for r in CANDIDATE_GRIDS if r <= below]
         n = max(ladder_level(j)["ssaa"], prev + 1)
         while (shared_fraction(n, prev) > 0 or any(shared_fraction(n, r) >= SHARE_MAX for r in grids)
                or not _renderable(n)):
             n += 1
-        _CHAIN.append(n)
-    return _CHAIN[k]
+        chain.append(n)
+    return chain[k]
 
 
 def level_of(ssaa: int, pixel_eps: float, step_scale: float, iterations: int) -> int:

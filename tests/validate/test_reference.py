@@ -188,6 +188,27 @@ def test_one_reference_chain_shares_little_with_the_candidates_and_nothing_with_
     assert [R.reference_ssaa(k) for k in range(14)] == [1, 2, 4, 5, 8, 10, 15, 16, 18, 20, 21, 24, 25, 28]
 
 
+def test_the_chain_follows_its_rules_after_the_first_call(monkeypatch):
+    """reference_ssaa's memo is keyed on the rules (CANDIDATE_GRIDS, SHARE_MAX, LADDER_SSAA,
+    RENDER_MAX_SSAA): changed after a first call, the chain follows them; set back, it is the
+    default chain again (a memo filled once froze the first values)."""
+    default = [R.reference_ssaa(k) for k in range(14)]
+    monkeypatch.setattr(R, "CANDIDATE_GRIDS", ())            # no candidate rule: only the level below
+    free = [R.reference_ssaa(k) for k in range(14)]
+    assert free != default and free[2] == 3                  # 3 shares no sample with 2
+    monkeypatch.setattr(R, "CANDIDATE_GRIDS", (1, 2, 3, 4))
+    monkeypatch.setattr(R, "LADDER_SSAA", (1, 2, 3, 4, 6, 8, 12, 16, 32))
+    assert R.reference_ssaa(8) >= 32
+    monkeypatch.setattr(R, "LADDER_SSAA", (1, 2, 3, 4, 6, 8, 12, 16))
+    monkeypatch.setattr(R, "SHARE_MAX", 0.3)                 # a ninth allowed: 3 against 1 at level 2
+    assert R.reference_ssaa(2) == 3
+    monkeypatch.setattr(R, "SHARE_MAX", 1 / 9)
+    monkeypatch.setattr(R, "RENDER_MAX_SSAA", 4)             # every level renderable under a cap of 4 (the
+    assert all(R._split_ssaa(R.reference_ssaa(k))[0] <= -(-R.reference_ssaa(k) // 4) + 1 for k in range(14))  # default's 5 is not)
+    monkeypatch.setattr(R, "RENDER_MAX_SSAA", 8)
+    assert [R.reference_ssaa(k) for k in range(14)] == default
+
+
 def test_a_wide_image_renders_every_reference_level_it_is_measured_against():
     """An image 2,600 pixels wide at ssaa 4 (and 1..16): every level measure() may ask for, up
     to level 12, has a level scene (its size times the split factor under MAX_IMAGE_SIDE).
