@@ -159,7 +159,7 @@ def judged_row(row: dict, s: Scene, target: float, cache: Path):
                                                          if lv.get("level", -1) > row["reference_level"]))}
         return _as_measurement(row["extended"], setting)
     m, extra = B.judged(_as_measurement(row, setting), target, remeasure)
-    return m, (int(row["extended"].get("extra_de_evals", 0)) if extra else 0)
+    return m, (int(row["extended"]["extra_de_evals"]) if extra else 0)   # (an old JSON: refused on reading)
 
 
 def cheapest_meeting(rows: list, s: Scene, target: float, cache: Path):
@@ -771,6 +771,56 @@ def write_report(results: dict, out: Path, args) -> str:
     return text
 
 
+#: the reference chain's levels recorded in the JSON (reference_chain) and checked on reading it
+CHAIN_LEVELS = 24
+
+
+def reference_chain() -> list:
+    """The reference chain's supersampling at levels 0..CHAIN_LEVELS - 1 (one chain per view:
+    qjulia.validate.reference.reference_ssaa), as the JSON records it."""
+    from qjulia.validate.reference import reference_ssaa
+    return [reference_ssaa(k) for k in range(CHAIN_LEVELS)]
+
+
+def saved_results_problem(results: dict) -> str | None:
+    """Why a saved sweep (OUT/speed_vs_error.json) cannot be reported or re-budgeted with this
+    code, or None: measured on another reference chain (its reference_chain, or, for a JSON
+    without one, a view's references at a level whose ssaa is not the chain's), or of the
+    format before the rule's extension recorded its DE evaluations (a row's extended without
+    extra_de_evals: its cost would be read as 0)."""
+    chain = reference_chain()
+    if "reference_chain" in results and list(results["reference_chain"]) != chain:
+        return (f"measured on the reference chain {results['reference_chain'][:10]}..., not this code's "
+                f"{chain[:10]}...: sweep the renders again (--renders-only)")
+    for name, r in results["scenes"].items():
+        for vname, v in r["render_views"].items():
+            for ref in v["references"]:
+                k = int(ref["level"])
+                if k < len(chain) and int(ref["ssaa"]) != chain[k]:
+                    return (f"{name}@{vname}: reference level {k} at ssaa {ref['ssaa']}, not the chain's "
+                            f"{chain[k]} (an old chain): sweep the renders again (--renders-only)")
+            for row in v["rows"]:
+                if row.get("extended") is not None and "extra_de_evals" not in row["extended"]:
+                    return (f"{name}@{vname}: row {row['label']}'s extension has no extra_de_evals (an old "
+                            f"format): sweep the renders again (--renders-only)")
+    return None
+
+
+def _load_saved(path: Path, check: bool = True) -> dict:
+    """The saved sweep; a one-line error and exit status 2 when it is missing, unreadable or
+    (check) unusable (:func:`saved_results_problem`)."""
+    try:
+        results = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        print(f"speed_vs_error: {path}: {e}", file=sys.stderr)
+        raise SystemExit(2)
+    why = saved_results_problem(results) if check else None
+    if why:
+        print(f"speed_vs_error: {path}: {why}", file=sys.stderr)
+        raise SystemExit(2)
+    return results
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == CHILD_FLAG:
@@ -797,7 +847,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.report_only or a.mesh_tolerance:
         out = Path(a.out)
-        results = json.loads((out / "speed_vs_error.json").read_text())
+        results = _load_saved(out / "speed_vs_error.json")
         if a.mesh_tolerance:
             for sp in a.scenes:
                 results["scenes"][Path(sp).stem]["mesh_tolerance"] = check_mesh_tolerance(Scene.from_toml(sp))
@@ -847,6 +897,7 @@ def main(argv=None) -> int:
             results["scenes"][name] = {"render_views": rv, "mesh": meshes[name], "mesh_budgets": mbud}
             print(f"{name}: budgets checked, {time.perf_counter() - t0:.0f}s so far", flush=True)
     results["elapsed_s"] = time.perf_counter() - t0
+    results["reference_chain"] = reference_chain()
     model = {"render": fit_render_model(views), "mesh": fit_mesh_model(meshes),
              "generated_by": "tools/speed_vs_error.py", "render_size": a.render_size}
     Path(a.model).write_text(json.dumps(model, indent=1) + "\n")
@@ -861,7 +912,7 @@ def rebudget(a, sweep: bool = False) -> int:
     chooser), or with sweep the render sweep run again first; the mesh budgets and sweep are
     kept (and the elapsed time, unless the renders were swept again)."""
     out = Path(a.out)
-    results = json.loads((out / "speed_vs_error.json").read_text())
+    results = _load_saved(out / "speed_vs_error.json", check=not sweep)   # (a sweep replaces the render views)
     if not sweep and results.get("render_size", a.render_size) != a.render_size:
         raise SystemExit(f"--rebudget: the saved sweep is at {results['render_size']}², not --render-size "
                          f"{a.render_size}")
@@ -894,6 +945,7 @@ def rebudget(a, sweep: bool = False) -> int:
         results["scenes"][name]["render_views"][tag] = v
     if sweep:
         results["render_elapsed_s"] = time.perf_counter() - t0
+        results["reference_chain"] = reference_chain()
     model = json.loads(Path(a.model).read_text()) if Path(a.model).exists() else {}
     model["render"] = fit_render_model(views)
     model["render_size"] = a.render_size

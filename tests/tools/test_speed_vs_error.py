@@ -167,3 +167,29 @@ def test_a_budgets_cost_ratio_counts_every_reference_level_once_on_both_sides():
     # no row meets it: no ratio
     got = sve.budget_cost_ratios(view, {**bud, "target_psnr_db": 40.0})
     assert got["cost_ratio"] is None and got["render_ratio"] is None
+
+
+def test_a_saved_sweep_of_another_chain_or_format_is_refused_in_one_line(tmp_path, capsys):
+    """--report-only / --rebudget read OUT/speed_vs_error.json: one measured on another reference
+    chain (its recorded reference_chain, or a view's reference level at another ssaa) or of
+    the old format (a row's extension without extra_de_evals, which the cost read as 0) is
+    refused with one line and exit status 2, no traceback; the committed report is accepted."""
+    import copy
+    import json
+    good = json.loads((ROOT / "docs" / "speed_vs_error.json").read_text())
+    assert sve.saved_results_problem(good) is None
+    view = next(iter(good["scenes"].values()))["render_views"]["own"]
+    bad_chain = copy.deepcopy(good)
+    bad_chain["reference_chain"] = [1, 2, 3, 4, 6, 8, 12, 16] + sve.reference_chain()[8:]
+    old_level = copy.deepcopy(good)
+    next(iter(old_level["scenes"].values()))["render_views"]["own"]["references"][1]["ssaa"] = 3   # level 2
+    old_format = copy.deepcopy(good)
+    rows = next(iter(old_format["scenes"].values()))["render_views"]["own"]["rows"]
+    rows[0]["extended"] = {k: v for k, v in view["rows"][0].items() if k in ("psnr_db", "certified")}
+    for results, words in ((bad_chain, "reference chain"), (old_level, "old chain"), (old_format, "old format")):
+        (tmp_path / "speed_vs_error.json").write_text(json.dumps(results))
+        with pytest.raises(SystemExit) as e:
+            sve.main(["examples/classic.toml", "--out", str(tmp_path), "--report-only"])
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and words in err and err.count("\n") == 1 and "Traceback" not in err, err
+        assert not (tmp_path / "speed_vs_error.md").exists()
