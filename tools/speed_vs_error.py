@@ -78,9 +78,10 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
     """One view: every candidate's cost and its errors MEASURED against a certified reference
     (:func:`qjulia.validate.reference.measure`: the ladder run until two successive references
     agree to the figure + 10 dB; references cached under cache / "references" and shared by the
-    candidates at each level on the same sample grid: a reference's grid shares no sample with
-    its render's, :func:`qjulia.validate.reference.reference_ssaa`), the probe, and the levels
-    rendered (one row per level and grid) with the step from the level below on the same chain."""
+    candidates: one chain per view, :func:`qjulia.validate.reference.reference_ssaa`, each level
+    sharing no sample with the level below and under a ninth of its samples with the ssaa 1-4
+    candidates' grids, up to a ninth with ssaa 5-16: +0.05 to +0.08 dB measured at ssaa 6 and 8),
+    the probe, and the levels rendered (one row per level and grid) with the step from the level below on the same chain."""
     from qjulia.validate.reference import measure
     memo, rows, levels = {}, [], {}
     B.render_probe(s)   # warm (compiles the lattice size's kernels once)
@@ -139,7 +140,9 @@ def judged_row(row: dict, s: Scene, target: float, cache: Path):
     above target uncertified, the same render (rendered again: deterministic) measured against
     budget.EXTRA_LEVELS more reference levels (the references cached under cache / "references",
     shared with meet_render's tries). The extension does not depend on the target: it is
-    computed once and kept in row["extended"] (the JSON)."""
+    computed once and kept in row["extended"] (the JSON), with extra_de_evals, the DE
+    evaluations of the levels it rendered past the row's own. Returns (the measurement, the
+    DE evaluations the judging added: 0 when the row's own figures were kept)."""
     from qjulia.validate.reference import measure
     n, e, it = row["candidate"]
     step = float(s.render.step_scale)
@@ -151,19 +154,111 @@ def judged_row(row: dict, s: Scene, target: float, cache: Path):
             hit, t = A.per_pixel_hits(res.hits.hit, res.hits.t, n)
             m = measure(res.image[..., :3], hit, t, res.scene, (n, e, float(res.stats["step_scale"]), it),
                         max_level=max_level, cache_dir=cache / "references")
-            row["extended"] = {**_figures(m), "max_level": max_level}
+            row["extended"] = {**_figures(m), "max_level": max_level,
+                               "extra_de_evals": int(sum(lv["de_evals"] for lv in m.levels
+                                                         if lv.get("level", -1) > row["reference_level"]))}
         return _as_measurement(row["extended"], setting)
-    return B.judged(_as_measurement(row, setting), target, remeasure)[0]
+    m, extra = B.judged(_as_measurement(row, setting), target, remeasure)
+    return m, (int(row["extended"]["extra_de_evals"]) if extra else 0)   # (an old JSON: refused on reading)
 
 
 def cheapest_meeting(rows: list, s: Scene, target: float, cache: Path):
-    """The exhaustive search: the swept row with the fewest DE evaluations that meets target
-    by the budget's rule (:func:`judged_row`, then qjulia.validate.budget.meets: figure >= target
-    AND certified), or None."""
+    """The exhaustive search: the swept row that meets target by the budget's rule
+    (:func:`judged_row`, then qjulia.validate.budget.meets: figure >= target AND certified) at
+    the least cost, its render's DE evaluations plus those of the reference levels its judging
+    added (a row met only by the extension pays for it, as a budget's try does), or None.
+    Returns the row with that cost in row["meeting_de_evals"][str(target)]."""
+    best, cost = None, None
     for r in sorted(rows, key=lambda r: r["de_evals"]):
-        if B.meets(judged_row(r, s, target, cache), target):
-            return r
-    return None
+        if cost is not None and r["de_evals"] >= cost:
+            break
+        m, extra = judged_row(r, s, target, cache)
+        if B.meets(m, target) and (cost is None or r["de_evals"] + extra < cost):
+            best, cost = r, r["de_evals"] + extra
+    if best is not None:
+        best.setdefault("meeting_de_evals", {})[f"{target:g}"] = int(cost)
+    return best
+
+
+def _own_levels(row: dict) -> range:
+    """The reference levels a swept row's own measurement rendered (its setting's level + 1
+    to its reference level: qjulia.validate.reference.measure)."""
+    from qjulia.validate.reference import level_of
+    n, e, it = row["candidate"]
+    return range(level_of(n, e, 1.0, it) + 1, int(row["reference_level"]) + 1)
+
+
+def _row_meeting(row: dict, target: float):
+    """Whether a swept row meets target by the budget's rule from its JSON figures alone:
+    (True, the extension's DE evaluations it pays: 0 when its own figures meet it), (False, 0),
+    or (None, 0) when it needs an extension the JSON does not hold."""
+    if row["psnr_db"] < target:
+        return False, 0
+    if row["certified"]:
+        return True, 0
+    x = row.get("extended")
+    if x is None or "extra_de_evals" not in x:
+        return None, 0
+    return bool(x["certified"] and x["psnr_db"] >= target), int(x["extra_de_evals"])
+
+
+def budget_cost_ratios(view: dict, b: dict) -> dict:
+    """A budget's cost against the cheapest swept setting that meets it, two ways, from the
+    JSON alone (no render):
+
+    * cost_ratio (the headline: what the user pays): the probe, every try's render and every
+      reference level the budget rendered, each level once per view (the union of the tries'
+      own measurements and the rule's extension: b["reference_de_evals"], or for a report
+      without it, rebuilt from the tries when each is a swept row at the scene's step), against
+      the least of a swept row's render + the reference levels its certificate needed (its own
+      measurement's, plus its extension's when it needed one);
+    * render_ratio: the probe and the tries' renders against the least render of a swept row
+      that meets the budget.
+
+    Returns {"cost_ratio", "render_ratio", "cost_missing", "cost_cheapest_label" (the row of
+    cost_ratio's denominator)} (a ratio None when no swept row meets the budget; cost_ratio None
+    with cost_missing saying which figure the JSON lacks)."""
+    refs = {int(r["level"]): int(r["de_evals"]) for r in view["references"]}
+    rows = {r["label"]: r for r in view["rows"]}
+    target = float(b["target_psnr_db"])
+    missing = None
+
+    def levels_evals(levels):
+        nonlocal missing
+        lv = [k for k in levels if k not in refs]
+        if lv:
+            missing = missing or f"the DE evaluations of reference level(s) {lv}"
+        return sum(refs.get(k, 0) for k in levels)
+
+    renders = b["de_evals"] - b.get("extra_de_evals", 0)   # the probe and the tries' renders
+    cheap_render, cheap_all, label, unknown = None, None, None, []
+    for r in view["rows"]:
+        ok, ext = _row_meeting(r, target)
+        own = levels_evals(_own_levels(r)) if ok is not False else 0
+        if ok is None:
+            unknown.append(r["de_evals"] + own)
+        elif ok:
+            cheap_render = r["de_evals"] if cheap_render is None else min(cheap_render, r["de_evals"])
+            c = r["de_evals"] + own + ext
+            if cheap_all is None or c < cheap_all:
+                cheap_all, label = c, r["label"]
+    if cheap_render is None:
+        return {"cost_ratio": None, "render_ratio": None, "cost_missing": None, "cost_cheapest_label": None}
+    if any(u < cheap_all for u in unknown):
+        missing = missing or "the extension of an uncertified swept row that could be cheaper"
+    if "reference_de_evals" in b:
+        spent = b["reference_de_evals"]
+    else:   # rebuilt: each try a swept row (the first choice, the final setting when there are two tries)
+        labels = [b["first_choice"]] + ([b["choice"].split(" step=")[0]] if b["tries"] == 2 else [])
+        step_ok = b["tries"] == 1 or b["choice"].endswith(" step=1")   # the examples' step_scale: 1
+        if b["tries"] > 2 or not step_ok or any(x not in rows for x in labels):
+            missing = missing or f"the settings of the budget's {b['tries']} tries"
+            spent = None
+        else:
+            own = sorted({k for x in labels for k in _own_levels(rows[x])})
+            spent = levels_evals(own) + b.get("extra_de_evals", 0)
+    return {"cost_ratio": None if missing else (renders + spent) / cheap_all,
+            "render_ratio": renders / cheap_render, "cost_missing": missing, "cost_cheapest_label": label}
 
 
 #: the render model's safety factor: this quantile of the measured / fitted MSE ratios in
@@ -240,9 +335,10 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
         _, info = B.meet_render(s, target, model={"render": model}, cache_dir=cache / "references", measured=swept)
         sec = time.perf_counter() - t0
         cheapest = cheapest_meeting(view["rows"], s, target, cache)
-        ev = info["de_evals_total"] + info["probe_de_evals"]
+        c = cheapest["meeting_de_evals"][f"{target:g}"] if cheapest else None
+        ev = info["de_evals_total"] + info["probe_de_evals"] + info["extra_de_evals"]
         first = info["predicted_first"]
-        out.append({"target_psnr_db": target, "choice_evals_ratio": (info["de_evals_total"] / cheapest["de_evals"]
+        out.append({"target_psnr_db": target, "choice_evals_ratio": ((info["de_evals_total"] + info["extra_de_evals"]) / c
                                                                       if cheapest else None),
                     "choice": f"ssaa={info['ssaa']} eps={info['pixel_eps']:g}px it={info['iterations']}"
                               + (f" step={info['step_scale']:.3g}" if len(info["tries"]) > 1 else ""),
@@ -253,8 +349,11 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
                     "best_certified_psnr_db": (info["best_certified"]["psnr_db"] if info["best_certified"]
                                                else None),
                     "seconds": sec, "probe_s": info["probe_s"], "de_evals": ev,
-                    "cheapest_label": cheapest["label"] if cheapest else None,
-                    "evals_ratio": ev / cheapest["de_evals"] if cheapest else None, "time_ratio": None})
+                    "extra_de_evals": info["extra_de_evals"], "extra_reference_levels": info["extra_reference_levels"],
+                    "tries_capped": info["tries_capped"],
+                    "reference_levels": info["reference_levels"], "reference_de_evals": info["reference_de_evals"],
+                    "cheapest_label": cheapest["label"] if cheapest else None, "cheapest_de_evals": c,
+                    "evals_ratio": ev / c if cheapest else None, "time_ratio": None})
     return out
 
 
@@ -490,9 +589,32 @@ def probe_floor(results: dict) -> list:
             rows = {x["label"]: x for x in v["rows"]}
             for b in v["budgets"]:
                 if b["cheapest_label"]:
-                    c = rows[b["cheapest_label"]]["de_evals"]
+                    c = b.get("cheapest_de_evals") or rows[b["cheapest_label"]]["de_evals"]
                     out.append((c + v["probe"]["de_evals"]) / c)
     return out
+
+
+def cost_ratios(results: dict) -> dict:
+    """Every render budget's two cost ratios (:func:`budget_cost_ratios`, kept in the budget's
+    record: cost_ratio, render_ratio, cost_missing) and their medians and largest over the
+    budgets a swept setting meets (a budget whose cost_ratio the JSON cannot give counts its
+    render_ratio: listed in "missing"; cost_max_known: the largest cost_ratio the JSON gives)."""
+    ca, ro, missing = [], [], []
+    for name, r in results["scenes"].items():
+        for vname, v in r["render_views"].items():
+            for b in v["budgets"]:
+                b.update(budget_cost_ratios(v, b))
+                if b["render_ratio"] is None:
+                    continue
+                ro.append(b["render_ratio"])
+                ca.append(b["render_ratio"] if b["cost_ratio"] is None else b["cost_ratio"])
+                if b["cost_missing"]:
+                    missing.append(f"{name}@{vname} {b['target_psnr_db']:g} dB: {b['cost_missing']}")
+    known = [b["cost_ratio"] for r in results["scenes"].values() for v in r["render_views"].values()
+             for b in v["budgets"] if b["cost_ratio"] is not None]
+    return {"cost_median": float(np.median(ca)), "cost_max": max(ca), "cost_max_known": max(known, default=None),
+            "render_median": float(np.median(ro)),
+            "render_max": max(ro), "n": len(ca), "missing": missing}
 
 
 def write_report(results: dict, out: Path, args) -> str:
@@ -512,10 +634,16 @@ def write_report(results: dict, out: Path, args) -> str:
          "model fitted with the scene left out, rendered and measured, then finer settings until one MEETS the "
          "budget: its measured figure is at least the target AND its reference is certified; a figure at or above "
          "the target without a certificate is first measured against "
-         f"{B.EXTRA_LEVELS} more reference levels, and is not met when that still certifies nothing); the cost is "
-         "the probe plus every setting rendered, in DE evaluations, against the cheapest swept setting that meets "
-         "the budget by the same rule (an exhaustive search over the sweep, its uncertified figures at or above "
-         "the target measured against the same extra levels)"
+         f"{B.EXTRA_LEVELS} more reference levels, for at most {B.EXTENDED_TRIES_MAX} try per budget (the cost cap; "
+         "the others are judged by their own measurement), and is not met when that still certifies nothing); every "
+         "try and every swept row of a view is measured against the same references (one chain per scene, view and "
+         "size: `reference.reference_ssaa`); the cost is what the user pays: the probe, every setting rendered and "
+         "every reference level the budget rendered (each level once per view: the tries' own measurements and the "
+         "rule's extension), in DE evaluations, against the cheapest swept setting that meets the budget by the "
+         "same rule (an exhaustive search over the sweep: a row's render and the reference levels its certificate "
+         "needed, its own measurement's and, for an uncertified figure at or above the target, its extension's); "
+         "beside it the renders-only ratio (the probe and the tries' renders against the least render of a swept "
+         "setting that meets the budget)"
          + ("; the budgets were checked again with `--rebudget` after a change to the probe: a try at a swept "
             "setting takes the sweep's measurement of that same render (the same DE evaluations, the same "
             "references), any other try is measured. " if results.get("budgets_rechecked") else ". ") +
@@ -525,16 +653,21 @@ def write_report(results: dict, out: Path, args) -> str:
          "## Headline", ""]
     rb = [b for r in results["scenes"].values() for v in r["render_views"].values() for b in v["budgets"]]
     mb = [b for r in results["scenes"].values() for b in r["mesh_budgets"]]
-    er = [b["evals_ratio"] for b in rb if b["evals_ratio"] is not None]
+    cr = cost_ratios(results)
     L.append(f"* Render budgets (`--target-psnr`, at {results.get('render_size', args.render_size)}²): "
              f"{sum(b['met'] for b in rb)} of {len(rb)} met (measured figure ≥ target, certified); "
-             f"{sum(b['cheapest_label'] is None for b in rb)} with no swept setting that meets it; cost (probe and "
-             f"every setting tried) "
-             f"against the cheapest swept setting that meets the budget: median {np.median(er):.2f}×, at most "
-             f"{max(er):.2f}× by DE evaluations (target ≤ 1.5×: {'met' if np.median(er) <= 1.5 else 'NOT met'}); "
-             f"without the probe median "
-             f"{np.median([b['choice_evals_ratio'] for b in rb if b['choice_evals_ratio'] is not None]):.2f}×"
-             f" (both medians over the {len(er)} budgets that a swept setting meets); the probe alone "
+             f"{sum(b['cheapest_label'] is None for b in rb)} with no swept setting that meets it. Cost, what the "
+             f"user pays (the probe, every setting tried and every reference level the budget rendered, each once "
+             f"per view; {sum(b.get('tries_capped', 0) for b in rb)} tries held by the cap), against the cheapest "
+             f"swept setting that meets the budget by the same rule (its render and the reference levels its "
+             f"certificate needed): median {cr['cost_median']:.2f}×, at most {cr['cost_max']:.2f}× by DE "
+             f"evaluations (target ≤ 1.5×: {'met' if cr['cost_median'] <= 1.5 else 'NOT met'}"
+             + (f"; {len(cr['missing'])} budget(s) counted by the render-only ratio, the JSON lacking "
+                + "; ".join(cr["missing"]) + f"; at most {_f(cr['cost_max_known'], '.2f')}× over the others"
+                if cr["missing"] else "")
+             + f"); renders only (the probe and the tries' renders against the least render of a swept setting "
+             f"that meets it): median {cr['render_median']:.2f}×, at most {cr['render_max']:.2f}× (all medians "
+             f"over the {cr['n']} budgets that a swept setting meets); the probe alone "
              f"on the cheapest setting: median {np.median(probe_floor(results)):.2f}× (the floor at this size).")
     mt = [b for r in results["scenes"].values() for b in r.get("mesh_tolerance", [])]
     if mt:
@@ -551,7 +684,9 @@ def write_report(results: dict, out: Path, args) -> str:
             L += [f"### render, view {vname}", "", f"![render]({name}_{vname}_render.png)", "",
                   "Reference ladder levels rendered for this view (`qjulia.validate.reference.ladder_level`); the "
                   "step is the level against the one before on the same chain (its ssaa in the next column; "
-                  "a render is measured against grids that share no sample with its own):", "",
+                  "one chain per view: each level shares no sample with the level below and under a ninth of its "
+                  "samples with the ssaa 1-4 candidates' grids; the finer grids a budget escalates to, ssaa 5-16, "
+                  "may share up to a ninth, which read +0.05 to +0.08 dB high at ssaa 6 and 8, classic at 96²):", "",
                   "| level | pixel_eps | step | iterations | ssaa | from ssaa | s | step PSNR dB |",
                   "|---|---|---|---|---|---|---|---|"]
             for ref in v["references"]:
@@ -583,12 +718,16 @@ def write_report(results: dict, out: Path, args) -> str:
                   f"{pr['de_evals']:,} DE evaluations; features eps_mse {pr['eps_mse']:.1f}{bar}, "
                   f"grad_mse {v['probe']['grad_mse']:.1f}.", "",
                   "| target PSNR | first choice | final setting | tries | predicted | measured | certified | met | s | "
-                  "cheapest meeting it | × DE evals |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "rule's extra reference DE evals (tries capped) | cheapest meeting it, with its references | "
+                  "× DE evals, with references | × DE evals, renders only |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
             for b in v["budgets"]:
                 L.append(f"| {b['target_psnr_db']:g} dB | {b['first_choice']} | {b['choice']} | {b['tries']} | "
                          f"{b['predicted_psnr_db']:.1f} | {b['measured_psnr_db']:.2f} | "
                          f"{'yes' if b.get('certified') else 'no'} | {'yes' if b['met'] else '**no**'} "
-                         f"| {b['seconds']:.1f} | {b['cheapest_label']} | {_f(b['evals_ratio'], '.2f')} |")
+                         f"| {b['seconds']:.1f} | {b.get('extra_de_evals', 0):,} ({b.get('tries_capped', 0)}) "
+                         f"| {b['cost_cheapest_label']} | {_f(b['cost_ratio'], '.2f')}{' (not in the JSON)' if b['cost_missing'] else ''} "
+                         f"| {_f(b['render_ratio'], '.2f')} |")
             L.append("")
         if r.get("mesh_tolerance"):
             L += [f"### mesh tolerance against the set's boundary ({MESH_TOLERANCE_SIZE_MM:g} mm print)", "",
@@ -632,6 +771,56 @@ def write_report(results: dict, out: Path, args) -> str:
     return text
 
 
+#: the reference chain's levels recorded in the JSON (reference_chain) and checked on reading it
+CHAIN_LEVELS = 24
+
+
+def reference_chain() -> list:
+    """The reference chain's supersampling at levels 0..CHAIN_LEVELS - 1 (one chain per view:
+    qjulia.validate.reference.reference_ssaa), as the JSON records it."""
+    from qjulia.validate.reference import reference_ssaa
+    return [reference_ssaa(k) for k in range(CHAIN_LEVELS)]
+
+
+def saved_results_problem(results: dict) -> str | None:
+    """Why a saved sweep (OUT/speed_vs_error.json) cannot be reported or re-budgeted with this
+    code, or None: measured on another reference chain (its reference_chain, or, for a JSON
+    without one, a view's references at a level whose ssaa is not the chain's), or of the
+    format before the rule's extension recorded its DE evaluations (a row's extended without
+    extra_de_evals: its cost would be read as 0)."""
+    chain = reference_chain()
+    if "reference_chain" in results and list(results["reference_chain"]) != chain:
+        return (f"measured on the reference chain {results['reference_chain'][:10]}..., not this code's "
+                f"{chain[:10]}...: sweep the renders again (--renders-only)")
+    for name, r in results["scenes"].items():
+        for vname, v in r["render_views"].items():
+            for ref in v["references"]:
+                k = int(ref["level"])
+                if k < len(chain) and int(ref["ssaa"]) != chain[k]:
+                    return (f"{name}@{vname}: reference level {k} at ssaa {ref['ssaa']}, not the chain's "
+                            f"{chain[k]} (an old chain): sweep the renders again (--renders-only)")
+            for row in v["rows"]:
+                if row.get("extended") is not None and "extra_de_evals" not in row["extended"]:
+                    return (f"{name}@{vname}: row {row['label']}'s extension has no extra_de_evals (an old "
+                            f"format): sweep the renders again (--renders-only)")
+    return None
+
+
+def _load_saved(path: Path, check: bool = True) -> dict:
+    """The saved sweep; a one-line error and exit status 2 when it is missing, unreadable or
+    (check) unusable (:func:`saved_results_problem`)."""
+    try:
+        results = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        print(f"speed_vs_error: {path}: {e}", file=sys.stderr)
+        raise SystemExit(2)
+    why = saved_results_problem(results) if check else None
+    if why:
+        print(f"speed_vs_error: {path}: {why}", file=sys.stderr)
+        raise SystemExit(2)
+    return results
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == CHILD_FLAG:
@@ -658,7 +847,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.report_only or a.mesh_tolerance:
         out = Path(a.out)
-        results = json.loads((out / "speed_vs_error.json").read_text())
+        results = _load_saved(out / "speed_vs_error.json")
         if a.mesh_tolerance:
             for sp in a.scenes:
                 results["scenes"][Path(sp).stem]["mesh_tolerance"] = check_mesh_tolerance(Scene.from_toml(sp))
@@ -708,6 +897,7 @@ def main(argv=None) -> int:
             results["scenes"][name] = {"render_views": rv, "mesh": meshes[name], "mesh_budgets": mbud}
             print(f"{name}: budgets checked, {time.perf_counter() - t0:.0f}s so far", flush=True)
     results["elapsed_s"] = time.perf_counter() - t0
+    results["reference_chain"] = reference_chain()
     model = {"render": fit_render_model(views), "mesh": fit_mesh_model(meshes),
              "generated_by": "tools/speed_vs_error.py", "render_size": a.render_size}
     Path(a.model).write_text(json.dumps(model, indent=1) + "\n")
@@ -722,7 +912,7 @@ def rebudget(a, sweep: bool = False) -> int:
     chooser), or with sweep the render sweep run again first; the mesh budgets and sweep are
     kept (and the elapsed time, unless the renders were swept again)."""
     out = Path(a.out)
-    results = json.loads((out / "speed_vs_error.json").read_text())
+    results = _load_saved(out / "speed_vs_error.json", check=not sweep)   # (a sweep replaces the render views)
     if not sweep and results.get("render_size", a.render_size) != a.render_size:
         raise SystemExit(f"--rebudget: the saved sweep is at {results['render_size']}², not --render-size "
                          f"{a.render_size}")
@@ -755,6 +945,7 @@ def rebudget(a, sweep: bool = False) -> int:
         results["scenes"][name]["render_views"][tag] = v
     if sweep:
         results["render_elapsed_s"] = time.perf_counter() - t0
+        results["reference_chain"] = reference_chain()
     model = json.loads(Path(a.model).read_text()) if Path(a.model).exists() else {}
     model["render"] = fit_render_model(views)
     model["render_size"] = a.render_size

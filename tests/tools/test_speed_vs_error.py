@@ -58,6 +58,13 @@ def test_pareto_front():
     assert sve.pareto(rows, "seconds", "e", -1.0) == [0]
 
 
+def _row(label, cand, ev, db, cert):
+    """A swept row's figures as render_view keeps them (reference level 6)."""
+    return {"label": label, "candidate": cand, "de_evals": ev, "psnr_db": db, "psnr_low_db": db - 1,
+            "psnr_high_db": db + 1, "certified": cert, "why_not": None if cert else "step", "delta_db": -0.1,
+            "step_psnr_db": 40.0, "reference_level": 6}
+
+
 def test_the_exhaustive_search_meets_a_budget_by_the_budgets_rule(monkeypatch, tmp_path):
     """The cheapest swept setting that meets a budget is the cheapest whose figure, as
     budget.judged takes it (an uncertified figure at or above the target measured against
@@ -74,12 +81,8 @@ def test_the_exhaustive_search_meets_a_budget_by_the_budgets_rule(monkeypatch, t
                              levels=[{"step_psnr_db": 41.0}], reference_level=max_level, setting_level=0)
     monkeypatch.setattr(R, "measure", fake_measure)
 
-    def row(label, cand, ev, db, cert):
-        return {"label": label, "candidate": cand, "de_evals": ev, "psnr_db": db, "psnr_low_db": db - 1,
-                "psnr_high_db": db + 1, "certified": cert, "why_not": None if cert else "step", "delta_db": -0.1,
-                "step_psnr_db": 40.0, "reference_level": 6}
-    rows = [row("D", [3, 0.125, 24], 40, 35.0, True), row("A", [1, 0.5, 12], 10, 29.0, True),
-            row("B", [1, 0.25, 24], 20, 31.0, False), row("C", [2, 0.25, 24], 30, 32.0, False)]
+    rows = [_row("D", [3, 0.125, 24], 40, 35.0, True), _row("A", [1, 0.5, 12], 10, 29.0, True),
+            _row("B", [1, 0.25, 24], 20, 31.0, False), _row("C", [2, 0.25, 24], 30, 32.0, False)]
     assert sve.cheapest_meeting(rows, s, 30.0, tmp_path)["label"] == "C"      # B: 30.5 dB, still uncertified
     assert sve.cheapest_meeting(rows, s, 30.4, tmp_path)["label"] == "D"      # C: certified at 30.2 dB
     assert sve.cheapest_meeting(rows, s, 28.0, tmp_path)["label"] == "A"
@@ -87,3 +90,106 @@ def test_the_exhaustive_search_meets_a_budget_by_the_budgets_rule(monkeypatch, t
     # each extension measured once, two levels past the row's, and kept with the row
     assert sorted(asked) == sorted({a for a in asked}) and {a[1] for a in asked} == {6 + sve.B.EXTRA_LEVELS}
     assert [r["label"] for r in rows if r.get("extended")] == ["B", "C"] and rows[3]["extended"]["certified"]
+
+
+def test_a_budgets_cost_counts_the_reference_levels_the_rule_added(monkeypatch, tmp_path):
+    """The report's cost is what the user pays: a budget's DE evaluations are the probe, its
+    tries' renders AND the reference levels only the rule's extension rendered
+    (meet_render's extra_de_evals); the cheapest swept setting pays the same way (a row met
+    only after its extension pays that extension's levels), so a dearer render certified on
+    its own can be the cheaper way to meet the budget."""
+    from qjulia.validate import reference as R
+    s = sve.view_scene(Scene.from_toml(EXAMPLES / "crane.toml"), 16, None)
+
+    def fake_measure(image, hit, t, scene, setting, *, max_level=None, **kw):
+        return R.Measurement(30.6, 29.6, 31.6, -0.1, 0.5, None, 1.0, 0.0, True, None,
+                             levels=[{"level": k, "de_evals": 500, "step_psnr_db": 45.0} for k in range(1, max_level)],
+                             reference_level=max_level - 1, setting_level=0)
+    monkeypatch.setattr(R, "measure", fake_measure)
+
+    rows = [_row("A", [1, 0.25, 24], 100, 31.0, False), _row("B", [2, 0.25, 24], 900, 30.8, True),
+            _row("C", [3, 0.25, 24], 2000, 32.0, True)]
+    # A is met after measuring it to level 7 (one level past its 6: 500 evaluations): 600 < B's 900
+    assert sve.cheapest_meeting(rows, s, 30.0, tmp_path)["label"] == "A"
+    assert rows[0]["meeting_de_evals"]["30"] == 600 and rows[0]["extended"]["extra_de_evals"] == 500
+    rows[0]["de_evals"] = 450            # 950 with its extension: B's 900 on its own is cheaper
+    assert sve.cheapest_meeting(rows, s, 30.0, tmp_path)["label"] == "B"
+    assert rows[1]["meeting_de_evals"]["30"] == 900
+
+    view = {"rows": rows, "steps": [{"from_level": 6, "psnr_db": 60.0}]}
+    info = {"de_evals_total": 1000, "probe_de_evals": 50, "extra_de_evals": 4000, "extra_reference_levels": [7, 8],
+            "reference_levels": [1, 7, 8], "reference_de_evals": 4100, "tries_capped": 1, "predicted_first": [1, 0.25, 24], "ssaa": 2, "pixel_eps": 0.25, "iterations": 24,
+            "step_scale": 1.0, "tries": [{}, {}], "predicted_psnr_db": 31.0, "psnr_db": 30.9, "certified": True,
+            "met": True, "best_certified": {"psnr_db": 30.9}, "probe_s": 0.0}
+    monkeypatch.setattr(sve.B, "meet_render", lambda *a, **k: (None, info))
+    monkeypatch.setattr(sve, "budget_targets", lambda rows, ceiling: [30.0])
+    b, = sve.check_render_budgets("crane", view, s, {}, tmp_path)
+    assert b["de_evals"] == 1000 + 50 + 4000 and b["cheapest_label"] == "B" and b["cheapest_de_evals"] == 900
+    assert b["evals_ratio"] == pytest.approx(5050 / 900) and b["choice_evals_ratio"] == pytest.approx(5000 / 900)
+    assert b["extra_de_evals"] == 4000 and b["tries_capped"] == 1
+    assert b["reference_levels"] == [1, 7, 8] and b["reference_de_evals"] == 4100   # kept for the cost ratio
+
+
+def test_a_budgets_cost_ratio_counts_every_reference_level_once_on_both_sides():
+    """budget_cost_ratios, from the JSON alone: the budget pays the probe, its tries' renders
+    and every reference level it rendered, each once (the tries' own measurements, rebuilt
+    from the swept rows, and the extension's); the cheapest row pays its render and its
+    certificate's levels, so a row that renders cheaper but needs finer references loses;
+    the renders-only ratio beside it; an old record whose tries are not all known, or an
+    uncertified row with no extension that could be cheaper, gives no cost ratio and says so."""
+    from qjulia.validate.reference import level_of
+    refs = [{"level": k, "de_evals": 10 ** k} for k in range(1, 8)]
+    a = {**_row("A", (1, 0.5, 12), 100, 31.0, True), "reference_level": 3}     # levels 1-3
+    b = {**_row("B", (1, 0.25, 12), 50, 31.0, True), "reference_level": 6}     # levels 2-6
+    assert level_of(1, 0.5, 1.0, 12) == 0 and level_of(1, 0.25, 1.0, 12) == 1
+    view = {"references": refs, "rows": [a, b]}
+    bud = {"target_psnr_db": 30.0, "tries": 2, "first_choice": "B", "choice": "A step=1",
+           "de_evals": 5 + 50 + 100 + 10 ** 7, "extra_de_evals": 10 ** 7}     # the extension rendered level 7
+    got = sve.budget_cost_ratios(view, bud)
+    spent = 5 + 150 + sum(10 ** k for k in range(1, 8))                        # levels 1-7, each once
+    assert got["cost_ratio"] == pytest.approx(spent / (100 + 10 + 100 + 1000)) and got["cost_cheapest_label"] == "A"
+    assert got["render_ratio"] == pytest.approx(155 / 50) and got["cost_missing"] is None
+    # a new record names its levels' cost: taken as it is
+    got = sve.budget_cost_ratios(view, {**bud, "reference_de_evals": 1234})
+    assert got["cost_ratio"] == pytest.approx((155 + 1234) / 1210)
+    # six tries, settings not in the record: no cost ratio, said; the renders-only ratio stays
+    got = sve.budget_cost_ratios(view, {**bud, "tries": 6})
+    assert got["cost_ratio"] is None and "6 tries" in got["cost_missing"] and got["render_ratio"] == pytest.approx(155 / 50)
+    # an uncertified row over the target whose extension the JSON lacks, cheaper than A: undetermined
+    c = {**_row("C", (1, 0.5, 12), 60, 31.0, False), "reference_level": 2}
+    got = sve.budget_cost_ratios({**view, "rows": [a, b, c]}, bud)
+    assert got["cost_ratio"] is None and "extension" in got["cost_missing"]
+    # the same row with its extension certified over the target: it pays its levels and the extension's
+    c["extended"] = {"psnr_db": 30.5, "certified": True, "extra_de_evals": 7}
+    got = sve.budget_cost_ratios({**view, "rows": [a, b, c]}, bud)
+    assert got["cost_ratio"] == pytest.approx(spent / (60 + 10 + 100 + 7)) and got["cost_cheapest_label"] == "C"
+    assert got["render_ratio"] == pytest.approx(155 / 50)
+    # no row meets it: no ratio
+    got = sve.budget_cost_ratios(view, {**bud, "target_psnr_db": 40.0})
+    assert got["cost_ratio"] is None and got["render_ratio"] is None
+
+
+def test_a_saved_sweep_of_another_chain_or_format_is_refused_in_one_line(tmp_path, capsys):
+    """--report-only / --rebudget read OUT/speed_vs_error.json: one measured on another reference
+    chain (its recorded reference_chain, or a view's reference level at another ssaa) or of
+    the old format (a row's extension without extra_de_evals, which the cost read as 0) is
+    refused with one line and exit status 2, no traceback; the committed report is accepted."""
+    import copy
+    import json
+    good = json.loads((ROOT / "docs" / "speed_vs_error.json").read_text())
+    assert sve.saved_results_problem(good) is None
+    view = next(iter(good["scenes"].values()))["render_views"]["own"]
+    bad_chain = copy.deepcopy(good)
+    bad_chain["reference_chain"] = [1, 2, 3, 4, 6, 8, 12, 16] + sve.reference_chain()[8:]
+    old_level = copy.deepcopy(good)
+    next(iter(old_level["scenes"].values()))["render_views"]["own"]["references"][1]["ssaa"] = 3   # level 2
+    old_format = copy.deepcopy(good)
+    rows = next(iter(old_format["scenes"].values()))["render_views"]["own"]["rows"]
+    rows[0]["extended"] = {k: v for k, v in view["rows"][0].items() if k in ("psnr_db", "certified")}
+    for results, words in ((bad_chain, "reference chain"), (old_level, "old chain"), (old_format, "old format")):
+        (tmp_path / "speed_vs_error.json").write_text(json.dumps(results))
+        with pytest.raises(SystemExit) as e:
+            sve.main(["examples/classic.toml", "--out", str(tmp_path), "--report-only"])
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and words in err and err.count("\n") == 1 and "Traceback" not in err, err
+        assert not (tmp_path / "speed_vs_error.md").exists()
