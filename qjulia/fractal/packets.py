@@ -757,7 +757,7 @@ def _make_trace():
         eps1 = T[1]
         refine = T[6]
         f = _lanes(P)
-        pos = 0
+        pos = np.int64(0)   # int64 from the start: a literal 0 would type a second _job signature
         ne = 1
         idle = 0
         while True:
@@ -906,7 +906,7 @@ def _make_shadow():
         m = at.shape[0]
         size = _task_size(tk, m * lights.shape[0], SEG, ntasks)
         f = _lanes(P)
-        pos = 0
+        pos = np.int64(0)
         ne = 1
         idle = 0
         while True:
@@ -1309,7 +1309,7 @@ def _make_surface(q3):
         f = _lanes(P)
         for l in range(W):
             f[_EN * W + l] = maxit
-        pos = 0
+        pos = np.int64(0)
         ne = 1
         idle = 0
         while True:
@@ -1514,8 +1514,8 @@ def _make_subblocks():
         lo2 = lo[2]
         hv = np.float32(h)
         size = _task_size(tk, nsub, SSEG, ntasks)  # segments of SSEG sub-blocks, round-robin
-        p = 0
-        t = _job(tk, 0, SSEG, ntasks)  # the current sub-block; cursor (i, j, k) in it
+        p = np.int64(0)
+        t = _job(tk, p, SSEG, ntasks)  # the current sub-block; cursor (i, j, k) in it
         i = 0
         j = 0
         k = 0
@@ -1719,7 +1719,7 @@ def _make_lines():
         size = _task_size(tk, starts.shape[0], LSEG, ntasks)
         f = _lanes(P)
         g = np.zeros((8, W), np.int64)
-        pos = 0
+        pos = np.int64(0)
         ne = 1
         idle = 0
         while True:
