@@ -137,6 +137,11 @@ def main(argv=None) -> int:
     ap.add_argument("--own", action="store_true",
                     help="with --mesh: also each kernel's own compile time and the kernels compiled twice")
     a = ap.parse_args(argv)
+    if a.repeat < 1:
+        ap.error(f"--repeat: at least 1, got {a.repeat}")
+    for t in a.trees:   # (a tree without the package would import the installed one, silently)
+        if not (t / "qjulia" / "__init__.py").is_file():
+            ap.error(f"--trees: {t} has no qjulia/__init__.py")
     if a.mesh:
         return mesh_kernels(a.resolution, [t.resolve() for t in a.trees], a.repeat, a.render_first, a.own)
     with tempfile.TemporaryDirectory() as base:
