@@ -319,7 +319,7 @@ MUTANTS = [
            "        if q >= np.uint64(1000000000):\n            e += 1", "        if q >= np.uint64(1000000000):\n            e += 0",
            (T_CHECKS, "-k", "g9_rows")),
     Mutant("3MF: the deflater fed the writer's pieces", "qjulia/meshing/export.py",
-           "        n = len(mv) // _DEFLATE_BLOCK * _DEFLATE_BLOCK", "        n = len(mv)",
+           "        n = len(self._buf) // _DEFLATE_BLOCK * _DEFLATE_BLOCK", "        n = len(self._buf)",
            (T_STREAM, "-k", "3mf")),
     # ---- validation of a flat base
     Mutant("validate: cut plane not read from the sidecar", "qjulia/cli/validate.py",

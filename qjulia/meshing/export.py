@@ -212,16 +212,14 @@ def _rows(fmt: str, a: np.ndarray):
     same bytes)."""
     ints = ((a.dtype.kind == "i" or (a.dtype.kind == "u" and a.dtype.itemsize < 8))   # (int64 holds them)
             and fmt.count("%") == fmt.count("%d") == a.shape[1])
-    g9 = a.dtype.kind == "f" and fmt.count("%") == fmt.count("%.9g") == a.shape[1]
-    for i in range(0, a.shape[0], _CHUNK):
-        c = a[i:i + _CHUNK]
-        if g9:
-            yield from g9_pieces(fmt, c)   # (pieces of _G9_ROWS rows: no chunk of text held twice)
-        elif ints:
-            for j in range(0, c.shape[0], _G9_ROWS):
-                yield int_rows(fmt, c[j:j + _G9_ROWS])
-        else:
-            yield _py_rows(fmt, c)
+    if a.dtype.kind == "f" and fmt.count("%") == fmt.count("%.9g") == a.shape[1]:
+        yield from g9_pieces(fmt, a)   # (pieces of _TEXT_ROWS rows)
+    elif ints:
+        for i in range(0, a.shape[0], _TEXT_ROWS):
+            yield int_rows(fmt, a[i:i + _TEXT_ROWS])
+    else:
+        for i in range(0, a.shape[0], _CHUNK):
+            yield _py_rows(fmt, a[i:i + _CHUNK])
 
 
 def _py_rows(fmt: str, a: np.ndarray) -> bytes:
@@ -371,7 +369,7 @@ def _literals(fmt: str, conv: str, k: int) -> tuple[np.ndarray, np.ndarray]:
 def g9_pieces(fmt: str, a: np.ndarray):
     """``((fmt * N) % tuple(a.ravel())).encode()`` for a format of k ``%.9g`` (ASCII, no other
     conversion) and float rows a (N, k), in pieces (bytes, in order) of at most
-    :data:`_G9_ROWS` rows: the same bytes, from a numba pass (:func:`_g9_rows_nb`: exact
+    :data:`_TEXT_ROWS` rows: the same bytes, from a numba pass (:func:`_g9_rows_nb`: exact
     integer arithmetic on each float's binary value, rounding half to even as C does). A row
     with a value outside :data:`G9_RANGE` (and not 0), not finite, or one float32 does not hold
     exactly (the exact products need at most 24 bits) goes through Python's formatting
@@ -379,8 +377,8 @@ def g9_pieces(fmt: str, a: np.ndarray):
     if a.dtype.kind != "f" or a.ndim != 2:
         raise ValueError(f"g9_rows: float rows (N, k), got {a.dtype} shaped {a.shape}")
     lit, cut = _literals(fmt, "%.9g", a.shape[1])
-    for i in range(0, a.shape[0], _G9_ROWS):
-        c = np.ascontiguousarray(a[i:i + _G9_ROWS], np.float64)
+    for i in range(0, a.shape[0], _TEXT_ROWS):
+        c = np.ascontiguousarray(a[i:i + _TEXT_ROWS], np.float64)
         m = np.abs(c)
         with np.errstate(invalid="ignore"):   # (NaN and inf rows are Python's)
             ok = ((((m >= G9_RANGE[0]) & (m < G9_RANGE[1])) | (c == 0)) & (c.astype(np.float32) == c)).all(axis=1)
@@ -399,7 +397,7 @@ def g9_rows(fmt: str, a: np.ndarray) -> bytes:
 
 
 #: rows of one :func:`_g9_rows_nb` or :func:`_int_rows_nb` call (about 10 MB of text)
-_G9_ROWS = 1 << 17
+_TEXT_ROWS = 1 << 17
 
 
 @nb.njit(cache=True)
@@ -669,27 +667,22 @@ class _Deflater:
     """A raw-deflate compressor (compress / flush, as zlib's compressobj) for the 3MF model
     entry: ISA-L's (:data:`_3MF_ISAL_LEVEL`; the zip format's own deflate, read by every zip
     reader), fed blocks of exactly :data:`_DEFLATE_BLOCK` bytes (the last one shorter) whatever
-    the pieces written, so the same text gives the same bytes; only a block's tail is held."""
+    the pieces written (pieces of _TEXT_ROWS rows: a few MB), so the same text gives the same
+    bytes."""
 
     def __init__(self, isal_zlib):
         self._c = isal_zlib.compressobj(_3MF_ISAL_LEVEL, isal_zlib.DEFLATED, -15)
         self._buf = bytearray()
 
     def compress(self, data) -> bytes:
-        mv = memoryview(data).cast("B")
-        out = []
-        if self._buf:                      # first fill the tail held from before
-            take = min(_DEFLATE_BLOCK - len(self._buf), len(mv))
-            self._buf += mv[:take]
-            mv = mv[take:]
-            if len(self._buf) < _DEFLATE_BLOCK:
-                return b""
-            out.append(self._c.compress(bytes(self._buf)))
-            self._buf = bytearray()
-        n = len(mv) // _DEFLATE_BLOCK * _DEFLATE_BLOCK
-        out.extend(self._c.compress(mv[i:i + _DEFLATE_BLOCK]) for i in range(0, n, _DEFLATE_BLOCK))
-        self._buf += mv[n:]
-        return b"".join(out)
+        self._buf += data
+        n = len(self._buf) // _DEFLATE_BLOCK * _DEFLATE_BLOCK
+        if not n:
+            return b""
+        with memoryview(self._buf) as mv:
+            out = b"".join(self._c.compress(mv[i:i + _DEFLATE_BLOCK]) for i in range(0, n, _DEFLATE_BLOCK))
+        del self._buf[:n]
+        return out
 
     def flush(self) -> bytes:
         out = self._c.compress(bytes(self._buf)) + self._c.flush()
