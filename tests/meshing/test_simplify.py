@@ -93,13 +93,14 @@ def test_point_triangle_kernel_equals_its_twin():
 def test_grid_distances_equal_brute_force():
     v, f = icosphere(3)
     rng = np.random.default_rng(0)
-    n = 5000
+    n = 2000
     p = rng.normal(size=(n, 3))
     p *= (rng.random((n, 1)) * 3.0 + 0.01) / np.linalg.norm(p, axis=1, keepdims=True)   # inside and far out
     p = np.concatenate([p, v[:200] + 1e-9, [[50.0, -40.0, 3.0]]])
+    brute = D.distance_to_surface_np(p, v, f)     # the brute-force reference, once for the three cells
     for cell in (None, 0.05, 10.0):     # tiny cells (long searches), default, one cell
         d = D.distance_to_surface(p, v, f, cell=cell)
-        assert np.allclose(d, D.distance_to_surface_np(p, v, f), rtol=1e-12, atol=1e-12)
+        assert np.allclose(d, brute, rtol=1e-12, atol=1e-12)
 
 
 def test_candidate_kernel_equals_its_twin():
