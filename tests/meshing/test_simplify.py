@@ -216,13 +216,14 @@ def test_link_condition_and_guards_equal_their_twins(classic):
         for k, t in enumerate(picks):
             j = int(rng.integers(3))
             i0, i1 = int(ff[t, j]), int(ff[t, (j + 1) % 3])
-            got = S._link_ok(ff, tdead, ts, tc, rt, mark, 2 * k + 2, i0, i1)
+            k0, k1 = np.int32(i0), np.int32(i1)     # the kernels' int32 ids, as simplify passes them: no second compile
+            got = S._link_ok(ff, tdead, ts, tc, rt, mark, 2 * k + 2, k0, k1)
             assert got == S.link_ok_np(ff, i0, i1)
             seen[got] += 1
             p = 0.5 * (vv[i0] + vv[i1]) + rng.normal(size=3) * 0.5 * np.linalg.norm(vv[i0] - vv[i1])
             for mc, mq in ((0.5, 0.05), (-2.0, 0.3), (0.9, 0.0)):
-                g0 = S._fan_ok(ff, tdead, ts, tc, rt, rv, vv, tn, vn, i0, i1, *p, mc, mq, -2.0)
-                g1 = S._fan_ok(ff, tdead, ts, tc, rt, rv, vv, tn, vn, i1, i0, *p, mc, mq, -2.0)
+                g0 = S._fan_ok(ff, tdead, ts, tc, rt, rv, vv, tn, vn, k0, k1, *p, mc, mq, -2.0)
+                g1 = S._fan_ok(ff, tdead, ts, tc, rt, rv, vv, tn, vn, k1, k0, *p, mc, mq, -2.0)
                 assert (g0 == 0 and g1 == 0) == S.guards_ok_np(vv, ff, i0, i1, p, min_cos=mc, min_quality=mq)
         if len(ff) == 4:
             assert seen[True] == 0          # a tetrahedron: no edge may collapse
@@ -290,13 +291,14 @@ def test_normal_guard_refuses_a_fold():
     vn = np.tile([0.0, 0.0, 1.0], (len(v), 1))
     # collapse edge (0, 1) to a point beyond vertex 4 (the far rim): faces around 0 fold over
     far = np.array([-1.5, 0.0, 0.0])
-    assert S._fan_ok(f, tdead, ts, tc, rt, rv, v, tn, vn, 0, 1, *far, 0.5, 0.0, -2.0) == 2
+    i0, i1 = np.int32(0), np.int32(1)       # int32 ids, as simplify passes them (one compiled signature)
+    assert S._fan_ok(f, tdead, ts, tc, rt, rv, v, tn, vn, i0, i1, *far, 0.5, 0.0, -2.0) == 2
     assert not S.guards_ok_np(v, f, 0, 1, far, min_cos=0.5, min_quality=0.0)
     near = np.array([0.2, 0.0, 0.0])
-    assert S._fan_ok(f, tdead, ts, tc, rt, rv, v, tn, vn, 0, 1, *near, 0.5, 0.0, -2.0) == 0
+    assert S._fan_ok(f, tdead, ts, tc, rt, rv, v, tn, vn, i0, i1, *near, 0.5, 0.0, -2.0) == 0
     # lifted out of the plane by 80 degrees of normal turn: refused by the normal cone too
     up = np.array([0.0, 0.0, 3.0])
-    assert S._fan_ok(f, tdead, ts, tc, rt, rv, v, tn, vn, 0, 1, *up, -2.0, 0.0, 0.5) == 2
+    assert S._fan_ok(f, tdead, ts, tc, rt, rv, v, tn, vn, i0, i1, *up, -2.0, 0.0, 0.5) == 2
 
 
 def test_locked_vertices_and_open_boundaries_are_kept(classic):
