@@ -899,8 +899,12 @@ def _tri_cos(v, f, t, dx, dy, dz):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, error_model="numpy")
 def _planes(v, f, out):  # pragma: no cover - compiled
-    """Per triangle its plane into out (F, 4): the unit normal (b - a) x (c - a) / |..| and its
-    offset, the normal's dot product with a (zeros for a degenerate triangle)."""
+    """Per triangle its plane into out (F, 4) float32: the unit normal (b - a) x (c - a) / |..|
+    and its offset, the normal's dot product with a, each rounded to float32 (zeros for a
+    degenerate triangle). Returns the rounded planes' reach: the largest |n . x - d| over
+    every triangle's corners x, in float64, a millionth larger; the plane function is affine,
+    so no point of a triangle lies farther than that from zero on its rounded plane."""
+    dev = 0.0
     for t in range(f.shape[0]):
         a = f[t, 0]
         nx, ny, nz = _face_cross(v, f, t)
@@ -912,6 +916,12 @@ def _planes(v, f, out):  # pragma: no cover - compiled
         out[t, 1] = ny / ln
         out[t, 2] = nz / ln
         out[t, 3] = (nx * v[a, 0] + ny * v[a, 1] + nz * v[a, 2]) / ln
+        for k in range(3):
+            w = f[t, k]
+            e = abs(np.float64(out[t, 0]) * v[w, 0] + np.float64(out[t, 1]) * v[w, 1]
+                    + np.float64(out[t, 2]) * v[w, 2] - np.float64(out[t, 3]))
+            dev = max(dev, e)
+    return dev * (1.0 + 1e-6)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -926,12 +936,13 @@ def _dda_axis(lo, i, h, o, d):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _first_hit(v, f, pl, sph, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, smax):  # pragma: no cover
+def _first_hit(v, f, pl, reach, sph, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, smin, smax):  # pragma: no cover
     """The nearest hit of the ray o + s d with smin < s <= smax: (s, cosine of the hit
     triangle, :func:`_tri_cos`), (inf, 0) when there is none; a 3D-DDA walk over the cells
     (Amanatides and Woo) that stops at the first cell whose far side lies beyond the best
-    hit, or beyond smax. A triangle whose plane (pl, :func:`_planes`) the segment up to
-    min(best hit, smax) stays more than 1e-9 h clear of, on one side, or whose bounding
+    hit, or beyond smax. A triangle whose plane (pl (F, 4) float32, :func:`_planes`) the segment up to
+    min(best hit, smax) stays more than 1e-9 h + reach (the float32 planes' reach, from
+    :func:`_planes`) clear of, on one side, or whose bounding
     sphere (sph (F, 4) float32, :func:`_spheres`) it passes more than 1e-9 h outside of, is
     passed over without the ray-triangle test (the same hits: a hit lies on the segment, in
     the triangle up to BARY_SLACK, and the sphere's radius is a millionth larger; but for a
@@ -948,6 +959,7 @@ def _first_hit(v, f, pl, sph, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, sm
     best = np.inf
     tri = -1
     tol = 1e-9 * h
+    ptol = tol + reach
     idd = 1.0 / (dx * dx + dy * dy + dz * dz)   # d need not be unit (1 / |d|^2, once per ray)
     while True:
         c = (i * n[1] + j) * n[2] + k
@@ -955,9 +967,12 @@ def _first_hit(v, f, pl, sph, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, sm
         for r in range(start[c], start[c + 1]):
             t = items[r]
             if seg < np.inf:   # the segment o .. o + seg d on one side of the plane, clear of it: no hit
-                da = pl[t, 0] * ox + pl[t, 1] * oy + pl[t, 2] * oz - pl[t, 3]
-                de = da + seg * (pl[t, 0] * dx + pl[t, 1] * dy + pl[t, 2] * dz)
-                if (da > tol and de > tol) or (da < -tol and de < -tol):
+                px = np.float64(pl[t, 0])
+                py = np.float64(pl[t, 1])
+                pz = np.float64(pl[t, 2])
+                da = px * ox + py * oy + pz * oz - np.float64(pl[t, 3])
+                de = da + seg * (px * dx + py * dy + pz * dz)
+                if (da > ptol and de > ptol) or (da < -ptol and de < -ptol):
                     continue
                 ex = np.float64(sph[t, 0]) - ox   # the segment's nearest point to the sphere's centre (_seg_d2)
                 ey = np.float64(sph[t, 1]) - oy
@@ -996,7 +1011,7 @@ def _first_hit(v, f, pl, sph, start, items, lo, h, n, ox, oy, oz, dx, dy, dz, sm
 
 
 @nb.njit(cache=True, error_model="numpy", nogil=True)
-def _chords(tk, ntasks, v, f, pl, sph, start, items, lo, h, n, org, dirs, smax, graze_cos, tries, eps, out):  # pragma: no cover
+def _chords(tk, ntasks, v, f, pl, reach, sph, start, items, lo, h, n, org, dirs, smax, graze_cos, tries, eps, out):  # pragma: no cover
     """Per ray (org (R, 3), dirs (R, 3) unit) the parameter of its exit into out (R,): the
     first hit past 0 that the ray meets at a cosine of at least graze_cos, going past at
     most tries hits that it grazes (each next one searched from eps beyond the last);
@@ -1006,7 +1021,7 @@ def _chords(tk, ntasks, v, f, pl, sph, start, items, lo, h, n, org, dirs, smax, 
         s0 = 0.0
         res = np.inf
         for k in range(tries + 1):
-            s, cs = _first_hit(v, f, pl, sph, start, items, lo, h, n, org[q, 0], org[q, 1], org[q, 2],
+            s, cs = _first_hit(v, f, pl, reach, sph, start, items, lo, h, n, org[q, 0], org[q, 1], org[q, 2],
                                dirs[q, 0], dirs[q, 1], dirs[q, 2], s0, smax)
             if s == np.inf:
                 break
@@ -1074,8 +1089,8 @@ class ChordGrid:
             h *= 1.05 * (float(np.prod(n)) / MAX_CHORD_CELLS) ** (1.0 / 3.0)
         self.lo, self.h, self.n = lo.astype(np.float64), h, n
         self.start, self.items = _bin_triangles(self.v, self.f, self.lo, h, n)
-        self.planes = np.empty((self.f.shape[0], 4))
-        _planes(self.v, self.f, self.planes)
+        self.planes = np.empty((self.f.shape[0], 4), np.float32)   # float32: culling only, widened by reach
+        self.reach = float(_planes(self.v, self.f, self.planes))
         self.spheres = np.empty((self.f.shape[0], 4), np.float32)   # float32, rounded to still hold each triangle
         _spheres(self.v, self.f, self.spheres)
 
@@ -1092,7 +1107,7 @@ class ChordGrid:
         if org.shape[0]:
             from ..fractal.packets import _run
             nt = _tasks(org.shape[0])
-            _run(_chords, nt, nt, self.v, self.f, self.planes, self.spheres, self.start, self.items, self.lo, self.h, self.n, org, dirs,
+            _run(_chords, nt, nt, self.v, self.f, self.planes, self.reach, self.spheres, self.start, self.items, self.lo, self.h, self.n, org, dirs,
                  float(smax), float(graze_cos), int(tries), float(eps), out)
         return out
 

@@ -177,14 +177,22 @@ def chord_lengths(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *, 
     if grid is None:
         grid = ChordGrid(v, f)
     eps = 1e-5 * float(extent(v).max() or 1.0)
-    if at is not None:
-        v, n = v[at], n[at]
-    s = grid.exits(v - eps * n, -n, smax=float(upto) - eps, graze_cos=GRAZE_COS, tries=GRAZE_TRIES, eps=eps)
-    t = s + eps
-    t[~(t < upto) | (row_norms(n) == 0)] = np.inf
+    at = np.arange(v.shape[0]) if at is None else np.asarray(at)
+    at = np.flatnonzero(at) if at.dtype == bool else at.ravel()
+    t = np.empty(at.size)
+    for a in range(0, at.size, CHORD_CHUNK):   # the rays' starts and directions a chunk at a time
+        k = at[a:a + CHORD_CHUNK]
+        vk, nk = v[k], n[k]
+        s = grid.exits(vk - eps * nk, -nk, smax=float(upto) - eps, graze_cos=GRAZE_COS, tries=GRAZE_TRIES, eps=eps)
+        s += eps
+        s[~(s < upto) | (row_norms(nk) == 0)] = np.inf
+        t[a:a + k.size] = s
     return t
 
 
+#: rays per :meth:`ChordGrid.exits` call in :func:`chord_lengths` (their starts and
+#: directions, 48 bytes each, are made a chunk at a time, not for every vertex at once)
+CHORD_CHUNK = 1 << 18
 #: meshes with more vertices than this get the survey (:func:`thickness_survey`); smaller
 #: ones every chord in full
 SURVEY_ABOVE = 100_000

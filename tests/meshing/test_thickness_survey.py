@@ -77,6 +77,42 @@ def test_grid_casts_equal_the_numpy_twin(ring, smax, tries):
         assert (D.ray_exits_np(org, d, v, f, **{**kw, "smax": np.inf}) > smax).any()
 
 
+def test_chords_cast_a_chunk_at_a_time_are_the_same(ring, monkeypatch):
+    """chord_lengths makes its rays CHORD_CHUNK at a time: chunks of 7 (a short last one)
+    give the same chords as one chunk, for every vertex, for indices and for a mask."""
+    v, f, n = ring
+    at = np.arange(3, v.shape[0], 5)
+    mask = np.zeros(v.shape[0], bool)
+    mask[at] = True
+    whole = printprep.chord_lengths(v, f, n)
+    monkeypatch.setattr(printprep, "CHORD_CHUNK", 7)
+    assert v.shape[0] % 7 and at.size % 7
+    assert np.array_equal(printprep.chord_lengths(v, f, n), whole)
+    assert np.array_equal(printprep.chord_lengths(v, f, n, at=at), whole[at])
+    assert np.array_equal(printprep.chord_lengths(v, f, n, at=mask, upto=0.5),
+                          np.where(whole[at] < 0.5, whole[at], np.inf))
+
+
+def test_float32_planes_never_pass_over_a_nearer_hit():
+    """The walk's plane pre-test uses float32 planes widened by their reach. Two parallel
+    squares 1e-5 apart at z ~ 1000, the farther one first in the cell's list: once the ray
+    has its hit on it, the nearer one's float32 plane (its offset rounded by ~2e-5, beyond
+    the farther square) would put the segment clear of it without the reach. The nearer
+    hit is the one found, as every-ray-against-every-triangle finds it."""
+    z_far, z_near = 1000.00005, 1000.00004
+    assert abs(float(np.float32(z_near)) - z_near) > z_far - z_near   # the rounding crosses the farther plane
+    sq = np.array([[-5.0, -5.0, 0.0], [5.0, -5.0, 0.0], [5.0, 5.0, 0.0], [-5.0, 5.0, 0.0]])
+    v = np.concatenate([sq + [0, 0, z_far], sq + [0, 0, z_near]])
+    f = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]], np.int32)
+    g = D.ChordGrid(v, f, cell=20.0)
+    assert g.reach > 0.0
+    org = np.array([[0.3, -0.2, 999.0], [-1.0, 2.0, 999.5]])
+    d = np.tile([0.0, 0.0, 1.0], (2, 1))
+    want = D.ray_exits_np(org, d, v, f)
+    assert np.allclose(want, z_near - org[:, 2], rtol=0, atol=1e-9)
+    assert np.array_equal(g.exits(org, d), want)
+
+
 def test_grid_casts_agree_at_any_cell_size(ring):
     """The walk visits every cell the ray crosses: the cell size changes nothing."""
     v, f, n = ring
