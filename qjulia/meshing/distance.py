@@ -780,6 +780,10 @@ def _make_exact(d: np.ndarray, pts: np.ndarray, above: float, v: np.ndarray, f: 
 
 #: default cell edge of a :class:`ChordGrid`, in mean triangle-edge lengths
 CHORD_CELL_EDGES = 1.5
+#: a triangle whose corners lie farther than this many cells from zero on its float32
+#: plane (a sliver) gets no plane (is never passed over by the plane pre-test), and the
+#: pre-test's widening (the planes' reach) is measured without it
+PLANE_CAP = 1e-3
 #: a ChordGrid has at most this many cells (the cell edge grows to keep under it)
 MAX_CHORD_CELLS = 1 << 23
 #: the default cell edge of a ChordGrid is measured on at most this many faces (every k-th)
@@ -898,12 +902,14 @@ def _tri_cos(v, f, t, dx, dy, dz):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _planes(v, f, out):  # pragma: no cover - compiled
-    """Per triangle its plane into out (F, 4) float32: the unit normal (b - a) x (c - a) / |..|
-    and its offset, the normal's dot product with a, each rounded to float32 (zeros for a
-    degenerate triangle). Returns the rounded planes' reach: the largest |n . x - d| over
-    every triangle's corners x, in float64, a millionth larger; the plane function is affine,
-    so no point of a triangle lies farther than that from zero on its rounded plane."""
+def _planes(v, f, lo, cap, out):  # pragma: no cover - compiled
+    """Per triangle its plane into out (F, 4) float32, in coordinates from lo (3,): the unit
+    normal (b - a) x (c - a) / |..| and its offset, the normal's dot product with a - lo,
+    each rounded to float32; zeros (never passed over) for a degenerate triangle and for one
+    whose corners lie more than cap from zero on its rounded plane (a sliver, whose normal
+    rounding tilts). Returns the rounded planes' reach: the largest |n . (x - lo) - d| over
+    the corners x of every triangle with a plane, in float64, a millionth larger; the plane
+    function is affine, so no point of such a triangle lies farther than that from zero."""
     dev = 0.0
     for t in range(f.shape[0]):
         a = f[t, 0]
@@ -915,13 +921,41 @@ def _planes(v, f, out):  # pragma: no cover - compiled
         out[t, 0] = nx / ln
         out[t, 1] = ny / ln
         out[t, 2] = nz / ln
-        out[t, 3] = (nx * v[a, 0] + ny * v[a, 1] + nz * v[a, 2]) / ln
+        out[t, 3] = (nx * (v[a, 0] - lo[0]) + ny * (v[a, 1] - lo[1]) + nz * (v[a, 2] - lo[2])) / ln
+        e = 0.0
         for k in range(3):
             w = f[t, k]
-            e = abs(np.float64(out[t, 0]) * v[w, 0] + np.float64(out[t, 1]) * v[w, 1]
-                    + np.float64(out[t, 2]) * v[w, 2] - np.float64(out[t, 3]))
-            dev = max(dev, e)
+            e = max(e, abs(np.float64(out[t, 0]) * (v[w, 0] - lo[0]) + np.float64(out[t, 1]) * (v[w, 1] - lo[1])
+                           + np.float64(out[t, 2]) * (v[w, 2] - lo[2]) - np.float64(out[t, 3])))
+        if not e <= cap:
+            out[t, 0] = out[t, 1] = out[t, 2] = out[t, 3] = 0.0
+            continue
+        dev = max(dev, e)
     return dev * (1.0 + 1e-6)
+
+
+def planes_np(v: np.ndarray, f: np.ndarray, lo: np.ndarray, cap: float) -> tuple[np.ndarray, float]:
+    """numpy twin of :func:`_planes`: (planes (F, 4) float32, reach)."""
+    v = np.asarray(v, np.float64)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    e1, e2 = b - a, c - a
+    n = np.stack([e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1], e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2],
+                  e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]], axis=1)
+    ln = np.sqrt(n[:, 0] * n[:, 0] + n[:, 1] * n[:, 1] + n[:, 2] * n[:, 2])
+    ok = ln > 0
+    out = np.zeros((f.shape[0], 4), np.float32)
+    r = a - lo
+    out[ok, :3] = n[ok] / ln[ok, None]
+    out[ok, 3] = (n[ok, 0] * r[ok, 0] + n[ok, 1] * r[ok, 1] + n[ok, 2] * r[ok, 2]) / ln[ok]
+    p = out.astype(np.float64)
+    e = np.zeros(f.shape[0])
+    for k in range(3):
+        x = v[f[:, k]] - lo
+        e = np.maximum(e, np.abs(p[:, 0] * x[:, 0] + p[:, 1] * x[:, 1] + p[:, 2] * x[:, 2] - p[:, 3]))
+    far = ok & ~(e <= cap)
+    out[far] = 0.0
+    keep = ok & ~far
+    return out, float(e[keep].max(initial=0.0)) * (1.0 + 1e-6)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -940,9 +974,9 @@ def _first_hit(v, f, pl, reach, sph, start, items, lo, h, n, ox, oy, oz, dx, dy,
     """The nearest hit of the ray o + s d with smin < s <= smax: (s, cosine of the hit
     triangle, :func:`_tri_cos`), (inf, 0) when there is none; a 3D-DDA walk over the cells
     (Amanatides and Woo) that stops at the first cell whose far side lies beyond the best
-    hit, or beyond smax. A triangle whose plane (pl (F, 4) float32, :func:`_planes`) the segment up to
-    min(best hit, smax) stays more than 1e-9 h + reach (the float32 planes' reach, from
-    :func:`_planes`) clear of, on one side, or whose bounding
+    hit, or beyond smax. A triangle whose plane (pl (F, 4) float32 in coordinates from lo,
+    :func:`_planes`) the segment up to min(best hit, smax) stays more than 1e-9 h + reach
+    (the float32 planes' reach, from :func:`_planes`) clear of, on one side, or whose bounding
     sphere (sph (F, 4) float32, :func:`_spheres`) it passes more than 1e-9 h outside of, is
     passed over without the ray-triangle test (the same hits: a hit lies on the segment, in
     the triangle up to BARY_SLACK, and the sphere's radius is a millionth larger; but for a
@@ -960,6 +994,9 @@ def _first_hit(v, f, pl, reach, sph, start, items, lo, h, n, ox, oy, oz, dx, dy,
     tri = -1
     tol = 1e-9 * h
     ptol = tol + reach
+    rx = ox - lo[0]   # the ray's start from lo, where the planes are
+    ry = oy - lo[1]
+    rz = oz - lo[2]
     idd = 1.0 / (dx * dx + dy * dy + dz * dz)   # d need not be unit (1 / |d|^2, once per ray)
     while True:
         c = (i * n[1] + j) * n[2] + k
@@ -970,7 +1007,7 @@ def _first_hit(v, f, pl, reach, sph, start, items, lo, h, n, ox, oy, oz, dx, dy,
                 px = np.float64(pl[t, 0])
                 py = np.float64(pl[t, 1])
                 pz = np.float64(pl[t, 2])
-                da = px * ox + py * oy + pz * oz - np.float64(pl[t, 3])
+                da = px * rx + py * ry + pz * rz - np.float64(pl[t, 3])
                 de = da + seg * (px * dx + py * dy + pz * dz)
                 if (da > ptol and de > ptol) or (da < -ptol and de < -ptol):
                     continue
@@ -1090,7 +1127,7 @@ class ChordGrid:
         self.lo, self.h, self.n = lo.astype(np.float64), h, n
         self.start, self.items = _bin_triangles(self.v, self.f, self.lo, h, n)
         self.planes = np.empty((self.f.shape[0], 4), np.float32)   # float32: culling only, widened by reach
-        self.reach = float(_planes(self.v, self.f, self.planes))
+        self.reach = float(_planes(self.v, self.f, self.lo, PLANE_CAP * h, self.planes))
         self.spheres = np.empty((self.f.shape[0], 4), np.float32)   # float32, rounded to still hold each triangle
         _spheres(self.v, self.f, self.spheres)
 

@@ -178,6 +178,8 @@ def chord_lengths(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *, 
         grid = ChordGrid(v, f)
     eps = 1e-5 * float(extent(v).max() or 1.0)
     at = np.arange(v.shape[0]) if at is None else np.asarray(at)
+    if at.dtype == bool and at.shape != (v.shape[0],):
+        raise ValueError(f"chord_lengths: a mask of shape {at.shape} for {v.shape[0]} vertices")
     at = np.flatnonzero(at) if at.dtype == bool else at.ravel()
     t = np.empty(at.size)
     for a in range(0, at.size, CHORD_CHUNK):   # the rays' starts and directions a chunk at a time

@@ -89,28 +89,67 @@ def test_chords_cast_a_chunk_at_a_time_are_the_same(ring, monkeypatch):
     assert v.shape[0] % 7 and at.size % 7
     assert np.array_equal(printprep.chord_lengths(v, f, n), whole)
     assert np.array_equal(printprep.chord_lengths(v, f, n, at=at), whole[at])
-    assert np.array_equal(printprep.chord_lengths(v, f, n, at=mask, upto=0.5),
-                          np.where(whole[at] < 0.5, whole[at], np.inf))
+    upto = float(np.median(whole[at]))   # a cap that cuts some chords and not others
+    capped = np.where(whole[at] < upto, whole[at], np.inf)
+    assert np.isfinite(capped).any() and np.isinf(capped).any()
+    assert np.array_equal(printprep.chord_lengths(v, f, n, at=mask, upto=upto), capped)
+    with pytest.raises(ValueError, match="mask"):
+        printprep.chord_lengths(v, f, n, at=mask[:-1])
 
 
 def test_float32_planes_never_pass_over_a_nearer_hit():
     """The walk's plane pre-test uses float32 planes widened by their reach. Two parallel
-    squares 1e-5 apart at z ~ 1000, the farther one first in the cell's list: once the ray
+    squares 1e-5 apart 1000 above the grid's lo, the farther one first in the cell's list: once the ray
     has its hit on it, the nearer one's float32 plane (its offset rounded by ~2e-5, beyond
     the farther square) would put the segment clear of it without the reach. The nearer
     hit is the one found, as every-ray-against-every-triangle finds it."""
     z_far, z_near = 1000.00005, 1000.00004
     assert abs(float(np.float32(z_near)) - z_near) > z_far - z_near   # the rounding crosses the farther plane
     sq = np.array([[-5.0, -5.0, 0.0], [5.0, -5.0, 0.0], [5.0, 5.0, 0.0], [-5.0, 5.0, 0.0]])
-    v = np.concatenate([sq + [0, 0, z_far], sq + [0, 0, z_near]])
-    f = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]], np.int32)
+    # (a third small square at z = 0: the planes' origin, the grid's lo, 1000 below the pair)
+    v = np.concatenate([sq + [0, 0, z_far], sq + [0, 0, z_near], 0.1 * sq])
+    f = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7], [8, 9, 10], [8, 10, 11]], np.int32)
     g = D.ChordGrid(v, f, cell=20.0)
+    assert g.lo[2] == 0.0
     assert g.reach > 0.0
     org = np.array([[0.3, -0.2, 999.0], [-1.0, 2.0, 999.5]])
     d = np.tile([0.0, 0.0, 1.0], (2, 1))
     want = D.ray_exits_np(org, d, v, f)
     assert np.allclose(want, z_near - org[:, 2], rtol=0, atol=1e-9)
     assert np.array_equal(g.exits(org, d), want)
+
+
+def test_float32_planes_equal_their_twin_far_from_the_origin(ring):
+    """_planes on the ring turned and moved 1e3 away (normals whose rounding matters) equals
+    planes_np, plane for plane and reach; a sliver gets no plane and leaves the reach as it
+    was; the walk still equals every-ray-against-every-triangle there."""
+    v, f, n = ring
+    th = 0.7
+    rot = np.array([[np.cos(th), -np.sin(th), 0.0], [np.sin(th) * 0.6, np.cos(th) * 0.6, 0.8],
+                    [-np.sin(th) * 0.8, -np.cos(th) * 0.8, 0.6]])
+    vm = v @ rot.T + [1234.5, -987.25, 1500.125]
+    g = D.ChordGrid(vm, f)
+    want, reach = D.planes_np(vm, f, g.lo, D.PLANE_CAP * g.h)
+    assert np.array_equal(g.planes, want) and g.reach == reach
+    assert 1e-8 < g.reach < 1e-3 * g.h
+    a, b = np.array([1234.0, -987.0, 1500.0]), np.array([1235.3, -985.7, 1501.9])
+    c = (a + b) / 2
+    c[0] = np.nextafter(c[0], np.inf)   # collinear but for one ulp: a normal of rounding noise
+    sl = np.concatenate([vm, [a, b, c]])
+    fs = np.concatenate([f, [[vm.shape[0], vm.shape[0] + 1, vm.shape[0] + 2]]]).astype(np.int32)
+    gs = D.ChordGrid(sl, fs, cell=g.h)
+    p2, r2 = D.planes_np(sl, fs, gs.lo, D.PLANE_CAP * gs.h)
+    assert np.array_equal(gs.planes, p2) and gs.reach == r2
+    assert D.planes_np(sl[-3:], fs[-1:] - vm.shape[0], gs.lo, np.inf)[1] > 2 * D.PLANE_CAP * gs.h
+    assert not gs.planes[-1].any() and gs.reach <= 1.5 * g.reach
+    eps = 1e-5 * float(np.ptp(vm, axis=0).max())
+    nm = n @ rot.T
+    kw = dict(graze_cos=printprep.GRAZE_COS, tries=4, eps=eps)
+    got = g.exits(vm[:300] - eps * nm[:300], -nm[:300], **kw)
+    want = D.ray_exits_np(vm[:300] - eps * nm[:300], -nm[:300], vm, f, **kw)
+    fin = np.isfinite(want)
+    assert fin.sum() > 250 and np.array_equal(np.isfinite(got), fin)
+    assert np.allclose(got[fin], want[fin], rtol=1e-12, atol=1e-12)   # (the twins' rounding differs by an ulp)
 
 
 def test_grid_casts_agree_at_any_cell_size(ring):
