@@ -781,7 +781,6 @@ def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = Simp
               mean_e2)
     nb_ = bricks_for(nf) if bricks is None else max(1, int(bricks))
     counts = np.zeros((2, 8), np.int64)
-    vp = v.copy()
     tri = f
     parent = np.arange(nv, dtype=np.int32)
     if nb_ > 1:
@@ -792,8 +791,11 @@ def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = Simp
         del c
         foff, fperm, btri, voff, gvid, shared = _brick_layout(f, bid, nb_, nv)
         del bid
-        bv = vp[gvid]
+        # the slabs' own copies, from which the seam pass's are taken (not beside them)
         bQ = Q[gvid]
+        bvn = vn[gvid]
+        del Q, vn
+        bv = v[gvid]
         block = lock[gvid] | shared[gvid]
         targets = np.zeros(nb_, np.int64)
         if s.target_faces > 0:
@@ -802,10 +804,8 @@ def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = Simp
         bpar = np.empty(gvid.shape[0], np.int32)
         bc = np.zeros((nb_, 8), np.int64)
         from ..fractal.packets import _run
-        _run(_brick_nb, nb_, bv, v[gvid], btri, block, bQ, vn[gvid], voff, foff, targets, *par, *guards, tdead, bpar, bc)
-        vp[gvid] = bv
-        Q[gvid] = bQ
-        del bv, bQ, block
+        _run(_brick_nb, nb_, bv, v[gvid], btri, block, bQ, bvn, voff, foff, targets, *par, *guards, tdead, bpar, bc)
+        del block
         counts[0] = bc.sum(axis=0)
         counts[0, 2] = bc[:, 2].max()
         # parents back to global ids (a local parent lies in the same brick)
@@ -814,21 +814,45 @@ def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = Simp
         del bpar
         keep = tdead == 0
         tri = gvid[btri[keep] + np.repeat(voff[:-1], np.diff(foff))[keep, None].astype(np.int32)]
-        del btri, gvid, fperm, tdead, keep
+        del btri, fperm, tdead, keep
+        row = np.empty(nv, np.int64)   # a vertex's row in the slabs' copies (a shared one's last: the same values)
+        row[gvid] = np.arange(gvid.shape[0])
+        del gvid
     else:
-        tri = f.copy()
-    tdead, live, col, sw, rej, par2 = _collapse(vp, v, tri, lock, Q, vn, *par, int(s.target_faces), guards[0],
+        bQ, bvn, bv, row = Q, vn, v, None
+        del Q, vn
+        tri = f
+    # the seam pass on the vertices the live faces use, renumbered in their order (ids keep
+    # their order, so the collapse's choices are the same), not on every input vertex
+    src = np.flatnonzero(np.bincount(tri.ravel(), minlength=nv))
+    at = src if row is None else row[src]
+    vp, Q, vn = bv[at], bQ[at], bvn[at]
+    del bv, bQ, bvn, row, at
+    loc = np.zeros(nv, np.int32)
+    loc[src] = np.arange(src.shape[0], dtype=np.int32)
+    tri = loc[tri]
+    del loc
+    slock = lock[src]
+    tdead, live, col, sw, rej, par2 = _collapse(vp, v[src], tri, slock, Q, vn, *par, int(s.target_faces), guards[0],
                                                 guards[1], guards[2], guards[3], guards[4], guards[5], mean_e2)
     del Q, vn
+    lock[src] = slock   # (the pass locks the vertices on boundary edges)
     counts[1, :3] = (live, col, sw)
     counts[1, 3:] = rej
-    parent = par2[parent]
+    to = np.arange(nv, dtype=np.int32)
+    to[src] = src[par2]
+    parent = to[parent]
+    del to
     tri = tri[tdead == 0]
+    sused = np.zeros(src.shape[0], bool)
+    sused[tri.ravel()] = True
     used = np.zeros(nv, bool)
-    used[tri.ravel()] = True
+    used[src[sused]] = True
     remap = (np.cumsum(used) - 1).astype(np.int32)
+    tri = remap[src[tri]]
+    vp = vp[sused]
     tot = counts.sum(axis=0)
-    return vp[used], remap[tri], {"faces": int(live), "collapses": int(tot[1]), "sweeps": int(counts[0, 2] + sw),
+    return vp, tri, {"faces": int(live), "collapses": int(tot[1]), "sweeps": int(counts[0, 2] + sw),
                                   "bricks": nb_, "locked": int(lock.sum()), "vertex_map": remap[parent],
                                   "source": np.flatnonzero(used),
                                   "rejected_link": int(tot[3]), "rejected_degenerate": int(tot[4]),
