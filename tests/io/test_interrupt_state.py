@@ -3,9 +3,22 @@ exception raised in a finaliser (llvmlite's OutputString, half-built when the si
 inside numba's compiler, fails in its __del__) is not reported; before the signal, and outside,
 the previous sys.unraisablehook reports it as usual. A command that owns its process
 (process=True) keeps the rule until it exits, since objects are also freed after the block."""
+import signal
 import sys
 
+import pytest
+
 from qjulia.io.interrupt import catch_sigint
+
+
+@pytest.fixture(autouse=True)
+def python_sigint_handler():
+    """These tests are about Python's own SIGINT handler: a suite started in the background
+    (SIGINT ignored), or a handler another test left, would make catch_sigint stand aside
+    (test_another_handler_is_left_alone) and these tests fail for the harness's sake."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
 
 
 class _Broken:
@@ -46,3 +59,13 @@ def test_a_process_owner_without_a_sigint_restores_the_hook(monkeypatch):
     with catch_sigint(process=True):
         assert sys.unraisablehook is not hook
     assert sys.unraisablehook is hook
+
+
+def test_another_handler_is_left_alone(monkeypatch):
+    """Where SIGINT is ignored (a background job), catch_sigint changes no hook and records nothing."""
+    hook = lambda u: None   # noqa: E731
+    monkeypatch.setattr(sys, "unraisablehook", hook)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with catch_sigint(process=True) as st:
+        assert sys.unraisablehook is hook and signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    assert sys.unraisablehook is hook and not st.interrupted
