@@ -272,6 +272,8 @@ MUTANTS = [
            "    tri = remap[src[tri]]", "    tri = remap[tri]", ("tests/meshing/test_simplify_ids.py",)),
     Mutant("simplify: the seam pass's parents left in its own ids", "qjulia/meshing/simplify.py",
            "    to[src] = src[par2]", "    to[src] = par2", ("tests/meshing/test_simplify_ids.py",)),
+    Mutant("simplify: the seam pass's boundary locks not written back", "qjulia/meshing/simplify.py",
+           "    lock[src] = slock", "    pass", ("tests/meshing/test_simplify_ids.py",)),
     Mutant("chords: a sliver's rounded plane kept (no cap)", "qjulia/meshing/distance.py",
            "        if not e <= cap:", "        if False:", (T_SURVEY, "-k", "far_from_the_origin")),
     Mutant("chords: the planes' reach from corner a only", "qjulia/meshing/distance.py",

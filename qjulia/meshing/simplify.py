@@ -825,16 +825,25 @@ def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = Simp
     # the seam pass on the vertices the live faces use, renumbered in their order (ids keep
     # their order, so the collapse's choices are the same), not on every input vertex
     src = np.flatnonzero(np.bincount(tri.ravel(), minlength=nv))
-    at = src if row is None else row[src]
-    vp, Q, vn = bv[at], bQ[at], bvn[at]
-    del bv, bQ, bvn, row, at
-    loc = np.zeros(nv, np.int32)
-    loc[src] = np.arange(src.shape[0], dtype=np.int32)
-    tri = loc[tri]
-    del loc
-    slock = lock[src]
-    tdead, live, col, sw, rej, par2 = _collapse(vp, v[src], tri, slock, Q, vn, *par, int(s.target_faces), guards[0],
+    if row is None and src.shape[0] == nv:   # one slab, every vertex used: nothing to renumber
+        vp, Q, vn, vraw, slock = v.copy(), bQ, bvn, v, lock
+        tri = tri.copy()
+    else:
+        at = src if row is None else row[src]
+        vp = bv[at]
+        Q = bQ[at]
+        bQ = None   # (not two whole sets of quadrics at once)
+        vn = bvn[at]
+        del at
+        loc = np.zeros(nv, np.int32)
+        loc[src] = np.arange(src.shape[0], dtype=np.int32)
+        tri = loc[tri]
+        del loc
+        vraw, slock = v[src], lock[src]
+    del bv, bQ, bvn, row
+    tdead, live, col, sw, rej, par2 = _collapse(vp, vraw, tri, slock, Q, vn, *par, int(s.target_faces), guards[0],
                                                 guards[1], guards[2], guards[3], guards[4], guards[5], mean_e2)
+    del vraw
     del Q, vn
     lock[src] = slock   # (the pass locks the vertices on boundary edges)
     counts[1, :3] = (live, col, sw)

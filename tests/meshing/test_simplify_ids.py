@@ -40,3 +40,18 @@ def test_unused_vertices_change_nothing_but_the_ids(bricks, settings):
     moved = ~lock[a["source"]]
     assert np.array_equal(a_v[~moved], v[a["source"][~moved]])   # a locked vertex keeps its position
     assert (b["vertex_map"][slots] < b_v.shape[0]).all() and (b["vertex_map"][slots] >= 0).all()
+
+
+@pytest.mark.parametrize("bricks", [1, 3])
+def test_an_open_piece_reports_its_boundary_locked(bricks):
+    """The seam pass locks the vertices on boundary edges in its own ids; info["locked"]
+    counts them with the input's locks (a torus with a band of faces cut away)."""
+    v, f = _torus()
+    c = v[f].mean(axis=1)
+    f = np.ascontiguousarray(f[~((c[:, 0] > 0.3) & (c[:, 0] < 0.5))])
+    rng = np.random.default_rng(5)
+    lock = rng.random(v.shape[0]) < 0.02
+    edge = S.boundary_vertices(f, v.shape[0])
+    assert edge.sum() > 50
+    _, _, info = S.simplify_qem(v, f, S.SimplifySettings(target_faces=1500), locked=lock, bricks=bricks)
+    assert info["locked"] == int((lock | edge).sum())
