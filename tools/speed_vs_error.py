@@ -115,11 +115,11 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
 
 def _figures(m) -> dict:
     """A Measurement's figures as a sweep row keeps them: the figure, its bounds, the
-    certificate (why_not, the figure's last change, the last reference step) and the finest
+    certificate (why_not, the figure's last two changes, the last reference step) and the finest
     reference level."""
     return {"psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
             "certified": bool(m.certified), "why_not": m.why_not, "delta_db": m.delta_db,
-            "step_psnr_db": m.levels[-1].get("step_psnr_db") if m.levels else None,
+            "delta_prev_db": m.delta_prev_db, "step_psnr_db": m.levels[-1].get("step_psnr_db") if m.levels else None,
             "reference_level": int(m.reference_level)}
 
 
@@ -131,7 +131,7 @@ def _as_measurement(f: dict, setting: tuple):
                        iou=f.get("iou", float("nan")), depth_mean_px=f.get("depth_mean_px", float("nan")),
                        certified=f["certified"], why_not=f.get("why_not"),
                        levels=[{"step_psnr_db": f.get("step_psnr_db")}], reference_level=f["reference_level"],
-                       setting_level=level_of(*setting))
+                       setting_level=level_of(*setting), delta_prev_db=f.get("delta_prev_db", float("nan")))
 
 
 def judged_row(row: dict, s: Scene, target: float, cache: Path):
@@ -352,6 +352,7 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
                     "extra_de_evals": info["extra_de_evals"], "extra_reference_levels": info["extra_reference_levels"],
                     "tries_capped": info["tries_capped"],
                     "reference_levels": info["reference_levels"], "reference_de_evals": info["reference_de_evals"],
+                    "tried": info["tries"],
                     "cheapest_label": cheapest["label"] if cheapest else None, "cheapest_de_evals": c,
                     "evals_ratio": ev / c if cheapest else None, "time_ratio": None})
     return out
@@ -628,8 +629,9 @@ def write_report(results: dict, out: Path, args) -> str:
          f"{', '.join(map(str, args.resolutions))} cells, {MESH_TOLERANCES_MM} mm simplification, 80 mm prints.", "",
          "**Render error** is the PSNR (dB) of the displayed 8-bit image MEASURED against a certified reference "
          "(`qjulia.validate.reference.measure`, what `--measure-error` runs: the refinement ladder rendered until "
-         "two successive references agree to the figure + 10 dB and the figure moved ≤ 0.25 dB, at least three "
-         "levels beyond the setting), with its error bar, the silhouette IoU and the depth error in pixel footprints. "
+         "two successive references agree to the figure + 10 dB and the figure moved ≤ "
+         f"{certificate_rule()['figure_tol_db']:g} dB at each of the last {certificate_rule()['figure_steps']} "
+         "refinements, at least three levels beyond the setting), with its error bar, the silhouette IoU and the depth error in pixel footprints. "
          "**Render budgets** run what `--target-psnr` runs (`budget.meet_render`: the probe's choice from a cost "
          "model fitted with the scene left out, rendered and measured, then finer settings until one MEETS the "
          "budget: its measured figure is at least the target AND its reference is certified; a figure at or above "
@@ -782,12 +784,26 @@ def reference_chain() -> list:
     return [reference_ssaa(k) for k in range(CHAIN_LEVELS)]
 
 
+def certificate_rule() -> dict:
+    """The certificate's figure test as the JSON records it (certificate) and checks it on
+    reading: the tolerance (dB) and the refinements it must hold at
+    (qjulia.validate.reference.figure_settled)."""
+    from qjulia.validate.reference import FIGURE_STEPS, FIGURE_TOL_DB
+    return {"figure_tol_db": FIGURE_TOL_DB, "figure_steps": FIGURE_STEPS}
+
+
 def saved_results_problem(results: dict) -> str | None:
     """Why a saved sweep (OUT/speed_vs_error.json) cannot be reported or re-budgeted with this
-    code, or None: measured on another reference chain (its reference_chain, or, for a JSON
-    without one, a view's references at a level whose ssaa is not the chain's), or of the
-    format before the rule's extension recorded its DE evaluations (a row's extended without
-    extra_de_evals: its cost would be read as 0)."""
+    code, or None: certified by another figure test (its certificate, missing before the
+    two-refinement rule: a row's and a budget's certified would be another rule's), measured on
+    another reference chain (its reference_chain, or, for a JSON without one, a view's
+    references at a level whose ssaa is not the chain's), or of the format before the rule's
+    extension recorded its DE evaluations (a row's extended without extra_de_evals: its cost
+    would be read as 0)."""
+    rule = certificate_rule()
+    if results.get("certificate") != rule:
+        return (f"certified by the figure test {results.get('certificate', 'of one refinement')}, not this code's "
+                f"{rule}: sweep the renders again (--renders-only)")
     chain = reference_chain()
     if "reference_chain" in results and list(results["reference_chain"]) != chain:
         return (f"measured on the reference chain {results['reference_chain'][:10]}..., not this code's "
@@ -898,6 +914,7 @@ def main(argv=None) -> int:
             print(f"{name}: budgets checked, {time.perf_counter() - t0:.0f}s so far", flush=True)
     results["elapsed_s"] = time.perf_counter() - t0
     results["reference_chain"] = reference_chain()
+    results["certificate"] = certificate_rule()
     model = {"render": fit_render_model(views), "mesh": fit_mesh_model(meshes),
              "generated_by": "tools/speed_vs_error.py", "render_size": a.render_size}
     Path(a.model).write_text(json.dumps(model, indent=1) + "\n")
@@ -946,6 +963,7 @@ def rebudget(a, sweep: bool = False) -> int:
     if sweep:
         results["render_elapsed_s"] = time.perf_counter() - t0
         results["reference_chain"] = reference_chain()
+        results["certificate"] = certificate_rule()
     model = json.loads(Path(a.model).read_text()) if Path(a.model).exists() else {}
     model["render"] = fit_render_model(views)
     model["render_size"] = a.render_size

@@ -143,12 +143,14 @@ def _say_measured(m: dict) -> str:
            f"{last['step_scale']:.3g}, {last['iterations']} iterations"
            + (f", on {m['proxy']['tiles']} tiles = {100 * m['proxy']['fraction']:.0f}% of the image" if m["proxy"] else "")
            + f"; {last['step_psnr_db']:.1f} dB from level {m['reference_level'] - 1})")
-    from ..validate.reference import FIGURE_TOL_DB, MARGIN_DB
+    from ..validate.budget import figure_moves_text
+    from ..validate.reference import MARGIN_DB
+    prev = m.get("delta_prev_db")
+    moves = " then ".join(f"{abs(d):.2f}" for d in (prev, m["delta_db"]) if d is not None and math.isfinite(d))
     cert = {None: f"shown converged: its last step is at least {MARGIN_DB:g} dB under the error measured and the "
-                  f"figure moved {abs(m['delta_db']):.2f} dB at the last level",
+                  f"figure moved {moves} dB at the last {'two levels' if ' then ' in moves else 'level'}",
             "step": f"NOT shown converged: its last step is under {MARGIN_DB:g} dB below the error measured",
-            "figure": f"NOT shown converged: the figure still moved {abs(m['delta_db']):.2f} dB at the last level "
-                      f"(over {FIGURE_TOL_DB:g})"}[m["why_not"]]
+            "figure": f"NOT shown converged: {figure_moves_text(prev, m['delta_db'])}"}[m["why_not"]]
     ss = "" if m["ssim"] is None else f", SSIM {m['ssim']:.4f}"
     return (f"measured against {ref}, {cert}: PSNR {m['psnr_db']:.2f} dB (bounds {m['psnr_low_db']:.1f} to "
             f"{m['psnr_high_db']:.1f} dB){ss}, silhouette IoU {m['iou']:.4f}, depth {m['depth_mean_px']:.2f} px mean")

@@ -59,7 +59,7 @@ from ..scene import Scene
 
 __all__ = ["RENDER_CANDIDATES", "RENDER_MARGIN_DB", "QUALITY_DB", "PROBE_SETTINGS", "MODEL_PATH", "BudgetError", "load_model",
            "render_probe", "predict_render", "choose_render", "apply_render", "choose_mesh", "EXTRA_LEVELS", "meets",
-           "judged", "EXTENDED_TRIES_MAX", "meet_render", "budget_message"]
+           "judged", "EXTENDED_TRIES_MAX", "meet_render", "budget_message", "figure_moves_text"]
 
 MODEL_PATH = Path(__file__).with_name("budget_model.json")
 
@@ -562,7 +562,7 @@ def _try_row(s: tuple, m, extra: int, de_evals: int, target: float) -> dict:
     return {"ssaa": int(s[0]), "pixel_eps": float(s[1]), "step_scale": float(s[2]), "iterations": int(s[3]),
             "psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
             "certified": bool(m.certified), "why_not": m.why_not, "delta_db": m.delta_db,
-            "step_psnr_db": last.get("step_psnr_db"), "reference_level": int(m.reference_level),
+            "delta_prev_db": float(getattr(m, "delta_prev_db", math.nan)), "step_psnr_db": last.get("step_psnr_db"), "reference_level": int(m.reference_level),
             "extra_levels": int(extra), "de_evals": int(de_evals), "met": meets(m, target)}
 
 
@@ -590,7 +590,7 @@ def meet_render(scene: Scene, target_psnr: float, *, model: dict | None = None, 
     target_psnr_db; met (a try met the target: certified, figure >= target); why_stopped
     ("met", "limit", "stalled", "tries"); the returned render's figures (psnr_db, its bounds,
     certified, why_not) and setting (ssaa, pixel_eps, step_scale, iterations); tries (each
-    try's record: setting, figure, bounds, certified, why_not, step_psnr_db, delta_db,
+    try's record: setting, figure, bounds, certified, why_not, step_psnr_db, delta_db, delta_prev_db,
     reference_level, extra_levels, extension_capped, de_evals, met); best_measured (the record of the try with
     the highest figure) and best_certified (of the certified try with the highest figure, None
     when no try was certified); max_ssaa; the prediction (predicted_psnr_db, met_prediction,
@@ -734,15 +734,26 @@ def why_uncertified(r: dict) -> str:
     from .reference import FIGURE_TOL_DB, MARGIN_DB
     at = f"at reference level {r['reference_level']}"
     if r.get("why_not") == "figure":
-        d = r.get("delta_db")
-        moved = "" if d is None or not math.isfinite(d) else f" {abs(d):.{_digits(abs(d), FIGURE_TOL_DB)}f} dB"
-        return f"the figure still moved{moved} at the last reference level (over {FIGURE_TOL_DB:g}), {at}"
+        return f"{figure_moves_text(r.get('delta_prev_db'), r.get('delta_db'))}, {at}"
     sp = r.get("step_psnr_db")
     need = r["psnr_db"] + MARGIN_DB
     k = 1 if sp is None or not (math.isfinite(sp) and math.isfinite(need)) else _digits(sp, need, 1)
     last = "" if sp is None else f" ({sp:.{k}f} dB)"
     return (f"the last two references agree less{last} than the figure + {MARGIN_DB:g} dB "
             f"({need:.{k}f}), {at}")
+
+
+def figure_moves_text(prev, last) -> str:
+    """Why the figure test failed, from the figure's moves (dB) at the last two refinements
+    (prev, last; None or NaN: not known): "the figure still moved A then B dB at the last two
+    reference levels (over 0.25 at one of them)", each move printed with the decimals that keep
+    its order against FIGURE_TOL_DB."""
+    from .reference import FIGURE_STEPS, FIGURE_TOL_DB
+    ds = [abs(float(d)) for d in (prev, last) if d is not None and math.isfinite(float(d))]
+    moved = " then ".join(f"{d:.{_digits(d, FIGURE_TOL_DB)}f}" for d in ds)
+    where = "at the last reference level" if len(ds) < 2 else f"at the last {len(ds)} reference levels"
+    return (f"the figure still moved{' ' + moved + ' dB' if ds else ''} {where} (over {FIGURE_TOL_DB:g} at one of "
+            f"the last {FIGURE_STEPS})")
 
 
 def budget_message(b: dict) -> str:

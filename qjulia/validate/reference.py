@@ -16,8 +16,10 @@ it would share sample positions with the level below or much of them with a cand
 level) and measures the render against each (over the finest one's pixels). It stops, with
 a certificate, at the first level K >= m + 3 where the last two references agree to at
 least ``measured PSNR + 10 dB`` (the reference's own step is under a tenth of the measured
-error in MSE) and the measured figure moved by at most FIGURE_TOL_DB at the last refinement;
-or at max_level, when the result says the certificate is missing. Every level's settings,
+error in MSE) and the measured figure moved by at most FIGURE_TOL_DB at each of the last
+FIGURE_STEPS (2) refinements (:func:`figure_settled`: one step that dips under the tolerance
+while the figure keeps drifting does not certify it); or at max_level, when the result says
+the certificate is missing. Every level's settings,
 the PSNR between successive levels and the figure measured against each go into the stats.
 
 The error bar: the figure's last change (delta_db) times max(TAIL_MIN, q / (1 - q)), q the
@@ -57,7 +59,7 @@ from ..scene import Scene
 from .accuracy import display8, per_pixel_hits, psnr
 
 __all__ = ["LADDER_SSAA", "MIN_STEP", "MAX_ITERATIONS", "MARGIN_DB", "TILE", "ladder_level", "level_of", "reference_ssaa",
-           "shared_fraction", "CANDIDATE_GRIDS", "SHARE_MAX",
+           "shared_fraction", "CANDIDATE_GRIDS", "SHARE_MAX", "FIGURE_TOL_DB", "FIGURE_STEPS", "figure_settled",
            "Reference", "reference_level", "default_cache_dir", "measure", "choose_tiles", "Measurement"]
 
 #: supersampling per ladder level (grid n x n per pixel); past the last, one more per level
@@ -81,8 +83,14 @@ MARGIN_DB = 10.0
 #: the largest ratio of successive reference steps the limit estimate assumes
 Q_MAX = 0.9
 #: the certificate also wants the figure itself settled: it moved by at most this (dB) at
-#: the last refinement
+#: each of the last FIGURE_STEPS refinements
 FIGURE_TOL_DB = 0.25
+#: how many successive refinements the figure must have moved by at most FIGURE_TOL_DB
+#: (:func:`figure_settled`). With 1, classic@own at 96x96, ssaa 3 at 1/32 px, was certified at
+#: level 8 (33.74 dB) by one step of 0.23 dB between steps of 0.34 and 0.27: over levels 5-12 it
+#: falls 34.72 -> 32.74 dB, 0.20-0.41 dB a level, and the exhaustive search called it the
+#: cheapest setting meeting 32.5 dB
+FIGURE_STEPS = 2
 #: the error bar is at least this many times the figure's last change: on the oracle checks
 #: (tests/validate/test_reference.py) two more levels moved the figure by 3 to 4.5 times it
 TAIL_MIN = 4.0
@@ -171,6 +179,26 @@ def reference_ssaa(k: int) -> int:
             n += 1
         chain.append(n)
     return chain[k]
+
+
+def figure_settled(psnr_db) -> bool:
+    """Whether a measured figure has settled: psnr_db, the figure (dB) against each reference
+    level in rising order, moved by at most FIGURE_TOL_DB at each of its last FIGURE_STEPS
+    refinements (False with fewer than FIGURE_STEPS + 1 figures, or where a move is NaN).
+
+    Why two moves and not a fit of the trend: the figure's moves along the ladder are not
+    geometric and are noisy (classic@own ssaa 3 at 1/32 px: 0.41, 0.34, 0.23, 0.27, 0.28, 0.20,
+    0.25 dB), so a ratio of two successive moves, the only trend three levels give, swings from
+    0.7 to 1.2 and an extrapolated limit from it is mostly that noise (the error bar takes the
+    same ratio, floored at TAIL_MIN moves, and says so). Two moves under the tolerance in a row
+    is the plain test that one dip cannot pass; a figure that drifts under the tolerance at every
+    level is still certified, and its error bar (TAIL_MIN times its last move) carries the
+    drift."""
+    p = [float(x) for x in psnr_db]
+    if len(p) < FIGURE_STEPS + 1:
+        return False
+    moves = [abs(b - a) for a, b in zip(p[-FIGURE_STEPS - 1:-1], p[-FIGURE_STEPS:])]
+    return all(d <= FIGURE_TOL_DB for d in moves)   # (NaN fails <=: not settled)
 
 
 def level_of(ssaa: int, pixel_eps: float, step_scale: float, iterations: int) -> int:
@@ -415,7 +443,8 @@ class Measurement:
     (see the module docs); as_dict() is what the stats record. psnr_db: against the finest
     reference; delta_db: its change at the last refinement; why_not: None when certified,
     "step" when the last two references are under MARGIN_DB closer than the figure, "figure"
-    when the figure moved by more than FIGURE_TOL_DB."""
+    when the figure moved by more than FIGURE_TOL_DB at one of the last FIGURE_STEPS
+    refinements (:func:`figure_settled`); delta_prev_db: its change at the refinement before."""
     psnr_db: float
     psnr_low_db: float
     psnr_high_db: float
@@ -431,6 +460,7 @@ class Measurement:
     setting_level: int = 0
     proxy: dict | None = None
     seconds: float = 0.0
+    delta_prev_db: float = math.nan
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -510,7 +540,7 @@ def measure(image: np.ndarray, hit: np.ndarray, t: np.ndarray, scene: Scene, set
             f = _figures(a8, refs, n_grid)
             if row["step_psnr_db"] < f["psnr_db"][-1] + MARGIN_DB:
                 why_not = "step"
-            elif abs(f["delta_db"]) > FIGURE_TOL_DB:
+            elif not figure_settled(f["psnr_db"]):
                 why_not = "figure"
             else:
                 certified, why_not = True, None
@@ -546,4 +576,4 @@ def measure(image: np.ndarray, hit: np.ndarray, t: np.ndarray, scene: Scene, set
                        iou=float(both.sum() / max(int(union.sum()), 1)), depth_mean_px=depth, certified=certified,
                        why_not=why_not,
                        levels=levels, reference_level=ref.level, setting_level=m,
-                       proxy=proxy, seconds=time.perf_counter() - t0)
+                       proxy=proxy, seconds=time.perf_counter() - t0, delta_prev_db=f["delta_prev_db"])
