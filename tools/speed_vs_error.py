@@ -180,6 +180,29 @@ def cheapest_meeting(rows: list, s: Scene, target: float, cache: Path):
     return best
 
 
+def judge_cost_candidates(view: dict, s: Scene, target: float, cache: Path) -> int | None:
+    """The exhaustive search by the cost with references (:func:`budget_cost_ratios`' cost_ratio
+    denominator: a row's render, the reference levels its own measurement rendered and its
+    extension's, if it needs one): every swept row that could be the cheapest that way is
+    judged (:func:`judged_row`: an uncertified figure at or above target measured against
+    budget.EXTRA_LEVELS more levels, kept in row["extended"]), so that the JSON holds every
+    extension the ratio needs (none is "renders only"). Rows are taken by render + own levels, a
+    lower bound of their cost, until that reaches the least cost of a row that meets target.
+    Returns that least cost (DE evaluations), or None when no row meets target."""
+    refs = {int(r["level"]): int(r["de_evals"]) for r in view.get("references", [])}
+
+    def lower(r):
+        return r["de_evals"] + sum(refs.get(k, 0) for k in _own_levels(r))
+    best = None
+    for r in sorted(view["rows"], key=lower):
+        if best is not None and lower(r) >= best:
+            break
+        m, extra = judged_row(r, s, target, cache)
+        if B.meets(m, target) and (best is None or lower(r) + extra < best):
+            best = lower(r) + extra
+    return best
+
+
 def _own_levels(row: dict) -> range:
     """The reference levels a swept row's own measurement rendered (its setting's level + 1
     to its reference level: qjulia.validate.reference.measure)."""
@@ -335,6 +358,7 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
         _, info = B.meet_render(s, target, model={"render": model}, cache_dir=cache / "references", measured=swept)
         sec = time.perf_counter() - t0
         cheapest = cheapest_meeting(view["rows"], s, target, cache)
+        judge_cost_candidates(view, s, target, cache)   # (every extension the cost with references needs)
         c = cheapest["meeting_de_evals"][f"{target:g}"] if cheapest else None
         ev = info["de_evals_total"] + info["probe_de_evals"] + info["extra_de_evals"]
         first = info["predicted_first"]

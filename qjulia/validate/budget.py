@@ -731,7 +731,7 @@ def _figure_text(r: dict, target: float | None = None) -> str:
 def why_uncertified(r: dict) -> str:
     """Why a try's figure (a try record of :func:`meet_render`) is not certified, with the
     numbers of the test that failed (qjulia.validate.reference.measure's certificate)."""
-    from .reference import FIGURE_TOL_DB, MARGIN_DB
+    from .reference import MARGIN_DB
     at = f"at reference level {r['reference_level']}"
     if r.get("why_not") == "figure":
         return f"{figure_moves_text(r.get('delta_prev_db'), r.get('delta_db'))}, {at}"

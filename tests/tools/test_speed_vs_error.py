@@ -169,11 +169,46 @@ def test_a_budgets_cost_ratio_counts_every_reference_level_once_on_both_sides():
     assert got["cost_ratio"] is None and got["render_ratio"] is None
 
 
+def test_every_extension_the_cost_with_references_needs_is_measured(monkeypatch, tmp_path):
+    """The exhaustive search by render (cheapest_meeting) stops at the first row whose render
+    costs more than a met one's render + extension: a dearer render whose own reference levels
+    are cheaper (C: setting level 2, not paying level 2's 5000) was never extended, and the
+    cost with references could only say "renders only" (cost_missing). judge_cost_candidates
+    takes the rows by render + own levels and extends each that could be the cheapest: then
+    the ratio is known, C is its cheapest (its render, levels 3-6 and its extension's level 7),
+    and the search stops before a row whose lower bound is already dearer."""
+    from qjulia.validate import reference as R
+    s = sve.view_scene(Scene.from_toml(EXAMPLES / "crane.toml"), 16, None)
+    asked = []
+
+    def fake_measure(image, hit, t, scene, setting, *, max_level=None, **kw):
+        asked.append(tuple(setting))
+        return R.Measurement(30.6, 29.6, 31.6, -0.1, 0.5, None, 1.0, 0.0, True, None,
+                             levels=[{"level": k, "de_evals": 500, "step_psnr_db": 45.0} for k in range(1, max_level)],
+                             reference_level=max_level - 1, setting_level=2)
+    monkeypatch.setattr(R, "measure", fake_measure)
+    refs = [{"level": k, "de_evals": 5000 if k == 2 else 10} for k in range(1, 7)]
+    rows = [_row("B", [2, 0.25, 24], 200, 30.8, True), _row("C", [3, 0.125, 24], 300, 31.0, False),
+            _row("D", [4, 0.125, 24], 6000, 31.0, False)]
+    view = {"references": refs, "rows": rows}
+    bud = {"target_psnr_db": 30.0, "de_evals": 1000, "extra_de_evals": 0, "reference_de_evals": 2000}
+    assert sve.cheapest_meeting(rows, s, 30.0, tmp_path)["label"] == "B" and not asked   # by render: B, no extension
+    assert sve.budget_cost_ratios(view, bud)["cost_missing"]
+    assert sve.judge_cost_candidates(view, s, 30.0, tmp_path) == 300 + 40 + 500
+    assert [r["label"] for r in rows if r.get("extended")] == ["C"] and len(asked) == 1    # D's bound: 6040 > 840
+    got = sve.budget_cost_ratios(view, bud)
+    assert got["cost_missing"] is None and got["cost_cheapest_label"] == "C"
+    assert got["cost_ratio"] == pytest.approx(3000 / 840)
+    assert sve.judge_cost_candidates(view, s, 32.0, tmp_path) is None                   # no row meets it
+
+
 def test_a_saved_sweep_of_another_chain_or_format_is_refused_in_one_line(tmp_path, capsys):
-    """--report-only / --rebudget read OUT/speed_vs_error.json: one measured on another reference
-    chain (its recorded reference_chain, or a view's reference level at another ssaa) or of
-    the old format (a row's extension without extra_de_evals, which the cost read as 0) is
-    refused with one line and exit status 2, no traceback; the committed report is accepted."""
+    """--report-only / --rebudget read OUT/speed_vs_error.json: one certified by another figure
+    test (its certificate: one refinement, or none recorded, the sweeps before the two-refinement
+    rule), measured on another reference chain (its recorded reference_chain, or a view's
+    reference level at another ssaa) or of the old format (a row's extension without
+    extra_de_evals, which the cost read as 0) is refused with one line and exit status 2, no
+    traceback; the committed report is accepted."""
     import copy
     import json
     good = json.loads((ROOT / "docs" / "speed_vs_error.json").read_text())
@@ -186,7 +221,13 @@ def test_a_saved_sweep_of_another_chain_or_format_is_refused_in_one_line(tmp_pat
     old_format = copy.deepcopy(good)
     rows = next(iter(old_format["scenes"].values()))["render_views"]["own"]["rows"]
     rows[0]["extended"] = {k: v for k, v in view["rows"][0].items() if k in ("psnr_db", "certified")}
-    for results, words in ((bad_chain, "reference chain"), (old_level, "old chain"), (old_format, "old format")):
+    assert good["certificate"] == {"figure_tol_db": 0.25, "figure_steps": 2}
+    one_step = copy.deepcopy(good)
+    one_step["certificate"]["figure_steps"] = 1
+    no_rule = copy.deepcopy(good)
+    del no_rule["certificate"]
+    for results, words in ((bad_chain, "reference chain"), (old_level, "old chain"), (old_format, "old format"),
+                           (one_step, "figure test"), (no_rule, "figure test of one refinement")):
         (tmp_path / "speed_vs_error.json").write_text(json.dumps(results))
         with pytest.raises(SystemExit) as e:
             sve.main(["examples/classic.toml", "--out", str(tmp_path), "--report-only"])
