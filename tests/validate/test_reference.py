@@ -253,3 +253,68 @@ def test_every_render_is_measured_against_the_same_references(monkeypatch):
     assert a.setting_level == b.setting_level
     assert (a.psnr_db, a.certified, a.reference_level) == (b.psnr_db, b.certified, b.reference_level)
     assert [row["ssaa"] for row in a.levels] == [row["ssaa"] for row in b.levels]
+
+
+def test_figure_settled_wants_every_one_of_the_last_two_moves_within_the_tolerance():
+    """The figure test (reference.figure_settled): each of the last FIGURE_STEPS (2) moves at
+    most FIGURE_TOL_DB; classic@own at 96x96, ssaa 3 at 1/32 px (levels 5-8: 34.72, 34.31,
+    33.97, 33.74 dB, the last move a dip to 0.23) is not settled, nor the level after (0.27);
+    a move exactly at the tolerance passes; NaN and too few figures do not."""
+    tol = R.FIGURE_TOL_DB
+    assert R.FIGURE_STEPS == 2
+    assert not R.figure_settled([34.72, 34.31, 33.97, 33.74])        # 0.34 then a dip to 0.23
+    assert not R.figure_settled([34.31, 33.97, 33.74, 33.47])        # 0.23 then 0.27
+    assert R.figure_settled([34.72, 34.31, 34.10, 33.95])            # 0.21 then 0.15
+    assert R.figure_settled([30.0, 30.0 + tol, 30.0])                # at the tolerance, both ways
+    assert not R.figure_settled([30.0, 30.0 + tol + 1e-6, 30.0])
+    assert not R.figure_settled([30.0, 30.1]) and not R.figure_settled([])   # one move: not enough
+    assert not R.figure_settled([30.0, math.nan, 30.0]) and not R.figure_settled([30.0, 30.1, math.nan])
+    assert R.figure_settled([99.0, 30.0, 30.1, 30.2])                # only the last two moves count
+
+
+DIP = {"dip": [34.0, 33.7, 33.4, 33.2, 32.9, 32.6],     # moves 0.3, 0.3, 0.2 (the dip), 0.3, 0.3
+       "steady": [34.0, 33.8, 33.65, 33.6, 33.58, 33.57],   # 0.2, 0.15: settled at level 3
+       "two small": [34.0, 33.7, 33.5, 33.3, 33.2, 33.15]}   # 0.3, 0.2, 0.2: settled at level 4
+
+
+@pytest.mark.parametrize("case, certified_at, main_certified_at", [("dip", None, 4), ("steady", 3, 3),
+                                                                   ("two small", 4, 3)])
+def test_a_single_dip_of_the_figure_does_not_certify_it(monkeypatch, case, certified_at, main_certified_at):
+    """measure() with faked references whose figure against a render follows a prescribed
+    sequence over levels 1-6 (the render at level 0), their own steps tiny (so that only the
+    figure test decides): a figure that falls 0.3 dB a level with one move of 0.2 between is
+    not certified (the one-refinement rule of main 7830a3e certified it at level 4, at the
+    dip); a steady one is certified where that rule certified it; two small moves in a row
+    certify, one level after the first. Each reference: every pixel D or D - 1 units off the
+    render (8-bit), unrounded 0.01 units either side of the rounding point, so that the
+    share of D pixels sets the figure and successive references are 0.02 units apart."""
+    D, H, W = 6, 40, 40
+    seq = DIP[case]
+
+    def fake(scene, setting, *, tiles=None, backend="numba", progress=None):
+        k = round(math.log2(0.5 / setting[1]))
+        mse = 255.0 ** 2 / 10 ** (seq[k - 1] / 10)
+        far = round(H * W * (mse - (D - 1) ** 2) / (D ** 2 - (D - 1) ** 2))
+        assert 0 <= far <= H * W
+        v = np.full(H * W, 128 + D - 0.5 - 0.01)
+        v[:far] = 128 + D - 0.5 + 0.01
+        img = np.repeat((v / 255.0).reshape(H, W, 1), 3, axis=2)
+        return img, np.zeros((H, W), bool), np.full((H, W), np.inf), np.ones((H, W), bool), 0
+
+    monkeypatch.setattr(R, "render_setting", fake)
+    s = scene_of((-0.2, 0.8, 0.0, 0.0), 0.0, W, H)
+    img = np.full((H, W, 3), 128, np.uint8)
+    m = R.measure(img, np.zeros((H, W), bool), np.full((H, W), np.inf), s, (1, 0.5, 1.0, 12))
+    got = [row["measured_psnr_db"] for row in m.levels]
+    assert m.setting_level == 0 and np.allclose(got, seq[:len(got)], atol=0.005)   # the figures asked for
+    assert all(row["step_psnr_db"] > 70 for row in m.levels[1:])                   # the steps pass
+    assert m.certified == (certified_at is not None)
+    assert m.reference_level == (6 if certified_at is None else certified_at)
+    assert m.why_not == (None if certified_at else "figure")
+    assert m.delta_db == pytest.approx(got[-1] - got[-2]) and m.delta_prev_db == pytest.approx(got[-2] - got[-3])
+    # the rule of one refinement (main's) stops at the first level >= 3 whose last move is within the tolerance
+    one = next(k for k in range(3, 7) if abs(seq[k - 1] - seq[k - 2]) <= R.FIGURE_TOL_DB)
+    assert one == main_certified_at
+    monkeypatch.setattr(R, "FIGURE_STEPS", 1)
+    m1 = R.measure(img, np.zeros((H, W), bool), np.full((H, W), np.inf), s, (1, 0.5, 1.0, 12))
+    assert m1.certified and m1.reference_level == main_certified_at
