@@ -36,7 +36,9 @@ def test_render_view_errors_fall_with_the_settings(tmp_path, monkeypatch):
     views = {"crane@own": v, "other@own": {**v, "probe": {**v["probe"], "eps_mse": v["probe"]["eps_mse"] / 2}}}
     m = sve.fit_render_model(views, exclude="crane")
     assert m["trained_on"] == ["other@own"]
-    assert all(c["safety"] >= 1.0 and min(c["coef"]) >= 0 for c in m["candidates"])
+    # one training view: the fit is exact, its measured / fitted ratio 1 within rounding (crane
+    # at 48 px, ssaa 1: 0.9999999999999998)
+    assert all(c["safety"] == pytest.approx(1.0, abs=1e-12) and min(c["coef"]) >= 0 for c in m["candidates"])
     t = sve.budget_targets(v["rows"])
     assert t[0] < t[1] < t[2]
 
