@@ -22,9 +22,10 @@ while the figure keeps drifting does not certify it); or at max_level, when the 
 the certificate is missing. Every level's settings,
 the PSNR between successive levels and the figure measured against each go into the stats.
 
-The error bar: the figure's last change (delta_db) times max(TAIL_MIN, q / (1 - q)), q the
-ratio of its last two changes (capped at Q_MAX): a geometric tail, never under TAIL_MIN
-changes (the refinements do not converge geometrically, and the figure drifts one way:
+The error bar: the figure's largest change over the last FIGURE_STEPS refinements (the moves
+the certificate checks: a last move that dips does not shrink it) times max(TAIL_MIN,
+q / (1 - q)), q the ratio of its last two changes (capped at Q_MAX): a geometric tail, never
+under TAIL_MIN such changes (the refinements do not converge geometrically, and the figure drifts one way:
 finer references see more of the render's error). When the image is large, the references
 are rendered on a proxy of tiles (every pixel of a random subset of TILE x TILE tiles, the
 same subset's first tiles at a finer level, at the final pixel scale, shaded with the whole
@@ -59,7 +60,7 @@ from ..scene import Scene
 from .accuracy import display8, per_pixel_hits, psnr
 
 __all__ = ["LADDER_SSAA", "MIN_STEP", "MAX_ITERATIONS", "MARGIN_DB", "TILE", "ladder_level", "level_of", "reference_ssaa",
-           "shared_fraction", "CANDIDATE_GRIDS", "SHARE_MAX", "FIGURE_TOL_DB", "FIGURE_STEPS", "figure_settled",
+           "shared_fraction", "CANDIDATE_GRIDS", "SHARE_MAX", "FIGURE_TOL_DB", "FIGURE_STEPS", "figure_settled", "error_tail",
            "Reference", "reference_level", "default_cache_dir", "measure", "choose_tiles", "Measurement"]
 
 #: supersampling per ladder level (grid n x n per pixel); past the last, one more per level
@@ -91,8 +92,11 @@ FIGURE_TOL_DB = 0.25
 #: falls 34.72 -> 32.74 dB, 0.20-0.41 dB a level, and the exhaustive search called it the
 #: cheapest setting meeting 32.5 dB
 FIGURE_STEPS = 2
-#: the error bar is at least this many times the figure's last change: on the oracle checks
-#: (tests/validate/test_reference.py) two more levels moved the figure by 3 to 4.5 times it
+#: the error bar is at least this many times the figure's largest change over the last
+#: FIGURE_STEPS refinements (:func:`error_tail`). With the last change alone one dip made the bar
+#: tiny: crane@orbit60 at 96x96, ssaa 1 at 1/4 px, read 22.157 dB at level 4, bounds
+#: 22.064-22.250, and 21.830 at level 10; on the oracle checks (tests/validate/test_reference.py)
+#: two more levels moved the figure by 3 to 4.5 times its last change
 TAIL_MIN = 4.0
 #: the proxy's tile edge, pixels
 TILE = 32
@@ -181,6 +185,11 @@ def reference_ssaa(k: int) -> int:
     return chain[k]
 
 
+def _checked_moves(p: list) -> list:
+    """|moves| (dB) of the figures p at the last FIGURE_STEPS refinements (fewer when p is short)."""
+    return [abs(b - a) for a, b in zip(p[-FIGURE_STEPS - 1:-1], p[-FIGURE_STEPS:])]
+
+
 def figure_settled(psnr_db) -> bool:
     """Whether a measured figure has settled: psnr_db, the figure (dB) against each reference
     level in rising order, moved by at most FIGURE_TOL_DB at each of its last FIGURE_STEPS
@@ -192,13 +201,27 @@ def figure_settled(psnr_db) -> bool:
     0.7 to 1.2 and an extrapolated limit from it is mostly that noise (the error bar takes the
     same ratio, floored at TAIL_MIN moves, and says so). Two moves under the tolerance in a row
     is the plain test that one dip cannot pass; a figure that drifts under the tolerance at every
-    level is still certified, and its error bar (TAIL_MIN times its last move) carries the
-    drift."""
+    level is still certified, and its error bar (:func:`error_tail`: at least TAIL_MIN times the
+    larger of the moves checked) carries the drift."""
     p = [float(x) for x in psnr_db]
     if len(p) < FIGURE_STEPS + 1:
         return False
-    moves = [abs(b - a) for a, b in zip(p[-FIGURE_STEPS - 1:-1], p[-FIGURE_STEPS:])]
-    return all(d <= FIGURE_TOL_DB for d in moves)   # (NaN fails <=: not settled)
+    return all(d <= FIGURE_TOL_DB for d in _checked_moves(p))   # (NaN fails <=: not settled)
+
+
+def error_tail(psnr_db) -> tuple[float, float]:
+    """The half-width (dB) of a measured figure's error bar from its moves, and q: psnr_db, the
+    figure (dB) against each reference level in rising order (at least 3). The largest move
+    over the last FIGURE_STEPS refinements (the moves :func:`figure_settled` checks, so that a
+    last move that dips does not shrink the bar: 0.2 then 0.02 dB gives at least TAIL_MIN x 0.2)
+    times max(TAIL_MIN, q / (1 - q)), q = |last move| / |move before| capped at Q_MAX (Q_MAX
+    when the move before is 0): a geometric tail of the trend, floored. NaN moves give NaN."""
+    p = [float(x) for x in psnr_db]
+    moves = _checked_moves(p)
+    d, dp = abs(p[-1] - p[-2]), abs(p[-2] - p[-3])
+    q = min(d / dp, Q_MAX) if dp > 0 else Q_MAX
+    big = math.nan if any(math.isnan(x) for x in moves) else max(moves)
+    return big * max(TAIL_MIN, q / (1.0 - q)), q
 
 
 def level_of(ssaa: int, pixel_eps: float, step_scale: float, iterations: int) -> int:
@@ -551,9 +574,7 @@ def measure(image: np.ndarray, hit: np.ndarray, t: np.ndarray, scene: Scene, set
         raise ValueError(f"max_level {top}: a measurement needs three reference levels beyond the setting's ({m})")
     f = _figures(a8, refs, n_grid)
     mse, half = f["mse"][-1], f["mse_half_width_95"]
-    d, dp = abs(f["delta_db"]), abs(f["delta_prev_db"])
-    q = min(d / dp, Q_MAX) if dp > 0 else Q_MAX
-    tail = d * max(TAIL_MIN, q / (1.0 - q))
+    tail, q = error_tail(f["psnr_db"])
     p = f["psnr_db"][-1]
     lo = min(p - tail, _db(math.sqrt(mse + half)) - tail)
     hi = max(p + tail, (_db(math.sqrt(mse - half)) if mse > half else math.inf) + tail)

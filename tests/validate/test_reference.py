@@ -8,6 +8,7 @@ non-square image). The measured figure must agree with it within 1 dB.
 """
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -146,11 +147,32 @@ def test_cli_measure_error_agrees_with_the_oracle(tmp_path):
     m = json.loads((tmp_path / "a.json").read_text())["measured_error"]
     assert f"PSNR {m['psnr_db']:.2f} dB" in p.stdout
     assert ("NOT shown converged" in p.stdout) == (not m["certified"])
+    from qjulia.validate.budget import figure_moves
+    assert f"moved {figure_moves(m['delta_prev_db'], m['delta_db'])}" in p.stdout, p.stdout   # both moves
+    got = [float(x) for x in re.search(r"moved ([0-9.]+) then ([0-9.]+) dB at the last 2 reference", p.stdout).groups()]
+    assert got == pytest.approx([abs(m["delta_prev_db"]), abs(m["delta_db"])], abs=0.006)
     s = scene_of(c, w0, 22, 16)
     png = np.asarray(Image.open(tmp_path / "a.png"))[..., :3]
     assert np.array_equal(png, display8(render(s).image[..., :3]))      # the scene the oracle renders is the CLI's
     got = oracle_psnr(png, s, m["reference_level"] + 2)
     assert abs(m["psnr_db"] - got) <= 1.0, (m["psnr_db"], got, m["levels"])
+
+
+def test_the_measured_line_names_both_moves_of_the_figure():
+    """--measure-error's line (cli.render._say_measured) names the figure's moves at the last
+    two levels, the one before first, certified or not, with the decimals that keep a move's
+    order against FIGURE_TOL_DB (0.2499 is not printed 0.25); one known move is said as one."""
+    from qjulia.cli.render import _say_measured
+    lv = {"ssaa": 8, "pixel_eps": 1 / 64, "step_scale": 0.5, "iterations": 24, "step_psnr_db": 60.0}
+    m = {"levels": [lv], "reference_level": 7, "proxy": None, "ssim": None, "psnr_db": 30.0, "psnr_low_db": 29.0,
+         "psnr_high_db": 31.0, "iou": 1.0, "depth_mean_px": 0.1, "why_not": None, "delta_prev_db": -0.2499,
+         "delta_db": 0.0312}
+    line = _say_measured(m)
+    assert "shown converged" in line and "figure moved 0.2499 then 0.03 dB at the last 2 reference levels" in line, line
+    line = _say_measured({**m, "why_not": "figure", "delta_prev_db": 0.41, "delta_db": -0.0312})
+    assert "NOT shown converged: the figure still moved 0.41 then 0.03 dB at the last 2 reference levels" in line, line
+    line = _say_measured({**m, "delta_prev_db": math.nan})
+    assert "figure moved 0.03 dB at the last reference level" in line and "then" not in line, line
 
 
 def _grid(n):
@@ -285,12 +307,53 @@ def test_a_single_dip_of_the_figure_does_not_certify_it(monkeypatch, case, certi
     figure test decides): a figure that falls 0.3 dB a level with one move of 0.2 between is
     not certified (the one-refinement rule of main 7830a3e certified it at level 4, at the
     dip); a steady one is certified where that rule certified it; two small moves in a row
-    certify, one level after the first. Each reference: every pixel D or D - 1 units off the
-    render (8-bit), unrounded 0.01 units either side of the rounding point, so that the
-    share of D pixels sets the figure and successive references are 0.02 units apart."""
-    D, H, W = 6, 40, 40
+    certify, one level after the first (the references: :func:`_faked_figures`)."""
     seq = DIP[case]
+    measure = _faked_figures(monkeypatch, seq)
+    m = measure()
+    got = [row["measured_psnr_db"] for row in m.levels]
+    assert m.certified == (certified_at is not None)
+    assert m.reference_level == (6 if certified_at is None else certified_at)
+    assert m.why_not == (None if certified_at else "figure")
+    assert m.delta_db == pytest.approx(got[-1] - got[-2]) and m.delta_prev_db == pytest.approx(got[-2] - got[-3])
+    # the rule of one refinement (main's) stops at the first level >= 3 whose last move is within the tolerance
+    one = next(k for k in range(3, 7) if abs(seq[k - 1] - seq[k - 2]) <= R.FIGURE_TOL_DB)
+    assert one == main_certified_at
+    monkeypatch.setattr(R, "FIGURE_STEPS", 1)
+    m1 = measure()
+    assert m1.certified and m1.reference_level == main_certified_at
 
+
+def test_a_last_move_that_dips_does_not_shrink_the_error_bar(monkeypatch):
+    """The faked references of the single-dip test, the figure moving 0.3, 0.2 then 0.02 dB:
+    certified at level 4 (0.2 and 0.02 within the tolerance), and its error bar is at least
+    TAIL_MIN x 0.2 dB each side (the larger of the moves the certificate checked), not TAIL_MIN
+    x 0.02 (the bar of the last move alone, 0.08 dB: crane@orbit60 ssaa 1 at 1/4 px read 22.157,
+    bounds 22.064-22.250, and 21.830 six levels finer). A steady fall's bar is the same as from
+    the last move alone where that is the larger; error_tail's edges."""
+    seq = [34.0, 33.7, 33.5, 33.48, 33.47, 33.46]
+    m = _faked_figures(monkeypatch, seq)()
+    assert m.certified and m.reference_level == 4
+    assert m.delta_db == pytest.approx(-0.02, abs=0.005) and m.delta_prev_db == pytest.approx(-0.2, abs=0.005)
+    big = abs(m.delta_prev_db)
+    assert m.psnr_db - m.psnr_low_db >= R.TAIL_MIN * big - 1e-9
+    assert m.psnr_high_db - m.psnr_db >= R.TAIL_MIN * big - 1e-9
+    assert m.psnr_db - m.psnr_low_db == pytest.approx(R.TAIL_MIN * big, rel=1e-6)   # no sampling: the tail alone
+    tail, q = R.error_tail([33.7, 33.5, 33.48])
+    assert tail == pytest.approx(R.TAIL_MIN * 0.2) and q == pytest.approx(0.1)
+    tail, q = R.error_tail([33.8, 33.6, 33.42])          # 0.2 then 0.18: q 0.9 (the cap), the geometric tail
+    assert q == pytest.approx(0.9) and tail == pytest.approx(0.2 * 9.0)
+    assert R.error_tail([30.0, 31.0, 30.9, 30.88])[0] == pytest.approx(R.TAIL_MIN * 0.1)   # the last two moves only
+    assert math.isnan(R.error_tail([30.0, math.nan, 30.0])[0])
+
+
+def _faked_figures(monkeypatch, seq, D=6, H=40, W=40):
+    """A function measuring a flat render (at level 0) against faked references (reference.
+    render_setting replaced) whose figure against it follows seq over levels 1, 2, ..., their
+    own steps tiny (so that only the figure test decides). Each reference: every pixel D or
+    D - 1 units off the render (8-bit), unrounded 0.01 units either side of the rounding point,
+    so that the share of D pixels sets the figure and successive references are 0.02 units
+    apart. The measurement's figures are checked to be seq's."""
     def fake(scene, setting, *, tiles=None, backend="numba", progress=None):
         k = round(math.log2(0.5 / setting[1]))
         mse = 255.0 ** 2 / 10 ** (seq[k - 1] / 10)
@@ -304,17 +367,11 @@ def test_a_single_dip_of_the_figure_does_not_certify_it(monkeypatch, case, certi
     monkeypatch.setattr(R, "render_setting", fake)
     s = scene_of((-0.2, 0.8, 0.0, 0.0), 0.0, W, H)
     img = np.full((H, W, 3), 128, np.uint8)
-    m = R.measure(img, np.zeros((H, W), bool), np.full((H, W), np.inf), s, (1, 0.5, 1.0, 12))
-    got = [row["measured_psnr_db"] for row in m.levels]
-    assert m.setting_level == 0 and np.allclose(got, seq[:len(got)], atol=0.005)   # the figures asked for
-    assert all(row["step_psnr_db"] > 70 for row in m.levels[1:])                   # the steps pass
-    assert m.certified == (certified_at is not None)
-    assert m.reference_level == (6 if certified_at is None else certified_at)
-    assert m.why_not == (None if certified_at else "figure")
-    assert m.delta_db == pytest.approx(got[-1] - got[-2]) and m.delta_prev_db == pytest.approx(got[-2] - got[-3])
-    # the rule of one refinement (main's) stops at the first level >= 3 whose last move is within the tolerance
-    one = next(k for k in range(3, 7) if abs(seq[k - 1] - seq[k - 2]) <= R.FIGURE_TOL_DB)
-    assert one == main_certified_at
-    monkeypatch.setattr(R, "FIGURE_STEPS", 1)
-    m1 = R.measure(img, np.zeros((H, W), bool), np.full((H, W), np.inf), s, (1, 0.5, 1.0, 12))
-    assert m1.certified and m1.reference_level == main_certified_at
+
+    def run():
+        m = R.measure(img, np.zeros((H, W), bool), np.full((H, W), np.inf), s, (1, 0.5, 1.0, 12))
+        got = [row["measured_psnr_db"] for row in m.levels]
+        assert m.setting_level == 0 and np.allclose(got, seq[:len(got)], atol=0.005)   # the figures asked for
+        assert all(row["step_psnr_db"] > 70 for row in m.levels[1:])                   # the steps pass
+        return m
+    return run
