@@ -143,12 +143,11 @@ def _say_measured(m: dict) -> str:
            f"{last['step_scale']:.3g}, {last['iterations']} iterations"
            + (f", on {m['proxy']['tiles']} tiles = {100 * m['proxy']['fraction']:.0f}% of the image" if m["proxy"] else "")
            + f"; {last['step_psnr_db']:.1f} dB from level {m['reference_level'] - 1})")
-    from ..validate.budget import figure_moves_text
+    from ..validate.budget import figure_moves, figure_moves_text
     from ..validate.reference import MARGIN_DB
     prev = m.get("delta_prev_db")
-    moves = " then ".join(f"{abs(d):.2f}" for d in (prev, m["delta_db"]) if d is not None and math.isfinite(d))
     cert = {None: f"shown converged: its last step is at least {MARGIN_DB:g} dB under the error measured and the "
-                  f"figure moved {moves} dB at the last {'two levels' if ' then ' in moves else 'level'}",
+                  f"figure moved {figure_moves(prev, m['delta_db'])}",
             "step": f"NOT shown converged: its last step is under {MARGIN_DB:g} dB below the error measured",
             "figure": f"NOT shown converged: {figure_moves_text(prev, m['delta_db'])}"}[m["why_not"]]
     ss = "" if m["ssim"] is None else f", SSIM {m['ssim']:.4f}"

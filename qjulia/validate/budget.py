@@ -59,7 +59,8 @@ from ..scene import Scene
 
 __all__ = ["RENDER_CANDIDATES", "RENDER_MARGIN_DB", "QUALITY_DB", "PROBE_SETTINGS", "MODEL_PATH", "BudgetError", "load_model",
            "render_probe", "predict_render", "choose_render", "apply_render", "choose_mesh", "EXTRA_LEVELS", "meets",
-           "judged", "EXTENDED_TRIES_MAX", "meet_render", "budget_message", "figure_moves_text"]
+           "judged", "EXTENDED_TRIES_MAX", "meet_render", "budget_message", "figure_moves_text",
+           "figure_moves"]
 
 MODEL_PATH = Path(__file__).with_name("budget_model.json")
 
@@ -749,11 +750,19 @@ def figure_moves_text(prev, last) -> str:
     reference levels (over 0.25 at one of them)", each move printed with the decimals that keep
     its order against FIGURE_TOL_DB."""
     from .reference import FIGURE_STEPS, FIGURE_TOL_DB
+    return f"the figure still moved {figure_moves(prev, last)} (over {FIGURE_TOL_DB:g} at one of the last {FIGURE_STEPS})"
+
+
+def figure_moves(prev, last) -> str:
+    """The figure's moves (dB) at the last two refinements as the messages print them (prev,
+    last; None or NaN: not known, left out): "A then B dB at the last 2 reference levels", "B dB
+    at the last reference level" or "at the last reference level", each move with the decimals
+    that keep its order against FIGURE_TOL_DB (0.2499 is not printed 0.25)."""
+    from .reference import FIGURE_TOL_DB
     ds = [abs(float(d)) for d in (prev, last) if d is not None and math.isfinite(float(d))]
     moved = " then ".join(f"{d:.{_digits(d, FIGURE_TOL_DB)}f}" for d in ds)
     where = "at the last reference level" if len(ds) < 2 else f"at the last {len(ds)} reference levels"
-    return (f"the figure still moved{' ' + moved + ' dB' if ds else ''} {where} (over {FIGURE_TOL_DB:g} at one of "
-            f"the last {FIGURE_STEPS})")
+    return f"{moved + ' dB ' if ds else ''}{where}"
 
 
 def budget_message(b: dict) -> str:
