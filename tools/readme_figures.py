@@ -67,15 +67,28 @@ def _probe_floor(data: dict) -> list:
     return out
 
 
-def _cost_ratios(data: dict) -> dict:
-    """The budgets' two cost ratios, their medians and largest (tools/speed_vs_error.py's
-    cost_ratios: one definition for the report and the README)."""
+def _sve():
+    """tools/speed_vs_error.py as a module (one definition of the report's figures and checks)."""
     sys.path.insert(0, str(ROOT / "tools"))
     try:
         import speed_vs_error as sve
     finally:
         sys.path.pop(0)
-    return sve.cost_ratios(data)
+    return sve
+
+
+def _cost_ratios(data: dict) -> dict:
+    """The budgets' two cost ratios, their medians and largest (tools/speed_vs_error.py's
+    cost_ratios: one definition for the report and the README)."""
+    return _sve().cost_ratios(data)
+
+
+def saved_problem(path: Path = None) -> str | None:
+    """Why docs/speed_vs_error.json (or path) cannot give the README's figures with this code
+    (tools/speed_vs_error.py's saved_results_problem: another certificate or error bar, another
+    reference chain, an old format), or None."""
+    path = DOCS / "speed_vs_error.json" if path is None else path
+    return _sve().saved_results_problem(json.loads(path.read_text()))
 
 
 def speed_vs_error(data: dict) -> str:
@@ -91,7 +104,8 @@ def speed_vs_error(data: dict) -> str:
     size = data.get("render_size", 256)
     lines = [
         f"* **Render budgets** (`qjulia render --target-psnr DB`, at {size}²): {sum(b['met'] for b in rb)} of "
-        f"{len(rb)} met (a measured figure of at least the target whose reference is certified), each run as the "
+        f"{len(rb)} met (a measured figure of at least the target whose reference is certified; "
+        f"{len(_sve().met_bar_under(data))} of them with a lower bound under the target), each run as the "
         f"CLI runs it (the probe's choice from a model fitted without its scene, then finer settings until one meets "
         f"it); cost, what the user pays (the probe, every setting tried and every reference level the budget "
         f"rendered, each once per view) against the cheapest swept setting that meets the budget by the same rule "
@@ -100,7 +114,10 @@ def speed_vs_error(data: dict) -> str:
         f"{'met' if med <= 1.5 else 'not met'}"
         + (f"; {len(cr['missing'])} budget counted by its render-only ratio: the report lacks its tries' "
            f"reference levels" if cr["missing"] else "")
-        + f"); renders only (the probe and the tries' renders against the least render that meets it) median "
+        + f"); {len(cr['bar_under'])} of those {cr['n']} cheapest settings meet it by their figure with their own "
+        f"error bar reaching under the target (not shown to meet it: ‡ in docs/speed_vs_error.md); over the "
+        f"{len(cr['bar_clear'])} whose bar clears it, median {cr['clear_median']:.2f}×, at most "
+        f"{cr['clear_max']:.2f}×; renders only (the probe and the tries' renders against the least render that meets it) median "
         f"{cr['render_median']:.2f}×, at most {cr['render_max']:.2f}×: "
         f"at {size}² the probe alone costs "
         f"{span([f - 1 for f in _probe_floor(data)], '{:.2f}')} of the cheapest setting).",
@@ -248,6 +265,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="fail when README.md differs from the data")
     a = ap.parse_args(argv)
+    why = saved_problem()
+    if why:
+        print(f"readme_figures: {DOCS / 'speed_vs_error.json'}: {why}", file=sys.stderr)
+        return 2
     text = README.read_text()
     blocks = render_all()
     new = rewrite(text, blocks)

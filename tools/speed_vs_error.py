@@ -225,6 +225,12 @@ def _row_meeting(row: dict, target: float):
     return bool(x["certified"] and x["psnr_db"] >= target), int(x["extra_de_evals"])
 
 
+def _judged_low(row: dict) -> float:
+    """The lower bound (dB) of a swept row's figures as a budget judges it (:func:`_row_meeting`:
+    its own when certified, else its extension's)."""
+    return row["psnr_low_db"] if row["certified"] or not row.get("extended") else row["extended"]["psnr_low_db"]
+
+
 def budget_cost_ratios(view: dict, b: dict) -> dict:
     """A budget's cost against the cheapest swept setting that meets it, two ways, from the
     JSON alone (no render):
@@ -239,8 +245,10 @@ def budget_cost_ratios(view: dict, b: dict) -> dict:
       that meets the budget.
 
     Returns {"cost_ratio", "render_ratio", "cost_missing", "cost_cheapest_label" (the row of
-    cost_ratio's denominator)} (a ratio None when no swept row meets the budget; cost_ratio None
-    with cost_missing saying which figure the JSON lacks)."""
+    cost_ratio's denominator), "cost_cheapest_low_db" (that row's lower bound as judged: under the
+    target, the row meets the budget by its figure while its own error bar reaches under it; the
+    report flags it)} (a ratio None when no swept row meets the budget; cost_ratio None with
+    cost_missing saying which figure the JSON lacks)."""
     refs = {int(r["level"]): int(r["de_evals"]) for r in view["references"]}
     rows = {r["label"]: r for r in view["rows"]}
     target = float(b["target_psnr_db"])
@@ -266,7 +274,8 @@ def budget_cost_ratios(view: dict, b: dict) -> dict:
             if cheap_all is None or c < cheap_all:
                 cheap_all, label = c, r["label"]
     if cheap_render is None:
-        return {"cost_ratio": None, "render_ratio": None, "cost_missing": None, "cost_cheapest_label": None}
+        return {"cost_ratio": None, "render_ratio": None, "cost_missing": None, "cost_cheapest_label": None,
+                "cost_cheapest_low_db": None}
     if any(u < cheap_all for u in unknown):
         missing = missing or "the extension of an uncertified swept row that could be cheaper"
     if "reference_de_evals" in b:
@@ -281,7 +290,8 @@ def budget_cost_ratios(view: dict, b: dict) -> dict:
             own = sorted({k for x in labels for k in _own_levels(rows[x])})
             spent = levels_evals(own) + b.get("extra_de_evals", 0)
     return {"cost_ratio": None if missing else (renders + spent) / cheap_all,
-            "render_ratio": renders / cheap_render, "cost_missing": missing, "cost_cheapest_label": label}
+            "render_ratio": renders / cheap_render, "cost_missing": missing, "cost_cheapest_label": label,
+            "cost_cheapest_low_db": _judged_low(rows[label])}
 
 
 #: the render model's safety factor: this quantile of the measured / fitted MSE ratios in
@@ -623,8 +633,11 @@ def cost_ratios(results: dict) -> dict:
     """Every render budget's two cost ratios (:func:`budget_cost_ratios`, kept in the budget's
     record: cost_ratio, render_ratio, cost_missing) and their medians and largest over the
     budgets a swept setting meets (a budget whose cost_ratio the JSON cannot give counts its
-    render_ratio: listed in "missing"; cost_max_known: the largest cost_ratio the JSON gives)."""
-    ca, ro, missing = [], [], []
+    render_ratio: listed in "missing"; cost_max_known: the largest cost_ratio the JSON gives;
+    "bar_under": "scene@view T dB" for each budget whose cheapest setting's lower bound is under
+    the target, "bar_clear": the others that a swept setting meets, with "clear_median" and
+    "clear_max" their cost ratios')."""
+    ca, ro, missing, under, clear = [], [], [], [], []
     for name, r in results["scenes"].items():
         for vname, v in r["render_views"].items():
             for b in v["budgets"]:
@@ -635,11 +648,30 @@ def cost_ratios(results: dict) -> dict:
                 ca.append(b["render_ratio"] if b["cost_ratio"] is None else b["cost_ratio"])
                 if b["cost_missing"]:
                     missing.append(f"{name}@{vname} {b['target_psnr_db']:g} dB: {b['cost_missing']}")
+                (under if b["cost_cheapest_low_db"] < b["target_psnr_db"] else clear).append(
+                    (f"{name}@{vname} {b['target_psnr_db']:g} dB", ca[-1]))
     known = [b["cost_ratio"] for r in results["scenes"].values() for v in r["render_views"].values()
              for b in v["budgets"] if b["cost_ratio"] is not None]
     return {"cost_median": float(np.median(ca)), "cost_max": max(ca), "cost_max_known": max(known, default=None),
             "render_median": float(np.median(ro)),
-            "render_max": max(ro), "n": len(ca), "missing": missing}
+            "render_max": max(ro), "n": len(ca), "missing": missing, "bar_under": [u for u, _ in under],
+            "bar_clear": [u for u, _ in clear], "clear_median": float(np.median([c for _, c in clear])) if clear else None,
+            "clear_max": max((c for _, c in clear), default=None)}
+
+
+def met_bar_under(results: dict) -> list:
+    """The met render budgets whose meeting try (the last) has its lower bound under the target
+    (met by the rule, figure >= target and certified, while its own error bar reaches under the
+    target), as "scene@view T dB"."""
+    return [f"{name}@{vname} {b['target_psnr_db']:g} dB" for name, r in results["scenes"].items()
+            for vname, v in r["render_views"].items() for b in v["budgets"]
+            if b["met"] and b["tried"][-1]["psnr_low_db"] < b["target_psnr_db"]]
+
+
+def _bar_flag(b: dict) -> str:
+    """The budget table's mark on a cheapest setting whose lower bound is under the target."""
+    low = b.get("cost_cheapest_low_db")
+    return "" if low is None or low >= b["target_psnr_db"] else f" ‡ (lower bound {low:.2f} dB: under the target)"
 
 
 def write_report(results: dict, out: Path, args) -> str:
@@ -681,7 +713,8 @@ def write_report(results: dict, out: Path, args) -> str:
     mb = [b for r in results["scenes"].values() for b in r["mesh_budgets"]]
     cr = cost_ratios(results)
     L.append(f"* Render budgets (`--target-psnr`, at {results.get('render_size', args.render_size)}²): "
-             f"{sum(b['met'] for b in rb)} of {len(rb)} met (measured figure ≥ target, certified); "
+             f"{sum(b['met'] for b in rb)} of {len(rb)} met (measured figure ≥ target, certified; "
+             f"{len(met_bar_under(results))} of them with the met setting's lower bound under the target); "
              f"{sum(b['cheapest_label'] is None for b in rb)} with no swept setting that meets it. Cost, what the "
              f"user pays (the probe, every setting tried and every reference level the budget rendered, each once "
              f"per view; {sum(b.get('tries_capped', 0) for b in rb)} tries held by the cap), against the cheapest "
@@ -691,7 +724,12 @@ def write_report(results: dict, out: Path, args) -> str:
              + (f"; {len(cr['missing'])} budget(s) counted by the render-only ratio, the JSON lacking "
                 + "; ".join(cr["missing"]) + f"; at most {_f(cr['cost_max_known'], '.2f')}× over the others"
                 if cr["missing"] else "")
-             + f"); renders only (the probe and the tries' renders against the least render of a swept setting "
+             + f"); {len(cr['bar_under'])} of those {cr['n']} cheapest settings meet the budget by their figure "
+             f"while their own error bar reaches under the target (‡ in the tables: "
+             f"{', '.join(cr['bar_under']) or 'none'}), so they are not shown to meet it; over the "
+             f"{len(cr['bar_clear'])} whose bar clears it the cost is median {_f(cr['clear_median'], '.2f')}×, at "
+             f"most {_f(cr['clear_max'], '.2f')}×"
+             + f"; renders only (the probe and the tries' renders against the least render of a swept setting "
              f"that meets it): median {cr['render_median']:.2f}×, at most {cr['render_max']:.2f}× (all medians "
              f"over the {cr['n']} budgets that a swept setting meets); the probe alone "
              f"on the cheapest setting: median {np.median(probe_floor(results)):.2f}× (the floor at this size).")
@@ -752,7 +790,7 @@ def write_report(results: dict, out: Path, args) -> str:
                          f"{b['predicted_psnr_db']:.1f} | {b['measured_psnr_db']:.2f} | "
                          f"{'yes' if b.get('certified') else 'no'} | {'yes' if b['met'] else '**no**'} "
                          f"| {b['seconds']:.1f} | {b.get('extra_de_evals', 0):,} ({b.get('tries_capped', 0)}) "
-                         f"| {b['cost_cheapest_label']} | {_f(b['cost_ratio'], '.2f')}{' (not in the JSON)' if b['cost_missing'] else ''} "
+                         f"| {b['cost_cheapest_label']}{_bar_flag(b)} | {_f(b['cost_ratio'], '.2f')}{' (not in the JSON)' if b['cost_missing'] else ''} "
                          f"| {_f(b['render_ratio'], '.2f')} |")
             L.append("")
         if r.get("mesh_tolerance"):
@@ -809,11 +847,14 @@ def reference_chain() -> list:
 
 
 def certificate_rule() -> dict:
-    """The certificate's figure test as the JSON records it (certificate) and checks it on
-    reading: the tolerance (dB) and the refinements it must hold at
-    (qjulia.validate.reference.figure_settled)."""
-    from qjulia.validate.reference import FIGURE_STEPS, FIGURE_TOL_DB
-    return {"figure_tol_db": FIGURE_TOL_DB, "figure_steps": FIGURE_STEPS}
+    """The certificate's figure test and error bar as the JSON records them (certificate) and
+    checks them on reading: the tolerance (dB) and the refinements it must hold at
+    (qjulia.validate.reference.figure_settled), the bar's floor in moves and how many of the
+    last moves it takes the largest of (reference.error_tail; a JSON without bar_moves has the
+    bar of the last move alone, whose bounds one dip could shrink)."""
+    from qjulia.validate.reference import FIGURE_STEPS, FIGURE_TOL_DB, TAIL_MIN
+    return {"figure_tol_db": FIGURE_TOL_DB, "figure_steps": FIGURE_STEPS, "tail_min": TAIL_MIN,
+            "bar_moves": FIGURE_STEPS}
 
 
 def saved_results_problem(results: dict) -> str | None:
@@ -954,6 +995,13 @@ def rebudget(a, sweep: bool = False) -> int:
     kept (and the elapsed time, unless the renders were swept again)."""
     out = Path(a.out)
     results = _load_saved(out / "speed_vs_error.json", check=not sweep)   # (a sweep replaces the render views)
+    kept = sorted(set(results["scenes"]) - {Path(sp).stem for sp in a.scenes})
+    why = saved_results_problem(results) if sweep and kept else None
+    if why:   # the kept scenes' views would go under this code's stamp
+        print(f"speed_vs_error: --renders-only over {', '.join(Path(sp).stem for sp in a.scenes)} keeps "
+              f"{', '.join(kept)} of {out / 'speed_vs_error.json'}, {why.split(': sweep')[0]}: sweep every scene "
+              f"of it", file=sys.stderr)
+        return 2
     if not sweep and results.get("render_size", a.render_size) != a.render_size:
         raise SystemExit(f"--rebudget: the saved sweep is at {results['render_size']}², not --render-size "
                          f"{a.render_size}")

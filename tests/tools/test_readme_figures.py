@@ -48,3 +48,19 @@ def test_a_changed_report_changes_the_readme():
         for r in v["rows"]:
             r["psnr_db"] += 3.0
     assert rf.speed_vs_error(s3) != rf.speed_vs_error(sve)
+
+
+def test_the_readme_figures_of_a_sweep_of_another_rule_are_refused(tmp_path, monkeypatch, capsys):
+    """readme_figures checks the report JSON's stamp (speed_vs_error's saved_results_problem): a
+    sweep of another certificate or error bar (here the bar of the last move alone) is refused
+    with one line and exit status 2, README.md untouched; the committed report passes."""
+    assert rf.saved_problem() is None
+    sve = json.loads((ROOT / "docs" / "speed_vs_error.json").read_text())
+    sve["certificate"] = {"figure_tol_db": 0.25, "figure_steps": 2}
+    (tmp_path / "speed_vs_error.json").write_text(json.dumps(sve))
+    monkeypatch.setattr(rf, "DOCS", tmp_path)
+    before = rf.README.read_text()
+    assert rf.main([]) == 2
+    err = capsys.readouterr().err
+    assert "figure test" in err and err.count("\n") == 1 and "Traceback" not in err, err
+    assert rf.README.read_text() == before

@@ -1,5 +1,6 @@
 """The speed-vs-error tool on a small sweep: errors fall as the settings rise, the model is
 fitted without the left-out scene, and the Pareto front is right."""
+import argparse
 import importlib.util
 
 import pytest
@@ -223,16 +224,50 @@ def test_a_saved_sweep_of_another_chain_or_format_is_refused_in_one_line(tmp_pat
     old_format = copy.deepcopy(good)
     rows = next(iter(old_format["scenes"].values()))["render_views"]["own"]["rows"]
     rows[0]["extended"] = {k: v for k, v in view["rows"][0].items() if k in ("psnr_db", "certified")}
-    assert good["certificate"] == {"figure_tol_db": 0.25, "figure_steps": 2}
+    assert good["certificate"] == {"figure_tol_db": 0.25, "figure_steps": 2, "tail_min": 4.0, "bar_moves": 2}
     one_step = copy.deepcopy(good)
     one_step["certificate"]["figure_steps"] = 1
     no_rule = copy.deepcopy(good)
     del no_rule["certificate"]
+    last_move_bar = copy.deepcopy(good)   # the sweeps of the two-refinement rule before the bar took both moves
+    last_move_bar["certificate"] = {"figure_tol_db": 0.25, "figure_steps": 2}
     for results, words in ((bad_chain, "reference chain"), (old_level, "old chain"), (old_format, "old format"),
-                           (one_step, "figure test"), (no_rule, "figure test of one refinement")):
+                           (one_step, "figure test"), (no_rule, "figure test of one refinement"),
+                           (last_move_bar, "figure test")):
         (tmp_path / "speed_vs_error.json").write_text(json.dumps(results))
         with pytest.raises(SystemExit) as e:
             sve.main(["examples/classic.toml", "--out", str(tmp_path), "--report-only"])
         err = capsys.readouterr().err
         assert e.value.code == 2 and words in err and err.count("\n") == 1 and "Traceback" not in err, err
         assert not (tmp_path / "speed_vs_error.md").exists()
+
+
+def test_a_subset_re_sweep_over_a_sweep_of_another_rule_is_refused(tmp_path, capsys, monkeypatch):
+    """--renders-only over some of the scenes keeps the other scenes' views of the saved JSON and
+    stamps the whole file with this code's rule: over a JSON of another rule (here the bar of the
+    last move alone, before error_tail) that is refused with one line and exit status 2, nothing
+    rendered or written; a JSON of this rule is not refused (the refusal is the stamp's)."""
+    import copy
+    import json
+    good = json.loads((ROOT / "docs" / "speed_vs_error.json").read_text())
+    old = copy.deepcopy(good)
+    old["certificate"] = {"figure_tol_db": 0.25, "figure_steps": 2}
+    text = json.dumps(old)
+    (tmp_path / "speed_vs_error.json").write_text(text)
+    rc = sve.main(["examples/classic.toml", "--out", str(tmp_path), "--renders-only", "--render-size", "96"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "keeps basilica, crane of" in err and "figure test" in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert (tmp_path / "speed_vs_error.json").read_text() == text and not (tmp_path / "speed_vs_error.md").exists()
+    a = argparse.Namespace(out=str(tmp_path), scenes=["examples/classic.toml"], render_size=96)
+    (tmp_path / "speed_vs_error.json").write_text(json.dumps(good))
+    calls = []
+
+    def stop(*args, **kw):   # past the refusal: the sweep's first render
+        calls.append(args)
+        raise RuntimeError("rendered")
+    monkeypatch.setattr(sve, "render_view", stop)
+    with pytest.raises(RuntimeError, match="rendered"):
+        sve.rebudget(argparse.Namespace(**vars(a), repeats=1, cache=str(tmp_path), model=str(tmp_path / "m.json")),
+                     sweep=True)
+    assert calls
