@@ -115,9 +115,10 @@ def speed_vs_error(data: dict) -> str:
         + (f"; {len(cr['missing'])} budget counted by its render-only ratio: the report lacks its tries' "
            f"reference levels" if cr["missing"] else "")
         + f"); {len(cr['bar_under'])} of those {cr['n']} cheapest settings meet it by their figure with their own "
-        f"error bar reaching under the target (not shown to meet it: ‡ in docs/speed_vs_error.md); over the "
-        f"{len(cr['bar_clear'])} whose bar clears it, median {cr['clear_median']:.2f}×, at most "
-        f"{cr['clear_max']:.2f}×; renders only (the probe and the tries' renders against the least render that meets it) median "
+        f"error bar reaching under the target (not shown to meet it: ‡ in docs/speed_vs_error.md)"
+        + (f"; over the {len(cr['bar_clear'])} whose bar clears it, median {cr['clear_median']:.2f}×, at most "
+           f"{cr['clear_max']:.2f}×" if cr["bar_clear"] else "")
+        + f"; renders only (the probe and the tries' renders against the least render that meets it) median "
         f"{cr['render_median']:.2f}×, at most {cr['render_max']:.2f}×: "
         f"at {size}² the probe alone costs "
         f"{span([f - 1 for f in _probe_floor(data)], '{:.2f}')} of the cheapest setting).",
