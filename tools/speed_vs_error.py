@@ -227,8 +227,9 @@ def _row_meeting(row: dict, target: float):
 
 def _judged_low(row: dict) -> float:
     """The lower bound (dB) of a swept row's figures as a budget judges it (:func:`_row_meeting`:
-    its own when certified, else its extension's)."""
-    return row["psnr_low_db"] if row["certified"] or not row.get("extended") else row["extended"]["psnr_low_db"]
+    its own when certified, else its extension's; None when the JSON has no bounds for it)."""
+    f = row if row["certified"] or not row.get("extended") else row["extended"]
+    return f.get("psnr_low_db")
 
 
 def budget_cost_ratios(view: dict, b: dict) -> dict:
@@ -648,8 +649,9 @@ def cost_ratios(results: dict) -> dict:
                 ca.append(b["render_ratio"] if b["cost_ratio"] is None else b["cost_ratio"])
                 if b["cost_missing"]:
                     missing.append(f"{name}@{vname} {b['target_psnr_db']:g} dB: {b['cost_missing']}")
-                (under if b["cost_cheapest_low_db"] < b["target_psnr_db"] else clear).append(
-                    (f"{name}@{vname} {b['target_psnr_db']:g} dB", ca[-1]))
+                if b["cost_cheapest_low_db"] is not None:   # (a JSON without the row's bounds: neither)
+                    (under if b["cost_cheapest_low_db"] < b["target_psnr_db"] else clear).append(
+                        (f"{name}@{vname} {b['target_psnr_db']:g} dB", ca[-1]))
     known = [b["cost_ratio"] for r in results["scenes"].values() for v in r["render_views"].values()
              for b in v["budgets"] if b["cost_ratio"] is not None]
     return {"cost_median": float(np.median(ca)), "cost_max": max(ca), "cost_max_known": max(known, default=None),

@@ -172,6 +172,29 @@ def test_a_budgets_cost_ratio_counts_every_reference_level_once_on_both_sides():
     assert got["cost_ratio"] is None and got["render_ratio"] is None
 
 
+def test_a_cheapest_setting_whose_bar_reaches_under_the_target_is_flagged():
+    """The cheapest row meets a budget by its figure (>= target, certified), as --target-psnr's
+    rule; when its lower bound as judged (its own, or its extension's when that certified it)
+    is under the target, cost_ratios lists the budget in bar_under (the report marks it ‡ and
+    does not say it is shown to meet it), else in bar_clear with the cost over those; the met
+    budgets whose met try's lower bound is under the target are counted (met_bar_under)."""
+    refs = [{"level": k, "de_evals": 10 ** k} for k in range(1, 8)]
+    a = {**_row("A", (1, 0.5, 12), 100, 31.0, True), "reference_level": 3, "psnr_low_db": 29.5}
+    c = {**_row("C", (1, 0.5, 12), 60, 31.0, False), "reference_level": 2, "psnr_low_db": 30.2,
+         "extended": {"psnr_db": 30.5, "psnr_low_db": 29.9, "certified": True, "extra_de_evals": 7}}
+    tried = [{"psnr_db": 30.4, "psnr_low_db": 29.0}]
+    b30 = {"target_psnr_db": 30.0, "tries": 1, "first_choice": "A", "choice": "A", "de_evals": 300,
+           "reference_de_evals": 1110, "met": True, "tried": tried}
+    b29 = {**b30, "target_psnr_db": 29.0}
+    results = {"scenes": {"s": {"render_views": {"own": {"references": refs, "rows": [a, c], "budgets": [b30, b29]}}}}}
+    cr = sve.cost_ratios(results)
+    assert b30["cost_cheapest_label"] == "C" and b30["cost_cheapest_low_db"] == 29.9   # the extension's bound
+    assert cr["bar_under"] == ["s@own 30 dB"] and cr["bar_clear"] == ["s@own 29 dB"]
+    assert cr["clear_median"] == pytest.approx(b29["cost_ratio"]) == cr["clear_max"]
+    assert sve.met_bar_under(results) == ["s@own 30 dB"]
+    assert "‡" in sve._bar_flag(b30) and sve._bar_flag(b29) == ""
+
+
 def test_every_extension_the_cost_with_references_needs_is_measured(monkeypatch, tmp_path):
     """The exhaustive search by render (cheapest_meeting) stops at the first row whose render
     costs more than a met one's render + extension: a dearer render whose own reference levels
