@@ -277,19 +277,22 @@ def test_a_subset_re_sweep_over_a_sweep_of_another_rule_is_refused(tmp_path, cap
     old["certificate"] = {"figure_tol_db": 0.25, "figure_steps": 2}
     text = json.dumps(old)
     (tmp_path / "speed_vs_error.json").write_text(text)
-    rc = sve.main(["examples/classic.toml", "--out", str(tmp_path), "--renders-only", "--render-size", "96"])
-    err = capsys.readouterr().err
-    assert rc == 2 and "keeps basilica, crane of" in err and "figure test" in err, err
-    assert err.count("\n") == 1 and "Traceback" not in err
-    assert (tmp_path / "speed_vs_error.json").read_text() == text and not (tmp_path / "speed_vs_error.md").exists()
-    a = argparse.Namespace(out=str(tmp_path), scenes=["examples/classic.toml"], render_size=96)
-    (tmp_path / "speed_vs_error.json").write_text(json.dumps(good))
     calls = []
 
     def stop(*args, **kw):   # past the refusal: the sweep's first render
         calls.append(args)
         raise RuntimeError("rendered")
+    import qjulia.march.tracer
+    monkeypatch.setattr(qjulia.march.tracer, "warm_up", lambda: None)
     monkeypatch.setattr(sve, "render_view", stop)
+    rc = sve.main(["examples/classic.toml", "--out", str(tmp_path), "--renders-only", "--render-size", "96"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "keeps basilica, crane of" in err and "figure test" in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert (tmp_path / "speed_vs_error.json").read_text() == text and not (tmp_path / "speed_vs_error.md").exists()
+    assert not calls
+    a = argparse.Namespace(out=str(tmp_path), scenes=["examples/classic.toml"], render_size=96)
+    (tmp_path / "speed_vs_error.json").write_text(json.dumps(good))
     with pytest.raises(RuntimeError, match="rendered"):
         sve.rebudget(argparse.Namespace(**vars(a), repeats=1, cache=str(tmp_path), model=str(tmp_path / "m.json")),
                      sweep=True)
