@@ -115,11 +115,11 @@ def render_view(s: Scene, repeats: int, cache: Path) -> dict:
 
 def _figures(m) -> dict:
     """A Measurement's figures as a sweep row keeps them: the figure, its bounds, the
-    certificate (why_not, the figure's last change, the last reference step) and the finest
+    certificate (why_not, the figure's last two changes, the last reference step) and the finest
     reference level."""
     return {"psnr_db": m.psnr_db, "psnr_low_db": m.psnr_low_db, "psnr_high_db": m.psnr_high_db,
             "certified": bool(m.certified), "why_not": m.why_not, "delta_db": m.delta_db,
-            "step_psnr_db": m.levels[-1].get("step_psnr_db") if m.levels else None,
+            "delta_prev_db": m.delta_prev_db, "step_psnr_db": m.levels[-1].get("step_psnr_db") if m.levels else None,
             "reference_level": int(m.reference_level)}
 
 
@@ -131,7 +131,7 @@ def _as_measurement(f: dict, setting: tuple):
                        iou=f.get("iou", float("nan")), depth_mean_px=f.get("depth_mean_px", float("nan")),
                        certified=f["certified"], why_not=f.get("why_not"),
                        levels=[{"step_psnr_db": f.get("step_psnr_db")}], reference_level=f["reference_level"],
-                       setting_level=level_of(*setting))
+                       setting_level=level_of(*setting), delta_prev_db=f.get("delta_prev_db", float("nan")))
 
 
 def judged_row(row: dict, s: Scene, target: float, cache: Path):
@@ -180,6 +180,29 @@ def cheapest_meeting(rows: list, s: Scene, target: float, cache: Path):
     return best
 
 
+def judge_cost_candidates(view: dict, s: Scene, target: float, cache: Path) -> int | None:
+    """The exhaustive search by the cost with references (:func:`budget_cost_ratios`' cost_ratio
+    denominator: a row's render, the reference levels its own measurement rendered and its
+    extension's, if it needs one): every swept row that could be the cheapest that way is
+    judged (:func:`judged_row`: an uncertified figure at or above target measured against
+    budget.EXTRA_LEVELS more levels, kept in row["extended"]), so that the JSON holds every
+    extension the ratio needs (none is "renders only"). Rows are taken by render + own levels, a
+    lower bound of their cost, until that reaches the least cost of a row that meets target.
+    Returns that least cost (DE evaluations), or None when no row meets target."""
+    refs = {int(r["level"]): int(r["de_evals"]) for r in view.get("references", [])}
+
+    def lower(r):
+        return r["de_evals"] + sum(refs.get(k, 0) for k in _own_levels(r))
+    best = None
+    for r in sorted(view["rows"], key=lower):
+        if best is not None and lower(r) >= best:
+            break
+        m, extra = judged_row(r, s, target, cache)
+        if B.meets(m, target) and (best is None or lower(r) + extra < best):
+            best = lower(r) + extra
+    return best
+
+
 def _own_levels(row: dict) -> range:
     """The reference levels a swept row's own measurement rendered (its setting's level + 1
     to its reference level: qjulia.validate.reference.measure)."""
@@ -202,6 +225,13 @@ def _row_meeting(row: dict, target: float):
     return bool(x["certified"] and x["psnr_db"] >= target), int(x["extra_de_evals"])
 
 
+def _judged_low(row: dict) -> float:
+    """The lower bound (dB) of a swept row's figures as a budget judges it (:func:`_row_meeting`:
+    its own when certified, else its extension's; None when the JSON has no bounds for it)."""
+    f = row if row["certified"] or not row.get("extended") else row["extended"]
+    return f.get("psnr_low_db")
+
+
 def budget_cost_ratios(view: dict, b: dict) -> dict:
     """A budget's cost against the cheapest swept setting that meets it, two ways, from the
     JSON alone (no render):
@@ -216,8 +246,10 @@ def budget_cost_ratios(view: dict, b: dict) -> dict:
       that meets the budget.
 
     Returns {"cost_ratio", "render_ratio", "cost_missing", "cost_cheapest_label" (the row of
-    cost_ratio's denominator)} (a ratio None when no swept row meets the budget; cost_ratio None
-    with cost_missing saying which figure the JSON lacks)."""
+    cost_ratio's denominator), "cost_cheapest_low_db" (that row's lower bound as judged: under the
+    target, the row meets the budget by its figure while its own error bar reaches under it; the
+    report flags it)} (a ratio None when no swept row meets the budget; cost_ratio None with
+    cost_missing saying which figure the JSON lacks)."""
     refs = {int(r["level"]): int(r["de_evals"]) for r in view["references"]}
     rows = {r["label"]: r for r in view["rows"]}
     target = float(b["target_psnr_db"])
@@ -243,7 +275,8 @@ def budget_cost_ratios(view: dict, b: dict) -> dict:
             if cheap_all is None or c < cheap_all:
                 cheap_all, label = c, r["label"]
     if cheap_render is None:
-        return {"cost_ratio": None, "render_ratio": None, "cost_missing": None, "cost_cheapest_label": None}
+        return {"cost_ratio": None, "render_ratio": None, "cost_missing": None, "cost_cheapest_label": None,
+                "cost_cheapest_low_db": None}
     if any(u < cheap_all for u in unknown):
         missing = missing or "the extension of an uncertified swept row that could be cheaper"
     if "reference_de_evals" in b:
@@ -258,7 +291,8 @@ def budget_cost_ratios(view: dict, b: dict) -> dict:
             own = sorted({k for x in labels for k in _own_levels(rows[x])})
             spent = levels_evals(own) + b.get("extra_de_evals", 0)
     return {"cost_ratio": None if missing else (renders + spent) / cheap_all,
-            "render_ratio": renders / cheap_render, "cost_missing": missing, "cost_cheapest_label": label}
+            "render_ratio": renders / cheap_render, "cost_missing": missing, "cost_cheapest_label": label,
+            "cost_cheapest_low_db": _judged_low(rows[label])}
 
 
 #: the render model's safety factor: this quantile of the measured / fitted MSE ratios in
@@ -335,6 +369,7 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
         _, info = B.meet_render(s, target, model={"render": model}, cache_dir=cache / "references", measured=swept)
         sec = time.perf_counter() - t0
         cheapest = cheapest_meeting(view["rows"], s, target, cache)
+        judge_cost_candidates(view, s, target, cache)   # (every extension the cost with references needs)
         c = cheapest["meeting_de_evals"][f"{target:g}"] if cheapest else None
         ev = info["de_evals_total"] + info["probe_de_evals"] + info["extra_de_evals"]
         first = info["predicted_first"]
@@ -352,6 +387,7 @@ def check_render_budgets(name: str, view: dict, s: Scene, model: dict, cache: Pa
                     "extra_de_evals": info["extra_de_evals"], "extra_reference_levels": info["extra_reference_levels"],
                     "tries_capped": info["tries_capped"],
                     "reference_levels": info["reference_levels"], "reference_de_evals": info["reference_de_evals"],
+                    "tried": info["tries"],
                     "cheapest_label": cheapest["label"] if cheapest else None, "cheapest_de_evals": c,
                     "evals_ratio": ev / c if cheapest else None, "time_ratio": None})
     return out
@@ -598,8 +634,11 @@ def cost_ratios(results: dict) -> dict:
     """Every render budget's two cost ratios (:func:`budget_cost_ratios`, kept in the budget's
     record: cost_ratio, render_ratio, cost_missing) and their medians and largest over the
     budgets a swept setting meets (a budget whose cost_ratio the JSON cannot give counts its
-    render_ratio: listed in "missing"; cost_max_known: the largest cost_ratio the JSON gives)."""
-    ca, ro, missing = [], [], []
+    render_ratio: listed in "missing"; cost_max_known: the largest cost_ratio the JSON gives;
+    "bar_under": "scene@view T dB" for each budget whose cheapest setting's lower bound is under
+    the target, "bar_clear": the others that a swept setting meets, with "clear_median" and
+    "clear_max" their cost ratios')."""
+    ca, ro, missing, under, clear = [], [], [], [], []
     for name, r in results["scenes"].items():
         for vname, v in r["render_views"].items():
             for b in v["budgets"]:
@@ -610,11 +649,31 @@ def cost_ratios(results: dict) -> dict:
                 ca.append(b["render_ratio"] if b["cost_ratio"] is None else b["cost_ratio"])
                 if b["cost_missing"]:
                     missing.append(f"{name}@{vname} {b['target_psnr_db']:g} dB: {b['cost_missing']}")
+                if b["cost_cheapest_low_db"] is not None:   # (a JSON without the row's bounds: neither)
+                    (under if b["cost_cheapest_low_db"] < b["target_psnr_db"] else clear).append(
+                        (f"{name}@{vname} {b['target_psnr_db']:g} dB", ca[-1]))
     known = [b["cost_ratio"] for r in results["scenes"].values() for v in r["render_views"].values()
              for b in v["budgets"] if b["cost_ratio"] is not None]
     return {"cost_median": float(np.median(ca)), "cost_max": max(ca), "cost_max_known": max(known, default=None),
             "render_median": float(np.median(ro)),
-            "render_max": max(ro), "n": len(ca), "missing": missing}
+            "render_max": max(ro), "n": len(ca), "missing": missing, "bar_under": [u for u, _ in under],
+            "bar_clear": [u for u, _ in clear], "clear_median": float(np.median([c for _, c in clear])) if clear else None,
+            "clear_max": max((c for _, c in clear), default=None)}
+
+
+def met_bar_under(results: dict) -> list:
+    """The met render budgets whose meeting try (the last) has its lower bound under the target
+    (met by the rule, figure >= target and certified, while its own error bar reaches under the
+    target), as "scene@view T dB"."""
+    return [f"{name}@{vname} {b['target_psnr_db']:g} dB" for name, r in results["scenes"].items()
+            for vname, v in r["render_views"].items() for b in v["budgets"]
+            if b["met"] and b["tried"][-1]["psnr_low_db"] < b["target_psnr_db"]]
+
+
+def _bar_flag(b: dict) -> str:
+    """The budget table's mark on a cheapest setting whose lower bound is under the target."""
+    low = b.get("cost_cheapest_low_db")
+    return "" if low is None or low >= b["target_psnr_db"] else f" ‡ (lower bound {low:.2f} dB: under the target)"
 
 
 def write_report(results: dict, out: Path, args) -> str:
@@ -628,8 +687,9 @@ def write_report(results: dict, out: Path, args) -> str:
          f"{', '.join(map(str, args.resolutions))} cells, {MESH_TOLERANCES_MM} mm simplification, 80 mm prints.", "",
          "**Render error** is the PSNR (dB) of the displayed 8-bit image MEASURED against a certified reference "
          "(`qjulia.validate.reference.measure`, what `--measure-error` runs: the refinement ladder rendered until "
-         "two successive references agree to the figure + 10 dB and the figure moved ≤ 0.25 dB, at least three "
-         "levels beyond the setting), with its error bar, the silhouette IoU and the depth error in pixel footprints. "
+         "two successive references agree to the figure + 10 dB and the figure moved ≤ "
+         f"{certificate_rule()['figure_tol_db']:g} dB at each of the last {certificate_rule()['figure_steps']} "
+         "refinements, at least three levels beyond the setting), with its error bar, the silhouette IoU and the depth error in pixel footprints. "
          "**Render budgets** run what `--target-psnr` runs (`budget.meet_render`: the probe's choice from a cost "
          "model fitted with the scene left out, rendered and measured, then finer settings until one MEETS the "
          "budget: its measured figure is at least the target AND its reference is certified; a figure at or above "
@@ -655,7 +715,8 @@ def write_report(results: dict, out: Path, args) -> str:
     mb = [b for r in results["scenes"].values() for b in r["mesh_budgets"]]
     cr = cost_ratios(results)
     L.append(f"* Render budgets (`--target-psnr`, at {results.get('render_size', args.render_size)}²): "
-             f"{sum(b['met'] for b in rb)} of {len(rb)} met (measured figure ≥ target, certified); "
+             f"{sum(b['met'] for b in rb)} of {len(rb)} met (measured figure ≥ target, certified; "
+             f"{len(met_bar_under(results))} of them with the met setting's lower bound under the target); "
              f"{sum(b['cheapest_label'] is None for b in rb)} with no swept setting that meets it. Cost, what the "
              f"user pays (the probe, every setting tried and every reference level the budget rendered, each once "
              f"per view; {sum(b.get('tries_capped', 0) for b in rb)} tries held by the cap), against the cheapest "
@@ -665,7 +726,12 @@ def write_report(results: dict, out: Path, args) -> str:
              + (f"; {len(cr['missing'])} budget(s) counted by the render-only ratio, the JSON lacking "
                 + "; ".join(cr["missing"]) + f"; at most {_f(cr['cost_max_known'], '.2f')}× over the others"
                 if cr["missing"] else "")
-             + f"); renders only (the probe and the tries' renders against the least render of a swept setting "
+             + f"); {len(cr['bar_under'])} of those {cr['n']} cheapest settings meet the budget by their figure "
+             f"while their own error bar reaches under the target (‡ in the tables: "
+             f"{', '.join(cr['bar_under']) or 'none'}), so they are not shown to meet it; over the "
+             f"{len(cr['bar_clear'])} whose bar clears it the cost is median {_f(cr['clear_median'], '.2f')}×, at "
+             f"most {_f(cr['clear_max'], '.2f')}×"
+             + f"; renders only (the probe and the tries' renders against the least render of a swept setting "
              f"that meets it): median {cr['render_median']:.2f}×, at most {cr['render_max']:.2f}× (all medians "
              f"over the {cr['n']} budgets that a swept setting meets); the probe alone "
              f"on the cheapest setting: median {np.median(probe_floor(results)):.2f}× (the floor at this size).")
@@ -726,7 +792,7 @@ def write_report(results: dict, out: Path, args) -> str:
                          f"{b['predicted_psnr_db']:.1f} | {b['measured_psnr_db']:.2f} | "
                          f"{'yes' if b.get('certified') else 'no'} | {'yes' if b['met'] else '**no**'} "
                          f"| {b['seconds']:.1f} | {b.get('extra_de_evals', 0):,} ({b.get('tries_capped', 0)}) "
-                         f"| {b['cost_cheapest_label']} | {_f(b['cost_ratio'], '.2f')}{' (not in the JSON)' if b['cost_missing'] else ''} "
+                         f"| {b['cost_cheapest_label']}{_bar_flag(b)} | {_f(b['cost_ratio'], '.2f')}{' (not in the JSON)' if b['cost_missing'] else ''} "
                          f"| {_f(b['render_ratio'], '.2f')} |")
             L.append("")
         if r.get("mesh_tolerance"):
@@ -782,12 +848,29 @@ def reference_chain() -> list:
     return [reference_ssaa(k) for k in range(CHAIN_LEVELS)]
 
 
+def certificate_rule() -> dict:
+    """The certificate's figure test and error bar as the JSON records them (certificate) and
+    checks them on reading: the tolerance (dB) and the refinements it must hold at
+    (qjulia.validate.reference.figure_settled), the bar's floor in moves and how many of the
+    last moves it takes the largest of (reference.error_tail; a JSON without bar_moves has the
+    bar of the last move alone, whose bounds one dip could shrink)."""
+    from qjulia.validate.reference import FIGURE_STEPS, FIGURE_TOL_DB, TAIL_MIN
+    return {"figure_tol_db": FIGURE_TOL_DB, "figure_steps": FIGURE_STEPS, "tail_min": TAIL_MIN,
+            "bar_moves": FIGURE_STEPS}
+
+
 def saved_results_problem(results: dict) -> str | None:
     """Why a saved sweep (OUT/speed_vs_error.json) cannot be reported or re-budgeted with this
-    code, or None: measured on another reference chain (its reference_chain, or, for a JSON
-    without one, a view's references at a level whose ssaa is not the chain's), or of the
-    format before the rule's extension recorded its DE evaluations (a row's extended without
-    extra_de_evals: its cost would be read as 0)."""
+    code, or None: certified by another figure test (its certificate, missing before the
+    two-refinement rule: a row's and a budget's certified would be another rule's), measured on
+    another reference chain (its reference_chain, or, for a JSON without one, a view's
+    references at a level whose ssaa is not the chain's), or of the format before the rule's
+    extension recorded its DE evaluations (a row's extended without extra_de_evals: its cost
+    would be read as 0)."""
+    rule = certificate_rule()
+    if results.get("certificate") != rule:
+        return (f"certified by the figure test {results.get('certificate', 'of one refinement')}, not this code's "
+                f"{rule}: sweep the renders again (--renders-only)")
     chain = reference_chain()
     if "reference_chain" in results and list(results["reference_chain"]) != chain:
         return (f"measured on the reference chain {results['reference_chain'][:10]}..., not this code's "
@@ -898,6 +981,7 @@ def main(argv=None) -> int:
             print(f"{name}: budgets checked, {time.perf_counter() - t0:.0f}s so far", flush=True)
     results["elapsed_s"] = time.perf_counter() - t0
     results["reference_chain"] = reference_chain()
+    results["certificate"] = certificate_rule()
     model = {"render": fit_render_model(views), "mesh": fit_mesh_model(meshes),
              "generated_by": "tools/speed_vs_error.py", "render_size": a.render_size}
     Path(a.model).write_text(json.dumps(model, indent=1) + "\n")
@@ -913,6 +997,13 @@ def rebudget(a, sweep: bool = False) -> int:
     kept (and the elapsed time, unless the renders were swept again)."""
     out = Path(a.out)
     results = _load_saved(out / "speed_vs_error.json", check=not sweep)   # (a sweep replaces the render views)
+    kept = sorted(set(results["scenes"]) - {Path(sp).stem for sp in a.scenes})
+    why = saved_results_problem(results) if sweep and kept else None
+    if why:   # the kept scenes' views would go under this code's stamp
+        print(f"speed_vs_error: --renders-only over {', '.join(Path(sp).stem for sp in a.scenes)} keeps "
+              f"{', '.join(kept)} of {out / 'speed_vs_error.json'}, {why.split(': sweep')[0]}: sweep every scene "
+              f"of it", file=sys.stderr)
+        return 2
     if not sweep and results.get("render_size", a.render_size) != a.render_size:
         raise SystemExit(f"--rebudget: the saved sweep is at {results['render_size']}², not --render-size "
                          f"{a.render_size}")
@@ -946,6 +1037,7 @@ def rebudget(a, sweep: bool = False) -> int:
     if sweep:
         results["render_elapsed_s"] = time.perf_counter() - t0
         results["reference_chain"] = reference_chain()
+        results["certificate"] = certificate_rule()
     model = json.loads(Path(a.model).read_text()) if Path(a.model).exists() else {}
     model["render"] = fit_render_model(views)
     model["render_size"] = a.render_size

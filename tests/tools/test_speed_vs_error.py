@@ -1,5 +1,6 @@
 """The speed-vs-error tool on a small sweep: errors fall as the settings rise, the model is
 fitted without the left-out scene, and the Pareto front is right."""
+import argparse
 import importlib.util
 
 import pytest
@@ -36,7 +37,9 @@ def test_render_view_errors_fall_with_the_settings(tmp_path, monkeypatch):
     views = {"crane@own": v, "other@own": {**v, "probe": {**v["probe"], "eps_mse": v["probe"]["eps_mse"] / 2}}}
     m = sve.fit_render_model(views, exclude="crane")
     assert m["trained_on"] == ["other@own"]
-    assert all(c["safety"] >= 1.0 and min(c["coef"]) >= 0 for c in m["candidates"])
+    # one training view: the fit is exact, its measured / fitted ratio 1 within rounding (crane
+    # at 48 px, ssaa 1: 0.9999999999999998)
+    assert all(c["safety"] == pytest.approx(1.0, abs=1e-12) and min(c["coef"]) >= 0 for c in m["candidates"])
     t = sve.budget_targets(v["rows"])
     assert t[0] < t[1] < t[2]
 
@@ -169,11 +172,69 @@ def test_a_budgets_cost_ratio_counts_every_reference_level_once_on_both_sides():
     assert got["cost_ratio"] is None and got["render_ratio"] is None
 
 
+def test_a_cheapest_setting_whose_bar_reaches_under_the_target_is_flagged():
+    """The cheapest row meets a budget by its figure (>= target, certified), as --target-psnr's
+    rule; when its lower bound as judged (its own, or its extension's when that certified it)
+    is under the target, cost_ratios lists the budget in bar_under (the report marks it ‡ and
+    does not say it is shown to meet it), else in bar_clear with the cost over those; the met
+    budgets whose met try's lower bound is under the target are counted (met_bar_under)."""
+    refs = [{"level": k, "de_evals": 10 ** k} for k in range(1, 8)]
+    a = {**_row("A", (1, 0.5, 12), 100, 31.0, True), "reference_level": 3, "psnr_low_db": 29.5}
+    c = {**_row("C", (1, 0.5, 12), 60, 31.0, False), "reference_level": 2, "psnr_low_db": 30.2,
+         "extended": {"psnr_db": 30.5, "psnr_low_db": 29.9, "certified": True, "extra_de_evals": 7}}
+    tried = [{"psnr_db": 30.4, "psnr_low_db": 29.0}]
+    b30 = {"target_psnr_db": 30.0, "tries": 1, "first_choice": "A", "choice": "A", "de_evals": 300,
+           "reference_de_evals": 1110, "met": True, "tried": tried}
+    b29 = {**b30, "target_psnr_db": 29.0}
+    results = {"scenes": {"s": {"render_views": {"own": {"references": refs, "rows": [a, c], "budgets": [b30, b29]}}}}}
+    cr = sve.cost_ratios(results)
+    assert b30["cost_cheapest_label"] == "C" and b30["cost_cheapest_low_db"] == 29.9   # the extension's bound
+    assert cr["bar_under"] == ["s@own 30 dB"] and cr["bar_clear"] == ["s@own 29 dB"]
+    assert cr["clear_median"] == pytest.approx(b29["cost_ratio"]) == cr["clear_max"]
+    assert sve.met_bar_under(results) == ["s@own 30 dB"]
+    assert "‡" in sve._bar_flag(b30) and sve._bar_flag(b29) == ""
+
+
+def test_every_extension_the_cost_with_references_needs_is_measured(monkeypatch, tmp_path):
+    """The exhaustive search by render (cheapest_meeting) stops at the first row whose render
+    costs more than a met one's render + extension: a dearer render whose own reference levels
+    are cheaper (C: setting level 2, not paying level 2's 5000) was never extended, and the
+    cost with references could only say "renders only" (cost_missing). judge_cost_candidates
+    takes the rows by render + own levels and extends each that could be the cheapest: then
+    the ratio is known, C is its cheapest (its render, levels 3-6 and its extension's level 7),
+    and the search stops before a row whose lower bound is already dearer."""
+    from qjulia.validate import reference as R
+    s = sve.view_scene(Scene.from_toml(EXAMPLES / "crane.toml"), 16, None)
+    asked = []
+
+    def fake_measure(image, hit, t, scene, setting, *, max_level=None, **kw):
+        asked.append(tuple(setting))
+        return R.Measurement(30.6, 29.6, 31.6, -0.1, 0.5, None, 1.0, 0.0, True, None,
+                             levels=[{"level": k, "de_evals": 500, "step_psnr_db": 45.0} for k in range(1, max_level)],
+                             reference_level=max_level - 1, setting_level=2)
+    monkeypatch.setattr(R, "measure", fake_measure)
+    refs = [{"level": k, "de_evals": 5000 if k == 2 else 10} for k in range(1, 7)]
+    rows = [_row("B", [2, 0.25, 24], 200, 30.8, True), _row("C", [3, 0.125, 24], 300, 31.0, False),
+            _row("D", [4, 0.125, 24], 6000, 31.0, False)]
+    view = {"references": refs, "rows": rows}
+    bud = {"target_psnr_db": 30.0, "de_evals": 1000, "extra_de_evals": 0, "reference_de_evals": 2000}
+    assert sve.cheapest_meeting(rows, s, 30.0, tmp_path)["label"] == "B" and not asked   # by render: B, no extension
+    assert sve.budget_cost_ratios(view, bud)["cost_missing"]
+    assert sve.judge_cost_candidates(view, s, 30.0, tmp_path) == 300 + 40 + 500
+    assert [r["label"] for r in rows if r.get("extended")] == ["C"] and len(asked) == 1    # D's bound: 6040 > 840
+    got = sve.budget_cost_ratios(view, bud)
+    assert got["cost_missing"] is None and got["cost_cheapest_label"] == "C"
+    assert got["cost_ratio"] == pytest.approx(3000 / 840)
+    assert sve.judge_cost_candidates(view, s, 32.0, tmp_path) is None                   # no row meets it
+
+
 def test_a_saved_sweep_of_another_chain_or_format_is_refused_in_one_line(tmp_path, capsys):
-    """--report-only / --rebudget read OUT/speed_vs_error.json: one measured on another reference
-    chain (its recorded reference_chain, or a view's reference level at another ssaa) or of
-    the old format (a row's extension without extra_de_evals, which the cost read as 0) is
-    refused with one line and exit status 2, no traceback; the committed report is accepted."""
+    """--report-only / --rebudget read OUT/speed_vs_error.json: one certified by another figure
+    test (its certificate: one refinement, or none recorded, the sweeps before the two-refinement
+    rule), measured on another reference chain (its recorded reference_chain, or a view's
+    reference level at another ssaa) or of the old format (a row's extension without
+    extra_de_evals, which the cost read as 0) is refused with one line and exit status 2, no
+    traceback; the committed report is accepted."""
     import copy
     import json
     good = json.loads((ROOT / "docs" / "speed_vs_error.json").read_text())
@@ -186,10 +247,53 @@ def test_a_saved_sweep_of_another_chain_or_format_is_refused_in_one_line(tmp_pat
     old_format = copy.deepcopy(good)
     rows = next(iter(old_format["scenes"].values()))["render_views"]["own"]["rows"]
     rows[0]["extended"] = {k: v for k, v in view["rows"][0].items() if k in ("psnr_db", "certified")}
-    for results, words in ((bad_chain, "reference chain"), (old_level, "old chain"), (old_format, "old format")):
+    assert good["certificate"] == {"figure_tol_db": 0.25, "figure_steps": 2, "tail_min": 4.0, "bar_moves": 2}
+    one_step = copy.deepcopy(good)
+    one_step["certificate"]["figure_steps"] = 1
+    no_rule = copy.deepcopy(good)
+    del no_rule["certificate"]
+    last_move_bar = copy.deepcopy(good)   # the sweeps of the two-refinement rule before the bar took both moves
+    last_move_bar["certificate"] = {"figure_tol_db": 0.25, "figure_steps": 2}
+    for results, words in ((bad_chain, "reference chain"), (old_level, "old chain"), (old_format, "old format"),
+                           (one_step, "figure test"), (no_rule, "figure test of one refinement"),
+                           (last_move_bar, "figure test")):
         (tmp_path / "speed_vs_error.json").write_text(json.dumps(results))
         with pytest.raises(SystemExit) as e:
             sve.main(["examples/classic.toml", "--out", str(tmp_path), "--report-only"])
         err = capsys.readouterr().err
         assert e.value.code == 2 and words in err and err.count("\n") == 1 and "Traceback" not in err, err
         assert not (tmp_path / "speed_vs_error.md").exists()
+
+
+def test_a_subset_re_sweep_over_a_sweep_of_another_rule_is_refused(tmp_path, capsys, monkeypatch):
+    """--renders-only over some of the scenes keeps the other scenes' views of the saved JSON and
+    stamps the whole file with this code's rule: over a JSON of another rule (here the bar of the
+    last move alone, before error_tail) that is refused with one line and exit status 2, nothing
+    rendered or written; a JSON of this rule is not refused (the refusal is the stamp's)."""
+    import copy
+    import json
+    good = json.loads((ROOT / "docs" / "speed_vs_error.json").read_text())
+    old = copy.deepcopy(good)
+    old["certificate"] = {"figure_tol_db": 0.25, "figure_steps": 2}
+    text = json.dumps(old)
+    (tmp_path / "speed_vs_error.json").write_text(text)
+    calls = []
+
+    def stop(*args, **kw):   # past the refusal: the sweep's first render
+        calls.append(args)
+        raise RuntimeError("rendered")
+    import qjulia.march.tracer
+    monkeypatch.setattr(qjulia.march.tracer, "warm_up", lambda: None)
+    monkeypatch.setattr(sve, "render_view", stop)
+    rc = sve.main(["examples/classic.toml", "--out", str(tmp_path), "--renders-only", "--render-size", "96"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "keeps basilica, crane of" in err and "figure test" in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert (tmp_path / "speed_vs_error.json").read_text() == text and not (tmp_path / "speed_vs_error.md").exists()
+    assert not calls
+    a = argparse.Namespace(out=str(tmp_path), scenes=["examples/classic.toml"], render_size=96)
+    (tmp_path / "speed_vs_error.json").write_text(json.dumps(good))
+    with pytest.raises(RuntimeError, match="rendered"):
+        sve.rebudget(argparse.Namespace(**vars(a), repeats=1, cache=str(tmp_path), model=str(tmp_path / "m.json")),
+                     sweep=True)
+    assert calls
