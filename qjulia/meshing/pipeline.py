@@ -520,7 +520,8 @@ class Solid:
     (degenerate_removed, components_kept, components_dropped, voids_dropped, faces_raw);
     raw (vertices, faces) before simplification, scene units (None when not kept);
     the records: thicken, simplify (info), simplified, tolerance_mm, hausdorff_mm
-    ([raw -> simplified, back] mm, or None), cut_scene (the flat base plane, scene units);
+    ([raw -> simplified, back] mm: the certified bounds, repair.simplify_to_error; or None;
+    the sampled maxima go to extra["hausdorff_sampled_mm"]), cut_scene (the flat base plane, scene units);
     sample (de_evals, active_blocks, dense), dust_note ((bodies, voids, kept): the dust
     warning still to say, with the final shells' genus) and extra (more stats keys)."""
     vertices: np.ndarray
@@ -718,7 +719,8 @@ def simplify_solid(job: MeshJob, s: Solid) -> Solid:
                 vs, fs, sinfo = repair.simplify_to_error(v * k_mm, f, tol_mm, voxel=grid.h * k_mm, engine=engine,
                                                          skip_above=repair.MIN_GAIN if default_tol else 1.0)
                 sinfo["max_error_mm"] = tol_mm
-                sinfo["hausdorff_mm"] = sinfo.pop("hausdorff")
+                sinfo["hausdorff_sampled_mm"] = sinfo.pop("hausdorff")
+                sinfo["hausdorff_mm"] = sinfo.pop("hausdorff_bound")
             s.simplify = sinfo
             if tf > 0 or sinfo["simplified"]:
                 chk = sinfo.pop("check", None) or repair.check_mesh(vs, fs, components=s.components)
@@ -726,7 +728,9 @@ def simplify_solid(job: MeshJob, s: Solid) -> Solid:
                     s.vertices, s.faces, s.simplified = vs / k_mm, fs, True
                     s.last = "the simplified mesh"
                     if "hausdorff_mm" in sinfo:
-                        s.hausdorff_mm = sinfo["hausdorff_mm"][sinfo["faces"].index(int(fs.shape[0]))]
+                        at = sinfo["faces"].index(int(fs.shape[0]))
+                        s.hausdorff_mm = sinfo["hausdorff_mm"][at]
+                        s.extra["hausdorff_sampled_mm"] = [float(x) for x in sinfo["hausdorff_sampled_mm"][at]]
                 else:
                     job.warnings.append(f"simplification broke the mesh ({chk}); exporting the unsimplified mesh")
         except repair.SimplifyError as e:  # never export a broken result: fall back, say so

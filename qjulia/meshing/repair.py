@@ -709,15 +709,21 @@ def _measure(v, f, vs, fs, grid_raw: TriangleGrid, vertex_map=None, exact_above:
     return d_raw, pts, grid_raw.distances(pts)
 
 
-def _locked_after(f, nv, d_raw, d_pts, nvs, fs, vmap, limit) -> np.ndarray:
+def _locked_after(f, nv, d_raw, d_pts, nvs, fs, vmap, limit, bound=None, max_error=np.inf) -> np.ndarray:
     """(V,) bool: the raw vertices pass 2 locks: every raw vertex farther than limit from the
     simplified surface, every raw vertex collapsed into a simplified vertex whose sample (a
     vertex, a face centroid, an edge midpoint of :func:`_measure`) is farther than limit
     from the raw surface, every raw vertex collapsed into the same survivor as one of
-    those, and PROTECT_RINGS rings of raw faces around them."""
+    those, and PROTECT_RINGS rings of raw faces around them. bound: the pass's
+    :class:`qjulia.meshing.bound.Bounds` when it was computed (the samples were within
+    max_error): also the corners of the raw faces, and the raw vertices collapsed into the
+    corners of the simplified faces, whose bound is over max_error."""
     bad = d_raw > limit
     hit = np.zeros(nvs, bool)
     hit[sample_sources(nvs, fs, np.flatnonzero(d_pts > limit), closed=True).ravel()] = True
+    if bound is not None:
+        bad[f[bound.raw_faces + bound.slack > max_error].ravel()] = True
+        hit[fs[bound.simp_faces + bound.slack > max_error].ravel()] = True
     hit[vmap[bad]] = True
     bad |= hit[vmap]
     for _ in range(PROTECT_RINGS):
@@ -734,33 +740,49 @@ def _record(info, target, fs, d_raw, d_pts):
     return ab, ba
 
 
+#: the stop rule of the certified bound (:func:`qjulia.meshing.bound.hausdorff_bounds`): its
+#: faces are refined until within BOUND_EPS * max_error of the largest distance known
+BOUND_EPS = 0.02
+
+
 def _judge(info, target, v, f, vs, fs, grid_raw: list, t0: float, max_error: float, vertex_map=None):
     """Measure a pass that started at t0 (both ways, :func:`_measure`: exact, or with the
     collapse's vertex_map exact over PROTECT_AT * max_error and a bound under it; grid_raw:
     [] or [the raw mesh's TriangleGrid], filled on first use), record it in info and accept
-    it (info["simplified"], info["check"]) when it has fewer faces, both maxima are within
-    max_error and it passes :func:`check_mesh`. Returns (d_raw, pts, d_pts, max raw ->
-    simplified, max back)."""
+    it (info["simplified"], info["check"]) when it has fewer faces, both sampled maxima are
+    within max_error, it passes :func:`check_mesh`, and then the certified bounds of both
+    one-sided Hausdorff distances (:func:`qjulia.meshing.bound.hausdorff_bounds`, recorded
+    in info["hausdorff_bound"], None for a pass refused before it, and info["bound"], the
+    last :class:`Bounds`) are within max_error too. Returns (d_raw, pts, d_pts, sampled max
+    raw -> simplified, sampled max back)."""
     import time
+    from .bound import hausdorff_bounds
     t1 = time.perf_counter()
     if not grid_raw:
         grid_raw.append(TriangleGrid(v, f))
     d_raw, pts, d_pts = _measure(v, f, vs, fs, grid_raw[0], vertex_map, PROTECT_AT * max_error)
     info["simplify_s"].append(t1 - t0)
-    info["measure_s"].append(time.perf_counter() - t1)
     ab, ba = _record(info, target, fs, d_raw, d_pts)
+    info.setdefault("hausdorff_bound", []).append(None)
+    info["bound"] = None
     if max(ab, ba) <= max_error and fs.shape[0] < f.shape[0]:
         chk = check_mesh(vs, fs)
         if chk.ok:
-            info["simplified"] = True
-            info["check"] = chk
+            b = hausdorff_bounds(v, f, vs, fs, vmap=vertex_map, floor=(ab, ba), eps=BOUND_EPS * max_error,
+                                 grid_raw=grid_raw[0])
+            info["hausdorff_bound"][-1] = [b.ab, b.ba]
+            info["bound"] = b
+            if max(b.ab, b.ba) <= max_error:
+                info["simplified"] = True
+                info["check"] = chk
+    info["measure_s"].append(time.perf_counter() - t1)
     return d_raw, pts, d_pts, ab, ba
 
 
 def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200,
                       skip_above: float = 1.0, engine: str = "qem", locked: np.ndarray | None = None):
     """Fewest faces within max_error (units of v) of the input, both ways, in at most two
-    passes; the distances (:mod:`qjulia.meshing.distance`): every raw vertex to the
+    passes (three with "qem" when pass 2 fails by the certified bound alone); the sampled distances (:mod:`qjulia.meshing.distance`): every raw vertex to the
     simplified surface, every simplified vertex, centroid and edge midpoint to the raw
     surface, exact (with "qem", a raw vertex's distance is exact wherever it exceeds
     PROTECT_AT * max_error and a true upper bound under that elsewhere, from the faces
@@ -772,7 +794,9 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     positions within QEM_NEAR_AT * max_error of the new fan; when some distances exceed
     the bound, pass 2 collapses the raw mesh again with the raw vertices around the outliers
     locked (:func:`_locked_after`, PROTECT_AT of the bound) and the cost cap scaled by
-    PASS2_COST * bound / the measured maximum (by 0.5 at most). locked (V,) bool: vertices
+    PASS2_COST * bound / the measured maximum (by 0.5 at most; the certified bound's where it
+    was computed); pass 3 does the same once more, only when pass 2's samples were within
+    the bound and its certified bound was not. locked (V,) bool: vertices
     never collapsed (a brick's boundary). voxel, skip_above: unused.
 
     engine "pymeshlab" (:func:`simplify`, the reference): pass 1 collapses to the face target
@@ -784,14 +808,20 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     (:func:`_protected_faces`), or "retarget", a face target predicted from pass 1's
     measured maximum (max error ~ 1 / faces, with a 25 % margin).
 
-    A candidate is accepted when it has fewer faces than the input, both measured one-sided
-    Hausdorff distances are within the bound and it passes :func:`check_mesh`. Returns
+    A candidate is accepted when it has fewer faces than the input, both sampled one-sided
+    Hausdorff distances are within the bound, it passes :func:`check_mesh`, and the
+    CERTIFIED upper bounds of both one-sided Hausdorff distances
+    (:func:`qjulia.meshing.bound.hausdorff_bounds`: over every point of both surfaces, not
+    only the samples, rounding slack included) are within the bound too; so "within
+    max_error" holds at every point. When the samples pass and the bound does not, pass 2
+    also locks around the faces whose bound is over (:func:`_locked_after`). Returns
     (v, f, info): the accepted mesh, or the input itself (info["simplified"] False). info:
-    engine, passes, targets (face targets; 0 for "qem"), faces and measured (raw ->
-    simplified, simplified -> raw) error of each pass in the units of v, pass2 ("protect",
-    "retarget" or "locked"), protected faces / locked vertices, seconds per pass
-    (simplify_s, measure_s); check: the :class:`MeshCheck` of the returned mesh when
-    simplified.
+    engine, passes, targets (face targets; 0 for "qem"), faces, hausdorff: the sampled
+    maxima (raw -> simplified, simplified -> raw: lower bounds of the true ones) and
+    hausdorff_bound: the certified bounds (None where the samples already failed) of each
+    pass in the units of v, pass2 ("protect", "retarget" or "locked"), protected faces /
+    locked vertices, seconds per pass (simplify_s, measure_s: the samples and the bound);
+    check: the :class:`MeshCheck` of the returned mesh when simplified.
     """
     import time
     if engine not in SIMPLIFIERS:
@@ -806,19 +836,23 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     if engine == "qem":
         lock = np.zeros(v.shape[0], bool) if locked is None else np.array(locked, bool)
         k_cost = QEM_COST_AT
-        for p in range(2):
+        for p in range(3):
             t0 = time.perf_counter()
             vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * max_error) ** 2,
                                                              max_dist=QEM_NEAR_AT * max_error), locked=lock)
             d_raw, pts, d_pts, ab, ba = _judge(info, 0, v, f, vs, fs, grid_raw, t0, max_error, qi["vertex_map"])
+            b = info.pop("bound")
             if info["simplified"]:
                 return vs, fs, info
-            if p == 0:
-                lock = lock | _locked_after(f, v.shape[0], d_raw, d_pts, vs.shape[0], fs, qi["vertex_map"],
-                                            PROTECT_AT * max_error)
-                # and the cost cap lowered by the overshoot (at most halved)
-                k_cost *= max(0.5, min(1.0, PASS2_COST * max_error / max(ab, ba)))
-                info["pass2"], info["locked_vertices"] = "locked", int(lock.sum())
+            # pass 3 only when pass 2's samples were within the bound and its certified bound was not
+            if p == 2 or (p == 1 and b is None):
+                break
+            lock = lock | _locked_after(f, v.shape[0], d_raw, d_pts, vs.shape[0], fs, qi["vertex_map"],
+                                        PROTECT_AT * max_error, b, max_error)
+            # and the cost cap lowered by the overshoot (at most halved)
+            over = max(ab, ba) if b is None else max(b.ab, b.ba)
+            k_cost *= max(0.5, min(1.0, PASS2_COST * max_error / over))
+            info["pass2"], info["locked_vertices"] = "locked", int(lock.sum())
         return v, f, info
     e_vox = max_error / voxel
     target = max(min_faces, predict_faces(nf, e_vox))
@@ -833,8 +867,11 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
         if signed_volume(vs, fs) < 0:
             fs = np.ascontiguousarray(fs[:, ::-1])
         d_raw, pts, d_pts, ab, ba = _judge(info, target, v, f, vs, fs, grid_raw, t0, max_error)
+        b = info.pop("bound")
         if info["simplified"]:
             return vs, fs, info
+        if b is not None:   # the samples passed, the bound did not: protect as for the samples
+            ab, ba = max(ab, b.ab), max(ba, b.ba)
         if p == 0:   # the smaller of the two targets
             prot = _protected_faces(v, f, d_raw, pts, d_pts, PROTECT_AT * max_error)
             t_protect = int(fs.shape[0]) + int(prot.sum())
