@@ -1,0 +1,203 @@
+"""The certified Hausdorff bound of the simplifier (qjulia.meshing.bound): never under a dense
+lattice of exact distances, both ways, on a collapse of a torus and on hand-built meshes whose
+worst point is inside a face (where vertex, centroid and edge-midpoint samples miss it); the
+kernels equal to their numpy twins; and the acceptance refusing what only the samples pass."""
+import numpy as np
+import pytest
+
+from qjulia.meshing import bound as Bd
+from qjulia.meshing import repair
+from qjulia.meshing.distance import TriangleGrid, distance_to_surface_np, surface_samples
+from qjulia.meshing.simplify import SimplifySettings, simplify_qem
+from test_simplify import torus
+
+
+def lattice_max(va, fa, vb, fb, n=24, rand=200, seed=0):
+    """Largest exact distance from a barycentric lattice (n steps an edge) and `rand` random
+    points on every face of A to the surface of B (a lower bound of the one-sided maximum)."""
+    va = np.asarray(va, np.float64)
+    p = va[np.asarray(fa)]
+    ij = np.array([(i, j) for i in range(n + 1) for j in range(n + 1 - i)], np.float64) / n
+    u = np.random.default_rng(seed).random((rand, 2))
+    u[u.sum(axis=1) > 1] = 1 - u[u.sum(axis=1) > 1]
+    w = np.concatenate([ij, u])
+    pts = (p[:, None, 0] + w[None, :, :1] * (p[:, None, 1] - p[:, None, 0])
+           + w[None, :, 1:] * (p[:, None, 2] - p[:, None, 0])).reshape(-1, 3)
+    return float(TriangleGrid(vb, fb).distances(pts).max())
+
+
+def prism(poly, length=2.0, nz=1):
+    """A closed, outward-wound prism: the polygon poly (K, 2) in the x-y plane (star-shaped
+    from its first corner) extruded along z over [0, length] in nz slices."""
+    poly = np.asarray(poly, np.float64)
+    k = len(poly)
+    z = np.linspace(0.0, length, nz + 1)
+    v = np.array([[x, y, zz] for zz in z for x, y in poly])
+    f = []
+    for s in range(nz):
+        for i in range(k):
+            a, b = s * k + i, s * k + (i + 1) % k
+            f += [[a, b, b + k], [a, b + k, a + k]]
+    for i in range(1, k - 1):                       # the caps: fans from corner 0
+        f.append([0, i + 1, i])
+        f.append([nz * k, nz * k + i, nz * k + i + 1])
+    f = np.array(f, np.int32)
+    if repair.signed_volume(v, f) < 0:
+        f = np.ascontiguousarray(f[:, ::-1])
+    return v, f
+
+
+#: the valley: a box whose top (y = 1) is notched down by DEPTH along the line x = NOTCH
+NOTCH, DEPTH = 0.55, 0.3
+
+
+def valley():
+    """(raw: the notched prism in 6 slices, candidate: the plain box, 12 faces). The
+    candidate's top face spans the notch: its farthest point from the raw surface lies on
+    the line x = NOTCH, inside a face, away from every vertex, centroid and edge midpoint."""
+    raw = prism([(NOTCH, 1.0 - DEPTH), (-1.0, 1.0), (-1.0, 0.0), (1.0, 0.0), (1.0, 1.0)], nz=6)
+    box = prism([(-1.0, 1.0), (-1.0, 0.0), (1.0, 0.0), (1.0, 1.0)])
+    return raw, box
+
+
+def wall_max():
+    """The exact farthest distance of the box's top (y = 1) from the notch's two walls, by a
+    dense 1-D scan of the cross-section (x in [-1, 1])."""
+    x = np.linspace(-1.0, 1.0, 200001)
+    p = np.stack([x, np.ones_like(x)], axis=1)
+    apex = np.array([NOTCH, 1.0 - DEPTH])
+
+    def seg(a, b):
+        t = np.clip(((p - a) @ (b - a)) / ((b - a) @ (b - a)), 0.0, 1.0)
+        return np.linalg.norm(p - (a + t[:, None] * (b - a)), axis=1)
+    return float(np.minimum(seg(apex, np.array([-1.0, 1.0])), seg(apex, np.array([1.0, 1.0]))).max())
+
+
+def test_the_hand_built_meshes_are_closed_and_the_samples_miss_the_valley():
+    (v, f), (vs, fs) = valley()
+    assert repair.check_mesh(v, f).ok and repair.check_mesh(vs, fs).ok and len(fs) == 12
+    pts = surface_samples(vs, fs, closed=True)
+    sampled = distance_to_surface_np(pts, v, f).max()
+    true = lattice_max(vs, fs, v, f, n=60)
+    assert true == pytest.approx(wall_max(), rel=1e-3)
+    assert sampled < 0.95 * true          # the samples miss it by over 5 % (10 % here)
+
+
+def test_the_bound_is_over_the_valley_that_the_samples_miss():
+    """simplified -> raw: the bound is at least the lattice's maximum (and within 5 % of the
+    exact one); the sampled figure main accepted by is under it. Catches: a bound that is the
+    samples' maximum, a coverage proof that skips the boundary or area test."""
+    (v, f), (vs, fs) = valley()
+    b = Bd.hausdorff_bounds(v, f, vs, fs, eps=1e-3)
+    d_raw, _, d_pts = repair._measure(v, f, vs, fs, TriangleGrid(v, f))
+    wall = wall_max()
+    assert d_pts.max() < 0.95 * wall <= wall <= b.ba <= 1.05 * wall
+    assert b.ab >= lattice_max(v, f, vs, fs) and b.ab == pytest.approx(DEPTH, rel=0.02)
+    assert b.lower[1] <= wall <= b.ba
+
+
+def collapsed(n):
+    """A torus of n cells a side and its quadric collapse at 0.4 of an edge."""
+    v, f = torus(n)
+    e = np.linalg.norm(v[f[:, 1]] - v[f[:, 0]], axis=1).mean()
+    tol = 0.4 * e
+    vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(1.25 * tol) ** 2, max_dist=0.7 * tol))
+    assert repair.check_mesh(vs, fs).ok and len(fs) < 0.6 * len(f)
+    return v, f, vs, fs, qi["vertex_map"], tol
+
+
+@pytest.fixture(scope="module")
+def collapse():
+    """About 9 k raw faces."""
+    return collapsed(28)
+
+
+@pytest.fixture(scope="module")
+def small():
+    """About 1 k raw faces (for the numpy twins)."""
+    return collapsed(10)
+
+
+def test_the_bound_is_over_a_dense_lattice_both_ways(collapse):
+    v, f, vs, fs, vmap, tol = collapse
+    grid = TriangleGrid(v, f)
+    d_raw, _, d_pts = repair._measure(v, f, vs, fs, grid)
+    b = Bd.hausdorff_bounds(v, f, vs, fs, vmap=vmap, floor=(d_raw.max(), d_pts.max()), eps=0.02 * tol,
+                            grid_raw=grid)
+    lab, lba = lattice_max(v, f, vs, fs, n=8, rand=20), lattice_max(vs, fs, v, f, n=24, rand=100)
+    assert lab <= b.ab <= 1.1 * lab + 0.02 * tol and lba <= b.ba <= 1.1 * lba + 0.02 * tol
+    assert b.lower[0] <= lab * (1 + 1e-12) and b.lower[1] <= lba * (1 + 1e-12)
+    # most faces are settled by coverage; the per-face bounds hold per face too
+    assert b.covered_raw > 0.8 * len(f) and b.covered_simp > 0.8 * len(fs)
+    worst = np.argsort(-b.simp_faces)[:20]
+    for T in worst:
+        assert lattice_max(vs, fs[T:T + 1], v, f, n=30, rand=0) <= b.simp_faces[T] + b.slack
+
+
+def test_kernels_equal_their_twins(small):
+    v, f, vs, fs, vmap, tol = small
+    vmap = np.asarray(vmap, np.int64)
+    sl = 1e-9 * float(np.ptp(v, axis=0).max())
+    ids = np.arange(len(vs))
+    (vr, fr), (vb, fb) = valley()          # coverage fails on the box's faces over the notch
+    vm = Bd.nearest_vertex_map(vr, vb)
+    fails = 0
+    for args in ((vs, fs, fs, v, f, vmap), (v, f, vmap[f], vs, fs, ids), (vb, fb, fb, vr, fr, vm)):
+        ub, ok = Bd.cover_bounds(*args, margin=sl)
+        ub2, ok2 = Bd.cover_bounds_np(*args, margin=sl)
+        assert np.array_equal(ok, ok2) and (args[0] is vb or 0.5 * len(ok) < ok.sum())
+        fails += int((~ok).sum())
+        np.testing.assert_allclose(ub[ok], ub2[ok], rtol=1e-12, atol=1e-15)
+        assert np.all(np.isinf(ub[~ok])) and np.all(np.isinf(ub2[~ok]))
+    assert fails > 0
+    g = TriangleGrid(v, f)
+    sel = fs[::5]
+    for stop in (0.0, 0.5 * tol):
+        u1, c1 = Bd.convex_bounds(vs, sel, g, stop=stop, eps=0.05 * tol, reach=tol, maxdepth=2)
+        u2, c2 = Bd.convex_bounds_np(vs, sel, g, stop=stop, eps=0.05 * tol, reach=tol, maxdepth=2)
+        assert np.array_equal(c1, c2) and c1.max() > 1
+        np.testing.assert_allclose(u1, u2, rtol=1e-12)
+    b1 = Bd.hausdorff_bounds((vv := v), f, vs, fs, vmap=vmap, eps=0.02 * tol)
+    b2 = Bd.hausdorff_bounds_np(vv, f, vs, fs, vmap=vmap, eps=0.02 * tol)
+    assert (b1.covered_raw, b1.covered_simp, b1.parts) == (b2.covered_raw, b2.covered_simp, b2.parts)
+    np.testing.assert_allclose([b1.ab, b1.ba], [b2.ab, b2.ba], rtol=1e-12)
+
+
+def test_patch_faces_lists_each_face_once_per_group(collapse):
+    v, f, vs, fs, vmap, _ = collapse
+    start, items = Bd.patch_faces(f, vmap, len(vs))
+    want = {}
+    for t, row in enumerate(np.asarray(vmap)[f]):
+        for g in set(row.tolist()):
+            want.setdefault(g, []).append(t)
+    for g in range(len(vs)):
+        assert items[start[g]:start[g + 1]].tolist() == want.get(g, [])
+
+
+def test_bad_arguments_are_refused(collapse):
+    v, f, vs, fs, vmap, _ = collapse
+    for eps in (0.0, -1.0, np.nan):
+        with pytest.raises(ValueError, match="eps"):
+            Bd.hausdorff_bounds(v, f, vs, fs, vmap=vmap, eps=eps)
+
+
+def test_acceptance_refuses_what_only_the_samples_pass(collapse):
+    """The torus's collapse at a tolerance between its sampled maximum (both ways) and a
+    dense lattice's: main's test (the samples) passes it; the certified bound refuses it,
+    and accepts it at a tolerance over the bound."""
+    v, f, vs, fs, vmap, _ = collapse
+    d_raw, _, d_pts = repair._measure(v, f, vs, fs, TriangleGrid(v, f))
+    sampled = max(d_raw.max(), d_pts.max())
+    true = max(lattice_max(v, f, vs, fs, n=8, rand=20), lattice_max(vs, fs, v, f, n=24, rand=100))
+    assert true > 1.02 * sampled
+    tol = 0.5 * (sampled + true)
+
+    def judge(bound):
+        info = {"engine": "qem", "passes": 0, "targets": [], "faces": [], "hausdorff": [], "simplified": False,
+                "simplify_s": [], "measure_s": []}
+        _, _, _, ab, ba = repair._judge(info, 0, v, f, vs, fs, [], 0.0, bound, vmap)
+        return info, max(ab, ba)
+    info, s = judge(tol)
+    assert s <= tol and not info["simplified"] and max(info["hausdorff_bound"][0]) > tol
+    info, _ = judge(1.01 * max(info["hausdorff_bound"][0]))
+    assert info["simplified"] and info["check"].ok
