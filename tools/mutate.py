@@ -72,6 +72,7 @@ T_SURVEY = "tests/meshing/test_thickness_survey.py"
 T_PRINT = "tests/meshing/test_print.py"
 T_PFLAGS = "tests/cli/test_print_flags.py"
 T_SIMPLIFY = "tests/meshing/test_simplify.py"
+T_HBOUND = "tests/meshing/test_bound.py"
 T_CUT = "tests/validate/test_cut_plane.py"
 T_NUMBERS = "tests/validate/test_report_numbers.py"
 T_PNUM = "tests/meshing/test_print_numbers.py"
@@ -201,6 +202,19 @@ MUTANTS = [
     Mutant("simplify: the scan misses points beyond the largest bound's first cell", "qjulia/meshing/distance.py",
            "    reach = float(ub.max()) * (1.0 + 1e-9) + 1e-300", "    reach = float(ub.min())",
            (T_SIMPLIFY, "-k", "exact_within")),
+    Mutant("simplify: accepted on the samples, the certified bound ignored", "qjulia/meshing/repair.py",
+           "            if max(b.ab, b.ba) <= max_error:", "            if max(ab, ba) <= max_error:",
+           (T_HBOUND, "-k", "only_the_samples")),
+    Mutant("bound: the rounding slack dropped", "qjulia/meshing/bound.py",
+           "    return Bounds(float(u_ab.max(initial=0.0)) + slack, float(u_ba.max(initial=0.0)) + slack,",
+           "    return Bounds(float(u_ab.max(initial=0.0)), float(u_ba.max(initial=0.0)),",
+           (T_HBOUND, "-k", "lattice_both_ways")),
+    Mutant("bound: the convex fallback skips a corner", "qjulia/meshing/bound.py",
+           "    m = 0.0\n    for k in range(3):\n        d2 = _pt_tri_d2(p[k, 0]",
+           "    m = 0.0\n    for k in range(2):\n        d2 = _pt_tri_d2(p[k, 0]", (T_HBOUND, "-k", "valley or twins")),
+    Mutant("bound: the clipped polygons' corners not all measured", "qjulia/meshing/bound.py",
+           "                for k in range(n):\n                    kk = (k + 1) % n",
+           "                for k in range(min(n, 3)):\n                    kk = (k + 1) % n", (T_HBOUND, "-k", "lattice or twins")),
     Mutant("pipeline: --max-error in mm 10x too loose", "qjulia/meshing/pipeline.py",
            "            return 0, float(self.max_error_mm), False",
            "            return 0, 10 * float(self.max_error_mm), False", (T_BOUNDS, "-k", "mm")),

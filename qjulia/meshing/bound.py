@@ -26,7 +26,8 @@ made of per-face bounds, each resting on one of three facts:
    that can be on its boundary (neither end in T's groups: a superset of the true
    boundary, since a boundary edge's other face has no corner in them) projects clear of
    T by the margin, and |sum of signed clipped areas| >= area(T) / 2, give w != 0: every
-   point of T lies in some P_t. A projection that folds (degree -1 and +1 layers) is still
+   point of T lies in some P_t. A face not covered so gets a second try with its patch one
+   ring wider across its edges (:func:`ring_groups`). A projection that folds (degree -1 and +1 layers) is still
    covered; a far layer only loosens the bound.
 
 2. Convexity against single triangles, cut in four (the fallback, both ways): for one
@@ -71,7 +72,7 @@ MAX_DEPTH = 8
 #: tasks of the kernels (a fixed count: any thread count gives the same numbers)
 TASKS = 16
 #: steps an edge of the lattice whose exact distances raise the stop rule's floor (:func:`_settle`)
-FLOOR_STEPS = 4
+FLOOR_STEPS = 8
 #: a face is degenerate for the coverage test when its doubled area is under
 #: this fraction of its first edge squared
 FLAT = 1e-9
@@ -138,12 +139,10 @@ def patch_faces(f: np.ndarray, vmap: np.ndarray, ns: int) -> tuple[np.ndarray, n
     (F, 3) with a corner i collapsed into g (vmap (V,) int, 0 <= vmap < ns), ascending."""
     f = np.ascontiguousarray(f, np.int32)
     vmap = np.ascontiguousarray(vmap, np.int64)
-    k = np.sort(vmap[f], axis=1)
-    n = int(f.shape[0] + (k[:, 1] != k[:, 0]).sum() + (k[:, 2] != k[:, 1]).sum())
     start = np.empty(ns + 1, np.int64)
-    items = np.empty(n, np.int32)
+    items = np.empty(3 * f.shape[0], np.int32)
     _patch_faces(f, vmap, int(ns), start, items)
-    return start, items
+    return start, items[:start[ns]]
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -201,11 +200,20 @@ def _touches(ux, uy, wx, wy, sx, sy, ex, ey, margin):  # pragma: no cover - comp
     return lo <= hi
 
 
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _member(ga, T, n, w):  # pragma: no cover - compiled
+    """Whether w (>= 0) is one of the first n groups ga[T, :n]."""
+    for j in range(n):
+        if ga[T, j] == w:
+            return True
+    return False
+
+
 @nb.njit(cache=True, error_model="numpy", nogil=True)
 def _cover(tk, ntasks, va, fa, ga, vb, fb, gb, pstart, pitems, margin, ub, ok):  # pragma: no cover - compiled
     """Task tk of ntasks (a contiguous share of A's faces fa): ok[T] whether the projection
     onto T's plane of T's patch of B (the faces pitems[pstart[g]:pstart[g + 1]] of the
-    groups g = ga[T, :], each face once) provably covers T (module docstring, 1.); ub[T]
+    groups g = ga[T, :] (K of them, -1: none), each face once) provably covers T (module docstring, 1.); ub[T]
     the largest distance from a corner of a clipped polygon P_t to its triangle t of B (a
     bound of max over T of d(x, B) where ok[T]); gb (VB,): the group of each vertex of B."""
     m = fa.shape[0]
@@ -219,10 +227,8 @@ def _cover(tk, ntasks, va, fa, ga, vb, fb, gb, pstart, pitems, margin, ub, ok): 
     sy = np.empty(3)
     ex = np.empty(3)
     ey = np.empty(3)
+    K = ga.shape[1]
     for T in range(m * tk // ntasks, m * (tk + 1) // ntasks):
-        G0 = ga[T, 0]
-        G1 = ga[T, 1]
-        G2 = ga[T, 2]
         ok[T] = False
         ub[T] = np.inf
         a = fa[T, 0]
@@ -270,9 +276,9 @@ def _cover(tk, ntasks, va, fa, ga, vb, fb, gb, pstart, pitems, margin, ub, ok): 
         good = True
         total = 0.0
         worst = 0.0
-        for gi in range(3):
+        for gi in range(K):
             g = ga[T, gi]
-            if (gi >= 1 and g == G0) or (gi == 2 and g == G1):
+            if g < 0 or _member(ga, T, gi, g):
                 continue
             for r in range(pstart[g], pstart[g + 1]):
                 t = pitems[r]
@@ -280,12 +286,7 @@ def _cover(tk, ntasks, va, fa, ga, vb, fb, gb, pstart, pitems, margin, ub, ok): 
                 i1 = fb[t, 1]
                 i2 = fb[t, 2]
                 # listed under an earlier group of T already
-                dup = False
-                for k in range(3):
-                    w = gb[fb[t, k]]
-                    if (gi >= 1 and w == G0) or (gi == 2 and w == G1):
-                        dup = True
-                if dup:
+                if (_member(ga, T, gi, gb[i0]) or _member(ga, T, gi, gb[i1]) or _member(ga, T, gi, gb[i2])):
                     continue
                 for k in range(3):
                     i = fb[t, k]
@@ -299,9 +300,7 @@ def _cover(tk, ntasks, va, fa, ga, vb, fb, gb, pstart, pitems, margin, ub, ok): 
                     continue
                 # the edges that can bound the patch (neither end in T's groups) stay clear of T
                 for k in range(3):
-                    wi = gb[fb[t, k]]
-                    wj = gb[fb[t, (k + 1) % 3]]
-                    if wi != G0 and wi != G1 and wi != G2 and wj != G0 and wj != G1 and wj != G2:
+                    if not _member(ga, T, K, gb[fb[t, k]]) and not _member(ga, T, K, gb[fb[t, (k + 1) % 3]]):
                         if _touches(px[k], py[k], px[(k + 1) % 3], py[(k + 1) % 3], sx, sy, ex, ey, margin):
                             good = False
                             break
@@ -340,7 +339,7 @@ def cover_bounds(va: np.ndarray, fa: np.ndarray, ga: np.ndarray, vb: np.ndarray,
     patch of B (module docstring, 1.); inf where not ok. Groups tie the two meshes: ga
     (FA, 3) int, the group of each corner of A's faces, gb (VB,) int, the group of each
     vertex of B (0 <= groups < the group count); the patch of a face: B's faces with a
-    corner in one of its groups (any grouping gives true bounds: it only picks the
+    corner in one of its groups (ga may be (FA, K), -1 for none; any grouping gives true bounds: it only picks the
     patches). margin > 0: the clearance asked of the patch's boundary (units of the
     vertices). patch: :func:`patch_faces` (fb, gb, groups) when already built."""
     va = np.ascontiguousarray(va, np.float64)
@@ -398,8 +397,8 @@ def _touches_np(u, w, tri, margin) -> bool:
     return lo <= hi
 
 
-def cover_bounds_np(va, fa, ga, vb, fb, gb, *, margin: float) -> tuple[np.ndarray, np.ndarray]:
-    """numpy twin of :func:`cover_bounds` (one face at a time; the patches from a dict)."""
+def cover_bounds_np(va, fa, ga, vb, fb, gb, *, margin: float, patch=None) -> tuple[np.ndarray, np.ndarray]:
+    """numpy twin of :func:`cover_bounds` (one face at a time; the patches from a dict, patch unused)."""
     va, vb = np.asarray(va, np.float64), np.asarray(vb, np.float64)
     fa, fb = np.asarray(fa, np.int64), np.asarray(fb, np.int64)
     ga, gb = np.asarray(ga, np.int64), np.asarray(gb, np.int64)
@@ -424,7 +423,8 @@ def cover_bounds_np(va, fa, ga, vb, fb, gb, *, margin: float) -> tuple[np.ndarra
         area = 0.5 * ln * tri[2, 1]
         lo, hi = tri.min(axis=0) - margin, tri.max(axis=0) + margin
         # the patch in the kernel's order: by group of T, then ascending, each face once
-        order = [t for g in dict.fromkeys(ga[T].tolist()) for t in groups.get(g, [])]
+        gT = [g for g in dict.fromkeys(ga[T].tolist()) if g >= 0]
+        order = [t for g in gT for t in groups.get(g, [])]
         seen: set = set()
         good, total, worst = True, 0.0, 0.0
         for t in order:
@@ -434,7 +434,7 @@ def cover_bounds_np(va, fa, ga, vb, fb, gb, *, margin: float) -> tuple[np.ndarra
             q = (vb[fb[t]] - o) @ np.stack([e1, e2], axis=1)                # (3, 2)
             if (q.max(axis=0) < lo).any() or (q.min(axis=0) > hi).any():
                 continue
-            inside = np.isin(gf[t], ga[T])
+            inside = np.isin(gf[t], gT)
             if any(not inside[k] and not inside[(k + 1) % 3] and _touches_np(q[k], q[(k + 1) % 3], tri, margin)
                    for k in range(3)):
                 good = False
@@ -648,6 +648,22 @@ class Bounds:
     lower: tuple = (0.0, 0.0)
 
 
+def ring_groups(f: np.ndarray, base: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """(len(sel), 6) int64: for the faces sel of the closed mesh f, the groups base[i] of
+    their corners, then of the vertex opposite each edge k -> k + 1 in the face across it
+    (a patch one ring wider across the face's edges, for a second try at coverage)."""
+    f = np.asarray(f, np.int64)
+    nv = int(f.max()) + 1
+    e_src, e_dst = f.reshape(-1), np.roll(f, -1, axis=1).reshape(-1)
+    key = e_src * nv + e_dst
+    order = np.argsort(key)
+    rev = e_dst * nv + e_src                         # the same edge, wound the other way
+    pos = order[np.searchsorted(key[order], rev[(np.asarray(sel)[:, None] * 3 + np.arange(3)).reshape(-1)])]
+    opp = f.reshape(-1)[(pos // 3) * 3 + (pos % 3 + 2) % 3].reshape(-1, 3)
+    base = np.asarray(base, np.int64)
+    return np.concatenate([base[f[sel]], base[opp]], axis=1)
+
+
 def nearest_vertex_map(v, vs) -> np.ndarray:
     """(V,) int64: the nearest simplified vertex of each raw vertex (a vertex_map for a
     simplifier that has none; any map gives true bounds)."""
@@ -688,6 +704,15 @@ def _settle(u, need, va, fa, grid_b, floor, eps, convex):
     return u, int(sel.size), parts, floor
 
 
+def _retry(u, ok, va, fa, base, vb, fb, gb, margin, patch, cover) -> None:
+    """A second try at coverage, in place, for the faces not covered: with the patch one
+    ring wider across their edges (:func:`ring_groups`; base: the group of each vertex of A)."""
+    sel = np.flatnonzero(~ok)
+    if sel.size:
+        u2, ok2 = cover(va, fa[sel], ring_groups(fa, base, sel), vb, fb, gb, margin=margin, patch=patch)
+        u[sel], ok[sel] = u2, ok2
+
+
 def _both(v, f, vs, fs, vmap, floor, eps, grid_raw, np_twin: bool) -> Bounds:
     v, f, vs, fs, vmap, slack = _prepare(v, f, vs, fs, vmap)
     f_ab, f_ba = (max(float(x), 0.0) for x in floor)
@@ -698,12 +723,16 @@ def _both(v, f, vs, fs, vmap, floor, eps, grid_raw, np_twin: bool) -> Bounds:
     ids = np.arange(vs.shape[0], dtype=np.int64)
     # raw -> simplified: each raw face against the simplified faces around the vertices its
     # corners were collapsed into
-    u_ab, ok_ab = cb(v, f, vmap[f], vs, fs, ids, margin=slack)
+    pa = patch_faces(fs, ids, vs.shape[0])
+    u_ab, ok_ab = cb(v, f, vmap[f], vs, fs, ids, margin=slack, patch=pa)
+    _retry(u_ab, ok_ab, v, f, vmap, vs, fs, ids, slack, pa, cb)
     need = ~ok_ab | (u_ab > f_ab + eps)
     gs = TriangleGrid(vs, fs) if need.any() else None
     u_ab, n_ab, p_ab, L_ab = _settle(u_ab, need, v, f, gs, f_ab, eps, cv)
     # simplified -> raw: each simplified face against the raw faces collapsed into its corners
-    u_ba, ok = cb(vs, fs, fs, v, f, vmap, margin=slack)
+    pb = patch_faces(f, vmap, vs.shape[0])
+    u_ba, ok = cb(vs, fs, fs, v, f, vmap, margin=slack, patch=pb)
+    _retry(u_ba, ok, vs, fs, ids, v, f, vmap, slack, pb, cb)
     need = ~ok | (u_ba > f_ba + eps)
     gr = grid_raw if grid_raw is not None else (TriangleGrid(v, f) if need.any() else None)
     u_ba, n_ba, p_ba, L_ba = _settle(u_ba, need, vs, fs, gr, f_ba, eps, cv)

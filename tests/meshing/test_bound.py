@@ -127,6 +127,9 @@ def test_the_bound_is_over_a_dense_lattice_both_ways(collapse):
     lab, lba = lattice_max(v, f, vs, fs, n=8, rand=20), lattice_max(vs, fs, v, f, n=24, rand=100)
     assert lab <= b.ab <= 1.1 * lab + 0.02 * tol and lba <= b.ba <= 1.1 * lba + 0.02 * tol
     assert b.lower[0] <= lab * (1 + 1e-12) and b.lower[1] <= lba * (1 + 1e-12)
+    # the slack: SLACK_REL of the extent, over the largest per-face bound
+    assert b.slack == Bd.SLACK_REL * max(float(np.ptp(v, axis=0).max()), float(np.ptp(vs, axis=0).max())) > 0
+    assert (b.ab, b.ba) == (b.raw_faces.max() + b.slack, b.simp_faces.max() + b.slack)
     # most faces are settled by coverage; the per-face bounds hold per face too
     assert b.covered_raw > 0.8 * len(f) and b.covered_simp > 0.8 * len(fs)
     worst = np.argsort(-b.simp_faces)[:20]
