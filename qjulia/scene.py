@@ -507,7 +507,13 @@ class MeshSettings:
     goal; 0 for both means the print tolerance (print.tolerance_mm). simplifier: "qem"
     (qjulia's own manifold-safe quadric collapse) or "pymeshlab" (the reference engine,
     for comparison). manifold_gate: also check the exported mesh with manifold3d (the
-    validity predicate, which implies manifold3d's NoError, always runs).
+    validity predicate, which implies manifold3d's NoError, always runs). certify_error:
+    accept a simplification (print.tolerance_mm / max_error) only when a certified upper
+    bound of its distance from the raw mesh, both ways, over every point of both surfaces
+    (qjulia.meshing.bound), is within the tolerance; false (the default) judges it at
+    sampled points (the raw vertices; the simplified vertices, face centroids and edge
+    midpoints), cheaper but a lower bound of the true distance. One process only (the
+    bricked job measures at samples).
     """
     resolution: int = 256
     level: str | float = "auto"
@@ -519,6 +525,7 @@ class MeshSettings:
     max_error: float = 0.0
     simplifier: str = "qem"
     manifold_gate: bool = False
+    certify_error: bool = False
 
     def __post_init__(self) -> None:
         _setattr(self, "resolution", _int("mesh.resolution", self.resolution, 8, 8192))
@@ -543,6 +550,8 @@ class MeshSettings:
         _choice("mesh.simplifier", self.simplifier, SIMPLIFIERS)
         if not isinstance(self.manifold_gate, bool):
             raise SceneError(f"mesh.manifold_gate: expected true or false, got {self.manifold_gate!r}")
+        if not isinstance(self.certify_error, bool):
+            raise SceneError(f"mesh.certify_error: expected true or false, got {self.certify_error!r}")
 
 
 @dataclass(frozen=True)

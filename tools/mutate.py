@@ -73,6 +73,7 @@ T_PRINT = "tests/meshing/test_print.py"
 T_PFLAGS = "tests/cli/test_print_flags.py"
 T_SIMPLIFY = "tests/meshing/test_simplify.py"
 T_HBOUND = "tests/meshing/test_bound.py"
+T_CERTIFY = "tests/meshing/test_certify_opt_in.py"
 T_CUT = "tests/validate/test_cut_plane.py"
 T_NUMBERS = "tests/validate/test_report_numbers.py"
 T_PNUM = "tests/meshing/test_print_numbers.py"
@@ -203,8 +204,14 @@ MUTANTS = [
            "    reach = float(ub.max()) * (1.0 + 1e-9) + 1e-300", "    reach = float(ub.min())",
            (T_SIMPLIFY, "-k", "exact_within")),
     Mutant("simplify: accepted on the samples, the certified bound ignored", "qjulia/meshing/repair.py",
-           "            if max(b.ab, b.ba) <= max_error:", "            if max(ab, ba) <= max_error:",
+           "            ok = max(b.ab, b.ba) <= max_error", "            ok = max(ab, ba) <= max_error",
            (T_HBOUND, "-k", "only_the_samples")),
+    Mutant("mesh: the certified bound judges by default (mesh.certify_error ignored)", "qjulia/meshing/pipeline.py",
+           "                certify = bool(scene.mesh.certify_error)", "                certify = True",
+           (T_CERTIFY, "-k", "default")),
+    Mutant("mesh: --certify-error / mesh.certify_error ignored", "qjulia/meshing/pipeline.py",
+           "                certify = bool(scene.mesh.certify_error)", "                certify = False",
+           (T_CERTIFY, "-k", "certified")),
     Mutant("bound: the rounding slack dropped", "qjulia/meshing/bound.py",
            "    return Bounds(float(u_ab.max(initial=0.0)) + slack, float(u_ba.max(initial=0.0)) + slack,",
            "    return Bounds(float(u_ab.max(initial=0.0)), float(u_ba.max(initial=0.0)),",
@@ -653,8 +660,7 @@ MUTANTS = [
            "    if max(ab, ba) <= max_error and fs.shape[0] < f.shape[0]:",
            "    if max(ab, ba) <= max_error and fs.shape[0] <= f.shape[0]:", (T_ACCEPT,)),
     Mutant("acceptance and labelling: simplification accepted without the predicate", "qjulia/meshing/repair.py",
-           '        if chk.ok:\n            b = hausdorff_bounds(',
-           '        if True:\n            b = hausdorff_bounds(', (T_ACCEPT,)),
+           '        ok = chk.ok\n', '        ok = True\n', (T_ACCEPT,)),
     Mutant("bricked thickening: the halo misses the chords", "qjulia/distributed/meshjob.py",
            "    return thicken_reach(thicken_radius(limit, h), h) + 1.5 * limit + THIN_HALO_EXTRA_VOX * h",
            "    return thicken_reach(thicken_radius(limit, h), h)", K_THICKB),

@@ -56,6 +56,11 @@ def add_mesh(sub) -> None:
     p.add_argument("--manifold-gate", action="store_true", default=None,
                    help="also check the exported mesh with manifold3d (the validity predicate always runs) "
                         + scene_default("mesh.manifold_gate"))
+    p.add_argument("--certify-error", action="store_true", default=None,
+                   help="accept a simplification only when a proved upper bound of its distance from the raw "
+                        "mesh, over every point both ways, is within the tolerance (slower; without it the "
+                        "distance is measured at sampled points; one process only, not with bricks) "
+                        + scene_default("mesh.certify_error"))
     p.add_argument("--dense", action="store_true", help="sample the dense grid (the slow reference path)")
     p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations", "thickness"),
                    help="vertex colours: the render palette by orbit trap (the bare flag) or escape "
@@ -118,6 +123,12 @@ def _simplify(args, budget, max_error_mm) -> bool:
     """Simplify unless --no-simplify, or a --tolerance budget leaves the simplifier nothing
     (max_error_mm None)."""
     return not args.no_simplify and (budget is None or max_error_mm is not None)
+
+
+#: why a bricked job refuses mesh.certify_error (the bricks and seams accept at samples)
+_CERTIFY_BRICKED = ("--certify-error (mesh.certify_error) needs the one-process mesher: the bricked path "
+                    "(--brick / --workers / --scheduler / --cache, or a job over --max-memory-gb) measures "
+                    "the error at sampled points only")
 
 
 def _in_bricks(args, scene, bricked: bool) -> bool:
@@ -207,6 +218,8 @@ def run_mesh(args) -> int:
         mkw["simplifier"] = args.simplifier
     if args.manifold_gate:
         mkw["manifold_gate"] = True
+    if args.certify_error:
+        mkw["certify_error"] = True
     if mkw:
         scene = dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, **mkw))
     pkw = {}
@@ -258,10 +271,14 @@ def run_mesh(args) -> int:
     if args.brick is not None and args.brick < 8:
         raise UsageError(f"--brick: must be >= 8 cells, got {args.brick}")
     bricked = _in_bricks(args, scene, bricked)
+    if bricked and scene.mesh.certify_error:
+        raise UsageError(_CERTIFY_BRICKED)
     with engine_for(args) as engine, progress_for(args, "mesh") as progress:
         def make(scene, max_error_mm):
             try:
                 if _in_bricks(args, scene, bricked):   # a finer --tolerance retry may need bricks
+                    if scene.mesh.certify_error:
+                        raise UsageError(_CERTIFY_BRICKED)
                     from ..distributed.meshjob import BrickError, mesh_bricked
                     try:
                         return mesh_bricked(scene, engine=engine, brick=args.brick, target_faces=args.target_faces,
@@ -340,8 +357,10 @@ def summary_lines(out, s: dict) -> list[str]:
     thickness, the bed contact, and the thickening and hollowing when they ran."""
     simp = ""
     if s["simplified"] and "hausdorff_mm" in s:
+        how = ("a proved bound" if s.get("hausdorff_method") == "certified"
+               else "at sampled points; --certify-error for a proved bound")
         simp = (f" (of {s['faces_raw']}, within {s['hausdorff_mm'][0]:.3g} / {s['hausdorff_mm'][1]:.3g} mm "
-                f"of the raw mesh)")
+                f"of the raw mesh, {how})")
     elif s["simplified"]:
         simp = f" (of {s['faces_raw']})"
     lo, hi = s["bbox"]

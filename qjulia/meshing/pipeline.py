@@ -520,8 +520,10 @@ class Solid:
     (degenerate_removed, components_kept, components_dropped, voids_dropped, faces_raw);
     raw (vertices, faces) before simplification, scene units (None when not kept);
     the records: thicken, simplify (info), simplified, tolerance_mm, hausdorff_mm
-    ([raw -> simplified, back] mm: the certified bounds, repair.simplify_to_error; or None;
-    the sampled maxima go to extra["hausdorff_sampled_mm"]), cut_scene (the flat base plane, scene units);
+    ([raw -> simplified, back] mm, the figure acceptance used, repair.simplify_to_error: the
+    sampled maxima, or the certified bounds with mesh.certify_error; or None; extra gets
+    "hausdorff_sampled_mm", the sampled maxima, and "hausdorff_method", "sampled" or
+    "certified"), cut_scene (the flat base plane, scene units);
     sample (de_evals, active_blocks, dense), dust_note ((bodies, voids, kept): the dust
     warning still to say, with the final shells' genus) and extra (more stats keys)."""
     vertices: np.ndarray
@@ -716,11 +718,14 @@ def simplify_solid(job: MeshJob, s: Solid) -> Solid:
                 vs, fs = repair.simplify_faces(v * k_mm, f, tf, engine=engine)
                 sinfo = {"engine": engine, "target_faces": int(tf)}
             else:
+                certify = bool(scene.mesh.certify_error)
                 vs, fs, sinfo = repair.simplify_to_error(v * k_mm, f, tol_mm, voxel=grid.h * k_mm, engine=engine,
-                                                         skip_above=repair.MIN_GAIN if default_tol else 1.0)
+                                                         skip_above=repair.MIN_GAIN if default_tol else 1.0,
+                                                         certify=certify)
                 sinfo["max_error_mm"] = tol_mm
+                sinfo["hausdorff_method"] = "certified" if certify else "sampled"
                 sinfo["hausdorff_sampled_mm"] = sinfo.pop("hausdorff")
-                sinfo["hausdorff_mm"] = sinfo.pop("hausdorff_bound")
+                sinfo["hausdorff_mm"] = sinfo.pop("hausdorff_bound") if certify else sinfo["hausdorff_sampled_mm"]
             s.simplify = sinfo
             if tf > 0 or sinfo["simplified"]:
                 chk = sinfo.pop("check", None) or repair.check_mesh(vs, fs, components=s.components)
@@ -731,6 +736,7 @@ def simplify_solid(job: MeshJob, s: Solid) -> Solid:
                         at = sinfo["faces"].index(int(fs.shape[0]))
                         s.hausdorff_mm = sinfo["hausdorff_mm"][at]
                         s.extra["hausdorff_sampled_mm"] = [float(x) for x in sinfo["hausdorff_sampled_mm"][at]]
+                        s.extra["hausdorff_method"] = sinfo["hausdorff_method"]
                 else:
                     job.warnings.append(f"simplification broke the mesh ({chk}); exporting the unsimplified mesh")
         except repair.SimplifyError as e:  # never export a broken result: fall back, say so
@@ -881,6 +887,8 @@ def result(job: MeshJob, s: Solid, p: Printed, v32: np.ndarray, check: repair.Me
     }
     if s.simplified and s.hausdorff_mm is not None:
         stats["hausdorff_mm"] = [float(x) for x in s.hausdorff_mm]
+        stats.setdefault("hausdorff_method", "sampled")   # (the bricked path measures at samples)
+        stats.setdefault("hausdorff_sampled_mm", stats["hausdorff_mm"])
     if job.auto is not None:
         stats["iterations_auto"] = job.auto
     job.rep.end()

@@ -745,44 +745,51 @@ def _record(info, target, fs, d_raw, d_pts):
 BOUND_EPS = 0.02
 
 
-def _judge(info, target, v, f, vs, fs, grid_raw: list, t0: float, max_error: float, vertex_map=None):
+def _judge(info, target, v, f, vs, fs, grid_raw: list, t0: float, max_error: float, vertex_map=None,
+           certify: bool = False):
     """Measure a pass that started at t0 (both ways, :func:`_measure`: exact, or with the
     collapse's vertex_map exact over PROTECT_AT * max_error and a bound under it; grid_raw:
     [] or [the raw mesh's TriangleGrid], filled on first use), record it in info and accept
     it (info["simplified"], info["check"]) when it has fewer faces, both sampled maxima are
-    within max_error, it passes :func:`check_mesh`, and then the certified bounds of both
-    one-sided Hausdorff distances (:func:`qjulia.meshing.bound.hausdorff_bounds`, recorded
-    in info["hausdorff_bound"], None for a pass refused before it, and info["bound"], the
-    last :class:`Bounds`) are within max_error too. Returns (d_raw, pts, d_pts, sampled max
-    raw -> simplified, sampled max back)."""
+    within max_error and it passes :func:`check_mesh`; with certify, only when then the
+    certified bounds of both one-sided Hausdorff distances
+    (:func:`qjulia.meshing.bound.hausdorff_bounds`, recorded in info["hausdorff_bound"],
+    None for a pass refused before it) are within max_error too. info["bound"]: the pass's
+    :class:`Bounds`, or None (not computed: certify off, or the samples refused it).
+    Returns (d_raw, pts, d_pts, sampled max raw -> simplified, sampled max back)."""
     import time
-    from .bound import hausdorff_bounds
     t1 = time.perf_counter()
     if not grid_raw:
         grid_raw.append(TriangleGrid(v, f))
     d_raw, pts, d_pts = _measure(v, f, vs, fs, grid_raw[0], vertex_map, PROTECT_AT * max_error)
     info["simplify_s"].append(t1 - t0)
     ab, ba = _record(info, target, fs, d_raw, d_pts)
-    info.setdefault("hausdorff_bound", []).append(None)
+    if certify:
+        info.setdefault("hausdorff_bound", []).append(None)
     info["bound"] = None
     if max(ab, ba) <= max_error and fs.shape[0] < f.shape[0]:
         chk = check_mesh(vs, fs)
-        if chk.ok:
+        ok = chk.ok
+        if ok and certify:   # the bound's module (and its kernels' compile) only on this path
+            from .bound import hausdorff_bounds
             b = hausdorff_bounds(v, f, vs, fs, vmap=vertex_map, floor=(ab, ba), eps=BOUND_EPS * max_error,
                                  grid_raw=grid_raw[0])
             info["hausdorff_bound"][-1] = [b.ab, b.ba]
             info["bound"] = b
-            if max(b.ab, b.ba) <= max_error:
-                info["simplified"] = True
-                info["check"] = chk
+            ok = max(b.ab, b.ba) <= max_error
+        if ok:
+            info["simplified"] = True
+            info["check"] = chk
     info["measure_s"].append(time.perf_counter() - t1)
     return d_raw, pts, d_pts, ab, ba
 
 
 def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: int = 200,
-                      skip_above: float = 1.0, engine: str = "qem", locked: np.ndarray | None = None):
+                      skip_above: float = 1.0, engine: str = "qem", locked: np.ndarray | None = None,
+                      certify: bool = False):
     """Fewest faces within max_error (units of v) of the input, both ways, in at most two
-    passes (three with "qem" when pass 2 fails by the certified bound alone); the sampled distances (:mod:`qjulia.meshing.distance`): every raw vertex to the
+    passes (three with "qem" and certify when pass 2 fails by the certified bound alone); the
+    sampled distances (:mod:`qjulia.meshing.distance`): every raw vertex to the
     simplified surface, every simplified vertex, centroid and edge midpoint to the raw
     surface, exact (with "qem", a raw vertex's distance is exact wherever it exceeds
     PROTECT_AT * max_error and a true upper bound under that elsewhere, from the faces
@@ -795,8 +802,8 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     the bound, pass 2 collapses the raw mesh again with the raw vertices around the outliers
     locked (:func:`_locked_after`, PROTECT_AT of the bound) and the cost cap scaled by
     PASS2_COST * bound / the measured maximum (by 0.5 at most; the certified bound's where it
-    was computed); pass 3 does the same once more, only when pass 2's samples were within
-    the bound and its certified bound was not. locked (V,) bool: vertices
+    was computed); with certify, pass 3 does the same once more, only when pass 2's samples
+    were within the bound and its certified bound was not. locked (V,) bool: vertices
     never collapsed (a brick's boundary). voxel, skip_above: unused.
 
     engine "pymeshlab" (:func:`simplify`, the reference): pass 1 collapses to the face target
@@ -809,18 +816,22 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     measured maximum (max error ~ 1 / faces, with a 25 % margin).
 
     A candidate is accepted when it has fewer faces than the input, both sampled one-sided
-    Hausdorff distances are within the bound, it passes :func:`check_mesh`, and the
+    Hausdorff distances are within the bound and it passes :func:`check_mesh`: "within
+    max_error" then holds at the samples only (points inside the faces may be farther).
+    certify (opt-in: mesh.certify_error, ``qjulia mesh --certify-error``): also the
     CERTIFIED upper bounds of both one-sided Hausdorff distances
     (:func:`qjulia.meshing.bound.hausdorff_bounds`: over every point of both surfaces, not
-    only the samples, rounding slack included) are within the bound too; so "within
+    only the samples, rounding slack included) must be within the bound; so "within
     max_error" holds at every point. When the samples pass and the bound does not, pass 2
-    also locks around the faces whose bound is over (:func:`_locked_after`). Returns
+    also locks around the faces whose bound is over (:func:`_locked_after`). Without
+    certify the bound's module is not imported (none of its kernels compile). Returns
     (v, f, info): the accepted mesh, or the input itself (info["simplified"] False). info:
     engine, passes, targets (face targets; 0 for "qem"), faces, hausdorff: the sampled
-    maxima (raw -> simplified, simplified -> raw: lower bounds of the true ones) and
-    hausdorff_bound: the certified bounds (None where the samples already failed) of each
-    pass in the units of v, pass2 ("protect", "retarget" or "locked"), protected faces /
-    locked vertices, seconds per pass (simplify_s, measure_s: the samples and the bound);
+    maxima (raw -> simplified, simplified -> raw: lower bounds of the true ones) and, with
+    certify only, hausdorff_bound: the certified bounds (None where the samples already
+    failed) of each pass in the units of v, pass2 ("protect", "retarget" or "locked"),
+    protected faces / locked vertices, seconds per pass (simplify_s, measure_s: the samples,
+    and the bound with certify);
     check: the :class:`MeshCheck` of the returned mesh when simplified.
     """
     import time
@@ -840,7 +851,8 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
             t0 = time.perf_counter()
             vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * max_error) ** 2,
                                                              max_dist=QEM_NEAR_AT * max_error), locked=lock)
-            d_raw, pts, d_pts, ab, ba = _judge(info, 0, v, f, vs, fs, grid_raw, t0, max_error, qi["vertex_map"])
+            d_raw, pts, d_pts, ab, ba = _judge(info, 0, v, f, vs, fs, grid_raw, t0, max_error, qi["vertex_map"],
+                                               certify)
             b = info.pop("bound")
             if info["simplified"]:
                 return vs, fs, info
@@ -866,7 +878,7 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
         vs, fs = simplify(v, f, target, protect=protect)
         if signed_volume(vs, fs) < 0:
             fs = np.ascontiguousarray(fs[:, ::-1])
-        d_raw, pts, d_pts, ab, ba = _judge(info, target, v, f, vs, fs, grid_raw, t0, max_error)
+        d_raw, pts, d_pts, ab, ba = _judge(info, target, v, f, vs, fs, grid_raw, t0, max_error, certify=certify)
         b = info.pop("bound")
         if info["simplified"]:
             return vs, fs, info

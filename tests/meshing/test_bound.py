@@ -186,8 +186,9 @@ def test_bad_arguments_are_refused(collapse):
 
 def test_acceptance_refuses_what_only_the_samples_pass(collapse):
     """The torus's collapse at a tolerance between its sampled maximum (both ways) and a
-    dense lattice's: main's test (the samples) passes it; the certified bound refuses it,
-    and accepts it at a tolerance over the bound."""
+    dense lattice's: the default acceptance (main's: the samples) passes it and computes no
+    bound; with certify the certified bound refuses it, and accepts it at a tolerance over
+    the bound."""
     v, f, vs, fs, vmap, _ = collapse
     d_raw, _, d_pts = repair._measure(v, f, vs, fs, TriangleGrid(v, f))
     sampled = max(d_raw.max(), d_pts.max())
@@ -195,12 +196,14 @@ def test_acceptance_refuses_what_only_the_samples_pass(collapse):
     assert true > 1.02 * sampled
     tol = 0.5 * (sampled + true)
 
-    def judge(bound):
+    def judge(bound, certify):
         info = {"engine": "qem", "passes": 0, "targets": [], "faces": [], "hausdorff": [], "simplified": False,
                 "simplify_s": [], "measure_s": []}
-        _, _, _, ab, ba = repair._judge(info, 0, v, f, vs, fs, [], 0.0, bound, vmap)
+        _, _, _, ab, ba = repair._judge(info, 0, v, f, vs, fs, [], 0.0, bound, vmap, certify=certify)
         return info, max(ab, ba)
-    info, s = judge(tol)
+    info, s = judge(tol, False)
+    assert s <= tol and info["simplified"] and info["bound"] is None and "hausdorff_bound" not in info
+    info, s = judge(tol, True)
     assert s <= tol and not info["simplified"] and max(info["hausdorff_bound"][0]) > tol
-    info, _ = judge(1.01 * max(info["hausdorff_bound"][0]))
+    info, _ = judge(1.01 * max(info["hausdorff_bound"][0]), True)
     assert info["simplified"] and info["check"].ok

@@ -392,19 +392,25 @@ def test_simplify_to_error_meets_the_bound_both_ways(classic):
         assert np.isclose(ab, d_ab.max(), rtol=1e-6) or ab <= repair.PROTECT_AT * tol
 
 
-def test_protection_pass_when_pass_one_overshoots(classic, monkeypatch):
+@pytest.mark.parametrize("certify", [False, True], ids=["sampled", "certified"])
+def test_protection_pass_when_pass_one_overshoots(classic, monkeypatch, certify):
     """A deliberately loose first pass (cost cap 2x, no near guard) overshoots; pass 2 locks
-    the raw vertices around the outliers: its samples land within the bound, its certified
-    bound does not (raw triangles are 10x the tolerance here), so pass 3 locks around the
-    faces whose bound is over and lands within it."""
+    the raw vertices around the outliers and its samples land within the bound. By default
+    (the samples judge) pass 2 is accepted and no bound is computed; with certify its
+    certified bound does not land within (raw triangles are 10x the tolerance here), so
+    pass 3 locks around the faces whose bound is over and lands within it."""
     v, f, vox = classic
     tol = 0.05 * vox
     monkeypatch.setattr(repair, "QEM_COST_AT", 2.0)
     monkeypatch.setattr(repair, "QEM_NEAR_AT", np.inf)
-    vs, fs, info = repair.simplify_to_error(v, f, tol)
-    assert info["passes"] == 3 and info["pass2"] == "locked" and info["locked_vertices"] > 0
-    assert max(info["hausdorff"][0]) > tol >= max(info["hausdorff"][1]) and info["hausdorff_bound"][0] is None
-    assert max(info["hausdorff_bound"][1]) > tol >= max(info["hausdorff_bound"][2]) >= max(info["hausdorff"][2])
+    vs, fs, info = repair.simplify_to_error(v, f, tol, certify=certify)
+    assert info["passes"] == 2 + certify and info["pass2"] == "locked" and info["locked_vertices"] > 0
+    assert max(info["hausdorff"][0]) > tol >= max(info["hausdorff"][1])
+    if certify:
+        assert info["hausdorff_bound"][0] is None
+        assert max(info["hausdorff_bound"][1]) > tol >= max(info["hausdorff_bound"][2]) >= max(info["hausdorff"][2])
+    else:
+        assert "hausdorff_bound" not in info
     assert info["simplified"] and repair.check_mesh(vs, fs).ok
     d_ab, _, d_ba = repair.distances(v, f, vs, fs)
     assert max(d_ab.max(), d_ba.max()) <= tol * (1 + 1e-6)
