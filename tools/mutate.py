@@ -72,6 +72,8 @@ T_SURVEY = "tests/meshing/test_thickness_survey.py"
 T_PRINT = "tests/meshing/test_print.py"
 T_PFLAGS = "tests/cli/test_print_flags.py"
 T_SIMPLIFY = "tests/meshing/test_simplify.py"
+T_HBOUND = "tests/meshing/test_bound.py"
+T_CERTIFY = "tests/meshing/test_certify_opt_in.py"
 T_CUT = "tests/validate/test_cut_plane.py"
 T_NUMBERS = "tests/validate/test_report_numbers.py"
 T_PNUM = "tests/meshing/test_print_numbers.py"
@@ -201,6 +203,25 @@ MUTANTS = [
     Mutant("simplify: the scan misses points beyond the largest bound's first cell", "qjulia/meshing/distance.py",
            "    reach = float(ub.max()) * (1.0 + 1e-9) + 1e-300", "    reach = float(ub.min())",
            (T_SIMPLIFY, "-k", "exact_within")),
+    Mutant("simplify: accepted on the samples, the certified bound ignored", "qjulia/meshing/repair.py",
+           "            ok = max(b.ab, b.ba) <= max_error", "            ok = max(ab, ba) <= max_error",
+           (T_HBOUND, "-k", "only_the_samples")),
+    Mutant("mesh: the certified bound judges by default (mesh.certify_error ignored)", "qjulia/meshing/pipeline.py",
+           "                certify = bool(scene.mesh.certify_error)", "                certify = True",
+           (T_CERTIFY, "-k", "default")),
+    Mutant("mesh: --certify-error / mesh.certify_error ignored", "qjulia/meshing/pipeline.py",
+           "                certify = bool(scene.mesh.certify_error)", "                certify = False",
+           (T_CERTIFY, "-k", "certified")),
+    Mutant("bound: the rounding slack dropped", "qjulia/meshing/bound.py",
+           "    return Bounds(float(u_ab.max(initial=0.0)) + slack, float(u_ba.max(initial=0.0)) + slack,",
+           "    return Bounds(float(u_ab.max(initial=0.0)), float(u_ba.max(initial=0.0)),",
+           (T_HBOUND, "-k", "lattice_both_ways")),
+    Mutant("bound: the convex fallback skips a corner", "qjulia/meshing/bound.py",
+           "    m = 0.0\n    for k in range(3):\n        d2 = _pt_tri_d2(p[k, 0]",
+           "    m = 0.0\n    for k in range(2):\n        d2 = _pt_tri_d2(p[k, 0]", (T_HBOUND, "-k", "valley or twins")),
+    Mutant("bound: the clipped polygons' corners not all measured", "qjulia/meshing/bound.py",
+           "                for k in range(n):\n                    kk = (k + 1) % n",
+           "                for k in range(min(n, 3)):\n                    kk = (k + 1) % n", (T_HBOUND, "-k", "lattice or twins")),
     Mutant("pipeline: --max-error in mm 10x too loose", "qjulia/meshing/pipeline.py",
            "            return 0, float(self.max_error_mm), False",
            "            return 0, 10 * float(self.max_error_mm), False", (T_BOUNDS, "-k", "mm")),
@@ -653,8 +674,7 @@ MUTANTS = [
            "    if max(ab, ba) <= max_error and fs.shape[0] < f.shape[0]:",
            "    if max(ab, ba) <= max_error and fs.shape[0] <= f.shape[0]:", (T_ACCEPT,)),
     Mutant("acceptance and labelling: simplification accepted without the predicate", "qjulia/meshing/repair.py",
-           '        if chk.ok:\n            info["simplified"] = True',
-           '        if True:\n            info["simplified"] = True', (T_ACCEPT,)),
+           '        ok = chk.ok\n', '        ok = True\n', (T_ACCEPT,)),
     Mutant("bricked thickening: the halo misses the chords", "qjulia/distributed/meshjob.py",
            "    return thicken_reach(thicken_radius(limit, h), h) + 1.5 * limit + THIN_HALO_EXTRA_VOX * h",
            "    return thicken_reach(thicken_radius(limit, h), h)", K_THICKB),
