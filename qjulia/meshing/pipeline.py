@@ -733,7 +733,7 @@ def simplify_solid(job: MeshJob, s: Solid) -> Solid:
                     s.vertices, s.faces, s.simplified = vs / k_mm, fs, True
                     s.last = "the simplified mesh"
                     if "hausdorff_mm" in sinfo:
-                        at = sinfo["faces"].index(int(fs.shape[0]))
+                        at = len(sinfo["faces"]) - 1   # the accepted pass: the last one measured
                         s.hausdorff_mm = sinfo["hausdorff_mm"][at]
                         s.extra["hausdorff_sampled_mm"] = [float(x) for x in sinfo["hausdorff_sampled_mm"][at]]
                         s.extra["hausdorff_method"] = sinfo["hausdorff_method"]

@@ -104,3 +104,25 @@ def test_a_bad_setting_is_one_line_exit_2(capsys, tmp_path, value):
     with pytest.raises(SceneError, match="mesh.certify_error"):
         MeshSettings(certify_error="yes")
     assert MeshSettings().certify_error is False
+
+
+def test_the_figures_are_the_accepted_pass(capsys, tmp_path, monkeypatch):
+    """The stats' hausdorff_mm and hausdorff_sampled_mm are those of the pass the simplifier
+    accepted (its last), even where an earlier, rejected pass had the same face count."""
+    from qjulia.meshing import repair
+    real = repair.simplify_to_error
+
+    def with_a_rejected_twin(*a, **k):
+        v, f, info = real(*a, **k)
+        if info["simplified"]:
+            info["faces"].insert(0, info["faces"][-1])
+            for key in ("hausdorff", "hausdorff_bound"):
+                if key in info:
+                    info[key].insert(0, [9.0, 9.0])
+        return v, f, info
+    st, _, _ = mesh_stats(capsys, tmp_path, "real")
+    monkeypatch.setattr(repair, "simplify_to_error", with_a_rejected_twin)
+    tw, _, _ = mesh_stats(capsys, tmp_path, "twin")
+    assert st["simplified"] and tw["simplify"]["faces"][0] == tw["faces"]
+    assert tw["hausdorff_mm"] == st["hausdorff_mm"] and max(tw["hausdorff_mm"]) < 9.0
+    assert tw["hausdorff_sampled_mm"] == st["hausdorff_sampled_mm"]
