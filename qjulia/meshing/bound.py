@@ -18,13 +18,14 @@ made of per-face bounds, each resting on one of three facts:
    P_t = pi(t) cap T (a convex polygon: the projected triangle clipped by T in 2-D),
    d(x, B) <= d(x, t), and x -> d(x, t) is convex (the distance to a convex set), so its
    max over P_t is at P_t's corners. Those corners' values bound max over T of d(., B)
-   once the P_t cover T. Coverage is proved by degree: for the 2-chain M (B closed and
-   consistently wound: every directed edge's reverse is in another face), the signed count
+   once the P_t cover T. Coverage is proved by degree: for the 2-chain M (every directed edge of B with an end
+   in T's groups balanced by its reverse: checked, :func:`open_groups`; where not, T goes
+   to the fallback), the signed count
    of triangles of M whose projection holds x equals the winding number of
    pi(boundary of M) around x, constant over T when pi(boundary of M) misses T; and
    integrating over T, sum over t of signed area(P_t) = w * area(T). So: every edge of M
    that can be on its boundary (neither end in T's groups: a superset of the true
-   boundary, since a boundary edge's other face has no corner in them) projects clear of
+   boundary, since every face of B on a balanced edge with an end in them is in M) projects clear of
    T by the margin, and |sum of signed clipped areas| >= area(T) / 2, give w != 0: every
    point of T lies in some P_t. A face not covered so gets a second try with its patch one
    ring wider across its edges (:func:`ring_groups`). A projection that folds (degree -1 and +1 layers) is still
@@ -331,11 +332,41 @@ def _cover(tk, ntasks, va, fa, ga, vb, fb, gb, pstart, pitems, margin, ub, ok): 
             ub[T] = math.sqrt(worst)
 
 
+def open_groups(fb: np.ndarray, gb: np.ndarray, ngroups: int) -> np.ndarray:
+    """(ngroups,) bool: the groups gb (VB,) int of the ends of B's unbalanced directed edges
+    (fb (FB, 3): an edge u -> v whose count differs from that of v -> u: a hole, a
+    boundary, a flipped face). The coverage proof (module docstring, 1.) needs every edge of
+    a patch with an end in the face's groups balanced (all of B's faces on such an edge are
+    in the patch, so it leaves the patch's boundary only then); a face with one of these
+    groups goes to the fallback, which needs no closure. One sort of the 3 FB edges."""
+    fb = np.asarray(fb, np.int64)
+    bad = np.zeros(int(ngroups), np.bool_)
+    if fb.shape[0] == 0:
+        return bad
+    src, dst = fb.reshape(-1), np.roll(fb, -1, axis=1).reshape(-1)
+    nv = int(fb.max()) + 1
+    lo, hi = np.minimum(src, dst), np.maximum(src, dst)
+    key, inv = np.unique(lo * nv + hi, return_inverse=True)
+    net = np.bincount(inv.reshape(-1), weights=np.where(src < dst, 1.0, -1.0), minlength=key.size)
+    ends = np.concatenate([key[net != 0] // nv, key[net != 0] % nv])
+    bad[np.asarray(gb, np.int64)[ends]] = True
+    return bad
+
+
+def _closure(ub: np.ndarray, ok: np.ndarray, ga: np.ndarray, fb, gb) -> None:
+    """In place: faces of A with a group in :func:`open_groups` of B not covered (ub inf)."""
+    ng = int(max(ga.max(initial=-1), np.asarray(gb).max(initial=-1))) + 1
+    bad = np.append(open_groups(fb, gb, ng), False)          # index -1 (no group): False
+    hit = bad[ga].any(axis=1)
+    ok[hit] = False
+    ub[hit] = np.inf
+
+
 def cover_bounds(va: np.ndarray, fa: np.ndarray, ga: np.ndarray, vb: np.ndarray, fb: np.ndarray, gb: np.ndarray, *,
                  margin: float, patch: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per face of A (va (VA, 3), fa (FA, 3)): (ub (FA,) float64, ok (FA,) bool): where ok,
-    ub bounds max over the face of the distance to the surface B (vb (VB, 3), fb (FB, 3):
-    closed and consistently wound), by the coverage of the face by the projection of its
+    ub bounds max over the face of the distance to the surface B (vb (VB, 3), fb (FB, 3);
+    faces with a group on an unbalanced edge of B are not ok: :func:`open_groups`), by the coverage of the face by the projection of its
     patch of B (module docstring, 1.); inf where not ok. Groups tie the two meshes: ga
     (FA, 3) int, the group of each corner of A's faces, gb (VB,) int, the group of each
     vertex of B (0 <= groups < the group count); the patch of a face: B's faces with a
@@ -357,6 +388,7 @@ def cover_bounds(va: np.ndarray, fa: np.ndarray, ga: np.ndarray, vb: np.ndarray,
         from ..fractal.packets import _run
         nt = min(TASKS, fa.shape[0])
         _run(_cover, nt, nt, va, fa, ga, vb, fb, gb, pstart, pitems, float(margin), ub, ok)
+        _closure(ub, ok, ga, fb, gb)
     return ub, ok
 
 
@@ -451,6 +483,8 @@ def cover_bounds_np(va, fa, ga, vb, fb, gb, *, margin: float, patch=None) -> tup
                 worst = max(worst, float(d.max()))
         if good and abs(total) >= 0.5 * area:
             ok[T], ub[T] = True, worst
+    if fa.shape[0]:
+        _closure(ub, ok, ga, fb, gb)
     return ub, ok
 
 
@@ -632,9 +666,12 @@ class Bounds:
     each the largest per-face bound plus `slack`; raw_faces (F,) / simp_faces (F',) float64:
     the per-face bounds (without the slack); covered_raw / covered_simp: faces bounded by
     coverage (the rest by convexity), fallback_raw / fallback_simp: faces sent to
-    :func:`convex_bounds`, parts: their parts after cutting; lower: (ab, ba) true lower
-    bounds of the two maxima (the floors given, raised by the exact distances at a lattice on the
-    re-bounded faces)."""
+    :func:`convex_bounds`, parts: their parts after cutting; lower: (ab, ba) the stop
+    rule's floors: the floors given, raised by exact distances at a lattice on the re-bounded
+    faces. Those lattice distances are true lower bounds of the maxima, but the floors given
+    need not be (on the qem path the raw vertices' distances are taken under a 0.65
+    tolerance, upper bounds of their exact values), so a floor may exceed the true maximum;
+    it only moves where cutting stops, never the bounds' validity."""
     ab: float
     ba: float
     slack: float
@@ -649,19 +686,26 @@ class Bounds:
 
 
 def ring_groups(f: np.ndarray, base: np.ndarray, sel: np.ndarray) -> np.ndarray:
-    """(len(sel), 6) int64: for the faces sel of the closed mesh f, the groups base[i] of
-    their corners, then of the vertex opposite each edge k -> k + 1 in the face across it
-    (a patch one ring wider across the face's edges, for a second try at coverage)."""
+    """(len(sel), 6) int64: for the faces sel of the mesh f (F, 3), the groups base[i] of
+    their corners, then of the vertex opposite each edge k -> k + 1 in a face holding the
+    reverse edge (a patch one ring wider across the face's edges, for a second try at
+    coverage); -1 where no face holds it (an open or flipped edge)."""
     f = np.asarray(f, np.int64)
+    base = np.asarray(base, np.int64)
+    sel = np.asarray(sel, np.int64)
+    if sel.size == 0:
+        return np.empty((0, 6), np.int64)
     nv = int(f.max()) + 1
     e_src, e_dst = f.reshape(-1), np.roll(f, -1, axis=1).reshape(-1)
     key = e_src * nv + e_dst
-    order = np.argsort(key)
-    rev = e_dst * nv + e_src                         # the same edge, wound the other way
-    pos = order[np.searchsorted(key[order], rev[(np.asarray(sel)[:, None] * 3 + np.arange(3)).reshape(-1)])]
-    opp = f.reshape(-1)[(pos // 3) * 3 + (pos % 3 + 2) % 3].reshape(-1, 3)
-    base = np.asarray(base, np.int64)
-    return np.concatenate([base[f[sel]], base[opp]], axis=1)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    rev = (e_dst * nv + e_src)[(sel[:, None] * 3 + np.arange(3)).reshape(-1)]   # wound the other way
+    at = np.minimum(np.searchsorted(ks, rev), ks.size - 1)
+    pos = order[at]
+    opp = f.reshape(-1)[(pos // 3) * 3 + (pos % 3 + 2) % 3]
+    g = np.where(ks[at] == rev, base[opp], -1).reshape(-1, 3)
+    return np.concatenate([base[f[sel]], g], axis=1)
 
 
 def nearest_vertex_map(v, vs) -> np.ndarray:
@@ -744,7 +788,8 @@ def hausdorff_bounds(v: np.ndarray, f: np.ndarray, vs: np.ndarray, fs: np.ndarra
                      floor: tuple[float, float] = (0.0, 0.0), eps: float, grid_raw: TriangleGrid | None = None
                      ) -> Bounds:
     """Certified upper bounds of both one-sided Hausdorff distances between the raw mesh
-    (v (V, 3), f (F, 3): closed, consistently wound) and its simplification (vs (V', 3),
+    (v (V, 3), f (F, 3); a hole or flipped face sends the faces near it to the fallback,
+    which needs no closure) and its simplification (vs (V', 3),
     fs (F', 3)), units of the vertices (module docstring). vmap (V,): the simplified vertex
     each raw vertex was collapsed into (default: the nearest one); floor: (raw ->
     simplified, back) distances already known at sample points (the stop rule: a face whose

@@ -204,3 +204,138 @@ def test_acceptance_refuses_what_only_the_samples_pass(collapse):
     assert s <= tol and not info["simplified"] and max(info["hausdorff_bound"][0]) > tol
     info, _ = judge(1.01 * max(info["hausdorff_bound"][0]))
     assert info["simplified"] and info["check"].ok
+
+
+def voxel_surface(occ, h, lo):
+    """The closed, outward-wound boundary of the occupied voxels occ (nx, ny, nz) bool of
+    side h from the corner lo: (V, 3) float64, (F, 3) int32, each square face cut in two."""
+    P = np.pad(occ, 1)
+    ids: dict = {}
+    f = []
+    for axis in range(3):
+        u, w = (axis + 1) % 3, (axis + 2) % 3
+        for sgn in (1, -1):
+            nb = np.roll(P, -sgn, axis=axis)[1:-1, 1:-1, 1:-1]
+            for c in zip(*np.nonzero(occ & ~nb)):
+                base = list(c)
+                base[axis] += sgn > 0
+                q = []
+                for du, dw in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                    p = list(base)
+                    p[u] += du
+                    p[w] += dw
+                    q.append(ids.setdefault(tuple(int(x) for x in p), len(ids)))
+                if sgn < 0:
+                    q = q[::-1]
+                f += [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]
+    v = np.array(sorted(ids, key=ids.get), np.float64) * h + lo
+    f = np.array(f, np.int32)
+    if repair.signed_volume(v, f) < 0:
+        f = np.ascontiguousarray(f[:, ::-1])
+    return v, f
+
+
+def shaft():
+    """(raw: a 20^3 voxel box [-1, 1]^3 with a 0.3 x 0.3 shaft 1.8 deep in its top face,
+    candidate: the plain 12-face box, vmap): the shaft and everything under the top plane
+    collapsed into one bottom corner, so the top faces' patches hold the shaft's walls,
+    whose projections only the boundary-clearance test keeps from passing as coverage."""
+    n = 20
+    x = (np.arange(n) + 0.5) * (2.0 / n) - 1.0
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    occ = ~((X > 0.4) & (X < 0.7) & (Y > -0.7) & (Y < -0.4) & (Z > -0.8))
+    v, f = voxel_surface(occ, 2.0 / n, -1.0)
+    vs, fs = prism([(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)], length=2.0)
+    vs = vs - np.array([0.0, 0.0, 1.0])
+    vmap = Bd.nearest_vertex_map(v, vs)
+    e = 1e-9
+    in_shaft = (v[:, 0] > 0.4 - e) & (v[:, 0] < 0.7 + e) & (v[:, 1] > -0.7 - e) & (v[:, 1] < -0.4 + e)
+    vmap[in_shaft | (v[:, 2] < 1.0 - e)] = int(np.flatnonzero(vs[:, 2] < 0.0)[0])
+    return v, f, vs, fs, vmap
+
+
+def test_the_shaft_under_a_face_is_not_covered_over():
+    """The box's top faces over the shaft: every covered face's bound + slack is at least
+    that face's lattice maximum (kernel and numpy twin), and the whole bound at least the
+    lattice's (0.140; a cover without the boundary-clearance test reads 0.088)."""
+    v, f, vs, fs, vmap = shaft()
+    assert repair.check_mesh(v, f).ok and repair.check_mesh(vs, fs).ok
+    sl = Bd.SLACK_REL * 2.0
+    top = np.flatnonzero(vs[fs].mean(axis=1)[:, 2] > 0.99)
+    assert len(top) == 2
+    want = {}
+    for cb in (Bd.cover_bounds, Bd.cover_bounds_np):
+        ub, ok = cb(vs, fs, fs, v, f, vmap, margin=sl)
+        for T in np.flatnonzero(ok):
+            if T not in want:
+                want[T] = lattice_max(vs, fs[T:T + 1], v, f, n=100 if T in top else 20, rand=0)
+            assert ub[T] + sl >= want[T]
+    b = Bd.hausdorff_bounds(v, f, vs, fs, vmap=vmap, eps=1e-3)
+    lba = lattice_max(vs, fs[top], v, f, n=100, rand=0)
+    assert lba > 0.13 and b.ba >= lba
+
+
+def hole(small):
+    """The torus's collapse with the fan of one raw vertex removed: a face of the candidate
+    whose patch held the fan (and, whole, was covered), the vertex, and the open raw faces."""
+    v, f, vs, fs, vmap, tol = small
+    vmap = np.asarray(vmap, np.int64)
+    ub, ok = Bd.cover_bounds(vs, fs, fs, v, f, vmap, margin=1e-9)
+    for T in np.flatnonzero(ok):
+        G = set(fs[T].tolist())
+        a, b, c = vs[fs[T]]
+        m = np.linalg.pinv(np.stack([b - a, c - a], axis=1))          # (2, 3): in-plane coordinates
+        for i in np.flatnonzero(np.isin(vmap, fs[T])):
+            ring = np.unique(f[(f == i).any(axis=1)])
+            uv = (v[ring] - a) @ m.T
+            # the whole fan collapsed into T's corners, the vertex projecting inside T: the hole over T
+            if all(vmap[j] in G for j in ring) and (uv[ring == i] > 0.02).all() and (uv[ring == i].sum() < 0.98):
+                return T, i, f[~(f == i).any(axis=1)]
+    raise AssertionError("no raw vertex whose ring lies in one face's groups")
+
+
+def test_a_hole_in_the_raw_mesh_sends_its_faces_to_the_fallback(small):
+    """A raw vertex's fan removed (the raw mesh open): the faces whose patch touches the
+    hole are not covered (kernel and twin), and the bound stays over the lattice, on that
+    face and on the whole; open_groups names exactly the hole's rim."""
+    v, f, vs, fs, vmap, tol = small
+    vmap = np.asarray(vmap, np.int64)
+    T, i, fo = hole(small)
+    assert repair.check_mesh(v, fo).boundary_edges > 0
+    rim = np.setdiff1d(np.unique(f[(f == i).any(axis=1)]), [i])      # the removed vertex's neighbours
+    bad = Bd.open_groups(fo, vmap, len(vs))
+    assert set(np.flatnonzero(bad)) == set(vmap[rim].tolist()) and bad.sum() <= 3
+    assert not Bd.open_groups(f, vmap, len(vs)).any()
+    for cb in (Bd.cover_bounds, Bd.cover_bounds_np):
+        ub, ok = cb(vs, fs[T:T + 1], fs[T:T + 1], v, fo, vmap, margin=1e-9)
+        assert not ok[0] and np.isinf(ub[0])
+    d_raw, _, d_pts = repair._measure(v, fo, vs, fs, TriangleGrid(v, fo))
+    b = Bd.hausdorff_bounds(v, fo, vs, fs, vmap=vmap, floor=(d_raw.max(), d_pts.max()), eps=0.02 * tol)
+    lt = lattice_max(vs, fs[T:T + 1], v, fo, n=60, rand=0)
+    assert b.simp_faces[T] + b.slack >= lt and b.ba >= lt
+    assert b.ba >= lattice_max(vs, fs, v, fo, n=12, rand=50)
+
+
+def test_ring_groups_on_an_open_mesh_marks_the_missing_neighbour(small):
+    """ring_groups: on the closed mesh, each face's opposite vertices; with faces removed,
+    -1 across each open edge (no crash past the end of the sorted keys, no wrong vertex)."""
+    v, f, vs, fs, vmap, tol = small
+    f = np.asarray(f, np.int64)
+    ident = np.arange(len(v))
+    g = Bd.ring_groups(f, ident, np.arange(len(f)))
+    for t in range(0, len(f), 37):
+        for k in range(3):
+            a, b = f[t, k], f[t, (k + 1) % 3]
+            s = np.flatnonzero(((f == b) & (np.roll(f, -1, axis=1) == a)).any(axis=1))
+            assert len(s) == 1 and g[t, 3 + k] == np.setdiff1d(f[s[0]], [a, b])[0]
+    # drop the face holding the largest key (b -> a with the largest b), and one more
+    key = f * len(v) + np.roll(f, -1, axis=1)
+    drop = [int(np.argmax(key.max(axis=1))), 5]
+    fo = np.delete(f, drop, axis=0)
+    go = Bd.ring_groups(fo, ident, np.arange(len(fo)))
+    for t in range(len(fo)):
+        for k in range(3):
+            a, b = fo[t, k], fo[t, (k + 1) % 3]
+            has = ((fo == b) & (np.roll(fo, -1, axis=1) == a)).any(axis=1).any()
+            assert (go[t, 3 + k] >= 0) == has
+    assert (go[:, 3:] == -1).sum() == 6
