@@ -126,3 +126,13 @@ def test_the_figures_are_the_accepted_pass(capsys, tmp_path, monkeypatch):
     assert st["simplified"] and tw["simplify"]["faces"][0] == tw["faces"]
     assert tw["hausdorff_mm"] == st["hausdorff_mm"] and max(tw["hausdorff_mm"]) < 9.0
     assert tw["hausdorff_sampled_mm"] == st["hausdorff_sampled_mm"]
+
+
+def test_a_bricked_line_does_not_offer_the_flag_it_refuses(capsys, tmp_path):
+    """A bricked job measures at sampled points and refuses --certify-error: its line says
+    "at sampled points" without pointing to the flag; the one-process line points to it."""
+    st, line, _ = mesh_stats(capsys, tmp_path, "bricked", "--brick", "24")
+    assert "bricks" in st and st["simplified"]
+    assert "of the raw mesh, at sampled points)" in line and "--certify-error" not in line
+    st1, line1, _ = mesh_stats(capsys, tmp_path, "one")
+    assert "bricks" not in st1 and "at sampled points; --certify-error for a proved bound)" in line1
