@@ -512,7 +512,7 @@ class MeshSettings:
     bound of its distance from the raw mesh, both ways, over every point of both surfaces
     (qjulia.meshing.bound), is within the tolerance; false (the default) judges it at
     sampled points (the raw vertices; the simplified vertices, face centroids and edge
-    midpoints), cheaper but a lower bound of the true distance. One process only (the
+    midpoints), cheaper, and points inside the faces can lie farther. One process only (the
     bricked job measures at samples).
     """
     resolution: int = 256

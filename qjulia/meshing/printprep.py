@@ -177,18 +177,20 @@ def chord_lengths(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *, 
     if grid is None:
         grid = ChordGrid(v, f)
     eps = 1e-5 * float(extent(v).max() or 1.0)
-    at = np.arange(v.shape[0]) if at is None else np.asarray(at)
-    if at.dtype == bool and at.shape != (v.shape[0],):
-        raise ValueError(f"chord_lengths: a mask of shape {at.shape} for {v.shape[0]} vertices")
-    at = np.flatnonzero(at) if at.dtype == bool else at.ravel()
-    t = np.empty(at.size)
-    for a in range(0, at.size, CHORD_CHUNK):   # the rays' starts and directions a chunk at a time
-        k = at[a:a + CHORD_CHUNK]
+    if at is not None:
+        at = np.asarray(at)
+        if at.dtype == bool and at.shape != (v.shape[0],):
+            raise ValueError(f"chord_lengths: a mask of shape {at.shape} for {v.shape[0]} vertices")
+        at = np.flatnonzero(at) if at.dtype == bool else at.ravel()
+    m = v.shape[0] if at is None else at.size
+    t = np.empty(m)
+    for a in range(0, m, CHORD_CHUNK):   # the rays' starts and directions a chunk at a time
+        k = slice(a, a + CHORD_CHUNK) if at is None else at[a:a + CHORD_CHUNK]   # (every vertex: views)
         vk, nk = v[k], n[k]
         s = grid.exits(vk - eps * nk, -nk, smax=float(upto) - eps, graze_cos=GRAZE_COS, tries=GRAZE_TRIES, eps=eps)
         s += eps
         s[~(s < upto) | (row_norms(nk) == 0)] = np.inf
-        t[a:a + k.size] = s
+        t[a:a + s.size] = s
     return t
 
 

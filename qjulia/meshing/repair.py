@@ -827,7 +827,7 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     certify the bound's module is not imported (none of its kernels compile). Returns
     (v, f, info): the accepted mesh, or the input itself (info["simplified"] False). info:
     engine, passes, targets (face targets; 0 for "qem"), faces, hausdorff: the sampled
-    maxima (raw -> simplified, simplified -> raw: lower bounds of the true ones) and, with
+    maxima (raw -> simplified, simplified -> raw; points inside the faces may be farther) and, with
     certify only, hausdorff_bound: the certified bounds (None where the samples already
     failed) of each pass in the units of v, pass2 ("protect", "retarget" or "locked"),
     protected faces / locked vertices, seconds per pass (simplify_s, measure_s: the samples,
