@@ -477,7 +477,7 @@ def _update_fan(i0, ts, lo, hi, tri, Q, vp, vlock, terr, tn, tdirty, mark, stamp
         tdirty[t] = 1
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _collapse(vp, vraw, tri, vlock, Q, vn, max_cost, max_d2, target, min_cos, min_q, min_cos0, sweeps, first,
               extra, mean_e2):  # pragma: no cover - compiled
     """The collapse loop on one piece, in place: vp (V, 3) positions, vraw (V, 3) the raw
@@ -706,30 +706,21 @@ def _brick_layout(f, bid, nbricks, nv):  # pragma: no cover - compiled
     return foff, fperm, tri, voff, gvid, shared
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
-def _brick_nb(b, vp, vraw, tri, vlock, Q, vn, voff, foff, targets, max_cost, max_d2, min_cos, min_q, min_cos0, sweeps,
-              first, extra, mean_e2, tdead, parent, counts):  # pragma: no cover - compiled
-    """:func:`_collapse` on brick b, on its own slices (so the bricks can run on threads in
-    any order: the result does not depend on the number of threads); tdead (F,), parent
-    (sum V_b,) local ids, counts (B, 8): live, collapses, sweeps, rejections."""
-    v0 = voff[b]
-    v1 = voff[b + 1]
-    f0 = foff[b]
-    f1 = foff[b + 1]
+def _brick(b, bv, bvraw, btri, block, bQ, bvn, voff, foff, targets, par, guards, tdead, parent, counts) -> None:
+    """:func:`_collapse` on brick b's own slices (so the bricks can run on threads in any
+    order: the result does not depend on the number of threads), its results into tdead
+    (F,), parent (sum V_b,) local ids, counts (B, 8): live, collapses, sweeps, rejections.
+    Python, not a compiled kernel: the collapse (nogil) runs compiled, and no second
+    kernel links (and optimises again) its code."""
+    v0, v1, f0, f1 = int(voff[b]), int(voff[b + 1]), int(foff[b]), int(foff[b + 1])
     if f1 == f0:
         return
-    td, live, col, sw, rej, par = _collapse(vp[v0:v1], vraw[v0:v1], tri[f0:f1], vlock[v0:v1], Q[v0:v1],
-                                            vn[v0:v1], max_cost, max_d2, targets[b], min_cos, min_q, min_cos0,
-                                            sweeps, first, extra, mean_e2)
-    for t in range(f1 - f0):     # loops, not slice assignments (whose shape check compiles string formatting)
-        tdead[f0 + t] = td[t]
-    for i in range(v1 - v0):
-        parent[v0 + i] = par[i]
-    counts[b, 0] = live
-    counts[b, 1] = col
-    counts[b, 2] = sw
-    for k in range(5):
-        counts[b, 3 + k] = rej[k]
+    td, live, col, sw, rej, par_b = _collapse(bv[v0:v1], bvraw[v0:v1], btri[f0:f1], block[v0:v1], bQ[v0:v1],
+                                              bvn[v0:v1], par[0], par[1], int(targets[b]), *guards)
+    tdead[f0:f1] = td
+    parent[v0:v1] = par_b
+    counts[b, :3] = (live, col, sw)
+    counts[b, 3:] = rej
 
 
 #: meshes of more than BRICK_FACES faces are cut into slabs of about that many faces (at
@@ -804,7 +795,7 @@ def simplify_qem(v: np.ndarray, f: np.ndarray, settings: SimplifySettings = Simp
         bpar = np.empty(gvid.shape[0], np.int32)
         bc = np.zeros((nb_, 8), np.int64)
         from ..fractal.packets import _run
-        _run(_brick_nb, nb_, bv, v[gvid], btri, block, bQ, bvn, voff, foff, targets, *par, *guards, tdead, bpar, bc)
+        _run(_brick, nb_, bv, v[gvid], btri, block, bQ, bvn, voff, foff, targets, par, guards, tdead, bpar, bc)
         del block
         counts[0] = bc.sum(axis=0)
         counts[0, 2] = bc[:, 2].max()
