@@ -9,6 +9,8 @@ each vertex) and runs on the arrays: per-face geometry, the edge counts and the
 components come from numba kernels (``cache=True``) with numpy twins
 (:func:`face_geometry_np`, :func:`edge_runs_np` of sorted :func:`edge_keys_np`,
 :func:`vertex_components_np`, scipy's connected components) that the tests hold equal.
+The kernels see int32 faces only (int64 ones are cast at the Python boundary, V < 2**31):
+one compiled signature each, whatever the caller's dtype.
 """
 from __future__ import annotations
 
@@ -69,7 +71,7 @@ def face_geometry(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     |c| and a . c (= a . (b x c)). Sums give the surface area (/2) and the enclosed volume (/6,
     positive for outward winding)."""
     v = np.ascontiguousarray(v, np.float64)
-    f = np.ascontiguousarray(f)
+    f = np.ascontiguousarray(f, np.int32)   # (int64 faces, from print prep, compiled a second signature)
     area2 = np.empty(f.shape[0])
     vol6 = np.empty(f.shape[0])
     if f.shape[0]:
@@ -240,7 +242,8 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
         del area2, vol6
     else:
         area, volume, zero = geometry
-    edges, boundary, nonmanifold, misoriented = _edge_buckets_nb(f, nv) if nf else (0, 0, 0, 0)
+    edges, boundary, nonmanifold, misoriented = (_edge_buckets_nb(np.ascontiguousarray(f, np.int32), nv) if nf
+                                                 else (0, 0, 0, 0))
     nused = _used_vertices(nv, f) if nf else 0
     if components is None:
         components = int(face_components(v, f).max(initial=-1) + 1) if nf else 0
@@ -317,7 +320,7 @@ def vertex_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Connected-component label (V,) int32 per vertex (faces sharing a vertex are connected;
     an unreferenced vertex is a component of its own), components numbered by their
     smallest vertex index (:func:`_vertex_labels_nb`)."""
-    return _vertex_labels_nb(np.ascontiguousarray(f), int(v.shape[0]))
+    return _vertex_labels_nb(np.ascontiguousarray(f, np.int32), int(v.shape[0]))
 
 
 def face_components(v: np.ndarray, f: np.ndarray) -> np.ndarray:
