@@ -5,6 +5,7 @@ import io
 import json
 import math
 
+import numba
 import numpy as np
 import pytest
 import trimesh
@@ -52,6 +53,21 @@ def test_kernels_equal_their_numpy_twins(classic):
         assert tuple(repair._edge_buckets_nb(ff, v.shape[0])) == repair.edge_runs_np(k)
     tri = classic.vertices_f32[f]
     assert np.array_equal(face_normals_f32(classic.vertices_f32, f), stl_normals(tri))
+
+
+def test_int64_faces_give_the_same_figures_through_the_int32_kernels(classic):
+    """check_mesh, face_geometry and vertex_components cast int64 faces (print prep makes
+    them) to int32 before their kernels: the same figures, and each kernel compiled for
+    int32 faces only (a second signature is a second compile on a fresh cache)."""
+    v, f = classic.vertices, classic.faces
+    f64 = f.astype(np.int64)
+    assert repair.check_mesh(v, f64) == repair.check_mesh(v, f)
+    for a, b in zip(repair.face_geometry(v, f64), repair.face_geometry(v, f)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(repair.vertex_components(v, f64), repair.vertex_components(v, f))
+    for k in (repair._face_geometry_nb, repair._edge_buckets_nb, repair._vertex_labels_nb):
+        faces = {sig[1] if k is repair._face_geometry_nb else sig[0] for sig in k.signatures}
+        assert {t.dtype for t in faces} == {numba.int32}, (k, k.signatures)
 
 
 def test_stl_records_are_the_numpy_fields_byte_for_byte(classic):

@@ -236,7 +236,7 @@ def test_link_condition_and_guards_equal_their_twins(classic):
 def test_edge_buckets_and_components_equal_their_twins(classic):
     v, f, _ = classic
     rng = np.random.default_rng(1)
-    for ff in (f, f[rng.permutation(len(f))[: len(f) - 7]], np.concatenate([f, f[:5], f[:3, ::-1], [[4, 4, 9]]])):
+    for ff in (f, f[rng.permutation(len(f))[: len(f) - 7]], np.concatenate([f, f[:5], f[:3, ::-1], np.array([[4, 4, 9]], np.int32)])):
         k = np.sort(repair.edge_keys_np(ff, v.shape[0]))
         assert tuple(repair._edge_buckets_nb(ff, v.shape[0])) == repair.edge_runs_np(k)
     vt, ft = torus(20)
@@ -348,6 +348,22 @@ def test_deterministic_with_any_thread_count(classic):
     assert all(len(x) == 1 for x in by.values())
     vs, fs, info = S.simplify_qem(v, f, st, bricks=4)
     assert info["bricks"] == 4 and repair.check_mesh(vs, fs).ok
+
+
+def test_the_bricks_and_the_seam_pass_share_one_compiled_collapse(classic):
+    """The bricks' collapse is _collapse itself, called on each brick's slices from Python
+    with the seam pass's argument types: one compiled signature, and no other kernel of the
+    module links the collapse's code (a brick kernel calling it did, and paid for its
+    optimisation a second time on a fresh cache)."""
+    v, f, vox = classic
+    st = S.SimplifySettings(max_cost=(0.3 * vox) ** 2, max_dist=0.2 * vox)
+    for bricks in (1, 4):
+        assert S.simplify_qem(v, f, st, bricks=bricks)[2]["bricks"] == bricks
+    assert len(S._collapse.signatures) == 1, S._collapse.signatures
+    for name in dir(S):
+        d = getattr(S, name)
+        if isinstance(d, numba.core.dispatcher.Dispatcher) and name != "_collapse":
+            assert not any("8simplify9_collapse" in d.inspect_llvm(sig) for sig in d.signatures), name
 
 
 def test_slabs_keep_the_bound_and_the_topology(classic):
