@@ -144,6 +144,18 @@ def _interrupted(written) -> str:
     return f"qjulia: interrupted after writing {names} (complete); nothing else was written"
 
 
+def _quiet_stdout() -> None:
+    """Point stdout at the null device (its reader is gone), so that no later write or the
+    interpreter's flush at exit fails again."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):   # stdout with no file descriptor (a test's buffer)
+        pass
+
+
 def main(argv=None) -> int:
     from ..io.files import InputError, InterruptedAfterCommit, OutputError
     from ..io.interrupt import catch_sigint, check
@@ -167,6 +179,13 @@ def main(argv=None) -> int:
             for r in held.records:
                 print(fmt.format(r), file=sys.stderr)
             return rc
+        except BrokenPipeError:
+            # the reader of stdout went away (``qjulia ... | head -1``): the outputs were committed
+            # before the lines that report them, so nothing is lost; no traceback, and no second
+            # failure when the interpreter flushes stdout at exit. Status 141 (128 + SIGPIPE), what
+            # a shell reports for a command that a broken pipe stops.
+            _quiet_stdout()
+            return 141
         except InterruptedAfterCommit as e:
             print(f"qjulia: {e} (complete: the signal came while the files were renamed into place)",
                   file=sys.stderr)

@@ -324,3 +324,21 @@ def test_a_library_sys_exit_inside_a_job_is_one_line_never_silent(monkeypatch, c
     lines = [x for x in err.splitlines() if x.strip()]
     assert got == rc and len(lines) == 1 and lines[0].startswith("qjulia: error: ") and "SystemExit" in lines[0], err
     assert run(capsys, "--help")[0] == 0 and run(capsys, "render", "--no-such-flag")[0] == 2
+
+
+def test_a_closed_stdout_pipe_is_no_traceback(tmp_path):
+    """``qjulia render ... | head -0``: the reader of stdout is gone before the 'wrote' line.
+    The image is written whole (it is committed before the line), stderr holds no traceback,
+    and the status is 141 (128 + SIGPIPE), not 1 with a BrokenPipeError."""
+    import subprocess
+    import sys
+    from PIL import Image
+    out = tmp_path / "x.png"
+    p = subprocess.Popen([sys.executable, "-m", "qjulia", "render", str(EXAMPLES / "classic.toml"),
+                          "--size", "24x16", "-o", str(out), "-q"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+    p.stdout.close()   # before the child has printed anything
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=300) == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
+    assert Image.open(out).size == (24, 16)
