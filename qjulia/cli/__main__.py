@@ -1,6 +1,4 @@
 """``python -m qjulia.cli``: the command line."""
-import sys
+from .main import command
 
-from .main import main
-
-sys.exit(main())
+command()

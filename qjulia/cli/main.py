@@ -11,14 +11,16 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
+import threading
 from contextlib import contextmanager
 
 from .._version import __version__
 from ..scene import SceneError
 from .common import Parser, UsageError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "command", "build_parser"]
 
 DESCRIPTION = """Pictures and 3D-printable models of quaternion Julia sets: the 4D fractals of
 q <- q^2 + c, seen as 3D slices. A scene file (TOML; examples/ has eight) says which c, how to
@@ -192,3 +194,32 @@ def main(argv=None) -> int:
                 print(_interrupted(sigint.written), file=sys.stderr)
                 return 130
             raise
+
+
+def command() -> None:
+    """The ``qjulia`` command (``python -m qjulia``, the console script): :func:`main` in a
+    process it owns, then the exit without the interpreter's teardown (freeing every module,
+    numba's and LLVM's among them: 0.15-0.2 s of a loaded 2-core host after a mesh job, once
+    its outputs are committed), stdout and stderr flushed first. It exits the ordinary way
+    (``sys.exit``, atexit handlers and all) where something may still need the teardown: a
+    thread that is not a daemon, a child process, or a flush that fails (a closed pipe)."""
+    rc = main()
+    if not _bare_exit_ok():
+        sys.exit(rc)
+    logging.shutdown()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):   # a closed or broken stream: let the interpreter say so
+        sys.exit(rc)
+    os._exit(rc & 0xFF)
+
+
+def _bare_exit_ok() -> bool:
+    """No thread but daemons and this one, and no child process started by multiprocessing (a
+    Dask LocalCluster the command closed has none left)."""
+    me = threading.current_thread()
+    if any(t is not me and t.is_alive() and not t.daemon for t in threading.enumerate()):
+        return False
+    mp = sys.modules.get("multiprocessing")
+    return mp is None or not mp.active_children()

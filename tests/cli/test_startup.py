@@ -4,6 +4,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 CODE = r"""
@@ -79,3 +81,39 @@ def test_thread_count_follows_numba_without_its_threading_layer():
             "a = K.get_num_threads(); s = p._is_initialized; numba.set_num_threads(1);"
             "print(a == numba.config.NUMBA_NUM_THREADS, s, K.get_num_threads())")
     assert _python(code).split() == ["True", "False", "1"]
+
+
+EXIT_CODE = r"""
+import sys, threading
+sys.argv = ["qjulia", *sys.argv[1:]]
+import atexit
+atexit.register(lambda: print("teardown ran", file=sys.stderr, flush=True))
+if sys.argv[1] == "--thread":   # a live thread that is not a daemon: the ordinary exit
+    del sys.argv[1]
+    threading.Thread(target=threading.Event().wait, args=(0.5,)).start()
+from qjulia.cli.main import command
+command()
+"""
+
+
+@pytest.mark.parametrize("thread", [False, True])
+def test_the_command_exits_without_the_teardown_when_nothing_needs_it(tmp_path, thread):
+    """command() (python -m qjulia, the console script) flushes its output and exits with
+    main's status, its lines all there (stdout to a file: block-buffered), without the
+    interpreter's teardown (the atexit hook never runs) when only daemon threads are left, and
+    the ordinary way (the hook runs) while a thread that is not a daemon is alive; a bad input
+    exits 2 either way."""
+    args = (["--thread"] if thread else []) + ["info", str(ROOT / "examples" / "classic.toml")]
+    r = subprocess.run([sys.executable, "-c", EXIT_CODE, *args], capture_output=True, text=True, cwd=tmp_path,
+                       env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    from qjulia.cli.main import main
+    import contextlib
+    import io
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["info", str(ROOT / "examples" / "classic.toml")]) == 0
+    assert r.returncode == 0 and r.stdout == buf.getvalue() and len(r.stdout) > 100
+    assert ("teardown ran" in r.stderr) == thread
+    bad = subprocess.run([sys.executable, "-c", EXIT_CODE, *args[:-1], str(tmp_path / "none.toml")],
+                         capture_output=True, text=True, cwd=tmp_path, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    assert bad.returncode == 2 and bad.stderr.count("qjulia: error:") == 1 and "Traceback" not in bad.stderr
