@@ -37,7 +37,7 @@ import numpy as np
 from .arrays import bounds, row_norms
 
 __all__ = ["TriangleGrid", "distance_to_surface", "distance_to_surface_np", "point_triangle_np", "surface_samples",
-           "ChordGrid", "ray_exits_np", "vertex_frames",
+           "ChordGrid", "ray_exits_np", "vertex_frames", "bin_triangles_np", "slab_cuts",
            "sample_sources", "distances", "csr", "candidate_distances", "candidate_distances_np",
            "exact_within", "collapse_distances"]
 
@@ -806,35 +806,82 @@ def _cell_range(v, f, t, lo, h, n, rng):  # pragma: no cover - compiled
         rng[3 + ax] = min(max(i1, 0), n[ax] - 1)
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _bin_triangles(v, f, lo, h, n):  # pragma: no cover - compiled
-    """Compressed cell lists of a dense grid: (start (C + 1,) int64, items (P,) int32), the
-    triangles of cell (i, j, k) (index (i n1 + j) n2 + k) at items[start[c]:start[c + 1]],
-    each triangle in every cell its bounding box overlaps, in triangle order. (start holds
-    the counts, then each cell's end; the second pass walks the triangles backwards and
-    moves each end down to the cell's start: no second cursor array.)"""
-    ncell = n[0] * n[1] * n[2]
-    start = np.zeros(ncell + 1, np.int64)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
+def _bin_slab(tk, slabs, v, f, lo, h, n, cut, start, items, fill):  # pragma: no cover - compiled
+    """Task tk of slabs of the dense grid's cell lists (:meth:`ChordGrid.__init__`; twin
+    :func:`bin_triangles_np`): the cells (i, j, k) of the slab cut[tk] <= i < cut[tk + 1]
+    (cell index (i n1 + j) n2 + k: a range of indices no other slab has), each triangle in
+    every cell its bounding box overlaps. fill False: each cell's count into start[c] (zeros
+    before); fill True (start then holds each cell's end): the triangles walked backwards,
+    each cell's end moved down to its start, so a cell lists its triangles in triangle order
+    at items[start[c]:start[c + 1]], whatever the slabs."""
+    i_lo = cut[tk]
+    i_hi = cut[tk + 1] - 1
     rng = np.empty(6, np.int64)
-    for t in range(f.shape[0]):
+    nf = f.shape[0]
+    for q in range(nf):
+        t = nf - 1 - q if fill else q
         _cell_range(v, f, t, lo, h, n, rng)
-        for i in range(rng[0], rng[3] + 1):
-            for j in range(rng[1], rng[4] + 1):
-                for k in range(rng[2], rng[5] + 1):
-                    start[(i * n[1] + j) * n[2] + k] += 1
-    for c in range(1, ncell):
-        start[c] += start[c - 1]
-    start[ncell] = start[ncell - 1]
-    items = np.empty(start[ncell], np.int32)
-    for t in range(f.shape[0] - 1, -1, -1):
-        _cell_range(v, f, t, lo, h, n, rng)
-        for i in range(rng[0], rng[3] + 1):
+        for i in range(max(rng[0], i_lo), min(rng[3], i_hi) + 1):
             for j in range(rng[1], rng[4] + 1):
                 for k in range(rng[2], rng[5] + 1):
                     c = (i * n[1] + j) * n[2] + k
-                    start[c] -= 1
-                    items[start[c]] = t
-    return start, items
+                    if fill:
+                        start[c] -= 1
+                        items[start[c]] = t
+                    else:
+                        start[c] += 1
+
+
+@nb.njit(cache=True, error_model="numpy", nogil=True)
+def _grid_fill(tk, slabs, v, f, lo, h, n, cut, start, items, cap, planes, spheres, reach):  # pragma: no cover - compiled
+    """The second pass of a ChordGrid's build, as slabs + 2 tasks: tasks 0 .. slabs - 1 fill
+    the cell lists (:func:`_bin_slab`), task slabs the culling planes (:func:`_planes`, its
+    reach into reach[0]), task slabs + 1 the bounding spheres (:func:`_spheres`)."""
+    if tk < slabs:
+        _bin_slab(tk, slabs, v, f, lo, h, n, cut, start, items, True)
+    elif tk == slabs:
+        reach[0] = _planes(v, f, lo, cap, planes)
+    else:
+        _spheres(v, f, spheres)
+
+
+def slab_cuts(v: np.ndarray, f: np.ndarray, lo: np.ndarray, h: float, n: np.ndarray, slabs: int) -> np.ndarray:
+    """(slabs + 1,) int64 cuts 0 = c0 <= c1 <= ... = n[0] of the grid's first axis into slabs
+    of about equal numbers of triangles (by their first corners, every 16th face): only the
+    balance of the build's tasks, never its result."""
+    cut = np.empty(int(slabs) + 1, np.int64)
+    cut[0], cut[-1] = 0, int(n[0])
+    if slabs > 1:
+        x = v[f[::16, 0], 0]
+        i = np.clip(np.floor((x - lo[0]) / h).astype(np.int64), 0, int(n[0]) - 1)
+        cum = np.cumsum(np.bincount(i, minlength=int(n[0])))
+        cut[1:-1] = np.searchsorted(cum, cum[-1] * np.arange(1, slabs) / slabs, side="right")
+        np.maximum.accumulate(cut, out=cut)
+        np.minimum(cut, int(n[0]), out=cut)
+    return cut
+
+
+def bin_triangles_np(v: np.ndarray, f: np.ndarray, lo: np.ndarray, h: float, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """numpy twin of a ChordGrid's cell lists (:func:`_bin_slab`): (start (C + 1,) int64, items
+    (P,) int32), the triangles of cell (i, j, k) (index (i n1 + j) n2 + k, C = n0 n1 n2) at
+    items[start[c]:start[c + 1]], in triangle order, each triangle in every cell its bounding
+    box overlaps (v (V, 3) float64, f (F, 3) int, cells of edge h from lo, n (3,) per axis)."""
+    v = np.asarray(v, np.float64)
+    tri = v[np.asarray(f)]                                                     # (F, 3 corners, 3)
+    c0 = np.clip(np.floor((tri.min(axis=1) - lo) / h).astype(np.int64), 0, n - 1)
+    c1 = np.clip(np.floor((tri.max(axis=1) - lo) / h).astype(np.int64), 0, n - 1)
+    keys, tris = [], []
+    for t in range(f.shape[0]):
+        ii, jj, kk = np.meshgrid(*[np.arange(c0[t, a], c1[t, a] + 1) for a in range(3)], indexing="ij")
+        keys.append(((ii * n[1] + jj) * n[2] + kk).ravel())
+        tris.append(np.full(ii.size, t))
+    keys = np.concatenate(keys) if keys else np.zeros(0, np.int64)
+    tris = np.concatenate(tris) if tris else np.zeros(0, np.int64)
+    order = np.lexsort((tris, keys))
+    start = np.zeros(int(np.prod(n)) + 1, np.int64)
+    np.add.at(start, keys + 1, 1)
+    return np.cumsum(start), tris[order].astype(np.int32)
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -1125,11 +1172,21 @@ class ChordGrid:
                 break
             h *= 1.05 * (float(np.prod(n)) / MAX_CHORD_CELLS) ** (1.0 / 3.0)
         self.lo, self.h, self.n = lo.astype(np.float64), h, n
-        self.start, self.items = _bin_triangles(self.v, self.f, self.lo, h, n)
+        from ..fractal.packets import _run, get_num_threads
+        slabs = max(1, min(get_num_threads(), int(n[0])))
+        cut = slab_cuts(self.v, self.f, self.lo, h, n, slabs)
+        ncell = int(np.prod(n))
+        self.start = np.zeros(ncell + 1, np.int64)   # the counts, then each cell's end, then its start
+        _run(_bin_slab, slabs, slabs, self.v, self.f, self.lo, h, n, cut, self.start, np.empty(0, np.int32), False)
+        np.cumsum(self.start[:ncell], out=self.start[:ncell])
+        self.start[ncell] = self.start[ncell - 1]
+        self.items = np.empty(self.start[ncell], np.int32)
         self.planes = np.empty((self.f.shape[0], 4), np.float32)   # float32: culling only, widened by reach
-        self.reach = float(_planes(self.v, self.f, self.lo, PLANE_CAP * h, self.planes))
         self.spheres = np.empty((self.f.shape[0], 4), np.float32)   # float32, rounded to still hold each triangle
-        _spheres(self.v, self.f, self.spheres)
+        reach = np.zeros(1)
+        _run(_grid_fill, slabs + 2, slabs, self.v, self.f, self.lo, h, n, cut, self.start, self.items,
+             PLANE_CAP * h, self.planes, self.spheres, reach)
+        self.reach = float(reach[0])
 
     def exits(self, org: np.ndarray, dirs: np.ndarray, *, smax: float = np.inf, graze_cos: float = 0.0,
               tries: int = 0, eps: float = 0.0) -> np.ndarray:

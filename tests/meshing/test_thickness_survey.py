@@ -119,6 +119,42 @@ def test_float32_planes_never_pass_over_a_nearer_hit():
     assert np.array_equal(g.exits(org, d), want)
 
 
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_grid_cells_equal_their_twin_for_any_slabs(ring, threads, monkeypatch):
+    """ChordGrid's cell lists (built in slabs of the first axis, one task per thread) equal
+    bin_triangles_np's, cell for cell in triangle order, for 1, 2 and 3 slabs, on a grid fine
+    enough that triangles straddle the slab cuts; its planes, reach and spheres are the
+    single kernels' (_planes, _spheres)."""
+    v, f, _ = ring
+    import qjulia.fractal.packets as P
+    monkeypatch.setattr(P, "get_num_threads", lambda: threads)
+    g = D.ChordGrid(v, f, cell=0.05)
+    cut = D.slab_cuts(g.v, g.f, g.lo, g.h, g.n, threads)
+    assert cut[0] == 0 and cut[-1] == g.n[0] and (np.diff(cut) >= 0).all()
+    if threads > 1:
+        assert 0 < cut[1] < g.n[0]     # a real cut, through the ring
+    start, items = D.bin_triangles_np(g.v, g.f, g.lo, g.h, g.n)
+    assert np.array_equal(g.start, start) and np.array_equal(g.items, items)
+    assert (np.diff(g.start) > 1).any()          # triangles share cells
+    pl = np.empty((f.shape[0], 4), np.float32)
+    sph = np.empty((f.shape[0], 4), np.float32)
+    assert D._planes(g.v, g.f, g.lo, D.PLANE_CAP * g.h, pl) == g.reach
+    D._spheres(g.v, g.f, sph)
+    assert np.array_equal(pl, g.planes) and np.array_equal(sph, g.spheres)
+
+
+def test_slab_cuts_balance_the_triangles():
+    """slab_cuts splits the first axis where the triangles' first corners divide evenly:
+    half of the triangles on each side for two slabs of a mesh crowded at one end."""
+    v = np.concatenate([np.c_[np.linspace(0, 1, 900), np.zeros(900), np.zeros(900)],
+                        np.c_[np.linspace(9, 10, 100), np.zeros(100), np.zeros(100)]])
+    f = np.c_[np.arange(1000), np.arange(1000), np.arange(1000)].astype(np.int32)
+    n = np.array([100, 1, 1])
+    cut = D.slab_cuts(v, f, np.zeros(3), 0.1, n, 2)
+    share = (np.floor(v[f[::16, 0], 0] / 0.1) < cut[1]).mean()
+    assert cut[0] == 0 and cut[2] == 100 and 0.45 <= share <= 0.55 and cut[1] < 10
+
+
 def test_float32_planes_equal_their_twin_far_from_the_origin(ring):
     """_planes on the ring turned and moved 1e3 away (normals whose rounding matters) equals
     planes_np, plane for plane and reach; a sliver gets no plane and leaves the reach as it
