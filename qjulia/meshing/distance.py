@@ -784,8 +784,9 @@ CHORD_CELL_EDGES = 1.5
 #: plane (a sliver) gets no plane (is never passed over by the plane pre-test), and the
 #: pre-test's widening (the planes' reach) is measured without it
 PLANE_CAP = 1e-3
-#: a ChordGrid has at most this many cells (the cell edge grows to keep under it)
-MAX_CHORD_CELLS = 1 << 23
+#: a ChordGrid has at most this many cells (the cell edge grows to keep under it; 2^24: 128 MiB of
+#: cell starts, the default cell edge of a 512 mesh, 3 % less survey CPU than 2^23 there)
+MAX_CHORD_CELLS = 1 << 24
 #: the default cell edge of a ChordGrid is measured on at most this many faces (every k-th)
 EDGE_SAMPLE = 1 << 16
 #: barycentric slack of the ray-triangle test: a ray through a shared edge hits both
