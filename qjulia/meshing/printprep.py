@@ -474,8 +474,7 @@ def plane_section(v: np.ndarray, f: np.ndarray, z: float) -> tuple[float, int]:
     f = np.asarray(f)
     above = v[:, 2] >= z
     a = above[f]
-    k = a.sum(axis=1)
-    keep = (k == 1) | (k == 2)
+    keep = (a[:, 0] != a[:, 1]) | (a[:, 1] != a[:, 2])   # corners on both sides (column-wise, not a row sum)
     if not keep.any():
         return 0.0, 0
     fc, ac = f[keep], a[keep]
