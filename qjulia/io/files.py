@@ -257,14 +257,14 @@ class OutputSet:
                 for q in parts:
                     current = q.path
                     if isinstance(q.data, Stream):
-                        q.tmp = _write_temp(q.target, q.data)
-                        self._records[q.path] = _file_record_of(q.tmp)
+                        q.tmp, rec = _write_temp(q.target, q.data)
+                        self._records[q.path] = rec if rec is not None else _file_record_of(q.tmp)
                         continue
                     data = q.data() if callable(q.data) else q.data
                     # a bytearray (the mesh encoders' output buffer) is written as it is: bytes()
                     # would copy it (410 MB for an 8 M-face STL)
                     self._bytes[q.path] = data if isinstance(data, (bytes, bytearray)) else bytes(data)
-                    q.tmp = _write_temp(q.target, self._bytes[q.path])
+                    q.tmp, _ = _write_temp(q.target, self._bytes[q.path])
                 for t in sorted({q.target for q in parts}, key=str):
                     current = t
                     locks.append(_lock(t))
@@ -324,9 +324,35 @@ class Stream:
         self.write = write
 
 
-def _write_temp(target: Path, data: bytes | Stream) -> str:
+class _Hashed:
+    """The binary file f as a :class:`Stream` writes it, hashing what goes through (SHA-256 and
+    size, :func:`file_record`'s) as it is written, so the record needs no read-back; a seek (a
+    writer that patches what it wrote: zipfile) leaves the record unknown (record() None)."""
+
+    def __init__(self, f):
+        self.f, self.h, self.size, self.sequential = f, hashlib.sha256(), 0, True
+
+    def write(self, data) -> int:
+        n = self.f.write(data)
+        self.h.update(data)   # (releases the GIL on large pieces, as the write does)
+        self.size += memoryview(data).nbytes
+        return n
+
+    def seek(self, *args):
+        self.sequential = False
+        return self.f.seek(*args)
+
+    def __getattr__(self, name):   # tell, flush, seekable, ...: the file's
+        return getattr(self.f, name)
+
+    def record(self) -> dict | None:
+        return {"size": self.size, "sha256": self.h.hexdigest()} if self.sequential else None
+
+
+def _write_temp(target: Path, data: bytes | Stream) -> tuple[str, dict | None]:
     """data (bytes, or a :class:`Stream` writing them) in a new file next to target, flushed to
-    disk; returns its name. A new file gets the umask's mode (the kernel applies it), a
+    disk; returns its name and, for a Stream that only appended, its :func:`file_record` (hashed
+    as written; None otherwise). A new file gets the umask's mode (the kernel applies it), a
     replaced one the old file's mode and owner."""
     try:
         st = target.stat()
@@ -344,10 +370,13 @@ def _write_temp(target: Path, data: bytes | Stream) -> str:
             os.fchmod(fd, stat.S_IMODE(st.st_mode))
             if os.geteuid() == 0 and (st.st_uid, st.st_gid) != (0, 0):
                 os.fchown(fd, st.st_uid, st.st_gid)
+        rec = None
         with os.fdopen(fd, "wb") as f:
             fd = None
             if isinstance(data, Stream):
-                data.write(f)
+                hf = _Hashed(f)
+                data.write(hf)
+                rec = hf.record()
             else:
                 f.write(data)
             f.flush()
@@ -357,7 +386,7 @@ def _write_temp(target: Path, data: bytes | Stream) -> str:
             os.close(fd)
         _unlink(tmp)
         raise
-    return tmp
+    return tmp, rec
 
 
 def _backup(target: Path) -> str:

@@ -114,7 +114,7 @@ def _stl_normals_nb(v, f, out):  # pragma: no cover - compiled
         out[i, 2] = nz
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _stl_records_nb(v, f, out):  # pragma: no cover - compiled
     """The binary STL records of faces f (K, 3) of v (V, 3) float32 into out (K, 50) uint8:
     the normal of :func:`_stl_normals_nb`, the three corners, a zero attribute (little-endian
@@ -171,9 +171,47 @@ def _stl(out, v, f, colors=None, material=None) -> None:
     if nf and (f.min() < 0 or f.max() >= v32.shape[0]):
         raise IndexError(f"STL: a face names a vertex outside 0..{v32.shape[0] - 1}")
     out.write(_STL_HEADER + np.uint32(nf).tobytes())
-    buf = np.empty(min(nf, _CHUNK), _STL_RECORD)   # one chunk's records, filled in place chunk by chunk
-    for a in range(0, nf, _CHUNK):
-        out.write(stl_records(v32, f[a:a + _CHUNK], buf).data)   # (indices checked above)
+    k = min(nf, _STL_CHUNK)
+    bufs = [np.empty(k, _STL_RECORD) for _ in range(1 if nf <= _STL_CHUNK else 2)]
+    write_chunks(out, nf, _STL_CHUNK, lambda a, b, i: stl_records(v32, f[a:b], bufs[i]).data)   # (indices checked above)
+
+
+#: faces per chunk of the STL writer's records (13 MB): two buffers, one written while the other fills
+_STL_CHUNK = 1 << 18
+
+
+def write_chunks(out, n: int, chunk: int, fill: Callable) -> None:
+    """Write items 0..n-1 to the binary file out a chunk at a time, in order: fill(a, b, i) gives
+    the bytes of items a..b-1 (a buffer-protocol object) made in buffer i (0 or 1, alternating);
+    each chunk's write runs on a thread of its own while the next chunk fills (file writes
+    and hashing release the GIL, as do nogil kernels), so buffer i is filled again only after
+    its last write has finished. An exception in a write is raised here; on any exception the
+    pending write is waited for first, so nothing reaches out afterwards."""
+    import threading
+    pending: threading.Thread | None = None
+    failed: list = []
+
+    def write(data):
+        try:
+            out.write(data)
+        except BaseException as e:   # raised in the calling thread
+            failed.append(e)
+
+    try:
+        for j, a in enumerate(range(0, n, chunk)):
+            data = fill(a, min(a + chunk, n), j % 2)
+            if pending is not None:
+                pending.join()
+                pending = None
+                if failed:
+                    raise failed[0]
+            pending = threading.Thread(target=write, args=(data,), name="qjulia-write", daemon=True)
+            pending.start()
+    finally:
+        if pending is not None:
+            pending.join()
+    if failed:
+        raise failed[0]
 
 
 def _ply(out, v, f, colors=None, material=None) -> None:

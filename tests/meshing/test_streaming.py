@@ -22,6 +22,7 @@ CHUNK = 257   # faces per piece in these tests: many pieces, a ragged last one
 @pytest.fixture
 def small_chunks(monkeypatch):
     monkeypatch.setattr(E, "_CHUNK", CHUNK)
+    monkeypatch.setattr(E, "_STL_CHUNK", CHUNK)
 
 
 def a_mesh(nv=900, nf=2000, seed=3):
@@ -159,3 +160,56 @@ def test_a_streamed_part_is_recorded_from_its_file(tmp_path):
     tx.add(b, lambda: repr(tx.record(a)).encode())
     tx.commit()
     assert b.read_bytes() == repr(file_record(a.read_bytes())).encode()
+
+
+def test_chunks_written_in_order_while_the_next_fills():
+    """write_chunks: every chunk reaches the file in order and whole, though each write runs
+    on its own thread while the next chunk fills one of two buffers (a slow file makes the
+    fill outrun the write: a buffer refilled before its write finished would show); an error
+    in a write is raised in the caller and nothing is written after it."""
+    import threading
+    import time
+    bufs = [bytearray(100), bytearray(100)]
+    seen = []
+
+    class Slow(io.BytesIO):
+        def write(self, b):
+            seen.append(threading.current_thread().name)
+            time.sleep(0.01)
+            return super().write(bytes(b))
+
+    def fill(a, b, i):
+        bufs[i][:b - a] = bytes((x % 251 for x in range(a, b)))
+        return memoryview(bufs[i])[:b - a]
+    out = Slow()
+    E.write_chunks(out, 1234, 100, fill)
+    assert out.getvalue() == bytes(x % 251 for x in range(1234))
+    assert len(seen) == 13 and set(seen) == {"qjulia-write"}
+
+    class Full(io.BytesIO):
+        def write(self, b):
+            if self.tell() >= 300:
+                raise OSError(28, "No space left on device")
+            return super().write(bytes(b))
+    out = Full()
+    with pytest.raises(OSError, match="No space"):
+        E.write_chunks(out, 1234, 100, fill)
+    assert out.getvalue() == bytes(x % 251 for x in range(300))
+
+
+@pytest.mark.parametrize("ext", [".stl", ".3mf"])
+def test_a_streamed_mesh_is_recorded_as_written(tmp_path, small_chunks, ext, monkeypatch):
+    """The record of a streamed mesh (size, SHA-256 in the sidecar) is that of the file on disk:
+    hashed as written for the STL (no read-back), read back for the 3MF, whose zip writer
+    seeks to patch its headers."""
+    import qjulia.io.files as F
+    read_back = []
+    monkeypatch.setattr(F, "_file_record_of", lambda p, real=F._file_record_of: read_back.append(p) or real(p))
+    v, f, _ = a_mesh()
+    out = tmp_path / f"m{ext}"
+    tx = OutputSet()
+    tx.add(out, mesh_stream(ext, v, f))
+    tx.add(tmp_path / "r.json", lambda: repr(tx.record(out)).encode())
+    tx.commit()
+    assert (tmp_path / "r.json").read_text() == repr(F.file_record(out.read_bytes()))
+    assert len(read_back) == (ext == ".3mf")
