@@ -49,7 +49,7 @@ print(json.dumps({"cpu": ru.ru_utime + ru.ru_stime, "wall": time.perf_counter() 
 
 
 KERNELS_OF = r"""
-import collections, json, resource, runpy, sys, time
+import collections, json, resource, sys, time
 from numba.core import event
 stack, rec, own, sigs = [], collections.defaultdict(float), collections.defaultdict(float), collections.defaultdict(list)
 
@@ -74,11 +74,10 @@ class Listener(event.Listener):   # rec: top-level compiles, callees included; o
 
 event.register("numba:compile", Listener())
 sys.argv = ["qjulia", *sys.argv[1:]]
-try:
-    runpy.run_module("qjulia", run_name="__main__")
-except SystemExit as e:
-    if e.code:
-        raise
+from qjulia.cli.main import main   # what `python -m qjulia` runs, less its exit (which skips this process's teardown)
+rc = main()
+if rc:
+    raise SystemExit(rc)
 ru = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"cpu": ru.ru_utime + ru.ru_stime, "kernels": rec, "own": own, "sigs": sigs}))
 """
