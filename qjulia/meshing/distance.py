@@ -784,8 +784,11 @@ CHORD_CELL_EDGES = 1.5
 #: plane (a sliver) gets no plane (is never passed over by the plane pre-test), and the
 #: pre-test's widening (the planes' reach) is measured without it
 PLANE_CAP = 1e-3
-#: a ChordGrid has at most this many cells (the cell edge grows to keep under it; 2^24: 128 MiB of
-#: cell starts, the default cell edge of a 512 mesh, 3 % less survey CPU than 2^23 there)
+#: a ChordGrid's cell starts are int32 (half the memory of int64, and a faster walk) while its
+#: (cell, triangle) pairs are at most this many, else int64
+START32_PAIRS = (1 << 31) - 1
+#: a ChordGrid has at most this many cells (the cell edge grows to keep under it; 2^24: 64 MiB of
+#: int32 cell starts, the default cell edge of a 512 mesh, 3 % less survey CPU than 2^23 there)
 MAX_CHORD_CELLS = 1 << 24
 #: the default cell edge of a ChordGrid is measured on at most this many faces (every k-th)
 EDGE_SAMPLE = 1 << 16
@@ -812,8 +815,8 @@ def _bin_slab(tk, slabs, v, f, lo, h, n, cut, start, items, fill):  # pragma: no
     """Task tk of slabs of the dense grid's cell lists (:meth:`ChordGrid.__init__`; twin
     :func:`bin_triangles_np`): the cells (i, j, k) of the slab cut[tk] <= i < cut[tk + 1]
     (cell index (i n1 + j) n2 + k: a range of indices no other slab has), each triangle in
-    every cell its bounding box overlaps. fill False: each cell's count into start[c] (zeros
-    before); fill True (start then holds each cell's end): the triangles walked backwards,
+    every cell its bounding box overlaps (start (C + 1,) int32, or int64 past START32_PAIRS
+    pairs; items (P,) int32). fill False: each cell's count into start[c] (zeros before); fill True (start then holds each cell's end): the triangles walked backwards,
     each cell's end moved down to its start, so a cell lists its triangles in triangle order
     at items[start[c]:start[c + 1]], whatever the slabs."""
     i_lo = cut[tk]
@@ -822,6 +825,13 @@ def _bin_slab(tk, slabs, v, f, lo, h, n, cut, start, items, fill):  # pragma: no
     nf = f.shape[0]
     for q in range(nf):
         t = nf - 1 - q if fill else q
+        if slabs > 1:   # another slab's triangle, by its first-axis range (as _cell_range takes it)
+            a = v[f[t, 0], 0]
+            b = v[f[t, 1], 0]
+            c = v[f[t, 2], 0]
+            if (min(max(int(math.floor((max(a, max(b, c)) - lo[0]) / h)), 0), n[0] - 1) < i_lo
+                    or min(max(int(math.floor((min(a, min(b, c)) - lo[0]) / h)), 0), n[0] - 1) > i_hi):
+                continue
         _cell_range(v, f, t, lo, h, n, rng)
         for i in range(max(rng[0], i_lo), min(rng[3], i_hi) + 1):
             for j in range(rng[1], rng[4] + 1):
@@ -1177,8 +1187,11 @@ class ChordGrid:
         slabs = max(1, min(get_num_threads(), int(n[0])))
         cut = slab_cuts(self.v, self.f, self.lo, h, n, slabs)
         ncell = int(np.prod(n))
-        self.start = np.zeros(ncell + 1, np.int64)   # the counts, then each cell's end, then its start
-        _run(_bin_slab, slabs, slabs, self.v, self.f, self.lo, h, n, cut, self.start, np.empty(0, np.int32), False)
+        start = np.zeros(ncell + 1, np.int32)   # the counts, then each cell's end, then its start
+        _run(_bin_slab, slabs, slabs, self.v, self.f, self.lo, h, n, cut, start, np.empty(0, np.int32), False)
+        if int(start.sum(dtype=np.int64)) > START32_PAIRS:   # (never at 1024: 2^31 pairs are ~800 M faces)
+            start = start.astype(np.int64)
+        self.start = start
         np.cumsum(self.start[:ncell], out=self.start[:ncell])
         self.start[ncell] = self.start[ncell - 1]
         self.items = np.empty(self.start[ncell], np.int32)

@@ -136,11 +136,25 @@ def test_grid_cells_equal_their_twin_for_any_slabs(ring, threads, monkeypatch):
     start, items = D.bin_triangles_np(g.v, g.f, g.lo, g.h, g.n)
     assert np.array_equal(g.start, start) and np.array_equal(g.items, items)
     assert (np.diff(g.start) > 1).any()          # triangles share cells
+    assert g.start.dtype == np.int32
     pl = np.empty((f.shape[0], 4), np.float32)
     sph = np.empty((f.shape[0], 4), np.float32)
     assert D._planes(g.v, g.f, g.lo, D.PLANE_CAP * g.h, pl) == g.reach
     D._spheres(g.v, g.f, sph)
     assert np.array_equal(pl, g.planes) and np.array_equal(sph, g.spheres)
+
+
+def test_grid_starts_widen_past_int32_pairs(ring, monkeypatch):
+    """Past START32_PAIRS (cell, triangle) pairs the cell starts are int64: the same cell lists
+    (bin_triangles_np's) and the same chords as the int32 grid's."""
+    v, f, n = ring
+    small = D.ChordGrid(v, f, cell=0.05)
+    monkeypatch.setattr(D, "START32_PAIRS", int(small.items.size) - 1)
+    wide = D.ChordGrid(v, f, cell=0.05)
+    assert wide.start.dtype == np.int64 and np.array_equal(wide.start, small.start)
+    assert np.array_equal(wide.items, small.items)
+    org, d = v - 1e-5 * n, -n
+    assert np.array_equal(wide.exits(org, d, tries=4, graze_cos=1e-3, eps=1e-5), small.exits(org, d, tries=4, graze_cos=1e-3, eps=1e-5))
 
 
 def test_slab_cuts_balance_the_triangles():
