@@ -347,9 +347,9 @@ MUTANTS = [
            '"metallicFactor": min(max(float(look.metal), 0.0), 1.0)', '"metallicFactor": 0.0',
            (T_GLB, "-k", "material_follows")),
     Mutant("STL: normals from the float64 vertices", "qjulia/meshing/export.py",
-           '        out.write(stl_records(v32, f[a:a + _CHUNK], buf).data)   # (indices checked above)',
-           '        r = stl_records(v32, f[a:a + _CHUNK], buf); '
-           'r["normal"] = stl_normals(np.asarray(v, np.float64)[f[a:a + _CHUNK]]); out.write(r.data)',
+           '    write_chunks(out, nf, _STL_CHUNK, lambda a, b, i: stl_records(v32, f[a:b], bufs[i]).data)',
+           '    write_chunks(out, nf, _STL_CHUNK, lambda a, b, i: (lambda r: (r.__setitem__("normal", stl_normals('
+           'np.asarray(v, np.float64)[f[a:b]])), r)[1])(stl_records(v32, f[a:b], bufs[i])).data)',
            (T_CONS, "-k", "stl_normals")),
     Mutant("3MF: zip entries stamped with the clock", "qjulia/meshing/export.py",
            "date_time=(1980, 1, 1, 0, 0, 0))", "date_time=__import__('time').localtime()[:6])",
