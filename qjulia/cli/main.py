@@ -221,22 +221,31 @@ def command() -> None:
     numba's and LLVM's among them: 0.15-0.2 s of a loaded 2-core host after a mesh job, once
     its outputs are committed), stdout and stderr flushed first. It exits the ordinary way
     (``sys.exit``, atexit handlers and all) where something may still need the teardown: a
-    thread that is not a daemon, a child process, or a flush that fails (a closed pipe)."""
+    thread that is not a daemon, a child process started by multiprocessing, a profiler, tracer
+    or coverage tool (``python -m cProfile -o F -m qjulia ...`` writes F after the command
+    returns), or a flush that fails (a closed pipe; stdout closed at the start is None)."""
     rc = main()
     if not _bare_exit_ok():
         sys.exit(rc)
     logging.shutdown()
     try:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    except (OSError, ValueError):   # a closed or broken stream: let the interpreter say so
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+    except Exception:   # a closed or broken stream: let the interpreter's own exit handle it
         sys.exit(rc)
     os._exit(rc & 0xFF)
 
 
 def _bare_exit_ok() -> bool:
-    """No thread but daemons and this one, and no child process started by multiprocessing (a
-    Dask LocalCluster the command closed has none left)."""
+    """No thread but daemons and this one, no child process started by multiprocessing (a
+    Dask LocalCluster the command closed has none left), and no profiler, tracer or coverage
+    tool that writes its results at the exit."""
+    if sys.getprofile() is not None or sys.gettrace() is not None or "coverage" in sys.modules:
+        return False
+    monitoring = getattr(sys, "monitoring", None)   # (3.12+: tools such as coverage's sys.monitoring core)
+    if monitoring is not None and any(monitoring.get_tool(i) is not None for i in range(6)):
+        return False
     me = threading.current_thread()
     if any(t is not me and t.is_alive() and not t.daemon for t in threading.enumerate()):
         return False

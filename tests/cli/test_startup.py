@@ -1,5 +1,6 @@
 """What the render command loads: only its own modules, and numba without what no kernel uses."""
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -88,11 +89,17 @@ import sys, threading
 sys.argv = ["qjulia", *sys.argv[1:]]
 import atexit
 atexit.register(lambda: print("teardown ran", file=sys.stderr, flush=True))
-if sys.argv[1] == "--thread":   # a live thread that is not a daemon: the ordinary exit
+import qjulia.cli.main
+M = sys.modules["qjulia.cli.main"]   # (the package exports the function main under that name)
+if sys.argv[1] == "--thread":   # a live thread that is not a daemon at the exit: the ordinary exit
     del sys.argv[1]
-    threading.Thread(target=threading.Event().wait, args=(0.5,)).start()
-from qjulia.cli.main import command
-command()
+    inner = M.main
+    def main():   # the thread starts as main returns and outlives it (0.5 s): never gone early
+        rc = inner()
+        threading.Thread(target=threading.Event().wait, args=(0.5,)).start()
+        return rc
+    M.main = main
+M.command()
 """
 
 
@@ -117,3 +124,19 @@ def test_the_command_exits_without_the_teardown_when_nothing_needs_it(tmp_path, 
     bad = subprocess.run([sys.executable, "-c", EXIT_CODE, *args[:-1], str(tmp_path / "none.toml")],
                          capture_output=True, text=True, cwd=tmp_path, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     assert bad.returncode == 2 and bad.stderr.count("qjulia: error:") == 1 and "Traceback" not in bad.stderr
+
+
+def test_the_command_with_stdout_closed_or_under_a_profiler(tmp_path):
+    """Started with stdout closed (``>&-``: sys.stdout is None) the command still exits 0 with
+    no traceback; under ``python -m cProfile -o F`` it takes the ordinary exit, so the profiler
+    writes F (the bare exit would skip it)."""
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+    scene = str(ROOT / "examples" / "classic.toml")
+    r = subprocess.run([sys.executable, "-m", "qjulia", "info", scene], stdout=subprocess.DEVNULL,
+                       stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env, close_fds=True,
+                       preexec_fn=lambda: os.close(1))
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    prof = tmp_path / "x.prof"
+    r = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(prof), "-m", "qjulia", "info", scene],
+                       capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert r.returncode == 0 and prof.stat().st_size > 1000, r.stderr
