@@ -382,12 +382,12 @@ def _keys_to_subs(spec: BrickSpec, keys: np.ndarray) -> np.ndarray:
 def thin_task(spec: BrickSpec, index: tuple, keys: np.ndarray, upto: float, *, keep: str = "all",
               min_faces: int = 0, voids: bool = False) -> dict:
     """The thin vertices of one brick, measured on the raw mesh of the brick and a halo around
-    it (the first step of thickening in bricks, :func:`qjulia.meshing.pipeline._thicken`'s
+    it (the first step of thickening in bricks, :func:`qjulia.meshing.thickening.thicken_thin`'s
     wall thickness there): keys (K,) int64 the active sub-blocks of the brick's box and its
     halo (every brick's survey, :attr:`BrickSpec.survey`), which must reach past the brick
     by the longest chord that counts (upto, scene units) plus the reach of the balls
     around the core points that can touch the brick's samples. The field is evaluated there
-    (:func:`qjulia.meshing.pipeline.field_on_subs`, a function of the global sample index),
+    (:func:`qjulia.meshing.thickening.field_on_subs`, a function of the global sample index),
     marched and welded; the closed pieces that the one-process clean drops before thickening
     are dropped (repair.select_components: bodies under min_faces faces with keep "all", the
     cavities inside them, every cavity unless voids; no keep-largest fallback: a piece
@@ -399,7 +399,7 @@ def thin_task(spec: BrickSpec, index: tuple, keys: np.ndarray, upto: float, *, k
     every owned vertex kept (scene units; lo > hi: none), vol6 (six times the signed volume of
     the owned faces kept), owned (count), halo_faces, seconds, pid, peak_rss_mb."""
     from ..meshing import printprep
-    from ..meshing.pipeline import field_on_subs
+    from ..meshing.thickening import field_on_subs
     t0 = time.perf_counter()
     grid = spec.grid
     lo, hi = spec.box(index)
@@ -478,10 +478,10 @@ def thick_task(spec: BrickSpec, index: tuple, keys: np.ndarray, core: np.ndarray
     and those within reach of the core points core (C, 3) scene units (every thin-core point
     of the job within reach of the brick: passing more changes nothing), the smooth union with
     the balls of radius radius (scene units) around them
-    (:func:`qjulia.meshing.pipeline.thickened_blocks`, inside the brick's box), then the
+    (:func:`qjulia.meshing.thickening.thickened_blocks`, inside the brick's box), then the
     brick task's meshing, cleaning and simplification (:func:`brick_task`; its result keys,
     outgoing and visited empty)."""
-    from ..meshing.pipeline import thickened_blocks
+    from ..meshing.thickening import thickened_blocks
     t0, c0 = time.perf_counter(), time.process_time()
     grid = spec.grid
     lo, hi = spec.box(index)

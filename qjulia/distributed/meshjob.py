@@ -27,8 +27,12 @@ import numpy as np
 
 from ..io.progress import Reporter
 from ..meshing import repair
-from ..meshing.pipeline import MeshJob, MeshResult, Solid, mesh, no_surface
+from ..meshing.pipeline import mesh
 from ..meshing.sampling import line_spacing
+from ..meshing.stages.clean import no_surface
+from ..meshing.stages.export import MeshResult
+from ..meshing.stages.job import MeshJob
+from ..meshing.stages.types import Solid
 from ..scene import Scene
 from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seam_pass,
                      probe_task, seed_task, stitch, thick_task, thin_task, Tasks, _keys_to_subs)
@@ -258,15 +262,15 @@ THIN_HALO_EXTRA_VOX = 3.0
 def thin_halo(limit: float, h: float) -> float:
     """How far (scene units) past a brick its thin task's raw mesh must reach for a limit
     (scene units): a core point that can change the brick's samples lies within the balls'
-    reach (:func:`qjulia.meshing.pipeline.thicken_reach`) and a voxel of them, its vertex
+    reach (:func:`qjulia.meshing.thickening.thicken_reach`) and a voxel of them, its vertex
     within limit / 2 of it, and the chord of that vertex (shorter than limit) within limit
     of the vertex; THIN_HALO_EXTRA_VOX voxels more."""
-    from ..meshing.pipeline import thicken_radius, thicken_reach
+    from ..meshing.thickening import thicken_radius, thicken_reach
     return thicken_reach(thicken_radius(limit, h), h) + 1.5 * limit + THIN_HALO_EXTRA_VOX * h
 
 
 def thicken_bricks(job: MeshJob, spec: BrickSpec, survey: list, run_tasks) -> tuple[list, dict]:
-    """Thickening in bricks (the one-process thicken stage, :func:`qjulia.meshing.pipeline._thicken`,
+    """Thickening in bricks (the one-process thicken stage, :func:`qjulia.meshing.thickening.thicken_thin`,
     made local): from the survey rounds' results survey [(flat, round, result)] (every
     brick's active sub-blocks), (1) a thin task per brick (:func:`qjulia.distributed.bricks.thin_task`)
     measures the wall thickness of the vertices it owns on the raw mesh of the brick and a
@@ -281,7 +285,7 @@ def thicken_bricks(job: MeshJob, spec: BrickSpec, survey: list, run_tasks) -> tu
     [(flat, 0, result)] and the thicken record (limit_mm, thickened, core_points, radius_mm,
     per_brick, halo_cells, owned_vertices; _radius and _volume_before in scene units)."""
     from ..meshing import printprep
-    from ..meshing.pipeline import thicken_limit, thicken_radius, thicken_reach
+    from ..meshing.thickening import thicken_limit, thicken_radius, thicken_reach
     scene, grid, rep = job.scene, job.grid, job.rep
     pr, ms = scene.print, scene.mesh
     h, ns, nbr, sb = grid.h, spec.ns, spec.bricks_per_axis, spec.bs // 2

@@ -103,10 +103,10 @@ CHILD = textwrap.dedent('''
 #: "llvm:F" raises it inside LLVM's object-cache callback (a ctypes callback, which drops an
 #: exception) the first time F's cached kernels hand LLVM their machine code (a KeyboardInterrupt
 #: raised there lost the code: LLVM compiled an empty module and numba segfaulted)
-STAGES = ["kernel:qjulia.meshing.pipeline.sample_sparse", "kernel:qjulia.meshing.repair.clean",
-          "kernel:qjulia.meshing.repair.simplify_to_error", "kernel:qjulia.meshing.pipeline.print_reports",
+STAGES = ["kernel:qjulia.meshing.stages.sample.sample_sparse", "kernel:qjulia.meshing.repair.clean",
+          "kernel:qjulia.meshing.repair.simplify_to_error", "kernel:qjulia.meshing.stages.report.print_reports",
           "kernel:qjulia.meshing.export.stl_records", "kernel:qjulia.io.files._lock",
-          "swallow:qjulia.meshing.pipeline.march_blocks", "swallow:qjulia.io.files._lock",
+          "swallow:qjulia.meshing.stages.extract.march_blocks", "swallow:qjulia.io.files._lock",
           "llvm:qjulia.meshing.repair.simplify_to_error"]
 
 

@@ -61,10 +61,10 @@ def test_compile_is_said_once_and_kept_out_of_the_phase_times(tmp_path, scene, c
     """Two compilations of 0.8 s, in the sample and the clean phase: one line says numba
     compiles (when the first starts), one line at the end gives the count and the seconds;
     the phase lines and phase_s leave the compilation out, phase_s["compile"] holds it."""
-    import qjulia.meshing.pipeline as pipeline
     import qjulia.meshing.repair as repair
+    import qjulia.meshing.stages.sample as sample_stage
     run(capsys, "mesh", scene, "-o", tmp_path / "warm.stl", "--resolution", "48")   # numba's cache loaded
-    slowed(monkeypatch, pipeline, "sample_sparse", 0.8)
+    slowed(monkeypatch, sample_stage, "sample_sparse", 0.8)
     slowed(monkeypatch, repair, "clean", 0.8)
     rc, _, err = run(capsys, "mesh", scene, "-o", tmp_path / "m.stl", "--resolution", "48", "--json",
                      tmp_path / "m.json")

@@ -1,8 +1,10 @@
 """The walk of one mesh job through the meshing code (issue 22), traced with sys.setprofile:
-mesh() calls each stage function of qjulia.meshing.pipeline once, in order, in one process and
-in bricks (the bricked job replaces sample .. simplify by its brick stages and then runs the
-same stage functions, not copies), and the modules the stages hand the mesh to are each
-visited once, in order: the data does not go back and forth between them."""
+mesh() calls each stage function (a module each, qjulia.meshing.stages; re-exported by
+qjulia.meshing.pipeline) once, in order, in one process (sample .. simplify through
+stages.brick.one_brick) and in bricks (several bricks replace sample .. simplify by their brick
+stages and then run the same stage functions, not copies; one brick runs one_brick itself),
+and the modules the stages hand the mesh to are each visited once, in order: the data does not
+go back and forth between them."""
 import dataclasses
 import sys
 
@@ -12,20 +14,24 @@ import qjulia
 from qjulia import Scene
 from qjulia.distributed.meshjob import Bricks
 from qjulia.meshing import pipeline
+from qjulia.meshing.stages import brick
 from conftest import EXAMPLES
 
 STAGES = ["start", "sample", "extract", "weld", "clean", "thicken", "simplify_solid", "flat_base", "scale",
           "hollow", "gate", "report", "result"]
 LATER = STAGES[STAGES.index("flat_base"):]
 ROOT = qjulia.__path__[0]
-P = "qjulia.meshing.pipeline"
+#: the code that calls the stages: the driver and one brick
+DRIVERS = (pipeline.mesh.__code__, brick.one_brick.__code__)
+STAGE_MODULES = "qjulia.meshing.stages."
 
 
 def trace(fn, brick_module=None):
-    """Run fn() under a profiler. Returns (stages: the stage functions of pipeline that mesh()
-    called, in order, as code objects; walks: {stage name: the modules (outside qjulia.io, qjulia.meshing.arrays and
-    pipeline) of the module-level qjulia functions that code of pipeline called during the
-    stage, in order, repeats in a row collapsed}); with brick_module, walks["brick_task"]: for
+    """Run fn() under a profiler. Returns (stages: the stage functions that mesh() or one_brick
+    called, in order, as code objects; walks: {stage name: the modules (outside qjulia.io,
+    qjulia.meshing.arrays and the stage modules) of the module-level qjulia functions that code
+    of the stage modules called during the stage, in order, repeats in a row collapsed}); with
+    brick_module, walks["brick_task"]: for
     each call of brick_module's brick_task the same list of the calls it and its meshing
     (_mesh_brick) made directly."""
     stages, walks, bricks = [], {}, []
@@ -40,16 +46,17 @@ def trace(fn, brick_module=None):
         if event != "call" or not frame.f_code.co_filename.startswith(ROOT) or frame.f_back is None:
             return
         co, back = frame.f_code, frame.f_back
-        if co in stage_codes and back.f_code is pipeline.mesh.__code__:
+        if co in stage_codes and back.f_code in DRIVERS:
             stages.append(co)
             return
         mod, by = frame.f_globals["__name__"], back.f_globals["__name__"]
         if mod == brick_module and co.co_name == "brick_task":
             bricks.append([])
             return
-        if "." in co.co_qualname or mod.startswith("qjulia.io") or mod == "qjulia.meshing.arrays" or mod == by:
+        if ("." in co.co_qualname or mod.startswith(("qjulia.io", STAGE_MODULES)) or mod == "qjulia.meshing.arrays"
+                or mod == by):
             return
-        if by == P and stages:
+        if by.startswith(STAGE_MODULES) and stages:
             note(stages[-1].co_name, mod)
         elif (by == brick_module and back.f_code.co_name in ("brick_task", "_mesh_brick")
               and (not bricks[-1] or bricks[-1][-1] != mod)):
@@ -84,8 +91,8 @@ def test_one_process_visits_each_stage_and_stage_module_once_in_order():
     walk = walk_of(walks, STAGES)
     assert len(walk) == len(set(walk)), walk
     core = [m for m in walk if m.startswith("qjulia.meshing.")]
-    assert core == ["qjulia.meshing.sampling", "qjulia.meshing.extract", "qjulia.meshing.repair",
-                    "qjulia.meshing.printprep"], walk
+    assert core == ["qjulia.meshing.plan", "qjulia.meshing.sampling", "qjulia.meshing.extract",
+                    "qjulia.meshing.repair", "qjulia.meshing.printprep"], walk
 
 
 def test_with_a_flat_base_each_stage_still_visits_its_modules_once():
@@ -114,3 +121,4 @@ def test_the_bricked_job_runs_the_same_later_stages_and_its_bricks_walk_once():
     assert len(walks["brick_task"]) > 1
     for w in walks["brick_task"]:
         assert w == ["qjulia.meshing.sampling", "qjulia.meshing.extract", "qjulia.meshing.repair"], w
+
