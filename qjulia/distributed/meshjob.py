@@ -16,19 +16,23 @@ its atlas coordinates, < 3e-4 voxel).
 """
 from __future__ import annotations
 
+import json
 import logging
 import math
 import resource
+import time
 from dataclasses import dataclass
 from functools import partial, update_wrapper
 from itertools import islice
 
 import numpy as np
 
+from ..io.files import json_bytes
 from ..io.progress import Reporter
 from ..meshing import repair
 from ..meshing.pipeline import mesh
 from ..meshing.sampling import line_spacing
+from ..meshing.stages.brick import one_brick
 from ..meshing.stages.clean import no_surface
 from ..meshing.stages.export import MeshResult
 from ..meshing.stages.job import MeshJob
@@ -200,8 +204,12 @@ class Bricks:
     """How a mesh job runs in bricks: engine (what runs the tasks; None: in this process),
     brick (cells per brick side, rounded up to whole blocks; None: :func:`choose_brick` for
     memory_gb per worker), cache (a folder or TaskCache keeping every finished task: an
-    interrupted job run again computes only what is missing), backend ("numba" or "scalar"),
-    keep_parts (also return the brick results in stats["_parts"], for tests)."""
+    interrupted job run again computes only what is missing), backend ("numba" or "scalar",
+    the brick tasks' flood), keep_parts (also return the brick results in stats["_parts"],
+    for tests). A plan of one brick (the brick at least the grid) is the in-process job:
+    :func:`one_brick_solid`, the same stages as :func:`qjulia.meshing.pipeline.mesh` without
+    bricks, with all they allow; several bricks refuse what needs the whole mesh
+    (:func:`refuse_unbrickable`) and run :func:`bricked_solid`."""
     engine: Engine | None = None
     brick: int | None = None
     cache: object = None
@@ -209,12 +217,29 @@ class Bricks:
     backend: str = "numba"
     keep_parts: bool = False
 
-    def refuse(self, scene: Scene, goal, *, dense: bool = False) -> None:
-        """:func:`refuse_unbrickable` (the pipeline calls it before any work)."""
-        refuse_unbrickable(scene, goal, dense=dense)
+    def edge(self, n: int, block: int) -> int:
+        """The brick edge (cells, whole blocks, at most the grid rounded up to whole blocks)
+        of a job on a grid of n cells per side."""
+        whole = -(-n // block) * block
+        if self.brick is None:
+            return choose_brick(n, block, self.memory_gb)
+        return min(-(-int(self.brick) // block) * block, whole)
 
-    def solid(self, job: MeshJob) -> Solid:
-        """:func:`bricked_solid` of the job (the pipeline's surface stages, in bricks)."""
+    def one(self, n: int, block: int) -> bool:
+        """Whether the job on a grid of n cells per side is one brick."""
+        return self.edge(n, block) >= -(-n // block) * block
+
+    def refuse(self, scene: Scene, goal, *, dense: bool = False, resolution: int | None = None) -> None:
+        """:func:`refuse_unbrickable` when the plan (at resolution, default mesh.resolution)
+        has several bricks; one brick refuses nothing (the pipeline calls it before any work)."""
+        if not self.one(int(resolution or scene.mesh.resolution), scene.mesh.block):
+            refuse_unbrickable(scene, goal, dense=dense)
+
+    def solid(self, job: MeshJob, *, dense: bool = False) -> Solid:
+        """The surface stages of the job: :func:`one_brick_solid` (dense: the dense grid) for a
+        plan of one brick, else :func:`bricked_solid`."""
+        if self.one(job.n, job.scene.mesh.block):
+            return one_brick_solid(job, self, dense=dense)
         return bricked_solid(job, self)
 
 
@@ -406,6 +431,68 @@ def run_counted(engine: Engine, fn, kind: str, tasks: list, names: list, compile
         warm.add(kind)
 
 
+#: the Solid fields a one-brick task's cached result holds as arrays (the rest: JSON, "meta")
+_SOLID_ARRAYS = ("vertices", "faces")
+
+
+def one_brick_solid(job: MeshJob, bricks: Bricks, *, dense: bool = False) -> Solid:
+    """A bricked job whose plan is one brick: the in-process job's surface stages
+    (:func:`qjulia.meshing.stages.brick.one_brick`, in this process whatever the engine:
+    the stages report on the job's reporter), as one brick task that the cache keeps (the
+    Solid, its raw mesh and the warnings the stages gave; a job run again takes it from
+    there). stats["bricks"] as :func:`bricked_solid`'s: one brick task, no seed tasks."""
+    engine = bricks.engine or InProcess()
+    scene, goal = job.scene, job.goal
+    b = bricks.edge(job.n, scene.mesh.block)
+    key = {"scene": scene.to_dict(), "resolution": job.n, "iterations": job.iterations, "level": job.level,
+           "block": scene.mesh.block, "brick": b, "one_brick": True, "dense": bool(dense),
+           "goal": {k: getattr(goal, k) for k in ("simplify", "target_faces", "max_error", "max_error_mm", "engine")}}
+    tc = bricks.cache if isinstance(bricks.cache, TaskCache) else TaskCache(bricks.cache, "mesh", key)
+    name = "one-brick.npz"
+    computed = {"seed": 0, "brick": 0}
+    t0 = time.perf_counter()
+    r = tc.load_arrays(name)
+    if r is not None:
+        s, said = _unpack_solid(r)
+        job.warnings.extend(said)
+    else:
+        w0 = len(job.warnings)
+        s = one_brick(job, dense=dense)
+        computed["brick"] = 1
+        if tc.enabled:
+            tc.store(name, pack_arrays(_pack_solid(s, job.warnings[w0:])))
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    s.extra["bricks"] = {
+        "brick": b, "bricks_per_axis": 1, "engine": engine.describe, "workers": engine.workers,
+        "seed_tasks": 0, "brick_tasks": 1, "rounds": 1, "computed": computed, "cached": tc.hits,
+        "worker_compile": {"kernels": 0, "cpu_seconds": 0.0}, "seam_vertices": 0, "seam": None, "estimate": None,
+        "face_target": None, "brick_seconds": [time.perf_counter() - t0], "brick_cpu_seconds": [float("nan")],
+        "brick_seeds": [int(s.sample.get("active_blocks", 0))], "peak_rss_mb": {"driver": rss}, "one_brick": True,
+    }
+    return s
+
+
+def _pack_solid(s: Solid, warnings: list) -> dict:
+    """A Solid as arrays for the task cache: vertices, faces, raw_vertices / raw_faces (when
+    kept), and "meta": every other field and the warnings, as JSON bytes (uint8)."""
+    meta = {k: v for k, v in s.__dict__.items() if k not in _SOLID_ARRAYS and k != "raw"}
+    out = {k: getattr(s, k) for k in _SOLID_ARRAYS}
+    if s.raw is not None:
+        out["raw_vertices"], out["raw_faces"] = s.raw
+    out["meta"] = np.frombuffer(json_bytes({"solid": meta, "warnings": list(warnings)}), np.uint8)
+    return out
+
+
+def _unpack_solid(r: dict) -> tuple[Solid, list]:
+    """(the Solid, the warnings) of a :func:`_pack_solid` record."""
+    meta = json.loads(bytes(r["meta"]).decode())
+    fields = meta["solid"]
+    if fields.get("dust_note") is not None:
+        fields["dust_note"] = tuple(fields["dust_note"])
+    raw = (r["raw_vertices"], r["raw_faces"]) if "raw_vertices" in r else None
+    return Solid(r["vertices"], r["faces"], raw=raw, **fields), meta["warnings"]
+
+
 def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     """The stages sample .. simplify of :func:`qjulia.meshing.pipeline.mesh`, brick by brick
     (module docs): seed tasks, brick tasks in rounds, the stitch; a Solid for the later
@@ -416,8 +503,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     n, level, P, it = job.n, job.level, job.P, job.iterations
     backend = bricks.backend
     bs = ms.block
-    whole = -(-n // bs) * bs
-    b = choose_brick(n, bs, bricks.memory_gb) if bricks.brick is None else min(-(-int(bricks.brick) // bs) * bs, whole)
+    b = bricks.edge(n, bs)
     spacing = line_spacing(n, bs)
     lines = 3 * lines_per_axis(n, spacing)
     parts_n = max(1, min(-(-lines // LINES_PER_TASK) if lines else 1, 64))

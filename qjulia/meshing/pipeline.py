@@ -4,7 +4,8 @@ predicate; manifold3d opt-in) -> report -> result, each stage a module of
 :mod:`qjulia.meshing.stages` (their typed inputs and outputs in
 :mod:`qjulia.meshing.stages.types`); :func:`mesh` calls them in that order. The surface
 stages sample .. simplify are one brick's (:func:`qjulia.meshing.stages.brick.one_brick`,
-the whole grid in this process) or a bricked job's (:class:`qjulia.distributed.meshjob.Bricks`); both hand a Solid to the same later stages.
+the whole grid in this process) or a bricked job's (:class:`qjulia.distributed.meshjob.Bricks`,
+whose one-brick plan runs the same one_brick); both hand a Solid to the same later stages.
 
 Output vertices are in millimetres, scaled so the longest side is
 ``print.size_mm``, centred on x/y with the lowest point at z = 0 (the print
@@ -89,10 +90,10 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     """
     goal = Goal(simplify, target_faces, max_error, max_error_mm, simplifier)
     if bricks is not None:   # (no import of the distributed layer: bricks brings its stages)
-        bricks.refuse(scene, goal, dense=dense)
+        bricks.refuse(scene, goal, dense=dense, resolution=resolution)
     job = start(scene, resolution=resolution, goal=goal, iterations=iterations, progress=progress)
     if bricks is not None:
-        s = bricks.solid(job)
+        s = bricks.solid(job, dense=dense)   # (one brick: the same one_brick)
     else:
         s = one_brick(job, dense=dense)   # the in-process job: one brick, the whole grid
     s = flat_base(job, s)

@@ -69,10 +69,15 @@ def _same_surface(br, one):
 @pytest.mark.parametrize("brick", [16, 32, 64])    # 64: one brick, the whole grid
 def test_bricked_thickening_is_the_one_process_thickening(scene, one, bricked16, brick):
     br = bricked16 if brick == 16 else mesh_bricked(scene, brick=brick, simplify=False)
+    if brick >= N:     # one brick is the in-process job itself (its thicken stage): the same mesh, bit for bit
+        assert br.stats["thicken"] == one[False].stats["thicken"] and br.stats["thicken"]["thickened"]
+        assert np.array_equal(br.faces, one[False].faces) and np.array_equal(br.vertices, one[False].vertices)
+        assert br.stats["bricks"]["computed"] == {"seed": 0, "brick": 1}
+        return
     _closed_and_as_one(br, one[False])
     _same_surface(br, one[False])
     c = br.stats["bricks"]["computed"]
-    assert c["survey"] >= c["thin"] >= 1 and (c["thin"] == 1) == (brick >= N)
+    assert c["survey"] >= c["thin"] > 1
     if brick == 16:    # the balls reach into bricks with no surface of their own: those are meshed too
         assert c["thick"] > c["thin"]
 

@@ -122,3 +122,11 @@ def test_the_bricked_job_runs_the_same_later_stages_and_its_bricks_walk_once():
     for w in walks["brick_task"]:
         assert w == ["qjulia.meshing.sampling", "qjulia.meshing.extract", "qjulia.meshing.repair"], w
 
+
+def test_one_brick_in_bricks_runs_the_one_process_stages_themselves():
+    """A bricked job whose plan is one brick (the brick at least the grid) walks as the
+    in-process job: the same stage code, in the same order, the same modules."""
+    one_stages, one_walks = trace(lambda: pipeline.mesh(scene()))
+    stages, walks = trace(lambda: pipeline.mesh(scene(), bricks=Bricks(brick=64)))
+    assert stages == one_stages and [c.co_name for c in stages] == STAGES
+    assert walk_of(walks, STAGES) == walk_of(one_walks, STAGES)

@@ -1,0 +1,68 @@
+"""One brick is the in-process job (issue 22): a bricked job whose plan is one brick runs the
+same stages as qjulia.meshing.pipeline.mesh without bricks (qjulia.meshing.stages.brick.one_brick),
+so its mesh is that mesh bit for bit, with what one process allows (the dense grid, thickening
+with mesh.keep "largest", a face target) and its stats; the cache keeps it as one brick task.
+Several bricks still refuse what needs the whole mesh, in one line."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from conftest import example_scene
+from qjulia.distributed.meshjob import BrickError, Bricks, mesh_bricked
+from qjulia.meshing.pipeline import mesh
+
+N = 64
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return example_scene("classic", N, size_mm=10.0)
+
+
+def _same(a, b):
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+    assert np.array_equal(a.vertices_f32, b.vertices_f32)
+    assert np.array_equal(a.raw_vertices, b.raw_vertices) and np.array_equal(a.raw_faces, b.raw_faces)
+    for k in ("faces", "faces_raw", "genus", "bodies", "de_evals", "simplified", "hausdorff_mm", "thicken",
+              "tolerance_mm", "volume"):
+        assert a.stats.get(k) == b.stats.get(k), k
+    untimed = [{k: x for k, x in r.stats["simplify"].items() if not k.endswith("_s")} for r in (a, b)]
+    assert untimed[0] == untimed[1] and "engine" in untimed[0]     # the simplifier's record, its seconds apart
+    assert a.warnings == b.warnings
+
+
+@pytest.mark.parametrize("brick", [None, 64, 100, 4096])
+def test_one_brick_is_the_in_process_mesh_bit_for_bit(scene, brick):
+    br = mesh_bricked(scene, brick=brick)
+    b = br.stats["bricks"]
+    assert b["brick"] >= N and b["bricks_per_axis"] == 1 and b["brick_tasks"] == 1 and b["seed_tasks"] == 0
+    assert b["computed"] == {"seed": 0, "brick": 1}
+    _same(br, mesh(scene))
+
+
+def test_one_brick_allows_what_one_process_does_and_several_refuse_it(scene):
+    largest = dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, keep="largest"),
+                                  print=dataclasses.replace(scene.print, min_thickness_mm=0.3))
+    _same(mesh_bricked(largest, brick=N), mesh(largest))
+    with pytest.raises(BrickError, match="largest"):
+        mesh_bricked(largest, brick=N // 2)
+    _same(mesh(scene, dense=True, bricks=Bricks(brick=N)), mesh(scene, dense=True))
+    with pytest.raises(BrickError, match="--dense"):
+        mesh(scene, dense=True, bricks=Bricks(brick=N // 2))
+    one = mesh_bricked(scene, brick=N, target_faces=3000)
+    _same(one, mesh(scene, target_faces=3000))
+    assert one.stats["faces"] == 3000      # the one-process face target, exactly (bricks predict a tolerance)
+
+
+def test_the_cache_keeps_the_one_brick_task(scene, tmp_path):
+    dust = example_scene("dust", N, size_mm=10.0)   # a job with warnings (the dust note), kept with the task
+    first = mesh_bricked(dust, brick=N, cache=tmp_path / "c")
+    again = mesh_bricked(dust, brick=N, cache=tmp_path / "c")
+    assert first.stats["bricks"]["computed"] == {"seed": 0, "brick": 1}
+    assert again.stats["bricks"]["computed"] == {"seed": 0, "brick": 0} and again.stats["bricks"]["cached"] == 1
+    assert any("dust" in w for w in first.warnings)
+    _same(again, first)
+    _same(first, mesh(dust))
+    other = mesh_bricked(dust, brick=N, cache=tmp_path / "c", simplify=False)   # another goal: computed again
+    assert other.stats["bricks"]["computed"] == {"seed": 0, "brick": 1} and not other.stats["simplified"]
