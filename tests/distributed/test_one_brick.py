@@ -24,8 +24,9 @@ def _same(a, b):
     assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
     assert np.array_equal(a.vertices_f32, b.vertices_f32)
     assert np.array_equal(a.raw_vertices, b.raw_vertices) and np.array_equal(a.raw_faces, b.raw_faces)
-    for k in ("faces", "faces_raw", "genus", "bodies", "de_evals", "simplified", "hausdorff_mm", "thicken",
-              "tolerance_mm", "volume"):
+    # (not de_evals: the sampler's count varies by a few evaluations from run to run of one job, on main too)
+    for k in ("faces", "faces_raw", "genus", "bodies", "simplified", "hausdorff_mm", "thicken", "tolerance_mm",
+              "volume"):
         assert a.stats.get(k) == b.stats.get(k), k
     untimed = [{k: x for k, x in r.stats["simplify"].items() if not k.endswith("_s")} for r in (a, b)]
     assert untimed[0] == untimed[1] and "engine" in untimed[0]     # the simplifier's record, its seconds apart
