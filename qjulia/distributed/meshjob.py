@@ -8,9 +8,10 @@ bricks of a face target, :func:`target_tolerance`), brick (tasks: bricks and
 their follow-up rounds, see :mod:`qjulia.distributed.bricks`), with print.min_thickness_mm
 thin and thicken (the rounds only flood; :func:`thicken_bricks`), stitch, seam (tasks: the cubes of
 the seam pass, :func:`qjulia.distributed.bricks.seam_pass`), then the pipeline's.
-The driver holds the seeds, the brick results as they arrive (simplified, when a tolerance
-applies) and the stitched mesh, never the raw full-resolution mesh (unless no
-simplification was asked for). Without simplification the mesh is the single-process mesh: the
+With several bricks the driver holds the seeds, the brick results as they arrive
+(simplified, when a tolerance applies) and the stitched mesh, never the raw full-resolution
+mesh (unless no simplification was asked for). A plan of one brick (:func:`one_brick_solid`)
+is the in-process job in the driver: it holds (and caches) the raw mesh as that job does. Without simplification the mesh is the single-process mesh: the
 same grid-edge vertices and faces (positions equal up to scikit-image's float32 rounding of
 its atlas coordinates, < 3e-4 voxel).
 """
@@ -43,7 +44,8 @@ from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per
 from .cache import TaskCache, digest, pack_arrays
 from .engine import Engine, InProcess, counting_compiles, each, guided_groups
 
-__all__ = ["mesh_bricked", "bricked_solid", "Bricks", "refuse_unbrickable", "choose_brick", "brick_memory_gb",
+__all__ = ["mesh_bricked", "bricked_solid", "Bricks", "refuse_unbrickable", "choose_brick", "brick_below",
+           "brick_memory_gb",
            "BrickError", "run_counted"]
 
 log = logging.getLogger(__name__)
@@ -199,6 +201,18 @@ def choose_brick(resolution: int, block: int, memory_gb: float) -> int:
     return block
 
 
+def brick_below(resolution: int, block: int) -> int | None:
+    """The largest BRICK_SIZES edge (rounded up to whole blocks) under the grid (resolution
+    cells rounded up to whole blocks): a plan of several bricks; None when the grid is one
+    block."""
+    whole = -(-resolution // block) * block
+    for b in BRICK_SIZES:
+        b = -(-b // block) * block
+        if b < whole:
+            return b
+    return None
+
+
 @dataclass
 class Bricks:
     """How a mesh job runs in bricks: engine (what runs the tasks; None: in this process),
@@ -268,10 +282,11 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
                  memory_gb: float = 2.0, progress: Reporter | None = None, iterations: int | None = None,
                  backend: str = "numba", keep_parts: bool = False) -> MeshResult:
     """:func:`qjulia.meshing.pipeline.mesh` in bricks (:class:`Bricks`; module docs), options
-    as there. stats: the pipeline's keys (faces_raw counts the kept raw faces over all bricks;
-    hausdorff_mm is the largest measured error of a brick or seam pass, both ways) and
-    "bricks": brick edge, counts of tasks computed and taken from the cache, rounds, seam
-    vertices, peak RSS per process."""
+    as there. stats: the pipeline's keys (with several bricks faces_raw counts the kept raw
+    faces over all bricks and hausdorff_mm is the largest measured error of a brick or seam
+    pass, both ways; with one brick both are the in-process job's) and "bricks": brick edge,
+    counts of tasks computed and taken from the cache, rounds, seam vertices, peak RSS per
+    process (one brick: :func:`one_brick_solid`)."""
     return mesh(scene, resolution=resolution, simplify=simplify, target_faces=target_faces, max_error=max_error,
                 max_error_mm=max_error_mm,
                 colors=colors, progress=progress, iterations=iterations,
@@ -438,9 +453,12 @@ _SOLID_ARRAYS = ("vertices", "faces")
 def one_brick_solid(job: MeshJob, bricks: Bricks, *, dense: bool = False) -> Solid:
     """A bricked job whose plan is one brick: the in-process job's surface stages
     (:func:`qjulia.meshing.stages.brick.one_brick`, in this process whatever the engine:
-    the stages report on the job's reporter), as one brick task that the cache keeps (the
-    Solid, its raw mesh and the warnings the stages gave; a job run again takes it from
-    there). stats["bricks"] as :func:`bricked_solid`'s: one brick task, no seed tasks."""
+    the stages report on the job's reporter; a cluster the caller started is not used), as
+    one brick task that the cache keeps (the Solid, its raw mesh, the warnings the stages
+    gave and the task's CPU seconds; a job run again takes it from there; a damaged entry is
+    computed again, as a miss). stats["bricks"] as :func:`bricked_solid`'s: one brick task,
+    no seed tasks, engine "in process (one brick)" (", not on <the engine>" when one was
+    given), workers 0 (no worker ran a task), one_brick True."""
     engine = bricks.engine or InProcess()
     scene, goal = job.scene, job.goal
     b = bricks.edge(job.n, scene.mesh.block)
@@ -452,45 +470,60 @@ def one_brick_solid(job: MeshJob, bricks: Bricks, *, dense: bool = False) -> Sol
     computed = {"seed": 0, "brick": 0}
     t0 = time.perf_counter()
     r = tc.load_arrays(name)
-    if r is not None:
-        s, said = _unpack_solid(r)
+    got = _unpack_solid(r)
+    if got is not None:
+        s, said, cpu = got
         job.warnings.extend(said)
     else:
+        if r is not None:
+            tc.hits -= 1                  # a damaged entry: a miss, computed again
         w0 = len(job.warnings)
+        c0 = time.process_time()
         s = one_brick(job, dense=dense)
+        cpu = time.process_time() - c0
         computed["brick"] = 1
         if tc.enabled:
-            tc.store(name, pack_arrays(_pack_solid(s, job.warnings[w0:])))
+            tc.store(name, pack_arrays(_pack_solid(s, job.warnings[w0:], cpu)))
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    where = "in process (one brick)" + (f", not on {engine.describe}" if engine.distributed else "")
     s.extra["bricks"] = {
-        "brick": b, "bricks_per_axis": 1, "engine": engine.describe, "workers": engine.workers,
+        "brick": b, "bricks_per_axis": 1, "engine": where, "workers": 0,
         "seed_tasks": 0, "brick_tasks": 1, "rounds": 1, "computed": computed, "cached": tc.hits,
         "worker_compile": {"kernels": 0, "cpu_seconds": 0.0}, "seam_vertices": 0, "seam": None, "estimate": None,
-        "face_target": None, "brick_seconds": [time.perf_counter() - t0], "brick_cpu_seconds": [float("nan")],
+        "face_target": None, "brick_seconds": [time.perf_counter() - t0], "brick_cpu_seconds": [cpu],
         "brick_seeds": [int(s.sample.get("active_blocks", 0))], "peak_rss_mb": {"driver": rss}, "one_brick": True,
     }
     return s
 
 
-def _pack_solid(s: Solid, warnings: list) -> dict:
+def _pack_solid(s: Solid, warnings: list, cpu_seconds: float) -> dict:
     """A Solid as arrays for the task cache: vertices, faces, raw_vertices / raw_faces (when
-    kept), and "meta": every other field and the warnings, as JSON bytes (uint8)."""
+    kept), and "meta": every other field, the warnings and the task's CPU seconds (the
+    process_time of computing it), as JSON bytes (uint8)."""
     meta = {k: v for k, v in s.__dict__.items() if k not in _SOLID_ARRAYS and k != "raw"}
     out = {k: getattr(s, k) for k in _SOLID_ARRAYS}
     if s.raw is not None:
         out["raw_vertices"], out["raw_faces"] = s.raw
-    out["meta"] = np.frombuffer(json_bytes({"solid": meta, "warnings": list(warnings)}), np.uint8)
+    out["meta"] = np.frombuffer(json_bytes({"solid": meta, "warnings": list(warnings),
+                                            "cpu_seconds": float(cpu_seconds)}), np.uint8)
     return out
 
 
-def _unpack_solid(r: dict) -> tuple[Solid, list]:
-    """(the Solid, the warnings) of a :func:`_pack_solid` record."""
-    meta = json.loads(bytes(r["meta"]).decode())
-    fields = meta["solid"]
-    if fields.get("dust_note") is not None:
-        fields["dust_note"] = tuple(fields["dust_note"])
-    raw = (r["raw_vertices"], r["raw_faces"]) if "raw_vertices" in r else None
-    return Solid(r["vertices"], r["faces"], raw=raw, **fields), meta["warnings"]
+def _unpack_solid(r: dict | None) -> tuple[Solid, list, float] | None:
+    """(the Solid, the warnings, the CPU seconds) of a :func:`_pack_solid` record; None when
+    r is None or not such a record (damaged: a miss)."""
+    if r is None:
+        return None
+    try:
+        meta = json.loads(bytes(r["meta"]).decode())
+        fields = dict(meta["solid"])
+        if fields.get("dust_note") is not None:
+            fields["dust_note"] = tuple(fields["dust_note"])
+        raw = (r["raw_vertices"], r["raw_faces"]) if "raw_vertices" in r else None
+        return (Solid(r["vertices"], r["faces"], raw=raw, **fields), list(meta["warnings"]),
+                float(meta["cpu_seconds"]))
+    except (KeyError, ValueError, TypeError, AttributeError, UnicodeDecodeError):
+        return None
 
 
 def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:

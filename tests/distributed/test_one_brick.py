@@ -67,3 +67,61 @@ def test_the_cache_keeps_the_one_brick_task(scene, tmp_path):
     _same(first, mesh(dust))
     other = mesh_bricked(dust, brick=N, cache=tmp_path / "c", simplify=False)   # another goal: computed again
     assert other.stats["bricks"]["computed"] == {"seed": 0, "brick": 1} and not other.stats["simplified"]
+
+
+def _strict(text: str):
+    """JSON text parsed strictly: NaN / Infinity raise ValueError."""
+    import json
+
+    def bad(c):
+        raise ValueError(f"not strict JSON: {c}")
+    return json.loads(text, parse_constant=bad)
+
+
+def test_the_one_brick_sidecar_is_strict_json_with_its_cpu_seconds(scene, tmp_path):
+    """The brick's CPU seconds are measured (process_time) and kept with the cached task: the
+    sidecar has no NaN, computed or from the cache."""
+    first = mesh_bricked(scene, brick=N, cache=tmp_path / "c")
+    again = mesh_bricked(scene, brick=N, cache=tmp_path / "c")
+    (cpu,) = first.stats["bricks"]["brick_cpu_seconds"]
+    assert cpu > 0 and again.stats["bricks"]["brick_cpu_seconds"] == [cpu]
+    for r, name in ((first, "a.stl"), (again, "b.stl")):
+        r.save(tmp_path / name)
+        b = _strict((tmp_path / f"{name}.json").read_text())["stats"]["bricks"]
+        assert b["brick_cpu_seconds"] == [cpu] and b["one_brick"]
+
+
+@pytest.mark.parametrize("damage", ["not json", "no meta", "no warnings", "bad field", "not a zip"])
+def test_a_damaged_one_brick_entry_is_computed_again(scene, tmp_path, damage):
+    """A damaged cached one-brick task is a miss: computed again (and stored again), the same
+    mesh, never a traceback."""
+    import io
+    import json
+
+    first = mesh_bricked(scene, brick=N, cache=tmp_path / "c")
+    (path,) = (tmp_path / "c").rglob("one-brick.npz")
+    with np.load(path) as z:
+        d = {k: z[k] for k in z.files}
+    meta = json.loads(bytes(d["meta"]).decode())
+    if damage == "not json":
+        d["meta"] = np.frombuffer(b"{not json", np.uint8)
+    elif damage == "no meta":
+        del d["meta"]
+    elif damage == "no warnings":
+        del meta["warnings"]
+        d["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    elif damage == "bad field":
+        meta["solid"]["no_such_field"] = 1
+        d["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    if damage == "not a zip":
+        path.write_bytes(b"garbage")
+    else:
+        bio = io.BytesIO()
+        np.savez(bio, **d)
+        path.write_bytes(bio.getvalue())
+    again = mesh_bricked(scene, brick=N, cache=tmp_path / "c")
+    b = again.stats["bricks"]
+    assert b["computed"] == {"seed": 0, "brick": 1} and b["cached"] == 0
+    _same(again, first)
+    third = mesh_bricked(scene, brick=N, cache=tmp_path / "c")     # stored again, whole
+    assert third.stats["bricks"]["computed"] == {"seed": 0, "brick": 0} and third.stats["bricks"]["cached"] == 1
