@@ -1,6 +1,7 @@
 """``qjulia mesh``: argparse and the run function; the work is in :mod:`qjulia.meshing.pipeline`."""
 from __future__ import annotations
 
+import argparse
 import sys
 
 from .common import (SIMPLIFIERS, UsageError, add_engine_args, add_material, add_quiet, add_scene_args, engine_for,
@@ -151,6 +152,26 @@ def _in_bricks(args, scene, bricked: bool) -> bool:
     return True
 
 
+def _brick(args, scene, asked: bool) -> int | None:
+    """The brick edge (cells) a bricked job at scene's resolution asks for: --brick (None:
+    the largest that fits --max-memory-gb) when bricks were asked for (asked); a job bricked
+    only because its one-process estimate is over --max-memory-gb gets a brick under the
+    grid (meshjob.brick_below), so that its plan is several bricks and never the one-process
+    job it refused."""
+    if asked or args.brick is not None:
+        return args.brick
+    from ..distributed.meshjob import brick_below, choose_brick
+    n, bs = scene.mesh.resolution, scene.mesh.block
+    b, below = choose_brick(n, bs, args.max_memory_gb), brick_below(n, bs)
+    return b if below is None else min(b, below)
+
+
+def _one_brick(args, scene, brick: int | None) -> bool:
+    """Whether a bricked job at scene's resolution with that brick is one brick (meshjob.Bricks.one)."""
+    from ..distributed.meshjob import Bricks
+    return Bricks(brick=brick, memory_gb=args.max_memory_gb).one(scene.mesh.resolution, scene.mesh.block)
+
+
 def _unbrickable(scene, dense: bool) -> str | None:
     """Why the bricked job cannot mesh this scene (its own rule, meshjob.refuse_unbrickable),
     or None."""
@@ -262,8 +283,8 @@ def run_mesh(args) -> int:
         base_scene = scene
         scene, budget = choose_mesh(scene, args.tolerance, probe=probe_mesh(scene))
         max_error_mm = budget["simplify_tolerance_mm"] or None
-    bricked = (args.brick is not None or args.workers is not None or args.scheduler is not None
-               or args.cache is not None)
+    bricked = asked = (args.brick is not None or args.workers is not None or args.scheduler is not None
+                       or args.cache is not None)
     if bricked:   # why a bricked job cannot run, before any work
         why = _unbrickable(scene, args.dense)
         if why:
@@ -273,7 +294,16 @@ def run_mesh(args) -> int:
     bricked = _in_bricks(args, scene, bricked)
     if bricked and scene.mesh.certify_error:
         raise UsageError(_CERTIFY_BRICKED)
-    with engine_for(args) as engine, progress_for(args, "mesh") as progress:
+    eng_args = args
+    if (bricked and budget is None and (args.workers is not None or args.scheduler is not None)
+            and (args.workers is None or 1 <= args.workers <= 1024) and _one_brick(args, scene, _brick(args, scene, asked))):
+        # one brick runs in this process (the driver's threads beat one single-threaded worker): no cluster
+        eng_args = argparse.Namespace(**{**vars(args), "workers": None, "scheduler": None})
+        if not args.quiet:
+            print(f"qjulia: resolution {scene.mesh.resolution} is one brick: meshing in this process, no "
+                  f"{'cluster started' if args.workers is not None else 'connection to the scheduler'} "
+                  "(--brick CELLS under the resolution runs bricks on the workers)", file=sys.stderr)
+    with engine_for(eng_args) as engine, progress_for(args, "mesh") as progress:
         def make(scene, max_error_mm):
             try:
                 if _in_bricks(args, scene, bricked):   # a finer --tolerance retry may need bricks
@@ -281,7 +311,8 @@ def run_mesh(args) -> int:
                         raise UsageError(_CERTIFY_BRICKED)
                     from ..distributed.meshjob import BrickError, mesh_bricked
                     try:
-                        return mesh_bricked(scene, engine=engine, brick=args.brick, target_faces=args.target_faces,
+                        return mesh_bricked(scene, engine=engine, brick=_brick(args, scene, asked),
+                                            target_faces=args.target_faces,
                                             max_error=max_error,
                                             max_error_mm=max_error_mm, simplify=_simplify(args, budget, max_error_mm), colors=args.colors,
                                             cache=args.cache, memory_gb=args.max_memory_gb, progress=progress)
@@ -390,7 +421,10 @@ def summary_lines(out, s: dict) -> list[str]:
     lines.append(f"bed contact: {c['area_mm2']:.1f} mm^2 in {c['islands']} island{'s' if c['islands'] != 1 else ''}"
                  + ("" if s["cut_plane"] is None else " (flat base)"))
     b = s.get("bricks")
-    if b:
+    if b and b.get("one_brick"):
+        lines.append(f"bricks: one brick of {b['brick']} cells (the whole grid), run {b['engine']}: the one-process "
+                     f"job, {'computed' if b['computed']['brick'] else 'taken from the cache'}")
+    elif b:
         comp = b["computed"]
         lines.append(f"bricks: {b['brick']} cells ({b['bricks_per_axis']}^3 grid), {b['brick_tasks']} brick tasks in "
                      f"{b['rounds']} round{'s' if b['rounds'] != 1 else ''} on {b['engine']}; computed "

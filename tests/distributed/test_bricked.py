@@ -270,6 +270,52 @@ def test_over_the_budget_the_cli_meshes_in_bricks_and_says_so(tmp_path, capsys):
     assert rc == 0 and "meshing in bricks" in err and "bricks: 8 cells" in out
 
 
+def test_a_budget_forced_job_is_never_the_one_process_job_it_refused(tmp_path, capsys):
+    """Over --max-memory-gb the CLI bricks the job; the whole grid's brick would fit the brick
+    model (choose_brick) at 128 with 0.3 GB, and one brick is the one-process job: the brick
+    is capped under the grid (brick_below), several bricks run."""
+    import json
+
+    from qjulia.distributed.meshjob import brick_below, choose_brick
+    assert choose_brick(128, 8, 0.3) == 128 and brick_below(128, 8) == 96
+    assert brick_below(97, 8) == 96 and brick_below(8, 8) is None and brick_below(520, 8) == 512
+    rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", f"{tmp_path}/m.stl", "--resolution", "128",
+               "--max-memory-gb", "0.3"])
+    out, err = capsys.readouterr()
+    assert rc == 0 and "meshing in bricks" in err, err
+    b = json.loads((tmp_path / "m.stl.json").read_text())["stats"]["bricks"]
+    assert b["brick"] == 96 and b["bricks_per_axis"] == 2 and not b.get("one_brick")
+    assert "bricks: 96 cells (2^3 grid)" in out
+
+
+def test_one_brick_with_workers_starts_no_cluster_and_says_so(tmp_path, capsys, monkeypatch):
+    """--workers / --scheduler with a plan of one brick: the job runs in this process (the
+    one-process job), no cluster is started or connected to, and the line and the sidecar
+    say so; a brick under the grid still opens the engine asked for."""
+    import json
+
+    from qjulia.distributed import engine as eng
+    asked = []
+    real = eng.open_engine
+
+    def spy(workers=None, scheduler=None, **kw):
+        asked.append((workers, scheduler))
+        return real(None, None)           # (no cluster in this test)
+    monkeypatch.setattr(eng, "open_engine", spy)
+    for extra in (["--workers", "2"], ["--scheduler", "tcp://127.0.0.1:9"]):
+        rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", f"{tmp_path}/m.stl", "--resolution", "97", *extra])
+        out, err = capsys.readouterr()
+        assert rc == 0, err
+        assert asked[-1] == (None, None) and "is one brick: meshing in this process" in err
+        b = json.loads((tmp_path / "m.stl.json").read_text())["stats"]["bricks"]
+        assert b["one_brick"] and b["workers"] == 0 and b["engine"] == "in process (one brick)"
+        assert "bricks: one brick of 104 cells (the whole grid), run in process (one brick)" in out
+        assert "Dask" not in out
+    rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", f"{tmp_path}/m.stl", "--resolution", "97",
+               "--workers", "2", "--brick", "64", "-q"])
+    assert rc == 0 and asked[-1] == (2, None), capsys.readouterr().err
+
+
 def test_bricked_colors_and_flat_base_through_the_cli(tmp_path, capsys):
     import trimesh
     rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", f"{tmp_path}/m.ply", "--resolution", "64", "--brick",
@@ -317,24 +363,22 @@ def test_brick_pieces_label_the_simplified_faces_by_their_own_components():
 
 
 @pytest.mark.parametrize("n", [48, 63])
-def test_one_brick_is_the_single_process_raw_mesh(tmp_path, capsys, n):
-    """A job of one brick (the grid no larger than the brick: every example's default with
-    --workers, --cache or a large --brick) has no seam to stitch; it crashed there. Raw, it
-    is the single-process mesh exactly, also at an odd size; through the CLI it writes a
-    closed mesh."""
+def test_two_bricks_and_one_brick_are_the_single_process_raw_mesh(tmp_path, capsys, n):
+    """Two bricks per side (the seam between them stitched), raw, are the single-process mesh
+    exactly, also at an odd size (a last brick of a few cells); one brick (the grid no larger
+    than the brick: a large --brick) through the CLI writes the single-process file byte for
+    byte."""
     s = example_scene("classic", n)
     one = mesh(s, simplify=False)
-    br = mesh_bricked(s, brick=64, simplify=False)
-    assert br.stats["bricks"]["brick_tasks"] == 1
+    br = mesh_bricked(s, brick=32, simplify=False)
+    assert br.stats["bricks"]["bricks_per_axis"] == 2 and br.stats["bricks"]["brick_tasks"] > 1
     ka, fa, _ = canonical(one, s, n)
     kb, fb, _ = canonical(br, s, n)
     assert np.array_equal(ka, kb) and np.array_equal(fa, fb)
-    out = tmp_path / "one.STL"
-    assert main(["mesh", str(EXAMPLES / "classic.toml"), "-o", str(out), "--resolution", str(n),
-                 "--brick", "512", "--quiet"]) == 0, capsys.readouterr().err
-    import trimesh
-    m = trimesh.load(out)
-    assert m.is_watertight and m.is_winding_consistent and m.volume > 0
+    common = ["mesh", str(EXAMPLES / "classic.toml"), "--resolution", str(n), "--quiet"]
+    assert main([*common, "-o", str(tmp_path / "one.stl"), "--brick", "512"]) == 0, capsys.readouterr().err
+    assert main([*common, "-o", str(tmp_path / "ref.stl")]) == 0, capsys.readouterr().err
+    assert (tmp_path / "one.stl").read_bytes() == (tmp_path / "ref.stl").read_bytes()
 
 
 @pytest.mark.parametrize("keep_voids", [False, True])

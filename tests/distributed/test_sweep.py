@@ -62,13 +62,30 @@ def test_in_process_bricks_with_and_without_cache(scene, single, tmp_path, brick
 
 
 @pytest.mark.parametrize("simplify", [True, False])
-@pytest.mark.parametrize("brick", [16, 512])
+@pytest.mark.parametrize("brick", [16, 48])
 def test_dask_bricks(scene, single, dask2, brick, simplify):
+    """Bricks under the grid run on the workers (the processes that ran brick tasks, by their
+    pids in peak_rss_mb, are workers): the single-process mesh."""
     br = mesh_bricked(scene, engine=dask2, brick=brick, simplify=simplify)
-    assert br.stats["bricks"]["workers"] == 2
+    b = br.stats["bricks"]
+    assert b["workers"] == 2 and b["bricks_per_axis"] > 1 and not b.get("one_brick")
+    pids = {str(p) for p in dask2.client.run(__import__("os").getpid).values()}
+    ran = set(b["peak_rss_mb"]) - {"driver"}
+    assert ran and ran <= pids, (ran, pids)
     _same_as_single(br, single[simplify], scene, simplify)
     # the workers never load pymeshlab (its shutdown printed malloc_consolidate errors)
     assert not any(dask2.client.run(lambda: __import__("sys").modules.get("pymeshlab") is not None).values())
+
+
+def test_one_brick_on_a_dask_engine_runs_here_and_says_so(scene, single, dask2):
+    """One brick on a cluster the caller started runs in this process (the one-process job),
+    and the report says so: no worker ran a task."""
+    br = mesh_bricked(scene, engine=dask2, brick=512, simplify=False)
+    b = br.stats["bricks"]
+    assert b["one_brick"] and b["workers"] == 0 and b["brick_tasks"] == 1
+    assert b["engine"] == f"in process (one brick), not on {dask2.describe}"
+    assert set(b["peak_rss_mb"]) == {"driver"}
+    _same_as_single(br, single[False], scene, False)
 
 
 @pytest.mark.parametrize("argv", [
