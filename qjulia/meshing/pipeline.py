@@ -63,9 +63,11 @@ def mesh(scene: Scene, *, resolution: int | None = None, dense: bool = False,
     (stats["bed_contact"]) and shells (stats["bodies"], ["voids"], ["genus_bodies"];
     stats["genus"] is the bodies' total, cavities apart; stats["voids_dropped"] the
     cavities filled). bricks: a :class:`qjulia.distributed.meshjob.Bricks` (engine, brick
-    edge, cache): sample .. simplify run brick by brick (its ``solid(job)``, which returns
-    the :class:`Solid` the later stages here take); what needs the whole mesh is refused
-    first (its ``refuse(scene, goal, dense=...)`` raises meshjob.BrickError).
+    edge, cache): sample .. simplify run by its ``solid(job, dense=dense)``, which returns
+    the :class:`Solid` the later stages here take: a plan of one brick runs them as here, in
+    this process, a plan of several brick by brick; what several bricks cannot do (dense,
+    thickening with mesh.keep "largest") is refused first (its
+    ``refuse(scene, goal, dense=..., resolution=...)`` raises meshjob.BrickError).
 
     Simplification goal, first that applies: target_faces, max_error (voxels) or
     max_error_mm (mm at print.size_mm), mesh.target_faces, mesh.max_error, and by

@@ -1,7 +1,10 @@
 """The stages of one mesh job, a module each, in the order the driver
-(:func:`qjulia.meshing.pipeline.mesh`) calls them: job (the plan), sample, extract (and
-weld), clean, thicken, simplify, finish (flat base, scale, hollow), gate, report (and the
-MeshResult), export (MeshResult.save writes). Their typed inputs and outputs are in types.
-A stage calls only down (into the library modules and types), never back into the driver
-or into another stage.
+(:func:`qjulia.meshing.pipeline.mesh`) calls them: job (the plan), then the surface
+stages sample, extract (marching cubes), weld, clean, thicken, simplify (run in that order
+by brick, :func:`qjulia.meshing.stages.brick.one_brick`), then base (the flat base cut),
+scale, hollow, gate, report (with colors, the vertex colours), result (the MeshResult);
+export (MeshResult.save, the file and its sidecar) writes. Their typed inputs and outputs
+are in types. A stage calls down (into the library modules, types, job and export), never
+back into the driver; among the stages only brick (the surface stages) and report (colors)
+call other stages.
 """
