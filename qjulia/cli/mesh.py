@@ -60,7 +60,7 @@ def add_mesh(sub) -> None:
     p.add_argument("--certify-error", action="store_true", default=None,
                    help="accept a simplification only when a proved upper bound of its distance from the raw "
                         "mesh, over every point both ways, is within the tolerance (slower; without it the "
-                        "distance is measured at sampled points; one process only, not with bricks) "
+                        "distance is measured at sampled points; one process or a plan of one brick, not several bricks) "
                         + scene_default("mesh.certify_error"))
     p.add_argument("--dense", action="store_true", help="sample the dense grid (the slow reference path)")
     p.add_argument("--colors", nargs="?", const="trap", choices=("trap", "iterations", "thickness"),
@@ -127,9 +127,9 @@ def _simplify(args, budget, max_error_mm) -> bool:
 
 
 #: why a bricked job refuses mesh.certify_error (the bricks and seams accept at samples)
-_CERTIFY_BRICKED = ("--certify-error (mesh.certify_error) needs the one-process mesher: the bricked path "
-                    "(--brick / --workers / --scheduler / --cache, or a job over --max-memory-gb) measures "
-                    "the error at sampled points only")
+_CERTIFY_BRICKED = ("--certify-error (mesh.certify_error) needs the one-process mesher or a plan of one brick: "
+                    "the path of several bricks (--brick under the resolution, or a job over --max-memory-gb) "
+                    "measures the error at sampled points only")
 
 
 def _in_bricks(args, scene, bricked: bool) -> bool:
@@ -285,18 +285,21 @@ def run_mesh(args) -> int:
         max_error_mm = budget["simplify_tolerance_mm"] or None
     bricked = asked = (args.brick is not None or args.workers is not None or args.scheduler is not None
                        or args.cache is not None)
-    if bricked:   # why a bricked job cannot run, before any work
+    # a plan of one brick is the one-process job: it allows what that job does (not after a
+    # --tolerance retry, which may need several bricks)
+    one = asked and budget is None and _one_brick(args, scene, args.brick)
+    if bricked and not one:   # why a bricked job cannot run, before any work
         why = _unbrickable(scene, args.dense)
         if why:
             raise UsageError(f"--brick / --workers / --scheduler / --cache mesh in bricks, but {why}")
     if args.brick is not None and args.brick < 8:
         raise UsageError(f"--brick: must be >= 8 cells, got {args.brick}")
     bricked = _in_bricks(args, scene, bricked)
-    if bricked and scene.mesh.certify_error:
+    if bricked and scene.mesh.certify_error and not one:
         raise UsageError(_CERTIFY_BRICKED)
     eng_args = args
-    if (bricked and budget is None and (args.workers is not None or args.scheduler is not None)
-            and (args.workers is None or 1 <= args.workers <= 1024) and _one_brick(args, scene, _brick(args, scene, asked))):
+    if one and (args.workers is not None or args.scheduler is not None) and (args.workers is None
+                                                                          or 1 <= args.workers <= 1024):
         # one brick runs in this process (the driver's threads beat one single-threaded worker): no cluster
         eng_args = argparse.Namespace(**{**vars(args), "workers": None, "scheduler": None})
         if not args.quiet:
@@ -307,11 +310,11 @@ def run_mesh(args) -> int:
         def make(scene, max_error_mm):
             try:
                 if _in_bricks(args, scene, bricked):   # a finer --tolerance retry may need bricks
-                    if scene.mesh.certify_error:
+                    if scene.mesh.certify_error and not one:
                         raise UsageError(_CERTIFY_BRICKED)
                     from ..distributed.meshjob import BrickError, mesh_bricked
                     try:
-                        return mesh_bricked(scene, engine=engine, brick=_brick(args, scene, asked),
+                        return mesh_bricked(scene, engine=engine, brick=_brick(args, scene, asked), dense=args.dense,
                                             target_faces=args.target_faces,
                                             max_error=max_error,
                                             max_error_mm=max_error_mm, simplify=_simplify(args, budget, max_error_mm), colors=args.colors,

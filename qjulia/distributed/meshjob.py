@@ -280,16 +280,16 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
                  max_error: float | None = None,
                  max_error_mm: float | None = None, colors: bool | str = False, cache=None,
                  memory_gb: float = 2.0, progress: Reporter | None = None, iterations: int | None = None,
-                 backend: str = "numba", keep_parts: bool = False) -> MeshResult:
+                 backend: str = "numba", keep_parts: bool = False, dense: bool = False) -> MeshResult:
     """:func:`qjulia.meshing.pipeline.mesh` in bricks (:class:`Bricks`; module docs), options
-    as there. stats: the pipeline's keys (with several bricks faces_raw counts the kept raw
+    as there (dense: only with a plan of one brick, several refuse it). stats: the pipeline's keys (with several bricks faces_raw counts the kept raw
     faces over all bricks and hausdorff_mm is the largest measured error of a brick or seam
     pass, both ways; with one brick both are the in-process job's) and "bricks": brick edge,
     counts of tasks computed and taken from the cache, rounds, seam vertices, peak RSS per
     process (one brick: :func:`one_brick_solid`)."""
     return mesh(scene, resolution=resolution, simplify=simplify, target_faces=target_faces, max_error=max_error,
                 max_error_mm=max_error_mm,
-                colors=colors, progress=progress, iterations=iterations,
+                colors=colors, progress=progress, iterations=iterations, dense=dense,
                 bricks=Bricks(engine, brick, cache, memory_gb, backend, keep_parts))
 
 

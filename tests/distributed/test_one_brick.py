@@ -125,3 +125,28 @@ def test_a_damaged_one_brick_entry_is_computed_again(scene, tmp_path, damage):
     _same(again, first)
     third = mesh_bricked(scene, brick=N, cache=tmp_path / "c")     # stored again, whole
     assert third.stats["bricks"]["computed"] == {"seed": 0, "brick": 0} and third.stats["bricks"]["cached"] == 1
+
+
+@pytest.mark.parametrize("what", ["dense", "certify", "largest"])
+def test_the_cli_allows_with_one_brick_what_one_process_does(tmp_path, capsys, what):
+    """--dense, --certify-error and thickening with mesh.keep "largest" with --brick / --cache
+    when the plan is one brick: the one-process file byte for byte; with several bricks still
+    refused in one line (exit 2) before any work."""
+    from conftest import EXAMPLES
+    from qjulia.cli import main
+    toml = EXAMPLES / "classic.toml"
+    extra = {"dense": ["--dense"], "certify": ["--certify-error", "--max-error", "0.5"],
+             "largest": ["--min-thickness-mm", "0.8"]}[what]
+    if what == "largest":
+        toml = tmp_path / "largest.toml"
+        toml.write_text((EXAMPLES / "classic.toml").read_text().replace("[mesh]\n", "[mesh]\nkeep = \"largest\"\n", 1))
+    common = ["mesh", str(toml), "--resolution", "48", "--size-mm", "10", "-q", *extra]
+    assert main([*common, "-o", str(tmp_path / "ref.stl")]) == 0, capsys.readouterr().err
+    assert main([*common, "-o", str(tmp_path / "one.stl"), "--brick", "64", "--cache", str(tmp_path / "c")]) == 0, \
+        capsys.readouterr().err
+    assert (tmp_path / "one.stl").read_bytes() == (tmp_path / "ref.stl").read_bytes()
+    capsys.readouterr()
+    rc = main([*common, "-o", str(tmp_path / "two.stl"), "--brick", "24"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert not (tmp_path / "two.stl").exists()

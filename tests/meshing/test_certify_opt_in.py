@@ -76,10 +76,12 @@ def test_the_default_path_never_imports_the_bound():
         assert r.stdout.split("\n")[-2] == want, (cert, r.stdout)
 
 
-@pytest.mark.parametrize("argv", [("--workers", "2", "--certify-error"), ("--brick", "16", "--certify-error"),
-                                  ("--cache", "CACHE", "--certify-error"), ("--workers", "2", "SCENE")],
+@pytest.mark.parametrize("argv", [("--workers", "2", "--brick", "16", "--certify-error"), ("--brick", "16", "--certify-error"),
+                                  ("--cache", "CACHE", "--brick", "16", "--certify-error"),
+                                  ("--workers", "2", "--brick", "16", "SCENE")],
                          ids=["workers", "brick", "cache", "scene-setting"])
 def test_bricked_jobs_refuse_certify_in_one_line(capsys, tmp_path, argv):
+    """Several bricks (16 at 40) refuse it (one brick is the one-process job: allowed)."""
     toml = tmp_path / "c.toml"
     toml.write_text(open(CLASSIC).read().replace("[mesh]", "[mesh]\ncertify_error = true", 1))
     scene = str(toml) if "SCENE" in argv else CLASSIC
