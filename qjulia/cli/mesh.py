@@ -392,7 +392,8 @@ def summary_lines(out, s: dict) -> list[str]:
     simp = ""
     if s["simplified"] and "hausdorff_mm" in s:
         how = ("a proved bound" if s.get("hausdorff_method") == "certified"
-               else "at sampled points" if "bricks" in s   # (a bricked job refuses --certify-error)
+               else "at sampled points" if "bricks" in s and not s["bricks"].get("one_brick")
+               # (several bricks refuse --certify-error; one brick allows it)
                else "at sampled points; --certify-error for a proved bound")
         simp = (f" (of {s['faces_raw']}, within {s['hausdorff_mm'][0]:.3g} / {s['hausdorff_mm'][1]:.3g} mm "
                 f"of the raw mesh, {how})")

@@ -310,7 +310,7 @@ def test_one_brick_with_workers_starts_no_cluster_and_says_so(tmp_path, capsys, 
         b = json.loads((tmp_path / "m.stl.json").read_text())["stats"]["bricks"]
         assert b["one_brick"] and b["workers"] == 0 and b["engine"] == "in process (one brick)"
         assert "bricks: one brick of 104 cells (the whole grid), run in process (one brick)" in out
-        assert "Dask" not in out
+        assert "Dask" not in out and "--certify-error for a proved bound" in out    # one brick allows it
     rc = main(["mesh", str(EXAMPLES / "classic.toml"), "-o", f"{tmp_path}/m.stl", "--resolution", "97",
                "--workers", "2", "--brick", "64", "-q"])
     assert rc == 0 and asked[-1] == (2, None), capsys.readouterr().err
