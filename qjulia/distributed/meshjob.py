@@ -8,34 +8,44 @@ bricks of a face target, :func:`target_tolerance`), brick (tasks: bricks and
 their follow-up rounds, see :mod:`qjulia.distributed.bricks`), with print.min_thickness_mm
 thin and thicken (the rounds only flood; :func:`thicken_bricks`), stitch, seam (tasks: the cubes of
 the seam pass, :func:`qjulia.distributed.bricks.seam_pass`), then the pipeline's.
-The driver holds the seeds, the brick results as they arrive (simplified, when a tolerance
-applies) and the stitched mesh, never the raw full-resolution mesh (unless no
-simplification was asked for). Without simplification the mesh is the single-process mesh: the
+With several bricks the driver holds the seeds, the brick results as they arrive
+(simplified, when a tolerance applies) and the stitched mesh, never the raw full-resolution
+mesh (unless no simplification was asked for). A plan of one brick (:func:`one_brick_solid`)
+is the in-process job in the driver: it holds (and caches) the raw mesh as that job does. Without simplification the mesh is the single-process mesh: the
 same grid-edge vertices and faces (positions equal up to scikit-image's float32 rounding of
 its atlas coordinates, < 3e-4 voxel).
 """
 from __future__ import annotations
 
+import json
 import logging
 import math
 import resource
+import time
 from dataclasses import dataclass
 from functools import partial, update_wrapper
 from itertools import islice
 
 import numpy as np
 
+from ..io.files import json_bytes
 from ..io.progress import Reporter
 from ..meshing import repair
-from ..meshing.pipeline import MeshJob, MeshResult, Solid, mesh, no_surface
+from ..meshing.pipeline import mesh
 from ..meshing.sampling import line_spacing
+from ..meshing.stages.brick import one_brick
+from ..meshing.stages.clean import no_surface
+from ..meshing.stages.export import MeshResult
+from ..meshing.stages.job import MeshJob
+from ..meshing.stages.types import Solid
 from ..scene import Scene
 from .bricks import (LINES_PER_TASK, BrickSpec, brick_task, bricks_of, lines_per_axis, new_seeds, seam_pass,
                      probe_task, seed_task, stitch, thick_task, thin_task, Tasks, _keys_to_subs)
 from .cache import TaskCache, digest, pack_arrays
 from .engine import Engine, InProcess, counting_compiles, each, guided_groups
 
-__all__ = ["mesh_bricked", "bricked_solid", "Bricks", "refuse_unbrickable", "choose_brick", "brick_memory_gb",
+__all__ = ["mesh_bricked", "bricked_solid", "Bricks", "refuse_unbrickable", "choose_brick", "brick_below",
+           "brick_memory_gb",
            "BrickError", "run_counted"]
 
 log = logging.getLogger(__name__)
@@ -191,13 +201,29 @@ def choose_brick(resolution: int, block: int, memory_gb: float) -> int:
     return block
 
 
+def brick_below(resolution: int, block: int) -> int | None:
+    """The largest BRICK_SIZES edge (rounded up to whole blocks) under the grid (resolution
+    cells rounded up to whole blocks): a plan of several bricks; None when the grid is one
+    block."""
+    whole = -(-resolution // block) * block
+    for b in BRICK_SIZES:
+        b = -(-b // block) * block
+        if b < whole:
+            return b
+    return None
+
+
 @dataclass
 class Bricks:
     """How a mesh job runs in bricks: engine (what runs the tasks; None: in this process),
     brick (cells per brick side, rounded up to whole blocks; None: :func:`choose_brick` for
     memory_gb per worker), cache (a folder or TaskCache keeping every finished task: an
-    interrupted job run again computes only what is missing), backend ("numba" or "scalar"),
-    keep_parts (also return the brick results in stats["_parts"], for tests)."""
+    interrupted job run again computes only what is missing), backend ("numba" or "scalar",
+    the brick tasks' flood), keep_parts (also return the brick results in stats["_parts"],
+    for tests). A plan of one brick (the brick at least the grid) is the in-process job:
+    :func:`one_brick_solid`, the same stages as :func:`qjulia.meshing.pipeline.mesh` without
+    bricks, with all they allow; several bricks refuse what needs the whole mesh
+    (:func:`refuse_unbrickable`) and run :func:`bricked_solid`."""
     engine: Engine | None = None
     brick: int | None = None
     cache: object = None
@@ -205,12 +231,29 @@ class Bricks:
     backend: str = "numba"
     keep_parts: bool = False
 
-    def refuse(self, scene: Scene, goal, *, dense: bool = False) -> None:
-        """:func:`refuse_unbrickable` (the pipeline calls it before any work)."""
-        refuse_unbrickable(scene, goal, dense=dense)
+    def edge(self, n: int, block: int) -> int:
+        """The brick edge (cells, whole blocks, at most the grid rounded up to whole blocks)
+        of a job on a grid of n cells per side."""
+        whole = -(-n // block) * block
+        if self.brick is None:
+            return choose_brick(n, block, self.memory_gb)
+        return min(-(-int(self.brick) // block) * block, whole)
 
-    def solid(self, job: MeshJob) -> Solid:
-        """:func:`bricked_solid` of the job (the pipeline's surface stages, in bricks)."""
+    def one(self, n: int, block: int) -> bool:
+        """Whether the job on a grid of n cells per side is one brick."""
+        return self.edge(n, block) >= -(-n // block) * block
+
+    def refuse(self, scene: Scene, goal, *, dense: bool = False, resolution: int | None = None) -> None:
+        """:func:`refuse_unbrickable` when the plan (at resolution, default mesh.resolution)
+        has several bricks; one brick refuses nothing (the pipeline calls it before any work)."""
+        if not self.one(int(resolution or scene.mesh.resolution), scene.mesh.block):
+            refuse_unbrickable(scene, goal, dense=dense)
+
+    def solid(self, job: MeshJob, *, dense: bool = False) -> Solid:
+        """The surface stages of the job: :func:`one_brick_solid` (dense: the dense grid) for a
+        plan of one brick, else :func:`bricked_solid`."""
+        if self.one(job.n, job.scene.mesh.block):
+            return one_brick_solid(job, self, dense=dense)
         return bricked_solid(job, self)
 
 
@@ -237,15 +280,16 @@ def mesh_bricked(scene: Scene, *, engine: Engine | None = None, brick: int | Non
                  max_error: float | None = None,
                  max_error_mm: float | None = None, colors: bool | str = False, cache=None,
                  memory_gb: float = 2.0, progress: Reporter | None = None, iterations: int | None = None,
-                 backend: str = "numba", keep_parts: bool = False) -> MeshResult:
+                 backend: str = "numba", keep_parts: bool = False, dense: bool = False) -> MeshResult:
     """:func:`qjulia.meshing.pipeline.mesh` in bricks (:class:`Bricks`; module docs), options
-    as there. stats: the pipeline's keys (faces_raw counts the kept raw faces over all bricks;
-    hausdorff_mm is the largest measured error of a brick or seam pass, both ways) and
-    "bricks": brick edge, counts of tasks computed and taken from the cache, rounds, seam
-    vertices, peak RSS per process."""
+    as there (dense: only with a plan of one brick, several refuse it). stats: the pipeline's keys (with several bricks faces_raw counts the kept raw
+    faces over all bricks and hausdorff_mm is the largest measured error of a brick or seam
+    pass, both ways; with one brick both are the in-process job's) and "bricks": brick edge,
+    counts of tasks computed and taken from the cache, rounds, seam vertices, peak RSS per
+    process (one brick: :func:`one_brick_solid`)."""
     return mesh(scene, resolution=resolution, simplify=simplify, target_faces=target_faces, max_error=max_error,
                 max_error_mm=max_error_mm,
-                colors=colors, progress=progress, iterations=iterations,
+                colors=colors, progress=progress, iterations=iterations, dense=dense,
                 bricks=Bricks(engine, brick, cache, memory_gb, backend, keep_parts))
 
 
@@ -258,15 +302,15 @@ THIN_HALO_EXTRA_VOX = 3.0
 def thin_halo(limit: float, h: float) -> float:
     """How far (scene units) past a brick its thin task's raw mesh must reach for a limit
     (scene units): a core point that can change the brick's samples lies within the balls'
-    reach (:func:`qjulia.meshing.pipeline.thicken_reach`) and a voxel of them, its vertex
+    reach (:func:`qjulia.meshing.thickening.thicken_reach`) and a voxel of them, its vertex
     within limit / 2 of it, and the chord of that vertex (shorter than limit) within limit
     of the vertex; THIN_HALO_EXTRA_VOX voxels more."""
-    from ..meshing.pipeline import thicken_radius, thicken_reach
+    from ..meshing.thickening import thicken_radius, thicken_reach
     return thicken_reach(thicken_radius(limit, h), h) + 1.5 * limit + THIN_HALO_EXTRA_VOX * h
 
 
 def thicken_bricks(job: MeshJob, spec: BrickSpec, survey: list, run_tasks) -> tuple[list, dict]:
-    """Thickening in bricks (the one-process thicken stage, :func:`qjulia.meshing.pipeline._thicken`,
+    """Thickening in bricks (the one-process thicken stage, :func:`qjulia.meshing.thickening.thicken_thin`,
     made local): from the survey rounds' results survey [(flat, round, result)] (every
     brick's active sub-blocks), (1) a thin task per brick (:func:`qjulia.distributed.bricks.thin_task`)
     measures the wall thickness of the vertices it owns on the raw mesh of the brick and a
@@ -281,7 +325,7 @@ def thicken_bricks(job: MeshJob, spec: BrickSpec, survey: list, run_tasks) -> tu
     [(flat, 0, result)] and the thicken record (limit_mm, thickened, core_points, radius_mm,
     per_brick, halo_cells, owned_vertices; _radius and _volume_before in scene units)."""
     from ..meshing import printprep
-    from ..meshing.pipeline import thicken_limit, thicken_radius, thicken_reach
+    from ..meshing.thickening import thicken_limit, thicken_radius, thicken_reach
     scene, grid, rep = job.scene, job.grid, job.rep
     pr, ms = scene.print, scene.mesh
     h, ns, nbr, sb = grid.h, spec.ns, spec.bricks_per_axis, spec.bs // 2
@@ -402,6 +446,86 @@ def run_counted(engine: Engine, fn, kind: str, tasks: list, names: list, compile
         warm.add(kind)
 
 
+#: the Solid fields a one-brick task's cached result holds as arrays (the rest: JSON, "meta")
+_SOLID_ARRAYS = ("vertices", "faces")
+
+
+def one_brick_solid(job: MeshJob, bricks: Bricks, *, dense: bool = False) -> Solid:
+    """A bricked job whose plan is one brick: the in-process job's surface stages
+    (:func:`qjulia.meshing.stages.brick.one_brick`, in this process whatever the engine:
+    the stages report on the job's reporter; a cluster the caller started is not used), as
+    one brick task that the cache keeps (the Solid, its raw mesh, the warnings the stages
+    gave and the task's CPU seconds; a job run again takes it from there; a damaged entry is
+    computed again, as a miss). stats["bricks"] as :func:`bricked_solid`'s: one brick task,
+    no seed tasks, engine "in process (one brick)" (", not on <the engine>" when one was
+    given), workers 0 (no worker ran a task), one_brick True."""
+    engine = bricks.engine or InProcess()
+    scene, goal = job.scene, job.goal
+    b = bricks.edge(job.n, scene.mesh.block)
+    key = {"scene": scene.to_dict(), "resolution": job.n, "iterations": job.iterations, "level": job.level,
+           "block": scene.mesh.block, "brick": b, "one_brick": True, "dense": bool(dense),
+           "goal": {k: getattr(goal, k) for k in ("simplify", "target_faces", "max_error", "max_error_mm", "engine")}}
+    tc = bricks.cache if isinstance(bricks.cache, TaskCache) else TaskCache(bricks.cache, "mesh", key)
+    name = "one-brick.npz"
+    computed = {"seed": 0, "brick": 0}
+    t0 = time.perf_counter()
+    r = tc.load_arrays(name)
+    got = _unpack_solid(r)
+    if got is not None:
+        s, said, cpu = got
+        job.warnings.extend(said)
+    else:
+        if r is not None:
+            tc.hits -= 1                  # a damaged entry: a miss, computed again
+        w0 = len(job.warnings)
+        c0 = time.process_time()
+        s = one_brick(job, dense=dense)
+        cpu = time.process_time() - c0
+        computed["brick"] = 1
+        if tc.enabled:
+            tc.store(name, pack_arrays(_pack_solid(s, job.warnings[w0:], cpu)))
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    where = "in process (one brick)" + (f", not on {engine.describe}" if engine.distributed else "")
+    s.extra["bricks"] = {
+        "brick": b, "bricks_per_axis": 1, "engine": where, "workers": 0,
+        "seed_tasks": 0, "brick_tasks": 1, "rounds": 1, "computed": computed, "cached": tc.hits,
+        "worker_compile": {"kernels": 0, "cpu_seconds": 0.0}, "seam_vertices": 0, "seam": None, "estimate": None,
+        "face_target": None, "brick_seconds": [time.perf_counter() - t0], "brick_cpu_seconds": [cpu],
+        "brick_seeds": [int(s.sample.get("active_blocks", 0))], "peak_rss_mb": {"driver": rss}, "one_brick": True,
+    }
+    return s
+
+
+def _pack_solid(s: Solid, warnings: list, cpu_seconds: float) -> dict:
+    """A Solid as arrays for the task cache: vertices, faces, raw_vertices / raw_faces (when
+    kept), and "meta": every other field, the warnings and the task's CPU seconds (the
+    process_time of computing it), as JSON bytes (uint8)."""
+    meta = {k: v for k, v in s.__dict__.items() if k not in _SOLID_ARRAYS and k != "raw"}
+    out = {k: getattr(s, k) for k in _SOLID_ARRAYS}
+    if s.raw is not None:
+        out["raw_vertices"], out["raw_faces"] = s.raw
+    out["meta"] = np.frombuffer(json_bytes({"solid": meta, "warnings": list(warnings),
+                                            "cpu_seconds": float(cpu_seconds)}), np.uint8)
+    return out
+
+
+def _unpack_solid(r: dict | None) -> tuple[Solid, list, float] | None:
+    """(the Solid, the warnings, the CPU seconds) of a :func:`_pack_solid` record; None when
+    r is None or not such a record (damaged: a miss)."""
+    if r is None:
+        return None
+    try:
+        meta = json.loads(bytes(r["meta"]).decode())
+        fields = dict(meta["solid"])
+        if fields.get("dust_note") is not None:
+            fields["dust_note"] = tuple(fields["dust_note"])
+        raw = (r["raw_vertices"], r["raw_faces"]) if "raw_vertices" in r else None
+        return (Solid(r["vertices"], r["faces"], raw=raw, **fields), list(meta["warnings"]),
+                float(meta["cpu_seconds"]))
+    except (KeyError, ValueError, TypeError, AttributeError, UnicodeDecodeError):
+        return None
+
+
 def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     """The stages sample .. simplify of :func:`qjulia.meshing.pipeline.mesh`, brick by brick
     (module docs): seed tasks, brick tasks in rounds, the stitch; a Solid for the later
@@ -412,8 +536,7 @@ def bricked_solid(job: MeshJob, bricks: Bricks) -> Solid:
     n, level, P, it = job.n, job.level, job.P, job.iterations
     backend = bricks.backend
     bs = ms.block
-    whole = -(-n // bs) * bs
-    b = choose_brick(n, bs, bricks.memory_gb) if bricks.brick is None else min(-(-int(bricks.brick) // bs) * bs, whole)
+    b = bricks.edge(n, bs)
     spacing = line_spacing(n, bs)
     lines = 3 * lines_per_axis(n, spacing)
     parts_n = max(1, min(-(-lines // LINES_PER_TASK) if lines else 1, 64))
