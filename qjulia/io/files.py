@@ -338,11 +338,19 @@ class _Hashed:
         self.size += memoryview(data).nbytes
         return n
 
+    def writelines(self, lines) -> None:
+        for x in lines:
+            self.write(x)
+
     def seek(self, *args):
         self.sequential = False
         return self.f.seek(*args)
 
-    def __getattr__(self, name):   # tell, flush, seekable, ...: the file's
+    def truncate(self, *args):
+        self.sequential = False
+        return self.f.truncate(*args)
+
+    def __getattr__(self, name):   # tell, flush, seekable, ...: the file's (what writes or moves is above)
         return getattr(self.f, name)
 
     def record(self) -> dict | None:

@@ -213,3 +213,27 @@ def test_a_streamed_mesh_is_recorded_as_written(tmp_path, small_chunks, ext, mon
     tx.commit()
     assert (tmp_path / "r.json").read_text() == repr(F.file_record(out.read_bytes()))
     assert len(read_back) == (ext == ".3mf")
+
+
+@pytest.mark.parametrize("how", ["writelines", "seek", "truncate"])
+def test_a_stream_record_is_the_file_whatever_the_writer_calls(tmp_path, how):
+    """A Stream that writes through writelines (hashed as it goes), or seeks back or truncates
+    to patch what it wrote (the record is then read back from the file): the sidecar's record is
+    the file's bytes on disk in every case."""
+    from qjulia.io.files import file_record
+
+    def write(f):
+        if how == "writelines":
+            f.writelines([b"abc", b"defg"])
+        else:
+            f.write(b"abcdefgh")
+            if how == "seek":
+                f.seek(2)
+                f.write(b"XY")
+            else:
+                f.truncate(5)
+    out = tmp_path / "x.bin"
+    tx = OutputSet()
+    tx.add(out, Stream(write))
+    tx.commit()
+    assert tx.record(out) == file_record(out.read_bytes())
