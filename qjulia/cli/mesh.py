@@ -132,34 +132,81 @@ _CERTIFY_BRICKED = ("--certify-error (mesh.certify_error) needs the one-process 
                     "measures the error at sampled points only")
 
 
-def _in_bricks(args, scene, bricked: bool) -> bool:
+def _refusal(flag: str, args, scene) -> str:
+    """Why the CLI refuses flag (--certify-error, --dense) for a bricked job, in one line:
+    --tolerance (a finer retry may need several bricks), a job over --max-memory-gb whose
+    grid is one block (meshed as a bricked job, the budget's path), or several bricks."""
+    if args.tolerance is not None:
+        return (f"{flag} with --tolerance and --brick / --workers / --scheduler / --cache: a finer --tolerance "
+                "retry may need several bricks, which do not allow it; leave out --tolerance (set --resolution) "
+                "or the brick flags")
+    from ..distributed.meshjob import brick_below
+    n = scene.mesh.resolution
+    if _over(args, scene) and brick_below(n, scene.mesh.block) is None:
+        return (f"{flag}: resolution {n} needs about {estimate_memory_gb(n, args.dense):.1f} GB, over the "
+                f"{args.max_memory_gb:g} GB budget, so it runs on the budget's bricked path (its grid is one "
+                f"block of {scene.mesh.block} cells: it cannot be split), which does not allow {flag}; raise "
+                "--max-memory-gb to run it in one process")
+    return _CERTIFY_BRICKED
+
+
+def _over(args, scene) -> bool:
+    """Whether the one-process estimate at scene's resolution is over --max-memory-gb."""
+    return estimate_memory_gb(scene.mesh.resolution, args.dense) > args.max_memory_gb
+
+
+def _check_scheduler(address: str) -> None:
+    """UsageError (one line) unless address is a scheduler address Dask's client accepts:
+    a known scheme (tcp:// when none) and host:port (port 1..65535; inproc:// any name);
+    nothing is connected."""
+    from distributed.comm import parse_address, parse_host_port
+    from distributed.comm.registry import backends
+    try:
+        proto, loc = parse_address(address)
+        if proto not in backends:
+            raise ValueError(f"unknown scheme {proto}:// (known: {', '.join(sorted(backends))})")
+        if proto != "inproc":
+            host, port = parse_host_port(loc)
+            if not host or not 1 <= int(port) <= 65535:
+                raise ValueError("expected host:port with a port in [1, 65535]")
+        elif not loc:
+            raise ValueError("expected inproc://NAME")
+    except (ValueError, TypeError) as e:
+        raise UsageError(f"--scheduler: not a scheduler address ({e}): expected e.g. tcp://10.0.0.5:8786, "
+                         f"got {address!r}") from None
+
+
+def _in_bricks(args, scene, bricked: bool, said: set) -> bool:
     """Whether the job at scene's resolution meshes in bricks: asked for (bricked), or its
-    one-process estimate is over --max-memory-gb (said once on stderr; a UsageError in one line
-    when the job cannot be bricked)."""
+    one-process estimate is over --max-memory-gb (said once per resolution on stderr, in
+    said, bricks asked for or not; a UsageError in one line when the job cannot be bricked)."""
     n = scene.mesh.resolution
     est = estimate_memory_gb(n, args.dense)
-    if bricked or est <= args.max_memory_gb:
+    if est <= args.max_memory_gb:
         return bricked
     why = _unbrickable(scene, args.dense)
     if why:
         raise UsageError(f"resolution {n}{' (dense)' if args.dense else ''} needs about {est:.1f} GB, over "
                          f"the {args.max_memory_gb:g} GB budget, and cannot be bricked ({why}); raise "
                          "--max-memory-gb to run it anyway")
-    if not args.quiet:
+    if not args.quiet and n not in said:
         print(f"qjulia: resolution {n} needs about {est:.1f} GB in one process, over the "
               f"{args.max_memory_gb:g} GB budget: meshing in bricks (--brick CELLS sets their edge, "
               "--workers N runs them in parallel)", file=sys.stderr)
+    said.add(n)
     return True
 
 
-def _brick(args, scene, asked: bool) -> int | None:
-    """The brick edge (cells) a bricked job at scene's resolution asks for: --brick (None:
-    the largest that fits --max-memory-gb) when bricks were asked for (asked); a job bricked
-    only because its one-process estimate is over --max-memory-gb gets a brick under the
-    grid (meshjob.brick_below), so that its plan is several bricks and never the one-process
-    job it refused."""
-    if asked or args.brick is not None:
+def _brick(args, scene) -> int | None:
+    """The brick edge (cells) a bricked job at scene's resolution asks for: --brick; else,
+    when its one-process estimate is over --max-memory-gb (whatever the engine and cache
+    flags), a brick under the grid (meshjob.brick_below, at most choose_brick's), so that
+    its plan is several bricks and never the one-process job the budget refused; else None
+    (choose_brick: the largest that fits --max-memory-gb)."""
+    if args.brick is not None:
         return args.brick
+    if not _over(args, scene):
+        return None
     from ..distributed.meshjob import brick_below, choose_brick
     n, bs = scene.mesh.resolution, scene.mesh.block
     b, below = choose_brick(n, bs, args.max_memory_gb), brick_below(n, bs)
@@ -258,6 +305,8 @@ def run_mesh(args) -> int:
         pkw["drain_mm"] = args.drain_mm
     if pkw:
         scene = dataclasses.replace(scene, print=dataclasses.replace(scene.print, **pkw))
+    if args.scheduler is not None:   # its syntax, before any work (a one-brick plan never connects)
+        _check_scheduler(args.scheduler)
     if args.target_faces is not None and args.target_faces < 4:
         raise UsageError("--target-faces: must be >= 4")
     max_error = max_error_mm = None
@@ -287,16 +336,20 @@ def run_mesh(args) -> int:
                        or args.cache is not None)
     # a plan of one brick is the one-process job: it allows what that job does (not after a
     # --tolerance retry, which may need several bricks)
-    one = asked and budget is None and _one_brick(args, scene, args.brick)
-    if bricked and not one:   # why a bricked job cannot run, before any work
-        why = _unbrickable(scene, args.dense)
+    # (nor over --max-memory-gb: that job is the budget's, several bricks whatever the flags)
+    one = asked and budget is None and not _over(args, scene) and _one_brick(args, scene, _brick(args, scene))
+    if bricked and not one and not _over(args, scene):   # why a bricked job cannot run, before any work
+        why = _unbrickable(scene, args.dense)           # (over the budget: _in_bricks says why)
+        if why and budget is not None:
+            raise UsageError(_refusal("--dense" if args.dense else 'thickening with mesh.keep "largest"', args, scene))
         if why:
             raise UsageError(f"--brick / --workers / --scheduler / --cache mesh in bricks, but {why}")
     if args.brick is not None and args.brick < 8:
         raise UsageError(f"--brick: must be >= 8 cells, got {args.brick}")
-    bricked = _in_bricks(args, scene, bricked)
+    said = set()   # the resolutions whose budget line was said
+    bricked = _in_bricks(args, scene, bricked, said)
     if bricked and scene.mesh.certify_error and not one:
-        raise UsageError(_CERTIFY_BRICKED)
+        raise UsageError(_refusal("--certify-error", args, scene))
     eng_args = args
     if one and (args.workers is not None or args.scheduler is not None) and (args.workers is None
                                                                           or 1 <= args.workers <= 1024):
@@ -309,12 +362,12 @@ def run_mesh(args) -> int:
     with engine_for(eng_args) as engine, progress_for(args, "mesh") as progress:
         def make(scene, max_error_mm):
             try:
-                if _in_bricks(args, scene, bricked):   # a finer --tolerance retry may need bricks
+                if _in_bricks(args, scene, bricked, said):   # a finer --tolerance retry may need bricks
                     if scene.mesh.certify_error and not one:
-                        raise UsageError(_CERTIFY_BRICKED)
+                        raise UsageError(_refusal("--certify-error", args, scene))
                     from ..distributed.meshjob import BrickError, mesh_bricked
                     try:
-                        return mesh_bricked(scene, engine=engine, brick=_brick(args, scene, asked), dense=args.dense,
+                        return mesh_bricked(scene, engine=engine, brick=_brick(args, scene), dense=args.dense,
                                             target_faces=args.target_faces,
                                             max_error=max_error,
                                             max_error_mm=max_error_mm, simplify=_simplify(args, budget, max_error_mm), colors=args.colors,
@@ -364,7 +417,8 @@ def run_mesh(args) -> int:
     say_auto(s)
     if budget is not None:
         print(mesh_budget_message(budget))
-    for line in summary_lines(out, s):
+    # (--certify-error's hint only where the CLI allows the flag: no bricks, or one brick it allows)
+    for line in summary_lines(out, s, certify_hint="bricks" not in s or one):
         print(line)
     if args.validate:
         v = s["validation"]
@@ -386,13 +440,15 @@ def _pct(x: float) -> str:
     return f"{100 * x:.2f}%"
 
 
-def summary_lines(out, s: dict) -> list[str]:
+def summary_lines(out, s: dict, certify_hint: bool = True) -> list[str]:
     """What ``qjulia mesh`` prints after writing: the mesh, its bodies and size, the wall
-    thickness, the bed contact, and the thickening and hollowing when they ran."""
+    thickness, the bed contact, and the thickening and hollowing when they ran. certify_hint:
+    a sampled error points to --certify-error (where the CLI allows it for this job; never for
+    several bricks)."""
     simp = ""
     if s["simplified"] and "hausdorff_mm" in s:
         how = ("a proved bound" if s.get("hausdorff_method") == "certified"
-               else "at sampled points" if "bricks" in s and not s["bricks"].get("one_brick")
+               else "at sampled points" if not certify_hint or "bricks" in s and not s["bricks"].get("one_brick")
                # (several bricks refuse --certify-error; one brick allows it)
                else "at sampled points; --certify-error for a proved bound")
         simp = (f" (of {s['faces_raw']}, within {s['hausdorff_mm'][0]:.3g} / {s['hausdorff_mm'][1]:.3g} mm "

@@ -127,26 +127,121 @@ def test_a_damaged_one_brick_entry_is_computed_again(scene, tmp_path, damage):
     assert third.stats["bricks"]["computed"] == {"seed": 0, "brick": 0} and third.stats["bricks"]["cached"] == 1
 
 
+def _sidecar(path):
+    return _strict(path.with_name(path.name + ".json").read_text())["stats"]
+
+
 @pytest.mark.parametrize("what", ["dense", "certify", "largest"])
 def test_the_cli_allows_with_one_brick_what_one_process_does(tmp_path, capsys, what):
     """--dense, --certify-error and thickening with mesh.keep "largest" with --brick / --cache
-    when the plan is one brick: the one-process file byte for byte; with several bricks still
-    refused in one line (exit 2) before any work."""
+    when the plan is one brick: the one-process file byte for byte, and what the flag does
+    happened (the certified bound; a thickened largest body out of several, another file than
+    the unthickened one); with several bricks still refused in one line (exit 2) before any work."""
     from conftest import EXAMPLES
     from qjulia.cli import main
-    toml = EXAMPLES / "classic.toml"
+    toml, n = EXAMPLES / "classic.toml", "48"
     extra = {"dense": ["--dense"], "certify": ["--certify-error", "--max-error", "0.5"],
              "largest": ["--min-thickness-mm", "0.8"]}[what]
-    if what == "largest":
-        toml = tmp_path / "largest.toml"
-        toml.write_text((EXAMPLES / "classic.toml").read_text().replace("[mesh]\n", "[mesh]\nkeep = \"largest\"\n", 1))
-    common = ["mesh", str(toml), "--resolution", "48", "--size-mm", "10", "-q", *extra]
-    assert main([*common, "-o", str(tmp_path / "ref.stl")]) == 0, capsys.readouterr().err
-    assert main([*common, "-o", str(tmp_path / "one.stl"), "--brick", "64", "--cache", str(tmp_path / "c")]) == 0, \
-        capsys.readouterr().err
+    if what == "largest":   # dust at 32 with every component: two bodies, the largest one thickened
+        toml, n = tmp_path / "largest.toml", "32"
+        toml.write_text((EXAMPLES / "dust.toml").read_text().replace(
+            "[mesh]\n", "[mesh]\nkeep = \"largest\"\nmin_component_faces = 0\n", 1))
+    common = ["mesh", str(toml), "--resolution", n, "--size-mm", "10", "-q"]
+    assert main([*common, *extra, "-o", str(tmp_path / "ref.stl")]) == 0, capsys.readouterr().err
+    assert main([*common, *extra, "-o", str(tmp_path / "one.stl"), "--brick", "64", "--cache",
+                 str(tmp_path / "c")]) == 0, capsys.readouterr().err
     assert (tmp_path / "one.stl").read_bytes() == (tmp_path / "ref.stl").read_bytes()
+    s = _sidecar(tmp_path / "one.stl")
+    assert s["bricks"]["one_brick"]
+    if what == "certify":
+        assert s["simplified"] and s["hausdorff_method"] == "certified"
+    if what == "largest":
+        assert s["thicken"]["thickened"] and s["thicken"]["limit_mm"] == 0.8
+        assert s["bodies"] == 1 and s["components_dropped"] >= 1      # the largest of several
+        assert main([*common, "-o", str(tmp_path / "thin.stl"), "--brick", "64"]) == 0, capsys.readouterr().err
+        assert (tmp_path / "thin.stl").read_bytes() != (tmp_path / "one.stl").read_bytes()
     capsys.readouterr()
-    rc = main([*common, "-o", str(tmp_path / "two.stl"), "--brick", "24"])
+    rc = main([*common, *extra, "-o", str(tmp_path / "two.stl"), "--brick", "24"])
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert not (tmp_path / "two.stl").exists()
+
+
+def _cli(args, capsys):
+    from qjulia.cli import main
+    rc = main(args)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.mark.parametrize("flag", ["--cache", "--workers"])
+def test_the_budget_bricks_a_job_over_it_whatever_the_brick_flags(tmp_path, capsys, flag):
+    """A job over --max-memory-gb is the budget's several bricks with --workers / --cache too
+    (said on stderr), never the one-brick in-process job the budget refuses: the file of the
+    run without those flags, byte for byte."""
+    from conftest import EXAMPLES
+    common = ["mesh", str(EXAMPLES / "classic.toml"), "--resolution", "128", "--size-mm", "10",
+              "--max-memory-gb", "0.3"]
+    rc, _, err = _cli([*common, "-o", str(tmp_path / "ref.stl")], capsys)
+    assert rc == 0 and "over the 0.3 GB budget: meshing in bricks" in err, err
+    more = [flag, str(tmp_path / "c")] if flag == "--cache" else [flag, "2"]
+    rc, _, err = _cli([*common, *more, "-o", str(tmp_path / "f.stl")], capsys)
+    assert rc == 0 and "over the 0.3 GB budget: meshing in bricks" in err and "is one brick" not in err, err
+    b = _sidecar(tmp_path / "f.stl")["bricks"]
+    assert not b.get("one_brick") and b["bricks_per_axis"] > 1
+    assert (tmp_path / "f.stl").read_bytes() == (tmp_path / "ref.stl").read_bytes()
+
+
+@pytest.mark.parametrize("more", [[], ["--cache", "C"]])
+def test_dense_over_the_budget_is_refused_whatever_the_brick_flags(tmp_path, capsys, more):
+    from conftest import EXAMPLES
+    more = [str(tmp_path / "c") if a == "C" else a for a in more]
+    rc, _, err = _cli(["mesh", str(EXAMPLES / "classic.toml"), "--resolution", "128", "--dense", "--max-memory-gb",
+                       "0.3", *more, "-o", str(tmp_path / "d.stl"), "-q"], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert "over the 0.3 GB budget, and cannot be bricked" in err and "--dense" in err, err
+    assert not (tmp_path / "d.stl").exists() and not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("case", ["tolerance certify", "tolerance dense", "one block certify"])
+def test_the_refusals_name_why_when_the_plan_is_one_brick(tmp_path, capsys, case):
+    """Where the plan is one brick but the CLI refuses --certify-error / --dense, the line
+    names why (--tolerance; a one-block grid over the budget), not several bricks."""
+    from conftest import EXAMPLES
+    args = {"tolerance certify": ["--tolerance", "3", "--brick", "4096", "--certify-error"],
+            "tolerance dense": ["--tolerance", "3", "--brick", "4096", "--dense"],
+            "one block certify": ["--resolution", "8", "--max-memory-gb", "0.2", "--certify-error"]}[case]
+    rc, _, err = _cli(["mesh", str(EXAMPLES / "classic.toml"), *args, "-o", str(tmp_path / "m.stl"), "-q"], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert "several bricks (--brick under" not in err and "mesh in bricks, but" not in err, err
+    assert ("--tolerance" in err) == case.startswith("tolerance") and ("one block" in err) == case.startswith("one"), err
+    assert not (tmp_path / "m.stl").exists()
+
+
+def test_the_certify_hint_only_where_the_cli_allows_the_flag(tmp_path, capsys):
+    """The mesh line points to --certify-error for a one-brick job the CLI allows it for, not
+    for --tolerance with a brick flag (which refuses it, though its plan is one brick).
+    (A one-block grid over the budget also refuses it; at 8 cells nothing is simplified within
+    a sampled bound, so no hint is printed there either way.)"""
+    from conftest import EXAMPLES
+    common = ["mesh", str(EXAMPLES / "classic.toml"), "--size-mm", "10", "--brick", "4096"]
+    rc, out, err = _cli([*common, "--tolerance", "2", "-o", str(tmp_path / "a.stl")], capsys)
+    assert rc == 0 and "one brick" in out and "at sampled points" in out and "--certify-error" not in out, out + err
+    rc, out, err = _cli([*common, "--resolution", "32", "--max-error", "0.5", "-o", str(tmp_path / "b.stl")], capsys)
+    assert rc == 0 and "at sampled points; --certify-error for a proved bound" in out, out + err
+
+
+@pytest.mark.parametrize("address", ["notanaddress", "tcp://host", "tcp://host:0", "tcp://host:99999",
+                                     "foo://host:1", "tcp://:8786"])
+def test_a_malformed_scheduler_address_is_refused_without_connecting(tmp_path, capsys, address):
+    from conftest import EXAMPLES
+    rc, _, err = _cli(["mesh", str(EXAMPLES / "classic.toml"), "--resolution", "32", "--scheduler", address,
+                       "-o", str(tmp_path / "m.stl")], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "--scheduler: not a scheduler address" in err, err
+    assert not (tmp_path / "m.stl").exists()
+
+
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:1", "127.0.0.1:8786", "tls://h.example:8786"])
+def test_a_well_formed_scheduler_address_passes_the_check(address):
+    from qjulia.cli.mesh import _check_scheduler
+    _check_scheduler(address)   # no UsageError, no connection
