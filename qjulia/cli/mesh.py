@@ -176,10 +176,11 @@ def _check_scheduler(address: str) -> None:
                          f"got {address!r}") from None
 
 
-def _in_bricks(args, scene, bricked: bool, said: set) -> bool:
+def _in_bricks(args, scene, bricked: bool, said: set | None = None) -> bool:
     """Whether the job at scene's resolution meshes in bricks: asked for (bricked), or its
-    one-process estimate is over --max-memory-gb (said once per resolution on stderr, in
+    one-process estimate is over --max-memory-gb (said on stderr once per resolution kept in
     said, bricks asked for or not; a UsageError in one line when the job cannot be bricked)."""
+    said = set() if said is None else said
     n = scene.mesh.resolution
     est = estimate_memory_gb(n, args.dense)
     if est <= args.max_memory_gb:
@@ -346,10 +347,10 @@ def run_mesh(args) -> int:
             raise UsageError(f"--brick / --workers / --scheduler / --cache mesh in bricks, but {why}")
     if args.brick is not None and args.brick < 8:
         raise UsageError(f"--brick: must be >= 8 cells, got {args.brick}")
+    if scene.mesh.certify_error and not one and (bricked or _over(args, scene)):   # before the budget line
+        raise UsageError(_refusal("--certify-error", args, scene))
     said = set()   # the resolutions whose budget line was said
     bricked = _in_bricks(args, scene, bricked, said)
-    if bricked and scene.mesh.certify_error and not one:
-        raise UsageError(_refusal("--certify-error", args, scene))
     eng_args = args
     if one and (args.workers is not None or args.scheduler is not None) and (args.workers is None
                                                                           or 1 <= args.workers <= 1024):

@@ -211,7 +211,8 @@ def test_the_refusals_name_why_when_the_plan_is_one_brick(tmp_path, capsys, case
     args = {"tolerance certify": ["--tolerance", "3", "--brick", "4096", "--certify-error"],
             "tolerance dense": ["--tolerance", "3", "--brick", "4096", "--dense"],
             "one block certify": ["--resolution", "8", "--max-memory-gb", "0.2", "--certify-error"]}[case]
-    rc, _, err = _cli(["mesh", str(EXAMPLES / "classic.toml"), *args, "-o", str(tmp_path / "m.stl"), "-q"], capsys)
+    quiet = ["-q"] if case.startswith("tolerance") else []   # (the one-block refusal comes before the budget line)
+    rc, _, err = _cli(["mesh", str(EXAMPLES / "classic.toml"), *args, "-o", str(tmp_path / "m.stl"), *quiet], capsys)
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert "several bricks (--brick under" not in err and "mesh in bricks, but" not in err, err
     assert ("--tolerance" in err) == case.startswith("tolerance") and ("one block" in err) == case.startswith("one"), err
