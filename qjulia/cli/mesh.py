@@ -323,26 +323,29 @@ def run_mesh(args) -> int:
             max_error_mm = val
         else:
             max_error = val
+    bricked = asked = (args.brick is not None or args.workers is not None or args.scheduler is not None
+                       or args.cache is not None)
     budget = None
     if args.tolerance is not None:
         if not (args.tolerance > 0 and args.tolerance < float("inf")):
             raise UsageError(f"--tolerance: expected a number of mm > 0, got {args.tolerance:g}")
         if args.resolution is not None:
             raise UsageError("--tolerance chooses the resolution: leave out --resolution")
+        if asked:   # with a brick flag no --tolerance plan is one brick the CLI allows: refused before the probe
+            why = _unbrickable(scene, args.dense)
+            if why or scene.mesh.certify_error:
+                raise UsageError(_refusal("--certify-error" if not why else "--dense" if args.dense
+                                          else 'thickening with mesh.keep "largest"', args, scene))
         from ..validate.budget import choose_mesh, probe_mesh
         base_scene = scene
         scene, budget = choose_mesh(scene, args.tolerance, probe=probe_mesh(scene))
         max_error_mm = budget["simplify_tolerance_mm"] or None
-    bricked = asked = (args.brick is not None or args.workers is not None or args.scheduler is not None
-                       or args.cache is not None)
     # a plan of one brick is the one-process job: it allows what that job does (not after a
     # --tolerance retry, which may need several bricks)
     # (nor over --max-memory-gb: that job is the budget's, several bricks whatever the flags)
     one = asked and budget is None and not _over(args, scene) and _one_brick(args, scene, _brick(args, scene))
     if bricked and not one and not _over(args, scene):   # why a bricked job cannot run, before any work
         why = _unbrickable(scene, args.dense)           # (over the budget: _in_bricks says why)
-        if why and budget is not None:
-            raise UsageError(_refusal("--dense" if args.dense else 'thickening with mesh.keep "largest"', args, scene))
         if why:
             raise UsageError(f"--brick / --workers / --scheduler / --cache mesh in bricks, but {why}")
     if args.brick is not None and args.brick < 8:
