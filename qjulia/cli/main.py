@@ -149,7 +149,6 @@ def _interrupted(written) -> str:
 def _quiet_stdout() -> None:
     """Point stdout at the null device (its reader is gone), so that no later write or the
     interpreter's flush at exit fails again."""
-    import os
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
