@@ -190,14 +190,18 @@ class BrickError(ValueError):
     """A bricked job was asked for something that needs the whole mesh in one process."""
 
 
+def _whole_blocks(cells: int, block: int) -> int:
+    """cells rounded up to whole blocks of block cells."""
+    return -(-int(cells) // block) * block
+
+
 def choose_brick(resolution: int, block: int, memory_gb: float) -> int:
     """The largest brick edge (cells, a multiple of block) of BRICK_SIZES whose task fits
     memory_gb (:func:`brick_memory_gb`), at most the grid (rounded up to whole blocks)."""
-    whole = -(-resolution // block) * block
     for b in BRICK_SIZES:
-        b = -(-b // block) * block
+        b = _whole_blocks(b, block)
         if brick_memory_gb(b) <= memory_gb:
-            return min(b, whole)
+            return min(b, _whole_blocks(resolution, block))
     return block
 
 
@@ -205,12 +209,8 @@ def brick_below(resolution: int, block: int) -> int | None:
     """The largest BRICK_SIZES edge (rounded up to whole blocks) under the grid (resolution
     cells rounded up to whole blocks): a plan of several bricks; None when the grid is one
     block."""
-    whole = -(-resolution // block) * block
-    for b in BRICK_SIZES:
-        b = -(-b // block) * block
-        if b < whole:
-            return b
-    return None
+    whole = _whole_blocks(resolution, block)
+    return next((b for b in (_whole_blocks(x, block) for x in BRICK_SIZES) if b < whole), None)
 
 
 @dataclass
@@ -234,14 +234,13 @@ class Bricks:
     def edge(self, n: int, block: int) -> int:
         """The brick edge (cells, whole blocks, at most the grid rounded up to whole blocks)
         of a job on a grid of n cells per side."""
-        whole = -(-n // block) * block
         if self.brick is None:
             return choose_brick(n, block, self.memory_gb)
-        return min(-(-int(self.brick) // block) * block, whole)
+        return min(_whole_blocks(self.brick, block), _whole_blocks(n, block))
 
     def one(self, n: int, block: int) -> bool:
         """Whether the job on a grid of n cells per side is one brick."""
-        return self.edge(n, block) >= -(-n // block) * block
+        return self.edge(n, block) >= _whole_blocks(n, block)
 
     def refuse(self, scene: Scene, goal, *, dense: bool = False, resolution: int | None = None) -> None:
         """:func:`refuse_unbrickable` when the plan (at resolution, default mesh.resolution)
