@@ -1,22 +1,43 @@
-"""The sample stage: the field on the grid, sparse (the flood from the seed lines) or dense."""
+"""The sample stage: the field on the grid, sparse (the flood from the seed lines, or a
+brick's flood from its seeds) or dense."""
 from __future__ import annotations
 
-from ..sampling import sample_dense, sample_sparse
+import numpy as np
+
+from ..sampling import Grid, flood_subblocks, sample_dense, sample_sparse
 from .job import MeshJob
 from .types import Sampled
 
+
+def sample_field(grid: Grid, P: np.ndarray, level: float, *, bs: int, step_scale: float = 0.5,
+                 dense: bool = False, seeds: np.ndarray | None = None, box: tuple | None = None,
+                 backend: str = "numba", progress=None) -> Sampled:
+    """The field of the packed parameters P (float64) at the iso-level (scene units) on the
+    grid, in blocks of bs cells: the dense grid ((n+1)^3 float32; dense), else the sparse
+    flood (:func:`qjulia.meshing.sampling.sample_sparse`: the seed lines, marched at
+    step_scale of the DE, then the flood over the whole grid), or with seeds ((K,) int64
+    sub-block keys, a brick's) the flood from them restricted to box ((lo, hi) (3,) sub-block
+    indices, :func:`qjulia.meshing.sampling.flood_subblocks`; Sampled.outgoing: the keys
+    outside the box it reached). backend: the flood's ("numba" or "scalar"); progress: the
+    flood's callback (sub-blocks) or None."""
+    if dense:
+        vals = sample_dense(grid, P, level)
+        return Sampled(None, vals, {"de_evals": int(grid.dense_samples), "active_blocks": 0, "dense": True})
+    if seeds is None:
+        sf = sample_sparse(grid, P, level, bs=bs, step_scale=step_scale, progress=progress, backend=backend)
+        return Sampled(sf, None, {**sf.stats, "dense": False})
+    sf, out = flood_subblocks(grid, P, level, np.asarray(seeds, np.int64), bs=bs, box=box, progress=progress,
+                              backend=backend)
+    return Sampled(sf, None, {**sf.stats, "dense": False}, outgoing=out)
+
+
 def sample(job: MeshJob, *, dense: bool = False) -> Sampled:
-    """Sample the field: the dense grid (dense, or a grid under 48 cells, where the seed lines
-    alone cost about as much), else the sparse flood from the seed lines."""
-    grid, rep = job.grid, job.rep
-    ms = job.scene.mesh
-    if dense or job.n < 48:
-        rep.phase("sample", total=1, unit="grid")
-        vals = sample_dense(grid, job.P, job.level)
-        out = Sampled(None, vals, {"de_evals": int(grid.dense_samples), "active_blocks": 0, "dense": True})
-    else:
-        sf = sample_sparse(grid, job.P, job.level, bs=ms.block, step_scale=0.25 if job.dust else 0.5,
-                           progress=rep.phase("sample", unit="sub-block"))
-        out = Sampled(sf, None, {**sf.stats, "dense": False})
+    """Sample the field (:func:`sample_field`): the dense grid (dense, or a grid under 48
+    cells, where the seed lines alone cost about as much), else the sparse flood from the
+    seed lines."""
+    dense = dense or job.n < 48
+    ph = job.rep.phase("sample", total=1, unit="grid") if dense else job.rep.phase("sample", unit="sub-block")
+    out = sample_field(job.grid, job.P, job.level, bs=job.scene.mesh.block, step_scale=0.25 if job.dust else 0.5,
+                       dense=dense, progress=None if dense else ph)
     job.lap("sample")
     return out

@@ -1,6 +1,6 @@
 """What flows between the stages (:mod:`qjulia.meshing.stages`): the Goal (what the
 simplify stage and a bricked job resolve), Sampled (sample ->
-extract), Blocks (extract -> weld), RawMesh (weld -> clean), Solid (clean .. simplify ->
+extract), Blocks (extract -> weld), RawMesh (weld -> clean), Pieces (a brick's clean), Solid (clean .. simplify ->
 finish, and what a bricked job hands on), Printed (scale -> hollow -> gate -> report), and
 the dust note two stages write.
 """
@@ -63,10 +63,13 @@ class Goal:
 @dataclass
 class Sampled:
     """The sample stage's output: the sparse field (qjulia.meshing.sampling.SparseField) or
-    the dense grid values ((n+1)^3 float32), and stats (de_evals, active_blocks, ...)."""
+    the dense grid values ((n+1)^3 float32), and stats (de_evals, active_blocks, ...);
+    outgoing (K,) int64: a brick's flood, the sorted sub-block keys outside its box that it
+    reached (None: the whole grid was flooded)."""
     sparse: object | None
     dense: np.ndarray | None
     stats: dict
+    outgoing: np.ndarray | None = None
 
 
 @dataclass
@@ -90,6 +93,27 @@ class RawMesh:
     faces: np.ndarray
     subs: np.ndarray | None
     stats: dict
+
+
+@dataclass
+class Pieces:
+    """A brick's clean stage (:func:`qjulia.meshing.stages.clean.pieces`): the mesh without
+    its degenerate faces and unused vertices, its components labelled but not chosen (a
+    bricked job chooses them at the stitch, over every brick). vertices (V, 3) float64 scene
+    units, faces (F, 3) int32, source (V,) int64 the input vertex of each vertex, piece (F,)
+    int32 the component of each face (0 .. C-1), piece_faces (C,) int64 / piece_area2 /
+    piece_vol6 (C,) float64 their face counts, twice their areas and six times their signed
+    volumes (scene units), degenerate: the faces dropped, noncap: the raw vertices off the
+    grid's outer cap layer (none: the level encloses the whole box)."""
+    vertices: np.ndarray
+    faces: np.ndarray
+    source: np.ndarray
+    piece: np.ndarray
+    piece_faces: np.ndarray
+    piece_area2: np.ndarray
+    piece_vol6: np.ndarray
+    degenerate: int
+    noncap: int
 
 
 @dataclass
