@@ -8,11 +8,14 @@ of bs). A job runs
    from index 0 to n exactly as one process marches it (a line restricted to a brick would
    jump differently and find other sign changes), giving the seed sub-blocks; the driver
    hands each brick the seeds inside it;
-2. **brick tasks** (:func:`brick_task`): the flood fill from a brick's seeds restricted to
-   the brick (its samples reach one sample layer into the next brick, the far faces of its
-   blocks), marching cubes on global grid indices, welding, the degenerate faces removed,
-   and simplification to the tolerance (:func:`simplify_piece`, the project's QEM) with the
-   brick's boundary and a band along its interior faces locked (the seam pass simplifies
+2. **brick tasks** (:func:`brick_task`): the stage functions of the in-process job
+   (:mod:`qjulia.meshing.stages`) with the brick's inputs: sample (``sample_field``, the flood
+   fill from a brick's seeds restricted to the brick; its samples reach one sample layer into
+   the next brick, the far faces of its blocks), extract (``march_field``, marching cubes on
+   global grid indices), weld (``weld_field``), clean (``pieces``: the degenerate faces
+   removed, the components labelled; they are chosen at the stitch), and simplify
+   (``simplify_locked``: to the tolerance with the project's QEM, :func:`simplify_piece`) with
+   the brick's boundary and a band along its interior faces locked (the seam pass simplifies
    the bands once both sides are in). The flood cannot see past the brick: a surface piece
    seeded in one brick that continues into a neighbour whose own seeds miss it is handed on. A brick
    reports the sub-blocks across its faces that its flood reached (``outgoing``) and the
@@ -56,21 +59,21 @@ import numba
 import numpy as np
 
 from ..meshing import repair
-from ..meshing.extract import edge_keys, march_blocks, weld_blocks
-from ..meshing.sampling import Grid, flood_subblocks, seed_subblocks, subblocks_per_axis
+from ..meshing.extract import edge_keys
+from ..meshing.sampling import Grid, SparseField, seed_subblocks, subblocks_per_axis
+from ..meshing.stages.clean import pieces
+from ..meshing.stages.extract import march_field
+from ..meshing.stages.sample import sample_field
+from ..meshing.stages.simplify import (MAX_SLABS, MIN_SIMPLIFY_FACES, PIECE_SLAB_FACES, _open_edges,  # noqa: F401
+                                       simplify_locked, simplify_piece)
+from ..meshing.stages.types import Sampled
+from ..meshing.stages.weld import weld_field
 
 __all__ = ["BrickSpec", "seed_task", "brick_task", "thin_task", "thick_task", "new_seeds", "stitch", "Stitched",
            "bricks_of", "lines_per_axis", "LINES_PER_TASK", "simplify_piece", "seam_pass", "seam_task"]
 
 #: seed lines per seed task (about 10 us each at 512, a few tens at 4096)
 LINES_PER_TASK = 40000
-#: a brick piece under this many faces is not simplified (too little to gain)
-MIN_SIMPLIFY_FACES = 200
-#: simplify_piece cuts a piece into slabs of about this many faces (at most MAX_SLABS),
-#: collapsed in parallel on numba's threads (a function of the size alone: the same output
-#: with any number of threads)
-PIECE_SLAB_FACES = 60_000
-MAX_SLABS = 16
 #: a brick leaves the vertices within this many voxels of its interior faces raw (locked):
 #: the seam pass simplifies that band once both sides are in (:func:`seam_pass`)
 SEAM_BAND_VOX = 2.0
@@ -209,7 +212,9 @@ def _subblock_keys(spec: BrickSpec, origins: np.ndarray, active: np.ndarray) -> 
 
 
 def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
-    """Flood, mesh, clean and simplify one brick from its seeds (module docs, step 2).
+    """Flood, mesh, clean and simplify one brick from its seeds (module docs, step 2): the
+    stage functions sample_field, march_field, weld_field, pieces and simplify_locked of
+    :mod:`qjulia.meshing.stages`.
 
     Returns a dict: vertices (V, 3) float64 scene units, faces (F, 3) int32 (outward),
     locked (L,) int32 indices of the vertices on the brick's boundary planes (never moved by
@@ -232,8 +237,8 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     grid = spec.grid
     lo, hi = spec.box(index)
-    sf, out = flood_subblocks(grid, spec.params, spec.level, np.asarray(seeds, np.int64), bs=spec.bs,
-                              box=(lo, hi), backend=spec.backend)
+    sampled = sample_field(grid, spec.params, spec.level, bs=spec.bs, seeds=seeds, box=(lo, hi), backend=spec.backend)
+    sf, out = sampled.sparse, sampled.outgoing
     vkeys = _subblock_keys(spec, sf.origins, sf.active)
     vs = _keys_to_subs(spec, vkeys)
     rim = np.any((vs == lo) | (vs == hi - 1), axis=1)
@@ -245,50 +250,32 @@ def brick_task(spec: BrickSpec, index: tuple, seeds: np.ndarray) -> dict:
                    cpu_seconds=np.float64(time.process_time() - c0), pid=np.int64(os.getpid()),
                    peak_rss_mb=np.float64(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0))
         return res
-    origins, values, active = sf.origins, sf.values, sf.active
     del sf
-    return _mesh_brick(spec, lo, hi, origins, values, active, res, t0, c0)
+    return _mesh_brick(spec, lo, hi, sampled, res, t0, c0)
 
 
-def _mesh_brick(spec: BrickSpec, lo: np.ndarray, hi: np.ndarray, origins: np.ndarray, values: np.ndarray,
-                active: np.ndarray, res: dict, t0: float, c0: float) -> dict:
-    """The brick task after its field is sampled (blocks at origins (K, 3) with values
-    (K, bs+1, bs+1, bs+1) float32 and active sub-blocks (K, 2, 2, 2), of the brick with
-    sub-block box lo, hi): marching cubes, welding, cleaning, simplification; res gets the
+def _mesh_brick(spec: BrickSpec, lo: np.ndarray, hi: np.ndarray, sampled: Sampled, res: dict, t0: float,
+                c0: float) -> dict:
+    """The brick task after its field is sampled (sampled: the sparse field of the brick with
+    sub-block box lo, hi): the stages extract (marching cubes), weld, clean (its pieces, chosen
+    at the stitch) and simplify (seams locked) of :mod:`qjulia.meshing.stages`; res gets the
     result keys (:func:`brick_task`). t0, c0: the task's start (wall and CPU clocks)."""
     grid = spec.grid
-    vb, fb, bd = march_blocks(origins, values, active=active)
-    del origins, values, active
-    vi, fi = weld_blocks(vb, fb, bd, grid.n)
-    del vb, fb, bd
-    noncap = int((~np.any((vi < 1.0) | (vi > grid.n - 1.0), axis=1)).sum()) if fi.shape[0] else 0
+    blocks = march_field(sampled)
+    raw = weld_field(blocks, grid.n)
+    # the vertices on the brick's boundary planes and their grid-edge keys (what the stitch joins)
+    vi = raw.vertices
     cells_lo, cells_hi = lo * (spec.bs // 2), hi * (spec.bs // 2)
     on_rim = np.any((vi == cells_lo) | (vi == cells_hi), axis=1)
     key_all = np.zeros(vi.shape[0], np.int64)
     key_all[on_rim] = edge_keys(vi[on_rim], grid.n)
-    v = vi * grid.h
-    v += grid.lo
-    f = fi
-    # degenerate faces (repeated vertex or zero area) go, as repair.clean drops them
-    area2, vol6 = repair.face_geometry(v, f)
-    bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)
-    if bad.any():
-        f, area2, vol6 = f[~bad], area2[~bad], vol6[~bad]
-    used = np.zeros(v.shape[0], bool)
-    used[f.ravel()] = True
-    remap = (np.cumsum(used) - 1).astype(np.int32)
-    v, f, on_rim, key_all = v[used], remap[f], on_rim[used], key_all[used]
-    if f.shape[0]:
-        piece = repair.face_components(v, f).astype(np.int32)
-        _, piece = np.unique(piece, return_inverse=True)
-        piece = piece.astype(np.int32)
-    else:
-        piece = np.zeros(0, np.int32)
-    npc = int(piece.max(initial=-1)) + 1
-    res.update(raw_faces=np.int64(f.shape[0]), degenerate=np.int64(bad.sum()), noncap=np.int64(noncap),
-               piece_faces=np.bincount(piece, minlength=npc).astype(np.int64),
-               piece_area2=np.bincount(piece, weights=area2, minlength=npc),
-               piece_vol6=np.bincount(piece, weights=vol6, minlength=npc))
+    del vi
+    pc = pieces(raw, grid)
+    v, f, piece = pc.vertices, pc.faces, pc.piece
+    on_rim, key_all = on_rim[pc.source], key_all[pc.source]
+    res.update(raw_faces=np.int64(f.shape[0]), degenerate=np.int64(pc.degenerate), noncap=np.int64(pc.noncap),
+               piece_faces=pc.piece_faces, piece_area2=pc.piece_area2, piece_vol6=pc.piece_vol6)
+    del pc
     simplified, haus = False, np.zeros(2)
     band = np.zeros(v.shape[0], bool)
     if spec.tolerance_mm is not None and f.shape[0] >= MIN_SIMPLIFY_FACES:
@@ -303,9 +290,8 @@ def _mesh_brick(spec: BrickSpec, lo: np.ndarray, hi: np.ndarray, origins: np.nda
                 np.minimum(dist, np.abs(cells_hi[a] - gi[:, a]), out=dist)
         band = dist < SEAM_BAND_VOX if spec.seam_band else np.zeros(v.shape[0], bool)
         del gi, dist
-        k = spec.k_mm
         piece_raw = piece
-        vs_mm, fs, src, info = simplify_piece(v * k, f, spec.tolerance_mm, locked=band | on_rim)
+        vs, fs, src, info = simplify_locked(v, f, spec.tolerance_mm, k_mm=spec.k_mm, locked=band | on_rim)
         if info["simplified"]:
             # every vertex's piece (a vertex need not be the first corner of any face: labelling
             # by first corners only left the others in piece 0, so a small piece's faces could
@@ -313,13 +299,10 @@ def _mesh_brick(spec: BrickSpec, lo: np.ndarray, hi: np.ndarray, origins: np.nda
             vpiece = np.full(v.shape[0], -1, np.int32)
             vpiece[f] = piece[:, None]
             piece = vpiece[src[fs[:, 0]]]
-            vs = vs_mm / k
             on_rim, key_all, band = on_rim[src], key_all[src], band[src]
-            keep = on_rim | band
-            vs[keep] = v[src[keep]]          # locked: the raw positions, bit for bit
             vmap = info["vertex_map"]
         else:
-            vs, fs, vmap = v, f, np.arange(v.shape[0])
+            vmap = np.arange(v.shape[0])
         # the raw surface the seam pass may replace: the raw faces collapsed into a face of
         # the seam piece (the faces touching the band or its ring), and SEAM_REF_RINGS more
         free = band.copy()
@@ -354,20 +337,17 @@ def probe_task(spec: BrickSpec, index: tuple, seeds: np.ndarray, tolerances: tup
     float64 scene units, faces (F, 3) int32, locked (L,) int32 and piece_area2 (C,) float64
     at that tolerance (what :func:`brick_task` with spec.tolerance_mm set to it returns)."""
     raw = brick_task(BrickSpec(**{**spec.__dict__, "tolerance_mm": None, "seam_band": False}), index, seeds)
-    v, f, k = raw["vertices"], raw["faces"], spec.k_mm
+    v, f = raw["vertices"], raw["faces"]
     on_rim = np.zeros(v.shape[0], bool)
     on_rim[raw["locked"]] = True
     out = []
     for t in tolerances:
         r = {"vertices": v, "faces": f, "locked": raw["locked"], "piece_area2": raw["piece_area2"]}
         if f.shape[0] >= MIN_SIMPLIFY_FACES:
-            vs_mm, fs, src, info = simplify_piece(v * k, f, t, locked=on_rim)
+            vs, fs, src, info = simplify_locked(v, f, t, k_mm=spec.k_mm, locked=on_rim)
             if info["simplified"]:
-                vs = vs_mm / k
-                keep = on_rim[src]
-                vs[keep] = v[src[keep]]          # locked: the raw positions, bit for bit
                 r.update(vertices=vs, faces=np.ascontiguousarray(fs, np.int32),
-                         locked=np.flatnonzero(keep).astype(np.int32))
+                         locked=np.flatnonzero(on_rim[src]).astype(np.int32))
         out.append(r)
     return out
 
@@ -411,11 +391,11 @@ def thin_task(spec: BrickSpec, index: tuple, keys: np.ndarray, upto: float, *, k
     res = dict(empty)
     if subs.shape[0]:
         _, origins, values, active = field_on_subs(grid, spec.params, spec.level, spec.bs, subs)
-        vb, fb, bd = march_blocks(origins, values, active=active)
+        blocks = march_field(_sampled(spec, origins, values, active))
         del origins, values, active
-        vi, f = weld_blocks(vb, fb, bd, grid.n)
-        del vb, fb, bd
-        f = np.asarray(f, np.int32)
+        raw = weld_field(blocks, grid.n)
+        vi, f = raw.vertices, np.asarray(raw.faces, np.int32)
+        del raw
         if f.shape[0]:
             v = vi * grid.h + grid.lo
             piece = repair.face_components(v, f)
@@ -494,103 +474,13 @@ def thick_task(spec: BrickSpec, index: tuple, keys: np.ndarray, core: np.ndarray
            "de_evals": np.int64(origins.shape[0] * m3), "seeds": np.int64(subs.shape[0]),
            "evaluated": np.int64(int(active.sum())), "active": np.int64(int(active.sum())),
            "added": np.int64(added)}
-    return _mesh_brick(spec, lo, hi, origins, values, active, res, t0, c0)
+    return _mesh_brick(spec, lo, hi, _sampled(spec, origins, values, active), res, t0, c0)
 
 
-def simplify_piece(v: np.ndarray, f: np.ndarray, tolerance: float, *, locked: np.ndarray | None = None,
-                   ref: tuple | None = None, points: np.ndarray | None = None, back=None,
-                   min_faces: int = MIN_SIMPLIFY_FACES) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
-    """Simplify a mesh piece, open or closed, within tolerance both ways with the project's
-    QEM (:func:`qjulia.meshing.simplify.simplify_qem`, the settings of
-    :func:`qjulia.meshing.repair.simplify_to_error`'s "qem" engine): THE simplification of a
-    brick and of a seam (never pymeshlab: that stays opt-in, in one process).
-
-    v (V, 3) float64 and tolerance in the same units (mm here); f (F, 3) int32 outward;
-    locked (V,) bool: vertices kept where they are with all their edges (the vertices on
-    open edges are locked anyway). The error is measured exactly
-    (:class:`qjulia.meshing.distance.TriangleGrid`): every output vertex, centroid and edge
-    midpoint to the reference surface ref = (vertices, faces) (default: the input), and
-    every point of points (P, 3) (default: the input vertices) to the output, by back(vs, fs,
-    src) -> (P,) distances when given (the seam pass measures against the whole mesh
-    around the piece). Over the bound, a second pass locks the input vertices around
-    the outliers (repair.PROTECT_AT of the bound, repair.PROTECT_RINGS rings) and lowers
-    the cost cap (as repair.simplify_to_error); failing that the input is kept.
-
-    A pass is accepted when it has fewer faces, both maxima are within the bound, and it
-    keeps every open edge exactly (the same vertices in the same direction: the seam the
-    neighbour stitches to) and adds no non-manifold, misoriented or degenerate edge
-    (:func:`repair.check_mesh`). Returns (vertices (V', 3) float64, faces (F', 3) int32,
-    source (V',) int64: the input vertex each output vertex is, info: simplified (False:
-    the input itself), passes, faces (per pass), hausdorff [output <- points, output ->
-    ref] of the accepted pass (0 when not simplified), locked (count))."""
-    from scipy.spatial import cKDTree
-
-    from ..meshing.distance import TriangleGrid, sample_sources, surface_samples
-    from ..meshing.simplify import SimplifySettings, simplify_qem
-    v = np.asarray(v, np.float64)
-    f = np.asarray(f, np.int32)
-    nv, nf = v.shape[0], int(f.shape[0])
-    ident = np.arange(nv, dtype=np.int64)
-    lock = np.zeros(nv, bool) if locked is None else np.array(locked, bool)
-    info = {"simplified": False, "passes": 0, "faces": [], "hausdorff": [0.0, 0.0], "locked": int(lock.sum())}
-    if nf < min_faces or lock[f].all():
-        return v, f, ident, info
-    pts_in = v if points is None else np.asarray(points, np.float64)
-    grid_ref = TriangleGrid(*(ref if ref is not None else (v, f)))
-    before = repair.check_mesh(v, f, components=0)
-    open_in = _open_edges(f, nv)
-    k_cost = repair.QEM_COST_AT
-    tree = None
-    # slabs collapsed in parallel (numba threads) from a piece of PIECE_SLAB_FACES faces up: a
-    # brick is smaller than a whole mesh, whose slabs simplify_qem sizes for one process
-    slabs = int(max(1, min(MAX_SLABS, nf // PIECE_SLAB_FACES)))
-    for p in range(2):
-        vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * tolerance) ** 2,
-                                                         max_dist=repair.QEM_NEAR_AT * tolerance), locked=lock,
-                                  bricks=slabs)
-        src = qi["source"]
-        if fs.shape[0] == 0:
-            break
-        d_in = back(vs, fs, src) if back is not None else TriangleGrid(vs, fs).distances(pts_in)
-        samples = surface_samples(vs, fs)
-        d_out = grid_ref.distances(samples)
-        err = [float(d_in.max(initial=0.0)), float(d_out.max(initial=0.0))]
-        info["passes"] += 1
-        info["faces"].append(int(fs.shape[0]))
-        info.setdefault("errors", []).append(err)
-        if max(err) <= tolerance and fs.shape[0] < nf:
-            chk = repair.check_mesh(vs, fs, components=0)
-            if (chk.boundary_edges == before.boundary_edges and chk.nonmanifold_edges == 0
-                    and chk.misoriented_edges == 0 and chk.degenerate_faces == 0
-                    and np.array_equal(_open_edges(src[fs], nv), open_in)):
-                info.update(simplified=True, hausdorff=err, vertex_map=qi["vertex_map"])
-                return vs, fs, src, info
-            info["rejected"] = str(chk)
-            break
-        if p == 1:
-            break
-        # pass 2: the input vertices around the outliers locked, the cost cap lowered
-        limit = repair.PROTECT_AT * tolerance
-        bad = np.zeros(nv, bool)
-        far = d_in > limit
-        if far.any():
-            if points is None:
-                bad[far] = True
-            else:
-                if tree is None:
-                    tree = cKDTree(v)
-                bad[np.asarray(tree.query(pts_in[far], k=min(4, nv))[1]).ravel()] = True
-        hit = np.zeros(vs.shape[0], bool)
-        hit[sample_sources(vs.shape[0], fs, np.flatnonzero(d_out > limit)).ravel()] = True
-        vmap = qi["vertex_map"]
-        hit[vmap[bad]] = True           # and whatever was collapsed into the same survivor
-        bad |= hit[vmap]
-        for _ in range(repair.PROTECT_RINGS):
-            bad[f[bad[f].any(axis=1)].ravel()] = True
-        lock = lock | bad
-        k_cost *= max(0.5, min(1.0, repair.PASS2_COST * tolerance / max(max(err), 1e-300)))
-        info["locked"] = int(lock.sum())
-    return v, f, ident, info
+def _sampled(spec: BrickSpec, origins: np.ndarray, values: np.ndarray, active: np.ndarray) -> Sampled:
+    """Blocks of a field evaluated on chosen sub-blocks (origins (K, 3) int64, values
+    (K, bs+1, bs+1, bs+1) float32, active (K, 2, 2, 2) bool) as the sample stage's output."""
+    return Sampled(SparseField(spec.bs, origins, values, active=active), None, {})
 
 
 def seam_pass(st: "Stitched", parts: list[dict], spec: BrickSpec, run=None) -> dict:
@@ -1042,25 +932,6 @@ def seam_task(v: np.ndarray, own: np.ndarray, other: np.ndarray, frozen: np.ndar
                        hausdorff=np.asarray(si["hausdorff"], np.float64))
     out["cpu_seconds"] = np.float64(time.process_time() - c0)
     return out
-
-
-def _open_edges(faces: np.ndarray, nv: int) -> np.ndarray:
-    """Sorted int64 keys a * nv + b of the directed edges (a, b) of faces (F, 3) used once
-    (in either direction): a brick piece's open boundary, which its neighbour's must match
-    exactly. (One sort of the undirected keys: numpy's isin over 3F keys cost seconds.)"""
-    f = np.asarray(faces, np.int64)
-    a = f.ravel()
-    b = f[:, [1, 2, 0]].ravel()
-    und = np.minimum(a, b) * nv + np.maximum(a, b)
-    order = np.argsort(und, kind="stable")
-    u = und[order]
-    once = np.ones(u.size, bool)
-    if u.size > 1:
-        dup = u[1:] == u[:-1]
-        once[1:] &= ~dup
-        once[:-1] &= ~dup
-    k = order[once]
-    return np.sort(a[k] * nv + b[k])
 
 
 def new_seeds(spec: BrickSpec, outgoing: np.ndarray, visited: dict) -> dict:
