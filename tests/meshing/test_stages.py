@@ -2,7 +2,8 @@
 mesh() calls each stage function (a module each, qjulia.meshing.stages; re-exported by
 qjulia.meshing.pipeline) once, in order, in one process (sample .. simplify through
 stages.brick.one_brick) and in bricks (several bricks replace sample .. simplify by their brick
-stages and then run the same stage functions, not copies; one brick runs one_brick itself),
+tasks, which call the stage modules' functions sample .. simplify, and then run the same stage
+functions, not copies; one brick runs one_brick itself),
 and the modules the stages hand the mesh to are each visited once, in order: the data does not
 go back and forth between them."""
 import dataclasses
@@ -32,8 +33,8 @@ def trace(fn, brick_module=None):
     qjulia.meshing.arrays and the stage modules) of the module-level qjulia functions that code
     of the stage modules called during the stage, in order, repeats in a row collapsed}); with
     brick_module, walks["brick_task"]: for
-    each call of brick_module's brick_task the same list of the calls it and its meshing
-    (_mesh_brick) made directly."""
+    each call of brick_module's brick_task the stage modules whose functions it and its
+    meshing (_mesh_brick) called directly, in order, repeats in a row collapsed."""
     stages, walks, bricks = [], {}, []
     stage_codes = {getattr(pipeline, n).__code__: n for n in STAGES}
 
@@ -53,14 +54,15 @@ def trace(fn, brick_module=None):
         if mod == brick_module and co.co_name == "brick_task":
             bricks.append([])
             return
+        if by == brick_module and back.f_code.co_name in ("brick_task", "_mesh_brick") and mod.startswith(STAGE_MODULES):
+            if not bricks[-1] or bricks[-1][-1] != mod:
+                bricks[-1].append(mod)
+            return
         if ("." in co.co_qualname or mod.startswith(("qjulia.io", STAGE_MODULES)) or mod == "qjulia.meshing.arrays"
                 or mod == by):
             return
         if by.startswith(STAGE_MODULES) and stages:
             note(stages[-1].co_name, mod)
-        elif (by == brick_module and back.f_code.co_name in ("brick_task", "_mesh_brick")
-              and (not bricks[-1] or bricks[-1][-1] != mod)):
-            bricks[-1].append(mod)
     sys.setprofile(prof)
     try:
         fn()
@@ -116,11 +118,14 @@ def test_the_bricked_job_runs_the_same_later_stages_and_its_bricks_walk_once():
     assert all(c is getattr(pipeline, c.co_name).__code__ for c in stages)
     walk = walk_of(walks, LATER)
     assert len(walk) == len(set(walk)) and walk[:2] == ["qjulia.meshing.repair", "qjulia.meshing.printprep"], walk
-    # each brick: sample (the flood), extract and weld, clean (degenerate faces, components),
-    # once each in that order (its simplification is bricks.simplify_piece, the QEM of repair)
+    # each brick runs the stage modules: sample (the flood from its seeds), extract, weld, clean
+    # (its pieces), then simplify (seams locked; a brick under MIN_SIMPLIFY_FACES faces is not
+    # simplified), once each in that order
+    surface = [STAGE_MODULES + m for m in ("sample", "extract", "weld", "clean")]
     assert len(walks["brick_task"]) > 1
     for w in walks["brick_task"]:
-        assert w == ["qjulia.meshing.sampling", "qjulia.meshing.extract", "qjulia.meshing.repair"], w
+        assert w[:4] == surface and w[4:] in ([], [STAGE_MODULES + "simplify"]), w
+    assert any(w[4:] for w in walks["brick_task"])
 
 
 def test_one_brick_in_bricks_runs_the_one_process_stages_themselves():
