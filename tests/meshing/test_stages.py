@@ -34,8 +34,10 @@ def trace(fn, brick_module=None):
     of the stage modules called during the stage, in order, repeats in a row collapsed}); with
     brick_module, walks["brick_task"]: for
     each call of brick_module's brick_task the stage modules whose functions it and its
-    meshing (_mesh_brick) called directly, in order, repeats in a row collapsed."""
-    stages, walks, bricks = [], {}, []
+    meshing (_mesh_brick) called directly, in order, repeats in a row collapsed, and
+    walks["brick_direct"]: {module: names} of the module-level functions of the other qjulia
+    modules (neither brick_module nor a stage module) that they called directly."""
+    stages, walks, bricks, direct = [], {}, [], {}
     stage_codes = {getattr(pipeline, n).__code__: n for n in STAGES}
 
     def note(key, mod):
@@ -54,9 +56,12 @@ def trace(fn, brick_module=None):
         if mod == brick_module and co.co_name == "brick_task":
             bricks.append([])
             return
-        if by == brick_module and back.f_code.co_name in ("brick_task", "_mesh_brick") and mod.startswith(STAGE_MODULES):
-            if not bricks[-1] or bricks[-1][-1] != mod:
-                bricks[-1].append(mod)
+        if by == brick_module and back.f_code.co_name in ("brick_task", "_mesh_brick") and mod != by:
+            if mod.startswith(STAGE_MODULES):
+                if not bricks[-1] or bricks[-1][-1] != mod:
+                    bricks[-1].append(mod)
+            elif "." not in co.co_qualname:
+                direct.setdefault(mod, set()).add(co.co_name)
             return
         if ("." in co.co_qualname or mod.startswith(("qjulia.io", STAGE_MODULES)) or mod == "qjulia.meshing.arrays"
                 or mod == by):
@@ -70,6 +75,7 @@ def trace(fn, brick_module=None):
         sys.setprofile(None)
     if brick_module is not None:
         walks["brick_task"] = bricks
+        walks["brick_direct"] = direct
     return stages, walks
 
 
@@ -126,6 +132,9 @@ def test_the_bricked_job_runs_the_same_later_stages_and_its_bricks_walk_once():
     for w in walks["brick_task"]:
         assert w[:4] == surface and w[4:] in ([], [STAGE_MODULES + "simplify"]), w
     assert any(w[4:] for w in walks["brick_task"])
+    # and nothing else of the library beside them: no march_blocks / face_components of its own,
+    # only the rim's grid-edge keys (what the stitch joins)
+    assert walks["brick_direct"] == {"qjulia.meshing.extract": {"edge_keys"}}, walks["brick_direct"]
 
 
 def test_one_brick_in_bricks_runs_the_one_process_stages_themselves():

@@ -28,39 +28,92 @@ def scene():
     return example_scene("classic", N, size_mm=10.0)
 
 
-def test_every_brick_task_calls_the_stage_functions_once_in_order(scene, monkeypatch):
-    """Each stage function, replaced in its stage module and where the brick tasks took it
-    from, is called once per brick task (simplify_locked once per brick of MIN_SIMPLIFY_FACES
-    raw faces or more), in the stage order, and the mesh is what it is without the counters."""
-    plain = pipeline.mesh(scene, bricks=Bricks(brick=32))
-    calls = []
+#: the brick tasks (qjulia.distributed.bricks), where meshjob and the tasks take them from
+TASKS = ("brick_task", "thin_task", "thick_task", "probe_task")
+#: the stage calls a task makes, by kind: the one-process stages (*) then, per task kind, what
+#: follows (a probe's inner brick_task is its own run, marked "brick_task" in the probe's)
+MESH = ["sample_field", "march_field", "weld_field", "pieces"]
+
+
+def _counted_run(scene, monkeypatch, **kw):
+    """The bricked job (brick 32, parts kept) with every stage function of BRICK_STAGES and
+    every task of TASKS counted: (result, runs: [(task name, [its direct stage calls and
+    inner tasks, in order])] in the order the tasks started)."""
+    from qjulia.distributed import meshjob
+    runs, stack = [], []
     for mod, name in BRICK_STAGES:
         fn = getattr(mod, name)
         assert getattr(bricks_mod, name) is fn     # the stage module's function, not a copy
 
         def counted(*a, _fn=fn, _name=name, **k):
-            calls.append(_name)
+            stack[-1][1].append(_name)
             return _fn(*a, **k)
         monkeypatch.setattr(mod, name, counted)
         monkeypatch.setattr(bricks_mod, name, counted)
-    r = pipeline.mesh(scene, bricks=Bricks(brick=32, keep_parts=True))
-    parts = r.stats["_parts"]
-    tasks = r.stats["bricks"]["brick_tasks"]
-    assert tasks > 1 and calls
-    # one run of the stages per brick task, in order
-    runs, cur = [], None
-    for c in calls:
-        if c == "sample_field":
-            cur = []
-            runs.append(cur)
-        cur.append(c)
-    assert len(runs) == tasks
-    order = [name for _, name in BRICK_STAGES]
-    for run in runs:
-        assert run in (order, order[:4]), run
-    big = sum(int(p["raw_faces"]) >= MIN_SIMPLIFY_FACES for p in parts)
-    assert calls.count("simplify_locked") == big > 0
+    for name in TASKS:
+        fn = getattr(bricks_mod, name)
+
+        def task(*a, _fn=fn, _name=name, **k):
+            if stack:
+                stack[-1][1].append(_name)
+            stack.append((_name, []))
+            runs.append(stack[-1])
+            try:
+                return _fn(*a, **k)
+            finally:
+                stack.pop()
+        monkeypatch.setattr(bricks_mod, name, task)
+        if hasattr(meshjob, name):
+            monkeypatch.setattr(meshjob, name, task)
+    r = pipeline.mesh(scene, bricks=Bricks(brick=32, keep_parts=True), **kw)
+    return r, runs
+
+
+@pytest.mark.parametrize("kind", ["plain", "thick", "target"])
+def test_every_brick_task_calls_the_stage_functions_once_in_order(scene, monkeypatch, kind):
+    """Each stage function, replaced in its stage module and where the brick tasks took it
+    from, is called in the stage order by each task: a brick task sample_field, march_field,
+    weld_field, pieces, then simplify_locked for a brick of MIN_SIMPLIFY_FACES raw faces or
+    more (plain); with print.min_thickness_mm (thick) the survey's brick tasks sample_field
+    only, each thin task march_field, weld_field and each thick task the brick's meshing
+    (march_field .. simplify_locked: its field is the thickened one); with a face target (target) each probe task a brick task
+    without simplification, then simplify_locked once per tolerance. The mesh is what it is
+    without the counters."""
+    sc, kw = scene, {}
+    if kind == "thick":
+        sc = example_scene("classic", N, size_mm=10.0, min_thickness_mm=0.8)
+    elif kind == "target":
+        kw = {"target_faces": 3000}
+    plain = pipeline.mesh(sc, bricks=Bricks(brick=32), **kw)
+    r, runs = _counted_run(sc, monkeypatch, **kw)
     assert np.array_equal(r.vertices, plain.vertices) and np.array_equal(r.faces, plain.faces)
+    by = {}
+    for name, calls in runs:
+        by.setdefault(name, []).append(calls)
+    parts = r.stats["_parts"]
+    order = [name for _, name in BRICK_STAGES]
+    if kind == "thick":
+        assert by["brick_task"] and all(c == ["sample_field"] for c in by["brick_task"]), by["brick_task"]
+        assert by["thin_task"] and all(c == ["march_field", "weld_field"] for c in by["thin_task"]), by["thin_task"]
+        assert len(by["thick_task"]) == len(parts) > 1
+        runs_mesh = by["thick_task"]
+        order = order[1:]      # (its field: thickened_blocks, not a flood)
+    else:
+        assert "thin_task" not in by and "thick_task" not in by
+        runs_mesh = by["brick_task"]
+        if kind == "target":
+            probes = by["probe_task"]
+            assert probes and all(c[0] == "brick_task" and set(c[1:]) <= {"simplify_locked"} for c in probes)
+            assert any(len(c) > 1 for c in probes), probes
+            runs_mesh = runs_mesh[len(probes):]     # a probe's own brick task runs first: no tolerance
+            assert all(c == MESH for c in by["brick_task"][:len(probes)])
+        else:
+            assert "probe_task" not in by
+        assert len(runs_mesh) == r.stats["bricks"]["brick_tasks"] > 1
+    for calls in runs_mesh:
+        assert calls in (order, order[:-1]), calls
+    big = sum(int(p["raw_faces"]) >= MIN_SIMPLIFY_FACES for p in parts)
+    assert sum(c.count("simplify_locked") for c in runs_mesh) == big > 0
 
 
 def test_the_in_process_stages_call_the_same_stage_functions(scene):
