@@ -160,6 +160,29 @@ def test_a_flood_from_every_seed_over_the_whole_grid_is_the_in_process_flood(sce
     assert np.array_equal(a.active[oa], b.active[ob])
 
 
+def test_sample_field_refuses_inputs_its_mode_would_ignore(scene):
+    """A box without seeds (it would flood the whole grid from the seed lines) and dense with
+    seeds or a box (the dense grid has no flood) raise ValueError; seeds with no box flood the
+    whole grid from them (outgoing empty, the blocks of the whole grid as the box)."""
+    from qjulia.meshing.sampling import seed_subblocks, subblocks_per_axis
+    grid, level, P = _job(scene)
+    bs = scene.mesh.block
+    seeds, _, _ = seed_subblocks(grid, P, level, bs=bs)
+    ns = subblocks_per_axis(grid.n, bs)
+    whole = (np.zeros(3, np.int64), np.full(3, ns))
+    with pytest.raises(ValueError, match="needs the brick's seeds"):
+        sample.sample_field(grid, P, level, bs=bs, box=whole)
+    with pytest.raises(ValueError, match="dense"):
+        sample.sample_field(grid, P, level, bs=bs, dense=True, seeds=seeds)
+    with pytest.raises(ValueError, match="dense"):
+        sample.sample_field(grid, P, level, bs=bs, dense=True, box=whole)
+    free = sample.sample_field(grid, P, level, bs=bs, seeds=seeds)
+    boxed = sample.sample_field(grid, P, level, bs=bs, seeds=seeds, box=whole)
+    assert free.outgoing is not None and free.outgoing.size == 0
+    assert np.array_equal(free.sparse.origins, boxed.sparse.origins)
+    assert np.array_equal(free.sparse.values, boxed.sparse.values, equal_nan=True)
+
+
 def test_a_bricks_pieces_are_the_components_one_process_cleans(scene):
     """pieces() on the whole grid's raw mesh: the faces, degenerate count, components (sizes),
     bodies and volume of repair.clean keeping every component; noncap counts the vertices off

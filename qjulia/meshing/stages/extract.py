@@ -13,18 +13,18 @@ def march_field(s: Sampled, *, sub_edge: int | None = None, progress=None) -> Bl
     block, grid index units; the dense grid in one call); sub_edge (cells, bs / 2): also
     list the active sub-blocks (the thickening needs them; None: not listed). Frees s's
     arrays. progress: march_blocks' callback (blocks) or None."""
-    if s.dense is not None:
-        vi, fi = mesh_dense(s.dense)
-        s.dense = None
-        return Blocks(vi, fi, None, None, s.stats)
-    sf = s.sparse
-    vb, fb, bd = march_blocks(sf.origins, sf.values, active=sf.active, progress=progress)
-    subs = None
-    if sub_edge:   # the active sub-blocks (edge bs / 2 cells) of the blocks
-        k, i, j, l = np.nonzero(sf.active)
-        subs = sf.origins[k] // sub_edge + np.stack([i, j, l], axis=1)
-    s.sparse = None
-    return Blocks(vb, fb, bd, subs, s.stats)
+    if s.dense is None:   # the blocks of a sparse field (first: the branch a brick task takes)
+        sf = s.sparse
+        vb, fb, bd = march_blocks(sf.origins, sf.values, active=sf.active, progress=progress)
+        subs = None
+        if sub_edge:   # the active sub-blocks (edge bs / 2 cells) of the blocks
+            k, i, j, l = np.nonzero(sf.active)
+            subs = sf.origins[k] // sub_edge + np.stack([i, j, l], axis=1)
+        s.sparse = None
+        return Blocks(vb, fb, bd, subs, s.stats)
+    vi, fi = mesh_dense(s.dense)
+    s.dense = None
+    return Blocks(vi, fi, None, None, s.stats)
 
 
 def extract(job: MeshJob, s: Sampled, *, subs: bool = False) -> Blocks:

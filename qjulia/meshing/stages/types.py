@@ -64,8 +64,9 @@ class Goal:
 class Sampled:
     """The sample stage's output: the sparse field (qjulia.meshing.sampling.SparseField) or
     the dense grid values ((n+1)^3 float32), and stats (de_evals, active_blocks, ...);
-    outgoing (K,) int64: a brick's flood, the sorted sub-block keys outside its box that it
-    reached (None: the whole grid was flooded)."""
+    outgoing (K,) int64: a flood from seeds (a brick's), the sorted sub-block keys outside its
+    box that it reached (empty: none, always so with no box); None: no seeds were given (the
+    in-process flood from the seed lines, or the dense grid)."""
     sparse: object | None
     dense: np.ndarray | None
     stats: dict
