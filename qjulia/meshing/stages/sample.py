@@ -27,14 +27,14 @@ def sample_field(grid: Grid, P: np.ndarray, level: float, *, bs: int, step_scale
     Sampled.outgoing: None without seeds, else the keys outside the box the flood reached.
     backend: the flood's ("numba" or "scalar"); progress: the flood's callback (sub-blocks) or
     None. Raises ValueError for a box without seeds and for dense with seeds or a box."""
+    if dense and (seeds is not None or box is not None):
+        raise ValueError("sample_field: dense samples the whole grid; seeds and box are a flood's")
+    if box is not None and seeds is None:
+        raise ValueError("sample_field: a box restricts a brick's flood; it needs the brick's seeds")
     if seeds is not None:   # a brick's flood (first: the branch a brick task takes)
-        if dense:
-            raise ValueError("sample_field: dense samples the whole grid; seeds and box are a flood's")
         sf, out = flood_subblocks(grid, P, level, np.asarray(seeds, np.int64), bs=bs, box=box, progress=progress,
                                   backend=backend)
         return Sampled(sf, None, {**sf.stats, "dense": False}, outgoing=out)
-    if box is not None:
-        raise ValueError("sample_field: a box restricts a brick's flood; it needs the brick's seeds")
     if dense:
         vals = sample_dense(grid, P, level)
         return Sampled(None, vals, {"de_evals": int(grid.dense_samples), "active_blocks": 0, "dense": True})
