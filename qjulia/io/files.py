@@ -324,19 +324,62 @@ class Stream:
         self.write = write
 
 
+#: a :class:`Stream` part has what it wrote so far flushed to disk on a thread (fdatasync)
+#: whenever this much more was written and no such flush is running: the disk works while the
+#: stream is made, and the fsync before the rename (as before) waits for the rest only
+SYNC_EVERY_BYTES = 8 << 20
+#: the flush of a file's data (fdatasync; fsync where the platform has no fdatasync: macOS)
+_datasync = getattr(os, "fdatasync", os.fsync)
+
+
 class _Hashed:
     """The binary file f as a :class:`Stream` writes it, hashing what goes through (SHA-256 and
     size, :func:`file_record`'s) as it is written, so the record needs no read-back; a seek (a
-    writer that patches what it wrote: zipfile) leaves the record unknown (record() None)."""
+    writer that patches what it wrote: zipfile) leaves the record unknown (record() None).
+    Every SYNC_EVERY_BYTES written, the file's data so far is flushed to disk on a thread
+    (fdatasync; :meth:`finish` waits for it and raises its error, before the caller's own
+    fsync and close)."""
 
     def __init__(self, f):
         self.f, self.h, self.size, self.sequential = f, hashlib.sha256(), 0, True
+        self._unsynced = 0
+        self._sync: threading.Thread | None = None
+        self._sync_error: list = []
 
     def write(self, data) -> int:
+        nbytes = memoryview(data).nbytes
         n = self.f.write(data)
         self.h.update(data)   # (releases the GIL on large pieces, as the write does)
-        self.size += memoryview(data).nbytes
+        self.size += nbytes
+        self._unsynced += nbytes
+        if self._unsynced >= SYNC_EVERY_BYTES and (self._sync is None or not self._sync.is_alive()):
+            self._start_sync()
         return n
+
+    def _start_sync(self) -> None:
+        self._join_sync()
+        self.f.flush()   # (the writing thread's buffer to the file; the flush to disk runs beside)
+        self._unsynced = 0
+
+        def sync(fd):
+            try:
+                _datasync(fd)
+            except OSError as e:   # raised by finish(), in the writing thread
+                self._sync_error.append(e)
+        self._sync = threading.Thread(target=sync, args=(self.f.fileno(),), name="qjulia-sync", daemon=True)
+        self._sync.start()
+
+    def _join_sync(self) -> None:
+        if self._sync is not None:
+            self._sync.join()
+            self._sync = None
+
+    def finish(self, *, raising: bool = True) -> None:
+        """Wait for the flush to disk running beside (before the file is fsynced or closed) and
+        raise its error, if it had one (and raising)."""
+        self._join_sync()
+        if raising and self._sync_error:
+            raise self._sync_error[0]
 
     def writelines(self, lines) -> None:
         for x in lines:
@@ -383,7 +426,12 @@ def _write_temp(target: Path, data: bytes | Stream) -> tuple[str, dict | None]:
             fd = None
             if isinstance(data, Stream):
                 hf = _Hashed(f)
-                data.write(hf)
+                try:
+                    data.write(hf)
+                except BaseException:
+                    hf.finish(raising=False)   # (no flush to disk left running on the descriptor)
+                    raise
+                hf.finish()
                 rec = hf.record()
             else:
                 f.write(data)

@@ -14,6 +14,8 @@ import stat
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 
 import pytest
 
@@ -177,5 +179,94 @@ def test_real_sigint_during_fsync(target):
         if p.poll() is None:
             p.kill()
     assert p.returncode != 0 and "KeyboardInterrupt" in err
+    assert target.read_bytes() == OLD
+    assert listing(target.parent) == ["out.bin"]
+
+
+def _pieces(n, size):
+    """n pieces of size bytes, each different (a wrong order or a lost piece changes the file)."""
+    return [bytes([k % 251]) * (size - 4) + k.to_bytes(4, "little") for k in range(n)]
+
+
+def test_a_long_stream_is_flushed_to_disk_beside_the_write_then_synced(tmp_path, monkeypatch):
+    """A Stream over SYNC_EVERY_BYTES: its data goes to disk on a thread while it is written
+    (fdatasync of the temporary file, never of the target, each one finished before the next
+    starts and before the final fsync), then fsynced before the rename as always; the file and
+    its record are the bytes' own, whatever the flushes."""
+    monkeypatch.setattr(files, "SYNC_EVERY_BYTES", 1 << 16)
+    real_sync, real_fsync = files._datasync, os.fsync
+    events, running = [], []
+
+    def spy_sync(fd):
+        assert not running, "two flushes of one file at once"
+        running.append(fd)
+        path = os.readlink(f"/proc/self/fd/{fd}")
+        events.append(("datasync", path, os.fstat(fd).st_size))
+        real_sync(fd)
+        running.pop()
+
+    def spy_fsync(fd):
+        if not stat.S_ISDIR(os.fstat(fd).st_mode):
+            assert not running, "the final fsync while a flush still runs"
+            events.append(("fsync", os.readlink(f"/proc/self/fd/{fd}"), os.fstat(fd).st_size))
+        real_fsync(fd)
+
+    monkeypatch.setattr(files, "_datasync", spy_sync)
+    monkeypatch.setattr(files.os, "fsync", spy_fsync)
+    data = _pieces(40, 1 << 14)   # 640 KiB: about 10 flushes' worth
+    target = tmp_path / "big.bin"
+    tx = files.OutputSet()
+
+    def write(f):   # each piece after the flush before it (as the mesh writers' next chunk takes a while)
+        for x in data:
+            f.write(x)
+            for _ in range(5000):
+                if not any(t.name == "qjulia-sync" and t.is_alive() for t in threading.enumerate()):
+                    break
+                time.sleep(0.001)
+    tx.add(target, files.Stream(write))
+    tx.add_json(tmp_path / "big.bin.json", lambda: tx.record(target))
+    tx.commit()
+    whole = b"".join(data)
+    assert target.read_bytes() == whole
+    assert files.read_json(tmp_path / "big.bin.json") == files.file_record(whole)
+    syncs = [e for e in events if e[0] == "datasync"]
+    assert len(syncs) == 10, events   # one per SYNC_EVERY_BYTES (the stream waits for each)
+    assert all(os.path.basename(p).startswith(".big.bin.") and p.endswith(".part") for _, p, _ in syncs)
+    assert [s for _, _, s in syncs] == sorted(s for _, _, s in syncs) and syncs[0][2] >= 1 << 16
+    fs = [e for e in events if e[0] == "fsync"]
+    assert fs[0][1] == syncs[0][1] and fs[0][2] == len(whole)
+    assert events.index(fs[0]) > events.index(syncs[-1])
+    assert listing(tmp_path) == ["big.bin", "big.bin.json"]
+
+
+@pytest.mark.parametrize("where", ["flush", "write"])
+def test_a_failed_flush_beside_the_stream_keeps_the_old_file(target, monkeypatch, where):
+    """An I/O error of the background flush (where="flush"), or of the stream itself while a
+    flush runs (where="write"), is the commit's one-line OutputError: the old file intact, no
+    temporary file left, no flush left running on the closed descriptor."""
+    monkeypatch.setattr(files, "SYNC_EVERY_BYTES", 1 << 12)
+    running = []
+
+    def sync(fd):
+        running.append(fd)
+        try:
+            os.fstat(fd)   # the descriptor is still open
+            if where == "flush":
+                raise OSError(5, "Input/output error")
+        finally:
+            running.remove(fd)
+
+    monkeypatch.setattr(files, "_datasync", sync)
+
+    def write(f):
+        for k, x in enumerate(_pieces(8, 1 << 12)):
+            f.write(x)
+            if where == "write" and k == 5:
+                raise OSError(28, "No space left on device")
+    with pytest.raises(OutputError, match="Input/output error" if where == "flush" else "No space") as e:
+        files.write_atomic(target, files.Stream(write))
+    assert "previous files are kept" in str(e.value)
+    assert not running
     assert target.read_bytes() == OLD
     assert listing(target.parent) == ["out.bin"]
