@@ -12,7 +12,6 @@ degrees, colours are linear RGB in [0, inf).
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -682,6 +681,7 @@ class Scene:
 def _check_keys(prefix: str, data: dict, valid) -> None:
     for k in data:
         if k not in valid:
+            import difflib   # (only for the message: not at import)
             near = difflib.get_close_matches(k, list(valid), n=1, cutoff=0.5)
             hint = f"; did you mean '{near[0]}'?" if near else f"; valid keys: {', '.join(valid)}"
             shown = k if k.isprintable() and k.strip() == k and k else repr(k)   # a key may hold a newline

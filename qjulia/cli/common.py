@@ -13,8 +13,6 @@ import sys
 from contextlib import ExitStack, contextmanager
 
 from ..io.progress import LogReporter, Reporter, watch_compiles
-
-from ..march.framing import MARGIN
 from ..scene import (MATERIALS, RENDER_MODES, SIMPLIFIERS, Camera, Julia, MeshSettings, PrintSettings, RenderSettings,
                      Scene, escape_radius_of)
 
@@ -113,6 +111,7 @@ def add_scene_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_camera_args(p: argparse.ArgumentParser) -> None:
+    from ..march.framing import MARGIN   # (the commands with a camera: not at import, the mesher has none)
     p.add_argument("--orbit", metavar="AZ,EL",
                    help="view from azimuth AZ and elevation EL in degrees around the look-at point: "
                         "0,0 looks from -y, 90,0 from +x, 0,90 from above (default: the scene's direction "

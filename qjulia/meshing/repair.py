@@ -23,13 +23,30 @@ import numpy as np
 from ..scene import SIMPLIFIERS
 from .distance import (TriangleGrid, _face_cross, collapse_distances, distance_to_surface, sample_sources,
                        surface_samples)
-from .simplify import SimplifySettings, simplify_qem
 
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "export_gate", "clean",
            "face_components", "vertex_components", "shells", "signed_volume", "face_geometry",
            "simplify", "simplify_faces", "simplify_to_error", "SIMPLIFIERS", "hausdorff", "hausdorff_both", "distances",
            "point_distances", "surface_samples", "build_manifold", "manifold_gate", "compact", "select_components",
            "winding_numbers", "cavities_in"]
+
+
+def _simplifier():
+    """(simplify_qem, SimplifySettings) of :mod:`qjulia.meshing.simplify`, imported on first use
+    (a job that does not simplify never loads the simplifier); a name already set on this module
+    (a test's stand-in) is the one used."""
+    g = globals()
+    if "simplify_qem" not in g or "SimplifySettings" not in g:
+        from . import simplify
+        g.setdefault("simplify_qem", simplify.simplify_qem)
+        g.setdefault("SimplifySettings", simplify.SimplifySettings)
+    return g["simplify_qem"], g["SimplifySettings"]
+
+
+def __getattr__(name):   # repair.simplify_qem / repair.SimplifySettings: the simplifier's, on first use
+    if name in ("simplify_qem", "SimplifySettings"):
+        return _simplifier()[name == "SimplifySettings"]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class MeshError(RuntimeError):
@@ -692,7 +709,8 @@ def simplify_faces(v, f, target_faces: int, *, engine: str = "qem"):
         if signed_volume(vs, fs) < 0:
             fs = np.ascontiguousarray(fs[:, ::-1])
         return vs, fs
-    vs, fs, _ = simplify_qem(v, f, SimplifySettings(target_faces=int(target_faces)))
+    simplify_qem, settings = _simplifier()
+    vs, fs, _ = simplify_qem(v, f, settings(target_faces=int(target_faces)))
     return vs, fs
 
 
@@ -850,10 +868,11 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     if engine == "qem":
         lock = np.zeros(v.shape[0], bool) if locked is None else np.array(locked, bool)
         k_cost = QEM_COST_AT
+        simplify_qem, settings = _simplifier()
         for p in range(3):
             t0 = time.perf_counter()
-            vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * max_error) ** 2,
-                                                             max_dist=QEM_NEAR_AT * max_error), locked=lock)
+            vs, fs, qi = simplify_qem(v, f, settings(max_cost=(k_cost * max_error) ** 2,
+                                                     max_dist=QEM_NEAR_AT * max_error), locked=lock)
             d_raw, pts, d_pts, ab, ba = _judge(info, 0, v, f, vs, fs, grid_raw, t0, max_error, qi["vertex_map"],
                                                certify)
             b = info.pop("bound")

@@ -140,3 +140,26 @@ def test_the_command_with_stdout_closed_or_under_a_profiler(tmp_path):
     r = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(prof), "-m", "qjulia", "info", scene],
                        capture_output=True, text=True, cwd=tmp_path, env=env)
     assert r.returncode == 0 and prof.stat().st_size > 1000, r.stderr
+
+
+MESH_CODE = r"""
+import json, sys
+sys.argv = ["qjulia", "mesh", sys.argv[1], "-o", sys.argv[2], "--resolution", "64", "--no-simplify", "--quiet"]   # (sparse sampling: no scipy)
+from qjulia.cli.main import main
+rc = main()
+loaded = sorted(m for m in sys.modules if m in ("qjulia.meshing.simplify", "qjulia.march.framing", "difflib"))
+from qjulia.meshing import repair, simplify
+same = repair.simplify_qem is simplify.simplify_qem and repair.SimplifySettings is simplify.SimplifySettings
+print(json.dumps({"rc": rc, "loaded": loaded, "same": same}))
+"""
+
+
+def test_a_raw_mesh_command_leaves_the_simplifier_unimported(tmp_path):
+    """qjulia mesh --no-simplify never imports the simplifier (repair reads it on first use),
+    the framing module (only the camera flags' help needs its margin) or difflib (only a
+    scene's unknown key needs it); repair.simplify_qem and SimplifySettings are the
+    simplifier's once read."""
+    out = _python(MESH_CODE, ROOT / "examples" / "classic.toml", tmp_path / "m.stl", cwd=tmp_path)
+    r = json.loads(out.strip().splitlines()[-1])
+    assert r == {"rc": 0, "loaded": [], "same": True}
+    assert (tmp_path / "m.stl").stat().st_size > 84
