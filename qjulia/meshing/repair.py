@@ -105,7 +105,7 @@ def edge_keys_np(f: np.ndarray, nv: int) -> np.ndarray:
     return ((np.minimum(s, d) * nv + np.maximum(s, d)) * 2 + (s >= d)).ravel()
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _edge_buckets_nb(f, nv):  # pragma: no cover - compiled
     """The edge counts of :func:`edge_runs_np` without a global sort: the 3F directed
     edges bucketed by their smaller end (a counting sort, O(V + F)), each bucket's
@@ -225,9 +225,7 @@ class MeshCheck:
 
 
 def _used_vertices(nv: int, f: np.ndarray) -> int:
-    used = np.zeros(nv, bool)
-    used[f.ravel()] = True
-    return int(used.sum())
+    return int(_used_mask(nv, f).sum())
 
 
 def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, int] | None = None,
@@ -251,17 +249,25 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
     if bad:
         return MeshCheck(faces=nf, vertices=0, boundary_edges=0, nonmanifold_edges=0, misoriented_edges=0,
                          degenerate_faces=0, volume=float("nan"), nonfinite_vertices=nonfinite, bad_indices=bad)
-    rep = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum()) if nf else 0
-    if geometry is None:
-        area2, vol6 = face_geometry(v, f)
-        with np.errstate(invalid="ignore", over="ignore"):   # non-finite vertices: counted above
-            area, volume, zero = float(area2.sum() / 2.0), float(vol6.sum() / 6.0), int((area2 == 0).sum())
-        del area2, vol6
-    else:
-        area, volume, zero = geometry
-    edges, boundary, nonmanifold, misoriented = (_edge_buckets_nb(np.ascontiguousarray(f, np.int32), nv) if nf
-                                                 else (0, 0, 0, 0))
-    nused = _used_vertices(nv, f) if nf else 0
+    out: list = [(0, 0, 0, 0), None]
+
+    def task(tk):   # the edge counts (a nogil kernel) beside the rest
+        if tk == 0:
+            if nf:
+                out[0] = _edge_buckets_nb(np.ascontiguousarray(f, np.int32), nv)
+            return
+        rep = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum()) if nf else 0
+        if geometry is None:
+            area2, vol6 = face_geometry(v, f)
+            with np.errstate(invalid="ignore", over="ignore"):   # non-finite vertices: counted above
+                area, volume, zero = float(area2.sum() / 2.0), float(vol6.sum() / 6.0), int((area2 == 0).sum())
+            del area2, vol6
+        else:
+            area, volume, zero = geometry
+        out[1] = rep, area, volume, zero, (_used_vertices(nv, f) if nf else 0)
+    from ..fractal.packets import _run
+    _run(task, 2)
+    (edges, boundary, nonmanifold, misoriented), (rep, area, volume, zero, nused) = out
     if components is None:
         components = int(face_components(v, f).max(initial=-1) + 1) if nf else 0
     chi = nused - edges + nf
@@ -300,7 +306,7 @@ def signed_volume(v: np.ndarray, f: np.ndarray) -> float:
 # ----------------------------------------------------------------------------
 # cleaning: degenerate faces, small components
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _vertex_labels_nb(f, nv):  # pragma: no cover - compiled
     """Union-find over the vertices (faces join their corners; the smaller index is the
     root): (V,) int32 component labels numbered by the smallest vertex of each component,
@@ -361,10 +367,18 @@ def face_components_np(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return vertex_components_np(v, f)[f[:, 0]]
 
 
-def compact(v, f):
-    """Remove unreferenced vertices; faces keep their dtype."""
-    used = np.zeros(v.shape[0], bool)
+def _used_mask(nv: int, f: np.ndarray) -> np.ndarray:
+    """(V,) bool: the vertices that faces f reference."""
+    used = np.zeros(nv, bool)
     used[f.ravel()] = True
+    return used
+
+
+def compact(v, f, *, used: np.ndarray | None = None):
+    """Remove unreferenced vertices; faces keep their dtype. used: the (V,) bool mask of the
+    referenced vertices when already known (:func:`_used_mask` of f)."""
+    if used is None:
+        used = _used_mask(v.shape[0], f)
     remap = (np.cumsum(used) - 1).astype(f.dtype)
     return np.take(v, np.flatnonzero(used), axis=0), remap[f]   # (np.take: a quarter of v[used]'s time)
 
@@ -396,13 +410,13 @@ class Cleaned:
     genus_voids: list = field(default_factory=list)
 
 
-def _shell_genera(vlab, f, counts, vol_c, good) -> tuple[list, list]:
+def _shell_genera(vlab, f, counts, vol_c, good, used: np.ndarray | None = None) -> tuple[list, list]:
     """Genus of each shell good (component ids; vlab vertex labels, counts faces and vol_c
-    signed volume per component, f the faces of the good shells), bodies (volume >= 0) and
-    voids apart, largest (by faces) first: chi = V - E + F with E = 3F / 2 (closed),
-    genus = 1 - chi / 2."""
-    used = np.zeros(vlab.size, bool)
-    used[f.ravel()] = True                    # (a mask, not np.unique: no sort of 3F indices)
+    signed volume per component, f the faces of the good shells; used: their vertices' mask
+    (:func:`_used_mask` of f) when already known), bodies (volume >= 0) and voids apart,
+    largest (by faces) first: chi = V - E + F with E = 3F / 2 (closed), genus = 1 - chi / 2."""
+    if used is None:
+        used = _used_mask(vlab.size, f)       # (a mask, not np.unique: no sort of 3F indices)
     nv_c = np.bincount(vlab[used], minlength=counts.size)
     genus = 1 - (nv_c[good] - counts[good] // 2) // 2
     order = np.argsort(-counts[good], kind="stable")
@@ -519,13 +533,22 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
     each component (summed with one bincount)."""
     if f.shape[0] == 0:
         return Cleaned(v, f, 0, 0, 0)
-    area2, vol6 = face_geometry(v, f)
-    bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)
+    out: list = [None, None]
+
+    def task(tk):   # the components (a nogil kernel) beside the geometry
+        if tk == 0:
+            out[0] = vertex_components(v, f)
+        else:
+            area2, vol6 = face_geometry(v, f)
+            out[1] = area2, vol6, (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)
+    from ..fractal.packets import _run
+    _run(task, 2)
+    vlab, (area2, vol6, bad) = out
     n_bad = int(bad.sum())
-    if n_bad:
+    if n_bad:   # the components of the faces kept (rare: marching cubes' samples are nudged off the level)
         ok = np.flatnonzero(~bad)
         f, area2, vol6 = np.take(f, ok, axis=0), area2[ok], vol6[ok]
-    vlab = vertex_components(v, f)
+        vlab = vertex_components(v, f)
     lab = vlab[f[:, 0]]
     counts = np.bincount(lab)
     area_c = np.bincount(lab, weights=area2, minlength=counts.size)
@@ -536,8 +559,9 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
         is_good = np.zeros(counts.size, bool)
         is_good[good] = True
         f = np.take(f, np.flatnonzero(is_good[lab]), axis=0)   # (a quarter of f[mask]'s time)
-    gb, gv = _shell_genera(vlab, f, counts, vol_c, good)
-    v2, f2 = compact(v, f)
+    used = _used_mask(v.shape[0], f)
+    gb, gv = _shell_genera(vlab, f, counts, vol_c, good, used)
+    v2, f2 = compact(v, f, used=used)
     sizes = sorted((int(c) for c in counts[good]), reverse=True)
     return Cleaned(v2, f2, n_bad, int(good.size), int(counts.size - good.size), sizes,
                    float(area_c[good].sum() / 2.0), float(vol_c[good].sum() / 6.0),

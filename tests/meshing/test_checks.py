@@ -330,3 +330,44 @@ def test_every_example_default_path_is_a_simplified_closed_solid(path):
     assert m.is_watertight and m.is_winding_consistent and m.volume > 0
     assert repair.manifold_gate(res.vertices_f32, res.faces)["manifold_status"] == "NoError"
 
+
+
+@pytest.mark.parametrize("kind", ["repeated", "zero_area"])
+def test_clean_splits_the_pieces_a_degenerate_face_joined(kind):
+    """A degenerate face (a repeated corner, or three distinct collinear corners: zero area)
+    between two tetrahedra is dropped, and the components are those of the faces kept: two
+    bodies, not one (the union-find runs again on the kept faces), the midpoint vertex of the
+    zero-area face gone with it."""
+    v, f = tetra()
+    v2 = np.concatenate([v, v + 5.0])
+    f2 = np.concatenate([f, f + 4])
+    if kind == "repeated":
+        bridge = np.array([[0, 0, 4]], np.int32)
+    else:
+        v2 = np.concatenate([v2, 0.5 * (v2[:1] + v2[4:5])])   # on the segment 0 - 4
+        bridge = np.array([[0, 4, 8]], np.int32)
+    c = repair.clean(v2, np.concatenate([f2, bridge]).astype(np.int32), min_faces=0)
+    assert c.degenerate_removed == 1 and c.kept == 2 and c.sizes == [4, 4] and c.bodies == 2
+    assert c.vertices.shape[0] == 8 and np.array_equal(c.faces, f2)
+    assert math.isclose(c.volume, 2 / 6) and c.genus_bodies == [0, 0]
+
+
+def test_clean_and_check_on_one_thread_are_those_on_two(classic):
+    """clean and check_mesh run their kernels side by side on two threads: on numba's one
+    thread (NUMBA_NUM_THREADS=1, one after the other) every figure and array is the same."""
+    v, f = classic.vertices, classic.faces
+    rng = np.random.default_rng(3)
+    f2 = np.concatenate([f, f[:1, [0, 0, 1]], f[rng.permutation(len(f))[:40]] + 0]).astype(np.int32)
+    runs = []
+    prev = numba.get_num_threads()
+    try:
+        for n in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(n)
+            c = repair.clean(v, f2, min_faces=0)
+            runs.append((c, repair.check_mesh(v, f2), repair.check_mesh(v, f)))
+    finally:
+        numba.set_num_threads(prev)
+    (a, ka, ca), (b, kb, cb) = runs
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+    assert dataclasses.replace(a, vertices=None, faces=None) == dataclasses.replace(b, vertices=None, faces=None)
+    assert ka == kb and ca == cb and not ka.ok and ka.misoriented_edges > 0 and ca.ok and a.degenerate_removed == 1
