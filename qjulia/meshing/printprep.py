@@ -72,7 +72,49 @@ def thickness_report(thickness: np.ndarray, areas: np.ndarray, *, limit: float |
     and min_at (its index in thickness), area-weighted 1st and 5th percentiles (1 % and
     5 % of the surface is thinner: the walls' figures), median, and the share of the
     surface area (0..1) thinner than each of THICKNESS_LIMITS_MM and than limit (when
-    given)."""
+    given).
+
+    The percentiles walk the chords in sorted order (a stable sort, the area summed along
+    it); only the chords under +inf are sorted (:func:`_sorted_below_inf`: a survey's
+    chords are mostly inf, which sort after them in index order): the same figures as the
+    full sort (:func:`thickness_report_sorted`, its twin)."""
+    t = np.asarray(thickness, np.float64)
+    w = np.asarray(areas, np.float64)
+    total = float(w.sum())   # in index order: the same sum whatever the chords (a survey's and the full ones)
+    part = _sorted_below_inf(t, w, total)
+    if part is None:
+        return thickness_report_sorted(t, w, limit=limit)
+    order, ts, cw = part
+
+    def pct(p):
+        if total <= 0:
+            return float("nan")
+        i = int(np.searchsorted(cw, p / 100.0 * total))
+        if i < ts.size:
+            return float(ts[i])
+        return float(ts[-1]) if ts.size == t.size else float("inf")   # past the chords under inf: inf
+
+    return _report(t, w, total, float(ts[0]), int(order[0]), pct, limit)
+
+
+def _sorted_below_inf(t, w, total):
+    """(indices (K,) int64 of the chords t < +inf in stable sorted order, their chords (K,),
+    the cumulative area (K,) along that order), the head of the full stable sort's walk;
+    None where the head does not decide every figure as the full sort would: a NaN chord or
+    a non-finite total (NaN sorts after inf), a negative area (the walk's sums not rising),
+    no chord at all, or no chord under inf."""
+    if t.size == 0 or not np.isfinite(total) or w.min() < 0:
+        return None
+    low = np.flatnonzero(t < np.inf)
+    if low.size == 0 or (low.size < t.size and np.isnan(t).any()):
+        return None
+    order = low[np.argsort(t[low], kind="stable")]
+    return order, t[order], np.cumsum(w[order])
+
+
+def thickness_report_sorted(thickness: np.ndarray, areas: np.ndarray, *, limit: float | None = None) -> dict:
+    """:func:`thickness_report` from the stable sort of every chord (its twin; and its path
+    where a NaN chord or weight leaves the sorted head short of the answer)."""
     t = np.asarray(thickness, np.float64)
     w = np.asarray(areas, np.float64)
     order = np.argsort(t, kind="stable")
@@ -84,11 +126,15 @@ def thickness_report(thickness: np.ndarray, areas: np.ndarray, *, limit: float |
             return float("nan")
         return float(ts[min(int(np.searchsorted(cw, p / 100.0 * total)), ts.size - 1)])
 
+    return _report(t, w, total, float(ts[0]) if ts.size else float("nan"), int(order[0]) if ts.size else None,
+                   pct, limit)
+
+
+def _report(t, w, total, tmin, at, pct, limit) -> dict:
     def below(x):
         return float(w[t < x].sum() / total) if total > 0 else 0.0
 
-    out = {"min_mm": float(ts[0]) if ts.size else float("nan"), "min_at": int(order[0]) if ts.size else None,
-           "p1_mm": pct(1), "p5_mm": pct(5),
+    out = {"min_mm": tmin, "min_at": at, "p1_mm": pct(1), "p5_mm": pct(5),
            "median_mm": pct(50), "below_mm": {k: below(x) for k, x in THICKNESS_LIMITS_MM.items()}}
     if limit is not None and limit > 0:
         out["limit_mm"] = float(limit)

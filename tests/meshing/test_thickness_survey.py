@@ -437,3 +437,36 @@ def test_grid_casts_with_directions_of_any_length(ring):
         fin = np.isfinite(want)
         assert fin.sum() > 50 and np.array_equal(np.isfinite(got), fin), scale
         assert np.allclose(got[fin], want[fin], rtol=1e-12, atol=1e-12), scale
+
+
+def test_the_report_sorts_only_the_chords_under_inf_and_says_what_the_full_sort_says():
+    """thickness_report sorts only the chords under +inf (a survey's are mostly inf): every
+    figure, min_at included, is its full-sort twin's, bit for bit, over random chords with
+    ties, infs (most of them, as a survey leaves them), -inf, NaN, zero and negative areas,
+    limits and empty input; a chord measured at the 512 classic survey's scale included."""
+    rng = np.random.default_rng(5)
+    vals = np.array([0.1, 0.2, 0.5, 1.0, 2.0, np.inf, -np.inf, np.nan, 0.3])
+    for trial in range(2000):
+        n = int(rng.integers(0, 40))
+        if trial % 2:
+            t = rng.choice(vals, size=n, p=[.1, .1, .1, .1, .1, .3, .02, .03, .15])
+        else:
+            t = rng.exponential(1.0, n)
+        if trial % 5 == 0:
+            t[rng.random(n) < 0.9] = np.inf
+        w = rng.random(n) * (rng.random(n) < 0.9)
+        if n and trial % 37 == 0:
+            w[0] = -0.1
+        if n and trial % 41 == 0:
+            w[0] = np.nan
+        limit = (None, 0.3, 0.0)[trial % 3]
+        with np.errstate(all="ignore"):
+            got = printprep.thickness_report(t, w, limit=limit)
+            want = printprep.thickness_report_sorted(t, w, limit=limit)
+        assert repr(got) == repr(want), (t, w)
+    t = np.full(200_000, np.inf)
+    t[rng.choice(t.size, 9000, replace=False)] = rng.exponential(0.5, 9000)
+    w = rng.random(t.size)
+    assert repr(printprep.thickness_report(t, w, limit=0.8)) == repr(printprep.thickness_report_sorted(t, w, limit=0.8))
+    t[:] = 0.25   # every chord finite: the clamp at the last one, as the full sort's
+    assert repr(printprep.thickness_report(t, w)) == repr(printprep.thickness_report_sorted(t, w))
