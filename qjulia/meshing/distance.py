@@ -1162,8 +1162,9 @@ class ChordGrid:
     """Triangles (v (V, 3), f (F, 3)) binned into a dense uniform grid of cells of edge h
     (default CHORD_CELL_EDGES mean edge lengths, the mean over every k-th face, at most
     EDGE_SAMPLE of them; at most MAX_CHORD_CELLS cells) over their
-    bounding box; :meth:`exits` casts rays through it (float64, exact up to rounding: the
-    walk visits every cell the ray crosses up to the nearest hit)."""
+    bounding box (lo, extent (3,) float64: :func:`qjulia.meshing.arrays.bounds` of v);
+    :meth:`exits` casts rays through it (float64, exact up to rounding: the walk visits every
+    cell the ray crosses up to the nearest hit)."""
 
     def __init__(self, v: np.ndarray, f: np.ndarray, *, cell: float | None = None):
         self.v = np.ascontiguousarray(v, np.float64)
@@ -1183,6 +1184,7 @@ class ChordGrid:
                 break
             h *= 1.05 * (float(np.prod(n)) / MAX_CHORD_CELLS) ** (1.0 / 3.0)
         self.lo, self.h, self.n = lo.astype(np.float64), h, n
+        self.extent = (hi - lo).astype(np.float64)   # (3,) of the vertices' bounds (:func:`extent` of v)
         from ..fractal.packets import _run, get_num_threads
         slabs = max(1, min(get_num_threads(), int(n[0])))
         cut = slab_cuts(self.v, self.f, self.lo, h, n, slabs)

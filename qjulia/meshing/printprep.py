@@ -222,7 +222,7 @@ def chord_lengths(v: np.ndarray, f: np.ndarray, n: np.ndarray | None = None, *, 
         n = vertex_normals(v, f)
     if grid is None:
         grid = ChordGrid(v, f)
-    eps = 1e-5 * float(extent(v).max() or 1.0)
+    eps = 1e-5 * float(grid.extent.max() or 1.0)   # (the extent of v, measured once by the grid)
     if at is not None:
         at = np.asarray(at)
         if at.dtype == bool and at.shape != (v.shape[0],):
@@ -339,7 +339,7 @@ def thickness_survey(v: np.ndarray, f: np.ndarray, *, limit: float | None = None
     rng = np.random.default_rng(seed)
     idx = rng.choice(nv, size=int(sample), p=a / total)
     eps = dkw_epsilon(int(sample), alpha)
-    longest = 2.0 * float(np.linalg.norm(extent(v))) + 1.0
+    longest = 2.0 * float(np.linalg.norm(grid.extent)) + 1.0
     ts, rays = _sample_chords(v, f, n, idx, grid, int(np.ceil((0.5 + eps) * idx.size)), longest)
 
     def quantile(p):   # the sample's: the smallest chord with empirical CDF >= p
