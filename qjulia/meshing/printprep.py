@@ -119,7 +119,7 @@ def thickness_report_sorted(thickness: np.ndarray, areas: np.ndarray, *, limit: 
     w = np.asarray(areas, np.float64)
     order = np.argsort(t, kind="stable")
     ts, cw = t[order], np.cumsum(w[order])
-    total = float(w.sum())   # in index order: the same sum whatever the chords (a survey's and the full ones)
+    total = float(w.sum())   # (in index order, as thickness_report's)
 
     def pct(p):
         if total <= 0:
