@@ -249,25 +249,25 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
     if bad:
         return MeshCheck(faces=nf, vertices=0, boundary_edges=0, nonmanifold_edges=0, misoriented_edges=0,
                          degenerate_faces=0, volume=float("nan"), nonfinite_vertices=nonfinite, bad_indices=bad)
-    out: list = [(0, 0, 0, 0), None]
+    out: list = [(0, 0, 0, 0), (0, 0)]
 
-    def task(tk):   # the edge counts (a nogil kernel) beside the rest
+    def task(tk):   # the edge counts (a nogil kernel) beside the repeated corners and the used vertices
         if tk == 0:
             if nf:
                 out[0] = _edge_buckets_nb(np.ascontiguousarray(f, np.int32), nv)
-            return
-        rep = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum()) if nf else 0
-        if geometry is None:
-            area2, vol6 = face_geometry(v, f)
-            with np.errstate(invalid="ignore", over="ignore"):   # non-finite vertices: counted above
-                area, volume, zero = float(area2.sum() / 2.0), float(vol6.sum() / 6.0), int((area2 == 0).sum())
-            del area2, vol6
-        else:
-            area, volume, zero = geometry
-        out[1] = rep, area, volume, zero, (_used_vertices(nv, f) if nf else 0)
+        elif nf:
+            out[1] = (int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum()),
+                      _used_vertices(nv, f))
     from ..fractal.packets import _run
     _run(task, 2)
-    (edges, boundary, nonmanifold, misoriented), (rep, area, volume, zero, nused) = out
+    (edges, boundary, nonmanifold, misoriented), (rep, nused) = out
+    if geometry is None:   # (after the edge counts, not beside them: their arrays and these at once
+        area2, vol6 = face_geometry(v, f)   # would raise the job's peak memory by a third of them)
+        with np.errstate(invalid="ignore", over="ignore"):   # non-finite vertices: counted above
+            area, volume, zero = float(area2.sum() / 2.0), float(vol6.sum() / 6.0), int((area2 == 0).sum())
+        del area2, vol6
+    else:
+        area, volume, zero = geometry
     if components is None:
         components = int(face_components(v, f).max(initial=-1) + 1) if nf else 0
     chi = nused - edges + nf
