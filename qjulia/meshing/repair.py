@@ -49,6 +49,35 @@ def __getattr__(name):   # repair.simplify_qem / repair.SimplifySettings: the si
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+def _beside(fn, *args):
+    """fn(*args) started on a thread of its own, where numba has more than one (a nogil kernel
+    on arrays made by the caller: the thread allocates nothing, so the memory it leaves is in
+    no other allocator arena than the caller's); returns a function that waits for it and
+    returns its result or raises its exception. One thread: fn runs here, now."""
+    from ..fractal.packets import get_num_threads
+    if get_num_threads() <= 1:
+        r = fn(*args)
+        return lambda: r
+    import threading
+    out: list = []
+
+    def run():
+        try:
+            out.append((True, fn(*args)))
+        except BaseException as e:   # raised by the waiter, in the calling thread
+            out.append((False, e))
+    th = threading.Thread(target=run, name="qjulia-beside", daemon=True)
+    th.start()
+
+    def wait():
+        th.join()
+        ok, r = out[0]
+        if not ok:
+            raise r
+        return r
+    return wait
+
+
 class MeshError(RuntimeError):
     """The mesh cannot be made valid (one-line message)."""
 
@@ -60,7 +89,7 @@ class SimplifyError(MeshError):
 # ----------------------------------------------------------------------------
 # kernels (numba) and their numpy twins
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _face_geometry_nb(v, f, area2, vol6):  # pragma: no cover - compiled
     for i in range(f.shape[0]):
         a = f[i, 0]
@@ -249,20 +278,17 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
     if bad:
         return MeshCheck(faces=nf, vertices=0, boundary_edges=0, nonmanifold_edges=0, misoriented_edges=0,
                          degenerate_faces=0, volume=float("nan"), nonfinite_vertices=nonfinite, bad_indices=bad)
-    out: list = [(0, 0, 0, 0), (0, 0)]
-
-    def task(tk):   # the edge counts (a nogil kernel) beside the repeated corners and the used vertices
-        if tk == 0:
-            if nf:
-                out[0] = _edge_buckets_nb(np.ascontiguousarray(f, np.int32), nv)
-        elif nf:
-            out[1] = (int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum()),
-                      _used_vertices(nv, f))
-    from ..fractal.packets import _run
-    _run(task, 2)
-    (edges, boundary, nonmanifold, misoriented), (rep, nused) = out
-    if geometry is None:   # (after the edge counts, not beside them: their arrays and these at once
-        area2, vol6 = face_geometry(v, f)   # would raise the job's peak memory by a third of them)
+    if nf:   # the used vertices (a mask of V bytes) beside the edge counts (a nogil kernel, here)
+        used = _beside(_used_vertices, nv, f)
+        edges, boundary, nonmanifold, misoriented = _edge_buckets_nb(np.ascontiguousarray(f, np.int32), nv)
+        nused = used()
+    else:
+        edges = boundary = nonmanifold = misoriented = nused = 0
+    # the rest after the edge counts, not beside them: their arrays and these at once would
+    # raise the job's peak memory (the face geometry's by a half of the counts')
+    rep = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum()) if nf else 0
+    if geometry is None:
+        area2, vol6 = face_geometry(v, f)
         with np.errstate(invalid="ignore", over="ignore"):   # non-finite vertices: counted above
             area, volume, zero = float(area2.sum() / 2.0), float(vol6.sum() / 6.0), int((area2 == 0).sum())
         del area2, vol6
@@ -533,18 +559,15 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
     each component (summed with one bincount)."""
     if f.shape[0] == 0:
         return Cleaned(v, f, 0, 0, 0)
-    out: list = [None, None]
-
-    def task(tk):   # the components (a nogil kernel) beside the geometry
-        if tk == 0:
-            out[0] = vertex_components(v, f)
-        else:
-            area2, vol6 = face_geometry(v, f)
-            out[1] = area2, vol6, (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)
-    from ..fractal.packets import _run
-    _run(task, 2)
-    vlab, (area2, vol6, bad) = out
-    n_bad = int(bad.sum())
+    # the face geometry (a nogil kernel into arrays made here) beside the components (here)
+    vg, fg = np.ascontiguousarray(v, np.float64), np.ascontiguousarray(f, np.int32)
+    area2, vol6 = np.empty(f.shape[0]), np.empty(f.shape[0])
+    geometry = _beside(_face_geometry_nb, vg, fg, area2, vol6)
+    vlab = vertex_components(v, fg)
+    geometry()
+    del vg, fg
+    bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)   # (after: its
+    n_bad = int(bad.sum())                                                 # temporaries not beside the labels)
     if n_bad:   # the components of the faces kept (rare: marching cubes' samples are nudged off the level)
         ok = np.flatnonzero(~bad)
         f, area2, vol6 = np.take(f, ok, axis=0), area2[ok], vol6[ok]
