@@ -9,7 +9,8 @@ Every file qjulia creates goes through :class:`OutputSet`; :func:`write_atomic` 
    symlinked output is written through to the link's final target (the target is replaced
    atomically, the link is kept);
 2. writes every part to a temporary file next to its target (``.NAME.XXXXXXXX.part``) and
-   fsyncs it; a new file gets the mode the umask allows, a replaced file keeps its mode (and,
+   fsyncs it (a streamed part is also flushed to disk on a thread as it is written, every
+   SYNC_EVERY_BYTES, so that fsync waits for the last piece only); a new file gets the mode the umask allows, a replaced file keeps its mode (and,
    as root, its owner). Any error or interrupt here removes the temporary files: every target is
    as it was;
 3. takes an exclusive ``fcntl.flock`` on a lock file next to each target (``.NAME.lock``, in
