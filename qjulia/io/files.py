@@ -344,7 +344,7 @@ class _Hashed:
     def __init__(self, f):
         self.f, self.h, self.size, self.sequential = f, hashlib.sha256(), 0, True
         self._unsynced = 0
-        self._sync: threading.Thread | None = None
+        self._synced: threading.Event | None = None   # set when the flush running beside has ended
         self._sync_error: list = []
 
     def write(self, data) -> int:
@@ -353,7 +353,7 @@ class _Hashed:
         self.h.update(data)   # (releases the GIL on large pieces, as the write does)
         self.size += nbytes
         self._unsynced += nbytes
-        if self._unsynced >= SYNC_EVERY_BYTES and (self._sync is None or not self._sync.is_alive()):
+        if self._unsynced >= SYNC_EVERY_BYTES and (self._synced is None or self._synced.is_set()):
             self._start_sync()
         return n
 
@@ -362,18 +362,30 @@ class _Hashed:
         self.f.flush()   # (the writing thread's buffer to the file; the flush to disk runs beside)
         self._unsynced = 0
 
-        def sync(fd):
+        def sync(fd, synced):
             try:
                 _datasync(fd)
             except OSError as e:   # raised by finish(), in the writing thread
                 self._sync_error.append(e)
-        self._sync = threading.Thread(target=sync, args=(self.f.fileno(),), name="qjulia-sync", daemon=True)
-        self._sync.start()
+            finally:
+                synced.set()
+        self._synced = threading.Event()
+        threading.Thread(target=sync, args=(self.f.fileno(), self._synced), name="qjulia-sync", daemon=True).start()
 
     def _join_sync(self) -> None:
-        if self._sync is not None:
-            self._sync.join()
-            self._sync = None
+        """Wait until the flush running beside has ended, whatever comes meanwhile: an exception
+        of a signal handler (Ctrl-C's KeyboardInterrupt) is raised after it, so the caller never
+        closes the descriptor under a running flush. (An Event, not Thread.join: Python 3.11's
+        join, interrupted, marks a thread still running as stopped.)"""
+        synced, interrupted = self._synced, None
+        while synced is not None and not synced.is_set():
+            try:
+                synced.wait()
+            except BaseException as e:   # a signal handler's; the first one is raised below
+                interrupted = interrupted or e
+        self._synced = None
+        if interrupted is not None:
+            raise interrupted
 
     def finish(self, *, raising: bool = True) -> None:
         """Wait for the flush to disk running beside (before the file is fsynced or closed) and

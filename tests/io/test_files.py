@@ -270,3 +270,42 @@ def test_a_failed_flush_beside_the_stream_keeps_the_old_file(target, monkeypatch
     assert not running
     assert target.read_bytes() == OLD
     assert listing(target.parent) == ["out.bin"]
+
+
+@pytest.mark.parametrize("where", ["finish", "error"])
+def test_ctrl_c_while_waiting_for_the_flush_closes_nothing_under_it(target, monkeypatch, where):
+    """A SIGINT while the stream waits for its background flush (where="finish": the last one,
+    before the fsync; where="error": the one still running when the stream failed): the
+    KeyboardInterrupt comes once the flush has ended, so the descriptor is never closed (or
+    reused) under it; the old file intact, no temporary file left."""
+    monkeypatch.setattr(files, "SYNC_EVERY_BYTES", 1 << 12)
+    seen, started = [], threading.Event()
+
+    def sync(fd):   # a slow flush: is its descriptor still the temporary file's at the end?
+        path = os.readlink(f"/proc/self/fd/{fd}")
+        started.set()
+        time.sleep(0.4)
+        try:
+            os.fstat(fd)
+            seen.append(os.readlink(f"/proc/self/fd/{fd}") == path)
+        except OSError as e:
+            seen.append(e)
+
+    monkeypatch.setattr(files, "_datasync", sync)
+    main = threading.main_thread().ident
+
+    def write(f):
+        f.write(b"x" * (1 << 12))   # the flush starts
+        assert started.wait(5)
+        threading.Timer(0.1, signal.pthread_kill, (main, signal.SIGINT)).start()   # while it runs
+        if where == "error":
+            raise OSError(28, "No space left on device")
+    with pytest.raises(KeyboardInterrupt):
+        files.write_atomic(target, files.Stream(write))
+    for _ in range(500):   # (before the fix the flush still ran here; and Python 3.11's Thread.join,
+        if seen:           # interrupted, marks the thread stopped: it cannot be joined)
+            break
+        time.sleep(0.01)
+    assert seen == [True]
+    assert target.read_bytes() == OLD
+    assert listing(target.parent) == ["out.bin"]
