@@ -195,10 +195,11 @@ def test_a_long_stream_is_flushed_to_disk_beside_the_write_then_synced(tmp_path,
     its record are the bytes' own, whatever the flushes."""
     monkeypatch.setattr(files, "SYNC_EVERY_BYTES", 1 << 16)
     real_sync, real_fsync = files._datasync, os.fsync
-    events, running = [], []
+    events, running, overlaps = [], [], []   # (asserted here: an assert in the flush's thread only warns)
 
     def spy_sync(fd):
-        assert not running, "two flushes of one file at once"
+        if running:
+            overlaps.append(("two flushes of one file at once", list(running)))
         running.append(fd)
         path = os.readlink(f"/proc/self/fd/{fd}")
         events.append(("datasync", path, os.fstat(fd).st_size))
@@ -207,7 +208,8 @@ def test_a_long_stream_is_flushed_to_disk_beside_the_write_then_synced(tmp_path,
 
     def spy_fsync(fd):
         if not stat.S_ISDIR(os.fstat(fd).st_mode):
-            assert not running, "the final fsync while a flush still runs"
+            if running:
+                overlaps.append(("the final fsync while a flush still runs", list(running)))
             events.append(("fsync", os.readlink(f"/proc/self/fd/{fd}"), os.fstat(fd).st_size))
         real_fsync(fd)
 
@@ -228,6 +230,7 @@ def test_a_long_stream_is_flushed_to_disk_beside_the_write_then_synced(tmp_path,
     tx.add_json(tmp_path / "big.bin.json", lambda: tx.record(target))
     tx.commit()
     whole = b"".join(data)
+    assert overlaps == []
     assert target.read_bytes() == whole
     assert files.read_json(tmp_path / "big.bin.json") == files.file_record(whole)
     syncs = [e for e in events if e[0] == "datasync"]
