@@ -253,10 +253,6 @@ class MeshCheck:
                          self.edges, self.components, self.genus, self.nonfinite_vertices, self.bad_indices)
 
 
-def _used_vertices(nv: int, f: np.ndarray) -> int:
-    return int(_used_mask(nv, f).sum())
-
-
 def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, int] | None = None,
                components: int | None = None) -> MeshCheck:
     """The validity predicate in linear time: every vertex coordinate finite, every face
@@ -278,10 +274,13 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
     if bad:
         return MeshCheck(faces=nf, vertices=0, boundary_edges=0, nonmanifold_edges=0, misoriented_edges=0,
                          degenerate_faces=0, volume=float("nan"), nonfinite_vertices=nonfinite, bad_indices=bad)
-    if nf:   # the used vertices (a mask of V bytes) beside the edge counts (a nogil kernel, here)
-        used = _beside(_used_vertices, nv, f)
-        edges, boundary, nonmanifold, misoriented = _edge_buckets_nb(np.ascontiguousarray(f, np.int32), nv)
-        nused = used()
+    if nf:   # the used vertices (a nogil kernel into a mask made here) beside the edge counts (here)
+        fi, mask = np.ascontiguousarray(f, np.int32), np.zeros(nv, np.bool_)
+        used = _beside(_used_mask_nb, fi, mask)
+        edges, boundary, nonmanifold, misoriented = _edge_buckets_nb(fi, nv)
+        used()
+        nused = int(mask.sum())
+        del fi, mask
     else:
         edges = boundary = nonmanifold = misoriented = nused = 0
     # the rest after the edge counts, not beside them: their arrays and these at once would
@@ -394,10 +393,20 @@ def face_components_np(v: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 
 def _used_mask(nv: int, f: np.ndarray) -> np.ndarray:
-    """(V,) bool: the vertices that faces f reference."""
+    """(V,) bool: the vertices that faces f ((F, 3) ints in [0, V)) reference (the numpy twin
+    of :func:`_used_mask_nb`)."""
     used = np.zeros(nv, bool)
     used[f.ravel()] = True
     return used
+
+
+@nb.njit(cache=True, nogil=True)
+def _used_mask_nb(f, used):  # pragma: no cover - compiled
+    """used[i] = True for every vertex i that faces f ((F, 3) int32 in [0, V)) reference; used:
+    (V,) bool made (zeroed) by the caller, so a thread running this allocates nothing."""
+    for i in range(f.shape[0]):
+        for j in range(3):
+            used[f[i, j]] = True
 
 
 def compact(v, f, *, used: np.ndarray | None = None):

@@ -371,3 +371,20 @@ def test_clean_and_check_on_one_thread_are_those_on_two(classic):
     assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
     assert dataclasses.replace(a, vertices=None, faces=None) == dataclasses.replace(b, vertices=None, faces=None)
     assert ka == kb and ca == cb and not ka.ok and ka.misoriented_edges > 0 and ca.ok and a.degenerate_removed == 1
+
+
+def test_used_mask_kernel_is_its_numpy_twin(classic):
+    """_used_mask_nb (the nogil kernel check_mesh runs beside the edge counts, into a mask it
+    made) marks exactly the vertices _used_mask (numpy) does: on a mesh, on faces that leave
+    some vertices out (unused at the ends and in the middle), and on no faces."""
+    rng = np.random.default_rng(5)
+    f = classic.faces.astype(np.int32)
+    cases = [(classic.vertices.shape[0], f), (classic.vertices.shape[0] + 7, f[rng.permutation(len(f))[:50]]),
+             (10, np.array([[3, 3, 8], [8, 5, 3]], np.int32)), (4, np.zeros((0, 3), np.int32))]
+    for nv, fc in cases:
+        mask = np.zeros(nv, np.bool_)
+        repair._used_mask_nb(np.ascontiguousarray(fc), mask)
+        twin = repair._used_mask(nv, fc)
+        assert np.array_equal(mask, twin) and mask.dtype == twin.dtype
+        assert twin.any() == (fc.size > 0) and (twin.all() or nv != classic.vertices.shape[0])
+    assert np.flatnonzero(mask).tolist() == [] and np.flatnonzero(repair._used_mask(10, cases[2][1])).tolist() == [3, 5, 8]
