@@ -49,33 +49,43 @@ def __getattr__(name):   # repair.simplify_qem / repair.SimplifySettings: the si
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def _beside(fn, *args):
-    """fn(*args) started on a thread of its own, where numba has more than one (a nogil kernel
-    on arrays made by the caller: the thread allocates nothing, so the memory it leaves is in
-    no other allocator arena than the caller's); returns a function that waits for it and
-    returns its result or raises its exception. One thread: fn runs here, now."""
+def _beside(main, fn, *args):
+    """main() here while fn(*args) runs on a thread of its own, where numba has more than one
+    (fn: a nogil kernel on arrays made by the caller: the thread allocates nothing, so the
+    memory it leaves is in no other allocator arena than the caller's); returns main()'s result.
+    Returns or raises only once fn has ended (fn never writes on after it), even when main
+    raises or a Ctrl-C comes while waiting (its KeyboardInterrupt is raised after); fn's
+    exception is raised when main returned. One thread: fn runs here, then main."""
     from ..fractal.packets import get_num_threads
     if get_num_threads() <= 1:
-        r = fn(*args)
-        return lambda: r
+        fn(*args)
+        return main()
     import threading
-    out: list = []
+    errors: list = []
+    done = threading.Event()   # (not Thread.join: Python 3.11's, interrupted, marks a running thread stopped)
 
     def run():
         try:
-            out.append((True, fn(*args)))
-        except BaseException as e:   # raised by the waiter, in the calling thread
-            out.append((False, e))
-    th = threading.Thread(target=run, name="qjulia-beside", daemon=True)
-    th.start()
-
-    def wait():
-        th.join()
-        ok, r = out[0]
-        if not ok:
-            raise r
-        return r
-    return wait
+            fn(*args)
+        except BaseException as e:   # raised below, in the calling thread
+            errors.append(e)
+        finally:
+            done.set()
+    threading.Thread(target=run, name="qjulia-beside", daemon=True).start()
+    try:
+        r = main()
+    finally:
+        interrupted = None
+        while not done.is_set():
+            try:
+                done.wait()
+            except BaseException as e:   # a signal handler's: raised once fn has ended
+                interrupted = interrupted or e
+        if interrupted is not None:
+            raise interrupted
+    if errors:
+        raise errors[0]
+    return r
 
 
 class MeshError(RuntimeError):
@@ -276,9 +286,7 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
                          degenerate_faces=0, volume=float("nan"), nonfinite_vertices=nonfinite, bad_indices=bad)
     if nf:   # the used vertices (a nogil kernel into a mask made here) beside the edge counts (here)
         fi, mask = np.ascontiguousarray(f, np.int32), np.zeros(nv, np.bool_)
-        used = _beside(_used_mask_nb, fi, mask)
-        edges, boundary, nonmanifold, misoriented = _edge_buckets_nb(fi, nv)
-        used()
+        edges, boundary, nonmanifold, misoriented = _beside(lambda: _edge_buckets_nb(fi, nv), _used_mask_nb, fi, mask)
         nused = int(mask.sum())
         del fi, mask
     else:
@@ -571,9 +579,7 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
     # the face geometry (a nogil kernel into arrays made here) beside the components (here)
     vg, fg = np.ascontiguousarray(v, np.float64), np.ascontiguousarray(f, np.int32)
     area2, vol6 = np.empty(f.shape[0]), np.empty(f.shape[0])
-    geometry = _beside(_face_geometry_nb, vg, fg, area2, vol6)
-    vlab = vertex_components(v, fg)
-    geometry()
+    vlab = _beside(lambda: vertex_components(v, fg), _face_geometry_nb, vg, fg, area2, vol6)
     del vg, fg
     bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)   # (after: its
     n_bad = int(bad.sum())                                                 # temporaries not beside the labels)

@@ -4,6 +4,8 @@ import dataclasses
 import io
 import json
 import math
+import threading
+import time
 
 import numba
 import numpy as np
@@ -388,3 +390,64 @@ def test_used_mask_kernel_is_its_numpy_twin(classic):
         assert np.array_equal(mask, twin) and mask.dtype == twin.dtype
         assert twin.any() == (fc.size > 0) and (twin.all() or nv != classic.vertices.shape[0])
     assert np.flatnonzero(mask).tolist() == [] and np.flatnonzero(repair._used_mask(10, cases[2][1])).tolist() == [3, 5, 8]
+
+
+@pytest.mark.parametrize("fails", ["main", "side"])
+@pytest.mark.parametrize("where", ["clean", "check"])
+def test_the_side_thread_is_joined_and_its_error_reaches_the_caller(classic, monkeypatch, where, fails):
+    """clean and check_mesh run a kernel on a second thread beside their own work (stand-ins
+    here: a slow side part, a failing one). When the part in the calling thread raises, that
+    error comes only after the side thread has ended (it writes into the caller's arrays, so it
+    must not run on); when the side part raises, the caller gets its error."""
+    side_name, main_name = (("_face_geometry_nb", "vertex_components") if where == "clean"
+                            else ("_used_mask_nb", "_edge_buckets_nb"))
+    ended = []
+
+    def side(*args):
+        time.sleep(0.3)
+        ended.append(True)
+        if fails == "side":
+            raise RuntimeError("side part failed")
+
+    def main(*args):
+        if fails == "main":
+            raise ValueError("main part failed")
+        return real_main(*args)
+    real_main = getattr(repair, main_name)
+    monkeypatch.setattr(repair, side_name, side)
+    monkeypatch.setattr(repair, main_name, main)
+    prev = numba.get_num_threads()
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    try:
+        with pytest.raises(ValueError if fails == "main" else RuntimeError, match=f"{fails} part failed"):
+            if where == "clean":
+                repair.clean(classic.vertices, classic.faces)
+            else:
+                repair.check_mesh(classic.vertices, classic.faces)
+        assert ended == [True]   # (before the fix: the side thread still ran when main's error came)
+    finally:
+        numba.set_num_threads(prev)
+        for t in threading.enumerate():
+            if t.name == "qjulia-beside":
+                t.join()
+
+
+def test_ctrl_c_while_waiting_for_the_side_thread_comes_after_it_ended():
+    """A SIGINT while _beside waits for its side thread: the KeyboardInterrupt is raised once the
+    side part has ended, not while it still writes."""
+    import signal
+    ended = []
+
+    def side():
+        time.sleep(0.4)
+        ended.append(True)
+    main_thread = threading.main_thread().ident
+    prev = numba.get_num_threads()
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    try:
+        threading.Timer(0.1, signal.pthread_kill, (main_thread, signal.SIGINT)).start()
+        with pytest.raises(KeyboardInterrupt):
+            repair._beside(lambda: None, side)
+        assert ended == [True]
+    finally:
+        numba.set_num_threads(prev)
