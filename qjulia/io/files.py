@@ -9,7 +9,8 @@ Every file qjulia creates goes through :class:`OutputSet`; :func:`write_atomic` 
    symlinked output is written through to the link's final target (the target is replaced
    atomically, the link is kept);
 2. writes every part to a temporary file next to its target (``.NAME.XXXXXXXX.part``) and
-   fsyncs it; a new file gets the mode the umask allows, a replaced file keeps its mode (and,
+   fsyncs it (a streamed part is also flushed to disk on a thread as it is written, every
+   SYNC_EVERY_BYTES, so that fsync waits for the last piece only); a new file gets the mode the umask allows, a replaced file keeps its mode (and,
    as root, its owner). Any error or interrupt here removes the temporary files: every target is
    as it was;
 3. takes an exclusive ``fcntl.flock`` on a lock file next to each target (``.NAME.lock``, in
@@ -324,19 +325,74 @@ class Stream:
         self.write = write
 
 
+#: a :class:`Stream` part has what it wrote so far flushed to disk on a thread (fdatasync)
+#: whenever this much more was written and no such flush is running: the disk works while the
+#: stream is made, and the fsync before the rename (as before) waits for the rest only
+SYNC_EVERY_BYTES = 8 << 20
+#: the flush of a file's data (fdatasync; fsync where the platform has no fdatasync: macOS)
+_datasync = getattr(os, "fdatasync", os.fsync)
+
+
 class _Hashed:
     """The binary file f as a :class:`Stream` writes it, hashing what goes through (SHA-256 and
     size, :func:`file_record`'s) as it is written, so the record needs no read-back; a seek (a
-    writer that patches what it wrote: zipfile) leaves the record unknown (record() None)."""
+    writer that patches what it wrote: zipfile) leaves the record unknown (record() None).
+    Every SYNC_EVERY_BYTES written, the file's data so far is flushed to disk on a thread
+    (fdatasync; :meth:`finish` waits for it and raises its error, before the caller's own
+    fsync and close)."""
 
     def __init__(self, f):
         self.f, self.h, self.size, self.sequential = f, hashlib.sha256(), 0, True
+        self._unsynced = 0
+        self._synced: threading.Event | None = None   # set when the flush running beside has ended
+        self._sync_error: list = []
 
     def write(self, data) -> int:
+        nbytes = memoryview(data).nbytes
         n = self.f.write(data)
         self.h.update(data)   # (releases the GIL on large pieces, as the write does)
-        self.size += memoryview(data).nbytes
+        self.size += nbytes
+        self._unsynced += nbytes
+        if self._unsynced >= SYNC_EVERY_BYTES and (self._synced is None or self._synced.is_set()):
+            self._start_sync()
         return n
+
+    def _start_sync(self) -> None:
+        self._join_sync()
+        self.f.flush()   # (the writing thread's buffer to the file; the flush to disk runs beside)
+        self._unsynced = 0
+
+        def sync(fd, synced):
+            try:
+                _datasync(fd)
+            except OSError as e:   # raised by finish(), in the writing thread
+                self._sync_error.append(e)
+            finally:
+                synced.set()
+        self._synced = threading.Event()
+        threading.Thread(target=sync, args=(self.f.fileno(), self._synced), name="qjulia-sync", daemon=True).start()
+
+    def _join_sync(self) -> None:
+        """Wait until the flush running beside has ended, whatever comes meanwhile: an exception
+        of a signal handler (Ctrl-C's KeyboardInterrupt) is raised after it, so the caller never
+        closes the descriptor under a running flush. (An Event, not Thread.join: Python 3.11's
+        join, interrupted, marks a thread still running as stopped.)"""
+        synced, interrupted = self._synced, None
+        while synced is not None and not synced.is_set():
+            try:
+                synced.wait()
+            except BaseException as e:   # a signal handler's; the first one is raised below
+                interrupted = interrupted or e
+        self._synced = None
+        if interrupted is not None:
+            raise interrupted
+
+    def finish(self, *, raising: bool = True) -> None:
+        """Wait for the flush to disk running beside (before the file is fsynced or closed) and
+        raise its error, if it had one (and raising)."""
+        self._join_sync()
+        if raising and self._sync_error:
+            raise self._sync_error[0]
 
     def writelines(self, lines) -> None:
         for x in lines:
@@ -383,7 +439,12 @@ def _write_temp(target: Path, data: bytes | Stream) -> tuple[str, dict | None]:
             fd = None
             if isinstance(data, Stream):
                 hf = _Hashed(f)
-                data.write(hf)
+                try:
+                    data.write(hf)
+                except BaseException:
+                    hf.finish(raising=False)   # (no flush to disk left running on the descriptor)
+                    raise
+                hf.finish()
                 rec = hf.record()
             else:
                 f.write(data)

@@ -23,13 +23,69 @@ import numpy as np
 from ..scene import SIMPLIFIERS
 from .distance import (TriangleGrid, _face_cross, collapse_distances, distance_to_surface, sample_sources,
                        surface_samples)
-from .simplify import SimplifySettings, simplify_qem
 
 __all__ = ["MeshError", "SimplifyError", "MeshCheck", "Cleaned", "check_mesh", "export_gate", "clean",
            "face_components", "vertex_components", "shells", "signed_volume", "face_geometry",
            "simplify", "simplify_faces", "simplify_to_error", "SIMPLIFIERS", "hausdorff", "hausdorff_both", "distances",
            "point_distances", "surface_samples", "build_manifold", "manifold_gate", "compact", "select_components",
            "winding_numbers", "cavities_in"]
+
+
+def _simplifier():
+    """(simplify_qem, SimplifySettings) of :mod:`qjulia.meshing.simplify`, imported on first use
+    (a job that does not simplify never loads the simplifier); a name already set on this module
+    (a test's stand-in) is the one used."""
+    g = globals()
+    if "simplify_qem" not in g or "SimplifySettings" not in g:
+        from . import simplify
+        g.setdefault("simplify_qem", simplify.simplify_qem)
+        g.setdefault("SimplifySettings", simplify.SimplifySettings)
+    return g["simplify_qem"], g["SimplifySettings"]
+
+
+def __getattr__(name):   # repair.simplify_qem / repair.SimplifySettings: the simplifier's, on first use
+    if name in ("simplify_qem", "SimplifySettings"):
+        return _simplifier()[name == "SimplifySettings"]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _beside(main, fn, *args):
+    """main() here while fn(*args) runs on a thread of its own, where numba has more than one
+    (fn: a nogil kernel on arrays made by the caller: the thread allocates nothing, so the
+    memory it leaves is in no other allocator arena than the caller's); returns main()'s result.
+    Returns or raises only once fn has ended (fn never writes on after it), even when main
+    raises or a Ctrl-C comes while waiting (its KeyboardInterrupt is raised after); fn's
+    exception is raised when main returned. One thread: fn runs here, then main."""
+    from ..fractal.packets import get_num_threads
+    if get_num_threads() <= 1:
+        fn(*args)
+        return main()
+    import threading
+    errors: list = []
+    done = threading.Event()   # (not Thread.join: Python 3.11's, interrupted, marks a running thread stopped)
+
+    def run():
+        try:
+            fn(*args)
+        except BaseException as e:   # raised below, in the calling thread
+            errors.append(e)
+        finally:
+            done.set()
+    threading.Thread(target=run, name="qjulia-beside", daemon=True).start()
+    try:
+        r = main()
+    finally:
+        interrupted = None
+        while not done.is_set():
+            try:
+                done.wait()
+            except BaseException as e:   # a signal handler's: raised once fn has ended
+                interrupted = interrupted or e
+        if interrupted is not None:
+            raise interrupted
+    if errors:
+        raise errors[0]
+    return r
 
 
 class MeshError(RuntimeError):
@@ -43,7 +99,7 @@ class SimplifyError(MeshError):
 # ----------------------------------------------------------------------------
 # kernels (numba) and their numpy twins
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _face_geometry_nb(v, f, area2, vol6):  # pragma: no cover - compiled
     for i in range(f.shape[0]):
         a = f[i, 0]
@@ -88,7 +144,7 @@ def edge_keys_np(f: np.ndarray, nv: int) -> np.ndarray:
     return ((np.minimum(s, d) * nv + np.maximum(s, d)) * 2 + (s >= d)).ravel()
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _edge_buckets_nb(f, nv):  # pragma: no cover - compiled
     """The edge counts of :func:`edge_runs_np` without a global sort: the 3F directed
     edges bucketed by their smaller end (a counting sort, O(V + F)), each bucket's
@@ -207,12 +263,6 @@ class MeshCheck:
                          self.edges, self.components, self.genus, self.nonfinite_vertices, self.bad_indices)
 
 
-def _used_vertices(nv: int, f: np.ndarray) -> int:
-    used = np.zeros(nv, bool)
-    used[f.ravel()] = True
-    return int(used.sum())
-
-
 def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, int] | None = None,
                components: int | None = None) -> MeshCheck:
     """The validity predicate in linear time: every vertex coordinate finite, every face
@@ -234,6 +284,15 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
     if bad:
         return MeshCheck(faces=nf, vertices=0, boundary_edges=0, nonmanifold_edges=0, misoriented_edges=0,
                          degenerate_faces=0, volume=float("nan"), nonfinite_vertices=nonfinite, bad_indices=bad)
+    if nf:   # the used vertices (a nogil kernel into a mask made here) beside the edge counts (here)
+        fi, mask = np.ascontiguousarray(f, np.int32), np.zeros(nv, np.bool_)
+        edges, boundary, nonmanifold, misoriented = _beside(lambda: _edge_buckets_nb(fi, nv), _used_mask_nb, fi, mask)
+        nused = int(mask.sum())
+        del fi, mask
+    else:
+        edges = boundary = nonmanifold = misoriented = nused = 0
+    # the rest after the edge counts, not beside them: their arrays and these at once would
+    # raise the job's peak memory (the face geometry's by a half of the counts')
     rep = int(((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).sum()) if nf else 0
     if geometry is None:
         area2, vol6 = face_geometry(v, f)
@@ -242,9 +301,6 @@ def check_mesh(v: np.ndarray, f: np.ndarray, *, geometry: tuple[float, float, in
         del area2, vol6
     else:
         area, volume, zero = geometry
-    edges, boundary, nonmanifold, misoriented = (_edge_buckets_nb(np.ascontiguousarray(f, np.int32), nv) if nf
-                                                 else (0, 0, 0, 0))
-    nused = _used_vertices(nv, f) if nf else 0
     if components is None:
         components = int(face_components(v, f).max(initial=-1) + 1) if nf else 0
     chi = nused - edges + nf
@@ -283,7 +339,7 @@ def signed_volume(v: np.ndarray, f: np.ndarray) -> float:
 # ----------------------------------------------------------------------------
 # cleaning: degenerate faces, small components
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _vertex_labels_nb(f, nv):  # pragma: no cover - compiled
     """Union-find over the vertices (faces join their corners; the smaller index is the
     root): (V,) int32 component labels numbered by the smallest vertex of each component,
@@ -344,10 +400,28 @@ def face_components_np(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return vertex_components_np(v, f)[f[:, 0]]
 
 
-def compact(v, f):
-    """Remove unreferenced vertices; faces keep their dtype."""
-    used = np.zeros(v.shape[0], bool)
+def _used_mask(nv: int, f: np.ndarray) -> np.ndarray:
+    """(V,) bool: the vertices that faces f ((F, 3) ints in [0, V)) reference (the numpy twin
+    of :func:`_used_mask_nb`)."""
+    used = np.zeros(nv, bool)
     used[f.ravel()] = True
+    return used
+
+
+@nb.njit(cache=True, nogil=True)
+def _used_mask_nb(f, used):  # pragma: no cover - compiled
+    """used[i] = True for every vertex i that faces f ((F, 3) int32 in [0, V)) reference; used:
+    (V,) bool made (zeroed) by the caller, so a thread running this allocates nothing."""
+    for i in range(f.shape[0]):
+        for j in range(3):
+            used[f[i, j]] = True
+
+
+def compact(v, f, *, used: np.ndarray | None = None):
+    """Remove unreferenced vertices; faces keep their dtype. used: the (V,) bool mask of the
+    referenced vertices when already known (:func:`_used_mask` of f)."""
+    if used is None:
+        used = _used_mask(v.shape[0], f)
     remap = (np.cumsum(used) - 1).astype(f.dtype)
     return np.take(v, np.flatnonzero(used), axis=0), remap[f]   # (np.take: a quarter of v[used]'s time)
 
@@ -379,13 +453,13 @@ class Cleaned:
     genus_voids: list = field(default_factory=list)
 
 
-def _shell_genera(vlab, f, counts, vol_c, good) -> tuple[list, list]:
+def _shell_genera(vlab, f, counts, vol_c, good, used: np.ndarray | None = None) -> tuple[list, list]:
     """Genus of each shell good (component ids; vlab vertex labels, counts faces and vol_c
-    signed volume per component, f the faces of the good shells), bodies (volume >= 0) and
-    voids apart, largest (by faces) first: chi = V - E + F with E = 3F / 2 (closed),
-    genus = 1 - chi / 2."""
-    used = np.zeros(vlab.size, bool)
-    used[f.ravel()] = True                    # (a mask, not np.unique: no sort of 3F indices)
+    signed volume per component, f the faces of the good shells; used: their vertices' mask
+    (:func:`_used_mask` of f) when already known), bodies (volume >= 0) and voids apart,
+    largest (by faces) first: chi = V - E + F with E = 3F / 2 (closed), genus = 1 - chi / 2."""
+    if used is None:
+        used = _used_mask(vlab.size, f)       # (a mask, not np.unique: no sort of 3F indices)
     nv_c = np.bincount(vlab[used], minlength=counts.size)
     genus = 1 - (nv_c[good] - counts[good] // 2) // 2
     order = np.argsort(-counts[good], kind="stable")
@@ -502,13 +576,17 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
     each component (summed with one bincount)."""
     if f.shape[0] == 0:
         return Cleaned(v, f, 0, 0, 0)
-    area2, vol6 = face_geometry(v, f)
-    bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)
-    n_bad = int(bad.sum())
-    if n_bad:
+    # the face geometry (a nogil kernel into arrays made here) beside the components (here)
+    vg, fg = np.ascontiguousarray(v, np.float64), np.ascontiguousarray(f, np.int32)
+    area2, vol6 = np.empty(f.shape[0]), np.empty(f.shape[0])
+    vlab = _beside(lambda: vertex_components(v, fg), _face_geometry_nb, vg, fg, area2, vol6)
+    del vg, fg
+    bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)   # (after: its
+    n_bad = int(bad.sum())                                                 # temporaries not beside the labels)
+    if n_bad:   # the components of the faces kept (rare: marching cubes' samples are nudged off the level)
         ok = np.flatnonzero(~bad)
         f, area2, vol6 = np.take(f, ok, axis=0), area2[ok], vol6[ok]
-    vlab = vertex_components(v, f)
+        vlab = vertex_components(v, f)
     lab = vlab[f[:, 0]]
     counts = np.bincount(lab)
     area_c = np.bincount(lab, weights=area2, minlength=counts.size)
@@ -519,8 +597,9 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
         is_good = np.zeros(counts.size, bool)
         is_good[good] = True
         f = np.take(f, np.flatnonzero(is_good[lab]), axis=0)   # (a quarter of f[mask]'s time)
-    gb, gv = _shell_genera(vlab, f, counts, vol_c, good)
-    v2, f2 = compact(v, f)
+    used = _used_mask(v.shape[0], f)
+    gb, gv = _shell_genera(vlab, f, counts, vol_c, good, used)
+    v2, f2 = compact(v, f, used=used)
     sizes = sorted((int(c) for c in counts[good]), reverse=True)
     return Cleaned(v2, f2, n_bad, int(good.size), int(counts.size - good.size), sizes,
                    float(area_c[good].sum() / 2.0), float(vol_c[good].sum() / 6.0),
@@ -692,7 +771,8 @@ def simplify_faces(v, f, target_faces: int, *, engine: str = "qem"):
         if signed_volume(vs, fs) < 0:
             fs = np.ascontiguousarray(fs[:, ::-1])
         return vs, fs
-    vs, fs, _ = simplify_qem(v, f, SimplifySettings(target_faces=int(target_faces)))
+    simplify_qem, settings = _simplifier()
+    vs, fs, _ = simplify_qem(v, f, settings(target_faces=int(target_faces)))
     return vs, fs
 
 
@@ -850,10 +930,11 @@ def simplify_to_error(v, f, max_error: float, *, voxel: float = 1.0, min_faces: 
     if engine == "qem":
         lock = np.zeros(v.shape[0], bool) if locked is None else np.array(locked, bool)
         k_cost = QEM_COST_AT
+        simplify_qem, settings = _simplifier()
         for p in range(3):
             t0 = time.perf_counter()
-            vs, fs, qi = simplify_qem(v, f, SimplifySettings(max_cost=(k_cost * max_error) ** 2,
-                                                             max_dist=QEM_NEAR_AT * max_error), locked=lock)
+            vs, fs, qi = simplify_qem(v, f, settings(max_cost=(k_cost * max_error) ** 2,
+                                                     max_dist=QEM_NEAR_AT * max_error), locked=lock)
             d_raw, pts, d_pts, ab, ba = _judge(info, 0, v, f, vs, fs, grid_raw, t0, max_error, qi["vertex_map"],
                                                certify)
             b = info.pop("bound")

@@ -4,6 +4,8 @@ import dataclasses
 import io
 import json
 import math
+import threading
+import time
 
 import numba
 import numpy as np
@@ -330,3 +332,122 @@ def test_every_example_default_path_is_a_simplified_closed_solid(path):
     assert m.is_watertight and m.is_winding_consistent and m.volume > 0
     assert repair.manifold_gate(res.vertices_f32, res.faces)["manifold_status"] == "NoError"
 
+
+
+@pytest.mark.parametrize("kind", ["repeated", "zero_area"])
+def test_clean_splits_the_pieces_a_degenerate_face_joined(kind):
+    """A degenerate face (a repeated corner, or three distinct collinear corners: zero area)
+    between two tetrahedra is dropped, and the components are those of the faces kept: two
+    bodies, not one (the union-find runs again on the kept faces), the midpoint vertex of the
+    zero-area face gone with it."""
+    v, f = tetra()
+    v2 = np.concatenate([v, v + 5.0])
+    f2 = np.concatenate([f, f + 4])
+    if kind == "repeated":
+        bridge = np.array([[0, 0, 4]], np.int32)
+    else:
+        v2 = np.concatenate([v2, 0.5 * (v2[:1] + v2[4:5])])   # on the segment 0 - 4
+        bridge = np.array([[0, 4, 8]], np.int32)
+    c = repair.clean(v2, np.concatenate([f2, bridge]).astype(np.int32), min_faces=0)
+    assert c.degenerate_removed == 1 and c.kept == 2 and c.sizes == [4, 4] and c.bodies == 2
+    assert c.vertices.shape[0] == 8 and np.array_equal(c.faces, f2)
+    assert math.isclose(c.volume, 2 / 6) and c.genus_bodies == [0, 0]
+
+
+def test_clean_and_check_on_one_thread_are_those_on_two(classic):
+    """clean and check_mesh run their kernels side by side on two threads: on numba's one
+    thread (NUMBA_NUM_THREADS=1, one after the other) every figure and array is the same."""
+    v, f = classic.vertices, classic.faces
+    rng = np.random.default_rng(3)
+    f2 = np.concatenate([f, f[:1, [0, 0, 1]], f[rng.permutation(len(f))[:40]] + 0]).astype(np.int32)
+    runs = []
+    prev = numba.get_num_threads()
+    try:
+        for n in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(n)
+            c = repair.clean(v, f2, min_faces=0)
+            runs.append((c, repair.check_mesh(v, f2), repair.check_mesh(v, f)))
+    finally:
+        numba.set_num_threads(prev)
+    (a, ka, ca), (b, kb, cb) = runs
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+    assert dataclasses.replace(a, vertices=None, faces=None) == dataclasses.replace(b, vertices=None, faces=None)
+    assert ka == kb and ca == cb and not ka.ok and ka.misoriented_edges > 0 and ca.ok and a.degenerate_removed == 1
+
+
+def test_used_mask_kernel_is_its_numpy_twin(classic):
+    """_used_mask_nb (the nogil kernel check_mesh runs beside the edge counts, into a mask it
+    made) marks exactly the vertices _used_mask (numpy) does: on a mesh, on faces that leave
+    some vertices out (unused at the ends and in the middle), and on no faces."""
+    rng = np.random.default_rng(5)
+    f = classic.faces.astype(np.int32)
+    cases = [(classic.vertices.shape[0], f), (classic.vertices.shape[0] + 7, f[rng.permutation(len(f))[:50]]),
+             (10, np.array([[3, 3, 8], [8, 5, 3]], np.int32)), (4, np.zeros((0, 3), np.int32))]
+    for nv, fc in cases:
+        mask = np.zeros(nv, np.bool_)
+        repair._used_mask_nb(np.ascontiguousarray(fc), mask)
+        twin = repair._used_mask(nv, fc)
+        assert np.array_equal(mask, twin) and mask.dtype == twin.dtype
+        assert twin.any() == (fc.size > 0) and (twin.all() or nv != classic.vertices.shape[0])
+    assert np.flatnonzero(mask).tolist() == [] and np.flatnonzero(repair._used_mask(10, cases[2][1])).tolist() == [3, 5, 8]
+
+
+@pytest.mark.parametrize("fails", ["main", "side"])
+@pytest.mark.parametrize("where", ["clean", "check"])
+def test_the_side_thread_is_joined_and_its_error_reaches_the_caller(classic, monkeypatch, where, fails):
+    """clean and check_mesh run a kernel on a second thread beside their own work (stand-ins
+    here: a slow side part, a failing one). When the part in the calling thread raises, that
+    error comes only after the side thread has ended (it writes into the caller's arrays, so it
+    must not run on); when the side part raises, the caller gets its error."""
+    side_name, main_name = (("_face_geometry_nb", "vertex_components") if where == "clean"
+                            else ("_used_mask_nb", "_edge_buckets_nb"))
+    ended = []
+
+    def side(*args):
+        time.sleep(0.3)
+        ended.append(True)
+        if fails == "side":
+            raise RuntimeError("side part failed")
+
+    def main(*args):
+        if fails == "main":
+            raise ValueError("main part failed")
+        return real_main(*args)
+    real_main = getattr(repair, main_name)
+    monkeypatch.setattr(repair, side_name, side)
+    monkeypatch.setattr(repair, main_name, main)
+    prev = numba.get_num_threads()
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    try:
+        with pytest.raises(ValueError if fails == "main" else RuntimeError, match=f"{fails} part failed"):
+            if where == "clean":
+                repair.clean(classic.vertices, classic.faces)
+            else:
+                repair.check_mesh(classic.vertices, classic.faces)
+        assert ended == [True]   # (before the fix: the side thread still ran when main's error came)
+    finally:
+        numba.set_num_threads(prev)
+        for t in threading.enumerate():
+            if t.name == "qjulia-beside":
+                t.join()
+
+
+def test_ctrl_c_while_waiting_for_the_side_thread_comes_after_it_ended():
+    """A SIGINT while _beside waits for its side thread: the KeyboardInterrupt is raised once the
+    side part has ended, not while it still writes."""
+    import signal
+    ended = []
+
+    def side():
+        time.sleep(0.4)
+        ended.append(True)
+    main_thread = threading.main_thread().ident
+    prev = numba.get_num_threads()
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    try:
+        threading.Timer(0.1, signal.pthread_kill, (main_thread, signal.SIGINT)).start()
+        with pytest.raises(KeyboardInterrupt):
+            repair._beside(lambda: None, side)
+        assert ended == [True]
+    finally:
+        numba.set_num_threads(prev)
