@@ -217,7 +217,7 @@ def distributed(d: dict) -> str:
     w2 = ", ".join(f"{v:.0f}" for v in r["workers_2"].values())
     lines = [] if "control" not in d else [
         f"- Control: two plain Python processes against one on the machine at the time: **{d['control']:.2f}×** "
-        "(other jobs shared the 2 cores; this is the ceiling of the ratios below)."]
+        "(this is the ceiling of the ratios below)."]
     lines += [
         f"- Frame set ({f['frames']} frames at {f['size']}²): 2 workers vs 1, **{f['ratio']:.2f}×** "
         f"(target 1.8×: {'met' if f['met_1_8x'] else 'not met'}); identical PNG bytes: {f['same_outputs']}.",
