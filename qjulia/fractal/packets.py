@@ -291,7 +291,9 @@ class _Pool:
             try:
                 work()
             finally:
+                work = None     # do not hold the finished job's arrays until the next job
                 done.release()
+                done = None
 
 
 _POOL = _Pool()

@@ -550,3 +550,27 @@ def test_hit_shadows_refuse_rows_outside_the_points():
                 hit_shadow_visibility(pts, nrm, np.array(bad), [[0, 0, 1]], P, 2.0, backend=backend, **kw)
     with pytest.raises(ValueError, match="normals"):
         hit_shadow_visibility(pts, nrm[:3], np.arange(3), [[0, 0, 1]], P, 2.0, **kw)
+
+
+def test_the_pool_does_not_keep_a_finished_jobs_arrays_alive():
+    # a helper thread used to hold its last job (and so every array of the last _run) until
+    # the next job: on a mesh job, the marching cubes' output and the sampled field (~470 MB at 1024)
+    import gc
+    import threading
+    import weakref
+
+    a = np.zeros(1000)
+    ref = weakref.ref(a)
+    ran = []
+
+    def work(x=a):
+        ran.append(threading.get_ident())
+
+    KP._POOL.helpers(1)
+    done = threading.Semaphore(0)
+    KP._POOL.jobs.put((work, done))
+    del work, a
+    done.acquire()
+    gc.collect()
+    assert ran and ran[0] != threading.get_ident()
+    assert ref() is None
