@@ -417,6 +417,12 @@ def _used_mask_nb(f, used):  # pragma: no cover - compiled
             used[f[i, j]] = True
 
 
+def degenerate_mask(f: np.ndarray, area2: np.ndarray) -> np.ndarray:
+    """(F,) bool: the faces f (F, 3) that :func:`clean` drops as degenerate: a repeated
+    vertex or zero area (area2 (F,): twice each face's area, :func:`face_geometry`)."""
+    return (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)
+
+
 def compact(v, f, *, used: np.ndarray | None = None):
     """Remove unreferenced vertices; faces keep their dtype. used: the (V,) bool mask of the
     referenced vertices when already known (:func:`_used_mask` of f)."""
@@ -581,8 +587,8 @@ def clean(v: np.ndarray, f: np.ndarray, *, keep: str = "all", min_faces: int = 0
     area2, vol6 = np.empty(f.shape[0]), np.empty(f.shape[0])
     vlab = _beside(lambda: vertex_components(v, fg), _face_geometry_nb, vg, fg, area2, vol6)
     del vg, fg
-    bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)   # (after: its
-    n_bad = int(bad.sum())                                                 # temporaries not beside the labels)
+    bad = degenerate_mask(f, area2)   # (after: its temporaries not beside the labels)
+    n_bad = int(bad.sum())
     if n_bad:   # the components of the faces kept (rare: marching cubes' samples are nudged off the level)
         ok = np.flatnonzero(~bad)
         f, area2, vol6 = np.take(f, ok, axis=0), area2[ok], vol6[ok]

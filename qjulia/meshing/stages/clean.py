@@ -38,7 +38,7 @@ def pieces(raw: RawMesh, grid: Grid) -> Pieces:
     v, f = to_scene(raw, grid).vertices, raw.faces
     raw.vertices = raw.faces = None
     area2, vol6 = repair.face_geometry(v, f)
-    bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2]) | (area2 == 0)
+    bad = repair.degenerate_mask(f, area2)
     if bad.any():
         f, area2, vol6 = f[~bad], area2[~bad], vol6[~bad]
     used = np.zeros(v.shape[0], bool)
